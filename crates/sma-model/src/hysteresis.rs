@@ -1,0 +1,33 @@
+//! The interface shared by the tanh and Preisach hysteresis models.
+
+/// A rate-independent temperature → strain hysteresis.
+///
+/// Strain is a fraction (0.033 = 3.3 %), positive for contraction: 0 is the
+/// un-actuated martensitic wire, the maximum is full austenite. Because the
+/// model is rate-independent, only the sequence of temperatures matters, not
+/// how fast they are visited.
+pub trait Hysteresis {
+    /// Forgets all history: the wire was fully martensitic and has been heated
+    /// to `temperature_c` (it lies on the major heating branch).
+    fn reset_martensite(&mut self, temperature_c: f64);
+    /// Forgets all history: the wire was fully austenitic and has been cooled
+    /// to `temperature_c` (it lies on the major cooling branch).
+    fn reset_austenite(&mut self, temperature_c: f64);
+    /// Moves the temperature to `temperature_c` and returns the new strain.
+    /// A non-finite temperature is ignored and leaves the state unchanged.
+    fn update(&mut self, temperature_c: f64) -> f64;
+    /// Current strain, fraction.
+    fn strain(&self) -> f64;
+    /// Current austenite phase fraction, 0 (martensite) to 1 (austenite).
+    fn phase_fraction(&self) -> f64;
+    /// Current temperature, °C.
+    fn temperature_c(&self) -> f64;
+    /// Strain on the major heating branch at `temperature_c`.
+    fn major_heating_strain(&self, temperature_c: f64) -> f64;
+    /// Strain on the major cooling branch at `temperature_c`.
+    fn major_cooling_strain(&self, temperature_c: f64) -> f64;
+    /// Direction of the branch the state is on (of the last move).
+    fn direction(&self) -> crate::Direction;
+    /// Number of reversal points forgotten because the memory was full.
+    fn forgotten_reversals(&self) -> u64;
+}

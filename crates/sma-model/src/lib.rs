@@ -1,0 +1,22 @@
+#![cfg_attr(not(feature = "std"), no_std)]
+#![doc = include_str!("../README.md")]
+#![warn(missing_docs)]
+
+mod config;
+mod error;
+mod hysteresis;
+mod math;
+pub mod memory;
+pub mod preisach;
+pub mod tanh;
+pub mod thermal;
+pub mod wire;
+
+pub use config::{ModelConfig, SupplyParams};
+pub use error::ParamError;
+pub use hysteresis::Hysteresis;
+pub use memory::{Direction, ReversalMemory};
+pub use preisach::{Preisach, PreisachParams, PreisachPlane, Thermoelastic};
+pub use tanh::{TanhHysteresis, TanhParams};
+pub use thermal::ThermalModel;
+pub use wire::{HoldSamples, Wire, WireParams, WireState};
