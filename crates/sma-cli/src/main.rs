@@ -1,1 +1,73 @@
-fn main() {}
+//! `sma`: simulate, validate and benchmark shape-memory-alloy wire models.
+//!
+//! `main` is the one place that turns an outcome into an exit code: 0 for
+//! success, 2 for bad usage or configuration (as clap does), 1 for anything
+//! that went wrong while running.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod commands;
+mod config;
+mod error;
+mod output;
+
+use error::CliError;
+
+/// Learn to control shape-memory-alloy wire actuators.
+///
+/// Physics after Kirkpatrick (2009): tanh hysteresis with minor loops, a
+/// lumped thermal model and a modified Preisach model. Strain is given in
+/// percent at the command line and in reports; every other quantity in SI
+/// units with the unit in its name.
+#[derive(Debug, Parser)]
+#[command(name = "sma", version, about, long_about = None, propagate_version = true)]
+struct Args {
+    /// Model configuration (TOML); `sma config` prints every key. Missing keys
+    /// take the thesis defaults.
+    #[arg(long, global = true, value_name = "FILE")]
+    config: Option<std::path::PathBuf>,
+
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Simulate the wire: a quasi-static temperature sweep or held voltages.
+    Sim(commands::sim::SimArgs),
+    /// Compare the tanh model with the modified Preisach model.
+    Validate(commands::validate::ValidateArgs),
+    /// Measure the speed of the model's hot paths.
+    Bench(commands::bench::BenchArgs),
+    /// Print the configuration (defaults, or the `--config` file's values) as
+    /// TOML, every key with its unit and meaning.
+    Config,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    match run(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        // The reader of our output went away (`sma sim ... | head`): not an error.
+        Err(e) if e.is_broken_pipe() => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(e.exit_code())
+        }
+    }
+}
+
+fn run(args: Args) -> Result<(), CliError> {
+    let cfg = config::load(args.config.as_deref())?;
+    match args.command {
+        Command::Sim(a) => commands::sim::run(&cfg, &a),
+        Command::Validate(a) => commands::validate::run(&cfg, &a),
+        Command::Bench(a) => commands::bench::run(&cfg, &a),
+        Command::Config => {
+            print!("{}", config::render(&cfg));
+            Ok(())
+        }
+    }
+}

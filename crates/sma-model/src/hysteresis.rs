@@ -31,3 +31,44 @@ pub trait Hysteresis {
     /// Number of reversal points forgotten because the memory was full.
     fn forgotten_reversals(&self) -> u64;
 }
+
+macro_rules! forward {
+    ($($ty:ty),*) => {$(
+        impl<H: Hysteresis + ?Sized> Hysteresis for $ty {
+            fn reset_martensite(&mut self, temperature_c: f64) {
+                (**self).reset_martensite(temperature_c)
+            }
+            fn reset_austenite(&mut self, temperature_c: f64) {
+                (**self).reset_austenite(temperature_c)
+            }
+            fn update(&mut self, temperature_c: f64) -> f64 {
+                (**self).update(temperature_c)
+            }
+            fn strain(&self) -> f64 {
+                (**self).strain()
+            }
+            fn phase_fraction(&self) -> f64 {
+                (**self).phase_fraction()
+            }
+            fn temperature_c(&self) -> f64 {
+                (**self).temperature_c()
+            }
+            fn major_heating_strain(&self, temperature_c: f64) -> f64 {
+                (**self).major_heating_strain(temperature_c)
+            }
+            fn major_cooling_strain(&self, temperature_c: f64) -> f64 {
+                (**self).major_cooling_strain(temperature_c)
+            }
+            fn direction(&self) -> crate::Direction {
+                (**self).direction()
+            }
+            fn forgotten_reversals(&self) -> u64 {
+                (**self).forgotten_reversals()
+            }
+        }
+    )*};
+}
+
+forward!(&mut H);
+#[cfg(feature = "std")]
+forward!(std::boxed::Box<H>);

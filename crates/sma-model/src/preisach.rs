@@ -449,13 +449,13 @@ impl PreisachPlane {
     /// Phase fraction on the major heating branch, `E(T, −∞)`.
     #[inline]
     pub fn heating_fraction(&self, temperature_c: f64) -> f64 {
-        self.everett(temperature_c, f64::NEG_INFINITY)
+        clamp(self.everett(temperature_c, f64::NEG_INFINITY), 0.0, 1.0)
     }
 
     /// Phase fraction on the major cooling branch, `1 − E(+∞, T)`.
     #[inline]
     pub fn cooling_fraction(&self, temperature_c: f64) -> f64 {
-        1.0 - self.everett(f64::INFINITY, temperature_c)
+        clamp(1.0 - self.everett(f64::INFINITY, temperature_c), 0.0, 1.0)
     }
 }
 

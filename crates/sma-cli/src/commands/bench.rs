@@ -1,0 +1,138 @@
+//! `sma bench`: nanoseconds per call of the model's hot paths.
+//!
+//! Each figure is the median of several timed batches over a fixed,
+//! deterministic input sequence; build with `--release` for meaningful
+//! numbers.
+
+use std::hint::black_box;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::Args;
+use serde_json::json;
+use sma_model::{Hysteresis, ModelConfig, Preisach, TanhHysteresis, Wire};
+
+use super::{PREISACH_MEMORY, TANH_MEMORY, validate};
+use crate::error::CliError;
+use crate::output::write_json;
+
+/// Benchmark the model.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Also write the figures as JSON to FILE (`-` for standard output).
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+    /// Timed batches per figure (the median is reported).
+    #[arg(long, default_value_t = 7, value_name = "N")]
+    batches: usize,
+    /// Calls per batch.
+    #[arg(long, default_value_t = 1 << 20, value_name = "N")]
+    size: usize,
+}
+
+/// A deterministic temperature walk with frequent reversals over 20–110 °C.
+fn temperatures(n: usize) -> Vec<f64> {
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    (0..n).map(|_| 20.0 + 90.0 * next()).collect()
+}
+
+/// Median ns per item over `batches` runs of `f` on all `items`.
+fn ns_per<T: Copy>(batches: usize, items: &[T], mut f: impl FnMut(T)) -> f64 {
+    let mut per = Vec::with_capacity(batches);
+    for _ in 0..batches.max(1) {
+        let t = Instant::now();
+        for &x in items {
+            f(x);
+        }
+        per.push(t.elapsed().as_secs_f64() * 1e9 / items.len() as f64);
+    }
+    per.sort_by(f64::total_cmp);
+    per[per.len() / 2]
+}
+
+/// Runs `sma bench`.
+pub fn run(cfg: &ModelConfig, args: &BenchArgs) -> Result<(), CliError> {
+    if args.batches == 0 {
+        return Err(CliError::Usage("--batches 0: must be at least 1".into()));
+    }
+    if args.size == 0 {
+        return Err(CliError::Usage("--size 0: must be at least 1".into()));
+    }
+    if cfg!(debug_assertions) {
+        eprintln!(
+            "warning: this is a debug build; use `cargo run --release -- bench` for real figures"
+        );
+    }
+    let temps = temperatures(args.size);
+    let volts: Vec<f64> = temps
+        .iter()
+        .map(|t| (t - 20.0) / 90.0 * cfg.supply.max_voltage_v)
+        .collect();
+
+    let mut tanh = TanhHysteresis::<TANH_MEMORY>::new(cfg.tanh, 21.0);
+    let tanh_ns = ns_per(args.batches, &temps, |t| {
+        black_box(tanh.update(black_box(t)));
+    });
+
+    let mut preisach =
+        Box::new(Preisach::<PREISACH_MEMORY>::new(cfg.preisach, 21.0).expect("validated"));
+    let preisach_ns = ns_per(args.batches, &temps, |t| {
+        black_box(preisach.update(black_box(t)));
+    });
+
+    let mut wire = Wire::new(
+        cfg.wire,
+        TanhHysteresis::<TANH_MEMORY>::new(cfg.tanh, cfg.wire.ambient_c),
+    )
+    .expect("validated");
+    let hold_ns = ns_per(args.batches, &volts, |v| {
+        black_box(wire.hold(black_box(v), 15.0).expect("valid hold"));
+    });
+
+    let loop_temps = validate::major_loop();
+    let loops: Vec<()> = vec![(); (args.size / validate::MAJOR_LOOP_POINTS).clamp(1, 200)];
+    let major_ms = ns_per(args.batches, &loops, |()| {
+        preisach.reset_martensite(21.0);
+        for &t in &loop_temps {
+            black_box(preisach.update(black_box(t)));
+        }
+    }) / 1e6;
+
+    println!("{:<28} {:>12} {:>10}", "figure", "measured", "target");
+    println!(
+        "{:<28} {:>9.1} ns {:>10}",
+        "tanh update", tanh_ns, "≤ 50 ns"
+    );
+    println!(
+        "{:<28} {:>9.1} ns {:>10}",
+        "wire hold (tanh)", hold_ns, "≤ 100 ns"
+    );
+    println!(
+        "{:<28} {:>9.1} ns {:>10}",
+        "Preisach update", preisach_ns, "≤ 1000 ns"
+    );
+    println!(
+        "{:<28} {:>9.4} ms {:>10}",
+        "Preisach major loop (1000 pt)", major_ms, "≤ 1 ms"
+    );
+
+    if let Some(path) = &args.json {
+        write_json(
+            path,
+            &json!({
+                "tanh_update_ns": tanh_ns,
+                "wire_hold_ns": hold_ns,
+                "preisach_update_ns": preisach_ns,
+                "preisach_major_loop_ms": major_ms,
+                "debug_build": cfg!(debug_assertions),
+            }),
+        )?;
+    }
+    Ok(())
+}

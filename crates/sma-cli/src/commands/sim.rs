@@ -1,0 +1,201 @@
+//! `sma sim`: a quasi-static temperature sweep, or a sequence of held voltages.
+
+use std::path::PathBuf;
+
+use clap::Args;
+use sma_model::{Direction, ModelConfig, Wire};
+
+use super::{ModelKind, hysteresis, pct};
+use crate::error::CliError;
+use crate::output::Output;
+
+/// Simulate the wire.
+///
+/// Give either `--temperatures` (a quasi-static sweep through the listed
+/// temperatures) or `--voltages` (each voltage held for `--hold` seconds,
+/// sampled every `--sample` seconds, starting from a martensitic wire at
+/// ambient).
+#[derive(Debug, Args)]
+#[command(group(clap::ArgGroup::new("input").required(true).args(["temperatures", "voltages"])))]
+pub struct SimArgs {
+    /// Temperatures to sweep through, °C, comma-separated (e.g. 21,100,55,45,100,21).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_negative_numbers = true,
+        value_name = "LIST"
+    )]
+    temperatures: Option<Vec<f64>>,
+    /// Temperature step of the sweep, °C.
+    #[arg(
+        long,
+        default_value_t = 0.5,
+        value_name = "C",
+        allow_negative_numbers = true
+    )]
+    step: f64,
+    /// Voltages to hold one after the other, V, comma-separated (e.g. 0,2.8,1.2,0).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_negative_numbers = true,
+        value_name = "LIST"
+    )]
+    voltages: Option<Vec<f64>>,
+    /// How long each voltage is held, s.
+    #[arg(
+        long,
+        default_value_t = 15.0,
+        value_name = "S",
+        allow_negative_numbers = true
+    )]
+    hold: f64,
+    /// Sampling period of the trajectory, s.
+    #[arg(
+        long,
+        default_value_t = 0.1,
+        value_name = "S",
+        allow_negative_numbers = true
+    )]
+    sample: f64,
+    /// Hysteresis model.
+    #[arg(long, value_enum, default_value_t = ModelKind::Tanh)]
+    model: ModelKind,
+    /// Initial state of a sweep: full martensite (as if heated from cold to the
+    /// first temperature) or full austenite (as if cooled from hot).
+    #[arg(long, value_enum, default_value_t = Initial::Martensite)]
+    initial: Initial,
+    /// Where to write the CSV; `-` is standard output.
+    #[arg(long, default_value = "-", value_name = "FILE")]
+    csv: PathBuf,
+}
+
+/// Initial phase of the wire.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Initial {
+    /// Fully martensitic (un-actuated).
+    Martensite,
+    /// Fully austenitic (actuated).
+    Austenite,
+}
+
+fn usage(msg: String) -> CliError {
+    CliError::Usage(msg)
+}
+
+fn positive(flag: &str, v: f64) -> Result<(), CliError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(usage(format!("{flag} {v}: must be a positive number")))
+    }
+}
+
+/// Runs `sma sim`.
+pub fn run(cfg: &ModelConfig, args: &SimArgs) -> Result<(), CliError> {
+    if let Some(temps) = &args.temperatures {
+        sweep(cfg, args, temps)
+    } else if let Some(volts) = &args.voltages {
+        holds(cfg, args, volts)
+    } else {
+        unreachable!("clap requires --temperatures or --voltages")
+    }
+}
+
+fn sweep(cfg: &ModelConfig, args: &SimArgs, temps: &[f64]) -> Result<(), CliError> {
+    positive("--step", args.step)?;
+    for (i, &t) in temps.iter().enumerate() {
+        if !t.is_finite() || !(-273.15..=1000.0).contains(&t) {
+            return Err(usage(format!(
+                "--temperatures: value {} ({t} °C) is not a temperature between -273.15 and 1000 °C",
+                i + 1
+            )));
+        }
+    }
+    let first = temps[0];
+    let mut model = hysteresis(cfg, args.model, first);
+    match args.initial {
+        Initial::Martensite => model.reset_martensite(first),
+        Initial::Austenite => model.reset_austenite(first),
+    }
+    let mut out = Output::create(&args.csv)?;
+    out.line("temperature_c,strain_pct,phase_fraction,direction")?;
+    let row = |m: &dyn sma_model::Hysteresis| {
+        let dir = match m.direction() {
+            Direction::Heating => "heating",
+            Direction::Cooling => "cooling",
+        };
+        format!(
+            "{},{:.6},{:.6},{dir}",
+            round6(m.temperature_c()),
+            pct(m.strain()),
+            m.phase_fraction()
+        )
+    };
+    out.line(&row(&*model))?;
+    let mut at = first;
+    for &target in &temps[1..] {
+        let n = ((target - at).abs() / args.step - 1e-9).ceil().max(0.0) as usize;
+        for k in 1..=n {
+            let t = if k == n {
+                target
+            } else {
+                at + (target - at).signum() * args.step * k as f64
+            };
+            model.update(t);
+            out.line(&row(&*model))?;
+        }
+        at = target;
+    }
+    out.finish()
+}
+
+fn holds(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(), CliError> {
+    positive("--hold", args.hold)?;
+    positive("--sample", args.sample)?;
+    let max = cfg.supply.max_voltage_v;
+    for (i, &v) in volts.iter().enumerate() {
+        if !v.is_finite() || !(0.0..=max).contains(&v) {
+            return Err(usage(format!(
+                "--voltages: value {} ({v} V) is outside the supply range 0–{max} V (supply.max_voltage_v)",
+                i + 1
+            )));
+        }
+    }
+    let ambient = cfg.wire.ambient_c;
+    let mut wire = Wire::new(cfg.wire, hysteresis(cfg, args.model, ambient)).map_err(|source| {
+        CliError::Param {
+            origin: "wire".into(),
+            source,
+        }
+    })?;
+    wire.reset_martensite(ambient);
+    let mut out = Output::create(&args.csv)?;
+    out.line("t_s,voltage_v,temperature_c,strain_pct,length_mm,phase_fraction")?;
+    let row = |s: &sma_model::WireState| {
+        format!(
+            "{},{},{:.6},{:.6},{:.6},{:.6}",
+            round6(s.time_s),
+            s.voltage_v,
+            s.temperature_c,
+            pct(s.strain),
+            s.length_m * 1e3,
+            s.phase_fraction
+        )
+    };
+    out.line(&row(&wire.state()))?;
+    for &v in volts {
+        let samples = wire
+            .hold_sampled(v, args.hold, args.sample)
+            .map_err(|e| usage(format!("{e}")))?;
+        for s in samples {
+            out.line(&row(&s))?;
+        }
+    }
+    out.finish()
+}
+
+/// Rounds away float noise from stepped values (0.1 × 3 → 0.3).
+fn round6(x: f64) -> f64 {
+    (x * 1e6).round() / 1e6
+}

@@ -1,0 +1,60 @@
+//! The CLI's errors; each message says what was wrong and where it came from.
+
+use std::path::PathBuf;
+
+/// Everything that can make `sma` fail.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// A flag value that is out of range or inconsistent.
+    #[error("{0}")]
+    Usage(String),
+    /// The configuration file is not valid TOML or has an unknown key or a
+    /// wrong type.
+    #[error("config file {path}: {message}")]
+    ConfigSyntax {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message, with line, column and key.
+        message: String,
+    },
+    /// A configuration value that is not physical.
+    #[error("{origin}: {source}")]
+    Param {
+        /// Where the value came from: a file, or "default configuration".
+        origin: String,
+        /// The value and key.
+        source: sma_model::ParamError,
+    },
+    /// Reading or writing a file failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file (or "-" for standard output).
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+}
+
+impl CliError {
+    /// The process exit status for this error: 2 for usage and configuration
+    /// errors, 1 for failures while running.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            CliError::Usage(_) | CliError::ConfigSyntax { .. } | CliError::Param { .. } => 2,
+            CliError::Io { .. } => 1,
+        }
+    }
+
+    /// True if standard output was closed by its reader.
+    pub fn is_broken_pipe(&self) -> bool {
+        matches!(self, CliError::Io { source, .. } if source.kind() == std::io::ErrorKind::BrokenPipe)
+    }
+
+    /// An I/O error on `path`.
+    pub fn io(path: impl Into<String>, source: std::io::Error) -> Self {
+        CliError::Io {
+            path: path.into(),
+            source,
+        }
+    }
+}
