@@ -184,6 +184,8 @@ mod tests {
         }
         let mut documented: Vec<String> =
             KEYS.iter().map(|(s, k, _, _)| format!("{s}.{k}")).collect();
+        let model: Vec<String> = ModelConfig::KEYS.iter().map(|k| k.to_string()).collect();
+        assert_eq!(documented, model, "documented keys in the model's order");
         serialized.sort();
         documented.sort();
         assert_eq!(serialized, documented);

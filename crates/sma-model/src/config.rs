@@ -48,6 +48,73 @@ pub struct ModelConfig {
 }
 
 impl ModelConfig {
+    /// Every key, as `section.name`, in the order of the structs.
+    pub const KEYS: &'static [&'static str] = &[
+        "wire.length_m",
+        "wire.diameter_m",
+        "wire.density_kg_per_m3",
+        "wire.specific_heat_j_per_kg_k",
+        "wire.resistance_ohm",
+        "wire.convection_w_per_m2_k",
+        "wire.ambient_c",
+        "supply.max_voltage_v",
+        "tanh.h",
+        "tanh.ct_l_c",
+        "tanh.ct_r_c",
+        "tanh.a_h_per_c",
+        "tanh.s_h_per_c",
+        "tanh.c_s",
+        "preisach.m_s_c",
+        "preisach.m_f_c",
+        "preisach.a_s_c",
+        "preisach.a_f_c",
+        "preisach.strain_min",
+        "preisach.strain_max",
+    ];
+
+    /// The value behind a key, given as `section.name` or as the bare name
+    /// (every name is unique across sections). `None` for an unknown key.
+    pub fn field_mut(&mut self, key: &str) -> Option<&mut f64> {
+        let name = match key.split_once('.') {
+            Some((section, name)) => {
+                let full = Self::KEYS
+                    .iter()
+                    .find(|k| k.split_once('.') == Some((section, name)))?;
+                full.split_once('.').map(|(_, n)| n)?
+            }
+            None => key,
+        };
+        Some(match name {
+            "length_m" => &mut self.wire.length_m,
+            "diameter_m" => &mut self.wire.diameter_m,
+            "density_kg_per_m3" => &mut self.wire.density_kg_per_m3,
+            "specific_heat_j_per_kg_k" => &mut self.wire.specific_heat_j_per_kg_k,
+            "resistance_ohm" => &mut self.wire.resistance_ohm,
+            "convection_w_per_m2_k" => &mut self.wire.convection_w_per_m2_k,
+            "ambient_c" => &mut self.wire.ambient_c,
+            "max_voltage_v" => &mut self.supply.max_voltage_v,
+            "h" => &mut self.tanh.h,
+            "ct_l_c" => &mut self.tanh.ct_l_c,
+            "ct_r_c" => &mut self.tanh.ct_r_c,
+            "a_h_per_c" => &mut self.tanh.a_h_per_c,
+            "s_h_per_c" => &mut self.tanh.s_h_per_c,
+            "c_s" => &mut self.tanh.c_s,
+            "m_s_c" => &mut self.preisach.m_s_c,
+            "m_f_c" => &mut self.preisach.m_f_c,
+            "a_s_c" => &mut self.preisach.a_s_c,
+            "a_f_c" => &mut self.preisach.a_f_c,
+            "strain_min" => &mut self.preisach.strain_min,
+            "strain_max" => &mut self.preisach.strain_max,
+            _ => return None,
+        })
+    }
+
+    /// The value behind a key (see [`field_mut`](Self::field_mut)).
+    pub fn get(&self, key: &str) -> Option<f64> {
+        let mut copy = *self;
+        copy.field_mut(key).map(|v| *v)
+    }
+
     /// Checks every section; the error names the offending key.
     pub fn validate(&self) -> Result<(), ParamError> {
         self.wire.validate()?;
@@ -55,5 +122,29 @@ impl ModelConfig {
         self.tanh.validate()?;
         self.preisach.validate()?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_key_reaches_a_distinct_field() {
+        let mut cfg = ModelConfig::default();
+        for (i, key) in ModelConfig::KEYS.iter().enumerate() {
+            *cfg.field_mut(key).expect("known key") = 1000.0 + i as f64;
+            let bare = key.split_once('.').map(|(_, n)| n).expect("dotted");
+            assert_eq!(cfg.get(bare), Some(1000.0 + i as f64), "{bare}");
+        }
+        for (i, key) in ModelConfig::KEYS.iter().enumerate() {
+            assert_eq!(
+                cfg.get(key),
+                Some(1000.0 + i as f64),
+                "{key} was overwritten"
+            );
+        }
+        assert_eq!(cfg.get("tanh.length_m"), None);
+        assert_eq!(cfg.get("nope"), None);
     }
 }

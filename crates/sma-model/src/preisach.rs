@@ -275,8 +275,8 @@ fn grid_nodes(params: &PreisachParams) -> [f64; GRID] {
             continue; // repeated knot
         }
         let (a, b) = (nodes[k], knots[w]);
-        for i in k + 1..=end {
-            nodes[i] = a + (b - a) * (i - k) as f64 / (end - k) as f64;
+        for (i, node) in nodes.iter_mut().enumerate().take(end + 1).skip(k + 1) {
+            *node = a + (b - a) * (i - k) as f64 / (end - k) as f64;
         }
         nodes[end] = b;
         k = end;
@@ -415,7 +415,8 @@ impl PreisachPlane {
     #[inline]
     fn locate(&self, temperature_c: f64) -> (usize, f64) {
         let nodes = &self.nodes;
-        if !(temperature_c > nodes[0]) {
+        // NaN lands here too.
+        if temperature_c.partial_cmp(&nodes[0]) != Some(core::cmp::Ordering::Greater) {
             return (0, 0.0);
         }
         if temperature_c >= nodes[GRID - 1] {
@@ -429,7 +430,7 @@ impl PreisachPlane {
     /// Zero for `α ≤ β`; temperatures outside the plane are clamped to it.
     #[inline]
     pub fn everett(&self, alpha_c: f64, beta_c: f64) -> f64 {
-        if !(alpha_c > beta_c) {
+        if alpha_c.partial_cmp(&beta_c) != Some(core::cmp::Ordering::Greater) {
             return 0.0;
         }
         let (i, fs) = self.locate(alpha_c);

@@ -24,7 +24,7 @@
 //! x(T) = x_a + (x_b − x_a) · (f(T) − f(T_a)) / (f(T_b) − f(T_a)),   f = x_r heating, x_l cooling
 //! ```
 //!
-//! The [`ReversalMemory`](crate::ReversalMemory) supplies `A` and `B` and
+//! The [`ReversalMemory`] supplies `A` and `B` and
 //! closes loops (return-point memory, wiping out). Why strain stays inside the
 //! major loop: the scaled branch is an increasing affine function of `f`, so
 //! its distance to the major branch of the same direction has one sign on

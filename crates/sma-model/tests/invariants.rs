@@ -30,22 +30,42 @@ fn preisach3() -> Preisach<3> {
     Preisach::new(PreisachParams::TABLE_2, 21.0).expect("Table 2 is valid")
 }
 
-fn start(model: &mut impl Hysteresis, austenite: bool, t0: f64) {
-    if austenite {
-        model.reset_austenite(t0);
-    } else {
-        model.reset_martensite(t0);
+/// Initial state and history of one case.
+#[derive(Debug, Clone)]
+struct Start {
+    austenite: bool,
+    t0: f64,
+    history: Vec<f64>,
+}
+
+impl Start {
+    fn apply(&self, model: &mut impl Hysteresis) {
+        if self.austenite {
+            model.reset_austenite(self.t0);
+        } else {
+            model.reset_martensite(self.t0);
+        }
+        for &t in &self.history {
+            model.update(t);
+        }
     }
 }
 
-fn check_bounds(
-    model: &mut impl Hysteresis,
-    austenite: bool,
-    t0: f64,
-    h: &[f64],
-) -> Result<(), TestCaseError> {
-    start(model, austenite, t0);
-    for &t in h {
+fn start_case() -> impl Strategy<Value = Start> {
+    (any::<bool>(), temperature(), history()).prop_map(|(austenite, t0, history)| Start {
+        austenite,
+        t0,
+        history,
+    })
+}
+
+fn check_bounds(model: &mut impl Hysteresis, c: &Start) -> Result<(), TestCaseError> {
+    Start {
+        history: vec![],
+        ..c.clone()
+    }
+    .apply(model);
+    for &t in &c.history {
         let s = model.update(t);
         let lo = model.major_heating_strain(t);
         let hi = model.major_cooling_strain(t);
@@ -57,17 +77,8 @@ fn check_bounds(
     Ok(())
 }
 
-fn check_continuity(
-    model: &mut impl Hysteresis,
-    austenite: bool,
-    t0: f64,
-    h: &[f64],
-    up: bool,
-) -> Result<(), TestCaseError> {
-    start(model, austenite, t0);
-    for &t in h {
-        model.update(t);
-    }
+fn check_continuity(model: &mut impl Hysteresis, c: &Start, up: bool) -> Result<(), TestCaseError> {
+    c.apply(model);
     let t = model.temperature_c();
     let s = model.strain();
     // A move of 1 µK, in either direction (so also right after a reversal),
@@ -86,16 +97,11 @@ fn check_continuity(
 
 fn check_monotone(
     model: &mut impl Hysteresis,
-    austenite: bool,
-    t0: f64,
-    h: &[f64],
+    c: &Start,
     mut ramp: Vec<f64>,
     up: bool,
 ) -> Result<(), TestCaseError> {
-    start(model, austenite, t0);
-    for &t in h {
-        model.update(t);
-    }
+    c.apply(model);
     let from = model.temperature_c();
     ramp.iter_mut()
         .for_each(|t| *t = if up { from + *t } else { from - *t });
@@ -124,16 +130,11 @@ fn check_monotone(
 fn check_return_point<H: Hysteresis>(
     model: &mut H,
     start_of_branch: impl Fn(&H) -> (f64, Direction),
-    austenite: bool,
-    t0: f64,
-    h: &[f64],
+    c: &Start,
     depth: f64,
     inner: &[f64],
 ) -> Result<(), TestCaseError> {
-    start(model, austenite, t0);
-    for &t in h {
-        model.update(t);
-    }
+    c.apply(model);
     let t_rev = model.temperature_c();
     let s_rev = model.strain();
     // Reverse (go the other way from how we arrived), by `depth` (a fraction
@@ -170,17 +171,12 @@ fn check_return_point<H: Hysteresis>(
 fn check_wiping_out<H: Hysteresis + Clone>(
     model: &mut H,
     start_of_branch: impl Fn(&H) -> (f64, Direction),
-    austenite: bool,
-    t0: f64,
-    h: &[f64],
+    c: &Start,
     step: f64,
     inner: &[f64],
     beyond: f64,
 ) -> Result<(), TestCaseError> {
-    start(model, austenite, t0);
-    for &t in h {
-        model.update(t);
-    }
+    c.apply(model);
     let t_now = model.temperature_c() + step; // arrive heating
     model.update(t_now);
     let (t_a, dir) = start_of_branch(model);
@@ -214,48 +210,48 @@ proptest! {
     #![proptest_config(ProptestConfig::with_cases(256))]
 
     #[test]
-    fn strain_stays_in_the_major_loop(a in any::<bool>(), t0 in temperature(), h in history()) {
-        check_bounds(&mut tanh16(), a, t0, &h)?;
-        check_bounds(&mut tanh3(), a, t0, &h)?;
-        check_bounds(&mut preisach(), a, t0, &h)?;
-        check_bounds(&mut preisach3(), a, t0, &h)?;
+    fn strain_stays_in_the_major_loop(c in start_case()) {
+        check_bounds(&mut tanh16(), &c)?;
+        check_bounds(&mut tanh3(), &c)?;
+        check_bounds(&mut preisach(), &c)?;
+        check_bounds(&mut preisach3(), &c)?;
     }
 
     #[test]
-    fn strain_is_continuous(a in any::<bool>(), t0 in temperature(), h in history(), up in any::<bool>()) {
-        check_continuity(&mut tanh16(), a, t0, &h, up)?;
-        check_continuity(&mut tanh3(), a, t0, &h, up)?;
-        check_continuity(&mut preisach(), a, t0, &h, up)?;
-        check_continuity(&mut preisach3(), a, t0, &h, up)?;
+    fn strain_is_continuous(c in start_case(), up in any::<bool>()) {
+        check_continuity(&mut tanh16(), &c, up)?;
+        check_continuity(&mut tanh3(), &c, up)?;
+        check_continuity(&mut preisach(), &c, up)?;
+        check_continuity(&mut preisach3(), &c, up)?;
     }
 
     #[test]
-    fn branches_are_monotone(a in any::<bool>(), t0 in temperature(), h in history(),
+    fn branches_are_monotone(c in start_case(),
                              ramp in prop::collection::vec(0.0..80.0f64, 1..40), up in any::<bool>()) {
-        check_monotone(&mut tanh16(), a, t0, &h, ramp.clone(), up)?;
-        check_monotone(&mut tanh3(), a, t0, &h, ramp.clone(), up)?;
-        check_monotone(&mut preisach(), a, t0, &h, ramp, up)?;
+        check_monotone(&mut tanh16(), &c, ramp.clone(), up)?;
+        check_monotone(&mut tanh3(), &c, ramp.clone(), up)?;
+        check_monotone(&mut preisach(), &c, ramp, up)?;
     }
 
     #[test]
-    fn return_point_memory(a in any::<bool>(), t0 in temperature(), h in history(),
+    fn return_point_memory(c in start_case(),
                            depth in 0.01..1.0f64, inner in prop::collection::vec(0.0..1.0f64, 0..12)) {
-        check_return_point(&mut tanh16(), tanh_branch, a, t0, &h, depth, &inner)?;
-        check_return_point(&mut preisach(), preisach_branch, a, t0, &h, depth, &inner)?;
+        check_return_point(&mut tanh16(), tanh_branch, &c, depth, &inner)?;
+        check_return_point(&mut preisach(), preisach_branch, &c, depth, &inner)?;
     }
 
     #[test]
-    fn wiping_out(a in any::<bool>(), t0 in temperature(), h in history(), step in 0.1..10.0f64,
+    fn wiping_out(c in start_case(), step in 0.1..10.0f64,
                   inner in prop::collection::vec(0.0..1.0f64, 0..12), beyond in 0.0..20.0f64) {
-        check_wiping_out(&mut tanh16(), tanh_branch, a, t0, &h, step, &inner, beyond)?;
-        check_wiping_out(&mut preisach(), preisach_branch, a, t0, &h, step, &inner, beyond)?;
+        check_wiping_out(&mut tanh16(), tanh_branch, &c, step, &inner, beyond)?;
+        check_wiping_out(&mut preisach(), preisach_branch, &c, step, &inner, beyond)?;
     }
 
     #[test]
-    fn preisach_staircase_sum_matches_the_incremental_state(a in any::<bool>(), t0 in temperature(), h in history()) {
+    fn preisach_staircase_sum_matches_the_incremental_state(c in start_case()) {
         let mut m = preisach();
-        start(&mut m, a, t0);
-        for &t in &h {
+        Start { history: vec![], ..c.clone() }.apply(&mut m);
+        for &t in &c.history {
             m.update(t);
             prop_assert!((m.staircase_fraction() - m.phase_fraction()).abs() < 1e-9,
                 "staircase {} vs state {}", m.staircase_fraction(), m.phase_fraction());

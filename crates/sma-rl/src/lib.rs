@@ -1,1 +1,3 @@
+#![cfg_attr(not(feature = "std"), no_std)]
 #![doc = include_str!("../README.md")]
+#![warn(missing_docs)]

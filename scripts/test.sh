@@ -1,0 +1,67 @@
+#!/usr/bin/env bash
+# Installs what the tests need on a fresh machine, then runs every check and
+# every test: formatting, clippy, docs, the no_std build for the Cortex-M4
+# target, the Rust test suite and the Python test suite.
+#
+#   bash scripts/test.sh
+#
+# Safe to run again: each install step is skipped when its tool is present.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$(pwd)
+
+step() { printf '\n==> %s\n' "$*"; }
+
+step "toolchain"
+if ! command -v cargo >/dev/null || ! command -v rustup >/dev/null; then
+    echo "error: cargo and rustup are required (https://rustup.rs)" >&2
+    exit 1
+fi
+for component in rustfmt clippy; do
+    if ! rustup component list --installed | grep -q "^$component"; then
+        rustup component add "$component"
+    fi
+done
+if ! rustup target list --installed | grep -qx thumbv7em-none-eabihf; then
+    rustup target add thumbv7em-none-eabihf
+fi
+
+step "python venv (.venv) with maturin and pytest"
+if ! command -v python3 >/dev/null; then
+    echo "error: python3 is required" >&2
+    exit 1
+fi
+if ! python3 -c 'import venv, ensurepip' 2>/dev/null; then
+    # Debian's system Python keeps venv in a separate package.
+    apt_get() { if [ "$(id -u)" = 0 ]; then apt-get "$@"; else sudo apt-get "$@"; fi; }
+    apt_get update -q
+    apt_get install -y -q python3-venv
+fi
+[ -x .venv/bin/python ] || python3 -m venv .venv
+if ! { [ -x .venv/bin/maturin ] && .venv/bin/python -c 'import pytest' 2>/dev/null; }; then
+    .venv/bin/pip install -q 'maturin>=1.16,<2' 'pytest>=7'
+fi
+
+step "cargo fmt --check"
+cargo fmt --all -- --check
+
+step "cargo clippy -D warnings"
+cargo clippy --workspace --all-targets -- -D warnings
+
+step "cargo doc (warnings are errors)"
+RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps
+
+step "sma-model without std for thumbv7em-none-eabihf"
+cargo build -p sma-model --no-default-features --target thumbv7em-none-eabihf
+cargo build -p sma-model --no-default-features --features serde --target thumbv7em-none-eabihf
+
+step "cargo test --workspace"
+cargo test --workspace
+
+step "python: build the module into .venv, run pytest"
+(
+    # maturin needs the venv active to install into it.
+    export VIRTUAL_ENV="$root/.venv" PATH="$root/.venv/bin:$PATH"
+    maturin develop -q -m crates/sma-py/Cargo.toml
+)
+SMA_BIN="$root/target/debug/sma" .venv/bin/python -m pytest -q tests/python
