@@ -25,6 +25,12 @@ pub enum CliError {
         /// The value and key.
         source: sma_model::ParamError,
     },
+    /// The plant (simulated or real) failed while running.
+    #[error("{0}")]
+    Plant(String),
+    /// SIGINT or SIGTERM stopped the run after it saved its results.
+    #[error("interrupted; results so far were saved")]
+    Interrupted,
     /// Reading or writing a file failed.
     #[error("{path}: {source}")]
     Io {
@@ -41,7 +47,8 @@ impl CliError {
     pub fn exit_code(&self) -> u8 {
         match self {
             CliError::Usage(_) | CliError::ConfigSyntax { .. } | CliError::Param { .. } => 2,
-            CliError::Io { .. } => 1,
+            CliError::Io { .. } | CliError::Plant(_) => 1,
+            CliError::Interrupted => 130,
         }
     }
 

@@ -12,6 +12,7 @@ mod commands;
 mod config;
 mod error;
 mod output;
+mod signals;
 
 use error::CliError;
 
@@ -35,6 +36,10 @@ struct Args {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Learn a policy that brings the wire to any goal strain (Sarsa, all goals).
+    Learn(commands::learn::LearnArgs),
+    /// Test a learned policy or a baseline controller on the simulated wire.
+    Test(commands::test::TestArgs),
     /// Simulate the wire: a quasi-static temperature sweep or held voltages.
     Sim(commands::sim::SimArgs),
     /// Compare the tanh model with the modified Preisach model.
@@ -62,6 +67,8 @@ fn main() -> ExitCode {
 fn run(args: Args) -> Result<(), CliError> {
     let cfg = config::load(args.config.as_deref())?;
     match args.command {
+        Command::Learn(a) => commands::learn::run(&cfg, &a),
+        Command::Test(a) => commands::test::run(&cfg, &a),
         Command::Sim(a) => commands::sim::run(&cfg, &a),
         Command::Validate(a) => commands::validate::run(&cfg, &a),
         Command::Bench(a) => commands::bench::run(&cfg, &a),

@@ -1,3 +1,21 @@
 #![cfg_attr(not(feature = "std"), no_std)]
 #![doc = include_str!("../README.md")]
 #![warn(missing_docs)]
+
+pub mod lookup;
+pub mod rng;
+
+#[cfg(feature = "std")]
+pub mod baselines;
+#[cfg(feature = "std")]
+pub mod eval;
+#[cfg(feature = "std")]
+pub mod learn;
+#[cfg(feature = "std")]
+pub mod plant;
+#[cfg(feature = "std")]
+pub mod policy;
+#[cfg(feature = "std")]
+pub mod space;
+
+pub use lookup::{PolicyInput, PolicyRef, nearest};

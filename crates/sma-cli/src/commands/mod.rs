@@ -1,7 +1,9 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod learn;
 pub mod sim;
+pub mod test;
 pub mod validate;
 
 use sma_model::{Hysteresis, ModelConfig, Preisach, TanhHysteresis};

@@ -1,0 +1,465 @@
+//! `sma learn`: goal-conditioned Sarsa on the simulated wire.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use clap::Args;
+use serde_json::json;
+use sma_model::{ModelConfig, TanhHysteresis};
+use sma_rl::eval::{PolicyController, evaluate, random_cases};
+use sma_rl::learn::{
+    ActionRecord, Algorithm, EpisodeRecord, LearnConfig, Observer, QTable, Schedule, Start, learn,
+};
+use sma_rl::plant::{Branch, SensorNoise, SimulatedPlant};
+use sma_rl::policy::{Metadata, Policy, is_checkpoint, load_checkpoint, save_checkpoint};
+use sma_rl::space::{Discretisation, GOAL_RANGE, Space};
+
+use super::TANH_MEMORY;
+use crate::error::CliError;
+use crate::output::write_json;
+
+/// Learn a policy that brings the wire to any goal strain.
+#[derive(Debug, Args)]
+pub struct LearnArgs {
+    /// Goals to learn, % strain, pursued in turn (default: any goal in 0.1–3.2 %).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_negative_numbers = true,
+        value_name = "LIST"
+    )]
+    goals: Option<Vec<f64>>,
+    /// Episodes (about 5 s of simulation at the default).
+    #[arg(long, default_value_t = 1_000_000, value_name = "N")]
+    episodes: u64,
+    /// Actions after which an episode gives up (thesis: 30).
+    #[arg(long, default_value_t = 30, value_name = "N")]
+    max_actions: u32,
+    /// Goal tolerance, ± % strain.
+    #[arg(
+        long,
+        default_value_t = 0.05,
+        allow_negative_numbers = true,
+        value_name = "PCT"
+    )]
+    tolerance: f64,
+    /// Learning space: the second state dimension is the last voltage or the
+    /// measured temperature.
+    #[arg(long, value_enum, default_value_t = SpaceArg::VoltageStrain)]
+    space: SpaceArg,
+    /// Update rule for the pursued goal (other goals always learn off-policy).
+    #[arg(long, value_enum, default_value_t = AlgorithmArg::Sarsa)]
+    algorithm: AlgorithmArg,
+    /// Seed of every random choice; the same seed gives the same policy file.
+    #[arg(long, default_value_t = 1, value_name = "S")]
+    seed: u64,
+    /// Start from a learned policy (JSON) or a checkpoint.
+    #[arg(long, value_name = "FILE")]
+    init: Option<PathBuf>,
+    /// Where to write the policy.
+    #[arg(long, default_value = "policy.json", value_name = "POLICY.json")]
+    out: PathBuf,
+    /// Also save the full Q table here, for warm starts.
+    #[arg(long, value_name = "FILE")]
+    checkpoint: Option<PathBuf>,
+    /// Write the summary as JSON.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+    /// Step size η.
+    #[arg(long, default_value_t = 0.5, value_name = "ETA")]
+    eta: f64,
+    /// Discount γ.
+    #[arg(long, default_value_t = 0.9, value_name = "GAMMA")]
+    gamma: f64,
+    /// ε schedule, `EPISODE:EPSILON,...` from episode 1, or `table1` (thesis Table 1).
+    #[arg(long, default_value = "table1", value_name = "SPEC")]
+    schedule: String,
+    /// How episodes start: a random strain on a random branch, or where the last ended.
+    #[arg(long, value_enum, default_value_t = StartArg::Random)]
+    start: StartArg,
+    /// Neighbours along strain averaged when exporting the table (1 = 1-NN).
+    #[arg(long, default_value_t = 1, value_name = "K")]
+    knn: usize,
+    /// Duration of each action, s (thesis: 15).
+    #[arg(long, default_value_t = 15.0, value_name = "S")]
+    hold: f64,
+    #[command(flatten)]
+    noise: NoiseArgs,
+    /// Held-out evaluation cases after learning.
+    #[arg(long, default_value_t = 500, value_name = "N")]
+    eval_cases: usize,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// Sensor noise of the simulated plant.
+#[derive(Debug, Args, Clone, Copy)]
+pub struct NoiseArgs {
+    /// Standard deviation of the strain sensor, % strain.
+    #[arg(long, default_value_t = 0.0, value_name = "PCT")]
+    pub noise_strain: f64,
+    /// Standard deviation of the thermocouple, °C.
+    #[arg(long, default_value_t = 0.0, value_name = "C")]
+    pub noise_temperature: f64,
+}
+
+impl NoiseArgs {
+    /// Checked noise.
+    pub fn noise(&self) -> Result<SensorNoise, CliError> {
+        for (flag, v) in [
+            ("--noise-strain", self.noise_strain),
+            ("--noise-temperature", self.noise_temperature),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(CliError::Usage(format!(
+                    "{flag} {v}: must be a non-negative number"
+                )));
+            }
+        }
+        Ok(SensorNoise {
+            strain_sigma: self.noise_strain / 100.0,
+            temperature_sigma_c: self.noise_temperature,
+        })
+    }
+}
+
+/// `--space`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SpaceArg {
+    /// State: strain and last voltage (thesis Ch. VII).
+    VoltageStrain,
+    /// State: strain and measured temperature (thesis Ch. VI).
+    TemperatureStrain,
+}
+
+/// `--algorithm`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum AlgorithmArg {
+    /// Sarsa (Eq. 6).
+    Sarsa,
+    /// Q-learning (Eq. 4).
+    QLearning,
+}
+
+/// `--start`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum StartArg {
+    /// Random strain on a random branch.
+    Random,
+    /// Where the previous episode ended.
+    Continue,
+}
+
+/// The simulated plant of the configuration.
+pub fn sim_plant(
+    cfg: &ModelConfig,
+    hold_s: f64,
+    noise: SensorNoise,
+    seed: u64,
+) -> Result<SimulatedPlant<TanhHysteresis<TANH_MEMORY>>, CliError> {
+    if !(hold_s.is_finite() && hold_s > 0.0) {
+        return Err(CliError::Usage(format!(
+            "--hold {hold_s}: must be a positive number of seconds"
+        )));
+    }
+    SimulatedPlant::new(
+        cfg,
+        TanhHysteresis::new(cfg.tanh, cfg.wire.ambient_c),
+        hold_s,
+        noise,
+        seed,
+    )
+    .map_err(|e| CliError::Usage(e.to_string()))
+}
+
+/// Strains in percent from a flag, checked against `range` (fractions).
+pub fn strains(flag: &str, pct: &[f64], range: (f64, f64)) -> Result<Vec<f64>, CliError> {
+    pct.iter()
+        .enumerate()
+        .map(|(i, &p)| {
+            let s = p / 100.0;
+            if p.is_finite() && s >= range.0 && s <= range.1 {
+                Ok(s)
+            } else {
+                Err(CliError::Usage(format!(
+                    "{flag}: value {} ({p} %) is outside the range {}–{} % strain",
+                    i + 1,
+                    range.0 * 100.0,
+                    range.1 * 100.0
+                )))
+            }
+        })
+        .collect()
+}
+
+/// A tolerance flag in percent, as a fraction.
+pub fn tolerance(pct: f64) -> Result<f64, CliError> {
+    if pct.is_finite() && pct > 0.0 && pct < 3.3 {
+        Ok(pct / 100.0)
+    } else {
+        Err(CliError::Usage(format!(
+            "--tolerance {pct}: must be above 0 and below 3.3 % strain"
+        )))
+    }
+}
+
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    recent: std::collections::VecDeque<bool>,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl Observer for Progress {
+    fn action(&mut self, _record: &ActionRecord) -> bool {
+        !self.stop.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    fn episode(&mut self, record: &EpisodeRecord) -> bool {
+        self.recent.push_back(record.success);
+        if self.recent.len() > 100 {
+            self.recent.pop_front();
+        }
+        if let Some(bar) = &self.bar {
+            bar.inc(1);
+            if record.episode % 20 == 0 {
+                let rate =
+                    self.recent.iter().filter(|&&s| s).count() as f64 / self.recent.len() as f64;
+                bar.set_message(format!(
+                    "success (last 100) {:.0} %, ε {:.2}",
+                    rate * 100.0,
+                    record.epsilon
+                ));
+            }
+        }
+        !self.stop.load(std::sync::atomic::Ordering::Relaxed)
+    }
+}
+
+fn bar(len: u64, quiet: bool, what: &str) -> Option<indicatif::ProgressBar> {
+    if quiet || !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let b = indicatif::ProgressBar::new(len);
+    b.set_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "{what} {{bar:30}} {{pos}}/{{len}} {{msg}} ETA {{eta}}"
+        ))
+        .expect("valid template"),
+    );
+    Some(b)
+}
+
+/// The starting Q table: fresh, from a checkpoint, or seeded from a policy.
+fn initial_table(
+    disc: Discretisation,
+    init: Option<&Path>,
+    gamma: f64,
+) -> Result<QTable, CliError> {
+    let optimistic = (1.0 + gamma as f32) / 2.0;
+    let Some(path) = init else {
+        return Ok(QTable::new(disc, optimistic));
+    };
+    let err = |e: sma_rl::policy::PolicyError| CliError::Usage(format!("--init: {e}"));
+    if is_checkpoint(path).map_err(err)? {
+        let (table, _) = load_checkpoint(path).map_err(err)?;
+        if table.disc != disc {
+            return Err(CliError::Usage(format!(
+                "--init {}: the checkpoint's grids (space {}, {} goals, {} actions) differ from this run's \
+                 (space {}, {} goals, {} actions)",
+                path.display(),
+                table.disc.space.name(),
+                table.disc.goal_nodes.len(),
+                table.disc.action_voltages_v.len(),
+                disc.space.name(),
+                disc.goal_nodes.len(),
+                disc.action_voltages_v.len()
+            )));
+        }
+        Ok(table)
+    } else {
+        let policy = Policy::load(path).map_err(err)?;
+        if policy.space != disc.space {
+            return Err(CliError::Usage(format!(
+                "--init {}: policy is for space {}, this run is {}",
+                path.display(),
+                policy.space.name(),
+                disc.space.name()
+            )));
+        }
+        let mut table = QTable::new(disc, optimistic);
+        table.warm_start(&policy.as_ref(), optimistic + 0.01);
+        Ok(table)
+    }
+}
+
+/// Runs `sma learn`.
+pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
+    let tol = tolerance(args.tolerance)?;
+    let goals = args
+        .goals
+        .as_deref()
+        .map(|g| strains("--goals", g, GOAL_RANGE))
+        .transpose()?;
+    if args.episodes == 0 {
+        return Err(CliError::Usage("--episodes 0: must be at least 1".into()));
+    }
+    if args.max_actions == 0 {
+        return Err(CliError::Usage(
+            "--max-actions 0: must be at least 1".into(),
+        ));
+    }
+    if !(args.eta > 0.0 && args.eta <= 1.0) {
+        return Err(CliError::Usage(format!(
+            "--eta {}: must be in (0, 1]",
+            args.eta
+        )));
+    }
+    if !(args.gamma > 0.0 && args.gamma < 1.0) {
+        return Err(CliError::Usage(format!(
+            "--gamma {}: must be in (0, 1)",
+            args.gamma
+        )));
+    }
+    if args.knn == 0 {
+        return Err(CliError::Usage("--knn 0: must be at least 1".into()));
+    }
+    let schedule =
+        Schedule::parse(&args.schedule).map_err(|e| CliError::Usage(format!("--schedule: {e}")))?;
+    let noise = args.noise.noise()?;
+    let space = match args.space {
+        SpaceArg::VoltageStrain => Space::VoltageStrain,
+        SpaceArg::TemperatureStrain => Space::TemperatureStrain,
+    };
+    let learn_cfg = LearnConfig {
+        algorithm: match args.algorithm {
+            AlgorithmArg::Sarsa => Algorithm::Sarsa,
+            AlgorithmArg::QLearning => Algorithm::QLearning,
+        },
+        episodes: args.episodes,
+        max_actions: args.max_actions,
+        tolerance: tol,
+        eta: args.eta,
+        gamma: args.gamma,
+        schedule,
+        seed: args.seed,
+        goals: goals.clone(),
+        start: match args.start {
+            StartArg::Random => Start::Random,
+            StartArg::Continue => Start::Continue,
+        },
+        knn: args.knn,
+    };
+    let strain_range = (cfg.preisach.strain_min, cfg.preisach.strain_max);
+    let disc = Discretisation::new(
+        space,
+        cfg.supply.max_voltage_v,
+        strain_range,
+        tol,
+        goals.as_deref(),
+    );
+    let mut table = initial_table(disc, args.init.as_deref(), args.gamma)?;
+    let mut plant = sim_plant(cfg, args.hold, noise, args.seed)?;
+
+    let begin = Instant::now();
+    let stop = crate::signals::stop_flag();
+    let mut progress = Progress {
+        bar: bar(args.episodes, args.quiet, "learning"),
+        recent: Default::default(),
+        stop: stop.clone(),
+    };
+    let outcome = learn(&mut plant, &mut table, &learn_cfg, &mut progress)
+        .map_err(|e| CliError::Plant(e.to_string()))?;
+    if let Some(b) = &progress.bar {
+        b.finish_and_clear();
+    }
+    let learn_s = begin.elapsed().as_secs_f64();
+
+    let metadata = Metadata {
+        crate_version: env!("CARGO_PKG_VERSION").into(),
+        seed: args.seed,
+        tolerance_pct: args.tolerance,
+        algorithm: learn_cfg.algorithm,
+        episodes: outcome.episodes,
+        plant_actions: outcome.plant_actions,
+        hold_s: args.hold,
+        model: *cfg,
+    };
+    let policy = Policy::from_table(&table, args.knn, metadata.clone());
+    policy
+        .save(&args.out)
+        .map_err(|e| CliError::Plant(e.to_string()))?;
+    if let Some(path) = &args.checkpoint {
+        save_checkpoint(path, &table, &metadata).map_err(|e| CliError::Plant(e.to_string()))?;
+    }
+
+    // Held-out evaluation: goals and initial strains the learner did not pick,
+    // on both branches, from another seed.
+    let eval_goals = goals.clone();
+    let mut cases = random_cases(
+        args.eval_cases,
+        GOAL_RANGE,
+        &[Branch::Heating, Branch::Cooling],
+        args.seed.wrapping_add(0x9e37_79b9),
+    );
+    if let Some(g) = &eval_goals {
+        for (i, c) in cases.iter_mut().enumerate() {
+            c.goal = g[i % g.len()];
+        }
+    }
+    let mut eval_plant = sim_plant(cfg, args.hold, noise, args.seed.wrapping_add(1))?;
+    let mut controller = PolicyController::new(&policy);
+    let report = evaluate(&mut eval_plant, &mut controller, &cases, tol, 30, |_| ())
+        .map_err(|e| CliError::Plant(e.to_string()))?;
+    let wall_s = begin.elapsed().as_secs_f64();
+
+    println!(
+        "learned {} episodes ({} successful) with {} plant actions (+{} holds to reach initial states) in {:.2} s; \
+         held-out evaluation: {:.1} % of {} cases within ±{} % (mean {:.2} actions, max {}); policy → {}{}",
+        outcome.episodes,
+        outcome.successes,
+        outcome.plant_actions,
+        outcome.reset_actions,
+        learn_s,
+        report.success_rate * 100.0,
+        report.cases.len(),
+        args.tolerance,
+        report.mean_actions,
+        report.max_actions,
+        args.out.display(),
+        if outcome.interrupted {
+            " (interrupted)"
+        } else {
+            ""
+        }
+    );
+    if let Some(path) = &args.json {
+        write_json(
+            path,
+            &json!({
+                "episodes": outcome.episodes,
+                "successful_episodes": outcome.successes,
+                "plant_actions": outcome.plant_actions,
+                "reset_actions": outcome.reset_actions,
+                "q_updates": outcome.updates,
+                "learn_s": learn_s,
+                "wall_s": wall_s,
+                "eval_success_rate": report.success_rate,
+                "eval_mean_actions": report.mean_actions,
+                "eval_max_actions": report.max_actions,
+                "eval_cases": report.cases.len(),
+                "tolerance_pct": args.tolerance,
+                "space": space.name(),
+                "algorithm": learn_cfg.algorithm.name(),
+                "seed": args.seed,
+                "policy": args.out.display().to_string(),
+                "interrupted": outcome.interrupted,
+            }),
+        )?;
+    }
+    if outcome.interrupted {
+        return Err(CliError::Interrupted);
+    }
+    Ok(())
+}

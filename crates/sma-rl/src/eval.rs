@@ -1,0 +1,242 @@
+//! Controllers and their evaluation: the same cases, the same report, for
+//! the learned policy and for the baselines.
+
+use crate::learn::second_of;
+use crate::lookup::{CycleGuard, History, PolicyInput};
+use crate::plant::{Branch, Observation, Plant};
+use crate::policy::Policy;
+use crate::rng::Rng;
+use crate::space::Discretisation;
+
+/// Something that picks the voltage of the next action.
+pub trait Controller {
+    /// A short name for reports.
+    fn name(&self) -> &'static str;
+    /// Called once at the start of each case.
+    fn begin(&mut self, _goal: f64, _obs: &Observation) {}
+    /// The voltage of the next action, given the last measurement, the
+    /// history of the wire and the goal.
+    fn act(&mut self, obs: &Observation, history: &History, goal: f64) -> f64;
+}
+
+/// The learned policy: 1-NN lookup in its table, with the [`CycleGuard`].
+pub struct PolicyController<'p> {
+    policy: &'p Policy,
+    disc: Discretisation,
+    guard: CycleGuard,
+}
+
+impl<'p> PolicyController<'p> {
+    /// Wraps a policy.
+    pub fn new(policy: &'p Policy) -> Self {
+        let disc = Discretisation {
+            space: policy.space,
+            strain_nodes: Vec::new(),
+            second_nodes: Vec::new(),
+            directional: policy.directional,
+            goal_nodes: Vec::new(),
+            exact_goals: true,
+            action_voltages_v: Vec::new(),
+        };
+        Self {
+            policy,
+            disc,
+            guard: CycleGuard::new(),
+        }
+    }
+}
+
+impl Controller for PolicyController<'_> {
+    fn name(&self) -> &'static str {
+        "policy"
+    }
+
+    fn begin(&mut self, _goal: f64, _obs: &Observation) {
+        self.guard.reset();
+    }
+
+    fn act(&mut self, obs: &Observation, history: &History, goal: f64) -> f64 {
+        let input = PolicyInput {
+            strain: obs.strain,
+            second: second_of(&self.disc, obs),
+            heating: history.heating,
+            major: history.major,
+            goal,
+        };
+        let v_max = self.policy.metadata.model.supply.max_voltage_v;
+        self.guard
+            .voltage(&self.policy.as_ref(), &input, history, v_max)
+    }
+}
+
+/// One evaluation case: reach `initial` through `branch`, then drive to `goal`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Case {
+    /// Goal strain, fraction.
+    pub goal: f64,
+    /// Initial strain, fraction.
+    pub initial: f64,
+    /// History of the initial state.
+    pub branch: Branch,
+}
+
+/// The outcome of one case (the keys of `sma test --json`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CaseResult {
+    /// Goal, percent strain.
+    pub goal_pct: f64,
+    /// Initial strain, percent.
+    pub initial_pct: f64,
+    /// `"heating"` or `"cooling"`.
+    pub initial_branch: Branch,
+    /// Measured strain at the end, percent.
+    pub final_pct: f64,
+    /// `final − goal`, percent strain.
+    pub error_pct: f64,
+    /// True strain error at the end where the plant knows it (simulation), percent.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub true_error_pct: Option<f64>,
+    /// Actions taken.
+    pub actions: u32,
+    /// Whether the measured strain ended within tolerance.
+    pub success: bool,
+    /// Electrical energy `∫V²/R dt`, J.
+    pub energy_j: f64,
+    /// Every action: the voltage held and the measured strain after it, %.
+    #[serde(skip_serializing_if = "Vec::is_empty", default)]
+    pub trace: Vec<TraceStep>,
+}
+
+/// One action of a case.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TraceStep {
+    /// Voltage held, V.
+    pub voltage_v: f64,
+    /// Measured strain after the hold, %.
+    pub strain_pct: f64,
+    /// Measured temperature after the hold, °C.
+    pub temperature_c: f64,
+}
+
+/// A whole evaluation.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Report {
+    /// Controller name.
+    pub controller: String,
+    /// Tolerance, percent strain.
+    pub tolerance_pct: f64,
+    /// Fraction of cases that succeeded.
+    pub success_rate: f64,
+    /// Mean actions per case.
+    pub mean_actions: f64,
+    /// Most actions in any case.
+    pub max_actions: u32,
+    /// Mean energy per case, J.
+    pub mean_energy_j: f64,
+    /// Every case.
+    pub cases: Vec<CaseResult>,
+}
+
+/// Every combination of goals, initial strains and branches.
+pub fn grid_cases(goals: &[f64], initials: &[f64], branches: &[Branch]) -> Vec<Case> {
+    let mut out = Vec::new();
+    for &goal in goals {
+        for &initial in initials {
+            for &branch in branches {
+                out.push(Case {
+                    goal,
+                    initial,
+                    branch,
+                });
+            }
+        }
+    }
+    out
+}
+
+/// `n` cases with goals and initial strains uniform in `range` (fractions),
+/// on branches drawn from `branches`.
+pub fn random_cases(n: usize, range: (f64, f64), branches: &[Branch], seed: u64) -> Vec<Case> {
+    let mut rng = Rng::new(seed);
+    (0..n)
+        .map(|_| Case {
+            goal: rng.range(range.0, range.1),
+            initial: rng.range(range.0, range.1),
+            branch: branches[rng.below(branches.len())],
+        })
+        .collect()
+}
+
+/// Runs one case.
+pub fn run_case<P: Plant>(
+    plant: &mut P,
+    controller: &mut dyn Controller,
+    case: &Case,
+    tolerance: f64,
+    max_actions: u32,
+) -> Result<CaseResult, P::Error> {
+    let mut obs = plant.reach(case.branch, case.initial)?;
+    let mut history = History::after_reach(case.branch == Branch::Heating, obs.voltage_v);
+    controller.begin(case.goal, &obs);
+    let mut actions = 0;
+    let mut energy_j = 0.0;
+    let mut trace = Vec::new();
+    let within = |o: &Observation| (o.strain - case.goal).abs() <= tolerance;
+    while !within(&obs) && actions < max_actions {
+        let v = controller
+            .act(&obs, &history, case.goal)
+            .clamp(0.0, plant.max_voltage_v());
+        obs = plant.apply(v)?;
+        history.after_hold(v, plant.max_voltage_v());
+        trace.push(TraceStep {
+            voltage_v: v,
+            strain_pct: obs.strain * 100.0,
+            temperature_c: obs.temperature_c,
+        });
+        energy_j += v * v / plant.resistance_ohm() * plant.hold_s();
+        actions += 1;
+    }
+    Ok(CaseResult {
+        goal_pct: case.goal * 100.0,
+        initial_pct: case.initial * 100.0,
+        initial_branch: case.branch,
+        final_pct: obs.strain * 100.0,
+        error_pct: (obs.strain - case.goal) * 100.0,
+        true_error_pct: plant.true_strain().map(|s| (s - case.goal) * 100.0),
+        actions,
+        success: within(&obs),
+        energy_j,
+        trace,
+    })
+}
+
+/// Runs every case and summarises.
+pub fn evaluate<P: Plant>(
+    plant: &mut P,
+    controller: &mut dyn Controller,
+    cases: &[Case],
+    tolerance: f64,
+    max_actions: u32,
+    mut progress: impl FnMut(usize),
+) -> Result<Report, P::Error> {
+    let mut results = Vec::with_capacity(cases.len());
+    for (i, case) in cases.iter().enumerate() {
+        results.push(run_case(plant, controller, case, tolerance, max_actions)?);
+        progress(i + 1);
+    }
+    Ok(summarise(controller.name(), tolerance, results))
+}
+
+/// The summary of a set of case results.
+pub fn summarise(controller: &str, tolerance: f64, cases: Vec<CaseResult>) -> Report {
+    let n = cases.len().max(1) as f64;
+    Report {
+        controller: controller.into(),
+        tolerance_pct: tolerance * 100.0,
+        success_rate: cases.iter().filter(|c| c.success).count() as f64 / n,
+        mean_actions: cases.iter().map(|c| f64::from(c.actions)).sum::<f64>() / n,
+        max_actions: cases.iter().map(|c| c.actions).max().unwrap_or(0),
+        mean_energy_j: cases.iter().map(|c| c.energy_j).sum::<f64>() / n,
+        cases,
+    }
+}
