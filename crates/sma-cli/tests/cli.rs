@@ -158,7 +158,12 @@ fn bench_reports_every_key() {
     let text = stdout(&o);
     let json_start = text.find('{').expect("json on stdout");
     let v: serde_json::Value = serde_json::from_str(&text[json_start..]).expect("valid json");
-    for key in ["tanh_update_ns", "wire_hold_ns", "preisach_update_ns"] {
+    for key in [
+        "tanh_update_ns",
+        "wire_hold_ns",
+        "preisach_update_ns",
+        "learn_transitions_per_s",
+    ] {
         assert!(v[key].as_f64().expect(key) > 0.0, "{key}: {v}");
     }
 }

@@ -1,7 +1,7 @@
 //! The controllers an engineer would use instead of learning, run on the
 //! same plant with the same evaluation.
 
-use sma_model::{ModelConfig, TanhParams, ThermalModel};
+use sma_model::{Hysteresis, ModelConfig, TanhHysteresis, ThermalModel};
 
 use crate::eval::Controller;
 use crate::lookup::History;
@@ -53,7 +53,7 @@ impl Controller for Pid {
         "pid"
     }
 
-    fn begin(&mut self, goal: f64, obs: &Observation) {
+    fn begin(&mut self, goal: f64, obs: &Observation, _history: &History) {
         // Bumpless start from the voltage that holds the wire where it is.
         self.v = obs.voltage_v;
         self.e1 = (goal - obs.strain) * 100.0;
@@ -72,56 +72,63 @@ impl Controller for Pid {
 
 /// Inverse-model feed-forward with a feedback trim.
 ///
-/// The feed-forward inverts the model: for a goal above the measured strain,
-/// the temperature at which the major heating branch (Eq. 12) reaches it,
-/// else the major cooling branch (Eq. 11); then the voltage whose steady state
-/// (Eq. 1) is that temperature. Minor loops are flatter than the major
-/// branches, so after a reversal the wire falls short; the trim integrates
-/// the remaining error (`gain` × error per action, limited to ±0.5 % strain)
-/// into the goal given to the inverse.
+/// The controller carries its own copy of the model (tanh hysteresis with
+/// its reversal memory, and the thermal model), fed with the temperatures it
+/// commands, so it knows which branch the wire is on. For each action it
+/// inverts that model: the temperature at which the model, moved from its
+/// current state, reaches the (trimmed) goal, by bisection along the branch;
+/// then the voltage whose steady state is that temperature. The trim
+/// integrates the measured error (`gain` × error per action, limited to
+/// ±0.5 % strain) into the goal given to the inverse, which absorbs a
+/// mismatch between the model and the plant.
 #[derive(Debug, Clone)]
 pub struct Inverse {
-    tanh: TanhParams,
+    model: TanhHysteresis<16>,
     thermal: ThermalModel,
     max_voltage_v: f64,
     /// Trim gain per action.
     pub gain: f64,
     trim: f64,
+    started: bool,
 }
 
 impl Inverse {
-    /// The inverse of the model in `config` (the learner's model, which may
-    /// differ from the plant's wire).
+    /// The inverse of the model in `config` (the controller's model, which
+    /// may differ from the plant's wire).
     pub fn new(config: &ModelConfig) -> Self {
         Self {
-            tanh: config.tanh,
+            model: TanhHysteresis::new(config.tanh, config.wire.ambient_c),
             thermal: config.wire.thermal(),
             max_voltage_v: config.supply.max_voltage_v,
-            gain: 0.8,
+            gain: 0.5,
             trim: 0.0,
+            started: false,
         }
     }
 
-    fn voltage_for(&self, strain: f64, heating: bool) -> f64 {
-        let branch = |t: f64| {
-            if heating {
-                self.tanh.major_heating_strain(t)
-            } else {
-                self.tanh.major_cooling_strain(t)
-            }
-        };
-        let (mut a, mut b) = (
+    /// The steady-state temperature that moves the model to `strain`.
+    fn temperature_for(&self, strain: f64) -> f64 {
+        let here = self.model.temperature_c();
+        let (lo, hi) = (
             self.thermal.ambient_c,
             self.thermal.steady_state_c(self.max_voltage_v),
         );
-        for _ in 0..60 {
+        let heating = strain > self.model.strain();
+        let (mut a, mut b) = if heating {
+            (here.max(lo), hi)
+        } else {
+            (lo, here.min(hi))
+        };
+        for _ in 0..48 {
             let m = 0.5 * (a + b);
-            if branch(m) < strain { a = m } else { b = m }
+            let mut probe = self.model.clone();
+            if probe.update(m) < strain {
+                a = m
+            } else {
+                b = m
+            }
         }
-        self.thermal
-            .voltage_for_steady_state(0.5 * (a + b))
-            .unwrap_or(0.0)
-            .min(self.max_voltage_v)
+        0.5 * (a + b)
     }
 }
 
@@ -130,16 +137,32 @@ impl Controller for Inverse {
         "inverse"
     }
 
-    fn begin(&mut self, _goal: f64, _obs: &Observation) {
+    fn begin(&mut self, _goal: f64, obs: &Observation, history: &History) {
+        // The model's memory from the known history of the initial state.
+        let hot = self.thermal.steady_state_c(self.max_voltage_v);
+        if history.heating {
+            self.model.reset_martensite(self.thermal.ambient_c);
+        } else {
+            self.model.reset_austenite(hot);
+        }
+        let t = self.thermal.steady_state_c(obs.voltage_v);
+        self.model.update(t);
         self.trim = 0.0;
+        self.started = false;
     }
 
     fn act(&mut self, obs: &Observation, _history: &History, goal: f64) -> f64 {
-        let error = goal - obs.strain;
-        if obs.voltage_v > 0.0 || self.trim != 0.0 {
-            self.trim = (self.trim + self.gain * error).clamp(-0.005, 0.005);
+        if self.started {
+            self.trim = (self.trim + self.gain * (goal - obs.strain)).clamp(-0.005, 0.005);
         }
-        let target = goal + self.trim;
-        self.voltage_for(target, target > obs.strain)
+        self.started = true;
+        let t = self.temperature_for(goal + self.trim);
+        let v = self
+            .thermal
+            .voltage_for_steady_state(t)
+            .unwrap_or(0.0)
+            .min(self.max_voltage_v);
+        self.model.update(self.thermal.steady_state_c(v));
+        v
     }
 }

@@ -13,7 +13,7 @@ pub trait Controller {
     /// A short name for reports.
     fn name(&self) -> &'static str;
     /// Called once at the start of each case.
-    fn begin(&mut self, _goal: f64, _obs: &Observation) {}
+    fn begin(&mut self, _goal: f64, _obs: &Observation, _history: &History) {}
     /// The voltage of the next action, given the last measurement, the
     /// history of the wire and the goal.
     fn act(&mut self, obs: &Observation, history: &History, goal: f64) -> f64;
@@ -51,7 +51,7 @@ impl Controller for PolicyController<'_> {
         "policy"
     }
 
-    fn begin(&mut self, _goal: f64, _obs: &Observation) {
+    fn begin(&mut self, _goal: f64, _obs: &Observation, _history: &History) {
         self.guard.reset();
     }
 
@@ -177,7 +177,7 @@ pub fn run_case<P: Plant>(
 ) -> Result<CaseResult, P::Error> {
     let mut obs = plant.reach(case.branch, case.initial)?;
     let mut history = History::after_reach(case.branch == Branch::Heating, obs.voltage_v);
-    controller.begin(case.goal, &obs);
+    controller.begin(case.goal, &obs, &history);
     let mut actions = 0;
     let mut energy_j = 0.0;
     let mut trace = Vec::new();

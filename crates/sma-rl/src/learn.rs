@@ -222,8 +222,9 @@ pub struct ActionRecord {
 /// actions (see [`QTable::policy_table`]).
 pub const LCB_WEIGHT: f32 = 0.2;
 
-/// The Q table with its grids.
-#[derive(Debug, Clone, PartialEq)]
+/// The Q table with its grids. Two tables are equal when their grids, Q
+/// values and try counts are (the value cache follows from those).
+#[derive(Debug, Clone)]
 pub struct QTable {
     /// The grids.
     pub disc: Discretisation,
@@ -235,6 +236,12 @@ pub struct QTable {
     best: Vec<u16>,
     /// How often each `(s, a)` was tried, `tries[s * actions + a]`.
     pub tries: Vec<u16>,
+}
+
+impl PartialEq for QTable {
+    fn eq(&self, other: &Self) -> bool {
+        self.disc == other.disc && self.q == other.q && self.tries == other.tries
+    }
 }
 
 impl QTable {

@@ -104,6 +104,31 @@ pub fn run(cfg: &ModelConfig, args: &BenchArgs) -> Result<(), CliError> {
         }
     }) / 1e6;
 
+    // Learning throughput: plant transitions per second of a learning run on
+    // the simulated wire (each one updates every goal cell).
+    let learn_cfg = sma_rl::learn::LearnConfig {
+        episodes: (args.size as u64 / 10).max(100),
+        ..Default::default()
+    };
+    let disc = sma_rl::space::Discretisation::new(
+        sma_rl::space::Space::VoltageStrain,
+        cfg.supply.max_voltage_v,
+        (cfg.preisach.strain_min, cfg.preisach.strain_max),
+        learn_cfg.tolerance,
+        None,
+    );
+    let mut table = sma_rl::learn::QTable::new(disc, 0.95);
+    let mut plant = super::learn::sim_plant(cfg, 15.0, Default::default(), 1)?;
+    let t = Instant::now();
+    let outcome = sma_rl::learn::learn(
+        &mut plant,
+        &mut table,
+        &learn_cfg,
+        &mut sma_rl::learn::Silent,
+    )
+    .map_err(|e| CliError::Plant(e.to_string()))?;
+    let transitions_per_s = outcome.plant_actions as f64 / t.elapsed().as_secs_f64();
+
     println!("{:<28} {:>12} {:>10}", "figure", "measured", "target");
     println!(
         "{:<28} {:>9.1} ns {:>10}",
@@ -130,6 +155,7 @@ pub fn run(cfg: &ModelConfig, args: &BenchArgs) -> Result<(), CliError> {
                 "wire_hold_ns": hold_ns,
                 "preisach_update_ns": preisach_ns,
                 "preisach_major_loop_ms": major_ms,
+                "learn_transitions_per_s": transitions_per_s,
                 "debug_build": cfg!(debug_assertions),
             }),
         )?;

@@ -1,0 +1,291 @@
+//! `sma learn` and `sma test`, run as real processes.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn sma(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sma"))
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .expect("sma runs")
+}
+
+fn ok(o: &Output) -> String {
+    assert!(
+        o.status.success(),
+        "failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8(o.stdout.clone()).expect("utf-8")
+}
+
+fn workdir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("sma-learn-test-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).expect("written")).expect("valid json")
+}
+
+#[test]
+fn thesis_reproduction() {
+    // The thesis' run: two goals, ±0.5 %, 100 episodes of at most 30 actions;
+    // then its test from four initial strains on both branches.
+    let dir = workdir("thesis");
+    let out = ok(&sma(
+        &dir,
+        &[
+            "learn",
+            "--goals",
+            "2.7,0.1",
+            "--tolerance",
+            "0.5",
+            "--episodes",
+            "100",
+            "--max-actions",
+            "30",
+            "--json",
+            "learn.json",
+        ],
+    ));
+    assert!(out.contains("learned 100 episodes"), "{out}");
+    let summary = json(&dir.join("learn.json"));
+    for key in ["episodes", "plant_actions", "wall_s", "eval_success_rate"] {
+        assert!(summary.get(key).is_some(), "summary lacks {key}: {summary}");
+    }
+    assert_eq!(summary["episodes"], 100);
+    assert!(
+        dir.join("policy.json").exists(),
+        "default --out is policy.json"
+    );
+    ok(&sma(
+        &dir,
+        &[
+            "test",
+            "--goals",
+            "2.7,0.1",
+            "--initial",
+            "0.1,3.2,1.2,2.7",
+            "--tolerance",
+            "0.5",
+            "--json",
+            "test.json",
+        ],
+    ));
+    let report = json(&dir.join("test.json"));
+    assert_eq!(report["tolerance_pct"], 0.5);
+    assert_eq!(report["success_rate"], 1.0, "{report}");
+    let cases = report["cases"].as_array().expect("cases");
+    assert_eq!(cases.len(), 2 * 4 * 2);
+    for key in [
+        "goal_pct",
+        "initial_pct",
+        "initial_branch",
+        "final_pct",
+        "error_pct",
+        "actions",
+        "success",
+        "energy_j",
+    ] {
+        assert!(cases[0].get(key).is_some(), "case lacks {key}");
+    }
+    assert!(report["mean_actions"].as_f64().expect("number") <= 30.0);
+}
+
+#[test]
+fn same_seed_same_file_byte_for_byte() {
+    let dir = workdir("seed");
+    let args = |out: &'static str, seed: &'static str| {
+        vec![
+            "learn",
+            "--episodes",
+            "3000",
+            "--eval-cases",
+            "20",
+            "--seed",
+            seed,
+            "--out",
+            out,
+        ]
+    };
+    ok(&sma(&dir, &args("a.json", "5")));
+    ok(&sma(&dir, &args("b.json", "5")));
+    ok(&sma(&dir, &args("c.json", "6")));
+    let a = std::fs::read(dir.join("a.json")).expect("a");
+    assert_eq!(a, std::fs::read(dir.join("b.json")).expect("b"));
+    assert_ne!(a, std::fs::read(dir.join("c.json")).expect("c"));
+}
+
+#[test]
+fn any_goal_after_a_short_learn_and_the_baselines() {
+    let dir = workdir("range");
+    ok(&sma(
+        &dir,
+        &[
+            "learn",
+            "--episodes",
+            "60000",
+            "--eval-cases",
+            "50",
+            "--checkpoint",
+            "q.ckpt",
+        ],
+    ));
+    ok(&sma(
+        &dir,
+        &[
+            "test",
+            "--cases",
+            "300",
+            "--seed",
+            "77",
+            "--json",
+            "policy.report.json",
+        ],
+    ));
+    let policy = json(&dir.join("policy.report.json"));
+    assert!(
+        policy["success_rate"].as_f64().expect("rate") >= 0.97,
+        "{}",
+        policy["success_rate"]
+    );
+    assert!(policy["mean_actions"].as_f64().expect("mean") <= 2.0);
+    for controller in ["pid", "inverse"] {
+        let file = format!("{controller}.report.json");
+        ok(&sma(
+            &dir,
+            &[
+                "test",
+                "--controller",
+                controller,
+                "--cases",
+                "100",
+                "--json",
+                &file,
+            ],
+        ));
+        let r = json(&dir.join(&file));
+        assert_eq!(r["controller"], controller);
+        assert!(
+            r["success_rate"].as_f64().expect("rate") > 0.5,
+            "{controller}: {}",
+            r["success_rate"]
+        );
+    }
+    // Warm starts from the checkpoint and from the policy.
+    ok(&sma(
+        &dir,
+        &[
+            "learn",
+            "--episodes",
+            "500",
+            "--eval-cases",
+            "20",
+            "--init",
+            "q.ckpt",
+            "--out",
+            "warm1.json",
+        ],
+    ));
+    ok(&sma(
+        &dir,
+        &[
+            "learn",
+            "--episodes",
+            "500",
+            "--eval-cases",
+            "20",
+            "--init",
+            "policy.json",
+            "--out",
+            "warm2.json",
+        ],
+    ));
+    // A sensor-noise run.
+    let noisy = ok(&sma(
+        &dir,
+        &[
+            "test",
+            "--cases",
+            "50",
+            "--noise-strain",
+            "0.005",
+            "--noise-temperature",
+            "0.5",
+        ],
+    ));
+    assert!(noisy.starts_with("policy:"), "{noisy}");
+}
+
+fn refused(dir: &Path, args: &[&str], expect: &[&str]) {
+    let o = sma(dir, args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{args:?} should exit 2: {err}");
+    for e in expect {
+        assert!(
+            err.contains(e),
+            "{args:?}: stderr does not name {e:?}: {err}"
+        );
+    }
+}
+
+#[test]
+fn bad_input_is_refused_with_the_value() {
+    let dir = workdir("bad");
+    refused(
+        &dir,
+        &["learn", "--goals", "2.7,3.5"],
+        &["--goals", "value 2", "3.5"],
+    );
+    refused(&dir, &["learn", "--tolerance", "0"], &["--tolerance", "0"]);
+    refused(
+        &dir,
+        &["learn", "--tolerance", "-0.1"],
+        &["--tolerance", "-0.1"],
+    );
+    refused(&dir, &["learn", "--schedule", "1:2"], &["--schedule", "2"]);
+    refused(
+        &dir,
+        &["learn", "--init", "missing.json"],
+        &["--init", "missing.json"],
+    );
+    refused(
+        &dir,
+        &["test", "--controller", "pid", "--goals", "-1"],
+        &["--goals", "-1"],
+    );
+    refused(
+        &dir,
+        &["test", "--controller", "pid", "--initial", "4"],
+        &["--initial", "4"],
+    );
+    refused(
+        &dir,
+        &["test", "--controller", "pid", "--tolerance", "0"],
+        &["--tolerance"],
+    );
+    std::fs::write(
+        dir.join("corrupt.json"),
+        "{\"format\": \"sma-policy\", \"version\": 1, \"table\": [",
+    )
+    .expect("write");
+    refused(
+        &dir,
+        &["test", "--policy", "corrupt.json"],
+        &["corrupt.json", "not a policy file"],
+    );
+    std::fs::write(
+        dir.join("future.json"),
+        "{\"format\": \"sma-policy\", \"version\": 9}",
+    )
+    .expect("write");
+    refused(
+        &dir,
+        &["test", "--policy", "future.json"],
+        &["future.json", "version 9"],
+    );
+    refused(&dir, &["test", "--policy", "none.json"], &["none.json"]);
+}
