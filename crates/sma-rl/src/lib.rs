@@ -1,5 +1,6 @@
 #![cfg_attr(not(feature = "std"), no_std)]
-#![doc = include_str!("../README.md")]
+#![cfg_attr(feature = "std", doc = include_str!("../README.md"))]
+#![cfg_attr(not(feature = "std"), doc = "Policy lookup for SMA wire control (`no_std` part of sma-rl).")]
 #![warn(missing_docs)]
 
 pub mod lookup;

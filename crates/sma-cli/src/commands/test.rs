@@ -64,6 +64,10 @@ pub struct TestArgs {
     /// Write the report as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
+    /// The model the inverse controller inverts (default: the plant's own,
+    /// `--config`, the baseline's best case).
+    #[arg(long, value_name = "FILE")]
+    controller_config: Option<PathBuf>,
     /// Include every action (voltage, strain, temperature) of every case in the JSON.
     #[arg(long)]
     trace: bool,
@@ -157,7 +161,11 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
             &mut pid
         }
         (None, _) => {
-            inverse = Inverse::new(cfg);
+            let model = match &args.controller_config {
+                Some(path) => crate::config::load(Some(path))?,
+                None => *cfg,
+            };
+            inverse = Inverse::new(&model);
             &mut inverse
         }
     };
