@@ -187,6 +187,9 @@ impl TanhPoint {
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct TanhHysteresis<const CAP: usize = 16> {
     params: TanhParams,
+    /// `e^(2 a_h (ct_r − ct_l))`: the odds of `x_l` over those of `x_r`, so
+    /// that both fractions cost one exponential.
+    odds_ratio: f64,
     memory: ReversalMemory<TanhPoint, CAP>,
 }
 
@@ -201,8 +204,19 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
         );
         Self {
             params,
+            odds_ratio: libm::exp(2.0 * params.a_h_per_c * (params.ct_r_c - params.ct_l_c)),
             memory: ReversalMemory::new(TanhPoint::MARTENSITE, Direction::Heating, here),
         }
+    }
+
+    /// `(x_r(T), x_l(T))` with one exponential: `x = odds / (1 + odds)`, the
+    /// cooling branch's odds being the heating branch's times `odds_ratio`.
+    #[inline]
+    fn fractions(&self, temperature_c: f64) -> (f64, f64) {
+        let z = 2.0 * self.params.a_h_per_c * (temperature_c - self.params.ct_r_c);
+        let odds = libm::exp(clamp(z, -600.0, 600.0));
+        let odds_l = odds * self.odds_ratio;
+        (odds / (1.0 + odds), odds_l / (1.0 + odds_l))
     }
 
     /// The parameters.
@@ -264,9 +278,8 @@ impl<const CAP: usize> Hysteresis for TanhHysteresis<CAP> {
         let Some(direction) = self.memory.prepare_move(temperature_c) else {
             return self.strain();
         };
+        let (xr, xl) = self.fractions(temperature_c);
         let p = &self.params;
-        let xr = p.heating_fraction(temperature_c);
-        let xl = p.cooling_fraction(temperature_c);
         let a = *self.memory.start();
         let b = self.memory.target().copied().unwrap_or(match direction {
             Direction::Heating => TanhPoint::AUSTENITE,

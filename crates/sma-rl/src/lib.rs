@@ -1,6 +1,9 @@
 #![cfg_attr(not(feature = "std"), no_std)]
 #![cfg_attr(feature = "std", doc = include_str!("../README.md"))]
-#![cfg_attr(not(feature = "std"), doc = "Policy lookup for SMA wire control (`no_std` part of sma-rl).")]
+#![cfg_attr(
+    not(feature = "std"),
+    doc = "Policy lookup for SMA wire control (`no_std` part of sma-rl)."
+)]
 #![warn(missing_docs)]
 
 pub mod lookup;

@@ -146,6 +146,10 @@ pub fn run(cfg: &ModelConfig, args: &BenchArgs) -> Result<(), CliError> {
         "{:<28} {:>9.4} ms {:>10}",
         "Preisach major loop (1000 pt)", major_ms, "≤ 1 ms"
     );
+    println!(
+        "{:<28} {:>9.0} /s",
+        "learning transitions", transitions_per_s
+    );
 
     if let Some(path) = &args.json {
         write_json(
