@@ -3,7 +3,7 @@
 //! # The state
 //!
 //! A state cell is the product of three measured dimensions, each mapped to
-//! its grid by 1-nearest-neighbour ([`nearest`](crate::lookup::nearest)):
+//! its grid by 1-nearest-neighbour ([`nearest`]):
 //!
 //! 1. **strain**, over the plant's range (0–3.3 %) in steps of the goal
 //!    tolerance, but no finer than 0.05 % nor coarser than 0.5 % (67 nodes at
