@@ -11,7 +11,10 @@ use clap::{Parser, Subcommand};
 mod commands;
 mod config;
 mod error;
+mod log;
 mod output;
+mod plot;
+mod readlog;
 mod signals;
 
 use error::CliError;
@@ -46,6 +49,10 @@ enum Command {
     Validate(commands::validate::ValidateArgs),
     /// Measure the speed of the model's hot paths.
     Bench(commands::bench::BenchArgs),
+    /// Plot a session log: learning curve, hysteresis, time history, policy.
+    Plot(commands::plot::PlotArgs),
+    /// Find the hysteresis loops and transformation temperatures in a record.
+    Characterize(commands::characterize::CharacterizeArgs),
     /// Print the configuration (defaults, or the `--config` file's values) as
     /// TOML, every key with its unit and meaning.
     Config,
@@ -72,6 +79,8 @@ fn run(args: Args) -> Result<(), CliError> {
         Command::Sim(a) => commands::sim::run(&cfg, &a),
         Command::Validate(a) => commands::validate::run(&cfg, &a),
         Command::Bench(a) => commands::bench::run(&cfg, &a),
+        Command::Plot(a) => commands::plot::run(&cfg, &a),
+        Command::Characterize(a) => commands::characterize::run(&cfg, &a),
         Command::Config => {
             print!("{}", config::render(&cfg));
             Ok(())

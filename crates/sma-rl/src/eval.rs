@@ -167,6 +167,22 @@ pub fn random_cases(n: usize, range: (f64, f64), branches: &[Branch], seed: u64)
         .collect()
 }
 
+/// Follows an evaluation as it runs, and may stop it.
+pub trait CaseObserver {
+    /// A case starts, at its initial state (`index` from 0).
+    fn start(&mut self, _index: usize, _case: &Case, _observation: &Observation) {}
+    /// An action of the case (`step` from 1).
+    fn action(&mut self, _index: usize, _step: u32, _voltage_v: f64, _observation: &Observation) {}
+    /// A case ended; return `false` to stop the evaluation.
+    fn end(&mut self, _index: usize, _result: &CaseResult) -> bool {
+        true
+    }
+}
+
+/// An observer that does nothing.
+pub struct Quiet;
+impl CaseObserver for Quiet {}
+
 /// Runs one case.
 pub fn run_case<P: Plant>(
     plant: &mut P,
@@ -175,7 +191,28 @@ pub fn run_case<P: Plant>(
     tolerance: f64,
     max_actions: u32,
 ) -> Result<CaseResult, P::Error> {
+    run_observed(
+        plant,
+        controller,
+        0,
+        case,
+        tolerance,
+        max_actions,
+        &mut Quiet,
+    )
+}
+
+fn run_observed<P: Plant>(
+    plant: &mut P,
+    controller: &mut dyn Controller,
+    index: usize,
+    case: &Case,
+    tolerance: f64,
+    max_actions: u32,
+    observer: &mut dyn CaseObserver,
+) -> Result<CaseResult, P::Error> {
     let mut obs = plant.reach(case.branch, case.initial)?;
+    observer.start(index, case, &obs);
     let mut history = History::after_reach(case.branch == Branch::Heating, obs.voltage_v);
     controller.begin(case.goal, &obs, &history);
     let mut actions = 0;
@@ -188,6 +225,7 @@ pub fn run_case<P: Plant>(
             .clamp(0.0, plant.max_voltage_v());
         obs = plant.apply(v)?;
         history.after_hold(v, plant.max_voltage_v());
+        observer.action(index, actions + 1, v, &obs);
         trace.push(TraceStep {
             voltage_v: v,
             strain_pct: obs.strain * 100.0,
@@ -210,19 +248,23 @@ pub fn run_case<P: Plant>(
     })
 }
 
-/// Runs every case and summarises.
+/// Runs every case (until the observer stops it) and summarises the cases run.
 pub fn evaluate<P: Plant>(
     plant: &mut P,
     controller: &mut dyn Controller,
     cases: &[Case],
     tolerance: f64,
     max_actions: u32,
-    mut progress: impl FnMut(usize),
+    observer: &mut dyn CaseObserver,
 ) -> Result<Report, P::Error> {
     let mut results = Vec::with_capacity(cases.len());
     for (i, case) in cases.iter().enumerate() {
-        results.push(run_case(plant, controller, case, tolerance, max_actions)?);
-        progress(i + 1);
+        let result = run_observed(plant, controller, i, case, tolerance, max_actions, observer)?;
+        let keep_going = observer.end(i, &result);
+        results.push(result);
+        if !keep_going {
+            break;
+        }
     }
     Ok(summarise(controller.name(), tolerance, results))
 }

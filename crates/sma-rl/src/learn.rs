@@ -138,7 +138,7 @@ pub enum Start {
 pub struct LearnConfig {
     /// Update rule for the pursued goal.
     pub algorithm: Algorithm,
-    /// Episodes to run.
+    /// Episodes to run (after [`done`](Self::done)).
     pub episodes: u64,
     /// Actions after which an episode gives up.
     pub max_actions: u32,
@@ -160,6 +160,9 @@ pub struct LearnConfig {
     /// Neighbours averaged along strain when the policy table is exported
     /// (1 = plain 1-NN).
     pub knn: usize,
+    /// Episodes already learned (when resuming a checkpoint): numbering, and
+    /// so the ε schedule, continue after them.
+    pub done: u64,
 }
 
 impl Default for LearnConfig {
@@ -176,6 +179,7 @@ impl Default for LearnConfig {
             goals: None,
             start: Start::Random,
             knn: 1,
+            done: 0,
         }
     }
 }
@@ -494,6 +498,8 @@ pub struct LearnOutcome {
 
 /// Receives progress and may stop the run.
 pub trait Observer {
+    /// When an episode starts, after its initial state is reached.
+    fn episode_start(&mut self, _episode: u64, _goal: f64, _observation: &Observation) {}
     /// After each action; return `false` to stop after this episode's
     /// current step.
     fn action(&mut self, _record: &ActionRecord) -> bool {
@@ -524,7 +530,8 @@ pub fn learn<P: Plant>(
     cfg: &LearnConfig,
     observer: &mut dyn Observer,
 ) -> Result<LearnOutcome, P::Error> {
-    let mut rng = Rng::new(cfg.seed);
+    // A resumed run draws from its own stream, so it is reproducible too.
+    let mut rng = Rng::new(cfg.seed ^ cfg.done.wrapping_mul(0x9e37_79b9_7f4a_7c15));
     let disc = table.disc.clone();
     let (na, ng) = (disc.action_voltages_v.len(), disc.goal_nodes.len());
     let tol_learn = disc.learning_tolerance(cfg.tolerance);
@@ -546,7 +553,7 @@ pub fn learn<P: Plant>(
     let v_max = plant.max_voltage_v();
     let mut history = History::after_reach(true, obs.voltage_v);
     let mut rewards = vec![0f32; ng];
-    'episodes: for episode in 1..=cfg.episodes {
+    'episodes: for episode in cfg.done + 1..=cfg.done + cfg.episodes {
         let epsilon = cfg.schedule.epsilon(episode);
         let goal = match &cfg.goals {
             Some(g) => g[((episode - 1) % g.len() as u64) as usize],
@@ -570,6 +577,7 @@ pub fn learn<P: Plant>(
                 table.greedy(s, gc, rng)
             }
         };
+        observer.episode_start(episode, goal, &obs);
         let mut s = disc.state_cell(obs.strain, second_of(&disc, &obs), &history);
         let mut record = EpisodeRecord {
             episode,

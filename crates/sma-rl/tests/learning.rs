@@ -4,7 +4,7 @@
 use proptest::prelude::*;
 use sma_model::{ModelConfig, TanhHysteresis};
 use sma_rl::baselines::{Inverse, Pid};
-use sma_rl::eval::{PolicyController, evaluate, grid_cases, random_cases};
+use sma_rl::eval::{PolicyController, Quiet, evaluate, grid_cases, random_cases};
 use sma_rl::learn::{LearnConfig, QTable, Schedule, Silent, learn};
 use sma_rl::lookup::nearest;
 use sma_rl::plant::{Branch, Plant, SensorNoise, SimulatedPlant};
@@ -96,7 +96,15 @@ fn thesis_reproduction_two_goals_within_half_a_percent() {
         &[Branch::Heating, Branch::Cooling],
     );
     let mut controller = PolicyController::new(&policy);
-    let report = evaluate(&mut plant(9), &mut controller, &cases, 0.005, 30, |_| ()).expect("sim");
+    let report = evaluate(
+        &mut plant(9),
+        &mut controller,
+        &cases,
+        0.005,
+        30,
+        &mut Quiet,
+    )
+    .expect("sim");
     assert_eq!(
         report.success_rate,
         1.0,
@@ -119,7 +127,15 @@ fn any_goal_within_a_twentieth_of_a_percent() {
     let (_, policy) = trained(&cfg, None);
     let cases = random_cases(400, GOAL_RANGE, &[Branch::Heating, Branch::Cooling], 12345);
     let mut controller = PolicyController::new(&policy);
-    let report = evaluate(&mut plant(7), &mut controller, &cases, 0.0005, 30, |_| ()).expect("sim");
+    let report = evaluate(
+        &mut plant(7),
+        &mut controller,
+        &cases,
+        0.0005,
+        30,
+        &mut Quiet,
+    )
+    .expect("sim");
     assert!(
         report.success_rate >= 0.97,
         "success {}",
@@ -255,7 +271,7 @@ fn baselines_reach_goals_on_the_same_plant() {
         &cases,
         0.0005,
         30,
-        |_| (),
+        &mut Quiet,
     )
     .expect("sim");
     assert_eq!(inverse.success_rate, 1.0, "the exact model inverts exactly");
@@ -266,7 +282,7 @@ fn baselines_reach_goals_on_the_same_plant() {
         &cases,
         0.0005,
         30,
-        |_| (),
+        &mut Quiet,
     )
     .expect("sim");
     assert!(pid.success_rate >= 0.9, "pid {}", pid.success_rate);

@@ -7,7 +7,7 @@ use std::time::Instant;
 use clap::Args;
 use serde_json::json;
 use sma_model::{ModelConfig, TanhHysteresis};
-use sma_rl::eval::{PolicyController, evaluate, random_cases};
+use sma_rl::eval::{PolicyController, Quiet, evaluate, random_cases};
 use sma_rl::learn::{
     ActionRecord, Algorithm, EpisodeRecord, LearnConfig, Observer, QTable, Schedule, Start, learn,
 };
@@ -17,6 +17,7 @@ use sma_rl::space::{Discretisation, GOAL_RANGE, Space};
 
 use super::TANH_MEMORY;
 use crate::error::CliError;
+use crate::log::Log;
 use crate::output::write_json;
 
 /// Learn a policy that brings the wire to any goal strain.
@@ -66,6 +67,13 @@ pub struct LearnArgs {
     /// Write the summary as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
+    /// Log the session (samples, actions, episodes, goals, policy) to MCAP.
+    #[arg(long, value_name = "FILE.mcap")]
+    log: Option<PathBuf>,
+    /// Continue an interrupted run from its checkpoint (same flags; the
+    /// episode count and ε schedule continue).
+    #[arg(long, value_name = "CHECKPOINT")]
+    resume: Option<PathBuf>,
     /// Step size η.
     #[arg(long, default_value_t = 0.5, value_name = "ETA")]
     eta: f64,
@@ -209,14 +217,81 @@ struct Progress {
     bar: Option<indicatif::ProgressBar>,
     recent: std::collections::VecDeque<bool>,
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    log: Option<Log>,
+    log_error: Option<CliError>,
+    length_mm: f64,
+    tolerance: f64,
+    last_t: f64,
+}
+
+impl Progress {
+    /// Runs a log write; the first failure stops the run and is reported.
+    fn logged(&mut self, write: impl FnOnce(&mut Log) -> Result<(), CliError>) -> bool {
+        if let Some(log) = &mut self.log {
+            if let Err(e) = write(log) {
+                self.log_error.get_or_insert(e);
+            }
+        }
+        self.log_error.is_none()
+    }
+
+    fn running(&self) -> bool {
+        self.log_error.is_none() && !self.stop.load(std::sync::atomic::Ordering::Relaxed)
+    }
+}
+
+/// A sample of an observation in the log.
+pub fn log_sample(
+    log: &mut Log,
+    obs: &sma_rl::plant::Observation,
+    length_mm: f64,
+) -> Result<(), CliError> {
+    log.sample(
+        obs.time_s,
+        obs.voltage_v,
+        obs.temperature_c,
+        obs.strain,
+        length_mm * (1.0 - obs.strain),
+    )
 }
 
 impl Observer for Progress {
-    fn action(&mut self, _record: &ActionRecord) -> bool {
-        !self.stop.load(std::sync::atomic::Ordering::Relaxed)
+    fn episode_start(&mut self, _episode: u64, goal: f64, obs: &sma_rl::plant::Observation) {
+        let (length_mm, tol) = (self.length_mm, self.tolerance);
+        self.last_t = obs.time_s;
+        self.logged(|log| {
+            log.goal(obs.time_s, goal, tol)?;
+            log_sample(log, obs, length_mm)
+        });
+    }
+
+    fn action(&mut self, r: &ActionRecord) -> bool {
+        let length_mm = self.length_mm;
+        self.last_t = r.observation.time_s;
+        self.logged(|log| {
+            let o = &r.observation;
+            log.write(
+                crate::log::ACTIONS,
+                o.time_s,
+                &json!({"episode": r.episode, "step": r.step, "state": r.state, "goal_pct": r.goal * 100.0,
+                        "action": r.action, "voltage_v": r.voltage_v, "reward": r.reward, "epsilon": r.epsilon,
+                        "strain_pct": o.strain * 100.0, "temperature_c": o.temperature_c}),
+            )?;
+            log_sample(log, o, length_mm)
+        });
+        self.running()
     }
 
     fn episode(&mut self, record: &EpisodeRecord) -> bool {
+        let (tol, t) = (self.tolerance, self.last_t);
+        self.logged(|log| {
+            log.write(
+                crate::log::EPISODES,
+                t,
+                &json!({"episode": record.episode, "goal_pct": record.goal * 100.0, "tolerance_pct": tol * 100.0,
+                        "actions": record.actions, "success": record.success, "epsilon": record.epsilon}),
+            )
+        });
         self.recent.push_back(record.success);
         if self.recent.len() > 100 {
             self.recent.pop_front();
@@ -350,6 +425,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
             StartArg::Continue => Start::Continue,
         },
         knn: args.knn,
+        done: 0,
     };
     let strain_range = (cfg.preisach.strain_min, cfg.preisach.strain_max);
     let disc = Discretisation::new(
@@ -359,8 +435,33 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         tol,
         goals.as_deref(),
     );
-    let mut table = initial_table(disc, args.init.as_deref(), args.gamma)?;
+    let mut learn_cfg = learn_cfg;
+    let mut table = match &args.resume {
+        Some(path) => {
+            if args.init.is_some() {
+                return Err(CliError::Usage(
+                    "--resume and --init cannot be used together".into(),
+                ));
+            }
+            let err = |e: sma_rl::policy::PolicyError| CliError::Usage(format!("--resume: {e}"));
+            let (table, meta) = load_checkpoint(path).map_err(err)?;
+            if table.disc != disc {
+                return Err(CliError::Usage(format!(
+                    "--resume {}: the checkpoint was learned with other grids (space, goals or tolerance) than these flags give",
+                    path.display()
+                )));
+            }
+            learn_cfg.done = meta.episodes;
+            table
+        }
+        None => initial_table(disc, args.init.as_deref(), args.gamma)?,
+    };
     let mut plant = sim_plant(cfg, args.hold, noise, args.seed)?;
+    let log = args
+        .log
+        .as_deref()
+        .map(|p| Log::create(p, "learn", Some(args.seed), cfg))
+        .transpose()?;
 
     let begin = Instant::now();
     let stop = crate::signals::stop_flag();
@@ -368,32 +469,66 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         bar: bar(args.episodes, args.quiet, "learning"),
         recent: Default::default(),
         stop: stop.clone(),
+        log,
+        log_error: None,
+        length_mm: cfg.wire.length_m * 1e3,
+        tolerance: tol,
+        last_t: 0.0,
     };
-    let outcome = learn(&mut plant, &mut table, &learn_cfg, &mut progress)
-        .map_err(|e| CliError::Plant(e.to_string()))?;
+    let outcome = learn(&mut plant, &mut table, &learn_cfg, &mut progress);
     if let Some(b) = &progress.bar {
         b.finish_and_clear();
     }
     let learn_s = begin.elapsed().as_secs_f64();
-
+    // Whatever happened, keep what was learned: policy, checkpoint and log.
+    let (outcome, failure) = match outcome {
+        Ok(o) => (Some(o), progress.log_error.take()),
+        Err(e) => (None, Some(CliError::Plant(e.to_string()))),
+    };
+    let episodes_done = learn_cfg.done + outcome.as_ref().map_or(0, |o| o.episodes);
     let metadata = Metadata {
         crate_version: env!("CARGO_PKG_VERSION").into(),
         seed: args.seed,
         tolerance_pct: args.tolerance,
         algorithm: learn_cfg.algorithm,
-        episodes: outcome.episodes,
-        plant_actions: outcome.plant_actions,
+        episodes: episodes_done,
+        plant_actions: outcome.as_ref().map_or(0, |o| o.plant_actions),
         hold_s: args.hold,
         model: *cfg,
     };
+    let interrupted = outcome.as_ref().is_none_or(|o| o.interrupted) || failure.is_some();
     let policy = Policy::from_table(&table, args.knn, metadata.clone());
-    policy
-        .save(&args.out)
-        .map_err(|e| CliError::Plant(e.to_string()))?;
-    if let Some(path) = &args.checkpoint {
-        save_checkpoint(path, &table, &metadata).map_err(|e| CliError::Plant(e.to_string()))?;
+    let save = |e: sma_rl::policy::PolicyError| CliError::Plant(e.to_string());
+    policy.save(&args.out).map_err(save)?;
+    let checkpoint = match (&args.checkpoint, interrupted) {
+        (Some(path), _) => Some(path.clone()),
+        (None, true) => Some(args.out.with_extension("ckpt")),
+        (None, false) => None,
+    };
+    if let Some(path) = &checkpoint {
+        save_checkpoint(path, &table, &metadata).map_err(save)?;
     }
-
+    let mut log = progress.log.take();
+    if let Some(log) = &mut log {
+        let text = serde_json::to_vec(&policy).map_err(|e| CliError::Plant(e.to_string()))?;
+        log.attach("policy.json", "application/json", progress.last_t, text)?;
+    }
+    let outcome = match outcome {
+        Some(o) if failure.is_none() => o,
+        _ => {
+            if let Some(log) = log {
+                log.finish()?;
+            }
+            eprintln!(
+                "stopped after {episodes_done} episodes; policy → {}, checkpoint → {}",
+                args.out.display(),
+                checkpoint
+                    .as_ref()
+                    .map_or("-".into(), |p| p.display().to_string())
+            );
+            return Err(failure.unwrap_or(CliError::Interrupted));
+        }
+    };
     // Held-out evaluation: goals and initial strains the learner did not pick,
     // on both branches, from another seed.
     let eval_goals = goals.clone();
@@ -410,8 +545,18 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     }
     let mut eval_plant = sim_plant(cfg, args.hold, noise, args.seed.wrapping_add(1))?;
     let mut controller = PolicyController::new(&policy);
-    let report = evaluate(&mut eval_plant, &mut controller, &cases, tol, 30, |_| ())
-        .map_err(|e| CliError::Plant(e.to_string()))?;
+    let report = evaluate(
+        &mut eval_plant,
+        &mut controller,
+        &cases,
+        tol,
+        30,
+        &mut Quiet,
+    )
+    .map_err(|e| CliError::Plant(e.to_string()))?;
+    if let Some(log) = log {
+        log.finish()?;
+    }
     let wall_s = begin.elapsed().as_secs_f64();
 
     println!(

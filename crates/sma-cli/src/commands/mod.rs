@@ -1,7 +1,9 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod characterize;
 pub mod learn;
+pub mod plot;
 pub mod sim;
 pub mod test;
 pub mod validate;
@@ -20,6 +22,16 @@ pub enum ModelKind {
     Tanh,
     /// Modified Preisach model (Ch. V): parameterized by Table 2.
     Preisach,
+}
+
+impl ModelKind {
+    /// `"tanh"` or `"Preisach"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelKind::Tanh => "tanh",
+            ModelKind::Preisach => "Preisach",
+        }
+    }
 }
 
 /// A fully martensitic model of the chosen kind at `temperature_c`.

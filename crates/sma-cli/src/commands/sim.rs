@@ -7,6 +7,7 @@ use sma_model::{Direction, ModelConfig, Wire};
 
 use super::{ModelKind, hysteresis, pct};
 use crate::error::CliError;
+use crate::log::Log;
 use crate::output::Output;
 
 /// Simulate the wire.
@@ -68,6 +69,14 @@ pub struct SimArgs {
     /// Where to write the CSV; `-` is standard output.
     #[arg(long, default_value = "-", value_name = "FILE")]
     csv: PathBuf,
+    /// Also log the samples to MCAP (a sweep logs one sample per second of
+    /// log time, in order).
+    #[arg(long, value_name = "FILE.mcap")]
+    log: Option<PathBuf>,
+    /// Also plot the run: the hysteresis loop of a sweep, the time history of
+    /// held voltages (`.svg` or `.png`).
+    #[arg(long, value_name = "FILE")]
+    plot: Option<PathBuf>,
 }
 
 /// Initial phase of the wire.
@@ -119,6 +128,31 @@ fn sweep(cfg: &ModelConfig, args: &SimArgs, temps: &[f64]) -> Result<(), CliErro
         Initial::Austenite => model.reset_austenite(first),
     }
     let mut out = Output::create(&args.csv)?;
+    let mut log = args
+        .log
+        .as_deref()
+        .map(|p| Log::create(p, "sim", None, cfg))
+        .transpose()?;
+    let mut points: Vec<(f64, f64)> = Vec::new();
+    let stop = crate::signals::stop_flag();
+    let mut record =
+        |m: &dyn sma_model::Hysteresis, log: &mut Option<Log>| -> Result<(), CliError> {
+            let k = points.len() as f64;
+            points.push((m.temperature_c(), pct(m.strain())));
+            if let Some(log) = log {
+                log.sample(
+                    k,
+                    0.0,
+                    m.temperature_c(),
+                    m.strain(),
+                    cfg.wire.length_m * 1e3 * (1.0 - m.strain()),
+                )?;
+            }
+            if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                return Err(CliError::Interrupted);
+            }
+            Ok(())
+        };
     out.line("temperature_c,strain_pct,phase_fraction,direction")?;
     let row = |m: &dyn sma_model::Hysteresis| {
         let dir = match m.direction() {
@@ -133,6 +167,7 @@ fn sweep(cfg: &ModelConfig, args: &SimArgs, temps: &[f64]) -> Result<(), CliErro
         )
     };
     out.line(&row(&*model))?;
+    record(&*model, &mut log)?;
     let mut at = first;
     for &target in &temps[1..] {
         let n = ((target - at).abs() / args.step - 1e-9).ceil().max(0.0) as usize;
@@ -144,10 +179,19 @@ fn sweep(cfg: &ModelConfig, args: &SimArgs, temps: &[f64]) -> Result<(), CliErro
             };
             model.update(t);
             out.line(&row(&*model))?;
+            record(&*model, &mut log)?;
         }
         at = target;
     }
-    out.finish()
+    out.finish()?;
+    if let Some(log) = log {
+        log.finish()?;
+    }
+    if let Some(path) = &args.plot {
+        let title = format!("{} model, quasi-static sweep", args.model.name());
+        crate::plot::hysteresis(path, &[("strain", points)], &title)?;
+    }
+    Ok(())
 }
 
 fn holds(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(), CliError> {
@@ -171,6 +215,13 @@ fn holds(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(), CliErro
     })?;
     wire.reset_martensite(ambient);
     let mut out = Output::create(&args.csv)?;
+    let mut log = args
+        .log
+        .as_deref()
+        .map(|p| Log::create(p, "sim", None, cfg))
+        .transpose()?;
+    let mut history: Vec<(f64, f64)> = Vec::new();
+    let stop = crate::signals::stop_flag();
     out.line("t_s,voltage_v,temperature_c,strain_pct,length_mm,phase_fraction")?;
     let row = |s: &sma_model::WireState| {
         format!(
@@ -183,16 +234,44 @@ fn holds(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(), CliErro
             s.phase_fraction
         )
     };
-    out.line(&row(&wire.state()))?;
+    let mut emit = |s: &sma_model::WireState,
+                    log: &mut Option<Log>,
+                    out: &mut Output|
+     -> Result<(), CliError> {
+        out.line(&row(s))?;
+        history.push((s.time_s, pct(s.strain)));
+        if let Some(log) = log {
+            log.sample(
+                s.time_s,
+                s.voltage_v,
+                s.temperature_c,
+                s.strain,
+                s.length_m * 1e3,
+            )?;
+        }
+        Ok(())
+    };
+    emit(&wire.state(), &mut log, &mut out)?;
     for &v in volts {
-        let samples = wire
+        let samples: Vec<_> = wire
             .hold_sampled(v, args.hold, args.sample)
-            .map_err(|e| usage(format!("{e}")))?;
-        for s in samples {
-            out.line(&row(&s))?;
+            .map_err(|e| usage(format!("{e}")))?
+            .collect();
+        for s in &samples {
+            emit(s, &mut log, &mut out)?;
+        }
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            return Err(CliError::Interrupted);
         }
     }
-    out.finish()
+    out.finish()?;
+    if let Some(log) = log {
+        log.finish()?;
+    }
+    if let Some(path) = &args.plot {
+        crate::plot::time_history(path, &history, &[], "held voltages")?;
+    }
+    Ok(())
 }
 
 /// Rounds away float noise from stepped values (0.1 × 3 → 0.3).

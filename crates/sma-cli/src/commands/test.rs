@@ -4,15 +4,21 @@ use std::io::IsTerminal;
 use std::path::PathBuf;
 
 use clap::Args;
+use serde_json::json;
 use sma_model::ModelConfig;
 use sma_rl::baselines::{Inverse, Pid};
-use sma_rl::eval::{Controller, PolicyController, evaluate, grid_cases, random_cases};
+use sma_rl::eval::{
+    Case, CaseObserver, CaseResult, Controller, PolicyController, evaluate, grid_cases,
+    random_cases,
+};
 use sma_rl::plant::Branch;
+use sma_rl::plant::Observation;
 use sma_rl::policy::Policy;
 use sma_rl::space::GOAL_RANGE;
 
-use super::learn::{NoiseArgs, sim_plant, strains, tolerance};
+use super::learn::{NoiseArgs, log_sample, sim_plant, strains, tolerance};
 use crate::error::CliError;
+use crate::log::Log;
 use crate::output::write_json;
 
 /// Test a controller: reach each initial strain through its history, then
@@ -68,6 +74,9 @@ pub struct TestArgs {
     /// `--config`, the baseline's best case).
     #[arg(long, value_name = "FILE")]
     controller_config: Option<PathBuf>,
+    /// Log the session (samples, actions, cases, goals) to MCAP.
+    #[arg(long, value_name = "FILE.mcap")]
+    log: Option<PathBuf>,
     /// Include every action (voltage, strain, temperature) of every case in the JSON.
     #[arg(long)]
     trace: bool,
@@ -169,24 +178,50 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
             &mut inverse
         }
     };
-    let bar = (!args.quiet && std::io::stderr().is_terminal())
-        .then(|| indicatif::ProgressBar::new(cases.len() as u64));
-    let mut report = evaluate(
+    let bar = (!args.quiet && std::io::stderr().is_terminal()).then(|| {
+        let b = indicatif::ProgressBar::new(cases.len() as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("testing {bar:30} {pos}/{len} {msg} ETA {eta}")
+                .expect("valid template"),
+        );
+        b
+    });
+    let log = args
+        .log
+        .as_deref()
+        .map(|p| Log::create(p, "test", Some(args.seed), cfg))
+        .transpose()?;
+    let mut watch = Watch {
+        bar,
+        log,
+        error: None,
+        stop: crate::signals::stop_flag(),
+        tolerance: tol,
+        length_mm: cfg.wire.length_m * 1e3,
+        successes: 0,
+        last_t: 0.0,
+        goal: 0.0,
+    };
+    let result = evaluate(
         &mut plant,
         controller,
         &cases,
         tol,
         args.max_actions,
-        |done| {
-            if let Some(b) = &bar {
-                b.set_position(done as u64);
-            }
-        },
-    )
-    .map_err(|e| CliError::Usage(format!("--initial: {e}")))?;
-    if let Some(b) = &bar {
+        &mut watch,
+    );
+    if let Some(b) = &watch.bar {
         b.finish_and_clear();
     }
+    let log_error = watch.error.take();
+    if let Some(log) = watch.log.take() {
+        log.finish()?;
+    }
+    let mut report = result.map_err(|e| CliError::Usage(format!("--initial: {e}")))?;
+    if let Some(e) = log_error {
+        return Err(e);
+    }
+    let interrupted = report.cases.len() < cases.len();
     let mean_abs_err = report.cases.iter().map(|c| c.error_pct.abs()).sum::<f64>()
         / report.cases.len().max(1) as f64;
     println!(
@@ -207,5 +242,79 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
         let value = serde_json::to_value(&report).map_err(|e| CliError::Plant(e.to_string()))?;
         write_json(path, &value)?;
     }
+    if interrupted {
+        return Err(CliError::Interrupted);
+    }
     Ok(())
+}
+
+/// Follows the cases: progress bar, log, and the stop flag.
+struct Watch {
+    bar: Option<indicatif::ProgressBar>,
+    log: Option<Log>,
+    error: Option<CliError>,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    tolerance: f64,
+    length_mm: f64,
+    successes: usize,
+    last_t: f64,
+    goal: f64,
+}
+
+impl Watch {
+    fn logged(&mut self, write: impl FnOnce(&mut Log) -> Result<(), CliError>) {
+        if let (Some(log), None) = (&mut self.log, &self.error) {
+            if let Err(e) = write(log) {
+                self.error = Some(e);
+            }
+        }
+    }
+}
+
+impl CaseObserver for Watch {
+    fn start(&mut self, _index: usize, case: &Case, obs: &Observation) {
+        let (tol, length_mm) = (self.tolerance, self.length_mm);
+        self.last_t = obs.time_s;
+        self.goal = case.goal;
+        self.logged(|log| {
+            log.goal(obs.time_s, case.goal, tol)?;
+            log_sample(log, obs, length_mm)
+        });
+    }
+
+    fn action(&mut self, index: usize, step: u32, voltage_v: f64, obs: &Observation) {
+        let (length_mm, goal) = (self.length_mm, self.goal);
+        self.last_t = obs.time_s;
+        self.logged(|log| {
+            log.write(
+                crate::log::ACTIONS,
+                obs.time_s,
+                &json!({"episode": index + 1, "step": step, "state": -1, "goal_pct": goal * 100.0,
+                        "action": -1, "voltage_v": voltage_v, "reward": 0.0, "epsilon": 0.0,
+                        "strain_pct": obs.strain * 100.0, "temperature_c": obs.temperature_c}),
+            )?;
+            log_sample(log, obs, length_mm)
+        });
+    }
+
+    fn end(&mut self, index: usize, result: &CaseResult) -> bool {
+        self.successes += usize::from(result.success);
+        if let Some(b) = &self.bar {
+            b.inc(1);
+            b.set_message(format!(
+                "success {:.1} %",
+                100.0 * self.successes as f64 / (index + 1) as f64
+            ));
+        }
+        let (tol, t) = (self.tolerance, self.last_t);
+        self.logged(|log| {
+            log.write(
+                crate::log::EPISODES,
+                t,
+                &json!({"episode": index + 1, "goal_pct": result.goal_pct, "tolerance_pct": tol * 100.0,
+                        "actions": result.actions, "success": result.success, "epsilon": 0.0}),
+            )
+        });
+        self.error.is_none() && !self.stop.load(std::sync::atomic::Ordering::Relaxed)
+    }
 }

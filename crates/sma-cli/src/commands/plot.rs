@@ -1,0 +1,236 @@
+//! `sma plot`: pictures of a session log.
+
+use std::path::{Path, PathBuf};
+
+use clap::Args;
+use sma_model::ModelConfig;
+use sma_rl::lookup::PolicyInput;
+use sma_rl::policy::Policy;
+use sma_rl::space::Space;
+
+use crate::error::CliError;
+use crate::plot::{self, GoalSpan, HeatMap};
+use crate::readlog::SessionLog;
+
+/// Plot a session log.
+#[derive(Debug, Args)]
+pub struct PlotArgs {
+    /// The MCAP log (`--log` of learn, test or sim).
+    log: PathBuf,
+    /// What to plot.
+    #[arg(long, value_enum)]
+    kind: Kind,
+    /// The picture, `.svg` or `.png`.
+    #[arg(long, value_name = "FILE")]
+    out: PathBuf,
+    /// Time history: first plant time shown, s.
+    #[arg(long, value_name = "S")]
+    from: Option<f64>,
+    /// Time history: last plant time shown, s (default: 60 actions' worth after `--from`).
+    #[arg(long, value_name = "S")]
+    to: Option<f64>,
+    /// Policy: the history cell shown.
+    #[arg(long, value_enum, default_value_t = HistoryArg::MajorHeating)]
+    history: HistoryArg,
+}
+
+/// `--kind`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Kind {
+    /// Actions per episode (thesis Fig. 14).
+    LearningCurve,
+    /// Temperature–strain loops (Fig. 15, 17).
+    Hysteresis,
+    /// Strain against time with the goal's tolerance band (Fig. 18–19).
+    TimeHistory,
+    /// The policy as a heat map of voltage over (strain, goal).
+    Policy,
+}
+
+/// `--history`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum HistoryArg {
+    /// On the major heating branch (heated from martensite).
+    MajorHeating,
+    /// On the major cooling branch (cooled from austenite).
+    MajorCooling,
+    /// On a minor branch, last move heating.
+    MinorHeating,
+    /// On a minor branch, last move cooling.
+    MinorCooling,
+}
+
+fn empty(path: &Path, what: &str) -> CliError {
+    CliError::Usage(format!("{}: the log has no {what} to plot", path.display()))
+}
+
+/// Runs `sma plot`.
+pub fn run(_cfg: &ModelConfig, args: &PlotArgs) -> Result<(), CliError> {
+    let log = SessionLog::read(&args.log)?;
+    let name = args
+        .log
+        .file_name()
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    match args.kind {
+        Kind::LearningCurve => {
+            let eps: Vec<(f64, f64)> = log
+                .messages(crate::log::EPISODES)
+                .map(|m| (m.f64("episode"), m.f64("actions")))
+                .collect();
+            if eps.is_empty() {
+                return Err(empty(&args.log, "episodes"));
+            }
+            plot::learning_curve(&args.out, &eps, &format!("{name}, {} episodes", eps.len()))
+        }
+        Kind::Hysteresis => {
+            let pts: Vec<(f64, f64)> = log
+                .messages(crate::log::SAMPLES)
+                .map(|m| (m.f64("temperature_c"), m.f64("strain_pct")))
+                .collect();
+            if pts.is_empty() {
+                return Err(empty(&args.log, "samples"));
+            }
+            plot::hysteresis(&args.out, &[("measured strain", pts)], &name)
+        }
+        Kind::TimeHistory => {
+            let all: Vec<(f64, f64)> = log
+                .messages(crate::log::SAMPLES)
+                .map(|m| (m.f64("t_s"), m.f64("strain_pct")))
+                .collect();
+            if all.is_empty() {
+                return Err(empty(&args.log, "samples"));
+            }
+            let from = args.from.unwrap_or(all[0].0);
+            let to = args.to.unwrap_or_else(|| {
+                let start = all.iter().position(|p| p.0 >= from).unwrap_or(0);
+                all.get(start + 120).map_or(f64::INFINITY, |p| p.0)
+            });
+            if to.partial_cmp(&from) != Some(std::cmp::Ordering::Greater) {
+                return Err(CliError::Usage(format!(
+                    "--to {to} must be after --from {from}"
+                )));
+            }
+            let pts: Vec<(f64, f64)> = all
+                .into_iter()
+                .filter(|p| p.0 >= from && p.0 <= to)
+                .collect();
+            let goals: Vec<(f64, f64, f64, f64)> = log
+                .messages(crate::log::GOAL)
+                .map(|m| {
+                    (
+                        m.f64("t_s"),
+                        m.f64("goal_pct"),
+                        m.f64("lower_pct"),
+                        m.f64("upper_pct"),
+                    )
+                })
+                .collect();
+            let end = pts.last().map_or(to, |p| p.0);
+            let spans: Vec<GoalSpan> = goals
+                .iter()
+                .enumerate()
+                .map(|(i, g)| (g.0, goals.get(i + 1).map_or(end, |n| n.0), g.1, g.2, g.3))
+                .filter(|s| s.1 >= from && s.0 <= to)
+                .map(|s| (s.0.max(from), s.1.min(end), s.2, s.3, s.4))
+                .collect();
+            plot::time_history(
+                &args.out,
+                &pts,
+                &spans,
+                &format!("{name}, {from:.0}–{end:.0} s"),
+            )
+        }
+        Kind::Policy => {
+            let bytes = log
+                .attachment("policy.json")
+                .ok_or_else(|| CliError::Usage(format!("{}: the log has no policy.json attachment (only `sma learn --log` attaches one)", args.log.display())))?;
+            let policy = Policy::parse(
+                std::str::from_utf8(&bytes).map_err(|e| {
+                    CliError::Usage(format!("{}: policy.json: {e}", args.log.display()))
+                })?,
+                &args.log,
+            )
+            .map_err(|e| CliError::Usage(e.to_string()))?;
+            policy_map(&args.out, &policy, args.history)
+        }
+    }
+}
+
+/// The policy's voltage over (strain, goal) for one history cell. The second
+/// state dimension is taken where the policy's own model holds a wire at that
+/// strain on the chosen major branch (for minor cells too, as a reference).
+fn policy_map(out: &Path, policy: &Policy, history: HistoryArg) -> Result<(), CliError> {
+    let model = policy.metadata.model;
+    let thermal = model.wire.thermal();
+    let (heating, major) = match history {
+        HistoryArg::MajorHeating => (true, true),
+        HistoryArg::MajorCooling => (false, true),
+        HistoryArg::MinorHeating => (true, false),
+        HistoryArg::MinorCooling => (false, false),
+    };
+    let v_max = model.supply.max_voltage_v;
+    let (lo, hi) = (thermal.ambient_c, thermal.steady_state_c(v_max));
+    let temperature_at = |strain: f64| {
+        let branch = |t: f64| {
+            if heating {
+                model.tanh.major_heating_strain(t)
+            } else {
+                model.tanh.major_cooling_strain(t)
+            }
+        };
+        let (mut a, mut b) = (lo, hi);
+        for _ in 0..50 {
+            let m = 0.5 * (a + b);
+            if branch(m) < strain { a = m } else { b = m }
+        }
+        0.5 * (a + b)
+    };
+    let strains_pct: Vec<f64> = policy.strain_nodes.iter().map(|s| s * 100.0).collect();
+    let goals_pct: Vec<f64> = policy.goal_nodes.iter().map(|g| g * 100.0).collect();
+    let table = policy.as_ref();
+    let values: Vec<Vec<f64>> = policy
+        .strain_nodes
+        .iter()
+        .map(|&strain| {
+            let t = temperature_at(strain);
+            let second = match policy.space {
+                Space::VoltageStrain => thermal.voltage_for_steady_state(t).unwrap_or(0.0),
+                Space::TemperatureStrain => t,
+            };
+            policy
+                .goal_nodes
+                .iter()
+                .map(|&goal| {
+                    table.lookup(&PolicyInput {
+                        strain,
+                        second,
+                        heating,
+                        major,
+                        goal,
+                    })
+                })
+                .collect()
+        })
+        .collect();
+    let branch = match history {
+        HistoryArg::MajorHeating => "on the major heating branch",
+        HistoryArg::MajorCooling => "on the major cooling branch",
+        HistoryArg::MinorHeating => "on a minor branch, heating",
+        HistoryArg::MinorCooling => "on a minor branch, cooling",
+    };
+    plot::heat_map(
+        out,
+        &HeatMap {
+            xs: &strains_pct,
+            ys: &goals_pct,
+            values,
+            value_name: "voltage (V)",
+            title: &format!(
+                "Policy ({}): voltage to hold, wire {branch}",
+                policy.space.name()
+            ),
+            x_desc: "measured strain (%)",
+            y_desc: "goal strain (%)",
+        },
+    )
+}

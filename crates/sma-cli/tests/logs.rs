@@ -1,0 +1,353 @@
+//! Session logs read back with the mcap crate, plots and characterization,
+//! all through the real binary; and a session stopped by a signal.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn sma(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sma"))
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .expect("sma runs")
+}
+
+fn ok(o: &Output) -> String {
+    assert!(
+        o.status.success(),
+        "failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8(o.stdout.clone()).expect("utf-8")
+}
+
+fn workdir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("sma-logs-test-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir
+}
+
+/// Messages per topic, checking every message is a JSON object and every
+/// channel has a jsonschema schema whose root is an object.
+fn read(path: &Path) -> (BTreeMap<String, usize>, mcap::Summary, Vec<u8>) {
+    let bytes = std::fs::read(path).expect("log written");
+    let summary = mcap::Summary::read(&bytes)
+        .expect("valid mcap")
+        .expect("the log has a summary");
+    for channel in summary.channels.values() {
+        let schema = channel.schema.as_ref().expect("every channel has a schema");
+        assert_eq!(schema.encoding, "jsonschema");
+        assert_eq!(channel.message_encoding, "json");
+        let s: serde_json::Value = serde_json::from_slice(&schema.data).expect("schema is JSON");
+        assert_eq!(s["type"], "object", "{}", channel.topic);
+    }
+    let mut counts = BTreeMap::new();
+    for m in mcap::MessageStream::new(&bytes).expect("readable") {
+        let m = m.expect("message");
+        let v: serde_json::Value = serde_json::from_slice(&m.data).expect("JSON message");
+        assert!(v.is_object());
+        *counts.entry(m.channel.topic.clone()).or_insert(0) += 1;
+    }
+    (counts, summary, bytes)
+}
+
+#[test]
+fn a_learning_session_logs_every_episode_action_and_sample() {
+    let dir = workdir("learn");
+    ok(&sma(
+        &dir,
+        &[
+            "learn",
+            "--episodes",
+            "300",
+            "--eval-cases",
+            "10",
+            "--log",
+            "learn.mcap",
+            "--json",
+            "s.json",
+        ],
+    ));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("s.json")).expect("summary"))
+            .expect("json");
+    let actions = s["plant_actions"].as_u64().expect("count") as usize;
+    let (counts, summary, bytes) = read(&dir.join("learn.mcap"));
+    assert_eq!(summary.channels.len(), 4);
+    assert_eq!(counts["/sma/episodes"], 300);
+    assert_eq!(counts["/sma/goal"], 300);
+    assert_eq!(counts["/sma/actions"], actions);
+    assert_eq!(
+        counts["/sma/samples"],
+        actions + 300,
+        "one sample per action and per episode start"
+    );
+    let stats = summary.stats.as_ref().expect("statistics");
+    assert_eq!(stats.message_count as usize, counts.values().sum::<usize>());
+    let names: Vec<&str> = summary
+        .metadata_indexes
+        .iter()
+        .map(|m| m.name.as_str())
+        .collect();
+    assert!(
+        names.contains(&"session") && names.contains(&"config"),
+        "{names:?}"
+    );
+    let policy = summary
+        .attachment_indexes
+        .iter()
+        .find(|a| a.name == "policy.json")
+        .expect("policy attached");
+    let data = mcap::read::attachment(&bytes, policy)
+        .expect("attachment")
+        .data;
+    let attached: serde_json::Value = serde_json::from_slice(&data).expect("json");
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("policy.json")).expect("policy"))
+            .expect("json");
+    assert_eq!(attached, written);
+
+    for kind in ["learning-curve", "hysteresis", "time-history", "policy"] {
+        for ext in ["svg", "png"] {
+            let out = format!("{kind}.{ext}");
+            ok(&sma(
+                &dir,
+                &["plot", "learn.mcap", "--kind", kind, "--out", &out],
+            ));
+            let len = std::fs::metadata(dir.join(&out))
+                .expect("plot written")
+                .len();
+            assert!(len > 5_000, "{out} is only {len} bytes");
+        }
+    }
+    let svg = std::fs::read_to_string(dir.join("hysteresis.svg")).expect("svg");
+    for label in [
+        "temperature (°C)",
+        "strain (%)",
+        "Hysteresis",
+        "measured strain",
+    ] {
+        assert!(svg.contains(label), "hysteresis.svg lacks {label:?}");
+    }
+    let svg = std::fs::read_to_string(dir.join("time-history.svg")).expect("svg");
+    assert!(svg.contains("goal ± tolerance") && svg.contains("time (s)"));
+}
+
+#[test]
+fn test_and_sim_sessions_log_too() {
+    let dir = workdir("test");
+    let o = sma(
+        &dir,
+        &[
+            "test",
+            "--controller",
+            "pid",
+            "--cases",
+            "12",
+            "--log",
+            "t.mcap",
+            "--json",
+            "r.json",
+        ],
+    );
+    ok(&o);
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("r.json")).expect("r"))
+            .expect("json");
+    let actions: u64 = r["cases"]
+        .as_array()
+        .expect("cases")
+        .iter()
+        .map(|c| c["actions"].as_u64().expect("n"))
+        .sum();
+    let (counts, _, _) = read(&dir.join("t.mcap"));
+    assert_eq!(counts["/sma/episodes"], 12);
+    assert_eq!(counts["/sma/actions"] as u64, actions);
+
+    ok(&sma(
+        &dir,
+        &[
+            "sim",
+            "--temperatures",
+            "21,100,21",
+            "--step",
+            "1",
+            "--csv",
+            "sweep.csv",
+            "--log",
+            "s.mcap",
+            "--plot",
+            "s.svg",
+        ],
+    ));
+    let (counts, _, _) = read(&dir.join("s.mcap"));
+    assert_eq!(counts["/sma/samples"], 1 + 79 + 79);
+    assert!(std::fs::metadata(dir.join("s.svg")).expect("plot").len() > 5_000);
+    let o = sma(
+        &dir,
+        &["plot", "s.mcap", "--kind", "policy", "--out", "p.svg"],
+    );
+    assert_eq!(o.status.code(), Some(2), "a sim log has no policy to plot");
+    let o = sma(
+        &dir,
+        &["plot", "s.mcap", "--kind", "hysteresis", "--out", "p.pdf"],
+    );
+    assert!(String::from_utf8_lossy(&o.stderr).contains(".svg or .png"));
+}
+
+#[test]
+fn characterize_finds_the_default_wire_within_two_degrees() {
+    let dir = workdir("char");
+    ok(&sma(
+        &dir,
+        &[
+            "sim",
+            "--temperatures",
+            "21,100,21,62,45,100,21",
+            "--step",
+            "0.25",
+            "--csv",
+            "loop.csv",
+            "--log",
+            "loop.mcap",
+        ],
+    ));
+    for input in ["loop.mcap", "loop.csv"] {
+        ok(&sma(
+            &dir,
+            &["characterize", input, "--json", "c.json", "--plot", "c.png"],
+        ));
+        let c: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("c.json")).expect("c"))
+                .expect("json");
+        let c = &c["characterization"];
+        for (key, table_2) in [
+            ("a_s_c", 45.0),
+            ("a_f_c", 75.0),
+            ("m_s_c", 60.0),
+            ("m_f_c", 35.0),
+        ] {
+            let v = c[key]
+                .as_f64()
+                .unwrap_or_else(|| panic!("{key} not determined: {c}"));
+            assert!(
+                (v - table_2).abs() <= 2.0,
+                "{input}: {key} = {v}, Table 2 says {table_2}"
+            );
+        }
+        assert!((c["max_strain_pct"].as_f64().expect("max") - 3.3).abs() < 0.01);
+        let loops = c["loops"].as_array().expect("loops");
+        assert!(
+            loops.iter().any(|l| l["kind"] == "major")
+                && loops.iter().any(|l| l["kind"] == "minor")
+        );
+        assert!(
+            loops
+                .iter()
+                .all(|l| l["area_c_pct"].as_f64().expect("area") > 0.0)
+        );
+    }
+    // No complete transformation: the temperatures are not made up.
+    ok(&sma(
+        &dir,
+        &[
+            "sim",
+            "--temperatures",
+            "21,55,40,58",
+            "--step",
+            "0.25",
+            "--csv",
+            "part.csv",
+        ],
+    ));
+    ok(&sma(
+        &dir,
+        &["characterize", "part.csv", "--json", "p.json"],
+    ));
+    let p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("p.json")).expect("p"))
+            .expect("json");
+    assert!(p["characterization"]["a_s_c"].is_null() && p["characterization"]["m_s_c"].is_null());
+    std::fs::write(dir.join("bad.csv"), "temperature_c,strain\n1,2\n").expect("write");
+    let o = sma(&dir, &["characterize", "bad.csv"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("strain_pct"));
+}
+
+#[test]
+fn an_interrupted_session_keeps_its_log_policy_and_checkpoint_and_resumes() {
+    let dir = workdir("signal");
+    let child = Command::new(env!("CARGO_BIN_EXE_sma"))
+        .current_dir(&dir)
+        .args([
+            "learn",
+            "--episodes",
+            "100000000",
+            "--log",
+            "cut.mcap",
+            "--quiet",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawns");
+    // Wait until it is learning (the log has grown), then interrupt it.
+    let begin = Instant::now();
+    while std::fs::metadata(dir.join("cut.mcap")).map_or(0, |m| m.len()) < 200_000 {
+        assert!(
+            begin.elapsed() < Duration::from_secs(60),
+            "learning never started"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(status.success());
+    let out = child.wait_with_output().expect("exits");
+    assert!(!out.status.success(), "an interrupted run exits non-zero");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("interrupted"));
+    let (counts, summary, _) = read(&dir.join("cut.mcap"));
+    assert!(counts["/sma/episodes"] > 0);
+    assert!(
+        summary
+            .attachment_indexes
+            .iter()
+            .any(|a| a.name == "policy.json")
+    );
+    assert!(dir.join("policy.json").exists());
+    assert!(
+        dir.join("policy.ckpt").exists(),
+        "the Q checkpoint is saved"
+    );
+    let episodes = counts["/sma/episodes"];
+
+    ok(&sma(
+        &dir,
+        &[
+            "learn",
+            "--resume",
+            "policy.ckpt",
+            "--episodes",
+            "200",
+            "--eval-cases",
+            "10",
+            "--log",
+            "more.mcap",
+        ],
+    ));
+    let bytes = std::fs::read(dir.join("more.mcap")).expect("log");
+    let first = mcap::MessageStream::new(&bytes)
+        .expect("readable")
+        .map(|m| m.expect("message"))
+        .find(|m| m.channel.topic == "/sma/episodes")
+        .expect("episodes");
+    let v: serde_json::Value = serde_json::from_slice(&first.data).expect("json");
+    assert!(
+        v["episode"].as_u64().expect("n") as usize > episodes,
+        "numbering continues after {episodes}: {v}"
+    );
+}
