@@ -6,11 +6,25 @@
 #   bash scripts/test.sh
 #
 # Safe to run again: each install step is skipped when its tool is present.
+# Debian packages it may install: python3-venv (where Python lacks venv),
+# pkg-config, libfontconfig1-dev and fonts-dejavu-core (PNG plots need a
+# font and fontconfig to find it).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
 
 step() { printf '\n==> %s\n' "$*"; }
+
+apt_updated=
+apt_install() {
+    local sudo=
+    [ "$(id -u)" = 0 ] || sudo=sudo
+    if [ -z "$apt_updated" ]; then
+        $sudo apt-get update -q
+        apt_updated=1
+    fi
+    DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -q "$@"
+}
 
 step "toolchain"
 if ! command -v cargo >/dev/null || ! command -v rustup >/dev/null; then
@@ -26,20 +40,27 @@ if ! rustup target list --installed | grep -qx thumbv7em-none-eabihf; then
     rustup target add thumbv7em-none-eabihf
 fi
 
-step "python venv (.venv) with maturin and pytest"
+step "python venv (.venv) with maturin, pytest and the reference MCAP reader"
 if ! command -v python3 >/dev/null; then
     echo "error: python3 is required" >&2
     exit 1
 fi
 if ! python3 -c 'import venv, ensurepip' 2>/dev/null; then
     # Debian's system Python keeps venv in a separate package.
-    apt_get() { if [ "$(id -u)" = 0 ]; then apt-get "$@"; else sudo apt-get "$@"; fi; }
-    apt_get update -q
-    apt_get install -y -q python3-venv
+    apt_install python3-venv
 fi
 [ -x .venv/bin/python ] || python3 -m venv .venv
-if ! { [ -x .venv/bin/maturin ] && .venv/bin/python -c 'import pytest' 2>/dev/null; }; then
-    .venv/bin/pip install -q 'maturin>=1.16,<2' 'pytest>=7'
+if ! { [ -x .venv/bin/maturin ] && .venv/bin/python -c 'import pytest, mcap' 2>/dev/null; }; then
+    .venv/bin/pip install -q 'maturin>=1.16,<2' 'pytest>=7' 'mcap>=1.1'
+fi
+
+step "Debian packages for PNG plots"
+missing=()
+command -v pkg-config >/dev/null || missing+=(pkg-config)
+pkg-config --exists fontconfig 2>/dev/null || missing+=(libfontconfig1-dev)
+command -v fc-list >/dev/null && [ -n "$(fc-list 2>/dev/null | head -n 1)" ] || missing+=(fonts-dejavu-core)
+if [ ${#missing[@]} -gt 0 ]; then
+    apt_install "${missing[@]}"
 fi
 
 step "cargo fmt --check"

@@ -312,8 +312,8 @@ impl Observer for Progress {
     }
 }
 
-fn bar(len: u64, quiet: bool, what: &str) -> Option<indicatif::ProgressBar> {
-    if quiet || !std::io::stderr().is_terminal() {
+pub fn bar(len: u64, quiet: bool, what: &str) -> Option<indicatif::ProgressBar> {
+    if quiet || !std::io::stdout().is_terminal() || !std::io::stderr().is_terminal() {
         return None;
     }
     let b = indicatif::ProgressBar::new(len);

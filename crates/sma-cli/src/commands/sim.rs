@@ -187,10 +187,17 @@ fn sweep(cfg: &ModelConfig, args: &SimArgs, temps: &[f64]) -> Result<(), CliErro
     if let Some(log) = log {
         log.finish()?;
     }
+    let (n, last) = (points.len(), points.last().copied().unwrap_or_default());
     if let Some(path) = &args.plot {
         let title = format!("{} model, quasi-static sweep", args.model.name());
         crate::plot::hysteresis(path, &[("strain", points)], &title)?;
     }
+    eprintln!(
+        "swept {n} temperatures with the {} model; ended at {:.2} °C, {:.4} % strain",
+        args.model.name(),
+        last.0,
+        last.1
+    );
     Ok(())
 }
 
@@ -268,9 +275,18 @@ fn holds(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(), CliErro
     if let Some(log) = log {
         log.finish()?;
     }
+    let end = wire.state();
     if let Some(path) = &args.plot {
         crate::plot::time_history(path, &history, &[], "held voltages")?;
     }
+    eprintln!(
+        "held {} voltages for {} s each ({} samples); ended at {:.2} °C, {:.4} % strain",
+        volts.len(),
+        args.hold,
+        history.len(),
+        end.temperature_c,
+        pct(end.strain)
+    );
     Ok(())
 }
 

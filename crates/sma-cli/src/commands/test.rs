@@ -1,6 +1,5 @@
 //! `sma test`: drive the wire to goals with a policy or a baseline, and report.
 
-use std::io::IsTerminal;
 use std::path::PathBuf;
 
 use clap::Args;
@@ -178,14 +177,7 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
             &mut inverse
         }
     };
-    let bar = (!args.quiet && std::io::stderr().is_terminal()).then(|| {
-        let b = indicatif::ProgressBar::new(cases.len() as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template("testing {bar:30} {pos}/{len} {msg} ETA {eta}")
-                .expect("valid template"),
-        );
-        b
-    });
+    let bar = super::learn::bar(cases.len() as u64, args.quiet, "testing");
     let log = args
         .log
         .as_deref()
