@@ -53,6 +53,10 @@ enum Command {
     Plot(commands::plot::PlotArgs),
     /// Find the hysteresis loops and transformation temperatures in a record.
     Characterize(commands::characterize::CharacterizeArgs),
+    /// Serve the DAQ protocol with a simulated wire on a pseudo-terminal.
+    VirtualDaq(commands::daq::VirtualDaqArgs),
+    /// List serial ports.
+    Ports,
     /// Print the configuration (defaults, or the `--config` file's values) as
     /// TOML, every key with its unit and meaning.
     Config,
@@ -81,6 +85,8 @@ fn run(args: Args) -> Result<(), CliError> {
         Command::Bench(a) => commands::bench::run(&cfg, &a),
         Command::Plot(a) => commands::plot::run(&cfg, &a),
         Command::Characterize(a) => commands::characterize::run(&cfg, &a),
+        Command::VirtualDaq(a) => commands::daq::run(&cfg, &a),
+        Command::Ports => commands::daq::ports(),
         Command::Config => {
             print!("{}", config::render(&cfg));
             Ok(())

@@ -6,16 +6,16 @@ use std::time::Instant;
 
 use clap::Args;
 use serde_json::json;
-use sma_model::{ModelConfig, TanhHysteresis};
+use sma_model::ModelConfig;
 use sma_rl::eval::{PolicyController, Quiet, evaluate, random_cases};
 use sma_rl::learn::{
     ActionRecord, Algorithm, EpisodeRecord, LearnConfig, Observer, QTable, Schedule, Start, learn,
 };
-use sma_rl::plant::{Branch, SensorNoise, SimulatedPlant};
+use sma_rl::plant::{Branch, SensorNoise};
 use sma_rl::policy::{Metadata, Policy, is_checkpoint, load_checkpoint, save_checkpoint};
 use sma_rl::space::{Discretisation, GOAL_RANGE, Space};
 
-use super::TANH_MEMORY;
+use super::plant::AnyPlant;
 use crate::error::CliError;
 use crate::log::Log;
 use crate::output::write_json;
@@ -31,9 +31,10 @@ pub struct LearnArgs {
         value_name = "LIST"
     )]
     goals: Option<Vec<f64>>,
-    /// Episodes (about 5 s of simulation at the default).
-    #[arg(long, default_value_t = 1_000_000, value_name = "N")]
-    episodes: u64,
+    /// Episodes [default: 1,000,000 on the simulated wire (about 5 s), 100
+    /// on a device (the thesis' run)].
+    #[arg(long, value_name = "N")]
+    episodes: Option<u64>,
     /// Actions after which an episode gives up (thesis: 30).
     #[arg(long, default_value_t = 30, value_name = "N")]
     max_actions: u32,
@@ -94,9 +95,11 @@ pub struct LearnArgs {
     hold: f64,
     #[command(flatten)]
     noise: NoiseArgs,
-    /// Held-out evaluation cases after learning.
-    #[arg(long, default_value_t = 500, value_name = "N")]
-    eval_cases: usize,
+    /// Held-out evaluation cases after learning [default: 500 simulated, 20 on a device].
+    #[arg(long, value_name = "N")]
+    eval_cases: Option<usize>,
+    #[command(flatten)]
+    port: super::plant::PortArgs,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -158,28 +161,6 @@ pub enum StartArg {
     Random,
     /// Where the previous episode ended.
     Continue,
-}
-
-/// The simulated plant of the configuration.
-pub fn sim_plant(
-    cfg: &ModelConfig,
-    hold_s: f64,
-    noise: SensorNoise,
-    seed: u64,
-) -> Result<SimulatedPlant<TanhHysteresis<TANH_MEMORY>>, CliError> {
-    if !(hold_s.is_finite() && hold_s > 0.0) {
-        return Err(CliError::Usage(format!(
-            "--hold {hold_s}: must be a positive number of seconds"
-        )));
-    }
-    SimulatedPlant::new(
-        cfg,
-        TanhHysteresis::new(cfg.tanh, cfg.wire.ambient_c),
-        hold_s,
-        noise,
-        seed,
-    )
-    .map_err(|e| CliError::Usage(e.to_string()))
 }
 
 /// Strains in percent from a flag, checked against `range` (fractions).
@@ -377,7 +358,15 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         .as_deref()
         .map(|g| strains("--goals", g, GOAL_RANGE))
         .transpose()?;
-    if args.episodes == 0 {
+    let episodes = args.episodes.unwrap_or(if args.port.port.is_some() {
+        100
+    } else {
+        1_000_000
+    });
+    let eval_cases = args
+        .eval_cases
+        .unwrap_or(if args.port.port.is_some() { 20 } else { 500 });
+    if episodes == 0 {
         return Err(CliError::Usage("--episodes 0: must be at least 1".into()));
     }
     if args.max_actions == 0 {
@@ -412,7 +401,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
             AlgorithmArg::Sarsa => Algorithm::Sarsa,
             AlgorithmArg::QLearning => Algorithm::QLearning,
         },
-        episodes: args.episodes,
+        episodes,
         max_actions: args.max_actions,
         tolerance: tol,
         eta: args.eta,
@@ -456,7 +445,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         }
         None => initial_table(disc, args.init.as_deref(), args.gamma)?,
     };
-    let mut plant = sim_plant(cfg, args.hold, noise, args.seed)?;
+    let mut plant = AnyPlant::open(cfg, &args.port, args.hold, noise, args.seed)?;
     let log = args
         .log
         .as_deref()
@@ -466,7 +455,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     let begin = Instant::now();
     let stop = crate::signals::stop_flag();
     let mut progress = Progress {
-        bar: bar(args.episodes, args.quiet, "learning"),
+        bar: bar(episodes, args.quiet, "learning"),
         recent: Default::default(),
         stop: stop.clone(),
         log,
@@ -533,7 +522,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     // on both branches, from another seed.
     let eval_goals = goals.clone();
     let mut cases = random_cases(
-        args.eval_cases,
+        eval_cases,
         GOAL_RANGE,
         &[Branch::Heating, Branch::Cooling],
         args.seed.wrapping_add(0x9e37_79b9),
@@ -543,17 +532,18 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
             c.goal = g[i % g.len()];
         }
     }
-    let mut eval_plant = sim_plant(cfg, args.hold, noise, args.seed.wrapping_add(1))?;
+    // On the simulated wire the evaluation gets a fresh one; a device is the
+    // same rig, evaluated where learning left it.
+    let mut fresh;
+    let eval_plant: &mut AnyPlant = if plant.is_device() {
+        &mut plant
+    } else {
+        fresh = AnyPlant::sim(cfg, args.hold, noise, args.seed.wrapping_add(1))?;
+        &mut fresh
+    };
     let mut controller = PolicyController::new(&policy);
-    let report = evaluate(
-        &mut eval_plant,
-        &mut controller,
-        &cases,
-        tol,
-        30,
-        &mut Quiet,
-    )
-    .map_err(|e| CliError::Plant(e.to_string()))?;
+    let report = evaluate(eval_plant, &mut controller, &cases, tol, 30, &mut Quiet)
+        .map_err(|e| CliError::Plant(e.to_string()))?;
     if let Some(log) = log {
         log.finish()?;
     }

@@ -2,7 +2,9 @@
 
 pub mod bench;
 pub mod characterize;
+pub mod daq;
 pub mod learn;
+pub mod plant;
 pub mod plot;
 pub mod sim;
 pub mod test;

@@ -15,7 +15,8 @@ use sma_rl::plant::Observation;
 use sma_rl::policy::Policy;
 use sma_rl::space::GOAL_RANGE;
 
-use super::learn::{NoiseArgs, log_sample, sim_plant, strains, tolerance};
+use super::learn::{NoiseArgs, log_sample, strains, tolerance};
+use super::plant::{AnyPlant, PortArgs};
 use crate::error::CliError;
 use crate::log::Log;
 use crate::output::write_json;
@@ -55,9 +56,10 @@ pub struct TestArgs {
     /// Actions allowed per case.
     #[arg(long, default_value_t = 30, value_name = "N")]
     max_actions: u32,
-    /// Number of random cases when goals or initial strains are not listed.
-    #[arg(long, default_value_t = 500, value_name = "N")]
-    cases: usize,
+    /// Number of random cases when goals or initial strains are not listed
+    /// [default: 500 simulated, 20 on a device].
+    #[arg(long, value_name = "N")]
+    cases: Option<usize>,
     /// Seed of the random cases and of the sensor noise.
     #[arg(long, default_value_t = 2, value_name = "S")]
     seed: u64,
@@ -66,6 +68,8 @@ pub struct TestArgs {
     hold: f64,
     #[command(flatten)]
     noise: NoiseArgs,
+    #[command(flatten)]
+    port: PortArgs,
     /// Write the report as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -143,7 +147,10 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
     let cases = match (&goals, &initial) {
         (Some(g), Some(i)) => grid_cases(g, i, branches),
         _ => {
-            let mut c = random_cases(args.cases, GOAL_RANGE, branches, args.seed);
+            let n = args
+                .cases
+                .unwrap_or(if args.port.port.is_some() { 20 } else { 500 });
+            let mut c = random_cases(n, GOAL_RANGE, branches, args.seed);
             for (k, case) in c.iter_mut().enumerate() {
                 if let Some(g) = &goals {
                     case.goal = g[k % g.len()];
@@ -155,7 +162,7 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
             c
         }
     };
-    let mut plant = sim_plant(cfg, args.hold, args.noise.noise()?, args.seed)?;
+    let mut plant = AnyPlant::open(cfg, &args.port, args.hold, args.noise.noise()?, args.seed)?;
     let mut pid;
     let mut inverse;
     let mut by_policy;

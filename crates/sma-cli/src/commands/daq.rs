@@ -1,0 +1,118 @@
+//! `sma virtual-daq` (a simulated rig on a pseudo-terminal) and `sma ports`.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+
+use clap::Args;
+use sma_model::ModelConfig;
+use sma_rl::plant::SensorNoise;
+use tokio_serial::SerialPort;
+
+use crate::error::CliError;
+
+/// Serve the DAQ protocol on a pseudo-terminal, with a simulated wire.
+///
+/// Prints `device: PATH` as its first line, then serves until SIGINT or
+/// SIGTERM. The wire is the `--config` one, so it may differ from the model
+/// a learner uses.
+#[derive(Debug, Args)]
+pub struct VirtualDaqArgs {
+    /// Also make a symbolic link at PATH to the pseudo-terminal.
+    #[arg(long, value_name = "PATH")]
+    link: Option<PathBuf>,
+    /// Device seconds per real second (1000: a 15 s hold takes 15 ms).
+    #[arg(long, default_value_t = 1.0, value_name = "X")]
+    time_scale: f64,
+    /// Add sensor noise: σ 0.005 % strain and 0.5 °C.
+    #[arg(long)]
+    noise: bool,
+    /// Seed of the noise.
+    #[arg(long, default_value_t = 1, value_name = "S")]
+    seed: u64,
+}
+
+/// Sensor noise of `--noise`.
+pub const NOISE: SensorNoise = SensorNoise {
+    strain_sigma: 5e-5,
+    temperature_sigma_c: 0.5,
+};
+
+/// Runs `sma virtual-daq`.
+pub fn run(cfg: &ModelConfig, args: &VirtualDaqArgs) -> Result<(), CliError> {
+    if !(args.time_scale.is_finite() && args.time_scale > 0.0 && args.time_scale <= 1e6) {
+        return Err(CliError::Usage(format!(
+            "--time-scale {}: must be above 0 and at most 1e6",
+            args.time_scale
+        )));
+    }
+    let noise = if args.noise {
+        NOISE
+    } else {
+        SensorNoise::default()
+    };
+    let mut device =
+        sma_daq::virtual_device::virtual_device(cfg, args.time_scale, noise, args.seed).map_err(
+            |source| CliError::Param {
+                origin: "device wire".into(),
+                source,
+            },
+        )?;
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| CliError::io("tokio runtime", e))?;
+    let stop = crate::signals::stop_flag();
+    runtime.block_on(async {
+        let (mut master, slave) = tokio_serial::SerialStream::pair()
+            .map_err(|e| CliError::io("pseudo-terminal", e.into()))?;
+        let path = slave.name().unwrap_or_default();
+        // Close our end of the terminal so that a host can open it exclusively;
+        // the terminal lives as long as the master side does.
+        drop(slave);
+        if let Some(link) = &args.link {
+            let _ = std::fs::remove_file(link);
+            std::os::unix::fs::symlink(&path, link)
+                .map_err(|e| CliError::io(link.display().to_string(), e))?;
+        }
+        let mut out = std::io::stdout().lock();
+        writeln!(out, "device: {path}")
+            .and_then(|()| out.flush())
+            .map_err(|e| CliError::io("-", e))?;
+        drop(out);
+        eprintln!(
+            "serving a simulated wire at {} × real time{}; Ctrl-C to stop",
+            args.time_scale,
+            if args.noise {
+                ", with sensor noise"
+            } else {
+                ""
+            }
+        );
+        let served = sma_daq::virtual_device::serve(&mut master, &mut device, || {
+            stop.load(Ordering::Relaxed)
+        })
+        .await;
+        if let Some(link) = &args.link {
+            let _ = std::fs::remove_file(link);
+        }
+        served.map_err(|e| CliError::io(path.clone(), e))
+    })?;
+    eprintln!(
+        "virtual DAQ stopped; the wire was left at {} V",
+        device.voltage_v()
+    );
+    Ok(())
+}
+
+/// Runs `sma ports`.
+pub fn ports() -> Result<(), CliError> {
+    let ports = sma_daq::driver::list_ports();
+    if ports.is_empty() {
+        println!("no serial ports found (a virtual device: `sma virtual-daq` prints its port)");
+    }
+    for p in ports {
+        println!("{p}");
+    }
+    Ok(())
+}

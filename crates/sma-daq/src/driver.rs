@@ -1,0 +1,540 @@
+//! The host driver on tokio-serial, and the plant over it.
+//!
+//! [`Daq`] connects (with retries: a freshly started device, or QEMU's
+//! serial port, may drop the first bytes), checks the protocol version, and
+//! exchanges requests and replies matched by sequence number, with timeouts
+//! and retries of idempotent requests. [`DaqPlant`] implements
+//! [`sma_rl::plant::Plant`], so `sma learn`, `sma test` and `sma sim` run
+//! unchanged on a device.
+
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+use sma_model::{ModelConfig, TanhParams, ThermalModel};
+use sma_rl::plant::{Branch, Observation, Plant};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio_serial::{SerialPortBuilderExt, SerialStream};
+
+use crate::protocol::{
+    Accumulator, DeviceInfo, ErrorCode, Fed, Frame, Limits, MAX_WIRE_FRAME, PROTOCOL_VERSION,
+    Request, Response, Sample, decode, encode,
+};
+
+/// What can go wrong talking to a device; every variant names the port.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum DaqError {
+    /// The port could not be opened.
+    #[error("{port}: cannot open: {source}")]
+    Open {
+        /// The port.
+        port: String,
+        /// The cause.
+        source: tokio_serial::Error,
+    },
+    /// Reading or writing failed (the device went away).
+    #[error("{port}: {source}")]
+    Io {
+        /// The port.
+        port: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// No reply in time.
+    #[error(
+        "{port}: no reply to {request} within {waited_ms} ms (after {attempts} attempts); is the device running?"
+    )]
+    Timeout {
+        /// The port.
+        port: String,
+        /// The request.
+        request: &'static str,
+        /// How long, ms.
+        waited_ms: u64,
+        /// How many times it was sent.
+        attempts: u32,
+    },
+    /// The device refused the request.
+    #[error("{port}: device refused {request}: {code:?}")]
+    Refused {
+        /// The port.
+        port: String,
+        /// The request.
+        request: &'static str,
+        /// Its error code.
+        code: ErrorCode,
+    },
+    /// The device speaks another protocol version.
+    #[error("{port}: device speaks protocol version {found}, this host speaks {PROTOCOL_VERSION}")]
+    Version {
+        /// The port.
+        port: String,
+        /// Its version.
+        found: u16,
+    },
+    /// An unexpected reply.
+    #[error("{port}: unexpected reply to {request}: {reply}")]
+    Unexpected {
+        /// The port.
+        port: String,
+        /// The request.
+        request: &'static str,
+        /// What came back.
+        reply: String,
+    },
+}
+
+fn name_of(req: &Request<'_>) -> &'static str {
+    match req {
+        Request::Hello => "Hello",
+        Request::SetVoltage { .. } => "SetVoltage",
+        Request::Hold { .. } => "Hold",
+        Request::ReadSample => "ReadSample",
+        Request::StartStream { .. } => "StartStream",
+        Request::StopStream => "StopStream",
+        Request::SetLimits(_) => "SetLimits",
+        Request::SetCalibration(_) => "SetCalibration",
+        Request::ClearFault => "ClearFault",
+        Request::Heartbeat => "Heartbeat",
+        Request::TableBegin { .. } => "TableBegin",
+        Request::TableChunk { .. } => "TableChunk",
+        Request::TableCommit => "TableCommit",
+        Request::TableVerify => "TableVerify",
+        Request::RunToGoal { .. } => "RunToGoal",
+        Request::Stop => "Stop",
+    }
+}
+
+/// A connection to a DAQ device.
+pub struct Daq {
+    port_name: String,
+    port: SerialStream,
+    acc: Accumulator,
+    seq: u16,
+    /// Reply timeout for ordinary requests.
+    pub timeout: Duration,
+    /// Attempts for idempotent requests.
+    pub attempts: u32,
+    info: Option<DeviceInfo>,
+    stream: VecDeque<Frame<Sample>>,
+    input: VecDeque<u8>,
+}
+
+impl Daq {
+    /// Opens `port` at `baud` and shakes hands.
+    pub async fn connect(port: &str, baud: u32, timeout: Duration) -> Result<Self, DaqError> {
+        let stream = tokio_serial::new(port, baud)
+            .timeout(timeout)
+            .open_native_async()
+            .map_err(|source| DaqError::Open {
+                port: port.into(),
+                source,
+            })?;
+        let mut daq = Self {
+            port_name: port.into(),
+            port: stream,
+            acc: Accumulator::new(),
+            seq: 0,
+            timeout,
+            attempts: 5,
+            info: None,
+            stream: VecDeque::new(),
+            input: VecDeque::new(),
+        };
+        let info = match daq.request(&Request::Hello).await? {
+            Response::Hello(info) => info,
+            other => return Err(daq.unexpected("Hello", &other)),
+        };
+        if info.protocol_version != PROTOCOL_VERSION {
+            return Err(DaqError::Version {
+                port: port.into(),
+                found: info.protocol_version,
+            });
+        }
+        daq.info = Some(info);
+        daq.request(&Request::ClearFault).await?;
+        Ok(daq)
+    }
+
+    /// What the device said about itself.
+    pub fn info(&self) -> &DeviceInfo {
+        self.info.as_ref().expect("connected")
+    }
+
+    /// The port.
+    pub fn port_name(&self) -> &str {
+        &self.port_name
+    }
+
+    fn unexpected(&self, request: &'static str, reply: &Response) -> DaqError {
+        DaqError::Unexpected {
+            port: self.port_name.clone(),
+            request,
+            reply: format!("{reply:?}"),
+        }
+    }
+
+    fn io(&self, source: std::io::Error) -> DaqError {
+        DaqError::Io {
+            port: self.port_name.clone(),
+            source,
+        }
+    }
+
+    async fn send(&mut self, seq: u16, req: &Request<'_>) -> Result<(), DaqError> {
+        let mut wire = [0u8; MAX_WIRE_FRAME];
+        let n = encode(
+            &Frame {
+                seq,
+                body: req.clone(),
+            },
+            &mut wire,
+        )
+        .map_err(|e| self.io(std::io::Error::other(e.to_string())))?;
+        // A leading delimiter flushes whatever partial frame the device holds.
+        let mut bytes = Vec::with_capacity(n + 1);
+        bytes.push(0);
+        bytes.extend_from_slice(&wire[..n]);
+        self.port.write_all(&bytes).await.map_err(|e| self.io(e))?;
+        self.port.flush().await.map_err(|e| self.io(e))
+    }
+
+    /// Reads frames until one with sequence number `seq` arrives or `deadline`
+    /// passes; stream samples met on the way are queued.
+    async fn receive(&mut self, seq: u16, deadline: Instant) -> Result<Option<Response>, DaqError> {
+        loop {
+            // Decode what is buffered first.
+            while let Some(b) = self.input.pop_front() {
+                if let Fed::Frame(bytes) = self.acc.feed(b) {
+                    if let Ok(frame) = decode::<Response>(bytes) {
+                        match frame.body {
+                            Response::Stream(s) => self.stream.push_back(Frame {
+                                seq: frame.seq,
+                                body: s,
+                            }),
+                            body if frame.seq == seq => return Ok(Some(body)),
+                            // Replies to heartbeats and to timed-out requests.
+                            _ => {}
+                        }
+                    }
+                }
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(None);
+            }
+            let mut buf = [0u8; 1024];
+            match tokio::time::timeout(deadline - now, self.port.read(&mut buf)).await {
+                Ok(Ok(0)) => {
+                    return Err(self.io(std::io::Error::new(
+                        std::io::ErrorKind::UnexpectedEof,
+                        "device closed the port",
+                    )));
+                }
+                Ok(Ok(n)) => self.input.extend(&buf[..n]),
+                Ok(Err(e)) => return Err(self.io(e)),
+                Err(_) => return Ok(None),
+            }
+        }
+    }
+
+    fn next_seq(&mut self) -> u16 {
+        // Sequence 0 is the device's for unsolicited frames.
+        self.seq = self.seq.wrapping_add(1).max(1);
+        self.seq
+    }
+
+    /// Sends `req` and returns its reply; an idempotent request is retried on
+    /// timeout. A refusal is an error.
+    pub async fn request(&mut self, req: &Request<'_>) -> Result<Response, DaqError> {
+        let name = name_of(req);
+        let attempts = if req.is_idempotent() {
+            self.attempts
+        } else {
+            1
+        };
+        let begin = Instant::now();
+        for _ in 0..attempts {
+            let seq = self.next_seq();
+            self.send(seq, req).await?;
+            if let Some(reply) = self.receive(seq, Instant::now() + self.timeout).await? {
+                if let Response::Error(code) = reply {
+                    return Err(DaqError::Refused {
+                        port: self.port_name.clone(),
+                        request: name,
+                        code,
+                    });
+                }
+                return Ok(reply);
+            }
+        }
+        Err(DaqError::Timeout {
+            port: self.port_name.clone(),
+            request: name,
+            waited_ms: begin.elapsed().as_millis() as u64,
+            attempts,
+        })
+    }
+
+    /// Holds `voltage_v` for `duration_s` of device time and returns the
+    /// sample at its end; heartbeats keep the watchdog fed meanwhile.
+    pub async fn hold(&mut self, voltage_v: f64, duration_s: f64) -> Result<Sample, DaqError> {
+        let req = Request::Hold {
+            voltage_v: voltage_v as f32,
+            duration_s: duration_s as f32,
+        };
+        let seq = self.next_seq();
+        self.send(seq, &req).await?;
+        let scale = f64::from(self.info().time_scale).max(1e-6);
+        let wall = Duration::from_secs_f64(duration_s / scale);
+        let deadline = Instant::now() + wall + self.timeout;
+        let beat = Duration::from_millis(u64::from(self.info().limits.watchdog_ms / 4).max(10));
+        loop {
+            let next_beat = (Instant::now() + beat).min(deadline);
+            match self.receive(seq, next_beat).await? {
+                Some(Response::Sample(s)) => return Ok(s),
+                Some(Response::Error(code)) => {
+                    return Err(DaqError::Refused {
+                        port: self.port_name.clone(),
+                        request: "Hold",
+                        code,
+                    });
+                }
+                Some(other) => return Err(self.unexpected("Hold", &other)),
+                None if Instant::now() >= deadline => {
+                    return Err(DaqError::Timeout {
+                        port: self.port_name.clone(),
+                        request: "Hold",
+                        waited_ms: (wall + self.timeout).as_millis() as u64,
+                        attempts: 1,
+                    });
+                }
+                None => {
+                    // Heartbeat without waiting for its Ack (it is dropped on receipt).
+                    let hb = self.next_seq();
+                    self.send(hb, &Request::Heartbeat).await?;
+                }
+            }
+        }
+    }
+
+    /// Starts streaming at `rate_hz` samples per device second.
+    pub async fn start_stream(&mut self, rate_hz: f64) -> Result<(), DaqError> {
+        self.stream.clear();
+        self.request(&Request::StartStream {
+            rate_hz: rate_hz as f32,
+        })
+        .await
+        .map(|_| ())
+    }
+
+    /// Stops streaming (samples already received stay queued).
+    pub async fn stop_stream(&mut self) -> Result<(), DaqError> {
+        self.request(&Request::StopStream).await.map(|_| ())
+    }
+
+    /// The next streamed sample (with its stream counter), waiting up to the timeout.
+    pub async fn next_sample(&mut self) -> Result<Option<Frame<Sample>>, DaqError> {
+        if let Some(s) = self.stream.pop_front() {
+            return Ok(Some(s));
+        }
+        // Sequence 0 is never a request's, so this only collects the stream.
+        let deadline = Instant::now() + self.timeout;
+        while self.stream.is_empty() && Instant::now() < deadline {
+            let _ = self
+                .receive(0, deadline.min(Instant::now() + Duration::from_millis(5)))
+                .await?;
+        }
+        Ok(self.stream.pop_front())
+    }
+
+    /// Sets the limits.
+    pub async fn set_limits(&mut self, limits: Limits) -> Result<(), DaqError> {
+        self.request(&Request::SetLimits(limits)).await.map(|_| ())
+    }
+}
+
+/// The plant over a DAQ connection: what `sma learn --port` drives.
+pub struct DaqPlant {
+    runtime: tokio::runtime::Runtime,
+    daq: Daq,
+    hold_s: f64,
+    model: ModelConfig,
+    max_voltage_v: f64,
+    actions: u64,
+    resets: u64,
+    last: Option<Observation>,
+}
+
+impl DaqPlant {
+    /// Connects to `port`. `model` is the host's model of the wire (the
+    /// learner's): it gives the strain range, the resistance for energy
+    /// figures, and a first guess when reaching initial states.
+    pub fn connect(
+        port: &str,
+        baud: u32,
+        hold_s: f64,
+        model: &ModelConfig,
+        timeout: Duration,
+    ) -> Result<Self, DaqError> {
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .map_err(|source| DaqError::Io {
+                port: port.into(),
+                source,
+            })?;
+        let daq = runtime.block_on(Daq::connect(port, baud, timeout))?;
+        let max_voltage_v =
+            f64::from(daq.info().limits.max_voltage_v).min(model.supply.max_voltage_v);
+        Ok(Self {
+            runtime,
+            daq,
+            hold_s,
+            model: *model,
+            max_voltage_v,
+            actions: 0,
+            resets: 0,
+            last: None,
+        })
+    }
+
+    /// What the device said about itself.
+    pub fn info(&self) -> &DeviceInfo {
+        self.daq.info()
+    }
+
+    fn observation(s: &Sample) -> Observation {
+        Observation {
+            time_s: s.time_us as f64 * 1e-6,
+            voltage_v: f64::from(s.voltage_v),
+            temperature_c: f64::from(s.temperature_c),
+            strain: f64::from(s.strain),
+        }
+    }
+
+    fn hold(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, DaqError> {
+        let s = self
+            .runtime
+            .block_on(self.daq.hold(voltage_v, duration_s))?;
+        let obs = Self::observation(&s);
+        self.last = Some(obs);
+        Ok(obs)
+    }
+
+    /// Sets 0 V (on the way out; errors are ignored, the watchdog covers them).
+    pub fn zero(&mut self) {
+        let _ = self
+            .runtime
+            .block_on(self.daq.request(&Request::SetVoltage { voltage_v: 0.0 }));
+    }
+}
+
+impl Plant for DaqPlant {
+    type Error = DaqError;
+
+    fn observe(&mut self) -> Result<Observation, DaqError> {
+        match self
+            .runtime
+            .block_on(self.daq.request(&Request::ReadSample))?
+        {
+            Response::Sample(s) => Ok(Self::observation(&s)),
+            other => Err(self.daq.unexpected("ReadSample", &other)),
+        }
+    }
+
+    fn apply(&mut self, voltage_v: f64) -> Result<Observation, DaqError> {
+        let obs = self.hold(voltage_v.clamp(0.0, self.max_voltage_v), self.hold_s)?;
+        self.actions += 1;
+        Ok(obs)
+    }
+
+    /// Saturates (0 V or the supply limit for two action periods), then
+    /// approaches the strain along the branch in steps of 0.2 °C of
+    /// steady-state temperature, starting 2 °C short of where the host's
+    /// model puts it, until the measured strain reaches it.
+    fn reach(&mut self, branch: Branch, strain: f64) -> Result<Observation, DaqError> {
+        let thermal: ThermalModel = self.model.wire.thermal();
+        let tanh: TanhParams = self.model.tanh;
+        let (cold, hot) = (
+            thermal.ambient_c,
+            thermal.steady_state_c(self.max_voltage_v),
+        );
+        let on_branch = |t: f64| match branch {
+            Branch::Heating => tanh.major_heating_strain(t),
+            Branch::Cooling => tanh.major_cooling_strain(t),
+        };
+        let (mut a, mut b) = (cold, hot);
+        for _ in 0..48 {
+            let m = 0.5 * (a + b);
+            if on_branch(m) < strain { a = m } else { b = m }
+        }
+        let guess = 0.5 * (a + b);
+        let volts = |t: f64| {
+            thermal
+                .voltage_for_steady_state(t.clamp(cold, hot))
+                .unwrap_or(0.0)
+        };
+        let (start_v, step) = match branch {
+            Branch::Heating => (0.0, 0.2),
+            Branch::Cooling => (self.max_voltage_v, -0.2),
+        };
+        let mut obs = self.hold(start_v, 2.0 * self.hold_s)?;
+        self.resets += 1;
+        let mut t = guess - 10.0 * step;
+        for _ in 0..400 {
+            obs = self.hold(volts(t), self.hold_s)?;
+            self.resets += 1;
+            let reached = match branch {
+                Branch::Heating => obs.strain >= strain,
+                Branch::Cooling => obs.strain <= strain,
+            };
+            if reached || t <= cold || t >= hot {
+                break;
+            }
+            t += step;
+        }
+        Ok(obs)
+    }
+
+    fn hold_s(&self) -> f64 {
+        self.hold_s
+    }
+
+    fn max_voltage_v(&self) -> f64 {
+        self.max_voltage_v
+    }
+
+    fn strain_range(&self) -> (f64, f64) {
+        (
+            self.model.preisach.strain_min,
+            self.model.preisach.strain_max,
+        )
+    }
+
+    fn resistance_ohm(&self) -> f64 {
+        self.model.wire.resistance_ohm
+    }
+
+    fn actions(&self) -> u64 {
+        self.actions
+    }
+
+    fn reset_actions(&self) -> u64 {
+        self.resets
+    }
+}
+
+impl Drop for DaqPlant {
+    fn drop(&mut self) {
+        // Leave the wire at 0 V.
+        self.zero();
+    }
+}
+
+/// Serial ports the system knows of.
+pub fn list_ports() -> Vec<String> {
+    tokio_serial::available_ports()
+        .map(|v| v.into_iter().map(|p| p.port_name).collect())
+        .unwrap_or_default()
+}

@@ -1,0 +1,478 @@
+//! The wire protocol: message types, framing, CRC. `no_std`, no allocator.
+//!
+//! A frame on the wire is `COBS(postcard(Frame) ‖ CRC-32 LE) 0x00`:
+//! the [`Frame`] (sequence number and message) encoded with postcard, the
+//! CRC-32 (ISO-HDLC, the zlib one) of those bytes appended little-endian,
+//! the whole COBS-encoded so it holds no zero byte, then one `0x00`
+//! delimiter. At most [`MAX_FRAME`] bytes before COBS. See
+//! `docs/protocol.md` for the byte layout and an example in hex.
+
+use serde::{Deserialize, Serialize};
+
+/// Protocol version, sent in [`DeviceInfo`]; a host refuses other versions.
+pub const PROTOCOL_VERSION: u16 = 1;
+/// Largest frame before COBS encoding (postcard bytes + 4 CRC bytes).
+pub const MAX_FRAME: usize = 192;
+/// Largest frame on the wire (COBS overhead and the delimiter included).
+pub const MAX_WIRE_FRAME: usize = MAX_FRAME + MAX_FRAME / 254 + 2;
+/// Largest policy-table chunk.
+pub const MAX_CHUNK: usize = 128;
+
+const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+
+/// A message with its sequence number. A reply carries the sequence number
+/// of its request; streamed samples carry their own counter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Frame<T> {
+    /// Sequence number.
+    pub seq: u16,
+    /// The message.
+    pub body: T,
+}
+
+/// Safety limits the device enforces.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Limits {
+    /// Highest voltage the device will apply, V; commands above are clamped.
+    pub max_voltage_v: f32,
+    /// Temperature above which the device latches 0 V until cleared, °C.
+    pub max_temperature_c: f32,
+    /// Time without a frame from the host after which the device sets 0 V, ms.
+    pub watchdog_ms: u32,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            max_voltage_v: 2.8,
+            max_temperature_c: 120.0,
+            watchdog_ms: 1000,
+        }
+    }
+}
+
+/// Calibration of the two sensors: raw ADC counts to physical units.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Calibration {
+    /// Thermocouple: °C per count.
+    pub thermocouple_c_per_count: f32,
+    /// Thermocouple: °C at 0 counts.
+    pub thermocouple_offset_c: f32,
+    /// Position transducer: mm per count.
+    pub position_mm_per_count: f32,
+    /// Position transducer: counts at the un-actuated (martensitic) length.
+    pub position_zero_counts: i32,
+    /// Martensitic wire length `L`, mm (strain = ΔL / L, Eq. 7).
+    pub length_mm: f32,
+}
+
+impl Default for Calibration {
+    fn default() -> Self {
+        Self {
+            thermocouple_c_per_count: 0.01,
+            thermocouple_offset_c: 0.0,
+            position_mm_per_count: 0.0001,
+            position_zero_counts: 0,
+            length_mm: 130.0,
+        }
+    }
+}
+
+impl Calibration {
+    /// Temperature of a thermocouple reading, °C.
+    pub fn temperature_c(&self, raw: i32) -> f32 {
+        self.thermocouple_offset_c + self.thermocouple_c_per_count * raw as f32
+    }
+
+    /// Contraction ΔL of a position reading, mm.
+    pub fn contraction_mm(&self, raw: i32) -> f32 {
+        self.position_mm_per_count * (raw - self.position_zero_counts) as f32
+    }
+
+    /// Thermocouple counts of a temperature (the inverse, for simulated boards).
+    pub fn thermocouple_counts(&self, temperature_c: f64) -> i32 {
+        libm::round(
+            (temperature_c - f64::from(self.thermocouple_offset_c))
+                / f64::from(self.thermocouple_c_per_count),
+        ) as i32
+    }
+
+    /// Position counts of a contraction (the inverse, for simulated boards).
+    pub fn position_counts(&self, contraction_mm: f64) -> i32 {
+        self.position_zero_counts
+            + libm::round(contraction_mm / f64::from(self.position_mm_per_count)) as i32
+    }
+}
+
+/// Status flags of a [`Sample`].
+pub mod status {
+    /// The watchdog tripped: no frame from the host in time; 0 V applied.
+    pub const WATCHDOG: u16 = 1 << 0;
+    /// The over-temperature cutoff latched 0 V (until `ClearFault`).
+    pub const OVER_TEMPERATURE: u16 = 1 << 1;
+    /// The last voltage command was above the limit and was clamped.
+    pub const CLAMPED: u16 = 1 << 2;
+    /// Samples are being streamed.
+    pub const STREAMING: u16 = 1 << 3;
+    /// A hold is in progress.
+    pub const HOLDING: u16 = 1 << 4;
+}
+
+/// One measurement of the rig.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Sample {
+    /// Device time, µs.
+    pub time_us: u64,
+    /// Voltage applied, V.
+    pub voltage_v: f32,
+    /// Thermocouple, raw counts.
+    pub thermocouple_raw: i32,
+    /// Thermocouple, calibrated, °C.
+    pub temperature_c: f32,
+    /// Position transducer, raw counts.
+    pub position_raw: i32,
+    /// Contraction ΔL, calibrated, mm.
+    pub contraction_mm: f32,
+    /// Strain ΔL / L, fraction.
+    pub strain: f32,
+    /// [`status`] flags.
+    pub status: u16,
+}
+
+/// What a device tells about itself.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DeviceInfo {
+    /// [`PROTOCOL_VERSION`] of the device.
+    pub protocol_version: u16,
+    /// Device name, NUL-padded ASCII.
+    pub name: [u8; 16],
+    /// Firmware version, `major.minor.patch`.
+    pub firmware_version: [u8; 3],
+    /// [`capability`] flags.
+    pub capabilities: u32,
+    /// The limits in force.
+    pub limits: Limits,
+    /// Device seconds per wall-clock second (1 on real hardware).
+    pub time_scale: f32,
+}
+
+impl DeviceInfo {
+    /// The name as text.
+    pub fn name(&self) -> &str {
+        let end = self
+            .name
+            .iter()
+            .position(|&b| b == 0)
+            .unwrap_or(self.name.len());
+        core::str::from_utf8(&self.name[..end]).unwrap_or("?")
+    }
+}
+
+/// Capability flags of [`DeviceInfo`].
+pub mod capability {
+    /// Timed holds (`Hold`).
+    pub const HOLD: u32 = 1 << 0;
+    /// Sample streaming.
+    pub const STREAM: u32 = 1 << 1;
+    /// Policy tables in flash and standalone runs.
+    pub const POLICY_TABLE: u32 = 1 << 2;
+    /// A simulated wire rather than a real one.
+    pub const SIMULATED: u32 = 1 << 3;
+}
+
+/// Host → device.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Request<'a> {
+    /// Handshake: answered with [`Response::Hello`].
+    Hello,
+    /// Apply a voltage until told otherwise: answered with a sample.
+    SetVoltage {
+        /// Volts.
+        voltage_v: f32,
+    },
+    /// Apply a voltage for a duration of device time, then answer with the
+    /// sample at its end.
+    Hold {
+        /// Volts.
+        voltage_v: f32,
+        /// Device seconds.
+        duration_s: f32,
+    },
+    /// Answered with the current sample.
+    ReadSample,
+    /// Stream samples at a rate of device time; answered with [`Response::Ack`].
+    StartStream {
+        /// Samples per device second.
+        rate_hz: f32,
+    },
+    /// Stop streaming.
+    StopStream,
+    /// Set the safety limits.
+    SetLimits(Limits),
+    /// Set the sensor calibration.
+    SetCalibration(Calibration),
+    /// Clear a latched over-temperature or watchdog fault.
+    ClearFault,
+    /// Keeps the watchdog fed; answered with [`Response::Ack`].
+    Heartbeat,
+    /// Start a policy-table transfer.
+    TableBegin {
+        /// Table bytes to come.
+        length: u32,
+        /// CRC-32 of the whole table.
+        crc32: u32,
+    },
+    /// Part of a policy table.
+    TableChunk {
+        /// Offset of `data` in the table.
+        offset: u32,
+        /// At most [`MAX_CHUNK`] bytes.
+        #[serde(borrow)]
+        data: &'a [u8],
+    },
+    /// Verify the transferred table and make it active.
+    TableCommit,
+    /// Report the active table.
+    TableVerify,
+    /// Reach a goal by the device's own table lookup.
+    RunToGoal {
+        /// Goal strain, fraction.
+        goal_strain: f32,
+        /// Tolerance, fraction.
+        tolerance: f32,
+    },
+    /// Stop a standalone run, 0 V.
+    Stop,
+}
+
+impl Request<'_> {
+    /// Whether sending it twice does no harm, so a lost reply may be retried.
+    pub fn is_idempotent(&self) -> bool {
+        !matches!(
+            self,
+            Request::Hold { .. }
+                | Request::TableChunk { .. }
+                | Request::TableBegin { .. }
+                | Request::TableCommit
+                | Request::RunToGoal { .. }
+        )
+    }
+}
+
+/// Typed error codes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[non_exhaustive]
+pub enum ErrorCode {
+    /// The frame could not be decoded.
+    BadFrame,
+    /// A value was out of range (a negative duration, NaN, …).
+    BadValue,
+    /// The device does not implement this request.
+    Unsupported,
+    /// A fault is latched (over-temperature or watchdog); clear it first.
+    Faulted,
+    /// The device is busy (a hold in progress).
+    Busy,
+}
+
+/// Device → host.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Response {
+    /// Handshake reply.
+    Hello(DeviceInfo),
+    /// A sample, in reply to a request (its sequence number).
+    Sample(Sample),
+    /// A streamed sample; its sequence number is the stream's own counter.
+    Stream(Sample),
+    /// Done.
+    Ack,
+    /// Refused.
+    Error(ErrorCode),
+}
+
+/// Why a frame was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum FrameError {
+    /// More than [`MAX_FRAME`] bytes before the delimiter; dropped.
+    Oversized,
+    /// Not valid COBS.
+    Cobs,
+    /// Shorter than a CRC.
+    Short,
+    /// The CRC does not match.
+    Crc {
+        /// CRC in the frame.
+        found: u32,
+        /// CRC of the bytes.
+        computed: u32,
+    },
+    /// The bytes are not a message of the expected type.
+    Decode,
+    /// The buffer for the encoded frame is too small.
+    BufferFull,
+}
+
+impl core::fmt::Display for FrameError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            FrameError::Oversized => write!(f, "frame longer than {MAX_FRAME} bytes"),
+            FrameError::Cobs => write!(f, "invalid COBS encoding"),
+            FrameError::Short => write!(f, "frame shorter than its CRC"),
+            FrameError::Crc { found, computed } => write!(
+                f,
+                "CRC mismatch: frame says {found:#010x}, bytes give {computed:#010x}"
+            ),
+            FrameError::Decode => write!(f, "not a valid message"),
+            FrameError::BufferFull => write!(f, "encode buffer too small"),
+        }
+    }
+}
+
+/// Encodes `frame` into `out` (at least [`MAX_WIRE_FRAME`] bytes), delimiter
+/// included; returns the bytes used.
+pub fn encode<T: Serialize>(frame: &Frame<T>, out: &mut [u8]) -> Result<usize, FrameError> {
+    let mut raw = [0u8; MAX_FRAME];
+    let n = postcard::to_slice(frame, &mut raw[..MAX_FRAME - 4])
+        .map_err(|_| FrameError::BufferFull)?
+        .len();
+    let crc = CRC.checksum(&raw[..n]);
+    raw[n..n + 4].copy_from_slice(&crc.to_le_bytes());
+    let m = cobs::try_encode(&raw[..n + 4], out).map_err(|_| FrameError::BufferFull)?;
+    if m >= out.len() {
+        return Err(FrameError::BufferFull);
+    }
+    out[m] = 0;
+    Ok(m + 1)
+}
+
+/// Decodes one frame's bytes (between delimiters, COBS-encoded) in place.
+pub fn decode<'a, T: Deserialize<'a>>(wire: &'a mut [u8]) -> Result<Frame<T>, FrameError> {
+    let n = cobs::decode_in_place(wire).map_err(|_| FrameError::Cobs)?;
+    if n < 4 {
+        return Err(FrameError::Short);
+    }
+    let (body, tail) = wire[..n].split_at(n - 4);
+    let found = u32::from_le_bytes([tail[0], tail[1], tail[2], tail[3]]);
+    let computed = CRC.checksum(body);
+    if found != computed {
+        return Err(FrameError::Crc { found, computed });
+    }
+    let body: &'a [u8] = &wire[..n - 4];
+    postcard::from_bytes(body).map_err(|_| FrameError::Decode)
+}
+
+/// Collects bytes from a stream into frames, resynchronizing at every
+/// delimiter: garbage, a truncated frame or an oversized one costs at most
+/// the frame it is in.
+#[derive(Debug, Clone)]
+pub struct Accumulator {
+    buf: [u8; MAX_WIRE_FRAME],
+    len: usize,
+    overflowed: bool,
+}
+
+impl Default for Accumulator {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// What one byte of input completed.
+#[derive(Debug, PartialEq, Eq)]
+pub enum Fed<'a> {
+    /// Nothing yet.
+    Pending,
+    /// The bytes of one frame (COBS-encoded, without the delimiter), to
+    /// [`decode`].
+    Frame(&'a mut [u8]),
+    /// A frame was too long and was dropped.
+    Oversized,
+}
+
+impl Accumulator {
+    /// An empty accumulator.
+    pub const fn new() -> Self {
+        Self {
+            buf: [0; MAX_WIRE_FRAME],
+            len: 0,
+            overflowed: false,
+        }
+    }
+
+    /// Feeds one byte.
+    pub fn feed(&mut self, byte: u8) -> Fed<'_> {
+        if byte == 0 {
+            let (n, over) = (self.len, self.overflowed);
+            self.len = 0;
+            self.overflowed = false;
+            if over {
+                return Fed::Oversized;
+            }
+            if n == 0 {
+                return Fed::Pending; // back-to-back delimiters
+            }
+            return Fed::Frame(&mut self.buf[..n]);
+        }
+        if self.overflowed {
+            return Fed::Pending;
+        }
+        if self.len == self.buf.len() {
+            self.overflowed = true;
+            return Fed::Pending;
+        }
+        self.buf[self.len] = byte;
+        self.len += 1;
+        Fed::Pending
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_round_trip() {
+        let mut wire = [0u8; MAX_WIRE_FRAME];
+        let f = Frame {
+            seq: 7,
+            body: Request::Hold {
+                voltage_v: 1.5,
+                duration_s: 15.0,
+            },
+        };
+        let n = encode(&f, &mut wire).expect("fits");
+        assert_eq!(wire[n - 1], 0);
+        assert!(!wire[..n - 1].contains(&0));
+        let back: Frame<Request> = decode(&mut wire[..n - 1]).expect("valid");
+        assert_eq!(back, f);
+        let mut chunk = [0u8; MAX_WIRE_FRAME];
+        let data = [0u8, 1, 2, 0, 255];
+        let f = Frame {
+            seq: 1,
+            body: Request::TableChunk {
+                offset: 64,
+                data: &data,
+            },
+        };
+        let n = encode(&f, &mut chunk).expect("fits");
+        let back: Frame<Request> = decode(&mut chunk[..n - 1]).expect("valid");
+        assert_eq!(back, f);
+    }
+
+    #[test]
+    fn a_flipped_bit_is_caught() {
+        let mut wire = [0u8; MAX_WIRE_FRAME];
+        let n = encode(
+            &Frame {
+                seq: 3,
+                body: Response::Ack,
+            },
+            &mut wire,
+        )
+        .expect("fits");
+        wire[1] ^= 0x10;
+        let r: Result<Frame<Response>, _> = decode(&mut wire[..n - 1]);
+        assert!(r.is_err());
+    }
+}

@@ -1,0 +1,228 @@
+//! The virtual DAQ device: the shared [`Device`](crate::device::Device)
+//! logic on a simulated wire, served over a pseudo-terminal.
+
+use std::time::{Duration, Instant};
+
+use sma_model::{ModelConfig, TanhHysteresis, Wire};
+use sma_rl::plant::SensorNoise;
+use sma_rl::rng::Rng;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+
+use crate::device::{Board, Device};
+use crate::protocol::{
+    Accumulator, Calibration, ErrorCode, Fed, Frame, MAX_WIRE_FRAME, Request, Response, capability,
+    decode, encode,
+};
+
+/// A simulated rig: the model wire, an ADC-like calibration and a clock
+/// that runs `time_scale` times real time.
+pub struct VirtualBoard {
+    wire: Wire<TanhHysteresis<16>>,
+    calibration: Calibration,
+    origin: Instant,
+    time_scale: f64,
+    physics_us: u64,
+    voltage_v: f64,
+    noise: SensorNoise,
+    rng: Rng,
+}
+
+impl VirtualBoard {
+    /// A board around the wire of `config`, fully martensitic at ambient.
+    pub fn new(
+        config: &ModelConfig,
+        time_scale: f64,
+        noise: SensorNoise,
+        seed: u64,
+    ) -> Result<Self, sma_model::ParamError> {
+        config.validate()?;
+        let mut wire = Wire::new(
+            config.wire,
+            TanhHysteresis::new(config.tanh, config.wire.ambient_c),
+        )?;
+        wire.reset_martensite(config.wire.ambient_c);
+        Ok(Self {
+            wire,
+            calibration: Self::calibration(config),
+            origin: Instant::now(),
+            time_scale,
+            physics_us: 0,
+            voltage_v: 0.0,
+            noise,
+            rng: Rng::new(seed),
+        })
+    }
+
+    /// The calibration this board's sensors follow (the device must be set to it).
+    pub fn calibration(config: &ModelConfig) -> Calibration {
+        Calibration {
+            length_mm: (config.wire.length_m * 1e3) as f32,
+            ..Calibration::default()
+        }
+    }
+
+    /// The true strain now.
+    pub fn strain(&self) -> f64 {
+        self.wire.state().strain
+    }
+}
+
+impl Board for VirtualBoard {
+    fn thermocouple_raw(&mut self) -> i32 {
+        let t =
+            self.wire.state().temperature_c + self.noise.temperature_sigma_c * self.rng.normal();
+        self.calibration.thermocouple_counts(t)
+    }
+
+    fn position_raw(&mut self) -> i32 {
+        let strain = self.wire.state().strain + self.noise.strain_sigma * self.rng.normal();
+        self.calibration
+            .position_counts(strain * f64::from(self.calibration.length_mm))
+    }
+
+    fn set_voltage(&mut self, voltage_v: f32) {
+        self.voltage_v = f64::from(voltage_v);
+    }
+
+    fn now_us(&mut self) -> u64 {
+        (self.origin.elapsed().as_secs_f64() * self.time_scale * 1e6) as u64
+    }
+
+    fn wall_us(&mut self) -> u64 {
+        self.origin.elapsed().as_micros() as u64
+    }
+
+    fn advance_to(&mut self, time_us: u64) {
+        if time_us > self.physics_us {
+            let dt = (time_us - self.physics_us) as f64 * 1e-6;
+            // A hold of a finite, non-negative duration at a checked voltage cannot fail.
+            let _ = self.wire.hold(self.voltage_v, dt);
+            self.physics_us = time_us;
+        }
+    }
+}
+
+/// A device with the virtual board, its calibration set.
+pub fn virtual_device(
+    config: &ModelConfig,
+    time_scale: f64,
+    noise: SensorNoise,
+    seed: u64,
+) -> Result<Device<VirtualBoard>, sma_model::ParamError> {
+    let board = VirtualBoard::new(config, time_scale, noise, seed)?;
+    let mut device = Device::new(
+        board,
+        "sma-virtual",
+        version(),
+        capability::SIMULATED,
+        time_scale as f32,
+    );
+    device.set_calibration(VirtualBoard::calibration(config));
+    let mut limits = device.limits();
+    limits.max_voltage_v = config.supply.max_voltage_v as f32;
+    device.set_limits(limits);
+    Ok(device)
+}
+
+fn version() -> [u8; 3] {
+    let mut v = env!("CARGO_PKG_VERSION")
+        .split('.')
+        .map(|p| p.parse::<u8>().unwrap_or(0));
+    [
+        v.next().unwrap_or(0),
+        v.next().unwrap_or(0),
+        v.next().unwrap_or(0),
+    ]
+}
+
+/// Serves `device` on `port` until `stop` returns true or the port fails.
+/// Every frame the host sends is answered; timed events (hold ends, stream
+/// samples, the watchdog) are run as they fall due.
+pub async fn serve<P>(
+    port: &mut P,
+    device: &mut Device<VirtualBoard>,
+    stop: impl Fn() -> bool,
+) -> std::io::Result<()>
+where
+    P: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
+{
+    let mut acc = Accumulator::new();
+    let mut input = [0u8; 1024];
+    let mut out: Vec<u8> = Vec::with_capacity(4096);
+    let mut wire = [0u8; MAX_WIRE_FRAME];
+    let scale = f64::from(device_scale(device));
+    while !stop() {
+        // Sleep until the next timed event, but wake at least every 2 ms for
+        // the watchdog and the stop flag.
+        let now = device.board.now_us();
+        let wait_us = device.next_event_us().map_or(2000.0, |t| {
+            (t.saturating_sub(now) as f64 / scale).min(2000.0)
+        });
+        let read =
+            tokio::time::timeout(Duration::from_micros(wait_us as u64), port.read(&mut input))
+                .await;
+        if let Ok(r) = read {
+            let n = match r {
+                Ok(n) => n,
+                // No host has the terminal open (EIO on a pty master): wait for one.
+                Err(e) if no_host(&e) => 0,
+                Err(e) => return Err(e),
+            };
+            if n == 0 {
+                tokio::time::sleep(Duration::from_millis(2)).await;
+            }
+            for &b in &input[..n] {
+                let reply = match acc.feed(b) {
+                    Fed::Pending => None,
+                    Fed::Oversized => Some(Frame {
+                        seq: 0,
+                        body: Response::Error(ErrorCode::BadFrame),
+                    }),
+                    Fed::Frame(bytes) => match decode::<Request<'_>>(bytes) {
+                        Ok(frame) => device.handle(&frame),
+                        Err(_) => Some(Frame {
+                            seq: 0,
+                            body: Response::Error(ErrorCode::BadFrame),
+                        }),
+                    },
+                };
+                if let Some(reply) = reply {
+                    push(&mut out, &mut wire, &reply);
+                }
+            }
+        }
+        let watchdog_was = device.flags() & crate::protocol::status::WATCHDOG;
+        device.poll(&mut |frame| push(&mut out, &mut wire, &frame));
+        if device.flags() & crate::protocol::status::WATCHDOG != watchdog_was {
+            eprintln!(
+                "watchdog: no frame from the host for {} ms; 0 V applied",
+                device.host_silence_us() / 1000
+            );
+        }
+        if !out.is_empty() {
+            match port.write_all(&out).await {
+                Ok(()) => {}
+                // Nobody to hear it: the host went away.
+                Err(e) if no_host(&e) => {}
+                Err(e) => return Err(e),
+            }
+            out.clear();
+        }
+    }
+    Ok(())
+}
+
+/// A pty master whose terminal no process has open reads and writes EIO.
+fn no_host(e: &std::io::Error) -> bool {
+    e.raw_os_error() == Some(5)
+}
+
+fn device_scale(device: &Device<VirtualBoard>) -> f32 {
+    device.board.time_scale as f32
+}
+
+fn push(out: &mut Vec<u8>, wire: &mut [u8; MAX_WIRE_FRAME], frame: &Frame<Response>) {
+    if let Ok(n) = encode(frame, wire) {
+        out.extend_from_slice(&wire[..n]);
+    }
+}

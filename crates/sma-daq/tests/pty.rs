@@ -1,0 +1,133 @@
+//! The host driver and the virtual device over a real pseudo-terminal.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use sma_daq::driver::Daq;
+use sma_daq::protocol::{Request, Response};
+use sma_daq::virtual_device::{serve, virtual_device};
+use sma_model::ModelConfig;
+use sma_rl::plant::SensorNoise;
+use tokio_serial::SerialPort;
+
+/// Starts a virtual device on a new pty; returns the path and a stop flag.
+fn start_device(time_scale: f64) -> (String, Arc<AtomicBool>, std::thread::JoinHandle<()>) {
+    let (tx, rx) = std::sync::mpsc::channel();
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    let handle = std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .expect("runtime");
+        rt.block_on(async move {
+            let (mut master, slave) = tokio_serial::SerialStream::pair().expect("pty");
+            tx.send(slave.name().expect("pty name")).expect("send");
+            drop(slave);
+            let mut device = virtual_device(
+                &ModelConfig::default(),
+                time_scale,
+                SensorNoise::default(),
+                1,
+            )
+            .expect("device");
+            serve(&mut master, &mut device, || flag.load(Ordering::Relaxed))
+                .await
+                .expect("serves");
+        });
+    });
+    (rx.recv().expect("path"), stop, handle)
+}
+
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("runtime")
+}
+
+#[test]
+fn round_trip_over_a_pty() {
+    let (path, stop, handle) = start_device(1000.0);
+    let rt = runtime();
+    rt.block_on(async {
+        let mut daq = Daq::connect(&path, 115_200, Duration::from_millis(500))
+            .await
+            .expect("connects");
+        assert_eq!(daq.info().name(), "sma-virtual");
+        assert_eq!(daq.info().time_scale, 1000.0);
+        let hot = daq.hold(2.8, 15.0).await.expect("hold");
+        assert!(hot.strain > 0.032, "fully actuated: {}", hot.strain);
+        assert!((hot.temperature_c - 99.7).abs() < 0.5);
+        let cold = daq.hold(0.0, 15.0).await.expect("hold");
+        assert!(cold.strain < 0.001);
+        assert!(
+            cold.time_us >= 30_000_000,
+            "device time advanced by both holds"
+        );
+        match daq
+            .request(&Request::SetVoltage { voltage_v: 9.0 })
+            .await
+            .expect("reply")
+        {
+            Response::Sample(s) => assert_eq!(s.voltage_v, 2.8, "clamped at the limit"),
+            other => panic!("{other:?}"),
+        }
+        daq.request(&Request::SetVoltage { voltage_v: 0.0 })
+            .await
+            .expect("reply");
+    });
+    stop.store(true, Ordering::Relaxed);
+    handle.join().expect("device thread");
+}
+
+#[test]
+fn streams_at_a_kilohertz_for_ten_device_seconds_without_loss() {
+    // Time scale 2: ten device seconds in five real ones, 2,000 frames a second.
+    let (path, stop, handle) = start_device(2.0);
+    let rt = runtime();
+    rt.block_on(async {
+        let mut daq = Daq::connect(&path, 115_200, Duration::from_millis(500))
+            .await
+            .expect("connects");
+        daq.request(&Request::SetVoltage { voltage_v: 1.9 })
+            .await
+            .expect("voltage");
+        daq.start_stream(1000.0).await.expect("stream");
+        let mut got = Vec::with_capacity(10_000);
+        while got.len() < 10_000 {
+            let f = daq
+                .next_sample()
+                .await
+                .expect("port ok")
+                .expect("samples keep coming");
+            got.push(f);
+            if got.len() % 500 == 0 {
+                daq.request(&Request::Heartbeat).await.expect("heartbeat");
+            }
+        }
+        daq.stop_stream().await.expect("stop");
+        daq.request(&Request::SetVoltage { voltage_v: 0.0 })
+            .await
+            .expect("voltage");
+        for w in got.windows(2) {
+            assert_eq!(
+                w[1].seq,
+                w[0].seq.wrapping_add(1),
+                "a frame was lost or reordered"
+            );
+            assert_eq!(
+                w[1].body.time_us - w[0].body.time_us,
+                1000,
+                "1 kHz of device time"
+            );
+        }
+        let span = got.last().expect("samples").body.time_us - got[0].body.time_us;
+        assert!(span >= 9_999_000, "{span} µs of device time");
+        // The wire heats during the stream, as it should.
+        assert!(got.last().expect("samples").body.temperature_c > got[0].body.temperature_c);
+    });
+    stop.store(true, Ordering::Relaxed);
+    handle.join().expect("device thread");
+}
