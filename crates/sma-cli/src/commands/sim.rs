@@ -77,6 +77,8 @@ pub struct SimArgs {
     /// held voltages (`.svg` or `.png`).
     #[arg(long, value_name = "FILE")]
     plot: Option<PathBuf>,
+    #[command(flatten)]
+    port: super::plant::PortArgs,
 }
 
 /// Initial phase of the wire.
@@ -102,6 +104,14 @@ fn positive(flag: &str, v: f64) -> Result<(), CliError> {
 
 /// Runs `sma sim`.
 pub fn run(cfg: &ModelConfig, args: &SimArgs) -> Result<(), CliError> {
+    if args.port.port.is_some() {
+        return match &args.voltages {
+            Some(volts) => holds_on_port(cfg, args, volts),
+            None => Err(usage(
+                "--temperatures needs the built-in model: a device is driven by voltage (use --voltages)".into(),
+            )),
+        };
+    }
     if let Some(temps) = &args.temperatures {
         sweep(cfg, args, temps)
     } else if let Some(volts) = &args.voltages {
@@ -201,7 +211,7 @@ fn sweep(cfg: &ModelConfig, args: &SimArgs, temps: &[f64]) -> Result<(), CliErro
     Ok(())
 }
 
-fn holds(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(), CliError> {
+fn check_holds(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(), CliError> {
     positive("--hold", args.hold)?;
     positive("--sample", args.sample)?;
     let max = cfg.supply.max_voltage_v;
@@ -213,6 +223,78 @@ fn holds(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(), CliErro
             )));
         }
     }
+    Ok(())
+}
+
+/// Held voltages on a device: each sample is a hold of `--sample` seconds.
+fn holds_on_port(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(), CliError> {
+    use sma_rl::plant::Plant;
+    check_holds(cfg, args, volts)?;
+    let mut plant =
+        super::plant::AnyPlant::open(cfg, &args.port, args.sample, Default::default(), 0)?;
+    let mut out = Output::create(&args.csv)?;
+    let mut log = args
+        .log
+        .as_deref()
+        .map(|p| Log::create(p, "sim", None, cfg))
+        .transpose()?;
+    let stop = crate::signals::stop_flag();
+    let length_mm = cfg.wire.length_m * 1e3;
+    let mut history = Vec::new();
+    out.line("t_s,voltage_v,temperature_c,strain_pct,length_mm,phase_fraction")?;
+    let mut emit = |o: &sma_rl::plant::Observation,
+                    log: &mut Option<Log>,
+                    out: &mut Output|
+     -> Result<(), CliError> {
+        let l = length_mm * (1.0 - o.strain);
+        // A device measures no phase fraction: the column stays empty.
+        out.line(&format!(
+            "{},{},{:.6},{:.6},{:.6},",
+            round6(o.time_s),
+            o.voltage_v,
+            o.temperature_c,
+            pct(o.strain),
+            l
+        ))?;
+        history.push((o.time_s, pct(o.strain)));
+        if let Some(log) = log {
+            log.sample(o.time_s, o.voltage_v, o.temperature_c, o.strain, l)?;
+        }
+        Ok(())
+    };
+    let first = plant.observe()?;
+    emit(&first, &mut log, &mut out)?;
+    let n = (args.hold / args.sample - 1e-9).ceil().max(1.0) as usize;
+    let mut last = first;
+    for &v in volts {
+        for _ in 0..n {
+            last = plant.apply(v)?;
+            emit(&last, &mut log, &mut out)?;
+            if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                return Err(CliError::Interrupted);
+            }
+        }
+    }
+    out.finish()?;
+    if let Some(log) = log {
+        log.finish()?;
+    }
+    if let Some(path) = &args.plot {
+        crate::plot::time_history(path, &history, &[], "held voltages on the device")?;
+    }
+    eprintln!(
+        "held {} voltages on {} for {} s each; ended at {:.2} °C, {:.4} % strain",
+        volts.len(),
+        args.port.port.as_deref().unwrap_or("?"),
+        n as f64 * args.sample,
+        last.temperature_c,
+        pct(last.strain)
+    );
+    Ok(())
+}
+
+fn holds(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(), CliError> {
+    check_holds(cfg, args, volts)?;
     let ambient = cfg.wire.ambient_c;
     let mut wire = Wire::new(cfg.wire, hysteresis(cfg, args.model, ambient)).map_err(|source| {
         CliError::Param {
