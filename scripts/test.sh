@@ -76,6 +76,11 @@ step "sma-model without std for thumbv7em-none-eabihf"
 cargo build -p sma-model --no-default-features --target thumbv7em-none-eabihf
 cargo build -p sma-model --no-default-features --features serde --target thumbv7em-none-eabihf
 
+step "the no_std protocol for thumbv7em-none-eabihf, and the fuzz target builds"
+cargo build -p sma-daq --no-default-features --target thumbv7em-none-eabihf
+cargo build -p sma-rl --no-default-features --target thumbv7em-none-eabihf
+(cd fuzz && cargo check -q --target-dir ../target/fuzz)
+
 step "cargo test --workspace"
 cargo test --workspace
 

@@ -226,3 +226,55 @@ fn push(out: &mut Vec<u8>, wire: &mut [u8; MAX_WIRE_FRAME], frame: &Frame<Respon
         out.extend_from_slice(&wire[..n]);
     }
 }
+
+/// A virtual device running on its own thread, on a new pseudo-terminal.
+pub struct Running {
+    /// The terminal a host opens.
+    pub path: String,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<std::io::Result<()>>>,
+}
+
+impl Running {
+    /// Starts a device with the wire of `config`.
+    pub fn start(config: &ModelConfig, time_scale: f64) -> std::io::Result<Self> {
+        let mut device = virtual_device(config, time_scale, SensorNoise::default(), 1)
+            .map_err(|e| std::io::Error::other(e.to_string()))?;
+        let (tx, rx) = std::sync::mpsc::channel();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = stop.clone();
+        let thread = std::thread::spawn(move || {
+            let rt = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()?;
+            rt.block_on(async move {
+                let (mut master, slave) =
+                    tokio_serial::SerialStream::pair().map_err(std::io::Error::other)?;
+                use tokio_serial::SerialPort;
+                let _ = tx.send(slave.name().unwrap_or_default());
+                drop(slave);
+                serve(&mut master, &mut device, || {
+                    flag.load(std::sync::atomic::Ordering::Relaxed)
+                })
+                .await
+            })
+        });
+        let path = rx
+            .recv()
+            .map_err(|_| std::io::Error::other("the device thread did not start"))?;
+        Ok(Self {
+            path,
+            stop,
+            thread: Some(thread),
+        })
+    }
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}

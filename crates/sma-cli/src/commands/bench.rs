@@ -129,6 +129,8 @@ pub fn run(cfg: &ModelConfig, args: &BenchArgs) -> Result<(), CliError> {
     .map_err(|e| CliError::Plant(e.to_string()))?;
     let transitions_per_s = outcome.plant_actions as f64 / t.elapsed().as_secs_f64();
 
+    let daq = daq_figures(cfg).map_err(|e| CliError::Plant(format!("DAQ benchmark: {e}")))?;
+
     println!("{:<28} {:>12} {:>10}", "figure", "measured", "target");
     println!(
         "{:<28} {:>9.1} ns {:>10}",
@@ -150,6 +152,12 @@ pub fn run(cfg: &ModelConfig, args: &BenchArgs) -> Result<(), CliError> {
         "{:<28} {:>9.0} /s",
         "learning transitions", transitions_per_s
     );
+    println!("{:<28} {:>9.0} µs", "DAQ round trip p50 (pty)", daq.p50_us);
+    println!("{:<28} {:>9.0} µs", "DAQ round trip p99 (pty)", daq.p99_us);
+    println!(
+        "{:<28} {:>9.0} /s",
+        "DAQ streamed frames (pty)", daq.frames_per_s
+    );
 
     if let Some(path) = &args.json {
         write_json(
@@ -160,9 +168,74 @@ pub fn run(cfg: &ModelConfig, args: &BenchArgs) -> Result<(), CliError> {
                 "preisach_update_ns": preisach_ns,
                 "preisach_major_loop_ms": major_ms,
                 "learn_transitions_per_s": transitions_per_s,
+                "daq_round_trip_p50_us": daq.p50_us,
+                "daq_round_trip_p99_us": daq.p99_us,
+                "daq_stream_frames_per_s": daq.frames_per_s,
                 "debug_build": cfg!(debug_assertions),
             }),
         )?;
     }
     Ok(())
+}
+
+struct DaqFigures {
+    p50_us: f64,
+    p99_us: f64,
+    frames_per_s: f64,
+}
+
+/// Round-trip latency of `ReadSample` and the streamed frame rate, host
+/// driver to virtual device over a pseudo-terminal, both in this process.
+fn daq_figures(cfg: &ModelConfig) -> Result<DaqFigures, String> {
+    use sma_daq::protocol::Request;
+    let device = sma_daq::virtual_device::Running::start(cfg, 1.0).map_err(|e| e.to_string())?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| e.to_string())?;
+    rt.block_on(async {
+        let mut daq = sma_daq::driver::Daq::connect(
+            &device.path,
+            115_200,
+            std::time::Duration::from_millis(500),
+        )
+        .await
+        .map_err(|e| e.to_string())?;
+        let mut rtt = Vec::with_capacity(2000);
+        for _ in 0..2000 {
+            let t = Instant::now();
+            daq.request(&Request::ReadSample)
+                .await
+                .map_err(|e| e.to_string())?;
+            rtt.push(t.elapsed().as_secs_f64() * 1e6);
+        }
+        rtt.sort_by(f64::total_cmp);
+        daq.start_stream(100_000.0)
+            .await
+            .map_err(|e| e.to_string())?;
+        let t = Instant::now();
+        let mut frames = 0u64;
+        while t.elapsed().as_secs_f64() < 1.0 {
+            if daq
+                .next_sample()
+                .await
+                .map_err(|e| e.to_string())?
+                .is_some()
+            {
+                frames += 1;
+            }
+            if frames % 2000 == 0 {
+                daq.request(&Request::Heartbeat)
+                    .await
+                    .map_err(|e| e.to_string())?;
+            }
+        }
+        let frames_per_s = frames as f64 / t.elapsed().as_secs_f64();
+        daq.stop_stream().await.map_err(|e| e.to_string())?;
+        Ok(DaqFigures {
+            p50_us: rtt[rtt.len() / 2],
+            p99_us: rtt[rtt.len() * 99 / 100],
+            frames_per_s,
+        })
+    })
 }
