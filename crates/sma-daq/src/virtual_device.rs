@@ -1,5 +1,5 @@
-//! The virtual DAQ device: the shared [`Device`](crate::device::Device)
-//! logic on a simulated wire, served over a pseudo-terminal.
+//! The virtual DAQ device: the shared [`crate::device::Device`] logic
+//! on a simulated wire, served over a pseudo-terminal.
 
 use std::time::{Duration, Instant};
 
