@@ -104,6 +104,30 @@ pub const KEYS: &[(&str, &str, &str, &str)] = &[
         "strain fraction",
         "strain of full austenite (0.033 = 3.3 %)",
     ),
+    (
+        "sensors",
+        "thermocouple_c_per_count",
+        "°C/count",
+        "thermocouple gain of the DAQ board",
+    ),
+    (
+        "sensors",
+        "thermocouple_offset_c",
+        "°C",
+        "thermocouple reading at 0 counts",
+    ),
+    (
+        "sensors",
+        "position_mm_per_count",
+        "mm/count",
+        "position transducer gain",
+    ),
+    (
+        "sensors",
+        "position_zero_counts",
+        "counts",
+        "position reading at the un-actuated length",
+    ),
 ];
 
 const SECTIONS: &[(&str, &str)] = &[
@@ -119,6 +143,10 @@ const SECTIONS: &[(&str, &str)] = &[
     (
         "preisach",
         "Modified Preisach model (Ch. V); Eq. 13–19 derive the rest from these.",
+    ),
+    (
+        "sensors",
+        "DAQ sensor calibration: sent to a device on --port, used by sma virtual-daq.",
     ),
 ];
 

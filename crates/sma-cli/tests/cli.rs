@@ -254,6 +254,10 @@ fn bad_configuration_is_refused_with_the_key() {
     refused_config("[tanh]\nfoo = 1.0\n", &["foo", "unknown field"]);
     refused_config("[preisach]\nm_s_c = \"hot\"\n", &["m_s_c", "invalid type"]);
     refused_config("[wires]\nlength_m = 1.0\n", &["wires"]);
+    refused_config(
+        "[sensors]\nposition_mm_per_count = 0.0\n",
+        &["sensors.position_mm_per_count"],
+    );
     refused(&["config", "--config", "/nonexistent/sma.toml"], &[]);
 }
 

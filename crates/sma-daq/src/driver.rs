@@ -354,6 +354,19 @@ impl Daq {
     }
 }
 
+/// The device calibration of a configuration (its `[sensors]` section and the
+/// wire length).
+pub fn calibration(config: &ModelConfig) -> crate::protocol::Calibration {
+    let s = &config.sensors;
+    crate::protocol::Calibration {
+        thermocouple_c_per_count: s.thermocouple_c_per_count as f32,
+        thermocouple_offset_c: s.thermocouple_offset_c as f32,
+        position_mm_per_count: s.position_mm_per_count as f32,
+        position_zero_counts: s.position_zero_counts as i32,
+        length_mm: (config.wire.length_m * 1e3) as f32,
+    }
+}
+
 /// The plant over a DAQ connection: what `sma learn --port` drives.
 pub struct DaqPlant {
     runtime: tokio::runtime::Runtime,
@@ -367,9 +380,11 @@ pub struct DaqPlant {
 }
 
 impl DaqPlant {
-    /// Connects to `port`. `model` is the host's model of the wire (the
-    /// learner's): it gives the strain range, the resistance for energy
-    /// figures, and a first guess when reaching initial states.
+    /// Connects to `port` and sets the device's sensor calibration from
+    /// `model` (its `[sensors]` section and wire length). `model` is also the
+    /// host's model of the wire (the learner's): it gives the strain range,
+    /// the resistance for energy figures, and a first guess when reaching
+    /// initial states.
     pub fn connect(
         port: &str,
         baud: u32,
@@ -384,7 +399,9 @@ impl DaqPlant {
                 port: port.into(),
                 source,
             })?;
-        let daq = runtime.block_on(Daq::connect(port, baud, timeout))?;
+        let mut daq = runtime.block_on(Daq::connect(port, baud, timeout))?;
+        // The calibration is configuration: the host's `[sensors]` section.
+        runtime.block_on(daq.request(&Request::SetCalibration(calibration(model))))?;
         let max_voltage_v =
             f64::from(daq.info().limits.max_voltage_v).min(model.supply.max_voltage_v);
         Ok(Self {

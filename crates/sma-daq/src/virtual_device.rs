@@ -55,10 +55,7 @@ impl VirtualBoard {
 
     /// The calibration this board's sensors follow (the device must be set to it).
     pub fn calibration(config: &ModelConfig) -> Calibration {
-        Calibration {
-            length_mm: (config.wire.length_m * 1e3) as f32,
-            ..Calibration::default()
-        }
+        crate::driver::calibration(config)
     }
 
     /// The true strain now.

@@ -31,6 +31,65 @@ impl Default for SupplyParams {
     }
 }
 
+/// Calibration of a rig's sensors: what a DAQ device applies to turn raw
+/// ADC counts into temperature and contraction (and what the virtual device
+/// uses to make its counts).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields, default))]
+pub struct SensorParams {
+    /// Thermocouple gain, °C per count.
+    pub thermocouple_c_per_count: f64,
+    /// Thermocouple offset: °C at 0 counts.
+    pub thermocouple_offset_c: f64,
+    /// Position transducer gain, mm per count.
+    pub position_mm_per_count: f64,
+    /// Position transducer reading at the un-actuated length, counts.
+    pub position_zero_counts: f64,
+}
+
+impl SensorParams {
+    /// 0.01 °C and 0.1 µm per count, zero offsets.
+    pub const DEFAULT: SensorParams = SensorParams {
+        thermocouple_c_per_count: 0.01,
+        thermocouple_offset_c: 0.0,
+        position_mm_per_count: 0.0001,
+        position_zero_counts: 0.0,
+    };
+
+    /// Checks the values; the error names the `sensors.*` key.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        for (key, v) in [
+            (
+                "sensors.thermocouple_c_per_count",
+                self.thermocouple_c_per_count,
+            ),
+            ("sensors.position_mm_per_count", self.position_mm_per_count),
+        ] {
+            crate::error::finite(key, v)?;
+            if v == 0.0 {
+                return Err(ParamError::new(key, v, "must not be zero"));
+            }
+        }
+        crate::error::finite("sensors.thermocouple_offset_c", self.thermocouple_offset_c)?;
+        crate::error::finite("sensors.position_zero_counts", self.position_zero_counts)?;
+        if self.position_zero_counts.fract() != 0.0 || self.position_zero_counts.abs() > 2.0e9 {
+            return Err(ParamError::new(
+                "sensors.position_zero_counts",
+                self.position_zero_counts,
+                "must be a whole number of counts",
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Default for SensorParams {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
 /// Every model constant, as read from a `--config` TOML file. Missing keys
 /// take the thesis defaults; unknown keys are an error.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -45,6 +104,8 @@ pub struct ModelConfig {
     pub tanh: TanhParams,
     /// Modified Preisach material parameters (Table 2).
     pub preisach: PreisachParams,
+    /// Sensor calibration of a DAQ rig.
+    pub sensors: SensorParams,
 }
 
 impl ModelConfig {
@@ -70,6 +131,10 @@ impl ModelConfig {
         "preisach.a_f_c",
         "preisach.strain_min",
         "preisach.strain_max",
+        "sensors.thermocouple_c_per_count",
+        "sensors.thermocouple_offset_c",
+        "sensors.position_mm_per_count",
+        "sensors.position_zero_counts",
     ];
 
     /// The value behind a key, given as `section.name` or as the bare name
@@ -105,6 +170,10 @@ impl ModelConfig {
             "a_f_c" => &mut self.preisach.a_f_c,
             "strain_min" => &mut self.preisach.strain_min,
             "strain_max" => &mut self.preisach.strain_max,
+            "thermocouple_c_per_count" => &mut self.sensors.thermocouple_c_per_count,
+            "thermocouple_offset_c" => &mut self.sensors.thermocouple_offset_c,
+            "position_mm_per_count" => &mut self.sensors.position_mm_per_count,
+            "position_zero_counts" => &mut self.sensors.position_zero_counts,
             _ => return None,
         })
     }
@@ -121,6 +190,7 @@ impl ModelConfig {
         self.supply.validate()?;
         self.tanh.validate()?;
         self.preisach.validate()?;
+        self.sensors.validate()?;
         Ok(())
     }
 }

@@ -12,7 +12,7 @@ pub mod tanh;
 pub mod thermal;
 pub mod wire;
 
-pub use config::{ModelConfig, SupplyParams};
+pub use config::{ModelConfig, SensorParams, SupplyParams};
 pub use error::ParamError;
 pub use hysteresis::Hysteresis;
 pub use memory::{Direction, ReversalMemory};
