@@ -57,6 +57,8 @@ enum Command {
     VirtualDaq(commands::daq::VirtualDaqArgs),
     /// List serial ports.
     Ports,
+    /// Fit the tanh and thermal constants to a record; write a config.
+    Fit(commands::fit::FitArgs),
     /// Print the configuration (defaults, or the `--config` file's values) as
     /// TOML, every key with its unit and meaning.
     Config,
@@ -87,6 +89,7 @@ fn run(args: Args) -> Result<(), CliError> {
         Command::Characterize(a) => commands::characterize::run(&cfg, &a),
         Command::VirtualDaq(a) => commands::daq::run(&cfg, &a),
         Command::Ports => commands::daq::ports(),
+        Command::Fit(a) => commands::fit::run(&cfg, &a),
         Command::Config => {
             print!("{}", config::render(&cfg));
             Ok(())

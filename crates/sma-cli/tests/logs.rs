@@ -351,3 +351,87 @@ fn an_interrupted_session_keeps_its_log_policy_and_checkpoint_and_resumes() {
         "numbering continues after {episodes}: {v}"
     );
 }
+
+#[test]
+fn fit_recovers_a_shifted_wire_and_writes_a_config() {
+    let dir = workdir("fit");
+    let nominal = ok(&sma(&dir, &["config"]));
+    let shifted = nominal
+        .replace("ct_l_c = 47.733", "ct_l_c = 51.733")
+        .replace("ct_r_c = 59.854", "ct_r_c = 63.854")
+        .replace("resistance_ohm = 2.56", "resistance_ohm = 2.688");
+    std::fs::write(dir.join("rig.toml"), shifted).expect("write");
+    ok(&sma(
+        &dir,
+        &[
+            "--config",
+            "rig.toml",
+            "sim",
+            "--voltages",
+            "0,1.8,2.0,2.2,2.8,1.9,1.6,1.4,0,2.05,1.7,0",
+            "--hold",
+            "15",
+            "--sample",
+            "0.25",
+            "--csv",
+            "rig.csv",
+        ],
+    ));
+    ok(&sma(
+        &dir,
+        &[
+            "fit",
+            "--data",
+            "rig.csv",
+            "--out",
+            "fitted.toml",
+            "--json",
+            "fit.json",
+            "--plot",
+            "fit.svg",
+        ],
+    ));
+    let f: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("fit.json")).expect("json"))
+            .expect("json");
+    assert!(
+        (f["tanh"]["ct_l_c"].as_f64().expect("ct_l") - 51.733).abs() < 0.2,
+        "{f}"
+    );
+    assert!(
+        (f["tanh"]["ct_r_c"].as_f64().expect("ct_r") - 63.854).abs() < 0.2,
+        "{f}"
+    );
+    assert!(
+        f["tanh"]["max_normalized_error"].as_f64().expect("err") < 0.03,
+        "beats the thesis' 0.03"
+    );
+    assert!(
+        (f["thermal"]["resistance_ohm"].as_f64().expect("R") / 2.688 - 1.0).abs() < 0.02,
+        "{f}"
+    );
+    // The fitted config is a config.
+    let again = ok(&sma(&dir, &["--config", "fitted.toml", "config"]));
+    assert!(again.contains("ct_r_c = 63.85"), "{again}");
+    assert!(std::fs::metadata(dir.join("fit.svg")).expect("plot").len() > 5_000);
+    // A record without a transformation is refused, not fitted.
+    ok(&sma(
+        &dir,
+        &[
+            "sim",
+            "--temperatures",
+            "21,40",
+            "--step",
+            "0.2",
+            "--csv",
+            "cold.csv",
+        ],
+    ));
+    let o = sma(&dir, &["fit", "--data", "cold.csv", "--model", "tanh"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("cannot determine"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}

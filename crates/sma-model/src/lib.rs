@@ -4,6 +4,8 @@
 
 mod config;
 mod error;
+#[cfg(feature = "fit")]
+pub mod fit;
 mod hysteresis;
 mod math;
 pub mod memory;

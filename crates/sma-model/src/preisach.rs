@@ -545,7 +545,7 @@ impl<const CAP: usize> Preisach<CAP> {
         let points = self.memory.points();
         let mut direction = self.memory.direction();
         // Direction of the branch from points[k] alternates; work it out from the top.
-        if points.len() % 2 == 0 {
+        if points.len().is_multiple_of(2) {
             direction = direction.reversed();
         }
         let mut x = points[0].fraction;

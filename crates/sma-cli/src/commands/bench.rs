@@ -224,7 +224,7 @@ fn daq_figures(cfg: &ModelConfig) -> Result<DaqFigures, String> {
             {
                 frames += 1;
             }
-            if frames % 2000 == 0 {
+            if frames.is_multiple_of(2000) {
                 daq.request(&Request::Heartbeat)
                     .await
                     .map_err(|e| e.to_string())?;

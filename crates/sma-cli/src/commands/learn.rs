@@ -279,7 +279,7 @@ impl Observer for Progress {
         }
         if let Some(bar) = &self.bar {
             bar.inc(1);
-            if record.episode % 20 == 0 {
+            if record.episode.is_multiple_of(20) {
                 let rate =
                     self.recent.iter().filter(|&&s| s).count() as f64 / self.recent.len() as f64;
                 bar.set_message(format!(

@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod characterize;
 pub mod daq;
+pub mod fit;
 pub mod learn;
 pub mod plant;
 pub mod plot;

@@ -1,0 +1,247 @@
+//! `sma fit`: identify a wire's constants from its data.
+
+use std::path::{Path, PathBuf};
+
+use clap::Args;
+use serde_json::json;
+use sma_model::ModelConfig;
+use sma_model::fit::{TanhFit, ThermalFit, fit_tanh, fit_thermal, simulate_tanh};
+
+use crate::error::CliError;
+use crate::output::{Output, write_json};
+use crate::readlog::SessionLog;
+
+/// Fit the tanh constants (Eq. 11–12) and the thermal constants (Eq. 1) to
+/// a record, and write a configuration that `--config` accepts.
+///
+/// The record is a CSV with `temperature_c,strain_pct` columns (and
+/// `t_s,voltage_v` for the thermal fit), as `sma sim` writes, or an MCAP
+/// log's `/sma/samples`. Constants not fitted keep their values from
+/// `--config` (or the defaults).
+#[derive(Debug, Args)]
+pub struct FitArgs {
+    /// The record (`.csv` or `.mcap`).
+    #[arg(long, value_name = "FILE")]
+    data: PathBuf,
+    /// What to fit.
+    #[arg(long, value_enum, default_value_t = What::All)]
+    model: What,
+    /// Write the fitted configuration (TOML) here.
+    #[arg(long, value_name = "PARAMS.toml")]
+    out: Option<PathBuf>,
+    /// Write the report as JSON.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+    /// Plot the data against the fitted model (`.svg` or `.png`).
+    #[arg(long, value_name = "FILE")]
+    plot: Option<PathBuf>,
+}
+
+/// `--model`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum What {
+    /// Tanh hysteresis from temperature–strain data.
+    Tanh,
+    /// Thermal constants from voltage–temperature data (needs samples within holds).
+    Thermal,
+    /// Both.
+    All,
+}
+
+struct Record {
+    t_s: Vec<f64>,
+    voltage_v: Vec<f64>,
+    temperature_c: Vec<f64>,
+    strain: Vec<f64>,
+}
+
+fn read(path: &Path) -> Result<Record, CliError> {
+    let mut r = Record {
+        t_s: vec![],
+        voltage_v: vec![],
+        temperature_c: vec![],
+        strain: vec![],
+    };
+    if path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
+    {
+        for m in SessionLog::read(path)?.messages(crate::log::SAMPLES) {
+            r.t_s.push(m.f64("t_s"));
+            r.voltage_v.push(m.f64("voltage_v"));
+            r.temperature_c.push(m.f64("temperature_c"));
+            r.strain.push(m.f64("strain_pct") / 100.0);
+        }
+        return Ok(r);
+    }
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CliError::Usage(format!("--data {}: {e}", path.display())))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines
+        .next()
+        .unwrap_or("")
+        .split(',')
+        .map(str::trim)
+        .collect();
+    let col = |name: &str| header.iter().position(|h| *h == name);
+    let (t, v, temp, s) = (
+        col("t_s"),
+        col("voltage_v"),
+        col("temperature_c"),
+        col("strain_pct"),
+    );
+    if temp.is_none() {
+        return Err(CliError::Usage(format!(
+            "--data {}: no `temperature_c` column in {header:?}",
+            path.display()
+        )));
+    }
+    for (n, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let cells: Vec<&str> = line.split(',').collect();
+        let get = |c: Option<usize>, name: &str| -> Result<f64, CliError> {
+            match c {
+                None => Ok(f64::NAN),
+                Some(i) => cells
+                    .get(i)
+                    .and_then(|x| x.trim().parse().ok())
+                    .ok_or_else(|| {
+                        CliError::Usage(format!(
+                            "--data {}: line {}: `{name}` is not a number",
+                            path.display(),
+                            n + 2
+                        ))
+                    }),
+            }
+        };
+        r.t_s.push(get(t, "t_s")?);
+        r.voltage_v.push(get(v, "voltage_v")?);
+        r.temperature_c.push(get(temp, "temperature_c")?);
+        r.strain.push(get(s, "strain_pct")? / 100.0);
+    }
+    Ok(r)
+}
+
+/// Physical constants from a thermal fit, keeping geometry and material:
+/// `h = ρ c d / (4 τ)` and `R = 1 / (gain h A)`.
+fn apply_thermal(cfg: &mut ModelConfig, f: &ThermalFit) {
+    let w = &mut cfg.wire;
+    w.convection_w_per_m2_k =
+        w.density_kg_per_m3 * w.specific_heat_j_per_kg_k * w.diameter_m / (4.0 * f.time_constant_s);
+    w.resistance_ohm = 1.0 / (f.gain_c_per_v2 * w.convection_w_per_m2_k * w.surface_m2());
+    w.ambient_c = f.ambient_c;
+}
+
+/// Runs `sma fit`.
+pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
+    let data = read(&args.data)?;
+    let fail = |what: &str, e: sma_model::fit::FitError| {
+        CliError::Usage(format!("--data {}: {what}: {e}", args.data.display()))
+    };
+    let mut out_cfg = *cfg;
+    let mut report = serde_json::Map::new();
+    let mut tanh: Option<(TanhFit, Vec<(f64, f64)>)> = None;
+    if args.model != What::Thermal {
+        let points: Vec<(f64, f64)> = data
+            .temperature_c
+            .iter()
+            .zip(&data.strain)
+            .filter(|(t, s)| t.is_finite() && s.is_finite())
+            .map(|(&t, &s)| (t, s))
+            .collect();
+        let f = fit_tanh(&points).map_err(|e| fail("tanh fit", e))?;
+        out_cfg.tanh = f.params;
+        println!(
+            "tanh: H {:.4} %, ct_l {:.2} °C, ct_r {:.2} °C, a_h {:.4} /°C, s_h {:.2e} /°C, c_s {:.4} %; \
+             max normalized error {:.4}, RMS {:.4} over {} points (thesis: 0.03)",
+            f.params.h * 100.0,
+            f.params.ct_l_c,
+            f.params.ct_r_c,
+            f.params.a_h_per_c,
+            f.params.s_h_per_c,
+            f.params.c_s * 100.0,
+            f.max_normalized_error,
+            f.rms_normalized_error,
+            f.points
+        );
+        report.insert(
+            "tanh".into(),
+            json!({"h": f.params.h, "ct_l_c": f.params.ct_l_c, "ct_r_c": f.params.ct_r_c, "a_h_per_c": f.params.a_h_per_c,
+                   "s_h_per_c": f.params.s_h_per_c, "c_s": f.params.c_s,
+                   "max_normalized_error": f.max_normalized_error, "rms_normalized_error": f.rms_normalized_error,
+                   "points": f.points}),
+        );
+        tanh = Some((f, points));
+    }
+    if args.model != What::Tanh {
+        let samples: Vec<(f64, f64, f64)> = (0..data.t_s.len())
+            .map(|i| (data.t_s[i], data.voltage_v[i], data.temperature_c[i]))
+            .filter(|(t, v, c)| t.is_finite() && v.is_finite() && c.is_finite())
+            .collect();
+        match fit_thermal(&samples) {
+            Ok(f) => {
+                apply_thermal(&mut out_cfg, &f);
+                println!(
+                    "thermal: τ {:.3} s, gain {:.3} °C/V², ambient {:.2} °C (RMS {:.3} °C over {} points) → \
+                     convection {:.1} W/(m²·K), resistance {:.3} Ω",
+                    f.time_constant_s,
+                    f.gain_c_per_v2,
+                    f.ambient_c,
+                    f.rms_c,
+                    f.points,
+                    out_cfg.wire.convection_w_per_m2_k,
+                    out_cfg.wire.resistance_ohm
+                );
+                report.insert(
+                    "thermal".into(),
+                    json!({"time_constant_s": f.time_constant_s, "gain_c_per_v2": f.gain_c_per_v2, "ambient_c": f.ambient_c,
+                           "rms_c": f.rms_c, "points": f.points,
+                           "convection_w_per_m2_k": out_cfg.wire.convection_w_per_m2_k,
+                           "resistance_ohm": out_cfg.wire.resistance_ohm}),
+                );
+            }
+            Err(e) if args.model == What::All => {
+                eprintln!(
+                    "thermal: not fitted ({e}); the wire keeps its configured thermal constants"
+                );
+                report.insert("thermal".into(), json!({"not_fitted": e.to_string()}));
+            }
+            Err(e) => return Err(fail("thermal fit", e)),
+        }
+    }
+    out_cfg.validate().map_err(|source| CliError::Param {
+        origin: "fitted configuration".into(),
+        source,
+    })?;
+    if let Some(path) = &args.out {
+        let mut o = Output::create(path)?;
+        o.line(&format!(
+            "# Fitted by `sma fit` from {} ({}).",
+            args.data.display(),
+            report.keys().cloned().collect::<Vec<_>>().join(", ")
+        ))?;
+        o.line(&crate::config::render(&out_cfg))?;
+        o.finish()?;
+    }
+    if let Some(path) = &args.json {
+        write_json(path, &serde_json::Value::Object(report))?;
+    }
+    if let (Some(path), Some((f, points))) = (&args.plot, &tanh) {
+        let temps: Vec<f64> = points.iter().map(|p| p.0).collect();
+        let model: Vec<(f64, f64)> = temps
+            .iter()
+            .copied()
+            .zip(
+                simulate_tanh(&f.params, &temps)
+                    .into_iter()
+                    .map(|s| s * 100.0),
+            )
+            .collect();
+        let measured: Vec<(f64, f64)> = points.iter().map(|&(t, s)| (t, s * 100.0)).collect();
+        crate::plot::hysteresis(
+            path,
+            &[("data", measured), ("fitted tanh model", model)],
+            "data against the fit",
+        )?;
+    }
+    Ok(())
+}
