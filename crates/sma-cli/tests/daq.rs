@@ -2,16 +2,16 @@
 //! pseudo-terminal: a whole session, a host killed mid-hold, a device killed
 //! mid-learn.
 
-use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
+mod common;
+use common::{ok, sma};
 
-fn workdir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("sma-daq-test-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    dir
+fn workdir(name: &str) -> std::path::PathBuf {
+    common::workdir("daq", name)
 }
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
 
 struct VirtualDaq {
     child: Child,
@@ -56,23 +56,6 @@ impl VirtualDaq {
             .status();
         self.child.wait().expect("exits")
     }
-}
-
-fn sma(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sma"))
-        .current_dir(dir)
-        .args(args)
-        .output()
-        .expect("sma runs")
-}
-
-fn ok(o: &Output) -> String {
-    assert!(
-        o.status.success(),
-        "failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8(o.stdout.clone()).expect("utf-8")
 }
 
 #[test]

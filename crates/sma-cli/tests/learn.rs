@@ -1,34 +1,13 @@
 //! `sma learn` and `sma test`, run as real processes.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
+use common::{json, ok, sma};
 
-fn sma(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sma"))
-        .current_dir(dir)
-        .args(args)
-        .output()
-        .expect("sma runs")
+fn workdir(name: &str) -> std::path::PathBuf {
+    common::workdir("learn", name)
 }
 
-fn ok(o: &Output) -> String {
-    assert!(
-        o.status.success(),
-        "failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8(o.stdout.clone()).expect("utf-8")
-}
-
-fn workdir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("sma-learn-test-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    dir
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).expect("written")).expect("valid json")
-}
+use std::path::Path;
 
 #[test]
 fn thesis_reproduction() {

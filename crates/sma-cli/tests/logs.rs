@@ -1,33 +1,17 @@
 //! Session logs read back with the mcap crate, plots and characterization,
 //! all through the real binary; and a session stopped by a signal.
 
+mod common;
+use common::{ok, sma};
+
+fn workdir(name: &str) -> std::path::PathBuf {
+    common::workdir("logs", name)
+}
+
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-
-fn sma(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sma"))
-        .current_dir(dir)
-        .args(args)
-        .output()
-        .expect("sma runs")
-}
-
-fn ok(o: &Output) -> String {
-    assert!(
-        o.status.success(),
-        "failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8(o.stdout.clone()).expect("utf-8")
-}
-
-fn workdir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("sma-logs-test-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    dir
-}
 
 /// Messages per topic, checking every message is a JSON object and every
 /// channel has a jsonschema schema whose root is an object.

@@ -477,16 +477,13 @@ impl Plant for DaqPlant {
             thermal.ambient_c,
             thermal.steady_state_c(self.max_voltage_v),
         );
-        let on_branch = |t: f64| match branch {
-            Branch::Heating => tanh.major_heating_strain(t),
-            Branch::Cooling => tanh.major_cooling_strain(t),
-        };
-        let (mut a, mut b) = (cold, hot);
-        for _ in 0..48 {
-            let m = 0.5 * (a + b);
-            if on_branch(m) < strain { a = m } else { b = m }
-        }
-        let guess = 0.5 * (a + b);
+        let guess = sma_model::major_branch_temperature(
+            &tanh,
+            branch == Branch::Heating,
+            strain,
+            cold,
+            hot,
+        );
         let volts = |t: f64| {
             thermal
                 .voltage_for_steady_state(t.clamp(cold, hot))

@@ -72,3 +72,44 @@ macro_rules! forward {
 forward!(&mut H);
 #[cfg(feature = "std")]
 forward!(std::boxed::Box<H>);
+
+/// The temperature in `[lo_c, hi_c]` at which the non-decreasing
+/// `strain_at` reaches `strain`, by bisection (48 halvings: well below a
+/// micro-kelvin over any rig's range). An end of the interval if `strain` is
+/// outside what the interval reaches.
+pub fn temperature_for_strain(
+    strain_at: impl Fn(f64) -> f64,
+    strain: f64,
+    lo_c: f64,
+    hi_c: f64,
+) -> f64 {
+    let (mut a, mut b) = (lo_c, hi_c);
+    for _ in 0..48 {
+        let m = 0.5 * (a + b);
+        if strain_at(m) < strain {
+            a = m;
+        } else {
+            b = m;
+        }
+    }
+    0.5 * (a + b)
+}
+
+/// The temperature on the major heating (`heating`) or cooling branch of
+/// `params` at `strain`, within `[lo_c, hi_c]`.
+pub fn major_branch_temperature(
+    params: &crate::TanhParams,
+    heating: bool,
+    strain: f64,
+    lo_c: f64,
+    hi_c: f64,
+) -> f64 {
+    let branch = |t: f64| {
+        if heating {
+            params.major_heating_strain(t)
+        } else {
+            params.major_cooling_strain(t)
+        }
+    };
+    temperature_for_strain(branch, strain, lo_c, hi_c)
+}

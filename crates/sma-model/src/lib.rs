@@ -16,7 +16,7 @@ pub mod wire;
 
 pub use config::{ModelConfig, SensorParams, SupplyParams};
 pub use error::ParamError;
-pub use hysteresis::Hysteresis;
+pub use hysteresis::{Hysteresis, major_branch_temperature, temperature_for_strain};
 pub use memory::{Direction, ReversalMemory};
 pub use preisach::{Preisach, PreisachParams, PreisachPlane, Thermoelastic};
 pub use tanh::{TanhHysteresis, TanhParams};

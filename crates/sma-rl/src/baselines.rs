@@ -114,21 +114,14 @@ impl Inverse {
             self.thermal.steady_state_c(self.max_voltage_v),
         );
         let heating = strain > self.model.strain();
-        let (mut a, mut b) = if heating {
+        let (a, b) = if heating {
             (here.max(lo), hi)
         } else {
             (lo, here.min(hi))
         };
-        for _ in 0..48 {
-            let m = 0.5 * (a + b);
-            let mut probe = self.model.clone();
-            if probe.update(m) < strain {
-                a = m
-            } else {
-                b = m
-            }
-        }
-        0.5 * (a + b)
+        // Along the branch the model would follow from its current state.
+        let probe = |t: f64| self.model.clone().update(t);
+        sma_model::temperature_for_strain(probe, strain, a, b)
     }
 }
 

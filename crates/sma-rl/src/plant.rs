@@ -235,13 +235,7 @@ impl<H: Hysteresis> Plant for SimulatedPlant<H> {
         if !(strain.is_finite() && strain >= lo.min(hi) && strain <= lo.max(hi)) {
             return Err(SimError::Unreachable { strain, branch });
         }
-        // The branch is monotone: bisect for its temperature.
-        let (mut a, mut b) = (cold, hot);
-        for _ in 0..48 {
-            let m = 0.5 * (a + b);
-            if on_branch(m) < strain { a = m } else { b = m }
-        }
-        let target_c = 0.5 * (a + b);
+        let target_c = sma_model::temperature_for_strain(on_branch, strain, cold, hot);
         let v = thermal
             .voltage_for_steady_state(target_c)
             .unwrap_or(0.0)

@@ -170,21 +170,8 @@ fn policy_map(out: &Path, policy: &Policy, history: HistoryArg) -> Result<(), Cl
     };
     let v_max = model.supply.max_voltage_v;
     let (lo, hi) = (thermal.ambient_c, thermal.steady_state_c(v_max));
-    let temperature_at = |strain: f64| {
-        let branch = |t: f64| {
-            if heating {
-                model.tanh.major_heating_strain(t)
-            } else {
-                model.tanh.major_cooling_strain(t)
-            }
-        };
-        let (mut a, mut b) = (lo, hi);
-        for _ in 0..50 {
-            let m = 0.5 * (a + b);
-            if branch(m) < strain { a = m } else { b = m }
-        }
-        0.5 * (a + b)
-    };
+    let temperature_at =
+        |strain: f64| sma_model::major_branch_temperature(&model.tanh, heating, strain, lo, hi);
     let strains_pct: Vec<f64> = policy.strain_nodes.iter().map(|s| s * 100.0).collect();
     let goals_pct: Vec<f64> = policy.goal_nodes.iter().map(|g| g * 100.0).collect();
     let table = policy.as_ref();
