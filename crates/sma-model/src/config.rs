@@ -73,7 +73,9 @@ impl SensorParams {
         }
         crate::error::finite("sensors.thermocouple_offset_c", self.thermocouple_offset_c)?;
         crate::error::finite("sensors.position_zero_counts", self.position_zero_counts)?;
-        if libm::trunc(self.position_zero_counts) != self.position_zero_counts || self.position_zero_counts.abs() > 2.0e9 {
+        if libm::trunc(self.position_zero_counts) != self.position_zero_counts
+            || self.position_zero_counts.abs() > 2.0e9
+        {
             return Err(ParamError::new(
                 "sensors.position_zero_counts",
                 self.position_zero_counts,
