@@ -1,16 +1,29 @@
 """sma: shape-memory-alloy wire actuators, from Python.
 
 The physics of Kirkpatrick (2009) in Rust: a lumped thermal model (Eq. 1)
-and tanh (Eq. 11-12) or modified Preisach hysteresis with minor loops.
-Strain is a fraction; ``strain_pct`` gives it in percent.
+and tanh (Eq. 11-12) or modified Preisach hysteresis with minor loops; the
+goal-conditioned Sarsa learner of `sma learn`; policy tables; and a
+Gymnasium environment (``sma.env.WireEnv``, with the ``gym`` extra).
+Strain is a fraction; ``strain_pct`` gives it in percent. Keyword arguments
+are the keys printed by ``sma config`` (``length_m=0.2``, ``a_f_c=78.0``).
 
->>> import sma
+>>> import numpy as np, sma
 >>> wire = sma.Wire()               # the thesis' 130 mm NiTi wire
 >>> hot = wire.hold(2.8, 15.0)      # full supply for one 15 s action
 >>> round(hot.strain_pct, 2)
 3.3
+>>> h = sma.Hysteresis(model="preisach")
+>>> strains = h.sweep(np.linspace(21.0, 100.0, 200))   # numpy in, numpy out
 """
 
-from ._sma import Wire, WireState, __version__, default_config
+from ._sma import Hysteresis, Policy, Wire, WireState, __version__, default_config, evaluate, learn
 
-__all__ = ["Wire", "WireState", "default_config", "__version__"]
+__all__ = ["Hysteresis", "Policy", "Wire", "WireState", "default_config", "evaluate", "learn", "__version__"]
+
+try:  # the environment needs the optional gymnasium dependency
+    import gymnasium as _gym
+
+    if "sma/Wire-v0" not in _gym.registry:
+        _gym.register(id="sma/Wire-v0", entry_point="sma.env:WireEnv")
+except ImportError:  # pragma: no cover - gymnasium not installed
+    pass

@@ -1,0 +1,101 @@
+"""A goal-conditioned Gymnasium environment around the simulated wire.
+
+Each step holds the chosen voltage for one action period (15 s by default)
+on ``sma.Wire``. Observations follow the goal-conditioned convention
+(``observation``, ``achieved_goal``, ``desired_goal``) so that hindsight
+relabelling works, and ``compute_reward`` is vectorized.
+
+>>> import gymnasium as gym, sma
+>>> env = gym.make("sma/Wire-v0")
+>>> obs, info = env.reset(seed=0)
+>>> sorted(obs)
+['achieved_goal', 'desired_goal', 'observation']
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+try:
+    import gymnasium as gym
+    from gymnasium import spaces
+except ImportError as e:  # pragma: no cover
+    raise ImportError("sma.env needs gymnasium: pip install 'sma[gym]'") from e
+
+from ._sma import Wire
+
+
+class WireEnv(gym.Env):
+    """Bring an SMA wire to a goal strain by holding voltages.
+
+    - **action**: the voltage, a ``Box(0, max_voltage_v, (1,))``.
+    - **observation**: ``[strain, temperature_c / 100, voltage_v / max_voltage_v]``.
+    - **achieved_goal** / **desired_goal**: strain, fraction.
+    - **reward**: 0 within ``tolerance`` of the goal, -1 otherwise; an episode
+      ends at the goal (terminated) or after ``max_actions`` (truncated).
+    - **reset**: a random initial strain on a random branch (heated from
+      martensite or cooled from austenite) and a random goal in 0.1-3.2 %.
+
+    Keyword arguments beyond these are ``sma config`` keys for the wire.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, tolerance: float = 0.0005, hold_s: float = 15.0, max_actions: int = 30, **params: float):
+        if not tolerance > 0:
+            raise ValueError(f"tolerance must be positive, not {tolerance}")
+        if not hold_s > 0:
+            raise ValueError(f"hold_s must be positive, not {hold_s}")
+        self._params = params
+        self._wire = Wire(**params)
+        self.tolerance = float(tolerance)
+        self.hold_s = float(hold_s)
+        self.max_actions = int(max_actions)
+        self.max_voltage_v = dict(self._wire.config())["supply.max_voltage_v"]
+        self.action_space = spaces.Box(0.0, self.max_voltage_v, shape=(1,), dtype=np.float32)
+        goal = spaces.Box(-0.01, 0.05, shape=(1,), dtype=np.float32)
+        self.observation_space = spaces.Dict(
+            {
+                "observation": spaces.Box(np.array([-0.01, 0.0, 0.0], np.float32), np.array([0.05, 2.0, 1.0], np.float32)),
+                "achieved_goal": goal,
+                "desired_goal": goal,
+            }
+        )
+        self._goal = 0.016
+        self._steps = 0
+
+    def _obs(self, state) -> dict:
+        strain = np.float32(state.strain)
+        return {
+            "observation": np.array(
+                [strain, state.temperature_c / 100.0, state.voltage_v / self.max_voltage_v], dtype=np.float32
+            ),
+            "achieved_goal": np.array([strain], dtype=np.float32),
+            "desired_goal": np.array([self._goal], dtype=np.float32),
+        }
+
+    def compute_reward(self, achieved_goal, desired_goal, info=None):
+        """0 where |achieved - desired| <= tolerance, else -1 (vectorized)."""
+        d = np.abs(np.asarray(achieved_goal, dtype=np.float64) - np.asarray(desired_goal, dtype=np.float64))
+        d = d[..., 0] if d.ndim and d.shape[-1] == 1 else d
+        return -(d > self.tolerance).astype(np.float64)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self._wire = Wire(**self._params)
+        initial = float(self.np_random.uniform(0.001, 0.032))
+        branch = "heating" if self.np_random.integers(2) == 0 else "cooling"
+        self._goal = float(self.np_random.uniform(0.001, 0.032))
+        state = self._wire.reach(initial, branch)
+        self._steps = 0
+        return self._obs(state), {"initial_branch": branch}
+
+    def step(self, action):
+        v = float(np.clip(np.asarray(action, dtype=np.float64).reshape(-1)[0], 0.0, self.max_voltage_v))
+        state = self._wire.hold(v, self.hold_s)
+        self._steps += 1
+        obs = self._obs(state)
+        reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"]))
+        terminated = reward == 0.0
+        truncated = not terminated and self._steps >= self.max_actions
+        return obs, reward, terminated, truncated, {"voltage_v": v, "temperature_c": state.temperature_c}

@@ -1,0 +1,118 @@
+"""numpy, policies, learning, evaluation and the Gymnasium environment."""
+
+import json
+import os
+import subprocess
+
+import numpy as np
+import pytest
+
+import sma
+
+
+def test_sweep_takes_and_returns_numpy():
+    h = sma.Hysteresis()
+    temps = np.concatenate([np.linspace(21, 100, 80), np.linspace(100, 21, 80)])
+    s = h.sweep(temps)
+    assert isinstance(s, np.ndarray) and s.dtype == np.float64 and s.shape == temps.shape
+    assert s[79] > 0.0329 and s[-1] < 0.001
+    # the same path one update at a time
+    g = sma.Hysteresis()
+    assert np.array_equal(s, np.array([g.update(t) for t in temps]))
+    p = sma.Hysteresis(model="preisach").sweep(temps)
+    assert abs(p[79] - 0.033) < 1e-12
+    assert "Hysteresis(model='tanh'" in repr(h)
+
+
+def test_trajectory_matches_holds():
+    a, b = sma.Wire(), sma.Wire()
+    r = a.trajectory(np.array([2.8, 1.2, 0.0]), 15.0, 15.0)
+    assert set(r) == {"t_s", "voltage_v", "temperature_c", "strain", "length_m"}
+    ends = [b.hold(v, 15.0) for v in (2.8, 1.2, 0.0)]
+    assert np.allclose(r["strain"], [e.strain for e in ends], atol=1e-15)
+    assert np.allclose(r["t_s"], [15.0, 30.0, 45.0])
+
+
+def test_bad_arrays_name_the_argument():
+    h = sma.Hysteresis()
+    with pytest.raises(TypeError, match="temperatures"):
+        h.sweep(np.arange(10))  # int64, not float64
+    with pytest.raises(TypeError, match="temperatures"):
+        h.sweep(np.zeros((2, 2)))
+    with pytest.raises(ValueError, match=r"temperatures\[2\]"):
+        h.sweep(np.array([21.0, 30.0, np.nan]))
+    with pytest.raises(ValueError, match="sample_s"):
+        sma.Wire().trajectory(np.array([1.0]), 15.0, 0.0)
+    with pytest.raises(ValueError, match="duration_s"):
+        sma.Wire().trajectory(np.array([1.0]), -1.0, 0.1)
+    with pytest.raises(ValueError, match="branch"):
+        sma.Wire().reach(0.01, "sideways")
+    with pytest.raises(ValueError, match="strain"):
+        sma.Wire().reach(0.05)
+
+
+@pytest.fixture(scope="module")
+def policy(tmp_path_factory):
+    p = sma.learn(episodes=20_000, seed=3)
+    path = tmp_path_factory.mktemp("policy") / "policy.json"
+    p.save(str(path))
+    return p, path
+
+
+def test_learn_gives_a_policy_that_reaches_goals(policy):
+    p, _ = policy
+    assert p.space == "voltage-strain" and p.tolerance_pct == 0.05
+    t = p.table()
+    assert t.shape == (len(p.strain_nodes), len(p.second_nodes), 4, len(p.goal_nodes))
+    assert t.min() >= 0.0 and t.max() <= 2.8
+    v = p.lookup(0.01, 0.02, 1.9)
+    assert 0.0 <= v <= 2.8
+    r = sma.evaluate(p, cases=100, seed=9)
+    assert set(r) >= {"tolerance_pct", "success_rate", "mean_actions", "cases"}
+    assert r["success_rate"] > 0.9
+    assert set(r["cases"][0]) >= {"goal_pct", "initial_pct", "initial_branch", "final_pct", "error_pct", "actions", "success", "energy_j"}
+    assert "Policy(space='voltage-strain'" in repr(p)
+
+
+def test_evaluation_agrees_with_the_cli(policy):
+    p, path = policy
+    out = path.parent / "report.json"
+    subprocess.run(
+        [os.environ["SMA_BIN"], "test", "--policy", str(path), "--cases", "40", "--seed", "4", "--json", str(out), "--quiet"],
+        check=True, capture_output=True,
+    )
+    cli = json.loads(out.read_text())
+    py = sma.evaluate(sma.Policy.load(str(path)), cases=40, seed=4)
+    assert cli["success_rate"] == py["success_rate"]
+    assert cli["mean_actions"] == py["mean_actions"]
+    assert [c["final_pct"] for c in cli["cases"]] == [c["final_pct"] for c in py["cases"]]
+
+
+def test_learn_refuses_bad_input():
+    with pytest.raises(ValueError, match="tolerance_pct"):
+        sma.learn(episodes=10, tolerance_pct=0.0)
+    with pytest.raises(ValueError, match="goals_pct"):
+        sma.learn(episodes=10, goals_pct=[5.0])
+    with pytest.raises(TypeError, match="config"):
+        sma.learn(episodes=10, config=3)
+    with pytest.raises(ValueError, match="corrupt|not a policy"):
+        sma.Policy.load(os.devnull)
+    p = sma.learn(config={"length_m": 0.13}, episodes=50, goals_pct=[2.7, 0.1], tolerance_pct=0.5)
+    assert np.allclose(p.goal_nodes, [0.001, 0.027])
+
+
+def test_the_gymnasium_environment():
+    gym = pytest.importorskip("gymnasium")
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make("sma/Wire-v0")
+    check_env(env.unwrapped, skip_render_check=True)
+    a, _ = env.reset(seed=5)
+    b, _ = env.reset(seed=5)
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    obs, reward, terminated, truncated, info = env.step(np.array([1.9], dtype=np.float32))
+    assert reward in (0.0, -1.0) and isinstance(terminated, bool)
+    u = env.unwrapped
+    goals = np.array([[0.01], [0.02]])
+    assert list(u.compute_reward(goals, goals + 0.0001, {})) == [0.0, 0.0]
+    assert list(u.compute_reward(goals, goals + 0.001, {})) == [-1.0, -1.0]
