@@ -116,3 +116,34 @@ def test_the_gymnasium_environment():
     goals = np.array([[0.01], [0.02]])
     assert list(u.compute_reward(goals, goals + 0.0001, {})) == [0.0, 0.0]
     assert list(u.compute_reward(goals, goals + 0.001, {})) == [-1.0, -1.0]
+
+
+def test_pickle_and_copy_keep_the_state():
+    import copy
+    import pickle
+
+    for model in ("tanh", "preisach"):
+        h = sma.Hysteresis(model=model)
+        h.sweep(np.array([21.0, 62.0, 50.0]))  # a minor loop in memory
+        g = pickle.loads(pickle.dumps(h))
+        c = copy.deepcopy(h)
+        path = np.array([58.0, 62.0, 70.0, 40.0])
+        assert np.array_equal(h.sweep(path.copy()), g.sweep(path.copy()))
+        assert np.array_equal(g.sweep(np.array([55.0])), c.sweep(np.array([58.0, 62.0, 70.0, 40.0, 55.0]))[-1:])
+    w = sma.Wire(length_m=0.2)
+    w.hold(1.9, 15.0)
+    v = pickle.loads(pickle.dumps(w))
+    assert repr(v) == repr(w)
+    assert v.hold(1.0, 15.0).strain == w.hold(1.0, 15.0).strain
+    assert dict(v.config())["wire.length_m"] == 0.2
+
+
+def test_thermal_model():
+    t = sma.Thermal()
+    assert abs(t.steady_state_c(2.8) - 99.7) < 0.1
+    assert abs(t.voltage_for_steady_state(t.steady_state_c(1.5)) - 1.5) < 1e-12
+    assert t.voltage_for_steady_state(10.0) is None
+    assert t.step_c(21.0, 2.8, 100.0) == pytest.approx(t.steady_state_c(2.8))
+    with pytest.raises(ValueError, match="duration_s"):
+        t.step_c(21.0, 1.0, -1.0)
+    assert "Thermal(" in repr(t)

@@ -537,6 +537,20 @@ impl<const CAP: usize> Preisach<CAP> {
         &self.memory
     }
 
+    /// A model in a given state: the plane is rebuilt from `params` (it is
+    /// deterministic), the history is `memory` (as from [`memory`](Self::memory)).
+    pub fn from_memory(
+        params: PreisachParams,
+        memory: ReversalMemory<PreisachPoint, CAP>,
+    ) -> Result<Self, ParamError> {
+        let plane = PreisachPlane::new(&params)?;
+        Ok(Self {
+            params,
+            plane,
+            memory,
+        })
+    }
+
     /// The phase fraction recomputed from the whole staircase:
     /// `x_anchor + Σ` of the Everett increments of every remembered branch and
     /// of the current one. Equals [`phase_fraction`](Hysteresis::phase_fraction)

@@ -14,7 +14,123 @@ const TANH_MEMORY: usize = 16;
 /// Reversal memory of the Preisach model (as in the CLI).
 const PREISACH_MEMORY: usize = 64;
 
-type DynHysteresis = Box<dyn Hysteresis + Send + Sync>;
+/// The hysteresis of a Python object: one of the two models, with a
+/// serializable state (for pickle and copy).
+// The tanh model stays inline (its update is the hot path); Preisach's 80 kB
+// plane is boxed.
+#[allow(clippy::large_enum_variant)]
+#[derive(Clone, serde::Serialize, serde::Deserialize)]
+#[serde(into = "ModelState", try_from = "ModelState")]
+enum Model {
+    Tanh(TanhHysteresis<TANH_MEMORY>),
+    Preisach(Box<Preisach<PREISACH_MEMORY>>),
+}
+
+// Short-lived, only while pickling.
+#[allow(clippy::large_enum_variant)]
+#[derive(serde::Serialize, serde::Deserialize)]
+enum ModelState {
+    Tanh(TanhHysteresis<TANH_MEMORY>),
+    Preisach {
+        params: sma_model::PreisachParams,
+        memory: sma_model::ReversalMemory<sma_model::preisach::PreisachPoint, PREISACH_MEMORY>,
+    },
+}
+
+impl From<Model> for ModelState {
+    fn from(m: Model) -> Self {
+        match m {
+            Model::Tanh(t) => ModelState::Tanh(t),
+            Model::Preisach(p) => ModelState::Preisach {
+                params: *p.params(),
+                memory: p.memory().clone(),
+            },
+        }
+    }
+}
+
+impl TryFrom<ModelState> for Model {
+    type Error = String;
+    fn try_from(s: ModelState) -> Result<Self, String> {
+        Ok(match s {
+            ModelState::Tanh(t) => Model::Tanh(t),
+            ModelState::Preisach { params, memory } => Model::Preisach(Box::new(
+                Preisach::from_memory(params, memory).map_err(|e| e.to_string())?,
+            )),
+        })
+    }
+}
+
+macro_rules! delegate {
+    ($self:ident, $m:ident => $e:expr) => {
+        match $self {
+            Model::Tanh($m) => $e,
+            Model::Preisach($m) => $e,
+        }
+    };
+}
+
+impl Hysteresis for Model {
+    fn reset_martensite(&mut self, t: f64) {
+        delegate!(self, m => m.reset_martensite(t))
+    }
+    fn reset_austenite(&mut self, t: f64) {
+        delegate!(self, m => m.reset_austenite(t))
+    }
+    fn update(&mut self, t: f64) -> f64 {
+        delegate!(self, m => m.update(t))
+    }
+    fn strain(&self) -> f64 {
+        delegate!(self, m => m.strain())
+    }
+    fn phase_fraction(&self) -> f64 {
+        delegate!(self, m => m.phase_fraction())
+    }
+    fn temperature_c(&self) -> f64 {
+        delegate!(self, m => m.temperature_c())
+    }
+    fn major_heating_strain(&self, t: f64) -> f64 {
+        delegate!(self, m => m.major_heating_strain(t))
+    }
+    fn major_cooling_strain(&self, t: f64) -> f64 {
+        delegate!(self, m => m.major_cooling_strain(t))
+    }
+    fn direction(&self) -> sma_model::Direction {
+        delegate!(self, m => m.direction())
+    }
+    fn forgotten_reversals(&self) -> u64 {
+        delegate!(self, m => m.forgotten_reversals())
+    }
+}
+
+type DynHysteresis = Model;
+
+/// Pickle state: the configuration, the model name and the object's state,
+/// in postcard (which keeps the infinite temperatures of saturated anchors).
+fn pickle_state<T: serde::Serialize>(
+    config: &ModelConfig,
+    model: &str,
+    inner: &T,
+) -> PyResult<Vec<u8>> {
+    postcard::to_allocvec(&(config, model, inner)).map_err(|e| PyValueError::new_err(e.to_string()))
+}
+
+fn unpickle_state<T: serde::de::DeserializeOwned>(
+    state: &[u8],
+) -> PyResult<(ModelConfig, String, T)> {
+    postcard::from_bytes(state)
+        .map_err(|e| PyValueError::new_err(format!("not an sma pickle state: {e}")))
+}
+
+fn model_name(name: &str) -> PyResult<&'static str> {
+    match name {
+        "tanh" => Ok("tanh"),
+        "preisach" => Ok("preisach"),
+        other => Err(PyValueError::new_err(format!(
+            "model must be 'tanh' or 'preisach', not '{other}'"
+        ))),
+    }
+}
 
 fn value_error(e: sma_model::ParamError) -> PyErr {
     PyValueError::new_err(e.to_string())
@@ -98,24 +214,7 @@ impl PyWire {
     fn new(model: &str, params: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
         let config = config_from(params, "Wire")?;
         let ambient = config.wire.ambient_c;
-        let (hysteresis, model): (DynHysteresis, &'static str) = match model {
-            "tanh" => (
-                Box::new(TanhHysteresis::<TANH_MEMORY>::new(config.tanh, ambient)),
-                "tanh",
-            ),
-            "preisach" => (
-                Box::new(
-                    Preisach::<PREISACH_MEMORY>::new(config.preisach, ambient)
-                        .map_err(value_error)?,
-                ),
-                "preisach",
-            ),
-            other => {
-                return Err(PyValueError::new_err(format!(
-                    "model must be 'tanh' or 'preisach', not '{other}'"
-                )));
-            }
-        };
+        let (hysteresis, model) = make_hysteresis(model, &config, ambient)?;
         let inner = sma_model::Wire::new(config.wire, hysteresis).map_err(value_error)?;
         Ok(Self {
             inner,
@@ -294,6 +393,33 @@ impl PyWire {
         config_items(&self.config)
     }
 
+    fn __getstate__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyBytes>> {
+        Ok(pyo3::types::PyBytes::new(
+            py,
+            &pickle_state(&self.config, self.model, &self.inner)?,
+        ))
+    }
+
+    fn __setstate__(&mut self, state: &[u8]) -> PyResult<()> {
+        let (config, model, inner) = unpickle_state::<sma_model::Wire<Model>>(state)?;
+        self.model = model_name(&model)?;
+        self.config = config;
+        self.inner = inner;
+        Ok(())
+    }
+
+    fn __copy__(&self) -> Self {
+        Self {
+            inner: self.inner.clone(),
+            config: self.config,
+            model: self.model,
+        }
+    }
+
+    fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
+        self.__copy__()
+    }
+
     fn __repr__(&self) -> String {
         let s = self.inner.state();
         format!(
@@ -371,17 +497,17 @@ fn make_hysteresis(
 ) -> PyResult<(DynHysteresis, &'static str)> {
     match model {
         "tanh" => Ok((
-            Box::new(TanhHysteresis::<TANH_MEMORY>::new(
+            Model::Tanh(TanhHysteresis::<TANH_MEMORY>::new(
                 config.tanh,
                 temperature_c,
             )),
             "tanh",
         )),
         "preisach" => Ok((
-            Box::new(
+            Model::Preisach(Box::new(
                 Preisach::<PREISACH_MEMORY>::new(config.preisach, temperature_c)
                     .map_err(value_error)?,
-            ),
+            )),
             "preisach",
         )),
         other => Err(PyValueError::new_err(format!(
@@ -504,12 +630,97 @@ impl PyHysteresis {
         config_items(&self.config)
     }
 
+    fn __getstate__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyBytes>> {
+        Ok(pyo3::types::PyBytes::new(
+            py,
+            &pickle_state(&self.config, self.model, &self.inner)?,
+        ))
+    }
+
+    fn __setstate__(&mut self, state: &[u8]) -> PyResult<()> {
+        let (config, model, inner) = unpickle_state::<Model>(state)?;
+        self.model = model_name(&model)?;
+        self.config = config;
+        self.inner = inner;
+        Ok(())
+    }
+
+    fn __copy__(&self) -> Self {
+        Self {
+            inner: self.inner.clone(),
+            config: self.config,
+            model: self.model,
+        }
+    }
+
+    fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
+        self.__copy__()
+    }
+
     fn __repr__(&self) -> String {
         format!(
             "Hysteresis(model='{}', temperature_c={:.4}, strain_pct={:.5})",
             self.model,
             self.inner.temperature_c(),
             self.inner.strain() * 100.0
+        )
+    }
+}
+
+/// The lumped thermal model of Eq. 1 for the wire of the keyword arguments
+/// (`sma config` keys): exact steps for held voltages, steady states.
+///
+/// >>> t = Thermal()
+/// >>> round(t.steady_state_c(2.8), 1), round(t.time_constant_s, 3)
+/// (99.7, 0.914)
+#[pyclass(name = "Thermal", module = "sma", frozen)]
+pub struct PyThermal {
+    inner: sma_model::ThermalModel,
+}
+
+#[pymethods]
+impl PyThermal {
+    #[new]
+    #[pyo3(signature = (**params))]
+    fn new(params: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        Ok(Self {
+            inner: config_from(params, "Thermal")?.wire.thermal(),
+        })
+    }
+
+    /// Time constant, s.
+    #[getter]
+    fn time_constant_s(&self) -> f64 {
+        self.inner.time_constant_s()
+    }
+
+    /// Steady-state temperature under `voltage_v` held, °C.
+    fn steady_state_c(&self, voltage_v: f64) -> f64 {
+        self.inner.steady_state_c(voltage_v)
+    }
+
+    /// The voltage whose steady state is `temperature_c` (None below ambient).
+    fn voltage_for_steady_state(&self, temperature_c: f64) -> Option<f64> {
+        self.inner.voltage_for_steady_state(temperature_c)
+    }
+
+    /// Temperature after holding `voltage_v` for `duration_s` from `temperature_c`.
+    fn step_c(&self, temperature_c: f64, voltage_v: f64, duration_s: f64) -> PyResult<f64> {
+        sma_model::ThermalModel::check_hold(voltage_v, duration_s).map_err(value_error)?;
+        if !temperature_c.is_finite() {
+            return Err(PyValueError::new_err(format!(
+                "temperature_c must be finite, not {temperature_c}"
+            )));
+        }
+        Ok(self.inner.step_c(temperature_c, voltage_v, duration_s))
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Thermal(time_constant_s={:.4}, resistance_ohm={}, ambient_c={})",
+            self.inner.time_constant_s(),
+            self.inner.resistance_ohm,
+            self.inner.ambient_c
         )
     }
 }
@@ -849,6 +1060,7 @@ fn _sma(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyWire>()?;
     m.add_class::<PyHysteresis>()?;
     m.add_class::<PyPolicy>()?;
+    m.add_class::<PyThermal>()?;
     m.add_function(wrap_pyfunction!(learn, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate, m)?)?;
     m.add_class::<PyWireState>()?;

@@ -16,9 +16,9 @@ are the keys printed by ``sma config`` (``length_m=0.2``, ``a_f_c=78.0``).
 >>> strains = h.sweep(np.linspace(21.0, 100.0, 200))   # numpy in, numpy out
 """
 
-from ._sma import Hysteresis, Policy, Wire, WireState, __version__, default_config, evaluate, learn
+from ._sma import Hysteresis, Policy, Thermal, Wire, WireState, __version__, default_config, evaluate, learn
 
-__all__ = ["Hysteresis", "Policy", "Wire", "WireState", "default_config", "evaluate", "learn", "__version__"]
+__all__ = ["Hysteresis", "Policy", "Thermal", "Wire", "WireState", "default_config", "evaluate", "learn", "__version__"]
 
 try:  # the environment needs the optional gymnasium dependency
     import gymnasium as _gym
