@@ -147,3 +147,20 @@ def test_thermal_model():
     with pytest.raises(ValueError, match="duration_s"):
         t.step_c(21.0, 1.0, -1.0)
     assert "Thermal(" in repr(t)
+
+
+def test_the_docstring_examples_run():
+    import doctest
+
+    import sma.env
+
+    finder = doctest.DocTestFinder(exclude_empty=True)
+    runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS)
+    globs = {"sma": sma, "np": np, "Wire": sma.Wire, "Hysteresis": sma.Hysteresis, "Thermal": sma.Thermal}
+    examples = 0
+    for obj in [sma, sma.env, sma.Wire, sma.Wire.trajectory, sma.Hysteresis, sma.Thermal]:
+        for test in finder.find(obj, globs=dict(globs)):
+            examples += len(test.examples)
+            runner.run(test)
+    assert examples >= 10, examples
+    assert runner.failures == 0
