@@ -62,3 +62,63 @@ impl SessionLog {
             .map(|a| a.data.into_owned())
     }
 }
+
+/// The numeric columns of a CSV with a header line: each of `required`
+/// (missing: an error naming it), and each of `optional` that is present.
+/// A cell that is not a number is an error naming the line and the column.
+pub fn read_csv(
+    path: &Path,
+    required: &[&str],
+    optional: &[&str],
+) -> Result<HashMap<String, Vec<f64>>, CliError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CliError::Usage(format!("{}: {e}", path.display())))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines
+        .next()
+        .unwrap_or("")
+        .split(',')
+        .map(str::trim)
+        .collect();
+    let mut wanted = Vec::new();
+    for (name, needed) in required
+        .iter()
+        .map(|n| (n, true))
+        .chain(optional.iter().map(|n| (n, false)))
+    {
+        match header.iter().position(|h| h == name) {
+            Some(i) => wanted.push((*name, i)),
+            None if needed => {
+                return Err(CliError::Usage(format!(
+                    "{}: no `{name}` column in the header {header:?}",
+                    path.display()
+                )));
+            }
+            None => {}
+        }
+    }
+    let mut out: HashMap<String, Vec<f64>> = wanted
+        .iter()
+        .map(|(n, _)| (n.to_string(), Vec::new()))
+        .collect();
+    for (n, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let cells: Vec<&str> = line.split(',').collect();
+        for &(name, i) in &wanted {
+            let v = cells
+                .get(i)
+                .and_then(|c| c.trim().parse::<f64>().ok())
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| {
+                    CliError::Usage(format!(
+                        "{}: line {}: `{name}` is not a number",
+                        path.display(),
+                        n + 2
+                    ))
+                })?;
+            out.get_mut(name)
+                .expect("every wanted column has a vector")
+                .push(v);
+        }
+    }
+    Ok(out)
+}

@@ -207,46 +207,12 @@ pub fn characterize(points: &[(f64, f64)]) -> Characterization {
 }
 
 fn read_csv(path: &std::path::Path) -> Result<Vec<(f64, f64)>, CliError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| CliError::Usage(format!("{}: {e}", path.display())))?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines
-        .next()
-        .unwrap_or("")
-        .split(',')
-        .map(str::trim)
-        .collect();
-    let col = |name: &str| {
-        header.iter().position(|h| *h == name).ok_or_else(|| {
-            CliError::Usage(format!(
-                "{}: no `{name}` column in the header {header:?}",
-                path.display()
-            ))
-        })
-    };
-    let (t, s) = (col("temperature_c")?, col("strain_pct")?);
-    let mut out = Vec::new();
-    for (n, line) in lines.enumerate() {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let cells: Vec<&str> = line.split(',').collect();
-        let num = |i: usize, name: &str| -> Result<f64, CliError> {
-            cells
-                .get(i)
-                .and_then(|c| c.trim().parse::<f64>().ok())
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| {
-                    CliError::Usage(format!(
-                        "{}: line {}: `{name}` is not a number",
-                        path.display(),
-                        n + 2
-                    ))
-                })
-        };
-        out.push((num(t, "temperature_c")?, num(s, "strain_pct")?));
-    }
-    Ok(out)
+    let c = crate::readlog::read_csv(path, &["temperature_c", "strain_pct"], &[])?;
+    Ok(c["temperature_c"]
+        .iter()
+        .copied()
+        .zip(c["strain_pct"].iter().copied())
+        .collect())
 }
 
 fn fmt(v: Option<f64>) -> String {

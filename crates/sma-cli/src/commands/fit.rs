@@ -74,50 +74,21 @@ fn read(path: &Path) -> Result<Record, CliError> {
         }
         return Ok(r);
     }
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| CliError::Usage(format!("--data {}: {e}", path.display())))?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines
-        .next()
-        .unwrap_or("")
-        .split(',')
-        .map(str::trim)
+    let mut c = crate::readlog::read_csv(
+        path,
+        &["temperature_c"],
+        &["t_s", "voltage_v", "strain_pct"],
+    )
+    .map_err(|e| CliError::Usage(format!("--data {e}")))?;
+    r.temperature_c = c.remove("temperature_c").unwrap_or_default();
+    let n = r.temperature_c.len();
+    let mut column = |name: &str| c.remove(name).unwrap_or_else(|| vec![f64::NAN; n]);
+    r.t_s = column("t_s");
+    r.voltage_v = column("voltage_v");
+    r.strain = column("strain_pct")
+        .into_iter()
+        .map(|p| p / 100.0)
         .collect();
-    let col = |name: &str| header.iter().position(|h| *h == name);
-    let (t, v, temp, s) = (
-        col("t_s"),
-        col("voltage_v"),
-        col("temperature_c"),
-        col("strain_pct"),
-    );
-    if temp.is_none() {
-        return Err(CliError::Usage(format!(
-            "--data {}: no `temperature_c` column in {header:?}",
-            path.display()
-        )));
-    }
-    for (n, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-        let cells: Vec<&str> = line.split(',').collect();
-        let get = |c: Option<usize>, name: &str| -> Result<f64, CliError> {
-            match c {
-                None => Ok(f64::NAN),
-                Some(i) => cells
-                    .get(i)
-                    .and_then(|x| x.trim().parse().ok())
-                    .ok_or_else(|| {
-                        CliError::Usage(format!(
-                            "--data {}: line {}: `{name}` is not a number",
-                            path.display(),
-                            n + 2
-                        ))
-                    }),
-            }
-        };
-        r.t_s.push(get(t, "t_s")?);
-        r.voltage_v.push(get(v, "voltage_v")?);
-        r.temperature_c.push(get(temp, "temperature_c")?);
-        r.strain.push(get(s, "strain_pct")? / 100.0);
-    }
     Ok(r)
 }
 
