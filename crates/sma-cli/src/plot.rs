@@ -5,6 +5,7 @@
 use std::path::Path;
 
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use crate::error::CliError;
@@ -101,26 +102,63 @@ const PALETTE: [RGBColor; 6] = [
     RGBColor(140, 86, 75),
 ];
 
+type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// A chart with a caption and labelled axes, as every line plot here has.
+fn axes<'a, DB: DrawingBackend + 'a>(
+    root: &'a DrawingArea<DB, Shift>,
+    caption: String,
+    x: (f64, f64),
+    y: (f64, f64),
+    x_desc: &str,
+    y_desc: &str,
+) -> Result<Chart<'a, DB>, String> {
+    let mut chart = ChartBuilder::on(root)
+        .caption(caption, ("sans-serif", 26))
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(64)
+        .build_cartesian_2d(x.0..x.1, y.0..y.1)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .label_style(("sans-serif", 16))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    Ok(chart)
+}
+
+/// The legend of a chart.
+fn legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart<'a, DB>,
+    position: SeriesLabelPosition,
+) -> Result<(), String> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 16))
+        .draw()
+        .map_err(|e| e.to_string())
+}
+
 fn draw_hysteresis<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     series: &[(&str, Vec<(f64, f64)>)],
     title: &str,
 ) -> Result<(), String> {
     let (xr, yr) = bounds(series.iter().flat_map(|s| s.1.iter().copied()));
-    let mut chart = ChartBuilder::on(root)
-        .caption(format!("Hysteresis: {title}"), ("sans-serif", 26))
-        .margin(16)
-        .x_label_area_size(48)
-        .y_label_area_size(64)
-        .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .x_desc("temperature (°C)")
-        .y_desc("strain (%)")
-        .label_style(("sans-serif", 16))
-        .draw()
-        .map_err(|e| e.to_string())?;
+    let mut chart = axes(
+        root,
+        format!("Hysteresis: {title}"),
+        (xr.0, xr.1),
+        (yr.0, yr.1),
+        "temperature (°C)",
+        "strain (%)",
+    )?;
     for (i, (name, pts)) in series.iter().enumerate() {
         let color = PALETTE[i % PALETTE.len()];
         chart
@@ -131,14 +169,7 @@ fn draw_hysteresis<DB: DrawingBackend>(
                 PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
             });
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 16))
-        .draw()
-        .map_err(|e| e.to_string())
+    legend(&mut chart, SeriesLabelPosition::UpperLeft)
 }
 
 /// Temperature–strain loops, one series each.
@@ -167,20 +198,14 @@ fn draw_time_history<DB: DrawingBackend>(
             .copied()
             .chain(goals.iter().flat_map(|g| [(g.0, g.3), (g.1, g.4)])),
     );
-    let mut chart = ChartBuilder::on(root)
-        .caption(format!("Time history: {title}"), ("sans-serif", 26))
-        .margin(16)
-        .x_label_area_size(48)
-        .y_label_area_size(64)
-        .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .x_desc("time (s)")
-        .y_desc("strain (%)")
-        .label_style(("sans-serif", 16))
-        .draw()
-        .map_err(|e| e.to_string())?;
+    let mut chart = axes(
+        root,
+        format!("Time history: {title}"),
+        (xr.0, xr.1),
+        (yr.0, yr.1),
+        "time (s)",
+        "strain (%)",
+    )?;
     let band = RGBColor(44, 160, 44);
     if !goals.is_empty() {
         chart
@@ -211,14 +236,7 @@ fn draw_time_history<DB: DrawingBackend>(
         .map_err(|e| e.to_string())?
         .label("strain")
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], line.stroke_width(2)));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 16))
-        .draw()
-        .map_err(|e| e.to_string())
+    legend(&mut chart, SeriesLabelPosition::UpperRight)
 }
 
 /// Strain against time, with the goal bands.
@@ -239,20 +257,14 @@ fn draw_learning_curve<DB: DrawingBackend>(
     title: &str,
 ) -> Result<(), String> {
     let (xr, yr) = bounds(raw.iter().copied().chain(mean.iter().copied()));
-    let mut chart = ChartBuilder::on(root)
-        .caption(format!("Learning curve: {title}"), ("sans-serif", 26))
-        .margin(16)
-        .x_label_area_size(48)
-        .y_label_area_size(64)
-        .build_cartesian_2d(xr.0.max(0.0)..xr.1, 0.0..yr.1)
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .x_desc("episode")
-        .y_desc("actions to reach the goal")
-        .label_style(("sans-serif", 16))
-        .draw()
-        .map_err(|e| e.to_string())?;
+    let mut chart = axes(
+        root,
+        format!("Learning curve: {title}"),
+        (xr.0.max(0.0), xr.1),
+        (0.0, yr.1),
+        "episode",
+        "actions to reach the goal",
+    )?;
     let dots = PALETTE[0];
     chart
         .draw_series(
@@ -268,14 +280,7 @@ fn draw_learning_curve<DB: DrawingBackend>(
         .map_err(|e| e.to_string())?
         .label("moving mean")
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], line.stroke_width(2)));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 16))
-        .draw()
-        .map_err(|e| e.to_string())
+    legend(&mut chart, SeriesLabelPosition::UpperRight)
 }
 
 /// Actions per episode (thesis Fig. 14) with a moving mean.
