@@ -6,6 +6,7 @@
 )]
 #![warn(missing_docs)]
 
+pub mod image;
 pub mod lookup;
 pub mod rng;
 

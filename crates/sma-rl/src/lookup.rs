@@ -1,20 +1,71 @@
 //! Policy lookup by 1-nearest-neighbour over the table's grids. `no_std`,
 //! no allocator: this is the code the firmware runs.
 
+/// A sorted grid of nodes, however it is stored: a slice of `f64` on the
+/// host, little-endian `f32` bytes in a flashed table
+/// ([`image`](crate::image)). The lookup below is written once against it.
+pub trait Nodes {
+    /// Number of nodes.
+    fn count(&self) -> usize;
+    /// Node `i` (`i < count()`).
+    fn node(&self, i: usize) -> f64;
+}
+
+impl Nodes for &[f64] {
+    fn count(&self) -> usize {
+        self.len()
+    }
+    fn node(&self, i: usize) -> f64 {
+        self[i]
+    }
+}
+
+/// The greedy-action table, however it is stored.
+pub trait Actions {
+    /// Number of entries.
+    fn count(&self) -> usize;
+    /// Entry `i` (`i < count()`).
+    fn action(&self, i: usize) -> u16;
+}
+
+impl Actions for &[u16] {
+    fn count(&self) -> usize {
+        self.len()
+    }
+    fn action(&self, i: usize) -> u16 {
+        self[i]
+    }
+}
+
 /// Index of the node nearest to `x` in `nodes` (sorted ascending, not
 /// empty); ties go to the lower node, NaN to node 0.
 pub fn nearest(nodes: &[f64], x: f64) -> usize {
-    let n = nodes.len();
+    nearest_in(&nodes, x)
+}
+
+/// [`nearest`] over any [`Nodes`].
+pub fn nearest_in<G: Nodes + ?Sized>(nodes: &G, x: f64) -> usize {
+    let n = nodes.count();
     debug_assert!(n > 0);
-    if x.is_nan() {
+    if x.is_nan() || n == 0 {
         return 0;
     }
-    let i = nodes.partition_point(|&v| v < x);
+    // First index whose node is >= x.
+    let (mut lo, mut hi) = (0, n);
+    while lo < hi {
+        let mid = lo + (hi - lo) / 2;
+        if nodes.node(mid) < x {
+            lo = mid + 1;
+        } else {
+            hi = mid;
+        }
+    }
+    let i = lo;
     if i == 0 {
         0
     } else if i == n {
         n - 1
-    } else if x - nodes[i - 1] <= nodes[i] - x {
+    } else if x - nodes.node(i - 1) <= nodes.node(i) - x {
         i - 1
     } else {
         i
@@ -73,23 +124,51 @@ pub struct PolicyInput {
 /// State cells are the product of the strain grid, the second grid and (if
 /// `directional`) the four history cells of [`History::cell`]; the table is
 /// row-major in `(strain, second, history, goal)`.
+///
+/// The grids and the table are generic over their storage ([`Nodes`],
+/// [`Actions`]): slices by default, or the bytes of a binary table image in
+/// flash ([`image::Image`](crate::image::Image)), so that host and firmware
+/// run this same lookup.
 #[derive(Debug, Clone, Copy)]
-pub struct PolicyRef<'a> {
+pub struct PolicyRef<'a, G = &'a [f64], T = &'a [u16]> {
     /// Strain grid, fractions, ascending.
-    pub strain_nodes: &'a [f64],
+    pub strain_nodes: G,
     /// Second grid (°C or V), ascending.
-    pub second_nodes: &'a [f64],
+    pub second_nodes: G,
     /// Whether the history ([`History`]) is a state dimension.
     pub directional: bool,
     /// Goal grid, fractions, ascending.
-    pub goal_nodes: &'a [f64],
+    pub goal_nodes: G,
     /// Voltage of each action, V.
-    pub action_voltages_v: &'a [f64],
+    pub action_voltages_v: G,
     /// Greedy action index per (state cell, goal cell).
-    pub table: &'a [u16],
+    pub table: T,
+    lifetime: core::marker::PhantomData<&'a ()>,
 }
 
-impl PolicyRef<'_> {
+impl<G: Nodes, T: Actions> PolicyRef<'_, G, T> {
+    /// A table over its grids (see the fields for what each one is).
+    pub fn new(
+        strain_nodes: G,
+        second_nodes: G,
+        directional: bool,
+        goal_nodes: G,
+        action_voltages_v: G,
+        table: T,
+    ) -> Self {
+        Self {
+            strain_nodes,
+            second_nodes,
+            directional,
+            goal_nodes,
+            action_voltages_v,
+            table,
+            lifetime: core::marker::PhantomData,
+        }
+    }
+}
+
+impl<G: Nodes, T: Actions> PolicyRef<'_, G, T> {
     /// Number of history cells (1 or 4).
     pub fn direction_cells(&self) -> usize {
         if self.directional { History::CELLS } else { 1 }
@@ -97,49 +176,47 @@ impl PolicyRef<'_> {
 
     /// Number of state cells.
     pub fn state_cells(&self) -> usize {
-        self.strain_nodes.len() * self.second_nodes.len() * self.direction_cells()
+        self.strain_nodes.count() * self.second_nodes.count() * self.direction_cells()
     }
 
     /// Whether the table has the size its grids call for and every action
     /// index is in range.
     pub fn is_consistent(&self) -> bool {
-        !self.strain_nodes.is_empty()
-            && !self.second_nodes.is_empty()
-            && !self.goal_nodes.is_empty()
-            && !self.action_voltages_v.is_empty()
-            && self.table.len() == self.state_cells() * self.goal_nodes.len()
-            && self
-                .table
-                .iter()
-                .all(|&a| usize::from(a) < self.action_voltages_v.len())
+        let actions = self.action_voltages_v.count();
+        self.strain_nodes.count() > 0
+            && self.second_nodes.count() > 0
+            && self.goal_nodes.count() > 0
+            && actions > 0
+            && self.table.count() == self.state_cells() * self.goal_nodes.count()
+            && (0..self.table.count()).all(|i| usize::from(self.table.action(i)) < actions)
     }
 
     /// State cell of an input.
     pub fn state_cell(&self, input: &PolicyInput) -> usize {
-        let s = nearest(self.strain_nodes, input.strain);
-        let t = nearest(self.second_nodes, input.second);
+        let s = nearest_in(&self.strain_nodes, input.strain);
+        let t = nearest_in(&self.second_nodes, input.second);
         let d = if self.directional {
             History::cell_of(input.heating, input.major)
         } else {
             0
         };
-        (s * self.second_nodes.len() + t) * self.direction_cells() + d
+        (s * self.second_nodes.count() + t) * self.direction_cells() + d
     }
 
     /// Goal cell of a goal strain.
     pub fn goal_cell(&self, goal: f64) -> usize {
-        nearest(self.goal_nodes, goal)
+        nearest_in(&self.goal_nodes, goal)
     }
 
     /// The greedy action index for `input`.
     pub fn action(&self, input: &PolicyInput) -> usize {
-        let cell = self.state_cell(input) * self.goal_nodes.len() + self.goal_cell(input.goal);
-        usize::from(self.table[cell])
+        let cell = self.state_cell(input) * self.goal_nodes.count() + self.goal_cell(input.goal);
+        usize::from(self.table.action(cell))
     }
 
     /// The voltage to apply for `input`.
     pub fn lookup(&self, input: &PolicyInput) -> f64 {
-        self.action_voltages_v[self.action(input)]
+        self.action_voltages_v.node(self.action(input))
     }
 }
 
@@ -271,9 +348,9 @@ impl CycleGuard {
 
     /// The next voltage: the table's answer for `input`, or a saturating hold
     /// if the approach came back to a state cell it visited before.
-    pub fn voltage(
+    pub fn voltage<G: Nodes, T: Actions>(
         &mut self,
-        policy: &PolicyRef<'_>,
+        policy: &PolicyRef<'_, G, T>,
         input: &PolicyInput,
         history: &History,
         v_max: f64,
@@ -322,14 +399,14 @@ mod tests {
         // 3 strain × 2 second × 4 history × 2 goals = 48 entries;
         // action = goal cell + heating
         let table: Vec<u16> = (0..48).map(|i| ((i % 2) + (i / 2) % 2) as u16).collect();
-        let p = PolicyRef {
-            strain_nodes: &strain,
-            second_nodes: &second,
-            directional: true,
-            goal_nodes: &goals,
-            action_voltages_v: &volts,
-            table: &table,
-        };
+        let p = PolicyRef::new(
+            &strain[..],
+            &second[..],
+            true,
+            &goals[..],
+            &volts[..],
+            &table[..],
+        );
         assert!(p.is_consistent());
         assert_eq!(p.state_cells(), 24);
         let input = PolicyInput {

@@ -140,14 +140,14 @@ impl Policy {
 
     /// The table as the `no_std` lookup sees it.
     pub fn as_ref(&self) -> PolicyRef<'_> {
-        PolicyRef {
-            strain_nodes: &self.strain_nodes,
-            second_nodes: &self.second_nodes,
-            directional: self.directional,
-            goal_nodes: &self.goal_nodes,
-            action_voltages_v: &self.action_voltages_v,
-            table: &self.table,
-        }
+        PolicyRef::new(
+            &self.strain_nodes,
+            &self.second_nodes,
+            self.directional,
+            &self.goal_nodes,
+            &self.action_voltages_v,
+            &self.table,
+        )
     }
 
     /// Writes the policy as JSON.

@@ -1,0 +1,464 @@
+//! The binary policy table: the form a policy takes in a microcontroller's
+//! flash. `no_std`, no allocator, no copy: [`Image::parse`] checks the bytes
+//! where they lie and the lookup ([`PolicyRef`]) reads them in place.
+//!
+//! The byte layout is specified in `docs/policy-format.md`; in short, all
+//! little-endian:
+//!
+//! | offset | size | field |
+//! |---|---|---|
+//! | 0 | 8 | magic `SMAPOLY\0` |
+//! | 8 | 2 | format version, [`VERSION`] |
+//! | 10 | 2 | flags: bit 0 directional, bit 1 temperature–strain space |
+//! | 12 | 4 | total length `N` in bytes, CRC included |
+//! | 16 | 2 × 4 | node counts: strain, second, goal, action |
+//! | 24 | 4 | tolerance, fraction (`f32`) |
+//! | 28 | 4 | duration of one action, s (`f32`) |
+//! | 32 | 4 | supply limit, V (`f32`) |
+//! | 36 | 8 | seed of the learning run (`u64`) |
+//! | 44 | 4 | episodes learned (`u32`, saturating) |
+//! | 48 | 16 | reserved, zero |
+//! | 64 | … | strain, second, goal nodes and action voltages (`f32` each), then the table (`u16` per entry), zero padding to 4 bytes |
+//! | N − 4 | 4 | CRC-32 (ISO-HDLC, as zlib) of bytes `0 … N − 4` |
+
+use crate::lookup::{Actions, Nodes, PolicyRef};
+
+/// The first eight bytes of an image.
+pub const MAGIC: [u8; 8] = *b"SMAPOLY\0";
+/// The format version this crate reads and writes.
+pub const VERSION: u16 = 1;
+/// Bytes of the fixed header.
+pub const HEADER_LEN: usize = 64;
+/// Flag: the history is a state dimension.
+pub const FLAG_DIRECTIONAL: u16 = 1 << 0;
+/// Flag: the second state dimension is temperature (°C), not the last voltage.
+pub const FLAG_TEMPERATURE: u16 = 1 << 1;
+
+const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+
+/// CRC-32 (ISO-HDLC) of `bytes`, the checksum of images and transfers.
+pub fn crc32(bytes: &[u8]) -> u32 {
+    CRC.checksum(bytes)
+}
+
+/// Little-endian `f32` values in place, as [`Nodes`].
+#[derive(Debug, Clone, Copy)]
+pub struct LeF32<'a>(&'a [u8]);
+
+impl Nodes for LeF32<'_> {
+    fn count(&self) -> usize {
+        self.0.len() / 4
+    }
+    fn node(&self, i: usize) -> f64 {
+        let b = &self.0[4 * i..4 * i + 4];
+        f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+}
+
+/// Little-endian `u16` values in place, as [`Actions`].
+#[derive(Debug, Clone, Copy)]
+pub struct LeU16<'a>(&'a [u8]);
+
+impl Actions for LeU16<'_> {
+    fn count(&self) -> usize {
+        self.0.len() / 2
+    }
+    fn action(&self, i: usize) -> u16 {
+        u16::from_le_bytes([self.0[2 * i], self.0[2 * i + 1]])
+    }
+}
+
+/// Why bytes are not a valid image.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum ImageError {
+    /// Fewer bytes than the header or the length it gives.
+    Short {
+        /// Bytes there are.
+        len: usize,
+        /// Bytes needed.
+        need: usize,
+    },
+    /// The first eight bytes are not [`MAGIC`] (erased or foreign data).
+    Magic,
+    /// Another format version.
+    Version(u16),
+    /// The total length in the header does not match the node counts.
+    Length {
+        /// Length in the header.
+        header: u32,
+        /// Length the counts call for.
+        computed: u32,
+    },
+    /// The CRC does not match.
+    Crc {
+        /// CRC stored in the image.
+        found: u32,
+        /// CRC of its bytes.
+        computed: u32,
+    },
+    /// A grid is empty, not finite or not ascending (0 strain, 1 second,
+    /// 2 goal, 3 action voltages).
+    Grid(u8),
+    /// A table entry names an action that does not exist.
+    Action {
+        /// Entry index.
+        index: u32,
+        /// Its value.
+        value: u16,
+    },
+    /// A header value is out of range (tolerance, duration, supply limit).
+    Header,
+}
+
+impl core::fmt::Display for ImageError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ImageError::Short { len, need } => {
+                write!(f, "{len} bytes, the image needs {need}")
+            }
+            ImageError::Magic => write!(f, "no policy image here (bad magic)"),
+            ImageError::Version(v) => {
+                write!(f, "image format version {v}, this reader knows {VERSION}")
+            }
+            ImageError::Length { header, computed } => write!(
+                f,
+                "header says {header} bytes, its node counts give {computed}"
+            ),
+            ImageError::Crc { found, computed } => write!(
+                f,
+                "CRC mismatch: image says {found:#010x}, bytes give {computed:#010x}"
+            ),
+            ImageError::Grid(g) => write!(
+                f,
+                "the {} grid is empty, not finite or not ascending",
+                ["strain", "second", "goal", "action-voltage"][usize::from(*g).min(3)]
+            ),
+            ImageError::Action { index, value } => {
+                write!(f, "table entry {index} names action {value}, which does not exist")
+            }
+            ImageError::Header => write!(f, "tolerance, duration or supply limit out of range"),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for ImageError {}
+
+fn u16_at(b: &[u8], o: usize) -> u16 {
+    u16::from_le_bytes([b[o], b[o + 1]])
+}
+fn u32_at(b: &[u8], o: usize) -> u32 {
+    u32::from_le_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]])
+}
+fn f32_at(b: &[u8], o: usize) -> f32 {
+    f32::from_bits(u32_at(b, o))
+}
+
+/// Image length for the given counts (header, arrays, padding, CRC).
+pub fn image_len(strain: usize, second: usize, goal: usize, action: usize, directional: bool) -> usize {
+    let cells = strain * second * if directional { 4 } else { 1 } * goal;
+    let body = HEADER_LEN + 4 * (strain + second + goal + action) + 2 * cells;
+    body.div_ceil(4) * 4 + 4
+}
+
+/// A checked policy image, borrowed from its bytes.
+#[derive(Debug, Clone, Copy)]
+pub struct Image<'a> {
+    bytes: &'a [u8],
+    counts: [usize; 4],
+    flags: u16,
+}
+
+impl<'a> Image<'a> {
+    /// Checks `bytes` (an image, possibly followed by other bytes, as in a
+    /// flash slot) and returns the image: magic, version, lengths, CRC,
+    /// grids and every table entry.
+    pub fn parse(bytes: &'a [u8]) -> Result<Self, ImageError> {
+        if bytes.len() < HEADER_LEN + 4 {
+            return Err(ImageError::Short {
+                len: bytes.len(),
+                need: HEADER_LEN + 4,
+            });
+        }
+        if bytes[..8] != MAGIC {
+            return Err(ImageError::Magic);
+        }
+        let version = u16_at(bytes, 8);
+        if version != VERSION {
+            return Err(ImageError::Version(version));
+        }
+        let flags = u16_at(bytes, 10);
+        let total = u32_at(bytes, 12);
+        let counts = [
+            usize::from(u16_at(bytes, 16)),
+            usize::from(u16_at(bytes, 18)),
+            usize::from(u16_at(bytes, 20)),
+            usize::from(u16_at(bytes, 22)),
+        ];
+        let computed = image_len(
+            counts[0],
+            counts[1],
+            counts[2],
+            counts[3],
+            flags & FLAG_DIRECTIONAL != 0,
+        );
+        if total as usize != computed {
+            return Err(ImageError::Length {
+                header: total,
+                computed: computed as u32,
+            });
+        }
+        if bytes.len() < computed {
+            return Err(ImageError::Short {
+                len: bytes.len(),
+                need: computed,
+            });
+        }
+        let bytes = &bytes[..computed];
+        let found = u32_at(bytes, computed - 4);
+        let crc = crc32(&bytes[..computed - 4]);
+        if found != crc {
+            return Err(ImageError::Crc {
+                found,
+                computed: crc,
+            });
+        }
+        let image = Self {
+            bytes,
+            counts,
+            flags,
+        };
+        let ok = |x: f32| x.is_finite() && x > 0.0;
+        if !(ok(image.tolerance()) && ok(image.hold_s()) && ok(image.max_voltage_v())) {
+            return Err(ImageError::Header);
+        }
+        for g in 0..4 {
+            let nodes = image.grid(g);
+            let n = nodes.count();
+            let finite = (0..n).all(|i| nodes.node(i).is_finite());
+            let ascending = (1..n).all(|i| nodes.node(i - 1) < nodes.node(i));
+            if n == 0 || !finite || !ascending {
+                return Err(ImageError::Grid(g as u8));
+            }
+        }
+        let table = image.table();
+        let actions = counts[3];
+        for i in 0..table.count() {
+            let a = table.action(i);
+            if usize::from(a) >= actions {
+                return Err(ImageError::Action {
+                    index: i as u32,
+                    value: a,
+                });
+            }
+        }
+        Ok(image)
+    }
+
+    fn grid(&self, g: usize) -> LeF32<'a> {
+        let start = HEADER_LEN + 4 * self.counts[..g].iter().sum::<usize>();
+        LeF32(&self.bytes[start..start + 4 * self.counts[g]])
+    }
+
+    fn table(&self) -> LeU16<'a> {
+        let start = HEADER_LEN + 4 * self.counts.iter().sum::<usize>();
+        let cells = self.counts[0]
+            * self.counts[1]
+            * if self.directional() { 4 } else { 1 }
+            * self.counts[2];
+        LeU16(&self.bytes[start..start + 2 * cells])
+    }
+
+    /// The image's bytes (exactly its length).
+    pub fn bytes(&self) -> &'a [u8] {
+        self.bytes
+    }
+
+    /// The image's length in bytes.
+    pub fn len(&self) -> usize {
+        self.bytes.len()
+    }
+
+    /// Never true: an image has at least a header.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// The CRC-32 stored at its end (of all bytes before it).
+    pub fn crc32(&self) -> u32 {
+        u32_at(self.bytes, self.bytes.len() - 4)
+    }
+
+    /// Whether the history is a state dimension.
+    pub fn directional(&self) -> bool {
+        self.flags & FLAG_DIRECTIONAL != 0
+    }
+
+    /// Whether the second state dimension is temperature (otherwise the
+    /// last applied voltage).
+    pub fn temperature_space(&self) -> bool {
+        self.flags & FLAG_TEMPERATURE != 0
+    }
+
+    /// Goal tolerance it was learned for, fraction.
+    pub fn tolerance(&self) -> f32 {
+        f32_at(self.bytes, 24)
+    }
+
+    /// Duration of one action, s.
+    pub fn hold_s(&self) -> f32 {
+        f32_at(self.bytes, 28)
+    }
+
+    /// Supply limit, V (the saturating hold of the cycle guard).
+    pub fn max_voltage_v(&self) -> f32 {
+        f32_at(self.bytes, 32)
+    }
+
+    /// Seed of the learning run.
+    pub fn seed(&self) -> u64 {
+        let b = self.bytes;
+        u64::from_le_bytes([b[36], b[37], b[38], b[39], b[40], b[41], b[42], b[43]])
+    }
+
+    /// Episodes learned (saturating at `u32::MAX`).
+    pub fn episodes(&self) -> u32 {
+        u32_at(self.bytes, 44)
+    }
+
+    /// Node counts: strain, second, goal, action.
+    pub fn counts(&self) -> [usize; 4] {
+        self.counts
+    }
+
+    /// Lowest and highest goal node, fractions.
+    pub fn goal_range(&self) -> (f64, f64) {
+        let g = self.grid(2);
+        (g.node(0), g.node(g.count() - 1))
+    }
+
+    /// The table, for the lookup every controller runs.
+    pub fn policy(&self) -> PolicyRef<'a, LeF32<'a>, LeU16<'a>> {
+        PolicyRef::new(
+            self.grid(0),
+            self.grid(1),
+            self.directional(),
+            self.grid(2),
+            self.grid(3),
+            self.table(),
+        )
+    }
+}
+
+/// Writes the image of a policy (`std`).
+#[cfg(feature = "std")]
+pub fn encode(policy: &crate::policy::Policy) -> Vec<u8> {
+    let counts = [
+        policy.strain_nodes.len(),
+        policy.second_nodes.len(),
+        policy.goal_nodes.len(),
+        policy.action_voltages_v.len(),
+    ];
+    let total = image_len(counts[0], counts[1], counts[2], counts[3], policy.directional);
+    let mut out = Vec::with_capacity(total);
+    out.extend_from_slice(&MAGIC);
+    out.extend_from_slice(&VERSION.to_le_bytes());
+    let mut flags = 0;
+    if policy.directional {
+        flags |= FLAG_DIRECTIONAL;
+    }
+    if policy.space == crate::space::Space::TemperatureStrain {
+        flags |= FLAG_TEMPERATURE;
+    }
+    out.extend_from_slice(&flags.to_le_bytes());
+    out.extend_from_slice(&(total as u32).to_le_bytes());
+    for c in counts {
+        out.extend_from_slice(&(c as u16).to_le_bytes());
+    }
+    let m = &policy.metadata;
+    out.extend_from_slice(&((m.tolerance_pct / 100.0) as f32).to_le_bytes());
+    out.extend_from_slice(&(m.hold_s as f32).to_le_bytes());
+    out.extend_from_slice(&(m.model.supply.max_voltage_v as f32).to_le_bytes());
+    out.extend_from_slice(&m.seed.to_le_bytes());
+    out.extend_from_slice(&(m.episodes.min(u64::from(u32::MAX)) as u32).to_le_bytes());
+    out.resize(HEADER_LEN, 0);
+    for grid in [
+        &policy.strain_nodes,
+        &policy.second_nodes,
+        &policy.goal_nodes,
+        &policy.action_voltages_v,
+    ] {
+        for &x in grid.iter() {
+            out.extend_from_slice(&(x as f32).to_le_bytes());
+        }
+    }
+    for &a in &policy.table {
+        out.extend_from_slice(&a.to_le_bytes());
+    }
+    out.resize(total - 4, 0);
+    let crc = crc32(&out);
+    out.extend_from_slice(&crc.to_le_bytes());
+    out
+}
+
+#[cfg(all(test, feature = "std"))]
+mod tests {
+    use super::*;
+    use crate::lookup::PolicyInput;
+
+    fn tiny() -> crate::policy::Policy {
+        let text = include_str!("../tests/data/tiny-policy.json");
+        serde_json::from_str(text).expect("test policy parses")
+    }
+
+    #[test]
+    fn an_image_gives_the_same_actions_as_its_policy() {
+        let p = tiny();
+        let bytes = encode(&p);
+        let image = Image::parse(&bytes).expect("valid image");
+        assert_eq!(image.len(), bytes.len());
+        let (a, b) = (p.as_ref(), image.policy());
+        let mut rng = crate::rng::Rng::new(5);
+        for _ in 0..2000 {
+            let input = PolicyInput {
+                strain: rng.range(-0.005, 0.045),
+                second: rng.range(-0.5, 3.5),
+                heating: rng.below(2) == 1,
+                major: rng.below(2) == 1,
+                goal: rng.range(0.0, 0.04),
+            };
+            assert_eq!(a.action(&input), b.action(&input), "{input:?}");
+        }
+    }
+
+    #[test]
+    fn every_damage_is_refused() {
+        let bytes = encode(&tiny());
+        // A flipped bit anywhere is caught.
+        for i in (0..bytes.len()).step_by(7) {
+            let mut b = bytes.clone();
+            b[i] ^= 0x04;
+            assert!(Image::parse(&b).is_err(), "flip at byte {i}");
+        }
+        // Truncation, erased flash, trailing bytes.
+        assert!(matches!(
+            Image::parse(&bytes[..bytes.len() - 1]),
+            Err(ImageError::Short { .. })
+        ));
+        assert_eq!(Image::parse(&[0xff; 256]).unwrap_err(), ImageError::Magic);
+        let mut slot = bytes.clone();
+        slot.resize(bytes.len() + 100, 0xff);
+        assert_eq!(Image::parse(&slot).expect("prefix").len(), bytes.len());
+        // An out-of-range action with a fixed-up CRC is still refused.
+        let mut b = bytes.clone();
+        let n = b.len();
+        let counts = Image::parse(&bytes).expect("valid").counts();
+        let first = HEADER_LEN + 4 * counts.iter().sum::<usize>();
+        b[first] = 0xff;
+        b[first + 1] = 0xff;
+        let crc = crc32(&b[..n - 4]);
+        b[n - 4..].copy_from_slice(&crc.to_le_bytes());
+        assert!(Image::parse(&b).is_err());
+    }
+}
