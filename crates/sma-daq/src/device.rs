@@ -14,10 +14,82 @@
 //!   0 V, cancels the hold and the stream, and sets [`status::WATCHDOG`]. It runs on real time so that it protects the wire
 //!   the same way whatever the speed of a simulated clock.
 
+use sma_rl::image::Image;
+use sma_rl::lookup::{CycleGuard, History, PolicyInput};
+
 use crate::protocol::{
-    Calibration, DeviceInfo, ErrorCode, Frame, Limits, PROTOCOL_VERSION, Request, Response, Sample,
-    capability, status,
+    Accumulator, Calibration, DeviceInfo, ErrorCode, Fed, Frame, Limits, PROTOCOL_VERSION,
+    Request, Response, RunReport, Sample, TableInfo, capability, decode, status,
 };
+use crate::store::{MappedFlash, PolicyStore};
+
+/// Where a device keeps policy tables: [`PolicyStore`] on flash, or
+/// [`NoTables`].
+pub trait Tables {
+    /// Whether the device has tables at all ([`capability::POLICY_TABLE`]).
+    const SUPPORTED: bool;
+    /// `TableBegin`.
+    fn begin(&mut self, length: u32, crc32: u32) -> Result<(), ErrorCode>;
+    /// `TableChunk`.
+    fn chunk(&mut self, offset: u32, data: &[u8]) -> Result<(), ErrorCode>;
+    /// `TableCommit`.
+    fn commit(&mut self) -> Result<TableInfo, ErrorCode>;
+    /// The active table.
+    fn info(&self) -> Option<TableInfo>;
+    /// The active image.
+    fn image(&self) -> Option<Image<'_>>;
+    /// Whether a transfer is in progress.
+    fn transferring(&self) -> bool;
+}
+
+/// A device without policy tables: their requests are refused with
+/// [`ErrorCode::Unsupported`].
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoTables;
+
+impl Tables for NoTables {
+    const SUPPORTED: bool = false;
+    fn begin(&mut self, _: u32, _: u32) -> Result<(), ErrorCode> {
+        Err(ErrorCode::Unsupported)
+    }
+    fn chunk(&mut self, _: u32, _: &[u8]) -> Result<(), ErrorCode> {
+        Err(ErrorCode::Unsupported)
+    }
+    fn commit(&mut self) -> Result<TableInfo, ErrorCode> {
+        Err(ErrorCode::Unsupported)
+    }
+    fn info(&self) -> Option<TableInfo> {
+        None
+    }
+    fn image(&self) -> Option<Image<'_>> {
+        None
+    }
+    fn transferring(&self) -> bool {
+        false
+    }
+}
+
+impl<F: MappedFlash> Tables for PolicyStore<F> {
+    const SUPPORTED: bool = true;
+    fn begin(&mut self, length: u32, crc32: u32) -> Result<(), ErrorCode> {
+        PolicyStore::begin(self, length, crc32)
+    }
+    fn chunk(&mut self, offset: u32, data: &[u8]) -> Result<(), ErrorCode> {
+        PolicyStore::chunk(self, offset, data)
+    }
+    fn commit(&mut self) -> Result<TableInfo, ErrorCode> {
+        PolicyStore::commit(self)
+    }
+    fn info(&self) -> Option<TableInfo> {
+        PolicyStore::info(self)
+    }
+    fn image(&self) -> Option<Image<'_>> {
+        PolicyStore::image(self)
+    }
+    fn transferring(&self) -> bool {
+        PolicyStore::transferring(self)
+    }
+}
 
 /// What the device logic needs from the hardware (or a simulation of it).
 pub trait Board {
@@ -53,11 +125,28 @@ struct Hold {
     end_us: u64,
 }
 
-/// The device: a [`Board`] behind the protocol.
+/// A standalone run: the device's own control loop.
+#[derive(Debug, Clone, Copy)]
+struct Run {
+    seq: u16,
+    goal: f64,
+    tolerance: f64,
+    max_actions: u16,
+    actions: u16,
+    guard: CycleGuard,
+    next_us: u64,
+}
+
+/// The device: a [`Board`] behind the protocol, with its policy [`Tables`].
 #[derive(Debug)]
-pub struct Device<B> {
+pub struct Device<B, T = NoTables> {
     /// The board.
     pub board: B,
+    /// The policy tables.
+    pub tables: T,
+    acc: Accumulator,
+    history: History,
+    run: Option<Run>,
     info: DeviceInfo,
     calibration: Calibration,
     voltage_v: f32,
@@ -75,12 +164,33 @@ fn name_bytes(name: &str) -> [u8; 16] {
     out
 }
 
-impl<B: Board> Device<B> {
+impl<B: Board> Device<B, NoTables> {
     /// A device called `name` with `capabilities` (the protocol and hold and
     /// stream capabilities are always there), whose clock runs `time_scale`
-    /// device seconds per real second.
+    /// device seconds per real second; without policy tables.
     pub fn new(
+        board: B,
+        name: &str,
+        firmware_version: [u8; 3],
+        capabilities: u32,
+        time_scale: f32,
+    ) -> Self {
+        Self::with_tables(
+            board,
+            NoTables,
+            name,
+            firmware_version,
+            capabilities,
+            time_scale,
+        )
+    }
+}
+
+impl<B: Board, T: Tables> Device<B, T> {
+    /// A device as [`new`](Device::new), with policy tables in `tables`.
+    pub fn with_tables(
         mut board: B,
+        tables: T,
         name: &str,
         firmware_version: [u8; 3],
         capabilities: u32,
@@ -88,13 +198,23 @@ impl<B: Board> Device<B> {
     ) -> Self {
         board.set_voltage(0.0);
         let last_host_us = board.wall_us();
+        let tables_cap = if T::SUPPORTED {
+            capability::POLICY_TABLE
+        } else {
+            0
+        };
         Self {
             board,
+            tables,
+            acc: Accumulator::new(),
+            // The device starts at 0 V: a cool wire, on its major branch.
+            history: History::after_reach(false, 0.0),
+            run: None,
             info: DeviceInfo {
                 protocol_version: PROTOCOL_VERSION,
                 name: name_bytes(name),
                 firmware_version,
-                capabilities: capabilities | capability::HOLD | capability::STREAM,
+                capabilities: capabilities | capability::HOLD | capability::STREAM | tables_cap,
                 limits: Limits::default(),
                 time_scale,
             },
@@ -136,7 +256,39 @@ impl<B: Board> Device<B> {
         if self.hold.is_some() {
             f |= status::HOLDING;
         }
+        if self.run.is_some() {
+            f |= status::RUNNING;
+        }
         f
+    }
+
+    /// The history of applied voltages, as the policy lookup sees it.
+    pub fn history(&self) -> &History {
+        &self.history
+    }
+
+    /// Feeds one byte from the host; returns the reply to send when the
+    /// byte completes a frame. A frame that does not decode is answered
+    /// with [`ErrorCode::BadFrame`] (sequence 0) and changes nothing.
+    pub fn feed(&mut self, byte: u8) -> Option<Frame<Response>> {
+        let bad = Frame {
+            seq: 0,
+            body: Response::Error(ErrorCode::BadFrame),
+        };
+        match self.acc.feed(byte) {
+            Fed::Pending => None,
+            Fed::Oversized => Some(bad),
+            Fed::Frame(bytes) => {
+                // Copy out so the accumulator is free while the request is handled.
+                let mut buf = [0u8; crate::protocol::MAX_WIRE_FRAME];
+                let n = bytes.len();
+                buf[..n].copy_from_slice(bytes);
+                match decode::<Request<'_>>(&mut buf[..n]) {
+                    Ok(frame) => self.handle(&frame),
+                    Err(_) => Some(bad),
+                }
+            }
+        }
     }
 
     fn faulted(&self) -> bool {
@@ -161,6 +313,8 @@ impl<B: Board> Device<B> {
         self.board.advance_to(now);
         self.board.set_voltage(v);
         self.voltage_v = v;
+        self.history
+            .after_hold(f64::from(v), f64::from(self.info.limits.max_voltage_v));
         Ok(())
     }
 
@@ -169,6 +323,8 @@ impl<B: Board> Device<B> {
         self.board.advance_to(now);
         self.board.set_voltage(0.0);
         self.voltage_v = 0.0;
+        self.history
+            .after_hold(0.0, f64::from(self.info.limits.max_voltage_v));
         self.flags |= flag;
     }
 
@@ -214,7 +370,7 @@ impl<B: Board> Device<B> {
         match &frame.body {
             Request::Hello => reply(Response::Hello(self.info)),
             Request::SetVoltage { voltage_v } => {
-                if self.hold.is_some() {
+                if self.hold.is_some() || self.run.is_some() {
                     return error(ErrorCode::Busy);
                 }
                 match self.apply(*voltage_v) {
@@ -226,7 +382,7 @@ impl<B: Board> Device<B> {
                 voltage_v,
                 duration_s,
             } => {
-                if self.hold.is_some() {
+                if self.hold.is_some() || self.run.is_some() {
                     return error(ErrorCode::Busy);
                 }
                 if !(duration_s.is_finite() && *duration_s >= 0.0 && *duration_s < 1.0e6) {
@@ -293,20 +449,129 @@ impl<B: Board> Device<B> {
             Request::Heartbeat => reply(Response::Ack),
             Request::Stop => {
                 self.hold = None;
+                self.run = None;
                 let _ = self.apply(0.0);
                 reply(Response::Ack)
             }
-            Request::TableBegin { .. }
-            | Request::TableChunk { .. }
-            | Request::TableCommit
-            | Request::TableVerify
-            | Request::RunToGoal { .. } => {
-                // Policy tables live in the firmware (a device with
-                // `capability::POLICY_TABLE` answers these itself); here they
-                // are refused honestly.
-                error(ErrorCode::Unsupported)
+            Request::TableBegin { length, crc32 } => {
+                if self.run.is_some() {
+                    return error(ErrorCode::Busy);
+                }
+                match self.tables.begin(*length, *crc32) {
+                    Ok(()) => reply(Response::Ack),
+                    Err(e) => error(e),
+                }
+            }
+            Request::TableChunk { offset, data } => match self.tables.chunk(*offset, data) {
+                Ok(()) => reply(Response::Ack),
+                Err(e) => error(e),
+            },
+            Request::TableCommit => match self.tables.commit() {
+                Ok(info) => reply(Response::Table(info)),
+                Err(e) => error(e),
+            },
+            Request::TableVerify => match self.tables.info() {
+                Some(info) => reply(Response::Table(info)),
+                None if T::SUPPORTED => error(ErrorCode::NoTable),
+                None => error(ErrorCode::Unsupported),
+            },
+            Request::RunToGoal {
+                goal_strain,
+                tolerance,
+                max_actions,
+            } => {
+                if !T::SUPPORTED {
+                    return error(ErrorCode::Unsupported);
+                }
+                if self.hold.is_some() || self.run.is_some() || self.tables.transferring() {
+                    return error(ErrorCode::Busy);
+                }
+                if self.faulted() {
+                    return error(ErrorCode::Faulted);
+                }
+                if !(goal_strain.is_finite() && tolerance.is_finite() && *tolerance > 0.0) {
+                    return error(ErrorCode::BadValue);
+                }
+                if self.tables.image().is_none() {
+                    return error(ErrorCode::NoTable);
+                }
+                self.run = Some(Run {
+                    seq: frame.seq,
+                    goal: f64::from(*goal_strain),
+                    tolerance: f64::from(*tolerance),
+                    max_actions: *max_actions,
+                    actions: 0,
+                    guard: CycleGuard::new(),
+                    next_us: self.board.now_us(),
+                });
+                None
             }
         }
+    }
+
+    /// One step of a standalone run, at its time: stop at the goal or the
+    /// action limit, otherwise look the next voltage up in the table and
+    /// apply it for one action period.
+    fn run_step(&mut self, mut run: Run, emit: &mut dyn FnMut(Frame<Response>)) {
+        let sample = self.sample_at(run.next_us);
+        let finish = |reached: bool, sample: Sample| Frame {
+            seq: run.seq,
+            body: Response::Run(RunReport {
+                reached,
+                actions: run.actions,
+                sample,
+            }),
+        };
+        let strain = f64::from(sample.strain);
+        if (strain - run.goal).abs() <= run.tolerance {
+            self.run = None;
+            emit(finish(true, sample));
+            return;
+        }
+        if run.actions >= run.max_actions {
+            self.run = None;
+            emit(finish(false, sample));
+            return;
+        }
+        let Some((voltage_v, hold_us)) = self.tables.image().map(|image| {
+            let second = if image.temperature_space() {
+                f64::from(sample.temperature_c)
+            } else {
+                f64::from(self.voltage_v)
+            };
+            let input = PolicyInput {
+                strain,
+                second,
+                heating: self.history.heating,
+                major: self.history.major,
+                goal: run.goal,
+            };
+            let v = run.guard.voltage(
+                &image.policy(),
+                &input,
+                &self.history,
+                f64::from(image.max_voltage_v()),
+            );
+            (v as f32, libm::round(f64::from(image.hold_s()) * 1e6) as u64)
+        }) else {
+            self.run = None;
+            emit(Frame {
+                seq: run.seq,
+                body: Response::Error(ErrorCode::NoTable),
+            });
+            return;
+        };
+        if let Err(code) = self.apply(voltage_v) {
+            self.run = None;
+            emit(Frame {
+                seq: run.seq,
+                body: Response::Error(code),
+            });
+            return;
+        }
+        run.actions += 1;
+        run.next_us += hold_us.max(1);
+        self.run = Some(run);
     }
 
     /// Real time since the last frame from the host, µs.
@@ -320,7 +585,10 @@ impl<B: Board> Device<B> {
         // Watchdog on real time.
         let wall = self.board.wall_us();
         let limit = u64::from(self.info.limits.watchdog_ms) * 1000;
-        let active = self.voltage_v > 0.0 || self.hold.is_some() || self.stream.is_some();
+        let active = self.voltage_v > 0.0
+            || self.hold.is_some()
+            || self.stream.is_some()
+            || self.run.is_some();
         if active
             && wall.saturating_sub(self.last_host_us) > limit
             && self.flags & status::WATCHDOG == 0
@@ -332,25 +600,47 @@ impl<B: Board> Device<B> {
                     body: Response::Error(ErrorCode::Faulted),
                 });
             }
+            if let Some(r) = self.run.take() {
+                emit(Frame {
+                    seq: r.seq,
+                    body: Response::Error(ErrorCode::Faulted),
+                });
+            }
             self.cut(status::WATCHDOG);
         }
         let now = self.board.now_us();
-        // Stream samples due up to now, each at its own time.
-        while let Some(mut s) = self.stream {
-            if s.next_us > now {
-                break;
-            }
-            let t = s.next_us;
-            self.check_temperature(t);
-            let sample = self.sample_at(t);
-            emit(Frame {
-                seq: s.seq,
-                body: Response::Stream(sample),
-            });
-            s.seq = s.seq.wrapping_add(1);
-            s.next_us += s.period_us;
-            if let Some(st) = &mut self.stream {
-                *st = s;
+        // Stream samples and run steps due up to now, each at its own time
+        // and in time order.
+        loop {
+            let s = self.stream.map(|s| s.next_us).filter(|&t| t <= now);
+            let r = self.run.map(|r| r.next_us).filter(|&t| t <= now);
+            match (s, r) {
+                (Some(ts), r) if r.is_none_or(|tr| ts <= tr) => {
+                    let Some(mut st) = self.stream else { break };
+                    self.check_temperature(ts);
+                    let sample = self.sample_at(ts);
+                    emit(Frame {
+                        seq: st.seq,
+                        body: Response::Stream(sample),
+                    });
+                    st.seq = st.seq.wrapping_add(1);
+                    st.next_us += st.period_us;
+                    self.stream = Some(st);
+                }
+                (_, Some(tr)) => {
+                    let Some(run) = self.run else { break };
+                    self.check_temperature(tr);
+                    if self.faulted() {
+                        self.run = None;
+                        emit(Frame {
+                            seq: run.seq,
+                            body: Response::Error(ErrorCode::Faulted),
+                        });
+                    } else {
+                        self.run_step(run, emit);
+                    }
+                }
+                _ => break,
             }
         }
         self.check_temperature(now);
@@ -370,6 +660,15 @@ impl<B: Board> Device<B> {
                 });
             }
         }
+        if let Some(r) = self.run {
+            if self.faulted() {
+                self.run = None;
+                emit(Frame {
+                    seq: r.seq,
+                    body: Response::Error(ErrorCode::Faulted),
+                });
+            }
+        }
     }
 
     fn check_temperature(&mut self, t: u64) {
@@ -386,11 +685,13 @@ impl<B: Board> Device<B> {
     /// Device time of the next timed event (a stream sample or a hold's
     /// end), so a scheduler knows how long it may sleep.
     pub fn next_event_us(&self) -> Option<u64> {
-        let s = self.stream.map(|s| s.next_us);
-        let h = self.hold.map(|h| h.end_us);
-        match (s, h) {
-            (Some(a), Some(b)) => Some(a.min(b)),
-            (a, b) => a.or(b),
-        }
+        [
+            self.stream.map(|s| s.next_us),
+            self.hold.map(|h| h.end_us),
+            self.run.map(|r| r.next_us),
+        ]
+        .into_iter()
+        .flatten()
+        .min()
     }
 }

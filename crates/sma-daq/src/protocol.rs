@@ -116,6 +116,8 @@ pub mod status {
     pub const STREAMING: u16 = 1 << 3;
     /// A hold is in progress.
     pub const HOLDING: u16 = 1 << 4;
+    /// A standalone run (`RunToGoal`) is in progress.
+    pub const RUNNING: u16 = 1 << 5;
 }
 
 /// One measurement of the rig.
@@ -234,12 +236,16 @@ pub enum Request<'a> {
     TableCommit,
     /// Report the active table.
     TableVerify,
-    /// Reach a goal by the device's own table lookup.
+    /// Reach a goal by the device's own table lookup; answered when the
+    /// run ends with [`Response::Run`] (samples stream meanwhile if a stream
+    /// was started).
     RunToGoal {
         /// Goal strain, fraction.
         goal_strain: f32,
         /// Tolerance, fraction.
         tolerance: f32,
+        /// Most actions before giving up.
+        max_actions: u16,
     },
     /// Stop a standalone run, 0 V.
     Stop,
@@ -271,8 +277,17 @@ pub enum ErrorCode {
     Unsupported,
     /// A fault is latched (over-temperature or watchdog); clear it first.
     Faulted,
-    /// The device is busy (a hold in progress).
+    /// The device is busy (a hold, a run or a table transfer in progress).
     Busy,
+    /// No valid policy table is active.
+    NoTable,
+    /// The transferred table failed verification (length, CRC or format);
+    /// the old table stays active.
+    BadTable,
+    /// A table chunk out of order, or a chunk or commit without a transfer.
+    Sequence,
+    /// The flash refused an erase or a write.
+    Storage,
 }
 
 /// Device → host.
@@ -288,6 +303,41 @@ pub enum Response {
     Ack,
     /// Refused.
     Error(ErrorCode),
+    /// The active policy table (reply to `TableVerify` and `TableCommit`).
+    Table(TableInfo),
+    /// The end of a standalone run (reply to `RunToGoal`).
+    Run(RunReport),
+}
+
+/// A policy table in the device's flash.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TableInfo {
+    /// Slot it is in: 0 (A) or 1 (B).
+    pub slot: u8,
+    /// Generation: 0 for a table programmed by a probe, then one more per
+    /// transfer.
+    pub generation: u32,
+    /// Image length, bytes.
+    pub length: u32,
+    /// CRC-32 of the image (its last four bytes).
+    pub crc32: u32,
+    /// Node counts: strain, second, goal, action.
+    pub counts: [u16; 4],
+    /// Tolerance it was learned for, fraction.
+    pub tolerance: f32,
+    /// Duration of one action, s.
+    pub hold_s: f32,
+}
+
+/// How a standalone run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RunReport {
+    /// Whether the measured strain ended within tolerance of the goal.
+    pub reached: bool,
+    /// Actions taken.
+    pub actions: u16,
+    /// The last sample.
+    pub sample: Sample,
 }
 
 /// Why a frame was refused.

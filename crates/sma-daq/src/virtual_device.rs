@@ -9,10 +9,13 @@ use sma_rl::rng::Rng;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 use crate::device::{Board, Device};
-use crate::protocol::{
-    Accumulator, Calibration, ErrorCode, Fed, Frame, MAX_WIRE_FRAME, Request, Response, capability,
-    decode, encode,
-};
+use crate::protocol::{Calibration, Frame, MAX_WIRE_FRAME, Response, capability, encode};
+use crate::store::{PolicyStore, RamFlash, layout};
+
+/// The virtual device: the shared device logic on the simulated wire, with
+/// two table slots in RAM (the firmware's layout), so that `sma flash` and
+/// `sma run` work against it as against the board.
+pub type VirtualDevice = Device<VirtualBoard, PolicyStore<RamFlash<Vec<u8>>>>;
 
 /// A simulated rig: the model wire, an ADC-like calibration and a clock
 /// that runs `time_scale` times real time.
@@ -99,16 +102,19 @@ impl Board for VirtualBoard {
     }
 }
 
-/// A device with the virtual board, its calibration set.
+/// A device with the virtual board, its calibration set, and erased table
+/// slots.
 pub fn virtual_device(
     config: &ModelConfig,
     time_scale: f64,
     noise: SensorNoise,
     seed: u64,
-) -> Result<Device<VirtualBoard>, sma_model::ParamError> {
+) -> Result<VirtualDevice, sma_model::ParamError> {
     let board = VirtualBoard::new(config, time_scale, noise, seed)?;
-    let mut device = Device::new(
+    let flash = RamFlash::erased(vec![0; 2 * layout::SLOT_SIZE as usize]);
+    let mut device = Device::with_tables(
         board,
+        PolicyStore::open(flash, layout::SLOT_SIZE),
         "sma-virtual",
         version(),
         capability::SIMULATED,
@@ -137,13 +143,12 @@ fn version() -> [u8; 3] {
 /// samples, the watchdog) are run as they fall due.
 pub async fn serve<P>(
     port: &mut P,
-    device: &mut Device<VirtualBoard>,
+    device: &mut VirtualDevice,
     stop: impl Fn() -> bool,
 ) -> std::io::Result<()>
 where
     P: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
 {
-    let mut acc = Accumulator::new();
     let mut input = [0u8; 1024];
     let mut out: Vec<u8> = Vec::with_capacity(4096);
     let mut wire = [0u8; MAX_WIRE_FRAME];
@@ -169,21 +174,7 @@ where
                 tokio::time::sleep(Duration::from_millis(2)).await;
             }
             for &b in &input[..n] {
-                let reply = match acc.feed(b) {
-                    Fed::Pending => None,
-                    Fed::Oversized => Some(Frame {
-                        seq: 0,
-                        body: Response::Error(ErrorCode::BadFrame),
-                    }),
-                    Fed::Frame(bytes) => match decode::<Request<'_>>(bytes) {
-                        Ok(frame) => device.handle(&frame),
-                        Err(_) => Some(Frame {
-                            seq: 0,
-                            body: Response::Error(ErrorCode::BadFrame),
-                        }),
-                    },
-                };
-                if let Some(reply) = reply {
+                if let Some(reply) = device.feed(b) {
                     push(&mut out, &mut wire, &reply);
                 }
             }
@@ -214,7 +205,7 @@ fn no_host(e: &std::io::Error) -> bool {
     e.raw_os_error() == Some(5)
 }
 
-fn device_scale(device: &Device<VirtualBoard>) -> f32 {
+fn device_scale(device: &VirtualDevice) -> f32 {
     device.board.time_scale as f32
 }
 

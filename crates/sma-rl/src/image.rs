@@ -50,7 +50,11 @@ impl Nodes for LeF32<'_> {
         self.0.len() / 4
     }
     fn node(&self, i: usize) -> f64 {
-        let b = &self.0[4 * i..4 * i + 4];
+        // Saturates rather than panics: the firmware looks up in place.
+        let i = i.min(self.count().saturating_sub(1));
+        let Some(b) = self.0.get(4 * i..4 * i + 4) else {
+            return f64::NAN;
+        };
         f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
     }
 }
@@ -64,7 +68,10 @@ impl Actions for LeU16<'_> {
         self.0.len() / 2
     }
     fn action(&self, i: usize) -> u16 {
-        u16::from_le_bytes([self.0[2 * i], self.0[2 * i + 1]])
+        match self.0.get(2 * i..2 * i + 2) {
+            Some(b) => u16::from_le_bytes([b[0], b[1]]),
+            None => 0,
+        }
     }
 }
 
@@ -175,6 +182,50 @@ impl<'a> Image<'a> {
     /// flash slot) and returns the image: magic, version, lengths, CRC,
     /// grids and every table entry.
     pub fn parse(bytes: &'a [u8]) -> Result<Self, ImageError> {
+        let image = Self::parse_verified(bytes)?;
+        let bytes = image.bytes;
+        let computed = bytes.len();
+        let found = u32_at(bytes, computed - 4);
+        let crc = crc32(&bytes[..computed - 4]);
+        if found != crc {
+            return Err(ImageError::Crc {
+                found,
+                computed: crc,
+            });
+        }
+        let ok = |x: f32| x.is_finite() && x > 0.0;
+        if !(ok(image.tolerance()) && ok(image.hold_s()) && ok(image.max_voltage_v())) {
+            return Err(ImageError::Header);
+        }
+        for g in 0..4 {
+            let nodes = image.grid(g);
+            let n = nodes.count();
+            let finite = (0..n).all(|i| nodes.node(i).is_finite());
+            let ascending = (1..n).all(|i| nodes.node(i - 1) < nodes.node(i));
+            if n == 0 || !finite || !ascending {
+                return Err(ImageError::Grid(g as u8));
+            }
+        }
+        let table = image.table();
+        let actions = image.counts[3];
+        for i in 0..table.count() {
+            let a = table.action(i);
+            if usize::from(a) >= actions {
+                return Err(ImageError::Action {
+                    index: i as u32,
+                    value: a,
+                });
+            }
+        }
+        Ok(image)
+    }
+
+    /// Checks only the header and the lengths: for bytes that already passed
+    /// [`parse`](Self::parse) (a table the firmware verified when it was
+    /// written), so that finding the active table costs no pass over it.
+    /// A damaged table still cannot make the lookup panic; it gives wrong
+    /// voltages, within the device's clamp.
+    pub fn parse_verified(bytes: &'a [u8]) -> Result<Self, ImageError> {
         if bytes.len() < HEADER_LEN + 4 {
             return Err(ImageError::Short {
                 len: bytes.len(),
@@ -215,45 +266,11 @@ impl<'a> Image<'a> {
                 need: computed,
             });
         }
-        let bytes = &bytes[..computed];
-        let found = u32_at(bytes, computed - 4);
-        let crc = crc32(&bytes[..computed - 4]);
-        if found != crc {
-            return Err(ImageError::Crc {
-                found,
-                computed: crc,
-            });
-        }
-        let image = Self {
-            bytes,
+        Ok(Self {
+            bytes: &bytes[..computed],
             counts,
             flags,
-        };
-        let ok = |x: f32| x.is_finite() && x > 0.0;
-        if !(ok(image.tolerance()) && ok(image.hold_s()) && ok(image.max_voltage_v())) {
-            return Err(ImageError::Header);
-        }
-        for g in 0..4 {
-            let nodes = image.grid(g);
-            let n = nodes.count();
-            let finite = (0..n).all(|i| nodes.node(i).is_finite());
-            let ascending = (1..n).all(|i| nodes.node(i - 1) < nodes.node(i));
-            if n == 0 || !finite || !ascending {
-                return Err(ImageError::Grid(g as u8));
-            }
-        }
-        let table = image.table();
-        let actions = counts[3];
-        for i in 0..table.count() {
-            let a = table.action(i);
-            if usize::from(a) >= actions {
-                return Err(ImageError::Action {
-                    index: i as u32,
-                    value: a,
-                });
-            }
-        }
-        Ok(image)
+        })
     }
 
     fn grid(&self, g: usize) -> LeF32<'a> {
