@@ -57,6 +57,12 @@ enum Command {
     VirtualDaq(commands::daq::VirtualDaqArgs),
     /// List serial ports.
     Ports,
+    /// Write a policy as a binary table (or C, JSON, CSV) for a microcontroller.
+    Export(commands::table::ExportArgs),
+    /// Transfer a policy table to a device's flash, verified (A/B slots).
+    Flash(commands::table::FlashArgs),
+    /// Reach a goal by the device's own table lookup, no host in the loop.
+    Run(commands::table::RunArgs),
     /// Fit the tanh and thermal constants to a record; write a config.
     Fit(commands::fit::FitArgs),
     /// Print the configuration (defaults, or the `--config` file's values) as
@@ -90,6 +96,9 @@ fn run(args: Args) -> Result<(), CliError> {
         Command::VirtualDaq(a) => commands::daq::run(&cfg, &a),
         Command::Ports => commands::daq::ports(),
         Command::Fit(a) => commands::fit::run(&cfg, &a),
+        Command::Export(a) => commands::table::export(&a),
+        Command::Flash(a) => commands::table::flash(&cfg, &a),
+        Command::Run(a) => commands::table::run(&cfg, &a),
         Command::Config => {
             print!("{}", config::render(&cfg));
             Ok(())

@@ -40,6 +40,8 @@ pub trait Tables {
     fn image(&self) -> Option<Image<'_>>;
     /// Whether a transfer is in progress.
     fn transferring(&self) -> bool;
+    /// Abandons a transfer in progress (a new host connected).
+    fn abort(&mut self);
 }
 
 /// A device without policy tables: their requests are refused with
@@ -67,6 +69,7 @@ impl Tables for NoTables {
     fn transferring(&self) -> bool {
         false
     }
+    fn abort(&mut self) {}
 }
 
 impl<F: MappedFlash> Tables for PolicyStore<F> {
@@ -88,6 +91,9 @@ impl<F: MappedFlash> Tables for PolicyStore<F> {
     }
     fn transferring(&self) -> bool {
         PolicyStore::transferring(self)
+    }
+    fn abort(&mut self) {
+        PolicyStore::abort(self);
     }
 }
 
@@ -368,7 +374,12 @@ impl<B: Board, T: Tables> Device<B, T> {
             })
         };
         match &frame.body {
-            Request::Hello => reply(Response::Hello(self.info)),
+            Request::Hello => {
+                // A new host session: a transfer the last one left unfinished
+                // is abandoned (its slot never becomes active).
+                self.tables.abort();
+                reply(Response::Hello(self.info))
+            }
             Request::SetVoltage { voltage_v } => {
                 if self.hold.is_some() || self.run.is_some() {
                     return error(ErrorCode::Busy);

@@ -16,7 +16,8 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_serial::{SerialPortBuilderExt, SerialStream};
 
 use crate::protocol::{
-    Accumulator, DeviceInfo, ErrorCode, Fed, Frame, Limits, MAX_WIRE_FRAME, PROTOCOL_VERSION,
+    Accumulator, DeviceInfo, ErrorCode, Fed, Frame, Limits, MAX_CHUNK, MAX_WIRE_FRAME,
+    PROTOCOL_VERSION, RunReport, TableInfo, capability,
     Request, Response, Sample, decode, encode,
 };
 
@@ -71,6 +72,22 @@ pub enum DaqError {
         port: String,
         /// Its version.
         found: u16,
+    },
+    /// The host stopped a table transfer (the device keeps its old table).
+    #[error("{port}: table transfer stopped after {sent} of {total} bytes; the old table stays active")]
+    Stopped {
+        /// The port.
+        port: String,
+        /// Bytes sent.
+        sent: usize,
+        /// Bytes in the image.
+        total: usize,
+    },
+    /// The host cancelled a standalone run (the device was told to stop: 0 V).
+    #[error("{port}: run cancelled by the host; 0 V applied")]
+    Cancelled {
+        /// The port.
+        port: String,
     },
     /// An unexpected reply.
     #[error("{port}: unexpected reply to {request}: {reply}")]
@@ -351,6 +368,139 @@ impl Daq {
     /// Sets the limits.
     pub async fn set_limits(&mut self, limits: Limits) -> Result<(), DaqError> {
         self.request(&Request::SetLimits(limits)).await.map(|_| ())
+    }
+
+    fn refused(&self, request: &'static str, code: ErrorCode) -> DaqError {
+        DaqError::Refused {
+            port: self.port_name.clone(),
+            request,
+            code,
+        }
+    }
+
+    /// The active policy table, `None` if the device has none (or no tables).
+    pub async fn table_info(&mut self) -> Result<Option<TableInfo>, DaqError> {
+        if self.info().capabilities & capability::POLICY_TABLE == 0 {
+            return Ok(None);
+        }
+        match self.request(&Request::TableVerify).await {
+            Ok(Response::Table(info)) => Ok(Some(info)),
+            Ok(other) => Err(self.unexpected("TableVerify", &other)),
+            Err(DaqError::Refused {
+                code: ErrorCode::NoTable,
+                ..
+            }) => Ok(None),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// Transfers a policy image into the device's inactive slot and makes it
+    /// active once the device has verified it. `bytes` are sent as they are
+    /// and `crc32` is announced for them (the CRC of the true image: a
+    /// transfer damaged on the way is refused at commit). `progress` hears
+    /// the bytes sent so far and may stop the transfer by returning `false`
+    /// (the old table stays active). Returns the new active table.
+    pub async fn flash_table(
+        &mut self,
+        bytes: &[u8],
+        crc32: u32,
+        progress: &mut dyn FnMut(usize) -> bool,
+    ) -> Result<TableInfo, DaqError> {
+        if self.info().capabilities & capability::POLICY_TABLE == 0 {
+            return Err(self.refused("TableBegin", ErrorCode::Unsupported));
+        }
+        let saved = self.timeout;
+        // Erasing and verifying a slot can take a while on a real chip.
+        self.timeout = saved.max(Duration::from_secs(10));
+        let begin = self
+            .request(&Request::TableBegin {
+                length: bytes.len() as u32,
+                crc32,
+            })
+            .await;
+        self.timeout = saved;
+        begin?;
+        let mut sent = 0;
+        for chunk in bytes.chunks(MAX_CHUNK) {
+            self.request(&Request::TableChunk {
+                offset: sent as u32,
+                data: chunk,
+            })
+            .await?;
+            sent += chunk.len();
+            if !progress(sent) {
+                return Err(DaqError::Stopped {
+                    port: self.port_name.clone(),
+                    sent,
+                    total: bytes.len(),
+                });
+            }
+        }
+        self.timeout = saved.max(Duration::from_secs(10));
+        let commit = self.request(&Request::TableCommit).await;
+        self.timeout = saved;
+        match commit? {
+            Response::Table(info) => Ok(info),
+            other => Err(self.unexpected("TableCommit", &other)),
+        }
+    }
+
+    /// Asks the device to reach `goal_strain` (fraction) within `tolerance`
+    /// by its own table lookup, in at most `max_actions` actions of
+    /// `hold_s` device seconds each; streamed samples are passed to
+    /// `on_sample` as they come, and it may cancel the run by returning
+    /// `false` (the device is told to stop, 0 V). Heartbeats keep the
+    /// watchdog fed meanwhile.
+    pub async fn run_to_goal(
+        &mut self,
+        goal_strain: f64,
+        tolerance: f64,
+        max_actions: u16,
+        hold_s: f64,
+        on_sample: &mut dyn FnMut(&Sample) -> bool,
+    ) -> Result<RunReport, DaqError> {
+        let req = Request::RunToGoal {
+            goal_strain: goal_strain as f32,
+            tolerance: tolerance as f32,
+            max_actions,
+        };
+        let seq = self.next_seq();
+        self.send(seq, &req).await?;
+        let scale = f64::from(self.info().time_scale).max(1e-6);
+        let wall = Duration::from_secs_f64(f64::from(max_actions) * hold_s / scale);
+        let deadline = Instant::now() + wall + self.timeout;
+        let beat = Duration::from_millis(u64::from(self.info().limits.watchdog_ms / 4).max(10));
+        loop {
+            let next_beat = (Instant::now() + beat).min(deadline);
+            let reply = self.receive(seq, next_beat).await?;
+            let mut go_on = true;
+            while let Some(s) = self.stream.pop_front() {
+                go_on &= on_sample(&s.body);
+            }
+            if !go_on {
+                self.request(&Request::Stop).await?;
+                return Err(DaqError::Cancelled {
+                    port: self.port_name.clone(),
+                });
+            }
+            match reply {
+                Some(Response::Run(report)) => return Ok(report),
+                Some(Response::Error(code)) => return Err(self.refused("RunToGoal", code)),
+                Some(other) => return Err(self.unexpected("RunToGoal", &other)),
+                None if Instant::now() >= deadline => {
+                    return Err(DaqError::Timeout {
+                        port: self.port_name.clone(),
+                        request: "RunToGoal",
+                        waited_ms: (wall + self.timeout).as_millis() as u64,
+                        attempts: 1,
+                    });
+                }
+                None => {
+                    let hb = self.next_seq();
+                    self.send(hb, &Request::Heartbeat).await?;
+                }
+            }
+        }
     }
 }
 

@@ -253,11 +253,11 @@ pub enum Request<'a> {
 
 impl Request<'_> {
     /// Whether sending it twice does no harm, so a lost reply may be retried.
+    /// (A `TableChunk` sent again is acknowledged without a second write.)
     pub fn is_idempotent(&self) -> bool {
         !matches!(
             self,
             Request::Hold { .. }
-                | Request::TableChunk { .. }
                 | Request::TableBegin { .. }
                 | Request::TableCommit
                 | Request::RunToGoal { .. }

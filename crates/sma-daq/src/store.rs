@@ -267,6 +267,12 @@ impl<F: MappedFlash> PolicyStore<F> {
         self.transfer.is_some()
     }
 
+    /// Abandons a transfer in progress; its slot, begun and never
+    /// committed, is no candidate.
+    pub fn abort(&mut self) {
+        self.transfer = None;
+    }
+
     /// Starts a transfer of `length` bytes with CRC `crc32` into the
     /// inactive slot (erased here). A transfer in progress is abandoned.
     pub fn begin(&mut self, length: u32, crc32: u32) -> Result<(), ErrorCode> {

@@ -8,6 +8,7 @@ pub mod learn;
 pub mod plant;
 pub mod plot;
 pub mod sim;
+pub mod table;
 pub mod test;
 pub mod validate;
 
