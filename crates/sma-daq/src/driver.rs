@@ -504,18 +504,7 @@ impl Daq {
     }
 }
 
-/// The device calibration of a configuration (its `[sensors]` section and the
-/// wire length).
-pub fn calibration(config: &ModelConfig) -> crate::protocol::Calibration {
-    let s = &config.sensors;
-    crate::protocol::Calibration {
-        thermocouple_c_per_count: s.thermocouple_c_per_count as f32,
-        thermocouple_offset_c: s.thermocouple_offset_c as f32,
-        position_mm_per_count: s.position_mm_per_count as f32,
-        position_zero_counts: s.position_zero_counts as i32,
-        length_mm: (config.wire.length_m * 1e3) as f32,
-    }
-}
+pub use crate::rig::calibration;
 
 /// The plant over a DAQ connection: what `sma learn --port` drives.
 pub struct DaqPlant {

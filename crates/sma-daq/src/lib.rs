@@ -4,6 +4,7 @@
 
 pub mod device;
 pub mod protocol;
+pub mod rig;
 pub mod store;
 
 #[cfg(feature = "std")]

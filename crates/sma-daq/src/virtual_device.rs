@@ -3,13 +3,14 @@
 
 use std::time::{Duration, Instant};
 
-use sma_model::{ModelConfig, TanhHysteresis, Wire};
+use sma_model::ModelConfig;
 use sma_rl::plant::SensorNoise;
 use sma_rl::rng::Rng;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 use crate::device::{Board, Device};
 use crate::protocol::{Calibration, Frame, MAX_WIRE_FRAME, Response, capability, encode};
+use crate::rig::SimRig;
 use crate::store::{PolicyStore, RamFlash, layout};
 
 /// The virtual device: the shared device logic on the simulated wire, with
@@ -17,15 +18,12 @@ use crate::store::{PolicyStore, RamFlash, layout};
 /// `sma run` work against it as against the board.
 pub type VirtualDevice = Device<VirtualBoard, PolicyStore<RamFlash<Vec<u8>>>>;
 
-/// A simulated rig: the model wire, an ADC-like calibration and a clock
-/// that runs `time_scale` times real time.
+/// The simulated rig with a clock that runs `time_scale` times real time,
+/// and sensor noise.
 pub struct VirtualBoard {
-    wire: Wire<TanhHysteresis<16>>,
-    calibration: Calibration,
+    rig: SimRig,
     origin: Instant,
     time_scale: f64,
-    physics_us: u64,
-    voltage_v: f64,
     noise: SensorNoise,
     rng: Rng,
 }
@@ -38,19 +36,10 @@ impl VirtualBoard {
         noise: SensorNoise,
         seed: u64,
     ) -> Result<Self, sma_model::ParamError> {
-        config.validate()?;
-        let mut wire = Wire::new(
-            config.wire,
-            TanhHysteresis::new(config.tanh, config.wire.ambient_c),
-        )?;
-        wire.reset_martensite(config.wire.ambient_c);
         Ok(Self {
-            wire,
-            calibration: Self::calibration(config),
+            rig: SimRig::new(config)?,
             origin: Instant::now(),
             time_scale,
-            physics_us: 0,
-            voltage_v: 0.0,
             noise,
             rng: Rng::new(seed),
         })
@@ -58,30 +47,28 @@ impl VirtualBoard {
 
     /// The calibration this board's sensors follow (the device must be set to it).
     pub fn calibration(config: &ModelConfig) -> Calibration {
-        crate::driver::calibration(config)
+        crate::rig::calibration(config)
     }
 
     /// The true strain now.
     pub fn strain(&self) -> f64 {
-        self.wire.state().strain
+        self.rig.strain()
     }
 }
 
 impl Board for VirtualBoard {
     fn thermocouple_raw(&mut self) -> i32 {
-        let t =
-            self.wire.state().temperature_c + self.noise.temperature_sigma_c * self.rng.normal();
-        self.calibration.thermocouple_counts(t)
+        let noise = self.noise.temperature_sigma_c * self.rng.normal();
+        self.rig.thermocouple_raw(noise)
     }
 
     fn position_raw(&mut self) -> i32 {
-        let strain = self.wire.state().strain + self.noise.strain_sigma * self.rng.normal();
-        self.calibration
-            .position_counts(strain * f64::from(self.calibration.length_mm))
+        let noise = self.noise.strain_sigma * self.rng.normal();
+        self.rig.position_raw(noise)
     }
 
     fn set_voltage(&mut self, voltage_v: f32) {
-        self.voltage_v = f64::from(voltage_v);
+        self.rig.set_voltage(voltage_v);
     }
 
     fn now_us(&mut self) -> u64 {
@@ -93,12 +80,7 @@ impl Board for VirtualBoard {
     }
 
     fn advance_to(&mut self, time_us: u64) {
-        if time_us > self.physics_us {
-            let dt = (time_us - self.physics_us) as f64 * 1e-6;
-            // A hold of a finite, non-negative duration at a checked voltage cannot fail.
-            let _ = self.wire.hold(self.voltage_v, dt);
-            self.physics_us = time_us;
-        }
+        self.rig.advance_to(time_us);
     }
 }
 

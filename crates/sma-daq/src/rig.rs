@@ -1,0 +1,90 @@
+//! A simulated rig: the model wire behind ADC-like sensors, stepped to the
+//! device clock. `no_std`: the virtual device wraps it with a real-time
+//! clock and sensor noise, the firmware's on-chip wire with a virtual clock.
+
+use sma_model::{ModelConfig, ParamError, TanhHysteresis, Wire};
+
+use crate::protocol::Calibration;
+
+/// The wire of a configuration with its sensors' calibration.
+#[derive(Debug, Clone)]
+pub struct SimRig {
+    wire: Wire<TanhHysteresis<16>>,
+    calibration: Calibration,
+    physics_us: u64,
+    voltage_v: f64,
+}
+
+impl SimRig {
+    /// The wire of `config`, fully martensitic at ambient, at device time 0.
+    pub fn new(config: &ModelConfig) -> Result<Self, ParamError> {
+        config.validate()?;
+        let mut wire = Wire::new(
+            config.wire,
+            TanhHysteresis::new(config.tanh, config.wire.ambient_c),
+        )?;
+        wire.reset_martensite(config.wire.ambient_c);
+        Ok(Self {
+            wire,
+            calibration: calibration(config),
+            physics_us: 0,
+            voltage_v: 0.0,
+        })
+    }
+
+    /// The calibration the sensors follow (the device must be set to it).
+    pub fn calibration(&self) -> Calibration {
+        self.calibration
+    }
+
+    /// The true strain now, fraction.
+    pub fn strain(&self) -> f64 {
+        self.wire.state().strain
+    }
+
+    /// The true temperature now, °C.
+    pub fn temperature_c(&self) -> f64 {
+        self.wire.state().temperature_c
+    }
+
+    /// Thermocouple counts, with `noise_c` °C added to the true temperature.
+    pub fn thermocouple_raw(&self, noise_c: f64) -> i32 {
+        self.calibration
+            .thermocouple_counts(self.wire.state().temperature_c + noise_c)
+    }
+
+    /// Position counts, with `noise` strain added to the true strain.
+    pub fn position_raw(&self, noise: f64) -> i32 {
+        let strain = self.wire.state().strain + noise;
+        self.calibration
+            .position_counts(strain * f64::from(self.calibration.length_mm))
+    }
+
+    /// Sets the supply voltage from now on.
+    pub fn set_voltage(&mut self, voltage_v: f32) {
+        self.voltage_v = f64::from(voltage_v);
+    }
+
+    /// Steps the physics to device time `time_us` (earlier times are ignored).
+    pub fn advance_to(&mut self, time_us: u64) {
+        if time_us > self.physics_us {
+            let dt = (time_us - self.physics_us) as f64 * 1e-6;
+            // A hold of a finite, non-negative duration at a checked voltage cannot fail.
+            let _ = self.wire.hold(self.voltage_v, dt);
+            self.physics_us = time_us;
+        }
+    }
+}
+
+/// The device calibration of a configuration (its `[sensors]` section and
+/// the wire length).
+pub fn calibration(config: &ModelConfig) -> Calibration {
+    let s = &config.sensors;
+    Calibration {
+        thermocouple_c_per_count: s.thermocouple_c_per_count as f32,
+        thermocouple_offset_c: s.thermocouple_offset_c as f32,
+        position_mm_per_count: s.position_mm_per_count as f32,
+        position_zero_counts: s.position_zero_counts as i32,
+        length_mm: (config.wire.length_m * 1e3) as f32,
+    }
+}
