@@ -246,3 +246,171 @@ fn a_device_killed_mid_learn_stops_learn_cleanly() {
         "the log was finished"
     );
 }
+
+fn tiny_policy() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../sma-rl/tests/data/tiny-policy.json")
+}
+
+#[test]
+fn a_policy_table_flashed_to_the_virtual_device_runs_there() {
+    let dir = workdir("flash");
+    let dev = VirtualDaq::start("1000");
+    let policy = tiny_policy();
+    let policy = policy.to_str().expect("utf-8 path");
+    // No table yet: a clear refusal.
+    let o = sma(&dir, &["run", "--port", &dev.port, "--goal", "2"]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("no policy table") && err.contains("sma flash"),
+        "{err}"
+    );
+
+    let out = ok(&sma(
+        &dir,
+        &["flash", "--policy", policy, "--port", &dev.port],
+    ));
+    assert!(
+        out.contains("verified, active: slot A generation 1"),
+        "{out}"
+    );
+    let out = ok(&sma(
+        &dir,
+        &[
+            "run", "--port", &dev.port, "--goal", "2", "--json", "run.json", "--log", "run.mcap",
+        ],
+    ));
+    assert!(out.contains("reached on the device"), "{out}");
+    let r = common::json(&dir.join("run.json"));
+    assert_eq!(r["reached"], true, "{r}");
+    let tol = r["tolerance_pct"].as_f64().expect("tolerance");
+    assert!(
+        (tol - 1.0).abs() < 1e-6,
+        "the table's tolerance by default: {r}"
+    );
+    assert!(r["error_pct"].as_f64().expect("error").abs() <= tol, "{r}");
+    // The log holds the streamed samples and the goal.
+    let bytes = std::fs::read(dir.join("run.mcap")).expect("log");
+    let (mut samples, mut goals) = (0, 0);
+    for m in mcap::MessageStream::new(&bytes).expect("readable") {
+        match m.expect("message").channel.topic.as_str() {
+            "/sma/samples" => samples += 1,
+            "/sma/goal" => goals += 1,
+            _ => {}
+        }
+    }
+    assert!(
+        samples >= 10 && goals == 1,
+        "{samples} samples, {goals} goals"
+    );
+
+    // A transfer damaged on the way is refused at commit; one stopped half
+    // way never becomes active; the old table keeps working.
+    let o = sma(
+        &dir,
+        &[
+            "flash",
+            "--policy",
+            policy,
+            "--port",
+            &dev.port,
+            "--corrupt-byte",
+            "300",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("BadTable") && err.contains("active: slot A generation 1"),
+        "{err}"
+    );
+    let o = sma(
+        &dir,
+        &[
+            "flash",
+            "--policy",
+            policy,
+            "--port",
+            &dev.port,
+            "--stop-after",
+            "1024",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(1));
+    let out = ok(&sma(&dir, &["run", "--port", &dev.port, "--goal", "0.5"]));
+    assert!(
+        out.contains("reached") && out.contains("slot A generation 1"),
+        "{out}"
+    );
+
+    // The exported binary table is what the device takes; the next one goes to slot B.
+    let out = ok(&sma(
+        &dir,
+        &["export", "--policy", policy, "--out", "p.bin"],
+    ));
+    assert!(out.contains("0x00100000"), "{out}");
+    let out = ok(&sma(
+        &dir,
+        &["flash", "--policy", "p.bin", "--port", &dev.port],
+    ));
+    assert!(out.contains("active: slot B generation 2"), "{out}");
+    assert!(dev.stop().success());
+}
+
+#[test]
+fn export_writes_every_format() {
+    let dir = workdir("export");
+    let policy = tiny_policy();
+    let policy = policy.to_str().expect("utf-8 path");
+    ok(&sma(
+        &dir,
+        &["export", "--policy", policy, "--out", "p.bin"],
+    ));
+    let bin = std::fs::read(dir.join("p.bin")).expect("bin");
+    assert_eq!(&bin[..8], b"SMAPOLY\0");
+    let crc = u32::from_le_bytes(bin[bin.len() - 4..].try_into().expect("4 bytes"));
+    ok(&sma(
+        &dir,
+        &[
+            "export", "--policy", policy, "--format", "c", "--out", "p.c",
+        ],
+    ));
+    let c = std::fs::read_to_string(dir.join("p.c")).expect("c");
+    assert!(
+        c.contains(&format!("#define SMA_POLICY_LEN {}u", bin.len())),
+        "{c:.300}"
+    );
+    assert!(c.contains(&format!("#define SMA_POLICY_CRC32 {crc:#010x}u")));
+    let array = &c[c.find("= {").expect("array")..];
+    assert_eq!(
+        array.matches("0x").count(),
+        bin.len(),
+        "one literal per byte"
+    );
+    ok(&sma(
+        &dir,
+        &[
+            "export", "--policy", policy, "--format", "csv", "--out", "p.csv",
+        ],
+    ));
+    let p = common::json(std::path::Path::new(policy));
+    let entries = p["table"].as_array().expect("table").len();
+    let csv = std::fs::read_to_string(dir.join("p.csv")).expect("csv");
+    assert_eq!(csv.lines().count(), entries + 1);
+    // JSON from the binary is refused (the metadata is not in it), naming the file.
+    let o = sma(
+        &dir,
+        &[
+            "export", "--policy", "p.bin", "--format", "json", "--out", "x.json",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("p.bin"));
+    // A damaged binary is refused before anything is sent.
+    let mut bad = bin.clone();
+    bad[100] ^= 1;
+    std::fs::write(dir.join("bad.bin"), &bad).expect("write");
+    let o = sma(&dir, &["export", "--policy", "bad.bin", "--out", "y.bin"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("CRC mismatch"));
+}

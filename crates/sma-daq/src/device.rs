@@ -18,8 +18,8 @@ use sma_rl::image::Image;
 use sma_rl::lookup::{CycleGuard, History, PolicyInput};
 
 use crate::protocol::{
-    Accumulator, Calibration, DeviceInfo, ErrorCode, Fed, Frame, Limits, PROTOCOL_VERSION,
-    Request, Response, RunReport, Sample, TableInfo, capability, decode, status,
+    Accumulator, Calibration, DeviceInfo, ErrorCode, Fed, Frame, Limits, PROTOCOL_VERSION, Request,
+    Response, RunReport, Sample, TableInfo, capability, decode, status,
 };
 use crate::store::{MappedFlash, PolicyStore};
 
@@ -563,7 +563,10 @@ impl<B: Board, T: Tables> Device<B, T> {
                 &self.history,
                 f64::from(image.max_voltage_v()),
             );
-            (v as f32, libm::round(f64::from(image.hold_s()) * 1e6) as u64)
+            (
+                v as f32,
+                libm::round(f64::from(image.hold_s()) * 1e6) as u64,
+            )
         }) else {
             self.run = None;
             emit(Frame {

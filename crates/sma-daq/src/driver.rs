@@ -17,8 +17,7 @@ use tokio_serial::{SerialPortBuilderExt, SerialStream};
 
 use crate::protocol::{
     Accumulator, DeviceInfo, ErrorCode, Fed, Frame, Limits, MAX_CHUNK, MAX_WIRE_FRAME,
-    PROTOCOL_VERSION, RunReport, TableInfo, capability,
-    Request, Response, Sample, decode, encode,
+    PROTOCOL_VERSION, Request, Response, RunReport, Sample, TableInfo, capability, decode, encode,
 };
 
 /// What can go wrong talking to a device; every variant names the port.
@@ -74,7 +73,9 @@ pub enum DaqError {
         found: u16,
     },
     /// The host stopped a table transfer (the device keeps its old table).
-    #[error("{port}: table transfer stopped after {sent} of {total} bytes; the old table stays active")]
+    #[error(
+        "{port}: table transfer stopped after {sent} of {total} bytes; the old table stays active"
+    )]
     Stopped {
         /// The port.
         port: String,

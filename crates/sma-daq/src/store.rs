@@ -361,7 +361,11 @@ impl<F: MappedFlash> PolicyStore<F> {
             Ok(image) if image.len() == bytes.len() => {}
             _ => return Err(ErrorCode::BadTable),
         }
-        let generation = self.active.map_or(0, |(_, g)| g).saturating_add(1).min(u32::MAX - 1);
+        let generation = self
+            .active
+            .map_or(0, |(_, g)| g)
+            .saturating_add(1)
+            .min(u32::MAX - 1);
         let marker = u32::from(t.slot) * self.slot_size + self.slot_size - MARKERS;
         self.write_word(marker + 8, generation)?;
         self.write_word(marker + 12, !generation)?;
@@ -444,7 +448,8 @@ mod tests {
         s.begin(new.len() as u32, crc).expect("begin");
         assert_eq!(s.chunk(128, &new[128..256]), Err(ErrorCode::Sequence));
         s.chunk(0, &new[..128]).expect("chunk");
-        s.chunk(0, &new[..128]).expect("a retried chunk is acknowledged");
+        s.chunk(0, &new[..128])
+            .expect("a retried chunk is acknowledged");
         assert_eq!(s.chunk(0, &new[4..132]), Err(ErrorCode::Sequence));
         assert_eq!(s.commit(), Err(ErrorCode::BadTable), "incomplete");
         assert_eq!(s.commit(), Err(ErrorCode::Sequence));
@@ -471,7 +476,10 @@ mod tests {
     fn ram_flash_is_nor_flash() {
         let mut f = RamFlash::erased(vec![0u8; 8192]);
         f.write(0, &[0x0f, 0xff, 0xff, 0xff]).expect("write");
-        assert!(f.write(0, &[0xf0, 0xff, 0xff, 0xff]).is_err(), "0 → 1 needs an erase");
+        assert!(
+            f.write(0, &[0xf0, 0xff, 0xff, 0xff]).is_err(),
+            "0 → 1 needs an erase"
+        );
         assert!(f.write(2, &[0; 4]).is_err(), "unaligned");
         assert!(f.erase(0, 100).is_err(), "unaligned erase");
         f.erase(0, 4096).expect("erase");

@@ -142,7 +142,10 @@ impl core::fmt::Display for ImageError {
                 ["strain", "second", "goal", "action-voltage"][usize::from(*g).min(3)]
             ),
             ImageError::Action { index, value } => {
-                write!(f, "table entry {index} names action {value}, which does not exist")
+                write!(
+                    f,
+                    "table entry {index} names action {value}, which does not exist"
+                )
             }
             ImageError::Header => write!(f, "tolerance, duration or supply limit out of range"),
         }
@@ -163,7 +166,13 @@ fn f32_at(b: &[u8], o: usize) -> f32 {
 }
 
 /// Image length for the given counts (header, arrays, padding, CRC).
-pub fn image_len(strain: usize, second: usize, goal: usize, action: usize, directional: bool) -> usize {
+pub fn image_len(
+    strain: usize,
+    second: usize,
+    goal: usize,
+    action: usize,
+    directional: bool,
+) -> usize {
     let cells = strain * second * if directional { 4 } else { 1 } * goal;
     let body = HEADER_LEN + 4 * (strain + second + goal + action) + 2 * cells;
     body.div_ceil(4) * 4 + 4
@@ -377,7 +386,13 @@ pub fn encode(policy: &crate::policy::Policy) -> Vec<u8> {
         policy.goal_nodes.len(),
         policy.action_voltages_v.len(),
     ];
-    let total = image_len(counts[0], counts[1], counts[2], counts[3], policy.directional);
+    let total = image_len(
+        counts[0],
+        counts[1],
+        counts[2],
+        counts[3],
+        policy.directional,
+    );
     let mut out = Vec::with_capacity(total);
     out.extend_from_slice(&MAGIC);
     out.extend_from_slice(&VERSION.to_le_bytes());

@@ -244,8 +244,14 @@ fn main() -> ! {
 
     // Memory.
     // SAFETY: only the symbols' addresses are taken.
-    let (sidata, sdata, edata, ebss) =
-        unsafe { (addr(&__sidata), addr(&__sdata), addr(&__edata), addr(&__ebss)) };
+    let (sidata, sdata, edata, ebss) = unsafe {
+        (
+            addr(&__sidata),
+            addr(&__sdata),
+            addr(&__edata),
+            addr(&__ebss),
+        )
+    };
     let flash_used = sidata + (edata - sdata);
     let static_ram = ebss - sdata;
     let stack = stack_high_water();

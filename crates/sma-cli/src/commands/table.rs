@@ -114,12 +114,14 @@ fn load_image(path: &Path) -> Result<(Vec<u8>, Option<Policy>), CliError> {
     let bytes = std::fs::read(path).map_err(|e| CliError::io(path.display().to_string(), e))?;
     if bytes.starts_with(&image::MAGIC) {
         Image::parse(&bytes).map_err(|e| {
-            CliError::Usage(format!("--policy {}: not a valid table: {e}", path.display()))
+            CliError::Usage(format!(
+                "--policy {}: not a valid table: {e}",
+                path.display()
+            ))
         })?;
         return Ok((bytes, None));
     }
-    let policy =
-        Policy::load(path).map_err(|e| CliError::Usage(format!("--policy {e}")))?;
+    let policy = Policy::load(path).map_err(|e| CliError::Usage(format!("--policy {e}")))?;
     if !policy.as_ref().is_consistent() {
         return Err(CliError::Usage(format!(
             "--policy {}: the table does not match its grids",
@@ -152,7 +154,11 @@ fn load_image(path: &Path) -> Result<(Vec<u8>, Option<Policy>), CliError> {
 
 fn describe(img: &Image<'_>) -> String {
     let [s, t, g, a] = img.counts();
-    let dirs = if img.directional() { " × 4 histories" } else { "" };
+    let dirs = if img.directional() {
+        " × 4 histories"
+    } else {
+        ""
+    };
     format!(
         "{} bytes ({s} strain × {t} second nodes{dirs} × {g} goals, {a} actions), CRC-32 {:#010x}",
         img.len(),
@@ -383,7 +389,9 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
         )));
     }
     if args.max_actions == 0 {
-        return Err(CliError::Usage("--max-actions 0: must be at least 1".into()));
+        return Err(CliError::Usage(
+            "--max-actions 0: must be at least 1".into(),
+        ));
     }
     let explicit_tolerance = args.tolerance.map(tolerance).transpose()?;
     let mut log = args
@@ -490,7 +498,11 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
             }),
         )?;
     }
-    let verdict = if report.reached { "reached" } else { "NOT reached" };
+    let verdict = if report.reached {
+        "reached"
+    } else {
+        "NOT reached"
+    };
     println!(
         "goal {:.3} ± {:.3} % {verdict} on the device: {:.3} % after {} action{} ({:.0} s device time, table {}); 0 V applied",
         goal * 100.0,

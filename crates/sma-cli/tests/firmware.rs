@@ -1,0 +1,243 @@
+//! The firmware in QEMU (`mps2-an386`): the semihosting self-test, and the
+//! serial firmware end to end: its UART on a host pseudo-terminal (QEMU's
+//! Unix socket bridged by socat), then `sma flash`, `sma test --port`,
+//! `sma run`, and a corrupted transfer that must be refused.
+//!
+//! Needs the firmware built (`cargo build --release` in `firmware/`),
+//! `qemu-system-arm` and `socat`; `scripts/test.sh` provides all three and
+//! sets `SMA_FIRMWARE` to the directory of the ELF files and
+//! `SMA_REQUIRE_FIRMWARE=1`, so that in CI these tests cannot be skipped.
+
+mod common;
+use common::{ok, sma};
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn workdir(name: &str) -> PathBuf {
+    common::workdir("firmware", name)
+}
+
+/// The firmware ELF directory, or `None` (with a note) where it is not built.
+fn firmware() -> Option<PathBuf> {
+    match std::env::var_os("SMA_FIRMWARE") {
+        Some(dir) => Some(PathBuf::from(dir)),
+        None if std::env::var_os("SMA_REQUIRE_FIRMWARE").is_some() => {
+            panic!("SMA_REQUIRE_FIRMWARE is set but SMA_FIRMWARE is not")
+        }
+        None => {
+            eprintln!(
+                "note: firmware tests not run: set SMA_FIRMWARE to firmware/target/thumbv7em-none-eabihf/release (scripts/test.sh does)"
+            );
+            None
+        }
+    }
+}
+
+fn qemu(kernel: &Path) -> Command {
+    let mut c = Command::new("qemu-system-arm");
+    c.args([
+        "-machine",
+        "mps2-an386",
+        "-cpu",
+        "cortex-m4",
+        "-display",
+        "none",
+        "-monitor",
+        "none",
+        "-semihosting-config",
+        "enable=on,target=native",
+    ])
+    .arg("-kernel")
+    .arg(kernel)
+    .stdin(Stdio::null());
+    c
+}
+
+/// A learned default policy (±0.05 %), exported as a binary table.
+fn default_policy(dir: &Path) -> (PathBuf, PathBuf) {
+    ok(&sma(
+        dir,
+        &[
+            "learn",
+            "--quiet",
+            "--out",
+            "policy.json",
+            "--eval-cases",
+            "0",
+        ],
+    ));
+    ok(&sma(
+        dir,
+        &["export", "--policy", "policy.json", "--out", "policy.bin"],
+    ));
+    (dir.join("policy.json"), dir.join("policy.bin"))
+}
+
+#[test]
+fn the_self_test_reaches_every_goal_from_a_loaded_table() {
+    let Some(fw) = firmware() else { return };
+    let dir = workdir("selftest");
+    let (_, bin) = default_policy(&dir);
+    let o = qemu(&fw.join("selftest"))
+        .args(["-serial", "none", "-icount", "shift=0"])
+        .arg("-device")
+        .arg(format!("loader,file={},addr=0x00100000", bin.display()))
+        .output()
+        .expect("qemu runs");
+    let out = String::from_utf8_lossy(&o.stdout);
+    println!("{out}");
+    assert!(
+        o.status.success(),
+        "self-test failed: {out} {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(out.contains("selftest: PASS"), "{out}");
+    assert!(
+        out.contains("24/24 goals reached within +-0.050 %"),
+        "{out}"
+    );
+
+    // Without a table it fails, and says why.
+    let o = qemu(&fw.join("selftest"))
+        .args(["-serial", "none"])
+        .output()
+        .expect("qemu runs");
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(!o.status.success(), "{out}");
+    assert!(out.contains("no valid policy table"), "{out}");
+}
+
+/// QEMU with its UART on a Unix socket, and socat giving it a pty.
+struct Board {
+    qemu: Child,
+    socat: Child,
+    port: String,
+}
+
+impl Board {
+    fn start(fw: &Path, dir: &Path) -> Self {
+        let sock = dir.join("uart.sock");
+        let port = dir.join("uart.pty");
+        let _ = std::fs::remove_file(&sock);
+        let qemu = qemu(&fw.join("sma-firmware"))
+            .arg("-serial")
+            .arg(format!("unix:{},server=on,wait=off", sock.display()))
+            .stdout(Stdio::null())
+            .spawn()
+            .expect("qemu-system-arm starts");
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while !sock.exists() {
+            assert!(Instant::now() < deadline, "QEMU made no socket");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let socat = Command::new("socat")
+            .arg(format!("pty,link={},raw,echo=0", port.display()))
+            .arg(format!("unix-connect:{}", sock.display()))
+            .spawn()
+            .expect("socat starts");
+        while !port.exists() {
+            assert!(Instant::now() < deadline, "socat made no pty");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        Self {
+            qemu,
+            socat,
+            port: port.display().to_string(),
+        }
+    }
+}
+
+impl Drop for Board {
+    fn drop(&mut self) {
+        let _ = self.socat.kill();
+        let _ = self.qemu.kill();
+        let _ = self.socat.wait();
+        let _ = self.qemu.wait();
+    }
+}
+
+#[test]
+fn flash_test_and_run_on_the_firmware_over_its_uart() {
+    let Some(fw) = firmware() else { return };
+    let dir = workdir("e2e");
+    let (json, _) = default_policy(&dir);
+    let json = json.to_str().expect("utf-8 path");
+    let board = Board::start(&fw, &dir);
+    let port = board.port.as_str();
+
+    let out = ok(&sma(&dir, &["flash", "--policy", json, "--port", port]));
+    println!("{out}");
+    assert!(
+        out.contains("verified, active: slot A generation 1"),
+        "{out}"
+    );
+
+    // The host in the loop: sma test drives the firmware's wire.
+    ok(&sma(
+        &dir,
+        &[
+            "test",
+            "--port",
+            port,
+            "--policy",
+            json,
+            "--goals",
+            "0.5,1.6,2.9",
+            "--initial",
+            "0.2,3.1",
+            "--json",
+            "test.json",
+            "--quiet",
+        ],
+    ));
+    let r = common::json(&dir.join("test.json"));
+    println!(
+        "sma test --port: success {} mean actions {}",
+        r["success_rate"], r["mean_actions"]
+    );
+    assert_eq!(r["success_rate"], 1.0, "{r}");
+    assert_eq!(r["tolerance_pct"], 0.05, "{r}");
+
+    // No host in the loop: the firmware's own lookup.
+    for goal in ["2.2", "0.8"] {
+        let out = ok(&sma(
+            &dir,
+            &["run", "--port", port, "--goal", goal, "--json", "run.json"],
+        ));
+        println!("{out}");
+        let r = common::json(&dir.join("run.json"));
+        assert_eq!(r["reached"], true, "{r}");
+        assert!(
+            r["error_pct"].as_f64().expect("error").abs() <= 0.05 + 1e-6,
+            "{r}"
+        );
+    }
+
+    // A corrupted transfer is refused and the old table still works.
+    let o = sma(
+        &dir,
+        &[
+            "flash",
+            "--policy",
+            json,
+            "--port",
+            port,
+            "--corrupt-byte",
+            "5000",
+            "--quiet",
+        ],
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("BadTable") && err.contains("active: slot A generation 1"),
+        "{err}"
+    );
+    let out = ok(&sma(&dir, &["run", "--port", port, "--goal", "1.3"]));
+    assert!(
+        out.contains("reached") && out.contains("slot A generation 1"),
+        "{out}"
+    );
+}
