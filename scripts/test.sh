@@ -8,7 +8,8 @@
 # Safe to run again: each install step is skipped when its tool is present.
 # Debian packages it may install: python3-venv (where Python lacks venv),
 # pkg-config, libfontconfig1-dev and fonts-dejavu-core (PNG plots need a
-# font and fontconfig to find it).
+# font and fontconfig to find it), qemu-system-arm and socat (the firmware
+# runs in QEMU's mps2-an386, its UART bridged to a pty by socat).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
@@ -54,13 +55,15 @@ if ! { [ -x .venv/bin/maturin ] && .venv/bin/python -c 'import pytest, mcap, num
     .venv/bin/pip install -q 'maturin>=1.16,<2' 'pytest>=7' 'mcap>=1.1' 'numpy>=1.21' 'gymnasium>=1.0'
 fi
 
-step "Debian packages for PNG plots"
+step "Debian packages for PNG plots and for the firmware in QEMU"
 missing=()
 command -v pkg-config >/dev/null || missing+=(pkg-config)
 pkg-config --exists fontconfig 2>/dev/null || missing+=(libfontconfig1-dev)
 command -v fc-list >/dev/null && [ -n "$(fc-list 2>/dev/null | head -n 1)" ] || missing+=(fonts-dejavu-core)
+command -v qemu-system-arm >/dev/null || missing+=(qemu-system-arm)
+command -v socat >/dev/null || missing+=(socat)
 if [ ${#missing[@]} -gt 0 ]; then
-    apt_install "${missing[@]}"
+    apt_install --no-install-recommends "${missing[@]}"
 fi
 
 step "cargo fmt --check"
@@ -81,7 +84,16 @@ cargo build -p sma-daq --no-default-features --target thumbv7em-none-eabihf
 cargo build -p sma-rl --no-default-features --target thumbv7em-none-eabihf
 (cd fuzz && cargo check -q --target-dir ../target/fuzz)
 
-step "cargo test --workspace"
+step "firmware: fmt, clippy, release build (its QEMU tests run in cargo test below)"
+(
+    cd firmware
+    cargo fmt -- --check
+    cargo clippy --release -- -D warnings
+    cargo build --release
+)
+export SMA_FIRMWARE="$root/firmware/target/thumbv7em-none-eabihf/release" SMA_REQUIRE_FIRMWARE=1
+
+step "cargo test --workspace (the firmware tests run it in QEMU)"
 cargo test --workspace
 
 step "python: build the module into .venv, run pytest"

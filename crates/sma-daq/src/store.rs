@@ -97,7 +97,7 @@ impl<M: AsRef<[u8]> + AsMut<[u8]>> RamFlash<M> {
 
     fn check(&self, offset: u32, len: usize, align: usize) -> Result<usize, RamFlashError> {
         let start = offset as usize;
-        if start % align != 0 || len % align != 0 {
+        if !start.is_multiple_of(align) || !len.is_multiple_of(align) {
             return Err(RamFlashError(NorFlashErrorKind::NotAligned));
         }
         if start + len > self.mem.as_ref().len() {
@@ -279,7 +279,7 @@ impl<F: MappedFlash> PolicyStore<F> {
         self.transfer = None;
         if length < (HEADER_LEN + 4) as u32
             || length > self.capacity()
-            || length % F::WRITE_SIZE as u32 != 0
+            || !length.is_multiple_of(F::WRITE_SIZE as u32)
         {
             return Err(ErrorCode::BadValue);
         }
@@ -333,7 +333,7 @@ impl<F: MappedFlash> PolicyStore<F> {
         if offset != t.next {
             return Err(ErrorCode::Sequence);
         }
-        if len == 0 || len % F::WRITE_SIZE as u32 != 0 || offset + len > t.length {
+        if len == 0 || !len.is_multiple_of(F::WRITE_SIZE as u32) || offset + len > t.length {
             return Err(ErrorCode::BadValue);
         }
         self.flash.write(start + offset, data).map_err(storage)?;

@@ -59,7 +59,9 @@ fn stack_high_water() -> usize {
 fn fail(message: &str) -> ! {
     hprintln!("selftest: FAIL: {}", message);
     debug::exit(debug::EXIT_FAILURE);
-    loop {}
+    loop {
+        cortex_m::asm::wfi();
+    }
 }
 
 type Dev = Device<QemuBoard, sma_daq::store::PolicyStore<flash::TableFlash>>;
@@ -282,5 +284,7 @@ fn main() -> ! {
     } else {
         fail("some goals were not reached");
     }
-    loop {}
+    loop {
+        cortex_m::asm::wfi();
+    }
 }
