@@ -464,6 +464,27 @@ mod tests {
         }
     }
 
+    /// The example of `docs/policy-format.md`, byte for byte.
+    #[test]
+    fn the_documented_header() {
+        let bytes = encode(&tiny());
+        let mut header = Vec::new();
+        for line in [
+            "534d 4150 4f4c 5900 0100 0100 740c 0000",
+            "0800 0900 0500 2600 0ad7 233c 0000 7041",
+            "3333 3340 0100 0000 0000 0000 204e 0000",
+            "0000 0000 0000 0000 0000 0000 0000 0000",
+        ] {
+            for word in line.split(' ') {
+                header.push(u8::from_str_radix(&word[..2], 16).expect("hex"));
+                header.push(u8::from_str_radix(&word[2..], 16).expect("hex"));
+            }
+        }
+        assert_eq!(&bytes[..64], &header[..]);
+        assert_eq!(bytes.len(), 3188);
+        assert_eq!(&bytes[bytes.len() - 4..], &[0x87, 0xec, 0xfd, 0xa4]);
+    }
+
     #[test]
     fn every_damage_is_refused() {
         let bytes = encode(&tiny());
