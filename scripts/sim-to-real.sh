@@ -45,3 +45,7 @@ echo "## fine-tuning on the rig, without the fit"
 "$sma" learn --port "$port" --init nominal-policy.json --episodes 300 --quiet --out tuned.json --json tuned-learn.json > /dev/null
 python3 -c "import json; s=json.load(open('tuned-learn.json')); print(f\"fine-tuning: {s['plant_actions']} plant actions (+{s['reset_actions']} holds to reach initial states)\")"
 echo "fine-tuned policy on the rig: $(test_rig tuned.json tuned-test.json)"
+
+echo "## flash the fitted policy to the rig's controller and let it reach goals by itself"
+"$sma" flash --policy fitted-policy.json --port "$port" --quiet
+for goal in 0.6 1.7 2.8; do "$sma" run --port "$port" --goal $goal; done

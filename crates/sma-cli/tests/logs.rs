@@ -419,3 +419,88 @@ fn fit_recovers_a_shifted_wire_and_writes_a_config() {
         String::from_utf8_lossy(&o.stderr)
     );
 }
+
+#[test]
+fn fit_recovers_the_preisach_constants_of_a_shifted_wire() {
+    let dir = workdir("fit-preisach");
+    // A wire whose transformation temperatures are each 4 °C above Table 2.
+    std::fs::write(
+        dir.join("hot.toml"),
+        "[preisach]\nm_s_c = 64.0\nm_f_c = 39.0\na_s_c = 49.0\na_f_c = 79.0\n",
+    )
+    .expect("write");
+    ok(&sma(
+        &dir,
+        &[
+            "--config",
+            "hot.toml",
+            "sim",
+            "--model",
+            "preisach",
+            "--temperatures",
+            "21,100,21,66,50,100,58,72,21",
+            "--step",
+            "0.5",
+            "--csv",
+            "loop.csv",
+        ],
+    ));
+    let out = ok(&sma(
+        &dir,
+        &[
+            "fit",
+            "--data",
+            "loop.csv",
+            "--model",
+            "preisach",
+            "--json",
+            "fit.json",
+            "--out",
+            "fitted.toml",
+            "--plot",
+            "fit.svg",
+        ],
+    ));
+    assert!(out.contains("Preisach: M_s 64.0"), "{out}");
+    let f = common::json(&dir.join("fit.json"));
+    for (key, truth) in [
+        ("m_s_c", 64.0),
+        ("m_f_c", 39.0),
+        ("a_s_c", 49.0),
+        ("a_f_c", 79.0),
+    ] {
+        let got = f["preisach"][key].as_f64().expect("fitted");
+        assert!((got - truth).abs() < 0.2, "{key} {got}");
+    }
+    assert!(
+        f["preisach"]["max_normalized_error"].as_f64().expect("err") < 0.01,
+        "{f}"
+    );
+    let again = ok(&sma(&dir, &["--config", "fitted.toml", "config"]));
+    assert!(
+        again.contains("a_f_c = 79.0") || again.contains("a_f_c = 78.9"),
+        "{again}"
+    );
+    // Without a cooling transformation the fit is refused, naming what is missing.
+    ok(&sma(
+        &dir,
+        &[
+            "sim",
+            "--model",
+            "preisach",
+            "--temperatures",
+            "21,100",
+            "--step",
+            "0.5",
+            "--csv",
+            "up.csv",
+        ],
+    ));
+    let o = sma(&dir, &["fit", "--data", "up.csv", "--model", "preisach"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("preisach.m_s_c") && err.contains("cooling"),
+        "{err}"
+    );
+}

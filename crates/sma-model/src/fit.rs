@@ -16,6 +16,7 @@ use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt, TerminationRe
 use nalgebra::{DMatrix, DVector, Dyn, Owned};
 
 use crate::hysteresis::Hysteresis;
+use crate::preisach::{Preisach, PreisachParams};
 use crate::tanh::{TanhHysteresis, TanhParams};
 
 /// Why a fit could not be made.
@@ -54,6 +55,19 @@ impl std::error::Error for FitError {}
 pub struct TanhFit {
     /// The constants.
     pub params: TanhParams,
+    /// Largest |model − data| over the strain range of the data.
+    pub max_normalized_error: f64,
+    /// RMS of the same.
+    pub rms_normalized_error: f64,
+    /// Points used.
+    pub points: usize,
+}
+
+/// A Preisach fit and how good it is.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PreisachFit {
+    /// The constants (transformation temperatures and strain range).
+    pub params: PreisachParams,
     /// Largest |model − data| over the strain range of the data.
     pub max_normalized_error: f64,
     /// RMS of the same.
@@ -268,6 +282,153 @@ pub fn fit_tanh(data: &[(f64, f64)]) -> Result<TanhFit, FitError> {
     })
 }
 
+/// Strain predicted by the modified Preisach model along `temperatures`,
+/// starting fully martensitic if the record starts by heating, else fully
+/// austenitic.
+pub fn simulate_preisach(
+    params: &PreisachParams,
+    temperatures: &[f64],
+) -> Result<Vec<f64>, crate::ParamError> {
+    let mut m = Preisach::<64>::new(*params, temperatures[0])?;
+    let heating_first = temperatures
+        .windows(2)
+        .find(|w| w[1] != w[0])
+        .is_none_or(|w| w[1] > w[0]);
+    if heating_first {
+        m.reset_martensite(temperatures[0]);
+    } else {
+        m.reset_austenite(temperatures[0]);
+    }
+    Ok(temperatures.iter().map(|&t| m.update(t)).collect())
+}
+
+/// Where the major heating branch of a unit loop (start 0 °C, finish 1 °C)
+/// reaches phase fraction `x`: the branches' shape depends only on
+/// `(T − start) / (finish − start)`.
+fn unit_branch_position(x: f64) -> f64 {
+    let unit = PreisachParams {
+        a_s_c: 0.0,
+        a_f_c: 1.0,
+        ..PreisachParams::TABLE_2
+    };
+    let (mut lo, mut hi) = (0.0, 1.0);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if unit.heating_fraction(mid) < x {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// Fits the Preisach constants (`M_s`, `M_f`, `A_s`, `A_f`, strain range) to
+/// a record of `(temperature_c, strain)` points in the order they were
+/// measured. Like [`fit_tanh`], the residuals run the whole model, minor
+/// loops and all; the starting values come from where the record's heating
+/// and cooling cross 4 %, 50 % and 96 % of its strain range.
+pub fn fit_preisach(data: &[(f64, f64)]) -> Result<PreisachFit, FitError> {
+    if data.len() < 12 {
+        return Err(FitError::TooFewPoints(data.len()));
+    }
+    let lo = data.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
+    let hi = data.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
+    let range = hi - lo;
+    if range.is_nan() || range <= 1e-5 {
+        return Err(FitError::NotIdentifiable {
+            parameter: "preisach.strain_max",
+            reason: "the strain never changes",
+        });
+    }
+    let at = |f: f64, heating: bool| crossing(data, lo + f * range, heating);
+    // Heating goes 0 → 1 from A_s to A_f; cooling 1 → 0 from M_s to M_f,
+    // with the cooling branch's shape in the same unit coordinate.
+    let (u04, u96) = (unit_branch_position(0.04), unit_branch_position(0.96));
+    let (a_s, a_f) = match (at(0.04, true), at(0.96, true)) {
+        (Some(a), Some(b)) if b > a => {
+            let w = (b - a) / (u96 - u04);
+            (a - u04 * w, a - u04 * w + w)
+        }
+        _ => {
+            return Err(FitError::NotIdentifiable {
+                parameter: "preisach.a_s_c and preisach.a_f_c",
+                reason: "no complete heating transformation in the data",
+            });
+        }
+    };
+    let cooling_unit = |x: f64| {
+        let unit = PreisachParams {
+            m_f_c: 0.0,
+            m_s_c: 1.0,
+            ..PreisachParams::TABLE_2
+        };
+        let (mut l, mut h) = (0.0, 1.0);
+        for _ in 0..60 {
+            let mid = 0.5 * (l + h);
+            if unit.cooling_fraction(mid) < x {
+                l = mid;
+            } else {
+                h = mid;
+            }
+        }
+        0.5 * (l + h)
+    };
+    let (c04, c96) = (cooling_unit(0.04), cooling_unit(0.96));
+    let (m_f, m_s) = match (at(0.04, false), at(0.96, false)) {
+        (Some(a), Some(b)) if b > a => {
+            let w = (b - a) / (c96 - c04);
+            (a - c04 * w, a - c04 * w + w)
+        }
+        _ => {
+            return Err(FitError::NotIdentifiable {
+                parameter: "preisach.m_s_c and preisach.m_f_c",
+                reason: "no complete cooling transformation in the data",
+            });
+        }
+    };
+    let temps: Vec<f64> = data.iter().map(|p| p.0).collect();
+    let strains: Vec<f64> = data.iter().map(|p| p.1).collect();
+    let to_params = |x: &[f64]| PreisachParams {
+        m_s_c: x[0],
+        m_f_c: x[1],
+        a_s_c: x[2],
+        a_f_c: x[3],
+        strain_min: x[4],
+        strain_max: x[5],
+    };
+    let start = vec![m_s, m_f, a_s, a_f, lo, hi];
+    // Steps of 1e-3 °C and 1e-6 strain: large enough to move the plane's
+    // grid nodes smoothly, small against any constant.
+    let scale = vec![1000.0, 1000.0, 1000.0, 1000.0, range, range];
+    let residuals = |x: &[f64], r: &mut [f64]| {
+        let p = to_params(x);
+        match simulate_preisach(&p, &temps) {
+            Ok(model) => {
+                for ((ri, m), s) in r.iter_mut().zip(model).zip(&strains) {
+                    *ri = (m - s) / range;
+                }
+            }
+            Err(_) => r.iter_mut().for_each(|v| *v = 1e3),
+        }
+    };
+    let x = minimize(start, scale, data.len(), residuals)?;
+    let params = to_params(&x);
+    let model = simulate_preisach(&params, &temps)
+        .map_err(|e| FitError::NoConvergence(format!("ended at an invalid constant: {e}")))?;
+    let errs: Vec<f64> = model
+        .iter()
+        .zip(&strains)
+        .map(|(m, s)| (m - s).abs() / range)
+        .collect();
+    Ok(PreisachFit {
+        params,
+        max_normalized_error: errs.iter().copied().fold(0.0, f64::max),
+        rms_normalized_error: (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt(),
+        points: data.len(),
+    })
+}
+
 /// Fits Eq. 1 to a record of `(t_s, voltage_v, temperature_c)` samples: the
 /// voltage is the one held since the previous sample.
 pub fn fit_thermal(data: &[(f64, f64, f64)]) -> Result<ThermalFit, FitError> {
@@ -414,6 +575,87 @@ mod tests {
             .map(|(m, c)| (m - c.1).abs() / 0.033)
             .fold(0.0, f64::max);
         assert!(worst < 0.01, "normalized error {worst}");
+    }
+
+    fn preisach_truth() -> PreisachParams {
+        PreisachParams {
+            m_s_c: 64.0,
+            m_f_c: 39.0,
+            a_s_c: 49.0,
+            a_f_c: 79.0,
+            strain_min: 0.0005,
+            strain_max: 0.0325,
+        }
+    }
+
+    fn preisach_record(p: &PreisachParams, step: f64) -> Vec<(f64, f64)> {
+        let path: [f64; 9] = [21.0, 100.0, 21.0, 66.0, 50.0, 100.0, 58.0, 72.0, 21.0];
+        let mut temps = vec![path[0]];
+        for w in path.windows(2) {
+            let n = ((w[1] - w[0]).abs() / step).ceil() as usize;
+            temps.extend((1..=n).map(|k| w[0] + (w[1] - w[0]) * k as f64 / n as f64));
+        }
+        let s = simulate_preisach(p, &temps).expect("valid");
+        temps.into_iter().zip(s).collect()
+    }
+
+    #[test]
+    fn recovers_the_preisach_constants_of_a_clean_record() {
+        let truth = preisach_truth();
+        let fit = fit_preisach(&preisach_record(&truth, 0.5)).expect("fits");
+        let p = fit.params;
+        for (name, got, want) in [
+            ("M_s", p.m_s_c, truth.m_s_c),
+            ("M_f", p.m_f_c, truth.m_f_c),
+            ("A_s", p.a_s_c, truth.a_s_c),
+            ("A_f", p.a_f_c, truth.a_f_c),
+        ] {
+            assert!((got - want).abs() < 0.2, "{name} {got} (truth {want})");
+        }
+        let range = truth.strain_max - truth.strain_min;
+        assert!((p.strain_min - truth.strain_min).abs() < 0.02 * range);
+        assert!((p.strain_max - truth.strain_max).abs() < 0.02 * range);
+        assert!(
+            fit.max_normalized_error < 1e-3,
+            "{}",
+            fit.max_normalized_error
+        );
+    }
+
+    #[test]
+    fn a_noisy_preisach_record_still_fits_within_a_percent() {
+        let truth = preisach_truth();
+        let clean = preisach_record(&truth, 0.5);
+        let mut state = 777u64;
+        let mut gauss = || {
+            let mut u = || {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+            };
+            let (a, b) = (u(), u());
+            (-2.0 * a.ln()).sqrt() * (core::f64::consts::TAU * b).cos()
+        };
+        let noisy: Vec<(f64, f64)> = clean
+            .iter()
+            .map(|&(t, s)| (t + 0.5 * gauss(), s + 0.0002 * gauss()))
+            .collect();
+        let fit = fit_preisach(&noisy).expect("fits");
+        let temps: Vec<f64> = clean.iter().map(|p| p.0).collect();
+        let model = simulate_preisach(&fit.params, &temps).expect("valid");
+        let worst = model
+            .iter()
+            .zip(&clean)
+            .map(|(m, c)| (m - c.1).abs() / 0.032)
+            .fold(0.0, f64::max);
+        assert!(worst < 0.01, "normalized error {worst}");
+        // A record that never finishes a cooling transformation is refused.
+        let half: Vec<(f64, f64)> = clean.iter().copied().take_while(|p| p.0 < 99.0).collect();
+        assert!(matches!(
+            fit_preisach(&half),
+            Err(FitError::NotIdentifiable { .. })
+        ));
     }
 
     #[test]

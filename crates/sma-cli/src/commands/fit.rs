@@ -5,14 +5,18 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use serde_json::json;
 use sma_model::ModelConfig;
-use sma_model::fit::{TanhFit, ThermalFit, fit_tanh, fit_thermal, simulate_tanh};
+use sma_model::fit::{
+    PreisachFit, TanhFit, ThermalFit, fit_preisach, fit_tanh, fit_thermal, simulate_preisach,
+    simulate_tanh,
+};
 
 use crate::error::CliError;
 use crate::output::{Output, write_json};
 use crate::readlog::SessionLog;
 
-/// Fit the tanh constants (Eq. 11–12) and the thermal constants (Eq. 1) to
-/// a record, and write a configuration that `--config` accepts.
+/// Fit the tanh constants (Eq. 11–12), the Preisach constants (Ch. V) and
+/// the thermal constants (Eq. 1) to a record, and write a configuration that
+/// `--config` accepts.
 ///
 /// The record is a CSV with `temperature_c,strain_pct` columns (and
 /// `t_s,voltage_v` for the thermal fit), as `sma sim` writes, or an MCAP
@@ -42,9 +46,13 @@ pub struct FitArgs {
 pub enum What {
     /// Tanh hysteresis from temperature–strain data.
     Tanh,
+    /// Modified Preisach model (transformation temperatures, strain range)
+    /// from temperature–strain data.
+    Preisach,
     /// Thermal constants from voltage–temperature data (needs samples within holds).
     Thermal,
-    /// Both.
+    /// All three (Preisach and thermal are skipped, with the reason, where
+    /// the data cannot determine them).
     All,
 }
 
@@ -110,15 +118,16 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
     };
     let mut out_cfg = *cfg;
     let mut report = serde_json::Map::new();
-    let mut tanh: Option<(TanhFit, Vec<(f64, f64)>)> = None;
-    if args.model != What::Thermal {
-        let points: Vec<(f64, f64)> = data
-            .temperature_c
-            .iter()
-            .zip(&data.strain)
-            .filter(|(t, s)| t.is_finite() && s.is_finite())
-            .map(|(&t, &s)| (t, s))
-            .collect();
+    let mut tanh: Option<TanhFit> = None;
+    let mut preisach: Option<PreisachFit> = None;
+    let points: Vec<(f64, f64)> = data
+        .temperature_c
+        .iter()
+        .zip(&data.strain)
+        .filter(|(t, s)| t.is_finite() && s.is_finite())
+        .map(|(&t, &s)| (t, s))
+        .collect();
+    if matches!(args.model, What::Tanh | What::All) {
         let f = fit_tanh(&points).map_err(|e| fail("tanh fit", e))?;
         out_cfg.tanh = f.params;
         println!(
@@ -141,9 +150,43 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
                    "max_normalized_error": f.max_normalized_error, "rms_normalized_error": f.rms_normalized_error,
                    "points": f.points}),
         );
-        tanh = Some((f, points));
+        tanh = Some(f);
     }
-    if args.model != What::Tanh {
+    if matches!(args.model, What::Preisach | What::All) {
+        match fit_preisach(&points) {
+            Ok(f) => {
+                out_cfg.preisach = f.params;
+                let p = &f.params;
+                println!(
+                    "Preisach: M_s {:.2}, M_f {:.2}, A_s {:.2}, A_f {:.2} °C, strain {:.4}–{:.4} %; \
+                     max normalized error {:.4}, RMS {:.4} over {} points (thesis: 0.14 vs its rig)",
+                    p.m_s_c,
+                    p.m_f_c,
+                    p.a_s_c,
+                    p.a_f_c,
+                    p.strain_min * 100.0,
+                    p.strain_max * 100.0,
+                    f.max_normalized_error,
+                    f.rms_normalized_error,
+                    f.points
+                );
+                report.insert(
+                    "preisach".into(),
+                    json!({"m_s_c": p.m_s_c, "m_f_c": p.m_f_c, "a_s_c": p.a_s_c, "a_f_c": p.a_f_c,
+                           "strain_min": p.strain_min, "strain_max": p.strain_max,
+                           "max_normalized_error": f.max_normalized_error,
+                           "rms_normalized_error": f.rms_normalized_error, "points": f.points}),
+                );
+                preisach = Some(f);
+            }
+            Err(e) if args.model == What::All => {
+                eprintln!("Preisach: not fitted ({e}); it keeps its configured constants");
+                report.insert("preisach".into(), json!({"not_fitted": e.to_string()}));
+            }
+            Err(e) => return Err(fail("Preisach fit", e)),
+        }
+    }
+    if matches!(args.model, What::Thermal | What::All) {
         let samples: Vec<(f64, f64, f64)> = (0..data.t_s.len())
             .map(|i| (data.t_s[i], data.voltage_v[i], data.temperature_c[i]))
             .filter(|(t, v, c)| t.is_finite() && v.is_finite() && c.is_finite())
@@ -196,23 +239,34 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
     if let Some(path) = &args.json {
         write_json(path, &serde_json::Value::Object(report))?;
     }
-    if let (Some(path), Some((f, points))) = (&args.plot, &tanh) {
+    if let Some(path) = &args.plot {
         let temps: Vec<f64> = points.iter().map(|p| p.0).collect();
-        let model: Vec<(f64, f64)> = temps
-            .iter()
-            .copied()
-            .zip(
-                simulate_tanh(&f.params, &temps)
-                    .into_iter()
-                    .map(|s| s * 100.0),
-            )
-            .collect();
+        let curve = |strains: Vec<f64>| -> Vec<(f64, f64)> {
+            temps
+                .iter()
+                .copied()
+                .zip(strains.into_iter().map(|s| s * 100.0))
+                .collect()
+        };
         let measured: Vec<(f64, f64)> = points.iter().map(|&(t, s)| (t, s * 100.0)).collect();
-        crate::plot::hysteresis(
-            path,
-            &[("data", measured), ("fitted tanh model", model)],
-            "data against the fit",
-        )?;
+        let mut series = vec![("data", measured)];
+        if let Some(f) = &tanh {
+            series.push(("fitted tanh model", curve(simulate_tanh(&f.params, &temps))));
+        }
+        if let Some(f) = &preisach {
+            let s = simulate_preisach(&f.params, &temps).map_err(|source| CliError::Param {
+                origin: "fitted configuration".into(),
+                source,
+            })?;
+            series.push(("fitted Preisach model", curve(s)));
+        }
+        if series.len() == 1 {
+            return Err(CliError::Usage(format!(
+                "--plot {}: draws data against a hysteresis fit; --model thermal has none",
+                path.display()
+            )));
+        }
+        crate::plot::hysteresis(path, &series, "data against the fit")?;
     }
     Ok(())
 }

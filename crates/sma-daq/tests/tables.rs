@@ -1,0 +1,190 @@
+//! The device with policy tables (the firmware's configuration) under
+//! arbitrary input: no request sequence and no byte stream makes it panic,
+//! exceed its voltage limit, or change its active table without a verified
+//! transfer; and a standalone run on the simulated rig reaches its goal.
+
+use proptest::prelude::*;
+use sma_daq::device::{Board, Device};
+use sma_daq::protocol::{Frame, MAX_WIRE_FRAME, Request, Response, encode};
+use sma_daq::rig::SimRig;
+use sma_daq::store::{PolicyStore, RamFlash};
+use sma_model::ModelConfig;
+
+const SLOT: u32 = 16 * 1024;
+
+struct Rig {
+    rig: SimRig,
+    t_us: u64,
+    max_applied_v: f32,
+}
+
+impl Board for Rig {
+    fn thermocouple_raw(&mut self) -> i32 {
+        self.rig.thermocouple_raw(0.0)
+    }
+    fn position_raw(&mut self) -> i32 {
+        self.rig.position_raw(0.0)
+    }
+    fn set_voltage(&mut self, voltage_v: f32) {
+        self.max_applied_v = self.max_applied_v.max(voltage_v);
+        self.rig.set_voltage(voltage_v);
+    }
+    fn now_us(&mut self) -> u64 {
+        self.t_us
+    }
+    fn advance_to(&mut self, time_us: u64) {
+        self.rig.advance_to(time_us);
+    }
+}
+
+type Dev = Device<Rig, PolicyStore<RamFlash<Vec<u8>>>>;
+
+fn image() -> Vec<u8> {
+    let text = include_str!("../../sma-rl/tests/data/tiny-policy.json");
+    let p: sma_rl::policy::Policy = serde_json::from_str(text).expect("policy");
+    sma_rl::image::encode(&p)
+}
+
+/// A device whose slot A holds the tiny policy (as a probe would leave it).
+fn device() -> Dev {
+    let cfg = ModelConfig::default();
+    let rig = SimRig::new(&cfg).expect("valid");
+    let calibration = rig.calibration();
+    let mut mem = vec![0xffu8; 2 * SLOT as usize];
+    let img = image();
+    mem[..img.len()].copy_from_slice(&img);
+    let mut d = Device::with_tables(
+        Rig {
+            rig,
+            t_us: 0,
+            max_applied_v: 0.0,
+        },
+        PolicyStore::open(RamFlash::new(mem), SLOT),
+        "test",
+        [0, 1, 0],
+        0,
+        1.0,
+    );
+    d.set_calibration(calibration);
+    d
+}
+
+fn request() -> impl Strategy<Value = Request<'static>> {
+    let chunk: &'static [u8] = &[0x53, 0x4d, 0x41, 0x50, 0, 0, 0, 0];
+    prop_oneof![
+        Just(Request::Hello),
+        (-10.0f32..10.0).prop_map(|v| Request::SetVoltage { voltage_v: v }),
+        (-1.0f32..5.0, -5.0f32..40.0).prop_map(|(v, d)| Request::Hold {
+            voltage_v: v,
+            duration_s: d
+        }),
+        Just(Request::ReadSample),
+        Just(Request::Stop),
+        Just(Request::TableVerify),
+        Just(Request::TableCommit),
+        (0u32..5000, any::<u32>()).prop_map(|(l, c)| Request::TableBegin {
+            length: l,
+            crc32: c
+        }),
+        (0u32..4000).prop_map(move |o| Request::TableChunk {
+            offset: o,
+            data: chunk
+        }),
+        (-0.1f32..0.1, -0.01f32..0.02, 0u16..40).prop_map(|(g, t, m)| Request::RunToGoal {
+            goal_strain: g,
+            tolerance: t,
+            max_actions: m
+        }),
+        (0.0f32..1000.0).prop_map(|r| Request::StartStream { rate_hz: r }),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    #[test]
+    fn no_request_sequence_breaks_the_device(
+        steps in proptest::collection::vec((request(), 0u64..30_000_000), 1..40),
+        garbage in proptest::collection::vec(any::<u8>(), 0..300),
+    ) {
+        let mut d = device();
+        let before = d.tables.info().expect("slot A");
+        let mut committed = false;
+        for (k, (req, dt)) in steps.iter().enumerate() {
+            let reply = d.handle(&Frame { seq: k as u16 + 1, body: req.clone() });
+            if let Some(Frame { body: Response::Table(info), .. }) = &reply {
+                committed |= info.generation > before.generation;
+            }
+            d.board.t_us += dt;
+            d.poll(&mut |_| {});
+        }
+        for b in garbage {
+            let _ = d.feed(b);
+        }
+        prop_assert!(d.board.max_applied_v <= d.limits().max_voltage_v);
+        // Only a verified transfer (the tiny image, whole, with its CRC) can
+        // replace the table, and random chunks never make one.
+        prop_assert!(!committed);
+        prop_assert_eq!(d.tables.info(), Some(before));
+    }
+}
+
+#[test]
+fn a_standalone_run_reaches_its_goal_on_the_rig() {
+    let mut d = device();
+    // The fake clock is the wall clock too: 15 s steps would trip a 1 s watchdog.
+    d.set_limits(sma_daq::protocol::Limits {
+        watchdog_ms: u32::MAX,
+        ..d.limits()
+    });
+    let tolerance = f64::from(d.tables.info().expect("table").tolerance);
+    for (k, goal) in [0.02, 0.005, 0.03, 0.012].into_iter().enumerate() {
+        let seq = 10 + k as u16;
+        let started = d.handle(&Frame {
+            seq,
+            body: Request::RunToGoal {
+                goal_strain: goal as f32,
+                tolerance: tolerance as f32,
+                max_actions: 20,
+            },
+        });
+        assert!(started.is_none(), "{started:?}");
+        let mut report = None;
+        for _ in 0..100 {
+            d.board.t_us = d.next_event_us().unwrap_or(d.board.t_us);
+            d.poll(&mut |f| {
+                if f.seq == seq {
+                    match f.body {
+                        Response::Run(r) => report = Some(r),
+                        other => panic!("run {seq} ended with {other:?}"),
+                    }
+                }
+            });
+            if report.is_some() {
+                break;
+            }
+        }
+        let r = report.expect("the run ended");
+        assert!(r.reached, "goal {goal}: {r:?}");
+        assert!((d.board.rig.strain() - goal).abs() <= tolerance + 1e-6);
+        assert!(d.flags() & sma_daq::protocol::status::RUNNING == 0);
+    }
+    // The same bytes through `feed` as through `handle`.
+    let mut wire = [0u8; MAX_WIRE_FRAME];
+    let n = encode(
+        &Frame {
+            seq: 3,
+            body: Request::TableVerify,
+        },
+        &mut wire,
+    )
+    .expect("fits");
+    let replies: Vec<_> = wire[..n].iter().filter_map(|&b| d.feed(b)).collect();
+    assert!(matches!(
+        replies.as_slice(),
+        [Frame {
+            seq: 3,
+            body: Response::Table(_)
+        }]
+    ));
+}
