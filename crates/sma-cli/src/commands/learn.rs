@@ -175,8 +175,9 @@ pub fn strains(flag: &str, pct: &[f64], range: (f64, f64)) -> Result<Vec<f64>, C
                 Err(CliError::Usage(format!(
                     "{flag}: value {} ({p} %) is outside the range {}–{} % strain",
                     i + 1,
-                    range.0 * 100.0,
-                    range.1 * 100.0
+                    // Percent without binary noise (3.3, not 3.3000000000000003).
+                    (range.0 * 1e8).round() / 1e6,
+                    (range.1 * 1e8).round() / 1e6
                 )))
             }
         })
