@@ -88,6 +88,19 @@ def test_evaluation_agrees_with_the_cli(policy):
     assert [c["final_pct"] for c in cli["cases"]] == [c["final_pct"] for c in py["cases"]]
 
 
+def test_the_binary_table_is_what_sma_export_writes(policy):
+    p, path = policy
+    out = path.parent / "policy.bin"
+    subprocess.run(
+        [os.environ["SMA_BIN"], "export", "--policy", str(path), "--out", str(out)],
+        check=True, capture_output=True,
+    )
+    data = sma.Policy.load(str(path)).to_table_bytes()
+    assert data == out.read_bytes()
+    assert data[:8] == b"SMAPOLY\x00"
+    assert int.from_bytes(data[12:16], "little") == len(data)
+
+
 def test_learn_refuses_bad_input():
     with pytest.raises(ValueError, match="tolerance_pct"):
         sma.learn(episodes=10, tolerance_pct=0.0)

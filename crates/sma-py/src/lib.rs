@@ -752,6 +752,13 @@ impl PyPolicy {
             .map_err(|e| PyValueError::new_err(e.to_string()))
     }
 
+    /// The binary policy table (`docs/policy-format.md`): the bytes
+    /// `sma export --format bin` writes and `sma flash` sends, for a
+    /// microcontroller's flash.
+    fn to_table_bytes<'py>(&self, py: Python<'py>) -> Bound<'py, pyo3::types::PyBytes> {
+        pyo3::types::PyBytes::new(py, &sma_rl::image::encode(&self.inner))
+    }
+
     /// The voltage to hold for a wire at `strain` (fraction) with `second`
     /// (the last voltage, V, in voltage–strain space; the temperature, °C,
     /// in temperature–strain space), going for `goal` (fraction).
