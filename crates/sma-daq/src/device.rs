@@ -465,8 +465,13 @@ impl<B: Board, T: Tables> Device<B, T> {
                 reply(Response::Ack)
             }
             Request::TableBegin { length, crc32 } => {
-                if self.run.is_some() {
+                if self.run.is_some() || self.hold.is_some() {
                     return error(ErrorCode::Busy);
+                }
+                // Erasing a slot can block for a while on a real chip, with
+                // no temperature checks meanwhile: the wire goes to 0 V first.
+                if T::SUPPORTED {
+                    let _ = self.apply(0.0);
                 }
                 match self.tables.begin(*length, *crc32) {
                     Ok(()) => reply(Response::Ack),

@@ -169,6 +169,30 @@ fn a_standalone_run_reaches_its_goal_on_the_rig() {
         assert!((d.board.rig.strain() - goal).abs() <= tolerance + 1e-6);
         assert!(d.flags() & sma_daq::protocol::status::RUNNING == 0);
     }
+    // A transfer starts by setting 0 V (a slot erase blocks the device).
+    d.handle(&Frame {
+        seq: 1,
+        body: Request::SetVoltage { voltage_v: 2.0 },
+    });
+    assert_eq!(d.voltage_v(), 2.0);
+    let r = d.handle(&Frame {
+        seq: 2,
+        body: Request::TableBegin {
+            length: 1024,
+            crc32: 0,
+        },
+    });
+    assert!(
+        matches!(
+            r,
+            Some(Frame {
+                body: Response::Ack,
+                ..
+            })
+        ),
+        "{r:?}"
+    );
+    assert_eq!(d.voltage_v(), 0.0);
     // The same bytes through `feed` as through `handle`.
     let mut wire = [0u8; MAX_WIRE_FRAME];
     let n = encode(
