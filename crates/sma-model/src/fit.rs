@@ -203,9 +203,10 @@ fn crossing(data: &[(f64, f64)], level: f64, heating: bool) -> Option<f64> {
     Some(hits[hits.len() / 2])
 }
 
-/// Fits the tanh constants to a record of `(temperature_c, strain)` points
-/// (strain a fraction), in the order they were measured.
-pub fn fit_tanh(data: &[(f64, f64)]) -> Result<TanhFit, FitError> {
+/// Lowest strain of a temperature–strain record and its range; refuses too
+/// short a record, or one whose strain never changes (`parameter` is what
+/// that leaves undetermined).
+fn strain_span(data: &[(f64, f64)], parameter: &'static str) -> Result<(f64, f64), FitError> {
     if data.len() < 12 {
         return Err(FitError::TooFewPoints(data.len()));
     }
@@ -214,10 +215,29 @@ pub fn fit_tanh(data: &[(f64, f64)]) -> Result<TanhFit, FitError> {
     let range = hi - lo;
     if range.is_nan() || range <= 1e-5 {
         return Err(FitError::NotIdentifiable {
-            parameter: "tanh.h",
+            parameter,
             reason: "the strain never changes",
         });
     }
+    Ok((lo, range))
+}
+
+/// Max and RMS of |model − data| / range.
+fn normalized_errors(model: &[f64], strains: &[f64], range: f64) -> (f64, f64) {
+    let errs: Vec<f64> = model
+        .iter()
+        .zip(strains)
+        .map(|(m, s)| (m - s).abs() / range)
+        .collect();
+    let max = errs.iter().copied().fold(0.0, f64::max);
+    let rms = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len().max(1) as f64).sqrt();
+    (max, rms)
+}
+
+/// Fits the tanh constants to a record of `(temperature_c, strain)` points
+/// (strain a fraction), in the order they were measured.
+pub fn fit_tanh(data: &[(f64, f64)]) -> Result<TanhFit, FitError> {
+    let (lo, range) = strain_span(data, "tanh.h")?;
     // Starting values from the crossings of 4 %, 50 % and 96 % of the range.
     let at = |f: f64, heating: bool| crossing(data, lo + f * range, heating);
     let ct_r = at(0.5, true).ok_or(FitError::NotIdentifiable {
@@ -268,16 +288,11 @@ pub fn fit_tanh(data: &[(f64, f64)]) -> Result<TanhFit, FitError> {
     params
         .validate()
         .map_err(|e| FitError::NoConvergence(format!("ended at an invalid constant: {e}")))?;
-    let model = simulate_tanh(&params, &temps);
-    let errs: Vec<f64> = model
-        .iter()
-        .zip(&strains)
-        .map(|(m, s)| (m - s).abs() / range)
-        .collect();
+    let (max, rms) = normalized_errors(&simulate_tanh(&params, &temps), &strains, range);
     Ok(TanhFit {
         params,
-        max_normalized_error: errs.iter().copied().fold(0.0, f64::max),
-        rms_normalized_error: (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt(),
+        max_normalized_error: max,
+        rms_normalized_error: rms,
         points: data.len(),
     })
 }
@@ -302,19 +317,12 @@ pub fn simulate_preisach(
     Ok(temperatures.iter().map(|&t| m.update(t)).collect())
 }
 
-/// Where the major heating branch of a unit loop (start 0 °C, finish 1 °C)
-/// reaches phase fraction `x`: the branches' shape depends only on
-/// `(T − start) / (finish − start)`.
-fn unit_branch_position(x: f64) -> f64 {
-    let unit = PreisachParams {
-        a_s_c: 0.0,
-        a_f_c: 1.0,
-        ..PreisachParams::TABLE_2
-    };
+/// Where a rising phase-fraction curve on `[0, 1]` reaches `x` (bisection).
+fn unit_position(fraction: impl Fn(f64) -> f64, x: f64) -> f64 {
     let (mut lo, mut hi) = (0.0, 1.0);
     for _ in 0..60 {
         let mid = 0.5 * (lo + hi);
-        if unit.heating_fraction(mid) < x {
+        if fraction(mid) < x {
             lo = mid;
         } else {
             hi = mid;
@@ -329,22 +337,23 @@ fn unit_branch_position(x: f64) -> f64 {
 /// loops and all; the starting values come from where the record's heating
 /// and cooling cross 4 %, 50 % and 96 % of its strain range.
 pub fn fit_preisach(data: &[(f64, f64)]) -> Result<PreisachFit, FitError> {
-    if data.len() < 12 {
-        return Err(FitError::TooFewPoints(data.len()));
-    }
-    let lo = data.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
-    let hi = data.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
-    let range = hi - lo;
-    if range.is_nan() || range <= 1e-5 {
-        return Err(FitError::NotIdentifiable {
-            parameter: "preisach.strain_max",
-            reason: "the strain never changes",
-        });
-    }
+    let (lo, range) = strain_span(data, "preisach.strain_max")?;
+    let hi = lo + range;
     let at = |f: f64, heating: bool| crossing(data, lo + f * range, heating);
     // Heating goes 0 → 1 from A_s to A_f; cooling 1 → 0 from M_s to M_f,
     // with the cooling branch's shape in the same unit coordinate.
-    let (u04, u96) = (unit_branch_position(0.04), unit_branch_position(0.96));
+    // The branches' shape depends only on (T − start) / (finish − start):
+    // locate the crossings on a unit loop (start 0 °C, finish 1 °C).
+    let unit = PreisachParams {
+        a_s_c: 0.0,
+        a_f_c: 1.0,
+        m_f_c: 0.0,
+        m_s_c: 1.0,
+        ..PreisachParams::TABLE_2
+    };
+    let heating = |t: f64| unit.heating_fraction(t);
+    let cooling = |t: f64| unit.cooling_fraction(t);
+    let (u04, u96) = (unit_position(heating, 0.04), unit_position(heating, 0.96));
     let (a_s, a_f) = match (at(0.04, true), at(0.96, true)) {
         (Some(a), Some(b)) if b > a => {
             let w = (b - a) / (u96 - u04);
@@ -357,24 +366,7 @@ pub fn fit_preisach(data: &[(f64, f64)]) -> Result<PreisachFit, FitError> {
             });
         }
     };
-    let cooling_unit = |x: f64| {
-        let unit = PreisachParams {
-            m_f_c: 0.0,
-            m_s_c: 1.0,
-            ..PreisachParams::TABLE_2
-        };
-        let (mut l, mut h) = (0.0, 1.0);
-        for _ in 0..60 {
-            let mid = 0.5 * (l + h);
-            if unit.cooling_fraction(mid) < x {
-                l = mid;
-            } else {
-                h = mid;
-            }
-        }
-        0.5 * (l + h)
-    };
-    let (c04, c96) = (cooling_unit(0.04), cooling_unit(0.96));
+    let (c04, c96) = (unit_position(cooling, 0.04), unit_position(cooling, 0.96));
     let (m_f, m_s) = match (at(0.04, false), at(0.96, false)) {
         (Some(a), Some(b)) if b > a => {
             let w = (b - a) / (c96 - c04);
@@ -416,15 +408,11 @@ pub fn fit_preisach(data: &[(f64, f64)]) -> Result<PreisachFit, FitError> {
     let params = to_params(&x);
     let model = simulate_preisach(&params, &temps)
         .map_err(|e| FitError::NoConvergence(format!("ended at an invalid constant: {e}")))?;
-    let errs: Vec<f64> = model
-        .iter()
-        .zip(&strains)
-        .map(|(m, s)| (m - s).abs() / range)
-        .collect();
+    let (max, rms) = normalized_errors(&model, &strains, range);
     Ok(PreisachFit {
         params,
-        max_normalized_error: errs.iter().copied().fold(0.0, f64::max),
-        rms_normalized_error: (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt(),
+        max_normalized_error: max,
+        rms_normalized_error: rms,
         points: data.len(),
     })
 }
@@ -494,14 +482,41 @@ mod tests {
     use super::*;
     use crate::{Wire, WireParams};
 
-    /// A sweep with minor loops, from a wire with known constants.
-    fn record(p: &TanhParams, step: f64) -> Vec<(f64, f64)> {
-        let path: [f64; 9] = [21.0, 100.0, 21.0, 62.0, 45.0, 100.0, 55.0, 70.0, 21.0];
+    /// The temperatures of a sweep through `path` in steps of at most `step`.
+    fn sweep(path: &[f64], step: f64) -> Vec<f64> {
         let mut temps = vec![path[0]];
         for w in path.windows(2) {
             let n = ((w[1] - w[0]).abs() / step).ceil() as usize;
             temps.extend((1..=n).map(|k| w[0] + (w[1] - w[0]) * k as f64 / n as f64));
         }
+        temps
+    }
+
+    /// `clean` with deterministic Gaussian noise: σ 0.5 °C and 0.02 % strain.
+    fn noisy(clean: &[(f64, f64)], seed: u64) -> Vec<(f64, f64)> {
+        let mut state = seed;
+        let mut gauss = || {
+            let mut u = || {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+            };
+            let (a, b) = (u(), u());
+            (-2.0 * a.ln()).sqrt() * (core::f64::consts::TAU * b).cos()
+        };
+        clean
+            .iter()
+            .map(|&(t, s)| (t + 0.5 * gauss(), s + 0.0002 * gauss()))
+            .collect()
+    }
+
+    /// A sweep with minor loops, from a wire with known constants.
+    fn record(p: &TanhParams, step: f64) -> Vec<(f64, f64)> {
+        let temps = sweep(
+            &[21.0, 100.0, 21.0, 62.0, 45.0, 100.0, 55.0, 70.0, 21.0],
+            step,
+        );
         let s = simulate_tanh(p, &temps);
         temps.into_iter().zip(s).collect()
     }
@@ -549,23 +564,7 @@ mod tests {
     fn a_noisy_record_still_fits_within_a_percent() {
         let truth = shifted();
         let clean = record(&truth, 0.5);
-        // Deterministic pseudo-noise: σ 0.02 % strain, 0.5 °C.
-        let mut state = 12345u64;
-        let mut gauss = || {
-            let mut u = || {
-                state = state
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-            };
-            let (a, b) = (u(), u());
-            (-2.0 * a.ln()).sqrt() * (core::f64::consts::TAU * b).cos()
-        };
-        let noisy: Vec<(f64, f64)> = clean
-            .iter()
-            .map(|&(t, s)| (t + 0.5 * gauss(), s + 0.0002 * gauss()))
-            .collect();
-        let fit = fit_tanh(&noisy).expect("fits");
+        let fit = fit_tanh(&noisy(&clean, 12345)).expect("fits");
         // Against the truth, on the clean temperatures.
         let temps: Vec<f64> = clean.iter().map(|p| p.0).collect();
         let model = simulate_tanh(&fit.params, &temps);
@@ -589,12 +588,10 @@ mod tests {
     }
 
     fn preisach_record(p: &PreisachParams, step: f64) -> Vec<(f64, f64)> {
-        let path: [f64; 9] = [21.0, 100.0, 21.0, 66.0, 50.0, 100.0, 58.0, 72.0, 21.0];
-        let mut temps = vec![path[0]];
-        for w in path.windows(2) {
-            let n = ((w[1] - w[0]).abs() / step).ceil() as usize;
-            temps.extend((1..=n).map(|k| w[0] + (w[1] - w[0]) * k as f64 / n as f64));
-        }
+        let temps = sweep(
+            &[21.0, 100.0, 21.0, 66.0, 50.0, 100.0, 58.0, 72.0, 21.0],
+            step,
+        );
         let s = simulate_preisach(p, &temps).expect("valid");
         temps.into_iter().zip(s).collect()
     }
@@ -626,22 +623,7 @@ mod tests {
     fn a_noisy_preisach_record_still_fits_within_a_percent() {
         let truth = preisach_truth();
         let clean = preisach_record(&truth, 0.5);
-        let mut state = 777u64;
-        let mut gauss = || {
-            let mut u = || {
-                state = state
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-            };
-            let (a, b) = (u(), u());
-            (-2.0 * a.ln()).sqrt() * (core::f64::consts::TAU * b).cos()
-        };
-        let noisy: Vec<(f64, f64)> = clean
-            .iter()
-            .map(|&(t, s)| (t + 0.5 * gauss(), s + 0.0002 * gauss()))
-            .collect();
-        let fit = fit_preisach(&noisy).expect("fits");
+        let fit = fit_preisach(&noisy(&clean, 777)).expect("fits");
         let temps: Vec<f64> = clean.iter().map(|p| p.0).collect();
         let model = simulate_preisach(&fit.params, &temps).expect("valid");
         let worst = model
