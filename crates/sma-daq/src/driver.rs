@@ -294,35 +294,41 @@ impl Daq {
         })
     }
 
-    /// Holds `voltage_v` for `duration_s` of device time and returns the
-    /// sample at its end; heartbeats keep the watchdog fed meanwhile.
-    pub async fn hold(&mut self, voltage_v: f64, duration_s: f64) -> Result<Sample, DaqError> {
-        let req = Request::Hold {
-            voltage_v: voltage_v as f32,
-            duration_s: duration_s as f32,
-        };
-        let seq = self.next_seq();
-        self.send(seq, &req).await?;
+    /// Waits for the reply to `seq` (a request that answers after
+    /// `device_s` of device time), sending heartbeats to keep the watchdog
+    /// fed. With `on_stream`, streamed samples are handed to it as they come
+    /// (otherwise they stay queued); it returns `false` to give up, and
+    /// then this returns `None`. A refusal is an error.
+    async fn await_timed(
+        &mut self,
+        seq: u16,
+        request: &'static str,
+        device_s: f64,
+        mut on_stream: Option<&mut dyn FnMut(&Sample) -> bool>,
+    ) -> Result<Option<Response>, DaqError> {
         let scale = f64::from(self.info().time_scale).max(1e-6);
-        let wall = Duration::from_secs_f64(duration_s / scale);
+        let wall = Duration::from_secs_f64(device_s / scale);
         let deadline = Instant::now() + wall + self.timeout;
         let beat = Duration::from_millis(u64::from(self.info().limits.watchdog_ms / 4).max(10));
         loop {
             let next_beat = (Instant::now() + beat).min(deadline);
-            match self.receive(seq, next_beat).await? {
-                Some(Response::Sample(s)) => return Ok(s),
-                Some(Response::Error(code)) => {
-                    return Err(DaqError::Refused {
-                        port: self.port_name.clone(),
-                        request: "Hold",
-                        code,
-                    });
+            let reply = self.receive(seq, next_beat).await?;
+            if let Some(f) = on_stream.as_mut() {
+                let mut go_on = true;
+                while let Some(s) = self.stream.pop_front() {
+                    go_on &= f(&s.body);
                 }
-                Some(other) => return Err(self.unexpected("Hold", &other)),
+                if !go_on {
+                    return Ok(None);
+                }
+            }
+            match reply {
+                Some(Response::Error(code)) => return Err(self.refused(request, code)),
+                Some(other) => return Ok(Some(other)),
                 None if Instant::now() >= deadline => {
                     return Err(DaqError::Timeout {
                         port: self.port_name.clone(),
-                        request: "Hold",
+                        request,
                         waited_ms: (wall + self.timeout).as_millis() as u64,
                         attempts: 1,
                     });
@@ -333,6 +339,22 @@ impl Daq {
                     self.send(hb, &Request::Heartbeat).await?;
                 }
             }
+        }
+    }
+
+    /// Holds `voltage_v` for `duration_s` of device time and returns the
+    /// sample at its end; heartbeats keep the watchdog fed meanwhile.
+    pub async fn hold(&mut self, voltage_v: f64, duration_s: f64) -> Result<Sample, DaqError> {
+        let req = Request::Hold {
+            voltage_v: voltage_v as f32,
+            duration_s: duration_s as f32,
+        };
+        let seq = self.next_seq();
+        self.send(seq, &req).await?;
+        match self.await_timed(seq, "Hold", duration_s, None).await? {
+            Some(Response::Sample(s)) => Ok(s),
+            Some(other) => Err(self.unexpected("Hold", &other)),
+            None => unreachable!("only a stream callback gives up a wait"),
         }
     }
 
@@ -379,6 +401,15 @@ impl Daq {
         }
     }
 
+    /// [`request`](Self::request) with at least 10 s to answer.
+    async fn slow_request(&mut self, req: &Request<'_>) -> Result<Response, DaqError> {
+        let saved = self.timeout;
+        self.timeout = saved.max(Duration::from_secs(10));
+        let reply = self.request(req).await;
+        self.timeout = saved;
+        reply
+    }
+
     /// The active policy table, `None` if the device has none (or no tables).
     pub async fn table_info(&mut self) -> Result<Option<TableInfo>, DaqError> {
         if self.info().capabilities & capability::POLICY_TABLE == 0 {
@@ -410,17 +441,12 @@ impl Daq {
         if self.info().capabilities & capability::POLICY_TABLE == 0 {
             return Err(self.refused("TableBegin", ErrorCode::Unsupported));
         }
-        let saved = self.timeout;
         // Erasing and verifying a slot can take a while on a real chip.
-        self.timeout = saved.max(Duration::from_secs(10));
-        let begin = self
-            .request(&Request::TableBegin {
-                length: bytes.len() as u32,
-                crc32,
-            })
-            .await;
-        self.timeout = saved;
-        begin?;
+        self.slow_request(&Request::TableBegin {
+            length: bytes.len() as u32,
+            crc32,
+        })
+        .await?;
         let mut sent = 0;
         for chunk in bytes.chunks(MAX_CHUNK) {
             self.request(&Request::TableChunk {
@@ -437,10 +463,7 @@ impl Daq {
                 });
             }
         }
-        self.timeout = saved.max(Duration::from_secs(10));
-        let commit = self.request(&Request::TableCommit).await;
-        self.timeout = saved;
-        match commit? {
+        match self.slow_request(&Request::TableCommit).await? {
             Response::Table(info) => Ok(info),
             other => Err(self.unexpected("TableCommit", &other)),
         }
@@ -467,39 +490,18 @@ impl Daq {
         };
         let seq = self.next_seq();
         self.send(seq, &req).await?;
-        let scale = f64::from(self.info().time_scale).max(1e-6);
-        let wall = Duration::from_secs_f64(f64::from(max_actions) * hold_s / scale);
-        let deadline = Instant::now() + wall + self.timeout;
-        let beat = Duration::from_millis(u64::from(self.info().limits.watchdog_ms / 4).max(10));
-        loop {
-            let next_beat = (Instant::now() + beat).min(deadline);
-            let reply = self.receive(seq, next_beat).await?;
-            let mut go_on = true;
-            while let Some(s) = self.stream.pop_front() {
-                go_on &= on_sample(&s.body);
-            }
-            if !go_on {
+        let device_s = f64::from(max_actions) * hold_s;
+        match self
+            .await_timed(seq, "RunToGoal", device_s, Some(on_sample))
+            .await?
+        {
+            Some(Response::Run(report)) => Ok(report),
+            Some(other) => Err(self.unexpected("RunToGoal", &other)),
+            None => {
                 self.request(&Request::Stop).await?;
-                return Err(DaqError::Cancelled {
+                Err(DaqError::Cancelled {
                     port: self.port_name.clone(),
-                });
-            }
-            match reply {
-                Some(Response::Run(report)) => return Ok(report),
-                Some(Response::Error(code)) => return Err(self.refused("RunToGoal", code)),
-                Some(other) => return Err(self.unexpected("RunToGoal", &other)),
-                None if Instant::now() >= deadline => {
-                    return Err(DaqError::Timeout {
-                        port: self.port_name.clone(),
-                        request: "RunToGoal",
-                        waited_ms: (wall + self.timeout).as_millis() as u64,
-                        attempts: 1,
-                    });
-                }
-                None => {
-                    let hb = self.next_seq();
-                    self.send(hb, &Request::Heartbeat).await?;
-                }
+                })
             }
         }
     }
