@@ -6,14 +6,9 @@
 
 use cortex_m_rt::entry;
 use panic_semihosting as _;
-use sma_daq::device::Device;
-use sma_daq::protocol::{Frame, MAX_WIRE_FRAME, Response, capability, encode};
-use sma_daq::rig::SimRig;
-use sma_firmware::board::{QemuBoard, TIME_SCALE};
+use sma_daq::protocol::{Frame, MAX_WIRE_FRAME, Response, encode};
 use sma_firmware::clock::{CORE_HZ, Clock};
 use sma_firmware::uart::{UART0_BASE, Uart};
-use sma_firmware::{NAME, VERSION, flash};
-use sma_model::ModelConfig;
 
 fn send(uart: &Uart, frame: &Frame<Response>) {
     let mut wire = [0u8; MAX_WIRE_FRAME];
@@ -29,23 +24,8 @@ fn main() -> ! {
     let clock = Clock::new(cp.SYST);
     // SAFETY: UART0 is the CMSDK UART of mps2-an386, driven only here.
     let uart = unsafe { Uart::new(UART0_BASE, CORE_HZ, 115_200) };
-    let config = ModelConfig::default();
-    let rig = SimRig::new(&config).expect("the default configuration is valid");
-    let calibration = rig.calibration();
     // SAFETY: called once.
-    let store = unsafe { flash::table_store() };
-    let mut device = Device::with_tables(
-        QemuBoard::new(rig, clock),
-        store,
-        NAME,
-        VERSION,
-        capability::SIMULATED,
-        TIME_SCALE as f32,
-    );
-    device.set_calibration(calibration);
-    let mut limits = device.limits();
-    limits.max_voltage_v = config.supply.max_voltage_v as f32;
-    device.set_limits(limits);
+    let mut device = unsafe { sma_firmware::device(clock) };
 
     loop {
         device.board.tick();

@@ -1,6 +1,7 @@
 //! The device side of the protocol, shared by the virtual device and the
-//! firmware: request handling, timed holds, streaming, and the safety
-//! interlocks. `no_std`, no allocator.
+//! firmware: request handling, timed holds, streaming, policy-table
+//! transfers ([`Tables`]), standalone runs by the table lookup, and the
+//! safety interlocks. `no_std`, no allocator.
 //!
 //! # Safety
 //!
@@ -10,9 +11,10 @@
 //!   sets 0 V and latches [`status::OVER_TEMPERATURE`]; voltage commands are
 //!   refused with [`ErrorCode::Faulted`] until `ClearFault`.
 //! - **Watchdog**: no frame from the host for `watchdog_ms` of *real* time
-//!   ([`Board::wall_us`]) while a voltage, a hold or a stream is active sets
-//!   0 V, cancels the hold and the stream, and sets [`status::WATCHDOG`]. It runs on real time so that it protects the wire
-//!   the same way whatever the speed of a simulated clock.
+//!   ([`Board::wall_us`]) while a voltage, a hold, a run or a stream is
+//!   active sets 0 V, cancels them and sets [`status::WATCHDOG`]. It runs
+//!   on real time so that it protects the wire the same way whatever the
+//!   speed of a simulated clock.
 
 use sma_rl::image::Image;
 use sma_rl::lookup::{CycleGuard, History, PolicyInput};

@@ -15,15 +15,9 @@
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
 use panic_semihosting as _;
-use sma_daq::device::Device;
-use sma_daq::protocol::{
-    Frame, Limits, MAX_WIRE_FRAME, Request, Response, RunReport, capability, encode,
-};
-use sma_daq::rig::SimRig;
-use sma_firmware::board::{QemuBoard, TIME_SCALE};
+use sma_daq::protocol::{Frame, Limits, MAX_WIRE_FRAME, Request, Response, RunReport, encode};
+use sma_firmware::FirmwareDevice;
 use sma_firmware::clock::Clock;
-use sma_firmware::{NAME, VERSION, flash};
-use sma_model::ModelConfig;
 use sma_rl::lookup::PolicyInput;
 use sma_rl::rng::Rng;
 
@@ -64,10 +58,8 @@ fn fail(message: &str) -> ! {
     }
 }
 
-type Dev = Device<QemuBoard, sma_daq::store::PolicyStore<flash::TableFlash>>;
-
 /// Runs the device until a run reports; the clock jumps from event to event.
-fn run_to(device: &mut Dev, seq: u16, goal: f64, tolerance: f64) -> RunReport {
+fn run_to(device: &mut FirmwareDevice, seq: u16, goal: f64, tolerance: f64) -> RunReport {
     let req = Frame {
         seq,
         body: Request::RunToGoal {
@@ -119,12 +111,9 @@ fn main() -> ! {
         insns_per_tick
     );
 
-    let config = ModelConfig::default();
-    let rig = SimRig::new(&config).expect("the default configuration is valid");
-    let calibration = rig.calibration();
     // SAFETY: called once.
-    let store = unsafe { flash::table_store() };
-    let Some(info) = store.info() else {
+    let mut device = unsafe { sma_firmware::device(clock) };
+    let Some(info) = device.tables.info() else {
         fail(
             "no valid policy table in slot A or B; load one with \
              -device loader,file=policy.bin,addr=0x00100000",
@@ -142,20 +131,10 @@ fn main() -> ! {
         info.counts[3],
         f64::from(info.tolerance) * 100.0
     );
-    let mut device: Dev = Device::with_tables(
-        QemuBoard::new(rig, clock),
-        store,
-        NAME,
-        VERSION,
-        capability::SIMULATED,
-        TIME_SCALE as f32,
-    );
-    device.set_calibration(calibration);
     // Standalone: no host feeds the watchdog.
     device.set_limits(Limits {
-        max_voltage_v: config.supply.max_voltage_v as f32,
         watchdog_ms: u32::MAX,
-        ..Limits::default()
+        ..device.limits()
     });
 
     // The table lookup alone.
