@@ -5,23 +5,42 @@
 //!
 //! # Safety
 //!
+//! What the device guarantees whatever a host sends, or does not send:
+//!
+//! - **Hard ceilings**: each board states its [`Ceilings`] (voltage,
+//!   temperature, watchdog). `SetLimits` may lower the limits in force but
+//!   never raise one above its ceiling (refused with
+//!   [`ErrorCode::BadValue`]); during a hold or a run it may only tighten
+//!   them ([`ErrorCode::Busy`] otherwise).
 //! - **Voltage clamp**: every command is limited to `0 … max_voltage_v`
 //!   (the [`status::CLAMPED`] flag says it happened).
-//! - **Over-temperature cutoff**: a temperature above `max_temperature_c`
-//!   sets 0 V and latches [`status::OVER_TEMPERATURE`]; voltage commands are
-//!   refused with [`ErrorCode::Faulted`] until `ClearFault`.
+//! - **Over-temperature cutoff**: a temperature above `max_temperature_c`,
+//!   or a raw thermocouple reading above the board's
+//!   [`Ceilings::max_thermocouple_raw`] (which no calibration changes), sets
+//!   0 V and latches [`status::OVER_TEMPERATURE`]. `SetCalibration` refuses
+//!   non-finite values and gains that are not positive.
 //! - **Watchdog**: no frame from the host for `watchdog_ms` of *real* time
 //!   ([`Board::wall_us`]) while a voltage, a hold, a run or a stream is
-//!   active sets 0 V, cancels them and sets [`status::WATCHDOG`]. It runs
-//!   on real time so that it protects the wire the same way whatever the
-//!   speed of a simulated clock.
+//!   active sets 0 V, cancels them and latches [`status::WATCHDOG`]. It
+//!   runs on real time so that it protects the wire the same way whatever
+//!   the speed of a simulated clock.
+//! - **Latched faults**: after either trip, voltage commands (above 0 V) and
+//!   runs are refused with [`ErrorCode::Faulted`] until `ClearFault`, which
+//!   re-arms both.
+//! - **Never starved**: [`poll`](Device::poll) does bounded work (at most
+//!   [`MAX_EVENTS_PER_POLL`] stream samples and run steps; a stream that
+//!   fell further behind skips the samples it missed) and runs the
+//!   watchdog and the temperature check every time. A serve loop sends
+//!   through an [`Outbox`](crate::outbox::Outbox), never waiting for the
+//!   host to read.
 
 use sma_rl::image::Image;
 use sma_rl::lookup::{CycleGuard, History, PolicyInput};
 
 use crate::protocol::{
-    Accumulator, Calibration, DeviceInfo, ErrorCode, Fed, Frame, Limits, PROTOCOL_VERSION, Request,
-    Response, RunReport, Sample, TableInfo, capability, decode, status,
+    Accumulator, Calibration, DeviceInfo, ErrorCode, Fed, Frame, Limits, MAX_STREAM_HZ,
+    MIN_STREAM_HZ, PROTOCOL_VERSION, Request, Response, RunReport, Sample, TableInfo, capability,
+    decode, status,
 };
 use crate::store::{MappedFlash, PolicyStore};
 
@@ -99,8 +118,40 @@ impl<F: MappedFlash> Tables for PolicyStore<F> {
     }
 }
 
+/// Most stream samples and run steps one [`Device::poll`] handles.
+pub const MAX_EVENTS_PER_POLL: usize = 64;
+
+/// What a board can take at most, fixed when it is built: no request
+/// raises these.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ceilings {
+    /// The highest limits `SetLimits` may set.
+    pub limits: Limits,
+    /// Raw thermocouple counts above which the wire is over temperature
+    /// whatever the calibration: the board's own sensor at
+    /// `limits.max_temperature_c`.
+    pub max_thermocouple_raw: i32,
+    /// Most stream samples per wall-clock second the link carries.
+    pub max_stream_wall_hz: f32,
+}
+
+impl Ceilings {
+    /// Ceilings of a board whose thermocouple follows `calibration`: the
+    /// raw ceiling is that sensor's reading at `limits.max_temperature_c`.
+    pub fn for_sensor(limits: Limits, calibration: &Calibration, max_stream_wall_hz: f32) -> Self {
+        Self {
+            limits,
+            max_thermocouple_raw: calibration
+                .thermocouple_counts(f64::from(limits.max_temperature_c)),
+            max_stream_wall_hz,
+        }
+    }
+}
+
 /// What the device logic needs from the hardware (or a simulation of it).
 pub trait Board {
+    /// The board's hard [`Ceilings`]; asked once, when the device is built.
+    fn ceilings(&self) -> Ceilings;
     /// Thermocouple reading, raw ADC counts.
     fn thermocouple_raw(&mut self) -> i32;
     /// Position transducer reading, raw ADC counts.
@@ -162,6 +213,7 @@ pub struct Device<B, T = NoTables> {
     last_host_us: u64,
     stream: Option<Stream>,
     hold: Option<Hold>,
+    ceilings: Ceilings,
 }
 
 fn name_bytes(name: &str) -> [u8; 16] {
@@ -206,6 +258,7 @@ impl<B: Board, T: Tables> Device<B, T> {
     ) -> Self {
         board.set_voltage(0.0);
         let last_host_us = board.wall_us();
+        let ceilings = board.ceilings();
         let tables_cap = if T::SUPPORTED {
             capability::POLICY_TABLE
         } else {
@@ -223,7 +276,9 @@ impl<B: Board, T: Tables> Device<B, T> {
                 name: name_bytes(name),
                 firmware_version,
                 capabilities: capabilities | capability::HOLD | capability::STREAM | tables_cap,
-                limits: Limits::default(),
+                limits: Limits::default().min(&ceilings.limits),
+                ceilings: ceilings.limits,
+                max_stream_wall_hz: ceilings.max_stream_wall_hz,
                 time_scale,
             },
             calibration: Calibration::default(),
@@ -232,6 +287,7 @@ impl<B: Board, T: Tables> Device<B, T> {
             last_host_us,
             stream: None,
             hold: None,
+            ceilings,
         }
     }
 
@@ -240,14 +296,41 @@ impl<B: Board, T: Tables> Device<B, T> {
         self.info.limits
     }
 
-    /// Sets the limits (as `SetLimits` would).
-    pub fn set_limits(&mut self, limits: Limits) {
-        self.info.limits = limits;
+    /// The board's hard ceilings.
+    pub fn ceilings(&self) -> Ceilings {
+        self.ceilings
     }
 
-    /// Sets the calibration (as `SetCalibration` would).
-    pub fn set_calibration(&mut self, calibration: Calibration) {
+    /// Sets the limits as `SetLimits` does: refused with
+    /// [`ErrorCode::BadValue`] above the ceilings or not finite, with
+    /// [`ErrorCode::Busy`] if it would loosen one during a hold or a run.
+    pub fn set_limits(&mut self, limits: Limits) -> Result<(), ErrorCode> {
+        if !limits.fits_under(&self.ceilings.limits) {
+            return Err(ErrorCode::BadValue);
+        }
+        if (self.hold.is_some() || self.run.is_some()) && !limits.no_looser_than(&self.info.limits)
+        {
+            return Err(ErrorCode::Busy);
+        }
+        self.info.limits = limits;
+        if self.voltage_v > limits.max_voltage_v {
+            self.apply(limits.max_voltage_v)?;
+        }
+        Ok(())
+    }
+
+    /// Sets the calibration as `SetCalibration` does: refused with
+    /// [`ErrorCode::BadValue`] unless [`Calibration::is_valid`], with
+    /// [`ErrorCode::Busy`] during a hold or a run.
+    pub fn set_calibration(&mut self, calibration: Calibration) -> Result<(), ErrorCode> {
+        if !calibration.is_valid() {
+            return Err(ErrorCode::BadValue);
+        }
+        if self.hold.is_some() || self.run.is_some() {
+            return Err(ErrorCode::Busy);
+        }
         self.calibration = calibration;
+        Ok(())
     }
 
     /// The voltage applied now, V.
@@ -300,17 +383,28 @@ impl<B: Board, T: Tables> Device<B, T> {
     }
 
     fn faulted(&self) -> bool {
-        self.flags & status::OVER_TEMPERATURE != 0
+        self.flags & status::FAULTS != 0
     }
 
     fn apply(&mut self, voltage_v: f32) -> Result<(), ErrorCode> {
         if !voltage_v.is_finite() {
             return Err(ErrorCode::BadValue);
         }
+        if voltage_v > 0.0 {
+            // A wire already too hot gets no current, even for one poll.
+            let now = self.board.now_us();
+            self.check_temperature(now, true);
+        }
         if self.faulted() && voltage_v > 0.0 {
             return Err(ErrorCode::Faulted);
         }
-        let max = self.info.limits.max_voltage_v;
+        // The limit in force never exceeds the ceiling; the ceiling again
+        // here, so that no path can get past it.
+        let max = self
+            .info
+            .limits
+            .max_voltage_v
+            .min(self.ceilings.limits.max_voltage_v);
         let v = voltage_v.clamp(0.0, max);
         if v != voltage_v {
             self.flags |= status::CLAMPED;
@@ -404,7 +498,10 @@ impl<B: Board, T: Tables> Device<B, T> {
                 if let Err(e) = self.apply(*voltage_v) {
                     return error(e);
                 }
-                let end_us = self.board.now_us() + libm::round(f64::from(*duration_s) * 1e6) as u64;
+                let end_us = self
+                    .board
+                    .now_us()
+                    .saturating_add(libm::round(f64::from(*duration_s) * 1e6) as u64);
                 self.hold = Some(Hold {
                     seq: frame.seq,
                     end_us,
@@ -413,11 +510,14 @@ impl<B: Board, T: Tables> Device<B, T> {
             }
             Request::ReadSample => reply(Response::Sample(self.sample())),
             Request::StartStream { rate_hz } => {
-                if !(rate_hz.is_finite() && *rate_hz > 0.0 && *rate_hz <= 100_000.0) {
+                let wall_hz = f64::from(*rate_hz) * f64::from(self.info.time_scale);
+                if !((MIN_STREAM_HZ..=MAX_STREAM_HZ).contains(rate_hz)
+                    && wall_hz <= f64::from(self.ceilings.max_stream_wall_hz))
+                {
                     return error(ErrorCode::BadValue);
                 }
-                let period_us = (1e6 / f64::from(*rate_hz)).max(1.0) as u64;
-                let next_us = self.board.now_us() + period_us;
+                let period_us = libm::round(1e6 / f64::from(*rate_hz)).max(1.0) as u64;
+                let next_us = self.board.now_us().saturating_add(period_us);
                 self.stream = Some(Stream {
                     period_us,
                     next_us,
@@ -429,32 +529,14 @@ impl<B: Board, T: Tables> Device<B, T> {
                 self.stream = None;
                 reply(Response::Ack)
             }
-            Request::SetLimits(limits) => {
-                let ok = limits.max_voltage_v.is_finite()
-                    && limits.max_voltage_v >= 0.0
-                    && limits.max_temperature_c.is_finite()
-                    && limits.watchdog_ms > 0;
-                if !ok {
-                    return error(ErrorCode::BadValue);
-                }
-                self.info.limits = *limits;
-                if self.voltage_v > limits.max_voltage_v {
-                    let v = limits.max_voltage_v;
-                    let _ = self.apply(v);
-                }
-                reply(Response::Ack)
-            }
-            Request::SetCalibration(c) => {
-                if !(c.length_mm.is_finite()
-                    && c.length_mm > 0.0
-                    && c.thermocouple_c_per_count.is_finite()
-                    && c.position_mm_per_count.is_finite())
-                {
-                    return error(ErrorCode::BadValue);
-                }
-                self.calibration = *c;
-                reply(Response::Ack)
-            }
+            Request::SetLimits(limits) => match self.set_limits(*limits) {
+                Ok(()) => reply(Response::Ack),
+                Err(e) => error(e),
+            },
+            Request::SetCalibration(c) => match self.set_calibration(*c) {
+                Ok(()) => reply(Response::Ack),
+                Err(e) => error(e),
+            },
             Request::ClearFault => {
                 self.flags &= !(status::OVER_TEMPERATURE | status::WATCHDOG);
                 reply(Response::Ack)
@@ -601,56 +683,35 @@ impl<B: Board, T: Tables> Device<B, T> {
     }
 
     /// Runs the timed parts: safety checks, stream samples and hold
-    /// completions, each passed to `emit`. Call it often.
+    /// completions, each passed to `emit`. Call it often. Its work is
+    /// bounded whatever the host asked for: the watchdog and the
+    /// temperature check run on every call, then at most
+    /// [`MAX_EVENTS_PER_POLL`] stream samples and run steps.
     pub fn poll(&mut self, emit: &mut dyn FnMut(Frame<Response>)) {
-        // Watchdog on real time.
-        let wall = self.board.wall_us();
-        let limit = u64::from(self.info.limits.watchdog_ms) * 1000;
-        let active = self.voltage_v > 0.0
-            || self.hold.is_some()
-            || self.stream.is_some()
-            || self.run.is_some();
-        if active
-            && wall.saturating_sub(self.last_host_us) > limit
-            && self.flags & status::WATCHDOG == 0
-        {
-            self.stream = None;
-            if let Some(h) = self.hold.take() {
-                emit(Frame {
-                    seq: h.seq,
-                    body: Response::Error(ErrorCode::Faulted),
-                });
-            }
-            if let Some(r) = self.run.take() {
-                emit(Frame {
-                    seq: r.seq,
-                    body: Response::Error(ErrorCode::Faulted),
-                });
-            }
-            self.cut(status::WATCHDOG);
-        }
+        self.check_watchdog(emit);
         let now = self.board.now_us();
+        self.skip_missed_samples(now);
         // Stream samples and run steps due up to now, each at its own time
         // and in time order.
-        loop {
+        for _ in 0..MAX_EVENTS_PER_POLL {
             let s = self.stream.map(|s| s.next_us).filter(|&t| t <= now);
             let r = self.run.map(|r| r.next_us).filter(|&t| t <= now);
             match (s, r) {
                 (Some(ts), r) if r.is_none_or(|tr| ts <= tr) => {
                     let Some(mut st) = self.stream else { break };
-                    self.check_temperature(ts);
+                    self.check_temperature(ts, false);
                     let sample = self.sample_at(ts);
                     emit(Frame {
                         seq: st.seq,
                         body: Response::Stream(sample),
                     });
                     st.seq = st.seq.wrapping_add(1);
-                    st.next_us += st.period_us;
+                    st.next_us = st.next_us.saturating_add(st.period_us);
                     self.stream = Some(st);
                 }
                 (_, Some(tr)) => {
                     let Some(run) = self.run else { break };
-                    self.check_temperature(tr);
+                    self.check_temperature(tr, false);
                     if self.faulted() {
                         self.run = None;
                         emit(Frame {
@@ -664,7 +725,9 @@ impl<B: Board, T: Tables> Device<B, T> {
                 _ => break,
             }
         }
-        self.check_temperature(now);
+        // Events left over wait for the next poll; the safety check does not.
+        let checked_at = self.earliest_due(now);
+        self.check_temperature(checked_at, false);
         if let Some(h) = self.hold {
             if self.faulted() {
                 self.hold = None;
@@ -672,7 +735,7 @@ impl<B: Board, T: Tables> Device<B, T> {
                     seq: h.seq,
                     body: Response::Error(ErrorCode::Faulted),
                 });
-            } else if now >= h.end_us {
+            } else if checked_at >= h.end_us {
                 self.hold = None;
                 let sample = self.sample_at(h.end_us);
                 emit(Frame {
@@ -692,13 +755,77 @@ impl<B: Board, T: Tables> Device<B, T> {
         }
     }
 
-    fn check_temperature(&mut self, t: u64) {
-        if self.voltage_v <= 0.0 {
+    /// No frame from the host for the watchdog time while anything is
+    /// active: 0 V, everything cancelled, [`status::WATCHDOG`] latched.
+    fn check_watchdog(&mut self, emit: &mut dyn FnMut(Frame<Response>)) {
+        let wall = self.board.wall_us();
+        let limit = u64::from(self.info.limits.watchdog_ms) * 1000;
+        let active = self.voltage_v > 0.0
+            || self.hold.is_some()
+            || self.stream.is_some()
+            || self.run.is_some();
+        if !(active && wall.saturating_sub(self.last_host_us) > limit) {
+            return;
+        }
+        self.stream = None;
+        if let Some(h) = self.hold.take() {
+            emit(Frame {
+                seq: h.seq,
+                body: Response::Error(ErrorCode::Faulted),
+            });
+        }
+        if let Some(r) = self.run.take() {
+            emit(Frame {
+                seq: r.seq,
+                body: Response::Error(ErrorCode::Faulted),
+            });
+        }
+        self.cut(status::WATCHDOG);
+    }
+
+    /// A stream more than [`MAX_EVENTS_PER_POLL`] periods behind (a slow
+    /// loop, a clock that jumped) skips the samples it missed; its sequence
+    /// number counts them, so the host sees the gap.
+    fn skip_missed_samples(&mut self, now: u64) {
+        let Some(mut st) = self.stream else { return };
+        if st.next_us > now {
+            return;
+        }
+        let behind = (now - st.next_us) / st.period_us + 1;
+        let keep = MAX_EVENTS_PER_POLL as u64;
+        if behind > keep {
+            let skip = behind - keep;
+            st.next_us = st.next_us.saturating_add(skip.saturating_mul(st.period_us));
+            st.seq = st.seq.wrapping_add(skip as u16);
+            self.stream = Some(st);
+        }
+    }
+
+    /// `now`, or the time of the earliest stream sample or run step still
+    /// due (left for the next poll), whichever is earlier: the physics may
+    /// not run past an event that has yet to be sampled at its own time.
+    fn earliest_due(&self, now: u64) -> u64 {
+        [self.stream.map(|s| s.next_us), self.run.map(|r| r.next_us)]
+            .into_iter()
+            .flatten()
+            .fold(now, u64::min)
+    }
+
+    /// Latches [`status::OVER_TEMPERATURE`] and cuts the voltage if the wire
+    /// reads too hot at device time `t`: above the limit by the calibration,
+    /// or above the board's raw ceiling whatever the calibration. Skipped at
+    /// 0 V unless `even_at_zero`.
+    fn check_temperature(&mut self, t: u64, even_at_zero: bool) {
+        if self.voltage_v <= 0.0 && !even_at_zero {
             return;
         }
         self.board.advance_to(t);
         let raw = self.board.thermocouple_raw();
-        if self.calibration.temperature_c(raw) > self.info.limits.max_temperature_c {
+        let temperature_c = self.calibration.temperature_c(raw);
+        // `!(a <= b)` so that a NaN reading counts as too hot.
+        if raw > self.ceilings.max_thermocouple_raw
+            || !(temperature_c <= self.info.limits.max_temperature_c)
+        {
             self.cut(status::OVER_TEMPERATURE);
         }
     }

@@ -3,6 +3,7 @@
 #![warn(missing_docs)]
 
 pub mod device;
+pub mod outbox;
 pub mod protocol;
 pub mod rig;
 pub mod store;

@@ -10,13 +10,24 @@
 use serde::{Deserialize, Serialize};
 
 /// Protocol version, sent in [`DeviceInfo`]; a host refuses other versions.
-pub const PROTOCOL_VERSION: u16 = 1;
+///
+/// Version 2: `TableBegin.crc32` covers the image without its own trailing
+/// CRC, `DeviceInfo` carries the device's hard `ceilings`, trailing bytes
+/// after a body are refused.
+pub const PROTOCOL_VERSION: u16 = 2;
 /// Largest frame before COBS encoding (postcard bytes + 4 CRC bytes).
 pub const MAX_FRAME: usize = 192;
 /// Largest frame on the wire (COBS overhead and the delimiter included).
 pub const MAX_WIRE_FRAME: usize = MAX_FRAME + MAX_FRAME / 254 + 2;
 /// Largest policy-table chunk.
 pub const MAX_CHUNK: usize = 128;
+/// Lowest stream rate a device accepts, samples per device second.
+pub const MIN_STREAM_HZ: f32 = 0.01;
+/// Highest stream rate a device accepts, samples per device second. A
+/// device also refuses a rate whose wall-clock equivalent (`rate_hz ×
+/// time_scale`) is above what its link carries
+/// ([`DeviceInfo::max_stream_wall_hz`]).
+pub const MAX_STREAM_HZ: f32 = 1000.0;
 
 const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
@@ -51,6 +62,35 @@ impl Default for Limits {
     }
 }
 
+impl Limits {
+    /// Whether these are limits a device may take under `ceilings`: every
+    /// value finite, the voltage in `0 … ceiling`, the temperature at most
+    /// the ceiling, the watchdog in `1 … ceiling` ms.
+    pub fn fits_under(&self, ceilings: &Limits) -> bool {
+        self.max_voltage_v.is_finite()
+            && (0.0..=ceilings.max_voltage_v).contains(&self.max_voltage_v)
+            && self.max_temperature_c.is_finite()
+            && self.max_temperature_c <= ceilings.max_temperature_c
+            && (1..=ceilings.watchdog_ms).contains(&self.watchdog_ms)
+    }
+
+    /// Whether no value is above the one in `other` (a pure tightening).
+    pub fn no_looser_than(&self, other: &Limits) -> bool {
+        self.max_voltage_v <= other.max_voltage_v
+            && self.max_temperature_c <= other.max_temperature_c
+            && self.watchdog_ms <= other.watchdog_ms
+    }
+
+    /// Each value the lower of the two.
+    pub fn min(&self, other: &Limits) -> Limits {
+        Limits {
+            max_voltage_v: self.max_voltage_v.min(other.max_voltage_v),
+            max_temperature_c: self.max_temperature_c.min(other.max_temperature_c),
+            watchdog_ms: self.watchdog_ms.min(other.watchdog_ms),
+        }
+    }
+}
+
 /// Calibration of the two sensors: raw ADC counts to physical units.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Calibration {
@@ -79,6 +119,19 @@ impl Default for Calibration {
 }
 
 impl Calibration {
+    /// Whether a device may take this calibration: every value finite, both
+    /// gains and the length above zero (a zero or negative thermocouple gain
+    /// would hide a hot wire from the over-temperature check).
+    pub fn is_valid(&self) -> bool {
+        self.thermocouple_c_per_count.is_finite()
+            && self.thermocouple_c_per_count > 0.0
+            && self.thermocouple_offset_c.is_finite()
+            && self.position_mm_per_count.is_finite()
+            && self.position_mm_per_count > 0.0
+            && self.length_mm.is_finite()
+            && self.length_mm > 0.0
+    }
+
     /// Temperature of a thermocouple reading, °C.
     pub fn temperature_c(&self, raw: i32) -> f32 {
         self.thermocouple_offset_c + self.thermocouple_c_per_count * raw as f32
@@ -118,6 +171,8 @@ pub mod status {
     pub const HOLDING: u16 = 1 << 4;
     /// A standalone run (`RunToGoal`) is in progress.
     pub const RUNNING: u16 = 1 << 5;
+    /// Any latched fault: voltage commands are refused until `ClearFault`.
+    pub const FAULTS: u16 = WATCHDOG | OVER_TEMPERATURE;
 }
 
 /// One measurement of the rig.
@@ -154,6 +209,11 @@ pub struct DeviceInfo {
     pub capabilities: u32,
     /// The limits in force.
     pub limits: Limits,
+    /// The board's hard ceilings: `SetLimits` may lower the limits, never
+    /// raise one above these.
+    pub ceilings: Limits,
+    /// Most stream samples per wall-clock second the link carries.
+    pub max_stream_wall_hz: f32,
     /// Device seconds per wall-clock second (1 on real hardware).
     pub time_scale: f32,
 }
@@ -221,7 +281,8 @@ pub enum Request<'a> {
     TableBegin {
         /// Table bytes to come.
         length: u32,
-        /// CRC-32 of the whole table.
+        /// CRC-32 (ISO-HDLC) of the table without its own last four bytes
+        /// (so, for an intact image, the CRC those bytes hold).
         crc32: u32,
     },
     /// Part of a policy table.
@@ -359,6 +420,8 @@ pub enum FrameError {
     },
     /// The bytes are not a message of the expected type.
     Decode,
+    /// A valid message followed by more bytes.
+    Trailing,
     /// The buffer for the encoded frame is too small.
     BufferFull,
 }
@@ -374,9 +437,19 @@ impl core::fmt::Display for FrameError {
                 "CRC mismatch: frame says {found:#010x}, bytes give {computed:#010x}"
             ),
             FrameError::Decode => write!(f, "not a valid message"),
+            FrameError::Trailing => write!(f, "bytes after the end of the message"),
             FrameError::BufferFull => write!(f, "encode buffer too small"),
         }
     }
+}
+
+/// The checksum `TableBegin` announces for `image`: the CRC-32 (ISO-HDLC)
+/// of every byte but the image's own trailing CRC, so the same number an
+/// intact image ends with. A device checks the received bytes against it
+/// *and* the image's own CRC against the bytes, so rewriting the image and
+/// fixing up its inner CRC does not pass.
+pub fn table_crc(image: &[u8]) -> u32 {
+    CRC.checksum(&image[..image.len().saturating_sub(4)])
 }
 
 /// Encodes `frame` into `out` (at least [`MAX_WIRE_FRAME`] bytes), delimiter
@@ -409,7 +482,11 @@ pub fn decode<'a, T: Deserialize<'a>>(wire: &'a mut [u8]) -> Result<Frame<T>, Fr
         return Err(FrameError::Crc { found, computed });
     }
     let body: &'a [u8] = &wire[..n - 4];
-    postcard::from_bytes(body).map_err(|_| FrameError::Decode)
+    match postcard::take_from_bytes(body) {
+        Ok((frame, [])) => Ok(frame),
+        Ok(_) => Err(FrameError::Trailing),
+        Err(_) => Err(FrameError::Decode),
+    }
 }
 
 /// Collects bytes from a stream into frames, resynchronizing at every

@@ -353,8 +353,9 @@ impl<F: MappedFlash> PolicyStore<F> {
             return Err(ErrorCode::BadTable);
         }
         let bytes = &self.slot_bytes(t.slot)[..t.length as usize];
-        if sma_rl::image::crc32(bytes) != t.crc32 {
-            // The CRC of the transfer covers every byte, the image's own CRC included.
+        if crate::protocol::table_crc(bytes) != t.crc32 {
+            // The announced CRC covers the image; `Image::parse` then checks
+            // the image's own CRC against the same bytes.
             return Err(ErrorCode::BadTable);
         }
         match Image::parse(bytes) {
@@ -395,7 +396,7 @@ mod tests {
     }
 
     fn send(s: &mut PolicyStore<RamFlash<Vec<u8>>>, img: &[u8]) -> Result<TableInfo, ErrorCode> {
-        s.begin(img.len() as u32, sma_rl::image::crc32(img))?;
+        s.begin(img.len() as u32, crate::protocol::table_crc(img))?;
         for (i, c) in img.chunks(128).enumerate() {
             s.chunk((i * 128) as u32, c)?;
         }
@@ -422,7 +423,7 @@ mod tests {
         let mut s = store();
         let old = send(&mut s, &image(1)).expect("first table");
         let new = image(2);
-        let crc = sma_rl::image::crc32(&new);
+        let crc = crate::protocol::table_crc(&new);
         // A corrupted byte: the announced CRC does not match.
         let mut bad = new.clone();
         bad[300] ^= 1;

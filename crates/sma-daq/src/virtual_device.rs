@@ -8,8 +8,9 @@ use sma_rl::plant::SensorNoise;
 use sma_rl::rng::Rng;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
-use crate::device::{Board, Device};
-use crate::protocol::{Calibration, Frame, MAX_WIRE_FRAME, Response, capability, encode};
+use crate::device::{Board, Ceilings, Device};
+use crate::outbox::Outbox;
+use crate::protocol::{Calibration, Limits, capability};
 use crate::rig::SimRig;
 use crate::store::{PolicyStore, RamFlash, layout};
 
@@ -22,6 +23,7 @@ pub type VirtualDevice = Device<VirtualBoard, PolicyStore<RamFlash<Vec<u8>>>>;
 /// and sensor noise.
 pub struct VirtualBoard {
     rig: SimRig,
+    ceilings: Ceilings,
     origin: Instant,
     time_scale: f64,
     noise: SensorNoise,
@@ -36,8 +38,18 @@ impl VirtualBoard {
         noise: SensorNoise,
         seed: u64,
     ) -> Result<Self, sma_model::ParamError> {
+        let rig = SimRig::new(config)?;
+        let ceilings = Ceilings::for_sensor(
+            Limits {
+                max_voltage_v: config.supply.max_voltage_v as f32,
+                ..CEILINGS
+            },
+            &rig.calibration(),
+            MAX_STREAM_WALL_HZ,
+        );
         Ok(Self {
-            rig: SimRig::new(config)?,
+            rig,
+            ceilings,
             origin: Instant::now(),
             time_scale,
             noise,
@@ -56,7 +68,24 @@ impl VirtualBoard {
     }
 }
 
+/// The virtual board's hard ceilings (the voltage one is the configured
+/// supply's): the wire is never driven above 150 °C, and the watchdog
+/// cannot be set longer than 5 s.
+pub const CEILINGS: Limits = Limits {
+    max_voltage_v: 2.8,
+    max_temperature_c: 150.0,
+    watchdog_ms: 5000,
+};
+
+/// Stream samples per wall-clock second the virtual link carries: a fifth
+/// of what `sma bench` measured through a pty.
+pub const MAX_STREAM_WALL_HZ: f32 = 20_000.0;
+
 impl Board for VirtualBoard {
+    fn ceilings(&self) -> Ceilings {
+        self.ceilings
+    }
+
     fn thermocouple_raw(&mut self) -> i32 {
         let noise = self.noise.temperature_sigma_c * self.rng.normal();
         self.rig.thermocouple_raw(noise)
@@ -102,10 +131,14 @@ pub fn virtual_device(
         capability::SIMULATED,
         time_scale as f32,
     );
-    device.set_calibration(VirtualBoard::calibration(config));
-    let mut limits = device.limits();
-    limits.max_voltage_v = config.supply.max_voltage_v as f32;
-    device.set_limits(limits);
+    let calibration = VirtualBoard::calibration(config);
+    device.set_calibration(calibration).map_err(|_| {
+        sma_model::ParamError::new(
+            "sensors.thermocouple_c_per_count",
+            f64::from(calibration.thermocouple_c_per_count),
+            "the calibration must be finite, with positive gains",
+        )
+    })?;
     Ok(device)
 }
 
@@ -122,7 +155,10 @@ fn version() -> [u8; 3] {
 
 /// Serves `device` on `port` until `stop` returns true or the port fails.
 /// Every frame the host sends is answered; timed events (hold ends, stream
-/// samples, the watchdog) are run as they fall due.
+/// samples, the watchdog) are run as they fall due. Replies and samples go
+/// through an [`Outbox`]: the loop never waits for the host to read, so a
+/// host that stops reading costs it stream samples, never its watchdog or
+/// its temperature check.
 pub async fn serve<P>(
     port: &mut P,
     device: &mut VirtualDevice,
@@ -132,9 +168,9 @@ where
     P: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
 {
     let mut input = [0u8; 1024];
-    let mut out: Vec<u8> = Vec::with_capacity(4096);
-    let mut wire = [0u8; MAX_WIRE_FRAME];
+    let mut out: Outbox = Outbox::new();
     let scale = f64::from(device_scale(device));
+    let mut dropped_reported = 0;
     while !stop() {
         // Sleep until the next timed event, but wake at least every 2 ms for
         // the watchdog and the stop flag.
@@ -157,26 +193,33 @@ where
             }
             for &b in &input[..n] {
                 if let Some(reply) = device.feed(b) {
-                    push(&mut out, &mut wire, &reply);
+                    out.push(&reply);
                 }
             }
         }
         let watchdog_was = device.flags() & crate::protocol::status::WATCHDOG;
-        device.poll(&mut |frame| push(&mut out, &mut wire, &frame));
+        device.poll(&mut |frame| {
+            out.push(&frame);
+        });
         if device.flags() & crate::protocol::status::WATCHDOG != watchdog_was {
             eprintln!(
                 "watchdog: no frame from the host for {} ms; 0 V applied",
                 device.host_silence_us() / 1000
             );
         }
-        if !out.is_empty() {
-            match port.write_all(&out).await {
-                Ok(()) => {}
+        // Hand the link what it takes now; never wait for it.
+        while !out.is_empty() {
+            match tokio::time::timeout(Duration::from_millis(1), port.write(out.pending())).await {
+                Ok(Ok(0)) | Err(_) => break,
+                Ok(Ok(n)) => out.consume(n),
                 // Nobody to hear it: the host went away.
-                Err(e) if no_host(&e) => {}
-                Err(e) => return Err(e),
+                Ok(Err(e)) if no_host(&e) => out.consume(out.len()),
+                Ok(Err(e)) => return Err(e),
             }
-            out.clear();
+        }
+        if out.dropped_samples() >= dropped_reported + 1000 {
+            dropped_reported = out.dropped_samples();
+            eprintln!("stream: the host is not reading; {dropped_reported} samples dropped so far");
         }
     }
     Ok(())
@@ -189,12 +232,6 @@ fn no_host(e: &std::io::Error) -> bool {
 
 fn device_scale(device: &VirtualDevice) -> f32 {
     device.board.time_scale as f32
-}
-
-fn push(out: &mut Vec<u8>, wire: &mut [u8; MAX_WIRE_FRAME], frame: &Frame<Response>) {
-    if let Ok(n) = encode(frame, wire) {
-        out.extend_from_slice(&wire[..n]);
-    }
 }
 
 /// A virtual device running on its own thread, on a new pseudo-terminal.

@@ -1,7 +1,7 @@
 //! The shared device logic on a fake board: the safety interlocks.
 
-use sma_daq::device::{Board, Device};
-use sma_daq::protocol::{ErrorCode, Frame, Limits, Request, Response, status};
+use sma_daq::device::{Board, Ceilings, Device};
+use sma_daq::protocol::{Calibration, ErrorCode, Frame, Limits, Request, Response, status};
 
 /// A board whose clock and temperature the test sets.
 #[derive(Default)]
@@ -12,6 +12,17 @@ struct Fake {
 }
 
 impl Board for Fake {
+    fn ceilings(&self) -> Ceilings {
+        Ceilings::for_sensor(
+            Limits {
+                max_voltage_v: 2.8,
+                max_temperature_c: 150.0,
+                watchdog_ms: 5000,
+            },
+            &Calibration::default(),
+            20_000.0,
+        )
+    }
     fn thermocouple_raw(&mut self) -> i32 {
         self.temperature_counts
     }
@@ -41,7 +52,8 @@ fn device() -> Device<Fake> {
         max_voltage_v: 2.8,
         max_temperature_c: 120.0,
         watchdog_ms: 1000,
-    });
+    })
+    .expect("under the ceilings");
     d
 }
 

@@ -131,3 +131,68 @@ fn streams_at_a_kilohertz_for_ten_device_seconds_without_loss() {
     stop.store(true, Ordering::Relaxed);
     handle.join().expect("device thread");
 }
+
+/// Item 2 of the safety issue: a host that is alive but does not read (a
+/// stopped process) filled the pty while the device streamed, the device
+/// blocked in its write, and neither its watchdog nor its temperature check
+/// ran: the wire stayed powered. The device must cut the voltage on time
+/// and stay responsive to its own stop flag.
+#[test]
+fn a_host_that_stops_reading_cannot_starve_the_device() {
+    use tokio::io::AsyncWriteExt;
+    let (tx, rx) = std::sync::mpsc::channel();
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    let (path_tx, path_rx) = std::sync::mpsc::channel();
+    let device_thread = std::thread::spawn(move || {
+        let rt = runtime();
+        rt.block_on(async move {
+            let (mut master, slave) = tokio_serial::SerialStream::pair().expect("pty");
+            path_tx.send(slave.name().expect("pty name")).expect("send");
+            drop(slave);
+            let mut device =
+                virtual_device(&ModelConfig::default(), 20.0, SensorNoise::default(), 1)
+                    .expect("device");
+            let served = serve(&mut master, &mut device, || flag.load(Ordering::Relaxed)).await;
+            let _ = tx.send((served.is_ok(), device.voltage_v(), device.flags()));
+        });
+    });
+    let path = path_rx.recv().expect("path");
+    let rt = runtime();
+    let slave = rt.block_on(async {
+        use tokio_serial::SerialPortBuilderExt;
+        let mut slave = tokio_serial::new(&path, 115_200)
+            .open_native_async()
+            .expect("opens");
+        let mut bytes = Vec::new();
+        for (seq, body) in [
+            (1, Request::Hello),
+            (2, Request::SetVoltage { voltage_v: 2.0 }),
+            // The fastest stream this device takes: 1 kHz of device time
+            // at 20× is 20,000 samples a second, far more than the pty holds.
+            (3, Request::StartStream { rate_hz: 1000.0 }),
+        ] {
+            let mut wire = [0u8; sma_daq::protocol::MAX_WIRE_FRAME];
+            let n = sma_daq::protocol::encode(&sma_daq::protocol::Frame { seq, body }, &mut wire)
+                .expect("fits");
+            bytes.extend_from_slice(&wire[..n]);
+        }
+        slave.write_all(&bytes).await.expect("write");
+        // Then the host neither reads nor writes, past the 1 s watchdog.
+        tokio::time::sleep(Duration::from_secs(3)).await;
+        slave
+    });
+    stop.store(true, Ordering::Relaxed);
+    let (served, voltage_v, flags) = rx
+        .recv_timeout(Duration::from_secs(20))
+        .expect("the device loop kept running and saw its stop flag");
+    device_thread.join().expect("device thread");
+    drop(slave);
+    assert!(served);
+    assert_eq!(voltage_v, 0.0);
+    assert!(
+        flags & sma_daq::protocol::status::WATCHDOG != 0,
+        "{flags:#x}"
+    );
+    assert_eq!(flags & sma_daq::protocol::status::STREAMING, 0);
+}

@@ -4,7 +4,7 @@
 //! transfer; and a standalone run on the simulated rig reaches its goal.
 
 use proptest::prelude::*;
-use sma_daq::device::{Board, Device};
+use sma_daq::device::{Board, Ceilings, Device};
 use sma_daq::protocol::{Frame, MAX_WIRE_FRAME, Request, Response, encode};
 use sma_daq::rig::SimRig;
 use sma_daq::store::{PolicyStore, RamFlash};
@@ -19,6 +19,18 @@ struct Rig {
 }
 
 impl Board for Rig {
+    fn ceilings(&self) -> Ceilings {
+        Ceilings::for_sensor(
+            sma_daq::virtual_device::CEILINGS,
+            &self.rig.calibration(),
+            20_000.0,
+        )
+    }
+    /// The fake wall clock stands still: device-time steps of 15 s never
+    /// trip the watchdog.
+    fn wall_us(&mut self) -> u64 {
+        0
+    }
     fn thermocouple_raw(&mut self) -> i32 {
         self.rig.thermocouple_raw(0.0)
     }
@@ -65,7 +77,7 @@ fn device() -> Dev {
         0,
         1.0,
     );
-    d.set_calibration(calibration);
+    d.set_calibration(calibration).expect("valid");
     d
 }
 
@@ -121,7 +133,7 @@ proptest! {
         for b in garbage {
             let _ = d.feed(b);
         }
-        prop_assert!(d.board.max_applied_v <= d.limits().max_voltage_v);
+        prop_assert!(d.board.max_applied_v <= d.ceilings().limits.max_voltage_v);
         // Only a verified transfer (the tiny image, whole, with its CRC) can
         // replace the table, and random chunks never make one.
         prop_assert!(!committed);
@@ -132,11 +144,6 @@ proptest! {
 #[test]
 fn a_standalone_run_reaches_its_goal_on_the_rig() {
     let mut d = device();
-    // The fake clock is the wall clock too: 15 s steps would trip a 1 s watchdog.
-    d.set_limits(sma_daq::protocol::Limits {
-        watchdog_ms: u32::MAX,
-        ..d.limits()
-    });
     let tolerance = f64::from(d.tables.info().expect("table").tolerance);
     for (k, goal) in [0.02, 0.005, 0.03, 0.012].into_iter().enumerate() {
         let seq = 10 + k as u16;

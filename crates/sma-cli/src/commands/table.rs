@@ -311,7 +311,7 @@ fn table_line(t: &TableInfo) -> String {
 pub fn flash(cfg: &ModelConfig, args: &FlashArgs) -> Result<(), CliError> {
     let (bytes, _) = load_image(&args.policy)?;
     let img = Image::parse(&bytes).expect("checked when loaded");
-    let crc = image::crc32(&bytes);
+    let crc = sma_daq::protocol::table_crc(&bytes);
     let mut sent_bytes = bytes.clone();
     if let Some(i) = args.corrupt_byte {
         let n = sent_bytes.len();
