@@ -822,10 +822,9 @@ impl<B: Board, T: Tables> Device<B, T> {
         self.board.advance_to(t);
         let raw = self.board.thermocouple_raw();
         let temperature_c = self.calibration.temperature_c(raw);
-        // `!(a <= b)` so that a NaN reading counts as too hot.
-        if raw > self.ceilings.max_thermocouple_raw
-            || !(temperature_c <= self.info.limits.max_temperature_c)
-        {
+        // A NaN reading counts as too hot.
+        let too_hot = temperature_c.is_nan() || temperature_c > self.info.limits.max_temperature_c;
+        if raw > self.ceilings.max_thermocouple_raw || too_hot {
             self.cut(status::OVER_TEMPERATURE);
         }
     }
