@@ -1,6 +1,7 @@
 //! The board under QEMU: an on-chip simulated wire on a virtual clock.
 
-use sma_daq::device::Board;
+use sma_daq::device::{Board, Ceilings};
+use sma_daq::protocol::Limits;
 use sma_daq::rig::SimRig;
 
 use crate::clock::Clock;
@@ -9,6 +10,19 @@ use crate::clock::Clock;
 /// host; when nothing is due but a timed event the clock jumps to it
 /// ([`skip_to`](QemuBoard::skip_to)), so a 15 s hold takes no wall time.
 pub const TIME_SCALE: u32 = 1000;
+
+/// This board's hard ceilings: the 2.8 V supply, 150 °C, a watchdog of at
+/// most 5 s. `SetLimits` may lower them, never raise them.
+pub const CEILINGS: Limits = Limits {
+    max_voltage_v: 2.8,
+    max_temperature_c: 150.0,
+    watchdog_ms: 5000,
+};
+
+/// Stream samples per wall-clock second the link is trusted with. QEMU's
+/// UART is not paced at its baud rate; a real one at 115,200 baud carries
+/// about 250 samples a second and its board says so.
+pub const MAX_STREAM_WALL_HZ: f32 = 20_000.0;
 
 /// An on-chip simulated wire behind the [`Board`] seam.
 pub struct QemuBoard {
@@ -52,6 +66,10 @@ impl QemuBoard {
 }
 
 impl Board for QemuBoard {
+    fn ceilings(&self) -> Ceilings {
+        Ceilings::for_sensor(CEILINGS, &self.rig.calibration(), MAX_STREAM_WALL_HZ)
+    }
+
     fn thermocouple_raw(&mut self) -> i32 {
         self.rig.thermocouple_raw(0.0)
     }

@@ -54,9 +54,8 @@ pub unsafe fn device(clock: clock::Clock) -> FirmwareDevice {
         capability::SIMULATED,
         board::TIME_SCALE as f32,
     );
-    device.set_calibration(calibration);
-    let mut limits = device.limits();
-    limits.max_voltage_v = config.supply.max_voltage_v as f32;
-    device.set_limits(limits);
+    device
+        .set_calibration(calibration)
+        .expect("the default sensors are a valid calibration");
     device
 }

@@ -6,17 +6,13 @@
 
 use cortex_m_rt::entry;
 use panic_semihosting as _;
-use sma_daq::protocol::{Frame, MAX_WIRE_FRAME, Response, encode};
+use sma_daq::outbox::Outbox;
 use sma_firmware::clock::{CORE_HZ, Clock};
 use sma_firmware::uart::{UART0_BASE, Uart};
 
-fn send(uart: &Uart, frame: &Frame<Response>) {
-    let mut wire = [0u8; MAX_WIRE_FRAME];
-    // Every response fits a frame; one that did not would be dropped, never sent torn.
-    if let Ok(n) = encode(frame, &mut wire) {
-        uart.write_all(&wire[..n]);
-    }
-}
+/// Bytes read from the UART per pass of the loop: a flood of input cannot
+/// keep the loop from its safety checks.
+const READ_PER_PASS: usize = 256;
 
 #[entry]
 fn main() -> ! {
@@ -27,16 +23,28 @@ fn main() -> ! {
     // SAFETY: called once.
     let mut device = unsafe { sma_firmware::device(clock) };
 
+    // Replies and samples wait here; the UART takes what it can each pass,
+    // so a host that stops reading costs samples, never the watchdog.
+    let mut out: Outbox = Outbox::new();
     loop {
         device.board.tick();
         let mut received = false;
-        while let Some(byte) = uart.try_read() {
+        for _ in 0..READ_PER_PASS {
+            let Some(byte) = uart.try_read() else { break };
             received = true;
             if let Some(reply) = device.feed(byte) {
-                send(&uart, &reply);
+                out.push(&reply);
             }
         }
-        device.poll(&mut |frame| send(&uart, &frame));
+        device.poll(&mut |frame| {
+            out.push(&frame);
+        });
+        let sent = out
+            .pending()
+            .iter()
+            .take_while(|&&b| uart.try_write(b))
+            .count();
+        out.consume(sent);
         if !received {
             // Nothing from the host: let the virtual clock jump to the next
             // timed event (a hold's end, a run step, a stream sample).

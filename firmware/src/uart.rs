@@ -52,6 +52,16 @@ impl Uart {
         }
     }
 
+    /// Sends a byte if the transmitter has room; returns whether it did.
+    /// Never waits: a host that stops reading must not stall the device.
+    pub fn try_write(&self, byte: u8) -> bool {
+        if self.read_reg(STATE) & STATE_TX_FULL != 0 {
+            return false;
+        }
+        self.write_reg(DATA, u32::from(byte));
+        true
+    }
+
     /// Sends a byte, waiting while the transmitter is full.
     pub fn write(&self, byte: u8) {
         while self.read_reg(STATE) & STATE_TX_FULL != 0 {}

@@ -131,11 +131,18 @@ fn main() -> ! {
         info.counts[3],
         f64::from(info.tolerance) * 100.0
     );
-    // Standalone: no host feeds the watchdog.
-    device.set_limits(Limits {
-        watchdog_ms: u32::MAX,
-        ..device.limits()
-    });
+    // Standalone: no host feeds the watchdog, so it gets the longest the
+    // board allows (each run starts with a request, which feeds it).
+    let ceilings = device.ceilings().limits;
+    if device
+        .set_limits(Limits {
+            watchdog_ms: ceilings.watchdog_ms,
+            ..device.limits()
+        })
+        .is_err()
+    {
+        fail("the board's own watchdog ceiling was refused");
+    }
 
     // The table lookup alone.
     let n = 2000u32;

@@ -210,7 +210,7 @@ fn daq_figures(cfg: &ModelConfig) -> Result<DaqFigures, String> {
             rtt.push(t.elapsed().as_secs_f64() * 1e6);
         }
         rtt.sort_by(f64::total_cmp);
-        daq.start_stream(100_000.0)
+        daq.start_stream(f64::from(sma_daq::protocol::MAX_STREAM_HZ))
             .await
             .map_err(|e| e.to_string())?;
         let t = Instant::now();
