@@ -186,9 +186,12 @@ struct DaqFigures {
 
 /// Round-trip latency of `ReadSample` and the streamed frame rate, host
 /// driver to virtual device over a pseudo-terminal, both in this process.
+/// The device runs at 20× so that the protocol's highest stream rate
+/// ([`sma_daq::protocol::MAX_STREAM_HZ`] of device time) is the most its
+/// link is trusted with, 20,000 samples per wall-clock second.
 fn daq_figures(cfg: &ModelConfig) -> Result<DaqFigures, String> {
     use sma_daq::protocol::Request;
-    let device = sma_daq::virtual_device::Running::start(cfg, 1.0).map_err(|e| e.to_string())?;
+    let device = sma_daq::virtual_device::Running::start(cfg, 20.0).map_err(|e| e.to_string())?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
