@@ -158,6 +158,16 @@ impl Drop for Board {
     }
 }
 
+/// The attacks of the safety issue against the firmware over its UART:
+/// the same guarantees as `sma virtual-daq` (`tests/hostile.rs`).
+#[test]
+fn the_firmware_keeps_its_safety_against_a_hostile_host() {
+    let Some(fw) = firmware() else { return };
+    let dir = workdir("hostile");
+    let board = Board::start(&fw, &dir);
+    common::hostile::attack(&board.port);
+}
+
 #[test]
 fn flash_test_and_run_on_the_firmware_over_its_uart() {
     let Some(fw) = firmware() else { return };

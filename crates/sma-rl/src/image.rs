@@ -211,7 +211,11 @@ impl<'a> Image<'a> {
             let n = nodes.count();
             let finite = (0..n).all(|i| nodes.node(i).is_finite());
             let ascending = (1..n).all(|i| nodes.node(i - 1) < nodes.node(i));
-            if n == 0 || !finite || !ascending {
+            // The action grid holds voltages the table may ask for: none
+            // outside the image's own supply range.
+            let max_v = f64::from(image.max_voltage_v());
+            let in_supply = g != 3 || (0..n).all(|i| (0.0..=max_v).contains(&nodes.node(i)));
+            if n == 0 || !finite || !ascending || !in_supply {
                 return Err(ImageError::Grid(g as u8));
             }
         }
