@@ -1,8 +1,13 @@
-//! Prints example frames in hex, as in docs/protocol.md.
+//! Prints the example frames of docs/protocol.md, in the form the docs give
+//! them (a test decodes the docs' copy of these lines).
 //!
 //! `cargo run -p sma-daq --example frame_hex`
 
-use sma_daq::protocol::{Frame, MAX_WIRE_FRAME, Request, Response, Sample, encode};
+use serde::Serialize;
+use sma_daq::protocol::{
+    Calibration, DeviceInfo, ErrorCode, Frame, Limits, MAX_WIRE_FRAME, PROTOCOL_VERSION, Request,
+    Response, RunReport, Sample, capability, encode,
+};
 
 fn hex(bytes: &[u8]) -> String {
     bytes
@@ -12,36 +17,158 @@ fn hex(bytes: &[u8]) -> String {
         .join(" ")
 }
 
-fn main() {
+fn show<T: Serialize + core::fmt::Debug>(kind: &str, frame: &Frame<T>) {
     let mut wire = [0u8; MAX_WIRE_FRAME];
-    let hold = Frame {
-        seq: 1,
-        body: Request::Hold {
-            voltage_v: 1.5,
-            duration_s: 15.0,
+    let raw = postcard::to_allocvec(frame).expect("encodes");
+    let n = encode(frame, &mut wire).expect("fits");
+    println!("example {kind} seq {}: {:?}", frame.seq, frame.body);
+    println!("postcard: {}", hex(&raw));
+    println!("wire:     {}", hex(&wire[..n]));
+    println!();
+}
+
+fn main() {
+    let sample = Sample {
+        time_us: 15_000_000,
+        voltage_v: 1.5,
+        thermocouple_raw: 3712,
+        temperature_c: 37.12,
+        position_raw: 4551,
+        contraction_mm: 0.4551,
+        strain: 0.0035,
+        status: 0,
+    };
+    let mut name = [0u8; 16];
+    name[..11].copy_from_slice(b"sma-virtual");
+    show(
+        "request",
+        &Frame {
+            seq: 1,
+            body: Request::Hello,
         },
-    };
-    let raw = postcard::to_allocvec(&hold).expect("encodes");
-    let n = encode(&hold, &mut wire).expect("fits");
-    println!("Hold {{ voltage_v: 1.5, duration_s: 15.0 }}, seq 1");
-    println!("  postcard: {}", hex(&raw));
-    println!("  on the wire: {}", hex(&wire[..n]));
-    let reply = Frame {
-        seq: 1,
-        body: Response::Sample(Sample {
-            time_us: 15_000_000,
-            voltage_v: 1.5,
-            thermocouple_raw: 3712,
-            temperature_c: 37.12,
-            position_raw: 4551,
-            contraction_mm: 0.4551,
-            strain: 0.0035,
-            status: 0,
-        }),
-    };
-    let raw = postcard::to_allocvec(&reply).expect("encodes");
-    let n = encode(&reply, &mut wire).expect("fits");
-    println!("Sample reply, seq 1");
-    println!("  postcard: {}", hex(&raw));
-    println!("  on the wire: {}", hex(&wire[..n]));
+    );
+    show(
+        "response",
+        &Frame {
+            seq: 1,
+            body: Response::Hello(DeviceInfo {
+                protocol_version: PROTOCOL_VERSION,
+                name,
+                firmware_version: [0, 1, 0],
+                capabilities: capability::HOLD
+                    | capability::STREAM
+                    | capability::POLICY_TABLE
+                    | capability::SIMULATED,
+                limits: Limits::default(),
+                ceilings: Limits {
+                    max_voltage_v: 2.8,
+                    max_temperature_c: 150.0,
+                    watchdog_ms: 5000,
+                },
+                max_stream_wall_hz: 20_000.0,
+                time_scale: 1000.0,
+            }),
+        },
+    );
+    show(
+        "request",
+        &Frame {
+            seq: 2,
+            body: Request::SetLimits(Limits {
+                max_voltage_v: 2.5,
+                max_temperature_c: 90.0,
+                watchdog_ms: 1000,
+            }),
+        },
+    );
+    show(
+        "request",
+        &Frame {
+            seq: 3,
+            body: Request::SetCalibration(Calibration::default()),
+        },
+    );
+    show(
+        "request",
+        &Frame {
+            seq: 4,
+            body: Request::Hold {
+                voltage_v: 1.5,
+                duration_s: 15.0,
+            },
+        },
+    );
+    show(
+        "response",
+        &Frame {
+            seq: 4,
+            body: Response::Sample(sample),
+        },
+    );
+    show(
+        "request",
+        &Frame {
+            seq: 5,
+            body: Request::StartStream { rate_hz: 10.0 },
+        },
+    );
+    show(
+        "response",
+        &Frame {
+            seq: 0,
+            body: Response::Stream(Sample {
+                status: 1 << 3,
+                ..sample
+            }),
+        },
+    );
+    show(
+        "response",
+        &Frame {
+            seq: 6,
+            body: Response::Error(ErrorCode::BadValue),
+        },
+    );
+    show(
+        "request",
+        &Frame {
+            seq: 7,
+            body: Request::TableBegin {
+                length: 4096,
+                crc32: 0x1234_5678,
+            },
+        },
+    );
+    show(
+        "request",
+        &Frame {
+            seq: 8,
+            body: Request::TableChunk {
+                offset: 128,
+                data: &[0, 1, 2, 3],
+            },
+        },
+    );
+    show(
+        "request",
+        &Frame {
+            seq: 9,
+            body: Request::RunToGoal {
+                goal_strain: 0.02,
+                tolerance: 0.0005,
+                max_actions: 50,
+            },
+        },
+    );
+    show(
+        "response",
+        &Frame {
+            seq: 9,
+            body: Response::Run(RunReport {
+                reached: true,
+                actions: 2,
+                sample,
+            }),
+        },
+    );
 }

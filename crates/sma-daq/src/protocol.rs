@@ -603,32 +603,3 @@ mod tests {
         assert!(r.is_err());
     }
 }
-
-#[cfg(test)]
-mod doc_example {
-    use super::*;
-
-    /// The example frame of `docs/protocol.md`, byte for byte.
-    #[test]
-    fn the_documented_hold_frame() {
-        let mut wire = [0u8; MAX_WIRE_FRAME];
-        let n = encode(
-            &Frame {
-                seq: 1,
-                body: Request::Hold {
-                    voltage_v: 1.5,
-                    duration_s: 15.0,
-                },
-            },
-            &mut wire,
-        )
-        .expect("fits");
-        assert_eq!(
-            &wire[..n],
-            &[
-                0x03, 0x01, 0x02, 0x01, 0x03, 0xc0, 0x3f, 0x01, 0x07, 0x70, 0x41, 0xdd, 0x12, 0xc3,
-                0x3e, 0x00
-            ]
-        );
-    }
-}

@@ -133,3 +133,65 @@ proptest! {
         }
     }
 }
+
+/// The example frames of docs/protocol.md, read from the file itself: each
+/// decodes to the message the docs name, and the message encodes back to
+/// the docs' postcard and wire bytes.
+#[test]
+fn the_documented_example_frames_decode_from_the_docs() {
+    use sma_daq::protocol::{Frame, MAX_WIRE_FRAME, Request, Response, decode, encode};
+    let docs = include_str!("../../../docs/protocol.md");
+    let hex = |line: &str, prefix: &str| -> Vec<u8> {
+        line.strip_prefix(prefix)
+            .unwrap_or_else(|| panic!("{prefix} line expected, found {line:?}"))
+            .split_whitespace()
+            .map(|b| u8::from_str_radix(b, 16).expect("hex byte"))
+            .collect()
+    };
+    let mut lines = docs.lines();
+    let mut checked = 0;
+    while let Some(line) = lines.next() {
+        let Some(rest) = line.strip_prefix("example ") else {
+            continue;
+        };
+        let (head, message) = rest.split_once(": ").expect("example KIND seq N: MESSAGE");
+        let mut head = head.split_whitespace();
+        let kind = head.next().expect("kind");
+        assert_eq!(head.next(), Some("seq"), "{line}");
+        let seq: u16 = head.next().expect("seq").parse().expect("number");
+        let postcard_bytes = hex(lines.next().expect("postcard line"), "postcard:");
+        let wire = hex(lines.next().expect("wire line"), "wire:");
+        assert_eq!(wire.last(), Some(&0), "{line}: a wire frame ends with 0x00");
+        let mut buf = wire.clone();
+        let n = buf.len() - 1;
+        let mut out = [0u8; MAX_WIRE_FRAME];
+        let (debug, raw, m) = match kind {
+            "request" => {
+                let f: Frame<Request> = decode(&mut buf[..n]).expect("decodes");
+                assert_eq!(f.seq, seq, "{line}");
+                let m = encode(&f, &mut out).expect("encodes");
+                (
+                    format!("{:?}", f.body),
+                    postcard::to_allocvec(&f).expect("postcard"),
+                    m,
+                )
+            }
+            "response" => {
+                let f: Frame<Response> = decode(&mut buf[..n]).expect("decodes");
+                assert_eq!(f.seq, seq, "{line}");
+                let m = encode(&f, &mut out).expect("encodes");
+                (
+                    format!("{:?}", f.body),
+                    postcard::to_allocvec(&f).expect("postcard"),
+                    m,
+                )
+            }
+            other => panic!("{line}: kind {other}"),
+        };
+        assert_eq!(debug, message, "{line}");
+        assert_eq!(raw, postcard_bytes, "{line}: postcard bytes");
+        assert_eq!(&out[..m], wire.as_slice(), "{line}: wire bytes");
+        checked += 1;
+    }
+    assert!(checked >= 12, "only {checked} examples found in the docs");
+}
