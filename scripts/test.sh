@@ -79,10 +79,9 @@ step "sma-model without std for thumbv7em-none-eabihf"
 cargo build -p sma-model --no-default-features --target thumbv7em-none-eabihf
 cargo build -p sma-model --no-default-features --features serde --target thumbv7em-none-eabihf
 
-step "the no_std protocol for thumbv7em-none-eabihf, and the fuzz target builds"
+step "the no_std protocol for thumbv7em-none-eabihf"
 cargo build -p sma-daq --no-default-features --target thumbv7em-none-eabihf
 cargo build -p sma-rl --no-default-features --target thumbv7em-none-eabihf
-(cd fuzz && cargo check -q --target-dir ../target/fuzz)
 
 step "firmware: fmt, clippy, release build (its QEMU tests run in cargo test below)"
 (
@@ -91,10 +90,32 @@ step "firmware: fmt, clippy, release build (its QEMU tests run in cargo test bel
     cargo clippy --release -- -D warnings
     cargo build --release
 )
-export SMA_FIRMWARE="$root/firmware/target/thumbv7em-none-eabihf/release" SMA_REQUIRE_FIRMWARE=1
+# The firmware builds into its own target directory unless CARGO_TARGET_DIR says otherwise.
+export SMA_FIRMWARE="${CARGO_TARGET_DIR:-$root/firmware/target}/thumbv7em-none-eabihf/release" SMA_REQUIRE_FIRMWARE=1
 
 step "cargo test --workspace (the firmware tests run it in QEMU)"
 cargo test --workspace
+
+step "fuzz: the frame decoder, the table parser and the device, ${FUZZ_SECONDS:-45} s each (cargo fuzz, nightly)"
+# libFuzzer needs a nightly compiler; the machine image has one, and a
+# machine without it gets the minimal profile.
+if ! rustup toolchain list | grep -q '^nightly'; then
+    rustup toolchain install nightly --profile minimal
+fi
+command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked
+(
+    cd fuzz
+    for target in decode image device; do
+        log="${CARGO_TARGET_DIR:-$root/target}/fuzz-$target.log"
+        if ! cargo +nightly fuzz run --target-dir "${CARGO_TARGET_DIR:-$root/target}/fuzz" "$target" -- \
+            -max_total_time="${FUZZ_SECONDS:-45}" > "$log" 2>&1; then
+            tail -n 40 "$log"
+            echo "fuzz target $target failed (its input is in fuzz/artifacts/$target)" >&2
+            exit 1
+        fi
+        echo "$target: $(grep -E '^Done' "$log")"
+    done
+)
 
 step "python: build the module into .venv, run pytest"
 (
