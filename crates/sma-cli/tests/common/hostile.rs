@@ -243,6 +243,40 @@ async fn attack_async(path: &str) {
         assert_eq!(d.ask(Request::ClearFault).await, Response::Ack);
     }
 
+    // A flood of garbage is no frame: it cannot feed the watchdog, and the
+    // device keeps up with it.
+    assert!(matches!(
+        d.ask(Request::SetVoltage { voltage_v: 2.0 }).await,
+        Response::Sample(_)
+    ));
+    let garbage: Vec<u8> = (0..4096u32)
+        .map(|i| {
+            if i % 97 == 0 {
+                0
+            } else {
+                (i * 31 % 251) as u8 | 1
+            }
+        })
+        .collect();
+    let flood_until = Instant::now() + watchdog * 2 + Duration::from_millis(200);
+    while Instant::now() < flood_until {
+        d.send_bytes(&garbage).await;
+    }
+    // The link's buffers still hold a backlog of garbage, which a device on
+    // an emulated UART works through at its own pace: ask until it answers.
+    let mut s = None;
+    for _ in 0..10 {
+        let seq = d.send(Request::ReadSample).await;
+        if let Some(Response::Sample(x)) = d.reply(seq, Duration::from_secs(3)).await {
+            s = Some(x);
+            break;
+        }
+    }
+    let s = s.expect("the device answers after the flood");
+    assert_eq!(s.voltage_v, 0.0, "{s:?}");
+    assert!(s.status & status::WATCHDOG != 0, "{s:?}");
+    assert_eq!(d.ask(Request::ClearFault).await, Response::Ack);
+
     // A host that stops reading while the device streams as fast as it
     // allows (item 2): the watchdog still cuts the wire.
     let rate_hz = MAX_STREAM_HZ.min(info.max_stream_wall_hz / info.time_scale);
