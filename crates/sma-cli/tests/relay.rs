@@ -33,6 +33,63 @@ const FLASH_TIMEOUT_MS: &str = "300";
 
 // ---------------------------------------------------------------- processes
 
+/// Held while a child is spawned (between fork and exec it holds a copy of
+/// every descriptor of this process) and while this process closes a
+/// terminal: so no child ever keeps a port open, or its exclusive lock held,
+/// after the test has closed it. The tests here run in parallel threads.
+static FORK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn fork_lock() -> std::sync::MutexGuard<'static, ()> {
+    FORK.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// Spawns `cmd` under [`FORK`] (`spawn` returns once the child has exec'd,
+/// which closed its copies of the close-on-exec descriptors).
+fn spawn(cmd: &mut Command) -> std::io::Result<Child> {
+    let _fork = fork_lock();
+    cmd.spawn()
+}
+
+/// A terminal this process has open, closed under [`FORK`].
+struct Port(Option<tokio_serial::SerialStream>);
+
+impl Port {
+    fn open(path: &str) -> Self {
+        Self(Some(
+            tokio_serial::new(path, 115_200)
+                .open_native_async()
+                .unwrap_or_else(|e| panic!("{path}: {e}")),
+        ))
+    }
+
+    /// A new pseudo-terminal pair: the master end (close-on-exec, unlike
+    /// the descriptors `SerialStream::pair` leaves, which every child
+    /// spawned meanwhile would inherit and keep) and the path of the
+    /// terminal a host opens.
+    fn pty() -> (Self, String) {
+        use tokio_serial::SerialPort;
+        let _fork = fork_lock();
+        let (master, slave) = serialport::TTYPort::pair().expect("pty pair");
+        let path = slave.name().expect("pty name");
+        let master_cloexec = master.try_clone_native().expect("dup of the pty master");
+        // The host opens the terminal itself (and exclusively).
+        drop((master, slave));
+        let stream = tokio_serial::SerialStream::try_from(master_cloexec).expect("async pty");
+        (Self(Some(stream)), path)
+    }
+
+    fn get(&mut self) -> &mut tokio_serial::SerialStream {
+        self.0.as_mut().expect("open")
+    }
+}
+
+impl Drop for Port {
+    fn drop(&mut self) {
+        let _fork = fork_lock();
+        drop(self.0.take());
+    }
+}
+
 /// A child process that is killed when the test lets go of it (or panics).
 struct Killed(Child);
 
@@ -47,11 +104,12 @@ impl Drop for Killed {
 fn run_bounded(mut cmd: Command) -> Output {
     let what = format!("{cmd:?}");
     let mut child = Killed(
-        cmd.stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("sma starts"),
+        spawn(
+            cmd.stdin(Stdio::null())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped()),
+        )
+        .expect("sma starts"),
     );
     let drain = |mut r: Box<dyn std::io::Read + Send>| {
         std::thread::spawn(move || {
@@ -109,13 +167,14 @@ struct VirtualDaq {
 impl VirtualDaq {
     fn start() -> Self {
         let mut child = Killed(
-            Command::new(env!("CARGO_BIN_EXE_sma"))
-                .args(["virtual-daq", "--time-scale", "1000"])
-                .stdin(Stdio::null())
-                .stdout(Stdio::piped())
-                .stderr(Stdio::null())
-                .spawn()
-                .expect("virtual-daq starts"),
+            spawn(
+                Command::new(env!("CARGO_BIN_EXE_sma"))
+                    .args(["virtual-daq", "--time-scale", "1000"])
+                    .stdin(Stdio::null())
+                    .stdout(Stdio::piped())
+                    .stderr(Stdio::null()),
+            )
+            .expect("virtual-daq starts"),
         );
         let stdout = child.0.stdout.take().expect("stdout");
         let (tx, rx) = std::sync::mpsc::channel();
@@ -220,9 +279,8 @@ fn wire<T: serde::Serialize>(seq: u16, body: T) -> Vec<u8> {
 /// table is active (`None`: no table). No relay and no host code between.
 fn active_table(port: &str) -> Option<TableInfo> {
     runtime().block_on(async {
-        let mut p = tokio_serial::new(port, 115_200)
-            .open_native_async()
-            .unwrap_or_else(|e| panic!("{port}: {e}"));
+        let mut conn = Port::open(port);
+        let p = conn.get();
         for attempt in 0..5u16 {
             let seq = 0x7100 + attempt;
             let mut bytes = vec![0];
@@ -289,7 +347,7 @@ trait Attack: Send + 'static {
     fn on_host(&mut self, _wire: &[u8], _frame: Option<&Frame<Request<'_>>>) -> Act {
         Act::Forward
     }
-    fn on_device(&mut self, _frame: Option<&Frame<Response>>) -> Act {
+    fn on_device(&mut self, _wire: &[u8], _frame: Option<&Frame<Response>>) -> Act {
         Act::Forward
     }
 }
@@ -378,15 +436,10 @@ impl Relay {
         let (tx, rx) = std::sync::mpsc::channel();
         let thread = std::thread::spawn(move || {
             runtime().block_on(async move {
-                use tokio_serial::SerialPort;
-                let mut dev = tokio_serial::new(&device, 115_200)
-                    .open_native_async()
-                    .unwrap_or_else(|e| panic!("{device}: {e}"));
-                let (host, slave) = tokio_serial::SerialStream::pair().expect("pty pair");
-                tx.send(slave.name().expect("pty name")).expect("send");
-                // The host opens the terminal itself (and exclusively).
-                drop(slave);
-                relay(host, &mut dev, attack, &flag).await
+                let mut dev = Port::open(&device);
+                let (mut host, path) = Port::pty();
+                tx.send(path).expect("send");
+                relay(host.get(), dev.get(), attack, &flag).await
             })
         });
         let path = rx.recv().expect("the relay starts");
@@ -420,7 +473,7 @@ fn no_peer(e: &std::io::Error) -> bool {
 }
 
 async fn relay(
-    mut host: tokio_serial::SerialStream,
+    host: &mut tokio_serial::SerialStream,
     dev: &mut tokio_serial::SerialStream,
     mut attack: impl Attack,
     stop: &AtomicBool,
@@ -494,7 +547,7 @@ async fn relay(
                     }
                     let mut copy = raw.clone();
                     let frame = decode::<Response>(&mut copy).ok();
-                    let act = attack.on_device(frame.as_ref());
+                    let act = attack.on_device(&raw, frame.as_ref());
                     if let Some(f) = &frame {
                         if !matches!(f.body, Response::Stream(_)) {
                             log.device.push((f.clone(), act.label()));
@@ -607,6 +660,7 @@ impl Rig {
         let expected = if out.status.success() {
             &self.b
         } else {
+            self.expect_failed(out, when);
             &self.a
         };
         self.expect_active(
@@ -615,6 +669,19 @@ impl Rig {
                 "{when} (flash {}: {stdout}{stderr}; relay: {:?})",
                 out.status, log.error
             ),
+        );
+    }
+}
+
+impl Rig {
+    /// `sma flash` failed (exit 1) and said that A is what is active.
+    fn expect_failed(&self, out: &Output, when: &str) {
+        let (stdout, stderr) = text(out);
+        assert_eq!(out.status.code(), Some(1), "{when}: {stdout}{stderr}");
+        assert!(
+            stderr.contains("active: slot A generation 1")
+                && stderr.contains(&format!("CRC-32 {:#010x}", self.a.crc32())),
+            "{when}: flash must say that table A is active: {stderr}"
         );
     }
 }
@@ -717,6 +784,60 @@ fn a_bit_flip_in_table_commit_is_caught() {
     rig.expect_outcome(&out, &log, "after a bit flip in TableCommit");
 }
 
+/// Flips one random bit in a quarter of the device's replies to `TableChunk`:
+/// the host sends the chunk again, and the device acknowledges a repeated
+/// last chunk without writing it twice.
+struct FlipChunkReplies {
+    rng: Rng,
+    chunk_seqs: Vec<u16>,
+}
+
+impl Attack for FlipChunkReplies {
+    fn on_host(&mut self, _raw: &[u8], frame: Option<&Frame<Request<'_>>>) -> Act {
+        if let Some(Frame {
+            seq,
+            body: Request::TableChunk { .. },
+        }) = frame
+        {
+            self.chunk_seqs.push(*seq);
+        }
+        Act::Forward
+    }
+
+    fn on_device(&mut self, raw: &[u8], frame: Option<&Frame<Response>>) -> Act {
+        match frame {
+            Some(f) if self.chunk_seqs.contains(&f.seq) && self.rng.next().is_multiple_of(4) => {
+                Act::Send(flip_bit(raw, &mut self.rng))
+            }
+            _ => Act::Forward,
+        }
+    }
+}
+
+#[test]
+fn bit_flips_in_chunk_replies_make_the_host_send_the_chunk_again() {
+    let rig = Rig::new();
+    let (out, log) = rig.flash_b_through(FlipChunkReplies {
+        rng: Rng(0x0dd_f00d_0000_0003),
+        chunk_seqs: Vec::new(),
+    });
+    let flipped = log
+        .device
+        .iter()
+        .filter(|(_, act)| *act == "rewritten")
+        .count();
+    assert!(flipped > 0, "the relay flipped no reply: {:?}", log.device);
+    rig.expect_outcome(&out, &log, "after bit flips in the chunks' replies");
+    if out.status.success() {
+        let chunks = log.count("TableChunk", "forwarded");
+        let needed = rig.b.bytes.len().div_ceil(128);
+        assert!(
+            chunks > needed,
+            "{chunks} chunk frames for {needed} chunks and {flipped} damaged replies: none sent again"
+        );
+    }
+}
+
 /// Rewrites one byte of the chunk at `offset` and re-encodes the frame, so
 /// that its frame CRC is right again.
 struct RewriteChunk {
@@ -749,7 +870,7 @@ impl Attack for RewriteChunk {
 fn a_rewritten_chunk_with_a_recomputed_frame_crc_is_refused_at_commit() {
     let rig = Rig::new();
     let (out, log) = rig.flash_b_through(RewriteChunk { offset: 5 * 128 });
-    let (stdout, stderr) = text(&out);
+    let (_, stderr) = text(&out);
     assert!(
         log.count("TableChunk", "rewritten") >= 1,
         "the relay rewrote no chunk: {:?}",
@@ -760,7 +881,7 @@ fn a_rewritten_chunk_with_a_recomputed_frame_crc_is_refused_at_commit() {
         [&Response::Error(ErrorCode::BadTable)],
         "the device's answer to the commit"
     );
-    assert_eq!(out.status.code(), Some(1), "{stdout}{stderr}");
+    rig.expect_failed(&out, "after a rewritten chunk");
     assert!(stderr.contains("BadTable"), "{stderr}");
     rig.expect_active(&rig.a, "after a rewritten chunk");
 }
@@ -848,7 +969,7 @@ fn a_tampered_image_with_a_fixed_up_inner_crc_never_becomes_active() {
         [&Response::Error(ErrorCode::BadTable)],
         "the device's answer to the commit of a tampered image"
     );
-    assert_eq!(out.status.code(), Some(1), "{stdout}{stderr}");
+    rig.expect_failed(&out, "after a tampered image");
     rig.expect_active(&rig.a, "after a tampered image");
 }
 
@@ -904,9 +1025,8 @@ fn a_chunk_that_never_arrives_leaves_the_old_table() {
         times: usize::MAX,
         forge_ack: false,
     });
-    let (stdout, stderr) = text(&out);
     assert!(log.count("TableChunk", "dropped") >= 1, "{:?}", log.host);
-    assert_eq!(out.status.code(), Some(1), "{stdout}{stderr}");
+    rig.expect_failed(&out, "after a chunk that never arrived");
     rig.expect_active(&rig.a, "after a chunk that never arrived");
 }
 
@@ -948,9 +1068,8 @@ fn a_line_cut_mid_transfer_leaves_the_old_table() {
     let (out, log) = rig.flash_b_through(CutAt {
         at: |r: &Request<'_>| matches!(r, Request::TableChunk { offset, .. } if *offset >= 20 * 128),
     });
-    let (stdout, stderr) = text(&out);
     assert_eq!(log.count("TableChunk", "cut"), 1, "{:?}", log.host);
-    assert_eq!(out.status.code(), Some(1), "{stdout}{stderr}");
+    rig.expect_failed(&out, "after a cut line");
     rig.expect_active(&rig.a, "after a cut line");
     // The device is not stuck in the half transfer: B goes there directly.
     ok(&rig.flash_directly(&rig.b));
@@ -963,14 +1082,13 @@ fn a_line_cut_before_the_commit_leaves_the_old_table() {
     let (out, log) = rig.flash_b_through(CutAt {
         at: |r: &Request<'_>| matches!(r, Request::TableCommit),
     });
-    let (stdout, stderr) = text(&out);
     assert_eq!(log.count("TableCommit", "cut"), 1, "{:?}", log.host);
     let chunks = log.count("TableChunk", "forwarded");
     assert!(
         chunks * 128 >= rig.b.bytes.len(),
         "every chunk went through first ({chunks})"
     );
-    assert_eq!(out.status.code(), Some(1), "{stdout}{stderr}");
+    rig.expect_failed(&out, "after a line cut before the commit");
     rig.expect_active(&rig.a, "after a line cut before the commit");
 }
 
@@ -993,7 +1111,7 @@ impl Attack for LoseCommitReply {
         Act::Forward
     }
 
-    fn on_device(&mut self, frame: Option<&Frame<Response>>) -> Act {
+    fn on_device(&mut self, _raw: &[u8], frame: Option<&Frame<Response>>) -> Act {
         match (frame, self.commit_seq) {
             (Some(f), Some(seq)) if f.seq == seq && !self.lost => {
                 self.lost = true;
