@@ -28,8 +28,9 @@ use tokio_serial::SerialPortBuilderExt;
 const PROCESS_LIMIT: Duration = Duration::from_secs(120);
 /// The longest a relay lives.
 const RELAY_LIMIT: Duration = Duration::from_secs(150);
-/// Reply timeout `sma flash` gets through the relay (a dropped chunk costs one).
-const FLASH_TIMEOUT_MS: &str = "300";
+/// Reply timeout of `sma flash` through a relay that loses frames (each
+/// lost one costs a timeout); through the others, its default.
+const LOSSY_TIMEOUT_MS: &str = "300";
 
 // ---------------------------------------------------------------- processes
 
@@ -198,6 +199,108 @@ impl VirtualDaq {
     }
 }
 
+/// The firmware ELF directory (`SMA_FIRMWARE`, as `tests/firmware.rs`
+/// reads it), or `None` where it is not built and not required.
+fn firmware() -> Option<PathBuf> {
+    match std::env::var_os("SMA_FIRMWARE") {
+        Some(dir) => Some(PathBuf::from(dir)),
+        None if std::env::var_os("SMA_REQUIRE_FIRMWARE").is_some() => {
+            panic!("SMA_REQUIRE_FIRMWARE is set but SMA_FIRMWARE is not")
+        }
+        None => {
+            eprintln!(
+                "note: relay tests on the firmware not run: set SMA_FIRMWARE (scripts/test.sh does)"
+            );
+            None
+        }
+    }
+}
+
+/// The serial firmware in QEMU (`mps2-an386`), its UART on a Unix socket
+/// that socat turns into a pty, as in `tests/firmware.rs`.
+struct Board {
+    _socat: Killed,
+    _qemu: Killed,
+    port: String,
+}
+
+impl Board {
+    fn start(fw: &Path, dir: &Path) -> Self {
+        let sock = dir.join("uart.sock");
+        let port = dir.join("uart.pty");
+        let qemu = Killed(
+            spawn(
+                Command::new("qemu-system-arm")
+                    .args([
+                        "-machine",
+                        "mps2-an386",
+                        "-cpu",
+                        "cortex-m4",
+                        "-display",
+                        "none",
+                        "-monitor",
+                        "none",
+                        "-semihosting-config",
+                        "enable=on,target=native",
+                    ])
+                    .arg("-kernel")
+                    .arg(fw.join("sma-firmware"))
+                    .arg("-serial")
+                    .arg(format!("unix:{},server=on,wait=off", sock.display()))
+                    .stdin(Stdio::null())
+                    .stdout(Stdio::null()),
+            )
+            .expect("qemu-system-arm starts"),
+        );
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while !sock.exists() {
+            assert!(Instant::now() < deadline, "QEMU made no socket");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let socat = Killed(
+            spawn(
+                Command::new("socat")
+                    .arg(format!("pty,link={},raw,echo=0", port.display()))
+                    .arg(format!("unix-connect:{}", sock.display()))
+                    .stdin(Stdio::null()),
+            )
+            .expect("socat starts"),
+        );
+        while !port.exists() {
+            assert!(Instant::now() < deadline, "socat made no pty");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        Self {
+            _socat: socat,
+            _qemu: qemu,
+            port: port.display().to_string(),
+        }
+    }
+}
+
+/// Which device a scenario runs against.
+enum Kind {
+    /// `sma virtual-daq`.
+    Virtual,
+    /// The serial firmware in QEMU, from this ELF directory.
+    Firmware(PathBuf),
+}
+
+/// A running device of either kind, stopped when dropped.
+enum Device {
+    Virtual(VirtualDaq),
+    Board(Board),
+}
+
+impl Device {
+    fn port(&self) -> &str {
+        match self {
+            Device::Virtual(d) => &d.port,
+            Device::Board(b) => &b.port,
+        }
+    }
+}
+
 // ------------------------------------------------------------------ tables
 
 /// A binary policy table exported from a learned policy.
@@ -344,6 +447,10 @@ impl Act {
 /// A hostile line. `wire` is a frame's bytes as they came (COBS, no
 /// delimiter); `frame` is its decoding, if it decodes.
 trait Attack: Send + 'static {
+    /// `sma flash --timeout-ms` through this relay.
+    fn timeout_ms(&self) -> &'static str {
+        "1000"
+    }
     fn on_host(&mut self, _wire: &[u8], _frame: Option<&Frame<Request<'_>>>) -> Act {
         Act::Forward
     }
@@ -578,19 +685,23 @@ async fn relay(
 
 /// A device with table A active, and table B to send through the relay.
 struct Rig {
+    // Stopped before its scratch directory goes.
+    dev: Device,
     dir: tempfile::TempDir,
-    dev: VirtualDaq,
     a: Table,
     b: Table,
 }
 
 impl Rig {
-    fn new() -> Self {
+    fn new(kind: &Kind) -> Self {
         let dir = tempfile::tempdir().expect("scratch dir");
         let a = Table::learn(dir.path(), "a", "1");
         let b = Table::learn(dir.path(), "b", "2");
         assert_ne!(a.crc32(), b.crc32(), "two different tables");
-        let dev = VirtualDaq::start();
+        let dev = match kind {
+            Kind::Virtual => Device::Virtual(VirtualDaq::start()),
+            Kind::Firmware(fw) => Device::Board(Board::start(fw, dir.path())),
+        };
         let rig = Self { dir, dev, a, b };
         let out = ok(&rig.flash_directly(&rig.a));
         assert!(out.contains("verified, active"), "{out}");
@@ -606,7 +717,7 @@ impl Rig {
                 "--policy",
                 t.path.to_str().expect("utf-8 path"),
                 "--port",
-                &self.dev.port,
+                self.dev.port(),
                 "--quiet",
             ],
         )
@@ -614,7 +725,8 @@ impl Rig {
 
     /// `sma flash` of table B through a relay running `attack`.
     fn flash_b_through(&self, attack: impl Attack) -> (Output, Log) {
-        let relay = Relay::start(&self.dev.port, attack);
+        let attack_timeout = attack.timeout_ms();
+        let relay = Relay::start(self.dev.port(), attack);
         let out = sma(
             self.dir.path(),
             &[
@@ -625,7 +737,7 @@ impl Rig {
                 &relay.path,
                 "--quiet",
                 "--timeout-ms",
-                FLASH_TIMEOUT_MS,
+                attack_timeout,
             ],
         );
         let log = relay.finish();
@@ -635,7 +747,7 @@ impl Rig {
     /// The device's own answer: the active table is `t`, whole; and a
     /// standalone run with it reaches a goal.
     fn expect_active(&self, t: &Table, when: &str) {
-        let active = active_table(&self.dev.port);
+        let active = active_table(self.dev.port());
         assert!(
             active.is_some_and(|i| i.crc32 == t.crc32() && i.length == t.len()),
             "{when}: the device reports {}, expected {} bytes with CRC-32 {:#010x}",
@@ -645,7 +757,17 @@ impl Rig {
         );
         let out = ok(&sma(
             self.dir.path(),
-            &["run", "--port", &self.dev.port, "--goal", "2"],
+            // A generous reply timeout: the firmware under QEMU on a busy
+            // machine runs its device time slower than its nominal scale.
+            &[
+                "run",
+                "--port",
+                self.dev.port(),
+                "--goal",
+                "2",
+                "--timeout-ms",
+                "5000",
+            ],
         ));
         assert!(
             out.contains("reached") && out.contains(&format!("CRC-32 {:#010x}", t.crc32())),
@@ -715,6 +837,10 @@ struct FlipChunks {
 }
 
 impl Attack for FlipChunks {
+    fn timeout_ms(&self) -> &'static str {
+        LOSSY_TIMEOUT_MS
+    }
+
     fn on_host(&mut self, raw: &[u8], frame: Option<&Frame<Request<'_>>>) -> Act {
         match frame.map(|f| &f.body) {
             Some(Request::TableChunk { .. }) if self.rng.next().is_multiple_of(4) => {
@@ -725,9 +851,8 @@ impl Attack for FlipChunks {
     }
 }
 
-#[test]
-fn bit_flips_in_chunks_are_caught_by_the_frame_crc() {
-    let rig = Rig::new();
+fn bit_flips_in_chunks_are_caught_by_the_frame_crc(device: &Kind) {
+    let rig = Rig::new(device);
     let (out, log) = rig.flash_b_through(FlipChunks {
         rng: Rng(0x5eed_1234_abcd_0001),
     });
@@ -758,9 +883,8 @@ impl Attack for FlipFirst {
     }
 }
 
-#[test]
-fn a_bit_flip_in_table_begin_is_caught() {
-    let rig = Rig::new();
+fn a_bit_flip_in_table_begin_is_caught(device: &Kind) {
+    let rig = Rig::new(device);
     let (out, log) = rig.flash_b_through(FlipFirst {
         kind: "TableBegin",
         done: false,
@@ -771,9 +895,8 @@ fn a_bit_flip_in_table_begin_is_caught() {
     rig.expect_outcome(&out, &log, "after a bit flip in TableBegin");
 }
 
-#[test]
-fn a_bit_flip_in_table_commit_is_caught() {
-    let rig = Rig::new();
+fn a_bit_flip_in_table_commit_is_caught(device: &Kind) {
+    let rig = Rig::new(device);
     let (out, log) = rig.flash_b_through(FlipFirst {
         kind: "TableCommit",
         done: false,
@@ -793,6 +916,10 @@ struct FlipChunkReplies {
 }
 
 impl Attack for FlipChunkReplies {
+    fn timeout_ms(&self) -> &'static str {
+        LOSSY_TIMEOUT_MS
+    }
+
     fn on_host(&mut self, _raw: &[u8], frame: Option<&Frame<Request<'_>>>) -> Act {
         if let Some(Frame {
             seq,
@@ -814,9 +941,8 @@ impl Attack for FlipChunkReplies {
     }
 }
 
-#[test]
-fn bit_flips_in_chunk_replies_make_the_host_send_the_chunk_again() {
-    let rig = Rig::new();
+fn bit_flips_in_chunk_replies_make_the_host_send_the_chunk_again(device: &Kind) {
+    let rig = Rig::new(device);
     let (out, log) = rig.flash_b_through(FlipChunkReplies {
         rng: Rng(0x0dd_f00d_0000_0003),
         chunk_seqs: Vec::new(),
@@ -866,9 +992,8 @@ impl Attack for RewriteChunk {
     }
 }
 
-#[test]
-fn a_rewritten_chunk_with_a_recomputed_frame_crc_is_refused_at_commit() {
-    let rig = Rig::new();
+fn a_rewritten_chunk_with_a_recomputed_frame_crc_is_refused_at_commit(device: &Kind) {
+    let rig = Rig::new(device);
     let (out, log) = rig.flash_b_through(RewriteChunk { offset: 5 * 128 });
     let (_, stderr) = text(&out);
     assert!(
@@ -946,9 +1071,8 @@ impl Attack for Tampered {
 /// every intact image; so a tampered image with a fixed-up inner CRC passes
 /// the commit. It passes once `TableBegin` announces the CRC of the image
 /// without its trailing CRC.
-#[test]
-fn a_tampered_image_with_a_fixed_up_inner_crc_never_becomes_active() {
-    let rig = Rig::new();
+fn a_tampered_image_with_a_fixed_up_inner_crc_never_becomes_active(device: &Kind) {
+    let rig = Rig::new(device);
     let tampered = Tampered::of(&rig.b.bytes);
     let tampered_crc = crc_of(&tampered.image);
     let (out, log) = rig.flash_b_through(tampered);
@@ -958,7 +1082,7 @@ fn a_tampered_image_with_a_fixed_up_inner_crc_never_becomes_active() {
         "the relay rewrote the changed chunk and the last one: {:?}",
         log.host
     );
-    let active = active_table(&rig.dev.port);
+    let active = active_table(rig.dev.port());
     assert!(
         active.is_some_and(|i| i.crc32 != tampered_crc),
         "the tampered image (CRC-32 {tampered_crc:#010x}) became active: {}; flash said: {stdout}{stderr}",
@@ -982,6 +1106,10 @@ struct DropChunk {
 }
 
 impl Attack for DropChunk {
+    fn timeout_ms(&self) -> &'static str {
+        LOSSY_TIMEOUT_MS
+    }
+
     fn on_host(&mut self, _raw: &[u8], frame: Option<&Frame<Request<'_>>>) -> Act {
         match frame {
             Some(Frame {
@@ -1000,9 +1128,8 @@ impl Attack for DropChunk {
     }
 }
 
-#[test]
-fn a_dropped_chunk_is_sent_again_or_the_transfer_fails() {
-    let rig = Rig::new();
+fn a_dropped_chunk_is_sent_again_or_the_transfer_fails(device: &Kind) {
+    let rig = Rig::new(device);
     let offset = 7 * 128;
     let (out, log) = rig.flash_b_through(DropChunk {
         offset,
@@ -1017,9 +1144,8 @@ fn a_dropped_chunk_is_sent_again_or_the_transfer_fails() {
     }
 }
 
-#[test]
-fn a_chunk_that_never_arrives_leaves_the_old_table() {
-    let rig = Rig::new();
+fn a_chunk_that_never_arrives_leaves_the_old_table(device: &Kind) {
+    let rig = Rig::new(device);
     let (out, log) = rig.flash_b_through(DropChunk {
         offset: 7 * 128,
         times: usize::MAX,
@@ -1030,9 +1156,8 @@ fn a_chunk_that_never_arrives_leaves_the_old_table() {
     rig.expect_active(&rig.a, "after a chunk that never arrived");
 }
 
-#[test]
-fn a_swallowed_chunk_with_a_forged_ack_leaves_the_old_table() {
-    let rig = Rig::new();
+fn a_swallowed_chunk_with_a_forged_ack_leaves_the_old_table(device: &Kind) {
+    let rig = Rig::new(device);
     let (out, log) = rig.flash_b_through(DropChunk {
         offset: 7 * 128,
         times: 1,
@@ -1062,9 +1187,8 @@ impl<F: FnMut(&Request<'_>) -> bool + Send + 'static> Attack for CutAt<F> {
     }
 }
 
-#[test]
-fn a_line_cut_mid_transfer_leaves_the_old_table() {
-    let rig = Rig::new();
+fn a_line_cut_mid_transfer_leaves_the_old_table(device: &Kind) {
+    let rig = Rig::new(device);
     let (out, log) = rig.flash_b_through(CutAt {
         at: |r: &Request<'_>| matches!(r, Request::TableChunk { offset, .. } if *offset >= 20 * 128),
     });
@@ -1076,9 +1200,8 @@ fn a_line_cut_mid_transfer_leaves_the_old_table() {
     rig.expect_active(&rig.b, "after flashing B directly");
 }
 
-#[test]
-fn a_line_cut_before_the_commit_leaves_the_old_table() {
-    let rig = Rig::new();
+fn a_line_cut_before_the_commit_leaves_the_old_table(device: &Kind) {
+    let rig = Rig::new(device);
     let (out, log) = rig.flash_b_through(CutAt {
         at: |r: &Request<'_>| matches!(r, Request::TableCommit),
     });
@@ -1125,18 +1248,17 @@ impl Attack for LoseCommitReply {
 /// Fails on today's main: `sma flash` gives up when the commit reply is
 /// lost although the new table is active. It passes once `flash` resolves
 /// a lost commit reply with `TableVerify`.
-#[test]
-fn a_lost_commit_reply_is_resolved_by_table_verify() {
-    let rig = Rig::new();
+fn a_lost_commit_reply_is_resolved_by_table_verify(device: &Kind) {
+    let rig = Rig::new(device);
     let (out, log) = rig.flash_b_through(LoseCommitReply::default());
     let (stdout, stderr) = text(&out);
     let lost: Vec<_> = log.device.iter().filter(|(_, a)| *a == "dropped").collect();
     assert!(
         matches!(lost.as_slice(), [(Frame { body: Response::Table(t), .. }, _)] if t.crc32 == rig.b.crc32()),
-        "the relay swallowed the commit's reply: {lost:?}"
+        "the relay swallowed the commit's reply: {lost:?}; flash said: {stdout}{stderr}"
     );
     // The device committed B: it is active, whatever the host concluded.
-    let active = active_table(&rig.dev.port);
+    let active = active_table(rig.dev.port());
     assert!(
         active.is_some_and(|i| i.crc32 == rig.b.crc32()),
         "{}",
@@ -1153,3 +1275,42 @@ fn a_lost_commit_reply_is_resolved_by_table_verify() {
     );
     rig.expect_active(&rig.b, "after a lost commit reply");
 }
+
+// ------------------------------------------------------------- the tests
+
+/// Each scenario as a test on `sma virtual-daq` and one on the firmware in
+/// QEMU (skipped with a note where the firmware is not built, as in
+/// `tests/firmware.rs`; `scripts/test.sh` requires it).
+macro_rules! on_every_device {
+    ($($name:ident),* $(,)?) => {
+        mod virtual_daq {
+            $(#[test]
+            fn $name() {
+                super::$name(&super::Kind::Virtual);
+            })*
+        }
+        mod qemu_firmware {
+            $(#[test]
+            fn $name() {
+                if let Some(fw) = super::firmware() {
+                    super::$name(&super::Kind::Firmware(fw));
+                }
+            })*
+        }
+    };
+}
+
+on_every_device!(
+    bit_flips_in_chunks_are_caught_by_the_frame_crc,
+    a_bit_flip_in_table_begin_is_caught,
+    a_bit_flip_in_table_commit_is_caught,
+    bit_flips_in_chunk_replies_make_the_host_send_the_chunk_again,
+    a_rewritten_chunk_with_a_recomputed_frame_crc_is_refused_at_commit,
+    a_tampered_image_with_a_fixed_up_inner_crc_never_becomes_active,
+    a_dropped_chunk_is_sent_again_or_the_transfer_fails,
+    a_chunk_that_never_arrives_leaves_the_old_table,
+    a_swallowed_chunk_with_a_forged_ack_leaves_the_old_table,
+    a_line_cut_mid_transfer_leaves_the_old_table,
+    a_line_cut_before_the_commit_leaves_the_old_table,
+    a_lost_commit_reply_is_resolved_by_table_verify,
+);
