@@ -28,9 +28,6 @@ use tokio_serial::SerialPortBuilderExt;
 const PROCESS_LIMIT: Duration = Duration::from_secs(120);
 /// The longest a relay lives.
 const RELAY_LIMIT: Duration = Duration::from_secs(150);
-/// Reply timeout of `sma flash` through a relay that loses frames (each
-/// lost one costs a timeout); through the others, its default.
-const LOSSY_TIMEOUT_MS: &str = "300";
 
 // ---------------------------------------------------------------- processes
 
@@ -447,10 +444,6 @@ impl Act {
 /// A hostile line. `wire` is a frame's bytes as they came (COBS, no
 /// delimiter); `frame` is its decoding, if it decodes.
 trait Attack: Send + 'static {
-    /// `sma flash --timeout-ms` through this relay.
-    fn timeout_ms(&self) -> &'static str {
-        "1000"
-    }
     fn on_host(&mut self, _wire: &[u8], _frame: Option<&Frame<Request<'_>>>) -> Act {
         Act::Forward
     }
@@ -725,7 +718,6 @@ impl Rig {
 
     /// `sma flash` of table B through a relay running `attack`.
     fn flash_b_through(&self, attack: impl Attack) -> (Output, Log) {
-        let attack_timeout = attack.timeout_ms();
         let relay = Relay::start(self.dev.port(), attack);
         let out = sma(
             self.dir.path(),
@@ -736,8 +728,6 @@ impl Rig {
                 "--port",
                 &relay.path,
                 "--quiet",
-                "--timeout-ms",
-                attack_timeout,
             ],
         );
         let log = relay.finish();
@@ -757,14 +747,18 @@ impl Rig {
         );
         let out = ok(&sma(
             self.dir.path(),
-            // A generous reply timeout: the firmware under QEMU on a busy
-            // machine runs its device time slower than its nominal scale.
+            // One streamed sample per device second (1000 a second on the
+            // wall clock) and a generous reply timeout: at the default 10 Hz
+            // the firmware under QEMU spends its time transmitting and its
+            // run overshoots or never answers; that is not what this checks.
             &[
                 "run",
                 "--port",
                 self.dev.port(),
                 "--goal",
                 "2",
+                "--rate",
+                "1",
                 "--timeout-ms",
                 "5000",
             ],
@@ -837,10 +831,6 @@ struct FlipChunks {
 }
 
 impl Attack for FlipChunks {
-    fn timeout_ms(&self) -> &'static str {
-        LOSSY_TIMEOUT_MS
-    }
-
     fn on_host(&mut self, raw: &[u8], frame: Option<&Frame<Request<'_>>>) -> Act {
         match frame.map(|f| &f.body) {
             Some(Request::TableChunk { .. }) if self.rng.next().is_multiple_of(4) => {
@@ -916,10 +906,6 @@ struct FlipChunkReplies {
 }
 
 impl Attack for FlipChunkReplies {
-    fn timeout_ms(&self) -> &'static str {
-        LOSSY_TIMEOUT_MS
-    }
-
     fn on_host(&mut self, _raw: &[u8], frame: Option<&Frame<Request<'_>>>) -> Act {
         if let Some(Frame {
             seq,
@@ -1106,10 +1092,6 @@ struct DropChunk {
 }
 
 impl Attack for DropChunk {
-    fn timeout_ms(&self) -> &'static str {
-        LOSSY_TIMEOUT_MS
-    }
-
     fn on_host(&mut self, _raw: &[u8], frame: Option<&Frame<Request<'_>>>) -> Act {
         match frame {
             Some(Frame {
