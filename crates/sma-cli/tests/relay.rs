@@ -8,6 +8,12 @@
 //! own, not the host's word) which table is active: A, or B when the
 //! transfer legitimately completed, never a damaged or tampered one. A
 //! standalone run with the active table still reaches its goal.
+//!
+//! Each scenario runs against `sma virtual-daq` and against the serial
+//! firmware in QEMU (where `SMA_FIRMWARE` names its ELF directory, as for
+//! `tests/firmware.rs`; without it those pass as skipped, with a note,
+//! unless `SMA_REQUIRE_FIRMWARE` is set). Needs `qemu-system-arm` and
+//! `socat` for the firmware.
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
