@@ -386,14 +386,23 @@ impl<B: Board, T: Tables> Device<B, T> {
         self.flags & status::FAULTS != 0
     }
 
+    /// Applies `voltage_v` now.
     fn apply(&mut self, voltage_v: f32) -> Result<(), ErrorCode> {
+        let now = self.board.now_us();
+        self.apply_at(voltage_v, now)
+    }
+
+    /// Applies `voltage_v` from device time `t_us` (≤ now): a run step
+    /// handled late still changes the voltage at its own time, so a
+    /// simulated wire does not hold the old voltage for however long the
+    /// loop was behind. Real hardware lives in real time and applies it now.
+    fn apply_at(&mut self, voltage_v: f32, t_us: u64) -> Result<(), ErrorCode> {
         if !voltage_v.is_finite() {
             return Err(ErrorCode::BadValue);
         }
         if voltage_v > 0.0 {
             // A wire already too hot gets no current, even for one poll.
-            let now = self.board.now_us();
-            self.check_temperature(now, true);
+            self.check_temperature(t_us, true);
         }
         if self.faulted() && voltage_v > 0.0 {
             return Err(ErrorCode::Faulted);
@@ -411,8 +420,7 @@ impl<B: Board, T: Tables> Device<B, T> {
         } else {
             self.flags &= !status::CLAMPED;
         }
-        let now = self.board.now_us();
-        self.board.advance_to(now);
+        self.board.advance_to(t_us);
         self.board.set_voltage(v);
         self.voltage_v = v;
         self.history
@@ -420,9 +428,9 @@ impl<B: Board, T: Tables> Device<B, T> {
         Ok(())
     }
 
-    fn cut(&mut self, flag: u16) {
-        let now = self.board.now_us();
-        self.board.advance_to(now);
+    /// 0 V from device time `t_us` (≤ now), and `flag` latched.
+    fn cut(&mut self, flag: u16, t_us: u64) {
+        self.board.advance_to(t_us);
         self.board.set_voltage(0.0);
         self.voltage_v = 0.0;
         self.history
@@ -664,7 +672,7 @@ impl<B: Board, T: Tables> Device<B, T> {
             });
             return;
         };
-        if let Err(code) = self.apply(voltage_v) {
+        if let Err(code) = self.apply_at(voltage_v, run.next_us) {
             self.run = None;
             emit(Frame {
                 seq: run.seq,
@@ -780,7 +788,8 @@ impl<B: Board, T: Tables> Device<B, T> {
                 body: Response::Error(ErrorCode::Faulted),
             });
         }
-        self.cut(status::WATCHDOG);
+        let now = self.board.now_us();
+        self.cut(status::WATCHDOG, now);
     }
 
     /// A stream more than [`MAX_EVENTS_PER_POLL`] periods behind (a slow
@@ -825,7 +834,7 @@ impl<B: Board, T: Tables> Device<B, T> {
         // A NaN reading counts as too hot.
         let too_hot = temperature_c.is_nan() || temperature_c > self.info.limits.max_temperature_c;
         if raw > self.ceilings.max_thermocouple_raw || too_hot {
-            self.cut(status::OVER_TEMPERATURE);
+            self.cut(status::OVER_TEMPERATURE, t);
         }
     }
 

@@ -219,3 +219,58 @@ fn a_standalone_run_reaches_its_goal_on_the_rig() {
         }]
     ));
 }
+
+/// Runs to `goal` on a fresh device, polling `late_us` after each event is
+/// due (a loop that fell behind); returns the report and the true strain.
+fn run_polled_late(goal: f64, late_us: u64) -> (sma_daq::protocol::RunReport, f64) {
+    let mut d = device();
+    let tolerance = d.tables.info().expect("table").tolerance;
+    let started = d.handle(&Frame {
+        seq: 5,
+        body: Request::RunToGoal {
+            goal_strain: goal as f32,
+            tolerance,
+            max_actions: 20,
+        },
+    });
+    assert!(started.is_none(), "{started:?}");
+    for _ in 0..100 {
+        d.board.t_us = d.next_event_us().unwrap_or(d.board.t_us) + late_us;
+        let mut report = None;
+        d.poll(&mut |f| {
+            if let Response::Run(r) = f.body {
+                report = Some(r);
+            }
+        });
+        if let Some(r) = report {
+            return (r, d.board.rig.strain());
+        }
+    }
+    panic!("the run never ended");
+}
+
+/// A run step handled late (the loop was busy, or, under QEMU, the clock ran
+/// on at 1000× while the UART was slow) applies its voltage at its own time:
+/// the wire must not hold the previous voltage for the delay, which made
+/// runs overshoot and take many more actions.
+#[test]
+fn a_run_polled_late_drives_the_same_wire_as_one_polled_on_time() {
+    for goal in [0.022, 0.008] {
+        let (on_time, strain_on_time) = run_polled_late(goal, 0);
+        // 10 s of device time late at every step: 10 ms of wall time at 1000×.
+        let (late, strain_late) = run_polled_late(goal, 10_000_000);
+        assert!(on_time.reached && late.reached, "{on_time:?} {late:?}");
+        assert_eq!(on_time.actions, late.actions, "goal {goal}");
+        // The same wire at the same device times: the same final sample.
+        assert_eq!(on_time.sample.time_us, late.sample.time_us);
+        assert_eq!(
+            (on_time.sample.strain, on_time.sample.temperature_c),
+            (late.sample.strain, late.sample.temperature_c),
+            "goal {goal}"
+        );
+        assert!(
+            (strain_on_time - strain_late).abs() < 1e-6,
+            "{strain_on_time} {strain_late}"
+        );
+    }
+}
