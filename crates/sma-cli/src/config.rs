@@ -150,6 +150,10 @@ const SECTIONS: &[(&str, &str)] = &[
     ),
 ];
 
+/// Largest config file read, bytes (1 MiB): a config is a few hundred bytes;
+/// `--config /dev/zero` must fail at once, not fill the memory.
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
 /// The configuration: defaults, overridden by `path` if given, validated.
 pub fn load(path: Option<&Path>) -> Result<ModelConfig, CliError> {
     let Some(path) = path else {
@@ -160,9 +164,16 @@ pub fn load(path: Option<&Path>) -> Result<ModelConfig, CliError> {
         })?;
         return Ok(cfg);
     };
-    let text = std::fs::read_to_string(path).map_err(|e| CliError::ConfigSyntax {
+    let bytes =
+        crate::readlog::read_bounded(path, MAX_CONFIG_BYTES, "config file").map_err(|message| {
+            CliError::ConfigSyntax {
+                path: path.to_path_buf(),
+                message,
+            }
+        })?;
+    let text = String::from_utf8(bytes).map_err(|e| CliError::ConfigSyntax {
         path: path.to_path_buf(),
-        message: format!("cannot read it: {e}"),
+        message: format!("not UTF-8 text: {e}"),
     })?;
     let cfg: ModelConfig = toml::from_str(&text).map_err(|e| CliError::ConfigSyntax {
         path: path.to_path_buf(),
@@ -190,7 +201,12 @@ pub fn render(cfg: &ModelConfig) -> String {
             let v = table
                 .and_then(|t| t.get(key))
                 .unwrap_or_else(|| panic!("{s}.{key} is documented but not serialized"));
-            out.push_str(&format!("# {meaning} [{unit}]\n{key} = {v}\n"));
+            let range = ModelConfig::range(&format!("{s}.{key}"))
+                .unwrap_or_else(|| panic!("{s}.{key} has no physical range"));
+            out.push_str(&format!(
+                "# {meaning} [{unit}]; allowed {} to {}\n{key} = {v}\n",
+                range.min, range.max
+            ));
         }
     }
     out

@@ -18,7 +18,7 @@ pub enum CliError {
         message: String,
     },
     /// A configuration value that is not physical.
-    #[error("{origin}: {source}")]
+    #[error("{origin}: `{}` = {}: {}", source.key, number(source.value), source.reason)]
     Param {
         /// Where the value came from: a file, or "default configuration".
         origin: String,
@@ -39,6 +39,17 @@ pub enum CliError {
         /// The cause.
         source: std::io::Error,
     },
+}
+
+/// A number for a message: plain when short, in scientific notation when
+/// it would take dozens of digits (`1e308`, not 309 of them).
+pub fn number(v: f64) -> String {
+    let plain = v.to_string();
+    if plain.len() > 12 && v.is_finite() && v != 0.0 {
+        format!("{v:e}")
+    } else {
+        plain
+    }
 }
 
 impl CliError {

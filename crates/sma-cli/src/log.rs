@@ -15,12 +15,20 @@
 //! Metadata records: `session` (command, version, seed) and `config` (the
 //! model configuration as TOML). `sma learn` attaches the final policy as
 //! `policy.json`.
+//!
+//! A log is written as it goes, in zstd-compressed chunks of at most
+//! [`CHUNK_SIZE`] bytes, and the open chunk is closed and handed to the
+//! operating system at least every [`FLUSH_EVERY`] of wall-clock time. A
+//! session that is killed (SIGKILL, power cut of the host) leaves a file
+//! without its summary and footer, but every chunk closed before the kill is
+//! whole: `sma plot`, `characterize` and `fit` read such a file up to its
+//! last whole record and say how much they recovered (see `readlog.rs`).
 
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
-use std::time::{SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use serde_json::json;
 
@@ -114,12 +122,19 @@ pub const TOPICS: &[(&str, &str, &[Field])] = &[
     ),
 ];
 
+/// Largest chunk, bytes of uncompressed records: what a kill can lose at
+/// most, besides the last [`FLUSH_EVERY`].
+pub const CHUNK_SIZE: u64 = 256 * 1024;
+/// Longest time records wait in memory before they reach the file.
+pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
+
 /// An open MCAP log.
 pub struct Log {
     path: PathBuf,
     writer: Option<mcap::Writer<BufWriter<File>>>,
     channels: BTreeMap<&'static str, u16>,
     sequence: u32,
+    flushed: Instant,
 }
 
 fn mcap_err(path: &Path, e: mcap::McapError) -> CliError {
@@ -152,8 +167,12 @@ impl Log {
         seed: Option<u64>,
         config: &sma_model::ModelConfig,
     ) -> Result<Self, CliError> {
+        crate::atomic::check_target(path)?;
         let file = File::create(path).map_err(|e| CliError::io(path.display().to_string(), e))?;
-        let mut writer = mcap::Writer::new(BufWriter::new(file)).map_err(|e| mcap_err(path, e))?;
+        let mut writer = mcap::WriteOptions::new()
+            .chunk_size(Some(CHUNK_SIZE))
+            .create(BufWriter::new(file))
+            .map_err(|e| mcap_err(path, e))?;
         let mut channels = BTreeMap::new();
         for (topic, name, fields) in TOPICS {
             let schema_id = writer
@@ -189,6 +208,7 @@ impl Log {
             writer: Some(writer),
             channels,
             sequence: 0,
+            flushed: Instant::now(),
         })
     }
 
@@ -209,11 +229,16 @@ impl Log {
             publish_time: wall_ns(),
         };
         let path = self.path.clone();
-        self.writer
-            .as_mut()
-            .expect("log is open")
+        let writer = self.writer.as_mut().expect("log is open");
+        writer
             .write_to_known_channel(&header, &data)
-            .map_err(|e| mcap_err(&path, e))
+            .map_err(|e| mcap_err(&path, e))?;
+        if self.flushed.elapsed() >= FLUSH_EVERY {
+            // Closes the chunk and hands it to the OS: it survives a kill.
+            writer.flush().map_err(|e| mcap_err(&path, e))?;
+            self.flushed = Instant::now();
+        }
+        Ok(())
     }
 
     /// A measurement.

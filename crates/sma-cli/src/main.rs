@@ -8,6 +8,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod atomic;
 mod commands;
 mod config;
 mod error;
@@ -100,7 +101,7 @@ fn run(args: Args) -> Result<(), CliError> {
         Command::Flash(a) => commands::table::flash(&cfg, &a),
         Command::Run(a) => commands::table::run(&cfg, &a),
         Command::Config => {
-            print!("{}", config::render(&cfg));
+            crate::output::stdout_fmt(format_args!("{}", config::render(&cfg)))?;
             Ok(())
         }
     }

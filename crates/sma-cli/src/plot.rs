@@ -32,18 +32,24 @@ fn render(
         .map(str::to_ascii_lowercase)
         .as_deref()
     {
+        // Both are drawn away from the target (in memory, or in a temporary
+        // file beside it) and then put in place atomically.
         Some("svg") => {
-            let root = SVGBackend::new(path, SIZE).into_drawing_area();
-            root.fill(&WHITE).map_err(|e| fail(path, e))?;
-            draw(&root).map_err(|e| fail(path, e))?;
-            root.present().map_err(|e| fail(path, e))
+            let mut text = String::new();
+            {
+                let root = SVGBackend::with_string(&mut text, SIZE).into_drawing_area();
+                root.fill(&WHITE).map_err(|e| fail(path, e))?;
+                draw(&root).map_err(|e| fail(path, e))?;
+                root.present().map_err(|e| fail(path, e))?;
+            }
+            crate::atomic::write(path, text.as_bytes())
         }
-        Some("png") => {
-            let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+        Some("png") => crate::atomic::write_via_path(path, ".png", |tmp| {
+            let root = BitMapBackend::new(tmp, SIZE).into_drawing_area();
             root.fill(&WHITE).map_err(|e| fail(path, e))?;
             draw_png(&root).map_err(|e| fail(path, e))?;
             root.present().map_err(|e| fail(path, e))
-        }
+        }),
         _ => Err(CliError::Usage(format!(
             "{}: the plot file must end in .svg or .png",
             path.display()

@@ -23,29 +23,130 @@ impl Msg {
 /// A whole log in memory.
 pub struct SessionLog {
     by_topic: HashMap<String, Vec<Msg>>,
-    bytes: Vec<u8>,
+    attachments: HashMap<String, Vec<u8>>,
 }
 
 fn bad(path: &Path, e: impl std::fmt::Display) -> CliError {
     CliError::Usage(format!("{}: not a readable MCAP log: {e}", path.display()))
 }
 
+/// What a scan of a log found besides its messages.
+struct Scan {
+    messages: usize,
+    last_t_s: f64,
+    footer: bool,
+    /// Why the scan stopped early, if it did.
+    stopped: Option<String>,
+    /// Whether it stopped because the file ends inside a record.
+    cut: bool,
+}
+
 impl SessionLog {
-    /// Reads every message of `path`.
+    /// Reads every message of `path`, in file order.
+    ///
+    /// A log without its summary and footer (its session was killed) or
+    /// with a damaged record is read up to its last whole record, and a
+    /// warning on standard error says how much was recovered:
+    /// `log.mcap: truncated (no summary); recovered 1234 messages up to
+    /// t = 56.0 s`. Record lengths are checked against the file size before
+    /// anything is allocated for them, so a corrupted length is an error,
+    /// never a huge allocation. A log with no whole message at all is an
+    /// error.
     pub fn read(path: &Path) -> Result<Self, CliError> {
+        use mcap::records::Record;
+        use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+
         let bytes =
             std::fs::read(path).map_err(|e| CliError::Usage(format!("{}: {e}", path.display())))?;
-        let mut by_topic: HashMap<String, Vec<Msg>> = HashMap::new();
-        for m in mcap::MessageStream::new(&bytes).map_err(|e| bad(path, e))? {
-            let m = m.map_err(|e| bad(path, e))?;
-            let value = serde_json::from_slice(&m.data)
-                .map_err(|e| bad(path, format!("{}: {e}", m.channel.topic)))?;
-            by_topic
-                .entry(m.channel.topic.clone())
-                .or_default()
-                .push(Msg { value });
+        let total = bytes.len();
+        let mut reader = LinearReader::new_with_options(
+            LinearReaderOptions::default()
+                .with_skip_end_magic(true)
+                .with_validate_chunk_crcs(true)
+                .with_record_length_limit(total),
+        );
+        let mut log = Self {
+            by_topic: HashMap::new(),
+            attachments: HashMap::new(),
+        };
+        let mut channels: HashMap<u16, String> = HashMap::new();
+        let mut scan = Scan {
+            messages: 0,
+            last_t_s: 0.0,
+            footer: false,
+            stopped: None,
+            cut: false,
+        };
+        let mut fed = 0usize;
+        while let Some(event) = reader.next_event() {
+            let record = match event {
+                Ok(LinearReadEvent::ReadRequest(n)) => {
+                    let n = n.min(total - fed);
+                    reader.insert(n).copy_from_slice(&bytes[fed..fed + n]);
+                    reader.notify_read(n);
+                    fed += n;
+                    continue;
+                }
+                Ok(LinearReadEvent::Record { opcode, data }) => mcap::parse_record(opcode, data),
+                Err(e) => Err(e),
+            };
+            match record {
+                Ok(Record::Channel(c)) => {
+                    channels.insert(c.id, c.topic);
+                }
+                Ok(Record::Message { header, data }) => {
+                    let Some(topic) = channels.get(&header.channel_id) else {
+                        scan.stopped = Some(format!(
+                            "a message on unknown channel {}",
+                            header.channel_id
+                        ));
+                        break;
+                    };
+                    let value = serde_json::from_slice(&data)
+                        .map_err(|e| bad(path, format!("{topic}: {e}")))?;
+                    log.by_topic
+                        .entry(topic.clone())
+                        .or_default()
+                        .push(Msg { value });
+                    scan.messages += 1;
+                    scan.last_t_s = scan.last_t_s.max(header.log_time as f64 * 1e-9);
+                }
+                Ok(Record::Attachment { header, data, .. }) => {
+                    log.attachments.insert(header.name, data.into_owned());
+                }
+                Ok(Record::Footer(_)) => scan.footer = true,
+                Ok(_) => {}
+                Err(e) => {
+                    scan.cut = matches!(e, mcap::McapError::UnexpectedEof) && fed == total;
+                    scan.stopped = Some(format!("near byte {fed} of {total}: {e}"));
+                    break;
+                }
+            }
         }
-        Ok(Self { by_topic, bytes })
+        if scan.messages == 0 && (scan.stopped.is_some() || !scan.footer) {
+            return Err(bad(
+                path,
+                scan.stopped
+                    .unwrap_or_else(|| "truncated before its first message".into()),
+            ));
+        }
+        let damage = match &scan.stopped {
+            None if scan.footer => None,
+            _ if scan.cut || scan.stopped.is_none() => Some("truncated (no summary)".to_string()),
+            Some(e) => Some(format!("damaged ({e})")),
+            None => None,
+        };
+        if let Some(damage) = damage {
+            use std::io::Write;
+            let _ = writeln!(
+                std::io::stderr(),
+                "warning: {}: {damage}; recovered {} messages up to t = {:.1} s",
+                path.display(),
+                scan.messages,
+                scan.last_t_s
+            );
+        }
+        Ok(log)
     }
 
     /// The messages of `topic`, in log order.
@@ -55,13 +156,42 @@ impl SessionLog {
 
     /// The data of attachment `name`.
     pub fn attachment(&self, name: &str) -> Option<Vec<u8>> {
-        let summary = mcap::Summary::read(&self.bytes).ok()??;
-        let index = summary.attachment_indexes.iter().find(|a| a.name == name)?;
-        mcap::read::attachment(&self.bytes, index)
-            .ok()
-            .map(|a| a.data.into_owned())
+        self.attachments.get(name).cloned()
     }
 }
+
+/// Reads at most `limit` bytes of `path`; a longer file (or an endless one
+/// such as `/dev/zero`) is refused with a message naming the limit and
+/// `what` the file is, before more than `limit + 1` bytes are read.
+pub fn read_bounded(path: &Path, limit: u64, what: &str) -> Result<Vec<u8>, String> {
+    use std::io::Read;
+    let file = std::fs::File::open(path).map_err(|e| format!("cannot read it: {e}"))?;
+    let mut bytes = Vec::new();
+    file.take(limit + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| format!("cannot read it: {e}"))?;
+    if bytes.len() as u64 > limit {
+        return Err(format!(
+            "larger than the {} a {what} may be; refused",
+            human_bytes(limit)
+        ));
+    }
+    Ok(bytes)
+}
+
+/// `n` bytes as `1 MiB`, `256 MiB`, or plain bytes.
+fn human_bytes(n: u64) -> String {
+    if n >= 1 << 30 && n.is_multiple_of(1 << 30) {
+        format!("{} GiB", n >> 30)
+    } else if n >= 1 << 20 && n.is_multiple_of(1 << 20) {
+        format!("{} MiB", n >> 20)
+    } else {
+        format!("{n} bytes")
+    }
+}
+
+/// Largest CSV record read, bytes (256 MiB: hours of 1 kHz samples).
+pub const MAX_CSV_BYTES: u64 = 256 << 20;
 
 /// The numeric columns of a CSV with a header line: each of `required`
 /// (missing: an error naming it), and each of `optional` that is present.
@@ -71,8 +201,10 @@ pub fn read_csv(
     required: &[&str],
     optional: &[&str],
 ) -> Result<HashMap<String, Vec<f64>>, CliError> {
-    let text = std::fs::read_to_string(path)
+    let bytes = read_bounded(path, MAX_CSV_BYTES, "CSV file")
         .map_err(|e| CliError::Usage(format!("{}: {e}", path.display())))?;
+    let text = String::from_utf8(bytes)
+        .map_err(|e| CliError::Usage(format!("{}: not UTF-8 text: {e}", path.display())))?;
     let mut lines = text.lines();
     let header: Vec<&str> = lines
         .next()

@@ -92,6 +92,75 @@ impl Default for SensorParams {
     }
 }
 
+/// The physical range of one configuration key: values outside
+/// `min..=max` are refused by [`ModelConfig::validate`] with `reason`, which
+/// states the range and its unit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KeyRange {
+    /// Full key, `section.name`.
+    pub key: &'static str,
+    /// Smallest accepted value.
+    pub min: f64,
+    /// Largest accepted value.
+    pub max: f64,
+    /// Unit of `min` and `max`.
+    pub unit: &'static str,
+    /// The refusal, naming the range: "must be within 1e-3 to 10 m".
+    pub reason: &'static str,
+}
+
+macro_rules! range {
+    ($key:literal, $min:literal, $max:literal, $unit:literal) => {
+        KeyRange {
+            key: $key,
+            min: $min,
+            max: $max,
+            unit: $unit,
+            reason: concat!(
+                "is outside its physical range ",
+                stringify!($min),
+                " to ",
+                stringify!($max),
+                " ",
+                $unit
+            ),
+        }
+    };
+}
+
+/// The physical range of every key, in the order of [`ModelConfig::KEYS`].
+/// Wide enough for any wire, rig and sensor this project can drive (from a
+/// 1 µm fibre to a 10 mm bar, cryogenic to boiling coolant), narrow enough
+/// that no accepted value makes the model overflow (`tanh.h = 1e308` gave an
+/// infinite strain). Sign and ordering rules of each section
+/// (`ct_r_c > ct_l_c`, `A_f > A_s`, …) are checked as well.
+pub const RANGES: &[KeyRange] = &[
+    range!("wire.length_m", 1e-3, 10.0, "m"),
+    range!("wire.diameter_m", 1e-6, 1e-2, "m"),
+    range!("wire.density_kg_per_m3", 1000.0, 20000.0, "kg/m³"),
+    range!("wire.specific_heat_j_per_kg_k", 100.0, 5000.0, "J/(kg·K)"),
+    range!("wire.resistance_ohm", 1e-3, 1e4, "Ω"),
+    range!("wire.convection_w_per_m2_k", 0.1, 1e5, "W/(m²·K)"),
+    range!("wire.ambient_c", -100.0, 200.0, "°C"),
+    range!("supply.max_voltage_v", 0.01, 100.0, "V"),
+    range!("tanh.h", 1e-4, 0.1, "strain fraction"),
+    range!("tanh.ct_l_c", -100.0, 300.0, "°C"),
+    range!("tanh.ct_r_c", -100.0, 300.0, "°C"),
+    range!("tanh.a_h_per_c", 1e-3, 10.0, "1/°C"),
+    range!("tanh.s_h_per_c", -1e-3, 1e-3, "strain fraction/°C"),
+    range!("tanh.c_s", -0.1, 0.1, "strain fraction"),
+    range!("preisach.m_s_c", -100.0, 300.0, "°C"),
+    range!("preisach.m_f_c", -100.0, 300.0, "°C"),
+    range!("preisach.a_s_c", -100.0, 300.0, "°C"),
+    range!("preisach.a_f_c", -100.0, 300.0, "°C"),
+    range!("preisach.strain_min", -0.1, 0.1, "strain fraction"),
+    range!("preisach.strain_max", -0.1, 0.1, "strain fraction"),
+    range!("sensors.thermocouple_c_per_count", 1e-6, 10.0, "°C/count"),
+    range!("sensors.thermocouple_offset_c", -1000.0, 1000.0, "°C"),
+    range!("sensors.position_mm_per_count", 1e-7, 1.0, "mm/count"),
+    range!("sensors.position_zero_counts", -2e9, 2e9, "counts"),
+];
+
 /// Every model constant, as read from a `--config` TOML file. Missing keys
 /// take the thesis defaults; unknown keys are an error.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -186,13 +255,26 @@ impl ModelConfig {
         copy.field_mut(key).map(|v| *v)
     }
 
-    /// Checks every section; the error names the offending key.
+    /// The physical range of `key` (`section.name`), if it has one.
+    pub fn range(key: &str) -> Option<&'static KeyRange> {
+        RANGES.iter().find(|r| r.key == key)
+    }
+
+    /// Checks every section, then every key against its physical range
+    /// ([`RANGES`]); the error names the offending key, its value and, for
+    /// a range, the range.
     pub fn validate(&self) -> Result<(), ParamError> {
         self.wire.validate()?;
         self.supply.validate()?;
         self.tanh.validate()?;
         self.preisach.validate()?;
         self.sensors.validate()?;
+        for r in RANGES {
+            let v = self.get(r.key).unwrap_or(f64::NAN);
+            if !(v >= r.min && v <= r.max) {
+                return Err(ParamError::new(r.key, v, r.reason));
+            }
+        }
         Ok(())
     }
 }
@@ -200,6 +282,37 @@ impl ModelConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_key_has_a_range_that_holds_its_default() {
+        let keys: Vec<&str> = RANGES.iter().map(|r| r.key).collect();
+        assert_eq!(keys, ModelConfig::KEYS, "one range per key, in order");
+        let cfg = ModelConfig::default();
+        for r in RANGES {
+            let v = cfg.get(r.key).expect("known key");
+            assert!(r.min < r.max && (r.min..=r.max).contains(&v), "{}", r.key);
+        }
+        cfg.validate().expect("defaults are valid");
+    }
+
+    #[test]
+    fn out_of_range_values_are_refused_by_key_and_range() {
+        let mut cfg = ModelConfig::default();
+        cfg.tanh.h = 1e308;
+        let e = cfg.validate().expect_err("refused");
+        assert_eq!(e.key, "tanh.h");
+        assert_eq!(e.value, 1e308);
+        assert_eq!(
+            e.reason,
+            "is outside its physical range 1e-4 to 0.1 strain fraction"
+        );
+        let mut cfg = ModelConfig::default();
+        cfg.sensors.thermocouple_c_per_count = -0.01;
+        assert_eq!(
+            cfg.validate().expect_err("refused").key,
+            "sensors.thermocouple_c_per_count"
+        );
+    }
 
     #[test]
     fn every_key_reaches_a_distinct_field() {

@@ -14,7 +14,7 @@ pub mod tanh;
 pub mod thermal;
 pub mod wire;
 
-pub use config::{ModelConfig, SensorParams, SupplyParams};
+pub use config::{KeyRange, ModelConfig, RANGES, SensorParams, SupplyParams};
 pub use error::ParamError;
 pub use hysteresis::{Hysteresis, major_branch_temperature, temperature_for_strain};
 pub use memory::{Direction, ReversalMemory};

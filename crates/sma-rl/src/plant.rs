@@ -132,7 +132,9 @@ impl core::fmt::Display for SimError {
             SimError::Voltage(v) => write!(f, "voltage {v} V is outside the supply range"),
             SimError::Unreachable { strain, branch } => write!(
                 f,
-                "strain {:.4} % cannot be reached by {} ",
+                "strain {:.4} % cannot be reached by {} between the coolant temperature \
+                 (config key wire.ambient_c) and the steady state at the supply limit \
+                 (config key supply.max_voltage_v)",
                 strain * 100.0,
                 branch.name()
             ),

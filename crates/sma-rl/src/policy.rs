@@ -6,11 +6,21 @@
 //! JSON, `"format": "sma-policy"`, `"version": 1`.
 //!
 //! A **checkpoint** holds the whole Q table, for resuming and warm starts:
-//! the 8 bytes `SMAQTBL1`, a little-endian `u32` length and that many bytes of
-//! JSON header (grids, metadata), then the Q values as little-endian `f32`,
-//! `(state, action, goal)` row-major, then the try counts as little-endian
-//! `u16`, `(state, action)` row-major.
+//! the 8 bytes `SMAQTBL2`, a little-endian `u32` length and that many bytes of
+//! JSON header (grids, metadata, and the run's parameters as `flag → value`
+//! so that a resume can refuse changed flags), then the Q values as
+//! little-endian `f32`, `(state, action, goal)` row-major, then the try
+//! counts as little-endian `u16`, `(state, action)` row-major, then the
+//! CRC-32 (ISO-HDLC) of every byte before it, little-endian `u32`. A
+//! checkpoint whose CRC does not match is refused; so is the older
+//! `SMAQTBL1` format, which had no CRC.
+//!
+//! [`Policy::save`] and [`save_checkpoint`] write atomically (a unique
+//! temporary file in the same directory, synced, renamed over the target);
+//! the `sma` command writes the bytes of [`Policy::to_json`] and
+//! [`encode_checkpoint`] through its own atomic-write helper.
 
+use std::collections::BTreeMap;
 use std::io::{Read, Write};
 use std::path::Path;
 
@@ -24,7 +34,8 @@ use crate::space::{Discretisation, Space};
 pub const POLICY_FORMAT: &str = "sma-policy";
 /// The policy file version this crate reads and writes.
 pub const POLICY_VERSION: u32 = 1;
-const CHECKPOINT_MAGIC: &[u8; 8] = b"SMAQTBL1";
+const CHECKPOINT_MAGIC: &[u8; 8] = b"SMAQTBL2";
+const CHECKPOINT_MAGIC_V1: &[u8; 8] = b"SMAQTBL1";
 
 /// Where a policy came from.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -150,10 +161,18 @@ impl Policy {
         )
     }
 
-    /// Writes the policy as JSON.
+    /// The policy file's text: one line of JSON and a newline.
+    pub fn to_json(&self) -> Result<String, PolicyError> {
+        let text = serde_json::to_string(self).map_err(|e| PolicyError::Corrupt {
+            path: "policy".into(),
+            message: e.to_string(),
+        })?;
+        Ok(text + "\n")
+    }
+
+    /// Writes the policy as JSON, atomically.
     pub fn save(&self, path: &Path) -> Result<(), PolicyError> {
-        let text = serde_json::to_string(self).map_err(|e| corrupt(path, e.to_string()))?;
-        std::fs::write(path, text + "\n").map_err(|e| io(path, e))
+        write_atomic(path, self.to_json()?.as_bytes())
     }
 
     /// Reads and checks a policy file.
@@ -226,24 +245,88 @@ impl Policy {
     }
 }
 
+/// Writes `bytes` to `path` through a temporary file with a unique name in
+/// the same directory (created exclusively, so it never touches another
+/// file), synced, then renamed over `path`: a crash leaves the old file or
+/// the new one, never a partial one.
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PolicyError> {
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
+    let mut attempt = 0u32;
+    let (tmp, mut f) = loop {
+        let tmp = dir.join(format!(
+            ".{name}.{}-{nanos:x}-{attempt}.tmp",
+            std::process::id()
+        ));
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&tmp)
+        {
+            Ok(f) => break (tmp, f),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists && attempt < 100 => {
+                attempt += 1;
+            }
+            Err(e) => return Err(io(&tmp, e)),
+        }
+    };
+    let result = f
+        .write_all(bytes)
+        .and_then(|()| f.sync_all())
+        .and_then(|()| std::fs::rename(&tmp, path));
+    if let Err(e) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(io(path, e));
+    }
+    Ok(())
+}
+
 #[derive(serde::Serialize, serde::Deserialize)]
 struct CheckpointHeader {
     disc: Discretisation,
     metadata: Metadata,
+    #[serde(default)]
+    run: BTreeMap<String, String>,
 }
 
-/// Writes the full Q table with its grids and metadata.
-pub fn save_checkpoint(
-    path: &Path,
+/// A checkpoint's contents.
+#[derive(Debug, Clone)]
+pub struct Checkpoint {
+    /// The Q table with its grids.
+    pub table: QTable,
+    /// Provenance; `episodes` is how many were done.
+    pub metadata: Metadata,
+    /// The parameters of the run that wrote it, `flag → value` as the
+    /// writer chose to record them (`sma learn` records every flag that
+    /// shapes the run), so that a resume can refuse different ones.
+    pub run: BTreeMap<String, String>,
+}
+
+/// The bytes of a checkpoint (see the module docs for the layout).
+pub fn encode_checkpoint(
     table: &QTable,
     metadata: &Metadata,
-) -> Result<(), PolicyError> {
+    run: &BTreeMap<String, String>,
+) -> Result<Vec<u8>, PolicyError> {
     let header = CheckpointHeader {
         disc: table.disc.clone(),
         metadata: metadata.clone(),
+        run: run.clone(),
     };
-    let json = serde_json::to_vec(&header).map_err(|e| corrupt(path, e.to_string()))?;
-    let mut bytes = Vec::with_capacity(12 + json.len() + 4 * table.q.len());
+    let json = serde_json::to_vec(&header).map_err(|e| PolicyError::Corrupt {
+        path: "checkpoint".into(),
+        message: e.to_string(),
+    })?;
+    let mut bytes = Vec::with_capacity(16 + json.len() + 4 * table.q.len() + 2 * table.tries.len());
     bytes.extend_from_slice(CHECKPOINT_MAGIC);
     bytes.extend_from_slice(&(json.len() as u32).to_le_bytes());
     bytes.extend_from_slice(&json);
@@ -253,29 +336,69 @@ pub fn save_checkpoint(
     for n in &table.tries {
         bytes.extend_from_slice(&n.to_le_bytes());
     }
-    let tmp = path.with_extension("partial");
-    let mut f = std::fs::File::create(&tmp).map_err(|e| io(&tmp, e))?;
-    f.write_all(&bytes).map_err(|e| io(&tmp, e))?;
-    f.sync_all().map_err(|e| io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| io(path, e))
+    let crc = crate::image::crc32(&bytes);
+    bytes.extend_from_slice(&crc.to_le_bytes());
+    Ok(bytes)
+}
+
+/// Writes the full Q table with its grids and metadata, atomically.
+pub fn save_checkpoint(
+    path: &Path,
+    table: &QTable,
+    metadata: &Metadata,
+) -> Result<(), PolicyError> {
+    let bytes = encode_checkpoint(table, metadata, &BTreeMap::new())
+        .map_err(|e| corrupt(path, e.to_string()))?;
+    write_atomic(path, &bytes)
 }
 
 /// Whether `path` starts like a checkpoint.
 pub fn is_checkpoint(path: &Path) -> Result<bool, PolicyError> {
     let mut f = std::fs::File::open(path).map_err(|e| io(path, e))?;
     let mut magic = [0u8; 8];
-    Ok(f.read_exact(&mut magic).is_ok() && &magic == CHECKPOINT_MAGIC)
+    Ok(f.read_exact(&mut magic).is_ok()
+        && (&magic == CHECKPOINT_MAGIC || &magic == CHECKPOINT_MAGIC_V1))
 }
 
 /// Reads a checkpoint.
 pub fn load_checkpoint(path: &Path) -> Result<(QTable, Metadata), PolicyError> {
+    let c = read_checkpoint(path)?;
+    Ok((c.table, c.metadata))
+}
+
+/// Reads a checkpoint with the parameters of the run that wrote it.
+pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, PolicyError> {
     let bytes = std::fs::read(path).map_err(|e| io(path, e))?;
-    if bytes.len() < 12 || &bytes[..8] != CHECKPOINT_MAGIC {
-        return Err(corrupt(path, "does not start with SMAQTBL1"));
+    decode_checkpoint(&bytes, path)
+}
+
+/// Parses and checks checkpoint bytes; `path` names them in errors.
+pub fn decode_checkpoint(bytes: &[u8], path: &Path) -> Result<Checkpoint, PolicyError> {
+    if bytes.starts_with(CHECKPOINT_MAGIC_V1) {
+        return Err(corrupt(
+            path,
+            "an SMAQTBL1 checkpoint of an older sma, which carries no CRC; it is not read \
+             (learn again, or warm-start from its policy file with --init)",
+        ));
+    }
+    if bytes.len() < 16 || &bytes[..8] != CHECKPOINT_MAGIC {
+        return Err(corrupt(path, "does not start with SMAQTBL2"));
+    }
+    let (bytes, crc) = bytes.split_at(bytes.len() - 4);
+    let saved = u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]);
+    let computed = crate::image::crc32(bytes);
+    if saved != computed {
+        return Err(corrupt(
+            path,
+            format!(
+                "CRC-32 mismatch (stored {saved:#010x}, computed {computed:#010x}): \
+                 the file is damaged or truncated"
+            ),
+        ));
     }
     let n = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize;
     let json = bytes
-        .get(12..12 + n)
+        .get(12..12usize.saturating_add(n))
         .ok_or_else(|| corrupt(path, "truncated header"))?;
     let header: CheckpointHeader =
         serde_json::from_slice(json).map_err(|e| corrupt(path, e.to_string()))?;
@@ -286,13 +409,18 @@ pub fn load_checkpoint(path: &Path) -> Result<(QTable, Metadata), PolicyError> {
         d.action_voltages_v.len(),
         d.goal_nodes.len(),
     );
-    if body.len() != 4 * ns * na * ng + 2 * ns * na {
+    let need = ns.checked_mul(na).and_then(|sa| {
+        sa.checked_mul(ng)?
+            .checked_mul(4)?
+            .checked_add(sa.checked_mul(2)?)
+    });
+    if need != Some(body.len()) {
         return Err(corrupt(
             path,
             format!(
                 "body has {} bytes, its grids need {}",
                 body.len(),
-                4 * ns * na * ng + 2 * ns * na
+                need.map_or("more than memory holds".into(), |n| n.to_string())
             ),
         ));
     }
@@ -311,5 +439,9 @@ pub fn load_checkpoint(path: &Path) -> Result<(QTable, Metadata), PolicyError> {
             "Q table size does not match its grids, or holds non-finite values",
         )
     })?;
-    Ok((table, header.metadata))
+    Ok(Checkpoint {
+        table,
+        metadata: header.metadata,
+        run: header.run,
+    })
 }

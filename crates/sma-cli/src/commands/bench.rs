@@ -131,33 +131,43 @@ pub fn run(cfg: &ModelConfig, args: &BenchArgs) -> Result<(), CliError> {
 
     let daq = daq_figures(cfg).map_err(|e| CliError::Plant(format!("DAQ benchmark: {e}")))?;
 
-    println!("{:<28} {:>12} {:>10}", "figure", "measured", "target");
-    println!(
+    crate::outln!("{:<28} {:>12} {:>10}", "figure", "measured", "target")?;
+    crate::outln!(
         "{:<28} {:>9.1} ns {:>10}",
-        "tanh update", tanh_ns, "≤ 50 ns"
-    );
-    println!(
+        "tanh update",
+        tanh_ns,
+        "≤ 50 ns"
+    )?;
+    crate::outln!(
         "{:<28} {:>9.1} ns {:>10}",
-        "wire hold (tanh)", hold_ns, "≤ 100 ns"
-    );
-    println!(
+        "wire hold (tanh)",
+        hold_ns,
+        "≤ 100 ns"
+    )?;
+    crate::outln!(
         "{:<28} {:>9.1} ns {:>10}",
-        "Preisach update", preisach_ns, "≤ 1000 ns"
-    );
-    println!(
+        "Preisach update",
+        preisach_ns,
+        "≤ 1000 ns"
+    )?;
+    crate::outln!(
         "{:<28} {:>9.4} ms {:>10}",
-        "Preisach major loop (1000 pt)", major_ms, "≤ 1 ms"
-    );
-    println!(
+        "Preisach major loop (1000 pt)",
+        major_ms,
+        "≤ 1 ms"
+    )?;
+    crate::outln!(
         "{:<28} {:>9.0} /s",
-        "learning transitions", transitions_per_s
-    );
-    println!("{:<28} {:>9.0} µs", "DAQ round trip p50 (pty)", daq.p50_us);
-    println!("{:<28} {:>9.0} µs", "DAQ round trip p99 (pty)", daq.p99_us);
-    println!(
+        "learning transitions",
+        transitions_per_s
+    )?;
+    crate::outln!("{:<28} {:>9.0} µs", "DAQ round trip p50 (pty)", daq.p50_us)?;
+    crate::outln!("{:<28} {:>9.0} µs", "DAQ round trip p99 (pty)", daq.p99_us)?;
+    crate::outln!(
         "{:<28} {:>9.0} /s",
-        "DAQ streamed frames (pty)", daq.frames_per_s
-    );
+        "DAQ streamed frames (pty)",
+        daq.frames_per_s
+    )?;
 
     if let Some(path) = &args.json {
         write_json(

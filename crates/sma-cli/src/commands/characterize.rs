@@ -243,15 +243,15 @@ pub fn run(_cfg: &ModelConfig, args: &CharacterizeArgs) -> Result<(), CliError> 
     }
     let c = characterize(&points);
     let majors = c.loops.iter().filter(|l| l.kind == "major").count();
-    println!(
+    crate::outln!(
         "{} points, {} loops ({majors} major, {} minor); strain {:.3}–{:.3} %",
         c.points,
         c.loops.len(),
         c.loops.len() - majors,
         c.min_strain_pct,
         c.max_strain_pct
-    );
-    println!(
+    )?;
+    crate::outln!(
         "A_s {}, A_f {} ({} complete heating branches); M_s {}, M_f {} ({} complete cooling branches); \
          criterion: {} % of the strain range from either end",
         fmt(c.a_s_c),
@@ -261,16 +261,16 @@ pub fn run(_cfg: &ModelConfig, args: &CharacterizeArgs) -> Result<(), CliError> 
         fmt(c.m_f_c),
         c.cooling_branches,
         LEVEL * 100.0
-    );
+    )?;
     for (i, l) in c.loops.iter().enumerate() {
-        println!(
+        crate::outln!(
             "  loop {:>3}: {:5}  ΔT {:6.2} °C  Δε {:5.3} %  area {:7.2} °C·%",
             i + 1,
             l.kind,
             l.temperature_span_c,
             l.strain_span_pct,
             l.area_c_pct
-        );
+        )?;
     }
     if let Some(path) = &args.json {
         let value = serde_json::to_value(&c).map_err(|e| CliError::Plant(e.to_string()))?;

@@ -1,6 +1,7 @@
 //! `sma virtual-daq` (a simulated rig on a pseudo-terminal) and `sma ports`.
 
 use std::io::Write;
+use std::path::Path;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 
@@ -71,7 +72,7 @@ pub fn run(cfg: &ModelConfig, args: &VirtualDaqArgs) -> Result<(), CliError> {
         // the terminal lives as long as the master side does.
         drop(slave);
         if let Some(link) = &args.link {
-            let _ = std::fs::remove_file(link);
+            replace_link(link)?;
             std::os::unix::fs::symlink(&path, link)
                 .map_err(|e| CliError::io(link.display().to_string(), e))?;
         }
@@ -94,7 +95,10 @@ pub fn run(cfg: &ModelConfig, args: &VirtualDaqArgs) -> Result<(), CliError> {
         })
         .await;
         if let Some(link) = &args.link {
-            let _ = std::fs::remove_file(link);
+            // Only our own link: another server may have replaced it meanwhile.
+            if std::fs::read_link(link).is_ok_and(|t| t == Path::new(&path)) {
+                let _ = std::fs::remove_file(link);
+            }
         }
         served.map_err(|e| CliError::io(path.clone(), e))
     })?;
@@ -105,14 +109,47 @@ pub fn run(cfg: &ModelConfig, args: &VirtualDaqArgs) -> Result<(), CliError> {
     Ok(())
 }
 
+/// Makes room for `--link`: nothing there, or a symbolic link to a
+/// pseudo-terminal (a stale one of an earlier `virtual-daq`) that is
+/// removed. Anything else (a file, a directory, a link elsewhere) is the
+/// user's and is refused, never deleted.
+fn replace_link(link: &Path) -> Result<(), CliError> {
+    let refuse = |what: &str| {
+        CliError::Usage(format!(
+            "--link {}: {what}; it is not removed (give another path, or remove it yourself)",
+            link.display()
+        ))
+    };
+    match std::fs::symlink_metadata(link) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(CliError::io(link.display().to_string(), e)),
+        Ok(m) if m.file_type().is_symlink() => {
+            let target = std::fs::read_link(link)
+                .map_err(|e| CliError::io(link.display().to_string(), e))?;
+            if target.starts_with("/dev/pts") {
+                std::fs::remove_file(link).map_err(|e| CliError::io(link.display().to_string(), e))
+            } else {
+                Err(refuse(&format!(
+                    "exists and is a link to {}, not to a pseudo-terminal",
+                    target.display()
+                )))
+            }
+        }
+        Ok(m) if m.is_dir() => Err(refuse("exists and is a directory")),
+        Ok(_) => Err(refuse("exists and is a file")),
+    }
+}
+
 /// Runs `sma ports`.
 pub fn ports() -> Result<(), CliError> {
     let ports = sma_daq::driver::list_ports();
     if ports.is_empty() {
-        println!("no serial ports found (a virtual device: `sma virtual-daq` prints its port)");
+        crate::outln!(
+            "no serial ports found (a virtual device: `sma virtual-daq` prints its port)"
+        )?;
     }
     for p in ports {
-        println!("{p}");
+        crate::outln!("{p}")?;
     }
     Ok(())
 }

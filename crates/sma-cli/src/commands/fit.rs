@@ -110,9 +110,68 @@ fn apply_thermal(cfg: &mut ModelConfig, f: &ThermalFit) {
     w.ambient_c = f.ambient_c;
 }
 
+/// Largest RMS error of a tanh or Preisach fit that is still a fit, as a
+/// fraction of the strain range (the thesis' fits: 0.03 and 0.14). Above
+/// it the record does not follow the model, and nothing is written.
+pub const MAX_RMS_NORMALIZED: f64 = 0.25;
+/// Largest RMS error of a thermal fit that is still a fit, °C (a
+/// thermocouple's noise is well below 1 °C).
+pub const MAX_THERMAL_RMS_C: f64 = 10.0;
+
+/// Refuses a record whose time column goes backwards: the fits assume
+/// samples in time order. `row` counts as the file does: CSV lines from 2
+/// (after the header), MCAP samples from 1.
+fn check_time_order(path: &Path, t_s: &[f64]) -> Result<(), CliError> {
+    let csv = !path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+    let mut last: Option<(usize, f64)> = None;
+    for (i, &t) in t_s.iter().enumerate().filter(|(_, t)| t.is_finite()) {
+        if let Some((j, before)) = last {
+            if t < before {
+                let (row, prev) = if csv {
+                    (format!("line {}", i + 2), format!("line {}", j + 2))
+                } else {
+                    (format!("sample {}", i + 1), format!("sample {}", j + 1))
+                };
+                return Err(CliError::Usage(format!(
+                    "--data {}: {row}: t_s {t} s is before {prev}'s {before} s; a record must be \
+                     in time order (this one is reversed or shuffled)",
+                    path.display()
+                )));
+            }
+        }
+        last = Some((i, t));
+    }
+    Ok(())
+}
+
+/// Refuses a fit whose RMS error is above `max`.
+fn check_rms(path: &Path, what: &str, rms: f64, max: f64, unit: &str) -> Result<(), CliError> {
+    if rms.is_finite() && rms <= max {
+        return Ok(());
+    }
+    Err(CliError::Usage(format!(
+        "--data {}: {what} fit has an RMS error of {}{unit}, above the {max}{unit} a usable fit \
+         has: the record does not follow the model (check its columns and units); nothing written",
+        path.display(),
+        crate::error::number(rms)
+    )))
+}
+
 /// Runs `sma fit`.
 pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
+    let outputs: Vec<(&str, &Path)> = [
+        ("--out", &args.out),
+        ("--json", &args.json),
+        ("--plot", &args.plot),
+    ]
+    .into_iter()
+    .filter_map(|(f, p)| p.as_deref().map(|p| (f, p)))
+    .collect();
+    crate::atomic::check_outputs(&outputs)?;
     let data = read(&args.data)?;
+    check_time_order(&args.data, &data.t_s)?;
     let fail = |what: &str, e: sma_model::fit::FitError| {
         CliError::Usage(format!("--data {}: {what}: {e}", args.data.display()))
     };
@@ -129,8 +188,15 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
         .collect();
     if matches!(args.model, What::Tanh | What::All) {
         let f = fit_tanh(&points).map_err(|e| fail("tanh fit", e))?;
+        check_rms(
+            &args.data,
+            "the tanh",
+            f.rms_normalized_error,
+            MAX_RMS_NORMALIZED,
+            " of the strain range",
+        )?;
         out_cfg.tanh = f.params;
-        println!(
+        crate::outln!(
             "tanh: H {:.4} %, ct_l {:.2} °C, ct_r {:.2} °C, a_h {:.4} /°C, s_h {:.2e} /°C, c_s {:.4} %; \
              max normalized error {:.4}, RMS {:.4} over {} points (thesis: 0.03)",
             f.params.h * 100.0,
@@ -142,7 +208,7 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
             f.max_normalized_error,
             f.rms_normalized_error,
             f.points
-        );
+        )?;
         report.insert(
             "tanh".into(),
             json!({"h": f.params.h, "ct_l_c": f.params.ct_l_c, "ct_r_c": f.params.ct_r_c, "a_h_per_c": f.params.a_h_per_c,
@@ -155,9 +221,16 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
     if matches!(args.model, What::Preisach | What::All) {
         match fit_preisach(&points) {
             Ok(f) => {
+                check_rms(
+                    &args.data,
+                    "the Preisach",
+                    f.rms_normalized_error,
+                    MAX_RMS_NORMALIZED,
+                    " of the strain range",
+                )?;
                 out_cfg.preisach = f.params;
                 let p = &f.params;
-                println!(
+                crate::outln!(
                     "Preisach: M_s {:.2}, M_f {:.2}, A_s {:.2}, A_f {:.2} °C, strain {:.4}–{:.4} %; \
                      max normalized error {:.4}, RMS {:.4} over {} points (thesis: 0.14 vs its rig)",
                     p.m_s_c,
@@ -169,7 +242,7 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
                     f.max_normalized_error,
                     f.rms_normalized_error,
                     f.points
-                );
+                )?;
                 report.insert(
                     "preisach".into(),
                     json!({"m_s_c": p.m_s_c, "m_f_c": p.m_f_c, "a_s_c": p.a_s_c, "a_f_c": p.a_f_c,
@@ -193,8 +266,9 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
             .collect();
         match fit_thermal(&samples) {
             Ok(f) => {
+                check_rms(&args.data, "the thermal", f.rms_c, MAX_THERMAL_RMS_C, " °C")?;
                 apply_thermal(&mut out_cfg, &f);
-                println!(
+                crate::outln!(
                     "thermal: τ {:.3} s, gain {:.3} °C/V², ambient {:.2} °C (RMS {:.3} °C over {} points) → \
                      convection {:.1} W/(m²·K), resistance {:.3} Ω",
                     f.time_constant_s,
@@ -204,7 +278,7 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
                     f.points,
                     out_cfg.wire.convection_w_per_m2_k,
                     out_cfg.wire.resistance_ohm
-                );
+                )?;
                 report.insert(
                     "thermal".into(),
                     json!({"time_constant_s": f.time_constant_s, "gain_c_per_v2": f.gain_c_per_v2, "ambient_c": f.ambient_c,

@@ -12,7 +12,9 @@ use sma_rl::learn::{
     ActionRecord, Algorithm, EpisodeRecord, LearnConfig, Observer, QTable, Schedule, Start, learn,
 };
 use sma_rl::plant::{Branch, SensorNoise};
-use sma_rl::policy::{Metadata, Policy, is_checkpoint, load_checkpoint, save_checkpoint};
+use sma_rl::policy::{
+    Metadata, Policy, encode_checkpoint, is_checkpoint, load_checkpoint, read_checkpoint,
+};
 use sma_rl::space::{Discretisation, GOAL_RANGE, Space};
 
 use super::plant::AnyPlant;
@@ -71,8 +73,10 @@ pub struct LearnArgs {
     /// Log the session (samples, actions, episodes, goals, policy) to MCAP.
     #[arg(long, value_name = "FILE.mcap")]
     log: Option<PathBuf>,
-    /// Continue an interrupted run from its checkpoint (same flags; the
-    /// episode count and ε schedule continue).
+    /// Continue an interrupted run from its checkpoint: it runs what is left
+    /// of `--episodes` (the episode count and ε schedule continue) and
+    /// refuses flags that differ from the run that wrote the checkpoint
+    /// (seed, hold, goals, tolerance, …) or a checkpoint whose CRC fails.
     #[arg(long, value_name = "CHECKPOINT")]
     resume: Option<PathBuf>,
     /// Step size η.
@@ -104,6 +108,10 @@ pub struct LearnArgs {
     #[arg(long)]
     quiet: bool,
 }
+
+/// Most evaluation cases of one run (`--cases`, `--eval-cases`): each is
+/// kept in memory for the report.
+pub const MAX_CASES: usize = 1_000_000;
 
 /// Sensor noise of the simulated plant.
 #[derive(Debug, Args, Clone, Copy)]
@@ -351,6 +359,58 @@ fn initial_table(
     }
 }
 
+/// Where an interrupted run saves its checkpoint without `--checkpoint`:
+/// `--out` with the extension `.ckpt` (`--out` plus `.ckpt` if that is
+/// `--out` itself).
+fn default_checkpoint(out: &Path) -> PathBuf {
+    let p = out.with_extension("ckpt");
+    if p == out {
+        PathBuf::from(format!("{}.ckpt", out.display()))
+    } else {
+        p
+    }
+}
+
+/// The flags that shape a run, as a checkpoint records them; a resume
+/// refuses a checkpoint whose values differ (`--episodes` excepted: a
+/// resume may extend a run).
+fn run_params(args: &LearnArgs, episodes: u64) -> std::collections::BTreeMap<String, String> {
+    let goals = args.goals.as_ref().map_or("any".to_string(), |g| {
+        g.iter().map(f64::to_string).collect::<Vec<_>>().join(",")
+    });
+    [
+        ("--episodes", episodes.to_string()),
+        ("--seed", args.seed.to_string()),
+        ("--hold", args.hold.to_string()),
+        ("--goals", goals),
+        ("--tolerance", args.tolerance.to_string()),
+        ("--max-actions", args.max_actions.to_string()),
+        ("--space", format!("{:?}", args.space)),
+        ("--algorithm", format!("{:?}", args.algorithm)),
+        ("--eta", args.eta.to_string()),
+        ("--gamma", args.gamma.to_string()),
+        ("--schedule", args.schedule.clone()),
+        ("--start", format!("{:?}", args.start)),
+        ("--knn", args.knn.to_string()),
+        ("--noise-strain", args.noise.noise_strain.to_string()),
+        (
+            "--noise-temperature",
+            args.noise.noise_temperature.to_string(),
+        ),
+        (
+            "--port",
+            if args.port.port.is_some() {
+                "a device".into()
+            } else {
+                "none (the simulated wire)".into()
+            },
+        ),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect()
+}
+
 /// Runs `sma learn`.
 pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     let tol = tolerance(args.tolerance)?;
@@ -367,6 +427,11 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     let eval_cases = args
         .eval_cases
         .unwrap_or(if args.port.port.is_some() { 20 } else { 500 });
+    if !(1..=MAX_CASES).contains(&eval_cases) {
+        return Err(CliError::Usage(format!(
+            "--eval-cases {eval_cases}: must be 1 to {MAX_CASES}"
+        )));
+    }
     if episodes == 0 {
         return Err(CliError::Usage("--episodes 0: must be at least 1".into()));
     }
@@ -426,6 +491,36 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         goals.as_deref(),
     );
     let mut learn_cfg = learn_cfg;
+    // Every output is checked before the first episode: an unwritable or
+    // clashing path fails now, not after hours of learning.
+    let default_checkpoint = default_checkpoint(&args.out);
+    let checkpoint_path = args.checkpoint.clone().unwrap_or(default_checkpoint);
+    let checkpoint_flag = if args.checkpoint.is_some() {
+        "--checkpoint"
+    } else {
+        "the checkpoint saved on interruption (--out with .ckpt)"
+    };
+    let mut outputs: Vec<(&str, &Path)> =
+        vec![("--out", &args.out), (checkpoint_flag, &checkpoint_path)];
+    if let Some(p) = &args.log {
+        outputs.push(("--log", p));
+    }
+    if let Some(p) = &args.json {
+        outputs.push(("--json", p));
+    }
+    crate::atomic::check_outputs(&outputs)?;
+    for (flag, input) in [("--resume", &args.resume), ("--init", &args.init)] {
+        let Some(input) = input else { continue };
+        for (out_flag, out) in outputs.iter().filter(|(f, _)| *f != checkpoint_flag) {
+            if crate::atomic::same_file(input, out) {
+                return Err(CliError::Usage(format!(
+                    "{flag} {} and {out_flag} name the same file; it would be overwritten",
+                    input.display()
+                )));
+            }
+        }
+    }
+    let run_params = run_params(args, episodes);
     let mut table = match &args.resume {
         Some(path) => {
             if args.init.is_some() {
@@ -434,15 +529,53 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
                 ));
             }
             let err = |e: sma_rl::policy::PolicyError| CliError::Usage(format!("--resume: {e}"));
-            let (table, meta) = load_checkpoint(path).map_err(err)?;
-            if table.disc != disc {
+            let ck = read_checkpoint(path).map_err(err)?;
+            for (flag, value) in &run_params {
+                if flag == "--episodes" {
+                    continue;
+                }
+                match ck.run.get(flag) {
+                    Some(was) if was == value => {}
+                    Some(was) => {
+                        return Err(CliError::Usage(format!(
+                            "--resume {}: {flag} {value} differs from the checkpoint's {flag} {was}; \
+                             a resume takes the flags of the run it continues",
+                            path.display()
+                        )));
+                    }
+                    None => {
+                        return Err(CliError::Usage(format!(
+                            "--resume {}: the checkpoint does not record {flag}; \
+                             only a checkpoint written by `sma learn` can be resumed",
+                            path.display()
+                        )));
+                    }
+                }
+            }
+            if ck.metadata.model != *cfg {
+                return Err(CliError::Usage(format!(
+                    "--resume {}: the model configuration (--config) differs from the one the \
+                     checkpoint was learned on",
+                    path.display()
+                )));
+            }
+            if ck.table.disc != disc {
                 return Err(CliError::Usage(format!(
                     "--resume {}: the checkpoint was learned with other grids (space, goals or tolerance) than these flags give",
                     path.display()
                 )));
             }
-            learn_cfg.done = meta.episodes;
-            table
+            if ck.metadata.episodes >= episodes {
+                return Err(CliError::Usage(format!(
+                    "--resume {}: the checkpoint already holds {} episodes, --episodes {episodes} \
+                     leaves none to run (give a larger --episodes to learn more)",
+                    path.display(),
+                    ck.metadata.episodes
+                )));
+            }
+            learn_cfg.done = ck.metadata.episodes;
+            learn_cfg.episodes = episodes - ck.metadata.episodes;
+            ck.table
         }
         None => initial_table(disc, args.init.as_deref(), args.gamma)?,
     };
@@ -456,7 +589,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     let begin = Instant::now();
     let stop = crate::signals::stop_flag();
     let mut progress = Progress {
-        bar: bar(episodes, args.quiet, "learning"),
+        bar: bar(learn_cfg.episodes, args.quiet, "learning"),
         recent: Default::default(),
         stop: stop.clone(),
         log,
@@ -488,16 +621,25 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     };
     let interrupted = outcome.as_ref().is_none_or(|o| o.interrupted) || failure.is_some();
     let policy = Policy::from_table(&table, args.knn, metadata.clone());
-    let save = |e: sma_rl::policy::PolicyError| CliError::Plant(e.to_string());
-    policy.save(&args.out).map_err(save)?;
+    // Both are attempted even if one fails (a full disk must not cost the
+    // checkpoint too); each write leaves its old file intact on failure.
+    let saved_policy = policy
+        .to_json()
+        .map_err(|e| CliError::Plant(e.to_string()))
+        .and_then(|text| crate::atomic::write(&args.out, text.as_bytes()));
     let checkpoint = match (&args.checkpoint, interrupted) {
         (Some(path), _) => Some(path.clone()),
-        (None, true) => Some(args.out.with_extension("ckpt")),
+        (None, true) => Some(checkpoint_path.clone()),
         (None, false) => None,
     };
-    if let Some(path) = &checkpoint {
-        save_checkpoint(path, &table, &metadata).map_err(save)?;
-    }
+    let saved_checkpoint = match &checkpoint {
+        Some(path) => encode_checkpoint(&table, &metadata, &run_params)
+            .map_err(|e| CliError::Plant(e.to_string()))
+            .and_then(|bytes| crate::atomic::write(path, &bytes)),
+        None => Ok(()),
+    };
+    saved_policy?;
+    saved_checkpoint?;
     let mut log = progress.log.take();
     if let Some(log) = &mut log {
         let text = serde_json::to_vec(&policy).map_err(|e| CliError::Plant(e.to_string()))?;
@@ -550,7 +692,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     }
     let wall_s = begin.elapsed().as_secs_f64();
 
-    println!(
+    crate::outln!(
         "learned {} episodes ({} successful) with {} plant actions (+{} holds to reach initial states) in {:.2} s; \
          held-out evaluation: {:.1} % of {} cases within ±{} % (mean {:.2} actions, max {}); policy → {}{}",
         outcome.episodes,
@@ -569,7 +711,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         } else {
             ""
         }
-    );
+    )?;
     if let Some(path) = &args.json {
         write_json(
             path,

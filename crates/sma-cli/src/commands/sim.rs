@@ -90,6 +90,11 @@ pub enum Initial {
     Austenite,
 }
 
+/// Most samples one run writes (a sweep's points, or a hold's samples over
+/// all holds): the trajectory is kept in memory for the plot, so a tiny
+/// `--step` or `--sample` must be refused, not abort out of memory.
+pub const MAX_SAMPLES: f64 = 10_000_000.0;
+
 fn usage(msg: String) -> CliError {
     CliError::Usage(msg)
 }
@@ -130,6 +135,16 @@ fn sweep(cfg: &ModelConfig, args: &SimArgs, temps: &[f64]) -> Result<(), CliErro
                 i + 1
             )));
         }
+    }
+    let span_c: f64 = temps.windows(2).map(|w| (w[1] - w[0]).abs()).sum();
+    if span_c / args.step > MAX_SAMPLES {
+        return Err(usage(format!(
+            "--step {}: the sweep would have {:e} points, at most {MAX_SAMPLES:e}; \
+             --step must be at least {:e} °C for these --temperatures",
+            args.step,
+            (span_c / args.step).ceil(),
+            span_c / MAX_SAMPLES
+        )));
     }
     let first = temps[0];
     let mut model = hysteresis(cfg, args.model, first);
@@ -214,6 +229,18 @@ fn sweep(cfg: &ModelConfig, args: &SimArgs, temps: &[f64]) -> Result<(), CliErro
 fn check_holds(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(), CliError> {
     positive("--hold", args.hold)?;
     positive("--sample", args.sample)?;
+    let total_s = args.hold * volts.len() as f64;
+    if total_s / args.sample > MAX_SAMPLES {
+        return Err(usage(format!(
+            "--sample {}: {} holds of {} s would give {:e} samples, at most {MAX_SAMPLES:e}; \
+             --sample must be at least {:e} s",
+            args.sample,
+            volts.len(),
+            args.hold,
+            (total_s / args.sample).ceil(),
+            total_s / MAX_SAMPLES
+        )));
+    }
     let max = cfg.supply.max_voltage_v;
     for (i, &v) in volts.iter().enumerate() {
         if !v.is_finite() || !(0.0..=max).contains(&v) {

@@ -178,10 +178,9 @@ pub fn export(args: &ExportArgs) -> Result<(), CliError> {
         );
     }
     let out = &args.out;
-    let io = |e| CliError::io(out.display().to_string(), e);
     match args.format {
-        Format::Bin => std::fs::write(out, &bytes).map_err(io)?,
-        Format::C => std::fs::write(out, c_source(&bytes, &img)).map_err(io)?,
+        Format::Bin => crate::atomic::write(out, &bytes)?,
+        Format::C => crate::atomic::write(out, c_source(&bytes, &img).as_bytes())?,
         Format::Json => {
             let policy = policy.ok_or_else(|| {
                 CliError::Usage(format!(
@@ -189,25 +188,25 @@ pub fn export(args: &ExportArgs) -> Result<(), CliError> {
                     args.policy.display()
                 ))
             })?;
-            policy
-                .save(out)
+            let text = policy
+                .to_json()
                 .map_err(|e| CliError::Usage(e.to_string()))?;
+            crate::atomic::write(out, text.as_bytes())?;
         }
-        Format::Csv => {
-            let file = std::fs::File::create(out).map_err(io)?;
-            let mut w = std::io::BufWriter::new(file);
-            write_csv(&mut w, &img).map_err(io)?;
-            w.flush().map_err(io)?;
-        }
+        Format::Csv => crate::atomic::write_with(out, |w| {
+            let mut w = std::io::BufWriter::new(w);
+            write_csv(&mut w, &img)?;
+            w.flush()
+        })?,
     }
-    println!(
+    crate::outln!(
         "{} → {} ({}): {}; program at {:#010x} (slot A) with a probe, or `sma flash`",
         args.policy.display(),
         out.display(),
         format!("{:?}", args.format).to_lowercase(),
         describe(&img),
         layout::SLOT_A_ADDR
-    );
+    )?;
     Ok(())
 }
 
@@ -365,7 +364,7 @@ pub fn flash(cfg: &ModelConfig, args: &FlashArgs) -> Result<(), CliError> {
                 img.crc32()
             )));
         }
-        println!(
+        crate::outln!(
             "{} → {}: {}; verified, active: {} ({:.1} s, {:.0} kB/s)",
             args.policy.display(),
             args.link.port,
@@ -373,7 +372,7 @@ pub fn flash(cfg: &ModelConfig, args: &FlashArgs) -> Result<(), CliError> {
             table_line(&info),
             elapsed,
             bytes.len() as f64 / elapsed.max(1e-9) / 1e3
-        );
+        )?;
         Ok(())
     })
 }
@@ -503,7 +502,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
     } else {
         "NOT reached"
     };
-    println!(
+    crate::outln!(
         "goal {:.3} ± {:.3} % {verdict} on the device: {:.3} % after {} action{} ({:.0} s device time, table {}); 0 V applied",
         goal * 100.0,
         tol * 100.0,
@@ -512,7 +511,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
         if report.actions == 1 { "" } else { "s" },
         duration_s,
         table_line(&table)
-    );
+    )?;
     if report.reached {
         Ok(())
     } else {

@@ -150,6 +150,12 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
             let n = args
                 .cases
                 .unwrap_or(if args.port.port.is_some() { 20 } else { 500 });
+            if !(1..=super::learn::MAX_CASES).contains(&n) {
+                return Err(CliError::Usage(format!(
+                    "--cases {n}: must be 1 to {}",
+                    super::learn::MAX_CASES
+                )));
+            }
             let mut c = random_cases(n, GOAL_RANGE, branches, args.seed);
             for (k, case) in c.iter_mut().enumerate() {
                 if let Some(g) = &goals {
@@ -216,14 +222,16 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
     if let Some(log) = watch.log.take() {
         log.finish()?;
     }
-    let mut report = result.map_err(|e| CliError::Usage(format!("--initial: {e}")))?;
+    // The plant's own error says what failed (an unreachable strain names
+    // the supply limit); it is not blamed on a flag.
+    let mut report = result.map_err(|e| CliError::Plant(e.to_string()))?;
     if let Some(e) = log_error {
         return Err(e);
     }
     let interrupted = report.cases.len() < cases.len();
     let mean_abs_err = report.cases.iter().map(|c| c.error_pct.abs()).sum::<f64>()
         / report.cases.len().max(1) as f64;
-    println!(
+    crate::outln!(
         "{}: {:.1} % of {} cases within ±{} % strain; mean {:.2} actions (max {}), mean |error| {:.4} %, mean energy {:.1} J",
         report.controller,
         report.success_rate * 100.0,
@@ -233,7 +241,7 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
         report.max_actions,
         mean_abs_err,
         report.mean_energy_j
-    );
+    )?;
     if !args.trace {
         report.cases.iter_mut().for_each(|c| c.trace.clear());
     }

@@ -141,37 +141,42 @@ pub fn run(cfg: &ModelConfig, args: &ValidateArgs) -> Result<(), CliError> {
         ));
     });
 
-    println!("tanh (Eq. 11–12) vs modified Preisach (Ch. V), error normalized by the strain range");
-    println!(
+    crate::outln!(
+        "tanh (Eq. 11–12) vs modified Preisach (Ch. V), error normalized by the strain range"
+    )?;
+    crate::outln!(
         "{:<44} {:>8} {:>8} {:>7}",
-        "path (°C)", "max", "RMS", "points"
-    );
-    println!(
+        "path (°C)",
+        "max",
+        "RMS",
+        "points"
+    )?;
+    crate::outln!(
         "{:<44} {:>8.4} {:>8.4} {:>7}",
         "major loop 21→100→21",
         major.max,
         rms(&major),
         major.n
-    );
+    )?;
     for (path, e) in &minor {
         let name = path
             .iter()
             .map(|t| format!("{t}"))
             .collect::<Vec<_>>()
             .join("→");
-        println!("{:<44} {:>8.4} {:>8.4} {:>7}", name, e.max, rms(e), e.n);
+        crate::outln!("{:<44} {:>8.4} {:>8.4} {:>7}", name, e.max, rms(e), e.n)?;
     }
-    println!(
+    crate::outln!(
         "{:<44} {:>8.4} {:>8.4} {:>7}",
         "all",
         all.max,
         rms(&all),
         all.n
-    );
-    println!(
+    )?;
+    crate::outln!(
         "major loop at {MAJOR_LOOP_POINTS} points: tanh {tanh_ms:.4} ms, Preisach {preisach_ms:.4} ms \
          (+ {build_ms:.3} ms to build its plane once); thesis, in MATLAB: 144 s for Preisach"
-    );
+    )?;
 
     if let Some(path) = &args.json {
         let report = json!({
