@@ -276,6 +276,15 @@ pub fn check_outputs(outputs: &[(&str, &Path)]) -> Result<(), CliError> {
     Ok(())
 }
 
+/// [`check_outputs`] for the output flags that were given.
+pub fn check_flags(outputs: &[(&str, Option<&Path>)]) -> Result<(), CliError> {
+    let given: Vec<(&str, &Path)> = outputs
+        .iter()
+        .filter_map(|&(flag, path)| path.map(|p| (flag, p)))
+        .collect();
+    check_outputs(&given)
+}
+
 /// Whether `a` and `b` name the same file (existing or not).
 pub fn same_file(a: &Path, b: &Path) -> bool {
     !is_stdout(a) && !is_stdout(b) && same_file_key(a) == same_file_key(b)

@@ -103,6 +103,14 @@ pub enum PolicyError {
         /// What is wrong.
         message: String,
     },
+    /// Not a usable checkpoint: damaged (CRC), truncated or of another format.
+    #[error("{path}: not a usable checkpoint: {message}")]
+    Checkpoint {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        message: String,
+    },
     /// Another format or version.
     #[error(
         "{path}: format {format:?} version {version} is not {POLICY_FORMAT:?} version {POLICY_VERSION}"
@@ -121,6 +129,13 @@ fn io(path: &Path, source: std::io::Error) -> PolicyError {
     PolicyError::Io {
         path: path.display().to_string(),
         source,
+    }
+}
+
+fn bad_checkpoint(path: &Path, message: impl Into<String>) -> PolicyError {
+    PolicyError::Checkpoint {
+        path: path.display().to_string(),
+        message: message.into(),
     }
 }
 
@@ -375,20 +390,20 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, PolicyError> {
 /// Parses and checks checkpoint bytes; `path` names them in errors.
 pub fn decode_checkpoint(bytes: &[u8], path: &Path) -> Result<Checkpoint, PolicyError> {
     if bytes.starts_with(CHECKPOINT_MAGIC_V1) {
-        return Err(corrupt(
+        return Err(bad_checkpoint(
             path,
             "an SMAQTBL1 checkpoint of an older sma, which carries no CRC; it is not read \
              (learn again, or warm-start from its policy file with --init)",
         ));
     }
     if bytes.len() < 16 || &bytes[..8] != CHECKPOINT_MAGIC {
-        return Err(corrupt(path, "does not start with SMAQTBL2"));
+        return Err(bad_checkpoint(path, "does not start with SMAQTBL2"));
     }
     let (bytes, crc) = bytes.split_at(bytes.len() - 4);
     let saved = u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]);
     let computed = crate::image::crc32(bytes);
     if saved != computed {
-        return Err(corrupt(
+        return Err(bad_checkpoint(
             path,
             format!(
                 "CRC-32 mismatch (stored {saved:#010x}, computed {computed:#010x}): \
@@ -399,9 +414,9 @@ pub fn decode_checkpoint(bytes: &[u8], path: &Path) -> Result<Checkpoint, Policy
     let n = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize;
     let json = bytes
         .get(12..12usize.saturating_add(n))
-        .ok_or_else(|| corrupt(path, "truncated header"))?;
+        .ok_or_else(|| bad_checkpoint(path, "truncated header"))?;
     let header: CheckpointHeader =
-        serde_json::from_slice(json).map_err(|e| corrupt(path, e.to_string()))?;
+        serde_json::from_slice(json).map_err(|e| bad_checkpoint(path, e.to_string()))?;
     let body = &bytes[12 + n..];
     let d = &header.disc;
     let (ns, na, ng) = (
@@ -415,7 +430,7 @@ pub fn decode_checkpoint(bytes: &[u8], path: &Path) -> Result<Checkpoint, Policy
             .checked_add(sa.checked_mul(2)?)
     });
     if need != Some(body.len()) {
-        return Err(corrupt(
+        return Err(bad_checkpoint(
             path,
             format!(
                 "body has {} bytes, its grids need {}",
@@ -434,7 +449,7 @@ pub fn decode_checkpoint(bytes: &[u8], path: &Path) -> Result<Checkpoint, Policy
         .map(|c| u16::from_le_bytes([c[0], c[1]]))
         .collect();
     let table = QTable::from_parts(header.disc, q, tries).ok_or_else(|| {
-        corrupt(
+        bad_checkpoint(
             path,
             "Q table size does not match its grids, or holds non-finite values",
         )

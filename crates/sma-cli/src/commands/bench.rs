@@ -58,6 +58,7 @@ fn ns_per<T: Copy>(batches: usize, items: &[T], mut f: impl FnMut(T)) -> f64 {
 
 /// Runs `sma bench`.
 pub fn run(cfg: &ModelConfig, args: &BenchArgs) -> Result<(), CliError> {
+    crate::atomic::check_flags(&[("--json", args.json.as_deref())])?;
     if args.batches == 0 {
         return Err(CliError::Usage("--batches 0: must be at least 1".into()));
     }

@@ -221,6 +221,10 @@ fn fmt(v: Option<f64>) -> String {
 
 /// Runs `sma characterize`.
 pub fn run(_cfg: &ModelConfig, args: &CharacterizeArgs) -> Result<(), CliError> {
+    crate::atomic::check_flags(&[
+        ("--json", args.json.as_deref()),
+        ("--plot", args.plot.as_deref()),
+    ])?;
     let is_csv = args
         .input
         .extension()

@@ -155,21 +155,21 @@ fn check_rms(path: &Path, what: &str, rms: f64, max: f64, unit: &str) -> Result<
         "--data {}: {what} fit has an RMS error of {}{unit}, above the {max}{unit} a usable fit \
          has: the record does not follow the model (check its columns and units); nothing written",
         path.display(),
-        crate::error::number(rms)
+        if rms.abs() < 1e6 {
+            format!("{rms:.3}")
+        } else {
+            format!("{rms:.3e}")
+        }
     )))
 }
 
 /// Runs `sma fit`.
 pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
-    let outputs: Vec<(&str, &Path)> = [
-        ("--out", &args.out),
-        ("--json", &args.json),
-        ("--plot", &args.plot),
-    ]
-    .into_iter()
-    .filter_map(|(f, p)| p.as_deref().map(|p| (f, p)))
-    .collect();
-    crate::atomic::check_outputs(&outputs)?;
+    crate::atomic::check_flags(&[
+        ("--out", args.out.as_deref()),
+        ("--json", args.json.as_deref()),
+        ("--plot", args.plot.as_deref()),
+    ])?;
     let data = read(&args.data)?;
     check_time_order(&args.data, &data.t_s)?;
     let fail = |what: &str, e: sma_model::fit::FitError| {

@@ -66,6 +66,7 @@ fn empty(path: &Path, what: &str) -> CliError {
 
 /// Runs `sma plot`.
 pub fn run(_cfg: &ModelConfig, args: &PlotArgs) -> Result<(), CliError> {
+    crate::atomic::check_flags(&[("--out", Some(args.out.as_path()))])?;
     let log = SessionLog::read(&args.log)?;
     let name = args
         .log

@@ -109,6 +109,11 @@ fn positive(flag: &str, v: f64) -> Result<(), CliError> {
 
 /// Runs `sma sim`.
 pub fn run(cfg: &ModelConfig, args: &SimArgs) -> Result<(), CliError> {
+    crate::atomic::check_flags(&[
+        ("--csv", Some(args.csv.as_path())),
+        ("--log", args.log.as_deref()),
+        ("--plot", args.plot.as_deref()),
+    ])?;
     if args.port.port.is_some() {
         return match &args.voltages {
             Some(volts) => holds_on_port(cfg, args, volts),

@@ -168,6 +168,7 @@ fn describe(img: &Image<'_>) -> String {
 
 /// `sma export`.
 pub fn export(args: &ExportArgs) -> Result<(), CliError> {
+    crate::atomic::check_flags(&[("--out", Some(args.out.as_path()))])?;
     let (bytes, policy) = load_image(&args.policy)?;
     let img = Image::parse(&bytes).expect("checked when loaded");
     if img.len() as u32 > layout::SLOT_SIZE - sma_daq::store::MARKERS {
@@ -199,14 +200,20 @@ pub fn export(args: &ExportArgs) -> Result<(), CliError> {
             w.flush()
         })?,
     }
-    crate::outln!(
+    let summary = format!(
         "{} → {} ({}): {}; program at {:#010x} (slot A) with a probe, or `sma flash`",
         args.policy.display(),
         out.display(),
         format!("{:?}", args.format).to_lowercase(),
         describe(&img),
         layout::SLOT_A_ADDR
-    )?;
+    );
+    if crate::atomic::is_stdout(out) {
+        // The table itself is on standard output.
+        eprintln!("{summary}");
+    } else {
+        crate::outln!("{summary}")?;
+    }
     Ok(())
 }
 
@@ -379,6 +386,10 @@ pub fn flash(cfg: &ModelConfig, args: &FlashArgs) -> Result<(), CliError> {
 
 /// `sma run`.
 pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
+    crate::atomic::check_flags(&[
+        ("--log", args.log.as_deref()),
+        ("--json", args.json.as_deref()),
+    ])?;
     let range = (cfg.preisach.strain_min, cfg.preisach.strain_max);
     let goal = strains("--goal", &[args.goal], range)?[0];
     if !(args.rate.is_finite() && args.rate > 0.0 && args.rate <= 1000.0) {

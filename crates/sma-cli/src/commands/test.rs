@@ -112,6 +112,10 @@ pub enum BranchArg {
 
 /// Runs `sma test`.
 pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
+    crate::atomic::check_flags(&[
+        ("--json", args.json.as_deref()),
+        ("--log", args.log.as_deref()),
+    ])?;
     let policy = match args.controller {
         ControllerArg::Policy => Some(
             Policy::load(&args.policy).map_err(|e| CliError::Usage(format!("--policy: {e}")))?,

@@ -97,6 +97,7 @@ fn time_ms(mut f: impl FnMut()) -> f64 {
 
 /// Runs `sma validate`.
 pub fn run(cfg: &ModelConfig, args: &ValidateArgs) -> Result<(), CliError> {
+    crate::atomic::check_flags(&[("--json", args.json.as_deref())])?;
     if !(args.step.is_finite() && args.step > 0.0) {
         return Err(CliError::Usage(format!(
             "--step {}: must be a positive number",

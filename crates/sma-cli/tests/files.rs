@@ -1,0 +1,627 @@
+//! Files never half-written, outputs checked before work, bounded inputs,
+//! config ranges, recoverable logs and checked checkpoints (issue 12, items
+//! 7–10, 12 and 15), each at the process boundary of the real `sma`.
+
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+
+fn sma(dir: &Path, args: &[&str]) -> Output {
+    common::sma(dir, args)
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Exit status 2 (usage), no panic, and `needles` in the message.
+fn refused(o: &Output, needles: &[&str]) {
+    let e = stderr(o);
+    assert_eq!(o.status.code(), Some(2), "exit {:?}: {e}", o.status);
+    assert!(!e.contains("panicked"), "{e}");
+    for n in needles {
+        assert!(e.contains(n), "{n:?} not in: {e}");
+    }
+}
+
+fn scratch() -> tempfile::TempDir {
+    tempfile::tempdir().expect("scratch dir")
+}
+
+/// A short learning run with a log and a checkpoint; the log is big enough
+/// for several chunks.
+fn learn(dir: &Path, extra: &[&str]) -> Output {
+    let mut args = vec!["learn", "--quiet", "--eval-cases", "5"];
+    args.extend_from_slice(extra);
+    sma(dir, &args)
+}
+
+#[test]
+fn an_unwritable_out_fails_before_the_first_episode() {
+    let d = scratch();
+    for out in [
+        "no-such-dir/policy.json",
+        "/proc/sma-cannot-write-here.json",
+    ] {
+        let o = learn(
+            d.path(),
+            &["--episodes", "2000", "--out", out, "--log", "s.mcap"],
+        );
+        refused(&o, &["--out", out]);
+        assert!(
+            !d.path().join("s.mcap").exists(),
+            "learning started (the log was written) before --out was found unwritable"
+        );
+    }
+}
+
+#[test]
+fn outputs_that_name_one_file_are_refused() {
+    let d = scratch();
+    let o = learn(
+        d.path(),
+        &["--episodes", "100", "--out", "x", "--checkpoint", "x"],
+    );
+    refused(&o, &["--checkpoint", "--out", "same file"]);
+    assert!(!d.path().join("x").exists());
+    let o = learn(
+        d.path(),
+        &["--episodes", "100", "--out", "p.json", "--log", "./p.json"],
+    );
+    refused(&o, &["--log", "--out"]);
+    let o = learn(
+        d.path(),
+        &["--episodes", "100", "--out", "p.json", "--json", "p.json"],
+    );
+    refused(&o, &["--json", "--out"]);
+}
+
+#[test]
+fn a_directory_or_a_device_is_never_an_output() {
+    let d = scratch();
+    std::fs::create_dir(d.path().join("adir")).expect("dir");
+    for out in ["adir", "/dev/null"] {
+        let o = learn(d.path(), &["--episodes", "100", "--out", out]);
+        refused(&o, &["--out", out]);
+    }
+    assert!(d.path().join("adir").is_dir());
+    // Another writer: the exported table.
+    let o = learn(d.path(), &["--episodes", "200", "--out", "p.json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = sma(
+        d.path(),
+        &["export", "--policy", "p.json", "--out", "/dev/null"],
+    );
+    refused(&o, &["/dev/null"]);
+}
+
+#[test]
+fn a_file_named_like_our_temporary_is_not_touched() {
+    // The old checkpoint code wrote `<ckpt>.partial`, clobbering the user's
+    // `run.partial`.
+    let d = scratch();
+    std::fs::write(d.path().join("run.partial"), "mine").expect("seed");
+    let o = learn(
+        d.path(),
+        &[
+            "--episodes",
+            "200",
+            "--out",
+            "p.json",
+            "--checkpoint",
+            "run.ckpt",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read_to_string(d.path().join("run.partial")).expect("read"),
+        "mine"
+    );
+    let names: Vec<String> = std::fs::read_dir(d.path())
+        .expect("dir")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(
+        names.iter().all(|n| !n.ends_with(".tmp")),
+        "a temporary file was left: {names:?}"
+    );
+}
+
+#[test]
+fn a_full_stdout_is_an_error_not_a_panic() {
+    let d = scratch();
+    for args in [
+        &["config"][..],
+        &["sim", "--voltages", "1,0", "--hold", "1"][..],
+        &["validate"][..],
+    ] {
+        let full = std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/full")
+            .expect("/dev/full");
+        let o = Command::new(env!("CARGO_BIN_EXE_sma"))
+            .current_dir(d.path())
+            .args(args)
+            .stdout(full)
+            .stderr(Stdio::piped())
+            .output()
+            .expect("runs");
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {:?} {e}", o.status);
+        assert!(!e.contains("panicked"), "{args:?}: {e}");
+        assert!(
+            e.contains("standard output: No space left on device"),
+            "{args:?}: {e}"
+        );
+    }
+}
+
+#[test]
+fn a_closed_stdout_is_a_quiet_exit() {
+    let d = scratch();
+    for args in [&["config"][..], &["validate"][..]] {
+        let (reader, writer) = std::io::pipe().expect("pipe");
+        drop(reader);
+        let o = Command::new(env!("CARGO_BIN_EXE_sma"))
+            .current_dir(d.path())
+            .args(args)
+            .stdout(writer)
+            .stderr(Stdio::piped())
+            .output()
+            .expect("runs");
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(0), "{args:?}: {:?} {e}", o.status);
+        assert!(!e.contains("panicked"), "{args:?}: {e}");
+    }
+}
+
+#[test]
+fn flags_that_size_allocations_are_bounded() {
+    let d = scratch();
+    let o = sma(
+        d.path(),
+        &["test", "--controller", "pid", "--cases", "1000000000"],
+    );
+    refused(&o, &["--cases 1000000000", "1 to 1000000"]);
+    let o = sma(
+        d.path(),
+        &[
+            "sim",
+            "--voltages",
+            "1",
+            "--hold",
+            "15",
+            "--sample",
+            "1e-300",
+        ],
+    );
+    refused(&o, &["--sample", "at least"]);
+    let o = sma(
+        d.path(),
+        &["sim", "--temperatures", "21,100", "--step", "1e-300"],
+    );
+    refused(&o, &["--step", "at least"]);
+    let o = learn(
+        d.path(),
+        &["--episodes", "10", "--eval-cases", "1000000000"],
+    );
+    refused(&o, &["--eval-cases"]);
+}
+
+#[test]
+fn an_endless_config_is_refused_at_one_mebibyte() {
+    let d = scratch();
+    let o = sma(d.path(), &["--config", "/dev/zero", "config"]);
+    refused(&o, &["/dev/zero", "1 MiB"]);
+}
+
+#[test]
+fn out_of_range_config_values_are_refused_by_key_value_and_range() {
+    let d = scratch();
+    let cases: &[(&str, &[&str])] = &[
+        ("[tanh]\nh = 1e308\n", &["tanh.h", "1e308", "1e-4 to 0.1"]),
+        (
+            "[sensors]\nthermocouple_c_per_count = -0.01\n",
+            &["sensors.thermocouple_c_per_count", "-0.01"],
+        ),
+        (
+            "[wire]\nconvection_w_per_m2_k = 1e9\n",
+            &["wire.convection_w_per_m2_k", "W/(m²·K)"],
+        ),
+    ];
+    for (i, (text, needles)) in cases.iter().enumerate() {
+        let path = d.path().join(format!("c{i}.toml"));
+        std::fs::write(&path, text).expect("write");
+        let o = sma(
+            d.path(),
+            &["--config", path.to_str().expect("utf-8"), "config"],
+        );
+        refused(&o, needles);
+    }
+    // `sma config` documents each range.
+    let text = common::ok(&sma(d.path(), &["config"]));
+    assert!(text.contains("allowed 0.0001 to 0.1"), "{text}");
+}
+
+#[test]
+fn an_unreachable_strain_names_the_supply_limit_not_a_flag() {
+    let d = scratch();
+    let path = d.path().join("weak.toml");
+    std::fs::write(&path, "[supply]\nmax_voltage_v = 1\n").expect("write");
+    let o = sma(
+        d.path(),
+        &[
+            "--config",
+            path.to_str().expect("utf-8"),
+            "test",
+            "--controller",
+            "pid",
+            "--cases",
+            "5",
+        ],
+    );
+    let e = stderr(&o);
+    assert!(!o.status.success(), "{e}");
+    assert!(e.contains("supply.max_voltage_v"), "{e}");
+    assert!(!e.contains("--initial"), "blames a flag never given: {e}");
+}
+
+#[test]
+fn fit_refuses_a_time_reversed_record() {
+    let d = scratch();
+    let o = sma(
+        d.path(),
+        &[
+            "sim",
+            "--voltages",
+            "0,2.8,1.4,0",
+            "--hold",
+            "15",
+            "--sample",
+            "0.1",
+            "--csv",
+            "r.csv",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(d.path().join("r.csv")).expect("csv");
+    let mut lines: Vec<&str> = text.lines().collect();
+    let header = lines.remove(0);
+    lines.reverse();
+    let reversed = std::iter::once(header)
+        .chain(lines)
+        .collect::<Vec<_>>()
+        .join("\n");
+    std::fs::write(d.path().join("rev.csv"), reversed).expect("write");
+    let o = sma(
+        d.path(),
+        &[
+            "fit",
+            "--data",
+            "rev.csv",
+            "--model",
+            "thermal",
+            "--out",
+            "fitted.toml",
+        ],
+    );
+    refused(&o, &["rev.csv", "line 3", "time order"]);
+    assert!(!d.path().join("fitted.toml").exists());
+    // The record in order still fits.
+    let o = sma(
+        d.path(),
+        &[
+            "fit",
+            "--data",
+            "r.csv",
+            "--model",
+            "thermal",
+            "--out",
+            "fitted.toml",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(d.path().join("fitted.toml").exists());
+}
+
+#[test]
+fn fit_refuses_a_fit_with_an_absurd_residual() {
+    // A real record with ±60 °C of thermocouple noise: the thermal fit
+    // converges, but 60 °C of RMS error is no fit, and nothing is written.
+    let d = scratch();
+    let o = sma(
+        d.path(),
+        &[
+            "sim",
+            "--voltages",
+            "0,2.8,1.4,0",
+            "--hold",
+            "15",
+            "--sample",
+            "0.1",
+            "--csv",
+            "r.csv",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(d.path().join("r.csv")).expect("csv");
+    let mut lines = text.lines();
+    let header = lines.next().expect("header");
+    let col = header
+        .split(',')
+        .position(|h| h == "temperature_c")
+        .expect("temperature column");
+    let mut noisy = format!("{header}\n");
+    let mut x: u64 = 12345;
+    for line in lines {
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let mut cells: Vec<String> = line.split(',').map(str::to_string).collect();
+        let t: f64 = cells[col].parse().expect("number");
+        let sign = if x >> 63 == 0 { 1.0 } else { -1.0 };
+        cells[col] = (t + sign * 60.0).to_string();
+        noisy.push_str(&cells.join(","));
+        noisy.push('\n');
+    }
+    std::fs::write(d.path().join("noisy.csv"), noisy).expect("write");
+    let o = sma(
+        d.path(),
+        &[
+            "fit",
+            "--data",
+            "noisy.csv",
+            "--model",
+            "thermal",
+            "--out",
+            "fitted.toml",
+        ],
+    );
+    refused(&o, &["noisy.csv", "RMS", "10 °C"]);
+    assert!(!d.path().join("fitted.toml").exists());
+}
+
+/// Offset and length of each top-level record after the magic.
+fn records(bytes: &[u8]) -> Vec<(usize, u8, u64)> {
+    let mut out = Vec::new();
+    let mut at = 8;
+    while at + 9 <= bytes.len() {
+        let op = bytes[at];
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().expect("8 bytes"));
+        out.push((at, op, len));
+        at = at.saturating_add(9).saturating_add(len as usize);
+    }
+    out
+}
+
+#[test]
+fn a_truncated_log_is_read_up_to_its_last_whole_chunk() {
+    let d = scratch();
+    let o = learn(
+        d.path(),
+        &["--episodes", "3000", "--out", "p.json", "--log", "s.mcap"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let bytes = std::fs::read(d.path().join("s.mcap")).expect("log");
+    // What a SIGKILL leaves: no summary, no footer, the last chunk cut.
+    std::fs::write(d.path().join("cut.mcap"), &bytes[..bytes.len() * 6 / 10]).expect("write");
+    for args in [
+        &[
+            "plot",
+            "cut.mcap",
+            "--kind",
+            "learning-curve",
+            "--out",
+            "c.svg",
+        ][..],
+        &[
+            "plot",
+            "cut.mcap",
+            "--kind",
+            "time-history",
+            "--out",
+            "h.png",
+        ][..],
+        &["characterize", "cut.mcap"][..],
+        &["fit", "--data", "cut.mcap", "--model", "tanh"][..],
+    ] {
+        let o = sma(d.path(), args);
+        let e = stderr(&o);
+        assert!(o.status.success(), "{args:?}: {e}");
+        assert!(
+            e.contains("cut.mcap: truncated (no summary); recovered "),
+            "{args:?}: {e}"
+        );
+        let n: usize = e
+            .split("recovered ")
+            .nth(1)
+            .and_then(|r| r.split(' ').next())
+            .and_then(|n| n.parse().ok())
+            .expect("a message count");
+        assert!(n > 1000, "{args:?}: only {n} messages recovered: {e}");
+    }
+    assert!(d.path().join("c.svg").exists());
+}
+
+#[test]
+fn a_corrupted_record_length_is_an_error_not_an_abort() {
+    let d = scratch();
+    let o = learn(
+        d.path(),
+        &["--episodes", "1000", "--out", "p.json", "--log", "s.mcap"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let bytes = std::fs::read(d.path().join("s.mcap")).expect("log");
+    let recs = records(&bytes);
+    // Every top-level record in turn, and the first chunk's records inside.
+    for &(at, op, _) in recs.iter().take(8) {
+        let mut bad = bytes.clone();
+        bad[at + 1..at + 9].copy_from_slice(&(1u64 << 63).to_le_bytes());
+        std::fs::write(d.path().join("bad.mcap"), &bad).expect("write");
+        for args in [
+            &[
+                "plot",
+                "bad.mcap",
+                "--kind",
+                "learning-curve",
+                "--out",
+                "b.svg",
+            ][..],
+            &["characterize", "bad.mcap"][..],
+        ] {
+            let o = sma(d.path(), args);
+            let e = stderr(&o);
+            assert!(
+                o.status.code().is_some_and(|c| c <= 2),
+                "record {op:#04x} at {at}: {args:?} ended with {:?}: {e}",
+                o.status
+            );
+            assert!(
+                !e.contains("panicked") && !e.contains("memory allocation"),
+                "{e}"
+            );
+            assert!(e.contains("bad.mcap"), "{e}");
+        }
+    }
+}
+
+#[test]
+fn resume_runs_the_remainder_and_refuses_other_flags() {
+    let d = scratch();
+    let o = learn(
+        d.path(),
+        &[
+            "--episodes",
+            "1000",
+            "--out",
+            "p.json",
+            "--checkpoint",
+            "c.ckpt",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = learn(
+        d.path(),
+        &[
+            "--episodes",
+            "2500",
+            "--out",
+            "p.json",
+            "--checkpoint",
+            "c.ckpt",
+            "--resume",
+            "c.ckpt",
+            "--json",
+            "r.json",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report = common::json(&d.path().join("r.json"));
+    assert_eq!(report["episodes"], 1500, "{report}");
+    let policy = common::json(&d.path().join("p.json"));
+    assert_eq!(policy["metadata"]["episodes"], 2500);
+    for (flag, value) in [("--seed", "2"), ("--hold", "10"), ("--goals", "1,2")] {
+        let o = learn(
+            d.path(),
+            &[
+                "--episodes",
+                "5000",
+                "--out",
+                "q.json",
+                "--resume",
+                "c.ckpt",
+                flag,
+                value,
+            ],
+        );
+        refused(&o, &["c.ckpt", flag]);
+    }
+    let o = learn(
+        d.path(),
+        &[
+            "--episodes",
+            "2500",
+            "--out",
+            "q.json",
+            "--resume",
+            "c.ckpt",
+        ],
+    );
+    refused(&o, &["already holds 2500 episodes"]);
+    let o = learn(
+        d.path(),
+        &[
+            "--episodes",
+            "5000",
+            "--out",
+            "c.ckpt",
+            "--resume",
+            "c.ckpt",
+        ],
+    );
+    refused(&o, &["--resume", "--out", "same file"]);
+}
+
+#[test]
+fn a_corrupted_checkpoint_is_refused_by_name() {
+    let d = scratch();
+    let o = learn(
+        d.path(),
+        &[
+            "--episodes",
+            "500",
+            "--out",
+            "p.json",
+            "--checkpoint",
+            "c.ckpt",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut bytes = std::fs::read(d.path().join("c.ckpt")).expect("checkpoint");
+    let mid = bytes.len() - 100;
+    bytes[mid] ^= 0x01; // one bit of one Q value
+    std::fs::write(d.path().join("bad.ckpt"), &bytes).expect("write");
+    for flag in ["--resume", "--init"] {
+        let o = learn(
+            d.path(),
+            &["--episodes", "1000", "--out", "q.json", flag, "bad.ckpt"],
+        );
+        refused(&o, &["bad.ckpt", "CRC"]);
+    }
+}
+
+#[test]
+fn virtual_daq_link_never_deletes_a_file() {
+    let d = scratch();
+    let file = d.path().join("notes.txt");
+    std::fs::write(&file, "precious").expect("seed");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_sma"))
+        .current_dir(d.path())
+        .args(["virtual-daq", "--link", "notes.txt"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("starts");
+    // It must refuse at once; a server that starts instead is stopped (a
+    // hang guard, not a timing assertion).
+    let mut status = None;
+    for _ in 0..600 {
+        if let Some(s) = child.try_wait().expect("wait") {
+            status = Some(s);
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    if status.is_none() {
+        let _ = child.kill();
+        let _ = child.wait();
+    }
+    let o = child.wait_with_output().expect("output");
+    assert_eq!(
+        std::fs::read_to_string(&file).expect("still a file"),
+        "precious"
+    );
+    assert_eq!(status.and_then(|s| s.code()), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("notes.txt"), "{}", stderr(&o));
+}
