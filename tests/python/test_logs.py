@@ -49,3 +49,32 @@ def test_a_learning_log_reads_in_python(tmp_path):
         attachments = {a.name: a for a in reader.iter_attachments()}
         policy = json.loads(attachments["policy.json"].data)
         assert policy["format"] == "sma-policy" and policy["version"] == 1
+
+
+def test_a_killed_sessions_log_reads_in_file_order(tmp_path):
+    """What a SIGKILL leaves (no summary, the last chunk cut) is readable with
+    the non-seeking reader in file order, up to the last whole chunk;
+    `make_reader` needs the summary and refuses it."""
+    from mcap.exceptions import EndOfFile
+    from mcap.reader import NonSeekingReader
+
+    subprocess.run(
+        [sma_binary(), "learn", "--episodes", "3000", "--eval-cases", "5", "--log", "s.mcap", "--quiet"],
+        check=True, cwd=tmp_path, capture_output=True,
+    )
+    data = (tmp_path / "s.mcap").read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 6 // 10])
+    recovered = 0
+    with open(cut, "rb") as f:
+        with pytest.raises(EndOfFile):
+            for _schema, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
+                json.loads(message.data)
+                recovered += 1
+    assert recovered > 1000
+    # sma itself reports the same count.
+    out = subprocess.run(
+        [sma_binary(), "plot", "cut.mcap", "--kind", "learning-curve", "--out", "c.svg"],
+        check=True, cwd=tmp_path, capture_output=True, text=True,
+    )
+    assert f"truncated (no summary); recovered {recovered} messages" in out.stderr

@@ -7,8 +7,18 @@ mod common;
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
 
+/// The binary under test; `SMA_TEST_BIN` runs these tests against another
+/// build (how they were checked to fail on the code before the fixes).
+fn bin() -> String {
+    std::env::var("SMA_TEST_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_sma").to_string())
+}
+
 fn sma(dir: &Path, args: &[&str]) -> Output {
-    common::sma(dir, args)
+    Command::new(bin())
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .expect("sma runs")
 }
 
 fn stderr(o: &Output) -> String {
@@ -140,7 +150,7 @@ fn a_full_stdout_is_an_error_not_a_panic() {
             .write(true)
             .open("/dev/full")
             .expect("/dev/full");
-        let o = Command::new(env!("CARGO_BIN_EXE_sma"))
+        let o = Command::new(bin())
             .current_dir(d.path())
             .args(args)
             .stdout(full)
@@ -163,7 +173,7 @@ fn a_closed_stdout_is_a_quiet_exit() {
     for args in [&["config"][..], &["validate"][..]] {
         let (reader, writer) = std::io::pipe().expect("pipe");
         drop(reader);
-        let o = Command::new(env!("CARGO_BIN_EXE_sma"))
+        let o = Command::new(bin())
             .current_dir(d.path())
             .args(args)
             .stdout(writer)
@@ -596,7 +606,7 @@ fn virtual_daq_link_never_deletes_a_file() {
     let d = scratch();
     let file = d.path().join("notes.txt");
     std::fs::write(&file, "precious").expect("seed");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_sma"))
+    let mut child = Command::new(bin())
         .current_dir(d.path())
         .args(["virtual-daq", "--link", "notes.txt"])
         .stdout(Stdio::piped())
