@@ -204,7 +204,7 @@ pub fn render(cfg: &ModelConfig) -> String {
             let range = ModelConfig::range(&format!("{s}.{key}"))
                 .unwrap_or_else(|| panic!("{s}.{key} has no physical range"));
             out.push_str(&format!(
-                "# {meaning} [{unit}]; allowed {} to {}\n{key} = {v}\n",
+                "# {meaning}; allowed {} to {} [{unit}]\n{key} = {v}\n",
                 range.min, range.max
             ));
         }

@@ -190,9 +190,10 @@ impl Policy {
         write_atomic(path, self.to_json()?.as_bytes())
     }
 
-    /// Reads and checks a policy file.
+    /// Reads and checks a policy file (at most [`MAX_POLICY_BYTES`]).
     pub fn load(path: &Path) -> Result<Self, PolicyError> {
-        let text = std::fs::read_to_string(path).map_err(|e| io(path, e))?;
+        let bytes = read_bounded(path, MAX_POLICY_BYTES)?;
+        let text = String::from_utf8(bytes).map_err(|e| corrupt(path, e.to_string()))?;
         Self::parse(&text, path)
     }
 
@@ -258,6 +259,36 @@ impl Policy {
         }
         Ok(())
     }
+}
+
+/// Largest policy file read, bytes (256 MiB; the default resolution's is
+/// a few MB): `--policy /dev/zero` fails at once instead of filling memory.
+pub const MAX_POLICY_BYTES: u64 = 256 << 20;
+/// Largest checkpoint read, bytes (4 GiB; the default resolution's is about
+/// 300 MB).
+pub const MAX_CHECKPOINT_BYTES: u64 = 4 << 30;
+
+/// At most `limit` bytes of `path`; a longer (or endless) file is an error
+/// naming the limit.
+fn read_bounded(path: &Path, limit: u64) -> Result<Vec<u8>, PolicyError> {
+    let f = std::fs::File::open(path).map_err(|e| io(path, e))?;
+    let mut bytes = Vec::new();
+    f.take(limit + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| io(path, e))?;
+    if bytes.len() as u64 > limit {
+        return Err(io(
+            path,
+            std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                format!(
+                    "larger than the {} MiB this file may be; refused",
+                    limit >> 20
+                ),
+            ),
+        ));
+    }
+    Ok(bytes)
 }
 
 /// Writes `bytes` to `path` through a temporary file with a unique name in
@@ -383,7 +414,7 @@ pub fn load_checkpoint(path: &Path) -> Result<(QTable, Metadata), PolicyError> {
 
 /// Reads a checkpoint with the parameters of the run that wrote it.
 pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, PolicyError> {
-    let bytes = std::fs::read(path).map_err(|e| io(path, e))?;
+    let bytes = read_bounded(path, MAX_CHECKPOINT_BYTES)?;
     decode_checkpoint(&bytes, path)
 }
 

@@ -111,7 +111,8 @@ pub struct LinkArgs {
 
 /// A policy as a binary image, from a JSON policy file or a binary table.
 fn load_image(path: &Path) -> Result<(Vec<u8>, Option<Policy>), CliError> {
-    let bytes = std::fs::read(path).map_err(|e| CliError::io(path.display().to_string(), e))?;
+    let bytes = crate::readlog::read_bounded(path, sma_rl::policy::MAX_POLICY_BYTES, "policy")
+        .map_err(|e| CliError::Usage(format!("--policy {}: {e}", path.display())))?;
     if bytes.starts_with(&image::MAGIC) {
         Image::parse(&bytes).map_err(|e| {
             CliError::Usage(format!(
