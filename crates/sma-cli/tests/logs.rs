@@ -308,7 +308,12 @@ fn an_interrupted_session_keeps_its_log_policy_and_checkpoint_and_resumes() {
         "the Q checkpoint is saved"
     );
     let episodes = counts["/sma/episodes"];
-
+    // A resume runs what is left of --episodes: 200 more than were saved.
+    let policy: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("policy.json")).expect("policy"))
+            .expect("json");
+    let saved = policy["metadata"]["episodes"].as_u64().expect("episodes");
+    let total = (saved + 200).to_string();
     ok(&sma(
         &dir,
         &[
@@ -316,13 +321,19 @@ fn an_interrupted_session_keeps_its_log_policy_and_checkpoint_and_resumes() {
             "--resume",
             "policy.ckpt",
             "--episodes",
-            "200",
+            &total,
             "--eval-cases",
             "10",
             "--log",
             "more.mcap",
+            "--json",
+            "more.json",
         ],
     ));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("more.json")).expect("report"))
+            .expect("json");
+    assert_eq!(report["episodes"], 200, "{report}");
     let bytes = std::fs::read(dir.join("more.mcap")).expect("log");
     let first = mcap::MessageStream::new(&bytes)
         .expect("readable")
