@@ -153,8 +153,10 @@ fn a_host_killed_mid_hold_leaves_the_wire_at_zero_volts() {
             "--sample",
             "600",
             "--csv",
-            "/dev/null",
+            "-",
         ])
+        // `--csv /dev/null` is refused (not a regular file); stdout is the sink.
+        .stdout(Stdio::null())
         .spawn()
         .expect("host starts");
     std::thread::sleep(Duration::from_millis(800));
