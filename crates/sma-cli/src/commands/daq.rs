@@ -19,7 +19,9 @@ use crate::error::CliError;
 /// a learner uses.
 #[derive(Debug, Args)]
 pub struct VirtualDaqArgs {
-    /// Also make a symbolic link at PATH to the pseudo-terminal.
+    /// Also make a symbolic link at PATH to the pseudo-terminal. A stale
+    /// link to a pseudo-terminal there is replaced; any other file is
+    /// refused, never deleted.
     #[arg(long, value_name = "PATH")]
     link: Option<PathBuf>,
     /// Device seconds per real second (1000: a 15 s hold takes 15 ms).

@@ -21,7 +21,10 @@ use crate::readlog::SessionLog;
 /// The record is a CSV with `temperature_c,strain_pct` columns (and
 /// `t_s,voltage_v` for the thermal fit), as `sma sim` writes, or an MCAP
 /// log's `/sma/samples`. Constants not fitted keep their values from
-/// `--config` (or the defaults).
+/// `--config` (or the defaults). A record whose `t_s` goes backwards is
+/// refused (naming the row), and so is a fit whose RMS error is above 0.25
+/// of the strain range (tanh, Preisach) or 10 °C (thermal): nothing is
+/// written then.
 #[derive(Debug, Args)]
 pub struct FitArgs {
     /// The record (`.csv` or `.mcap`).
