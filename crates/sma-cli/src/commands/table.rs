@@ -111,7 +111,8 @@ pub struct LinkArgs {
 
 /// A policy as a binary image, from a JSON policy file or a binary table.
 fn load_image(path: &Path) -> Result<(Vec<u8>, Option<Policy>), CliError> {
-    let bytes = std::fs::read(path).map_err(|e| CliError::io(path.display().to_string(), e))?;
+    let bytes = crate::readlog::read_bounded(path, sma_rl::policy::MAX_POLICY_BYTES, "policy")
+        .map_err(|e| CliError::Usage(format!("--policy {}: {e}", path.display())))?;
     if bytes.starts_with(&image::MAGIC) {
         Image::parse(&bytes).map_err(|e| {
             CliError::Usage(format!(
@@ -168,6 +169,7 @@ fn describe(img: &Image<'_>) -> String {
 
 /// `sma export`.
 pub fn export(args: &ExportArgs) -> Result<(), CliError> {
+    crate::atomic::check_flags(&[("--out", Some(args.out.as_path()))])?;
     let (bytes, policy) = load_image(&args.policy)?;
     let img = Image::parse(&bytes).expect("checked when loaded");
     if img.len() as u32 > layout::SLOT_SIZE - sma_daq::store::MARKERS {
@@ -178,10 +180,9 @@ pub fn export(args: &ExportArgs) -> Result<(), CliError> {
         );
     }
     let out = &args.out;
-    let io = |e| CliError::io(out.display().to_string(), e);
     match args.format {
-        Format::Bin => std::fs::write(out, &bytes).map_err(io)?,
-        Format::C => std::fs::write(out, c_source(&bytes, &img)).map_err(io)?,
+        Format::Bin => crate::atomic::write(out, &bytes)?,
+        Format::C => crate::atomic::write(out, c_source(&bytes, &img).as_bytes())?,
         Format::Json => {
             let policy = policy.ok_or_else(|| {
                 CliError::Usage(format!(
@@ -189,18 +190,18 @@ pub fn export(args: &ExportArgs) -> Result<(), CliError> {
                     args.policy.display()
                 ))
             })?;
-            policy
-                .save(out)
+            let text = policy
+                .to_json()
                 .map_err(|e| CliError::Usage(e.to_string()))?;
+            crate::atomic::write(out, text.as_bytes())?;
         }
-        Format::Csv => {
-            let file = std::fs::File::create(out).map_err(io)?;
-            let mut w = std::io::BufWriter::new(file);
-            write_csv(&mut w, &img).map_err(io)?;
-            w.flush().map_err(io)?;
-        }
+        Format::Csv => crate::atomic::write_with(out, |w| {
+            let mut w = std::io::BufWriter::new(w);
+            write_csv(&mut w, &img)?;
+            w.flush()
+        })?,
     }
-    println!(
+    let summary = format!(
         "{} → {} ({}): {}; program at {:#010x} (slot A) with a probe, or `sma flash`",
         args.policy.display(),
         out.display(),
@@ -208,6 +209,12 @@ pub fn export(args: &ExportArgs) -> Result<(), CliError> {
         describe(&img),
         layout::SLOT_A_ADDR
     );
+    if crate::atomic::is_stdout(out) {
+        // The table itself is on standard output.
+        eprintln!("{summary}");
+    } else {
+        crate::outln!("{summary}")?;
+    }
     Ok(())
 }
 
@@ -365,7 +372,7 @@ pub fn flash(cfg: &ModelConfig, args: &FlashArgs) -> Result<(), CliError> {
                 img.crc32()
             )));
         }
-        println!(
+        crate::outln!(
             "{} → {}: {}; verified, active: {} ({:.1} s, {:.0} kB/s)",
             args.policy.display(),
             args.link.port,
@@ -373,13 +380,17 @@ pub fn flash(cfg: &ModelConfig, args: &FlashArgs) -> Result<(), CliError> {
             table_line(&info),
             elapsed,
             bytes.len() as f64 / elapsed.max(1e-9) / 1e3
-        );
+        )?;
         Ok(())
     })
 }
 
 /// `sma run`.
 pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
+    crate::atomic::check_flags(&[
+        ("--log", args.log.as_deref()),
+        ("--json", args.json.as_deref()),
+    ])?;
     let range = (cfg.preisach.strain_min, cfg.preisach.strain_max);
     let goal = strains("--goal", &[args.goal], range)?[0];
     if !(args.rate.is_finite() && args.rate > 0.0 && args.rate <= 1000.0) {
@@ -503,7 +514,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
     } else {
         "NOT reached"
     };
-    println!(
+    crate::outln!(
         "goal {:.3} ± {:.3} % {verdict} on the device: {:.3} % after {} action{} ({:.0} s device time, table {}); 0 V applied",
         goal * 100.0,
         tol * 100.0,
@@ -512,7 +523,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
         if report.actions == 1 { "" } else { "s" },
         duration_s,
         table_line(&table)
-    );
+    )?;
     if report.reached {
         Ok(())
     } else {
