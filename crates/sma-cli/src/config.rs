@@ -164,7 +164,7 @@ pub fn load(path: Option<&Path>) -> Result<ModelConfig, CliError> {
         path: path.to_path_buf(),
         message: format!("cannot read it: {e}"),
     })?;
-    let cfg: ModelConfig = toml::from_str(&text).map_err(|e| CliError::ConfigSyntax {
+    let cfg: ModelConfig = model_part(&text).map_err(|e| CliError::ConfigSyntax {
         path: path.to_path_buf(),
         message: e.to_string().trim_end().to_string(),
     })?;
@@ -193,6 +193,146 @@ pub fn render(cfg: &ModelConfig) -> String {
             out.push_str(&format!("# {meaning} [{unit}]\n{key} = {v}\n"));
         }
     }
+    out.push_str(&render_safety(&safety().0));
+    out
+}
+
+// ---------------------------------------------------------------------------
+// [safety]: the limits the host sends to a device on connect. A section of
+// the CLI's config file, not of the model (`ModelConfig` knows nothing of it).
+
+/// Range of `[safety] max_temperature_c`, °C.
+pub const MAX_TEMPERATURE_RANGE_C: (f64, f64) = (30.0, 150.0);
+/// Range of `[safety] watchdog_ms`, ms.
+pub const WATCHDOG_RANGE_MS: (u32, u32) = (100, 10_000);
+
+/// The `[safety]` section: limits a device enforces on its own, sent with
+/// `SetLimits` when a session connects (with `[supply] max_voltage_v`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Safety {
+    /// Above this measured temperature the device sets 0 V and latches a
+    /// fault, °C.
+    pub max_temperature_c: f64,
+    /// With no frame from the host for this long (real time) while a voltage
+    /// is on, the device sets 0 V and latches a fault, ms.
+    pub watchdog_ms: u32,
+}
+
+impl Default for Safety {
+    /// The limits devices start with (docs/protocol.md).
+    fn default() -> Self {
+        Self {
+            max_temperature_c: 120.0,
+            watchdog_ms: 1000,
+        }
+    }
+}
+
+/// Unit and meaning of the `[safety]` keys.
+pub const SAFETY_KEYS: &[(&str, &str, &str)] = &[
+    (
+        "max_temperature_c",
+        "°C, 30–150",
+        "over-temperature cutoff: above it the device sets 0 V and latches a fault",
+    ),
+    (
+        "watchdog_ms",
+        "ms, 100–10000",
+        "watchdog: a host silent this long with a voltage on gets 0 V and a latched fault",
+    ),
+];
+
+impl Safety {
+    /// The limits to send: these with the supply limit of `model`.
+    pub fn limits(&self, model: &ModelConfig) -> sma_daq::protocol::Limits {
+        sma_daq::protocol::Limits {
+            max_voltage_v: model.supply.max_voltage_v as f32,
+            max_temperature_c: self.max_temperature_c as f32,
+            watchdog_ms: self.watchdog_ms,
+        }
+    }
+
+    fn check(&self, origin: &str) -> Result<(), CliError> {
+        let (lo, hi) = MAX_TEMPERATURE_RANGE_C;
+        if !(self.max_temperature_c.is_finite() && (lo..=hi).contains(&self.max_temperature_c)) {
+            return Err(CliError::Usage(format!(
+                "{origin}: [safety] max_temperature_c = {}: must be in {lo}–{hi} °C",
+                self.max_temperature_c
+            )));
+        }
+        let (lo, hi) = WATCHDOG_RANGE_MS;
+        if !(lo..=hi).contains(&self.watchdog_ms) {
+            return Err(CliError::Usage(format!(
+                "{origin}: [safety] watchdog_ms = {}: must be in {lo}–{hi} ms",
+                self.watchdog_ms
+            )));
+        }
+        Ok(())
+    }
+}
+
+static SAFETY: std::sync::OnceLock<(Safety, String)> = std::sync::OnceLock::new();
+
+/// Sets the `[safety]` section of this run and where it came from (once,
+/// in `main`, after loading the config file).
+pub fn set_safety(safety: Safety, origin: String) {
+    let _ = SAFETY.set((safety, origin));
+}
+
+/// The `[safety]` section of this run and where it came from ("default
+/// configuration" or the file).
+pub fn safety() -> (Safety, String) {
+    SAFETY
+        .get()
+        .cloned()
+        .unwrap_or_else(|| (Safety::default(), "default configuration".into()))
+}
+
+/// The model part of a config file's text: everything but `[safety]`.
+fn model_part(text: &str) -> Result<ModelConfig, toml::de::Error> {
+    let mut table: toml::Table = toml::from_str(text)?;
+    if table.remove("safety").is_none() {
+        // Parse the text itself, for errors with line and column.
+        return toml::from_str(text);
+    }
+    serde::Deserialize::deserialize(toml::Value::Table(table))
+}
+
+/// The `[safety]` section of `path` (defaults without a file or a section),
+/// checked against its ranges.
+pub fn load_safety(path: Option<&Path>) -> Result<Safety, CliError> {
+    let Some(path) = path else {
+        return Ok(Safety::default());
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| CliError::ConfigSyntax {
+        path: path.to_path_buf(),
+        message: format!("cannot read it: {e}"),
+    })?;
+    let syntax = |e: toml::de::Error| CliError::ConfigSyntax {
+        path: path.to_path_buf(),
+        message: format!("[safety]: {}", e.to_string().trim_end()),
+    };
+    let mut table: toml::Table = toml::from_str(&text).map_err(syntax)?;
+    let safety: Safety = match table.remove("safety") {
+        Some(v) => serde::Deserialize::deserialize(v).map_err(syntax)?,
+        None => Safety::default(),
+    };
+    safety.check(&format!("config file {}", path.display()))?;
+    Ok(safety)
+}
+
+fn render_safety(safety: &Safety) -> String {
+    let value = toml::Value::try_from(safety).expect("the safety section serializes to TOML");
+    let mut out = String::from(
+        "\n# Device limits, sent to a device on --port when a session connects (with\n\
+         # [supply] max_voltage_v). A device may refuse a limit above its hard\n\
+         # ceiling; it never raises one.\n[safety]\n",
+    );
+    for &(key, unit, meaning) in SAFETY_KEYS {
+        let v = value.get(key).expect("documented safety key is serialized");
+        out.push_str(&format!("# {meaning} [{unit}]\n{key} = {v}\n"));
+    }
     out
 }
 
@@ -218,7 +358,54 @@ mod tests {
         documented.sort();
         assert_eq!(serialized, documented);
         let text = render(&cfg);
-        let back: ModelConfig = toml::from_str(&text).expect("parses");
+        let back: ModelConfig = model_part(&text).expect("parses");
         assert_eq!(back, cfg);
+    }
+
+    #[test]
+    fn the_safety_section_is_documented_parsed_and_checked() {
+        let text = render(&ModelConfig::default());
+        let table: toml::Table = toml::from_str(&text).expect("parses");
+        let safety: Safety =
+            serde::Deserialize::deserialize(table["safety"].clone()).expect("safety");
+        assert_eq!(safety, Safety::default());
+        let keys: Vec<&str> = SAFETY_KEYS.iter().map(|k| k.0).collect();
+        let mut serialized: Vec<String> = table["safety"]
+            .as_table()
+            .expect("table")
+            .keys()
+            .cloned()
+            .collect();
+        serialized.sort();
+        let mut documented: Vec<String> = keys.iter().map(|k| k.to_string()).collect();
+        documented.sort();
+        assert_eq!(serialized, documented);
+        let dir = std::env::temp_dir().join(format!("sma-safety-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("c.toml");
+        std::fs::write(
+            &path,
+            "[safety]\nmax_temperature_c = 60\n[supply]\nmax_voltage_v = 2.5\n",
+        )
+        .expect("write");
+        assert_eq!(
+            load_safety(Some(&path)).expect("ok").max_temperature_c,
+            60.0
+        );
+        assert_eq!(load(Some(&path)).expect("model").supply.max_voltage_v, 2.5);
+        std::fs::write(&path, "[safety]\nwatchdog_ms = 20\n").expect("write");
+        let e = load_safety(Some(&path))
+            .expect_err("out of range")
+            .to_string();
+        assert!(
+            e.contains("[safety] watchdog_ms = 20") && e.contains("c.toml"),
+            "{e}"
+        );
+        std::fs::write(&path, "[safety]\nmax_temp = 60\n").expect("write");
+        let e = load_safety(Some(&path))
+            .expect_err("unknown key")
+            .to_string();
+        assert!(e.contains("max_temp"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -28,6 +28,15 @@ pub enum CliError {
     /// The plant (simulated or real) failed while running.
     #[error("{0}")]
     Plant(String),
+    /// A device session failed; the driver's error is kept as the cause.
+    #[error("{source}{hint}")]
+    Device {
+        /// The driver's error (it names the port and the request).
+        #[source]
+        source: sma_daq::driver::DaqError,
+        /// What to do about it, if there is something to say (starts with "; ").
+        hint: String,
+    },
     /// SIGINT or SIGTERM stopped the run after it saved its results.
     #[error("interrupted; results so far were saved")]
     Interrupted,
@@ -47,7 +56,7 @@ impl CliError {
     pub fn exit_code(&self) -> u8 {
         match self {
             CliError::Usage(_) | CliError::ConfigSyntax { .. } | CliError::Param { .. } => 2,
-            CliError::Io { .. } | CliError::Plant(_) => 1,
+            CliError::Io { .. } | CliError::Plant(_) | CliError::Device { .. } => 1,
             CliError::Interrupted => 130,
         }
     }

@@ -63,6 +63,9 @@ enum Command {
     Flash(commands::table::FlashArgs),
     /// Reach a goal by the device's own table lookup, no host in the loop.
     Run(commands::table::RunArgs),
+    /// Clear a device's latched fault (watchdog trip or over-temperature
+    /// cutoff) after checking the rig; sessions refuse a faulted device.
+    ClearFault(commands::table::ClearFaultArgs),
     /// Fit the tanh and thermal constants to a record; write a config.
     Fit(commands::fit::FitArgs),
     /// Print the configuration (defaults, or the `--config` file's values) as
@@ -85,6 +88,14 @@ fn main() -> ExitCode {
 
 fn run(args: Args) -> Result<(), CliError> {
     let cfg = config::load(args.config.as_deref())?;
+    config::set_safety(
+        config::load_safety(args.config.as_deref())?,
+        args.config
+            .as_deref()
+            .map_or("default configuration".into(), |p| {
+                format!("config file {}", p.display())
+            }),
+    );
     match args.command {
         Command::Learn(a) => commands::learn::run(&cfg, &a),
         Command::Test(a) => commands::test::run(&cfg, &a),
@@ -99,6 +110,7 @@ fn run(args: Args) -> Result<(), CliError> {
         Command::Export(a) => commands::table::export(&a),
         Command::Flash(a) => commands::table::flash(&cfg, &a),
         Command::Run(a) => commands::table::run(&cfg, &a),
+        Command::ClearFault(a) => commands::table::clear_fault(&cfg, &a),
         Command::Config => {
             print!("{}", config::render(&cfg));
             Ok(())

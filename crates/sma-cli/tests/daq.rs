@@ -177,11 +177,33 @@ fn a_host_killed_mid_hold_leaves_the_wire_at_zero_volts() {
         delay < Duration::from_millis(1500),
         "watchdog took {delay:?}"
     );
-    // A new host sees 0 V.
+    // A new host is told of the latched fault and refused, until it asks
+    // to clear it; then it sees 0 V.
+    let o = sma(
+        &dir,
+        &[
+            "sim",
+            "--port",
+            &dev.port,
+            "--voltages",
+            "0",
+            "--hold",
+            "0.01",
+            "--sample",
+            "0.01",
+        ],
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("latched fault: watchdog trip") && err.contains("clear-fault"),
+        "{err}"
+    );
     let out = ok(&sma(
         &dir,
         &[
             "sim",
+            "--clear-fault",
             "--port",
             &dev.port,
             "--voltages",

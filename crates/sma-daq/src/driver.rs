@@ -6,8 +6,54 @@
 //! and retries of idempotent requests. [`DaqPlant`] implements
 //! [`sma_rl::plant::Plant`], so `sma learn`, `sma test` and `sma sim` run
 //! unchanged on a device.
+//!
+//! # A session
+//!
+//! [`Daq::connect`] only shakes hands (`Hello`); it changes nothing on the
+//! device. [`Daq::start_session`] then does what a host must before it
+//! drives a wire: it reads a sample and refuses to go on if a fault is
+//! latched (`WATCHDOG` or `OVER_TEMPERATURE`) unless the caller asked to
+//! clear it; it sends the configured limits with `SetLimits` and reads back
+//! (`Hello`) what the device now enforces; and it sets the calibration.
+//! A latched fault is never cleared silently.
+//!
+//! # Lost and late replies
+//!
+//! - Requests that are safe to repeat ([`Request::is_idempotent`]) are sent
+//!   again, each time with a new sequence number, every [`Daq::timeout`], up
+//!   to [`Daq::attempts`] times; a reply to an earlier attempt that comes in
+//!   late is dropped.
+//! - `Hold` is not repeated blindly. When its reply does not come within the
+//!   hold's duration plus the timeout, the host asks for a sample
+//!   (`ReadSample`, itself retried) until the device answers, for up to
+//!   [`Daq::patience`], feeding the watchdog meanwhile:
+//!   - the sample says `HOLDING`: the device is still on it (it was slow);
+//!     the host keeps waiting for the late reply, which is matched by its
+//!     sequence number;
+//!   - the sample shows a latched fault: the hold was cut; an error;
+//!   - not holding, at the commanded voltage (after the clamp): the hold
+//!     ran and its reply was lost (or the request was lost while the wire
+//!     already was at that voltage); either way the wire has been at the
+//!     commanded voltage for at least the hold's duration, so this sample
+//!     is the hold's outcome;
+//!   - not holding, at another voltage: the request never arrived; the hold
+//!     is sent once more.
+//! - `TableCommit` is not repeated: when its reply is lost, `TableVerify`
+//!   says whether the new table became active (same length and CRC, a newer
+//!   generation than before the transfer).
+//!
+//! # Stopping
+//!
+//! [`Daq::set_stop`] gives the driver two flags: `stop` (the first Ctrl-C)
+//! ends the session at the next action — [`DaqPlant`] refuses to start
+//! another hold, sets 0 V and returns [`DaqError::Interrupted`], and the
+//! recovery of a lost reply gives up; `abort` (a second Ctrl-C) ends it at
+//! once — any wait in progress, even mid-hold, is cut short, `Stop` is sent
+//! (0 V) and [`DaqError::Aborted`] returned.
 
 use std::collections::VecDeque;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use sma_model::{ModelConfig, TanhParams, ThermalModel};
@@ -16,8 +62,9 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_serial::{SerialPortBuilderExt, SerialStream};
 
 use crate::protocol::{
-    Accumulator, DeviceInfo, ErrorCode, Fed, Frame, Limits, MAX_CHUNK, MAX_WIRE_FRAME,
+    Accumulator, Calibration, DeviceInfo, ErrorCode, Fed, Frame, Limits, MAX_CHUNK, MAX_WIRE_FRAME,
     PROTOCOL_VERSION, Request, Response, RunReport, Sample, TableInfo, capability, decode, encode,
+    status,
 };
 
 /// What can go wrong talking to a device; every variant names the port.
@@ -90,6 +137,49 @@ pub enum DaqError {
         /// The port.
         port: String,
     },
+    /// The session was stopped (Ctrl-C) between two actions; 0 V applied.
+    #[error("{port}: stopped by the user; 0 V applied")]
+    Interrupted {
+        /// The port.
+        port: String,
+    },
+    /// The session was stopped at once (a second Ctrl-C), cutting short
+    /// what was in progress; `Stop` was sent (0 V).
+    #[error("{port}: stopped at once by the user; 0 V applied")]
+    Aborted {
+        /// The port.
+        port: String,
+    },
+    /// The device has a latched fault; voltage commands are refused until
+    /// it is cleared with `ClearFault`.
+    #[error("{port}: the device has a latched fault: {}", fault_text(*.status))]
+    Faulted {
+        /// The port.
+        port: String,
+        /// The status flags of the device's sample.
+        status: u16,
+    },
+    /// The device refused a limit (above its hard ceiling, or not a value it
+    /// takes).
+    #[error(
+        "{port}: the device refused {field} = {wanted} (it enforces {device} now; a device's limits can be lowered, never raised above its ceiling)"
+    )]
+    LimitRefused {
+        /// The port.
+        port: String,
+        /// The field of `Limits`: `max_voltage_v`, `max_temperature_c` or `watchdog_ms`.
+        field: &'static str,
+        /// The value asked for.
+        wanted: f64,
+        /// The value the device enforces.
+        device: f64,
+    },
+    /// The commit reply was lost and the active table is not the new one.
+    #[error("{port}: no reply to TableCommit, and the device's active table is not the new one")]
+    CommitLost {
+        /// The port.
+        port: String,
+    },
     /// An unexpected reply.
     #[error("{port}: unexpected reply to {request}: {reply}")]
     Unexpected {
@@ -100,6 +190,46 @@ pub enum DaqError {
         /// What came back.
         reply: String,
     },
+}
+
+/// The latched faults in `status`, in words ("none" if there are none).
+pub fn fault_text(status: u16) -> String {
+    let mut v = Vec::new();
+    if status & status::WATCHDOG != 0 {
+        v.push("watchdog trip (a host went silent with a voltage on)");
+    }
+    if status & status::OVER_TEMPERATURE != 0 {
+        v.push("over-temperature cutoff");
+    }
+    if v.is_empty() {
+        "none".into()
+    } else {
+        v.join(" and ")
+    }
+}
+
+/// The latched fault flags of a status word.
+pub const FAULT_FLAGS: u16 = status::WATCHDOG | status::OVER_TEMPERATURE;
+
+/// What a host sets up on a device before it drives a wire
+/// ([`Daq::start_session`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Session {
+    /// The limits to send with `SetLimits`.
+    pub limits: Limits,
+    /// The sensor calibration to send with `SetCalibration`.
+    pub calibration: Option<Calibration>,
+    /// Clear a latched fault (`ClearFault`) instead of refusing to go on.
+    pub clear_fault: bool,
+}
+
+/// What [`Daq::start_session`] found and did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Started {
+    /// The limits the device enforces now (read back with `Hello`).
+    pub limits: Limits,
+    /// The fault flags that were latched and cleared because the caller asked.
+    pub cleared: u16,
 }
 
 fn name_of(req: &Request<'_>) -> &'static str {
@@ -133,9 +263,17 @@ pub struct Daq {
     pub timeout: Duration,
     /// Attempts for idempotent requests.
     pub attempts: u32,
+    /// How long the host keeps asking a silent device about a hold whose
+    /// reply is late before it gives up.
+    pub patience: Duration,
     info: Option<DeviceInfo>,
     stream: VecDeque<Frame<Sample>>,
     input: VecDeque<u8>,
+    stop: Option<Arc<AtomicBool>>,
+    abort: Option<Arc<AtomicBool>>,
+    /// A reply to this sequence number is kept even while another is awaited.
+    late_seq: Option<u16>,
+    late: Option<Response>,
 }
 
 impl Daq {
@@ -155,9 +293,14 @@ impl Daq {
             seq: 0,
             timeout,
             attempts: 5,
+            patience: Duration::from_secs(30),
             info: None,
             stream: VecDeque::new(),
             input: VecDeque::new(),
+            stop: None,
+            abort: None,
+            late_seq: None,
+            late: None,
         };
         let info = match daq.request(&Request::Hello).await? {
             Response::Hello(info) => info,
@@ -170,8 +313,153 @@ impl Daq {
             });
         }
         daq.info = Some(info);
-        daq.request(&Request::ClearFault).await?;
         Ok(daq)
+    }
+
+    /// Gives the driver the session's stop flags: `stop` ends it at the next
+    /// action, `abort` at once (see the module docs).
+    pub fn set_stop(&mut self, stop: Arc<AtomicBool>, abort: Arc<AtomicBool>) {
+        self.stop = Some(stop);
+        self.abort = Some(abort);
+    }
+
+    /// Whether the session was asked to stop (at the next action).
+    pub fn stopping(&self) -> bool {
+        self.stop
+            .as_ref()
+            .is_some_and(|f| f.load(Ordering::Relaxed))
+            || self.aborting()
+    }
+
+    fn aborting(&self) -> bool {
+        self.abort
+            .as_ref()
+            .is_some_and(|f| f.load(Ordering::Relaxed))
+    }
+
+    /// The current sample (`ReadSample`).
+    pub async fn read_sample(&mut self) -> Result<Sample, DaqError> {
+        match self.request(&Request::ReadSample).await? {
+            Response::Sample(s) => Ok(s),
+            other => Err(self.unexpected("ReadSample", &other)),
+        }
+    }
+
+    /// Clears a latched fault (`ClearFault`); returns the flags that were
+    /// latched before.
+    pub async fn clear_fault(&mut self) -> Result<u16, DaqError> {
+        let before = self.read_sample().await?.status & FAULT_FLAGS;
+        self.request(&Request::ClearFault).await?;
+        Ok(before)
+    }
+
+    /// Sends `wanted` with `SetLimits` and reads back (`Hello`) the limits
+    /// the device enforces now. A refusal names the field the device would
+    /// not take (each is tried alone over the device's current limits, which
+    /// are then restored).
+    pub async fn apply_limits(&mut self, wanted: Limits) -> Result<Limits, DaqError> {
+        match self.request(&Request::SetLimits(wanted)).await {
+            Ok(_) => {}
+            Err(DaqError::Refused {
+                code: ErrorCode::BadValue,
+                ..
+            }) => return Err(self.refused_limit(wanted).await),
+            Err(e) => return Err(e),
+        }
+        self.refresh_info().await?;
+        Ok(self.info().limits)
+    }
+
+    async fn refresh_info(&mut self) -> Result<(), DaqError> {
+        match self.request(&Request::Hello).await? {
+            Response::Hello(info) => {
+                self.info = Some(info);
+                Ok(())
+            }
+            other => Err(self.unexpected("Hello", &other)),
+        }
+    }
+
+    async fn refused_limit(&mut self, wanted: Limits) -> DaqError {
+        let current = self.info().limits;
+        let fields: [(&'static str, Limits, f64, f64); 3] = [
+            (
+                "max_voltage_v",
+                Limits {
+                    max_voltage_v: wanted.max_voltage_v,
+                    ..current
+                },
+                f64::from(wanted.max_voltage_v),
+                f64::from(current.max_voltage_v),
+            ),
+            (
+                "max_temperature_c",
+                Limits {
+                    max_temperature_c: wanted.max_temperature_c,
+                    ..current
+                },
+                f64::from(wanted.max_temperature_c),
+                f64::from(current.max_temperature_c),
+            ),
+            (
+                "watchdog_ms",
+                Limits {
+                    watchdog_ms: wanted.watchdog_ms,
+                    ..current
+                },
+                f64::from(wanted.watchdog_ms),
+                f64::from(current.watchdog_ms),
+            ),
+        ];
+        let mut found = None;
+        for (field, limits, w, d) in fields {
+            if let Err(DaqError::Refused { .. }) = self.request(&Request::SetLimits(limits)).await {
+                found = Some((field, w, d));
+                break;
+            }
+        }
+        let _ = self.request(&Request::SetLimits(current)).await;
+        let (field, wanted, device) = found.unwrap_or(("limits", f64::NAN, f64::NAN));
+        DaqError::LimitRefused {
+            port: self.port_name.clone(),
+            field,
+            wanted,
+            device,
+        }
+    }
+
+    /// Prepares the device for a session (see the module docs): refuses a
+    /// latched fault unless `session.clear_fault`, sends the limits and reads
+    /// back what the device took, sets the calibration.
+    pub async fn start_session(&mut self, session: &Session) -> Result<Started, DaqError> {
+        let latched = self.read_sample().await?.status & FAULT_FLAGS;
+        let mut cleared = 0;
+        if latched != 0 {
+            if !session.clear_fault {
+                return Err(DaqError::Faulted {
+                    port: self.port_name.clone(),
+                    status: latched,
+                });
+            }
+            self.request(&Request::ClearFault).await?;
+            cleared = latched;
+        }
+        let limits = self.apply_limits(session.limits).await?;
+        if let Some(c) = session.calibration {
+            self.request(&Request::SetCalibration(c)).await?;
+        }
+        Ok(Started { limits, cleared })
+    }
+
+    /// The CRC-32 that `TableBegin` announces for `image`: the CRC of the
+    /// image without its own trailing 4-byte CRC, which is the number those
+    /// bytes hold. (Devices of protocol version 1 took the CRC of the whole
+    /// image, trailing CRC included.)
+    pub fn announced_crc(&self, image: &[u8]) -> u32 {
+        if self.info().protocol_version < 2 {
+            return sma_rl::image::crc32(image);
+        }
+        image_crc(image)
     }
 
     /// What the device said about itself.
@@ -218,8 +506,41 @@ impl Daq {
     }
 
     /// Reads frames until one with sequence number `seq` arrives or `deadline`
-    /// passes; stream samples met on the way are queued.
+    /// passes; stream samples met on the way are queued. The abort flag is
+    /// looked at every 50 ms: when it is set, `Stop` is sent (0 V) and this
+    /// returns [`DaqError::Aborted`].
     async fn receive(&mut self, seq: u16, deadline: Instant) -> Result<Option<Response>, DaqError> {
+        loop {
+            if self.aborting() {
+                self.halt().await;
+                return Err(DaqError::Aborted {
+                    port: self.port_name.clone(),
+                });
+            }
+            let slice = (Instant::now() + Duration::from_millis(50)).min(deadline);
+            if let Some(r) = self.receive_raw(seq, slice).await? {
+                return Ok(Some(r));
+            }
+            if Instant::now() >= deadline {
+                return Ok(None);
+            }
+        }
+    }
+
+    /// Sends `Stop` (0 V, a hold or run cancelled) and waits up to the
+    /// timeout for its reply, ignoring the abort flag.
+    async fn halt(&mut self) {
+        let seq = self.next_seq();
+        if self.send(seq, &Request::Stop).await.is_ok() {
+            let _ = self.receive_raw(seq, Instant::now() + self.timeout).await;
+        }
+    }
+
+    async fn receive_raw(
+        &mut self,
+        seq: u16,
+        deadline: Instant,
+    ) -> Result<Option<Response>, DaqError> {
         loop {
             // Decode what is buffered first.
             while let Some(b) = self.input.pop_front() {
@@ -231,6 +552,9 @@ impl Daq {
                                 body: s,
                             }),
                             body if frame.seq == seq => return Ok(Some(body)),
+                            body if Some(frame.seq) == self.late_seq => {
+                                self.late = Some(body);
+                            }
                             // Replies to heartbeats and to timed-out requests.
                             _ => {}
                         }
@@ -343,18 +667,110 @@ impl Daq {
     }
 
     /// Holds `voltage_v` for `duration_s` of device time and returns the
-    /// sample at its end; heartbeats keep the watchdog fed meanwhile.
+    /// sample at its end; heartbeats keep the watchdog fed meanwhile. A late
+    /// or lost reply is recovered as the module docs say.
     pub async fn hold(&mut self, voltage_v: f64, duration_s: f64) -> Result<Sample, DaqError> {
         let req = Request::Hold {
             voltage_v: voltage_v as f32,
             duration_s: duration_s as f32,
         };
-        let seq = self.next_seq();
-        self.send(seq, &req).await?;
-        match self.await_timed(seq, "Hold", duration_s, None).await? {
-            Some(Response::Sample(s)) => Ok(s),
-            Some(other) => Err(self.unexpected("Hold", &other)),
-            None => unreachable!("only a stream callback gives up a wait"),
+        let mut sent_again = false;
+        loop {
+            let seq = self.next_seq();
+            self.send(seq, &req).await?;
+            match self.await_timed(seq, "Hold", duration_s, None).await {
+                Ok(Some(Response::Sample(s))) => return Ok(s),
+                Ok(Some(other)) => return Err(self.unexpected("Hold", &other)),
+                Ok(None) => unreachable!("only a stream callback gives up a wait"),
+                Err(DaqError::Timeout { .. }) => {}
+                Err(e) => return Err(e),
+            }
+            match self.recover_hold(seq, voltage_v).await? {
+                Some(s) => return Ok(s),
+                None if !sent_again => sent_again = true,
+                None => {
+                    return Err(DaqError::Timeout {
+                        port: self.port_name.clone(),
+                        request: "Hold",
+                        waited_ms: 0,
+                        attempts: 2,
+                    });
+                }
+            }
+        }
+    }
+
+    /// After a `Hold` (sequence `seq`) got no reply in time: its outcome
+    /// sample, or `None` if the device never ran it.
+    async fn recover_hold(&mut self, seq: u16, voltage_v: f64) -> Result<Option<Sample>, DaqError> {
+        self.late_seq = Some(seq);
+        self.late = None;
+        let outcome = self.recover_hold_inner(seq, voltage_v).await;
+        self.late_seq = None;
+        self.late = None;
+        outcome
+    }
+
+    async fn recover_hold_inner(
+        &mut self,
+        seq: u16,
+        voltage_v: f64,
+    ) -> Result<Option<Sample>, DaqError> {
+        let begin = Instant::now();
+        let late = |daq: &mut Self| -> Option<Result<Option<Sample>, DaqError>> {
+            match daq.late.take()? {
+                Response::Sample(s) => Some(Ok(Some(s))),
+                Response::Error(code) => Some(Err(daq.refused("Hold", code))),
+                other => Some(Err(daq.unexpected("Hold", &other))),
+            }
+        };
+        loop {
+            if let Some(r) = late(self) {
+                return r;
+            }
+            if self.stopping() {
+                self.halt().await;
+                return Err(DaqError::Interrupted {
+                    port: self.port_name.clone(),
+                });
+            }
+            let s = match self.read_sample().await {
+                Ok(s) => s,
+                Err(DaqError::Timeout { .. }) if begin.elapsed() < self.patience => continue,
+                Err(DaqError::Timeout { attempts, .. }) => {
+                    return Err(DaqError::Timeout {
+                        port: self.port_name.clone(),
+                        request: "Hold",
+                        waited_ms: begin.elapsed().as_millis() as u64,
+                        attempts,
+                    });
+                }
+                Err(e) => return Err(e),
+            };
+            if let Some(r) = late(self) {
+                return r;
+            }
+            if s.status & FAULT_FLAGS != 0 {
+                return Err(DaqError::Faulted {
+                    port: self.port_name.clone(),
+                    status: s.status,
+                });
+            }
+            if s.status & status::HOLDING != 0 {
+                // Still on it: wait a while for the late reply (the next
+                // ReadSample feeds the watchdog).
+                let beat =
+                    Duration::from_millis(u64::from(self.info().limits.watchdog_ms / 4).max(10));
+                if let Some(reply) = self
+                    .receive(seq, Instant::now() + beat.min(self.timeout))
+                    .await?
+                {
+                    self.late = Some(reply);
+                }
+                continue;
+            }
+            let commanded = (voltage_v as f32).clamp(0.0, self.info().limits.max_voltage_v);
+            return Ok(((s.voltage_v - commanded).abs() <= 1e-6 * commanded.max(1.0)).then_some(s));
         }
     }
 
@@ -428,8 +844,11 @@ impl Daq {
 
     /// Transfers a policy image into the device's inactive slot and makes it
     /// active once the device has verified it. `bytes` are sent as they are
-    /// and `crc32` is announced for them (the CRC of the true image: a
-    /// transfer damaged on the way is refused at commit). `progress` hears
+    /// and `crc32` is announced for them ([`announced_crc`](Self::announced_crc)
+    /// of the true image: a transfer damaged on the way is refused at
+    /// commit). A lost commit reply is resolved with `TableVerify`: the
+    /// transfer succeeded if the active table has the image's length and
+    /// CRC and a newer generation than before. `progress` hears
     /// the bytes sent so far and may stop the transfer by returning `false`
     /// (the old table stays active). Returns the new active table.
     pub async fn flash_table(
@@ -441,6 +860,7 @@ impl Daq {
         if self.info().capabilities & capability::POLICY_TABLE == 0 {
             return Err(self.refused("TableBegin", ErrorCode::Unsupported));
         }
+        let before = self.table_info().await?;
         // Erasing and verifying a slot can take a while on a real chip.
         self.slow_request(&Request::TableBegin {
             length: bytes.len() as u32,
@@ -463,9 +883,23 @@ impl Daq {
                 });
             }
         }
-        match self.slow_request(&Request::TableCommit).await? {
-            Response::Table(info) => Ok(info),
-            other => Err(self.unexpected("TableCommit", &other)),
+        match self.slow_request(&Request::TableCommit).await {
+            Ok(Response::Table(info)) => Ok(info),
+            Ok(other) => Err(self.unexpected("TableCommit", &other)),
+            Err(DaqError::Timeout { .. }) => {
+                // The reply was lost (or late): the active table says
+                // whether the commit happened.
+                let now = self.table_info().await?;
+                let ours = now.filter(|t| {
+                    t.length as usize == bytes.len()
+                        && t.crc32 == image_crc(bytes)
+                        && before.is_none_or(|b| t.generation > b.generation)
+                });
+                ours.ok_or(DaqError::CommitLost {
+                    port: self.port_name.clone(),
+                })
+            }
+            Err(e) => Err(e),
         }
     }
 
@@ -507,6 +941,16 @@ impl Daq {
     }
 }
 
+/// The CRC an image holds in its last four bytes (little-endian): the CRC-32
+/// of the bytes before them.
+pub fn image_crc(image: &[u8]) -> u32 {
+    let n = image.len();
+    if n < 4 {
+        return sma_rl::image::crc32(image);
+    }
+    u32::from_le_bytes([image[n - 4], image[n - 3], image[n - 2], image[n - 1]])
+}
+
 pub use crate::rig::calibration;
 
 /// The plant over a DAQ connection: what `sma learn --port` drives.
@@ -526,7 +970,8 @@ impl DaqPlant {
     /// `model` (its `[sensors]` section and wire length). `model` is also the
     /// host's model of the wire (the learner's): it gives the strain range,
     /// the resistance for energy figures, and a first guess when reaching
-    /// initial states.
+    /// initial states. No limits are sent and a latched fault is not
+    /// cleared: [`DaqPlant::new`] over [`Daq::start_session`] does that.
     pub fn connect(
         port: &str,
         baud: u32,
@@ -534,19 +979,24 @@ impl DaqPlant {
         model: &ModelConfig,
         timeout: Duration,
     ) -> Result<Self, DaqError> {
-        let runtime = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .map_err(|source| DaqError::Io {
-                port: port.into(),
-                source,
-            })?;
+        let runtime = runtime(port)?;
         let mut daq = runtime.block_on(Daq::connect(port, baud, timeout))?;
         // The calibration is configuration: the host's `[sensors]` section.
         runtime.block_on(daq.request(&Request::SetCalibration(calibration(model))))?;
+        Ok(Self::new(runtime, daq, hold_s, model))
+    }
+
+    /// The plant over a connection already set up (see
+    /// [`Daq::start_session`]); `runtime` is the one `daq` was made on.
+    pub fn new(
+        runtime: tokio::runtime::Runtime,
+        daq: Daq,
+        hold_s: f64,
+        model: &ModelConfig,
+    ) -> Self {
         let max_voltage_v =
             f64::from(daq.info().limits.max_voltage_v).min(model.supply.max_voltage_v);
-        Ok(Self {
+        Self {
             runtime,
             daq,
             hold_s,
@@ -555,7 +1005,7 @@ impl DaqPlant {
             actions: 0,
             resets: 0,
             last: None,
-        })
+        }
     }
 
     /// What the device said about itself.
@@ -572,7 +1022,22 @@ impl DaqPlant {
         }
     }
 
+    /// The connection.
+    pub fn daq(&mut self) -> &mut Daq {
+        &mut self.daq
+    }
+
+    /// Holds, unless the session was asked to stop: then 0 V and
+    /// [`DaqError::Interrupted`]. Every loop over the plant (reaching an
+    /// initial strain, learning, evaluating, held voltages) goes through
+    /// here, so a stop ends each of them within one action.
     fn hold(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, DaqError> {
+        if self.daq.stopping() {
+            self.zero();
+            return Err(DaqError::Interrupted {
+                port: self.daq.port_name.clone(),
+            });
+        }
         let s = self
             .runtime
             .block_on(self.daq.hold(voltage_v, duration_s))?;
@@ -581,11 +1046,10 @@ impl DaqPlant {
         Ok(obs)
     }
 
-    /// Sets 0 V (on the way out; errors are ignored, the watchdog covers them).
+    /// Sets 0 V (on the way out; errors are ignored, the watchdog covers
+    /// them). `Stop` also cancels a hold the device may still be running.
     pub fn zero(&mut self) {
-        let _ = self
-            .runtime
-            .block_on(self.daq.request(&Request::SetVoltage { voltage_v: 0.0 }));
+        let _ = self.runtime.block_on(self.daq.request(&Request::Stop));
     }
 }
 
@@ -686,6 +1150,16 @@ impl Drop for DaqPlant {
         // Leave the wire at 0 V.
         self.zero();
     }
+}
+
+fn runtime(port: &str) -> Result<tokio::runtime::Runtime, DaqError> {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|source| DaqError::Io {
+            port: port.into(),
+            source,
+        })
 }
 
 /// Serial ports the system knows of.

@@ -89,9 +89,10 @@ pub struct CaseResult {
     pub initial_pct: f64,
     /// `"heating"` or `"cooling"`.
     pub initial_branch: Branch,
-    /// Measured strain at the end, percent.
+    /// Measured strain at the end, percent (NaN, `null` in JSON, for a case
+    /// the plant failed during).
     pub final_pct: f64,
-    /// `final − goal`, percent strain.
+    /// `final − goal`, percent strain (NaN, `null` in JSON, for a failed case).
     pub error_pct: f64,
     /// True strain error at the end where the plant knows it (simulation), percent.
     #[serde(skip_serializing_if = "Option::is_none", default)]
@@ -105,6 +106,10 @@ pub struct CaseResult {
     /// Every action: the voltage held and the measured strain after it, %.
     #[serde(skip_serializing_if = "Vec::is_empty", default)]
     pub trace: Vec<TraceStep>,
+    /// Why the case could not be run to its end (the plant's error), if it
+    /// failed that way; such a case counts as unsuccessful.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub error: Option<String>,
 }
 
 /// One action of a case.
@@ -133,6 +138,9 @@ pub struct Report {
     pub max_actions: u32,
     /// Mean energy per case, J.
     pub mean_energy_j: f64,
+    /// Cases the plant failed during (see [`CaseResult::error`]).
+    #[serde(default)]
+    pub failed_cases: usize,
     /// Every case.
     pub cases: Vec<CaseResult>,
 }
@@ -176,6 +184,17 @@ pub trait CaseObserver {
     /// A case ended; return `false` to stop the evaluation.
     fn end(&mut self, _index: usize, _result: &CaseResult) -> bool {
         true
+    }
+    /// The plant failed during a case. Return `true` to record the case as
+    /// failed (with the error's text) and go on with the next one; `false`
+    /// (the default) ends the evaluation with this error.
+    fn failed(
+        &mut self,
+        _index: usize,
+        _case: &Case,
+        _error: &(dyn std::error::Error + 'static),
+    ) -> bool {
+        false
     }
 }
 
@@ -245,10 +264,13 @@ fn run_observed<P: Plant>(
         success: within(&obs),
         energy_j,
         trace,
+        error: None,
     })
 }
 
 /// Runs every case (until the observer stops it) and summarises the cases run.
+/// A plant error ends it with that error unless the observer's
+/// [`failed`](CaseObserver::failed) chooses to go on.
 pub fn evaluate<P: Plant>(
     plant: &mut P,
     controller: &mut dyn Controller,
@@ -257,16 +279,53 @@ pub fn evaluate<P: Plant>(
     max_actions: u32,
     observer: &mut dyn CaseObserver,
 ) -> Result<Report, P::Error> {
+    match evaluate_until(plant, controller, cases, tolerance, max_actions, observer) {
+        (report, None) => Ok(report),
+        (_, Some(e)) => Err(e),
+    }
+}
+
+/// [`evaluate`], keeping the report of the cases run before an error that
+/// ended the evaluation: the report, and that error if there was one.
+pub fn evaluate_until<P: Plant>(
+    plant: &mut P,
+    controller: &mut dyn Controller,
+    cases: &[Case],
+    tolerance: f64,
+    max_actions: u32,
+    observer: &mut dyn CaseObserver,
+) -> (Report, Option<P::Error>) {
     let mut results = Vec::with_capacity(cases.len());
+    let mut error = None;
     for (i, case) in cases.iter().enumerate() {
-        let result = run_observed(plant, controller, i, case, tolerance, max_actions, observer)?;
+        let result =
+            match run_observed(plant, controller, i, case, tolerance, max_actions, observer) {
+                Ok(r) => r,
+                Err(e) if observer.failed(i, case, &e) => CaseResult {
+                    goal_pct: case.goal * 100.0,
+                    initial_pct: case.initial * 100.0,
+                    initial_branch: case.branch,
+                    final_pct: f64::NAN,
+                    error_pct: f64::NAN,
+                    true_error_pct: None,
+                    actions: 0,
+                    success: false,
+                    energy_j: 0.0,
+                    trace: Vec::new(),
+                    error: Some(e.to_string()),
+                },
+                Err(e) => {
+                    error = Some(e);
+                    break;
+                }
+            };
         let keep_going = observer.end(i, &result);
         results.push(result);
         if !keep_going {
             break;
         }
     }
-    Ok(summarise(controller.name(), tolerance, results))
+    (summarise(controller.name(), tolerance, results), error)
 }
 
 /// The summary of a set of case results.
@@ -279,6 +338,7 @@ pub fn summarise(controller: &str, tolerance: f64, cases: Vec<CaseResult>) -> Re
         mean_actions: cases.iter().map(|c| f64::from(c.actions)).sum::<f64>() / n,
         max_actions: cases.iter().map(|c| c.actions).max().unwrap_or(0),
         mean_energy_j: cases.iter().map(|c| c.energy_j).sum::<f64>() / n,
+        failed_cases: cases.iter().filter(|c| c.error.is_some()).count(),
         cases,
     }
 }

@@ -530,15 +530,22 @@ pub fn learn<P: Plant>(
     cfg: &LearnConfig,
     observer: &mut dyn Observer,
 ) -> Result<LearnOutcome, P::Error> {
-    // A resumed run draws from its own stream, so it is reproducible too.
-    let mut rng = Rng::new(cfg.seed ^ cfg.done.wrapping_mul(0x9e37_79b9_7f4a_7c15));
-    let disc = table.disc.clone();
-    let (na, ng) = (disc.action_voltages_v.len(), disc.goal_nodes.len());
-    let tol_learn = disc.learning_tolerance(cfg.tolerance);
-    let (lo_bound, hi_bound) = plant.strain_range();
-    let (gamma, eta) = (cfg.gamma as f32, cfg.eta as f32);
-    let actions_before = plant.actions();
-    let resets_before = plant.reset_actions();
+    match learn_until(plant, table, cfg, observer) {
+        (outcome, None) => Ok(outcome),
+        (_, Some(e)) => Err(e),
+    }
+}
+
+/// [`learn`], keeping the outcome of what was done before a plant error
+/// (a device that failed, or a session stopped mid-episode): the outcome
+/// (`interrupted` set if an error ended it; an episode cut short by the
+/// error is not counted, its updates stay in the table) and that error. `table` holds what was learned either way.
+pub fn learn_until<P: Plant>(
+    plant: &mut P,
+    table: &mut QTable,
+    cfg: &LearnConfig,
+    observer: &mut dyn Observer,
+) -> (LearnOutcome, Option<P::Error>) {
     let mut out = LearnOutcome {
         episodes: 0,
         successes: 0,
@@ -548,6 +555,31 @@ pub fn learn<P: Plant>(
         history: Vec::new(),
         interrupted: false,
     };
+    let actions_before = plant.actions();
+    let resets_before = plant.reset_actions();
+    let error = learn_into(plant, table, cfg, observer, &mut out).err();
+    if error.is_some() {
+        out.interrupted = true;
+    }
+    out.plant_actions = plant.actions() - actions_before;
+    out.reset_actions = plant.reset_actions() - resets_before;
+    (out, error)
+}
+
+fn learn_into<P: Plant>(
+    plant: &mut P,
+    table: &mut QTable,
+    cfg: &LearnConfig,
+    observer: &mut dyn Observer,
+    out: &mut LearnOutcome,
+) -> Result<(), P::Error> {
+    // A resumed run draws from its own stream, so it is reproducible too.
+    let mut rng = Rng::new(cfg.seed ^ cfg.done.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+    let disc = table.disc.clone();
+    let (na, ng) = (disc.action_voltages_v.len(), disc.goal_nodes.len());
+    let tol_learn = disc.learning_tolerance(cfg.tolerance);
+    let (lo_bound, hi_bound) = plant.strain_range();
+    let (gamma, eta) = (cfg.gamma as f32, cfg.eta as f32);
     let goal_range = (disc.goal_nodes[0], disc.goal_nodes[ng - 1]);
     let mut obs = plant.observe()?;
     let v_max = plant.max_voltage_v();
@@ -657,7 +689,5 @@ pub fn learn<P: Plant>(
             break;
         }
     }
-    out.plant_actions = plant.actions() - actions_before;
-    out.reset_actions = plant.reset_actions() - resets_before;
-    Ok(out)
+    Ok(())
 }

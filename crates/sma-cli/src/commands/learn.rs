@@ -7,9 +7,10 @@ use std::time::Instant;
 use clap::Args;
 use serde_json::json;
 use sma_model::ModelConfig;
-use sma_rl::eval::{PolicyController, Quiet, evaluate, random_cases};
+use sma_rl::eval::{PolicyController, evaluate_until, random_cases};
 use sma_rl::learn::{
-    ActionRecord, Algorithm, EpisodeRecord, LearnConfig, Observer, QTable, Schedule, Start, learn,
+    ActionRecord, Algorithm, EpisodeRecord, LearnConfig, Observer, QTable, Schedule, Start,
+    learn_until,
 };
 use sma_rl::plant::{Branch, SensorNoise};
 use sma_rl::policy::{Metadata, Policy, is_checkpoint, load_checkpoint, save_checkpoint};
@@ -465,28 +466,31 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         tolerance: tol,
         last_t: 0.0,
     };
-    let outcome = learn(&mut plant, &mut table, &learn_cfg, &mut progress);
+    let (outcome, plant_error) = learn_until(&mut plant, &mut table, &learn_cfg, &mut progress);
+    // 0 V while the results are saved (a device would otherwise keep the
+    // last action's voltage with nobody feeding its watchdog).
+    plant.rest();
     if let Some(b) = &progress.bar {
         b.finish_and_clear();
     }
     let learn_s = begin.elapsed().as_secs_f64();
     // Whatever happened, keep what was learned: policy, checkpoint and log.
-    let (outcome, failure) = match outcome {
-        Ok(o) => (Some(o), progress.log_error.take()),
-        Err(e) => (None, Some(CliError::Plant(e.to_string()))),
+    let failure: Option<CliError> = match plant_error {
+        Some(e) => Some(e.into()),
+        None => progress.log_error.take(),
     };
-    let episodes_done = learn_cfg.done + outcome.as_ref().map_or(0, |o| o.episodes);
+    let episodes_done = learn_cfg.done + outcome.episodes;
     let metadata = Metadata {
         crate_version: env!("CARGO_PKG_VERSION").into(),
         seed: args.seed,
         tolerance_pct: args.tolerance,
         algorithm: learn_cfg.algorithm,
         episodes: episodes_done,
-        plant_actions: outcome.as_ref().map_or(0, |o| o.plant_actions),
+        plant_actions: outcome.plant_actions,
         hold_s: args.hold,
         model: *cfg,
     };
-    let interrupted = outcome.as_ref().is_none_or(|o| o.interrupted) || failure.is_some();
+    let interrupted = outcome.interrupted || failure.is_some();
     let policy = Policy::from_table(&table, args.knn, metadata.clone());
     let save = |e: sma_rl::policy::PolicyError| CliError::Plant(e.to_string());
     policy.save(&args.out).map_err(save)?;
@@ -503,22 +507,51 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         let text = serde_json::to_vec(&policy).map_err(|e| CliError::Plant(e.to_string()))?;
         log.attach("policy.json", "application/json", progress.last_t, text)?;
     }
-    let outcome = match outcome {
-        Some(o) if failure.is_none() => o,
-        _ => {
-            if let Some(log) = log {
-                log.finish()?;
-            }
-            eprintln!(
-                "stopped after {episodes_done} episodes; policy → {}, checkpoint → {}",
-                args.out.display(),
-                checkpoint
-                    .as_ref()
-                    .map_or("-".into(), |p| p.display().to_string())
-            );
-            return Err(failure.unwrap_or(CliError::Interrupted));
+    // The summary: written also for a run that stopped early (then without
+    // the held-out evaluation, or with the part of it that ran).
+    let summary = |report: Option<&sma_rl::eval::Report>, wall_s: f64, stopped: bool| {
+        let mut v = json!({
+            "episodes": outcome.episodes,
+            "episodes_total": episodes_done,
+            "successful_episodes": outcome.successes,
+            "plant_actions": outcome.plant_actions,
+            "reset_actions": outcome.reset_actions,
+            "q_updates": outcome.updates,
+            "learn_s": learn_s,
+            "wall_s": wall_s,
+            "tolerance_pct": args.tolerance,
+            "space": space.name(),
+            "algorithm": learn_cfg.algorithm.name(),
+            "seed": args.seed,
+            "policy": args.out.display().to_string(),
+            "checkpoint": checkpoint.as_ref().map(|p| p.display().to_string()),
+            "interrupted": stopped,
+        });
+        if let Some(r) = report {
+            v["eval_success_rate"] = json!(r.success_rate);
+            v["eval_mean_actions"] = json!(r.mean_actions);
+            v["eval_max_actions"] = json!(r.max_actions);
+            v["eval_cases"] = json!(r.cases.len());
+            v["eval_failed_cases"] = json!(r.failed_cases);
         }
+        v
     };
+    if interrupted {
+        if let Some(log) = log {
+            log.finish()?;
+        }
+        if let Some(path) = &args.json {
+            write_json(path, &summary(None, begin.elapsed().as_secs_f64(), true))?;
+        }
+        eprintln!(
+            "stopped after {episodes_done} episodes; policy → {}, checkpoint → {}",
+            args.out.display(),
+            checkpoint
+                .as_ref()
+                .map_or("-".into(), |p| p.display().to_string())
+        );
+        return Err(failure.unwrap_or(CliError::Interrupted));
+    }
     // Held-out evaluation: goals and initial strains the learner did not pick,
     // on both branches, from another seed.
     let eval_goals = goals.clone();
@@ -543,16 +576,32 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         &mut fresh
     };
     let mut controller = PolicyController::new(&policy);
-    let report = evaluate(eval_plant, &mut controller, &cases, tol, 30, &mut Quiet)
-        .map_err(|e| CliError::Plant(e.to_string()))?;
+    let mut watch = EvalWatch { stop: stop.clone() };
+    let (report, eval_error) =
+        evaluate_until(eval_plant, &mut controller, &cases, tol, 30, &mut watch);
+    eval_plant.rest();
     if let Some(log) = log {
         log.finish()?;
     }
     let wall_s = begin.elapsed().as_secs_f64();
+    let eval_stopped = eval_error.is_some() || report.cases.len() < cases.len();
+    if eval_stopped {
+        if let Some(path) = &args.json {
+            write_json(path, &summary(Some(&report), wall_s, true))?;
+        }
+        eprintln!(
+            "learned {} episodes; policy → {}; held-out evaluation stopped after {} of {} cases",
+            outcome.episodes,
+            args.out.display(),
+            report.cases.len(),
+            cases.len()
+        );
+        return Err(eval_error.map_or(CliError::Interrupted, CliError::from));
+    }
 
     println!(
         "learned {} episodes ({} successful) with {} plant actions (+{} holds to reach initial states) in {:.2} s; \
-         held-out evaluation: {:.1} % of {} cases within ±{} % (mean {:.2} actions, max {}); policy → {}{}",
+         held-out evaluation: {:.1} % of {} cases within ±{} % (mean {:.2} actions, max {}); policy → {}",
         outcome.episodes,
         outcome.successes,
         outcome.plant_actions,
@@ -564,38 +613,21 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         report.mean_actions,
         report.max_actions,
         args.out.display(),
-        if outcome.interrupted {
-            " (interrupted)"
-        } else {
-            ""
-        }
     );
     if let Some(path) = &args.json {
-        write_json(
-            path,
-            &json!({
-                "episodes": outcome.episodes,
-                "successful_episodes": outcome.successes,
-                "plant_actions": outcome.plant_actions,
-                "reset_actions": outcome.reset_actions,
-                "q_updates": outcome.updates,
-                "learn_s": learn_s,
-                "wall_s": wall_s,
-                "eval_success_rate": report.success_rate,
-                "eval_mean_actions": report.mean_actions,
-                "eval_max_actions": report.max_actions,
-                "eval_cases": report.cases.len(),
-                "tolerance_pct": args.tolerance,
-                "space": space.name(),
-                "algorithm": learn_cfg.algorithm.name(),
-                "seed": args.seed,
-                "policy": args.out.display().to_string(),
-                "interrupted": outcome.interrupted,
-            }),
-        )?;
-    }
-    if outcome.interrupted {
-        return Err(CliError::Interrupted);
+        write_json(path, &summary(Some(&report), wall_s, false))?;
     }
     Ok(())
+}
+
+/// Stops the held-out evaluation at the first Ctrl-C (between cases; on a
+/// device, the plant itself stops within one action).
+struct EvalWatch {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl sma_rl::eval::CaseObserver for EvalWatch {
+    fn end(&mut self, _index: usize, _result: &sma_rl::eval::CaseResult) -> bool {
+        !self.stop.load(std::sync::atomic::Ordering::Relaxed)
+    }
 }

@@ -4,9 +4,9 @@
 use std::time::Duration;
 
 use clap::Args;
-use sma_daq::driver::DaqPlant;
+use sma_daq::driver::{Daq, DaqError, DaqPlant, Session, calibration, fault_text};
 use sma_model::{ModelConfig, TanhHysteresis};
-use sma_rl::plant::{Branch, Observation, Plant, SensorNoise, SimulatedPlant};
+use sma_rl::plant::{Branch, Observation, Plant, SensorNoise, SimError, SimulatedPlant};
 
 use super::TANH_MEMORY;
 use crate::error::CliError;
@@ -24,6 +24,109 @@ pub struct PortArgs {
     /// How long to wait for a reply from the device, ms.
     #[arg(long, default_value_t = 1000, value_name = "MS")]
     pub timeout_ms: u64,
+    /// Clear a latched fault of the device (watchdog trip, over-temperature
+    /// cutoff) on connect; without it a faulted device is refused. Check
+    /// the rig first.
+    #[arg(long)]
+    pub clear_fault: bool,
+}
+
+/// A device to connect to.
+#[derive(Debug, Clone, Copy)]
+pub struct Link<'a> {
+    /// Its serial port.
+    pub port: &'a str,
+    /// Baud rate.
+    pub baud: u32,
+    /// Reply timeout, ms.
+    pub timeout_ms: u64,
+    /// `--clear-fault`.
+    pub clear_fault: bool,
+}
+
+/// The error of a device session, with what to do about it; a stop by the
+/// user is [`CliError::Interrupted`].
+pub fn device_error(e: DaqError) -> CliError {
+    let hint = match &e {
+        DaqError::Interrupted { .. } | DaqError::Aborted { .. } => {
+            eprintln!("{e}");
+            return CliError::Interrupted;
+        }
+        DaqError::Faulted { port, .. } => format!(
+            "; check the rig, then clear it with `sma clear-fault --port {port}` or run again with --clear-fault"
+        ),
+        DaqError::LimitRefused { field, .. } => {
+            let key = match *field {
+                "max_voltage_v" => "[supply] max_voltage_v",
+                "max_temperature_c" => "[safety] max_temperature_c",
+                "watchdog_ms" => "[safety] watchdog_ms",
+                other => other,
+            };
+            let origin = if key.starts_with("[safety]") {
+                crate::config::safety().1
+            } else {
+                "the configuration".into()
+            };
+            format!("; lower {key} in {origin} (`sma config` lists the keys)")
+        }
+        _ => String::new(),
+    };
+    CliError::Device { source: e, hint }
+}
+
+/// Connects to a device and prepares the session: a latched fault is
+/// reported (and cleared only with `--clear-fault`), the configured limits
+/// (`[supply] max_voltage_v`, `[safety]`) are sent and what the device took
+/// is reported on stderr, the calibration (`[sensors]`) is set, and the
+/// stop flags are given to the driver. Returns the runtime the connection
+/// lives on, and the connection.
+pub fn connect_device(
+    cfg: &ModelConfig,
+    link: Link<'_>,
+) -> Result<(tokio::runtime::Runtime, Daq), CliError> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| CliError::io(link.port, e))?;
+    let (safety, _) = crate::config::safety();
+    let session = Session {
+        limits: safety.limits(cfg),
+        calibration: Some(calibration(cfg)),
+        clear_fault: link.clear_fault,
+    };
+    let daq = rt.block_on(async {
+        let mut daq = Daq::connect(
+            link.port,
+            link.baud,
+            Duration::from_millis(link.timeout_ms.max(1)),
+        )
+        .await?;
+        daq.set_stop(crate::signals::stop_flag(), crate::signals::abort_flag());
+        let started = daq.start_session(&session).await?;
+        if started.cleared != 0 {
+            eprintln!(
+                "{}: cleared a latched fault ({}), as --clear-fault asked",
+                link.port,
+                fault_text(started.cleared)
+            );
+        }
+        let info = daq.info();
+        let l = started.limits;
+        eprintln!(
+            "{}: {} {}.{}.{}, protocol {}; limits in force: {} V, {} °C, watchdog {} ms",
+            link.port,
+            info.name(),
+            info.firmware_version[0],
+            info.firmware_version[1],
+            info.firmware_version[2],
+            info.protocol_version,
+            l.max_voltage_v,
+            l.max_temperature_c,
+            l.watchdog_ms
+        );
+        Ok::<_, DaqError>(daq)
+    });
+    Ok((rt, daq.map_err(device_error)?))
 }
 
 /// Either plant, behind one type.
@@ -34,21 +137,23 @@ pub enum AnyPlant {
     Daq(Box<DaqPlant>),
 }
 
-/// A plant error, as text that names its source.
-#[derive(Debug)]
-pub struct PlantError(pub String);
-
-impl std::fmt::Display for PlantError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
+/// A plant error, the plant's own.
+#[derive(Debug, thiserror::Error)]
+pub enum PlantError {
+    /// The simulated wire's.
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    /// The device's.
+    #[error(transparent)]
+    Daq(#[from] DaqError),
 }
-
-impl std::error::Error for PlantError {}
 
 impl From<PlantError> for CliError {
     fn from(e: PlantError) -> Self {
-        CliError::Plant(e.0)
+        match e {
+            PlantError::Sim(e) => CliError::Plant(e.to_string()),
+            PlantError::Daq(e) => device_error(e),
+        }
     }
 }
 
@@ -95,15 +200,16 @@ impl AnyPlant {
                         "--hold {hold_s}: must be a positive number of seconds"
                     )));
                 }
-                DaqPlant::connect(
-                    dev,
-                    port.baud,
-                    hold_s,
+                let (rt, daq) = connect_device(
                     cfg,
-                    Duration::from_millis(port.timeout_ms.max(1)),
-                )
-                .map(|p| AnyPlant::Daq(Box::new(p)))
-                .map_err(|e| CliError::Plant(e.to_string()))
+                    Link {
+                        port: dev,
+                        baud: port.baud,
+                        timeout_ms: port.timeout_ms,
+                        clear_fault: port.clear_fault,
+                    },
+                )?;
+                Ok(AnyPlant::Daq(Box::new(DaqPlant::new(rt, daq, hold_s, cfg))))
             }
         }
     }
@@ -112,13 +218,20 @@ impl AnyPlant {
     pub fn is_device(&self) -> bool {
         matches!(self, AnyPlant::Daq(_))
     }
+
+    /// On a device: 0 V now (between learning and evaluation, on the way out).
+    pub fn rest(&mut self) {
+        if let AnyPlant::Daq(p) = self {
+            p.zero();
+        }
+    }
 }
 
 macro_rules! each {
     ($self:ident, $p:ident => $e:expr) => {
         match $self {
-            AnyPlant::Sim($p) => $e.map_err(|e| PlantError(e.to_string())),
-            AnyPlant::Daq($p) => $e.map_err(|e| PlantError(e.to_string())),
+            AnyPlant::Sim($p) => $e.map_err(PlantError::Sim),
+            AnyPlant::Daq($p) => $e.map_err(PlantError::Daq),
         }
     };
 }

@@ -266,18 +266,32 @@ fn holds_on_port(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(),
     emit(&first, &mut log, &mut out)?;
     let n = (args.hold / args.sample - 1e-9).ceil().max(1.0) as usize;
     let mut last = first;
-    for &v in volts {
+    // A stop (Ctrl-C) or a device error ends the holds; the rows so far
+    // and the log are finished either way, with 0 V on the device.
+    let mut ended = None;
+    'holds: for &v in volts {
         for _ in 0..n {
-            last = plant.apply(v)?;
+            match plant.apply(v) {
+                Ok(o) => last = o,
+                Err(e) => {
+                    ended = Some(CliError::from(e));
+                    break 'holds;
+                }
+            }
             emit(&last, &mut log, &mut out)?;
             if stop.load(std::sync::atomic::Ordering::Relaxed) {
-                return Err(CliError::Interrupted);
+                ended = Some(CliError::Interrupted);
+                break 'holds;
             }
         }
     }
+    plant.rest();
     out.finish()?;
     if let Some(log) = log {
         log.finish()?;
+    }
+    if let Some(e) = ended {
+        return Err(e);
     }
     if let Some(path) = &args.plot {
         crate::plot::time_history(path, &history, &[], "held voltages on the device")?;

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use clap::Args;
 use serde_json::json;
-use sma_daq::driver::{Daq, DaqError, calibration};
+use sma_daq::driver::{Daq, DaqError, fault_text};
 use sma_daq::protocol::{Request, TableInfo};
 use sma_daq::store::layout;
 use sma_model::ModelConfig;
@@ -16,6 +16,7 @@ use sma_rl::image::{self, Image};
 use sma_rl::policy::Policy;
 
 use super::learn::{bar, strains, tolerance};
+use super::plant::{Link, connect_device, device_error};
 use crate::error::CliError;
 use crate::log::Log;
 use crate::output::write_json;
@@ -98,6 +99,25 @@ pub struct RunArgs {
 /// The serial link (the device is required here).
 #[derive(Debug, Args, Clone)]
 pub struct LinkArgs {
+    /// The device's serial port (`sma ports` lists ports).
+    #[arg(long, value_name = "DEV")]
+    port: String,
+    /// Baud rate.
+    #[arg(long, default_value_t = 115_200, value_name = "N")]
+    baud: u32,
+    /// How long to wait for a reply, ms.
+    #[arg(long, default_value_t = 1000, value_name = "MS")]
+    timeout_ms: u64,
+    /// Clear a latched fault of the device (watchdog trip, over-temperature
+    /// cutoff) on connect; without it a faulted device is refused. Check
+    /// the rig first.
+    #[arg(long)]
+    clear_fault: bool,
+}
+
+/// Clear a device's latched fault.
+#[derive(Debug, Args)]
+pub struct ClearFaultArgs {
     /// The device's serial port (`sma ports` lists ports).
     #[arg(long, value_name = "DEV")]
     port: String,
@@ -272,29 +292,57 @@ fn write_csv(w: &mut impl Write, img: &Image<'_>) -> std::io::Result<()> {
     Ok(())
 }
 
-fn runtime(port: &str) -> Result<tokio::runtime::Runtime, CliError> {
-    tokio::runtime::Builder::new_current_thread()
+fn plant_err(e: DaqError) -> CliError {
+    device_error(e)
+}
+
+/// Connects and prepares the session (see [`connect_device`]).
+fn connect(cfg: &ModelConfig, link: &LinkArgs) -> Result<(tokio::runtime::Runtime, Daq), CliError> {
+    connect_device(
+        cfg,
+        Link {
+            port: &link.port,
+            baud: link.baud,
+            timeout_ms: link.timeout_ms,
+            clear_fault: link.clear_fault,
+        },
+    )
+}
+
+/// `sma clear-fault`: reports the latched fault, clears it, and reads a
+/// sample back to show it is gone.
+pub fn clear_fault(_cfg: &ModelConfig, args: &ClearFaultArgs) -> Result<(), CliError> {
+    let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
-        .map_err(|e| CliError::io(port, e))
-}
-
-fn plant_err(e: DaqError) -> CliError {
-    CliError::Plant(e.to_string())
-}
-
-async fn connect(cfg: &ModelConfig, link: &LinkArgs) -> Result<Daq, CliError> {
-    let mut daq = Daq::connect(
-        &link.port,
-        link.baud,
-        Duration::from_millis(link.timeout_ms.max(1)),
-    )
-    .await
-    .map_err(plant_err)?;
-    daq.request(&Request::SetCalibration(calibration(cfg)))
-        .await
-        .map_err(plant_err)?;
-    Ok(daq)
+        .map_err(|e| CliError::io(&args.port, e))?;
+    rt.block_on(async {
+        let mut daq = Daq::connect(
+            &args.port,
+            args.baud,
+            Duration::from_millis(args.timeout_ms.max(1)),
+        )
+        .await?;
+        let before = daq.clear_fault().await?;
+        let after = daq.read_sample().await?.status & sma_daq::driver::FAULT_FLAGS;
+        if after != 0 {
+            return Err(DaqError::Faulted {
+                port: args.port.clone(),
+                status: after,
+            });
+        }
+        if before == 0 {
+            println!("{}: no fault was latched", args.port);
+        } else {
+            println!(
+                "{}: cleared a latched fault ({}); the device takes voltage commands again",
+                args.port,
+                fault_text(before)
+            );
+        }
+        Ok(())
+    })
+    .map_err(device_error)
 }
 
 fn table_line(t: &TableInfo) -> String {
@@ -311,7 +359,6 @@ fn table_line(t: &TableInfo) -> String {
 pub fn flash(cfg: &ModelConfig, args: &FlashArgs) -> Result<(), CliError> {
     let (bytes, _) = load_image(&args.policy)?;
     let img = Image::parse(&bytes).expect("checked when loaded");
-    let crc = image::crc32(&bytes);
     let mut sent_bytes = bytes.clone();
     if let Some(i) = args.corrupt_byte {
         let n = sent_bytes.len();
@@ -320,10 +367,11 @@ pub fn flash(cfg: &ModelConfig, args: &FlashArgs) -> Result<(), CliError> {
         })?;
         *b ^= 0xff;
     }
-    let rt = runtime(&args.link.port)?;
+    let (rt, mut daq) = connect(cfg, &args.link)?;
     let stop = crate::signals::stop_flag();
     rt.block_on(async {
-        let mut daq = connect(cfg, &args.link).await?;
+        // Announced for the true image, so a transfer damaged on the way is refused.
+        let crc = daq.announced_crc(&bytes);
         let before = daq.table_info().await.map_err(plant_err)?;
         let progress = bar(bytes.len() as u64, args.quiet, "flash");
         let started = Instant::now();
@@ -352,7 +400,10 @@ pub fn flash(cfg: &ModelConfig, args: &FlashArgs) -> Result<(), CliError> {
                     eprintln!("{e}; active: {active}");
                     return Err(CliError::Interrupted);
                 }
-                return Err(CliError::Plant(format!("{e}; active: {active}")));
+                return Err(CliError::Device {
+                    source: e,
+                    hint: format!("; active: {active}"),
+                });
             }
         };
         let check = daq.table_info().await.map_err(plant_err)?;
@@ -400,10 +451,9 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
         .map(|p| Log::create(p, "run", None, cfg))
         .transpose()?;
     let length_mm = cfg.wire.length_m * 1e3;
-    let rt = runtime(&args.link.port)?;
+    let (rt, mut daq) = connect(cfg, &args.link)?;
     let stop = crate::signals::stop_flag();
     let outcome = rt.block_on(async {
-        let mut daq = connect(cfg, &args.link).await?;
         let table = daq.table_info().await.map_err(plant_err)?.ok_or_else(|| {
             CliError::Plant(format!(
                 "{}: the device has no policy table; put one there with `sma flash --policy FILE --port {}`",

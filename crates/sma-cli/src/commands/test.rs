@@ -7,7 +7,7 @@ use serde_json::json;
 use sma_model::ModelConfig;
 use sma_rl::baselines::{Inverse, Pid};
 use sma_rl::eval::{
-    Case, CaseObserver, CaseResult, Controller, PolicyController, evaluate, grid_cases,
+    Case, CaseObserver, CaseResult, Controller, PolicyController, evaluate_until, grid_cases,
     random_cases,
 };
 use sma_rl::plant::Branch;
@@ -16,7 +16,7 @@ use sma_rl::policy::Policy;
 use sma_rl::space::GOAL_RANGE;
 
 use super::learn::{NoiseArgs, log_sample, strains, tolerance};
-use super::plant::{AnyPlant, PortArgs};
+use super::plant::{AnyPlant, PlantError, PortArgs};
 use crate::error::CliError;
 use crate::log::Log;
 use crate::output::write_json;
@@ -200,8 +200,9 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
         successes: 0,
         last_t: 0.0,
         goal: 0.0,
+        consecutive_failures: 0,
     };
-    let result = evaluate(
+    let (mut report, error) = evaluate_until(
         &mut plant,
         controller,
         &cases,
@@ -209,6 +210,8 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
         args.max_actions,
         &mut watch,
     );
+    // 0 V before anything is written (a stopped session leaves none on).
+    plant.rest();
     if let Some(b) = &watch.bar {
         b.finish_and_clear();
     }
@@ -216,15 +219,25 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
     if let Some(log) = watch.log.take() {
         log.finish()?;
     }
-    let mut report = result.map_err(|e| CliError::Usage(format!("--initial: {e}")))?;
     if let Some(e) = log_error {
         return Err(e);
     }
+    // The report of what was done is written whatever ended the run.
     let interrupted = report.cases.len() < cases.len();
-    let mean_abs_err = report.cases.iter().map(|c| c.error_pct.abs()).sum::<f64>()
-        / report.cases.len().max(1) as f64;
+    let ran: Vec<&CaseResult> = report.cases.iter().filter(|c| c.error.is_none()).collect();
+    let mean_abs_err = ran.iter().map(|c| c.error_pct.abs()).sum::<f64>() / ran.len().max(1) as f64;
+    let failed = if report.failed_cases > 0 {
+        format!(", {} failed on the plant", report.failed_cases)
+    } else {
+        String::new()
+    };
+    let of = if interrupted {
+        format!(" (stopped after {} of {})", report.cases.len(), cases.len())
+    } else {
+        String::new()
+    };
     println!(
-        "{}: {:.1} % of {} cases within ±{} % strain; mean {:.2} actions (max {}), mean |error| {:.4} %, mean energy {:.1} J",
+        "{}: {:.1} % of {} cases{of} within ±{} % strain{failed}; mean {:.2} actions (max {}), mean |error| {:.4} %, mean energy {:.1} J",
         report.controller,
         report.success_rate * 100.0,
         report.cases.len(),
@@ -238,11 +251,27 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
         report.cases.iter_mut().for_each(|c| c.trace.clear());
     }
     if let Some(path) = &args.json {
-        let value = serde_json::to_value(&report).map_err(|e| CliError::Plant(e.to_string()))?;
+        let mut value =
+            serde_json::to_value(&report).map_err(|e| CliError::Plant(e.to_string()))?;
+        value["cases_planned"] = json!(cases.len());
+        value["interrupted"] = json!(interrupted);
+        if let Some(e) = &error {
+            value["error"] = json!(e.to_string());
+        }
         write_json(path, &value)?;
+    }
+    if let Some(e) = error {
+        return Err(e.into());
     }
     if interrupted {
         return Err(CliError::Interrupted);
+    }
+    if let Some(first) = report.cases.iter().find_map(|c| c.error.as_deref()) {
+        return Err(CliError::Plant(format!(
+            "{} of {} cases failed on the plant (recorded as failed in the report); the first: {first}",
+            report.failed_cases,
+            report.cases.len()
+        )));
     }
     Ok(())
 }
@@ -258,7 +287,12 @@ struct Watch {
     successes: usize,
     last_t: f64,
     goal: f64,
+    consecutive_failures: usize,
 }
+
+/// Cases in a row that may fail on a device before the run stops (the
+/// device is likely gone, not slow).
+const MAX_CONSECUTIVE_FAILURES: usize = 3;
 
 impl Watch {
     fn logged(&mut self, write: impl FnOnce(&mut Log) -> Result<(), CliError>) {
@@ -296,7 +330,41 @@ impl CaseObserver for Watch {
         });
     }
 
+    /// A device error in a case is recorded and the run goes on (a slow or
+    /// lost reply the driver could not recover), unless the user stopped
+    /// the session, the port itself failed, or too many cases failed in a
+    /// row. Errors of the simulated wire end the run.
+    fn failed(
+        &mut self,
+        _index: usize,
+        _case: &Case,
+        error: &(dyn std::error::Error + 'static),
+    ) -> bool {
+        let Some(PlantError::Daq(e)) = error.downcast_ref::<PlantError>() else {
+            return false;
+        };
+        use sma_daq::driver::DaqError;
+        let go_on = matches!(
+            e,
+            DaqError::Timeout { .. }
+                | DaqError::Unexpected { .. }
+                | DaqError::Refused {
+                    code: sma_daq::protocol::ErrorCode::Busy,
+                    ..
+                }
+        ) && self.consecutive_failures + 1 < MAX_CONSECUTIVE_FAILURES
+            && !self.stop.load(std::sync::atomic::Ordering::Relaxed);
+        if go_on {
+            self.consecutive_failures += 1;
+            eprintln!("case failed, recorded; going on: {e}");
+        }
+        go_on
+    }
+
     fn end(&mut self, index: usize, result: &CaseResult) -> bool {
+        if result.error.is_none() {
+            self.consecutive_failures = 0;
+        }
         self.successes += usize::from(result.success);
         if let Some(b) = &self.bar {
             b.inc(1);

@@ -1,0 +1,340 @@
+//! Device sessions as real processes against `sma virtual-daq` at real
+//! time: Ctrl-C ends `sma test --port` and `sma learn --port` within one
+//! action with 0 V left and the files written, a second Ctrl-C stops at
+//! once mid-hold; the `[safety]` limits are sent on connect; a latched fault
+//! is reported, never cleared silently, and cleared by `sma clear-fault`.
+
+mod common;
+use common::{ok, sma};
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+fn workdir(name: &str) -> std::path::PathBuf {
+    common::workdir("session", name)
+}
+
+struct VirtualDaq {
+    child: Child,
+    port: String,
+    stderr: std::sync::mpsc::Receiver<String>,
+}
+
+impl VirtualDaq {
+    fn start(time_scale: &str) -> Self {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_sma"))
+            .args(["virtual-daq", "--time-scale", time_scale])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("virtual-daq starts");
+        let mut first = String::new();
+        BufReader::new(child.stdout.take().expect("stdout"))
+            .read_line(&mut first)
+            .expect("first line");
+        let port = first
+            .trim()
+            .strip_prefix("device: ")
+            .unwrap_or_else(|| panic!("first line {first:?}"))
+            .to_string();
+        let (tx, rx) = std::sync::mpsc::channel();
+        let err = child.stderr.take().expect("stderr");
+        std::thread::spawn(move || {
+            for line in BufReader::new(err).lines().map_while(Result::ok) {
+                let _ = tx.send(line);
+            }
+        });
+        Self {
+            child,
+            port,
+            stderr: rx,
+        }
+    }
+
+    /// What the device said on stderr so far.
+    fn said(&self) -> Vec<String> {
+        self.stderr.try_iter().collect()
+    }
+
+    /// The device's voltage and status, read by a fresh session (which
+    /// fails if a fault is latched).
+    fn voltage_now(&self, dir: &Path) -> f64 {
+        let out = ok(&sma(
+            dir,
+            &[
+                "sim",
+                "--port",
+                &self.port,
+                "--voltages",
+                "0",
+                "--hold",
+                "0.01",
+                "--sample",
+                "0.01",
+                "--csv",
+                "-",
+            ],
+        ));
+        let first: Vec<&str> = out.lines().nth(1).expect("row").split(',').collect();
+        first[1].parse().expect("voltage")
+    }
+}
+
+impl Drop for VirtualDaq {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn sigint(child: &Child) {
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(status.success());
+}
+
+/// Waits for `child` to exit, at most `bound` (then it is killed and the
+/// test fails): the bound is generous, a hang is what it catches.
+fn exits_within(child: &mut Child, bound: Duration, what: &str) -> (ExitStatus, Duration) {
+    let t = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().expect("wait") {
+            return (status, t.elapsed());
+        }
+        if t.elapsed() > bound {
+            let _ = child.kill();
+            panic!("{what} still running {bound:?} after SIGINT");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn spawn(dir: &Path, args: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_sma"))
+        .current_dir(dir)
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("sma starts")
+}
+
+fn stderr_of(child: Child) -> String {
+    let out = child.wait_with_output().expect("output");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn log_finished(path: &Path) -> bool {
+    let bytes = std::fs::read(path).expect("log");
+    mcap::Summary::read(&bytes).expect("valid").is_some()
+}
+
+#[test]
+fn ctrl_c_ends_a_test_on_a_device_within_one_action() {
+    let dir = workdir("test-ctrl-c");
+    let dev = VirtualDaq::start("1");
+    // 2 s holds; reaching each initial strain alone takes dozens of them.
+    let mut host = spawn(
+        &dir,
+        &[
+            "test",
+            "--port",
+            &dev.port,
+            "--controller",
+            "pid",
+            "--hold",
+            "2",
+            "--cases",
+            "20",
+            "--json",
+            "r.json",
+            "--log",
+            "t.mcap",
+            "--quiet",
+        ],
+    );
+    std::thread::sleep(Duration::from_secs(5));
+    sigint(&host);
+    // One action is 2 s (plus the 1 s reply timeout); before the stop flag
+    // was looked at in `reach` this took 26 s.
+    let (status, _) = exits_within(&mut host, Duration::from_secs(12), "sma test --port");
+    let err = stderr_of(host);
+    assert_eq!(status.code(), Some(130), "{err}");
+    assert!(err.contains("stopped by the user; 0 V applied"), "{err}");
+    let r = common::json(&dir.join("r.json"));
+    assert_eq!(r["interrupted"], true, "{r}");
+    assert_eq!(r["cases_planned"], 20, "{r}");
+    assert!(log_finished(&dir.join("t.mcap")));
+    // 0 V, set by the host: no watchdog trip (a fresh session would also be
+    // refused for a latched fault).
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(
+        !dev.said().iter().any(|l| l.contains("watchdog")),
+        "the host left a voltage on"
+    );
+    assert_eq!(dev.voltage_now(&dir), 0.0);
+}
+
+#[test]
+fn ctrl_c_ends_learning_on_a_device_within_one_action_and_keeps_what_was_learned() {
+    let dir = workdir("learn-ctrl-c");
+    let dev = VirtualDaq::start("1");
+    let mut host = spawn(
+        &dir,
+        &[
+            "learn", "--port", &dev.port, "--hold", "2", "--json", "l.json", "--log", "l.mcap",
+            "--quiet",
+        ],
+    );
+    std::thread::sleep(Duration::from_secs(5));
+    sigint(&host);
+    let (status, _) = exits_within(&mut host, Duration::from_secs(12), "sma learn --port");
+    let err = stderr_of(host);
+    assert_eq!(status.code(), Some(130), "{err}");
+    assert!(
+        dir.join("policy.json").exists() && dir.join("policy.ckpt").exists(),
+        "{err}"
+    );
+    let l = common::json(&dir.join("l.json"));
+    assert_eq!(l["interrupted"], true, "{l}");
+    assert!(log_finished(&dir.join("l.mcap")));
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(
+        !dev.said().iter().any(|l| l.contains("watchdog")),
+        "the host left a voltage on"
+    );
+    assert_eq!(dev.voltage_now(&dir), 0.0);
+}
+
+#[test]
+fn a_second_ctrl_c_stops_at_once_mid_hold_with_zero_volts() {
+    let dir = workdir("second-ctrl-c");
+    let dev = VirtualDaq::start("1");
+    // Reaching a cooling-branch strain starts with 2 × 30 s at full voltage.
+    let mut host = spawn(
+        &dir,
+        &[
+            "test",
+            "--port",
+            &dev.port,
+            "--controller",
+            "pid",
+            "--hold",
+            "30",
+            "--initial-branch",
+            "cooling",
+            "--cases",
+            "2",
+            "--json",
+            "r.json",
+            "--quiet",
+        ],
+    );
+    std::thread::sleep(Duration::from_secs(3));
+    sigint(&host);
+    std::thread::sleep(Duration::from_millis(500));
+    sigint(&host);
+    // The hold in progress has most of its 60 s left.
+    let (status, _) = exits_within(&mut host, Duration::from_secs(20), "sma test --port");
+    let err = stderr_of(host);
+    assert_eq!(status.code(), Some(130), "{err}");
+    assert!(err.contains("stopped at once"), "{err}");
+    assert!(dir.join("r.json").exists());
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(
+        !dev.said().iter().any(|l| l.contains("watchdog")),
+        "the host left a voltage on"
+    );
+    assert_eq!(dev.voltage_now(&dir), 0.0);
+}
+
+#[test]
+fn the_safety_limits_are_sent_and_a_latched_fault_is_reported_until_cleared() {
+    let dir = workdir("limits");
+    let dev = VirtualDaq::start("100");
+    std::fs::write(
+        dir.join("c.toml"),
+        "[safety]\nmax_temperature_c = 60\nwatchdog_ms = 500\n",
+    )
+    .expect("config");
+    let hot = [
+        "--config",
+        "c.toml",
+        "sim",
+        "--port",
+        &dev.port,
+        "--voltages",
+        "2.8",
+        "--hold",
+        "30",
+        "--sample",
+        "1",
+        "--csv",
+        "-",
+    ];
+    // The device reports (Hello, after SetLimits) the limits it took, and
+    // enforces them: 2.8 V heats the wire past 60 °C, which cuts it.
+    let o = sma(&dir, &hot);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("limits in force: 2.8 V, 60 °C, watchdog 500 ms"),
+        "{err}"
+    );
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("Faulted"), "{err}");
+    // The fault is latched: a new session is refused, saying how to clear it,
+    // and asking does not clear it.
+    for _ in 0..2 {
+        let o = sma(&dir, &hot);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        assert!(
+            err.contains("latched fault: over-temperature cutoff")
+                && err.contains(&format!("sma clear-fault --port {}", dev.port))
+                && err.contains("--clear-fault"),
+            "{err}"
+        );
+    }
+    let out = ok(&sma(&dir, &["clear-fault", "--port", &dev.port]));
+    assert!(
+        out.contains("cleared a latched fault (over-temperature cutoff)"),
+        "{out}"
+    );
+    let out = ok(&sma(&dir, &["clear-fault", "--port", &dev.port]));
+    assert!(out.contains("no fault was latched"), "{out}");
+    // Default limits again without the config file; the session runs.
+    assert_eq!(dev.voltage_now(&dir), 0.0);
+    // --clear-fault on a device command clears it, and says so.
+    let o = sma(&dir, &hot);
+    assert_eq!(o.status.code(), Some(1));
+    let mut again = hot.to_vec();
+    again.insert(3, "--clear-fault");
+    let o = sma(&dir, &again);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("cleared a latched fault (over-temperature cutoff), as --clear-fault asked"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_safety_value_out_of_range_is_refused_naming_the_key() {
+    let dir = workdir("range");
+    std::fs::write(dir.join("c.toml"), "[safety]\nmax_temperature_c = 500\n").expect("config");
+    let o = sma(&dir, &["--config", "c.toml", "config"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("[safety] max_temperature_c = 500") && err.contains("c.toml"),
+        "{err}"
+    );
+    let out = ok(&sma(&dir, &["config"]));
+    assert!(
+        out.contains("[safety]") && out.contains("max_temperature_c = 120"),
+        "{out}"
+    );
+}

@@ -1,0 +1,348 @@
+//! The host driver against a device that loses or delays one frame, over a
+//! real pseudo-terminal: a lost `Hold` reply or request, a device that
+//! stalls once for longer than all retries of a request, a lost
+//! `TableCommit` reply, a refused limit, and the limits and latched faults
+//! of a session.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use sma_daq::driver::{Daq, DaqError, DaqPlant, Session, calibration};
+use sma_daq::protocol::{
+    ErrorCode, Frame, Limits, MAX_WIRE_FRAME, Request, Response, decode, encode, status,
+};
+use sma_daq::virtual_device::virtual_device;
+use sma_model::ModelConfig;
+use sma_rl::plant::{Plant, SensorNoise};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio_serial::SerialPort;
+
+/// What the fake device does wrong, once.
+#[derive(Debug, Clone, Copy)]
+enum Fault {
+    /// Nothing.
+    None,
+    /// Drops the reply to the `n`-th `Hold` (from 1).
+    DropHoldReply(usize),
+    /// Drops the `n`-th `Hold` request itself.
+    DropHoldRequest(usize),
+    /// Stops answering (and working) for this long when the `n`-th `Hold`
+    /// arrives, then goes on with everything it received meanwhile.
+    StallOnHold(usize, Duration),
+    /// Drops the reply to `TableCommit`.
+    DropCommitReply,
+    /// Refuses `SetLimits` with a temperature above this, as a device with
+    /// that hard ceiling does.
+    TemperatureCeiling(f32),
+}
+
+fn kind(r: &Request<'_>) -> &'static str {
+    match r {
+        Request::Hold { .. } => "Hold",
+        Request::TableCommit => "TableCommit",
+        Request::SetLimits(_) => "SetLimits",
+        _ => "other",
+    }
+}
+
+/// A virtual device with `fault` on a new pty; its path, a stop flag, the thread.
+fn start(time_scale: f64, fault: Fault) -> (String, Arc<AtomicBool>, std::thread::JoinHandle<()>) {
+    let (tx, rx) = std::sync::mpsc::channel();
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    let handle = std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .expect("runtime");
+        rt.block_on(async move {
+            let (mut master, slave) = tokio_serial::SerialStream::pair().expect("pty");
+            tx.send(slave.name().expect("pty name")).expect("send");
+            drop(slave);
+            let mut device = virtual_device(
+                &ModelConfig::default(),
+                time_scale,
+                SensorNoise::default(),
+                1,
+            )
+            .expect("device");
+            let mut frame: Vec<u8> = Vec::new();
+            let mut kinds = std::collections::HashMap::new();
+            let (mut holds, mut done) = (0usize, false);
+            let mut input = [0u8; 1024];
+            let mut wire = [0u8; MAX_WIRE_FRAME];
+            while !flag.load(Ordering::Relaxed) {
+                let mut out: Vec<Frame<Response>> = Vec::new();
+                let n =
+                    match tokio::time::timeout(Duration::from_millis(1), master.read(&mut input))
+                        .await
+                    {
+                        Ok(Ok(n)) => n,
+                        Ok(Err(_)) => {
+                            tokio::time::sleep(Duration::from_millis(2)).await;
+                            0
+                        }
+                        Err(_) => 0,
+                    };
+                for &b in &input[..n] {
+                    frame.push(b);
+                    if b != 0 {
+                        continue;
+                    }
+                    // A whole frame: look at it, then feed it (or not).
+                    let mut copy = frame.clone();
+                    let mut feed = true;
+                    if let Ok(req) = decode::<Request<'_>>(&mut copy[..]) {
+                        let k = kind(&req.body);
+                        kinds.insert(req.seq, k);
+                        if k == "Hold" {
+                            holds += 1;
+                            match fault {
+                                Fault::DropHoldRequest(i) if i == holds && !done => {
+                                    done = true;
+                                    feed = false;
+                                }
+                                Fault::StallOnHold(i, d) if i == holds && !done => {
+                                    done = true;
+                                    tokio::time::sleep(d).await;
+                                }
+                                _ => {}
+                            }
+                        }
+                        if let (Fault::TemperatureCeiling(c), Request::SetLimits(l)) =
+                            (fault, &req.body)
+                        {
+                            if l.max_temperature_c > c {
+                                feed = false;
+                                out.push(Frame {
+                                    seq: req.seq,
+                                    body: Response::Error(ErrorCode::BadValue),
+                                });
+                            }
+                        }
+                    }
+                    if feed {
+                        for &x in &frame {
+                            if let Some(reply) = device.feed(x) {
+                                out.push(reply);
+                            }
+                        }
+                    }
+                    frame.clear();
+                }
+                device.poll(&mut |f| out.push(f));
+                let mut bytes = Vec::new();
+                for f in out {
+                    let k = kinds.get(&f.seq).copied().unwrap_or("other");
+                    let drop_it = match fault {
+                        Fault::DropHoldReply(i) => k == "Hold" && i == holds && !done,
+                        Fault::DropCommitReply => k == "TableCommit" && !done,
+                        _ => false,
+                    };
+                    if drop_it && !matches!(f.body, Response::Stream(_)) {
+                        done = true;
+                        continue;
+                    }
+                    if let Ok(n) = encode(&f, &mut wire) {
+                        bytes.extend_from_slice(&wire[..n]);
+                    }
+                }
+                if !bytes.is_empty() {
+                    let _ = master.write_all(&bytes).await;
+                }
+            }
+        });
+    });
+    (rx.recv().expect("path"), stop, handle)
+}
+
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("runtime")
+}
+
+const TIMEOUT: Duration = Duration::from_millis(300);
+
+/// Runs `f` against a device with `fault`.
+fn with_device(time_scale: f64, fault: Fault, f: impl AsyncFnOnce(&mut Daq)) {
+    let (path, stop, handle) = start(time_scale, fault);
+    runtime().block_on(async {
+        let mut daq = Daq::connect(&path, 115_200, TIMEOUT)
+            .await
+            .expect("connects");
+        f(&mut daq).await;
+    });
+    stop.store(true, Ordering::Relaxed);
+    handle.join().expect("device thread");
+}
+
+#[test]
+fn a_lost_hold_reply_is_recovered_with_a_sample() {
+    with_device(100.0, Fault::DropHoldReply(2), async |daq| {
+        daq.hold(1.0, 5.0).await.expect("first hold");
+        let s = daq
+            .hold(2.0, 5.0)
+            .await
+            .expect("the lost reply is recovered");
+        assert_eq!(s.voltage_v, 2.0, "the hold's voltage: {s:?}");
+        assert_eq!(s.status & status::HOLDING, 0);
+        let s = daq.hold(0.0, 1.0).await.expect("the session goes on");
+        assert_eq!(s.voltage_v, 0.0);
+    });
+}
+
+#[test]
+fn a_lost_hold_request_is_sent_again() {
+    with_device(100.0, Fault::DropHoldRequest(2), async |daq| {
+        daq.hold(1.0, 5.0).await.expect("first hold");
+        let before = daq.read_sample().await.expect("sample").time_us;
+        let s = daq.hold(2.0, 5.0).await.expect("sent again");
+        assert_eq!(s.voltage_v, 2.0, "the hold ran: {s:?}");
+        assert!(
+            s.time_us >= before + 5_000_000,
+            "it ended 5 device seconds after it began at the earliest: {} µs → {} µs",
+            before,
+            s.time_us
+        );
+    });
+}
+
+#[test]
+fn a_device_that_stalls_once_longer_than_all_retries_does_not_end_the_session() {
+    // Each request is tried 5 times, 300 ms each; the stall is 3 s.
+    let (path, stop, handle) = start(50.0, Fault::StallOnHold(3, Duration::from_secs(3)));
+    let cfg = ModelConfig::default();
+    let mut plant = DaqPlant::connect(&path, 115_200, 0.5, &cfg, TIMEOUT).expect("connects");
+    let mut strains = Vec::new();
+    for v in [2.8, 2.8, 2.8, 0.0, 0.0, 0.0, 0.0, 0.0] {
+        let o = plant.apply(v).expect("every hold ends with its sample");
+        assert_eq!(o.voltage_v, v);
+        strains.push(o.strain);
+    }
+    assert_eq!(plant.actions(), 8);
+    assert!(strains[2] > 0.03 && strains[7] < strains[2], "{strains:?}");
+    drop(plant);
+    stop.store(true, Ordering::Relaxed);
+    handle.join().expect("device thread");
+}
+
+fn image() -> Vec<u8> {
+    let text = include_str!("../../sma-rl/tests/data/tiny-policy.json");
+    let p: sma_rl::policy::Policy = serde_json::from_str(text).expect("policy");
+    sma_rl::image::encode(&p)
+}
+
+#[test]
+fn a_lost_commit_reply_is_resolved_with_table_verify() {
+    with_device(1000.0, Fault::DropCommitReply, async |daq| {
+        let img = image();
+        let crc = daq.announced_crc(&img);
+        let info = daq
+            .flash_table(&img, crc, &mut |_| true)
+            .await
+            .expect("the verified active table is the new one");
+        assert_eq!(info.length as usize, img.len());
+        assert_eq!(info.crc32, sma_daq::driver::image_crc(&img));
+        assert_eq!((info.slot, info.generation), (0, 1));
+        assert_eq!(daq.table_info().await.expect("verify"), Some(info));
+    });
+}
+
+#[test]
+fn a_session_sends_its_limits_and_reads_back_what_the_device_took() {
+    with_device(1000.0, Fault::None, async |daq| {
+        let limits = Limits {
+            max_voltage_v: 2.5,
+            max_temperature_c: 60.0,
+            watchdog_ms: 500,
+        };
+        let started = daq
+            .start_session(&Session {
+                limits,
+                calibration: Some(calibration(&ModelConfig::default())),
+                clear_fault: false,
+            })
+            .await
+            .expect("starts");
+        assert_eq!(started.limits, limits);
+        assert_eq!(daq.info().limits, limits, "Hello after SetLimits");
+        assert_eq!(started.cleared, 0);
+        // The device enforces them: a hot wire trips at 60 °C and latches.
+        let e = daq.hold(2.8, 30.0).await.expect_err("cut at 60 °C");
+        assert!(
+            matches!(
+                e,
+                DaqError::Refused {
+                    code: ErrorCode::Faulted,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let session = Session {
+            limits,
+            calibration: None,
+            clear_fault: false,
+        };
+        let e = daq.start_session(&session).await.expect_err("faulted");
+        let DaqError::Faulted { status: flags, .. } = e else {
+            panic!("{e}")
+        };
+        assert_ne!(flags & status::OVER_TEMPERATURE, 0);
+        assert!(e.to_string().contains("over-temperature"), "{e}");
+        // Not cleared by asking: still latched.
+        let s = daq.read_sample().await.expect("sample");
+        assert_ne!(s.status & status::OVER_TEMPERATURE, 0);
+        let started = daq
+            .start_session(&Session {
+                clear_fault: true,
+                ..session
+            })
+            .await
+            .expect("cleared on request");
+        assert_ne!(started.cleared & status::OVER_TEMPERATURE, 0);
+        let s = daq.read_sample().await.expect("sample");
+        assert_eq!(s.status & sma_daq::driver::FAULT_FLAGS, 0);
+    });
+}
+
+#[test]
+fn a_refused_limit_is_named_with_what_the_device_enforces() {
+    with_device(1000.0, Fault::TemperatureCeiling(100.0), async |daq| {
+        let before = daq.info().limits;
+        let e = daq
+            .apply_limits(Limits {
+                max_voltage_v: 2.0,
+                max_temperature_c: 110.0,
+                watchdog_ms: 800,
+            })
+            .await
+            .expect_err("above the ceiling");
+        match &e {
+            DaqError::LimitRefused {
+                field,
+                wanted,
+                device,
+                ..
+            } => {
+                assert_eq!(*field, "max_temperature_c");
+                assert_eq!(*wanted, 110.0);
+                assert_eq!(*device, f64::from(before.max_temperature_c));
+            }
+            other => panic!("{other}"),
+        }
+        assert!(e.to_string().contains("max_temperature_c = 110"), "{e}");
+        let took = daq
+            .apply_limits(Limits {
+                max_voltage_v: 2.0,
+                max_temperature_c: 90.0,
+                watchdog_ms: 800,
+            })
+            .await
+            .expect("under the ceiling");
+        assert_eq!(took.max_temperature_c, 90.0);
+    });
+}
