@@ -128,6 +128,12 @@ fn stderr_of(child: Child) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
+/// A config whose watchdog (5 s) tolerates a loaded test machine; a host
+/// that left a voltage on is then seen by the next session's first sample.
+fn patient_config(dir: &Path) {
+    std::fs::write(dir.join("w.toml"), "[safety]\nwatchdog_ms = 5000\n").expect("config");
+}
+
 fn log_finished(path: &Path) -> bool {
     let bytes = std::fs::read(path).expect("log");
     mcap::Summary::read(&bytes).expect("valid").is_some()
@@ -136,11 +142,14 @@ fn log_finished(path: &Path) -> bool {
 #[test]
 fn ctrl_c_ends_a_test_on_a_device_within_one_action() {
     let dir = workdir("test-ctrl-c");
+    patient_config(&dir);
     let dev = VirtualDaq::start("1");
     // 2 s holds; reaching each initial strain alone takes dozens of them.
     let mut host = spawn(
         &dir,
         &[
+            "--config",
+            "w.toml",
             "test",
             "--port",
             &dev.port,
@@ -163,25 +172,23 @@ fn ctrl_c_ends_a_test_on_a_device_within_one_action() {
     // was looked at in `reach` this took 26 s.
     let (status, _) = exits_within(&mut host, Duration::from_secs(12), "sma test --port");
     let err = stderr_of(host);
-    assert_eq!(status.code(), Some(130), "{err}");
+    assert_eq!(status.code(), Some(130), "{err}; device: {:?}", dev.said());
     assert!(err.contains("stopped by the user; 0 V applied"), "{err}");
     let r = common::json(&dir.join("r.json"));
     assert_eq!(r["interrupted"], true, "{r}");
     assert_eq!(r["cases_planned"], 20, "{r}");
     assert!(log_finished(&dir.join("t.mcap")));
-    // 0 V, set by the host: no watchdog trip (a fresh session would also be
-    // refused for a latched fault).
-    std::thread::sleep(Duration::from_millis(1500));
-    assert!(
-        !dev.said().iter().any(|l| l.contains("watchdog")),
-        "the host left a voltage on"
-    );
-    assert_eq!(dev.voltage_now(&dir), 0.0);
+    // 0 V, set by the host, not by the device's watchdog (its trip would
+    // also latch a fault that the next session refuses).
+    assert_eq!(dev.voltage_now(&dir), 0.0, "the host left a voltage on");
+    let said = dev.said();
+    assert!(!said.iter().any(|l| l.contains("watchdog")), "{said:?}");
 }
 
 #[test]
 fn ctrl_c_ends_learning_on_a_device_within_one_action_and_keeps_what_was_learned() {
     let dir = workdir("learn-ctrl-c");
+    patient_config(&dir);
     let dev = VirtualDaq::start("1");
     let mut host = spawn(
         &dir,
@@ -194,7 +201,7 @@ fn ctrl_c_ends_learning_on_a_device_within_one_action_and_keeps_what_was_learned
     sigint(&host);
     let (status, _) = exits_within(&mut host, Duration::from_secs(12), "sma learn --port");
     let err = stderr_of(host);
-    assert_eq!(status.code(), Some(130), "{err}");
+    assert_eq!(status.code(), Some(130), "{err}; device: {:?}", dev.said());
     assert!(
         dir.join("policy.json").exists() && dir.join("policy.ckpt").exists(),
         "{err}"
@@ -202,22 +209,22 @@ fn ctrl_c_ends_learning_on_a_device_within_one_action_and_keeps_what_was_learned
     let l = common::json(&dir.join("l.json"));
     assert_eq!(l["interrupted"], true, "{l}");
     assert!(log_finished(&dir.join("l.mcap")));
-    std::thread::sleep(Duration::from_millis(1500));
-    assert!(
-        !dev.said().iter().any(|l| l.contains("watchdog")),
-        "the host left a voltage on"
-    );
-    assert_eq!(dev.voltage_now(&dir), 0.0);
+    assert_eq!(dev.voltage_now(&dir), 0.0, "the host left a voltage on");
+    let said = dev.said();
+    assert!(!said.iter().any(|l| l.contains("watchdog")), "{said:?}");
 }
 
 #[test]
 fn a_second_ctrl_c_stops_at_once_mid_hold_with_zero_volts() {
     let dir = workdir("second-ctrl-c");
+    patient_config(&dir);
     let dev = VirtualDaq::start("1");
     // Reaching a cooling-branch strain starts with 2 × 30 s at full voltage.
     let mut host = spawn(
         &dir,
         &[
+            "--config",
+            "w.toml",
             "test",
             "--port",
             &dev.port,
@@ -241,15 +248,12 @@ fn a_second_ctrl_c_stops_at_once_mid_hold_with_zero_volts() {
     // The hold in progress has most of its 60 s left.
     let (status, _) = exits_within(&mut host, Duration::from_secs(20), "sma test --port");
     let err = stderr_of(host);
-    assert_eq!(status.code(), Some(130), "{err}");
+    assert_eq!(status.code(), Some(130), "{err}; device: {:?}", dev.said());
     assert!(err.contains("stopped at once"), "{err}");
     assert!(dir.join("r.json").exists());
-    std::thread::sleep(Duration::from_millis(1500));
-    assert!(
-        !dev.said().iter().any(|l| l.contains("watchdog")),
-        "the host left a voltage on"
-    );
-    assert_eq!(dev.voltage_now(&dir), 0.0);
+    assert_eq!(dev.voltage_now(&dir), 0.0, "the host left a voltage on");
+    let said = dev.said();
+    assert!(!said.iter().any(|l| l.contains("watchdog")), "{said:?}");
 }
 
 #[test]

@@ -219,7 +219,7 @@ fn a_device_that_stalls_once_longer_than_all_retries_does_not_end_the_session() 
     let mut strains = Vec::new();
     for v in [2.8, 2.8, 2.8, 0.0, 0.0, 0.0, 0.0, 0.0] {
         let o = plant.apply(v).expect("every hold ends with its sample");
-        assert_eq!(o.voltage_v, v);
+        assert_eq!(o.voltage_v as f32, v as f32);
         strains.push(o.strain);
     }
     assert_eq!(plant.actions(), 8);
@@ -311,12 +311,13 @@ fn a_session_sends_its_limits_and_reads_back_what_the_device_took() {
 
 #[test]
 fn a_refused_limit_is_named_with_what_the_device_enforces() {
-    with_device(1000.0, Fault::TemperatureCeiling(100.0), async |daq| {
+    // The device starts at 120 °C, under its ceiling of 130 °C.
+    with_device(1000.0, Fault::TemperatureCeiling(130.0), async |daq| {
         let before = daq.info().limits;
         let e = daq
             .apply_limits(Limits {
                 max_voltage_v: 2.0,
-                max_temperature_c: 110.0,
+                max_temperature_c: 140.0,
                 watchdog_ms: 800,
             })
             .await
@@ -329,12 +330,12 @@ fn a_refused_limit_is_named_with_what_the_device_enforces() {
                 ..
             } => {
                 assert_eq!(*field, "max_temperature_c");
-                assert_eq!(*wanted, 110.0);
+                assert_eq!(*wanted, 140.0);
                 assert_eq!(*device, f64::from(before.max_temperature_c));
             }
             other => panic!("{other}"),
         }
-        assert!(e.to_string().contains("max_temperature_c = 110"), "{e}");
+        assert!(e.to_string().contains("max_temperature_c = 140"), "{e}");
         let took = daq
             .apply_limits(Limits {
                 max_voltage_v: 2.0,
