@@ -503,9 +503,18 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         save_checkpoint(path, &table, &metadata).map_err(save)?;
     }
     let mut log = progress.log.take();
+    let device = plant.device_json();
     if let Some(log) = &mut log {
         let text = serde_json::to_vec(&policy).map_err(|e| CliError::Plant(e.to_string()))?;
         log.attach("policy.json", "application/json", progress.last_t, text)?;
+        if let Some(device) = &device {
+            log.attach(
+                "device.json",
+                "application/json",
+                progress.last_t,
+                device.to_string().into_bytes(),
+            )?;
+        }
     }
     // The summary: written also for a run that stopped early (then without
     // the held-out evaluation, or with the part of it that ran).
@@ -527,6 +536,9 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
             "checkpoint": checkpoint.as_ref().map(|p| p.display().to_string()),
             "interrupted": stopped,
         });
+        if let Some(device) = &device {
+            v["device"] = device.clone();
+        }
         if let Some(r) = report {
             v["eval_success_rate"] = json!(r.success_rate);
             v["eval_mean_actions"] = json!(r.mean_actions);

@@ -44,8 +44,8 @@ pub struct Link<'a> {
     pub clear_fault: bool,
 }
 
-/// The error of a device session, with what to do about it; a stop by the
-/// user is [`CliError::Interrupted`].
+/// The error of a device session, kept as the cause, with what to do about
+/// it; a stop by the user is [`CliError::Interrupted`].
 pub fn device_error(e: DaqError) -> CliError {
     let hint = match &e {
         DaqError::Interrupted { .. } | DaqError::Aborted { .. } => {
@@ -54,6 +54,15 @@ pub fn device_error(e: DaqError) -> CliError {
         }
         DaqError::Faulted { port, .. } => format!(
             "; check the rig, then clear it with `sma clear-fault --port {port}` or run again with --clear-fault"
+        ),
+        DaqError::Refused {
+            port,
+            code: sma_daq::protocol::ErrorCode::Faulted,
+            ..
+        } => format!(
+            "; the device cut the voltage and latched a fault (over-temperature above its \
+             max_temperature_c, or a watchdog trip); check the rig, then clear it with \
+             `sma clear-fault --port {port}`"
         ),
         DaqError::LimitRefused { field, .. } => {
             let key = match *field {
@@ -219,6 +228,24 @@ impl AnyPlant {
         matches!(self, AnyPlant::Daq(_))
     }
 
+    /// On a device: what it is and the limits it enforces (read back after
+    /// the session sent them), for reports and logs.
+    pub fn device_json(&self) -> Option<serde_json::Value> {
+        let AnyPlant::Daq(p) = self else {
+            return None;
+        };
+        let info = p.info();
+        Some(serde_json::json!({
+            "name": info.name(),
+            "protocol_version": info.protocol_version,
+            "limits": {
+                "max_voltage_v": info.limits.max_voltage_v,
+                "max_temperature_c": info.limits.max_temperature_c,
+                "watchdog_ms": info.limits.watchdog_ms,
+            },
+        }))
+    }
+
     /// On a device: 0 V now (between learning and evaluation, on the way out).
     pub fn rest(&mut self) {
         if let AnyPlant::Daq(p) = self {
@@ -286,5 +313,43 @@ impl Plant for AnyPlant {
 
     fn true_strain(&self) -> Option<f64> {
         both!(self, p => p.true_strain())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_refused_limit_names_its_config_key_and_keeps_the_cause() {
+        let e = device_error(DaqError::LimitRefused {
+            port: "/dev/x".into(),
+            field: "max_temperature_c",
+            wanted: 140.0,
+            device: 120.0,
+        });
+        let text = e.to_string();
+        assert!(
+            text.contains("max_temperature_c = 140")
+                && text.contains("lower [safety] max_temperature_c in default configuration"),
+            "{text}"
+        );
+        assert!(
+            std::error::Error::source(&e).is_some(),
+            "the driver's error is kept"
+        );
+        let e = device_error(DaqError::LimitRefused {
+            port: "/dev/x".into(),
+            field: "max_voltage_v",
+            wanted: 3.0,
+            device: 2.8,
+        });
+        assert!(e.to_string().contains("[supply] max_voltage_v"), "{e}");
+        assert!(matches!(
+            device_error(DaqError::Interrupted {
+                port: "/dev/x".into()
+            }),
+            CliError::Interrupted
+        ));
     }
 }

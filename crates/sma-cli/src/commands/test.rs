@@ -216,7 +216,15 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
         b.finish_and_clear();
     }
     let log_error = watch.error.take();
-    if let Some(log) = watch.log.take() {
+    if let Some(mut log) = watch.log.take() {
+        if let Some(device) = plant.device_json() {
+            log.attach(
+                "device.json",
+                "application/json",
+                watch.last_t,
+                device.to_string().into_bytes(),
+            )?;
+        }
         log.finish()?;
     }
     if let Some(e) = log_error {
@@ -254,6 +262,9 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
         let mut value =
             serde_json::to_value(&report).map_err(|e| CliError::Plant(e.to_string()))?;
         value["cases_planned"] = json!(cases.len());
+        if let Some(device) = plant.device_json() {
+            value["device"] = device;
+        }
         value["interrupted"] = json!(interrupted);
         if let Some(e) = &error {
             value["error"] = json!(e.to_string());
