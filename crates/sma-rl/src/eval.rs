@@ -342,3 +342,102 @@ pub fn summarise(controller: &str, tolerance: f64, cases: Vec<CaseResult>) -> Re
         cases,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::baselines::Pid;
+    use crate::plant::{SensorNoise, SimError, SimulatedPlant};
+    use sma_model::{ModelConfig, TanhHysteresis};
+
+    /// A simulated wire whose `n`-th action fails (as a device reply that
+    /// could not be recovered).
+    struct FailsOnce {
+        inner: SimulatedPlant<TanhHysteresis<16>>,
+        calls: u32,
+        fail_at: u32,
+    }
+
+    impl Plant for FailsOnce {
+        type Error = SimError;
+        fn observe(&mut self) -> Result<Observation, SimError> {
+            self.inner.observe()
+        }
+        fn apply(&mut self, v: f64) -> Result<Observation, SimError> {
+            self.calls += 1;
+            if self.calls == self.fail_at {
+                return Err(SimError::Voltage(f64::NAN));
+            }
+            self.inner.apply(v)
+        }
+        fn reach(&mut self, b: Branch, s: f64) -> Result<Observation, SimError> {
+            self.inner.reach(b, s)
+        }
+        fn hold_s(&self) -> f64 {
+            self.inner.hold_s()
+        }
+        fn max_voltage_v(&self) -> f64 {
+            self.inner.max_voltage_v()
+        }
+        fn strain_range(&self) -> (f64, f64) {
+            self.inner.strain_range()
+        }
+        fn resistance_ohm(&self) -> f64 {
+            self.inner.resistance_ohm()
+        }
+        fn actions(&self) -> u64 {
+            self.inner.actions()
+        }
+        fn reset_actions(&self) -> u64 {
+            self.inner.reset_actions()
+        }
+    }
+
+    fn plant() -> FailsOnce {
+        let cfg = ModelConfig::default();
+        let h = TanhHysteresis::new(cfg.tanh, cfg.wire.ambient_c);
+        FailsOnce {
+            inner: SimulatedPlant::new(&cfg, h, 15.0, SensorNoise::default(), 1).expect("plant"),
+            calls: 0,
+            fail_at: 1,
+        }
+    }
+
+    struct GoOn;
+    impl CaseObserver for GoOn {
+        fn failed(&mut self, _: usize, _: &Case, _: &(dyn std::error::Error + 'static)) -> bool {
+            true
+        }
+    }
+
+    #[test]
+    fn a_failed_case_is_recorded_and_the_evaluation_goes_on_or_keeps_its_report() {
+        let cases = grid_cases(&[0.02, 0.01], &[0.005], &[Branch::Heating]);
+        let mut pid = Pid::new(2.8);
+        let (report, error) = evaluate_until(&mut plant(), &mut pid, &cases, 5e-4, 30, &mut GoOn);
+        assert!(error.is_none());
+        assert_eq!(report.cases.len(), 2);
+        assert_eq!(report.failed_cases, 1);
+        let failed = &report.cases[0];
+        assert!(!failed.success);
+        assert!(
+            failed
+                .error
+                .as_deref()
+                .is_some_and(|e| e.contains("voltage")),
+            "{failed:?}"
+        );
+        assert!(report.cases[1].error.is_none() && report.cases[1].success);
+        // The default observer ends it, and the report of what ran is kept.
+        let cases = grid_cases(&[0.02, 0.01, 0.03], &[0.005], &[Branch::Heating]);
+        let mut p = plant();
+        p.fail_at = u32::MAX;
+        let whole = evaluate(&mut p, &mut pid, &cases, 5e-4, 30, &mut Quiet).expect("runs");
+        let mut p = plant();
+        p.fail_at = whole.cases[0].actions + 1;
+        let (report, error) = evaluate_until(&mut p, &mut pid, &cases, 5e-4, 30, &mut Quiet);
+        assert!(error.is_some());
+        assert_eq!(report.cases.len(), 1, "{report:?}");
+        assert_eq!(report.cases[0], whole.cases[0]);
+    }
+}
