@@ -492,9 +492,17 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
                 },
             )
             .await;
-        // Leave the wire at 0 V whatever happened.
-        let _ = daq.request(&Request::Stop).await;
-        let _ = daq.stop_stream().await;
+        // Leave the wire at 0 V and the device idle whatever happened: the
+        // stream first (its flood can hide the other requests), then 0 V. A
+        // device left streaming or at a voltage trips its watchdog when we
+        // go, and the next session finds that fault latched: say so.
+        let stream_stopped = daq.stop_stream().await;
+        let stopped = daq.request(&Request::Stop).await;
+        for (what, r) in [("StopStream", stream_stopped.err()), ("Stop", stopped.err())] {
+            if let Some(e) = r {
+                eprintln!("warning: {what} at the end of the run failed: {e}");
+            }
+        }
         if let Some(e) = log_err {
             return Err(e);
         }
