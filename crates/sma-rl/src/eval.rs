@@ -89,9 +89,10 @@ pub struct CaseResult {
     pub initial_pct: f64,
     /// `"heating"` or `"cooling"`.
     pub initial_branch: Branch,
-    /// Measured strain at the end, percent.
+    /// Measured strain at the end, percent (NaN, `null` in JSON, for a case
+    /// the plant failed during).
     pub final_pct: f64,
-    /// `final − goal`, percent strain.
+    /// `final − goal`, percent strain (NaN, `null` in JSON, for a failed case).
     pub error_pct: f64,
     /// True strain error at the end where the plant knows it (simulation), percent.
     #[serde(skip_serializing_if = "Option::is_none", default)]
@@ -105,6 +106,10 @@ pub struct CaseResult {
     /// Every action: the voltage held and the measured strain after it, %.
     #[serde(skip_serializing_if = "Vec::is_empty", default)]
     pub trace: Vec<TraceStep>,
+    /// Why the case could not be run to its end (the plant's error), if it
+    /// failed that way; such a case counts as unsuccessful.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub error: Option<String>,
 }
 
 /// One action of a case.
@@ -133,6 +138,9 @@ pub struct Report {
     pub max_actions: u32,
     /// Mean energy per case, J.
     pub mean_energy_j: f64,
+    /// Cases the plant failed during (see [`CaseResult::error`]).
+    #[serde(default)]
+    pub failed_cases: usize,
     /// Every case.
     pub cases: Vec<CaseResult>,
 }
@@ -176,6 +184,17 @@ pub trait CaseObserver {
     /// A case ended; return `false` to stop the evaluation.
     fn end(&mut self, _index: usize, _result: &CaseResult) -> bool {
         true
+    }
+    /// The plant failed during a case. Return `true` to record the case as
+    /// failed (with the error's text) and go on with the next one; `false`
+    /// (the default) ends the evaluation with this error.
+    fn failed(
+        &mut self,
+        _index: usize,
+        _case: &Case,
+        _error: &(dyn std::error::Error + 'static),
+    ) -> bool {
+        false
     }
 }
 
@@ -245,10 +264,13 @@ fn run_observed<P: Plant>(
         success: within(&obs),
         energy_j,
         trace,
+        error: None,
     })
 }
 
 /// Runs every case (until the observer stops it) and summarises the cases run.
+/// A plant error ends it with that error unless the observer's
+/// [`failed`](CaseObserver::failed) chooses to go on.
 pub fn evaluate<P: Plant>(
     plant: &mut P,
     controller: &mut dyn Controller,
@@ -257,16 +279,53 @@ pub fn evaluate<P: Plant>(
     max_actions: u32,
     observer: &mut dyn CaseObserver,
 ) -> Result<Report, P::Error> {
+    match evaluate_until(plant, controller, cases, tolerance, max_actions, observer) {
+        (report, None) => Ok(report),
+        (_, Some(e)) => Err(e),
+    }
+}
+
+/// [`evaluate`], keeping the report of the cases run before an error that
+/// ended the evaluation: the report, and that error if there was one.
+pub fn evaluate_until<P: Plant>(
+    plant: &mut P,
+    controller: &mut dyn Controller,
+    cases: &[Case],
+    tolerance: f64,
+    max_actions: u32,
+    observer: &mut dyn CaseObserver,
+) -> (Report, Option<P::Error>) {
     let mut results = Vec::with_capacity(cases.len());
+    let mut error = None;
     for (i, case) in cases.iter().enumerate() {
-        let result = run_observed(plant, controller, i, case, tolerance, max_actions, observer)?;
+        let result =
+            match run_observed(plant, controller, i, case, tolerance, max_actions, observer) {
+                Ok(r) => r,
+                Err(e) if observer.failed(i, case, &e) => CaseResult {
+                    goal_pct: case.goal * 100.0,
+                    initial_pct: case.initial * 100.0,
+                    initial_branch: case.branch,
+                    final_pct: f64::NAN,
+                    error_pct: f64::NAN,
+                    true_error_pct: None,
+                    actions: 0,
+                    success: false,
+                    energy_j: 0.0,
+                    trace: Vec::new(),
+                    error: Some(e.to_string()),
+                },
+                Err(e) => {
+                    error = Some(e);
+                    break;
+                }
+            };
         let keep_going = observer.end(i, &result);
         results.push(result);
         if !keep_going {
             break;
         }
     }
-    Ok(summarise(controller.name(), tolerance, results))
+    (summarise(controller.name(), tolerance, results), error)
 }
 
 /// The summary of a set of case results.
@@ -279,6 +338,106 @@ pub fn summarise(controller: &str, tolerance: f64, cases: Vec<CaseResult>) -> Re
         mean_actions: cases.iter().map(|c| f64::from(c.actions)).sum::<f64>() / n,
         max_actions: cases.iter().map(|c| c.actions).max().unwrap_or(0),
         mean_energy_j: cases.iter().map(|c| c.energy_j).sum::<f64>() / n,
+        failed_cases: cases.iter().filter(|c| c.error.is_some()).count(),
         cases,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::baselines::Pid;
+    use crate::plant::{SensorNoise, SimError, SimulatedPlant};
+    use sma_model::{ModelConfig, TanhHysteresis};
+
+    /// A simulated wire whose `n`-th action fails (as a device reply that
+    /// could not be recovered).
+    struct FailsOnce {
+        inner: SimulatedPlant<TanhHysteresis<16>>,
+        calls: u32,
+        fail_at: u32,
+    }
+
+    impl Plant for FailsOnce {
+        type Error = SimError;
+        fn observe(&mut self) -> Result<Observation, SimError> {
+            self.inner.observe()
+        }
+        fn apply(&mut self, v: f64) -> Result<Observation, SimError> {
+            self.calls += 1;
+            if self.calls == self.fail_at {
+                return Err(SimError::Voltage(f64::NAN));
+            }
+            self.inner.apply(v)
+        }
+        fn reach(&mut self, b: Branch, s: f64) -> Result<Observation, SimError> {
+            self.inner.reach(b, s)
+        }
+        fn hold_s(&self) -> f64 {
+            self.inner.hold_s()
+        }
+        fn max_voltage_v(&self) -> f64 {
+            self.inner.max_voltage_v()
+        }
+        fn strain_range(&self) -> (f64, f64) {
+            self.inner.strain_range()
+        }
+        fn resistance_ohm(&self) -> f64 {
+            self.inner.resistance_ohm()
+        }
+        fn actions(&self) -> u64 {
+            self.inner.actions()
+        }
+        fn reset_actions(&self) -> u64 {
+            self.inner.reset_actions()
+        }
+    }
+
+    fn plant() -> FailsOnce {
+        let cfg = ModelConfig::default();
+        let h = TanhHysteresis::new(cfg.tanh, cfg.wire.ambient_c);
+        FailsOnce {
+            inner: SimulatedPlant::new(&cfg, h, 15.0, SensorNoise::default(), 1).expect("plant"),
+            calls: 0,
+            fail_at: 1,
+        }
+    }
+
+    struct GoOn;
+    impl CaseObserver for GoOn {
+        fn failed(&mut self, _: usize, _: &Case, _: &(dyn std::error::Error + 'static)) -> bool {
+            true
+        }
+    }
+
+    #[test]
+    fn a_failed_case_is_recorded_and_the_evaluation_goes_on_or_keeps_its_report() {
+        let cases = grid_cases(&[0.02, 0.01], &[0.005], &[Branch::Heating]);
+        let mut pid = Pid::new(2.8);
+        let (report, error) = evaluate_until(&mut plant(), &mut pid, &cases, 5e-4, 30, &mut GoOn);
+        assert!(error.is_none());
+        assert_eq!(report.cases.len(), 2);
+        assert_eq!(report.failed_cases, 1);
+        let failed = &report.cases[0];
+        assert!(!failed.success);
+        assert!(
+            failed
+                .error
+                .as_deref()
+                .is_some_and(|e| e.contains("voltage")),
+            "{failed:?}"
+        );
+        assert!(report.cases[1].error.is_none() && report.cases[1].success);
+        // The default observer ends it, and the report of what ran is kept.
+        let cases = grid_cases(&[0.02, 0.01, 0.03], &[0.005], &[Branch::Heating]);
+        let mut p = plant();
+        p.fail_at = u32::MAX;
+        let whole = evaluate(&mut p, &mut pid, &cases, 5e-4, 30, &mut Quiet).expect("runs");
+        let mut p = plant();
+        p.fail_at = whole.cases[0].actions + 1;
+        let (report, error) = evaluate_until(&mut p, &mut pid, &cases, 5e-4, 30, &mut Quiet);
+        assert!(error.is_some());
+        assert_eq!(report.cases.len(), 1, "{report:?}");
+        assert_eq!(report.cases[0], whole.cases[0]);
     }
 }
