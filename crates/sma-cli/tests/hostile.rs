@@ -7,32 +7,10 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
-
 #[test]
 fn the_virtual_device_keeps_its_safety_against_a_hostile_host() {
     // At 1000× the host's silences are long in device time: the wire heats
     // and cools for real between the attacks.
-    let mut child = Command::new(env!("CARGO_BIN_EXE_sma"))
-        .args(["virtual-daq", "--time-scale", "1000"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("virtual-daq starts");
-    let mut first = String::new();
-    BufReader::new(child.stdout.take().expect("stdout"))
-        .read_line(&mut first)
-        .expect("first line");
-    let port = first
-        .trim()
-        .strip_prefix("device: ")
-        .unwrap_or_else(|| panic!("first line {first:?}"))
-        .to_string();
-    let outcome = std::panic::catch_unwind(|| common::hostile::attack(&port));
-    let _ = child.kill();
-    let _ = child.wait();
-    if let Err(e) = outcome {
-        std::panic::resume_unwind(e);
-    }
+    let dev = common::virtual_daq::VirtualDaq::start("1000");
+    common::hostile::attack(&dev.port);
 }

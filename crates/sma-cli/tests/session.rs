@@ -5,9 +5,9 @@
 //! is reported, never cleared silently, and cleared by `sma clear-fault`.
 
 mod common;
+use common::virtual_daq::VirtualDaq;
 use common::{ok, sma};
 
-use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
@@ -16,77 +16,27 @@ fn workdir(name: &str) -> std::path::PathBuf {
     common::workdir("session", name)
 }
 
-struct VirtualDaq {
-    child: Child,
-    port: String,
-    stderr: std::sync::mpsc::Receiver<String>,
-}
-
-impl VirtualDaq {
-    fn start(time_scale: &str) -> Self {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_sma"))
-            .args(["virtual-daq", "--time-scale", time_scale])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("virtual-daq starts");
-        let mut first = String::new();
-        BufReader::new(child.stdout.take().expect("stdout"))
-            .read_line(&mut first)
-            .expect("first line");
-        let port = first
-            .trim()
-            .strip_prefix("device: ")
-            .unwrap_or_else(|| panic!("first line {first:?}"))
-            .to_string();
-        let (tx, rx) = std::sync::mpsc::channel();
-        let err = child.stderr.take().expect("stderr");
-        std::thread::spawn(move || {
-            for line in BufReader::new(err).lines().map_while(Result::ok) {
-                let _ = tx.send(line);
-            }
-        });
-        Self {
-            child,
-            port,
-            stderr: rx,
-        }
-    }
-
-    /// What the device said on stderr so far.
-    fn said(&self) -> Vec<String> {
-        self.stderr.try_iter().collect()
-    }
-
-    /// The device's voltage and status, read by a fresh session (which
-    /// fails if a fault is latched).
-    fn voltage_now(&self, dir: &Path) -> f64 {
-        let out = ok(&sma(
-            dir,
-            &[
-                "sim",
-                "--port",
-                &self.port,
-                "--voltages",
-                "0",
-                "--hold",
-                "0.01",
-                "--sample",
-                "0.01",
-                "--csv",
-                "-",
-            ],
-        ));
-        let first: Vec<&str> = out.lines().nth(1).expect("row").split(',').collect();
-        first[1].parse().expect("voltage")
-    }
-}
-
-impl Drop for VirtualDaq {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
+/// The device's voltage and status, read by a fresh session (which
+/// fails if a fault is latched).
+fn voltage_now(dev: &VirtualDaq, dir: &Path) -> f64 {
+    let out = ok(&sma(
+        dir,
+        &[
+            "sim",
+            "--port",
+            &dev.port,
+            "--voltages",
+            "0",
+            "--hold",
+            "0.01",
+            "--sample",
+            "0.01",
+            "--csv",
+            "-",
+        ],
+    ));
+    let first: Vec<&str> = out.lines().nth(1).expect("row").split(',').collect();
+    first[1].parse().expect("voltage")
 }
 
 fn sigint(child: &Child) {
@@ -180,7 +130,7 @@ fn ctrl_c_ends_a_test_on_a_device_within_one_action() {
     assert!(log_finished(&dir.join("t.mcap")));
     // 0 V, set by the host, not by the device's watchdog (its trip would
     // also latch a fault that the next session refuses).
-    assert_eq!(dev.voltage_now(&dir), 0.0, "the host left a voltage on");
+    assert_eq!(voltage_now(&dev, &dir), 0.0, "the host left a voltage on");
     let said = dev.said();
     assert!(!said.iter().any(|l| l.contains("watchdog")), "{said:?}");
 }
@@ -209,7 +159,7 @@ fn ctrl_c_ends_learning_on_a_device_within_one_action_and_keeps_what_was_learned
     let l = common::json(&dir.join("l.json"));
     assert_eq!(l["interrupted"], true, "{l}");
     assert!(log_finished(&dir.join("l.mcap")));
-    assert_eq!(dev.voltage_now(&dir), 0.0, "the host left a voltage on");
+    assert_eq!(voltage_now(&dev, &dir), 0.0, "the host left a voltage on");
     let said = dev.said();
     assert!(!said.iter().any(|l| l.contains("watchdog")), "{said:?}");
 }
@@ -251,7 +201,7 @@ fn a_second_ctrl_c_stops_at_once_mid_hold_with_zero_volts() {
     assert_eq!(status.code(), Some(130), "{err}; device: {:?}", dev.said());
     assert!(err.contains("stopped at once"), "{err}");
     assert!(dir.join("r.json").exists());
-    assert_eq!(dev.voltage_now(&dir), 0.0, "the host left a voltage on");
+    assert_eq!(voltage_now(&dev, &dir), 0.0, "the host left a voltage on");
     let said = dev.said();
     assert!(!said.iter().any(|l| l.contains("watchdog")), "{said:?}");
 }
@@ -311,7 +261,7 @@ fn the_safety_limits_are_sent_and_a_latched_fault_is_reported_until_cleared() {
     let out = ok(&sma(&dir, &["clear-fault", "--port", &dev.port]));
     assert!(out.contains("no fault was latched"), "{out}");
     // Default limits again without the config file; the session runs.
-    assert_eq!(dev.voltage_now(&dir), 0.0);
+    assert_eq!(voltage_now(&dev, &dir), 0.0);
     // --clear-fault on a device command clears it, and says so.
     let o = sma(&dir, &hot);
     assert_eq!(o.status.code(), Some(1));

@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 pub mod hostile;
+pub mod virtual_daq;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
