@@ -96,6 +96,9 @@ export SMA_FIRMWARE="${CARGO_TARGET_DIR:-$root/firmware/target}/thumbv7em-none-e
 step "cargo test --workspace (the firmware tests run it in QEMU)"
 cargo test --workspace
 
+step "the tests that need what a developer may lack (root for a small tmpfs): cargo test -- --ignored"
+cargo test --workspace -- --ignored
+
 step "fuzz: the frame decoder, the table parser and the device, ${FUZZ_SECONDS:-45} s each (cargo fuzz, nightly)"
 # libFuzzer needs a nightly compiler; the machine image has one, and a
 # machine without it gets the minimal profile.

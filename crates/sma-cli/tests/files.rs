@@ -635,3 +635,93 @@ fn virtual_daq_link_never_deletes_a_file() {
     assert_eq!(status.and_then(|s| s.code()), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("notes.txt"), "{}", stderr(&o));
 }
+
+/// A tmpfs of `size` mounted at `path`, unmounted when dropped.
+struct SmallDisk(std::path::PathBuf);
+
+impl SmallDisk {
+    fn mount(path: &Path, size: &str) -> Self {
+        std::fs::create_dir_all(path).expect("mount point");
+        let o = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(path)
+            .output()
+            .expect("mount runs");
+        assert!(
+            o.status.success(),
+            "cannot mount a tmpfs (this test needs root): {}",
+            stderr(&o)
+        );
+        Self(path.to_path_buf())
+    }
+}
+
+impl Drop for SmallDisk {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+    }
+}
+
+/// Item 7: a full disk during the save truncated a good policy.json. On a
+/// real full file system (a 512 KiB tmpfs, filled up), the save fails with
+/// a non-zero exit that says why, and the old policy is byte for byte as it
+/// was, with no temporary file left beside it.
+#[test]
+#[ignore = "mounts a tmpfs, which needs root; scripts/test.sh runs it"]
+fn a_full_disk_during_the_save_leaves_the_old_policy_whole() {
+    let d = scratch();
+    let disk = SmallDisk::mount(&d.path().join("small"), "512k");
+    let out = disk.0.join("policy.json");
+    let out_arg = out.to_str().expect("utf-8");
+    // A small policy (two goals) fits.
+    let o = learn(
+        d.path(),
+        &[
+            "--episodes",
+            "2000",
+            "--goals",
+            "2,0.5",
+            "--tolerance",
+            "0.1",
+            "--out",
+            out_arg,
+            "--checkpoint",
+            "a.ckpt",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let good = std::fs::read(&out).expect("saved");
+    // Fill what is left of the disk.
+    {
+        use std::io::Write;
+        let mut filler = std::fs::File::create(disk.0.join("filler")).expect("filler");
+        let block = vec![0x55u8; 4096];
+        while filler.write_all(&block).is_ok() {}
+        let _ = filler.sync_all();
+    }
+    // The default policy (every goal) does not fit in what is left.
+    let o = learn(
+        d.path(),
+        &[
+            "--episodes",
+            "2000",
+            "--out",
+            out_arg,
+            "--checkpoint",
+            "b.ckpt",
+        ],
+    );
+    let e = stderr(&o);
+    assert!(!o.status.success(), "the save cannot have fitted: {e}");
+    assert!(!e.contains("panicked"), "{e}");
+    assert!(e.contains("No space left on device"), "{e}");
+    assert_eq!(std::fs::read(&out).expect("still there"), good);
+    let mut names: Vec<String> = std::fs::read_dir(&disk.0)
+        .expect("listing")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(names, ["filler", "policy.json"], "no temporary file left");
+    // What was learned is not lost: the checkpoint on the other disk.
+    assert!(d.path().join("b.ckpt").exists(), "{e}");
+}
