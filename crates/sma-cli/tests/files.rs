@@ -725,3 +725,18 @@ fn a_full_disk_during_the_save_leaves_the_old_policy_whole() {
     // What was learned is not lost: the checkpoint on the other disk.
     assert!(d.path().join("b.ckpt").exists(), "{e}");
 }
+
+/// The bound on `--eval-cases` keeps 0, which skips the evaluation (the
+/// firmware tests learn their tables that way).
+#[test]
+fn no_held_out_evaluation_is_still_allowed() {
+    let d = scratch();
+    let o = sma(
+        d.path(),
+        &["learn", "--quiet", "--episodes", "500", "--eval-cases", "0"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("no held-out evaluation"), "{out}");
+    assert!(d.path().join("policy.json").exists());
+}

@@ -100,7 +100,7 @@ pub struct LearnArgs {
     hold: f64,
     #[command(flatten)]
     noise: NoiseArgs,
-    /// Held-out evaluation cases after learning [default: 500 simulated, 20 on a device].
+    /// Held-out evaluation cases after learning (0: none) [default: 500 simulated, 20 on a device].
     #[arg(long, value_name = "N")]
     eval_cases: Option<usize>,
     #[command(flatten)]
@@ -428,9 +428,9 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     let eval_cases = args
         .eval_cases
         .unwrap_or(if args.port.port.is_some() { 20 } else { 500 });
-    if !(1..=MAX_CASES).contains(&eval_cases) {
+    if eval_cases > MAX_CASES {
         return Err(CliError::Usage(format!(
-            "--eval-cases {eval_cases}: must be 1 to {MAX_CASES}"
+            "--eval-cases {eval_cases}: must be 0 (no evaluation) to {MAX_CASES}"
         )));
     }
     if episodes == 0 {
@@ -753,19 +753,26 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         return Err(eval_error.map_or(CliError::Interrupted, CliError::from));
     }
 
+    let evaluation = if report.cases.is_empty() {
+        "no held-out evaluation (--eval-cases 0)".to_string()
+    } else {
+        format!(
+            "held-out evaluation: {:.1} % of {} cases within ±{} % (mean {:.2} actions, max {})",
+            report.success_rate * 100.0,
+            report.cases.len(),
+            args.tolerance,
+            report.mean_actions,
+            report.max_actions,
+        )
+    };
     crate::outln!(
         "learned {} episodes ({} successful) with {} plant actions (+{} holds to reach initial states) in {:.2} s; \
-         held-out evaluation: {:.1} % of {} cases within ±{} % (mean {:.2} actions, max {}); policy → {}",
+         {evaluation}; policy → {}",
         outcome.episodes,
         outcome.successes,
         outcome.plant_actions,
         outcome.reset_actions,
         learn_s,
-        report.success_rate * 100.0,
-        report.cases.len(),
-        args.tolerance,
-        report.mean_actions,
-        report.max_actions,
         args.out.display(),
     )?;
     if let Some(path) = &args.json {
