@@ -128,6 +128,49 @@ pub const KEYS: &[(&str, &str, &str, &str)] = &[
         "counts",
         "position reading at the un-actuated length",
     ),
+    (
+        "physics",
+        "latent_heat_j_per_kg",
+        "J/kg",
+        "latent heat of transformation in the heat balance (0: off; Flexinol 24200)",
+    ),
+    (
+        "physics",
+        "austenite_resistance_ratio",
+        "(ratio)",
+        "resistance of the austenitic over the martensitic wire, length change included (1: off)",
+    ),
+    (
+        "physics",
+        "resistance_tc_per_c",
+        "1/°C",
+        "temperature coefficient of the resistance around 20 °C (0: off)",
+    ),
+    (
+        "physics",
+        "ambient_drift_c",
+        "°C",
+        "amplitude of a sinusoidal drift of the coolant temperature (0: off)",
+    ),
+    (
+        "physics",
+        "ambient_drift_period_s",
+        "s",
+        "period of the coolant drift",
+    ),
+    ("physics", "stress_mpa", "MPa", "bias stress on the wire"),
+    (
+        "physics",
+        "reference_stress_mpa",
+        "MPa",
+        "stress at which the hysteresis constants hold (equal to stress_mpa: no shift)",
+    ),
+    (
+        "physics",
+        "clausius_clapeyron_mpa_per_c",
+        "MPa/°C",
+        "stress per °C of transformation-temperature shift (NiTi: 6–8)",
+    ),
 ];
 
 const SECTIONS: &[(&str, &str)] = &[
@@ -147,6 +190,10 @@ const SECTIONS: &[(&str, &str)] = &[
     (
         "sensors",
         "DAQ sensor calibration: sent to a device on --port, used by sma virtual-daq.",
+    ),
+    (
+        "physics",
+        "Non-idealities of a real wire, each off by default (docs: cargo doc -p sma-model, module physics).",
     ),
 ];
 

@@ -35,7 +35,7 @@
 //!   host to read.
 
 use sma_rl::image::Image;
-use sma_rl::lookup::{CycleGuard, History, PolicyInput};
+use sma_rl::lookup::{Approach, History, PolicyInput};
 
 use crate::protocol::{
     Accumulator, Calibration, DeviceInfo, ErrorCode, Fed, Frame, Limits, MAX_STREAM_HZ,
@@ -192,7 +192,6 @@ struct Run {
     tolerance: f64,
     max_actions: u16,
     actions: u16,
-    guard: CycleGuard,
     next_us: u64,
 }
 
@@ -206,6 +205,9 @@ pub struct Device<B, T = NoTables> {
     acc: Accumulator,
     history: History,
     run: Option<Run>,
+    /// The closed loop of standalone runs; its corrections carry over
+    /// from run to run (see [`Approach`]).
+    approach: Approach,
     info: DeviceInfo,
     calibration: Calibration,
     voltage_v: f32,
@@ -271,6 +273,7 @@ impl<B: Board, T: Tables> Device<B, T> {
             // The device starts at 0 V: a cool wire, on its major branch.
             history: History::after_reach(false, 0.0),
             run: None,
+            approach: Approach::new(),
             info: DeviceInfo {
                 protocol_version: PROTOCOL_VERSION,
                 name: name_bytes(name),
@@ -609,9 +612,9 @@ impl<B: Board, T: Tables> Device<B, T> {
                     tolerance: f64::from(*tolerance),
                     max_actions: *max_actions,
                     actions: 0,
-                    guard: CycleGuard::new(),
                     next_us: self.board.now_us(),
                 });
+                self.approach.begin(f64::from(*tolerance));
                 None
             }
         }
@@ -654,7 +657,7 @@ impl<B: Board, T: Tables> Device<B, T> {
                 major: self.history.major,
                 goal: run.goal,
             };
-            let v = run.guard.voltage(
+            let v = self.approach.voltage(
                 &image.policy(),
                 &input,
                 &self.history,

@@ -2,27 +2,39 @@
 //! device clock. `no_std`: the virtual device wraps it with a real-time
 //! clock and sensor noise, the firmware's on-chip wire with a virtual clock.
 
-use sma_model::{ModelConfig, ParamError, TanhHysteresis, Wire};
+use sma_model::{Hysteresis, ModelConfig, ParamError, TanhHysteresis, Wire};
 
 use crate::protocol::Calibration;
 
-/// The wire of a configuration with its sensors' calibration.
+/// The wire of a configuration with its sensors' calibration: the tanh
+/// model by default, or any hysteresis ([`SimRig::with_hysteresis`], for a
+/// rig that is not the learner's model, such as a
+/// [`RigPreset`](sma_model::RigPreset)).
 #[derive(Debug, Clone)]
-pub struct SimRig {
-    wire: Wire<TanhHysteresis<16>>,
+pub struct SimRig<H = TanhHysteresis<16>> {
+    wire: Wire<H>,
     calibration: Calibration,
     physics_us: u64,
     voltage_v: f64,
 }
 
 impl SimRig {
-    /// The wire of `config`, fully martensitic at ambient, at device time 0.
+    /// The wire of `config` (its tanh model), fully martensitic at ambient,
+    /// at device time 0.
     pub fn new(config: &ModelConfig) -> Result<Self, ParamError> {
-        config.validate()?;
-        let mut wire = Wire::new(
-            config.wire,
+        Self::with_hysteresis(
+            config,
             TanhHysteresis::new(config.tanh, config.wire.ambient_c),
-        )?;
+        )
+    }
+}
+
+impl<H: Hysteresis> SimRig<H> {
+    /// The wire, physics and sensors of `config` around `hysteresis`, fully
+    /// martensitic at ambient, at device time 0.
+    pub fn with_hysteresis(config: &ModelConfig, hysteresis: H) -> Result<Self, ParamError> {
+        config.validate()?;
+        let mut wire = Wire::with_physics(config.wire, config.physics, hysteresis)?;
         wire.reset_martensite(config.wire.ambient_c);
         Ok(Self {
             wire,

@@ -3,7 +3,7 @@
 
 use std::time::{Duration, Instant};
 
-use sma_model::ModelConfig;
+use sma_model::{Hysteresis, ModelConfig, TanhHysteresis};
 use sma_rl::plant::SensorNoise;
 use sma_rl::rng::Rng;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -22,7 +22,7 @@ pub type VirtualDevice = Device<VirtualBoard, PolicyStore<RamFlash<Vec<u8>>>>;
 /// The simulated rig with a clock that runs `time_scale` times real time,
 /// and sensor noise.
 pub struct VirtualBoard {
-    rig: SimRig,
+    rig: SimRig<Box<dyn Hysteresis + Send>>,
     ceilings: Ceilings,
     origin: Instant,
     time_scale: f64,
@@ -31,14 +31,28 @@ pub struct VirtualBoard {
 }
 
 impl VirtualBoard {
-    /// A board around the wire of `config`, fully martensitic at ambient.
+    /// A board around the wire of `config` (its tanh model), fully
+    /// martensitic at ambient.
     pub fn new(
         config: &ModelConfig,
         time_scale: f64,
         noise: SensorNoise,
         seed: u64,
     ) -> Result<Self, sma_model::ParamError> {
-        let rig = SimRig::new(config)?;
+        let tanh = TanhHysteresis::<16>::new(config.tanh, config.wire.ambient_c);
+        Self::with_hysteresis(config, Box::new(tanh), time_scale, noise, seed)
+    }
+
+    /// A board around the wire, physics and sensors of `config` with any
+    /// hysteresis (a [`RigPreset`](sma_model::RigPreset)'s, say).
+    pub fn with_hysteresis(
+        config: &ModelConfig,
+        hysteresis: Box<dyn Hysteresis + Send>,
+        time_scale: f64,
+        noise: SensorNoise,
+        seed: u64,
+    ) -> Result<Self, sma_model::ParamError> {
+        let rig = SimRig::with_hysteresis(config, hysteresis)?;
         let ceilings = Ceilings::for_sensor(
             Limits {
                 max_voltage_v: config.supply.max_voltage_v as f32,
@@ -122,6 +136,28 @@ pub fn virtual_device(
     seed: u64,
 ) -> Result<VirtualDevice, sma_model::ParamError> {
     let board = VirtualBoard::new(config, time_scale, noise, seed)?;
+    device_on(board, config, time_scale)
+}
+
+/// A device on the wire of a [`RigPreset`](sma_model::RigPreset) (its
+/// configuration, hysteresis and physics), with sensor noise `noise`.
+pub fn preset_device(
+    preset: sma_model::RigPreset,
+    time_scale: f64,
+    noise: SensorNoise,
+    seed: u64,
+) -> Result<VirtualDevice, sma_model::ParamError> {
+    let config = preset.config();
+    let hysteresis = preset.hysteresis(config.wire.ambient_c)?;
+    let board = VirtualBoard::with_hysteresis(&config, hysteresis, time_scale, noise, seed)?;
+    device_on(board, &config, time_scale)
+}
+
+fn device_on(
+    board: VirtualBoard,
+    config: &ModelConfig,
+    time_scale: f64,
+) -> Result<VirtualDevice, sma_model::ParamError> {
     let flash = RamFlash::erased(vec![0; 2 * layout::SLOT_SIZE as usize]);
     let mut device = Device::with_tables(
         board,

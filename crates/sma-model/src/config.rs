@@ -1,6 +1,7 @@
 //! The whole model configuration: every constant a user may change.
 
 use crate::error::{ParamError, positive};
+use crate::physics::PhysicsParams;
 use crate::preisach::PreisachParams;
 use crate::tanh::TanhParams;
 use crate::wire::WireParams;
@@ -159,6 +160,14 @@ pub const RANGES: &[KeyRange] = &[
     range!("sensors.thermocouple_offset_c", -1000.0, 1000.0, "°C"),
     range!("sensors.position_mm_per_count", 1e-7, 1.0, "mm/count"),
     range!("sensors.position_zero_counts", -2e9, 2e9, "counts"),
+    range!("physics.latent_heat_j_per_kg", 0.0, 1e5, "J/kg"),
+    range!("physics.austenite_resistance_ratio", 0.5, 2.0, "(ratio)"),
+    range!("physics.resistance_tc_per_c", -0.01, 0.01, "1/°C"),
+    range!("physics.ambient_drift_c", 0.0, 50.0, "°C"),
+    range!("physics.ambient_drift_period_s", 1.0, 1e7, "s"),
+    range!("physics.stress_mpa", 0.0, 2000.0, "MPa"),
+    range!("physics.reference_stress_mpa", 0.0, 2000.0, "MPa"),
+    range!("physics.clausius_clapeyron_mpa_per_c", 1.0, 50.0, "MPa/°C"),
 ];
 
 /// Every model constant, as read from a `--config` TOML file. Missing keys
@@ -177,6 +186,8 @@ pub struct ModelConfig {
     pub preisach: PreisachParams,
     /// Sensor calibration of a DAQ rig.
     pub sensors: SensorParams,
+    /// Non-idealities of a real wire, each off by default.
+    pub physics: PhysicsParams,
 }
 
 impl ModelConfig {
@@ -206,6 +217,14 @@ impl ModelConfig {
         "sensors.thermocouple_offset_c",
         "sensors.position_mm_per_count",
         "sensors.position_zero_counts",
+        "physics.latent_heat_j_per_kg",
+        "physics.austenite_resistance_ratio",
+        "physics.resistance_tc_per_c",
+        "physics.ambient_drift_c",
+        "physics.ambient_drift_period_s",
+        "physics.stress_mpa",
+        "physics.reference_stress_mpa",
+        "physics.clausius_clapeyron_mpa_per_c",
     ];
 
     /// The value behind a key, given as `section.name` or as the bare name
@@ -245,6 +264,14 @@ impl ModelConfig {
             "thermocouple_offset_c" => &mut self.sensors.thermocouple_offset_c,
             "position_mm_per_count" => &mut self.sensors.position_mm_per_count,
             "position_zero_counts" => &mut self.sensors.position_zero_counts,
+            "latent_heat_j_per_kg" => &mut self.physics.latent_heat_j_per_kg,
+            "austenite_resistance_ratio" => &mut self.physics.austenite_resistance_ratio,
+            "resistance_tc_per_c" => &mut self.physics.resistance_tc_per_c,
+            "ambient_drift_c" => &mut self.physics.ambient_drift_c,
+            "ambient_drift_period_s" => &mut self.physics.ambient_drift_period_s,
+            "stress_mpa" => &mut self.physics.stress_mpa,
+            "reference_stress_mpa" => &mut self.physics.reference_stress_mpa,
+            "clausius_clapeyron_mpa_per_c" => &mut self.physics.clausius_clapeyron_mpa_per_c,
             _ => return None,
         })
     }
@@ -269,6 +296,7 @@ impl ModelConfig {
         self.tanh.validate()?;
         self.preisach.validate()?;
         self.sensors.validate()?;
+        self.physics.validate()?;
         for r in RANGES {
             let v = self.get(r.key).unwrap_or(f64::NAN);
             if !(v >= r.min && v <= r.max) {

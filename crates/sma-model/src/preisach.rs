@@ -370,28 +370,76 @@ impl PreisachPlane {
                 break;
             }
         }
-        // Everett table in place. Row suffix sums over β: S[i][b] = Σ_{j ≥ b} m[i][j].
-        for i in 0..n {
-            let mut acc = 0.0;
-            for b in (0..n).rev() {
-                acc += m[i * n + b];
-                m[i * n + b] = acc;
-            }
-        }
-        // Prefix sums over α: P[i][b] = Σ_{i' ≤ i} S[i'][b].
-        for i in 1..n {
-            for b in 0..n {
-                m[i * n + b] += m[(i - 1) * n + b];
-            }
-        }
-        // E[a][b] = Σ_{i < a} S[i][b] = P[a − 1][b], E[0][b] = 0.
-        m.copy_within(0..(n - 1) * n, n);
-        m[..n].iter_mut().for_each(|v| *v = 0.0);
+        everett_in_place(&mut m);
         Ok(Self {
             nodes,
             everett: m,
             sinkhorn_iterations: iterations,
             marginal_error: error,
+        })
+    }
+
+    /// A plane from any hysteron density: `mass(α_c, β_c)` is the density at
+    /// the centre of each grid cell (α cell above or on the β cell), on
+    /// `GRID` nodes uniform over `[lo_c, hi_c]`; the cell masses are
+    /// normalised to a total of 1. The monotonicity a Preisach model needs
+    /// (an Everett function that grows with α and falls with β) is exactly
+    /// a density that is nowhere negative, so a negative or non-finite value
+    /// is refused, as is a density with no mass. This is the general model:
+    /// any rate-independent wire with return-point memory and congruent
+    /// minor loops is one such density, whatever the shape of its loop.
+    pub fn from_density(
+        lo_c: f64,
+        hi_c: f64,
+        mass: impl Fn(f64, f64) -> f64,
+    ) -> Result<Self, ParamError> {
+        finite("preisach.plane_lo_c", lo_c)?;
+        finite("preisach.plane_hi_c", hi_c)?;
+        if hi_c <= lo_c + 1e-6 {
+            return Err(ParamError::new(
+                "preisach.plane_hi_c",
+                hi_c,
+                "must be above the plane's lowest temperature",
+            ));
+        }
+        let n = GRID;
+        let mut nodes = [0.0; GRID];
+        for (i, t) in nodes.iter_mut().enumerate() {
+            *t = lo_c + (hi_c - lo_c) * i as f64 / (n - 1) as f64;
+        }
+        let mut m = [0.0; GRID * GRID];
+        let mut total = 0.0;
+        for i in 0..n - 1 {
+            let a = 0.5 * (nodes[i] + nodes[i + 1]);
+            for j in 0..=i {
+                let b = 0.5 * (nodes[j] + nodes[j + 1]);
+                let w = if i == j { 0.5 } else { 1.0 };
+                let v = mass(a, b);
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(ParamError::new(
+                        "preisach.density",
+                        v,
+                        "must be a finite, non-negative hysteron density",
+                    ));
+                }
+                m[i * n + j] = w * v;
+                total += w * v;
+            }
+        }
+        if !(total > 0.0) {
+            return Err(ParamError::new(
+                "preisach.density",
+                total,
+                "has no mass: no hysteron ever switches",
+            ));
+        }
+        m.iter_mut().for_each(|v| *v /= total);
+        everett_in_place(&mut m);
+        Ok(Self {
+            nodes,
+            everett: m,
+            sinkhorn_iterations: 0,
+            marginal_error: 0.0,
         })
     }
 
@@ -460,6 +508,29 @@ impl PreisachPlane {
     }
 }
 
+/// Turns cell masses `m[i * GRID + j]` (α cell `i`, β cell `j ≤ i`) into
+/// the Everett table at the nodes, in place.
+fn everett_in_place(m: &mut [f64; GRID * GRID]) {
+    let n = GRID;
+    // Everett table in place. Row suffix sums over β: S[i][b] = Σ_{j ≥ b} m[i][j].
+    for i in 0..n {
+        let mut acc = 0.0;
+        for b in (0..n).rev() {
+            acc += m[i * n + b];
+            m[i * n + b] = acc;
+        }
+    }
+    // Prefix sums over α: P[i][b] = Σ_{i' ≤ i} S[i'][b].
+    for i in 1..n {
+        for b in 0..n {
+            m[i * n + b] += m[(i - 1) * n + b];
+        }
+    }
+    // E[a][b] = Σ_{i < a} S[i][b] = P[a − 1][b], E[0][b] = 0.
+    m.copy_within(0..(n - 1) * n, n);
+    m[..n].iter_mut().for_each(|v| *v = 0.0);
+}
+
 /// A history point of the Preisach model.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -511,6 +582,26 @@ impl<const CAP: usize> Preisach<CAP> {
     pub fn new(params: PreisachParams, temperature_c: f64) -> Result<Self, ParamError> {
         finite("temperature_c", temperature_c)?;
         let plane = PreisachPlane::new(&params)?;
+        let here = PreisachPoint {
+            temperature_c,
+            fraction: plane.heating_fraction(temperature_c),
+        };
+        Ok(Self {
+            params,
+            plane,
+            memory: ReversalMemory::new(MARTENSITE, Direction::Heating, here),
+        })
+    }
+
+    /// A fully martensitic wire at `temperature_c` on any plane (for
+    /// example [`PreisachPlane::from_density`]); `params` gives only the
+    /// strain range (`strain_min`, `strain_max`).
+    pub fn with_plane(
+        params: PreisachParams,
+        plane: PreisachPlane,
+        temperature_c: f64,
+    ) -> Result<Self, ParamError> {
+        finite("temperature_c", temperature_c)?;
         let here = PreisachPoint {
             temperature_c,
             fraction: plane.heating_fraction(temperature_c),

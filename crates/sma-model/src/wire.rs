@@ -2,6 +2,7 @@
 
 use crate::error::{ParamError, finite, positive};
 use crate::hysteresis::Hysteresis;
+use crate::physics::{MAX_STEP_C, PhysicsParams};
 use crate::thermal::ThermalModel;
 
 /// Geometry, material and environment of one wire on its rig.
@@ -110,12 +111,17 @@ pub struct WireState {
     pub length_m: f64,
 }
 
-/// A wire on its rig: thermal model plus hysteresis.
+/// A wire on its rig: thermal model plus hysteresis, and optionally the
+/// non-idealities of a real wire ([`PhysicsParams`], see
+/// [`physics`](crate::physics)).
 ///
-/// A hold of any length is one exact thermal step and one hysteresis update:
-/// the temperature moves monotonically during a hold and the hysteresis is
-/// rate-independent, so no sub-steps are needed. [`hold_sampled`](Self::hold_sampled)
-/// gives the same end state with intermediate samples for logging.
+/// Without them a hold of any length is one exact thermal step and one
+/// hysteresis update: the temperature moves monotonically during a hold and
+/// the hysteresis is rate-independent, so no sub-steps are needed. With them
+/// a hold is integrated in sub-steps of at most
+/// [`MAX_STEP_C`](crate::physics::MAX_STEP_C). [`hold_sampled`](Self::hold_sampled)
+/// gives the same end state (up to that integration) with intermediate
+/// samples for logging.
 ///
 /// ```
 /// use sma_model::{TanhHysteresis, TanhParams, Wire, WireParams};
@@ -132,8 +138,10 @@ pub struct WireState {
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Wire<H> {
     params: WireParams,
+    physics: PhysicsParams,
     thermal: ThermalModel,
     hysteresis: H,
+    temperature_c: f64,
     time_s: f64,
     voltage_v: f64,
 }
@@ -143,10 +151,23 @@ impl<H: Hysteresis> Wire<H> {
     /// [`reset_martensite`](Self::reset_martensite) to start from the
     /// un-actuated state at ambient.
     pub fn new(params: WireParams, hysteresis: H) -> Result<Self, ParamError> {
+        Self::with_physics(params, PhysicsParams::IDEAL, hysteresis)
+    }
+
+    /// A wire with the non-idealities of `physics`, at the hysteresis
+    /// model's current temperature (shifted by the bias stress).
+    pub fn with_physics(
+        params: WireParams,
+        physics: PhysicsParams,
+        hysteresis: H,
+    ) -> Result<Self, ParamError> {
         params.validate()?;
+        physics.validate()?;
         Ok(Self {
             thermal: params.thermal(),
+            temperature_c: hysteresis.temperature_c() + physics.transformation_shift_c(),
             params,
+            physics,
             hysteresis,
             time_s: 0.0,
             voltage_v: 0.0,
@@ -156,6 +177,96 @@ impl<H: Hysteresis> Wire<H> {
     /// The wire parameters.
     pub fn params(&self) -> &WireParams {
         &self.params
+    }
+
+    /// The non-idealities in force.
+    pub fn physics(&self) -> &PhysicsParams {
+        &self.physics
+    }
+
+    /// The electrical resistance now, Ω: `wire.resistance_ohm`, or with
+    /// phase- and temperature-dependent resistance, `R(ξ, T)`.
+    pub fn resistance_ohm(&self) -> f64 {
+        self.physics.resistance_ohm(
+            self.params.resistance_ohm,
+            self.hysteresis.phase_fraction(),
+            self.temperature_c,
+        )
+    }
+
+    /// Strain on the major heating (`heating`) or cooling branch at the wire
+    /// temperature `temperature_c` (the bias stress shift applied).
+    pub fn major_strain(&self, heating: bool, temperature_c: f64) -> f64 {
+        let t = temperature_c - self.physics.transformation_shift_c();
+        if heating {
+            self.hysteresis.major_heating_strain(t)
+        } else {
+            self.hysteresis.major_cooling_strain(t)
+        }
+    }
+
+    /// The voltage (≥ 0) whose steady state is `temperature_c` for a wire at
+    /// austenite fraction `phase_fraction`, with the coolant as it is now;
+    /// `None` below the coolant temperature.
+    pub fn steady_voltage_v(&self, temperature_c: f64, phase_fraction: f64) -> Option<f64> {
+        let rise = temperature_c - self.physics.ambient_c(self.params.ambient_c, self.time_s);
+        let r =
+            self.physics
+                .resistance_ohm(self.params.resistance_ohm, phase_fraction, temperature_c);
+        (rise.is_finite() && rise >= 0.0)
+            .then(|| libm::sqrt(rise * r * self.thermal.conductance_w_per_k))
+    }
+
+    fn set_temperature(&mut self, temperature_c: f64) {
+        if temperature_c.is_finite() {
+            self.temperature_c = temperature_c;
+            self.hysteresis
+                .update(temperature_c - self.physics.transformation_shift_c());
+        }
+    }
+
+    /// Integrates a hold of `voltage_v` from `start_s` for `duration_s` with
+    /// the non-idealities (see [`physics`](crate::physics)).
+    fn integrate(&mut self, voltage_v: f64, start_s: f64, duration_s: f64) {
+        let c = self.thermal.heat_capacity_j_per_k;
+        let g = self.thermal.conductance_w_per_k;
+        let latent_j = self.params.density_kg_per_m3
+            * self.params.volume_m3()
+            * self.physics.latent_heat_j_per_kg;
+        let mut t = self.temperature_c;
+        let mut x = self.hysteresis.phase_fraction();
+        // dξ/dT along the move (≥ 0 both ways), from the last sub-step.
+        let mut slope = 0.0;
+        let mut elapsed = 0.0;
+        // Every sub-step moves at least a micro-second or to the end: bounded.
+        while elapsed < duration_s {
+            let now = start_s + elapsed;
+            let ambient = self.physics.ambient_c(self.params.ambient_c, now);
+            let r = self
+                .physics
+                .resistance_ohm(self.params.resistance_ohm, x, t);
+            let t_ss = ambient + voltage_v * voltage_v / r / g;
+            let tau = (c + latent_j * slope) / g;
+            let gap = (t_ss - t).abs();
+            let mut dt = (duration_s - elapsed).min(0.5 * tau);
+            if gap > MAX_STEP_C {
+                dt = dt.min(-tau * libm::log(1.0 - MAX_STEP_C / gap));
+            }
+            dt = dt.max(1e-6).min(duration_s - elapsed);
+            let t_new = t_ss + (t - t_ss) * libm::exp(-dt / tau);
+            self.set_temperature(t_new);
+            let x_new = self.hysteresis.phase_fraction();
+            if (t_new - t).abs() > 1e-9 {
+                slope = ((x_new - x) / (t_new - t)).max(0.0);
+            }
+            t = t_new;
+            x = x_new;
+            elapsed += dt;
+            if self.physics.ambient_drift_c == 0.0 && (t - t_ss).abs() < 1e-7 {
+                // Settled: nothing moves for the rest of the hold.
+                break;
+            }
+        }
     }
 
     /// The thermal model.
@@ -171,7 +282,9 @@ impl<H: Hysteresis> Wire<H> {
     /// Full martensite at `temperature_c` (history forgotten: reached by
     /// heating from a cold wire). The clock keeps running.
     pub fn reset_martensite(&mut self, temperature_c: f64) -> WireState {
-        self.hysteresis.reset_martensite(temperature_c);
+        self.hysteresis
+            .reset_martensite(temperature_c - self.physics.transformation_shift_c());
+        self.temperature_c = temperature_c;
         self.voltage_v = 0.0;
         self.state()
     }
@@ -179,7 +292,9 @@ impl<H: Hysteresis> Wire<H> {
     /// Full austenite at `temperature_c` (history forgotten: reached by
     /// cooling from a fully transformed wire).
     pub fn reset_austenite(&mut self, temperature_c: f64) -> WireState {
-        self.hysteresis.reset_austenite(temperature_c);
+        self.hysteresis
+            .reset_austenite(temperature_c - self.physics.transformation_shift_c());
+        self.temperature_c = temperature_c;
         self.voltage_v = 0.0;
         self.state()
     }
@@ -190,7 +305,7 @@ impl<H: Hysteresis> Wire<H> {
         WireState {
             time_s: self.time_s,
             voltage_v: self.voltage_v,
-            temperature_c: self.hysteresis.temperature_c(),
+            temperature_c: self.temperature_c,
             phase_fraction: self.hysteresis.phase_fraction(),
             strain,
             length_m: self.params.length_m * (1.0 - strain),
@@ -201,10 +316,14 @@ impl<H: Hysteresis> Wire<H> {
     /// hysteresis update.
     pub fn hold(&mut self, voltage_v: f64, duration_s: f64) -> Result<WireState, ParamError> {
         ThermalModel::check_hold(voltage_v, duration_s)?;
-        let t = self
-            .thermal
-            .step_c(self.hysteresis.temperature_c(), voltage_v, duration_s);
-        self.hysteresis.update(t);
+        if self.physics.is_ideal() {
+            let t = self
+                .thermal
+                .step_c(self.temperature_c, voltage_v, duration_s);
+            self.set_temperature(t);
+        } else {
+            self.integrate(voltage_v, self.time_s, duration_s);
+        }
         self.time_s += duration_s;
         self.voltage_v = voltage_v;
         Ok(self.state())
@@ -224,7 +343,7 @@ impl<H: Hysteresis> Wire<H> {
         positive("sample_s", sample_s)?;
         let n = libm::ceil(duration_s / sample_s - 1e-9).max(0.0) as u64;
         Ok(HoldSamples {
-            start_c: self.hysteresis.temperature_c(),
+            start_c: self.temperature_c,
             start_s: self.time_s,
             voltage_v,
             duration_s,
@@ -263,8 +382,13 @@ impl<H: Hysteresis> Iterator for HoldSamples<'_, H> {
             (self.k as f64 * self.sample_s).min(self.duration_s)
         };
         let w = &mut *self.wire;
-        let t = w.thermal.step_c(self.start_c, self.voltage_v, elapsed);
-        w.hysteresis.update(t);
+        if w.physics.is_ideal() {
+            let t = w.thermal.step_c(self.start_c, self.voltage_v, elapsed);
+            w.set_temperature(t);
+        } else {
+            let done = w.time_s - self.start_s;
+            w.integrate(self.voltage_v, w.time_s, elapsed - done);
+        }
         w.time_s = self.start_s + elapsed;
         w.voltage_v = self.voltage_v;
         Some(w.state())

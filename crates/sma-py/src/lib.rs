@@ -215,7 +215,8 @@ impl PyWire {
         let config = config_from(params, "Wire")?;
         let ambient = config.wire.ambient_c;
         let (hysteresis, model) = make_hysteresis(model, &config, ambient)?;
-        let inner = sma_model::Wire::new(config.wire, hysteresis).map_err(value_error)?;
+        let inner = sma_model::Wire::with_physics(config.wire, config.physics, hysteresis)
+            .map_err(value_error)?;
         Ok(Self {
             inner,
             config,

@@ -2,7 +2,7 @@
 //! the learned policy and for the baselines.
 
 use crate::learn::second_of;
-use crate::lookup::{CycleGuard, History, PolicyInput};
+use crate::lookup::{Approach, History, PolicyInput};
 use crate::plant::{Branch, Observation, Plant};
 use crate::policy::Policy;
 use crate::rng::Rng;
@@ -12,6 +12,9 @@ use crate::space::Discretisation;
 pub trait Controller {
     /// A short name for reports.
     fn name(&self) -> &'static str;
+    /// Called once at the start of each case, with its goal tolerance
+    /// (fraction), before [`begin`](Self::begin).
+    fn set_tolerance(&mut self, _tolerance: f64) {}
     /// Called once at the start of each case.
     fn begin(&mut self, _goal: f64, _obs: &Observation, _history: &History) {}
     /// The voltage of the next action, given the last measurement, the
@@ -19,11 +22,14 @@ pub trait Controller {
     fn act(&mut self, obs: &Observation, history: &History, goal: f64) -> f64;
 }
 
-/// The learned policy: 1-NN lookup in its table, with the [`CycleGuard`].
+/// The learned policy: its table, looked up in closed loop by [`Approach`]
+/// (online correction of each move by the last one's measured result, and
+/// the cycle guard).
 pub struct PolicyController<'p> {
     policy: &'p Policy,
     disc: Discretisation,
-    guard: CycleGuard,
+    approach: Approach,
+    tolerance: f64,
 }
 
 impl<'p> PolicyController<'p> {
@@ -41,8 +47,15 @@ impl<'p> PolicyController<'p> {
         Self {
             policy,
             disc,
-            guard: CycleGuard::new(),
+            approach: Approach::new(),
+            tolerance: policy.metadata.tolerance_pct / 100.0,
         }
+    }
+
+    /// The corrections the closed loop has learned so far (heating,
+    /// cooling), strain fractions.
+    pub fn corrections(&self) -> (f64, f64) {
+        self.approach.corrections()
     }
 }
 
@@ -51,8 +64,12 @@ impl Controller for PolicyController<'_> {
         "policy"
     }
 
+    fn set_tolerance(&mut self, tolerance: f64) {
+        self.tolerance = tolerance;
+    }
+
     fn begin(&mut self, _goal: f64, _obs: &Observation, _history: &History) {
-        self.guard.reset();
+        self.approach.begin(self.tolerance);
     }
 
     fn act(&mut self, obs: &Observation, history: &History, goal: f64) -> f64 {
@@ -64,7 +81,7 @@ impl Controller for PolicyController<'_> {
             goal,
         };
         let v_max = self.policy.metadata.model.supply.max_voltage_v;
-        self.guard
+        self.approach
             .voltage(&self.policy.as_ref(), &input, history, v_max)
     }
 }
@@ -233,6 +250,7 @@ fn run_observed<P: Plant>(
     let mut obs = plant.reach(case.branch, case.initial)?;
     observer.start(index, case, &obs);
     let mut history = History::after_reach(case.branch == Branch::Heating, obs.voltage_v);
+    controller.set_tolerance(tolerance);
     controller.begin(case.goal, &obs, &history);
     let mut actions = 0;
     let mut energy_j = 0.0;

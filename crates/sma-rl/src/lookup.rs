@@ -218,6 +218,55 @@ impl<G: Nodes, T: Actions> PolicyRef<'_, G, T> {
     pub fn lookup(&self, input: &PolicyInput) -> f64 {
         self.action_voltages_v.node(self.action(input))
     }
+
+    /// The voltage for `input` with the goal interpolated between the two
+    /// goal nodes around it, in electrical power (`V²`, proportional to the
+    /// steady-state temperature rise), instead of the nearest node's: a
+    /// continuous voltage for a continuous goal. Beyond the goal grid the
+    /// last two nodes are extrapolated, by at most two node spacings. Where
+    /// the two nodes' actions are far apart (the table changes strategy
+    /// between them, or one saturates) it is the nearest node's action, as
+    /// [`lookup`](Self::lookup).
+    pub fn lookup_interpolated(&self, input: &PolicyInput) -> f64 {
+        let n = self.goal_nodes.count();
+        let na = self.action_voltages_v.count();
+        if n < 2 || na < 2 || !input.goal.is_finite() {
+            return self.lookup(input);
+        }
+        let hi = {
+            let (mut lo, mut hi) = (0, n);
+            while lo < hi {
+                let mid = lo + (hi - lo) / 2;
+                if self.goal_nodes.node(mid) < input.goal {
+                    lo = mid + 1;
+                } else {
+                    hi = mid;
+                }
+            }
+            lo.clamp(1, n - 1)
+        };
+        let lo = hi - 1;
+        let (g0, g1) = (self.goal_nodes.node(lo), self.goal_nodes.node(hi));
+        if g1 <= g0 {
+            return self.lookup(input);
+        }
+        let f = ((input.goal - g0) / (g1 - g0)).clamp(-2.0, 3.0);
+        let state = self.state_cell(input) * n;
+        let a0 = usize::from(self.table.action(state + lo));
+        let a1 = usize::from(self.table.action(state + hi));
+        let v_top = self.action_voltages_v.node(na - 1);
+        let (v0, v1) = (
+            self.action_voltages_v.node(a0),
+            self.action_voltages_v.node(a1),
+        );
+        let step = v_top * v_top / (na - 1) as f64;
+        let interior = |a: usize| a > 0 && a < na - 1;
+        if !(interior(a0) && interior(a1)) || (v1 * v1 - v0 * v0).abs() > 8.0 * step {
+            return self.lookup(input);
+        }
+        let p = v0 * v0 + f * (v1 * v1 - v0 * v0);
+        libm::sqrt(p.clamp(0.0, v_top * v_top))
+    }
 }
 
 /// What a controller remembers of the wire's recent history, from the
@@ -365,6 +414,144 @@ impl CycleGuard {
         } else {
             policy.lookup(input)
         }
+    }
+}
+
+/// A closed-loop approach to a goal with a policy table: the table's
+/// answer, corrected online by what each action actually did.
+///
+/// A table learned on a model is an inverse of that model: from the
+/// measured state it picks the voltage that, on the model, lands on the
+/// goal. On a wire the model does not describe exactly it lands beside it,
+/// and a table alone then repeats the same miss (or cycles between two
+/// misses) until the action limit. `Approach` adds integral action in the
+/// goal the table is asked for:
+///
+/// - each move is either **heating** (the measured strain is below the
+///   goal) or **cooling**; each direction keeps its own correction, since
+///   a wire's heating and cooling branches are wrong in different ways;
+/// - the table is asked for `aim + correction`, where `aim` is the goal
+///   moved [`AIM`](Self::AIM) of the tolerance towards the side the wire
+///   comes from (a small undershoot is corrected by continuing the same
+///   way, an overshoot costs a reversal through the hysteresis);
+/// - after the move, the correction of its direction is lowered by
+///   [`GAIN`](Self::GAIN) times the miss (`strain − aim`), so a wire that
+///   is off the model by a constant lands on the goal at the next move of
+///   that direction, and by a slowly varying offset within a few moves;
+/// - the goal is interpolated between the table's goal nodes
+///   ([`PolicyRef::lookup_interpolated`]), so a correction smaller than the
+///   goal spacing still changes the voltage;
+/// - corrections carry over to the next goal, halved: what was learned of
+///   this wire stays useful, and a wrong carry-over fades;
+/// - the [`CycleGuard`] still breaks a genuine cycle, one that comes back
+///   to a state cell *and* asks for the same voltage (on a settled,
+///   rate-independent wire that move cannot do anything new).
+///
+/// `no_std`, a few words of state: the firmware runs this same loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Approach {
+    correction: [f64; 2],
+    last: Option<(usize, f64)>,
+    tolerance: f64,
+    guard: CycleGuard,
+}
+
+impl Default for Approach {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Approach {
+    /// Fraction of the miss by which a correction moves.
+    pub const GAIN: f64 = 0.8;
+    /// Largest correction, strain fraction (1 %).
+    pub const MAX_CORRECTION: f64 = 0.01;
+    /// How far short of the goal a move aims, as a fraction of the tolerance.
+    pub const AIM: f64 = 0.3;
+    /// How much of a correction carries over to the next goal.
+    pub const CARRY: f64 = 0.5;
+
+    /// No corrections yet.
+    pub const fn new() -> Self {
+        Self {
+            correction: [0.0; 2],
+            last: None,
+            tolerance: 0.0,
+            guard: CycleGuard::new(),
+        }
+    }
+
+    /// Starts the approach to a new goal within `tolerance` (fraction).
+    pub fn begin(&mut self, tolerance: f64) {
+        for c in &mut self.correction {
+            *c *= Self::CARRY;
+        }
+        self.last = None;
+        self.tolerance = if tolerance.is_finite() {
+            tolerance.max(0.0)
+        } else {
+            0.0
+        };
+        self.guard.reset();
+    }
+
+    /// The corrections now, (heating, cooling), strain fractions.
+    pub fn corrections(&self) -> (f64, f64) {
+        (self.correction[0], self.correction[1])
+    }
+
+    /// The next voltage for the measured `input` (its `goal` is the goal),
+    /// after `history`, under a supply of `v_max`.
+    pub fn voltage<G: Nodes, T: Actions>(
+        &mut self,
+        policy: &PolicyRef<'_, G, T>,
+        input: &PolicyInput,
+        history: &History,
+        v_max: f64,
+    ) -> f64 {
+        if !(input.strain.is_finite() && input.goal.is_finite()) {
+            self.last = None;
+            return 0.0;
+        }
+        if let Some((d, aim)) = self.last.take() {
+            let miss = input.strain - aim;
+            self.correction[d] = (self.correction[d] - Self::GAIN * miss)
+                .clamp(-Self::MAX_CORRECTION, Self::MAX_CORRECTION);
+        }
+        let heating = input.strain < input.goal;
+        let d = usize::from(!heating);
+        let short = Self::AIM * self.tolerance;
+        let aim = if heating {
+            input.goal - short
+        } else {
+            input.goal + short
+        };
+        let asked = PolicyInput {
+            goal: aim + self.correction[d],
+            ..*input
+        };
+        let v = policy.lookup_interpolated(&asked).clamp(0.0, v_max);
+        let cell = policy.state_cell(input);
+        // A cycle: the same state cell asking for the same voltage (to 1 mV).
+        let key = cell
+            .wrapping_mul(8191)
+            .wrapping_add(libm::round(v * 1000.0) as usize);
+        if self.guard.revisit(key) {
+            self.guard.reset();
+            self.last = None;
+            return if history.last_voltage_v() >= v_max {
+                0.0
+            } else {
+                v_max
+            };
+        }
+        // Learn only from moves that go the way the goal needs: a heating
+        // move raises the voltage above the last one, a cooling move lowers it.
+        let last_v = history.last_voltage_v();
+        let goes_right_way = if heating { v > last_v } else { v < last_v };
+        self.last = (goes_right_way && v > 0.0 && v < v_max).then_some((d, aim));
+        v
     }
 }
 

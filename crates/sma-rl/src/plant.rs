@@ -164,7 +164,8 @@ impl<H: Hysteresis> SimulatedPlant<H> {
                 "must be positive",
             )));
         }
-        let mut wire = Wire::new(config.wire, hysteresis).map_err(SimError::Param)?;
+        let mut wire =
+            Wire::with_physics(config.wire, config.physics, hysteresis).map_err(SimError::Param)?;
         wire.reset_martensite(config.wire.ambient_c);
         Ok(Self {
             wire,

@@ -33,6 +33,13 @@ pub struct VirtualDaqArgs {
     /// Seed of the noise.
     #[arg(long, default_value_t = 1, value_name = "S")]
     seed: u64,
+    /// Serve a wire that is not the learner's model: `flexinol` or
+    /// `dynalloy` (skewed Preisach hysteresis, phase-dependent resistance,
+    /// latent heat, a drifting coolant, a stress shift, and sensor noise),
+    /// or `ideal` (the default model). Replaces `--config`'s wire; see
+    /// docs/sim-to-real.md for what each preset is.
+    #[arg(long, value_name = "NAME", value_parser = super::plant::parse_rig)]
+    preset: Option<sma_model::RigPreset>,
 }
 
 /// Sensor noise of `--noise`.
@@ -49,18 +56,21 @@ pub fn run(cfg: &ModelConfig, args: &VirtualDaqArgs) -> Result<(), CliError> {
             args.time_scale
         )));
     }
-    let noise = if args.noise {
-        NOISE
-    } else {
-        SensorNoise::default()
+    let noise = match args.preset {
+        Some(p) if p != sma_model::RigPreset::Ideal => NOISE,
+        _ if args.noise => NOISE,
+        _ => SensorNoise::default(),
     };
-    let mut device =
-        sma_daq::virtual_device::virtual_device(cfg, args.time_scale, noise, args.seed).map_err(
-            |source| CliError::Param {
-                origin: "device wire".into(),
-                source,
-            },
-        )?;
+    let device = match args.preset {
+        Some(preset) => {
+            sma_daq::virtual_device::preset_device(preset, args.time_scale, noise, args.seed)
+        }
+        None => sma_daq::virtual_device::virtual_device(cfg, args.time_scale, noise, args.seed),
+    };
+    let mut device = device.map_err(|source| CliError::Param {
+        origin: "device wire".into(),
+        source,
+    })?;
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()

@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use clap::Args;
 use sma_daq::driver::{Daq, DaqError, DaqPlant, Session, calibration, fault_text};
-use sma_model::{ModelConfig, TanhHysteresis};
+use sma_model::{Hysteresis, ModelConfig, RigPreset, TanhHysteresis};
 use sma_rl::plant::{Branch, Observation, Plant, SensorNoise, SimError, SimulatedPlant};
 
 use super::TANH_MEMORY;
@@ -29,6 +29,24 @@ pub struct PortArgs {
     /// the rig first.
     #[arg(long)]
     pub clear_fault: bool,
+    /// Run on a preset virtual wire, in this process, instead of the
+    /// learner's model: `flexinol` or `dynalloy`, wires that are not the
+    /// model (the wires `sma virtual-daq --preset` serves, with their sensor
+    /// noise), or `ideal`. For trying a policy or a workflow on a wire that
+    /// differs from the model without a device.
+    #[arg(long, value_name = "PRESET", value_parser = parse_rig, conflicts_with = "port")]
+    pub rig: Option<RigPreset>,
+}
+
+/// Parses a [`RigPreset`] name, listing the presets when it is unknown.
+pub fn parse_rig(name: &str) -> Result<RigPreset, String> {
+    RigPreset::from_name(name).ok_or_else(|| {
+        let names: Vec<String> = RigPreset::ALL
+            .iter()
+            .map(|p| format!("{} ({})", p.name(), p.about()))
+            .collect();
+        format!("unknown preset; the presets are: {}", names.join("; "))
+    })
 }
 
 /// A device to connect to.
@@ -144,6 +162,8 @@ pub enum AnyPlant {
     Sim(Box<SimulatedPlant<TanhHysteresis<TANH_MEMORY>>>),
     /// A device.
     Daq(Box<DaqPlant>),
+    /// A preset virtual wire, in process (`--rig`).
+    Rig(Box<SimulatedPlant<Box<dyn Hysteresis + Send>>>),
 }
 
 /// A plant error, the plant's own.
@@ -190,7 +210,33 @@ impl AnyPlant {
         .map_err(|e| CliError::Usage(e.to_string()))
     }
 
-    /// The device on `--port`, or the simulated wire.
+    /// The wire of a preset (`--rig`), with its sensor noise.
+    pub fn rig(preset: RigPreset, hold_s: f64, seed: u64) -> Result<Self, CliError> {
+        if !(hold_s.is_finite() && hold_s > 0.0) {
+            return Err(CliError::Usage(format!(
+                "--hold {hold_s}: must be a positive number of seconds"
+            )));
+        }
+        let config = preset.config();
+        let hysteresis =
+            preset
+                .hysteresis(config.wire.ambient_c)
+                .map_err(|source| CliError::Param {
+                    origin: format!("--rig {}", preset.name()),
+                    source,
+                })?;
+        let noise = if preset == RigPreset::Ideal {
+            SensorNoise::default()
+        } else {
+            super::daq::NOISE
+        };
+        SimulatedPlant::new(&config, hysteresis, hold_s, noise, seed)
+            .map(|p| AnyPlant::Rig(Box::new(p)))
+            .map_err(|e| CliError::Usage(e.to_string()))
+    }
+
+    /// The device on `--port`, the preset wire of `--rig`, or the simulated
+    /// wire.
     pub fn open(
         cfg: &ModelConfig,
         port: &PortArgs,
@@ -198,6 +244,15 @@ impl AnyPlant {
         noise: SensorNoise,
         seed: u64,
     ) -> Result<Self, CliError> {
+        if let Some(preset) = port.rig {
+            if noise != SensorNoise::default() {
+                return Err(CliError::Usage(
+                    "--noise-strain and --noise-temperature: a --rig preset has its own sensor noise"
+                        .into(),
+                ));
+            }
+            return Self::rig(preset, hold_s, seed);
+        }
         match &port.port {
             None => Self::sim(cfg, hold_s, noise, seed),
             Some(dev) => {
@@ -258,6 +313,7 @@ macro_rules! each {
     ($self:ident, $p:ident => $e:expr) => {
         match $self {
             AnyPlant::Sim($p) => $e.map_err(PlantError::Sim),
+            AnyPlant::Rig($p) => $e.map_err(PlantError::Sim),
             AnyPlant::Daq($p) => $e.map_err(PlantError::Daq),
         }
     };
@@ -267,6 +323,7 @@ macro_rules! both {
     ($self:ident, $p:ident => $e:expr) => {
         match $self {
             AnyPlant::Sim($p) => $e,
+            AnyPlant::Rig($p) => $e,
             AnyPlant::Daq($p) => $e,
         }
     };

@@ -342,12 +342,11 @@ fn holds_on_port(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(),
 fn holds(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(), CliError> {
     check_holds(cfg, args, volts)?;
     let ambient = cfg.wire.ambient_c;
-    let mut wire = Wire::new(cfg.wire, hysteresis(cfg, args.model, ambient)).map_err(|source| {
-        CliError::Param {
+    let mut wire = Wire::with_physics(cfg.wire, cfg.physics, hysteresis(cfg, args.model, ambient))
+        .map_err(|source| CliError::Param {
             origin: "wire".into(),
             source,
-        }
-    })?;
+        })?;
     wire.reset_martensite(ambient);
     let mut out = Output::create(&args.csv)?;
     let mut log = args
