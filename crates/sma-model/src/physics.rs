@@ -28,15 +28,17 @@
 //! dependence of `R` makes the voltage → temperature map itself hysteretic.
 //!
 //! Unlike the thesis' model, the equation is no longer linear in `T`, so a
-//! hold is integrated in sub-steps ([`Wire::hold`](crate::Wire::hold)): an
-//! exact exponential step of the sensible-heat balance with the power,
-//! the coolant temperature and `dξ/dT` frozen over the step, each step
-//! moving the temperature by at most [`MAX_STEP_C`].
+//! hold is integrated in steps ([`Wire::hold`](crate::Wire::hold)) taken in
+//! temperature: each moves the temperature at most [`MAX_STEP_C`] and at
+//! most half way to the steady state of the moment, so it never passes it
+//! and the hysteresis sees the monotone move it would see on a real wire;
+//! the phase is exact at every step's end, and the time a step takes is that
+//! of the exponential approach with the latent heat it absorbed.
 
 use crate::error::{ParamError, finite};
 
 /// Largest temperature change of one integration sub-step, °C.
-pub const MAX_STEP_C: f64 = 0.25;
+pub const MAX_STEP_C: f64 = 1.0;
 
 /// Reference temperature of [`PhysicsParams::resistance_tc_per_c`], °C.
 pub const RESISTANCE_REFERENCE_C: f64 = 20.0;

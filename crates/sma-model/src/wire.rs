@@ -227,46 +227,102 @@ impl<H: Hysteresis> Wire<H> {
 
     /// Integrates a hold of `voltage_v` from `start_s` for `duration_s` with
     /// the non-idealities (see [`physics`](crate::physics)).
+    ///
+    /// The steps are taken in temperature, towards the steady state of the
+    /// power and coolant at the step's start: at most [`MAX_STEP_C`] (ten
+    /// times that where neither major branch moves, so nothing can
+    /// transform), at most half the way there, so the temperature never
+    /// passes the steady state and the hysteresis sees a monotone move. The
+    /// hysteresis is updated exactly at each step's end; the time a step
+    /// takes is that of the exponential approach with the heat capacity
+    /// raised by the latent heat the step actually absorbed.
     fn integrate(&mut self, voltage_v: f64, start_s: f64, duration_s: f64) {
         let c = self.thermal.heat_capacity_j_per_k;
         let g = self.thermal.conductance_w_per_k;
         let latent_j = self.params.density_kg_per_m3
             * self.params.volume_m3()
             * self.physics.latent_heat_j_per_kg;
+        let drift = self.physics.ambient_drift_c != 0.0;
+        let drift_step_s = self.physics.ambient_drift_period_s / 200.0;
+        let shift = self.physics.transformation_shift_c();
         let mut t = self.temperature_c;
         let mut x = self.hysteresis.phase_fraction();
-        // dξ/dT along the move (≥ 0 both ways), from the last sub-step.
+        // dξ/dT along the move (≥ 0 both ways), from the last step.
         let mut slope = 0.0;
         let mut elapsed = 0.0;
-        // Every sub-step moves at least a micro-second or to the end: bounded.
-        while elapsed < duration_s {
-            let now = start_s + elapsed;
-            let ambient = self.physics.ambient_c(self.params.ambient_c, now);
+        // Each pass either ends the hold, settles, or moves at least 1e-3 °C
+        // or one drift step towards a steady state: bounded, but guarded.
+        for _ in 0..1_000_000 {
+            if elapsed >= duration_s {
+                break;
+            }
+            let remaining = duration_s - elapsed;
+            let ambient = self
+                .physics
+                .ambient_c(self.params.ambient_c, start_s + elapsed);
             let r = self
                 .physics
                 .resistance_ohm(self.params.resistance_ohm, x, t);
-            let t_ss = ambient + voltage_v * voltage_v / r / g;
-            let tau = (c + latent_j * slope) / g;
-            let gap = (t_ss - t).abs();
-            let mut dt = (duration_s - elapsed).min(0.5 * tau);
-            if gap > MAX_STEP_C {
-                dt = dt.min(-tau * libm::log(1.0 - MAX_STEP_C / gap));
+            let power_w = voltage_v * voltage_v / r;
+            let gap = ambient + power_w / g - t;
+            if gap.abs() < 1e-3 {
+                // Settled; with a drifting coolant the wire follows it.
+                if !drift {
+                    self.set_temperature(t + gap);
+                    t += gap;
+                    break;
+                }
+                elapsed += remaining.min(drift_step_s);
+                let next = self
+                    .physics
+                    .ambient_c(self.params.ambient_c, start_s + elapsed)
+                    + power_w / g;
+                self.set_temperature(next);
+                t = next;
+                x = self.hysteresis.phase_fraction();
+                continue;
             }
-            dt = dt.max(1e-6).min(duration_s - elapsed);
-            let t_new = t_ss + (t - t_ss) * libm::exp(-dt / tau);
+            let mut max_step = MAX_STEP_C;
+            let far = t + gap.signum() * 10.0 * MAX_STEP_C;
+            let flat = |h: &H, a: f64, b: f64| {
+                (h.major_heating_strain(a - shift) - h.major_heating_strain(b - shift)).abs()
+                    + (h.major_cooling_strain(a - shift) - h.major_cooling_strain(b - shift)).abs()
+                    < 1e-7
+            };
+            if slope == 0.0
+                && self.physics.resistance_tc_per_c == 0.0
+                && flat(&self.hysteresis, t, far)
+            {
+                max_step = 10.0 * MAX_STEP_C;
+            }
+            let step = gap.signum() * max_step.min(0.5 * gap.abs());
+            let tau = (c + latent_j * slope) / g;
+            let need_s = tau * libm::log(gap / (gap - step));
+            let last = need_s >= remaining;
+            let t_new = if last {
+                t + gap * (1.0 - libm::exp(-remaining / tau))
+            } else {
+                t + step
+            };
             self.set_temperature(t_new);
             let x_new = self.hysteresis.phase_fraction();
-            if (t_new - t).abs() > 1e-9 {
-                slope = ((x_new - x) / (t_new - t)).max(0.0);
+            let moved = t_new - t;
+            if moved.abs() > 1e-12 {
+                slope = ((x_new - x) / moved).max(0.0);
             }
+            // The time the step took, with the latent heat it absorbed.
+            let tau_true = (c + latent_j * slope) / g;
+            let took = tau_true * libm::log(gap / (gap - moved));
+            // The hold's last step ends it; no Zeno chase of the remainder.
+            elapsed += if last || !took.is_finite() {
+                remaining
+            } else {
+                took.min(remaining)
+            };
             t = t_new;
             x = x_new;
-            elapsed += dt;
-            if self.physics.ambient_drift_c == 0.0 && (t - t_ss).abs() < 1e-7 {
-                // Settled: nothing moves for the rest of the hold.
-                break;
-            }
         }
+        self.temperature_c = t;
     }
 
     /// The thermal model.

@@ -69,6 +69,8 @@ impl Controller for PolicyController<'_> {
     }
 
     fn begin(&mut self, _goal: f64, _obs: &Observation, _history: &History) {
+        // Each case starts from a state reached behind the controller's back.
+        self.approach.forget();
         self.approach.begin(self.tolerance);
     }
 
