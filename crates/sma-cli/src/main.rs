@@ -69,6 +69,9 @@ enum Command {
     ClearFault(commands::table::ClearFaultArgs),
     /// Fit the tanh and thermal constants to a record; write a config.
     Fit(commands::fit::FitArgs),
+    /// From a new rig to a working policy: record, fit, learn in
+    /// simulation, test on the rig, refit, within a rig-time budget.
+    Adapt(commands::adapt::AdaptArgs),
     /// Print the configuration (defaults, or the `--config` file's values) as
     /// TOML, every key with its unit and meaning.
     Config,
@@ -108,6 +111,7 @@ fn run(args: Args) -> Result<(), CliError> {
         Command::VirtualDaq(a) => commands::daq::run(&cfg, &a),
         Command::Ports => commands::daq::ports(),
         Command::Fit(a) => commands::fit::run(&cfg, &a),
+        Command::Adapt(a) => commands::adapt::run(&cfg, &a),
         Command::Export(a) => commands::table::export(&a),
         Command::Flash(a) => commands::table::flash(&cfg, &a),
         Command::Run(a) => commands::table::run(&cfg, &a),

@@ -1027,6 +1027,13 @@ impl DaqPlant {
         Ok(obs)
     }
 
+    /// Holds `voltage_v` for `duration_s` (not counted as a plant action):
+    /// for records whose holds are sampled, and for workflows that budget
+    /// their rig time. Stops like every hold (see [`DaqPlant::zero`]).
+    pub fn hold_for(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, DaqError> {
+        self.hold(voltage_v.clamp(0.0, self.max_voltage_v), duration_s)
+    }
+
     /// Sets 0 V (on the way out; errors are ignored, the watchdog covers
     /// them). `Stop` also cancels a hold the device may still be running.
     pub fn zero(&mut self) {

@@ -17,6 +17,10 @@ pub trait Controller {
     fn set_tolerance(&mut self, _tolerance: f64) {}
     /// Called once at the start of each case.
     fn begin(&mut self, _goal: f64, _obs: &Observation, _history: &History) {}
+    /// Cases are chained (each starts where the last ended, the wire moved
+    /// by nobody else), so what the controller learned of the wire's state
+    /// stays valid from case to case.
+    fn set_chained(&mut self, _chained: bool) {}
     /// The voltage of the next action, given the last measurement, the
     /// history of the wire and the goal.
     fn act(&mut self, obs: &Observation, history: &History, goal: f64) -> f64;
@@ -30,6 +34,7 @@ pub struct PolicyController<'p> {
     disc: Discretisation,
     approach: Approach,
     tolerance: f64,
+    chained: bool,
 }
 
 impl<'p> PolicyController<'p> {
@@ -49,6 +54,7 @@ impl<'p> PolicyController<'p> {
             disc,
             approach: Approach::new(),
             tolerance: policy.metadata.tolerance_pct / 100.0,
+            chained: false,
         }
     }
 
@@ -68,9 +74,16 @@ impl Controller for PolicyController<'_> {
         self.tolerance = tolerance;
     }
 
+    fn set_chained(&mut self, chained: bool) {
+        self.chained = chained;
+    }
+
     fn begin(&mut self, _goal: f64, _obs: &Observation, _history: &History) {
-        // Each case starts from a state reached behind the controller's back.
-        self.approach.forget();
+        // An unchained case starts from a state reached behind the
+        // controller's back: what it knew of the wire's branches is void.
+        if !self.chained {
+            self.approach.forget();
+        }
         self.approach.begin(self.tolerance);
     }
 
@@ -237,9 +250,11 @@ pub fn run_case<P: Plant>(
         tolerance,
         max_actions,
         &mut Quiet,
+        None,
     )
 }
 
+#[allow(clippy::too_many_arguments)]
 fn run_observed<P: Plant>(
     plant: &mut P,
     controller: &mut dyn Controller,
@@ -248,10 +263,31 @@ fn run_observed<P: Plant>(
     tolerance: f64,
     max_actions: u32,
     observer: &mut dyn CaseObserver,
+    chain: Option<&mut History>,
 ) -> Result<CaseResult, P::Error> {
-    let mut obs = plant.reach(case.branch, case.initial)?;
+    let (mut obs, mut history, case) = match &chain {
+        None => {
+            let obs = plant.reach(case.branch, case.initial)?;
+            let h = History::after_reach(case.branch == Branch::Heating, obs.voltage_v);
+            (obs, h, *case)
+        }
+        Some(h) => {
+            let obs = plant.observe()?;
+            let branch = if h.heating {
+                Branch::Heating
+            } else {
+                Branch::Cooling
+            };
+            let here = Case {
+                goal: case.goal,
+                initial: obs.strain,
+                branch,
+            };
+            (obs, **h, here)
+        }
+    };
+    let case = &case;
     observer.start(index, case, &obs);
-    let mut history = History::after_reach(case.branch == Branch::Heating, obs.voltage_v);
     controller.set_tolerance(tolerance);
     controller.begin(case.goal, &obs, &history);
     let mut actions = 0;
@@ -272,6 +308,9 @@ fn run_observed<P: Plant>(
         });
         energy_j += v * v / plant.resistance_ohm() * plant.hold_s();
         actions += 1;
+    }
+    if let Some(h) = chain {
+        *h = history;
     }
     Ok(CaseResult {
         goal_pct: case.goal * 100.0,
@@ -315,30 +354,94 @@ pub fn evaluate_until<P: Plant>(
     max_actions: u32,
     observer: &mut dyn CaseObserver,
 ) -> (Report, Option<P::Error>) {
+    evaluate_cases(
+        plant,
+        controller,
+        cases,
+        tolerance,
+        max_actions,
+        observer,
+        false,
+    )
+}
+
+/// Runs the goals of `cases` one after the other, each from where the last
+/// ended (no reset between them, so no rig time spent on resets): the
+/// controller keeps what it learned of the wire from case to case. Each
+/// case's initial strain and branch are the ones it found. Otherwise as
+/// [`evaluate_until`].
+pub fn evaluate_chained<P: Plant>(
+    plant: &mut P,
+    controller: &mut dyn Controller,
+    cases: &[Case],
+    tolerance: f64,
+    max_actions: u32,
+    observer: &mut dyn CaseObserver,
+) -> (Report, Option<P::Error>) {
+    evaluate_cases(
+        plant,
+        controller,
+        cases,
+        tolerance,
+        max_actions,
+        observer,
+        true,
+    )
+}
+
+fn evaluate_cases<P: Plant>(
+    plant: &mut P,
+    controller: &mut dyn Controller,
+    cases: &[Case],
+    tolerance: f64,
+    max_actions: u32,
+    observer: &mut dyn CaseObserver,
+    chained: bool,
+) -> (Report, Option<P::Error>) {
     let mut results = Vec::with_capacity(cases.len());
     let mut error = None;
+    controller.set_chained(chained);
+    // A chain starts from the wire as it is: after 0 V it sits at the foot
+    // of the major heating branch; otherwise its history is unknown, and the
+    // controller learns it as it moves.
+    let mut chain = if chained {
+        match plant.observe() {
+            Ok(o) => Some(History::after_reach(o.voltage_v <= 0.0, o.voltage_v)),
+            Err(e) => return (summarise(controller.name(), tolerance, results), Some(e)),
+        }
+    } else {
+        None
+    };
     for (i, case) in cases.iter().enumerate() {
-        let result =
-            match run_observed(plant, controller, i, case, tolerance, max_actions, observer) {
-                Ok(r) => r,
-                Err(e) if observer.failed(i, case, &e) => CaseResult {
-                    goal_pct: case.goal * 100.0,
-                    initial_pct: case.initial * 100.0,
-                    initial_branch: case.branch,
-                    final_pct: f64::NAN,
-                    error_pct: f64::NAN,
-                    true_error_pct: None,
-                    actions: 0,
-                    success: false,
-                    energy_j: 0.0,
-                    trace: Vec::new(),
-                    error: Some(e.to_string()),
-                },
-                Err(e) => {
-                    error = Some(e);
-                    break;
-                }
-            };
+        let result = match run_observed(
+            plant,
+            controller,
+            i,
+            case,
+            tolerance,
+            max_actions,
+            observer,
+            chain.as_mut(),
+        ) {
+            Ok(r) => r,
+            Err(e) if observer.failed(i, case, &e) => CaseResult {
+                goal_pct: case.goal * 100.0,
+                initial_pct: case.initial * 100.0,
+                initial_branch: case.branch,
+                final_pct: f64::NAN,
+                error_pct: f64::NAN,
+                true_error_pct: None,
+                actions: 0,
+                success: false,
+                energy_j: 0.0,
+                trace: Vec::new(),
+                error: Some(e.to_string()),
+            },
+            Err(e) => {
+                error = Some(e);
+                break;
+            }
+        };
         let keep_going = observer.end(i, &result);
         results.push(result);
         if !keep_going {

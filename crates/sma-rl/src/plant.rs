@@ -178,6 +178,19 @@ impl<H: Hysteresis> SimulatedPlant<H> {
         })
     }
 
+    /// Holds `voltage_v` for `duration_s` (not counted as a plant action)
+    /// and measures: for sampled records and rig-time budgets.
+    pub fn hold_for(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, SimError> {
+        if !(voltage_v.is_finite() && (0.0..=self.config.supply.max_voltage_v).contains(&voltage_v))
+        {
+            return Err(SimError::Voltage(voltage_v));
+        }
+        self.wire
+            .hold(voltage_v, duration_s)
+            .map_err(SimError::Param)?;
+        Ok(self.measure())
+    }
+
     /// The true (noise-free) state of the wire.
     pub fn true_state(&self) -> sma_model::WireState {
         self.wire.state()

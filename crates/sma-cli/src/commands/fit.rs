@@ -44,6 +44,20 @@ pub struct FitArgs {
     plot: Option<PathBuf>,
 }
 
+impl FitArgs {
+    /// Every model fitted to `data`, the configuration written to `out`
+    /// (what `sma adapt` runs).
+    pub fn new(data: PathBuf, out: PathBuf) -> Self {
+        Self {
+            data,
+            model: What::All,
+            out: Some(out),
+            json: None,
+            plot: None,
+        }
+    }
+}
+
 /// `--model`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum What {

@@ -1,5 +1,6 @@
 //! One module per subcommand.
 
+pub mod adapt;
 pub mod bench;
 pub mod characterize;
 pub mod daq;

@@ -329,6 +329,13 @@ macro_rules! both {
     };
 }
 
+impl AnyPlant {
+    /// Holds `voltage_v` for `duration_s`, not counted as a plant action.
+    pub fn hold_for(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, PlantError> {
+        each!(self, p => p.hold_for(voltage_v, duration_s))
+    }
+}
+
 impl Plant for AnyPlant {
     type Error = PlantError;
 
