@@ -250,6 +250,13 @@ impl<G: Nodes, T: Actions> PolicyRef<'_, G, T> {
         if g1 <= g0 {
             return self.lookup(input);
         }
+        // Both nodes must ask for a move the same way as the goal does, or
+        // their actions belong to different moves (heating, cooling).
+        if (g0 - input.strain) * (input.goal - input.strain) <= 0.0
+            || (g1 - input.strain) * (input.goal - input.strain) <= 0.0
+        {
+            return self.lookup(input);
+        }
         let f = ((input.goal - g0) / (g1 - g0)).clamp(-2.0, 3.0);
         let state = self.state_cell(input) * n;
         let a0 = usize::from(self.table.action(state + lo));
@@ -512,8 +519,9 @@ impl Approach {
     pub const MAX_CORRECTION: f64 = 0.01;
     /// How far short of the goal a move aims, as a fraction of the tolerance.
     pub const AIM: f64 = 0.3;
-    /// How much of a correction carries over to the next goal.
-    pub const CARRY: f64 = 0.5;
+    /// How much of a correction carries over to the next goal: none, since a
+    /// correction belongs to the part of the loop where it was learned.
+    pub const CARRY: f64 = 0.0;
     /// How far inside its bracket every guess stays, as a fraction of it.
     pub const MARGIN: f64 = 0.05;
     /// Reversal points remembered (the outermost are dropped beyond).

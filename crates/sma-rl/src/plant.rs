@@ -241,27 +241,50 @@ impl<H: Hysteresis> Plant for SimulatedPlant<H> {
     fn reach(&mut self, branch: Branch, strain: f64) -> Result<Observation, SimError> {
         let thermal = *self.wire.thermal();
         let v_max = self.config.supply.max_voltage_v;
-        let (cold, hot) = (thermal.ambient_c, thermal.steady_state_c(v_max));
-        let h = self.wire.hysteresis();
-        let on_branch = |t: f64| match branch {
-            Branch::Heating => h.major_heating_strain(t),
-            Branch::Cooling => h.major_cooling_strain(t),
-        };
+        let heating = branch == Branch::Heating;
+        let cold = self
+            .config
+            .physics
+            .ambient_c(self.config.wire.ambient_c, self.wire.state().time_s);
+        // The hottest steady state: the supply limit on the austenitic wire
+        // (with phase-dependent resistance, the resistance there).
+        let hot = self
+            .wire
+            .steady_voltage_v(cold, 1.0)
+            .map(|_| {
+                let r = self.config.physics.resistance_ohm(
+                    self.config.wire.resistance_ohm,
+                    1.0,
+                    thermal.steady_state_c(v_max),
+                );
+                cold + v_max * v_max / r / thermal.conductance_w_per_k
+            })
+            .unwrap_or_else(|| thermal.steady_state_c(v_max));
+        let wire = &self.wire;
+        let on_branch = |t: f64| wire.major_strain(heating, t);
         let (lo, hi) = (on_branch(cold), on_branch(hot));
         if !(strain.is_finite() && strain >= lo.min(hi) && strain <= lo.max(hi)) {
             return Err(SimError::Unreachable { strain, branch });
         }
         let target_c = sma_model::temperature_for_strain(on_branch, strain, cold, hot);
-        let v = thermal
-            .voltage_for_steady_state(target_c)
-            .unwrap_or(0.0)
-            .min(v_max);
         // The history: a long hold at the saturating voltage, then the hold
-        // that settles at the target temperature.
+        // that settles at the target temperature (its resistance is that of
+        // the phase the branch has there).
         match branch {
             Branch::Heating => self.wire.reset_martensite(cold),
             Branch::Cooling => self.wire.reset_austenite(hot),
         };
+        let span = self.config.preisach.strain_max - self.config.preisach.strain_min;
+        let phase = if span > 0.0 {
+            ((strain - self.config.preisach.strain_min) / span).clamp(0.0, 1.0)
+        } else {
+            0.5
+        };
+        let v = self
+            .wire
+            .steady_voltage_v(target_c, phase)
+            .unwrap_or(0.0)
+            .min(v_max);
         self.hold(v)?;
         self.reset_actions += 2;
         Ok(self.measure())
