@@ -4,27 +4,44 @@ use std::path::{Path, PathBuf};
 
 use clap::Args;
 use serde_json::json;
-use sma_model::ModelConfig;
 use sma_model::fit::{
-    PreisachFit, TanhFit, ThermalFit, fit_preisach, fit_tanh, fit_thermal, simulate_preisach,
-    simulate_tanh,
+    FitError, LatentHeatFit, PreisachFit, RigSample, STRAIN_TOLERANCE, StrainResiduals, TanhFit,
+    ThermalFit, directions_from_temperatures, directions_from_voltages, fit_latent_heat,
+    fit_preisach, fit_tanh, fit_thermal, holds, simulate_preisach, simulate_tanh, start_state,
 };
+use sma_model::{Direction, ModelConfig, Preisach, TanhHysteresis};
 
 use crate::error::CliError;
 use crate::output::{Output, write_json};
 use crate::readlog::SessionLog;
 
 /// Fit the tanh constants (Eq. 11–12), the Preisach constants (Ch. V) and
-/// the thermal constants (Eq. 1) to a record, and write a configuration that
-/// `--config` accepts.
+/// the heat balance of a real wire to a record, and write a configuration
+/// that `--config` accepts.
 ///
 /// The record is a CSV with `temperature_c,strain_pct` columns (and
 /// `t_s,voltage_v` for the thermal fit), as `sma sim` writes, or an MCAP
-/// log's `/sma/samples`. Constants not fitted keep their values from
-/// `--config` (or the defaults). A record whose `t_s` goes backwards is
-/// refused (naming the row), and so is a fit whose RMS error is above 0.25
-/// of the strain range (tanh, Preisach) or 10 °C (thermal): nothing is
-/// written then.
+/// log's `/sma/samples`. Heating and cooling are read from the commanded
+/// voltages (a hold above the previous one heats), which sensor noise cannot
+/// flip; a sweep without voltages uses its temperatures.
+///
+/// The thermal fit reads the settled end of every hold for the coolant
+/// temperature (holds at 0 V), `K0 = R_M·hA` and the ratio
+/// `R_A/R_M` in `V²/(T − T∞) = K0 (1 + (R_A/R_M − 1) ξ)`, ξ the austenite
+/// fraction from the strain (and the resistance's temperature coefficient
+/// where the record determines it); the time constant from holds that do
+/// not change phase, where latent heat cannot lengthen it, hence the
+/// convection and `R_M`; and the latent heat by replaying the holds that
+/// transform on the fitted wire. What the record cannot determine is said
+/// and left as configured (convection) or off (ratio 1, latent heat 0).
+///
+/// Every fit reports its largest and RMS residual (strain in %,
+/// temperature in °C) and how many points are more than 0.05 % strain off.
+/// Constants not fitted keep their values from `--config` (or the
+/// defaults). Nothing is written for a record whose `t_s` goes backwards
+/// (naming the row), a fit whose RMS error is above 0.25 of the strain
+/// range (tanh, Preisach) or 10 °C (thermal), or a fitted constant outside
+/// its physical range (naming the key and value).
 #[derive(Debug, Args)]
 pub struct FitArgs {
     /// The record (`.csv` or `.mcap`).
@@ -42,6 +59,14 @@ pub struct FitArgs {
     /// Plot the data against the fitted model (`.svg` or `.png`).
     #[arg(long, value_name = "FILE")]
     plot: Option<PathBuf>,
+    /// The `--sample` a device record was made with (`sma sim --port DEV
+    /// --sample S`), s. A device's samples are spaced by it plus the link's
+    /// latency, so without it the fit cannot tell when each voltage was
+    /// switched on, and reads each transient from its hold's first sample
+    /// only (often too little for the time constant). An evenly spaced
+    /// record (a simulation) needs none.
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
+    sample: Option<f64>,
 }
 
 /// `--model`.
@@ -103,16 +128,6 @@ fn read(path: &Path) -> Result<Record, CliError> {
     Ok(r)
 }
 
-/// Physical constants from a thermal fit, keeping geometry and material:
-/// `h = ρ c d / (4 τ)` and `R = 1 / (gain h A)`.
-fn apply_thermal(cfg: &mut ModelConfig, f: &ThermalFit) {
-    let w = &mut cfg.wire;
-    w.convection_w_per_m2_k =
-        w.density_kg_per_m3 * w.specific_heat_j_per_kg_k * w.diameter_m / (4.0 * f.time_constant_s);
-    w.resistance_ohm = 1.0 / (f.gain_c_per_v2 * w.convection_w_per_m2_k * w.surface_m2());
-    w.ambient_c = f.ambient_c;
-}
-
 /// Largest RMS error of a tanh or Preisach fit that is still a fit, as a
 /// fraction of the strain range (the thesis' fits: 0.03 and 0.14). Above
 /// it the record does not follow the model, and nothing is written.
@@ -166,6 +181,40 @@ fn check_rms(path: &Path, what: &str, rms: f64, max: f64, unit: &str) -> Result<
     )))
 }
 
+/// Strain in percent for reports.
+fn pct(strain: f64) -> f64 {
+    strain * 100.0
+}
+
+/// The residual part of a hysteresis fit's report line and JSON.
+fn strain_report(r: &StrainResiduals) -> (String, serde_json::Value) {
+    (
+        format!(
+            "residual max {:.4} %, RMS {:.4} %, {} of {} points off by more than {} %",
+            pct(r.max),
+            pct(r.rms),
+            r.over_tolerance,
+            r.points,
+            pct(STRAIN_TOLERANCE)
+        ),
+        json!({"max_residual_pct": pct(r.max), "rms_residual_pct": pct(r.rms),
+               "points_over_0_05_pct": r.over_tolerance}),
+    )
+}
+
+/// Adds the keys of `extra` (an object) to `into` (an object).
+fn merge(into: &mut serde_json::Value, extra: serde_json::Value) {
+    if let (Some(a), serde_json::Value::Object(b)) = (into.as_object_mut(), extra) {
+        a.extend(b);
+    }
+}
+
+/// The fitted hysteresis a replay runs on.
+enum Fitted {
+    Tanh(Box<TanhHysteresis<64>>),
+    Preisach(Box<Preisach<64>>),
+}
+
 /// Runs `sma fit`.
 pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
     crate::atomic::check_flags(&[
@@ -173,24 +222,43 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
         ("--json", args.json.as_deref()),
         ("--plot", args.plot.as_deref()),
     ])?;
+    if let Some(s) = args.sample {
+        if !(s.is_finite() && s > 0.0) {
+            return Err(CliError::Usage(format!(
+                "--sample {s}: must be a positive number of seconds"
+            )));
+        }
+    }
     let data = read(&args.data)?;
     check_time_order(&args.data, &data.t_s)?;
-    let fail = |what: &str, e: sma_model::fit::FitError| {
+    let fail = |what: &str, e: FitError| {
         CliError::Usage(format!("--data {}: {what}: {e}", args.data.display()))
     };
+    // A constant outside its physical range ends the fit whatever --model
+    // is: the record does not describe a wire, and nothing is written.
+    let skippable = |e: &FitError| !matches!(e, FitError::OutOfRange(_));
     let mut out_cfg = *cfg;
     let mut report = serde_json::Map::new();
     let mut tanh: Option<TanhFit> = None;
     let mut preisach: Option<PreisachFit> = None;
-    let points: Vec<(f64, f64)> = data
-        .temperature_c
-        .iter()
-        .zip(&data.strain)
-        .filter(|(t, s)| t.is_finite() && s.is_finite())
-        .map(|(&t, &s)| (t, s))
+    let rows: Vec<usize> = (0..data.temperature_c.len())
+        .filter(|&i| data.temperature_c[i].is_finite() && data.strain[i].is_finite())
         .collect();
+    let points: Vec<(f64, f64)> = rows
+        .iter()
+        .map(|&i| (data.temperature_c[i], data.strain[i]))
+        .collect();
+    // Heating and cooling from the commanded voltages where the record has
+    // them (noise cannot flip those), else from the temperatures.
+    let voltages: Vec<f64> = rows.iter().map(|&i| data.voltage_v[i]).collect();
+    let directions = if !voltages.is_empty() && voltages.iter().all(|v| v.is_finite()) {
+        directions_from_voltages(&voltages)
+    } else {
+        directions_from_temperatures(&points.iter().map(|p| p.0).collect::<Vec<_>>())
+    };
+    let starts_heating = directions.first() != Some(&Direction::Cooling);
     if matches!(args.model, What::Tanh | What::All) {
-        let f = fit_tanh(&points).map_err(|e| fail("tanh fit", e))?;
+        let f = fit_tanh(&points, &directions).map_err(|e| fail("tanh fit", e))?;
         check_rms(
             &args.data,
             "the tanh",
@@ -199,9 +267,10 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
             " of the strain range",
         )?;
         out_cfg.tanh = f.params;
+        let (line, extra) = strain_report(&f.residuals);
         crate::outln!(
             "tanh: H {:.4} %, ct_l {:.2} °C, ct_r {:.2} °C, a_h {:.4} /°C, s_h {:.2e} /°C, c_s {:.4} %; \
-             max normalized error {:.4}, RMS {:.4} over {} points (thesis: 0.03)",
+             max normalized error {:.4}, RMS {:.4} over {} points (thesis: 0.03); {line}",
             f.params.h * 100.0,
             f.params.ct_l_c,
             f.params.ct_r_c,
@@ -212,17 +281,16 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
             f.rms_normalized_error,
             f.points
         )?;
-        report.insert(
-            "tanh".into(),
-            json!({"h": f.params.h, "ct_l_c": f.params.ct_l_c, "ct_r_c": f.params.ct_r_c, "a_h_per_c": f.params.a_h_per_c,
-                   "s_h_per_c": f.params.s_h_per_c, "c_s": f.params.c_s,
-                   "max_normalized_error": f.max_normalized_error, "rms_normalized_error": f.rms_normalized_error,
-                   "points": f.points}),
-        );
+        let mut j = json!({"h": f.params.h, "ct_l_c": f.params.ct_l_c, "ct_r_c": f.params.ct_r_c, "a_h_per_c": f.params.a_h_per_c,
+               "s_h_per_c": f.params.s_h_per_c, "c_s": f.params.c_s,
+               "max_normalized_error": f.max_normalized_error, "rms_normalized_error": f.rms_normalized_error,
+               "points": f.points});
+        merge(&mut j, extra);
+        report.insert("tanh".into(), j);
         tanh = Some(f);
     }
     if matches!(args.model, What::Preisach | What::All) {
-        match fit_preisach(&points) {
+        match fit_preisach(&points, &directions) {
             Ok(f) => {
                 check_rms(
                     &args.data,
@@ -233,9 +301,10 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
                 )?;
                 out_cfg.preisach = f.params;
                 let p = &f.params;
+                let (line, extra) = strain_report(&f.residuals);
                 crate::outln!(
                     "Preisach: M_s {:.2}, M_f {:.2}, A_s {:.2}, A_f {:.2} °C, strain {:.4}–{:.4} %; \
-                     max normalized error {:.4}, RMS {:.4} over {} points (thesis: 0.14 vs its rig)",
+                     max normalized error {:.4}, RMS {:.4} over {} points (thesis: 0.14 vs its rig); {line}",
                     p.m_s_c,
                     p.m_f_c,
                     p.a_s_c,
@@ -246,16 +315,15 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
                     f.rms_normalized_error,
                     f.points
                 )?;
-                report.insert(
-                    "preisach".into(),
-                    json!({"m_s_c": p.m_s_c, "m_f_c": p.m_f_c, "a_s_c": p.a_s_c, "a_f_c": p.a_f_c,
-                           "strain_min": p.strain_min, "strain_max": p.strain_max,
-                           "max_normalized_error": f.max_normalized_error,
-                           "rms_normalized_error": f.rms_normalized_error, "points": f.points}),
-                );
+                let mut j = json!({"m_s_c": p.m_s_c, "m_f_c": p.m_f_c, "a_s_c": p.a_s_c, "a_f_c": p.a_f_c,
+                       "strain_min": p.strain_min, "strain_max": p.strain_max,
+                       "max_normalized_error": f.max_normalized_error,
+                       "rms_normalized_error": f.rms_normalized_error, "points": f.points});
+                merge(&mut j, extra);
+                report.insert("preisach".into(), j);
                 preisach = Some(f);
             }
-            Err(e) if args.model == What::All => {
+            Err(e) if args.model == What::All && skippable(&e) => {
                 eprintln!("Preisach: not fitted ({e}); it keeps its configured constants");
                 report.insert("preisach".into(), json!({"not_fitted": e.to_string()}));
             }
@@ -263,34 +331,66 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
         }
     }
     if matches!(args.model, What::Thermal | What::All) {
-        let samples: Vec<(f64, f64, f64)> = (0..data.t_s.len())
-            .map(|i| (data.t_s[i], data.voltage_v[i], data.temperature_c[i]))
-            .filter(|(t, v, c)| t.is_finite() && v.is_finite() && c.is_finite())
+        let samples: Vec<RigSample> = (0..data.t_s.len())
+            .map(|i| RigSample {
+                time_s: data.t_s[i],
+                voltage_v: data.voltage_v[i],
+                temperature_c: data.temperature_c[i],
+                strain: data.strain[i],
+            })
+            .filter(|s| {
+                s.time_s.is_finite() && s.voltage_v.is_finite() && s.temperature_c.is_finite()
+            })
             .collect();
-        match fit_thermal(&samples) {
+        // The strain of full martensite and austenite, which turns strain
+        // into phase: from the better hysteresis fit, else the record's.
+        let better_preisach = match (&tanh, &preisach) {
+            (Some(t), Some(p)) => p.rms_normalized_error < t.rms_normalized_error,
+            (None, Some(_)) => true,
+            _ => false,
+        };
+        let range = match (&tanh, &preisach) {
+            (_, Some(p)) if better_preisach => (p.params.strain_min, p.params.strain_max),
+            (Some(t), _) => (t.params.c_s, t.params.c_s + t.params.h),
+            _ => record_strain_range(&samples),
+        };
+        match fit_thermal(&samples, range, &cfg.wire, args.sample) {
             Ok(f) => {
-                check_rms(&args.data, "the thermal", f.rms_c, MAX_THERMAL_RMS_C, " °C")?;
-                apply_thermal(&mut out_cfg, &f);
-                crate::outln!(
-                    "thermal: τ {:.3} s, gain {:.3} °C/V², ambient {:.2} °C (RMS {:.3} °C over {} points) → \
-                     convection {:.1} W/(m²·K), resistance {:.3} Ω",
-                    f.time_constant_s,
-                    f.gain_c_per_v2,
-                    f.ambient_c,
-                    f.rms_c,
-                    f.points,
-                    out_cfg.wire.convection_w_per_m2_k,
-                    out_cfg.wire.resistance_ohm
+                check_rms(
+                    &args.data,
+                    "the thermal",
+                    f.residuals.rms_c,
+                    MAX_THERMAL_RMS_C,
+                    " °C",
                 )?;
-                report.insert(
-                    "thermal".into(),
-                    json!({"time_constant_s": f.time_constant_s, "gain_c_per_v2": f.gain_c_per_v2, "ambient_c": f.ambient_c,
-                           "rms_c": f.rms_c, "points": f.points,
-                           "convection_w_per_m2_k": out_cfg.wire.convection_w_per_m2_k,
-                           "resistance_ohm": out_cfg.wire.resistance_ohm}),
-                );
+                let heating = holds(&samples.iter().map(|s| s.voltage_v).collect::<Vec<_>>())
+                    .first()
+                    .is_none_or(|h| h.direction == Direction::Heating);
+                let t0 = samples[0].temperature_c;
+                let fitted = if better_preisach {
+                    preisach.as_ref().and_then(|p| {
+                        let mut h = Preisach::<64>::new(p.params, t0).ok()?;
+                        start_state(&mut h, t0, heating);
+                        Some(Fitted::Preisach(Box::new(h)))
+                    })
+                } else {
+                    tanh.as_ref().map(|t| {
+                        let mut h = TanhHysteresis::<64>::new(t.params, t0);
+                        start_state(&mut h, t0, heating);
+                        Fitted::Tanh(Box::new(h))
+                    })
+                };
+                let latent = match &fitted {
+                    Some(Fitted::Tanh(h)) => Some(fit_latent_heat(&samples, &f, h.as_ref())),
+                    Some(Fitted::Preisach(h)) => Some(fit_latent_heat(&samples, &f, h.as_ref())),
+                    None => None,
+                }
+                .transpose()
+                .map_err(|e| fail("latent heat", e))?;
+                apply_thermal(&mut out_cfg, &f, latent.as_ref());
+                report_thermal(&mut report, &out_cfg, &f, latent.as_ref(), &fitted)?;
             }
-            Err(e) if args.model == What::All => {
+            Err(e) if args.model == What::All && skippable(&e) => {
                 eprintln!(
                     "thermal: not fitted ({e}); the wire keeps its configured thermal constants"
                 );
@@ -328,12 +428,17 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
         let measured: Vec<(f64, f64)> = points.iter().map(|&(t, s)| (t, s * 100.0)).collect();
         let mut series = vec![("data", measured)];
         if let Some(f) = &tanh {
-            series.push(("fitted tanh model", curve(simulate_tanh(&f.params, &temps))));
+            series.push((
+                "fitted tanh model",
+                curve(simulate_tanh(&f.params, &temps, starts_heating)),
+            ));
         }
         if let Some(f) = &preisach {
-            let s = simulate_preisach(&f.params, &temps).map_err(|source| CliError::Param {
-                origin: "fitted configuration".into(),
-                source,
+            let s = simulate_preisach(&f.params, &temps, starts_heating).map_err(|source| {
+                CliError::Param {
+                    origin: "fitted configuration".into(),
+                    source,
+                }
             })?;
             series.push(("fitted Preisach model", curve(s)));
         }
@@ -345,5 +450,189 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
         }
         crate::plot::hysteresis(path, &series, "data against the fit")?;
     }
+    Ok(())
+}
+
+/// The strain of full martensite and austenite when no hysteresis was
+/// fitted: the lowest and highest settled strain of the record's holds.
+fn record_strain_range(samples: &[RigSample]) -> (f64, f64) {
+    let v: Vec<f64> = samples.iter().map(|s| s.voltage_v).collect();
+    let means: Vec<f64> = holds(&v)
+        .iter()
+        .filter_map(|h| {
+            let tail: Vec<f64> = samples[h.start + (h.end - h.start) * 3 / 5..h.end]
+                .iter()
+                .map(|s| s.strain)
+                .filter(|s| s.is_finite())
+                .collect();
+            (!tail.is_empty()).then(|| tail.iter().sum::<f64>() / tail.len() as f64)
+        })
+        .collect();
+    let lo = means.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = means.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    (lo, hi)
+}
+
+/// Writes a thermal fit into the configuration: the wire's martensitic
+/// resistance, convection and coolant temperature; the resistance ratio,
+/// its temperature coefficient and the latent heat (1, 0 and 0 where the
+/// record does not determine them, which is what the fit assumed); no
+/// stress shift, since the hysteresis was fitted at the rig's stress.
+fn apply_thermal(cfg: &mut ModelConfig, f: &ThermalFit, latent: Option<&LatentHeatFit>) {
+    cfg.wire.resistance_ohm = f.wire.resistance_ohm;
+    cfg.wire.convection_w_per_m2_k = f.wire.convection_w_per_m2_k;
+    cfg.wire.ambient_c = f.wire.ambient_c;
+    let p = &mut cfg.physics;
+    p.austenite_resistance_ratio = f.physics.austenite_resistance_ratio;
+    p.resistance_tc_per_c = f.physics.resistance_tc_per_c;
+    p.latent_heat_j_per_kg = latent.and_then(|l| l.latent_heat_j_per_kg).unwrap_or(0.0);
+    p.reference_stress_mpa = p.stress_mpa;
+}
+
+fn report_thermal(
+    report: &mut serde_json::Map<String, serde_json::Value>,
+    out: &ModelConfig,
+    f: &ThermalFit,
+    latent: Option<&LatentHeatFit>,
+    fitted: &Option<Fitted>,
+) -> Result<(), CliError> {
+    let s = &f.steady;
+    let (cmin, cmax) = s.coolant.span_c();
+    let coolant = if s.coolant.measured {
+        format!(
+            "coolant {:.2} °C ({cmin:.2}–{cmax:.2} °C at {} holds of 0 V)",
+            f.ambient_c,
+            s.coolant.points.len()
+        )
+    } else {
+        format!("coolant {:.2} °C (fitted: no hold at 0 V)", f.ambient_c)
+    };
+    let ratio = match s.austenite_resistance_ratio {
+        Some(r) => format!("R_A/R_M {r:.3} ± {:.3}", s.ratio_standard_error),
+        None => "R_A/R_M not determined (kept at 1)".into(),
+    };
+    let tc = match s.resistance_tc_per_c {
+        Some(a) => format!("temperature coefficient {a:.2e} /°C"),
+        None => "temperature coefficient not determined (kept at 0)".into(),
+    };
+    crate::outln!(
+        "steady state: {coolant}; K0 = R_M·hA {:.5} V²/°C (gain {:.3} °C/V²), {ratio}, {tc}; \
+         residual max {:.3} °C, RMS {:.3} °C over {} settled holds",
+        s.k0_v2_per_c,
+        f.gain_c_per_v2,
+        s.residuals.max_c,
+        s.residuals.rms_c,
+        s.holds
+    )?;
+    if s.residuals.rms_c > 3.0 * s.noise_rms_c && s.residuals.rms_c > 0.3 {
+        eprintln!(
+            "steady state: the settled holds scatter {:.2} °C RMS about the fit, {:.0} times what \
+             the sensor noise explains: the coolant drifts between the holds at 0 V (or the holds do \
+             not settle), and the constants carry that error; hold 0 V more often",
+            s.residuals.rms_c,
+            s.residuals.rms_c / s.noise_rms_c.max(1e-9)
+        );
+    }
+    let tau = match &f.transient {
+        Ok(t) => format!(
+            "τ {:.3} ± {:.3} s from {} holds without a phase change (their residual max {:.3} °C, RMS {:.3} °C)",
+            t.time_constant_s, t.standard_error_s, t.holds, t.residuals.max_c, t.residuals.rms_c
+        ),
+        Err(e) => format!(
+            "τ not determined ({e}); kept the configured convection, τ {:.3} s",
+            f.time_constant_s
+        ),
+    };
+    crate::outln!(
+        "thermal: {tau} → convection {:.1} W/(m²·K), resistance {:.3} Ω (martensite, 20 °C); \
+         model residual max {:.3} °C, RMS {:.3} °C over {} points (measured phase, no latent heat)",
+        out.wire.convection_w_per_m2_k,
+        out.wire.resistance_ohm,
+        f.residuals.max_c,
+        f.residuals.rms_c,
+        f.residuals.points
+    )?;
+    let hysteresis = match fitted {
+        Some(Fitted::Tanh(_)) => "tanh",
+        Some(Fitted::Preisach(_)) => "Preisach",
+        None => "",
+    };
+    let mut latent_json = json!(null);
+    let mut replay_json = json!(null);
+    match latent {
+        Some(l) => {
+            match l.latent_heat_j_per_kg {
+                Some(v) => crate::outln!(
+                    "latent heat: {v:.0} J/kg (transient RMS of the {} transforming holds {:.3} → {:.3} °C)",
+                    l.holds,
+                    l.transient_rms_without_c,
+                    l.transient_rms_best_c
+                )?,
+                None => crate::outln!(
+                    "latent heat: not determined ({}; best {:.0} J/kg, transient RMS {:.3} → {:.3} °C); kept at 0",
+                    l.not_determined.unwrap_or("no clear improvement"),
+                    l.best_j_per_kg,
+                    l.transient_rms_without_c,
+                    l.transient_rms_best_c
+                )?,
+            }
+            let r = &l.replay;
+            crate::outln!(
+                "replay on the fitted wire ({hysteresis} hysteresis): temperature max {:.3} °C, RMS {:.3} °C; \
+                 strain max {:.4} %, RMS {:.4} %, {} of {} points off by more than {} %",
+                r.temperature.max_c,
+                r.temperature.rms_c,
+                pct(r.strain.max),
+                pct(r.strain.rms),
+                r.strain.over_tolerance,
+                r.strain.points,
+                pct(STRAIN_TOLERANCE)
+            )?;
+            latent_json = json!({"best_j_per_kg": l.best_j_per_kg,
+                "transient_rms_without_c": l.transient_rms_without_c,
+                "transient_rms_best_c": l.transient_rms_best_c,
+                "holds": l.holds, "points": l.points,
+                "not_determined": l.not_determined});
+            replay_json = json!({"hysteresis": hysteresis.to_lowercase(),
+                "max_c": r.temperature.max_c, "rms_c": r.temperature.rms_c,
+                "max_residual_pct": pct(r.strain.max), "rms_residual_pct": pct(r.strain.rms),
+                "points_over_0_05_pct": r.strain.over_tolerance, "points": r.strain.points});
+        }
+        None => crate::outln!(
+            "latent heat: not determined (needs a hysteresis fitted to the same record: --model all)"
+        )?,
+    }
+    let (tau_se, tau_holds, tau_err) = match &f.transient {
+        Ok(t) => (json!(t.standard_error_s), json!(t.holds), json!(null)),
+        Err(e) => (json!(null), json!(0), json!(e.to_string())),
+    };
+    let transient = f.transient.as_ref().ok().map(|t| {
+        json!({"max_c": t.residuals.max_c, "rms_c": t.residuals.rms_c, "points": t.residuals.points})
+    });
+    report.insert(
+        "thermal".into(),
+        json!({"time_constant_s": f.time_constant_s, "gain_c_per_v2": f.gain_c_per_v2,
+               "ambient_c": f.ambient_c, "rms_c": f.residuals.rms_c, "max_c": f.residuals.max_c,
+               "points": f.points,
+               "convection_w_per_m2_k": out.wire.convection_w_per_m2_k,
+               "resistance_ohm": out.wire.resistance_ohm,
+               "k0_v2_per_c": s.k0_v2_per_c,
+               "austenite_resistance_ratio": s.austenite_resistance_ratio,
+               "austenite_resistance_ratio_standard_error": s.austenite_resistance_ratio.map(|_| s.ratio_standard_error),
+               "resistance_tc_per_c": s.resistance_tc_per_c,
+               "time_constant_standard_error_s": tau_se,
+               "time_constant_holds": tau_holds,
+               "time_constant_not_determined": tau_err,
+               "noise_c": f.noise_c,
+               "coolant": {"measured": s.coolant.measured, "min_c": cmin, "max_c": cmax,
+                           "points": s.coolant.points.iter().map(|p| json!([p.0, p.1])).collect::<Vec<_>>()},
+               "steady_state": {"holds": s.holds, "max_c": s.residuals.max_c, "rms_c": s.residuals.rms_c,
+                                "noise_rms_c": s.noise_rms_c,
+                                "phase_min": s.phase_span.0, "phase_max": s.phase_span.1},
+               "transient": transient,
+               "latent_heat_j_per_kg": latent.and_then(|l| l.latent_heat_j_per_kg),
+               "latent_heat": latent_json,
+               "replay": replay_json}),
+    );
     Ok(())
 }
