@@ -17,8 +17,14 @@ pub struct VirtualDaq {
 impl VirtualDaq {
     /// Starts `sma virtual-daq --time-scale TIME_SCALE`.
     pub fn start(time_scale: &str) -> Self {
+        Self::start_with(&["--time-scale", time_scale])
+    }
+
+    /// Starts `sma virtual-daq ARGS` (`--preset flexinol --time-scale 1000`, say).
+    pub fn start_with(args: &[&str]) -> Self {
         let mut child = Command::new(env!("CARGO_BIN_EXE_sma"))
-            .args(["virtual-daq", "--time-scale", time_scale])
+            .arg("virtual-daq")
+            .args(args)
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
