@@ -738,6 +738,20 @@ impl<B: Board, T: Tables> Device<B, T> {
         }
         // Events left over wait for the next poll; the safety check does not.
         let checked_at = self.earliest_due(now);
+        // A hold that has ended is measured at its own end, before the
+        // wire is moved on to the check's time (on a time-scaled board a
+        // late poll would otherwise stamp a later state with the hold's end).
+        if let Some(h) = self.hold.filter(|h| checked_at >= h.end_us) {
+            self.check_temperature(h.end_us, false);
+            if !self.faulted() {
+                self.hold = None;
+                let sample = self.sample_at(h.end_us);
+                emit(Frame {
+                    seq: h.seq,
+                    body: Response::Sample(sample),
+                });
+            }
+        }
         self.check_temperature(checked_at, false);
         if let Some(h) = self.hold {
             if self.faulted() {

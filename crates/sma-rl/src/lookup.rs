@@ -494,6 +494,8 @@ pub struct Approach {
     /// The current point.
     cur: (f64, f64),
     last: Option<Move>,
+    /// Moves since [`begin`](Self::begin).
+    moves: u32,
     tolerance: f64,
     guard: CycleGuard,
 }
@@ -544,6 +546,7 @@ impl Approach {
             dir: None,
             cur: (0.0, 0.0),
             last: None,
+            moves: 0,
             tolerance: 0.0,
             guard: CycleGuard::new(),
         }
@@ -557,6 +560,7 @@ impl Approach {
             *c *= Self::CARRY;
         }
         self.last = None;
+        self.moves = 0;
         self.tolerance = if tolerance.is_finite() {
             tolerance.max(0.0)
         } else {
@@ -818,11 +822,20 @@ impl Approach {
         // The table, asked for the corrected aim, where the wire's own
         // measurements do not decide.
         if guess.is_none() {
-            let asked = PolicyInput {
-                goal: aim + self.correction[usize::from(!heating)],
-                ..*input
-            };
-            let v = policy.lookup_interpolated(&asked).clamp(0.0, v_max);
+            // The first move of an approach asks the table exactly as it was
+            // learned (the goal, its nearest node); later ones ask for the
+            // corrected aim, interpolated between goal nodes.
+            let first_move = self.moves == 0;
+            let v = if first_move {
+                policy.lookup(input)
+            } else {
+                let asked = PolicyInput {
+                    goal: aim + self.correction[usize::from(!heating)],
+                    ..*input
+                };
+                policy.lookup_interpolated(&asked)
+            }
+            .clamp(0.0, v_max);
             if inside(v * v) {
                 guess = Some(v * v);
                 from_table = true;
@@ -856,6 +869,7 @@ impl Approach {
             aim,
             table: from_table,
         });
+        self.moves = self.moves.saturating_add(1);
         v
     }
 }

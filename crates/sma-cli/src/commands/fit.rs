@@ -79,6 +79,7 @@ impl FitArgs {
             out: Some(out),
             json: None,
             plot: None,
+            sample: None,
         }
     }
 }
