@@ -1,5 +1,6 @@
 //! The whole model configuration: every constant a user may change.
 
+use crate::density::{DENSITY_VALUES, DensityParams};
 use crate::error::{ParamError, positive};
 use crate::physics::PhysicsParams;
 use crate::preisach::PreisachParams;
@@ -168,6 +169,8 @@ pub const RANGES: &[KeyRange] = &[
     range!("physics.stress_mpa", 0.0, 2000.0, "MPa"),
     range!("physics.reference_stress_mpa", 0.0, 2000.0, "MPa"),
     range!("physics.clausius_clapeyron_mpa_per_c", 1.0, 50.0, "MPa/°C"),
+    range!("density.lo_c", -100.0, 300.0, "°C"),
+    range!("density.hi_c", -100.0, 300.0, "°C"),
 ];
 
 /// Every model constant, as read from a `--config` TOML file. Missing keys
@@ -188,6 +191,10 @@ pub struct ModelConfig {
     pub sensors: SensorParams,
     /// Non-idealities of a real wire, each off by default.
     pub physics: PhysicsParams,
+    /// A measured hysteron density (unused while all its masses are zero):
+    /// when set, the learner's simulated wire is this Preisach model
+    /// instead of tanh ([`learner_hysteresis`](Self::learner_hysteresis)).
+    pub density: DensityParams,
 }
 
 impl ModelConfig {
@@ -225,7 +232,16 @@ impl ModelConfig {
         "physics.stress_mpa",
         "physics.reference_stress_mpa",
         "physics.clausius_clapeyron_mpa_per_c",
+        "density.lo_c",
+        "density.hi_c",
     ];
+
+    /// The keys whose value is a list, not a number, with their length:
+    /// `density.cells`, the [`DENSITY_VALUES`] hysteron masses. They are
+    /// not in [`KEYS`](Self::KEYS) (which [`get`](Self::get) and
+    /// [`field_mut`](Self::field_mut) reach); each element must be finite
+    /// and within `0..=`[`MAX_CELL_MASS`](crate::density::MAX_CELL_MASS).
+    pub const LIST_KEYS: &'static [(&'static str, usize)] = &[("density.cells", DENSITY_VALUES)];
 
     /// The value behind a key, given as `section.name` or as the bare name
     /// (every name is unique across sections). `None` for an unknown key.
@@ -272,6 +288,8 @@ impl ModelConfig {
             "stress_mpa" => &mut self.physics.stress_mpa,
             "reference_stress_mpa" => &mut self.physics.reference_stress_mpa,
             "clausius_clapeyron_mpa_per_c" => &mut self.physics.clausius_clapeyron_mpa_per_c,
+            "lo_c" => &mut self.density.lo_c,
+            "hi_c" => &mut self.density.hi_c,
             _ => return None,
         })
     }
@@ -297,6 +315,7 @@ impl ModelConfig {
         self.preisach.validate()?;
         self.sensors.validate()?;
         self.physics.validate()?;
+        self.density.validate()?;
         for r in RANGES {
             let v = self.get(r.key).unwrap_or(f64::NAN);
             if !(v >= r.min && v <= r.max) {
@@ -304,6 +323,47 @@ impl ModelConfig {
             }
         }
         Ok(())
+    }
+}
+
+/// Reversal memory of the tanh model the learner's simulated wire runs.
+pub const TANH_MEMORY: usize = 16;
+/// Reversal memory of the Preisach model the learner's simulated wire runs.
+pub const PREISACH_MEMORY: usize = 64;
+
+impl ModelConfig {
+    /// The name of the hysteresis model [`learner_hysteresis`](Self::learner_hysteresis)
+    /// builds: `"density Preisach"` when `[density]` is set, else `"tanh"`.
+    pub fn learner_model(&self) -> &'static str {
+        if self.density.is_set() {
+            "density Preisach"
+        } else {
+            "tanh"
+        }
+    }
+
+    /// The hysteresis of the learner's simulated wire, fully martensitic at
+    /// `temperature_c`: the Preisach model of `[density]` (strain range
+    /// from `[preisach]`) when that section is set, else the tanh model of
+    /// `[tanh]`.
+    #[cfg(feature = "std")]
+    pub fn learner_hysteresis(
+        &self,
+        temperature_c: f64,
+    ) -> Result<std::boxed::Box<dyn crate::Hysteresis + Send>, ParamError> {
+        if self.density.is_set() {
+            Ok(std::boxed::Box::new(
+                crate::Preisach::<PREISACH_MEMORY>::from_density(
+                    self.preisach,
+                    &self.density,
+                    temperature_c,
+                )?,
+            ))
+        } else {
+            Ok(std::boxed::Box::new(
+                crate::TanhHysteresis::<TANH_MEMORY>::new(self.tanh, temperature_c),
+            ))
+        }
     }
 }
 
@@ -340,6 +400,31 @@ mod tests {
             cfg.validate().expect_err("refused").key,
             "sensors.thermocouple_c_per_count"
         );
+        for bad in [-0.01, f64::NAN] {
+            let mut cfg = ModelConfig::default();
+            cfg.density.cells[3] = 1.0;
+            cfg.density.cells[40] = bad;
+            let e = cfg.validate().expect_err("refused");
+            assert_eq!(e.key, "density.cells");
+            assert!(e.value.is_nan() || e.value == bad);
+        }
+        let mut cfg = ModelConfig::default();
+        cfg.density.hi_c = 400.0;
+        assert_eq!(cfg.validate().expect_err("refused").key, "density.hi_c");
+    }
+
+    #[test]
+    fn the_learner_runs_the_density_model_when_it_is_set() {
+        use crate::Hysteresis;
+        let mut cfg = ModelConfig::default();
+        assert_eq!(cfg.learner_model(), "tanh");
+        cfg.density.cells[DensityParams::index(12, 6)] = 1.0;
+        assert_eq!(cfg.learner_model(), "density Preisach");
+        let mut h = cfg.learner_hysteresis(21.0).expect("valid");
+        // All the mass switches up between α cell centres 11 and 13.
+        let d = cfg.density;
+        assert_eq!(h.update(d.centre_c(11) - 1.0), 0.0);
+        assert!((h.update(d.centre_c(13) + 1.0) - cfg.preisach.strain_max).abs() < 1e-12);
     }
 
     #[test]
@@ -358,6 +443,7 @@ mod tests {
             );
         }
         assert_eq!(cfg.get("tanh.length_m"), None);
+        assert_eq!(cfg.get("density.cells"), None, "a list, not a scalar key");
         assert_eq!(cfg.get("nope"), None);
     }
 }

@@ -3,9 +3,12 @@
 #![warn(missing_docs)]
 
 mod config;
+pub mod density;
 mod error;
 #[cfg(feature = "fit")]
 pub mod fit;
+#[cfg(feature = "fit")]
+pub mod fit_density;
 mod hysteresis;
 mod math;
 pub mod memory;
@@ -17,8 +20,13 @@ pub mod tanh;
 pub mod thermal;
 pub mod wire;
 
-pub use config::{KeyRange, ModelConfig, RANGES, SensorParams, SupplyParams};
+pub use config::{
+    KeyRange, ModelConfig, PREISACH_MEMORY, RANGES, SensorParams, SupplyParams, TANH_MEMORY,
+};
+pub use density::{DENSITY_CELLS, DENSITY_VALUES, DensityParams};
 pub use error::ParamError;
+#[cfg(feature = "fit")]
+pub use fit_density::fit_density;
 pub use hysteresis::{Hysteresis, major_branch_temperature, temperature_for_strain};
 pub use memory::{Direction, ReversalMemory};
 pub use physics::PhysicsParams;

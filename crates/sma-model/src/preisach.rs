@@ -284,6 +284,16 @@ fn grid_nodes(params: &PreisachParams) -> [f64; GRID] {
     nodes
 }
 
+/// `GRID` nodes uniform over `[lo_c, hi_c]`: the grid of
+/// [`PreisachPlane::from_density`].
+pub(crate) fn uniform_nodes(lo_c: f64, hi_c: f64) -> [f64; GRID] {
+    let mut nodes = [0.0; GRID];
+    for (i, t) in nodes.iter_mut().enumerate() {
+        *t = lo_c + (hi_c - lo_c) * i as f64 / (GRID - 1) as f64;
+    }
+    nodes
+}
+
 /// The Preisach plane: the Everett function on a `GRID × GRID` table.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PreisachPlane {
@@ -403,10 +413,7 @@ impl PreisachPlane {
             ));
         }
         let n = GRID;
-        let mut nodes = [0.0; GRID];
-        for (i, t) in nodes.iter_mut().enumerate() {
-            *t = lo_c + (hi_c - lo_c) * i as f64 / (n - 1) as f64;
-        }
+        let nodes = uniform_nodes(lo_c, hi_c);
         let mut m = [0.0; GRID * GRID];
         let mut total = 0.0;
         for i in 0..n - 1 {
