@@ -171,7 +171,31 @@ pub const KEYS: &[(&str, &str, &str, &str)] = &[
         "MPa/°C",
         "stress per °C of transformation-temperature shift (NiTi: 6–8)",
     ),
+    (
+        "density",
+        "lo_c",
+        "°C",
+        "lowest temperature of the density's plane",
+    ),
+    (
+        "density",
+        "hi_c",
+        "°C",
+        "highest temperature of the density's plane, at least 2 °C above lo_c",
+    ),
 ];
+
+/// The list-valued keys (`ModelConfig::LIST_KEYS`), documented like
+/// [`KEYS`] but printed as a multi-line array, one α cell per line.
+pub const LIST_KEYS: &[(&str, &str, &str, &str)] = &[(
+    "density",
+    "cells",
+    "relative mass",
+    "hysteron masses of the 136 cells with α ≥ β of a 16 × 16 grid over lo_c–hi_c, \
+     one line per α cell (switching up), each line from the coldest β cell (switching down); \
+     relative (normalised to a total of 1), spread bilinearly between cell centres; \
+     all 0: not used (`sma fit --model density` writes them)",
+)];
 
 const SECTIONS: &[(&str, &str)] = &[
     (
@@ -194,6 +218,12 @@ const SECTIONS: &[(&str, &str)] = &[
     (
         "physics",
         "Non-idealities of a real wire, each off by default (docs: cargo doc -p sma-model, module physics).",
+    ),
+    (
+        "density",
+        "Measured hysteron density (docs: cargo doc -p sma-model, module density). When set, the \
+         simulated wire of learn, test and sim is this Preisach model (strain range from \
+         [preisach]) instead of tanh.",
     ),
 ];
 
@@ -255,8 +285,50 @@ pub fn render(cfg: &ModelConfig) -> String {
                 range.min, range.max
             ));
         }
+        for &(_, key, unit, meaning) in LIST_KEYS.iter().filter(|k| k.0 == section) {
+            let list = table
+                .and_then(|t| t.get(key))
+                .and_then(|v| v.as_array())
+                .unwrap_or_else(|| panic!("{section}.{key} is documented but not serialized"));
+            out.push_str(&format!(
+                "# {meaning}; allowed 0 to {:e} each [{unit}]\n{key} = [\n",
+                sma_model::density::MAX_CELL_MASS
+            ));
+            out.push_str(&render_cells(cfg, list));
+            out.push_str("]\n");
+        }
     }
     out.push_str(&render_safety(&safety().0));
+    out
+}
+
+/// The cells as TOML array lines, one α cell per line with its temperatures.
+fn render_cells(cfg: &ModelConfig, list: &[toml::Value]) -> String {
+    let d = &cfg.density;
+    let w = d.cell_width_c();
+    let mut out = String::new();
+    for i in 0..sma_model::DENSITY_CELLS {
+        let row: Vec<String> = (0..=i)
+            .map(|j| {
+                let v = list[sma_model::DensityParams::index(i, j)]
+                    .as_float()
+                    .expect("the masses serialize as floats");
+                if v == 0.0 {
+                    "0.0".into()
+                } else if v.abs() >= 1e-4 && v.abs() < 1e6 {
+                    format!("{v:?}")
+                } else {
+                    format!("{v:e}")
+                }
+            })
+            .collect();
+        out.push_str(&format!(
+            "  {}, # α {:.2}–{:.2} °C\n",
+            row.join(", "),
+            d.lo_c + i as f64 * w,
+            d.lo_c + (i + 1) as f64 * w
+        ));
+    }
     out
 }
 
@@ -417,12 +489,71 @@ mod tests {
             KEYS.iter().map(|(s, k, _, _)| format!("{s}.{k}")).collect();
         let model: Vec<String> = ModelConfig::KEYS.iter().map(|k| k.to_string()).collect();
         assert_eq!(documented, model, "documented keys in the model's order");
+        // The list-valued keys are documented in their own table.
+        let lists: Vec<String> = LIST_KEYS
+            .iter()
+            .map(|(s, k, _, _)| format!("{s}.{k}"))
+            .collect();
+        let model_lists: Vec<String> = ModelConfig::LIST_KEYS
+            .iter()
+            .map(|(k, _)| k.to_string())
+            .collect();
+        assert_eq!(lists, model_lists, "documented lists in the model's order");
+        for (key, len) in ModelConfig::LIST_KEYS {
+            let (section, name) = key.split_once('.').expect("dotted");
+            let list = value[section][name].as_array().expect("a list");
+            assert_eq!(list.len(), *len, "{key}");
+        }
+        documented.extend(lists);
         serialized.sort();
         documented.sort();
         assert_eq!(serialized, documented);
         let text = render(&cfg);
         let back: ModelConfig = model_part(&text).expect("parses");
         assert_eq!(back, cfg);
+        // A set density, with masses of every size, reads back exactly.
+        let mut set = cfg;
+        for (k, c) in set.density.cells.iter_mut().enumerate() {
+            *c = [0.0, 1.0 / 3.0, 2.5e-9, 7.0, 1e-4][k % 5];
+        }
+        set.density.lo_c = 24.125;
+        let text = render(&set);
+        assert!(text.contains("  0.0, # α 24.12–"), "{text}");
+        let back: ModelConfig = model_part(&text).expect("parses");
+        assert_eq!(back, set);
+    }
+
+    #[test]
+    fn a_wrong_density_is_refused_naming_its_key() {
+        let dir = std::env::temp_dir().join(format!("sma-density-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("d.toml");
+        let cells = |v: &str, n: usize| vec![v; n].join(", ");
+        for (text, needles) in [
+            (
+                format!("[density]\ncells = [{}]\n", cells("0.5", 135)),
+                &["density", "cells", "invalid length 135", "136"][..],
+            ),
+            (
+                format!("[density]\ncells = [-1.0, {}]\n", cells("0.5", 135)),
+                &["density.cells", "-1", "non-negative"][..],
+            ),
+            (
+                format!("[density]\ncells = [nan, {}]\n", cells("0.5", 135)),
+                &["density.cells", "NaN", "finite"][..],
+            ),
+            (
+                "[density]\nlo_c = 60\nhi_c = 61\n".to_string(),
+                &["density.hi_c", "61", "2 °C above"][..],
+            ),
+        ] {
+            std::fs::write(&path, &text).expect("write");
+            let e = load(Some(&path)).expect_err("refused").to_string();
+            for n in needles {
+                assert!(e.contains(n), "{n:?} not in {e}");
+            }
+        }
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]

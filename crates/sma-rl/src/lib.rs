@@ -17,6 +17,8 @@ pub mod eval;
 #[cfg(feature = "std")]
 pub mod learn;
 #[cfg(feature = "std")]
+pub mod plan;
+#[cfg(feature = "std")]
 pub mod plant;
 #[cfg(feature = "std")]
 pub mod policy;

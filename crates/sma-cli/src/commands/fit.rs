@@ -9,14 +9,15 @@ use sma_model::fit::{
     PreisachFit, TanhFit, ThermalFit, fit_preisach, fit_tanh, fit_thermal, simulate_preisach,
     simulate_tanh,
 };
+use sma_model::fit_density::{DensityFit, DensityFitOptions, OFF_STRAIN, fit_density};
 
 use crate::error::CliError;
 use crate::output::{Output, write_json};
 use crate::readlog::SessionLog;
 
-/// Fit the tanh constants (Eq. 11–12), the Preisach constants (Ch. V) and
-/// the thermal constants (Eq. 1) to a record, and write a configuration that
-/// `--config` accepts.
+/// Fit the tanh constants (Eq. 11–12), the Preisach constants (Ch. V), a
+/// Preisach hysteron density (`--model density`) and the thermal constants
+/// (Eq. 1) to a record, and write a configuration that `--config` accepts.
 ///
 /// The record is a CSV with `temperature_c,strain_pct` columns (and
 /// `t_s,voltage_v` for the thermal fit), as `sma sim` writes, or an MCAP
@@ -54,8 +55,16 @@ pub enum What {
     Preisach,
     /// Thermal constants from voltage–temperature data (needs samples within holds).
     Thermal,
-    /// All three (Preisach and thermal are skipped, with the reason, where
-    /// the data cannot determine them).
+    /// A Preisach hysteron density on a 16 × 16 grid (the `[density]`
+    /// section) and the strain range, by non-negative least squares, from
+    /// temperature–strain data that heats and cools through the
+    /// transformation (best: first-order reversal curves, `sma sim --plan
+    /// forc`); noisy temperatures are made monotone between voltage changes
+    /// first. With `[density]` written, learn, test and sim run this model
+    /// instead of tanh.
+    Density,
+    /// All four (Preisach, density and thermal are skipped, with the
+    /// reason, where the data cannot determine them).
     All,
 }
 
@@ -262,6 +271,19 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
             Err(e) => return Err(fail("Preisach fit", e)),
         }
     }
+    let density = if matches!(args.model, What::Density | What::All) {
+        fit_density_arm(
+            cfg,
+            args,
+            &data,
+            &points,
+            tanh.as_ref(),
+            &mut out_cfg,
+            &mut report,
+        )?
+    } else {
+        None
+    };
     if matches!(args.model, What::Thermal | What::All) {
         let samples: Vec<(f64, f64, f64)> = (0..data.t_s.len())
             .map(|i| (data.t_s[i], data.voltage_v[i], data.temperature_c[i]))
@@ -337,6 +359,19 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
             })?;
             series.push(("fitted Preisach model", curve(s)));
         }
+        if let Some(f) = &density {
+            let p = sma_model::PreisachParams {
+                strain_min: f.strain_min,
+                strain_max: f.strain_max,
+                ..out_cfg.preisach
+            };
+            let s = sma_model::fit_density::simulate_density(&p, &f.density, &f.temperatures_c)
+                .map_err(|source| CliError::Param {
+                    origin: "fitted configuration".into(),
+                    source,
+                })?;
+            series.push(("fitted density Preisach model", curve(s)));
+        }
         if series.len() == 1 {
             return Err(CliError::Usage(format!(
                 "--plot {}: draws data against a hysteresis fit; --model thermal has none",
@@ -346,4 +381,121 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
         crate::plot::hysteresis(path, &series, "data against the fit")?;
     }
     Ok(())
+}
+
+/// `--model density` (and its part of `--model all`): fits the density,
+/// reports the residuals next to the tanh fit's, and puts `[density]` and
+/// the strain range into the output configuration. The plane is moved by
+/// the configuration's bias-stress shift (`[physics]`), since the record is
+/// in wire temperatures and the model sees them shifted.
+fn fit_density_arm(
+    cfg: &ModelConfig,
+    args: &FitArgs,
+    data: &Record,
+    points: &[(f64, f64)],
+    tanh: Option<&TanhFit>,
+    out_cfg: &mut ModelConfig,
+    report: &mut serde_json::Map<String, serde_json::Value>,
+) -> Result<Option<DensityFit>, CliError> {
+    // The voltages of the same rows as `points`, if the record has them.
+    let volts: Vec<f64> = data
+        .temperature_c
+        .iter()
+        .zip(&data.strain)
+        .zip(&data.voltage_v)
+        .filter(|((t, s), _)| t.is_finite() && s.is_finite())
+        .map(|(_, &v)| v)
+        .collect();
+    let volts = volts.iter().all(|v| v.is_finite()).then_some(&volts[..]);
+    let f = match fit_density(points, volts, &DensityFitOptions::default()) {
+        Ok(f) => f,
+        Err(e) if args.model == What::All => {
+            eprintln!("density: not fitted ({e}); [density] keeps its configured cells");
+            report.insert("density".into(), json!({"not_fitted": e.to_string()}));
+            return Ok(None);
+        }
+        Err(e) => {
+            return Err(CliError::Usage(format!(
+                "--data {}: density fit: {e}",
+                args.data.display()
+            )));
+        }
+    };
+    let range = f.strain_max - f.strain_min;
+    check_rms(
+        &args.data,
+        "the density",
+        f.rms_error / range,
+        MAX_RMS_NORMALIZED,
+        " of the strain range",
+    )?;
+    let shift = cfg.physics.transformation_shift_c();
+    out_cfg.density = sma_model::DensityParams {
+        lo_c: f.density.lo_c - shift,
+        hi_c: f.density.hi_c - shift,
+        ..f.density
+    };
+    out_cfg.preisach.strain_min = f.strain_min;
+    out_cfg.preisach.strain_max = f.strain_max;
+    // The tanh fit's residuals in the same terms, where it was made.
+    let tanh_terms = tanh.map(|t| {
+        let temps: Vec<f64> = points.iter().map(|p| p.0).collect();
+        let model = simulate_tanh(&t.params, &temps);
+        let errs: Vec<f64> = model
+            .iter()
+            .zip(points)
+            .map(|(m, p)| (m - p.1).abs())
+            .collect();
+        let rms = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len().max(1) as f64).sqrt();
+        let off = errs.iter().filter(|&&e| e > OFF_STRAIN).count();
+        let max = errs.iter().copied().fold(0.0, f64::max);
+        (max, rms, off)
+    });
+    crate::outln!(
+        "density: {} cells over {:.2}–{:.2} °C ({:.2} °C each, {} with mass), strain {:.4}–{:.4} %; \
+         max error {:.4} %, RMS {:.4} % strain, {} of {} points more than {} % off{}",
+        sma_model::DENSITY_VALUES,
+        f.density.lo_c,
+        f.density.hi_c,
+        f.density.cell_width_c(),
+        f.cells_used,
+        f.strain_min * 100.0,
+        f.strain_max * 100.0,
+        f.max_error * 100.0,
+        f.rms_error * 100.0,
+        f.points_off,
+        f.points,
+        OFF_STRAIN * 100.0,
+        match tanh_terms {
+            Some((max, rms, off)) => format!(
+                " (the tanh fit: max {:.4} %, RMS {:.4} %, {off} off)",
+                max * 100.0,
+                rms * 100.0
+            ),
+            None => String::new(),
+        }
+    )?;
+    if args.out.is_some() {
+        crate::outln!(
+            "density: the written [density] section makes learn, test and sim run this \
+             Preisach model instead of tanh (remove the section to learn on tanh)"
+        )?;
+    }
+    let mut entry = json!({
+        "lo_c": out_cfg.density.lo_c, "hi_c": out_cfg.density.hi_c,
+        "cells": out_cfg.density.cells.to_vec(),
+        "stress_shift_c": shift,
+        "strain_min": f.strain_min, "strain_max": f.strain_max,
+        "max_error_pct": f.max_error * 100.0, "rms_error_pct": f.rms_error * 100.0,
+        "points_off": f.points_off, "off_pct": OFF_STRAIN * 100.0,
+        "points": f.points, "cells_used": f.cells_used,
+        "temperatures_from_voltages": volts.is_some(),
+    });
+    if let Some((max, rms, off)) = tanh_terms {
+        entry["tanh_max_error_pct"] = json!(max * 100.0);
+        entry["tanh_rms_error_pct"] = json!(rms * 100.0);
+        entry["tanh_points_off"] = json!(off);
+    }
+    report.insert("density".into(), entry);
+    Ok(Some(f))
 }

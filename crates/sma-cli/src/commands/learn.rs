@@ -581,6 +581,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         None => initial_table(disc, args.init.as_deref(), args.gamma)?,
     };
     let mut plant = AnyPlant::open(cfg, &args.port, args.hold, noise, args.seed)?;
+    let learned_on = AnyPlant::describe(cfg, &args.port);
     let log = args
         .log
         .as_deref()
@@ -675,6 +676,12 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
             "algorithm": learn_cfg.algorithm.name(),
             "seed": args.seed,
             "policy": args.out.display().to_string(),
+            "plant": learned_on,
+            "hysteresis": if args.port.port.is_none() && args.port.rig.is_none() {
+                json!(cfg.learner_model())
+            } else {
+                json!(null)
+            },
             "checkpoint": checkpoint.as_ref().map(|p| p.display().to_string()),
             "interrupted": stopped,
         });
@@ -766,7 +773,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         )
     };
     crate::outln!(
-        "learned {} episodes ({} successful) with {} plant actions (+{} holds to reach initial states) in {:.2} s; \
+        "learned {} episodes ({} successful) on {learned_on} with {} plant actions (+{} holds to reach initial states) in {:.2} s; \
          {evaluation}; policy → {}",
         outcome.episodes,
         outcome.successes,

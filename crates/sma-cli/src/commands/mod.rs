@@ -14,10 +14,9 @@ pub mod validate;
 
 use sma_model::{Hysteresis, ModelConfig, Preisach, TanhHysteresis};
 
-/// Reversal memory of the tanh model used by the CLI.
-pub const TANH_MEMORY: usize = 16;
-/// Reversal memory of the Preisach model used by the CLI.
-pub const PREISACH_MEMORY: usize = 64;
+/// Reversal memories of the tanh and Preisach models used by the CLI: the
+/// learner's (`ModelConfig::learner_hysteresis`).
+pub use sma_model::{PREISACH_MEMORY, TANH_MEMORY};
 
 /// Which hysteresis model to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -26,14 +25,34 @@ pub enum ModelKind {
     Tanh,
     /// Modified Preisach model (Ch. V): parameterized by Table 2.
     Preisach,
+    /// Preisach model of the measured hysteron density in `[density]`
+    /// (`sma fit --model density` writes it); the default when it is set.
+    Density,
 }
 
 impl ModelKind {
-    /// `"tanh"` or `"Preisach"`.
+    /// `"tanh"`, `"Preisach"` or `"density Preisach"`.
     pub fn name(self) -> &'static str {
         match self {
             ModelKind::Tanh => "tanh",
             ModelKind::Preisach => "Preisach",
+            ModelKind::Density => "density Preisach",
+        }
+    }
+
+    /// `--model`, or the learner's model of `cfg` without it: the density
+    /// Preisach model when `[density]` is set, else tanh. `--model density`
+    /// without a `[density]` section is refused.
+    pub fn choose(cfg: &ModelConfig, flag: Option<ModelKind>) -> Result<ModelKind, CliError> {
+        match flag {
+            Some(ModelKind::Density) if !cfg.density.is_set() => Err(CliError::Usage(
+                "--model density: the configuration has no [density] section (all its cells are \
+                 0); fit one with `sma fit --model density --out FILE` and pass --config FILE"
+                    .into(),
+            )),
+            Some(kind) => Ok(kind),
+            None if cfg.density.is_set() => Ok(ModelKind::Density),
+            None => Ok(ModelKind::Tanh),
         }
     }
 }
@@ -46,8 +65,14 @@ pub fn hysteresis(cfg: &ModelConfig, kind: ModelKind, temperature_c: f64) -> Box
             Preisach::<PREISACH_MEMORY>::new(cfg.preisach, temperature_c)
                 .expect("the configuration was validated when loaded"),
         ),
+        ModelKind::Density => Box::new(
+            Preisach::<PREISACH_MEMORY>::from_density(cfg.preisach, &cfg.density, temperature_c)
+                .expect("the configuration was validated when loaded, [density] checked set"),
+        ),
     }
 }
+
+use crate::error::CliError;
 
 /// Strain fraction → percent, for output.
 pub fn pct(strain: f64) -> f64 {

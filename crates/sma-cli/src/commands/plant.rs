@@ -162,7 +162,9 @@ pub enum AnyPlant {
     Sim(Box<SimulatedPlant<TanhHysteresis<TANH_MEMORY>>>),
     /// A device.
     Daq(Box<DaqPlant>),
-    /// A preset virtual wire, in process (`--rig`).
+    /// A simulated wire of any hysteresis: a preset virtual wire, in
+    /// process (`--rig`), or the learner's density Preisach model (a
+    /// configuration with `[density]`).
     Rig(Box<SimulatedPlant<Box<dyn Hysteresis + Send>>>),
 }
 
@@ -187,7 +189,9 @@ impl From<PlantError> for CliError {
 }
 
 impl AnyPlant {
-    /// The simulated wire of `cfg`.
+    /// The simulated wire of `cfg`: the Preisach model of its `[density]`
+    /// section when that is set, else its tanh model
+    /// (`ModelConfig::learner_hysteresis`).
     pub fn sim(
         cfg: &ModelConfig,
         hold_s: f64,
@@ -198,6 +202,17 @@ impl AnyPlant {
             return Err(CliError::Usage(format!(
                 "--hold {hold_s}: must be a positive number of seconds"
             )));
+        }
+        if cfg.density.is_set() {
+            let hysteresis = cfg
+                .learner_hysteresis(cfg.wire.ambient_c)
+                .map_err(|source| CliError::Param {
+                    origin: "[density]".into(),
+                    source,
+                })?;
+            return SimulatedPlant::new(cfg, hysteresis, hold_s, noise, seed)
+                .map(|p| AnyPlant::Rig(Box::new(p)))
+                .map_err(|e| CliError::Usage(e.to_string()));
         }
         SimulatedPlant::new(
             cfg,
@@ -275,6 +290,17 @@ impl AnyPlant {
                 )?;
                 Ok(AnyPlant::Daq(Box::new(DaqPlant::new(rt, daq, hold_s, cfg))))
             }
+        }
+    }
+
+    /// What the plant is, for reports: the hysteresis model of the
+    /// simulated wire of `cfg` (`"tanh"`, `"density Preisach"`), the preset
+    /// of `--rig`, or the device on `--port`.
+    pub fn describe(cfg: &ModelConfig, port: &PortArgs) -> String {
+        match (&port.port, port.rig) {
+            (Some(dev), _) => format!("the device on {dev}"),
+            (None, Some(preset)) => format!("the {} preset wire (--rig)", preset.name()),
+            (None, None) => format!("the simulated wire's {} model", cfg.learner_model()),
         }
     }
 

@@ -13,11 +13,15 @@ use crate::output::Output;
 /// Simulate the wire.
 ///
 /// Give either `--temperatures` (a quasi-static sweep through the listed
-/// temperatures) or `--voltages` (each voltage held for `--hold` seconds,
+/// temperatures), `--voltages` (each voltage held for `--hold` seconds,
 /// sampled every `--sample` seconds, starting from a martensitic wire at
-/// ambient).
+/// ambient) or `--plan forc` (the holds of a recording plan, held the same
+/// way). With `--port` or `--rig` the holds run on that wire; the CSV is
+/// then a record for `sma fit`, e.g.
+/// `sma sim --port DEV --plan forc --hold 15 --sample 1 --csv rig.csv`,
+/// then `sma fit --data rig.csv --model density --out fitted.toml`.
 #[derive(Debug, Args)]
-#[command(group(clap::ArgGroup::new("input").required(true).args(["temperatures", "voltages"])))]
+#[command(group(clap::ArgGroup::new("input").required(true).args(["temperatures", "voltages", "plan"])))]
 pub struct SimArgs {
     /// Temperatures to sweep through, °C, comma-separated (e.g. 21,100,55,45,100,21).
     #[arg(
@@ -59,9 +63,23 @@ pub struct SimArgs {
         allow_negative_numbers = true
     )]
     sample: f64,
-    /// Hysteresis model.
-    #[arg(long, value_enum, default_value_t = ModelKind::Tanh)]
-    model: ModelKind,
+    /// Holds of a recording plan instead of --voltages: `forc`, first-order
+    /// reversal curves (saturate at 0 V, heat to a level, cool in steps, for
+    /// levels spread over the heating transformation; then the same from
+    /// the supply limit), on the transformation the configured model
+    /// predicts, widened by 15 %: what `sma fit --model density` needs.
+    #[arg(long, value_enum, value_name = "PLAN")]
+    plan: Option<PlanArg>,
+    /// Reversal levels on each side of `--plan forc`.
+    #[arg(long, default_value_t = 8, value_name = "N", requires = "plan")]
+    plan_levels: usize,
+    /// Holds back from each level of `--plan forc`.
+    #[arg(long, default_value_t = 8, value_name = "N", requires = "plan")]
+    plan_steps: usize,
+    /// Hysteresis model [default: density when the configuration has a
+    /// [density] section, else tanh].
+    #[arg(long, value_enum)]
+    model: Option<ModelKind>,
     /// Initial state of a sweep: full martensite (as if heated from cold to the
     /// first temperature) or full austenite (as if cooled from hot).
     #[arg(long, value_enum, default_value_t = Initial::Martensite)]
@@ -79,6 +97,13 @@ pub struct SimArgs {
     plot: Option<PathBuf>,
     #[command(flatten)]
     port: super::plant::PortArgs,
+}
+
+/// `--plan`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PlanArg {
+    /// First-order reversal curves from both sides (sma_rl::plan::forc_plan).
+    Forc,
 }
 
 /// Initial phase of the wire.
@@ -114,24 +139,63 @@ pub fn run(cfg: &ModelConfig, args: &SimArgs) -> Result<(), CliError> {
         ("--log", args.log.as_deref()),
         ("--plot", args.plot.as_deref()),
     ])?;
-    if args.port.port.is_some() {
-        return match &args.voltages {
+    let planned;
+    let volts = match (&args.voltages, args.plan) {
+        (Some(v), _) => Some(v.as_slice()),
+        (None, Some(PlanArg::Forc)) => {
+            let plan = sma_rl::plan::ForcPlan {
+                levels: args.plan_levels,
+                steps: args.plan_steps,
+                ..Default::default()
+            };
+            planned = sma_rl::plan::forc_voltages(cfg, &plan).map_err(|e| {
+                usage(format!(
+                    "--plan forc: {}",
+                    e.to_string()
+                        .replace("`plan.levels`", "--plan-levels")
+                        .replace("`plan.steps`", "--plan-steps")
+                ))
+            })?;
+            eprintln!(
+                "--plan forc: {} holds of {} s ({:.0} min) on the transformation of the {} model",
+                planned.len(),
+                args.hold,
+                planned.len() as f64 * args.hold / 60.0,
+                cfg.learner_model()
+            );
+            Some(planned.as_slice())
+        }
+        (None, None) => None,
+    };
+    if args.port.port.is_some() || args.port.rig.is_some() {
+        if args.model.is_some() {
+            return Err(usage(
+                "--model is for the built-in model; --port and --rig run their own wire".into(),
+            ));
+        }
+        return match volts {
             Some(volts) => holds_on_port(cfg, args, volts),
             None => Err(usage(
-                "--temperatures needs the built-in model: a device is driven by voltage (use --voltages)".into(),
+                "--temperatures needs the built-in model: a device or --rig wire is driven by voltage (use --voltages or --plan)".into(),
             )),
         };
     }
+    let model = ModelKind::choose(cfg, args.model)?;
     if let Some(temps) = &args.temperatures {
-        sweep(cfg, args, temps)
-    } else if let Some(volts) = &args.voltages {
-        holds(cfg, args, volts)
+        sweep(cfg, args, model, temps)
+    } else if let Some(volts) = volts {
+        holds(cfg, args, model, volts)
     } else {
-        unreachable!("clap requires --temperatures or --voltages")
+        unreachable!("clap requires --temperatures, --voltages or --plan")
     }
 }
 
-fn sweep(cfg: &ModelConfig, args: &SimArgs, temps: &[f64]) -> Result<(), CliError> {
+fn sweep(
+    cfg: &ModelConfig,
+    args: &SimArgs,
+    kind: ModelKind,
+    temps: &[f64],
+) -> Result<(), CliError> {
     positive("--step", args.step)?;
     for (i, &t) in temps.iter().enumerate() {
         if !t.is_finite() || !(-273.15..=1000.0).contains(&t) {
@@ -152,7 +216,7 @@ fn sweep(cfg: &ModelConfig, args: &SimArgs, temps: &[f64]) -> Result<(), CliErro
         )));
     }
     let first = temps[0];
-    let mut model = hysteresis(cfg, args.model, first);
+    let mut model = hysteresis(cfg, kind, first);
     match args.initial {
         Initial::Martensite => model.reset_martensite(first),
         Initial::Austenite => model.reset_austenite(first),
@@ -219,12 +283,12 @@ fn sweep(cfg: &ModelConfig, args: &SimArgs, temps: &[f64]) -> Result<(), CliErro
     }
     let (n, last) = (points.len(), points.last().copied().unwrap_or_default());
     if let Some(path) = &args.plot {
-        let title = format!("{} model, quasi-static sweep", args.model.name());
+        let title = format!("{} model, quasi-static sweep", kind.name());
         crate::plot::hysteresis(path, &[("strain", points)], &title)?;
     }
     eprintln!(
         "swept {n} temperatures with the {} model; ended at {:.2} °C, {:.4} % strain",
-        args.model.name(),
+        kind.name(),
         last.0,
         last.1
     );
@@ -258,7 +322,8 @@ fn check_holds(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(), C
     Ok(())
 }
 
-/// Held voltages on a device: each sample is a hold of `--sample` seconds.
+/// Held voltages on a device or a `--rig` wire: each sample is a hold of
+/// `--sample` seconds.
 fn holds_on_port(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(), CliError> {
     use sma_rl::plant::Plant;
     check_holds(cfg, args, volts)?;
@@ -325,13 +390,14 @@ fn holds_on_port(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(),
     if let Some(e) = ended {
         return Err(e);
     }
+    let on = super::plant::AnyPlant::describe(cfg, &args.port);
     if let Some(path) = &args.plot {
-        crate::plot::time_history(path, &history, &[], "held voltages on the device")?;
+        crate::plot::time_history(path, &history, &[], &format!("held voltages on {on}"))?;
     }
     eprintln!(
         "held {} voltages on {} for {} s each; ended at {:.2} °C, {:.4} % strain",
         volts.len(),
-        args.port.port.as_deref().unwrap_or("?"),
+        on,
         n as f64 * args.sample,
         last.temperature_c,
         pct(last.strain)
@@ -339,10 +405,15 @@ fn holds_on_port(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(),
     Ok(())
 }
 
-fn holds(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(), CliError> {
+fn holds(
+    cfg: &ModelConfig,
+    args: &SimArgs,
+    kind: ModelKind,
+    volts: &[f64],
+) -> Result<(), CliError> {
     check_holds(cfg, args, volts)?;
     let ambient = cfg.wire.ambient_c;
-    let mut wire = Wire::with_physics(cfg.wire, cfg.physics, hysteresis(cfg, args.model, ambient))
+    let mut wire = Wire::with_physics(cfg.wire, cfg.physics, hysteresis(cfg, kind, ambient))
         .map_err(|source| CliError::Param {
             origin: "wire".into(),
             source,
@@ -407,10 +478,11 @@ fn holds(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(), CliErro
         crate::plot::time_history(path, &history, &[], "held voltages")?;
     }
     eprintln!(
-        "held {} voltages for {} s each ({} samples); ended at {:.2} °C, {:.4} % strain",
+        "held {} voltages for {} s each ({} samples) with the {} model; ended at {:.2} °C, {:.4} % strain",
         volts.len(),
         args.hold,
         history.len(),
+        kind.name(),
         end.temperature_c,
         pct(end.strain)
     );
