@@ -1,6 +1,6 @@
 //! A Preisach model whose hysteron density is given on a coarse grid: the
 //! general rate-independent wire, identified from data by
-//! [`fit_density`](crate::fit_density) instead of assumed from a parametric
+//! [`fit_density`](fn@crate::fit_density) instead of assumed from a parametric
 //! family (tanh branches, the thermoelastic curves of Table 2).
 //!
 //! # The grid
@@ -110,7 +110,7 @@ impl DensityParams {
     pub fn validate(&self) -> Result<(), ParamError> {
         finite("density.lo_c", self.lo_c)?;
         finite("density.hi_c", self.hi_c)?;
-        if !(self.hi_c >= self.lo_c + Self::MIN_SPAN_C) {
+        if self.hi_c < self.lo_c + Self::MIN_SPAN_C {
             return Err(ParamError::new(
                 "density.hi_c",
                 self.hi_c,
@@ -233,7 +233,7 @@ impl<const CAP: usize> Preisach<CAP> {
     ) -> Result<Self, ParamError> {
         finite("preisach.strain_min", params.strain_min)?;
         finite("preisach.strain_max", params.strain_max)?;
-        if !(params.strain_max > params.strain_min) {
+        if params.strain_max <= params.strain_min {
             return Err(ParamError::new(
                 "preisach.strain_max",
                 params.strain_max,

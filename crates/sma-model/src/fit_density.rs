@@ -313,7 +313,7 @@ fn auto_plane(temps: &[f64], strains: &[f64]) -> Option<(f64, f64)> {
     }
     let t_min = temps.iter().copied().fold(f64::INFINITY, f64::min);
     let t_max = temps.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    if !(hi > lo) {
+    if hi.is_nan() || lo.is_nan() || hi <= lo {
         return None;
     }
     let margin = 0.2 * (hi - lo) + 2.0;
@@ -414,7 +414,7 @@ pub fn fit_density(
     let lo_s = strains.iter().copied().fold(f64::INFINITY, f64::min);
     let hi_s = strains.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let range = hi_s - lo_s;
-    if !(range > 1e-5) {
+    if range.is_nan() || range <= 1e-5 {
         return Err(FitError::NotIdentifiable {
             parameter: "density.cells",
             reason: "the strain never changes",
@@ -526,7 +526,7 @@ pub fn fit_density(
         cells[k] = y[1 + k] * z[k] / z_ref * range;
     }
     let span: f64 = cells.iter().sum();
-    if !(span > 1e-6) {
+    if span.is_nan() || span <= 1e-6 {
         return Err(FitError::NotIdentifiable {
             parameter: "density.cells",
             reason: "no hysteron switches in the data",

@@ -433,7 +433,7 @@ impl PreisachPlane {
                 total += w * v;
             }
         }
-        if !(total > 0.0) {
+        if total.is_nan() || total <= 0.0 {
             return Err(ParamError::new(
                 "preisach.density",
                 total,
