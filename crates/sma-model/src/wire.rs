@@ -142,6 +142,11 @@ pub struct Wire<H> {
     thermal: ThermalModel,
     hysteresis: H,
     temperature_c: f64,
+    /// dξ/dT of the last integration step, signed by its direction
+    /// (negative: cooling), carried from hold to hold so that a hold cut
+    /// into many short ones integrates as one.
+    #[cfg_attr(feature = "serde", serde(default))]
+    phase_slope_per_c: f64,
     time_s: f64,
     voltage_v: f64,
 }
@@ -166,6 +171,7 @@ impl<H: Hysteresis> Wire<H> {
         Ok(Self {
             thermal: params.thermal(),
             temperature_c: hysteresis.temperature_c() + physics.transformation_shift_c(),
+            phase_slope_per_c: 0.0,
             params,
             physics,
             hysteresis,
@@ -247,8 +253,21 @@ impl<H: Hysteresis> Wire<H> {
         let shift = self.physics.transformation_shift_c();
         let mut t = self.temperature_c;
         let mut x = self.hysteresis.phase_fraction();
-        // dξ/dT along the move (≥ 0 both ways), from the last step.
-        let mut slope = 0.0;
+        // dξ/dT along the move (≥ 0 both ways), from the last step; a move
+        // that reverses starts flat (a branch leaves a reversal flat).
+        let first_gap = self.physics.ambient_c(self.params.ambient_c, start_s)
+            + voltage_v * voltage_v
+                / self.physics.resistance_ohm(self.params.resistance_ohm, x, t)
+                / g
+            - t;
+        // The carried slope is signed by the direction of its move.
+        let carried = self.phase_slope_per_c;
+        let mut slope = if (first_gap >= 0.0) == (carried >= 0.0) {
+            carried.abs()
+        } else {
+            0.0
+        };
+        let mut heating = first_gap >= 0.0;
         let mut elapsed = 0.0;
         // Each pass either ends the hold, settles, or moves at least 1e-3 °C
         // or one drift step towards a steady state: bounded, but guarded.
@@ -309,6 +328,7 @@ impl<H: Hysteresis> Wire<H> {
             let moved = t_new - t;
             if moved.abs() > 1e-12 {
                 slope = ((x_new - x) / moved).max(0.0);
+                heating = moved > 0.0;
             }
             // The time the step took, with the latent heat it absorbed.
             let tau_true = (c + latent_j * slope) / g;
@@ -323,6 +343,7 @@ impl<H: Hysteresis> Wire<H> {
             x = x_new;
         }
         self.temperature_c = t;
+        self.phase_slope_per_c = if heating { slope } else { -slope };
     }
 
     /// The thermal model.
@@ -341,6 +362,7 @@ impl<H: Hysteresis> Wire<H> {
         self.hysteresis
             .reset_martensite(temperature_c - self.physics.transformation_shift_c());
         self.temperature_c = temperature_c;
+        self.phase_slope_per_c = 0.0;
         self.voltage_v = 0.0;
         self.state()
     }
@@ -351,6 +373,7 @@ impl<H: Hysteresis> Wire<H> {
         self.hysteresis
             .reset_austenite(temperature_c - self.physics.transformation_shift_c());
         self.temperature_c = temperature_c;
+        self.phase_slope_per_c = 0.0;
         self.voltage_v = 0.0;
         self.state()
     }

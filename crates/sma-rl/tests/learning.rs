@@ -340,3 +340,90 @@ proptest! {
         prop_assert!(((nodes[i] - x).abs() - best).abs() < 1e-12);
     }
 }
+
+/// A table policy alone: 1-NN lookup and the cycle guard, no closed loop
+/// (what `sma test` ran before [`sma_rl::lookup::Approach`]).
+struct TableOnly<'p> {
+    policy: &'p Policy,
+    guard: sma_rl::lookup::CycleGuard,
+}
+
+impl sma_rl::eval::Controller for TableOnly<'_> {
+    fn name(&self) -> &'static str {
+        "table"
+    }
+    fn begin(
+        &mut self,
+        _goal: f64,
+        _obs: &sma_rl::plant::Observation,
+        _h: &sma_rl::lookup::History,
+    ) {
+        self.guard.reset();
+    }
+    fn act(
+        &mut self,
+        obs: &sma_rl::plant::Observation,
+        h: &sma_rl::lookup::History,
+        goal: f64,
+    ) -> f64 {
+        let input = sma_rl::lookup::PolicyInput {
+            strain: obs.strain,
+            second: obs.voltage_v,
+            heating: h.heating,
+            major: h.major,
+            goal,
+        };
+        self.guard.voltage(&self.policy.as_ref(), &input, h, 2.8)
+    }
+}
+
+#[test]
+fn the_closed_loop_reaches_goals_on_a_wire_that_is_not_the_model() {
+    // Learned on the default tanh model; tested on the Dynalloy preset: a
+    // skewed Preisach wire, more resistive when actuated, with latent heat,
+    // a drifting coolant, a stress shift and sensor noise.
+    let cfg = LearnConfig {
+        episodes: 60_000,
+        ..LearnConfig::default()
+    };
+    let (_, policy) = trained(&cfg, None);
+    let rig = || {
+        let preset = sma_model::RigPreset::Dynalloy;
+        let c = preset.config();
+        SimulatedPlant::new(
+            &c,
+            preset.hysteresis(c.wire.ambient_c).expect("preset"),
+            15.0,
+            SensorNoise {
+                strain_sigma: 5e-5,
+                temperature_sigma_c: 0.5,
+            },
+            3,
+        )
+        .expect("valid")
+    };
+    let cases = random_cases(150, GOAL_RANGE, &[Branch::Heating, Branch::Cooling], 77);
+    let mut closed = PolicyController::new(&policy);
+    let report = evaluate(&mut rig(), &mut closed, &cases, 0.0005, 30, &mut Quiet).expect("sim");
+    let mut open = TableOnly {
+        policy: &policy,
+        guard: sma_rl::lookup::CycleGuard::new(),
+    };
+    let table = evaluate(&mut rig(), &mut open, &cases, 0.0005, 30, &mut Quiet).expect("sim");
+    assert!(
+        report.success_rate >= 0.99,
+        "closed loop: {} within ±0.05 %",
+        report.success_rate
+    );
+    assert!(
+        report.max_actions < 30,
+        "a case ran to the action limit (max {})",
+        report.max_actions
+    );
+    assert!(
+        table.success_rate < report.success_rate - 0.05,
+        "the table alone: {} vs closed loop {}",
+        table.success_rate,
+        report.success_rate
+    );
+}
