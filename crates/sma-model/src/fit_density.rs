@@ -745,8 +745,10 @@ mod tests {
                 .copied()
                 .zip(data.iter().map(|p| p.1))
                 .collect();
-            let tanh = fit_tanh(&filtered).expect("tanh fits");
-            let model = simulate_tanh(&tanh.params, &fit.temperatures_c);
+            let temps: Vec<f64> = filtered.iter().map(|p| p.0).collect();
+            let dirs = crate::fit::directions_from_temperatures(&temps);
+            let tanh = fit_tanh(&filtered, &dirs).expect("tanh fits");
+            let model = simulate_tanh(&tanh.params, &fit.temperatures_c, true);
             let strains: Vec<f64> = data.iter().map(|p| p.1).collect();
             let tanh_rms = rms(&model, &strains);
             let off = model

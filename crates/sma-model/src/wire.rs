@@ -257,7 +257,9 @@ impl<H: Hysteresis> Wire<H> {
         // that reverses starts flat (a branch leaves a reversal flat).
         let first_gap = self.physics.ambient_c(self.params.ambient_c, start_s)
             + voltage_v * voltage_v
-                / self.physics.resistance_ohm(self.params.resistance_ohm, x, t)
+                / self
+                    .physics
+                    .resistance_ohm(self.params.resistance_ohm, x, t)
                 / g
             - t;
         // The carried slope is signed by the direction of its move.

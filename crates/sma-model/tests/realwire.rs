@@ -33,7 +33,10 @@ fn ideal_physics_is_the_exact_thesis_step() {
     .expect("valid");
     b.reset_martensite(21.0);
     for v in [1.9, 2.8, 1.2, 0.0, 2.05] {
-        assert_eq!(a.hold(v, 15.0).expect("hold"), b.hold(v, 15.0).expect("hold"));
+        assert_eq!(
+            a.hold(v, 15.0).expect("hold"),
+            b.hold(v, 15.0).expect("hold")
+        );
     }
 }
 
@@ -51,7 +54,10 @@ fn latent_heat_slows_the_transformation_and_keeps_the_steady_state() {
     );
     let a = ideal.hold(2.4, 30.0).expect("hold");
     let b = real.hold(2.4, 30.0).expect("hold");
-    assert!((a.temperature_c - b.temperature_c).abs() < 1e-3, "{a:?} vs {b:?}");
+    assert!(
+        (a.temperature_c - b.temperature_c).abs() < 1e-3,
+        "{a:?} vs {b:?}"
+    );
     assert!((a.strain - b.strain).abs() < 1e-5, "{a:?} vs {b:?}");
 }
 
@@ -71,9 +77,8 @@ fn the_heat_balance_holds_over_a_hold_through_the_transformation() {
     for _ in 0..(6.0 / dt) as usize {
         let s = w.hold(v, dt).expect("hold");
         let mid_t = 0.5 * (s.temperature_c + last.temperature_c);
-        heat_in += (v * v / th.resistance_ohm
-            - th.conductance_w_per_k * (mid_t - p.ambient_c))
-            * dt;
+        heat_in +=
+            (v * v / th.resistance_ohm - th.conductance_w_per_k * (mid_t - p.ambient_c)) * dt;
         last = s;
     }
     let stored = th.heat_capacity_j_per_k * (last.temperature_c - start.temperature_c)
@@ -179,14 +184,21 @@ fn a_density_plane_refuses_negative_mass_and_has_monotone_branches() {
         .expect_err("negative");
     assert_eq!(e.key, "preisach.density");
     let plane = PreisachPlane::from_density(20.0, 90.0, |a, b| {
-        if a - b > 5.0 && a - b < 30.0 { 1.0 } else { 0.0 }
+        if a - b > 5.0 && a - b < 30.0 {
+            1.0
+        } else {
+            0.0
+        }
     })
     .expect("valid");
     let mut last = (0.0, 0.0);
     for i in 0..=140 {
         let t = 20.0 + 0.5 * i as f64;
         let (h, c) = (plane.heating_fraction(t), plane.cooling_fraction(t));
-        assert!(h >= last.0 - 1e-12 && c >= last.1 - 1e-12, "monotone at {t}");
+        assert!(
+            h >= last.0 - 1e-12 && c >= last.1 - 1e-12,
+            "monotone at {t}"
+        );
         assert!(h <= c + 1e-12, "heating below cooling at {t}");
         last = (h, c);
     }

@@ -12,8 +12,10 @@
 //!    learn and test again, until the rig test meets the target or the
 //!    rig-time budget is spent. The best policy tested is the result.
 //!
-//! Rig time is the device's own clock, from the first sample to the last;
-//! no hold starts that could end past `--budget-s`. Everything goes into
+//! Rig time is the device's own clock during each phase on the rig (the
+//! record, each test: holds and the link's latency between them); the
+//! host's fitting and learning in between, with the wire at rest at 0 V,
+//! is not counted. No hold starts that could end past `--budget-s`. Everything goes into
 //! one MCAP log; a state file in the work directory makes the session
 //! resumable after Ctrl-C (`--resume`).
 
@@ -39,7 +41,9 @@ use crate::output::write_json;
 /// test on the rig, refit from all rig data, until the rig test meets the
 /// target or the rig-time budget is spent.
 ///
-/// Rig time is device time (the device's clock), never more than
+/// Rig time is device time (the device's clock) spent on the rig: holds
+/// and the link's latency between them, not the host's fitting and
+/// learning in between (the wire rests at 0 V then); never more than
 /// `--budget-s`. Progress shows rig time used, the budget, the iteration
 /// and the success measured on the rig. Ctrl-C stops at the end of the
 /// current hold with 0 V; `--resume` continues from the work directory
@@ -75,8 +79,10 @@ pub struct AdaptArgs {
     /// Duration of each action, s.
     #[arg(long, default_value_t = 15.0, value_name = "S")]
     hold: f64,
-    /// Sampling period within the record's holds, s.
-    #[arg(long, default_value_t = 1.0, value_name = "S")]
+    /// Sampling period within the record's holds, s. Each sample is a
+    /// request, and on a time-scaled virtual device the link's latency runs
+    /// on its clock too, so finer sampling costs rig time there.
+    #[arg(long, default_value_t = 5.0, value_name = "S")]
     sample: f64,
     /// Rig test cases per iteration (chained goals).
     #[arg(long, default_value_t = 20, value_name = "N")]
@@ -190,6 +196,8 @@ struct Rig<'a> {
     bar: Option<indicatif::ProgressBar>,
     /// A hold that would have run past the budget was refused.
     spent: bool,
+    /// Device time and rig time used at this process's first sample.
+    anchor: Option<(f64, f64)>,
 }
 
 /// Why a rig session ended early.
@@ -205,8 +213,15 @@ enum RigError {
 
 impl Rig<'_> {
     fn note(&mut self, o: &Observation) -> Result<(), CliError> {
-        let start = *self.state.start_s.get_or_insert(o.time_s);
-        self.state.rig_time_s = self.state.rig_time_s.max(o.time_s - start);
+        // Rig time counts the device time of each phase on the rig (the
+        // record, each test: holds and the link's latency between them),
+        // from the phase's first sample on, added to what earlier phases
+        // and sessions used. The host's fitting and learning in between,
+        // with the wire resting at 0 V, is not rig time (on a time-scaled
+        // virtual device it would be thousands of device seconds).
+        self.state.start_s.get_or_insert(o.time_s);
+        let (t0, used0) = *self.anchor.get_or_insert((o.time_s, self.state.rig_time_s));
+        self.state.rig_time_s = self.state.rig_time_s.max(used0 + (o.time_s - t0).max(0.0));
         self.state
             .rows
             .push([o.time_s, o.voltage_v, o.temperature_c, o.strain]);
@@ -453,7 +468,6 @@ pub fn run(cfg: &ModelConfig, args: &AdaptArgs) -> Result<(), CliError> {
             iterations: Vec::new(),
         }
     };
-    std::fs::create_dir_all(&dir).map_err(|e| CliError::io(dir.display().to_string(), e))?;
     let record_s = forc_plan(cfg.supply.max_voltage_v).len() as f64 * args.hold;
     if !state.recorded && record_s > args.budget_s {
         return Err(usage(format!(
@@ -461,6 +475,7 @@ pub fn run(cfg: &ModelConfig, args: &AdaptArgs) -> Result<(), CliError> {
             args.budget_s
         )));
     }
+    std::fs::create_dir_all(&dir).map_err(|e| CliError::io(dir.display().to_string(), e))?;
     let plant = AnyPlant::open(cfg, &args.port, args.hold, Default::default(), args.seed)?;
     let log = args
         .log
@@ -477,6 +492,7 @@ pub fn run(cfg: &ModelConfig, args: &AdaptArgs) -> Result<(), CliError> {
         length_mm,
         bar,
         spent: false,
+        anchor: None,
     };
     let outcome = session(cfg, args, &dir, &mut rig, tol);
     rig.plant.rest();
@@ -595,6 +611,7 @@ fn session(
             plan.len() as f64 * args.hold,
             rig.state.rig
         )?;
+        rig.anchor = None;
         rig.observe().map_err(plant_err)?;
         let n = (args.hold / args.sample - 1e-9).ceil().max(1.0) as usize;
         for &v in &plan {
@@ -603,11 +620,25 @@ fn session(
                     save_state(dir, rig.state)?;
                     return Err(CliError::Interrupted);
                 }
-                rig.hold_for(v, args.hold / n as f64).map_err(plant_err)?;
+                match rig.hold_for(v, args.hold / n as f64) {
+                    Ok(_) => {}
+                    Err(RigError::Budget) => {
+                        save_state(dir, rig.state)?;
+                        return Err(usage(format!(
+                            "--budget-s {}: spent during the record ({} of {} holds; the link's \
+                             latency runs on the device clock too): give more, or a coarser --sample",
+                            args.budget_s,
+                            rig.state.record_holds,
+                            plan.len()
+                        )));
+                    }
+                    Err(e) => return Err(plant_err(e)),
+                }
             }
             rig.state.record_holds += 1;
         }
         rig.state.recorded = true;
+        rig.plant.rest();
         save_state(dir, rig.state)?;
     }
     let mut rng = Rng::new(args.seed ^ 0xada9_7000);
@@ -671,6 +702,8 @@ fn session(
             })
             .collect();
         let mut controller = PolicyController::new(&policy);
+        // A new phase on the rig: rig time counts from its first sample.
+        rig.anchor = None;
         let mut log = rig.log.take();
         let (report, error) = {
             let mut observer = Cases {
@@ -681,6 +714,9 @@ fn session(
             evaluate_chained(rig, &mut controller, &cases, tol, 30, &mut observer)
         };
         rig.log = log;
+        // The wire rests at 0 V while the host fits and learns: a device's
+        // watchdog would trip on a voltage left on through a silent host.
+        rig.plant.rest();
         let cut = match error {
             None => None,
             Some(RigError::Budget) => Some(CliError::Usage("budget".into())),

@@ -172,7 +172,18 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
             c
         }
     };
-    let mut plant = AnyPlant::open(cfg, &args.port, args.hold, args.noise.noise()?, args.seed)?;
+    // On a device the host's model of the wire (its guesses when reaching
+    // initial states, its strain range, the resistance for energy) is the
+    // one the policy was learned on, a fitted one after `sma fit` or `sma
+    // adapt`, unless `--config` names another; the sensors are the config's.
+    let host = match (&policy, args.port.port.is_some()) {
+        (Some(p), true) if *cfg == ModelConfig::default() => ModelConfig {
+            sensors: cfg.sensors,
+            ..p.metadata.model
+        },
+        _ => *cfg,
+    };
+    let mut plant = AnyPlant::open(&host, &args.port, args.hold, args.noise.noise()?, args.seed)?;
     let mut pid;
     let mut inverse;
     let mut by_policy;
