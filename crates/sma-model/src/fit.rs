@@ -29,7 +29,7 @@
 //! Each refuses data that cannot determine a constant (no transformation in
 //! one direction, no transient) instead of returning a confident wrong
 //! number, and refuses a constant outside its physical range
-//! ([`RANGES`](crate::RANGES)) by key.
+//! ([`RANGES`]) by key.
 //!
 //! Heating and cooling are decided from the commanded voltages
 //! ([`directions_from_voltages`]: a hold whose voltage is above the previous

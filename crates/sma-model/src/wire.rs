@@ -119,7 +119,7 @@ pub struct WireState {
 /// hysteresis update: the temperature moves monotonically during a hold and
 /// the hysteresis is rate-independent, so no sub-steps are needed. With them
 /// a hold is integrated in sub-steps of at most
-/// [`MAX_STEP_C`](crate::physics::MAX_STEP_C). [`hold_sampled`](Self::hold_sampled)
+/// [`MAX_STEP_C`]. [`hold_sampled`](Self::hold_sampled)
 /// gives the same end state (up to that integration) with intermediate
 /// samples for logging.
 ///

@@ -77,7 +77,7 @@ pub struct SimArgs {
     #[arg(long, default_value_t = 8, value_name = "N", requires = "plan")]
     plan_steps: usize,
     /// Hysteresis model [default: density when the configuration has a
-    /// [density] section, else tanh].
+    /// `[density]` section, else tanh].
     #[arg(long, value_enum)]
     model: Option<ModelKind>,
     /// Initial state of a sweep: full martensite (as if heated from cold to the
