@@ -223,6 +223,114 @@ impl<H: Hysteresis> Wire<H> {
             .then(|| libm::sqrt(rise * r * self.thermal.conductance_w_per_k))
     }
 
+    /// The temperatures a supply of `max_voltage_v` can hold the wire
+    /// between whatever its phase and whenever, °C: the coolant at its
+    /// warmest (the mean plus the drift amplitude), and the steady state at
+    /// the supply limit with the wire's highest resistance (martensitic or
+    /// austenitic, whichever is higher) and the coolant at its coldest. The
+    /// upper end is never below the lower one.
+    ///
+    /// Without `[physics]` effects this is the coolant temperature and
+    /// [`ThermalModel::steady_state_c`] at the supply limit, to the bit.
+    pub fn temperature_span_c(&self, max_voltage_v: f64) -> (f64, f64) {
+        let drift = self.physics.ambient_drift_c.abs();
+        let (warmest, coldest) = (self.params.ambient_c + drift, self.params.ambient_c - drift);
+        let phase = if self.physics.austenite_resistance_ratio >= 1.0 {
+            1.0
+        } else {
+            0.0
+        };
+        let r = |t: f64| {
+            self.physics
+                .resistance_ohm(self.params.resistance_ohm, phase, t)
+        };
+        let g = self.thermal.conductance_w_per_k;
+        let v2 = max_voltage_v * max_voltage_v;
+        let hot = if self.physics.resistance_tc_per_c == 0.0 {
+            coldest + v2 / r(coldest) / g
+        } else {
+            // T − T∞ = V² / (R(T) h A); the resistance never falls below 1 %
+            // of its value, which bounds the root from above.
+            let excess = |t: f64| (t - coldest) * r(t) * g - v2;
+            let (mut a, mut b) = (
+                coldest,
+                coldest + v2 / (0.01 * self.params.resistance_ohm * g),
+            );
+            for _ in 0..60 {
+                let m = 0.5 * (a + b);
+                if excess(m) < 0.0 {
+                    a = m;
+                } else {
+                    b = m;
+                }
+            }
+            0.5 * (a + b)
+        };
+        (warmest, hot.max(warmest))
+    }
+
+    /// The strains `(low, high)` the major heating (`heating`) or cooling
+    /// branch passes through over [`temperature_span_c`](Self::temperature_span_c):
+    /// what heating from full martensite, or cooling from full austenite,
+    /// reaches with a supply of `max_voltage_v`.
+    pub fn branch_strain_range(&self, heating: bool, max_voltage_v: f64) -> (f64, f64) {
+        let (cold, hot) = self.temperature_span_c(max_voltage_v);
+        let (a, b) = (
+            self.major_strain(heating, cold),
+            self.major_strain(heating, hot),
+        );
+        (a.min(b), a.max(b))
+    }
+
+    /// The strains `(low, high)` reached on *both* major branches with a
+    /// supply of `max_voltage_v`: the intersection of the two
+    /// [`branch_strain_range`](Self::branch_strain_range)s. `low > high`
+    /// when the branches share no strain (a supply too weak to transform
+    /// the wire).
+    ///
+    /// ```
+    /// use sma_model::{TanhHysteresis, TanhParams, Wire, WireParams};
+    ///
+    /// let p = WireParams::default();
+    /// let wire = Wire::new(p, TanhHysteresis::<16>::new(TanhParams::default(), p.ambient_c))?;
+    /// let (lo, hi) = wire.reachable_strain(2.8);
+    /// assert!(lo < 0.001 && hi > 0.0325); // the thesis' 0.1–3.2 % goals and more
+    /// let (_, weak) = wire.reachable_strain(2.0);
+    /// assert!(weak < 0.03); // a weaker supply does not finish the transformation
+    /// # Ok::<(), sma_model::ParamError>(())
+    /// ```
+    pub fn reachable_strain(&self, max_voltage_v: f64) -> (f64, f64) {
+        let (hl, hh) = self.branch_strain_range(true, max_voltage_v);
+        let (cl, ch) = self.branch_strain_range(false, max_voltage_v);
+        (hl.max(cl), hh.min(ch))
+    }
+
+    /// Places the wire at `temperature_c` as a hold that settled there
+    /// leaves it: the temperature moves there in one monotone step (one
+    /// hysteresis update, so the wire follows its branch as it would along
+    /// the way), the voltage is the one whose steady state that is at the
+    /// phase it arrives in ([`steady_voltage_v`](Self::steady_voltage_v),
+    /// at most `max_voltage_v`), and the clock advances by `duration_s`.
+    ///
+    /// For initial states: the end of a long hold without integrating the
+    /// way there (which with `[physics]` effects takes many sub-steps).
+    pub fn settle_at(
+        &mut self,
+        temperature_c: f64,
+        max_voltage_v: f64,
+        duration_s: f64,
+    ) -> Result<WireState, ParamError> {
+        finite("temperature_c", temperature_c)?;
+        ThermalModel::check_hold(max_voltage_v, duration_s)?;
+        self.set_temperature(temperature_c);
+        self.time_s += duration_s;
+        self.voltage_v = self
+            .steady_voltage_v(temperature_c, self.hysteresis.phase_fraction())
+            .unwrap_or(0.0)
+            .min(max_voltage_v);
+        Ok(self.state())
+    }
+
     fn set_temperature(&mut self, temperature_c: f64) {
         if temperature_c.is_finite() {
             self.temperature_c = temperature_c;
@@ -318,7 +426,8 @@ impl<H: Hysteresis> Wire<H> {
             }
             let step = gap.signum() * max_step.min(0.5 * gap.abs());
             let tau = (c + latent_j * slope) / g;
-            let need_s = tau * libm::log(gap / (gap - step));
+            let ln_step = libm::log(gap / (gap - step));
+            let need_s = tau * ln_step;
             let last = need_s >= remaining;
             let t_new = if last {
                 t + gap * (1.0 - libm::exp(-remaining / tau))
@@ -332,15 +441,26 @@ impl<H: Hysteresis> Wire<H> {
                 slope = ((x_new - x) / moved).max(0.0);
                 heating = moved > 0.0;
             }
-            // The time the step took, with the latent heat it absorbed.
-            let tau_true = (c + latent_j * slope) / g;
-            let took = tau_true * libm::log(gap / (gap - moved));
             // The hold's last step ends it; no Zeno chase of the remainder.
-            elapsed += if last || !took.is_finite() {
-                remaining
+            if last {
+                elapsed += remaining;
             } else {
-                took.min(remaining)
-            };
+                // The time the step took, with the latent heat it absorbed
+                // (the logarithm is the one above when the step moved as
+                // planned, which it does but for rounding).
+                let tau_true = (c + latent_j * slope) / g;
+                let ln_moved = if moved == step {
+                    ln_step
+                } else {
+                    libm::log(gap / (gap - moved))
+                };
+                let took = tau_true * ln_moved;
+                elapsed += if took.is_finite() {
+                    took.min(remaining)
+                } else {
+                    remaining
+                };
+            }
             t = t_new;
             x = x_new;
         }
