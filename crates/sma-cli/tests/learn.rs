@@ -268,3 +268,111 @@ fn bad_input_is_refused_with_the_value() {
     );
     refused(&dir, &["test", "--policy", "none.json"], &["none.json"]);
 }
+
+/// A wire whose supply cannot finish the transformation (2.2 V instead of
+/// the thesis' 2.8 V) learns anyway, in the range it reaches, says so, and
+/// its policy is tested inside it; a goal beyond it is a usage error that
+/// names it.
+#[test]
+fn a_wire_that_reaches_less_learns_the_goals_it_reaches() {
+    let dir = workdir("weak");
+    let config = ok(&sma(&dir, &["config"]));
+    assert!(config.contains("max_voltage_v = 2.8"), "{config}");
+    std::fs::write(
+        dir.join("weak.toml"),
+        config.replace("max_voltage_v = 2.8", "max_voltage_v = 2.2"),
+    )
+    .expect("write");
+    let weak = |args: &[&str]| {
+        let mut all = vec!["--config", "weak.toml"];
+        all.extend_from_slice(args);
+        sma(&dir, &all)
+    };
+    let out = ok(&weak(&[
+        "learn",
+        "--episodes",
+        "20000",
+        "--eval-cases",
+        "100",
+        "--json",
+        "learn.json",
+    ]));
+    assert!(out.contains("goals narrowed to 0.10–"), "{out}");
+    assert!(out.contains("the wire does not reach 3.20 %"), "{out}");
+    let summary = json(&dir.join("learn.json"));
+    assert_eq!(summary["narrowed"], true, "{summary}");
+    let range = summary["goal_range_pct"].as_array().expect("range").clone();
+    let (lo, hi) = (range[0].as_f64().unwrap(), range[1].as_f64().unwrap());
+    assert!(lo == 0.1 && hi > 2.5 && hi < 3.1, "{lo}–{hi}");
+    assert!(
+        summary["eval_success_rate"].as_f64().unwrap() >= 0.95,
+        "{summary}"
+    );
+    let policy = json(&dir.join("policy.json"));
+    let stored = policy["metadata"]["goal_range"].as_array().expect("stored");
+    assert!(
+        (stored[1].as_f64().unwrap() * 100.0 - hi).abs() < 1e-3,
+        "{stored:?}"
+    );
+    let goals = policy["goal_nodes"].as_array().expect("goal nodes");
+    assert!(goals.last().unwrap().as_f64().unwrap() * 100.0 <= hi + 1e-9);
+    // `sma test` draws its cases in the policy's range by default.
+    ok(&weak(&["test", "--cases", "100", "--json", "test.json"]));
+    let report = json(&dir.join("test.json"));
+    assert!(report["success_rate"].as_f64().unwrap() >= 0.95, "{report}");
+    for case in report["cases"].as_array().expect("cases") {
+        for key in ["goal_pct", "initial_pct"] {
+            let v = case[key].as_f64().unwrap();
+            assert!(v >= lo && v <= hi, "{key} {v} outside {lo}–{hi}");
+        }
+    }
+    // Beyond what the wire reaches: exit 2, naming the value.
+    refused(
+        &dir,
+        &[
+            "--config",
+            "weak.toml",
+            "learn",
+            "--goals",
+            "1,3.15",
+            "--episodes",
+            "10",
+        ],
+        &["--goals", "value 2", "3.15 %", "supply.max_voltage_v"],
+    );
+    refused(
+        &dir,
+        &[
+            "--config",
+            "weak.toml",
+            "test",
+            "--goals",
+            "3.15",
+            "--initial",
+            "1",
+        ],
+        &["--goals", "value 1", "3.15 %"],
+    );
+    refused(
+        &dir,
+        &["--config", "weak.toml", "test", "--initial", "0.5,3.15"],
+        &["--initial", "value 2", "3.15 %"],
+    );
+    // The thesis' wire reaches all of the default range: nothing narrowed.
+    let out = ok(&sma(
+        &dir,
+        &[
+            "learn",
+            "--episodes",
+            "200",
+            "--eval-cases",
+            "0",
+            "--out",
+            "full.json",
+            "--json",
+            "full.sum.json",
+        ],
+    ));
+    assert!(!out.contains("narrowed"), "{out}");
+    assert_eq!(json(&dir.join("full.sum.json"))["goal_range_pct"][1], 3.2);
+}

@@ -323,6 +323,8 @@ impl<H: Hysteresis> Wire<H> {
         finite("temperature_c", temperature_c)?;
         ThermalModel::check_hold(max_voltage_v, duration_s)?;
         self.set_temperature(temperature_c);
+        // Settled: the next hold starts as from rest (a reset does the same).
+        self.phase_slope_per_c = 0.0;
         self.time_s += duration_s;
         self.voltage_v = self
             .steady_voltage_v(temperature_c, self.hysteresis.phase_fraction())

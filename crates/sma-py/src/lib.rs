@@ -839,6 +839,15 @@ impl PyPolicy {
         self.inner.metadata.tolerance_pct
     }
 
+    /// The goal range it was learned for, `(low, high)`, % strain: 0.1–3.2 %
+    /// narrowed to what the wire reaches on both branches (0.1–3.2 % for a
+    /// file of an older `sma`). `evaluate` draws its random cases in it.
+    #[getter]
+    fn goal_range_pct(&self) -> (f64, f64) {
+        let (lo, hi) = self.inner.metadata.learned_goal_range();
+        (lo * 100.0, hi * 100.0)
+    }
+
     fn __repr__(&self) -> String {
         let p = &self.inner;
         format!(
@@ -875,6 +884,17 @@ fn toml_config(text: &str) -> Result<ModelConfig, String> {
     toml::from_str(text).map_err(|e| e.to_string())
 }
 
+/// A refused goal range or list, naming the argument (`goals_pct`,
+/// `initial_pct`).
+fn goal_error(e: sma_rl::goals::GoalError) -> PyErr {
+    match &e {
+        sma_rl::goals::GoalError::Unreachable { list, .. } => {
+            PyValueError::new_err(format!("{list}_pct: {e}"))
+        }
+        _ => PyValueError::new_err(e.to_string()),
+    }
+}
+
 fn sim_plant(
     cfg: &ModelConfig,
     seed: u64,
@@ -891,7 +911,9 @@ fn sim_plant(
 
 /// Learns a policy on the simulated wire, as `sma learn` does (without the
 /// GIL), and returns it. `config` is a dict of `sma config` keys or a TOML
-/// path; `goals_pct` a list of goals (default: any goal in 0.1–3.2 %).
+/// path; `goals_pct` a list of goals (default: any goal in 0.1–3.2 %,
+/// narrowed to what the wire reaches on both branches, as the policy's
+/// `goal_range_pct` says).
 #[pyfunction]
 #[pyo3(signature = (config = None, episodes = 1_000_000, tolerance_pct = 0.05, goals_pct = None, seed = 1, max_actions = 30))]
 fn learn(
@@ -904,7 +926,7 @@ fn learn(
     max_actions: u32,
 ) -> PyResult<PyPolicy> {
     use sma_rl::learn::{LearnConfig, QTable, Silent};
-    use sma_rl::space::{Discretisation, GOAL_RANGE, Space};
+    use sma_rl::space::{GOAL_RANGE, Space};
     let cfg = config_arg(config)?;
     if !(tolerance_pct.is_finite() && tolerance_pct > 0.0 && tolerance_pct < 3.3) {
         return Err(PyValueError::new_err(format!(
@@ -941,14 +963,18 @@ fn learn(
         max_actions,
         ..LearnConfig::default()
     };
-    let disc = Discretisation::new(
-        Space::VoltageStrain,
-        cfg.supply.max_voltage_v,
-        (cfg.preisach.strain_min, cfg.preisach.strain_max),
-        tol,
-        goals.as_deref(),
-    );
     let mut plant = sim_plant(&cfg, seed)?;
+    // The goals this wire reaches, as `sma learn` narrows them.
+    let goal_range = sma_rl::goals::GoalRange::of_plant(&plant, GOAL_RANGE).map_err(goal_error)?;
+    let disc = goal_range
+        .grids(
+            Space::VoltageStrain,
+            cfg.supply.max_voltage_v,
+            (cfg.preisach.strain_min, cfg.preisach.strain_max),
+            tol,
+            goals.as_deref(),
+        )
+        .map_err(goal_error)?;
     let policy = py.detach(|| {
         let mut table = QTable::new(disc, ((1.0 + run.gamma) / 2.0) as f32);
         let outcome = sma_rl::learn::learn(&mut plant, &mut table, &run, &mut Silent)
@@ -962,6 +988,7 @@ fn learn(
             plant_actions: outcome.plant_actions,
             hold_s: 15.0,
             model: cfg,
+            goal_range: Some([goal_range.range.0, goal_range.range.1]),
         };
         Ok::<_, String>(sma_rl::policy::Policy::from_table(&table, 1, meta))
     });
@@ -988,7 +1015,7 @@ fn evaluate<'py>(
     config: Option<&Bound<'py, PyAny>>,
     max_actions: u32,
 ) -> PyResult<Bound<'py, PyAny>> {
-    use sma_rl::eval::{PolicyController, Quiet, grid_cases, random_cases};
+    use sma_rl::eval::{PolicyController, Quiet};
     use sma_rl::plant::Branch;
     let cfg = config_arg(config)?;
     let branches: &[Branch] = match branch {
@@ -1027,22 +1054,13 @@ fn evaluate<'py>(
         frac("goals_pct", goals_pct)?,
         frac("initial_pct", initial_pct)?,
     );
-    let list = match (&goals, &initial) {
-        (Some(g), Some(i)) => grid_cases(g, i, branches),
-        _ => {
-            let mut c = random_cases(cases, sma_rl::space::GOAL_RANGE, branches, seed);
-            for (k, case) in c.iter_mut().enumerate() {
-                if let Some(g) = &goals {
-                    case.goal = g[k % g.len()];
-                }
-                if let Some(i) = &initial {
-                    case.initial = i[k % i.len()];
-                }
-            }
-            c
-        }
-    };
     let mut plant = sim_plant(&cfg, seed)?;
+    // Random cases in the policy's goal range within what this wire
+    // reaches, as `sma test` draws them; listed strains must be reached.
+    let list =
+        sma_rl::goals::GoalRange::of_plant(&plant, policy.inner.metadata.learned_goal_range())
+            .and_then(|r| r.cases(cases, branches, seed, goals.as_deref(), initial.as_deref()))
+            .map_err(goal_error)?;
     let inner = &policy.inner;
     let report = py.detach(|| {
         let mut controller = PolicyController::new(inner);

@@ -15,6 +15,8 @@ pub mod baselines;
 #[cfg(feature = "std")]
 pub mod eval;
 #[cfg(feature = "std")]
+pub mod goals;
+#[cfg(feature = "std")]
 pub mod learn;
 #[cfg(feature = "std")]
 pub mod plan;

@@ -77,6 +77,16 @@ pub trait Plant {
     /// Holds spent reaching initial states so far.
     fn reset_actions(&self) -> u64;
 
+    /// The strains `(low, high)` that [`reach`](Self::reach) reaches on both
+    /// branches, between the coolant temperature and the steady state at the
+    /// supply limit, where the plant knows them (a simulation); `None` for a
+    /// plant that does not (a rig finds out as it goes). `low > high` when no
+    /// strain is reached on both. See [`crate::goals`] for what sessions do
+    /// with it.
+    fn reachable_range(&self) -> Option<(f64, f64)> {
+        None
+    }
+
     /// The true strain, where the plant knows it (a simulation); a real rig
     /// only has its measurement.
     fn true_strain(&self) -> Option<f64> {
@@ -239,55 +249,48 @@ impl<H: Hysteresis> Plant for SimulatedPlant<H> {
     }
 
     fn reach(&mut self, branch: Branch, strain: f64) -> Result<Observation, SimError> {
-        let thermal = *self.wire.thermal();
-        let v_max = self.config.supply.max_voltage_v;
         let heating = branch == Branch::Heating;
-        let cold = self
-            .config
-            .physics
-            .ambient_c(self.config.wire.ambient_c, self.wire.state().time_s);
-        // The hottest steady state: the supply limit on the austenitic wire
-        // (with phase-dependent resistance, the resistance there).
-        let hot = self
-            .wire
-            .steady_voltage_v(cold, 1.0)
-            .map(|_| {
-                let r = self.config.physics.resistance_ohm(
-                    self.config.wire.resistance_ohm,
-                    1.0,
-                    thermal.steady_state_c(v_max),
-                );
-                cold + v_max * v_max / r / thermal.conductance_w_per_k
-            })
-            .unwrap_or_else(|| thermal.steady_state_c(v_max));
-        let wire = &self.wire;
-        let on_branch = |t: f64| wire.major_strain(heating, t);
-        let (lo, hi) = (on_branch(cold), on_branch(hot));
-        if !(strain.is_finite() && strain >= lo.min(hi) && strain <= lo.max(hi)) {
+        let v_max = self.config.supply.max_voltage_v;
+        let (cold, hot) = self.wire.temperature_span_c(v_max);
+        let (lo, hi) = self.wire.branch_strain_range(heating, v_max);
+        if !(strain.is_finite() && strain >= lo && strain <= hi) {
             return Err(SimError::Unreachable { strain, branch });
         }
-        let target_c = sma_model::temperature_for_strain(on_branch, strain, cold, hot);
+        let wire = &self.wire;
+        let target_c =
+            sma_model::temperature_for_strain(|t| wire.major_strain(heating, t), strain, cold, hot);
         // The history: a long hold at the saturating voltage, then the hold
-        // that settles at the target temperature (its resistance is that of
-        // the phase the branch has there).
+        // that settles at the target temperature.
         match branch {
             Branch::Heating => self.wire.reset_martensite(cold),
             Branch::Cooling => self.wire.reset_austenite(hot),
         };
-        let span = self.config.preisach.strain_max - self.config.preisach.strain_min;
-        let phase = if span > 0.0 {
-            ((strain - self.config.preisach.strain_min) / span).clamp(0.0, 1.0)
+        if self.wire.physics().is_ideal() {
+            // The thesis' model: one exact thermal step, as cheap as placing
+            // the wire, and the hold a rig would make.
+            let v = self
+                .wire
+                .thermal()
+                .voltage_for_steady_state(target_c)
+                .unwrap_or(0.0)
+                .min(v_max);
+            self.hold(v)?;
         } else {
-            0.5
-        };
-        let v = self
-            .wire
-            .steady_voltage_v(target_c, phase)
-            .unwrap_or(0.0)
-            .min(v_max);
-        self.hold(v)?;
+            // With [physics] a hold is integrated in many sub-steps, and a
+            // hold from the reset would cost more than the episode: the wire
+            // is placed at the end of that hold instead, the steady state of
+            // the voltage that holds it at the target (at the phase it
+            // arrives in, so with phase-dependent resistance too).
+            self.wire
+                .settle_at(target_c, v_max, self.hold_s)
+                .map_err(SimError::Param)?;
+        }
         self.reset_actions += 2;
         Ok(self.measure())
+    }
+
+    fn reachable_range(&self) -> Option<(f64, f64)> {
+        Some(self.wire.reachable_strain(self.config.supply.max_voltage_v))
     }
 
     fn hold_s(&self) -> f64 {
@@ -319,5 +322,90 @@ impl<H: Hysteresis> Plant for SimulatedPlant<H> {
 
     fn true_strain(&self) -> Option<f64> {
         Some(self.wire.state().strain)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sma_model::TanhHysteresis;
+
+    fn plant(config: &ModelConfig) -> SimulatedPlant<TanhHysteresis<16>> {
+        SimulatedPlant::new(
+            config,
+            TanhHysteresis::new(config.tanh, config.wire.ambient_c),
+            15.0,
+            SensorNoise::default(),
+            1,
+        )
+        .expect("valid")
+    }
+
+    fn physical() -> ModelConfig {
+        let mut c = ModelConfig::default();
+        c.physics.latent_heat_j_per_kg = 24_200.0;
+        c.physics.austenite_resistance_ratio = 0.85;
+        c
+    }
+
+    /// With [physics] the wire is placed at the end of the reach instead of
+    /// integrating a hold there: it must land on the strain asked for, and
+    /// at a steady state of the voltage it reports (a hold of that voltage
+    /// leaves it where it is).
+    #[test]
+    fn a_reach_with_physics_lands_on_its_strain_at_a_steady_state() {
+        let mut p = plant(&physical());
+        let (lo, hi) = p.reachable_range().expect("a simulation knows");
+        for branch in [Branch::Heating, Branch::Cooling] {
+            for k in 0..=10 {
+                let strain = lo + (hi - lo) * f64::from(k) / 10.0;
+                let at = p.reach(branch, strain).expect("reachable");
+                assert!(
+                    (at.strain - strain).abs() < 1e-9,
+                    "{branch:?} {strain}: reached {}",
+                    at.strain
+                );
+                assert!(at.voltage_v <= 2.8);
+                let held = p.apply(at.voltage_v).expect("hold");
+                assert!(
+                    (held.strain - at.strain).abs() < 1e-6
+                        && (held.temperature_c - at.temperature_c).abs() < 2e-3,
+                    "{branch:?} {strain}: a hold of {} V moved it from {at:?} to {held:?}",
+                    at.voltage_v
+                );
+            }
+        }
+    }
+
+    /// What `reachable_range` says is what `reach` does: its ends are
+    /// reached on both branches, and a little beyond is refused on one.
+    #[test]
+    fn the_reachable_range_is_what_reach_reaches() {
+        for volts in [2.8, 2.2, 1.9] {
+            for config in [ModelConfig::default(), physical()] {
+                let mut config = config;
+                config.supply.max_voltage_v = volts;
+                let mut p = plant(&config);
+                let (lo, hi) = p.reachable_range().expect("known");
+                assert!(lo < hi, "{volts} V: {lo}–{hi}");
+                for branch in [Branch::Heating, Branch::Cooling] {
+                    p.reach(branch, lo).expect("low end");
+                    p.reach(branch, hi).expect("high end");
+                }
+                let beyond = |p: &mut SimulatedPlant<_>, s: f64| {
+                    [Branch::Heating, Branch::Cooling]
+                        .iter()
+                        .any(|&b| p.reach(b, s).is_err())
+                };
+                assert!(beyond(&mut p, hi + 1e-6), "{volts} V above {hi}");
+                assert!(beyond(&mut p, lo - 1e-6), "{volts} V below {lo}");
+            }
+        }
+        // The thesis' wire and supply reach all of the default goal range.
+        let (lo, hi) = plant(&ModelConfig::default())
+            .reachable_range()
+            .expect("known");
+        let (g0, g1) = crate::space::GOAL_RANGE;
+        assert!(lo + crate::goals::MARGIN <= g0 && hi - crate::goals::MARGIN >= g1);
     }
 }

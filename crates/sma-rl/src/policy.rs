@@ -56,6 +56,22 @@ pub struct Metadata {
     pub hold_s: f64,
     /// The model configuration of the plant it learned on.
     pub model: ModelConfig,
+    /// The goal range it was learned for, `[low, high]`, fractions (like
+    /// the goal nodes): the default 0.1–3.2 %, narrowed to what the wire
+    /// reaches on both branches ([`crate::goals`]); `sma test` draws its
+    /// random cases in it. Absent in files of an older `sma` (then the
+    /// default range is meant).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub goal_range: Option<[f64; 2]>,
+}
+
+impl Metadata {
+    /// The [`goal_range`](Metadata#structfield.goal_range), or the default
+    /// [`GOAL_RANGE`](crate::space::GOAL_RANGE) for a file without one.
+    pub fn learned_goal_range(&self) -> (f64, f64) {
+        self.goal_range
+            .map_or(crate::space::GOAL_RANGE, |[lo, hi]| (lo, hi))
+    }
 }
 
 /// A policy table with its grids and metadata, as stored in a policy file.
@@ -232,6 +248,14 @@ impl Policy {
                 return Err(corrupt(
                     path,
                     format!("{name} must be finite, ascending and not empty"),
+                ));
+            }
+        }
+        if let Some([lo, hi]) = self.metadata.goal_range {
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+                return Err(corrupt(
+                    path,
+                    format!("metadata.goal_range [{lo}, {hi}] must be finite and ascending"),
                 ));
             }
         }

@@ -24,7 +24,9 @@
 //! # Goals and actions
 //!
 //! Goal cells are 0.1–3.2 % in steps of 0.8 × the tolerance (0.04 %, 79
-//! nodes at ±0.05 %), or exactly the goals given with `--goals`. Actions are
+//! nodes at ±0.05 %), narrowed to what the wire reaches on both branches
+//! where it reaches less ([`crate::goals`]), or exactly the goals given with
+//! `--goals`. Actions are
 //! voltages uniform in `V²` from 0 to the supply limit: 384 at ±0.05 %, fewer
 //! in proportion for looser tolerances (at least 32). At 384, one action step
 //! moves the steady-state temperature by about 0.2 °C, so on the steepest
@@ -118,6 +120,20 @@ impl Discretisation {
         tolerance: f64,
         goals: Option<&[f64]>,
     ) -> Self {
+        Self::with_goal_range(space, v_max, strain_range, tolerance, goals, GOAL_RANGE)
+    }
+
+    /// [`new`](Self::new) with the goal grid over `goal_range` (fractions)
+    /// instead of [`GOAL_RANGE`], at the same spacing (a range narrowed to
+    /// what the wire reaches has fewer goal nodes; see [`crate::goals`]).
+    pub fn with_goal_range(
+        space: Space,
+        v_max: f64,
+        strain_range: (f64, f64),
+        tolerance: f64,
+        goals: Option<&[f64]>,
+        goal_range: (f64, f64),
+    ) -> Self {
         // Resolution follows the tolerance: a looser goal needs neither finer
         // strain cells nor finer actions, and coarser cells generalise from
         // fewer episodes (the thesis' 100).
@@ -134,8 +150,9 @@ impl Discretisation {
             }
             None => {
                 let step = GOAL_STEP * tolerance.max(REFERENCE_TOLERANCE) / REFERENCE_TOLERANCE;
-                let n = ((GOAL_RANGE.1 - GOAL_RANGE.0) / step).round() as usize + 1;
-                linspace(GOAL_RANGE.0, GOAL_RANGE.1, n)
+                let (lo, hi) = goal_range;
+                let n = ((hi - lo) / step).round() as usize + 1;
+                if n < 2 { vec![lo] } else { linspace(lo, hi, n) }
             }
         };
         let second_nodes = match space {

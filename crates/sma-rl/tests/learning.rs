@@ -39,6 +39,7 @@ fn metadata(cfg: &LearnConfig) -> Metadata {
         plant_actions: 0,
         hold_s: 15.0,
         model: ModelConfig::default(),
+        goal_range: None,
     }
 }
 

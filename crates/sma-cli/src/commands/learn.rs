@@ -7,11 +7,13 @@ use std::time::Instant;
 use clap::Args;
 use serde_json::json;
 use sma_model::ModelConfig;
-use sma_rl::eval::{PolicyController, evaluate_until, random_cases};
+use sma_rl::eval::{PolicyController, evaluate_until};
+use sma_rl::goals::{GoalError, GoalRange};
 use sma_rl::learn::{
     ActionRecord, Algorithm, EpisodeRecord, LearnConfig, Observer, QTable, Schedule, Start,
     learn_until,
 };
+use sma_rl::plant::Plant;
 use sma_rl::plant::{Branch, SensorNoise};
 use sma_rl::policy::{
     Metadata, Policy, encode_checkpoint, is_checkpoint, load_checkpoint, read_checkpoint,
@@ -26,7 +28,8 @@ use crate::output::write_json;
 /// Learn a policy that brings the wire to any goal strain.
 #[derive(Debug, Args)]
 pub struct LearnArgs {
-    /// Goals to learn, % strain, pursued in turn (default: any goal in 0.1–3.2 %).
+    /// Goals to learn, % strain, pursued in turn (default: any goal in
+    /// 0.1–3.2 %, narrowed to what the wire reaches on both branches).
     #[arg(
         long,
         value_delimiter = ',',
@@ -191,6 +194,31 @@ pub fn strains(flag: &str, pct: &[f64], range: (f64, f64)) -> Result<Vec<f64>, C
             }
         })
         .collect()
+}
+
+/// What the plant of a session reaches on both branches, asked before the
+/// session starts: the simulated wire's or the `--rig` preset's (a plant
+/// made only to ask); `None` for a device, which does not say.
+pub fn reachable(
+    cfg: &ModelConfig,
+    port: &super::plant::PortArgs,
+    hold_s: f64,
+    noise: SensorNoise,
+    seed: u64,
+) -> Result<Option<(f64, f64)>, CliError> {
+    if port.port.is_some() {
+        return Ok(None);
+    }
+    Ok(AnyPlant::open(cfg, port, hold_s, noise, seed)?.reachable_range())
+}
+
+/// A refused goal range or list as a usage error (`prefix`: the flag
+/// names, `--goals` / `--initial`, or `-` before the list name).
+pub fn goal_error(e: GoalError, prefix: &str) -> CliError {
+    match &e {
+        GoalError::Unreachable { list, .. } => CliError::Usage(format!("{prefix}{list}: {e}")),
+        _ => CliError::Usage(e.to_string()),
+    }
 }
 
 /// A tolerance flag in percent, as a fraction.
@@ -483,14 +511,23 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         knn: args.knn,
         done: 0,
     };
+    // The goals this wire reaches on both branches: the default range
+    // narrowed to them, a --goals list checked against them.
+    let goal_range = GoalRange::new(
+        GOAL_RANGE,
+        reachable(cfg, &args.port, args.hold, noise, args.seed)?,
+    )
+    .map_err(|e| goal_error(e, "--"))?;
     let strain_range = (cfg.preisach.strain_min, cfg.preisach.strain_max);
-    let disc = Discretisation::new(
-        space,
-        cfg.supply.max_voltage_v,
-        strain_range,
-        tol,
-        goals.as_deref(),
-    );
+    let disc = goal_range
+        .grids(
+            space,
+            cfg.supply.max_voltage_v,
+            strain_range,
+            tol,
+            goals.as_deref(),
+        )
+        .map_err(|e| goal_error(e, "--"))?;
     let mut learn_cfg = learn_cfg;
     // Every output is checked before the first episode: an unwritable or
     // clashing path fails now, not after hours of learning.
@@ -623,6 +660,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         plant_actions: outcome.plant_actions,
         hold_s: args.hold,
         model: *cfg,
+        goal_range: Some([goal_range.range.0, goal_range.range.1]),
     };
     let interrupted = outcome.interrupted || failure.is_some();
     let policy = Policy::from_table(&table, args.knn, metadata.clone());
@@ -684,6 +722,8 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
             },
             "checkpoint": checkpoint.as_ref().map(|p| p.display().to_string()),
             "interrupted": stopped,
+            "goal_range_pct": goal_range.range_pct(),
+            "narrowed": goal_range.narrowed(),
         });
         if let Some(device) = &device {
             v["device"] = device.clone();
@@ -714,21 +754,9 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         return Err(failure.unwrap_or(CliError::Interrupted));
     }
     // Held-out evaluation: goals and initial strains the learner did not pick,
-    // on both branches, from another seed.
-    let eval_goals = goals.clone();
-    let mut cases = random_cases(
-        eval_cases,
-        GOAL_RANGE,
-        &[Branch::Heating, Branch::Cooling],
-        args.seed.wrapping_add(0x9e37_79b9),
-    );
-    if let Some(g) = &eval_goals {
-        for (i, c) in cases.iter_mut().enumerate() {
-            c.goal = g[i % g.len()];
-        }
-    }
-    // On the simulated wire the evaluation gets a fresh one; a device is the
-    // same rig, evaluated where learning left it.
+    // on both branches, from another seed. On the simulated wire the
+    // evaluation gets a fresh one; a device is the same rig, evaluated where
+    // learning left it.
     let mut fresh;
     let eval_plant: &mut AnyPlant = if plant.is_device() {
         &mut plant
@@ -736,6 +764,25 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         fresh = AnyPlant::sim(cfg, args.hold, noise, args.seed.wrapping_add(1))?;
         &mut fresh
     };
+    // Inside the learned range and what the evaluation's wire reaches (the
+    // model's, after learning on a --rig preset); the goals learned were
+    // checked against the wire they were learned on.
+    let eval_range =
+        GoalRange::of_plant(&*eval_plant, goal_range.range).map_err(|e| goal_error(e, "--"))?;
+    let mut cases = eval_range
+        .cases(
+            eval_cases,
+            &[Branch::Heating, Branch::Cooling],
+            args.seed.wrapping_add(0x9e37_79b9),
+            None,
+            None,
+        )
+        .map_err(|e| goal_error(e, "--"))?;
+    if let Some(g) = &goals {
+        for (i, c) in cases.iter_mut().enumerate() {
+            c.goal = g[i % g.len()];
+        }
+    }
     let mut controller = PolicyController::new(&policy);
     let mut watch = EvalWatch { stop: stop.clone() };
     let (report, eval_error) =
@@ -772,9 +819,15 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
             report.max_actions,
         )
     };
+    // With --goals the range is only that of the evaluation's initial
+    // strains; the goals themselves were checked.
+    let narrowed = goal_range
+        .note("goals")
+        .filter(|_| goals.is_none())
+        .map_or(String::new(), |n| format!("{n}; "));
     crate::outln!(
         "learned {} episodes ({} successful) on {learned_on} with {} plant actions (+{} holds to reach initial states) in {:.2} s; \
-         {evaluation}; policy → {}",
+         {narrowed}{evaluation}; policy → {}",
         outcome.episodes,
         outcome.successes,
         outcome.plant_actions,

@@ -404,6 +404,10 @@ impl Plant for AnyPlant {
     fn true_strain(&self) -> Option<f64> {
         both!(self, p => p.true_strain())
     }
+
+    fn reachable_range(&self) -> Option<(f64, f64)> {
+        both!(self, p => p.reachable_range())
+    }
 }
 
 #[cfg(test)]

@@ -6,16 +6,14 @@ use clap::Args;
 use serde_json::json;
 use sma_model::ModelConfig;
 use sma_rl::baselines::{Inverse, Pid};
-use sma_rl::eval::{
-    Case, CaseObserver, CaseResult, Controller, PolicyController, evaluate_until, grid_cases,
-    random_cases,
-};
+use sma_rl::eval::{Case, CaseObserver, CaseResult, Controller, PolicyController, evaluate_until};
+use sma_rl::goals::GoalRange;
 use sma_rl::plant::Branch;
 use sma_rl::plant::Observation;
 use sma_rl::policy::Policy;
 use sma_rl::space::GOAL_RANGE;
 
-use super::learn::{NoiseArgs, log_sample, strains, tolerance};
+use super::learn::{NoiseArgs, goal_error, log_sample, reachable, strains, tolerance};
 use super::plant::{AnyPlant, PlantError, PortArgs};
 use crate::error::CliError;
 use crate::log::Log;
@@ -31,7 +29,9 @@ pub struct TestArgs {
     /// The controller.
     #[arg(long, value_enum, default_value_t = ControllerArg::Policy)]
     controller: ControllerArg,
-    /// Goals, % strain (default: random in 0.1–3.2 %).
+    /// Goals, % strain (default: random in the policy's goal range, 0.1–3.2 %
+    /// for a policy that does not record one or for a baseline, within
+    /// what the wire reaches on both branches).
     #[arg(
         long,
         value_delimiter = ',',
@@ -39,7 +39,7 @@ pub struct TestArgs {
         value_name = "LIST"
     )]
     goals: Option<Vec<f64>>,
-    /// Initial strains, % (default: random in 0.1–3.2 %).
+    /// Initial strains, % (default: random, as the goals).
     #[arg(
         long,
         value_delimiter = ',',
@@ -148,29 +148,19 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
         BranchArg::Cooling => &[Branch::Cooling],
         BranchArg::Both => &[Branch::Heating, Branch::Cooling],
     };
-    let cases = match (&goals, &initial) {
-        (Some(g), Some(i)) => grid_cases(g, i, branches),
-        _ => {
-            let n = args
-                .cases
-                .unwrap_or(if args.port.port.is_some() { 20 } else { 500 });
-            if !(1..=super::learn::MAX_CASES).contains(&n) {
-                return Err(CliError::Usage(format!(
-                    "--cases {n}: must be 1 to {}",
-                    super::learn::MAX_CASES
-                )));
-            }
-            let mut c = random_cases(n, GOAL_RANGE, branches, args.seed);
-            for (k, case) in c.iter_mut().enumerate() {
-                if let Some(g) = &goals {
-                    case.goal = g[k % g.len()];
-                }
-                if let Some(i) = &initial {
-                    case.initial = i[k % i.len()];
-                }
-            }
-            c
+    let n = if goals.is_some() && initial.is_some() {
+        0
+    } else {
+        let n = args
+            .cases
+            .unwrap_or(if args.port.port.is_some() { 20 } else { 500 });
+        if !(1..=super::learn::MAX_CASES).contains(&n) {
+            return Err(CliError::Usage(format!(
+                "--cases {n}: must be 1 to {}",
+                super::learn::MAX_CASES
+            )));
         }
+        n
     };
     // On a device the host's model of the wire (its guesses when reaching
     // initial states, its strain range, the resistance for energy) is the
@@ -183,7 +173,26 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
         },
         _ => *cfg,
     };
-    let mut plant = AnyPlant::open(&host, &args.port, args.hold, args.noise.noise()?, args.seed)?;
+    // Random cases in the policy's goal range, within what this wire
+    // reaches on both branches; listed ones must be reached.
+    let noise = args.noise.noise()?;
+    let requested = policy
+        .as_ref()
+        .map_or(GOAL_RANGE, |p| p.metadata.learned_goal_range());
+    let goal_range = GoalRange::new(
+        requested,
+        reachable(&host, &args.port, args.hold, noise, args.seed)?,
+    )
+    .map_err(|e| goal_error(e, "--"))?;
+    let cases = goal_range
+        .cases(n, branches, args.seed, goals.as_deref(), initial.as_deref())
+        .map_err(|e| goal_error(e, "--"))?;
+    if goals.is_none() || initial.is_none() {
+        if let Some(note) = goal_range.note("cases") {
+            eprintln!("{note}");
+        }
+    }
+    let mut plant = AnyPlant::open(&host, &args.port, args.hold, noise, args.seed)?;
     let mut pid;
     let mut inverse;
     let mut by_policy;
@@ -283,6 +292,8 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
         let mut value =
             serde_json::to_value(&report).map_err(|e| CliError::Plant(e.to_string()))?;
         value["cases_planned"] = json!(cases.len());
+        value["goal_range_pct"] = json!(goal_range.range_pct());
+        value["narrowed"] = json!(goal_range.narrowed());
         if let Some(device) = plant.device_json() {
             value["device"] = device;
         }
