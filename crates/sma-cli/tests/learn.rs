@@ -376,3 +376,73 @@ fn a_wire_that_reaches_less_learns_the_goals_it_reaches() {
     assert!(!out.contains("narrowed"), "{out}");
     assert_eq!(json(&dir.join("full.sum.json"))["goal_range_pct"][1], 3.2);
 }
+
+/// The checkpoint is as large as what was learned: bounded by the rows a
+/// short run tried (far below the dense table of every state, action and
+/// goal), and it resumes; a damaged one is refused by name.
+#[test]
+fn a_short_run_checkpoints_what_it_tried_and_resumes() {
+    let dir = workdir("sparse");
+    ok(&sma(
+        &dir,
+        &[
+            "learn",
+            "--episodes",
+            "2000",
+            "--eval-cases",
+            "0",
+            "--checkpoint",
+            "c.ckpt",
+        ],
+    ));
+    let bytes = std::fs::read(dir.join("c.ckpt")).expect("checkpoint");
+    let ck = sma_rl::policy::decode_checkpoint(&bytes, &dir.join("c.ckpt")).expect("reads");
+    let d = &ck.table.disc;
+    let (rows, goals) = (
+        d.state_cells() * d.action_voltages_v.len(),
+        d.goal_nodes.len(),
+    );
+    let tried = ck.table.tries().iter().filter(|&&n| n > 0).count();
+    let header = 12 + u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes")) as usize;
+    // At most: the header, the try counts and row bitmap, and the tried
+    // rows' values uncompressed (DEFLATE adds at most 5 bytes a 64 KiB block).
+    let raw = 4 + 2 * rows + rows.div_ceil(8) + 4 * goals * tried;
+    let bound = header + raw + 5 * (raw / 65_535 + 1) + 4;
+    let dense = header + 4 * rows * goals + 2 * rows + 4;
+    assert!(
+        bytes.len() <= bound,
+        "{} bytes for {tried} tried rows: above {bound}",
+        bytes.len()
+    );
+    assert!(
+        bound * 20 < dense,
+        "{tried} of {rows} rows tried: the bound {bound} is not well below {dense}"
+    );
+    let out = ok(&sma(
+        &dir,
+        &[
+            "learn",
+            "--episodes",
+            "3000",
+            "--eval-cases",
+            "0",
+            "--resume",
+            "c.ckpt",
+            "--checkpoint",
+            "c.ckpt",
+            "--json",
+            "r.json",
+        ],
+    ));
+    assert!(out.contains("learned 1000 episodes"), "{out}");
+    assert_eq!(json(&dir.join("policy.json"))["metadata"]["episodes"], 3000);
+    let mut bad = std::fs::read(dir.join("c.ckpt")).expect("checkpoint");
+    let at = header + (bad.len() - header) / 2;
+    bad[at] ^= 0x04;
+    std::fs::write(dir.join("bad.ckpt"), &bad).expect("write");
+    refused(
+        &dir,
+        &["learn", "--episodes", "5000", "--resume", "bad.ckpt"],
+        &["bad.ckpt", "CRC"],
+    );
+}

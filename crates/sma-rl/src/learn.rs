@@ -228,18 +228,29 @@ pub const LCB_WEIGHT: f32 = 0.2;
 
 /// The Q table with its grids. Two tables are equal when their grids, Q
 /// values and try counts are (the value cache follows from those).
+///
+/// In memory the values of one `(state, goal)` are contiguous,
+/// `Q[(s * goals + g) * actions + a]`: the greedy choice, made at every
+/// step, reads all actions of one goal in one sequential read (1.5 kB at
+/// the default resolution; goal-major it was 384 scattered cache lines and
+/// half of a default run's time). Tiling actions in cache-line blocks, so
+/// that the update's read of all goals of one action is sequential too,
+/// measured slower. Each `(state, action)` row is changed together with
+/// its try count (an action's values change when it is tried), so an
+/// untried one keeps the initial value for every goal: what makes
+/// checkpoints sparse.
 #[derive(Debug, Clone)]
 pub struct QTable {
     /// The grids.
     pub disc: Discretisation,
-    /// `Q[(s * actions + a) * goals + g]`.
-    pub q: Vec<f32>,
+    /// `Q[(s * goals + g) * actions + a]`.
+    q: Vec<f32>,
     /// `max_a Q` per `(s, g)`.
     v: Vec<f32>,
     /// An action attaining `v`.
     best: Vec<u16>,
     /// How often each `(s, a)` was tried, `tries[s * actions + a]`.
-    pub tries: Vec<u16>,
+    tries: Vec<u16>,
 }
 
 impl PartialEq for QTable {
@@ -268,18 +279,108 @@ impl QTable {
         }
     }
 
-    /// A table from stored values (for checkpoints); `None` if the sizes do
-    /// not match the grids.
-    pub fn from_parts(disc: Discretisation, q: Vec<f32>, tries: Vec<u16>) -> Option<Self> {
+    /// A table from stored values (for checkpoints): `q` in
+    /// `(state, action, goal)` row-major order, as [`row`](Self::row) gives
+    /// them; `None` if the sizes do not match the grids or a value is not
+    /// finite.
+    pub fn from_parts(disc: Discretisation, q: &[f32], tries: Vec<u16>) -> Option<Self> {
+        let (na, ng) = (disc.action_voltages_v.len(), disc.goal_nodes.len());
         let mut t = Self::new(disc, 0.0);
-        if q.len() != t.q.len() || tries.len() != t.tries.len() || q.iter().any(|x| !x.is_finite())
+        if q.len() != t.tries.len() * ng
+            || tries.len() != t.tries.len()
+            || q.iter().any(|x| !x.is_finite())
         {
             return None;
         }
-        t.q = q;
+        for (row, values) in q.chunks_exact(ng.max(1)).enumerate() {
+            t.put_row(row / na.max(1), row % na.max(1), values);
+        }
         t.tries = tries;
         t.rebuild_values();
         Some(t)
+    }
+
+    /// A table whose `(state, action)` rows are `initial` but for those
+    /// `rows` gives (`(row index, values over the goals)`, the row index
+    /// being `state * actions + action`), with try counts `tries`; `None` if
+    /// a size or index does not match the grids or a value is not finite.
+    /// Rows left out keep `initial`, as a sparse checkpoint stores them.
+    pub fn from_rows<'a>(
+        disc: Discretisation,
+        initial: f32,
+        tries: Vec<u16>,
+        rows: impl IntoIterator<Item = (usize, &'a [f32])>,
+    ) -> Option<Self> {
+        let (na, ng) = (disc.action_voltages_v.len(), disc.goal_nodes.len());
+        let mut t = Self::new(disc, initial);
+        if tries.len() != t.tries.len() || !initial.is_finite() {
+            return None;
+        }
+        for (row, values) in rows {
+            if row >= t.tries.len() || values.len() != ng || values.iter().any(|x| !x.is_finite()) {
+                return None;
+            }
+            t.put_row(row / na, row % na, values);
+        }
+        t.tries = tries;
+        t.rebuild_values();
+        Some(t)
+    }
+
+    /// Index of `Q(s, a, g)` in `q`.
+    #[inline]
+    fn at(&self, s: usize, a: usize, g: usize) -> usize {
+        let (na, ng) = self.dims();
+        (s * ng + g) * na + a
+    }
+
+    /// `Q(s, a, g)` for every action, in order.
+    #[inline]
+    fn actions_of(&self, s: usize, g: usize) -> &[f32] {
+        let na = self.disc.action_voltages_v.len();
+        let base = self.at(s, 0, g);
+        &self.q[base..base + na]
+    }
+
+    fn put_row(&mut self, s: usize, a: usize, values: &[f32]) {
+        for (g, &x) in values.iter().enumerate() {
+            let i = self.at(s, a, g);
+            self.q[i] = x;
+        }
+    }
+
+    /// The values of `(state s, action a)` over the goals.
+    pub fn row(&self, s: usize, a: usize) -> impl Iterator<Item = f32> + '_ {
+        (0..self.disc.goal_nodes.len()).map(move |g| self.q[self.at(s, a, g)])
+    }
+
+    /// How often each `(s, a)` was tried, `tries[s * actions + a]`.
+    pub fn tries(&self) -> &[u16] {
+        &self.tries
+    }
+
+    /// What a sparse checkpoint stores: the value of the rows it leaves out
+    /// (that of the first untried row: the initial value), and for each
+    /// `(state, action)` row whether it is stored, that is, was tried or
+    /// holds another value for some goal.
+    pub fn rows_to_store(&self) -> (f32, Vec<bool>) {
+        let (na, ng) = self.dims();
+        let initial = self
+            .tries
+            .iter()
+            .position(|&n| n == 0)
+            .map_or(0.0, |r| self.get(r / na, r % na, 0));
+        let mut keep: Vec<bool> = self.tries.iter().map(|&n| n > 0).collect();
+        // In memory order: one pass over the values.
+        for (i, values) in self.q.chunks_exact(na).enumerate() {
+            let s = i / ng;
+            for (a, &x) in values.iter().enumerate() {
+                if x.to_bits() != initial.to_bits() {
+                    keep[s * na + a] = true;
+                }
+            }
+        }
+        (initial, keep)
     }
 
     /// Whether any action was tried from state cell `s`.
@@ -304,13 +405,11 @@ impl QTable {
         }
     }
 
-    fn refresh(&mut self, s: usize, g: usize, na: usize, ng: usize) {
-        let base = s * na * ng + g;
+    fn refresh(&mut self, s: usize, g: usize, _na: usize, ng: usize) {
         let mut best = 0;
-        let mut v = self.q[base];
-        for a in 1..na {
-            let q = self.q[base + a * ng];
-            if q > v {
+        let mut v = f32::NEG_INFINITY;
+        for (a, &q) in self.actions_of(s, g).iter().enumerate() {
+            if a == 0 || q > v {
                 v = q;
                 best = a;
             }
@@ -321,8 +420,7 @@ impl QTable {
 
     /// `Q(s, a, g)`.
     pub fn get(&self, s: usize, a: usize, g: usize) -> f32 {
-        let (na, ng) = self.dims();
-        self.q[(s * na + a) * ng + g]
+        self.q[self.at(s, a, g)]
     }
 
     /// `max_a Q(s, a, g)`.
@@ -332,7 +430,7 @@ impl QTable {
 
     fn set(&mut self, s: usize, a: usize, g: usize, q: f32) {
         let (na, ng) = self.dims();
-        let i = (s * na + a) * ng + g;
+        let i = self.at(s, a, g);
         let old = self.q[i];
         self.q[i] = q;
         let vi = s * ng + g;
@@ -346,13 +444,11 @@ impl QTable {
 
     /// Greedy action at `(s, g)`; ties go to a random one of them.
     fn greedy(&self, s: usize, g: usize, rng: &mut Rng) -> usize {
-        let (na, ng) = self.dims();
         let v = self.value(s, g);
-        let base = s * na * ng + g;
         let mut chosen = 0;
         let mut ties = 0;
-        for a in 0..na {
-            if self.q[base + a * ng] == v {
+        for (a, &q) in self.actions_of(s, g).iter().enumerate() {
+            if q == v {
                 ties += 1;
                 if rng.below(ties) == 0 {
                     chosen = a;
@@ -585,6 +681,7 @@ fn learn_into<P: Plant>(
     let v_max = plant.max_voltage_v();
     let mut history = History::after_reach(true, obs.voltage_v);
     let mut rewards = vec![0f32; ng];
+    let mut row = vec![0f32; ng];
     'episodes: for episode in cfg.done + 1..=cfg.done + cfg.episodes {
         let epsilon = cfg.schedule.epsilon(episode);
         let goal = match &cfg.goals {
@@ -645,7 +742,12 @@ fn learn_into<P: Plant>(
                 .goal_nodes
                 .partition_point(|&g| g <= obs.strain + tol_learn);
             rewards[first..last].iter_mut().for_each(|r| *r = 1.0);
-            for (g, &r) in rewards.iter().enumerate() {
+            // The row's values first, in one pass of independent loads (they
+            // are a stride apart in memory), then the updates.
+            row.iter_mut()
+                .enumerate()
+                .for_each(|(g, q)| *q = table.get(s, a, g));
+            for (g, (&r, &q)) in rewards.iter().zip(&row).enumerate() {
                 let terminal = r > 0.0;
                 let bootstrap = if terminal {
                     0.0
@@ -654,7 +756,6 @@ fn learn_into<P: Plant>(
                 } else {
                     table.value(s2, g)
                 };
-                let q = table.get(s, a, g);
                 table.set(s, a, g, q + step * (r + gamma * bootstrap - q));
             }
             out.updates += ng as u64;

@@ -169,7 +169,7 @@ fn all_goals_learning_teaches_goals_never_pursued() {
         }
         let reached = (0..d.state_cells()).any(|s| {
             (0..d.action_voltages_v.len()).any(|a| {
-                table.tries[s * d.action_voltages_v.len() + a] > 0 && table.get(s, a, g) >= 0.99
+                table.tries()[s * d.action_voltages_v.len() + a] > 0 && table.get(s, a, g) >= 0.99
             })
         });
         learned_other += usize::from(reached);
