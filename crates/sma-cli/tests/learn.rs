@@ -268,3 +268,181 @@ fn bad_input_is_refused_with_the_value() {
     );
     refused(&dir, &["test", "--policy", "none.json"], &["none.json"]);
 }
+
+/// A wire whose supply cannot finish the transformation (2.2 V instead of
+/// the thesis' 2.8 V) learns anyway, in the range it reaches, says so, and
+/// its policy is tested inside it; a goal beyond it is a usage error that
+/// names it.
+#[test]
+fn a_wire_that_reaches_less_learns_the_goals_it_reaches() {
+    let dir = workdir("weak");
+    let config = ok(&sma(&dir, &["config"]));
+    assert!(config.contains("max_voltage_v = 2.8"), "{config}");
+    std::fs::write(
+        dir.join("weak.toml"),
+        config.replace("max_voltage_v = 2.8", "max_voltage_v = 2.2"),
+    )
+    .expect("write");
+    let weak = |args: &[&str]| {
+        let mut all = vec!["--config", "weak.toml"];
+        all.extend_from_slice(args);
+        sma(&dir, &all)
+    };
+    let out = ok(&weak(&[
+        "learn",
+        "--episodes",
+        "20000",
+        "--eval-cases",
+        "100",
+        "--json",
+        "learn.json",
+    ]));
+    assert!(out.contains("goals narrowed to 0.10–"), "{out}");
+    assert!(out.contains("the wire does not reach 3.20 %"), "{out}");
+    let summary = json(&dir.join("learn.json"));
+    assert_eq!(summary["narrowed"], true, "{summary}");
+    let range = summary["goal_range_pct"].as_array().expect("range").clone();
+    let (lo, hi) = (range[0].as_f64().unwrap(), range[1].as_f64().unwrap());
+    assert!(lo == 0.1 && hi > 2.5 && hi < 3.1, "{lo}–{hi}");
+    assert!(
+        summary["eval_success_rate"].as_f64().unwrap() >= 0.95,
+        "{summary}"
+    );
+    let policy = json(&dir.join("policy.json"));
+    let stored = policy["metadata"]["goal_range"].as_array().expect("stored");
+    assert!(
+        (stored[1].as_f64().unwrap() * 100.0 - hi).abs() < 1e-3,
+        "{stored:?}"
+    );
+    let goals = policy["goal_nodes"].as_array().expect("goal nodes");
+    assert!(goals.last().unwrap().as_f64().unwrap() * 100.0 <= hi + 1e-9);
+    // `sma test` draws its cases in the policy's range by default.
+    ok(&weak(&["test", "--cases", "100", "--json", "test.json"]));
+    let report = json(&dir.join("test.json"));
+    assert!(report["success_rate"].as_f64().unwrap() >= 0.95, "{report}");
+    for case in report["cases"].as_array().expect("cases") {
+        for key in ["goal_pct", "initial_pct"] {
+            let v = case[key].as_f64().unwrap();
+            assert!(v >= lo && v <= hi, "{key} {v} outside {lo}–{hi}");
+        }
+    }
+    // Beyond what the wire reaches: exit 2, naming the value.
+    refused(
+        &dir,
+        &[
+            "--config",
+            "weak.toml",
+            "learn",
+            "--goals",
+            "1,3.15",
+            "--episodes",
+            "10",
+        ],
+        &["--goals", "value 2", "3.15 %", "supply.max_voltage_v"],
+    );
+    refused(
+        &dir,
+        &[
+            "--config",
+            "weak.toml",
+            "test",
+            "--goals",
+            "3.15",
+            "--initial",
+            "1",
+        ],
+        &["--goals", "value 1", "3.15 %"],
+    );
+    refused(
+        &dir,
+        &["--config", "weak.toml", "test", "--initial", "0.5,3.15"],
+        &["--initial", "value 2", "3.15 %"],
+    );
+    // The thesis' wire reaches all of the default range: nothing narrowed.
+    let out = ok(&sma(
+        &dir,
+        &[
+            "learn",
+            "--episodes",
+            "200",
+            "--eval-cases",
+            "0",
+            "--out",
+            "full.json",
+            "--json",
+            "full.sum.json",
+        ],
+    ));
+    assert!(!out.contains("narrowed"), "{out}");
+    assert_eq!(json(&dir.join("full.sum.json"))["goal_range_pct"][1], 3.2);
+}
+
+/// The checkpoint is as large as what was learned: bounded by the rows a
+/// short run tried (far below the dense table of every state, action and
+/// goal), and it resumes; a damaged one is refused by name.
+#[test]
+fn a_short_run_checkpoints_what_it_tried_and_resumes() {
+    let dir = workdir("sparse");
+    ok(&sma(
+        &dir,
+        &[
+            "learn",
+            "--episodes",
+            "2000",
+            "--eval-cases",
+            "0",
+            "--checkpoint",
+            "c.ckpt",
+        ],
+    ));
+    let bytes = std::fs::read(dir.join("c.ckpt")).expect("checkpoint");
+    let ck = sma_rl::policy::decode_checkpoint(&bytes, &dir.join("c.ckpt")).expect("reads");
+    let d = &ck.table.disc;
+    let (rows, goals) = (
+        d.state_cells() * d.action_voltages_v.len(),
+        d.goal_nodes.len(),
+    );
+    let tried = ck.table.tries().iter().filter(|&&n| n > 0).count();
+    let header = 12 + u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes")) as usize;
+    // At most: the header, the try counts and row bitmap, and the tried
+    // rows' values uncompressed (DEFLATE adds at most 5 bytes a 64 KiB block).
+    let raw = 4 + 2 * rows + rows.div_ceil(8) + 4 * goals * tried;
+    let bound = header + raw + 5 * (raw / 65_535 + 1) + 4;
+    let dense = header + 4 * rows * goals + 2 * rows + 4;
+    assert!(
+        bytes.len() <= bound,
+        "{} bytes for {tried} tried rows: above {bound}",
+        bytes.len()
+    );
+    assert!(
+        bound * 20 < dense,
+        "{tried} of {rows} rows tried: the bound {bound} is not well below {dense}"
+    );
+    let out = ok(&sma(
+        &dir,
+        &[
+            "learn",
+            "--episodes",
+            "3000",
+            "--eval-cases",
+            "0",
+            "--resume",
+            "c.ckpt",
+            "--checkpoint",
+            "c.ckpt",
+            "--json",
+            "r.json",
+        ],
+    ));
+    assert!(out.contains("learned 1000 episodes"), "{out}");
+    assert_eq!(json(&dir.join("policy.json"))["metadata"]["episodes"], 3000);
+    let mut bad = std::fs::read(dir.join("c.ckpt")).expect("checkpoint");
+    let at = header + (bad.len() - header) / 2;
+    bad[at] ^= 0x04;
+    std::fs::write(dir.join("bad.ckpt"), &bad).expect("write");
+    refused(
+        &dir,
+        &["learn", "--episodes", "5000", "--resume", "bad.ckpt"],
+        &["bad.ckpt", "CRC"],
+    );
+}
