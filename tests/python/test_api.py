@@ -114,6 +114,25 @@ def test_learn_refuses_bad_input():
     assert np.allclose(p.goal_nodes, [0.001, 0.027])
 
 
+def test_a_weak_supply_learns_the_goals_it_reaches():
+    # 2.2 V does not finish the transformation: learning narrows its goals
+    # to what the wire reaches on both branches, and evaluation stays there.
+    weak = {"max_voltage_v": 2.2}
+    p = sma.learn(config=weak, episodes=5_000, seed=2)
+    lo, hi = p.goal_range_pct
+    assert lo == pytest.approx(0.1) and 2.5 < hi < 3.1
+    assert p.goal_nodes.max() * 100 <= hi + 1e-9
+    r = sma.evaluate(p, config=weak, cases=50, seed=3)
+    for c in r["cases"]:
+        assert lo <= c["goal_pct"] <= hi and lo <= c["initial_pct"] <= hi, c
+    with pytest.raises(ValueError, match=r"goals_pct: value 1 \(3.15 %\)"):
+        sma.learn(config=weak, episodes=10, goals_pct=[3.15])
+    with pytest.raises(ValueError, match=r"initial_pct: value 2 \(3.15 %\)"):
+        sma.evaluate(p, config=weak, initial_pct=[1.0, 3.15], cases=5)
+    # The thesis' supply reaches all of it.
+    assert sma.learn(episodes=50, seed=2).goal_range_pct == pytest.approx((0.1, 3.2))
+
+
 def test_the_gymnasium_environment():
     gym = pytest.importorskip("gymnasium")
     from gymnasium.utils.env_checker import check_env
