@@ -205,8 +205,8 @@ pub struct Device<B, T = NoTables> {
     acc: Accumulator,
     history: History,
     run: Option<Run>,
-    /// The closed loop of standalone runs; its corrections carry over
-    /// from run to run (see [`Approach`]).
+    /// The closed loop of standalone runs; its memory of the wire's
+    /// reversal points carries over from run to run (see [`Approach`]).
     approach: Approach,
     info: DeviceInfo,
     calibration: Calibration,

@@ -588,16 +588,7 @@ impl<const CAP: usize> Preisach<CAP> {
     /// A fully martensitic wire at `temperature_c`.
     pub fn new(params: PreisachParams, temperature_c: f64) -> Result<Self, ParamError> {
         finite("temperature_c", temperature_c)?;
-        let plane = PreisachPlane::new(&params)?;
-        let here = PreisachPoint {
-            temperature_c,
-            fraction: plane.heating_fraction(temperature_c),
-        };
-        Ok(Self {
-            params,
-            plane,
-            memory: ReversalMemory::new(MARTENSITE, Direction::Heating, here),
-        })
+        Self::with_plane(params, PreisachPlane::new(&params)?, temperature_c)
     }
 
     /// A fully martensitic wire at `temperature_c` on any plane (for

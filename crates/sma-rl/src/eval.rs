@@ -57,12 +57,6 @@ impl<'p> PolicyController<'p> {
             chained: false,
         }
     }
-
-    /// The corrections the closed loop has learned so far (heating,
-    /// cooling), strain fractions.
-    pub fn corrections(&self) -> (f64, f64) {
-        self.approach.corrections()
-    }
 }
 
 impl Controller for PolicyController<'_> {

@@ -274,24 +274,6 @@ impl<G: Nodes, T: Actions> PolicyRef<'_, G, T> {
         let p = v0 * v0 + f * (v1 * v1 - v0 * v0);
         libm::sqrt(p.clamp(0.0, v_top * v_top))
     }
-
-    /// The table's average response, strain per `V²`: the strain grid's
-    /// span over half the supply's power (a wire transforms over about half
-    /// of it). A first guess of a wire's slope, before any is measured.
-    pub fn mean_slope(&self) -> f64 {
-        let (ns, na) = (self.strain_nodes.count(), self.action_voltages_v.count());
-        if ns < 2 || na < 1 {
-            return 0.01;
-        }
-        let span = self.strain_nodes.node(ns - 1) - self.strain_nodes.node(0);
-        let v = self.action_voltages_v.node(na - 1);
-        let slope = span / (0.5 * v * v);
-        if slope.is_finite() && slope > 0.0 {
-            slope
-        } else {
-            0.01
-        }
-    }
 }
 
 /// What a controller remembers of the wire's recent history, from the
@@ -476,8 +458,8 @@ impl CycleGuard {
 ///   that is not quite rate-independent) resets it to the saturation bounds,
 ///   which always hold.
 ///
-/// The memory and the corrections carry over from goal to goal (the
-/// corrections halved), so consecutive runs on one wire get better. `no_std`,
+/// The memory of reversal points carries over from goal to goal (the wire
+/// keeps its history); the corrections start afresh with each goal. `no_std`,
 /// a few hundred bytes of state: the firmware runs this same loop.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Approach {
@@ -521,9 +503,6 @@ impl Approach {
     pub const MAX_CORRECTION: f64 = 0.01;
     /// How far short of the goal a move aims, as a fraction of the tolerance.
     pub const AIM: f64 = 0.3;
-    /// How much of a correction carries over to the next goal: none, since a
-    /// correction belongs to the part of the loop where it was learned.
-    pub const CARRY: f64 = 0.0;
     /// How far inside its bracket every guess stays, as a fraction of it.
     pub const MARGIN: f64 = 0.05;
     /// Reversal points remembered (the outermost are dropped beyond).
@@ -556,9 +535,8 @@ impl Approach {
     /// memory of the wire is kept: call [`forget`](Self::forget) when the
     /// wire was moved by something else (a reset to an initial state).
     pub fn begin(&mut self, tolerance: f64) {
-        for c in &mut self.correction {
-            *c *= Self::CARRY;
-        }
+        // A correction belongs to the part of the loop where it was learned.
+        self.correction = [0.0; 2];
         self.last = None;
         self.moves = 0;
         self.tolerance = if tolerance.is_finite() {
@@ -575,11 +553,6 @@ impl Approach {
         self.n_pts = 0;
         self.dir = None;
         self.last = None;
-    }
-
-    /// The corrections now, (heating, cooling), strain fractions.
-    pub fn corrections(&self) -> (f64, f64) {
-        (self.correction[0], self.correction[1])
     }
 
     /// The saturation a branch of direction `heating` ends at.

@@ -717,11 +717,10 @@ fn session(
         // The wire rests at 0 V while the host fits and learns: a device's
         // watchdog would trip on a voltage left on through a silent host.
         rig.plant.rest();
-        let cut = match error {
-            None => None,
-            Some(RigError::Budget) => Some(CliError::Usage("budget".into())),
-            Some(e) => return Err(plant_err(e)),
-        };
+        // A test cut by the budget (`rig.spent`) keeps what it ran.
+        if let Some(e) = error.filter(|e| !matches!(e, RigError::Budget)) {
+            return Err(plant_err(e));
+        }
         let it = Iteration {
             iteration: k,
             rig_time_s: rig.state.rig_time_s,
@@ -753,7 +752,7 @@ fn session(
         if stop.load(Ordering::Relaxed) {
             return Err(CliError::Interrupted);
         }
-        if done || cut.is_some() || rig.spent {
+        if done || rig.spent {
             break;
         }
     }
