@@ -62,7 +62,7 @@ impl SessionLog {
         let mut reader = LinearReader::new_with_options(
             LinearReaderOptions::default()
                 .with_skip_end_magic(true)
-                .with_validate_chunk_crcs(true)
+                .with_prevalidate_chunk_crcs(true)
                 .with_record_length_limit(total),
         );
         let mut log = Self {
