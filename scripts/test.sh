@@ -126,4 +126,4 @@ step "python: build the module into .venv, run pytest"
     export VIRTUAL_ENV="$root/.venv" PATH="$root/.venv/bin:$PATH"
     maturin develop -q -m crates/sma-py/Cargo.toml
 )
-SMA_BIN="$root/target/debug/sma" .venv/bin/python -m pytest -q tests/python
+SMA_BIN="${CARGO_TARGET_DIR:-$root/target}/debug/sma" .venv/bin/python -m pytest -q tests/python
