@@ -129,17 +129,16 @@ fn an_interrupted_session_resumes_where_it_stopped() {
 #[test]
 fn adapt_runs_over_a_port_on_a_virtual_rig_within_its_budget() {
     let dir = workdir("adapt", "port");
-    let rig = VirtualDaq::start_with(&["--preset", "dynalloy", "--time-scale", "1000"]);
+    // At 200 × a millisecond of host latency (or of a loaded machine's
+    // scheduling) is 0.2 s of device time: the record's holds still settle
+    // and sample as planned when the other tests of this file run beside it.
+    let rig = VirtualDaq::start_with(&["--preset", "dynalloy", "--time-scale", "200"]);
     let out = adapt(
         &dir,
         &["--port", &rig.port],
-        // One request per record hold: at 1000 × a loaded machine's link
-        // latency is seconds of device time per request.
         &[
             "--budget-s",
             "8000",
-            "--sample",
-            "15",
             "--json",
             "s.json",
             "--max-iterations",
