@@ -30,6 +30,10 @@ fn bad(path: &Path, e: impl std::fmt::Display) -> CliError {
     CliError::Usage(format!("{}: not a readable MCAP log: {e}", path.display()))
 }
 
+/// Largest decompressed chunk read, bytes (64 MiB; `sma` writes chunks of
+/// at most [`crate::log::CHUNK_SIZE`]).
+const MAX_DECOMPRESSED_CHUNK: usize = 64 << 20;
+
 /// What a scan of a log found besides its messages.
 struct Scan {
     messages: usize,
@@ -48,9 +52,10 @@ impl SessionLog {
     /// with a damaged record is read up to its last whole record, and a
     /// warning on standard error says how much was recovered:
     /// `log.mcap: truncated (no summary); recovered 1234 messages up to
-    /// t = 56.0 s`. Record lengths are checked against the file size before
-    /// anything is allocated for them, so a corrupted length is an error,
-    /// never a huge allocation. A log with no whole message at all is an
+    /// t = 56.0 s`. Record lengths are checked against the file size (a
+    /// decompressed chunk's against 64 MiB) before anything is allocated
+    /// for them, so a corrupted length is an error, never a huge allocation.
+    /// Only the messages of whole chunks, their CRC checked, are read. A log with no whole message at all is an
     /// error.
     pub fn read(path: &Path) -> Result<Self, CliError> {
         use mcap::records::Record;
@@ -63,7 +68,9 @@ impl SessionLog {
             LinearReaderOptions::default()
                 .with_skip_end_magic(true)
                 .with_prevalidate_chunk_crcs(true)
-                .with_record_length_limit(total),
+                // A record is never longer than the file, except a chunk
+                // once decompressed: bounded, never a corrupt length's.
+                .with_record_length_limit(total.max(MAX_DECOMPRESSED_CHUNK)),
         );
         let mut log = Self {
             by_topic: HashMap::new(),
