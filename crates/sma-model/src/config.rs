@@ -351,19 +351,84 @@ impl ModelConfig {
         &self,
         temperature_c: f64,
     ) -> Result<std::boxed::Box<dyn crate::Hysteresis + Send>, ParamError> {
+        Ok(std::boxed::Box::new(
+            self.learner_hysteresis_value(temperature_c)?,
+        ))
+    }
+
+    /// [`learner_hysteresis`](Self::learner_hysteresis) as a value that can
+    /// be cloned (to run the model ahead of a wire).
+    pub fn learner_hysteresis_value(
+        &self,
+        temperature_c: f64,
+    ) -> Result<LearnerHysteresis, ParamError> {
         if self.density.is_set() {
-            Ok(std::boxed::Box::new(
-                crate::Preisach::<PREISACH_MEMORY>::from_density(
-                    self.preisach,
-                    &self.density,
-                    temperature_c,
-                )?,
-            ))
+            Ok(LearnerHysteresis::Preisach(crate::Preisach::from_density(
+                self.preisach,
+                &self.density,
+                temperature_c,
+            )?))
         } else {
-            Ok(std::boxed::Box::new(
-                crate::TanhHysteresis::<TANH_MEMORY>::new(self.tanh, temperature_c),
-            ))
+            Ok(LearnerHysteresis::Tanh(crate::TanhHysteresis::new(
+                self.tanh,
+                temperature_c,
+            )))
         }
+    }
+}
+
+/// The learner's hysteresis model, one of the families a config describes
+/// (see [`ModelConfig::learner_hysteresis_value`]).
+// Held by value so that it is `no_std` without an allocator; a twin clones
+// it whole either way.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone, PartialEq)]
+pub enum LearnerHysteresis {
+    /// The tanh branches of `[tanh]`.
+    Tanh(crate::TanhHysteresis<TANH_MEMORY>),
+    /// The Preisach model of `[density]`.
+    Preisach(crate::Preisach<PREISACH_MEMORY>),
+}
+
+macro_rules! each {
+    ($self:ident, $h:ident => $e:expr) => {
+        match $self {
+            LearnerHysteresis::Tanh($h) => $e,
+            LearnerHysteresis::Preisach($h) => $e,
+        }
+    };
+}
+
+impl crate::Hysteresis for LearnerHysteresis {
+    fn reset_martensite(&mut self, temperature_c: f64) {
+        each!(self, h => h.reset_martensite(temperature_c))
+    }
+    fn reset_austenite(&mut self, temperature_c: f64) {
+        each!(self, h => h.reset_austenite(temperature_c))
+    }
+    fn update(&mut self, temperature_c: f64) -> f64 {
+        each!(self, h => h.update(temperature_c))
+    }
+    fn strain(&self) -> f64 {
+        each!(self, h => h.strain())
+    }
+    fn phase_fraction(&self) -> f64 {
+        each!(self, h => h.phase_fraction())
+    }
+    fn temperature_c(&self) -> f64 {
+        each!(self, h => h.temperature_c())
+    }
+    fn major_heating_strain(&self, temperature_c: f64) -> f64 {
+        each!(self, h => h.major_heating_strain(temperature_c))
+    }
+    fn major_cooling_strain(&self, temperature_c: f64) -> f64 {
+        each!(self, h => h.major_cooling_strain(temperature_c))
+    }
+    fn direction(&self) -> crate::Direction {
+        each!(self, h => h.direction())
+    }
+    fn forgotten_reversals(&self) -> u64 {
+        each!(self, h => h.forgotten_reversals())
     }
 }
 

@@ -7,6 +7,7 @@ use crate::plant::{Branch, Observation, Plant};
 use crate::policy::Policy;
 use crate::rng::Rng;
 use crate::space::Discretisation;
+use crate::twin::Twin;
 
 /// Something that picks the voltage of the next action.
 pub trait Controller {
@@ -26,15 +27,20 @@ pub trait Controller {
     fn act(&mut self, obs: &Observation, history: &History, goal: f64) -> f64;
 }
 
-/// The learned policy: its table, looked up in closed loop by [`Approach`]
-/// (online correction of each move by the last one's measured result, and
-/// the cycle guard).
+/// The learned policy in closed loop: its table looked up by [`Approach`]
+/// (reversal memory, correction of each move by the last one's measured
+/// result, the cycle guard), each move given by the policy's model run
+/// beside the wire ([`Twin`]) where that model can follow the wire.
 pub struct PolicyController<'p> {
     policy: &'p Policy,
     disc: Discretisation,
     approach: Approach,
     tolerance: f64,
     chained: bool,
+    twin: Option<Twin>,
+    /// The voltage of the last move, V, for the twin to replay.
+    last_v: Option<f64>,
+    moves: u32,
 }
 
 impl<'p> PolicyController<'p> {
@@ -55,13 +61,32 @@ impl<'p> PolicyController<'p> {
             approach: Approach::new(),
             tolerance: policy.metadata.tolerance_pct / 100.0,
             chained: false,
+            twin: Twin::new(&policy.metadata.model, policy.metadata.hold_s),
+            last_v: None,
+            moves: 0,
         }
+    }
+
+    /// Moves per case given by the [`Twin`]; the table's [`Approach`] makes
+    /// the rest (measured on the flexinol and dynalloy rigs: fewer cut off
+    /// good approaches, more let a model that is wrong there run on).
+    pub const TWIN_MOVES: u32 = 6;
+
+    /// The table alone in closed loop ([`Approach`] without the [`Twin`]):
+    /// what a device runs standalone, for comparison.
+    pub fn table_only(mut self) -> Self {
+        self.twin = None;
+        self
     }
 }
 
 impl Controller for PolicyController<'_> {
     fn name(&self) -> &'static str {
-        "policy"
+        if self.twin.is_some() {
+            "policy"
+        } else {
+            "table"
+        }
     }
 
     fn set_tolerance(&mut self, tolerance: f64) {
@@ -72,13 +97,27 @@ impl Controller for PolicyController<'_> {
         self.chained = chained;
     }
 
-    fn begin(&mut self, _goal: f64, _obs: &Observation, _history: &History) {
+    fn begin(&mut self, _goal: f64, obs: &Observation, history: &History) {
         // An unchained case starts from a state reached behind the
         // controller's back: what it knew of the wire's branches is void.
         if !self.chained {
             self.approach.forget();
         }
         self.approach.begin(self.tolerance);
+        if let Some(twin) = self.twin.as_mut() {
+            if self.chained {
+                twin.chain();
+            } else {
+                let branch = if history.heating {
+                    Branch::Heating
+                } else {
+                    Branch::Cooling
+                };
+                twin.reach(branch, obs.strain);
+            }
+        }
+        self.last_v = None;
+        self.moves = 0;
     }
 
     fn act(&mut self, obs: &Observation, history: &History, goal: f64) -> f64 {
@@ -90,8 +129,32 @@ impl Controller for PolicyController<'_> {
             goal,
         };
         let v_max = self.policy.metadata.model.supply.max_voltage_v;
-        self.approach
-            .voltage(&self.policy.as_ref(), &input, history, v_max)
+        self.moves += 1;
+        let moves = self.moves;
+        let hint = self.twin.as_mut().and_then(|twin| {
+            if let Some(v) = self.last_v {
+                twin.observe(v, obs.strain);
+            }
+            // A model that has not brought the wire to the goal in this
+            // many moves does not describe it here: the table's approach,
+            // on all that was measured, takes over.
+            if moves > Self::TWIN_MOVES {
+                return None;
+            }
+            // Aim a little short, as the table's moves do: an undershoot is
+            // continued cheaply, an overshoot costs a reversal.
+            let short = Approach::AIM * self.tolerance;
+            twin.voltage_for(if obs.strain < goal {
+                goal - short
+            } else {
+                goal + short
+            })
+        });
+        let v =
+            self.approach
+                .voltage_with_hint(&self.policy.as_ref(), &input, history, v_max, hint);
+        self.last_v = Some(v);
+        v
     }
 }
 

@@ -26,5 +26,7 @@ pub mod plant;
 pub mod policy;
 #[cfg(feature = "std")]
 pub mod space;
+#[cfg(feature = "std")]
+pub mod twin;
 
 pub use lookup::{PolicyInput, PolicyRef, nearest};

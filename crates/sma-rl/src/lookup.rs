@@ -684,6 +684,24 @@ impl Approach {
         history: &History,
         v_max: f64,
     ) -> f64 {
+        self.voltage_with_hint(policy, input, history, v_max, None)
+    }
+
+    /// [`voltage`](Self::voltage), with `hint_v`: a model's answer for the
+    /// move (on the host, the policy's model run beside the wire, see
+    /// `sma_rl::twin`). When given it is the move, in place of the table's,
+    /// the measured points' and the bracket's answers; the memory of
+    /// reversal points and the cycle guard go on as without it, so a
+    /// later move without a hint (the model lost track) starts from all
+    /// that was measured.
+    pub fn voltage_with_hint<G: Nodes, T: Actions>(
+        &mut self,
+        policy: &PolicyRef<'_, G, T>,
+        input: &PolicyInput,
+        history: &History,
+        v_max: f64,
+        hint_v: Option<f64>,
+    ) -> f64 {
         if !(input.strain.is_finite() && input.goal.is_finite() && v_max > 0.0) {
             self.last = None;
             return 0.0;
@@ -737,7 +755,13 @@ impl Approach {
         let interior = |q: &(f64, f64)| (q.0 - near.0) * (far.0 - q.0) > 0.0 || *q == near;
         let mut guess = None;
         let mut from_table = false;
-        if let Some(r) = start.filter(|_| own_points || flat_start) {
+        let hint_p = hint_v.filter(|v| v.is_finite()).map(|v| {
+            let v = v.clamp(0.0, v_max);
+            v * v
+        });
+        if hint_p.is_some() {
+            guess = hint_p;
+        } else if let Some(r) = start.filter(|_| own_points || flat_start) {
             // s = s_R + (s_E − s_R) u^κ, u = (P − P_R)/(P_E − P_R): κ from
             // the measured point of this branch nearest the aim (κ = 2, a
             // smooth density's reversal, before any).
@@ -825,7 +849,13 @@ impl Approach {
             let f = if flat_start { libm::sqrt(f) } else { f };
             near.0 + f * (far.0 - near.0)
         });
-        let p = p.clamp(lo_p + margin, hi_p - margin);
+        // A model's answer is taken as it is: it knows the branch's shape
+        // better than the bracket's margin does.
+        let p = if hint_p.is_some() {
+            p
+        } else {
+            p.clamp(lo_p + margin, hi_p - margin)
+        };
         let v = libm::sqrt(p.clamp(0.0, p_max));
         let cell = policy.state_cell(input);
         // A cycle: the same state cell asking for the same voltage (to 1 mV).

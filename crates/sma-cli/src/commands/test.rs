@@ -23,7 +23,7 @@ use crate::output::write_json;
 /// drive the wire to each goal.
 #[derive(Debug, Args)]
 pub struct TestArgs {
-    /// The learned policy (for `--controller policy`).
+    /// The learned policy (for `--controller policy` or `table`).
     #[arg(long, default_value = "policy.json", value_name = "FILE")]
     policy: PathBuf,
     /// The controller.
@@ -91,8 +91,12 @@ pub struct TestArgs {
 /// `--controller`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum ControllerArg {
-    /// The learned policy table.
+    /// The learned policy: its table in closed loop, each move given by the
+    /// policy's model run beside the wire and corrected by every measurement.
     Policy,
+    /// The learned policy's table alone in closed loop (no model beside
+    /// it): what a device runs standalone.
+    Table,
     /// PI(D) on strain error with anti-windup.
     Pid,
     /// Inverse tanh + thermal model feed-forward with a feedback trim.
@@ -117,7 +121,7 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
         ("--log", args.log.as_deref()),
     ])?;
     let policy = match args.controller {
-        ControllerArg::Policy => Some(
+        ControllerArg::Policy | ControllerArg::Table => Some(
             Policy::load(&args.policy).map_err(|e| CliError::Usage(format!("--policy: {e}")))?,
         ),
         _ => None,
@@ -197,8 +201,11 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
     let mut inverse;
     let mut by_policy;
     let controller: &mut dyn Controller = match (&policy, args.controller) {
-        (Some(p), _) => {
+        (Some(p), kind) => {
             by_policy = PolicyController::new(p);
+            if kind == ControllerArg::Table {
+                by_policy = by_policy.table_only();
+            }
             &mut by_policy
         }
         (None, ControllerArg::Pid) => {

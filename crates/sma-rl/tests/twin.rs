@@ -1,0 +1,126 @@
+//! The policy's model run beside the wire ([`Twin`]): exact on its own
+//! model, and corrected by the wire's measurements on a wire that differs.
+
+use sma_model::{ModelConfig, RigPreset};
+use sma_rl::plant::{Branch, Plant, SensorNoise, SimulatedPlant};
+use sma_rl::rng::Rng;
+use sma_rl::twin::Twin;
+
+fn wire(cfg: &ModelConfig) -> SimulatedPlant<sma_model::LearnerHysteresis> {
+    let h = cfg
+        .learner_hysteresis_value(cfg.wire.ambient_c)
+        .expect("model");
+    SimulatedPlant::new(cfg, h, 15.0, SensorNoise::default(), 1).expect("valid")
+}
+
+/// Drives `plant` from `initial` on `branch` to `goal` with the twin's
+/// answers alone; returns the moves it took to come within `tol`, or
+/// `None` after 10.
+fn approach<P: Plant>(
+    twin: &mut Twin,
+    plant: &mut P,
+    branch: Branch,
+    initial: f64,
+    goal: f64,
+    tol: f64,
+) -> Option<u32> {
+    let start = plant.reach(branch, initial).expect("reachable");
+    twin.reach(branch, start.strain);
+    for moves in 1..=10 {
+        let v = twin.voltage_for(goal).expect("the twin follows the wire");
+        let obs = plant.apply(v).expect("in range");
+        twin.observe(v, obs.strain);
+        if (obs.strain - goal).abs() <= tol {
+            return Some(moves);
+        }
+    }
+    None
+}
+
+#[test]
+fn on_its_own_model_the_twin_reaches_each_goal_in_one_move() {
+    let cfg = ModelConfig::default();
+    let mut twin = Twin::new(&cfg, 15.0).expect("model");
+    let mut plant = wire(&cfg);
+    let mut rng = Rng::new(5);
+    for case in 0..40 {
+        let branch = if case % 2 == 0 {
+            Branch::Heating
+        } else {
+            Branch::Cooling
+        };
+        let (initial, goal) = (0.002 + 0.028 * rng.uniform(), 0.002 + 0.028 * rng.uniform());
+        let moves = approach(&mut twin, &mut plant, branch, initial, goal, 1e-5);
+        assert_eq!(moves, Some(1), "case {case}: {initial} → {goal}");
+        assert!(twin.offset_p().abs() < 1e-3, "offset {}", twin.offset_p());
+    }
+}
+
+#[test]
+fn a_warmer_coolant_is_found_as_a_power_offset_and_corrected() {
+    // The wire's coolant is 3 °C warmer than the model's: it reaches every
+    // strain with less power, so the model must be given more (a positive
+    // offset) to follow it.
+    let model = ModelConfig::default();
+    let mut warm = model;
+    warm.wire.ambient_c += 3.0;
+    let mut twin = Twin::new(&model, 15.0).expect("model");
+    let mut plant = wire(&warm);
+    let mut rng = Rng::new(9);
+    let mut total = 0;
+    let cases = 30;
+    for case in 0..cases {
+        let branch = if case % 2 == 0 {
+            Branch::Heating
+        } else {
+            Branch::Cooling
+        };
+        let (initial, goal) = (0.004 + 0.024 * rng.uniform(), 0.004 + 0.024 * rng.uniform());
+        let moves = approach(&mut twin, &mut plant, branch, initial, goal, 5e-4)
+            .unwrap_or_else(|| panic!("case {case}: {initial} → {goal} not reached in 10 moves"));
+        total += moves;
+        if case > 0 {
+            assert!(twin.offset_p() > 0.0, "offset {}", twin.offset_p());
+        }
+    }
+    // The offset carries over from case to case: most first moves land.
+    let mean = f64::from(total) / f64::from(cases);
+    assert!(mean <= 1.5, "mean {mean} moves");
+}
+
+#[test]
+fn on_a_preset_wire_a_fitted_enough_model_converges_within_a_few_moves() {
+    // The Dynalloy preset against the default tanh model: a wire of
+    // another hysteresis shape, phase-dependent resistance and latent
+    // heat. The twin alone is not enough there (the controller hands over
+    // to the table after `TWIN_MOVES`), but each move must go the right way.
+    let preset = RigPreset::Dynalloy;
+    let c = preset.config();
+    let mut plant = SimulatedPlant::new(
+        &c,
+        preset.hysteresis(c.wire.ambient_c).expect("preset"),
+        15.0,
+        SensorNoise::default(),
+        3,
+    )
+    .expect("valid");
+    let mut twin = Twin::new(&ModelConfig::default(), 15.0).expect("model");
+    let start = plant.reach(Branch::Heating, 0.005).expect("reachable");
+    twin.reach(Branch::Heating, start.strain);
+    let goal = 0.02;
+    let mut last = start.strain;
+    for _ in 0..4 {
+        let v = twin.voltage_for(goal).expect("anchored");
+        let obs = plant.apply(v).expect("in range");
+        twin.observe(v, obs.strain);
+        // Never further from the goal than a move before, by more than a
+        // small overshoot.
+        assert!(
+            (obs.strain - goal).abs() <= (last - goal).abs() + 1e-3,
+            "{last} → {} for goal {goal}",
+            obs.strain
+        );
+        last = obs.strain;
+    }
+    assert!((last - goal).abs() < 0.002, "after 4 moves {last}");
+}
