@@ -1,0 +1,271 @@
+//! `sma.Wire`.
+
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use sma_model::{Hysteresis, ModelConfig};
+
+use crate::config::{config_from, config_items};
+use crate::errors::value_error;
+use crate::finite_array;
+use crate::model::{
+    DynHysteresis, Model, make_hysteresis, model_name, pickle_state, unpickle_state,
+};
+use crate::wire_state::PyWireState;
+
+/// An SMA wire on its rig: the lumped thermal model (Eq. 1) with tanh
+/// (Eq. 11–12) or modified Preisach hysteresis. Starts fully martensitic at
+/// the coolant temperature.
+///
+/// Keyword arguments are the keys printed by `sma config`, by bare name
+/// (`length_m=0.2`, `a_f_c=78.0`) and with the same defaults (the thesis'
+/// wire); `model` is `"tanh"` (default) or `"preisach"`.
+///
+/// >>> w = Wire()
+/// >>> w.hold(2.8, 15.0).strain_pct > 3.29
+/// True
+#[pyclass(name = "Wire", module = "sma")]
+pub struct PyWire {
+    inner: sma_model::Wire<DynHysteresis>,
+    config: ModelConfig,
+    model: &'static str,
+}
+
+#[pymethods]
+impl PyWire {
+    #[new]
+    #[pyo3(signature = (model = "tanh", **params))]
+    fn new(model: &str, params: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        let config = config_from(params, "Wire")?;
+        let ambient = config.wire.ambient_c;
+        let (hysteresis, model) = make_hysteresis(model, &config, ambient)?;
+        let inner = sma_model::Wire::with_physics(config.wire, config.physics, hysteresis)
+            .map_err(value_error)?;
+        Ok(Self {
+            inner,
+            config,
+            model,
+        })
+    }
+
+    /// Holds `voltage_v` for `duration_s` seconds (one exact thermal step and
+    /// one hysteresis update) and returns the new state.
+    fn hold(&mut self, voltage_v: f64, duration_s: f64) -> PyResult<PyWireState> {
+        self.inner
+            .hold(voltage_v, duration_s)
+            .map(Into::into)
+            .map_err(value_error)
+    }
+
+    /// Holds `voltage_v` for `duration_s`, returning the state every
+    /// `sample_s` seconds; the last sample is the end of the hold.
+    fn hold_sampled(
+        &mut self,
+        voltage_v: f64,
+        duration_s: f64,
+        sample_s: f64,
+    ) -> PyResult<Vec<PyWireState>> {
+        Ok(self
+            .inner
+            .hold_sampled(voltage_v, duration_s, sample_s)
+            .map_err(value_error)?
+            .map(Into::into)
+            .collect())
+    }
+
+    /// Holds each voltage of `voltages` (a float64 array, V) for `duration_s`,
+    /// sampled every `sample_s`; returns a dict of float64 arrays `t_s`,
+    /// `voltage_v`, `temperature_c`, `strain`, `length_m`, one entry per
+    /// sample. Runs without the GIL.
+    ///
+    /// >>> import numpy as np
+    /// >>> w = Wire()
+    /// >>> r = w.trajectory(np.array([2.8, 0.0]), 15.0, 0.5)
+    /// >>> len(r["t_s"]), round(float(r["strain"][29]) * 100, 2)
+    /// (60, 3.3)
+    #[pyo3(signature = (voltages, duration_s, sample_s))]
+    fn trajectory<'py>(
+        &mut self,
+        py: Python<'py>,
+        voltages: numpy::PyReadonlyArray1<'py, f64>,
+        duration_s: f64,
+        sample_s: f64,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let volts = finite_array("voltages", &voltages)?;
+        sma_model::ThermalModel::check_hold(0.0, duration_s).map_err(value_error)?;
+        if !(sample_s.is_finite() && sample_s > 0.0) {
+            return Err(PyValueError::new_err(format!(
+                "sample_s must be positive, not {sample_s}"
+            )));
+        }
+        let wire = &mut self.inner;
+        let columns = py.detach(|| -> Result<[Vec<f64>; 5], sma_model::ParamError> {
+            let mut c: [Vec<f64>; 5] = Default::default();
+            for &v in &volts {
+                for s in wire.hold_sampled(v, duration_s, sample_s)? {
+                    c[0].push(s.time_s);
+                    c[1].push(s.voltage_v);
+                    c[2].push(s.temperature_c);
+                    c[3].push(s.strain);
+                    c[4].push(s.length_m);
+                }
+            }
+            Ok(c)
+        });
+        let columns = columns.map_err(value_error)?;
+        let out = PyDict::new(py);
+        for (name, col) in ["t_s", "voltage_v", "temperature_c", "strain", "length_m"]
+            .iter()
+            .zip(columns)
+        {
+            out.set_item(name, numpy::PyArray1::from_vec(py, col))?;
+        }
+        Ok(out)
+    }
+
+    /// Brings the wire to `strain` (a fraction) through a history: heated
+    /// from full martensite (`branch="heating"`) or cooled from full
+    /// austenite (`"cooling"`), as `sma test` does for initial states.
+    #[pyo3(signature = (strain, branch = "heating"))]
+    fn reach(&mut self, strain: f64, branch: &str) -> PyResult<PyWireState> {
+        let heating = match branch {
+            "heating" => true,
+            "cooling" => false,
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "branch must be 'heating' or 'cooling', not '{other}'"
+                )));
+            }
+        };
+        let th = *self.inner.thermal();
+        let v_max = self.config.supply.max_voltage_v;
+        let (cold, hot) = (th.ambient_c, th.steady_state_c(v_max));
+        let lo = self
+            .config
+            .tanh
+            .major_heating_strain(cold)
+            .max(self.config.tanh.major_cooling_strain(cold));
+        let hi = self
+            .config
+            .tanh
+            .major_heating_strain(hot)
+            .min(self.config.tanh.major_cooling_strain(hot));
+        if !(strain.is_finite() && strain >= lo && strain <= hi) {
+            return Err(PyValueError::new_err(format!(
+                "strain {strain} is outside what the wire reaches ({lo:.5}–{hi:.5})"
+            )));
+        }
+        let h = self.inner.hysteresis();
+        let branch_at = |t: f64| {
+            if heating {
+                h.major_heating_strain(t)
+            } else {
+                h.major_cooling_strain(t)
+            }
+        };
+        let t = sma_model::temperature_for_strain(branch_at, strain, cold, hot);
+        if heating {
+            self.inner.reset_martensite(cold);
+        } else {
+            self.inner.reset_austenite(hot);
+        }
+        let v = th.voltage_for_steady_state(t).unwrap_or(0.0).min(v_max);
+        self.inner
+            .hold(v, 60.0)
+            .map(Into::into)
+            .map_err(value_error)
+    }
+
+    /// Full martensite at `temperature_c` (default: the coolant temperature).
+    #[pyo3(signature = (temperature_c = None))]
+    fn reset_martensite(&mut self, temperature_c: Option<f64>) -> PyResult<PyWireState> {
+        let t = self.temperature_arg(temperature_c)?;
+        Ok(self.inner.reset_martensite(t).into())
+    }
+
+    /// Full austenite at `temperature_c` (default: the coolant temperature).
+    #[pyo3(signature = (temperature_c = None))]
+    fn reset_austenite(&mut self, temperature_c: Option<f64>) -> PyResult<PyWireState> {
+        let t = self.temperature_arg(temperature_c)?;
+        Ok(self.inner.reset_austenite(t).into())
+    }
+
+    /// The current state.
+    #[getter]
+    fn state(&self) -> PyWireState {
+        self.inner.state().into()
+    }
+
+    /// The hysteresis model, `"tanh"` or `"preisach"`.
+    #[getter]
+    fn model(&self) -> &'static str {
+        self.model
+    }
+
+    /// Steady-state temperature under a held voltage, °C.
+    fn steady_state_c(&self, voltage_v: f64) -> f64 {
+        self.inner.thermal().steady_state_c(voltage_v)
+    }
+
+    /// Thermal time constant, s.
+    #[getter]
+    fn time_constant_s(&self) -> f64 {
+        self.inner.thermal().time_constant_s()
+    }
+
+    /// The configuration, as `{"section.name": value}`.
+    fn config(&self) -> Vec<(&'static str, f64)> {
+        config_items(&self.config)
+    }
+
+    fn __getstate__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyBytes>> {
+        Ok(pyo3::types::PyBytes::new(
+            py,
+            &pickle_state(&self.config, self.model, &self.inner)?,
+        ))
+    }
+
+    fn __setstate__(&mut self, state: &[u8]) -> PyResult<()> {
+        let (config, model, inner) = unpickle_state::<sma_model::Wire<Model>>(state)?;
+        self.model = model_name(&model)?;
+        self.config = config;
+        self.inner = inner;
+        Ok(())
+    }
+
+    fn __copy__(&self) -> Self {
+        Self {
+            inner: self.inner.clone(),
+            config: self.config,
+            model: self.model,
+        }
+    }
+
+    fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
+        self.__copy__()
+    }
+
+    fn __repr__(&self) -> String {
+        let s = self.inner.state();
+        format!(
+            "Wire(model='{}', length_m={}, temperature_c={:.4}, strain_pct={:.5})",
+            self.model,
+            self.config.wire.length_m,
+            s.temperature_c,
+            s.strain * 100.0
+        )
+    }
+}
+
+impl PyWire {
+    fn temperature_arg(&self, temperature_c: Option<f64>) -> PyResult<f64> {
+        let t = temperature_c.unwrap_or(self.config.wire.ambient_c);
+        if t.is_finite() {
+            Ok(t)
+        } else {
+            Err(PyValueError::new_err(format!(
+                "temperature_c must be finite, not {t}"
+            )))
+        }
+    }
+}
