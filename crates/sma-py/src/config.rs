@@ -1,11 +1,11 @@
 //! Configurations from keyword arguments, dicts and TOML files.
 
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use sma_model::ModelConfig;
 
-use crate::errors::value_error;
+use crate::errors::{config_error, io_error, param_error};
 
 /// A configuration from keyword arguments named as in `sma config`.
 pub(crate) fn config_from(params: Option<&Bound<'_, PyDict>>, who: &str) -> PyResult<ModelConfig> {
@@ -21,7 +21,7 @@ pub(crate) fn config_from(params: Option<&Bound<'_, PyDict>>, who: &str) -> PyRe
                 .map_err(|_| PyTypeError::new_err(format!("parameter '{key}' must be a number")))?;
         }
     }
-    config.validate().map_err(value_error)?;
+    config.validate().map_err(param_error)?;
     Ok(config)
 }
 
@@ -48,11 +48,15 @@ pub(crate) fn config_arg(config: Option<&Bound<'_, PyAny>>) -> PyResult<ModelCon
     let path: std::path::PathBuf = c.extract().map_err(|_| {
         PyTypeError::new_err("config must be a dict of `sma config` keys or a TOML path")
     })?;
-    let text = std::fs::read_to_string(&path)
-        .map_err(|e| PyValueError::new_err(format!("config {}: {e}", path.display())))?;
-    let cfg: ModelConfig = toml_config(&text)
-        .map_err(|e| PyValueError::new_err(format!("config {}: {e}", path.display())))?;
-    cfg.validate().map_err(value_error)?;
+    let in_file =
+        |e: &dyn std::fmt::Display| config_error(format!("config {}: {e}", path.display()));
+    let text = std::fs::read_to_string(&path).map_err(|e| match e.kind() {
+        // Not UTF-8: the content is wrong, not the file.
+        std::io::ErrorKind::InvalidData => in_file(&e),
+        _ => io_error("config", &path, &e),
+    })?;
+    let cfg: ModelConfig = toml_config(&text).map_err(|e| in_file(&e))?;
+    cfg.validate().map_err(|e| in_file(&e))?;
     Ok(cfg)
 }
 

@@ -1,11 +1,11 @@
 //! `sma.Hysteresis`.
 
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use sma_model::{Hysteresis, ModelConfig};
 
 use crate::config::{config_from, config_items};
+use crate::errors::config_error;
 use crate::finite_array;
 use crate::model::{
     DynHysteresis, Model, make_hysteresis, model_name, pickle_state, unpickle_state,
@@ -39,7 +39,7 @@ impl PyHysteresis {
         params: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
         if !temperature_c.is_finite() {
-            return Err(PyValueError::new_err(format!(
+            return Err(config_error(format!(
                 "temperature_c must be finite, not {temperature_c}"
             )));
         }
@@ -49,7 +49,7 @@ impl PyHysteresis {
             "martensite" => inner.reset_martensite(temperature_c),
             "austenite" => inner.reset_austenite(temperature_c),
             other => {
-                return Err(PyValueError::new_err(format!(
+                return Err(config_error(format!(
                     "initial must be 'martensite' or 'austenite', not '{other}'"
                 )));
             }
@@ -64,7 +64,7 @@ impl PyHysteresis {
     /// Moves the temperature to `temperature_c`; returns the strain (fraction).
     fn update(&mut self, temperature_c: f64) -> PyResult<f64> {
         if !temperature_c.is_finite() {
-            return Err(PyValueError::new_err(format!(
+            return Err(config_error(format!(
                 "temperature_c must be finite, not {temperature_c}"
             )));
         }

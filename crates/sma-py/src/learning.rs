@@ -1,12 +1,11 @@
 //! `sma.learn` and `sma.evaluate`: the learner of `sma learn` and the
 //! report of `sma test`, on the simulated wire.
 
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use sma_model::{ModelConfig, TanhHysteresis};
 
 use crate::config::config_arg;
-use crate::errors::goal_error;
+use crate::errors::{config_error, goal_error, internal_error};
 use crate::model::TANH_MEMORY;
 use crate::policy::PyPolicy;
 
@@ -21,7 +20,7 @@ fn sim_plant(
         sma_rl::plant::SensorNoise::default(),
         seed,
     )
-    .map_err(|e| PyValueError::new_err(e.to_string()))
+    .map_err(|e| config_error(e.to_string()))
 }
 
 /// Learns a policy on the simulated wire, as `sma learn` does (without the
@@ -44,14 +43,12 @@ pub(crate) fn learn(
     use sma_rl::space::{GOAL_RANGE, Space};
     let cfg = config_arg(config)?;
     if !(tolerance_pct.is_finite() && tolerance_pct > 0.0 && tolerance_pct < 3.3) {
-        return Err(PyValueError::new_err(format!(
+        return Err(config_error(format!(
             "tolerance_pct must be in (0, 3.3), not {tolerance_pct}"
         )));
     }
     if episodes == 0 || max_actions == 0 {
-        return Err(PyValueError::new_err(
-            "episodes and max_actions must be at least 1",
-        ));
+        return Err(config_error("episodes and max_actions must be at least 1"));
     }
     let goals = goals_pct
         .map(|g| {
@@ -61,7 +58,7 @@ pub(crate) fn learn(
                     if p.is_finite() && s >= GOAL_RANGE.0 && s <= GOAL_RANGE.1 {
                         Ok(s)
                     } else {
-                        Err(PyValueError::new_err(format!(
+                        Err(config_error(format!(
                             "goals_pct value {p} is outside 0.1–3.2 %"
                         )))
                     }
@@ -107,9 +104,7 @@ pub(crate) fn learn(
         };
         Ok::<_, String>(sma_rl::policy::Policy::from_table(&table, 1, meta))
     });
-    policy
-        .map(|inner| PyPolicy { inner })
-        .map_err(PyValueError::new_err)
+    policy.map(|inner| PyPolicy { inner }).map_err(config_error)
 }
 
 /// Tests a policy on the simulated wire with the same cases and report as
@@ -138,14 +133,14 @@ pub(crate) fn evaluate<'py>(
         "cooling" => &[Branch::Cooling],
         "both" => &[Branch::Heating, Branch::Cooling],
         other => {
-            return Err(PyValueError::new_err(format!(
+            return Err(config_error(format!(
                 "branch must be 'heating', 'cooling' or 'both', not '{other}'"
             )));
         }
     };
     let tol = tolerance_pct.unwrap_or(policy.inner.metadata.tolerance_pct);
     if !(tol.is_finite() && tol > 0.0) {
-        return Err(PyValueError::new_err(format!(
+        return Err(config_error(format!(
             "tolerance_pct must be positive, not {tol}"
         )));
     }
@@ -156,7 +151,7 @@ pub(crate) fn evaluate<'py>(
                     if p.is_finite() && (0.01..=3.29).contains(&p) {
                         Ok(p / 100.0)
                     } else {
-                        Err(PyValueError::new_err(format!(
+                        Err(config_error(format!(
                             "{name} value {p} is outside 0.01–3.29 %"
                         )))
                     }
@@ -189,8 +184,8 @@ pub(crate) fn evaluate<'py>(
         )
         .map_err(|e| e.to_string())
     });
-    let mut report = report.map_err(PyValueError::new_err)?;
+    let mut report = report.map_err(config_error)?;
     report.cases.iter_mut().for_each(|c| c.trace.clear());
-    let text = serde_json::to_string(&report).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let text = serde_json::to_string(&report).map_err(|e| internal_error(e.to_string()))?;
     py.import("json")?.call_method1("loads", (text,))
 }

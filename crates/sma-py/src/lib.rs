@@ -1,14 +1,22 @@
 //! Python bindings for the sma wire model: `import sma`.
 //!
 //! Thin wrappers: every call converts its arguments, calls `sma-model`, and
-//! converts the result. Errors in the model become `ValueError` (bad value)
-//! or `TypeError` (unknown keyword), never a panic.
+//! converts the result. Errors become the exceptions of [`errors`]:
+//! `sma.ConfigError` for a bad value, `sma.PolicyError` for a bad policy
+//! file, the builtin `FileNotFoundError` / `OSError` for a file that cannot
+//! be read, `TypeError` for an unknown keyword; never a panic.
+//!
+//! One module per Python class (`wire`, `wire_state`, `hysteresis`,
+//! `thermal`, `policy`), the functions `learn` and `evaluate` in `learning`,
+//! the model enum behind `Wire` and `Hysteresis` and its pickle state in
+//! `model`, keyword and TOML configurations in `config`.
 
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
+use errors::config_error;
+
 mod config;
-mod errors;
+pub mod errors;
 mod hysteresis;
 mod learning;
 mod model;
@@ -25,11 +33,11 @@ pub use wire_state::PyWireState;
 
 /// A 1-D float64 array argument, checked for NaN.
 fn finite_array(name: &str, a: &numpy::PyReadonlyArray1<'_, f64>) -> PyResult<Vec<f64>> {
-    let v = a.as_slice().map_err(|_| {
-        PyValueError::new_err(format!("{name} must be a contiguous 1-D float64 array"))
-    })?;
+    let v = a
+        .as_slice()
+        .map_err(|_| config_error(format!("{name} must be a contiguous 1-D float64 array")))?;
     if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-        return Err(PyValueError::new_err(format!(
+        return Err(config_error(format!(
             "{name}[{i}] is {}, not a finite number",
             v[i]
         )));
@@ -48,6 +56,9 @@ fn _sma(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(learning::evaluate, m)?)?;
     m.add_class::<PyWireState>()?;
     m.add_function(wrap_pyfunction!(config::default_config, m)?)?;
+    for class in errors::Class::ALL {
+        m.add(class.name(), class.type_object(m.py())?)?;
+    }
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,11 +1,10 @@
 //! The hysteresis behind `Wire` and `Hysteresis`: either model, with a
 //! serializable state for pickle and copy.
 
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use sma_model::{Hysteresis, ModelConfig, Preisach, TanhHysteresis};
 
-use crate::errors::value_error;
+use crate::errors::{config_error, internal_error, param_error};
 
 /// Reversal memory of the tanh model (as in the CLI).
 pub(crate) const TANH_MEMORY: usize = 16;
@@ -110,21 +109,20 @@ pub(crate) fn pickle_state<T: serde::Serialize>(
     model: &str,
     inner: &T,
 ) -> PyResult<Vec<u8>> {
-    postcard::to_allocvec(&(config, model, inner)).map_err(|e| PyValueError::new_err(e.to_string()))
+    postcard::to_allocvec(&(config, model, inner)).map_err(|e| internal_error(e.to_string()))
 }
 
 pub(crate) fn unpickle_state<T: serde::de::DeserializeOwned>(
     state: &[u8],
 ) -> PyResult<(ModelConfig, String, T)> {
-    postcard::from_bytes(state)
-        .map_err(|e| PyValueError::new_err(format!("not an sma pickle state: {e}")))
+    postcard::from_bytes(state).map_err(|e| config_error(format!("not an sma pickle state: {e}")))
 }
 
 pub(crate) fn model_name(name: &str) -> PyResult<&'static str> {
     match name {
         "tanh" => Ok("tanh"),
         "preisach" => Ok("preisach"),
-        other => Err(PyValueError::new_err(format!(
+        other => Err(config_error(format!(
             "model must be 'tanh' or 'preisach', not '{other}'"
         ))),
     }
@@ -146,11 +144,11 @@ pub(crate) fn make_hysteresis(
         "preisach" => Ok((
             Model::Preisach(Box::new(
                 Preisach::<PREISACH_MEMORY>::new(config.preisach, temperature_c)
-                    .map_err(value_error)?,
+                    .map_err(param_error)?,
             )),
             "preisach",
         )),
-        other => Err(PyValueError::new_err(format!(
+        other => Err(config_error(format!(
             "model must be 'tanh' or 'preisach', not '{other}'"
         ))),
     }

@@ -1,7 +1,8 @@
 //! `sma.Policy`.
 
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
+
+use crate::errors::{config_error, policy_error, policy_file_error};
 
 /// A learned policy table.
 ///
@@ -20,14 +21,12 @@ impl PyPolicy {
     fn load(path: std::path::PathBuf) -> PyResult<Self> {
         sma_rl::policy::Policy::load(&path)
             .map(|inner| Self { inner })
-            .map_err(|e| PyValueError::new_err(e.to_string()))
+            .map_err(policy_file_error)
     }
 
     /// Writes the policy file.
     fn save(&self, path: std::path::PathBuf) -> PyResult<()> {
-        self.inner
-            .save(&path)
-            .map_err(|e| PyValueError::new_err(e.to_string()))
+        self.inner.save(&path).map_err(policy_file_error)
     }
 
     /// The binary policy table (`docs/policy-format.md`): the bytes
@@ -51,9 +50,7 @@ impl PyPolicy {
     ) -> PyResult<f64> {
         for (name, v) in [("strain", strain), ("goal", goal), ("second", second)] {
             if !v.is_finite() {
-                return Err(PyValueError::new_err(format!(
-                    "{name} must be finite, not {v}"
-                )));
+                return Err(config_error(format!("{name} must be finite, not {v}")));
             }
         }
         Ok(self.inner.as_ref().lookup(&sma_rl::lookup::PolicyInput {
@@ -82,7 +79,7 @@ impl PyPolicy {
             .map(|&a| p.action_voltages_v[usize::from(a)])
             .collect();
         let arr = numpy::ndarray::Array4::from_shape_vec(shape, volts)
-            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+            .map_err(|e| policy_error(format!("the policy table does not fit its nodes: {e}")))?;
         Ok(numpy::PyArray4::from_owned_array(py, arr))
     }
 

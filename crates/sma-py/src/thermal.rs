@@ -1,11 +1,10 @@
 //! `sma.Thermal`.
 
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::config::config_from;
-use crate::errors::value_error;
+use crate::errors::{config_error, param_error};
 
 /// The lumped thermal model of Eq. 1 for the wire of the keyword arguments
 /// (`sma config` keys): exact steps for held voltages, steady states.
@@ -46,9 +45,9 @@ impl PyThermal {
 
     /// Temperature after holding `voltage_v` for `duration_s` from `temperature_c`.
     fn step_c(&self, temperature_c: f64, voltage_v: f64, duration_s: f64) -> PyResult<f64> {
-        sma_model::ThermalModel::check_hold(voltage_v, duration_s).map_err(value_error)?;
+        sma_model::ThermalModel::check_hold(voltage_v, duration_s).map_err(param_error)?;
         if !temperature_c.is_finite() {
-            return Err(PyValueError::new_err(format!(
+            return Err(config_error(format!(
                 "temperature_c must be finite, not {temperature_c}"
             )));
         }

@@ -1,12 +1,11 @@
 //! `sma.Wire`.
 
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use sma_model::{Hysteresis, ModelConfig};
 
 use crate::config::{config_from, config_items};
-use crate::errors::value_error;
+use crate::errors::{config_error, param_error};
 use crate::finite_array;
 use crate::model::{
     DynHysteresis, Model, make_hysteresis, model_name, pickle_state, unpickle_state,
@@ -40,7 +39,7 @@ impl PyWire {
         let ambient = config.wire.ambient_c;
         let (hysteresis, model) = make_hysteresis(model, &config, ambient)?;
         let inner = sma_model::Wire::with_physics(config.wire, config.physics, hysteresis)
-            .map_err(value_error)?;
+            .map_err(param_error)?;
         Ok(Self {
             inner,
             config,
@@ -54,7 +53,7 @@ impl PyWire {
         self.inner
             .hold(voltage_v, duration_s)
             .map(Into::into)
-            .map_err(value_error)
+            .map_err(param_error)
     }
 
     /// Holds `voltage_v` for `duration_s`, returning the state every
@@ -68,7 +67,7 @@ impl PyWire {
         Ok(self
             .inner
             .hold_sampled(voltage_v, duration_s, sample_s)
-            .map_err(value_error)?
+            .map_err(param_error)?
             .map(Into::into)
             .collect())
     }
@@ -92,9 +91,9 @@ impl PyWire {
         sample_s: f64,
     ) -> PyResult<Bound<'py, PyDict>> {
         let volts = finite_array("voltages", &voltages)?;
-        sma_model::ThermalModel::check_hold(0.0, duration_s).map_err(value_error)?;
+        sma_model::ThermalModel::check_hold(0.0, duration_s).map_err(param_error)?;
         if !(sample_s.is_finite() && sample_s > 0.0) {
-            return Err(PyValueError::new_err(format!(
+            return Err(config_error(format!(
                 "sample_s must be positive, not {sample_s}"
             )));
         }
@@ -112,7 +111,7 @@ impl PyWire {
             }
             Ok(c)
         });
-        let columns = columns.map_err(value_error)?;
+        let columns = columns.map_err(param_error)?;
         let out = PyDict::new(py);
         for (name, col) in ["t_s", "voltage_v", "temperature_c", "strain", "length_m"]
             .iter()
@@ -132,7 +131,7 @@ impl PyWire {
             "heating" => true,
             "cooling" => false,
             other => {
-                return Err(PyValueError::new_err(format!(
+                return Err(config_error(format!(
                     "branch must be 'heating' or 'cooling', not '{other}'"
                 )));
             }
@@ -151,7 +150,7 @@ impl PyWire {
             .major_heating_strain(hot)
             .min(self.config.tanh.major_cooling_strain(hot));
         if !(strain.is_finite() && strain >= lo && strain <= hi) {
-            return Err(PyValueError::new_err(format!(
+            return Err(config_error(format!(
                 "strain {strain} is outside what the wire reaches ({lo:.5}–{hi:.5})"
             )));
         }
@@ -173,7 +172,7 @@ impl PyWire {
         self.inner
             .hold(v, 60.0)
             .map(Into::into)
-            .map_err(value_error)
+            .map_err(param_error)
     }
 
     /// Full martensite at `temperature_c` (default: the coolant temperature).
@@ -263,7 +262,7 @@ impl PyWire {
         if t.is_finite() {
             Ok(t)
         } else {
-            Err(PyValueError::new_err(format!(
+            Err(config_error(format!(
                 "temperature_c must be finite, not {t}"
             )))
         }

@@ -7,6 +7,15 @@ Gymnasium environment (``sma.env.WireEnv``, with the ``gym`` extra).
 Strain is a fraction; ``strain_pct`` gives it in percent. Keyword arguments
 are the keys printed by ``sma config`` (``length_m=0.2``, ``a_f_c=78.0``).
 
+Errors: ``sma.SmaError`` is the base of the errors sma raises itself;
+``sma.ConfigError`` (also a ``ValueError``) a bad parameter, argument,
+configuration or pickle state, its message naming the value and where it
+came from; ``sma.PolicyError`` (also a ``ValueError``) a policy file or table
+that is not a usable policy; ``sma.DeviceError`` (also an ``OSError``) is
+reserved for device I/O, which nothing in this module does yet. A missing
+file raises ``FileNotFoundError`` naming the path, other I/O errors
+``OSError``; an unknown keyword a ``TypeError``.
+
 >>> import numpy as np, sma
 >>> wire = sma.Wire()               # the thesis' 130 mm NiTi wire
 >>> hot = wire.hold(2.8, 15.0)      # full supply for one 15 s action
@@ -16,9 +25,37 @@ are the keys printed by ``sma config`` (``length_m=0.2``, ``a_f_c=78.0``).
 >>> strains = h.sweep(np.linspace(21.0, 100.0, 200))   # numpy in, numpy out
 """
 
-from ._sma import Hysteresis, Policy, Thermal, Wire, WireState, __version__, default_config, evaluate, learn
+from ._sma import (
+    ConfigError,
+    DeviceError,
+    Hysteresis,
+    Policy,
+    PolicyError,
+    SmaError,
+    Thermal,
+    Wire,
+    WireState,
+    __version__,
+    default_config,
+    evaluate,
+    learn,
+)
 
-__all__ = ["Hysteresis", "Policy", "Thermal", "Wire", "WireState", "default_config", "evaluate", "learn", "__version__"]
+__all__ = [
+    "ConfigError",
+    "DeviceError",
+    "Hysteresis",
+    "Policy",
+    "PolicyError",
+    "SmaError",
+    "Thermal",
+    "Wire",
+    "WireState",
+    "default_config",
+    "evaluate",
+    "learn",
+    "__version__",
+]
 
 try:  # the environment needs the optional gymnasium dependency
     import gymnasium as _gym

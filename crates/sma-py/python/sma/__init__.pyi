@@ -6,6 +6,18 @@ import numpy.typing as npt
 
 __version__: str
 
+class SmaError(Exception):
+    """Base class of every error that sma raises itself."""
+
+class ConfigError(SmaError, ValueError):
+    """A bad parameter, argument or configuration value, or a pickle state sma did not write."""
+
+class PolicyError(SmaError, ValueError):
+    """A policy file or table that is not a usable policy."""
+
+class DeviceError(SmaError, OSError):
+    """An error talking to a DAQ device (reserved: nothing raises it yet)."""
+
 FloatArray = npt.NDArray[np.float64]
 
 class WireState:
