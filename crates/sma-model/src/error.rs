@@ -51,6 +51,19 @@ pub(crate) fn positive(key: &'static str, value: f64) -> Result<f64, ParamError>
     }
 }
 
+/// Checks that `value` is a phase fraction, in 0–1 (NaN is not).
+pub(crate) fn fraction(key: &'static str, value: f64) -> Result<f64, ParamError> {
+    if (0.0..=1.0).contains(&value) {
+        Ok(value)
+    } else {
+        Err(ParamError::new(
+            key,
+            value,
+            "must be a phase fraction in 0–1",
+        ))
+    }
+}
+
 /// Checks that `value` is finite and not negative.
 pub(crate) fn non_negative(key: &'static str, value: f64) -> Result<f64, ParamError> {
     finite(key, value)?;

@@ -32,6 +32,8 @@
 //! after the memory overflowed; what is lost is the return to the forgotten,
 //! outermost reversal points.
 
+use crate::error::ParamError;
+
 /// Direction of temperature motion along a branch.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -57,19 +59,38 @@ impl Direction {
 pub trait HistoryPoint: Copy {
     /// Temperature of the point, °C. May be ±∞ for a saturated anchor.
     fn temperature_c(&self) -> f64;
+
+    /// Checks a point that did not come from the model (a deserialized
+    /// state); the error names the refused field. The default refuses a
+    /// NaN temperature; a model's points override it to check what else
+    /// they store (phase fractions in 0–1).
+    fn validate(&self) -> Result<(), ParamError> {
+        temperature(self.temperature_c())
+    }
+}
+
+/// Checks the temperature of a history point: any number, ±∞ included
+/// (the temperature of a saturated anchor), but not NaN.
+pub(crate) fn temperature(temperature_c: f64) -> Result<(), ParamError> {
+    if temperature_c.is_nan() {
+        return Err(ParamError::new(
+            "temperature_c",
+            temperature_c,
+            "must be a number (±∞ only for a saturated anchor)",
+        ));
+    }
+    Ok(())
 }
 
 /// Bounded stack of reversal points, generic over what each model stores
 /// with a point. See the [module docs](self) for the rules.
+///
+/// Deserializing checks the state (a length within `1..=CAP`, every point
+/// [valid](HistoryPoint::validate)) and refuses one that is not, so that a
+/// crafted or damaged state is an error, never an out-of-bounds index later.
 #[derive(Debug, Clone, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
-#[cfg_attr(
-    feature = "serde",
-    serde(bound(
-        serialize = "P: serde::Serialize",
-        deserialize = "P: serde::Deserialize<'de> + Copy"
-    ))
-)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "serde", serde(bound(serialize = "P: serde::Serialize")))]
 pub struct ReversalMemory<P, const CAP: usize> {
     #[cfg_attr(feature = "serde", serde(with = "serde_array"))]
     points: [P; CAP],
@@ -157,7 +178,8 @@ impl<P: HistoryPoint, const CAP: usize> ReversalMemory<P, CAP> {
             self.points.copy_within(1..CAP, 0);
             self.len -= 1;
             self.stale_anchor = true;
-            self.forgotten += 1;
+            // Saturating: a restored state may carry any count.
+            self.forgotten = self.forgotten.saturating_add(1);
         }
         self.points[self.len] = point;
         self.len += 1;
@@ -212,6 +234,94 @@ impl<P: HistoryPoint, const CAP: usize> ReversalMemory<P, CAP> {
     /// The fixed capacity `CAP`.
     pub const fn capacity(&self) -> usize {
         CAP
+    }
+}
+
+/// Why a deserialized [`ReversalMemory`] was refused.
+#[cfg(feature = "serde")]
+enum Invalid {
+    /// A length outside `1..=cap`.
+    Len { len: usize, cap: usize },
+    /// The point at `index` (`None`: the current point) is not valid.
+    Point {
+        index: Option<usize>,
+        error: ParamError,
+    },
+}
+
+#[cfg(feature = "serde")]
+impl core::fmt::Display for Invalid {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Invalid::Len { len, cap } => write!(
+                f,
+                "reversal memory: length {len} is not within 1..={cap} (its capacity)"
+            ),
+            Invalid::Point {
+                index: Some(i),
+                error,
+            } => write!(f, "reversal memory: point {i}: {error}"),
+            Invalid::Point { index: None, error } => {
+                write!(f, "reversal memory: current point: {error}")
+            }
+        }
+    }
+}
+
+#[cfg(feature = "serde")]
+impl<P: HistoryPoint, const CAP: usize> ReversalMemory<P, CAP> {
+    /// The checks of deserialization: what every method relies on.
+    fn check(&self) -> Result<(), Invalid> {
+        if !(1..=CAP).contains(&self.len) {
+            return Err(Invalid::Len {
+                len: self.len,
+                cap: CAP,
+            });
+        }
+        // Slots beyond `len` are never read, but they are copies of points
+        // the model stored, so a state it wrote has them valid too.
+        for (i, p) in self.points.iter().enumerate() {
+            p.validate().map_err(|error| Invalid::Point {
+                index: Some(i),
+                error,
+            })?;
+        }
+        self.current
+            .validate()
+            .map_err(|error| Invalid::Point { index: None, error })
+    }
+}
+
+#[cfg(feature = "serde")]
+impl<'de, P, const CAP: usize> serde::Deserialize<'de> for ReversalMemory<P, CAP>
+where
+    P: HistoryPoint + serde::Deserialize<'de>,
+{
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        /// The serialized form: the fields of [`ReversalMemory`], in order.
+        #[derive(serde::Deserialize)]
+        #[serde(rename = "ReversalMemory")]
+        #[serde(bound(deserialize = "P: serde::Deserialize<'de> + Copy"))]
+        struct Repr<P, const CAP: usize> {
+            #[serde(with = "serde_array")]
+            points: [P; CAP],
+            len: usize,
+            direction: Direction,
+            stale_anchor: bool,
+            current: P,
+            forgotten: u64,
+        }
+        let r = Repr::<P, CAP>::deserialize(d)?;
+        let m = Self {
+            points: r.points,
+            len: r.len,
+            direction: r.direction,
+            stale_anchor: r.stale_anchor,
+            current: r.current,
+            forgotten: r.forgotten,
+        };
+        m.check().map_err(serde::de::Error::custom)?;
+        Ok(m)
     }
 }
 

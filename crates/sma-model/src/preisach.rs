@@ -552,6 +552,12 @@ impl HistoryPoint for PreisachPoint {
     fn temperature_c(&self) -> f64 {
         self.temperature_c
     }
+
+    fn validate(&self) -> Result<(), ParamError> {
+        crate::memory::temperature(self.temperature_c)?;
+        crate::error::fraction("fraction", self.fraction)?;
+        Ok(())
+    }
 }
 
 const MARTENSITE: PreisachPoint = PreisachPoint {

@@ -34,7 +34,7 @@
 //! vice versa). The result is additionally clamped between `x_r(T)` and
 //! `x_l(T)` to absorb rounding.
 
-use crate::error::{ParamError, finite, positive};
+use crate::error::{ParamError, finite, fraction, positive};
 use crate::hysteresis::Hysteresis;
 use crate::math::{clamp, logistic};
 use crate::memory::{Direction, HistoryPoint, ReversalMemory};
@@ -153,6 +153,14 @@ impl HistoryPoint for TanhPoint {
     fn temperature_c(&self) -> f64 {
         self.temperature_c
     }
+
+    fn validate(&self) -> Result<(), ParamError> {
+        crate::memory::temperature(self.temperature_c)?;
+        fraction("fraction", self.fraction)?;
+        fraction("heating", self.heating)?;
+        fraction("cooling", self.cooling)?;
+        Ok(())
+    }
 }
 
 impl TanhPoint {
@@ -183,8 +191,11 @@ impl TanhPoint {
 /// let back = h.update(60.0); // return-point memory: back to the same point
 /// assert!((back - up).abs() < 1e-15);
 /// ```
+///
+/// Deserializing checks the parameters ([`TanhParams::validate`]) and the
+/// memory, and recomputes the cached odds ratio from the parameters.
 #[derive(Debug, Clone, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct TanhHysteresis<const CAP: usize = 16> {
     params: TanhParams,
     /// `e^(2 a_h (ct_r − ct_l))`: the odds of `x_l` over those of `x_r`, so
@@ -193,7 +204,33 @@ pub struct TanhHysteresis<const CAP: usize = 16> {
     memory: ReversalMemory<TanhPoint, CAP>,
 }
 
+#[cfg(feature = "serde")]
+impl<'de, const CAP: usize> serde::Deserialize<'de> for TanhHysteresis<CAP> {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        /// The serialized form: the fields of [`TanhHysteresis`], in order.
+        #[derive(serde::Deserialize)]
+        #[serde(rename = "TanhHysteresis")]
+        struct Repr<const CAP: usize> {
+            params: TanhParams,
+            #[allow(dead_code, reason = "a cache, recomputed from params")]
+            odds_ratio: f64,
+            memory: ReversalMemory<TanhPoint, CAP>,
+        }
+        let r = Repr::<CAP>::deserialize(d)?;
+        r.params.validate().map_err(serde::de::Error::custom)?;
+        Ok(Self {
+            odds_ratio: Self::odds_ratio(&r.params),
+            params: r.params,
+            memory: r.memory,
+        })
+    }
+}
+
 impl<const CAP: usize> TanhHysteresis<CAP> {
+    fn odds_ratio(params: &TanhParams) -> f64 {
+        libm::exp(2.0 * params.a_h_per_c * (params.ct_r_c - params.ct_l_c))
+    }
+
     /// A fully martensitic wire at `temperature_c`. The parameters should have
     /// passed [`TanhParams::validate`].
     pub fn new(params: TanhParams, temperature_c: f64) -> Self {
@@ -204,7 +241,7 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
         );
         Self {
             params,
-            odds_ratio: libm::exp(2.0 * params.a_h_per_c * (params.ct_r_c - params.ct_l_c)),
+            odds_ratio: Self::odds_ratio(&params),
             memory: ReversalMemory::new(TanhPoint::MARTENSITE, Direction::Heating, here),
         }
     }

@@ -134,8 +134,12 @@ pub struct WireState {
 /// assert!(cold.strain < 0.001);
 /// # Ok::<(), sma_model::ParamError>(())
 /// ```
+///
+/// Deserializing checks the parameters, the hysteresis state (as its own
+/// `Deserialize` does) and that the temperature, clock and voltage are
+/// finite, and recomputes the thermal constants from the parameters.
 #[derive(Debug, Clone, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Wire<H> {
     params: WireParams,
     physics: PhysicsParams,
@@ -149,6 +153,48 @@ pub struct Wire<H> {
     phase_slope_per_c: f64,
     time_s: f64,
     voltage_v: f64,
+}
+
+#[cfg(feature = "serde")]
+impl<'de, H: serde::Deserialize<'de>> serde::Deserialize<'de> for Wire<H> {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        /// The serialized form: the fields of [`Wire`], in order.
+        #[derive(serde::Deserialize)]
+        #[serde(rename = "Wire")]
+        struct Repr<H> {
+            params: WireParams,
+            physics: PhysicsParams,
+            #[allow(dead_code, reason = "derived, recomputed from params")]
+            thermal: ThermalModel,
+            hysteresis: H,
+            temperature_c: f64,
+            #[serde(default)]
+            phase_slope_per_c: f64,
+            time_s: f64,
+            voltage_v: f64,
+        }
+        let r = Repr::<H>::deserialize(d)?;
+        let check = || -> Result<(), ParamError> {
+            r.params.validate()?;
+            r.physics.validate()?;
+            finite("temperature_c", r.temperature_c)?;
+            finite("phase_slope_per_c", r.phase_slope_per_c)?;
+            finite("time_s", r.time_s)?;
+            finite("voltage_v", r.voltage_v)?;
+            Ok(())
+        };
+        check().map_err(serde::de::Error::custom)?;
+        Ok(Self {
+            thermal: r.params.thermal(),
+            params: r.params,
+            physics: r.physics,
+            hysteresis: r.hysteresis,
+            temperature_c: r.temperature_c,
+            phase_slope_per_c: r.phase_slope_per_c,
+            time_s: r.time_s,
+            voltage_v: r.voltage_v,
+        })
+    }
 }
 
 impl<H: Hysteresis> Wire<H> {
