@@ -8,7 +8,7 @@ use crate::config::{config_from, config_items};
 use crate::errors::config_error;
 use crate::finite_array;
 use crate::model::{
-    DynHysteresis, Model, make_hysteresis, model_name, pickle_state, unpickle_state,
+    DynHysteresis, Model, make_hysteresis, pickle_state, state_model, unpickle_state,
 };
 
 /// A temperature → strain hysteresis model (tanh, Eq. 11–12, or modified
@@ -38,11 +38,7 @@ impl PyHysteresis {
         initial: &str,
         params: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
-        if !temperature_c.is_finite() {
-            return Err(config_error(format!(
-                "temperature_c must be finite, not {temperature_c}"
-            )));
-        }
+        finite_temperature(temperature_c)?;
         let config = config_from(params, "Hysteresis")?;
         let (mut inner, model) = make_hysteresis(model, &config, temperature_c)?;
         match initial {
@@ -63,11 +59,7 @@ impl PyHysteresis {
 
     /// Moves the temperature to `temperature_c`; returns the strain (fraction).
     fn update(&mut self, temperature_c: f64) -> PyResult<f64> {
-        if !temperature_c.is_finite() {
-            return Err(config_error(format!(
-                "temperature_c must be finite, not {temperature_c}"
-            )));
-        }
+        finite_temperature(temperature_c)?;
         Ok(self.inner.update(temperature_c))
     }
 
@@ -85,13 +77,17 @@ impl PyHysteresis {
     }
 
     /// Forgets the history: full martensite at `temperature_c`.
-    fn reset_martensite(&mut self, temperature_c: f64) {
-        self.inner.reset_martensite(temperature_c);
+    fn reset_martensite(&mut self, temperature_c: f64) -> PyResult<()> {
+        self.inner
+            .reset_martensite(finite_temperature(temperature_c)?);
+        Ok(())
     }
 
     /// Forgets the history: full austenite at `temperature_c`.
-    fn reset_austenite(&mut self, temperature_c: f64) {
-        self.inner.reset_austenite(temperature_c);
+    fn reset_austenite(&mut self, temperature_c: f64) -> PyResult<()> {
+        self.inner
+            .reset_austenite(finite_temperature(temperature_c)?);
+        Ok(())
     }
 
     /// Strain, fraction.
@@ -132,9 +128,9 @@ impl PyHysteresis {
         ))
     }
 
-    fn __setstate__(&mut self, state: &[u8]) -> PyResult<()> {
-        let (config, model, inner) = unpickle_state::<Model>(state)?;
-        self.model = model_name(&model)?;
+    fn __setstate__(&mut self, state: &Bound<'_, PyAny>) -> PyResult<()> {
+        let (config, model, inner) = unpickle_state::<Model>("Hysteresis", state)?;
+        self.model = state_model("Hysteresis", &model, &inner, &config)?;
         self.config = config;
         self.inner = inner;
         Ok(())
@@ -159,5 +155,17 @@ impl PyHysteresis {
             self.inner.temperature_c(),
             self.inner.strain() * 100.0
         )
+    }
+}
+
+/// `temperature_c`, if it is finite (as every temperature the model is
+/// moved to must be).
+fn finite_temperature(temperature_c: f64) -> PyResult<f64> {
+    if temperature_c.is_finite() {
+        Ok(temperature_c)
+    } else {
+        Err(config_error(format!(
+            "temperature_c must be finite, not {temperature_c}"
+        )))
     }
 }

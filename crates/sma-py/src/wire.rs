@@ -8,7 +8,7 @@ use crate::config::{config_from, config_items};
 use crate::errors::{config_error, param_error};
 use crate::finite_array;
 use crate::model::{
-    DynHysteresis, Model, make_hysteresis, model_name, pickle_state, unpickle_state,
+    DynHysteresis, Model, make_hysteresis, pickle_state, state_wire_model, unpickle_state,
 };
 use crate::wire_state::PyWireState;
 
@@ -224,9 +224,9 @@ impl PyWire {
         ))
     }
 
-    fn __setstate__(&mut self, state: &[u8]) -> PyResult<()> {
-        let (config, model, inner) = unpickle_state::<sma_model::Wire<Model>>(state)?;
-        self.model = model_name(&model)?;
+    fn __setstate__(&mut self, state: &Bound<'_, PyAny>) -> PyResult<()> {
+        let (config, model, inner) = unpickle_state::<sma_model::Wire<Model>>("Wire", state)?;
+        self.model = state_wire_model(&model, &inner, &config)?;
         self.config = config;
         self.inner = inner;
         Ok(())
