@@ -16,7 +16,8 @@ pub struct PyPolicy {
 
 #[pymethods]
 impl PyPolicy {
-    /// Reads a policy file.
+    /// Reads a policy file: `FileNotFoundError` (or another `OSError`) if
+    /// it cannot be read, `sma.PolicyError` if it is not a usable policy.
     #[staticmethod]
     fn load(path: std::path::PathBuf) -> PyResult<Self> {
         sma_rl::policy::Policy::load(&path)
@@ -24,7 +25,8 @@ impl PyPolicy {
             .map_err(policy_file_error)
     }
 
-    /// Writes the policy file.
+    /// Writes the policy file (atomically: a temporary file renamed over
+    /// `path`); an `OSError` if it cannot be written.
     fn save(&self, path: std::path::PathBuf) -> PyResult<()> {
         self.inner.save(&path).map_err(policy_file_error)
     }
