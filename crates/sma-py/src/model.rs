@@ -1,0 +1,236 @@
+//! The hysteresis behind `Wire` and `Hysteresis`: either model, with a
+//! serializable state for pickle and copy.
+
+use pyo3::prelude::*;
+use pyo3::types::PyBytes;
+use sma_model::{Hysteresis, ModelConfig, Preisach, TanhHysteresis};
+
+use crate::errors::{config_error, internal_error, param_error};
+
+/// Reversal memory of the tanh model (as in the CLI).
+pub(crate) const TANH_MEMORY: usize = 16;
+/// Reversal memory of the Preisach model (as in the CLI).
+pub(crate) const PREISACH_MEMORY: usize = 64;
+
+/// The hysteresis of a Python object: one of the two models, with a
+/// serializable state (for pickle and copy).
+// The tanh model stays inline (its update is the hot path); Preisach's 80 kB
+// plane is boxed.
+#[allow(clippy::large_enum_variant)]
+#[derive(Clone, serde::Serialize, serde::Deserialize)]
+#[serde(into = "ModelState", try_from = "ModelState")]
+pub(crate) enum Model {
+    Tanh(TanhHysteresis<TANH_MEMORY>),
+    Preisach(Box<Preisach<PREISACH_MEMORY>>),
+}
+
+// Short-lived, only while pickling.
+#[allow(clippy::large_enum_variant)]
+#[derive(serde::Serialize, serde::Deserialize)]
+enum ModelState {
+    Tanh(TanhHysteresis<TANH_MEMORY>),
+    Preisach {
+        params: sma_model::PreisachParams,
+        memory: sma_model::ReversalMemory<sma_model::preisach::PreisachPoint, PREISACH_MEMORY>,
+    },
+}
+
+impl From<Model> for ModelState {
+    fn from(m: Model) -> Self {
+        match m {
+            Model::Tanh(t) => ModelState::Tanh(t),
+            Model::Preisach(p) => ModelState::Preisach {
+                params: *p.params(),
+                memory: p.memory().clone(),
+            },
+        }
+    }
+}
+
+impl TryFrom<ModelState> for Model {
+    type Error = String;
+    fn try_from(s: ModelState) -> Result<Self, String> {
+        Ok(match s {
+            ModelState::Tanh(t) => Model::Tanh(t),
+            ModelState::Preisach { params, memory } => Model::Preisach(Box::new(
+                Preisach::from_memory(params, memory).map_err(|e| e.to_string())?,
+            )),
+        })
+    }
+}
+
+macro_rules! delegate {
+    ($self:ident, $m:ident => $e:expr) => {
+        match $self {
+            Model::Tanh($m) => $e,
+            Model::Preisach($m) => $e,
+        }
+    };
+}
+
+impl Hysteresis for Model {
+    fn reset_martensite(&mut self, t: f64) {
+        delegate!(self, m => m.reset_martensite(t))
+    }
+    fn reset_austenite(&mut self, t: f64) {
+        delegate!(self, m => m.reset_austenite(t))
+    }
+    fn update(&mut self, t: f64) -> f64 {
+        delegate!(self, m => m.update(t))
+    }
+    fn strain(&self) -> f64 {
+        delegate!(self, m => m.strain())
+    }
+    fn phase_fraction(&self) -> f64 {
+        delegate!(self, m => m.phase_fraction())
+    }
+    fn temperature_c(&self) -> f64 {
+        delegate!(self, m => m.temperature_c())
+    }
+    fn major_heating_strain(&self, t: f64) -> f64 {
+        delegate!(self, m => m.major_heating_strain(t))
+    }
+    fn major_cooling_strain(&self, t: f64) -> f64 {
+        delegate!(self, m => m.major_cooling_strain(t))
+    }
+    fn direction(&self) -> sma_model::Direction {
+        delegate!(self, m => m.direction())
+    }
+    fn forgotten_reversals(&self) -> u64 {
+        delegate!(self, m => m.forgotten_reversals())
+    }
+}
+
+pub(crate) type DynHysteresis = Model;
+
+/// Pickle state: the configuration, the model name and the object's state,
+/// in postcard (which keeps the infinite temperatures of saturated anchors).
+pub(crate) fn pickle_state<T: serde::Serialize>(
+    config: &ModelConfig,
+    model: &str,
+    inner: &T,
+) -> PyResult<Vec<u8>> {
+    postcard::to_allocvec(&(config, model, inner)).map_err(|e| internal_error(e.to_string()))
+}
+
+/// A refused pickle state of `sma.{who}` as `sma.ConfigError`.
+fn refused(who: &str, why: impl std::fmt::Display) -> PyErr {
+    config_error(format!("not an sma.{who} pickle state: {why}"))
+}
+
+/// The parts of a pickle state of `sma.{who}` (see [`pickle_state`]),
+/// checked: bytes, nothing after the state, a configuration that
+/// validates. The model's own checks (sma-model's `Deserialize`: memory
+/// lengths within capacity, no NaN, phase fractions in 0–1, valid
+/// parameters) run while decoding. Whatever is wrong is `sma.ConfigError`,
+/// never a panic.
+pub(crate) fn unpickle_state<T: serde::de::DeserializeOwned>(
+    who: &str,
+    state: &Bound<'_, PyAny>,
+) -> PyResult<(ModelConfig, String, T)> {
+    let bytes = state.cast::<PyBytes>().map_err(|_| {
+        let given = state
+            .get_type()
+            .name()
+            .map_or_else(|_| "another type".to_string(), |n| n.to_string());
+        refused(
+            who,
+            format_args!("a state is the bytes of {who}.__getstate__(), not {given}"),
+        )
+    })?;
+    let bytes = bytes.as_bytes();
+    let (parts, rest) =
+        postcard::take_from_bytes::<(ModelConfig, String, T)>(bytes).map_err(|e| match e {
+            postcard::Error::DeserializeUnexpectedEnd => {
+                refused(who, format_args!("cut short at {} bytes", bytes.len()))
+            }
+            // postcard keeps no message for the checks of the model.
+            postcard::Error::SerdeDeCustom => refused(
+                who,
+                "a value in it is refused (a reversal memory empty or beyond its \
+                 capacity, a NaN, a phase fraction outside 0–1, or model parameters \
+                 that do not validate)",
+            ),
+            e => refused(who, e),
+        })?;
+    if !rest.is_empty() {
+        return Err(refused(
+            who,
+            format_args!("{} bytes after its end", rest.len()),
+        ));
+    }
+    parts
+        .0
+        .validate()
+        .map_err(|e| refused(who, format_args!("its configuration: {e}")))?;
+    Ok(parts)
+}
+
+/// The model name of a pickle state of `sma.{who}`, checked against the
+/// model the state holds and against its configuration: the state of an
+/// object that `sma.{who}(model=name, **config)` made.
+pub(crate) fn state_model(
+    who: &str,
+    name: &str,
+    model: &Model,
+    config: &ModelConfig,
+) -> PyResult<&'static str> {
+    let (holds, same) = match model {
+        Model::Tanh(t) => ("tanh", *t.params() == config.tanh),
+        Model::Preisach(p) => ("preisach", *p.params() == config.preisach),
+    };
+    if name != holds {
+        return Err(refused(
+            who,
+            format_args!("it names the model '{name}' but holds the {holds} model"),
+        ));
+    }
+    if !same {
+        return Err(refused(
+            who,
+            format_args!("its {holds} model's parameters are not those of its configuration"),
+        ));
+    }
+    Ok(holds)
+}
+
+/// As [`state_model`], for a wire: its wire and physics parameters too.
+pub(crate) fn state_wire_model(
+    name: &str,
+    wire: &sma_model::Wire<Model>,
+    config: &ModelConfig,
+) -> PyResult<&'static str> {
+    if *wire.params() != config.wire || *wire.physics() != config.physics {
+        return Err(refused(
+            "Wire",
+            "its wire parameters are not those of its configuration",
+        ));
+    }
+    state_model("Wire", name, wire.hysteresis(), config)
+}
+
+pub(crate) fn make_hysteresis(
+    model: &str,
+    config: &ModelConfig,
+    temperature_c: f64,
+) -> PyResult<(DynHysteresis, &'static str)> {
+    match model {
+        "tanh" => Ok((
+            Model::Tanh(TanhHysteresis::<TANH_MEMORY>::new(
+                config.tanh,
+                temperature_c,
+            )),
+            "tanh",
+        )),
+        "preisach" => Ok((
+            Model::Preisach(Box::new(
+                Preisach::<PREISACH_MEMORY>::new(config.preisach, temperature_c)
+                    .map_err(param_error)?,
+            )),
+            "preisach",
+        )),
+        other => Err(config_error(format!(
+            "model must be 'tanh' or 'preisach', not '{other}'"
+        ))),
+    }
+}
