@@ -575,12 +575,21 @@ fn report_thermal(
         s.holds
     )?;
     if s.residuals.rms_c > 3.0 * s.noise_rms_c && s.residuals.rms_c > 0.3 {
+        // A record without measurable sensor noise (a simulation's) has no
+        // ratio worth printing.
+        let against = if s.noise_rms_c >= 0.01 {
+            format!(
+                "{:.0} times what the sensor noise explains",
+                s.residuals.rms_c / s.noise_rms_c
+            )
+        } else {
+            "with no sensor noise in the record to explain it".to_string()
+        };
         eprintln!(
-            "steady state: the settled holds scatter {:.2} °C RMS about the fit, {:.0} times what \
-             the sensor noise explains: the coolant drifts between the holds at 0 V (or the holds do \
-             not settle), and the constants carry that error; hold 0 V more often",
+            "steady state: the settled holds scatter {:.2} °C RMS about the fit, {against}: the \
+             coolant drifts between the holds at 0 V (or the holds do not settle), and the \
+             constants carry that error; hold 0 V more often",
             s.residuals.rms_c,
-            s.residuals.rms_c / s.noise_rms_c.max(1e-9)
         );
     }
     let tau = match &f.transient {
