@@ -44,11 +44,13 @@ for rig in flexinol dynalloy; do
     rm -rf "adapt-$rig.json.adapt"
     "$sma" adapt --rig "$rig" --budget-s "$budget" --out "adapt-$rig.json" --json "adapt-$rig-summary.json" \
         --quiet > "adapt-$rig.txt"
+    grep '^adapt: iteration' "adapt-$rig.txt"
     tail -1 "adapt-$rig.txt"
     echo "| path | ±0.05 % (mean / max actions) | ±0.1 % | ±0.5 % |"
     echo "|---|---|---|---|"
     row default "$rig" --policy default.json
     row readme "$rig" --policy "readme-$rig.json"
     row adapt "$rig" --policy "adapt-$rig.json"
+    row adapt-table "$rig" --policy "adapt-$rig.json" --controller table
     row pid "$rig" --controller pid
 done

@@ -40,6 +40,7 @@ pub struct PolicyController<'p> {
     twin: Option<Twin>,
     /// The voltage of the last move, V, for the twin to replay.
     last_v: Option<f64>,
+    /// Moves since the case began.
     moves: u32,
 }
 
@@ -105,7 +106,11 @@ impl Controller for PolicyController<'_> {
         }
         self.approach.begin(self.tolerance);
         if let Some(twin) = self.twin.as_mut() {
-            if self.chained {
+            if self.chained && twin.is_anchored() {
+                // The last case's last move, measured now.
+                if let Some(v) = self.last_v {
+                    twin.observe(v, obs.strain);
+                }
                 twin.chain();
             } else {
                 let branch = if history.heating {
@@ -144,11 +149,9 @@ impl Controller for PolicyController<'_> {
             // Aim a little short, as the table's moves do: an undershoot is
             // continued cheaply, an overshoot costs a reversal.
             let short = Approach::AIM * self.tolerance;
-            twin.voltage_for(if obs.strain < goal {
-                goal - short
-            } else {
-                goal + short
-            })
+            let heating = obs.strain < goal;
+            let aim = if heating { goal - short } else { goal + short };
+            twin.voltage_for(aim)
         });
         let v =
             self.approach

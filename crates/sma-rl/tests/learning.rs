@@ -428,3 +428,47 @@ fn the_closed_loop_reaches_goals_on_a_wire_that_is_not_the_model() {
         report.success_rate
     );
 }
+
+#[test]
+fn chained_cases_are_corrected_by_the_model_as_unchained_ones_are() {
+    // The wire's coolant is 3 °C warmer than the policy's model. Chained
+    // goals (each case from where the last ended, as `sma adapt` tests a
+    // rig) must get the model's corrected moves too, not the table alone.
+    let cfg = LearnConfig {
+        episodes: 60_000,
+        ..LearnConfig::default()
+    };
+    let (_, policy) = trained(&cfg, None);
+    let warm = || {
+        let mut c = ModelConfig::default();
+        c.wire.ambient_c += 3.0;
+        SimulatedPlant::new(
+            &c,
+            TanhHysteresis::<16>::new(c.tanh, c.wire.ambient_c),
+            15.0,
+            SensorNoise::default(),
+            4,
+        )
+        .expect("valid")
+    };
+    let cases = random_cases(60, (0.004, 0.028), &[Branch::Heating], 21);
+    let run = |controller: &mut PolicyController| {
+        let (report, error) =
+            sma_rl::eval::evaluate_chained(&mut warm(), controller, &cases, 0.0005, 30, &mut Quiet);
+        assert!(error.is_none());
+        report
+    };
+    let with_model = run(&mut PolicyController::new(&policy));
+    let table = run(&mut PolicyController::new(&policy).table_only());
+    assert!(
+        with_model.success_rate >= 0.99,
+        "{}",
+        with_model.success_rate
+    );
+    assert!(
+        with_model.mean_actions < 0.7 * table.mean_actions,
+        "chained with the model: mean {} actions; the table alone: {}",
+        with_model.mean_actions,
+        table.mean_actions
+    );
+}

@@ -79,9 +79,12 @@ pub struct AdaptArgs {
     /// Duration of each action, s.
     #[arg(long, default_value_t = 15.0, value_name = "S")]
     hold: f64,
-    /// Sampling period within the record's holds, s. Each sample is a
-    /// request, and on a time-scaled virtual device the link's latency runs
-    /// on its clock too, so finer sampling costs rig time there.
+    /// Longest sampling period within the record's holds, s. Each hold is
+    /// sampled at 0.25, 0.5, 1, 2 … s after it starts (the thermal
+    /// transient, for the time constant and the latent heat), then every
+    /// this many seconds. Each sample is a request, and on a time-scaled
+    /// virtual device the link's latency runs on its clock too, so finer
+    /// sampling costs rig time there.
     #[arg(long, default_value_t = 5.0, value_name = "S")]
     sample: f64,
     /// Rig test cases per iteration (chained goals).
@@ -581,6 +584,62 @@ fn meets(b: &Iteration, args: &AdaptArgs) -> bool {
     b.success_rate * 100.0 >= args.target - 1e-9 && b.mean_actions <= args.target_actions + 1e-9
 }
 
+/// The durations a record's hold of `hold_s` is cut into: samples at
+/// 0.25, 0.5, 1, 2 … s (doubling while below `longest_s`), then every
+/// `longest_s`, the last at the hold's end.
+fn sample_steps(hold_s: f64, longest_s: f64) -> Vec<f64> {
+    let mut times = Vec::new();
+    let mut t = 0.25_f64;
+    while t < longest_s.min(hold_s) - 1e-9 {
+        times.push(t);
+        t *= 2.0;
+    }
+    let mut t = times.last().copied().unwrap_or(0.0) + longest_s;
+    while t < hold_s - 1e-9 {
+        times.push(t);
+        t += longest_s;
+    }
+    times.push(hold_s);
+    let mut last = 0.0;
+    times
+        .into_iter()
+        .map(|t| {
+            let d = t - last;
+            last = t;
+            d
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::sample_steps;
+
+    #[test]
+    fn a_hold_is_sampled_densely_at_its_start_then_every_longest_period() {
+        let at = |steps: Vec<f64>| {
+            let mut t = 0.0;
+            steps
+                .into_iter()
+                .map(|d| {
+                    t += d;
+                    t
+                })
+                .collect::<Vec<f64>>()
+        };
+        assert_eq!(
+            at(sample_steps(15.0, 5.0)),
+            [0.25, 0.5, 1.0, 2.0, 4.0, 9.0, 14.0, 15.0]
+        );
+        assert_eq!(
+            at(sample_steps(15.0, 15.0)),
+            [0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 15.0]
+        );
+        assert_eq!(at(sample_steps(2.0, 1.0)), [0.25, 0.5, 1.5, 2.0]);
+        assert_eq!(at(sample_steps(0.1, 0.1)), [0.1]);
+    }
+}
+
 fn best_iteration(its: &[Iteration]) -> Option<&Iteration> {
     its.iter().max_by(|a, b| {
         (a.success_rate, -a.mean_actions)
@@ -613,14 +672,14 @@ fn session(
         )?;
         rig.anchor = None;
         rig.observe().map_err(plant_err)?;
-        let n = (args.hold / args.sample - 1e-9).ceil().max(1.0) as usize;
+        let steps = sample_steps(args.hold, args.sample);
         for &v in &plan {
-            for _ in 0..n {
+            for &step in &steps {
                 if stop.load(Ordering::Relaxed) {
                     save_state(dir, rig.state)?;
                     return Err(CliError::Interrupted);
                 }
-                match rig.hold_for(v, args.hold / n as f64) {
+                match rig.hold_for(v, step) {
                     Ok(_) => {}
                     Err(RigError::Budget) => {
                         save_state(dir, rig.state)?;
