@@ -611,35 +611,6 @@ fn sample_steps(hold_s: f64, longest_s: f64) -> Vec<f64> {
         .collect()
 }
 
-#[cfg(test)]
-mod tests {
-    use super::sample_steps;
-
-    #[test]
-    fn a_hold_is_sampled_densely_at_its_start_then_every_longest_period() {
-        let at = |steps: Vec<f64>| {
-            let mut t = 0.0;
-            steps
-                .into_iter()
-                .map(|d| {
-                    t += d;
-                    t
-                })
-                .collect::<Vec<f64>>()
-        };
-        assert_eq!(
-            at(sample_steps(15.0, 5.0)),
-            [0.25, 0.5, 1.0, 2.0, 4.0, 9.0, 14.0, 15.0]
-        );
-        assert_eq!(
-            at(sample_steps(15.0, 15.0)),
-            [0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 15.0]
-        );
-        assert_eq!(at(sample_steps(2.0, 1.0)), [0.25, 0.5, 1.5, 2.0]);
-        assert_eq!(at(sample_steps(0.1, 0.1)), [0.1]);
-    }
-}
-
 fn best_iteration(its: &[Iteration]) -> Option<&Iteration> {
     its.iter().max_by(|a, b| {
         (a.success_rate, -a.mean_actions)
@@ -823,5 +794,34 @@ fn goal_range(policy: &Policy) -> (f64, f64) {
     match (g.first(), g.last()) {
         (Some(&a), Some(&b)) if b > a => (a, b),
         _ => sma_rl::space::GOAL_RANGE,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::sample_steps;
+
+    #[test]
+    fn a_hold_is_sampled_densely_at_its_start_then_every_longest_period() {
+        let at = |steps: Vec<f64>| {
+            let mut t = 0.0;
+            steps
+                .into_iter()
+                .map(|d| {
+                    t += d;
+                    t
+                })
+                .collect::<Vec<f64>>()
+        };
+        assert_eq!(
+            at(sample_steps(15.0, 5.0)),
+            [0.25, 0.5, 1.0, 2.0, 4.0, 9.0, 14.0, 15.0]
+        );
+        assert_eq!(
+            at(sample_steps(15.0, 15.0)),
+            [0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 15.0]
+        );
+        assert_eq!(at(sample_steps(2.0, 1.0)), [0.25, 0.5, 1.5, 2.0]);
+        assert_eq!(at(sample_steps(0.1, 0.1)), [0.1]);
     }
 }
