@@ -251,3 +251,50 @@ fn flash_test_and_run_on_the_firmware_over_its_uart() {
         "{out}"
     );
 }
+
+#[test]
+fn adapt_runs_through_the_firmware_and_its_result_flashes_and_runs() {
+    let Some(fw) = firmware() else { return };
+    let dir = workdir("adapt");
+    let board = Board::start(&fw, &dir);
+    let port = board.port.as_str();
+    // The record, a short learn and a rig test, all on the firmware's wire.
+    ok(&sma(
+        &dir,
+        &[
+            "adapt",
+            "--port",
+            port,
+            "--budget-s",
+            "4000",
+            "--episodes",
+            "20000",
+            "--test-cases",
+            "6",
+            "--max-iterations",
+            "1",
+            "--out",
+            "policy.json",
+            "--json",
+            "adapt.json",
+            "--quiet",
+        ],
+    ));
+    let s = common::json(&dir.join("adapt.json"));
+    let rig_time = s["rig_time_s"].as_f64().expect("rig_time_s");
+    assert!(rig_time > 885.0 && rig_time <= 4000.0, "{s}");
+    assert_eq!(s["iterations"].as_u64(), Some(1), "{s}");
+    // The adapted policy, flashed and run by the firmware alone.
+    let out = ok(&sma(
+        &dir,
+        &["flash", "--policy", "policy.json", "--port", port],
+    ));
+    assert!(out.contains("verified, active"), "{out}");
+    let out = ok(&sma(
+        &dir,
+        &["run", "--port", port, "--goal", "1.8", "--json", "run.json"],
+    ));
+    println!("{out}");
+    let r = common::json(&dir.join("run.json"));
+    assert_eq!(r["reached"], true, "{r}");
+}
