@@ -42,6 +42,11 @@ pub struct PolicyController<'p> {
     last_v: Option<f64>,
     /// Moves since the case began.
     moves: u32,
+    /// The last twin move: the strain it left, its aim, its direction.
+    last_aim: Option<(f64, f64, bool)>,
+    /// Consecutive twin moves that went less than [`CREEP`](Self::CREEP)
+    /// of the way.
+    creeps: u32,
 }
 
 impl<'p> PolicyController<'p> {
@@ -65,6 +70,8 @@ impl<'p> PolicyController<'p> {
             twin: Twin::new(&policy.metadata.model, policy.metadata.hold_s),
             last_v: None,
             moves: 0,
+            last_aim: None,
+            creeps: 0,
         }
     }
 
@@ -72,6 +79,10 @@ impl<'p> PolicyController<'p> {
     /// the rest (measured on the flexinol and dynalloy rigs: fewer cut off
     /// good approaches, more let a model that is wrong there run on).
     pub const TWIN_MOVES: u32 = 6;
+    /// A twin move that goes less than this fraction of the way it aimed creeps.
+    pub const CREEP: f64 = 0.5;
+    /// Largest stretch of a creeping step.
+    pub const STRETCH: f64 = 2.0;
 
     /// The table alone in closed loop ([`Approach`] without the [`Twin`]):
     /// what a device runs standalone, for comparison.
@@ -123,6 +134,8 @@ impl Controller for PolicyController<'_> {
         }
         self.last_v = None;
         self.moves = 0;
+        self.last_aim = None;
+        self.creeps = 0;
     }
 
     fn act(&mut self, obs: &Observation, history: &History, goal: f64) -> f64 {
@@ -151,7 +164,26 @@ impl Controller for PolicyController<'_> {
             let short = Approach::AIM * self.tolerance;
             let heating = obs.strain < goal;
             let aim = if heating { goal - short } else { goal + short };
-            twin.voltage_for(aim)
+            let mut v = twin.voltage_for(aim)?;
+            // Creeping: a second move in a row of this direction that went
+            // less than CREEP of the way the model said (the wire is less
+            // steep here than its model, and each move creeps a hundredth
+            // of a per cent): stretch the step by what it went, at most
+            // STRETCH times.
+            if let Some((from, to, was_heating)) = self.last_aim {
+                let went = (obs.strain - from) / (to - from);
+                let creeping = was_heating == heating && went > 0.0 && went < Self::CREEP;
+                if creeping && self.creeps >= 1 {
+                    let last = self.last_v.unwrap_or(0.0);
+                    let step = v * v - last * last;
+                    v = (last * last + step / went.max(1.0 / Self::STRETCH))
+                        .clamp(0.0, v_max * v_max)
+                        .sqrt();
+                }
+                self.creeps = if creeping { self.creeps + 1 } else { 0 };
+            }
+            self.last_aim = Some((obs.strain, aim, heating));
+            Some(v)
         });
         let v =
             self.approach
