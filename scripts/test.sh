@@ -83,7 +83,7 @@ step "the no_std protocol for thumbv7em-none-eabihf"
 cargo build -p sma-daq --no-default-features --target thumbv7em-none-eabihf
 cargo build -p sma-rl --no-default-features --target thumbv7em-none-eabihf
 
-step "firmware: fmt, clippy, release build (its QEMU tests run in cargo test below)"
+step "firmware: fmt, clippy, release build (its QEMU tests are among the ignored ones below)"
 (
     cd firmware
     cargo fmt -- --check
@@ -91,12 +91,12 @@ step "firmware: fmt, clippy, release build (its QEMU tests run in cargo test bel
     cargo build --release
 )
 # The firmware builds into its own target directory unless CARGO_TARGET_DIR says otherwise.
-export SMA_FIRMWARE="${CARGO_TARGET_DIR:-$root/firmware/target}/thumbv7em-none-eabihf/release" SMA_REQUIRE_FIRMWARE=1
+export SMA_FIRMWARE="${CARGO_TARGET_DIR:-$root/firmware/target}/thumbv7em-none-eabihf/release"
 
-step "cargo test --workspace (the firmware tests run it in QEMU)"
+step "cargo test --workspace"
 cargo test --workspace
 
-step "the tests that need what a developer may lack (root for a small tmpfs): cargo test -- --ignored"
+step "the tests that need what a developer may lack (the firmware in QEMU, root for a small tmpfs): cargo test -- --ignored"
 cargo test --workspace -- --ignored
 
 step "fuzz: the frame decoder, the table parser and the device, ${FUZZ_SECONDS:-45} s each (cargo fuzz, nightly)"

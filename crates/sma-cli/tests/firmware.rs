@@ -4,9 +4,10 @@
 //! `sma run`, and a corrupted transfer that must be refused.
 //!
 //! Needs the firmware built (`cargo build --release` in `firmware/`),
-//! `qemu-system-arm` and `socat`; `scripts/test.sh` provides all three and
-//! sets `SMA_FIRMWARE` to the directory of the ELF files and
-//! `SMA_REQUIRE_FIRMWARE=1`, so that in CI these tests cannot be skipped.
+//! `qemu-system-arm` and `socat`, so every test is `#[ignore]`d: reported as
+//! ignored, never as passed, where they are missing. `scripts/test.sh`
+//! provides all three, sets `SMA_FIRMWARE` to the directory of the ELF files
+//! and runs the ignored tests.
 
 mod common;
 use common::{ok, sma};
@@ -19,19 +20,16 @@ fn workdir(name: &str) -> PathBuf {
     common::workdir("firmware", name)
 }
 
-/// The firmware ELF directory, or `None` (with a note) where it is not built.
-fn firmware() -> Option<PathBuf> {
+/// The firmware ELF directory (`SMA_FIRMWARE`). Every test here is
+/// `#[ignore]`d (it needs the firmware build and qemu-system-arm);
+/// `scripts/test.sh` builds the firmware, sets it and runs them.
+fn firmware() -> PathBuf {
     match std::env::var_os("SMA_FIRMWARE") {
-        Some(dir) => Some(PathBuf::from(dir)),
-        None if std::env::var_os("SMA_REQUIRE_FIRMWARE").is_some() => {
-            panic!("SMA_REQUIRE_FIRMWARE is set but SMA_FIRMWARE is not")
-        }
-        None => {
-            eprintln!(
-                "note: firmware tests not run: set SMA_FIRMWARE to firmware/target/thumbv7em-none-eabihf/release (scripts/test.sh does)"
-            );
-            None
-        }
+        Some(dir) => PathBuf::from(dir),
+        None => panic!(
+            "SMA_FIRMWARE is not set: build the firmware and point it at \
+             firmware/target/thumbv7em-none-eabihf/release (scripts/test.sh does)"
+        ),
     }
 }
 
@@ -76,8 +74,9 @@ fn default_policy(dir: &Path) -> (PathBuf, PathBuf) {
 }
 
 #[test]
+#[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
 fn the_self_test_reaches_every_goal_from_a_loaded_table() {
-    let Some(fw) = firmware() else { return };
+    let fw = firmware();
     let dir = workdir("selftest");
     let (_, bin) = default_policy(&dir);
     let o = qemu(&fw.join("selftest"))
@@ -161,16 +160,18 @@ impl Drop for Board {
 /// The attacks of the safety issue against the firmware over its UART:
 /// the same guarantees as `sma virtual-daq` (`tests/hostile.rs`).
 #[test]
+#[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
 fn the_firmware_keeps_its_safety_against_a_hostile_host() {
-    let Some(fw) = firmware() else { return };
+    let fw = firmware();
     let dir = workdir("hostile");
     let board = Board::start(&fw, &dir);
     common::hostile::attack(&board.port);
 }
 
 #[test]
+#[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
 fn flash_test_and_run_on_the_firmware_over_its_uart() {
-    let Some(fw) = firmware() else { return };
+    let fw = firmware();
     let dir = workdir("e2e");
     let (json, _) = default_policy(&dir);
     let json = json.to_str().expect("utf-8 path");
@@ -253,8 +254,9 @@ fn flash_test_and_run_on_the_firmware_over_its_uart() {
 }
 
 #[test]
+#[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
 fn adapt_runs_through_the_firmware_and_its_result_flashes_and_runs() {
-    let Some(fw) = firmware() else { return };
+    let fw = firmware();
     let dir = workdir("adapt");
     let board = Board::start(&fw, &dir);
     let port = board.port.as_str();

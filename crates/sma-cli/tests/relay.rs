@@ -10,10 +10,9 @@
 //! standalone run with the active table still reaches its goal.
 //!
 //! Each scenario runs against `sma virtual-daq` and against the serial
-//! firmware in QEMU (where `SMA_FIRMWARE` names its ELF directory, as for
-//! `tests/firmware.rs`; without it those pass as skipped, with a note,
-//! unless `SMA_REQUIRE_FIRMWARE` is set). Needs `qemu-system-arm` and
-//! `socat` for the firmware.
+//! firmware in QEMU (`SMA_FIRMWARE` names its ELF directory, as for
+//! `tests/firmware.rs`). Those need the firmware build, `qemu-system-arm` and
+//! `socat`, so they are `#[ignore]`d; `scripts/test.sh` runs them.
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -203,19 +202,15 @@ impl VirtualDaq {
 }
 
 /// The firmware ELF directory (`SMA_FIRMWARE`, as `tests/firmware.rs`
-/// reads it), or `None` where it is not built and not required.
-fn firmware() -> Option<PathBuf> {
+/// reads it); the tests that need it are `#[ignore]`d, and run by
+/// `scripts/test.sh`, which builds the firmware and sets it.
+fn firmware() -> PathBuf {
     match std::env::var_os("SMA_FIRMWARE") {
-        Some(dir) => Some(PathBuf::from(dir)),
-        None if std::env::var_os("SMA_REQUIRE_FIRMWARE").is_some() => {
-            panic!("SMA_REQUIRE_FIRMWARE is set but SMA_FIRMWARE is not")
-        }
-        None => {
-            eprintln!(
-                "note: relay tests on the firmware not run: set SMA_FIRMWARE (scripts/test.sh does)"
-            );
-            None
-        }
+        Some(dir) => PathBuf::from(dir),
+        None => panic!(
+            "SMA_FIRMWARE is not set: build the firmware and point it at \
+             firmware/target/thumbv7em-none-eabihf/release (scripts/test.sh does)"
+        ),
     }
 }
 
@@ -1267,8 +1262,8 @@ fn a_lost_commit_reply_is_resolved_by_table_verify(device: &Kind) {
 // ------------------------------------------------------------- the tests
 
 /// Each scenario as a test on `sma virtual-daq` and one on the firmware in
-/// QEMU (skipped with a note where the firmware is not built, as in
-/// `tests/firmware.rs`; `scripts/test.sh` requires it).
+/// QEMU (`#[ignore]`d: it needs the firmware build and qemu-system-arm;
+/// `scripts/test.sh` runs the ignored tests).
 macro_rules! on_every_device {
     ($($name:ident),* $(,)?) => {
         mod virtual_daq {
@@ -1279,10 +1274,9 @@ macro_rules! on_every_device {
         }
         mod qemu_firmware {
             $(#[test]
+            #[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
             fn $name() {
-                if let Some(fw) = super::firmware() {
-                    super::$name(&super::Kind::Firmware(fw));
-                }
+                super::$name(&super::Kind::Firmware(super::firmware()));
             })*
         }
     };
