@@ -29,8 +29,10 @@ for rig in flexinol dynalloy; do
         [ -n "$port" ] && break
         sleep 0.1
     done
-    "$sma" adapt --port "$port" --budget-s 30000 --out "p-$rig.json" --json "s-$rig.json" --quiet > "a-$rig.txt"
-    "$sma" test --port "$port" --policy "p-$rig.json" --cases 100 --tolerance 0.05 --json "t-$rig.json" --quiet > "t-$rig.txt"
+    "$sma" adapt --port "$port" --budget-s 30000 --out "p-$rig.json" --json "s-$rig.json" --quiet \
+        > "a-$rig.txt" 2>&1 || { cat "a-$rig.txt" >&2; exit 1; }
+    "$sma" test --port "$port" --policy "p-$rig.json" --cases 100 --tolerance 0.05 --json "t-$rig.json" \
+        --quiet > "t-$rig.txt" 2>&1 || { cat "t-$rig.txt" >&2; exit 1; }
     kill $vd
     wait $vd 2>/dev/null || true
     python3 - "$rig" <<'PY'

@@ -7,10 +7,7 @@ use sma_model::{Hysteresis, ModelConfig, Preisach, TanhHysteresis};
 
 use crate::errors::{config_error, internal_error, param_error};
 
-/// Reversal memory of the tanh model (as in the CLI).
-pub(crate) const TANH_MEMORY: usize = 16;
-/// Reversal memory of the Preisach model (as in the CLI).
-pub(crate) const PREISACH_MEMORY: usize = 64;
+pub(crate) use sma_model::{PREISACH_MEMORY, TANH_MEMORY};
 
 /// The hysteresis of a Python object: one of the two models, with a
 /// serializable state (for pickle and copy).
