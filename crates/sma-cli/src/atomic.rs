@@ -262,6 +262,11 @@ pub fn check_outputs(outputs: &[(&str, &Path)]) -> Result<(), CliError> {
             other => other,
         })?;
         if is_stdout(path) {
+            // A report on standard output keeps it parseable: the human
+            // summary lines go to standard error instead.
+            if flag == "--json" {
+                crate::output::summaries_to_stderr();
+            }
             continue;
         }
         let key = same_file_key(path);

@@ -24,8 +24,25 @@ macro_rules! outln {
     };
 }
 
-/// Writes `args` to standard output and flushes it.
+static SUMMARIES_TO_STDERR: std::sync::atomic::AtomicBool =
+    std::sync::atomic::AtomicBool::new(false);
+
+/// From now on [`outln!`](crate::outln) writes to standard error: a JSON
+/// report goes to standard output (`--json` alone, or `--json -`).
+pub fn summaries_to_stderr() {
+    SUMMARIES_TO_STDERR.store(true, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Writes `args` to standard output (standard error after
+/// [`summaries_to_stderr`]) and flushes it.
 pub fn stdout_fmt(args: std::fmt::Arguments<'_>) -> Result<(), CliError> {
+    if SUMMARIES_TO_STDERR.load(std::sync::atomic::Ordering::Relaxed) {
+        let mut err = std::io::stderr().lock();
+        return err
+            .write_fmt(args)
+            .and_then(|()| err.flush())
+            .map_err(|e| CliError::io("standard error", e));
+    }
     let mut out = std::io::stdout().lock();
     out.write_fmt(args)
         .and_then(|()| out.flush())

@@ -57,6 +57,30 @@ fn thesis_reproduction() {
     let report = json(&dir.join("test.json"));
     assert_eq!(report["tolerance_pct"], 0.5);
     assert_eq!(report["success_rate"], 1.0, "{report}");
+    // `--json` alone, last: the report on standard output, parseable, and
+    // the summary line on standard error.
+    let o = sma(
+        &dir,
+        &[
+            "test",
+            "--goals",
+            "2.7,0.1",
+            "--initial",
+            "0.1,3.2",
+            "--tolerance",
+            "0.5",
+            "--json",
+        ],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let on_stdout: serde_json::Value =
+        serde_json::from_slice(&o.stdout).expect("standard output is the JSON report alone");
+    assert_eq!(on_stdout["success_rate"], 1.0, "{on_stdout}");
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("cases within ±0.5 %"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let cases = report["cases"].as_array().expect("cases");
     assert_eq!(cases.len(), 2 * 4 * 2);
     for key in [

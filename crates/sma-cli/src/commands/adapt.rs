@@ -68,7 +68,9 @@ pub struct AdaptArgs {
     #[arg(long, default_value = "policy.json", value_name = "POLICY.json")]
     out: PathBuf,
     /// Write the summary as JSON.
-    #[arg(long, value_name = "FILE")]
+    /// `--json` alone or `--json -`: to standard output, the one-line
+    /// summary then on standard error.
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-")]
     json: Option<PathBuf>,
     /// Log every rig sample, goal and test case to MCAP.
     #[arg(long, value_name = "FILE.mcap")]

@@ -20,7 +20,9 @@ use crate::output::write_json;
 #[derive(Debug, Args)]
 pub struct BenchArgs {
     /// Also write the figures as JSON to FILE (`-` for standard output).
-    #[arg(long, value_name = "FILE")]
+    /// `--json` alone or `--json -`: to standard output, the one-line
+    /// summary then on standard error.
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-")]
     json: Option<PathBuf>,
     /// Timed batches per figure (the median is reported).
     #[arg(long, default_value_t = 7, value_name = "N")]

@@ -36,7 +36,9 @@ pub struct CharacterizeArgs {
     /// The record: `.mcap` from `--log`, or `.csv` (e.g. from `sma sim`).
     input: PathBuf,
     /// Write the figures as JSON (`-` for standard output).
-    #[arg(long, value_name = "FILE")]
+    /// `--json` alone or `--json -`: to standard output, the one-line
+    /// summary then on standard error.
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-")]
     json: Option<PathBuf>,
     /// Plot the loops (`.svg` or `.png`).
     #[arg(long, value_name = "FILE")]

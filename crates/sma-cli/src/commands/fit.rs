@@ -55,7 +55,9 @@ pub struct FitArgs {
     #[arg(long, value_name = "PARAMS.toml")]
     out: Option<PathBuf>,
     /// Write the report as JSON.
-    #[arg(long, value_name = "FILE")]
+    /// `--json` alone or `--json -`: to standard output, the one-line
+    /// summary then on standard error.
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-")]
     json: Option<PathBuf>,
     /// Plot the data against the fitted model (`.svg` or `.png`).
     #[arg(long, value_name = "FILE")]

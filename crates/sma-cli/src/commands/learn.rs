@@ -72,7 +72,9 @@ pub struct LearnArgs {
     #[arg(long, value_name = "FILE")]
     checkpoint: Option<PathBuf>,
     /// Write the summary as JSON.
-    #[arg(long, value_name = "FILE")]
+    /// `--json` alone or `--json -`: to standard output, the one-line
+    /// summary then on standard error.
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-")]
     json: Option<PathBuf>,
     /// Log the session (samples, actions, episodes, goals, policy) to MCAP.
     #[arg(long, value_name = "FILE.mcap")]

@@ -92,7 +92,9 @@ pub struct RunArgs {
     #[arg(long, value_name = "FILE.mcap")]
     log: Option<PathBuf>,
     /// Write the outcome as JSON.
-    #[arg(long, value_name = "FILE")]
+    /// `--json` alone or `--json -`: to standard output, the one-line
+    /// summary then on standard error.
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-")]
     json: Option<PathBuf>,
 }
 

@@ -71,7 +71,9 @@ pub struct TestArgs {
     #[command(flatten)]
     port: PortArgs,
     /// Write the report as JSON.
-    #[arg(long, value_name = "FILE")]
+    /// `--json` alone or `--json -`: to standard output, the one-line
+    /// summary then on standard error.
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-")]
     json: Option<PathBuf>,
     /// The model the inverse controller inverts (default: the plant's own,
     /// `--config`, the baseline's best case).

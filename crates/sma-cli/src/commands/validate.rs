@@ -20,7 +20,9 @@ use crate::output::write_json;
 #[derive(Debug, Args)]
 pub struct ValidateArgs {
     /// Also write the figures as JSON to FILE (`-` for standard output).
-    #[arg(long, value_name = "FILE")]
+    /// `--json` alone or `--json -`: to standard output, the one-line
+    /// summary then on standard error.
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-")]
     json: Option<PathBuf>,
     /// Temperature step along the minor-loop paths, °C.
     #[arg(long, default_value_t = 0.25, value_name = "C")]
