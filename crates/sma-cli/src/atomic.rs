@@ -253,7 +253,10 @@ pub fn write_via_path(
 }
 
 /// Checks that every `(flag, path)` is writable and that no two name the
-/// same file; a clash is a usage error naming both flags.
+/// same file; a clash is a usage error naming both flags. A `--json` on
+/// standard output moves the summary lines to standard error from here on
+/// ([`crate::output::summaries_to_stderr`]): every command checks its
+/// outputs before it prints anything.
 pub fn check_outputs(outputs: &[(&str, &Path)]) -> Result<(), CliError> {
     let mut seen: Vec<(&str, PathBuf)> = Vec::new();
     for &(flag, path) in outputs {
