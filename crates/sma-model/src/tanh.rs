@@ -248,12 +248,23 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
 
     /// `(x_r(T), x_l(T))` with one exponential: `x = odds / (1 + odds)`, the
     /// cooling branch's odds being the heating branch's times `odds_ratio`.
+    /// Far out on the heating branch (odds beyond `e^±600`), or where the
+    /// product overflows (a loop hundreds of transition widths wide, which a
+    /// parameter set may hold), each branch is evaluated on its own.
     #[inline]
     fn fractions(&self, temperature_c: f64) -> (f64, f64) {
         let z = 2.0 * self.params.a_h_per_c * (temperature_c - self.params.ct_r_c);
-        let odds = libm::exp(clamp(z, -600.0, 600.0));
-        let odds_l = odds * self.odds_ratio;
-        (odds / (1.0 + odds), odds_l / (1.0 + odds_l))
+        if z.abs() < 600.0 {
+            let odds = libm::exp(z);
+            let odds_l = odds * self.odds_ratio;
+            if odds_l.is_finite() {
+                return (odds / (1.0 + odds), odds_l / (1.0 + odds_l));
+            }
+        }
+        (
+            self.params.heating_fraction(temperature_c),
+            self.params.cooling_fraction(temperature_c),
+        )
     }
 
     /// The parameters.

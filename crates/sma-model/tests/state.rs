@@ -333,7 +333,47 @@ proptest! {
             for &t in &future {
                 let s = h.update(t);
                 let (lo, hi) = (h.major_heating_strain(t), h.major_cooling_strain(t));
-                prop_assert!(s >= lo - 1e-12 && s <= hi + 1e-12, "strain {} outside [{}, {}]", s, lo, hi);
+                // Rounding is relative: a damaged `h` may make strains huge.
+                let tol = 1e-12 * lo.abs().max(hi.abs()).max(1.0);
+                prop_assert!(s >= lo - tol && s <= hi + tol, "strain {} outside [{}, {}]", s, lo, hi);
+            }
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    /// The same for a whole wire (what `pickle` in sma-py reads back): a
+    /// damaged state is refused, or every hold afterwards either refuses its
+    /// input or gives a finite state with a phase fraction within 0–1.
+    #[test]
+    fn damaged_wire_states_never_make_a_panicking_wire(
+        past in history(),
+        at in any::<prop::sample::Index>(),
+        byte in any::<u8>(),
+        cut in any::<bool>(),
+        future in history(),
+    ) {
+        let mut wire = Wire::new(WireParams::default(), Tanh::new(TanhParams::default(), 21.0))
+            .expect("valid");
+        for &t in &past {
+            wire.hold(wire.thermal().voltage_for_steady_state(t).unwrap_or(0.0), 5.0).expect("hold");
+        }
+        let mut state = bytes(&wire);
+        let i = at.index(state.len());
+        if cut {
+            state.truncate(i);
+        } else {
+            state[i] = byte;
+        }
+        if let Ok(mut wire) = postcard::from_bytes::<Wire<Tanh>>(&state) {
+            for &t in &future {
+                let v = wire.thermal().voltage_for_steady_state(t).unwrap_or(0.0);
+                if let Ok(s) = wire.hold(v, 5.0) {
+                    prop_assert!(s.temperature_c.is_finite() && s.strain.is_finite(), "{:?}", s);
+                    prop_assert!((0.0..=1.0).contains(&s.phase_fraction), "{:?}", s);
+                }
             }
         }
     }
