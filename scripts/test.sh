@@ -79,8 +79,9 @@ step "sma-model without std for thumbv7em-none-eabihf"
 cargo build -p sma-model --no-default-features --target thumbv7em-none-eabihf
 cargo build -p sma-model --no-default-features --features serde --target thumbv7em-none-eabihf
 
-step "the no_std protocol for thumbv7em-none-eabihf"
+step "the no_std protocol and policy tables for thumbv7em-none-eabihf"
 cargo build -p sma-daq --no-default-features --target thumbv7em-none-eabihf
+cargo build -p sma-policy --no-default-features --target thumbv7em-none-eabihf
 cargo build -p sma-rl --no-default-features --target thumbv7em-none-eabihf
 
 step "firmware: fmt, clippy, release build (its QEMU tests are among the ignored ones below)"

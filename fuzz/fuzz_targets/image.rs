@@ -4,8 +4,8 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use sma_rl::image::Image;
-use sma_rl::lookup::PolicyInput;
+use sma_policy::image::Image;
+use sma_policy::lookup::PolicyInput;
 
 fuzz_target!(|data: &[u8]| {
     let Ok(image) = Image::parse(data) else {

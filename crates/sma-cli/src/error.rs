@@ -25,7 +25,17 @@ pub enum CliError {
         /// The value and key.
         source: sma_model::ParamError,
     },
-    /// The plant (simulated or real) failed while running.
+    /// The simulated plant failed while running.
+    #[error(transparent)]
+    Sim(sma_rl::plant::SimError),
+    /// A session's parameters were refused before it ran (they name the
+    /// flag and the value).
+    #[error(transparent)]
+    Setup(#[from] sma_session::learning::SetupError),
+    /// A policy or checkpoint file could not be read, written or used.
+    #[error(transparent)]
+    Policy(#[from] sma_policy::PolicyError),
+    /// Something else failed while running (the message says what).
     #[error("{0}")]
     Plant(String),
     /// A device session failed; the driver's error is kept as the cause.
@@ -66,8 +76,15 @@ impl CliError {
     /// errors, 1 for failures while running.
     pub fn exit_code(&self) -> u8 {
         match self {
-            CliError::Usage(_) | CliError::ConfigSyntax { .. } | CliError::Param { .. } => 2,
-            CliError::Io { .. } | CliError::Plant(_) | CliError::Device { .. } => 1,
+            CliError::Usage(_)
+            | CliError::ConfigSyntax { .. }
+            | CliError::Param { .. }
+            | CliError::Setup(_) => 2,
+            CliError::Io { .. }
+            | CliError::Sim(_)
+            | CliError::Policy(_)
+            | CliError::Plant(_)
+            | CliError::Device { .. } => 1,
             CliError::Interrupted => 130,
         }
     }

@@ -225,7 +225,8 @@ fn a_device_killed_mid_learn_stops_learn_cleanly() {
 }
 
 fn tiny_policy() -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../sma-rl/tests/data/tiny-policy.json")
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../sma-policy/tests/data/tiny-policy.json")
 }
 
 #[test]

@@ -25,7 +25,7 @@ use std::time::{Duration, Instant};
 use sma_daq::protocol::{
     ErrorCode, Frame, MAX_WIRE_FRAME, Request, Response, TableInfo, decode, encode,
 };
-use sma_rl::image::{self, Image};
+use sma_policy::image::{self, Image};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_serial::SerialPortBuilderExt;
 

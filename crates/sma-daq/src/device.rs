@@ -34,8 +34,8 @@
 //!   through an [`Outbox`](crate::outbox::Outbox), never waiting for the
 //!   host to read.
 
-use sma_rl::image::Image;
-use sma_rl::lookup::{Approach, History, PolicyInput};
+use sma_policy::image::Image;
+use sma_policy::lookup::{Approach, History, PolicyInput};
 
 use crate::protocol::{
     Accumulator, Calibration, DeviceInfo, ErrorCode, Fed, Frame, Limits, MAX_STREAM_HZ,

@@ -6,7 +6,7 @@
 //! # Slot layout
 //!
 //! The flash region holds slot A at offset 0 and slot B at `slot_size`. A
-//! slot holds a policy image ([`sma_rl::image`]) from its first byte, and
+//! slot holds a policy image ([`sma_policy::image`]) from its first byte, and
 //! the last 16 bytes of the slot are its **markers**, each a little-endian
 //! `u32`:
 //!
@@ -32,7 +32,7 @@
 use embedded_storage::nor_flash::{
     ErrorType, NorFlash, NorFlashError, NorFlashErrorKind, ReadNorFlash,
 };
-use sma_rl::image::{HEADER_LEN, Image};
+use sma_policy::image::{HEADER_LEN, Image};
 
 use crate::protocol::{ErrorCode, TableInfo};
 
@@ -383,10 +383,10 @@ mod tests {
     use super::*;
 
     fn image(seed: u64) -> Vec<u8> {
-        let text = include_str!("../../sma-rl/tests/data/tiny-policy.json");
-        let mut p: sma_rl::policy::Policy = serde_json::from_str(text).expect("policy");
+        let text = include_str!("../../sma-policy/tests/data/tiny-policy.json");
+        let mut p: sma_policy::Policy = serde_json::from_str(text).expect("policy");
         p.metadata.seed = seed;
-        sma_rl::image::encode(&p)
+        sma_policy::image::encode(&p).expect("encodes")
     }
 
     const SLOT: u32 = 16 * 1024;

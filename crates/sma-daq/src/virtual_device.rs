@@ -4,8 +4,7 @@
 use std::time::{Duration, Instant};
 
 use sma_model::{Hysteresis, ModelConfig, TanhHysteresis};
-use sma_rl::plant::SensorNoise;
-use sma_rl::rng::Rng;
+use sma_model::{Rng, SensorNoise};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 use crate::device::{Board, Ceilings, Device};
@@ -101,12 +100,12 @@ impl Board for VirtualBoard {
     }
 
     fn thermocouple_raw(&mut self) -> i32 {
-        let noise = self.noise.temperature_sigma_c * self.rng.normal();
+        let noise = self.noise.temperature_c(&mut self.rng);
         self.rig.thermocouple_raw(noise)
     }
 
     fn position_raw(&mut self) -> i32 {
-        let noise = self.noise.strain_sigma * self.rng.normal();
+        let noise = self.noise.strain(&mut self.rng);
         self.rig.position_raw(noise)
     }
 

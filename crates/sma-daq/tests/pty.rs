@@ -8,7 +8,7 @@ use sma_daq::driver::Daq;
 use sma_daq::protocol::{Request, Response};
 use sma_daq::virtual_device::{serve, virtual_device};
 use sma_model::ModelConfig;
-use sma_rl::plant::SensorNoise;
+use sma_model::SensorNoise;
 use tokio_serial::SerialPort;
 
 /// Starts a virtual device on a new pty; returns the path and a stop flag.

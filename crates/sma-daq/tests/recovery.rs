@@ -8,13 +8,13 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use sma_daq::driver::{Daq, DaqError, DaqPlant, Session, calibration};
+use sma_daq::driver::{Daq, DaqError, Session, calibration};
 use sma_daq::protocol::{
     ErrorCode, Frame, Limits, MAX_WIRE_FRAME, Request, Response, decode, encode, status,
 };
 use sma_daq::virtual_device::virtual_device;
 use sma_model::ModelConfig;
-use sma_rl::plant::{Plant, SensorNoise};
+use sma_model::SensorNoise;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_serial::SerialPort;
 
@@ -199,26 +199,32 @@ fn a_lost_hold_request_is_sent_again() {
 #[test]
 fn a_device_that_stalls_once_longer_than_all_retries_does_not_end_the_session() {
     // Each request is tried 5 times, 300 ms each; the stall is 3 s.
-    let (path, stop, handle) = start(50.0, Fault::StallOnHold(3, Duration::from_secs(3)));
-    let cfg = ModelConfig::default();
-    let mut plant = DaqPlant::connect(&path, 115_200, 0.5, &cfg, TIMEOUT).expect("connects");
-    let mut strains = Vec::new();
-    for v in [2.8, 2.8, 2.8, 0.0, 0.0, 0.0, 0.0, 0.0] {
-        let o = plant.apply(v).expect("every hold ends with its sample");
-        assert_eq!(o.voltage_v as f32, v as f32);
-        strains.push(o.strain);
-    }
-    assert_eq!(plant.actions(), 8);
-    assert!(strains[2] > 0.03 && strains[7] < strains[2], "{strains:?}");
-    drop(plant);
-    stop.store(true, Ordering::Relaxed);
-    handle.join().expect("device thread");
+    with_device(
+        50.0,
+        Fault::StallOnHold(3, Duration::from_secs(3)),
+        async |daq| {
+            let cfg = ModelConfig::default();
+            daq.request(&Request::SetCalibration(calibration(&cfg)))
+                .await
+                .expect("calibration");
+            let mut strains = Vec::new();
+            for v in [2.8, 2.8, 2.8, 0.0, 0.0, 0.0, 0.0, 0.0] {
+                let s = daq
+                    .hold(v, 0.5)
+                    .await
+                    .expect("every hold ends with its sample");
+                assert_eq!(s.voltage_v, v as f32);
+                strains.push(s.strain);
+            }
+            assert!(strains[2] > 0.03 && strains[7] < strains[2], "{strains:?}");
+        },
+    );
 }
 
 fn image() -> Vec<u8> {
-    let text = include_str!("../../sma-rl/tests/data/tiny-policy.json");
-    let p: sma_rl::policy::Policy = serde_json::from_str(text).expect("policy");
-    sma_rl::image::encode(&p)
+    let text = include_str!("../../sma-policy/tests/data/tiny-policy.json");
+    let p: sma_policy::Policy = serde_json::from_str(text).expect("policy");
+    sma_policy::image::encode(&p).expect("encodes")
 }
 
 #[test]

@@ -52,9 +52,9 @@ impl Board for Rig {
 type Dev = Device<Rig, PolicyStore<RamFlash<Vec<u8>>>>;
 
 fn image() -> Vec<u8> {
-    let text = include_str!("../../sma-rl/tests/data/tiny-policy.json");
-    let p: sma_rl::policy::Policy = serde_json::from_str(text).expect("policy");
-    sma_rl::image::encode(&p)
+    let text = include_str!("../../sma-policy/tests/data/tiny-policy.json");
+    let p: sma_policy::Policy = serde_json::from_str(text).expect("policy");
+    sma_policy::image::encode(&p).expect("encodes")
 }
 
 /// A device whose slot A holds the tiny policy (as a probe would leave it).

@@ -12,10 +12,12 @@ pub mod fit_density;
 mod hysteresis;
 mod math;
 pub mod memory;
+pub mod noise;
 pub mod physics;
 pub mod preisach;
 #[cfg(feature = "std")]
 pub mod presets;
+pub mod rng;
 pub mod tanh;
 pub mod thermal;
 pub mod wire;
@@ -30,10 +32,12 @@ pub use error::ParamError;
 pub use fit_density::fit_density;
 pub use hysteresis::{Hysteresis, major_branch_temperature, temperature_for_strain};
 pub use memory::{Direction, ReversalMemory};
+pub use noise::SensorNoise;
 pub use physics::PhysicsParams;
 pub use preisach::{Preisach, PreisachParams, PreisachPlane, Thermoelastic};
 #[cfg(feature = "std")]
 pub use presets::RigPreset;
+pub use rng::Rng;
 pub use tanh::{TanhHysteresis, TanhParams};
 pub use thermal::ThermalModel;
 pub use wire::{HoldSamples, Wire, WireParams, WireState};

@@ -21,9 +21,18 @@
 use crate::config::ModelConfig;
 use crate::error::ParamError;
 use crate::hysteresis::Hysteresis;
+use crate::noise::SensorNoise;
 use crate::physics::PhysicsParams;
 use crate::preisach::{Preisach, PreisachPlane};
 use crate::tanh::TanhHysteresis;
+
+/// Sensor noise of a bench: a strain gauge of 0.005 % strain and a
+/// thermocouple of 0.5 °C (standard deviations); what `sma virtual-daq
+/// --noise` adds and what the real-wire presets have.
+pub const BENCH_NOISE: SensorNoise = SensorNoise {
+    strain_sigma: 5e-5,
+    temperature_sigma_c: 0.5,
+};
 
 /// A named virtual wire.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -122,6 +131,16 @@ impl RigPreset {
                 beta: (33.0, 58.0, 1.8, 2.6),
                 width: (23.0, 9.0),
             }),
+        }
+    }
+
+    /// The sensor noise of the preset's rig: that of a bench's strain gauge
+    /// and thermocouple (0.005 % strain, 0.5 °C) for the real-wire presets,
+    /// none for `ideal`.
+    pub fn noise(self) -> SensorNoise {
+        match self {
+            RigPreset::Ideal => SensorNoise::default(),
+            RigPreset::Flexinol | RigPreset::Dynalloy => BENCH_NOISE,
         }
     }
 

@@ -102,7 +102,7 @@ pub(crate) fn learn(
             model: cfg,
             goal_range: Some([goal_range.range.0, goal_range.range.1]),
         };
-        Ok::<_, String>(sma_rl::policy::Policy::from_table(&table, 1, meta))
+        Ok::<_, String>(table.to_policy(1, meta))
     });
     policy.map(|inner| PyPolicy { inner }).map_err(config_error)
 }

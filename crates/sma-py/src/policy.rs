@@ -34,8 +34,10 @@ impl PyPolicy {
     /// The binary policy table (`docs/policy-format.md`): the bytes
     /// `sma export --format bin` writes and `sma flash` sends, for a
     /// microcontroller's flash.
-    fn to_table_bytes<'py>(&self, py: Python<'py>) -> Bound<'py, pyo3::types::PyBytes> {
-        pyo3::types::PyBytes::new(py, &sma_rl::image::encode(&self.inner))
+    fn to_table_bytes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyBytes>> {
+        let bytes = sma_rl::image::encode(&self.inner)
+            .map_err(|e| crate::errors::policy_error(format!("no binary table: {e}")))?;
+        Ok(pyo3::types::PyBytes::new(py, &bytes))
     }
 
     /// The voltage to hold for a wire at `strain` (fraction) with `second`

@@ -31,26 +31,7 @@ use crate::plant::{Branch, Observation, Plant};
 use crate::rng::Rng;
 use crate::space::Discretisation;
 
-/// The update rule for the pursued goal.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Algorithm {
-    /// On-policy Sarsa (Eq. 6).
-    #[default]
-    Sarsa,
-    /// Off-policy Q-learning (Eq. 4).
-    QLearning,
-}
-
-impl Algorithm {
-    /// `"sarsa"` or `"q-learning"`.
-    pub fn name(self) -> &'static str {
-        match self {
-            Algorithm::Sarsa => "sarsa",
-            Algorithm::QLearning => "q-learning",
-        }
-    }
-}
+pub use sma_policy::policy::Algorithm;
 
 /// An episodic ε schedule: `ε` is the value of the last step whose first
 /// episode is at or before the current one.

@@ -2,13 +2,12 @@
 #![cfg_attr(feature = "std", doc = include_str!("../README.md"))]
 #![cfg_attr(
     not(feature = "std"),
-    doc = "Policy lookup for SMA wire control (`no_std` part of sma-rl)."
+    doc = "SMA wire control learning; without `std`, only the policy lookup of sma-policy re-exported."
 )]
 #![warn(missing_docs)]
 
-pub mod image;
-pub mod lookup;
-pub mod rng;
+pub use sma_model::rng;
+pub use sma_policy::{image, layout, lookup};
 
 #[cfg(feature = "std")]
 pub mod baselines;

@@ -4,7 +4,7 @@
 
 use sma_model::{Hysteresis, ModelConfig, ParamError, Wire};
 
-use crate::rng::Rng;
+use sma_model::Rng;
 
 /// One measurement of the plant.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -94,17 +94,7 @@ pub trait Plant {
     }
 }
 
-/// Sensor noise of the simulated plant: zero-mean Gaussian, added to each
-/// measurement independently.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-#[cfg_attr(feature = "std", derive(serde::Serialize, serde::Deserialize))]
-pub struct SensorNoise {
-    /// Standard deviation of the strain measurement, fraction
-    /// (5e-5 = 0.005 % strain).
-    pub strain_sigma: f64,
-    /// Standard deviation of the thermocouple, °C.
-    pub temperature_sigma_c: f64,
-}
+pub use sma_model::SensorNoise;
 
 /// The built-in simulated rig: a [`Wire`] under a supply, with optional
 /// sensor noise.
@@ -153,7 +143,14 @@ impl core::fmt::Display for SimError {
     }
 }
 
-impl std::error::Error for SimError {}
+impl std::error::Error for SimError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            SimError::Param(e) => Some(e),
+            _ => None,
+        }
+    }
+}
 
 impl<H: Hysteresis> SimulatedPlant<H> {
     /// A plant around `hysteresis`, with the wire, supply and thermal
@@ -208,19 +205,14 @@ impl<H: Hysteresis> SimulatedPlant<H> {
 
     fn measure(&mut self) -> Observation {
         let s = self.wire.state();
-        let mut obs = Observation {
+        let strain = s.strain + self.noise.strain(&mut self.rng);
+        let temperature_c = s.temperature_c + self.noise.temperature_c(&mut self.rng);
+        Observation {
             time_s: s.time_s,
             voltage_v: s.voltage_v,
-            temperature_c: s.temperature_c,
-            strain: s.strain,
-        };
-        if self.noise.strain_sigma > 0.0 {
-            obs.strain += self.noise.strain_sigma * self.rng.normal();
+            temperature_c,
+            strain,
         }
-        if self.noise.temperature_sigma_c > 0.0 {
-            obs.temperature_c += self.noise.temperature_sigma_c * self.rng.normal();
-        }
-        obs
     }
 
     fn hold(&mut self, voltage_v: f64) -> Result<(), SimError> {

@@ -1,4 +1,5 @@
-//! Policy files (JSON) and Q-table checkpoints (binary).
+//! Q-table checkpoints (binary), and the policy files of [`sma_policy`]
+//! re-exported.
 //!
 //! A **policy file** holds what a controller needs and nothing more: the
 //! grids, the action voltages, the greedy action per (state cell, goal cell)
@@ -40,150 +41,28 @@ use std::collections::BTreeMap;
 use std::io::{Read, Write};
 use std::path::Path;
 
-use sma_model::ModelConfig;
+pub use sma_policy::policy::{
+    MAX_POLICY_BYTES, Metadata, POLICY_FORMAT, POLICY_VERSION, Policy, PolicyError,
+};
+use sma_policy::policy::{bad_checkpoint, corrupt, io, read_bounded, write_atomic};
 
-use crate::learn::{Algorithm, QTable};
-use crate::lookup::PolicyRef;
-use crate::space::{Discretisation, Space};
+use crate::learn::QTable;
+use crate::space::Discretisation;
 
-/// The `format` field of a policy file.
-pub const POLICY_FORMAT: &str = "sma-policy";
-/// The policy file version this crate reads and writes.
-pub const POLICY_VERSION: u32 = 1;
 const CHECKPOINT_MAGIC: &[u8; 8] = b"SMAQTBL3";
 const CHECKPOINT_MAGIC_V2: &[u8; 8] = b"SMAQTBL2";
 const CHECKPOINT_MAGIC_V1: &[u8; 8] = b"SMAQTBL1";
 
-/// Where a policy came from.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Metadata {
-    /// Version of `sma-rl` that wrote the file.
-    pub crate_version: String,
-    /// Seed of the learning run.
-    pub seed: u64,
-    /// Goal tolerance it was learned for, percent strain.
-    pub tolerance_pct: f64,
-    /// The update rule.
-    pub algorithm: Algorithm,
-    /// Episodes learned.
-    pub episodes: u64,
-    /// Plant actions used.
-    pub plant_actions: u64,
-    /// Duration of one action, s.
-    pub hold_s: f64,
-    /// The model configuration of the plant it learned on.
-    pub model: ModelConfig,
-    /// The goal range it was learned for, `[low, high]`, fractions (like
-    /// the goal nodes): the default 0.1–3.2 %, narrowed to what the wire
-    /// reaches on both branches ([`crate::goals`]); `sma test` draws its
-    /// random cases in it. Absent in files of an older `sma` (then the
-    /// default range is meant).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub goal_range: Option<[f64; 2]>,
-}
+/// Largest checkpoint read, and largest Q table a checkpoint may describe,
+/// bytes (4 GiB; the default resolution's table is about 300 MB in memory,
+/// its checkpoint a few MB).
+pub const MAX_CHECKPOINT_BYTES: u64 = 4 << 30;
 
-impl Metadata {
-    /// The [`goal_range`](Metadata#structfield.goal_range), or the default
-    /// [`GOAL_RANGE`](crate::space::GOAL_RANGE) for a file without one.
-    pub fn learned_goal_range(&self) -> (f64, f64) {
-        self.goal_range
-            .map_or(crate::space::GOAL_RANGE, |[lo, hi]| (lo, hi))
-    }
-}
-
-/// A policy table with its grids and metadata, as stored in a policy file.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Policy {
-    /// Always [`POLICY_FORMAT`].
-    pub format: String,
-    /// Always [`POLICY_VERSION`].
-    pub version: u32,
-    /// The learning space.
-    pub space: Space,
-    /// Strain nodes, fractions.
-    pub strain_nodes: Vec<f64>,
-    /// Second-dimension nodes (°C or V, per `space`).
-    pub second_nodes: Vec<f64>,
-    /// Whether the direction of the last move is a state dimension.
-    pub directional: bool,
-    /// Goal nodes, fractions.
-    pub goal_nodes: Vec<f64>,
-    /// Action voltages, V.
-    pub action_voltages_v: Vec<f64>,
-    /// Greedy action per (state cell, goal cell), row-major.
-    pub table: Vec<u16>,
-    /// Provenance.
-    pub metadata: Metadata,
-}
-
-/// Why a policy or checkpoint file was refused.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum PolicyError {
-    /// The file could not be read or written.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: String,
-        /// The cause.
-        source: std::io::Error,
-    },
-    /// Not valid JSON, or not a policy.
-    #[error("{path}: not a policy file: {message}")]
-    Corrupt {
-        /// The file.
-        path: String,
-        /// What is wrong.
-        message: String,
-    },
-    /// Not a usable checkpoint: damaged (CRC), truncated or of another format.
-    #[error("{path}: not a usable checkpoint: {message}")]
-    Checkpoint {
-        /// The file.
-        path: String,
-        /// What is wrong.
-        message: String,
-    },
-    /// Another format or version.
-    #[error(
-        "{path}: format {format:?} version {version} is not {POLICY_FORMAT:?} version {POLICY_VERSION}"
-    )]
-    Version {
-        /// The file.
-        path: String,
-        /// Its `format`.
-        format: String,
-        /// Its `version`.
-        version: u32,
-    },
-}
-
-fn io(path: &Path, source: std::io::Error) -> PolicyError {
-    PolicyError::Io {
-        path: path.display().to_string(),
-        source,
-    }
-}
-
-fn bad_checkpoint(path: &Path, message: impl Into<String>) -> PolicyError {
-    PolicyError::Checkpoint {
-        path: path.display().to_string(),
-        message: message.into(),
-    }
-}
-
-fn corrupt(path: &Path, message: impl Into<String>) -> PolicyError {
-    PolicyError::Corrupt {
-        path: path.display().to_string(),
-        message: message.into(),
-    }
-}
-
-impl Policy {
-    /// The greedy policy of `table`.
-    pub fn from_table(table: &QTable, knn: usize, metadata: Metadata) -> Self {
-        let d = &table.disc;
-        Self {
+impl QTable {
+    /// The greedy policy of this table, as a policy file holds it.
+    pub fn to_policy(&self, knn: usize, metadata: Metadata) -> Policy {
+        let d = &self.disc;
+        Policy {
             format: POLICY_FORMAT.into(),
             version: POLICY_VERSION,
             space: d.space,
@@ -192,190 +71,10 @@ impl Policy {
             directional: d.directional,
             goal_nodes: d.goal_nodes.clone(),
             action_voltages_v: d.action_voltages_v.clone(),
-            table: table.policy_table(knn),
+            table: self.policy_table(knn),
             metadata,
         }
     }
-
-    /// The table as the `no_std` lookup sees it.
-    pub fn as_ref(&self) -> PolicyRef<'_> {
-        PolicyRef::new(
-            &self.strain_nodes,
-            &self.second_nodes,
-            self.directional,
-            &self.goal_nodes,
-            &self.action_voltages_v,
-            &self.table,
-        )
-    }
-
-    /// The policy file's text: one line of JSON and a newline.
-    pub fn to_json(&self) -> Result<String, PolicyError> {
-        let text = serde_json::to_string(self).map_err(|e| PolicyError::Corrupt {
-            path: "policy".into(),
-            message: e.to_string(),
-        })?;
-        Ok(text + "\n")
-    }
-
-    /// Writes the policy as JSON, atomically.
-    pub fn save(&self, path: &Path) -> Result<(), PolicyError> {
-        write_atomic(path, self.to_json()?.as_bytes())
-    }
-
-    /// Reads and checks a policy file (at most [`MAX_POLICY_BYTES`]).
-    pub fn load(path: &Path) -> Result<Self, PolicyError> {
-        let bytes = read_bounded(path, MAX_POLICY_BYTES)?;
-        let text = String::from_utf8(bytes).map_err(|e| corrupt(path, e.to_string()))?;
-        Self::parse(&text, path)
-    }
-
-    /// Parses and checks policy JSON; `path` names it in errors.
-    pub fn parse(text: &str, path: &Path) -> Result<Self, PolicyError> {
-        let value: serde_json::Value =
-            serde_json::from_str(text).map_err(|e| corrupt(path, e.to_string()))?;
-        let format = value
-            .get("format")
-            .and_then(|v| v.as_str())
-            .unwrap_or("")
-            .to_string();
-        let version = value.get("version").and_then(|v| v.as_u64()).unwrap_or(0) as u32;
-        if format != POLICY_FORMAT || version != POLICY_VERSION {
-            return Err(PolicyError::Version {
-                path: path.display().to_string(),
-                format,
-                version,
-            });
-        }
-        let policy: Policy =
-            serde_json::from_value(value).map_err(|e| corrupt(path, e.to_string()))?;
-        policy.check(path)?;
-        Ok(policy)
-    }
-
-    fn check(&self, path: &Path) -> Result<(), PolicyError> {
-        let sorted =
-            |v: &[f64]| v.windows(2).all(|w| w[0] < w[1]) && v.iter().all(|x| x.is_finite());
-        for (name, grid) in [
-            ("strain_nodes", &self.strain_nodes),
-            ("second_nodes", &self.second_nodes),
-            ("goal_nodes", &self.goal_nodes),
-        ] {
-            if grid.is_empty() || !sorted(grid) {
-                return Err(corrupt(
-                    path,
-                    format!("{name} must be finite, ascending and not empty"),
-                ));
-            }
-        }
-        if let Some([lo, hi]) = self.metadata.goal_range {
-            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-                return Err(corrupt(
-                    path,
-                    format!("metadata.goal_range [{lo}, {hi}] must be finite and ascending"),
-                ));
-            }
-        }
-        let v_max = self.metadata.model.supply.max_voltage_v;
-        if let Some(v) = self
-            .action_voltages_v
-            .iter()
-            .find(|v| !(v.is_finite() && (0.0..=v_max).contains(*v)))
-        {
-            return Err(corrupt(
-                path,
-                format!("action voltage {v} V is outside 0–{v_max} V"),
-            ));
-        }
-        if !self.as_ref().is_consistent() {
-            return Err(corrupt(
-                path,
-                format!(
-                    "table has {} entries, the grids need {} with action indices below {}",
-                    self.table.len(),
-                    self.as_ref().state_cells() * self.goal_nodes.len(),
-                    self.action_voltages_v.len()
-                ),
-            ));
-        }
-        Ok(())
-    }
-}
-
-/// Largest policy file read, bytes (256 MiB; the default resolution's is
-/// a few MB): `--policy /dev/zero` fails at once instead of filling memory.
-pub const MAX_POLICY_BYTES: u64 = 256 << 20;
-/// Largest checkpoint read, and largest Q table a checkpoint may describe,
-/// bytes (4 GiB; the default resolution's table is about 300 MB in memory,
-/// its checkpoint a few MB).
-pub const MAX_CHECKPOINT_BYTES: u64 = 4 << 30;
-
-/// At most `limit` bytes of `path`; a longer (or endless) file is an error
-/// naming the limit.
-fn read_bounded(path: &Path, limit: u64) -> Result<Vec<u8>, PolicyError> {
-    let f = std::fs::File::open(path).map_err(|e| io(path, e))?;
-    let mut bytes = Vec::new();
-    f.take(limit + 1)
-        .read_to_end(&mut bytes)
-        .map_err(|e| io(path, e))?;
-    if bytes.len() as u64 > limit {
-        return Err(io(
-            path,
-            std::io::Error::new(
-                std::io::ErrorKind::InvalidData,
-                format!(
-                    "larger than the {} MiB this file may be; refused",
-                    limit >> 20
-                ),
-            ),
-        ));
-    }
-    Ok(bytes)
-}
-
-/// Writes `bytes` to `path` through a temporary file with a unique name in
-/// the same directory (created exclusively, so it never touches another
-/// file), synced, then renamed over `path`: a crash leaves the old file or
-/// the new one, never a partial one.
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PolicyError> {
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
-    };
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos());
-    let mut attempt = 0u32;
-    let (tmp, mut f) = loop {
-        let tmp = dir.join(format!(
-            ".{name}.{}-{nanos:x}-{attempt}.tmp",
-            std::process::id()
-        ));
-        match std::fs::OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .open(&tmp)
-        {
-            Ok(f) => break (tmp, f),
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists && attempt < 100 => {
-                attempt += 1;
-            }
-            Err(e) => return Err(io(&tmp, e)),
-        }
-    };
-    let result = f
-        .write_all(bytes)
-        .and_then(|()| f.sync_all())
-        .and_then(|()| std::fs::rename(&tmp, path));
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(io(path, e));
-    }
-    Ok(())
 }
 
 #[derive(serde::Serialize, serde::Deserialize)]
@@ -672,7 +371,8 @@ mod tests {
     use super::*;
     use crate::learn::{LearnConfig, Silent, learn};
     use crate::plant::{SensorNoise, SimulatedPlant};
-    use sma_model::TanhHysteresis;
+    use crate::space::Space;
+    use sma_model::{ModelConfig, TanhHysteresis};
 
     fn learned(episodes: u64) -> (QTable, Metadata) {
         let cfg = ModelConfig::default();

@@ -44,27 +44,7 @@
 
 use crate::lookup::nearest;
 
-/// Which measured quantity is the second state dimension.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
-#[cfg_attr(feature = "std", derive(serde::Serialize, serde::Deserialize))]
-#[cfg_attr(feature = "std", serde(rename_all = "kebab-case"))]
-pub enum Space {
-    /// Thesis Ch. VII: state = strain and last voltage; action = voltage.
-    #[default]
-    VoltageStrain,
-    /// Thesis Ch. VI: state = strain and measured temperature; action = voltage.
-    TemperatureStrain,
-}
-
-impl Space {
-    /// `"voltage-strain"` or `"temperature-strain"`.
-    pub fn name(self) -> &'static str {
-        match self {
-            Space::VoltageStrain => "voltage-strain",
-            Space::TemperatureStrain => "temperature-strain",
-        }
-    }
-}
+pub use sma_policy::Space;
 
 /// The grids of a learning problem.
 #[derive(Debug, Clone, PartialEq)]
@@ -87,8 +67,7 @@ pub struct Discretisation {
     pub action_voltages_v: Vec<f64>,
 }
 
-/// Default goal range, fractions: 0.1–3.2 %.
-pub const GOAL_RANGE: (f64, f64) = (0.001, 0.032);
+pub use sma_policy::GOAL_RANGE;
 /// Goal spacing at the reference tolerance, fraction: 0.04 %.
 pub const GOAL_STEP: f64 = 0.0004;
 /// Number of actions at the reference tolerance (and at most).

@@ -49,7 +49,7 @@ fn trained(cfg: &LearnConfig, goals: Option<&[f64]>) -> (QTable, Policy) {
     let out = learn(&mut p, &mut table, cfg, &mut Silent).expect("sim never fails");
     assert_eq!(out.episodes, cfg.episodes);
     assert_eq!(out.plant_actions, p.actions());
-    let policy = Policy::from_table(&table, cfg.knn, metadata(cfg));
+    let policy = table.to_policy(cfg.knn, metadata(cfg));
     (table, policy)
 }
 
@@ -248,7 +248,7 @@ fn warm_start_from_a_policy_keeps_its_choices() {
     let (_, policy) = trained(&cfg, None);
     let mut warm = QTable::new(disc(cfg.tolerance, None), 0.95);
     warm.warm_start(&policy.as_ref(), 0.96);
-    let again = Policy::from_table(&warm, 1, policy.metadata.clone());
+    let again = warm.to_policy(1, policy.metadata.clone());
     let same = again
         .table
         .iter()

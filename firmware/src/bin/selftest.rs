@@ -18,8 +18,8 @@ use panic_semihosting as _;
 use sma_daq::protocol::{Frame, Limits, MAX_WIRE_FRAME, Request, Response, RunReport, encode};
 use sma_firmware::FirmwareDevice;
 use sma_firmware::clock::Clock;
-use sma_rl::lookup::PolicyInput;
-use sma_rl::rng::Rng;
+use sma_model::Rng;
+use sma_policy::lookup::PolicyInput;
 
 unsafe extern "C" {
     static __sidata: u32;

@@ -27,10 +27,10 @@ use clap::{Args, Parser};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 use sma_model::ModelConfig;
+use sma_model::Rng;
 use sma_rl::eval::{Case, CaseObserver, CaseResult, PolicyController, evaluate_chained};
 use sma_rl::plant::{Branch, Observation, Plant};
 use sma_rl::policy::Policy;
-use sma_rl::rng::Rng;
 
 use super::plant::{AnyPlant, PlantError, PortArgs};
 use crate::error::CliError;
@@ -481,7 +481,7 @@ pub fn run(cfg: &ModelConfig, args: &AdaptArgs) -> Result<(), CliError> {
         )));
     }
     std::fs::create_dir_all(&dir).map_err(|e| CliError::io(dir.display().to_string(), e))?;
-    let plant = AnyPlant::open(cfg, &args.port, args.hold, Default::default(), args.seed)?;
+    let plant = super::plant::open(cfg, &args.port, args.hold, Default::default(), args.seed)?;
     let log = args
         .log
         .as_deref()

@@ -121,7 +121,7 @@ pub fn run(cfg: &ModelConfig, args: &BenchArgs) -> Result<(), CliError> {
         None,
     );
     let mut table = sma_rl::learn::QTable::new(disc, 0.95);
-    let mut plant = super::plant::AnyPlant::sim(cfg, 15.0, Default::default(), 1)?;
+    let mut plant = super::plant::AnyPlant::model(cfg, 15.0, Default::default(), 1)?;
     let t = Instant::now();
     let outcome = sma_rl::learn::learn(
         &mut plant,

@@ -7,7 +7,7 @@ use std::sync::atomic::Ordering;
 
 use clap::Args;
 use sma_model::ModelConfig;
-use sma_rl::plant::SensorNoise;
+use sma_model::SensorNoise;
 use tokio_serial::SerialPort;
 
 use crate::error::CliError;
@@ -43,10 +43,7 @@ pub struct VirtualDaqArgs {
 }
 
 /// Sensor noise of `--noise`.
-pub const NOISE: SensorNoise = SensorNoise {
-    strain_sigma: 5e-5,
-    temperature_sigma_c: 0.5,
-};
+pub const NOISE: SensorNoise = sma_model::presets::BENCH_NOISE;
 
 /// Runs `sma virtual-daq`.
 pub fn run(cfg: &ModelConfig, args: &VirtualDaqArgs) -> Result<(), CliError> {

@@ -8,17 +8,11 @@ use clap::Args;
 use serde_json::json;
 use sma_model::ModelConfig;
 use sma_rl::eval::{PolicyController, evaluate_until};
-use sma_rl::goals::{GoalError, GoalRange};
-use sma_rl::learn::{
-    ActionRecord, Algorithm, EpisodeRecord, LearnConfig, Observer, QTable, Schedule, Start,
-    learn_until,
-};
-use sma_rl::plant::Plant;
-use sma_rl::plant::{Branch, SensorNoise};
-use sma_rl::policy::{
-    Metadata, Policy, encode_checkpoint, is_checkpoint, load_checkpoint, read_checkpoint,
-};
-use sma_rl::space::{Discretisation, GOAL_RANGE, Space};
+use sma_rl::learn::{ActionRecord, Algorithm, EpisodeRecord, Observer, Schedule, Start};
+use sma_rl::plant::SensorNoise;
+use sma_rl::policy::encode_checkpoint;
+use sma_rl::space::Space;
+use sma_session::learning::{LearnOptions, Learning, Param, default_cases, default_episodes};
 
 use super::plant::AnyPlant;
 use crate::error::CliError;
@@ -115,10 +109,6 @@ pub struct LearnArgs {
     quiet: bool,
 }
 
-/// Most evaluation cases of one run (`--cases`, `--eval-cases`): each is
-/// kept in memory for the report.
-pub const MAX_CASES: usize = 1_000_000;
-
 /// Sensor noise of the simulated plant.
 #[derive(Debug, Args, Clone, Copy)]
 pub struct NoiseArgs {
@@ -177,25 +167,11 @@ pub enum StartArg {
     Continue,
 }
 
-/// Strains in percent from a flag, checked against `range` (fractions).
-pub fn strains(flag: &str, pct: &[f64], range: (f64, f64)) -> Result<Vec<f64>, CliError> {
-    pct.iter()
-        .enumerate()
-        .map(|(i, &p)| {
-            let s = p / 100.0;
-            if p.is_finite() && s >= range.0 && s <= range.1 {
-                Ok(s)
-            } else {
-                Err(CliError::Usage(format!(
-                    "{flag}: value {} ({p} %) is outside the range {}–{} % strain",
-                    i + 1,
-                    // Percent without binary noise (3.3, not 3.3000000000000003).
-                    (range.0 * 1e8).round() / 1e6,
-                    (range.1 * 1e8).round() / 1e6
-                )))
-            }
-        })
-        .collect()
+pub use sma_session::learning::{MAX_CASES, tolerance};
+
+/// Strains in percent from `param`'s flag, checked against `range` (fractions).
+pub fn strains(param: Param, pct: &[f64], range: (f64, f64)) -> Result<Vec<f64>, CliError> {
+    Ok(sma_session::learning::strains(param, pct, range)?)
 }
 
 /// What the plant of a session reaches on both branches, asked before the
@@ -208,30 +184,9 @@ pub fn reachable(
     noise: SensorNoise,
     seed: u64,
 ) -> Result<Option<(f64, f64)>, CliError> {
-    if port.port.is_some() {
-        return Ok(None);
-    }
-    Ok(AnyPlant::open(cfg, port, hold_s, noise, seed)?.reachable_range())
-}
-
-/// A refused goal range or list as a usage error (`prefix`: the flag
-/// names, `--goals` / `--initial`, or `-` before the list name).
-pub fn goal_error(e: GoalError, prefix: &str) -> CliError {
-    match &e {
-        GoalError::Unreachable { list, .. } => CliError::Usage(format!("{prefix}{list}: {e}")),
-        _ => CliError::Usage(e.to_string()),
-    }
-}
-
-/// A tolerance flag in percent, as a fraction.
-pub fn tolerance(pct: f64) -> Result<f64, CliError> {
-    if pct.is_finite() && pct > 0.0 && pct < 3.3 {
-        Ok(pct / 100.0)
-    } else {
-        Err(CliError::Usage(format!(
-            "--tolerance {pct}: must be above 0 and below 3.3 % strain"
-        )))
-    }
+    let source = port.source(cfg, noise)?;
+    sma_session::learning::hold(hold_s)?;
+    sma_session::plant::reachable(cfg, &source, hold_s, seed).map_err(super::plant::open_error)
 }
 
 struct Progress {
@@ -347,49 +302,6 @@ pub fn bar(len: u64, quiet: bool, what: &str) -> Option<indicatif::ProgressBar> 
     Some(b)
 }
 
-/// The starting Q table: fresh, from a checkpoint, or seeded from a policy.
-fn initial_table(
-    disc: Discretisation,
-    init: Option<&Path>,
-    gamma: f64,
-) -> Result<QTable, CliError> {
-    let optimistic = (1.0 + gamma as f32) / 2.0;
-    let Some(path) = init else {
-        return Ok(QTable::new(disc, optimistic));
-    };
-    let err = |e: sma_rl::policy::PolicyError| CliError::Usage(format!("--init: {e}"));
-    if is_checkpoint(path).map_err(err)? {
-        let (table, _) = load_checkpoint(path).map_err(err)?;
-        if table.disc != disc {
-            return Err(CliError::Usage(format!(
-                "--init {}: the checkpoint's grids (space {}, {} goals, {} actions) differ from this run's \
-                 (space {}, {} goals, {} actions)",
-                path.display(),
-                table.disc.space.name(),
-                table.disc.goal_nodes.len(),
-                table.disc.action_voltages_v.len(),
-                disc.space.name(),
-                disc.goal_nodes.len(),
-                disc.action_voltages_v.len()
-            )));
-        }
-        Ok(table)
-    } else {
-        let policy = Policy::load(path).map_err(err)?;
-        if policy.space != disc.space {
-            return Err(CliError::Usage(format!(
-                "--init {}: policy is for space {}, this run is {}",
-                path.display(),
-                policy.space.name(),
-                disc.space.name()
-            )));
-        }
-        let mut table = QTable::new(disc, optimistic);
-        table.warm_start(&policy.as_ref(), optimistic + 0.01);
-        Ok(table)
-    }
-}
-
 /// Where an interrupted run saves its checkpoint without `--checkpoint`:
 /// `--out` with the extension `.ckpt` (`--out` plus `.ckpt` if that is
 /// `--out` itself).
@@ -442,95 +354,61 @@ fn run_params(args: &LearnArgs, episodes: u64) -> std::collections::BTreeMap<Str
     .collect()
 }
 
+impl LearnArgs {
+    /// The session's options from the flags (checked by the session).
+    fn options(&self) -> Result<LearnOptions, CliError> {
+        let device = self.port.port.is_some();
+        let schedule = Schedule::parse(&self.schedule)
+            .map_err(|e| CliError::Usage(format!("--schedule: {e}")))?;
+        Ok(LearnOptions {
+            episodes: self.episodes.unwrap_or(default_episodes(device)),
+            max_actions: self.max_actions,
+            tolerance_pct: self.tolerance,
+            goals_pct: self.goals.clone(),
+            space: match self.space {
+                SpaceArg::VoltageStrain => Space::VoltageStrain,
+                SpaceArg::TemperatureStrain => Space::TemperatureStrain,
+            },
+            algorithm: match self.algorithm {
+                AlgorithmArg::Sarsa => Algorithm::Sarsa,
+                AlgorithmArg::QLearning => Algorithm::QLearning,
+            },
+            seed: self.seed,
+            eta: self.eta,
+            gamma: self.gamma,
+            schedule,
+            start: match self.start {
+                StartArg::Random => Start::Random,
+                StartArg::Continue => Start::Continue,
+            },
+            knn: self.knn,
+            hold_s: self.hold,
+        })
+    }
+}
+
 /// Runs `sma learn`.
 pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
-    let tol = tolerance(args.tolerance)?;
-    let goals = args
-        .goals
-        .as_deref()
-        .map(|g| strains("--goals", g, GOAL_RANGE))
-        .transpose()?;
-    let episodes = args.episodes.unwrap_or(if args.port.port.is_some() {
-        100
-    } else {
-        1_000_000
-    });
-    let eval_cases = args
-        .eval_cases
-        .unwrap_or(if args.port.port.is_some() { 20 } else { 500 });
-    if eval_cases > MAX_CASES {
-        return Err(CliError::Usage(format!(
-            "--eval-cases {eval_cases}: must be 0 (no evaluation) to {MAX_CASES}"
-        )));
-    }
-    if episodes == 0 {
-        return Err(CliError::Usage("--episodes 0: must be at least 1".into()));
-    }
-    if args.max_actions == 0 {
-        return Err(CliError::Usage(
-            "--max-actions 0: must be at least 1".into(),
-        ));
-    }
-    if !(args.eta > 0.0 && args.eta <= 1.0) {
-        return Err(CliError::Usage(format!(
-            "--eta {}: must be in (0, 1]",
-            args.eta
-        )));
-    }
-    if !(args.gamma > 0.0 && args.gamma < 1.0) {
-        return Err(CliError::Usage(format!(
-            "--gamma {}: must be in (0, 1)",
-            args.gamma
-        )));
-    }
-    if args.knn == 0 {
-        return Err(CliError::Usage("--knn 0: must be at least 1".into()));
-    }
-    let schedule =
-        Schedule::parse(&args.schedule).map_err(|e| CliError::Usage(format!("--schedule: {e}")))?;
+    let options = args.options()?;
+    options.config()?;
+    let eval_cases = sma_session::learning::cases(
+        args.eval_cases
+            .unwrap_or(default_cases(args.port.port.is_some())),
+        true,
+    )
+    .map_err(|_| {
+        CliError::Usage(format!(
+            "--eval-cases {}: must be 0 (no evaluation) to {MAX_CASES}",
+            args.eval_cases.unwrap_or_default()
+        ))
+    })?;
     let noise = args.noise.noise()?;
-    let space = match args.space {
-        SpaceArg::VoltageStrain => Space::VoltageStrain,
-        SpaceArg::TemperatureStrain => Space::TemperatureStrain,
-    };
-    let learn_cfg = LearnConfig {
-        algorithm: match args.algorithm {
-            AlgorithmArg::Sarsa => Algorithm::Sarsa,
-            AlgorithmArg::QLearning => Algorithm::QLearning,
-        },
-        episodes,
-        max_actions: args.max_actions,
-        tolerance: tol,
-        eta: args.eta,
-        gamma: args.gamma,
-        schedule,
-        seed: args.seed,
-        goals: goals.clone(),
-        start: match args.start {
-            StartArg::Random => Start::Random,
-            StartArg::Continue => Start::Continue,
-        },
-        knn: args.knn,
-        done: 0,
-    };
+    let tol = tolerance(args.tolerance)?;
+    let episodes = options.episodes;
     // The goals this wire reaches on both branches: the default range
     // narrowed to them, a --goals list checked against them.
-    let goal_range = GoalRange::new(
-        GOAL_RANGE,
-        reachable(cfg, &args.port, args.hold, noise, args.seed)?,
-    )
-    .map_err(|e| goal_error(e, "--"))?;
-    let strain_range = (cfg.preisach.strain_min, cfg.preisach.strain_max);
-    let disc = goal_range
-        .grids(
-            space,
-            cfg.supply.max_voltage_v,
-            strain_range,
-            tol,
-            goals.as_deref(),
-        )
-        .map_err(|e| goal_error(e, "--"))?;
-    let mut learn_cfg = learn_cfg;
+    let reach = reachable(cfg, &args.port, args.hold, noise, args.seed)?;
+    let mut learning = Learning::new(cfg, options, reach)?;
     // Every output is checked before the first episode: an unwritable or
     // clashing path fails now, not after hours of learning.
     let default_checkpoint = default_checkpoint(&args.out);
@@ -561,66 +439,18 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         }
     }
     let run_params = run_params(args, episodes);
-    let mut table = match &args.resume {
-        Some(path) => {
-            if args.init.is_some() {
-                return Err(CliError::Usage(
-                    "--resume and --init cannot be used together".into(),
-                ));
-            }
-            let err = |e: sma_rl::policy::PolicyError| CliError::Usage(format!("--resume: {e}"));
-            let ck = read_checkpoint(path).map_err(err)?;
-            for (flag, value) in &run_params {
-                if flag == "--episodes" {
-                    continue;
-                }
-                match ck.run.get(flag) {
-                    Some(was) if was == value => {}
-                    Some(was) => {
-                        return Err(CliError::Usage(format!(
-                            "--resume {}: {flag} {value} differs from the checkpoint's {flag} {was}; \
-                             a resume takes the flags of the run it continues",
-                            path.display()
-                        )));
-                    }
-                    None => {
-                        return Err(CliError::Usage(format!(
-                            "--resume {}: the checkpoint does not record {flag}; \
-                             only a checkpoint written by `sma learn` can be resumed",
-                            path.display()
-                        )));
-                    }
-                }
-            }
-            if ck.metadata.model != *cfg {
-                return Err(CliError::Usage(format!(
-                    "--resume {}: the model configuration (--config) differs from the one the \
-                     checkpoint was learned on",
-                    path.display()
-                )));
-            }
-            if ck.table.disc != disc {
-                return Err(CliError::Usage(format!(
-                    "--resume {}: the checkpoint was learned with other grids (space, goals or tolerance) than these flags give",
-                    path.display()
-                )));
-            }
-            if ck.metadata.episodes >= episodes {
-                return Err(CliError::Usage(format!(
-                    "--resume {}: the checkpoint already holds {} episodes, --episodes {episodes} \
-                     leaves none to run (give a larger --episodes to learn more)",
-                    path.display(),
-                    ck.metadata.episodes
-                )));
-            }
-            learn_cfg.done = ck.metadata.episodes;
-            learn_cfg.episodes = episodes - ck.metadata.episodes;
-            ck.table
+    match (&args.resume, &args.init) {
+        (Some(_), Some(_)) => {
+            return Err(CliError::Usage(
+                "--resume and --init cannot be used together".into(),
+            ));
         }
-        None => initial_table(disc, args.init.as_deref(), args.gamma)?,
-    };
-    let mut plant = AnyPlant::open(cfg, &args.port, args.hold, noise, args.seed)?;
-    let learned_on = AnyPlant::describe(cfg, &args.port);
+        (Some(path), None) => learning.resume(cfg, path, &run_params, "--episodes")?,
+        (None, Some(path)) => learning.warm_start(path)?,
+        (None, None) => {}
+    }
+    let mut plant = super::plant::open(cfg, &args.port, args.hold, noise, args.seed)?;
+    let learned_on = super::plant::describe(cfg, &args.port);
     let log = args
         .log
         .as_deref()
@@ -630,7 +460,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     let begin = Instant::now();
     let stop = crate::signals::stop_flag();
     let mut progress = Progress {
-        bar: bar(learn_cfg.episodes, args.quiet, "learning"),
+        bar: bar(learning.run.episodes, args.quiet, "learning"),
         recent: Default::default(),
         stop: stop.clone(),
         log,
@@ -639,7 +469,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         tolerance: tol,
         last_t: 0.0,
     };
-    let (outcome, plant_error) = learn_until(&mut plant, &mut table, &learn_cfg, &mut progress);
+    let (outcome, plant_error) = learning.run(&mut plant, &mut progress);
     // 0 V while the results are saved (a device would otherwise keep the
     // last action's voltage with nobody feeding its watchdog).
     plant.rest();
@@ -649,23 +479,14 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     let learn_s = begin.elapsed().as_secs_f64();
     // Whatever happened, keep what was learned: policy, checkpoint and log.
     let failure: Option<CliError> = match plant_error {
-        Some(e) => Some(e.into()),
+        Some(e) => Some(super::plant::plant_error(e)),
         None => progress.log_error.take(),
     };
-    let episodes_done = learn_cfg.done + outcome.episodes;
-    let metadata = Metadata {
-        crate_version: env!("CARGO_PKG_VERSION").into(),
-        seed: args.seed,
-        tolerance_pct: args.tolerance,
-        algorithm: learn_cfg.algorithm,
-        episodes: episodes_done,
-        plant_actions: outcome.plant_actions,
-        hold_s: args.hold,
-        model: *cfg,
-        goal_range: Some([goal_range.range.0, goal_range.range.1]),
-    };
+    let metadata = learning.metadata(cfg, &outcome);
+    let episodes_done = metadata.episodes;
+    let goal_range = learning.goal_range;
     let interrupted = outcome.interrupted || failure.is_some();
-    let policy = Policy::from_table(&table, args.knn, metadata.clone());
+    let policy = learning.policy(metadata.clone());
     // Both are attempted even if one fails (a full disk must not cost the
     // checkpoint too); each write leaves its old file intact on failure.
     let saved_policy = policy
@@ -678,7 +499,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         (None, false) => None,
     };
     let saved_checkpoint = match &checkpoint {
-        Some(path) => encode_checkpoint(&table, &metadata, &run_params)
+        Some(path) => encode_checkpoint(&learning.table, &metadata, &run_params)
             .map_err(|e| CliError::Plant(e.to_string()))
             .and_then(|bytes| crate::atomic::write(path, &bytes)),
         None => Ok(()),
@@ -686,7 +507,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     saved_policy?;
     saved_checkpoint?;
     let mut log = progress.log.take();
-    let device = plant.device_json();
+    let device = super::plant::device_json(&plant);
     if let Some(log) = &mut log {
         let text = serde_json::to_vec(&policy).map_err(|e| CliError::Plant(e.to_string()))?;
         log.attach("policy.json", "application/json", progress.last_t, text)?;
@@ -712,8 +533,8 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
             "learn_s": learn_s,
             "wall_s": wall_s,
             "tolerance_pct": args.tolerance,
-            "space": space.name(),
-            "algorithm": learn_cfg.algorithm.name(),
+            "space": learning.options.space.name(),
+            "algorithm": learning.run.algorithm.name(),
             "seed": args.seed,
             "policy": args.out.display().to_string(),
             "plant": learned_on,
@@ -763,28 +584,14 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     let eval_plant: &mut AnyPlant = if plant.is_device() {
         &mut plant
     } else {
-        fresh = AnyPlant::sim(cfg, args.hold, noise, args.seed.wrapping_add(1))?;
+        fresh = AnyPlant::model(cfg, args.hold, noise, args.seed.wrapping_add(1))
+            .map_err(super::plant::open_error)?;
         &mut fresh
     };
     // Inside the learned range and what the evaluation's wire reaches (the
     // model's, after learning on a --rig preset); the goals learned were
     // checked against the wire they were learned on.
-    let eval_range =
-        GoalRange::of_plant(&*eval_plant, goal_range.range).map_err(|e| goal_error(e, "--"))?;
-    let mut cases = eval_range
-        .cases(
-            eval_cases,
-            &[Branch::Heating, Branch::Cooling],
-            args.seed.wrapping_add(0x9e37_79b9),
-            None,
-            None,
-        )
-        .map_err(|e| goal_error(e, "--"))?;
-    if let Some(g) = &goals {
-        for (i, c) in cases.iter_mut().enumerate() {
-            c.goal = g[i % g.len()];
-        }
-    }
+    let cases = learning.held_out_cases(&*eval_plant, eval_cases)?;
     let mut controller = PolicyController::new(&policy);
     let mut watch = EvalWatch { stop: stop.clone() };
     let (report, eval_error) =
@@ -806,7 +613,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
             report.cases.len(),
             cases.len()
         );
-        return Err(eval_error.map_or(CliError::Interrupted, CliError::from));
+        return Err(eval_error.map_or(CliError::Interrupted, super::plant::plant_error));
     }
 
     let evaluation = if report.cases.is_empty() {
@@ -825,7 +632,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     // strains; the goals themselves were checked.
     let narrowed = goal_range
         .note("goals")
-        .filter(|_| goals.is_none())
+        .filter(|_| learning.run.goals.is_none())
         .map_or(String::new(), |n| format!("{n}; "));
     crate::outln!(
         "learned {} episodes ({} successful) on {learned_on} with {} plant actions (+{} holds to reach initial states) in {:.2} s; \

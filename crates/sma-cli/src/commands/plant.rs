@@ -4,11 +4,14 @@
 use std::time::Duration;
 
 use clap::Args;
-use sma_daq::driver::{Daq, DaqError, DaqPlant, Session, calibration, fault_text};
-use sma_model::{Hysteresis, ModelConfig, RigPreset, TanhHysteresis};
-use sma_rl::plant::{Branch, Observation, Plant, SensorNoise, SimError, SimulatedPlant};
+use sma_daq::driver::{DaqError, Started, fault_text};
+use sma_daq::protocol::DeviceInfo;
+use sma_model::{ModelConfig, RigPreset, SensorNoise};
+use sma_session::DaqPlant;
+pub use sma_session::plant::{
+    AnyPlant, Connected, Link, OpenError, PlantError, PlantSource, StopFlags,
+};
 
-use super::TANH_MEMORY;
 use crate::error::CliError;
 
 /// Where the wire is.
@@ -47,19 +50,6 @@ pub fn parse_rig(name: &str) -> Result<RigPreset, String> {
             .collect();
         format!("unknown preset; the presets are: {}", names.join("; "))
     })
-}
-
-/// A device to connect to.
-#[derive(Debug, Clone, Copy)]
-pub struct Link<'a> {
-    /// Its serial port.
-    pub port: &'a str,
-    /// Baud rate.
-    pub baud: u32,
-    /// Reply timeout, ms.
-    pub timeout_ms: u64,
-    /// `--clear-fault`.
-    pub clear_fault: bool,
 }
 
 /// The error of a device session, kept as the cause, with what to do about
@@ -101,313 +91,161 @@ pub fn device_error(e: DaqError) -> CliError {
     CliError::Device { source: e, hint }
 }
 
-/// Connects to a device and prepares the session: a latched fault is
-/// reported (and cleared only with `--clear-fault`), the configured limits
-/// (`[supply] max_voltage_v`, `[safety]`) are sent and what the device took
-/// is reported on stderr, the calibration (`[sensors]`) is set, and the
-/// stop flags are given to the driver. Returns the runtime the connection
-/// lives on, and the connection.
-pub fn connect_device(
-    cfg: &ModelConfig,
-    link: Link<'_>,
-) -> Result<(tokio::runtime::Runtime, Daq), CliError> {
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .map_err(|e| CliError::io(link.port, e))?;
-    let (safety, _) = crate::config::safety();
-    let session = Session {
-        limits: safety.limits(cfg),
-        calibration: Some(calibration(cfg)),
-        clear_fault: link.clear_fault,
-    };
-    let daq = rt.block_on(async {
-        let mut daq = Daq::connect(
-            link.port,
-            link.baud,
-            Duration::from_millis(link.timeout_ms.max(1)),
-        )
-        .await?;
-        daq.set_stop(crate::signals::stop_flag(), crate::signals::abort_flag());
-        let started = daq.start_session(&session).await?;
-        if started.cleared != 0 {
-            eprintln!(
-                "{}: cleared a latched fault ({}), as --clear-fault asked",
-                link.port,
-                fault_text(started.cleared)
-            );
-        }
-        let info = daq.info();
-        let l = started.limits;
-        eprintln!(
-            "{}: {} {}.{}.{}, protocol {}; limits in force: {} V, {} °C, watchdog {} ms",
-            link.port,
-            info.name(),
-            info.firmware_version[0],
-            info.firmware_version[1],
-            info.firmware_version[2],
-            info.protocol_version,
-            l.max_voltage_v,
-            l.max_temperature_c,
-            l.watchdog_ms
-        );
-        Ok::<_, DaqError>(daq)
-    });
-    Ok((rt, daq.map_err(device_error)?))
-}
-
-/// Either plant, behind one type.
-pub enum AnyPlant {
-    /// The simulated wire.
-    Sim(Box<SimulatedPlant<TanhHysteresis<TANH_MEMORY>>>),
-    /// A device.
-    Daq(Box<DaqPlant>),
-    /// A simulated wire of any hysteresis: a preset virtual wire, in
-    /// process (`--rig`), or the learner's density Preisach model (a
-    /// configuration with `[density]`).
-    Rig(Box<SimulatedPlant<Box<dyn Hysteresis + Send>>>),
-}
-
-/// A plant error, the plant's own.
-#[derive(Debug, thiserror::Error)]
-pub enum PlantError {
-    /// The simulated wire's.
-    #[error(transparent)]
-    Sim(#[from] SimError),
-    /// The device's.
-    #[error(transparent)]
-    Daq(#[from] DaqError),
-}
-
-impl From<PlantError> for CliError {
-    fn from(e: PlantError) -> Self {
-        match e {
-            PlantError::Sim(e) => CliError::Plant(e.to_string()),
-            PlantError::Daq(e) => device_error(e),
-        }
-    }
-}
-
-impl AnyPlant {
-    /// The simulated wire of `cfg`: the Preisach model of its `[density]`
-    /// section when that is set, else its tanh model
-    /// (`ModelConfig::learner_hysteresis`).
-    pub fn sim(
-        cfg: &ModelConfig,
-        hold_s: f64,
-        noise: SensorNoise,
-        seed: u64,
-    ) -> Result<Self, CliError> {
-        if !(hold_s.is_finite() && hold_s > 0.0) {
-            return Err(CliError::Usage(format!(
-                "--hold {hold_s}: must be a positive number of seconds"
-            )));
-        }
-        if cfg.density.is_set() {
-            let hysteresis = cfg
-                .learner_hysteresis(cfg.wire.ambient_c)
-                .map_err(|source| CliError::Param {
-                    origin: "[density]".into(),
-                    source,
-                })?;
-            return SimulatedPlant::new(cfg, hysteresis, hold_s, noise, seed)
-                .map(|p| AnyPlant::Rig(Box::new(p)))
-                .map_err(|e| CliError::Usage(e.to_string()));
-        }
-        SimulatedPlant::new(
-            cfg,
-            TanhHysteresis::new(cfg.tanh, cfg.wire.ambient_c),
-            hold_s,
-            noise,
-            seed,
-        )
-        .map(|p| AnyPlant::Sim(Box::new(p)))
-        .map_err(|e| CliError::Usage(e.to_string()))
+impl PortArgs {
+    /// The device link of `--port` (with the `[safety]` limits and the
+    /// supply limit of `cfg`), if there is one.
+    pub fn link(&self, cfg: &ModelConfig) -> Option<Link> {
+        let port = self.port.as_ref()?;
+        let (safety, _) = crate::config::safety();
+        Some(Link {
+            port: port.clone(),
+            baud: self.baud,
+            timeout: Duration::from_millis(self.timeout_ms.max(1)),
+            clear_fault: self.clear_fault,
+            limits: safety.limits(cfg),
+        })
     }
 
-    /// The wire of a preset (`--rig`), with its sensor noise.
-    pub fn rig(preset: RigPreset, hold_s: f64, seed: u64) -> Result<Self, CliError> {
-        if !(hold_s.is_finite() && hold_s > 0.0) {
-            return Err(CliError::Usage(format!(
-                "--hold {hold_s}: must be a positive number of seconds"
-            )));
-        }
-        let config = preset.config();
-        let hysteresis =
-            preset
-                .hysteresis(config.wire.ambient_c)
-                .map_err(|source| CliError::Param {
-                    origin: format!("--rig {}", preset.name()),
-                    source,
-                })?;
-        let noise = if preset == RigPreset::Ideal {
-            SensorNoise::default()
-        } else {
-            super::daq::NOISE
-        };
-        SimulatedPlant::new(&config, hysteresis, hold_s, noise, seed)
-            .map(|p| AnyPlant::Rig(Box::new(p)))
-            .map_err(|e| CliError::Usage(e.to_string()))
-    }
-
-    /// The device on `--port`, the preset wire of `--rig`, or the simulated
-    /// wire.
-    pub fn open(
-        cfg: &ModelConfig,
-        port: &PortArgs,
-        hold_s: f64,
-        noise: SensorNoise,
-        seed: u64,
-    ) -> Result<Self, CliError> {
-        if let Some(preset) = port.rig {
-            if noise != SensorNoise::default() {
+    /// Where the wire is: `--port`, `--rig`, or the simulated wire with
+    /// `noise` (refused with the other two: they have their own sensors).
+    pub fn source(&self, cfg: &ModelConfig, noise: SensorNoise) -> Result<PlantSource, CliError> {
+        let noisy = noise != SensorNoise::default();
+        if let Some(preset) = self.rig {
+            if noisy {
                 return Err(CliError::Usage(
                     "--noise-strain and --noise-temperature: a --rig preset has its own sensor noise"
                         .into(),
                 ));
             }
-            return Self::rig(preset, hold_s, seed);
+            return Ok(PlantSource::Rig(preset));
         }
-        match &port.port {
-            None => Self::sim(cfg, hold_s, noise, seed),
-            Some(dev) => {
-                if noise != SensorNoise::default() {
-                    return Err(CliError::Usage("--noise-strain and --noise-temperature are for the simulated wire, not --port".into()));
-                }
-                if !(hold_s.is_finite() && hold_s > 0.0) {
-                    return Err(CliError::Usage(format!(
-                        "--hold {hold_s}: must be a positive number of seconds"
-                    )));
-                }
-                let (rt, daq) = connect_device(
-                    cfg,
-                    Link {
-                        port: dev,
-                        baud: port.baud,
-                        timeout_ms: port.timeout_ms,
-                        clear_fault: port.clear_fault,
-                    },
-                )?;
-                Ok(AnyPlant::Daq(Box::new(DaqPlant::new(rt, daq, hold_s, cfg))))
-            }
-        }
-    }
-
-    /// What the plant is, for reports: the hysteresis model of the
-    /// simulated wire of `cfg` (`"tanh"`, `"density Preisach"`), the preset
-    /// of `--rig`, or the device on `--port`.
-    pub fn describe(cfg: &ModelConfig, port: &PortArgs) -> String {
-        match (&port.port, port.rig) {
-            (Some(dev), _) => format!("the device on {dev}"),
-            (None, Some(preset)) => format!("the {} preset wire (--rig)", preset.name()),
-            (None, None) => format!("the simulated wire's {} model", cfg.learner_model()),
-        }
-    }
-
-    /// Whether this is a device.
-    pub fn is_device(&self) -> bool {
-        matches!(self, AnyPlant::Daq(_))
-    }
-
-    /// On a device: what it is and the limits it enforces (read back after
-    /// the session sent them), for reports and logs.
-    pub fn device_json(&self) -> Option<serde_json::Value> {
-        let AnyPlant::Daq(p) = self else {
-            return None;
-        };
-        let info = p.info();
-        Some(serde_json::json!({
-            "name": info.name(),
-            "protocol_version": info.protocol_version,
-            "limits": {
-                "max_voltage_v": info.limits.max_voltage_v,
-                "max_temperature_c": info.limits.max_temperature_c,
-                "watchdog_ms": info.limits.watchdog_ms,
-            },
-        }))
-    }
-
-    /// On a device: 0 V now (between learning and evaluation, on the way out).
-    pub fn rest(&mut self) {
-        if let AnyPlant::Daq(p) = self {
-            p.zero();
+        match self.link(cfg) {
+            Some(_) if noisy => Err(CliError::Usage(
+                "--noise-strain and --noise-temperature are for the simulated wire, not --port"
+                    .into(),
+            )),
+            Some(link) => Ok(PlantSource::Device(link)),
+            None => Ok(PlantSource::Model { noise }),
         }
     }
 }
 
-macro_rules! each {
-    ($self:ident, $p:ident => $e:expr) => {
-        match $self {
-            AnyPlant::Sim($p) => $e.map_err(PlantError::Sim),
-            AnyPlant::Rig($p) => $e.map_err(PlantError::Sim),
-            AnyPlant::Daq($p) => $e.map_err(PlantError::Daq),
+/// The stop flags of this process (Ctrl-C, SIGTERM) for a device session.
+pub fn stop_flags() -> StopFlags {
+    StopFlags {
+        stop: crate::signals::stop_flag(),
+        abort: crate::signals::abort_flag(),
+    }
+}
+
+/// Reports on standard error what a session start found and did: a fault
+/// cleared (as `--clear-fault` asked), and the device with the limits in
+/// force.
+fn report_started(port: &str, info: &DeviceInfo, started: &Started) {
+    if started.cleared != 0 {
+        eprintln!(
+            "{port}: cleared a latched fault ({}), as --clear-fault asked",
+            fault_text(started.cleared)
+        );
+    }
+    let l = started.limits;
+    eprintln!(
+        "{port}: {} {}.{}.{}, protocol {}; limits in force: {} V, {} °C, watchdog {} ms",
+        info.name(),
+        info.firmware_version[0],
+        info.firmware_version[1],
+        info.firmware_version[2],
+        info.protocol_version,
+        l.max_voltage_v,
+        l.max_temperature_c,
+        l.watchdog_ms
+    );
+}
+
+/// Connects to a device and prepares the session ([`sma_session::plant::connect`]):
+/// a latched fault is reported (and cleared only with `--clear-fault`), the
+/// configured limits are sent and what the device took is reported on
+/// stderr, the calibration (`[sensors]`) is set, and the stop flags are
+/// given to the driver.
+pub fn connect_device(cfg: &ModelConfig, link: &Link) -> Result<Connected, CliError> {
+    let c = sma_session::plant::connect(cfg, link, &stop_flags()).map_err(device_error)?;
+    report_started(&link.port, c.daq.info(), &c.started);
+    Ok(c)
+}
+
+/// A session error as the CLI reports it.
+pub fn open_error(e: OpenError) -> CliError {
+    match e {
+        OpenError::Hold(v) => {
+            CliError::Usage(format!("--hold {v}: must be a positive number of seconds"))
         }
-    };
-}
-
-macro_rules! both {
-    ($self:ident, $p:ident => $e:expr) => {
-        match $self {
-            AnyPlant::Sim($p) => $e,
-            AnyPlant::Rig($p) => $e,
-            AnyPlant::Daq($p) => $e,
-        }
-    };
-}
-
-impl AnyPlant {
-    /// Holds `voltage_v` for `duration_s`, not counted as a plant action.
-    pub fn hold_for(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, PlantError> {
-        each!(self, p => p.hold_for(voltage_v, duration_s))
+        OpenError::Param { origin, source } => CliError::Param { origin, source },
+        // Refused before anything ran: the configuration's fault.
+        OpenError::Sim(e) => CliError::Usage(e.to_string()),
+        OpenError::Device(e) => device_error(e),
+        other => CliError::Usage(other.to_string()),
     }
 }
 
-impl Plant for AnyPlant {
-    type Error = PlantError;
-
-    fn observe(&mut self) -> Result<Observation, PlantError> {
-        each!(self, p => p.observe())
+/// A plant error as the CLI reports it.
+pub fn plant_error(e: PlantError) -> CliError {
+    match e {
+        PlantError::Sim(e) => CliError::Sim(e),
+        PlantError::Daq(e) => device_error(e),
+        other => CliError::Usage(other.to_string()),
     }
+}
 
-    fn apply(&mut self, voltage_v: f64) -> Result<Observation, PlantError> {
-        each!(self, p => p.apply(voltage_v))
+impl From<PlantError> for CliError {
+    fn from(e: PlantError) -> Self {
+        plant_error(e)
     }
+}
 
-    fn reach(&mut self, branch: Branch, strain: f64) -> Result<Observation, PlantError> {
-        each!(self, p => p.reach(branch, strain))
+impl From<OpenError> for CliError {
+    fn from(e: OpenError) -> Self {
+        open_error(e)
     }
+}
 
-    fn hold_s(&self) -> f64 {
-        both!(self, p => p.hold_s())
+/// The plant of `--port`, `--rig` or the simulated wire of `cfg`.
+pub fn open(
+    cfg: &ModelConfig,
+    port: &PortArgs,
+    hold_s: f64,
+    noise: SensorNoise,
+    seed: u64,
+) -> Result<AnyPlant, CliError> {
+    let source = port.source(cfg, noise)?;
+    if let PlantSource::Device(link) = &source {
+        sma_session::learning::hold(hold_s)?;
+        let c = connect_device(cfg, link)?;
+        return Ok(AnyPlant::daq(DaqPlant::new(c.runtime, c.daq, hold_s, cfg)));
     }
+    AnyPlant::open(cfg, &source, hold_s, seed, &stop_flags()).map_err(open_error)
+}
 
-    fn max_voltage_v(&self) -> f64 {
-        both!(self, p => p.max_voltage_v())
+/// What the plant of `--port`, `--rig` or the simulated wire is, for reports.
+pub fn describe(cfg: &ModelConfig, port: &PortArgs) -> String {
+    match port.source(cfg, SensorNoise::default()) {
+        Ok(source) => source.describe(cfg),
+        Err(_) => PlantSource::MODEL.describe(cfg),
     }
+}
 
-    fn strain_range(&self) -> (f64, f64) {
-        both!(self, p => p.strain_range())
-    }
-
-    fn resistance_ohm(&self) -> f64 {
-        both!(self, p => p.resistance_ohm())
-    }
-
-    fn actions(&self) -> u64 {
-        both!(self, p => p.actions())
-    }
-
-    fn reset_actions(&self) -> u64 {
-        both!(self, p => p.reset_actions())
-    }
-
-    fn true_strain(&self) -> Option<f64> {
-        both!(self, p => p.true_strain())
-    }
-
-    fn reachable_range(&self) -> Option<(f64, f64)> {
-        both!(self, p => p.reachable_range())
-    }
+/// On a device: what it is and the limits it enforces (read back after the
+/// session sent them), for reports and logs.
+pub fn device_json(plant: &AnyPlant) -> Option<serde_json::Value> {
+    let info = plant.device_info()?;
+    Some(serde_json::json!({
+        "name": info.name(),
+        "protocol_version": info.protocol_version,
+        "limits": {
+            "max_voltage_v": info.limits.max_voltage_v,
+            "max_temperature_c": info.limits.max_temperature_c,
+            "watchdog_ms": info.limits.watchdog_ms,
+        },
+    }))
 }
 
 #[cfg(test)]

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use clap::Args;
 use sma_model::ModelConfig;
-use sma_rl::lookup::PolicyInput;
+use sma_policy::lookup::PolicyInput;
 use sma_rl::policy::Policy;
 use sma_rl::space::Space;
 

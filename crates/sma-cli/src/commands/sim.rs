@@ -327,8 +327,7 @@ fn check_holds(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(), C
 fn holds_on_port(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(), CliError> {
     use sma_rl::plant::Plant;
     check_holds(cfg, args, volts)?;
-    let mut plant =
-        super::plant::AnyPlant::open(cfg, &args.port, args.sample, Default::default(), 0)?;
+    let mut plant = super::plant::open(cfg, &args.port, args.sample, Default::default(), 0)?;
     let mut out = Output::create(&args.csv)?;
     let mut log = args
         .log
@@ -390,7 +389,7 @@ fn holds_on_port(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(),
     if let Some(e) = ended {
         return Err(e);
     }
-    let on = super::plant::AnyPlant::describe(cfg, &args.port);
+    let on = super::plant::describe(cfg, &args.port);
     if let Some(path) = &args.plot {
         crate::plot::time_history(path, &history, &[], &format!("held voltages on {on}"))?;
     }

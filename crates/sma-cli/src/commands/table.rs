@@ -12,8 +12,8 @@ use sma_daq::driver::{Daq, DaqError, fault_text};
 use sma_daq::protocol::{Request, TableInfo};
 use sma_daq::store::layout;
 use sma_model::ModelConfig;
-use sma_rl::image::{self, Image};
-use sma_rl::policy::Policy;
+use sma_policy::image::{self, Image};
+use sma_policy::{Policy, export};
 
 use super::learn::{bar, strains, tolerance};
 use super::plant::{Link, connect_device, device_error};
@@ -133,7 +133,7 @@ pub struct ClearFaultArgs {
 
 /// A policy as a binary image, from a JSON policy file or a binary table.
 fn load_image(path: &Path) -> Result<(Vec<u8>, Option<Policy>), CliError> {
-    let bytes = crate::readlog::read_bounded(path, sma_rl::policy::MAX_POLICY_BYTES, "policy")
+    let bytes = crate::readlog::read_bounded(path, sma_policy::policy::MAX_POLICY_BYTES, "policy")
         .map_err(|e| CliError::Usage(format!("--policy {}: {e}", path.display())))?;
     if bytes.starts_with(&image::MAGIC) {
         Image::parse(&bytes).map_err(|e| {
@@ -145,28 +145,7 @@ fn load_image(path: &Path) -> Result<(Vec<u8>, Option<Policy>), CliError> {
         return Ok((bytes, None));
     }
     let policy = Policy::load(path).map_err(|e| CliError::Usage(format!("--policy {e}")))?;
-    if !policy.as_ref().is_consistent() {
-        return Err(CliError::Usage(format!(
-            "--policy {}: the table does not match its grids",
-            path.display()
-        )));
-    }
-    for (what, n) in [
-        ("strain", policy.strain_nodes.len()),
-        ("second", policy.second_nodes.len()),
-        ("goal", policy.goal_nodes.len()),
-        ("action", policy.action_voltages_v.len()),
-    ] {
-        if n > usize::from(u16::MAX) {
-            return Err(CliError::Usage(format!(
-                "--policy {}: {n} {what} nodes; a table holds at most {}",
-                path.display(),
-                u16::MAX
-            )));
-        }
-    }
-    let bytes = image::encode(&policy);
-    Image::parse(&bytes).map_err(|e| {
+    let bytes = image::encode(&policy).map_err(|e| {
         CliError::Usage(format!(
             "--policy {}: cannot be written as a table: {e}",
             path.display()
@@ -204,7 +183,15 @@ pub fn export(args: &ExportArgs) -> Result<(), CliError> {
     let out = &args.out;
     match args.format {
         Format::Bin => crate::atomic::write(out, &bytes)?,
-        Format::C => crate::atomic::write(out, c_source(&bytes, &img).as_bytes())?,
+        Format::C => {
+            let comment = format!(
+                "Written by sma {}.\n{}\nPlace it at {:#010x} (slot A) or parse it where it lies.",
+                env!("CARGO_PKG_VERSION"),
+                describe(&img),
+                layout::SLOT_A_ADDR
+            );
+            crate::atomic::write(out, export::c_source(&img, &comment).as_bytes())?
+        }
         Format::Json => {
             let policy = policy.ok_or_else(|| {
                 CliError::Usage(format!(
@@ -219,7 +206,7 @@ pub fn export(args: &ExportArgs) -> Result<(), CliError> {
         }
         Format::Csv => crate::atomic::write_with(out, |w| {
             let mut w = std::io::BufWriter::new(w);
-            write_csv(&mut w, &img)?;
+            export::write_csv(&mut w, &img)?;
             w.flush()
         })?,
     }
@@ -240,82 +227,22 @@ pub fn export(args: &ExportArgs) -> Result<(), CliError> {
     Ok(())
 }
 
-fn c_source(bytes: &[u8], img: &Image<'_>) -> String {
-    let mut s = String::with_capacity(bytes.len() * 6 + 512);
-    s.push_str(&format!(
-        "/* SMA policy table, written by sma {}.\n * {}\n * Layout: docs/policy-format.md. Place it at {:#010x} (slot A) or\n * parse it where it lies.\n */\n#include <stdint.h>\n\n#define SMA_POLICY_LEN {}u\n#define SMA_POLICY_CRC32 {:#010x}u\n\n__attribute__((aligned(4))) const uint8_t sma_policy[SMA_POLICY_LEN] = {{\n",
-        env!("CARGO_PKG_VERSION"),
-        describe(img),
-        layout::SLOT_A_ADDR,
-        bytes.len(),
-        img.crc32()
-    ));
-    for line in bytes.chunks(16) {
-        s.push_str("   ");
-        for b in line {
-            s.push_str(&format!(" 0x{b:02x},"));
-        }
-        s.push('\n');
-    }
-    s.push_str("};\n");
-    s
-}
-
-fn write_csv(w: &mut impl Write, img: &Image<'_>) -> std::io::Result<()> {
-    use sma_rl::lookup::{Actions, Nodes};
-    let p = img.policy();
-    let second = if img.temperature_space() {
-        "temperature_c"
-    } else {
-        "last_voltage_v"
-    };
-    writeln!(
-        w,
-        "strain_pct,{second},heating,major,goal_pct,action,voltage_v"
-    )?;
-    let dirs = p.direction_cells();
-    let goals = p.goal_nodes.count();
-    for si in 0..p.strain_nodes.count() {
-        for ti in 0..p.second_nodes.count() {
-            for d in 0..dirs {
-                let (heating, major) = if dirs == 1 {
-                    (true, true)
-                } else {
-                    (d % 2 == 1, d >= 2)
-                };
-                for g in 0..goals {
-                    let cell = ((si * p.second_nodes.count() + ti) * dirs + d) * goals + g;
-                    let a = p.table.action(cell);
-                    writeln!(
-                        w,
-                        "{:.6},{:.6},{heating},{major},{:.6},{a},{:.6}",
-                        p.strain_nodes.node(si) * 100.0,
-                        p.second_nodes.node(ti),
-                        p.goal_nodes.node(g) * 100.0,
-                        p.action_voltages_v.node(usize::from(a))
-                    )?;
-                }
-            }
-        }
-    }
-    Ok(())
-}
-
 fn plant_err(e: DaqError) -> CliError {
     device_error(e)
 }
 
 /// Connects and prepares the session (see [`connect_device`]).
 fn connect(cfg: &ModelConfig, link: &LinkArgs) -> Result<(tokio::runtime::Runtime, Daq), CliError> {
-    connect_device(
-        cfg,
-        Link {
-            port: &link.port,
-            baud: link.baud,
-            timeout_ms: link.timeout_ms,
-            clear_fault: link.clear_fault,
-        },
-    )
+    let (safety, _) = crate::config::safety();
+    let link = Link {
+        port: link.port.clone(),
+        baud: link.baud,
+        timeout: Duration::from_millis(link.timeout_ms.max(1)),
+        clear_fault: link.clear_fault,
+        limits: safety.limits(cfg),
+    };
+    let c = connect_device(cfg, &link)?;
+    Ok((c.runtime, c.daq))
 }
 
 /// `sma clear-fault`: reports the latched fault, clears it, and reads a
@@ -446,7 +373,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
         ("--json", args.json.as_deref()),
     ])?;
     let range = (cfg.preisach.strain_min, cfg.preisach.strain_max);
-    let goal = strains("--goal", &[args.goal], range)?[0];
+    let goal = strains(sma_session::Param::Goal, &[args.goal], range)?[0];
     if !(args.rate.is_finite() && args.rate > 0.0 && args.rate <= 1000.0) {
         return Err(CliError::Usage(format!(
             "--rate {}: must be above 0 and at most 1000 samples per device second",

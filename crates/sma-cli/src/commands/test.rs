@@ -7,14 +7,14 @@ use serde_json::json;
 use sma_model::ModelConfig;
 use sma_rl::baselines::{Inverse, Pid};
 use sma_rl::eval::{Case, CaseObserver, CaseResult, Controller, PolicyController, evaluate_until};
-use sma_rl::goals::GoalRange;
 use sma_rl::plant::Branch;
 use sma_rl::plant::Observation;
 use sma_rl::policy::Policy;
 use sma_rl::space::GOAL_RANGE;
+use sma_session::learning::{Param, default_cases, evaluation_cases};
 
-use super::learn::{NoiseArgs, goal_error, log_sample, reachable, strains, tolerance};
-use super::plant::{AnyPlant, PlantError, PortArgs};
+use super::learn::{NoiseArgs, log_sample, reachable, strains, tolerance};
+use super::plant::{PlantError, PortArgs};
 use crate::error::CliError;
 use crate::log::Log;
 use crate::output::write_json;
@@ -142,12 +142,12 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
     let goals = args
         .goals
         .as_deref()
-        .map(|g| strains("--goals", g, range))
+        .map(|g| strains(Param::Goals, g, range))
         .transpose()?;
     let initial = args
         .initial
         .as_deref()
-        .map(|g| strains("--initial", g, range))
+        .map(|g| strains(Param::Initial, g, range))
         .transpose()?;
     let branches: &[Branch] = match args.initial_branch {
         BranchArg::Heating => &[Branch::Heating],
@@ -157,16 +157,11 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
     let n = if goals.is_some() && initial.is_some() {
         0
     } else {
-        let n = args
-            .cases
-            .unwrap_or(if args.port.port.is_some() { 20 } else { 500 });
-        if !(1..=super::learn::MAX_CASES).contains(&n) {
-            return Err(CliError::Usage(format!(
-                "--cases {n}: must be 1 to {}",
-                super::learn::MAX_CASES
-            )));
-        }
-        n
+        sma_session::learning::cases(
+            args.cases
+                .unwrap_or(default_cases(args.port.port.is_some())),
+            false,
+        )?
     };
     // On a device the host's model of the wire (its guesses when reaching
     // initial states, its strain range, the resistance for energy) is the
@@ -185,20 +180,21 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
     let requested = policy
         .as_ref()
         .map_or(GOAL_RANGE, |p| p.metadata.learned_goal_range());
-    let goal_range = GoalRange::new(
+    let (goal_range, cases) = evaluation_cases(
         requested,
         reachable(&host, &args.port, args.hold, noise, args.seed)?,
-    )
-    .map_err(|e| goal_error(e, "--"))?;
-    let cases = goal_range
-        .cases(n, branches, args.seed, goals.as_deref(), initial.as_deref())
-        .map_err(|e| goal_error(e, "--"))?;
+        n,
+        branches,
+        args.seed,
+        goals.as_deref(),
+        initial.as_deref(),
+    )?;
     if goals.is_none() || initial.is_none() {
         if let Some(note) = goal_range.note("cases") {
             eprintln!("{note}");
         }
     }
-    let mut plant = AnyPlant::open(&host, &args.port, args.hold, noise, args.seed)?;
+    let mut plant = super::plant::open(&host, &args.port, args.hold, noise, args.seed)?;
     let mut pid;
     let mut inverse;
     let mut by_policy;
@@ -256,7 +252,7 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
     }
     let log_error = watch.error.take();
     if let Some(mut log) = watch.log.take() {
-        if let Some(device) = plant.device_json() {
+        if let Some(device) = super::plant::device_json(&plant) {
             log.attach(
                 "device.json",
                 "application/json",
@@ -303,7 +299,7 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
         value["cases_planned"] = json!(cases.len());
         value["goal_range_pct"] = json!(goal_range.range_pct());
         value["narrowed"] = json!(goal_range.narrowed());
-        if let Some(device) = plant.device_json() {
+        if let Some(device) = super::plant::device_json(&plant) {
             value["device"] = device;
         }
         value["interrupted"] = json!(interrupted);
@@ -313,7 +309,7 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
         write_json(path, &value)?;
     }
     if let Some(e) = error {
-        return Err(e.into());
+        return Err(super::plant::plant_error(e));
     }
     if interrupted {
         return Err(CliError::Interrupted);

@@ -21,6 +21,7 @@
 //! | 64 | … | strain, second, goal nodes and action voltages (`f32` each), then the table (`u16` per entry), zero padding to 4 bytes |
 //! | N − 4 | 4 | CRC-32 (ISO-HDLC, as zlib) of bytes `0 … N − 4` |
 
+use crate::layout::{self, Header, Invalid};
 use crate::lookup::{Actions, Nodes, PolicyRef};
 
 /// The first eight bytes of an image.
@@ -76,7 +77,7 @@ impl Actions for LeU16<'_> {
 }
 
 /// Why bytes are not a valid image.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 #[non_exhaustive]
 pub enum ImageError {
     /// Fewer bytes than the header or the length it gives.
@@ -104,18 +105,8 @@ pub enum ImageError {
         /// CRC of its bytes.
         computed: u32,
     },
-    /// A grid is empty, not finite or not ascending (0 strain, 1 second,
-    /// 2 goal, 3 action voltages).
-    Grid(u8),
-    /// A table entry names an action that does not exist.
-    Action {
-        /// Entry index.
-        index: u32,
-        /// Its value.
-        value: u16,
-    },
-    /// A header value is out of range (tolerance, duration, supply limit).
-    Header,
+    /// The table breaks the rules every table obeys ([`layout::check`]).
+    Layout(Invalid),
 }
 
 impl core::fmt::Display for ImageError {
@@ -136,18 +127,7 @@ impl core::fmt::Display for ImageError {
                 f,
                 "CRC mismatch: image says {found:#010x}, bytes give {computed:#010x}"
             ),
-            ImageError::Grid(g) => write!(
-                f,
-                "the {} grid is empty, not finite or not ascending",
-                ["strain", "second", "goal", "action-voltage"][usize::from(*g).min(3)]
-            ),
-            ImageError::Action { index, value } => {
-                write!(
-                    f,
-                    "table entry {index} names action {value}, which does not exist"
-                )
-            }
-            ImageError::Header => write!(f, "tolerance, duration or supply limit out of range"),
+            ImageError::Layout(e) => e.fmt(f),
         }
     }
 }
@@ -173,9 +153,15 @@ pub fn image_len(
     action: usize,
     directional: bool,
 ) -> usize {
-    let cells = strain * second * if directional { 4 } else { 1 } * goal;
-    let body = HEADER_LEN + 4 * (strain + second + goal + action) + 2 * cells;
-    body.div_ceil(4) * 4 + 4
+    // Saturating: counts from a hostile header overflow a 32-bit `usize`,
+    // and a saturated length never matches the header's.
+    let cells = strain
+        .saturating_mul(second)
+        .saturating_mul(if directional { 4 } else { 1 })
+        .saturating_mul(goal);
+    let nodes = 4 * (strain + second + goal + action);
+    let body = (HEADER_LEN + nodes).saturating_add(cells.saturating_mul(2));
+    body.div_ceil(4).saturating_mul(4).saturating_add(4)
 }
 
 /// A checked policy image, borrowed from its bytes.
@@ -202,34 +188,7 @@ impl<'a> Image<'a> {
                 computed: crc,
             });
         }
-        let ok = |x: f32| x.is_finite() && x > 0.0;
-        if !(ok(image.tolerance()) && ok(image.hold_s()) && ok(image.max_voltage_v())) {
-            return Err(ImageError::Header);
-        }
-        for g in 0..4 {
-            let nodes = image.grid(g);
-            let n = nodes.count();
-            let finite = (0..n).all(|i| nodes.node(i).is_finite());
-            let ascending = (1..n).all(|i| nodes.node(i - 1) < nodes.node(i));
-            // The action grid holds voltages the table may ask for: none
-            // outside the image's own supply range.
-            let max_v = f64::from(image.max_voltage_v());
-            let in_supply = g != 3 || (0..n).all(|i| (0.0..=max_v).contains(&nodes.node(i)));
-            if n == 0 || !finite || !ascending || !in_supply {
-                return Err(ImageError::Grid(g as u8));
-            }
-        }
-        let table = image.table();
-        let actions = image.counts[3];
-        for i in 0..table.count() {
-            let a = table.action(i);
-            if usize::from(a) >= actions {
-                return Err(ImageError::Action {
-                    index: i as u32,
-                    value: a,
-                });
-            }
-        }
+        layout::check(&image.policy(), &image.header()).map_err(ImageError::Layout)?;
         Ok(image)
     }
 
@@ -357,6 +316,15 @@ impl<'a> Image<'a> {
         u32_at(self.bytes, 44)
     }
 
+    /// The values beside the grids, as [`layout::check`] sees them.
+    pub fn header(&self) -> Header {
+        Header {
+            tolerance: f64::from(self.tolerance()),
+            hold_s: f64::from(self.hold_s()),
+            max_voltage_v: f64::from(self.max_voltage_v()),
+        }
+    }
+
     /// Node counts: strain, second, goal, action.
     pub fn counts(&self) -> [usize; 4] {
         self.counts
@@ -381,22 +349,56 @@ impl<'a> Image<'a> {
     }
 }
 
-/// Writes the image of a policy (`std`).
+/// Why a policy has no image.
 #[cfg(feature = "std")]
-pub fn encode(policy: &crate::policy::Policy) -> Vec<u8> {
-    let counts = [
-        policy.strain_nodes.len(),
-        policy.second_nodes.len(),
-        policy.goal_nodes.len(),
-        policy.action_voltages_v.len(),
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum EncodeError {
+    /// A grid has more nodes than the image's 16-bit count holds.
+    #[error("{} has {count} nodes; an image holds at most {}", .grid.field(), u16::MAX)]
+    Count {
+        /// Which grid.
+        grid: layout::Grid,
+        /// Its nodes.
+        count: usize,
+    },
+    /// The image would be longer than its 32-bit length holds.
+    #[error("the image would be {0} bytes; at most {max} fit", max = u32::MAX)]
+    Length(usize),
+    /// The table, as the image's `f32` values hold it, breaks the rules (for
+    /// instance two nodes that differ in `f64` but not in `f32`).
+    #[error("as an image: {0}")]
+    Layout(Invalid),
+}
+
+/// The image of a policy (`std`), checked as a device would check it: a
+/// policy whose counts do not fit the header, or whose grids in `f32` break
+/// the rules, is refused rather than written wrong.
+#[cfg(feature = "std")]
+pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
+    let grids = [
+        &policy.strain_nodes,
+        &policy.second_nodes,
+        &policy.goal_nodes,
+        &policy.action_voltages_v,
     ];
-    let total = image_len(
-        counts[0],
-        counts[1],
-        counts[2],
-        counts[3],
-        policy.directional,
-    );
+    let mut counts = [0u16; 4];
+    for ((grid, nodes), count) in layout::Grid::ALL.into_iter().zip(grids).zip(&mut counts) {
+        *count = u16::try_from(nodes.len()).map_err(|_| EncodeError::Count {
+            grid,
+            count: nodes.len(),
+        })?;
+    }
+    let need = policy.as_ref().state_cells() * policy.goal_nodes.len();
+    if policy.table.len() != need {
+        return Err(EncodeError::Layout(Invalid::Entries {
+            found: policy.table.len(),
+            need,
+        }));
+    }
+    let [s, t, g, a] = counts.map(usize::from);
+    let total = image_len(s, t, g, a, policy.directional);
+    let total_u32 = u32::try_from(total).map_err(|_| EncodeError::Length(total))?;
     let mut out = Vec::with_capacity(total);
     out.extend_from_slice(&MAGIC);
     out.extend_from_slice(&VERSION.to_le_bytes());
@@ -404,27 +406,23 @@ pub fn encode(policy: &crate::policy::Policy) -> Vec<u8> {
     if policy.directional {
         flags |= FLAG_DIRECTIONAL;
     }
-    if policy.space == crate::space::Space::TemperatureStrain {
+    if policy.space == crate::Space::TemperatureStrain {
         flags |= FLAG_TEMPERATURE;
     }
     out.extend_from_slice(&flags.to_le_bytes());
-    out.extend_from_slice(&(total as u32).to_le_bytes());
+    out.extend_from_slice(&total_u32.to_le_bytes());
     for c in counts {
-        out.extend_from_slice(&(c as u16).to_le_bytes());
+        out.extend_from_slice(&c.to_le_bytes());
     }
     let m = &policy.metadata;
     out.extend_from_slice(&((m.tolerance_pct / 100.0) as f32).to_le_bytes());
     out.extend_from_slice(&(m.hold_s as f32).to_le_bytes());
     out.extend_from_slice(&(m.model.supply.max_voltage_v as f32).to_le_bytes());
     out.extend_from_slice(&m.seed.to_le_bytes());
-    out.extend_from_slice(&(m.episodes.min(u64::from(u32::MAX)) as u32).to_le_bytes());
+    let episodes = u32::try_from(m.episodes).unwrap_or(u32::MAX);
+    out.extend_from_slice(&episodes.to_le_bytes());
     out.resize(HEADER_LEN, 0);
-    for grid in [
-        &policy.strain_nodes,
-        &policy.second_nodes,
-        &policy.goal_nodes,
-        &policy.action_voltages_v,
-    ] {
+    for grid in grids {
         for &x in grid.iter() {
             out.extend_from_slice(&(x as f32).to_le_bytes());
         }
@@ -435,7 +433,12 @@ pub fn encode(policy: &crate::policy::Policy) -> Vec<u8> {
     out.resize(total - 4, 0);
     let crc = crc32(&out);
     out.extend_from_slice(&crc.to_le_bytes());
-    out
+    // The device's own check, on the bytes as written.
+    match Image::parse(&out) {
+        Ok(_) => Ok(out),
+        Err(ImageError::Layout(e)) => Err(EncodeError::Layout(e)),
+        Err(e) => unreachable!("encode wrote an image its parser refuses: {e}"),
+    }
 }
 
 #[cfg(all(test, feature = "std"))]
@@ -451,11 +454,11 @@ mod tests {
     #[test]
     fn an_image_gives_the_same_actions_as_its_policy() {
         let p = tiny();
-        let bytes = encode(&p);
+        let bytes = encode(&p).expect("encodes");
         let image = Image::parse(&bytes).expect("valid image");
         assert_eq!(image.len(), bytes.len());
         let (a, b) = (p.as_ref(), image.policy());
-        let mut rng = crate::rng::Rng::new(5);
+        let mut rng = sma_model::Rng::new(5);
         for _ in 0..2000 {
             let input = PolicyInput {
                 strain: rng.range(-0.005, 0.045),
@@ -471,7 +474,7 @@ mod tests {
     /// The example of `docs/policy-format.md`, byte for byte.
     #[test]
     fn the_documented_header() {
-        let bytes = encode(&tiny());
+        let bytes = encode(&tiny()).expect("encodes");
         let mut header = Vec::new();
         for line in [
             "534d 4150 4f4c 5900 0100 0100 740c 0000",
@@ -491,7 +494,7 @@ mod tests {
 
     #[test]
     fn every_damage_is_refused() {
-        let bytes = encode(&tiny());
+        let bytes = encode(&tiny()).expect("encodes");
         // A flipped bit anywhere is caught.
         for i in (0..bytes.len()).step_by(7) {
             let mut b = bytes.clone();

@@ -1,10 +1,10 @@
-//! The host driver on tokio-serial, and the plant over it.
+//! The host driver on tokio-serial.
 //!
 //! [`Daq`] connects (with retries: a freshly started device, or QEMU's
 //! serial port, may drop the first bytes), checks the protocol version, and
 //! exchanges requests and replies matched by sequence number, with timeouts
-//! and retries of idempotent requests. [`DaqPlant`] implements
-//! [`sma_rl::plant::Plant`], so `sma learn`, `sma test` and `sma sim` run
+//! and retries of idempotent requests. `sma_session::DaqPlant` puts the
+//! learner's plant over it, so `sma learn`, `sma test` and `sma sim` run
 //! unchanged on a device.
 //!
 //! # A session
@@ -45,7 +45,7 @@
 //! # Stopping
 //!
 //! [`Daq::set_stop`] gives the driver two flags: `stop` (the first Ctrl-C)
-//! ends the session at the next action — [`DaqPlant`] refuses to start
+//! ends the session at the next action — the plant over it refuses to start
 //! another hold, sets 0 V and returns [`DaqError::Interrupted`], and the
 //! recovery of a lost reply gives up; `abort` (a second Ctrl-C) ends it at
 //! once — any wait in progress, even mid-hold, is cut short, `Stop` is sent
@@ -56,160 +56,18 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use sma_model::{ModelConfig, TanhParams, ThermalModel};
-use sma_rl::plant::{Branch, Observation, Plant};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_serial::{SerialPortBuilderExt, SerialStream};
+
+mod error;
+
+pub use error::{DaqError, FAULT_FLAGS, fault_text};
 
 use crate::protocol::{
     Accumulator, Calibration, DeviceInfo, ErrorCode, Fed, Frame, Limits, MAX_CHUNK, MAX_WIRE_FRAME,
     PROTOCOL_VERSION, Request, Response, RunReport, Sample, TableInfo, capability, decode, encode,
     status,
 };
-
-/// What can go wrong talking to a device; every variant names the port.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum DaqError {
-    /// The port could not be opened.
-    #[error("{port}: cannot open: {source}")]
-    Open {
-        /// The port.
-        port: String,
-        /// The cause.
-        source: tokio_serial::Error,
-    },
-    /// Reading or writing failed (the device went away).
-    #[error("{port}: {source}")]
-    Io {
-        /// The port.
-        port: String,
-        /// The cause.
-        source: std::io::Error,
-    },
-    /// No reply in time.
-    #[error(
-        "{port}: no reply to {request} within {waited_ms} ms (after {attempts} attempts); is the device running?"
-    )]
-    Timeout {
-        /// The port.
-        port: String,
-        /// The request.
-        request: &'static str,
-        /// How long, ms.
-        waited_ms: u64,
-        /// How many times it was sent.
-        attempts: u32,
-    },
-    /// The device refused the request.
-    #[error("{port}: device refused {request}: {code:?}")]
-    Refused {
-        /// The port.
-        port: String,
-        /// The request.
-        request: &'static str,
-        /// Its error code.
-        code: ErrorCode,
-    },
-    /// The device speaks another protocol version.
-    #[error("{port}: device speaks protocol version {found}, this host speaks {PROTOCOL_VERSION}")]
-    Version {
-        /// The port.
-        port: String,
-        /// Its version.
-        found: u16,
-    },
-    /// The host stopped a table transfer (the device keeps its old table).
-    #[error(
-        "{port}: table transfer stopped after {sent} of {total} bytes; the old table stays active"
-    )]
-    Stopped {
-        /// The port.
-        port: String,
-        /// Bytes sent.
-        sent: usize,
-        /// Bytes in the image.
-        total: usize,
-    },
-    /// The host cancelled a standalone run (the device was told to stop: 0 V).
-    #[error("{port}: run cancelled by the host; 0 V applied")]
-    Cancelled {
-        /// The port.
-        port: String,
-    },
-    /// The session was stopped (Ctrl-C) between two actions; 0 V applied.
-    #[error("{port}: stopped by the user; 0 V applied")]
-    Interrupted {
-        /// The port.
-        port: String,
-    },
-    /// The session was stopped at once (a second Ctrl-C), cutting short
-    /// what was in progress; `Stop` was sent (0 V).
-    #[error("{port}: stopped at once by the user; 0 V applied")]
-    Aborted {
-        /// The port.
-        port: String,
-    },
-    /// The device has a latched fault; voltage commands are refused until
-    /// it is cleared with `ClearFault`.
-    #[error("{port}: the device has a latched fault: {}", fault_text(*.status))]
-    Faulted {
-        /// The port.
-        port: String,
-        /// The status flags of the device's sample.
-        status: u16,
-    },
-    /// The device refused a limit (above its hard ceiling, or not a value it
-    /// takes).
-    #[error(
-        "{port}: the device refused {field} = {wanted}: its hard ceiling is {device} (a device's limits can be lowered, never raised above its ceiling)"
-    )]
-    LimitRefused {
-        /// The port.
-        port: String,
-        /// The field of `Limits`: `max_voltage_v`, `max_temperature_c` or `watchdog_ms`.
-        field: &'static str,
-        /// The value asked for.
-        wanted: f64,
-        /// The device's hard ceiling for it.
-        device: f64,
-    },
-    /// The commit reply was lost and the active table is not the new one.
-    #[error("{port}: no reply to TableCommit, and the device's active table is not the new one")]
-    CommitLost {
-        /// The port.
-        port: String,
-    },
-    /// An unexpected reply.
-    #[error("{port}: unexpected reply to {request}: {reply}")]
-    Unexpected {
-        /// The port.
-        port: String,
-        /// The request.
-        request: &'static str,
-        /// What came back.
-        reply: String,
-    },
-}
-
-/// The latched faults in `status`, in words ("none" if there are none).
-pub fn fault_text(status: u16) -> String {
-    let mut v = Vec::new();
-    if status & status::WATCHDOG != 0 {
-        v.push("watchdog trip (a host went silent with a voltage on)");
-    }
-    if status & status::OVER_TEMPERATURE != 0 {
-        v.push("over-temperature cutoff");
-    }
-    if v.is_empty() {
-        "none".into()
-    } else {
-        v.join(" and ")
-    }
-}
-
-/// The latched fault flags of a status word.
-pub const FAULT_FLAGS: u16 = status::WATCHDOG | status::OVER_TEMPERATURE;
 
 /// What a host sets up on a device before it drives a wire
 /// ([`Daq::start_session`]).
@@ -927,220 +785,16 @@ impl Daq {
 pub fn image_crc(image: &[u8]) -> u32 {
     let n = image.len();
     if n < 4 {
-        return sma_rl::image::crc32(image);
+        return sma_policy::image::crc32(image);
     }
     u32::from_le_bytes([image[n - 4], image[n - 3], image[n - 2], image[n - 1]])
 }
 
 pub use crate::rig::calibration;
 
-/// The plant over a DAQ connection: what `sma learn --port` drives.
-pub struct DaqPlant {
-    runtime: tokio::runtime::Runtime,
-    daq: Daq,
-    hold_s: f64,
-    model: ModelConfig,
-    max_voltage_v: f64,
-    actions: u64,
-    resets: u64,
-    last: Option<Observation>,
-}
-
-impl DaqPlant {
-    /// Connects to `port` and sets the device's sensor calibration from
-    /// `model` (its `[sensors]` section and wire length). `model` is also the
-    /// host's model of the wire (the learner's): it gives the strain range,
-    /// the resistance for energy figures, and a first guess when reaching
-    /// initial states. No limits are sent and a latched fault is not
-    /// cleared: [`DaqPlant::new`] over [`Daq::start_session`] does that.
-    pub fn connect(
-        port: &str,
-        baud: u32,
-        hold_s: f64,
-        model: &ModelConfig,
-        timeout: Duration,
-    ) -> Result<Self, DaqError> {
-        let runtime = runtime(port)?;
-        let mut daq = runtime.block_on(Daq::connect(port, baud, timeout))?;
-        // The calibration is configuration: the host's `[sensors]` section.
-        runtime.block_on(daq.request(&Request::SetCalibration(calibration(model))))?;
-        Ok(Self::new(runtime, daq, hold_s, model))
-    }
-
-    /// The plant over a connection already set up (see
-    /// [`Daq::start_session`]); `runtime` is the one `daq` was made on.
-    pub fn new(
-        runtime: tokio::runtime::Runtime,
-        daq: Daq,
-        hold_s: f64,
-        model: &ModelConfig,
-    ) -> Self {
-        let max_voltage_v =
-            f64::from(daq.info().limits.max_voltage_v).min(model.supply.max_voltage_v);
-        Self {
-            runtime,
-            daq,
-            hold_s,
-            model: *model,
-            max_voltage_v,
-            actions: 0,
-            resets: 0,
-            last: None,
-        }
-    }
-
-    /// What the device said about itself.
-    pub fn info(&self) -> &DeviceInfo {
-        self.daq.info()
-    }
-
-    fn observation(s: &Sample) -> Observation {
-        Observation {
-            time_s: s.time_us as f64 * 1e-6,
-            voltage_v: f64::from(s.voltage_v),
-            temperature_c: f64::from(s.temperature_c),
-            strain: f64::from(s.strain),
-        }
-    }
-
-    /// The connection.
-    pub fn daq(&mut self) -> &mut Daq {
-        &mut self.daq
-    }
-
-    /// Holds, unless the session was asked to stop: then 0 V and
-    /// [`DaqError::Interrupted`]. Every loop over the plant (reaching an
-    /// initial strain, learning, evaluating, held voltages) goes through
-    /// here, so a stop ends each of them within one action.
-    fn hold(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, DaqError> {
-        if self.daq.stopping() {
-            self.zero();
-            return Err(DaqError::Interrupted {
-                port: self.daq.port_name.clone(),
-            });
-        }
-        let s = self
-            .runtime
-            .block_on(self.daq.hold(voltage_v, duration_s))?;
-        let obs = Self::observation(&s);
-        self.last = Some(obs);
-        Ok(obs)
-    }
-
-    /// Holds `voltage_v` for `duration_s` (not counted as a plant action):
-    /// for records whose holds are sampled, and for workflows that budget
-    /// their rig time. Stops like every hold (see [`DaqPlant::zero`]).
-    pub fn hold_for(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, DaqError> {
-        self.hold(voltage_v.clamp(0.0, self.max_voltage_v), duration_s)
-    }
-
-    /// Sets 0 V (on the way out; errors are ignored, the watchdog covers
-    /// them). `Stop` also cancels a hold the device may still be running.
-    pub fn zero(&mut self) {
-        let _ = self.runtime.block_on(self.daq.request(&Request::Stop));
-    }
-}
-
-impl Plant for DaqPlant {
-    type Error = DaqError;
-
-    fn observe(&mut self) -> Result<Observation, DaqError> {
-        match self
-            .runtime
-            .block_on(self.daq.request(&Request::ReadSample))?
-        {
-            Response::Sample(s) => Ok(Self::observation(&s)),
-            other => Err(self.daq.unexpected("ReadSample", &other)),
-        }
-    }
-
-    fn apply(&mut self, voltage_v: f64) -> Result<Observation, DaqError> {
-        let obs = self.hold(voltage_v.clamp(0.0, self.max_voltage_v), self.hold_s)?;
-        self.actions += 1;
-        Ok(obs)
-    }
-
-    /// Saturates (0 V or the supply limit for two action periods), then
-    /// approaches the strain along the branch in steps of 0.2 °C of
-    /// steady-state temperature, starting 2 °C short of where the host's
-    /// model puts it, until the measured strain reaches it.
-    fn reach(&mut self, branch: Branch, strain: f64) -> Result<Observation, DaqError> {
-        let thermal: ThermalModel = self.model.wire.thermal();
-        let tanh: TanhParams = self.model.tanh;
-        let (cold, hot) = (
-            thermal.ambient_c,
-            thermal.steady_state_c(self.max_voltage_v),
-        );
-        let guess = sma_model::major_branch_temperature(
-            &tanh,
-            branch == Branch::Heating,
-            strain,
-            cold,
-            hot,
-        );
-        let volts = |t: f64| {
-            thermal
-                .voltage_for_steady_state(t.clamp(cold, hot))
-                .unwrap_or(0.0)
-        };
-        let (start_v, step) = match branch {
-            Branch::Heating => (0.0, 0.2),
-            Branch::Cooling => (self.max_voltage_v, -0.2),
-        };
-        let mut obs = self.hold(start_v, 2.0 * self.hold_s)?;
-        self.resets += 1;
-        let mut t = guess - 10.0 * step;
-        for _ in 0..400 {
-            obs = self.hold(volts(t), self.hold_s)?;
-            self.resets += 1;
-            let reached = match branch {
-                Branch::Heating => obs.strain >= strain,
-                Branch::Cooling => obs.strain <= strain,
-            };
-            if reached || t <= cold || t >= hot {
-                break;
-            }
-            t += step;
-        }
-        Ok(obs)
-    }
-
-    fn hold_s(&self) -> f64 {
-        self.hold_s
-    }
-
-    fn max_voltage_v(&self) -> f64 {
-        self.max_voltage_v
-    }
-
-    fn strain_range(&self) -> (f64, f64) {
-        (
-            self.model.preisach.strain_min,
-            self.model.preisach.strain_max,
-        )
-    }
-
-    fn resistance_ohm(&self) -> f64 {
-        self.model.wire.resistance_ohm
-    }
-
-    fn actions(&self) -> u64 {
-        self.actions
-    }
-
-    fn reset_actions(&self) -> u64 {
-        self.resets
-    }
-}
-
-impl Drop for DaqPlant {
-    fn drop(&mut self) {
-        // Leave the wire at 0 V.
-        self.zero();
-    }
-}
-
-fn runtime(port: &str) -> Result<tokio::runtime::Runtime, DaqError> {
+/// A current-thread tokio runtime for one connection (its I/O errors name
+/// `port`): what blocking front-ends drive a [`Daq`] on.
+pub fn runtime(port: &str) -> Result<tokio::runtime::Runtime, DaqError> {
     tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()

@@ -176,19 +176,10 @@ impl<G: Nodes, T: Actions> PolicyRef<'_, G, T> {
 
     /// Number of state cells.
     pub fn state_cells(&self) -> usize {
-        self.strain_nodes.count() * self.second_nodes.count() * self.direction_cells()
-    }
-
-    /// Whether the table has the size its grids call for and every action
-    /// index is in range.
-    pub fn is_consistent(&self) -> bool {
-        let actions = self.action_voltages_v.count();
-        self.strain_nodes.count() > 0
-            && self.second_nodes.count() > 0
-            && self.goal_nodes.count() > 0
-            && actions > 0
-            && self.table.count() == self.state_cells() * self.goal_nodes.count()
-            && (0..self.table.count()).all(|i| usize::from(self.table.action(i)) < actions)
+        self.strain_nodes
+            .count()
+            .saturating_mul(self.second_nodes.count())
+            .saturating_mul(self.direction_cells())
     }
 
     /// State cell of an input.
@@ -916,7 +907,12 @@ mod tests {
             &volts[..],
             &table[..],
         );
-        assert!(p.is_consistent());
+        let header = crate::layout::Header {
+            tolerance: 0.0005,
+            hold_s: 15.0,
+            max_voltage_v: 2.0,
+        };
+        assert_eq!(crate::layout::check(&p, &header), Ok(()));
         assert_eq!(p.state_cells(), 24);
         let input = PolicyInput {
             strain: 0.011,

@@ -1,0 +1,210 @@
+//! The learner's plant over a DAQ connection: what `sma learn --port`,
+//! `sma test --port` and Python's `sma.learn(port=…)` drive.
+
+use std::time::Duration;
+
+use sma_daq::driver::{self, Daq, DaqError, calibration};
+use sma_daq::protocol::{DeviceInfo, Request, Sample};
+use sma_model::{ModelConfig, TanhParams, ThermalModel};
+use sma_rl::plant::{Branch, Observation, Plant};
+
+/// The plant over a DAQ connection: what `sma learn --port` drives.
+pub struct DaqPlant {
+    runtime: tokio::runtime::Runtime,
+    daq: Daq,
+    hold_s: f64,
+    model: ModelConfig,
+    max_voltage_v: f64,
+    actions: u64,
+    resets: u64,
+    last: Option<Observation>,
+}
+
+impl DaqPlant {
+    /// Connects to `port` and sets the device's sensor calibration from
+    /// `model` (its `[sensors]` section and wire length). `model` is also the
+    /// host's model of the wire (the learner's): it gives the strain range,
+    /// the resistance for energy figures, and a first guess when reaching
+    /// initial states. No limits are sent and a latched fault is not
+    /// cleared: [`DaqPlant::new`] over [`Daq::start_session`] does that.
+    pub fn connect(
+        port: &str,
+        baud: u32,
+        hold_s: f64,
+        model: &ModelConfig,
+        timeout: Duration,
+    ) -> Result<Self, DaqError> {
+        let runtime = driver::runtime(port)?;
+        let mut daq = runtime.block_on(Daq::connect(port, baud, timeout))?;
+        // The calibration is configuration: the host's `[sensors]` section.
+        runtime.block_on(daq.request(&Request::SetCalibration(calibration(model))))?;
+        Ok(Self::new(runtime, daq, hold_s, model))
+    }
+
+    /// The plant over a connection already set up (see
+    /// [`Daq::start_session`]); `runtime` is the one `daq` was made on.
+    pub fn new(
+        runtime: tokio::runtime::Runtime,
+        daq: Daq,
+        hold_s: f64,
+        model: &ModelConfig,
+    ) -> Self {
+        let max_voltage_v =
+            f64::from(daq.info().limits.max_voltage_v).min(model.supply.max_voltage_v);
+        Self {
+            runtime,
+            daq,
+            hold_s,
+            model: *model,
+            max_voltage_v,
+            actions: 0,
+            resets: 0,
+            last: None,
+        }
+    }
+
+    /// What the device said about itself.
+    pub fn info(&self) -> &DeviceInfo {
+        self.daq.info()
+    }
+
+    fn observation(s: &Sample) -> Observation {
+        Observation {
+            time_s: s.time_us as f64 * 1e-6,
+            voltage_v: f64::from(s.voltage_v),
+            temperature_c: f64::from(s.temperature_c),
+            strain: f64::from(s.strain),
+        }
+    }
+
+    /// The connection.
+    pub fn daq(&mut self) -> &mut Daq {
+        &mut self.daq
+    }
+
+    /// Holds, unless the session was asked to stop: then 0 V and
+    /// [`DaqError::Interrupted`]. Every loop over the plant (reaching an
+    /// initial strain, learning, evaluating, held voltages) goes through
+    /// here, so a stop ends each of them within one action.
+    fn hold(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, DaqError> {
+        if self.daq.stopping() {
+            self.zero();
+            return Err(DaqError::Interrupted {
+                port: self.daq.port_name().to_string(),
+            });
+        }
+        let s = self
+            .runtime
+            .block_on(self.daq.hold(voltage_v, duration_s))?;
+        let obs = Self::observation(&s);
+        self.last = Some(obs);
+        Ok(obs)
+    }
+
+    /// Holds `voltage_v` for `duration_s` (not counted as a plant action):
+    /// for records whose holds are sampled, and for workflows that budget
+    /// their rig time. Stops like every hold (see [`DaqPlant::zero`]).
+    pub fn hold_for(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, DaqError> {
+        self.hold(voltage_v.clamp(0.0, self.max_voltage_v), duration_s)
+    }
+
+    /// Sets 0 V (on the way out; errors are ignored, the watchdog covers
+    /// them). `Stop` also cancels a hold the device may still be running.
+    pub fn zero(&mut self) {
+        let _ = self.runtime.block_on(self.daq.request(&Request::Stop));
+    }
+}
+
+impl Plant for DaqPlant {
+    type Error = DaqError;
+
+    fn observe(&mut self) -> Result<Observation, DaqError> {
+        let s = self.runtime.block_on(self.daq.read_sample())?;
+        Ok(Self::observation(&s))
+    }
+
+    fn apply(&mut self, voltage_v: f64) -> Result<Observation, DaqError> {
+        let obs = self.hold(voltage_v.clamp(0.0, self.max_voltage_v), self.hold_s)?;
+        self.actions += 1;
+        Ok(obs)
+    }
+
+    /// Saturates (0 V or the supply limit for two action periods), then
+    /// approaches the strain along the branch in steps of 0.2 °C of
+    /// steady-state temperature, starting 2 °C short of where the host's
+    /// model puts it, until the measured strain reaches it.
+    fn reach(&mut self, branch: Branch, strain: f64) -> Result<Observation, DaqError> {
+        let thermal: ThermalModel = self.model.wire.thermal();
+        let tanh: TanhParams = self.model.tanh;
+        let (cold, hot) = (
+            thermal.ambient_c,
+            thermal.steady_state_c(self.max_voltage_v),
+        );
+        let guess = sma_model::major_branch_temperature(
+            &tanh,
+            branch == Branch::Heating,
+            strain,
+            cold,
+            hot,
+        );
+        let volts = |t: f64| {
+            thermal
+                .voltage_for_steady_state(t.clamp(cold, hot))
+                .unwrap_or(0.0)
+        };
+        let (start_v, step) = match branch {
+            Branch::Heating => (0.0, 0.2),
+            Branch::Cooling => (self.max_voltage_v, -0.2),
+        };
+        let mut obs = self.hold(start_v, 2.0 * self.hold_s)?;
+        self.resets += 1;
+        let mut t = guess - 10.0 * step;
+        for _ in 0..400 {
+            obs = self.hold(volts(t), self.hold_s)?;
+            self.resets += 1;
+            let reached = match branch {
+                Branch::Heating => obs.strain >= strain,
+                Branch::Cooling => obs.strain <= strain,
+            };
+            if reached || t <= cold || t >= hot {
+                break;
+            }
+            t += step;
+        }
+        Ok(obs)
+    }
+
+    fn hold_s(&self) -> f64 {
+        self.hold_s
+    }
+
+    fn max_voltage_v(&self) -> f64 {
+        self.max_voltage_v
+    }
+
+    fn strain_range(&self) -> (f64, f64) {
+        (
+            self.model.preisach.strain_min,
+            self.model.preisach.strain_max,
+        )
+    }
+
+    fn resistance_ohm(&self) -> f64 {
+        self.model.wire.resistance_ohm
+    }
+
+    fn actions(&self) -> u64 {
+        self.actions
+    }
+
+    fn reset_actions(&self) -> u64 {
+        self.resets
+    }
+}
+
+impl Drop for DaqPlant {
+    fn drop(&mut self) {
+        // Leave the wire at 0 V.
+        self.zero();
+    }
+}

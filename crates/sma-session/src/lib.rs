@@ -1,0 +1,20 @@
+//! The workflows of `sma`, written once for every front-end.
+//!
+//! The `sma` command and the Python module are thin layers over this
+//! crate:
+//! - [`plant`]: which plant a session drives (the simulated wire of the
+//!   model, a preset wire, or a DAQ device on a serial port), connecting and
+//!   setting up a device, and one plant type for all of them;
+//! - [`learning`]: a learning session's options and their checks, the
+//!   goals the wire reaches, the starting table (fresh, warm-started or
+//!   resumed), the policy and the held-out and evaluation cases;
+//! - [`DaqPlant`]: the learner's plant over a device.
+#![warn(missing_docs)]
+
+pub mod daq_plant;
+pub mod learning;
+pub mod plant;
+
+pub use daq_plant::DaqPlant;
+pub use learning::{LearnOptions, Learning, Param, SetupError};
+pub use plant::{AnyPlant, Link, OpenError, PlantError, PlantSource, StopFlags};

@@ -1,0 +1,199 @@
+//! The session layer: options checked once with errors that name the
+//! parameter as each front-end calls it, the plant of each source, and a
+//! learning session that runs end to end and saves what it learned.
+
+use std::collections::BTreeMap;
+
+use sma_model::{ModelConfig, RigPreset};
+use sma_rl::learn::Silent;
+use sma_rl::plant::Plant;
+use sma_session::learning::{self, evaluation_cases};
+use sma_session::plant::{self, AnyPlant, PlantSource, StopFlags};
+use sma_session::{LearnOptions, Learning, Param, SetupError};
+
+fn options() -> LearnOptions {
+    LearnOptions {
+        episodes: 3_000,
+        ..LearnOptions::defaults(false)
+    }
+}
+
+/// A change that makes options invalid.
+type Spoil = fn(&mut LearnOptions);
+
+#[test]
+fn every_bad_option_is_refused_naming_it_both_ways() {
+    let cfg = ModelConfig::default();
+    let cases: [(Spoil, Param, &str); 7] = [
+        (|o| o.episodes = 0, Param::Episodes, "0"),
+        (|o| o.max_actions = 0, Param::MaxActions, "0"),
+        (|o| o.tolerance_pct = 5.0, Param::Tolerance, "5"),
+        (|o| o.eta = 1.5, Param::Eta, "1.5"),
+        (|o| o.gamma = 1.0, Param::Gamma, "1"),
+        (|o| o.knn = 0, Param::Knn, "0"),
+        (|o| o.hold_s = f64::NAN, Param::Hold, "NaN"),
+    ];
+    for (spoil, param, value) in cases {
+        let mut o = options();
+        spoil(&mut o);
+        let e = Learning::new(&cfg, o, None).expect_err("refused");
+        match &e {
+            SetupError::Range { param: p, .. } => assert_eq!(*p, param),
+            other => panic!("{other:?}"),
+        }
+        let flag = e.to_string();
+        assert!(
+            flag.starts_with(&format!("{} {value}", param.flag())),
+            "{flag}"
+        );
+        let keyword = e.message(Param::keyword);
+        assert!(
+            keyword.starts_with(&format!("{} {value}", param.keyword())),
+            "{keyword}"
+        );
+    }
+}
+
+#[test]
+fn goals_outside_the_range_are_named_by_position() {
+    let mut o = options();
+    o.goals_pct = Some(vec![1.0, 7.0]);
+    let e = Learning::new(&ModelConfig::default(), o, None).expect_err("7 % is no goal");
+    assert!(
+        e.message(Param::keyword)
+            .starts_with("goals_pct value 2 (7 %)"),
+        "{e}"
+    );
+    assert!(e.to_string().starts_with("--goals value 2 (7 %)"), "{e}");
+}
+
+#[test]
+fn an_unreachable_goal_names_the_list() {
+    // A weak supply: the wire no longer reaches the top of the goal range.
+    let mut cfg = ModelConfig::default();
+    cfg.supply.max_voltage_v = 2.2;
+    let reach = plant::reachable(&cfg, &PlantSource::MODEL, 15.0, 1).expect("opens");
+    let (_, hi) = reach.expect("a simulated wire says what it reaches");
+    assert!(hi < 0.031, "{hi}");
+    let mut o = options();
+    o.goals_pct = Some(vec![1.0, 3.1]);
+    let e = Learning::new(&cfg, o, reach).expect_err("above what the wire reaches");
+    assert!(matches!(e, SetupError::Goals(_)), "{e:?}");
+    assert!(
+        e.message(Param::keyword).starts_with("goals_pct: value 2"),
+        "{e}"
+    );
+    assert!(e.to_string().starts_with("--goals: value 2"), "{e}");
+}
+
+#[test]
+fn each_source_opens_its_plant_and_a_device_says_nothing_of_its_range() {
+    let cfg = ModelConfig::default();
+    let stop = StopFlags::default();
+    let model = AnyPlant::open(&cfg, &PlantSource::MODEL, 15.0, 1, &stop).expect("model");
+    assert!(!model.is_device() && model.reachable_range().is_some());
+    let rig = AnyPlant::open(&cfg, &PlantSource::Rig(RigPreset::Flexinol), 15.0, 1, &stop)
+        .expect("preset");
+    assert_ne!(
+        rig.reachable_range(),
+        model.reachable_range(),
+        "another wire"
+    );
+    let link = plant::Link::new("/nonexistent/sma-port", &cfg);
+    assert_eq!(
+        plant::reachable(&cfg, &PlantSource::Device(link.clone()), 15.0, 1).expect("not opened"),
+        None
+    );
+    let e = AnyPlant::open(&cfg, &PlantSource::Device(link), 15.0, 1, &stop)
+        .err()
+        .expect("no such port");
+    assert!(
+        matches!(e, sma_session::OpenError::Device(_))
+            && e.to_string().contains("/nonexistent/sma-port"),
+        "{e}"
+    );
+    let e = AnyPlant::open(&cfg, &PlantSource::MODEL, -1.0, 1, &stop)
+        .err()
+        .expect("negative hold");
+    assert!(
+        matches!(e, sma_session::OpenError::Hold(h) if h == -1.0),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_session_learns_saves_resumes_and_evaluates() {
+    let cfg = ModelConfig::default();
+    let dir = tempfile::tempdir().expect("tmp");
+    let reach = plant::reachable(&cfg, &PlantSource::MODEL, 15.0, 1).expect("opens");
+    let mut session = Learning::new(&cfg, options(), reach).expect("valid");
+    let mut wire =
+        AnyPlant::open(&cfg, &PlantSource::MODEL, 15.0, 1, &StopFlags::default()).expect("wire");
+    let (outcome, error) = session.run(&mut wire, &mut Silent);
+    assert!(error.is_none());
+    assert_eq!(outcome.episodes, 3_000);
+    let metadata = session.metadata(&cfg, &outcome);
+    assert_eq!((metadata.episodes, metadata.seed), (3_000, 1));
+    let policy = session.policy(metadata.clone());
+    policy
+        .check(std::path::Path::new("learned"))
+        .expect("a valid policy");
+
+    // A checkpoint of half the run resumes to the whole run.
+    let params: BTreeMap<String, String> = [("--seed".to_string(), "1".to_string())].into();
+    let ck = dir.path().join("run.ckpt");
+    let bytes =
+        sma_rl::policy::encode_checkpoint(&session.table, &metadata, &params).expect("encodes");
+    std::fs::write(&ck, bytes).expect("saved");
+    let mut more = Learning::new(
+        &cfg,
+        LearnOptions {
+            episodes: 5_000,
+            ..options()
+        },
+        reach,
+    )
+    .expect("valid");
+    more.resume(&cfg, &ck, &params, "--episodes")
+        .expect("resumes");
+    assert_eq!((more.run.done, more.run.episodes), (3_000, 2_000));
+    let other: BTreeMap<String, String> = [("--seed".to_string(), "2".to_string())].into();
+    let e = more
+        .resume(&cfg, &ck, &other, "--episodes")
+        .expect_err("another seed");
+    assert!(
+        e.to_string()
+            .contains("--seed 2 differs from the checkpoint's --seed 1"),
+        "{e}"
+    );
+
+    // Warm start from the policy file.
+    let file = dir.path().join("policy.json");
+    policy.save(&file).expect("saved");
+    let mut warm = Learning::new(&cfg, options(), reach).expect("valid");
+    warm.warm_start(&file).expect("warm start");
+    assert_eq!(
+        warm.table.policy_table(1),
+        policy.table,
+        "the greedy policy carries over"
+    );
+
+    // Held-out cases lie in the learned range; evaluation cases in the policy's.
+    let held = session.held_out_cases(&wire, 50).expect("cases");
+    let (lo, hi) = session.goal_range.range;
+    assert_eq!(held.len(), 50);
+    assert!(held.iter().all(|c| c.goal >= lo && c.goal <= hi));
+    let (range, cases) = evaluation_cases(
+        policy.metadata.learned_goal_range(),
+        reach,
+        20,
+        &[sma_rl::plant::Branch::Heating],
+        2,
+        None,
+        None,
+    )
+    .expect("cases");
+    assert_eq!(cases.len(), 20);
+    assert_eq!(range.range, session.goal_range.range);
+    assert!(learning::cases(learning::MAX_CASES + 1, true).is_err());
+}
