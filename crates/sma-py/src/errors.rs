@@ -5,8 +5,14 @@
 //! SmaError(Exception)                   base of every error sma raises itself
 //! ├── ConfigError(SmaError, ValueError) a bad parameter, argument, configuration or pickle state
 //! ├── PolicyError(SmaError, ValueError) a bad or corrupt policy file or table
-//! └── DeviceError(SmaError, OSError)    device I/O (reserved: nothing in the module talks to a device yet)
+//! └── DeviceError(SmaError, OSError)    a DAQ device: no reply, refused, gone, a latched fault
 //! ```
+//!
+//! [`daq_error`] sorts the driver's errors: a limit the device refused
+//! (above its hard ceiling) is a `ConfigError`, everything else about the
+//! device (it cannot be opened, does not answer, refuses a request, went
+//! away, has a latched fault) a `DeviceError` whose message names the port
+//! and the request; an OS error's `errno` is kept.
 //!
 //! A missing file (policy, config) raises the builtin `FileNotFoundError`,
 //! other I/O errors `OSError` or its builtin subclass (`PermissionError`,
@@ -76,8 +82,10 @@ impl Class {
                  another format or version, or too large). Also a ValueError."
             }
             Class::Device => {
-                "An error talking to a DAQ device. Reserved: nothing in this module talks to \
-                 a device yet; code that does will raise it. Also an OSError."
+                "An error talking to a DAQ device (sma.Daq, or an environment with port=): \
+                 the port cannot be opened, the device does not answer in time, refuses a \
+                 request, went away, or has a latched fault. The message names the port and \
+                 the request. Also an OSError."
             }
         }
     }
@@ -136,6 +144,42 @@ pub(crate) fn config_error(message: impl Into<String>) -> PyErr {
 /// `sma.PolicyError` with `message`.
 pub(crate) fn policy_error(message: impl Into<String>) -> PyErr {
     Class::Policy.new_err(message)
+}
+
+/// `sma.DeviceError` with `message`.
+pub(crate) fn device_error(message: impl Into<String>) -> PyErr {
+    Class::Device.new_err(message)
+}
+
+/// An error of the DAQ driver as the exception it is (see the module docs).
+pub(crate) fn daq_error(e: sma_daq::driver::DaqError) -> PyErr {
+    use sma_daq::driver::DaqError as E;
+    use sma_daq::protocol::ErrorCode;
+    match &e {
+        E::LimitRefused { .. } => config_error(e.to_string()),
+        E::Io { port, source } => match source.raw_os_error() {
+            // As OSError(errno, strerror, filename): `errno` is set and the
+            // message reads `[Errno 5] ...: '/dev/pts/3'`.
+            Some(errno) => Python::attach(|py| match Class::Device.type_object(py) {
+                Ok(t) => PyErr::from_type(t, (errno, source.to_string(), port.clone())),
+                Err(err) => err,
+            }),
+            None => device_error(e.to_string()),
+        },
+        E::Refused {
+            code: ErrorCode::Faulted,
+            port,
+            ..
+        } => device_error(format!(
+            "{e}: a fault is latched (a watchdog trip or the over-temperature cutoff; \
+             read_sample() says which); check the rig, then clear_fault(), or \
+             `sma clear-fault --port {port}`"
+        )),
+        E::Faulted { port, .. } => device_error(format!(
+            "{e}; check the rig, then clear_fault(), or `sma clear-fault --port {port}`"
+        )),
+        _ => device_error(e.to_string()),
+    }
 }
 
 /// `sma.SmaError` itself: for what should not happen (a state or report

@@ -1,21 +1,29 @@
 //! Python bindings for the sma wire model: `import sma`.
 //!
-//! Thin wrappers: every call converts its arguments, calls `sma-model`, and
-//! converts the result. Errors become the exceptions of [`errors`]:
-//! `sma.ConfigError` for a bad value, `sma.PolicyError` for a bad policy
-//! file, the builtin `FileNotFoundError` / `OSError` for a file that cannot
-//! be read, `TypeError` for an unknown keyword; never a panic.
+//! Thin wrappers: every call converts its arguments, calls `sma-model`,
+//! `sma-rl` or the DAQ driver of `sma-daq`, and converts the result. Errors
+//! become the exceptions of [`errors`]: `sma.ConfigError` for a bad value,
+//! `sma.PolicyError` for a bad policy file, `sma.DeviceError` for a device,
+//! the builtin `FileNotFoundError` / `OSError` for a file that cannot be
+//! read, `TypeError` for an unknown keyword; never a panic.
 //!
 //! One module per Python class (`wire`, `wire_state`, `hysteresis`,
-//! `thermal`, `policy`), the functions `learn` and `evaluate` in `learning`,
-//! the model enum behind `Wire` and `Hysteresis` and its pickle state in
-//! `model`, keyword and TOML configurations in `config`.
+//! `thermal`, `policy`; `daq` for `sma.Daq`, with `daq_stream` for its
+//! `SampleStream`, `daq_types` for `Sample` and its dicts, and `daq_link`
+//! for the connection and the Ctrl-C watcher under them), the functions
+//! `learn` and `evaluate` in `learning`, the model enum behind `Wire` and
+//! `Hysteresis` and its pickle state in `model`, keyword and TOML
+//! configurations in `config`.
 
 use pyo3::prelude::*;
 
 use errors::config_error;
 
 mod config;
+mod daq;
+mod daq_link;
+mod daq_stream;
+mod daq_types;
 pub mod errors;
 mod hysteresis;
 mod learning;
@@ -25,6 +33,9 @@ mod thermal;
 mod wire;
 mod wire_state;
 
+pub use daq::PyDaq;
+pub use daq_stream::PyStream;
+pub use daq_types::PySample;
 pub use hysteresis::PyHysteresis;
 pub use policy::PyPolicy;
 pub use thermal::PyThermal;
@@ -55,6 +66,9 @@ fn _sma(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(learning::learn, m)?)?;
     m.add_function(wrap_pyfunction!(learning::evaluate, m)?)?;
     m.add_class::<PyWireState>()?;
+    m.add_class::<PyDaq>()?;
+    m.add_class::<PySample>()?;
+    m.add_class::<PyStream>()?;
     m.add_function(wrap_pyfunction!(config::default_config, m)?)?;
     for class in errors::Class::ALL {
         m.add(class.name(), class.type_object(m.py())?)?;

@@ -2,8 +2,10 @@
 
 The physics of Kirkpatrick (2009) in Rust: a lumped thermal model (Eq. 1)
 and tanh (Eq. 11-12) or modified Preisach hysteresis with minor loops; the
-goal-conditioned Sarsa learner of `sma learn`; policy tables; and a
-Gymnasium environment (``sma.env.WireEnv``, with the ``gym`` extra).
+goal-conditioned Sarsa learner of `sma learn`; policy tables; a DAQ device
+(a rig, the firmware or ``sma virtual-daq``) through ``sma.Daq``; and a
+Gymnasium environment (``sma.env.WireEnv``, with the ``gym`` extra) on the
+simulated wire or, with ``port=``, on a device.
 Strain is a fraction; ``strain_pct`` gives it in percent. Keyword arguments
 are the keys printed by ``sma config`` (``length_m=0.2``, ``a_f_c=78.0``).
 
@@ -11,8 +13,9 @@ Errors: ``sma.SmaError`` is the base of the errors sma raises itself;
 ``sma.ConfigError`` (also a ``ValueError``) a bad parameter, argument,
 configuration or pickle state, its message naming the value and where it
 came from; ``sma.PolicyError`` (also a ``ValueError``) a policy file or table
-that is not a usable policy; ``sma.DeviceError`` (also an ``OSError``) is
-reserved for device I/O, which nothing in this module does yet. A missing
+that is not a usable policy; ``sma.DeviceError`` (also an ``OSError``) a
+DAQ device that cannot be opened, does not answer, refuses a request, went
+away or has a latched fault, its message naming the port. A missing
 file raises ``FileNotFoundError`` naming the path, other I/O errors
 ``OSError``; an unknown keyword a ``TypeError``.
 
@@ -27,10 +30,13 @@ file raises ``FileNotFoundError`` naming the path, other I/O errors
 
 from ._sma import (
     ConfigError,
+    Daq,
     DeviceError,
     Hysteresis,
     Policy,
     PolicyError,
+    Sample,
+    SampleStream,
     SmaError,
     Thermal,
     Wire,
@@ -43,10 +49,13 @@ from ._sma import (
 
 __all__ = [
     "ConfigError",
+    "Daq",
     "DeviceError",
     "Hysteresis",
     "Policy",
     "PolicyError",
+    "Sample",
+    "SampleStream",
     "SmaError",
     "Thermal",
     "Wire",
