@@ -1,7 +1,9 @@
-"""A goal-conditioned Gymnasium environment around the simulated wire.
+"""A goal-conditioned Gymnasium environment around the simulated wire, or a
+real one on a DAQ device.
 
 Each step holds the chosen voltage for one action period (15 s by default)
-on ``sma.Wire``. Observations follow the goal-conditioned convention
+on ``sma.Wire``, or, with ``port=``, on the device's wire through
+``sma.Daq``. Observations follow the goal-conditioned convention
 (``observation``, ``achieved_goal``, ``desired_goal``) so that hindsight
 relabelling works, and ``compute_reward`` is vectorized.
 
@@ -22,7 +24,7 @@ try:
 except ImportError as e:  # pragma: no cover
     raise ImportError("sma.env needs gymnasium: pip install 'sma[gym]'") from e
 
-from ._sma import Wire
+from ._sma import Daq, DeviceError, Wire
 
 
 class WireEnv(gym.Env):
@@ -37,21 +39,58 @@ class WireEnv(gym.Env):
       martensite or cooled from austenite) and a random goal in 0.1-3.2 %.
 
     Keyword arguments beyond these are ``sma config`` keys for the wire.
+
+    **On a device** (``port="/dev/ttyACM0"``, ``baud=115200``): the same
+    spaces, rewards and episode ends, but each step holds the voltage on the
+    device (``sma.Daq.hold``) and observes its sensors. The action space's
+    high end is the device's ``max_voltage_v`` limit in force, if it is
+    below the configuration's supply; the device enforces its own limits
+    (over-temperature cutoff, watchdog) whatever the agent does, and a
+    latched fault ends the run with ``sma.DeviceError``. ``reset`` cannot
+    place a real wire at a random strain: it sets 0 V and holds it, one
+    action period at a time, until the temperature changes by less than
+    0.1 °C over a period (the wire has cooled to its coolant; fully
+    martensitic) or ``cool_s`` device seconds have passed, then draws a
+    random goal; the episode starts on the heating branch
+    (``info["initial_branch"] == "heating"``, ``info["cooled_s"]`` says how
+    long it waited). A latched fault found at ``reset`` is a
+    ``sma.DeviceError``: check the rig, then ``env.unwrapped.daq.clear_fault()``.
+    ``close()`` (and garbage collection) sets 0 V and frees the port. The
+    keyword arguments (``sma config`` keys) give the sensor calibration and
+    wire length sent to the device, as ``sma.Daq(config=...)`` does.
     """
 
     metadata = {"render_modes": []}
 
-    def __init__(self, tolerance: float = 0.0005, hold_s: float = 15.0, max_actions: int = 30, **params: float):
+    def __init__(
+        self,
+        tolerance: float = 0.0005,
+        hold_s: float = 15.0,
+        max_actions: int = 30,
+        port: str | None = None,
+        baud: int = 115200,
+        cool_s: float = 600.0,
+        **params: float,
+    ):
         if not tolerance > 0:
             raise ValueError(f"tolerance must be positive, not {tolerance}")
         if not hold_s > 0:
             raise ValueError(f"hold_s must be positive, not {hold_s}")
+        if not cool_s >= 0:
+            raise ValueError(f"cool_s must be at least 0, not {cool_s}")
         self._params = params
         self._wire = Wire(**params)
         self.tolerance = float(tolerance)
         self.hold_s = float(hold_s)
         self.max_actions = int(max_actions)
+        self.cool_s = float(cool_s)
         self.max_voltage_v = dict(self._wire.config())["supply.max_voltage_v"]
+        #: The device (``sma.Daq``) with ``port=``, else ``None``.
+        self.daq = None
+        if port is not None:
+            self.daq = Daq(port, baud=baud, config=params or None)
+            limit = self.daq.hello()["limits"]["max_voltage_v"]
+            self.max_voltage_v = min(self.max_voltage_v, limit)
         self.action_space = spaces.Box(0.0, self.max_voltage_v, shape=(1,), dtype=np.float32)
         goal = spaces.Box(-0.01, 0.05, shape=(1,), dtype=np.float32)
         self.observation_space = spaces.Dict(
@@ -82,6 +121,8 @@ class WireEnv(gym.Env):
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
+        if self.daq is not None:
+            return self._reset_device()
         self._wire = Wire(**self._params)
         initial = float(self.np_random.uniform(0.001, 0.032))
         branch = "heating" if self.np_random.integers(2) == 0 else "cooling"
@@ -90,12 +131,37 @@ class WireEnv(gym.Env):
         self._steps = 0
         return self._obs(state), {"initial_branch": branch}
 
+    def _reset_device(self):
+        state = self.daq.read_sample()
+        if state.faults:
+            raise DeviceError(
+                f"{self.daq.port}: the device has a latched fault ({', '.join(state.faults)}); "
+                "check the rig, then env.unwrapped.daq.clear_fault()"
+            )
+        state = self.daq.hold(0.0, self.hold_s)
+        waited = self.hold_s
+        while waited < self.cool_s:
+            before = state.temperature_c
+            state = self.daq.hold(0.0, self.hold_s)
+            waited += self.hold_s
+            if abs(state.temperature_c - before) < 0.1:
+                break
+        self._goal = float(self.np_random.uniform(0.001, 0.032))
+        self._steps = 0
+        return self._obs(state), {"initial_branch": "heating", "cooled_s": waited}
+
     def step(self, action):
         v = float(np.clip(np.asarray(action, dtype=np.float64).reshape(-1)[0], 0.0, self.max_voltage_v))
-        state = self._wire.hold(v, self.hold_s)
+        state = (self.daq or self._wire).hold(v, self.hold_s)
         self._steps += 1
         obs = self._obs(state)
         reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"]))
         terminated = reward == 0.0
         truncated = not terminated and self._steps >= self.max_actions
         return obs, reward, terminated, truncated, {"voltage_v": v, "temperature_c": state.temperature_c}
+
+    def close(self):
+        """On a device: 0 V, and the port is freed."""
+        if self.daq is not None:
+            self.daq.close()
+        super().close()
