@@ -21,7 +21,7 @@ use sma_daq::driver::{Daq, DaqError, FAULT_FLAGS};
 use sma_daq::protocol::{Limits, Request, Response, Sample};
 
 use crate::config::config_arg;
-use crate::daq_link::{Fail, Link, SendErr, Watch};
+use crate::daq_link::{Fail, Link, SendErr, Watch, stop_stream};
 use crate::daq_stream::PyStream;
 use crate::daq_types::{
     PySample, fault_names, info_dict, limits_dict, policy_image, seconds, table_dict, wide,
@@ -135,7 +135,7 @@ impl PyDaq {
                 ..
             } = &mut link;
             let streamed = match stream.take() {
-                Some(_) => runtime.block_on(daq.stop_stream()),
+                Some(_) => runtime.block_on(stop_stream(daq)),
                 None => Ok(()),
             };
             let zero = runtime.block_on(daq.request(&Request::Stop)).map(|_| ());
@@ -438,7 +438,7 @@ impl PyDaq {
             );
             // 0 V and the device idle, whatever happened (as `sma run`).
             if rate_hz.is_some() {
-                let _ = w.run(runtime, daq.stop_stream());
+                let _ = w.run(runtime, stop_stream(daq));
             }
             let stopped = w.run(runtime, daq.request(&Request::Stop));
             let report = report?;

@@ -33,6 +33,18 @@ impl From<DaqError> for Fail {
     }
 }
 
+/// Stops the device's stream and drops the samples it sent before (they
+/// all came in ahead of the `Ack`), so that no later call sees them.
+pub(crate) async fn stop_stream(daq: &mut Daq) -> Result<(), DaqError> {
+    daq.stop_stream().await?;
+    let timeout = daq.timeout;
+    // With no time to wait, `next_sample` only hands over what is queued.
+    daq.timeout = Duration::ZERO;
+    while let Ok(Some(_)) = daq.next_sample().await {}
+    daq.timeout = timeout;
+    Ok(())
+}
+
 /// An open connection.
 pub(crate) struct Link {
     pub(crate) runtime: tokio::runtime::Runtime,
@@ -55,7 +67,7 @@ impl Link {
             ..
         } = self;
         if stream.take().is_some() {
-            let _ = runtime.block_on(daq.stop_stream());
+            let _ = runtime.block_on(stop_stream(daq));
         }
         let _ = runtime.block_on(daq.request(&Request::Stop));
     }

@@ -8,7 +8,7 @@ use sma_daq::driver::{Daq, DaqError};
 use sma_daq::protocol::{Frame, Request, Sample, status};
 
 use crate::daq::PyDaq;
-use crate::daq_link::{Fail, Link};
+use crate::daq_link::{Fail, Link, stop_stream};
 use crate::daq_types::{PySample, fault_names};
 
 /// Samples streamed by a DAQ device, as `Daq.stream(rate_hz)` started them.
@@ -46,7 +46,7 @@ impl PyStream {
                 return Ok(());
             }
             l.stream = None;
-            Ok(w.run(&l.runtime, l.daq.stop_stream())?)
+            Ok(w.run(&l.runtime, stop_stream(&mut l.daq))?)
         })? {
             // A closed Daq stopped its stream.
             Ok(()) | Err(Fail::Closed) => Ok(()),

@@ -1,0 +1,399 @@
+"""sma.Daq and the Gymnasium environment with port=, against a real
+`sma virtual-daq` process on a real pseudo-terminal.
+
+Every test starts its own device at 1000 × real time (a 15 s hold takes
+15 ms), so that limits, faults and tables never leak from one test into
+another. Waits are on events (a line the device prints, a thread's event,
+an exception), never on the clock; durations are compared in device time.
+"""
+
+import gc
+import json
+import math
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import sma
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY_POLICY = ROOT / "crates/sma-rl/tests/data/tiny-policy.json"
+
+
+@pytest.fixture(scope="module")
+def sma_bin():
+    path = os.environ.get("SMA_BIN")
+    if not path:
+        pytest.skip("SMA_BIN is not set: these tests run `sma virtual-daq` (scripts/test.sh sets SMA_BIN)")
+    if not os.access(path, os.X_OK):
+        pytest.fail(f"SMA_BIN={path} is not an executable sma binary")
+    return path
+
+
+class VirtualDaq:
+    """`sma virtual-daq` as a child process: its port from the `device: PATH`
+    line it prints first, its standard error collected line by line."""
+
+    def __init__(self, sma_bin, time_scale=1000):
+        self.proc = subprocess.Popen(
+            [sma_bin, "virtual-daq", "--time-scale", str(time_scale)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        first = self.proc.stdout.readline()
+        if not first.startswith("device: "):
+            self.proc.kill()
+            raise AssertionError(f"virtual-daq said {first!r}; stderr: {self.proc.stderr.read()}")
+        self.port = first.strip().removeprefix("device: ")
+        self.lines = queue.Queue()
+        threading.Thread(target=self._collect, daemon=True).start()
+
+    def _collect(self):
+        for line in self.proc.stderr:
+            self.lines.put(line.strip())
+
+    def wait_for(self, text, timeout=30.0):
+        """The next line of standard error containing `text` (generous timeout: a hang fails, a slow machine does not)."""
+        while True:
+            line = self.lines.get(timeout=timeout)
+            if text in line:
+                return line
+
+    def kill(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait()
+
+
+@pytest.fixture
+def device(sma_bin):
+    dev = VirtualDaq(sma_bin)
+    yield dev
+    dev.kill()
+
+
+def test_hello_read_sample_and_hold_are_sane(device):
+    with sma.Daq(device.port) as d:
+        info = d.hello()
+        assert info["protocol_version"] == 2
+        assert info["board"] == "sma-virtual" and info["simulated"]
+        assert {"hold", "stream", "policy_table"} <= set(info["capabilities"])
+        assert info["time_scale"] == 1000.0
+        assert info["limits"] == {"max_voltage_v": 2.8, "max_temperature_c": 120.0, "watchdog_ms": 1000}
+        assert info["ceilings"]["max_temperature_c"] == 150.0
+        assert info["port"] == d.port == device.port
+
+        cold = d.read_sample()
+        assert cold.voltage_v == 0.0 and not cold.faults and cold.index is None
+        assert 15.0 < cold.temperature_c < 30.0
+        assert abs(cold.strain_pct) < 0.05 and cold.strain_pct == pytest.approx(cold.strain * 100)
+        assert cold.length_mm == pytest.approx(130.0, abs=0.1)
+
+        hot = d.hold(2.8, 30.0)
+        assert hot.voltage_v == 2.8 and not hot.holding and not hot.clamped
+        assert hot.t_s - cold.t_s >= 30.0  # device time: the hold ran its whole duration
+        assert hot.temperature_c > 70.0 and hot.strain_pct > 3.0
+        assert hot.length_mm == pytest.approx(130.0 * (1 - hot.strain))
+        assert hot.contraction_mm == pytest.approx(130.0 * hot.strain, rel=1e-3)
+        # After a hold its voltage stays applied, until the next command.
+        assert d.read_sample().voltage_v == 2.8
+
+        cooled = d.hold(0.0, 120.0)
+        assert cooled.voltage_v == 0.0
+        assert cooled.temperature_c < hot.temperature_c - 20.0 and cooled.strain_pct < 0.5
+
+        row = cooled.to_dict()
+        # The fields of the MCAP logs' /sma/samples, and the flags by name.
+        assert {"t_s", "voltage_v", "temperature_c", "strain_pct", "length_mm"} <= set(row)
+        assert row["strain_pct"] == pytest.approx(cooled.strain_pct)
+        assert {"watchdog", "over_temperature", "clamped", "streaming", "holding", "running"} <= set(row)
+        assert "Sample(t_s=" in repr(cooled)
+    assert d.closed and "closed" in repr(d)
+
+
+def test_bad_arguments_are_config_errors_naming_the_value(device, tmp_path):
+    with pytest.raises(sma.ConfigError, match="timeout_s = 0"):
+        sma.Daq(device.port, timeout_s=0)
+    with pytest.raises(sma.DeviceError, match="/nonexistent/tty"):
+        sma.Daq("/nonexistent/tty")
+    with sma.Daq(device.port) as d:
+        with pytest.raises(sma.ConfigError, match=r"duration_s = -1"):
+            d.hold(1.0, -1.0)
+        with pytest.raises(sma.ConfigError, match="voltage_v = NaN"):
+            d.hold(math.nan, 1.0)
+        with pytest.raises(sma.ConfigError, match="rate_hz = 5000"):
+            d.stream(5000.0)
+        with pytest.raises(sma.ConfigError, match="goal_pct = 9"):
+            d.run(9.0)
+        with pytest.raises(FileNotFoundError):
+            d.flash(tmp_path / "no-such-policy.json")
+        assert d.read_sample().voltage_v == 0.0
+
+
+def test_a_hold_above_the_device_limit_is_refused(device):
+    with sma.Daq(device.port) as d:
+        with pytest.raises(sma.ConfigError, match=r"voltage_v = 3\.5: outside 0 … 2\.8 V") as e:
+            d.hold(3.5, 1.0)
+        assert isinstance(e.value, ValueError) and device.port in str(e.value)
+        with pytest.raises(sma.ConfigError, match="voltage_v = -0.5"):
+            d.hold(-0.5, 1.0)
+        # The limit in force is the device's: lowered, it refuses more.
+        assert d.set_limits(max_voltage_v=1.5)["max_voltage_v"] == 1.5
+        with pytest.raises(sma.ConfigError, match=r"voltage_v = 2: outside 0 … 1\.5 V"):
+            d.hold(2.0, 1.0)
+        # Nothing was sent: the wire is still at 0 V.
+        assert d.read_sample().voltage_v == 0.0
+        assert d.hold(1.5, 1.0).voltage_v == 1.5
+        # A limit above the board's hard ceiling is refused by the device,
+        # named, and leaves the limits as they were.
+        with pytest.raises(sma.ConfigError, match="max_voltage_v = 5.*ceiling"):
+            d.set_limits(max_voltage_v=5.0)
+        assert d.hello()["limits"]["max_voltage_v"] == 1.5
+
+
+def test_stream_yields_increasing_times_and_stops(device):
+    with sma.Daq(device.port) as d:
+        # 10 Hz of device time is 10,000 samples a second at 1000 × real time
+        # (the virtual link carries 20,000): the host misses some, the
+        # counter says which.
+        s = d.stream(10.0)
+        assert s.rate_hz == 10.0
+        got = [next(s) for _ in range(30)]
+        assert all(x.streaming for x in got)
+        t = np.array([x.t_s for x in got])
+        i = np.array([x.index for x in got])
+        assert i[0] == 0 and np.all(np.diff(i) >= 1)
+        assert np.all(np.diff(t) > 0)
+        # One sample per 1/rate of device time; a gap in the counter is a gap in time.
+        assert np.allclose(np.diff(t), 0.1 * np.diff(i), atol=2e-6)
+        # A hold while streaming: the stream goes on, in device-time order.
+        end = d.hold(1.0, 1.0)
+        after = [next(s) for _ in range(150)]
+        assert all(b.t_s > a.t_s for a, b in zip(got[-1:] + after, after))
+        assert any(x.t_s > end.t_s for x in after)
+        s.close()
+        assert list(s) == [] and not d.read_sample().streaming
+
+        # Garbage collection stops it too.
+        s = d.stream(10.0)
+        next(s)
+        del s
+        gc.collect()
+        assert not d.read_sample().streaming
+
+        # A new stream ends the old iterator; closing the Daq ends the new one.
+        old = d.stream(10.0)
+        new = d.stream(10.0)
+        assert list(old) == []
+        assert next(new).index == 0
+        with d.stream(20.0) as s:
+            next(s)
+        assert not d.read_sample().streaming
+        last = d.stream(20.0)
+    assert list(last) == []
+
+
+def test_flash_and_run_reach_a_goal_on_the_device(device, tmp_path):
+    with sma.Daq(device.port) as d:
+        assert d.table() is None
+        with pytest.raises(sma.DeviceError, match="no policy table"):
+            d.run(2.0)
+        table = d.flash(str(TINY_POLICY))
+        assert table["slot"] == "A" and table["generation"] == 1
+        assert table["tolerance_pct"] == pytest.approx(1.0) and table["hold_s"] == 15.0
+        assert d.table() == table
+
+        r = d.run(2.0, rate_hz=10.0)
+        assert r["reached"], r
+        assert r["tolerance_pct"] == pytest.approx(1.0)  # the table's, by default
+        assert abs(r["error_pct"]) <= r["tolerance_pct"]
+        assert r["final_pct"] == pytest.approx(r["sample"].strain_pct)
+        assert 1 <= r["actions"] <= 50 and r["table"] == table
+        samples = r["samples"]
+        assert len(samples) >= 10 and all(b.t_s > a.t_s for a, b in zip(samples, samples[1:]))
+        # As `sma run`: the device is left idle at 0 V.
+        after = d.read_sample()
+        assert after.voltage_v == 0.0 and not after.running and not after.streaming
+
+        # A sma.Policy object goes the same way, into the other slot.
+        policy = sma.Policy.load(str(TINY_POLICY))
+        table = d.flash(policy)
+        assert table["slot"] == "B" and table["generation"] == 2
+        r = d.run(0.5, tolerance_pct=1.0, max_actions=20)
+        assert r["reached"] and r["samples"] == [] and r["actions"] <= 20
+
+        bad = tmp_path / "bad.json"
+        bad.write_text("{not a policy")
+        with pytest.raises(sma.PolicyError):
+            d.flash(bad)
+        assert d.table()["generation"] == 2
+
+
+def test_the_gym_environment_runs_an_episode_on_the_device(device):
+    gym = pytest.importorskip("gymnasium")
+    # Limits last until the device resets: the environment must keep to them.
+    with sma.Daq(device.port) as d:
+        d.set_limits(max_voltage_v=2.0)
+    env = gym.make("sma/Wire-v0", port=device.port, max_actions=6, tolerance=0.002)
+    try:
+        wire = env.unwrapped
+        assert wire.daq is not None and wire.max_voltage_v == 2.0
+        assert env.action_space.high[0] == np.float32(2.0)
+        first, info = env.reset(seed=4)
+        obs = first
+        assert info["initial_branch"] == "heating" and info["cooled_s"] >= wire.hold_s
+        assert env.observation_space.contains(obs)
+        assert abs(obs["achieved_goal"][0]) < 0.001  # cooled: martensite
+        steps, done = 0, False
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(np.array([2.8], np.float32))
+            steps += 1
+            assert env.observation_space.contains(obs) and reward in (0.0, -1.0)
+            assert info["voltage_v"] == 2.0  # clipped to the device's limit
+            done = terminated or truncated
+        assert steps <= 6
+        assert obs["observation"][2] == np.float32(1.0)  # 2.0 V of 2.0 V
+        assert obs["achieved_goal"][0] > first["achieved_goal"][0] + 0.001  # the wire did contract
+        obs, info = env.reset(seed=5)  # back to 0 V and cool
+        assert obs["observation"][2] == 0.0
+    finally:
+        env.close()
+    assert wire.daq.closed
+    with sma.Daq(device.port) as d:
+        assert d.read_sample().voltage_v == 0.0
+
+
+def test_the_simulated_environment_is_unchanged():
+    gym = pytest.importorskip("gymnasium")
+    env = gym.make("sma/Wire-v0")
+    assert env.unwrapped.daq is None
+    obs, info = env.reset(seed=0)
+    assert info["initial_branch"] in ("heating", "cooling") and "cooled_s" not in info
+    env.close()
+
+
+def test_a_device_killed_mid_hold_is_a_device_error_not_a_hang(device):
+    started = threading.Event()
+
+    def kill_during_the_hold():
+        started.wait()
+        device.proc.kill()
+
+    killer = threading.Thread(target=kill_during_the_hold)
+    killer.start()
+    # The hold would take an hour of device time (3.6 s): the kill, which
+    # can only happen while the hold has released the GIL, ends it. `with`
+    # does not hide the hold's DeviceError behind its failing close.
+    from_the_hold = []
+    with pytest.raises(sma.DeviceError, match=device.port) as e:
+        with sma.Daq(device.port) as d:
+            d.hold(0.0, 1.0)
+            started.set()
+            try:
+                d.hold(1.0, 3600.0)
+            except sma.DeviceError as raised:
+                from_the_hold.append(raised)
+                raise
+    killer.join()
+    assert from_the_hold == [e.value] and isinstance(e.value, OSError)
+
+
+def test_close_leaves_the_wire_at_zero_volts(device):
+    d = sma.Daq(device.port)
+    # A 5 s watchdog, so that the 0 V read back is close()'s, not the watchdog's
+    # (which would latch its flag).
+    d.set_limits(watchdog_ms=5000)
+    d.hold(2.0, 15.0)
+    assert d.read_sample().voltage_v == 2.0
+    d.close()
+    d.close()  # again: nothing to do
+    with pytest.raises(sma.DeviceError, match="closed"):
+        d.read_sample()
+    with sma.Daq(device.port) as second:
+        s = second.read_sample()
+        assert s.voltage_v == 0.0 and not s.watchdog and not s.holding
+        second.hold(2.0, 15.0)
+        s2 = second.stream(10.0)
+        next(s2)
+    # The same after `with`, streaming, and after garbage collection.
+    third = sma.Daq(device.port)
+    s = third.read_sample()
+    assert s.voltage_v == 0.0 and not s.streaming and not s.watchdog
+    third.hold(2.0, 15.0)
+    del third
+    gc.collect()
+    with sma.Daq(device.port) as fourth:
+        s = fourth.read_sample()
+        assert s.voltage_v == 0.0 and not s.watchdog
+
+
+def test_a_latched_fault_is_named_and_cleared_only_when_asked(device):
+    with sma.Daq(device.port) as d:
+        d.set_limits(watchdog_ms=20)
+        d.hold(1.0, 0.0)
+        # Say nothing: the device trips its watchdog and says so.
+        device.wait_for("watchdog")
+        s = d.read_sample()
+        assert s.watchdog and s.faults == ["watchdog"] and s.voltage_v == 0.0
+        with pytest.raises(sma.DeviceError, match="latched.*clear_fault"):
+            d.hold(1.0, 1.0)
+        d.set_limits(watchdog_ms=1000)
+        assert d.clear_fault() == ["watchdog"]
+        assert d.hold(1.0, 1.0).voltage_v == 1.0
+        assert d.clear_fault() == []
+
+
+CTRL_C_CHILD = r"""
+import json, os, signal, sys, threading
+import sma
+
+d = sma.Daq(sys.argv[1])
+t0 = d.read_sample().t_s
+started = threading.Event()
+counted = []
+
+def worker():
+    # Python work that can only run while the hold has released the GIL,
+    # then Ctrl-C.
+    started.wait()
+    for i in range(100_000):
+        counted.append(i)
+    os.kill(os.getpid(), signal.SIGINT)
+
+threading.Thread(target=worker).start()
+try:
+    started.set()
+    d.hold(1.5, 3600.0)
+    outcome = "the hold ended by itself"
+except KeyboardInterrupt:
+    outcome = "KeyboardInterrupt"
+s = d.read_sample()
+print(json.dumps({"outcome": outcome, "counted": len(counted), "voltage_v": s.voltage_v,
+                  "holding": s.holding, "device_s": s.t_s - t0}))
+d.close()
+"""
+
+
+def test_ctrl_c_during_a_long_hold_stops_at_zero_volts_and_other_threads_run(device, tmp_path):
+    # In a child interpreter, with a real SIGINT: a KeyboardInterrupt in
+    # pytest's own process would end the whole session.
+    script = tmp_path / "ctrl_c.py"
+    script.write_text(CTRL_C_CHILD)
+    out = subprocess.run(
+        [sys.executable, str(script), device.port], capture_output=True, text=True, timeout=600
+    )
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout)
+    assert r["outcome"] == "KeyboardInterrupt", r
+    assert r["counted"] == 100_000
+    assert r["voltage_v"] == 0.0 and not r["holding"]
+    # The hour-long hold was cut short (device time).
+    assert r["device_s"] < 3600.0, r
