@@ -262,8 +262,11 @@ def test_the_gym_environment_runs_an_episode_on_the_device(device):
         assert steps <= 6
         assert obs["observation"][2] == np.float32(1.0)  # 2.0 V of 2.0 V
         assert obs["achieved_goal"][0] > first["achieved_goal"][0] + 0.001  # the wire did contract
-        obs, info = env.reset(seed=5)  # back to 0 V and cool
+        hot = obs["observation"][1] * 100.0
+        assert hot > 40.0
+        obs, info = env.reset(seed=5)  # back to 0 V, and cooled
         assert obs["observation"][2] == 0.0
+        assert obs["observation"][1] * 100.0 < 25.0 and abs(obs["achieved_goal"][0]) < 0.001
     finally:
         env.close()
     assert wire.daq.closed

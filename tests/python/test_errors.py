@@ -32,7 +32,7 @@ def test_the_hierarchy():
         # Exceptions pickle by reference to their class: it must be importable.
         e = pickle.loads(pickle.dumps(cls("a message")))
         assert type(e) is cls and str(e) == "a message"
-    # DeviceError (reserved for device I/O) is an OSError with its fields.
+    # DeviceError (a DAQ device: tests/python/test_daq.py) is an OSError with its fields.
     e = sma.DeviceError(5, "no reply", "/dev/ttyUSB0")
     assert e.errno == 5 and e.filename == "/dev/ttyUSB0"
 

@@ -48,9 +48,10 @@ class WireEnv(gym.Env):
     (over-temperature cutoff, watchdog) whatever the agent does, and a
     latched fault ends the run with ``sma.DeviceError``. ``reset`` cannot
     place a real wire at a random strain: it sets 0 V and holds it, one
-    action period at a time, until the temperature changes by less than
-    0.1 °C over a period (the wire has cooled to its coolant; fully
-    martensitic) or ``cool_s`` device seconds have passed, then draws a
+    action period at a time, until the temperature falls by less than
+    0.5 °C over a period (the wire has cooled to its coolant and is
+    martensitic; 0.5 °C is above a thermocouple's noise) or ``cool_s``
+    device seconds have passed, then draws a
     random goal; the episode starts on the heating branch
     (``info["initial_branch"] == "heating"``, ``info["cooled_s"]`` says how
     long it waited). A latched fault found at ``reset`` is a
@@ -144,7 +145,8 @@ class WireEnv(gym.Env):
             before = state.temperature_c
             state = self.daq.hold(0.0, self.hold_s)
             waited += self.hold_s
-            if abs(state.temperature_c - before) < 0.1:
+            # No longer falling (by more than sensor noise): cooled.
+            if state.temperature_c > before - 0.5:
                 break
         self._goal = float(self.np_random.uniform(0.001, 0.032))
         self._steps = 0
