@@ -8,7 +8,7 @@
 //! └── DeviceError(SmaError, OSError)    a DAQ device: no reply, refused, gone, a latched fault
 //! ```
 //!
-//! [`daq_error`] sorts the driver's errors: a limit the device refused
+//! `daq_error` sorts the driver's errors: a limit the device refused
 //! (above its hard ceiling) is a `ConfigError`, everything else about the
 //! device (it cannot be opened, does not answer, refuses a request, went
 //! away, has a latched fault) a `DeviceError` whose message names the port
@@ -160,10 +160,18 @@ pub(crate) fn daq_error(e: sma_daq::driver::DaqError) -> PyErr {
         E::Io { port, source } => match source.raw_os_error() {
             // As OSError(errno, strerror, filename): `errno` is set and the
             // message reads `[Errno 5] ...: '/dev/pts/3'`.
-            Some(errno) => Python::attach(|py| match Class::Device.type_object(py) {
-                Ok(t) => PyErr::from_type(t, (errno, source.to_string(), port.clone())),
-                Err(err) => err,
-            }),
+            Some(errno) => {
+                // Python prints the errno itself.
+                let text = source.to_string();
+                let reason = text
+                    .strip_suffix(&format!(" (os error {errno})"))
+                    .unwrap_or(&text)
+                    .to_string();
+                Python::attach(|py| match Class::Device.type_object(py) {
+                    Ok(t) => PyErr::from_type(t, (errno, reason, port.clone())),
+                    Err(err) => err,
+                })
+            }
             None => device_error(e.to_string()),
         },
         E::Refused {
