@@ -24,7 +24,7 @@ import pytest
 import sma
 
 ROOT = Path(__file__).resolve().parents[2]
-TINY_POLICY = ROOT / "crates/sma-rl/tests/data/tiny-policy.json"
+TINY_POLICY = ROOT / "crates/sma-policy/tests/data/tiny-policy.json"
 
 
 @pytest.fixture(scope="module")
@@ -176,9 +176,15 @@ def test_stream_yields_increasing_times_and_stops(device):
         assert np.allclose(np.diff(t), 0.1 * np.diff(i), atol=2e-6)
         # A hold while streaming: the stream goes on, in device-time order.
         end = d.hold(1.0, 1.0)
-        after = [next(s) for _ in range(150)]
+        # Samples queued during the hold come first; wait for one after it
+        # (bounded only against a stream that never gets there).
+        after = []
+        for x in s:
+            after.append(x)
+            if x.t_s > end.t_s or len(after) >= 200_000:
+                break
         assert all(b.t_s > a.t_s for a, b in zip(got[-1:] + after, after))
-        assert any(x.t_s > end.t_s for x in after)
+        assert after[-1].t_s > end.t_s, "the stream goes on after the hold"
         s.close()
         assert list(s) == [] and not d.read_sample().streaming
 
@@ -400,3 +406,25 @@ def test_ctrl_c_during_a_long_hold_stops_at_zero_volts_and_other_threads_run(dev
     assert r["voltage_v"] == 0.0 and not r["holding"]
     # The hour-long hold was cut short (device time).
     assert r["device_s"] < 3600.0, r
+
+
+def test_learn_and_evaluate_run_on_a_device(device, tmp_path):
+    # The session layer of `sma learn --port` and `sma test --port`, from Python.
+    p = sma.learn(port=device.port, episodes=3, seed=4)
+    p.save(tmp_path / "device.json")
+    meta = json.loads((tmp_path / "device.json").read_text())["metadata"]
+    assert meta["episodes"] == 3 and meta["plant_actions"] > 0
+    r = sma.evaluate(p, port=device.port, cases=2, seed=5)
+    assert len(r["cases"]) == 2
+    assert all(c["actions"] >= 0 for c in r["cases"])
+    # The device was left at 0 V by both.
+    with sma.Daq(device.port) as d:
+        assert d.read_sample().voltage_v == 0.0
+
+
+def test_learn_on_a_port_that_is_not_there_is_a_device_error(tmp_path):
+    missing = str(tmp_path / "no-such-port")
+    with pytest.raises(sma.DeviceError, match="no-such-port"):
+        sma.learn(port=missing, episodes=1)
+    with pytest.raises(sma.ConfigError, match=r"^episodes 0: must be at least 1"):
+        sma.learn(port=missing, episodes=0)

@@ -245,13 +245,13 @@ pub(crate) fn table_dict<'py>(py: Python<'py>, t: &TableInfo) -> PyResult<Bound<
 /// A missing file is `FileNotFoundError`, one that is not a usable policy
 /// `sma.PolicyError`.
 pub(crate) fn policy_image(policy: &Bound<'_, PyAny>) -> PyResult<Vec<u8>> {
-    use sma_rl::image::{self, Image};
+    use sma_policy::image::{self, Image};
+    // The encoder checks the table as the device will (sma_policy::layout).
+    let encode = |p: &sma_policy::Policy, what: &str| {
+        image::encode(p).map_err(|e| policy_error(format!("{what}: no binary table: {e}")))
+    };
     let bytes = if let Ok(p) = policy.cast::<PyPolicy>() {
-        let p = &p.get().inner;
-        if !p.as_ref().is_consistent() {
-            return Err(policy_error("the policy's table does not match its grids"));
-        }
-        image::encode(p)
+        encode(&p.get().inner, "the policy")?
     } else {
         let path: std::path::PathBuf = policy.extract().map_err(|_| {
             pyo3::exceptions::PyTypeError::new_err(
@@ -262,14 +262,8 @@ pub(crate) fn policy_image(policy: &Bound<'_, PyAny>) -> PyResult<Vec<u8>> {
         if raw.starts_with(&image::MAGIC) {
             raw
         } else {
-            let p = sma_rl::policy::Policy::load(&path).map_err(policy_file_error)?;
-            if !p.as_ref().is_consistent() {
-                return Err(policy_error(format!(
-                    "policy {}: the table does not match its grids",
-                    path.display()
-                )));
-            }
-            image::encode(&p)
+            let p = sma_policy::Policy::load(&path).map_err(policy_file_error)?;
+            encode(&p, &format!("policy {}", path.display()))?
         }
     };
     Image::parse(&bytes)

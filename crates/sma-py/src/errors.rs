@@ -201,17 +201,6 @@ pub(crate) fn param_error(e: sma_model::ParamError) -> PyErr {
     config_error(e.to_string())
 }
 
-/// A refused goal range or list, naming the argument (`goals_pct`,
-/// `initial_pct`).
-pub(crate) fn goal_error(e: sma_rl::goals::GoalError) -> PyErr {
-    match &e {
-        sma_rl::goals::GoalError::Unreachable { list, .. } => {
-            config_error(format!("{list}_pct: {e}"))
-        }
-        _ => config_error(e.to_string()),
-    }
-}
-
 /// A policy file that could not be read, written or used: the file's own
 /// I/O errors as the builtin `OSError` family, everything about its content
 /// (including a file too large to be a policy) as `sma.PolicyError`.

@@ -117,11 +117,15 @@ class Policy:
 def default_config() -> list[tuple[str, float]]: ...
 def learn(
     config: dict[str, float] | str | PathLike[str] | None = None,
-    episodes: int = 1_000_000,
+    episodes: int | None = None,
     tolerance_pct: float = 0.05,
     goals_pct: list[float] | None = None,
     seed: int = 1,
     max_actions: int = 30,
+    hold_s: float = 15.0,
+    init: str | PathLike[str] | None = None,
+    port: str | None = None,
+    baud: int = 115_200,
 ) -> Policy: ...
 def evaluate(
     policy: Policy,
@@ -129,10 +133,12 @@ def evaluate(
     initial_pct: list[float] | None = None,
     branch: Literal["heating", "cooling", "both"] = "both",
     tolerance_pct: float | None = None,
-    cases: int = 500,
+    cases: int | None = None,
     seed: int = 2,
     config: dict[str, float] | str | PathLike[str] | None = None,
     max_actions: int = 30,
+    port: str | None = None,
+    baud: int = 115_200,
 ) -> dict[str, Any]: ...
 
 class Sample:
