@@ -40,4 +40,4 @@ pub use presets::RigPreset;
 pub use rng::Rng;
 pub use tanh::{TanhHysteresis, TanhParams};
 pub use thermal::ThermalModel;
-pub use wire::{HoldSamples, Wire, WireParams, WireState};
+pub use wire::{HoldSamples, ReachError, Wire, WireParams, WireState};

@@ -111,6 +111,47 @@ pub struct WireState {
     pub length_m: f64,
 }
 
+/// Why [`Wire::reach`] did not bring the wire to a strain.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum ReachError {
+    /// The branch does not reach the strain between the coldest coolant
+    /// and the steady state at the supply limit.
+    Unreachable {
+        /// The strain asked for, fraction.
+        strain: f64,
+        /// The branch: heating (true) or cooling.
+        heating: bool,
+        /// Lowest strain the branch reaches, fraction.
+        low: f64,
+        /// Highest, fraction.
+        high: f64,
+    },
+    /// A voltage or duration was refused.
+    Param(ParamError),
+}
+
+impl core::fmt::Display for ReachError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ReachError::Unreachable {
+                strain,
+                heating,
+                low,
+                high,
+            } => write!(
+                f,
+                "strain {strain} is outside what the {} branch reaches ({low:.5}–{high:.5})",
+                if *heating { "heating" } else { "cooling" }
+            ),
+            ReachError::Param(e) => e.fmt(f),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for ReachError {}
+
 /// A wire on its rig: thermal model plus hysteresis, and optionally the
 /// non-idealities of a real wire ([`PhysicsParams`], see
 /// [`physics`](crate::physics)).
@@ -377,6 +418,60 @@ impl<H: Hysteresis> Wire<H> {
             .unwrap_or(0.0)
             .min(max_voltage_v);
         Ok(self.state())
+    }
+
+    /// Brings the wire to `strain` along a major branch, the way a rig
+    /// prepares an initial state: fully martensitic at the coldest coolant
+    /// and heated (`heating`), or fully austenitic at the steady state of
+    /// `max_voltage_v` and cooled, then held for `hold_s` where the branch
+    /// reaches `strain`. On the thesis' model that is one exact hold of the
+    /// voltage whose steady state it is; with `[physics]` effects the wire is
+    /// placed at the end of that hold ([`settle_at`](Self::settle_at)),
+    /// which would otherwise take many integration sub-steps.
+    ///
+    /// This is the one model-based way to a strain: the simulated plant's
+    /// initial states and Python's `Wire.reach` both use it. (A device,
+    /// which the model only approximates, searches by measurement instead.)
+    pub fn reach(
+        &mut self,
+        heating: bool,
+        strain: f64,
+        max_voltage_v: f64,
+        hold_s: f64,
+    ) -> Result<WireState, ReachError> {
+        ThermalModel::check_hold(max_voltage_v, hold_s).map_err(ReachError::Param)?;
+        let (cold, hot) = self.temperature_span_c(max_voltage_v);
+        let (low, high) = self.branch_strain_range(heating, max_voltage_v);
+        if !(strain.is_finite() && strain >= low && strain <= high) {
+            return Err(ReachError::Unreachable {
+                strain,
+                heating,
+                low,
+                high,
+            });
+        }
+        let target_c = crate::temperature_for_strain(
+            |t| self.major_strain(heating, t),
+            strain,
+            cold,
+            hot,
+        );
+        if heating {
+            self.reset_martensite(cold);
+        } else {
+            self.reset_austenite(hot);
+        }
+        if self.physics.is_ideal() {
+            let v = self
+                .thermal
+                .voltage_for_steady_state(target_c)
+                .unwrap_or(0.0)
+                .min(max_voltage_v);
+            self.hold(v, hold_s).map_err(ReachError::Param)
+        } else {
+            self.settle_at(target_c, max_voltage_v, hold_s)
+                .map_err(ReachError::Param)
+        }
     }
 
     fn set_temperature(&mut self, temperature_c: f64) {

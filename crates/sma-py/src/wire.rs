@@ -2,7 +2,7 @@
 
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use sma_model::{Hysteresis, ModelConfig};
+use sma_model::ModelConfig;
 
 use crate::config::{config_from, config_items};
 use crate::errors::{config_error, param_error};
@@ -136,43 +136,14 @@ impl PyWire {
                 )));
             }
         };
-        let th = *self.inner.thermal();
+        // The one model-based way to a strain (sma_model::Wire::reach), with
+        // a minute's hold so that the wire has settled.
         let v_max = self.config.supply.max_voltage_v;
-        let (cold, hot) = (th.ambient_c, th.steady_state_c(v_max));
-        let lo = self
-            .config
-            .tanh
-            .major_heating_strain(cold)
-            .max(self.config.tanh.major_cooling_strain(cold));
-        let hi = self
-            .config
-            .tanh
-            .major_heating_strain(hot)
-            .min(self.config.tanh.major_cooling_strain(hot));
-        if !(strain.is_finite() && strain >= lo && strain <= hi) {
-            return Err(config_error(format!(
-                "strain {strain} is outside what the wire reaches ({lo:.5}–{hi:.5})"
-            )));
+        match self.inner.reach(heating, strain, v_max, 60.0) {
+            Ok(state) => Ok(state.into()),
+            Err(sma_model::ReachError::Param(e)) => Err(param_error(e)),
+            Err(e) => Err(config_error(e.to_string())),
         }
-        let h = self.inner.hysteresis();
-        let branch_at = |t: f64| {
-            if heating {
-                h.major_heating_strain(t)
-            } else {
-                h.major_cooling_strain(t)
-            }
-        };
-        let t = sma_model::temperature_for_strain(branch_at, strain, cold, hot);
-        if heating {
-            self.inner.reset_martensite(cold);
-        } else {
-            self.inner.reset_austenite(hot);
-        }
-        let v = th.voltage_for_steady_state(t).unwrap_or(0.0).min(v_max);
-        self.inner
-            .hold(v, 60.0)
-            .map(Into::into)
-            .map_err(param_error)
     }
 
     /// Full martensite at `temperature_c` (default: the coolant temperature).

@@ -3,6 +3,7 @@
 //! `sma-daq`. Learning code sees only this trait, never the model.
 
 use sma_model::{Hysteresis, ModelConfig, ParamError, Wire};
+use sma_model::wire::ReachError;
 
 use sma_model::Rng;
 
@@ -243,40 +244,14 @@ impl<H: Hysteresis> Plant for SimulatedPlant<H> {
     fn reach(&mut self, branch: Branch, strain: f64) -> Result<Observation, SimError> {
         let heating = branch == Branch::Heating;
         let v_max = self.config.supply.max_voltage_v;
-        let (cold, hot) = self.wire.temperature_span_c(v_max);
-        let (lo, hi) = self.wire.branch_strain_range(heating, v_max);
-        if !(strain.is_finite() && strain >= lo && strain <= hi) {
-            return Err(SimError::Unreachable { strain, branch });
-        }
-        let wire = &self.wire;
-        let target_c =
-            sma_model::temperature_for_strain(|t| wire.major_strain(heating, t), strain, cold, hot);
-        // The history: a long hold at the saturating voltage, then the hold
-        // that settles at the target temperature.
-        match branch {
-            Branch::Heating => self.wire.reset_martensite(cold),
-            Branch::Cooling => self.wire.reset_austenite(hot),
-        };
-        if self.wire.physics().is_ideal() {
-            // The thesis' model: one exact thermal step, as cheap as placing
-            // the wire, and the hold a rig would make.
-            let v = self
-                .wire
-                .thermal()
-                .voltage_for_steady_state(target_c)
-                .unwrap_or(0.0)
-                .min(v_max);
-            self.hold(v)?;
-        } else {
-            // With [physics] a hold is integrated in many sub-steps, and a
-            // hold from the reset would cost more than the episode: the wire
-            // is placed at the end of that hold instead, the steady state of
-            // the voltage that holds it at the target (at the phase it
-            // arrives in, so with phase-dependent resistance too).
-            self.wire
-                .settle_at(target_c, v_max, self.hold_s)
-                .map_err(SimError::Param)?;
-        }
+        self.wire
+            .reach(heating, strain, v_max, self.hold_s)
+            .map_err(|e| match e {
+                ReachError::Unreachable { .. } => SimError::Unreachable { strain, branch },
+                ReachError::Param(p) => SimError::Param(p),
+                _ => SimError::Unreachable { strain, branch },
+            })?;
+        // The saturating hold and the settling one, as on a rig.
         self.reset_actions += 2;
         Ok(self.measure())
     }
