@@ -202,7 +202,10 @@ pub const MAX_CSV_BYTES: u64 = 256 << 20;
 
 /// The numeric columns of a CSV with a header line: each of `required`
 /// (missing: an error naming it), and each of `optional` that is present.
-/// A cell that is not a number is an error naming the line and the column.
+/// Parsed by the `csv` crate (quoted fields, CRLF line ends, a UTF-8 byte
+/// order mark; cells trimmed; blank lines skipped). A cell that is not a
+/// finite number, or a row too short to have it, is an error naming the
+/// file, the line, the column and the cell.
 pub fn read_csv(
     path: &Path,
     required: &[&str],
@@ -210,14 +213,24 @@ pub fn read_csv(
 ) -> Result<HashMap<String, Vec<f64>>, CliError> {
     let bytes = read_bounded(path, MAX_CSV_BYTES, "CSV file")
         .map_err(|e| CliError::Usage(format!("{}: {e}", path.display())))?;
-    let text = String::from_utf8(bytes)
-        .map_err(|e| CliError::Usage(format!("{}: not UTF-8 text: {e}", path.display())))?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines
-        .next()
-        .unwrap_or("")
-        .split(',')
-        .map(str::trim)
+    if let Err(e) = std::str::from_utf8(&bytes) {
+        return Err(CliError::Usage(format!(
+            "{}: not UTF-8 text: {e}",
+            path.display()
+        )));
+    }
+    let bad =
+        |e: csv::Error| CliError::Usage(format!("{}: not a readable CSV: {e}", path.display()));
+    let mut reader = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        // A short row is reported by the column it lacks, below.
+        .flexible(true)
+        .from_reader(bytes.as_slice());
+    let header: Vec<String> = reader
+        .headers()
+        .map_err(bad)?
+        .iter()
+        .map(str::to_string)
         .collect();
     let mut wanted = Vec::new();
     for (name, needed) in required
@@ -240,18 +253,40 @@ pub fn read_csv(
         .iter()
         .map(|(n, _)| (n.to_string(), Vec::new()))
         .collect();
-    for (n, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-        let cells: Vec<&str> = line.split(',').collect();
+    for record in reader.records() {
+        let record = record.map_err(bad)?;
+        if record.iter().all(str::is_empty) {
+            continue;
+        }
+        // The physical line: csv's own count leaves out skipped blank lines,
+        // and its position is where the skipping began.
+        let line = record.position().map_or(0, |p| {
+            let from = usize::try_from(p.byte())
+                .unwrap_or(usize::MAX)
+                .min(bytes.len());
+            let blank = bytes[from..]
+                .iter()
+                .take_while(|&&b| b == b'\n' || b == b'\r')
+                .count();
+            1 + bytes[..from + blank]
+                .iter()
+                .filter(|&&b| b == b'\n')
+                .count()
+        });
         for &(name, i) in &wanted {
-            let v = cells
-                .get(i)
-                .and_then(|c| c.trim().parse::<f64>().ok())
+            let cell = record.get(i);
+            let v = cell
+                .and_then(|c| c.parse::<f64>().ok())
                 .filter(|v| v.is_finite())
                 .ok_or_else(|| {
+                    let what = match cell {
+                        Some(c) => format!("{c:?} is not a finite number"),
+                        None => format!("missing (the row has {} cells)", record.len()),
+                    };
                     CliError::Usage(format!(
-                        "{}: line {}: `{name}` is not a number",
+                        "{}: line {line}: column `{name}` (column {}): {what}",
                         path.display(),
-                        n + 2
+                        i + 1
                     ))
                 })?;
             out.get_mut(name)
@@ -260,4 +295,69 @@ pub fn read_csv(
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn csv_file(text: &str) -> (tempfile::TempDir, std::path::PathBuf) {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("rec.csv");
+        std::fs::write(&path, text).expect("write");
+        (dir, path)
+    }
+
+    #[test]
+    fn a_csv_is_read_by_column_name_with_quotes_crlf_and_blank_lines() {
+        let (_dir, path) = csv_file(
+            "\u{feff}t_s,\"temperature_c\", strain_pct\r\n0, 20.5 ,0.1\r\n\r\n1,\"21.25\",0.2\r\n",
+        );
+        let c = read_csv(&path, &["temperature_c"], &["t_s", "voltage_v"]).expect("read");
+        assert_eq!(c["temperature_c"], [20.5, 21.25]);
+        assert_eq!(c["t_s"], [0.0, 1.0]);
+        assert!(!c.contains_key("voltage_v"), "absent optional column");
+        assert!(!c.contains_key("strain_pct"), "not asked for");
+    }
+
+    #[test]
+    fn a_bad_csv_is_refused_naming_file_line_column_and_cell() {
+        for (text, needles) in [
+            (
+                "t_s,voltage_v\n0,1\n",
+                &["rec.csv", "no `temperature_c` column", "voltage_v"][..],
+            ),
+            (
+                "t_s,temperature_c\n0,20\n1,hot\n",
+                &[
+                    "rec.csv",
+                    "line 3",
+                    "`temperature_c`",
+                    "column 2",
+                    "\"hot\"",
+                ][..],
+            ),
+            (
+                "t_s,temperature_c\n0,20\n\n1,inf\n",
+                &["rec.csv", "line 4", "\"inf\"", "finite"][..],
+            ),
+            (
+                "t_s,temperature_c\n0,20\n1\n",
+                &["rec.csv", "line 3", "`temperature_c`", "missing", "1 cells"][..],
+            ),
+        ] {
+            let (_dir, path) = csv_file(text);
+            let e = match read_csv(&path, &["temperature_c"], &["t_s"]) {
+                Ok(c) => panic!("{text:?} accepted: {:?}", c),
+                Err(e) => e.to_string(),
+            };
+            for n in needles {
+                assert!(e.contains(n), "{n:?} not in {e:?} (input {text:?})");
+            }
+        }
+        let (_dir, path) = csv_file("temperature_c\n\u{ff}\n");
+        std::fs::write(&path, b"temperature_c\n\xff\n").expect("write");
+        let e = read_csv(&path, &["temperature_c"], &[]).expect_err("not UTF-8");
+        assert!(e.to_string().contains("not UTF-8"), "{e}");
+    }
 }
