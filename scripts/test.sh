@@ -66,6 +66,9 @@ if [ ${#missing[@]} -gt 0 ]; then
     apt_install --no-install-recommends "${missing[@]}"
 fi
 
+step "the fuzz and firmware lock files use the workspace's versions of shared crates"
+python3 scripts/check-locks.py
+
 step "cargo fmt --check"
 cargo fmt --all -- --check
 
