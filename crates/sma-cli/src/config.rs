@@ -6,196 +6,8 @@ use sma_model::ModelConfig;
 
 use crate::error::CliError;
 
-/// Unit and meaning of every key, in the order `sma config` prints them.
-/// A test checks that this list and [`ModelConfig`] name the same keys.
-pub const KEYS: &[(&str, &str, &str, &str)] = &[
-    (
-        "wire",
-        "length_m",
-        "m",
-        "martensitic (un-actuated) length L; ΔL = ε L (Eq. 7)",
-    ),
-    ("wire", "diameter_m", "m", "wire diameter"),
-    (
-        "wire",
-        "density_kg_per_m3",
-        "kg/m³",
-        "density ρ (typical NiTi: 6450)",
-    ),
-    (
-        "wire",
-        "specific_heat_j_per_kg_k",
-        "J/(kg·K)",
-        "specific heat c (typical NiTi: 837)",
-    ),
-    (
-        "wire",
-        "resistance_ohm",
-        "Ω",
-        "electrical resistance R of the whole length",
-    ),
-    (
-        "wire",
-        "convection_w_per_m2_k",
-        "W/(m²·K)",
-        "convective heat-transfer coefficient h to the coolant",
-    ),
-    ("wire", "ambient_c", "°C", "coolant temperature T∞"),
-    (
-        "supply",
-        "max_voltage_v",
-        "V",
-        "highest voltage the supply delivers (thesis rig: 2.80)",
-    ),
-    (
-        "tanh",
-        "h",
-        "strain fraction",
-        "H, height of the hysteretic part of the loop (Eq. 11–12)",
-    ),
-    (
-        "tanh",
-        "ct_l_c",
-        "°C",
-        "ct_l, centre of the cooling (left) branch",
-    ),
-    (
-        "tanh",
-        "ct_r_c",
-        "°C",
-        "ct_r, centre of the heating (right) branch; must be above ct_l",
-    ),
-    (
-        "tanh",
-        "a_h_per_c",
-        "1/°C",
-        "a_h, steepness of both branches",
-    ),
-    (
-        "tanh",
-        "s_h_per_c",
-        "strain fraction/°C",
-        "s_h, reversible slope common to both branches",
-    ),
-    ("tanh", "c_s", "strain fraction", "c_s, strain offset"),
-    ("preisach", "m_s_c", "°C", "martensite start M_s (Table 2)"),
-    (
-        "preisach",
-        "m_f_c",
-        "°C",
-        "martensite finish M_f, below M_s",
-    ),
-    ("preisach", "a_s_c", "°C", "austenite start A_s, above M_f"),
-    (
-        "preisach",
-        "a_f_c",
-        "°C",
-        "austenite finish A_f, above A_s and M_s",
-    ),
-    (
-        "preisach",
-        "strain_min",
-        "strain fraction",
-        "strain of full martensite",
-    ),
-    (
-        "preisach",
-        "strain_max",
-        "strain fraction",
-        "strain of full austenite (0.033 = 3.3 %)",
-    ),
-    (
-        "sensors",
-        "thermocouple_c_per_count",
-        "°C/count",
-        "thermocouple gain of the DAQ board",
-    ),
-    (
-        "sensors",
-        "thermocouple_offset_c",
-        "°C",
-        "thermocouple reading at 0 counts",
-    ),
-    (
-        "sensors",
-        "position_mm_per_count",
-        "mm/count",
-        "position transducer gain",
-    ),
-    (
-        "sensors",
-        "position_zero_counts",
-        "counts",
-        "position reading at the un-actuated length",
-    ),
-    (
-        "physics",
-        "latent_heat_j_per_kg",
-        "J/kg",
-        "latent heat of transformation in the heat balance (0: off; Flexinol 24200)",
-    ),
-    (
-        "physics",
-        "austenite_resistance_ratio",
-        "(ratio)",
-        "resistance of the austenitic over the martensitic wire, length change included (1: off)",
-    ),
-    (
-        "physics",
-        "resistance_tc_per_c",
-        "1/°C",
-        "temperature coefficient of the resistance around 20 °C (0: off)",
-    ),
-    (
-        "physics",
-        "ambient_drift_c",
-        "°C",
-        "amplitude of a sinusoidal drift of the coolant temperature (0: off)",
-    ),
-    (
-        "physics",
-        "ambient_drift_period_s",
-        "s",
-        "period of the coolant drift",
-    ),
-    ("physics", "stress_mpa", "MPa", "bias stress on the wire"),
-    (
-        "physics",
-        "reference_stress_mpa",
-        "MPa",
-        "stress at which the hysteresis constants hold (equal to stress_mpa: no shift)",
-    ),
-    (
-        "physics",
-        "clausius_clapeyron_mpa_per_c",
-        "MPa/°C",
-        "stress per °C of transformation-temperature shift (NiTi: 6–8)",
-    ),
-    (
-        "density",
-        "lo_c",
-        "°C",
-        "lowest temperature of the density's plane",
-    ),
-    (
-        "density",
-        "hi_c",
-        "°C",
-        "highest temperature of the density's plane, at least 2 °C above lo_c",
-    ),
-];
-
-/// The list-valued keys (`ModelConfig::LIST_KEYS`), documented like
-/// [`KEYS`] but printed as a multi-line array, one α cell per line.
-pub const LIST_KEYS: &[(&str, &str, &str, &str)] = &[(
-    "density",
-    "cells",
-    "relative mass",
-    "hysteron masses of the 136 cells with α ≥ β of a 16 × 16 grid over lo_c–hi_c, \
-     one line per α cell (switching up), each line from the coldest β cell (switching down); \
-     relative (normalised to a total of 1), spread bilinearly between cell centres; \
-     all 0: not used (`sma fit --model density` writes them)",
-)];
+// The keys, their units, ranges and meanings are sma-model's one table
+// (`sma_model::RANGES`, `ModelConfig::LIST_KEYS`); `render` prints them.
 
 const SECTIONS: &[(&str, &str)] = &[
     (
@@ -274,25 +86,30 @@ pub fn render(cfg: &ModelConfig) -> String {
     for &(section, about) in SECTIONS {
         out.push_str(&format!("\n# {about}\n[{section}]\n"));
         let table = value.get(section).and_then(|v| v.as_table());
-        for &(s, key, unit, meaning) in KEYS.iter().filter(|k| k.0 == section) {
+        let in_section = |key: &'static str| key.split_once('.').filter(|(s, _)| *s == section);
+        for r in sma_model::RANGES {
+            let Some((_, key)) = in_section(r.key) else {
+                continue;
+            };
             let v = table
                 .and_then(|t| t.get(key))
-                .unwrap_or_else(|| panic!("{s}.{key} is documented but not serialized"));
-            let range = ModelConfig::range(&format!("{s}.{key}"))
-                .unwrap_or_else(|| panic!("{s}.{key} has no physical range"));
+                .unwrap_or_else(|| panic!("{} has a range but is not serialized", r.key));
             out.push_str(&format!(
-                "# {meaning}; allowed {} to {} [{unit}]\n{key} = {v}\n",
-                range.min, range.max
+                "# {}; allowed {} to {} [{}]\n{key} = {v}\n",
+                r.meaning, r.min, r.max, r.unit
             ));
         }
-        for &(_, key, unit, meaning) in LIST_KEYS.iter().filter(|k| k.0 == section) {
+        for l in ModelConfig::LIST_KEYS {
+            let Some((_, key)) = in_section(l.key) else {
+                continue;
+            };
             let list = table
                 .and_then(|t| t.get(key))
                 .and_then(|v| v.as_array())
-                .unwrap_or_else(|| panic!("{section}.{key} is documented but not serialized"));
+                .unwrap_or_else(|| panic!("{} is a list key but is not serialized", l.key));
             out.push_str(&format!(
-                "# {meaning}; allowed 0 to {:e} each [{unit}]\n{key} = [\n",
-                sma_model::density::MAX_CELL_MASS
+                "# {}; allowed {} to {:e} each [{}]\n{key} = [\n",
+                l.meaning, l.min, l.max, l.unit
             ));
             out.push_str(&render_cells(cfg, list));
             out.push_str("]\n");
@@ -336,11 +153,6 @@ fn render_cells(cfg: &ModelConfig, list: &[toml::Value]) -> String {
 // [safety]: the limits the host sends to a device on connect. A section of
 // the CLI's config file, not of the model (`ModelConfig` knows nothing of it).
 
-/// Range of `[safety] max_temperature_c`, °C.
-pub const MAX_TEMPERATURE_RANGE_C: (f64, f64) = (30.0, 150.0);
-/// Range of `[safety] watchdog_ms`, ms.
-pub const WATCHDOG_RANGE_MS: (u32, u32) = (100, 10_000);
-
 /// The `[safety]` section: limits a device enforces on its own, sent with
 /// `SetLimits` when a session connects (with `[supply] max_voltage_v`).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -364,18 +176,42 @@ impl Default for Safety {
     }
 }
 
-/// Unit and meaning of the `[safety]` keys.
-pub const SAFETY_KEYS: &[(&str, &str, &str)] = &[
-    (
-        "max_temperature_c",
-        "°C, 30–150",
-        "over-temperature cutoff: above it the device sets 0 V and latches a fault",
-    ),
-    (
-        "watchdog_ms",
-        "ms, 100–10000",
-        "watchdog: a host silent this long with a voltage on gets 0 V and a latched fault",
-    ),
+/// One `[safety]` key: its unit, range and meaning (printed by `sma
+/// config`, checked by [`load_safety`]).
+pub struct SafetyKey {
+    /// Name in the `[safety]` section.
+    pub key: &'static str,
+    /// Unit of the value and of `min` and `max`.
+    pub unit: &'static str,
+    /// Smallest accepted value.
+    pub min: f64,
+    /// Largest accepted value.
+    pub max: f64,
+    /// What the key means.
+    pub meaning: &'static str,
+    /// Its value in a section.
+    pub get: fn(&Safety) -> f64,
+}
+
+/// The `[safety]` keys, in the order `sma config` prints them: the one
+/// table of their ranges and meanings.
+pub const SAFETY_KEYS: &[SafetyKey] = &[
+    SafetyKey {
+        key: "max_temperature_c",
+        unit: "°C",
+        min: 30.0,
+        max: 150.0,
+        meaning: "over-temperature cutoff: above it the device sets 0 V and latches a fault",
+        get: |s| s.max_temperature_c,
+    },
+    SafetyKey {
+        key: "watchdog_ms",
+        unit: "ms",
+        min: 100.0,
+        max: 10_000.0,
+        meaning: "watchdog: a host silent this long with a voltage on gets 0 V and a latched fault",
+        get: |s| f64::from(s.watchdog_ms),
+    },
 ];
 
 impl Safety {
@@ -389,19 +225,14 @@ impl Safety {
     }
 
     fn check(&self, origin: &str) -> Result<(), CliError> {
-        let (lo, hi) = MAX_TEMPERATURE_RANGE_C;
-        if !(self.max_temperature_c.is_finite() && (lo..=hi).contains(&self.max_temperature_c)) {
-            return Err(CliError::Usage(format!(
-                "{origin}: [safety] max_temperature_c = {}: must be in {lo}–{hi} °C",
-                self.max_temperature_c
-            )));
-        }
-        let (lo, hi) = WATCHDOG_RANGE_MS;
-        if !(lo..=hi).contains(&self.watchdog_ms) {
-            return Err(CliError::Usage(format!(
-                "{origin}: [safety] watchdog_ms = {}: must be in {lo}–{hi} ms",
-                self.watchdog_ms
-            )));
+        for k in SAFETY_KEYS {
+            let v = (k.get)(self);
+            if !(v.is_finite() && (k.min..=k.max).contains(&v)) {
+                return Err(CliError::Usage(format!(
+                    "{origin}: [safety] {} = {v}: must be in {}–{} {}",
+                    k.key, k.min, k.max, k.unit
+                )));
+            }
         }
         Ok(())
     }
@@ -464,9 +295,14 @@ fn render_safety(safety: &Safety) -> String {
          # [supply] max_voltage_v). A device may refuse a limit above its hard\n\
          # ceiling; it never raises one.\n[safety]\n",
     );
-    for &(key, unit, meaning) in SAFETY_KEYS {
-        let v = value.get(key).expect("documented safety key is serialized");
-        out.push_str(&format!("# {meaning} [{unit}]\n{key} = {v}\n"));
+    for k in SAFETY_KEYS {
+        let v = value
+            .get(k.key)
+            .expect("documented safety key is serialized");
+        out.push_str(&format!(
+            "# {} [{}, {}–{}]\n{} = {v}\n",
+            k.meaning, k.unit, k.min, k.max, k.key
+        ));
     }
     out
 }
@@ -485,30 +321,48 @@ mod tests {
                 serialized.push(format!("{section}.{key}"));
             }
         }
-        let mut documented: Vec<String> =
-            KEYS.iter().map(|(s, k, _, _)| format!("{s}.{k}")).collect();
-        let model: Vec<String> = ModelConfig::KEYS.iter().map(|k| k.to_string()).collect();
-        assert_eq!(documented, model, "documented keys in the model's order");
-        // The list-valued keys are documented in their own table.
-        let lists: Vec<String> = LIST_KEYS
+        let mut documented: Vec<String> = sma_model::RANGES
             .iter()
-            .map(|(s, k, _, _)| format!("{s}.{k}"))
+            .map(|r| r.key.to_string())
             .collect();
-        let model_lists: Vec<String> = ModelConfig::LIST_KEYS
+        let lists: Vec<String> = ModelConfig::LIST_KEYS
             .iter()
-            .map(|(k, _)| k.to_string())
+            .map(|l| l.key.to_string())
             .collect();
-        assert_eq!(lists, model_lists, "documented lists in the model's order");
-        for (key, len) in ModelConfig::LIST_KEYS {
-            let (section, name) = key.split_once('.').expect("dotted");
+        for l in ModelConfig::LIST_KEYS {
+            let (section, name) = l.key.split_once('.').expect("dotted");
             let list = value[section][name].as_array().expect("a list");
-            assert_eq!(list.len(), *len, "{key}");
+            assert_eq!(list.len(), l.len, "{}", l.key);
         }
         documented.extend(lists);
         serialized.sort();
         documented.sort();
         assert_eq!(serialized, documented);
         let text = render(&cfg);
+        // Every key is printed (in a section of SECTIONS), with its meaning.
+        let printed: toml::Table = toml::from_str(&text).expect("parses");
+        let mut printed: Vec<String> = printed
+            .iter()
+            .filter(|(section, _)| *section != "safety")
+            .flat_map(|(section, t)| {
+                let keys: Vec<String> = t
+                    .as_table()
+                    .expect("section")
+                    .keys()
+                    .map(|k| format!("{section}.{k}"))
+                    .collect();
+                keys
+            })
+            .collect();
+        printed.sort();
+        assert_eq!(printed, serialized, "every key is printed");
+        for r in sma_model::RANGES {
+            assert!(
+                text.contains(&format!("# {}; allowed", r.meaning)),
+                "{}",
+                r.key
+            );
+        }
         let back: ModelConfig = model_part(&text).expect("parses");
         assert_eq!(back, cfg);
         // A set density, with masses of every size, reads back exactly.
@@ -563,7 +417,7 @@ mod tests {
         let safety: Safety =
             serde::Deserialize::deserialize(table["safety"].clone()).expect("safety");
         assert_eq!(safety, Safety::default());
-        let keys: Vec<&str> = SAFETY_KEYS.iter().map(|k| k.0).collect();
+        let keys: Vec<&str> = SAFETY_KEYS.iter().map(|k| k.key).collect();
         let mut serialized: Vec<String> = table["safety"]
             .as_table()
             .expect("table")

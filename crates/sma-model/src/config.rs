@@ -94,7 +94,7 @@ impl Default for SensorParams {
     }
 }
 
-/// The physical range of one configuration key: values outside
+/// The physical range and meaning of one configuration key: values outside
 /// `min..=max` are refused by [`ModelConfig::validate`] with `reason`, which
 /// states the range and its unit.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -107,14 +107,48 @@ pub struct KeyRange {
     pub max: f64,
     /// Unit of `min` and `max`.
     pub unit: &'static str,
-    /// The refusal, naming the range: "must be within 1e-3 to 10 m".
+    /// The refusal, naming the range: "is outside its physical range 1e-3
+    /// to 10 m".
     pub reason: &'static str,
+    /// What the key means, as `sma config` prints it above the key.
+    pub meaning: &'static str,
 }
 
-macro_rules! range {
-    ($key:literal, $min:literal, $max:literal, $unit:literal) => {
-        KeyRange {
-            key: $key,
+/// A configuration key whose value is a list of numbers
+/// ([`ModelConfig::LIST_KEYS`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ListKey {
+    /// Full key, `section.name`.
+    pub key: &'static str,
+    /// Number of elements.
+    pub len: usize,
+    /// Smallest accepted element.
+    pub min: f64,
+    /// Largest accepted element.
+    pub max: f64,
+    /// Unit of each element.
+    pub unit: &'static str,
+    /// What the key means, as `sma config` prints it above the key.
+    pub meaning: &'static str,
+}
+
+// One table, this macro's input below, is the source of every scalar key:
+// its name, its field, its range and unit, its meaning. From it come
+// `RANGES`, `ModelConfig::KEYS`, `ModelConfig::field_mut` (and so `get`,
+// sma-py's keyword arguments) and the commented TOML of `sma config`: no
+// second list to keep in step. An entry whose field does not exist does
+// not compile; a key without a range or a meaning cannot be written.
+macro_rules! config_keys {
+    ($($section:ident . $name:ident : $min:literal ..= $max:literal, $unit:literal, $meaning:literal;)*) => {
+        /// The physical range and meaning of every key, in the order of
+        /// [`ModelConfig::KEYS`]. Wide enough for any wire, rig and sensor
+        /// this project can drive (from a 1 µm fibre to a 10 mm bar,
+        /// cryogenic to boiling coolant), narrow enough that no accepted
+        /// value makes the model overflow (`tanh.h = 1e308` gave an
+        /// infinite strain). Sign and ordering rules of each section
+        /// (`ct_r_c > ct_l_c`, `A_f > A_s`, …) are checked as well.
+        pub const RANGES: &[KeyRange] = &[$(KeyRange {
+            key: concat!(stringify!($section), ".", stringify!($name)),
             min: $min,
             max: $max,
             unit: $unit,
@@ -126,52 +160,95 @@ macro_rules! range {
                 " ",
                 $unit
             ),
+            meaning: $meaning,
+        }),*];
+
+        impl ModelConfig {
+            /// Every key, as `section.name`, in the order of the structs.
+            pub const KEYS: &'static [&'static str] =
+                &[$(concat!(stringify!($section), ".", stringify!($name))),*];
+
+            /// The field of a bare key name (unique across sections).
+            fn field_by_name(&mut self, name: &str) -> Option<&mut f64> {
+                Some(match name {
+                    $(stringify!($name) => &mut self.$section.$name,)*
+                    _ => return None,
+                })
+            }
         }
     };
 }
 
-/// The physical range of every key, in the order of [`ModelConfig::KEYS`].
-/// Wide enough for any wire, rig and sensor this project can drive (from a
-/// 1 µm fibre to a 10 mm bar, cryogenic to boiling coolant), narrow enough
-/// that no accepted value makes the model overflow (`tanh.h = 1e308` gave an
-/// infinite strain). Sign and ordering rules of each section
-/// (`ct_r_c > ct_l_c`, `A_f > A_s`, …) are checked as well.
-pub const RANGES: &[KeyRange] = &[
-    range!("wire.length_m", 1e-3, 10.0, "m"),
-    range!("wire.diameter_m", 1e-6, 1e-2, "m"),
-    range!("wire.density_kg_per_m3", 1000.0, 20000.0, "kg/m³"),
-    range!("wire.specific_heat_j_per_kg_k", 100.0, 5000.0, "J/(kg·K)"),
-    range!("wire.resistance_ohm", 1e-3, 1e4, "Ω"),
-    range!("wire.convection_w_per_m2_k", 0.1, 1e5, "W/(m²·K)"),
-    range!("wire.ambient_c", -100.0, 200.0, "°C"),
-    range!("supply.max_voltage_v", 0.01, 100.0, "V"),
-    range!("tanh.h", 1e-4, 0.1, "strain fraction"),
-    range!("tanh.ct_l_c", -100.0, 300.0, "°C"),
-    range!("tanh.ct_r_c", -100.0, 300.0, "°C"),
-    range!("tanh.a_h_per_c", 1e-3, 10.0, "1/°C"),
-    range!("tanh.s_h_per_c", -1e-3, 1e-3, "strain fraction/°C"),
-    range!("tanh.c_s", -0.1, 0.1, "strain fraction"),
-    range!("preisach.m_s_c", -100.0, 300.0, "°C"),
-    range!("preisach.m_f_c", -100.0, 300.0, "°C"),
-    range!("preisach.a_s_c", -100.0, 300.0, "°C"),
-    range!("preisach.a_f_c", -100.0, 300.0, "°C"),
-    range!("preisach.strain_min", -0.1, 0.1, "strain fraction"),
-    range!("preisach.strain_max", -0.1, 0.1, "strain fraction"),
-    range!("sensors.thermocouple_c_per_count", 1e-6, 10.0, "°C/count"),
-    range!("sensors.thermocouple_offset_c", -1000.0, 1000.0, "°C"),
-    range!("sensors.position_mm_per_count", 1e-7, 1.0, "mm/count"),
-    range!("sensors.position_zero_counts", -2e9, 2e9, "counts"),
-    range!("physics.latent_heat_j_per_kg", 0.0, 1e5, "J/kg"),
-    range!("physics.austenite_resistance_ratio", 0.5, 2.0, "(ratio)"),
-    range!("physics.resistance_tc_per_c", -0.01, 0.01, "1/°C"),
-    range!("physics.ambient_drift_c", 0.0, 50.0, "°C"),
-    range!("physics.ambient_drift_period_s", 1.0, 1e7, "s"),
-    range!("physics.stress_mpa", 0.0, 2000.0, "MPa"),
-    range!("physics.reference_stress_mpa", 0.0, 2000.0, "MPa"),
-    range!("physics.clausius_clapeyron_mpa_per_c", 1.0, 50.0, "MPa/°C"),
-    range!("density.lo_c", -100.0, 300.0, "°C"),
-    range!("density.hi_c", -100.0, 300.0, "°C"),
-];
+config_keys! {
+    wire.length_m: 1e-3 ..= 10.0, "m",
+        "martensitic (un-actuated) length L; ΔL = ε L (Eq. 7)";
+    wire.diameter_m: 1e-6 ..= 1e-2, "m",
+        "wire diameter";
+    wire.density_kg_per_m3: 1000.0 ..= 20000.0, "kg/m³",
+        "density ρ (typical NiTi: 6450)";
+    wire.specific_heat_j_per_kg_k: 100.0 ..= 5000.0, "J/(kg·K)",
+        "specific heat c (typical NiTi: 837)";
+    wire.resistance_ohm: 1e-3 ..= 1e4, "Ω",
+        "electrical resistance R of the whole length";
+    wire.convection_w_per_m2_k: 0.1 ..= 1e5, "W/(m²·K)",
+        "convective heat-transfer coefficient h to the coolant";
+    wire.ambient_c: -100.0 ..= 200.0, "°C",
+        "coolant temperature T∞";
+    supply.max_voltage_v: 0.01 ..= 100.0, "V",
+        "highest voltage the supply delivers (thesis rig: 2.80)";
+    tanh.h: 1e-4 ..= 0.1, "strain fraction",
+        "H, height of the hysteretic part of the loop (Eq. 11–12)";
+    tanh.ct_l_c: -100.0 ..= 300.0, "°C",
+        "ct_l, centre of the cooling (left) branch";
+    tanh.ct_r_c: -100.0 ..= 300.0, "°C",
+        "ct_r, centre of the heating (right) branch; must be above ct_l";
+    tanh.a_h_per_c: 1e-3 ..= 10.0, "1/°C",
+        "a_h, steepness of both branches";
+    tanh.s_h_per_c: -1e-3 ..= 1e-3, "strain fraction/°C",
+        "s_h, reversible slope common to both branches";
+    tanh.c_s: -0.1 ..= 0.1, "strain fraction",
+        "c_s, strain offset";
+    preisach.m_s_c: -100.0 ..= 300.0, "°C",
+        "martensite start M_s (Table 2)";
+    preisach.m_f_c: -100.0 ..= 300.0, "°C",
+        "martensite finish M_f, below M_s";
+    preisach.a_s_c: -100.0 ..= 300.0, "°C",
+        "austenite start A_s, above M_f";
+    preisach.a_f_c: -100.0 ..= 300.0, "°C",
+        "austenite finish A_f, above A_s and M_s";
+    preisach.strain_min: -0.1 ..= 0.1, "strain fraction",
+        "strain of full martensite";
+    preisach.strain_max: -0.1 ..= 0.1, "strain fraction",
+        "strain of full austenite (0.033 = 3.3 %)";
+    sensors.thermocouple_c_per_count: 1e-6 ..= 10.0, "°C/count",
+        "thermocouple gain of the DAQ board";
+    sensors.thermocouple_offset_c: -1000.0 ..= 1000.0, "°C",
+        "thermocouple reading at 0 counts";
+    sensors.position_mm_per_count: 1e-7 ..= 1.0, "mm/count",
+        "position transducer gain";
+    sensors.position_zero_counts: -2e9 ..= 2e9, "counts",
+        "position reading at the un-actuated length";
+    physics.latent_heat_j_per_kg: 0.0 ..= 1e5, "J/kg",
+        "latent heat of transformation in the heat balance (0: off; Flexinol 24200)";
+    physics.austenite_resistance_ratio: 0.5 ..= 2.0, "(ratio)",
+        "resistance of the austenitic over the martensitic wire, length change included (1: off)";
+    physics.resistance_tc_per_c: -0.01 ..= 0.01, "1/°C",
+        "temperature coefficient of the resistance around 20 °C (0: off)";
+    physics.ambient_drift_c: 0.0 ..= 50.0, "°C",
+        "amplitude of a sinusoidal drift of the coolant temperature (0: off)";
+    physics.ambient_drift_period_s: 1.0 ..= 1e7, "s",
+        "period of the coolant drift";
+    physics.stress_mpa: 0.0 ..= 2000.0, "MPa",
+        "bias stress on the wire";
+    physics.reference_stress_mpa: 0.0 ..= 2000.0, "MPa",
+        "stress at which the hysteresis constants hold (equal to stress_mpa: no shift)";
+    physics.clausius_clapeyron_mpa_per_c: 1.0 ..= 50.0, "MPa/°C",
+        "stress per °C of transformation-temperature shift (NiTi: 6–8)";
+    density.lo_c: -100.0 ..= 300.0, "°C",
+        "lowest temperature of the density's plane";
+    density.hi_c: -100.0 ..= 300.0, "°C",
+        "highest temperature of the density's plane, at least 2 °C above lo_c";
+}
 
 /// Every model constant, as read from a `--config` TOML file. Missing keys
 /// take the thesis defaults; unknown keys are an error.
@@ -198,50 +275,22 @@ pub struct ModelConfig {
 }
 
 impl ModelConfig {
-    /// Every key, as `section.name`, in the order of the structs.
-    pub const KEYS: &'static [&'static str] = &[
-        "wire.length_m",
-        "wire.diameter_m",
-        "wire.density_kg_per_m3",
-        "wire.specific_heat_j_per_kg_k",
-        "wire.resistance_ohm",
-        "wire.convection_w_per_m2_k",
-        "wire.ambient_c",
-        "supply.max_voltage_v",
-        "tanh.h",
-        "tanh.ct_l_c",
-        "tanh.ct_r_c",
-        "tanh.a_h_per_c",
-        "tanh.s_h_per_c",
-        "tanh.c_s",
-        "preisach.m_s_c",
-        "preisach.m_f_c",
-        "preisach.a_s_c",
-        "preisach.a_f_c",
-        "preisach.strain_min",
-        "preisach.strain_max",
-        "sensors.thermocouple_c_per_count",
-        "sensors.thermocouple_offset_c",
-        "sensors.position_mm_per_count",
-        "sensors.position_zero_counts",
-        "physics.latent_heat_j_per_kg",
-        "physics.austenite_resistance_ratio",
-        "physics.resistance_tc_per_c",
-        "physics.ambient_drift_c",
-        "physics.ambient_drift_period_s",
-        "physics.stress_mpa",
-        "physics.reference_stress_mpa",
-        "physics.clausius_clapeyron_mpa_per_c",
-        "density.lo_c",
-        "density.hi_c",
-    ];
-
-    /// The keys whose value is a list, not a number, with their length:
-    /// `density.cells`, the [`DENSITY_VALUES`] hysteron masses. They are
-    /// not in [`KEYS`](Self::KEYS) (which [`get`](Self::get) and
+    /// The keys whose value is a list, not a number: `density.cells`, the
+    /// [`DENSITY_VALUES`] hysteron masses. They are not in
+    /// [`KEYS`](Self::KEYS) (which [`get`](Self::get) and
     /// [`field_mut`](Self::field_mut) reach); each element must be finite
-    /// and within `0..=`[`MAX_CELL_MASS`](crate::density::MAX_CELL_MASS).
-    pub const LIST_KEYS: &'static [(&'static str, usize)] = &[("density.cells", DENSITY_VALUES)];
+    /// and within `min..=max`.
+    pub const LIST_KEYS: &'static [ListKey] = &[ListKey {
+        key: "density.cells",
+        len: DENSITY_VALUES,
+        min: 0.0,
+        max: crate::density::MAX_CELL_MASS,
+        unit: "relative mass",
+        meaning: "hysteron masses of the 136 cells with α ≥ β of a 16 × 16 grid over lo_c–hi_c, \
+                  one line per α cell (switching up), each line from the coldest β cell (switching down); \
+                  relative (normalised to a total of 1), spread bilinearly between cell centres; \
+                  all 0: not used (`sma fit --model density` writes them)",
+    }];
 
     /// The value behind a key, given as `section.name` or as the bare name
     /// (every name is unique across sections). `None` for an unknown key.
@@ -255,43 +304,7 @@ impl ModelConfig {
             }
             None => key,
         };
-        Some(match name {
-            "length_m" => &mut self.wire.length_m,
-            "diameter_m" => &mut self.wire.diameter_m,
-            "density_kg_per_m3" => &mut self.wire.density_kg_per_m3,
-            "specific_heat_j_per_kg_k" => &mut self.wire.specific_heat_j_per_kg_k,
-            "resistance_ohm" => &mut self.wire.resistance_ohm,
-            "convection_w_per_m2_k" => &mut self.wire.convection_w_per_m2_k,
-            "ambient_c" => &mut self.wire.ambient_c,
-            "max_voltage_v" => &mut self.supply.max_voltage_v,
-            "h" => &mut self.tanh.h,
-            "ct_l_c" => &mut self.tanh.ct_l_c,
-            "ct_r_c" => &mut self.tanh.ct_r_c,
-            "a_h_per_c" => &mut self.tanh.a_h_per_c,
-            "s_h_per_c" => &mut self.tanh.s_h_per_c,
-            "c_s" => &mut self.tanh.c_s,
-            "m_s_c" => &mut self.preisach.m_s_c,
-            "m_f_c" => &mut self.preisach.m_f_c,
-            "a_s_c" => &mut self.preisach.a_s_c,
-            "a_f_c" => &mut self.preisach.a_f_c,
-            "strain_min" => &mut self.preisach.strain_min,
-            "strain_max" => &mut self.preisach.strain_max,
-            "thermocouple_c_per_count" => &mut self.sensors.thermocouple_c_per_count,
-            "thermocouple_offset_c" => &mut self.sensors.thermocouple_offset_c,
-            "position_mm_per_count" => &mut self.sensors.position_mm_per_count,
-            "position_zero_counts" => &mut self.sensors.position_zero_counts,
-            "latent_heat_j_per_kg" => &mut self.physics.latent_heat_j_per_kg,
-            "austenite_resistance_ratio" => &mut self.physics.austenite_resistance_ratio,
-            "resistance_tc_per_c" => &mut self.physics.resistance_tc_per_c,
-            "ambient_drift_c" => &mut self.physics.ambient_drift_c,
-            "ambient_drift_period_s" => &mut self.physics.ambient_drift_period_s,
-            "stress_mpa" => &mut self.physics.stress_mpa,
-            "reference_stress_mpa" => &mut self.physics.reference_stress_mpa,
-            "clausius_clapeyron_mpa_per_c" => &mut self.physics.clausius_clapeyron_mpa_per_c,
-            "lo_c" => &mut self.density.lo_c,
-            "hi_c" => &mut self.density.hi_c,
-            _ => return None,
-        })
+        self.field_by_name(name)
     }
 
     /// The value behind a key (see [`field_mut`](Self::field_mut)).

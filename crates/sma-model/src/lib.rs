@@ -21,8 +21,8 @@ pub mod thermal;
 pub mod wire;
 
 pub use config::{
-    KeyRange, LearnerHysteresis, ModelConfig, PREISACH_MEMORY, RANGES, SensorParams, SupplyParams,
-    TANH_MEMORY,
+    KeyRange, LearnerHysteresis, ListKey, ModelConfig, PREISACH_MEMORY, RANGES, SensorParams,
+    SupplyParams, TANH_MEMORY,
 };
 pub use density::{DENSITY_CELLS, DENSITY_VALUES, DensityParams};
 pub use error::ParamError;
