@@ -379,9 +379,8 @@ mod tests {
 
     #[test]
     fn a_wrong_density_is_refused_naming_its_key() {
-        let dir = std::env::temp_dir().join(format!("sma-density-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).expect("dir");
-        let path = dir.join("d.toml");
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("d.toml");
         let cells = |v: &str, n: usize| vec![v; n].join(", ");
         for (text, needles) in [
             (
@@ -407,7 +406,6 @@ mod tests {
                 assert!(e.contains(n), "{n:?} not in {e}");
             }
         }
-        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]
@@ -428,9 +426,8 @@ mod tests {
         let mut documented: Vec<String> = keys.iter().map(|k| k.to_string()).collect();
         documented.sort();
         assert_eq!(serialized, documented);
-        let dir = std::env::temp_dir().join(format!("sma-safety-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).expect("dir");
-        let path = dir.join("c.toml");
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("c.toml");
         std::fs::write(
             &path,
             "[safety]\nmax_temperature_c = 60\n[supply]\nmax_voltage_v = 2.5\n",
@@ -454,6 +451,5 @@ mod tests {
             .expect_err("unknown key")
             .to_string();
         assert!(e.contains("max_temp"), "{e}");
-        std::fs::remove_dir_all(&dir).ok();
     }
 }

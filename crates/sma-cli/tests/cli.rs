@@ -18,10 +18,11 @@ fn stderr(o: &Output) -> String {
     String::from_utf8(o.stderr.clone()).expect("utf-8")
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("sma-cli-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    dir.join(name)
+/// `name` in a fresh scratch directory, removed when the first is dropped.
+fn tmp(name: &str) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join(name);
+    (dir, path)
 }
 
 /// CSV rows as (header, rows of numbers or strings).
@@ -94,7 +95,7 @@ fn temperature_sweep_writes_the_loop() {
 
 #[test]
 fn held_voltages_write_a_sampled_trajectory() {
-    let path = tmp("holds.csv");
+    let (_dir, path) = tmp("holds.csv");
     let o = sma(&[
         "sim",
         "--voltages",
@@ -130,7 +131,7 @@ fn held_voltages_write_a_sampled_trajectory() {
 
 #[test]
 fn validate_reports_the_figures() {
-    let path = tmp("validate.json");
+    let (_dir, path) = tmp("validate.json");
     let o = sma(&["validate", "--json", path.to_str().expect("utf-8")]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stdout(&o).contains("major loop"));
@@ -186,7 +187,7 @@ fn config_prints_every_key_and_reads_back() {
             );
         }
     }
-    let path = tmp("config.toml");
+    let (_dir, path) = tmp("config.toml");
     std::fs::write(&path, &text).expect("write");
     let again = sma(&["config", "--config", path.to_str().expect("utf-8")]);
     assert_eq!(stdout(&again), text);
@@ -194,7 +195,7 @@ fn config_prints_every_key_and_reads_back() {
 
 #[test]
 fn a_config_file_changes_the_wire() {
-    let path = tmp("long.toml");
+    let (_dir, path) = tmp("long.toml");
     std::fs::write(&path, "[wire]\nlength_m = 0.26\n").expect("write");
     let o = sma(&[
         "sim",
@@ -231,7 +232,7 @@ fn refused(args: &[&str], expect: &[&str]) {
 }
 
 fn refused_config(body: &str, expect: &[&str]) {
-    let path = tmp(&format!(
+    let (_dir, path) = tmp(&format!(
         "bad-{:x}.toml",
         body.len() * 31 + body.bytes().map(usize::from).sum::<usize>()
     ));

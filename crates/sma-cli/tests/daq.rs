@@ -6,7 +6,7 @@ mod common;
 use common::virtual_daq::VirtualDaq;
 use common::{ok, sma};
 
-fn workdir(name: &str) -> std::path::PathBuf {
+fn workdir(name: &str) -> common::Scratch {
     common::workdir("daq", name)
 }
 

@@ -4,7 +4,7 @@
 mod common;
 use common::{json, ok, sma};
 
-fn workdir(name: &str) -> std::path::PathBuf {
+fn workdir(name: &str) -> common::Scratch {
     common::workdir("density", name)
 }
 
@@ -190,7 +190,6 @@ fn a_fitted_density_is_the_model_sim_and_learn_run() {
         ],
     ));
     assert!(out.contains("on the simulated wire's tanh model"), "{out}");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -279,5 +278,4 @@ fn density_refusals_name_what_is_missing() {
         .count();
     assert!((120..=165).contains(&(rows - 2)), "{rows} rows");
     assert!(stderr(&o).contains("with the tanh model"), "{}", stderr(&o));
-    std::fs::remove_dir_all(&dir).ok();
 }

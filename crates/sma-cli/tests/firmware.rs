@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn workdir(name: &str) -> PathBuf {
+fn workdir(name: &str) -> common::Scratch {
     common::workdir("firmware", name)
 }
 

@@ -3,7 +3,7 @@
 mod common;
 use common::{json, ok, sma};
 
-fn workdir(name: &str) -> std::path::PathBuf {
+fn workdir(name: &str) -> common::Scratch {
     common::workdir("learn", name)
 }
 

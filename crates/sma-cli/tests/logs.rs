@@ -4,7 +4,7 @@
 mod common;
 use common::{ok, sma};
 
-fn workdir(name: &str) -> std::path::PathBuf {
+fn workdir(name: &str) -> common::Scratch {
     common::workdir("logs", name)
 }
 

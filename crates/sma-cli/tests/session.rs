@@ -12,7 +12,7 @@ use std::path::Path;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
-fn workdir(name: &str) -> std::path::PathBuf {
+fn workdir(name: &str) -> common::Scratch {
     common::workdir("session", name)
 }
 

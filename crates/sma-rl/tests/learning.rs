@@ -203,8 +203,8 @@ fn policy_files_round_trip_and_bad_ones_are_refused() {
         ..LearnConfig::default()
     };
     let (table, policy) = trained(&cfg, None);
-    let dir = std::env::temp_dir().join(format!("sma-rl-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let scratch = tempfile::tempdir().expect("dir");
+    let dir = scratch.path();
     let path = dir.join("p.json");
     policy.save(&path).expect("save");
     assert!(

@@ -4,7 +4,7 @@
 pub mod hostile;
 pub mod virtual_daq;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
 /// Runs `sma` in `dir`.
@@ -26,11 +26,42 @@ pub fn ok(o: &Output) -> String {
     String::from_utf8(o.stdout.clone()).expect("utf-8")
 }
 
-/// A fresh scratch directory for one test.
-pub fn workdir(suite: &str, name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("sma-{suite}-test-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    dir
+/// A fresh scratch directory for one test, removed when dropped (set
+/// `SMA_KEEP_TEST_DIRS=1` to keep them for a look after a failure). Derefs
+/// to its [`Path`].
+pub struct Scratch(Option<tempfile::TempDir>);
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        self.0.as_ref().expect("kept until dropped").path()
+    }
+}
+
+impl AsRef<Path> for Scratch {
+    fn as_ref(&self) -> &Path {
+        self
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if std::env::var_os("SMA_KEEP_TEST_DIRS").is_some() {
+            if let Some(dir) = self.0.take() {
+                eprintln!("kept {}", dir.keep().display());
+            }
+        }
+    }
+}
+
+/// A fresh scratch directory for test `name` of `suite`, named after both.
+pub fn workdir(suite: &str, name: &str) -> Scratch {
+    Scratch(Some(
+        tempfile::Builder::new()
+            .prefix(&format!("sma-{suite}-{name}-"))
+            .tempdir()
+            .expect("temp dir"),
+    ))
 }
 
 /// A JSON file.
