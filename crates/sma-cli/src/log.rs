@@ -1,7 +1,9 @@
 //! MCAP session logs.
 //!
 //! Every message is JSON with a `jsonschema` schema whose root is an object,
-//! so Foxglove's panels can plot the fields directly. Log time is the plant's
+//! so Foxglove's panels can plot the fields directly. Each topic's message
+//! is a type ([`Sample`], [`Action`], [`Episode`], [`Goal`]); its schema is
+//! derived from it (schemars), so fields and schema cannot drift apart. Log time is the plant's
 //! clock (simulated or device time); publish time is the host's wall clock.
 //! The topics, stable across versions:
 //!
@@ -30,8 +32,6 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use serde_json::json;
-
 use crate::error::CliError;
 
 /// Topic of measurements.
@@ -43,83 +43,144 @@ pub const EPISODES: &str = "/sma/episodes";
 /// Topic of goals with their tolerance band.
 pub const GOAL: &str = "/sma/goal";
 
-fn schema(title: &str, fields: &[Field]) -> Vec<u8> {
-    let properties: serde_json::Map<String, serde_json::Value> = fields
-        .iter()
-        .map(|(name, ty, about)| (name.to_string(), json!({"type": ty, "description": about})))
-        .collect();
-    serde_json::to_vec(&json!({
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "title": title,
-        "type": "object",
-        "properties": properties,
-        "required": fields.iter().map(|f| f.0).collect::<Vec<_>>(),
-    }))
-    .expect("schemas serialize")
+/// A message of one topic: its fields are the message, its derived JSON
+/// Schema (doc comments become descriptions) is the channel's schema.
+pub trait Message: serde::Serialize + serde::de::DeserializeOwned + schemars::JsonSchema {
+    /// The topic it is logged on.
+    const TOPIC: &'static str;
+    /// The MCAP schema name (`sma.Sample`, …).
+    const SCHEMA_NAME: &'static str;
 }
 
-/// A message field: `(name, JSON type, description with unit)`.
-pub type Field = (&'static str, &'static str, &'static str);
+/// A measurement: the message of `/sma/samples`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+#[schemars(title = "sma.Sample")]
+pub struct Sample {
+    /// plant time, s
+    pub t_s: f64,
+    /// voltage held, V
+    pub voltage_v: f64,
+    /// measured temperature, °C
+    pub temperature_c: f64,
+    /// measured strain, %
+    pub strain_pct: f64,
+    /// wire length, mm
+    pub length_mm: f64,
+}
 
-/// The schemas of every topic, as `(topic, schema name, fields)`.
-pub const TOPICS: &[(&str, &str, &[Field])] = &[
-    (
-        SAMPLES,
-        "sma.Sample",
-        &[
-            ("t_s", "number", "plant time, s"),
-            ("voltage_v", "number", "voltage held, V"),
-            ("temperature_c", "number", "measured temperature, °C"),
-            ("strain_pct", "number", "measured strain, %"),
-            ("length_mm", "number", "wire length, mm"),
-        ],
-    ),
-    (
-        ACTIONS,
-        "sma.Action",
-        &[
-            ("episode", "integer", "episode (or test case) from 1"),
-            ("step", "integer", "action within the episode, from 1"),
-            (
-                "state",
-                "integer",
-                "state cell before the action (-1 for baselines)",
-            ),
-            ("goal_pct", "number", "goal strain, %"),
-            ("action", "integer", "action index (-1 for baselines)"),
-            ("voltage_v", "number", "voltage held, V"),
-            ("reward", "number", "reward for the pursued goal"),
-            ("epsilon", "number", "exploration rate in force"),
-            ("strain_pct", "number", "strain after the action, %"),
-            (
-                "temperature_c",
-                "number",
-                "temperature after the action, °C",
-            ),
-        ],
-    ),
-    (
-        EPISODES,
-        "sma.Episode",
-        &[
-            ("episode", "integer", "episode (or test case) from 1"),
-            ("goal_pct", "number", "goal strain, %"),
-            ("tolerance_pct", "number", "goal tolerance, ± %"),
-            ("actions", "integer", "actions taken"),
-            ("success", "boolean", "goal reached"),
-            ("epsilon", "number", "exploration rate"),
-        ],
-    ),
-    (
-        GOAL,
-        "sma.Goal",
-        &[
-            ("t_s", "number", "plant time the goal was set, s"),
-            ("goal_pct", "number", "goal strain, %"),
-            ("lower_pct", "number", "lower edge of the tolerance band, %"),
-            ("upper_pct", "number", "upper edge of the tolerance band, %"),
-        ],
-    ),
+/// A learning or test action: the message of `/sma/actions`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+#[schemars(title = "sma.Action")]
+pub struct Action {
+    /// episode (or test case) from 1
+    pub episode: u64,
+    /// action within the episode, from 1
+    pub step: u64,
+    /// state cell before the action (-1 for baselines)
+    pub state: i64,
+    /// goal strain, %
+    pub goal_pct: f64,
+    /// action index (-1 for baselines)
+    pub action: i64,
+    /// voltage held, V
+    pub voltage_v: f64,
+    /// reward for the pursued goal
+    pub reward: f64,
+    /// exploration rate in force
+    pub epsilon: f64,
+    /// strain after the action, %
+    pub strain_pct: f64,
+    /// temperature after the action, °C
+    pub temperature_c: f64,
+}
+
+/// An episode or test case: the message of `/sma/episodes`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+#[schemars(title = "sma.Episode")]
+pub struct Episode {
+    /// episode (or test case) from 1
+    pub episode: u64,
+    /// goal strain, %
+    pub goal_pct: f64,
+    /// goal tolerance, ± %
+    pub tolerance_pct: f64,
+    /// actions taken
+    pub actions: u64,
+    /// goal reached
+    pub success: bool,
+    /// exploration rate
+    pub epsilon: f64,
+}
+
+/// A goal with its tolerance band: the message of `/sma/goal`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+#[schemars(title = "sma.Goal")]
+pub struct Goal {
+    /// plant time the goal was set, s
+    pub t_s: f64,
+    /// goal strain, %
+    pub goal_pct: f64,
+    /// lower edge of the tolerance band, %
+    pub lower_pct: f64,
+    /// upper edge of the tolerance band, %
+    pub upper_pct: f64,
+}
+
+impl Message for Sample {
+    const TOPIC: &'static str = SAMPLES;
+    const SCHEMA_NAME: &'static str = "sma.Sample";
+}
+impl Message for Action {
+    const TOPIC: &'static str = ACTIONS;
+    const SCHEMA_NAME: &'static str = "sma.Action";
+}
+impl Message for Episode {
+    const TOPIC: &'static str = EPISODES;
+    const SCHEMA_NAME: &'static str = "sma.Episode";
+}
+impl Message for Goal {
+    const TOPIC: &'static str = GOAL;
+    const SCHEMA_NAME: &'static str = "sma.Goal";
+}
+
+/// The JSON Schema of `M`, as stored in a log: derived from the type
+/// (draft 2020-12, root `"type": "object"`, every field required).
+pub fn schema<M: Message>() -> serde_json::Value {
+    schemars::schema_for!(M).to_value()
+}
+
+/// One topic's channel: its topic, schema name and schema.
+pub struct Topic {
+    /// The topic.
+    pub topic: &'static str,
+    /// The MCAP schema name.
+    pub schema_name: &'static str,
+    /// Its JSON Schema.
+    pub schema: fn() -> serde_json::Value,
+    /// Checks that a JSON message is one of this topic's (its type
+    /// deserializes from it): the error says what is wrong.
+    pub check: fn(&serde_json::Value) -> Result<(), serde_json::Error>,
+}
+
+const fn topic<M: Message>() -> Topic {
+    Topic {
+        topic: M::TOPIC,
+        schema_name: M::SCHEMA_NAME,
+        schema: schema::<M>,
+        check: |v| M::deserialize(v).map(|_| ()),
+    }
+}
+
+/// Every topic, in the order the channels are written.
+pub const TOPICS: &[Topic] = &[
+    topic::<Sample>(),
+    topic::<Action>(),
+    topic::<Episode>(),
+    topic::<Goal>(),
 ];
 
 /// Largest chunk, bytes of uncompressed records: what a kill can lose at
@@ -174,14 +235,15 @@ impl Log {
             .create(BufWriter::new(file))
             .map_err(|e| mcap_err(path, e))?;
         let mut channels = BTreeMap::new();
-        for (topic, name, fields) in TOPICS {
+        for t in TOPICS {
+            let schema = serde_json::to_vec(&(t.schema)()).expect("schemas serialize");
             let schema_id = writer
-                .add_schema(name, "jsonschema", &schema(name, fields))
+                .add_schema(t.schema_name, "jsonschema", &schema)
                 .map_err(|e| mcap_err(path, e))?;
             let channel = writer
-                .add_channel(schema_id, topic, "json", &BTreeMap::new())
+                .add_channel(schema_id, t.topic, "json", &BTreeMap::new())
                 .map_err(|e| mcap_err(path, e))?;
-            channels.insert(*topic, channel);
+            channels.insert(t.topic, channel);
         }
         let mut session = BTreeMap::new();
         session.insert("command".to_string(), command.to_string());
@@ -212,15 +274,40 @@ impl Log {
         })
     }
 
-    /// Writes one message on `topic` at plant time `t_s`.
+    /// Writes one typed message on its topic at plant time `t_s`.
+    pub fn message<M: Message>(&mut self, t_s: f64, message: &M) -> Result<(), CliError> {
+        let data = serde_json::to_vec(message).expect("messages serialize");
+        self.write_bytes(M::TOPIC, t_s, &data)
+    }
+
+    /// Writes one message given as JSON on `topic` at plant time `t_s`.
+    /// For callers not yet moved to [`message`](Self::message) (learn and
+    /// test); debug builds (the tests) check that it is the topic's
+    /// message type, so the type stays the one source of its fields.
     pub fn write(
         &mut self,
         topic: &'static str,
         t_s: f64,
         message: &serde_json::Value,
     ) -> Result<(), CliError> {
-        let channel = self.channels[topic];
+        if cfg!(debug_assertions) {
+            let t = TOPICS
+                .iter()
+                .find(|t| t.topic == topic)
+                .unwrap_or_else(|| panic!("no topic {topic}"));
+            if let Err(e) = (t.check)(message) {
+                panic!(
+                    "a {topic} message that is not a {}: {e}: {message}",
+                    t.schema_name
+                );
+            }
+        }
         let data = serde_json::to_vec(message).expect("messages serialize");
+        self.write_bytes(topic, t_s, &data)
+    }
+
+    fn write_bytes(&mut self, topic: &'static str, t_s: f64, data: &[u8]) -> Result<(), CliError> {
+        let channel = self.channels[topic];
         self.sequence = self.sequence.wrapping_add(1);
         let header = mcap::records::MessageHeader {
             channel_id: channel,
@@ -231,7 +318,7 @@ impl Log {
         let path = self.path.clone();
         let writer = self.writer.as_mut().expect("log is open");
         writer
-            .write_to_known_channel(&header, &data)
+            .write_to_known_channel(&header, data)
             .map_err(|e| mcap_err(&path, e))?;
         if self.flushed.elapsed() >= FLUSH_EVERY {
             // Closes the chunk and hands it to the OS: it survives a kill.
@@ -250,21 +337,28 @@ impl Log {
         strain: f64,
         length_mm: f64,
     ) -> Result<(), CliError> {
-        self.write(
-            SAMPLES,
+        self.message(
             t_s,
-            &json!({"t_s": t_s, "voltage_v": voltage_v, "temperature_c": temperature_c,
-                    "strain_pct": strain * 100.0, "length_mm": length_mm}),
+            &Sample {
+                t_s,
+                voltage_v,
+                temperature_c,
+                strain_pct: strain * 100.0,
+                length_mm,
+            },
         )
     }
 
     /// A goal and its tolerance band.
     pub fn goal(&mut self, t_s: f64, goal: f64, tolerance: f64) -> Result<(), CliError> {
-        self.write(
-            GOAL,
+        self.message(
             t_s,
-            &json!({"t_s": t_s, "goal_pct": goal * 100.0, "lower_pct": (goal - tolerance) * 100.0,
-                    "upper_pct": (goal + tolerance) * 100.0}),
+            &Goal {
+                t_s,
+                goal_pct: goal * 100.0,
+                lower_pct: (goal - tolerance) * 100.0,
+                upper_pct: (goal + tolerance) * 100.0,
+            },
         )
     }
 

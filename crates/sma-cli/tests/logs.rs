@@ -13,28 +13,198 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// Messages per topic, checking every message is a JSON object and every
-/// channel has a jsonschema schema whose root is an object.
+/// Messages per topic, checking every channel has a jsonschema schema whose
+/// root is an object and every message is valid against its channel's
+/// schema as stored in the file.
 fn read(path: &Path) -> (BTreeMap<String, usize>, mcap::Summary, Vec<u8>) {
     let bytes = std::fs::read(path).expect("log written");
     let summary = mcap::Summary::read(&bytes)
         .expect("valid mcap")
         .expect("the log has a summary");
+    let mut validators = BTreeMap::new();
     for channel in summary.channels.values() {
         let schema = channel.schema.as_ref().expect("every channel has a schema");
         assert_eq!(schema.encoding, "jsonschema");
         assert_eq!(channel.message_encoding, "json");
         let s: serde_json::Value = serde_json::from_slice(&schema.data).expect("schema is JSON");
         assert_eq!(s["type"], "object", "{}", channel.topic);
+        assert!(
+            s["required"].as_array().is_some_and(|r| !r.is_empty()),
+            "{}: a schema that requires nothing checks nothing: {s}",
+            channel.topic
+        );
+        let v = jsonschema::validator_for(&s)
+            .unwrap_or_else(|e| panic!("{}: not a JSON Schema: {e}: {s}", channel.topic));
+        validators.insert(channel.topic.clone(), v);
     }
     let mut counts = BTreeMap::new();
     for m in mcap::MessageStream::new(&bytes).expect("readable") {
         let m = m.expect("message");
         let v: serde_json::Value = serde_json::from_slice(&m.data).expect("JSON message");
-        assert!(v.is_object());
+        if let Err(e) = validators[&m.channel.topic].validate(&v) {
+            panic!(
+                "{}: a {} message not valid against its schema: {e}: {v}",
+                path.display(),
+                m.channel.topic
+            );
+        }
         *counts.entry(m.channel.topic.clone()).or_insert(0) += 1;
     }
     (counts, summary, bytes)
+}
+
+/// The schema a log stores for `topic`.
+fn stored_schema(summary: &mcap::Summary, topic: &str) -> serde_json::Value {
+    let channel = summary
+        .channels
+        .values()
+        .find(|c| c.topic == topic)
+        .unwrap_or_else(|| panic!("no channel {topic}"));
+    serde_json::from_slice(&channel.schema.as_ref().expect("schema").data).expect("JSON")
+}
+
+#[test]
+fn every_message_kind_of_learn_test_and_sim_is_valid_against_its_stored_schema() {
+    let dir = workdir("schemas");
+    ok(&sma(
+        &dir,
+        &[
+            "learn",
+            "--episodes",
+            "30",
+            "--eval-cases",
+            "2",
+            "--log",
+            "l.mcap",
+            "--quiet",
+        ],
+    ));
+    ok(&sma(
+        &dir,
+        &[
+            "test", "--cases", "3", "--log", "t.mcap", "--quiet", "--json", "t.json",
+        ],
+    ));
+    ok(&sma(
+        &dir,
+        &[
+            "test",
+            "--controller",
+            "pid",
+            "--cases",
+            "2",
+            "--log",
+            "p.mcap",
+            "--quiet",
+            "--json",
+            "p.json",
+        ],
+    ));
+    ok(&sma(
+        &dir,
+        &[
+            "sim",
+            "--voltages",
+            "2.8,0",
+            "--hold",
+            "5",
+            "--sample",
+            "1",
+            "--log",
+            "s.mcap",
+            "--csv",
+            "-",
+        ],
+    ));
+    let mut seen: BTreeMap<String, usize> = BTreeMap::new();
+    let mut summaries = Vec::new();
+    for log in ["l.mcap", "t.mcap", "p.mcap", "s.mcap"] {
+        // `read` validates each message against its channel's stored schema.
+        let (counts, summary, _) = read(&dir.join(log));
+        for (topic, n) in counts {
+            *seen.entry(topic).or_insert(0) += n;
+        }
+        summaries.push(summary);
+    }
+    let topics: Vec<&str> = seen.keys().map(String::as_str).collect();
+    assert_eq!(
+        topics,
+        ["/sma/actions", "/sma/episodes", "/sma/goal", "/sma/samples"],
+        "every topic was logged and checked: {seen:?}"
+    );
+    // The schemas keep the field names that the docs, plots and
+    // tests/python/test_logs.py read, each with a unit in its description.
+    let s = &summaries[0];
+    for (topic, fields) in [
+        (
+            "/sma/samples",
+            &[
+                "t_s",
+                "voltage_v",
+                "temperature_c",
+                "strain_pct",
+                "length_mm",
+            ][..],
+        ),
+        (
+            "/sma/actions",
+            &[
+                "episode",
+                "step",
+                "state",
+                "goal_pct",
+                "action",
+                "voltage_v",
+                "reward",
+                "epsilon",
+                "strain_pct",
+                "temperature_c",
+            ][..],
+        ),
+        (
+            "/sma/episodes",
+            &[
+                "episode",
+                "goal_pct",
+                "tolerance_pct",
+                "actions",
+                "success",
+                "epsilon",
+            ][..],
+        ),
+        (
+            "/sma/goal",
+            &["t_s", "goal_pct", "lower_pct", "upper_pct"][..],
+        ),
+    ] {
+        let schema = stored_schema(s, topic);
+        let required: Vec<&str> = schema["required"]
+            .as_array()
+            .expect("required")
+            .iter()
+            .map(|v| v.as_str().expect("name"))
+            .collect();
+        assert_eq!(required, fields, "{topic}");
+        for f in fields {
+            let about = schema["properties"][f]["description"].as_str();
+            assert!(
+                about.is_some_and(|d| !d.is_empty()),
+                "{topic}.{f}: {schema}"
+            );
+        }
+    }
+    // The validator can fail: a message with a field of the wrong type, or
+    // one missing, is refused by the stored schema.
+    let v = jsonschema::validator_for(&stored_schema(s, "/sma/episodes")).expect("schema");
+    let good = serde_json::json!({"episode": 1, "goal_pct": 2.0, "tolerance_pct": 0.1,
+                                  "actions": 3, "success": true, "epsilon": 0.1});
+    assert!(v.is_valid(&good));
+    let mut wrong = good.clone();
+    wrong["success"] = serde_json::json!("yes");
+    assert!(!v.is_valid(&wrong));
+    let mut missing = good;
+    missing.as_object_mut().expect("object").remove("actions");
+    assert!(!v.is_valid(&missing));
 }
 
 #[test]

@@ -329,12 +329,16 @@ impl CaseObserver for Cases<'_> {
 
     fn end(&mut self, index: usize, result: &CaseResult) -> bool {
         if let Some(log) = self.log.as_mut() {
-            let _ = log.write(
-                crate::log::EPISODES,
+            let _ = log.message(
                 0.0,
-                &json!({"episode": self.iteration * 100_000 + index + 1, "goal_pct": result.goal_pct,
-                        "tolerance_pct": self.tolerance * 100.0, "actions": result.actions,
-                        "success": result.success, "epsilon": 0.0}),
+                &crate::log::Episode {
+                    episode: (self.iteration * 100_000 + index + 1) as u64,
+                    goal_pct: result.goal_pct,
+                    tolerance_pct: self.tolerance * 100.0,
+                    actions: u64::from(result.actions),
+                    success: result.success,
+                    epsilon: 0.0,
+                },
             );
         }
         !crate::signals::stop_flag().load(Ordering::Relaxed)
