@@ -11,7 +11,7 @@ fn workdir(name: &str) -> common::Scratch {
 }
 
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 #[test]
 fn a_whole_session_on_the_virtual_device() {
@@ -198,18 +198,24 @@ fn a_device_killed_mid_learn_stops_learn_cleanly() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("learn starts");
-    // Let it learn for a while (the log buffers its chunks, so its size says
-    // little), then pull the plug.
-    std::thread::sleep(Duration::from_secs(3));
+    // Pull the plug once it is learning: its first chunk of messages is on
+    // file (the log closes a chunk each second of learning).
+    common::wait_for(
+        "learning messages in l.mcap",
+        Duration::from_secs(120),
+        || !common::log_times(&dir.join("l.mcap")).is_empty(),
+    );
     dev.child.kill().expect("device killed");
     dev.child.wait().expect("reaped");
-    let killed = Instant::now();
-    let out = learn.wait_with_output().expect("learn exits");
-    assert!(
-        killed.elapsed() < Duration::from_secs(10),
-        "learn took {:?} to notice",
-        killed.elapsed()
+    // It must notice (a reply timeout of 500 ms, then the port's error) and
+    // exit by itself; the deadline only bounds a hang.
+    let mut learn = learn;
+    common::wait_for(
+        "learn exiting after the device died",
+        Duration::from_secs(120),
+        || learn.try_wait().expect("wait").is_some(),
     );
+    let out = learn.wait_with_output().expect("learn exits");
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains(&dev.port), "the error names the port: {err}");

@@ -63,6 +63,30 @@ fn exits_within(child: &mut Child, bound: Duration, what: &str) -> (ExitStatus, 
     }
 }
 
+/// Bounds a hang of a process told to stop; what is claimed about how
+/// soon it stops is checked on the device's clock.
+const HANG: Duration = Duration::from_secs(120);
+
+/// Waits until a session's log at `path` has messages on file, and returns
+/// the latest one's device time, s.
+fn running(path: &Path) -> f64 {
+    common::wait_for("messages in the session's log", HANG, || {
+        !common::log_times(path).is_empty()
+    });
+    common::log_times(path).into_iter().max().unwrap_or(0) as f64 / 1e9
+}
+
+/// The session at `path` logged nothing later, on the device's clock, than
+/// two `hold_s` holds after `t_sigint_s` (the action in progress, and one
+/// that may have ended between reading the log and the signal).
+fn within_one_action(path: &Path, t_sigint_s: f64, hold_s: f64) {
+    let last_s = common::log_times(path).into_iter().max().unwrap_or(0) as f64 / 1e9;
+    assert!(
+        last_s <= t_sigint_s + 2.0 * hold_s + 0.5,
+        "went on to {last_s} s of device time after a stop at about {t_sigint_s} s"
+    );
+}
+
 fn spawn(dir: &Path, args: &[&str]) -> Child {
     Command::new(env!("CARGO_BIN_EXE_sma"))
         .current_dir(dir)
@@ -116,11 +140,10 @@ fn ctrl_c_ends_a_test_on_a_device_within_one_action() {
             "--quiet",
         ],
     );
-    std::thread::sleep(Duration::from_secs(5));
+    // Mid-run: messages on the file (a 2 s hold flushes the log each time).
+    let t_sigint = running(&dir.join("t.mcap"));
     sigint(&host);
-    // One action is 2 s (plus the 1 s reply timeout); before the stop flag
-    // was looked at in `reach` this took 26 s.
-    let (status, _) = exits_within(&mut host, Duration::from_secs(12), "sma test --port");
+    let (status, _) = exits_within(&mut host, HANG, "sma test --port");
     let err = stderr_of(host);
     assert_eq!(status.code(), Some(130), "{err}; device: {:?}", dev.said());
     assert!(err.contains("stopped by the user; 0 V applied"), "{err}");
@@ -128,6 +151,11 @@ fn ctrl_c_ends_a_test_on_a_device_within_one_action() {
     assert_eq!(r["interrupted"], true, "{r}");
     assert_eq!(r["cases_planned"], 20, "{r}");
     assert!(log_finished(&dir.join("t.mcap")));
+    // Within one action, on the device's clock: one 2 s hold after the
+    // last one on file at the signal (plus one that may have ended
+    // between reading and signalling). Before the stop flag was looked at
+    // in `reach` this took 26 s.
+    within_one_action(&dir.join("t.mcap"), t_sigint, 2.0);
     // 0 V, set by the host, not by the device's watchdog (its trip would
     // also latch a fault that the next session refuses).
     assert_eq!(voltage_now(&dev, &dir), 0.0, "the host left a voltage on");
@@ -147,9 +175,9 @@ fn ctrl_c_ends_learning_on_a_device_within_one_action_and_keeps_what_was_learned
             "--quiet",
         ],
     );
-    std::thread::sleep(Duration::from_secs(5));
+    let t_sigint = running(&dir.join("l.mcap"));
     sigint(&host);
-    let (status, _) = exits_within(&mut host, Duration::from_secs(12), "sma learn --port");
+    let (status, _) = exits_within(&mut host, HANG, "sma learn --port");
     let err = stderr_of(host);
     assert_eq!(status.code(), Some(130), "{err}; device: {:?}", dev.said());
     assert!(
@@ -159,6 +187,7 @@ fn ctrl_c_ends_learning_on_a_device_within_one_action_and_keeps_what_was_learned
     let l = common::json(&dir.join("l.json"));
     assert_eq!(l["interrupted"], true, "{l}");
     assert!(log_finished(&dir.join("l.mcap")));
+    within_one_action(&dir.join("l.mcap"), t_sigint, 2.0);
     assert_eq!(voltage_now(&dev, &dir), 0.0, "the host left a voltage on");
     let said = dev.said();
     assert!(!said.iter().any(|l| l.contains("watchdog")), "{said:?}");
@@ -188,19 +217,34 @@ fn a_second_ctrl_c_stops_at_once_mid_hold_with_zero_volts() {
             "2",
             "--json",
             "r.json",
+            "--log",
+            "h.mcap",
             "--quiet",
         ],
     );
+    // Into the first hold (nothing reaches the log before it ends: this
+    // delay is not measured, only a start).
     std::thread::sleep(Duration::from_secs(3));
     sigint(&host);
+    // Apart, so that the two signals are not merged into one.
     std::thread::sleep(Duration::from_millis(500));
     sigint(&host);
-    // The hold in progress has most of its 60 s left.
-    let (status, _) = exits_within(&mut host, Duration::from_secs(20), "sma test --port");
+    let (status, _) = exits_within(&mut host, HANG, "sma test --port");
     let err = stderr_of(host);
     assert_eq!(status.code(), Some(130), "{err}; device: {:?}", dev.said());
     assert!(err.contains("stopped at once"), "{err}");
     assert!(dir.join("r.json").exists());
+    // Cut short, on the device's clock: nothing was logged at or after the
+    // end of the first 30 s hold.
+    let last_s = common::log_times(&dir.join("h.mcap"))
+        .into_iter()
+        .max()
+        .unwrap_or(0) as f64
+        / 1e9;
+    assert!(
+        last_s < 30.0,
+        "the hold ran to its end: last message at {last_s} s"
+    );
     assert_eq!(voltage_now(&dev, &dir), 0.0, "the host left a voltage on");
     let said = dev.said();
     assert!(!said.iter().any(|l| l.contains("watchdog")), "{said:?}");

@@ -68,3 +68,30 @@ pub fn workdir(suite: &str, name: &str) -> Scratch {
 pub fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).expect("written")).expect("valid json")
 }
+
+/// Waits until `event` holds, polling; panics naming `what` after
+/// `deadline`, which only bounds a hang (set it generously: nothing is
+/// measured by it).
+pub fn wait_for(what: &str, deadline: std::time::Duration, mut event: impl FnMut() -> bool) {
+    let end = std::time::Instant::now() + deadline;
+    while !event() {
+        assert!(
+            std::time::Instant::now() < end,
+            "{what}: not seen within {deadline:?}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+/// The log times (the plant's clock, ns) of the whole messages in an MCAP
+/// file that may still be being written: reading stops at the first
+/// record that is not yet whole.
+pub fn log_times(path: &Path) -> Vec<u64> {
+    let Ok(bytes) = std::fs::read(path) else {
+        return Vec::new();
+    };
+    let Ok(stream) = mcap::MessageStream::new(&bytes) else {
+        return Vec::new();
+    };
+    stream.map_while(Result::ok).map(|m| m.log_time).collect()
+}
