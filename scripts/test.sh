@@ -78,6 +78,15 @@ cargo clippy --workspace --all-targets -- -D warnings
 step "cargo doc (warnings are errors)"
 RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps
 
+# The MSRV the workspace declares (rust-version in Cargo.toml): checked, not
+# just claimed. Its own target directory, so the main build stays warm.
+msrv=$(sed -n 's/^rust-version = "\(.*\)"/\1/p' Cargo.toml)
+step "MSRV: cargo +$msrv check --workspace --all-targets"
+if ! rustup toolchain list | grep -q "^$msrv"; then
+    rustup toolchain install "$msrv" --profile minimal
+fi
+CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$root/target}/msrv" cargo "+$msrv" check --workspace --all-targets --locked
+
 step "sma-model without std for thumbv7em-none-eabihf"
 cargo build -p sma-model --no-default-features --target thumbv7em-none-eabihf
 cargo build -p sma-model --no-default-features --features serde --target thumbv7em-none-eabihf

@@ -89,7 +89,9 @@ proptest! {
         let (out, _) = frames(&stream);
         // The corrupted frame never decodes as the original; the next one does.
         prop_assert!(!out.iter().any(|f| *f == sample(1)));
-        prop_assert_eq!(out.last(), Some(&sample(2)));
+        // Bound first: Rust 1.87 (the MSRV) drops the temporary inside the macro.
+        let next = sample(2);
+        prop_assert_eq!(out.last(), Some(&next));
     }
 
     #[test]
