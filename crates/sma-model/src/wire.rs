@@ -450,12 +450,8 @@ impl<H: Hysteresis> Wire<H> {
                 high,
             });
         }
-        let target_c = crate::temperature_for_strain(
-            |t| self.major_strain(heating, t),
-            strain,
-            cold,
-            hot,
-        );
+        let target_c =
+            crate::temperature_for_strain(|t| self.major_strain(heating, t), strain, cold, hot);
         if heating {
             self.reset_martensite(cold);
         } else {

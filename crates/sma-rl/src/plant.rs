@@ -2,8 +2,8 @@
 //! wire implements it here; a DAQ connection to a real rig implements it in
 //! `sma-daq`. Learning code sees only this trait, never the model.
 
-use sma_model::{Hysteresis, ModelConfig, ParamError, Wire};
 use sma_model::wire::ReachError;
+use sma_model::{Hysteresis, ModelConfig, ParamError, Wire};
 
 use sma_model::Rng;
 

@@ -4,7 +4,7 @@
 pub mod hostile;
 pub mod virtual_daq;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
 /// Runs `sma` in `dir`.
@@ -26,14 +26,72 @@ pub fn ok(o: &Output) -> String {
     String::from_utf8(o.stdout.clone()).expect("utf-8")
 }
 
-/// A fresh scratch directory for one test.
-pub fn workdir(suite: &str, name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("sma-{suite}-test-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    dir
+/// A fresh scratch directory for one test, removed when dropped (set
+/// `SMA_KEEP_TEST_DIRS=1` to keep them for a look after a failure). Derefs
+/// to its [`Path`].
+pub struct Scratch(Option<tempfile::TempDir>);
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        self.0.as_ref().expect("kept until dropped").path()
+    }
+}
+
+impl AsRef<Path> for Scratch {
+    fn as_ref(&self) -> &Path {
+        self
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if std::env::var_os("SMA_KEEP_TEST_DIRS").is_some() {
+            if let Some(dir) = self.0.take() {
+                eprintln!("kept {}", dir.keep().display());
+            }
+        }
+    }
+}
+
+/// A fresh scratch directory for test `name` of `suite`, named after both.
+pub fn workdir(suite: &str, name: &str) -> Scratch {
+    Scratch(Some(
+        tempfile::Builder::new()
+            .prefix(&format!("sma-{suite}-{name}-"))
+            .tempdir()
+            .expect("temp dir"),
+    ))
 }
 
 /// A JSON file.
 pub fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).expect("written")).expect("valid json")
+}
+
+/// Waits until `event` holds, polling; panics naming `what` after
+/// `deadline`, which only bounds a hang (set it generously: nothing is
+/// measured by it).
+pub fn wait_for(what: &str, deadline: std::time::Duration, mut event: impl FnMut() -> bool) {
+    let end = std::time::Instant::now() + deadline;
+    while !event() {
+        assert!(
+            std::time::Instant::now() < end,
+            "{what}: not seen within {deadline:?}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+/// The log times (the plant's clock, ns) of the whole messages in an MCAP
+/// file that may still be being written: reading stops at the first
+/// record that is not yet whole.
+pub fn log_times(path: &Path) -> Vec<u64> {
+    let Ok(bytes) = std::fs::read(path) else {
+        return Vec::new();
+    };
+    let Ok(stream) = mcap::MessageStream::new(&bytes) else {
+        return Vec::new();
+    };
+    stream.map_while(Result::ok).map(|m| m.log_time).collect()
 }
