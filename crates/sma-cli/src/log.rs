@@ -161,9 +161,6 @@ pub struct Topic {
     pub schema_name: &'static str,
     /// Its JSON Schema.
     pub schema: fn() -> serde_json::Value,
-    /// Checks that a JSON message is one of this topic's (its type
-    /// deserializes from it): the error says what is wrong.
-    pub check: fn(&serde_json::Value) -> Result<(), serde_json::Error>,
 }
 
 const fn topic<M: Message>() -> Topic {
@@ -171,7 +168,6 @@ const fn topic<M: Message>() -> Topic {
         topic: M::TOPIC,
         schema_name: M::SCHEMA_NAME,
         schema: schema::<M>,
-        check: |v| M::deserialize(v).map(|_| ()),
     }
 }
 
@@ -278,32 +274,6 @@ impl Log {
     pub fn message<M: Message>(&mut self, t_s: f64, message: &M) -> Result<(), CliError> {
         let data = serde_json::to_vec(message).expect("messages serialize");
         self.write_bytes(M::TOPIC, t_s, &data)
-    }
-
-    /// Writes one message given as JSON on `topic` at plant time `t_s`.
-    /// For callers not yet moved to [`message`](Self::message) (learn and
-    /// test); debug builds (the tests) check that it is the topic's
-    /// message type, so the type stays the one source of its fields.
-    pub fn write(
-        &mut self,
-        topic: &'static str,
-        t_s: f64,
-        message: &serde_json::Value,
-    ) -> Result<(), CliError> {
-        if cfg!(debug_assertions) {
-            let t = TOPICS
-                .iter()
-                .find(|t| t.topic == topic)
-                .unwrap_or_else(|| panic!("no topic {topic}"));
-            if let Err(e) = (t.check)(message) {
-                panic!(
-                    "a {topic} message that is not a {}: {e}: {message}",
-                    t.schema_name
-                );
-            }
-        }
-        let data = serde_json::to_vec(message).expect("messages serialize");
-        self.write_bytes(topic, t_s, &data)
     }
 
     fn write_bytes(&mut self, topic: &'static str, t_s: f64, data: &[u8]) -> Result<(), CliError> {

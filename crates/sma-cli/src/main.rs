@@ -8,11 +8,13 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod args;
 mod atomic;
 mod commands;
 mod config;
 mod error;
 mod log;
+mod observer;
 mod output;
 mod plot;
 mod readlog;

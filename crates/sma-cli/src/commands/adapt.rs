@@ -32,7 +32,8 @@ use sma_rl::eval::{Case, CaseObserver, CaseResult, PolicyController, evaluate_ch
 use sma_rl::plant::{Branch, Observation, Plant};
 use sma_rl::policy::Policy;
 
-use super::plant::{AnyPlant, PlantError, PortArgs};
+use super::plant::{AnyPlant, PlantError};
+use crate::args::PortArgs;
 use crate::error::CliError;
 use crate::log::Log;
 use crate::output::write_json;
@@ -491,7 +492,7 @@ pub fn run(cfg: &ModelConfig, args: &AdaptArgs) -> Result<(), CliError> {
         .as_deref()
         .map(|p| Log::create(p, "adapt", Some(args.seed), cfg))
         .transpose()?;
-    let bar = super::learn::bar(args.budget_s as u64, args.quiet, "rig s");
+    let bar = crate::observer::bar(args.budget_s as u64, args.quiet, "rig s");
     let length_mm = cfg.wire.length_m * 1e3;
     let mut rig = Rig {
         plant,

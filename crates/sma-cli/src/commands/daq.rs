@@ -38,7 +38,7 @@ pub struct VirtualDaqArgs {
     /// latent heat, a drifting coolant, a stress shift, and sensor noise),
     /// or `ideal` (the default model). Replaces `--config`'s wire; see
     /// docs/sim-to-real.md for what each preset is.
-    #[arg(long, value_name = "NAME", value_parser = super::plant::parse_rig)]
+    #[arg(long, value_name = "NAME", value_parser = crate::args::parse_rig)]
     preset: Option<sma_model::RigPreset>,
 }
 

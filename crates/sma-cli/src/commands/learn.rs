@@ -1,6 +1,5 @@
 //! `sma learn`: goal-conditioned Sarsa on the simulated wire.
 
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -8,15 +7,17 @@ use clap::Args;
 use serde_json::json;
 use sma_model::ModelConfig;
 use sma_rl::eval::{PolicyController, evaluate_until};
-use sma_rl::learn::{ActionRecord, Algorithm, EpisodeRecord, Observer, Schedule, Start};
+use sma_rl::learn::{Algorithm, Schedule, Start};
 use sma_rl::plant::SensorNoise;
 use sma_rl::policy::encode_checkpoint;
 use sma_rl::space::Space;
 use sma_session::learning::{LearnOptions, Learning, Param, default_cases, default_episodes};
 
 use super::plant::AnyPlant;
+use crate::args::{NoiseArgs, PortArgs};
 use crate::error::CliError;
 use crate::log::Log;
+use crate::observer::{Watch, bar};
 use crate::output::write_json;
 
 /// Learn a policy that brings the wire to any goal strain.
@@ -103,41 +104,10 @@ pub struct LearnArgs {
     #[arg(long, value_name = "N")]
     eval_cases: Option<usize>,
     #[command(flatten)]
-    port: super::plant::PortArgs,
+    port: PortArgs,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
-}
-
-/// Sensor noise of the simulated plant.
-#[derive(Debug, Args, Clone, Copy)]
-pub struct NoiseArgs {
-    /// Standard deviation of the strain sensor, % strain.
-    #[arg(long, default_value_t = 0.0, value_name = "PCT")]
-    pub noise_strain: f64,
-    /// Standard deviation of the thermocouple, °C.
-    #[arg(long, default_value_t = 0.0, value_name = "C")]
-    pub noise_temperature: f64,
-}
-
-impl NoiseArgs {
-    /// Checked noise.
-    pub fn noise(&self) -> Result<SensorNoise, CliError> {
-        for (flag, v) in [
-            ("--noise-strain", self.noise_strain),
-            ("--noise-temperature", self.noise_temperature),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(CliError::Usage(format!(
-                    "{flag} {v}: must be a non-negative number"
-                )));
-            }
-        }
-        Ok(SensorNoise {
-            strain_sigma: self.noise_strain / 100.0,
-            temperature_sigma_c: self.noise_temperature,
-        })
-    }
 }
 
 /// `--space`.
@@ -179,7 +149,7 @@ pub fn strains(param: Param, pct: &[f64], range: (f64, f64)) -> Result<Vec<f64>,
 /// made only to ask); `None` for a device, which does not say.
 pub fn reachable(
     cfg: &ModelConfig,
-    port: &super::plant::PortArgs,
+    port: &PortArgs,
     hold_s: f64,
     noise: SensorNoise,
     seed: u64,
@@ -187,119 +157,6 @@ pub fn reachable(
     let source = port.source(cfg, noise)?;
     sma_session::learning::hold(hold_s)?;
     sma_session::plant::reachable(cfg, &source, hold_s, seed).map_err(super::plant::open_error)
-}
-
-struct Progress {
-    bar: Option<indicatif::ProgressBar>,
-    recent: std::collections::VecDeque<bool>,
-    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
-    log: Option<Log>,
-    log_error: Option<CliError>,
-    length_mm: f64,
-    tolerance: f64,
-    last_t: f64,
-}
-
-impl Progress {
-    /// Runs a log write; the first failure stops the run and is reported.
-    fn logged(&mut self, write: impl FnOnce(&mut Log) -> Result<(), CliError>) -> bool {
-        if let Some(log) = &mut self.log {
-            if let Err(e) = write(log) {
-                self.log_error.get_or_insert(e);
-            }
-        }
-        self.log_error.is_none()
-    }
-
-    fn running(&self) -> bool {
-        self.log_error.is_none() && !self.stop.load(std::sync::atomic::Ordering::Relaxed)
-    }
-}
-
-/// A sample of an observation in the log.
-pub fn log_sample(
-    log: &mut Log,
-    obs: &sma_rl::plant::Observation,
-    length_mm: f64,
-) -> Result<(), CliError> {
-    log.sample(
-        obs.time_s,
-        obs.voltage_v,
-        obs.temperature_c,
-        obs.strain,
-        length_mm * (1.0 - obs.strain),
-    )
-}
-
-impl Observer for Progress {
-    fn episode_start(&mut self, _episode: u64, goal: f64, obs: &sma_rl::plant::Observation) {
-        let (length_mm, tol) = (self.length_mm, self.tolerance);
-        self.last_t = obs.time_s;
-        self.logged(|log| {
-            log.goal(obs.time_s, goal, tol)?;
-            log_sample(log, obs, length_mm)
-        });
-    }
-
-    fn action(&mut self, r: &ActionRecord) -> bool {
-        let length_mm = self.length_mm;
-        self.last_t = r.observation.time_s;
-        self.logged(|log| {
-            let o = &r.observation;
-            log.write(
-                crate::log::ACTIONS,
-                o.time_s,
-                &json!({"episode": r.episode, "step": r.step, "state": r.state, "goal_pct": r.goal * 100.0,
-                        "action": r.action, "voltage_v": r.voltage_v, "reward": r.reward, "epsilon": r.epsilon,
-                        "strain_pct": o.strain * 100.0, "temperature_c": o.temperature_c}),
-            )?;
-            log_sample(log, o, length_mm)
-        });
-        self.running()
-    }
-
-    fn episode(&mut self, record: &EpisodeRecord) -> bool {
-        let (tol, t) = (self.tolerance, self.last_t);
-        self.logged(|log| {
-            log.write(
-                crate::log::EPISODES,
-                t,
-                &json!({"episode": record.episode, "goal_pct": record.goal * 100.0, "tolerance_pct": tol * 100.0,
-                        "actions": record.actions, "success": record.success, "epsilon": record.epsilon}),
-            )
-        });
-        self.recent.push_back(record.success);
-        if self.recent.len() > 100 {
-            self.recent.pop_front();
-        }
-        if let Some(bar) = &self.bar {
-            bar.inc(1);
-            if record.episode.is_multiple_of(20) {
-                let rate =
-                    self.recent.iter().filter(|&&s| s).count() as f64 / self.recent.len() as f64;
-                bar.set_message(format!(
-                    "success (last 100) {:.0} %, ε {:.2}",
-                    rate * 100.0,
-                    record.epsilon
-                ));
-            }
-        }
-        !self.stop.load(std::sync::atomic::Ordering::Relaxed)
-    }
-}
-
-pub fn bar(len: u64, quiet: bool, what: &str) -> Option<indicatif::ProgressBar> {
-    if quiet || !std::io::stdout().is_terminal() || !std::io::stderr().is_terminal() {
-        return None;
-    }
-    let b = indicatif::ProgressBar::new(len);
-    b.set_style(
-        indicatif::ProgressStyle::with_template(&format!(
-            "{what} {{bar:30}} {{pos}}/{{len}} {{msg}} ETA {{eta}}"
-        ))
-        .expect("valid template"),
-    );
-    Some(b)
 }
 
 /// Where an interrupted run saves its checkpoint without `--checkpoint`:
@@ -458,29 +315,23 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         .transpose()?;
 
     let begin = Instant::now();
-    let stop = crate::signals::stop_flag();
-    let mut progress = Progress {
-        bar: bar(learning.run.episodes, args.quiet, "learning"),
-        recent: Default::default(),
-        stop: stop.clone(),
+    let mut progress = Watch::new(
+        bar(learning.run.episodes, args.quiet, "learning"),
         log,
-        log_error: None,
-        length_mm: cfg.wire.length_m * 1e3,
-        tolerance: tol,
-        last_t: 0.0,
-    };
+        cfg.wire.length_m * 1e3,
+        tol,
+    );
     let (outcome, plant_error) = learning.run(&mut plant, &mut progress);
     // 0 V while the results are saved (a device would otherwise keep the
     // last action's voltage with nobody feeding its watchdog).
     plant.rest();
-    if let Some(b) = &progress.bar {
-        b.finish_and_clear();
-    }
+    let (mut log, log_error) = progress.finish();
+    let last_t = progress.last_t();
     let learn_s = begin.elapsed().as_secs_f64();
     // Whatever happened, keep what was learned: policy, checkpoint and log.
     let failure: Option<CliError> = match plant_error {
         Some(e) => Some(super::plant::plant_error(e)),
-        None => progress.log_error.take(),
+        None => log_error,
     };
     let metadata = learning.metadata(cfg, &outcome);
     let episodes_done = metadata.episodes;
@@ -506,16 +357,15 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     };
     saved_policy?;
     saved_checkpoint?;
-    let mut log = progress.log.take();
     let device = super::plant::device_json(&plant);
     if let Some(log) = &mut log {
         let text = serde_json::to_vec(&policy).map_err(|e| CliError::Plant(e.to_string()))?;
-        log.attach("policy.json", "application/json", progress.last_t, text)?;
+        log.attach("policy.json", "application/json", last_t, text)?;
         if let Some(device) = &device {
             log.attach(
                 "device.json",
                 "application/json",
-                progress.last_t,
+                last_t,
                 device.to_string().into_bytes(),
             )?;
         }
@@ -593,7 +443,9 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     // checked against the wire they were learned on.
     let cases = learning.held_out_cases(&*eval_plant, eval_cases)?;
     let mut controller = PolicyController::new(&policy);
-    let mut watch = EvalWatch { stop: stop.clone() };
+    // No bar, no log: the log is the learning's; the stop flag and the
+    // failed-case rules of `sma test` hold.
+    let mut watch = Watch::new(None, None, cfg.wire.length_m * 1e3, tol);
     let (report, eval_error) =
         evaluate_until(eval_plant, &mut controller, &cases, tol, 30, &mut watch);
     eval_plant.rest();
@@ -648,16 +500,4 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         write_json(path, &summary(Some(&report), wall_s, false))?;
     }
     Ok(())
-}
-
-/// Stops the held-out evaluation at the first Ctrl-C (between cases; on a
-/// device, the plant itself stops within one action).
-struct EvalWatch {
-    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
-}
-
-impl sma_rl::eval::CaseObserver for EvalWatch {
-    fn end(&mut self, _index: usize, _result: &sma_rl::eval::CaseResult) -> bool {
-        !self.stop.load(std::sync::atomic::Ordering::Relaxed)
-    }
 }

@@ -1,56 +1,15 @@
 //! The plant a session runs on: the built-in simulated wire, or a DAQ
 //! device on a serial port (`--port`).
 
-use std::time::Duration;
-
-use clap::Args;
 use sma_daq::driver::{DaqError, Started, fault_text};
 use sma_daq::protocol::DeviceInfo;
-use sma_model::{ModelConfig, RigPreset, SensorNoise};
+use sma_model::{ModelConfig, SensorNoise};
 use sma_session::DaqPlant;
 pub use sma_session::plant::{
     AnyPlant, Connected, Link, OpenError, PlantError, PlantSource, StopFlags,
 };
 
 use crate::error::CliError;
-
-/// Where the wire is.
-#[derive(Debug, Args, Clone)]
-pub struct PortArgs {
-    /// Run on a DAQ device on this serial port instead of the built-in
-    /// simulated wire (`sma ports` lists ports; `sma virtual-daq` makes one).
-    #[arg(long, value_name = "DEV")]
-    pub port: Option<String>,
-    /// Baud rate of `--port`.
-    #[arg(long, default_value_t = 115_200, value_name = "N")]
-    pub baud: u32,
-    /// How long to wait for a reply from the device, ms.
-    #[arg(long, default_value_t = 1000, value_name = "MS")]
-    pub timeout_ms: u64,
-    /// Clear a latched fault of the device (watchdog trip, over-temperature
-    /// cutoff) on connect; without it a faulted device is refused. Check
-    /// the rig first.
-    #[arg(long)]
-    pub clear_fault: bool,
-    /// Run on a preset virtual wire, in this process, instead of the
-    /// learner's model: `flexinol` or `dynalloy`, wires that are not the
-    /// model (the wires `sma virtual-daq --preset` serves, with their sensor
-    /// noise), or `ideal`. For trying a policy or a workflow on a wire that
-    /// differs from the model without a device.
-    #[arg(long, value_name = "PRESET", value_parser = parse_rig, conflicts_with = "port")]
-    pub rig: Option<RigPreset>,
-}
-
-/// Parses a [`RigPreset`] name, listing the presets when it is unknown.
-pub fn parse_rig(name: &str) -> Result<RigPreset, String> {
-    RigPreset::from_name(name).ok_or_else(|| {
-        let names: Vec<String> = RigPreset::ALL
-            .iter()
-            .map(|p| format!("{} ({})", p.name(), p.about()))
-            .collect();
-        format!("unknown preset; the presets are: {}", names.join("; "))
-    })
-}
 
 /// The error of a device session, kept as the cause, with what to do about
 /// it; a stop by the user is [`CliError::Interrupted`].
@@ -89,45 +48,6 @@ pub fn device_error(e: DaqError) -> CliError {
         _ => String::new(),
     };
     CliError::Device { source: e, hint }
-}
-
-impl PortArgs {
-    /// The device link of `--port` (with the `[safety]` limits and the
-    /// supply limit of `cfg`), if there is one.
-    pub fn link(&self, cfg: &ModelConfig) -> Option<Link> {
-        let port = self.port.as_ref()?;
-        let (safety, _) = crate::config::safety();
-        Some(Link {
-            port: port.clone(),
-            baud: self.baud,
-            timeout: Duration::from_millis(self.timeout_ms.max(1)),
-            clear_fault: self.clear_fault,
-            limits: safety.limits(cfg),
-        })
-    }
-
-    /// Where the wire is: `--port`, `--rig`, or the simulated wire with
-    /// `noise` (refused with the other two: they have their own sensors).
-    pub fn source(&self, cfg: &ModelConfig, noise: SensorNoise) -> Result<PlantSource, CliError> {
-        let noisy = noise != SensorNoise::default();
-        if let Some(preset) = self.rig {
-            if noisy {
-                return Err(CliError::Usage(
-                    "--noise-strain and --noise-temperature: a --rig preset has its own sensor noise"
-                        .into(),
-                ));
-            }
-            return Ok(PlantSource::Rig(preset));
-        }
-        match self.link(cfg) {
-            Some(_) if noisy => Err(CliError::Usage(
-                "--noise-strain and --noise-temperature are for the simulated wire, not --port"
-                    .into(),
-            )),
-            Some(link) => Ok(PlantSource::Device(link)),
-            None => Ok(PlantSource::Model { noise }),
-        }
-    }
 }
 
 /// The stop flags of this process (Ctrl-C, SIGTERM) for a device session.
@@ -211,7 +131,7 @@ impl From<OpenError> for CliError {
 /// The plant of `--port`, `--rig` or the simulated wire of `cfg`.
 pub fn open(
     cfg: &ModelConfig,
-    port: &PortArgs,
+    port: &crate::args::PortArgs,
     hold_s: f64,
     noise: SensorNoise,
     seed: u64,
@@ -226,7 +146,7 @@ pub fn open(
 }
 
 /// What the plant of `--port`, `--rig` or the simulated wire is, for reports.
-pub fn describe(cfg: &ModelConfig, port: &PortArgs) -> String {
+pub fn describe(cfg: &ModelConfig, port: &crate::args::PortArgs) -> String {
     match port.source(cfg, SensorNoise::default()) {
         Ok(source) => source.describe(cfg),
         Err(_) => PlantSource::MODEL.describe(cfg),

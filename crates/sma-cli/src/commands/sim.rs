@@ -96,7 +96,7 @@ pub struct SimArgs {
     #[arg(long, value_name = "FILE")]
     plot: Option<PathBuf>,
     #[command(flatten)]
-    port: super::plant::PortArgs,
+    port: crate::args::PortArgs,
 }
 
 /// `--plan`.

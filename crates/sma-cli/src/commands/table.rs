@@ -15,10 +15,11 @@ use sma_model::ModelConfig;
 use sma_policy::image::{self, Image};
 use sma_policy::{Policy, export};
 
-use super::learn::{bar, strains, tolerance};
-use super::plant::{Link, connect_device, device_error};
+use super::learn::{strains, tolerance};
+use super::plant::{connect_device, device_error};
 use crate::error::CliError;
 use crate::log::Log;
+use crate::observer::bar;
 use crate::output::write_json;
 
 /// Output formats of `sma export`.
@@ -57,7 +58,7 @@ pub struct FlashArgs {
     #[arg(long, default_value = "policy.json", value_name = "FILE")]
     policy: PathBuf,
     #[command(flatten)]
-    link: LinkArgs,
+    link: crate::args::LinkArgs,
     /// Hide the progress bar.
     #[arg(long)]
     quiet: bool,
@@ -87,7 +88,7 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 10.0, value_name = "HZ")]
     rate: f64,
     #[command(flatten)]
-    link: LinkArgs,
+    link: crate::args::LinkArgs,
     /// Log the run (samples, the goal) to MCAP.
     #[arg(long, value_name = "FILE.mcap")]
     log: Option<PathBuf>,
@@ -96,25 +97,6 @@ pub struct RunArgs {
     /// summary then on standard error.
     #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-")]
     json: Option<PathBuf>,
-}
-
-/// The serial link (the device is required here).
-#[derive(Debug, Args, Clone)]
-pub struct LinkArgs {
-    /// The device's serial port (`sma ports` lists ports).
-    #[arg(long, value_name = "DEV")]
-    port: String,
-    /// Baud rate.
-    #[arg(long, default_value_t = 115_200, value_name = "N")]
-    baud: u32,
-    /// How long to wait for a reply, ms.
-    #[arg(long, default_value_t = 1000, value_name = "MS")]
-    timeout_ms: u64,
-    /// Clear a latched fault of the device (watchdog trip, over-temperature
-    /// cutoff) on connect; without it a faulted device is refused. Check
-    /// the rig first.
-    #[arg(long)]
-    clear_fault: bool,
 }
 
 /// Clear a device's latched fault.
@@ -232,16 +214,11 @@ fn plant_err(e: DaqError) -> CliError {
 }
 
 /// Connects and prepares the session (see [`connect_device`]).
-fn connect(cfg: &ModelConfig, link: &LinkArgs) -> Result<(tokio::runtime::Runtime, Daq), CliError> {
-    let (safety, _) = crate::config::safety();
-    let link = Link {
-        port: link.port.clone(),
-        baud: link.baud,
-        timeout: Duration::from_millis(link.timeout_ms.max(1)),
-        clear_fault: link.clear_fault,
-        limits: safety.limits(cfg),
-    };
-    let c = connect_device(cfg, &link)?;
+fn connect(
+    cfg: &ModelConfig,
+    link: &crate::args::LinkArgs,
+) -> Result<(tokio::runtime::Runtime, Daq), CliError> {
+    let c = connect_device(cfg, &link.link(cfg))?;
     Ok((c.runtime, c.daq))
 }
 

@@ -6,17 +6,17 @@ use clap::Args;
 use serde_json::json;
 use sma_model::ModelConfig;
 use sma_rl::baselines::{Inverse, Pid};
-use sma_rl::eval::{Case, CaseObserver, CaseResult, Controller, PolicyController, evaluate_until};
+use sma_rl::eval::{CaseResult, Controller, PolicyController, evaluate_until};
 use sma_rl::plant::Branch;
-use sma_rl::plant::Observation;
 use sma_rl::policy::Policy;
 use sma_rl::space::GOAL_RANGE;
 use sma_session::learning::{Param, default_cases, evaluation_cases};
 
-use super::learn::{NoiseArgs, log_sample, reachable, strains, tolerance};
-use super::plant::{PlantError, PortArgs};
+use super::learn::{reachable, strains, tolerance};
+use crate::args::{NoiseArgs, PortArgs};
 use crate::error::CliError;
 use crate::log::Log;
+use crate::observer::Watch;
 use crate::output::write_json;
 
 /// Test a controller: reach each initial strain through its history, then
@@ -219,24 +219,13 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
             &mut inverse
         }
     };
-    let bar = super::learn::bar(cases.len() as u64, args.quiet, "testing");
+    let bar = crate::observer::bar(cases.len() as u64, args.quiet, "testing");
     let log = args
         .log
         .as_deref()
         .map(|p| Log::create(p, "test", Some(args.seed), cfg))
         .transpose()?;
-    let mut watch = Watch {
-        bar,
-        log,
-        error: None,
-        stop: crate::signals::stop_flag(),
-        tolerance: tol,
-        length_mm: cfg.wire.length_m * 1e3,
-        successes: 0,
-        last_t: 0.0,
-        goal: 0.0,
-        consecutive_failures: 0,
-    };
+    let mut watch = Watch::new(bar, log, cfg.wire.length_m * 1e3, tol);
     let (mut report, error) = evaluate_until(
         &mut plant,
         controller,
@@ -247,16 +236,13 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
     );
     // 0 V before anything is written (a stopped session leaves none on).
     plant.rest();
-    if let Some(b) = &watch.bar {
-        b.finish_and_clear();
-    }
-    let log_error = watch.error.take();
-    if let Some(mut log) = watch.log.take() {
+    let (log, log_error) = watch.finish();
+    if let Some(mut log) = log {
         if let Some(device) = super::plant::device_json(&plant) {
             log.attach(
                 "device.json",
                 "application/json",
-                watch.last_t,
+                watch.last_t(),
                 device.to_string().into_bytes(),
             )?;
         }
@@ -322,114 +308,4 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
         )));
     }
     Ok(())
-}
-
-/// Follows the cases: progress bar, log, and the stop flag.
-struct Watch {
-    bar: Option<indicatif::ProgressBar>,
-    log: Option<Log>,
-    error: Option<CliError>,
-    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
-    tolerance: f64,
-    length_mm: f64,
-    successes: usize,
-    last_t: f64,
-    goal: f64,
-    consecutive_failures: usize,
-}
-
-/// Cases in a row that may fail on a device before the run stops (the
-/// device is likely gone, not slow).
-const MAX_CONSECUTIVE_FAILURES: usize = 3;
-
-impl Watch {
-    fn logged(&mut self, write: impl FnOnce(&mut Log) -> Result<(), CliError>) {
-        if let (Some(log), None) = (&mut self.log, &self.error) {
-            if let Err(e) = write(log) {
-                self.error = Some(e);
-            }
-        }
-    }
-}
-
-impl CaseObserver for Watch {
-    fn start(&mut self, _index: usize, case: &Case, obs: &Observation) {
-        let (tol, length_mm) = (self.tolerance, self.length_mm);
-        self.last_t = obs.time_s;
-        self.goal = case.goal;
-        self.logged(|log| {
-            log.goal(obs.time_s, case.goal, tol)?;
-            log_sample(log, obs, length_mm)
-        });
-    }
-
-    fn action(&mut self, index: usize, step: u32, voltage_v: f64, obs: &Observation) {
-        let (length_mm, goal) = (self.length_mm, self.goal);
-        self.last_t = obs.time_s;
-        self.logged(|log| {
-            log.write(
-                crate::log::ACTIONS,
-                obs.time_s,
-                &json!({"episode": index + 1, "step": step, "state": -1, "goal_pct": goal * 100.0,
-                        "action": -1, "voltage_v": voltage_v, "reward": 0.0, "epsilon": 0.0,
-                        "strain_pct": obs.strain * 100.0, "temperature_c": obs.temperature_c}),
-            )?;
-            log_sample(log, obs, length_mm)
-        });
-    }
-
-    /// A device error in a case is recorded and the run goes on (a slow or
-    /// lost reply the driver could not recover), unless the user stopped
-    /// the session, the port itself failed, or too many cases failed in a
-    /// row. Errors of the simulated wire end the run.
-    fn failed(
-        &mut self,
-        _index: usize,
-        _case: &Case,
-        error: &(dyn std::error::Error + 'static),
-    ) -> bool {
-        let Some(PlantError::Daq(e)) = error.downcast_ref::<PlantError>() else {
-            return false;
-        };
-        use sma_daq::driver::DaqError;
-        let go_on = matches!(
-            e,
-            DaqError::Timeout { .. }
-                | DaqError::Unexpected { .. }
-                | DaqError::Refused {
-                    code: sma_daq::protocol::ErrorCode::Busy,
-                    ..
-                }
-        ) && self.consecutive_failures + 1 < MAX_CONSECUTIVE_FAILURES
-            && !self.stop.load(std::sync::atomic::Ordering::Relaxed);
-        if go_on {
-            self.consecutive_failures += 1;
-            eprintln!("case failed, recorded; going on: {e}");
-        }
-        go_on
-    }
-
-    fn end(&mut self, index: usize, result: &CaseResult) -> bool {
-        if result.error.is_none() {
-            self.consecutive_failures = 0;
-        }
-        self.successes += usize::from(result.success);
-        if let Some(b) = &self.bar {
-            b.inc(1);
-            b.set_message(format!(
-                "success {:.1} %",
-                100.0 * self.successes as f64 / (index + 1) as f64
-            ));
-        }
-        let (tol, t) = (self.tolerance, self.last_t);
-        self.logged(|log| {
-            log.write(
-                crate::log::EPISODES,
-                t,
-                &json!({"episode": index + 1, "goal_pct": result.goal_pct, "tolerance_pct": tol * 100.0,
-                        "actions": result.actions, "success": result.success, "epsilon": 0.0}),
-            )
-        });
-        self.error.is_none() && !self.stop.load(std::sync::atomic::Ordering::Relaxed)
-    }
 }
