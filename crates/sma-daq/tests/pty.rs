@@ -83,7 +83,11 @@ fn round_trip_over_a_pty() {
 }
 
 #[test]
-fn streams_at_a_kilohertz_for_ten_device_seconds_without_loss() {
+/// Ten device seconds at 1 kHz: every sample in order, one per millisecond
+/// of device time, and every sample the host did not read in time counted
+/// by the stream's sequence number (the device drops samples rather than
+/// block on a slow host, docs/protocol.md); on a loaded machine a few are.
+fn streams_at_a_kilohertz_for_ten_device_seconds_with_every_gap_counted() {
     // Time scale 2: ten device seconds in five real ones, 2,000 frames a second.
     let (path, stop, handle) = start_device(2.0);
     let rt = runtime();
@@ -111,18 +115,29 @@ fn streams_at_a_kilohertz_for_ten_device_seconds_without_loss() {
         daq.request(&Request::SetVoltage { voltage_v: 0.0 })
             .await
             .expect("voltage");
+        let mut missed = 0u64;
         for w in got.windows(2) {
-            assert_eq!(
-                w[1].seq,
-                w[0].seq.wrapping_add(1),
-                "a frame was lost or reordered"
+            let step = w[1].seq.wrapping_sub(w[0].seq);
+            assert!(
+                step >= 1 && step < 1000,
+                "reordered or repeated: {} → {}",
+                w[0].seq,
+                w[1].seq
             );
             assert_eq!(
                 w[1].body.time_us - w[0].body.time_us,
-                1000,
-                "1 kHz of device time"
+                1000 * u64::from(step),
+                "one sample per ms of device time; a gap in the count is a gap in time"
             );
+            missed += u64::from(step - 1);
         }
+        // A bound against systematic loss, not a speed claim (`sma bench`
+        // measures the link's rate).
+        assert!(
+            missed * 20 < got.len() as u64,
+            "{missed} of {} samples missed",
+            got.len()
+        );
         let span = got.last().expect("samples").body.time_us - got[0].body.time_us;
         assert!(span >= 9_999_000, "{span} µs of device time");
         // The wire heats during the stream, as it should.
