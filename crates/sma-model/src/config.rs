@@ -394,13 +394,60 @@ impl ModelConfig {
 /// (see [`ModelConfig::learner_hysteresis_value`]).
 // Held by value so that it is `no_std` without an allocator; a twin clones
 // it whole either way.
+///
+/// With `serde`, a state holds the tanh model whole and the Preisach model
+/// as its parameters and reversal memory (its plane, 80 kB, is recomputed
+/// on reading, and the memory checked against it).
 #[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(into = "LearnerState", try_from = "LearnerState")
+)]
 pub enum LearnerHysteresis {
     /// The tanh branches of `[tanh]`.
     Tanh(crate::TanhHysteresis<TANH_MEMORY>),
     /// The Preisach model of `[density]`.
     Preisach(crate::Preisach<PREISACH_MEMORY>),
+}
+
+/// The serialized form of [`LearnerHysteresis`].
+#[cfg(feature = "serde")]
+#[allow(clippy::large_enum_variant)]
+#[derive(serde::Serialize, serde::Deserialize)]
+enum LearnerState {
+    Tanh(crate::TanhHysteresis<TANH_MEMORY>),
+    Preisach {
+        params: crate::PreisachParams,
+        memory: crate::ReversalMemory<crate::preisach::PreisachPoint, PREISACH_MEMORY>,
+    },
+}
+
+#[cfg(feature = "serde")]
+impl From<LearnerHysteresis> for LearnerState {
+    fn from(h: LearnerHysteresis) -> Self {
+        match h {
+            LearnerHysteresis::Tanh(t) => LearnerState::Tanh(t),
+            LearnerHysteresis::Preisach(p) => LearnerState::Preisach {
+                params: *p.params(),
+                memory: p.memory().clone(),
+            },
+        }
+    }
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<LearnerState> for LearnerHysteresis {
+    type Error = ParamError;
+    fn try_from(s: LearnerState) -> Result<Self, ParamError> {
+        Ok(match s {
+            LearnerState::Tanh(t) => LearnerHysteresis::Tanh(t),
+            LearnerState::Preisach { params, memory } => {
+                LearnerHysteresis::Preisach(crate::Preisach::from_memory(params, memory)?)
+            }
+        })
+    }
 }
 
 macro_rules! each {

@@ -378,3 +378,27 @@ proptest! {
         }
     }
 }
+
+/// The learner's hysteresis (what sma-py pickles) reads back whole: the
+/// tanh model as it is, the Preisach model from its parameters and memory.
+#[test]
+fn the_learners_hysteresis_reads_back_either_model() {
+    use sma_model::{LearnerHysteresis, ModelConfig, Preisach};
+    let cfg = ModelConfig::default();
+    let mut models = [
+        LearnerHysteresis::Tanh(sma_model::TanhHysteresis::new(cfg.tanh, 21.0)),
+        LearnerHysteresis::Preisach(Preisach::new(cfg.preisach, 21.0).expect("valid")),
+    ];
+    for h in &mut models {
+        for t in [80.0, 50.0, 65.0, 30.0] {
+            h.update(t);
+        }
+        let bytes = postcard::to_allocvec(&*h).expect("serializes");
+        let mut back: LearnerHysteresis = postcard::from_bytes(&bytes).expect("reads back");
+        assert_eq!(&back, h);
+        assert_eq!(back.update(70.0), h.update(70.0));
+    }
+    // A Preisach memory cut short is refused, not a panicking model.
+    let bytes = postcard::to_allocvec(&models[1]).expect("serializes");
+    assert!(postcard::from_bytes::<LearnerHysteresis>(&bytes[..bytes.len() - 3]).is_err());
+}

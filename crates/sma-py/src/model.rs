@@ -3,100 +3,16 @@
 
 use pyo3::prelude::*;
 use pyo3::types::PyBytes;
-use sma_model::{Hysteresis, ModelConfig, Preisach, TanhHysteresis};
+use sma_model::{ModelConfig, Preisach, TanhHysteresis};
 
 use crate::errors::{config_error, internal_error, param_error};
 
 pub(crate) use sma_model::{PREISACH_MEMORY, TANH_MEMORY};
 
-/// The hysteresis of a Python object: one of the two models, with a
-/// serializable state (for pickle and copy).
-// The tanh model stays inline (its update is the hot path); Preisach's 80 kB
-// plane is boxed.
-#[allow(clippy::large_enum_variant)]
-#[derive(Clone, serde::Serialize, serde::Deserialize)]
-#[serde(into = "ModelState", try_from = "ModelState")]
-pub(crate) enum Model {
-    Tanh(TanhHysteresis<TANH_MEMORY>),
-    Preisach(Box<Preisach<PREISACH_MEMORY>>),
-}
-
-// Short-lived, only while pickling.
-#[allow(clippy::large_enum_variant)]
-#[derive(serde::Serialize, serde::Deserialize)]
-enum ModelState {
-    Tanh(TanhHysteresis<TANH_MEMORY>),
-    Preisach {
-        params: sma_model::PreisachParams,
-        memory: sma_model::ReversalMemory<sma_model::preisach::PreisachPoint, PREISACH_MEMORY>,
-    },
-}
-
-impl From<Model> for ModelState {
-    fn from(m: Model) -> Self {
-        match m {
-            Model::Tanh(t) => ModelState::Tanh(t),
-            Model::Preisach(p) => ModelState::Preisach {
-                params: *p.params(),
-                memory: p.memory().clone(),
-            },
-        }
-    }
-}
-
-impl TryFrom<ModelState> for Model {
-    type Error = String;
-    fn try_from(s: ModelState) -> Result<Self, String> {
-        Ok(match s {
-            ModelState::Tanh(t) => Model::Tanh(t),
-            ModelState::Preisach { params, memory } => Model::Preisach(Box::new(
-                Preisach::from_memory(params, memory).map_err(|e| e.to_string())?,
-            )),
-        })
-    }
-}
-
-macro_rules! delegate {
-    ($self:ident, $m:ident => $e:expr) => {
-        match $self {
-            Model::Tanh($m) => $e,
-            Model::Preisach($m) => $e,
-        }
-    };
-}
-
-impl Hysteresis for Model {
-    fn reset_martensite(&mut self, t: f64) {
-        delegate!(self, m => m.reset_martensite(t))
-    }
-    fn reset_austenite(&mut self, t: f64) {
-        delegate!(self, m => m.reset_austenite(t))
-    }
-    fn update(&mut self, t: f64) -> f64 {
-        delegate!(self, m => m.update(t))
-    }
-    fn strain(&self) -> f64 {
-        delegate!(self, m => m.strain())
-    }
-    fn phase_fraction(&self) -> f64 {
-        delegate!(self, m => m.phase_fraction())
-    }
-    fn temperature_c(&self) -> f64 {
-        delegate!(self, m => m.temperature_c())
-    }
-    fn major_heating_strain(&self, t: f64) -> f64 {
-        delegate!(self, m => m.major_heating_strain(t))
-    }
-    fn major_cooling_strain(&self, t: f64) -> f64 {
-        delegate!(self, m => m.major_cooling_strain(t))
-    }
-    fn direction(&self) -> sma_model::Direction {
-        delegate!(self, m => m.direction())
-    }
-    fn forgotten_reversals(&self) -> u64 {
-        delegate!(self, m => m.forgotten_reversals())
-    }
-}
+/// The hysteresis of a Python object: either model, with a serializable
+/// state (for pickle and copy) — sma-model's own enum of the families a
+/// configuration describes, so the dispatch is written once there.
+pub(crate) type Model = sma_model::LearnerHysteresis;
 
 pub(crate) type DynHysteresis = Model;
 
@@ -220,10 +136,10 @@ pub(crate) fn make_hysteresis(
             "tanh",
         )),
         "preisach" => Ok((
-            Model::Preisach(Box::new(
+            Model::Preisach(
                 Preisach::<PREISACH_MEMORY>::new(config.preisach, temperature_c)
                     .map_err(param_error)?,
-            )),
+            ),
             "preisach",
         )),
         other => Err(config_error(format!(
