@@ -230,6 +230,63 @@ fn a_device_killed_mid_learn_stops_learn_cleanly() {
     );
 }
 
+#[test]
+fn a_device_killed_mid_test_is_a_device_error_with_its_report() {
+    // The error keeps its cause: a device that dies during `sma test
+    // --port` is a device failure (exit 1, naming the port), not a bad
+    // flag (exit 2), and the report of the cases run is written.
+    let dir = workdir("devkill-test");
+    let mut dev = VirtualDaq::start("1000");
+    let policy = tiny_policy();
+    let test = Command::new(env!("CARGO_BIN_EXE_sma"))
+        .current_dir(&dir)
+        .args([
+            "test",
+            "--port",
+            &dev.port,
+            "--policy",
+            policy.to_str().expect("utf-8"),
+            "--cases",
+            "100000",
+            "--log",
+            "t.mcap",
+            "--json",
+            "t.json",
+            "--quiet",
+            "--timeout-ms",
+            "500",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("test starts");
+    common::wait_for("test messages in t.mcap", Duration::from_secs(120), || {
+        !common::log_times(&dir.join("t.mcap")).is_empty()
+    });
+    dev.child.kill().expect("device killed");
+    dev.child.wait().expect("reaped");
+    let mut test = test;
+    common::wait_for(
+        "test exiting after the device died",
+        Duration::from_secs(120),
+        || test.try_wait().expect("wait").is_some(),
+    );
+    let out = test.wait_with_output().expect("test exits");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "a device failure: {err}");
+    assert!(err.contains(&dev.port), "the error names the port: {err}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("t.json")).expect("report"))
+            .expect("JSON");
+    assert_eq!(report["interrupted"], true, "{report}");
+    assert!(
+        report["error"]
+            .as_str()
+            .is_some_and(|e| e.contains(&dev.port)),
+        "{report}"
+    );
+}
+
 fn tiny_policy() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../sma-policy/tests/data/tiny-policy.json")
