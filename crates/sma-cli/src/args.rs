@@ -3,6 +3,7 @@
 //! noise, and the link to a device for the table commands; each with its
 //! conversion to what the session layer takes.
 
+use std::str::FromStr;
 use std::time::Duration;
 
 use clap::Args;
@@ -18,7 +19,21 @@ pub struct PortArgs {
     /// simulated wire (`sma ports` lists ports; `sma virtual-daq` makes one).
     #[arg(long, value_name = "DEV")]
     pub port: Option<String>,
-    /// Baud rate of `--port`.
+    #[command(flatten)]
+    pub options: LinkOptions,
+    /// Run on a preset virtual wire, in this process, instead of the
+    /// learner's model: `flexinol` or `dynalloy`, wires that are not the
+    /// model (the wires `sma virtual-daq --preset` serves, with their sensor
+    /// noise), or `ideal`. For trying a policy or a workflow on a wire that
+    /// differs from the model without a device.
+    #[arg(long, value_name = "PRESET", value_parser = parse_rig, conflicts_with = "port")]
+    pub rig: Option<RigPreset>,
+}
+
+/// How to talk to a device, besides its port.
+#[derive(Debug, Args, Clone)]
+pub struct LinkOptions {
+    /// Baud rate of the device's port.
     #[arg(long, default_value_t = 115_200, value_name = "N")]
     pub baud: u32,
     /// How long to wait for a reply from the device, ms.
@@ -29,13 +44,21 @@ pub struct PortArgs {
     /// the rig first.
     #[arg(long)]
     pub clear_fault: bool,
-    /// Run on a preset virtual wire, in this process, instead of the
-    /// learner's model: `flexinol` or `dynalloy`, wires that are not the
-    /// model (the wires `sma virtual-daq --preset` serves, with their sensor
-    /// noise), or `ideal`. For trying a policy or a workflow on a wire that
-    /// differs from the model without a device.
-    #[arg(long, value_name = "PRESET", value_parser = parse_rig, conflicts_with = "port")]
-    pub rig: Option<RigPreset>,
+}
+
+impl LinkOptions {
+    /// The link to `port`, with the `[safety]` limits and the supply limit
+    /// of `cfg`.
+    pub fn link(&self, port: &str, cfg: &ModelConfig) -> Link {
+        let (safety, _) = crate::config::safety();
+        Link {
+            port: port.to_string(),
+            baud: self.baud,
+            timeout: Duration::from_millis(self.timeout_ms.max(1)),
+            clear_fault: self.clear_fault,
+            limits: safety.limits(cfg),
+        }
+    }
 }
 
 /// Parses a [`RigPreset`] name, listing the presets when it is unknown.
@@ -53,15 +76,7 @@ impl PortArgs {
     /// The device link of `--port` (with the `[safety]` limits and the
     /// supply limit of `cfg`), if there is one.
     pub fn link(&self, cfg: &ModelConfig) -> Option<Link> {
-        let port = self.port.as_ref()?;
-        let (safety, _) = crate::config::safety();
-        Some(Link {
-            port: port.clone(),
-            baud: self.baud,
-            timeout: Duration::from_millis(self.timeout_ms.max(1)),
-            clear_fault: self.clear_fault,
-            limits: safety.limits(cfg),
-        })
+        Some(self.options.link(self.port.as_ref()?, cfg))
     }
 
     /// Where the wire is: `--port`, `--rig`, or the simulated wire with
@@ -125,29 +140,41 @@ pub struct LinkArgs {
     /// The device's serial port (`sma ports` lists ports).
     #[arg(long, value_name = "DEV")]
     pub port: String,
-    /// Baud rate.
-    #[arg(long, default_value_t = 115_200, value_name = "N")]
-    pub baud: u32,
-    /// How long to wait for a reply, ms.
-    #[arg(long, default_value_t = 1000, value_name = "MS")]
-    pub timeout_ms: u64,
-    /// Clear a latched fault of the device (watchdog trip, over-temperature
-    /// cutoff) on connect; without it a faulted device is refused. Check
-    /// the rig first.
-    #[arg(long)]
-    pub clear_fault: bool,
+    #[command(flatten)]
+    pub options: LinkOptions,
 }
 
 impl LinkArgs {
     /// The link, with the `[safety]` limits and the supply limit of `cfg`.
     pub fn link(&self, cfg: &ModelConfig) -> Link {
-        let (safety, _) = crate::config::safety();
-        Link {
-            port: self.port.clone(),
-            baud: self.baud,
-            timeout: Duration::from_millis(self.timeout_ms.max(1)),
-            clear_fault: self.clear_fault,
-            limits: safety.limits(cfg),
-        }
+        self.options.link(&self.port, cfg)
+    }
+}
+
+/// A comma-separated list of numbers, as a flag takes it (`2.7,0.1,-1`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct List(pub Vec<f64>);
+
+impl FromStr for List {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, String> {
+        text.split(',')
+            .enumerate()
+            .map(|(i, item)| {
+                item.trim()
+                    .parse::<f64>()
+                    .map_err(|e| format!("item {} ({item:?}) is not a number: {e}", i + 1))
+            })
+            .collect::<Result<Vec<f64>, String>>()
+            .map(List)
+    }
+}
+
+impl std::ops::Deref for List {
+    type Target = [f64];
+
+    fn deref(&self) -> &[f64] {
+        &self.0
     }
 }

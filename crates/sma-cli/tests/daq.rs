@@ -154,26 +154,36 @@ fn a_host_killed_mid_hold_leaves_the_wire_at_zero_volts() {
         err.contains("latched fault: watchdog trip") && err.contains("clear-fault"),
         "{err}"
     );
-    let out = ok(&sma(
-        &dir,
-        &[
-            "sim",
-            "--clear-fault",
-            "--port",
-            &dev.port,
-            "--voltages",
-            "0",
-            "--hold",
-            "0.01",
-            "--sample",
-            "0.01",
-            "--csv",
-            "-",
-        ],
-    ));
-    let first: Vec<&str> = out.lines().nth(1).expect("row").split(',').collect();
-    assert_eq!(first[1], "0", "voltage at connect: {first:?}");
+    assert_eq!(
+        common::voltage_at_connect(&dev, &dir, &["--clear-fault"]),
+        0.0,
+        "voltage at connect"
+    );
     dev.stop();
+}
+
+/// Kills the device once `host` has messages in its `log`, then waits for
+/// the host to notice (a reply timeout, then the port's error) and exit by
+/// itself; the deadlines only bound a hang.
+fn pull_the_plug(
+    dev: &mut VirtualDaq,
+    mut host: std::process::Child,
+    log: &std::path::Path,
+    what: &str,
+) -> std::process::Output {
+    common::wait_for(
+        &format!("{what} messages in {}", log.display()),
+        Duration::from_secs(120),
+        || !common::log_times(log).is_empty(),
+    );
+    dev.child.kill().expect("device killed");
+    dev.child.wait().expect("reaped");
+    common::wait_for(
+        &format!("{what} exiting after the device died"),
+        Duration::from_secs(120),
+        || host.try_wait().expect("wait").is_some(),
+    );
+    host.wait_with_output().expect("host exits")
 }
 
 #[test]
@@ -200,22 +210,7 @@ fn a_device_killed_mid_learn_stops_learn_cleanly() {
         .expect("learn starts");
     // Pull the plug once it is learning: its first chunk of messages is on
     // file (the log closes a chunk each second of learning).
-    common::wait_for(
-        "learning messages in l.mcap",
-        Duration::from_secs(120),
-        || !common::log_times(&dir.join("l.mcap")).is_empty(),
-    );
-    dev.child.kill().expect("device killed");
-    dev.child.wait().expect("reaped");
-    // It must notice (a reply timeout of 500 ms, then the port's error) and
-    // exit by itself; the deadline only bounds a hang.
-    let mut learn = learn;
-    common::wait_for(
-        "learn exiting after the device died",
-        Duration::from_secs(120),
-        || learn.try_wait().expect("wait").is_some(),
-    );
-    let out = learn.wait_with_output().expect("learn exits");
+    let out = pull_the_plug(&mut dev, learn, &dir.join("l.mcap"), "learn");
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains(&dev.port), "the error names the port: {err}");
@@ -260,18 +255,7 @@ fn a_device_killed_mid_test_is_a_device_error_with_its_report() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("test starts");
-    common::wait_for("test messages in t.mcap", Duration::from_secs(120), || {
-        !common::log_times(&dir.join("t.mcap")).is_empty()
-    });
-    dev.child.kill().expect("device killed");
-    dev.child.wait().expect("reaped");
-    let mut test = test;
-    common::wait_for(
-        "test exiting after the device died",
-        Duration::from_secs(120),
-        || test.try_wait().expect("wait").is_some(),
-    );
-    let out = test.wait_with_output().expect("test exits");
+    let out = pull_the_plug(&mut dev, test, &dir.join("t.mcap"), "test");
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "a device failure: {err}");
     assert!(err.contains(&dev.port), "the error names the port: {err}");

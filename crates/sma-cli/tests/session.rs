@@ -16,27 +16,8 @@ fn workdir(name: &str) -> common::Scratch {
     common::workdir("session", name)
 }
 
-/// The device's voltage and status, read by a fresh session (which
-/// fails if a fault is latched).
 fn voltage_now(dev: &VirtualDaq, dir: &Path) -> f64 {
-    let out = ok(&sma(
-        dir,
-        &[
-            "sim",
-            "--port",
-            &dev.port,
-            "--voltages",
-            "0",
-            "--hold",
-            "0.01",
-            "--sample",
-            "0.01",
-            "--csv",
-            "-",
-        ],
-    ));
-    let first: Vec<&str> = out.lines().nth(1).expect("row").split(',').collect();
-    first[1].parse().expect("voltage")
+    common::voltage_at_connect(dev, dir, &[])
 }
 
 fn sigint(child: &Child) {
@@ -113,13 +94,38 @@ fn log_finished(path: &Path) -> bool {
     mcap::Summary::read(&bytes).expect("valid").is_some()
 }
 
+/// Interrupts `host` once `log` has messages on file and waits for it to
+/// exit with 130 (stopped by the user); its standard error and the plant
+/// time of the last message on file at the signal.
+fn interrupt(host: Child, log: &Path, what: &str, dev: &VirtualDaq) -> (String, f64) {
+    let mut host = host;
+    let t_sigint = running(log);
+    sigint(&host);
+    let (status, _) = exits_within(&mut host, HANG, what);
+    let err = stderr_of(host);
+    assert_eq!(status.code(), Some(130), "{err}; device: {:?}", dev.said());
+    (err, t_sigint)
+}
+
+/// What every stopped device session must leave: its log finished, nothing
+/// run past the action in progress at the signal (on the device's clock),
+/// and 0 V set by the host, not by the device's watchdog (its trip would
+/// also latch a fault that the next session refuses).
+fn stopped_cleanly(dev: &VirtualDaq, dir: &Path, log: &Path, t_sigint: f64, hold_s: f64) {
+    assert!(log_finished(log));
+    within_one_action(log, t_sigint, hold_s);
+    assert_eq!(voltage_now(dev, dir), 0.0, "the host left a voltage on");
+    let said = dev.said();
+    assert!(!said.iter().any(|l| l.contains("watchdog")), "{said:?}");
+}
+
 #[test]
 fn ctrl_c_ends_a_test_on_a_device_within_one_action() {
     let dir = workdir("test-ctrl-c");
     patient_config(&dir);
     let dev = VirtualDaq::start("1");
     // 2 s holds; reaching each initial strain alone takes dozens of them.
-    let mut host = spawn(
+    let host = spawn(
         &dir,
         &[
             "--config",
@@ -141,26 +147,16 @@ fn ctrl_c_ends_a_test_on_a_device_within_one_action() {
         ],
     );
     // Mid-run: messages on the file (a 2 s hold flushes the log each time).
-    let t_sigint = running(&dir.join("t.mcap"));
-    sigint(&host);
-    let (status, _) = exits_within(&mut host, HANG, "sma test --port");
-    let err = stderr_of(host);
-    assert_eq!(status.code(), Some(130), "{err}; device: {:?}", dev.said());
+    let (err, t_sigint) = interrupt(host, &dir.join("t.mcap"), "sma test --port", &dev);
     assert!(err.contains("stopped by the user; 0 V applied"), "{err}");
     let r = common::json(&dir.join("r.json"));
     assert_eq!(r["interrupted"], true, "{r}");
     assert_eq!(r["cases_planned"], 20, "{r}");
-    assert!(log_finished(&dir.join("t.mcap")));
     // Within one action, on the device's clock: one 2 s hold after the
     // last one on file at the signal (plus one that may have ended
     // between reading and signalling). Before the stop flag was looked at
     // in `reach` this took 26 s.
-    within_one_action(&dir.join("t.mcap"), t_sigint, 2.0);
-    // 0 V, set by the host, not by the device's watchdog (its trip would
-    // also latch a fault that the next session refuses).
-    assert_eq!(voltage_now(&dev, &dir), 0.0, "the host left a voltage on");
-    let said = dev.said();
-    assert!(!said.iter().any(|l| l.contains("watchdog")), "{said:?}");
+    stopped_cleanly(&dev, &dir, &dir.join("t.mcap"), t_sigint, 2.0);
 }
 
 #[test]
@@ -168,29 +164,21 @@ fn ctrl_c_ends_learning_on_a_device_within_one_action_and_keeps_what_was_learned
     let dir = workdir("learn-ctrl-c");
     patient_config(&dir);
     let dev = VirtualDaq::start("1");
-    let mut host = spawn(
+    let host = spawn(
         &dir,
         &[
             "learn", "--port", &dev.port, "--hold", "2", "--json", "l.json", "--log", "l.mcap",
             "--quiet",
         ],
     );
-    let t_sigint = running(&dir.join("l.mcap"));
-    sigint(&host);
-    let (status, _) = exits_within(&mut host, HANG, "sma learn --port");
-    let err = stderr_of(host);
-    assert_eq!(status.code(), Some(130), "{err}; device: {:?}", dev.said());
+    let (err, t_sigint) = interrupt(host, &dir.join("l.mcap"), "sma learn --port", &dev);
     assert!(
         dir.join("policy.json").exists() && dir.join("policy.ckpt").exists(),
         "{err}"
     );
     let l = common::json(&dir.join("l.json"));
     assert_eq!(l["interrupted"], true, "{l}");
-    assert!(log_finished(&dir.join("l.mcap")));
-    within_one_action(&dir.join("l.mcap"), t_sigint, 2.0);
-    assert_eq!(voltage_now(&dev, &dir), 0.0, "the host left a voltage on");
-    let said = dev.said();
-    assert!(!said.iter().any(|l| l.contains("watchdog")), "{said:?}");
+    stopped_cleanly(&dev, &dir, &dir.join("l.mcap"), t_sigint, 2.0);
 }
 
 #[test]

@@ -192,110 +192,98 @@ pub struct AnyPlant {
     inner: Box<dyn ErasedPlant>,
 }
 
-/// [`Plant`] with the error of [`AnyPlant`], object-safe, and what a
-/// session asks of a plant beyond it.
-trait ErasedPlant: Send {
-    fn observe(&mut self) -> Result<Observation, PlantError>;
-    fn apply(&mut self, voltage_v: f64) -> Result<Observation, PlantError>;
-    fn reach(&mut self, branch: Branch, strain: f64) -> Result<Observation, PlantError>;
-    fn hold_for(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, PlantError>;
-    fn hold_s(&self) -> f64;
-    fn max_voltage_v(&self) -> f64;
-    fn strain_range(&self) -> (f64, f64);
-    fn resistance_ohm(&self) -> f64;
-    fn actions(&self) -> u64;
-    fn reset_actions(&self) -> u64;
-    fn true_strain(&self) -> Option<f64>;
-    fn reachable_range(&self) -> Option<(f64, f64)>;
-    fn device(&self) -> Option<&DeviceInfo>;
-    fn rest(&mut self);
-}
-
-impl<H: Hysteresis + Send> ErasedPlant for SimulatedPlant<H> {
-    fn observe(&mut self) -> Result<Observation, PlantError> {
-        Ok(Plant::observe(self)?)
-    }
-    fn apply(&mut self, voltage_v: f64) -> Result<Observation, PlantError> {
-        Ok(Plant::apply(self, voltage_v)?)
-    }
-    fn reach(&mut self, branch: Branch, strain: f64) -> Result<Observation, PlantError> {
-        Ok(Plant::reach(self, branch, strain)?)
-    }
-    fn hold_for(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, PlantError> {
-        Ok(SimulatedPlant::hold_for(self, voltage_v, duration_s)?)
-    }
-    fn hold_s(&self) -> f64 {
-        Plant::hold_s(self)
-    }
-    fn max_voltage_v(&self) -> f64 {
-        Plant::max_voltage_v(self)
-    }
-    fn strain_range(&self) -> (f64, f64) {
-        Plant::strain_range(self)
-    }
-    fn resistance_ohm(&self) -> f64 {
-        Plant::resistance_ohm(self)
-    }
-    fn actions(&self) -> u64 {
-        Plant::actions(self)
-    }
-    fn reset_actions(&self) -> u64 {
-        Plant::reset_actions(self)
-    }
-    fn true_strain(&self) -> Option<f64> {
-        Plant::true_strain(self)
-    }
-    fn reachable_range(&self) -> Option<(f64, f64)> {
-        Plant::reachable_range(self)
-    }
+/// What a session asks of a plant beyond [`Plant`]; a plant with this and
+/// an error [`PlantError`] takes in can be an [`AnyPlant`].
+pub trait SessionPlant: Plant + Send {
+    /// Holds `voltage_v` for `duration_s`, not counted as a plant action.
+    fn hold_for(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, Self::Error>;
+    /// On a device: what it said about itself.
     fn device(&self) -> Option<&DeviceInfo> {
         None
     }
+    /// On a device: 0 V now.
     fn rest(&mut self) {}
 }
 
-impl ErasedPlant for DaqPlant {
-    fn observe(&mut self) -> Result<Observation, PlantError> {
-        Ok(Plant::observe(self)?)
+impl<H: Hysteresis + Send> SessionPlant for SimulatedPlant<H> {
+    fn hold_for(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, SimError> {
+        SimulatedPlant::hold_for(self, voltage_v, duration_s)
     }
-    fn apply(&mut self, voltage_v: f64) -> Result<Observation, PlantError> {
-        Ok(Plant::apply(self, voltage_v)?)
-    }
-    fn reach(&mut self, branch: Branch, strain: f64) -> Result<Observation, PlantError> {
-        Ok(Plant::reach(self, branch, strain)?)
-    }
-    fn hold_for(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, PlantError> {
-        Ok(DaqPlant::hold_for(self, voltage_v, duration_s)?)
-    }
-    fn hold_s(&self) -> f64 {
-        Plant::hold_s(self)
-    }
-    fn max_voltage_v(&self) -> f64 {
-        Plant::max_voltage_v(self)
-    }
-    fn strain_range(&self) -> (f64, f64) {
-        Plant::strain_range(self)
-    }
-    fn resistance_ohm(&self) -> f64 {
-        Plant::resistance_ohm(self)
-    }
-    fn actions(&self) -> u64 {
-        Plant::actions(self)
-    }
-    fn reset_actions(&self) -> u64 {
-        Plant::reset_actions(self)
-    }
-    fn true_strain(&self) -> Option<f64> {
-        Plant::true_strain(self)
-    }
-    fn reachable_range(&self) -> Option<(f64, f64)> {
-        Plant::reachable_range(self)
+}
+
+impl SessionPlant for DaqPlant {
+    fn hold_for(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, DaqError> {
+        DaqPlant::hold_for(self, voltage_v, duration_s)
     }
     fn device(&self) -> Option<&DeviceInfo> {
         Some(self.info())
     }
     fn rest(&mut self) {
         self.zero();
+    }
+}
+
+/// A [`SessionPlant`] with its error as [`PlantError`], object-safe.
+trait ErasedPlant: Send {
+    fn observe(&mut self) -> Result<Observation, PlantError>;
+    fn apply(&mut self, voltage_v: f64) -> Result<Observation, PlantError>;
+    fn reach(&mut self, branch: Branch, strain: f64) -> Result<Observation, PlantError>;
+    fn hold_for(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, PlantError>;
+    fn constants(&self) -> Constants;
+    fn counts(&self) -> (u64, u64);
+    fn true_strain(&self) -> Option<f64>;
+    fn reachable_range(&self) -> Option<(f64, f64)>;
+    fn device(&self) -> Option<&DeviceInfo>;
+    fn rest(&mut self);
+}
+
+/// A plant's constants: hold, supply limit, strain range, resistance.
+#[derive(Debug, Clone, Copy)]
+struct Constants {
+    hold_s: f64,
+    max_voltage_v: f64,
+    strain_range: (f64, f64),
+    resistance_ohm: f64,
+}
+
+impl<P: SessionPlant> ErasedPlant for P
+where
+    PlantError: From<P::Error>,
+{
+    fn observe(&mut self) -> Result<Observation, PlantError> {
+        Ok(Plant::observe(self)?)
+    }
+    fn apply(&mut self, voltage_v: f64) -> Result<Observation, PlantError> {
+        Ok(Plant::apply(self, voltage_v)?)
+    }
+    fn reach(&mut self, branch: Branch, strain: f64) -> Result<Observation, PlantError> {
+        Ok(Plant::reach(self, branch, strain)?)
+    }
+    fn hold_for(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, PlantError> {
+        Ok(SessionPlant::hold_for(self, voltage_v, duration_s)?)
+    }
+    fn constants(&self) -> Constants {
+        Constants {
+            hold_s: Plant::hold_s(self),
+            max_voltage_v: Plant::max_voltage_v(self),
+            strain_range: Plant::strain_range(self),
+            resistance_ohm: Plant::resistance_ohm(self),
+        }
+    }
+    fn counts(&self) -> (u64, u64) {
+        (Plant::actions(self), Plant::reset_actions(self))
+    }
+    fn true_strain(&self) -> Option<f64> {
+        Plant::true_strain(self)
+    }
+    fn reachable_range(&self) -> Option<(f64, f64)> {
+        Plant::reachable_range(self)
+    }
+    fn device(&self) -> Option<&DeviceInfo> {
+        SessionPlant::device(self)
+    }
+    fn rest(&mut self) {
+        SessionPlant::rest(self);
     }
 }
 
@@ -384,13 +372,19 @@ impl AnyPlant {
 
     /// Any simulated plant.
     pub fn simulated<H: Hysteresis + Send + 'static>(plant: SimulatedPlant<H>) -> Self {
-        Self {
-            inner: Box::new(plant),
-        }
+        Self::new(plant)
     }
 
     /// A device's plant.
     pub fn daq(plant: DaqPlant) -> Self {
+        Self::new(plant)
+    }
+
+    /// Any plant a session can drive.
+    pub fn new<P: SessionPlant + 'static>(plant: P) -> Self
+    where
+        PlantError: From<P::Error>,
+    {
         Self {
             inner: Box::new(plant),
         }
@@ -432,22 +426,22 @@ impl Plant for AnyPlant {
         self.inner.reach(branch, strain)
     }
     fn hold_s(&self) -> f64 {
-        self.inner.hold_s()
+        self.inner.constants().hold_s
     }
     fn max_voltage_v(&self) -> f64 {
-        self.inner.max_voltage_v()
+        self.inner.constants().max_voltage_v
     }
     fn strain_range(&self) -> (f64, f64) {
-        self.inner.strain_range()
+        self.inner.constants().strain_range
     }
     fn resistance_ohm(&self) -> f64 {
-        self.inner.resistance_ohm()
+        self.inner.constants().resistance_ohm
     }
     fn actions(&self) -> u64 {
-        self.inner.actions()
+        self.inner.counts().0
     }
     fn reset_actions(&self) -> u64 {
-        self.inner.reset_actions()
+        self.inner.counts().1
     }
     fn true_strain(&self) -> Option<f64> {
         self.inner.true_strain()

@@ -25,13 +25,8 @@ use crate::output::write_json;
 pub struct LearnArgs {
     /// Goals to learn, % strain, pursued in turn (default: any goal in
     /// 0.1–3.2 %, narrowed to what the wire reaches on both branches).
-    #[arg(
-        long,
-        value_delimiter = ',',
-        allow_negative_numbers = true,
-        value_name = "LIST"
-    )]
-    goals: Option<Vec<f64>>,
+    #[arg(long, allow_negative_numbers = true, value_name = "LIST")]
+    goals: Option<crate::args::List>,
     /// Episodes [default: 1,000,000 on the simulated wire (about 5 s), 100
     /// on a device (the thesis' run)].
     #[arg(long, value_name = "N")]
@@ -221,7 +216,7 @@ impl LearnArgs {
             episodes: self.episodes.unwrap_or(default_episodes(device)),
             max_actions: self.max_actions,
             tolerance_pct: self.tolerance,
-            goals_pct: self.goals.clone(),
+            goals_pct: self.goals.clone().map(|l| l.0),
             space: match self.space {
                 SpaceArg::VoltageStrain => Space::VoltageStrain,
                 SpaceArg::TemperatureStrain => Space::TemperatureStrain,

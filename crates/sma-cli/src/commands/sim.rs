@@ -24,13 +24,8 @@ use crate::output::Output;
 #[command(group(clap::ArgGroup::new("input").required(true).args(["temperatures", "voltages", "plan"])))]
 pub struct SimArgs {
     /// Temperatures to sweep through, °C, comma-separated (e.g. 21,100,55,45,100,21).
-    #[arg(
-        long,
-        value_delimiter = ',',
-        allow_negative_numbers = true,
-        value_name = "LIST"
-    )]
-    temperatures: Option<Vec<f64>>,
+    #[arg(long, allow_negative_numbers = true, value_name = "LIST")]
+    temperatures: Option<crate::args::List>,
     /// Temperature step of the sweep, °C.
     #[arg(
         long,
@@ -40,13 +35,8 @@ pub struct SimArgs {
     )]
     step: f64,
     /// Voltages to hold one after the other, V, comma-separated (e.g. 0,2.8,1.2,0).
-    #[arg(
-        long,
-        value_delimiter = ',',
-        allow_negative_numbers = true,
-        value_name = "LIST"
-    )]
-    voltages: Option<Vec<f64>>,
+    #[arg(long, allow_negative_numbers = true, value_name = "LIST")]
+    voltages: Option<crate::args::List>,
     /// How long each voltage is held, s.
     #[arg(
         long,
@@ -141,7 +131,7 @@ pub fn run(cfg: &ModelConfig, args: &SimArgs) -> Result<(), CliError> {
     ])?;
     let planned;
     let volts = match (&args.voltages, args.plan) {
-        (Some(v), _) => Some(v.as_slice()),
+        (Some(v), _) => Some(&v.0[..]),
         (None, Some(PlanArg::Forc)) => {
             let plan = sma_rl::plan::ForcPlan {
                 levels: args.plan_levels,

@@ -32,21 +32,11 @@ pub struct TestArgs {
     /// Goals, % strain (default: random in the policy's goal range, 0.1–3.2 %
     /// for a policy that does not record one or for a baseline, within
     /// what the wire reaches on both branches).
-    #[arg(
-        long,
-        value_delimiter = ',',
-        allow_negative_numbers = true,
-        value_name = "LIST"
-    )]
-    goals: Option<Vec<f64>>,
+    #[arg(long, allow_negative_numbers = true, value_name = "LIST")]
+    goals: Option<crate::args::List>,
     /// Initial strains, % (default: random, as the goals).
-    #[arg(
-        long,
-        value_delimiter = ',',
-        allow_negative_numbers = true,
-        value_name = "LIST"
-    )]
-    initial: Option<Vec<f64>>,
+    #[arg(long, allow_negative_numbers = true, value_name = "LIST")]
+    initial: Option<crate::args::List>,
     /// History of each initial state.
     #[arg(long, value_enum, default_value_t = BranchArg::Both)]
     initial_branch: BranchArg,

@@ -95,3 +95,27 @@ pub fn log_times(path: &Path) -> Vec<u64> {
     };
     stream.map_while(Result::ok).map(|m| m.log_time).collect()
 }
+
+/// The device's voltage as a fresh session finds it on connect (`sma sim`
+/// holding 0 V for 10 ms; `extra` flags such as `--clear-fault` go first).
+/// The session fails, and so this, if a fault is latched and not cleared.
+#[allow(dead_code, reason = "not every test file reads a device")]
+pub fn voltage_at_connect(dev: &virtual_daq::VirtualDaq, dir: &Path, extra: &[&str]) -> f64 {
+    let mut args = vec!["sim"];
+    args.extend_from_slice(extra);
+    args.extend_from_slice(&[
+        "--port",
+        &dev.port,
+        "--voltages",
+        "0",
+        "--hold",
+        "0.01",
+        "--sample",
+        "0.01",
+        "--csv",
+        "-",
+    ]);
+    let out = ok(&sma(dir, &args));
+    let first: Vec<&str> = out.lines().nth(1).expect("row").split(',').collect();
+    first[1].parse().expect("voltage")
+}
