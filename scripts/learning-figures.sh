@@ -7,7 +7,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -q
-sma="$(pwd)/target/release/sma"
+sma="${CARGO_TARGET_DIR:-$(pwd)/target}/release/sma"
 dir="${1:-$(mktemp -d)}"
 mkdir -p "$dir" && cd "$dir"
 echo "# in $dir"

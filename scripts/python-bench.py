@@ -8,6 +8,7 @@ and `sma bench` for the same operations in Rust; prints the ratios.
 """
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -36,7 +37,8 @@ sweep_s = best(lambda: h.sweep(temps))
 w = sma.Wire()
 hold_s = best(lambda: w.trajectory(volts, 15.0, 15.0))
 
-sma_bin = sys.argv[1] if len(sys.argv) > 1 else "target/release/sma"
+default_bin = os.path.join(os.environ.get("CARGO_TARGET_DIR", "target"), "release", "sma")
+sma_bin = sys.argv[1] if len(sys.argv) > 1 else default_bin
 out = subprocess.run([sma_bin, "bench", "--json", "-"], check=True, capture_output=True, text=True).stdout
 rust = json.loads(out[out.index("{"):])
 py_update_ns = sweep_s / N * 1e9

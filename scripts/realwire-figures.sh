@@ -12,7 +12,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -q -p sma-cli
-sma="${SMA:-$(pwd)/target/release/sma}"
+sma="${SMA:-${CARGO_TARGET_DIR:-$(pwd)/target}/release/sma}"
 [ -n "${CARGO_TARGET_DIR:-}" ] && sma="${SMA:-$CARGO_TARGET_DIR/release/sma}"
 dir="${1:-$(mktemp -d)}"
 budget="${2:-7200}"
