@@ -1,0 +1,54 @@
+//! What the device logic needs from the hardware ([`Board`]) and what the
+//! board can take at most ([`Ceilings`]).
+
+use crate::protocol::{Calibration, Limits};
+
+/// What a board can take at most, fixed when it is built: no request
+/// raises these.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ceilings {
+    /// The highest limits `SetLimits` may set.
+    pub limits: Limits,
+    /// Raw thermocouple counts above which the wire is over temperature
+    /// whatever the calibration: the board's own sensor at
+    /// `limits.max_temperature_c`.
+    pub max_thermocouple_raw: i32,
+    /// Most stream samples per wall-clock second the link carries.
+    pub max_stream_wall_hz: f32,
+}
+
+impl Ceilings {
+    /// Ceilings of a board whose thermocouple follows `calibration`: the
+    /// raw ceiling is that sensor's reading at `limits.max_temperature_c`.
+    pub fn for_sensor(limits: Limits, calibration: &Calibration, max_stream_wall_hz: f32) -> Self {
+        Self {
+            limits,
+            max_thermocouple_raw: calibration
+                .thermocouple_counts(f64::from(limits.max_temperature_c)),
+            max_stream_wall_hz,
+        }
+    }
+}
+
+/// What the device logic needs from the hardware (or a simulation of it).
+pub trait Board {
+    /// The board's hard [`Ceilings`]; asked once, when the device is built.
+    fn ceilings(&self) -> Ceilings;
+    /// Thermocouple reading, raw ADC counts.
+    fn thermocouple_raw(&mut self) -> i32;
+    /// Position transducer reading, raw ADC counts.
+    fn position_raw(&mut self) -> i32;
+    /// Sets the supply voltage, V (already clamped and checked).
+    fn set_voltage(&mut self, voltage_v: f32);
+    /// Device time, µs: the clock of the physics and of holds and streams.
+    fn now_us(&mut self) -> u64;
+    /// Real time, µs, for the watchdog; the same clock as
+    /// [`now_us`](Self::now_us) on real hardware.
+    fn wall_us(&mut self) -> u64 {
+        self.now_us()
+    }
+    /// Brings the measurements to device time `time_us` (≤ now). Real
+    /// hardware lives in real time and ignores it; a simulation steps its
+    /// wire there, so streamed samples land exactly on their period.
+    fn advance_to(&mut self, _time_us: u64) {}
+}

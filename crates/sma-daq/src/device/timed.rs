@@ -1,0 +1,188 @@
+//! The timed parts of the device: [`Device::poll`] (stream samples, hold
+//! completions, run steps, bounded per call), the watchdog and the
+//! temperature cutoff, and when the next event is due.
+
+use super::{Board, Device, MAX_EVENTS_PER_POLL, Tables};
+use crate::protocol::{ErrorCode, Frame, Response, status};
+
+impl<B: Board, T: Tables> Device<B, T> {
+    /// Real time since the last frame from the host, µs.
+    pub fn host_silence_us(&mut self) -> u64 {
+        self.board.wall_us().saturating_sub(self.last_host_us)
+    }
+
+    /// Runs the timed parts: safety checks, stream samples and hold
+    /// completions, each passed to `emit`. Call it often. Its work is
+    /// bounded whatever the host asked for: the watchdog and the
+    /// temperature check run on every call, then at most
+    /// [`MAX_EVENTS_PER_POLL`] stream samples and run steps.
+    pub fn poll(&mut self, emit: &mut dyn FnMut(Frame<Response>)) {
+        self.check_watchdog(emit);
+        let now = self.board.now_us();
+        self.skip_missed_samples(now);
+        // Stream samples and run steps due up to now, each at its own time
+        // and in time order.
+        for _ in 0..MAX_EVENTS_PER_POLL {
+            let s = self.stream.map(|s| s.next_us).filter(|&t| t <= now);
+            let r = self.run.map(|r| r.next_us).filter(|&t| t <= now);
+            match (s, r) {
+                (Some(ts), r) if r.is_none_or(|tr| ts <= tr) => {
+                    let Some(mut st) = self.stream else { break };
+                    self.check_temperature(ts, false);
+                    let sample = self.sample_at(ts);
+                    emit(Frame {
+                        seq: st.seq,
+                        body: Response::Stream(sample),
+                    });
+                    st.seq = st.seq.wrapping_add(1);
+                    st.next_us = st.next_us.saturating_add(st.period_us);
+                    self.stream = Some(st);
+                }
+                (_, Some(tr)) => {
+                    let Some(run) = self.run else { break };
+                    self.check_temperature(tr, false);
+                    if self.faulted() {
+                        self.run = None;
+                        emit(Frame {
+                            seq: run.seq,
+                            body: Response::Error(ErrorCode::Faulted),
+                        });
+                    } else {
+                        self.run_step(run, emit);
+                    }
+                }
+                _ => break,
+            }
+        }
+        // Events left over wait for the next poll; the safety check does not.
+        let checked_at = self.earliest_due(now);
+        // A hold that has ended is measured at its own end, before the
+        // wire is moved on to the check's time (on a time-scaled board a
+        // late poll would otherwise stamp a later state with the hold's end).
+        if let Some(h) = self.hold.filter(|h| checked_at >= h.end_us) {
+            self.check_temperature(h.end_us, false);
+            if !self.faulted() {
+                self.hold = None;
+                let sample = self.sample_at(h.end_us);
+                emit(Frame {
+                    seq: h.seq,
+                    body: Response::Sample(sample),
+                });
+            }
+        }
+        self.check_temperature(checked_at, false);
+        if let Some(h) = self.hold {
+            if self.faulted() {
+                self.hold = None;
+                emit(Frame {
+                    seq: h.seq,
+                    body: Response::Error(ErrorCode::Faulted),
+                });
+            } else if checked_at >= h.end_us {
+                self.hold = None;
+                let sample = self.sample_at(h.end_us);
+                emit(Frame {
+                    seq: h.seq,
+                    body: Response::Sample(sample),
+                });
+            }
+        }
+        if let Some(r) = self.run {
+            if self.faulted() {
+                self.run = None;
+                emit(Frame {
+                    seq: r.seq,
+                    body: Response::Error(ErrorCode::Faulted),
+                });
+            }
+        }
+    }
+
+    /// No frame from the host for the watchdog time while anything is
+    /// active: 0 V, everything cancelled, [`status::WATCHDOG`] latched.
+    fn check_watchdog(&mut self, emit: &mut dyn FnMut(Frame<Response>)) {
+        let wall = self.board.wall_us();
+        let limit = u64::from(self.info.limits.watchdog_ms) * 1000;
+        let active = self.voltage_v > 0.0
+            || self.hold.is_some()
+            || self.stream.is_some()
+            || self.run.is_some();
+        if !(active && wall.saturating_sub(self.last_host_us) > limit) {
+            return;
+        }
+        self.stream = None;
+        if let Some(h) = self.hold.take() {
+            emit(Frame {
+                seq: h.seq,
+                body: Response::Error(ErrorCode::Faulted),
+            });
+        }
+        if let Some(r) = self.run.take() {
+            emit(Frame {
+                seq: r.seq,
+                body: Response::Error(ErrorCode::Faulted),
+            });
+        }
+        let now = self.board.now_us();
+        self.cut(status::WATCHDOG, now);
+    }
+
+    /// A stream more than [`MAX_EVENTS_PER_POLL`] periods behind (a slow
+    /// loop, a clock that jumped) skips the samples it missed; its sequence
+    /// number counts them, so the host sees the gap.
+    fn skip_missed_samples(&mut self, now: u64) {
+        let Some(mut st) = self.stream else { return };
+        if st.next_us > now {
+            return;
+        }
+        let behind = (now - st.next_us) / st.period_us + 1;
+        let keep = MAX_EVENTS_PER_POLL as u64;
+        if behind > keep {
+            let skip = behind - keep;
+            st.next_us = st.next_us.saturating_add(skip.saturating_mul(st.period_us));
+            st.seq = st.seq.wrapping_add(skip as u16);
+            self.stream = Some(st);
+        }
+    }
+
+    /// `now`, or the time of the earliest stream sample or run step still
+    /// due (left for the next poll), whichever is earlier: the physics may
+    /// not run past an event that has yet to be sampled at its own time.
+    fn earliest_due(&self, now: u64) -> u64 {
+        [self.stream.map(|s| s.next_us), self.run.map(|r| r.next_us)]
+            .into_iter()
+            .flatten()
+            .fold(now, u64::min)
+    }
+
+    /// Latches [`status::OVER_TEMPERATURE`] and cuts the voltage if the wire
+    /// reads too hot at device time `t`: above the limit by the calibration,
+    /// or above the board's raw ceiling whatever the calibration. Skipped at
+    /// 0 V unless `even_at_zero`.
+    pub(super) fn check_temperature(&mut self, t: u64, even_at_zero: bool) {
+        if self.voltage_v <= 0.0 && !even_at_zero {
+            return;
+        }
+        self.board.advance_to(t);
+        let raw = self.board.thermocouple_raw();
+        let temperature_c = self.calibration.temperature_c(raw);
+        // A NaN reading counts as too hot.
+        let too_hot = temperature_c.is_nan() || temperature_c > self.info.limits.max_temperature_c;
+        if raw > self.ceilings.max_thermocouple_raw || too_hot {
+            self.cut(status::OVER_TEMPERATURE, t);
+        }
+    }
+
+    /// Device time of the next timed event (a stream sample or a hold's
+    /// end), so a scheduler knows how long it may sleep.
+    pub fn next_event_us(&self) -> Option<u64> {
+        [
+            self.stream.map(|s| s.next_us),
+            self.hold.map(|h| h.end_us),
+            self.run.map(|r| r.next_us),
+        ]
+        .into_iter()
+        .flatten()
+        .min()
+    }
+}
