@@ -1,0 +1,166 @@
+//! Timed requests and their lost replies: waiting for a reply that comes
+//! after device time ([`Daq::hold`]), and recovering a `Hold` whose reply
+//! did not come (see the module docs of [`driver`](super)).
+
+use std::time::{Duration, Instant};
+
+use super::{Daq, DaqError, FAULT_FLAGS};
+use crate::protocol::{Request, Response, Sample, status};
+
+impl Daq {
+    /// Waits for the reply to `seq` (a request that answers after
+    /// `device_s` of device time), sending heartbeats to keep the watchdog
+    /// fed. With `on_stream`, streamed samples are handed to it as they come
+    /// (otherwise they stay queued); it returns `false` to give up, and
+    /// then this returns `None`. A refusal is an error.
+    pub(super) async fn await_timed(
+        &mut self,
+        seq: u16,
+        request: &'static str,
+        device_s: f64,
+        mut on_stream: Option<&mut dyn FnMut(&Sample) -> bool>,
+    ) -> Result<Option<Response>, DaqError> {
+        let scale = f64::from(self.info().time_scale).max(1e-6);
+        let wall = Duration::from_secs_f64(device_s / scale);
+        let deadline = Instant::now() + wall + self.timeout;
+        let beat = Duration::from_millis(u64::from(self.info().limits.watchdog_ms / 4).max(10));
+        loop {
+            let next_beat = (Instant::now() + beat).min(deadline);
+            let reply = self.receive(seq, next_beat).await?;
+            if let Some(f) = on_stream.as_mut() {
+                let mut go_on = true;
+                while let Some(s) = self.stream.pop_front() {
+                    go_on &= f(&s.body);
+                }
+                if !go_on {
+                    return Ok(None);
+                }
+            }
+            match reply {
+                Some(Response::Error(code)) => return Err(self.refused(request, code)),
+                Some(other) => return Ok(Some(other)),
+                None if Instant::now() >= deadline => {
+                    return Err(DaqError::Timeout {
+                        port: self.port_name.clone(),
+                        request,
+                        waited_ms: (wall + self.timeout).as_millis() as u64,
+                        attempts: 1,
+                    });
+                }
+                None => {
+                    // Heartbeat without waiting for its Ack (it is dropped on receipt).
+                    let hb = self.next_seq();
+                    self.send(hb, &Request::Heartbeat).await?;
+                }
+            }
+        }
+    }
+
+    /// Holds `voltage_v` for `duration_s` of device time and returns the
+    /// sample at its end; heartbeats keep the watchdog fed meanwhile. A late
+    /// or lost reply is recovered as the module docs say.
+    pub async fn hold(&mut self, voltage_v: f64, duration_s: f64) -> Result<Sample, DaqError> {
+        let req = Request::Hold {
+            voltage_v: voltage_v as f32,
+            duration_s: duration_s as f32,
+        };
+        let mut sent_again = false;
+        loop {
+            let seq = self.next_seq();
+            self.send(seq, &req).await?;
+            match self.await_timed(seq, "Hold", duration_s, None).await {
+                Ok(Some(Response::Sample(s))) => return Ok(s),
+                Ok(Some(other)) => return Err(self.unexpected("Hold", &other)),
+                Ok(None) => unreachable!("only a stream callback gives up a wait"),
+                Err(DaqError::Timeout { .. }) => {}
+                Err(e) => return Err(e),
+            }
+            match self.recover_hold(seq, voltage_v).await? {
+                Some(s) => return Ok(s),
+                None if !sent_again => sent_again = true,
+                None => {
+                    return Err(DaqError::Timeout {
+                        port: self.port_name.clone(),
+                        request: "Hold",
+                        waited_ms: 0,
+                        attempts: 2,
+                    });
+                }
+            }
+        }
+    }
+
+    /// After a `Hold` (sequence `seq`) got no reply in time: its outcome
+    /// sample, or `None` if the device never ran it.
+    async fn recover_hold(&mut self, seq: u16, voltage_v: f64) -> Result<Option<Sample>, DaqError> {
+        self.late_seq = Some(seq);
+        self.late = None;
+        let outcome = self.recover_hold_inner(seq, voltage_v).await;
+        self.late_seq = None;
+        self.late = None;
+        outcome
+    }
+
+    async fn recover_hold_inner(
+        &mut self,
+        seq: u16,
+        voltage_v: f64,
+    ) -> Result<Option<Sample>, DaqError> {
+        let begin = Instant::now();
+        let late = |daq: &mut Self| -> Option<Result<Option<Sample>, DaqError>> {
+            match daq.late.take()? {
+                Response::Sample(s) => Some(Ok(Some(s))),
+                Response::Error(code) => Some(Err(daq.refused("Hold", code))),
+                other => Some(Err(daq.unexpected("Hold", &other))),
+            }
+        };
+        loop {
+            if let Some(r) = late(self) {
+                return r;
+            }
+            if self.stopping() {
+                self.halt().await;
+                return Err(DaqError::Interrupted {
+                    port: self.port_name.clone(),
+                });
+            }
+            let s = match self.read_sample().await {
+                Ok(s) => s,
+                Err(DaqError::Timeout { .. }) if begin.elapsed() < self.patience => continue,
+                Err(DaqError::Timeout { attempts, .. }) => {
+                    return Err(DaqError::Timeout {
+                        port: self.port_name.clone(),
+                        request: "Hold",
+                        waited_ms: begin.elapsed().as_millis() as u64,
+                        attempts,
+                    });
+                }
+                Err(e) => return Err(e),
+            };
+            if let Some(r) = late(self) {
+                return r;
+            }
+            if s.status & FAULT_FLAGS != 0 {
+                return Err(DaqError::Faulted {
+                    port: self.port_name.clone(),
+                    status: s.status,
+                });
+            }
+            if s.status & status::HOLDING != 0 {
+                // Still on it: wait a while for the late reply (the next
+                // ReadSample feeds the watchdog).
+                let beat =
+                    Duration::from_millis(u64::from(self.info().limits.watchdog_ms / 4).max(10));
+                if let Some(reply) = self
+                    .receive(seq, Instant::now() + beat.min(self.timeout))
+                    .await?
+                {
+                    self.late = Some(reply);
+                }
+                continue;
+            }
+            let commanded = (voltage_v as f32).clamp(0.0, self.info().limits.max_voltage_v);
+            return Ok(((s.voltage_v - commanded).abs() <= 1e-6 * commanded.max(1.0)).then_some(s));
+        }
+    }
+}

@@ -1,0 +1,135 @@
+//! Policy tables on the device: reading the active one, the transfer
+//! (begin, chunks, commit, verify after a lost commit) and standalone runs
+//! of it to a goal.
+
+use std::time::Duration;
+
+use super::{Daq, DaqError, image_crc};
+use crate::protocol::{
+    ErrorCode, MAX_CHUNK, Request, Response, RunReport, Sample, TableInfo, capability,
+};
+
+impl Daq {
+    /// [`request`](Self::request) with at least 10 s to answer.
+    async fn slow_request(&mut self, req: &Request<'_>) -> Result<Response, DaqError> {
+        let saved = self.timeout;
+        self.timeout = saved.max(Duration::from_secs(10));
+        let reply = self.request(req).await;
+        self.timeout = saved;
+        reply
+    }
+
+    /// The active policy table, `None` if the device has none (or no tables).
+    pub async fn table_info(&mut self) -> Result<Option<TableInfo>, DaqError> {
+        if self.info().capabilities & capability::POLICY_TABLE == 0 {
+            return Ok(None);
+        }
+        match self.request(&Request::TableVerify).await {
+            Ok(Response::Table(info)) => Ok(Some(info)),
+            Ok(other) => Err(self.unexpected("TableVerify", &other)),
+            Err(DaqError::Refused {
+                code: ErrorCode::NoTable,
+                ..
+            }) => Ok(None),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// Transfers a policy image into the device's inactive slot and makes it
+    /// active once the device has verified it. `bytes` are sent as they are
+    /// and `crc32` is announced for them ([`announced_crc`](Self::announced_crc)
+    /// of the true image: a transfer damaged on the way is refused at
+    /// commit). A lost commit reply is resolved with `TableVerify`: the
+    /// transfer succeeded if the active table has the image's length and
+    /// CRC and a newer generation than before. `progress` hears
+    /// the bytes sent so far and may stop the transfer by returning `false`
+    /// (the old table stays active). Returns the new active table.
+    pub async fn flash_table(
+        &mut self,
+        bytes: &[u8],
+        crc32: u32,
+        progress: &mut dyn FnMut(usize) -> bool,
+    ) -> Result<TableInfo, DaqError> {
+        if self.info().capabilities & capability::POLICY_TABLE == 0 {
+            return Err(self.refused("TableBegin", ErrorCode::Unsupported));
+        }
+        let before = self.table_info().await?;
+        // Erasing and verifying a slot can take a while on a real chip.
+        self.slow_request(&Request::TableBegin {
+            length: bytes.len() as u32,
+            crc32,
+        })
+        .await?;
+        let mut sent = 0;
+        for chunk in bytes.chunks(MAX_CHUNK) {
+            self.request(&Request::TableChunk {
+                offset: sent as u32,
+                data: chunk,
+            })
+            .await?;
+            sent += chunk.len();
+            if !progress(sent) {
+                return Err(DaqError::Stopped {
+                    port: self.port_name.clone(),
+                    sent,
+                    total: bytes.len(),
+                });
+            }
+        }
+        match self.slow_request(&Request::TableCommit).await {
+            Ok(Response::Table(info)) => Ok(info),
+            Ok(other) => Err(self.unexpected("TableCommit", &other)),
+            Err(DaqError::Timeout { .. }) => {
+                // The reply was lost (or late): the active table says
+                // whether the commit happened.
+                let now = self.table_info().await?;
+                let ours = now.filter(|t| {
+                    t.length as usize == bytes.len()
+                        && t.crc32 == image_crc(bytes)
+                        && before.is_none_or(|b| t.generation > b.generation)
+                });
+                ours.ok_or(DaqError::CommitLost {
+                    port: self.port_name.clone(),
+                })
+            }
+            Err(e) => Err(e),
+        }
+    }
+
+    /// Asks the device to reach `goal_strain` (fraction) within `tolerance`
+    /// by its own table lookup, in at most `max_actions` actions of
+    /// `hold_s` device seconds each; streamed samples are passed to
+    /// `on_sample` as they come, and it may cancel the run by returning
+    /// `false` (the device is told to stop, 0 V). Heartbeats keep the
+    /// watchdog fed meanwhile.
+    pub async fn run_to_goal(
+        &mut self,
+        goal_strain: f64,
+        tolerance: f64,
+        max_actions: u16,
+        hold_s: f64,
+        on_sample: &mut dyn FnMut(&Sample) -> bool,
+    ) -> Result<RunReport, DaqError> {
+        let req = Request::RunToGoal {
+            goal_strain: goal_strain as f32,
+            tolerance: tolerance as f32,
+            max_actions,
+        };
+        let seq = self.next_seq();
+        self.send(seq, &req).await?;
+        let device_s = f64::from(max_actions) * hold_s;
+        match self
+            .await_timed(seq, "RunToGoal", device_s, Some(on_sample))
+            .await?
+        {
+            Some(Response::Run(report)) => Ok(report),
+            Some(other) => Err(self.unexpected("RunToGoal", &other)),
+            None => {
+                self.request(&Request::Stop).await?;
+                Err(DaqError::Cancelled {
+                    port: self.port_name.clone(),
+                })
+            }
+        }
+    }
+}
