@@ -1,6 +1,7 @@
 //! Helpers shared by the process-level tests.
 #![allow(dead_code)]
 
+pub mod files;
 pub mod hostile;
 pub mod virtual_daq;
 
