@@ -76,7 +76,7 @@ pub struct Metadata {
 
 impl Metadata {
     /// The [`goal_range`](Metadata#structfield.goal_range), or the default
-    /// [`GOAL_RANGE`](GOAL_RANGE) for a file without one.
+    /// [`GOAL_RANGE`] for a file without one.
     pub fn learned_goal_range(&self) -> (f64, f64) {
         self.goal_range.map_or(GOAL_RANGE, |[lo, hi]| (lo, hi))
     }
