@@ -119,7 +119,7 @@ fn streams_at_a_kilohertz_for_ten_device_seconds_with_every_gap_counted() {
         for w in got.windows(2) {
             let step = w[1].seq.wrapping_sub(w[0].seq);
             assert!(
-                step >= 1 && step < 1000,
+                (1..1000).contains(&step),
                 "reordered or repeated: {} → {}",
                 w[0].seq,
                 w[1].seq
