@@ -25,18 +25,9 @@ fn adapt_stays_within_its_budget_and_writes_a_policy_that_tests() {
     let out = adapt(
         &dir,
         &["--rig", "flexinol"],
-        &[
-            "--budget-s",
-            "2400",
-            "--out",
-            "p.json",
-            "--json",
-            "s.json",
-            "--log",
-            "a.mcap",
-            "--max-iterations",
-            "2",
-        ],
+        &common::words(
+            "--budget-s 2400 --out p.json --json s.json --log a.mcap --max-iterations 2",
+        ),
     );
     let text = ok(&out);
     assert!(text.contains("adapt: iteration 1:"), "{text}");
@@ -85,14 +76,7 @@ fn an_interrupted_session_resumes_where_it_stopped() {
     let first = adapt(
         &dir,
         &["--rig", "dynalloy"],
-        &[
-            "--budget-s",
-            "3000",
-            "--max-iterations",
-            "1",
-            "--json",
-            "1.json",
-        ],
+        &common::words("--budget-s 3000 --max-iterations 1 --json 1.json"),
     );
     ok(&first);
     let one = json(&dir.join("1.json"));
@@ -103,15 +87,7 @@ fn an_interrupted_session_resumes_where_it_stopped() {
     let second = adapt(
         &dir,
         &["--rig", "dynalloy"],
-        &[
-            "--budget-s",
-            "3000",
-            "--max-iterations",
-            "2",
-            "--resume",
-            "--json",
-            "2.json",
-        ],
+        &common::words("--budget-s 3000 --max-iterations 2 --resume --json 2.json"),
     );
     ok(&second);
     let two = json(&dir.join("2.json"));
@@ -136,18 +112,9 @@ fn adapt_runs_over_a_port_on_a_virtual_rig_within_its_budget() {
     let out = adapt(
         &dir,
         &["--port", &rig.port],
-        &[
-            "--budget-s",
-            "8000",
-            "--json",
-            "s.json",
-            "--max-iterations",
-            "2",
-            "--target",
-            "100",
-            "--target-actions",
-            "0.5",
-        ],
+        &common::words(
+            "--budget-s 8000 --json s.json --max-iterations 2 --target 100 --target-actions 0.5",
+        ),
     );
     ok(&out);
     let s = json(&dir.join("s.json"));

@@ -14,26 +14,16 @@ fn characterize_finds_the_default_wire_within_two_degrees() {
     let dir = workdir("char");
     ok(&sma(
         &dir,
-        &[
-            "sim",
-            "--temperatures",
-            "21,100,21,62,45,100,21",
-            "--step",
-            "0.25",
-            "--csv",
-            "loop.csv",
-            "--log",
-            "loop.mcap",
-        ],
+        &common::words(
+            "sim --temperatures 21,100,21,62,45,100,21 --step 0.25 --csv loop.csv --log loop.mcap",
+        ),
     ));
     for input in ["loop.mcap", "loop.csv"] {
         ok(&sma(
             &dir,
             &["characterize", input, "--json", "c.json", "--plot", "c.png"],
         ));
-        let c: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.join("c.json")).expect("c"))
-                .expect("json");
+        let c: serde_json::Value = common::json(&dir.join("c.json"));
         let c = &c["characterization"];
         for (key, table_2) in [
             ("a_s_c", 45.0),
@@ -64,23 +54,13 @@ fn characterize_finds_the_default_wire_within_two_degrees() {
     // No complete transformation: the temperatures are not made up.
     ok(&sma(
         &dir,
-        &[
-            "sim",
-            "--temperatures",
-            "21,55,40,58",
-            "--step",
-            "0.25",
-            "--csv",
-            "part.csv",
-        ],
+        &common::words("sim --temperatures 21,55,40,58 --step 0.25 --csv part.csv"),
     ));
     ok(&sma(
         &dir,
         &["characterize", "part.csv", "--json", "p.json"],
     ));
-    let p: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("p.json")).expect("p"))
-            .expect("json");
+    let p: serde_json::Value = common::json(&dir.join("p.json"));
     assert!(p["characterization"]["a_s_c"].is_null() && p["characterization"]["m_s_c"].is_null());
     std::fs::write(dir.join("bad.csv"), "temperature_c,strain\n1,2\n").expect("write");
     let o = sma(&dir, &["characterize", "bad.csv"]);
@@ -99,37 +79,15 @@ fn fit_recovers_a_shifted_wire_and_writes_a_config() {
     std::fs::write(dir.join("rig.toml"), shifted).expect("write");
     ok(&sma(
         &dir,
-        &[
-            "--config",
-            "rig.toml",
-            "sim",
-            "--voltages",
-            "0,1.8,2.0,2.2,2.8,1.9,1.6,1.4,0,2.05,1.7,0",
-            "--hold",
-            "15",
-            "--sample",
-            "0.25",
-            "--csv",
-            "rig.csv",
-        ],
+        &common::words(
+            "--config rig.toml sim --voltages 0,1.8,2.0,2.2,2.8,1.9,1.6,1.4,0,2.05,1.7,0 --hold 15 --sample 0.25 --csv rig.csv",
+        ),
     ));
     ok(&sma(
         &dir,
-        &[
-            "fit",
-            "--data",
-            "rig.csv",
-            "--out",
-            "fitted.toml",
-            "--json",
-            "fit.json",
-            "--plot",
-            "fit.svg",
-        ],
+        &common::words("fit --data rig.csv --out fitted.toml --json fit.json --plot fit.svg"),
     ));
-    let f: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("fit.json")).expect("json"))
-            .expect("json");
+    let f: serde_json::Value = common::json(&dir.join("fit.json"));
     assert!(
         (f["tanh"]["ct_l_c"].as_f64().expect("ct_l") - 51.733).abs() < 0.2,
         "{f}"
@@ -153,15 +111,7 @@ fn fit_recovers_a_shifted_wire_and_writes_a_config() {
     // A record without a transformation is refused, not fitted.
     ok(&sma(
         &dir,
-        &[
-            "sim",
-            "--temperatures",
-            "21,40",
-            "--step",
-            "0.2",
-            "--csv",
-            "cold.csv",
-        ],
+        &common::words("sim --temperatures 21,40 --step 0.2 --csv cold.csv"),
     ));
     let o = sma(&dir, &["fit", "--data", "cold.csv", "--model", "tanh"]);
     assert_eq!(o.status.code(), Some(2));
@@ -183,35 +133,15 @@ fn fit_recovers_the_preisach_constants_of_a_shifted_wire() {
     .expect("write");
     ok(&sma(
         &dir,
-        &[
-            "--config",
-            "hot.toml",
-            "sim",
-            "--model",
-            "preisach",
-            "--temperatures",
-            "21,100,21,66,50,100,58,72,21",
-            "--step",
-            "0.5",
-            "--csv",
-            "loop.csv",
-        ],
+        &common::words(
+            "--config hot.toml sim --model preisach --temperatures 21,100,21,66,50,100,58,72,21 --step 0.5 --csv loop.csv",
+        ),
     ));
     let out = ok(&sma(
         &dir,
-        &[
-            "fit",
-            "--data",
-            "loop.csv",
-            "--model",
-            "preisach",
-            "--json",
-            "fit.json",
-            "--out",
-            "fitted.toml",
-            "--plot",
-            "fit.svg",
-        ],
+        &common::words(
+            "fit --data loop.csv --model preisach --json fit.json --out fitted.toml --plot fit.svg",
+        ),
     ));
     assert!(out.contains("Preisach: M_s 64.0"), "{out}");
     let f = common::json(&dir.join("fit.json"));
@@ -236,17 +166,7 @@ fn fit_recovers_the_preisach_constants_of_a_shifted_wire() {
     // Without a cooling transformation the fit is refused, naming what is missing.
     ok(&sma(
         &dir,
-        &[
-            "sim",
-            "--model",
-            "preisach",
-            "--temperatures",
-            "21,100",
-            "--step",
-            "0.5",
-            "--csv",
-            "up.csv",
-        ],
+        &common::words("sim --model preisach --temperatures 21,100 --step 0.5 --csv up.csv"),
     ));
     let o = sma(&dir, &["fit", "--data", "up.csv", "--model", "preisach"]);
     assert_eq!(o.status.code(), Some(2));

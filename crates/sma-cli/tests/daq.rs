@@ -19,40 +19,20 @@ fn a_whole_session_on_the_virtual_device() {
     let dev = VirtualDaq::start("5000");
     let out = ok(&sma(
         &dir,
-        &[
-            "learn",
-            "--port",
-            &dev.port,
-            "--goals",
-            "2.7,0.1",
-            "--tolerance",
-            "0.5",
-            "--log",
-            "dev.mcap",
-            "--quiet",
-        ],
+        &common::words(&format!(
+            "learn --port {} --goals 2.7,0.1 --tolerance 0.5 --log dev.mcap --quiet",
+            dev.port
+        )),
     ));
     assert!(out.contains("learned 100 episodes"), "{out}");
     ok(&sma(
         &dir,
-        &[
-            "test",
-            "--port",
-            &dev.port,
-            "--goals",
-            "2.7,0.1",
-            "--initial",
-            "0.1,3.2,1.2,2.7",
-            "--tolerance",
-            "0.5",
-            "--json",
-            "r.json",
-            "--quiet",
-        ],
+        &common::words(&format!(
+            "test --port {} --goals 2.7,0.1 --initial 0.1,3.2,1.2,2.7 --tolerance 0.5 --json r.json --quiet",
+            dev.port
+        )),
     ));
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("r.json")).expect("report"))
-            .expect("json");
+    let r: serde_json::Value = common::json(&dir.join("r.json"));
     assert_eq!(r["success_rate"], 1.0, "{r}");
     // The log holds the device's samples: device time, calibrated readings.
     let bytes = std::fs::read(dir.join("dev.mcap")).expect("log");
@@ -68,19 +48,10 @@ fn a_whole_session_on_the_virtual_device() {
     assert!(samples > 100, "{samples} samples");
     let out = ok(&sma(
         &dir,
-        &[
-            "sim",
-            "--port",
-            &dev.port,
-            "--voltages",
-            "2.8,0",
-            "--hold",
-            "15",
-            "--sample",
-            "1",
-            "--csv",
-            "-",
-        ],
+        &common::words(&format!(
+            "sim --port {} --voltages 2.8,0 --hold 15 --sample 1 --csv -",
+            dev.port
+        )),
     ));
     let last: Vec<&str> = out.lines().nth(15).expect("row 15").split(',').collect();
     assert!(
@@ -136,17 +107,10 @@ fn a_host_killed_mid_hold_leaves_the_wire_at_zero_volts() {
     // to clear it; then it sees 0 V.
     let o = sma(
         &dir,
-        &[
-            "sim",
-            "--port",
-            &dev.port,
-            "--voltages",
-            "0",
-            "--hold",
-            "0.01",
-            "--sample",
-            "0.01",
-        ],
+        &common::words(&format!(
+            "sim --port {} --voltages 0 --hold 0.01 --sample 0.01",
+            dev.port
+        )),
     );
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
@@ -190,24 +154,13 @@ fn pull_the_plug(
 fn a_device_killed_mid_learn_stops_learn_cleanly() {
     let dir = workdir("devkill");
     let mut dev = VirtualDaq::start("1000");
-    let learn = Command::new(env!("CARGO_BIN_EXE_sma"))
-        .current_dir(&dir)
-        .args([
-            "learn",
-            "--port",
-            &dev.port,
-            "--episodes",
-            "100000",
-            "--log",
-            "l.mcap",
-            "--quiet",
-            "--timeout-ms",
-            "500",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("learn starts");
+    let learn = common::spawn(
+        &dir,
+        &common::words(&format!(
+            "learn --port {} --episodes 100000 --log l.mcap --quiet --timeout-ms 500",
+            dev.port
+        )),
+    );
     // Pull the plug once it is learning: its first chunk of messages is on
     // file (the log closes a chunk each second of learning).
     let out = pull_the_plug(&mut dev, learn, &dir.join("l.mcap"), "learn");
@@ -233,9 +186,9 @@ fn a_device_killed_mid_test_is_a_device_error_with_its_report() {
     let dir = workdir("devkill-test");
     let mut dev = VirtualDaq::start("1000");
     let policy = tiny_policy();
-    let test = Command::new(env!("CARGO_BIN_EXE_sma"))
-        .current_dir(&dir)
-        .args([
+    let test = common::spawn(
+        &dir,
+        &[
             "test",
             "--port",
             &dev.port,
@@ -250,18 +203,13 @@ fn a_device_killed_mid_test_is_a_device_error_with_its_report() {
             "--quiet",
             "--timeout-ms",
             "500",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("test starts");
+        ],
+    );
     let out = pull_the_plug(&mut dev, test, &dir.join("t.mcap"), "test");
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "a device failure: {err}");
     assert!(err.contains(&dev.port), "the error names the port: {err}");
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("t.json")).expect("report"))
-            .expect("JSON");
+    let report: serde_json::Value = common::json(&dir.join("t.json"));
     assert_eq!(report["interrupted"], true, "{report}");
     assert!(
         report["error"]

@@ -71,17 +71,7 @@ fn a_fitted_density_is_the_model_sim_and_learn_run() {
     // The density alone.
     ok(&sma(
         &dir,
-        &[
-            "fit",
-            "--data",
-            "rig.csv",
-            "--model",
-            "density",
-            "--out",
-            "fitted.toml",
-            "--json",
-            "fit.json",
-        ],
+        &common::words("fit --data rig.csv --model density --out fitted.toml --json fit.json"),
     ));
     let text = ok(&sma(&dir, &["--config", "fitted.toml", "config"]));
     let table: toml::Table = toml::from_str(&text).expect("valid TOML");
@@ -148,20 +138,9 @@ fn a_fitted_density_is_the_model_sim_and_learn_run() {
     // learn accepts it, runs on it and says so.
     let out = ok(&sma(
         &dir,
-        &[
-            "--config",
-            "fitted.toml",
-            "learn",
-            "--episodes",
-            "2000",
-            "--eval-cases",
-            "50",
-            "--quiet",
-            "--out",
-            "policy.json",
-            "--json",
-            "learn.json",
-        ],
+        &common::words(
+            "--config fitted.toml learn --episodes 2000 --eval-cases 50 --quiet --out policy.json --json learn.json",
+        ),
     ));
     assert!(
         out.contains("on the simulated wire's density Preisach model"),
@@ -178,16 +157,7 @@ fn a_fitted_density_is_the_model_sim_and_learn_run() {
     // The default configuration still learns on tanh.
     let out = ok(&sma(
         &dir,
-        &[
-            "learn",
-            "--episodes",
-            "200",
-            "--eval-cases",
-            "0",
-            "--quiet",
-            "--out",
-            "t.json",
-        ],
+        &common::words("learn --episodes 200 --eval-cases 0 --quiet --out t.json"),
     ));
     assert!(out.contains("on the simulated wire's tanh model"), "{out}");
 }
@@ -209,15 +179,7 @@ fn density_refusals_name_what_is_missing() {
     // A record that never cools through the transformation.
     ok(&sma(
         &dir,
-        &[
-            "sim",
-            "--temperatures",
-            "21,100",
-            "--step",
-            "0.5",
-            "--csv",
-            "up.csv",
-        ],
+        &common::words("sim --temperatures 21,100 --step 0.5 --csv up.csv"),
     ));
     let o = sma(&dir, &["fit", "--data", "up.csv", "--model", "density"]);
     assert_eq!(o.status.code(), Some(2));
@@ -229,15 +191,7 @@ fn density_refusals_name_what_is_missing() {
     // ... and `--model all` fits the rest and says why the density is not.
     ok(&sma(
         &dir,
-        &[
-            "sim",
-            "--temperatures",
-            "21,100,21",
-            "--step",
-            "0.5",
-            "--csv",
-            "loop.csv",
-        ],
+        &common::words("sim --temperatures 21,100,21 --step 0.5 --csv loop.csv"),
     ));
     let o = sma(
         &dir,
@@ -254,15 +208,7 @@ fn density_refusals_name_what_is_missing() {
     // A plan needs levels and steps.
     let o = sma(
         &dir,
-        &[
-            "sim",
-            "--plan",
-            "forc",
-            "--plan-levels",
-            "0",
-            "--csv",
-            "p.csv",
-        ],
+        &common::words("sim --plan forc --plan-levels 0 --csv p.csv"),
     );
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("--plan-levels"), "{}", stderr(&o));

@@ -78,14 +78,7 @@ fn a_file_named_like_our_temporary_is_not_touched() {
     std::fs::write(d.path().join("run.partial"), "mine").expect("seed");
     let o = learn(
         d.path(),
-        &[
-            "--episodes",
-            "200",
-            "--out",
-            "p.json",
-            "--checkpoint",
-            "run.ckpt",
-        ],
+        &common::words("--episodes 200 --out p.json --checkpoint run.ckpt"),
     );
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(
@@ -160,15 +153,7 @@ fn flags_that_size_allocations_are_bounded() {
     refused(&o, &["--cases 1000000000", "1 to 1000000"]);
     let o = sma(
         d.path(),
-        &[
-            "sim",
-            "--voltages",
-            "1",
-            "--hold",
-            "15",
-            "--sample",
-            "1e-300",
-        ],
+        &common::words("sim --voltages 1 --hold 15 --sample 1e-300"),
     );
     refused(&o, &["--sample", "at least"]);
     let o = sma(

@@ -11,17 +11,7 @@ fn fit_refuses_a_time_reversed_record() {
     let d = scratch();
     let o = sma(
         d.path(),
-        &[
-            "sim",
-            "--voltages",
-            "0,2.8,1.4,0",
-            "--hold",
-            "15",
-            "--sample",
-            "0.1",
-            "--csv",
-            "r.csv",
-        ],
+        &common::words("sim --voltages 0,2.8,1.4,0 --hold 15 --sample 0.1 --csv r.csv"),
     );
     assert!(o.status.success(), "{}", stderr(&o));
     let text = std::fs::read_to_string(d.path().join("r.csv")).expect("csv");
@@ -35,30 +25,14 @@ fn fit_refuses_a_time_reversed_record() {
     std::fs::write(d.path().join("rev.csv"), reversed).expect("write");
     let o = sma(
         d.path(),
-        &[
-            "fit",
-            "--data",
-            "rev.csv",
-            "--model",
-            "thermal",
-            "--out",
-            "fitted.toml",
-        ],
+        &common::words("fit --data rev.csv --model thermal --out fitted.toml"),
     );
     refused(&o, &["rev.csv", "line 3", "time order"]);
     assert!(!d.path().join("fitted.toml").exists());
     // The record in order still fits.
     let o = sma(
         d.path(),
-        &[
-            "fit",
-            "--data",
-            "r.csv",
-            "--model",
-            "thermal",
-            "--out",
-            "fitted.toml",
-        ],
+        &common::words("fit --data r.csv --model thermal --out fitted.toml"),
     );
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(d.path().join("fitted.toml").exists());
@@ -71,17 +45,7 @@ fn fit_refuses_a_fit_with_an_absurd_residual() {
     let d = scratch();
     let o = sma(
         d.path(),
-        &[
-            "sim",
-            "--voltages",
-            "0,2.8,1.4,0",
-            "--hold",
-            "15",
-            "--sample",
-            "0.1",
-            "--csv",
-            "r.csv",
-        ],
+        &common::words("sim --voltages 0,2.8,1.4,0 --hold 15 --sample 0.1 --csv r.csv"),
     );
     assert!(o.status.success(), "{}", stderr(&o));
     let text = std::fs::read_to_string(d.path().join("r.csv")).expect("csv");
@@ -107,15 +71,7 @@ fn fit_refuses_a_fit_with_an_absurd_residual() {
     std::fs::write(d.path().join("noisy.csv"), noisy).expect("write");
     let o = sma(
         d.path(),
-        &[
-            "fit",
-            "--data",
-            "noisy.csv",
-            "--model",
-            "thermal",
-            "--out",
-            "fitted.toml",
-        ],
+        &common::words("fit --data noisy.csv --model thermal --out fitted.toml"),
     );
     refused(&o, &["noisy.csv", "RMS", "10 °C"]);
     assert!(!d.path().join("fitted.toml").exists());
@@ -146,22 +102,8 @@ fn a_truncated_log_is_read_up_to_its_last_whole_chunk() {
     // What a SIGKILL leaves: no summary, no footer, the last chunk cut.
     std::fs::write(d.path().join("cut.mcap"), &bytes[..bytes.len() * 6 / 10]).expect("write");
     for args in [
-        &[
-            "plot",
-            "cut.mcap",
-            "--kind",
-            "learning-curve",
-            "--out",
-            "c.svg",
-        ][..],
-        &[
-            "plot",
-            "cut.mcap",
-            "--kind",
-            "time-history",
-            "--out",
-            "h.png",
-        ][..],
+        &common::words("plot cut.mcap --kind learning-curve --out c.svg")[..],
+        &common::words("plot cut.mcap --kind time-history --out h.png")[..],
         &["characterize", "cut.mcap"][..],
         &["fit", "--data", "cut.mcap", "--model", "tanh"][..],
     ] {
@@ -199,14 +141,7 @@ fn a_corrupted_record_length_is_an_error_not_an_abort() {
         bad[at + 1..at + 9].copy_from_slice(&(1u64 << 63).to_le_bytes());
         std::fs::write(d.path().join("bad.mcap"), &bad).expect("write");
         for args in [
-            &[
-                "plot",
-                "bad.mcap",
-                "--kind",
-                "learning-curve",
-                "--out",
-                "b.svg",
-            ][..],
+            &common::words("plot bad.mcap --kind learning-curve --out b.svg")[..],
             &["characterize", "bad.mcap"][..],
         ] {
             let o = sma(d.path(), args);
@@ -230,30 +165,14 @@ fn resume_runs_the_remainder_and_refuses_other_flags() {
     let d = scratch();
     let o = learn(
         d.path(),
-        &[
-            "--episodes",
-            "1000",
-            "--out",
-            "p.json",
-            "--checkpoint",
-            "c.ckpt",
-        ],
+        &common::words("--episodes 1000 --out p.json --checkpoint c.ckpt"),
     );
     assert!(o.status.success(), "{}", stderr(&o));
     let o = learn(
         d.path(),
-        &[
-            "--episodes",
-            "2500",
-            "--out",
-            "p.json",
-            "--checkpoint",
-            "c.ckpt",
-            "--resume",
-            "c.ckpt",
-            "--json",
-            "r.json",
-        ],
+        &common::words(
+            "--episodes 2500 --out p.json --checkpoint c.ckpt --resume c.ckpt --json r.json",
+        ),
     );
     assert!(o.status.success(), "{}", stderr(&o));
     let report = common::json(&d.path().join("r.json"));
@@ -278,26 +197,12 @@ fn resume_runs_the_remainder_and_refuses_other_flags() {
     }
     let o = learn(
         d.path(),
-        &[
-            "--episodes",
-            "2500",
-            "--out",
-            "q.json",
-            "--resume",
-            "c.ckpt",
-        ],
+        &common::words("--episodes 2500 --out q.json --resume c.ckpt"),
     );
     refused(&o, &["already holds 2500 episodes"]);
     let o = learn(
         d.path(),
-        &[
-            "--episodes",
-            "5000",
-            "--out",
-            "c.ckpt",
-            "--resume",
-            "c.ckpt",
-        ],
+        &common::words("--episodes 5000 --out c.ckpt --resume c.ckpt"),
     );
     refused(&o, &["--resume", "--out", "same file"]);
 }
@@ -307,14 +212,7 @@ fn a_corrupted_checkpoint_is_refused_by_name() {
     let d = scratch();
     let o = learn(
         d.path(),
-        &[
-            "--episodes",
-            "500",
-            "--out",
-            "p.json",
-            "--checkpoint",
-            "c.ckpt",
-        ],
+        &common::words("--episodes 500 --out p.json --checkpoint c.ckpt"),
     );
     assert!(o.status.success(), "{}", stderr(&o));
     let mut bytes = std::fs::read(d.path().join("c.ckpt")).expect("checkpoint");

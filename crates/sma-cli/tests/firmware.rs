@@ -57,14 +57,7 @@ fn qemu(kernel: &Path) -> Command {
 fn default_policy(dir: &Path) -> (PathBuf, PathBuf) {
     ok(&sma(
         dir,
-        &[
-            "learn",
-            "--quiet",
-            "--out",
-            "policy.json",
-            "--eval-cases",
-            "0",
-        ],
+        &common::words("learn --quiet --out policy.json --eval-cases 0"),
     ));
     ok(&sma(
         dir,

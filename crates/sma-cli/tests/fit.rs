@@ -33,15 +33,7 @@ fn a_flexinol_rig_record_fits_a_wire_less_resistive_when_actuated() {
     drop(rig);
     let out = ok(&sma(
         &dir,
-        &[
-            "fit",
-            "--data",
-            "rig.csv",
-            "--out",
-            "fitted.toml",
-            "--json",
-            "fit.json",
-        ],
+        &common::words("fit --data rig.csv --out fitted.toml --json fit.json"),
     ));
     let f = json(&dir.join("fit.json"));
     let t = &f["thermal"];
@@ -118,17 +110,7 @@ fn an_impossible_fit_is_refused_by_key_and_not_written() {
     let dir = workdir("fit", "impossible");
     ok(&sma(
         &dir,
-        &[
-            "sim",
-            "--voltages",
-            "0,1.6,2.8,2.0,1.2,0",
-            "--hold",
-            "15",
-            "--sample",
-            "0.5",
-            "--csv",
-            "rig.csv",
-        ],
+        &common::words("sim --voltages 0,1.6,2.8,2.0,1.2,0 --hold 15 --sample 0.5 --csv rig.csv"),
     ));
     let text = std::fs::read_to_string(dir.join("rig.csv")).expect("csv");
     let mut lines = text.lines();

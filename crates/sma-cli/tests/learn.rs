@@ -16,19 +16,9 @@ fn thesis_reproduction() {
     let dir = workdir("thesis");
     let out = ok(&sma(
         &dir,
-        &[
-            "learn",
-            "--goals",
-            "2.7,0.1",
-            "--tolerance",
-            "0.5",
-            "--episodes",
-            "100",
-            "--max-actions",
-            "30",
-            "--json",
-            "learn.json",
-        ],
+        &common::words(
+            "learn --goals 2.7,0.1 --tolerance 0.5 --episodes 100 --max-actions 30 --json learn.json",
+        ),
     ));
     assert!(out.contains("learned 100 episodes"), "{out}");
     let summary = json(&dir.join("learn.json"));
@@ -42,17 +32,9 @@ fn thesis_reproduction() {
     );
     ok(&sma(
         &dir,
-        &[
-            "test",
-            "--goals",
-            "2.7,0.1",
-            "--initial",
-            "0.1,3.2,1.2,2.7",
-            "--tolerance",
-            "0.5",
-            "--json",
-            "test.json",
-        ],
+        &common::words(
+            "test --goals 2.7,0.1 --initial 0.1,3.2,1.2,2.7 --tolerance 0.5 --json test.json",
+        ),
     ));
     let report = json(&dir.join("test.json"));
     assert_eq!(report["tolerance_pct"], 0.5);
@@ -61,16 +43,7 @@ fn thesis_reproduction() {
     // the summary line on standard error.
     let o = sma(
         &dir,
-        &[
-            "test",
-            "--goals",
-            "2.7,0.1",
-            "--initial",
-            "0.1,3.2",
-            "--tolerance",
-            "0.5",
-            "--json",
-        ],
+        &common::words("test --goals 2.7,0.1 --initial 0.1,3.2 --tolerance 0.5 --json"),
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let on_stdout: serde_json::Value =
@@ -127,27 +100,11 @@ fn any_goal_after_a_short_learn_and_the_baselines() {
     let dir = workdir("range");
     ok(&sma(
         &dir,
-        &[
-            "learn",
-            "--episodes",
-            "60000",
-            "--eval-cases",
-            "50",
-            "--checkpoint",
-            "q.ckpt",
-        ],
+        &common::words("learn --episodes 60000 --eval-cases 50 --checkpoint q.ckpt"),
     ));
     ok(&sma(
         &dir,
-        &[
-            "test",
-            "--cases",
-            "300",
-            "--seed",
-            "77",
-            "--json",
-            "policy.report.json",
-        ],
+        &common::words("test --cases 300 --seed 77 --json policy.report.json"),
     ));
     let policy = json(&dir.join("policy.report.json"));
     assert!(
@@ -181,44 +138,16 @@ fn any_goal_after_a_short_learn_and_the_baselines() {
     // Warm starts from the checkpoint and from the policy.
     ok(&sma(
         &dir,
-        &[
-            "learn",
-            "--episodes",
-            "500",
-            "--eval-cases",
-            "20",
-            "--init",
-            "q.ckpt",
-            "--out",
-            "warm1.json",
-        ],
+        &common::words("learn --episodes 500 --eval-cases 20 --init q.ckpt --out warm1.json"),
     ));
     ok(&sma(
         &dir,
-        &[
-            "learn",
-            "--episodes",
-            "500",
-            "--eval-cases",
-            "20",
-            "--init",
-            "policy.json",
-            "--out",
-            "warm2.json",
-        ],
+        &common::words("learn --episodes 500 --eval-cases 20 --init policy.json --out warm2.json"),
     ));
     // A sensor-noise run.
     let noisy = ok(&sma(
         &dir,
-        &[
-            "test",
-            "--cases",
-            "50",
-            "--noise-strain",
-            "0.005",
-            "--noise-temperature",
-            "0.5",
-        ],
+        &common::words("test --cases 50 --noise-strain 0.005 --noise-temperature 0.5"),
     ));
     assert!(noisy.starts_with("policy:"), "{noisy}");
 }
@@ -312,15 +241,9 @@ fn a_wire_that_reaches_less_learns_the_goals_it_reaches() {
         all.extend_from_slice(args);
         sma(&dir, &all)
     };
-    let out = ok(&weak(&[
-        "learn",
-        "--episodes",
-        "20000",
-        "--eval-cases",
-        "100",
-        "--json",
-        "learn.json",
-    ]));
+    let out = ok(&weak(&common::words(
+        "learn --episodes 20000 --eval-cases 100 --json learn.json",
+    )));
     assert!(out.contains("goals narrowed to 0.10–"), "{out}");
     assert!(out.contains("the wire does not reach 3.20 %"), "{out}");
     let summary = json(&dir.join("learn.json"));
@@ -353,28 +276,12 @@ fn a_wire_that_reaches_less_learns_the_goals_it_reaches() {
     // Beyond what the wire reaches: exit 2, naming the value.
     refused(
         &dir,
-        &[
-            "--config",
-            "weak.toml",
-            "learn",
-            "--goals",
-            "1,3.15",
-            "--episodes",
-            "10",
-        ],
+        &common::words("--config weak.toml learn --goals 1,3.15 --episodes 10"),
         &["--goals", "value 2", "3.15 %", "supply.max_voltage_v"],
     );
     refused(
         &dir,
-        &[
-            "--config",
-            "weak.toml",
-            "test",
-            "--goals",
-            "3.15",
-            "--initial",
-            "1",
-        ],
+        &common::words("--config weak.toml test --goals 3.15 --initial 1"),
         &["--goals", "value 1", "3.15 %"],
     );
     refused(
@@ -385,17 +292,7 @@ fn a_wire_that_reaches_less_learns_the_goals_it_reaches() {
     // The thesis' wire reaches all of the default range: nothing narrowed.
     let out = ok(&sma(
         &dir,
-        &[
-            "learn",
-            "--episodes",
-            "200",
-            "--eval-cases",
-            "0",
-            "--out",
-            "full.json",
-            "--json",
-            "full.sum.json",
-        ],
+        &common::words("learn --episodes 200 --eval-cases 0 --out full.json --json full.sum.json"),
     ));
     assert!(!out.contains("narrowed"), "{out}");
     assert_eq!(json(&dir.join("full.sum.json"))["goal_range_pct"][1], 3.2);
@@ -409,15 +306,7 @@ fn a_short_run_checkpoints_what_it_tried_and_resumes() {
     let dir = workdir("sparse");
     ok(&sma(
         &dir,
-        &[
-            "learn",
-            "--episodes",
-            "2000",
-            "--eval-cases",
-            "0",
-            "--checkpoint",
-            "c.ckpt",
-        ],
+        &common::words("learn --episodes 2000 --eval-cases 0 --checkpoint c.ckpt"),
     ));
     let bytes = std::fs::read(dir.join("c.ckpt")).expect("checkpoint");
     let ck = sma_rl::policy::decode_checkpoint(&bytes, &dir.join("c.ckpt")).expect("reads");
@@ -444,19 +333,9 @@ fn a_short_run_checkpoints_what_it_tried_and_resumes() {
     );
     let out = ok(&sma(
         &dir,
-        &[
-            "learn",
-            "--episodes",
-            "3000",
-            "--eval-cases",
-            "0",
-            "--resume",
-            "c.ckpt",
-            "--checkpoint",
-            "c.ckpt",
-            "--json",
-            "r.json",
-        ],
+        &common::words(
+            "learn --episodes 3000 --eval-cases 0 --resume c.ckpt --checkpoint c.ckpt --json r.json",
+        ),
     ));
     assert!(out.contains("learned 1000 episodes"), "{out}");
     assert_eq!(json(&dir.join("policy.json"))["metadata"]["episodes"], 3000);

@@ -71,16 +71,7 @@ fn every_message_kind_of_learn_test_and_sim_is_valid_against_its_stored_schema()
     let dir = workdir("schemas");
     ok(&sma(
         &dir,
-        &[
-            "learn",
-            "--episodes",
-            "30",
-            "--eval-cases",
-            "2",
-            "--log",
-            "l.mcap",
-            "--quiet",
-        ],
+        &common::words("learn --episodes 30 --eval-cases 2 --log l.mcap --quiet"),
     ));
     ok(&sma(
         &dir,
@@ -90,34 +81,11 @@ fn every_message_kind_of_learn_test_and_sim_is_valid_against_its_stored_schema()
     ));
     ok(&sma(
         &dir,
-        &[
-            "test",
-            "--controller",
-            "pid",
-            "--cases",
-            "2",
-            "--log",
-            "p.mcap",
-            "--quiet",
-            "--json",
-            "p.json",
-        ],
+        &common::words("test --controller pid --cases 2 --log p.mcap --quiet --json p.json"),
     ));
     ok(&sma(
         &dir,
-        &[
-            "sim",
-            "--voltages",
-            "2.8,0",
-            "--hold",
-            "5",
-            "--sample",
-            "1",
-            "--log",
-            "s.mcap",
-            "--csv",
-            "-",
-        ],
+        &common::words("sim --voltages 2.8,0 --hold 5 --sample 1 --log s.mcap --csv -"),
     ));
     let mut seen: BTreeMap<String, usize> = BTreeMap::new();
     let mut summaries = Vec::new();
@@ -141,39 +109,17 @@ fn every_message_kind_of_learn_test_and_sim_is_valid_against_its_stored_schema()
     for (topic, fields) in [
         (
             "/sma/samples",
-            &[
-                "t_s",
-                "voltage_v",
-                "temperature_c",
-                "strain_pct",
-                "length_mm",
-            ][..],
+            &common::words("t_s voltage_v temperature_c strain_pct length_mm")[..],
         ),
         (
             "/sma/actions",
-            &[
-                "episode",
-                "step",
-                "state",
-                "goal_pct",
-                "action",
-                "voltage_v",
-                "reward",
-                "epsilon",
-                "strain_pct",
-                "temperature_c",
-            ][..],
+            &common::words(
+                "episode step state goal_pct action voltage_v reward epsilon strain_pct temperature_c",
+            )[..],
         ),
         (
             "/sma/episodes",
-            &[
-                "episode",
-                "goal_pct",
-                "tolerance_pct",
-                "actions",
-                "success",
-                "epsilon",
-            ][..],
+            &common::words("episode goal_pct tolerance_pct actions success epsilon")[..],
         ),
         (
             "/sma/goal",
@@ -215,21 +161,9 @@ fn a_learning_session_logs_every_episode_action_and_sample() {
     let dir = workdir("learn");
     ok(&sma(
         &dir,
-        &[
-            "learn",
-            "--episodes",
-            "300",
-            "--eval-cases",
-            "10",
-            "--log",
-            "learn.mcap",
-            "--json",
-            "s.json",
-        ],
+        &common::words("learn --episodes 300 --eval-cases 10 --log learn.mcap --json s.json"),
     ));
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("s.json")).expect("summary"))
-            .expect("json");
+    let s: serde_json::Value = common::json(&dir.join("s.json"));
     let actions = s["plant_actions"].as_u64().expect("count") as usize;
     let (counts, summary, bytes) = read(&dir.join("learn.mcap"));
     assert_eq!(summary.channels.len(), 4);
@@ -261,9 +195,7 @@ fn a_learning_session_logs_every_episode_action_and_sample() {
         .expect("attachment")
         .data;
     let attached: serde_json::Value = serde_json::from_slice(&data).expect("json");
-    let written: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("policy.json")).expect("policy"))
-            .expect("json");
+    let written: serde_json::Value = common::json(&dir.join("policy.json"));
     assert_eq!(attached, written);
 
     for kind in ["learning-curve", "hysteresis", "time-history", "policy"] {
@@ -297,22 +229,10 @@ fn test_and_sim_sessions_log_too() {
     let dir = workdir("test");
     let o = sma(
         &dir,
-        &[
-            "test",
-            "--controller",
-            "pid",
-            "--cases",
-            "12",
-            "--log",
-            "t.mcap",
-            "--json",
-            "r.json",
-        ],
+        &common::words("test --controller pid --cases 12 --log t.mcap --json r.json"),
     );
     ok(&o);
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("r.json")).expect("r"))
-            .expect("json");
+    let r: serde_json::Value = common::json(&dir.join("r.json"));
     let actions: u64 = r["cases"]
         .as_array()
         .expect("cases")
@@ -325,19 +245,9 @@ fn test_and_sim_sessions_log_too() {
 
     ok(&sma(
         &dir,
-        &[
-            "sim",
-            "--temperatures",
-            "21,100,21",
-            "--step",
-            "1",
-            "--csv",
-            "sweep.csv",
-            "--log",
-            "s.mcap",
-            "--plot",
-            "s.svg",
-        ],
+        &common::words(
+            "sim --temperatures 21,100,21 --step 1 --csv sweep.csv --log s.mcap --plot s.svg",
+        ),
     ));
     let (counts, _, _) = read(&dir.join("s.mcap"));
     assert_eq!(counts["/sma/samples"], 1 + 79 + 79);
@@ -403,9 +313,7 @@ fn an_interrupted_session_keeps_its_log_policy_and_checkpoint_and_resumes() {
     );
     let episodes = counts["/sma/episodes"];
     // A resume runs what is left of --episodes: 200 more than were saved.
-    let policy: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("policy.json")).expect("policy"))
-            .expect("json");
+    let policy: serde_json::Value = common::json(&dir.join("policy.json"));
     let saved = policy["metadata"]["episodes"].as_u64().expect("episodes");
     let total = (saved + 200).to_string();
     ok(&sma(
@@ -424,9 +332,7 @@ fn an_interrupted_session_keeps_its_log_policy_and_checkpoint_and_resumes() {
             "more.json",
         ],
     ));
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("more.json")).expect("report"))
-            .expect("json");
+    let report: serde_json::Value = common::json(&dir.join("more.json"));
     assert_eq!(report["episodes"], 200, "{report}");
     let bytes = std::fs::read(dir.join("more.mcap")).expect("log");
     let first = mcap::MessageStream::new(&bytes)

@@ -6,10 +6,10 @@
 
 mod common;
 use common::virtual_daq::VirtualDaq;
-use common::{ok, sma};
+use common::{ok, sma, spawn};
 
 use std::path::Path;
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
 fn workdir(name: &str) -> common::Scratch {
@@ -68,16 +68,6 @@ fn within_one_action(path: &Path, t_sigint_s: f64, hold_s: f64) {
     );
 }
 
-fn spawn(dir: &Path, args: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_sma"))
-        .current_dir(dir)
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("sma starts")
-}
-
 fn stderr_of(child: Child) -> String {
     let out = child.wait_with_output().expect("output");
     String::from_utf8_lossy(&out.stderr).into_owned()
@@ -127,24 +117,10 @@ fn ctrl_c_ends_a_test_on_a_device_within_one_action() {
     // 2 s holds; reaching each initial strain alone takes dozens of them.
     let host = spawn(
         &dir,
-        &[
-            "--config",
-            "w.toml",
-            "test",
-            "--port",
-            &dev.port,
-            "--controller",
-            "pid",
-            "--hold",
-            "2",
-            "--cases",
-            "20",
-            "--json",
-            "r.json",
-            "--log",
-            "t.mcap",
-            "--quiet",
-        ],
+        &common::words(&format!(
+            "--config w.toml test --port {} --controller pid --hold 2 --cases 20 --json r.json --log t.mcap --quiet",
+            dev.port
+        )),
     );
     // Mid-run: messages on the file (a 2 s hold flushes the log each time).
     let (err, t_sigint) = interrupt(host, &dir.join("t.mcap"), "sma test --port", &dev);
@@ -189,26 +165,10 @@ fn a_second_ctrl_c_stops_at_once_mid_hold_with_zero_volts() {
     // Reaching a cooling-branch strain starts with 2 × 30 s at full voltage.
     let mut host = spawn(
         &dir,
-        &[
-            "--config",
-            "w.toml",
-            "test",
-            "--port",
-            &dev.port,
-            "--controller",
-            "pid",
-            "--hold",
-            "30",
-            "--initial-branch",
-            "cooling",
-            "--cases",
-            "2",
-            "--json",
-            "r.json",
-            "--log",
-            "h.mcap",
-            "--quiet",
-        ],
+        &common::words(&format!(
+            "--config w.toml test --port {} --controller pid --hold 30 --initial-branch cooling --cases 2 --json r.json --log h.mcap --quiet",
+            dev.port
+        )),
     );
     // Into the first hold (nothing reaches the log before it ends: this
     // delay is not measured, only a start).

@@ -120,3 +120,22 @@ pub fn voltage_at_connect(dev: &virtual_daq::VirtualDaq, dir: &Path, extra: &[&s
     let first: Vec<&str> = out.lines().nth(1).expect("row").split(',').collect();
     first[1].parse().expect("voltage")
 }
+
+/// `sma` with `args` in `dir`, running, its output piped.
+#[allow(dead_code, reason = "not every test file runs sma in the background")]
+pub fn spawn(dir: &Path, args: &[&str]) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_sma"))
+        .current_dir(dir)
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("sma starts")
+}
+
+/// The words of a command line, for `sma` and `spawn` (arguments without
+/// spaces).
+#[allow(dead_code, reason = "not every test file runs sma")]
+pub fn words(line: &str) -> Vec<&str> {
+    line.split_whitespace().collect()
+}
