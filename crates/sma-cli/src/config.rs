@@ -169,9 +169,10 @@ pub struct Safety {
 impl Default for Safety {
     /// The limits devices start with (docs/protocol.md).
     fn default() -> Self {
+        let device = sma_daq::protocol::Limits::default();
         Self {
-            max_temperature_c: 120.0,
-            watchdog_ms: 1000,
+            max_temperature_c: f64::from(device.max_temperature_c),
+            watchdog_ms: device.watchdog_ms,
         }
     }
 }

@@ -54,8 +54,7 @@ impl Link {
 pub fn default_limits(model: &ModelConfig) -> Limits {
     Limits {
         max_voltage_v: model.supply.max_voltage_v as f32,
-        max_temperature_c: 120.0,
-        watchdog_ms: 1000,
+        ..Limits::default()
     }
 }
 
@@ -313,12 +312,12 @@ impl AnyPlant {
                     origin: "[density]".into(),
                     source,
                 })?;
-            return Ok(Self::simulated(SimulatedPlant::new(
+            return Ok(Self::new(SimulatedPlant::new(
                 cfg, hysteresis, hold_s, noise, seed,
             )?));
         }
         let tanh = SimTanh::new(cfg.tanh, cfg.wire.ambient_c);
-        Ok(Self::simulated(SimulatedPlant::new(
+        Ok(Self::new(SimulatedPlant::new(
             cfg, tanh, hold_s, noise, seed,
         )?))
     }
@@ -334,7 +333,7 @@ impl AnyPlant {
                     origin: format!("--rig {}", preset.name()),
                     source,
                 })?;
-        Ok(Self::simulated(SimulatedPlant::new(
+        Ok(Self::new(SimulatedPlant::new(
             &config,
             hysteresis,
             hold_s,
@@ -352,7 +351,7 @@ impl AnyPlant {
     ) -> Result<Self, OpenError> {
         check_hold(hold_s)?;
         let c = connect(cfg, link, stop)?;
-        Ok(Self::daq(DaqPlant::new(c.runtime, c.daq, hold_s, cfg)))
+        Ok(Self::new(DaqPlant::new(c.runtime, c.daq, hold_s, cfg)))
     }
 
     /// The plant of `source`.
@@ -368,16 +367,6 @@ impl AnyPlant {
             PlantSource::Rig(preset) => Self::rig(*preset, hold_s, seed),
             PlantSource::Device(link) => Self::device(cfg, link, hold_s, stop),
         }
-    }
-
-    /// Any simulated plant.
-    pub fn simulated<H: Hysteresis + Send + 'static>(plant: SimulatedPlant<H>) -> Self {
-        Self::new(plant)
-    }
-
-    /// A device's plant.
-    pub fn daq(plant: DaqPlant) -> Self {
-        Self::new(plant)
     }
 
     /// Any plant a session can drive.

@@ -140,7 +140,7 @@ pub fn open(
     if let PlantSource::Device(link) = &source {
         sma_session::learning::hold(hold_s)?;
         let c = connect_device(cfg, link)?;
-        return Ok(AnyPlant::daq(DaqPlant::new(c.runtime, c.daq, hold_s, cfg)));
+        return Ok(AnyPlant::new(DaqPlant::new(c.runtime, c.daq, hold_s, cfg)));
     }
     AnyPlant::open(cfg, &source, hold_s, seed, &stop_flags()).map_err(open_error)
 }
