@@ -40,6 +40,21 @@ pub trait Board {
     fn position_raw(&mut self) -> i32;
     /// Sets the supply voltage, V (already clamped and checked).
     fn set_voltage(&mut self, voltage_v: f32);
+    /// Voltage across the wire as measured (an ADC divider), V; `None`
+    /// where the board only commands it, and the sample reports the
+    /// commanded voltage.
+    fn measured_voltage_v(&mut self) -> Option<f32> {
+        None
+    }
+    /// Current through the wire as measured (a shunt), A; `None` where the
+    /// board has no current sense.
+    fn current_a(&mut self) -> Option<f32> {
+        None
+    }
+    /// Called once per pass of the firmware's main loop: a board with a
+    /// hardware watchdog (an STM32's IWDG) feeds it here, so a loop that
+    /// stops passing resets the chip with the wire off.
+    fn feed_hardware_watchdog(&mut self) {}
     /// Device time, µs: the clock of the physics and of holds and streams.
     fn now_us(&mut self) -> u64;
     /// Real time, µs, for the watchdog; the same clock as
