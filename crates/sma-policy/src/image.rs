@@ -17,29 +17,49 @@
 //! | 32 | 4 | supply limit, V (`f32`) |
 //! | 36 | 8 | seed of the learning run (`u64`) |
 //! | 44 | 4 | episodes learned (`u32`, saturating) |
-//! | 48 | 16 | reserved, zero |
-//! | 64 | … | strain, second, goal nodes and action voltages (`f32` each), then the table (`u16` per entry), zero padding to 4 bytes |
+//! | 48 | 2 | distinct rows `R` (`u16`) |
+//! | 50 | 1 | bits per entry `B`, 1–16 |
+//! | 51 | 13 | reserved, zero |
+//! | 64 | … | strain, second, goal nodes and action voltages (`f32` each) |
+//! | … | 2 per state cell | the row of each state cell (`u16`) |
+//! | … | ⌈R · goals · B / 8⌉ | the rows: one action index per goal node, `B` bits each, packed LSB first; zero padding to 4 bytes |
 //! | N − 4 | 4 | CRC-32 (ISO-HDLC, as zlib) of bytes `0 … N − 4` |
+//!
+//! A state cell's row is its greedy action for every goal node. Many state
+//! cells share a row (cells the learner never visited take a visited
+//! neighbour's), so each distinct row is stored once: the default policy's
+//! 190,548 entries take 47 kB instead of 383 kB in format 1.
 
 use crate::layout::{self, Header, Invalid};
-use crate::lookup::{Actions, Nodes, PolicyRef};
+use crate::lookup::{Actions, History, Nodes, PolicyRef};
 
 /// The first eight bytes of an image.
 pub const MAGIC: [u8; 8] = *b"SMAPOLY\0";
 /// The format version this crate reads and writes.
-pub const VERSION: u16 = 1;
+pub const VERSION: u16 = 2;
 /// Bytes of the fixed header.
 pub const HEADER_LEN: usize = 64;
 /// Flag: the history is a state dimension.
 pub const FLAG_DIRECTIONAL: u16 = 1 << 0;
 /// Flag: the second state dimension is temperature (°C), not the last voltage.
 pub const FLAG_TEMPERATURE: u16 = 1 << 1;
+/// Most bits an entry takes (an action index is a `u16`).
+pub const MAX_BITS: u8 = 16;
 
 const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
 /// CRC-32 (ISO-HDLC) of `bytes`, the checksum of images and transfers.
 pub fn crc32(bytes: &[u8]) -> u32 {
     CRC.checksum(bytes)
+}
+
+/// Bits an entry needs to name any of `actions` actions (at least 1).
+pub fn bits_for(actions: usize) -> u8 {
+    let mut bits = 1u8;
+    while bits < MAX_BITS && (1usize << bits) < actions {
+        bits += 1;
+    }
+    bits
 }
 
 /// Little-endian `f32` values in place, as [`Nodes`].
@@ -58,21 +78,123 @@ impl Nodes for LeF32<'_> {
         };
         f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
     }
+    fn nearest(&self, x: f64) -> usize {
+        // The rule of `lookup::nearest`, in `f32`: the nodes are `f32`, and
+        // a Cortex-M4F compares and subtracts `f32` in hardware.
+        let n = self.count();
+        let x = x as f32;
+        if n == 0 || x.is_nan() {
+            return 0;
+        }
+        let at = |i: usize| self.f32(i);
+        let (mut lo, mut hi) = (0, n);
+        while lo < hi {
+            let mid = lo + (hi - lo) / 2;
+            if at(mid) < x {
+                lo = mid + 1;
+            } else {
+                hi = mid;
+            }
+        }
+        if lo == 0 {
+            0
+        } else if lo == n {
+            n - 1
+        } else if x - at(lo - 1) <= at(lo) - x {
+            lo - 1
+        } else {
+            lo
+        }
+    }
 }
 
-/// Little-endian `u16` values in place, as [`Actions`].
-#[derive(Debug, Clone, Copy)]
-pub struct LeU16<'a>(&'a [u8]);
-
-impl Actions for LeU16<'_> {
-    fn count(&self) -> usize {
-        self.0.len() / 2
+impl LeF32<'_> {
+    fn f32(&self, i: usize) -> f32 {
+        match self.0.get(4 * i..4 * i + 4) {
+            Some(b) => f32::from_le_bytes([b[0], b[1], b[2], b[3]]),
+            None => f32::NAN,
+        }
     }
-    fn action(&self, i: usize) -> u16 {
-        match self.0.get(2 * i..2 * i + 2) {
-            Some(b) => u16::from_le_bytes([b[0], b[1]]),
+}
+
+/// The table of an image in place, as [`Actions`]: a row index per state
+/// cell and the distinct rows, `bits` per entry.
+#[derive(Debug, Clone, Copy)]
+pub struct Packed<'a> {
+    index: &'a [u8],
+    rows: &'a [u8],
+    row_count: usize,
+    goals: usize,
+    bits: u32,
+}
+
+impl Packed<'_> {
+    fn cells(&self) -> usize {
+        self.index.len() / 2
+    }
+
+    fn row_of(&self, cell: usize) -> usize {
+        match self.index.get(2 * cell..2 * cell + 2) {
+            Some(b) => usize::from(u16::from_le_bytes([b[0], b[1]])),
             None => 0,
         }
+    }
+
+    /// Entry `i` of the packed rows (`row · goals + goal`).
+    fn packed(&self, i: usize) -> u16 {
+        let bit = i * self.bits as usize;
+        let byte = bit / 8;
+        // An entry spans at most three bytes (16 bits from any bit offset
+        // 0–7); bytes past the end read as 0, so a damaged image cannot read
+        // out of bounds.
+        let get = |k: usize| u32::from(self.rows.get(byte + k).copied().unwrap_or(0));
+        let word = get(0) | get(1) << 8 | get(2) << 16;
+        let mask = (1u32 << self.bits) - 1;
+        ((word >> (bit % 8)) & mask) as u16
+    }
+}
+
+impl Actions for Packed<'_> {
+    fn count(&self) -> usize {
+        self.cells() * self.goals
+    }
+
+    fn action(&self, i: usize) -> u16 {
+        if self.goals == 0 {
+            return 0;
+        }
+        let (cell, goal) = (i / self.goals, i % self.goals);
+        let row = self.row_of(cell).min(self.row_count.saturating_sub(1));
+        self.packed(row * self.goals + goal)
+    }
+
+    fn check(&self, actions: usize) -> Result<(), Invalid> {
+        for cell in 0..self.cells() {
+            let row = self.row_of(cell);
+            if row >= self.row_count {
+                return Err(Invalid::Row {
+                    cell,
+                    row,
+                    rows: self.row_count,
+                });
+            }
+        }
+        for i in 0..self.row_count * self.goals {
+            let value = self.packed(i);
+            if usize::from(value) >= actions {
+                // The first state cell that shows this entry.
+                let (row, goal) = (i / self.goals, i % self.goals);
+                let cell = (0..self.cells())
+                    .find(|&c| self.row_of(c) == row)
+                    .unwrap_or(0);
+                return Err(Invalid::Action {
+                    index: cell * self.goals + goal,
+                    value,
+                    actions,
+                });
+            }
+        }
+        Ok(())
     }
 }
 
@@ -91,6 +213,8 @@ pub enum ImageError {
     Magic,
     /// Another format version.
     Version(u16),
+    /// Bits per entry outside 1–[`MAX_BITS`].
+    Bits(u8),
     /// The total length in the header does not match the node counts.
     Length {
         /// Length in the header.
@@ -116,8 +240,16 @@ impl core::fmt::Display for ImageError {
                 write!(f, "{len} bytes, the image needs {need}")
             }
             ImageError::Magic => write!(f, "no policy image here (bad magic)"),
+            ImageError::Version(1) => write!(
+                f,
+                "image format version 1 (sma 0.1's uncompressed table); this reader knows \
+                 {VERSION}: export the policy again (`sma export --policy FILE --format bin`)"
+            ),
             ImageError::Version(v) => {
                 write!(f, "image format version {v}, this reader knows {VERSION}")
+            }
+            ImageError::Bits(b) => {
+                write!(f, "{b} bits per table entry; an image has 1–{MAX_BITS}")
             }
             ImageError::Length { header, computed } => write!(
                 f,
@@ -145,37 +277,65 @@ fn f32_at(b: &[u8], o: usize) -> f32 {
     f32::from_bits(u32_at(b, o))
 }
 
-/// Image length for the given counts (header, arrays, padding, CRC).
-pub fn image_len(
-    strain: usize,
-    second: usize,
-    goal: usize,
-    action: usize,
-    directional: bool,
-) -> usize {
-    // Saturating: counts from a hostile header overflow a 32-bit `usize`,
-    // and a saturated length never matches the header's.
-    let cells = strain
-        .saturating_mul(second)
-        .saturating_mul(if directional { 4 } else { 1 })
-        .saturating_mul(goal);
-    let nodes = 4 * (strain + second + goal + action);
-    let body = (HEADER_LEN + nodes).saturating_add(cells.saturating_mul(2));
-    body.div_ceil(4).saturating_mul(4).saturating_add(4)
+/// The shape of an image: what its length follows from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shape {
+    /// Node counts: strain, second, goal, action.
+    pub counts: [usize; 4],
+    /// Whether the four history cells are a state dimension.
+    pub directional: bool,
+    /// Distinct rows stored.
+    pub rows: usize,
+    /// Bits per entry.
+    pub bits: u8,
+}
+
+impl Shape {
+    /// State cells: strain × second × history nodes (`None` on overflow).
+    pub fn state_cells(&self) -> Option<usize> {
+        let [s, t, _, _] = self.counts;
+        s.checked_mul(t)?
+            .checked_mul(if self.directional { History::CELLS } else { 1 })
+    }
+
+    /// Bytes of the packed rows (`None` on overflow).
+    pub fn row_bytes(&self) -> Option<usize> {
+        let bits = self
+            .rows
+            .checked_mul(self.counts[2])?
+            .checked_mul(usize::from(self.bits))?;
+        Some(bits.div_ceil(8))
+    }
+
+    /// The image's length: header, grids, row index, rows, padding to 4
+    /// bytes, CRC. `None` when it overflows a `usize` (a hostile header on
+    /// a 32-bit device), so such a header never matches.
+    pub fn image_len(&self) -> Option<usize> {
+        let nodes = self
+            .counts
+            .iter()
+            .try_fold(0usize, |acc, &n| acc.checked_add(n))?
+            .checked_mul(4)?;
+        let body = HEADER_LEN
+            .checked_add(nodes)?
+            .checked_add(self.state_cells()?.checked_mul(2)?)?
+            .checked_add(self.row_bytes()?)?;
+        body.div_ceil(4).checked_mul(4)?.checked_add(4)
+    }
 }
 
 /// A checked policy image, borrowed from its bytes.
 #[derive(Debug, Clone, Copy)]
 pub struct Image<'a> {
     bytes: &'a [u8],
-    counts: [usize; 4],
+    shape: Shape,
     flags: u16,
 }
 
 impl<'a> Image<'a> {
     /// Checks `bytes` (an image, possibly followed by other bytes, as in a
     /// flash slot) and returns the image: magic, version, lengths, CRC,
-    /// grids and every table entry.
+    /// grids, every row index and every stored entry.
     pub fn parse(bytes: &'a [u8]) -> Result<Self, ImageError> {
         let image = Self::parse_verified(bytes)?;
         let bytes = image.bytes;
@@ -213,25 +373,26 @@ impl<'a> Image<'a> {
         }
         let flags = u16_at(bytes, 10);
         let total = u32_at(bytes, 12);
-        let counts = [
-            usize::from(u16_at(bytes, 16)),
-            usize::from(u16_at(bytes, 18)),
-            usize::from(u16_at(bytes, 20)),
-            usize::from(u16_at(bytes, 22)),
-        ];
-        let computed = image_len(
-            counts[0],
-            counts[1],
-            counts[2],
-            counts[3],
-            flags & FLAG_DIRECTIONAL != 0,
-        );
-        if total as usize != computed {
+        let bits = bytes[50];
+        if !(1..=MAX_BITS).contains(&bits) {
+            return Err(ImageError::Bits(bits));
+        }
+        let shape = Shape {
+            counts: [16, 18, 20, 22].map(|o| usize::from(u16_at(bytes, o))),
+            directional: flags & FLAG_DIRECTIONAL != 0,
+            rows: usize::from(u16_at(bytes, 48)),
+            bits,
+        };
+        let computed = shape.image_len();
+        if computed != usize::try_from(total).ok() {
             return Err(ImageError::Length {
                 header: total,
-                computed: computed as u32,
+                computed: computed
+                    .and_then(|n| u32::try_from(n).ok())
+                    .unwrap_or(u32::MAX),
             });
         }
+        let computed = total as usize;
         if bytes.len() < computed {
             return Err(ImageError::Short {
                 len: bytes.len(),
@@ -240,23 +401,46 @@ impl<'a> Image<'a> {
         }
         Ok(Self {
             bytes: &bytes[..computed],
-            counts,
+            shape,
             flags,
         })
     }
 
-    fn grid(&self, g: usize) -> LeF32<'a> {
-        let start = HEADER_LEN + 4 * self.counts[..g].iter().sum::<usize>();
-        LeF32(&self.bytes[start..start + 4 * self.counts[g]])
+    /// Offset of the row index (after the grids).
+    fn index_start(&self) -> usize {
+        HEADER_LEN + 4 * self.shape.counts.iter().sum::<usize>()
     }
 
-    fn table(&self) -> LeU16<'a> {
-        let start = HEADER_LEN + 4 * self.counts.iter().sum::<usize>();
-        let cells = self.counts[0]
-            * self.counts[1]
-            * if self.directional() { 4 } else { 1 }
-            * self.counts[2];
-        LeU16(&self.bytes[start..start + 2 * cells])
+    fn grid(&self, g: usize) -> LeF32<'a> {
+        let counts = self.shape.counts;
+        let start = HEADER_LEN + 4 * counts[..g].iter().sum::<usize>();
+        LeF32(&self.bytes[start..start + 4 * counts[g]])
+    }
+
+    fn table(&self) -> Packed<'a> {
+        // The lengths were checked against the header (`image_len`), so
+        // these ranges lie inside the image and do not overflow.
+        let index = self.index_start();
+        let cells = self.shape.state_cells().unwrap_or(0);
+        let rows = index + 2 * cells;
+        Packed {
+            index: &self.bytes[index..rows],
+            rows: &self.bytes[rows..rows + self.shape.row_bytes().unwrap_or(0)],
+            row_count: self.shape.rows,
+            goals: self.shape.counts[2],
+            bits: u32::from(self.shape.bits),
+        }
+    }
+
+    /// The image's shape: counts, distinct rows, bits per entry.
+    pub fn shape(&self) -> Shape {
+        self.shape
+    }
+
+    /// Byte offset of the row index in the image: the `u16` row of state
+    /// cell `c` is at `row_index_offset() + 2 c`.
+    pub fn row_index_offset(&self) -> usize {
+        self.index_start()
     }
 
     /// The image's bytes (exactly its length).
@@ -327,7 +511,7 @@ impl<'a> Image<'a> {
 
     /// Node counts: strain, second, goal, action.
     pub fn counts(&self) -> [usize; 4] {
-        self.counts
+        self.shape.counts
     }
 
     /// Lowest and highest goal node, fractions.
@@ -337,7 +521,7 @@ impl<'a> Image<'a> {
     }
 
     /// The table, for the lookup every controller runs.
-    pub fn policy(&self) -> PolicyRef<'a, LeF32<'a>, LeU16<'a>> {
+    pub fn policy(&self) -> PolicyRef<'a, LeF32<'a>, Packed<'a>> {
         PolicyRef::new(
             self.grid(0),
             self.grid(1),
@@ -362,6 +546,9 @@ pub enum EncodeError {
         /// Its nodes.
         count: usize,
     },
+    /// More distinct rows than the image's 16-bit row index names.
+    #[error("the table has {0} distinct rows; an image holds at most {max}", max = u16::MAX)]
+    Rows(usize),
     /// The image would be longer than its 32-bit length holds.
     #[error("the image would be {0} bytes; at most {max} fit", max = u32::MAX)]
     Length(usize),
@@ -373,7 +560,9 @@ pub enum EncodeError {
 
 /// The image of a policy (`std`), checked as a device would check it: a
 /// policy whose counts do not fit the header, or whose grids in `f32` break
-/// the rules, is refused rather than written wrong.
+/// the rules, is refused rather than written wrong. Each distinct row (a
+/// state cell's actions over the goal nodes) is stored once, with the
+/// fewest bits per entry that name every action.
 #[cfg(feature = "std")]
 pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
     let grids = [
@@ -389,15 +578,57 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
             count: nodes.len(),
         })?;
     }
-    let need = policy.as_ref().state_cells() * policy.goal_nodes.len();
-    if policy.table.len() != need {
+    let goals = policy.goal_nodes.len();
+    let cells = policy.as_ref().state_cells();
+    let need = cells * goals;
+    if policy.table.len() != need || goals == 0 {
         return Err(EncodeError::Layout(Invalid::Entries {
             found: policy.table.len(),
             need,
         }));
     }
-    let [s, t, g, a] = counts.map(usize::from);
-    let total = image_len(s, t, g, a, policy.directional);
+    // Distinct rows, in order of first use.
+    let mut seen: std::collections::HashMap<&[u16], u16> = std::collections::HashMap::new();
+    let mut rows: Vec<&[u16]> = Vec::new();
+    let mut index = Vec::with_capacity(cells);
+    for row in policy.table.chunks_exact(goals) {
+        let next = rows.len();
+        let id = match seen.get(row) {
+            Some(&id) => id,
+            None => {
+                // The header counts rows in a `u16`.
+                let id = u16::try_from(next)
+                    .ok()
+                    .filter(|&id| id < u16::MAX)
+                    .ok_or(EncodeError::Rows(next + 1))?;
+                seen.insert(row, id);
+                rows.push(row);
+                id
+            }
+        };
+        index.push(id);
+    }
+    let actions = policy.action_voltages_v.len();
+    if let Some((index, &value)) = policy
+        .table
+        .iter()
+        .enumerate()
+        .find(|&(_, &a)| usize::from(a) >= actions)
+    {
+        return Err(EncodeError::Layout(Invalid::Action {
+            index,
+            value,
+            actions,
+        }));
+    }
+    let bits = bits_for(actions);
+    let shape = Shape {
+        counts: counts.map(usize::from),
+        directional: policy.directional,
+        rows: rows.len(),
+        bits,
+    };
+    let total = shape.image_len().ok_or(EncodeError::Length(usize::MAX))?;
     let total_u32 = u32::try_from(total).map_err(|_| EncodeError::Length(total))?;
     let mut out = Vec::with_capacity(total);
     out.extend_from_slice(&MAGIC);
@@ -421,15 +652,29 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
     out.extend_from_slice(&m.seed.to_le_bytes());
     let episodes = u32::try_from(m.episodes).unwrap_or(u32::MAX);
     out.extend_from_slice(&episodes.to_le_bytes());
+    out.extend_from_slice(&(rows.len() as u16).to_le_bytes());
+    out.push(bits);
     out.resize(HEADER_LEN, 0);
     for grid in grids {
         for &x in grid.iter() {
             out.extend_from_slice(&(x as f32).to_le_bytes());
         }
     }
-    for &a in &policy.table {
-        out.extend_from_slice(&a.to_le_bytes());
+    for id in index {
+        out.extend_from_slice(&id.to_le_bytes());
     }
+    // The rows as one LSB-first bit stream.
+    let mut packed = vec![0u8; shape.row_bytes().unwrap_or(0)];
+    let mut bit = 0usize;
+    for &a in rows.iter().flat_map(|r| r.iter()) {
+        for k in 0..usize::from(bits) {
+            if a >> k & 1 == 1 {
+                packed[(bit + k) / 8] |= 1 << ((bit + k) % 8);
+            }
+        }
+        bit += usize::from(bits);
+    }
+    out.extend_from_slice(&packed);
     out.resize(total - 4, 0);
     let crc = crc32(&out);
     out.extend_from_slice(&crc.to_le_bytes());
@@ -477,10 +722,10 @@ mod tests {
         let bytes = encode(&tiny()).expect("encodes");
         let mut header = Vec::new();
         for line in [
-            "534d 4150 4f4c 5900 0100 0100 740c 0000",
+            "534d 4150 4f4c 5900 0200 0100 6804 0000",
             "0800 0900 0500 2600 0ad7 233c 0000 7041",
             "3333 3340 0100 0000 0000 0000 204e 0000",
-            "0000 0000 0000 0000 0000 0000 0000 0000",
+            "4100 0600 0000 0000 0000 0000 0000 0000",
         ] {
             for word in line.split(' ') {
                 header.push(u8::from_str_radix(&word[..2], 16).expect("hex"));
@@ -488,8 +733,8 @@ mod tests {
             }
         }
         assert_eq!(&bytes[..64], &header[..]);
-        assert_eq!(bytes.len(), 3188);
-        assert_eq!(&bytes[bytes.len() - 4..], &[0x87, 0xec, 0xfd, 0xa4]);
+        assert_eq!(bytes.len(), 1128);
+        assert_eq!(&bytes[bytes.len() - 4..], &[0x89, 0x82, 0x99, 0xdb]);
     }
 
     #[test]
@@ -520,5 +765,28 @@ mod tests {
         let crc = crc32(&b[..n - 4]);
         b[n - 4..].copy_from_slice(&crc.to_le_bytes());
         assert!(Image::parse(&b).is_err());
+    }
+
+    proptest::proptest! {
+        /// The `f32` search of a flashed grid picks the node the `f64`
+        /// search picks over the same `f32` nodes, up to a tie that `f32`
+        /// rounding decides the other way.
+        #[test]
+        fn the_f32_search_is_the_f64_search(
+            mut nodes in proptest::collection::vec(-1.0e3f32..1.0e3, 1..80),
+            x in proptest::prop_oneof![-2.0e3f64..2.0e3, proptest::strategy::Just(f64::NAN)],
+        ) {
+            nodes.sort_by(f32::total_cmp);
+            nodes.dedup();
+            let bytes: Vec<u8> = nodes.iter().flat_map(|v| v.to_le_bytes()).collect();
+            let wide: Vec<f64> = nodes.iter().map(|&v| f64::from(v)).collect();
+            let fast = LeF32(&bytes).nearest(x);
+            let exact = crate::lookup::nearest(&wide, f64::from(x as f32));
+            if fast != exact {
+                let x = f64::from(x as f32);
+                let (a, b) = ((wide[fast] - x).abs(), (wide[exact] - x).abs());
+                proptest::prop_assert!((a - b).abs() <= 1e-6 * x.abs().max(1.0), "{fast} vs {exact} at {x}");
+            }
+        }
     }
 }

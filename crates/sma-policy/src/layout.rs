@@ -101,6 +101,15 @@ pub enum Invalid {
         /// Entries the grids call for.
         need: usize,
     },
+    /// A state cell of a compact table names a row that does not exist.
+    Row {
+        /// State cell.
+        cell: usize,
+        /// The row it names.
+        row: usize,
+        /// Rows there are.
+        rows: usize,
+    },
     /// A table entry names an action that does not exist.
     Action {
         /// Entry index.
@@ -137,6 +146,9 @@ impl core::fmt::Display for Invalid {
             ),
             Invalid::Entries { found, need } => {
                 write!(f, "table has {found} entries, the grids call for {need}")
+            }
+            Invalid::Row { cell, row, rows } => {
+                write!(f, "state cell {cell} names row {row}; there are {rows}")
             }
             Invalid::Action {
                 index,
@@ -208,15 +220,5 @@ pub fn check<G: Nodes, T: Actions>(
             need,
         });
     }
-    for index in 0..need {
-        let value = policy.table.action(index);
-        if usize::from(value) >= actions {
-            return Err(Invalid::Action {
-                index,
-                value,
-                actions,
-            });
-        }
-    }
-    Ok(())
+    policy.table.check(actions)
 }

@@ -175,3 +175,141 @@ fn a_hostile_header_with_huge_counts_is_refused_not_overflowed() {
         Err(ImageError::Length { .. })
     ));
 }
+
+/// The tiny policy with `actions` action voltages and a table drawn from
+/// `entries` (cycled), so that rows repeat or not.
+fn with_actions(actions: usize, entries: &[u16]) -> Policy {
+    let mut p = tiny();
+    let v_max = p.metadata.model.supply.max_voltage_v;
+    p.action_voltages_v = (0..actions)
+        .map(|i| v_max * i as f64 / actions.max(2) as f64)
+        .collect();
+    let n = p.table.len();
+    p.table = (0..n)
+        .map(|i| entries[i % entries.len()] % actions as u16)
+        .collect();
+    p
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(200))]
+
+    /// Packing is lossless: every entry of the image is the policy's, for
+    /// any number of actions (1 to 16 bits per entry) and any repetition
+    /// of rows.
+    #[test]
+    fn an_image_holds_every_entry(
+        actions in prop_oneof![1..=4usize, 5..=300usize, 60_000..=65_535usize],
+        entries in prop::collection::vec(any::<u16>(), 1..400),
+    ) {
+        let p = with_actions(actions, &entries);
+        let bytes = image::encode(&p).expect("encodes");
+        let img = Image::parse(&bytes).expect("parses");
+        prop_assert_eq!(usize::from(img.shape().bits), usize::from(image::bits_for(actions)));
+        prop_assert!(1 << img.shape().bits >= actions);
+        let table = img.policy().table;
+        use sma_policy::lookup::Actions;
+        prop_assert_eq!(table.count(), p.table.len());
+        for (i, &a) in p.table.iter().enumerate() {
+            prop_assert_eq!(table.action(i), a, "entry {}", i);
+        }
+        let distinct: std::collections::HashSet<&[u16]> =
+            p.table.chunks(p.goal_nodes.len()).collect();
+        prop_assert_eq!(img.shape().rows, distinct.len());
+    }
+}
+
+#[test]
+fn bits_per_entry() {
+    assert_eq!(image::bits_for(1), 1);
+    assert_eq!(image::bits_for(2), 1);
+    assert_eq!(image::bits_for(3), 2);
+    assert_eq!(image::bits_for(256), 8);
+    assert_eq!(image::bits_for(257), 9);
+    assert_eq!(image::bits_for(384), 9);
+    assert_eq!(image::bits_for(65_535), 16);
+}
+
+/// Re-stamps the CRC of damaged image bytes, so that the damage itself is
+/// what the parser must find.
+fn restamp(b: &mut [u8]) {
+    let n = b.len();
+    let crc = image::crc32(&b[..n - 4]);
+    b[n - 4..].copy_from_slice(&crc.to_le_bytes());
+}
+
+#[test]
+fn a_format_1_image_is_refused_by_name() {
+    let mut b = image::encode(&tiny()).expect("encodes");
+    b[8] = 1;
+    restamp(&mut b);
+    let e = Image::parse(&b).unwrap_err();
+    assert_eq!(e, ImageError::Version(1));
+    let text = e.to_string();
+    assert!(
+        text.contains("version 1") && text.contains("sma export"),
+        "{text}"
+    );
+}
+
+#[test]
+fn a_row_index_past_the_rows_is_refused() {
+    let bytes = image::encode(&tiny()).expect("encodes");
+    let img = Image::parse(&bytes).expect("valid");
+    let rows = img.shape().rows;
+    let at = img.row_index_offset() + 2 * 7;
+    let mut b = bytes.clone();
+    b[at..at + 2].copy_from_slice(&(rows as u16).to_le_bytes());
+    restamp(&mut b);
+    assert_eq!(
+        Image::parse(&b).unwrap_err(),
+        ImageError::Layout(Invalid::Row {
+            cell: 7,
+            row: rows,
+            rows
+        })
+    );
+    // Another existing row is a valid (different) table.
+    let mut b = bytes;
+    b[at..at + 2].copy_from_slice(&((rows - 1) as u16).to_le_bytes());
+    restamp(&mut b);
+    Image::parse(&b).expect("still a table");
+}
+
+#[test]
+fn bits_outside_1_to_16_are_refused() {
+    let bytes = image::encode(&tiny()).expect("encodes");
+    for bits in [0u8, 17, 255] {
+        let mut b = bytes.clone();
+        b[50] = bits;
+        restamp(&mut b);
+        assert_eq!(Image::parse(&b).unwrap_err(), ImageError::Bits(bits));
+    }
+}
+
+#[test]
+fn lengths_that_overflow_are_none() {
+    let shape = image::Shape {
+        counts: [usize::MAX / 2, 3, 2, 1],
+        directional: true,
+        rows: 1,
+        bits: 1,
+    };
+    assert_eq!(shape.image_len(), None);
+    let shape = image::Shape {
+        counts: [2, 2, usize::MAX / 4, 1],
+        directional: false,
+        rows: 8,
+        bits: 16,
+    };
+    assert_eq!(shape.image_len(), None);
+    // A header whose counts a 64-bit host can hold but whose length does
+    // not match is refused, not read.
+    let mut b = image::encode(&tiny()).expect("encodes");
+    b[48..50].copy_from_slice(&u16::MAX.to_le_bytes());
+    restamp(&mut b);
+    assert!(matches!(
+        Image::parse(&b).unwrap_err(),
+        ImageError::Length { .. }
+    ));
+}

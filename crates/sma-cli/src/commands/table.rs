@@ -143,9 +143,12 @@ fn describe(img: &Image<'_>) -> String {
     } else {
         ""
     };
+    let shape = img.shape();
     format!(
-        "{} bytes ({s} strain × {t} second nodes{dirs} × {g} goals, {a} actions), CRC-32 {:#010x}",
+        "{} bytes ({s} strain × {t} second nodes{dirs} × {g} goals, {a} actions; {} distinct rows, {} bits an entry), CRC-32 {:#010x}",
         img.len(),
+        shape.rows,
+        shape.bits,
         img.crc32()
     )
 }

@@ -189,17 +189,18 @@ pub(crate) struct Tampered {
 }
 
 impl Tampered {
-    /// Table B with the action of one state cell changed to another valid
-    /// action, and its own CRC patched.
+    /// Table B with one state cell pointed at another of its rows (another
+    /// valid row of actions), and its own CRC patched.
     pub(crate) fn of(b: &[u8]) -> Self {
         let img = Image::parse(b).expect("valid");
-        let [ns, nt, ng, na] = img.counts();
-        let table = 64 + 4 * (ns + nt + ng + na);
+        let [ns, nt, _, _] = img.counts();
+        let rows = img.shape().rows as u16;
+        assert!(rows > 1, "the table has more than one row");
         let histories = if img.directional() { 4 } else { 1 };
-        let entry = table + 2 * (((ns / 2) * nt + nt / 2) * histories * ng);
+        let entry = img.row_index_offset() + 2 * (((ns / 2) * nt + nt / 2) * histories);
         let mut image = b.to_vec();
-        let a = u16::from_le_bytes([image[entry], image[entry + 1]]);
-        let changed = (a + 1) % na as u16;
+        let r = u16::from_le_bytes([image[entry], image[entry + 1]]);
+        let changed = (r + 1) % rows;
         image[entry..entry + 2].copy_from_slice(&changed.to_le_bytes());
         let n = image.len();
         let crc = image::crc32(&image[..n - 4]);

@@ -17,6 +17,12 @@ pub trait Nodes {
     fn count(&self) -> usize;
     /// Node `i` (`i < count()`).
     fn node(&self, i: usize) -> f64;
+    /// Index of the node nearest to `x` ([`nearest`]'s rule). Storage in
+    /// `f32` overrides it to search in `f32`, on a Cortex-M4F's FPU rather
+    /// than in software `f64`.
+    fn nearest(&self, x: f64) -> usize {
+        nearest_f64(self, x)
+    }
 }
 
 impl Nodes for &[f64] {
@@ -34,6 +40,22 @@ pub trait Actions {
     fn count(&self) -> usize;
     /// Entry `i` (`i < count()`).
     fn action(&self, i: usize) -> u16;
+    /// Checks that every entry names one of `actions` actions (and that the
+    /// storage is consistent); compact storage checks each stored value
+    /// once instead of every entry.
+    fn check(&self, actions: usize) -> Result<(), crate::layout::Invalid> {
+        for index in 0..self.count() {
+            let value = self.action(index);
+            if usize::from(value) >= actions {
+                return Err(crate::layout::Invalid::Action {
+                    index,
+                    value,
+                    actions,
+                });
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Actions for &[u16] {
@@ -51,8 +73,13 @@ pub fn nearest(nodes: &[f64], x: f64) -> usize {
     nearest_in(&nodes, x)
 }
 
-/// [`nearest`] over any [`Nodes`].
+/// [`nearest`] over any [`Nodes`] (by its own [`Nodes::nearest`]).
 pub fn nearest_in<G: Nodes + ?Sized>(nodes: &G, x: f64) -> usize {
+    nodes.nearest(x)
+}
+
+/// [`nearest`]'s rule in `f64` over any [`Nodes`].
+fn nearest_f64<G: Nodes + ?Sized>(nodes: &G, x: f64) -> usize {
     let n = nodes.count();
     debug_assert!(n > 0);
     if x.is_nan() || n == 0 {
