@@ -95,7 +95,7 @@ pub enum ImageError {
     Length {
         /// Length in the header.
         header: u32,
-        /// Length the counts call for.
+        /// Length the counts call for (`u32::MAX` if longer).
         computed: u32,
     },
     /// The CRC does not match.
@@ -145,23 +145,30 @@ fn f32_at(b: &[u8], o: usize) -> f32 {
     f32::from_bits(u32_at(b, o))
 }
 
-/// Image length for the given counts (header, arrays, padding, CRC).
+/// Image length for the given counts (header, arrays, padding, CRC), or
+/// `None` if it does not fit a `usize`: counts from a hostile header
+/// overflow a 32-bit `usize` (65 535³ × 8 bytes of table), and a wrapped
+/// length could otherwise match the header's.
 pub fn image_len(
     strain: usize,
     second: usize,
     goal: usize,
     action: usize,
     directional: bool,
-) -> usize {
-    // Saturating: counts from a hostile header overflow a 32-bit `usize`,
-    // and a saturated length never matches the header's.
+) -> Option<usize> {
     let cells = strain
-        .saturating_mul(second)
-        .saturating_mul(if directional { 4 } else { 1 })
-        .saturating_mul(goal);
-    let nodes = 4 * (strain + second + goal + action);
-    let body = (HEADER_LEN + nodes).saturating_add(cells.saturating_mul(2));
-    body.div_ceil(4).saturating_mul(4).saturating_add(4)
+        .checked_mul(second)?
+        .checked_mul(if directional { 4 } else { 1 })?
+        .checked_mul(goal)?;
+    let nodes = strain
+        .checked_add(second)?
+        .checked_add(goal)?
+        .checked_add(action)?
+        .checked_mul(4)?;
+    let body = HEADER_LEN
+        .checked_add(nodes)?
+        .checked_add(cells.checked_mul(2)?)?;
+    body.div_ceil(4).checked_mul(4)?.checked_add(4)
 }
 
 /// A checked policy image, borrowed from its bytes.
@@ -226,12 +233,16 @@ impl<'a> Image<'a> {
             counts[3],
             flags & FLAG_DIRECTIONAL != 0,
         );
-        if total as usize != computed {
-            return Err(ImageError::Length {
-                header: total,
-                computed: computed as u32,
-            });
-        }
+        let computed = match computed {
+            Some(n) if usize::try_from(total).ok() == Some(n) => n,
+            // Longer than a `usize` or a `u32`: reported as `u32::MAX`.
+            _ => {
+                return Err(ImageError::Length {
+                    header: total,
+                    computed: computed.map_or(u32::MAX, |n| u32::try_from(n).unwrap_or(u32::MAX)),
+                });
+            }
+        };
         if bytes.len() < computed {
             return Err(ImageError::Short {
                 len: bytes.len(),
@@ -362,7 +373,8 @@ pub enum EncodeError {
         /// Its nodes.
         count: usize,
     },
-    /// The image would be longer than its 32-bit length holds.
+    /// The image would be longer than its 32-bit length holds
+    /// (`usize::MAX`: longer than a `usize`).
     #[error("the image would be {0} bytes; at most {max} fit", max = u32::MAX)]
     Length(usize),
     /// The table, as the image's `f32` values hold it, breaks the rules (for
@@ -397,7 +409,7 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
         }));
     }
     let [s, t, g, a] = counts.map(usize::from);
-    let total = image_len(s, t, g, a, policy.directional);
+    let total = image_len(s, t, g, a, policy.directional).ok_or(EncodeError::Length(usize::MAX))?;
     let total_u32 = u32::try_from(total).map_err(|_| EncodeError::Length(total))?;
     let mut out = Vec::with_capacity(total);
     out.extend_from_slice(&MAGIC);
@@ -493,6 +505,33 @@ mod tests {
     }
 
     #[test]
+    fn image_len_is_checked() {
+        // The tiny policy's counts, as in the documented header.
+        assert_eq!(image_len(8, 9, 5, 38, true), Some(3188));
+        assert_eq!(image_len(1, 1, 1, 1, false), Some(HEADER_LEN + 16 + 4 + 4));
+        // A product or a sum past `usize::MAX` is `None`, never a wrapped
+        // length a forged header could match.
+        assert_eq!(image_len(usize::MAX, 2, 1, 1, false), None);
+        assert_eq!(image_len(1 << 40, 1 << 40, 1, 1, false), None);
+        assert_eq!(image_len(usize::MAX / 4, 1, 1, 1, false), None);
+        assert_eq!(image_len(usize::MAX / 2, 1, 1, 1, true), None);
+        // The largest header counts: `Some` on 64 bits (about 2⁵¹ bytes),
+        // `None` on 32; either way `parse` refuses the header without
+        // reading past the bytes.
+        let big = image_len(65_535, 65_535, 65_535, 65_535, true);
+        assert_eq!(big.is_some(), usize::BITS >= 64);
+        let mut forged = encode(&tiny()).expect("encodes");
+        for o in [16, 18, 20, 22] {
+            forged[o..o + 2].copy_from_slice(&u16::MAX.to_le_bytes());
+        }
+        let header = u32::from_le_bytes([forged[12], forged[13], forged[14], forged[15]]);
+        assert!(matches!(
+            Image::parse(&forged),
+            Err(ImageError::Length { header: h, computed: u32::MAX }) if h == header
+        ));
+    }
+
+    #[test]
     fn every_damage_is_refused() {
         let bytes = encode(&tiny()).expect("encodes");
         // A flipped bit anywhere is caught.
@@ -509,6 +548,10 @@ mod tests {
         assert_eq!(Image::parse(&[0xff; 256]).unwrap_err(), ImageError::Magic);
         let mut slot = bytes.clone();
         slot.resize(bytes.len() + 100, 0xff);
+        assert_eq!(Image::parse(&slot).expect("prefix").len(), bytes.len());
+        // Padding to a flash write unit, with either fill.
+        slot.truncate(bytes.len());
+        slot.resize(bytes.len() + 28, 0);
         assert_eq!(Image::parse(&slot).expect("prefix").len(), bytes.len());
         // An out-of-range action with a fixed-up CRC is still refused.
         let mut b = bytes.clone();
