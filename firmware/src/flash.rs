@@ -20,5 +20,10 @@ pub unsafe fn table_store() -> PolicyStore<TableFlash> {
     // promises a single owner.
     let region =
         unsafe { core::slice::from_raw_parts_mut(layout::SLOT_A_ADDR as usize as *mut u8, len) };
-    PolicyStore::open(RamFlash::new(region), layout::SLOT_SIZE)
+    match PolicyStore::open(RamFlash::new(region), layout::SLOT_SIZE) {
+        Ok(store) => store,
+        // A layout that does not fit the flash is a build mistake: stop at
+        // start-up rather than write outside the region.
+        Err(e) => panic!("policy-table layout: {e}"),
+    }
 }

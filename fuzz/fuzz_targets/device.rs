@@ -49,7 +49,8 @@ impl Board for Fake {
 }
 
 fuzz_target!(|data: &[u8]| {
-    let store = PolicyStore::open(RamFlash::erased(vec![0; 2 * SLOT as usize]), SLOT);
+    let store =
+        PolicyStore::open(RamFlash::erased(vec![0; 2 * SLOT as usize]), SLOT).expect("geometry");
     let board = Fake {
         t_us: 0,
         wall_us: 0,

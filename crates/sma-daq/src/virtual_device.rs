@@ -160,7 +160,7 @@ fn device_on(
     let flash = RamFlash::erased(vec![0; 2 * layout::SLOT_SIZE as usize]);
     let mut device = Device::with_tables(
         board,
-        PolicyStore::open(flash, layout::SLOT_SIZE),
+        PolicyStore::open(flash, layout::SLOT_SIZE).expect("the reference layout fits its flash"),
         "sma-virtual",
         version(),
         capability::SIMULATED,

@@ -71,7 +71,7 @@ fn device() -> Dev {
             t_us: 0,
             max_applied_v: 0.0,
         },
-        PolicyStore::open(RamFlash::new(mem), SLOT),
+        PolicyStore::open(RamFlash::new(mem), SLOT).expect("geometry"),
         "test",
         [0, 1, 0],
         0,
