@@ -105,6 +105,43 @@ pub const BEGUN: u32 = 0x4E47_4542; // "BEGN"
 /// Largest write unit (`NorFlash::WRITE_SIZE`) the store supports, bytes:
 /// the 32-byte flash word of STM32H7. It sizes the RAM the store keeps for
 /// a unit in progress.
+///
+/// A flash with larger units does not compile:
+///
+/// ```compile_fail,E0080
+/// use embedded_storage::nor_flash::{ErrorType, NorFlash, NorFlashErrorKind, ReadNorFlash};
+/// use sma_daq::store::{MappedFlash, PolicyStore};
+///
+/// struct Wide([u8; 1024]);
+/// impl ErrorType for Wide {
+///     type Error = NorFlashErrorKind;
+/// }
+/// impl ReadNorFlash for Wide {
+///     const READ_SIZE: usize = 1;
+///     fn read(&mut self, _: u32, _: &mut [u8]) -> Result<(), Self::Error> {
+///         Ok(())
+///     }
+///     fn capacity(&self) -> usize {
+///         self.0.len()
+///     }
+/// }
+/// impl NorFlash for Wide {
+///     const WRITE_SIZE: usize = 64; // more than MAX_WRITE
+///     const ERASE_SIZE: usize = 512;
+///     fn erase(&mut self, _: u32, _: u32) -> Result<(), Self::Error> {
+///         Ok(())
+///     }
+///     fn write(&mut self, _: u32, _: &[u8]) -> Result<(), Self::Error> {
+///         Ok(())
+///     }
+/// }
+/// impl MappedFlash for Wide {
+///     fn mapped(&self) -> &[u8] {
+///         &self.0
+///     }
+/// }
+/// let _ = PolicyStore::open(Wide([0xff; 1024]), 512);
+/// ```
 pub const MAX_WRITE: usize = 32;
 /// Marker units at the end of each slot: `BEGUN`, reserved, `g`, `!g`.
 pub const MARKER_UNITS: usize = 4;
