@@ -384,7 +384,8 @@ impl<F: MappedFlash> PolicyStore<F> {
     /// The store over `flash`, with slots of `slot_size` bytes: finds the
     /// active table. `slot_size` must be a multiple of the erase size (and
     /// of the write size), hold the marker area and the smallest image, and
-    /// two slots must fit `flash`.
+    /// two slots must fit `flash` ([`GeometryError`] says which fails). A
+    /// flash whose `WRITE_SIZE` is 0 or above [`MAX_WRITE`] does not compile.
     pub fn open(flash: F, slot_size: u32) -> Result<Self, GeometryError> {
         let (erase, write) = (F::ERASE_SIZE, F::WRITE_SIZE);
         let size = slot_size as usize;
