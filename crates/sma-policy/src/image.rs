@@ -219,7 +219,7 @@ pub enum ImageError {
     Length {
         /// Length in the header.
         header: u32,
-        /// Length the counts call for.
+        /// Length the counts call for (`u32::MAX` if longer).
         computed: u32,
     },
     /// The CRC does not match.
@@ -549,7 +549,8 @@ pub enum EncodeError {
     /// More distinct rows than the image's 16-bit row index names.
     #[error("the table has {0} distinct rows; an image holds at most {max}", max = u16::MAX)]
     Rows(usize),
-    /// The image would be longer than its 32-bit length holds.
+    /// The image would be longer than its 32-bit length holds
+    /// (`usize::MAX`: longer than a `usize`).
     #[error("the image would be {0} bytes; at most {max} fit", max = u32::MAX)]
     Length(usize),
     /// The table, as the image's `f32` values hold it, breaks the rules (for
@@ -738,6 +739,45 @@ mod tests {
     }
 
     #[test]
+    fn image_len_is_checked() {
+        let len = |s, t, g, a, directional, rows, bits| {
+            Shape {
+                counts: [s, t, g, a],
+                directional,
+                rows,
+                bits,
+            }
+            .image_len()
+        };
+        // The tiny policy's counts, as in the documented header.
+        assert_eq!(len(8, 9, 5, 38, true, 65, 6), Some(1128));
+        // Header, four nodes, one row index, one byte of row, padding, CRC.
+        assert_eq!(len(1, 1, 1, 1, false, 1, 1), Some(HEADER_LEN + 16 + 4 + 4));
+        // A product or a sum past `usize::MAX` is `None`, never a wrapped
+        // length a forged header could match.
+        assert_eq!(len(usize::MAX, 2, 1, 1, false, 1, 1), None);
+        assert_eq!(len(1 << 40, 1 << 40, 1, 1, false, 1, 1), None);
+        assert_eq!(len(usize::MAX / 4, 1, 1, 1, false, 1, 1), None);
+        assert_eq!(len(usize::MAX / 2, 1, 1, 1, true, 1, 1), None);
+        assert_eq!(len(1, 1, usize::MAX / 8, 1, false, 16, 16), None);
+        // The largest header counts: `Some` on 64 bits, `None` on 32;
+        // either way `parse` refuses the header without reading past the
+        // bytes.
+        let big = len(65_535, 65_535, 65_535, 65_535, true, 65_535, 16);
+        assert_eq!(big.is_some(), usize::BITS >= 64);
+        let mut forged = encode(&tiny()).expect("encodes");
+        for o in [16, 18, 20, 22, 48] {
+            forged[o..o + 2].copy_from_slice(&u16::MAX.to_le_bytes());
+        }
+        forged[50] = 16;
+        let header = u32::from_le_bytes([forged[12], forged[13], forged[14], forged[15]]);
+        assert!(matches!(
+            Image::parse(&forged),
+            Err(ImageError::Length { header: h, computed: u32::MAX }) if h == header
+        ));
+    }
+
+    #[test]
     fn every_damage_is_refused() {
         let bytes = encode(&tiny()).expect("encodes");
         // A flipped bit anywhere is caught.
@@ -754,6 +794,10 @@ mod tests {
         assert_eq!(Image::parse(&[0xff; 256]).unwrap_err(), ImageError::Magic);
         let mut slot = bytes.clone();
         slot.resize(bytes.len() + 100, 0xff);
+        assert_eq!(Image::parse(&slot).expect("prefix").len(), bytes.len());
+        // Padding to a flash write unit, with either fill.
+        slot.truncate(bytes.len());
+        slot.resize(bytes.len() + 28, 0);
         assert_eq!(Image::parse(&slot).expect("prefix").len(), bytes.len());
         // An out-of-range action with a fixed-up CRC is still refused.
         let mut b = bytes.clone();
