@@ -292,6 +292,7 @@ pub fn flash(cfg: &ModelConfig, args: &FlashArgs) -> Result<(), CliError> {
         let before = daq.table_info().await.map_err(plant_err)?;
         let progress = bar(bytes.len() as u64, args.quiet, "flash");
         let started = Instant::now();
+        let traffic = daq.traffic();
         let limit = args.stop_after.unwrap_or(usize::MAX);
         let result = daq
             .flash_table(&sent_bytes, crc, &mut |sent| {
@@ -333,14 +334,19 @@ pub fn flash(cfg: &ModelConfig, args: &FlashArgs) -> Result<(), CliError> {
                 img.crc32()
             )));
         }
+        let wire = daq.traffic().since(traffic);
         crate::outln!(
-            "{} → {}: {}; verified, active: {} ({:.1} s, {:.0} kB/s)",
+            "{} → {}: {}; verified, active: {} ({:.1} s, {:.0} kB/s; {} bytes sent and {} received, at least {:.1} s on a UART at {} baud)",
             args.policy.display(),
             args.link.port,
             describe(&img),
             table_line(&info),
             elapsed,
-            bytes.len() as f64 / elapsed.max(1e-9) / 1e3
+            bytes.len() as f64 / elapsed.max(1e-9) / 1e3,
+            wire.sent,
+            wire.received,
+            wire.wire_s(args.link.options.baud),
+            args.link.options.baud
         )?;
         Ok(())
     })

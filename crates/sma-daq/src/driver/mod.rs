@@ -132,6 +132,34 @@ pub struct Daq {
     /// A reply to this sequence number is kept even while another is awaited.
     late_seq: Option<u16>,
     late: Option<Response>,
+    traffic: Traffic,
+}
+
+/// Bytes that crossed the link since [`Daq::connect`], frame delimiters and
+/// COBS overhead included: what a UART's baud rate has to carry.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Traffic {
+    /// Bytes the host wrote.
+    pub sent: u64,
+    /// Bytes the host read.
+    pub received: u64,
+}
+
+impl Traffic {
+    /// The least time these bytes take on a UART at `baud` with 8N1
+    /// framing (10 bits a byte) when each request waits for its reply, as
+    /// the driver's do: both directions in turn.
+    pub fn wire_s(&self, baud: u32) -> f64 {
+        (self.sent + self.received) as f64 * 10.0 / f64::from(baud.max(1))
+    }
+
+    /// The bytes since `earlier`.
+    pub fn since(&self, earlier: Traffic) -> Traffic {
+        Traffic {
+            sent: self.sent - earlier.sent,
+            received: self.received - earlier.received,
+        }
+    }
 }
 
 impl Daq {
@@ -159,6 +187,7 @@ impl Daq {
             abort: None,
             late_seq: None,
             late: None,
+            traffic: Traffic::default(),
         };
         let info = match daq.request(&Request::Hello).await? {
             Response::Hello(info) => info,
@@ -341,7 +370,13 @@ impl Daq {
         bytes.push(0);
         bytes.extend_from_slice(&wire[..n]);
         self.port.write_all(&bytes).await.map_err(|e| self.io(e))?;
+        self.traffic.sent += bytes.len() as u64;
         self.port.flush().await.map_err(|e| self.io(e))
+    }
+
+    /// Bytes written and read so far.
+    pub fn traffic(&self) -> Traffic {
+        self.traffic
     }
 
     /// Reads frames until one with sequence number `seq` arrives or `deadline`
@@ -412,7 +447,10 @@ impl Daq {
                         "device closed the port",
                     )));
                 }
-                Ok(Ok(n)) => self.input.extend(&buf[..n]),
+                Ok(Ok(n)) => {
+                    self.traffic.received += n as u64;
+                    self.input.extend(&buf[..n]);
+                }
                 Ok(Err(e)) => return Err(self.io(e)),
                 Err(_) => return Ok(None),
             }
