@@ -254,6 +254,10 @@ fn adapt_runs_through_the_firmware_and_its_result_flashes_and_runs() {
     let board = Board::start(&fw, &dir);
     let port = board.port.as_str();
     // The record, a short learn and a rig test, all on the firmware's wire.
+    // The device clock runs at 1000× wall time while it waits for the host,
+    // so each millisecond of host latency costs a device second: on a
+    // loaded machine the 885 s record takes several times that, and the
+    // budget leaves room for it (what is checked is that it is kept).
     ok(&sma(
         &dir,
         &[
@@ -261,7 +265,7 @@ fn adapt_runs_through_the_firmware_and_its_result_flashes_and_runs() {
             "--port",
             port,
             "--budget-s",
-            "4000",
+            "30000",
             "--episodes",
             "20000",
             "--test-cases",
@@ -277,7 +281,7 @@ fn adapt_runs_through_the_firmware_and_its_result_flashes_and_runs() {
     ));
     let s = common::json(&dir.join("adapt.json"));
     let rig_time = s["rig_time_s"].as_f64().expect("rig_time_s");
-    assert!(rig_time > 885.0 && rig_time <= 4000.0, "{s}");
+    assert!(rig_time > 885.0 && rig_time <= 30000.0, "{s}");
     assert_eq!(s["iterations"].as_u64(), Some(1), "{s}");
     // The adapted policy, flashed and run by the firmware alone.
     let out = ok(&sma(
