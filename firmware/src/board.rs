@@ -21,7 +21,8 @@ pub const CEILINGS: Limits = Limits {
 
 /// Stream samples per wall-clock second the link is trusted with. QEMU's
 /// UART is not paced at its baud rate; a real one at 115,200 baud carries
-/// about 250 samples a second and its board says so.
+/// at least 200 protocol-3 samples a second (57 bytes a stream frame at
+/// worst, about 45 typically: docs/protocol.md) and its board says so.
 pub const MAX_STREAM_WALL_HZ: f32 = 20_000.0;
 
 /// An on-chip simulated wire behind the [`Board`] seam.

@@ -30,7 +30,10 @@ fn show<T: Serialize + core::fmt::Debug>(kind: &str, frame: &Frame<T>) {
 fn main() {
     let sample = Sample {
         time_us: 15_000_000,
-        voltage_v: 1.5,
+        // A supply that sags 10 mV under the load; 0.582 A through 2.56 Ω.
+        voltage_v: 1.49,
+        commanded_v: 1.5,
+        current_a: 0.582,
         thermocouple_raw: 3712,
         temperature_c: 37.12,
         position_raw: 4551,
@@ -58,7 +61,9 @@ fn main() {
                 capabilities: capability::HOLD
                     | capability::STREAM
                     | capability::POLICY_TABLE
-                    | capability::SIMULATED,
+                    | capability::SIMULATED
+                    | capability::MEASURES_VOLTAGE
+                    | capability::MEASURES_CURRENT,
                 limits: Limits::default(),
                 ceilings: Limits {
                     max_voltage_v: 2.8,

@@ -126,6 +126,8 @@ mod tests {
             body: Response::Stream(Sample {
                 time_us: u64::from(seq),
                 voltage_v: 1.0,
+                commanded_v: 1.0,
+                current_a: 0.4,
                 thermocouple_raw: 2100,
                 temperature_c: 21.0,
                 position_raw: 0,

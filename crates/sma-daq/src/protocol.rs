@@ -11,10 +11,18 @@ use serde::{Deserialize, Serialize};
 
 /// Protocol version, sent in [`DeviceInfo`]; a host refuses other versions.
 ///
+/// Version 3: a [`Sample`] carries the wire's measured voltage
+/// (`voltage_v`, the commanded one where the board does not measure it),
+/// the commanded voltage (`commanded_v`) and the measured current
+/// (`current_a`, NaN without current sense); [`capability::MEASURES_VOLTAGE`]
+/// and [`capability::MEASURES_CURRENT`] say which the board measures.
+/// [`DeviceInfo`]'s layout is that of version 2, so a host can read an older
+/// device's version and refuse it by number.
+///
 /// Version 2: `TableBegin.crc32` covers the image without its own trailing
 /// CRC, `DeviceInfo` carries the device's hard `ceilings`, trailing bytes
 /// after a body are refused.
-pub const PROTOCOL_VERSION: u16 = 2;
+pub const PROTOCOL_VERSION: u16 = 3;
 /// Largest frame before COBS encoding (postcard bytes + 4 CRC bytes).
 pub const MAX_FRAME: usize = 192;
 /// Largest frame on the wire (COBS overhead and the delimiter included).
@@ -180,8 +188,16 @@ pub mod status {
 pub struct Sample {
     /// Device time, µs.
     pub time_us: u64,
-    /// Voltage applied, V.
+    /// Voltage across the wire, V: as measured where the board measures it
+    /// ([`capability::MEASURES_VOLTAGE`]), else the commanded one
+    /// (`commanded_v`).
     pub voltage_v: f32,
+    /// Voltage commanded (after the clamp), V. Below a measured `voltage_v`
+    /// when the supply sags.
+    pub commanded_v: f32,
+    /// Current through the wire as measured, A; NaN where the board has no
+    /// current sense ([`capability::MEASURES_CURRENT`] unset).
+    pub current_a: f32,
     /// Thermocouple, raw counts.
     pub thermocouple_raw: i32,
     /// Thermocouple, calibrated, °C.
@@ -194,6 +210,31 @@ pub struct Sample {
     pub strain: f32,
     /// [`status`] flags.
     pub status: u16,
+}
+
+impl Sample {
+    /// Whether the sample carries a measured current.
+    pub fn has_current(&self) -> bool {
+        self.current_a.is_finite()
+    }
+
+    /// The wire's resistance `voltage_v / current_a`, Ω; NaN without a
+    /// measured current or below
+    /// [`MIN_RESISTANCE_CURRENT_A`](sma_model::physics::MIN_RESISTANCE_CURRENT_A)
+    /// (see [`measured_resistance_ohm`](sma_model::physics::measured_resistance_ohm)).
+    pub fn resistance_ohm(&self) -> f32 {
+        sma_model::physics::measured_resistance_ohm(
+            f64::from(self.voltage_v),
+            f64::from(self.current_a),
+        )
+        .map_or(f32::NAN, |r| r as f32)
+    }
+
+    /// The electrical power `voltage_v × current_a`, W; NaN without a
+    /// measured current.
+    pub fn power_w(&self) -> f32 {
+        self.voltage_v * self.current_a
+    }
 }
 
 /// What a device tells about itself.
@@ -240,6 +281,26 @@ pub mod capability {
     pub const POLICY_TABLE: u32 = 1 << 2;
     /// A simulated wire rather than a real one.
     pub const SIMULATED: u32 = 1 << 3;
+    /// The board measures the voltage across the wire: [`Sample`]'s
+    /// `voltage_v` is measured, not the commanded `commanded_v`.
+    ///
+    /// [`Sample`]: super::Sample
+    pub const MEASURES_VOLTAGE: u32 = 1 << 4;
+    /// The board measures the current through the wire: [`Sample`]'s
+    /// `current_a` is a number (NaN otherwise).
+    ///
+    /// [`Sample`]: super::Sample
+    pub const MEASURES_CURRENT: u32 = 1 << 5;
+
+    /// The name of each flag, lowest bit first.
+    pub const NAMES: [(u32, &str); 6] = [
+        (HOLD, "hold"),
+        (STREAM, "stream"),
+        (POLICY_TABLE, "policy-table"),
+        (SIMULATED, "simulated"),
+        (MEASURES_VOLTAGE, "measures-voltage"),
+        (MEASURES_CURRENT, "measures-current"),
+    ];
 }
 
 /// Host → device.

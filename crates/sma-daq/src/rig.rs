@@ -59,6 +59,23 @@ impl<H: Hysteresis> SimRig<H> {
         self.wire.state().temperature_c
     }
 
+    /// The supply voltage applied now, V.
+    pub fn voltage_v(&self) -> f64 {
+        self.voltage_v
+    }
+
+    /// The wire's resistance now, Ω: `R(ξ, T)` of the model (phase- and
+    /// temperature-dependent on the realistic rig presets, the constant
+    /// `wire.resistance_ohm` on the thesis wire).
+    pub fn resistance_ohm(&self) -> f64 {
+        self.wire.resistance_ohm()
+    }
+
+    /// The current through the wire now, A: `V / R(ξ, T)`.
+    pub fn current_a(&self) -> f64 {
+        self.voltage_v / self.wire.resistance_ohm()
+    }
+
     /// Thermocouple counts, with `noise_c` °C added to the true temperature.
     pub fn thermocouple_raw(&self, noise_c: f64) -> i32 {
         self.calibration

@@ -19,7 +19,10 @@ use crate::store::{PolicyStore, RamFlash, layout};
 pub type VirtualDevice = Device<VirtualBoard, PolicyStore<RamFlash<Vec<u8>>>>;
 
 /// The simulated rig with a clock that runs `time_scale` times real time,
-/// and sensor noise.
+/// and sensor noise. It measures the voltage across the wire and the
+/// current through it (the model's `V / R(ξ, T)`), so its device advertises
+/// [`MEASURES_VOLTAGE`](capability::MEASURES_VOLTAGE) and
+/// [`MEASURES_CURRENT`](capability::MEASURES_CURRENT).
 pub struct VirtualBoard {
     rig: SimRig<Box<dyn Hysteresis + Send>>,
     ceilings: Ceilings,
@@ -79,6 +82,12 @@ impl VirtualBoard {
     pub fn strain(&self) -> f64 {
         self.rig.strain()
     }
+
+    /// The model wire's resistance now, `R(ξ, T)`, Ω (what the simulated
+    /// current is computed from).
+    pub fn resistance_ohm(&self) -> f64 {
+        self.rig.resistance_ohm()
+    }
 }
 
 /// The virtual board's hard ceilings (the voltage one is the configured
@@ -111,6 +120,19 @@ impl Board for VirtualBoard {
 
     fn set_voltage(&mut self, voltage_v: f32) {
         self.rig.set_voltage(voltage_v);
+    }
+
+    /// The simulated supply holds what it is told: the voltage across the
+    /// wire is the commanded one. [`SensorNoise`] has no term for the
+    /// divider, so none is added.
+    fn measured_voltage_v(&mut self) -> Option<f32> {
+        Some(self.rig.voltage_v() as f32)
+    }
+
+    /// `V / R(ξ, T)` of the model wire at the sample's time (without noise:
+    /// [`SensorNoise`] has no term for the shunt).
+    fn current_a(&mut self) -> Option<f32> {
+        Some(self.rig.current_a() as f32)
     }
 
     fn now_us(&mut self) -> u64 {

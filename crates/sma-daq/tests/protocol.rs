@@ -18,6 +18,8 @@ fn sample(i: u16) -> Frame<Response> {
         body: Response::Sample(Sample {
             time_us: u64::from(i) * 1000,
             voltage_v: 1.25,
+            commanded_v: 1.25,
+            current_a: 0.5,
             thermocouple_raw: 5000 + i32::from(i),
             temperature_c: 50.0,
             position_raw: 40_000,

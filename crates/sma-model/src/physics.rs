@@ -43,6 +43,20 @@ pub const MAX_STEP_C: f64 = 1.0;
 /// Reference temperature of [`PhysicsParams::resistance_tc_per_c`], °C.
 pub const RESISTANCE_REFERENCE_C: f64 = 20.0;
 
+/// Current below which a measured resistance is not given
+/// ([`measured_resistance_ohm`]), A: at 0 V a shunt reads its offset and
+/// noise, and V / I would be noise over noise.
+pub const MIN_RESISTANCE_CURRENT_A: f64 = 0.01;
+
+/// The resistance of a wire from its measured voltage and current, `V / I`,
+/// Ω; `None` when the current is not finite or below
+/// [`MIN_RESISTANCE_CURRENT_A`] (a wire at rest), or the voltage is not
+/// finite.
+pub fn measured_resistance_ohm(voltage_v: f64, current_a: f64) -> Option<f64> {
+    (voltage_v.is_finite() && current_a.is_finite() && current_a.abs() >= MIN_RESISTANCE_CURRENT_A)
+        .then(|| voltage_v / current_a)
+}
+
 /// The non-idealities of a real wire (see the module docs). The default
 /// switches every one off, which is the thesis' model exactly.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -109,8 +109,11 @@ fn name_bytes(name: &str) -> [u8; 16] {
 
 impl<B: Board> Device<B, NoTables> {
     /// A device called `name` with `capabilities` (the protocol and hold and
-    /// stream capabilities are always there), whose clock runs `time_scale`
-    /// device seconds per real second; without policy tables.
+    /// stream capabilities are always there, and
+    /// [`MEASURES_VOLTAGE`](capability::MEASURES_VOLTAGE) and
+    /// [`MEASURES_CURRENT`](capability::MEASURES_CURRENT) when the board
+    /// gives a measurement as the device is built), whose clock runs
+    /// `time_scale` device seconds per real second; without policy tables.
     pub fn new(
         board: B,
         name: &str,
@@ -147,6 +150,15 @@ impl<B: Board, T: Tables> Device<B, T> {
         } else {
             0
         };
+        // What the board measures, asked once: a board either has the
+        // divider and the shunt or it does not.
+        let mut measures = 0;
+        if board.measured_voltage_v().is_some() {
+            measures |= capability::MEASURES_VOLTAGE;
+        }
+        if board.current_a().is_some() {
+            measures |= capability::MEASURES_CURRENT;
+        }
         Self {
             board,
             tables,
@@ -159,7 +171,11 @@ impl<B: Board, T: Tables> Device<B, T> {
                 protocol_version: PROTOCOL_VERSION,
                 name: name_bytes(name),
                 firmware_version,
-                capabilities: capabilities | capability::HOLD | capability::STREAM | tables_cap,
+                capabilities: capabilities
+                    | capability::HOLD
+                    | capability::STREAM
+                    | tables_cap
+                    | measures,
                 limits: Limits::default().min(&ceilings.limits),
                 ceilings: ceilings.limits,
                 max_stream_wall_hz: ceilings.max_stream_wall_hz,
@@ -333,9 +349,13 @@ impl<B: Board, T: Tables> Device<B, T> {
         let thermocouple_raw = self.board.thermocouple_raw();
         let position_raw = self.board.position_raw();
         let contraction_mm = self.calibration.contraction_mm(position_raw);
+        let voltage_v = self.board.measured_voltage_v().unwrap_or(self.voltage_v);
+        let current_a = self.board.current_a().unwrap_or(f32::NAN);
         Sample {
             time_us,
-            voltage_v: self.voltage_v,
+            voltage_v,
+            commanded_v: self.voltage_v,
+            current_a,
             thermocouple_raw,
             temperature_c: self.calibration.temperature_c(thermocouple_raw),
             position_raw,

@@ -46,11 +46,18 @@ pub enum DaqError {
         /// Its error code.
         code: ErrorCode,
     },
-    /// The device speaks another protocol version.
-    #[error("{port}: device speaks protocol version {found}, this host speaks {PROTOCOL_VERSION}")]
+    /// The device speaks another protocol version (a version-2 device's
+    /// samples carry no current and no commanded voltage: this host refuses
+    /// it rather than guess).
+    #[error(
+        "{port}: device {name:?} speaks protocol version {found}, this host speaks {PROTOCOL_VERSION}{hint}",
+        hint = version_hint(*found)
+    )]
     Version {
         /// The port.
         port: String,
+        /// The device's name.
+        name: String,
         /// Its version.
         found: u16,
     },
@@ -145,3 +152,14 @@ pub fn fault_text(status: u16) -> String {
 
 /// The latched fault flags of a status word.
 pub const FAULT_FLAGS: u16 = status::WATCHDOG | status::OVER_TEMPERATURE;
+
+/// What to do about a device of protocol version `found`.
+fn version_hint(found: u16) -> &'static str {
+    if found < PROTOCOL_VERSION {
+        "; its firmware predates this host (version 3 samples carry the measured \
+         voltage and current): update the firmware, or use the sma release that \
+         matches the device"
+    } else {
+        "; the device is newer than this host: use the sma release that matches it"
+    }
+}

@@ -160,7 +160,11 @@ impl Daq {
                 continue;
             }
             let commanded = (voltage_v as f32).clamp(0.0, self.info().limits.max_voltage_v);
-            return Ok(((s.voltage_v - commanded).abs() <= 1e-6 * commanded.max(1.0)).then_some(s));
+            // The commanded voltage, not the measured one: a sagging supply
+            // must not make a hold that ran look like one that did not.
+            return Ok(
+                ((s.commanded_v - commanded).abs() <= 1e-6 * commanded.max(1.0)).then_some(s),
+            );
         }
     }
 }

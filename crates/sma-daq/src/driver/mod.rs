@@ -167,6 +167,7 @@ impl Daq {
         if info.protocol_version != PROTOCOL_VERSION {
             return Err(DaqError::Version {
                 port: port.into(),
+                name: info.name().to_string(),
                 found: info.protocol_version,
             });
         }
