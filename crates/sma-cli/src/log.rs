@@ -9,7 +9,7 @@
 //!
 //! | topic | one message per | fields |
 //! |---|---|---|
-//! | `/sma/samples` | measurement | `t_s`, `voltage_v`, `temperature_c`, `strain_pct`, `length_mm` |
+//! | `/sma/samples` | measurement | `t_s`, `voltage_v`, `temperature_c`, `strain_pct`, `length_mm`; on a device that measures them (protocol 3) also `measured_voltage_v`, `current_a`, `resistance_ohm` |
 //! | `/sma/actions` | learning or test action | `episode`, `step`, `state`, `goal_pct`, `action`, `voltage_v`, `reward`, `epsilon`, `strain_pct`, `temperature_c` |
 //! | `/sma/episodes` | episode or test case | `episode`, `goal_pct`, `tolerance_pct`, `actions`, `success`, `epsilon` |
 //! | `/sma/goal` | episode or case start | `t_s`, `goal_pct`, `lower_pct`, `upper_pct` |
@@ -67,6 +67,58 @@ pub struct Sample {
     pub strain_pct: f64,
     /// wire length, mm
     pub length_mm: f64,
+    /// voltage across the wire as measured, V (absent where the device does not measure it)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub measured_voltage_v: Option<f64>,
+    /// current through the wire as measured, A (absent without current sense)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub current_a: Option<f64>,
+    /// wire resistance V / I, Ω (absent without a measured current, or below 10 mA)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub resistance_ohm: Option<f64>,
+}
+
+/// What a device measured of the wire's electrics, for a [`Sample`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Electrical {
+    /// Voltage across the wire as measured, V.
+    pub measured_voltage_v: Option<f64>,
+    /// Current through the wire as measured, A.
+    pub current_a: Option<f64>,
+}
+
+impl Electrical {
+    /// Nothing measured (a simulated wire).
+    pub const NONE: Electrical = Electrical {
+        measured_voltage_v: None,
+        current_a: None,
+    };
+
+    /// The wire's resistance `V / I`, Ω, with the measured voltage where
+    /// there is one, else `commanded_v`; `None` without a current or below
+    /// 10 mA ([`sma_model::physics::measured_resistance_ohm`]).
+    pub fn resistance_ohm(&self, commanded_v: f64) -> Option<f64> {
+        let across = self.measured_voltage_v.unwrap_or(commanded_v);
+        sma_model::physics::measured_resistance_ohm(across, self.current_a?)
+    }
+
+    /// What an observation carries.
+    pub fn of(obs: &sma_rl::plant::Observation) -> Self {
+        Self {
+            measured_voltage_v: obs.measured_voltage_v,
+            current_a: obs.current_a,
+        }
+    }
+
+    /// What a device's sample carries, by the device's `capabilities`.
+    pub fn of_sample(s: &sma_daq::protocol::Sample, capabilities: u32) -> Self {
+        use sma_daq::protocol::capability::MEASURES_VOLTAGE;
+        Self {
+            measured_voltage_v: (capabilities & MEASURES_VOLTAGE != 0 && s.voltage_v.is_finite())
+                .then(|| f64::from(s.voltage_v)),
+            current_a: s.has_current().then(|| f64::from(s.current_a)),
+        }
+    }
 }
 
 /// A learning or test action: the message of `/sma/actions`.
@@ -298,7 +350,7 @@ impl Log {
         Ok(())
     }
 
-    /// A measurement.
+    /// A measurement of a wire whose electrics nothing measures.
     pub fn sample(
         &mut self,
         t_s: f64,
@@ -307,6 +359,29 @@ impl Log {
         strain: f64,
         length_mm: f64,
     ) -> Result<(), CliError> {
+        self.sample_measured(
+            t_s,
+            voltage_v,
+            temperature_c,
+            strain,
+            length_mm,
+            Electrical::NONE,
+        )
+    }
+
+    /// A measurement with what the device measured of the wire's electrics
+    /// (`voltage_v` is the voltage commanded); the resistance is `V / I`,
+    /// with the measured voltage where there is one.
+    pub fn sample_measured(
+        &mut self,
+        t_s: f64,
+        voltage_v: f64,
+        temperature_c: f64,
+        strain: f64,
+        length_mm: f64,
+        e: Electrical,
+    ) -> Result<(), CliError> {
+        let resistance_ohm = e.resistance_ohm(voltage_v);
         self.message(
             t_s,
             &Sample {
@@ -315,6 +390,9 @@ impl Log {
                 temperature_c,
                 strain_pct: strain * 100.0,
                 length_mm,
+                measured_voltage_v: e.measured_voltage_v,
+                current_a: e.current_a,
+                resistance_ohm,
             },
         )
     }

@@ -14,7 +14,7 @@ use sma_rl::plant::Observation;
 use sma_session::PlantError;
 
 use crate::error::CliError;
-use crate::log::{Action, Episode, Log};
+use crate::log::{Action, Electrical, Episode, Log};
 
 /// A progress bar on standard error, unless `quiet` or either stream is not
 /// a terminal.
@@ -135,12 +135,13 @@ impl Watch {
 
 /// A sample of an observation in the log.
 pub fn log_sample(log: &mut Log, obs: &Observation, length_mm: f64) -> Result<(), CliError> {
-    log.sample(
+    log.sample_measured(
         obs.time_s,
         obs.voltage_v,
         obs.temperature_c,
         obs.strain,
         length_mm * (1.0 - obs.strain),
+        Electrical::of(obs),
     )
 }
 

@@ -346,3 +346,75 @@ fn an_interrupted_session_keeps_its_log_policy_and_checkpoint_and_resumes() {
         "numbering continues after {episodes}: {v}"
     );
 }
+
+/// A session on a device that measures the wire's voltage and current (the
+/// virtual device, protocol 3) logs them with the resistance `V / I`, valid
+/// against the stored schema; at rest there is a current of 0 and no
+/// resistance.
+#[test]
+fn a_device_session_logs_the_measured_current_and_resistance() {
+    let dir = workdir("current");
+    // The Flexinol rig's wire is 15 % less resistive actuated.
+    let dev = common::virtual_daq::VirtualDaq::start_with(&[
+        "--preset",
+        "flexinol",
+        "--time-scale",
+        "1000",
+    ]);
+    ok(&sma(
+        &dir,
+        &common::words(&format!(
+            "sim --port {} --voltages 2.8,0 --hold 15 --sample 1 --log d.mcap --csv -",
+            dev.port
+        )),
+    ));
+    // `read` validates every message against its channel's stored schema.
+    let (_, summary, bytes) = read(&dir.join("d.mcap"));
+    let schema = stored_schema(&summary, "/sma/samples");
+    for f in ["measured_voltage_v", "current_a", "resistance_ohm"] {
+        let about = schema["properties"][f]["description"].as_str();
+        assert!(about.is_some_and(|d| !d.is_empty()), "{f}: {schema}");
+    }
+    let v = jsonschema::validator_for(&schema).expect("schema");
+    let good = serde_json::json!({"t_s": 1.0, "voltage_v": 2.8, "temperature_c": 50.0,
+        "strain_pct": 1.0, "length_mm": 129.0, "current_a": 1.1, "resistance_ohm": 2.5});
+    assert!(v.is_valid(&good));
+    let mut wrong = good;
+    wrong["current_a"] = serde_json::json!("1.1 A");
+    assert!(!v.is_valid(&wrong), "the schema checks the new fields too");
+    let samples: Vec<serde_json::Value> = mcap::MessageStream::new(&bytes)
+        .expect("readable")
+        .map(|m| m.expect("message"))
+        .filter(|m| m.channel.topic == "/sma/samples")
+        .map(|m| serde_json::from_slice(&m.data).expect("JSON"))
+        .collect();
+    let hot: Vec<&serde_json::Value> = samples
+        .iter()
+        .filter(|s| s["voltage_v"].as_f64().is_some_and(|v| v > 2.7))
+        .collect();
+    assert!(hot.len() >= 5, "{samples:?}");
+    for s in &hot {
+        let (v, i, r) = (
+            s["measured_voltage_v"].as_f64().expect("measured voltage"),
+            s["current_a"].as_f64().expect("current"),
+            s["resistance_ohm"].as_f64().expect("resistance"),
+        );
+        assert!((r - v / i).abs() < 1e-9 * r, "{s}");
+        assert!((2.0..3.0).contains(&r), "{s}");
+    }
+    // Fully actuated at the end of the hold: the austenitic resistance
+    // (the preset has no temperature coefficient), not the martensitic one.
+    let cfg = sma_model::RigPreset::Flexinol.config();
+    let austenitic = cfg.wire.resistance_ohm * cfg.physics.austenite_resistance_ratio;
+    let last = hot[hot.len() - 1]["resistance_ohm"].as_f64().expect("last");
+    assert!(
+        (last / austenitic - 1.0).abs() < 0.01,
+        "{last} Ω actuated, the model's austenite {austenitic} Ω (martensite {} Ω)",
+        cfg.wire.resistance_ohm
+    );
+    let rest = samples.last().expect("samples");
+    assert_eq!(rest["voltage_v"], 0.0, "{rest}");
+    assert_eq!(rest["current_a"], 0.0, "{rest}");
+    assert!(rest.get("resistance_ohm").is_none(), "{rest}");
+    dev.stop();
+}

@@ -230,6 +230,11 @@ fn the_safety_limits_are_sent_and_a_latched_fault_is_reported_until_cleared() {
         err.contains("limits in force: 2.8 V, 60 °C, watchdog 500 ms"),
         "{err}"
     );
+    // And what it measures: the virtual device has a divider and a shunt.
+    assert!(
+        err.contains("capabilities: hold, stream, policy-table, simulated, measures-voltage, measures-current"),
+        "{err}"
+    );
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("Faulted"), "{err}");
     // The fault is latched: a new session is refused, saying how to clear it,

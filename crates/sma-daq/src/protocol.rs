@@ -301,6 +301,15 @@ pub mod capability {
         (MEASURES_VOLTAGE, "measures-voltage"),
         (MEASURES_CURRENT, "measures-current"),
     ];
+
+    /// The names of the flags set in `bits`, lowest bit first (bits this
+    /// version does not know are left out).
+    pub fn names(bits: u32) -> impl Iterator<Item = &'static str> {
+        NAMES
+            .iter()
+            .filter(move |(bit, _)| bits & bit != 0)
+            .map(|(_, name)| *name)
+    }
 }
 
 /// Host → device.

@@ -13,12 +13,48 @@ use sma_model::Rng;
 pub struct Observation {
     /// Plant clock (simulated or device), s.
     pub time_s: f64,
-    /// Voltage applied during the last hold, V.
+    /// Voltage applied during the last hold, V: the commanded one, which
+    /// is what controllers and histories reason in (a measured voltage is
+    /// [`measured_voltage_v`](Self::measured_voltage_v)).
     pub voltage_v: f64,
     /// Measured temperature, °C.
     pub temperature_c: f64,
     /// Measured strain, fraction.
     pub strain: f64,
+    /// Voltage across the wire as measured, V, where the plant measures it
+    /// (a DAQ board with a divider); `None` otherwise.
+    #[cfg_attr(
+        feature = "std",
+        serde(default, skip_serializing_if = "Option::is_none")
+    )]
+    pub measured_voltage_v: Option<f64>,
+    /// Current through the wire as measured, A, where the plant measures it
+    /// (a DAQ board with a shunt); `None` otherwise.
+    #[cfg_attr(
+        feature = "std",
+        serde(default, skip_serializing_if = "Option::is_none")
+    )]
+    pub current_a: Option<f64>,
+}
+
+impl Observation {
+    /// The voltage across the wire: measured where it is, else the
+    /// commanded one, V.
+    pub fn wire_voltage_v(&self) -> f64 {
+        self.measured_voltage_v.unwrap_or(self.voltage_v)
+    }
+
+    /// The electrical power at the observation, `V × I`, W, where the
+    /// current is measured.
+    pub fn power_w(&self) -> Option<f64> {
+        self.current_a.map(|i| self.wire_voltage_v() * i)
+    }
+
+    /// The wire's resistance `V / I`, Ω, where the current is measured and
+    /// large enough (see [`sma_model::physics::measured_resistance_ohm`]).
+    pub fn resistance_ohm(&self) -> Option<f64> {
+        sma_model::physics::measured_resistance_ohm(self.wire_voltage_v(), self.current_a?)
+    }
 }
 
 /// The history by which an initial state is reached.
@@ -69,7 +105,9 @@ pub trait Plant {
     /// is out of bounds.
     fn strain_range(&self) -> (f64, f64);
 
-    /// Electrical resistance of the wire, Ω, for the energy `∫V²/R dt`.
+    /// Electrical resistance of the wire, Ω, for the energy `∫V²/R dt` of
+    /// a plant that does not measure the current
+    /// ([`Observation::current_a`]).
     fn resistance_ohm(&self) -> f64;
 
     /// Plant actions taken through [`apply`](Self::apply) so far.
@@ -213,6 +251,10 @@ impl<H: Hysteresis> SimulatedPlant<H> {
             voltage_v: s.voltage_v,
             temperature_c,
             strain,
+            // The simulated rig measures neither: its energy figure stays
+            // `∫V²/R dt` with the configured resistance.
+            measured_voltage_v: None,
+            current_a: None,
         }
     }
 

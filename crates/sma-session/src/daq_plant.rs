@@ -4,7 +4,7 @@
 use std::time::Duration;
 
 use sma_daq::driver::{self, Daq, DaqError, calibration};
-use sma_daq::protocol::{DeviceInfo, Request, Sample};
+use sma_daq::protocol::{DeviceInfo, Request, Sample, capability};
 use sma_model::{ModelConfig, TanhParams, ThermalModel};
 use sma_rl::plant::{Branch, Observation, Plant};
 
@@ -24,7 +24,8 @@ impl DaqPlant {
     /// Connects to `port` and sets the device's sensor calibration from
     /// `model` (its `[sensors]` section and wire length). `model` is also the
     /// host's model of the wire (the learner's): it gives the strain range,
-    /// the resistance for energy figures, and a first guess when reaching
+    /// the resistance for energy figures (where the device measures no
+    /// current: with one, they are the measured `V × I`), and a first guess when reaching
     /// initial states. No limits are sent and a latched fault is not
     /// cleared: [`DaqPlant::new`] over [`Daq::start_session`] does that.
     pub fn connect(
@@ -68,12 +69,20 @@ impl DaqPlant {
         self.daq.info()
     }
 
-    fn observation(s: &Sample) -> Observation {
+    /// The observation of a sample: the commanded voltage as the voltage
+    /// held (what the learner's state and history are in: a divider's
+    /// offset at 0 V or a sagging supply must not move them), the measured
+    /// voltage and current beside it where the board measures them.
+    fn observation(&self, s: &Sample) -> Observation {
+        let measures_voltage = self.info().capabilities & capability::MEASURES_VOLTAGE != 0;
         Observation {
             time_s: s.time_us as f64 * 1e-6,
-            voltage_v: f64::from(s.voltage_v),
+            voltage_v: f64::from(s.commanded_v),
             temperature_c: f64::from(s.temperature_c),
             strain: f64::from(s.strain),
+            measured_voltage_v: (measures_voltage && s.voltage_v.is_finite())
+                .then(|| f64::from(s.voltage_v)),
+            current_a: s.has_current().then(|| f64::from(s.current_a)),
         }
     }
 
@@ -96,7 +105,7 @@ impl DaqPlant {
         let s = self
             .runtime
             .block_on(self.daq.hold(voltage_v, duration_s))?;
-        let obs = Self::observation(&s);
+        let obs = self.observation(&s);
         self.last = Some(obs);
         Ok(obs)
     }
@@ -120,7 +129,7 @@ impl Plant for DaqPlant {
 
     fn observe(&mut self) -> Result<Observation, DaqError> {
         let s = self.runtime.block_on(self.daq.read_sample())?;
-        Ok(Self::observation(&s))
+        Ok(self.observation(&s))
     }
 
     fn apply(&mut self, voltage_v: f64) -> Result<Observation, DaqError> {

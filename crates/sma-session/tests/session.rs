@@ -197,3 +197,48 @@ fn a_session_learns_saves_resumes_and_evaluates() {
     assert_eq!(range.range, session.goal_range.range);
     assert!(learning::cases(learning::MAX_CASES + 1, true).is_err());
 }
+
+#[test]
+fn a_device_plant_observes_the_measured_voltage_current_and_resistance() {
+    use sma_daq::virtual_device::Running;
+    use sma_session::daq_plant::DaqPlant;
+    // The Dynalloy rig's wire: 17 % more resistive actuated, and more so hot.
+    let cfg = RigPreset::Dynalloy.config();
+    let device = Running::start(&cfg, 1000.0).expect("virtual device");
+    let mut plant = DaqPlant::connect(
+        &device.path,
+        115_200,
+        15.0,
+        &cfg,
+        std::time::Duration::from_millis(500),
+    )
+    .expect("connects");
+    let cold = plant.apply(0.5).expect("hold");
+    let hot = plant.apply(2.8).expect("hold");
+    for o in [cold, hot] {
+        let i = o
+            .current_a
+            .expect("the virtual device measures the current");
+        assert_eq!(o.measured_voltage_v, Some(o.voltage_v), "{o:?}");
+        assert_eq!(o.power_w(), Some(o.voltage_v * i));
+        let r = o.resistance_ohm().expect("current flows");
+        assert!((r - o.voltage_v / i).abs() < 1e-12, "{o:?}");
+    }
+    let (r_cold, r_hot) = (
+        cold.resistance_ohm().expect("cold"),
+        hot.resistance_ohm().expect("hot"),
+    );
+    assert!(
+        (r_cold / cfg.wire.resistance_ohm - 1.0).abs() < 0.02,
+        "cold: {r_cold} Ω, martensitic {} Ω",
+        cfg.wire.resistance_ohm
+    );
+    assert!(
+        r_hot > 1.15 * r_cold,
+        "actuated: {r_hot} Ω against {r_cold} Ω cold ({hot:?})"
+    );
+    // At rest no current flows and no resistance is given.
+    let rest = plant.apply(0.0).expect("hold");
+    assert_eq!(rest.current_a, Some(0.0));
+    assert_eq!(rest.resistance_ohm(), None);
+}

@@ -2,7 +2,7 @@
 //! device on a serial port (`--port`).
 
 use sma_daq::driver::{DaqError, Started, fault_text};
-use sma_daq::protocol::DeviceInfo;
+use sma_daq::protocol::{DeviceInfo, capability};
 use sma_model::{ModelConfig, SensorNoise};
 use sma_session::DaqPlant;
 pub use sma_session::plant::{
@@ -70,7 +70,7 @@ fn report_started(port: &str, info: &DeviceInfo, started: &Started) {
     }
     let l = started.limits;
     eprintln!(
-        "{port}: {} {}.{}.{}, protocol {}; limits in force: {} V, {} °C, watchdog {} ms",
+        "{port}: {} {}.{}.{}, protocol {}; limits in force: {} V, {} °C, watchdog {} ms; capabilities: {}",
         info.name(),
         info.firmware_version[0],
         info.firmware_version[1],
@@ -78,8 +78,19 @@ fn report_started(port: &str, info: &DeviceInfo, started: &Started) {
         info.protocol_version,
         l.max_voltage_v,
         l.max_temperature_c,
-        l.watchdog_ms
+        l.watchdog_ms,
+        capability_text(info.capabilities),
     );
+}
+
+/// The capability flags in words (`hold, stream, …, measures-current`).
+pub fn capability_text(bits: u32) -> String {
+    let names: Vec<&str> = capability::names(bits).collect();
+    if names.is_empty() {
+        "none".into()
+    } else {
+        names.join(", ")
+    }
 }
 
 /// Connects to a device and prepares the session ([`sma_session::plant::connect`]):
@@ -160,6 +171,7 @@ pub fn device_json(plant: &AnyPlant) -> Option<serde_json::Value> {
     Some(serde_json::json!({
         "name": info.name(),
         "protocol_version": info.protocol_version,
+        "capabilities": capability::names(info.capabilities).collect::<Vec<_>>(),
         "limits": {
             "max_voltage_v": info.limits.max_voltage_v,
             "max_temperature_c": info.limits.max_temperature_c,

@@ -344,7 +344,14 @@ fn holds_on_port(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(),
         ))?;
         history.push((o.time_s, pct(o.strain)));
         if let Some(log) = log {
-            log.sample(o.time_s, o.voltage_v, o.temperature_c, o.strain, l)?;
+            log.sample_measured(
+                o.time_s,
+                o.voltage_v,
+                o.temperature_c,
+                o.strain,
+                l,
+                crate::log::Electrical::of(o),
+            )?;
         }
         Ok(())
     };

@@ -18,7 +18,7 @@ use sma_policy::{Policy, export};
 use super::learn::{strains, tolerance};
 use super::plant::{connect_device, device_error};
 use crate::error::CliError;
-use crate::log::Log;
+use crate::log::{Electrical, Log};
 use crate::observer::bar;
 use crate::output::write_json;
 
@@ -370,6 +370,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
         .transpose()?;
     let length_mm = cfg.wire.length_m * 1e3;
     let (rt, mut daq) = connect(cfg, &args.link)?;
+    let capabilities = daq.info().capabilities;
     let stop = crate::signals::stop_flag();
     let outcome = rt.block_on(async {
         let table = daq.table_info().await.map_err(plant_err)?.ok_or_else(|| {
@@ -395,12 +396,13 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
                         first_t = Some(t);
                     }
                     if let (Some(log), None) = (&mut log, &log_err) {
-                        if let Err(e) = log.sample(
+                        if let Err(e) = log.sample_measured(
                             t,
-                            f64::from(s.voltage_v),
+                            f64::from(s.commanded_v),
                             f64::from(s.temperature_c),
                             f64::from(s.strain),
                             length_mm * (1.0 - f64::from(s.strain)),
+                            Electrical::of_sample(s, capabilities),
                         ) {
                             log_err = Some(e);
                         }
@@ -443,12 +445,13 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
     let t_end = s.time_us as f64 * 1e-6;
     if let Some(log) = &mut log {
         log.goal(first_t.unwrap_or(t_end), goal, tol)?;
-        log.sample(
+        log.sample_measured(
             t_end,
-            f64::from(s.voltage_v),
+            f64::from(s.commanded_v),
             f64::from(s.temperature_c),
             f64::from(s.strain),
             length_mm * (1.0 - f64::from(s.strain)),
+            Electrical::of_sample(&s, capabilities),
         )?;
     }
     if let Some(log) = log {
@@ -456,6 +459,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
     }
     let strain = f64::from(s.strain);
     let duration_s = t_end - first_t.unwrap_or(t_end);
+    let electrical = Electrical::of_sample(&s, capabilities);
     if let Some(path) = &args.json {
         write_json(
             path,
@@ -467,7 +471,10 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
                 "final_pct": strain * 100.0,
                 "error_pct": (strain - goal) * 100.0,
                 "temperature_c": s.temperature_c,
-                "voltage_v": s.voltage_v,
+                "voltage_v": s.commanded_v,
+                "measured_voltage_v": electrical.measured_voltage_v,
+                "current_a": electrical.current_a,
+                "resistance_ohm": electrical.resistance_ohm(f64::from(s.commanded_v)),
                 "device_time_s": duration_s,
                 "table": {"slot": table.slot, "generation": table.generation,
                           "length": table.length, "crc32": table.crc32},

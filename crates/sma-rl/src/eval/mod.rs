@@ -41,7 +41,9 @@ pub struct CaseResult {
     pub actions: u32,
     /// Whether the measured strain ended within tolerance.
     pub success: bool,
-    /// Electrical energy `∫V²/R dt`, J.
+    /// Electrical energy, J: `Σ V·I × hold` with the current measured at
+    /// each hold's end where the plant measures it, else `∫V²/R dt` with the
+    /// plant's resistance.
     pub energy_j: f64,
     /// Every action: the voltage held and the measured strain after it, %.
     #[serde(skip_serializing_if = "Vec::is_empty", default)]
@@ -214,7 +216,13 @@ fn run_observed<P: Plant>(
             strain_pct: obs.strain * 100.0,
             temperature_c: obs.temperature_c,
         });
-        energy_j += v * v / plant.resistance_ohm() * plant.hold_s();
+        // Measured `V × I` at the hold's end where the plant measures the
+        // current (it follows the resistance's change with phase and a
+        // sagging supply), else `V² / R` with the plant's resistance.
+        let power_w = obs
+            .power_w()
+            .unwrap_or_else(|| v * v / plant.resistance_ohm());
+        energy_j += power_w * plant.hold_s();
         actions += 1;
     }
     if let Some(h) = chain {
@@ -387,6 +395,9 @@ mod tests {
         inner: SimulatedPlant<TanhHysteresis<16>>,
         calls: u32,
         fail_at: u32,
+        /// Measures a current of `V / (2 R)` (a wire twice as resistive as
+        /// the plant says), as a device with a shunt would report it.
+        metered: bool,
     }
 
     impl Plant for FailsOnce {
@@ -399,7 +410,11 @@ mod tests {
             if self.calls == self.fail_at {
                 return Err(SimError::Voltage(f64::NAN));
             }
-            self.inner.apply(v)
+            let mut obs = self.inner.apply(v)?;
+            if self.metered {
+                obs.current_a = Some(obs.voltage_v / (2.0 * self.inner.resistance_ohm()));
+            }
+            Ok(obs)
         }
         fn reach(&mut self, b: Branch, s: f64) -> Result<Observation, SimError> {
             self.inner.reach(b, s)
@@ -431,6 +446,31 @@ mod tests {
             inner: SimulatedPlant::new(&cfg, h, 15.0, SensorNoise::default(), 1).expect("plant"),
             calls: 0,
             fail_at: 1,
+            metered: false,
+        }
+    }
+
+    #[test]
+    fn the_energy_is_the_measured_power_where_the_plant_measures_current() {
+        let cases = grid_cases(&[0.02, 0.01], &[0.005], &[Branch::Heating]);
+        let mut pid = Pid::new(2.8);
+        let mut run = |metered: bool| {
+            let mut p = plant();
+            p.fail_at = u32::MAX;
+            p.metered = metered;
+            evaluate(&mut p, &mut pid, &cases, 5e-4, 30, &mut Quiet).expect("runs")
+        };
+        let (plain, metered) = (run(false), run(true));
+        // The same wire, the same actions: only the energy figure differs.
+        for (a, b) in plain.cases.iter().zip(&metered.cases) {
+            assert_eq!(a.trace, b.trace);
+            assert!(a.energy_j > 0.0);
+            assert!(
+                (b.energy_j - a.energy_j / 2.0).abs() < 1e-9 * a.energy_j,
+                "V·I with I = V / 2R is half of V²/R: {} J, {} J",
+                b.energy_j,
+                a.energy_j
+            );
         }
     }
 

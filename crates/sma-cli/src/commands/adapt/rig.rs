@@ -53,7 +53,14 @@ impl Rig<'_> {
             .push([o.time_s, o.voltage_v, o.temperature_c, o.strain]);
         if let Some(log) = &mut self.log {
             let l = self.length_mm * (1.0 - o.strain);
-            log.sample(o.time_s, o.voltage_v, o.temperature_c, o.strain, l)?;
+            log.sample_measured(
+                o.time_s,
+                o.voltage_v,
+                o.temperature_c,
+                o.strain,
+                l,
+                crate::log::Electrical::of(o),
+            )?;
         }
         if let Some(bar) = &self.bar {
             bar.set_position(self.state.rig_time_s as u64);
