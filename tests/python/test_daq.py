@@ -41,9 +41,10 @@ class VirtualDaq:
     """`sma virtual-daq` as a child process: its port from the `device: PATH`
     line it prints first, its standard error collected line by line."""
 
-    def __init__(self, sma_bin, time_scale=1000):
+    def __init__(self, sma_bin, time_scale=1000, preset=None):
+        extra = ["--preset", preset] if preset else []
         self.proc = subprocess.Popen(
-            [sma_bin, "virtual-daq", "--time-scale", str(time_scale)],
+            [sma_bin, "virtual-daq", "--time-scale", str(time_scale), *extra],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
@@ -83,7 +84,7 @@ def device(sma_bin):
 def test_hello_read_sample_and_hold_are_sane(device):
     with sma.Daq(device.port) as d:
         info = d.hello()
-        assert info["protocol_version"] == 2
+        assert info["protocol_version"] == 3
         assert info["board"] == "sma-virtual" and info["simulated"]
         assert {"hold", "stream", "policy_table"} <= set(info["capabilities"])
         assert info["time_scale"] == 1000.0
@@ -117,6 +118,38 @@ def test_hello_read_sample_and_hold_are_sane(device):
         assert {"watchdog", "over_temperature", "clamped", "streaming", "holding", "running"} <= set(row)
         assert "Sample(t_s=" in repr(cooled)
     assert d.closed and "closed" in repr(d)
+
+
+def test_samples_carry_the_measured_current_and_resistance(sma_bin):
+    # The Flexinol preset's wire: 2.70 Ω martensitic, 0.85 times that
+    # austenitic, no temperature coefficient (sma_model::RigPreset).
+    dev = VirtualDaq(sma_bin, preset="flexinol")
+    try:
+        with sma.Daq(dev.port) as d:
+            info = d.hello()
+            assert {"measures_voltage", "measures_current"} <= set(info["capabilities"])
+            rest = d.read_sample()
+            assert rest.voltage_v == 0.0 and rest.measured_voltage_v == 0.0
+            assert rest.current_a == 0.0 and rest.resistance_ohm is None
+            cold = d.hold(0.5, 1.0)
+            hot = d.hold(2.8, 60.0)
+            for s in (cold, hot):
+                # The virtual supply is ideal; the current is V / R(ξ, T) of the model.
+                assert s.measured_voltage_v == s.voltage_v
+                assert s.current_a > 0.1
+                assert s.resistance_ohm == pytest.approx(s.voltage_v / s.current_a, rel=1e-9)
+                row = s.to_dict()
+                assert row["current_a"] == s.current_a and row["resistance_ohm"] == s.resistance_ohm
+            assert cold.strain_pct < 0.5 and hot.strain_pct > 3.0
+            assert cold.resistance_ohm == pytest.approx(2.70, rel=0.01)
+            assert hot.resistance_ohm == pytest.approx(0.85 * 2.70, rel=0.01)
+            # Streamed samples carry them too.
+            with d.stream(10.0) as st:
+                x = next(st)
+            assert x.current_a == pytest.approx(2.8 / x.resistance_ohm, rel=1e-6)
+            d.hold(0.0, 0.0)
+    finally:
+        dev.kill()
 
 
 def test_bad_arguments_are_config_errors_naming_the_value(device, tmp_path):

@@ -57,6 +57,8 @@ pub struct PyDaq {
     port: String,
     /// The configured wire length, mm (for `Sample.length_mm`).
     pub(crate) length_mm: f64,
+    /// The device's capability flags (for `Sample.measured_voltage_v`).
+    pub(crate) capabilities: u32,
     /// The configured strain range, fractions (for `run`'s goal).
     strain_range: (f64, f64),
     link: Mutex<Option<Link>>,
@@ -151,7 +153,7 @@ impl PyDaq {
     }
 
     fn sample(&self, s: &Sample) -> PySample {
-        PySample::new(s, self.length_mm, None)
+        PySample::new(s, self.length_mm, self.capabilities, None)
     }
 }
 
@@ -223,6 +225,7 @@ impl PyDaq {
         daq.set_stop(stop.clone(), abort.clone());
         Ok(Self {
             length_mm: cfg.wire.length_m * 1e3,
+            capabilities: daq.info().capabilities,
             strain_range: (cfg.preisach.strain_min, cfg.preisach.strain_max),
             port,
             link: Mutex::new(Some(Link {

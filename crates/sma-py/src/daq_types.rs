@@ -17,8 +17,14 @@ use crate::policy::PyPolicy;
 pub struct PySample {
     /// Device time since the device started, s.
     t_s: f64,
-    /// Voltage applied, V.
+    /// Voltage applied (commanded, after the device's clamp), V.
     voltage_v: f64,
+    /// Voltage across the wire as measured, V; `None` where the device
+    /// does not measure it (no `measures_voltage` capability).
+    measured_voltage_v: Option<f64>,
+    /// Current through the wire as measured, A; `None` where the device has
+    /// no current sense (no `measures_current` capability).
+    current_a: Option<f64>,
     /// Wire temperature (calibrated thermocouple), °C.
     temperature_c: f64,
     /// Contraction strain ΔL / L, fraction.
@@ -71,12 +77,16 @@ pub(crate) fn fault_names(status: u16) -> Vec<&'static str> {
 }
 
 impl PySample {
-    /// `s` for a wire of `length_mm`; `index` for a streamed one.
-    pub(crate) fn new(s: &Sample, length_mm: f64, index: Option<u16>) -> Self {
+    /// `s` for a wire of `length_mm` from a device with `capabilities`;
+    /// `index` for a streamed one.
+    pub(crate) fn new(s: &Sample, length_mm: f64, capabilities: u32, index: Option<u16>) -> Self {
         let strain = wide(s.strain);
+        let measured = capabilities & capability::MEASURES_VOLTAGE != 0 && s.voltage_v.is_finite();
         Self {
             t_s: seconds(s.time_us),
-            voltage_v: wide(s.voltage_v),
+            voltage_v: wide(s.commanded_v),
+            measured_voltage_v: measured.then(|| wide(s.voltage_v)),
+            current_a: s.has_current().then(|| wide(s.current_a)),
             temperature_c: wide(s.temperature_c),
             strain,
             contraction_mm: wide(s.contraction_mm),
@@ -99,6 +109,15 @@ impl PySample {
     #[getter]
     fn strain_pct(&self) -> f64 {
         self.strain * 100.0
+    }
+
+    /// The wire's resistance `V / I`, Ω (the measured voltage where there
+    /// is one); `None` without a measured current, or below 10 mA (a wire
+    /// at rest).
+    #[getter]
+    fn resistance_ohm(&self) -> Option<f64> {
+        let across = self.measured_voltage_v.unwrap_or(self.voltage_v);
+        sma_model::physics::measured_resistance_ohm(across, self.current_a?)
     }
 
     /// The watchdog tripped (latched until `clear_fault()`): no frame from
@@ -153,6 +172,9 @@ impl PySample {
         d.set_item("temperature_c", self.temperature_c)?;
         d.set_item("strain_pct", self.strain * 100.0)?;
         d.set_item("length_mm", self.length_mm)?;
+        d.set_item("measured_voltage_v", self.measured_voltage_v)?;
+        d.set_item("current_a", self.current_a)?;
+        d.set_item("resistance_ohm", self.resistance_ohm())?;
         d.set_item("strain", self.strain)?;
         d.set_item("contraction_mm", self.contraction_mm)?;
         d.set_item("thermocouple_raw", self.thermocouple_raw)?;
@@ -209,6 +231,8 @@ pub(crate) fn info_dict<'py>(
         ("stream", capability::STREAM),
         ("policy_table", capability::POLICY_TABLE),
         ("simulated", capability::SIMULATED),
+        ("measures_voltage", capability::MEASURES_VOLTAGE),
+        ("measures_current", capability::MEASURES_CURRENT),
     ]
     .into_iter()
     .filter(|&(_, bit)| info.capabilities & bit != 0)
