@@ -90,9 +90,17 @@ fn the_virtual_devices_current_is_its_models_voltage_over_resistance() {
     }
 }
 
-/// A device on a new pty that answers `Hello` as a version-2 device would
-/// (the `DeviceInfo` layout is the same in both versions).
-fn start_old_device(name: &'static str) -> (String, Arc<AtomicBool>, std::thread::JoinHandle<()>) {
+/// What a fake device answers to one request (`None`: nothing).
+type Answer = Box<dyn FnMut(&Request<'_>) -> Option<Response> + Send>;
+
+/// A device of protocol `version` called `name` on a new pty, whose
+/// replies but `Hello`'s are `answer`'s (a version-2 device's `Hello` is
+/// laid out as a version-3 one's).
+fn start_fake_device(
+    name: &'static str,
+    version: u16,
+    mut answer: Answer,
+) -> (String, Arc<AtomicBool>, std::thread::JoinHandle<()>) {
     let (tx, rx) = std::sync::mpsc::channel();
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
@@ -131,16 +139,21 @@ fn start_old_device(name: &'static str) -> (String, Arc<AtomicBool>, std::thread
                     };
                     let body = match req.body {
                         Request::Hello => Response::Hello(DeviceInfo {
-                            protocol_version: 2,
+                            protocol_version: version,
                             name: info_name,
                             firmware_version: [0, 1, 0],
-                            capabilities: capability::HOLD | capability::STREAM,
+                            capabilities: capability::HOLD
+                                | capability::STREAM
+                                | capability::MEASURES_VOLTAGE,
                             limits: Limits::default(),
                             ceilings: Limits::default(),
                             max_stream_wall_hz: 250.0,
                             time_scale: 1.0,
                         }),
-                        _ => Response::Ack,
+                        ref other => match answer(other) {
+                            Some(body) => body,
+                            None => continue,
+                        },
                     };
                     let m = encode(&Frame { seq: req.seq, body }, &mut wire).expect("fits");
                     let _ = master.write_all(&wire[..m]).await;
@@ -153,7 +166,7 @@ fn start_old_device(name: &'static str) -> (String, Arc<AtomicBool>, std::thread
 
 #[test]
 fn a_version_2_device_is_refused_by_its_version_and_name() {
-    let (path, stop, handle) = start_old_device("old-board");
+    let (path, stop, handle) = start_fake_device("old-board", 2, Box::new(|_| Some(Response::Ack)));
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -180,6 +193,51 @@ fn a_version_2_device_is_refused_by_its_version_and_name() {
         Err(e) => panic!("another error: {e}"),
         Ok(_) => panic!("a version-2 device was accepted"),
     }
+}
+
+/// A `Hold` whose reply is lost is recovered with `ReadSample`; on a board
+/// whose supply sags, the sample's measured voltage is below the one asked
+/// for, and the host must judge by the commanded voltage that the hold ran
+/// (not send it a second time).
+#[test]
+fn a_lost_hold_reply_on_a_sagging_supply_is_recovered_without_a_second_hold() {
+    let holds = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let counted = holds.clone();
+    let mut held_v = 0.0f32;
+    let answer: Answer = Box::new(move |req| match *req {
+        Request::Hold { voltage_v, .. } => {
+            counted.fetch_add(1, Ordering::Relaxed);
+            held_v = voltage_v;
+            None // the reply is lost
+        }
+        Request::ReadSample => Some(Response::Sample(Sample {
+            time_us: 2_000_000,
+            voltage_v: 0.9 * held_v,
+            commanded_v: held_v,
+            current_a: 0.9 * held_v / 2.5,
+            thermocouple_raw: 5000,
+            temperature_c: 50.0,
+            position_raw: 0,
+            contraction_mm: 0.0,
+            strain: 0.0,
+            status: 0,
+        })),
+        _ => Some(Response::Ack),
+    });
+    let (path, stop, handle) = start_fake_device("sagging", 3, answer);
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("runtime");
+    let r = rt.block_on(async {
+        let mut daq = Daq::connect(&path, 115_200, Duration::from_millis(200)).await?;
+        daq.hold(2.0, 0.01).await
+    });
+    stop.store(true, Ordering::Relaxed);
+    handle.join().expect("device thread");
+    let s = r.expect("the hold is recovered");
+    assert_eq!((s.commanded_v, s.voltage_v), (2.0, 1.8), "{s:?}");
+    assert_eq!(holds.load(Ordering::Relaxed), 1, "the hold was sent once");
 }
 
 /// The largest sample any reply carries, in its largest frame.
