@@ -2,6 +2,8 @@
 
 use core::ptr::{read_volatile, write_volatile};
 
+use sma_firmware_core::Serial;
+
 /// UART0 of `mps2-an386`.
 pub const UART0_BASE: usize = 0x4000_4000;
 
@@ -73,5 +75,15 @@ impl Uart {
         for &b in bytes {
             self.write(b);
         }
+    }
+}
+
+impl Serial for Uart {
+    fn try_read(&mut self) -> Option<u8> {
+        Uart::try_read(self)
+    }
+
+    fn try_write(&mut self, byte: u8) -> bool {
+        Uart::try_write(self, byte)
     }
 }

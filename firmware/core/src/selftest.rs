@@ -1,25 +1,28 @@
-//! Self-test: runs the flashed policy on the on-chip wire with no serial
-//! link, through the same device logic a host would drive, and reports
-//! over semihosting. The exit code is the result: 0 if every goal was
-//! reached within the table's tolerance.
+//! The self-test: runs the active policy on the on-chip wire with no
+//! serial link, through the same device logic a host would drive (24 goals
+//! in random order, each from where the last left the wire), and prints
+//! what it measured. A board's `selftest` binary gives it a device and an
+//! output (semihosting), prints `selftest: PASS` or `selftest: FAIL: …`
+//! and exits with the result.
 //!
-//! It also measures, with SysTick (run QEMU with `-icount shift=0` so that
-//! time counts instructions; a calibration loop of known length converts):
-//! the table lookup, a protocol request handled end to end, a control step
-//! of a standalone run; and the memory: flash and static RAM from the
-//! linker's symbols, the stack's high-water mark from the painted stack.
+//! It measures with the board's clock (run QEMU with `-icount shift=0` so
+//! that time counts instructions; a calibration loop of known length
+//! converts): the table lookup, a protocol request handled end to end, a
+//! control step of a standalone run; and the memory: flash and static RAM
+//! from cortex-m-rt's linker symbols, the stack's high-water mark from the
+//! painted stack (cortex-m-rt's `paint-stack` feature).
+//!
+//! The lines it prints are parsed by CI (`crates/sma-cli/tests/firmware.rs`)
+//! and quoted in the docs: keep their format.
 
-#![no_std]
-#![no_main]
+use core::fmt::Write;
 
-use cortex_m_rt::entry;
-use cortex_m_semihosting::{debug, hprintln};
-use panic_semihosting as _;
 use sma_daq::protocol::{Frame, Limits, MAX_WIRE_FRAME, Request, Response, RunReport, encode};
-use sma_firmware::FirmwareDevice;
-use sma_firmware::clock::Clock;
+use sma_daq::store::MappedFlash;
 use sma_model::Rng;
-use sma_policy::lookup::PolicyInput;
+
+use crate::clock::Clock;
+use crate::sim::SimDevice;
 
 unsafe extern "C" {
     static __sidata: u32;
@@ -50,16 +53,65 @@ fn stack_high_water() -> usize {
     top - p
 }
 
-fn fail(message: &str) -> ! {
-    hprintln!("selftest: FAIL: {}", message);
-    debug::exit(debug::EXIT_FAILURE);
-    loop {
-        cortex_m::asm::wfi();
+/// Every call the self-test makes into sma-policy, in one place: the
+/// table format and its lookup are changing, and this is what follows.
+mod policy {
+    use sma_model::Rng;
+    use sma_policy::image::Image;
+    use sma_policy::lookup::PolicyInput;
+
+    /// Inputs spread over the table's range.
+    pub struct Inputs([PolicyInput; 64]);
+
+    impl Inputs {
+        pub fn random(rng: &mut Rng) -> Self {
+            let mut inputs = [PolicyInput {
+                strain: 0.0,
+                second: 0.0,
+                heating: false,
+                major: false,
+                goal: 0.0,
+            }; 64];
+            for input in inputs.iter_mut() {
+                *input = PolicyInput {
+                    strain: rng.range(0.0, 0.033),
+                    second: rng.range(0.0, 2.8),
+                    heating: rng.below(2) == 1,
+                    major: rng.below(2) == 1,
+                    goal: rng.range(0.001, 0.032),
+                };
+            }
+            Self(inputs)
+        }
+    }
+
+    /// `n` lookups in `image`; the sum of their voltages (so that none is
+    /// optimised away).
+    pub fn lookups(image: &Image<'_>, inputs: &Inputs, n: u32) -> f64 {
+        let policy = image.policy();
+        let mut sum = 0.0;
+        for i in 0..n as usize {
+            sum += policy.lookup(&inputs.0[i % inputs.0.len()]);
+        }
+        sum
     }
 }
 
+/// Writes a line; an output that fails loses the line, not the test.
+macro_rules! say {
+    ($out:expr, $($arg:tt)*) => {{
+        let _ = writeln!($out, $($arg)*);
+    }};
+}
+
 /// Runs the device until a run reports; the clock jumps from event to event.
-fn run_to(device: &mut FirmwareDevice, seq: u16, goal: f64, tolerance: f64) -> RunReport {
+fn run_to<C: Clock, F: MappedFlash>(
+    device: &mut SimDevice<C, F>,
+    out: &mut dyn Write,
+    seq: u16,
+    goal: f64,
+    tolerance: f64,
+) -> Result<RunReport, &'static str> {
     let req = Frame {
         seq,
         body: Request::RunToGoal {
@@ -69,10 +121,11 @@ fn run_to(device: &mut FirmwareDevice, seq: u16, goal: f64, tolerance: f64) -> R
         },
     };
     if let Some(reply) = device.handle(&req) {
-        hprintln!("selftest: RunToGoal refused: {:?}", reply.body);
-        fail("the device refused a run");
+        say!(out, "selftest: RunToGoal refused: {:?}", reply.body);
+        return Err("the device refused a run");
     }
     let mut report = None;
+    let mut failed = false;
     for _ in 0..10_000 {
         if let Some(t) = device.next_event_us() {
             device.board.skip_to(t);
@@ -82,44 +135,53 @@ fn run_to(device: &mut FirmwareDevice, seq: u16, goal: f64, tolerance: f64) -> R
                 match f.body {
                     Response::Run(r) => report = Some(r),
                     other => {
-                        hprintln!("selftest: run ended with {:?}", other);
-                        fail("a run failed");
+                        say!(out, "selftest: run ended with {:?}", other);
+                        failed = true;
                     }
                 }
             }
         });
+        if failed {
+            return Err("a run failed");
+        }
         if let Some(r) = report {
-            return r;
+            return Ok(r);
         }
     }
-    fail("a run did not end")
+    Err("a run did not end")
 }
 
-#[entry]
-fn main() -> ! {
-    let cp = cortex_m::Peripherals::take().expect("first and only take");
-    let mut clock = Clock::new(cp.SYST);
-
+/// The self-test on `device` (the on-chip wire, the tables found at start),
+/// printing to `out`. `load_hint` completes the message when no table is
+/// there (how to load one on this board). `Ok` if every goal was reached
+/// within the table's tolerance; `Err` says what failed.
+pub fn run<C: Clock, F: MappedFlash>(
+    device: &mut SimDevice<C, F>,
+    out: &mut dyn Write,
+    load_hint: &str,
+) -> Result<(), &'static str> {
     // Calibration: delay(n) is n two-instruction loop turns.
-    let t0 = clock.ticks();
+    let t0 = device.board.clock().ticks();
     cortex_m::asm::delay(500_000);
-    let calib_ticks = (clock.ticks() - t0).max(1);
+    let calib_ticks = (device.board.clock().ticks() - t0).max(1);
     let insns_per_tick = 1_000_000.0 / calib_ticks as f64;
-    hprintln!(
+    say!(
+        out,
         "selftest: calibration: 1000000 instructions in {} SysTick ticks ({:.2} instructions per tick)",
         calib_ticks,
         insns_per_tick
     );
 
-    // SAFETY: called once.
-    let mut device = unsafe { sma_firmware::device(clock) };
     let Some(info) = device.tables.info() else {
-        fail(
-            "no valid policy table in slot A or B; load one with \
-             -device loader,file=policy.bin,addr=0x00100000",
-        )
+        say!(
+            out,
+            "selftest: no valid policy table in slot A or B; load one with {}",
+            load_hint
+        );
+        return Err("no valid policy table in slot A or B");
     };
-    hprintln!(
+    say!(
+        out,
         "selftest: table in slot {} (generation {}): {} bytes, CRC-32 {:#010x}, {}x{}x{} nodes, {} actions, tolerance {:.3} %",
         ["A", "B"][usize::from(info.slot.min(1))],
         info.generation,
@@ -141,59 +203,41 @@ fn main() -> ! {
         })
         .is_err()
     {
-        fail("the board's own watchdog ceiling was refused");
+        return Err("the board's own watchdog ceiling was refused");
     }
 
     // The table lookup alone.
     let n = 2000u32;
     let mut rng = Rng::new(1);
-    let mut inputs = [PolicyInput {
-        strain: 0.0,
-        second: 0.0,
-        heating: false,
-        major: false,
-        goal: 0.0,
-    }; 64];
-    for input in inputs.iter_mut() {
-        *input = PolicyInput {
-            strain: rng.range(0.0, 0.033),
-            second: rng.range(0.0, 2.8),
-            heating: rng.below(2) == 1,
-            major: rng.below(2) == 1,
-            goal: rng.range(0.001, 0.032),
-        };
-    }
-    let mut sum = 0.0;
+    let inputs = policy::Inputs::random(&mut rng);
     let t0 = device.board.clock().ticks();
-    {
-        let image = device.tables.image().expect("checked above");
-        let policy = image.policy();
-        for i in 0..n {
-            sum += policy.lookup(&inputs[i as usize % inputs.len()]);
-        }
-    }
+    let sum = match device.tables.image() {
+        Some(image) => policy::lookups(&image, &inputs, n),
+        None => return Err("the active table did not verify"),
+    };
     let lookup_ticks = (device.board.clock().ticks() - t0) as f64 / f64::from(n);
     if !sum.is_finite() {
-        fail("the lookup gave a non-finite voltage");
+        return Err("the lookup gave a non-finite voltage");
     }
 
     // A protocol request end to end: bytes in, decode, handle, encode the reply.
     let mut wire = [0u8; MAX_WIRE_FRAME];
-    let mut out = [0u8; MAX_WIRE_FRAME];
-    let len = encode(
+    let mut encoded = [0u8; MAX_WIRE_FRAME];
+    let Ok(len) = encode(
         &Frame {
             seq: 9,
             body: Request::ReadSample,
         },
         &mut wire,
-    )
-    .expect("fits");
+    ) else {
+        return Err("a ReadSample did not encode");
+    };
     let mut replies = 0u32;
     let t0 = device.board.clock().ticks();
     for _ in 0..n {
         for &b in &wire[..len] {
             if let Some(reply) = device.feed(b) {
-                if encode(&reply, &mut out).is_ok() && reply.seq == 9 {
+                if encode(&reply, &mut encoded).is_ok() && reply.seq == 9 {
                     replies += 1;
                 }
             }
@@ -201,7 +245,7 @@ fn main() -> ! {
     }
     let request_ticks = (device.board.clock().ticks() - t0) as f64 / f64::from(n);
     if replies != n {
-        fail("a ReadSample went unanswered");
+        return Err("a ReadSample went unanswered");
     }
 
     // Standalone runs: goals in random order, each from where the last left the wire.
@@ -213,14 +257,15 @@ fn main() -> ! {
     let t0 = device.board.clock().ticks();
     for k in 0..goals {
         let goal = rng.range(0.002, 0.031);
-        let r = run_to(&mut device, 100 + k, goal, tolerance);
+        let r = run_to(device, out, 100 + k, goal, tolerance)?;
         let true_error = device.board.rig.strain() - goal;
         worst = worst.max(true_error.abs());
         actions += u32::from(r.actions);
         if r.reached && true_error.abs() <= tolerance {
             reached += 1;
         } else {
-            hprintln!(
+            say!(
+                out,
                 "selftest: goal {:.3} % not reached: {:.3} % after {} actions",
                 goal * 100.0,
                 f64::from(r.sample.strain) * 100.0,
@@ -240,11 +285,12 @@ fn main() -> ! {
             addr(&__ebss),
         )
     };
-    let flash_used = sidata + (edata - sdata);
+    let flash_used = sidata + (edata - sdata) - flash_origin();
     let static_ram = ebss - sdata;
     let stack = stack_high_water();
 
-    hprintln!(
+    say!(
+        out,
         "selftest: runs: {}/{} goals reached within +-{:.3} % in {} actions (worst true error {:.4} %)",
         reached,
         goals,
@@ -252,25 +298,33 @@ fn main() -> ! {
         actions,
         worst * 100.0
     );
-    hprintln!(
+    say!(
+        out,
         "selftest: cost: lookup {:.0} instructions; ReadSample request to reply {:.0}; control step of a run {:.0} (incl. the on-chip wire simulation)",
         lookup_ticks * insns_per_tick,
         request_ticks * insns_per_tick,
         run_ticks * insns_per_tick
     );
-    hprintln!(
+    say!(
+        out,
         "selftest: memory: flash {} bytes (code and constants), static RAM {} bytes, stack high-water {} bytes",
         flash_used,
         static_ram,
         stack
     );
     if reached == goals {
-        hprintln!("selftest: PASS");
-        debug::exit(debug::EXIT_SUCCESS);
+        Ok(())
     } else {
-        fail("some goals were not reached");
+        Err("some goals were not reached")
     }
-    loop {
-        cortex_m::asm::wfi();
+}
+
+/// Start of the code in flash: the vector table, which cortex-m-rt puts
+/// first (`__vector_table`). 0 on mps2-an386, `0x0800_0000` on an STM32.
+fn flash_origin() -> usize {
+    unsafe extern "C" {
+        static __vector_table: u32;
     }
+    // SAFETY: only the symbol's address is taken.
+    unsafe { addr(&__vector_table) }
 }
