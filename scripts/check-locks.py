@@ -19,6 +19,17 @@ ALLOWED = {
     "rustc_version",
     "semver",
     "semver-parser",
+    # The NUCLEO-F446RE's embassy: embassy-executor-macros 0.8 takes darling
+    # 0.20 (the host has 0.21 through schemars); trait-set, a proc macro of
+    # embassy-stm32 0.6, takes syn 1; embassy-stm32 0.6 implements
+    # embedded-io 0.7 and rand_core 0.6 as well as 0.9. Build-time macro
+    # crates and HAL traits, none of them the codec the host tests.
+    "darling",
+    "darling_core",
+    "darling_macro",
+    "syn",
+    "embedded-io",
+    "rand_core",
 }
 
 

@@ -1,0 +1,312 @@
+//! The NUCLEO-F446RE behind the [`Board`] seam: PWM into a low-side MOSFET
+//! (TIM1_CH1 on PA8), the wire's voltage, current and supply through ADC1,
+//! the position transducer on ADC1, a MAX31855 on SPI2, the IWDG, and
+//! embassy-time's clock. Wiring, parts and calibration: `README.md`.
+
+use embassy_stm32::adc::{Adc, AnyAdcChannel, SampleTime};
+use embassy_stm32::gpio::Output;
+use embassy_stm32::mode::Blocking;
+use embassy_stm32::peripherals::{ADC1, IWDG, TIM1};
+use embassy_stm32::spi::Spi;
+use embassy_stm32::spi::mode::Master;
+use embassy_stm32::timer::simple_pwm::SimplePwm;
+use embassy_stm32::wdg::IndependentWatchdog;
+use embassy_time::{Duration, Instant};
+use sma_daq::device::{Board, Ceilings};
+use sma_daq::protocol::{Calibration, Limits};
+
+use crate::max31855::{self, Fault};
+
+/// The board's hard ceilings: 2.8 V across the wire (the model's supply,
+/// Flexinol's rating for the default wire), 150 °C, a host watchdog of at
+/// most 5 s. `SetLimits` may lower them, never raise them.
+pub const CEILINGS: Limits = Limits {
+    max_voltage_v: 2.8,
+    max_temperature_c: 150.0,
+    watchdog_ms: 5000,
+};
+
+/// Stream samples per second USART2 carries at 115,200 baud (a sample
+/// frame is about 40 bytes on the wire).
+pub const MAX_STREAM_WALL_HZ: f32 = 250.0;
+
+/// The thermocouple's own calibration (hundredths of a °C, see
+/// [`max31855`]): the raw ceiling is its count at the ceiling temperature,
+/// whatever a host sends with `SetCalibration`.
+pub const THERMOCOUPLE: Calibration = Calibration {
+    thermocouple_c_per_count: 1.0 / max31855::COUNTS_PER_C as f32,
+    thermocouple_offset_c: 0.0,
+    position_mm_per_count: 0.0001,
+    position_zero_counts: 0,
+    length_mm: 130.0,
+};
+
+/// What a faulted or absent thermocouple reads: above every ceiling, so the
+/// device cuts the wire and latches the over-temperature fault.
+pub const FAULT_RAW: i32 = i32::MAX;
+
+/// The analog front end (README, "Calibration"): VDDA, the dividers, the
+/// shunt and the current-sense gain.
+pub mod analog {
+    /// ADC reference: the Nucleo's VDDA, V.
+    pub const VREF_V: f32 = 3.3;
+    /// Full scale of the 12-bit ADC.
+    pub const FULL_SCALE: f32 = 4095.0;
+    /// Supply divider (30 kΩ over 10 kΩ): supply volts per ADC volt.
+    pub const SUPPLY_DIVIDER: f32 = 4.0;
+    /// Wire low-side (MOSFET drain) divider, the same parts.
+    pub const DRAIN_DIVIDER: f32 = 4.0;
+    /// Shunt, Ω.
+    pub const SHUNT_OHM: f32 = 0.05;
+    /// Current-sense amplifier gain (INA180A1), V/V.
+    pub const CSA_GAIN: f32 = 20.0;
+    /// The supply the firmware accepts, V: outside it the wire gets no
+    /// current (a divider that came loose reads 0 V, and a duty computed
+    /// from a wrong low supply would over-drive the wire).
+    pub const SUPPLY_MIN_V: f32 = 4.0;
+    /// See [`SUPPLY_MIN_V`].
+    pub const SUPPLY_MAX_V: f32 = 6.0;
+    /// Conversions summed per position reading (16 × 12 bits: counts from
+    /// 0 to 65,520).
+    pub const POSITION_OVERSAMPLE: u32 = 16;
+}
+
+/// The duty cycle that heats the wire as `voltage_v` of DC would from a
+/// supply of `supply_v`. The wire heats by V²/R and its thermal time
+/// constant (about 1 s) averages the 20 kHz PWM, so the mean power must
+/// match: duty = (V / V_supply)². (Behind an LC filter, which averages the
+/// voltage instead, it would be V / V_supply.)
+pub fn duty_for(voltage_v: f32, supply_v: f32) -> f32 {
+    if !(voltage_v > 0.0 && supply_v > 0.0) {
+        return 0.0;
+    }
+    let r = (voltage_v / supply_v).min(1.0);
+    r * r
+}
+
+/// The ADC and its channels.
+pub struct Analog {
+    /// ADC1.
+    pub adc: Adc<'static, ADC1>,
+    /// PA0 (A0): the position transducer, 0–3.3 V.
+    pub position: AnyAdcChannel<'static, ADC1>,
+    /// PA1 (A1): the MOSFET drain (the wire's low side) through its divider
+    /// and RC filter.
+    pub drain: AnyAdcChannel<'static, ADC1>,
+    /// PA4 (A2): the current-sense amplifier's output through an RC filter.
+    pub current: AnyAdcChannel<'static, ADC1>,
+    /// PB0 (A3): the supply through its divider.
+    pub supply: AnyAdcChannel<'static, ADC1>,
+}
+
+impl Analog {
+    fn volts(adc: &mut Adc<'static, ADC1>, ch: &mut AnyAdcChannel<'static, ADC1>) -> f32 {
+        let raw = adc.blocking_read(ch, SampleTime::CYCLES144);
+        f32::from(raw) * analog::VREF_V / analog::FULL_SCALE
+    }
+
+    /// The supply, V.
+    pub fn supply_v(&mut self) -> f32 {
+        Self::volts(&mut self.adc, &mut self.supply) * analog::SUPPLY_DIVIDER
+    }
+
+    /// The drain (the wire's low side), averaged over the PWM period, V.
+    pub fn drain_v(&mut self) -> f32 {
+        Self::volts(&mut self.adc, &mut self.drain) * analog::DRAIN_DIVIDER
+    }
+
+    /// The wire's current averaged over the PWM period, A.
+    pub fn current_avg_a(&mut self) -> f32 {
+        Self::volts(&mut self.adc, &mut self.current) / (analog::CSA_GAIN * analog::SHUNT_OHM)
+    }
+
+    /// The position: [`analog::POSITION_OVERSAMPLE`] conversions summed.
+    pub fn position_counts(&mut self) -> i32 {
+        let mut sum = 0u32;
+        for _ in 0..analog::POSITION_OVERSAMPLE {
+            sum += u32::from(
+                self.adc
+                    .blocking_read(&mut self.position, SampleTime::CYCLES144),
+            );
+        }
+        sum as i32
+    }
+}
+
+/// The MAX31855 on SPI2 (SCK PB13, MISO PB14), chip select PB12.
+pub struct Thermocouple {
+    /// SPI2, receive only, mode 0, at most 5 MHz.
+    pub spi: Spi<'static, Blocking, Master>,
+    /// Chip select, active low.
+    pub cs: Output<'static>,
+}
+
+impl Thermocouple {
+    /// One frame, decoded.
+    pub fn read(&mut self) -> Result<i32, Fault> {
+        let mut frame = [0u8; 4];
+        self.cs.set_low();
+        let result = self.spi.blocking_read(&mut frame);
+        self.cs.set_high();
+        match result {
+            Ok(()) => max31855::decode(u32::from_be_bytes(frame)),
+            Err(_) => Err(Fault::NoDevice),
+        }
+    }
+}
+
+/// How often the duty follows the supply while a voltage is held.
+const DUTY_REFRESH: Duration = Duration::from_millis(1);
+
+/// The NUCLEO-F446RE rig.
+pub struct NucleoBoard {
+    pwm: SimplePwm<'static, TIM1>,
+    analog: Analog,
+    thermocouple: Thermocouple,
+    iwdg: IndependentWatchdog<'static, IWDG>,
+    target_v: f32,
+    duty: f32,
+    next_refresh: Instant,
+    fault: Option<Fault>,
+    supply_bad: bool,
+}
+
+impl NucleoBoard {
+    /// The board, its output at 0 (the PWM channel enabled at 0 % duty:
+    /// the timer drives the gate low) and the IWDG running.
+    pub fn new(
+        pwm: SimplePwm<'static, TIM1>,
+        analog: Analog,
+        thermocouple: Thermocouple,
+        iwdg: IndependentWatchdog<'static, IWDG>,
+    ) -> Self {
+        let mut board = Self {
+            pwm,
+            analog,
+            thermocouple,
+            iwdg,
+            target_v: 0.0,
+            duty: 0.0,
+            next_refresh: Instant::now(),
+            fault: None,
+            supply_bad: false,
+        };
+        board.apply_duty(0.0);
+        board.pwm.ch1().enable();
+        board
+    }
+
+    fn apply_duty(&mut self, duty: f32) {
+        let duty = if duty.is_finite() {
+            duty.clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let mut ch = self.pwm.ch1();
+        if duty <= 0.0 {
+            ch.set_duty_cycle_fully_off();
+        } else {
+            let max = ch.max_duty_cycle();
+            ch.set_duty_cycle((duty * max as f32) as u32);
+        }
+        self.duty = duty;
+    }
+
+    /// The duty for the voltage asked for, from the supply measured now; 0
+    /// when the supply is outside what the board accepts.
+    fn drive(&mut self) {
+        if self.target_v <= 0.0 {
+            self.apply_duty(0.0);
+            return;
+        }
+        let supply = self.analog.supply_v();
+        let bad = !(analog::SUPPLY_MIN_V..=analog::SUPPLY_MAX_V).contains(&supply);
+        if bad != self.supply_bad {
+            self.supply_bad = bad;
+            if bad {
+                defmt::error!(
+                    "supply {=f32} V outside {=f32}..{=f32} V: wire off",
+                    supply,
+                    analog::SUPPLY_MIN_V,
+                    analog::SUPPLY_MAX_V
+                );
+            } else {
+                defmt::info!("supply {=f32} V: back in range", supply);
+            }
+        }
+        let duty = if bad {
+            0.0
+        } else {
+            duty_for(self.target_v, supply)
+        };
+        self.apply_duty(duty);
+    }
+
+    /// The RMS of a quantity chopped at duty `d` whose average is `avg`:
+    /// avg / √d, the DC value that heats the wire the same.
+    fn rms(&self, avg: f32) -> f32 {
+        if self.duty > 0.01 {
+            avg / libm::sqrtf(self.duty)
+        } else {
+            avg
+        }
+    }
+}
+
+impl Board for NucleoBoard {
+    fn ceilings(&self) -> Ceilings {
+        Ceilings::for_sensor(CEILINGS, &THERMOCOUPLE, MAX_STREAM_WALL_HZ)
+    }
+
+    fn thermocouple_raw(&mut self) -> i32 {
+        let reading = self.thermocouple.read();
+        let fault = reading.err();
+        if fault != self.fault {
+            match fault {
+                Some(f) => {
+                    defmt::error!("thermocouple fault {}: reading it as over-temperature", f)
+                }
+                None => defmt::info!("thermocouple reads again"),
+            }
+            self.fault = fault;
+        }
+        reading.unwrap_or(FAULT_RAW)
+    }
+
+    fn position_raw(&mut self) -> i32 {
+        self.analog.position_counts()
+    }
+
+    fn set_voltage(&mut self, voltage_v: f32) {
+        self.target_v = if voltage_v.is_finite() {
+            voltage_v.max(0.0)
+        } else {
+            0.0
+        };
+        self.drive();
+        self.next_refresh = Instant::now() + DUTY_REFRESH;
+    }
+
+    fn measured_voltage_v(&mut self) -> Option<f32> {
+        let across = (self.analog.supply_v() - self.analog.drain_v()).max(0.0);
+        Some(self.rms(across))
+    }
+
+    fn current_a(&mut self) -> Option<f32> {
+        let avg = self.analog.current_avg_a().max(0.0);
+        Some(self.rms(avg))
+    }
+
+    fn feed_hardware_watchdog(&mut self) {
+        self.iwdg.pet();
+        if self.target_v > 0.0 && Instant::now() >= self.next_refresh {
+            // The supply sags under load and drifts: keep the heating power.
+            self.drive();
+            self.next_refresh = Instant::now() + DUTY_REFRESH;
+        }
+    }
+
+    fn now_us(&mut self) -> u64 {
+        Instant::now().as_micros()
+    }
+}

@@ -1,0 +1,143 @@
+//! The policy-table slots in the STM32F446's flash: sectors 6 and 7
+//! (128 KiB each at 0x0804_0000 and 0x0806_0000), through embassy's
+//! blocking flash driver for the region that has them (`Bank1Region3`:
+//! sectors 5 to 7 from 0x0802_0000; its offsets count from there), as a
+//! [`MappedFlash`] that the store and the lookup use: offsets from slot A,
+//! and the slots as a slice where the CPU reads them.
+
+use embassy_stm32::flash::{Bank1Region3, Blocking, Error};
+use embassy_stm32::pac;
+use embedded_storage::nor_flash::{
+    ErrorType, NorFlash, NorFlashError, NorFlashErrorKind, ReadNorFlash,
+};
+use sma_daq::store::MappedFlash;
+
+use crate::power;
+
+/// Where `Bank1Region3` starts.
+const REGION_BASE: u32 = 0x0802_0000;
+/// Slot A (sector 6).
+pub const SLOT_A_ADDR: u32 = 0x0804_0000;
+/// Bytes per slot: one 128 KiB sector.
+pub const SLOT_SIZE: u32 = 128 * 1024;
+/// Both slots.
+const LEN: u32 = 2 * SLOT_SIZE;
+
+/// Why the table flash refused an operation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, defmt::Format)]
+pub enum TableFlashError {
+    /// Outside the two slots.
+    OutOfBounds,
+    /// Not on a write (4 bytes) or erase (128 KiB) boundary.
+    NotAligned,
+    /// The flash controller's error.
+    Flash(Error),
+}
+
+impl NorFlashError for TableFlashError {
+    fn kind(&self) -> NorFlashErrorKind {
+        match self {
+            Self::OutOfBounds => NorFlashErrorKind::OutOfBounds,
+            Self::NotAligned => NorFlashErrorKind::NotAligned,
+            Self::Flash(e) => e.kind(),
+        }
+    }
+}
+
+/// Sectors 6 and 7, slot A at offset 0.
+pub struct TableFlash {
+    region: Bank1Region3<'static, Blocking>,
+}
+
+impl TableFlash {
+    /// The slots in `region` (from `Flash::new_blocking(p.FLASH)
+    /// .into_blocking_regions().bank1_region3`).
+    pub fn new(region: Bank1Region3<'static, Blocking>) -> Self {
+        Self { region }
+    }
+
+    fn check(offset: u32, len: usize, align: u32) -> Result<u32, TableFlashError> {
+        let end = u64::from(offset) + len as u64;
+        if end > u64::from(LEN) {
+            return Err(TableFlashError::OutOfBounds);
+        }
+        if !offset.is_multiple_of(align) || !(len as u32).is_multiple_of(align) {
+            return Err(TableFlashError::NotAligned);
+        }
+        Ok(SLOT_A_ADDR - REGION_BASE + offset)
+    }
+}
+
+/// The flash accelerator's data cache may hold lines of what was there
+/// before an erase or a write; reset it so the CPU reads the flash anew
+/// (RM0390, 3.4.2: the cache must be disabled to be reset).
+fn reset_data_cache() {
+    let acr = pac::FLASH.acr();
+    let enabled = acr.read().dcen();
+    acr.modify(|w| w.set_dcen(false));
+    acr.modify(|w| w.set_dcrst(true));
+    acr.modify(|w| w.set_dcrst(false));
+    if enabled {
+        acr.modify(|w| w.set_dcen(true));
+    }
+}
+
+impl ErrorType for TableFlash {
+    type Error = TableFlashError;
+}
+
+impl ReadNorFlash for TableFlash {
+    const READ_SIZE: usize = 1;
+
+    fn read(&mut self, offset: u32, bytes: &mut [u8]) -> Result<(), Self::Error> {
+        let at = Self::check(offset, bytes.len(), 1)?;
+        self.region
+            .blocking_read(at, bytes)
+            .map_err(TableFlashError::Flash)
+    }
+
+    fn capacity(&self) -> usize {
+        LEN as usize
+    }
+}
+
+impl NorFlash for TableFlash {
+    const WRITE_SIZE: usize = 4;
+    const ERASE_SIZE: usize = SLOT_SIZE as usize;
+
+    fn erase(&mut self, from: u32, to: u32) -> Result<(), Self::Error> {
+        if to < from {
+            return Err(TableFlashError::OutOfBounds);
+        }
+        let at = Self::check(from, (to - from) as usize, SLOT_SIZE)?;
+        defmt::info!(
+            "flash: erasing {=u32:#x}..{=u32:#x}",
+            REGION_BASE + at,
+            REGION_BASE + at + (to - from)
+        );
+        // The device set 0 V before it asked for the erase (TableBegin);
+        // the CPU stalls on the flash for up to 2 s a sector, so the IWDG
+        // gets longer for it.
+        power::watchdog_stretch();
+        let result = self.region.blocking_erase(at, at + (to - from));
+        reset_data_cache();
+        power::watchdog_restore();
+        result.map_err(TableFlashError::Flash)
+    }
+
+    fn write(&mut self, offset: u32, bytes: &[u8]) -> Result<(), Self::Error> {
+        let at = Self::check(offset, bytes.len(), 4)?;
+        let result = self.region.blocking_write(at, bytes);
+        reset_data_cache();
+        result.map_err(TableFlashError::Flash)
+    }
+}
+
+impl MappedFlash for TableFlash {
+    fn mapped(&self) -> &[u8] {
+        // SAFETY: sectors 6 and 7 are memory-mapped flash, always readable;
+        // memory.x keeps the linker out of them and this driver is their
+        // only writer (through `&mut self`, which this borrow excludes).
+        unsafe { core::slice::from_raw_parts(SLOT_A_ADDR as *const u8, LEN as usize) }
+    }
+}
