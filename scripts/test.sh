@@ -9,7 +9,8 @@
 # Debian packages it may install: python3-venv (where Python lacks venv),
 # pkg-config, libfontconfig1-dev and fonts-dejavu-core (PNG plots need a
 # font and fontconfig to find it), qemu-system-arm and socat (the firmware
-# runs in QEMU's mps2-an386, its UART bridged to a pty by socat).
+# runs in QEMU's mps2-an386 and netduinoplus2, its UART bridged to a pty
+# by socat).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
@@ -96,14 +97,25 @@ cargo build -p sma-daq --no-default-features --target thumbv7em-none-eabihf
 cargo build -p sma-policy --no-default-features --target thumbv7em-none-eabihf
 cargo build -p sma-rl --no-default-features --target thumbv7em-none-eabihf
 
-step "firmware: fmt, clippy, release build (its QEMU tests are among the ignored ones below)"
+step "firmware: fmt, clippy, release build of the core and every board (the QEMU boards' tests are among the ignored ones below; nucleo-f446re is built, not run)"
 (
     cd firmware
-    cargo fmt -- --check
-    cargo clippy --release -- -D warnings
-    cargo build --release
+    cargo fmt --all -- --check
+    # clippy and the build from each board's folder, as a user runs them:
+    # its .cargo/config.toml (runner) applies there.
+    (cd core && cargo clippy --release -- -D warnings)
+    for board in mps2-an386 netduinoplus2 nucleo-f446re; do
+        (
+            cd "boards/$board"
+            cargo clippy --release -- -D warnings
+            cargo build --release
+        )
+    done
+    # The Nucleo's other clock source builds too.
+    (cd boards/nucleo-f446re && cargo clippy --release --features hsi -- -D warnings)
 )
-# The firmware builds into its own target directory unless CARGO_TARGET_DIR says otherwise.
+# The firmware workspace builds every board into its one target directory
+# (binaries named per board), unless CARGO_TARGET_DIR says otherwise.
 export SMA_FIRMWARE="${CARGO_TARGET_DIR:-$root/firmware/target}/thumbv7em-none-eabihf/release"
 
 step "cargo test --workspace"

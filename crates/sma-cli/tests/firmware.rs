@@ -1,13 +1,17 @@
-//! The firmware in QEMU (`mps2-an386`): the semihosting self-test, and the
-//! serial firmware end to end: its UART on a host pseudo-terminal (QEMU's
-//! Unix socket bridged by socat), then `sma flash`, `sma test --port`,
-//! `sma run`, and a corrupted transfer that must be refused.
+//! The firmware in QEMU, on two machines: `mps2-an386` (a Cortex-M4 with a
+//! CMSDK UART) and `netduinoplus2` (an STM32F405, the firmware's STM32
+//! USART driver). On each, the semihosting self-test, and the serial
+//! firmware end to end: its UART on a host pseudo-terminal (QEMU's Unix
+//! socket bridged by socat), then `sma flash`, `sma test --port`,
+//! `sma run`, and a transfer that must be refused.
 //!
-//! Needs the firmware built (`cargo build --release` in `firmware/`),
-//! `qemu-system-arm` and `socat`, so every test is `#[ignore]`d: reported as
-//! ignored, never as passed, where they are missing. `scripts/test.sh`
-//! provides all three, sets `SMA_FIRMWARE` to the directory of the ELF files
-//! and runs the ignored tests.
+//! Needs the firmware built (`cargo build --release` in each QEMU board's
+//! folder, `firmware/boards/*`), `qemu-system-arm` and `socat`, so every
+//! test is `#[ignore]`d: reported as ignored, never as passed, where they
+//! are missing. `scripts/test.sh` provides all three, sets `SMA_FIRMWARE`
+//! to the directory of the ELF files (the firmware workspace's one target
+//! directory, where every board's binaries have names of their own) and
+//! runs the ignored tests.
 
 mod common;
 use common::{ok, sma};
@@ -33,23 +37,49 @@ fn firmware() -> PathBuf {
     }
 }
 
-fn qemu(kernel: &Path) -> Command {
+/// A QEMU machine and the firmware's binaries for it.
+#[derive(Debug, Clone, Copy)]
+struct Machine {
+    /// QEMU's `-machine` (and `-cpu`) arguments.
+    args: &'static [&'static str],
+    /// The serial firmware.
+    firmware: &'static str,
+    /// The self-test.
+    selftest: &'static str,
+    /// Where slot A is, for `-device loader`.
+    slot_a: &'static str,
+}
+
+/// `mps2-an386`: Cortex-M4F, CMSDK UART0, tables in its 4 MiB SSRAM1.
+const MPS2: Machine = Machine {
+    args: &["-machine", "mps2-an386", "-cpu", "cortex-m4"],
+    firmware: "sma-firmware",
+    selftest: "selftest",
+    slot_a: "0x00100000",
+};
+
+/// `netduinoplus2`: an STM32F405, USART1, tables in two 64 KiB slots of SRAM.
+const NETDUINO: Machine = Machine {
+    args: &["-machine", "netduinoplus2"],
+    firmware: "sma-firmware-netduinoplus2",
+    selftest: "selftest-netduinoplus2",
+    slot_a: "0x20000000",
+};
+
+fn qemu(machine: Machine, kernel: &Path) -> Command {
     let mut c = Command::new("qemu-system-arm");
-    c.args([
-        "-machine",
-        "mps2-an386",
-        "-cpu",
-        "cortex-m4",
-        "-display",
-        "none",
-        "-monitor",
-        "none",
-        "-semihosting-config",
-        "enable=on,target=native",
-    ])
-    .arg("-kernel")
-    .arg(kernel)
-    .stdin(Stdio::null());
+    c.args(machine.args)
+        .args([
+            "-display",
+            "none",
+            "-monitor",
+            "none",
+            "-semihosting-config",
+            "enable=on,target=native",
+        ])
+        .arg("-kernel")
+        .arg(kernel)
+        .stdin(Stdio::null());
     c
 }
 
@@ -66,39 +96,78 @@ fn default_policy(dir: &Path) -> (PathBuf, PathBuf) {
     (dir.join("policy.json"), dir.join("policy.bin"))
 }
 
+/// A learned policy of six goals (about 31 kB as a table, for the 64 KiB
+/// slots of the STM32 board), exported as a binary table.
+fn small_policy(dir: &Path) -> (PathBuf, PathBuf) {
+    ok(&sma(
+        dir,
+        &common::words(
+            "learn --quiet --out small.json --eval-cases 0 --goals 0.5,0.8,1.3,1.6,2.2,2.9",
+        ),
+    ));
+    ok(&sma(
+        dir,
+        &["export", "--policy", "small.json", "--out", "small.bin"],
+    ));
+    (dir.join("small.json"), dir.join("small.bin"))
+}
+
+/// Runs the self-test of `machine` with `table` loaded at slot A, or
+/// none; its output and whether it passed.
+fn selftest(machine: Machine, table: Option<&Path>) -> (String, bool) {
+    let fw = firmware();
+    let mut c = qemu(machine, &fw.join(machine.selftest));
+    c.args(["-serial", "none", "-icount", "shift=0"]);
+    if let Some(table) = table {
+        c.arg("-device").arg(format!(
+            "loader,file={},addr={}",
+            table.display(),
+            machine.slot_a
+        ));
+    }
+    let o = c.output().expect("qemu runs");
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    println!("{out}{}", String::from_utf8_lossy(&o.stderr));
+    (out, o.status.success())
+}
+
 #[test]
 #[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
 fn the_self_test_reaches_every_goal_from_a_loaded_table() {
-    let fw = firmware();
     let dir = workdir("selftest");
     let (_, bin) = default_policy(&dir);
-    let o = qemu(&fw.join("selftest"))
-        .args(["-serial", "none", "-icount", "shift=0"])
-        .arg("-device")
-        .arg(format!("loader,file={},addr=0x00100000", bin.display()))
-        .output()
-        .expect("qemu runs");
-    let out = String::from_utf8_lossy(&o.stdout);
-    println!("{out}");
-    assert!(
-        o.status.success(),
-        "self-test failed: {out} {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let (out, passed) = selftest(MPS2, Some(&bin));
+    assert!(passed, "self-test failed: {out}");
     assert!(out.contains("selftest: PASS"), "{out}");
     assert!(
         out.contains("24/24 goals reached within +-0.050 %"),
         "{out}"
     );
+    assert!(out.contains("selftest: cost: lookup "), "{out}");
 
     // Without a table it fails, and says why.
-    let o = qemu(&fw.join("selftest"))
-        .args(["-serial", "none"])
-        .output()
-        .expect("qemu runs");
-    let out = String::from_utf8_lossy(&o.stdout);
-    assert!(!o.status.success(), "{out}");
+    let (out, passed) = selftest(MPS2, None);
+    assert!(!passed, "{out}");
     assert!(out.contains("no valid policy table"), "{out}");
+}
+
+/// The same self-test on QEMU's STM32F405, its table in SRAM slot A.
+#[test]
+#[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
+fn the_stm32_self_test_reaches_every_goal_from_a_loaded_table() {
+    let dir = workdir("selftest-stm32");
+    let (_, bin) = small_policy(&dir);
+    let (out, passed) = selftest(NETDUINO, Some(&bin));
+    assert!(passed, "self-test failed: {out}");
+    assert!(out.contains("selftest: PASS"), "{out}");
+    assert!(out.contains("24/24 goals reached"), "{out}");
+    assert!(out.contains("selftest: cost: lookup "), "{out}");
+    let (out, passed) = selftest(NETDUINO, None);
+    assert!(!passed, "{out}");
+    assert!(
+        out.contains("no valid policy table") && out.contains("addr=0x20000000"),
+        "{out}"
+    );
 }
 
 /// QEMU with its UART on a Unix socket, and socat giving it a pty.
@@ -109,11 +178,11 @@ struct Board {
 }
 
 impl Board {
-    fn start(fw: &Path, dir: &Path) -> Self {
+    fn start(machine: Machine, fw: &Path, dir: &Path) -> Self {
         let sock = dir.join("uart.sock");
         let port = dir.join("uart.pty");
         let _ = std::fs::remove_file(&sock);
-        let qemu = qemu(&fw.join("sma-firmware"))
+        let qemu = qemu(machine, &fw.join(machine.firmware))
             .arg("-serial")
             .arg(format!("unix:{},server=on,wait=off", sock.display()))
             .stdout(Stdio::null())
@@ -157,7 +226,17 @@ impl Drop for Board {
 fn the_firmware_keeps_its_safety_against_a_hostile_host() {
     let fw = firmware();
     let dir = workdir("hostile");
-    let board = Board::start(&fw, &dir);
+    let board = Board::start(MPS2, &fw, &dir);
+    common::hostile::attack(&board.port);
+}
+
+/// The same attacks against the STM32 board, through its USART driver.
+#[test]
+#[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
+fn the_stm32_firmware_keeps_its_safety_against_a_hostile_host() {
+    let fw = firmware();
+    let dir = workdir("hostile-stm32");
+    let board = Board::start(NETDUINO, &fw, &dir);
     common::hostile::attack(&board.port);
 }
 
@@ -168,7 +247,7 @@ fn flash_test_and_run_on_the_firmware_over_its_uart() {
     let dir = workdir("e2e");
     let (json, _) = default_policy(&dir);
     let json = json.to_str().expect("utf-8 path");
-    let board = Board::start(&fw, &dir);
+    let board = Board::start(MPS2, &fw, &dir);
     let port = board.port.as_str();
 
     let out = ok(&sma(&dir, &["flash", "--policy", json, "--port", port]));
@@ -251,7 +330,7 @@ fn flash_test_and_run_on_the_firmware_over_its_uart() {
 fn adapt_runs_through_the_firmware_and_its_result_flashes_and_runs() {
     let fw = firmware();
     let dir = workdir("adapt");
-    let board = Board::start(&fw, &dir);
+    let board = Board::start(MPS2, &fw, &dir);
     let port = board.port.as_str();
     // The record, a short learn and a rig test, all on the firmware's wire.
     ok(&sma(
@@ -292,4 +371,91 @@ fn adapt_runs_through_the_firmware_and_its_result_flashes_and_runs() {
     println!("{out}");
     let r = common::json(&dir.join("run.json"));
     assert_eq!(r["reached"], true, "{r}");
+}
+
+/// The serial firmware on QEMU's STM32F405 through the firmware's STM32
+/// USART driver: a small table flashed into SRAM slot A, the host in the
+/// loop, the firmware's own runs, a second table into slot B, and a table
+/// too large for a 64 KiB slot refused with the old one still active.
+#[test]
+#[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
+fn flash_test_and_run_on_the_stm32_firmware_over_its_usart() {
+    let fw = firmware();
+    let dir = workdir("e2e-stm32");
+    let (json, _) = small_policy(&dir);
+    let json = json.to_str().expect("utf-8 path");
+    let board = Board::start(NETDUINO, &fw, &dir);
+    let port = board.port.as_str();
+
+    let out = ok(&sma(&dir, &["flash", "--policy", json, "--port", port]));
+    println!("{out}");
+    assert!(
+        out.contains("verified, active: slot A generation 1"),
+        "{out}"
+    );
+
+    ok(&sma(
+        &dir,
+        &[
+            "test",
+            "--port",
+            port,
+            "--policy",
+            json,
+            "--goals",
+            "0.5,1.6,2.9",
+            "--initial",
+            "0.2,3.1",
+            "--json",
+            "test.json",
+            "--quiet",
+        ],
+    ));
+    let r = common::json(&dir.join("test.json"));
+    println!(
+        "sma test --port (STM32): success {} mean actions {}",
+        r["success_rate"], r["mean_actions"]
+    );
+    assert_eq!(r["success_rate"], 1.0, "{r}");
+
+    for goal in ["2.2", "0.8"] {
+        let out = ok(&sma(
+            &dir,
+            &["run", "--port", port, "--goal", goal, "--json", "run.json"],
+        ));
+        println!("{out}");
+        let r = common::json(&dir.join("run.json"));
+        assert_eq!(r["reached"], true, "{r}");
+        assert!(
+            r["error_pct"].as_f64().expect("error").abs() <= 0.05 + 1e-6,
+            "{r}"
+        );
+    }
+
+    // The next table goes to the other slot and wins.
+    let out = ok(&sma(&dir, &["flash", "--policy", json, "--port", port]));
+    assert!(
+        out.contains("verified, active: slot B generation 2"),
+        "{out}"
+    );
+
+    // A table of the default grid (383 kB; a short learn, only its size
+    // matters) does not fit a 64 KiB slot: refused, and the table in force
+    // still runs.
+    ok(&sma(
+        &dir,
+        &common::words("learn --quiet --out big.json --eval-cases 0 --episodes 1000"),
+    ));
+    let o = sma(
+        &dir,
+        &common::words(&format!("flash --policy big.json --port {port} --quiet")),
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    println!("{err}");
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    let out = ok(&sma(&dir, &["run", "--port", port, "--goal", "1.3"]));
+    assert!(
+        out.contains("reached") && out.contains("slot B generation 2"),
+        "{out}"
+    );
 }

@@ -14,8 +14,13 @@ pub trait Clock {
     fn micros(&mut self) -> u64 {
         let hz = u64::from(self.hz().max(1));
         let t = self.ticks();
-        // Whole seconds first, so that the product cannot overflow.
-        (t / hz) * 1_000_000 + (t % hz) * 1_000_000 / hz
+        if hz.is_multiple_of(1_000_000) {
+            // One division (a software one on a Cortex-M, for u64).
+            t / (hz / 1_000_000)
+        } else {
+            // Whole seconds first, so that the product cannot overflow.
+            (t / hz) * 1_000_000 + (t % hz) * 1_000_000 / hz
+        }
     }
 }
 

@@ -15,6 +15,7 @@
 //! - [`selftest`]: the policy on the on-chip wire with no link, measured
 //!   (the lines CI and the docs parse).
 //! - [`tables`]: policy-table slots over RAM that stands in for flash.
+//! - [`memory`]: flash and RAM in use, and the stack's high-water mark.
 //!
 //! The protocol, the safety interlocks, the A/B store and the lookup are
 //! sma-daq's and sma-policy's, the same code the host's virtual device runs.
@@ -23,6 +24,7 @@
 #![warn(missing_docs)]
 
 pub mod clock;
+pub mod memory;
 pub mod selftest;
 pub mod serial;
 pub mod serve;

@@ -22,36 +22,8 @@ use sma_daq::store::MappedFlash;
 use sma_model::Rng;
 
 use crate::clock::Clock;
+use crate::memory;
 use crate::sim::SimDevice;
-
-unsafe extern "C" {
-    static __sidata: u32;
-    static __sdata: u32;
-    static __edata: u32;
-    static __ebss: u32;
-    static _stack_start: u32;
-    static _stack_end: u32;
-}
-
-fn addr(sym: &u32) -> usize {
-    sym as *const u32 as usize
-}
-
-/// Deepest stack use since reset: the painted words no longer 0xCCCCCCCC.
-fn stack_high_water() -> usize {
-    // SAFETY: only the symbols' addresses are taken.
-    let (bottom, top) = unsafe { (addr(&_stack_end), addr(&_stack_start)) };
-    let mut p = bottom;
-    while p < top {
-        // SAFETY: [bottom, top) is RAM, the stack region painted at reset.
-        let word = unsafe { core::ptr::read_volatile(p as *const u32) };
-        if word != 0xCCCC_CCCC {
-            break;
-        }
-        p += 4;
-    }
-    top - p
-}
 
 /// Every call the self-test makes into sma-policy, in one place: the
 /// table format and its lookup are changing, and this is what follows.
@@ -275,19 +247,7 @@ pub fn run<C: Clock, F: MappedFlash>(
     }
     let run_ticks = (device.board.clock().ticks() - t0) as f64 / f64::from(actions.max(1));
 
-    // Memory.
-    // SAFETY: only the symbols' addresses are taken.
-    let (sidata, sdata, edata, ebss) = unsafe {
-        (
-            addr(&__sidata),
-            addr(&__sdata),
-            addr(&__edata),
-            addr(&__ebss),
-        )
-    };
-    let flash_used = sidata + (edata - sdata) - flash_origin();
-    let static_ram = ebss - sdata;
-    let stack = stack_high_water();
+    let mem = memory::Usage::now();
 
     say!(
         out,
@@ -308,23 +268,13 @@ pub fn run<C: Clock, F: MappedFlash>(
     say!(
         out,
         "selftest: memory: flash {} bytes (code and constants), static RAM {} bytes, stack high-water {} bytes",
-        flash_used,
-        static_ram,
-        stack
+        mem.flash,
+        mem.static_ram,
+        mem.stack_high_water
     );
     if reached == goals {
         Ok(())
     } else {
         Err("some goals were not reached")
     }
-}
-
-/// Start of the code in flash: the vector table, which cortex-m-rt puts
-/// first (`__vector_table`). 0 on mps2-an386, `0x0800_0000` on an STM32.
-fn flash_origin() -> usize {
-    unsafe extern "C" {
-        static __vector_table: u32;
-    }
-    // SAFETY: only the symbol's address is taken.
-    unsafe { addr(&__vector_table) }
 }

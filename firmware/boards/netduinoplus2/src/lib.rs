@@ -1,7 +1,8 @@
 //! The sma firmware on QEMU's `netduinoplus2`, an STM32F405: the
 //! board-independent core ([`sma_firmware_core`]) with the on-chip
 //! simulated wire, a register-level STM32 USART driver ([`usart`]) on
-//! USART1, SysTick, and the policy tables in SRAM that stands in for flash
+//! USART1, TIM2 as the serial firmware's clock (SysTick for the
+//! self-test's), and the policy tables in SRAM that stands in for flash
 //! (`memory.x`: 128 KiB of tables, 64 KiB for the firmware).
 //!
 //! What this shows and what it cannot: `firmware/README.md`, "QEMU's
@@ -13,11 +14,14 @@
 #![no_std]
 #![warn(missing_docs)]
 
+pub mod timer;
 pub mod usart;
 
 use cortex_m::peripheral::SYST;
 use cortex_m::peripheral::syst::SystClkSource;
-use sma_firmware_core::SysTickClock;
+use sma_firmware_core::{Clock, SysTickClock};
+
+use crate::timer::Tim2Clock;
 use sma_firmware_core::sim::{self, SimDevice};
 use sma_firmware_core::tables::{RamTableFlash, ram_store};
 
@@ -26,6 +30,9 @@ pub const SYSCLK_HZ: u32 = 168_000_000;
 /// APB2 (USART1's bus) at SYSCLK / 2, the STM32F405's clock tree at
 /// 168 MHz; QEMU ignores the baud rate register, a real chip does not.
 pub const PCLK2_HZ: u32 = SYSCLK_HZ / 2;
+/// TIM2's clock as QEMU models it: 1 GHz, whatever the bus (a real F405
+/// at 168 MHz clocks TIM2 from APB1 × 2, 84 MHz).
+pub const TIM2_CLOCK_HZ: u32 = 1_000_000_000;
 /// SysTick's external reference: SYSCLK / 8 on the STM32F4 (and in QEMU).
 /// 21 MHz wraps the 24-bit counter every 0.8 s, where the core clock would
 /// every 0.1 s.
@@ -39,19 +46,28 @@ pub const NAME: &str = "sma-qemu-stm32f4";
 /// How to put a table in slot A before the firmware starts.
 pub const LOAD_HINT: &str = "-device loader,file=policy.bin,addr=0x20000000 (at most 65520 bytes)";
 
-/// The device this firmware runs.
-pub type FirmwareDevice = SimDevice<SysTickClock, RamTableFlash>;
+/// The device of the serial firmware: its wall clock on TIM2, which keeps
+/// the time through a stall of any length.
+pub type FirmwareDevice = SimDevice<Tim2Clock, RamTableFlash>;
 
-/// The device on the default wire, SysTick as its wall clock, the tables
-/// in SRAM.
+/// The device of the self-test: its clock on SysTick, fine enough to count
+/// instructions (21 ticks a µs).
+pub type SelfTestDevice = SimDevice<SysTickClock, RamTableFlash>;
+
+/// The device on the default wire with `clock` as its wall clock, the
+/// tables in SRAM.
 ///
 /// # Safety
 ///
 /// Call it once: it takes the table region.
-pub unsafe fn device(syst: SYST) -> FirmwareDevice {
-    let clock = SysTickClock::new(syst, SystClkSource::External, SYSTICK_REF_HZ);
+pub unsafe fn device<C: Clock>(clock: C) -> SimDevice<C, RamTableFlash> {
     // SAFETY: memory.x gives the linker SRAM from 0x2002_0000 only; the
     // 128 KiB below are the table region, taken once here.
     let store = unsafe { ram_store(SLOT_A_ADDR, SLOT_SIZE) };
     sim::device(clock, store, NAME)
+}
+
+/// SysTick from its external reference ([`SYSTICK_REF_HZ`]).
+pub fn systick(syst: SYST) -> SysTickClock {
+    SysTickClock::new(syst, SystClkSource::External, SYSTICK_REF_HZ)
 }

@@ -7,17 +7,17 @@
 
 use cortex_m_rt::entry;
 use panic_semihosting as _;
+use sma_board_netduinoplus2::timer::Tim2Clock;
 use sma_board_netduinoplus2::usart::Usart;
-use sma_board_netduinoplus2::{PCLK2_HZ, device};
+use sma_board_netduinoplus2::{PCLK2_HZ, TIM2_CLOCK_HZ, device};
 
 #[entry]
 fn main() -> ! {
-    let Some(cp) = cortex_m::Peripherals::take() else {
-        unreachable!("the first and only take")
-    };
-    // SAFETY: USART1 and its pins are driven only here.
+    // SAFETY: USART1 and its pins, and TIM2, are driven only here.
     let mut usart = unsafe { Usart::usart1(PCLK2_HZ, 115_200) };
+    // SAFETY: as above.
+    let clock = unsafe { Tim2Clock::start(TIM2_CLOCK_HZ) };
     // SAFETY: called once.
-    let mut device = unsafe { device(cp.SYST) };
+    let mut device = unsafe { device(clock) };
     sma_firmware_core::sim::serve(&mut device, &mut usart)
 }

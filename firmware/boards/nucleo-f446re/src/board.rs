@@ -157,6 +157,9 @@ impl Thermocouple {
 
 /// How often the duty follows the supply while a voltage is held.
 const DUTY_REFRESH: Duration = Duration::from_millis(1);
+/// After a new voltage, when the filtered measurements have settled (the
+/// RC filters' time constants are under 10 ms) and the log reports them.
+const REPORT_AFTER: Duration = Duration::from_millis(200);
 
 /// The NUCLEO-F446RE rig.
 pub struct NucleoBoard {
@@ -169,6 +172,7 @@ pub struct NucleoBoard {
     next_refresh: Instant,
     fault: Option<Fault>,
     supply_bad: bool,
+    report_at: Option<Instant>,
 }
 
 impl NucleoBoard {
@@ -190,6 +194,7 @@ impl NucleoBoard {
             next_refresh: Instant::now(),
             fault: None,
             supply_bad: false,
+            report_at: None,
         };
         board.apply_duty(0.0);
         board.pwm.ch1().enable();
@@ -285,6 +290,7 @@ impl Board for NucleoBoard {
         };
         self.drive();
         self.next_refresh = Instant::now() + DUTY_REFRESH;
+        self.report_at = (self.target_v > 0.0).then(|| Instant::now() + REPORT_AFTER);
     }
 
     fn measured_voltage_v(&mut self) -> Option<f32> {
@@ -303,6 +309,22 @@ impl Board for NucleoBoard {
             // The supply sags under load and drifts: keep the heating power.
             self.drive();
             self.next_refresh = Instant::now() + DUTY_REFRESH;
+        }
+        if self.report_at.is_some_and(|t| Instant::now() >= t) {
+            // One line per voltage the host sets: what calibration checks.
+            self.report_at = None;
+            let supply = self.analog.supply_v();
+            let v = self.measured_voltage_v().unwrap_or(0.0);
+            let i = self.current_a().unwrap_or(0.0);
+            defmt::info!(
+                "wire: {=f32} V asked, supply {=f32} V, duty {=f32} %, measured {=f32} V rms, {=f32} A rms, {=f32} ohm",
+                self.target_v,
+                supply,
+                self.duty * 100.0,
+                v,
+                i,
+                if i > 0.01 { v / i } else { 0.0 }
+            );
         }
     }
 

@@ -33,7 +33,7 @@ use embedded_io_async::Write as _;
 use sma_daq::device::Device;
 use sma_daq::protocol::{Limits, status};
 use sma_daq::store::PolicyStore;
-use sma_firmware_core::{Serial, Server};
+use sma_firmware_core::{Serial, Server, memory};
 use {defmt_rtt as _, panic_probe as _};
 
 use crate::board::{Analog, NucleoBoard, Thermocouple};
@@ -124,6 +124,8 @@ struct Monitor {
     generation: Option<u32>,
     last_rx: Option<Instant>,
     dropped: (u32, u32),
+    stack: usize,
+    next_stack_check: Instant,
 }
 
 /// Silence from the host after which the next byte counts as a new
@@ -138,6 +140,8 @@ impl Monitor {
             generation: device.tables.info().map(|i| i.generation),
             last_rx: None,
             dropped: (0, 0),
+            stack: 0,
+            next_stack_check: Instant::now(),
         }
     }
 
@@ -189,6 +193,16 @@ impl Monitor {
                 );
             }
             self.generation = generation;
+        }
+        if now >= self.next_stack_check {
+            // The painted stack's high-water mark, logged when it grows
+            // (a scan of the unused stack: under 1 ms, every 10 s).
+            self.next_stack_check = now + embassy_time::Duration::from_secs(10);
+            let stack = memory::stack_high_water();
+            if stack >= self.stack + 256 {
+                defmt::info!("stack high-water {=usize} bytes", stack);
+                self.stack = stack;
+            }
         }
         let out = server.outbox();
         let dropped = (out.dropped_samples(), out.dropped_replies());

@@ -10,7 +10,7 @@ use core::fmt::Write;
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hio};
 use panic_semihosting as _;
-use sma_board_netduinoplus2::{LOAD_HINT, device};
+use sma_board_netduinoplus2::{LOAD_HINT, device, systick};
 
 #[entry]
 fn main() -> ! {
@@ -18,7 +18,7 @@ fn main() -> ! {
         unreachable!("the first and only take")
     };
     // SAFETY: called once.
-    let mut device = unsafe { device(cp.SYST) };
+    let mut device = unsafe { device(systick(cp.SYST)) };
     let code = match hio::hstdout() {
         Ok(mut out) => match sma_firmware_core::selftest::run(&mut device, &mut out, LOAD_HINT) {
             Ok(()) => {
