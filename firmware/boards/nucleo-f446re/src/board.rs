@@ -134,24 +134,48 @@ impl Analog {
 }
 
 /// The MAX31855 on SPI2 (SCK PB13, MISO PB14), chip select PB12.
+///
+/// Chip select low stops the converter's conversion in progress and a
+/// conversion takes up to 100 ms (datasheet, t_CONV), so the chip is read
+/// at most every [`CONVERSION`]; in between the last reading stands. Until
+/// the first conversion is in, it reads as a fault (hot).
 pub struct Thermocouple {
-    /// SPI2, receive only, mode 0, at most 5 MHz.
-    pub spi: Spi<'static, Blocking, Master>,
-    /// Chip select, active low.
-    pub cs: Output<'static>,
+    spi: Spi<'static, Blocking, Master>,
+    cs: Output<'static>,
+    last: Result<i32, Fault>,
+    next_read: Instant,
 }
 
+/// The MAX31855's longest conversion, plus a margin.
+pub const CONVERSION: Duration = Duration::from_millis(110);
+
 impl Thermocouple {
-    /// One frame, decoded.
-    pub fn read(&mut self) -> Result<i32, Fault> {
-        let mut frame = [0u8; 4];
-        self.cs.set_low();
-        let result = self.spi.blocking_read(&mut frame);
-        self.cs.set_high();
-        match result {
-            Ok(()) => max31855::decode(u32::from_be_bytes(frame)),
-            Err(_) => Err(Fault::NoDevice),
+    /// The converter on `spi` (receive only, mode 0, at most 5 MHz) with
+    /// chip select `cs` (high).
+    pub fn new(spi: Spi<'static, Blocking, Master>, cs: Output<'static>) -> Self {
+        Self {
+            spi,
+            cs,
+            last: Err(Fault::NoDevice),
+            next_read: Instant::now() + CONVERSION,
         }
+    }
+
+    /// The latest conversion, decoded.
+    pub fn read(&mut self) -> Result<i32, Fault> {
+        let now = Instant::now();
+        if now >= self.next_read {
+            let mut frame = [0u8; 4];
+            self.cs.set_low();
+            let result = self.spi.blocking_read(&mut frame);
+            self.cs.set_high();
+            self.last = match result {
+                Ok(()) => max31855::decode(u32::from_be_bytes(frame)),
+                Err(_) => Err(Fault::NoDevice),
+            };
+            self.next_read = now + CONVERSION;
+        }
+        self.last
     }
 }
 

@@ -232,7 +232,7 @@ async fn main(_spawner: Spawner) {
     );
 
     // The power stage: TIM1_CH1 on PA8 at 20 kHz, 0 % (driven low).
-    let pwm = SimplePwm::new(
+    let mut pwm = SimplePwm::new(
         p.TIM1,
         Some(PwmPin::new(p.PA8, OutputType::PushPull)),
         None,
@@ -241,6 +241,9 @@ async fn main(_spawner: Spawner) {
         khz(20),
         CountingMode::EdgeAlignedUp,
     );
+    // At 0 % and enabled at once: the timer drives the gate low from here.
+    pwm.ch1().set_duty_cycle_fully_off();
+    pwm.ch1().enable();
     let analog = Analog {
         adc: Adc::new(p.ADC1),
         position: p.PA0.degrade_adc(),
@@ -253,10 +256,10 @@ async fn main(_spawner: Spawner) {
     spi_config.mode = spi::MODE_0;
     // Nothing on MISO reads all ones: a fault, not 0 °C.
     spi_config.miso_pull = Pull::Up;
-    let thermocouple = Thermocouple {
-        spi: Spi::new_blocking_rxonly(p.SPI2, p.PB13, p.PB14, spi_config),
-        cs: Output::new(p.PB12, Level::High, Speed::VeryHigh),
-    };
+    let thermocouple = Thermocouple::new(
+        Spi::new_blocking_rxonly(p.SPI2, p.PB13, p.PB14, spi_config),
+        Output::new(p.PB12, Level::High, Speed::VeryHigh),
+    );
     let mut iwdg = IndependentWatchdog::new(p.IWDG, power::WATCHDOG_MS * 1000);
     iwdg.unleash();
     let board = NucleoBoard::new(pwm, analog, thermocouple, iwdg);

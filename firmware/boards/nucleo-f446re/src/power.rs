@@ -64,11 +64,15 @@ fn iwdg_settled() {
     }
 }
 
+/// New prescaler and reload, in force before it returns: the IWDG takes
+/// them over a few LSI cycles (PVU, RVU), and a reload before that would
+/// count down the old timeout (250 ms, where an erase needs seconds).
 fn iwdg_set(pr: Pr, reload: u16) {
     iwdg_settled();
     pac::IWDG.kr().write(|w| w.set_key(Key::ENABLE));
     pac::IWDG.pr().write(|w| w.set_pr(pr));
     pac::IWDG.rlr().write(|w| w.set_rl(reload));
+    iwdg_settled();
     pac::IWDG.kr().write(|w| w.set_key(Key::RESET));
 }
 
@@ -81,5 +85,4 @@ pub fn watchdog_stretch() {
 /// Back to [`WATCHDOG_MS`] (/4 at 32 kHz: 8 counts a ms), fed.
 pub fn watchdog_restore() {
     iwdg_set(Pr::DIVIDE_BY4, (WATCHDOG_MS * 8 - 1) as u16);
-    iwdg_settled();
 }
