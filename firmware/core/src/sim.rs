@@ -1,7 +1,6 @@
 //! The board of the QEMU machines: an on-chip simulated wire on a virtual
 //! clock, and the serve loop that drives it.
 
-use embedded_storage::nor_flash::NorFlash;
 use sma_daq::device::{Board, Ceilings, Device};
 use sma_daq::protocol::{Limits, capability};
 use sma_daq::rig::SimRig;
@@ -139,10 +138,7 @@ pub fn device<C: Clock, F: MappedFlash>(
 /// pass of the [`Server`], and when the host sent nothing, a jump of the
 /// virtual clock to the next timed event (a hold's end, a run step, a
 /// stream sample).
-pub fn serve<C: Clock, F: MappedFlash + NorFlash, S: Serial>(
-    device: &mut SimDevice<C, F>,
-    port: &mut S,
-) -> ! {
+pub fn serve<C: Clock, F: MappedFlash, S: Serial>(device: &mut SimDevice<C, F>, port: &mut S) -> ! {
     let mut server: Server = Server::new();
     loop {
         device.board.tick();
