@@ -76,13 +76,26 @@ pub mod analog {
 /// constant (about 1 s) averages the 20 kHz PWM, so the mean power must
 /// match: duty = (V / V_supply)². (Behind an LC filter, which averages the
 /// voltage instead, it would be V / V_supply.)
-pub fn duty_for(voltage_v: f32, supply_v: f32) -> f32 {
+pub const fn duty_for(voltage_v: f32, supply_v: f32) -> f32 {
+    // NaN fails both comparisons: no current.
     if !(voltage_v > 0.0 && supply_v > 0.0) {
         return 0.0;
     }
     let r = (voltage_v / supply_v).min(1.0);
     r * r
 }
+
+// Checked when this builds (the firmware target has no test harness).
+const _: () = {
+    assert!(duty_for(2.5, 5.0) == 0.25);
+    assert!(duty_for(2.8, 5.0) < 0.32); // the ceiling from a 5 V supply
+    assert!(duty_for(6.0, 5.0) == 1.0);
+    assert!(duty_for(0.0, 5.0) == 0.0);
+    assert!(duty_for(-1.0, 5.0) == 0.0);
+    assert!(duty_for(1.0, 0.0) == 0.0);
+    assert!(duty_for(f32::NAN, 5.0) == 0.0);
+    assert!(duty_for(1.0, f32::NAN) == 0.0);
+};
 
 /// The ADC and its channels.
 pub struct Analog {

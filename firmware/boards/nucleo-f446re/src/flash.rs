@@ -56,9 +56,12 @@ impl TableFlash {
         Self { region }
     }
 
-    fn check(offset: u32, len: usize, align: u32) -> Result<u32, TableFlashError> {
-        let end = u64::from(offset) + len as u64;
-        if end > u64::from(LEN) {
+    /// The region offset of `offset`, if `len` bytes from there lie in the
+    /// slots on `align` boundaries.
+    const fn check(offset: u32, len: usize, align: u32) -> Result<u32, TableFlashError> {
+        // In u64: no overflow whatever the offset (`u64::from` is not const).
+        let end = offset as u64 + len as u64;
+        if end > LEN as u64 {
             return Err(TableFlashError::OutOfBounds);
         }
         if !offset.is_multiple_of(align) || !(len as u32).is_multiple_of(align) {
@@ -67,6 +70,37 @@ impl TableFlash {
         Ok(SLOT_A_ADDR - REGION_BASE + offset)
     }
 }
+
+// The offset mapping, checked when this builds: slot A at sector 6, slot
+// B at sector 7 (region offsets from 0x0802_0000), nothing past them.
+const _: () = {
+    assert!(matches!(
+        TableFlash::check(0, SLOT_SIZE as usize, SLOT_SIZE),
+        Ok(0x2_0000)
+    ));
+    assert!(matches!(
+        TableFlash::check(SLOT_SIZE, SLOT_SIZE as usize, SLOT_SIZE),
+        Ok(0x4_0000)
+    ));
+    assert!(REGION_BASE + 0x4_0000 == 0x0806_0000);
+    assert!(matches!(TableFlash::check(LEN - 4, 4, 4), Ok(0x5_FFFC)));
+    assert!(matches!(
+        TableFlash::check(LEN, 4, 4),
+        Err(TableFlashError::OutOfBounds)
+    ));
+    assert!(matches!(
+        TableFlash::check(u32::MAX, 4, 4),
+        Err(TableFlashError::OutOfBounds)
+    ));
+    assert!(matches!(
+        TableFlash::check(2, 4, 4),
+        Err(TableFlashError::NotAligned)
+    ));
+    assert!(matches!(
+        TableFlash::check(0, 4096, SLOT_SIZE),
+        Err(TableFlashError::NotAligned)
+    ));
+};
 
 /// The flash accelerator's data cache may hold lines of what was there
 /// before an erase or a write; reset it so the CPU reads the flash anew
