@@ -8,3 +8,6 @@ MEMORY
   FLASH : ORIGIN = 0x00000000, LENGTH = 1M
   RAM   : ORIGIN = 0x20000000, LENGTH = 4M
 }
+
+/* The code must end where slot A begins (sma_daq::store::layout). */
+ASSERT(ORIGIN(FLASH) + LENGTH(FLASH) <= 0x00100000, "memory.x: FLASH overlaps the policy-table slots");

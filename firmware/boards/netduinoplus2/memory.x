@@ -14,3 +14,6 @@ MEMORY
   FLASH : ORIGIN = 0x08000000, LENGTH = 1024K
   RAM   : ORIGIN = 0x20020000, LENGTH = 64K
 }
+
+/* The firmware's RAM must not reach the table slots (src/lib.rs). */
+ASSERT(ORIGIN(RAM) >= 0x20020000, "memory.x: RAM overlaps the policy-table slots (0x20000000, 128 KiB)");

@@ -13,3 +13,6 @@ MEMORY
   FLASH : ORIGIN = 0x08000000, LENGTH = 256K
   RAM   : ORIGIN = 0x20000000, LENGTH = 128K
 }
+
+/* The code must end where slot A begins (src/flash.rs, SLOT_A_ADDR). */
+ASSERT(ORIGIN(FLASH) + LENGTH(FLASH) <= 0x08040000, "memory.x: FLASH overlaps the policy-table slots (sectors 6 and 7)");
