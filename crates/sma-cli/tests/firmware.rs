@@ -462,7 +462,10 @@ fn flash_test_and_run_on_the_stm32_firmware_over_its_usart() {
         .iter_mut()
         .enumerate()
     {
-        *a = serde_json::json!((i * 7919) % actions);
+        // A multiplicative hash: no two rows alike (an arithmetic
+        // progression would repeat rows and compress).
+        let h = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 40;
+        *a = serde_json::json!(h % actions as u64);
     }
     std::fs::write(dir.join("big.json"), big.to_string()).expect("write big.json");
     let o = sma(
@@ -472,6 +475,7 @@ fn flash_test_and_run_on_the_stm32_firmware_over_its_usart() {
     let err = String::from_utf8_lossy(&o.stderr);
     println!("{err}");
     assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("does not fit the device's slots"), "{err}");
     let out = ok(&sma(&dir, &["run", "--port", port, "--goal", "1.3"]));
     assert!(
         out.contains("reached") && out.contains("slot B generation 2"),

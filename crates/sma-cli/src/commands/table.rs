@@ -318,9 +318,21 @@ pub fn flash(cfg: &ModelConfig, args: &FlashArgs) -> Result<(), CliError> {
                     eprintln!("{e}; active: {active}");
                     return Err(CliError::Interrupted);
                 }
+                let why = match &e {
+                    sma_daq::driver::DaqError::Refused {
+                        request: "TableBegin",
+                        code: sma_daq::protocol::ErrorCode::BadValue,
+                        ..
+                    } => format!(
+                        " (a {}-byte table does not fit the device's slots; \
+                         learn for fewer goals or a coarser --tolerance)",
+                        sent_bytes.len()
+                    ),
+                    _ => String::new(),
+                };
                 return Err(CliError::Device {
                     source: e,
-                    hint: format!("; active: {active}"),
+                    hint: format!("{why}; active: {active}"),
                 });
             }
         };
