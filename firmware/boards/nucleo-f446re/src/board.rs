@@ -164,7 +164,8 @@ pub struct Thermocouple {
 pub const CONVERSION: Duration = Duration::from_millis(110);
 
 impl Thermocouple {
-    /// The converter on `spi` (receive only, mode 0, at most 5 MHz) with
+    /// The converter on `spi` (receive only, mode 0, at most 5 MHz:
+    /// `main` asks for 2 MHz, which embassy makes 2.81 MHz) with
     /// chip select `cs` (high).
     pub fn new(spi: Spi<'static, Blocking, Master>, cs: Output<'static>) -> Self {
         Self {

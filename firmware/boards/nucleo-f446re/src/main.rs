@@ -252,7 +252,12 @@ async fn main(_spawner: Spawner) {
         supply: p.PB0.degrade_adc(),
     };
     let mut spi_config = spi::Config::default();
-    spi_config.frequency = Hertz(4_000_000);
+    // The MAX31855 takes at most 5 MHz. embassy maps kernel / freq (SPI2's
+    // kernel clock is APB1, 45 MHz), rounded down, to a divider that can be
+    // smaller than that ratio, so the clock can come out above the ask:
+    // 4 MHz gives 45 / 4 = 11 → /8 = 5.625 MHz, over the limit; 2 MHz gives
+    // 45 / 2 = 22 → /16 = 2.81 MHz (a 32-bit frame in 11 µs).
+    spi_config.frequency = Hertz(2_000_000);
     spi_config.mode = spi::MODE_0;
     // Nothing on MISO reads all ones: a fault, not 0 °C.
     spi_config.miso_pull = Pull::Up;

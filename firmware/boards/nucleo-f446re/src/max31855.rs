@@ -4,7 +4,9 @@
 //! The frame (MSB first): D31..D18 the thermocouple temperature, 14-bit
 //! two's complement, 0.25 °C per LSB; D16 a fault; D15..D4 the cold
 //! junction, 12-bit, 0.0625 °C per LSB; D2 short to VCC, D1 short to GND,
-//! D0 open circuit.
+//! D0 open circuit. D17 and D3 are reserved and always read 0: a frame with
+//! either set is not from a working converter (a MISO that floats, a
+//! corrupted transfer) and counts as a fault.
 //!
 //! The protocol's counts are whatever the board reports, turned into °C by
 //! the host's `[sensors]` calibration (`thermocouple_c_per_count`,
@@ -26,14 +28,18 @@ pub enum Fault {
     /// The thermocouple is shorted to VCC (D2).
     ShortToVcc,
     /// No converter answered: all ones (MISO pulled up, nothing there) or
-    /// all zeros (MISO stuck low), or the fault bit without a cause.
+    /// all zeros (MISO stuck low), or the fault bit without a cause, or a
+    /// reserved bit (D17, D3) set.
     NoDevice,
 }
+
+/// D17 and D3: reserved, always 0 in a real frame (datasheet, Table 1).
+const RESERVED: u32 = 1 << 17 | 1 << 3;
 
 /// The thermocouple temperature of `frame` in hundredths of a °C, or why
 /// there is none.
 pub const fn decode(frame: u32) -> Result<i32, Fault> {
-    if frame == 0 || frame == u32::MAX {
+    if frame == 0 || frame == u32::MAX || frame & RESERVED != 0 {
         return Err(Fault::NoDevice);
     }
     if frame & (1 << 16) != 0 {
@@ -86,4 +92,7 @@ const _: () = {
     assert!(matches!(fault(1 << 16 | 4), Some(Fault::ShortToVcc)));
     assert!(matches!(fault(0), Some(Fault::NoDevice)));
     assert!(matches!(fault(u32::MAX), Some(Fault::NoDevice)));
+    // A reserved bit set: not a converter's frame, whatever the rest says.
+    assert!(matches!(fault(frame(403) | 1 << 17), Some(Fault::NoDevice)));
+    assert!(matches!(fault(frame(403) | 1 << 3), Some(Fault::NoDevice)));
 };
