@@ -86,8 +86,32 @@ pub const fn duty_for(voltage_v: f32, supply_v: f32) -> f32 {
     r * r
 }
 
+/// The highest duty the board ever sets, whatever it is asked: the
+/// ceiling voltage from the lowest supply it accepts, (2.8 V / 4 V)² = 0.49.
+/// A wrong supply reading inside the accepted range, or a bug above, then
+/// heats the wire at most as the ceiling does from a 4 V supply, not at
+/// full supply.
+pub const MAX_DUTY: f32 = duty_for(CEILINGS.max_voltage_v, analog::SUPPLY_MIN_V);
+
+/// At 0 % the wire carries no current, so the drain sits at the supply:
+/// both dividers must read within this, V, before the wire gets a duty
+/// (a wire or a divider off its terminals, or a Q1 that conducts, reads
+/// volts apart).
+pub const CONNECTED_WITHIN_V: f32 = 0.3;
+
+/// The wire's measured RMS voltage above which the board cuts it (a Q1
+/// stuck on, a divider that reads low): `OVER_VOLTAGE_GAIN` × the voltage
+/// asked for + [`OVER_VOLTAGE_MARGIN_V`].
+pub const OVER_VOLTAGE_GAIN: f32 = 1.2;
+/// See [`OVER_VOLTAGE_GAIN`].
+pub const OVER_VOLTAGE_MARGIN_V: f32 = 0.1;
+
 // Checked when this builds (the firmware target has no test harness).
 const _: () = {
+    assert!(MAX_DUTY > 0.48 && MAX_DUTY < 0.5);
+    // The ceiling is reachable from every supply the board accepts.
+    assert!(duty_for(CEILINGS.max_voltage_v, analog::SUPPLY_MIN_V) <= MAX_DUTY);
+    assert!(duty_for(CEILINGS.max_voltage_v, analog::SUPPLY_MAX_V) <= MAX_DUTY);
     assert!(duty_for(2.5, 5.0) == 0.25);
     assert!(duty_for(2.8, 5.0) < 0.32); // the ceiling from a 5 V supply
     assert!(duty_for(6.0, 5.0) == 1.0);
@@ -194,8 +218,30 @@ impl Thermocouple {
     }
 }
 
-/// How often the duty follows the supply while a voltage is held.
+/// How often the duty follows the supply while a voltage is held, and the
+/// board's own checks run (the connection at 0 %, the over-voltage).
 const DUTY_REFRESH: Duration = Duration::from_millis(1);
+/// After a change of duty, how long the filtered measurements take to
+/// settle: 5 time constants of the slowest RC filter (the drain's, 7.5 ms),
+/// where what is left of the step is 0.7 %.
+pub const SETTLE: Duration = Duration::from_millis(40);
+/// A change of duty smaller than this fraction of it (the refresh
+/// following the supply's sag and noise) does not restart [`SETTLE`].
+const SETTLE_STEP: f32 = 0.05;
+
+/// Why the board itself refuses to drive the wire. While one stands,
+/// [`NucleoBoard`] reports the thermocouple as [`FAULT_RAW`], so the device
+/// cuts the voltage and latches over-temperature, and it sets no duty.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, defmt::Format)]
+pub enum BoardFault {
+    /// At 0 % the drain did not read the supply (within
+    /// [`CONNECTED_WITHIN_V`]): the wire or a divider is off, or Q1
+    /// conducts; or the check had not run yet when a voltage came.
+    NotConnected,
+    /// The wire measured above [`OVER_VOLTAGE_GAIN`] × the voltage asked
+    /// for + [`OVER_VOLTAGE_MARGIN_V`].
+    OverVoltage,
+}
 /// After a new voltage, when the filtered measurements have settled (the
 /// RC filters' time constants are under 10 ms) and the log reports them.
 const REPORT_AFTER: Duration = Duration::from_millis(200);
@@ -212,6 +258,14 @@ pub struct NucleoBoard {
     fault: Option<Fault>,
     supply_bad: bool,
     report_at: Option<Instant>,
+    /// Until when the filtered measurements lag a change of duty.
+    settled_at: Instant,
+    /// The last connection check at 0 % passed.
+    connected: bool,
+    /// The board's own fault, and whether the device has read it (as
+    /// [`FAULT_RAW`]) since it was raised: it clears only after that.
+    board_fault: Option<BoardFault>,
+    board_fault_reported: bool,
 }
 
 impl NucleoBoard {
@@ -234,18 +288,32 @@ impl NucleoBoard {
             fault: None,
             supply_bad: false,
             report_at: None,
+            // The RC filters charge from power-up.
+            settled_at: Instant::now() + SETTLE,
+            connected: false,
+            board_fault: None,
+            board_fault_reported: false,
         };
         board.apply_duty(0.0);
         board.pwm.ch1().enable();
         board
     }
 
+    /// Sets the duty: at most [`MAX_DUTY`], 0 while a board fault stands.
     fn apply_duty(&mut self, duty: f32) {
-        let duty = if duty.is_finite() {
-            duty.clamp(0.0, 1.0)
+        let duty = if duty.is_finite() && self.board_fault.is_none() {
+            duty.clamp(0.0, MAX_DUTY)
         } else {
             0.0
         };
+        let changed = if duty == 0.0 || self.duty == 0.0 {
+            duty != self.duty
+        } else {
+            (duty - self.duty).abs() > SETTLE_STEP * self.duty
+        };
+        if changed {
+            self.settled_at = Instant::now() + SETTLE;
+        }
         let mut ch = self.pwm.ch1();
         if duty <= 0.0 {
             ch.set_duty_cycle_fully_off();
@@ -259,7 +327,7 @@ impl NucleoBoard {
     /// The duty for the voltage asked for, from the supply measured now; 0
     /// when the supply is outside what the board accepts.
     fn drive(&mut self) {
-        if self.target_v <= 0.0 {
+        if self.target_v <= 0.0 || self.board_fault.is_some() {
             self.apply_duty(0.0);
             return;
         }
@@ -278,12 +346,86 @@ impl NucleoBoard {
                 defmt::info!("supply {=f32} V: back in range", supply);
             }
         }
-        let duty = if bad {
+        let mut duty = if bad {
             0.0
         } else {
             duty_for(self.target_v, supply)
         };
+        if duty > 0.0 && self.duty == 0.0 {
+            // From 0 % to on: the wire and both dividers must have agreed
+            // at 0 % (measured now if the filters have settled there, else
+            // the last check before the duty that just ended).
+            if self.settled() {
+                self.check_at_zero();
+            }
+            if !self.connected {
+                self.raise(BoardFault::NotConnected);
+                duty = 0.0;
+            }
+        }
         self.apply_duty(duty);
+    }
+
+    /// Whether the filtered measurements have caught up with the duty.
+    fn settled(&self) -> bool {
+        Instant::now() >= self.settled_at
+    }
+
+    /// Raises `fault` (logged once), and the duty to 0.
+    fn raise(&mut self, fault: BoardFault) {
+        if self.board_fault.is_none() {
+            let supply = self.analog.supply_v();
+            let drain = self.analog.drain_v();
+            defmt::error!(
+                "board fault {}: wire off, reading the thermocouple as over-temperature (supply {=f32} V, drain {=f32} V, duty {=f32} %, {=f32} V asked)",
+                fault,
+                supply,
+                drain,
+                self.duty * 100.0,
+                self.target_v
+            );
+            self.board_fault = Some(fault);
+            self.board_fault_reported = false;
+        }
+        self.apply_duty(0.0);
+    }
+
+    /// At 0 %, settled: whether the drain reads the supply. A board fault
+    /// the device has seen clears here, once the voltage asked for is 0
+    /// (the device has cut it) and the check passes; the device's own
+    /// over-temperature latch still waits for the host.
+    fn check_at_zero(&mut self) {
+        let supply = self.analog.supply_v();
+        let drain = self.analog.drain_v();
+        // NaN fails the comparison: not connected.
+        self.connected = (supply - drain).abs() < CONNECTED_WITHIN_V;
+        if self.connected
+            && self.board_fault.is_some()
+            && self.board_fault_reported
+            && self.target_v <= 0.0
+        {
+            defmt::info!(
+                "board fault cleared: drain {=f32} V at supply {=f32} V",
+                drain,
+                supply
+            );
+            self.board_fault = None;
+        }
+    }
+
+    /// With a duty on, settled: cuts the wire if it measures well above
+    /// the voltage asked for.
+    fn check_over_voltage(&mut self) {
+        let v = self.wire_rms_v();
+        if v > OVER_VOLTAGE_GAIN * self.target_v + OVER_VOLTAGE_MARGIN_V {
+            self.raise(BoardFault::OverVoltage);
+        }
+    }
+
+    /// The wire's RMS voltage from the dividers, whether settled or not.
+    fn wire_rms_v(&mut self) -> f32 {
+        let across = (self.analog.supply_v() - self.analog.drain_v()).max(0.0);
+        self.rms(across)
     }
 
     /// The RMS of a quantity chopped at duty `d` whose average is `avg`:
@@ -303,6 +445,10 @@ impl Board for NucleoBoard {
     }
 
     fn thermocouple_raw(&mut self) -> i32 {
+        if self.board_fault.is_some() {
+            self.board_fault_reported = true;
+            return FAULT_RAW;
+        }
         let reading = self.thermocouple.read();
         let fault = reading.err();
         if fault != self.fault {
@@ -333,8 +479,7 @@ impl Board for NucleoBoard {
     }
 
     fn measured_voltage_v(&mut self) -> Option<f32> {
-        let across = (self.analog.supply_v() - self.analog.drain_v()).max(0.0);
-        Some(self.rms(across))
+        Some(self.wire_rms_v())
     }
 
     fn current_a(&mut self) -> Option<f32> {
@@ -344,9 +489,19 @@ impl Board for NucleoBoard {
 
     fn feed_hardware_watchdog(&mut self) {
         self.iwdg.pet();
-        if self.target_v > 0.0 && Instant::now() >= self.next_refresh {
-            // The supply sags under load and drifts: keep the heating power.
-            self.drive();
+        if Instant::now() >= self.next_refresh {
+            if self.target_v > 0.0 {
+                // The supply sags under load and drifts: keep the heating
+                // power.
+                self.drive();
+            }
+            if self.settled() {
+                if self.duty == 0.0 {
+                    self.check_at_zero();
+                } else if self.target_v > 0.0 {
+                    self.check_over_voltage();
+                }
+            }
             self.next_refresh = Instant::now() + DUTY_REFRESH;
         }
         if self.report_at.is_some_and(|t| Instant::now() >= t) {
