@@ -12,9 +12,12 @@ mod flash;
 mod max31855;
 mod power;
 
+use core::panic::PanicInfo;
+use core::sync::atomic::{AtomicBool, Ordering};
 use core::task::Poll;
 
 use cortex_m_rt::{ExceptionFrame, exception};
+use defmt_rtt as _;
 use embassy_executor::Spawner;
 use embassy_futures::{poll_once, yield_now};
 use embassy_stm32::adc::{Adc, AdcChannel};
@@ -34,7 +37,6 @@ use sma_daq::device::Device;
 use sma_daq::protocol::{Limits, status};
 use sma_daq::store::PolicyStore;
 use sma_firmware_core::{Serial, Server, memory};
-use {defmt_rtt as _, panic_probe as _};
 
 use crate::board::{Analog, NucleoBoard, Thermocouple};
 use crate::flash::{SLOT_SIZE, TableFlash};
@@ -106,11 +108,45 @@ fn clocks() -> embassy_stm32::Config {
     config
 }
 
-/// A hard fault, which is also where a panic ends (panic-probe prints it
-/// over RTT, then faults): the gate low at the register level, then wait
-/// for the IWDG to reset the chip.
+/// A panic: the gate low at the register level *first* (before anything
+/// that could itself fail or take time, such as formatting the message),
+/// then the message over RTT (once: a panic while printing does not print
+/// again), then a hard fault (`udf`), where a debugger sees the panic as
+/// probe-rs expects, and the IWDG resets the chip.
+///
+/// This replaces panic-probe's handler, which faults with the PWM still
+/// running: the timer would keep switching the MOSFET for the 250 ms until
+/// the IWDG resets.
+#[panic_handler]
+fn panic(info: &PanicInfo) -> ! {
+    power::gate_low();
+    cortex_m::interrupt::disable();
+    static PANICKED: AtomicBool = AtomicBool::new(false);
+    if !PANICKED.swap(true, Ordering::Relaxed) {
+        defmt::error!("panic: {}", defmt::Display2Format(info));
+    }
+    // UsageFault is off (its reset state; nothing here enables it), so
+    // this escalates to HardFault; were it on, the DefaultHandler below
+    // takes it, which also drives the gate low.
+    cortex_m::asm::udf();
+}
+
+/// A hard fault, which is also where a panic ends: the gate low at the
+/// register level, then wait for the IWDG to reset the chip.
 #[exception]
 unsafe fn HardFault(_frame: &ExceptionFrame) -> ! {
+    power::gate_low();
+    loop {
+        cortex_m::asm::nop();
+    }
+}
+
+/// Every exception and interrupt without a handler of its own (an
+/// interrupt enabled by mistake, MemManage, BusFault, UsageFault): the
+/// gate low, then wait for the IWDG. cortex-m-rt's default would spin
+/// with the PWM running.
+#[exception]
+unsafe fn DefaultHandler(_irqn: i16) -> ! {
     power::gate_low();
     loop {
         cortex_m::asm::nop();

@@ -1,6 +1,7 @@
 //! The power stage's safe states, below the device logic: the MOSFET gate
-//! (PA8, TIM1_CH1) low before the clocks are set up and in a hard fault
-//! (which is where a panic ends: panic-probe prints, then faults), the PWM
+//! (PA8, TIM1_CH1) low before the clocks are set up, first thing in a
+//! panic (`main.rs`'s own handler), in a hard fault and in every
+//! exception or interrupt without a handler (`DefaultHandler`), the PWM
 //! outputs off while a debugger halts the core, and the IWDG stretched
 //! around a flash erase (with the wire already at 0 V).
 //!
