@@ -116,6 +116,41 @@ fn reset_data_cache() {
     }
 }
 
+/// FLASH_KEYR's unlock sequence (RM0390, 3.5.1).
+const KEY1: u32 = 0x4567_0123;
+/// See [`KEY1`].
+const KEY2: u32 = 0xCDEF_89AB;
+
+/// Sets the flash controller's program/erase parallelism to x32 for the
+/// erase that follows.
+///
+/// embassy-stm32 0.6 sets PSIZE = x32 only for writes (`enable_write`
+/// writes the whole CR); its sector erase `modify`s CR (SER, SNB, STRT) and
+/// leaves PSIZE as it is, which after reset is x8: an erase at x8 takes up
+/// to 4 s for 128 KiB, at x32 up to 2 s (STM32F446 datasheet, t_ERASE128KB;
+/// x32 needs VDD 2.7–3.6 V, the Nucleo's 3.3 V). CR is writable only
+/// unlocked, so this unlocks it first, but only if it is locked: a second
+/// KEYR sequence while unlocked is a wrong sequence, a bus error, and CR
+/// locked until reset. embassy's erase then finds CR unlocked, skips its
+/// own unlock, keeps PSIZE through its `modify`s, and locks CR when done
+/// (its lock is a `modify` too).
+fn erase_parallelism_x32() {
+    cortex_m::interrupt::free(|_| {
+        let cr = pac::FLASH.cr();
+        if cr.read().lock() {
+            pac::FLASH.keyr().write_value(KEY1);
+            pac::FLASH.keyr().write_value(KEY2);
+        }
+        cr.modify(|w| w.set_psize(pac::flash::vals::Psize::PSIZE32));
+    });
+}
+
+/// CR locked again (if embassy's erase returned before its own unlock and
+/// lock, for an argument it refused).
+fn flash_lock() {
+    pac::FLASH.cr().modify(|w| w.set_lock(true));
+}
+
 impl ErrorType for TableFlash {
     type Error = TableFlashError;
 }
@@ -150,10 +185,16 @@ impl NorFlash for TableFlash {
             REGION_BASE + at + (to - from)
         );
         // The device set 0 V before it asked for the erase (TableBegin);
-        // the CPU stalls on the flash for up to 2 s a sector, so the IWDG
-        // gets longer for it.
+        // the CPU stalls on the flash for up to 2 s a sector (at x32, set
+        // here), so the IWDG gets longer for it. embassy erases inside a
+        // critical section: no interrupt runs for those seconds, so the
+        // USART overruns (the host waits for TableBegin's reply) and TIM2,
+        // embassy-time's clock, misses its overflows: device time
+        // (`now_us`) loses most of the erase's duration, once per erase.
         power::watchdog_stretch();
+        erase_parallelism_x32();
         let result = self.region.blocking_erase(at, at + (to - from));
+        flash_lock();
         reset_data_cache();
         power::watchdog_restore();
         result.map_err(TableFlashError::Flash)
