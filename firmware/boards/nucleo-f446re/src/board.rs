@@ -72,9 +72,21 @@ pub mod analog {
     pub const POSITION_OVERSAMPLE: u32 = 16;
 }
 
+/// The PWM frequency, Hz. The wire's thermal time constant (about 1 s)
+/// averages any frequency in the kHz; what sets it is the measurement. At
+/// 20 kHz a 1 % duty is a 0.5 µs pulse, about the INA180's own settling
+/// (350 kHz bandwidth, 2 V/µs): the current reads low at small duties. At
+/// 5 kHz the pulse is 2 µs at 1 % and 20 µs at 10 %, while the RC filters
+/// (7.5 ms) still leave a ripple under 1 % of full scale (d(1 − d) T / τ =
+/// 0.25 × 0.2 / 7.5 at its worst); 2 kHz would lengthen the pulses again
+/// but leave 1.7 % of ripple. 5 kHz is audible (a faint whine from the
+/// wire and leads), acceptable on a bench; switching losses in Q1 drop 4×.
+/// TIM1 runs at 180 MHz: 36,000 counts a period, no prescaler.
+pub const PWM_HZ: u32 = 5_000;
+
 /// The duty cycle that heats the wire as `voltage_v` of DC would from a
 /// supply of `supply_v`. The wire heats by V²/R and its thermal time
-/// constant (about 1 s) averages the 20 kHz PWM, so the mean power must
+/// constant (about 1 s) averages the 5 kHz PWM, so the mean power must
 /// match: duty = (V / V_supply)². (Behind an LC filter, which averages the
 /// voltage instead, it would be V / V_supply.)
 pub const fn duty_for(voltage_v: f32, supply_v: f32) -> f32 {
@@ -222,8 +234,9 @@ impl Thermocouple {
 /// board's own checks run (the connection at 0 %, the over-voltage).
 const DUTY_REFRESH: Duration = Duration::from_millis(1);
 /// After a change of duty, how long the filtered measurements take to
-/// settle: 5 time constants of the slowest RC filter (the drain's, 7.5 ms),
-/// where what is left of the step is 0.7 %.
+/// settle: 5 time constants of the RC filters (README: all 7.5 ms, the
+/// drain's R3 ‖ R4 × C3, the current's R6 × C4, the supply's R1 ‖ R2 × C1),
+/// where what is left of the step is 0.5 %.
 pub const SETTLE: Duration = Duration::from_millis(40);
 /// A change of duty smaller than this fraction of it (the refresh
 /// following the supply's sag and noise) does not restart [`SETTLE`].
@@ -242,8 +255,8 @@ pub enum BoardFault {
     /// for + [`OVER_VOLTAGE_MARGIN_V`].
     OverVoltage,
 }
-/// After a new voltage, when the filtered measurements have settled (the
-/// RC filters' time constants are under 10 ms) and the log reports them.
+/// After a new voltage, when the log reports the measurements (well after
+/// [`SETTLE`]).
 const REPORT_AFTER: Duration = Duration::from_millis(200);
 
 /// The NUCLEO-F446RE rig.
@@ -262,6 +275,10 @@ pub struct NucleoBoard {
     settled_at: Instant,
     /// The last connection check at 0 % passed.
     connected: bool,
+    /// What supply − drain reads at 0 % (no current, so truly 0 V across
+    /// the wire): the dividers' mismatch and the ADC's offset, V,
+    /// subtracted from every measurement of the wire's voltage.
+    offset_v: f32,
     /// The board's own fault, and whether the device has read it (as
     /// [`FAULT_RAW`]) since it was raised: it clears only after that.
     board_fault: Option<BoardFault>,
@@ -291,6 +308,7 @@ impl NucleoBoard {
             // The RC filters charge from power-up.
             settled_at: Instant::now() + SETTLE,
             connected: false,
+            offset_v: 0.0,
             board_fault: None,
             board_fault_reported: false,
         };
@@ -399,6 +417,9 @@ impl NucleoBoard {
         let drain = self.analog.drain_v();
         // NaN fails the comparison: not connected.
         self.connected = (supply - drain).abs() < CONNECTED_WITHIN_V;
+        if self.connected {
+            self.offset_v = supply - drain;
+        }
         if self.connected
             && self.board_fault.is_some()
             && self.board_fault_reported
@@ -422,19 +443,22 @@ impl NucleoBoard {
         }
     }
 
-    /// The wire's RMS voltage from the dividers, whether settled or not.
+    /// The wire's RMS voltage from the dividers, whether settled or not,
+    /// less the offset measured at 0 %.
     fn wire_rms_v(&mut self) -> f32 {
-        let across = (self.analog.supply_v() - self.analog.drain_v()).max(0.0);
+        let across = (self.analog.supply_v() - self.analog.drain_v() - self.offset_v).max(0.0);
         self.rms(across)
     }
 
     /// The RMS of a quantity chopped at duty `d` whose average is `avg`:
-    /// avg / √d, the DC value that heats the wire the same.
+    /// avg / √d, the DC value that heats the wire the same; 0 at 0 %
+    /// (nothing flows). At any duty above 0, small ones included: the plain
+    /// average there would under-report by 1 / √d (10× at 1 %).
     fn rms(&self, avg: f32) -> f32 {
-        if self.duty > 0.01 {
+        if self.duty > 0.0 {
             avg / libm::sqrtf(self.duty)
         } else {
-            avg
+            0.0
         }
     }
 }
@@ -478,13 +502,28 @@ impl Board for NucleoBoard {
         self.report_at = (self.target_v > 0.0).then(|| Instant::now() + REPORT_AFTER);
     }
 
+    /// NaN (sent as is: the host takes a non-finite voltage as no
+    /// measurement) for [`SETTLE`] after a change of duty, while the RC
+    /// filters still hold the old duty's average and `rms` would divide it
+    /// by the new duty's √d. Never `None`: the device would then report the
+    /// commanded voltage as if measured, and it asks this once at start to
+    /// decide whether the board measures at all.
     fn measured_voltage_v(&mut self) -> Option<f32> {
-        Some(self.wire_rms_v())
+        Some(if self.settled() {
+            self.wire_rms_v()
+        } else {
+            f32::NAN
+        })
     }
 
+    /// NaN for [`SETTLE`] after a change of duty, as the voltage.
     fn current_a(&mut self) -> Option<f32> {
-        let avg = self.analog.current_avg_a().max(0.0);
-        Some(self.rms(avg))
+        Some(if self.settled() {
+            let avg = self.analog.current_avg_a().max(0.0);
+            self.rms(avg)
+        } else {
+            f32::NAN
+        })
     }
 
     fn feed_hardware_watchdog(&mut self) {

@@ -26,7 +26,7 @@ use embassy_stm32::flash::Flash;
 use embassy_stm32::gpio::{Level, Output, OutputType, Pull, Speed};
 use embassy_stm32::peripherals;
 use embassy_stm32::spi::{self, Spi};
-use embassy_stm32::time::{Hertz, khz};
+use embassy_stm32::time::Hertz;
 use embassy_stm32::timer::low_level::CountingMode;
 use embassy_stm32::timer::simple_pwm::{PwmPin, SimplePwm};
 use embassy_stm32::usart::{self, BufferedUart, BufferedUartRx, BufferedUartTx};
@@ -267,14 +267,15 @@ async fn main(_spawner: Spawner) {
         sma_firmware_core::VERSION
     );
 
-    // The power stage: TIM1_CH1 on PA8 at 20 kHz, 0 % (driven low).
+    // The power stage: TIM1_CH1 on PA8 at `board::PWM_HZ` (5 kHz), 0 %
+    // (driven low).
     let mut pwm = SimplePwm::new(
         p.TIM1,
         Some(PwmPin::new(p.PA8, OutputType::PushPull)),
         None,
         None,
         None,
-        khz(20),
+        Hertz(board::PWM_HZ),
         CountingMode::EdgeAlignedUp,
     );
     // At 0 % and enabled at once: the timer drives the gate low from here.
