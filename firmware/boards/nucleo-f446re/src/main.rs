@@ -278,6 +278,9 @@ async fn main(_spawner: Spawner) {
         Hertz(board::PWM_HZ),
         CountingMode::EdgeAlignedUp,
     );
+    // Should a debug halt or a break clear MOE, the timer drives the gate
+    // to its idle level (low) rather than letting it float on R_PD.
+    power::drive_idle_when_off();
     // At 0 % and enabled at once: the timer drives the gate low from here.
     pwm.ch1().set_duty_cycle_fully_off();
     pwm.ch1().enable();

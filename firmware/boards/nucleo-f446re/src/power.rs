@@ -32,12 +32,25 @@ pub fn gate_low() {
 }
 
 /// While a debugger halts the core: TIM1 stops and its outputs are
-/// disabled (as with MOE clear: the pin floats, the pull-down holds the
-/// gate low), and the IWDG stops, so a breakpoint neither leaves the wire
-/// heating nor resets the chip.
+/// disabled (as with MOE clear; with [`drive_idle_when_off`], driven to
+/// their idle level, low), and the IWDG stops, so a breakpoint neither
+/// leaves the wire heating nor resets the chip.
 pub fn freeze_in_debug() {
     pac::DBGMCU.apb2fzr().modify(|w| w.set_tim1(true));
     pac::DBGMCU.apb1fzr().modify(|w| w.set_iwdg(true));
+}
+
+/// TIM1's outputs, when MOE is clear (a debug halt with `DBG_TIM1_STOP`,
+/// a break), driven to their idle level instead of released: OSSI = 1 and
+/// OIS1 = 0 (low, its reset value, written anyway). Without it the pin
+/// floats and only R_PD holds the gate; with it the timer pulls the gate
+/// low as well (RM0390, 12.4.18, Table 73). Call after `SimplePwm::new`
+/// (embassy leaves OSSI and OIS alone) and before the channel is enabled.
+pub fn drive_idle_when_off() {
+    pac::TIM1.cr2().modify(|w| w.set_ois(0, false));
+    pac::TIM1
+        .bdtr()
+        .modify(|w| w.set_ossi(pac::timer::vals::Ossi::IDLE_LEVEL));
 }
 
 /// The IWDG's timeout in normal running, ms: a main loop that stops
