@@ -68,9 +68,14 @@ const _: () = assert!(ERASE_WATCHDOG_MS == 4096 * 64 / 32);
 const _: () = assert!(WATCHDOG_MS * 8 <= 4096);
 
 /// Waits until the IWDG has taken the last prescaler and reload writes
-/// (bounded: a stuck flag costs a wait, never a hang).
+/// (bounded: a stuck flag costs a wait, never a hang). PVU and RVU clear
+/// within 5 LSI cycles, 0.3 ms at the slowest LSI (17 kHz); a pass of this
+/// loop, an APB1 read at 45 MHz and a test, takes some 0.1 µs, so 50,000
+/// passes wait at least 5 ms: 15× the longest update, and still far
+/// inside the 250 ms the running IWDG allows (2,000,000 passes could have
+/// spent most of it).
 fn iwdg_settled() {
-    for _ in 0..2_000_000 {
+    for _ in 0..50_000 {
         let sr = pac::IWDG.sr().read();
         if !sr.pvu() && !sr.rvu() {
             return;
