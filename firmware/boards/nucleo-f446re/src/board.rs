@@ -286,8 +286,9 @@ pub struct NucleoBoard {
 }
 
 impl NucleoBoard {
-    /// The board, its output at 0 (the PWM channel enabled at 0 % duty:
-    /// the timer drives the gate low) and the IWDG running.
+    /// The board, its output at 0 (`pwm`'s channel 1 enabled by the
+    /// caller, at 0 % duty: the timer drives the gate low) and the IWDG
+    /// running.
     pub fn new(
         pwm: SimplePwm<'static, TIM1>,
         analog: Analog,
@@ -312,8 +313,9 @@ impl NucleoBoard {
             board_fault: None,
             board_fault_reported: false,
         };
+        // `main` enabled the channel already, at 0 %, right after the
+        // timer was set up: the timer has driven the gate low since.
         board.apply_duty(0.0);
-        board.pwm.ch1().enable();
         board
     }
 

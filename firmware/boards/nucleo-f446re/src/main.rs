@@ -153,6 +153,9 @@ unsafe fn DefaultHandler(_irqn: i16) -> ! {
     }
 }
 
+/// The status flags that latch (and that the log reports on change).
+const LATCHED: u16 = status::WATCHDOG | status::OVER_TEMPERATURE;
+
 /// What the log says about the device, on change only.
 struct Monitor {
     flags: u16,
@@ -171,7 +174,9 @@ const QUIET_MS: u64 = 2000;
 impl Monitor {
     fn new(device: &FirmwareDevice) -> Self {
         Self {
-            flags: device.flags(),
+            // Only the latched flags, as `observe` compares: the others
+            // (streaming, holding) would log a spurious "faults cleared".
+            flags: device.flags() & LATCHED,
             limits: device.limits(),
             generation: device.tables.info().map(|i| i.generation),
             last_rx: None,
@@ -192,8 +197,7 @@ impl Monitor {
             }
             self.last_rx = Some(now);
         }
-        let latched = status::WATCHDOG | status::OVER_TEMPERATURE;
-        let flags = device.flags() & latched;
+        let flags = device.flags() & LATCHED;
         if flags != self.flags {
             if flags & status::WATCHDOG != 0 && self.flags & status::WATCHDOG == 0 {
                 defmt::warn!("fault: host watchdog tripped, wire off");
