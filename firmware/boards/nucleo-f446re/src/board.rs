@@ -49,8 +49,19 @@ pub const FAULT_RAW: i32 = i32::MAX;
 /// The analog front end (README, "Calibration"): VDDA, the dividers, the
 /// shunt and the current-sense gain.
 pub mod analog {
-    /// ADC reference: the Nucleo's VDDA, V.
+    /// ADC reference: the Nucleo's VDDA, V, as designed; the firmware
+    /// measures it at start against VREFINT ([`super::Analog::measure_vdda`])
+    /// and uses this only if that measurement is implausible.
     pub const VREF_V: f32 = 3.3;
+    /// Where the factory wrote VREFINT's reading at VDDA = 3.3 V, 30 °C
+    /// (STM32F446 datasheet, Table 73 "Internal reference voltage
+    /// calibration values": VREFIN_CAL, 2 bytes).
+    pub const VREFINT_CAL_ADDR: usize = 0x1FFF_7A2A;
+    /// The VDDA at which VREFIN_CAL was taken, V.
+    pub const VREFINT_CAL_VDDA_V: f32 = 3.3;
+    /// The VDDA readings taken as real, V (the Nucleo's regulator gives
+    /// 3.3 V; the F446 runs from 1.8 V, its ADC at full speed from 2.4 V).
+    pub const VDDA_PLAUSIBLE_V: core::ops::RangeInclusive<f32> = 2.9..=3.6;
     /// Full scale of the 12-bit ADC.
     pub const FULL_SCALE: f32 = 4095.0;
     /// Supply divider (30 kΩ over 10 kΩ): supply volts per ADC volt.
@@ -147,27 +158,74 @@ pub struct Analog {
     pub current: AnyAdcChannel<'static, ADC1>,
     /// PB0 (A3): the supply through its divider.
     pub supply: AnyAdcChannel<'static, ADC1>,
+    /// VDDA, the ADC's reference, V: [`analog::VREF_V`] until
+    /// [`measure_vdda`](Self::measure_vdda).
+    pub vdda_v: f32,
 }
 
 impl Analog {
-    fn volts(adc: &mut Adc<'static, ADC1>, ch: &mut AnyAdcChannel<'static, ADC1>) -> f32 {
+    fn volts(
+        adc: &mut Adc<'static, ADC1>,
+        ch: &mut AnyAdcChannel<'static, ADC1>,
+        vdda_v: f32,
+    ) -> f32 {
         let raw = adc.blocking_read(ch, SampleTime::CYCLES144);
-        f32::from(raw) * analog::VREF_V / analog::FULL_SCALE
+        f32::from(raw) * vdda_v / analog::FULL_SCALE
+    }
+
+    /// Measures VDDA against the internal reference: VDDA = 3.3 V ×
+    /// VREFIN_CAL / the VREFINT reading now (16 conversions averaged, each
+    /// sampled 480 cycles, 21 µs at the ADC's 22.5 MHz, over the 10 µs
+    /// VREFINT needs). Kept if plausible ([`analog::VDDA_PLAUSIBLE_V`]),
+    /// else [`analog::VREF_V`], and logged either way. Once, at start:
+    /// VDDA is a regulated rail, and a reading takes 0.4 ms.
+    pub fn measure_vdda(&mut self) {
+        let mut vrefint = self.adc.enable_vrefint();
+        // VREFINT's start-up, 10 µs at most: 3,600 cycles at 180 MHz.
+        cortex_m::asm::delay(3_600);
+        let mut sum = 0u32;
+        for _ in 0..16 {
+            sum += u32::from(self.adc.blocking_read(&mut vrefint, SampleTime::CYCLES480));
+        }
+        let reading = sum as f32 / 16.0;
+        // SAFETY: the system memory's calibration area, always readable,
+        // and VREFIN_CAL is 2-byte aligned.
+        let cal = unsafe { core::ptr::read_volatile(analog::VREFINT_CAL_ADDR as *const u16) };
+        let vdda = analog::VREFINT_CAL_VDDA_V * f32::from(cal) / reading;
+        if analog::VDDA_PLAUSIBLE_V.contains(&vdda) {
+            defmt::info!(
+                "VDDA {=f32} V (VREFINT {=f32} counts, factory {=u16} at 3.3 V)",
+                vdda,
+                reading,
+                cal
+            );
+            self.vdda_v = vdda;
+        } else {
+            defmt::warn!(
+                "VDDA from VREFINT implausible ({=f32} V: {=f32} counts, factory {=u16}): assuming {=f32} V",
+                vdda,
+                reading,
+                cal,
+                analog::VREF_V
+            );
+            self.vdda_v = analog::VREF_V;
+        }
     }
 
     /// The supply, V.
     pub fn supply_v(&mut self) -> f32 {
-        Self::volts(&mut self.adc, &mut self.supply) * analog::SUPPLY_DIVIDER
+        Self::volts(&mut self.adc, &mut self.supply, self.vdda_v) * analog::SUPPLY_DIVIDER
     }
 
     /// The drain (the wire's low side), averaged over the PWM period, V.
     pub fn drain_v(&mut self) -> f32 {
-        Self::volts(&mut self.adc, &mut self.drain) * analog::DRAIN_DIVIDER
+        Self::volts(&mut self.adc, &mut self.drain, self.vdda_v) * analog::DRAIN_DIVIDER
     }
 
     /// The wire's current averaged over the PWM period, A.
     pub fn current_avg_a(&mut self) -> f32 {
-        Self::volts(&mut self.adc, &mut self.current) / (analog::CSA_GAIN * analog::SHUNT_OHM)
+        Self::volts(&mut self.adc, &mut self.current, self.vdda_v)
+            / (analog::CSA_GAIN * analog::SHUNT_OHM)
     }
 
     /// The position: [`analog::POSITION_OVERSAMPLE`] conversions summed.

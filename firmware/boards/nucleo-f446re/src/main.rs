@@ -288,13 +288,15 @@ async fn main(_spawner: Spawner) {
     // At 0 % and enabled at once: the timer drives the gate low from here.
     pwm.ch1().set_duty_cycle_fully_off();
     pwm.ch1().enable();
-    let analog = Analog {
+    let mut analog = Analog {
         adc: Adc::new(p.ADC1),
         position: p.PA0.degrade_adc(),
         drain: p.PA1.degrade_adc(),
         current: p.PA4.degrade_adc(),
         supply: p.PB0.degrade_adc(),
+        vdda_v: board::analog::VREF_V,
     };
+    analog.measure_vdda();
     let mut spi_config = spi::Config::default();
     // The MAX31855 takes at most 5 MHz. embassy maps kernel / freq (SPI2's
     // kernel clock is APB1, 45 MHz), rounded down, to a divider that can be
