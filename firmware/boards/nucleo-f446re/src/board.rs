@@ -297,7 +297,9 @@ const DUTY_REFRESH: Duration = Duration::from_millis(1);
 /// where what is left of the step is 0.5 %.
 pub const SETTLE: Duration = Duration::from_millis(40);
 /// A change of duty smaller than this fraction of it (the refresh
-/// following the supply's sag and noise) does not restart [`SETTLE`].
+/// following the supply's sag and noise) does not restart [`SETTLE`]; the
+/// fraction counts from the duty of the last restart, so a slow drift
+/// restarts it once it adds up.
 const SETTLE_STEP: f32 = 0.05;
 
 /// Why the board itself refuses to drive the wire. While one stands,
@@ -331,6 +333,9 @@ pub struct NucleoBoard {
     report_at: Option<Instant>,
     /// Until when the filtered measurements lag a change of duty.
     settled_at: Instant,
+    /// The duty `settled_at` was last set for: small steps of the refresh
+    /// count against it, so a slow ramp restarts the settling as well.
+    settle_duty: f32,
     /// The last connection check at 0 % passed.
     connected: bool,
     /// What supply − drain reads at 0 % (no current, so truly 0 V across
@@ -366,6 +371,7 @@ impl NucleoBoard {
             report_at: None,
             // The RC filters charge from power-up.
             settled_at: Instant::now() + SETTLE,
+            settle_duty: 0.0,
             connected: false,
             offset_v: 0.0,
             board_fault: None,
@@ -384,13 +390,15 @@ impl NucleoBoard {
         } else {
             0.0
         };
-        let changed = if duty == 0.0 || self.duty == 0.0 {
-            duty != self.duty
+        let reference = self.settle_duty;
+        let changed = if duty == 0.0 || reference == 0.0 {
+            duty != reference
         } else {
-            (duty - self.duty).abs() > SETTLE_STEP * self.duty
+            (duty - reference).abs() > SETTLE_STEP * reference
         };
         if changed {
             self.settled_at = Instant::now() + SETTLE;
+            self.settle_duty = duty;
         }
         let mut ch = self.pwm.ch1();
         if duty <= 0.0 {
