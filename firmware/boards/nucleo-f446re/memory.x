@@ -19,8 +19,9 @@
  * right above the statics). This is flip-link's layout without the tool,
  * at a fixed split: the firmware's statics are some 8.5 kB and the serve
  * loop's stack on the QEMU boards under 8 kB, so both halves have a wide
- * margin. If the HardFault handler itself needs the stack, the core locks
- * up instead, and the IWDG resets it all the same (within 250 ms).
+ * margin. The HardFault handler (src/main.rs, in assembly) finds MSP at
+ * or near `_stack_end` then and sets it back to `_stack_start` before it
+ * calls anything, so it has a stack to drive the gate low with.
  * `.cargo/config.toml` says how to use flip-link instead (it gives the
  * stack all the RAM the statics leave), which needs this split undone. */
 MEMORY

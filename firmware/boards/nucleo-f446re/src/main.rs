@@ -16,7 +16,7 @@ use core::panic::PanicInfo;
 use core::sync::atomic::{AtomicBool, Ordering};
 use core::task::Poll;
 
-use cortex_m_rt::{ExceptionFrame, exception};
+use cortex_m_rt::exception;
 use defmt_rtt as _;
 use embassy_executor::Spawner;
 use embassy_futures::{poll_once, yield_now};
@@ -131,10 +131,41 @@ fn panic(info: &PanicInfo) -> ! {
     cortex_m::asm::udf();
 }
 
-/// A hard fault, which is also where a panic ends: the gate low at the
-/// register level, then wait for the IWDG to reset the chip.
-#[exception]
-unsafe fn HardFault(_frame: &ExceptionFrame) -> ! {
+// A hard fault, which is also where a panic ends (`udf`) and where a
+// stack overflow ends (memory.x: the stack runs off the bottom of SRAM and
+// the store bus-faults, escalated to HardFault): the gate low at the
+// register level, then wait for the IWDG to reset the chip.
+//
+// In assembly rather than `#[exception]`, because of the overflow: the
+// core could not stack the exception frame, MSP is below the stack's
+// bottom, and cortex-m-rt's handler pushes on entry, which would fault
+// again in HardFault and lock the core up with the PWM still running
+// (until the IWDG). So if MSP is within 256 bytes of the bottom (or past
+// it), it is set back to the stack's top first: the frames there are
+// never returned to. Otherwise MSP stays, and a debugger can still unwind
+// the fault. cortex-m-rt's `link.x` takes this `HardFault` over its
+// default (`PROVIDE(HardFault = HardFault_)`) and places `.HardFault.*`
+// in `.text`.
+core::arch::global_asm!(
+    ".section .HardFault.user, \"ax\"",
+    ".global HardFault",
+    ".type HardFault,%function",
+    ".thumb_func",
+    "HardFault:",
+    "mrs r0, msp",
+    "ldr r1, =_stack_end + 256",
+    "cmp r0, r1",
+    "bhs 0f",
+    "ldr r0, =_stack_start",
+    "msr msp, r0",
+    "0:",
+    "b {handler}",
+    ".ltorg",
+    handler = sym hard_fault,
+);
+
+/// The body of the HardFault handler above, on a usable stack.
+extern "C" fn hard_fault() -> ! {
     power::gate_low();
     loop {
         cortex_m::asm::nop();
