@@ -49,8 +49,19 @@ pub const FAULT_RAW: i32 = i32::MAX;
 /// The analog front end (README, "Calibration"): VDDA, the dividers, the
 /// shunt and the current-sense gain.
 pub mod analog {
-    /// ADC reference: the Nucleo's VDDA, V.
+    /// ADC reference: the Nucleo's VDDA, V, as designed; the firmware
+    /// measures it at start against VREFINT ([`super::Analog::measure_vdda`])
+    /// and uses this only if that measurement is implausible.
     pub const VREF_V: f32 = 3.3;
+    /// Where the factory wrote VREFINT's reading at VDDA = 3.3 V, 30 °C
+    /// (STM32F446 datasheet, Table 73 "Internal reference voltage
+    /// calibration values": VREFIN_CAL, 2 bytes).
+    pub const VREFINT_CAL_ADDR: usize = 0x1FFF_7A2A;
+    /// The VDDA at which VREFIN_CAL was taken, V.
+    pub const VREFINT_CAL_VDDA_V: f32 = 3.3;
+    /// The VDDA readings taken as real, V (the Nucleo's regulator gives
+    /// 3.3 V; the F446 runs from 1.8 V, its ADC at full speed from 2.4 V).
+    pub const VDDA_PLAUSIBLE_V: core::ops::RangeInclusive<f32> = 2.9..=3.6;
     /// Full scale of the 12-bit ADC.
     pub const FULL_SCALE: f32 = 4095.0;
     /// Supply divider (30 kΩ over 10 kΩ): supply volts per ADC volt.
@@ -72,9 +83,21 @@ pub mod analog {
     pub const POSITION_OVERSAMPLE: u32 = 16;
 }
 
+/// The PWM frequency, Hz. The wire's thermal time constant (about 1 s)
+/// averages any frequency in the kHz; what sets it is the measurement. At
+/// 20 kHz a 1 % duty is a 0.5 µs pulse, about the INA180's own settling
+/// (350 kHz bandwidth, 2 V/µs): the current reads low at small duties. At
+/// 5 kHz the pulse is 2 µs at 1 % and 20 µs at 10 %, while the RC filters
+/// (7.5 ms) still leave a ripple under 1 % of full scale (d(1 − d) T / τ =
+/// 0.25 × 0.2 / 7.5 at its worst); 2 kHz would lengthen the pulses again
+/// but leave 1.7 % of ripple. 5 kHz is audible (a faint whine from the
+/// wire and leads), acceptable on a bench; switching losses in Q1 drop 4×.
+/// TIM1 runs at 180 MHz: 36,000 counts a period, no prescaler.
+pub const PWM_HZ: u32 = 5_000;
+
 /// The duty cycle that heats the wire as `voltage_v` of DC would from a
 /// supply of `supply_v`. The wire heats by V²/R and its thermal time
-/// constant (about 1 s) averages the 20 kHz PWM, so the mean power must
+/// constant (about 1 s) averages the 5 kHz PWM, so the mean power must
 /// match: duty = (V / V_supply)². (Behind an LC filter, which averages the
 /// voltage instead, it would be V / V_supply.)
 pub const fn duty_for(voltage_v: f32, supply_v: f32) -> f32 {
@@ -86,8 +109,32 @@ pub const fn duty_for(voltage_v: f32, supply_v: f32) -> f32 {
     r * r
 }
 
+/// The highest duty the board ever sets, whatever it is asked: the
+/// ceiling voltage from the lowest supply it accepts, (2.8 V / 4 V)² = 0.49.
+/// A wrong supply reading inside the accepted range, or a bug above, then
+/// heats the wire at most as the ceiling does from a 4 V supply, not at
+/// full supply.
+pub const MAX_DUTY: f32 = duty_for(CEILINGS.max_voltage_v, analog::SUPPLY_MIN_V);
+
+/// At 0 % the wire carries no current, so the drain sits at the supply:
+/// both dividers must read within this, V, before the wire gets a duty
+/// (a wire or a divider off its terminals, or a Q1 that conducts, reads
+/// volts apart).
+pub const CONNECTED_WITHIN_V: f32 = 0.3;
+
+/// The wire's measured RMS voltage above which the board cuts it (a Q1
+/// stuck on, a divider that reads low): `OVER_VOLTAGE_GAIN` × the voltage
+/// asked for + [`OVER_VOLTAGE_MARGIN_V`].
+pub const OVER_VOLTAGE_GAIN: f32 = 1.2;
+/// See [`OVER_VOLTAGE_GAIN`].
+pub const OVER_VOLTAGE_MARGIN_V: f32 = 0.1;
+
 // Checked when this builds (the firmware target has no test harness).
 const _: () = {
+    assert!(MAX_DUTY > 0.48 && MAX_DUTY < 0.5);
+    // The ceiling is reachable from every supply the board accepts.
+    assert!(duty_for(CEILINGS.max_voltage_v, analog::SUPPLY_MIN_V) <= MAX_DUTY);
+    assert!(duty_for(CEILINGS.max_voltage_v, analog::SUPPLY_MAX_V) <= MAX_DUTY);
     assert!(duty_for(2.5, 5.0) == 0.25);
     assert!(duty_for(2.8, 5.0) < 0.32); // the ceiling from a 5 V supply
     assert!(duty_for(6.0, 5.0) == 1.0);
@@ -111,27 +158,74 @@ pub struct Analog {
     pub current: AnyAdcChannel<'static, ADC1>,
     /// PB0 (A3): the supply through its divider.
     pub supply: AnyAdcChannel<'static, ADC1>,
+    /// VDDA, the ADC's reference, V: [`analog::VREF_V`] until
+    /// [`measure_vdda`](Self::measure_vdda).
+    pub vdda_v: f32,
 }
 
 impl Analog {
-    fn volts(adc: &mut Adc<'static, ADC1>, ch: &mut AnyAdcChannel<'static, ADC1>) -> f32 {
+    fn volts(
+        adc: &mut Adc<'static, ADC1>,
+        ch: &mut AnyAdcChannel<'static, ADC1>,
+        vdda_v: f32,
+    ) -> f32 {
         let raw = adc.blocking_read(ch, SampleTime::CYCLES144);
-        f32::from(raw) * analog::VREF_V / analog::FULL_SCALE
+        f32::from(raw) * vdda_v / analog::FULL_SCALE
+    }
+
+    /// Measures VDDA against the internal reference: VDDA = 3.3 V ×
+    /// VREFIN_CAL / the VREFINT reading now (16 conversions averaged, each
+    /// sampled 480 cycles, 21 µs at the ADC's 22.5 MHz, over the 10 µs
+    /// VREFINT needs). Kept if plausible ([`analog::VDDA_PLAUSIBLE_V`]),
+    /// else [`analog::VREF_V`], and logged either way. Once, at start:
+    /// VDDA is a regulated rail, and a reading takes 0.4 ms.
+    pub fn measure_vdda(&mut self) {
+        let mut vrefint = self.adc.enable_vrefint();
+        // VREFINT's start-up, 10 µs at most: 3,600 cycles at 180 MHz.
+        cortex_m::asm::delay(3_600);
+        let mut sum = 0u32;
+        for _ in 0..16 {
+            sum += u32::from(self.adc.blocking_read(&mut vrefint, SampleTime::CYCLES480));
+        }
+        let reading = sum as f32 / 16.0;
+        // SAFETY: the system memory's calibration area, always readable,
+        // and VREFIN_CAL is 2-byte aligned.
+        let cal = unsafe { core::ptr::read_volatile(analog::VREFINT_CAL_ADDR as *const u16) };
+        let vdda = analog::VREFINT_CAL_VDDA_V * f32::from(cal) / reading;
+        if analog::VDDA_PLAUSIBLE_V.contains(&vdda) {
+            defmt::info!(
+                "VDDA {=f32} V (VREFINT {=f32} counts, factory {=u16} at 3.3 V)",
+                vdda,
+                reading,
+                cal
+            );
+            self.vdda_v = vdda;
+        } else {
+            defmt::warn!(
+                "VDDA from VREFINT implausible ({=f32} V: {=f32} counts, factory {=u16}): assuming {=f32} V",
+                vdda,
+                reading,
+                cal,
+                analog::VREF_V
+            );
+            self.vdda_v = analog::VREF_V;
+        }
     }
 
     /// The supply, V.
     pub fn supply_v(&mut self) -> f32 {
-        Self::volts(&mut self.adc, &mut self.supply) * analog::SUPPLY_DIVIDER
+        Self::volts(&mut self.adc, &mut self.supply, self.vdda_v) * analog::SUPPLY_DIVIDER
     }
 
     /// The drain (the wire's low side), averaged over the PWM period, V.
     pub fn drain_v(&mut self) -> f32 {
-        Self::volts(&mut self.adc, &mut self.drain) * analog::DRAIN_DIVIDER
+        Self::volts(&mut self.adc, &mut self.drain, self.vdda_v) * analog::DRAIN_DIVIDER
     }
 
     /// The wire's current averaged over the PWM period, A.
     pub fn current_avg_a(&mut self) -> f32 {
-        Self::volts(&mut self.adc, &mut self.current) / (analog::CSA_GAIN * analog::SHUNT_OHM)
+        Self::volts(&mut self.adc, &mut self.current, self.vdda_v)
+            / (analog::CSA_GAIN * analog::SHUNT_OHM)
     }
 
     /// The position: [`analog::POSITION_OVERSAMPLE`] conversions summed.
@@ -164,7 +258,8 @@ pub struct Thermocouple {
 pub const CONVERSION: Duration = Duration::from_millis(110);
 
 impl Thermocouple {
-    /// The converter on `spi` (receive only, mode 0, at most 5 MHz) with
+    /// The converter on `spi` (receive only, mode 0, at most 5 MHz:
+    /// `main` asks for 2 MHz, which embassy makes 2.81 MHz) with
     /// chip select `cs` (high).
     pub fn new(spi: Spi<'static, Blocking, Master>, cs: Output<'static>) -> Self {
         Self {
@@ -193,10 +288,35 @@ impl Thermocouple {
     }
 }
 
-/// How often the duty follows the supply while a voltage is held.
+/// How often the duty follows the supply while a voltage is held, and the
+/// board's own checks run (the connection at 0 %, the over-voltage).
 const DUTY_REFRESH: Duration = Duration::from_millis(1);
-/// After a new voltage, when the filtered measurements have settled (the
-/// RC filters' time constants are under 10 ms) and the log reports them.
+/// After a change of duty, how long the filtered measurements take to
+/// settle: 5 time constants of the RC filters (README: all 7.5 ms, the
+/// drain's R3 ‖ R4 × C3, the current's R6 × C4, the supply's R1 ‖ R2 × C1),
+/// where what is left of the step is 0.5 %.
+pub const SETTLE: Duration = Duration::from_millis(40);
+/// A change of duty smaller than this fraction of it (the refresh
+/// following the supply's sag and noise) does not restart [`SETTLE`]; the
+/// fraction counts from the duty of the last restart, so a slow drift
+/// restarts it once it adds up.
+const SETTLE_STEP: f32 = 0.05;
+
+/// Why the board itself refuses to drive the wire. While one stands,
+/// [`NucleoBoard`] reports the thermocouple as [`FAULT_RAW`], so the device
+/// cuts the voltage and latches over-temperature, and it sets no duty.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, defmt::Format)]
+pub enum BoardFault {
+    /// At 0 % the drain did not read the supply (within
+    /// [`CONNECTED_WITHIN_V`]): the wire or a divider is off, or Q1
+    /// conducts; or the check had not run yet when a voltage came.
+    NotConnected,
+    /// The wire measured above [`OVER_VOLTAGE_GAIN`] × the voltage asked
+    /// for + [`OVER_VOLTAGE_MARGIN_V`].
+    OverVoltage,
+}
+/// After a new voltage, when the log reports the measurements (well after
+/// [`SETTLE`]).
 const REPORT_AFTER: Duration = Duration::from_millis(200);
 
 /// The NUCLEO-F446RE rig.
@@ -211,11 +331,27 @@ pub struct NucleoBoard {
     fault: Option<Fault>,
     supply_bad: bool,
     report_at: Option<Instant>,
+    /// Until when the filtered measurements lag a change of duty.
+    settled_at: Instant,
+    /// The duty `settled_at` was last set for: small steps of the refresh
+    /// count against it, so a slow ramp restarts the settling as well.
+    settle_duty: f32,
+    /// The last connection check at 0 % passed.
+    connected: bool,
+    /// What supply − drain reads at 0 % (no current, so truly 0 V across
+    /// the wire): the dividers' mismatch and the ADC's offset, V,
+    /// subtracted from every measurement of the wire's voltage.
+    offset_v: f32,
+    /// The board's own fault, and whether the device has read it (as
+    /// [`FAULT_RAW`]) since it was raised: it clears only after that.
+    board_fault: Option<BoardFault>,
+    board_fault_reported: bool,
 }
 
 impl NucleoBoard {
-    /// The board, its output at 0 (the PWM channel enabled at 0 % duty:
-    /// the timer drives the gate low) and the IWDG running.
+    /// The board, its output at 0 (`pwm`'s channel 1 enabled by the
+    /// caller, at 0 % duty: the timer drives the gate low) and the IWDG
+    /// running.
     pub fn new(
         pwm: SimplePwm<'static, TIM1>,
         analog: Analog,
@@ -233,18 +369,37 @@ impl NucleoBoard {
             fault: None,
             supply_bad: false,
             report_at: None,
+            // The RC filters charge from power-up.
+            settled_at: Instant::now() + SETTLE,
+            settle_duty: 0.0,
+            connected: false,
+            offset_v: 0.0,
+            board_fault: None,
+            board_fault_reported: false,
         };
+        // `main` enabled the channel already, at 0 %, right after the
+        // timer was set up: the timer has driven the gate low since.
         board.apply_duty(0.0);
-        board.pwm.ch1().enable();
         board
     }
 
+    /// Sets the duty: at most [`MAX_DUTY`], 0 while a board fault stands.
     fn apply_duty(&mut self, duty: f32) {
-        let duty = if duty.is_finite() {
-            duty.clamp(0.0, 1.0)
+        let duty = if duty.is_finite() && self.board_fault.is_none() {
+            duty.clamp(0.0, MAX_DUTY)
         } else {
             0.0
         };
+        let reference = self.settle_duty;
+        let changed = if duty == 0.0 || reference == 0.0 {
+            duty != reference
+        } else {
+            (duty - reference).abs() > SETTLE_STEP * reference
+        };
+        if changed {
+            self.settled_at = Instant::now() + SETTLE;
+            self.settle_duty = duty;
+        }
         let mut ch = self.pwm.ch1();
         if duty <= 0.0 {
             ch.set_duty_cycle_fully_off();
@@ -258,7 +413,7 @@ impl NucleoBoard {
     /// The duty for the voltage asked for, from the supply measured now; 0
     /// when the supply is outside what the board accepts.
     fn drive(&mut self) {
-        if self.target_v <= 0.0 {
+        if self.target_v <= 0.0 || self.board_fault.is_some() {
             self.apply_duty(0.0);
             return;
         }
@@ -277,21 +432,101 @@ impl NucleoBoard {
                 defmt::info!("supply {=f32} V: back in range", supply);
             }
         }
-        let duty = if bad {
+        let mut duty = if bad {
             0.0
         } else {
             duty_for(self.target_v, supply)
         };
+        if duty > 0.0 && self.duty == 0.0 {
+            // From 0 % to on: the wire and both dividers must have agreed
+            // at 0 % (measured now if the filters have settled there, else
+            // the last check before the duty that just ended).
+            if self.settled() {
+                self.check_at_zero();
+            }
+            if !self.connected {
+                self.raise(BoardFault::NotConnected);
+                duty = 0.0;
+            }
+        }
         self.apply_duty(duty);
     }
 
+    /// Whether the filtered measurements have caught up with the duty.
+    fn settled(&self) -> bool {
+        Instant::now() >= self.settled_at
+    }
+
+    /// Raises `fault` (logged once), and the duty to 0.
+    fn raise(&mut self, fault: BoardFault) {
+        if self.board_fault.is_none() {
+            let supply = self.analog.supply_v();
+            let drain = self.analog.drain_v();
+            defmt::error!(
+                "board fault {}: wire off, reading the thermocouple as over-temperature (supply {=f32} V, drain {=f32} V, duty {=f32} %, {=f32} V asked)",
+                fault,
+                supply,
+                drain,
+                self.duty * 100.0,
+                self.target_v
+            );
+            self.board_fault = Some(fault);
+            self.board_fault_reported = false;
+        }
+        self.apply_duty(0.0);
+    }
+
+    /// At 0 %, settled: whether the drain reads the supply. A board fault
+    /// the device has seen clears here, once the voltage asked for is 0
+    /// (the device has cut it) and the check passes; the device's own
+    /// over-temperature latch still waits for the host.
+    fn check_at_zero(&mut self) {
+        let supply = self.analog.supply_v();
+        let drain = self.analog.drain_v();
+        // NaN fails the comparison: not connected.
+        self.connected = (supply - drain).abs() < CONNECTED_WITHIN_V;
+        if self.connected {
+            self.offset_v = supply - drain;
+        }
+        if self.connected
+            && self.board_fault.is_some()
+            && self.board_fault_reported
+            && self.target_v <= 0.0
+        {
+            defmt::info!(
+                "board fault cleared: drain {=f32} V at supply {=f32} V",
+                drain,
+                supply
+            );
+            self.board_fault = None;
+        }
+    }
+
+    /// With a duty on, settled: cuts the wire if it measures well above
+    /// the voltage asked for.
+    fn check_over_voltage(&mut self) {
+        let v = self.wire_rms_v();
+        if v > OVER_VOLTAGE_GAIN * self.target_v + OVER_VOLTAGE_MARGIN_V {
+            self.raise(BoardFault::OverVoltage);
+        }
+    }
+
+    /// The wire's RMS voltage from the dividers, whether settled or not,
+    /// less the offset measured at 0 %.
+    fn wire_rms_v(&mut self) -> f32 {
+        let across = (self.analog.supply_v() - self.analog.drain_v() - self.offset_v).max(0.0);
+        self.rms(across)
+    }
+
     /// The RMS of a quantity chopped at duty `d` whose average is `avg`:
-    /// avg / √d, the DC value that heats the wire the same.
+    /// avg / √d, the DC value that heats the wire the same; 0 at 0 %
+    /// (nothing flows). At any duty above 0, small ones included: the plain
+    /// average there would under-report by 1 / √d (10× at 1 %).
     fn rms(&self, avg: f32) -> f32 {
-        if self.duty > 0.01 {
+        if self.duty > 0.0 {
             avg / libm::sqrtf(self.duty)
         } else {
-            avg
+            0.0
         }
     }
 }
@@ -302,6 +537,10 @@ impl Board for NucleoBoard {
     }
 
     fn thermocouple_raw(&mut self) -> i32 {
+        if self.board_fault.is_some() {
+            self.board_fault_reported = true;
+            return FAULT_RAW;
+        }
         let reading = self.thermocouple.read();
         let fault = reading.err();
         if fault != self.fault {
@@ -331,21 +570,45 @@ impl Board for NucleoBoard {
         self.report_at = (self.target_v > 0.0).then(|| Instant::now() + REPORT_AFTER);
     }
 
+    /// NaN (sent as is: the host takes a non-finite voltage as no
+    /// measurement) for [`SETTLE`] after a change of duty, while the RC
+    /// filters still hold the old duty's average and `rms` would divide it
+    /// by the new duty's √d. Never `None`: the device would then report the
+    /// commanded voltage as if measured, and it asks this once at start to
+    /// decide whether the board measures at all.
     fn measured_voltage_v(&mut self) -> Option<f32> {
-        let across = (self.analog.supply_v() - self.analog.drain_v()).max(0.0);
-        Some(self.rms(across))
+        Some(if self.settled() {
+            self.wire_rms_v()
+        } else {
+            f32::NAN
+        })
     }
 
+    /// NaN for [`SETTLE`] after a change of duty, as the voltage.
     fn current_a(&mut self) -> Option<f32> {
-        let avg = self.analog.current_avg_a().max(0.0);
-        Some(self.rms(avg))
+        Some(if self.settled() {
+            let avg = self.analog.current_avg_a().max(0.0);
+            self.rms(avg)
+        } else {
+            f32::NAN
+        })
     }
 
     fn feed_hardware_watchdog(&mut self) {
         self.iwdg.pet();
-        if self.target_v > 0.0 && Instant::now() >= self.next_refresh {
-            // The supply sags under load and drifts: keep the heating power.
-            self.drive();
+        if Instant::now() >= self.next_refresh {
+            if self.target_v > 0.0 {
+                // The supply sags under load and drifts: keep the heating
+                // power.
+                self.drive();
+            }
+            if self.settled() {
+                if self.duty == 0.0 {
+                    self.check_at_zero();
+                } else if self.target_v > 0.0 {
+                    self.check_over_voltage();
+                }
+            }
             self.next_refresh = Instant::now() + DUTY_REFRESH;
         }
         if self.report_at.is_some_and(|t| Instant::now() >= t) {

@@ -12,9 +12,12 @@ mod flash;
 mod max31855;
 mod power;
 
+use core::panic::PanicInfo;
+use core::sync::atomic::{AtomicBool, Ordering};
 use core::task::Poll;
 
-use cortex_m_rt::{ExceptionFrame, exception};
+use cortex_m_rt::exception;
+use defmt_rtt as _;
 use embassy_executor::Spawner;
 use embassy_futures::{poll_once, yield_now};
 use embassy_stm32::adc::{Adc, AdcChannel};
@@ -23,7 +26,7 @@ use embassy_stm32::flash::Flash;
 use embassy_stm32::gpio::{Level, Output, OutputType, Pull, Speed};
 use embassy_stm32::peripherals;
 use embassy_stm32::spi::{self, Spi};
-use embassy_stm32::time::{Hertz, khz};
+use embassy_stm32::time::Hertz;
 use embassy_stm32::timer::low_level::CountingMode;
 use embassy_stm32::timer::simple_pwm::{PwmPin, SimplePwm};
 use embassy_stm32::usart::{self, BufferedUart, BufferedUartRx, BufferedUartTx};
@@ -34,7 +37,6 @@ use sma_daq::device::Device;
 use sma_daq::protocol::{Limits, status};
 use sma_daq::store::PolicyStore;
 use sma_firmware_core::{Serial, Server, memory};
-use {defmt_rtt as _, panic_probe as _};
 
 use crate::board::{Analog, NucleoBoard, Thermocouple};
 use crate::flash::{SLOT_SIZE, TableFlash};
@@ -106,16 +108,84 @@ fn clocks() -> embassy_stm32::Config {
     config
 }
 
-/// A hard fault, which is also where a panic ends (panic-probe prints it
-/// over RTT, then faults): the gate low at the register level, then wait
-/// for the IWDG to reset the chip.
-#[exception]
-unsafe fn HardFault(_frame: &ExceptionFrame) -> ! {
+/// A panic: the gate low at the register level *first* (before anything
+/// that could itself fail or take time, such as formatting the message),
+/// then the message over RTT (once: a panic while printing does not print
+/// again), then a hard fault (`udf`), where a debugger sees the panic as
+/// probe-rs expects, and the IWDG resets the chip.
+///
+/// This replaces panic-probe's handler, which faults with the PWM still
+/// running: the timer would keep switching the MOSFET for the 250 ms until
+/// the IWDG resets.
+#[panic_handler]
+fn panic(info: &PanicInfo) -> ! {
+    power::gate_low();
+    cortex_m::interrupt::disable();
+    static PANICKED: AtomicBool = AtomicBool::new(false);
+    if !PANICKED.swap(true, Ordering::Relaxed) {
+        defmt::error!("panic: {}", defmt::Display2Format(info));
+    }
+    // UsageFault is off (its reset state; nothing here enables it), so
+    // this escalates to HardFault; were it on, the DefaultHandler below
+    // takes it, which also drives the gate low.
+    cortex_m::asm::udf();
+}
+
+// A hard fault, which is also where a panic ends (`udf`) and where a
+// stack overflow ends (memory.x: the stack runs off the bottom of SRAM and
+// the store bus-faults, escalated to HardFault): the gate low at the
+// register level, then wait for the IWDG to reset the chip.
+//
+// In assembly rather than `#[exception]`, because of the overflow: the
+// core could not stack the exception frame, MSP is below the stack's
+// bottom, and cortex-m-rt's handler pushes on entry, which would fault
+// again in HardFault and lock the core up with the PWM still running
+// (until the IWDG). So if MSP is within 256 bytes of the bottom (or past
+// it), it is set back to the stack's top first: the frames there are
+// never returned to. Otherwise MSP stays, and a debugger can still unwind
+// the fault. cortex-m-rt's `link.x` takes this `HardFault` over its
+// default (`PROVIDE(HardFault = HardFault_)`) and places `.HardFault.*`
+// in `.text`.
+core::arch::global_asm!(
+    ".section .HardFault.user, \"ax\"",
+    ".global HardFault",
+    ".type HardFault,%function",
+    ".thumb_func",
+    "HardFault:",
+    "mrs r0, msp",
+    "ldr r1, =_stack_end + 256",
+    "cmp r0, r1",
+    "bhs 0f",
+    "ldr r0, =_stack_start",
+    "msr msp, r0",
+    "0:",
+    "b {handler}",
+    ".ltorg",
+    handler = sym hard_fault,
+);
+
+/// The body of the HardFault handler above, on a usable stack.
+extern "C" fn hard_fault() -> ! {
     power::gate_low();
     loop {
         cortex_m::asm::nop();
     }
 }
+
+/// Every exception and interrupt without a handler of its own (an
+/// interrupt enabled by mistake, MemManage, BusFault, UsageFault): the
+/// gate low, then wait for the IWDG. cortex-m-rt's default would spin
+/// with the PWM running.
+#[exception]
+unsafe fn DefaultHandler(_irqn: i16) -> ! {
+    power::gate_low();
+    loop {
+        cortex_m::asm::nop();
+    }
+}
+
+/// The status flags that latch (and that the log reports on change).
+const LATCHED: u16 = status::WATCHDOG | status::OVER_TEMPERATURE;
 
 /// What the log says about the device, on change only.
 struct Monitor {
@@ -135,7 +205,9 @@ const QUIET_MS: u64 = 2000;
 impl Monitor {
     fn new(device: &FirmwareDevice) -> Self {
         Self {
-            flags: device.flags(),
+            // Only the latched flags, as `observe` compares: the others
+            // (streaming, holding) would log a spurious "faults cleared".
+            flags: device.flags() & LATCHED,
             limits: device.limits(),
             generation: device.tables.info().map(|i| i.generation),
             last_rx: None,
@@ -156,8 +228,7 @@ impl Monitor {
             }
             self.last_rx = Some(now);
         }
-        let latched = status::WATCHDOG | status::OVER_TEMPERATURE;
-        let flags = device.flags() & latched;
+        let flags = device.flags() & LATCHED;
         if flags != self.flags {
             if flags & status::WATCHDOG != 0 && self.flags & status::WATCHDOG == 0 {
                 defmt::warn!("fault: host watchdog tripped, wire off");
@@ -231,28 +302,39 @@ async fn main(_spawner: Spawner) {
         sma_firmware_core::VERSION
     );
 
-    // The power stage: TIM1_CH1 on PA8 at 20 kHz, 0 % (driven low).
+    // The power stage: TIM1_CH1 on PA8 at `board::PWM_HZ` (5 kHz), 0 %
+    // (driven low).
     let mut pwm = SimplePwm::new(
         p.TIM1,
         Some(PwmPin::new(p.PA8, OutputType::PushPull)),
         None,
         None,
         None,
-        khz(20),
+        Hertz(board::PWM_HZ),
         CountingMode::EdgeAlignedUp,
     );
+    // Should a debug halt or a break clear MOE, the timer drives the gate
+    // to its idle level (low) rather than letting it float on R_PD.
+    power::drive_idle_when_off();
     // At 0 % and enabled at once: the timer drives the gate low from here.
     pwm.ch1().set_duty_cycle_fully_off();
     pwm.ch1().enable();
-    let analog = Analog {
+    let mut analog = Analog {
         adc: Adc::new(p.ADC1),
         position: p.PA0.degrade_adc(),
         drain: p.PA1.degrade_adc(),
         current: p.PA4.degrade_adc(),
         supply: p.PB0.degrade_adc(),
+        vdda_v: board::analog::VREF_V,
     };
+    analog.measure_vdda();
     let mut spi_config = spi::Config::default();
-    spi_config.frequency = Hertz(4_000_000);
+    // The MAX31855 takes at most 5 MHz. embassy maps kernel / freq (SPI2's
+    // kernel clock is APB1, 45 MHz), rounded down, to a divider that can be
+    // smaller than that ratio, so the clock can come out above the ask:
+    // 4 MHz gives 45 / 4 = 11 → /8 = 5.625 MHz, over the limit; 2 MHz gives
+    // 45 / 2 = 22 → /16 = 2.81 MHz (a 32-bit frame in 11 µs).
+    spi_config.frequency = Hertz(2_000_000);
     spi_config.mode = spi::MODE_0;
     // Nothing on MISO reads all ones: a fault, not 0 °C.
     spi_config.miso_pull = Pull::Up;

@@ -1,6 +1,7 @@
 //! The power stage's safe states, below the device logic: the MOSFET gate
-//! (PA8, TIM1_CH1) low before the clocks are set up and in a hard fault
-//! (which is where a panic ends: panic-probe prints, then faults), the PWM
+//! (PA8, TIM1_CH1) low before the clocks are set up, first thing in a
+//! panic (`main.rs`'s own handler), in a hard fault and in every
+//! exception or interrupt without a handler (`DefaultHandler`), the PWM
 //! outputs off while a debugger halts the core, and the IWDG stretched
 //! around a flash erase (with the wire already at 0 V).
 //!
@@ -31,12 +32,25 @@ pub fn gate_low() {
 }
 
 /// While a debugger halts the core: TIM1 stops and its outputs are
-/// disabled (as with MOE clear: the pin floats, the pull-down holds the
-/// gate low), and the IWDG stops, so a breakpoint neither leaves the wire
-/// heating nor resets the chip.
+/// disabled (as with MOE clear; with [`drive_idle_when_off`], driven to
+/// their idle level, low), and the IWDG stops, so a breakpoint neither
+/// leaves the wire heating nor resets the chip.
 pub fn freeze_in_debug() {
     pac::DBGMCU.apb2fzr().modify(|w| w.set_tim1(true));
     pac::DBGMCU.apb1fzr().modify(|w| w.set_iwdg(true));
+}
+
+/// TIM1's outputs, when MOE is clear (a debug halt with `DBG_TIM1_STOP`,
+/// a break), driven to their idle level instead of released: OSSI = 1 and
+/// OIS1 = 0 (low, its reset value, written anyway). Without it the pin
+/// floats and only R_PD holds the gate; with it the timer pulls the gate
+/// low as well (RM0390, 12.4.18, Table 73). Call after `SimplePwm::new`
+/// (embassy leaves OSSI and OIS alone) and before the channel is enabled.
+pub fn drive_idle_when_off() {
+    pac::TIM1.cr2().modify(|w| w.set_ois(0, false));
+    pac::TIM1
+        .bdtr()
+        .modify(|w| w.set_ossi(pac::timer::vals::Ossi::IDLE_LEVEL));
 }
 
 /// The IWDG's timeout in normal running, ms: a main loop that stops
@@ -54,9 +68,14 @@ const _: () = assert!(ERASE_WATCHDOG_MS == 4096 * 64 / 32);
 const _: () = assert!(WATCHDOG_MS * 8 <= 4096);
 
 /// Waits until the IWDG has taken the last prescaler and reload writes
-/// (bounded: a stuck flag costs a wait, never a hang).
+/// (bounded: a stuck flag costs a wait, never a hang). PVU and RVU clear
+/// within 5 LSI cycles, 0.3 ms at the slowest LSI (17 kHz); a pass of this
+/// loop, an APB1 read at 45 MHz and a test, takes some 0.1 µs, so 50,000
+/// passes wait at least 5 ms: 15× the longest update, and still far
+/// inside the 250 ms the running IWDG allows (2,000,000 passes could have
+/// spent most of it).
 fn iwdg_settled() {
-    for _ in 0..2_000_000 {
+    for _ in 0..50_000 {
         let sr = pac::IWDG.sr().read();
         if !sr.pvu() && !sr.rvu() {
             return;
