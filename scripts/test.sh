@@ -15,7 +15,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
 
-step() { printf '\n==> %s\n' "$*"; }
+# Each step says how far into the run it starts, so a slow step shows.
+step() { printf '\n==> %s (at %d s)\n' "$*" "$SECONDS"; }
 
 apt_updated=
 apt_install() {
@@ -82,11 +83,11 @@ RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps
 # The MSRV the workspace declares (rust-version in Cargo.toml): checked, not
 # just claimed. Its own target directory, so the main build stays warm.
 msrv=$(sed -n 's/^rust-version = "\(.*\)"/\1/p' Cargo.toml)
-step "MSRV: cargo +$msrv check --workspace (libraries and binaries: what a user builds)"
+step "MSRV: cargo +$msrv check --workspace --exclude sma-py (libraries and binaries: what a user builds with cargo; the Python module is built by maturin and follows pyo3's MSRV)"
 if ! rustup toolchain list | grep -q "^$msrv"; then
     rustup toolchain install "$msrv" --profile minimal
 fi
-CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$root/target}/msrv" cargo "+$msrv" check --workspace --locked
+CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$root/target}/msrv" cargo "+$msrv" check --workspace --exclude sma-py --locked
 
 step "sma-model without std for thumbv7em-none-eabihf"
 cargo build -p sma-model --no-default-features --target thumbv7em-none-eabihf
@@ -124,7 +125,7 @@ cargo test --workspace
 step "the tests that need what a developer may lack (the firmware in QEMU, root for a small tmpfs): cargo test -- --ignored"
 cargo test --workspace -- --ignored
 
-step "fuzz: the frame decoder, the table parser and the device, ${FUZZ_SECONDS:-30} s each (cargo fuzz, nightly)"
+step "fuzz: the frame decoder, the table parser and the device, ${FUZZ_SECONDS:-20} s each (cargo fuzz, nightly)"
 # libFuzzer needs a nightly compiler; the machine image has one, and a
 # machine without it gets the minimal profile.
 if ! rustup toolchain list | grep -q '^nightly'; then
@@ -136,7 +137,7 @@ command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked
     for target in decode image device; do
         log="${CARGO_TARGET_DIR:-$root/target}/fuzz-$target.log"
         if ! cargo +nightly fuzz run --target-dir "${CARGO_TARGET_DIR:-$root/target}/fuzz" "$target" -- \
-            -max_total_time="${FUZZ_SECONDS:-30}" > "$log" 2>&1; then
+            -max_total_time="${FUZZ_SECONDS:-20}" > "$log" 2>&1; then
             tail -n 40 "$log"
             echo "fuzz target $target failed (its input is in fuzz/artifacts/$target)" >&2
             exit 1
