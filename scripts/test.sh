@@ -83,11 +83,11 @@ RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps
 # The MSRV the workspace declares (rust-version in Cargo.toml): checked, not
 # just claimed. Its own target directory, so the main build stays warm.
 msrv=$(sed -n 's/^rust-version = "\(.*\)"/\1/p' Cargo.toml)
-step "MSRV: cargo +$msrv check --workspace --exclude sma-py (libraries and binaries: what a user builds with cargo; the Python module is built by maturin and follows pyo3's MSRV)"
+step "MSRV: cargo +$msrv check --workspace (libraries and binaries: what a user builds)"
 if ! rustup toolchain list | grep -q "^$msrv"; then
     rustup toolchain install "$msrv" --profile minimal
 fi
-CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$root/target}/msrv" cargo "+$msrv" check --workspace --exclude sma-py --locked
+CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$root/target}/msrv" cargo "+$msrv" check --workspace --locked
 
 step "sma-model without std for thumbv7em-none-eabihf"
 cargo build -p sma-model --no-default-features --target thumbv7em-none-eabihf
