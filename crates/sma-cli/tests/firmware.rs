@@ -244,17 +244,12 @@ fn the_stm32_firmware_keeps_its_safety_against_a_hostile_host() {
     common::hostile::attack(&board.port);
 }
 
-#[test]
-#[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
-fn flash_test_and_run_on_the_firmware_over_its_uart() {
-    let fw = firmware();
-    let dir = workdir("e2e");
-    let (json, _) = default_policy(&dir);
-    let json = json.to_str().expect("utf-8 path");
-    let board = Board::start(MPS2, &fw, &dir);
-    let port = board.port.as_str();
-
-    let out = ok(&sma(&dir, &["flash", "--policy", json, "--port", port]));
+/// The session both boards' end-to-end tests start with: `json` flashed
+/// into slot A as generation 1, `sma test --port` with the host in the loop
+/// (every case within the table's ±0.05 %), then two `sma run`s by the
+/// firmware's own lookup, each within ±0.05 %.
+fn flash_test_and_run(dir: &Path, port: &str, json: &str) {
+    let out = ok(&sma(dir, &["flash", "--policy", json, "--port", port]));
     println!("{out}");
     assert!(
         out.contains("verified, active: slot A generation 1"),
@@ -263,7 +258,7 @@ fn flash_test_and_run_on_the_firmware_over_its_uart() {
 
     // The host in the loop: sma test drives the firmware's wire.
     ok(&sma(
-        &dir,
+        dir,
         &[
             "test",
             "--port",
@@ -290,7 +285,7 @@ fn flash_test_and_run_on_the_firmware_over_its_uart() {
     // No host in the loop: the firmware's own lookup.
     for goal in ["2.2", "0.8"] {
         let out = ok(&sma(
-            &dir,
+            dir,
             &["run", "--port", port, "--goal", goal, "--json", "run.json"],
         ));
         println!("{out}");
@@ -301,6 +296,19 @@ fn flash_test_and_run_on_the_firmware_over_its_uart() {
             "{r}"
         );
     }
+}
+
+#[test]
+#[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
+fn flash_test_and_run_on_the_firmware_over_its_uart() {
+    let fw = firmware();
+    let dir = workdir("e2e");
+    let (json, _) = default_policy(&dir);
+    let json = json.to_str().expect("utf-8 path");
+    let board = Board::start(MPS2, &fw, &dir);
+    let port = board.port.as_str();
+
+    flash_test_and_run(&dir, port, json);
 
     // A corrupted transfer is refused and the old table still works.
     let o = sma(
@@ -395,50 +403,7 @@ fn flash_test_and_run_on_the_stm32_firmware_over_its_usart() {
     let board = Board::start(NETDUINO, &fw, &dir);
     let port = board.port.as_str();
 
-    let out = ok(&sma(&dir, &["flash", "--policy", json, "--port", port]));
-    println!("{out}");
-    assert!(
-        out.contains("verified, active: slot A generation 1"),
-        "{out}"
-    );
-
-    ok(&sma(
-        &dir,
-        &[
-            "test",
-            "--port",
-            port,
-            "--policy",
-            json,
-            "--goals",
-            "0.5,1.6,2.9",
-            "--initial",
-            "0.2,3.1",
-            "--json",
-            "test.json",
-            "--quiet",
-        ],
-    ));
-    let r = common::json(&dir.join("test.json"));
-    println!(
-        "sma test --port (STM32): success {} mean actions {}",
-        r["success_rate"], r["mean_actions"]
-    );
-    assert_eq!(r["success_rate"], 1.0, "{r}");
-
-    for goal in ["2.2", "0.8"] {
-        let out = ok(&sma(
-            &dir,
-            &["run", "--port", port, "--goal", goal, "--json", "run.json"],
-        ));
-        println!("{out}");
-        let r = common::json(&dir.join("run.json"));
-        assert_eq!(r["reached"], true, "{r}");
-        assert!(
-            r["error_pct"].as_f64().expect("error").abs() <= 0.05 + 1e-6,
-            "{r}"
-        );
-    }
+    flash_test_and_run(&dir, port, json);
 
     // The next table goes to the other slot and wins.
     let out = ok(&sma(&dir, &["flash", "--policy", json, "--port", port]));
