@@ -344,14 +344,7 @@ fn holds_on_port(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(),
         ))?;
         history.push((o.time_s, pct(o.strain)));
         if let Some(log) = log {
-            log.sample_measured(
-                o.time_s,
-                o.voltage_v,
-                o.temperature_c,
-                o.strain,
-                l,
-                crate::log::Electrical::of(o),
-            )?;
+            crate::observer::log_sample(log, o, length_mm)?;
         }
         Ok(())
     };

@@ -52,15 +52,7 @@ impl Rig<'_> {
             .rows
             .push([o.time_s, o.voltage_v, o.temperature_c, o.strain]);
         if let Some(log) = &mut self.log {
-            let l = self.length_mm * (1.0 - o.strain);
-            log.sample_measured(
-                o.time_s,
-                o.voltage_v,
-                o.temperature_c,
-                o.strain,
-                l,
-                crate::log::Electrical::of(o),
-            )?;
+            crate::observer::log_sample(log, o, self.length_mm)?;
         }
         if let Some(bar) = &self.bar {
             bar.set_position(self.state.rig_time_s as u64);
