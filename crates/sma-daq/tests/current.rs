@@ -14,8 +14,10 @@ use sma_daq::protocol::{
 use sma_daq::virtual_device::{VirtualDevice, preset_device};
 use sma_model::RigPreset;
 use sma_model::presets::BENCH_NOISE;
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio_serial::SerialPort;
+use tokio::io::AsyncWriteExt;
+
+mod on_pty;
+use on_pty::{on_pty, read_some};
 
 fn ask(d: &mut VirtualDevice, body: Request<'static>) -> Option<Response> {
     d.handle(&Frame { seq: 1, body }).map(|f| f.body)
@@ -101,67 +103,44 @@ fn start_fake_device(
     version: u16,
     mut answer: Answer,
 ) -> (String, Arc<AtomicBool>, std::thread::JoinHandle<()>) {
-    let (tx, rx) = std::sync::mpsc::channel();
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    let handle = std::thread::spawn(move || {
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .expect("runtime");
-        rt.block_on(async move {
-            let (mut master, slave) = tokio_serial::SerialStream::pair().expect("pty");
-            tx.send(slave.name().expect("pty name")).expect("send");
-            drop(slave);
-            let mut acc = Accumulator::new();
-            let mut input = [0u8; 256];
-            let mut wire = [0u8; MAX_WIRE_FRAME];
-            let mut info_name = [0u8; 16];
-            info_name[..name.len()].copy_from_slice(name.as_bytes());
-            while !flag.load(Ordering::Relaxed) {
-                let n =
-                    match tokio::time::timeout(Duration::from_millis(5), master.read(&mut input))
-                        .await
-                    {
-                        Ok(Ok(n)) => n,
-                        Ok(Err(_)) => {
-                            tokio::time::sleep(Duration::from_millis(2)).await;
-                            0
-                        }
-                        Err(_) => 0,
-                    };
-                for &b in &input[..n] {
-                    let Fed::Frame(f) = acc.feed(b) else {
-                        continue;
-                    };
-                    let Ok(req) = decode::<Request<'_>>(f) else {
-                        continue;
-                    };
-                    let body = match req.body {
-                        Request::Hello => Response::Hello(DeviceInfo {
-                            protocol_version: version,
-                            name: info_name,
-                            firmware_version: [0, 1, 0],
-                            capabilities: capability::HOLD
-                                | capability::STREAM
-                                | capability::MEASURES_VOLTAGE,
-                            limits: Limits::default(),
-                            ceilings: Limits::default(),
-                            max_stream_wall_hz: 250.0,
-                            time_scale: 1.0,
-                        }),
-                        ref other => match answer(other) {
-                            Some(body) => body,
-                            None => continue,
-                        },
-                    };
-                    let m = encode(&Frame { seq: req.seq, body }, &mut wire).expect("fits");
-                    let _ = master.write_all(&wire[..m]).await;
-                }
+    on_pty(move |mut master, flag| async move {
+        let mut acc = Accumulator::new();
+        let mut input = [0u8; 256];
+        let mut wire = [0u8; MAX_WIRE_FRAME];
+        let mut info_name = [0u8; 16];
+        info_name[..name.len()].copy_from_slice(name.as_bytes());
+        while !flag.load(Ordering::Relaxed) {
+            let n = read_some(&mut master, &mut input, Duration::from_millis(5)).await;
+            for &b in &input[..n] {
+                let Fed::Frame(f) = acc.feed(b) else {
+                    continue;
+                };
+                let Ok(req) = decode::<Request<'_>>(f) else {
+                    continue;
+                };
+                let body = match req.body {
+                    Request::Hello => Response::Hello(DeviceInfo {
+                        protocol_version: version,
+                        name: info_name,
+                        firmware_version: [0, 1, 0],
+                        capabilities: capability::HOLD
+                            | capability::STREAM
+                            | capability::MEASURES_VOLTAGE,
+                        limits: Limits::default(),
+                        ceilings: Limits::default(),
+                        max_stream_wall_hz: 250.0,
+                        time_scale: 1.0,
+                    }),
+                    ref other => match answer(other) {
+                        Some(body) => body,
+                        None => continue,
+                    },
+                };
+                let m = encode(&Frame { seq: req.seq, body }, &mut wire).expect("fits");
+                let _ = master.write_all(&wire[..m]).await;
             }
-        });
-    });
-    (rx.recv().expect("path"), stop, handle)
+        }
+    })
 }
 
 #[test]

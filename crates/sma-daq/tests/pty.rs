@@ -11,33 +11,23 @@ use sma_model::ModelConfig;
 use sma_model::SensorNoise;
 use tokio_serial::SerialPort;
 
+mod on_pty;
+use on_pty::on_pty;
+
 /// Starts a virtual device on a new pty; returns the path and a stop flag.
 fn start_device(time_scale: f64) -> (String, Arc<AtomicBool>, std::thread::JoinHandle<()>) {
-    let (tx, rx) = std::sync::mpsc::channel();
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    let handle = std::thread::spawn(move || {
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .expect("runtime");
-        rt.block_on(async move {
-            let (mut master, slave) = tokio_serial::SerialStream::pair().expect("pty");
-            tx.send(slave.name().expect("pty name")).expect("send");
-            drop(slave);
-            let mut device = virtual_device(
-                &ModelConfig::default(),
-                time_scale,
-                SensorNoise::default(),
-                1,
-            )
-            .expect("device");
-            serve(&mut master, &mut device, || flag.load(Ordering::Relaxed))
-                .await
-                .expect("serves");
-        });
-    });
-    (rx.recv().expect("path"), stop, handle)
+    on_pty(move |mut master, flag| async move {
+        let mut device = virtual_device(
+            &ModelConfig::default(),
+            time_scale,
+            SensorNoise::default(),
+            1,
+        )
+        .expect("device");
+        serve(&mut master, &mut device, || flag.load(Ordering::Relaxed))
+            .await
+            .expect("serves");
+    })
 }
 
 fn runtime() -> tokio::runtime::Runtime {

@@ -15,8 +15,10 @@ use sma_daq::protocol::{
 use sma_daq::virtual_device::virtual_device;
 use sma_model::ModelConfig;
 use sma_model::SensorNoise;
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio_serial::SerialPort;
+use tokio::io::AsyncWriteExt;
+
+mod on_pty;
+use on_pty::{on_pty, read_some};
 
 /// What the fake device does wrong, once.
 #[derive(Debug, Clone, Copy)]
@@ -45,102 +47,79 @@ fn kind(r: &Request<'_>) -> &'static str {
 
 /// A virtual device with `fault` on a new pty; its path, a stop flag, the thread.
 fn start(time_scale: f64, fault: Fault) -> (String, Arc<AtomicBool>, std::thread::JoinHandle<()>) {
-    let (tx, rx) = std::sync::mpsc::channel();
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    let handle = std::thread::spawn(move || {
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .expect("runtime");
-        rt.block_on(async move {
-            let (mut master, slave) = tokio_serial::SerialStream::pair().expect("pty");
-            tx.send(slave.name().expect("pty name")).expect("send");
-            drop(slave);
-            let mut device = virtual_device(
-                &ModelConfig::default(),
-                time_scale,
-                SensorNoise::default(),
-                1,
-            )
-            .expect("device");
-            let mut frame: Vec<u8> = Vec::new();
-            let mut kinds = std::collections::HashMap::new();
-            let (mut holds, mut done) = (0usize, false);
-            let mut input = [0u8; 1024];
-            let mut wire = [0u8; MAX_WIRE_FRAME];
-            while !flag.load(Ordering::Relaxed) {
-                let mut out: Vec<Frame<Response>> = Vec::new();
-                let n =
-                    match tokio::time::timeout(Duration::from_millis(1), master.read(&mut input))
-                        .await
-                    {
-                        Ok(Ok(n)) => n,
-                        Ok(Err(_)) => {
-                            tokio::time::sleep(Duration::from_millis(2)).await;
-                            0
-                        }
-                        Err(_) => 0,
-                    };
-                for &b in &input[..n] {
-                    frame.push(b);
-                    if b != 0 {
-                        continue;
-                    }
-                    // A whole frame: look at it, then feed it (or not).
-                    let mut copy = frame.clone();
-                    let mut feed = true;
-                    if let Ok(req) = decode::<Request<'_>>(&mut copy[..]) {
-                        let k = kind(&req.body);
-                        kinds.insert(req.seq, k);
-                        if k == "Hold" {
-                            holds += 1;
-                            match fault {
-                                Fault::DropHoldRequest(i) if i == holds && !done => {
-                                    done = true;
-                                    feed = false;
-                                }
-                                Fault::StallOnHold(i, d) if i == holds && !done => {
-                                    done = true;
-                                    tokio::time::sleep(d).await;
-                                }
-                                _ => {}
-                            }
-                        }
-                    }
-                    if feed {
-                        for &x in &frame {
-                            if let Some(reply) = device.feed(x) {
-                                out.push(reply);
-                            }
-                        }
-                    }
-                    frame.clear();
+    on_pty(move |mut master, flag| async move {
+        let mut device = virtual_device(
+            &ModelConfig::default(),
+            time_scale,
+            SensorNoise::default(),
+            1,
+        )
+        .expect("device");
+        let mut frame: Vec<u8> = Vec::new();
+        let mut kinds = std::collections::HashMap::new();
+        let (mut holds, mut done) = (0usize, false);
+        let mut input = [0u8; 1024];
+        let mut wire = [0u8; MAX_WIRE_FRAME];
+        while !flag.load(Ordering::Relaxed) {
+            let mut out: Vec<Frame<Response>> = Vec::new();
+            let n = read_some(&mut master, &mut input, Duration::from_millis(1)).await;
+            for &b in &input[..n] {
+                frame.push(b);
+                if b != 0 {
+                    continue;
                 }
-                device.poll(&mut |f| out.push(f));
-                let mut bytes = Vec::new();
-                for f in out {
-                    let k = kinds.get(&f.seq).copied().unwrap_or("other");
-                    let drop_it = match fault {
-                        Fault::DropHoldReply(i) => k == "Hold" && i == holds && !done,
-                        Fault::DropCommitReply => k == "TableCommit" && !done,
-                        _ => false,
-                    };
-                    if drop_it && !matches!(f.body, Response::Stream(_)) {
-                        done = true;
-                        continue;
-                    }
-                    if let Ok(n) = encode(&f, &mut wire) {
-                        bytes.extend_from_slice(&wire[..n]);
+                // A whole frame: look at it, then feed it (or not).
+                let mut copy = frame.clone();
+                let mut feed = true;
+                if let Ok(req) = decode::<Request<'_>>(&mut copy[..]) {
+                    let k = kind(&req.body);
+                    kinds.insert(req.seq, k);
+                    if k == "Hold" {
+                        holds += 1;
+                        match fault {
+                            Fault::DropHoldRequest(i) if i == holds && !done => {
+                                done = true;
+                                feed = false;
+                            }
+                            Fault::StallOnHold(i, d) if i == holds && !done => {
+                                done = true;
+                                tokio::time::sleep(d).await;
+                            }
+                            _ => {}
+                        }
                     }
                 }
-                if !bytes.is_empty() {
-                    let _ = master.write_all(&bytes).await;
+                if feed {
+                    for &x in &frame {
+                        if let Some(reply) = device.feed(x) {
+                            out.push(reply);
+                        }
+                    }
+                }
+                frame.clear();
+            }
+            device.poll(&mut |f| out.push(f));
+            let mut bytes = Vec::new();
+            for f in out {
+                let k = kinds.get(&f.seq).copied().unwrap_or("other");
+                let drop_it = match fault {
+                    Fault::DropHoldReply(i) => k == "Hold" && i == holds && !done,
+                    Fault::DropCommitReply => k == "TableCommit" && !done,
+                    _ => false,
+                };
+                if drop_it && !matches!(f.body, Response::Stream(_)) {
+                    done = true;
+                    continue;
+                }
+                if let Ok(n) = encode(&f, &mut wire) {
+                    bytes.extend_from_slice(&wire[..n]);
                 }
             }
-        });
-    });
-    (rx.recv().expect("path"), stop, handle)
+            if !bytes.is_empty() {
+                let _ = master.write_all(&bytes).await;
+            }
+        }
+    })
 }
 
 fn runtime() -> tokio::runtime::Runtime {
