@@ -3,7 +3,7 @@
 
 use std::time::{Duration, Instant};
 
-use sma_model::{Hysteresis, ModelConfig, TanhHysteresis};
+use sma_model::{ModelConfig, TanhHysteresis};
 use sma_model::{Rng, SensorNoise};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
@@ -24,7 +24,7 @@ pub type VirtualDevice = Device<VirtualBoard, PolicyStore<RamFlash<Vec<u8>>>>;
 /// [`MEASURES_VOLTAGE`](capability::MEASURES_VOLTAGE) and
 /// [`MEASURES_CURRENT`](capability::MEASURES_CURRENT).
 pub struct VirtualBoard {
-    rig: SimRig<Box<dyn Hysteresis + Send>>,
+    rig: SimRig<Box<dyn sma_model::DynHysteresis>>,
     ceilings: Ceilings,
     origin: Instant,
     time_scale: f64,
@@ -49,7 +49,7 @@ impl VirtualBoard {
     /// hysteresis (a [`RigPreset`](sma_model::RigPreset)'s, say).
     pub fn with_hysteresis(
         config: &ModelConfig,
-        hysteresis: Box<dyn Hysteresis + Send>,
+        hysteresis: Box<dyn sma_model::DynHysteresis>,
         time_scale: f64,
         noise: SensorNoise,
         seed: u64,

@@ -363,7 +363,7 @@ impl ModelConfig {
     pub fn learner_hysteresis(
         &self,
         temperature_c: f64,
-    ) -> Result<std::boxed::Box<dyn crate::Hysteresis + Send>, ParamError> {
+    ) -> Result<std::boxed::Box<dyn crate::DynHysteresis>, ParamError> {
         Ok(std::boxed::Box::new(
             self.learner_hysteresis_value(temperature_c)?,
         ))

@@ -73,6 +73,29 @@ forward!(&mut H);
 #[cfg(feature = "std")]
 forward!(std::boxed::Box<H>);
 
+/// A hysteresis model behind a pointer that can be copied: what a wire of
+/// a model chosen at run time holds (`Box<dyn DynHysteresis>`), so that a
+/// simulation can try a move on a copy of itself.
+#[cfg(feature = "std")]
+pub trait DynHysteresis: Hysteresis + Send {
+    /// A boxed copy.
+    fn clone_box(&self) -> std::boxed::Box<dyn DynHysteresis>;
+}
+
+#[cfg(feature = "std")]
+impl<T: Hysteresis + Clone + Send + 'static> DynHysteresis for T {
+    fn clone_box(&self) -> std::boxed::Box<dyn DynHysteresis> {
+        std::boxed::Box::new(self.clone())
+    }
+}
+
+#[cfg(feature = "std")]
+impl Clone for std::boxed::Box<dyn DynHysteresis> {
+    fn clone(&self) -> Self {
+        (**self).clone_box()
+    }
+}
+
 /// The temperature in `[lo_c, hi_c]` at which the non-decreasing
 /// `strain_at` reaches `strain`, by bisection (48 halvings: well below a
 /// micro-kelvin over any rig's range). An end of the interval if `strain` is

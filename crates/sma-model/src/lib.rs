@@ -30,6 +30,8 @@ pub use density::{DENSITY_CELLS, DENSITY_VALUES, DensityParams};
 pub use error::ParamError;
 #[cfg(feature = "fit")]
 pub use fit_density::fit_density;
+#[cfg(feature = "std")]
+pub use hysteresis::DynHysteresis;
 pub use hysteresis::{Hysteresis, major_branch_temperature, temperature_for_strain};
 pub use memory::{Direction, ReversalMemory};
 pub use noise::SensorNoise;

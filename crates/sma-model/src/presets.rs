@@ -20,7 +20,6 @@
 
 use crate::config::ModelConfig;
 use crate::error::ParamError;
-use crate::hysteresis::Hysteresis;
 use crate::noise::SensorNoise;
 use crate::physics::PhysicsParams;
 use crate::preisach::{Preisach, PreisachPlane};
@@ -190,7 +189,7 @@ impl RigPreset {
     pub fn hysteresis(
         self,
         temperature_c: f64,
-    ) -> Result<std::boxed::Box<dyn Hysteresis + Send>, ParamError> {
+    ) -> Result<std::boxed::Box<dyn crate::DynHysteresis>, ParamError> {
         let c = self.config();
         match self.density() {
             None => Ok(std::boxed::Box::new(TanhHysteresis::<16>::new(

@@ -9,6 +9,7 @@
 pub mod image;
 pub mod layout;
 pub mod lookup;
+pub mod pulse;
 
 #[cfg(feature = "std")]
 pub mod export;
@@ -20,6 +21,7 @@ pub use layout::Invalid;
 pub use lookup::{Approach, CycleGuard, History, PolicyInput, PolicyRef, nearest};
 #[cfg(feature = "std")]
 pub use policy::{Metadata, Policy, PolicyError};
+pub use pulse::{Fast, Move};
 
 /// Which measured quantity is the second state dimension.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]

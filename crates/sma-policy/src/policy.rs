@@ -72,6 +72,13 @@ pub struct Metadata {
     /// default range is meant).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub goal_range: Option<[f64; 2]>,
+    /// Fast moves ([`crate::pulse`]): each action forces the wire to the
+    /// chosen voltage's steady state and holds it for the dwell. Absent for
+    /// a policy of plain holds of [`hold_s`](Metadata#structfield.hold_s)
+    /// each (the thesis' 15 s actions, `sma learn --hold 15`, and every
+    /// file of an older `sma`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fast: Option<crate::pulse::Fast>,
 }
 
 impl Metadata {

@@ -90,6 +90,26 @@ pub trait Plant {
     /// its end. Counts as one plant action.
     fn apply(&mut self, voltage_v: f64) -> Result<Observation, Self::Error>;
 
+    /// Applies `mv` as one plant action (counted as [`apply`](Self::apply)
+    /// counts): its forcing, then its hold ([`sma_policy::pulse`]). With
+    /// `samples`, each measurement along the way is passed to it, as often
+    /// as the plant measures (every [`SAMPLE_S`] on the simulated wire, at
+    /// the stream rate over a DAQ link), the last one at the move's end;
+    /// what it returns is that last one.
+    fn apply_move(
+        &mut self,
+        mv: &Move,
+        samples: Option<&mut dyn FnMut(&Observation)>,
+    ) -> Result<Observation, Self::Error>;
+
+    /// The least time from the plant's present state to `goal ± tolerance`
+    /// (fractions) under the supply limit, s, where the plant knows its
+    /// wire exactly (a simulation): see [`SimulatedPlant::least_time_s`].
+    /// `None` for a rig, or where the goal cannot be reached.
+    fn least_time_s(&self, _goal: f64, _tolerance: f64) -> Option<f64> {
+        None
+    }
+
     /// Brings the wire to `strain` through `branch`'s history: heating from
     /// full martensite, or cooling from full austenite. Not counted as
     /// learning actions; see [`reset_actions`](Self::reset_actions).
@@ -134,6 +154,10 @@ pub trait Plant {
 }
 
 pub use sma_model::SensorNoise;
+pub use sma_policy::pulse::Move;
+
+/// How often the simulated wire is measured along a sampled move, s.
+pub const SAMPLE_S: f64 = 0.01;
 
 /// The built-in simulated rig: a [`Wire`] under a supply, with optional
 /// sensor noise.
@@ -244,6 +268,10 @@ impl<H: Hysteresis> SimulatedPlant<H> {
 
     fn measure(&mut self) -> Observation {
         let s = self.wire.state();
+        self.measure_state(&s)
+    }
+
+    fn measure_state(&mut self, s: &sma_model::WireState) -> Observation {
         let strain = s.strain + self.noise.strain(&mut self.rng);
         let temperature_c = s.temperature_c + self.noise.temperature_c(&mut self.rng);
         Observation {
@@ -258,11 +286,65 @@ impl<H: Hysteresis> SimulatedPlant<H> {
         }
     }
 
-    fn hold(&mut self, voltage_v: f64) -> Result<(), SimError> {
-        if !(voltage_v.is_finite() && (0.0..=self.config.supply.max_voltage_v).contains(&voltage_v))
-        {
-            return Err(SimError::Voltage(voltage_v));
+    fn check_voltage(&self, voltage_v: f64) -> Result<(), SimError> {
+        if voltage_v.is_finite() && (0.0..=self.config.supply.max_voltage_v).contains(&voltage_v) {
+            Ok(())
+        } else {
+            Err(SimError::Voltage(voltage_v))
         }
+    }
+
+    /// The least time from the wire's present (true) state to `goal ±
+    /// tolerance` (fractions), s: the time-optimal bang-bang with perfect
+    /// knowledge of the wire. Strain rises with temperature on every
+    /// branch, so the fastest way into the band is the supply limit
+    /// (below it) or 0 V (above it) until the strain first enters the
+    /// band; the wire is then held there by the voltage whose steady state
+    /// is its temperature. Integrated in steps of 1 ms, the entry located
+    /// to 10 µs by bisection. `None` if the band is not entered within
+    /// 60 s (a goal the supply cannot reach from here).
+    pub fn least_time_s(&self, goal: f64, tolerance: f64) -> Option<f64>
+    where
+        H: Clone,
+    {
+        let start = self.wire.state();
+        let inside = |strain: f64| (strain - goal).abs() <= tolerance;
+        if inside(start.strain) {
+            return Some(0.0);
+        }
+        let v = if start.strain < goal {
+            self.config.supply.max_voltage_v
+        } else {
+            0.0
+        };
+        const STEP_S: f64 = 1e-3;
+        let mut wire = self.wire.clone();
+        let mut t = 0.0;
+        while t < 60.0 {
+            let before = wire.clone();
+            let st = wire.hold(v, STEP_S).ok()?;
+            if inside(st.strain) {
+                // Bisect the entry inside this step, from the state before it.
+                let (mut lo, mut hi) = (0.0, STEP_S);
+                while hi - lo > 1e-5 {
+                    let mid = 0.5 * (lo + hi);
+                    let mut w = before.clone();
+                    let s = w.hold(v, mid).ok()?;
+                    if inside(s.strain) {
+                        hi = mid;
+                    } else {
+                        lo = mid;
+                    }
+                }
+                return Some(t + hi);
+            }
+            t += STEP_S;
+        }
+        None
+    }
+
+    fn hold(&mut self, voltage_v: f64) -> Result<(), SimError> {
+        self.check_voltage(voltage_v)?;
         self.wire
             .hold(voltage_v, self.hold_s)
             .map_err(SimError::Param)?;
@@ -270,7 +352,7 @@ impl<H: Hysteresis> SimulatedPlant<H> {
     }
 }
 
-impl<H: Hysteresis> Plant for SimulatedPlant<H> {
+impl<H: Hysteresis + Clone> Plant for SimulatedPlant<H> {
     type Error = SimError;
 
     fn observe(&mut self) -> Result<Observation, SimError> {
@@ -281,6 +363,48 @@ impl<H: Hysteresis> Plant for SimulatedPlant<H> {
         self.hold(voltage_v)?;
         self.actions += 1;
         Ok(self.measure())
+    }
+
+    fn apply_move(
+        &mut self,
+        mv: &Move,
+        mut samples: Option<&mut dyn FnMut(&Observation)>,
+    ) -> Result<Observation, SimError> {
+        for (v, d) in mv.segments() {
+            self.check_voltage(v)?;
+            if !(d.is_finite() && d >= 0.0) {
+                return Err(SimError::Param(ParamError::new(
+                    "duration_s",
+                    d,
+                    "must be finite and non-negative",
+                )));
+            }
+            if d == 0.0 {
+                continue;
+            }
+            match samples.as_mut() {
+                None => {
+                    self.wire.hold(v, d).map_err(SimError::Param)?;
+                }
+                Some(f) => {
+                    let states: Vec<_> = self
+                        .wire
+                        .hold_sampled(v, d, SAMPLE_S)
+                        .map_err(SimError::Param)?
+                        .collect();
+                    for st in states {
+                        let o = self.measure_state(&st);
+                        f(&o);
+                    }
+                }
+            }
+        }
+        self.actions += 1;
+        Ok(self.measure())
+    }
+
+    fn least_time_s(&self, goal: f64, tolerance: f64) -> Option<f64> {
+        SimulatedPlant::least_time_s(self, goal, tolerance)
     }
 
     fn reach(&mut self, branch: Branch, strain: f64) -> Result<Observation, SimError> {

@@ -401,6 +401,7 @@ mod tests {
             hold_s: 15.0,
             model: cfg,
             goal_range: Some([0.001, 0.032]),
+            fast: None,
         };
         (table, meta)
     }

@@ -40,6 +40,7 @@ fn metadata(cfg: &LearnConfig) -> Metadata {
         hold_s: 15.0,
         model: ModelConfig::default(),
         goal_range: None,
+        fast: cfg.fast,
     }
 }
 

@@ -6,7 +6,7 @@ use std::time::Duration;
 use sma_daq::driver::{self, Daq, DaqError, calibration};
 use sma_daq::protocol::{DeviceInfo, Request, Sample, capability};
 use sma_model::{ModelConfig, TanhParams, ThermalModel};
-use sma_rl::plant::{Branch, Observation, Plant};
+use sma_rl::plant::{Branch, Move, Observation, Plant};
 
 /// The plant over a DAQ connection: what `sma learn --port` drives.
 pub struct DaqPlant {
@@ -136,6 +136,31 @@ impl Plant for DaqPlant {
         let obs = self.hold(voltage_v.clamp(0.0, self.max_voltage_v), self.hold_s)?;
         self.actions += 1;
         Ok(obs)
+    }
+
+    /// The move's segments as holds one after the other; each hold's end
+    /// sample is passed to `samples`.
+    fn apply_move(
+        &mut self,
+        mv: &Move,
+        mut samples: Option<&mut dyn FnMut(&Observation)>,
+    ) -> Result<Observation, DaqError> {
+        let mut last = None;
+        for (v, d) in mv.segments() {
+            if d <= 0.0 {
+                continue;
+            }
+            let obs = self.hold(v.clamp(0.0, self.max_voltage_v), d)?;
+            if let Some(f) = samples.as_mut() {
+                f(&obs);
+            }
+            last = Some(obs);
+        }
+        self.actions += 1;
+        match last {
+            Some(o) => Ok(o),
+            None => self.observe(),
+        }
     }
 
     /// Saturates (0 V or the supply limit for two action periods), then

@@ -41,6 +41,8 @@ pub enum Param {
     Knn,
     /// Duration of one action, s.
     Hold,
+    /// The dwell of a fast move, s.
+    Dwell,
     /// Evaluation cases.
     Cases,
     /// A policy or checkpoint to start from.
@@ -64,6 +66,7 @@ impl Param {
             Param::Schedule => "--schedule",
             Param::Knn => "--knn",
             Param::Hold => "--hold",
+            Param::Dwell => "--dwell",
             Param::Cases => "--cases",
             Param::Init => "--init",
             Param::Resume => "--resume",
@@ -84,6 +87,7 @@ impl Param {
             Param::Schedule => "schedule",
             Param::Knn => "knn",
             Param::Hold => "hold_s",
+            Param::Dwell => "dwell_s",
             Param::Cases => "cases",
             Param::Init => "init",
             Param::Resume => "resume",
@@ -293,8 +297,16 @@ pub struct LearnOptions {
     pub start: Start,
     /// Neighbours averaged along strain when exporting the table.
     pub knn: usize,
-    /// Duration of one action, s.
+    /// Duration of one plain action, s (the thesis' 15 s): every action
+    /// without `fast`, and a saturating hold's limit with it.
     pub hold_s: f64,
+    /// Fast moves ([`sma_rl::pulse`]): each action forces the wire to the
+    /// chosen voltage's steady state, then holds it for `dwell_s`. The
+    /// default; `false` for the thesis' plain holds (`sma learn --hold S`).
+    pub fast: bool,
+    /// The dwell of a fast move, s; `None`: 0.55 of the wire's thermal time
+    /// constant ([`sma_rl::pulse::Fast::for_tau`]).
+    pub dwell_s: Option<f64>,
 }
 
 impl LearnOptions {
@@ -316,7 +328,21 @@ impl LearnOptions {
             start: run.start,
             knn: 1,
             hold_s: 15.0,
+            fast: true,
+            dwell_s: None,
         }
+    }
+
+    /// The fast moves' parameters on the wire of `cfg` (its thermal time
+    /// constant), `None` for plain holds.
+    pub fn fast_moves(&self, cfg: &ModelConfig) -> Option<sma_rl::pulse::Fast> {
+        self.fast.then(|| {
+            let mut f = sma_rl::pulse::Fast::for_tau(cfg.wire.thermal().time_constant_s());
+            if let Some(d) = self.dwell_s {
+                f.dwell_s = d;
+            }
+            f
+        })
     }
 
     /// The learner's configuration, every value checked.
@@ -346,6 +372,25 @@ impl LearnOptions {
             return Err(SetupError::range(Param::Knn, 0, "must be at least 1"));
         }
         hold(self.hold_s)?;
+        if let Some(d) = self.dwell_s {
+            if !(d.is_finite() && d > 0.0 && d <= self.hold_s) {
+                return Err(SetupError::range(
+                    Param::Dwell,
+                    d,
+                    format!(
+                        "must be a positive number of seconds, at most the action period ({} s)",
+                        self.hold_s
+                    ),
+                ));
+            }
+            if !self.fast {
+                return Err(SetupError::range(
+                    Param::Dwell,
+                    d,
+                    "is the dwell of a fast move; plain holds (--hold) have none",
+                ));
+            }
+        }
         let goals = self
             .goals_pct
             .as_deref()
@@ -364,6 +409,7 @@ impl LearnOptions {
             start: self.start,
             knn: self.knn,
             done: 0,
+            fast: None,
         })
     }
 }
@@ -392,7 +438,8 @@ impl Learning {
         options: LearnOptions,
         reachable: Option<(f64, f64)>,
     ) -> Result<Self, SetupError> {
-        let run = options.config()?;
+        let mut run = options.config()?;
+        run.fast = options.fast_moves(cfg);
         let goal_range = GoalRange::new(GOAL_RANGE, reachable)?;
         let disc = goal_range.grids(
             options.space,
@@ -552,6 +599,7 @@ impl Learning {
             hold_s: self.options.hold_s,
             model: *cfg,
             goal_range: Some([self.goal_range.range.0, self.goal_range.range.1]),
+            fast: self.run.fast,
         }
     }
 

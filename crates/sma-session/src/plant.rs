@@ -9,7 +9,7 @@ use std::time::Duration;
 use sma_daq::driver::{Daq, DaqError, Session, Started, calibration};
 use sma_daq::protocol::{DeviceInfo, Limits};
 use sma_model::{Hysteresis, ModelConfig, ParamError, RigPreset, SensorNoise, TanhHysteresis};
-use sma_rl::plant::{Branch, Observation, Plant, SimError, SimulatedPlant};
+use sma_rl::plant::{Branch, Move, Observation, Plant, SimError, SimulatedPlant};
 
 use crate::DaqPlant;
 
@@ -204,7 +204,7 @@ pub trait SessionPlant: Plant + Send {
     fn rest(&mut self) {}
 }
 
-impl<H: Hysteresis + Send> SessionPlant for SimulatedPlant<H> {
+impl<H: Hysteresis + Clone + Send> SessionPlant for SimulatedPlant<H> {
     fn hold_for(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, SimError> {
         SimulatedPlant::hold_for(self, voltage_v, duration_s)
     }
@@ -226,6 +226,12 @@ impl SessionPlant for DaqPlant {
 trait ErasedPlant: Send {
     fn observe(&mut self) -> Result<Observation, PlantError>;
     fn apply(&mut self, voltage_v: f64) -> Result<Observation, PlantError>;
+    fn apply_move(
+        &mut self,
+        mv: &Move,
+        samples: Option<&mut dyn FnMut(&Observation)>,
+    ) -> Result<Observation, PlantError>;
+    fn least_time_s(&self, goal: f64, tolerance: f64) -> Option<f64>;
     fn reach(&mut self, branch: Branch, strain: f64) -> Result<Observation, PlantError>;
     fn hold_for(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, PlantError>;
     fn constants(&self) -> Constants;
@@ -254,6 +260,16 @@ where
     }
     fn apply(&mut self, voltage_v: f64) -> Result<Observation, PlantError> {
         Ok(Plant::apply(self, voltage_v)?)
+    }
+    fn apply_move(
+        &mut self,
+        mv: &Move,
+        samples: Option<&mut dyn FnMut(&Observation)>,
+    ) -> Result<Observation, PlantError> {
+        Ok(Plant::apply_move(self, mv, samples)?)
+    }
+    fn least_time_s(&self, goal: f64, tolerance: f64) -> Option<f64> {
+        Plant::least_time_s(self, goal, tolerance)
     }
     fn reach(&mut self, branch: Branch, strain: f64) -> Result<Observation, PlantError> {
         Ok(Plant::reach(self, branch, strain)?)
@@ -410,6 +426,16 @@ impl Plant for AnyPlant {
     }
     fn apply(&mut self, voltage_v: f64) -> Result<Observation, PlantError> {
         self.inner.apply(voltage_v)
+    }
+    fn apply_move(
+        &mut self,
+        mv: &Move,
+        samples: Option<&mut dyn FnMut(&Observation)>,
+    ) -> Result<Observation, PlantError> {
+        self.inner.apply_move(mv, samples)
+    }
+    fn least_time_s(&self, goal: f64, tolerance: f64) -> Option<f64> {
+        self.inner.least_time_s(goal, tolerance)
     }
     fn reach(&mut self, branch: Branch, strain: f64) -> Result<Observation, PlantError> {
         self.inner.reach(branch, strain)

@@ -90,9 +90,16 @@ pub struct LearnArgs {
     /// Neighbours along strain averaged when exporting the table (1 = 1-NN).
     #[arg(long, default_value_t = 1, value_name = "K")]
     knn: usize,
-    /// Duration of each action, s (thesis: 15).
-    #[arg(long, default_value_t = 15.0, value_name = "S")]
-    hold: f64,
+    /// Plain actions: hold each voltage S seconds, as the thesis (15).
+    /// Without it, each action is a fast move: the supply limit (or 0 V)
+    /// until the wire is at the chosen voltage's steady state, then that
+    /// voltage for --dwell (docs/learning.md, "Fast moves").
+    #[arg(long, value_name = "S")]
+    hold: Option<f64>,
+    /// The hold after a fast move's forcing, s [default: 0.55 × the wire's
+    /// thermal time constant, 0.50 s for the default wire].
+    #[arg(long, value_name = "S", conflicts_with = "hold")]
+    dwell: Option<f64>,
     #[command(flatten)]
     noise: NoiseArgs,
     /// Held-out evaluation cases after learning (0: none) [default: 500 simulated, 20 on a device].
@@ -104,6 +111,17 @@ pub struct LearnArgs {
     #[arg(long)]
     quiet: bool,
 }
+
+impl LearnArgs {
+    /// The plain action period: `--hold`, else the thesis' 15 s (a fast
+    /// policy's saturating holds and the resets of a rig).
+    pub fn hold_s(&self) -> f64 {
+        self.hold.unwrap_or(DEFAULT_HOLD_S)
+    }
+}
+
+/// The thesis' action period, s.
+pub const DEFAULT_HOLD_S: f64 = 15.0;
 
 /// `--space`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -176,7 +194,14 @@ fn run_params(args: &LearnArgs, episodes: u64) -> std::collections::BTreeMap<Str
     [
         ("--episodes", episodes.to_string()),
         ("--seed", args.seed.to_string()),
-        ("--hold", args.hold.to_string()),
+        (
+            "--hold",
+            args.hold.map_or("fast".to_string(), |h| h.to_string()),
+        ),
+        (
+            "--dwell",
+            args.dwell.map_or("default".to_string(), |d| d.to_string()),
+        ),
         ("--goals", goals),
         ("--tolerance", args.tolerance.to_string()),
         ("--max-actions", args.max_actions.to_string()),
@@ -234,7 +259,9 @@ impl LearnArgs {
                 StartArg::Continue => Start::Continue,
             },
             knn: self.knn,
-            hold_s: self.hold,
+            hold_s: self.hold_s(),
+            fast: self.hold.is_none(),
+            dwell_s: self.dwell,
         })
     }
 }
@@ -259,7 +286,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     let episodes = options.episodes;
     // The goals this wire reaches on both branches: the default range
     // narrowed to them, a --goals list checked against them.
-    let reach = reachable(cfg, &args.port, args.hold, noise, args.seed)?;
+    let reach = reachable(cfg, &args.port, args.hold_s(), noise, args.seed)?;
     let mut learning = Learning::new(cfg, options, reach)?;
     // Every output is checked before the first episode: an unwritable or
     // clashing path fails now, not after hours of learning.
@@ -301,7 +328,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         (None, Some(path)) => learning.warm_start(path)?,
         (None, None) => {}
     }
-    let mut plant = super::plant::open(cfg, &args.port, args.hold, noise, args.seed)?;
+    let mut plant = super::plant::open(cfg, &args.port, args.hold_s(), noise, args.seed)?;
     let learned_on = super::plant::describe(cfg, &args.port);
     let log = args
         .log
@@ -429,7 +456,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     let eval_plant: &mut AnyPlant = if plant.is_device() {
         &mut plant
     } else {
-        fresh = AnyPlant::model(cfg, args.hold, noise, args.seed.wrapping_add(1))
+        fresh = AnyPlant::model(cfg, args.hold_s(), noise, args.seed.wrapping_add(1))
             .map_err(super::plant::open_error)?;
         &mut fresh
     };

@@ -106,6 +106,37 @@ pub enum BranchArg {
     Both,
 }
 
+/// The one-line summary, time to goal first.
+pub fn summary_line(
+    report: &sma_rl::eval::Report,
+    tol_pct: f64,
+    mean_abs_err: f64,
+    of: &str,
+    failed: &str,
+) -> String {
+    let secs = |x: Option<f64>| x.map_or("–".to_string(), |s| format!("{s:.2} s"));
+    let ratio = report
+        .mean_settle_ratio
+        .map_or(String::new(), |r| format!(", {r:.2} × the least time"));
+    format!(
+        "{}: settles in {} mean (p95 {}, max {}{ratio}); {:.1} % of {} cases{of} within ±{} % strain{failed}; \
+         mean {:.2} actions (max {}), mean |error| {:.4} %, peak {:.1} °C, mean energy {:.1} J, mean case {:.1} s",
+        report.controller,
+        secs(report.mean_settle_s),
+        secs(report.p95_settle_s),
+        secs(report.max_settle_s),
+        report.success_rate * 100.0,
+        report.cases.len(),
+        tol_pct,
+        report.mean_actions,
+        report.max_actions,
+        mean_abs_err,
+        report.max_peak_temperature_c,
+        report.mean_energy_j,
+        report.mean_duration_s,
+    )
+}
+
 /// Runs `sma test`.
 pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
     crate::atomic::check_flags(&[
@@ -256,15 +287,8 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
         String::new()
     };
     crate::outln!(
-        "{}: {:.1} % of {} cases{of} within ±{} % strain{failed}; mean {:.2} actions (max {}), mean |error| {:.4} %, mean energy {:.1} J",
-        report.controller,
-        report.success_rate * 100.0,
-        report.cases.len(),
-        tol_pct,
-        report.mean_actions,
-        report.max_actions,
-        mean_abs_err,
-        report.mean_energy_j
+        "{}",
+        summary_line(&report, tol_pct, mean_abs_err, &of, &failed)
     )?;
     if !args.trace {
         report.cases.iter_mut().for_each(|c| c.trace.clear());

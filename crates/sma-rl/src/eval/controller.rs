@@ -7,11 +7,55 @@ use crate::plant::{Branch, Observation};
 use crate::policy::Policy;
 use crate::space::Discretisation;
 use crate::twin::Twin;
+use sma_policy::pulse::{self, Fast, Move};
+
+/// How a controller's voltage becomes an action on the plant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Actuation {
+    /// A plain hold of the plant's action period (the thesis' 15 s).
+    Plain,
+    /// A plain hold of this long, s (a controller with its own period).
+    Every(f64),
+    /// A fast move ([`sma_policy::pulse`]): forcing to the voltage's steady
+    /// state, then the dwell.
+    Fast(Fast),
+}
+
+impl Actuation {
+    /// The move that applies `voltage_v` from thermal state `thermal_v`
+    /// (V), with forcing up to `max_v`, on a plant whose action period is
+    /// `plant_hold_s`.
+    pub fn plan(&self, thermal_v: f64, voltage_v: f64, max_v: f64, plant_hold_s: f64) -> Move {
+        match *self {
+            Actuation::Plain => Move::hold(voltage_v, plant_hold_s),
+            Actuation::Every(d) => Move::hold(voltage_v, d),
+            Actuation::Fast(f) => f.plan(thermal_v, voltage_v, max_v),
+        }
+    }
+
+    /// The thermal state after `mv` from `thermal_v`, V: followed through
+    /// the move with the fast moves' time constant; for plain holds, the
+    /// voltage held (their steady state, which a plain hold is taken to
+    /// reach).
+    pub fn relax(&self, thermal_v: f64, mv: &Move) -> f64 {
+        match *self {
+            Actuation::Fast(f) => mv
+                .segments()
+                .fold(thermal_v, |p, (v, d)| pulse::relax(p, v, d, f.tau_s)),
+            _ => mv.hold_v,
+        }
+    }
+}
 
 /// Something that picks the voltage of the next action.
 pub trait Controller {
     /// A short name for reports.
     fn name(&self) -> &'static str;
+    /// How its voltages are applied (default: plain holds of the plant's
+    /// action period).
+    fn actuation(&self) -> Actuation {
+        Actuation::Plain
+    }
     /// Called once at the start of each case, with its goal tolerance
     /// (fraction), before [`begin`](Self::begin).
     fn set_tolerance(&mut self, _tolerance: f64) {}
@@ -92,6 +136,13 @@ impl<'p> PolicyController<'p> {
 }
 
 impl Controller for PolicyController<'_> {
+    fn actuation(&self) -> Actuation {
+        self.policy
+            .metadata
+            .fast
+            .map_or(Actuation::Plain, Actuation::Fast)
+    }
+
     fn name(&self) -> &'static str {
         if self.twin.is_some() {
             "policy"

@@ -3,7 +3,7 @@
 
 mod controller;
 
-pub use controller::{Controller, PolicyController};
+pub use controller::{Actuation, Controller, PolicyController};
 
 use crate::lookup::History;
 use crate::plant::{Branch, Observation, Plant};
@@ -37,6 +37,24 @@ pub struct CaseResult {
     /// True strain error at the end where the plant knows it (simulation), percent.
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub true_error_pct: Option<f64>,
+    /// Settling time, s: device time from the start of the case until the
+    /// measured strain entered the tolerance band for the last time (it
+    /// stayed in it to the end of the case); 0 for a case that started in
+    /// it; `null` for a case that did not end in it.
+    pub settle_s: Option<f64>,
+    /// The least time to the band from the case's start on this wire, s
+    /// (the time-optimal bang-bang with perfect knowledge,
+    /// [`Plant::least_time_s`]), where the plant knows its wire; `null`
+    /// otherwise.
+    #[serde(default)]
+    pub limit_s: Option<f64>,
+    /// Device time the case took, s: until the controller's last action
+    /// ended (a controller only knows it arrived when it measured so).
+    #[serde(default)]
+    pub duration_s: f64,
+    /// Highest measured temperature during the case, °C.
+    #[serde(default)]
+    pub peak_temperature_c: f64,
     /// Actions taken.
     pub actions: u32,
     /// Whether the measured strain ended within tolerance.
@@ -59,6 +77,16 @@ pub struct CaseResult {
 pub struct TraceStep {
     /// Voltage held, V.
     pub voltage_v: f64,
+    /// Forcing before the hold (a fast move): its voltage, V, and
+    /// duration, s; 0 s for a plain hold.
+    #[serde(default)]
+    pub drive_v: f64,
+    /// Forcing time, s.
+    #[serde(default)]
+    pub drive_s: f64,
+    /// The action's whole duration, s.
+    #[serde(default)]
+    pub duration_s: f64,
     /// Measured strain after the hold, %.
     pub strain_pct: f64,
     /// Measured temperature after the hold, °C.
@@ -78,6 +106,27 @@ pub struct Report {
     pub mean_actions: f64,
     /// Most actions in any case.
     pub max_actions: u32,
+    /// Mean settling time over the cases that ended within tolerance, s
+    /// (see [`CaseResult::settle_s`]); `null` if none did.
+    pub mean_settle_s: Option<f64>,
+    /// 95th percentile of the settling times (nearest rank), s.
+    pub p95_settle_s: Option<f64>,
+    /// Longest settling time, s.
+    pub max_settle_s: Option<f64>,
+    /// The policy's settling time over the least time
+    /// ([`CaseResult::limit_s`]): the sum of the settling times over the
+    /// sum of the limits, over the successful cases whose limit is known
+    /// and non-zero; `null` where the plant knows no limit.
+    pub mean_settle_ratio: Option<f64>,
+    /// The median of the cases' own ratios `settle_s / limit_s` (same
+    /// cases).
+    pub median_settle_ratio: Option<f64>,
+    /// Mean least time over the cases whose limit is known, s.
+    pub mean_limit_s: Option<f64>,
+    /// Mean device time a case took, s ([`CaseResult::duration_s`]).
+    pub mean_duration_s: f64,
+    /// Highest temperature measured in any case, °C.
+    pub max_peak_temperature_c: f64,
     /// Mean energy per case, J.
     pub mean_energy_j: f64,
     /// Cases the plant failed during (see [`CaseResult::error`]).
@@ -173,15 +222,17 @@ fn run_observed<P: Plant>(
     tolerance: f64,
     max_actions: u32,
     observer: &mut dyn CaseObserver,
-    chain: Option<&mut History>,
+    chain: Option<&mut Chain>,
 ) -> Result<CaseResult, P::Error> {
-    let (mut obs, mut history, case) = match &chain {
+    let (mut obs, mut history, mut thermal_v, case) = match &chain {
         None => {
             let obs = plant.reach(case.branch, case.initial)?;
             let h = History::after_reach(case.branch == Branch::Heating, obs.voltage_v);
-            (obs, h, *case)
+            // A reach ends at a steady state of the voltage it reports.
+            (obs, h, obs.voltage_v, *case)
         }
-        Some(h) => {
+        Some(c) => {
+            let h = &c.history;
             let obs = plant.observe()?;
             let branch = if h.heating {
                 Branch::Heating
@@ -193,41 +244,48 @@ fn run_observed<P: Plant>(
                 initial: obs.strain,
                 branch,
             };
-            (obs, **h, here)
+            (obs, *h, c.thermal_v, here)
         }
     };
     let case = &case;
     observer.start(index, case, &obs);
     controller.set_tolerance(tolerance);
     controller.begin(case.goal, &obs, &history);
-    let mut actions = 0;
-    let mut energy_j = 0.0;
-    let mut trace = Vec::new();
+    let limit_s = plant.least_time_s(case.goal, tolerance);
+    let actuation = controller.actuation();
+    let v_max = plant.max_voltage_v();
+    let resistance_ohm = plant.resistance_ohm();
     let within = |o: &Observation| (o.strain - case.goal).abs() <= tolerance;
+    let mut track = Track::new(&obs, case.goal, tolerance);
+    let mut actions = 0;
+    let mut trace = Vec::new();
     while !within(&obs) && actions < max_actions {
         let v = controller
             .act(&obs, &history, case.goal)
             .clamp(0.0, plant.max_voltage_v());
-        obs = plant.apply(v)?;
+        let mv = actuation.plan(thermal_v, v, v_max, plant.hold_s());
+        obs = plant.apply_move(
+            &mv,
+            Some(&mut |o: &Observation| track.sample(o, resistance_ohm)),
+        )?;
+        track.sample(&obs, resistance_ohm);
+        thermal_v = actuation.relax(thermal_v, &mv);
         history.after_hold(v, plant.max_voltage_v());
         observer.action(index, actions + 1, v, &obs);
         trace.push(TraceStep {
             voltage_v: v,
+            drive_v: mv.drive_v,
+            drive_s: mv.drive_s,
+            duration_s: mv.duration_s(),
             strain_pct: obs.strain * 100.0,
             temperature_c: obs.temperature_c,
         });
-        // Measured `V × I` at the hold's end where the plant measures the
-        // current (it follows the resistance's change with phase and a
-        // sagging supply), else `V² / R` with the plant's resistance.
-        let power_w = obs
-            .power_w()
-            .unwrap_or_else(|| v * v / plant.resistance_ohm());
-        energy_j += power_w * plant.hold_s();
         actions += 1;
     }
-    if let Some(h) = chain {
-        *h = history;
+    if let Some(c) = chain {
+        *c = Chain { history, thermal_v };
     }
+    let success = within(&obs);
     Ok(CaseResult {
         goal_pct: case.goal * 100.0,
         initial_pct: case.initial * 100.0,
@@ -235,12 +293,108 @@ fn run_observed<P: Plant>(
         final_pct: obs.strain * 100.0,
         error_pct: (obs.strain - case.goal) * 100.0,
         true_error_pct: plant.true_strain().map(|s| (s - case.goal) * 100.0),
+        settle_s: success.then(|| track.settle_s()),
+        limit_s,
+        duration_s: obs.time_s - track.start_s,
+        peak_temperature_c: track.peak_c,
         actions,
-        success: within(&obs),
-        energy_j,
+        success,
+        energy_j: track.energy_j,
         trace,
         error: None,
     })
+}
+
+/// What a case's measurements add up to: when the strain last entered
+/// the band, the peak temperature, the energy.
+struct Track {
+    goal: f64,
+    tolerance: f64,
+    start_s: f64,
+    last_s: f64,
+    last_strain: f64,
+    /// When the strain last entered the band (interpolated linearly
+    /// between the samples either side of the edge), or `None` while it is
+    /// outside.
+    entered_s: Option<f64>,
+    peak_c: f64,
+    energy_j: f64,
+}
+
+impl Track {
+    fn new(start: &Observation, goal: f64, tolerance: f64) -> Self {
+        let mut t = Self {
+            goal,
+            tolerance,
+            start_s: start.time_s,
+            last_s: start.time_s,
+            last_strain: start.strain,
+            entered_s: None,
+            peak_c: start.temperature_c,
+            energy_j: 0.0,
+        };
+        if t.inside(start.strain) {
+            t.entered_s = Some(start.time_s);
+        }
+        t
+    }
+
+    fn inside(&self, strain: f64) -> bool {
+        (strain - self.goal).abs() <= self.tolerance
+    }
+
+    /// One measurement. Samples not after the last one (the end of a move
+    /// passed twice) are ignored.
+    fn sample(&mut self, o: &Observation, resistance_ohm: f64) {
+        let dt = o.time_s - self.last_s;
+        if dt.is_nan() || dt <= 0.0 {
+            return;
+        }
+        // Measured `V × I` where the plant measures the current (it follows
+        // the resistance's change with phase and a sagging supply), else
+        // `V² / R` with the plant's resistance; the voltage of a sample is
+        // the one held since the last.
+        let power_w = o
+            .power_w()
+            .unwrap_or_else(|| o.voltage_v * o.voltage_v / resistance_ohm);
+        self.energy_j += power_w * dt;
+        if o.temperature_c > self.peak_c || self.peak_c.is_nan() {
+            self.peak_c = o.temperature_c;
+        }
+        let (was, is) = (self.inside(self.last_strain), self.inside(o.strain));
+        if is && !was {
+            // The edge crossed, and where between the two samples.
+            let edge = if o.strain > self.goal {
+                self.goal + self.tolerance
+            } else {
+                self.goal - self.tolerance
+            };
+            let span = o.strain - self.last_strain;
+            let f = if span.abs() > 0.0 {
+                ((edge - self.last_strain) / span).clamp(0.0, 1.0)
+            } else {
+                1.0
+            };
+            self.entered_s = Some(self.last_s + f * dt);
+        } else if !is {
+            self.entered_s = None;
+        }
+        self.last_strain = o.strain;
+        self.last_s = o.time_s;
+    }
+
+    fn settle_s(&self) -> f64 {
+        self.entered_s
+            .map_or(f64::NAN, |t| (t - self.start_s).max(0.0))
+    }
+}
+
+/// What a chain of cases carries from one case to the next.
+#[derive(Debug, Clone, Copy)]
+struct Chain {
+    history: History,
+    /// The thermal state ([`sma_policy::pulse`]), V.
+    thermal_v: f64,
 }
 
 /// Runs every case (until the observer stops it) and summarises the cases run.
@@ -322,7 +476,12 @@ fn evaluate_cases<P: Plant>(
     // controller learns it as it moves.
     let mut chain = if chained {
         match plant.observe() {
-            Ok(o) => Some(History::after_reach(o.voltage_v <= 0.0, o.voltage_v)),
+            Ok(o) => Some(Chain {
+                history: History::after_reach(o.voltage_v <= 0.0, o.voltage_v),
+                // The wire's temperature is not known to be a steady state:
+                // the voltage it reports is the best guess there is.
+                thermal_v: o.voltage_v,
+            }),
             Err(e) => return (summarise(controller.name(), tolerance, results), Some(e)),
         }
     } else {
@@ -347,6 +506,10 @@ fn evaluate_cases<P: Plant>(
                 final_pct: f64::NAN,
                 error_pct: f64::NAN,
                 true_error_pct: None,
+                settle_s: None,
+                limit_s: None,
+                duration_s: 0.0,
+                peak_temperature_c: f64::NAN,
                 actions: 0,
                 success: false,
                 energy_j: 0.0,
@@ -370,16 +533,56 @@ fn evaluate_cases<P: Plant>(
 /// The summary of a set of case results.
 pub fn summarise(controller: &str, tolerance: f64, cases: Vec<CaseResult>) -> Report {
     let n = cases.len().max(1) as f64;
+    let ok: Vec<&CaseResult> = cases.iter().filter(|c| c.success).collect();
+    let mut settles: Vec<f64> = ok
+        .iter()
+        .filter_map(|c| c.settle_s)
+        .filter(|s| s.is_finite())
+        .collect();
+    settles.sort_by(f64::total_cmp);
+    let mean = |xs: &[f64]| (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64);
+    let with_limit: Vec<(f64, f64)> = ok
+        .iter()
+        .filter_map(|c| Some((c.settle_s?, c.limit_s?)))
+        .filter(|(s, l)| s.is_finite() && l.is_finite() && *l > 0.0)
+        .collect();
+    let mut ratios: Vec<f64> = with_limit.iter().map(|(s, l)| s / l).collect();
+    ratios.sort_by(f64::total_cmp);
+    let limits: Vec<f64> = cases.iter().filter_map(|c| c.limit_s).collect();
     Report {
         controller: controller.into(),
         tolerance_pct: tolerance * 100.0,
-        success_rate: cases.iter().filter(|c| c.success).count() as f64 / n,
+        success_rate: ok.len() as f64 / n,
+        mean_settle_s: mean(&settles),
+        p95_settle_s: percentile(&settles, 0.95),
+        max_settle_s: settles.last().copied(),
+        mean_settle_ratio: (!with_limit.is_empty()).then(|| {
+            with_limit.iter().map(|p| p.0).sum::<f64>()
+                / with_limit.iter().map(|p| p.1).sum::<f64>()
+        }),
+        median_settle_ratio: percentile(&ratios, 0.5),
+        mean_limit_s: mean(&limits),
+        mean_duration_s: cases.iter().map(|c| c.duration_s).sum::<f64>() / n,
+        max_peak_temperature_c: cases
+            .iter()
+            .map(|c| c.peak_temperature_c)
+            .filter(|t| t.is_finite())
+            .fold(f64::NEG_INFINITY, f64::max),
         mean_actions: cases.iter().map(|c| f64::from(c.actions)).sum::<f64>() / n,
         max_actions: cases.iter().map(|c| c.actions).max().unwrap_or(0),
         mean_energy_j: cases.iter().map(|c| c.energy_j).sum::<f64>() / n,
         failed_cases: cases.iter().filter(|c| c.error.is_some()).count(),
         cases,
     }
+}
+
+/// The `q` quantile of sorted `xs` by nearest rank; `None` if empty.
+pub fn percentile(xs: &[f64], q: f64) -> Option<f64> {
+    if xs.is_empty() {
+        return None;
+    }
+    let rank = (q * xs.len() as f64).ceil() as usize;
+    Some(xs[rank.clamp(1, xs.len()) - 1])
 }
 
 #[cfg(test)]
@@ -414,6 +617,32 @@ mod tests {
             if self.metered {
                 obs.current_a = Some(obs.voltage_v / (2.0 * self.inner.resistance_ohm()));
             }
+            Ok(obs)
+        }
+        fn apply_move(
+            &mut self,
+            mv: &crate::plant::Move,
+            samples: Option<&mut dyn FnMut(&Observation)>,
+        ) -> Result<Observation, SimError> {
+            self.calls += 1;
+            if self.calls == self.fail_at {
+                return Err(SimError::Voltage(f64::NAN));
+            }
+            let metered = self.metered;
+            let r = self.inner.resistance_ohm();
+            let meter = |mut o: Observation| {
+                if metered {
+                    o.current_a = Some(o.voltage_v / (2.0 * r));
+                }
+                o
+            };
+            let mut obs = match samples {
+                None => self.inner.apply_move(mv, None)?,
+                Some(f) => self
+                    .inner
+                    .apply_move(mv, Some(&mut |o: &Observation| f(&meter(*o))))?,
+            };
+            obs = meter(obs);
             Ok(obs)
         }
         fn reach(&mut self, b: Branch, s: f64) -> Result<Observation, SimError> {

@@ -148,6 +148,11 @@ pub struct LearnConfig {
     /// Episodes already learned (when resuming a checkpoint): numbering, and
     /// so the ε schedule, continue after them.
     pub done: u64,
+    /// Fast moves ([`sma_policy::pulse`]): each action forces the wire to
+    /// the chosen voltage's steady state, then holds it for the dwell, so
+    /// the table learns what those moves do. `None`: plain holds of the
+    /// plant's action period (the thesis' 15 s).
+    pub fast: Option<sma_policy::pulse::Fast>,
 }
 
 impl Default for LearnConfig {
@@ -165,6 +170,7 @@ impl Default for LearnConfig {
             start: Start::Random,
             knn: 1,
             done: 0,
+            fast: None,
         }
     }
 }
@@ -314,6 +320,8 @@ fn learn_into<P: Plant>(
     let mut obs = plant.observe()?;
     let v_max = plant.max_voltage_v();
     let mut history = History::after_reach(true, obs.voltage_v);
+    // The thermal state the fast moves start from (see sma_policy::pulse).
+    let mut thermal_v = obs.voltage_v;
     let mut rewards = vec![0f32; ng];
     let mut row = vec![0f32; ng];
     'episodes: for episode in cfg.done + 1..=cfg.done + cfg.episodes {
@@ -332,6 +340,7 @@ fn learn_into<P: Plant>(
             let strain = rng.range(goal_range.0, goal_range.1);
             obs = plant.reach(branch, strain)?;
             history = History::after_reach(branch == Branch::Heating, obs.voltage_v);
+            thermal_v = obs.voltage_v;
         }
         let choose = |table: &QTable, s: usize, rng: &mut Rng| {
             if rng.uniform() < epsilon {
@@ -352,7 +361,17 @@ fn learn_into<P: Plant>(
         let mut a = choose(table, s, &mut rng);
         while !record.success && record.actions < cfg.max_actions {
             let voltage_v = disc.action_voltages_v[a];
-            obs = plant.apply(voltage_v)?;
+            obs = match cfg.fast {
+                None => plant.apply(voltage_v)?,
+                Some(fast) => {
+                    let mv = fast.plan(thermal_v, voltage_v, v_max);
+                    let o = plant.apply_move(&mv, None)?;
+                    thermal_v = mv.segments().fold(thermal_v, |p, (v, d)| {
+                        sma_policy::pulse::relax(p, v, d, fast.tau_s)
+                    });
+                    o
+                }
+            };
             record.actions += 1;
             history.after_hold(voltage_v, v_max);
             let s2 = disc.state_cell(obs.strain, second_of(&disc, &obs), &history);

@@ -5,7 +5,7 @@
 use std::sync::atomic::Ordering;
 
 use sma_rl::eval::{Case, CaseObserver, CaseResult};
-use sma_rl::plant::{Branch, Observation, Plant};
+use sma_rl::plant::{Branch, Move, Observation, Plant};
 
 use super::State;
 use crate::commands::plant::{AnyPlant, PlantError};
@@ -98,6 +98,21 @@ impl Plant for Rig<'_> {
             return Err(RigError::Budget);
         }
         let o = self.plant.apply(voltage_v)?;
+        self.state.rig_actions += 1;
+        self.note(&o)?;
+        Ok(o)
+    }
+
+    fn apply_move(
+        &mut self,
+        mv: &Move,
+        samples: Option<&mut dyn FnMut(&Observation)>,
+    ) -> Result<Observation, RigError> {
+        if !self.fits(mv.duration_s()) {
+            self.spent = true;
+            return Err(RigError::Budget);
+        }
+        let o = self.plant.apply_move(mv, samples)?;
         self.state.rig_actions += 1;
         self.note(&o)?;
         Ok(o)
