@@ -113,20 +113,57 @@ fn any_goal_after_a_short_learn_and_the_baselines() {
         policy["success_rate"]
     );
     assert!(policy["mean_actions"].as_f64().expect("mean") <= 2.0);
-    for controller in ["pid", "inverse"] {
-        let file = format!("{controller}.report.json");
-        ok(&sma(
-            &dir,
-            &[
-                "test",
-                "--controller",
-                controller,
-                "--cases",
-                "100",
-                "--json",
-                &file,
-            ],
-        ));
+    // The default policy makes fast moves: the targets on the same
+    // cases, and the thesis' plain 15 s holds (`--hold 15`) beside it.
+    let f = |r: &serde_json::Value, k: &str| r[k].as_f64().unwrap_or_else(|| panic!("{k}: {r}"));
+    assert!(f(&policy, "mean_settle_s") <= 3.0, "{policy}");
+    assert!(f(&policy, "p95_settle_s") <= 6.0, "{policy}");
+    assert!(f(&policy, "mean_settle_ratio") <= 1.5, "{policy}");
+    assert!(f(&policy, "max_peak_temperature_c") <= 120.0, "{policy}");
+    for c in policy["cases"].as_array().expect("cases") {
+        for key in ["settle_s", "limit_s", "peak_temperature_c", "duration_s"] {
+            assert!(c.get(key).is_some(), "case lacks {key}: {c}");
+        }
+        if c["success"] == true {
+            let (settle, limit) = (f(c, "settle_s"), f(c, "limit_s"));
+            // Measured strain has no noise here: no policy beats the
+            // bang-bang limit by more than the 10 ms sampling.
+            assert!(settle >= limit - 0.011, "{c}");
+            assert!(settle <= f(c, "duration_s") + 1e-9, "{c}");
+        }
+    }
+    ok(&sma(
+        &dir,
+        &common::words("learn --hold 15 --episodes 60000 --eval-cases 0 --out plain.json"),
+    ));
+    ok(&sma(
+        &dir,
+        &common::words("test --policy plain.json --cases 300 --seed 77 --json plain.report.json"),
+    ));
+    let plain = json(&dir.join("plain.report.json"));
+    assert!(f(&plain, "success_rate") >= 0.97, "{plain}");
+    // A plain case lasts whole 15 s actions, and settles inside the first.
+    assert!(f(&plain, "mean_duration_s") >= 15.0 * f(&plain, "mean_actions") - 1e-6);
+    assert!(f(&plain, "mean_settle_ratio") > 3.0 * f(&policy, "mean_settle_ratio"));
+    assert!(f(&plain, "mean_energy_j") > 3.0 * f(&policy, "mean_energy_j"));
+    for (controller, extra) in [
+        ("pid", &[][..]),
+        ("pid", &["--period", "0.2", "--max-actions", "300"][..]),
+        ("inverse", &[][..]),
+        ("inverse-overdrive", &[][..]),
+    ] {
+        let file = format!("{controller}{}.report.json", extra.len());
+        let mut a = vec![
+            "test",
+            "--controller",
+            controller,
+            "--cases",
+            "100",
+            "--json",
+            &file,
+        ];
+        a.extend_from_slice(extra);
+        ok(&sma(&dir, &a));
         let r = json(&dir.join(&file));
         assert_eq!(r["controller"], controller);
         assert!(
@@ -134,7 +171,18 @@ fn any_goal_after_a_short_learn_and_the_baselines() {
             "{controller}: {}",
             r["success_rate"]
         );
+        assert!(f(&r, "mean_settle_s") > 0.0, "{r}");
     }
+    refused(
+        &dir,
+        &common::words("test --controller inverse --period 0.2"),
+        &["--period 0.2", "pid"],
+    );
+    refused(
+        &dir,
+        &common::words("learn --hold 15 --dwell 0.3 --episodes 10"),
+        &["--dwell"],
+    );
     // Warm starts from the checkpoint and from the policy.
     ok(&sma(
         &dir,

@@ -3,9 +3,10 @@
 
 use sma_model::{Hysteresis, ModelConfig, TanhHysteresis, ThermalModel};
 
-use crate::eval::Controller;
+use crate::eval::{Actuation, Controller};
 use crate::lookup::History;
 use crate::plant::Observation;
+use sma_policy::pulse::Fast;
 
 /// A PI(D) controller on strain error, in velocity form.
 ///
@@ -28,12 +29,30 @@ pub struct Pid {
     pub kd: f64,
     /// Supply limit, V.
     pub max_voltage_v: f64,
+    /// The control period, s; `None`: the plant's action period.
+    pub period_s: Option<f64>,
     v: f64,
     e1: f64,
     e2: f64,
 }
 
 impl Pid {
+    /// The default gains, rescaled for a control period of `period_s` on a
+    /// wire of thermal time constant `tau_s`: the integral gain by
+    /// [`FAST_KI_BOOST`](Self::FAST_KI_BOOST) `× period_s / tau_s` (at most
+    /// 1: a period that long is a settled action), the proportional gain
+    /// kept.
+    pub fn with_period(max_voltage_v: f64, period_s: f64, tau_s: f64) -> Self {
+        let mut pid = Self::new(max_voltage_v);
+        pid.ki *= (Self::FAST_KI_BOOST * period_s / tau_s).min(1.0);
+        pid.period_s = Some(period_s);
+        pid
+    }
+
+    /// How much more integral gain a fast PID gets than the plain
+    /// rescaling gives (tuned on the default wire, docs/learning.md).
+    pub const FAST_KI_BOOST: f64 = 2.0;
+
     /// The default gains for a supply of `max_voltage_v`.
     pub fn new(max_voltage_v: f64) -> Self {
         Self {
@@ -41,6 +60,7 @@ impl Pid {
             ki: 0.1,
             kd: 0.0,
             max_voltage_v,
+            period_s: None,
             v: 0.0,
             e1: 0.0,
             e2: 0.0,
@@ -51,6 +71,10 @@ impl Pid {
 impl Controller for Pid {
     fn name(&self) -> &'static str {
         "pid"
+    }
+
+    fn actuation(&self) -> Actuation {
+        self.period_s.map_or(Actuation::Plain, Actuation::Every)
     }
 
     fn begin(&mut self, goal: f64, obs: &Observation, _history: &History) {
@@ -90,9 +114,18 @@ pub struct Inverse {
     pub gain: f64,
     trim: f64,
     started: bool,
+    overdrive: Option<Fast>,
 }
 
 impl Inverse {
+    /// The same controller with an overdrive: each voltage applied as a
+    /// fast move ([`sma_policy::pulse`]) with the model's time constant,
+    /// the forcing at the supply limit or 0 V, then the dwell.
+    pub fn with_overdrive(mut self) -> Self {
+        self.overdrive = Some(Fast::for_tau(self.thermal.time_constant_s()));
+        self
+    }
+
     /// The inverse of the model in `config` (the controller's model, which
     /// may differ from the plant's wire).
     pub fn new(config: &ModelConfig) -> Self {
@@ -103,6 +136,7 @@ impl Inverse {
             gain: 0.5,
             trim: 0.0,
             started: false,
+            overdrive: None,
         }
     }
 
@@ -127,7 +161,15 @@ impl Inverse {
 
 impl Controller for Inverse {
     fn name(&self) -> &'static str {
-        "inverse"
+        if self.overdrive.is_some() {
+            "inverse-overdrive"
+        } else {
+            "inverse"
+        }
+    }
+
+    fn actuation(&self) -> Actuation {
+        self.overdrive.map_or(Actuation::Plain, Actuation::Fast)
     }
 
     fn begin(&mut self, _goal: f64, obs: &Observation, history: &History) {

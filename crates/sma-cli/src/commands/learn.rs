@@ -406,6 +406,9 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
             "wall_s": wall_s,
             "tolerance_pct": args.tolerance,
             "space": learning.options.space.name(),
+            "moves": if learning.run.fast.is_some() { "fast" } else { "plain" },
+            "hold_s": learning.options.hold_s,
+            "dwell_s": learning.run.fast.map(|f| f.dwell_s),
             "algorithm": learning.run.algorithm.name(),
             "seed": args.seed,
             "policy": args.out.display().to_string(),
@@ -425,6 +428,12 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
         }
         if let Some(r) = report {
             v["eval_success_rate"] = json!(r.success_rate);
+            v["eval_mean_settle_s"] = json!(r.mean_settle_s);
+            v["eval_p95_settle_s"] = json!(r.p95_settle_s);
+            v["eval_max_settle_s"] = json!(r.max_settle_s);
+            v["eval_mean_settle_ratio"] = json!(r.mean_settle_ratio);
+            v["eval_max_peak_temperature_c"] = json!(r.max_peak_temperature_c);
+            v["eval_mean_energy_j"] = json!(r.mean_energy_j);
             v["eval_mean_actions"] = json!(r.mean_actions);
             v["eval_max_actions"] = json!(r.max_actions);
             v["eval_cases"] = json!(r.cases.len());
@@ -493,8 +502,11 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     let evaluation = if report.cases.is_empty() {
         "no held-out evaluation (--eval-cases 0)".to_string()
     } else {
+        let secs = |x: Option<f64>| x.map_or("–".to_string(), |s| format!("{s:.2} s"));
         format!(
-            "held-out evaluation: {:.1} % of {} cases within ±{} % (mean {:.2} actions, max {})",
+            "held-out evaluation: settles in {} mean (p95 {}), {:.1} % of {} cases within ±{} % (mean {:.2} actions, max {})",
+            secs(report.mean_settle_s),
+            secs(report.p95_settle_s),
             report.success_rate * 100.0,
             report.cases.len(),
             args.tolerance,

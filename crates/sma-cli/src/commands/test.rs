@@ -53,9 +53,14 @@ pub struct TestArgs {
     /// Seed of the random cases and of the sensor noise.
     #[arg(long, default_value_t = 2, value_name = "S")]
     seed: u64,
-    /// Duration of each action, s.
+    /// Duration of each plain action (and of the holds that reach initial
+    /// states), s. A fast policy's moves take their own time.
     #[arg(long, default_value_t = 15.0, value_name = "S")]
     hold: f64,
+    /// PID: act every S seconds instead of once per --hold (its integral
+    /// gain rescaled to the period).
+    #[arg(long, value_name = "S")]
+    period: Option<f64>,
     #[command(flatten)]
     noise: NoiseArgs,
     #[command(flatten)]
@@ -93,6 +98,10 @@ pub enum ControllerArg {
     Pid,
     /// Inverse tanh + thermal model feed-forward with a feedback trim.
     Inverse,
+    /// The inverse model with an overdrive: each voltage applied as a fast
+    /// move (the supply limit or 0 V until the model's steady state, then a
+    /// dwell).
+    InverseOverdrive,
 }
 
 /// `--initial-branch`.
@@ -154,6 +163,19 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
         .or(policy.as_ref().map(|p| p.metadata.tolerance_pct))
         .unwrap_or(0.05);
     let tol = tolerance(tol_pct)?;
+    if let Some(p) = args.period {
+        if !(p.is_finite() && p > 0.0 && p <= args.hold) {
+            return Err(CliError::Usage(format!(
+                "--period {p}: must be a positive number of seconds, at most --hold ({} s)",
+                args.hold
+            )));
+        }
+        if args.controller != ControllerArg::Pid {
+            return Err(CliError::Usage(format!(
+                "--period {p}: only the pid controller has a period of its own"
+            )));
+        }
+    }
     if args.max_actions == 0 {
         return Err(CliError::Usage(
             "--max-actions 0: must be at least 1".into(),
@@ -228,15 +250,25 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
             &mut by_policy
         }
         (None, ControllerArg::Pid) => {
-            pid = Pid::new(cfg.supply.max_voltage_v);
+            pid = match args.period {
+                Some(p) => Pid::with_period(
+                    cfg.supply.max_voltage_v,
+                    p,
+                    cfg.wire.thermal().time_constant_s(),
+                ),
+                None => Pid::new(cfg.supply.max_voltage_v),
+            };
             &mut pid
         }
-        (None, _) => {
+        (None, kind) => {
             let model = match &args.controller_config {
                 Some(path) => crate::config::load(Some(path))?,
                 None => *cfg,
             };
             inverse = Inverse::new(&model);
+            if kind == ControllerArg::InverseOverdrive {
+                inverse = inverse.with_overdrive();
+            }
             &mut inverse
         }
     };
