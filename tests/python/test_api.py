@@ -70,8 +70,21 @@ def test_learn_gives_a_policy_that_reaches_goals(policy):
     r = sma.evaluate(p, cases=100, seed=9)
     assert set(r) >= {"tolerance_pct", "success_rate", "mean_actions", "cases"}
     assert r["success_rate"] > 0.9
-    assert set(r["cases"][0]) >= {"goal_pct", "initial_pct", "initial_branch", "final_pct", "error_pct", "actions", "success", "energy_j"}
+    assert set(r["cases"][0]) >= {"goal_pct", "initial_pct", "initial_branch", "final_pct", "error_pct", "actions", "success", "energy_j", "settle_s", "peak_temperature_c", "limit_s"}
     assert "Policy(space='voltage-strain'" in repr(p)
+    # Fast moves by default: a move takes about a second, not a 15 s hold.
+    assert r["mean_settle_s"] < 3.0 and r["mean_duration_s"] < 5.0, r
+
+
+def test_hold_s_makes_the_thesis_plain_holds():
+    p = sma.learn(episodes=3_000, seed=3, hold_s=15.0, goals_pct=[1.5], tolerance_pct=0.5)
+    r = sma.evaluate(p, cases=10, seed=9)
+    done = [c for c in r["cases"] if c["actions"] > 0]
+    assert done and all(c["duration_s"] >= 15.0 * c["actions"] - 1e-9 for c in done), r
+    with pytest.raises(ValueError, match="dwell_s"):
+        sma.learn(episodes=10, hold_s=15.0, dwell_s=0.3)
+    with pytest.raises(ValueError, match="dwell_s"):
+        sma.learn(episodes=10, dwell_s=-1.0)
 
 
 def test_evaluation_agrees_with_the_cli(policy):

@@ -11,7 +11,7 @@
 //! |---|---|---|
 //! | `/sma/samples` | measurement | `t_s`, `voltage_v`, `temperature_c`, `strain_pct`, `length_mm`; on a device that measures them (protocol 3) also `measured_voltage_v`, `current_a`, `resistance_ohm` |
 //! | `/sma/actions` | learning or test action | `episode`, `step`, `state`, `goal_pct`, `action`, `voltage_v`, `reward`, `epsilon`, `strain_pct`, `temperature_c` |
-//! | `/sma/episodes` | episode or test case | `episode`, `goal_pct`, `tolerance_pct`, `actions`, `success`, `epsilon` |
+//! | `/sma/episodes` | episode or test case | `episode`, `goal_pct`, `tolerance_pct`, `actions`, `success`, `epsilon`; for a test case also `settle_s` (where it ended within tolerance) and `peak_temperature_c` |
 //! | `/sma/goal` | episode or case start | `t_s`, `goal_pct`, `lower_pct`, `upper_pct` |
 //!
 //! Metadata records: `session` (command, version, seed) and `config` (the
@@ -165,6 +165,13 @@ pub struct Episode {
     pub success: bool,
     /// exploration rate
     pub epsilon: f64,
+    /// test case: settling time, s (absent for a learning episode, and
+    /// for a case that did not end within tolerance)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub settle_s: Option<f64>,
+    /// test case: highest measured temperature, °C
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub peak_temperature_c: Option<f64>,
 }
 
 /// A goal with its tolerance band: the message of `/sma/goal`.

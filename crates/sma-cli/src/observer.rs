@@ -176,6 +176,8 @@ impl Observer for Watch {
             actions: u64::from(record.actions),
             success: record.success,
             epsilon: record.epsilon,
+            settle_s: None,
+            peak_temperature_c: None,
         });
         if self.recent.len() == RECENT {
             self.recent.pop_front();
@@ -197,9 +199,21 @@ impl Observer for Watch {
     }
 }
 
+/// Spacing of the samples a test log keeps along each move, s: 50 per
+/// second shows a fast move's forcing and dwell.
+pub const MOVE_SAMPLE_S: f64 = 0.02;
+
 impl CaseObserver for Watch {
     fn start(&mut self, _index: usize, case: &Case, obs: &Observation) {
         self.set_goal(case.goal, obs);
+    }
+
+    /// Measurements along a move, logged at most every
+    /// [`MOVE_SAMPLE_S`] of plant time (the action's end is logged with it).
+    fn sample(&mut self, _index: usize, obs: &Observation) {
+        if obs.time_s - self.last_t >= MOVE_SAMPLE_S {
+            self.sample(obs);
+        }
     }
 
     fn action(&mut self, index: usize, step: u32, voltage_v: f64, obs: &Observation) {
@@ -268,6 +282,8 @@ impl CaseObserver for Watch {
             actions: u64::from(result.actions),
             success: result.success,
             epsilon: 0.0,
+            settle_s: result.settle_s.filter(|s| s.is_finite()),
+            peak_temperature_c: Some(result.peak_temperature_c).filter(|t| t.is_finite()),
         });
         self.running()
     }

@@ -111,9 +111,13 @@ impl CaseObserver for Stopper<'_> {
 /// a list of goals (default: any goal in 0.1–3.2 %, narrowed to what the
 /// wire reaches on both branches, as the policy's `goal_range_pct` says);
 /// `init` a policy or checkpoint to start from. With `port`, learning runs
-/// on the device there (default `episodes`: 100, the thesis' run).
+/// on the device there (default `episodes`: 100, the thesis' run). Actions
+/// are fast moves (the supply limit or 0 V to the chosen voltage's steady
+/// state, then a hold of `dwell_s`, default 0.55 τ); `hold_s` (e.g. 15, the
+/// thesis) makes them plain holds of that long instead, as `sma learn
+/// --hold`.
 #[pyfunction]
-#[pyo3(signature = (config = None, episodes = None, tolerance_pct = 0.05, goals_pct = None, seed = 1, max_actions = 30, hold_s = 15.0, init = None, port = None, baud = 115_200))]
+#[pyo3(signature = (config = None, episodes = None, tolerance_pct = 0.05, goals_pct = None, seed = 1, max_actions = 30, hold_s = None, dwell_s = None, init = None, port = None, baud = 115_200))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn learn(
     py: Python<'_>,
@@ -123,7 +127,8 @@ pub(crate) fn learn(
     goals_pct: Option<Vec<f64>>,
     seed: u64,
     max_actions: u32,
-    hold_s: f64,
+    hold_s: Option<f64>,
+    dwell_s: Option<f64>,
     init: Option<std::path::PathBuf>,
     port: Option<String>,
     baud: u32,
@@ -136,9 +141,12 @@ pub(crate) fn learn(
         goals_pct,
         seed,
         max_actions,
-        hold_s,
+        hold_s: hold_s.unwrap_or(15.0),
+        fast: hold_s.is_none(),
+        dwell_s,
         ..LearnOptions::defaults(source.is_device())
     };
+    let hold_s = options.hold_s;
     options.config().map_err(setup_error)?;
     let reach = sma_session::plant::reachable(&cfg, &source, hold_s, seed).map_err(open_error)?;
     let mut session = Learning::new(&cfg, options, reach).map_err(setup_error)?;

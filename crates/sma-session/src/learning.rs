@@ -387,7 +387,7 @@ impl LearnOptions {
                 return Err(SetupError::range(
                     Param::Dwell,
                     d,
-                    "is the dwell of a fast move; plain holds (--hold) have none",
+                    "is the dwell of a fast move; plain holds have none",
                 ));
             }
         }

@@ -170,6 +170,10 @@ pub fn random_cases(n: usize, range: (f64, f64), branches: &[Branch], seed: u64)
 pub trait CaseObserver {
     /// A case starts, at its initial state (`index` from 0).
     fn start(&mut self, _index: usize, _case: &Case, _observation: &Observation) {}
+    /// A measurement along an action's move (as often as the plant
+    /// measures; the action's end is passed again to
+    /// [`action`](Self::action)).
+    fn sample(&mut self, _index: usize, _observation: &Observation) {}
     /// An action of the case (`step` from 1).
     fn action(&mut self, _index: usize, _step: u32, _voltage_v: f64, _observation: &Observation) {}
     /// A case ended; return `false` to stop the evaluation.
@@ -266,7 +270,10 @@ fn run_observed<P: Plant>(
         let mv = actuation.plan(thermal_v, v, v_max, plant.hold_s());
         obs = plant.apply_move(
             &mv,
-            Some(&mut |o: &Observation| track.sample(o, resistance_ohm)),
+            Some(&mut |o: &Observation| {
+                track.sample(o, resistance_ohm);
+                observer.sample(index, o);
+            }),
         )?;
         track.sample(&obs, resistance_ohm);
         thermal_v = actuation.relax(thermal_v, &mv);
@@ -363,8 +370,9 @@ impl Track {
         }
         let (was, is) = (self.inside(self.last_strain), self.inside(o.strain));
         if is && !was {
-            // The edge crossed, and where between the two samples.
-            let edge = if o.strain > self.goal {
+            // The edge crossed (the side it came from), and where between
+            // the two samples.
+            let edge = if self.last_strain > self.goal {
                 self.goal + self.tolerance
             } else {
                 self.goal - self.tolerance
@@ -589,7 +597,7 @@ pub fn percentile(xs: &[f64], q: f64) -> Option<f64> {
 mod tests {
     use super::*;
     use crate::baselines::Pid;
-    use crate::plant::{SensorNoise, SimError, SimulatedPlant};
+    use crate::plant::{Move, SensorNoise, SimError, SimulatedPlant};
     use sma_model::{ModelConfig, TanhHysteresis};
 
     /// A simulated wire whose `n`-th action fails (as a device reply that
@@ -739,5 +747,120 @@ mod tests {
         assert!(error.is_some());
         assert_eq!(report.cases.len(), 1, "{report:?}");
         assert_eq!(report.cases[0], whole.cases[0]);
+    }
+
+    fn at(t: f64, strain: f64) -> Observation {
+        Observation {
+            time_s: t,
+            voltage_v: 1.0,
+            temperature_c: 40.0 + t,
+            strain,
+            measured_voltage_v: None,
+            current_a: None,
+        }
+    }
+
+    /// Settling is the last entry into the band, interpolated at its edge;
+    /// leaving the band voids an earlier entry.
+    #[test]
+    fn settling_is_the_last_entry_into_the_band() {
+        let (goal, tol) = (0.02, 0.0005);
+        let mut t = Track::new(&at(10.0, 0.010), goal, tol);
+        // Enters at 10.95 (the edge 0.0195, 95 % of the way from 0.010 to
+        // 0.020) ...
+        t.sample(&at(11.0, 0.020), 2.0);
+        assert!((t.settle_s() - 0.95).abs() < 1e-9, "{}", t.settle_s());
+        // ... overshoots out of it, and comes back at 12.5 (the upper edge
+        // 0.0205, halfway from 0.0210 to 0.0200).
+        t.sample(&at(12.0, 0.0210), 2.0);
+        assert!(t.settle_s().is_nan());
+        t.sample(&at(13.0, 0.0200), 2.0);
+        assert!((t.settle_s() - 2.5).abs() < 1e-9, "{}", t.settle_s());
+        // A repeated sample changes nothing; the peak and energy add up.
+        t.sample(&at(13.0, 0.0300), 2.0);
+        assert!((t.settle_s() - 2.5).abs() < 1e-9);
+        assert_eq!(t.peak_c, 53.0);
+        assert!((t.energy_j - 3.0 * 0.5).abs() < 1e-12, "{}", t.energy_j);
+        // A case that starts inside has settled at once.
+        let inside = Track::new(&at(5.0, 0.0201), goal, tol);
+        assert_eq!(inside.settle_s(), 0.0);
+    }
+
+    /// The least time is what the supply limit (or 0 V) until the band
+    /// gives, it leaves the plant as it was, and no other move beats it: a
+    /// plain hold, a weaker forcing or the fast move of a policy.
+    #[test]
+    fn the_least_time_is_a_bang_bang_no_move_beats() {
+        let mut rng = crate::rng::Rng::new(5);
+        let tol = 5e-4;
+        let tau = ModelConfig::default().wire.thermal().time_constant_s();
+        let fast = sma_policy::pulse::Fast::for_tau(tau);
+        for _ in 0..20 {
+            let mut p = plant().inner;
+            let branch = if rng.below(2) == 0 {
+                Branch::Heating
+            } else {
+                Branch::Cooling
+            };
+            let start = p.reach(branch, rng.range(0.002, 0.031)).expect("reach");
+            let goal = rng.range(0.002, 0.031);
+            let before = p.true_state();
+            let Some(limit) = p.least_time_s(goal, tol) else {
+                panic!("{start:?} → {goal}: no limit")
+            };
+            assert_eq!(p.true_state(), before, "the plant is not moved");
+            let inside = |o: &Observation| (o.strain - goal).abs() <= tol;
+            if inside(&start) {
+                assert_eq!(limit, 0.0);
+                continue;
+            }
+            // The voltage whose steady state puts the wire in the band.
+            let mut probe = p.clone();
+            let v = {
+                let (mut lo, mut hi) = (0.0, 2.8);
+                for _ in 0..60 {
+                    let mid = 0.5 * (lo + hi);
+                    let mut w = probe.clone();
+                    let o = w.hold_for(mid, 30.0).expect("hold");
+                    if o.strain < goal { lo = mid } else { hi = mid }
+                }
+                0.5 * (lo + hi)
+            };
+            let first_entry = |p: &mut SimulatedPlant<TanhHysteresis<16>>, mv: &Move| {
+                let mut t = Track::new(&p.observe().expect("obs"), goal, tol);
+                let mut entered = None;
+                p.apply_move(
+                    mv,
+                    Some(&mut |o: &Observation| {
+                        t.sample(o, 2.56);
+                        if entered.is_none() && inside(o) {
+                            entered = Some(o.time_s - t.start_s);
+                        }
+                    }),
+                )
+                .expect("move");
+                entered
+            };
+            let plain = first_entry(&mut probe.clone(), &Move::hold(v, 15.0));
+            let weak = first_entry(
+                &mut probe.clone(),
+                &fast.plan(start.voltage_v, v, 0.5 * (v + 2.8).min(2.8)),
+            );
+            let best = first_entry(&mut probe, &fast.plan(start.voltage_v, v, 2.8));
+            for (name, t) in [("plain", plain), ("weaker", weak), ("fast", best)] {
+                let t = t.unwrap_or(f64::INFINITY);
+                assert!(
+                    t >= limit - crate::plant::SAMPLE_S,
+                    "{name}: {t} s < {limit} s"
+                );
+            }
+            // The fast move is the bang-bang until the band, so it is as
+            // quick, to the sampling.
+            let t = best.expect("the fast move enters");
+            assert!(
+                t <= limit + crate::plant::SAMPLE_S + 1e-9,
+                "{t} s vs {limit} s"
+            );
+        }
     }
 }

@@ -177,6 +177,8 @@ impl CaseObserver for Cases<'_> {
                     actions: u64::from(result.actions),
                     success: result.success,
                     epsilon: 0.0,
+                    settle_s: result.settle_s.filter(|s| s.is_finite()),
+                    peak_temperature_c: Some(result.peak_temperature_c).filter(|t| t.is_finite()),
                 },
             );
         }
