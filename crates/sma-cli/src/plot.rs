@@ -6,6 +6,7 @@ use std::path::Path;
 
 use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
+use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 
 use crate::error::CliError;
@@ -23,6 +24,7 @@ fn fail(path: &Path, e: impl std::fmt::Display) -> CliError {
 /// Draws with `draw` on an SVG or PNG of `path`.
 fn render(
     path: &Path,
+    size: (u32, u32),
     draw: impl Fn(&DrawingArea<SVGBackend, Shift>) -> Result<(), String>,
     draw_png: impl Fn(&DrawingArea<BitMapBackend, Shift>) -> Result<(), String>,
 ) -> Result<(), CliError> {
@@ -37,7 +39,7 @@ fn render(
         Some("svg") => {
             let mut text = String::new();
             {
-                let root = SVGBackend::with_string(&mut text, SIZE).into_drawing_area();
+                let root = SVGBackend::with_string(&mut text, size).into_drawing_area();
                 root.fill(&WHITE).map_err(|e| fail(path, e))?;
                 draw(&root).map_err(|e| fail(path, e))?;
                 root.present().map_err(|e| fail(path, e))?;
@@ -45,7 +47,7 @@ fn render(
             crate::atomic::write(path, text.as_bytes())
         }
         Some("png") => crate::atomic::write_via_path(path, ".png", |tmp| {
-            let root = BitMapBackend::new(tmp, SIZE).into_drawing_area();
+            let root = BitMapBackend::new(tmp, size).into_drawing_area();
             root.fill(&WHITE).map_err(|e| fail(path, e))?;
             draw_png(&root).map_err(|e| fail(path, e))?;
             root.present().map_err(|e| fail(path, e))
@@ -57,10 +59,11 @@ fn render(
     }
 }
 
-/// Every series of points, drawn by one generic function for both backends.
+/// Every series of points, drawn by one generic function for both backends,
+/// on a picture of `$size` pixels.
 macro_rules! both {
-    ($path:expr, $f:ident, $($arg:expr),*) => {
-        render($path, |root| $f(root, $($arg),*), |root| $f(root, $($arg),*))
+    ($path:expr, $size:expr, $f:ident, $($arg:expr),*) => {
+        render($path, $size, |root| $f(root, $($arg),*), |root| $f(root, $($arg),*))
     };
 }
 
@@ -110,6 +113,19 @@ const PALETTE: [RGBColor; 6] = [
 
 type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
+/// The largest font size, up to 26, at which `caption` fits across `root`
+/// (down to 14: a longer caption is cut by the edges, never wrapped).
+fn caption_size<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, caption: &str) -> u32 {
+    let room = root.dim_in_pixel().0.saturating_sub(40);
+    (14..=26)
+        .rev()
+        .find(|&size| {
+            root.estimate_text_size(caption, &TextStyle::from(("sans-serif", size).into_font()))
+                .is_ok_and(|(w, _)| w <= room)
+        })
+        .unwrap_or(14)
+}
+
 /// A chart with a caption and labelled axes, as every line plot here has.
 fn axes<'a, DB: DrawingBackend + 'a>(
     root: &'a DrawingArea<DB, Shift>,
@@ -119,8 +135,9 @@ fn axes<'a, DB: DrawingBackend + 'a>(
     x_desc: &str,
     y_desc: &str,
 ) -> Result<Chart<'a, DB>, String> {
+    let size = caption_size(root, &caption);
     let mut chart = ChartBuilder::on(root)
-        .caption(caption, ("sans-serif", 26))
+        .caption(caption, ("sans-serif", size))
         .margin(16)
         .x_label_area_size(48)
         .y_label_area_size(64)
@@ -151,31 +168,598 @@ fn legend<'a, DB: DrawingBackend + 'a>(
         .map_err(|e| e.to_string())
 }
 
-fn draw_hysteresis<DB: DrawingBackend>(
+/// A polyline: points joined in order, in data coordinates.
+pub type Polyline = Vec<(f64, f64)>;
+
+/// A consecutive step longer than this many times the median step of a log
+/// is a jump (a reset the log did not record), not a path.
+const GAP_STEPS: f64 = 4.0;
+
+/// Splits the samples at times `t` into continuous pieces, as index ranges,
+/// each with the episode it belongs to (the index into `starts` of the last
+/// start at or before it; `None` before the first). A piece ends where
+///
+/// * an episode or case starts (`starts`: plant times, in any order; the
+///   sample at or after a start begins the new piece): a reset moves the
+///   wire from one state to another without a physical path between them;
+/// * a sample is not `drawable` (a field not finite, or missing), which is
+///   left out;
+/// * time runs backwards or jumps by more than [`GAP_STEPS`] median steps.
+///
+/// Pieces of one sample are kept (a reached goal can be one sample).
+pub fn continuous(
+    t: &[f64],
+    starts: &[f64],
+    drawable: impl Fn(usize) -> bool,
+) -> Vec<(Option<usize>, std::ops::Range<usize>)> {
+    let mut starts: Vec<f64> = starts.iter().copied().filter(|s| s.is_finite()).collect();
+    starts.sort_by(f64::total_cmp);
+    let mut steps: Vec<f64> = t
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .filter(|d| d.is_finite() && *d > 0.0)
+        .collect();
+    let gap = if steps.is_empty() {
+        f64::INFINITY
+    } else {
+        let mid = steps.len() / 2;
+        let (_, median, _) = steps.select_nth_unstable_by(mid, f64::total_cmp);
+        *median * GAP_STEPS
+    };
+    let episode = |t: f64| starts.partition_point(|&s| s <= t).checked_sub(1);
+    let mut pieces: Vec<(Option<usize>, std::ops::Range<usize>)> = Vec::new();
+    let mut open = false;
+    for i in 0..t.len() {
+        if !(t[i].is_finite() && drawable(i)) {
+            open = false;
+            continue;
+        }
+        let e = episode(t[i]);
+        let joins = open && {
+            let dt = t[i] - t[i - 1];
+            dt >= 0.0 && dt <= gap && episode(t[i - 1]) == e
+        };
+        if joins {
+            pieces.last_mut().expect("an open piece").1.end = i + 1;
+        } else {
+            pieces.push((e, i..i + 1));
+        }
+        open = true;
+    }
+    pieces
+}
+
+/// The part of segment `a`–`b` inside the rectangle `x` × `y`
+/// (Liang–Barsky), if any.
+fn clip_segment(
+    a: (f64, f64),
+    b: (f64, f64),
+    x: (f64, f64),
+    y: (f64, f64),
+) -> Option<((f64, f64), (f64, f64))> {
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for (p, q) in [
+        (-dx, a.0 - x.0),
+        (dx, x.1 - a.0),
+        (-dy, a.1 - y.0),
+        (dy, y.1 - a.1),
+    ] {
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+        } else {
+            let r = q / p;
+            if p < 0.0 {
+                t0 = t0.max(r);
+            } else {
+                t1 = t1.min(r);
+            }
+        }
+    }
+    if t0 > t1 {
+        return None;
+    }
+    let at = |t: f64| {
+        (
+            (a.0 + t * dx).clamp(x.0, x.1),
+            (a.1 + t * dy).clamp(y.0, y.1),
+        )
+    };
+    Some((at(t0), at(t1)))
+}
+
+/// `line` cut to the rectangle `x` × `y`: the pieces inside it (a line that
+/// leaves and comes back is two pieces). Non-finite points end a piece.
+pub fn clip(line: &[(f64, f64)], x: (f64, f64), y: (f64, f64)) -> Vec<Polyline> {
+    let inside = |p: (f64, f64)| (x.0..=x.1).contains(&p.0) && (y.0..=y.1).contains(&p.1);
+    let mut out: Vec<Polyline> = Vec::new();
+    let mut current: Polyline = Vec::new();
+    let flush = |current: &mut Polyline, out: &mut Vec<Polyline>| {
+        if !current.is_empty() {
+            out.push(std::mem::take(current));
+        }
+    };
+    if line.len() == 1 && inside(line[0]) {
+        return vec![line.to_vec()];
+    }
+    for w in line.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let finite = a.0.is_finite() && a.1.is_finite() && b.0.is_finite() && b.1.is_finite();
+        match clip_segment(a, b, x, y).filter(|_| finite) {
+            Some((p, q)) => {
+                if current.last() != Some(&p) {
+                    flush(&mut current, &mut out);
+                    current.push(p);
+                }
+                current.push(q);
+                if q != b {
+                    flush(&mut current, &mut out);
+                }
+            }
+            None => flush(&mut current, &mut out),
+        }
+    }
+    flush(&mut current, &mut out);
+    out
+}
+
+/// Splits a polyline, in pixels, where it turns by 90° or more, and drops
+/// repeated pixels. Plotters strokes a wide line as one polygon with mitred
+/// joins and no limit on the inner side: at a near reversal (a loop that
+/// heats and cools back along itself) the join's vertex lands far away and
+/// the stroke runs out of the axes, across the title. Pieces that never turn
+/// that sharply stroke cleanly, and meet end to end.
+fn strokes<DB: DrawingBackend>(chart: &Chart<'_, DB>, line: &[(f64, f64)]) -> Vec<Polyline> {
+    let mut out: Vec<Polyline> = Vec::new();
+    let mut current: Polyline = Vec::new();
+    let mut pixels: Vec<(i32, i32)> = Vec::new();
+    for &p in line {
+        let px = chart.backend_coord(&p);
+        if pixels.last() == Some(&px) {
+            continue;
+        }
+        if let [.., a, b] = pixels[..] {
+            let (u, v) = ((b.0 - a.0, b.1 - a.1), (px.0 - b.0, px.1 - b.1));
+            if i64::from(u.0) * i64::from(v.0) + i64::from(u.1) * i64::from(v.1) <= 0 {
+                let last = *current.last().expect("a point");
+                out.push(std::mem::take(&mut current));
+                current.push(last);
+                pixels = vec![b];
+            }
+        }
+        pixels.push(px);
+        current.push(p);
+    }
+    if current.len() == 1 && out.is_empty() {
+        // A single point: a dot, as a zero-length line.
+        current.push(current[0]);
+    }
+    if current.len() > 1 {
+        out.push(current);
+    }
+    out
+}
+
+/// One series: its polylines, drawn in one colour, with a legend entry if
+/// labelled.
+#[derive(Debug, Clone)]
+pub struct Trace {
+    /// The legend entry.
+    pub label: Option<String>,
+    /// Colour.
+    pub color: RGBColor,
+    /// Stroke width, pixels.
+    pub width: u32,
+    /// The continuous pieces.
+    pub lines: Vec<Polyline>,
+}
+
+/// How often each (temperature, strain) cell was visited: a light 2-D
+/// histogram drawn behind the loops of a long log.
+#[derive(Debug, Clone)]
+pub struct Density {
+    /// Cells across, along x.
+    pub nx: usize,
+    /// Cells up, along y.
+    pub ny: usize,
+    /// Counts, `ny` rows of `nx`, row 0 at the bottom.
+    pub counts: Vec<u32>,
+}
+
+/// A temperature–strain picture, computed before anything is drawn: the
+/// ranges of its axes, what is drawn in them, and its title.
+#[derive(Debug, Clone)]
+pub struct LoopPlot {
+    /// Title.
+    pub title: String,
+    /// x (temperature) range of the axes.
+    pub x: (f64, f64),
+    /// y (strain) range of the axes.
+    pub y: (f64, f64),
+    /// Visited states, for a long log.
+    pub density: Option<Density>,
+    /// The loops drawn.
+    pub traces: Vec<Trace>,
+    /// The episodes drawn, by number, where a long log was thinned to them.
+    pub shown: Vec<u64>,
+    /// Episodes in the log.
+    pub episodes: usize,
+}
+
+/// More points than this in a plot are thinned.
+pub const MAX_POINTS: usize = 20_000;
+/// A log of more episodes than this is thinned to [`SHOWN_EPISODES`]
+/// episodes over the density of every state visited.
+pub const MAX_EPISODES: usize = 150;
+/// Episodes drawn of a long log.
+pub const SHOWN_EPISODES: usize = 6;
+const DENSITY_CELLS: (usize, usize) = (120, 75);
+
+/// `n` with thousands separated by commas: `20,000`.
+pub fn thousands(n: u64) -> String {
+    let digits = n.to_string();
+    let mut out = String::new();
+    for (i, c) in digits.chars().enumerate() {
+        if i > 0 && (digits.len() - i).is_multiple_of(3) {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    out
+}
+
+/// Names the episodes drawn of `total`: `episodes 1, 4,000 and 8,000 of 20,000`.
+pub fn shown_label(shown: &[u64], total: usize) -> String {
+    let names: Vec<String> = shown.iter().map(|&n| thousands(n)).collect();
+    let list = match names.as_slice() {
+        [] => String::new(),
+        [one] => one.clone(),
+        [init @ .., last] => format!("{} and {last}", init.join(", ")),
+    };
+    let word = if shown.len() == 1 {
+        "episode"
+    } else {
+        "episodes"
+    };
+    format!("{word} {list} of {}", thousands(total as u64))
+}
+
+/// `n` indices evenly spread over `0..len`, first and last included.
+fn spread(len: usize, n: usize) -> Vec<usize> {
+    match (len, n) {
+        (0, _) | (_, 0) => Vec::new(),
+        _ if len <= n => (0..len).collect(),
+        (_, 1) => vec![0],
+        _ => (0..n).map(|i| i * (len - 1) / (n - 1)).collect(),
+    }
+}
+
+/// Thins each polyline so that all of them have at most `max` points
+/// together, each in proportion to its length (and keeping its ends).
+fn thin_lines(lines: Vec<Polyline>, max: usize) -> Vec<Polyline> {
+    let total: usize = lines.iter().map(Vec::len).sum();
+    if total <= max {
+        return lines;
+    }
+    lines
+        .into_iter()
+        .map(|l| {
+            let keep = (l.len() * max / total).max(2);
+            thin(&l, keep)
+        })
+        .collect()
+}
+
+fn corner_counts(
+    lines: &[&Polyline],
+    x: (f64, f64),
+    y: (f64, f64),
+) -> [(usize, SeriesLabelPosition); 4] {
+    // A legend takes about a third of the width and a quarter of the height.
+    let (wx, wy) = ((x.1 - x.0) * 0.35, (y.1 - y.0) * 0.3);
+    let mut counts = [
+        (0, SeriesLabelPosition::UpperRight),
+        (0, SeriesLabelPosition::UpperLeft),
+        (0, SeriesLabelPosition::LowerRight),
+        (0, SeriesLabelPosition::LowerLeft),
+    ];
+    for &(px, py) in lines.iter().flat_map(|l| l.iter()) {
+        let (left, right) = (px < x.0 + wx, px > x.1 - wx);
+        let (low, high) = (py < y.0 + wy, py > y.1 - wy);
+        for (flag, i) in [
+            (high && right, 0),
+            (high && left, 1),
+            (low && right, 2),
+            (low && left, 3),
+        ] {
+            counts[i].0 += usize::from(flag);
+        }
+    }
+    counts
+}
+
+/// The corner of the axes where a legend covers the fewest points.
+fn quiet_corner(lines: &[&Polyline], x: (f64, f64), y: (f64, f64)) -> SeriesLabelPosition {
+    let counts = corner_counts(lines, x, y);
+    counts
+        .iter()
+        .min_by_key(|c| c.0)
+        .map_or(SeriesLabelPosition::UpperRight, |c| c.1.clone())
+}
+
+impl LoopPlot {
+    /// Named series of points, each drawn in its own colour, broken where a
+    /// point is not finite and thinned to [`MAX_POINTS`] in all.
+    pub fn of_series(series: &[(&str, Vec<(f64, f64)>)], title: &str) -> Self {
+        let n_series = series.len().max(1);
+        let traces: Vec<Trace> = series
+            .iter()
+            .enumerate()
+            .map(|(i, (name, pts))| {
+                let t: Vec<f64> = (0..pts.len()).map(|i| i as f64).collect();
+                let lines = continuous(&t, &[], |j| pts[j].0.is_finite() && pts[j].1.is_finite())
+                    .into_iter()
+                    .map(|(_, r)| pts[r].to_vec())
+                    .collect();
+                Trace {
+                    label: Some(name.to_string()),
+                    color: PALETTE[i % PALETTE.len()],
+                    width: 2,
+                    lines: thin_lines(lines, MAX_POINTS / n_series),
+                }
+            })
+            .collect();
+        Self::framed(format!("Hysteresis: {title}"), None, traces, Vec::new(), 0)
+    }
+
+    /// The loops of a session log: `samples` are `(t_s, temperature_c,
+    /// strain_pct)`, `starts` the plant times its episodes (or cases) began,
+    /// `numbers` their numbers (the `n`th start is episode `numbers[n]`, or
+    /// `n + 1` past its end). The line breaks at every reset and jump
+    /// ([`continuous`]). A log of more than [`MAX_EPISODES`] episodes or
+    /// [`MAX_POINTS`] points draws [`SHOWN_EPISODES`] evenly spread
+    /// episodes, each in its own colour and named in the legend, over a
+    /// light density of every state the log visited.
+    pub fn of_log(
+        samples: &[(f64, f64, f64)],
+        starts: &[f64],
+        numbers: &[u64],
+        name: &str,
+    ) -> Self {
+        let t: Vec<f64> = samples.iter().map(|s| s.0).collect();
+        let finite = |i: usize| samples[i].1.is_finite() && samples[i].2.is_finite();
+        let pieces = continuous(&t, starts, finite);
+        let line = |r: &std::ops::Range<usize>| -> Polyline {
+            samples[r.clone()].iter().map(|s| (s.1, s.2)).collect()
+        };
+        let points: usize = pieces.iter().map(|p| p.1.len()).sum();
+        let mut episodes: Vec<usize> = pieces.iter().filter_map(|p| p.0).collect();
+        episodes.dedup();
+        let n_episodes = starts.len().max(episodes.len());
+        let number = |e: usize| numbers.get(e).copied().unwrap_or(e as u64 + 1);
+        if n_episodes <= MAX_EPISODES && points <= MAX_POINTS || episodes.len() < 2 {
+            let lines = thin_lines(pieces.iter().map(|p| line(&p.1)).collect(), MAX_POINTS);
+            let trace = Trace {
+                label: Some("measured strain".into()),
+                color: PALETTE[0],
+                width: 2,
+                lines,
+            };
+            return Self::framed(
+                format!("Hysteresis: {name}"),
+                None,
+                vec![trace],
+                Vec::new(),
+                n_episodes,
+            );
+        }
+        // Episodes with a path to draw (at least two samples), evenly spread.
+        let mut with_path: Vec<usize> = pieces
+            .iter()
+            .filter(|p| p.1.len() > 1)
+            .filter_map(|p| p.0)
+            .collect();
+        with_path.dedup();
+        let candidates = if with_path.len() >= SHOWN_EPISODES {
+            with_path
+        } else {
+            episodes
+        };
+        // Evenly spread over the log's episodes (1, 4,000, 8,000, … of
+        // 20,000), each the first with a path at or after its place.
+        let mut picked: Vec<usize> = spread(n_episodes, SHOWN_EPISODES)
+            .into_iter()
+            .map(|target| {
+                let at = candidates.partition_point(|&e| e < target);
+                candidates[at.min(candidates.len() - 1)]
+            })
+            .collect();
+        picked.dedup();
+        let traces = picked
+            .iter()
+            .enumerate()
+            .map(|(k, &e)| Trace {
+                label: Some(format!("episode {}", thousands(number(e)))),
+                color: PALETTE[k % PALETTE.len()],
+                width: 2,
+                lines: pieces
+                    .iter()
+                    .filter(|p| p.0 == Some(e))
+                    .map(|p| line(&p.1))
+                    .collect(),
+            })
+            .collect();
+        let all: Vec<(f64, f64)> = pieces
+            .iter()
+            .flat_map(|p| samples[p.1.clone()].iter().map(|s| (s.1, s.2)))
+            .collect();
+        let shown: Vec<u64> = picked.iter().map(|&e| number(e)).collect();
+        Self::framed(
+            format!("Hysteresis: {name}"),
+            Some(all),
+            traces,
+            shown,
+            n_episodes,
+        )
+    }
+
+    /// Ranges from everything drawn, every line clipped to them; the
+    /// episodes `shown` of a thinned log are named in the title.
+    fn framed(
+        mut title: String,
+        visited: Option<Vec<(f64, f64)>>,
+        mut traces: Vec<Trace>,
+        shown: Vec<u64>,
+        episodes: usize,
+    ) -> Self {
+        let (x, y) = bounds(
+            traces
+                .iter()
+                .flat_map(|t| t.lines.iter().flatten().copied())
+                .chain(visited.iter().flatten().copied()),
+        );
+        for t in &mut traces {
+            t.lines = t.lines.iter().flat_map(|l| clip(l, x, y)).collect();
+        }
+        if !shown.is_empty() {
+            title = format!("{title}, {}", shown_label(&shown, episodes));
+        }
+        let density = visited.map(|pts| {
+            let (nx, ny) = DENSITY_CELLS;
+            let mut counts = vec![0u32; nx * ny];
+            let cell = |v: f64, r: (f64, f64), n: usize| {
+                (((v - r.0) / (r.1 - r.0) * n as f64) as usize).min(n - 1)
+            };
+            for (px, py) in pts {
+                if (x.0..=x.1).contains(&px) && (y.0..=y.1).contains(&py) {
+                    counts[cell(py, y, ny) * nx + cell(px, x, nx)] += 1;
+                }
+            }
+            Density { nx, ny, counts }
+        });
+        Self {
+            title,
+            x,
+            y,
+            density,
+            traces,
+            shown,
+            episodes,
+        }
+    }
+
+    /// Every point drawn.
+    pub fn points(&self) -> impl Iterator<Item = (f64, f64)> + '_ {
+        self.traces
+            .iter()
+            .flat_map(|t| t.lines.iter().flatten().copied())
+    }
+
+    /// The centres of the density's visited cells.
+    fn visited_cells(&self) -> Polyline {
+        let Some(d) = &self.density else {
+            return Vec::new();
+        };
+        let (wx, wy) = (
+            (self.x.1 - self.x.0) / d.nx as f64,
+            (self.y.1 - self.y.0) / d.ny as f64,
+        );
+        (0..d.counts.len())
+            .filter(|&k| d.counts[k] > 0)
+            .map(|k| {
+                (
+                    self.x.0 + ((k % d.nx) as f64 + 0.5) * wx,
+                    self.y.0 + ((k / d.nx) as f64 + 0.5) * wy,
+                )
+            })
+            .collect()
+    }
+
+    fn density_label(&self) -> String {
+        format!(
+            "measured strain, all {} episodes (density)",
+            thousands(self.episodes as u64)
+        )
+    }
+}
+
+const DENSITY_LIGHT: RGBColor = RGBColor(236, 236, 236);
+const DENSITY_DARK: RGBColor = RGBColor(120, 120, 120);
+
+fn density_color(level: f64) -> RGBColor {
+    let lerp = |a: u8, b: u8| (f64::from(a) + (f64::from(b) - f64::from(a)) * level) as u8;
+    RGBColor(
+        lerp(DENSITY_LIGHT.0, DENSITY_DARK.0),
+        lerp(DENSITY_LIGHT.1, DENSITY_DARK.1),
+        lerp(DENSITY_LIGHT.2, DENSITY_DARK.2),
+    )
+}
+
+/// Draws the pieces of `trace`, labelled in the legend if it has a label.
+fn draw_trace<DB: DrawingBackend>(chart: &mut Chart<'_, DB>, trace: &Trace) -> Result<(), String> {
+    let style = trace.color.stroke_width(trace.width);
+    let pieces: Vec<Polyline> = trace.lines.iter().flat_map(|l| strokes(chart, l)).collect();
+    let drawn = chart
+        .draw_series(pieces.into_iter().map(|p| PathElement::new(p, style)))
+        .map_err(|e| e.to_string())?;
+    if let Some(label) = &trace.label {
+        drawn
+            .label(label.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+    }
+    Ok(())
+}
+
+fn draw_loops<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
-    series: &[(&str, Vec<(f64, f64)>)],
-    title: &str,
+    plot: &LoopPlot,
 ) -> Result<(), String> {
-    let (xr, yr) = bounds(series.iter().flat_map(|s| s.1.iter().copied()));
     let mut chart = axes(
         root,
-        format!("Hysteresis: {title}"),
-        (xr.0, xr.1),
-        (yr.0, yr.1),
+        plot.title.clone(),
+        plot.x,
+        plot.y,
         "temperature (°C)",
         "strain (%)",
     )?;
-    for (i, (name, pts)) in series.iter().enumerate() {
-        let color = PALETTE[i % PALETTE.len()];
+    if let Some(d) = &plot.density {
+        let max = d.counts.iter().copied().max().unwrap_or(0).max(1);
+        let (wx, wy) = (
+            (plot.x.1 - plot.x.0) / d.nx as f64,
+            (plot.y.1 - plot.y.0) / d.ny as f64,
+        );
+        let cells = d
+            .counts
+            .iter()
+            .enumerate()
+            .filter(|c| *c.1 > 0)
+            .map(|(k, &c)| {
+                let (i, j) = (k % d.nx, k / d.nx);
+                let (x0, y0) = (plot.x.0 + i as f64 * wx, plot.y.0 + j as f64 * wy);
+                // Logarithmic: a state visited once still shows.
+                let level = (1.0 + f64::from(c)).ln() / (1.0 + f64::from(max)).ln();
+                Rectangle::new(
+                    [(x0, y0), (x0 + wx, y0 + wy)],
+                    density_color(0.15 + 0.85 * level).filled(),
+                )
+            });
         chart
-            .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(2)))
+            .draw_series(cells)
             .map_err(|e| e.to_string())?
-            .label(*name)
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            .label(plot.density_label())
+            .legend(|(x, y)| {
+                Rectangle::new([(x, y - 6), (x + 20, y + 6)], density_color(0.6).filled())
             });
     }
-    legend(&mut chart, SeriesLabelPosition::UpperLeft)
+    for trace in &plot.traces {
+        draw_trace(&mut chart, trace)?;
+    }
+    let mut lines: Vec<&Polyline> = plot.traces.iter().flat_map(|t| t.lines.iter()).collect();
+    let visited = plot.visited_cells();
+    lines.push(&visited);
+    legend(&mut chart, quiet_corner(&lines, plot.x, plot.y))
 }
 
 /// Temperature–strain loops, one series each.
@@ -184,9 +768,12 @@ pub fn hysteresis(
     series: &[(&str, Vec<(f64, f64)>)],
     title: &str,
 ) -> Result<(), CliError> {
-    let series: Vec<(&str, Vec<(f64, f64)>)> =
-        series.iter().map(|(n, p)| (*n, thin(p, 20_000))).collect();
-    both!(path, draw_hysteresis, &series, title)
+    loops(path, &LoopPlot::of_series(series, title))
+}
+
+/// Draws a [`LoopPlot`].
+pub fn loops(path: &Path, plot: &LoopPlot) -> Result<(), CliError> {
+    both!(path, SIZE, draw_loops, plot)
 }
 
 /// A goal held over a time interval: `(t_from_s, t_to_s, goal_pct, lower_pct, upper_pct)`.
@@ -212,37 +799,56 @@ fn draw_time_history<DB: DrawingBackend>(
         "time (s)",
         "strain (%)",
     )?;
-    let band = RGBColor(44, 160, 44);
-    if !goals.is_empty() {
-        chart
-            .draw_series(
-                goals
-                    .iter()
-                    .map(|g| Rectangle::new([(g.0, g.3), (g.1, g.4)], band.mix(0.2).filled())),
-            )
-            .map_err(|e| e.to_string())?
-            .label("goal ± tolerance")
-            .legend(move |(x, y)| {
-                Rectangle::new([(x, y - 5), (x + 20, y + 5)], band.mix(0.3).filled())
-            });
-        chart
-            .draw_series(
-                goals
-                    .iter()
-                    .map(|g| PathElement::new(vec![(g.0, g.2), (g.1, g.2)], band.stroke_width(1))),
-            )
-            .map_err(|e| e.to_string())?;
+    draw_goals(&mut chart, goals, xr, yr)?;
+    let t: Vec<f64> = points.iter().map(|p| p.0).collect();
+    let lines: Vec<Polyline> = continuous(&t, &[], |i| points[i].1.is_finite())
+        .into_iter()
+        .flat_map(|(_, r)| clip(&points[r], xr, yr))
+        .collect();
+    let trace = Trace {
+        label: Some("strain".into()),
+        color: PALETTE[0],
+        width: 2,
+        lines,
+    };
+    draw_trace(&mut chart, &trace)?;
+    let refs: Vec<&Polyline> = trace.lines.iter().collect();
+    legend(&mut chart, quiet_corner(&refs, xr, yr))
+}
+
+/// The goal bands (clipped to the axes) and their centre lines.
+fn draw_goals<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
+    goals: &[GoalSpan],
+    x: (f64, f64),
+    y: (f64, f64),
+) -> Result<(), String> {
+    if goals.is_empty() {
+        return Ok(());
     }
-    let line = PALETTE[0];
+    let band = RGBColor(44, 160, 44);
+    let (cx, cy) = (|v: f64| v.clamp(x.0, x.1), |v: f64| v.clamp(y.0, y.1));
     chart
-        .draw_series(LineSeries::new(
-            points.iter().copied(),
-            line.stroke_width(2),
-        ))
+        .draw_series(goals.iter().map(|g| {
+            Rectangle::new(
+                [(cx(g.0), cy(g.3)), (cx(g.1), cy(g.4))],
+                band.mix(0.2).filled(),
+            )
+        }))
         .map_err(|e| e.to_string())?
-        .label("strain")
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], line.stroke_width(2)));
-    legend(&mut chart, SeriesLabelPosition::UpperRight)
+        .label("goal ± tolerance")
+        .legend(move |(x, y)| {
+            Rectangle::new([(x, y - 5), (x + 20, y + 5)], band.mix(0.3).filled())
+        });
+    chart
+        .draw_series(
+            goals
+                .iter()
+                .flat_map(|g| clip(&[(g.0, g.2), (g.1, g.2)], x, y))
+                .map(|l| PathElement::new(l, band.stroke_width(1))),
+        )
+        .map_err(|e| e.to_string())?;
+    Ok(())
 }
 
 /// Strain against time, with the goal bands.
@@ -252,8 +858,267 @@ pub fn time_history(
     goals: &[GoalSpan],
     title: &str,
 ) -> Result<(), CliError> {
-    let points = thin(points, 20_000);
-    both!(path, draw_time_history, &points, goals, title)
+    let points = thin(points, MAX_POINTS);
+    both!(path, SIZE, draw_time_history, &points, goals, title)
+}
+
+/// One sample of a time history.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TimeSample {
+    /// Plant time, s.
+    pub t_s: f64,
+    /// Strain, %.
+    pub strain_pct: f64,
+    /// Temperature, °C.
+    pub temperature_c: f64,
+    /// Voltage held during the hold that ended at `t_s`, V.
+    pub voltage_v: f64,
+}
+
+/// One panel of a [`TimePlot`].
+#[derive(Debug, Clone)]
+pub struct Panel {
+    /// y label, with unit.
+    pub y_desc: &'static str,
+    /// y range.
+    pub y: (f64, f64),
+    /// The lines.
+    pub traces: Vec<Trace>,
+    /// Horizontal reference lines: value and legend entry.
+    pub levels: Vec<(f64, String)>,
+}
+
+/// Stacked panels over one time axis, computed before anything is drawn:
+/// strain with the goal bands, temperature with the over-temperature
+/// cutoff, and the voltage applied as steps.
+#[derive(Debug, Clone)]
+pub struct TimePlot {
+    /// Title.
+    pub title: String,
+    /// Time range, s.
+    pub x: (f64, f64),
+    /// Goal bands, on the strain panel.
+    pub goals: Vec<GoalSpan>,
+    /// Instants each case settled, s: a vertical mark across every panel.
+    pub settled: Vec<f64>,
+    /// Strain, temperature, voltage.
+    pub panels: Vec<Panel>,
+}
+
+impl TimePlot {
+    /// The panels of `samples` (thinned to [`MAX_POINTS`]), broken at the
+    /// `starts` of episodes or cases (a reset is not recorded), at jumps and
+    /// at missing values ([`continuous`]); `goals` are clipped to the time
+    /// range, `settled` instants outside it dropped, and the cutoff
+    /// `ceiling_c` (°C) drawn on the temperature panel if the log has one.
+    pub fn new(
+        samples: &[TimeSample],
+        starts: &[f64],
+        goals: &[GoalSpan],
+        settled: &[f64],
+        ceiling_c: Option<f64>,
+        title: &str,
+    ) -> Self {
+        let samples = thin(samples, MAX_POINTS);
+        let t: Vec<f64> = samples.iter().map(|s| s.t_s).collect();
+        let x_of = |pts: &mut dyn Iterator<Item = f64>| {
+            pts.filter(|v| v.is_finite())
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                    (a.min(v), b.max(v))
+                })
+        };
+        let (x0, x1) = x_of(&mut samples.iter().map(|s| s.t_s));
+        let x = if x0 < x1 {
+            (x0, x1)
+        } else if x0.is_finite() {
+            (x0 - 0.5, x0 + 0.5)
+        } else {
+            (0.0, 1.0)
+        };
+        let goals: Vec<GoalSpan> = goals
+            .iter()
+            .filter(|g| g.1 >= x.0 && g.0 <= x.1)
+            .map(|g| (g.0.max(x.0), g.1.min(x.1), g.2, g.3, g.4))
+            .collect();
+        let field = |f: fn(&TimeSample) -> f64| -> Vec<Polyline> {
+            continuous(&t, starts, |i| f(&samples[i]).is_finite())
+                .into_iter()
+                .map(|(_, r)| samples[r].iter().map(|s| (s.t_s, f(s))).collect())
+                .collect()
+        };
+        // The voltage held up to each sample, from the one before it.
+        let steps: Vec<Polyline> = continuous(&t, starts, |i| samples[i].voltage_v.is_finite())
+            .into_iter()
+            .map(|(_, r)| {
+                let s = &samples[r];
+                let mut line = Vec::with_capacity(2 * s.len());
+                for w in s.windows(2) {
+                    line.push((w[0].t_s, w[1].voltage_v));
+                    line.push((w[1].t_s, w[1].voltage_v));
+                }
+                line
+            })
+            .filter(|l| !l.is_empty())
+            .collect();
+        let strain = field(|s| s.strain_pct);
+        let temperature = field(|s| s.temperature_c);
+        let range = |lines: &[Polyline], extra: &[f64]| {
+            bounds(
+                lines
+                    .iter()
+                    .flatten()
+                    .map(|p| (x.0, p.1))
+                    .chain(extra.iter().map(|&v| (x.0, v))),
+            )
+            .1
+        };
+        let goal_edges: Vec<f64> = goals.iter().flat_map(|g| [g.3, g.4]).collect();
+        let ceiling: Vec<f64> = ceiling_c.filter(|c| c.is_finite()).into_iter().collect();
+        let volts_range = {
+            let r = range(&steps, &[0.0]);
+            (r.0.max(0.0).min(r.1 - 1e-9), r.1)
+        };
+        let panel = |y_desc, y: (f64, f64), label: &str, color, lines: Vec<Polyline>| Panel {
+            y_desc,
+            y,
+            traces: vec![Trace {
+                label: Some(label.to_string()),
+                color,
+                width: 2,
+                lines: lines.iter().flat_map(|l| clip(l, x, y)).collect(),
+            }],
+            levels: Vec::new(),
+        };
+        let mut panels = vec![
+            panel(
+                STRAIN_DESC,
+                range(&strain, &goal_edges),
+                "strain",
+                PALETTE[0],
+                strain,
+            ),
+            panel(
+                TEMPERATURE_DESC,
+                range(&temperature, &ceiling),
+                "temperature",
+                PALETTE[1],
+                temperature,
+            ),
+            panel(
+                VOLTAGE_DESC,
+                volts_range,
+                "voltage applied",
+                PALETTE[4],
+                steps,
+            ),
+        ];
+        panels[1].levels = ceiling
+            .iter()
+            .map(|&c| (c, format!("over-temperature cutoff {c:.0} °C")))
+            .collect();
+        Self {
+            title: format!("Time history: {title}"),
+            x,
+            goals,
+            settled: settled
+                .iter()
+                .copied()
+                .filter(|s| (x.0..=x.1).contains(s))
+                .collect(),
+            panels,
+        }
+    }
+}
+
+/// The strain axis label.
+pub const STRAIN_DESC: &str = "strain (%)";
+/// The temperature axis label.
+pub const TEMPERATURE_DESC: &str = "temperature (°C)";
+/// The voltage axis label.
+pub const VOLTAGE_DESC: &str = "voltage (V)";
+
+/// Size of a stacked time history, pixels.
+pub const PANELS_SIZE: (u32, u32) = (1024, 900);
+
+fn draw_panels<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    plot: &TimePlot,
+) -> Result<(), String> {
+    let root = root
+        .titled(&plot.title, ("sans-serif", 26))
+        .map_err(|e| e.to_string())?;
+    let h = root.dim_in_pixel().1 as i32;
+    // Strain gets the most room; the time labels go under the last panel.
+    let areas = root.split_by_breakpoints([] as [i32; 0], [h * 42 / 100, h * 70 / 100]);
+    let cutoff = RGBColor(214, 39, 40);
+    let mark = RGBColor(90, 90, 90);
+    let n = plot.panels.len();
+    for (k, (area, panel)) in areas.iter().zip(&plot.panels).enumerate() {
+        let last = k + 1 == n;
+        let mut chart = ChartBuilder::on(area)
+            .margin_left(16)
+            .margin_right(24)
+            .margin_top(if k == 0 { 4 } else { 10 })
+            .margin_bottom(if last { 8 } else { 0 })
+            .x_label_area_size(if last { 48 } else { 0 })
+            .y_label_area_size(72)
+            .build_cartesian_2d(plot.x.0..plot.x.1, panel.y.0..panel.y.1)
+            .map_err(|e| e.to_string())?;
+        let mut mesh = chart.configure_mesh();
+        mesh.y_desc(panel.y_desc)
+            .y_labels(if last { 5 } else { 6 })
+            .label_style(("sans-serif", 16));
+        if last {
+            mesh.x_desc("time (s)");
+        }
+        mesh.draw().map_err(|e| e.to_string())?;
+        if k == 0 {
+            draw_goals(&mut chart, &plot.goals, plot.x, panel.y)?;
+        }
+        if !plot.settled.is_empty() {
+            let style = ShapeStyle::from(mark.mix(0.7)).stroke_width(1);
+            let drawn = chart
+                .draw_series(plot.settled.iter().map(|&t| {
+                    DashedPathElement::new(vec![(t, panel.y.0), (t, panel.y.1)], 4, 3, style)
+                }))
+                .map_err(|e| e.to_string())?;
+            if k == 0 {
+                drawn.label("settled").legend(move |(x, y)| {
+                    DashedPathElement::new(vec![(x, y), (x + 20, y)], 4, 3, style)
+                });
+            }
+        }
+        for (level, label) in &panel.levels {
+            let style = cutoff.stroke_width(2);
+            chart
+                .draw_series(std::iter::once(DashedPathElement::new(
+                    vec![(plot.x.0, *level), (plot.x.1, *level)],
+                    8,
+                    5,
+                    style,
+                )))
+                .map_err(|e| e.to_string())?
+                .label(label.as_str())
+                .legend(move |(x, y)| {
+                    DashedPathElement::new(vec![(x, y), (x + 20, y)], 6, 3, style)
+                });
+        }
+        for trace in &panel.traces {
+            draw_trace(&mut chart, trace)?;
+        }
+        // A panel's own line is named by its axis: a legend only for more.
+        let more = !panel.levels.is_empty() || (k == 0 && !plot.goals.is_empty());
+        if more {
+            let lines: Vec<&Polyline> = panel.traces.iter().flat_map(|t| t.lines.iter()).collect();
+            legend(&mut chart, quiet_corner(&lines, plot.x, panel.y))?;
+        }
+    }
+    Ok(())
+}
+
+/// Strain, temperature and voltage against time, in stacked panels.
+pub fn time_panels(path: &Path, plot: &TimePlot) -> Result<(), CliError> {
+    both!(path, PANELS_SIZE, draw_panels, plot)
 }
 
 fn draw_learning_curve<DB: DrawingBackend>(
@@ -305,7 +1170,7 @@ pub fn learning_curve(path: &Path, episodes: &[(f64, f64)], title: &str) -> Resu
     }
     let raw = thin(episodes, 5_000);
     let mean = thin(&mean, 5_000);
-    both!(path, draw_learning_curve, &raw, &mean, title)
+    both!(path, SIZE, draw_learning_curve, &raw, &mean, title)
 }
 
 /// A heat map: `values[i][j]` at (`xs[i]`, `ys[j]`).
@@ -417,5 +1282,5 @@ fn draw_heat<DB: DrawingBackend>(
 
 /// A heat map.
 pub fn heat_map(path: &Path, map: &HeatMap<'_>) -> Result<(), CliError> {
-    both!(path, draw_heat, map)
+    both!(path, SIZE, draw_heat, map)
 }

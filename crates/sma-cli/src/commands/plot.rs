@@ -84,37 +84,73 @@ pub fn run(_cfg: &ModelConfig, args: &PlotArgs) -> Result<(), CliError> {
             plot::learning_curve(&args.out, &eps, &format!("{name}, {} episodes", eps.len()))
         }
         Kind::Hysteresis => {
-            let pts: Vec<(f64, f64)> = log
+            let samples: Vec<(f64, f64, f64)> = log
                 .messages(crate::log::SAMPLES)
-                .map(|m| (m.f64("temperature_c"), m.f64("strain_pct")))
+                .map(|m| (m.f64("t_s"), m.f64("temperature_c"), m.f64("strain_pct")))
                 .collect();
-            if pts.is_empty() {
+            if samples.is_empty() {
                 return Err(empty(&args.log, "samples"));
             }
-            plot::hysteresis(&args.out, &[("measured strain", pts)], &name)
+            let (starts, numbers) = episode_starts(&log);
+            let plot = plot::LoopPlot::of_log(&samples, &starts, &numbers, &name);
+            if plot.points().next().is_none() {
+                return Err(empty(
+                    &args.log,
+                    "samples with a finite temperature and strain",
+                ));
+            }
+            plot::loops(&args.out, &plot)?;
+            if !plot.shown.is_empty() {
+                eprintln!(
+                    "{}: drew {} over every state the log visited",
+                    args.out.display(),
+                    plot::shown_label(&plot.shown, plot.episodes)
+                );
+            }
+            Ok(())
         }
         Kind::TimeHistory => {
-            let all: Vec<(f64, f64)> = log
+            let all: Vec<plot::TimeSample> = log
                 .messages(crate::log::SAMPLES)
-                .map(|m| (m.f64("t_s"), m.f64("strain_pct")))
+                .map(|m| plot::TimeSample {
+                    t_s: m.f64("t_s"),
+                    strain_pct: m.f64("strain_pct"),
+                    temperature_c: m.f64("temperature_c"),
+                    voltage_v: m.f64("voltage_v"),
+                })
+                .filter(|s| s.t_s.is_finite())
                 .collect();
             if all.is_empty() {
                 return Err(empty(&args.log, "samples"));
             }
-            let from = args.from.unwrap_or(all[0].0);
+            for (flag, v) in [("--from", args.from), ("--to", args.to)] {
+                if let Some(v) = v.filter(|v| !v.is_finite()) {
+                    return Err(CliError::Usage(format!(
+                        "{flag} {v}: must be a finite time, s"
+                    )));
+                }
+            }
+            let from = args.from.unwrap_or(all[0].t_s);
             let to = args.to.unwrap_or_else(|| {
-                let start = all.iter().position(|p| p.0 >= from).unwrap_or(0);
-                all.get(start + 120).map_or(f64::INFINITY, |p| p.0)
+                let start = all.iter().position(|p| p.t_s >= from).unwrap_or(0);
+                all.get(start + 120).map_or(f64::INFINITY, |p| p.t_s)
             });
             if to.partial_cmp(&from) != Some(std::cmp::Ordering::Greater) {
                 return Err(CliError::Usage(format!(
                     "--to {to} must be after --from {from}"
                 )));
             }
-            let pts: Vec<(f64, f64)> = all
+            let first = all.iter().map(|s| s.t_s).fold(f64::INFINITY, f64::min);
+            let last = all.iter().map(|s| s.t_s).fold(f64::NEG_INFINITY, f64::max);
+            let pts: Vec<plot::TimeSample> = all
                 .into_iter()
-                .filter(|p| p.0 >= from && p.0 <= to)
+                .filter(|p| p.t_s >= from && p.t_s <= to)
                 .collect();
+            if pts.is_empty() {
+                return Err(CliError::Usage(format!(
+                    "--from {from} --to {to}: no samples between them; the log's samples run from {first:.1} to {last:.1} s"
+                )));
+            }
             let goals: Vec<(f64, f64, f64, f64)> = log
                 .messages(crate::log::GOAL)
                 .map(|m| {
@@ -126,7 +162,7 @@ pub fn run(_cfg: &ModelConfig, args: &PlotArgs) -> Result<(), CliError> {
                     )
                 })
                 .collect();
-            let end = pts.last().map_or(to, |p| p.0);
+            let end = pts.last().map_or(to, |p| p.t_s);
             let spans: Vec<GoalSpan> = goals
                 .iter()
                 .enumerate()
@@ -134,11 +170,18 @@ pub fn run(_cfg: &ModelConfig, args: &PlotArgs) -> Result<(), CliError> {
                 .filter(|s| s.1 >= from && s.0 <= to)
                 .map(|s| (s.0.max(from), s.1.min(end), s.2, s.3, s.4))
                 .collect();
-            plot::time_history(
+            let settled = settle_instants(&log);
+            let ceiling = max_temperature_c(&args.log);
+            plot::time_panels(
                 &args.out,
-                &pts,
-                &spans,
-                &format!("{name}, {from:.0}–{end:.0} s"),
+                &plot::TimePlot::new(
+                    &pts,
+                    &episode_starts(&log).0,
+                    &spans,
+                    &settled,
+                    ceiling,
+                    &format!("{name}, {from:.0}–{end:.0} s"),
+                ),
             )
         }
         Kind::Policy => {
@@ -155,6 +198,70 @@ pub fn run(_cfg: &ModelConfig, args: &PlotArgs) -> Result<(), CliError> {
             policy_map(&args.out, &policy, args.history)
         }
     }
+}
+
+/// The plant times the log's episodes (or test cases) started, from its
+/// goals (one per start), and their numbers, from its episode records in
+/// the same order (an episode cut short by a stop may lack its record; it is
+/// numbered on from the last).
+fn episode_starts(log: &SessionLog) -> (Vec<f64>, Vec<u64>) {
+    let starts: Vec<f64> = log
+        .messages(crate::log::GOAL)
+        .map(|m| m.f64("t_s"))
+        .collect();
+    let numbers: Vec<u64> = log
+        .messages(crate::log::EPISODES)
+        .map(|m| m.f64("episode"))
+        .take_while(|n| n.is_finite() && *n >= 1.0)
+        .map(|n| n as u64)
+        .collect();
+    (starts, numbers)
+}
+
+/// The instants, plant s, at which each case settled: its start (its goal's
+/// `t_s`) plus the `settle_s` its goal or episode record carries. Logs
+/// written before cases recorded `settle_s`, and cases that never settled
+/// (no finite `settle_s`), have none.
+fn settle_instants(log: &SessionLog) -> Vec<f64> {
+    let goals: Vec<(f64, f64)> = log
+        .messages(crate::log::GOAL)
+        .map(|m| (m.f64("t_s"), m.f64("settle_s")))
+        .collect();
+    let episodes: Vec<f64> = log
+        .messages(crate::log::EPISODES)
+        .map(|m| m.f64("settle_s"))
+        .collect();
+    goals
+        .iter()
+        .enumerate()
+        .map(|(i, &(t, s))| {
+            let settle = if s.is_finite() {
+                s
+            } else {
+                episodes.get(i).copied().unwrap_or(f64::NAN)
+            };
+            t + settle
+        })
+        .filter(|t| t.is_finite())
+        .collect()
+}
+
+/// The over-temperature cutoff the session ran under, °C, if its log
+/// records one: a `max_temperature_c` entry of any metadata record (read
+/// from the summary; a log cut short has none and is drawn without it).
+fn max_temperature_c(path: &Path) -> Option<f64> {
+    let bytes = std::fs::read(path).ok()?;
+    let summary = mcap::Summary::read(&bytes).ok()??;
+    summary.metadata_indexes.iter().find_map(|index| {
+        mcap::read::metadata(&bytes, index)
+            .ok()?
+            .metadata
+            .get("max_temperature_c")?
+            .trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|c| c.is_finite())
+    })
 }
 
 /// The policy's voltage over (strain, goal) for one history cell. The second
