@@ -26,7 +26,7 @@ pub struct PlotArgs {
     /// Time history: first plant time shown, s.
     #[arg(long, value_name = "S")]
     from: Option<f64>,
-    /// Time history: last plant time shown, s (default: 60 actions' worth after `--from`).
+    /// Time history: last plant time shown, s (default: 120 samples after `--from`).
     #[arg(long, value_name = "S")]
     to: Option<f64>,
     /// Policy: the history cell shown.
@@ -130,6 +130,15 @@ pub fn run(_cfg: &ModelConfig, args: &PlotArgs) -> Result<(), CliError> {
                     )));
                 }
             }
+            let first = all.iter().map(|s| s.t_s).fold(f64::INFINITY, f64::min);
+            let last = all.iter().map(|s| s.t_s).fold(f64::NEG_INFINITY, f64::max);
+            if let (Some(from), None) = (args.from, args.to) {
+                if from > last {
+                    return Err(CliError::Usage(format!(
+                        "--from {from}: after the log's last sample; its samples run from {first:.1} to {last:.1} s"
+                    )));
+                }
+            }
             let from = args.from.unwrap_or(all[0].t_s);
             let to = args.to.unwrap_or_else(|| {
                 let start = all.iter().position(|p| p.t_s >= from).unwrap_or(0);
@@ -140,8 +149,6 @@ pub fn run(_cfg: &ModelConfig, args: &PlotArgs) -> Result<(), CliError> {
                     "--to {to} must be after --from {from}"
                 )));
             }
-            let first = all.iter().map(|s| s.t_s).fold(f64::INFINITY, f64::min);
-            let last = all.iter().map(|s| s.t_s).fold(f64::NEG_INFINITY, f64::max);
             let pts: Vec<plot::TimeSample> = all
                 .into_iter()
                 .filter(|p| p.t_s >= from && p.t_s <= to)
