@@ -86,7 +86,13 @@ fn bounds(points: impl Iterator<Item = (f64, f64)>) -> ((f64, f64), (f64, f64)) 
         return ((0.0, 1.0), (0.0, 1.0));
     }
     let pad = |a: f64, b: f64| {
-        let d = ((b - a) * 0.04).max(1e-9);
+        // A constant (a sweep's voltage of 0 V) gets a range around it, not
+        // one of 1e-9 that labels every tick alike.
+        let d = if b - a > 1e-9 * (1.0 + a.abs().max(b.abs())) {
+            (b - a) * 0.04
+        } else {
+            (a.abs() * 0.05).max(0.5)
+        };
         (a - d, b + d)
     };
     (pad(x0, x1), pad(y0, y1))
@@ -1058,7 +1064,7 @@ fn draw_panels<DB: DrawingBackend>(
         let mut chart = ChartBuilder::on(area)
             .margin_left(16)
             .margin_right(24)
-            .margin_top(if k == 0 { 4 } else { 10 })
+            .margin_top(if k == 0 { 4 } else { 14 })
             .margin_bottom(if last { 8 } else { 0 })
             .x_label_area_size(if last { 48 } else { 0 })
             .y_label_area_size(72)
@@ -1487,6 +1493,16 @@ mod tests {
         // The voltage is drawn as steps: flat between samples.
         let steps = &plot.panels[2].traces[0].lines[0];
         assert!(steps.chunks(2).all(|c| c.len() < 2 || c[0].1 == c[1].1));
+    }
+
+    #[test]
+    fn a_constant_gets_a_readable_range_around_it() {
+        for v in [0.0, 21.0, -3.0] {
+            let (_, y) = bounds([(0.0, v), (1.0, v)].into_iter());
+            assert!(y.0 < v && v < y.1 && y.1 - y.0 >= 1.0, "{v}: {y:?}");
+        }
+        let (_, y) = bounds([(0.0, 1.0), (1.0, 2.0)].into_iter());
+        assert!((y.0 - 0.96).abs() < 1e-12 && (y.1 - 2.04).abs() < 1e-12);
     }
 
     #[test]
