@@ -79,7 +79,8 @@ pub struct AdaptArgs {
     /// No progress bars (the one-line reports stay).
     #[arg(long)]
     quiet: bool,
-    /// Duration of each action, s.
+    /// Duration of each record hold (and of a reset), s. The learned
+    /// policy makes fast moves, with the fitted wire's time constant.
     #[arg(long, default_value_t = 15.0, value_name = "S")]
     hold: f64,
     /// Longest sampling period within the record's holds, s. Each hold is

@@ -105,8 +105,8 @@ pub(super) fn session(
             dir.join("learn.ckpt").display().to_string(),
             "--tolerance".into(),
             args.tolerance.to_string(),
-            "--hold".into(),
-            args.hold.to_string(),
+            // The policy makes fast moves (the default of `sma learn`) with
+            // the fitted wire's time constant; `--hold` is the records'.
             "--seed".into(),
             (args.seed + k as u64 - 1).to_string(),
             "--quiet".into(),
