@@ -232,7 +232,7 @@ fn the_safety_limits_are_sent_and_a_latched_fault_is_reported_until_cleared() {
     );
     // And what it measures: the virtual device has a divider and a shunt.
     assert!(
-        err.contains("capabilities: hold, stream, policy-table, simulated, measures-voltage, measures-current"),
+        err.contains("capabilities: hold, stream, policy-table, simulated, measures-voltage, measures-current, moves"),
         "{err}"
     );
     assert_eq!(o.status.code(), Some(1), "{err}");

@@ -291,15 +291,19 @@ pub mod capability {
     ///
     /// [`Sample`]: super::Sample
     pub const MEASURES_CURRENT: u32 = 1 << 5;
+    /// Fast moves in one request (`Move`): a forcing then a hold, switched
+    /// on the device's clock.
+    pub const MOVES: u32 = 1 << 6;
 
     /// The name of each flag, lowest bit first.
-    pub const NAMES: [(u32, &str); 6] = [
+    pub const NAMES: [(u32, &str); 7] = [
         (HOLD, "hold"),
         (STREAM, "stream"),
         (POLICY_TABLE, "policy-table"),
         (SIMULATED, "simulated"),
         (MEASURES_VOLTAGE, "measures-voltage"),
         (MEASURES_CURRENT, "measures-current"),
+        (MOVES, "moves"),
     ];
 
     /// The names of the flags set in `bits`, lowest bit first (bits this
@@ -380,6 +384,21 @@ pub enum Request<'a> {
     },
     /// Stop a standalone run, 0 V.
     Stop,
+    /// A fast move: `drive_v` for `drive_s`, then `hold_v` for `hold_s`, the
+    /// switch made on the device's own clock (a host's round trip between
+    /// two `Hold`s would keep the forcing on for its latency); answered
+    /// like [`Hold`](Request::Hold), with the sample at the end. Both
+    /// voltages are checked and limited as a `Hold`'s.
+    Move {
+        /// Forcing voltage, V.
+        drive_v: f32,
+        /// Forcing time, device seconds.
+        drive_s: f32,
+        /// The voltage held after it, V.
+        hold_v: f32,
+        /// Device seconds it is held.
+        hold_s: f32,
+    },
 }
 
 impl Request<'_> {
@@ -389,6 +408,7 @@ impl Request<'_> {
         !matches!(
             self,
             Request::Hold { .. }
+                | Request::Move { .. }
                 | Request::TableBegin { .. }
                 | Request::TableCommit
                 | Request::RunToGoal { .. }

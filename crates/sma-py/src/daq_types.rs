@@ -233,6 +233,7 @@ pub(crate) fn info_dict<'py>(
         ("simulated", capability::SIMULATED),
         ("measures_voltage", capability::MEASURES_VOLTAGE),
         ("measures_current", capability::MEASURES_CURRENT),
+        ("moves", capability::MOVES),
     ]
     .into_iter()
     .filter(|&(_, bit)| info.capabilities & bit != 0)

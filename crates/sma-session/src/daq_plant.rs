@@ -8,6 +8,9 @@ use sma_daq::protocol::{DeviceInfo, Request, Sample, capability};
 use sma_model::{ModelConfig, TanhParams, ThermalModel};
 use sma_rl::plant::{Branch, Move, Observation, Plant};
 
+/// Stream rate during a sampled fast move, samples per device second.
+pub const MOVE_STREAM_HZ: f64 = 50.0;
+
 /// The plant over a DAQ connection: what `sma learn --port` drives.
 pub struct DaqPlant {
     runtime: tokio::runtime::Runtime,
@@ -138,29 +141,78 @@ impl Plant for DaqPlant {
         Ok(obs)
     }
 
-    /// The move's segments as holds one after the other; each hold's end
-    /// sample is passed to `samples`.
+    /// The move in one `Move` request, switched on the device's clock (a
+    /// round trip between two holds would keep the forcing on for the
+    /// link's latency, which on a time-scaled device is seconds). With
+    /// `samples`, a stream runs during the move at up to
+    /// [`MOVE_STREAM_HZ`] (as fast as the device's wall-clock stream limit
+    /// allows at its time scale) and each streamed sample is passed on. A
+    /// device without the `moves` capability gets a plain hold of the
+    /// move's voltage for the move's duration: no forcing, so slower, but
+    /// never an overshoot.
     fn apply_move(
         &mut self,
         mv: &Move,
         mut samples: Option<&mut dyn FnMut(&Observation)>,
     ) -> Result<Observation, DaqError> {
-        let mut last = None;
-        for (v, d) in mv.segments() {
-            if d <= 0.0 {
-                continue;
-            }
-            let obs = self.hold(v.clamp(0.0, self.max_voltage_v), d)?;
+        let clamp = |v: f64| v.clamp(0.0, self.max_voltage_v);
+        if self.info().capabilities & capability::MOVES == 0 || mv.drive_s <= 0.0 {
+            let obs = self.hold(clamp(mv.hold_v), mv.duration_s())?;
             if let Some(f) = samples.as_mut() {
                 f(&obs);
             }
-            last = Some(obs);
+            self.actions += 1;
+            return Ok(obs);
         }
+        if self.daq.stopping() {
+            self.zero();
+            return Err(DaqError::Interrupted {
+                port: self.daq.port_name().to_string(),
+            });
+        }
+        let info = *self.info();
+        let rate_hz = (f64::from(info.max_stream_wall_hz) / f64::from(info.time_scale).max(1e-6)
+            * 0.9)
+            .min(MOVE_STREAM_HZ);
+        let stream = samples.is_some() && rate_hz >= f64::from(sma_daq::protocol::MIN_STREAM_HZ);
+        if stream {
+            self.runtime.block_on(self.daq.start_stream(rate_hz))?;
+        }
+        let mut streamed: Vec<Sample> = Vec::new();
+        let result = {
+            let mut keep = |s: &Sample| {
+                streamed.push(*s);
+                true
+            };
+            let on_stream: Option<&mut dyn FnMut(&Sample) -> bool> =
+                if stream { Some(&mut keep) } else { None };
+            self.runtime.block_on(self.daq.apply_move(
+                clamp(mv.drive_v),
+                mv.drive_s,
+                clamp(mv.hold_v),
+                mv.hold_s,
+                on_stream,
+            ))
+        };
+        if stream {
+            // Samples still in flight stay queued and are dropped with the
+            // next stream's start.
+            self.runtime.block_on(self.daq.stop_stream())?;
+        }
+        let end = result?;
+        let obs = self.observation(&end);
+        if let Some(f) = samples.as_mut() {
+            for s in &streamed {
+                let o = self.observation(s);
+                if o.time_s < obs.time_s {
+                    f(&o);
+                }
+            }
+            f(&obs);
+        }
+        self.last = Some(obs);
         self.actions += 1;
-        match last {
-            Some(o) => Ok(o),
-            None => self.observe(),
-        }
+        Ok(obs)
     }
 
     /// Saturates (0 V or the supply limit for two action periods), then

@@ -63,6 +63,8 @@ struct Stream {
 struct Hold {
     seq: u16,
     end_us: u64,
+    /// A move's hold after its forcing: the voltage and how long, µs.
+    then: Option<(f32, u64)>,
 }
 
 /// A standalone run: the device's own control loop.
@@ -174,6 +176,7 @@ impl<B: Board, T: Tables> Device<B, T> {
                 capabilities: capabilities
                     | capability::HOLD
                     | capability::STREAM
+                    | capability::MOVES
                     | tables_cap
                     | measures,
                 limits: Limits::default().min(&ceilings.limits),
@@ -417,6 +420,35 @@ impl<B: Board, T: Tables> Device<B, T> {
                 self.hold = Some(Hold {
                     seq: frame.seq,
                     end_us,
+                    then: None,
+                });
+                None
+            }
+            Request::Move {
+                drive_v,
+                drive_s,
+                hold_v,
+                hold_s,
+            } => {
+                if self.hold.is_some() || self.run.is_some() {
+                    return error(ErrorCode::Busy);
+                }
+                let duration = |d: f32| d.is_finite() && d >= 0.0 && d < 1.0e6;
+                if !(duration(*drive_s) && duration(*hold_s) && hold_v.is_finite()) {
+                    return error(ErrorCode::BadValue);
+                }
+                if *hold_v > 0.0 && self.faulted() {
+                    return error(ErrorCode::Faulted);
+                }
+                if let Err(e) = self.apply(*drive_v) {
+                    return error(e);
+                }
+                let us = |d: f32| libm::round(f64::from(d) * 1e6) as u64;
+                let end_us = self.board.now_us().saturating_add(us(*drive_s));
+                self.hold = Some(Hold {
+                    seq: frame.seq,
+                    end_us,
+                    then: Some((*hold_v, us(*hold_s))),
                 });
                 None
             }

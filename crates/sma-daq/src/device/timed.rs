@@ -2,7 +2,7 @@
 //! completions, run steps, bounded per call), the watchdog and the
 //! temperature cutoff, and when the next event is due.
 
-use super::{Board, Device, MAX_EVENTS_PER_POLL, Tables};
+use super::{Board, Device, Hold, MAX_EVENTS_PER_POLL, Tables};
 use crate::protocol::{ErrorCode, Frame, Response, status};
 
 impl<B: Board, T: Tables> Device<B, T> {
@@ -23,8 +23,18 @@ impl<B: Board, T: Tables> Device<B, T> {
         // Stream samples and run steps due up to now, each at its own time
         // and in time order.
         for _ in 0..MAX_EVENTS_PER_POLL {
+            // A move's switch from its forcing to its hold comes first
+            // among the events due at or after it: the wire must not be
+            // moved past it at the forcing voltage.
+            let switch = self.switch_due().filter(|&t| t <= now);
             let s = self.stream.map(|s| s.next_us).filter(|&t| t <= now);
             let r = self.run.map(|r| r.next_us).filter(|&t| t <= now);
+            if let Some(t) = switch {
+                if s.is_none_or(|ts| t <= ts) && r.is_none_or(|tr| t <= tr) {
+                    self.switch_move(emit);
+                    continue;
+                }
+            }
             match (s, r) {
                 (Some(ts), r) if r.is_none_or(|tr| ts <= tr) => {
                     let Some(mut st) = self.stream else { break };
@@ -56,10 +66,16 @@ impl<B: Board, T: Tables> Device<B, T> {
         }
         // Events left over wait for the next poll; the safety check does not.
         let checked_at = self.earliest_due(now);
+        if self.switch_due().is_some_and(|t| t <= checked_at) {
+            self.switch_move(emit);
+        }
         // A hold that has ended is measured at its own end, before the
         // wire is moved on to the check's time (on a time-scaled board a
         // late poll would otherwise stamp a later state with the hold's end).
-        if let Some(h) = self.hold.filter(|h| checked_at >= h.end_us) {
+        if let Some(h) = self
+            .hold
+            .filter(|h| checked_at >= h.end_us && h.then.is_none())
+        {
             self.check_temperature(h.end_us, false);
             if !self.faulted() {
                 self.hold = None;
@@ -78,7 +94,7 @@ impl<B: Board, T: Tables> Device<B, T> {
                     seq: h.seq,
                     body: Response::Error(ErrorCode::Faulted),
                 });
-            } else if checked_at >= h.end_us {
+            } else if checked_at >= h.end_us && h.then.is_none() {
                 self.hold = None;
                 let sample = self.sample_at(h.end_us);
                 emit(Frame {
@@ -93,6 +109,43 @@ impl<B: Board, T: Tables> Device<B, T> {
                 emit(Frame {
                     seq: r.seq,
                     body: Response::Error(ErrorCode::Faulted),
+                });
+            }
+        }
+    }
+
+    /// When a move's forcing ends, if one is in progress.
+    fn switch_due(&self) -> Option<u64> {
+        self.hold.filter(|h| h.then.is_some()).map(|h| h.end_us)
+    }
+
+    /// Ends a move's forcing at its own time: its hold voltage from then
+    /// on, for its duration. A wire too hot then is cut (the hold ends with
+    /// the fault, below); a voltage refused ends the move with the code.
+    fn switch_move(&mut self, emit: &mut dyn FnMut(Frame<Response>)) {
+        let Some(h) = self.hold else { return };
+        let Some((hold_v, hold_us)) = h.then else {
+            return;
+        };
+        self.check_temperature(h.end_us, false);
+        if self.faulted() {
+            // The hold is answered with the fault by the code below.
+            self.hold = Some(Hold { then: None, ..h });
+            return;
+        }
+        match self.apply_at(hold_v, h.end_us) {
+            Ok(()) => {
+                self.hold = Some(Hold {
+                    seq: h.seq,
+                    end_us: h.end_us.saturating_add(hold_us),
+                    then: None,
+                });
+            }
+            Err(code) => {
+                self.hold = None;
+                emit(Frame {
+                    seq: h.seq,
+                    body: Response::Error(code),
                 });
             }
         }

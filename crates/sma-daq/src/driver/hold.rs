@@ -64,24 +64,68 @@ impl Daq {
             voltage_v: voltage_v as f32,
             duration_s: duration_s as f32,
         };
+        self.timed(&req, "Hold", voltage_v, duration_s, None).await
+    }
+
+    /// A fast move (`Move`, on a device with
+    /// [`MOVES`](crate::protocol::capability::MOVES)): `drive_v` for
+    /// `drive_s`, then `hold_v` for `hold_s`, switched on the device's
+    /// clock; the sample at its end. Streamed samples that arrive meanwhile
+    /// are passed to `on_stream` (otherwise they stay queued). Recovered
+    /// like a [`hold`](Self::hold) of `hold_v`.
+    pub async fn apply_move(
+        &mut self,
+        drive_v: f64,
+        drive_s: f64,
+        hold_v: f64,
+        hold_s: f64,
+        on_stream: Option<&mut dyn FnMut(&Sample) -> bool>,
+    ) -> Result<Sample, DaqError> {
+        let req = Request::Move {
+            drive_v: drive_v as f32,
+            drive_s: drive_s as f32,
+            hold_v: hold_v as f32,
+            hold_s: hold_s as f32,
+        };
+        self.timed(&req, "Move", hold_v, drive_s + hold_s, on_stream)
+            .await
+    }
+
+    /// Sends a timed request ending at `final_v` after `duration_s` and
+    /// waits for its sample, recovering a lost reply once.
+    async fn timed(
+        &mut self,
+        req: &Request<'_>,
+        name: &'static str,
+        final_v: f64,
+        duration_s: f64,
+        mut on_stream: Option<&mut dyn FnMut(&Sample) -> bool>,
+    ) -> Result<Sample, DaqError> {
         let mut sent_again = false;
         loop {
             let seq = self.next_seq();
-            self.send(seq, &req).await?;
-            match self.await_timed(seq, "Hold", duration_s, None).await {
+            self.send(seq, req).await?;
+            let passed = on_stream
+                .as_mut()
+                .map(|f| &mut **f as &mut dyn FnMut(&Sample) -> bool);
+            match self.await_timed(seq, name, duration_s, passed).await {
                 Ok(Some(Response::Sample(s))) => return Ok(s),
-                Ok(Some(other)) => return Err(self.unexpected("Hold", &other)),
-                Ok(None) => unreachable!("only a stream callback gives up a wait"),
+                Ok(Some(other)) => return Err(self.unexpected(name, &other)),
+                Ok(None) => {
+                    return Err(DaqError::Interrupted {
+                        port: self.port_name.clone(),
+                    });
+                }
                 Err(DaqError::Timeout { .. }) => {}
                 Err(e) => return Err(e),
             }
-            match self.recover_hold(seq, voltage_v).await? {
+            match self.recover_hold(seq, final_v).await? {
                 Some(s) => return Ok(s),
                 None if !sent_again => sent_again = true,
                 None => {
                     return Err(DaqError::Timeout {
                         port: self.port_name.clone(),
-                        request: "Hold",
+                        request: name,
                         waited_ms: 0,
                         attempts: 2,
                     });

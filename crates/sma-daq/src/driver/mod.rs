@@ -108,6 +108,7 @@ fn name_of(req: &Request<'_>) -> &'static str {
         Request::TableVerify => "TableVerify",
         Request::RunToGoal { .. } => "RunToGoal",
         Request::Stop => "Stop",
+        Request::Move { .. } => "Move",
     }
 }
 
