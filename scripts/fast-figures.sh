@@ -29,6 +29,9 @@ for rig in flexinol dynalloy; do
   "$sma" test --rig $rig --policy fast.json --cases 200 --seed 5 --tolerance 0.05 --quiet --json $rig-fast.report.json
   "$sma" test --rig $rig --policy plain.json --cases 200 --seed 5 --tolerance 0.05 --quiet --json $rig-plain.report.json
   "$sma" test --rig $rig --controller pid --period 0.2 --max-actions 300 --cases 200 --seed 5 --tolerance 0.05 --quiet --json $rig-pid-0.2.report.json
+  rm -rf adapt-$rig.json.adapt
+  "$sma" adapt --rig $rig --budget-s 7200 --out adapt-$rig.json --quiet > adapt-$rig.txt
+  "$sma" test --rig $rig --policy adapt-$rig.json --cases 200 --seed 5 --tolerance 0.05 --quiet --json $rig-adapt.report.json
 done
 python3 - <<'PY'
 import json
@@ -40,7 +43,8 @@ def row(name):
 print("| run | within ±0.05 % | mean settle s | p95 s | max s | settle ratio | mean case s | peak °C | energy J | actions |")
 print("|---|---|---|---|---|---|---|---|---|---|")
 for n in ["fast", "plain", "table", "pid", "pid-0.2", "inverse", "inverse-overdrive", "noise",
-          "flexinol-fast", "flexinol-plain", "flexinol-pid-0.2", "dynalloy-fast", "dynalloy-plain", "dynalloy-pid-0.2"]:
+          "flexinol-fast", "flexinol-plain", "flexinol-pid-0.2", "flexinol-adapt",
+          "dynalloy-fast", "dynalloy-plain", "dynalloy-pid-0.2", "dynalloy-adapt"]:
     row(n)
 for n in ["fast", "plain"]:
     s = json.load(open(f"learn-{n}.json"))
