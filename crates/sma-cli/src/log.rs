@@ -14,8 +14,9 @@
 //! | `/sma/episodes` | episode or test case | `episode`, `goal_pct`, `tolerance_pct`, `actions`, `success`, `epsilon`; for a test case also `settle_s` (where it ended within tolerance) and `peak_temperature_c` |
 //! | `/sma/goal` | episode or case start | `t_s`, `goal_pct`, `lower_pct`, `upper_pct` |
 //!
-//! Metadata records: `session` (command, version, seed) and `config` (the
-//! model configuration as TOML). `sma learn` attaches the final policy as
+//! Metadata records: `session` (command, version, seed), `safety` (the
+//! `[safety] max_temperature_c` a device enforces) and `config` (the model
+//! configuration as TOML). `sma learn` attaches the final policy as
 //! `policy.json`.
 //!
 //! A log is written as it goes, in zstd-compressed chunks of at most
@@ -310,6 +311,19 @@ impl Log {
             .write_metadata(&mcap::records::Metadata {
                 name: "session".into(),
                 metadata: session,
+            })
+            .map_err(|e| mcap_err(path, e))?;
+        // The over-temperature ceiling a device enforces ([safety]), for
+        // plots that draw it.
+        let mut safety = BTreeMap::new();
+        safety.insert(
+            "max_temperature_c".to_string(),
+            crate::config::safety().0.max_temperature_c.to_string(),
+        );
+        writer
+            .write_metadata(&mcap::records::Metadata {
+                name: "safety".into(),
+                metadata: safety,
             })
             .map_err(|e| mcap_err(path, e))?;
         let mut cfg = BTreeMap::new();

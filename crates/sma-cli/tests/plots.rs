@@ -109,8 +109,10 @@ fn the_time_history_stacks_strain_temperature_and_voltage() {
     ] {
         assert_eq!(text.matches(label).count(), 1, "t.svg: {label:?}");
     }
-    // This log records no settle times and no cutoff.
-    assert!(!text.contains("settled") && !text.contains("cutoff"));
+    // A learning log records no settle times, and every log the cutoff of
+    // [safety] (120 °C by default).
+    assert!(!text.contains("settled"), "t.svg");
+    assert!(text.contains("over-temperature cutoff 120 °C"), "t.svg");
 
     for (args, needles) in [
         ("--from 100 --to 50", &["--to 50", "--from 100"][..]),
