@@ -9,7 +9,7 @@
 //! |---|---|---|
 //! | 0 | 8 | magic `SMAPOLY\0` |
 //! | 8 | 2 | format version, [`VERSION`] |
-//! | 10 | 2 | flags: bit 0 directional, bit 1 temperature–strain space |
+//! | 10 | 2 | flags: bit 0 directional, bit 1 temperature–strain space, bit 2 fast moves |
 //! | 12 | 4 | total length `N` in bytes, CRC included |
 //! | 16 | 2 × 4 | node counts: strain, second, goal, action |
 //! | 24 | 4 | tolerance, fraction (`f32`) |
@@ -19,7 +19,10 @@
 //! | 44 | 4 | episodes learned (`u32`, saturating) |
 //! | 48 | 2 | distinct rows `R` (`u16`) |
 //! | 50 | 1 | bits per entry `B`, 1–16 |
-//! | 51 | 13 | reserved, zero |
+//! | 51 | 1 | reserved, zero |
+//! | 52 | 4 | fast moves: the wire's time constant τ, s (`f32`; zero without flag bit 2) |
+//! | 56 | 4 | fast moves: the dwell after the forcing, s (`f32`; zero without flag bit 2) |
+//! | 60 | 4 | reserved, zero |
 //! | 64 | … | strain, second, goal nodes and action voltages (`f32` each) |
 //! | … | 2 per state cell | the row of each state cell (`u16`) |
 //! | … | ⌈R · goals · B / 8⌉ | the rows: one action index per goal node, `B` bits each, packed LSB first; zero padding to 4 bytes |
@@ -43,6 +46,13 @@ pub const HEADER_LEN: usize = 64;
 pub const FLAG_DIRECTIONAL: u16 = 1 << 0;
 /// Flag: the second state dimension is temperature (°C), not the last voltage.
 pub const FLAG_TEMPERATURE: u16 = 1 << 1;
+/// Flag: the policy makes fast moves ([`crate::pulse`]); τ and the dwell
+/// are at [`FAST_TAU_OFFSET`] and [`FAST_DWELL_OFFSET`].
+pub const FLAG_FAST: u16 = 1 << 2;
+/// Offset of the fast moves' time constant τ, s (`f32`).
+pub const FAST_TAU_OFFSET: usize = 52;
+/// Offset of the fast moves' dwell, s (`f32`).
+pub const FAST_DWELL_OFFSET: usize = 56;
 /// Most bits an entry takes (an action index is a `u16`).
 pub const MAX_BITS: u8 = 16;
 
@@ -229,6 +239,22 @@ pub enum ImageError {
         /// CRC of its bytes.
         computed: u32,
     },
+    /// The fast flag is set but a fast-move parameter is not finite and
+    /// positive.
+    Fast {
+        /// Which: `"time constant"` or `"dwell"`.
+        field: &'static str,
+        /// Its value, s.
+        value: f32,
+    },
+    /// Fast-move parameters (bytes 52–59) without the fast flag: a header
+    /// that contradicts itself.
+    Unflagged {
+        /// The time constant stored, s.
+        tau_s: f32,
+        /// The dwell stored, s.
+        dwell_s: f32,
+    },
     /// The table breaks the rules every table obeys ([`layout::check`]).
     Layout(Invalid),
 }
@@ -258,6 +284,20 @@ impl core::fmt::Display for ImageError {
             ImageError::Crc { found, computed } => write!(
                 f,
                 "CRC mismatch: image says {found:#010x}, bytes give {computed:#010x}"
+            ),
+            ImageError::Fast { field, value } => write!(
+                f,
+                "fast-move {field} (header byte {}) is {value} s; it must be finite and positive",
+                if *field == "dwell" {
+                    FAST_DWELL_OFFSET
+                } else {
+                    FAST_TAU_OFFSET
+                }
+            ),
+            ImageError::Unflagged { tau_s, dwell_s } => write!(
+                f,
+                "fast-move time constant {tau_s} s and dwell {dwell_s} s (header bytes 52–59) \
+                 without the fast flag (flags bit 2); they must be zero"
             ),
             ImageError::Layout(e) => e.fmt(f),
         }
@@ -392,6 +432,19 @@ impl<'a> Image<'a> {
                     .unwrap_or(u32::MAX),
             });
         }
+        let (tau_s, dwell_s) = (
+            f32_at(bytes, FAST_TAU_OFFSET),
+            f32_at(bytes, FAST_DWELL_OFFSET),
+        );
+        if flags & FLAG_FAST != 0 {
+            for (field, value) in [("time constant", tau_s), ("dwell", dwell_s)] {
+                if !(value.is_finite() && value > 0.0) {
+                    return Err(ImageError::Fast { field, value });
+                }
+            }
+        } else if tau_s.to_bits() != 0 || dwell_s.to_bits() != 0 {
+            return Err(ImageError::Unflagged { tau_s, dwell_s });
+        }
         let computed = total as usize;
         if bytes.len() < computed {
             return Err(ImageError::Short {
@@ -489,6 +542,15 @@ impl<'a> Image<'a> {
         f32_at(self.bytes, 32)
     }
 
+    /// The fast-move parameters (flag bit 2), or `None` for a policy of
+    /// plain holds of [`hold_s`](Self::hold_s).
+    pub fn fast(&self) -> Option<crate::pulse::Fast> {
+        (self.flags & FLAG_FAST != 0).then(|| crate::pulse::Fast {
+            tau_s: f64::from(f32_at(self.bytes, FAST_TAU_OFFSET)),
+            dwell_s: f64::from(f32_at(self.bytes, FAST_DWELL_OFFSET)),
+        })
+    }
+
     /// Seed of the learning run.
     pub fn seed(&self) -> u64 {
         let b = self.bytes;
@@ -557,6 +619,10 @@ pub enum EncodeError {
     /// instance two nodes that differ in `f64` but not in `f32`).
     #[error("as an image: {0}")]
     Layout(Invalid),
+    /// `metadata.fast` does not hold as the image's `f32` values (not
+    /// finite and positive, or 0 when rounded to `f32`).
+    #[error("as an image: {0}")]
+    Fast(ImageError),
 }
 
 /// The image of a policy (`std`), checked as a device would check it: a
@@ -641,6 +707,9 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
     if policy.space == crate::Space::TemperatureStrain {
         flags |= FLAG_TEMPERATURE;
     }
+    if policy.metadata.fast.is_some() {
+        flags |= FLAG_FAST;
+    }
     out.extend_from_slice(&flags.to_le_bytes());
     out.extend_from_slice(&total_u32.to_le_bytes());
     for c in counts {
@@ -655,6 +724,11 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
     out.extend_from_slice(&episodes.to_le_bytes());
     out.extend_from_slice(&(rows.len() as u16).to_le_bytes());
     out.push(bits);
+    out.resize(FAST_TAU_OFFSET, 0);
+    if let Some(fast) = &m.fast {
+        out.extend_from_slice(&(fast.tau_s as f32).to_le_bytes());
+        out.extend_from_slice(&(fast.dwell_s as f32).to_le_bytes());
+    }
     out.resize(HEADER_LEN, 0);
     for grid in grids {
         for &x in grid.iter() {
@@ -683,6 +757,7 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
     match Image::parse(&out) {
         Ok(_) => Ok(out),
         Err(ImageError::Layout(e)) => Err(EncodeError::Layout(e)),
+        Err(e @ ImageError::Fast { .. }) => Err(EncodeError::Fast(e)),
         Err(e) => unreachable!("encode wrote an image its parser refuses: {e}"),
     }
 }

@@ -258,6 +258,17 @@ impl Policy {
                 ));
             }
         }
+        if let Some(fast) = &self.metadata.fast {
+            if !fast.is_valid() {
+                return Err(corrupt(
+                    path,
+                    format!(
+                        "metadata.fast: tau_s {} s and dwell_s {} s must both be finite and positive",
+                        fast.tau_s, fast.dwell_s
+                    ),
+                ));
+            }
+        }
         Ok(())
     }
 }

@@ -7,7 +7,7 @@ use std::path::Path;
 use proptest::prelude::*;
 use sma_policy::image::{self, EncodeError, Image, ImageError};
 use sma_policy::layout::{Grid, Invalid};
-use sma_policy::{Policy, PolicyError};
+use sma_policy::{Fast, Policy, PolicyError};
 
 fn tiny() -> Policy {
     let text = include_str!("data/tiny-policy.json");
@@ -25,6 +25,8 @@ enum Damage {
     Cut(usize),
     /// The tolerance, the hold or the supply limit set to a value.
     Header(usize, f64),
+    /// Fast moves with this time constant and dwell.
+    Fast(f64, f64),
 }
 
 fn value() -> impl Strategy<Value = f64> {
@@ -44,6 +46,7 @@ fn damage() -> impl Strategy<Value = Damage> {
         (any::<prop::sample::Index>(), 0..40u16).prop_map(|(i, a)| Damage::Entry(i, a)),
         (1..5usize).prop_map(Damage::Cut),
         (0..3usize, value()).prop_map(|(f, v)| Damage::Header(f, v)),
+        (value(), value()).prop_map(|(t, d)| Damage::Fast(t, d)),
     ]
 }
 
@@ -72,6 +75,12 @@ fn apply(p: &mut Policy, d: &Damage) {
             1 => p.metadata.hold_s = *v,
             _ => p.metadata.model.supply.max_voltage_v = *v,
         },
+        Damage::Fast(tau_s, dwell_s) => {
+            p.metadata.fast = Some(Fast {
+                tau_s: *tau_s,
+                dwell_s: *dwell_s,
+            })
+        }
     }
 }
 
@@ -90,6 +99,10 @@ fn rounded(p: &Policy) -> Policy {
     r.metadata.tolerance_pct = f(r.metadata.tolerance_pct / 100.0) * 100.0;
     r.metadata.hold_s = f(r.metadata.hold_s);
     r.metadata.model.supply.max_voltage_v = f(r.metadata.model.supply.max_voltage_v);
+    if let Some(fast) = &mut r.metadata.fast {
+        fast.tau_s = f(fast.tau_s);
+        fast.dwell_s = f(fast.dwell_s);
+    }
     r
 }
 
@@ -103,12 +116,16 @@ proptest! {
         let encoded = image::encode(&p);
         match (&file, &encoded) {
             (Ok(()), Ok(bytes)) => {
-                prop_assert!(Image::parse(bytes).is_ok());
+                let img = Image::parse(bytes);
+                prop_assert!(img.is_ok());
+                // The fast parameters survive, as the image's f32.
+                let fast = img.ok().and_then(|i| i.fast());
+                prop_assert_eq!(fast, rounded(&p).metadata.fast);
             }
             (Err(PolicyError::Corrupt { .. }), Err(_)) => {}
             // f32 rounding may break a table that holds in f64 (1e300 is
             // infinite in f32): then the policy rounded to f32 is refused too.
-            (Ok(()), Err(EncodeError::Layout(_))) => {
+            (Ok(()), Err(EncodeError::Layout(_) | EncodeError::Fast(_))) => {
                 prop_assert!(rounded(&p).check(Path::new("f32.json")).is_err(), "{:?}", d);
             }
             _ => prop_assert!(false, "file {:?}, image {:?} for {:?}", file, encoded.map(|b| b.len()), d),
@@ -312,4 +329,98 @@ fn lengths_that_overflow_are_none() {
         Image::parse(&b).unwrap_err(),
         ImageError::Length { .. }
     ));
+}
+
+fn fast_tiny() -> Policy {
+    let mut p = tiny();
+    p.metadata.fast = Some(Fast::for_tau(0.914));
+    p
+}
+
+/// A fast policy's image carries τ and the dwell (flag bit 2, bytes 52–59),
+/// a plain policy's image has neither, and the rest of the image is the same.
+#[test]
+fn a_fast_policy_round_trips_through_its_image() {
+    let plain = image::encode(&tiny()).expect("encodes");
+    let fast = image::encode(&fast_tiny()).expect("encodes");
+    let img = Image::parse(&fast).expect("parses");
+    let f = img.fast().expect("fast");
+    assert_eq!(f.tau_s, f64::from(0.914f32));
+    assert_eq!(f.dwell_s, f64::from((0.55 * 0.914) as f32));
+    assert_eq!(Image::parse(&plain).expect("parses").fast(), None);
+    assert_eq!(fast[10] & 4, 4);
+    assert_eq!(&plain[52..64], &[0; 12]);
+    assert_eq!(&fast[52..56], &0.914f32.to_le_bytes());
+    // Same length, same table: only the flags, bytes 52–59 and the CRC differ.
+    assert_eq!(plain.len(), fast.len());
+    let differ: Vec<usize> = (0..plain.len())
+        .filter(|&i| plain[i] != fast[i])
+        .filter(|&i| i < plain.len() - 4)
+        .collect();
+    assert!(
+        differ.iter().all(|&i| i == 10 || (52..60).contains(&i)),
+        "{differ:?}"
+    );
+}
+
+/// A fast flag needs a finite, positive τ and dwell; the fields without
+/// the flag are a contradiction. Each is refused by name, CRC or not.
+#[test]
+fn fast_fields_that_contradict_are_refused() {
+    let fast = image::encode(&fast_tiny()).expect("encodes");
+    for (offset, field) in [(52usize, "time constant"), (56, "dwell")] {
+        for bad in [0.0f32, -1.0, f32::NAN, f32::INFINITY] {
+            let mut b = fast.clone();
+            b[offset..offset + 4].copy_from_slice(&bad.to_le_bytes());
+            restamp(&mut b);
+            let e = Image::parse(&b).unwrap_err();
+            assert!(
+                matches!(e, ImageError::Fast { field: f, .. } if f == field),
+                "{bad} at {offset}: {e:?}"
+            );
+            let text = e.to_string();
+            assert!(
+                text.contains(field) && text.contains(&format!("byte {offset}")),
+                "{text}"
+            );
+        }
+    }
+    // The fields without the flag.
+    let mut b = fast.clone();
+    b[10] &= !4;
+    restamp(&mut b);
+    let e = Image::parse(&b).unwrap_err();
+    assert!(matches!(e, ImageError::Unflagged { .. }), "{e:?}");
+    assert!(e.to_string().contains("without the fast flag"), "{e}");
+    // The flag without the fields.
+    let mut b = image::encode(&tiny()).expect("encodes");
+    b[10] |= 4;
+    restamp(&mut b);
+    assert!(matches!(
+        Image::parse(&b).unwrap_err(),
+        ImageError::Fast { field: "time constant", value } if value == 0.0
+    ));
+}
+
+/// A policy file with an invalid `metadata.fast` is refused, naming it, and
+/// one whose τ rounds to 0 in `f32` is not written as an image.
+#[test]
+fn a_policy_with_bad_fast_parameters_is_refused() {
+    let mut p = tiny();
+    p.metadata.fast = Some(Fast {
+        tau_s: 0.9,
+        dwell_s: -0.5,
+    });
+    let text = p.check(Path::new("f.json")).unwrap_err().to_string();
+    assert!(
+        text.contains("metadata.fast") && text.contains("-0.5"),
+        "{text}"
+    );
+    assert!(image::encode(&p).is_err());
+    p.metadata.fast = Some(Fast {
+        tau_s: 1e-60,
+        dwell_s: 0.5,
+    });
+    assert!(p.check(Path::new("f.json")).is_ok());
+    assert!(matches!(image::encode(&p), Err(EncodeError::Fast(_))));
 }
