@@ -16,6 +16,10 @@ struct Rig {
     rig: SimRig,
     t_us: u64,
     max_applied_v: f32,
+    /// Device time the wire was last brought to.
+    at_us: u64,
+    /// Every voltage set, with the device time it was set at.
+    applied: Vec<(u64, f32)>,
 }
 
 impl Board for Rig {
@@ -39,37 +43,56 @@ impl Board for Rig {
     }
     fn set_voltage(&mut self, voltage_v: f32) {
         self.max_applied_v = self.max_applied_v.max(voltage_v);
+        self.applied.push((self.at_us, voltage_v));
         self.rig.set_voltage(voltage_v);
     }
     fn now_us(&mut self) -> u64 {
         self.t_us
     }
     fn advance_to(&mut self, time_us: u64) {
+        self.at_us = time_us;
         self.rig.advance_to(time_us);
     }
 }
 
 type Dev = Device<Rig, PolicyStore<RamFlash<Vec<u8>>>>;
 
-fn image() -> Vec<u8> {
+fn tiny() -> sma_policy::Policy {
     let text = include_str!("../../sma-policy/tests/data/tiny-policy.json");
-    let p: sma_policy::Policy = serde_json::from_str(text).expect("policy");
+    serde_json::from_str(text).expect("policy")
+}
+
+fn image() -> Vec<u8> {
+    sma_policy::image::encode(&tiny()).expect("encodes")
+}
+
+/// The tiny policy as a fast one, with the default wire's time constant.
+fn fast_image() -> Vec<u8> {
+    let mut p = tiny();
+    let tau_s = ModelConfig::default().wire.thermal().time_constant_s();
+    p.metadata.fast = Some(sma_policy::Fast::for_tau(tau_s));
     sma_policy::image::encode(&p).expect("encodes")
 }
 
 /// A device whose slot A holds the tiny policy (as a probe would leave it).
 fn device() -> Dev {
+    device_with(&image())
+}
+
+/// A device whose slot A holds `img`.
+fn device_with(img: &[u8]) -> Dev {
     let cfg = ModelConfig::default();
     let rig = SimRig::new(&cfg).expect("valid");
     let calibration = rig.calibration();
     let mut mem = vec![0xffu8; 2 * SLOT as usize];
-    let img = image();
-    mem[..img.len()].copy_from_slice(&img);
+    mem[..img.len()].copy_from_slice(img);
     let mut d = Device::with_tables(
         Rig {
             rig,
             t_us: 0,
             max_applied_v: 0.0,
+            at_us: 0,
+            applied: Vec::new(),
         },
         PolicyStore::open(RamFlash::new(mem), SLOT).expect("geometry"),
         "test",
@@ -118,8 +141,9 @@ proptest! {
     fn no_request_sequence_breaks_the_device(
         steps in proptest::collection::vec((request(), 0u64..30_000_000), 1..40),
         garbage in proptest::collection::vec(any::<u8>(), 0..300),
+        fast in any::<bool>(),
     ) {
-        let mut d = device();
+        let mut d = device_with(&if fast { fast_image() } else { image() });
         let before = d.tables.info().expect("slot A");
         let mut committed = false;
         for (k, (req, dt)) in steps.iter().enumerate() {
@@ -273,4 +297,179 @@ fn a_run_polled_late_drives_the_same_wire_as_one_polled_on_time() {
             "{strain_on_time} {strain_late}"
         );
     }
+}
+
+/// Runs `d` to `goal` (the table's tolerance) from where it is, the clock
+/// jumping from event to event; the report and the device time it took, s.
+fn run_on(d: &mut Dev, seq: u16, goal: f64) -> (sma_daq::protocol::RunReport, f64) {
+    let tolerance = d.tables.info().expect("table").tolerance;
+    let t0 = d.board.t_us;
+    let started = d.handle(&Frame {
+        seq,
+        body: Request::RunToGoal {
+            goal_strain: goal as f32,
+            tolerance,
+            max_actions: 30,
+        },
+    });
+    assert!(started.is_none(), "{started:?}");
+    for _ in 0..200 {
+        d.board.t_us = d.next_event_us().unwrap_or(d.board.t_us);
+        let mut report = None;
+        d.poll(&mut |f| {
+            if f.seq == seq {
+                match f.body {
+                    Response::Run(r) => report = Some(r),
+                    other => panic!("run {seq} ended with {other:?}"),
+                }
+            }
+        });
+        if let Some(r) = report {
+            return (r, (r.sample.time_us - t0) as f64 * 1e-6);
+        }
+    }
+    panic!("the run to {goal} never ended");
+}
+
+const GOALS: [f64; 6] = [0.02, 0.005, 0.03, 0.012, 0.025, 0.002];
+
+/// A fast table reaches the same goals, within the tolerance (the true
+/// strain), in a small part of the device time the plain table's 15 s
+/// holds take.
+#[test]
+fn a_fast_run_reaches_its_goals_in_far_less_device_time() {
+    let (mut plain, mut fast) = (device(), device_with(&fast_image()));
+    assert!(plain.tables.image().expect("table").fast().is_none());
+    assert!(fast.tables.image().expect("table").fast().is_some());
+    let tolerance = f64::from(fast.tables.info().expect("table").tolerance);
+    let (mut plain_s, mut fast_s) = (0.0, 0.0);
+    for (k, goal) in GOALS.into_iter().enumerate() {
+        for (d, total) in [(&mut plain, &mut plain_s), (&mut fast, &mut fast_s)] {
+            let (r, took_s) = run_on(d, 10 + k as u16, goal);
+            assert!(r.reached, "goal {goal}: {r:?}");
+            assert!((d.board.rig.strain() - goal).abs() <= tolerance + 1e-6);
+            *total += took_s;
+        }
+    }
+    println!(
+        "device time over {} goals: plain {plain_s:.1} s, fast {fast_s:.1} s",
+        GOALS.len()
+    );
+    assert!(fast_s < 0.2 * plain_s, "fast {fast_s} s, plain {plain_s} s");
+}
+
+/// The voltages the device set, replayed through the thermal model: every
+/// forcing (the limit or 0 V, then a voltage between) ends with the wire's
+/// thermal state at the voltage then held, so the forcing was planned with
+/// the voltage actually applied: the limit in force, below the table's
+/// 2.8 V supply here. No voltage exceeds the limit.
+#[test]
+fn the_forcing_uses_the_limit_in_force_and_ends_at_the_holds_steady_state() {
+    let mut d = device_with(&fast_image());
+    let tau_s = d.tables.image().expect("table").fast().expect("fast").tau_s;
+    let limit_v = 2.2f32;
+    d.set_limits(sma_daq::protocol::Limits {
+        max_voltage_v: limit_v,
+        ..d.limits()
+    })
+    .expect("a lower limit");
+    // A plain hold first: the device follows the wire through it too.
+    d.handle(&Frame {
+        seq: 1,
+        body: Request::SetVoltage { voltage_v: 1.4 },
+    });
+    d.board.t_us += 700_000;
+    d.poll(&mut |_| {});
+    for (k, goal) in [0.025, 0.004, 0.018, 0.03].into_iter().enumerate() {
+        let (r, _) = run_on(&mut d, 20 + k as u16, goal);
+        assert!(r.reached, "goal {goal}: {r:?}");
+    }
+    assert!(
+        d.board.max_applied_v <= limit_v,
+        "{}",
+        d.board.max_applied_v
+    );
+    let applied = &d.board.applied;
+    let (mut thermal_v, mut forcings) = (0.0f64, 0);
+    for w in applied.windows(2) {
+        let [(t0, v0), (t1, v1)] = [w[0], w[1]];
+        thermal_v =
+            sma_policy::pulse::relax(thermal_v, f64::from(v0), (t1 - t0) as f64 * 1e-6, tau_s);
+        // `v0` held from t0 to t1 was a forcing if it saturates, lasted less
+        // than a saturating hold, and `v1` is a hold between.
+        let saturating = v0 == 0.0 || v0 == limit_v;
+        let short = ((t1 - t0) as f64) * 1e-6 < 0.99 * sma_policy::Fast::SATURATING_TAUS * tau_s;
+        if t1 > t0 && saturating && short && v1 > 0.0 && v1 < limit_v {
+            forcings += 1;
+            assert!(
+                (thermal_v - f64::from(v1)).abs() < 2e-3,
+                "forcing {v0} V from {t0} to {t1} µs ended at {thermal_v} V, then held {v1} V"
+            );
+        }
+    }
+    assert!(forcings >= 3, "{forcings} forcings in {applied:?}");
+    // The device's own thermal state agrees with the replay.
+    let &(t_last, v_last) = applied.last().expect("voltages");
+    let now = d.board.t_us;
+    let replayed = sma_policy::pulse::relax(
+        applied.windows(2).fold(0.0, |p, w| {
+            sma_policy::pulse::relax(p, f64::from(w[0].1), (w[1].0 - w[0].0) as f64 * 1e-6, tau_s)
+        }),
+        f64::from(v_last),
+        (now - t_last) as f64 * 1e-6,
+        tau_s,
+    );
+    assert!(
+        (d.thermal_v() - replayed).abs() < 1e-6,
+        "{} vs {replayed}",
+        d.thermal_v()
+    );
+}
+
+/// A `Stop` while a fast move forces the wire leaves 0 V, and the switch
+/// to the hold that was due never comes.
+#[test]
+fn a_stop_mid_forcing_leaves_zero_volts() {
+    let mut d = device_with(&fast_image());
+    let tolerance = d.tables.info().expect("table").tolerance;
+    let started = d.handle(&Frame {
+        seq: 7,
+        body: Request::RunToGoal {
+            goal_strain: 0.02,
+            tolerance,
+            max_actions: 30,
+        },
+    });
+    assert!(started.is_none(), "{started:?}");
+    // The first decision: from a cold wire, heat with the supply limit.
+    d.poll(&mut |f| panic!("{f:?}"));
+    assert_eq!(d.voltage_v(), d.limits().max_voltage_v);
+    let switch_us = d.next_event_us().expect("the switch is due");
+    assert!(switch_us > 1000, "{switch_us}");
+    d.board.t_us = switch_us / 2;
+    d.poll(&mut |f| panic!("{f:?}"));
+    assert_eq!(d.voltage_v(), d.limits().max_voltage_v, "still forcing");
+    let r = d.handle(&Frame {
+        seq: 8,
+        body: Request::Stop,
+    });
+    assert!(
+        matches!(
+            r,
+            Some(Frame {
+                body: Response::Ack,
+                ..
+            })
+        ),
+        "{r:?}"
+    );
+    assert_eq!(d.voltage_v(), 0.0);
+    assert_eq!(d.board.applied.last().map(|a| a.1), Some(0.0));
+    assert!(d.flags() & sma_daq::protocol::status::RUNNING == 0);
+    assert_eq!(d.next_event_us(), None);
+    d.board.t_us = switch_us + 5_000_000;
+    let mut frames = Vec::new();
+    d.poll(&mut |f| frames.push(f));
+    assert!(frames.is_empty(), "{frames:?}");
+    assert_eq!(d.voltage_v(), 0.0);
 }

@@ -73,7 +73,19 @@ struct Run {
     tolerance: f64,
     max_actions: u16,
     actions: u16,
+    /// Device time of the next step (a decision, or the end of a forcing).
     next_us: u64,
+    phase: Phase,
+}
+
+/// Where a run is within its action.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Phase {
+    /// At `next_us` the strain is measured and the next action chosen.
+    Decide,
+    /// A fast move is forcing the wire; at `next_us` it switches to the
+    /// hold of `voltage_v` for `hold_us`, and then decides.
+    Forcing { voltage_v: f32, hold_us: u64 },
 }
 
 /// The device: a [`Board`] behind the protocol, with its policy [`Tables`].
@@ -92,6 +104,13 @@ pub struct Device<B, T = NoTables> {
     info: DeviceInfo,
     calibration: Calibration,
     voltage_v: f32,
+    /// The wire's thermal state ([`sma_policy::pulse`]), V: the voltage
+    /// whose steady state its temperature is, as of device time
+    /// `thermal_us`, followed over every voltage applied with the fast
+    /// table's time constant (without one, a voltage is taken to have
+    /// reached its steady state by the next change, as plain holds do).
+    thermal_v: f64,
+    thermal_us: u64,
     flags: u16,
     last_host_us: u64,
     stream: Option<Stream>,
@@ -144,6 +163,7 @@ impl<B: Board, T: Tables> Device<B, T> {
     ) -> Self {
         board.set_voltage(0.0);
         let last_host_us = board.wall_us();
+        let thermal_us = board.now_us();
         let ceilings = board.ceilings();
         let tables_cap = if T::SUPPORTED {
             capability::POLICY_TABLE
@@ -183,6 +203,8 @@ impl<B: Board, T: Tables> Device<B, T> {
             },
             calibration: Calibration::default(),
             voltage_v: 0.0,
+            thermal_v: 0.0,
+            thermal_us,
             flags: 0,
             last_host_us,
             stream: None,
@@ -297,6 +319,20 @@ impl<B: Board, T: Tables> Device<B, T> {
     /// simulated wire does not hold the old voltage for however long the
     /// loop was behind. Real hardware lives in real time and applies it now.
     fn apply_at(&mut self, voltage_v: f32, t_us: u64) -> Result<(), ErrorCode> {
+        self.set_at(voltage_v, t_us)?;
+        self.history.after_hold(
+            f64::from(self.voltage_v),
+            f64::from(self.info.limits.max_voltage_v),
+        );
+        Ok(())
+    }
+
+    /// Applies `voltage_v` from device time `t_us` as [`apply_at`] does
+    /// (every check and the clamp), without noting it in the history: the
+    /// forcing of a fast move, which the table never sees as a hold.
+    ///
+    /// [`apply_at`]: Self::apply_at
+    fn set_at(&mut self, voltage_v: f32, t_us: u64) -> Result<(), ErrorCode> {
         if !voltage_v.is_finite() {
             return Err(ErrorCode::BadValue);
         }
@@ -321,16 +357,48 @@ impl<B: Board, T: Tables> Device<B, T> {
             self.flags &= !status::CLAMPED;
         }
         self.board.advance_to(t_us);
+        self.follow_thermal(t_us);
         self.board.set_voltage(v);
         self.voltage_v = v;
-        self.history
-            .after_hold(f64::from(v), f64::from(self.info.limits.max_voltage_v));
         Ok(())
+    }
+
+    /// The time constant of the active table's fast moves, s.
+    fn fast_tau_s(&self) -> Option<f64> {
+        self.tables.image()?.fast().map(|f| f.tau_s)
+    }
+
+    /// The thermal state at device time `t_us` under the voltage applied
+    /// now, V (see the `thermal_v` field).
+    fn thermal_at(&self, t_us: u64) -> f64 {
+        let held = f64::from(self.voltage_v);
+        match self.fast_tau_s() {
+            Some(tau_s) => {
+                let dt_s = t_us.saturating_sub(self.thermal_us) as f64 * 1e-6;
+                sma_policy::pulse::relax(self.thermal_v, held, dt_s, tau_s)
+            }
+            None => held,
+        }
+    }
+
+    /// Brings the thermal state to `t_us`, before the voltage changes there.
+    fn follow_thermal(&mut self, t_us: u64) {
+        self.thermal_v = self.thermal_at(t_us);
+        self.thermal_us = self.thermal_us.max(t_us);
+    }
+
+    /// The wire's thermal state now as the device follows it, V: the
+    /// voltage whose steady state its temperature is
+    /// ([`sma_policy::pulse`]).
+    pub fn thermal_v(&mut self) -> f64 {
+        let now = self.board.now_us();
+        self.thermal_at(now)
     }
 
     /// 0 V from device time `t_us` (≤ now), and `flag` latched.
     fn cut(&mut self, flag: u16, t_us: u64) {
         self.board.advance_to(t_us);
+        self.follow_thermal(t_us);
         self.board.set_voltage(0.0);
         self.voltage_v = 0.0;
         self.history
@@ -514,6 +582,7 @@ impl<B: Board, T: Tables> Device<B, T> {
                     max_actions: *max_actions,
                     actions: 0,
                     next_us: self.board.now_us(),
+                    phase: Phase::Decide,
                 });
                 self.approach.begin(f64::from(*tolerance));
                 None

@@ -1,16 +1,45 @@
 //! Standalone runs: the device's own control loop, running the active
 //! table to a goal one action at a time.
+//!
+//! With a plain table each action holds its voltage for the table's action
+//! period. With a *fast* table ([`Image::fast`](sma_policy::Image::fast))
+//! the table's voltage is the one to hold, `V_h`, reached by a fast move
+//! ([`sma_policy::pulse`]): from the wire's thermal state the device
+//! follows, it forces with the supply limit (the table's, or the limit in
+//! force if that is lower) or 0 V for the planned time, switches to `V_h`
+//! then (a [`Phase::Forcing`] step), and decides again after the dwell.
 
 use sma_policy::lookup::PolicyInput;
 
-use super::{Board, Device, Run, Tables};
+use super::{Board, Device, Phase, Run, Tables};
 use crate::protocol::{ErrorCode, Frame, Response, RunReport, Sample};
 
+/// Seconds to whole microseconds of device time, at least 1.
+fn us(s: f64) -> u64 {
+    (libm::round(s * 1e6) as u64).max(1)
+}
+
 impl<B: Board, T: Tables> Device<B, T> {
-    /// One step of a standalone run, at its time: stop at the goal or the
-    /// action limit, otherwise look the next voltage up in the table and
-    /// apply it for one action period.
+    /// One step of a standalone run, at its time: the switch from a fast
+    /// move's forcing to its hold; or stop at the goal or the action
+    /// limit, otherwise look the next voltage up in the table and apply it
+    /// (a plain hold, or the forcing of a fast move).
     pub(super) fn run_step(&mut self, mut run: Run, emit: &mut dyn FnMut(Frame<Response>)) {
+        let fail = |code: ErrorCode| Frame {
+            seq: run.seq,
+            body: Response::Error(code),
+        };
+        if let Phase::Forcing { voltage_v, hold_us } = run.phase {
+            if let Err(code) = self.apply_at(voltage_v, run.next_us) {
+                self.run = None;
+                emit(fail(code));
+                return;
+            }
+            run.phase = Phase::Decide;
+            run.next_us += hold_us;
+            self.run = Some(run);
+            return;
+        }
         let sample = self.sample_at(run.next_us);
         let finish = |reached: bool, sample: Sample| Frame {
             seq: run.seq,
@@ -31,7 +60,12 @@ impl<B: Board, T: Tables> Device<B, T> {
             emit(finish(false, sample));
             return;
         }
-        let Some((voltage_v, hold_us)) = self.tables.image().map(|image| {
+        let limit_v = self
+            .info
+            .limits
+            .max_voltage_v
+            .min(self.ceilings.limits.max_voltage_v);
+        let Some((voltage_v, hold_us, fast, supply_v)) = self.tables.image().map(|image| {
             let second = if image.temperature_space() {
                 f64::from(sample.temperature_c)
             } else {
@@ -52,26 +86,46 @@ impl<B: Board, T: Tables> Device<B, T> {
             );
             (
                 v as f32,
-                libm::round(f64::from(image.hold_s()) * 1e6) as u64,
+                us(f64::from(image.hold_s())),
+                image.fast(),
+                image.max_voltage_v(),
             )
         }) else {
             self.run = None;
-            emit(Frame {
-                seq: run.seq,
-                body: Response::Error(ErrorCode::NoTable),
-            });
+            emit(fail(ErrorCode::NoTable));
             return;
         };
-        if let Err(code) = self.apply_at(voltage_v, run.next_us) {
+        // A fast move: forcing with the supply limit the device allows now.
+        let mv = fast.map(|fast| {
+            let drive_max_v = f64::from(supply_v.min(limit_v));
+            let hold_v = f64::from(voltage_v.min(limit_v));
+            fast.plan(self.thermal_at(run.next_us), hold_v, drive_max_v)
+        });
+        let at = run.next_us;
+        let applied = match mv {
+            Some(m) if m.drive_s > 0.0 => {
+                run.phase = Phase::Forcing {
+                    voltage_v,
+                    hold_us: us(m.hold_s),
+                };
+                run.next_us += us(m.drive_s);
+                self.set_at(m.drive_v as f32, at)
+            }
+            Some(m) => {
+                run.next_us += us(m.hold_s);
+                self.apply_at(voltage_v, at)
+            }
+            None => {
+                run.next_us += hold_us;
+                self.apply_at(voltage_v, at)
+            }
+        };
+        if let Err(code) = applied {
             self.run = None;
-            emit(Frame {
-                seq: run.seq,
-                body: Response::Error(code),
-            });
+            emit(fail(code));
             return;
         }
         run.actions += 1;
-        run.next_us += hold_us.max(1);
         self.run = Some(run);
     }
 }
