@@ -83,7 +83,8 @@ fn qemu(machine: Machine, kernel: &Path) -> Command {
     c
 }
 
-/// A learned default policy (±0.05 %), exported as a binary table.
+/// A learned default policy (±0.05 %, fast moves: `sma learn`'s default),
+/// exported as a binary table (47,664 bytes: it fits a 64 KiB slot).
 fn default_policy(dir: &Path) -> (PathBuf, PathBuf) {
     ok(&sma(
         dir,
@@ -93,6 +94,9 @@ fn default_policy(dir: &Path) -> (PathBuf, PathBuf) {
         dir,
         &["export", "--policy", "policy.json", "--out", "policy.bin"],
     ));
+    let bin = std::fs::read(dir.join("policy.bin")).expect("policy.bin");
+    assert_eq!(bin[10] & 4, 4, "the default policy's table is a fast one");
+    assert!(bin.len() <= 64 * 1024 - 16, "{} bytes", bin.len());
     (dir.join("policy.json"), dir.join("policy.bin"))
 }
 
@@ -131,6 +135,40 @@ fn selftest(machine: Machine, table: Option<&Path>) -> (String, bool) {
     (out, o.status.success())
 }
 
+/// The figures of the self-test's `settle:` line: mean, p95 and max
+/// settling time (s), the peak temperature and the cutoff (°C), and the
+/// goals within the tolerance of all goals.
+fn settle_line(out: &str) -> ([f64; 5], (u32, u32)) {
+    let line = out
+        .lines()
+        .find(|l| l.starts_with("selftest: settle: "))
+        .unwrap_or_else(|| panic!("no settle line: {out}"));
+    let numbers: Vec<f64> = line
+        .split(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .filter_map(|w| w.trim_matches('.').parse().ok())
+        .collect();
+    // mean, p95 (95 is a number too), max, peak, cutoff, within, goals, tolerance
+    assert_eq!(numbers.len(), 9, "{line}: {numbers:?}");
+    let n = &numbers;
+    ([n[0], n[2], n[3], n[4], n[5]], (n[6] as u32, n[7] as u32))
+}
+
+/// The fast default table on the device: every goal within ±0.05 %, and
+/// the settling times and the peak temperature the on-chip wire showed.
+fn assert_fast_targets(out: &str) {
+    let ([mean_s, p95_s, max_s, peak_c, cutoff_c], (within, goals)) = settle_line(out);
+    println!("settle mean {mean_s} s, p95 {p95_s} s, max {max_s} s; peak {peak_c} °C");
+    assert_eq!((within, goals), (24, 24), "{out}");
+    assert!(out.contains("within ±0.050 %"), "{out}");
+    assert!(mean_s <= 3.0, "mean settle {mean_s} s: {out}");
+    assert!(
+        peak_c < cutoff_c,
+        "peak {peak_c} °C, cutoff {cutoff_c} °C: {out}"
+    );
+    // Each goal's line, with its settling time.
+    assert_eq!(out.matches(" %: settle ").count(), 24, "{out}");
+}
+
 #[test]
 #[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
 fn the_self_test_reaches_every_goal_from_a_loaded_table() {
@@ -144,6 +182,7 @@ fn the_self_test_reaches_every_goal_from_a_loaded_table() {
         "{out}"
     );
     assert!(out.contains("selftest: cost: lookup "), "{out}");
+    assert_fast_targets(&out);
 
     // Without a table it fails, and says why.
     let (out, passed) = selftest(MPS2, None);
@@ -166,6 +205,7 @@ fn the_stm32_self_test_reaches_every_goal_from_a_loaded_table() {
         "{out}"
     );
     assert!(out.contains("selftest: cost: lookup "), "{out}");
+    assert_fast_targets(&out);
     let (out, passed) = selftest(NETDUINO, None);
     assert!(!passed, "{out}");
     assert!(

@@ -17,6 +17,7 @@
 
 use core::fmt::Write;
 
+use sma_daq::device::Board;
 use sma_daq::protocol::{Frame, Limits, MAX_WIRE_FRAME, Request, Response, RunReport, encode};
 use sma_daq::store::MappedFlash;
 use sma_model::Rng;
@@ -76,14 +77,92 @@ macro_rules! say {
     }};
 }
 
-/// Runs the device until a run reports; the clock jumps from event to event.
+/// How often a goal's run samples the on-chip wire for its settling time,
+/// µs of device time (10 ms, as `sma test` samples the simulated wire).
+const SAMPLE_US: u64 = 10_000;
+
+/// What the samples of one goal's run showed: when the strain entered the
+/// tolerance band for the last time, and the hottest the wire was.
+struct Track {
+    goal: f64,
+    tolerance: f64,
+    start_us: u64,
+    last: Option<(u64, f64)>,
+    entered_us: Option<f64>,
+    peak_c: f64,
+}
+
+impl Track {
+    fn new(goal: f64, tolerance: f64, start_us: u64) -> Self {
+        Self {
+            goal,
+            tolerance,
+            start_us,
+            last: None,
+            entered_us: None,
+            peak_c: f64::NEG_INFINITY,
+        }
+    }
+
+    fn inside(&self, strain: f64) -> bool {
+        (strain - self.goal).abs() <= self.tolerance
+    }
+
+    /// The wire's true strain and temperature at device time `t_us`.
+    fn sample(&mut self, t_us: u64, strain: f64, temperature_c: f64) {
+        if temperature_c > self.peak_c {
+            self.peak_c = temperature_c;
+        }
+        let is = self.inside(strain);
+        match self.last {
+            _ if !is => self.entered_us = None,
+            Some((t0, s0)) if !self.inside(s0) => {
+                // The edge crossed, placed between the two samples.
+                let edge = if strain > self.goal {
+                    self.goal + self.tolerance
+                } else {
+                    self.goal - self.tolerance
+                };
+                let f = ((edge - s0) / (strain - s0)).clamp(0.0, 1.0);
+                self.entered_us = Some(t0 as f64 + f * (t_us - t0) as f64);
+            }
+            None => self.entered_us = Some(t_us as f64),
+            Some(_) => {}
+        }
+        self.last = Some((t_us, strain));
+    }
+
+    /// Device time from the start until the strain entered the band for
+    /// the last time, s (`None` if it ended outside).
+    fn settle_s(&self) -> Option<f64> {
+        self.entered_us
+            .map(|t| ((t - self.start_us as f64) * 1e-6).max(0.0))
+    }
+}
+
+/// The on-chip wire's true state, brought to device time `t_us`, into `track`.
+fn sample_wire<C: Clock, F: MappedFlash>(
+    device: &mut SimDevice<C, F>,
+    track: &mut Track,
+    t_us: u64,
+) {
+    device.board.advance_to(t_us);
+    let (strain, temperature_c) = (device.board.rig.strain(), device.board.rig.temperature_c());
+    track.sample(t_us, strain, temperature_c);
+}
+
+/// Runs the device until a run reports; the clock jumps from event to
+/// event, and to every [`SAMPLE_US`] between them, where the wire is
+/// sampled into a [`Track`]. Also returns the clock ticks the sampling
+/// took beside the physics (which `physics_ticks` counts), so that the
+/// cost of a control step leaves it out.
 fn run_to<C: Clock, F: MappedFlash>(
     device: &mut SimDevice<C, F>,
     out: &mut dyn Write,
     seq: u16,
     goal: f64,
     tolerance: f64,
-) -> Result<RunReport, &'static str> {
+) -> Result<(RunReport, Track, u64), &'static str> {
     let req = Frame {
         seq,
         body: Request::RunToGoal {
@@ -92,14 +171,31 @@ fn run_to<C: Clock, F: MappedFlash>(
             max_actions: 30,
         },
     };
+    let start_us = device.board.now_us();
+    let mut track = Track::new(goal, tolerance, start_us);
+    let mut sampling_ticks = 0u64;
+    let mut next_sample_us = start_us;
     if let Some(reply) = device.handle(&req) {
         say!(out, "selftest: RunToGoal refused: {:?}", reply.body);
         return Err("the device refused a run");
     }
     let mut report = None;
     let mut failed = false;
-    for _ in 0..10_000 {
-        if let Some(t) = device.next_event_us() {
+    for _ in 0..1_000_000 {
+        let event_us = device.next_event_us();
+        if event_us.is_none_or(|t| next_sample_us < t) {
+            // Only a sample is due before the next event: the wire alone.
+            let t0 = device.board.clock().ticks();
+            let physics0 = device.board.physics_ticks();
+            device.board.skip_to(next_sample_us);
+            sample_wire(device, &mut track, next_sample_us);
+            next_sample_us += SAMPLE_US;
+            let spent = device.board.clock().ticks() - t0;
+            let physics = device.board.physics_ticks() - physics0;
+            sampling_ticks += spent.saturating_sub(physics);
+            continue;
+        }
+        if let Some(t) = event_us {
             device.board.skip_to(t);
         }
         device.poll(&mut |f| {
@@ -117,10 +213,25 @@ fn run_to<C: Clock, F: MappedFlash>(
             return Err("a run failed");
         }
         if let Some(r) = report {
-            return Ok(r);
+            // The wire where the run ended.
+            sample_wire(device, &mut track, r.sample.time_us);
+            return Ok((r, track, sampling_ticks));
         }
     }
     Err("a run did not end")
+}
+
+/// The `q` quantile of `xs` (sorted in place), nearest rank, as `sma
+/// test` computes it.
+fn percentile(xs: &mut [f64], q: f64) -> f64 {
+    if xs.is_empty() {
+        return f64::NAN;
+    }
+    xs.sort_unstable_by(f64::total_cmp);
+    let r = q * xs.len() as f64;
+    // ⌈r⌉ without libm: r is small and non-negative.
+    let rank = r as usize + usize::from((r as usize as f64) < r);
+    xs[rank.clamp(1, xs.len()) - 1]
 }
 
 /// The self-test on `device` (the on-chip wire, the tables found at start),
@@ -222,18 +333,44 @@ pub fn run<C: Clock, F: MappedFlash>(
 
     // Standalone runs: goals in random order, each from where the last left the wire.
     let tolerance = f64::from(info.tolerance);
-    let goals = 24;
+    const GOALS: usize = 24;
+    let goals = GOALS as u16;
     let mut reached = 0;
     let mut actions = 0u32;
     let mut worst = 0.0f64;
+    let mut settle_s = [f64::NAN; GOALS];
+    let mut settled = 0usize;
+    let mut peak_c = f64::NEG_INFINITY;
+    let mut sampling_ticks = 0u64;
     let t0 = device.board.clock().ticks();
     let physics0 = device.board.physics_ticks();
     for k in 0..goals {
         let goal = rng.range(0.002, 0.031);
-        let r = run_to(device, out, 100 + k, goal, tolerance)?;
+        let (r, track, sampled) = run_to(device, out, 100 + k, goal, tolerance)?;
+        sampling_ticks += sampled;
         let true_error = device.board.rig.strain() - goal;
         worst = worst.max(true_error.abs());
         actions += u32::from(r.actions);
+        peak_c = peak_c.max(track.peak_c);
+        let settle = track.settle_s();
+        if let Some(s) = settle {
+            settle_s[settled] = s;
+            settled += 1;
+        }
+        say!(
+            out,
+            "selftest: goal {:.3} %: settle {}{:.2} s, peak {:.1} °C, {} actions, {:.2} s device time",
+            goal * 100.0,
+            if settle.is_some() {
+                ""
+            } else {
+                "(not settled) "
+            },
+            settle.unwrap_or(f64::NAN),
+            track.peak_c,
+            r.actions,
+            (r.sample.time_us - track.start_us) as f64 * 1e-6
+        );
         if r.reached && true_error.abs() <= tolerance {
             reached += 1;
         } else {
@@ -246,12 +383,16 @@ pub fn run<C: Clock, F: MappedFlash>(
             );
         }
     }
-    let run_total = device.board.clock().ticks() - t0;
+    let run_total = (device.board.clock().ticks() - t0).saturating_sub(sampling_ticks);
     let run_ticks = run_total as f64 / f64::from(actions.max(1));
     let physics = device.board.physics_ticks() - physics0;
     let control_ticks = run_total.saturating_sub(physics) as f64 / f64::from(actions.max(1));
 
     let mem = memory::Usage::now();
+    let settles = &mut settle_s[..settled];
+    let mean_settle_s = settles.iter().sum::<f64>() / settled.max(1) as f64;
+    let max_settle_s = settles.iter().copied().fold(f64::NAN, f64::max);
+    let p95_settle_s = percentile(settles, 0.95);
 
     say!(
         out,
@@ -261,6 +402,18 @@ pub fn run<C: Clock, F: MappedFlash>(
         tolerance * 100.0,
         actions,
         worst * 100.0
+    );
+    say!(
+        out,
+        "selftest: settle: mean {:.2} s, p95 {:.2} s, max {:.2} s; peak {:.1} °C (cutoff {:.1} °C); {}/{} within ±{:.3} %",
+        mean_settle_s,
+        p95_settle_s,
+        max_settle_s,
+        peak_c,
+        device.limits().max_temperature_c,
+        reached,
+        goals,
+        tolerance * 100.0
     );
     say!(
         out,
