@@ -262,6 +262,18 @@ fn a_policy_table_flashed_to_the_virtual_device_runs_there() {
         "the table's tolerance by default: {r}"
     );
     assert!(r["error_pct"].as_f64().expect("error").abs() <= tol, "{r}");
+    // The streamed samples give the settling time and the peak temperature.
+    let settle = r["settle_s"].as_f64().expect("settle_s");
+    assert!(
+        settle > 0.0 && settle <= r["device_time_s"].as_f64().expect("time"),
+        "{r}"
+    );
+    assert!(
+        r["peak_temperature_c"].as_f64().expect("peak") > 21.0,
+        "{r}"
+    );
+    assert_eq!(r["mean_settle_s"], r["settle_s"], "{r}");
+    assert!(out.contains("reached on the device: settle "), "{out}");
     // The log holds the streamed samples and the goal.
     let bytes = std::fs::read(dir.join("run.mcap")).expect("log");
     let (mut samples, mut goals) = (0, 0);
@@ -310,11 +322,35 @@ fn a_policy_table_flashed_to_the_virtual_device_runs_there() {
         ],
     );
     assert_eq!(o.status.code(), Some(1));
-    let out = ok(&sma(&dir, &["run", "--port", &dev.port, "--goal", "0.5"]));
+    let out = ok(&sma(
+        &dir,
+        &[
+            "run",
+            "--port",
+            &dev.port,
+            "--goal",
+            "0.5,2.5",
+            "--json",
+            "runs.json",
+        ],
+    ));
     assert!(
         out.contains("reached") && out.contains("slot A generation 1"),
         "{out}"
     );
+    assert!(out.contains("settle over 2 goals: mean "), "{out}");
+    let r = common::json(&dir.join("runs.json"));
+    let goals = r["goals"].as_array().expect("goals");
+    assert_eq!(goals.len(), 2, "{r}");
+    let settles: Vec<f64> = goals
+        .iter()
+        .map(|g| g["settle_s"].as_f64().expect("settle"))
+        .collect();
+    let max = settles.iter().copied().fold(0.0, f64::max);
+    assert_eq!(r["max_settle_s"].as_f64(), Some(max), "{r}");
+    assert_eq!(r["p95_settle_s"].as_f64(), Some(max), "{r}");
+    let mean = r["mean_settle_s"].as_f64().expect("mean");
+    assert!((mean - (settles[0] + settles[1]) / 2.0).abs() < 1e-9, "{r}");
 
     // The exported binary table is what the device takes; the next one goes to slot B.
     let out = ok(&sma(

@@ -296,6 +296,49 @@ fn flash_test_and_run(dir: &Path, port: &str, json: &str) {
         "{out}"
     );
 
+    // No host in the loop: the firmware's own lookup, goal after goal,
+    // each from where the last left the wire; the samples it streams give
+    // each goal's settling time and the peak temperature.
+    let out = ok(&sma(
+        dir,
+        &[
+            "run",
+            "--port",
+            port,
+            "--goal",
+            "2.2,0.8,1.6,2.9,0.5,1.3",
+            "--json",
+            "run.json",
+        ],
+    ));
+    println!("{out}");
+    let r = common::json(&dir.join("run.json"));
+    assert_eq!(r["reached"], true, "{r}");
+    let goals = r["goals"].as_array().expect("goals");
+    assert_eq!(goals.len(), 6, "{r}");
+    let cutoff_c = r["max_temperature_c"].as_f64().expect("cutoff");
+    for g in goals {
+        assert_eq!(g["reached"], true, "{g}");
+        assert!(
+            g["error_pct"].as_f64().expect("error").abs() <= 0.05 + 1e-6,
+            "{g}"
+        );
+        assert!(g["settle_s"].as_f64().is_some(), "{g}");
+        let peak = g["peak_temperature_c"].as_f64().expect("peak");
+        assert!(peak < cutoff_c, "peak {peak} °C, cutoff {cutoff_c} °C: {g}");
+    }
+    let mean = r["mean_settle_s"].as_f64().expect("mean");
+    println!(
+        "sma run: settle mean {mean} s, p95 {} s, max {} s",
+        r["p95_settle_s"], r["max_settle_s"]
+    );
+    // The settling targets (mean ≤ 3 s, p95 ≤ 6 s) are the self-test's to
+    // check: the stream of a QEMU board loses samples (its clock jumps to
+    // every stream sample faster than the pty carries them), so the host
+    // places a run's start only to within the gap before it, and these
+    // figures are upper bounds.
+    assert!(mean > 0.0, "{r}");
+
     // The host in the loop: sma test drives the firmware's wire.
     ok(&sma(
         dir,
@@ -321,21 +364,6 @@ fn flash_test_and_run(dir: &Path, port: &str, json: &str) {
     );
     assert_eq!(r["success_rate"], 1.0, "{r}");
     assert_eq!(r["tolerance_pct"], 0.05, "{r}");
-
-    // No host in the loop: the firmware's own lookup.
-    for goal in ["2.2", "0.8"] {
-        let out = ok(&sma(
-            dir,
-            &["run", "--port", port, "--goal", goal, "--json", "run.json"],
-        ));
-        println!("{out}");
-        let r = common::json(&dir.join("run.json"));
-        assert_eq!(r["reached"], true, "{r}");
-        assert!(
-            r["error_pct"].as_f64().expect("error").abs() <= 0.05 + 1e-6,
-            "{r}"
-        );
-    }
 }
 
 #[test]

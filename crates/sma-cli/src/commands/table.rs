@@ -71,22 +71,30 @@ pub struct FlashArgs {
     stop_after: Option<usize>,
 }
 
-/// Reach a goal by the device's own table lookup, with no host in the
-/// loop; samples stream back.
+/// Reach goals by the device's own table lookup, with no host in the
+/// loop; samples stream back, and give each goal's settling time (from the
+/// run's start until the strain entered the tolerance band for the last
+/// time) and peak temperature. The start is the last streamed sample
+/// before the device flagged the run: on a link that loses samples (a
+/// QEMU board, whose clock jumps ahead of its pty) the settling time is an
+/// upper bound.
 #[derive(Debug, Args)]
 pub struct RunArgs {
-    /// Goal, % strain.
-    #[arg(long, value_name = "PCT")]
-    goal: f64,
+    /// Goals, % strain: one, or several (`--goal 2.2,0.8`) run one after
+    /// the other, each from where the last left the wire.
+    #[arg(long, value_name = "PCT", value_delimiter = ',', num_args = 1.., required = true)]
+    goal: Vec<f64>,
     /// Goal tolerance, ± % strain (default: the table's).
     #[arg(long, value_name = "PCT")]
     tolerance: Option<f64>,
     /// Actions allowed.
     #[arg(long, default_value_t = 50, value_name = "N")]
     max_actions: u16,
-    /// Samples streamed back per device second.
-    #[arg(long, default_value_t = 10.0, value_name = "HZ")]
-    rate: f64,
+    /// Samples streamed back per device second, for the settling time and
+    /// the peak temperature [default: 50, or the most the device's link
+    /// carries at its time scale if that is less].
+    #[arg(long, value_name = "HZ")]
+    rate: Option<f64>,
     #[command(flatten)]
     link: crate::args::LinkArgs,
     /// Log the run (samples, the goal) to MCAP.
@@ -364,6 +372,66 @@ pub fn flash(cfg: &ModelConfig, args: &FlashArgs) -> Result<(), CliError> {
     })
 }
 
+/// What the streamed samples of one goal's run showed: when the strain
+/// entered the tolerance band for the last time (placed between the two
+/// samples around the crossing, as `sma test` does) and the hottest the
+/// wire was.
+struct Settle {
+    goal: f64,
+    tolerance: f64,
+    /// Device time the run started, s, once known.
+    start_s: Option<f64>,
+    last: Option<(f64, f64)>,
+    entered_s: Option<f64>,
+    peak_c: f64,
+}
+
+impl Settle {
+    fn new(goal: f64, tolerance: f64) -> Self {
+        Self {
+            goal,
+            tolerance,
+            start_s: None,
+            last: None,
+            entered_s: None,
+            peak_c: f64::NAN,
+        }
+    }
+
+    fn inside(&self, strain: f64) -> bool {
+        (strain - self.goal).abs() <= self.tolerance
+    }
+
+    fn sample(&mut self, t_s: f64, strain: f64, temperature_c: f64) {
+        if temperature_c > self.peak_c || self.peak_c.is_nan() {
+            self.peak_c = temperature_c;
+        }
+        let is = self.inside(strain);
+        match self.last {
+            _ if !is => self.entered_s = None,
+            Some((t0, s0)) if !self.inside(s0) => {
+                let edge = if strain > self.goal {
+                    self.goal + self.tolerance
+                } else {
+                    self.goal - self.tolerance
+                };
+                let f = ((edge - s0) / (strain - s0)).clamp(0.0, 1.0);
+                self.entered_s = Some(t0 + f * (t_s - t0));
+            }
+            None => self.entered_s = Some(t_s),
+            Some(_) => {}
+        }
+        self.last = Some((t_s, strain));
+    }
+
+    fn settle_s(&self) -> Option<f64> {
+        Some((self.entered_s? - self.start_s?).max(0.0))
+    }
+}
+
+/// Default stream rate of `sma run`, samples per device second.
+const RUN_RATE_HZ: f64 = 50.0;
+
 /// `sma run`.
 pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
     crate::atomic::check_flags(&[
@@ -371,12 +439,13 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
         ("--json", args.json.as_deref()),
     ])?;
     let range = (cfg.preisach.strain_min, cfg.preisach.strain_max);
-    let goal = strains(sma_session::Param::Goal, &[args.goal], range)?[0];
-    if !(args.rate.is_finite() && args.rate > 0.0 && args.rate <= 1000.0) {
-        return Err(CliError::Usage(format!(
-            "--rate {}: must be above 0 and at most 1000 samples per device second",
-            args.rate
-        )));
+    let goals = strains(sma_session::Param::Goal, &args.goal, range)?;
+    if let Some(rate) = args.rate {
+        if !(rate.is_finite() && rate > 0.0 && rate <= 1000.0) {
+            return Err(CliError::Usage(format!(
+                "--rate {rate}: must be above 0 and at most 1000 samples per device second"
+            )));
+        }
     }
     if args.max_actions == 0 {
         return Err(CliError::Usage(
@@ -391,7 +460,16 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
         .transpose()?;
     let length_mm = cfg.wire.length_m * 1e3;
     let (rt, mut daq) = connect(cfg, &args.link)?;
-    let capabilities = daq.info().capabilities;
+    let info = *daq.info();
+    let capabilities = info.capabilities;
+    // The default rate, within what the link carries at the device's time
+    // scale (a QEMU board runs 1000 device seconds a wall second).
+    let rate = args.rate.unwrap_or_else(|| {
+        let link_hz = f64::from(info.max_stream_wall_hz) / f64::from(info.time_scale).max(1e-9);
+        RUN_RATE_HZ
+            .min(link_hz)
+            .min(f64::from(sma_daq::protocol::MAX_STREAM_HZ))
+    });
     let stop = crate::signals::stop_flag();
     let outcome = rt.block_on(async {
         let table = daq.table_info().await.map_err(plant_err)?.ok_or_else(|| {
@@ -401,38 +479,75 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
             ))
         })?;
         let tol = explicit_tolerance.unwrap_or(f64::from(table.tolerance));
-        daq.start_stream(args.rate).await.map_err(plant_err)?;
-        let mut first_t = None;
+        daq.start_stream(rate).await.map_err(plant_err)?;
         let mut log_err = None;
-        let mut last = None;
-        let report = daq
-            .run_to_goal(
-                goal,
-                tol,
-                args.max_actions,
-                f64::from(table.hold_s),
-                &mut |s| {
-                    let t = s.time_us as f64 * 1e-6;
-                    if first_t.is_none() {
-                        first_t = Some(t);
-                    }
-                    if let (Some(log), None) = (&mut log, &log_err) {
-                        if let Err(e) = log.sample_measured(
-                            t,
-                            f64::from(s.commanded_v),
-                            f64::from(s.temperature_c),
-                            f64::from(s.strain),
-                            length_mm * (1.0 - f64::from(s.strain)),
-                            Electrical::of_sample(s, capabilities),
-                        ) {
-                            log_err = Some(e);
+        let mut runs = Vec::new();
+        let mut result = Ok(());
+        for &goal in &goals {
+            // The run starts when the device takes the request, which may be
+            // many device seconds after the host sent it (a QEMU board's
+            // clock runs at 1000× while it waits): the start is the last
+            // streamed sample before the first one flagged running (at most
+            // one stream period early, so a settling time errs long).
+            let mut settle = Settle::new(goal, tol);
+            let mut before: Option<(f64, f64, f64)> = None;
+            let report = daq
+                .run_to_goal(
+                    goal,
+                    tol,
+                    args.max_actions,
+                    f64::from(table.hold_s),
+                    &mut |s| {
+                        let t = s.time_us as f64 * 1e-6;
+                        let here = (t, f64::from(s.strain), f64::from(s.temperature_c));
+                        let running = s.status & sma_daq::protocol::status::RUNNING != 0;
+                        match settle.start_s {
+                            Some(_) => settle.sample(here.0, here.1, here.2),
+                            None if running => {
+                                let start = before.unwrap_or(here);
+                                settle.start_s = Some(start.0);
+                                settle.sample(start.0, start.1, start.2);
+                                settle.sample(here.0, here.1, here.2);
+                            }
+                            None => before = Some(here),
                         }
+                        if let (Some(log), None) = (&mut log, &log_err) {
+                            if let Err(e) = log.sample_measured(
+                                t,
+                                f64::from(s.commanded_v),
+                                f64::from(s.temperature_c),
+                                f64::from(s.strain),
+                                length_mm * (1.0 - f64::from(s.strain)),
+                                Electrical::of_sample(s, capabilities),
+                            ) {
+                                log_err = Some(e);
+                            }
+                        }
+                        !stop.load(Ordering::Relaxed)
+                    },
+                )
+                .await;
+            match report {
+                Ok(r) => {
+                    let s = r.sample;
+                    let t = s.time_us as f64 * 1e-6;
+                    if settle.start_s.is_none() {
+                        // Ended before a sample came (a goal already met).
+                        let start = before.map_or(t, |b| b.0);
+                        settle.start_s = Some(start);
                     }
-                    last = Some(*s);
-                    !stop.load(Ordering::Relaxed)
-                },
-            )
-            .await;
+                    settle.sample(t, f64::from(s.strain), f64::from(s.temperature_c));
+                    runs.push((goal, r, settle));
+                    if !r.reached {
+                        break;
+                    }
+                }
+                Err(e) => {
+                    result = Err(e);
+                    break;
+                }
+            }
+        }
         // Leave the wire at 0 V and the device idle whatever happened: the
         // stream first (its flood can hide the other requests), then 0 V. A
         // device left streaming or at a voltage trips its watchdog when we
@@ -447,13 +562,14 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
         if let Some(e) = log_err {
             return Err(e);
         }
-        match report {
-            Ok(r) => Ok((r, tol, table, first_t)),
+        match result {
+            Ok(()) => Ok((runs, tol, table)),
             Err(DaqError::Cancelled { .. }) => Err(CliError::Interrupted),
             Err(e) => Err(plant_err(e)),
         }
     });
-    let (report, tol, table, first_t) = match outcome {
+    let daq_limits = daq.info().limits;
+    let (runs, tol, table) = match outcome {
         Ok(o) => o,
         Err(e) => {
             if let Some(log) = log {
@@ -462,67 +578,114 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
             return Err(e);
         }
     };
-    let s = report.sample;
-    let t_end = s.time_us as f64 * 1e-6;
-    if let Some(log) = &mut log {
-        log.goal(first_t.unwrap_or(t_end), goal, tol)?;
-        log.sample_measured(
-            t_end,
-            f64::from(s.commanded_v),
-            f64::from(s.temperature_c),
-            f64::from(s.strain),
-            length_mm * (1.0 - f64::from(s.strain)),
-            Electrical::of_sample(&s, capabilities),
+    let mut per_goal = Vec::new();
+    let mut settles = Vec::new();
+    let mut all_reached = runs.len() == goals.len();
+    for (goal, report, settle) in &runs {
+        let (goal, report) = (*goal, *report);
+        let s = report.sample;
+        let t_end = s.time_us as f64 * 1e-6;
+        if let Some(log) = &mut log {
+            log.goal(settle.start_s.unwrap_or(t_end), goal, tol)?;
+            log.sample_measured(
+                t_end,
+                f64::from(s.commanded_v),
+                f64::from(s.temperature_c),
+                f64::from(s.strain),
+                length_mm * (1.0 - f64::from(s.strain)),
+                Electrical::of_sample(&s, capabilities),
+            )?;
+        }
+        let strain = f64::from(s.strain);
+        let duration_s = t_end - settle.start_s.unwrap_or(t_end);
+        let settle_s = settle.settle_s().filter(|_| report.reached);
+        if let Some(x) = settle_s {
+            settles.push(x);
+        }
+        all_reached &= report.reached;
+        let electrical = Electrical::of_sample(&s, capabilities);
+        per_goal.push(json!({
+            "goal_pct": goal * 100.0,
+            "tolerance_pct": tol * 100.0,
+            "reached": report.reached,
+            "settle_s": settle_s,
+            "peak_temperature_c": settle.peak_c,
+            "actions": report.actions,
+            "final_pct": strain * 100.0,
+            "error_pct": (strain - goal) * 100.0,
+            "temperature_c": s.temperature_c,
+            "voltage_v": s.commanded_v,
+            "measured_voltage_v": electrical.measured_voltage_v,
+            "current_a": electrical.current_a,
+            "resistance_ohm": electrical.resistance_ohm(f64::from(s.commanded_v)),
+            "device_time_s": duration_s,
+        }));
+        let verdict = if report.reached {
+            "reached"
+        } else {
+            "NOT reached"
+        };
+        crate::outln!(
+            "goal {:.3} ± {:.3} % {verdict} on the device: settle {}, peak {:.1} °C; {:.3} % after {} action{} ({:.1} s device time, table {}); 0 V applied",
+            goal * 100.0,
+            tol * 100.0,
+            settle_s.map_or("—".to_string(), |x| format!("{x:.2} s")),
+            settle.peak_c,
+            strain * 100.0,
+            report.actions,
+            if report.actions == 1 { "" } else { "s" },
+            duration_s,
+            table_line(&table)
         )?;
     }
     if let Some(log) = log {
         log.finish()?;
     }
-    let strain = f64::from(s.strain);
-    let duration_s = t_end - first_t.unwrap_or(t_end);
-    let electrical = Electrical::of_sample(&s, capabilities);
-    if let Some(path) = &args.json {
-        write_json(
-            path,
-            &json!({
-                "goal_pct": goal * 100.0,
-                "tolerance_pct": tol * 100.0,
-                "reached": report.reached,
-                "actions": report.actions,
-                "final_pct": strain * 100.0,
-                "error_pct": (strain - goal) * 100.0,
-                "temperature_c": s.temperature_c,
-                "voltage_v": s.commanded_v,
-                "measured_voltage_v": electrical.measured_voltage_v,
-                "current_a": electrical.current_a,
-                "resistance_ohm": electrical.resistance_ohm(f64::from(s.commanded_v)),
-                "device_time_s": duration_s,
-                "table": {"slot": table.slot, "generation": table.generation,
-                          "length": table.length, "crc32": table.crc32},
-            }),
+    let mean_settle_s =
+        (!settles.is_empty()).then(|| settles.iter().sum::<f64>() / settles.len() as f64);
+    let mut sorted = settles.clone();
+    sorted.sort_by(f64::total_cmp);
+    let p95_settle_s = sma_rl::eval::percentile(&sorted, 0.95);
+    let max_settle_s = sorted.last().copied();
+    if goals.len() > 1 {
+        crate::outln!(
+            "settle over {} goal{}: mean {}, p95 {}, max {}; peak {:.1} °C; {}/{} reached within ±{:.3} %",
+            runs.len(),
+            if runs.len() == 1 { "" } else { "s" },
+            fmt_s(mean_settle_s),
+            fmt_s(p95_settle_s),
+            fmt_s(max_settle_s),
+            runs.iter().map(|r| r.2.peak_c).fold(f64::NAN, f64::max),
+            runs.iter().filter(|r| r.1.reached).count(),
+            goals.len(),
+            tol * 100.0
         )?;
     }
-    let verdict = if report.reached {
-        "reached"
-    } else {
-        "NOT reached"
-    };
-    crate::outln!(
-        "goal {:.3} ± {:.3} % {verdict} on the device: {:.3} % after {} action{} ({:.0} s device time, table {}); 0 V applied",
-        goal * 100.0,
-        tol * 100.0,
-        strain * 100.0,
-        report.actions,
-        if report.actions == 1 { "" } else { "s" },
-        duration_s,
-        table_line(&table)
-    )?;
-    if report.reached {
+    if let Some(path) = &args.json {
+        // The last goal's fields at the top level (all of them for one
+        // goal), every goal's under `goals`, and the summary.
+        let mut out = per_goal.last().cloned().unwrap_or_else(|| json!({}));
+        out["reached"] = json!(all_reached);
+        out["goals"] = json!(per_goal);
+        out["mean_settle_s"] = json!(mean_settle_s);
+        out["p95_settle_s"] = json!(p95_settle_s);
+        out["max_settle_s"] = json!(max_settle_s);
+        out["stream_rate_hz"] = json!(rate);
+        out["max_temperature_c"] = json!(daq_limits.max_temperature_c);
+        out["table"] = json!({"slot": table.slot, "generation": table.generation,
+                              "length": table.length, "crc32": table.crc32});
+        write_json(path, &out)?;
+    }
+    if all_reached {
         Ok(())
     } else {
         Err(CliError::Plant(format!(
-            "{}: the goal was not reached within {} actions",
+            "{}: a goal was not reached within {} actions",
             args.link.port, args.max_actions
         )))
     }
+}
+
+fn fmt_s(x: Option<f64>) -> String {
+    x.map_or("—".to_string(), |x| format!("{x:.2} s"))
 }
