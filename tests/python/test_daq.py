@@ -84,7 +84,7 @@ def device(sma_bin):
 def test_hello_read_sample_and_hold_are_sane(device):
     with sma.Daq(device.port) as d:
         info = d.hello()
-        assert info["protocol_version"] == 3
+        assert info["protocol_version"] == 4
         assert info["board"] == "sma-virtual" and info["simulated"]
         assert {"hold", "stream", "policy_table"} <= set(info["capabilities"])
         assert info["time_scale"] == 1000.0

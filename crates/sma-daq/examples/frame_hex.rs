@@ -173,6 +173,7 @@ fn main() {
                 reached: true,
                 actions: 2,
                 sample,
+                started_us: 1_500_000,
             }),
         },
     );

@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 /// Version 2: `TableBegin.crc32` covers the image without its own trailing
 /// CRC, `DeviceInfo` carries the device's hard `ceilings`, trailing bytes
 /// after a body are refused.
-pub const PROTOCOL_VERSION: u16 = 3;
+pub const PROTOCOL_VERSION: u16 = 4;
 /// Largest frame before COBS encoding (postcard bytes + 4 CRC bytes).
 pub const MAX_FRAME: usize = 192;
 /// Largest frame on the wire (COBS overhead and the delimiter included).
@@ -489,6 +489,9 @@ pub struct RunReport {
     pub actions: u16,
     /// The last sample.
     pub sample: Sample,
+    /// Device time the run started (the device took the request), µs: the
+    /// start of its settling time (version 4).
+    pub started_us: u64,
 }
 
 /// Why a frame was refused.

@@ -8,8 +8,8 @@ use std::time::Duration;
 
 use sma_daq::driver::{Daq, DaqError};
 use sma_daq::protocol::{
-    Accumulator, DeviceInfo, Fed, Frame, Limits, MAX_FRAME, MAX_WIRE_FRAME, Request, Response,
-    RunReport, Sample, capability, decode, encode,
+    Accumulator, DeviceInfo, Fed, Frame, Limits, MAX_FRAME, MAX_WIRE_FRAME, PROTOCOL_VERSION,
+    Request, Response, RunReport, Sample, capability, decode, encode,
 };
 use sma_daq::virtual_device::{VirtualDevice, preset_device};
 use sma_model::RigPreset;
@@ -163,7 +163,7 @@ fn a_version_2_device_is_refused_by_its_version_and_name() {
             for part in [
                 "\"old-board\"",
                 "protocol version 2",
-                "this host speaks 3",
+                "this host speaks 4",
                 "update the firmware",
             ] {
                 assert!(text.contains(part), "{part:?} missing from: {text}");
@@ -203,7 +203,7 @@ fn a_lost_hold_reply_on_a_sagging_supply_is_recovered_without_a_second_hold() {
         })),
         _ => Some(Response::Ack),
     });
-    let (path, stop, handle) = start_fake_device("sagging", 3, answer);
+    let (path, stop, handle) = start_fake_device("sagging", PROTOCOL_VERSION, answer);
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -241,7 +241,7 @@ fn wire_len(frame: &Frame<Response>) -> usize {
 }
 
 #[test]
-fn a_version_3_sample_fits_its_frame_and_the_stream_ceiling_of_a_uart() {
+fn a_version_4_run_report_fits_its_frame_and_the_stream_ceiling_of_a_uart() {
     let s = worst_sample();
     let run = Frame {
         seq: u16::MAX,
@@ -249,6 +249,7 @@ fn a_version_3_sample_fits_its_frame_and_the_stream_ceiling_of_a_uart() {
             reached: true,
             actions: u16::MAX,
             sample: s,
+            started_us: u64::MAX,
         }),
     };
     let raw = postcard::to_allocvec(&run).expect("postcard").len() + 4;

@@ -410,7 +410,8 @@ impl Settle {
         match self.last {
             _ if !is => self.entered_s = None,
             Some((t0, s0)) if !self.inside(s0) => {
-                let edge = if strain > self.goal {
+                // The edge crossed: the side it came from.
+                let edge = if s0 > self.goal {
                     self.goal + self.tolerance
                 } else {
                     self.goal - self.tolerance
@@ -486,11 +487,11 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
         for &goal in &goals {
             // The run starts when the device takes the request, which may be
             // many device seconds after the host sent it (a QEMU board's
-            // clock runs at 1000× while it waits): the start is the last
-            // streamed sample before the first one flagged running (at most
-            // one stream period early, so a settling time errs long).
+            // clock runs at 1000× while it waits): the device reports when
+            // (`started_us`), and the samples streamed from then on are the
+            // run's; the last one before it is the wire at the start.
             let mut settle = Settle::new(goal, tol);
-            let mut before: Option<(f64, f64, f64)> = None;
+            let mut streamed: Vec<(f64, f64, f64)> = Vec::new();
             let report = daq
                 .run_to_goal(
                     goal,
@@ -499,18 +500,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
                     f64::from(table.hold_s),
                     &mut |s| {
                         let t = s.time_us as f64 * 1e-6;
-                        let here = (t, f64::from(s.strain), f64::from(s.temperature_c));
-                        let running = s.status & sma_daq::protocol::status::RUNNING != 0;
-                        match settle.start_s {
-                            Some(_) => settle.sample(here.0, here.1, here.2),
-                            None if running => {
-                                let start = before.unwrap_or(here);
-                                settle.start_s = Some(start.0);
-                                settle.sample(start.0, start.1, start.2);
-                                settle.sample(here.0, here.1, here.2);
-                            }
-                            None => before = Some(here),
-                        }
+                        streamed.push((t, f64::from(s.strain), f64::from(s.temperature_c)));
                         if let (Some(log), None) = (&mut log, &log_err) {
                             if let Err(e) = log.sample_measured(
                                 t,
@@ -531,10 +521,16 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
                 Ok(r) => {
                     let s = r.sample;
                     let t = s.time_us as f64 * 1e-6;
-                    if settle.start_s.is_none() {
-                        // Ended before a sample came (a goal already met).
-                        let start = before.map_or(t, |b| b.0);
-                        settle.start_s = Some(start);
+                    let start = (r.started_us as f64 * 1e-6).min(t);
+                    settle.start_s = Some(start);
+                    // The wire at the start: the last sample before it
+                    // (placed at the start), else the first of the run.
+                    let at_start = streamed.iter().rev().find(|p| p.0 <= start);
+                    if let Some(&(_, strain, temperature_c)) = at_start {
+                        settle.sample(start, strain, temperature_c);
+                    }
+                    for &(ts, strain, temperature_c) in streamed.iter().filter(|p| p.0 > start && p.0 < t) {
+                        settle.sample(ts, strain, temperature_c);
                     }
                     settle.sample(t, f64::from(s.strain), f64::from(s.temperature_c));
                     runs.push((goal, r, settle));

@@ -78,6 +78,8 @@ struct Run {
     /// Device time of the next step (a decision, or the end of a forcing).
     next_us: u64,
     phase: Phase,
+    /// Device time the run started.
+    started_us: u64,
 }
 
 /// Where a run is within its action.
@@ -615,6 +617,7 @@ impl<B: Board, T: Tables> Device<B, T> {
                     actions: 0,
                     next_us: self.board.now_us(),
                     phase: Phase::Decide,
+                    started_us: self.board.now_us(),
                 });
                 self.approach.begin(f64::from(*tolerance));
                 None

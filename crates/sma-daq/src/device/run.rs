@@ -47,6 +47,7 @@ impl<B: Board, T: Tables> Device<B, T> {
                 reached,
                 actions: run.actions,
                 sample,
+                started_us: run.started_us,
             }),
         };
         let strain = f64::from(sample.strain);

@@ -156,9 +156,9 @@ pub const FAULT_FLAGS: u16 = status::WATCHDOG | status::OVER_TEMPERATURE;
 /// What to do about a device of protocol version `found`.
 fn version_hint(found: u16) -> &'static str {
     if found < PROTOCOL_VERSION {
-        "; its firmware predates this host (version 3 samples carry the measured \
-         voltage and current): update the firmware, or use the sma release that \
-         matches the device"
+        "; its firmware predates this host (version 4 run reports carry their start \
+         time, version 3 samples the measured voltage and current): update the \
+         firmware, or use the sma release that matches the device"
     } else {
         "; the device is newer than this host: use the sma release that matches it"
     }
