@@ -161,6 +161,8 @@ fn assert_fast_targets(out: &str) {
     assert_eq!((within, goals), (24, 24), "{out}");
     assert!(out.contains("within ±0.050 %"), "{out}");
     assert!(mean_s <= 3.0, "mean settle {mean_s} s: {out}");
+    assert!(p95_s <= 6.0, "p95 settle {p95_s} s: {out}");
+    assert!(max_s >= p95_s, "{out}");
     assert!(
         peak_c < cutoff_c,
         "peak {peak_c} °C, cutoff {cutoff_c} °C: {out}"
@@ -286,8 +288,9 @@ fn the_stm32_firmware_keeps_its_safety_against_a_hostile_host() {
 
 /// The session both boards' end-to-end tests start with: `json` flashed
 /// into slot A as generation 1, `sma test --port` with the host in the loop
-/// (every case within the table's ±0.05 %), then two `sma run`s by the
-/// firmware's own lookup, each within ±0.05 %.
+/// (every case within the table's ±0.05 %, its fast moves as `Move`s), then
+/// `sma run` of six goals in a row by the firmware's own lookup, each
+/// within ±0.05 %, settling within the fast targets.
 fn flash_test_and_run(dir: &Path, port: &str, json: &str) {
     let out = ok(&sma(dir, &["flash", "--policy", json, "--port", port]));
     println!("{out}");
@@ -295,6 +298,35 @@ fn flash_test_and_run(dir: &Path, port: &str, json: &str) {
         out.contains("verified, active: slot A generation 1"),
         "{out}"
     );
+
+    // The host in the loop: sma test drives the firmware's wire.
+    ok(&sma(
+        dir,
+        &[
+            "test",
+            "--port",
+            port,
+            "--policy",
+            json,
+            "--goals",
+            "0.5,1.6,2.9",
+            "--initial",
+            "0.2,3.1",
+            "--json",
+            "test.json",
+            "--quiet",
+        ],
+    ));
+    let r = common::json(&dir.join("test.json"));
+    println!(
+        "sma test --port: success {} mean actions {}",
+        r["success_rate"], r["mean_actions"]
+    );
+    assert_eq!(r["success_rate"], 1.0, "{r}");
+    assert_eq!(r["tolerance_pct"], 0.05, "{r}");
+    for c in r["cases"].as_array().expect("cases") {
+        assert!(c["settle_s"].as_f64().is_some(), "{c}");
+    }
 
     // No host in the loop: the firmware's own lookup, goal after goal,
     // each from where the last left the wire; the samples it streams give
@@ -332,38 +364,13 @@ fn flash_test_and_run(dir: &Path, port: &str, json: &str) {
         "sma run: settle mean {mean} s, p95 {} s, max {} s",
         r["p95_settle_s"], r["max_settle_s"]
     );
-    // The settling targets (mean ≤ 3 s, p95 ≤ 6 s) are the self-test's to
-    // check: the stream of a QEMU board loses samples (its clock jumps to
-    // every stream sample faster than the pty carries them), so the host
-    // places a run's start only to within the gap before it, and these
-    // figures are upper bounds.
-    assert!(mean > 0.0, "{r}");
-
-    // The host in the loop: sma test drives the firmware's wire.
-    ok(&sma(
-        dir,
-        &[
-            "test",
-            "--port",
-            port,
-            "--policy",
-            json,
-            "--goals",
-            "0.5,1.6,2.9",
-            "--initial",
-            "0.2,3.1",
-            "--json",
-            "test.json",
-            "--quiet",
-        ],
-    ));
-    let r = common::json(&dir.join("test.json"));
-    println!(
-        "sma test --port: success {} mean actions {}",
-        r["success_rate"], r["mean_actions"]
-    );
-    assert_eq!(r["success_rate"], 1.0, "{r}");
-    assert_eq!(r["tolerance_pct"], 0.05, "{r}");
+    // The run's start is the device's (`started_us`); a QEMU board's stream
+    // can lose samples (its clock jumps to each one faster than the pty
+    // carries them), which only makes a settling time late: these are upper
+    // bounds, and the targets hold for them.
+    assert!(mean > 0.0 && mean <= 3.0, "{r}");
+    let p95 = r["p95_settle_s"].as_f64().expect("p95");
+    assert!(p95 <= 6.0, "{r}");
 }
 
 #[test]

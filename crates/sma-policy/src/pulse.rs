@@ -31,7 +31,7 @@
 //! table stays valid. The forcing never takes the wire past the hold's
 //! steady state, so it is never hotter than the hold alone would make it.
 //! A hold of 0 V or of the supply limit itself (a saturating hold) has no
-//! forcing and lasts [`Fast::saturating_s`].
+//! forcing and lasts [`Fast::saturating_s`] (3 τ).
 //!
 //! Everything here is `no_std` and allocation-free: the device computes
 //! its moves with it ([`plan`], [`relax`]) as the host does.
@@ -52,9 +52,12 @@ impl Fast {
     /// for the thesis' wire (on the model the strain is settled when the
     /// forcing ends; a real wire lags behind its temperature a little).
     pub const DWELL_TAUS: f64 = 0.55;
-    /// A saturating hold lasts this many time constants (5 τ: within
-    /// 0.7 % of its steady state).
-    pub const SATURATING_TAUS: f64 = 5.0;
+    /// A saturating hold lasts this many time constants: 3 τ, within 5 %
+    /// of its steady state (the default wire at 96.7 °C under the supply
+    /// limit, 25 °C at 0 V: past its transformation either way). The cycle
+    /// guard's saturating hold is the slowest move a chained approach
+    /// makes; at 5 τ it set the p95 of the firmware's chained self-test.
+    pub const SATURATING_TAUS: f64 = 3.0;
     /// Longest forcing, in time constants: a move whose forcing would be
     /// longer (a hold within a hair of the supply limit) stops forcing
     /// after this long and holds.
