@@ -503,7 +503,7 @@ impl<B: Board, T: Tables> Device<B, T> {
                 if self.hold.is_some() || self.run.is_some() {
                     return error(ErrorCode::Busy);
                 }
-                let duration = |d: f32| d.is_finite() && d >= 0.0 && d < 1.0e6;
+                let duration = |d: f32| (0.0..1.0e6).contains(&d);
                 if !(duration(*drive_s) && duration(*hold_s) && hold_v.is_finite()) {
                     return error(ErrorCode::BadValue);
                 }
