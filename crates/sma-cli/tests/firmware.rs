@@ -86,14 +86,23 @@ fn qemu(machine: Machine, kernel: &Path) -> Command {
 /// A learned default policy (±0.05 %, fast moves: `sma learn`'s default),
 /// exported as a binary table (47,664 bytes: it fits a 64 KiB slot).
 fn default_policy(dir: &Path) -> (PathBuf, PathBuf) {
-    ok(&sma(
-        dir,
-        &common::words("learn --quiet --out policy.json --eval-cases 0"),
-    ));
-    ok(&sma(
-        dir,
-        &["export", "--policy", "policy.json", "--out", "policy.bin"],
-    ));
+    // Learned once per test process (a debug-build `sma learn` of a
+    // million episodes is the slowest step of these tests), then copied.
+    static LEARNED: std::sync::OnceLock<(Vec<u8>, Vec<u8>)> = std::sync::OnceLock::new();
+    let (json, bin) = LEARNED.get_or_init(|| {
+        ok(&sma(
+            dir,
+            &common::words("learn --quiet --out policy.json --eval-cases 0"),
+        ));
+        ok(&sma(
+            dir,
+            &["export", "--policy", "policy.json", "--out", "policy.bin"],
+        ));
+        let read = |f: &str| std::fs::read(dir.join(f)).expect(f);
+        (read("policy.json"), read("policy.bin"))
+    });
+    std::fs::write(dir.join("policy.json"), json).expect("policy.json");
+    std::fs::write(dir.join("policy.bin"), bin).expect("policy.bin");
     let bin = std::fs::read(dir.join("policy.bin")).expect("policy.bin");
     assert_eq!(bin[10] & 4, 4, "the default policy's table is a fast one");
     assert!(bin.len() <= 64 * 1024 - 16, "{} bytes", bin.len());
