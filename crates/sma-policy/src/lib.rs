@@ -10,6 +10,7 @@ pub mod image;
 pub mod layout;
 pub mod lookup;
 pub mod pulse;
+pub mod settle;
 
 #[cfg(feature = "std")]
 pub mod export;

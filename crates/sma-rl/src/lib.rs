@@ -7,7 +7,7 @@
 #![warn(missing_docs)]
 
 pub use sma_model::rng;
-pub use sma_policy::{image, layout, lookup, pulse};
+pub use sma_policy::{image, layout, lookup, pulse, settle};
 
 #[cfg(feature = "std")]
 pub mod baselines;

@@ -21,6 +21,7 @@ use sma_daq::device::Board;
 use sma_daq::protocol::{Frame, Limits, MAX_WIRE_FRAME, Request, Response, RunReport, encode};
 use sma_daq::store::MappedFlash;
 use sma_model::Rng;
+use sma_policy::settle::{Settle, percentile};
 
 use crate::clock::Clock;
 use crate::memory;
@@ -81,79 +82,20 @@ macro_rules! say {
 /// µs of device time (10 ms, as `sma test` samples the simulated wire).
 const SAMPLE_US: u64 = 10_000;
 
-/// What the samples of one goal's run showed: when the strain entered the
-/// tolerance band for the last time, and the hottest the wire was.
-struct Track {
-    goal: f64,
-    tolerance: f64,
-    start_us: u64,
-    last: Option<(u64, f64)>,
-    entered_us: Option<f64>,
-    peak_c: f64,
-}
-
-impl Track {
-    fn new(goal: f64, tolerance: f64, start_us: u64) -> Self {
-        Self {
-            goal,
-            tolerance,
-            start_us,
-            last: None,
-            entered_us: None,
-            peak_c: f64::NEG_INFINITY,
-        }
-    }
-
-    fn inside(&self, strain: f64) -> bool {
-        (strain - self.goal).abs() <= self.tolerance
-    }
-
-    /// The wire's true strain and temperature at device time `t_us`.
-    fn sample(&mut self, t_us: u64, strain: f64, temperature_c: f64) {
-        if temperature_c > self.peak_c {
-            self.peak_c = temperature_c;
-        }
-        let is = self.inside(strain);
-        match self.last {
-            _ if !is => self.entered_us = None,
-            Some((t0, s0)) if !self.inside(s0) => {
-                // The edge crossed, placed between the two samples.
-                let edge = if strain > self.goal {
-                    self.goal + self.tolerance
-                } else {
-                    self.goal - self.tolerance
-                };
-                let f = ((edge - s0) / (strain - s0)).clamp(0.0, 1.0);
-                self.entered_us = Some(t0 as f64 + f * (t_us - t0) as f64);
-            }
-            None => self.entered_us = Some(t_us as f64),
-            Some(_) => {}
-        }
-        self.last = Some((t_us, strain));
-    }
-
-    /// Device time from the start until the strain entered the band for
-    /// the last time, s (`None` if it ended outside).
-    fn settle_s(&self) -> Option<f64> {
-        self.entered_us
-            .map(|t| ((t - self.start_us as f64) * 1e-6).max(0.0))
-    }
-}
-
 /// The on-chip wire's true state, brought to device time `t_us`, into `track`.
 fn sample_wire<C: Clock, F: MappedFlash>(
     device: &mut SimDevice<C, F>,
-    track: &mut Track,
+    track: &mut Settle,
     t_us: u64,
 ) {
     device.board.advance_to(t_us);
     let (strain, temperature_c) = (device.board.rig.strain(), device.board.rig.temperature_c());
-    track.sample(t_us, strain, temperature_c);
+    track.sample(t_us as f64 * 1e-6, strain, temperature_c);
 }
 
 /// Runs the device until a run reports; the clock jumps from event to
 /// event, and to every [`SAMPLE_US`] between them, where the wire is
-/// sampled into a [`Track`]. Also returns the clock ticks the sampling
+/// sampled into a [`Settle`]. Also returns the clock ticks the sampling
 /// took beside the physics (which `physics_ticks` counts), so that the
 /// cost of a control step leaves it out.
 fn run_to<C: Clock, F: MappedFlash>(
@@ -162,7 +104,7 @@ fn run_to<C: Clock, F: MappedFlash>(
     seq: u16,
     goal: f64,
     tolerance: f64,
-) -> Result<(RunReport, Track, u64), &'static str> {
+) -> Result<(RunReport, Settle, u64), &'static str> {
     let req = Frame {
         seq,
         body: Request::RunToGoal {
@@ -172,7 +114,7 @@ fn run_to<C: Clock, F: MappedFlash>(
         },
     };
     let start_us = device.board.now_us();
-    let mut track = Track::new(goal, tolerance, start_us);
+    let mut track = Settle::new(goal, tolerance, start_us as f64 * 1e-6);
     let mut sampling_ticks = 0u64;
     let mut next_sample_us = start_us;
     if let Some(reply) = device.handle(&req) {
@@ -219,19 +161,6 @@ fn run_to<C: Clock, F: MappedFlash>(
         }
     }
     Err("a run did not end")
-}
-
-/// The `q` quantile of `xs` (sorted in place), nearest rank, as `sma
-/// test` computes it.
-fn percentile(xs: &mut [f64], q: f64) -> f64 {
-    if xs.is_empty() {
-        return f64::NAN;
-    }
-    xs.sort_unstable_by(f64::total_cmp);
-    let r = q * xs.len() as f64;
-    // ⌈r⌉ without libm: r is small and non-negative.
-    let rank = r as usize + usize::from((r as usize as f64) < r);
-    xs[rank.clamp(1, xs.len()) - 1]
 }
 
 /// The self-test on `device` (the on-chip wire, the tables found at start),
@@ -351,7 +280,7 @@ pub fn run<C: Clock, F: MappedFlash>(
         let true_error = device.board.rig.strain() - goal;
         worst = worst.max(true_error.abs());
         actions += u32::from(r.actions);
-        peak_c = peak_c.max(track.peak_c);
+        peak_c = peak_c.max(track.peak_c());
         let settle = track.settle_s();
         if let Some(s) = settle {
             settle_s[settled] = s;
@@ -367,9 +296,9 @@ pub fn run<C: Clock, F: MappedFlash>(
                 "(not settled) "
             },
             settle.unwrap_or(f64::NAN),
-            track.peak_c,
+            track.peak_c(),
             r.actions,
-            (r.sample.time_us - track.start_us) as f64 * 1e-6
+            r.sample.time_us as f64 * 1e-6 - track.start_s()
         );
         if r.reached && true_error.abs() <= tolerance {
             reached += 1;
@@ -392,7 +321,8 @@ pub fn run<C: Clock, F: MappedFlash>(
     let settles = &mut settle_s[..settled];
     let mean_settle_s = settles.iter().sum::<f64>() / settled.max(1) as f64;
     let max_settle_s = settles.iter().copied().fold(f64::NAN, f64::max);
-    let p95_settle_s = percentile(settles, 0.95);
+    settles.sort_unstable_by(f64::total_cmp);
+    let p95_settle_s = percentile(settles, 0.95).unwrap_or(f64::NAN);
 
     say!(
         out,

@@ -14,6 +14,7 @@ use sma_daq::store::layout;
 use sma_model::ModelConfig;
 use sma_policy::image::{self, Image};
 use sma_policy::{Policy, export};
+use sma_rl::settle::Settle;
 
 use super::learn::{strains, tolerance};
 use super::plant::{connect_device, device_error};
@@ -372,64 +373,6 @@ pub fn flash(cfg: &ModelConfig, args: &FlashArgs) -> Result<(), CliError> {
     })
 }
 
-/// What the streamed samples of one goal's run showed: when the strain
-/// entered the tolerance band for the last time (placed between the two
-/// samples around the crossing, as `sma test` does) and the hottest the
-/// wire was.
-struct Settle {
-    goal: f64,
-    tolerance: f64,
-    /// Device time the run started, s, once known.
-    start_s: Option<f64>,
-    last: Option<(f64, f64)>,
-    entered_s: Option<f64>,
-    peak_c: f64,
-}
-
-impl Settle {
-    fn new(goal: f64, tolerance: f64) -> Self {
-        Self {
-            goal,
-            tolerance,
-            start_s: None,
-            last: None,
-            entered_s: None,
-            peak_c: f64::NAN,
-        }
-    }
-
-    fn inside(&self, strain: f64) -> bool {
-        (strain - self.goal).abs() <= self.tolerance
-    }
-
-    fn sample(&mut self, t_s: f64, strain: f64, temperature_c: f64) {
-        if temperature_c > self.peak_c || self.peak_c.is_nan() {
-            self.peak_c = temperature_c;
-        }
-        let is = self.inside(strain);
-        match self.last {
-            _ if !is => self.entered_s = None,
-            Some((t0, s0)) if !self.inside(s0) => {
-                // The edge crossed: the side it came from.
-                let edge = if s0 > self.goal {
-                    self.goal + self.tolerance
-                } else {
-                    self.goal - self.tolerance
-                };
-                let f = ((edge - s0) / (strain - s0)).clamp(0.0, 1.0);
-                self.entered_s = Some(t0 + f * (t_s - t0));
-            }
-            None => self.entered_s = Some(t_s),
-            Some(_) => {}
-        }
-        self.last = Some((t_s, strain));
-    }
-
-    fn settle_s(&self) -> Option<f64> {
-        Some((self.entered_s? - self.start_s?).max(0.0))
-    }
-}
-
 /// Default stream rate of `sma run`, samples per device second.
 const RUN_RATE_HZ: f64 = 50.0;
 
@@ -490,7 +433,6 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
             // clock runs at 1000× while it waits): the device reports when
             // (`started_us`), and the samples streamed from then on are the
             // run's; the last one before it is the wire at the start.
-            let mut settle = Settle::new(goal, tol);
             let mut streamed: Vec<(f64, f64, f64)> = Vec::new();
             let report = daq
                 .run_to_goal(
@@ -522,7 +464,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
                     let s = r.sample;
                     let t = s.time_us as f64 * 1e-6;
                     let start = (r.started_us as f64 * 1e-6).min(t);
-                    settle.start_s = Some(start);
+                    let mut settle = Settle::new(goal, tol, start);
                     // The wire at the start: the last sample before it
                     // (placed at the start), else the first of the run.
                     let at_start = streamed.iter().rev().find(|p| p.0 <= start);
@@ -582,7 +524,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
         let s = report.sample;
         let t_end = s.time_us as f64 * 1e-6;
         if let Some(log) = &mut log {
-            log.goal(settle.start_s.unwrap_or(t_end), goal, tol)?;
+            log.goal(settle.start_s(), goal, tol)?;
             log.sample_measured(
                 t_end,
                 f64::from(s.commanded_v),
@@ -593,7 +535,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
             )?;
         }
         let strain = f64::from(s.strain);
-        let duration_s = t_end - settle.start_s.unwrap_or(t_end);
+        let duration_s = t_end - settle.start_s();
         let settle_s = settle.settle_s().filter(|_| report.reached);
         if let Some(x) = settle_s {
             settles.push(x);
@@ -605,7 +547,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
             "tolerance_pct": tol * 100.0,
             "reached": report.reached,
             "settle_s": settle_s,
-            "peak_temperature_c": settle.peak_c,
+            "peak_temperature_c": settle.peak_c(),
             "actions": report.actions,
             "final_pct": strain * 100.0,
             "error_pct": (strain - goal) * 100.0,
@@ -626,7 +568,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
             goal * 100.0,
             tol * 100.0,
             settle_s.map_or("—".to_string(), |x| format!("{x:.2} s")),
-            settle.peak_c,
+            settle.peak_c(),
             strain * 100.0,
             report.actions,
             if report.actions == 1 { "" } else { "s" },
@@ -641,7 +583,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
         (!settles.is_empty()).then(|| settles.iter().sum::<f64>() / settles.len() as f64);
     let mut sorted = settles.clone();
     sorted.sort_by(f64::total_cmp);
-    let p95_settle_s = sma_rl::eval::percentile(&sorted, 0.95);
+    let p95_settle_s = sma_rl::settle::percentile(&sorted, 0.95);
     let max_settle_s = sorted.last().copied();
     if goals.len() > 1 {
         crate::outln!(
@@ -651,7 +593,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
             fmt_s(mean_settle_s),
             fmt_s(p95_settle_s),
             fmt_s(max_settle_s),
-            runs.iter().map(|r| r.2.peak_c).fold(f64::NAN, f64::max),
+            runs.iter().map(|r| r.2.peak_c()).fold(f64::NAN, f64::max),
             runs.iter().filter(|r| r.1.reached).count(),
             goals.len(),
             tol * 100.0

@@ -8,6 +8,7 @@ pub use controller::{Actuation, Controller, PolicyController};
 use crate::lookup::History;
 use crate::plant::{Branch, Observation, Plant};
 use crate::rng::Rng;
+use sma_policy::settle::Settle;
 
 /// One evaluation case: reach `initial` through `branch`, then drive to `goal`.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -300,10 +301,10 @@ fn run_observed<P: Plant>(
         final_pct: obs.strain * 100.0,
         error_pct: (obs.strain - case.goal) * 100.0,
         true_error_pct: plant.true_strain().map(|s| (s - case.goal) * 100.0),
-        settle_s: success.then(|| track.settle_s()),
+        settle_s: track.settle.settle_s().filter(|_| success),
         limit_s,
         duration_s: obs.time_s - track.start_s,
-        peak_temperature_c: track.peak_c,
+        peak_temperature_c: track.settle.peak_c(),
         actions,
         success,
         energy_j: track.energy_j,
@@ -312,42 +313,25 @@ fn run_observed<P: Plant>(
     })
 }
 
-/// What a case's measurements add up to: when the strain last entered
-/// the band, the peak temperature, the energy.
+/// What a case's measurements add up to: its [`Settle`] (when the strain
+/// last entered the band, the peak temperature) and the energy.
 struct Track {
-    goal: f64,
-    tolerance: f64,
+    settle: Settle,
     start_s: f64,
     last_s: f64,
-    last_strain: f64,
-    /// When the strain last entered the band (interpolated linearly
-    /// between the samples either side of the edge), or `None` while it is
-    /// outside.
-    entered_s: Option<f64>,
-    peak_c: f64,
     energy_j: f64,
 }
 
 impl Track {
     fn new(start: &Observation, goal: f64, tolerance: f64) -> Self {
-        let mut t = Self {
-            goal,
-            tolerance,
+        let mut settle = Settle::new(goal, tolerance, start.time_s);
+        settle.sample(start.time_s, start.strain, start.temperature_c);
+        Self {
+            settle,
             start_s: start.time_s,
             last_s: start.time_s,
-            last_strain: start.strain,
-            entered_s: None,
-            peak_c: start.temperature_c,
             energy_j: 0.0,
-        };
-        if t.inside(start.strain) {
-            t.entered_s = Some(start.time_s);
         }
-        t
-    }
-
-    fn inside(&self, strain: f64) -> bool {
-        (strain - self.goal).abs() <= self.tolerance
     }
 
     /// One measurement. Samples not after the last one (the end of a move
@@ -365,35 +349,8 @@ impl Track {
             .power_w()
             .unwrap_or_else(|| o.voltage_v * o.voltage_v / resistance_ohm);
         self.energy_j += power_w * dt;
-        if o.temperature_c > self.peak_c || self.peak_c.is_nan() {
-            self.peak_c = o.temperature_c;
-        }
-        let (was, is) = (self.inside(self.last_strain), self.inside(o.strain));
-        if is && !was {
-            // The edge crossed (the side it came from), and where between
-            // the two samples.
-            let edge = if self.last_strain > self.goal {
-                self.goal + self.tolerance
-            } else {
-                self.goal - self.tolerance
-            };
-            let span = o.strain - self.last_strain;
-            let f = if span.abs() > 0.0 {
-                ((edge - self.last_strain) / span).clamp(0.0, 1.0)
-            } else {
-                1.0
-            };
-            self.entered_s = Some(self.last_s + f * dt);
-        } else if !is {
-            self.entered_s = None;
-        }
-        self.last_strain = o.strain;
+        self.settle.sample(o.time_s, o.strain, o.temperature_c);
         self.last_s = o.time_s;
-    }
-
-    fn settle_s(&self) -> f64 {
-        self.entered_s
-            .map_or(f64::NAN, |t| (t - self.start_s).max(0.0))
     }
 }
 
@@ -584,14 +541,7 @@ pub fn summarise(controller: &str, tolerance: f64, cases: Vec<CaseResult>) -> Re
     }
 }
 
-/// The `q` quantile of sorted `xs` by nearest rank; `None` if empty.
-pub fn percentile(xs: &[f64], q: f64) -> Option<f64> {
-    if xs.is_empty() {
-        return None;
-    }
-    let rank = (q * xs.len() as f64).ceil() as usize;
-    Some(xs[rank.clamp(1, xs.len()) - 1])
-}
+pub use sma_policy::settle::percentile;
 
 #[cfg(test)]
 mod tests {
@@ -769,21 +719,22 @@ mod tests {
         // Enters at 10.95 (the edge 0.0195, 95 % of the way from 0.010 to
         // 0.020) ...
         t.sample(&at(11.0, 0.020), 2.0);
-        assert!((t.settle_s() - 0.95).abs() < 1e-9, "{}", t.settle_s());
+        let settle = |t: &Track| t.settle.settle_s().unwrap_or(f64::NAN);
+        assert!((settle(&t) - 0.95).abs() < 1e-9, "{}", settle(&t));
         // ... overshoots out of it, and comes back at 12.5 (the upper edge
         // 0.0205, halfway from 0.0210 to 0.0200).
         t.sample(&at(12.0, 0.0210), 2.0);
-        assert!(t.settle_s().is_nan());
+        assert!(t.settle.settle_s().is_none());
         t.sample(&at(13.0, 0.0200), 2.0);
-        assert!((t.settle_s() - 2.5).abs() < 1e-9, "{}", t.settle_s());
+        assert!((settle(&t) - 2.5).abs() < 1e-9, "{}", settle(&t));
         // A repeated sample changes nothing; the peak and energy add up.
         t.sample(&at(13.0, 0.0300), 2.0);
-        assert!((t.settle_s() - 2.5).abs() < 1e-9);
-        assert_eq!(t.peak_c, 53.0);
+        assert!((settle(&t) - 2.5).abs() < 1e-9);
+        assert_eq!(t.settle.peak_c(), 53.0);
         assert!((t.energy_j - 3.0 * 0.5).abs() < 1e-12, "{}", t.energy_j);
         // A case that starts inside has settled at once.
         let inside = Track::new(&at(5.0, 0.0201), goal, tol);
-        assert_eq!(inside.settle_s(), 0.0);
+        assert_eq!(inside.settle.settle_s(), Some(0.0));
     }
 
     /// The least time is what the supply limit (or 0 V) until the band
