@@ -214,3 +214,23 @@ fn a_move_keeps_the_limits_and_the_cutoff() {
         "the hold must not start after a Stop"
     );
 }
+
+#[test]
+fn a_silent_host_during_a_move_trips_the_watchdog() {
+    let mut d = device();
+    assert_eq!(ask(&mut d, fast(2.8, 10.0, 1.0, 10.0)), None);
+    assert_eq!(d.board.voltage_v, 2.8);
+    // No frame for longer than the 5 s watchdog, mid-forcing: 0 V, the
+    // move answered with the fault, and its hold never starts.
+    let frames = polled_at(&mut d, 6_000_000);
+    assert_eq!(d.board.voltage_v, 0.0);
+    assert!(d.flags() & status::WATCHDOG != 0);
+    assert!(
+        frames
+            .iter()
+            .any(|f| f.seq == 7 && f.body == Response::Error(ErrorCode::Faulted)),
+        "{frames:?}"
+    );
+    polled_at(&mut d, 12_000_000);
+    assert_eq!(d.board.voltage_v, 0.0);
+}
