@@ -29,6 +29,23 @@ apt_install() {
     DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -q "$@"
 }
 
+# Disk: a cold run writes about GB_NEEDED GB (target directory, toolchains,
+# venv, test scratch in the temp directory); a full disk fails a build with
+# ENOSPC far from its cause, so say what is free first.
+step "disk"
+GB_NEEDED=12
+target_dir="${CARGO_TARGET_DIR:-$root/target}"
+mkdir -p "$target_dir"
+df -h "$target_dir" "${TMPDIR:-/tmp}" | awk '!seen[$0]++'
+free_kb=$(df -Pk "$target_dir" | awk 'NR == 2 { print $4 }')
+if [ "${free_kb:-0}" -lt $((GB_NEEDED * 1024 * 1024)) ]; then
+    echo "warning: $((free_kb / 1024)) MB free beside $target_dir; a cold run needs about $GB_NEEDED GB" >&2
+fi
+# Incremental caches only pay back on the next edit; a CI run has none.
+if [ -n "${CI:-}" ]; then
+    export CARGO_INCREMENTAL="${CARGO_INCREMENTAL:-0}"
+fi
+
 step "toolchain"
 if ! command -v cargo >/dev/null || ! command -v rustup >/dev/null; then
     echo "error: cargo and rustup are required (https://rustup.rs)" >&2
@@ -153,3 +170,6 @@ step "python: build the module into .venv, run pytest"
     maturin develop -q -m crates/sma-py/Cargo.toml
 )
 SMA_BIN="${CARGO_TARGET_DIR:-$root/target}/debug/sma" .venv/bin/python -m pytest -q tests/python
+
+step "done; disk used by the build directories"
+du -sh "$target_dir" "${CARGO_TARGET_DIR:-$root/firmware/target}" 2>/dev/null | awk '!seen[$2]++' || true

@@ -101,8 +101,6 @@ pub(super) fn session(
             "learn".into(),
             "--out".into(),
             policy_path.display().to_string(),
-            "--checkpoint".into(),
-            dir.join("learn.ckpt").display().to_string(),
             "--tolerance".into(),
             args.tolerance.to_string(),
             // The policy makes fast moves (the default of `sma learn`) with
@@ -118,7 +116,12 @@ pub(super) fn session(
         let learn = LearnCli::try_parse_from(&argv)
             .map_err(|e| usage(format!("adapt's learning flags: {e}")))?;
         let wall = Instant::now();
-        crate::commands::learn::run(&fitted_cfg, &learn.args)?;
+        let learned = crate::commands::learn::run(&fitted_cfg, &learn.args);
+        // An interrupted learn saves its Q table beside the policy (hundreds
+        // of MB); a resumed session learns this iteration again from the
+        // fit, so nothing reads it.
+        let _ = std::fs::remove_file(policy_path.with_extension("ckpt"));
+        learned?;
         let learn_wall_s = wall.elapsed().as_secs_f64();
         let policy = Policy::load(&policy_path).map_err(|e| CliError::Usage(e.to_string()))?;
         if stop.load(Ordering::Relaxed) {
