@@ -29,11 +29,13 @@ apt_install() {
     DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -q "$@"
 }
 
-# Disk: a cold run writes about GB_NEEDED GB (target directory, toolchains,
-# venv, test scratch in the temp directory); a full disk fails a build with
-# ENOSPC far from its cause, so say what is free first.
+# Disk: a full disk fails a build with ENOSPC far from its cause, so say
+# what is free first. A cold run with the toolchains and the registry
+# already there wrote 4.0 GB at its peak (target directories 2.9 GB and
+# 0.7 GB, the venv, test scratch); on a bare machine the nightly and MSRV
+# toolchains and the crates it downloads add about 3 GB (1.5, 0.55, 0.9).
 step "disk"
-GB_NEEDED=12
+GB_NEEDED=7
 target_dir="${CARGO_TARGET_DIR:-$root/target}"
 mkdir -p "$target_dir"
 df -h "$target_dir" "${TMPDIR:-/tmp}" | awk '!seen[$0]++'
