@@ -8,11 +8,14 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+use sma_daq::device::Device;
 use sma_daq::driver::{Daq, DaqError, Session, calibration};
+use sma_daq::protocol::capability;
 use sma_daq::protocol::{
     ErrorCode, Frame, Limits, MAX_WIRE_FRAME, Request, Response, decode, encode, status,
 };
-use sma_daq::virtual_device::virtual_device;
+use sma_daq::store::{PolicyStore, RamFlash, layout};
+use sma_daq::virtual_device::VirtualBoard;
 use sma_model::ModelConfig;
 use sma_model::SensorNoise;
 use tokio::io::AsyncWriteExt;
@@ -34,6 +37,8 @@ enum Fault {
     StallOnHold(usize, Duration),
     /// Drops the reply to `TableCommit`.
     DropCommitReply,
+    /// Drops the report of the first `RunToGoal`.
+    DropRunReport,
 }
 
 fn kind(r: &Request<'_>) -> &'static str {
@@ -41,20 +46,39 @@ fn kind(r: &Request<'_>) -> &'static str {
         Request::Hold { .. } => "Hold",
         Request::TableCommit => "TableCommit",
         Request::SetLimits(_) => "SetLimits",
+        Request::RunToGoal { .. } => "RunToGoal",
         _ => "other",
     }
 }
 
 /// A virtual device with `fault` on a new pty; its path, a stop flag, the thread.
 fn start(time_scale: f64, fault: Fault) -> (String, Arc<AtomicBool>, std::thread::JoinHandle<()>) {
+    start_claiming(time_scale, time_scale, fault)
+}
+
+/// A virtual device whose clock runs `time_scale` times real time but that
+/// says it runs `claimed` times (as a QEMU board busy computing its wire's
+/// physics runs slower than its idle clock), with `fault`.
+fn start_claiming(
+    time_scale: f64,
+    claimed: f64,
+    fault: Fault,
+) -> (String, Arc<AtomicBool>, std::thread::JoinHandle<()>) {
     on_pty(move |mut master, flag| async move {
-        let mut device = virtual_device(
-            &ModelConfig::default(),
-            time_scale,
-            SensorNoise::default(),
-            1,
-        )
-        .expect("device");
+        let cfg = ModelConfig::default();
+        let board = VirtualBoard::new(&cfg, time_scale, SensorNoise::default(), 1).expect("board");
+        let flash = RamFlash::erased(vec![0; 2 * layout::SLOT_SIZE as usize]);
+        let mut device = Device::with_tables(
+            board,
+            PolicyStore::open(flash, layout::SLOT_SIZE).expect("layout"),
+            "slow-virtual",
+            [0, 1, 0],
+            capability::SIMULATED,
+            claimed as f32,
+        );
+        device
+            .set_calibration(VirtualBoard::calibration(&cfg))
+            .expect("calibration");
         let mut frame: Vec<u8> = Vec::new();
         let mut kinds = std::collections::HashMap::new();
         let (mut holds, mut done) = (0usize, false);
@@ -105,6 +129,7 @@ fn start(time_scale: f64, fault: Fault) -> (String, Arc<AtomicBool>, std::thread
                 let drop_it = match fault {
                     Fault::DropHoldReply(i) => k == "Hold" && i == holds && !done,
                     Fault::DropCommitReply => k == "TableCommit" && !done,
+                    Fault::DropRunReport => k == "RunToGoal" && !done,
                     _ => false,
                 };
                 if drop_it && !matches!(f.body, Response::Stream(_)) {
@@ -204,6 +229,88 @@ fn image() -> Vec<u8> {
     let text = include_str!("../../sma-policy/tests/data/tiny-policy.json");
     let p: sma_policy::Policy = serde_json::from_str(text).expect("policy");
     sma_policy::image::encode(&p).expect("encodes")
+}
+
+/// The tiny policy as a fast table with the default wire's time constant.
+fn fast_image() -> Vec<u8> {
+    let text = include_str!("../../sma-policy/tests/data/tiny-policy.json");
+    let mut p: sma_policy::Policy = serde_json::from_str(text).expect("policy");
+    let tau_s = ModelConfig::default().wire.thermal().time_constant_s();
+    p.metadata.fast = Some(sma_policy::Fast::for_tau(tau_s));
+    sma_policy::image::encode(&p).expect("encodes")
+}
+
+/// Flashes the fast tiny table and runs it to 1.2 % within ±0.05 % in at
+/// most 20 actions of at most 15 s, streaming.
+async fn run_fast_table(daq: &mut Daq) -> (Result<sma_daq::protocol::RunReport, DaqError>, usize) {
+    let img = fast_image();
+    let crc = daq.announced_crc(&img);
+    daq.flash_table(&img, crc, &mut |_| true)
+        .await
+        .expect("flashed");
+    daq.start_stream(0.5).await.expect("stream");
+    let mut streamed = 0;
+    let r = daq
+        .run_to_goal(0.012, 0.0005, 20, 15.0, &mut |_| {
+            streamed += 1;
+            true
+        })
+        .await;
+    (r, streamed)
+}
+
+/// A device slower than it says (its clock runs at real time, it says
+/// 1000×): its run takes seconds of wall time where the host expected
+/// 0.3 s, and it is waited for while its samples say it is running. It
+/// failed with a timeout before the host did that.
+#[test]
+fn a_run_slower_than_the_devices_time_scale_is_waited_for() {
+    let (path, stop, handle) = start_claiming(1.0, 1000.0, Fault::None);
+    runtime().block_on(async {
+        let mut daq = Daq::connect(&path, 115_200, TIMEOUT)
+            .await
+            .expect("connects");
+        let (r, streamed) = run_fast_table(&mut daq).await;
+        let r = r.expect("the run is waited for");
+        assert!(r.reached, "{r:?}");
+        assert!(
+            (f64::from(r.sample.strain) - 0.012).abs() <= 0.0005 + 1e-6,
+            "{r:?}"
+        );
+        let took_s = (r.sample.time_us - r.started_us) as f64 * 1e-6;
+        assert!(
+            took_s > 300.0 / 1000.0 + TIMEOUT.as_secs_f64(),
+            "the run outlasted the host's first deadline: {took_s} s"
+        );
+        assert!(streamed >= 1, "the stream was passed on");
+        assert_eq!(
+            daq.read_sample().await.expect("sample").status & status::RUNNING,
+            0
+        );
+    });
+    stop.store(true, Ordering::Relaxed);
+    handle.join().expect("device thread");
+}
+
+/// A run whose report is lost: once the device says it no longer runs, a
+/// timeout (not a hang), and the session goes on.
+#[test]
+fn a_lost_run_report_is_a_timeout_once_the_device_stops_running() {
+    let (path, stop, handle) = start_claiming(1.0, 1000.0, Fault::DropRunReport);
+    runtime().block_on(async {
+        let mut daq = Daq::connect(&path, 115_200, TIMEOUT)
+            .await
+            .expect("connects");
+        let (r, _) = run_fast_table(&mut daq).await;
+        match r {
+            Err(DaqError::Timeout { request, .. }) => assert_eq!(request, "RunToGoal"),
+            other => panic!("expected a timeout: {other:?}"),
+        }
+        let s = daq.read_sample().await.expect("the session goes on");
+        assert_eq!(s.status & status::RUNNING, 0);
+    });
+    stop.store(true, Ordering::Relaxed);
+    handle.join().expect("device thread");
 }
 
 #[test]

@@ -38,6 +38,14 @@
 //!     is the hold's outcome;
 //!   - not holding, at another voltage: the request never arrived; the hold
 //!     is sent once more.
+//! - `RunToGoal` is not repeated either. Its report is awaited for the
+//!   run's device time (`max_actions` × the action period) at the device's
+//!   time scale plus the timeout; a device can be slower than its time
+//!   scale (a QEMU board computing its wire's physics runs its clock slower
+//!   while it works), so then the host asks for samples and waits while
+//!   they say `RUNNING`, up to [`Daq::patience`] of silence and a whole
+//!   run's device time; streamed samples are passed on meanwhile. A device
+//!   no longer running without a report (it was lost) is a timeout.
 //! - `TableCommit` is not repeated: when its reply is lost, `TableVerify`
 //!   says whether the new table became active (same length and CRC, a newer
 //!   generation than before the transfer).

@@ -2,11 +2,11 @@
 //! (begin, chunks, commit, verify after a lost commit) and standalone runs
 //! of it to a goal.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
-use super::{Daq, DaqError, image_crc};
+use super::{Daq, DaqError, FAULT_FLAGS, image_crc};
 use crate::protocol::{
-    ErrorCode, MAX_CHUNK, Request, Response, RunReport, Sample, TableInfo, capability,
+    ErrorCode, MAX_CHUNK, Request, Response, RunReport, Sample, TableInfo, capability, status,
 };
 
 impl Daq {
@@ -118,10 +118,14 @@ impl Daq {
         let seq = self.next_seq();
         self.send(seq, &req).await?;
         let device_s = f64::from(max_actions) * hold_s;
-        match self
-            .await_timed(seq, "RunToGoal", device_s, Some(on_sample))
-            .await?
+        let outcome = match self
+            .await_timed(seq, "RunToGoal", device_s, Some(&mut *on_sample))
+            .await
         {
+            Err(DaqError::Timeout { .. }) => self.recover_run(seq, device_s, on_sample).await?,
+            other => other?,
+        };
+        match outcome {
             Some(Response::Run(report)) => Ok(report),
             Some(other) => Err(self.unexpected("RunToGoal", &other)),
             None => {
@@ -129,6 +133,90 @@ impl Daq {
                 Err(DaqError::Cancelled {
                     port: self.port_name.clone(),
                 })
+            }
+        }
+    }
+
+    /// A run whose report did not come within its device time at the
+    /// device's time scale plus the timeout. A device can be slower than its
+    /// time scale says (an emulator computing the wire's physics: its clock
+    /// runs slower while it works), so the host asks for samples: while
+    /// they say `RUNNING`, the device's clock has not gone a whole run's
+    /// time (`device_s`) past the first of them and the device answers
+    /// within [`Daq::patience`], it waits for the report, passing streamed
+    /// samples on; a latched fault is an error; a device no longer running
+    /// without a report (lost) or one running past that bound is a timeout.
+    async fn recover_run(
+        &mut self,
+        seq: u16,
+        device_s: f64,
+        on_sample: &mut dyn FnMut(&Sample) -> bool,
+    ) -> Result<Option<Response>, DaqError> {
+        self.late_seq = Some(seq);
+        self.late = None;
+        let outcome = self.recover_run_inner(seq, device_s, on_sample).await;
+        self.late_seq = None;
+        self.late = None;
+        outcome
+    }
+
+    async fn recover_run_inner(
+        &mut self,
+        seq: u16,
+        device_s: f64,
+        on_sample: &mut dyn FnMut(&Sample) -> bool,
+    ) -> Result<Option<Response>, DaqError> {
+        let begin = Instant::now();
+        let mut answered = Instant::now();
+        let mut first_us = None;
+        let timeout = |daq: &Self, attempts: u32| DaqError::Timeout {
+            port: daq.port_name.clone(),
+            request: "RunToGoal",
+            waited_ms: begin.elapsed().as_millis() as u64,
+            attempts,
+        };
+        loop {
+            let mut go_on = true;
+            while let Some(s) = self.stream.pop_front() {
+                go_on &= on_sample(&s.body);
+            }
+            match self.late.take() {
+                Some(Response::Error(code)) => return Err(self.refused("RunToGoal", code)),
+                Some(reply) => return Ok(Some(reply)),
+                None => {}
+            }
+            if !go_on || self.stopping() {
+                return Ok(None);
+            }
+            let s = match self.read_sample().await {
+                Ok(s) => s,
+                Err(DaqError::Timeout { .. }) if answered.elapsed() < self.patience => continue,
+                Err(DaqError::Timeout { attempts, .. }) => return Err(timeout(self, attempts)),
+                Err(e) => return Err(e),
+            };
+            answered = Instant::now();
+            if self.late.is_some() {
+                continue;
+            }
+            if s.status & FAULT_FLAGS != 0 {
+                return Err(DaqError::Faulted {
+                    port: self.port_name.clone(),
+                    status: s.status,
+                });
+            }
+            let first = *first_us.get_or_insert(s.time_us);
+            let within = (s.time_us.saturating_sub(first) as f64) * 1e-6 <= device_s;
+            if s.status & status::RUNNING == 0 || !within {
+                return Err(timeout(self, 1));
+            }
+            // Still running: wait a while for the report (the next
+            // ReadSample feeds the watchdog).
+            let beat = Duration::from_millis(u64::from(self.info().limits.watchdog_ms / 4).max(10));
+            if let Some(reply) = self
+                .receive(seq, Instant::now() + beat.min(self.timeout))
+                .await?
+            {
+                self.late = Some(reply);
             }
         }
     }
