@@ -336,6 +336,14 @@ fn flash_test_and_run(dir: &Path, port: &str, json: &str) {
     for c in r["cases"].as_array().expect("cases") {
         assert!(c["settle_s"].as_f64().is_some(), "{c}");
     }
+    // From each case's first move on the device's clock: the host's round
+    // trips (device seconds at QEMU's time scale) are not the wire's.
+    let mean = r["mean_settle_s"].as_f64().expect("mean settle");
+    println!(
+        "sma test --port: settle mean {mean} s, p95 {}",
+        r["p95_settle_s"]
+    );
+    assert!(mean > 0.0 && mean <= 3.0, "{r}");
 
     // No host in the loop: the firmware's own lookup, goal after goal,
     // each from where the last left the wire; the samples it streams give

@@ -269,13 +269,27 @@ fn run_observed<P: Plant>(
             .act(&obs, &history, case.goal)
             .clamp(0.0, plant.max_voltage_v());
         let mv = actuation.plan(thermal_v, v, v_max, plant.hold_s());
+        // The first action's samples wait until it is known when it began.
+        let first = actions == 0;
+        let mut pending: Vec<Observation> = Vec::new();
         obs = plant.apply_move(
             &mv,
             Some(&mut |o: &Observation| {
-                track.sample(o, resistance_ohm);
-                observer.sample(index, o);
+                if first {
+                    pending.push(*o);
+                } else {
+                    track.sample(o, resistance_ohm);
+                    observer.sample(index, o);
+                }
             }),
         )?;
+        if first {
+            track.begin_at(obs.time_s - mv.duration_s());
+            for o in &pending {
+                track.sample(o, resistance_ohm);
+                observer.sample(index, o);
+            }
+        }
         track.sample(&obs, resistance_ohm);
         thermal_v = actuation.relax(thermal_v, &mv);
         history.after_hold(v, plant.max_voltage_v());
@@ -317,6 +331,9 @@ fn run_observed<P: Plant>(
 /// last entered the band, the peak temperature) and the energy.
 struct Track {
     settle: Settle,
+    start: Observation,
+    goal: f64,
+    tolerance: f64,
     start_s: f64,
     last_s: f64,
     energy_j: f64,
@@ -328,9 +345,32 @@ impl Track {
         settle.sample(start.time_s, start.strain, start.temperature_c);
         Self {
             settle,
+            start: *start,
+            goal,
+            tolerance,
             start_s: start.time_s,
             last_s: start.time_s,
             energy_j: 0.0,
+        }
+    }
+
+    /// The case starts when its first action does, at `time_s` (before any
+    /// of its samples): on a device the reply's time less the action's
+    /// duration (the protocol's `time_us` is the start plus the duration),
+    /// so the host's time to send it, many device seconds on a time-scaled
+    /// device whose clock runs on while it waits, is neither settling time
+    /// nor energy. The wire is as observed at the start until then. A
+    /// simulation has no such gap; an earlier `time_s` changes nothing.
+    fn begin_at(&mut self, time_s: f64) {
+        if time_s > self.start_s {
+            *self = Self::new(
+                &Observation {
+                    time_s,
+                    ..self.start
+                },
+                self.goal,
+                self.tolerance,
+            );
         }
     }
 
@@ -559,12 +599,27 @@ mod tests {
         /// Measures a current of `V / (2 R)` (a wire twice as resistive as
         /// the plant says), as a device with a shunt would report it.
         metered: bool,
+        /// Device seconds that pass, the wire idle, between a reach and the
+        /// next action (the host's time to send it on a time-scaled
+        /// device); a streamed sample is passed in the middle of them.
+        idle_s: f64,
+        /// Device time added to the wire's so far, s.
+        offset_s: f64,
+        reached: bool,
+    }
+
+    impl FailsOnce {
+        fn shift(&self, mut o: Observation) -> Observation {
+            o.time_s += self.offset_s;
+            o
+        }
     }
 
     impl Plant for FailsOnce {
         type Error = SimError;
         fn observe(&mut self) -> Result<Observation, SimError> {
-            self.inner.observe()
+            let o = self.inner.observe()?;
+            Ok(self.shift(o))
         }
         fn apply(&mut self, v: f64) -> Result<Observation, SimError> {
             self.calls += 1;
@@ -588,10 +643,24 @@ mod tests {
             }
             let metered = self.metered;
             let r = self.inner.resistance_ohm();
+            let mut samples = samples;
+            if std::mem::take(&mut self.reached) && self.idle_s > 0.0 {
+                let o = self.inner.observe()?;
+                let idle = self.shift(o);
+                self.offset_s += self.idle_s;
+                if let Some(f) = samples.as_mut() {
+                    f(&Observation {
+                        time_s: idle.time_s + 0.5 * self.idle_s,
+                        ..idle
+                    });
+                }
+            }
+            let offset_s = self.offset_s;
             let meter = |mut o: Observation| {
                 if metered {
                     o.current_a = Some(o.voltage_v / (2.0 * r));
                 }
+                o.time_s += offset_s;
                 o
             };
             let mut obs = match samples {
@@ -604,7 +673,9 @@ mod tests {
             Ok(obs)
         }
         fn reach(&mut self, b: Branch, s: f64) -> Result<Observation, SimError> {
-            self.inner.reach(b, s)
+            self.reached = true;
+            let o = self.inner.reach(b, s)?;
+            Ok(self.shift(o))
         }
         fn hold_s(&self) -> f64 {
             self.inner.hold_s()
@@ -634,6 +705,53 @@ mod tests {
             calls: 0,
             fail_at: 1,
             metered: false,
+            idle_s: 0.0,
+            offset_s: 0.0,
+            reached: false,
+        }
+    }
+
+    /// A case starts when its first action does: device time that passes
+    /// before it, the wire idle (the host's round trip on a time-scaled
+    /// device), is neither settling time nor energy, and a sample streamed
+    /// in it is not the case's. Checked to fail without `Track::begin_at`
+    /// (every settling time 500 s longer).
+    #[test]
+    fn a_case_starts_when_its_first_action_does() {
+        let cases = grid_cases(
+            &[0.02, 0.01, 0.03],
+            &[0.005, 0.025],
+            &[Branch::Heating, Branch::Cooling],
+        );
+        let run = |idle_s: f64| {
+            let mut p = plant();
+            p.fail_at = u32::MAX;
+            p.idle_s = idle_s;
+            let mut c = crate::baselines::Inverse::new(&ModelConfig::default()).with_overdrive();
+            evaluate(&mut p, &mut c, &cases, 5e-4, 30, &mut Quiet).expect("runs")
+        };
+        let (now, late) = (run(0.0), run(500.0));
+        for (a, b) in now.cases.iter().zip(&late.cases) {
+            assert_eq!(a.trace, b.trace);
+            let close = |x: f64, y: f64| (x - y).abs() <= 1e-6 * x.abs().max(1.0);
+            let (sa, sb) = (a.settle_s.expect("settles"), b.settle_s.expect("settles"));
+            assert!(
+                close(sa, sb),
+                "settle {sa} s without the idle time, {sb} s with it"
+            );
+            assert!(
+                close(a.energy_j, b.energy_j),
+                "{} J, {} J",
+                a.energy_j,
+                b.energy_j
+            );
+            assert!(
+                close(a.duration_s, b.duration_s),
+                "{} s, {} s",
+                a.duration_s,
+                b.duration_s
+            );
+            assert_eq!(a.peak_temperature_c, b.peak_temperature_c);
         }
     }
 
