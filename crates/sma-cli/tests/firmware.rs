@@ -16,6 +16,22 @@
 mod common;
 use common::{ok, sma};
 
+/// `sma` with a 3 s watchdog, for every session with a QEMU board: on a
+/// loaded machine QEMU can keep its guest from reading the host's
+/// heartbeats for over a second (a netduinoplus2 `sma test --port` beside
+/// two busy processes tripped the default 1 s watchdog in 2 of 5 runs, in
+/// none of 5 with 3 s). The watchdog itself is tested against these boards
+/// by the hostile-host tests.
+fn sma_qemu(dir: &Path, args: &[&str]) -> std::process::Output {
+    let config = dir.join("qemu.toml");
+    if !config.exists() {
+        std::fs::write(&config, "[safety]\nwatchdog_ms = 3000\n").expect("qemu.toml");
+    }
+    let mut all = vec!["--config", "qemu.toml"];
+    all.extend_from_slice(args);
+    sma(dir, &all)
+}
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -301,7 +317,7 @@ fn the_stm32_firmware_keeps_its_safety_against_a_hostile_host() {
 /// `sma run` of six goals in a row by the firmware's own lookup, each
 /// within ±0.05 %, settling within the fast targets.
 fn flash_test_and_run(dir: &Path, port: &str, json: &str) {
-    let out = ok(&sma(dir, &["flash", "--policy", json, "--port", port]));
+    let out = ok(&sma_qemu(dir, &["flash", "--policy", json, "--port", port]));
     println!("{out}");
     assert!(
         out.contains("verified, active: slot A generation 1"),
@@ -309,7 +325,7 @@ fn flash_test_and_run(dir: &Path, port: &str, json: &str) {
     );
 
     // The host in the loop: sma test drives the firmware's wire.
-    ok(&sma(
+    ok(&sma_qemu(
         dir,
         &[
             "test",
@@ -348,7 +364,7 @@ fn flash_test_and_run(dir: &Path, port: &str, json: &str) {
     // No host in the loop: the firmware's own lookup, goal after goal,
     // each from where the last left the wire; the samples it streams give
     // each goal's settling time and the peak temperature.
-    let out = ok(&sma(
+    let out = ok(&sma_qemu(
         dir,
         &[
             "run",
@@ -403,7 +419,7 @@ fn flash_test_and_run_on_the_firmware_over_its_uart() {
     flash_test_and_run(&dir, port, json);
 
     // A corrupted transfer is refused and the old table still works.
-    let o = sma(
+    let o = sma_qemu(
         &dir,
         &[
             "flash",
@@ -422,7 +438,7 @@ fn flash_test_and_run_on_the_firmware_over_its_uart() {
         err.contains("BadTable") && err.contains("active: slot A generation 1"),
         "{err}"
     );
-    let out = ok(&sma(&dir, &["run", "--port", port, "--goal", "1.3"]));
+    let out = ok(&sma_qemu(&dir, &["run", "--port", port, "--goal", "1.3"]));
     assert!(
         out.contains("reached") && out.contains("slot A generation 1"),
         "{out}"
@@ -441,7 +457,7 @@ fn adapt_runs_through_the_firmware_and_its_result_flashes_and_runs() {
     // so each millisecond of host latency costs a device second: on a
     // loaded machine the 885 s record takes several times that, and the
     // budget leaves room for it (what is checked is that it is kept).
-    ok(&sma(
+    ok(&sma_qemu(
         &dir,
         &[
             "adapt",
@@ -467,12 +483,12 @@ fn adapt_runs_through_the_firmware_and_its_result_flashes_and_runs() {
     assert!(rig_time > 885.0 && rig_time <= 30000.0, "{s}");
     assert_eq!(s["iterations"].as_u64(), Some(1), "{s}");
     // The adapted policy, flashed and run by the firmware alone.
-    let out = ok(&sma(
+    let out = ok(&sma_qemu(
         &dir,
         &["flash", "--policy", "policy.json", "--port", port],
     ));
     assert!(out.contains("verified, active"), "{out}");
-    let out = ok(&sma(
+    let out = ok(&sma_qemu(
         &dir,
         &["run", "--port", port, "--goal", "1.8", "--json", "run.json"],
     ));
@@ -498,7 +514,10 @@ fn flash_test_and_run_on_the_stm32_firmware_over_its_usart() {
     flash_test_and_run(&dir, port, json);
 
     // The next table goes to the other slot and wins.
-    let out = ok(&sma(&dir, &["flash", "--policy", json, "--port", port]));
+    let out = ok(&sma_qemu(
+        &dir,
+        &["flash", "--policy", json, "--port", port],
+    ));
     assert!(
         out.contains("verified, active: slot B generation 2"),
         "{out}"
@@ -525,7 +544,7 @@ fn flash_test_and_run_on_the_stm32_firmware_over_its_usart() {
         *a = serde_json::json!(h % actions as u64);
     }
     std::fs::write(dir.join("big.json"), big.to_string()).expect("write big.json");
-    let o = sma(
+    let o = sma_qemu(
         &dir,
         &common::words(&format!("flash --policy big.json --port {port} --quiet")),
     );
@@ -533,7 +552,7 @@ fn flash_test_and_run_on_the_stm32_firmware_over_its_usart() {
     println!("{err}");
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("does not fit the device's slots"), "{err}");
-    let out = ok(&sma(&dir, &["run", "--port", port, "--goal", "1.3"]));
+    let out = ok(&sma_qemu(&dir, &["run", "--port", port, "--goal", "1.3"]));
     assert!(
         out.contains("reached") && out.contains("slot B generation 2"),
         "{out}"

@@ -145,8 +145,9 @@ impl Plant for DaqPlant {
     /// round trip between two holds would keep the forcing on for the
     /// link's latency, which on a time-scaled device is seconds). With
     /// `samples`, a stream runs during the move at up to
-    /// [`MOVE_STREAM_HZ`] (as fast as the device's wall-clock stream limit
-    /// allows at its time scale) and each streamed sample is passed on. A
+    /// [`MOVE_STREAM_HZ`] (as fast as 90 % of the device's wall-clock
+    /// stream limit and [`driver::DEFAULT_STREAM_WALL_HZ`] allow at its time
+    /// scale) and each streamed sample is passed on. A
     /// device without the `moves` capability gets a plain hold of the
     /// move's voltage for the move's duration: no forcing, so slower, but
     /// never an overshoot.
@@ -170,10 +171,7 @@ impl Plant for DaqPlant {
                 port: self.daq.port_name().to_string(),
             });
         }
-        let info = *self.info();
-        let rate_hz = (f64::from(info.max_stream_wall_hz) / f64::from(info.time_scale).max(1e-6)
-            * 0.9)
-            .min(MOVE_STREAM_HZ);
+        let rate_hz = self.daq.stream_hz(MOVE_STREAM_HZ, 0.9);
         let stream = samples.is_some() && rate_hz >= f64::from(sma_daq::protocol::MIN_STREAM_HZ);
         if stream {
             self.runtime.block_on(self.daq.start_stream(rate_hz))?;

@@ -92,8 +92,9 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 50, value_name = "N")]
     max_actions: u16,
     /// Samples streamed back per device second, for the settling time and
-    /// the peak temperature [default: 50, or the most the device's link
-    /// carries at its time scale if that is less].
+    /// the peak temperature [default: 50, or less where the device's link
+    /// carries less, or more than 1,000 samples a wall second, at its time
+    /// scale: 1 on a QEMU board].
     #[arg(long, value_name = "HZ")]
     rate: Option<f64>,
     #[command(flatten)]
@@ -407,13 +408,9 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
     let info = *daq.info();
     let capabilities = info.capabilities;
     // The default rate, within what the link carries at the device's time
-    // scale (a QEMU board runs 1000 device seconds a wall second).
-    let rate = args.rate.unwrap_or_else(|| {
-        let link_hz = f64::from(info.max_stream_wall_hz) / f64::from(info.time_scale).max(1e-9);
-        RUN_RATE_HZ
-            .min(link_hz)
-            .min(f64::from(sma_daq::protocol::MAX_STREAM_HZ))
-    });
+    // scale (a QEMU board runs 1000 device seconds a wall second) and
+    // what a loaded host reads (`DEFAULT_STREAM_WALL_HZ`).
+    let rate = args.rate.unwrap_or_else(|| daq.stream_hz(RUN_RATE_HZ, 1.0));
     let stop = crate::signals::stop_flag();
     let outcome = rt.block_on(async {
         let table = daq.table_info().await.map_err(plant_err)?.ok_or_else(|| {

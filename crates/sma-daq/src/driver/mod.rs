@@ -72,6 +72,19 @@ mod hold;
 mod table;
 pub use error::{DaqError, FAULT_FLAGS, fault_text};
 
+/// The most samples per wall-clock second `sma` streams unless asked for
+/// more (`sma run --rate`). A time-scaled emulator trusts its link with far
+/// more (a QEMU board: 20,000), but on a loaded machine the host falls
+/// behind, QEMU's USART then blocks the guest on every byte it sends, the
+/// guest reads the host's heartbeats late, and a 1 s watchdog trips (a
+/// netduinoplus2 `sma test --port` then `sma run` beside two busy
+/// processes, 5 runs each: a trip in 5 at 18,000 samples a second, 4 at
+/// 5,000, 1 at 2,000, 0 and then 2 at 1,000; a 3 s watchdog, none). Fewer
+/// samples make fewer trips, not none. A real board at 115,200 baud
+/// carries 200 a second and `sma virtual-daq` at 20× is asked for 1,000
+/// (50 per device second): neither is cut.
+pub const DEFAULT_STREAM_WALL_HZ: f64 = 1000.0;
+
 use crate::protocol::{
     Accumulator, Calibration, DeviceInfo, ErrorCode, Fed, Frame, Limits, MAX_WIRE_FRAME,
     PROTOCOL_VERSION, Request, Response, Sample, decode, encode,
@@ -343,6 +356,18 @@ impl Daq {
     /// What the device said about itself.
     pub fn info(&self) -> &DeviceInfo {
         self.info.as_ref().expect("connected")
+    }
+
+    /// The stream rate, samples per device second, to ask for when
+    /// `wanted_hz` would do: at most `share` of what the device's link
+    /// carries ([`DeviceInfo::max_stream_wall_hz`]) and at most
+    /// [`DEFAULT_STREAM_WALL_HZ`] samples per wall second, at its time scale.
+    pub fn stream_hz(&self, wanted_hz: f64, share: f64) -> f64 {
+        let info = self.info();
+        let wall_hz = (f64::from(info.max_stream_wall_hz) * share).min(DEFAULT_STREAM_WALL_HZ);
+        (wall_hz / f64::from(info.time_scale).max(1e-9))
+            .min(wanted_hz)
+            .min(f64::from(crate::protocol::MAX_STREAM_HZ))
     }
 
     /// The port.
