@@ -51,14 +51,10 @@ fn kind(r: &Request<'_>) -> &'static str {
     }
 }
 
-/// A virtual device with `fault` on a new pty; its path, a stop flag, the thread.
-fn start(time_scale: f64, fault: Fault) -> (String, Arc<AtomicBool>, std::thread::JoinHandle<()>) {
-    start_claiming(time_scale, time_scale, fault)
-}
-
-/// A virtual device whose clock runs `time_scale` times real time but that
-/// says it runs `claimed` times (as a QEMU board busy computing its wire's
-/// physics runs slower than its idle clock), with `fault`.
+/// A virtual device with `fault` on a new pty (its path, a stop flag, the
+/// thread), whose clock runs `time_scale` times real time and that says it
+/// runs `claimed` times (a QEMU board busy computing its wire's physics
+/// runs slower than its idle clock).
 fn start_claiming(
     time_scale: f64,
     claimed: f64,
@@ -158,7 +154,18 @@ const TIMEOUT: Duration = Duration::from_millis(300);
 
 /// Runs `f` against a device with `fault`.
 fn with_device(time_scale: f64, fault: Fault, f: impl AsyncFnOnce(&mut Daq)) {
-    let (path, stop, handle) = start(time_scale, fault);
+    with_device_claiming(time_scale, time_scale, fault, f);
+}
+
+/// Runs `f` against a device with `fault` whose clock runs `time_scale`
+/// times real time and that says it runs `claimed` times.
+fn with_device_claiming(
+    time_scale: f64,
+    claimed: f64,
+    fault: Fault,
+    f: impl AsyncFnOnce(&mut Daq),
+) {
+    let (path, stop, handle) = start_claiming(time_scale, claimed, fault);
     runtime().block_on(async {
         let mut daq = Daq::connect(&path, 115_200, TIMEOUT)
             .await
@@ -265,12 +272,8 @@ async fn run_fast_table(daq: &mut Daq) -> (Result<sma_daq::protocol::RunReport, 
 /// failed with a timeout before the host did that.
 #[test]
 fn a_run_slower_than_the_devices_time_scale_is_waited_for() {
-    let (path, stop, handle) = start_claiming(1.0, 1000.0, Fault::None);
-    runtime().block_on(async {
-        let mut daq = Daq::connect(&path, 115_200, TIMEOUT)
-            .await
-            .expect("connects");
-        let (r, streamed) = run_fast_table(&mut daq).await;
+    with_device_claiming(1.0, 1000.0, Fault::None, async |daq| {
+        let (r, streamed) = run_fast_table(daq).await;
         let r = r.expect("the run is waited for");
         assert!(r.reached, "{r:?}");
         assert!(
@@ -288,20 +291,14 @@ fn a_run_slower_than_the_devices_time_scale_is_waited_for() {
             0
         );
     });
-    stop.store(true, Ordering::Relaxed);
-    handle.join().expect("device thread");
 }
 
 /// A run whose report is lost: once the device says it no longer runs, a
 /// timeout (not a hang), and the session goes on.
 #[test]
 fn a_lost_run_report_is_a_timeout_once_the_device_stops_running() {
-    let (path, stop, handle) = start_claiming(1.0, 1000.0, Fault::DropRunReport);
-    runtime().block_on(async {
-        let mut daq = Daq::connect(&path, 115_200, TIMEOUT)
-            .await
-            .expect("connects");
-        let (r, _) = run_fast_table(&mut daq).await;
+    with_device_claiming(1.0, 1000.0, Fault::DropRunReport, async |daq| {
+        let (r, _) = run_fast_table(daq).await;
         match r {
             Err(DaqError::Timeout { request, .. }) => assert_eq!(request, "RunToGoal"),
             other => panic!("expected a timeout: {other:?}"),
@@ -309,8 +306,6 @@ fn a_lost_run_report_is_a_timeout_once_the_device_stops_running() {
         let s = daq.read_sample().await.expect("the session goes on");
         assert_eq!(s.status & status::RUNNING, 0);
     });
-    stop.store(true, Ordering::Relaxed);
-    handle.join().expect("device thread");
 }
 
 #[test]

@@ -23,7 +23,7 @@ impl Daq {
         let scale = f64::from(self.info().time_scale).max(1e-6);
         let wall = Duration::from_secs_f64(device_s / scale);
         let deadline = Instant::now() + wall + self.timeout;
-        let beat = Duration::from_millis(u64::from(self.info().limits.watchdog_ms / 4).max(10));
+        let beat = self.heartbeat_period();
         loop {
             let next_beat = (Instant::now() + beat).min(deadline);
             let reply = self.receive(seq, next_beat).await?;
@@ -191,16 +191,8 @@ impl Daq {
                 });
             }
             if s.status & status::HOLDING != 0 {
-                // Still on it: wait a while for the late reply (the next
-                // ReadSample feeds the watchdog).
-                let beat =
-                    Duration::from_millis(u64::from(self.info().limits.watchdog_ms / 4).max(10));
-                if let Some(reply) = self
-                    .receive(seq, Instant::now() + beat.min(self.timeout))
-                    .await?
-                {
-                    self.late = Some(reply);
-                }
+                // Still on it: wait a while for the late reply.
+                self.wait_for_late(seq).await?;
                 continue;
             }
             let commanded = (voltage_v as f32).clamp(0.0, self.info().limits.max_voltage_v);
@@ -210,5 +202,22 @@ impl Daq {
                 ((s.commanded_v - commanded).abs() <= 1e-6 * commanded.max(1.0)).then_some(s),
             );
         }
+    }
+
+    /// How often the host sends a frame while it waits: a quarter of the
+    /// watchdog in force (at least 10 ms).
+    pub(super) fn heartbeat_period(&self) -> Duration {
+        Duration::from_millis(u64::from(self.info().limits.watchdog_ms / 4).max(10))
+    }
+
+    /// Waits up to a heartbeat period (at most the timeout) for the late
+    /// reply to `seq` and keeps it in `late`; the caller's next
+    /// `ReadSample` feeds the watchdog.
+    pub(super) async fn wait_for_late(&mut self, seq: u16) -> Result<(), DaqError> {
+        let wait = self.heartbeat_period().min(self.timeout);
+        if let Some(reply) = self.receive(seq, Instant::now() + wait).await? {
+            self.late = Some(reply);
+        }
+        Ok(())
     }
 }

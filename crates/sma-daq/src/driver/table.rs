@@ -209,15 +209,8 @@ impl Daq {
             if s.status & status::RUNNING == 0 || !within {
                 return Err(timeout(self, 1));
             }
-            // Still running: wait a while for the report (the next
-            // ReadSample feeds the watchdog).
-            let beat = Duration::from_millis(u64::from(self.info().limits.watchdog_ms / 4).max(10));
-            if let Some(reply) = self
-                .receive(seq, Instant::now() + beat.min(self.timeout))
-                .await?
-            {
-                self.late = Some(reply);
-            }
+            // Still running: wait a while for the report.
+            self.wait_for_late(seq).await?;
         }
     }
 }
