@@ -39,40 +39,32 @@ const SECTIONS: &[(&str, &str)] = &[
     ),
 ];
 
-/// Largest config file read, bytes (1 MiB): a config is a few hundred bytes;
-/// `--config /dev/zero` must fail at once, not fill the memory.
-pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+use sma_session::config::ConfigError;
+pub use sma_session::config::{SAFETY_KEYS, Safety};
 
-/// The configuration: defaults, overridden by `path` if given, validated.
+impl From<ConfigError> for CliError {
+    fn from(e: ConfigError) -> Self {
+        match e {
+            ConfigError::Syntax { path, message } => CliError::ConfigSyntax { path, message },
+            ConfigError::Param { origin, source } => CliError::Param { origin, source },
+            ConfigError::Io { path, source } => CliError::ConfigSyntax {
+                path,
+                message: format!("cannot read it: {source}"),
+            },
+            e => CliError::Usage(e.to_string()),
+        }
+    }
+}
+
+/// The configuration: defaults, overridden by `path` if given, validated
+/// (the model and its `[safety]` section; [`sma_session::config::load`]).
+pub fn load_all(path: Option<&Path>) -> Result<sma_session::config::Config, CliError> {
+    Ok(sma_session::config::load(path)?)
+}
+
+/// The model part of the configuration at `path` (its `[safety]` checked too).
 pub fn load(path: Option<&Path>) -> Result<ModelConfig, CliError> {
-    let Some(path) = path else {
-        let cfg = ModelConfig::default();
-        cfg.validate().map_err(|source| CliError::Param {
-            origin: "default configuration".into(),
-            source,
-        })?;
-        return Ok(cfg);
-    };
-    let bytes =
-        crate::readlog::read_bounded(path, MAX_CONFIG_BYTES, "config file").map_err(|message| {
-            CliError::ConfigSyntax {
-                path: path.to_path_buf(),
-                message,
-            }
-        })?;
-    let text = String::from_utf8(bytes).map_err(|e| CliError::ConfigSyntax {
-        path: path.to_path_buf(),
-        message: format!("not UTF-8 text: {e}"),
-    })?;
-    let cfg: ModelConfig = model_part(&text).map_err(|e| CliError::ConfigSyntax {
-        path: path.to_path_buf(),
-        message: e.to_string().trim_end().to_string(),
-    })?;
-    cfg.validate().map_err(|source| CliError::Param {
-        origin: format!("config file {}", path.display()),
-        source,
-    })?;
-    Ok(cfg)
+    Ok(load_all(path)?.model)
 }
 
 /// `cfg` as commented TOML.
@@ -149,95 +141,8 @@ fn render_cells(cfg: &ModelConfig, list: &[toml::Value]) -> String {
     out
 }
 
-// ---------------------------------------------------------------------------
-// [safety]: the limits the host sends to a device on connect. A section of
-// the CLI's config file, not of the model (`ModelConfig` knows nothing of it).
-
-/// The `[safety]` section: limits a device enforces on its own, sent with
-/// `SetLimits` when a session connects (with `[supply] max_voltage_v`).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Safety {
-    /// Above this measured temperature the device sets 0 V and latches a
-    /// fault, °C.
-    pub max_temperature_c: f64,
-    /// With no frame from the host for this long (real time) while a voltage
-    /// is on, the device sets 0 V and latches a fault, ms.
-    pub watchdog_ms: u32,
-}
-
-impl Default for Safety {
-    /// The limits devices start with (docs/protocol.md).
-    fn default() -> Self {
-        let device = sma_daq::protocol::Limits::default();
-        Self {
-            max_temperature_c: f64::from(device.max_temperature_c),
-            watchdog_ms: device.watchdog_ms,
-        }
-    }
-}
-
-/// One `[safety]` key: its unit, range and meaning (printed by `sma
-/// config`, checked by [`load_safety`]).
-pub struct SafetyKey {
-    /// Name in the `[safety]` section.
-    pub key: &'static str,
-    /// Unit of the value and of `min` and `max`.
-    pub unit: &'static str,
-    /// Smallest accepted value.
-    pub min: f64,
-    /// Largest accepted value.
-    pub max: f64,
-    /// What the key means.
-    pub meaning: &'static str,
-    /// Its value in a section.
-    pub get: fn(&Safety) -> f64,
-}
-
-/// The `[safety]` keys, in the order `sma config` prints them: the one
-/// table of their ranges and meanings.
-pub const SAFETY_KEYS: &[SafetyKey] = &[
-    SafetyKey {
-        key: "max_temperature_c",
-        unit: "°C",
-        min: 30.0,
-        max: 150.0,
-        meaning: "over-temperature cutoff: above it the device sets 0 V and latches a fault",
-        get: |s| s.max_temperature_c,
-    },
-    SafetyKey {
-        key: "watchdog_ms",
-        unit: "ms",
-        min: 100.0,
-        max: 10_000.0,
-        meaning: "watchdog: a host silent this long with a voltage on gets 0 V and a latched fault",
-        get: |s| f64::from(s.watchdog_ms),
-    },
-];
-
-impl Safety {
-    /// The limits to send: these with the supply limit of `model`.
-    pub fn limits(&self, model: &ModelConfig) -> sma_daq::protocol::Limits {
-        sma_daq::protocol::Limits {
-            max_voltage_v: model.supply.max_voltage_v as f32,
-            max_temperature_c: self.max_temperature_c as f32,
-            watchdog_ms: self.watchdog_ms,
-        }
-    }
-
-    fn check(&self, origin: &str) -> Result<(), CliError> {
-        for k in SAFETY_KEYS {
-            let v = (k.get)(self);
-            if !(v.is_finite() && (k.min..=k.max).contains(&v)) {
-                return Err(CliError::Usage(format!(
-                    "{origin}: [safety] {} = {v}: must be in {}–{} {}",
-                    k.key, k.min, k.max, k.unit
-                )));
-            }
-        }
-        Ok(())
-    }
-}
+// [safety]: the limits the host sends to a device on connect, read with the
+// model by `sma_session::config`; kept here for the process.
 
 static SAFETY: std::sync::OnceLock<(Safety, String)> = std::sync::OnceLock::new();
 
@@ -254,39 +159,6 @@ pub fn safety() -> (Safety, String) {
         .get()
         .cloned()
         .unwrap_or_else(|| (Safety::default(), "default configuration".into()))
-}
-
-/// The model part of a config file's text: everything but `[safety]`.
-fn model_part(text: &str) -> Result<ModelConfig, toml::de::Error> {
-    let mut table: toml::Table = toml::from_str(text)?;
-    if table.remove("safety").is_none() {
-        // Parse the text itself, for errors with line and column.
-        return toml::from_str(text);
-    }
-    serde::Deserialize::deserialize(toml::Value::Table(table))
-}
-
-/// The `[safety]` section of `path` (defaults without a file or a section),
-/// checked against its ranges.
-pub fn load_safety(path: Option<&Path>) -> Result<Safety, CliError> {
-    let Some(path) = path else {
-        return Ok(Safety::default());
-    };
-    let text = std::fs::read_to_string(path).map_err(|e| CliError::ConfigSyntax {
-        path: path.to_path_buf(),
-        message: format!("cannot read it: {e}"),
-    })?;
-    let syntax = |e: toml::de::Error| CliError::ConfigSyntax {
-        path: path.to_path_buf(),
-        message: format!("[safety]: {}", e.to_string().trim_end()),
-    };
-    let mut table: toml::Table = toml::from_str(&text).map_err(syntax)?;
-    let safety: Safety = match table.remove("safety") {
-        Some(v) => serde::Deserialize::deserialize(v).map_err(syntax)?,
-        None => Safety::default(),
-    };
-    safety.check(&format!("config file {}", path.display()))?;
-    Ok(safety)
 }
 
 fn render_safety(safety: &Safety) -> String {
@@ -364,7 +236,9 @@ mod tests {
                 r.key
             );
         }
-        let back: ModelConfig = model_part(&text).expect("parses");
+        let back = sma_session::config::parse(&text, Path::new("render.toml"))
+            .expect("parses")
+            .model;
         assert_eq!(back, cfg);
         // A set density, with masses of every size, reads back exactly.
         let mut set = cfg;
@@ -374,7 +248,9 @@ mod tests {
         set.density.lo_c = 24.125;
         let text = render(&set);
         assert!(text.contains("  0.0, # α 24.12–"), "{text}");
-        let back: ModelConfig = model_part(&text).expect("parses");
+        let back = sma_session::config::parse(&text, Path::new("render.toml"))
+            .expect("parses")
+            .model;
         assert_eq!(back, set);
     }
 
@@ -435,22 +311,18 @@ mod tests {
         )
         .expect("write");
         assert_eq!(
-            load_safety(Some(&path)).expect("ok").max_temperature_c,
+            load_all(Some(&path)).expect("ok").safety.max_temperature_c,
             60.0
         );
         assert_eq!(load(Some(&path)).expect("model").supply.max_voltage_v, 2.5);
         std::fs::write(&path, "[safety]\nwatchdog_ms = 20\n").expect("write");
-        let e = load_safety(Some(&path))
-            .expect_err("out of range")
-            .to_string();
+        let e = load_all(Some(&path)).expect_err("out of range").to_string();
         assert!(
             e.contains("[safety] watchdog_ms = 20") && e.contains("c.toml"),
             "{e}"
         );
         std::fs::write(&path, "[safety]\nmax_temp = 60\n").expect("write");
-        let e = load_safety(Some(&path))
-            .expect_err("unknown key")
-            .to_string();
+        let e = load_all(Some(&path)).expect_err("unknown key").to_string();
         assert!(e.contains("max_temp"), "{e}");
     }
 }

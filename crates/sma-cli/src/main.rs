@@ -65,7 +65,7 @@ enum Command {
     /// Transfer a policy table to a device's flash, verified (A/B slots).
     Flash(commands::table::FlashArgs),
     /// Reach a goal by the device's own table lookup, no host in the loop.
-    Run(commands::table::RunArgs),
+    Run(commands::run::RunArgs),
     /// Clear a device's latched fault (watchdog trip or over-temperature
     /// cutoff) after checking the rig; sessions refuse a faulted device.
     ClearFault(commands::table::ClearFaultArgs),
@@ -93,9 +93,10 @@ fn main() -> ExitCode {
 }
 
 fn run(args: Args) -> Result<(), CliError> {
-    let cfg = config::load(args.config.as_deref())?;
+    let loaded = config::load_all(args.config.as_deref())?;
+    let cfg = loaded.model;
     config::set_safety(
-        config::load_safety(args.config.as_deref())?,
+        loaded.safety,
         args.config
             .as_deref()
             .map_or("default configuration".into(), |p| {
@@ -104,7 +105,7 @@ fn run(args: Args) -> Result<(), CliError> {
     );
     match args.command {
         Command::Learn(a) => commands::learn::run(&cfg, &a),
-        Command::Test(a) => commands::test::run(&cfg, &a),
+        Command::Test(a) => commands::test::run(&cfg, args.config.is_some(), &a),
         Command::Sim(a) => commands::sim::run(&cfg, &a),
         Command::Validate(a) => commands::validate::run(&cfg, &a),
         Command::Bench(a) => commands::bench::run(&cfg, &a),
@@ -116,7 +117,7 @@ fn run(args: Args) -> Result<(), CliError> {
         Command::Adapt(a) => commands::adapt::run(&cfg, &a),
         Command::Export(a) => commands::table::export(&a),
         Command::Flash(a) => commands::table::flash(&cfg, &a),
-        Command::Run(a) => commands::table::run(&cfg, &a),
+        Command::Run(a) => commands::run::run(&cfg, &a),
         Command::ClearFault(a) => commands::table::clear_fault(&cfg, &a),
         Command::Config => {
             crate::output::stdout_fmt(format_args!("{}", config::render(&cfg)))?;

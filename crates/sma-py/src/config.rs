@@ -9,7 +9,16 @@ use crate::errors::{config_error, io_error, param_error};
 
 /// A configuration from keyword arguments named as in `sma config`.
 pub(crate) fn config_from(params: Option<&Bound<'_, PyDict>>, who: &str) -> PyResult<ModelConfig> {
-    let mut config = ModelConfig::default();
+    config_over(ModelConfig::default(), params, who)
+}
+
+/// `base` with keyword arguments named as in `sma config` over it.
+pub(crate) fn config_over(
+    base: ModelConfig,
+    params: Option<&Bound<'_, PyDict>>,
+    who: &str,
+) -> PyResult<ModelConfig> {
+    let mut config = base;
     if let Some(params) = params {
         for (key, value) in params.iter() {
             let key: String = key.extract()?;
@@ -38,28 +47,37 @@ pub(crate) fn default_config() -> Vec<(&'static str, f64)> {
     config_items(&ModelConfig::default())
 }
 
-pub(crate) fn config_arg(config: Option<&Bound<'_, PyAny>>) -> PyResult<ModelConfig> {
+/// A configuration from `config=`: a dict of `sma config` keys, or the
+/// path of a TOML file as `sma --config` reads it (its `[safety]` section
+/// included, with the same size bound and checks:
+/// [`sma_session::config::load`]).
+pub(crate) fn config_file_arg(
+    config: Option<&Bound<'_, PyAny>>,
+) -> PyResult<sma_session::config::Config> {
     let Some(c) = config else {
-        return Ok(ModelConfig::default());
+        return Ok(sma_session::config::Config::default());
     };
     if let Ok(d) = c.cast::<PyDict>() {
-        return config_from(Some(d), "config");
+        return Ok(sma_session::config::Config {
+            model: config_from(Some(d), "config")?,
+            ..Default::default()
+        });
     }
     let path: std::path::PathBuf = c.extract().map_err(|_| {
         PyTypeError::new_err("config must be a dict of `sma config` keys or a TOML path")
     })?;
-    let in_file =
-        |e: &dyn std::fmt::Display| config_error(format!("config {}: {e}", path.display()));
-    let text = std::fs::read_to_string(&path).map_err(|e| match e.kind() {
-        // Not UTF-8: the content is wrong, not the file.
-        std::io::ErrorKind::InvalidData => in_file(&e),
-        _ => io_error("config", &path, &e),
-    })?;
-    let cfg: ModelConfig = toml_config(&text).map_err(|e| in_file(&e))?;
-    cfg.validate().map_err(|e| in_file(&e))?;
-    Ok(cfg)
+    sma_session::config::load(Some(&path)).map_err(|e| match e {
+        sma_session::config::ConfigError::Io { path, source }
+            // Not UTF-8 or the like: the content is wrong, not the file.
+            if source.kind() != std::io::ErrorKind::InvalidData =>
+        {
+            io_error("config", &path, &source)
+        }
+        e => config_error(e.to_string()),
+    })
 }
 
-fn toml_config(text: &str) -> Result<ModelConfig, String> {
-    toml::from_str(text).map_err(|e| e.to_string())
+/// The model part of `config=` ([`config_file_arg`]).
+pub(crate) fn config_arg(config: Option<&Bound<'_, PyAny>>) -> PyResult<ModelConfig> {
+    Ok(config_file_arg(config)?.model)
 }

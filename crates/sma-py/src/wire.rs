@@ -4,7 +4,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use sma_model::ModelConfig;
 
-use crate::config::{config_from, config_items};
+use crate::config::config_items;
 use crate::errors::{config_error, param_error};
 use crate::finite_array;
 use crate::model::{
@@ -18,7 +18,10 @@ use crate::wire_state::PyWireState;
 ///
 /// Keyword arguments are the keys printed by `sma config`, by bare name
 /// (`length_m=0.2`, `a_f_c=78.0`) and with the same defaults (the thesis'
-/// wire); `model` is `"tanh"` (default) or `"preisach"`.
+/// wire); `model` is `"tanh"` (default) or `"preisach"`. `config` starts
+/// from a configuration instead of the defaults: a dict of `sma config`
+/// keys or a TOML file as `sma --config` reads it (its `[safety]` section
+/// is the device's and is checked, not used here); keywords override it.
 ///
 /// >>> w = Wire()
 /// >>> w.hold(2.8, 15.0).strain_pct > 3.29
@@ -33,9 +36,14 @@ pub struct PyWire {
 #[pymethods]
 impl PyWire {
     #[new]
-    #[pyo3(signature = (model = "tanh", **params))]
-    fn new(model: &str, params: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
-        let config = config_from(params, "Wire")?;
+    #[pyo3(signature = (model = "tanh", config = None, **params))]
+    fn new(
+        model: &str,
+        config: Option<&Bound<'_, PyAny>>,
+        params: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
+        let base = crate::config::config_arg(config)?;
+        let config = crate::config::config_over(base, params, "Wire")?;
         let ambient = config.wire.ambient_c;
         let (hysteresis, model) = make_hysteresis(model, &config, ambient)?;
         let inner = sma_model::Wire::with_physics(config.wire, config.physics, hysteresis)

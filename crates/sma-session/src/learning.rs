@@ -49,6 +49,14 @@ pub enum Param {
     Init,
     /// A checkpoint to resume.
     Resume,
+    /// The learned policy a test runs.
+    Policy,
+    /// The history of each initial state of a test.
+    Branch,
+    /// The PID baseline's own period, s.
+    Period,
+    /// A stream's rate, samples per device second.
+    Rate,
 }
 
 impl Param {
@@ -70,6 +78,10 @@ impl Param {
             Param::Cases => "--cases",
             Param::Init => "--init",
             Param::Resume => "--resume",
+            Param::Policy => "--policy",
+            Param::Branch => "--initial-branch",
+            Param::Period => "--period",
+            Param::Rate => "--rate",
         }
     }
 
@@ -91,6 +103,10 @@ impl Param {
             Param::Cases => "cases",
             Param::Init => "init",
             Param::Resume => "resume",
+            Param::Policy => "policy",
+            Param::Branch => "branch",
+            Param::Period => "period_s",
+            Param::Rate => "rate_hz",
         }
     }
 }

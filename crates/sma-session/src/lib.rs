@@ -8,12 +8,23 @@
 //! - [`learning`]: a learning session's options and their checks, the
 //!   goals the wire reaches, the starting table (fresh, warm-started or
 //!   resumed), the policy and the held-out and evaluation cases;
+//! - [`config`]: a configuration file (the model and `[safety]`), read
+//!   with a size bound;
+//! - [`evaluation`]: testing a controller (`sma test`, `sma.evaluate`):
+//!   options, cases, the run and its report;
+//! - [`standalone`]: a device's standalone runs (`sma run`, `Daq.run`),
+//!   measured on its stream, and their report;
+//! - [`device`]: flashing a table and clearing a fault;
 //! - [`DaqPlant`]: the learner's plant over a device.
 #![warn(missing_docs)]
 
+pub mod config;
 pub mod daq_plant;
+pub mod device;
+pub mod evaluation;
 pub mod learning;
 pub mod plant;
+pub mod standalone;
 
 pub use daq_plant::DaqPlant;
 pub use learning::{LearnOptions, Learning, Param, SetupError};
