@@ -87,18 +87,67 @@ def test_hold_s_makes_the_thesis_plain_holds():
         sma.learn(episodes=10, dwell_s=-1.0)
 
 
-def test_evaluation_agrees_with_the_cli(policy):
-    p, path = policy
-    out = path.parent / "report.json"
+def sma_test_json(tmp, *args):
+    """`sma test ... --json FILE` as a dict."""
+    out = tmp / f"report-{len(list(tmp.glob('report-*')))}.json"
     subprocess.run(
-        [os.environ["SMA_BIN"], "test", "--policy", str(path), "--cases", "40", "--seed", "4", "--json", str(out), "--quiet"],
+        [os.environ["SMA_BIN"], *args, "--json", str(out), "--quiet"],
         check=True, capture_output=True,
     )
-    cli = json.loads(out.read_text())
+    return json.loads(out.read_text())
+
+
+def test_evaluation_agrees_with_the_cli_field_by_field(policy):
+    p, path = policy
+    cli = sma_test_json(path.parent, "test", "--policy", str(path), "--cases", "40", "--seed", "4")
     py = sma.evaluate(sma.Policy.load(str(path)), cases=40, seed=4)
-    assert cli["success_rate"] == py["success_rate"]
-    assert cli["mean_actions"] == py["mean_actions"]
-    assert [c["final_pct"] for c in cli["cases"]] == [c["final_pct"] for c in py["cases"]]
+    # One session function, one serialisation: the same report, key for key.
+    assert cli == py
+    assert py["cases_planned"] == 40 and len(py["cases"]) == 40
+    assert {"goal_range_pct", "narrowed", "interrupted", "mean_abs_error_pct", "p95_settle_s"} <= py.keys()
+
+
+def test_listed_cases_a_table_and_the_baselines_agree_with_the_cli(policy):
+    p, path = policy
+    common = ["--goals", "0.8,2.1", "--initial", "1.5,3.0", "--initial-branch", "heating", "--seed", "7"]
+    for cli_args, kwargs in [
+        (["--controller", "table", "--policy", str(path)], dict(policy=p, controller="table")),
+        (["--controller", "pid"], dict(controller="pid")),
+        (["--controller", "pid", "--period", "5"], dict(controller="pid", period_s=5.0)),
+        (["--controller", "inverse-overdrive", "--tolerance", "0.1"], dict(controller="inverse-overdrive", tolerance_pct=0.1)),
+    ]:
+        cli = sma_test_json(path.parent, "test", *cli_args, *common)
+        py = sma.evaluate(
+            goals_pct=[0.8, 2.1], initial_pct=[1.5, 3.0], branch="heating", seed=7, **kwargs
+        )
+        assert cli == py, cli_args
+        assert py["cases_planned"] == 4 and py["controller"] == cli["controller"]
+
+
+def test_a_config_with_a_safety_section_loads_in_both_front_ends(policy, tmp_path):
+    p, path = policy
+    cfg = tmp_path / "rig.toml"
+    cfg.write_text("[safety]\nmax_temperature_c = 90\nwatchdog_ms = 500\n\n[supply]\nmax_voltage_v = 2.6\n")
+    w = sma.Wire(config=str(cfg))
+    assert dict(w.config())["supply.max_voltage_v"] == 2.6
+    assert dict(sma.Wire(config=str(cfg), max_voltage_v=2.4).config())["supply.max_voltage_v"] == 2.4
+    cli = sma_test_json(tmp_path, "--config", str(cfg), "test", "--policy", str(path), "--cases", "12", "--seed", "3")
+    py = sma.evaluate(p, config=str(cfg), cases=12, seed=3)
+    assert cli == py
+    # A [safety] value out of range is refused by both, naming the key.
+    cfg.write_text("[safety]\nwatchdog_ms = 20\n")
+    with pytest.raises(sma.ConfigError, match=r"\[safety\] watchdog_ms = 20"):
+        sma.Wire(config=str(cfg))
+    o = subprocess.run([os.environ["SMA_BIN"], "--config", str(cfg), "config"], capture_output=True, text=True)
+    assert o.returncode == 2 and "[safety] watchdog_ms = 20" in o.stderr
+
+
+def test_a_huge_config_file_is_refused_without_reading_it_all(tmp_path):
+    big = tmp_path / "big.toml"
+    with open(big, "w") as f:
+        f.write("# " + "x" * (2 << 20) + "\n")
+    with pytest.raises(sma.ConfigError, match="larger than the 1 MiB"):
+        sma.Wire(config=str(big))
 
 
 def test_the_binary_table_is_what_sma_export_writes(policy):

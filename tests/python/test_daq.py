@@ -164,8 +164,12 @@ def test_bad_arguments_are_config_errors_naming_the_value(device, tmp_path):
             d.hold(math.nan, 1.0)
         with pytest.raises(sma.ConfigError, match="rate_hz = 5000"):
             d.stream(5000.0)
-        with pytest.raises(sma.ConfigError, match="goal_pct = 9"):
+        with pytest.raises(sma.ConfigError, match=r"goal_pct value 1 \(9 %\): outside the range"):
             d.run(9.0)
+        with pytest.raises(sma.ConfigError, match=r"rate_hz 5000: must be above 0"):
+            d.run(2.0, rate_hz=5000.0)
+        with pytest.raises(sma.ConfigError, match=r"max_actions 0: must be in 1"):
+            d.run(2.0, max_actions=0)
         with pytest.raises(FileNotFoundError):
             d.flash(tmp_path / "no-such-policy.json")
         assert d.read_sample().voltage_v == 0.0
@@ -461,3 +465,54 @@ def test_learn_on_a_port_that_is_not_there_is_a_device_error(tmp_path):
         sma.learn(port=missing, episodes=1)
     with pytest.raises(sma.ConfigError, match=r"^episodes 0: must be at least 1"):
         sma.learn(port=missing, episodes=0)
+
+
+def run_keys(r):
+    """The keys of a run report and of each goal in it (Python's extras aside)."""
+    return set(r) - {"sample", "samples"}, [set(g) for g in r["goals"]]
+
+
+def test_daq_run_reports_what_sma_run_reports(sma_bin, tmp_path):
+    # Two fresh devices, the same table and goals: one through `sma run
+    # --json`, one through Daq.run, from the one session function. The
+    # device's timing is its own (it runs in real time), so the report's
+    # shape and its deterministic fields must agree, and the measured ones
+    # must be measured in both.
+    reports = []
+    for front_end in ("cli", "python"):
+        dev = VirtualDaq(sma_bin)
+        try:
+            if front_end == "cli":
+                subprocess.run(
+                    [sma_bin, "flash", "--policy", str(TINY_POLICY), "--port", dev.port, "--quiet"],
+                    check=True, capture_output=True,
+                )
+                out = tmp_path / "run.json"
+                subprocess.run(
+                    [sma_bin, "run", "--port", dev.port, "--goal", "2.0,0.5", "--json", str(out)],
+                    check=True, capture_output=True,
+                )
+                reports.append(json.loads(out.read_text()))
+            else:
+                with sma.Daq(dev.port) as d:
+                    d.flash(str(TINY_POLICY))
+                    reports.append(d.run([2.0, 0.5]))
+        finally:
+            dev.kill()
+    cli, py = reports
+    assert run_keys(cli) == run_keys(py)
+    for r in (cli, py):
+        assert r["reached"] and r["reached_count"] == 2 and r["goals_planned"] == 2, r
+        for g in r["goals"]:
+            # Measured from the device's own start of the run, streamed by default.
+            assert g["device_time_s"] > 0 and g["ended_s"] > g["started_s"], g
+            assert g["settle_s"] is not None and 0 <= g["settle_s"] <= g["device_time_s"], g
+            assert g["peak_temperature_c"] > 15, g
+        assert r["mean_settle_s"] is not None and r["p95_settle_s"] >= r["mean_settle_s"] - 1e-12
+        assert r["stream_rate_hz"] > 0
+    for key in ("goal_pct", "tolerance_pct", "table", "max_temperature_c", "stream_rate_hz"):
+        assert cli[key] == py[key], key
+    assert [g["goal_pct"] for g in cli["goals"]] == [g["goal_pct"] for g in py["goals"]] == [2.0, 0.5]
+    # The top level carries the last goal's fields.
+    assert py["final_pct"] == py["goals"][-1]["final_pct"]
+    assert py["sample"].strain_pct == pytest.approx(py["final_pct"])

@@ -79,48 +79,9 @@ pub struct Sample {
     pub resistance_ohm: Option<f64>,
 }
 
-/// What a device measured of the wire's electrics, for a [`Sample`].
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Electrical {
-    /// Voltage across the wire as measured, V.
-    pub measured_voltage_v: Option<f64>,
-    /// Current through the wire as measured, A.
-    pub current_a: Option<f64>,
-}
-
-impl Electrical {
-    /// Nothing measured (a simulated wire).
-    pub const NONE: Electrical = Electrical {
-        measured_voltage_v: None,
-        current_a: None,
-    };
-
-    /// The wire's resistance `V / I`, Ω, with the measured voltage where
-    /// there is one, else `commanded_v`; `None` without a current or below
-    /// 10 mA ([`sma_model::physics::measured_resistance_ohm`]).
-    pub fn resistance_ohm(&self, commanded_v: f64) -> Option<f64> {
-        let across = self.measured_voltage_v.unwrap_or(commanded_v);
-        sma_model::physics::measured_resistance_ohm(across, self.current_a?)
-    }
-
-    /// What an observation carries.
-    pub fn of(obs: &sma_rl::plant::Observation) -> Self {
-        Self {
-            measured_voltage_v: obs.measured_voltage_v,
-            current_a: obs.current_a,
-        }
-    }
-
-    /// What a device's sample carries, by the device's `capabilities`.
-    pub fn of_sample(s: &sma_daq::protocol::Sample, capabilities: u32) -> Self {
-        use sma_daq::protocol::capability::MEASURES_VOLTAGE;
-        Self {
-            measured_voltage_v: (capabilities & MEASURES_VOLTAGE != 0 && s.voltage_v.is_finite())
-                .then(|| f64::from(s.voltage_v)),
-            current_a: s.has_current().then(|| f64::from(s.current_a)),
-        }
-    }
-}
+/// What a measurement's electrical channels carry (one type for the session
+/// and its logs).
+pub use sma_session::standalone::Electrical;
 
 /// A learning or test action: the message of `/sma/actions`.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]

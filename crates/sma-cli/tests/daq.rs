@@ -338,7 +338,7 @@ fn a_policy_table_flashed_to_the_virtual_device_runs_there() {
         out.contains("reached") && out.contains("slot A generation 1"),
         "{out}"
     );
-    assert!(out.contains("settle over 2 goals: mean "), "{out}");
+    assert!(out.contains("settle over 2 goals reached: mean "), "{out}");
     let r = common::json(&dir.join("runs.json"));
     let goals = r["goals"].as_array().expect("goals");
     assert_eq!(goals.len(), 2, "{r}");

@@ -98,9 +98,52 @@ pub fn percentile(xs: &[f64], q: f64) -> Option<f64> {
     Some(xs[rank.clamp(1, xs.len()) - 1])
 }
 
+/// Settling times summarised: mean, 95th percentile (nearest rank) and
+/// maximum, s. One summary for every report of settling times (`sma
+/// test`, `sma run`, the firmware's self-test).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "std", derive(serde::Serialize))]
+pub struct SettleSummary {
+    /// How many settling times were summarised.
+    pub count: usize,
+    /// Their mean, s.
+    pub mean_s: f64,
+    /// Their 95th percentile by nearest rank, s.
+    pub p95_s: f64,
+    /// The largest, s.
+    pub max_s: f64,
+}
+
+impl SettleSummary {
+    /// The summary of `settles` (sorted in place, NaN last); `None` if
+    /// there are none.
+    pub fn of(settles: &mut [f64]) -> Option<Self> {
+        settles.sort_unstable_by(f64::total_cmp);
+        let max_s = *settles.last()?;
+        Some(Self {
+            count: settles.len(),
+            mean_s: settles.iter().sum::<f64>() / settles.len() as f64,
+            p95_s: percentile(settles, 0.95)?,
+            max_s,
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_summary_of_settling_times() {
+        let mut xs = [3.0, 1.0, 2.0, 10.0];
+        let s = SettleSummary::of(&mut xs).expect("some");
+        assert_eq!(s.count, 4);
+        assert_eq!(s.mean_s, 4.0);
+        assert_eq!(s.p95_s, 10.0);
+        assert_eq!(s.max_s, 10.0);
+        assert_eq!(xs, [1.0, 2.0, 3.0, 10.0], "sorted in place");
+        assert_eq!(SettleSummary::of(&mut []), None);
+    }
 
     #[test]
     fn the_nearest_rank_of_a_sorted_list() {

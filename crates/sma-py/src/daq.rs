@@ -17,16 +17,17 @@ use std::time::{Duration, Instant};
 
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
-use sma_daq::driver::{Daq, DaqError, FAULT_FLAGS};
+use sma_daq::driver::{Daq, DaqError};
 use sma_daq::protocol::{Limits, Request, Response, Sample};
 
 use crate::config::config_arg;
 use crate::daq_link::{Fail, Link, SendErr, Watch, stop_stream};
 use crate::daq_stream::PyStream;
-use crate::daq_types::{
-    PySample, fault_names, info_dict, limits_dict, policy_image, seconds, table_dict, wide,
-};
+use crate::daq_types::{PySample, info_dict, limits_dict, policy_image, summary_dict, table_dict};
 use crate::errors::{config_error, daq_error, device_error};
+use sma_session::Param;
+use sma_session::device::FlashError;
+use sma_session::standalone::{Run, RunError, RunOptions};
 
 /// A DAQ device on a serial port: a rig, the firmware, or `sma virtual-daq`.
 ///
@@ -346,11 +347,17 @@ impl PyDaq {
         policy: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let image = policy_image(policy)?;
-        let table = self.call(py, |l, w| {
-            let crc = l.daq.announced_crc(&image);
-            Ok(w.run(&l.runtime, l.daq.flash_table(&image, crc, &mut |_| true))?)
+        let report = self.call(py, |l, w| {
+            match w.run(
+                &l.runtime,
+                sma_session::device::flash(&mut l.daq, &image, &image, &mut |_| true),
+            ) {
+                Ok(report) => Ok(report),
+                Err(FlashError::Transfer { source, .. }) => Err(Fail::Daq(source)),
+                Err(e) => Err(Fail::Device(e.to_string())),
+            }
         })?;
-        table_dict(py, &table)
+        summary_dict(py, &report.table)
     }
 
     /// The device's active policy table (as `flash` returns it), or `None`.
@@ -359,121 +366,87 @@ impl PyDaq {
         table.map(|t| table_dict(py, &t)).transpose()
     }
 
-    /// Lets the device reach `goal_pct` (% strain) by itself, from its
-    /// flashed table, within `tolerance_pct` (default: the table's) in at
-    /// most `max_actions` actions; then stops it at 0 V, as `sma run`
-    /// does. With `rate_hz`, samples stream back meanwhile (they replace
-    /// any open stream). Returns the outcome as `sma run --json` writes it
-    /// (`goal_pct`, `tolerance_pct`, `reached`, `actions`, `final_pct`,
-    /// `error_pct`, `temperature_c`, `voltage_v`, `device_time_s`, `table`)
-    /// plus `sample` (the last) and `samples` (those streamed).
+    /// Lets the device reach `goal_pct` (% strain; one goal, or a list run
+    /// one after the other, each from where the last left the wire) by
+    /// itself, from its flashed table, within `tolerance_pct` (default: the
+    /// table's) in at most `max_actions` actions each; then stops it at
+    /// 0 V. Samples stream back meanwhile at `rate_hz` (default: 50 per
+    /// device second, or less where the link carries less; they replace any
+    /// open stream) and give each goal's settling time and peak
+    /// temperature. Returns the report `sma run --json` writes, from the
+    /// same code (`goals`: each goal's `reached`, `settle_s`,
+    /// `peak_temperature_c`, `actions`, `final_pct`, `error_pct`,
+    /// `started_s`, `ended_s`, `device_time_s`, …; the summary
+    /// `mean_settle_s`, `p95_settle_s`, `max_settle_s`, `reached`; the last
+    /// goal's fields at the top level), plus `sample` (the last) and
+    /// `samples` (those streamed).
     #[pyo3(signature = (goal_pct, tolerance_pct = None, max_actions = 50, rate_hz = None))]
     fn run<'py>(
         &self,
         py: Python<'py>,
-        goal_pct: f64,
+        goal_pct: &Bound<'py, PyAny>,
         tolerance_pct: Option<f64>,
         max_actions: u32,
         rate_hz: Option<f64>,
-    ) -> PyResult<Bound<'py, PyDict>> {
-        let (lo, hi) = self.strain_range;
-        if !(goal_pct.is_finite() && (lo * 100.0..=hi * 100.0).contains(&goal_pct)) {
-            return Err(config_error(format!(
-                "goal_pct = {goal_pct}: must be in the wire's strain range {} … {} %",
-                lo * 100.0,
-                hi * 100.0
-            )));
-        }
-        if let Some(t) = tolerance_pct {
-            if !(t.is_finite() && t > 0.0 && t < 3.3) {
-                return Err(config_error(format!(
-                    "tolerance_pct = {t}: must be above 0 and below 3.3 %"
-                )));
-            }
-        }
-        let max_actions = u16::try_from(max_actions)
-            .ok()
-            .filter(|&n| n > 0)
-            .ok_or_else(|| {
-                config_error(format!(
-                    "max_actions = {max_actions}: must be in 1 … {}",
-                    u16::MAX
-                ))
-            })?;
-        if let Some(r) = rate_hz {
-            if !(r.is_finite() && r > 0.0 && r <= 1000.0) {
-                return Err(config_error(format!(
-                    "rate_hz = {r}: must be above 0 and at most 1000 samples per device second"
-                )));
-            }
-        }
-        let (report, tol, table, samples) = self.call(py, |l, w| {
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let goals_pct: Vec<f64> = match goal_pct.extract::<f64>() {
+            Ok(g) => vec![g],
+            Err(_) => goal_pct.extract().map_err(|_| {
+                config_error("goal_pct must be a number or a list of numbers (% strain)")
+            })?,
+        };
+        let options = RunOptions {
+            goals_pct,
+            tolerance_pct,
+            max_actions,
+            rate_hz,
+        };
+        let run = Run::new(&options, self.strain_range)
+            .map_err(|e| config_error(e.message(Param::keyword)))?;
+        let (report, samples) = self.call(py, |l, w| {
             let Link {
                 runtime,
                 daq,
                 stream,
                 ..
             } = l;
-            let Some(table) = w.run(runtime, daq.table_info())? else {
-                return Err(Fail::Device(format!(
-                    "{}: the device has no policy table; put one there with Daq.flash(policy)",
-                    self.port
-                )));
-            };
-            let tol = tolerance_pct.map_or(wide(table.tolerance), |t| t / 100.0);
-            if let Some(r) = rate_hz {
-                w.run(runtime, daq.start_stream(r))?;
-                *stream = None;
-            }
+            // The run's stream replaces any open one.
+            *stream = None;
             let mut samples = Vec::new();
-            let report = w.run(
+            let (outcome, _warnings) = w.run(
                 runtime,
-                daq.run_to_goal(
-                    goal_pct / 100.0,
-                    tol,
-                    max_actions,
-                    f64::from(table.hold_s),
-                    &mut |s| {
-                        samples.push(*s);
-                        true
-                    },
-                ),
+                run.run(daq, &mut |s| {
+                    samples.push(*s);
+                    true
+                }),
             );
-            // 0 V and the device idle, whatever happened (as `sma run`).
-            if rate_hz.is_some() {
-                let _ = w.run(runtime, stop_stream(daq));
+            match outcome {
+                Ok(report) => Ok((report, samples)),
+                Err(RunError::Daq { source, .. } | RunError::Start(source)) => {
+                    Err(Fail::Daq(source))
+                }
+                Err(e) => Err(Fail::Device(e.to_string())),
             }
-            let stopped = w.run(runtime, daq.request(&Request::Stop));
-            let report = report?;
-            stopped?;
-            Ok((report, tol, table, samples))
         })?;
-        let s = &report.sample;
-        let strain = wide(s.strain);
-        let t_end = seconds(s.time_us);
-        let t_first = samples.first().map_or(t_end, |f| seconds(f.time_us));
-        let d = PyDict::new(py);
-        d.set_item("goal_pct", goal_pct)?;
-        d.set_item("tolerance_pct", tol * 100.0)?;
-        d.set_item("reached", report.reached)?;
-        d.set_item("actions", report.actions)?;
-        d.set_item("final_pct", strain * 100.0)?;
-        d.set_item("error_pct", strain * 100.0 - goal_pct)?;
-        d.set_item("temperature_c", wide(s.temperature_c))?;
-        d.set_item("voltage_v", wide(s.voltage_v))?;
-        d.set_item("device_time_s", t_end - t_first)?;
-        d.set_item("table", table_dict(py, &table)?)?;
-        d.set_item("sample", self.sample(s))?;
+        let text =
+            serde_json::to_string(&report.to_json()).map_err(|e| device_error(e.to_string()))?;
+        let out = py.import("json")?.call_method1("loads", (text,))?;
+        let d = out.cast::<PyDict>()?;
+        if let Some(last) = report.goals.last() {
+            d.set_item("sample", self.sample(&last.end_sample))?;
+        }
         let samples: Vec<PySample> = samples.iter().map(|s| self.sample(s)).collect();
         d.set_item("samples", samples)?;
-        Ok(d)
+        Ok(out)
     }
 
     /// Clears a latched fault (watchdog trip, over-temperature cutoff) and
     /// returns the names of those that were latched. Check the rig first.
     fn clear_fault(&self, py: Python<'_>) -> PyResult<Vec<&'static str>> {
-        let before = self.call(py, |l, w| Ok(w.run(&l.runtime, l.daq.clear_fault())?))?;
-        Ok(fault_names(before & FAULT_FLAGS))
+        let report = self.call(py, |l, w| {
+            Ok(w.run(&l.runtime, sma_session::device::clear_fault(&mut l.daq))?)
+        })?;
+        Ok(report.cleared)
     }
 
     /// Changes the device's limits (those not given stay) and returns the

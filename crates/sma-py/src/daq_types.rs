@@ -46,16 +46,9 @@ pub struct PySample {
     index: Option<u16>,
 }
 
-/// A device's `f32` as the `f64` of its shortest decimal form (2.8, not
-/// 2.799999952316284), which is what the device meant.
-pub(crate) fn wide(x: f32) -> f64 {
-    x.to_string().parse().unwrap_or(f64::from(x))
-}
-
-/// Device time in µs as seconds.
-pub(crate) fn seconds(time_us: u64) -> f64 {
-    time_us as f64 / 1e6
-}
+/// A device's `f32` as the `f64` it was written as, and its µs as seconds:
+/// the session's conversions, so Python and `sma` report the same numbers.
+pub(crate) use sma_session::standalone::{seconds, wide};
 
 /// The names of the status flags, bit 0 first (as in docs/protocol.md).
 pub(crate) const FLAG_NAMES: [(&str, u16); 6] = [
@@ -67,14 +60,8 @@ pub(crate) const FLAG_NAMES: [(&str, u16); 6] = [
     ("running", status::RUNNING),
 ];
 
-/// The names of the latched faults in `status`.
-pub(crate) fn fault_names(status: u16) -> Vec<&'static str> {
-    FLAG_NAMES
-        .iter()
-        .filter(|&&(_, bit)| bit & status::FAULTS & status != 0)
-        .map(|&(name, _)| name)
-        .collect()
-}
+/// The names of the latched faults in a status (the session's names).
+pub(crate) use sma_session::device::fault_names;
 
 impl PySample {
     /// `s` for a wire of `length_mm` from a device with `capabilities`;
@@ -250,18 +237,27 @@ pub(crate) fn info_dict<'py>(
 
 /// A policy table on the device as a dict.
 pub(crate) fn table_dict<'py>(py: Python<'py>, t: &TableInfo) -> PyResult<Bound<'py, PyDict>> {
+    summary_dict(py, &sma_session::standalone::TableSummary::from(t))
+}
+
+/// A table summary as `Daq.table()` and `Daq.flash()` return it (the
+/// session's serialisation, as `sma run --json` writes it).
+pub(crate) fn summary_dict<'py>(
+    py: Python<'py>,
+    t: &sma_session::standalone::TableSummary,
+) -> PyResult<Bound<'py, PyDict>> {
+    let value = serde_json::to_value(t).expect("a table summary serialises");
     let d = PyDict::new(py);
-    d.set_item("slot", if t.slot == 0 { "A" } else { "B" })?;
-    d.set_item("generation", t.generation)?;
-    d.set_item("length", t.length)?;
-    d.set_item("crc32", t.crc32)?;
-    let [strain, second, goal, action] = t.counts;
-    d.set_item("strain_nodes", strain)?;
-    d.set_item("second_nodes", second)?;
-    d.set_item("goal_nodes", goal)?;
-    d.set_item("actions", action)?;
-    d.set_item("tolerance_pct", wide(t.tolerance * 100.0))?;
-    d.set_item("hold_s", wide(t.hold_s))?;
+    if let serde_json::Value::Object(map) = value {
+        for (k, v) in map {
+            match v {
+                serde_json::Value::String(s) => d.set_item(k, s)?,
+                serde_json::Value::Number(n) if n.is_u64() => d.set_item(k, n.as_u64())?,
+                serde_json::Value::Number(n) => d.set_item(k, n.as_f64())?,
+                _ => unreachable!("a table summary holds strings and numbers"),
+            }
+        }
+    }
     Ok(d)
 }
 

@@ -6,14 +6,14 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use pyo3::prelude::*;
-use sma_model::ModelConfig;
-use sma_rl::eval::{CaseObserver, CaseResult, PolicyController};
+use sma_rl::eval::{CaseObserver, CaseResult};
 use sma_rl::learn::{EpisodeRecord, Observer};
 use sma_rl::plant::Branch;
+use sma_session::evaluation::{ControllerKind, EvalError, EvalOptions, Evaluation};
 use sma_session::learning::{self, LearnOptions, Learning, Param, SetupError};
 use sma_session::plant::{AnyPlant, Link, OpenError, PlantError, PlantSource, StopFlags};
 
-use crate::config::config_arg;
+use crate::config::config_file_arg;
 use crate::errors::{config_error, daq_error, internal_error, policy_file_error};
 use crate::policy::PyPolicy;
 
@@ -43,15 +43,25 @@ fn plant_error(e: PlantError) -> PyErr {
     }
 }
 
-/// The simulated wire, or the device on `port` (with the default limits of
-/// `cfg`: its supply limit, 120 °C, a 1 s watchdog).
-fn source(cfg: &ModelConfig, port: Option<String>, baud: u32) -> PlantSource {
+/// The simulated wire, or the device on `port` (with the limits of the
+/// configuration: its supply limit and its `[safety]` section, by default
+/// 120 °C and a 1 s watchdog).
+fn source(config: &sma_session::config::Config, port: Option<String>, baud: u32) -> PlantSource {
     match port {
         Some(port) => PlantSource::Device(Link {
             baud,
-            ..Link::new(port, cfg)
+            limits: config.safety.limits(&config.model),
+            ..Link::new(port, &config.model)
         }),
         None => PlantSource::MODEL,
+    }
+}
+
+fn eval_error(e: EvalError) -> PyErr {
+    match e {
+        EvalError::Setup(e) => setup_error(e),
+        EvalError::Open(e) => open_error(e),
+        e => config_error(e.to_string()),
     }
 }
 
@@ -133,8 +143,9 @@ pub(crate) fn learn(
     port: Option<String>,
     baud: u32,
 ) -> PyResult<PyPolicy> {
-    let cfg = config_arg(config)?;
-    let source = source(&cfg, port, baud);
+    let file = config_file_arg(config)?;
+    let cfg = file.model;
+    let source = source(&file, port, baud);
     let options = LearnOptions {
         episodes: episodes.unwrap_or(learning::default_episodes(source.is_device())),
         tolerance_pct,
@@ -169,17 +180,37 @@ pub(crate) fn learn(
     })
 }
 
-/// Tests a policy with the same cases and report as `sma test` (a dict
-/// with `tolerance_pct`, `success_rate`, `mean_actions` and `cases`), on
-/// the simulated wire or, with `port`, on the device there (default
-/// `cases`: 500 simulated, 20 on a device). Random goals and initial
-/// strains in the policy's range unless given.
+/// The controller named by `controller=`.
+fn controller_kind(name: &str) -> PyResult<ControllerKind> {
+    Ok(match name {
+        "policy" => ControllerKind::Policy,
+        "table" => ControllerKind::Table,
+        "pid" => ControllerKind::Pid,
+        "inverse" => ControllerKind::Inverse,
+        "inverse-overdrive" => ControllerKind::InverseOverdrive,
+        other => {
+            return Err(config_error(format!(
+                "controller must be 'policy', 'table', 'pid', 'inverse' or 'inverse-overdrive', not '{other}'"
+            )));
+        }
+    })
+}
+
+/// Tests a controller with the same cases and the same report as `sma
+/// test --json` (a dict: `controller`, `tolerance_pct`, `success_rate`,
+/// `mean_actions`, settling times, `cases`, `cases_planned`,
+/// `goal_range_pct`, …), on the simulated wire or, with `port`, on the
+/// device there (default `cases`: 500 simulated, 20 on a device). Random
+/// goals and initial strains in the policy's range unless given. The
+/// controller is the policy (default), `"table"` (its table alone, as a
+/// device runs it), or a baseline (`"pid"`, `"inverse"`,
+/// `"inverse-overdrive"`, which need no policy).
 #[pyfunction]
-#[pyo3(signature = (policy, goals_pct = None, initial_pct = None, branch = "both", tolerance_pct = None, cases = None, seed = 2, config = None, max_actions = 30, port = None, baud = 115_200))]
+#[pyo3(signature = (policy = None, goals_pct = None, initial_pct = None, branch = "both", tolerance_pct = None, cases = None, seed = 2, config = None, max_actions = 30, port = None, baud = 115_200, hold_s = None, controller = "policy", period_s = None, trace = false))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn evaluate<'py>(
     py: Python<'py>,
-    policy: &PyPolicy,
+    policy: Option<&PyPolicy>,
     goals_pct: Option<Vec<f64>>,
     initial_pct: Option<Vec<f64>>,
     branch: &str,
@@ -190,71 +221,51 @@ pub(crate) fn evaluate<'py>(
     max_actions: u32,
     port: Option<String>,
     baud: u32,
+    hold_s: Option<f64>,
+    controller: &str,
+    period_s: Option<f64>,
+    trace: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let cfg = config_arg(config)?;
-    let branches: &[Branch] = match branch {
-        "heating" => &[Branch::Heating],
-        "cooling" => &[Branch::Cooling],
-        "both" => &[Branch::Heating, Branch::Cooling],
+    let file = config_file_arg(config)?;
+    let cfg = file.model;
+    let branches = match branch {
+        "heating" => vec![Branch::Heating],
+        "cooling" => vec![Branch::Cooling],
+        "both" => vec![Branch::Heating, Branch::Cooling],
         other => {
             return Err(config_error(format!(
                 "branch must be 'heating', 'cooling' or 'both', not '{other}'"
             )));
         }
     };
-    let tol_pct = tolerance_pct.unwrap_or(policy.inner.metadata.tolerance_pct);
-    let tol = learning::tolerance(tol_pct).map_err(setup_error)?;
-    if max_actions == 0 {
-        return Err(config_error("max_actions 0: must be at least 1"));
-    }
-    let range = (0.0001, 0.0329);
-    let list = |param, v: Option<Vec<f64>>| {
-        v.map(|v| learning::strains(param, &v, range))
-            .transpose()
-            .map_err(setup_error)
-    };
-    let goals = list(Param::Goals, goals_pct)?;
-    let initial = list(Param::Initial, initial_pct)?;
-    let source = source(&cfg, port, baud);
-    let n = learning::cases(
-        cases.unwrap_or(learning::default_cases(source.is_device())),
-        false,
-    )
-    .map_err(setup_error)?;
-    let hold_s = policy.inner.metadata.hold_s;
-    let reach = sma_session::plant::reachable(&cfg, &source, hold_s, seed).map_err(open_error)?;
-    // Random cases in the policy's goal range within what this wire
-    // reaches, as `sma test` draws them; listed strains must be reached.
-    let (_, list) = learning::evaluation_cases(
-        policy.inner.metadata.learned_goal_range(),
-        reach,
-        n,
+    let kind = controller_kind(controller)?;
+    let options = EvalOptions {
+        policy: policy.map(|p| p.inner.clone()),
+        goals_pct,
+        initial_pct,
         branches,
+        tolerance_pct,
+        max_actions,
+        cases,
         seed,
-        goals.as_deref(),
-        initial.as_deref(),
-    )
-    .map_err(setup_error)?;
+        hold_s,
+        period_s,
+        trace,
+        ..EvalOptions::new(kind)
+    };
+    let source = source(&file, port, baud);
+    let evaluation =
+        Evaluation::new(&cfg, config.is_some(), &source, options).map_err(eval_error)?;
     let stop = StopFlags::default();
-    let mut plant = AnyPlant::open(&cfg, &source, hold_s, seed, &stop).map_err(open_error)?;
-    let inner = &policy.inner;
-    let (mut report, error) = watched(py, &stop, || {
-        let mut controller = PolicyController::new(inner);
-        let run = sma_rl::eval::evaluate_until(
-            &mut plant,
-            &mut controller,
-            &list,
-            tol,
-            max_actions,
-            &mut Stopper(&stop),
-        );
-        plant.rest();
-        run
+    let mut plant = AnyPlant::open(&evaluation.host, &source, evaluation.hold_s, seed, &stop)
+        .map_err(open_error)?;
+    let (report, error) = watched(py, &stop, || {
+        evaluation.run(&mut plant, &mut Stopper(&stop))
     })?;
     if let Some(e) = error {
         return Err(plant_error(e));
     }
-    report.cases.iter_mut().for_each(|c| c.trace.clear());
-    let text = serde_json::to_string(&report).map_err(|e| internal_error(e.to_string()))?;
+    let text =
+        serde_json::to_string(&report.to_json()).map_err(|e| internal_error(e.to_string()))?;
     py.import("json")?.call_method1("loads", (text,))
 }

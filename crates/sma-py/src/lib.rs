@@ -74,5 +74,7 @@ fn _sma(m: &Bound<'_, PyModule>) -> PyResult<()> {
         m.add(class.name(), class.type_object(m.py())?)?;
     }
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    // The goals a policy is learned for unless told, fractions.
+    m.add("GOAL_RANGE", sma_policy::GOAL_RANGE)?;
     Ok(())
 }

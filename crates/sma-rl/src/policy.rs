@@ -400,7 +400,7 @@ mod tests {
             plant_actions: 0,
             hold_s: 15.0,
             model: cfg,
-            goal_range: Some([0.001, 0.032]),
+            goal_range: Some([crate::space::GOAL_RANGE.0, crate::space::GOAL_RANGE.1]),
             fast: None,
         };
         (table, meta)

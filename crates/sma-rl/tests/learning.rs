@@ -94,7 +94,7 @@ fn thesis_reproduction_two_goals_within_half_a_percent() {
     let (_, policy) = trained(&cfg, Some(&goals));
     let cases = grid_cases(
         &goals,
-        &[0.001, 0.032, 0.012, 0.027],
+        &[GOAL_RANGE.0, GOAL_RANGE.1, 0.012, 0.027],
         &[Branch::Heating, Branch::Cooling],
     );
     let mut controller = PolicyController::new(&policy);

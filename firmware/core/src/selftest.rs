@@ -21,7 +21,8 @@ use sma_daq::device::Board;
 use sma_daq::protocol::{Frame, Limits, MAX_WIRE_FRAME, Request, Response, RunReport, encode};
 use sma_daq::store::MappedFlash;
 use sma_model::Rng;
-use sma_policy::settle::{Settle, percentile};
+use sma_policy::GOAL_RANGE;
+use sma_policy::settle::{Settle, SettleSummary};
 
 use crate::clock::Clock;
 use crate::memory;
@@ -52,7 +53,7 @@ mod policy {
                     second: rng.range(0.0, 2.8),
                     heating: rng.below(2) == 1,
                     major: rng.below(2) == 1,
-                    goal: rng.range(0.001, 0.032),
+                    goal: rng.range(GOAL_RANGE.0, GOAL_RANGE.1),
                 };
             }
             Self(inputs)
@@ -274,7 +275,9 @@ pub fn run<C: Clock, F: MappedFlash>(
     let t0 = device.board.clock().ticks();
     let physics0 = device.board.physics_ticks();
     for k in 0..goals {
-        let goal = rng.range(0.002, 0.031);
+        // The goal range less 0.1 % at each end (the ends are what the
+        // wire reaches only on one branch's side of its tolerance).
+        let goal = rng.range(GOAL_RANGE.0 + 0.001, GOAL_RANGE.1 - 0.001);
         let (r, track, sampled) = run_to(device, out, 100 + k, goal, tolerance)?;
         sampling_ticks += sampled;
         let true_error = device.board.rig.strain() - goal;
@@ -318,11 +321,11 @@ pub fn run<C: Clock, F: MappedFlash>(
     let control_ticks = run_total.saturating_sub(physics) as f64 / f64::from(actions.max(1));
 
     let mem = memory::Usage::now();
-    let settles = &mut settle_s[..settled];
-    let mean_settle_s = settles.iter().sum::<f64>() / settled.max(1) as f64;
-    let max_settle_s = settles.iter().copied().fold(f64::NAN, f64::max);
-    settles.sort_unstable_by(f64::total_cmp);
-    let p95_settle_s = percentile(settles, 0.95).unwrap_or(f64::NAN);
+    let summary = SettleSummary::of(&mut settle_s[..settled]);
+    let (mean_settle_s, p95_settle_s, max_settle_s) = summary
+        .map_or((f64::NAN, f64::NAN, f64::NAN), |s| {
+            (s.mean_s, s.p95_s, s.max_s)
+        });
 
     say!(
         out,

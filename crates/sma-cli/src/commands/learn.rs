@@ -11,7 +11,7 @@ use sma_rl::learn::{Algorithm, Schedule, Start};
 use sma_rl::plant::SensorNoise;
 use sma_rl::policy::encode_checkpoint;
 use sma_rl::space::Space;
-use sma_session::learning::{LearnOptions, Learning, Param, default_cases, default_episodes};
+use sma_session::learning::{LearnOptions, Learning, default_cases, default_episodes};
 
 use super::plant::AnyPlant;
 use crate::args::{NoiseArgs, PortArgs};
@@ -151,11 +151,6 @@ pub enum StartArg {
 }
 
 pub use sma_session::learning::{MAX_CASES, tolerance};
-
-/// Strains in percent from `param`'s flag, checked against `range` (fractions).
-pub fn strains(param: Param, pct: &[f64], range: (f64, f64)) -> Result<Vec<f64>, CliError> {
-    Ok(sma_session::learning::strains(param, pct, range)?)
-}
 
 /// What the plant of a session reaches on both branches, asked before the
 /// session starts: the simulated wire's or the `--rig` preset's (a plant

@@ -8,6 +8,7 @@ pub mod fit;
 pub mod learn;
 pub mod plant;
 pub mod plot;
+pub mod run;
 pub mod sim;
 pub mod table;
 pub mod test;

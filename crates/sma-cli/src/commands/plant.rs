@@ -133,6 +133,16 @@ impl From<PlantError> for CliError {
     }
 }
 
+impl From<sma_session::evaluation::EvalError> for CliError {
+    fn from(e: sma_session::evaluation::EvalError) -> Self {
+        match e {
+            sma_session::evaluation::EvalError::Setup(e) => CliError::Setup(e),
+            sma_session::evaluation::EvalError::Open(e) => open_error(e),
+            e => CliError::Usage(e.to_string()),
+        }
+    }
+}
+
 impl From<OpenError> for CliError {
     fn from(e: OpenError) -> Self {
         open_error(e)

@@ -3,16 +3,11 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use serde_json::json;
 use sma_model::ModelConfig;
-use sma_rl::baselines::{Inverse, Pid};
-use sma_rl::eval::{CaseResult, Controller, PolicyController, evaluate_until};
 use sma_rl::plant::Branch;
 use sma_rl::policy::Policy;
-use sma_rl::space::GOAL_RANGE;
-use sma_session::learning::{Param, default_cases, evaluation_cases};
+use sma_session::evaluation::{ControllerKind, EvalOptions, Evaluation};
 
-use super::learn::{reachable, strains, tolerance};
 use crate::args::{NoiseArgs, PortArgs};
 use crate::error::CliError;
 use crate::log::Log;
@@ -54,9 +49,10 @@ pub struct TestArgs {
     #[arg(long, default_value_t = 2, value_name = "S")]
     seed: u64,
     /// Duration of each plain action (and of the holds that reach initial
-    /// states), s. A fast policy's moves take their own time.
-    #[arg(long, default_value_t = 15.0, value_name = "S")]
-    hold: f64,
+    /// states), s [default: the policy's, 15 for a baseline]. A fast
+    /// policy's moves take their own time.
+    #[arg(long, value_name = "S")]
+    hold: Option<f64>,
     /// PID: act every S seconds instead of once per --hold (its integral
     /// gain rescaled to the period).
     #[arg(long, value_name = "S")]
@@ -146,157 +142,88 @@ pub fn summary_line(
     )
 }
 
+impl From<ControllerArg> for ControllerKind {
+    fn from(c: ControllerArg) -> Self {
+        match c {
+            ControllerArg::Policy => ControllerKind::Policy,
+            ControllerArg::Table => ControllerKind::Table,
+            ControllerArg::Pid => ControllerKind::Pid,
+            ControllerArg::Inverse => ControllerKind::Inverse,
+            ControllerArg::InverseOverdrive => ControllerKind::InverseOverdrive,
+        }
+    }
+}
+
+impl BranchArg {
+    /// The branches it names.
+    pub fn branches(self) -> Vec<Branch> {
+        match self {
+            BranchArg::Heating => vec![Branch::Heating],
+            BranchArg::Cooling => vec![Branch::Cooling],
+            BranchArg::Both => vec![Branch::Heating, Branch::Cooling],
+        }
+    }
+}
+
+/// The session's options from the flags.
+fn options(args: &TestArgs) -> Result<EvalOptions, CliError> {
+    let controller = ControllerKind::from(args.controller);
+    let policy = controller
+        .needs_policy()
+        .then(|| Policy::load(&args.policy).map_err(|e| CliError::Usage(format!("--policy: {e}"))))
+        .transpose()?;
+    Ok(EvalOptions {
+        policy,
+        goals_pct: args.goals.as_ref().map(|g| g.0.clone()),
+        initial_pct: args.initial.as_ref().map(|g| g.0.clone()),
+        branches: args.initial_branch.branches(),
+        tolerance_pct: args.tolerance,
+        max_actions: args.max_actions,
+        cases: args.cases,
+        seed: args.seed,
+        hold_s: args.hold,
+        period_s: args.period,
+        controller_model: args
+            .controller_config
+            .as_deref()
+            .map(|path| crate::config::load(Some(path)))
+            .transpose()?,
+        trace: args.trace,
+        ..EvalOptions::new(controller)
+    })
+}
+
 /// Runs `sma test`.
-pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
+pub fn run(cfg: &ModelConfig, cfg_given: bool, args: &TestArgs) -> Result<(), CliError> {
     crate::atomic::check_flags(&[
         ("--json", args.json.as_deref()),
         ("--log", args.log.as_deref()),
     ])?;
-    let policy = match args.controller {
-        ControllerArg::Policy | ControllerArg::Table => Some(
-            Policy::load(&args.policy).map_err(|e| CliError::Usage(format!("--policy: {e}")))?,
-        ),
-        _ => None,
-    };
-    let tol_pct = args
-        .tolerance
-        .or(policy.as_ref().map(|p| p.metadata.tolerance_pct))
-        .unwrap_or(0.05);
-    let tol = tolerance(tol_pct)?;
-    if let Some(p) = args.period {
-        if !(p.is_finite() && p > 0.0 && p <= args.hold) {
-            return Err(CliError::Usage(format!(
-                "--period {p}: must be a positive number of seconds, at most --hold ({} s)",
-                args.hold
-            )));
-        }
-        if args.controller != ControllerArg::Pid {
-            return Err(CliError::Usage(format!(
-                "--period {p}: only the pid controller has a period of its own"
-            )));
-        }
-    }
-    if args.max_actions == 0 {
-        return Err(CliError::Usage(
-            "--max-actions 0: must be at least 1".into(),
-        ));
-    }
-    let range = (0.0001, 0.0329);
-    let goals = args
-        .goals
-        .as_deref()
-        .map(|g| strains(Param::Goals, g, range))
-        .transpose()?;
-    let initial = args
-        .initial
-        .as_deref()
-        .map(|g| strains(Param::Initial, g, range))
-        .transpose()?;
-    let branches: &[Branch] = match args.initial_branch {
-        BranchArg::Heating => &[Branch::Heating],
-        BranchArg::Cooling => &[Branch::Cooling],
-        BranchArg::Both => &[Branch::Heating, Branch::Cooling],
-    };
-    let n = if goals.is_some() && initial.is_some() {
-        0
-    } else {
-        sma_session::learning::cases(
-            args.cases
-                .unwrap_or(default_cases(args.port.port.is_some())),
-            false,
-        )?
-    };
-    // On a device the host's model of the wire (its guesses when reaching
-    // initial states, its strain range, the resistance for energy) is the
-    // one the policy was learned on, a fitted one after `sma fit` or `sma
-    // adapt`, unless `--config` names another; the sensors are the config's.
-    let host = match (&policy, args.port.port.is_some()) {
-        (Some(p), true) if *cfg == ModelConfig::default() => ModelConfig {
-            sensors: cfg.sensors,
-            ..p.metadata.model
-        },
-        _ => *cfg,
-    };
-    // Random cases in the policy's goal range, within what this wire
-    // reaches on both branches; listed ones must be reached.
     let noise = args.noise.noise()?;
-    let requested = policy
-        .as_ref()
-        .map_or(GOAL_RANGE, |p| p.metadata.learned_goal_range());
-    let (goal_range, cases) = evaluation_cases(
-        requested,
-        reachable(&host, &args.port, args.hold, noise, args.seed)?,
-        n,
-        branches,
-        args.seed,
-        goals.as_deref(),
-        initial.as_deref(),
-    )?;
-    if goals.is_none() || initial.is_none() {
-        if let Some(note) = goal_range.note("cases") {
-            eprintln!("{note}");
-        }
+    let source = args.port.source(cfg, noise)?;
+    let evaluation = Evaluation::new(cfg, cfg_given, &source, options(args)?)?;
+    if let Some(note) = evaluation.note() {
+        eprintln!("{note}");
     }
-    let mut plant = super::plant::open(&host, &args.port, args.hold, noise, args.seed)?;
-    let mut pid;
-    let mut inverse;
-    let mut by_policy;
-    let controller: &mut dyn Controller = match (&policy, args.controller) {
-        (Some(p), kind) => {
-            by_policy = PolicyController::new(p);
-            if kind == ControllerArg::Table {
-                by_policy = by_policy.table_only();
-            }
-            &mut by_policy
-        }
-        (None, ControllerArg::Pid) => {
-            pid = match args.period {
-                Some(p) => Pid::with_period(
-                    cfg.supply.max_voltage_v,
-                    p,
-                    cfg.wire.thermal().time_constant_s(),
-                ),
-                None => Pid::new(cfg.supply.max_voltage_v),
-            };
-            &mut pid
-        }
-        (None, kind) => {
-            let model = match &args.controller_config {
-                Some(path) => crate::config::load(Some(path))?,
-                None => *cfg,
-            };
-            inverse = Inverse::new(&model);
-            if kind == ControllerArg::InverseOverdrive {
-                inverse = inverse.with_overdrive();
-            }
-            &mut inverse
-        }
-    };
-    let bar = crate::observer::bar(cases.len() as u64, args.quiet, "testing");
+    let host = evaluation.host;
+    let mut plant = super::plant::open(&host, &args.port, evaluation.hold_s, noise, args.seed)?;
+    let planned = evaluation.cases.len();
+    let bar = crate::observer::bar(planned as u64, args.quiet, "testing");
     let log = args
         .log
         .as_deref()
         .map(|p| Log::create(p, "test", Some(args.seed), cfg))
         .transpose()?;
-    let mut watch = Watch::new(bar, log, cfg.wire.length_m * 1e3, tol);
-    let (mut report, error) = evaluate_until(
-        &mut plant,
-        controller,
-        &cases,
-        tol,
-        args.max_actions,
-        &mut watch,
-    );
-    // 0 V before anything is written (a stopped session leaves none on).
-    plant.rest();
+    let mut watch = Watch::new(bar, log, cfg.wire.length_m * 1e3, evaluation.tolerance);
+    let (report, error) = evaluation.run(&mut plant, &mut watch);
     let (log, log_error) = watch.finish();
     if let Some(mut log) = log {
-        if let Some(device) = super::plant::device_json(&plant) {
+        if let Some(device) = &report.device {
             log.attach(
                 "device.json",
                 "application/json",
                 watch.last_t(),
-                device.to_string().into_bytes(),
+                serde_json::to_vec(device).map_err(|e| CliError::Plant(e.to_string()))?,
             )?;
         }
         log.finish()?;
@@ -305,52 +232,43 @@ pub fn run(cfg: &ModelConfig, args: &TestArgs) -> Result<(), CliError> {
         return Err(e);
     }
     // The report of what was done is written whatever ended the run.
-    let interrupted = report.cases.len() < cases.len();
-    let ran: Vec<&CaseResult> = report.cases.iter().filter(|c| c.error.is_none()).collect();
-    let mean_abs_err = ran.iter().map(|c| c.error_pct.abs()).sum::<f64>() / ran.len().max(1) as f64;
-    let failed = if report.failed_cases > 0 {
-        format!(", {} failed on the plant", report.failed_cases)
+    let failed = if report.report.failed_cases > 0 {
+        format!(", {} failed on the plant", report.report.failed_cases)
     } else {
         String::new()
     };
-    let of = if interrupted {
-        format!(" (stopped after {} of {})", report.cases.len(), cases.len())
+    let of = if report.interrupted {
+        format!(
+            " (stopped after {} of {planned})",
+            report.report.cases.len()
+        )
     } else {
         String::new()
     };
     crate::outln!(
         "{}",
-        summary_line(&report, tol_pct, mean_abs_err, &of, &failed)
+        summary_line(
+            &report.report,
+            evaluation.tolerance * 100.0,
+            report.mean_abs_error_pct,
+            &of,
+            &failed
+        )
     )?;
-    if !args.trace {
-        report.cases.iter_mut().for_each(|c| c.trace.clear());
-    }
     if let Some(path) = &args.json {
-        let mut value =
-            serde_json::to_value(&report).map_err(|e| CliError::Plant(e.to_string()))?;
-        value["cases_planned"] = json!(cases.len());
-        value["goal_range_pct"] = json!(goal_range.range_pct());
-        value["narrowed"] = json!(goal_range.narrowed());
-        if let Some(device) = super::plant::device_json(&plant) {
-            value["device"] = device;
-        }
-        value["interrupted"] = json!(interrupted);
-        if let Some(e) = &error {
-            value["error"] = json!(e.to_string());
-        }
-        write_json(path, &value)?;
+        write_json(path, &report.to_json())?;
     }
     if let Some(e) = error {
         return Err(super::plant::plant_error(e));
     }
-    if interrupted {
+    if report.interrupted {
         return Err(CliError::Interrupted);
     }
-    if let Some(first) = report.cases.iter().find_map(|c| c.error.as_deref()) {
+    if let Some(first) = report.report.cases.iter().find_map(|c| c.error.as_deref()) {
         return Err(CliError::Plant(format!(
             "{} of {} cases failed on the plant (recorded as failed in the report); the first: {first}",
-            report.failed_cases,
-            report.cases.len()
+            report.report.failed_cases,
+            report.report.cases.len()
         )));
     }
     Ok(())

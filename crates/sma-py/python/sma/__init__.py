@@ -29,6 +29,7 @@ file raises ``FileNotFoundError`` naming the path, other I/O errors
 """
 
 from ._sma import (
+    GOAL_RANGE,
     ConfigError,
     Daq,
     DeviceError,
@@ -48,6 +49,7 @@ from ._sma import (
 )
 
 __all__ = [
+    "GOAL_RANGE",
     "ConfigError",
     "Daq",
     "DeviceError",

@@ -7,6 +7,8 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
+#: The goal range a policy is learned for unless told: (low, high) strain, fractions.
+GOAL_RANGE: tuple[float, float]
 
 class SmaError(Exception):
     """Base class of every error that sma raises itself."""
@@ -43,7 +45,12 @@ class WireState:
 class Wire:
     """An SMA wire on its rig; keyword arguments are the keys of `sma config`."""
 
-    def __init__(self, model: Literal["tanh", "preisach"] = "tanh", **params: float) -> None: ...
+    def __init__(
+        self,
+        model: Literal["tanh", "preisach"] = "tanh",
+        config: dict[str, float] | str | PathLike[str] | None = None,
+        **params: float,
+    ) -> None: ...
     def hold(self, voltage_v: float, duration_s: float) -> WireState: ...
     def hold_sampled(self, voltage_v: float, duration_s: float, sample_s: float) -> list[WireState]: ...
     def trajectory(self, voltages: FloatArray, duration_s: float, sample_s: float) -> dict[str, FloatArray]: ...
@@ -129,7 +136,7 @@ def learn(
     baud: int = 115_200,
 ) -> Policy: ...
 def evaluate(
-    policy: Policy,
+    policy: Policy | None = None,
     goals_pct: list[float] | None = None,
     initial_pct: list[float] | None = None,
     branch: Literal["heating", "cooling", "both"] = "both",
@@ -140,6 +147,10 @@ def evaluate(
     max_actions: int = 30,
     port: str | None = None,
     baud: int = 115_200,
+    hold_s: float | None = None,
+    controller: Literal["policy", "table", "pid", "inverse", "inverse-overdrive"] = "policy",
+    period_s: float | None = None,
+    trace: bool = False,
 ) -> dict[str, Any]: ...
 
 class Sample:

@@ -24,7 +24,7 @@ try:
 except ImportError as e:  # pragma: no cover
     raise ImportError("sma.env needs gymnasium: pip install 'sma[gym]'") from e
 
-from ._sma import Daq, DeviceError, Wire
+from ._sma import GOAL_RANGE, Daq, DeviceError, Wire
 
 
 class WireEnv(gym.Env):
@@ -125,9 +125,9 @@ class WireEnv(gym.Env):
         if self.daq is not None:
             return self._reset_device()
         self._wire = Wire(**self._params)
-        initial = float(self.np_random.uniform(0.001, 0.032))
+        initial = float(self.np_random.uniform(*GOAL_RANGE))
         branch = "heating" if self.np_random.integers(2) == 0 else "cooling"
-        self._goal = float(self.np_random.uniform(0.001, 0.032))
+        self._goal = float(self.np_random.uniform(*GOAL_RANGE))
         state = self._wire.reach(initial, branch)
         self._steps = 0
         return self._obs(state), {"initial_branch": branch}
@@ -148,7 +148,7 @@ class WireEnv(gym.Env):
             # No longer falling (by more than sensor noise): cooled.
             if state.temperature_c > before - 0.5:
                 break
-        self._goal = float(self.np_random.uniform(0.001, 0.032))
+        self._goal = float(self.np_random.uniform(*GOAL_RANGE))
         self._steps = 0
         return self._obs(state), {"initial_branch": "heating", "cooled_s": waited}
 
