@@ -291,6 +291,18 @@ fn device_scale(device: &VirtualDevice) -> f32 {
     device.board.time_scale as f32
 }
 
+/// A new pseudo-terminal for a device to serve: its master side, and the
+/// path of its other side, which a host opens. Our copy of that side is
+/// closed, so that a host can open it exclusively; the terminal lives as
+/// long as the master does. Call it within a tokio runtime.
+pub fn pty() -> std::io::Result<(tokio_serial::SerialStream, String)> {
+    use tokio_serial::SerialPort;
+    let (master, slave) = tokio_serial::SerialStream::pair().map_err(std::io::Error::other)?;
+    let path = slave.name().unwrap_or_default();
+    drop(slave);
+    Ok((master, path))
+}
+
 /// A virtual device running on its own thread, on a new pseudo-terminal.
 pub struct Running {
     /// The terminal a host opens.
@@ -312,11 +324,8 @@ impl Running {
                 .enable_all()
                 .build()?;
             rt.block_on(async move {
-                let (mut master, slave) =
-                    tokio_serial::SerialStream::pair().map_err(std::io::Error::other)?;
-                use tokio_serial::SerialPort;
-                let _ = tx.send(slave.name().unwrap_or_default());
-                drop(slave);
+                let (mut master, path) = pty()?;
+                let _ = tx.send(path);
                 serve(&mut master, &mut device, || {
                     flag.load(std::sync::atomic::Ordering::Relaxed)
                 })

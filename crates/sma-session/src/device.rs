@@ -2,12 +2,26 @@
 //! A/B slots) and clearing a latched fault, once for `sma flash` /
 //! `sma clear-fault` and `Daq.flash` / `Daq.clear_fault`.
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use sma_daq::driver::{Daq, DaqError, FAULT_FLAGS, Traffic};
 use sma_daq::protocol::{ErrorCode, TableInfo};
 
 use crate::standalone::TableSummary;
+
+/// A bare connection to `port`, with the runtime it runs on: the
+/// handshake only (no limits, calibration or fault check; see
+/// [`crate::plant::connect`] for a session's), for chores that must leave
+/// the device's setup as it is, such as clearing a fault.
+pub fn connect_bare(
+    port: &str,
+    baud: u32,
+    timeout: Duration,
+) -> Result<(tokio::runtime::Runtime, Daq), DaqError> {
+    let runtime = sma_daq::driver::runtime(port)?;
+    let daq = runtime.block_on(Daq::connect(port, baud, timeout))?;
+    Ok((runtime, daq))
+}
 
 /// A verified transfer.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]

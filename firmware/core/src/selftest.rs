@@ -32,6 +32,7 @@ use crate::sim::SimDevice;
 /// table format and its lookup are changing, and this is what follows.
 mod policy {
     use sma_model::Rng;
+    use sma_policy::GOAL_RANGE;
     use sma_policy::image::Image;
     use sma_policy::lookup::PolicyInput;
 

@@ -8,7 +8,6 @@ use std::sync::atomic::Ordering;
 use clap::Args;
 use sma_model::ModelConfig;
 use sma_model::SensorNoise;
-use tokio_serial::SerialPort;
 
 use crate::error::CliError;
 
@@ -74,12 +73,8 @@ pub fn run(cfg: &ModelConfig, args: &VirtualDaqArgs) -> Result<(), CliError> {
         .map_err(|e| CliError::io("tokio runtime", e))?;
     let stop = crate::signals::stop_flag();
     runtime.block_on(async {
-        let (mut master, slave) = tokio_serial::SerialStream::pair()
-            .map_err(|e| CliError::io("pseudo-terminal", e.into()))?;
-        let path = slave.name().unwrap_or_default();
-        // Close our end of the terminal so that a host can open it exclusively;
-        // the terminal lives as long as the master side does.
-        drop(slave);
+        let (mut master, path) =
+            sma_daq::virtual_device::pty().map_err(|e| CliError::io("pseudo-terminal", e))?;
         if let Some(link) = &args.link {
             replace_link(link)?;
             std::os::unix::fs::symlink(&path, link)

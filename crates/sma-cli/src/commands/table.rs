@@ -193,18 +193,14 @@ fn connect(
 /// `sma clear-fault`: reports the latched fault, clears it, and reads a
 /// sample back to show it is gone.
 pub fn clear_fault(_cfg: &ModelConfig, args: &ClearFaultArgs) -> Result<(), CliError> {
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .map_err(|e| CliError::io(&args.port, e))?;
+    let (rt, mut daq) = sma_session::device::connect_bare(
+        &args.port,
+        args.baud,
+        Duration::from_millis(args.timeout_ms.max(1)),
+    )
+    .map_err(device_error)?;
     let message = rt
         .block_on(async {
-            let mut daq = Daq::connect(
-                &args.port,
-                args.baud,
-                Duration::from_millis(args.timeout_ms.max(1)),
-            )
-            .await?;
             let report = sma_session::device::clear_fault(&mut daq).await?;
             Ok(if report.cleared.is_empty() {
                 format!("{}: no fault was latched", args.port)
