@@ -423,3 +423,68 @@ fn export_writes_every_format() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("CRC mismatch"));
 }
+
+#[test]
+fn a_goal_not_reached_does_not_stop_the_run_and_the_summary_counts_what_ran() {
+    let dir = workdir("run-all");
+    let dev = VirtualDaq::start("1000");
+    let policy = tiny_policy();
+    ok(&sma(
+        &dir,
+        &[
+            "flash",
+            "--policy",
+            policy.to_str().expect("utf-8"),
+            "--port",
+            &dev.port,
+        ],
+    ));
+    // ±0.01 % in one action: the tiny table (learned for ±1 %) misses the
+    // middle goal; the run goes on to the last.
+    let o = sma(
+        &dir,
+        &[
+            "run",
+            "--port",
+            &dev.port,
+            "--goal",
+            "0,2,0",
+            "--tolerance",
+            "0.01",
+            "--max-actions",
+            "1",
+            "--json",
+            "r.json",
+        ],
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("goals not reached within 1 actions"), "{err}");
+    let r = common::json(&dir.join("r.json"));
+    let goals = r["goals"].as_array().expect("goals");
+    assert_eq!(goals.len(), 3, "every goal ran: {r}");
+    assert_eq!(r["goals_planned"], 3);
+    assert_eq!(goals[1]["reached"], false, "{r}");
+    assert_eq!(goals[1]["settle_s"], serde_json::Value::Null, "{r}");
+    let reached = goals.iter().filter(|g| g["reached"] == true).count();
+    assert_eq!(r["reached_count"].as_u64(), Some(reached as u64));
+    assert_eq!(r["reached"], false);
+    // The settling summary is over the goals reached only.
+    let settles: Vec<f64> = goals
+        .iter()
+        .filter_map(|g| g["settle_s"].as_f64())
+        .collect();
+    assert_eq!(settles.len(), reached);
+    if let Some(max) = settles.iter().copied().reduce(f64::max) {
+        assert_eq!(r["max_settle_s"].as_f64(), Some(max), "{r}");
+    }
+    // The last goal's fields at the top level; each goal's device times.
+    assert_eq!(r["goal_pct"].as_f64(), Some(0.0));
+    for g in goals {
+        let (s, e) = (g["started_s"].as_f64(), g["ended_s"].as_f64());
+        assert!(s.zip(e).is_some_and(|(s, e)| e >= s), "{g}");
+    }
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("NOT reached"), "{out}");
+    assert!(out.contains(&format!("{reached}/3 reached")), "{out}");
+}

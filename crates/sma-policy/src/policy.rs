@@ -82,6 +82,12 @@ pub struct Metadata {
 }
 
 impl Metadata {
+    /// The tolerance it was learned for, ± fraction: the one conversion of
+    /// the file's percent.
+    pub fn tolerance(&self) -> f64 {
+        self.tolerance_pct / 100.0
+    }
+
     /// The [`goal_range`](Metadata#structfield.goal_range), or the default
     /// [`GOAL_RANGE`] for a file without one.
     pub fn learned_goal_range(&self) -> (f64, f64) {
@@ -240,7 +246,7 @@ impl Policy {
     /// The values beside the grids, as [`layout::check`] sees them.
     pub fn header(&self) -> Header {
         Header {
-            tolerance: self.metadata.tolerance_pct / 100.0,
+            tolerance: self.metadata.tolerance(),
             hold_s: self.metadata.hold_s,
             max_voltage_v: self.metadata.model.supply.max_voltage_v,
         }

@@ -108,7 +108,7 @@ impl<'p> PolicyController<'p> {
             policy,
             disc,
             approach: Approach::new(),
-            tolerance: policy.metadata.tolerance_pct / 100.0,
+            tolerance: policy.metadata.tolerance(),
             chained: false,
             twin: Twin::new(&policy.metadata.model, policy.metadata.hold_s),
             last_v: None,
