@@ -25,8 +25,11 @@ use crate::daq_link::{Fail, Link, SendErr, Watch, stop_stream};
 use crate::daq_stream::PyStream;
 use crate::daq_types::{PySample, info_dict, limits_dict, policy_image, summary_dict, table_dict};
 use crate::errors::{config_error, daq_error, device_error};
+use sma_rl::plant::Branch;
 use sma_session::Param;
+use sma_session::daq_plant::reach_by_holds;
 use sma_session::device::FlashError;
+use sma_session::standalone::wide;
 use sma_session::standalone::{Run, RunError, RunOptions};
 
 /// A DAQ device on a serial port: a rig, the firmware, or `sma virtual-daq`.
@@ -62,6 +65,8 @@ pub struct PyDaq {
     pub(crate) capabilities: u32,
     /// The configured strain range, fractions (for `run`'s goal).
     strain_range: (f64, f64),
+    /// The host's model of the wire (for `reach`'s first guess).
+    model: sma_model::ModelConfig,
     link: Mutex<Option<Link>>,
     stop: Arc<AtomicBool>,
     abort: Arc<AtomicBool>,
@@ -228,6 +233,7 @@ impl PyDaq {
             length_mm: cfg.wire.length_m * 1e3,
             capabilities: daq.info().capabilities,
             strain_range: (cfg.preisach.strain_min, cfg.preisach.strain_max),
+            model: cfg,
             port,
             link: Mutex::new(Some(Link {
                 runtime,
@@ -301,6 +307,49 @@ impl PyDaq {
                 )));
             }
             Ok(w.run(&l.runtime, l.daq.hold(voltage_v, duration_s))?)
+        })?;
+        Ok(self.sample(&s))
+    }
+
+    /// Brings the wire to `strain` (a fraction) on `branch` (`"heating"`:
+    /// from cold, `"cooling"`: from hot) by holds of `hold_s` alone, each
+    /// measured, as every device session reaches an initial state (the
+    /// configuration's model gives the first guess); returns the last
+    /// sample. The wire is left at the last hold's voltage: hold again or
+    /// `hold(0, 0)` within the watchdog.
+    #[pyo3(signature = (strain, branch = "heating", hold_s = 15.0))]
+    fn reach(&self, py: Python<'_>, strain: f64, branch: &str, hold_s: f64) -> PyResult<PySample> {
+        let branch = match branch {
+            "heating" => Branch::Heating,
+            "cooling" => Branch::Cooling,
+            other => {
+                return Err(config_error(format!(
+                    "branch must be 'heating' or 'cooling', not '{other}'"
+                )));
+            }
+        };
+        let (lo, hi) = self.strain_range;
+        if !(strain.is_finite() && (lo..=hi).contains(&strain)) {
+            return Err(config_error(format!(
+                "strain = {strain}: must be in the wire's strain range {lo} … {hi}"
+            )));
+        }
+        if !(hold_s.is_finite() && hold_s > 0.0 && hold_s < MAX_HOLD_S) {
+            return Err(config_error(format!(
+                "hold_s = {hold_s}: must be above 0 and below {MAX_HOLD_S} s"
+            )));
+        }
+        let model = self.model;
+        let s = self.call(py, |l, w| {
+            let max_v =
+                f64::from(l.daq.info().limits.max_voltage_v).min(model.supply.max_voltage_v);
+            let mut last = None;
+            reach_by_holds(&model, max_v, hold_s, branch, strain, &mut |v, d| {
+                let s = w.run(&l.runtime, l.daq.hold(v, d))?;
+                last = Some(s);
+                Ok::<f64, DaqError>(wide(s.strain))
+            })?;
+            Ok(last.expect("reaching holds at least once"))
         })?;
         Ok(self.sample(&s))
     }

@@ -213,49 +213,17 @@ impl Plant for DaqPlant {
         Ok(obs)
     }
 
-    /// Saturates (0 V or the supply limit for two action periods), then
-    /// approaches the strain along the branch in steps of 0.2 °C of
-    /// steady-state temperature, starting 2 °C short of where the host's
-    /// model puts it, until the measured strain reaches it.
+    /// [`reach_by_holds`] on the device, each hold counted as a reset.
     fn reach(&mut self, branch: Branch, strain: f64) -> Result<Observation, DaqError> {
-        let thermal: ThermalModel = self.model.wire.thermal();
-        let tanh: TanhParams = self.model.tanh;
-        let (cold, hot) = (
-            thermal.ambient_c,
-            thermal.steady_state_c(self.max_voltage_v),
-        );
-        let guess = sma_model::major_branch_temperature(
-            &tanh,
-            branch == Branch::Heating,
-            strain,
-            cold,
-            hot,
-        );
-        let volts = |t: f64| {
-            thermal
-                .voltage_for_steady_state(t.clamp(cold, hot))
-                .unwrap_or(0.0)
-        };
-        let (start_v, step) = match branch {
-            Branch::Heating => (0.0, 0.2),
-            Branch::Cooling => (self.max_voltage_v, -0.2),
-        };
-        let mut obs = self.hold(start_v, 2.0 * self.hold_s)?;
-        self.resets += 1;
-        let mut t = guess - 10.0 * step;
-        for _ in 0..400 {
-            obs = self.hold(volts(t), self.hold_s)?;
-            self.resets += 1;
-            let reached = match branch {
-                Branch::Heating => obs.strain >= strain,
-                Branch::Cooling => obs.strain <= strain,
-            };
-            if reached || t <= cold || t >= hot {
-                break;
-            }
-            t += step;
-        }
-        Ok(obs)
+        let (model, max_v, hold_s) = (self.model, self.max_voltage_v, self.hold_s);
+        let mut last = None;
+        let holds = reach_by_holds(&model, max_v, hold_s, branch, strain, &mut |v, d| {
+            let obs = self.hold(v, d)?;
+            last = Some(obs);
+            Ok(obs.strain)
+        })?;
+        self.resets += holds;
+        Ok(last.expect("reaching holds at least once"))
     }
 
     fn hold_s(&self) -> f64 {
@@ -291,4 +259,53 @@ impl Drop for DaqPlant {
         // Leave the wire at 0 V.
         self.zero();
     }
+}
+
+/// Brings a wire to `strain` on `branch` by holds alone, each measured:
+/// saturates (0 V, or `max_voltage_v`, for two periods of `hold_s`), then
+/// approaches the strain along the branch in steps of 0.2 °C of
+/// steady-state temperature, starting 2 °C short of where `model` puts it,
+/// until the measured strain reaches it (or the supply's range ends).
+/// `hold(voltage_v, duration_s)` applies a hold and returns the measured
+/// strain. Returns the number of holds. One implementation for every
+/// device session ([`DaqPlant`]) and Python's `Daq.reach` (the Gymnasium
+/// environment's reset on a device).
+pub fn reach_by_holds<E>(
+    model: &ModelConfig,
+    max_voltage_v: f64,
+    hold_s: f64,
+    branch: Branch,
+    strain: f64,
+    hold: &mut dyn FnMut(f64, f64) -> Result<f64, E>,
+) -> Result<u64, E> {
+    let thermal: ThermalModel = model.wire.thermal();
+    let tanh: TanhParams = model.tanh;
+    let (cold, hot) = (thermal.ambient_c, thermal.steady_state_c(max_voltage_v));
+    let guess =
+        sma_model::major_branch_temperature(&tanh, branch == Branch::Heating, strain, cold, hot);
+    let volts = |t: f64| {
+        thermal
+            .voltage_for_steady_state(t.clamp(cold, hot))
+            .unwrap_or(0.0)
+    };
+    let (start_v, step) = match branch {
+        Branch::Heating => (0.0, 0.2),
+        Branch::Cooling => (max_voltage_v, -0.2),
+    };
+    hold(start_v, 2.0 * hold_s)?;
+    let mut holds = 1;
+    let mut t = guess - 10.0 * step;
+    for _ in 0..400 {
+        let measured = hold(volts(t), hold_s)?;
+        holds += 1;
+        let reached = match branch {
+            Branch::Heating => measured >= strain,
+            Branch::Cooling => measured <= strain,
+        };
+        if reached || t <= cold || t >= hot {
+            break;
+        }
+        t += step;
+    }
+    Ok(holds)
 }

@@ -233,9 +233,12 @@ class Daq:
     def stream(self, rate_hz: float) -> SampleStream: ...
     def flash(self, policy: Policy | str | PathLike[str]) -> dict[str, Any]: ...
     def table(self) -> dict[str, Any] | None: ...
+    def reach(
+        self, strain: float, branch: Literal["heating", "cooling"] = "heating", hold_s: float = 15.0
+    ) -> Sample: ...
     def run(
         self,
-        goal_pct: float,
+        goal_pct: float | list[float],
         tolerance_pct: float | None = None,
         max_actions: int = 50,
         rate_hz: float | None = None,

@@ -36,7 +36,8 @@ class WireEnv(gym.Env):
     - **reward**: 0 within ``tolerance`` of the goal, -1 otherwise; an episode
       ends at the goal (terminated) or after ``max_actions`` (truncated).
     - **reset**: a random initial strain on a random branch (heated from
-      martensite or cooled from austenite) and a random goal in 0.1-3.2 %.
+      martensite or cooled from austenite) and a random goal in
+      ``sma.GOAL_RANGE`` (0.1-3.2 %).
 
     Keyword arguments beyond these are ``sma config`` keys for the wire.
 
@@ -46,15 +47,13 @@ class WireEnv(gym.Env):
     high end is the device's ``max_voltage_v`` limit in force, if it is
     below the configuration's supply; the device enforces its own limits
     (over-temperature cutoff, watchdog) whatever the agent does, and a
-    latched fault ends the run with ``sma.DeviceError``. ``reset`` cannot
-    place a real wire at a random strain: it sets 0 V and holds it, one
-    action period at a time, until the temperature falls by less than
-    0.5 °C over a period (the wire has cooled to its coolant and is
-    martensitic; 0.5 °C is above a thermocouple's noise) or ``cool_s``
-    device seconds have passed, then draws a
-    random goal; the episode starts on the heating branch
-    (``info["initial_branch"] == "heating"``, ``info["cooled_s"]`` says how
-    long it waited). A latched fault found at ``reset`` is a
+    latched fault ends the run with ``sma.DeviceError``. ``reset`` draws the
+    initial strain, branch and goal as on the simulated wire and brings the
+    real wire there by measured holds (``sma.Daq.reach``, the same code
+    that places every device session's initial state: saturate, then step
+    along the branch until the measured strain gets there), so an episode
+    starts where the drawn state says (``info["initial_strain"]``), within
+    what the holds' steps reach. A latched fault found at ``reset`` is a
     ``sma.DeviceError``: check the rig, then ``env.unwrapped.daq.clear_fault()``.
     ``close()`` (and garbage collection) sets 0 V and frees the port. The
     keyword arguments (``sma config`` keys) give the sensor calibration and
@@ -70,21 +69,17 @@ class WireEnv(gym.Env):
         max_actions: int = 30,
         port: str | None = None,
         baud: int = 115200,
-        cool_s: float = 600.0,
         **params: float,
     ):
         if not tolerance > 0:
             raise ValueError(f"tolerance must be positive, not {tolerance}")
         if not hold_s > 0:
             raise ValueError(f"hold_s must be positive, not {hold_s}")
-        if not cool_s >= 0:
-            raise ValueError(f"cool_s must be at least 0, not {cool_s}")
         self._params = params
         self._wire = Wire(**params)
         self.tolerance = float(tolerance)
         self.hold_s = float(hold_s)
         self.max_actions = int(max_actions)
-        self.cool_s = float(cool_s)
         self.max_voltage_v = dict(self._wire.config())["supply.max_voltage_v"]
         #: The device (``sma.Daq``) with ``port=``, else ``None``.
         self.daq = None
@@ -122,35 +117,22 @@ class WireEnv(gym.Env):
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
-        if self.daq is not None:
-            return self._reset_device()
-        self._wire = Wire(**self._params)
         initial = float(self.np_random.uniform(*GOAL_RANGE))
         branch = "heating" if self.np_random.integers(2) == 0 else "cooling"
         self._goal = float(self.np_random.uniform(*GOAL_RANGE))
-        state = self._wire.reach(initial, branch)
+        if self.daq is not None:
+            state = self.daq.read_sample()
+            if state.faults:
+                raise DeviceError(
+                    f"{self.daq.port}: the device has a latched fault ({', '.join(state.faults)}); "
+                    "check the rig, then env.unwrapped.daq.clear_fault()"
+                )
+            state = self.daq.reach(initial, branch, hold_s=self.hold_s)
+        else:
+            self._wire = Wire(**self._params)
+            state = self._wire.reach(initial, branch)
         self._steps = 0
-        return self._obs(state), {"initial_branch": branch}
-
-    def _reset_device(self):
-        state = self.daq.read_sample()
-        if state.faults:
-            raise DeviceError(
-                f"{self.daq.port}: the device has a latched fault ({', '.join(state.faults)}); "
-                "check the rig, then env.unwrapped.daq.clear_fault()"
-            )
-        state = self.daq.hold(0.0, self.hold_s)
-        waited = self.hold_s
-        while waited < self.cool_s:
-            before = state.temperature_c
-            state = self.daq.hold(0.0, self.hold_s)
-            waited += self.hold_s
-            # No longer falling (by more than sensor noise): cooled.
-            if state.temperature_c > before - 0.5:
-                break
-        self._goal = float(self.np_random.uniform(*GOAL_RANGE))
-        self._steps = 0
-        return self._obs(state), {"initial_branch": "heating", "cooled_s": waited}
+        return self._obs(state), {"initial_branch": branch, "initial_strain": initial}
 
     def step(self, action):
         v = float(np.clip(np.asarray(action, dtype=np.float64).reshape(-1)[0], 0.0, self.max_voltage_v))

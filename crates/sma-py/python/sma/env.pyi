@@ -10,7 +10,6 @@ class WireEnv(gym.Env):
     hold_s: float
     max_actions: int
     max_voltage_v: float
-    cool_s: float
     daq: Daq | None
     def __init__(
         self,
@@ -19,7 +18,6 @@ class WireEnv(gym.Env):
         max_actions: int = 30,
         port: str | None = None,
         baud: int = 115200,
-        cool_s: float = 600.0,
         **params: float,
     ) -> None: ...
     def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any = None) -> np.ndarray: ...
