@@ -6,7 +6,7 @@
 
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{ArgMatches, CommandFactory, FromArgMatches, Parser, Subcommand};
 
 mod args;
 mod atomic;
@@ -80,8 +80,11 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
-    match run(args) {
+    // The matches are kept: a resume tells a flag given from a default.
+    let matches = Args::command().get_matches();
+    let args =
+        Args::from_arg_matches(&matches).unwrap_or_else(|e| e.format(&mut Args::command()).exit());
+    match run(args, &matches) {
         Ok(()) => ExitCode::SUCCESS,
         // The reader of our output went away (`sma sim ... | head`): not an error.
         Err(e) if e.is_broken_pipe() => ExitCode::SUCCESS,
@@ -92,7 +95,7 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(args: Args) -> Result<(), CliError> {
+fn run(args: Args, matches: &ArgMatches) -> Result<(), CliError> {
     let cfg = config::load(args.config.as_deref())?;
     config::set_safety(
         config::load_safety(args.config.as_deref())?,
@@ -103,7 +106,12 @@ fn run(args: Args) -> Result<(), CliError> {
             }),
     );
     match args.command {
-        Command::Learn(a) => commands::learn::run(&cfg, &a),
+        Command::Learn(mut a) => {
+            if let Some(m) = matches.subcommand_matches("learn") {
+                a.note_given(m, args.config.is_some());
+            }
+            commands::learn::run(&cfg, &a)
+        }
         Command::Test(a) => commands::test::run(&cfg, &a),
         Command::Sim(a) => commands::sim::run(&cfg, &a),
         Command::Validate(a) => commands::validate::run(&cfg, &a),

@@ -397,3 +397,108 @@ fn a_short_run_checkpoints_what_it_tried_and_resumes() {
         &["bad.ckpt", "CRC"],
     );
 }
+
+/// `sma learn --resume CK` alone continues an interrupted run with every
+/// parameter of the run that wrote the checkpoint, `--config` included:
+/// the flags' defaults are not choices.
+#[test]
+fn a_resume_alone_continues_an_interrupted_run_with_its_parameters() {
+    let dir = workdir("resume-alone");
+    std::fs::write(dir.join("wire.toml"), "[wire]\nambient_c = 25.0\n").expect("config");
+    let first = common::words(
+        "learn --config wire.toml --seed 2 --episodes 400000 --tolerance 0.07 --goals 0.5,1.5,2.5 \
+         --max-actions 20 --hold 10 --eta 0.4 --knn 2 --checkpoint ck.bin --log cut.mcap --quiet",
+    );
+    let child = common::spawn(&dir, &first);
+    // Interrupted once it is learning (its log has grown).
+    common::wait_for("learning", std::time::Duration::from_secs(120), || {
+        std::fs::metadata(dir.join("cut.mcap")).map_or(0, |m| m.len()) > 200_000
+    });
+    let status = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(status.success());
+    let out = child.wait_with_output().expect("exits");
+    assert_eq!(
+        out.status.code(),
+        Some(130),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let saved = json(&dir.join("policy.json"))["metadata"]["episodes"]
+        .as_u64()
+        .expect("episodes");
+    assert!(saved < 400_000, "interrupted after {saved} episodes");
+    ok(&sma(
+        &dir,
+        &common::words("learn --resume ck.bin --eval-cases 20 --json more.json --quiet"),
+    ));
+    let report = json(&dir.join("more.json"));
+    assert_eq!(report["episodes"], 400_000 - saved, "{report}");
+    assert_eq!(report["episodes_total"], 400_000, "{report}");
+    assert_eq!(report["seed"], 2, "{report}");
+    assert_eq!(report["tolerance_pct"], 0.07, "{report}");
+    assert_eq!(report["moves"], "plain", "{report}");
+    assert_eq!(report["hold_s"], 10.0, "{report}");
+    let meta = &json(&dir.join("policy.json"))["metadata"];
+    assert_eq!(meta["episodes"], 400_000);
+    assert_eq!(meta["seed"], 2);
+    assert_eq!(meta["model"]["wire"]["ambient_c"], 25.0, "{meta}");
+}
+
+/// A flag given on a resume that differs from the checkpoint's is refused
+/// by name, even when it is the flag's default; one that agrees is not.
+#[test]
+fn a_resume_refuses_each_flag_given_that_differs() {
+    let dir = workdir("resume-given");
+    ok(&sma(
+        &dir,
+        &common::words(
+            "learn --seed 2 --episodes 2000 --tolerance 0.07 --max-actions 20 --eval-cases 0 \
+             --checkpoint c.ckpt",
+        ),
+    ));
+    std::fs::write(dir.join("other.toml"), "[wire]\nambient_c = 25.0\n").expect("config");
+    for (flags, named) in [
+        (
+            "--seed 1",
+            "--seed 1 differs from the checkpoint's --seed 2",
+        ),
+        ("--tolerance 0.05", "--tolerance 0.05 differs"),
+        ("--max-actions 30", "--max-actions 30 differs"),
+        (
+            "--hold 15",
+            "--hold 15 differs from the checkpoint's --hold fast",
+        ),
+        (
+            "--goals 1",
+            "--goals 1 differs from the checkpoint's --goals any",
+        ),
+        ("--eta 0.5 --gamma 0.8", "--gamma 0.8 differs"),
+        (
+            "--rig flexinol",
+            "--rig flexinol differs from the checkpoint's --rig none",
+        ),
+        ("--config other.toml", "--config"),
+    ] {
+        let mut args = common::words("learn --resume c.ckpt --episodes 3000");
+        args.extend(common::words(flags));
+        refused(&dir, &args, &["--resume c.ckpt", named]);
+    }
+    // The checkpoint's own values, given, are accepted.
+    let out = ok(&sma(
+        &dir,
+        &common::words(
+            "learn --resume c.ckpt --episodes 3000 --seed 2 --tolerance 0.07 --eta 0.5 \
+             --eval-cases 0",
+        ),
+    ));
+    assert!(out.contains("learned 1000 episodes"), "{out}");
+    // A run that is complete has nothing left to resume without more episodes.
+    refused(
+        &dir,
+        &["learn", "--resume", "c.ckpt"],
+        &["already holds 2000 episodes", "--episodes 2000"],
+    );
+}

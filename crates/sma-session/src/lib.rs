@@ -16,5 +16,5 @@ pub mod learning;
 pub mod plant;
 
 pub use daq_plant::DaqPlant;
-pub use learning::{LearnOptions, Learning, Param, SetupError};
+pub use learning::{LearnOptions, Learning, Param, Resume, RunParams, SetupError};
 pub use plant::{AnyPlant, Link, OpenError, PlantError, PlantSource, StopFlags};

@@ -2,12 +2,11 @@
 //! parameter as each front-end calls it, the plant of each source, and a
 //! learning session that runs end to end and saves what it learned.
 
-use std::collections::BTreeMap;
-
 use sma_model::{ModelConfig, RigPreset};
 use sma_rl::learn::Silent;
 use sma_rl::plant::Plant;
 use sma_session::learning::{self, evaluation_cases};
+use sma_session::learning::{PlantKind, Resume, RunParams};
 use sma_session::plant::{self, AnyPlant, PlantSource, StopFlags};
 use sma_session::{LearnOptions, Learning, Param, SetupError};
 
@@ -139,33 +138,56 @@ fn a_session_learns_saves_resumes_and_evaluates() {
         .check(std::path::Path::new("learned"))
         .expect("a valid policy");
 
-    // A checkpoint of half the run resumes to the whole run.
-    let params: BTreeMap<String, String> = [("--seed".to_string(), "1".to_string())].into();
+    // A checkpoint of half the run resumes to the whole run, every
+    // parameter taken from the checkpoint: none chosen is a default.
     let ck = dir.path().join("run.ckpt");
+    let record = RunParams::new(session.options.clone()).record();
     let bytes =
-        sma_rl::policy::encode_checkpoint(&session.table, &metadata, &params).expect("encodes");
+        sma_rl::policy::encode_checkpoint(&session.table, &metadata, &record).expect("encodes");
     std::fs::write(&ck, bytes).expect("saved");
-    let mut more = Learning::new(
-        &cfg,
-        LearnOptions {
-            episodes: 5_000,
-            ..options()
-        },
-        reach,
-    )
-    .expect("valid");
-    more.resume(&cfg, &ck, &params, "--episodes")
-        .expect("resumes");
+    let defaults = RunParams::new(LearnOptions::defaults(false));
+    let resume = Resume::read(&ck).expect("reads");
+    assert_eq!(
+        resume
+            .params(&defaults, &[])
+            .expect("takes the checkpoint's"),
+        RunParams::new(session.options.clone())
+    );
+    let more_episodes = RunParams::new(LearnOptions {
+        episodes: 5_000,
+        seed: 7,
+        ..defaults.options.clone()
+    });
+    // Episodes chosen extend the run; a seed not chosen is the checkpoint's.
+    let params = resume
+        .params(&more_episodes, &[Param::Episodes])
+        .expect("extends");
+    assert_eq!((params.options.episodes, params.options.seed), (5_000, 1));
+    let mut more = Learning::new(&cfg, params.options, reach).expect("valid");
+    more.resume(&cfg, resume).expect("resumes");
     assert_eq!((more.run.done, more.run.episodes), (3_000, 2_000));
-    let other: BTreeMap<String, String> = [("--seed".to_string(), "2".to_string())].into();
-    let e = more
-        .resume(&cfg, &ck, &other, "--episodes")
+    // A seed chosen that differs is refused by name, in each front-end's words.
+    let e = Resume::read(&ck)
+        .expect("reads")
+        .params(&more_episodes, &[Param::Episodes, Param::Seed])
         .expect_err("another seed");
     assert!(
         e.to_string()
-            .contains("--seed 2 differs from the checkpoint's --seed 1"),
+            .contains("--seed 7 differs from the checkpoint's --seed 1"),
         "{e}"
     );
+    assert!(
+        e.message(Param::keyword)
+            .contains("seed 7 differs from the checkpoint's seed 1"),
+        "{e}"
+    );
+    // Another model chosen is refused; none chosen is the checkpoint's.
+    let resume = Resume::read(&ck).expect("reads");
+    assert_eq!(resume.model(None).expect("the checkpoint's"), cfg);
+    let mut other_cfg = cfg;
+    other_cfg.supply.max_voltage_v *= 0.9;
+    let e = resume.model(Some(&other_cfg)).expect_err("another model");
+    assert!(e.to_string().contains("--config"), "{e}");
 
     // Warm start from the policy file.
     let file = dir.path().join("policy.json");
@@ -241,4 +263,72 @@ fn a_device_plant_observes_the_measured_voltage_current_and_resistance() {
     let rest = plant.apply(0.0).expect("hold");
     assert_eq!(rest.current_a, Some(0.0));
     assert_eq!(rest.resistance_ohm(), None);
+}
+
+/// A checkpoint's record holds every parameter of a run: each one that
+/// differs from the defaults reads back as it was (a parameter left out of
+/// the record would read back as its default).
+#[test]
+fn a_run_record_reads_back_every_parameter() {
+    let path = std::path::Path::new("run.ckpt");
+    let defaults = RunParams::new(LearnOptions::defaults(false));
+    let changed = RunParams {
+        options: LearnOptions {
+            episodes: 1234,
+            max_actions: 17,
+            tolerance_pct: 0.07,
+            goals_pct: Some(vec![0.5, 1.25, 3.0]),
+            space: sma_rl::space::Space::TemperatureStrain,
+            algorithm: sma_rl::learn::Algorithm::QLearning,
+            seed: 42,
+            eta: 0.3,
+            gamma: 0.8,
+            schedule: sma_rl::learn::Schedule::parse("1:0.5,10:0.1").expect("spec"),
+            start: sma_rl::learn::Start::Continue,
+            knn: 3,
+            hold_s: 15.0,
+            fast: true,
+            dwell_s: Some(0.4),
+        },
+        noise_strain_pct: 0.01,
+        noise_temperature_c: 0.5,
+        plant: PlantKind::Rig(RigPreset::Flexinol),
+    };
+    let back = RunParams::from_record(&changed.record(), path).expect("reads back");
+    assert_eq!(back, changed);
+    // `--port` and a plain `--hold` (which has no dwell) are below.
+    for (key, value) in changed
+        .record()
+        .into_iter()
+        .filter(|(k, _)| k != "--port" && k != "--hold")
+    {
+        assert_ne!(
+            defaults.record()[&key],
+            value,
+            "{key} is the default: the round trip does not show it is recorded"
+        );
+    }
+    let plain = RunParams {
+        options: LearnOptions {
+            fast: false,
+            hold_s: 2.5,
+            ..defaults.options.clone()
+        },
+        plant: PlantKind::Device,
+        ..defaults.clone()
+    };
+    assert_eq!(
+        RunParams::from_record(&plain.record(), path).expect("reads back"),
+        plain
+    );
+    // A record of an older `sma learn`, without `--rig`: the simulated wire.
+    let mut old = defaults.record();
+    old.remove("--rig");
+    assert_eq!(
+        RunParams::from_record(&old, path).expect("reads").plant,
+        PlantKind::Model
+    );
+    old.remove("--seed");
+    let e = RunParams::from_record(&old, path).expect_err("no seed");
+    assert!(e.to_string().contains("does not record --seed"), "{e}");
 }
