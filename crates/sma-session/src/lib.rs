@@ -8,9 +8,12 @@
 //! - [`learning`]: a learning session's options and their checks, the
 //!   goals the wire reaches, the starting table (fresh, warm-started or
 //!   resumed), the policy and the held-out and evaluation cases;
-//! - [`DaqPlant`]: the learner's plant over a device.
+//! - [`DaqPlant`]: the learner's plant over a device;
+//! - [`adapt`]: from a new rig to a working policy (record, fit, learn,
+//!   test on the rig) within a rig-time budget.
 #![warn(missing_docs)]
 
+pub mod adapt;
 pub mod daq_plant;
 pub mod learning;
 pub mod plant;

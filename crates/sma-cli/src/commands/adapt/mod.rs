@@ -19,24 +19,21 @@
 //! one MCAP log; a state file in the work directory makes the session
 //! resumable after Ctrl-C (`--resume`).
 
-mod rig;
-mod session;
+mod host;
 
-use rig::Rig;
-use session::session;
-
+use std::cell::RefCell;
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 
-use clap::{Args, Parser};
-use serde::{Deserialize, Serialize};
-use serde_json::json;
+use clap::Args;
 use sma_model::ModelConfig;
-use sma_rl::policy::Policy;
+use sma_session::adapt::{AdaptOptions, Budgeted, STATE_VERSION, State, Summary};
 
 use crate::args::PortArgs;
 use crate::error::CliError;
 use crate::log::Log;
 use crate::output::write_json;
+use host::{Host, SharedLog};
 
 /// From a new rig to a working policy: record, fit, learn in simulation,
 /// test on the rig, refit from all rig data, until the rig test meets the
@@ -116,83 +113,6 @@ pub struct AdaptArgs {
     resume: bool,
 }
 
-/// What one iteration did.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct Iteration {
-    iteration: usize,
-    /// Rig time used when the iteration's test ended, s.
-    rig_time_s: f64,
-    cases: usize,
-    success_rate: f64,
-    mean_actions: f64,
-    max_actions: u32,
-    /// Wall time of the learning in simulation, s.
-    learn_wall_s: f64,
-    policy: String,
-    fitted: String,
-}
-
-/// Everything a resumed session needs.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct State {
-    version: u32,
-    rig: String,
-    tolerance_pct: f64,
-    hold_s: f64,
-    /// Device time at the first sample of the session, s.
-    start_s: Option<f64>,
-    /// Rig time used, s.
-    rig_time_s: f64,
-    /// Rig actions (holds of the policy, not record holds).
-    rig_actions: u64,
-    /// Holds of the record.
-    record_holds: u64,
-    recorded: bool,
-    /// Every rig sample: t_s, voltage_v, temperature_c, strain (fraction).
-    rows: Vec<[f64; 4]>,
-    iterations: Vec<Iteration>,
-}
-
-const STATE_VERSION: u32 = 1;
-
-/// The voltages of the record: first-order reversal curves over the power
-/// range where wires transform. From the cold side: 0 V, then heat to a
-/// level, then cool back through two levels below it; from the hot side:
-/// the supply limit, cool to a level, heat back through two above it. Power
-/// levels (`V²`) are spread over 30–95 % of the supply's power.
-pub fn forc_plan(v_max: f64) -> Vec<f64> {
-    let levels = [0.30, 0.40, 0.48, 0.55, 0.62, 0.70, 0.80, 0.95];
-    let v = |f: f64| (f * v_max * v_max).sqrt();
-    let mut plan = Vec::new();
-    for (i, &f) in levels.iter().enumerate() {
-        plan.push(0.0);
-        plan.push(v(f));
-        for back in [2usize, 4] {
-            if i >= back / 2 {
-                plan.push(v(levels[i - back / 2] - 0.02 * back as f64));
-            }
-        }
-    }
-    for (i, &f) in levels.iter().enumerate().rev() {
-        plan.push(v_max);
-        plan.push(v(f));
-        for up in [1usize, 2] {
-            if i + up < levels.len() {
-                plan.push(v(levels[i + up] + 0.01));
-            }
-        }
-    }
-    plan.push(0.0);
-    plan.into_iter().map(|x| x.clamp(0.0, v_max)).collect()
-}
-
-/// Learn's flags, parsed as `sma learn` would.
-#[derive(Debug, Parser)]
-struct LearnCli {
-    #[command(flatten)]
-    args: super::learn::LearnArgs,
-}
-
 fn work_dir(out: &Path) -> PathBuf {
     let name = out
         .file_name()
@@ -201,131 +121,161 @@ fn work_dir(out: &Path) -> PathBuf {
     out.with_file_name(format!("{name}.adapt"))
 }
 
-fn save_state(dir: &Path, state: &State) -> Result<(), CliError> {
-    let text = serde_json::to_vec(state).expect("the state serializes");
-    crate::atomic::write(&dir.join("state.json"), &text)
-}
-
-fn write_rows(path: &Path, rows: &[[f64; 4]], length_mm: f64) -> Result<(), CliError> {
-    let mut text =
-        String::from("t_s,voltage_v,temperature_c,strain_pct,length_mm,phase_fraction\n");
-    for r in rows {
-        text.push_str(&format!(
-            "{},{},{:.6},{:.6},{:.6},\n",
-            r[0],
-            r[1],
-            r[2],
-            r[3] * 100.0,
-            length_mm * (1.0 - r[3])
-        ));
-    }
-    crate::atomic::write(path, text.as_bytes())
-}
-
 fn usage(msg: String) -> CliError {
     CliError::Usage(msg)
 }
 
-/// Runs `sma adapt`.
-pub fn run(cfg: &ModelConfig, args: &AdaptArgs) -> Result<(), CliError> {
-    if args.port.port.is_none() && args.port.rig.is_none() {
-        return Err(usage(
-            "sma adapt needs a rig: --port DEV (a device, `sma virtual-daq` for a virtual one) \
-             or --rig PRESET (a preset wire in this process)"
-                .into(),
-        ));
-    }
-    if !(args.budget_s.is_finite() && args.budget_s > 0.0 && args.budget_s <= 1e7) {
-        return Err(usage(format!(
-            "--budget-s {}: must be above 0 and at most 1e7 device seconds",
-            args.budget_s
-        )));
-    }
-    let tol = super::learn::tolerance(args.tolerance)?;
-    for (flag, v) in [("--hold", args.hold), ("--sample", args.sample)] {
-        if !(v.is_finite() && v > 0.0 && v <= 3600.0) {
+impl AdaptArgs {
+    /// The session's options from the flags, checked (the budget is the
+    /// rig's, [`AdaptArgs::budget_s`]).
+    fn options(&self) -> Result<AdaptOptions, CliError> {
+        if self.port.port.is_none() && self.port.rig.is_none() {
+            return Err(usage(
+                "sma adapt needs a rig: --port DEV (a device, `sma virtual-daq` for a virtual \
+                 one) or --rig PRESET (a preset wire in this process)"
+                    .into(),
+            ));
+        }
+        if !(self.budget_s.is_finite() && self.budget_s > 0.0 && self.budget_s <= 1e7) {
             return Err(usage(format!(
-                "{flag} {v}: must be above 0 and at most 3600 s"
+                "--budget-s {}: must be above 0 and at most 1e7 device seconds",
+                self.budget_s
             )));
         }
+        super::learn::tolerance(self.tolerance)?;
+        for (flag, v) in [("--hold", self.hold), ("--sample", self.sample)] {
+            if !(v.is_finite() && v > 0.0 && v <= 3600.0) {
+                return Err(usage(format!(
+                    "{flag} {v}: must be above 0 and at most 3600 s"
+                )));
+            }
+        }
+        if self.sample > self.hold {
+            return Err(usage(format!(
+                "--sample {} is longer than --hold {}: a hold is sampled at least once",
+                self.sample, self.hold
+            )));
+        }
+        if !(1..=10_000).contains(&self.test_cases) {
+            return Err(usage(format!(
+                "--test-cases {}: must be 1 to 10000",
+                self.test_cases
+            )));
+        }
+        if !(self.target > 0.0 && self.target <= 100.0) {
+            return Err(usage(format!(
+                "--target {}: must be a percentage above 0",
+                self.target
+            )));
+        }
+        Ok(AdaptOptions {
+            tolerance_pct: self.tolerance,
+            hold_s: self.hold,
+            sample_s: self.sample,
+            test_cases: self.test_cases,
+            target_pct: self.target,
+            target_actions: self.target_actions,
+            episodes: self.episodes,
+            max_iterations: self.max_iterations,
+            seed: self.seed,
+        })
     }
-    if args.sample > args.hold {
+}
+
+/// The state of the session in `dir`: the kept one with `--resume` (the
+/// same tolerance and hold), else a fresh one (refused over a kept one).
+fn state(args: &AdaptArgs, options: &AdaptOptions, dir: &Path) -> Result<State, CliError> {
+    let path = dir.join("state.json");
+    if !args.resume {
+        if path.exists() {
+            return Err(usage(format!(
+                "{} holds an earlier session: --resume to continue it, or remove the directory",
+                dir.display()
+            )));
+        }
+        let rig = args
+            .port
+            .port
+            .clone()
+            .or_else(|| args.port.rig.map(|r| format!("--rig {}", r.name())))
+            .unwrap_or_default();
+        return Ok(State::new(rig, options));
+    }
+    let bytes = crate::readlog::read_bounded(&path, 1 << 30, "adapt state").map_err(|m| {
+        usage(format!(
+            "--resume: {m} (no session to resume in {})",
+            dir.display()
+        ))
+    })?;
+    let s: State = serde_json::from_slice(&bytes)
+        .map_err(|e| usage(format!("--resume: {}: {e}", path.display())))?;
+    if s.version != STATE_VERSION {
         return Err(usage(format!(
-            "--sample {} is longer than --hold {}: a hold is sampled at least once",
-            args.sample, args.hold
+            "--resume: {} is of version {}, this sma writes {STATE_VERSION}",
+            path.display(),
+            s.version
         )));
     }
-    if !(1..=10_000).contains(&args.test_cases) {
+    if (s.tolerance_pct - args.tolerance).abs() > 1e-12 || (s.hold_s - args.hold).abs() > 1e-12 {
         return Err(usage(format!(
-            "--test-cases {}: must be 1 to 10000",
-            args.test_cases
+            "--resume: the session was started with --tolerance {} --hold {}; pass the same",
+            s.tolerance_pct, s.hold_s
         )));
     }
-    if !(args.target > 0.0 && args.target <= 100.0) {
-        return Err(usage(format!(
-            "--target {}: must be a percentage above 0",
-            args.target
-        )));
-    }
+    Ok(s)
+}
+
+/// The one-line report.
+fn report(args: &AdaptArgs, options: &AdaptOptions, s: &Summary) -> Result<(), CliError> {
+    let Some(b) = s
+        .history
+        .iter()
+        .find(|i| Some(i.iteration) == s.best_iteration)
+    else {
+        eprintln!(
+            "adapt: no policy was tested on the rig ({:.0} of {:.0} s of rig time used); nothing \
+             written to {}",
+            s.rig_time_s,
+            s.budget_s,
+            args.out.display()
+        );
+        return Ok(());
+    };
+    crate::outln!(
+        "adapt: {} iteration(s), {:.0} of {:.0} s of rig time ({} actions, {} record holds); \
+         best: iteration {}, {:.1} % of {} rig cases within ±{} % (mean {:.2} actions, max {}){}; policy → {}",
+        s.iterations,
+        s.rig_time_s,
+        s.budget_s,
+        s.rig_actions,
+        s.record_holds,
+        b.iteration,
+        b.success_rate * 100.0,
+        b.cases,
+        args.tolerance,
+        b.mean_actions,
+        b.max_actions,
+        if options.meets(b) {
+            ""
+        } else {
+            ", below the target"
+        },
+        args.out.display()
+    )
+}
+
+/// Runs `sma adapt`.
+pub fn run(cfg: &ModelConfig, args: &AdaptArgs) -> Result<(), CliError> {
+    let options = args.options()?;
     crate::atomic::check_flags(&[
         ("--out", Some(args.out.as_path())),
         ("--json", args.json.as_deref()),
         ("--log", args.log.as_deref()),
     ])?;
     let dir = work_dir(&args.out);
-    let rig_name = args
-        .port
-        .port
-        .clone()
-        .or_else(|| args.port.rig.map(|r| format!("--rig {}", r.name())))
-        .unwrap_or_default();
-    let mut state = if args.resume {
-        let path = dir.join("state.json");
-        let bytes = crate::readlog::read_bounded(&path, 1 << 30, "adapt state").map_err(|m| {
-            usage(format!(
-                "--resume: {m} (no session to resume in {})",
-                dir.display()
-            ))
-        })?;
-        let s: State = serde_json::from_slice(&bytes)
-            .map_err(|e| usage(format!("--resume: {}: {e}", path.display())))?;
-        if s.version != STATE_VERSION {
-            return Err(usage(format!(
-                "--resume: {} is of version {}, this sma writes {STATE_VERSION}",
-                path.display(),
-                s.version
-            )));
-        }
-        if (s.tolerance_pct - args.tolerance).abs() > 1e-12 || (s.hold_s - args.hold).abs() > 1e-12
-        {
-            return Err(usage(format!(
-                "--resume: the session was started with --tolerance {} --hold {}; pass the same",
-                s.tolerance_pct, s.hold_s
-            )));
-        }
-        s
-    } else {
-        if dir.join("state.json").exists() {
-            return Err(usage(format!(
-                "{} holds an earlier session: --resume to continue it, or remove the directory",
-                dir.display()
-            )));
-        }
-        State {
-            version: STATE_VERSION,
-            rig: rig_name.clone(),
-            tolerance_pct: args.tolerance,
-            hold_s: args.hold,
-            start_s: None,
-            rig_time_s: 0.0,
-            rig_actions: 0,
-            record_holds: 0,
-            recorded: false,
-            rows: Vec::new(),
-            iterations: Vec::new(),
-        }
-    };
-    let record_s = forc_plan(cfg.supply.max_voltage_v).len() as f64 * args.hold;
+    let state = state(args, &options, &dir)?;
+    let record_s =
+        sma_session::adapt::record_plan(cfg.supply.max_voltage_v).len() as f64 * args.hold;
     if !state.recorded && record_s > args.budget_s {
         return Err(usage(format!(
             "--budget-s {}: the record alone takes {record_s:.0} s of rig time",
@@ -339,173 +289,57 @@ pub fn run(cfg: &ModelConfig, args: &AdaptArgs) -> Result<(), CliError> {
         .as_deref()
         .map(|p| Log::create(p, "adapt", Some(args.seed), cfg))
         .transpose()?;
+    let shared = Rc::new(RefCell::new(SharedLog { log, error: None }));
     let bar = crate::observer::bar(args.budget_s as u64, args.quiet, "rig s");
     let length_mm = cfg.wire.length_m * 1e3;
-    let mut rig = Rig {
-        plant,
-        state: &mut state,
-        budget_s: args.budget_s,
-        log,
+    let sink = host::sink(shared.clone(), bar.clone(), length_mm);
+    let mut rig = Budgeted::new(plant, state, args.budget_s, sink);
+    let mut host = Host {
+        cfg: *cfg,
+        dir: dir.clone(),
+        log: shared.clone(),
+        tolerance: super::learn::tolerance(args.tolerance)?,
         length_mm,
-        bar,
-        spent: false,
-        anchor: None,
     };
-    let outcome = session(cfg, args, &dir, &mut rig, tol);
+    let outcome = sma_session::adapt::run(&options, &mut rig, &mut host);
     rig.plant.rest();
-    let bar = rig.bar.take();
-    let log = rig.log.take();
-    drop(rig);
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
-    save_state(&dir, &state)?;
-    let best = best_iteration(&state.iterations);
-    if let Some(b) = best {
+    host::save_state(&dir, &rig.state)?;
+    let best = rig.state.best().cloned();
+    if let Some(b) = &best {
         let text = std::fs::read(&b.policy).map_err(|e| CliError::io(b.policy.clone(), e))?;
         crate::atomic::write(&args.out, &text)?;
     }
-    let summary = json!({
-        "rig": state.rig,
-        "rig_time_s": state.rig_time_s,
-        "budget_s": args.budget_s,
-        "rig_actions": state.rig_actions,
-        "record_holds": state.record_holds,
-        "iterations": state.iterations.len(),
-        "rig_success_rate": best.map(|b| b.success_rate),
-        "rig_mean_actions": best.map(|b| b.mean_actions),
-        "rig_max_actions": best.map(|b| b.max_actions),
-        "best_iteration": best.map(|b| b.iteration),
-        "tolerance_pct": args.tolerance,
-        "target_pct": args.target,
-        "target_actions": args.target_actions,
-        "met_target": best.is_some_and(|b| meets(b, args)),
-        "interrupted": matches!(outcome, Err(CliError::Interrupted)),
-        "history": state.iterations,
-        "policy": best.map(|_| args.out.display().to_string()),
-    });
-    if let Some(log) = log {
-        let mut log = log;
-        if let Some(b) = best {
+    let interrupted = matches!(outcome, Err(CliError::Interrupted));
+    let summary = Summary::new(
+        &options,
+        &rig,
+        interrupted,
+        Some(args.out.display().to_string()),
+    );
+    drop(rig);
+    let SharedLog { log, error } = std::mem::take(&mut *shared.borrow_mut());
+    if let Some(mut log) = log {
+        if let Some(b) = &best {
             if let Ok(bytes) = std::fs::read(&b.policy) {
-                let _ = log.attach("policy.json", "application/json", state.rig_time_s, bytes);
+                let _ = log.attach("policy.json", "application/json", summary.rig_time_s, bytes);
             }
         }
         log.finish()?;
     }
     if let Some(path) = &args.json {
-        write_json(path, &summary)?;
+        let value = serde_json::to_value(&summary).map_err(|e| CliError::Plant(e.to_string()))?;
+        write_json(path, &value)?;
     }
-    match best {
-        Some(b) => crate::outln!(
-            "adapt: {} iteration(s), {:.0} of {:.0} s of rig time ({} actions, {} record holds); \
-             best: iteration {}, {:.1} % of {} rig cases within ±{} % (mean {:.2} actions, max {}){}; policy → {}",
-            state.iterations.len(),
-            state.rig_time_s,
-            args.budget_s,
-            state.rig_actions,
-            state.record_holds,
-            b.iteration,
-            b.success_rate * 100.0,
-            b.cases,
-            args.tolerance,
-            b.mean_actions,
-            b.max_actions,
-            if meets(b, args) {
-                ""
-            } else {
-                ", below the target"
-            },
-            args.out.display()
-        )?,
-        None => eprintln!(
-            "adapt: no policy was tested on the rig ({:.0} of {:.0} s of rig time used); nothing written to {}",
-            state.rig_time_s,
-            args.budget_s,
-            args.out.display()
-        ),
-    }
-    match outcome {
-        Ok(()) if best.is_none() => Err(CliError::Usage(format!(
+    report(args, &options, &summary)?;
+    match (outcome, error) {
+        (Ok(()), Some(e)) => Err(e),
+        (Ok(()), None) if best.is_none() => Err(CliError::Usage(format!(
             "--budget-s {}: too small to test a policy on the rig after the record",
             args.budget_s
         ))),
-        other => other,
-    }
-}
-
-fn meets(b: &Iteration, args: &AdaptArgs) -> bool {
-    b.success_rate * 100.0 >= args.target - 1e-9 && b.mean_actions <= args.target_actions + 1e-9
-}
-
-/// The durations a record's hold of `hold_s` is cut into: samples at
-/// 0.25, 0.5, 1, 2 … s (doubling while below `longest_s`), then every
-/// `longest_s`, the last at the hold's end.
-fn sample_steps(hold_s: f64, longest_s: f64) -> Vec<f64> {
-    let mut times = Vec::new();
-    let mut t = 0.25_f64;
-    while t < longest_s.min(hold_s) - 1e-9 {
-        times.push(t);
-        t *= 2.0;
-    }
-    let mut t = times.last().copied().unwrap_or(0.0) + longest_s;
-    while t < hold_s - 1e-9 {
-        times.push(t);
-        t += longest_s;
-    }
-    times.push(hold_s);
-    let mut last = 0.0;
-    times
-        .into_iter()
-        .map(|t| {
-            let d = t - last;
-            last = t;
-            d
-        })
-        .collect()
-}
-
-fn best_iteration(its: &[Iteration]) -> Option<&Iteration> {
-    its.iter().max_by(|a, b| {
-        (a.success_rate, -a.mean_actions)
-            .partial_cmp(&(b.success_rate, -b.mean_actions))
-            .unwrap_or(std::cmp::Ordering::Equal)
-    })
-}
-
-fn goal_range(policy: &Policy) -> (f64, f64) {
-    let g = &policy.goal_nodes;
-    match (g.first(), g.last()) {
-        (Some(&a), Some(&b)) if b > a => (a, b),
-        _ => sma_rl::space::GOAL_RANGE,
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::sample_steps;
-
-    #[test]
-    fn a_hold_is_sampled_densely_at_its_start_then_every_longest_period() {
-        let at = |steps: Vec<f64>| {
-            let mut t = 0.0;
-            steps
-                .into_iter()
-                .map(|d| {
-                    t += d;
-                    t
-                })
-                .collect::<Vec<f64>>()
-        };
-        assert_eq!(
-            at(sample_steps(15.0, 5.0)),
-            [0.25, 0.5, 1.0, 2.0, 4.0, 9.0, 14.0, 15.0]
-        );
-        assert_eq!(
-            at(sample_steps(15.0, 15.0)),
-            [0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 15.0]
-        );
-        assert_eq!(at(sample_steps(2.0, 1.0)), [0.25, 0.5, 1.5, 2.0]);
-        assert_eq!(at(sample_steps(0.1, 0.1)), [0.1]);
+        (other, _) => other,
     }
 }
