@@ -80,6 +80,20 @@ fn an_interrupted_session_resumes_where_it_stopped() {
     );
     ok(&first);
     let one = json(&dir.join("1.json"));
+    // The iteration's learning is `sma learn` on the fitted wire, with the
+    // session's tolerance, seed and episodes: the same policy, byte for byte.
+    ok(&sma(
+        &dir,
+        &common::words(
+            "--config policy.json.adapt/fitted-1.toml learn --seed 1 --tolerance 0.05 \
+             --episodes 20000 --eval-cases 0 --quiet --out learned.json",
+        ),
+    ));
+    assert!(
+        std::fs::read(dir.join("learned.json")).expect("learned")
+            == std::fs::read(dir.join("policy.json.adapt/policy-1.json")).expect("adapted"),
+        "the adapt iteration's policy differs from sma learn's"
+    );
     // Without --resume the kept session is not overwritten.
     let again = adapt(&dir, &["--rig", "dynalloy"], &["--budget-s", "3000"]);
     assert_eq!(again.status.code(), Some(2));

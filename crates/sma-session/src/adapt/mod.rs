@@ -444,7 +444,8 @@ fn learn<H: AdaptHost>(
         return Err(fail(AdaptError::Interrupted));
     }
     host.say(&format!(
-        "adapt: iteration {k}: learned {} episodes ({} successful) on the fitted wire in {:.2} s",
+        "adapt: learned {} episodes ({} successful) on the fitted wire of iteration {k} in \
+         {:.2} s",
         outcome.episodes,
         outcome.successes,
         begin.elapsed().as_secs_f64()
