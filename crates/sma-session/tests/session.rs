@@ -328,6 +328,41 @@ fn a_run_record_reads_back_every_parameter() {
         RunParams::from_record(&old, path).expect("reads").plant,
         PlantKind::Model
     );
+    // A device run needs its device again: a checkpoint does not name it.
+    let device_ck = std::env::temp_dir().join(format!("sma-device-{}.ckpt", std::process::id()));
+    let cfg = ModelConfig::default();
+    let mut short = Learning::new(
+        &cfg,
+        LearnOptions {
+            episodes: 10,
+            ..options()
+        },
+        None,
+    )
+    .expect("valid");
+    let mut wire =
+        AnyPlant::open(&cfg, &PlantSource::MODEL, 15.0, 1, &StopFlags::default()).expect("wire");
+    let (outcome, _) = short.run(&mut wire, &mut Silent);
+    let (table, meta) = (&short.table, short.metadata(&cfg, &outcome));
+    let bytes = sma_rl::policy::encode_checkpoint(table, &meta, &plain.record()).expect("encodes");
+    std::fs::write(&device_ck, bytes).expect("saved");
+    let resume = Resume::read(&device_ck).expect("reads");
+    std::fs::remove_file(&device_ck).expect("removed");
+    let e = resume.params(&defaults, &[]).expect_err("no device");
+    assert!(
+        e.to_string().contains("learned on a device") && e.to_string().contains("--port"),
+        "{e}"
+    );
+    let on_device = RunParams {
+        plant: PlantKind::Device,
+        ..defaults.clone()
+    };
+    assert_eq!(
+        resume
+            .params(&on_device, &[Param::Port])
+            .expect("the device again"),
+        plain
+    );
     old.remove("--seed");
     let e = RunParams::from_record(&old, path).expect_err("no seed");
     assert!(e.to_string().contains("does not record --seed"), "{e}");
