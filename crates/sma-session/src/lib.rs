@@ -15,9 +15,12 @@
 //! - [`standalone`]: a device's standalone runs (`sma run`, `Daq.run`),
 //!   measured on its stream, and their report;
 //! - [`device`]: flashing a table and clearing a fault;
-//! - [`DaqPlant`]: the learner's plant over a device.
+//! - [`DaqPlant`]: the learner's plant over a device;
+//! - [`adapt`]: from a new rig to a working policy (record, fit, learn,
+//!   test on the rig) within a rig-time budget.
 #![warn(missing_docs)]
 
+pub mod adapt;
 pub mod config;
 pub mod daq_plant;
 pub mod device;
@@ -27,5 +30,5 @@ pub mod plant;
 pub mod standalone;
 
 pub use daq_plant::DaqPlant;
-pub use learning::{LearnOptions, Learning, Param, SetupError};
+pub use learning::{LearnOptions, Learning, Param, Resume, RunParams, SetupError};
 pub use plant::{AnyPlant, Link, OpenError, PlantError, PlantSource, StopFlags};
