@@ -165,16 +165,8 @@ fn run_to<C: Clock, F: MappedFlash>(
     Err("a run did not end")
 }
 
-/// The self-test on `device` (the on-chip wire, the tables found at start),
-/// printing to `out`. `load_hint` completes the message when no table is
-/// there (how to load one on this board). `Ok` if every goal was reached
-/// within the table's tolerance; `Err` says what failed.
-pub fn run<C: Clock, F: MappedFlash>(
-    device: &mut SimDevice<C, F>,
-    out: &mut dyn Write,
-    load_hint: &str,
-) -> Result<(), &'static str> {
-    // Calibration: delay(n) is n two-instruction loop turns.
+/// Instructions per SysTick tick: `delay(n)` is n two-instruction loop turns.
+fn calibrate<C: Clock, F: MappedFlash>(device: &mut SimDevice<C, F>, out: &mut dyn Write) -> f64 {
     let t0 = device.board.clock().ticks();
     cortex_m::asm::delay(500_000);
     let calib_ticks = (device.board.clock().ticks() - t0).max(1);
@@ -185,45 +177,16 @@ pub fn run<C: Clock, F: MappedFlash>(
         calib_ticks,
         insns_per_tick
     );
+    insns_per_tick
+}
 
-    let Some(info) = device.tables.info() else {
-        say!(
-            out,
-            "selftest: no valid policy table in slot A or B; load one with {}",
-            load_hint
-        );
-        return Err("no valid policy table in slot A or B");
-    };
-    say!(
-        out,
-        "selftest: table in slot {} (generation {}): {} bytes, CRC-32 {:#010x}, {}x{}x{} nodes, {} actions, tolerance {:.3} %",
-        ["A", "B"][usize::from(info.slot.min(1))],
-        info.generation,
-        info.length,
-        info.crc32,
-        info.counts[0],
-        info.counts[1],
-        info.counts[2],
-        info.counts[3],
-        f64::from(info.tolerance) * 100.0
-    );
-    // Standalone: no host feeds the watchdog, so it gets the longest the
-    // board allows (each run starts with a request, which feeds it).
-    let ceilings = device.ceilings().limits;
-    if device
-        .set_limits(Limits {
-            watchdog_ms: ceilings.watchdog_ms,
-            ..device.limits()
-        })
-        .is_err()
-    {
-        return Err("the board's own watchdog ceiling was refused");
-    }
-
-    // The table lookup alone.
-    let n = 2000u32;
-    let mut rng = Rng::new(1);
-    let inputs = policy::Inputs::random(&mut rng);
+/// Ticks a table lookup takes, over `n` lookups of random inputs.
+fn lookup_cost<C: Clock, F: MappedFlash>(
+    device: &mut SimDevice<C, F>,
+    rng: &mut Rng,
+    n: u32,
+) -> Result<f64, &'static str> {
+    let inputs = policy::Inputs::random(rng);
     let t0 = device.board.clock().ticks();
     let sum = match device.tables.image() {
         Some(image) => policy::lookups(&image, &inputs, n),
@@ -233,8 +196,15 @@ pub fn run<C: Clock, F: MappedFlash>(
     if !sum.is_finite() {
         return Err("the lookup gave a non-finite voltage");
     }
+    Ok(lookup_ticks)
+}
 
-    // A protocol request end to end: bytes in, decode, handle, encode the reply.
+/// Ticks a protocol request takes end to end (bytes in, decode, handle,
+/// encode the reply), over `n` ReadSamples.
+fn request_cost<C: Clock, F: MappedFlash>(
+    device: &mut SimDevice<C, F>,
+    n: u32,
+) -> Result<f64, &'static str> {
     let mut wire = [0u8; MAX_WIRE_FRAME];
     let mut encoded = [0u8; MAX_WIRE_FRAME];
     let Ok(len) = encode(
@@ -261,11 +231,32 @@ pub fn run<C: Clock, F: MappedFlash>(
     if replies != n {
         return Err("a ReadSample went unanswered");
     }
+    Ok(request_ticks)
+}
 
-    // Standalone runs: goals in random order, each from where the last left the wire.
-    let tolerance = f64::from(info.tolerance);
-    const GOALS: usize = 24;
-    let goals = GOALS as u16;
+/// Standalone runs to this many goals, chained.
+const GOALS: usize = 24;
+
+/// What the chained runs found.
+struct Runs {
+    reached: u16,
+    actions: u32,
+    worst: f64,
+    settle: Option<SettleSummary>,
+    peak_c: f64,
+    /// Ticks an action takes, with and without the on-chip wire's physics.
+    run_ticks: f64,
+    control_ticks: f64,
+}
+
+/// Standalone runs: goals in random order, each from where the last left
+/// the wire, each reported as it ends.
+fn chained_runs<C: Clock, F: MappedFlash>(
+    device: &mut SimDevice<C, F>,
+    out: &mut dyn Write,
+    rng: &mut Rng,
+    tolerance: f64,
+) -> Result<Runs, &'static str> {
     let mut reached = 0;
     let mut actions = 0u32;
     let mut worst = 0.0f64;
@@ -275,7 +266,7 @@ pub fn run<C: Clock, F: MappedFlash>(
     let mut sampling_ticks = 0u64;
     let t0 = device.board.clock().ticks();
     let physics0 = device.board.physics_ticks();
-    for k in 0..goals {
+    for k in 0..GOALS as u16 {
         // The goal range less 0.1 % at each end (the ends are what the
         // wire reaches only on one branch's side of its tolerance).
         let goal = rng.range(GOAL_RANGE.0 + 0.001, GOAL_RANGE.1 - 0.001);
@@ -317,25 +308,81 @@ pub fn run<C: Clock, F: MappedFlash>(
         }
     }
     let run_total = (device.board.clock().ticks() - t0).saturating_sub(sampling_ticks);
-    let run_ticks = run_total as f64 / f64::from(actions.max(1));
     let physics = device.board.physics_ticks() - physics0;
-    let control_ticks = run_total.saturating_sub(physics) as f64 / f64::from(actions.max(1));
+    Ok(Runs {
+        reached,
+        actions,
+        worst,
+        settle: SettleSummary::of(&mut settle_s[..settled]),
+        peak_c,
+        run_ticks: run_total as f64 / f64::from(actions.max(1)),
+        control_ticks: run_total.saturating_sub(physics) as f64 / f64::from(actions.max(1)),
+    })
+}
 
+/// The self-test on `device` (the on-chip wire, the tables found at start),
+/// printing to `out`. `load_hint` completes the message when no table is
+/// there (how to load one on this board). `Ok` if every goal was reached
+/// within the table's tolerance; `Err` says what failed.
+pub fn run<C: Clock, F: MappedFlash>(
+    device: &mut SimDevice<C, F>,
+    out: &mut dyn Write,
+    load_hint: &str,
+) -> Result<(), &'static str> {
+    let insns_per_tick = calibrate(device, out);
+    let Some(info) = device.tables.info() else {
+        say!(
+            out,
+            "selftest: no valid policy table in slot A or B; load one with {}",
+            load_hint
+        );
+        return Err("no valid policy table in slot A or B");
+    };
+    say!(
+        out,
+        "selftest: table in slot {} (generation {}): {} bytes, CRC-32 {:#010x}, {}x{}x{} nodes, {} actions, tolerance {:.3} %",
+        ["A", "B"][usize::from(info.slot.min(1))],
+        info.generation,
+        info.length,
+        info.crc32,
+        info.counts[0],
+        info.counts[1],
+        info.counts[2],
+        info.counts[3],
+        f64::from(info.tolerance) * 100.0
+    );
+    // Standalone: no host feeds the watchdog, so it gets the longest the
+    // board allows (each run starts with a request, which feeds it).
+    let ceilings = device.ceilings().limits;
+    if device
+        .set_limits(Limits {
+            watchdog_ms: ceilings.watchdog_ms,
+            ..device.limits()
+        })
+        .is_err()
+    {
+        return Err("the board's own watchdog ceiling was refused");
+    }
+    let n = 2000u32;
+    let mut rng = Rng::new(1);
+    let lookup_ticks = lookup_cost(device, &mut rng, n)?;
+    let request_ticks = request_cost(device, n)?;
+    let tolerance = f64::from(info.tolerance);
+    let runs = chained_runs(device, out, &mut rng, tolerance)?;
     let mem = memory::Usage::now();
-    let summary = SettleSummary::of(&mut settle_s[..settled]);
-    let (mean_settle_s, p95_settle_s, max_settle_s) = summary
-        .map_or((f64::NAN, f64::NAN, f64::NAN), |s| {
+    let (mean_settle_s, p95_settle_s, max_settle_s) =
+        runs.settle.map_or((f64::NAN, f64::NAN, f64::NAN), |s| {
             (s.mean_s, s.p95_s, s.max_s)
         });
-
+    let goals = GOALS as u16;
     say!(
         out,
         "selftest: runs: {}/{} goals reached within +-{:.3} % in {} actions (worst true error {:.4} %)",
-        reached,
+        runs.reached,
         goals,
         tolerance * 100.0,
-        actions,
-        worst * 100.0
+        runs.actions,
+        runs.worst * 100.0
     );
     say!(
         out,
@@ -343,9 +390,9 @@ pub fn run<C: Clock, F: MappedFlash>(
         mean_settle_s,
         p95_settle_s,
         max_settle_s,
-        peak_c,
+        runs.peak_c,
         device.limits().max_temperature_c,
-        reached,
+        runs.reached,
         goals,
         tolerance * 100.0
     );
@@ -354,8 +401,8 @@ pub fn run<C: Clock, F: MappedFlash>(
         "selftest: cost: lookup {:.0} instructions; ReadSample request to reply {:.0}; control step of a run {:.0} (incl. the on-chip wire simulation), {:.0} without it",
         lookup_ticks * insns_per_tick,
         request_ticks * insns_per_tick,
-        run_ticks * insns_per_tick,
-        control_ticks * insns_per_tick
+        runs.run_ticks * insns_per_tick,
+        runs.control_ticks * insns_per_tick
     );
     say!(
         out,
@@ -364,7 +411,7 @@ pub fn run<C: Clock, F: MappedFlash>(
         mem.static_ram,
         mem.stack_high_water
     );
-    if reached == goals {
+    if runs.reached == goals {
         Ok(())
     } else {
         Err("some goals were not reached")

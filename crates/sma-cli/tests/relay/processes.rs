@@ -34,12 +34,23 @@ pub(crate) fn spawn(cmd: &mut Command) -> std::io::Result<Child> {
 pub(crate) struct Port(pub(crate) Option<tokio_serial::SerialStream>);
 
 impl Port {
+    /// Opens `path` exclusively. A process that has just let it go (a
+    /// relay torn down after its session) may still hold it on a loaded
+    /// machine, so a busy terminal is tried again for up to 5 s.
     pub(crate) fn open(path: &str) -> Self {
-        Self(Some(
-            tokio_serial::new(path, 115_200)
-                .open_native_async()
-                .unwrap_or_else(|e| panic!("{path}: {e}")),
-        ))
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+        loop {
+            match tokio_serial::new(path, 115_200).open_native_async() {
+                Ok(port) => return Self(Some(port)),
+                Err(e)
+                    if e.to_string().contains("exclusive lock")
+                        && std::time::Instant::now() < deadline =>
+                {
+                    std::thread::sleep(std::time::Duration::from_millis(50));
+                }
+                Err(e) => panic!("{path}: {e}"),
+            }
+        }
     }
 
     /// A new pseudo-terminal pair: the master end (close-on-exec, unlike

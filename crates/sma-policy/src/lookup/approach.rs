@@ -255,6 +255,84 @@ impl Approach {
         }
     }
 
+    /// Whether `q` lies strictly between the bracket's ends (or is its
+    /// near end), by power.
+    fn interior(q: &(f64, f64), near: (f64, f64), far: (f64, f64)) -> bool {
+        (q.0 - near.0) * (far.0 - q.0) > 0.0 || *q == near
+    }
+
+    /// The power at `aim` along a branch that leaves the reversal `r` for
+    /// `far`: s = s_R + (s_E − s_R) u^κ, u = (P − P_R)/(P_E − P_R), κ from
+    /// the measured point of this branch nearest the aim (κ = 2, a smooth
+    /// density's reversal, before any; none for a flat start without one).
+    fn along_reversal_branch(
+        &self,
+        r: (f64, f64),
+        near: (f64, f64),
+        far: (f64, f64),
+        measured: &[(f64, f64)],
+        aim: f64,
+        flat_start: bool,
+    ) -> Option<f64> {
+        let span_s = far.1 - r.1;
+        let span_p = far.0 - r.0;
+        if span_s.abs() <= 1e-12 || span_p.abs() <= 1e-12 {
+            return None;
+        }
+        let mut kappa: Option<f64> = None;
+        let mut best = f64::INFINITY;
+        for q in measured.iter().chain(core::iter::once(&self.cur)) {
+            if *q == r || !Self::interior(q, near, far) {
+                continue;
+            }
+            let u = (q.0 - r.0) / span_p;
+            let f = ((q.1 - r.1) / span_s).max(0.01);
+            if u > 0.0 && u < 1.0 && f < 1.0 {
+                let k = (libm::log(f) / libm::log(u)).clamp(1.0, 8.0);
+                let dist = (q.1 - aim).abs();
+                if dist < best {
+                    best = dist;
+                    kappa = Some(k);
+                }
+            }
+        }
+        let f_aim = ((aim - r.1) / span_s).clamp(0.0, 1.0);
+        match kappa {
+            Some(k) => Some(r.0 + span_p * libm::pow(f_aim, 1.0 / k)),
+            None if !flat_start => Some(r.0 + span_p * libm::pow(f_aim, 0.5)),
+            None => None,
+        }
+    }
+
+    /// The power at `aim` on a major branch: interpolated between the
+    /// measured points that bracket it.
+    fn between_points(
+        &self,
+        heating: bool,
+        near: (f64, f64),
+        far: (f64, f64),
+        measured: &[(f64, f64)],
+        aim: f64,
+    ) -> Option<f64> {
+        let mut below = near;
+        let mut above = far;
+        for &q in measured.iter().chain(core::iter::once(&self.cur)) {
+            if !Self::interior(&q, near, far) {
+                continue;
+            }
+            let near_side = if heating { q.1 <= aim } else { q.1 >= aim };
+            if near_side {
+                if (q.0 - near.0).abs() >= (below.0 - near.0).abs() {
+                    below = q;
+                }
+            } else if (q.0 - near.0).abs() <= (above.0 - near.0).abs() {
+                above = q;
+            }
+        }
+        (above != far && (above.1 - below.1).abs() > 1e-9)
+            .then(|| below.0 + (aim - below.1) / (above.1 - below.1) * (above.0 - below.0))
+    }
+
     /// The next voltage for the measured `input` (its `goal` is the goal),
     /// after `history`, under a supply of `v_max`.
     pub fn voltage<G: Nodes, T: Actions>(
@@ -332,70 +410,20 @@ impl Approach {
         } else {
             &self.pts[..0]
         };
-        let interior = |q: &(f64, f64)| (q.0 - near.0) * (far.0 - q.0) > 0.0 || *q == near;
-        let mut guess = None;
-        let mut from_table = false;
         let hint_p = hint_v.filter(|v| v.is_finite()).map(|v| {
             let v = v.clamp(0.0, v_max);
             v * v
         });
-        if hint_p.is_some() {
-            guess = hint_p;
+        let mut from_table = false;
+        let mut guess = if hint_p.is_some() {
+            hint_p
         } else if let Some(r) = start.filter(|_| own_points || flat_start) {
-            // s = s_R + (s_E − s_R) u^κ, u = (P − P_R)/(P_E − P_R): κ from
-            // the measured point of this branch nearest the aim (κ = 2, a
-            // smooth density's reversal, before any).
-            let span_s = far.1 - r.1;
-            let span_p = far.0 - r.0;
-            if span_s.abs() > 1e-12 && span_p.abs() > 1e-12 {
-                let mut kappa: Option<f64> = None;
-                let mut best = f64::INFINITY;
-                for q in measured.iter().chain(core::iter::once(&self.cur)) {
-                    if *q == r || !interior(q) {
-                        continue;
-                    }
-                    let u = (q.0 - r.0) / span_p;
-                    let f = ((q.1 - r.1) / span_s).max(0.01);
-                    if u > 0.0 && u < 1.0 && f < 1.0 {
-                        let k = (libm::log(f) / libm::log(u)).clamp(1.0, 8.0);
-                        let dist = (q.1 - aim).abs();
-                        if dist < best {
-                            best = dist;
-                            kappa = Some(k);
-                        }
-                    }
-                }
-                let f_aim = ((aim - r.1) / span_s).clamp(0.0, 1.0);
-                match kappa {
-                    Some(k) => guess = Some(r.0 + span_p * libm::pow(f_aim, 1.0 / k)),
-                    None if !flat_start => {
-                        guess = Some(r.0 + span_p * libm::pow(f_aim, 0.5));
-                    }
-                    None => {}
-                }
-            }
+            self.along_reversal_branch(r, near, far, measured, aim, flat_start)
         } else if own_points {
-            // A major branch: interpolate between the measured points that
-            // bracket the aim.
-            let mut below = near;
-            let mut above = far;
-            for &q in measured.iter().chain(core::iter::once(&self.cur)) {
-                if !interior(&q) {
-                    continue;
-                }
-                let near_side = if heating { q.1 <= aim } else { q.1 >= aim };
-                if near_side {
-                    if (q.0 - near.0).abs() >= (below.0 - near.0).abs() {
-                        below = q;
-                    }
-                } else if (q.0 - near.0).abs() <= (above.0 - near.0).abs() {
-                    above = q;
-                }
-            }
-            if above != far && (above.1 - below.1).abs() > 1e-9 {
-                guess = Some(below.0 + (aim - below.1) / (above.1 - below.1) * (above.0 - below.0));
-            }
-        }
+            self.between_points(heating, near, far, measured, aim)
+        } else {
+            None
+        };
         // The table, asked for the corrected aim, where the wire's own
         // measurements do not decide.
         if guess.is_none() {
@@ -437,8 +465,20 @@ impl Approach {
             p.clamp(lo_p + margin, hi_p - margin)
         };
         let v = libm::sqrt(p.clamp(0.0, p_max));
-        let cell = policy.state_cell(input);
-        // A cycle: the same state cell asking for the same voltage (to 1 mV).
+        let mv = Move {
+            heating,
+            aim,
+            table: from_table,
+        };
+        self.guarded(policy.state_cell(input), v, last_v, v_max, mv)
+    }
+
+    /// `v`, unless the cycle guard sees a cycle (the same state `cell`
+    /// asking for the same voltage, to 1 mV): then its memory and the
+    /// approach's restart and the move saturates away from `last_v` (0 V
+    /// after the supply limit, else the limit). The move is remembered for
+    /// the next measurement's check.
+    fn guarded(&mut self, cell: usize, v: f64, last_v: f64, v_max: f64, mv: Move) -> f64 {
         let key = cell
             .wrapping_mul(8191)
             .wrapping_add(libm::round(v * 1000.0) as usize);
@@ -447,11 +487,7 @@ impl Approach {
             self.forget();
             return if last_v >= v_max { 0.0 } else { v_max };
         }
-        self.last = Some(Move {
-            heating,
-            aim,
-            table: from_table,
-        });
+        self.last = Some(mv);
         self.moves = self.moves.saturating_add(1);
         v
     }
