@@ -60,7 +60,7 @@ fuzz_target!(|data: &[u8]| {
     let mut d = Device::with_tables(board, store, "fuzz", [0, 1, 0], 0, 1.0);
     let mut clock = data.iter().rev().copied();
     for &b in data {
-        let _ = d.feed(b);
+        d.feed(b, &mut |_| {});
         if b == 0 {
             // Between frames, time passes: from nothing to a day of device time.
             let step = u64::from(clock.next().unwrap_or(0));

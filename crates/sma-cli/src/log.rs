@@ -116,8 +116,10 @@ impl Electrical {
         use sma_daq::protocol::capability::MEASURES_VOLTAGE;
         Self {
             measured_voltage_v: (capabilities & MEASURES_VOLTAGE != 0 && s.voltage_v.is_finite())
-                .then(|| f64::from(s.voltage_v)),
-            current_a: s.has_current().then(|| f64::from(s.current_a)),
+                .then(|| sma_daq::protocol::wide(s.voltage_v)),
+            current_a: s
+                .has_current()
+                .then(|| sma_daq::protocol::wide(s.current_a)),
         }
     }
 }

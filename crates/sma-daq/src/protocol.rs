@@ -4,7 +4,8 @@
 //! the [`Frame`] (sequence number and message) encoded with postcard, the
 //! CRC-32 (ISO-HDLC, the zlib one) of those bytes appended little-endian,
 //! the whole COBS-encoded so it holds no zero byte, then one `0x00`
-//! delimiter. At most [`MAX_FRAME`] bytes before COBS. See
+//! delimiter. At most [`MAX_FRAME`] bytes before COBS, [`MAX_WIRE_FRAME`]
+//! on the wire. See
 //! `docs/protocol.md` for the byte layout and an example in hex.
 
 use serde::{Deserialize, Serialize};
@@ -23,10 +24,14 @@ use serde::{Deserialize, Serialize};
 /// CRC, `DeviceInfo` carries the device's hard `ceilings`, trailing bytes
 /// after a body are refused.
 pub const PROTOCOL_VERSION: u16 = 4;
-/// Largest frame before COBS encoding (postcard bytes + 4 CRC bytes).
+/// Largest frame before COBS encoding (postcard bytes + 4 CRC bytes): the
+/// one frame-size limit. Anything longer is refused on decode.
 pub const MAX_FRAME: usize = 192;
-/// Largest frame on the wire (COBS overhead and the delimiter included).
-pub const MAX_WIRE_FRAME: usize = MAX_FRAME + MAX_FRAME / 254 + 2;
+/// Largest COBS encoding of a frame (one overhead byte per 254, at least
+/// one), without the delimiter: 193 bytes.
+pub const MAX_COBS_FRAME: usize = MAX_FRAME + MAX_FRAME / 254 + 1;
+/// Largest frame on the wire, the delimiter included: 194 bytes.
+pub const MAX_WIRE_FRAME: usize = MAX_COBS_FRAME + 1;
 /// Largest policy-table chunk.
 pub const MAX_CHUNK: usize = 128;
 /// Lowest stream rate a device accepts, samples per device second.
@@ -498,7 +503,8 @@ pub struct RunReport {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[non_exhaustive]
 pub enum FrameError {
-    /// More than [`MAX_FRAME`] bytes before the delimiter; dropped.
+    /// More than [`MAX_FRAME`] bytes once COBS is undone (more than
+    /// [`MAX_COBS_FRAME`] before the delimiter); dropped.
     Oversized,
     /// Not valid COBS.
     Cobs,
@@ -536,6 +542,39 @@ impl core::fmt::Display for FrameError {
     }
 }
 
+/// A device's `f32` as the `f64` of its shortest decimal form: 2.8, not
+/// 2.799999952316284 (`f64::from(2.8f32)`), which is what the device
+/// meant. Every host-side widening of a device's value (messages, reports,
+/// CSV) goes through it. `no_std`: formatted into a buffer on the stack.
+pub fn wide(x: f32) -> f64 {
+    struct Buf {
+        bytes: [u8; 64],
+        len: usize,
+    }
+    impl core::fmt::Write for Buf {
+        fn write_str(&mut self, s: &str) -> core::fmt::Result {
+            let end = self.len + s.len();
+            let room = self.bytes.get_mut(self.len..end).ok_or(core::fmt::Error)?;
+            room.copy_from_slice(s.as_bytes());
+            self.len = end;
+            Ok(())
+        }
+    }
+    let mut buf = Buf {
+        bytes: [0; 64],
+        len: 0,
+    };
+    // f32's `Display` is its shortest round-trip decimal (at most 48
+    // characters: no exponent, so subnormals are long).
+    if core::fmt::write(&mut buf, format_args!("{x}")).is_err() {
+        return f64::from(x);
+    }
+    core::str::from_utf8(&buf.bytes[..buf.len])
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(f64::from(x))
+}
+
 /// The checksum `TableBegin` announces for `image`: the CRC-32 (ISO-HDLC)
 /// of every byte but the image's own trailing CRC, so the same number an
 /// intact image ends with. A device checks the received bytes against it
@@ -564,7 +603,13 @@ pub fn encode<T: Serialize>(frame: &Frame<T>, out: &mut [u8]) -> Result<usize, F
 
 /// Decodes one frame's bytes (between delimiters, COBS-encoded) in place.
 pub fn decode<'a, T: Deserialize<'a>>(wire: &'a mut [u8]) -> Result<Frame<T>, FrameError> {
+    if wire.len() > MAX_COBS_FRAME {
+        return Err(FrameError::Oversized);
+    }
     let n = cobs::decode_in_place(wire).map_err(|_| FrameError::Cobs)?;
+    if n > MAX_FRAME {
+        return Err(FrameError::Oversized);
+    }
     if n < 4 {
         return Err(FrameError::Short);
     }
@@ -587,7 +632,7 @@ pub fn decode<'a, T: Deserialize<'a>>(wire: &'a mut [u8]) -> Result<Frame<T>, Fr
 /// the frame it is in.
 #[derive(Debug, Clone)]
 pub struct Accumulator {
-    buf: [u8; MAX_WIRE_FRAME],
+    buf: [u8; MAX_COBS_FRAME],
     len: usize,
     overflowed: bool,
 }
@@ -614,7 +659,7 @@ impl Accumulator {
     /// An empty accumulator.
     pub const fn new() -> Self {
         Self {
-            buf: [0; MAX_WIRE_FRAME],
+            buf: [0; MAX_COBS_FRAME],
             len: 0,
             overflowed: false,
         }
@@ -678,6 +723,17 @@ mod tests {
         let n = encode(&f, &mut chunk).expect("fits");
         let back: Frame<Request> = decode(&mut chunk[..n - 1]).expect("valid");
         assert_eq!(back, f);
+    }
+
+    #[test]
+    fn wide_keeps_the_devices_decimal() {
+        assert_eq!(wide(2.8), 2.8);
+        assert_eq!(wide(37.12), 37.12);
+        assert_eq!(wide(-0.0005), -0.0005);
+        assert_eq!(wide(f32::MAX), 3.4028235e38);
+        assert_eq!(wide(f32::from_bits(1)), 1e-45, "the smallest subnormal");
+        assert!(wide(f32::NAN).is_nan());
+        assert_eq!(wide(f32::INFINITY), f64::INFINITY);
     }
 
     #[test]

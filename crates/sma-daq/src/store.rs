@@ -85,7 +85,7 @@ use embedded_storage::nor_flash::{
 };
 use sma_policy::image::{HEADER_LEN, Image};
 
-use crate::protocol::{ErrorCode, TableInfo};
+use crate::protocol::{ErrorCode, MAX_CHUNK, TableInfo};
 
 /// The reference layout, used by the firmware for `mps2-an386` and by the
 /// virtual device: the table region starts 1 MiB into flash (the first MiB
@@ -575,13 +575,17 @@ impl<F: MappedFlash> PolicyStore<F> {
     /// Writes the chunk at `offset`: chunks come in order, each continuing
     /// the last, of any length; the last chunk sent again is acknowledged
     /// without a second write (a retry after a lost reply). A chunk out of
-    /// order or overlapping is [`ErrorCode::Sequence`]; an empty one, or
-    /// one past the announced length, [`ErrorCode::BadValue`]. A flash
+    /// order or overlapping is [`ErrorCode::Sequence`]; an empty one, one
+    /// longer than [`MAX_CHUNK`] or one past the announced length,
+    /// [`ErrorCode::BadValue`]. A flash
     /// error abandons the transfer.
     pub fn chunk(&mut self, offset: u32, data: &[u8]) -> Result<(), ErrorCode> {
         let Some(t) = self.transfer.as_ref() else {
             return Err(ErrorCode::Sequence);
         };
+        if data.len() > MAX_CHUNK {
+            return Err(ErrorCode::BadValue);
+        }
         let end = u32::try_from(data.len())
             .ok()
             .and_then(|len| offset.checked_add(len));

@@ -7,7 +7,7 @@ use sma_model::{ModelConfig, TanhHysteresis};
 use sma_model::{Rng, SensorNoise};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
-use crate::device::{Board, Ceilings, Device};
+use crate::device::{Board, Ceilings, Device, Tables};
 use crate::outbox::Outbox;
 use crate::protocol::{Calibration, Limits, capability};
 use crate::rig::SimRig;
@@ -216,9 +216,12 @@ fn version() -> [u8; 3] {
 /// through an [`Outbox`]: the loop never waits for the host to read, so a
 /// host that stops reading costs it stream samples, never its watchdog or
 /// its temperature check.
-pub async fn serve<P>(
+///
+/// Any [`Device`] is served so (the virtual one, or one on a test's own
+/// board, with or without tables).
+pub async fn serve<P, B: Board, T: Tables>(
     port: &mut P,
-    device: &mut VirtualDevice,
+    device: &mut Device<B, T>,
     stop: impl Fn() -> bool,
 ) -> std::io::Result<()>
 where
@@ -226,7 +229,7 @@ where
 {
     let mut input = [0u8; 1024];
     let mut out: Outbox = Outbox::new();
-    let scale = f64::from(device_scale(device));
+    let scale = f64::from(device.time_scale()).max(1e-9);
     let mut dropped_reported = 0;
     while !stop() {
         // Sleep until the next timed event, but wake at least every 2 ms for
@@ -249,9 +252,9 @@ where
                 tokio::time::sleep(Duration::from_millis(2)).await;
             }
             for &b in &input[..n] {
-                if let Some(reply) = device.feed(b) {
-                    out.push(&reply);
-                }
+                device.feed(b, &mut |frame| {
+                    out.push(&frame);
+                });
             }
         }
         let watchdog_was = device.flags() & crate::protocol::status::WATCHDOG;
@@ -285,10 +288,6 @@ where
 /// A pty master whose terminal no process has open reads and writes EIO.
 fn no_host(e: &std::io::Error) -> bool {
     e.raw_os_error() == Some(5)
-}
-
-fn device_scale(device: &VirtualDevice) -> f32 {
-    device.board.time_scale as f32
 }
 
 /// A virtual device running on its own thread, on a new pseudo-terminal.

@@ -111,9 +111,7 @@ fn start_claiming(
                 }
                 if feed {
                     for &x in &frame {
-                        if let Some(reply) = device.feed(x) {
-                            out.push(reply);
-                        }
+                        device.feed(x, &mut |f| out.push(f));
                     }
                 }
                 frame.clear();
@@ -425,5 +423,20 @@ fn a_refused_limit_is_named_with_the_devices_ceiling() {
             .await
             .expect("under the ceiling");
         assert_eq!(took.max_temperature_c, 90.0);
+        // The device's f32 values as it means them (issue 22: the message
+        // said `max_voltage_v = 2.9000000953674316 … 2.799999952316284`).
+        let e = daq
+            .apply_limits(Limits {
+                max_voltage_v: 2.9,
+                max_temperature_c: 90.0,
+                watchdog_ms: 800,
+            })
+            .await
+            .expect_err("above the voltage ceiling");
+        assert!(
+            e.to_string()
+                .contains("max_voltage_v = 2.9: its hard ceiling is 2.8 "),
+            "{e}"
+        );
     });
 }

@@ -336,11 +336,10 @@ fn trailing_bytes_after_a_body_are_a_bad_frame() {
     raw.extend_from_slice(&crc.to_le_bytes());
     let mut wire = [0u8; MAX_WIRE_FRAME];
     let n = cobs::try_encode(&raw, &mut wire).expect("fits");
-    let replies: Vec<_> = wire[..n]
-        .iter()
-        .chain(&[0])
-        .filter_map(|&b| d.feed(b))
-        .collect();
+    let mut replies = Vec::new();
+    for &b in wire[..n].iter().chain(&[0]) {
+        d.feed(b, &mut |f| replies.push(f));
+    }
     assert_eq!(
         replies,
         vec![Frame {

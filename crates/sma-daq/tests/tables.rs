@@ -155,7 +155,7 @@ proptest! {
             d.poll(&mut |_| {});
         }
         for b in garbage {
-            let _ = d.feed(b);
+            d.feed(b, &mut |_| {});
         }
         prop_assert!(d.board.max_applied_v <= d.ceilings().limits.max_voltage_v);
         // Only a verified transfer (the tiny image, whole, with its CRC) can
@@ -234,7 +234,10 @@ fn a_standalone_run_reaches_its_goal_on_the_rig() {
         &mut wire,
     )
     .expect("fits");
-    let replies: Vec<_> = wire[..n].iter().filter_map(|&b| d.feed(b)).collect();
+    let mut replies = Vec::new();
+    for &b in &wire[..n] {
+        d.feed(b, &mut |f| replies.push(f));
+    }
     assert!(matches!(
         replies.as_slice(),
         [Frame {

@@ -287,12 +287,14 @@ impl core::fmt::Display for ImageError {
             ),
             ImageError::Fast { field, value } => write!(
                 f,
-                "fast-move {field} (header byte {}) is {value} s; it must be finite and positive",
+                "fast-move {field} (header byte {}) is {value} s; it must be finite, positive \
+                 and at most {} s",
                 if *field == "dwell" {
                     FAST_DWELL_OFFSET
                 } else {
                     FAST_TAU_OFFSET
-                }
+                },
+                layout::MAX_PERIOD_S
             ),
             ImageError::Unflagged { tau_s, dwell_s } => write!(
                 f,
@@ -438,7 +440,7 @@ impl<'a> Image<'a> {
         );
         if flags & FLAG_FAST != 0 {
             for (field, value) in [("time constant", tau_s), ("dwell", dwell_s)] {
-                if !(value.is_finite() && value > 0.0) {
+                if !(value.is_finite() && value > 0.0 && f64::from(value) <= layout::MAX_PERIOD_S) {
                     return Err(ImageError::Fast { field, value });
                 }
             }

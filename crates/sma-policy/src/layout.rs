@@ -5,6 +5,14 @@
 
 use crate::lookup::{Actions, Nodes, PolicyRef};
 
+/// Longest action period, fast-move time constant or dwell a table may
+/// have, s (a day and a bit: 100,000 s). A device adds one period per
+/// action to its clock in µs; with this bound even a fast move's longest
+/// step (5 τ) is under the 10⁶ s a `Hold` may last, and 65,535 actions of
+/// it stay far inside a `u64` of µs. A table with a longer one is refused
+/// by name.
+pub const MAX_PERIOD_S: f64 = 1.0e5;
+
 /// One of the four grids of a table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Grid {
@@ -77,6 +85,11 @@ pub enum Invalid {
         /// Its value.
         value: f64,
     },
+    /// The action period is longer than [`MAX_PERIOD_S`].
+    Period {
+        /// Its value, s.
+        value: f64,
+    },
     /// A grid is empty, has a value that is not finite, or is not strictly
     /// ascending.
     Grid {
@@ -131,6 +144,11 @@ impl core::fmt::Display for Invalid {
                     field.name()
                 )
             }
+            Invalid::Period { value } => write!(
+                f,
+                "{} is {value} s; an action period may be at most {MAX_PERIOD_S} s",
+                Field::HoldS.name()
+            ),
             Invalid::Grid { grid, index } => write!(
                 f,
                 "{} must be finite, strictly ascending and not empty (at node {index})",
@@ -165,8 +183,8 @@ impl core::fmt::Display for Invalid {
 #[cfg(feature = "std")]
 impl std::error::Error for Invalid {}
 
-/// Checks a table against the rules: header values finite and positive;
-/// every grid non-empty, finite and strictly ascending; action voltages
+/// Checks a table against the rules: header values finite and positive,
+/// the action period at most [`MAX_PERIOD_S`]; every grid non-empty, finite and strictly ascending; action voltages
 /// within the supply; one entry per (state cell, goal cell), each naming
 /// an action that exists.
 pub fn check<G: Nodes, T: Actions>(
@@ -181,6 +199,11 @@ pub fn check<G: Nodes, T: Actions>(
         if !(value.is_finite() && value > 0.0) {
             return Err(Invalid::Header { field, value });
         }
+    }
+    if header.hold_s > MAX_PERIOD_S {
+        return Err(Invalid::Period {
+            value: header.hold_s,
+        });
     }
     let grids = [
         &policy.strain_nodes,

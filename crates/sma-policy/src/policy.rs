@@ -263,8 +263,11 @@ impl Policy {
                 return Err(corrupt(
                     path,
                     format!(
-                        "metadata.fast: tau_s {} s and dwell_s {} s must both be finite and positive",
-                        fast.tau_s, fast.dwell_s
+                        "metadata.fast: tau_s {} s and dwell_s {} s must both be finite, positive \
+                         and at most {} s",
+                        fast.tau_s,
+                        fast.dwell_s,
+                        layout::MAX_PERIOD_S
                     ),
                 ));
             }

@@ -71,9 +71,10 @@ impl Fast {
         }
     }
 
-    /// Whether both durations are positive and finite.
+    /// Whether both durations are positive, finite and at most
+    /// [`MAX_PERIOD_S`](crate::layout::MAX_PERIOD_S).
     pub fn is_valid(&self) -> bool {
-        let ok = |x: f64| x.is_finite() && x > 0.0;
+        let ok = |x: f64| x.is_finite() && x > 0.0 && x <= crate::layout::MAX_PERIOD_S;
         ok(self.tau_s) && ok(self.dwell_s)
     }
 

@@ -369,7 +369,9 @@ fn a_fast_policy_round_trips_through_its_image() {
 fn fast_fields_that_contradict_are_refused() {
     let fast = image::encode(&fast_tiny()).expect("encodes");
     for (offset, field) in [(52usize, "time constant"), (56, "dwell")] {
-        for bad in [0.0f32, -1.0, f32::NAN, f32::INFINITY] {
+        // 3e38 s is finite, but 60,000 periods of it wrapped a device's
+        // µs clock (issue 22): longer than `MAX_PERIOD_S` is refused.
+        for bad in [0.0f32, -1.0, f32::NAN, f32::INFINITY, 3e38, 1.5e5] {
             let mut b = fast.clone();
             b[offset..offset + 4].copy_from_slice(&bad.to_le_bytes());
             restamp(&mut b);
@@ -423,4 +425,51 @@ fn a_policy_with_bad_fast_parameters_is_refused() {
     });
     assert!(p.check(Path::new("f.json")).is_ok());
     assert!(matches!(image::encode(&p), Err(EncodeError::Fast(_))));
+}
+
+/// An action period that is finite but absurd (3e38 s: a device's µs clock
+/// wrapped after 60,000 of them) is refused by name, in a policy file and
+/// in an image, above `MAX_PERIOD_S`; the bound itself is taken.
+#[test]
+fn an_absurd_action_period_is_refused_by_name() {
+    use sma_policy::layout::MAX_PERIOD_S;
+    let mut p = tiny();
+    p.metadata.hold_s = 3e38;
+    let text = p.check(Path::new("slow.json")).unwrap_err().to_string();
+    assert!(
+        text.contains("slow.json")
+            && text.contains("metadata.hold_s is 300000000000000000000000000000000000000 s")
+            && text.contains("at most 100000 s"),
+        "{text}"
+    );
+    assert!(image::encode(&p).is_err());
+    p.metadata.hold_s = MAX_PERIOD_S;
+    p.check(Path::new("day.json"))
+        .expect("the bound itself is a period");
+    let mut b = image::encode(&tiny()).expect("encodes");
+    b[28..32].copy_from_slice(&3e38f32.to_le_bytes());
+    restamp(&mut b);
+    let e = Image::parse(&b).unwrap_err();
+    assert!(
+        matches!(e, ImageError::Layout(Invalid::Period { value }) if value == f64::from(3e38f32)),
+        "{e:?}"
+    );
+}
+
+/// `sma test --policy` panicked (`capacity overflow`) on a policy whose
+/// fast-move τ is 1e300 (issue 22): the validator refuses it, naming
+/// `metadata.fast` and the value.
+#[test]
+fn a_fast_time_constant_of_1e300_is_refused_by_name() {
+    let mut p = tiny();
+    p.metadata.fast = Some(Fast::for_tau(1e300));
+    let text = p.check(Path::new("f.json")).unwrap_err().to_string();
+    assert!(
+        text.contains("metadata.fast") && text.contains("tau_s 1000000000000000000"),
+        "{text}"
+    );
+    let mut p = tiny();
+    p.metadata.fast = Some(Fast::for_tau(3e38));
+    assert!(p.check(Path::new("f.json")).is_err());
+    assert!(image::encode(&p).is_err(), "finite in f32, still refused");
 }

@@ -84,8 +84,12 @@ fn pct(strain: f64) -> f64 {
 }
 
 /// Where the limits come from, for messages.
+/// Every key the steady state at the supply limit follows from (`T∞ +
+/// V² / (R h π d L)`): a wire too long to heat (`[wire] length_m = 1`)
+/// must be traceable to its key.
 const LIMITS: &str = "between the coolant temperature and the steady state at the supply limit \
-                      (config keys wire.ambient_c, supply.max_voltage_v)";
+                      (config keys wire.ambient_c, supply.max_voltage_v, wire.resistance_ohm, \
+                      wire.length_m, wire.diameter_m, wire.convection_w_per_m2_k)";
 
 impl core::fmt::Display for GoalError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
@@ -303,6 +307,15 @@ mod tests {
         assert!(r.range.0 > 0.010 && r.range.0 < 0.0105);
         let e = GoalRange::new(GOAL_RANGE, Some((0.02, 0.01))).unwrap_err();
         assert!(e.to_string().contains("no strain on both branches"), "{e}");
+        // A wire too long to heat (`[wire] length_m = 1`, issue 22): the
+        // message names every key the steady state follows from.
+        for key in [
+            "wire.length_m",
+            "wire.resistance_ohm",
+            "supply.max_voltage_v",
+        ] {
+            assert!(e.to_string().contains(key), "{key}: {e}");
+        }
         // Nothing known: nothing changes, nothing is refused.
         let r = GoalRange::new(GOAL_RANGE, None).unwrap();
         assert!(!r.narrowed() && r.check("goals", &[1.0]).is_ok());

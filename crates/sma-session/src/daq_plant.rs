@@ -4,7 +4,7 @@
 use std::time::Duration;
 
 use sma_daq::driver::{self, Daq, DaqError, calibration};
-use sma_daq::protocol::{DeviceInfo, Request, Sample, capability};
+use sma_daq::protocol::{DeviceInfo, Request, Sample, capability, wide};
 use sma_model::{ModelConfig, TanhParams, ThermalModel};
 use sma_rl::plant::{Branch, Move, Observation, Plant};
 
@@ -53,8 +53,7 @@ impl DaqPlant {
         hold_s: f64,
         model: &ModelConfig,
     ) -> Self {
-        let max_voltage_v =
-            f64::from(daq.info().limits.max_voltage_v).min(model.supply.max_voltage_v);
+        let max_voltage_v = wide(daq.info().limits.max_voltage_v).min(model.supply.max_voltage_v);
         Self {
             runtime,
             daq,
@@ -80,12 +79,14 @@ impl DaqPlant {
         let measures_voltage = self.info().capabilities & capability::MEASURES_VOLTAGE != 0;
         Observation {
             time_s: s.time_us as f64 * 1e-6,
-            voltage_v: f64::from(s.commanded_v),
-            temperature_c: f64::from(s.temperature_c),
-            strain: f64::from(s.strain),
+            // Each f32 by its decimal (2.8, not 2.799999952316284): what
+            // reports and the `sim --port` CSV print.
+            voltage_v: wide(s.commanded_v),
+            temperature_c: wide(s.temperature_c),
+            strain: wide(s.strain),
             measured_voltage_v: (measures_voltage && s.voltage_v.is_finite())
-                .then(|| f64::from(s.voltage_v)),
-            current_a: s.has_current().then(|| f64::from(s.current_a)),
+                .then(|| wide(s.voltage_v)),
+            current_a: s.has_current().then(|| wide(s.current_a)),
         }
     }
 

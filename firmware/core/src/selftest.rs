@@ -248,11 +248,11 @@ pub fn run<C: Clock, F: MappedFlash>(
     let t0 = device.board.clock().ticks();
     for _ in 0..n {
         for &b in &wire[..len] {
-            if let Some(reply) = device.feed(b) {
+            device.feed(b, &mut |reply| {
                 if encode(&reply, &mut encoded).is_ok() && reply.seq == 9 {
                     replies += 1;
                 }
-            }
+            });
         }
     }
     let request_ticks = (device.board.clock().ticks() - t0) as f64 / f64::from(n);

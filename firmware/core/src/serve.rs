@@ -59,9 +59,10 @@ impl<const N: usize> Server<N> {
         while received < READ_PER_PASS {
             let Some(byte) = port.try_read() else { break };
             received += 1;
-            if let Some(reply) = device.feed(byte) {
-                self.out.push(&reply);
-            }
+            let out = &mut self.out;
+            device.feed(byte, &mut |frame| {
+                out.push(&frame);
+            });
         }
         let out = &mut self.out;
         device.poll(&mut |frame| {

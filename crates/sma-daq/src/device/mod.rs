@@ -35,6 +35,7 @@
 //!   host to read.
 
 mod board;
+mod handle;
 mod run;
 mod tables;
 mod timed;
@@ -45,8 +46,8 @@ pub use tables::{NoTables, Tables};
 use sma_policy::lookup::{Approach, History};
 
 use crate::protocol::{
-    Accumulator, Calibration, DeviceInfo, ErrorCode, Fed, Frame, Limits, MAX_STREAM_HZ,
-    MIN_STREAM_HZ, PROTOCOL_VERSION, Request, Response, Sample, capability, decode, status,
+    Accumulator, Calibration, DeviceInfo, ErrorCode, Fed, Frame, Limits, PROTOCOL_VERSION, Request,
+    Response, Sample, capability, decode, status,
 };
 
 /// Most stream samples and run steps one [`Device::poll`] handles.
@@ -63,6 +64,9 @@ struct Stream {
 struct Hold {
     seq: u16,
     end_us: u64,
+    /// [`Device::trips`] when it started: a trip since ends it with
+    /// `Faulted` (a 0 V hold under a fault latched before it is taken).
+    trips: u32,
     /// A move's hold after its forcing: the voltage and how long, µs.
     then: Option<(f32, u64)>,
 }
@@ -116,6 +120,9 @@ pub struct Device<B, T = NoTables> {
     thermal_v: f64,
     thermal_us: u64,
     flags: u16,
+    /// How many times a fault has latched (wrapping): a hold ends with
+    /// `Faulted` only if one latched during it.
+    trips: u32,
     last_host_us: u64,
     stream: Option<Stream>,
     hold: Option<Hold>,
@@ -211,6 +218,7 @@ impl<B: Board, T: Tables> Device<B, T> {
             thermal_v: 0.0,
             thermal_us,
             flags: 0,
+            trips: 0,
             last_host_us,
             stream: None,
             hold: None,
@@ -223,41 +231,14 @@ impl<B: Board, T: Tables> Device<B, T> {
         self.info.limits
     }
 
+    /// Device seconds per wall-clock second, as `DeviceInfo` says.
+    pub fn time_scale(&self) -> f32 {
+        self.info.time_scale
+    }
+
     /// The board's hard ceilings.
     pub fn ceilings(&self) -> Ceilings {
         self.ceilings
-    }
-
-    /// Sets the limits as `SetLimits` does: refused with
-    /// [`ErrorCode::BadValue`] above the ceilings or not finite, with
-    /// [`ErrorCode::Busy`] if it would loosen one during a hold or a run.
-    pub fn set_limits(&mut self, limits: Limits) -> Result<(), ErrorCode> {
-        if !limits.fits_under(&self.ceilings.limits) {
-            return Err(ErrorCode::BadValue);
-        }
-        if (self.hold.is_some() || self.run.is_some()) && !limits.no_looser_than(&self.info.limits)
-        {
-            return Err(ErrorCode::Busy);
-        }
-        self.info.limits = limits;
-        if self.voltage_v > limits.max_voltage_v {
-            self.apply(limits.max_voltage_v)?;
-        }
-        Ok(())
-    }
-
-    /// Sets the calibration as `SetCalibration` does: refused with
-    /// [`ErrorCode::BadValue`] unless [`Calibration::is_valid`], with
-    /// [`ErrorCode::Busy`] during a hold or a run.
-    pub fn set_calibration(&mut self, calibration: Calibration) -> Result<(), ErrorCode> {
-        if !calibration.is_valid() {
-            return Err(ErrorCode::BadValue);
-        }
-        if self.hold.is_some() || self.run.is_some() {
-            return Err(ErrorCode::Busy);
-        }
-        self.calibration = calibration;
-        Ok(())
     }
 
     /// The voltage applied now, V.
@@ -285,25 +266,39 @@ impl<B: Board, T: Tables> Device<B, T> {
         &self.history
     }
 
-    /// Feeds one byte from the host; returns the reply to send when the
-    /// byte completes a frame. A frame that does not decode is answered
-    /// with [`ErrorCode::BadFrame`] (sequence 0) and changes nothing.
-    pub fn feed(&mut self, byte: u8) -> Option<Frame<Response>> {
+    /// Feeds one byte from the host; when it completes a frame, passes
+    /// `emit` what is to be sent, in device-time order: first the timed
+    /// events already due ([`poll`](Self::poll): stream samples, a hold's
+    /// end, run steps, stamped before the request arrived and so sampled
+    /// before it is applied), then the request's reply. A frame that does
+    /// not decode is answered with [`ErrorCode::BadFrame`] (sequence 0) and
+    /// changes nothing.
+    pub fn feed(&mut self, byte: u8, emit: &mut dyn FnMut(Frame<Response>)) {
         let bad = Frame {
             seq: 0,
             body: Response::Error(ErrorCode::BadFrame),
         };
         match self.acc.feed(byte) {
-            Fed::Pending => None,
-            Fed::Oversized => Some(bad),
+            Fed::Pending => {}
+            Fed::Oversized => emit(bad),
             Fed::Frame(bytes) => {
                 // Copy out so the accumulator is free while the request is handled.
                 let mut buf = [0u8; crate::protocol::MAX_WIRE_FRAME];
                 let n = bytes.len();
                 buf[..n].copy_from_slice(bytes);
                 match decode::<Request<'_>>(&mut buf[..n]) {
-                    Ok(frame) => self.handle(&frame),
-                    Err(_) => Some(bad),
+                    Ok(frame) => {
+                        // The frame feeds the watchdog before the events
+                        // due are run, as it would have had the loop come
+                        // round between its last byte and now; the request
+                        // then takes effect at the time they were run to.
+                        self.last_host_us = self.board.wall_us();
+                        let now = self.poll_to_now(emit);
+                        if let Some(reply) = self.handle_at(&frame, now) {
+                            emit(reply);
+                        }
+                    }
+                    Err(_) => emit(bad),
                 }
             }
         }
@@ -311,12 +306,6 @@ impl<B: Board, T: Tables> Device<B, T> {
 
     fn faulted(&self) -> bool {
         self.flags & status::FAULTS != 0
-    }
-
-    /// Applies `voltage_v` now.
-    fn apply(&mut self, voltage_v: f32) -> Result<(), ErrorCode> {
-        let now = self.board.now_us();
-        self.apply_at(voltage_v, now)
     }
 
     /// Applies `voltage_v` from device time `t_us` (≤ now): a run step
@@ -409,6 +398,12 @@ impl<B: Board, T: Tables> Device<B, T> {
         self.history
             .after_hold(0.0, f64::from(self.info.limits.max_voltage_v));
         self.flags |= flag;
+        self.trips = self.trips.wrapping_add(1);
+    }
+
+    /// Whether a fault has latched since [`trips`](Self::trips) was `trips`.
+    fn tripped_since(&self, trips: u32) -> bool {
+        self.trips != trips
     }
 
     /// The current sample.
@@ -435,193 +430,6 @@ impl<B: Board, T: Tables> Device<B, T> {
             contraction_mm,
             strain: contraction_mm / self.calibration.length_mm,
             status: self.flags(),
-        }
-    }
-
-    /// Handles one request; returns the immediate reply (a hold replies
-    /// later, from [`poll`](Self::poll)).
-    pub fn handle(&mut self, frame: &Frame<Request<'_>>) -> Option<Frame<Response>> {
-        self.last_host_us = self.board.wall_us();
-        let reply = |body| {
-            Some(Frame {
-                seq: frame.seq,
-                body,
-            })
-        };
-        let error = |code| {
-            Some(Frame {
-                seq: frame.seq,
-                body: Response::Error(code),
-            })
-        };
-        match &frame.body {
-            Request::Hello => {
-                // A new host session: a transfer the last one left unfinished
-                // is abandoned (its slot never becomes active).
-                self.tables.abort();
-                reply(Response::Hello(self.info))
-            }
-            Request::SetVoltage { voltage_v } => {
-                if self.hold.is_some() || self.run.is_some() {
-                    return error(ErrorCode::Busy);
-                }
-                match self.apply(*voltage_v) {
-                    Ok(()) => reply(Response::Sample(self.sample())),
-                    Err(e) => error(e),
-                }
-            }
-            Request::Hold {
-                voltage_v,
-                duration_s,
-            } => {
-                if self.hold.is_some() || self.run.is_some() {
-                    return error(ErrorCode::Busy);
-                }
-                if !(duration_s.is_finite() && *duration_s >= 0.0 && *duration_s < 1.0e6) {
-                    return error(ErrorCode::BadValue);
-                }
-                if let Err(e) = self.apply(*voltage_v) {
-                    return error(e);
-                }
-                let end_us = self
-                    .board
-                    .now_us()
-                    .saturating_add(libm::round(f64::from(*duration_s) * 1e6) as u64);
-                self.hold = Some(Hold {
-                    seq: frame.seq,
-                    end_us,
-                    then: None,
-                });
-                None
-            }
-            Request::Move {
-                drive_v,
-                drive_s,
-                hold_v,
-                hold_s,
-            } => {
-                if self.hold.is_some() || self.run.is_some() {
-                    return error(ErrorCode::Busy);
-                }
-                let duration = |d: f32| (0.0..1.0e6).contains(&d);
-                if !(duration(*drive_s) && duration(*hold_s) && hold_v.is_finite()) {
-                    return error(ErrorCode::BadValue);
-                }
-                if *hold_v > 0.0 && self.faulted() {
-                    return error(ErrorCode::Faulted);
-                }
-                if let Err(e) = self.apply(*drive_v) {
-                    return error(e);
-                }
-                let us = |d: f32| libm::round(f64::from(d) * 1e6) as u64;
-                let end_us = self.board.now_us().saturating_add(us(*drive_s));
-                self.hold = Some(Hold {
-                    seq: frame.seq,
-                    end_us,
-                    then: Some((*hold_v, us(*hold_s))),
-                });
-                None
-            }
-            Request::ReadSample => reply(Response::Sample(self.sample())),
-            Request::StartStream { rate_hz } => {
-                let wall_hz = f64::from(*rate_hz) * f64::from(self.info.time_scale);
-                if !((MIN_STREAM_HZ..=MAX_STREAM_HZ).contains(rate_hz)
-                    && wall_hz <= f64::from(self.ceilings.max_stream_wall_hz))
-                {
-                    return error(ErrorCode::BadValue);
-                }
-                let period_us = libm::round(1e6 / f64::from(*rate_hz)).max(1.0) as u64;
-                let next_us = self.board.now_us().saturating_add(period_us);
-                self.stream = Some(Stream {
-                    period_us,
-                    next_us,
-                    seq: 0,
-                });
-                reply(Response::Ack)
-            }
-            Request::StopStream => {
-                self.stream = None;
-                reply(Response::Ack)
-            }
-            Request::SetLimits(limits) => match self.set_limits(*limits) {
-                Ok(()) => reply(Response::Ack),
-                Err(e) => error(e),
-            },
-            Request::SetCalibration(c) => match self.set_calibration(*c) {
-                Ok(()) => reply(Response::Ack),
-                Err(e) => error(e),
-            },
-            Request::ClearFault => {
-                self.flags &= !(status::OVER_TEMPERATURE | status::WATCHDOG);
-                reply(Response::Ack)
-            }
-            Request::Heartbeat => reply(Response::Ack),
-            Request::Stop => {
-                self.hold = None;
-                self.run = None;
-                let _ = self.apply(0.0);
-                reply(Response::Ack)
-            }
-            Request::TableBegin { length, crc32 } => {
-                if self.run.is_some() || self.hold.is_some() {
-                    return error(ErrorCode::Busy);
-                }
-                // Erasing a slot can block for a while on a real chip, with
-                // no temperature checks meanwhile: the wire goes to 0 V first.
-                if T::SUPPORTED {
-                    let _ = self.apply(0.0);
-                }
-                match self.tables.begin(*length, *crc32) {
-                    Ok(()) => reply(Response::Ack),
-                    Err(e) => error(e),
-                }
-            }
-            Request::TableChunk { offset, data } => match self.tables.chunk(*offset, data) {
-                Ok(()) => reply(Response::Ack),
-                Err(e) => error(e),
-            },
-            Request::TableCommit => match self.tables.commit() {
-                Ok(info) => reply(Response::Table(info)),
-                Err(e) => error(e),
-            },
-            Request::TableVerify => match self.tables.info() {
-                Some(info) => reply(Response::Table(info)),
-                None if T::SUPPORTED => error(ErrorCode::NoTable),
-                None => error(ErrorCode::Unsupported),
-            },
-            Request::RunToGoal {
-                goal_strain,
-                tolerance,
-                max_actions,
-            } => {
-                if !T::SUPPORTED {
-                    return error(ErrorCode::Unsupported);
-                }
-                if self.hold.is_some() || self.run.is_some() || self.tables.transferring() {
-                    return error(ErrorCode::Busy);
-                }
-                if self.faulted() {
-                    return error(ErrorCode::Faulted);
-                }
-                if !(goal_strain.is_finite() && tolerance.is_finite() && *tolerance > 0.0) {
-                    return error(ErrorCode::BadValue);
-                }
-                if self.tables.image().is_none() {
-                    return error(ErrorCode::NoTable);
-                }
-                self.run = Some(Run {
-                    seq: frame.seq,
-                    goal: f64::from(*goal_strain),
-                    tolerance: f64::from(*tolerance),
-                    max_actions: *max_actions,
-                    actions: 0,
-                    next_us: self.board.now_us(),
-                    phase: Phase::Decide,
-                    started_us: self.board.now_us(),
-                });
-                self.approach.begin(f64::from(*tolerance));
-                None
-            }
         }
     }
 }

@@ -12,7 +12,7 @@
 use sma_policy::lookup::PolicyInput;
 
 use super::{Board, Device, Phase, Run, Tables};
-use crate::protocol::{ErrorCode, Frame, Response, RunReport, Sample};
+use crate::protocol::{ErrorCode, Frame, Response, RunReport, Sample, status};
 
 /// Seconds to whole microseconds of device time, at least 1.
 fn us(s: f64) -> u64 {
@@ -36,17 +36,21 @@ impl<B: Board, T: Tables> Device<B, T> {
                 return;
             }
             run.phase = Phase::Decide;
-            run.next_us += hold_us;
+            run.next_us = run.next_us.saturating_add(hold_us);
             self.run = Some(run);
             return;
         }
         let sample = self.sample_at(run.next_us);
+        // The report's sample is the run's last: the run is over in it.
         let finish = |reached: bool, sample: Sample| Frame {
             seq: run.seq,
             body: Response::Run(RunReport {
                 reached,
                 actions: run.actions,
-                sample,
+                sample: Sample {
+                    status: sample.status & !status::RUNNING,
+                    ..sample
+                },
                 started_us: run.started_us,
             }),
         };
@@ -109,15 +113,15 @@ impl<B: Board, T: Tables> Device<B, T> {
                     voltage_v,
                     hold_us: us(m.hold_s),
                 };
-                run.next_us += us(m.drive_s);
+                run.next_us = run.next_us.saturating_add(us(m.drive_s));
                 self.set_at(m.drive_v as f32, at)
             }
             Some(m) => {
-                run.next_us += us(m.hold_s);
+                run.next_us = run.next_us.saturating_add(us(m.hold_s));
                 self.apply_at(voltage_v, at)
             }
             None => {
-                run.next_us += hold_us;
+                run.next_us = run.next_us.saturating_add(hold_us);
                 self.apply_at(voltage_v, at)
             }
         };

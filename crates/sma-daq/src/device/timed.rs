@@ -17,6 +17,11 @@ impl<B: Board, T: Tables> Device<B, T> {
     /// temperature check run on every call, then at most
     /// [`MAX_EVENTS_PER_POLL`] stream samples and run steps.
     pub fn poll(&mut self, emit: &mut dyn FnMut(Frame<Response>)) {
+        self.poll_to_now(emit);
+    }
+
+    /// [`poll`](Self::poll), returning the device time it ran the events to.
+    pub(super) fn poll_to_now(&mut self, emit: &mut dyn FnMut(Frame<Response>)) -> u64 {
         self.check_watchdog(emit);
         let now = self.board.now_us();
         self.skip_missed_samples(now);
@@ -77,7 +82,7 @@ impl<B: Board, T: Tables> Device<B, T> {
             .filter(|h| checked_at >= h.end_us && h.then.is_none())
         {
             self.check_temperature(h.end_us, false);
-            if !self.faulted() {
+            if !self.tripped_since(h.trips) {
                 self.hold = None;
                 let sample = self.sample_at(h.end_us);
                 emit(Frame {
@@ -88,7 +93,7 @@ impl<B: Board, T: Tables> Device<B, T> {
         }
         self.check_temperature(checked_at, false);
         if let Some(h) = self.hold {
-            if self.faulted() {
+            if self.tripped_since(h.trips) {
                 self.hold = None;
                 emit(Frame {
                     seq: h.seq,
@@ -112,6 +117,7 @@ impl<B: Board, T: Tables> Device<B, T> {
                 });
             }
         }
+        now
     }
 
     /// When a move's forcing ends, if one is in progress.
@@ -128,7 +134,7 @@ impl<B: Board, T: Tables> Device<B, T> {
             return;
         };
         self.check_temperature(h.end_us, false);
-        if self.faulted() {
+        if self.tripped_since(h.trips) {
             // The hold is answered with the fault by the code below.
             self.hold = Some(Hold { then: None, ..h });
             return;
@@ -136,9 +142,9 @@ impl<B: Board, T: Tables> Device<B, T> {
         match self.apply_at(hold_v, h.end_us) {
             Ok(()) => {
                 self.hold = Some(Hold {
-                    seq: h.seq,
                     end_us: h.end_us.saturating_add(hold_us),
                     then: None,
+                    ..h
                 });
             }
             Err(code) => {

@@ -122,6 +122,22 @@ pub enum DaqError {
         /// The port.
         port: String,
     },
+    /// The device does not have a capability the operation needs (its
+    /// `DeviceInfo.capabilities` lack the bit); nothing was sent.
+    #[error(
+        "{port}: the device cannot {operation}: it lacks the {capability} capability (it has: {})",
+        capability_text(*.has)
+    )]
+    Missing {
+        /// The port.
+        port: String,
+        /// What needed it ("flash a policy table", "run to a goal").
+        operation: &'static str,
+        /// The capability's name (`capability::NAMES`).
+        capability: &'static str,
+        /// The capability bits the device has.
+        has: u32,
+    },
     /// An unexpected reply.
     #[error("{port}: unexpected reply to {request}: {reply}")]
     Unexpected {
@@ -147,6 +163,16 @@ pub fn fault_text(status: u16) -> String {
         "none".into()
     } else {
         v.join(" and ")
+    }
+}
+
+/// The names of the capability bits in `bits`, comma-separated ("none").
+pub fn capability_text(bits: u32) -> String {
+    let names: Vec<_> = crate::protocol::capability::names(bits).collect();
+    if names.is_empty() {
+        "none".into()
+    } else {
+        names.join(", ")
     }
 }
 

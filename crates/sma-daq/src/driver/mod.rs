@@ -70,7 +70,7 @@ use tokio_serial::{SerialPortBuilderExt, SerialStream};
 mod error;
 mod hold;
 mod table;
-pub use error::{DaqError, FAULT_FLAGS, fault_text};
+pub use error::{DaqError, FAULT_FLAGS, capability_text, fault_text};
 
 /// The most samples per wall-clock second `sma` streams unless asked for
 /// more (`sma run --rate`). A time-scaled emulator trusts its link with far
@@ -87,7 +87,7 @@ pub const DEFAULT_STREAM_WALL_HZ: f64 = 1000.0;
 
 use crate::protocol::{
     Accumulator, Calibration, DeviceInfo, ErrorCode, Fed, Frame, Limits, MAX_WIRE_FRAME,
-    PROTOCOL_VERSION, Request, Response, Sample, decode, encode,
+    PROTOCOL_VERSION, Request, Response, Sample, decode, encode, wide,
 };
 
 /// What a host sets up on a device before it drives a wire
@@ -294,16 +294,17 @@ impl Daq {
         // The device reports its hard ceilings: the first value above one is
         // the one it refused.
         let c = self.info().ceilings;
+        // Widened by their decimals: the message says 2.9, not 2.9000000953674316.
         let fields = [
             (
                 "max_voltage_v",
-                f64::from(wanted.max_voltage_v),
-                f64::from(c.max_voltage_v),
+                wide(wanted.max_voltage_v),
+                wide(c.max_voltage_v),
             ),
             (
                 "max_temperature_c",
-                f64::from(wanted.max_temperature_c),
-                f64::from(c.max_temperature_c),
+                wide(wanted.max_temperature_c),
+                wide(c.max_temperature_c),
             ),
             (
                 "watchdog_ms",
@@ -373,6 +374,25 @@ impl Daq {
     /// The port.
     pub fn port_name(&self) -> &str {
         &self.port_name
+    }
+
+    /// Checks that the device has `capability` (a
+    /// [`capability`](crate::protocol::capability) bit) before `operation`
+    /// is tried; the error names the capability and what the device has.
+    pub fn require(&self, capability: u32, operation: &'static str) -> Result<(), DaqError> {
+        let bits = self.info().capabilities;
+        if bits & capability == capability {
+            return Ok(());
+        }
+        let missing = crate::protocol::capability::names(capability & !bits)
+            .next()
+            .unwrap_or("unknown");
+        Err(DaqError::Missing {
+            port: self.port_name.clone(),
+            operation,
+            capability: missing,
+            has: bits,
+        })
     }
 
     fn unexpected(&self, request: &'static str, reply: &Response) -> DaqError {

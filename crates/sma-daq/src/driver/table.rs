@@ -50,9 +50,7 @@ impl Daq {
         crc32: u32,
         progress: &mut dyn FnMut(usize) -> bool,
     ) -> Result<TableInfo, DaqError> {
-        if self.info().capabilities & capability::POLICY_TABLE == 0 {
-            return Err(self.refused("TableBegin", ErrorCode::Unsupported));
-        }
+        self.require(capability::POLICY_TABLE, "flash a policy table")?;
         let before = self.table_info().await?;
         // Erasing and verifying a slot can take a while on a real chip.
         self.slow_request(&Request::TableBegin {
@@ -110,6 +108,7 @@ impl Daq {
         hold_s: f64,
         on_sample: &mut dyn FnMut(&Sample) -> bool,
     ) -> Result<RunReport, DaqError> {
+        self.require(capability::POLICY_TABLE, "run to a goal on its own")?;
         let req = Request::RunToGoal {
             goal_strain: goal_strain as f32,
             tolerance: tolerance as f32,
