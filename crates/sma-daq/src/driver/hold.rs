@@ -5,21 +5,20 @@
 use std::time::{Duration, Instant};
 
 use super::{Daq, DaqError, FAULT_FLAGS};
-use crate::protocol::{Request, Response, Sample, status};
+use crate::protocol::{Endpoint, Sample, endpoint, status};
 
 impl Daq {
-    /// Waits for the reply to `seq` (a request that answers after
-    /// `device_s` of device time), sending heartbeats to keep the watchdog
-    /// fed. With `on_stream`, streamed samples are handed to it as they come
-    /// (otherwise they stay queued); it returns `false` to give up, and
-    /// then this returns `None`. A refusal is an error.
-    pub(super) async fn await_timed(
+    /// Waits for the reply to `seq` (a request of endpoint `E` that
+    /// answers after `device_s` of device time), sending heartbeats to keep
+    /// the watchdog fed. With `on_stream`, streamed samples are handed to it
+    /// as they come (otherwise they stay queued); it returns `false` to give
+    /// up, and then this returns `None`. A refusal is an error.
+    pub(super) async fn await_timed<E: Endpoint>(
         &mut self,
         seq: u16,
-        request: &'static str,
         device_s: f64,
         mut on_stream: Option<&mut dyn FnMut(&Sample) -> bool>,
-    ) -> Result<Option<Response>, DaqError> {
+    ) -> Result<Option<E::Reply>, DaqError> {
         let scale = f64::from(self.info().time_scale).max(1e-6);
         let wall = Duration::from_secs_f64(device_s / scale);
         let deadline = Instant::now() + wall + self.timeout;
@@ -37,12 +36,11 @@ impl Daq {
                 }
             }
             match reply {
-                Some(Response::Error(code)) => return Err(self.refused(request, code)),
-                Some(other) => return Ok(Some(other)),
+                Some(reply) => return self.typed::<E>(reply).map(Some),
                 None if Instant::now() >= deadline => {
                     return Err(DaqError::Timeout {
                         port: self.port_name.clone(),
-                        request,
+                        request: E::NAME,
                         waited_ms: (wall + self.timeout).as_millis() as u64,
                         attempts: 1,
                     });
@@ -50,7 +48,7 @@ impl Daq {
                 None => {
                     // Heartbeat without waiting for its Ack (it is dropped on receipt).
                     let hb = self.next_seq();
-                    self.send(hb, &Request::Heartbeat).await?;
+                    self.send(hb, &endpoint::Heartbeat.request()).await?;
                 }
             }
         }
@@ -60,11 +58,11 @@ impl Daq {
     /// sample at its end; heartbeats keep the watchdog fed meanwhile. A late
     /// or lost reply is recovered as the module docs say.
     pub async fn hold(&mut self, voltage_v: f64, duration_s: f64) -> Result<Sample, DaqError> {
-        let req = Request::Hold {
+        let hold = endpoint::Hold {
             voltage_v: voltage_v as f32,
             duration_s: duration_s as f32,
         };
-        self.timed(&req, "Hold", voltage_v, duration_s, None).await
+        self.timed(&hold, voltage_v, duration_s, None).await
     }
 
     /// A fast move (`Move`, on a device with
@@ -81,22 +79,20 @@ impl Daq {
         hold_s: f64,
         on_stream: Option<&mut dyn FnMut(&Sample) -> bool>,
     ) -> Result<Sample, DaqError> {
-        let req = Request::Move {
+        let mv = endpoint::Move {
             drive_v: drive_v as f32,
             drive_s: drive_s as f32,
             hold_v: hold_v as f32,
             hold_s: hold_s as f32,
         };
-        self.timed(&req, "Move", hold_v, drive_s + hold_s, on_stream)
-            .await
+        self.timed(&mv, hold_v, drive_s + hold_s, on_stream).await
     }
 
-    /// Sends a timed request ending at `final_v` after `duration_s` and
-    /// waits for its sample, recovering a lost reply once.
-    async fn timed(
+    /// Sends a timed request (`Hold`, `Move`) ending at `final_v` after
+    /// `duration_s` and waits for its sample, recovering a lost reply once.
+    async fn timed<E: Endpoint<Reply = Sample>>(
         &mut self,
-        req: &Request<'_>,
-        name: &'static str,
+        request: &E,
         final_v: f64,
         duration_s: f64,
         mut on_stream: Option<&mut dyn FnMut(&Sample) -> bool>,
@@ -104,13 +100,12 @@ impl Daq {
         let mut sent_again = false;
         loop {
             let seq = self.next_seq();
-            self.send(seq, req).await?;
+            self.send(seq, &request.request()).await?;
             let passed = on_stream
                 .as_mut()
                 .map(|f| &mut **f as &mut dyn FnMut(&Sample) -> bool);
-            match self.await_timed(seq, name, duration_s, passed).await {
-                Ok(Some(Response::Sample(s))) => return Ok(s),
-                Ok(Some(other)) => return Err(self.unexpected(name, &other)),
+            match self.await_timed::<E>(seq, duration_s, passed).await {
+                Ok(Some(s)) => return Ok(s),
                 Ok(None) => {
                     return Err(DaqError::Interrupted {
                         port: self.port_name.clone(),
@@ -119,13 +114,13 @@ impl Daq {
                 Err(DaqError::Timeout { .. }) => {}
                 Err(e) => return Err(e),
             }
-            match self.recover_hold(seq, final_v).await? {
+            match self.recover_hold::<E>(seq, final_v).await? {
                 Some(s) => return Ok(s),
                 None if !sent_again => sent_again = true,
                 None => {
                     return Err(DaqError::Timeout {
                         port: self.port_name.clone(),
-                        request: name,
+                        request: E::NAME,
                         waited_ms: 0,
                         attempts: 2,
                     });
@@ -134,29 +129,30 @@ impl Daq {
         }
     }
 
-    /// After a `Hold` (sequence `seq`) got no reply in time: its outcome
-    /// sample, or `None` if the device never ran it.
-    async fn recover_hold(&mut self, seq: u16, voltage_v: f64) -> Result<Option<Sample>, DaqError> {
+    /// After a `Hold` or a `Move` (sequence `seq`) got no reply in time: its
+    /// outcome sample, or `None` if the device never ran it.
+    async fn recover_hold<E: Endpoint<Reply = Sample>>(
+        &mut self,
+        seq: u16,
+        voltage_v: f64,
+    ) -> Result<Option<Sample>, DaqError> {
         self.late_seq = Some(seq);
         self.late = None;
-        let outcome = self.recover_hold_inner(seq, voltage_v).await;
+        let outcome = self.recover_hold_inner::<E>(seq, voltage_v).await;
         self.late_seq = None;
         self.late = None;
         outcome
     }
 
-    async fn recover_hold_inner(
+    async fn recover_hold_inner<E: Endpoint<Reply = Sample>>(
         &mut self,
         seq: u16,
         voltage_v: f64,
     ) -> Result<Option<Sample>, DaqError> {
         let begin = Instant::now();
         let late = |daq: &mut Self| -> Option<Result<Option<Sample>, DaqError>> {
-            match daq.late.take()? {
-                Response::Sample(s) => Some(Ok(Some(s))),
-                Response::Error(code) => Some(Err(daq.refused("Hold", code))),
-                other => Some(Err(daq.unexpected("Hold", &other))),
-            }
+            let reply = daq.late.take()?;
+            Some(daq.typed::<E>(reply).map(Some))
         };
         loop {
             if let Some(r) = late(self) {
@@ -174,7 +170,7 @@ impl Daq {
                 Err(DaqError::Timeout { attempts, .. }) => {
                     return Err(DaqError::Timeout {
                         port: self.port_name.clone(),
-                        request: "Hold",
+                        request: E::NAME,
                         waited_ms: begin.elapsed().as_millis() as u64,
                         attempts,
                     });

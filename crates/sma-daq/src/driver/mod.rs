@@ -7,6 +7,15 @@
 //! learner's plant over it, so `sma learn`, `sma test` and `sma sim` run
 //! unchanged on a device.
 //!
+//! # Typed calls
+//!
+//! [`Daq::call`] sends an [`Endpoint`](crate::protocol::Endpoint) (one type
+//! per request, in [`protocol::endpoint`](crate::protocol::endpoint)) and
+//! returns its reply's payload, typed: `daq.call(&endpoint::ReadSample)` is
+//! a [`Sample`], `daq.call(&endpoint::TableCommit)` a
+//! [`TableInfo`](crate::protocol::TableInfo). The driver checks a reply's
+//! kind in one place; [`Daq::request`] is the untyped form.
+//!
 //! # A session
 //!
 //! [`Daq::connect`] only shakes hands (`Hello`); it changes nothing on the
@@ -19,7 +28,7 @@
 //!
 //! # Lost and late replies
 //!
-//! - Requests that are safe to repeat ([`Request::is_idempotent`]) are sent
+//! - Requests that are safe to repeat ([`Request::is_idempotent`](crate::protocol::Request::is_idempotent)) are sent
 //!   again, each time with a new sequence number, every [`Daq::timeout`], up
 //!   to [`Daq::attempts`] times; a reply to an earlier attempt that comes in
 //!   late is dropped.
@@ -64,13 +73,16 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_serial::{SerialPortBuilderExt, SerialStream};
 
 mod error;
 mod hold;
+mod link;
+mod session;
 mod table;
 pub use error::{DaqError, FAULT_FLAGS, capability_text, fault_text};
+pub use link::Traffic;
+pub use session::{Session, Started};
 
 /// The most samples per wall-clock second `sma` streams unless asked for
 /// more (`sma run --rate`). A time-scaled emulator trusts its link with far
@@ -86,52 +98,8 @@ pub use error::{DaqError, FAULT_FLAGS, capability_text, fault_text};
 pub const DEFAULT_STREAM_WALL_HZ: f64 = 1000.0;
 
 use crate::protocol::{
-    Accumulator, Calibration, DeviceInfo, ErrorCode, Fed, Frame, Limits, MAX_WIRE_FRAME,
-    PROTOCOL_VERSION, Request, Response, Sample, decode, encode, wide,
+    Accumulator, DeviceInfo, Frame, Limits, PROTOCOL_VERSION, Response, Sample, endpoint,
 };
-
-/// What a host sets up on a device before it drives a wire
-/// ([`Daq::start_session`]).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Session {
-    /// The limits to send with `SetLimits`.
-    pub limits: Limits,
-    /// The sensor calibration to send with `SetCalibration`.
-    pub calibration: Option<Calibration>,
-    /// Clear a latched fault (`ClearFault`) instead of refusing to go on.
-    pub clear_fault: bool,
-}
-
-/// What [`Daq::start_session`] found and did.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Started {
-    /// The limits the device enforces now (read back with `Hello`).
-    pub limits: Limits,
-    /// The fault flags that were latched and cleared because the caller asked.
-    pub cleared: u16,
-}
-
-fn name_of(req: &Request<'_>) -> &'static str {
-    match req {
-        Request::Hello => "Hello",
-        Request::SetVoltage { .. } => "SetVoltage",
-        Request::Hold { .. } => "Hold",
-        Request::ReadSample => "ReadSample",
-        Request::StartStream { .. } => "StartStream",
-        Request::StopStream => "StopStream",
-        Request::SetLimits(_) => "SetLimits",
-        Request::SetCalibration(_) => "SetCalibration",
-        Request::ClearFault => "ClearFault",
-        Request::Heartbeat => "Heartbeat",
-        Request::TableBegin { .. } => "TableBegin",
-        Request::TableChunk { .. } => "TableChunk",
-        Request::TableCommit => "TableCommit",
-        Request::TableVerify => "TableVerify",
-        Request::RunToGoal { .. } => "RunToGoal",
-        Request::Stop => "Stop",
-        Request::Move { .. } => "Move",
-    }
-}
 
 /// A connection to a DAQ device.
 pub struct Daq {
@@ -155,33 +123,6 @@ pub struct Daq {
     late_seq: Option<u16>,
     late: Option<Response>,
     traffic: Traffic,
-}
-
-/// Bytes that crossed the link since [`Daq::connect`], frame delimiters and
-/// COBS overhead included: what a UART's baud rate has to carry.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct Traffic {
-    /// Bytes the host wrote.
-    pub sent: u64,
-    /// Bytes the host read.
-    pub received: u64,
-}
-
-impl Traffic {
-    /// The least time these bytes take on a UART at `baud` with 8N1
-    /// framing (10 bits a byte) when each request waits for its reply, as
-    /// the driver's do: both directions in turn.
-    pub fn wire_s(&self, baud: u32) -> f64 {
-        (self.sent + self.received) as f64 * 10.0 / f64::from(baud.max(1))
-    }
-
-    /// The bytes since `earlier`.
-    pub fn since(&self, earlier: Traffic) -> Traffic {
-        Traffic {
-            sent: self.sent - earlier.sent,
-            received: self.received - earlier.received,
-        }
-    }
 }
 
 impl Daq {
@@ -211,10 +152,7 @@ impl Daq {
             late: None,
             traffic: Traffic::default(),
         };
-        let info = match daq.request(&Request::Hello).await? {
-            Response::Hello(info) => info,
-            other => return Err(daq.unexpected("Hello", &other)),
-        };
+        let info = daq.call(&endpoint::Hello).await?;
         if info.protocol_version != PROTOCOL_VERSION {
             return Err(DaqError::Version {
                 port: port.into(),
@@ -249,102 +187,7 @@ impl Daq {
 
     /// The current sample (`ReadSample`).
     pub async fn read_sample(&mut self) -> Result<Sample, DaqError> {
-        match self.request(&Request::ReadSample).await? {
-            Response::Sample(s) => Ok(s),
-            other => Err(self.unexpected("ReadSample", &other)),
-        }
-    }
-
-    /// Clears a latched fault (`ClearFault`); returns the flags that were
-    /// latched before.
-    pub async fn clear_fault(&mut self) -> Result<u16, DaqError> {
-        let before = self.read_sample().await?.status & FAULT_FLAGS;
-        self.request(&Request::ClearFault).await?;
-        Ok(before)
-    }
-
-    /// Sends `wanted` with `SetLimits` and reads back (`Hello`) the limits
-    /// the device enforces now. A refusal names the field above the
-    /// device's hard ceiling (`DeviceInfo.ceilings`) and that ceiling; the
-    /// device's limits are then unchanged.
-    pub async fn apply_limits(&mut self, wanted: Limits) -> Result<Limits, DaqError> {
-        match self.request(&Request::SetLimits(wanted)).await {
-            Ok(_) => {}
-            Err(DaqError::Refused {
-                code: ErrorCode::BadValue,
-                ..
-            }) => return Err(self.refused_limit(wanted)),
-            Err(e) => return Err(e),
-        }
-        self.refresh_info().await?;
-        Ok(self.info().limits)
-    }
-
-    async fn refresh_info(&mut self) -> Result<(), DaqError> {
-        match self.request(&Request::Hello).await? {
-            Response::Hello(info) => {
-                self.info = Some(info);
-                Ok(())
-            }
-            other => Err(self.unexpected("Hello", &other)),
-        }
-    }
-
-    fn refused_limit(&self, wanted: Limits) -> DaqError {
-        // The device reports its hard ceilings: the first value above one is
-        // the one it refused.
-        let c = self.info().ceilings;
-        // Widened by their decimals: the message says 2.9, not 2.9000000953674316.
-        let fields = [
-            (
-                "max_voltage_v",
-                wide(wanted.max_voltage_v),
-                wide(c.max_voltage_v),
-            ),
-            (
-                "max_temperature_c",
-                wide(wanted.max_temperature_c),
-                wide(c.max_temperature_c),
-            ),
-            (
-                "watchdog_ms",
-                f64::from(wanted.watchdog_ms),
-                f64::from(c.watchdog_ms),
-            ),
-        ];
-        let (field, wanted, device) = fields
-            .into_iter()
-            .find(|&(_, w, ceiling)| w.is_nan() || w > ceiling || w < 0.0)
-            .unwrap_or(("limits", f64::NAN, f64::NAN));
-        DaqError::LimitRefused {
-            port: self.port_name.clone(),
-            field,
-            wanted,
-            device,
-        }
-    }
-
-    /// Prepares the device for a session (see the module docs): refuses a
-    /// latched fault unless `session.clear_fault`, sends the limits and reads
-    /// back what the device took, sets the calibration.
-    pub async fn start_session(&mut self, session: &Session) -> Result<Started, DaqError> {
-        let latched = self.read_sample().await?.status & FAULT_FLAGS;
-        let mut cleared = 0;
-        if latched != 0 {
-            if !session.clear_fault {
-                return Err(DaqError::Faulted {
-                    port: self.port_name.clone(),
-                    status: latched,
-                });
-            }
-            self.request(&Request::ClearFault).await?;
-            cleared = latched;
-        }
-        let limits = self.apply_limits(session.limits).await?;
-        if let Some(c) = session.calibration {
-            self.request(&Request::SetCalibration(c)).await?;
-        }
-        Ok(Started { limits, cleared })
+        self.call(&endpoint::ReadSample).await
     }
 
     /// The CRC-32 that `TableBegin` announces for `image`
@@ -395,174 +238,18 @@ impl Daq {
         })
     }
 
-    fn unexpected(&self, request: &'static str, reply: &Response) -> DaqError {
-        DaqError::Unexpected {
-            port: self.port_name.clone(),
-            request,
-            reply: format!("{reply:?}"),
-        }
-    }
-
-    fn io(&self, source: std::io::Error) -> DaqError {
-        DaqError::Io {
-            port: self.port_name.clone(),
-            source,
-        }
-    }
-
-    async fn send(&mut self, seq: u16, req: &Request<'_>) -> Result<(), DaqError> {
-        let mut wire = [0u8; MAX_WIRE_FRAME];
-        let n = encode(
-            &Frame {
-                seq,
-                body: req.clone(),
-            },
-            &mut wire,
-        )
-        .map_err(|e| self.io(std::io::Error::other(e.to_string())))?;
-        // A leading delimiter flushes whatever partial frame the device holds.
-        let mut bytes = Vec::with_capacity(n + 1);
-        bytes.push(0);
-        bytes.extend_from_slice(&wire[..n]);
-        self.port.write_all(&bytes).await.map_err(|e| self.io(e))?;
-        self.traffic.sent += bytes.len() as u64;
-        self.port.flush().await.map_err(|e| self.io(e))
-    }
-
-    /// Bytes written and read so far.
-    pub fn traffic(&self) -> Traffic {
-        self.traffic
-    }
-
-    /// Reads frames until one with sequence number `seq` arrives or `deadline`
-    /// passes; stream samples met on the way are queued. The abort flag is
-    /// looked at every 50 ms: when it is set, `Stop` is sent (0 V) and this
-    /// returns [`DaqError::Aborted`].
-    async fn receive(&mut self, seq: u16, deadline: Instant) -> Result<Option<Response>, DaqError> {
-        loop {
-            if self.aborting() {
-                self.halt().await;
-                return Err(DaqError::Aborted {
-                    port: self.port_name.clone(),
-                });
-            }
-            let slice = (Instant::now() + Duration::from_millis(50)).min(deadline);
-            if let Some(r) = self.receive_raw(seq, slice).await? {
-                return Ok(Some(r));
-            }
-            if Instant::now() >= deadline {
-                return Ok(None);
-            }
-        }
-    }
-
-    /// Sends `Stop` (0 V, a hold or run cancelled) and waits up to the
-    /// timeout for its reply, ignoring the abort flag.
-    async fn halt(&mut self) {
-        let seq = self.next_seq();
-        if self.send(seq, &Request::Stop).await.is_ok() {
-            let _ = self.receive_raw(seq, Instant::now() + self.timeout).await;
-        }
-    }
-
-    async fn receive_raw(
-        &mut self,
-        seq: u16,
-        deadline: Instant,
-    ) -> Result<Option<Response>, DaqError> {
-        loop {
-            // Decode what is buffered first.
-            while let Some(b) = self.input.pop_front() {
-                if let Fed::Frame(bytes) = self.acc.feed(b) {
-                    if let Ok(frame) = decode::<Response>(bytes) {
-                        match frame.body {
-                            Response::Stream(s) => self.stream.push_back(Frame {
-                                seq: frame.seq,
-                                body: s,
-                            }),
-                            body if frame.seq == seq => return Ok(Some(body)),
-                            body if Some(frame.seq) == self.late_seq => {
-                                self.late = Some(body);
-                            }
-                            // Replies to heartbeats and to timed-out requests.
-                            _ => {}
-                        }
-                    }
-                }
-            }
-            let now = Instant::now();
-            if now >= deadline {
-                return Ok(None);
-            }
-            let mut buf = [0u8; 1024];
-            match tokio::time::timeout(deadline - now, self.port.read(&mut buf)).await {
-                Ok(Ok(0)) => {
-                    return Err(self.io(std::io::Error::new(
-                        std::io::ErrorKind::UnexpectedEof,
-                        "device closed the port",
-                    )));
-                }
-                Ok(Ok(n)) => {
-                    self.traffic.received += n as u64;
-                    self.input.extend(&buf[..n]);
-                }
-                Ok(Err(e)) => return Err(self.io(e)),
-                Err(_) => return Ok(None),
-            }
-        }
-    }
-
-    fn next_seq(&mut self) -> u16 {
-        // Sequence 0 is the device's for unsolicited frames.
-        self.seq = self.seq.wrapping_add(1).max(1);
-        self.seq
-    }
-
-    /// Sends `req` and returns its reply; an idempotent request is retried on
-    /// timeout. A refusal is an error.
-    pub async fn request(&mut self, req: &Request<'_>) -> Result<Response, DaqError> {
-        let name = name_of(req);
-        let attempts = if req.is_idempotent() {
-            self.attempts
-        } else {
-            1
-        };
-        let begin = Instant::now();
-        for _ in 0..attempts {
-            let seq = self.next_seq();
-            self.send(seq, req).await?;
-            if let Some(reply) = self.receive(seq, Instant::now() + self.timeout).await? {
-                if let Response::Error(code) = reply {
-                    return Err(DaqError::Refused {
-                        port: self.port_name.clone(),
-                        request: name,
-                        code,
-                    });
-                }
-                return Ok(reply);
-            }
-        }
-        Err(DaqError::Timeout {
-            port: self.port_name.clone(),
-            request: name,
-            waited_ms: begin.elapsed().as_millis() as u64,
-            attempts,
-        })
-    }
-
     /// Starts streaming at `rate_hz` samples per device second.
     pub async fn start_stream(&mut self, rate_hz: f64) -> Result<(), DaqError> {
         self.stream.clear();
-        self.request(&Request::StartStream {
+        self.call(&endpoint::StartStream {
             rate_hz: rate_hz as f32,
         })
         .await
-        .map(|_| ())
     }
 
     /// Stops streaming (samples already received stay queued).
     pub async fn stop_stream(&mut self) -> Result<(), DaqError> {
-        self.request(&Request::StopStream).await.map(|_| ())
+        self.call(&endpoint::StopStream).await
     }
 
     /// The next streamed sample (with its stream counter), waiting up to the timeout.
@@ -582,15 +269,7 @@ impl Daq {
 
     /// Sets the limits.
     pub async fn set_limits(&mut self, limits: Limits) -> Result<(), DaqError> {
-        self.request(&Request::SetLimits(limits)).await.map(|_| ())
-    }
-
-    fn refused(&self, request: &'static str, code: ErrorCode) -> DaqError {
-        DaqError::Refused {
-            port: self.port_name.clone(),
-            request,
-            code,
-        }
+        self.call(&endpoint::SetLimits(limits)).await
     }
 }
 

@@ -6,15 +6,15 @@ use std::time::{Duration, Instant};
 
 use super::{Daq, DaqError, FAULT_FLAGS, image_crc};
 use crate::protocol::{
-    ErrorCode, MAX_CHUNK, Request, Response, RunReport, Sample, TableInfo, capability, status,
+    Endpoint, ErrorCode, MAX_CHUNK, RunReport, Sample, TableInfo, capability, endpoint, status,
 };
 
 impl Daq {
-    /// [`request`](Self::request) with at least 10 s to answer.
-    async fn slow_request(&mut self, req: &Request<'_>) -> Result<Response, DaqError> {
+    /// [`call`](Self::call) with at least 10 s to answer.
+    async fn slow_call<E: Endpoint>(&mut self, request: &E) -> Result<E::Reply, DaqError> {
         let saved = self.timeout;
         self.timeout = saved.max(Duration::from_secs(10));
-        let reply = self.request(req).await;
+        let reply = self.call(request).await;
         self.timeout = saved;
         reply
     }
@@ -24,9 +24,8 @@ impl Daq {
         if self.info().capabilities & capability::POLICY_TABLE == 0 {
             return Ok(None);
         }
-        match self.request(&Request::TableVerify).await {
-            Ok(Response::Table(info)) => Ok(Some(info)),
-            Ok(other) => Err(self.unexpected("TableVerify", &other)),
+        match self.call(&endpoint::TableVerify).await {
+            Ok(info) => Ok(Some(info)),
             Err(DaqError::Refused {
                 code: ErrorCode::NoTable,
                 ..
@@ -53,14 +52,14 @@ impl Daq {
         self.require(capability::POLICY_TABLE, "flash a policy table")?;
         let before = self.table_info().await?;
         // Erasing and verifying a slot can take a while on a real chip.
-        self.slow_request(&Request::TableBegin {
+        self.slow_call(&endpoint::TableBegin {
             length: bytes.len() as u32,
             crc32,
         })
         .await?;
         let mut sent = 0;
         for chunk in bytes.chunks(MAX_CHUNK) {
-            self.request(&Request::TableChunk {
+            self.call(&endpoint::TableChunk {
                 offset: sent as u32,
                 data: chunk,
             })
@@ -74,9 +73,8 @@ impl Daq {
                 });
             }
         }
-        match self.slow_request(&Request::TableCommit).await {
-            Ok(Response::Table(info)) => Ok(info),
-            Ok(other) => Err(self.unexpected("TableCommit", &other)),
+        match self.slow_call(&endpoint::TableCommit).await {
+            Ok(info) => Ok(info),
             Err(DaqError::Timeout { .. }) => {
                 // The reply was lost (or late): the active table says
                 // whether the commit happened.
@@ -109,26 +107,25 @@ impl Daq {
         on_sample: &mut dyn FnMut(&Sample) -> bool,
     ) -> Result<RunReport, DaqError> {
         self.require(capability::POLICY_TABLE, "run to a goal on its own")?;
-        let req = Request::RunToGoal {
+        let run = endpoint::RunToGoal {
             goal_strain: goal_strain as f32,
             tolerance: tolerance as f32,
             max_actions,
         };
         let seq = self.next_seq();
-        self.send(seq, &req).await?;
+        self.send(seq, &run.request()).await?;
         let device_s = f64::from(max_actions) * hold_s;
         let outcome = match self
-            .await_timed(seq, "RunToGoal", device_s, Some(&mut *on_sample))
+            .await_timed::<endpoint::RunToGoal>(seq, device_s, Some(&mut *on_sample))
             .await
         {
             Err(DaqError::Timeout { .. }) => self.recover_run(seq, device_s, on_sample).await?,
             other => other?,
         };
         match outcome {
-            Some(Response::Run(report)) => Ok(report),
-            Some(other) => Err(self.unexpected("RunToGoal", &other)),
+            Some(report) => Ok(report),
             None => {
-                self.request(&Request::Stop).await?;
+                self.call(&endpoint::Stop).await?;
                 Err(DaqError::Cancelled {
                     port: self.port_name.clone(),
                 })
@@ -150,7 +147,7 @@ impl Daq {
         seq: u16,
         device_s: f64,
         on_sample: &mut dyn FnMut(&Sample) -> bool,
-    ) -> Result<Option<Response>, DaqError> {
+    ) -> Result<Option<RunReport>, DaqError> {
         self.late_seq = Some(seq);
         self.late = None;
         let outcome = self.recover_run_inner(seq, device_s, on_sample).await;
@@ -164,7 +161,7 @@ impl Daq {
         seq: u16,
         device_s: f64,
         on_sample: &mut dyn FnMut(&Sample) -> bool,
-    ) -> Result<Option<Response>, DaqError> {
+    ) -> Result<Option<RunReport>, DaqError> {
         let begin = Instant::now();
         let mut answered = Instant::now();
         let mut first_us = None;
@@ -179,10 +176,8 @@ impl Daq {
             while let Some(s) = self.stream.pop_front() {
                 go_on &= on_sample(&s.body);
             }
-            match self.late.take() {
-                Some(Response::Error(code)) => return Err(self.refused("RunToGoal", code)),
-                Some(reply) => return Ok(Some(reply)),
-                None => {}
+            if let Some(reply) = self.late.take() {
+                return self.typed::<endpoint::RunToGoal>(reply).map(Some);
             }
             if !go_on || self.stopping() {
                 return Ok(None);

@@ -42,8 +42,10 @@ pub const MIN_STREAM_HZ: f32 = 0.01;
 /// ([`DeviceInfo::max_stream_wall_hz`]).
 pub const MAX_STREAM_HZ: f32 = 1000.0;
 
+pub mod endpoint;
 mod framing;
 
+pub use endpoint::Endpoint;
 pub use framing::{Accumulator, Fed, FrameError, decode, encode, table_crc};
 
 /// A message with its sequence number. A reply carries the sequence number
@@ -409,6 +411,30 @@ pub enum Request<'a> {
 }
 
 impl Request<'_> {
+    /// The request's name, as in `docs/protocol.md` (and its
+    /// [`Endpoint::NAME`]).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Request::Hello => "Hello",
+            Request::SetVoltage { .. } => "SetVoltage",
+            Request::Hold { .. } => "Hold",
+            Request::ReadSample => "ReadSample",
+            Request::StartStream { .. } => "StartStream",
+            Request::StopStream => "StopStream",
+            Request::SetLimits(_) => "SetLimits",
+            Request::SetCalibration(_) => "SetCalibration",
+            Request::ClearFault => "ClearFault",
+            Request::Heartbeat => "Heartbeat",
+            Request::TableBegin { .. } => "TableBegin",
+            Request::TableChunk { .. } => "TableChunk",
+            Request::TableCommit => "TableCommit",
+            Request::TableVerify => "TableVerify",
+            Request::RunToGoal { .. } => "RunToGoal",
+            Request::Stop => "Stop",
+            Request::Move { .. } => "Move",
+        }
+    }
+
     /// Whether sending it twice does no harm, so a lost reply may be retried.
     /// (A `TableChunk` sent again is acknowledged without a second write.)
     pub fn is_idempotent(&self) -> bool {

@@ -57,3 +57,184 @@ fn a_flipped_bit_is_caught() {
     let r: Result<Frame<Response>, _> = decode(&mut wire[..n - 1]);
     assert!(r.is_err());
 }
+
+/// Each endpoint goes on the wire as its request, under its own name, and
+/// takes only its own reply.
+#[test]
+fn endpoints_are_their_requests_and_take_their_replies() {
+    use super::endpoint::*;
+    fn check<E: Endpoint>(e: &E, wire: Request<'_>, good: Response, payload: E::Reply)
+    where
+        E::Reply: PartialEq + core::fmt::Debug,
+    {
+        assert_eq!(e.request(), wire);
+        assert_eq!(E::NAME, wire.name());
+        for wrong in [
+            Response::Error(ErrorCode::Busy),
+            Response::Stream(sample()),
+            Response::Ack,
+            Response::Sample(sample()),
+            Response::Hello(info()),
+        ] {
+            let own = core::mem::discriminant(&wrong) == core::mem::discriminant(&good);
+            match E::reply(wrong.clone()) {
+                Ok(_) => assert!(own, "{} took {wrong:?}", E::NAME),
+                Err(back) => assert!(!own && back == wrong, "{} refused {wrong:?}", E::NAME),
+            }
+        }
+        assert_eq!(E::reply(good), Ok(payload), "{}", E::NAME);
+    }
+    let s = sample();
+    let info = info();
+    let table = TableInfo {
+        slot: 1,
+        generation: 2,
+        length: 3,
+        crc32: 4,
+        counts: [1, 2, 3, 4],
+        tolerance: 0.0005,
+        hold_s: 1.0,
+    };
+    let report = RunReport {
+        reached: true,
+        actions: 2,
+        sample: s,
+        started_us: 1,
+    };
+    check(&Hello, Request::Hello, Response::Hello(info), info);
+    check(
+        &SetVoltage { voltage_v: 1.5 },
+        Request::SetVoltage { voltage_v: 1.5 },
+        Response::Sample(s),
+        s,
+    );
+    check(
+        &Hold {
+            voltage_v: 1.5,
+            duration_s: 15.0,
+        },
+        Request::Hold {
+            voltage_v: 1.5,
+            duration_s: 15.0,
+        },
+        Response::Sample(s),
+        s,
+    );
+    let mv = Move {
+        drive_v: 2.8,
+        drive_s: 0.5,
+        hold_v: 1.2,
+        hold_s: 1.0,
+    };
+    let wire = Request::Move {
+        drive_v: 2.8,
+        drive_s: 0.5,
+        hold_v: 1.2,
+        hold_s: 1.0,
+    };
+    check(&mv, wire, Response::Sample(s), s);
+    check(&ReadSample, Request::ReadSample, Response::Sample(s), s);
+    check(
+        &StartStream { rate_hz: 10.0 },
+        Request::StartStream { rate_hz: 10.0 },
+        Response::Ack,
+        (),
+    );
+    check(&StopStream, Request::StopStream, Response::Ack, ());
+    let limits = Limits::default();
+    check(
+        &SetLimits(limits),
+        Request::SetLimits(limits),
+        Response::Ack,
+        (),
+    );
+    let c = Calibration::default();
+    check(
+        &SetCalibration(c),
+        Request::SetCalibration(c),
+        Response::Ack,
+        (),
+    );
+    check(&ClearFault, Request::ClearFault, Response::Ack, ());
+    check(&Heartbeat, Request::Heartbeat, Response::Ack, ());
+    check(
+        &TableBegin {
+            length: 4096,
+            crc32: 7,
+        },
+        Request::TableBegin {
+            length: 4096,
+            crc32: 7,
+        },
+        Response::Ack,
+        (),
+    );
+    let data = [1u8, 2, 3];
+    check(
+        &TableChunk {
+            offset: 128,
+            data: &data,
+        },
+        Request::TableChunk {
+            offset: 128,
+            data: &data,
+        },
+        Response::Ack,
+        (),
+    );
+    check(
+        &TableCommit,
+        Request::TableCommit,
+        Response::Table(table),
+        table,
+    );
+    check(
+        &TableVerify,
+        Request::TableVerify,
+        Response::Table(table),
+        table,
+    );
+    let run = RunToGoal {
+        goal_strain: 0.02,
+        tolerance: 0.0005,
+        max_actions: 50,
+    };
+    let wire = Request::RunToGoal {
+        goal_strain: 0.02,
+        tolerance: 0.0005,
+        max_actions: 50,
+    };
+    check(&run, wire, Response::Run(report), report);
+    check(&Stop, Request::Stop, Response::Ack, ());
+    // A sample is no `Ack`, an `Ack` no sample.
+    assert_eq!(Stop::reply(Response::Sample(s)), Err(Response::Sample(s)));
+    assert_eq!(ReadSample::reply(Response::Ack), Err(Response::Ack));
+}
+
+fn sample() -> Sample {
+    Sample {
+        time_us: 15_000_000,
+        voltage_v: 1.49,
+        commanded_v: 1.5,
+        current_a: 0.582,
+        thermocouple_raw: 3712,
+        temperature_c: 37.12,
+        position_raw: 4551,
+        contraction_mm: 0.4551,
+        strain: 0.0035,
+        status: 0,
+    }
+}
+
+fn info() -> DeviceInfo {
+    DeviceInfo {
+        protocol_version: PROTOCOL_VERSION,
+        name: [0; 16],
+        firmware_version: [0, 1, 0],
+        capabilities: 0,
+        limits: Limits::default(),
+        ceilings: Limits::default(),
+        max_stream_wall_hz: 1.0,
+        time_scale: 1.0,
+    }
+}
