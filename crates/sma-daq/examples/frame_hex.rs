@@ -134,6 +134,11 @@ fn main() {
             body: Response::Error(ErrorCode::BadValue),
         },
     );
+    table_frames(sample);
+}
+
+/// The frames of a table transfer and a standalone run (sequence 7 on).
+fn table_frames(sample: Sample) {
     show(
         "request",
         &Frame {

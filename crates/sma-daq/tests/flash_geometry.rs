@@ -10,67 +10,14 @@ mod support;
 
 use embedded_storage::nor_flash::NorFlash;
 use proptest::prelude::*;
-use sma_daq::protocol::{ErrorCode, TableInfo, table_crc};
+use sma_daq::protocol::ErrorCode;
 use sma_daq::store::{
     BEGUN, GeometryError, MARKER_UNITS, MappedFlash, PolicyStore, marker_area, marker_unit,
 };
 use support::flash::{EraseCut, Op, Refusal, TestFlash, WriteCut};
-use support::{MAX_IMAGE, random_image};
+use support::random_image;
 
-type Store<const W: usize, const E: usize> = PolicyStore<TestFlash<W, E>>;
-
-/// Slot size for the geometry: the largest image and the markers, in whole
-/// erase units, and `extra` more.
-fn slot_size<const W: usize, const E: usize>(extra: usize) -> u32 {
-    let need = MAX_IMAGE + marker_area(W);
-    (E * (need.div_ceil(E) + extra)) as u32
-}
-
-/// Sends `img` in chunks of the sizes `chunks` (cycled), as the protocol
-/// would: begin, chunks in order, commit. Stops at the first error.
-fn send<F: MappedFlash>(
-    s: &mut PolicyStore<F>,
-    img: &[u8],
-    chunks: &[usize],
-) -> Result<TableInfo, ErrorCode> {
-    send_chunks(s, img, chunks)?;
-    s.commit()
-}
-
-/// [`send`] without the commit.
-fn send_chunks<F: MappedFlash>(
-    s: &mut PolicyStore<F>,
-    img: &[u8],
-    chunks: &[usize],
-) -> Result<(), ErrorCode> {
-    s.begin(img.len() as u32, table_crc(img))?;
-    let mut offset = 0;
-    for &size in chunks.iter().cycle() {
-        if offset == img.len() {
-            break;
-        }
-        let n = size.clamp(1, img.len() - offset);
-        s.chunk(offset as u32, &img[offset..offset + n])?;
-        offset += n;
-    }
-    Ok(())
-}
-
-/// A reset: the store over the flash as it is.
-fn reboot<const W: usize, const E: usize>(s: Store<W, E>) -> Store<W, E> {
-    let slot = s.slot_size();
-    let mut flash = s.into_flash();
-    flash.power_on();
-    PolicyStore::open(flash, slot).expect("geometry")
-}
-
-/// The active image's bytes and generation.
-fn active<F: MappedFlash>(s: &PolicyStore<F>) -> Option<(Vec<u8>, u32)> {
-    let info = s.info()?;
-    let bytes = s.image()?.bytes().to_vec();
-    assert_eq!(info.length as usize, bytes.len());
-    Some((bytes, info.generation))
-}
+use support::transfer::{Store, active, reboot, send, send_chunks, slot_size};
 
 /// After a transfer of `new` over `old` (cut or not), what `now` is active
 /// must be `old` (none only if there was none) or `new` with the next

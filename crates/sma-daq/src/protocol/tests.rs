@@ -58,32 +58,34 @@ fn a_flipped_bit_is_caught() {
     assert!(r.is_err());
 }
 
-/// Each endpoint goes on the wire as its request, under its own name, and
-/// takes only its own reply.
-#[test]
-fn endpoints_are_their_requests_and_take_their_replies() {
-    use super::endpoint::*;
-    fn check<E: Endpoint>(e: &E, wire: Request<'_>, good: Response, payload: E::Reply)
-    where
-        E::Reply: PartialEq + core::fmt::Debug,
-    {
-        assert_eq!(e.request(), wire);
-        assert_eq!(E::NAME, wire.name());
-        for wrong in [
-            Response::Error(ErrorCode::Busy),
-            Response::Stream(sample()),
-            Response::Ack,
-            Response::Sample(sample()),
-            Response::Hello(info()),
-        ] {
-            let own = core::mem::discriminant(&wrong) == core::mem::discriminant(&good);
-            match E::reply(wrong.clone()) {
-                Ok(_) => assert!(own, "{} took {wrong:?}", E::NAME),
-                Err(back) => assert!(!own && back == wrong, "{} refused {wrong:?}", E::NAME),
-            }
+/// An endpoint goes on the wire as its request `wire`, under its own name,
+/// and takes only its own kind of reply (`good`, carrying `payload`).
+fn check<E: Endpoint>(e: &E, wire: Request<'_>, good: Response, payload: E::Reply)
+where
+    E::Reply: PartialEq + core::fmt::Debug,
+{
+    assert_eq!(e.request(), wire);
+    assert_eq!(E::NAME, wire.name());
+    for wrong in [
+        Response::Error(ErrorCode::Busy),
+        Response::Stream(sample()),
+        Response::Ack,
+        Response::Sample(sample()),
+        Response::Hello(info()),
+    ] {
+        let own = core::mem::discriminant(&wrong) == core::mem::discriminant(&good);
+        match E::reply(wrong.clone()) {
+            Ok(_) => assert!(own, "{} took {wrong:?}", E::NAME),
+            Err(back) => assert!(!own && back == wrong, "{} refused {wrong:?}", E::NAME),
         }
-        assert_eq!(E::reply(good), Ok(payload), "{}", E::NAME);
     }
+    assert_eq!(E::reply(good), Ok(payload), "{}", E::NAME);
+}
+
+/// The endpoints whose reply carries a payload.
+#[test]
+fn endpoints_with_a_payload_take_only_their_reply() {
+    use super::endpoint::*;
     let s = sample();
     let info = info();
     let table = TableInfo {
@@ -135,6 +137,37 @@ fn endpoints_are_their_requests_and_take_their_replies() {
     check(&mv, wire, Response::Sample(s), s);
     check(&ReadSample, Request::ReadSample, Response::Sample(s), s);
     check(
+        &TableCommit,
+        Request::TableCommit,
+        Response::Table(table),
+        table,
+    );
+    check(
+        &TableVerify,
+        Request::TableVerify,
+        Response::Table(table),
+        table,
+    );
+    let run = RunToGoal {
+        goal_strain: 0.02,
+        tolerance: 0.0005,
+        max_actions: 50,
+    };
+    let wire = Request::RunToGoal {
+        goal_strain: 0.02,
+        tolerance: 0.0005,
+        max_actions: 50,
+    };
+    check(&run, wire, Response::Run(report), report);
+    // An `Ack` is no sample.
+    assert_eq!(ReadSample::reply(Response::Ack), Err(Response::Ack));
+}
+
+/// The endpoints answered with `Ack`.
+#[test]
+fn acknowledged_endpoints_take_only_an_ack() {
+    use super::endpoint::*;
+    check(
         &StartStream { rate_hz: 10.0 },
         Request::StartStream { rate_hz: 10.0 },
         Response::Ack,
@@ -182,33 +215,10 @@ fn endpoints_are_their_requests_and_take_their_replies() {
         Response::Ack,
         (),
     );
-    check(
-        &TableCommit,
-        Request::TableCommit,
-        Response::Table(table),
-        table,
-    );
-    check(
-        &TableVerify,
-        Request::TableVerify,
-        Response::Table(table),
-        table,
-    );
-    let run = RunToGoal {
-        goal_strain: 0.02,
-        tolerance: 0.0005,
-        max_actions: 50,
-    };
-    let wire = Request::RunToGoal {
-        goal_strain: 0.02,
-        tolerance: 0.0005,
-        max_actions: 50,
-    };
-    check(&run, wire, Response::Run(report), report);
     check(&Stop, Request::Stop, Response::Ack, ());
-    // A sample is no `Ack`, an `Ack` no sample.
+    // A sample is no `Ack`.
+    let s = sample();
     assert_eq!(Stop::reply(Response::Sample(s)), Err(Response::Sample(s)));
-    assert_eq!(ReadSample::reply(Response::Ack), Err(Response::Ack));
 }
 
 fn sample() -> Sample {

@@ -2,6 +2,7 @@
 //! ([`flash::TestFlash`]), and random policy images.
 
 pub mod flash;
+pub mod transfer;
 
 use std::sync::OnceLock;
 

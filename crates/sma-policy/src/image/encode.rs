@@ -61,27 +61,7 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
             need,
         }));
     }
-    // Distinct rows, in order of first use.
-    let mut seen: std::collections::HashMap<&[u16], u16> = std::collections::HashMap::new();
-    let mut rows: Vec<&[u16]> = Vec::new();
-    let mut index = Vec::with_capacity(cells);
-    for row in policy.table.chunks_exact(goals) {
-        let next = rows.len();
-        let id = match seen.get(row) {
-            Some(&id) => id,
-            None => {
-                // The header counts rows in a `u16`.
-                let id = u16::try_from(next)
-                    .ok()
-                    .filter(|&id| id < u16::MAX)
-                    .ok_or(EncodeError::Rows(next + 1))?;
-                seen.insert(row, id);
-                rows.push(row);
-                id
-            }
-        };
-        index.push(id);
-    }
+    let (rows, index) = distinct_rows(&policy.table, goals, cells)?;
     let actions = policy.action_voltages_v.len();
     if let Some((index, &value)) = policy
         .table
@@ -167,4 +147,34 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
         Err(e @ ImageError::Fast { .. }) => Err(EncodeError::Fast(e)),
         Err(e) => unreachable!("encode wrote an image its parser refuses: {e}"),
     }
+}
+
+/// The distinct rows of `table` (`goals` entries each), in order of first
+/// use, and the row of each of its `cells` state cells.
+fn distinct_rows(
+    table: &[u16],
+    goals: usize,
+    cells: usize,
+) -> Result<(Vec<&[u16]>, Vec<u16>), EncodeError> {
+    let mut seen: std::collections::HashMap<&[u16], u16> = std::collections::HashMap::new();
+    let mut rows: Vec<&[u16]> = Vec::new();
+    let mut index = Vec::with_capacity(cells);
+    for row in table.chunks_exact(goals) {
+        let next = rows.len();
+        let id = match seen.get(row) {
+            Some(&id) => id,
+            None => {
+                // The header counts rows in a `u16`.
+                let id = u16::try_from(next)
+                    .ok()
+                    .filter(|&id| id < u16::MAX)
+                    .ok_or(EncodeError::Rows(next + 1))?;
+                seen.insert(row, id);
+                rows.push(row);
+                id
+            }
+        };
+        index.push(id);
+    }
+    Ok((rows, index))
 }
