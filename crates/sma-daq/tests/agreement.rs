@@ -482,3 +482,42 @@ fn a_table_with_an_absurd_period_is_refused_at_the_commit() {
         );
     });
 }
+
+/// "Samples and a hold's end come out in device-time order": streamed
+/// samples stamped after a hold's end came before its reply when the loop
+/// passed the end late (a time-scaled device comes round every few device
+/// seconds).
+#[test]
+fn a_holds_end_and_the_stream_come_out_in_device_time_order() {
+    with_virtual_device(async |path| {
+        let mut host = Host::open(&path).await;
+        assert_eq!(
+            host.ask(&Request::StartStream { rate_hz: 10.0 }).await,
+            Response::Ack
+        );
+        let mut checked = 0;
+        for voltage_v in [1.0, 0.0, 1.5, 0.0, 0.5] {
+            let seq = host
+                .send(&Request::Hold {
+                    voltage_v,
+                    duration_s: 0.55,
+                })
+                .await;
+            let (streamed, reply) = host.until(seq, Duration::from_secs(2)).await;
+            let end = sample(&reply.expect("the hold's end"));
+            for f in &streamed {
+                if let Response::Stream(s) = f.body {
+                    checked += 1;
+                    assert!(
+                        s.time_us <= end.time_us,
+                        "a sample at {} µs came before the hold's end at {} µs",
+                        s.time_us,
+                        end.time_us
+                    );
+                }
+            }
+        }
+        assert!(checked > 0, "no sample was streamed during a hold");
+        host.ask(&Request::StopStream).await;
+    });
+}

@@ -25,47 +25,22 @@ impl<B: Board, T: Tables> Device<B, T> {
         self.check_watchdog(emit);
         let now = self.board.now_us();
         self.skip_missed_samples(now);
-        // Stream samples and run steps due up to now, each at its own time
-        // and in time order.
+        // Stream samples, a hold's end (or a move's switch) and run steps due
+        // up to now, each at its own time and in time order.
         for _ in 0..MAX_EVENTS_PER_POLL {
-            // A move's switch from its forcing to its hold comes first
-            // among the events due at or after it: the wire must not be
-            // moved past it at the forcing voltage.
-            let switch = self.switch_due().filter(|&t| t <= now);
+            let h = self.hold.map(|h| h.end_us).filter(|&t| t <= now);
             let s = self.stream.map(|s| s.next_us).filter(|&t| t <= now);
             let r = self.run.map(|r| r.next_us).filter(|&t| t <= now);
-            if let Some(t) = switch {
-                if s.is_none_or(|ts| t <= ts) && r.is_none_or(|tr| t <= tr) {
-                    self.switch_move(emit);
-                    continue;
+            // A hold's end comes first among the events due at or after
+            // it: a move's wire must not be moved past its switch at the
+            // forcing voltage, and a hold's reply must not follow samples
+            // stamped after it.
+            match (h, s, r) {
+                (Some(th), s, r) if s.is_none_or(|ts| th <= ts) && r.is_none_or(|tr| th <= tr) => {
+                    self.hold_event(emit);
                 }
-            }
-            match (s, r) {
-                (Some(ts), r) if r.is_none_or(|tr| ts <= tr) => {
-                    let Some(mut st) = self.stream else { break };
-                    self.check_temperature(ts, false);
-                    let sample = self.sample_at(ts);
-                    emit(Frame {
-                        seq: st.seq,
-                        body: Response::Stream(sample),
-                    });
-                    st.seq = st.seq.wrapping_add(1);
-                    st.next_us = st.next_us.saturating_add(st.period_us);
-                    self.stream = Some(st);
-                }
-                (_, Some(tr)) => {
-                    let Some(run) = self.run else { break };
-                    self.check_temperature(tr, false);
-                    if self.faulted() {
-                        self.run = None;
-                        emit(Frame {
-                            seq: run.seq,
-                            body: Response::Error(ErrorCode::Faulted),
-                        });
-                    } else {
-                        self.run_step(run, emit);
-                    }
-                }
+                (_, Some(ts), r) if r.is_none_or(|tr| ts <= tr) => self.stream_event(ts, emit),
+                (_, _, Some(tr)) => self.run_event(tr, emit),
                 _ => break,
             }
         }
@@ -118,6 +93,52 @@ impl<B: Board, T: Tables> Device<B, T> {
             }
         }
         now
+    }
+
+    /// The end of a hold, or of a move's forcing, at its own time.
+    fn hold_event(&mut self, emit: &mut dyn FnMut(Frame<Response>)) {
+        let Some(h) = self.hold else { return };
+        if h.then.is_some() {
+            self.switch_move(emit);
+            return;
+        }
+        self.check_temperature(h.end_us, false);
+        self.hold = None;
+        let body = if self.tripped_since(h.trips) {
+            Response::Error(ErrorCode::Faulted)
+        } else {
+            Response::Sample(self.sample_at(h.end_us))
+        };
+        emit(Frame { seq: h.seq, body });
+    }
+
+    /// The stream's sample due at `ts`.
+    fn stream_event(&mut self, ts: u64, emit: &mut dyn FnMut(Frame<Response>)) {
+        let Some(mut st) = self.stream else { return };
+        self.check_temperature(ts, false);
+        let sample = self.sample_at(ts);
+        emit(Frame {
+            seq: st.seq,
+            body: Response::Stream(sample),
+        });
+        st.seq = st.seq.wrapping_add(1);
+        st.next_us = st.next_us.saturating_add(st.period_us);
+        self.stream = Some(st);
+    }
+
+    /// The run's step due at `tr`.
+    fn run_event(&mut self, tr: u64, emit: &mut dyn FnMut(Frame<Response>)) {
+        let Some(run) = self.run else { return };
+        self.check_temperature(tr, false);
+        if self.faulted() {
+            self.run = None;
+            emit(Frame {
+                seq: run.seq,
+                body: Response::Error(ErrorCode::Faulted),
+            });
+        } else {
+            self.run_step(run, emit);
+        }
     }
 
     /// When a move's forcing ends, if one is in progress.
