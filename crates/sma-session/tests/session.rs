@@ -215,6 +215,10 @@ fn a_device_plant_observes_the_measured_voltage_current_and_resistance() {
     .expect("connects");
     let cold = plant.apply(0.5).expect("hold");
     let hot = plant.apply(2.8).expect("hold");
+    // The device's f32 values as it means them (issue 22: `sim --port`
+    // printed 2.799999952316284 for 2.8).
+    assert_eq!((cold.voltage_v, hot.voltage_v), (0.5, 2.8));
+    assert_eq!(hot.measured_voltage_v, Some(2.8));
     for o in [cold, hot] {
         let i = o
             .current_a
