@@ -146,7 +146,7 @@ impl core::fmt::Display for Invalid {
             }
             Invalid::Period { value } => write!(
                 f,
-                "{} is {value} s; an action period may be at most {MAX_PERIOD_S} s",
+                "{} is {value:?} s; an action period may be at most {MAX_PERIOD_S} s",
                 Field::HoldS.name()
             ),
             Invalid::Grid { grid, index } => write!(

@@ -263,7 +263,7 @@ impl Policy {
                 return Err(corrupt(
                     path,
                     format!(
-                        "metadata.fast: tau_s {} s and dwell_s {} s must both be finite, positive \
+                        "metadata.fast: tau_s {:?} s and dwell_s {:?} s must both be finite, positive \
                          and at most {} s",
                         fast.tau_s,
                         fast.dwell_s,

@@ -438,7 +438,7 @@ fn an_absurd_action_period_is_refused_by_name() {
     let text = p.check(Path::new("slow.json")).unwrap_err().to_string();
     assert!(
         text.contains("slow.json")
-            && text.contains("metadata.hold_s is 300000000000000000000000000000000000000 s")
+            && text.contains("metadata.hold_s is 3e38 s")
             && text.contains("at most 100000 s"),
         "{text}"
     );
@@ -465,7 +465,7 @@ fn a_fast_time_constant_of_1e300_is_refused_by_name() {
     p.metadata.fast = Some(Fast::for_tau(1e300));
     let text = p.check(Path::new("f.json")).unwrap_err().to_string();
     assert!(
-        text.contains("metadata.fast") && text.contains("tau_s 1000000000000000000"),
+        text.contains("metadata.fast") && text.contains("tau_s 1e300 s"),
         "{text}"
     );
     let mut p = tiny();

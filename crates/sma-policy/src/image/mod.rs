@@ -159,7 +159,7 @@ impl core::fmt::Display for ImageError {
             ),
             ImageError::Fast { field, value } => write!(
                 f,
-                "fast-move {field} (header byte {}) is {value} s; it must be finite, positive \
+                "fast-move {field} (header byte {}) is {value:?} s; it must be finite, positive \
                  and at most {} s",
                 if *field == "dwell" {
                     FAST_DWELL_OFFSET
