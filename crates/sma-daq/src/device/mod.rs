@@ -26,7 +26,11 @@
 //!   the speed of a simulated clock.
 //! - **Latched faults**: after either trip, voltage commands (above 0 V) and
 //!   runs are refused with [`ErrorCode::Faulted`] until `ClearFault`, which
-//!   re-arms both.
+//!   re-arms both. A 0 V `SetVoltage`, `Hold` or `Move` is taken and ends
+//!   as usual: only a trip during a hold ends it with `Faulted`.
+//! - **Order**: a request is applied after the events already due (stream
+//!   samples, a hold's end, run steps) are sent, at the time they were run
+//!   to ([`feed`](Device::feed)); the events come out in device-time order.
 //! - **Never starved**: [`poll`](Device::poll) does bounded work (at most
 //!   [`MAX_EVENTS_PER_POLL`] stream samples and run steps; a stream that
 //!   fell further behind skips the samples it missed) and runs the
