@@ -6,12 +6,14 @@
 use crate::lookup::{Actions, Nodes, PolicyRef};
 
 /// Longest action period, fast-move time constant or dwell a table may
-/// have, s (a day and a bit: 100,000 s). A device adds one period per
-/// action to its clock in µs; with this bound even a fast move's longest
-/// step (5 τ) is under the 10⁶ s a `Hold` may last, and 65,535 actions of
-/// it stay far inside a `u64` of µs. A table with a longer one is refused
+/// have, s: an hour, far beyond any wire's thermal time constant (0.91 s
+/// for the thesis' wire) and the thesis' 15 s action period. A device adds
+/// one period per action to its clock in µs; with this bound a fast move's
+/// longest step (5 τ) is well under the 10⁶ s a `Hold` may last, 65,535
+/// actions of it stay far inside a `u64` of µs, and a host simulating it
+/// (`sma test`) stays within memory. A table with a longer one is refused
 /// by name.
-pub const MAX_PERIOD_S: f64 = 1.0e5;
+pub const MAX_PERIOD_S: f64 = 3600.0;
 
 /// One of the four grids of a table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -371,7 +371,7 @@ fn fast_fields_that_contradict_are_refused() {
     for (offset, field) in [(52usize, "time constant"), (56, "dwell")] {
         // 3e38 s is finite, but 60,000 periods of it wrapped a device's
         // µs clock (issue 22): longer than `MAX_PERIOD_S` is refused.
-        for bad in [0.0f32, -1.0, f32::NAN, f32::INFINITY, 3e38, 1.5e5] {
+        for bad in [0.0f32, -1.0, f32::NAN, f32::INFINITY, 3e38, 3601.0] {
             let mut b = fast.clone();
             b[offset..offset + 4].copy_from_slice(&bad.to_le_bytes());
             restamp(&mut b);
@@ -439,7 +439,7 @@ fn an_absurd_action_period_is_refused_by_name() {
     assert!(
         text.contains("slow.json")
             && text.contains("metadata.hold_s is 3e38 s")
-            && text.contains("at most 100000 s"),
+            && text.contains("at most 3600 s"),
         "{text}"
     );
     assert!(image::encode(&p).is_err());
