@@ -5,6 +5,16 @@
 
 use crate::lookup::{Actions, Nodes, PolicyRef};
 
+/// Longest action period, fast-move time constant or dwell a table may
+/// have, s: an hour, far beyond any wire's thermal time constant (0.91 s
+/// for the thesis' wire) and the thesis' 15 s action period. A device adds
+/// one period per action to its clock in µs; with this bound a fast move's
+/// longest step (5 τ) is well under the 10⁶ s a `Hold` may last, 65,535
+/// actions of it stay far inside a `u64` of µs, and a host simulating it
+/// (`sma test`) stays within memory. A table with a longer one is refused
+/// by name.
+pub const MAX_PERIOD_S: f64 = 3600.0;
+
 /// One of the four grids of a table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Grid {
@@ -77,6 +87,11 @@ pub enum Invalid {
         /// Its value.
         value: f64,
     },
+    /// The action period is longer than [`MAX_PERIOD_S`].
+    Period {
+        /// Its value, s.
+        value: f64,
+    },
     /// A grid is empty, has a value that is not finite, or is not strictly
     /// ascending.
     Grid {
@@ -131,6 +146,11 @@ impl core::fmt::Display for Invalid {
                     field.name()
                 )
             }
+            Invalid::Period { value } => write!(
+                f,
+                "{} is {value:?} s; an action period may be at most {MAX_PERIOD_S} s",
+                Field::HoldS.name()
+            ),
             Invalid::Grid { grid, index } => write!(
                 f,
                 "{} must be finite, strictly ascending and not empty (at node {index})",
@@ -165,8 +185,8 @@ impl core::fmt::Display for Invalid {
 #[cfg(feature = "std")]
 impl std::error::Error for Invalid {}
 
-/// Checks a table against the rules: header values finite and positive;
-/// every grid non-empty, finite and strictly ascending; action voltages
+/// Checks a table against the rules: header values finite and positive,
+/// the action period at most [`MAX_PERIOD_S`]; every grid non-empty, finite and strictly ascending; action voltages
 /// within the supply; one entry per (state cell, goal cell), each naming
 /// an action that exists.
 pub fn check<G: Nodes, T: Actions>(
@@ -181,6 +201,11 @@ pub fn check<G: Nodes, T: Actions>(
         if !(value.is_finite() && value > 0.0) {
             return Err(Invalid::Header { field, value });
         }
+    }
+    if header.hold_s > MAX_PERIOD_S {
+        return Err(Invalid::Period {
+            value: header.hold_s,
+        });
     }
     let grids = [
         &policy.strain_nodes,

@@ -220,14 +220,9 @@ pub fn seconds(us: u64) -> f64 {
 }
 
 /// An `f32` from a device as the `f64` it was written as (`2.8`, not
-/// `2.799999952316284`): by its shortest decimal representation.
-pub fn wide(x: f32) -> f64 {
-    if x.is_finite() {
-        x.to_string().parse().unwrap_or(f64::from(x))
-    } else {
-        f64::from(x)
-    }
-}
+/// `2.799999952316284`): [`sma_daq::protocol::wide`], re-exported where the
+/// reports use it.
+pub use sma_daq::protocol::wide;
 
 /// What a sample's electrical channels carry, by the device's
 /// capabilities.

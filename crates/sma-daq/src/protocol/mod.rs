@@ -4,7 +4,8 @@
 //! the [`Frame`] (sequence number and message) encoded with postcard, the
 //! CRC-32 (ISO-HDLC, the zlib one) of those bytes appended little-endian,
 //! the whole COBS-encoded so it holds no zero byte, then one `0x00`
-//! delimiter. At most [`MAX_FRAME`] bytes before COBS. See
+//! delimiter. At most [`MAX_FRAME`] bytes before COBS, [`MAX_WIRE_FRAME`]
+//! on the wire. See
 //! `docs/protocol.md` for the byte layout and an example in hex.
 
 use serde::{Deserialize, Serialize};
@@ -23,10 +24,14 @@ use serde::{Deserialize, Serialize};
 /// CRC, `DeviceInfo` carries the device's hard `ceilings`, trailing bytes
 /// after a body are refused.
 pub const PROTOCOL_VERSION: u16 = 4;
-/// Largest frame before COBS encoding (postcard bytes + 4 CRC bytes).
+/// Largest frame before COBS encoding (postcard bytes + 4 CRC bytes): the
+/// one frame-size limit. Anything longer is refused on decode.
 pub const MAX_FRAME: usize = 192;
-/// Largest frame on the wire (COBS overhead and the delimiter included).
-pub const MAX_WIRE_FRAME: usize = MAX_FRAME + MAX_FRAME / 254 + 2;
+/// Largest COBS encoding of a frame (one overhead byte per 254, at least
+/// one), without the delimiter: 193 bytes.
+pub const MAX_COBS_FRAME: usize = MAX_FRAME + MAX_FRAME / 254 + 1;
+/// Largest frame on the wire, the delimiter included: 194 bytes.
+pub const MAX_WIRE_FRAME: usize = MAX_COBS_FRAME + 1;
 /// Largest policy-table chunk.
 pub const MAX_CHUNK: usize = 128;
 /// Lowest stream rate a device accepts, samples per device second.
@@ -37,7 +42,11 @@ pub const MIN_STREAM_HZ: f32 = 0.01;
 /// ([`DeviceInfo::max_stream_wall_hz`]).
 pub const MAX_STREAM_HZ: f32 = 1000.0;
 
-const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+pub mod endpoint;
+mod framing;
+
+pub use endpoint::Endpoint;
+pub use framing::{Accumulator, Fed, FrameError, decode, encode, table_crc};
 
 /// A message with its sequence number. A reply carries the sequence number
 /// of its request; streamed samples carry their own counter.
@@ -402,6 +411,30 @@ pub enum Request<'a> {
 }
 
 impl Request<'_> {
+    /// The request's name, as in `docs/protocol.md` (and its
+    /// [`Endpoint::NAME`]).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Request::Hello => "Hello",
+            Request::SetVoltage { .. } => "SetVoltage",
+            Request::Hold { .. } => "Hold",
+            Request::ReadSample => "ReadSample",
+            Request::StartStream { .. } => "StartStream",
+            Request::StopStream => "StopStream",
+            Request::SetLimits(_) => "SetLimits",
+            Request::SetCalibration(_) => "SetCalibration",
+            Request::ClearFault => "ClearFault",
+            Request::Heartbeat => "Heartbeat",
+            Request::TableBegin { .. } => "TableBegin",
+            Request::TableChunk { .. } => "TableChunk",
+            Request::TableCommit => "TableCommit",
+            Request::TableVerify => "TableVerify",
+            Request::RunToGoal { .. } => "RunToGoal",
+            Request::Stop => "Stop",
+            Request::Move { .. } => "Move",
+        }
+    }
+
     /// Whether sending it twice does no harm, so a lost reply may be retried.
     /// (A `TableChunk` sent again is acknowledged without a second write.)
     pub fn is_idempotent(&self) -> bool {
@@ -494,205 +527,38 @@ pub struct RunReport {
     pub started_us: u64,
 }
 
-/// Why a frame was refused.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[non_exhaustive]
-pub enum FrameError {
-    /// More than [`MAX_FRAME`] bytes before the delimiter; dropped.
-    Oversized,
-    /// Not valid COBS.
-    Cobs,
-    /// Shorter than a CRC.
-    Short,
-    /// The CRC does not match.
-    Crc {
-        /// CRC in the frame.
-        found: u32,
-        /// CRC of the bytes.
-        computed: u32,
-    },
-    /// The bytes are not a message of the expected type.
-    Decode,
-    /// A valid message followed by more bytes.
-    Trailing,
-    /// The buffer for the encoded frame is too small.
-    BufferFull,
-}
-
-impl core::fmt::Display for FrameError {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        match self {
-            FrameError::Oversized => write!(f, "frame longer than {MAX_FRAME} bytes"),
-            FrameError::Cobs => write!(f, "invalid COBS encoding"),
-            FrameError::Short => write!(f, "frame shorter than its CRC"),
-            FrameError::Crc { found, computed } => write!(
-                f,
-                "CRC mismatch: frame says {found:#010x}, bytes give {computed:#010x}"
-            ),
-            FrameError::Decode => write!(f, "not a valid message"),
-            FrameError::Trailing => write!(f, "bytes after the end of the message"),
-            FrameError::BufferFull => write!(f, "encode buffer too small"),
+/// A device's `f32` as the `f64` of its shortest decimal form: 2.8, not
+/// 2.799999952316284 (`f64::from(2.8f32)`), which is what the device
+/// meant. Every host-side widening of a device's value (messages, reports,
+/// CSV) goes through it. `no_std`: formatted into a buffer on the stack.
+pub fn wide(x: f32) -> f64 {
+    struct Buf {
+        bytes: [u8; 64],
+        len: usize,
+    }
+    impl core::fmt::Write for Buf {
+        fn write_str(&mut self, s: &str) -> core::fmt::Result {
+            let end = self.len + s.len();
+            let room = self.bytes.get_mut(self.len..end).ok_or(core::fmt::Error)?;
+            room.copy_from_slice(s.as_bytes());
+            self.len = end;
+            Ok(())
         }
     }
-}
-
-/// The checksum `TableBegin` announces for `image`: the CRC-32 (ISO-HDLC)
-/// of every byte but the image's own trailing CRC, so the same number an
-/// intact image ends with. A device checks the received bytes against it
-/// *and* the image's own CRC against the bytes, so rewriting the image and
-/// fixing up its inner CRC does not pass.
-pub fn table_crc(image: &[u8]) -> u32 {
-    CRC.checksum(&image[..image.len().saturating_sub(4)])
-}
-
-/// Encodes `frame` into `out` (at least [`MAX_WIRE_FRAME`] bytes), delimiter
-/// included; returns the bytes used.
-pub fn encode<T: Serialize>(frame: &Frame<T>, out: &mut [u8]) -> Result<usize, FrameError> {
-    let mut raw = [0u8; MAX_FRAME];
-    let n = postcard::to_slice(frame, &mut raw[..MAX_FRAME - 4])
-        .map_err(|_| FrameError::BufferFull)?
-        .len();
-    let crc = CRC.checksum(&raw[..n]);
-    raw[n..n + 4].copy_from_slice(&crc.to_le_bytes());
-    let m = cobs::try_encode(&raw[..n + 4], out).map_err(|_| FrameError::BufferFull)?;
-    if m >= out.len() {
-        return Err(FrameError::BufferFull);
+    let mut buf = Buf {
+        bytes: [0; 64],
+        len: 0,
+    };
+    // f32's `Display` is its shortest round-trip decimal (at most 48
+    // characters: no exponent, so subnormals are long).
+    if core::fmt::write(&mut buf, format_args!("{x}")).is_err() {
+        return f64::from(x);
     }
-    out[m] = 0;
-    Ok(m + 1)
-}
-
-/// Decodes one frame's bytes (between delimiters, COBS-encoded) in place.
-pub fn decode<'a, T: Deserialize<'a>>(wire: &'a mut [u8]) -> Result<Frame<T>, FrameError> {
-    let n = cobs::decode_in_place(wire).map_err(|_| FrameError::Cobs)?;
-    if n < 4 {
-        return Err(FrameError::Short);
-    }
-    let (body, tail) = wire[..n].split_at(n - 4);
-    let found = u32::from_le_bytes([tail[0], tail[1], tail[2], tail[3]]);
-    let computed = CRC.checksum(body);
-    if found != computed {
-        return Err(FrameError::Crc { found, computed });
-    }
-    let body: &'a [u8] = &wire[..n - 4];
-    match postcard::take_from_bytes(body) {
-        Ok((frame, [])) => Ok(frame),
-        Ok(_) => Err(FrameError::Trailing),
-        Err(_) => Err(FrameError::Decode),
-    }
-}
-
-/// Collects bytes from a stream into frames, resynchronizing at every
-/// delimiter: garbage, a truncated frame or an oversized one costs at most
-/// the frame it is in.
-#[derive(Debug, Clone)]
-pub struct Accumulator {
-    buf: [u8; MAX_WIRE_FRAME],
-    len: usize,
-    overflowed: bool,
-}
-
-impl Default for Accumulator {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-/// What one byte of input completed.
-#[derive(Debug, PartialEq, Eq)]
-pub enum Fed<'a> {
-    /// Nothing yet.
-    Pending,
-    /// The bytes of one frame (COBS-encoded, without the delimiter), to
-    /// [`decode`].
-    Frame(&'a mut [u8]),
-    /// A frame was too long and was dropped.
-    Oversized,
-}
-
-impl Accumulator {
-    /// An empty accumulator.
-    pub const fn new() -> Self {
-        Self {
-            buf: [0; MAX_WIRE_FRAME],
-            len: 0,
-            overflowed: false,
-        }
-    }
-
-    /// Feeds one byte.
-    pub fn feed(&mut self, byte: u8) -> Fed<'_> {
-        if byte == 0 {
-            let (n, over) = (self.len, self.overflowed);
-            self.len = 0;
-            self.overflowed = false;
-            if over {
-                return Fed::Oversized;
-            }
-            if n == 0 {
-                return Fed::Pending; // back-to-back delimiters
-            }
-            return Fed::Frame(&mut self.buf[..n]);
-        }
-        if self.overflowed {
-            return Fed::Pending;
-        }
-        if self.len == self.buf.len() {
-            self.overflowed = true;
-            return Fed::Pending;
-        }
-        self.buf[self.len] = byte;
-        self.len += 1;
-        Fed::Pending
-    }
+    core::str::from_utf8(&buf.bytes[..buf.len])
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(f64::from(x))
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn frames_round_trip() {
-        let mut wire = [0u8; MAX_WIRE_FRAME];
-        let f = Frame {
-            seq: 7,
-            body: Request::Hold {
-                voltage_v: 1.5,
-                duration_s: 15.0,
-            },
-        };
-        let n = encode(&f, &mut wire).expect("fits");
-        assert_eq!(wire[n - 1], 0);
-        assert!(!wire[..n - 1].contains(&0));
-        let back: Frame<Request> = decode(&mut wire[..n - 1]).expect("valid");
-        assert_eq!(back, f);
-        let mut chunk = [0u8; MAX_WIRE_FRAME];
-        let data = [0u8, 1, 2, 0, 255];
-        let f = Frame {
-            seq: 1,
-            body: Request::TableChunk {
-                offset: 64,
-                data: &data,
-            },
-        };
-        let n = encode(&f, &mut chunk).expect("fits");
-        let back: Frame<Request> = decode(&mut chunk[..n - 1]).expect("valid");
-        assert_eq!(back, f);
-    }
-
-    #[test]
-    fn a_flipped_bit_is_caught() {
-        let mut wire = [0u8; MAX_WIRE_FRAME];
-        let n = encode(
-            &Frame {
-                seq: 3,
-                body: Response::Ack,
-            },
-            &mut wire,
-        )
-        .expect("fits");
-        wire[1] ^= 0x10;
-        let r: Result<Frame<Response>, _> = decode(&mut wire[..n - 1]);
-        assert!(r.is_err());
-    }
-}
+mod tests;
