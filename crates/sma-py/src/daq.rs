@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 use sma_daq::driver::{Daq, DaqError};
-use sma_daq::protocol::{Limits, Request, Response, Sample};
+use sma_daq::protocol::{Limits, Request, Sample};
 
 use crate::config::config_arg;
 use crate::daq_link::{Fail, Link, SendErr, Watch, stop_stream};
@@ -266,13 +266,7 @@ impl PyDaq {
     /// and `port`.
     fn hello<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let info = self.call(py, |l, w| {
-            match w.run(&l.runtime, l.daq.request(&Request::Hello))? {
-                Response::Hello(info) => Ok(info),
-                other => Err(Fail::Device(format!(
-                    "{}: unexpected reply to Hello: {other:?}",
-                    self.port
-                ))),
-            }
+            Ok(w.run(&l.runtime, l.daq.call(&sma_daq::protocol::endpoint::Hello))?)
         })?;
         info_dict(py, &self.port, &info)
     }

@@ -169,7 +169,7 @@ impl Run {
             .ok_or_else(|| RunError::NoTable {
                 port: daq.port_name().to_string(),
             })?;
-        let tolerance = self.tolerance.unwrap_or(f64::from(table.tolerance));
+        let tolerance = self.tolerance.unwrap_or(wide(table.tolerance));
         let rate = self
             .rate_hz
             .unwrap_or_else(|| daq.stream_hz(RUN_RATE_HZ, 1.0));
@@ -195,16 +195,10 @@ async fn run_goal(
     let mut streamed: Vec<(f64, f64, f64)> = Vec::new();
     let caps = daq.info().capabilities;
     let report = daq
-        .run_to_goal(
-            goal,
-            tolerance,
-            max_actions,
-            f64::from(table.hold_s),
-            &mut |s| {
-                streamed.push((seconds(s.time_us), wide(s.strain), wide(s.temperature_c)));
-                on_sample(s)
-            },
-        )
+        .run_to_goal(goal, tolerance, max_actions, wide(table.hold_s), &mut |s| {
+            streamed.push((seconds(s.time_us), wide(s.strain), wide(s.temperature_c)));
+            on_sample(s)
+        })
         .await?;
     Ok(GoalRun::new(goal, tolerance, &report, &streamed, caps))
 }

@@ -107,10 +107,52 @@ pub fn run(cfg: &ModelConfig, args: &BenchArgs) -> Result<(), CliError> {
         }
     }) / 1e6;
 
-    // Learning throughput: plant transitions per second of a learning run on
-    // the simulated wire (each one updates every goal cell).
+    let transitions_per_s = learning_throughput(cfg, args.size)?;
+    let daq = daq_figures(cfg).map_err(|e| CliError::Plant(format!("DAQ benchmark: {e}")))?;
+
+    crate::outln!("{:<28} {:>12} {:>10}", "figure", "measured", "target")?;
+    for (name, value, unit, target) in [
+        ("tanh update", tanh_ns, "ns", "≤ 50 ns"),
+        ("wire hold (tanh)", hold_ns, "ns", "≤ 100 ns"),
+        ("Preisach update", preisach_ns, "ns", "≤ 1000 ns"),
+        ("Preisach major loop (1000 pt)", major_ms, "ms", "≤ 1 ms"),
+        ("learning transitions", transitions_per_s, "/s", ""),
+        ("DAQ round trip p50 (pty)", daq.p50_us, "µs", ""),
+        ("DAQ round trip p99 (pty)", daq.p99_us, "µs", ""),
+        ("DAQ streamed frames (pty)", daq.frames_per_s, "/s", ""),
+    ] {
+        let shown = match unit {
+            "ns" => format!("{value:>9.1} ns"),
+            "ms" => format!("{value:>9.4} ms"),
+            _ => format!("{value:>9.0} {unit}"),
+        };
+        crate::outln!("{name:<28} {shown} {target:>10}")?;
+    }
+
+    if let Some(path) = &args.json {
+        write_json(
+            path,
+            &json!({
+                "tanh_update_ns": tanh_ns,
+                "wire_hold_ns": hold_ns,
+                "preisach_update_ns": preisach_ns,
+                "preisach_major_loop_ms": major_ms,
+                "learn_transitions_per_s": transitions_per_s,
+                "daq_round_trip_p50_us": daq.p50_us,
+                "daq_round_trip_p99_us": daq.p99_us,
+                "daq_stream_frames_per_s": daq.frames_per_s,
+                "debug_build": cfg!(debug_assertions),
+            }),
+        )?;
+    }
+    Ok(())
+}
+
+/// Learning throughput: plant transitions per second of a learning run on
+/// the simulated wire (each one updates every goal cell).
+fn learning_throughput(cfg: &ModelConfig, size: usize) -> Result<f64, CliError> {
     let learn_cfg = sma_rl::learn::LearnConfig {
-        episodes: (args.size as u64 / 10).max(100),
+        episodes: (size as u64 / 10).max(100),
         ..Default::default()
     };
     let disc = sma_rl::space::Discretisation::new(
@@ -130,65 +172,7 @@ pub fn run(cfg: &ModelConfig, args: &BenchArgs) -> Result<(), CliError> {
         &mut sma_rl::learn::Silent,
     )
     .map_err(|e| CliError::Plant(e.to_string()))?;
-    let transitions_per_s = outcome.plant_actions as f64 / t.elapsed().as_secs_f64();
-
-    let daq = daq_figures(cfg).map_err(|e| CliError::Plant(format!("DAQ benchmark: {e}")))?;
-
-    crate::outln!("{:<28} {:>12} {:>10}", "figure", "measured", "target")?;
-    crate::outln!(
-        "{:<28} {:>9.1} ns {:>10}",
-        "tanh update",
-        tanh_ns,
-        "≤ 50 ns"
-    )?;
-    crate::outln!(
-        "{:<28} {:>9.1} ns {:>10}",
-        "wire hold (tanh)",
-        hold_ns,
-        "≤ 100 ns"
-    )?;
-    crate::outln!(
-        "{:<28} {:>9.1} ns {:>10}",
-        "Preisach update",
-        preisach_ns,
-        "≤ 1000 ns"
-    )?;
-    crate::outln!(
-        "{:<28} {:>9.4} ms {:>10}",
-        "Preisach major loop (1000 pt)",
-        major_ms,
-        "≤ 1 ms"
-    )?;
-    crate::outln!(
-        "{:<28} {:>9.0} /s",
-        "learning transitions",
-        transitions_per_s
-    )?;
-    crate::outln!("{:<28} {:>9.0} µs", "DAQ round trip p50 (pty)", daq.p50_us)?;
-    crate::outln!("{:<28} {:>9.0} µs", "DAQ round trip p99 (pty)", daq.p99_us)?;
-    crate::outln!(
-        "{:<28} {:>9.0} /s",
-        "DAQ streamed frames (pty)",
-        daq.frames_per_s
-    )?;
-
-    if let Some(path) = &args.json {
-        write_json(
-            path,
-            &json!({
-                "tanh_update_ns": tanh_ns,
-                "wire_hold_ns": hold_ns,
-                "preisach_update_ns": preisach_ns,
-                "preisach_major_loop_ms": major_ms,
-                "learn_transitions_per_s": transitions_per_s,
-                "daq_round_trip_p50_us": daq.p50_us,
-                "daq_round_trip_p99_us": daq.p99_us,
-                "daq_stream_frames_per_s": daq.frames_per_s,
-                "debug_build": cfg!(debug_assertions),
-            }),
-        )?;
-    }
-    Ok(())
+    Ok(outcome.plant_actions as f64 / t.elapsed().as_secs_f64())
 }
 
 struct DaqFigures {

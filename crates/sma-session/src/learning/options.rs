@@ -68,13 +68,16 @@ pub fn strains(param: Param, pct: &[f64], range: (f64, f64)) -> Result<Vec<f64>,
 
 /// The duration of one action, checked.
 pub fn hold(hold_s: f64) -> Result<f64, SetupError> {
-    if hold_s.is_finite() && hold_s > 0.0 {
+    use sma_policy::layout::MAX_PERIOD_S;
+    if hold_s.is_finite() && hold_s > 0.0 && hold_s <= MAX_PERIOD_S {
         Ok(hold_s)
     } else {
         Err(SetupError::range(
             Param::Hold,
             hold_s,
-            "must be a positive number of seconds",
+            format!(
+                "must be a positive number of seconds, at most {MAX_PERIOD_S} (the longest action a policy table holds)"
+            ),
         ))
     }
 }

@@ -11,6 +11,7 @@ mod board;
 mod flash;
 mod max31855;
 mod power;
+mod sensors;
 
 use core::panic::PanicInfo;
 use core::sync::atomic::{AtomicBool, Ordering};
