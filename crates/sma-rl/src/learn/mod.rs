@@ -302,6 +302,61 @@ pub fn learn_until<P: Plant>(
     (out, error)
 }
 
+/// The reward of a transition to `strain` for every goal cell at once:
+/// 1 for the goals within `tol_learn` of it, else 0, or −1 for all of them
+/// when the strain left the wire's range.
+fn goal_rewards(
+    rewards: &mut [f32],
+    goal_nodes: &[f64],
+    strain: f64,
+    tol_learn: f64,
+    out_of_bounds: bool,
+) {
+    rewards
+        .iter_mut()
+        .for_each(|r| *r = if out_of_bounds { -1.0 } else { 0.0 });
+    let first = goal_nodes.partition_point(|&g| g < strain - tol_learn);
+    let last = goal_nodes.partition_point(|&g| g <= strain + tol_learn);
+    rewards[first..last].iter_mut().for_each(|r| *r = 1.0);
+}
+
+/// One update's rule: its step size, the discount, and for Sarsa the next
+/// action chosen (`Some(None)`: the episode ended); `None` for Q-learning.
+struct Update {
+    step: f32,
+    gamma: f32,
+    sarsa_next: Option<Option<usize>>,
+}
+
+/// The all-goals relabelled update of `(s, a)` after the transition to
+/// `s2`: every goal cell learns from the same transition with its own
+/// reward; the pursued goal `gc` bootstraps from the next action under
+/// Sarsa, every other goal (and Q-learning) from the best one.
+#[inline]
+fn update_all_goals(
+    table: &mut QTable,
+    (s, a, s2): (usize, usize, usize),
+    gc: usize,
+    rule: &Update,
+    rewards: &[f32],
+    row: &mut [f32],
+) {
+    // The row's values first, in one pass of independent loads (they are a
+    // stride apart in memory), then the updates.
+    row.iter_mut()
+        .enumerate()
+        .for_each(|(g, q)| *q = table.get(s, a, g));
+    for (g, (&r, &q)) in rewards.iter().zip(row.iter()).enumerate() {
+        let terminal = r > 0.0;
+        let bootstrap = match rule.sarsa_next {
+            _ if terminal => 0.0,
+            Some(next) if g == gc => next.map_or(table.value(s2, g), |a2| table.get(s2, a2, g)),
+            _ => table.value(s2, g),
+        };
+        table.set(s, a, g, q + rule.step * (r + rule.gamma * bootstrap - q));
+    }
+}
+
 fn learn_into<P: Plant>(
     plant: &mut P,
     table: &mut QTable,
@@ -382,35 +437,22 @@ fn learn_into<P: Plant>(
             let step = eta.max(1.0 / f32::from(*tries));
             record.success = (obs.strain - goal).abs() <= cfg.tolerance;
             let next = (!record.success).then(|| choose(table, s2, &mut rng));
-            // Rewards for every goal cell.
             let out_of_bounds =
                 obs.strain < lo_bound - tol_learn || obs.strain > hi_bound + tol_learn;
-            rewards
-                .iter_mut()
-                .for_each(|r| *r = if out_of_bounds { -1.0 } else { 0.0 });
-            let first = disc
-                .goal_nodes
-                .partition_point(|&g| g < obs.strain - tol_learn);
-            let last = disc
-                .goal_nodes
-                .partition_point(|&g| g <= obs.strain + tol_learn);
-            rewards[first..last].iter_mut().for_each(|r| *r = 1.0);
-            // The row's values first, in one pass of independent loads (they
-            // are a stride apart in memory), then the updates.
-            row.iter_mut()
-                .enumerate()
-                .for_each(|(g, q)| *q = table.get(s, a, g));
-            for (g, (&r, &q)) in rewards.iter().zip(&row).enumerate() {
-                let terminal = r > 0.0;
-                let bootstrap = if terminal {
-                    0.0
-                } else if g == gc && cfg.algorithm == Algorithm::Sarsa {
-                    next.map_or(table.value(s2, g), |a2| table.get(s2, a2, g))
-                } else {
-                    table.value(s2, g)
-                };
-                table.set(s, a, g, q + step * (r + gamma * bootstrap - q));
-            }
+            goal_rewards(
+                &mut rewards,
+                &disc.goal_nodes,
+                obs.strain,
+                tol_learn,
+                out_of_bounds,
+            );
+            let sarsa_next = (cfg.algorithm == Algorithm::Sarsa).then_some(next);
+            let rule = Update {
+                step,
+                gamma,
+                sarsa_next,
+            };
+            update_all_goals(table, (s, a, s2), gc, &rule, &rewards, &mut row);
             out.updates += ng as u64;
             let keep_going = observer.action(&ActionRecord {
                 episode,
