@@ -540,3 +540,28 @@ def test_daq_run_reports_what_sma_run_reports(sma_bin, tmp_path):
     # The top level carries the last goal's fields.
     assert py["final_pct"] == py["goals"][-1]["final_pct"]
     assert py["sample"].strain_pct == pytest.approx(py["final_pct"])
+
+
+def test_evaluate_on_a_device_reports_what_sma_test_port_reports(sma_bin, tmp_path):
+    # The same session function over a pty: two fresh devices (each holds
+    # in device time, so the wire's states are the same), the same policy,
+    # cases and seed, through `sma test --port --json` and sma.evaluate(port=).
+    reports = []
+    for front_end in ("cli", "python"):
+        dev = VirtualDaq(sma_bin)
+        try:
+            if front_end == "cli":
+                out = tmp_path / "test.json"
+                subprocess.run(
+                    [sma_bin, "test", "--policy", str(TINY_POLICY), "--port", dev.port,
+                     "--cases", "3", "--seed", "5", "--json", str(out), "--quiet"],
+                    check=True, capture_output=True,
+                )
+                reports.append(json.loads(out.read_text()))
+            else:
+                reports.append(sma.evaluate(sma.Policy.load(str(TINY_POLICY)), port=dev.port, cases=3, seed=5))
+        finally:
+            dev.kill()
+    cli, py = reports
+    assert cli == py
+    assert len(py["cases"]) == 3 and py["device"]["name"] and py["cases_planned"] == 3

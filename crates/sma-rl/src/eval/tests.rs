@@ -4,6 +4,7 @@ use super::track::Track;
 use super::*;
 use crate::baselines::Pid;
 use crate::plant::Plant;
+use crate::space::GOAL_RANGE;
 use crate::plant::{Move, SensorNoise, SimError, SimulatedPlant};
 use sma_model::{ModelConfig, TanhHysteresis};
 
@@ -288,8 +289,10 @@ fn the_least_time_is_a_bang_bang_no_move_beats() {
         } else {
             Branch::Cooling
         };
-        let start = p.reach(branch, rng.range(0.002, 0.031)).expect("reach");
-        let goal = rng.range(0.002, 0.031);
+        // The goal range less 0.1 % at each end.
+        let (lo, hi) = (GOAL_RANGE.0 + 0.001, GOAL_RANGE.1 - 0.001);
+        let start = p.reach(branch, rng.range(lo, hi)).expect("reach");
+        let goal = rng.range(lo, hi);
         let before = p.true_state();
         let Some(limit) = p.least_time_s(goal, tol) else {
             panic!("{start:?} → {goal}: no limit")
