@@ -258,21 +258,6 @@ pub fn read_csv(
         if record.iter().all(str::is_empty) {
             continue;
         }
-        // The physical line: csv's own count leaves out skipped blank lines,
-        // and its position is where the skipping began.
-        let line = record.position().map_or(0, |p| {
-            let from = usize::try_from(p.byte())
-                .unwrap_or(usize::MAX)
-                .min(bytes.len());
-            let blank = bytes[from..]
-                .iter()
-                .take_while(|&&b| b == b'\n' || b == b'\r')
-                .count();
-            1 + bytes[..from + blank]
-                .iter()
-                .filter(|&&b| b == b'\n')
-                .count()
-        });
         for &(name, i) in &wanted {
             let cell = record.get(i);
             let v = cell
@@ -284,8 +269,9 @@ pub fn read_csv(
                         None => format!("missing (the row has {} cells)", record.len()),
                     };
                     CliError::Usage(format!(
-                        "{}: line {line}: column `{name}` (column {}): {what}",
+                        "{}: line {}: column `{name}` (column {}): {what}",
                         path.display(),
+                        physical_line(&bytes, record.position()),
                         i + 1
                     ))
                 })?;
@@ -295,6 +281,25 @@ pub fn read_csv(
         }
     }
     Ok(out)
+}
+
+/// The line of `bytes` (from 1) that holds the record at `position`.
+/// csv counts every line feed it has read (quoted ones too) but puts a
+/// record's position where the blank lines before it begin, so the blank
+/// lines from there are added. Only that run is read, never the text before
+/// it (counting that for every record made reading a CSV quadratic).
+fn physical_line(bytes: &[u8], position: Option<&csv::Position>) -> u64 {
+    let Some(p) = position else { return 0 };
+    let from = usize::try_from(p.byte())
+        .unwrap_or(usize::MAX)
+        .min(bytes.len());
+    p.line().saturating_add(blank_lines(&bytes[from..]))
+}
+
+/// How many line feeds `rest` starts with, among carriage returns.
+fn blank_lines(rest: &[u8]) -> u64 {
+    let run = rest.iter().take_while(|&&b| b == b'\n' || b == b'\r');
+    run.filter(|&&b| b == b'\n').count() as u64
 }
 
 #[cfg(test)]
@@ -318,6 +323,55 @@ mod tests {
         assert_eq!(c["t_s"], [0.0, 1.0]);
         assert!(!c.contains_key("voltage_v"), "absent optional column");
         assert!(!c.contains_key("strain_pct"), "not asked for");
+    }
+
+    /// A long record with blank lines (LF and CRLF) and a quoted cell over
+    /// two lines: a bad cell near its end is named by its physical line.
+    /// Each record's line was once counted from the start of the file
+    /// (quadratic: this test ran over 5 minutes in a debug build, 2 s now).
+    #[test]
+    fn a_bad_cell_deep_in_a_long_csv_is_named_by_its_physical_line() {
+        const ROWS: usize = 200_000;
+        let mut text = String::from("t_s,note,temperature_c\n");
+        let mut line = 2;
+        let mut bad_line = 0;
+        for i in 0..ROWS {
+            match i % 1000 {
+                7 => {
+                    text.push_str("\r\n\n");
+                    line += 2;
+                }
+                8 => {
+                    text.push_str(&format!("{i},\"two\nlines\",20\n"));
+                    line += 2;
+                    continue;
+                }
+                _ => {}
+            }
+            if i == ROWS - 3 {
+                text.push_str(&format!("{i},x,hot\r\n"));
+                bad_line = line;
+            } else {
+                text.push_str(&format!("{i},x,20.5\n"));
+            }
+            line += 1;
+        }
+        let (_dir, path) = csv_file(&text);
+        let e = read_csv(&path, &["temperature_c"], &["t_s"]).expect_err("a bad cell");
+        let want = format!("line {bad_line}: column `temperature_c` (column 3): \"hot\"");
+        assert!(e.to_string().contains(&want), "{want:?} not in {e}");
+        let good = text.replace(",hot", ",21");
+        std::fs::write(&path, good).expect("write");
+        let c = read_csv(&path, &["temperature_c"], &["t_s"]).expect("read");
+        assert_eq!(c["temperature_c"].len(), ROWS);
+        assert_eq!(c["t_s"][ROWS - 1], (ROWS - 1) as f64);
+    }
+
+    #[test]
+    fn blank_lines_count_the_line_feeds_of_the_run_only() {
+        assert_eq!(blank_lines(b"\r\n\n\r\nx\n\n"), 3);
+        assert_eq!(blank_lines(b"x\n"), 0);
+        assert_eq!(blank_lines(b""), 0);
     }
 
     #[test]
