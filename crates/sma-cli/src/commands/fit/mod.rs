@@ -1,21 +1,19 @@
 //! `sma fit`: identify a wire's constants from its data.
 
 mod density;
+mod hysteresis;
 mod thermal;
 
 use density::fit_density_arm;
-use thermal::{apply_thermal, record_strain_range, report_thermal};
+use hysteresis::{Curve, fit_preisach_arm, fit_tanh_arm, plot_fits};
+use thermal::fit_thermal_arm;
 
 use std::path::{Path, PathBuf};
 
 use clap::Args;
 use serde_json::json;
-use sma_model::fit::{
-    FitError, PreisachFit, RigSample, STRAIN_TOLERANCE, StrainResiduals, TanhFit,
-    directions_from_temperatures, directions_from_voltages, fit_latent_heat, fit_preisach,
-    fit_tanh, fit_thermal, holds, simulate_preisach, simulate_tanh, start_state,
-};
-use sma_model::{Direction, ModelConfig, Preisach, TanhHysteresis};
+use sma_model::fit::{FitError, STRAIN_TOLERANCE, StrainResiduals};
+use sma_model::{ModelConfig, Preisach, TanhHysteresis};
 
 use crate::error::CliError;
 use crate::output::{Output, write_json};
@@ -246,202 +244,70 @@ enum Fitted {
     Preisach(Box<Preisach<64>>),
 }
 
-/// Runs `sma fit`.
-pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
+/// A fit that failed, naming the record.
+fn fail(args: &FitArgs, what: &str, e: FitError) -> CliError {
+    CliError::Usage(format!("--data {}: {what}: {e}", args.data.display()))
+}
+
+/// Whether `--model all` goes on without a fit that failed with `e`. A
+/// constant outside its physical range ends the fit whatever `--model` is:
+/// the record does not describe a wire, and nothing is written.
+fn skippable(args: &FitArgs, e: &FitError) -> bool {
+    args.model == What::All && !matches!(e, FitError::OutOfRange(_))
+}
+
+/// Refuses flags that cannot work before anything is read.
+fn check_args(args: &FitArgs) -> Result<(), CliError> {
     crate::atomic::check_flags(&[
         ("--out", args.out.as_deref()),
         ("--json", args.json.as_deref()),
         ("--plot", args.plot.as_deref()),
     ])?;
-    if let Some(s) = args.sample {
-        if !(s.is_finite() && s > 0.0) {
-            return Err(CliError::Usage(format!(
-                "--sample {s}: must be a positive number of seconds"
-            )));
-        }
+    match args.sample {
+        Some(s) if !(s.is_finite() && s > 0.0) => Err(CliError::Usage(format!(
+            "--sample {s}: must be a positive number of seconds"
+        ))),
+        _ => Ok(()),
     }
+}
+
+/// Runs `sma fit`: reads the record, fits what `--model` asks for, and
+/// writes the configuration, the JSON report and the plot.
+pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
+    check_args(args)?;
     let data = read(&args.data)?;
     check_time_order(&args.data, &data.t_s)?;
-    let fail = |what: &str, e: FitError| {
-        CliError::Usage(format!("--data {}: {what}: {e}", args.data.display()))
-    };
-    // A constant outside its physical range ends the fit whatever --model
-    // is: the record does not describe a wire, and nothing is written.
-    let skippable = |e: &FitError| !matches!(e, FitError::OutOfRange(_));
+    let curve = Curve::of(&data);
     let mut out_cfg = *cfg;
     let mut report = serde_json::Map::new();
-    let mut tanh: Option<TanhFit> = None;
-    let mut preisach: Option<PreisachFit> = None;
-    let rows: Vec<usize> = (0..data.temperature_c.len())
-        .filter(|&i| data.temperature_c[i].is_finite() && data.strain[i].is_finite())
-        .collect();
-    let points: Vec<(f64, f64)> = rows
-        .iter()
-        .map(|&i| (data.temperature_c[i], data.strain[i]))
-        .collect();
-    // Heating and cooling from the commanded voltages where the record has
-    // them (noise cannot flip those), else from the temperatures.
-    let voltages: Vec<f64> = rows.iter().map(|&i| data.voltage_v[i]).collect();
-    let directions = if !voltages.is_empty() && voltages.iter().all(|v| v.is_finite()) {
-        directions_from_voltages(&voltages)
+    let wants = |m: What| args.model == m || args.model == What::All;
+    let tanh = if wants(What::Tanh) {
+        Some(fit_tanh_arm(args, &curve, &mut out_cfg, &mut report)?)
     } else {
-        directions_from_temperatures(&points.iter().map(|p| p.0).collect::<Vec<_>>())
+        None
     };
-    let starts_heating = directions.first() != Some(&Direction::Cooling);
-    if matches!(args.model, What::Tanh | What::All) {
-        let f = fit_tanh(&points, &directions).map_err(|e| fail("tanh fit", e))?;
-        check_rms(
-            &args.data,
-            "the tanh",
-            f.rms_normalized_error,
-            MAX_RMS_NORMALIZED,
-            " of the strain range",
-        )?;
-        out_cfg.tanh = f.params;
-        let (line, extra) = strain_report(&f.residuals);
-        crate::outln!(
-            "tanh: H {:.4} %, ct_l {:.2} °C, ct_r {:.2} °C, a_h {:.4} /°C, s_h {:.2e} /°C, c_s {:.4} %; \
-             max normalized error {:.4}, RMS {:.4} over {} points (thesis: 0.03); {line}",
-            f.params.h * 100.0,
-            f.params.ct_l_c,
-            f.params.ct_r_c,
-            f.params.a_h_per_c,
-            f.params.s_h_per_c,
-            f.params.c_s * 100.0,
-            f.max_normalized_error,
-            f.rms_normalized_error,
-            f.points
-        )?;
-        let mut j = json!({"h": f.params.h, "ct_l_c": f.params.ct_l_c, "ct_r_c": f.params.ct_r_c, "a_h_per_c": f.params.a_h_per_c,
-               "s_h_per_c": f.params.s_h_per_c, "c_s": f.params.c_s,
-               "max_normalized_error": f.max_normalized_error, "rms_normalized_error": f.rms_normalized_error,
-               "points": f.points});
-        merge(&mut j, extra);
-        report.insert("tanh".into(), j);
-        tanh = Some(f);
-    }
-    if matches!(args.model, What::Preisach | What::All) {
-        match fit_preisach(&points, &directions) {
-            Ok(f) => {
-                check_rms(
-                    &args.data,
-                    "the Preisach",
-                    f.rms_normalized_error,
-                    MAX_RMS_NORMALIZED,
-                    " of the strain range",
-                )?;
-                out_cfg.preisach = f.params;
-                let p = &f.params;
-                let (line, extra) = strain_report(&f.residuals);
-                crate::outln!(
-                    "Preisach: M_s {:.2}, M_f {:.2}, A_s {:.2}, A_f {:.2} °C, strain {:.4}–{:.4} %; \
-                     max normalized error {:.4}, RMS {:.4} over {} points (thesis: 0.14 vs its rig); {line}",
-                    p.m_s_c,
-                    p.m_f_c,
-                    p.a_s_c,
-                    p.a_f_c,
-                    p.strain_min * 100.0,
-                    p.strain_max * 100.0,
-                    f.max_normalized_error,
-                    f.rms_normalized_error,
-                    f.points
-                )?;
-                let mut j = json!({"m_s_c": p.m_s_c, "m_f_c": p.m_f_c, "a_s_c": p.a_s_c, "a_f_c": p.a_f_c,
-                       "strain_min": p.strain_min, "strain_max": p.strain_max,
-                       "max_normalized_error": f.max_normalized_error,
-                       "rms_normalized_error": f.rms_normalized_error, "points": f.points});
-                merge(&mut j, extra);
-                report.insert("preisach".into(), j);
-                preisach = Some(f);
-            }
-            Err(e) if args.model == What::All && skippable(&e) => {
-                eprintln!("Preisach: not fitted ({e}); it keeps its configured constants");
-                report.insert("preisach".into(), json!({"not_fitted": e.to_string()}));
-            }
-            Err(e) => return Err(fail("Preisach fit", e)),
-        }
-    }
-    let density = if matches!(args.model, What::Density | What::All) {
+    let preisach = if wants(What::Preisach) {
+        fit_preisach_arm(args, &curve, &mut out_cfg, &mut report)?
+    } else {
+        None
+    };
+    let density = if wants(What::Density) {
+        let tanh = tanh.as_ref().map(|t| (t, curve.starts_heating));
         fit_density_arm(
             cfg,
             args,
             &data,
-            &points,
-            tanh.as_ref().map(|t| (t, starts_heating)),
+            &curve.points,
+            tanh,
             &mut out_cfg,
             &mut report,
         )?
     } else {
         None
     };
-    if matches!(args.model, What::Thermal | What::All) {
-        let samples: Vec<RigSample> = (0..data.t_s.len())
-            .map(|i| RigSample {
-                time_s: data.t_s[i],
-                voltage_v: data.voltage_v[i],
-                temperature_c: data.temperature_c[i],
-                strain: data.strain[i],
-            })
-            .filter(|s| {
-                s.time_s.is_finite() && s.voltage_v.is_finite() && s.temperature_c.is_finite()
-            })
-            .collect();
-        // The strain of full martensite and austenite, which turns strain
-        // into phase: from the better hysteresis fit, else the record's.
-        let better_preisach = match (&tanh, &preisach) {
-            (Some(t), Some(p)) => p.rms_normalized_error < t.rms_normalized_error,
-            (None, Some(_)) => true,
-            _ => false,
-        };
-        let range = match (&tanh, &preisach) {
-            (_, Some(p)) if better_preisach => (p.params.strain_min, p.params.strain_max),
-            (Some(t), _) => (t.params.c_s, t.params.c_s + t.params.h),
-            _ => record_strain_range(&samples),
-        };
-        match fit_thermal(&samples, range, &cfg.wire, args.sample) {
-            Ok(f) => {
-                check_rms(
-                    &args.data,
-                    "the thermal",
-                    f.residuals.rms_c,
-                    MAX_THERMAL_RMS_C,
-                    " °C",
-                )?;
-                let heating = holds(&samples.iter().map(|s| s.voltage_v).collect::<Vec<_>>())
-                    .first()
-                    .is_none_or(|h| h.direction == Direction::Heating);
-                let t0 = samples[0].temperature_c;
-                let fitted = if better_preisach {
-                    preisach.as_ref().and_then(|p| {
-                        let mut h = Preisach::<64>::new(p.params, t0).ok()?;
-                        start_state(&mut h, t0, heating);
-                        Some(Fitted::Preisach(Box::new(h)))
-                    })
-                } else {
-                    tanh.as_ref().map(|t| {
-                        let mut h = TanhHysteresis::<64>::new(t.params, t0);
-                        start_state(&mut h, t0, heating);
-                        Fitted::Tanh(Box::new(h))
-                    })
-                };
-                let latent = match &fitted {
-                    Some(Fitted::Tanh(h)) => Some(fit_latent_heat(&samples, &f, h.as_ref())),
-                    Some(Fitted::Preisach(h)) => Some(fit_latent_heat(&samples, &f, h.as_ref())),
-                    None => None,
-                }
-                .transpose()
-                .map_err(|e| fail("latent heat", e))?;
-                apply_thermal(&mut out_cfg, &f, latent.as_ref());
-                report_thermal(&mut report, &out_cfg, &f, latent.as_ref(), &fitted)?;
-            }
-            Err(e) if args.model == What::All && skippable(&e) => {
-                eprintln!(
-                    "thermal: not fitted ({e}); the wire keeps its configured thermal constants"
-                );
-                report.insert("thermal".into(), json!({"not_fitted": e.to_string()}));
-            }
-            Err(e) => return Err(fail("thermal fit", e)),
-        }
+    if wants(What::Thermal) {
+        let hysteresis = (tanh.as_ref(), preisach.as_ref());
+        fit_thermal_arm(cfg, args, &data, hysteresis, &mut out_cfg, &mut report)?;
     }
     out_cfg.validate().map_err(|source| CliError::Param {
         origin: "fitted configuration".into(),
@@ -461,51 +327,8 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
         write_json(path, &serde_json::Value::Object(report))?;
     }
     if let Some(path) = &args.plot {
-        let temps: Vec<f64> = points.iter().map(|p| p.0).collect();
-        let curve = |strains: Vec<f64>| -> Vec<(f64, f64)> {
-            temps
-                .iter()
-                .copied()
-                .zip(strains.into_iter().map(|s| s * 100.0))
-                .collect()
-        };
-        let measured: Vec<(f64, f64)> = points.iter().map(|&(t, s)| (t, s * 100.0)).collect();
-        let mut series = vec![("data", measured)];
-        if let Some(f) = &tanh {
-            series.push((
-                "fitted tanh model",
-                curve(simulate_tanh(&f.params, &temps, starts_heating)),
-            ));
-        }
-        if let Some(f) = &preisach {
-            let s = simulate_preisach(&f.params, &temps, starts_heating).map_err(|source| {
-                CliError::Param {
-                    origin: "fitted configuration".into(),
-                    source,
-                }
-            })?;
-            series.push(("fitted Preisach model", curve(s)));
-        }
-        if let Some(f) = &density {
-            let p = sma_model::PreisachParams {
-                strain_min: f.strain_min,
-                strain_max: f.strain_max,
-                ..out_cfg.preisach
-            };
-            let s = sma_model::fit_density::simulate_density(&p, &f.density, &f.temperatures_c)
-                .map_err(|source| CliError::Param {
-                    origin: "fitted configuration".into(),
-                    source,
-                })?;
-            series.push(("fitted density Preisach model", curve(s)));
-        }
-        if series.len() == 1 {
-            return Err(CliError::Usage(format!(
-                "--plot {}: draws data against a hysteresis fit; --model thermal has none",
-                path.display()
-            )));
-        }
-        crate::plot::hysteresis(path, &series, "data against the fit")?;
+        let fits = (tanh.as_ref(), preisach.as_ref(), density.as_ref());
+        plot_fits(path, &curve, fits, &out_cfg)?;
     }
     Ok(())
 }
