@@ -1,7 +1,7 @@
 //! `sma plot` through the real binary: the hysteresis of a multi-episode
 //! learning log, the stacked time history, and marks read from a log's
 //! optional records (a case's `settle_s`, a `max_temperature_c` metadata
-//! entry). The drawn series themselves are unit-tested in `src/plot.rs`.
+//! entry). The drawn series themselves are unit-tested in `src/plot/tests.rs`.
 
 mod common;
 use common::{ok, sma};

@@ -4,7 +4,8 @@
 //! (`t_s`, `strain_pct`, ...). Each topic keeps every message's top-level
 //! fields as a key number and a value, one flat array for the whole topic:
 //! about 16 bytes a field, where a `serde_json::Value` per message took
-//! some 800 bytes a sample (a million samples: 870 MB).
+//! some 850 bytes a sample (`sma characterize` of a million samples: 850 MB
+//! at its peak, 143 MB now).
 
 use std::borrow::Cow;
 use std::collections::HashMap;
