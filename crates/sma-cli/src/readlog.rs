@@ -1,171 +1,13 @@
 //! Reading session logs back: MCAP from `--log`, or a CSV.
 
+mod session;
+
+pub use session::SessionLog;
+
 use std::collections::HashMap;
 use std::path::Path;
 
 use crate::error::CliError;
-
-/// One decoded JSON message.
-pub struct Msg {
-    value: serde_json::Value,
-}
-
-impl Msg {
-    /// A numeric field (NaN if missing).
-    pub fn f64(&self, key: &str) -> f64 {
-        self.value
-            .get(key)
-            .and_then(|v| v.as_f64())
-            .unwrap_or(f64::NAN)
-    }
-}
-
-/// A whole log in memory.
-pub struct SessionLog {
-    by_topic: HashMap<String, Vec<Msg>>,
-    attachments: HashMap<String, Vec<u8>>,
-}
-
-fn bad(path: &Path, e: impl std::fmt::Display) -> CliError {
-    CliError::Usage(format!("{}: not a readable MCAP log: {e}", path.display()))
-}
-
-/// Largest decompressed chunk read, bytes (64 MiB; `sma` writes chunks of
-/// at most [`crate::log::CHUNK_SIZE`]).
-const MAX_DECOMPRESSED_CHUNK: usize = 64 << 20;
-
-/// What a scan of a log found besides its messages.
-struct Scan {
-    messages: usize,
-    last_t_s: f64,
-    footer: bool,
-    /// Why the scan stopped early, if it did.
-    stopped: Option<String>,
-    /// Whether it stopped because the file ends inside a record.
-    cut: bool,
-}
-
-impl SessionLog {
-    /// Reads every message of `path`, in file order.
-    ///
-    /// A log without its summary and footer (its session was killed) or
-    /// with a damaged record is read up to its last whole record, and a
-    /// warning on standard error says how much was recovered:
-    /// `log.mcap: truncated (no summary); recovered 1234 messages up to
-    /// t = 56.0 s`. Record lengths are checked against the file size (a
-    /// decompressed chunk's against 64 MiB) before anything is allocated
-    /// for them, so a corrupted length is an error, never a huge allocation.
-    /// Only the messages of whole chunks, their CRC checked, are read. A log with no whole message at all is an
-    /// error.
-    pub fn read(path: &Path) -> Result<Self, CliError> {
-        use mcap::records::Record;
-        use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
-
-        let bytes =
-            std::fs::read(path).map_err(|e| CliError::Usage(format!("{}: {e}", path.display())))?;
-        let total = bytes.len();
-        let mut reader = LinearReader::new_with_options(
-            LinearReaderOptions::default()
-                .with_skip_end_magic(true)
-                .with_prevalidate_chunk_crcs(true)
-                // A record is never longer than the file, except a chunk
-                // once decompressed: bounded, never a corrupt length's.
-                .with_record_length_limit(total.max(MAX_DECOMPRESSED_CHUNK)),
-        );
-        let mut log = Self {
-            by_topic: HashMap::new(),
-            attachments: HashMap::new(),
-        };
-        let mut channels: HashMap<u16, String> = HashMap::new();
-        let mut scan = Scan {
-            messages: 0,
-            last_t_s: 0.0,
-            footer: false,
-            stopped: None,
-            cut: false,
-        };
-        let mut fed = 0usize;
-        while let Some(event) = reader.next_event() {
-            let record = match event {
-                Ok(LinearReadEvent::ReadRequest(n)) => {
-                    let n = n.min(total - fed);
-                    reader.insert(n).copy_from_slice(&bytes[fed..fed + n]);
-                    reader.notify_read(n);
-                    fed += n;
-                    continue;
-                }
-                Ok(LinearReadEvent::Record { opcode, data }) => mcap::parse_record(opcode, data),
-                Err(e) => Err(e),
-            };
-            match record {
-                Ok(Record::Channel(c)) => {
-                    channels.insert(c.id, c.topic);
-                }
-                Ok(Record::Message { header, data }) => {
-                    let Some(topic) = channels.get(&header.channel_id) else {
-                        scan.stopped = Some(format!(
-                            "a message on unknown channel {}",
-                            header.channel_id
-                        ));
-                        break;
-                    };
-                    let value = serde_json::from_slice(&data)
-                        .map_err(|e| bad(path, format!("{topic}: {e}")))?;
-                    log.by_topic
-                        .entry(topic.clone())
-                        .or_default()
-                        .push(Msg { value });
-                    scan.messages += 1;
-                    scan.last_t_s = scan.last_t_s.max(header.log_time as f64 * 1e-9);
-                }
-                Ok(Record::Attachment { header, data, .. }) => {
-                    log.attachments.insert(header.name, data.into_owned());
-                }
-                Ok(Record::Footer(_)) => scan.footer = true,
-                Ok(_) => {}
-                Err(e) => {
-                    scan.cut = matches!(e, mcap::McapError::UnexpectedEof) && fed == total;
-                    scan.stopped = Some(format!("near byte {fed} of {total}: {e}"));
-                    break;
-                }
-            }
-        }
-        if scan.messages == 0 && (scan.stopped.is_some() || !scan.footer) {
-            return Err(bad(
-                path,
-                scan.stopped
-                    .unwrap_or_else(|| "truncated before its first message".into()),
-            ));
-        }
-        let damage = match &scan.stopped {
-            None if scan.footer => None,
-            _ if scan.cut || scan.stopped.is_none() => Some("truncated (no summary)".to_string()),
-            Some(e) => Some(format!("damaged ({e})")),
-            None => None,
-        };
-        if let Some(damage) = damage {
-            use std::io::Write;
-            let _ = writeln!(
-                std::io::stderr(),
-                "warning: {}: {damage}; recovered {} messages up to t = {:.1} s",
-                path.display(),
-                scan.messages,
-                scan.last_t_s
-            );
-        }
-        Ok(log)
-    }
-
-    /// The messages of `topic`, in log order.
-    pub fn messages(&self, topic: &str) -> impl Iterator<Item = &Msg> {
-        self.by_topic.get(topic).into_iter().flatten()
-    }
-
-    /// The data of attachment `name`.
-    pub fn attachment(&self, name: &str) -> Option<Vec<u8>> {
-        self.attachments.get(name).cloned()
-    }
-}
 
 /// Reads at most `limit` bytes of `path`; a longer file (or an endless one
 /// such as `/dev/zero`) is refused with a message naming the limit and
@@ -258,21 +100,6 @@ pub fn read_csv(
         if record.iter().all(str::is_empty) {
             continue;
         }
-        // The physical line: csv's own count leaves out skipped blank lines,
-        // and its position is where the skipping began.
-        let line = record.position().map_or(0, |p| {
-            let from = usize::try_from(p.byte())
-                .unwrap_or(usize::MAX)
-                .min(bytes.len());
-            let blank = bytes[from..]
-                .iter()
-                .take_while(|&&b| b == b'\n' || b == b'\r')
-                .count();
-            1 + bytes[..from + blank]
-                .iter()
-                .filter(|&&b| b == b'\n')
-                .count()
-        });
         for &(name, i) in &wanted {
             let cell = record.get(i);
             let v = cell
@@ -284,8 +111,9 @@ pub fn read_csv(
                         None => format!("missing (the row has {} cells)", record.len()),
                     };
                     CliError::Usage(format!(
-                        "{}: line {line}: column `{name}` (column {}): {what}",
+                        "{}: line {}: column `{name}` (column {}): {what}",
                         path.display(),
+                        physical_line(&bytes, record.position()),
                         i + 1
                     ))
                 })?;
@@ -295,6 +123,25 @@ pub fn read_csv(
         }
     }
     Ok(out)
+}
+
+/// The line of `bytes` (from 1) that holds the record at `position`.
+/// csv counts every line feed it has read (quoted ones too) but puts a
+/// record's position where the blank lines before it begin, so the blank
+/// lines from there are added. Only that run is read, never the text before
+/// it (counting that for every record made reading a CSV quadratic).
+fn physical_line(bytes: &[u8], position: Option<&csv::Position>) -> u64 {
+    let Some(p) = position else { return 0 };
+    let from = usize::try_from(p.byte())
+        .unwrap_or(usize::MAX)
+        .min(bytes.len());
+    p.line().saturating_add(blank_lines(&bytes[from..]))
+}
+
+/// How many line feeds `rest` starts with, among carriage returns.
+fn blank_lines(rest: &[u8]) -> u64 {
+    let run = rest.iter().take_while(|&&b| b == b'\n' || b == b'\r');
+    run.filter(|&&b| b == b'\n').count() as u64
 }
 
 #[cfg(test)]
@@ -318,6 +165,55 @@ mod tests {
         assert_eq!(c["t_s"], [0.0, 1.0]);
         assert!(!c.contains_key("voltage_v"), "absent optional column");
         assert!(!c.contains_key("strain_pct"), "not asked for");
+    }
+
+    /// A long record with blank lines (LF and CRLF) and a quoted cell over
+    /// two lines: a bad cell near its end is named by its physical line.
+    /// Each record's line was once counted from the start of the file
+    /// (quadratic: this test ran over 5 minutes in a debug build, 2 s now).
+    #[test]
+    fn a_bad_cell_deep_in_a_long_csv_is_named_by_its_physical_line() {
+        const ROWS: usize = 200_000;
+        let mut text = String::from("t_s,note,temperature_c\n");
+        let mut line = 2;
+        let mut bad_line = 0;
+        for i in 0..ROWS {
+            match i % 1000 {
+                7 => {
+                    text.push_str("\r\n\n");
+                    line += 2;
+                }
+                8 => {
+                    text.push_str(&format!("{i},\"two\nlines\",20\n"));
+                    line += 2;
+                    continue;
+                }
+                _ => {}
+            }
+            if i == ROWS - 3 {
+                text.push_str(&format!("{i},x,hot\r\n"));
+                bad_line = line;
+            } else {
+                text.push_str(&format!("{i},x,20.5\n"));
+            }
+            line += 1;
+        }
+        let (_dir, path) = csv_file(&text);
+        let e = read_csv(&path, &["temperature_c"], &["t_s"]).expect_err("a bad cell");
+        let want = format!("line {bad_line}: column `temperature_c` (column 3): \"hot\"");
+        assert!(e.to_string().contains(&want), "{want:?} not in {e}");
+        let good = text.replace(",hot", ",21");
+        std::fs::write(&path, good).expect("write");
+        let c = read_csv(&path, &["temperature_c"], &["t_s"]).expect("read");
+        assert_eq!(c["temperature_c"].len(), ROWS);
+        assert_eq!(c["t_s"][ROWS - 1], (ROWS - 1) as f64);
+    }
+
+    #[test]
+    fn blank_lines_count_the_line_feeds_of_the_run_only() {
+        assert_eq!(blank_lines(b"\r\n\n\r\nx\n\n"), 3);
+        assert_eq!(blank_lines(b"x\n"), 0);
+        assert_eq!(blank_lines(b""), 0);
     }
 
     #[test]
