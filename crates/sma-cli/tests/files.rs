@@ -9,7 +9,7 @@ mod common;
 use std::path::Path;
 use std::process::{Command, Stdio};
 
-use common::files::{bin, learn, refused, scratch, sma, stderr};
+use common::files::{bin, learn, learned, refused, scratch, sma, sma_writing_to, stderr};
 
 #[test]
 fn an_unwritable_out_fails_before_the_first_episode() {
@@ -61,8 +61,7 @@ fn a_directory_or_a_device_is_never_an_output() {
     }
     assert!(d.path().join("adir").is_dir());
     // Another writer: the exported table.
-    let o = learn(d.path(), &["--episodes", "200", "--out", "p.json"]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    learned(d.path(), &["--episodes", "200", "--out", "p.json"]);
     let o = sma(
         d.path(),
         &["export", "--policy", "p.json", "--out", "/dev/null"],
@@ -76,11 +75,10 @@ fn a_file_named_like_our_temporary_is_not_touched() {
     // `run.partial`.
     let d = scratch();
     std::fs::write(d.path().join("run.partial"), "mine").expect("seed");
-    let o = learn(
+    learned(
         d.path(),
         &common::words("--episodes 200 --out p.json --checkpoint run.ckpt"),
     );
-    assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(
         std::fs::read_to_string(d.path().join("run.partial")).expect("read"),
         "mine"
@@ -107,16 +105,7 @@ fn a_full_stdout_is_an_error_not_a_panic() {
             .write(true)
             .open("/dev/full")
             .expect("/dev/full");
-        let o = Command::new(bin())
-            .current_dir(d.path())
-            .args(args)
-            .stdout(full)
-            .stderr(Stdio::piped())
-            .output()
-            .expect("runs");
-        let e = stderr(&o);
-        assert_eq!(o.status.code(), Some(1), "{args:?}: {:?} {e}", o.status);
-        assert!(!e.contains("panicked"), "{args:?}: {e}");
+        let e = sma_writing_to(d.path(), args, full, 1);
         assert!(
             e.contains("standard output: No space left on device"),
             "{args:?}: {e}"
@@ -130,16 +119,7 @@ fn a_closed_stdout_is_a_quiet_exit() {
     for args in [&["config"][..], &["validate"][..]] {
         let (reader, writer) = std::io::pipe().expect("pipe");
         drop(reader);
-        let o = Command::new(bin())
-            .current_dir(d.path())
-            .args(args)
-            .stdout(writer)
-            .stderr(Stdio::piped())
-            .output()
-            .expect("runs");
-        let e = stderr(&o);
-        assert_eq!(o.status.code(), Some(0), "{args:?}: {:?} {e}", o.status);
-        assert!(!e.contains("panicked"), "{args:?}: {e}");
+        sma_writing_to(d.path(), args, writer, 0);
     }
 }
 

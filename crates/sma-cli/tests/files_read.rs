@@ -4,17 +4,12 @@
 
 mod common;
 
-use common::files::{learn, refused, scratch, sma, stderr};
+use common::files::{learn, learned, refused, scratch, sim_record, sma, stderr};
 
 #[test]
 fn fit_refuses_a_time_reversed_record() {
     let d = scratch();
-    let o = sma(
-        d.path(),
-        &common::words("sim --voltages 0,2.8,1.4,0 --hold 15 --sample 0.1 --csv r.csv"),
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let text = std::fs::read_to_string(d.path().join("r.csv")).expect("csv");
+    let text = sim_record(d.path());
     let mut lines: Vec<&str> = text.lines().collect();
     let header = lines.remove(0);
     lines.reverse();
@@ -43,31 +38,15 @@ fn fit_refuses_a_fit_with_an_absurd_residual() {
     // A real record with ±60 °C of thermocouple noise: the thermal fit
     // converges, but 60 °C of RMS error is no fit, and nothing is written.
     let d = scratch();
-    let o = sma(
-        d.path(),
-        &common::words("sim --voltages 0,2.8,1.4,0 --hold 15 --sample 0.1 --csv r.csv"),
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let text = std::fs::read_to_string(d.path().join("r.csv")).expect("csv");
-    let mut lines = text.lines();
-    let header = lines.next().expect("header");
-    let col = header
-        .split(',')
-        .position(|h| h == "temperature_c")
-        .expect("temperature column");
-    let mut noisy = format!("{header}\n");
+    let text = sim_record(d.path());
     let mut x: u64 = 12345;
-    for line in lines {
+    let noisy = common::map_column(&text, "temperature_c", |t| {
         x = x
             .wrapping_mul(6364136223846793005)
             .wrapping_add(1442695040888963407);
-        let mut cells: Vec<String> = line.split(',').map(str::to_string).collect();
-        let t: f64 = cells[col].parse().expect("number");
         let sign = if x >> 63 == 0 { 1.0 } else { -1.0 };
-        cells[col] = (t + sign * 60.0).to_string();
-        noisy.push_str(&cells.join(","));
-        noisy.push('\n');
-    }
+        t + sign * 60.0
+    });
     std::fs::write(d.path().join("noisy.csv"), noisy).expect("write");
     let o = sma(
         d.path(),
@@ -75,6 +54,23 @@ fn fit_refuses_a_fit_with_an_absurd_residual() {
     );
     refused(&o, &["noisy.csv", "RMS", "10 °C"]);
     assert!(!d.path().join("fitted.toml").exists());
+}
+
+/// The log `s.mcap` of a learning run of `episodes`; its bytes.
+fn learned_log(dir: &std::path::Path, episodes: u32) -> Vec<u8> {
+    let episodes = episodes.to_string();
+    learned(
+        dir,
+        &[
+            "--episodes",
+            &episodes,
+            "--out",
+            "p.json",
+            "--log",
+            "s.mcap",
+        ],
+    );
+    std::fs::read(dir.join("s.mcap")).expect("log")
 }
 
 /// Offset and length of each top-level record after the magic.
@@ -93,12 +89,7 @@ fn records(bytes: &[u8]) -> Vec<(usize, u8, u64)> {
 #[test]
 fn a_truncated_log_is_read_up_to_its_last_whole_chunk() {
     let d = scratch();
-    let o = learn(
-        d.path(),
-        &["--episodes", "3000", "--out", "p.json", "--log", "s.mcap"],
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let bytes = std::fs::read(d.path().join("s.mcap")).expect("log");
+    let bytes = learned_log(d.path(), 3000);
     // What a SIGKILL leaves: no summary, no footer, the last chunk cut.
     std::fs::write(d.path().join("cut.mcap"), &bytes[..bytes.len() * 6 / 10]).expect("write");
     for args in [
@@ -128,12 +119,7 @@ fn a_truncated_log_is_read_up_to_its_last_whole_chunk() {
 #[test]
 fn a_corrupted_record_length_is_an_error_not_an_abort() {
     let d = scratch();
-    let o = learn(
-        d.path(),
-        &["--episodes", "1000", "--out", "p.json", "--log", "s.mcap"],
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let bytes = std::fs::read(d.path().join("s.mcap")).expect("log");
+    let bytes = learned_log(d.path(), 1000);
     let recs = records(&bytes);
     // Every top-level record in turn, and the first chunk's records inside.
     for &(at, op, _) in recs.iter().take(8) {
@@ -163,11 +149,10 @@ fn a_corrupted_record_length_is_an_error_not_an_abort() {
 #[test]
 fn resume_runs_the_remainder_and_refuses_other_flags() {
     let d = scratch();
-    let o = learn(
+    learned(
         d.path(),
         &common::words("--episodes 1000 --out p.json --checkpoint c.ckpt"),
     );
-    assert!(o.status.success(), "{}", stderr(&o));
     let o = learn(
         d.path(),
         &common::words(
@@ -210,11 +195,10 @@ fn resume_runs_the_remainder_and_refuses_other_flags() {
 #[test]
 fn a_corrupted_checkpoint_is_refused_by_name() {
     let d = scratch();
-    let o = learn(
+    learned(
         d.path(),
         &common::words("--episodes 500 --out p.json --checkpoint c.ckpt"),
     );
-    assert!(o.status.success(), "{}", stderr(&o));
     let mut bytes = std::fs::read(d.path().join("c.ckpt")).expect("checkpoint");
     let mid = bytes.len() - 100;
     bytes[mid] ^= 0x01; // one bit of one Q value

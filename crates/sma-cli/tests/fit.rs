@@ -113,20 +113,7 @@ fn an_impossible_fit_is_refused_by_key_and_not_written() {
         &common::words("sim --voltages 0,1.6,2.8,2.0,1.2,0 --hold 15 --sample 0.5 --csv rig.csv"),
     ));
     let text = std::fs::read_to_string(dir.join("rig.csv")).expect("csv");
-    let mut lines = text.lines();
-    let header = lines.next().expect("header");
-    let col = header
-        .split(',')
-        .position(|h| h == "voltage_v")
-        .expect("voltage column");
-    let mut mv = format!("{header}\n");
-    for line in lines {
-        let mut cells: Vec<String> = line.split(',').map(str::to_string).collect();
-        let v: f64 = cells[col].parse().expect("number");
-        cells[col] = (v * 1000.0).to_string();
-        mv.push_str(&cells.join(","));
-        mv.push('\n');
-    }
+    let mv = common::map_column(&text, "voltage_v", |v| v * 1000.0);
     std::fs::write(dir.join("mv.csv"), mv).expect("write");
     for model in ["thermal", "all"] {
         let o = sma(

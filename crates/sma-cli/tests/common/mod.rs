@@ -139,3 +139,23 @@ pub fn spawn(dir: &Path, args: &[&str]) -> std::process::Child {
 pub fn words(line: &str) -> Vec<&str> {
     line.split_whitespace().collect()
 }
+
+/// The CSV `text` with every row's cell in column `name` replaced by `f`
+/// of its value; the header as it was.
+pub fn map_column(text: &str, name: &str, mut f: impl FnMut(f64) -> f64) -> String {
+    let mut lines = text.lines();
+    let header = lines.next().expect("header");
+    let col = header
+        .split(',')
+        .position(|h| h == name)
+        .unwrap_or_else(|| panic!("no {name} column"));
+    let mut out = format!("{header}\n");
+    for line in lines {
+        let mut cells: Vec<String> = line.split(',').map(str::to_string).collect();
+        let value: f64 = cells[col].parse().expect("number");
+        cells[col] = f(value).to_string();
+        out.push_str(&cells.join(","));
+        out.push('\n');
+    }
+    out
+}
