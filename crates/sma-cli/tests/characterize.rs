@@ -52,10 +52,10 @@ fn characterize_finds_the_default_wire_within_two_degrees() {
         );
     }
     // No complete transformation: the temperatures are not made up.
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words("sim --temperatures 21,55,40,58 --step 0.25 --csv part.csv"),
-    ));
+        "sim --temperatures 21,55,40,58 --step 0.25 --csv part.csv",
+    );
     ok(&sma(
         &dir,
         &["characterize", "part.csv", "--json", "p.json"],
@@ -83,10 +83,10 @@ fn fit_recovers_a_shifted_wire_and_writes_a_config() {
             "--config rig.toml sim --voltages 0,1.8,2.0,2.2,2.8,1.9,1.6,1.4,0,2.05,1.7,0 --hold 15 --sample 0.25 --csv rig.csv",
         ),
     ));
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words("fit --data rig.csv --out fitted.toml --json fit.json --plot fit.svg"),
-    ));
+        "fit --data rig.csv --out fitted.toml --json fit.json --plot fit.svg",
+    );
     let f: serde_json::Value = common::json(&dir.join("fit.json"));
     assert!(
         (f["tanh"]["ct_l_c"].as_f64().expect("ct_l") - 51.733).abs() < 0.2,
@@ -109,10 +109,7 @@ fn fit_recovers_a_shifted_wire_and_writes_a_config() {
     assert!(again.contains("ct_r_c = 63.85"), "{again}");
     assert!(std::fs::metadata(dir.join("fit.svg")).expect("plot").len() > 5_000);
     // A record without a transformation is refused, not fitted.
-    ok(&sma(
-        &dir,
-        &common::words("sim --temperatures 21,40 --step 0.2 --csv cold.csv"),
-    ));
+    common::sma_ok(&dir, "sim --temperatures 21,40 --step 0.2 --csv cold.csv");
     let o = sma(&dir, &["fit", "--data", "cold.csv", "--model", "tanh"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(
@@ -164,10 +161,10 @@ fn fit_recovers_the_preisach_constants_of_a_shifted_wire() {
         "{again}"
     );
     // Without a cooling transformation the fit is refused, naming what is missing.
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words("sim --model preisach --temperatures 21,100 --step 0.5 --csv up.csv"),
-    ));
+        "sim --model preisach --temperatures 21,100 --step 0.5 --csv up.csv",
+    );
     let o = sma(&dir, &["fit", "--data", "up.csv", "--model", "preisach"]);
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);

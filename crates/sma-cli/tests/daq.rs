@@ -17,21 +17,21 @@ use std::time::Duration;
 fn a_whole_session_on_the_virtual_device() {
     let dir = workdir("session");
     let dev = VirtualDaq::start("5000");
-    let out = ok(&sma(
+    let out = common::sma_ok(
         &dir,
-        &common::words(&format!(
+        &format!(
             "learn --port {} --goals 2.7,0.1 --tolerance 0.5 --log dev.mcap --quiet",
             dev.port
-        )),
-    ));
+        ),
+    );
     assert!(out.contains("learned 100 episodes"), "{out}");
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words(&format!(
+        &format!(
             "test --port {} --goals 2.7,0.1 --initial 0.1,3.2,1.2,2.7 --tolerance 0.5 --json r.json --quiet",
             dev.port
-        )),
-    ));
+        ),
+    );
     let r: serde_json::Value = common::json(&dir.join("r.json"));
     assert_eq!(r["success_rate"], 1.0, "{r}");
     // The log holds the device's samples: device time, calibrated readings.
@@ -46,13 +46,13 @@ fn a_whole_session_on_the_virtual_device() {
         }
     }
     assert!(samples > 100, "{samples} samples");
-    let out = ok(&sma(
+    let out = common::sma_ok(
         &dir,
-        &common::words(&format!(
+        &format!(
             "sim --port {} --voltages 2.8,0 --hold 15 --sample 1 --csv -",
             dev.port
-        )),
-    ));
+        ),
+    );
     let last: Vec<&str> = out.lines().nth(15).expect("row 15").split(',').collect();
     assert!(
         last[3].parse::<f64>().expect("strain") > 3.2,

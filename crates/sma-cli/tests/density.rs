@@ -69,10 +69,10 @@ fn a_fitted_density_is_the_model_sim_and_learn_run() {
     );
     assert_eq!(d["temperatures_from_voltages"], true);
     // The density alone.
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words("fit --data rig.csv --model density --out fitted.toml --json fit.json"),
-    ));
+        "fit --data rig.csv --model density --out fitted.toml --json fit.json",
+    );
     let text = ok(&sma(&dir, &["--config", "fitted.toml", "config"]));
     let table: toml::Table = toml::from_str(&text).expect("valid TOML");
     let cells = table["density"]["cells"].as_array().expect("cells");
@@ -155,10 +155,10 @@ fn a_fitted_density_is_the_model_sim_and_learn_run() {
         .expect("in the policy");
     assert_eq!(cells.len(), 136);
     // The default configuration still learns on tanh.
-    let out = ok(&sma(
+    let out = common::sma_ok(
         &dir,
-        &common::words("learn --episodes 200 --eval-cases 0 --quiet --out t.json"),
-    ));
+        "learn --episodes 200 --eval-cases 0 --quiet --out t.json",
+    );
     assert!(out.contains("on the simulated wire's tanh model"), "{out}");
 }
 
@@ -177,10 +177,7 @@ fn density_refusals_name_what_is_missing() {
         stderr(&o)
     );
     // A record that never cools through the transformation.
-    ok(&sma(
-        &dir,
-        &common::words("sim --temperatures 21,100 --step 0.5 --csv up.csv"),
-    ));
+    common::sma_ok(&dir, "sim --temperatures 21,100 --step 0.5 --csv up.csv");
     let o = sma(&dir, &["fit", "--data", "up.csv", "--model", "density"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(
@@ -189,10 +186,10 @@ fn density_refusals_name_what_is_missing() {
         stderr(&o)
     );
     // ... and `--model all` fits the rest and says why the density is not.
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words("sim --temperatures 21,100,21 --step 0.5 --csv loop.csv"),
-    ));
+        "sim --temperatures 21,100,21 --step 0.5 --csv loop.csv",
+    );
     let o = sma(
         &dir,
         &[

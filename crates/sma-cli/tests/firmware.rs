@@ -14,6 +14,7 @@
 //! runs the ignored tests.
 
 mod common;
+use common::qemu::{MPS2, Machine, NETDUINO, firmware, qemu};
 use common::{ok, sma};
 
 /// `sma` with a 3 s watchdog, for every session with a QEMU board: on a
@@ -33,70 +34,11 @@ fn sma_qemu(dir: &Path, args: &[&str]) -> std::process::Output {
 }
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Child;
 use std::time::{Duration, Instant};
 
 fn workdir(name: &str) -> common::Scratch {
     common::workdir("firmware", name)
-}
-
-/// The firmware ELF directory (`SMA_FIRMWARE`). Every test here is
-/// `#[ignore]`d (it needs the firmware build and qemu-system-arm);
-/// `scripts/test.sh` builds the firmware, sets it and runs them.
-fn firmware() -> PathBuf {
-    match std::env::var_os("SMA_FIRMWARE") {
-        Some(dir) => PathBuf::from(dir),
-        None => panic!(
-            "SMA_FIRMWARE is not set: build the firmware and point it at \
-             firmware/target/thumbv7em-none-eabihf/release (scripts/test.sh does)"
-        ),
-    }
-}
-
-/// A QEMU machine and the firmware's binaries for it.
-#[derive(Debug, Clone, Copy)]
-struct Machine {
-    /// QEMU's `-machine` (and `-cpu`) arguments.
-    args: &'static [&'static str],
-    /// The serial firmware.
-    firmware: &'static str,
-    /// The self-test.
-    selftest: &'static str,
-    /// Where slot A is, for `-device loader`.
-    slot_a: &'static str,
-}
-
-/// `mps2-an386`: Cortex-M4F, CMSDK UART0, tables in its 4 MiB SSRAM1.
-const MPS2: Machine = Machine {
-    args: &["-machine", "mps2-an386", "-cpu", "cortex-m4"],
-    firmware: "sma-firmware",
-    selftest: "selftest",
-    slot_a: "0x00100000",
-};
-
-/// `netduinoplus2`: an STM32F405, USART1, tables in two 64 KiB slots of SRAM.
-const NETDUINO: Machine = Machine {
-    args: &["-machine", "netduinoplus2"],
-    firmware: "sma-firmware-netduinoplus2",
-    selftest: "selftest-netduinoplus2",
-    slot_a: "0x20000000",
-};
-
-fn qemu(machine: Machine, kernel: &Path) -> Command {
-    let mut c = Command::new("qemu-system-arm");
-    c.args(machine.args)
-        .args([
-            "-display",
-            "none",
-            "-monitor",
-            "none",
-            "-semihosting-config",
-            "enable=on,target=native",
-        ])
-        .arg("-kernel")
-        .arg(kernel)
-        .stdin(Stdio::null());
-    c
 }
 
 /// A learned default policy (±0.05 %, fast moves: `sma learn`'s default),
@@ -106,10 +48,7 @@ fn default_policy(dir: &Path) -> (PathBuf, PathBuf) {
     // million episodes is the slowest step of these tests), then copied.
     static LEARNED: std::sync::OnceLock<(Vec<u8>, Vec<u8>)> = std::sync::OnceLock::new();
     let (json, bin) = LEARNED.get_or_init(|| {
-        ok(&sma(
-            dir,
-            &common::words("learn --quiet --out policy.json --eval-cases 0"),
-        ));
+        common::sma_ok(dir, "learn --quiet --out policy.json --eval-cases 0");
         ok(&sma(
             dir,
             &["export", "--policy", "policy.json", "--out", "policy.bin"],
@@ -144,8 +83,7 @@ fn small_policy(dir: &Path) -> (PathBuf, PathBuf) {
 /// Runs the self-test of `machine` with `table` loaded at slot A, or
 /// none; its output and whether it passed.
 fn selftest(machine: Machine, table: Option<&Path>) -> (String, bool) {
-    let fw = firmware();
-    let mut c = qemu(machine, &fw.join(machine.selftest));
+    let mut c = qemu(machine, &firmware().join(machine.selftest));
     c.args(["-serial", "none", "-icount", "shift=0"]);
     if let Some(table) = table {
         c.arg("-device").arg(format!(
@@ -196,12 +134,14 @@ fn assert_fast_targets(out: &str) {
     assert_eq!(out.matches(" %: settle ").count(), 24, "{out}");
 }
 
-#[test]
-#[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
-fn the_self_test_reaches_every_goal_from_a_loaded_table() {
-    let dir = workdir("selftest");
+/// The self-test of `machine` with the default policy's table in slot A:
+/// it passes, every goal within ±0.05 % and the fast targets. Then without
+/// a table: it fails; its output.
+fn selftest_passes_with_the_default_table(machine: Machine, name: &str) -> String {
+    let dir = workdir(name);
+    // The default policy: its image fits a 64 KiB slot.
     let (_, bin) = default_policy(&dir);
-    let (out, passed) = selftest(MPS2, Some(&bin));
+    let (out, passed) = selftest(machine, Some(&bin));
     assert!(passed, "self-test failed: {out}");
     assert!(out.contains("selftest: PASS"), "{out}");
     assert!(
@@ -211,9 +151,17 @@ fn the_self_test_reaches_every_goal_from_a_loaded_table() {
     assert!(out.contains("selftest: cost: lookup "), "{out}");
     assert_fast_targets(&out);
 
-    // Without a table it fails, and says why.
-    let (out, passed) = selftest(MPS2, None);
+    // Without a table it fails.
+    let (out, passed) = selftest(machine, None);
     assert!(!passed, "{out}");
+    out
+}
+
+#[test]
+#[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
+fn the_self_test_reaches_every_goal_from_a_loaded_table() {
+    let out = selftest_passes_with_the_default_table(MPS2, "selftest");
+    // Without a table, it says why.
     assert!(out.contains("no valid policy table"), "{out}");
 }
 
@@ -221,20 +169,7 @@ fn the_self_test_reaches_every_goal_from_a_loaded_table() {
 #[test]
 #[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
 fn the_stm32_self_test_reaches_every_goal_from_a_loaded_table() {
-    let dir = workdir("selftest-stm32");
-    // The default policy: its image fits a 64 KiB slot.
-    let (_, bin) = default_policy(&dir);
-    let (out, passed) = selftest(NETDUINO, Some(&bin));
-    assert!(passed, "self-test failed: {out}");
-    assert!(out.contains("selftest: PASS"), "{out}");
-    assert!(
-        out.contains("24/24 goals reached within +-0.050 %"),
-        "{out}"
-    );
-    assert!(out.contains("selftest: cost: lookup "), "{out}");
-    assert_fast_targets(&out);
-    let (out, passed) = selftest(NETDUINO, None);
-    assert!(!passed, "{out}");
+    let out = selftest_passes_with_the_default_table(NETDUINO, "selftest-stm32");
     assert!(
         out.contains("no valid policy table") && out.contains("addr=0x20000000"),
         "{out}"
@@ -249,30 +184,22 @@ struct Board {
 }
 
 impl Board {
-    fn start(machine: Machine, fw: &Path, dir: &Path) -> Self {
+    /// The serial firmware of `machine` (from [`firmware`]), its UART on
+    /// a pty in `dir`.
+    fn start(machine: Machine, dir: &Path) -> Self {
+        let fw = firmware();
         let sock = dir.join("uart.sock");
         let port = dir.join("uart.pty");
         let _ = std::fs::remove_file(&sock);
-        let qemu = qemu(machine, &fw.join(machine.firmware))
-            .arg("-serial")
-            .arg(format!("unix:{},server=on,wait=off", sock.display()))
-            .stdout(Stdio::null())
+        let qemu = common::qemu::serial_firmware(machine, &fw, &sock)
             .spawn()
             .expect("qemu-system-arm starts");
         let deadline = Instant::now() + Duration::from_secs(10);
-        while !sock.exists() {
-            assert!(Instant::now() < deadline, "QEMU made no socket");
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let socat = Command::new("socat")
-            .arg(format!("pty,link={},raw,echo=0", port.display()))
-            .arg(format!("unix-connect:{}", sock.display()))
+        common::qemu::wait_for_path(&sock, deadline, "QEMU");
+        let socat = common::qemu::socat(&port, &sock)
             .spawn()
             .expect("socat starts");
-        while !port.exists() {
-            assert!(Instant::now() < deadline, "socat made no pty");
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        common::qemu::wait_for_path(&port, deadline, "socat");
         Self {
             qemu,
             socat,
@@ -295,9 +222,8 @@ impl Drop for Board {
 #[test]
 #[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
 fn the_firmware_keeps_its_safety_against_a_hostile_host() {
-    let fw = firmware();
     let dir = workdir("hostile");
-    let board = Board::start(MPS2, &fw, &dir);
+    let board = Board::start(MPS2, &dir);
     common::hostile::attack(&board.port);
 }
 
@@ -305,9 +231,8 @@ fn the_firmware_keeps_its_safety_against_a_hostile_host() {
 #[test]
 #[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
 fn the_stm32_firmware_keeps_its_safety_against_a_hostile_host() {
-    let fw = firmware();
     let dir = workdir("hostile-stm32");
-    let board = Board::start(NETDUINO, &fw, &dir);
+    let board = Board::start(NETDUINO, &dir);
     common::hostile::attack(&board.port);
 }
 
@@ -406,51 +331,48 @@ fn flash_test_and_run(dir: &Path, port: &str, json: &str) {
     assert!(p95 <= 6.0, "{r}");
 }
 
+/// `sma flash` with the words of `flash` (in `dir`, on the board at
+/// `port`) refused (exit 1, every one of `why` in its message); then the
+/// table in force (`slot`) still reaches a goal.
+fn refused_and_still_runs(dir: &Path, port: &str, flash: &str, why: &[&str], slot: &str) {
+    let o = sma_qemu(dir, &common::words(flash));
+    let err = String::from_utf8_lossy(&o.stderr);
+    println!("{err}");
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    for w in why {
+        assert!(err.contains(w), "{w:?} not in: {err}");
+    }
+    let out = ok(&sma_qemu(dir, &["run", "--port", port, "--goal", "1.3"]));
+    assert!(out.contains("reached") && out.contains(slot), "{out}");
+}
+
 #[test]
 #[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
 fn flash_test_and_run_on_the_firmware_over_its_uart() {
-    let fw = firmware();
     let dir = workdir("e2e");
     let (json, _) = default_policy(&dir);
     let json = json.to_str().expect("utf-8 path");
-    let board = Board::start(MPS2, &fw, &dir);
+    let board = Board::start(MPS2, &dir);
     let port = board.port.as_str();
 
     flash_test_and_run(&dir, port, json);
 
     // A corrupted transfer is refused and the old table still works.
-    let o = sma_qemu(
+    let flash = format!("flash --policy {json} --port {port} --corrupt-byte 5000 --quiet");
+    refused_and_still_runs(
         &dir,
-        &[
-            "flash",
-            "--policy",
-            json,
-            "--port",
-            port,
-            "--corrupt-byte",
-            "5000",
-            "--quiet",
-        ],
-    );
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{err}");
-    assert!(
-        err.contains("BadTable") && err.contains("active: slot A generation 1"),
-        "{err}"
-    );
-    let out = ok(&sma_qemu(&dir, &["run", "--port", port, "--goal", "1.3"]));
-    assert!(
-        out.contains("reached") && out.contains("slot A generation 1"),
-        "{out}"
+        port,
+        &flash,
+        &["BadTable", "active: slot A generation 1"],
+        "slot A generation 1",
     );
 }
 
 #[test]
 #[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
 fn adapt_runs_through_the_firmware_and_its_result_flashes_and_runs() {
-    let fw = firmware();
     let dir = workdir("adapt");
-    let board = Board::start(MPS2, &fw, &dir);
+    let board = Board::start(MPS2, &dir);
     let port = board.port.as_str();
     // The record, a short learn and a rig test, all on the firmware's wire.
     // The device clock runs at 1000× wall time while it waits for the host,
@@ -504,11 +426,10 @@ fn adapt_runs_through_the_firmware_and_its_result_flashes_and_runs() {
 #[test]
 #[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
 fn flash_test_and_run_on_the_stm32_firmware_over_its_usart() {
-    let fw = firmware();
     let dir = workdir("e2e-stm32");
     let (json, _) = small_policy(&dir);
     let json = json.to_str().expect("utf-8 path");
-    let board = Board::start(NETDUINO, &fw, &dir);
+    let board = Board::start(NETDUINO, &dir);
     let port = board.port.as_str();
 
     flash_test_and_run(&dir, port, json);
@@ -526,10 +447,10 @@ fn flash_test_and_run_on_the_stm32_firmware_over_its_usart() {
     // A table of the default grid whose rows all differ (a short learn with
     // its entries scrambled: only its size matters, about 210 kB) does not
     // fit a 64 KiB slot: refused, and the table in force still runs.
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words("learn --quiet --out short.json --eval-cases 0 --episodes 1000"),
-    ));
+        "learn --quiet --out short.json --eval-cases 0 --episodes 1000",
+    );
     let mut big = common::json(&dir.join("short.json"));
     let actions = big["action_voltages_v"].as_array().expect("actions").len();
     for (i, a) in big["table"]
@@ -544,17 +465,11 @@ fn flash_test_and_run_on_the_stm32_firmware_over_its_usart() {
         *a = serde_json::json!(h % actions as u64);
     }
     std::fs::write(dir.join("big.json"), big.to_string()).expect("write big.json");
-    let o = sma_qemu(
+    refused_and_still_runs(
         &dir,
-        &common::words(&format!("flash --policy big.json --port {port} --quiet")),
-    );
-    let err = String::from_utf8_lossy(&o.stderr);
-    println!("{err}");
-    assert_eq!(o.status.code(), Some(1), "{err}");
-    assert!(err.contains("does not fit the device's slots"), "{err}");
-    let out = ok(&sma_qemu(&dir, &["run", "--port", port, "--goal", "1.3"]));
-    assert!(
-        out.contains("reached") && out.contains("slot B generation 2"),
-        "{out}"
+        port,
+        &format!("flash --policy big.json --port {port} --quiet"),
+        &["does not fit the device's slots"],
+        "slot B generation 2",
     );
 }

@@ -31,10 +31,7 @@ fn a_flexinol_rig_record_fits_a_wire_less_resistive_when_actuated() {
         ],
     ));
     drop(rig);
-    let out = ok(&sma(
-        &dir,
-        &common::words("fit --data rig.csv --out fitted.toml --json fit.json"),
-    ));
+    let out = common::sma_ok(&dir, "fit --data rig.csv --out fitted.toml --json fit.json");
     let f = json(&dir.join("fit.json"));
     let t = &f["thermal"];
     // The wire is 15 % less resistive in austenite: a ratio below 1, found
@@ -108,10 +105,10 @@ fn an_impossible_fit_is_refused_by_key_and_not_written() {
     // describes would be a million times as resistive, far outside the
     // physical range of `wire.resistance_ohm`.
     let dir = workdir("fit", "impossible");
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words("sim --voltages 0,1.6,2.8,2.0,1.2,0 --hold 15 --sample 0.5 --csv rig.csv"),
-    ));
+        "sim --voltages 0,1.6,2.8,2.0,1.2,0 --hold 15 --sample 0.5 --csv rig.csv",
+    );
     let text = std::fs::read_to_string(dir.join("rig.csv")).expect("csv");
     let mv = common::map_column(&text, "voltage_v", |v| v * 1000.0);
     std::fs::write(dir.join("mv.csv"), mv).expect("write");

@@ -98,14 +98,11 @@ fn same_seed_same_file_byte_for_byte() {
 #[test]
 fn any_goal_after_a_short_learn_and_the_baselines() {
     let dir = workdir("range");
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words("learn --episodes 60000 --eval-cases 50 --checkpoint q.ckpt"),
-    ));
-    ok(&sma(
-        &dir,
-        &common::words("test --cases 300 --seed 77 --json policy.report.json"),
-    ));
+        "learn --episodes 60000 --eval-cases 50 --checkpoint q.ckpt",
+    );
+    common::sma_ok(&dir, "test --cases 300 --seed 77 --json policy.report.json");
     let policy = json(&dir.join("policy.report.json"));
     assert!(
         policy["success_rate"].as_f64().expect("rate") >= 0.97,
@@ -132,14 +129,14 @@ fn any_goal_after_a_short_learn_and_the_baselines() {
             assert!(settle <= f(c, "duration_s") + 1e-9, "{c}");
         }
     }
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words("learn --hold 15 --episodes 60000 --eval-cases 0 --out plain.json"),
-    ));
-    ok(&sma(
+        "learn --hold 15 --episodes 60000 --eval-cases 0 --out plain.json",
+    );
+    common::sma_ok(
         &dir,
-        &common::words("test --policy plain.json --cases 300 --seed 77 --json plain.report.json"),
-    ));
+        "test --policy plain.json --cases 300 --seed 77 --json plain.report.json",
+    );
     let plain = json(&dir.join("plain.report.json"));
     assert!(f(&plain, "success_rate") >= 0.97, "{plain}");
     // A plain case lasts whole 15 s actions, and settles inside the first.
@@ -184,19 +181,19 @@ fn any_goal_after_a_short_learn_and_the_baselines() {
         &["--dwell"],
     );
     // Warm starts from the checkpoint and from the policy.
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words("learn --episodes 500 --eval-cases 20 --init q.ckpt --out warm1.json"),
-    ));
-    ok(&sma(
+        "learn --episodes 500 --eval-cases 20 --init q.ckpt --out warm1.json",
+    );
+    common::sma_ok(
         &dir,
-        &common::words("learn --episodes 500 --eval-cases 20 --init policy.json --out warm2.json"),
-    ));
+        "learn --episodes 500 --eval-cases 20 --init policy.json --out warm2.json",
+    );
     // A sensor-noise run.
-    let noisy = ok(&sma(
+    let noisy = common::sma_ok(
         &dir,
-        &common::words("test --cases 50 --noise-strain 0.005 --noise-temperature 0.5"),
-    ));
+        "test --cases 50 --noise-strain 0.005 --noise-temperature 0.5",
+    );
     assert!(noisy.starts_with("policy:"), "{noisy}");
 }
 
@@ -338,10 +335,10 @@ fn a_wire_that_reaches_less_learns_the_goals_it_reaches() {
         &["--initial", "value 2", "3.15 %"],
     );
     // The thesis' wire reaches all of the default range: nothing narrowed.
-    let out = ok(&sma(
+    let out = common::sma_ok(
         &dir,
-        &common::words("learn --episodes 200 --eval-cases 0 --out full.json --json full.sum.json"),
-    ));
+        "learn --episodes 200 --eval-cases 0 --out full.json --json full.sum.json",
+    );
     assert!(!out.contains("narrowed"), "{out}");
     assert_eq!(json(&dir.join("full.sum.json"))["goal_range_pct"][1], 3.2);
 }
@@ -352,10 +349,10 @@ fn a_wire_that_reaches_less_learns_the_goals_it_reaches() {
 #[test]
 fn a_short_run_checkpoints_what_it_tried_and_resumes() {
     let dir = workdir("sparse");
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words("learn --episodes 2000 --eval-cases 0 --checkpoint c.ckpt"),
-    ));
+        "learn --episodes 2000 --eval-cases 0 --checkpoint c.ckpt",
+    );
     let bytes = std::fs::read(dir.join("c.ckpt")).expect("checkpoint");
     let ck = sma_rl::policy::decode_checkpoint(&bytes, &dir.join("c.ckpt")).expect("reads");
     let d = &ck.table.disc;
@@ -430,10 +427,10 @@ fn a_resume_alone_continues_an_interrupted_run_with_its_parameters() {
         .as_u64()
         .expect("episodes");
     assert!(saved < 400_000, "interrupted after {saved} episodes");
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words("learn --resume ck.bin --eval-cases 20 --json more.json --quiet"),
-    ));
+        "learn --resume ck.bin --eval-cases 20 --json more.json --quiet",
+    );
     let report = json(&dir.join("more.json"));
     assert_eq!(report["episodes"], 400_000 - saved, "{report}");
     assert_eq!(report["episodes_total"], 400_000, "{report}");

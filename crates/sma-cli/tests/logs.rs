@@ -69,24 +69,24 @@ fn stored_schema(summary: &mcap::Summary, topic: &str) -> serde_json::Value {
 #[test]
 fn every_message_kind_of_learn_test_and_sim_is_valid_against_its_stored_schema() {
     let dir = workdir("schemas");
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words("learn --episodes 30 --eval-cases 2 --log l.mcap --quiet"),
-    ));
+        "learn --episodes 30 --eval-cases 2 --log l.mcap --quiet",
+    );
     ok(&sma(
         &dir,
         &[
             "test", "--cases", "3", "--log", "t.mcap", "--quiet", "--json", "t.json",
         ],
     ));
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words("test --controller pid --cases 2 --log p.mcap --quiet --json p.json"),
-    ));
-    ok(&sma(
+        "test --controller pid --cases 2 --log p.mcap --quiet --json p.json",
+    );
+    common::sma_ok(
         &dir,
-        &common::words("sim --voltages 2.8,0 --hold 5 --sample 1 --log s.mcap --csv -"),
-    ));
+        "sim --voltages 2.8,0 --hold 5 --sample 1 --log s.mcap --csv -",
+    );
     let mut seen: BTreeMap<String, usize> = BTreeMap::new();
     let mut summaries = Vec::new();
     for log in ["l.mcap", "t.mcap", "p.mcap", "s.mcap"] {
@@ -159,10 +159,10 @@ fn every_message_kind_of_learn_test_and_sim_is_valid_against_its_stored_schema()
 #[test]
 fn a_learning_session_logs_every_episode_action_and_sample() {
     let dir = workdir("learn");
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words("learn --episodes 300 --eval-cases 10 --log learn.mcap --json s.json"),
-    ));
+        "learn --episodes 300 --eval-cases 10 --log learn.mcap --json s.json",
+    );
     let s: serde_json::Value = common::json(&dir.join("s.json"));
     let actions = s["plant_actions"].as_u64().expect("count") as usize;
     let (counts, summary, bytes) = read(&dir.join("learn.mcap"));
@@ -361,13 +361,13 @@ fn a_device_session_logs_the_measured_current_and_resistance() {
         "--time-scale",
         "1000",
     ]);
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words(&format!(
+        &format!(
             "sim --port {} --voltages 2.8,0 --hold 15 --sample 1 --log d.mcap --csv -",
             dev.port
-        )),
-    ));
+        ),
+    );
     // `read` validates every message against its channel's stored schema.
     let (_, summary, bytes) = read(&dir.join("d.mcap"));
     let schema = stored_schema(&summary, "/sma/samples");

@@ -25,10 +25,10 @@ fn err(o: &std::process::Output) -> String {
 #[test]
 fn a_long_learning_log_draws_named_episodes_over_the_visited_states() {
     let dir = workdir("learn");
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words("learn --episodes 400 --eval-cases 0 --log learn.mcap --out p.json"),
-    ));
+        "learn --episodes 400 --eval-cases 0 --log learn.mcap --out p.json",
+    );
     for out in ["h.svg", "h.png"] {
         let o = sma(
             &dir,
@@ -61,10 +61,10 @@ fn a_long_learning_log_draws_named_episodes_over_the_visited_states() {
     );
 
     // A short log is drawn whole, as before.
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words("learn --episodes 30 --eval-cases 0 --log short.mcap --out q.json"),
-    ));
+        "learn --episodes 30 --eval-cases 0 --log short.mcap --out q.json",
+    );
     let o = sma(
         &dir,
         &[
@@ -89,10 +89,10 @@ fn a_long_learning_log_draws_named_episodes_over_the_visited_states() {
 #[test]
 fn the_time_history_stacks_strain_temperature_and_voltage() {
     let dir = workdir("history");
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words("learn --episodes 40 --eval-cases 0 --log l.mcap --out p.json"),
-    ));
+        "learn --episodes 40 --eval-cases 0 --log l.mcap --out p.json",
+    );
     for out in ["t.svg", "t.png"] {
         ok(&sma(
             &dir,

@@ -3,6 +3,7 @@
 
 pub mod files;
 pub mod hostile;
+pub mod qemu;
 pub mod virtual_daq;
 
 use std::path::Path;
@@ -15,6 +16,12 @@ pub fn sma(dir: &Path, args: &[&str]) -> Output {
         .args(args)
         .output()
         .expect("sma runs")
+}
+
+/// Runs `sma` with the words of `line` in `dir`, which must succeed; its
+/// standard output.
+pub fn sma_ok(dir: &Path, line: &str) -> String {
+    ok(&sma(dir, &words(line)))
 }
 
 /// Its standard output, after checking it succeeded.

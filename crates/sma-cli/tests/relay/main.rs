@@ -15,6 +15,9 @@
 //! `socat`, so they are `#[ignore]`d; `scripts/test.sh` runs them.
 
 mod processes;
+#[path = "../common/qemu.rs"]
+#[allow(dead_code, reason = "the relay runs on mps2-an386 only")]
+mod qemu;
 mod relay;
 mod rig;
 mod scenarios;

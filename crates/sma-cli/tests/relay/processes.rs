@@ -8,6 +8,9 @@ use std::time::{Duration, Instant};
 
 use tokio_serial::SerialPortBuilderExt;
 
+use crate::qemu;
+pub(crate) use crate::qemu::firmware;
+
 /// The longest any one `sma` process may take here before it counts as hung.
 pub(crate) const PROCESS_LIMIT: Duration = Duration::from_secs(120);
 /// The longest a relay lives.
@@ -178,19 +181,6 @@ impl VirtualDaq {
     }
 }
 
-/// The firmware ELF directory (`SMA_FIRMWARE`, as `tests/firmware.rs`
-/// reads it); the tests that need it are `#[ignore]`d, and run by
-/// `scripts/test.sh`, which builds the firmware and sets it.
-pub(crate) fn firmware() -> PathBuf {
-    match std::env::var_os("SMA_FIRMWARE") {
-        Some(dir) => PathBuf::from(dir),
-        None => panic!(
-            "SMA_FIRMWARE is not set: build the firmware and point it at \
-             firmware/target/thumbv7em-none-eabihf/release (scripts/test.sh does)"
-        ),
-    }
-}
-
 /// The serial firmware in QEMU (`mps2-an386`), its UART on a Unix socket
 /// that socat turns into a pty, as in `tests/firmware.rs`.
 pub(crate) struct Board {
@@ -204,47 +194,13 @@ impl Board {
         let sock = dir.join("uart.sock");
         let port = dir.join("uart.pty");
         let qemu = Killed(
-            spawn(
-                Command::new("qemu-system-arm")
-                    .args([
-                        "-machine",
-                        "mps2-an386",
-                        "-cpu",
-                        "cortex-m4",
-                        "-display",
-                        "none",
-                        "-monitor",
-                        "none",
-                        "-semihosting-config",
-                        "enable=on,target=native",
-                    ])
-                    .arg("-kernel")
-                    .arg(fw.join("sma-firmware"))
-                    .arg("-serial")
-                    .arg(format!("unix:{},server=on,wait=off", sock.display()))
-                    .stdin(Stdio::null())
-                    .stdout(Stdio::null()),
-            )
-            .expect("qemu-system-arm starts"),
+            spawn(&mut qemu::serial_firmware(qemu::MPS2, fw, &sock))
+                .expect("qemu-system-arm starts"),
         );
         let deadline = Instant::now() + Duration::from_secs(10);
-        while !sock.exists() {
-            assert!(Instant::now() < deadline, "QEMU made no socket");
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let socat = Killed(
-            spawn(
-                Command::new("socat")
-                    .arg(format!("pty,link={},raw,echo=0", port.display()))
-                    .arg(format!("unix-connect:{}", sock.display()))
-                    .stdin(Stdio::null()),
-            )
-            .expect("socat starts"),
-        );
-        while !port.exists() {
-            assert!(Instant::now() < deadline, "socat made no pty");
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        qemu::wait_for_path(&sock, deadline, "QEMU");
+        let socat = Killed(spawn(&mut qemu::socat(&port, &sock)).expect("socat starts"));
+        qemu::wait_for_path(&port, deadline, "socat");
         Self {
             _socat: socat,
             _qemu: qemu,

@@ -169,6 +169,44 @@ pub(crate) fn no_peer(e: &std::io::Error) -> bool {
     e.raw_os_error() == Some(5)
 }
 
+/// The frames that `bytes` complete, each without its delimiter (an empty
+/// one for a lone delimiter), after what `partial` held of the first; the
+/// bytes of the frame not yet complete are left in `partial`.
+fn frames(partial: &mut Vec<u8>, bytes: &[u8]) -> Vec<Vec<u8>> {
+    let mut whole = Vec::new();
+    for &b in bytes {
+        if b == 0 {
+            whole.push(std::mem::take(partial));
+        } else {
+            partial.push(b);
+        }
+    }
+    whole
+}
+
+/// Does `act` with the frame `raw` (its bytes, the delimiter not among
+/// them) that came from `back` on its way to `onward`. Ends the relay with
+/// `Err`: the error of a write to a peer that is there, or `None` where
+/// the attack cuts the line.
+async fn carry(
+    act: Act,
+    raw: &[u8],
+    onward: &mut tokio_serial::SerialStream,
+    back: &mut tokio_serial::SerialStream,
+) -> Result<(), Option<String>> {
+    let sent = match act {
+        Act::Forward => onward.write_all(&[raw, &[0]].concat()).await,
+        Act::Send(bytes) => onward.write_all(&bytes).await,
+        Act::Answer(bytes) => back.write_all(&bytes).await,
+        Act::Drop => Ok(()),
+        Act::Cut => return Err(None),
+    };
+    match sent {
+        Err(e) if !no_peer(&e) => Err(Some(format!("writing: {e}"))),
+        _ => Ok(()),
+    }
+}
+
 pub(crate) async fn relay(
     host: &mut tokio_serial::SerialStream,
     dev: &mut tokio_serial::SerialStream,
@@ -191,12 +229,7 @@ pub(crate) async fn relay(
                 if n == 0 {
                     tokio::time::sleep(Duration::from_millis(2)).await;
                 }
-                for &b in &hbuf[..n] {
-                    if b != 0 {
-                        host_bytes.push(b);
-                        continue;
-                    }
-                    let raw = std::mem::take(&mut host_bytes);
+                for raw in frames(&mut host_bytes, &hbuf[..n]) {
                     if raw.is_empty() {
                         let _ = dev.write_all(&[0]).await;
                         continue;
@@ -213,18 +246,9 @@ pub(crate) async fn relay(
                         },
                         act: act.label(),
                     });
-                    let sent = match act {
-                        Act::Forward => dev.write_all(&[&raw[..], &[0]].concat()).await,
-                        Act::Send(bytes) => dev.write_all(&bytes).await,
-                        Act::Answer(bytes) => host.write_all(&bytes).await,
-                        Act::Drop => Ok(()),
-                        Act::Cut => return log,
-                    };
-                    if let Err(e) = sent {
-                        if !no_peer(&e) {
-                            log.error = Some(format!("writing: {e}"));
-                            return log;
-                        }
+                    if let Err(why) = carry(act, &raw, dev, host).await {
+                        log.error = why;
+                        return log;
                     }
                 }
             }
@@ -233,12 +257,7 @@ pub(crate) async fn relay(
                     Ok(n) => n,
                     Err(e) => { log.error = Some(format!("device side: {e}")); break; }
                 };
-                for &b in &dbuf[..n] {
-                    if b != 0 {
-                        dev_bytes.push(b);
-                        continue;
-                    }
-                    let raw = std::mem::take(&mut dev_bytes);
+                for raw in frames(&mut dev_bytes, &dbuf[..n]) {
                     if raw.is_empty() {
                         continue;
                     }
@@ -250,18 +269,9 @@ pub(crate) async fn relay(
                             log.device.push((f.clone(), act.label()));
                         }
                     }
-                    let sent = match act {
-                        Act::Forward => host.write_all(&[&raw[..], &[0]].concat()).await,
-                        Act::Send(bytes) => host.write_all(&bytes).await,
-                        Act::Answer(bytes) => dev.write_all(&bytes).await,
-                        Act::Drop => Ok(()),
-                        Act::Cut => return log,
-                    };
-                    if let Err(e) = sent {
-                        if !no_peer(&e) {
-                            log.error = Some(format!("writing: {e}"));
-                            return log;
-                        }
+                    if let Err(why) = carry(act, &raw, host, dev).await {
+                        log.error = why;
+                        return log;
                     }
                 }
             }

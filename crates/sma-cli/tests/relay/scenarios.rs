@@ -58,28 +58,26 @@ impl Attack for FlipFirst {
     }
 }
 
-pub(crate) fn a_bit_flip_in_table_begin_is_caught(device: &Kind) {
+/// One bit flipped in the first frame of `kind`: a `BadFrame`, and the
+/// outcome of an untampered transfer or the old table.
+fn a_bit_flip_in_the_first_is_caught(device: &Kind, kind: &'static str, seed: u64) {
     let rig = Rig::new(device);
     let (out, log) = rig.flash_b_through(FlipFirst {
-        kind: "TableBegin",
+        kind,
         done: false,
-        rng: Rng(0x0bad_cafe_0000_0007),
+        rng: Rng(seed),
     });
-    assert_eq!(log.count("TableBegin", "rewritten"), 1, "{:?}", log.host);
+    assert_eq!(log.count(kind, "rewritten"), 1, "{:?}", log.host);
     assert!(log.bad_frames() >= 1, "no BadFrame: {:?}", log.device);
-    rig.expect_outcome(&out, &log, "after a bit flip in TableBegin");
+    rig.expect_outcome(&out, &log, &format!("after a bit flip in {kind}"));
+}
+
+pub(crate) fn a_bit_flip_in_table_begin_is_caught(device: &Kind) {
+    a_bit_flip_in_the_first_is_caught(device, "TableBegin", 0x0bad_cafe_0000_0007);
 }
 
 pub(crate) fn a_bit_flip_in_table_commit_is_caught(device: &Kind) {
-    let rig = Rig::new(device);
-    let (out, log) = rig.flash_b_through(FlipFirst {
-        kind: "TableCommit",
-        done: false,
-        rng: Rng(0x0bad_cafe_0000_0009),
-    });
-    assert_eq!(log.count("TableCommit", "rewritten"), 1, "{:?}", log.host);
-    assert!(log.bad_frames() >= 1, "no BadFrame: {:?}", log.device);
-    rig.expect_outcome(&out, &log, "after a bit flip in TableCommit");
+    a_bit_flip_in_the_first_is_caught(device, "TableCommit", 0x0bad_cafe_0000_0009);
 }
 
 /// Flips one random bit in a quarter of the device's replies to `TableChunk`:
