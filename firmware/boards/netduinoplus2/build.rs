@@ -1,16 +1,8 @@
-//! Puts `memory.x` where cortex-m-rt's `link.x` finds it, and links the
-//! binaries with `link.x` (here rather than in `.cargo/config.toml`, so
-//! that a build from the workspace root links the same way).
+//! Links the binaries with cortex-m-rt's `link.x` and this board's
+//! `memory.x` (`../link.rs`, shared by every board).
 
-use std::env;
-use std::fs;
-use std::path::PathBuf;
+include!("../link.rs");
 
 fn main() {
-    let out = PathBuf::from(env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
-    fs::copy("memory.x", out.join("memory.x")).expect("memory.x is readable");
-    println!("cargo:rustc-link-search={}", out.display());
-    println!("cargo:rustc-link-arg-bins=-Tlink.x");
-    println!("cargo:rerun-if-changed=memory.x");
-    println!("cargo:rerun-if-changed=build.rs");
+    link_bins(&["-Tlink.x"]);
 }

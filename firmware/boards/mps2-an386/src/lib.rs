@@ -38,3 +38,17 @@ pub unsafe fn device(syst: SYST) -> FirmwareDevice {
     let store = unsafe { ram_store(layout::SLOT_A_ADDR as usize, layout::SLOT_SIZE) };
     sim::device(clock, store, NAME)
 }
+
+/// The device ([`device`]), its clock on SysTick from the core
+/// peripherals, which this takes.
+///
+/// # Panics
+///
+/// If the core peripherals were taken before.
+pub fn take_device() -> FirmwareDevice {
+    let Some(cp) = cortex_m::Peripherals::take() else {
+        panic!("the core peripherals are taken once")
+    };
+    // SAFETY: the peripherals are taken once, so this runs once.
+    unsafe { device(cp.SYST) }
+}

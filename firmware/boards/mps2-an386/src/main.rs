@@ -7,16 +7,12 @@
 use cortex_m_rt::entry;
 use panic_semihosting as _;
 use sma_board_mps2_an386::uart::{UART0_BASE, Uart};
-use sma_board_mps2_an386::{CORE_HZ, device};
+use sma_board_mps2_an386::{CORE_HZ, take_device};
 
 #[entry]
 fn main() -> ! {
-    let Some(cp) = cortex_m::Peripherals::take() else {
-        unreachable!("the first and only take")
-    };
     // SAFETY: UART0 is the CMSDK UART of mps2-an386, driven only here.
     let mut uart = unsafe { Uart::new(UART0_BASE, CORE_HZ, 115_200) };
-    // SAFETY: called once.
-    let mut device = unsafe { device(cp.SYST) };
+    let mut device = take_device();
     sma_firmware_core::sim::serve(&mut device, &mut uart)
 }

@@ -14,6 +14,7 @@
 #![no_std]
 #![warn(missing_docs)]
 
+mod mmio;
 pub mod timer;
 pub mod usart;
 
@@ -70,4 +71,18 @@ pub unsafe fn device<C: Clock>(clock: C) -> SimDevice<C, RamTableFlash> {
 /// SysTick from its external reference ([`SYSTICK_REF_HZ`]).
 pub fn systick(syst: SYST) -> SysTickClock {
     SysTickClock::new(syst, SystClkSource::External, SYSTICK_REF_HZ)
+}
+
+/// The device of the self-test ([`SelfTestDevice`]), on SysTick from the
+/// core peripherals, which this takes.
+///
+/// # Panics
+///
+/// If the core peripherals were taken before.
+pub fn take_selftest_device() -> SelfTestDevice {
+    let Some(cp) = cortex_m::Peripherals::take() else {
+        panic!("the core peripherals are taken once")
+    };
+    // SAFETY: the peripherals are taken once, so this runs once.
+    unsafe { device(systick(cp.SYST)) }
 }

@@ -4,9 +4,9 @@
 //! not read what its USART model sends) still sees the time that passed,
 //! where SysTick's 24 bits wrap every 0.8 s and lose it.
 
-use core::ptr::{read_volatile, write_volatile};
-
 use sma_firmware_core::Clock;
+
+use crate::mmio::{read, write};
 
 const TIM2_BASE: usize = 0x4000_0000;
 const RCC_APB1ENR: usize = 0x4002_3800 + 0x40;
@@ -18,16 +18,6 @@ const PSC: usize = 0x28;
 const ARR: usize = 0x2C;
 const CR1_CEN: u32 = 1 << 0;
 const EGR_UG: u32 = 1 << 0;
-
-fn read(addr: usize) -> u32 {
-    // SAFETY: callers pass TIM2's or RCC's registers, which this module owns.
-    unsafe { read_volatile(addr as *const u32) }
-}
-
-fn write(addr: usize, value: u32) {
-    // SAFETY: as above.
-    unsafe { write_volatile(addr as *mut u32, value) }
-}
 
 /// TIM2 free-running at 1 MHz.
 pub struct Tim2Clock {

@@ -10,9 +10,9 @@
 //! a byte time (87 µs at 115,200 baud) needs an interrupt or DMA into a
 //! ring buffer, as the Nucleo board has.
 
-use core::ptr::{read_volatile, write_volatile};
-
 use sma_firmware_core::Serial;
+
+use crate::mmio::{modify, read, write};
 
 /// USART1 of the STM32F405.
 pub const USART1_BASE: usize = 0x4001_1000;
@@ -35,20 +35,6 @@ const SR_TXE: u32 = 1 << 7;
 const CR1_RE: u32 = 1 << 2;
 const CR1_TE: u32 = 1 << 3;
 const CR1_UE: u32 = 1 << 13;
-
-fn read(addr: usize) -> u32 {
-    // SAFETY: callers pass the registers of a peripheral this module owns.
-    unsafe { read_volatile(addr as *const u32) }
-}
-
-fn write(addr: usize, value: u32) {
-    // SAFETY: as above.
-    unsafe { write_volatile(addr as *mut u32, value) }
-}
-
-fn modify(addr: usize, f: impl FnOnce(u32) -> u32) {
-    write(addr, f(read(addr)));
-}
 
 /// A USART of the STM32F4, 8N1, polled.
 pub struct Usart {

@@ -10,15 +10,11 @@ use core::fmt::Write;
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hio};
 use panic_semihosting as _;
-use sma_board_mps2_an386::{LOAD_HINT, device};
+use sma_board_mps2_an386::{LOAD_HINT, take_device};
 
 #[entry]
 fn main() -> ! {
-    let Some(cp) = cortex_m::Peripherals::take() else {
-        unreachable!("the first and only take")
-    };
-    // SAFETY: called once.
-    let mut device = unsafe { device(cp.SYST) };
+    let mut device = take_device();
     let code = match hio::hstdout() {
         Ok(mut out) => match sma_firmware_core::selftest::run(&mut device, &mut out, LOAD_HINT) {
             Ok(()) => {

@@ -10,15 +10,11 @@ use core::fmt::Write;
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hio};
 use panic_semihosting as _;
-use sma_board_netduinoplus2::{LOAD_HINT, device, systick};
+use sma_board_netduinoplus2::{LOAD_HINT, take_selftest_device};
 
 #[entry]
 fn main() -> ! {
-    let Some(cp) = cortex_m::Peripherals::take() else {
-        unreachable!("the first and only take")
-    };
-    // SAFETY: called once.
-    let mut device = unsafe { device(systick(cp.SYST)) };
+    let mut device = take_selftest_device();
     let code = match hio::hstdout() {
         Ok(mut out) => match sma_firmware_core::selftest::run(&mut device, &mut out, LOAD_HINT) {
             Ok(()) => {
