@@ -6,12 +6,9 @@
 # realistic virtual rigs.
 #
 #   bash scripts/fast-figures.sh [DIR]
-set -euo pipefail
-cd "$(dirname "$0")/.."
-cargo build --release -q -p sma-cli
-sma="${CARGO_TARGET_DIR:-$(pwd)/target}/release/sma"
-dir="${1:-$(mktemp -d)}"
-mkdir -p "$dir" && cd "$dir"
+source "$(dirname "$0")/figures-common.sh"
+build_sma -p sma-cli
+scratch "${1:-}"
 echo "# in $dir"
 cases="--cases 5000 --seed 11 --quiet"
 

@@ -4,12 +4,9 @@
 # baselines and the sensor-noise case in a scratch directory.
 #
 #   bash scripts/learning-figures.sh [DIR]
-set -euo pipefail
-cd "$(dirname "$0")/.."
-cargo build --release -q
-sma="${CARGO_TARGET_DIR:-$(pwd)/target}/release/sma"
-dir="${1:-$(mktemp -d)}"
-mkdir -p "$dir" && cd "$dir"
+source "$(dirname "$0")/figures-common.sh"
+build_sma
+scratch "${1:-}"
 echo "# in $dir"
 
 echo "## a. thesis reproduction"

@@ -9,14 +9,11 @@
 # The records, `sma adapt` and the tests drive the preset wire in this
 # process (`--rig`, the wire `sma virtual-daq --preset` serves, with its
 # sensor noise), so the figures do not wait for a time-scaled device.
-set -euo pipefail
-cd "$(dirname "$0")/.."
-cargo build --release -q -p sma-cli
-sma="${SMA:-${CARGO_TARGET_DIR:-$(pwd)/target}/release/sma}"
-[ -n "${CARGO_TARGET_DIR:-}" ] && sma="${SMA:-$CARGO_TARGET_DIR/release/sma}"
-dir="${1:-$(mktemp -d)}"
+source "$(dirname "$0")/figures-common.sh"
+build_sma -p sma-cli
+sma="${SMA:-$sma}"
 budget="${2:-7200}"
-mkdir -p "$dir" && cd "$dir"
+scratch "${1:-}"
 echo "# in $dir, adapt budget $budget s"
 cases=200
 VOLTAGES=0,1.6,1.8,1.9,2.0,2.1,2.2,2.8,2.0,1.8,1.7,1.6,1.5,1.3,0,1.95,1.75,2.05,0

@@ -8,13 +8,11 @@
 #
 # At 500 x (the default) a rig takes a few minutes; the link's latency runs
 # on the device clock, so the rig time is a little above the in-process one.
-set -euo pipefail
-cd "$(dirname "$0")/.."
-cargo build --release -q -p sma-cli
-sma="${SMA:-${CARGO_TARGET_DIR:-$(pwd)/target}/release/sma}"
-dir="${1:-$(mktemp -d)}"
+source "$(dirname "$0")/figures-common.sh"
+build_sma -p sma-cli
+sma="${SMA:-$sma}"
 scale="${2:-500}"
-mkdir -p "$dir" && cd "$dir"
+scratch "${1:-}"
 echo "# in $dir, virtual-daq at $scale x"
 echo "| rig | sma adapt: rig time, iterations, rig test | sma test --port, 100 cases: ±0.05 % (mean / max actions) |"
 echo "|---|---|---|"

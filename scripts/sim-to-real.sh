@@ -5,12 +5,9 @@
 # needs and the success it reaches at ±0.05 %.
 #
 #   bash scripts/sim-to-real.sh [DIR]
-set -euo pipefail
-cd "$(dirname "$0")/.."
-cargo build --release -q
-sma="${CARGO_TARGET_DIR:-$(pwd)/target}/release/sma"
-dir="${1:-$(mktemp -d)}"
-mkdir -p "$dir" && cd "$dir"
+source "$(dirname "$0")/figures-common.sh"
+build_sma
+scratch "${1:-}"
 echo "# in $dir"
 
 # The rig: a wire 4 °C hotter to transform and 5 % more resistive.
