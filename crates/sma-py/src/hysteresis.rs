@@ -8,7 +8,8 @@ use crate::config::{config_from, config_items};
 use crate::errors::config_error;
 use crate::finite_array;
 use crate::model::{
-    DynHysteresis, Model, make_hysteresis, pickle_state, state_model, unpickle_state,
+    DynHysteresis, Model, finite_temperature, make_hysteresis, pickle_state, state_model,
+    unpickle_state,
 };
 
 /// A temperature → strain hysteresis model (tanh, Eq. 11–12, or modified
@@ -22,6 +23,7 @@ use crate::model::{
 /// >>> round(float(s[-1]) * 100, 2)
 /// 3.3
 #[pyclass(name = "Hysteresis", module = "sma")]
+#[derive(Clone)]
 pub struct PyHysteresis {
     inner: DynHysteresis,
     model: &'static str,
@@ -122,10 +124,7 @@ impl PyHysteresis {
     }
 
     fn __getstate__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyBytes>> {
-        Ok(pyo3::types::PyBytes::new(
-            py,
-            &pickle_state(&self.config, self.model, &self.inner)?,
-        ))
+        pickle_state(py, &self.config, self.model, &self.inner)
     }
 
     fn __setstate__(&mut self, state: &Bound<'_, PyAny>) -> PyResult<()> {
@@ -137,11 +136,7 @@ impl PyHysteresis {
     }
 
     fn __copy__(&self) -> Self {
-        Self {
-            inner: self.inner.clone(),
-            config: self.config,
-            model: self.model,
-        }
+        self.clone()
     }
 
     fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
@@ -155,17 +150,5 @@ impl PyHysteresis {
             self.inner.temperature_c(),
             self.inner.strain() * 100.0
         )
-    }
-}
-
-/// `temperature_c`, if it is finite (as every temperature the model is
-/// moved to must be).
-fn finite_temperature(temperature_c: f64) -> PyResult<f64> {
-    if temperature_c.is_finite() {
-        Ok(temperature_c)
-    } else {
-        Err(config_error(format!(
-            "temperature_c must be finite, not {temperature_c}"
-        )))
     }
 }

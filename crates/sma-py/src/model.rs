@@ -18,12 +18,27 @@ pub(crate) type DynHysteresis = Model;
 
 /// Pickle state: the configuration, the model name and the object's state,
 /// in postcard (which keeps the infinite temperatures of saturated anchors).
-pub(crate) fn pickle_state<T: serde::Serialize>(
+pub(crate) fn pickle_state<'py, T: serde::Serialize>(
+    py: Python<'py>,
     config: &ModelConfig,
     model: &str,
     inner: &T,
-) -> PyResult<Vec<u8>> {
-    postcard::to_allocvec(&(config, model, inner)).map_err(|e| internal_error(e.to_string()))
+) -> PyResult<Bound<'py, PyBytes>> {
+    let bytes = postcard::to_allocvec(&(config, model, inner))
+        .map_err(|e| internal_error(e.to_string()))?;
+    Ok(PyBytes::new(py, &bytes))
+}
+
+/// `temperature_c`, if it is finite (as every temperature a model is moved
+/// to must be).
+pub(crate) fn finite_temperature(temperature_c: f64) -> PyResult<f64> {
+    if temperature_c.is_finite() {
+        Ok(temperature_c)
+    } else {
+        Err(config_error(format!(
+            "temperature_c must be finite, not {temperature_c}"
+        )))
+    }
 }
 
 /// A refused pickle state of `sma.{who}` as `sma.ConfigError`.

@@ -8,7 +8,8 @@ use crate::config::config_items;
 use crate::errors::{config_error, param_error};
 use crate::finite_array;
 use crate::model::{
-    DynHysteresis, Model, make_hysteresis, pickle_state, state_wire_model, unpickle_state,
+    DynHysteresis, Model, finite_temperature, make_hysteresis, pickle_state, state_wire_model,
+    unpickle_state,
 };
 use crate::wire_state::PyWireState;
 
@@ -27,6 +28,7 @@ use crate::wire_state::PyWireState;
 /// >>> w.hold(2.8, 15.0).strain_pct > 3.29
 /// True
 #[pyclass(name = "Wire", module = "sma")]
+#[derive(Clone)]
 pub struct PyWire {
     inner: sma_model::Wire<DynHysteresis>,
     config: ModelConfig,
@@ -197,10 +199,7 @@ impl PyWire {
     }
 
     fn __getstate__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyBytes>> {
-        Ok(pyo3::types::PyBytes::new(
-            py,
-            &pickle_state(&self.config, self.model, &self.inner)?,
-        ))
+        pickle_state(py, &self.config, self.model, &self.inner)
     }
 
     fn __setstate__(&mut self, state: &Bound<'_, PyAny>) -> PyResult<()> {
@@ -212,11 +211,7 @@ impl PyWire {
     }
 
     fn __copy__(&self) -> Self {
-        Self {
-            inner: self.inner.clone(),
-            config: self.config,
-            model: self.model,
-        }
+        self.clone()
     }
 
     fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
@@ -237,13 +232,6 @@ impl PyWire {
 
 impl PyWire {
     fn temperature_arg(&self, temperature_c: Option<f64>) -> PyResult<f64> {
-        let t = temperature_c.unwrap_or(self.config.wire.ambient_c);
-        if t.is_finite() {
-            Ok(t)
-        } else {
-            Err(config_error(format!(
-                "temperature_c must be finite, not {t}"
-            )))
-        }
+        finite_temperature(temperature_c.unwrap_or(self.config.wire.ambient_c))
     }
 }
