@@ -302,14 +302,18 @@ fn a_full_memory_counts_what_it_forgot() {
 #[test]
 fn major_loop_is_eq_11_and_12() {
     let p = TanhParams::default();
+    // Eq. 11 (cooling, about CT_L) and 12 (heating, about CT_R).
+    let eq = |t: f64, centre_c: f64| {
+        p.h / 2.0 * ((t - centre_c) * p.a_h_per_c).tanh()
+            + p.s_h_per_c * (t - p.mid_c())
+            + p.h / 2.0
+            + p.c_s
+    };
     let mut m = tanh16();
     for k in 0..=200 {
         let t = 21.0 + 79.0 * k as f64 / 200.0;
         let s = m.update(t);
-        let eq12 = p.h / 2.0 * ((t - p.ct_r_c) * p.a_h_per_c).tanh()
-            + p.s_h_per_c * (t - p.mid_c())
-            + p.h / 2.0
-            + p.c_s;
+        let eq12 = eq(t, p.ct_r_c);
         assert!(
             (s - eq12).abs() < 1e-15,
             "heating at {t}: {s} vs Eq. 12 {eq12}"
@@ -319,10 +323,7 @@ fn major_loop_is_eq_11_and_12() {
     for k in 0..=200 {
         let t = 100.0 - 79.0 * k as f64 / 200.0;
         let s = m.update(t);
-        let eq11 = p.h / 2.0 * ((t - p.ct_l_c) * p.a_h_per_c).tanh()
-            + p.s_h_per_c * (t - p.mid_c())
-            + p.h / 2.0
-            + p.c_s;
+        let eq11 = eq(t, p.ct_l_c);
         assert!(
             (s - eq11).abs() < 1e-15,
             "cooling at {t}: {s} vs Eq. 11 {eq11}"

@@ -82,30 +82,20 @@ proptest! {
 #[test]
 fn preisach_constants_are_table_3() {
     let te = PreisachParams::TABLE_2.thermoelastic();
-    let close = |a: f64, b: f64, tol: f64| (a - b).abs() <= tol;
-    assert!(close(te.t0_h_c, 60.0, 1e-12), "T_0H {}", te.t0_h_c);
-    assert!(close(te.t0_c_c, 47.5, 1e-12), "T_0C {}", te.t0_c_c);
+    let close = |name: &str, a: f64, b: f64, tol: f64| {
+        assert!((a - b).abs() <= tol, "{name} {a}, not {b} ± {tol}");
+    };
+    close("T_0H", te.t0_h_c, 60.0, 1e-12);
+    close("T_0C", te.t0_c_c, 47.5, 1e-12);
     // Table 3 prints four decimals.
-    assert!(
-        close(te.k_bh_per_c, -0.1867, 5e-5),
-        "k_BH {}",
-        te.k_bh_per_c
-    );
-    assert!(
-        close(te.k_th_per_c, -0.1433, 5e-5),
-        "k_TH {}",
-        te.k_th_per_c
-    );
-    assert!(
-        close(te.k_bc_per_c, -0.1440, 5e-5),
-        "k_BC {}",
-        te.k_bc_per_c
-    );
-    assert!(
-        close(te.k_tc_per_c, -0.1800, 5e-5),
-        "k_TC {}",
-        te.k_tc_per_c
-    );
+    for (name, value, table) in [
+        ("k_BH", te.k_bh_per_c, -0.1867),
+        ("k_TH", te.k_th_per_c, -0.1433),
+        ("k_BC", te.k_bc_per_c, -0.1440),
+        ("k_TC", te.k_tc_per_c, -0.1800),
+    ] {
+        close(name, value, table, 5e-5);
+    }
 }
 
 #[test]

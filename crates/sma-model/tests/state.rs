@@ -99,6 +99,17 @@ fn bytes<T: Serialize>(v: &T) -> Vec<u8> {
     postcard::to_allocvec(v).expect("serializes")
 }
 
+/// `state` cut short at `at`, or with the byte there changed to `byte`.
+fn damaged(mut state: Vec<u8>, at: prop::sample::Index, byte: u8, cut: bool) -> Vec<u8> {
+    let i = at.index(state.len());
+    if cut {
+        state.truncate(i);
+    } else {
+        state[i] = byte;
+    }
+    state
+}
+
 fn refused<T: serde::de::DeserializeOwned>(state: &[u8]) -> String {
     match postcard::from_bytes::<T>(state) {
         Ok(_) => panic!("a crafted state was accepted"),
@@ -321,13 +332,7 @@ proptest! {
         for &t in &past {
             h.update(t);
         }
-        let mut state = bytes(&h);
-        let i = at.index(state.len());
-        if cut {
-            state.truncate(i);
-        } else {
-            state[i] = byte;
-        }
+        let state = damaged(bytes(&h), at, byte, cut);
         if let Ok(mut h) = postcard::from_bytes::<Tanh>(&state) {
             prop_assert!((1..=CAP).contains(&h.memory().len()));
             for &t in &future {
@@ -360,13 +365,7 @@ proptest! {
         for &t in &past {
             wire.hold(wire.thermal().voltage_for_steady_state(t).unwrap_or(0.0), 5.0).expect("hold");
         }
-        let mut state = bytes(&wire);
-        let i = at.index(state.len());
-        if cut {
-            state.truncate(i);
-        } else {
-            state[i] = byte;
-        }
+        let state = damaged(bytes(&wire), at, byte, cut);
         if let Ok(mut wire) = postcard::from_bytes::<Wire<Tanh>>(&state) {
             for &t in &future {
                 let v = wire.thermal().voltage_for_steady_state(t).unwrap_or(0.0);
