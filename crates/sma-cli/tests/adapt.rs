@@ -19,6 +19,14 @@ fn adapt(dir: &std::path::Path, rig: &[&str], extra: &[&str]) -> std::process::O
     sma(dir, &args)
 }
 
+/// [`adapt`] with the words of `flags`, which must succeed, its summary
+/// written to `summary`: that summary.
+fn adapted(dir: &std::path::Path, rig: &[&str], flags: &str, summary: &str) -> serde_json::Value {
+    let flags = format!("{flags} --json {summary}");
+    ok(&adapt(dir, rig, &common::words(&flags)));
+    json(&dir.join(summary))
+}
+
 #[test]
 fn adapt_stays_within_its_budget_and_writes_a_policy_that_tests() {
     let dir = workdir("adapt", "rig");
@@ -73,13 +81,13 @@ fn a_budget_below_the_record_is_refused_before_any_rig_time() {
 #[test]
 fn an_interrupted_session_resumes_where_it_stopped() {
     let dir = workdir("adapt", "resume");
-    let first = adapt(
+    let dynalloy = ["--rig", "dynalloy"];
+    let one = adapted(
         &dir,
-        &["--rig", "dynalloy"],
-        &common::words("--budget-s 3000 --max-iterations 1 --json 1.json"),
+        &dynalloy,
+        "--budget-s 3000 --max-iterations 1",
+        "1.json",
     );
-    ok(&first);
-    let one = json(&dir.join("1.json"));
     // The iteration's learning is `sma learn` on the fitted wire, with the
     // session's tolerance, seed and episodes: the same policy, byte for byte.
     ok(&sma(
@@ -95,16 +103,11 @@ fn an_interrupted_session_resumes_where_it_stopped() {
         "the adapt iteration's policy differs from sma learn's"
     );
     // Without --resume the kept session is not overwritten.
-    let again = adapt(&dir, &["--rig", "dynalloy"], &["--budget-s", "3000"]);
+    let again = adapt(&dir, &dynalloy, &["--budget-s", "3000"]);
     assert_eq!(again.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&again.stderr).contains("--resume"));
-    let second = adapt(
-        &dir,
-        &["--rig", "dynalloy"],
-        &common::words("--budget-s 3000 --max-iterations 2 --resume --json 2.json"),
-    );
-    ok(&second);
-    let two = json(&dir.join("2.json"));
+    let flags = "--budget-s 3000 --max-iterations 2 --resume";
+    let two = adapted(&dir, &dynalloy, flags, "2.json");
     assert_eq!(one["iterations"].as_u64(), Some(1));
     assert_eq!(two["iterations"].as_u64(), Some(2));
     // The record was not made again: the rig time continues from the first run.
@@ -123,15 +126,8 @@ fn adapt_runs_over_a_port_on_a_virtual_rig_within_its_budget() {
     // scheduling) is 0.2 s of device time: the record's holds still settle
     // and sample as planned when the other tests of this file run beside it.
     let rig = VirtualDaq::start_with(&["--preset", "dynalloy", "--time-scale", "200"]);
-    let out = adapt(
-        &dir,
-        &["--port", &rig.port],
-        &common::words(
-            "--budget-s 8000 --json s.json --max-iterations 2 --target 100 --target-actions 0.5",
-        ),
-    );
-    ok(&out);
-    let s = json(&dir.join("s.json"));
+    let flags = "--budget-s 8000 --max-iterations 2 --target 100 --target-actions 0.5";
+    let s = adapted(&dir, &["--port", &rig.port], flags, "s.json");
     let rig_time = s["rig_time_s"].as_f64().expect("rig_time_s");
     // Device time, host latency included, never past the budget.
     assert!(

@@ -10,6 +10,13 @@ fn sma(args: &[&str]) -> Output {
         .expect("sma runs")
 }
 
+/// [`sma`], which must succeed.
+fn sma_ok(args: &[&str]) -> Output {
+    let o = sma(args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    o
+}
+
 fn stdout(o: &Output) -> String {
     String::from_utf8(o.stdout.clone()).expect("utf-8")
 }
@@ -50,7 +57,7 @@ fn col(header: &[String], name: &str) -> usize {
 #[test]
 fn temperature_sweep_writes_the_loop() {
     for model in ["tanh", "preisach"] {
-        let o = sma(&[
+        let o = sma_ok(&[
             "sim",
             "--temperatures",
             "21,100,55,45,100,21",
@@ -61,7 +68,6 @@ fn temperature_sweep_writes_the_loop() {
             "--csv",
             "-",
         ]);
-        assert!(o.status.success(), "{}", stderr(&o));
         let (h, rows) = csv(&stdout(&o));
         let (t, s) = (col(&h, "temperature_c"), col(&h, "strain_pct"));
         // 79/0.5 + 45/0.5 + 10/0.5 + 55/0.5 + 79/0.5 steps, plus the first row
@@ -96,7 +102,7 @@ fn temperature_sweep_writes_the_loop() {
 #[test]
 fn held_voltages_write_a_sampled_trajectory() {
     let (_dir, path) = tmp("holds.csv");
-    let o = sma(&[
+    sma_ok(&[
         "sim",
         "--voltages",
         "0,2.8,1.2,0",
@@ -107,7 +113,6 @@ fn held_voltages_write_a_sampled_trajectory() {
         "--csv",
         path.to_str().expect("utf-8"),
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
     let (h, rows) = csv(&std::fs::read_to_string(&path).expect("csv written"));
     for name in [
         "t_s",
@@ -132,8 +137,7 @@ fn held_voltages_write_a_sampled_trajectory() {
 #[test]
 fn validate_reports_the_figures() {
     let (_dir, path) = tmp("validate.json");
-    let o = sma(&["validate", "--json", path.to_str().expect("utf-8")]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let o = sma_ok(&["validate", "--json", path.to_str().expect("utf-8")]);
     assert!(stdout(&o).contains("major loop"));
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&path).expect("json")).expect("valid json");
@@ -154,8 +158,7 @@ fn validate_reports_the_figures() {
 
 #[test]
 fn bench_reports_every_key() {
-    let o = sma(&["bench", "--batches", "1", "--size", "4096", "--json", "-"]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let o = sma_ok(&["bench", "--batches", "1", "--size", "4096", "--json", "-"]);
     let text = stdout(&o);
     let json_start = text.find('{').expect("json on stdout");
     let v: serde_json::Value = serde_json::from_str(&text[json_start..]).expect("valid json");
@@ -171,8 +174,7 @@ fn bench_reports_every_key() {
 
 #[test]
 fn config_prints_every_key_and_reads_back() {
-    let o = sma(&["config"]);
-    assert!(o.status.success());
+    let o = sma_ok(&["config"]);
     let text = stdout(&o);
     let parsed: toml::Table = toml::from_str(&text).expect("valid TOML");
     assert_eq!(parsed["wire"]["length_m"].as_float(), Some(0.13));
@@ -197,7 +199,7 @@ fn config_prints_every_key_and_reads_back() {
 fn a_config_file_changes_the_wire() {
     let (_dir, path) = tmp("long.toml");
     std::fs::write(&path, "[wire]\nlength_m = 0.26\n").expect("write");
-    let o = sma(&[
+    let o = sma_ok(&[
         "sim",
         "--voltages",
         "0",
@@ -208,7 +210,6 @@ fn a_config_file_changes_the_wire() {
         "--config",
         path.to_str().expect("utf-8"),
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
     let (h, rows) = csv(&stdout(&o));
     let l: f64 = rows[0][col(&h, "length_mm")].parse().expect("number");
     assert!((l - 260.0).abs() < 0.01, "length {l}");

@@ -219,6 +219,17 @@ fn a_device_killed_mid_test_is_a_device_error_with_its_report() {
     );
 }
 
+/// `sma flash` of `policy` to the device at `port` with the flags `damage`
+/// (a transfer damaged or stopped on its way): it fails with exit status 1;
+/// its standard error.
+fn flash_fails(dir: &std::path::Path, policy: &str, port: &str, damage: &[&str]) -> String {
+    let mut args = vec!["flash", "--policy", policy, "--port", port];
+    args.extend_from_slice(damage);
+    let o = sma(dir, &args);
+    assert_eq!(o.status.code(), Some(1));
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
 fn tiny_policy() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../sma-policy/tests/data/tiny-policy.json")
@@ -291,37 +302,12 @@ fn a_policy_table_flashed_to_the_virtual_device_runs_there() {
 
     // A transfer damaged on the way is refused at commit; one stopped half
     // way never becomes active; the old table keeps working.
-    let o = sma(
-        &dir,
-        &[
-            "flash",
-            "--policy",
-            policy,
-            "--port",
-            &dev.port,
-            "--corrupt-byte",
-            "300",
-        ],
-    );
-    assert_eq!(o.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = flash_fails(&dir, policy, &dev.port, &["--corrupt-byte", "300"]);
     assert!(
         err.contains("BadTable") && err.contains("active: slot A generation 1"),
         "{err}"
     );
-    let o = sma(
-        &dir,
-        &[
-            "flash",
-            "--policy",
-            policy,
-            "--port",
-            &dev.port,
-            "--stop-after",
-            "1024",
-        ],
-    );
-    assert_eq!(o.status.code(), Some(1));
+    flash_fails(&dir, policy, &dev.port, &["--stop-after", "1024"]);
     let out = ok(&sma(
         &dir,
         &[

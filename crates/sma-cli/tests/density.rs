@@ -12,6 +12,12 @@ fn stderr(o: &std::process::Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
+/// `o` succeeded and said `needle` on standard error.
+fn ok_saying(o: &std::process::Output, needle: &str) {
+    ok(o);
+    assert!(stderr(o).contains(needle), "{}", stderr(o));
+}
+
 /// The strain column of a `sma sim --temperatures` CSV.
 fn strains(path: &std::path::Path) -> Vec<f64> {
     std::fs::read_to_string(path)
@@ -39,12 +45,7 @@ fn a_fitted_density_is_the_model_sim_and_learn_run() {
             "rig.csv",
         ],
     );
-    ok(&o);
-    assert!(
-        stderr(&o).contains("on the flexinol preset wire"),
-        "{}",
-        stderr(&o)
-    );
+    ok_saying(&o, "on the flexinol preset wire");
     // All four fits: the density is among them and far closer than tanh.
     let out = ok(&sma(
         &dir,
@@ -83,40 +84,15 @@ fn a_fitted_density_is_the_model_sim_and_learn_run() {
     let strain_max = fit["density"]["strain_max"].as_f64().expect("max");
     assert!((table["preisach"]["strain_max"].as_float().expect("max") - strain_max).abs() < 1e-12);
     // sim runs the density model by default, and it is not the tanh model.
-    let path = "21,100,21,60,45,100,21";
-    let o = sma(
-        &dir,
-        &[
-            "--config",
-            "fitted.toml",
-            "sim",
-            "--temperatures",
-            path,
-            "--csv",
-            "d.csv",
-        ],
-    );
-    ok(&o);
-    assert!(
-        stderr(&o).contains("with the density Preisach model"),
-        "{}",
-        stderr(&o)
-    );
-    let o = sma(
-        &dir,
-        &[
-            "--config",
-            "fitted.toml",
-            "sim",
-            "--temperatures",
-            path,
-            "--model",
-            "tanh",
-            "--csv",
-            "t.csv",
-        ],
-    );
-    ok(&o);
+    let sim = |model: &[&str], csv: &str| {
+        let mut args = vec!["--config", "fitted.toml", "sim"];
+        args.extend_from_slice(&["--temperatures", "21,100,21,60,45,100,21"]);
+        args.extend_from_slice(model);
+        args.extend_from_slice(&["--csv", csv]);
+        sma(&dir, &args)
+    };
+    ok_saying(&sim(&[], "d.csv"), "with the density Preisach model");
+    ok(&sim(&["--model", "tanh"], "t.csv"));
     let (ds, ts) = (strains(&dir.join("d.csv")), strains(&dir.join("t.csv")));
     assert_eq!(ds.len(), ts.len());
     let differ = ds

@@ -61,11 +61,16 @@ fn running(path: &Path) -> f64 {
 /// two `hold_s` holds after `t_sigint_s` (the action in progress, and one
 /// that may have ended between reading the log and the signal).
 fn within_one_action(path: &Path, t_sigint_s: f64, hold_s: f64) {
-    let last_s = common::log_times(path).into_iter().max().unwrap_or(0) as f64 / 1e9;
+    let last_s = last_logged_s(path);
     assert!(
         last_s <= t_sigint_s + 2.0 * hold_s + 0.5,
         "went on to {last_s} s of device time after a stop at about {t_sigint_s} s"
     );
+}
+
+/// The device time of the last message on file at `path`, s (0 for none).
+fn last_logged_s(path: &Path) -> f64 {
+    common::log_times(path).into_iter().max().unwrap_or(0) as f64 / 1e9
 }
 
 fn stderr_of(child: Child) -> String {
@@ -73,10 +78,14 @@ fn stderr_of(child: Child) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
-/// A config whose watchdog (5 s) tolerates a loaded test machine; a host
-/// that left a voltage on is then seen by the next session's first sample.
-fn patient_config(dir: &Path) {
+/// A scratch directory for test `name` with a config (`w.toml`) whose
+/// watchdog (5 s) tolerates a loaded test machine, so that a host that left
+/// a voltage on is seen by the next session's first sample; and a device
+/// in real time.
+fn patient_device(name: &str) -> (common::Scratch, VirtualDaq) {
+    let dir = workdir(name);
     std::fs::write(dir.join("w.toml"), "[safety]\nwatchdog_ms = 5000\n").expect("config");
+    (dir, VirtualDaq::start("1"))
 }
 
 fn log_finished(path: &Path) -> bool {
@@ -84,17 +93,40 @@ fn log_finished(path: &Path) -> bool {
     mcap::Summary::read(&bytes).expect("valid").is_some()
 }
 
+/// `sma test` of the PID controller on `dev` with `flags` (and the patient
+/// config), running.
+fn pid_test(dir: &Path, dev: &VirtualDaq, flags: &str) -> Child {
+    let line = format!(
+        "--config w.toml test --port {} --controller pid {flags} --quiet",
+        dev.port
+    );
+    spawn(dir, &common::words(&line))
+}
+
 /// Interrupts `host` once `log` has messages on file and waits for it to
 /// exit with 130 (stopped by the user); its standard error and the plant
 /// time of the last message on file at the signal.
 fn interrupt(host: Child, log: &Path, what: &str, dev: &VirtualDaq) -> (String, f64) {
-    let mut host = host;
     let t_sigint = running(log);
     sigint(&host);
+    (stopped_by_the_user(host, what, dev), t_sigint)
+}
+
+/// Waits for `host` (`what`), signalled, to exit with 130 (stopped by the
+/// user); its standard error.
+fn stopped_by_the_user(mut host: Child, what: &str, dev: &VirtualDaq) -> String {
     let (status, _) = exits_within(&mut host, HANG, what);
     let err = stderr_of(host);
     assert_eq!(status.code(), Some(130), "{err}; device: {:?}", dev.said());
-    (err, t_sigint)
+    err
+}
+
+/// 0 V on the device, set by the host, not by the device's watchdog (its
+/// trip would also latch a fault that the next session refuses).
+fn zero_volts_from_the_host(dev: &VirtualDaq, dir: &Path) {
+    assert_eq!(voltage_now(dev, dir), 0.0, "the host left a voltage on");
+    let said = dev.said();
+    assert!(!said.iter().any(|l| l.contains("watchdog")), "{said:?}");
 }
 
 /// What every stopped device session must leave: its log finished, nothing
@@ -104,24 +136,14 @@ fn interrupt(host: Child, log: &Path, what: &str, dev: &VirtualDaq) -> (String, 
 fn stopped_cleanly(dev: &VirtualDaq, dir: &Path, log: &Path, t_sigint: f64, hold_s: f64) {
     assert!(log_finished(log));
     within_one_action(log, t_sigint, hold_s);
-    assert_eq!(voltage_now(dev, dir), 0.0, "the host left a voltage on");
-    let said = dev.said();
-    assert!(!said.iter().any(|l| l.contains("watchdog")), "{said:?}");
+    zero_volts_from_the_host(dev, dir);
 }
 
 #[test]
 fn ctrl_c_ends_a_test_on_a_device_within_one_action() {
-    let dir = workdir("test-ctrl-c");
-    patient_config(&dir);
-    let dev = VirtualDaq::start("1");
+    let (dir, dev) = patient_device("test-ctrl-c");
     // 2 s holds; reaching each initial strain alone takes dozens of them.
-    let host = spawn(
-        &dir,
-        &common::words(&format!(
-            "--config w.toml test --port {} --controller pid --hold 2 --cases 20 --json r.json --log t.mcap --quiet",
-            dev.port
-        )),
-    );
+    let host = pid_test(&dir, &dev, "--hold 2 --cases 20 --json r.json --log t.mcap");
     // Mid-run: messages on the file (a 2 s hold flushes the log each time).
     let (err, t_sigint) = interrupt(host, &dir.join("t.mcap"), "sma test --port", &dev);
     assert!(err.contains("stopped by the user; 0 V applied"), "{err}");
@@ -137,9 +159,7 @@ fn ctrl_c_ends_a_test_on_a_device_within_one_action() {
 
 #[test]
 fn ctrl_c_ends_learning_on_a_device_within_one_action_and_keeps_what_was_learned() {
-    let dir = workdir("learn-ctrl-c");
-    patient_config(&dir);
-    let dev = VirtualDaq::start("1");
+    let (dir, dev) = patient_device("learn-ctrl-c");
     let host = spawn(
         &dir,
         &[
@@ -159,16 +179,12 @@ fn ctrl_c_ends_learning_on_a_device_within_one_action_and_keeps_what_was_learned
 
 #[test]
 fn a_second_ctrl_c_stops_at_once_mid_hold_with_zero_volts() {
-    let dir = workdir("second-ctrl-c");
-    patient_config(&dir);
-    let dev = VirtualDaq::start("1");
+    let (dir, dev) = patient_device("second-ctrl-c");
     // Reaching a cooling-branch strain starts with 2 × 30 s at full voltage.
-    let mut host = spawn(
+    let host = pid_test(
         &dir,
-        &common::words(&format!(
-            "--config w.toml test --port {} --controller pid --hold 30 --initial-branch cooling --cases 2 --json r.json --log h.mcap --quiet",
-            dev.port
-        )),
+        &dev,
+        "--hold 30 --initial-branch cooling --cases 2 --json r.json --log h.mcap",
     );
     // Into the first hold (nothing reaches the log before it ends: this
     // delay is not measured, only a start).
@@ -177,25 +193,17 @@ fn a_second_ctrl_c_stops_at_once_mid_hold_with_zero_volts() {
     // Apart, so that the two signals are not merged into one.
     std::thread::sleep(Duration::from_millis(500));
     sigint(&host);
-    let (status, _) = exits_within(&mut host, HANG, "sma test --port");
-    let err = stderr_of(host);
-    assert_eq!(status.code(), Some(130), "{err}; device: {:?}", dev.said());
+    let err = stopped_by_the_user(host, "sma test --port", &dev);
     assert!(err.contains("stopped at once"), "{err}");
     assert!(dir.join("r.json").exists());
     // Cut short, on the device's clock: nothing was logged at or after the
     // end of the first 30 s hold.
-    let last_s = common::log_times(&dir.join("h.mcap"))
-        .into_iter()
-        .max()
-        .unwrap_or(0) as f64
-        / 1e9;
+    let last_s = last_logged_s(&dir.join("h.mcap"));
     assert!(
         last_s < 30.0,
         "the hold ran to its end: last message at {last_s} s"
     );
-    assert_eq!(voltage_now(&dev, &dir), 0.0, "the host left a voltage on");
-    let said = dev.said();
-    assert!(!said.iter().any(|l| l.contains("watchdog")), "{said:?}");
+    zero_volts_from_the_host(&dev, &dir);
 }
 
 #[test]
