@@ -21,7 +21,7 @@ use sma_daq::driver::{Daq, DaqError};
 use sma_daq::protocol::{Limits, Request, Response, Sample};
 
 use crate::config::config_arg;
-use crate::daq_link::{Fail, Link, SendErr, Watch, stop_stream};
+use crate::daq_link::{Fail, Link, SendErr, Watch, exit_after, stop_stream};
 use crate::daq_stream::PyStream;
 use crate::daq_types::{PySample, info_dict, limits_dict, policy_image, summary_dict, table_dict};
 use crate::errors::{config_error, daq_error, device_error};
@@ -553,11 +553,7 @@ impl PyDaq {
     /// that exception.
     #[pyo3(signature = (*exc))]
     fn __exit__(&self, py: Python<'_>, exc: &Bound<'_, PyTuple>) -> PyResult<bool> {
-        let raised = exc.get_item(0).is_ok_and(|t| !t.is_none());
-        match self.shut(py) {
-            Err(e) if !raised => Err(e),
-            _ => Ok(false),
-        }
+        exit_after(exc, self.shut(py))
     }
 
     fn __repr__(&self, py: Python<'_>) -> String {

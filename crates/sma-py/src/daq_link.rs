@@ -8,6 +8,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use pyo3::prelude::*;
+use pyo3::types::PyTuple;
 use sma_daq::driver::{Daq, DaqError};
 use sma_daq::protocol::Request;
 
@@ -137,3 +138,16 @@ impl<'a> Watch<'a> {
 /// A `PyErr` carried out of `detach` (it is `Send`; the wrapper only names
 /// the intent).
 pub(crate) struct SendErr(pub(crate) PyErr);
+
+/// What `__exit__` returns once the context manager's object is closed
+/// (`closed`, the close's result): the block's exception (in `exc`,
+/// `__exit__`'s arguments) is never suppressed, and a failure to close is
+/// raised only where the block raised nothing, so that it does not hide
+/// that exception.
+pub(crate) fn exit_after(exc: &Bound<'_, PyTuple>, closed: PyResult<()>) -> PyResult<bool> {
+    let raised = exc.get_item(0).is_ok_and(|t| !t.is_none());
+    match closed {
+        Err(e) if !raised => Err(e),
+        _ => Ok(false),
+    }
+}

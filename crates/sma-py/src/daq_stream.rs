@@ -8,7 +8,7 @@ use sma_daq::driver::{Daq, DaqError};
 use sma_daq::protocol::{Frame, Request, Sample, status};
 
 use crate::daq::PyDaq;
-use crate::daq_link::{Fail, Link, stop_stream};
+use crate::daq_link::{Fail, Link, exit_after, stop_stream};
 use crate::daq_types::{PySample, fault_names};
 
 /// Samples streamed by a DAQ device, as `Daq.stream(rate_hz)` started them.
@@ -155,13 +155,11 @@ impl PyStream {
         slf
     }
 
+    /// Stops; when the block raised, a failure to stop does not hide that
+    /// exception.
     #[pyo3(signature = (*exc))]
     fn __exit__(&self, py: Python<'_>, exc: &Bound<'_, PyTuple>) -> PyResult<bool> {
-        let raised = exc.get_item(0).is_ok_and(|t| !t.is_none());
-        match self.stop(py) {
-            Err(e) if !raised => Err(e),
-            _ => Ok(false),
-        }
+        exit_after(exc, self.stop(py))
     }
 
     fn __repr__(&self) -> String {
