@@ -4,6 +4,15 @@
 use crate::error::{ParamError, finite};
 use crate::math::clamp;
 
+/// An error naming `key`, its `value` and `why` it is refused, unless `ok`.
+fn require(ok: bool, key: &'static str, value: f64, why: &'static str) -> Result<(), ParamError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ParamError::new(key, value, why))
+    }
+}
+
 /// Material parameters of Table 2.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -42,55 +51,48 @@ impl PreisachParams {
         finite("preisach.a_f_c", self.a_f_c)?;
         finite("preisach.strain_min", self.strain_min)?;
         finite("preisach.strain_max", self.strain_max)?;
-        if self.a_f_c <= self.a_s_c {
-            return Err(ParamError::new(
-                "preisach.a_f_c",
-                self.a_f_c,
-                "must be above preisach.a_s_c (A_f > A_s)",
-            ));
-        }
-        if self.m_s_c <= self.m_f_c {
-            return Err(ParamError::new(
-                "preisach.m_s_c",
-                self.m_s_c,
-                "must be above preisach.m_f_c (M_s > M_f)",
-            ));
-        }
-        if self.a_s_c <= self.m_f_c {
-            return Err(ParamError::new(
-                "preisach.a_s_c",
-                self.a_s_c,
-                "must be above preisach.m_f_c (A_s > M_f)",
-            ));
-        }
-        if self.a_f_c <= self.m_s_c {
-            return Err(ParamError::new(
-                "preisach.a_f_c",
-                self.a_f_c,
-                "must be above preisach.m_s_c (A_f > M_s)",
-            ));
-        }
-        if self.strain_max <= self.strain_min {
-            return Err(ParamError::new(
-                "preisach.strain_max",
-                self.strain_max,
-                "must be above preisach.strain_min",
-            ));
-        }
-        if self.strain_min < 0.0 {
-            return Err(ParamError::new(
-                "preisach.strain_min",
-                self.strain_min,
-                "must not be negative",
-            ));
-        }
-        if self.strain_max >= 0.2 {
-            return Err(ParamError::new(
-                "preisach.strain_max",
-                self.strain_max,
-                "is a fraction and must be below 0.2 (20 %)",
-            ));
-        }
+        require(
+            self.a_f_c > self.a_s_c,
+            "preisach.a_f_c",
+            self.a_f_c,
+            "must be above preisach.a_s_c (A_f > A_s)",
+        )?;
+        require(
+            self.m_s_c > self.m_f_c,
+            "preisach.m_s_c",
+            self.m_s_c,
+            "must be above preisach.m_f_c (M_s > M_f)",
+        )?;
+        require(
+            self.a_s_c > self.m_f_c,
+            "preisach.a_s_c",
+            self.a_s_c,
+            "must be above preisach.m_f_c (A_s > M_f)",
+        )?;
+        require(
+            self.a_f_c > self.m_s_c,
+            "preisach.a_f_c",
+            self.a_f_c,
+            "must be above preisach.m_s_c (A_f > M_s)",
+        )?;
+        require(
+            self.strain_max > self.strain_min,
+            "preisach.strain_max",
+            self.strain_max,
+            "must be above preisach.strain_min",
+        )?;
+        require(
+            self.strain_min >= 0.0,
+            "preisach.strain_min",
+            self.strain_min,
+            "must not be negative",
+        )?;
+        require(
+            self.strain_max < 0.2,
+            "preisach.strain_max",
+            self.strain_max,
+            "is a fraction and must be below 0.2 (20 %)",
+        )?;
         Ok(())
     }
 
