@@ -61,7 +61,7 @@ fn a_directory_or_a_device_is_never_an_output() {
     }
     assert!(d.path().join("adir").is_dir());
     // Another writer: the exported table.
-    learned(d.path(), &["--episodes", "200", "--out", "p.json"]);
+    learned(d.path(), "--episodes 200 --out p.json");
     let o = sma(
         d.path(),
         &["export", "--policy", "p.json", "--out", "/dev/null"],
@@ -77,7 +77,7 @@ fn a_file_named_like_our_temporary_is_not_touched() {
     std::fs::write(d.path().join("run.partial"), "mine").expect("seed");
     learned(
         d.path(),
-        &common::words("--episodes 200 --out p.json --checkpoint run.ckpt"),
+        "--episodes 200 --out p.json --checkpoint run.ckpt",
     );
     assert_eq!(
         std::fs::read_to_string(d.path().join("run.partial")).expect("read"),

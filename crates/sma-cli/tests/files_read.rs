@@ -6,6 +6,14 @@ mod common;
 
 use common::files::{learn, learned, refused, scratch, sim_record, sma, stderr};
 
+/// `sma fit` of the thermal model to `record` refused, with `needles` in
+/// its message, and nothing written.
+fn thermal_fit_refused(dir: &std::path::Path, record: &str, needles: &[&str]) {
+    let line = format!("fit --data {record} --model thermal --out fitted.toml");
+    refused(&sma(dir, &common::words(&line)), needles);
+    assert!(!dir.join("fitted.toml").exists());
+}
+
 #[test]
 fn fit_refuses_a_time_reversed_record() {
     let d = scratch();
@@ -18,12 +26,7 @@ fn fit_refuses_a_time_reversed_record() {
         .collect::<Vec<_>>()
         .join("\n");
     std::fs::write(d.path().join("rev.csv"), reversed).expect("write");
-    let o = sma(
-        d.path(),
-        &common::words("fit --data rev.csv --model thermal --out fitted.toml"),
-    );
-    refused(&o, &["rev.csv", "line 3", "time order"]);
-    assert!(!d.path().join("fitted.toml").exists());
+    thermal_fit_refused(d.path(), "rev.csv", &["rev.csv", "line 3", "time order"]);
     // The record in order still fits.
     let o = sma(
         d.path(),
@@ -48,27 +51,14 @@ fn fit_refuses_a_fit_with_an_absurd_residual() {
         t + sign * 60.0
     });
     std::fs::write(d.path().join("noisy.csv"), noisy).expect("write");
-    let o = sma(
-        d.path(),
-        &common::words("fit --data noisy.csv --model thermal --out fitted.toml"),
-    );
-    refused(&o, &["noisy.csv", "RMS", "10 °C"]);
-    assert!(!d.path().join("fitted.toml").exists());
+    thermal_fit_refused(d.path(), "noisy.csv", &["noisy.csv", "RMS", "10 °C"]);
 }
 
 /// The log `s.mcap` of a learning run of `episodes`; its bytes.
 fn learned_log(dir: &std::path::Path, episodes: u32) -> Vec<u8> {
-    let episodes = episodes.to_string();
     learned(
         dir,
-        &[
-            "--episodes",
-            &episodes,
-            "--out",
-            "p.json",
-            "--log",
-            "s.mcap",
-        ],
+        &format!("--episodes {episodes} --out p.json --log s.mcap"),
     );
     std::fs::read(dir.join("s.mcap")).expect("log")
 }
@@ -149,17 +139,11 @@ fn a_corrupted_record_length_is_an_error_not_an_abort() {
 #[test]
 fn resume_runs_the_remainder_and_refuses_other_flags() {
     let d = scratch();
+    learned(d.path(), "--episodes 1000 --out p.json --checkpoint c.ckpt");
     learned(
         d.path(),
-        &common::words("--episodes 1000 --out p.json --checkpoint c.ckpt"),
+        "--episodes 2500 --out p.json --checkpoint c.ckpt --resume c.ckpt --json r.json",
     );
-    let o = learn(
-        d.path(),
-        &common::words(
-            "--episodes 2500 --out p.json --checkpoint c.ckpt --resume c.ckpt --json r.json",
-        ),
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
     let report = common::json(&d.path().join("r.json"));
     assert_eq!(report["episodes"], 1500, "{report}");
     let policy = common::json(&d.path().join("p.json"));
@@ -195,10 +179,7 @@ fn resume_runs_the_remainder_and_refuses_other_flags() {
 #[test]
 fn a_corrupted_checkpoint_is_refused_by_name() {
     let d = scratch();
-    learned(
-        d.path(),
-        &common::words("--episodes 500 --out p.json --checkpoint c.ckpt"),
-    );
+    learned(d.path(), "--episodes 500 --out p.json --checkpoint c.ckpt");
     let mut bytes = std::fs::read(d.path().join("c.ckpt")).expect("checkpoint");
     let mid = bytes.len() - 100;
     bytes[mid] ^= 0x01; // one bit of one Q value

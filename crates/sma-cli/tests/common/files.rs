@@ -59,9 +59,9 @@ pub fn learn(dir: &Path, extra: &[&str]) -> Output {
     sma(dir, &args)
 }
 
-/// [`learn`], which must succeed.
-pub fn learned(dir: &Path, extra: &[&str]) {
-    let o = learn(dir, extra);
+/// [`learn`] with the words of `extra`, which must succeed.
+pub fn learned(dir: &Path, extra: &str) {
+    let o = learn(dir, &crate::common::words(extra));
     assert!(o.status.success(), "{}", stderr(&o));
 }
 
