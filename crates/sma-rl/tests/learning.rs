@@ -4,7 +4,9 @@
 use proptest::prelude::*;
 use sma_model::{ModelConfig, TanhHysteresis};
 use sma_rl::baselines::{Inverse, Pid};
-use sma_rl::eval::{PolicyController, Quiet, evaluate, grid_cases, random_cases};
+use sma_rl::eval::{
+    Case, Controller, PolicyController, Quiet, Report, evaluate, grid_cases, random_cases,
+};
 use sma_rl::learn::{LearnConfig, QTable, Schedule, Silent, learn};
 use sma_rl::lookup::nearest;
 use sma_rl::plant::{Branch, Plant, SensorNoise, SimulatedPlant};
@@ -13,16 +15,35 @@ use sma_rl::space::{Discretisation, GOAL_RANGE, Space};
 
 type Sim = SimulatedPlant<TanhHysteresis<16>>;
 
+/// The default wire, no sensor noise.
 fn plant(seed: u64) -> Sim {
-    let cfg = ModelConfig::default();
-    SimulatedPlant::new(
-        &cfg,
-        TanhHysteresis::new(cfg.tanh, 21.0),
-        15.0,
-        SensorNoise::default(),
-        seed,
-    )
-    .expect("valid")
+    wire(&ModelConfig::default(), SensorNoise::default(), seed)
+}
+
+/// The tanh wire of `cfg` at its coolant temperature, 15 s holds, with
+/// `noise`.
+fn wire(cfg: &ModelConfig, noise: SensorNoise, seed: u64) -> Sim {
+    let hysteresis = TanhHysteresis::new(cfg.tanh, cfg.wire.ambient_c);
+    SimulatedPlant::new(cfg, hysteresis, 15.0, noise, seed).expect("valid")
+}
+
+/// The default learning, for `episodes`.
+fn episodes(episodes: u64) -> LearnConfig {
+    LearnConfig {
+        episodes,
+        ..LearnConfig::default()
+    }
+}
+
+/// The report of `controller` on `cases` on `plant` within `tolerance`,
+/// at most 30 actions a case (the simulated wire never fails).
+fn evaluated(
+    plant: &mut impl Plant,
+    controller: &mut dyn Controller,
+    cases: &[Case],
+    tolerance: f64,
+) -> Report {
+    evaluate(plant, controller, cases, tolerance, 30, &mut Quiet).expect("sim")
 }
 
 fn disc(tol: f64, goals: Option<&[f64]>) -> Discretisation {
@@ -98,15 +119,7 @@ fn thesis_reproduction_two_goals_within_half_a_percent() {
         &[Branch::Heating, Branch::Cooling],
     );
     let mut controller = PolicyController::new(&policy);
-    let report = evaluate(
-        &mut plant(9),
-        &mut controller,
-        &cases,
-        0.005,
-        30,
-        &mut Quiet,
-    )
-    .expect("sim");
+    let report = evaluated(&mut plant(9), &mut controller, &cases, 0.005);
     assert_eq!(
         report.success_rate,
         1.0,
@@ -122,22 +135,11 @@ fn thesis_reproduction_two_goals_within_half_a_percent() {
 #[test]
 fn any_goal_within_a_twentieth_of_a_percent() {
     // A shorter run than the default; held-out goals and initial strains.
-    let cfg = LearnConfig {
-        episodes: 60_000,
-        ..LearnConfig::default()
-    };
+    let cfg = episodes(60_000);
     let (_, policy) = trained(&cfg, None);
     let cases = random_cases(400, GOAL_RANGE, &[Branch::Heating, Branch::Cooling], 12345);
     let mut controller = PolicyController::new(&policy);
-    let report = evaluate(
-        &mut plant(7),
-        &mut controller,
-        &cases,
-        0.0005,
-        30,
-        &mut Quiet,
-    )
-    .expect("sim");
+    let report = evaluated(&mut plant(7), &mut controller, &cases, 0.0005);
     assert!(
         report.success_rate >= 0.97,
         "success {}",
@@ -183,10 +185,7 @@ fn all_goals_learning_teaches_goals_never_pursued() {
 
 #[test]
 fn same_seed_same_policy_other_seed_other_policy() {
-    let cfg = LearnConfig {
-        episodes: 2000,
-        ..LearnConfig::default()
-    };
+    let cfg = episodes(2000);
     let (_, a) = trained(&cfg, None);
     let (_, b) = trained(&cfg, None);
     assert_eq!(
@@ -199,10 +198,7 @@ fn same_seed_same_policy_other_seed_other_policy() {
 
 #[test]
 fn policy_files_round_trip_and_bad_ones_are_refused() {
-    let cfg = LearnConfig {
-        episodes: 200,
-        ..LearnConfig::default()
-    };
+    let cfg = episodes(200);
     let (table, policy) = trained(&cfg, None);
     let scratch = tempfile::tempdir().expect("dir");
     let dir = scratch.path();
@@ -242,10 +238,7 @@ fn policy_files_round_trip_and_bad_ones_are_refused() {
 
 #[test]
 fn warm_start_from_a_policy_keeps_its_choices() {
-    let cfg = LearnConfig {
-        episodes: 5000,
-        ..LearnConfig::default()
-    };
+    let cfg = episodes(5000);
     let (_, policy) = trained(&cfg, None);
     let mut warm = QTable::new(disc(cfg.tolerance, None), 0.95);
     warm.warm_start(&policy.as_ref(), 0.96);
@@ -267,26 +260,10 @@ fn warm_start_from_a_policy_keeps_its_choices() {
 fn baselines_reach_goals_on_the_same_plant() {
     let cfg = ModelConfig::default();
     let cases = random_cases(60, GOAL_RANGE, &[Branch::Heating, Branch::Cooling], 99);
-    let inverse = evaluate(
-        &mut plant(1),
-        &mut Inverse::new(&cfg),
-        &cases,
-        0.0005,
-        30,
-        &mut Quiet,
-    )
-    .expect("sim");
+    let inverse = evaluated(&mut plant(1), &mut Inverse::new(&cfg), &cases, 0.0005);
     assert_eq!(inverse.success_rate, 1.0, "the exact model inverts exactly");
     assert!(inverse.mean_actions <= 1.0);
-    let pid = evaluate(
-        &mut plant(1),
-        &mut Pid::new(2.8),
-        &cases,
-        0.0005,
-        30,
-        &mut Quiet,
-    )
-    .expect("sim");
+    let pid = evaluated(&mut plant(1), &mut Pid::new(2.8), &cases, 0.0005);
     assert!(pid.success_rate >= 0.9, "pid {}", pid.success_rate);
     assert!(pid.mean_actions > inverse.mean_actions);
     for c in &pid.cases {
@@ -301,8 +278,7 @@ fn sensor_noise_has_the_configured_sigma() {
         strain_sigma: 5e-5,
         temperature_sigma_c: 0.5,
     };
-    let mut p: Sim = SimulatedPlant::new(&cfg, TanhHysteresis::new(cfg.tanh, 21.0), 15.0, noise, 4)
-        .expect("valid");
+    let mut p = wire(&cfg, noise, 4);
     p.apply(1.9).expect("valid");
     let truth = p.true_strain().expect("sim knows");
     let n = 4000;
@@ -384,10 +360,7 @@ fn the_closed_loop_reaches_goals_on_a_wire_that_is_not_the_model() {
     // Learned on the default tanh model; tested on the Dynalloy preset: a
     // skewed Preisach wire, more resistive when actuated, with latent heat,
     // a drifting coolant, a stress shift and sensor noise.
-    let cfg = LearnConfig {
-        episodes: 60_000,
-        ..LearnConfig::default()
-    };
+    let cfg = episodes(60_000);
     let (_, policy) = trained(&cfg, None);
     let rig = || {
         let preset = sma_model::RigPreset::Dynalloy;
@@ -406,12 +379,12 @@ fn the_closed_loop_reaches_goals_on_a_wire_that_is_not_the_model() {
     };
     let cases = random_cases(150, GOAL_RANGE, &[Branch::Heating, Branch::Cooling], 77);
     let mut closed = PolicyController::new(&policy);
-    let report = evaluate(&mut rig(), &mut closed, &cases, 0.0005, 30, &mut Quiet).expect("sim");
+    let report = evaluated(&mut rig(), &mut closed, &cases, 0.0005);
     let mut open = TableOnly {
         policy: &policy,
         guard: sma_rl::lookup::CycleGuard::new(),
     };
-    let table = evaluate(&mut rig(), &mut open, &cases, 0.0005, 30, &mut Quiet).expect("sim");
+    let table = evaluated(&mut rig(), &mut open, &cases, 0.0005);
     assert!(
         report.success_rate >= 0.99,
         "closed loop: {} within ±0.05 %",
@@ -435,22 +408,12 @@ fn chained_cases_are_corrected_by_the_model_as_unchained_ones_are() {
     // The wire's coolant is 3 °C warmer than the policy's model. Chained
     // goals (each case from where the last ended, as `sma adapt` tests a
     // rig) must get the model's corrected moves too, not the table alone.
-    let cfg = LearnConfig {
-        episodes: 60_000,
-        ..LearnConfig::default()
-    };
+    let cfg = episodes(60_000);
     let (_, policy) = trained(&cfg, None);
     let warm = || {
         let mut c = ModelConfig::default();
         c.wire.ambient_c += 3.0;
-        SimulatedPlant::new(
-            &c,
-            TanhHysteresis::<16>::new(c.tanh, c.wire.ambient_c),
-            15.0,
-            SensorNoise::default(),
-            4,
-        )
-        .expect("valid")
+        wire(&c, SensorNoise::default(), 4)
     };
     let cases = random_cases(60, (0.004, 0.028), &[Branch::Heating], 21);
     let run = |controller: &mut PolicyController| {
