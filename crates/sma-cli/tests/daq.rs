@@ -17,21 +17,21 @@ use std::time::Duration;
 fn a_whole_session_on_the_virtual_device() {
     let dir = workdir("session");
     let dev = VirtualDaq::start("5000");
-    let out = ok(&sma(
+    let out = common::sma_ok(
         &dir,
-        &common::words(&format!(
+        &format!(
             "learn --port {} --goals 2.7,0.1 --tolerance 0.5 --log dev.mcap --quiet",
             dev.port
-        )),
-    ));
+        ),
+    );
     assert!(out.contains("learned 100 episodes"), "{out}");
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words(&format!(
+        &format!(
             "test --port {} --goals 2.7,0.1 --initial 0.1,3.2,1.2,2.7 --tolerance 0.5 --json r.json --quiet",
             dev.port
-        )),
-    ));
+        ),
+    );
     let r: serde_json::Value = common::json(&dir.join("r.json"));
     assert_eq!(r["success_rate"], 1.0, "{r}");
     // The log holds the device's samples: device time, calibrated readings.
@@ -46,13 +46,13 @@ fn a_whole_session_on_the_virtual_device() {
         }
     }
     assert!(samples > 100, "{samples} samples");
-    let out = ok(&sma(
+    let out = common::sma_ok(
         &dir,
-        &common::words(&format!(
+        &format!(
             "sim --port {} --voltages 2.8,0 --hold 15 --sample 1 --csv -",
             dev.port
-        )),
-    ));
+        ),
+    );
     let last: Vec<&str> = out.lines().nth(15).expect("row 15").split(',').collect();
     assert!(
         last[3].parse::<f64>().expect("strain") > 3.2,
@@ -219,6 +219,17 @@ fn a_device_killed_mid_test_is_a_device_error_with_its_report() {
     );
 }
 
+/// `sma flash` of `policy` to the device at `port` with the flags `damage`
+/// (a transfer damaged or stopped on its way): it fails with exit status 1;
+/// its standard error.
+fn flash_fails(dir: &std::path::Path, policy: &str, port: &str, damage: &[&str]) -> String {
+    let mut args = vec!["flash", "--policy", policy, "--port", port];
+    args.extend_from_slice(damage);
+    let o = sma(dir, &args);
+    assert_eq!(o.status.code(), Some(1));
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
 fn tiny_policy() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../sma-policy/tests/data/tiny-policy.json")
@@ -291,37 +302,12 @@ fn a_policy_table_flashed_to_the_virtual_device_runs_there() {
 
     // A transfer damaged on the way is refused at commit; one stopped half
     // way never becomes active; the old table keeps working.
-    let o = sma(
-        &dir,
-        &[
-            "flash",
-            "--policy",
-            policy,
-            "--port",
-            &dev.port,
-            "--corrupt-byte",
-            "300",
-        ],
-    );
-    assert_eq!(o.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = flash_fails(&dir, policy, &dev.port, &["--corrupt-byte", "300"]);
     assert!(
         err.contains("BadTable") && err.contains("active: slot A generation 1"),
         "{err}"
     );
-    let o = sma(
-        &dir,
-        &[
-            "flash",
-            "--policy",
-            policy,
-            "--port",
-            &dev.port,
-            "--stop-after",
-            "1024",
-        ],
-    );
-    assert_eq!(o.status.code(), Some(1));
+    flash_fails(&dir, policy, &dev.port, &["--stop-after", "1024"]);
     let out = ok(&sma(
         &dir,
         &[

@@ -12,6 +12,12 @@ fn stderr(o: &std::process::Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
+/// `o` succeeded and said `needle` on standard error.
+fn ok_saying(o: &std::process::Output, needle: &str) {
+    ok(o);
+    assert!(stderr(o).contains(needle), "{}", stderr(o));
+}
+
 /// The strain column of a `sma sim --temperatures` CSV.
 fn strains(path: &std::path::Path) -> Vec<f64> {
     std::fs::read_to_string(path)
@@ -39,12 +45,7 @@ fn a_fitted_density_is_the_model_sim_and_learn_run() {
             "rig.csv",
         ],
     );
-    ok(&o);
-    assert!(
-        stderr(&o).contains("on the flexinol preset wire"),
-        "{}",
-        stderr(&o)
-    );
+    ok_saying(&o, "on the flexinol preset wire");
     // All four fits: the density is among them and far closer than tanh.
     let out = ok(&sma(
         &dir,
@@ -69,10 +70,10 @@ fn a_fitted_density_is_the_model_sim_and_learn_run() {
     );
     assert_eq!(d["temperatures_from_voltages"], true);
     // The density alone.
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words("fit --data rig.csv --model density --out fitted.toml --json fit.json"),
-    ));
+        "fit --data rig.csv --model density --out fitted.toml --json fit.json",
+    );
     let text = ok(&sma(&dir, &["--config", "fitted.toml", "config"]));
     let table: toml::Table = toml::from_str(&text).expect("valid TOML");
     let cells = table["density"]["cells"].as_array().expect("cells");
@@ -83,40 +84,15 @@ fn a_fitted_density_is_the_model_sim_and_learn_run() {
     let strain_max = fit["density"]["strain_max"].as_f64().expect("max");
     assert!((table["preisach"]["strain_max"].as_float().expect("max") - strain_max).abs() < 1e-12);
     // sim runs the density model by default, and it is not the tanh model.
-    let path = "21,100,21,60,45,100,21";
-    let o = sma(
-        &dir,
-        &[
-            "--config",
-            "fitted.toml",
-            "sim",
-            "--temperatures",
-            path,
-            "--csv",
-            "d.csv",
-        ],
-    );
-    ok(&o);
-    assert!(
-        stderr(&o).contains("with the density Preisach model"),
-        "{}",
-        stderr(&o)
-    );
-    let o = sma(
-        &dir,
-        &[
-            "--config",
-            "fitted.toml",
-            "sim",
-            "--temperatures",
-            path,
-            "--model",
-            "tanh",
-            "--csv",
-            "t.csv",
-        ],
-    );
-    ok(&o);
+    let sim = |model: &[&str], csv: &str| {
+        let mut args = vec!["--config", "fitted.toml", "sim"];
+        args.extend_from_slice(&["--temperatures", "21,100,21,60,45,100,21"]);
+        args.extend_from_slice(model);
+        args.extend_from_slice(&["--csv", csv]);
+        sma(&dir, &args)
+    };
+    ok_saying(&sim(&[], "d.csv"), "with the density Preisach model");
+    ok(&sim(&["--model", "tanh"], "t.csv"));
     let (ds, ts) = (strains(&dir.join("d.csv")), strains(&dir.join("t.csv")));
     assert_eq!(ds.len(), ts.len());
     let differ = ds
@@ -155,10 +131,10 @@ fn a_fitted_density_is_the_model_sim_and_learn_run() {
         .expect("in the policy");
     assert_eq!(cells.len(), 136);
     // The default configuration still learns on tanh.
-    let out = ok(&sma(
+    let out = common::sma_ok(
         &dir,
-        &common::words("learn --episodes 200 --eval-cases 0 --quiet --out t.json"),
-    ));
+        "learn --episodes 200 --eval-cases 0 --quiet --out t.json",
+    );
     assert!(out.contains("on the simulated wire's tanh model"), "{out}");
 }
 
@@ -177,10 +153,7 @@ fn density_refusals_name_what_is_missing() {
         stderr(&o)
     );
     // A record that never cools through the transformation.
-    ok(&sma(
-        &dir,
-        &common::words("sim --temperatures 21,100 --step 0.5 --csv up.csv"),
-    ));
+    common::sma_ok(&dir, "sim --temperatures 21,100 --step 0.5 --csv up.csv");
     let o = sma(&dir, &["fit", "--data", "up.csv", "--model", "density"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(
@@ -189,10 +162,10 @@ fn density_refusals_name_what_is_missing() {
         stderr(&o)
     );
     // ... and `--model all` fits the rest and says why the density is not.
-    ok(&sma(
+    common::sma_ok(
         &dir,
-        &common::words("sim --temperatures 21,100,21 --step 0.5 --csv loop.csv"),
-    ));
+        "sim --temperatures 21,100,21 --step 0.5 --csv loop.csv",
+    );
     let o = sma(
         &dir,
         &[

@@ -3,6 +3,7 @@
 
 pub mod files;
 pub mod hostile;
+pub mod qemu;
 pub mod virtual_daq;
 
 use std::path::Path;
@@ -15,6 +16,12 @@ pub fn sma(dir: &Path, args: &[&str]) -> Output {
         .args(args)
         .output()
         .expect("sma runs")
+}
+
+/// Runs `sma` with the words of `line` in `dir`, which must succeed; its
+/// standard output.
+pub fn sma_ok(dir: &Path, line: &str) -> String {
+    ok(&sma(dir, &words(line)))
 }
 
 /// Its standard output, after checking it succeeded.
@@ -138,4 +145,24 @@ pub fn spawn(dir: &Path, args: &[&str]) -> std::process::Child {
 #[allow(dead_code, reason = "not every test file runs sma")]
 pub fn words(line: &str) -> Vec<&str> {
     line.split_whitespace().collect()
+}
+
+/// The CSV `text` with every row's cell in column `name` replaced by `f`
+/// of its value; the header as it was.
+pub fn map_column(text: &str, name: &str, mut f: impl FnMut(f64) -> f64) -> String {
+    let mut lines = text.lines();
+    let header = lines.next().expect("header");
+    let col = header
+        .split(',')
+        .position(|h| h == name)
+        .unwrap_or_else(|| panic!("no {name} column"));
+    let mut out = format!("{header}\n");
+    for line in lines {
+        let mut cells: Vec<String> = line.split(',').map(str::to_string).collect();
+        let value: f64 = cells[col].parse().expect("number");
+        cells[col] = f(value).to_string();
+        out.push_str(&cells.join(","));
+        out.push('\n');
+    }
+    out
 }
