@@ -50,7 +50,7 @@ pub struct CaseResult {
     pub settle_s: Option<f64>,
     /// The least time to the band from the case's start on this wire, s
     /// (the time-optimal bang-bang with perfect knowledge,
-    /// [`Plant::least_time_s`]), where the plant knows its wire; `null`
+    /// [`Plant::least_time_s`](crate::plant::Plant::least_time_s)), where the plant knows its wire; `null`
     /// otherwise.
     #[serde(default)]
     pub limit_s: Option<f64>,

@@ -4,8 +4,8 @@ use super::track::Track;
 use super::*;
 use crate::baselines::Pid;
 use crate::plant::Plant;
-use crate::space::GOAL_RANGE;
 use crate::plant::{Move, SensorNoise, SimError, SimulatedPlant};
+use crate::space::GOAL_RANGE;
 use sma_model::{ModelConfig, TanhHysteresis};
 
 /// A simulated wire whose `n`-th action fails (as a device reply that
