@@ -83,114 +83,8 @@ pub fn run(_cfg: &ModelConfig, args: &PlotArgs) -> Result<(), CliError> {
             }
             plot::learning_curve(&args.out, &eps, &format!("{name}, {} episodes", eps.len()))
         }
-        Kind::Hysteresis => {
-            let samples: Vec<(f64, f64, f64)> = log
-                .messages(crate::log::SAMPLES)
-                .map(|m| (m.f64("t_s"), m.f64("temperature_c"), m.f64("strain_pct")))
-                .collect();
-            if samples.is_empty() {
-                return Err(empty(&args.log, "samples"));
-            }
-            let (starts, numbers) = episode_starts(&log);
-            let plot = plot::LoopPlot::of_log(&samples, &starts, &numbers, &name);
-            if plot.points().next().is_none() {
-                return Err(empty(
-                    &args.log,
-                    "samples with a finite temperature and strain",
-                ));
-            }
-            plot::loops(&args.out, &plot)?;
-            if !plot.shown.is_empty() {
-                eprintln!(
-                    "{}: drew {} over every state the log visited",
-                    args.out.display(),
-                    plot::shown_label(&plot.shown, plot.episodes)
-                );
-            }
-            Ok(())
-        }
-        Kind::TimeHistory => {
-            let all: Vec<plot::TimeSample> = log
-                .messages(crate::log::SAMPLES)
-                .map(|m| plot::TimeSample {
-                    t_s: m.f64("t_s"),
-                    strain_pct: m.f64("strain_pct"),
-                    temperature_c: m.f64("temperature_c"),
-                    voltage_v: m.f64("voltage_v"),
-                })
-                .filter(|s| s.t_s.is_finite())
-                .collect();
-            if all.is_empty() {
-                return Err(empty(&args.log, "samples"));
-            }
-            for (flag, v) in [("--from", args.from), ("--to", args.to)] {
-                if let Some(v) = v.filter(|v| !v.is_finite()) {
-                    return Err(CliError::Usage(format!(
-                        "{flag} {v}: must be a finite time, s"
-                    )));
-                }
-            }
-            let first = all.iter().map(|s| s.t_s).fold(f64::INFINITY, f64::min);
-            let last = all.iter().map(|s| s.t_s).fold(f64::NEG_INFINITY, f64::max);
-            if let (Some(from), None) = (args.from, args.to) {
-                if from > last {
-                    return Err(CliError::Usage(format!(
-                        "--from {from}: after the log's last sample; its samples run from {first:.1} to {last:.1} s"
-                    )));
-                }
-            }
-            let from = args.from.unwrap_or(all[0].t_s);
-            let to = args.to.unwrap_or_else(|| {
-                let start = all.iter().position(|p| p.t_s >= from).unwrap_or(0);
-                all.get(start + 120).map_or(f64::INFINITY, |p| p.t_s)
-            });
-            if to.partial_cmp(&from) != Some(std::cmp::Ordering::Greater) {
-                return Err(CliError::Usage(format!(
-                    "--to {to} must be after --from {from}"
-                )));
-            }
-            let pts: Vec<plot::TimeSample> = all
-                .into_iter()
-                .filter(|p| p.t_s >= from && p.t_s <= to)
-                .collect();
-            if pts.is_empty() {
-                return Err(CliError::Usage(format!(
-                    "--from {from} --to {to}: no samples between them; the log's samples run from {first:.1} to {last:.1} s"
-                )));
-            }
-            let goals: Vec<(f64, f64, f64, f64)> = log
-                .messages(crate::log::GOAL)
-                .map(|m| {
-                    (
-                        m.f64("t_s"),
-                        m.f64("goal_pct"),
-                        m.f64("lower_pct"),
-                        m.f64("upper_pct"),
-                    )
-                })
-                .collect();
-            let end = pts.last().map_or(to, |p| p.t_s);
-            let spans: Vec<GoalSpan> = goals
-                .iter()
-                .enumerate()
-                .map(|(i, g)| (g.0, goals.get(i + 1).map_or(end, |n| n.0), g.1, g.2, g.3))
-                .filter(|s| s.1 >= from && s.0 <= to)
-                .map(|s| (s.0.max(from), s.1.min(end), s.2, s.3, s.4))
-                .collect();
-            let settled = settle_instants(&log);
-            let ceiling = max_temperature_c(&args.log);
-            plot::time_panels(
-                &args.out,
-                &plot::TimePlot::new(
-                    &pts,
-                    &episode_starts(&log).0,
-                    &spans,
-                    &settled,
-                    ceiling,
-                    &format!("{name}, {from:.0}–{end:.0} s"),
-                ),
-            )
-        }
+        Kind::Hysteresis => hysteresis(args, &log, &name),
+        Kind::TimeHistory => time_history(args, &log, &name),
         Kind::Policy => {
             let bytes = log
                 .attachment("policy.json")
@@ -205,6 +99,119 @@ pub fn run(_cfg: &ModelConfig, args: &PlotArgs) -> Result<(), CliError> {
             policy_map(&args.out, &policy, args.history)
         }
     }
+}
+
+/// `--kind hysteresis`.
+fn hysteresis(args: &PlotArgs, log: &SessionLog, name: &str) -> Result<(), CliError> {
+    let samples: Vec<(f64, f64, f64)> = log
+        .messages(crate::log::SAMPLES)
+        .map(|m| (m.f64("t_s"), m.f64("temperature_c"), m.f64("strain_pct")))
+        .collect();
+    if samples.is_empty() {
+        return Err(empty(&args.log, "samples"));
+    }
+    let (starts, numbers) = episode_starts(log);
+    let plot = plot::LoopPlot::of_log(&samples, &starts, &numbers, name);
+    if plot.points().next().is_none() {
+        return Err(empty(
+            &args.log,
+            "samples with a finite temperature and strain",
+        ));
+    }
+    plot::loops(&args.out, &plot)?;
+    if !plot.shown.is_empty() {
+        eprintln!(
+            "{}: drew {} over every state the log visited",
+            args.out.display(),
+            plot::shown_label(&plot.shown, plot.episodes)
+        );
+    }
+    Ok(())
+}
+
+/// `--kind time-history`: the samples between `--from` and `--to`, with the
+/// goal bands, settling instants and the cutoff.
+fn time_history(args: &PlotArgs, log: &SessionLog, name: &str) -> Result<(), CliError> {
+    let all: Vec<plot::TimeSample> = log
+        .messages(crate::log::SAMPLES)
+        .map(|m| plot::TimeSample {
+            t_s: m.f64("t_s"),
+            strain_pct: m.f64("strain_pct"),
+            temperature_c: m.f64("temperature_c"),
+            voltage_v: m.f64("voltage_v"),
+        })
+        .filter(|s| s.t_s.is_finite())
+        .collect();
+    if all.is_empty() {
+        return Err(empty(&args.log, "samples"));
+    }
+    for (flag, v) in [("--from", args.from), ("--to", args.to)] {
+        if let Some(v) = v.filter(|v| !v.is_finite()) {
+            return Err(CliError::Usage(format!(
+                "{flag} {v}: must be a finite time, s"
+            )));
+        }
+    }
+    let first = all.iter().map(|s| s.t_s).fold(f64::INFINITY, f64::min);
+    let last = all.iter().map(|s| s.t_s).fold(f64::NEG_INFINITY, f64::max);
+    if let (Some(from), None) = (args.from, args.to) {
+        if from > last {
+            return Err(CliError::Usage(format!(
+                "--from {from}: after the log's last sample; its samples run from {first:.1} to {last:.1} s"
+            )));
+        }
+    }
+    let from = args.from.unwrap_or(all[0].t_s);
+    let to = args.to.unwrap_or_else(|| {
+        let start = all.iter().position(|p| p.t_s >= from).unwrap_or(0);
+        all.get(start + 120).map_or(f64::INFINITY, |p| p.t_s)
+    });
+    if to.partial_cmp(&from) != Some(std::cmp::Ordering::Greater) {
+        return Err(CliError::Usage(format!(
+            "--to {to} must be after --from {from}"
+        )));
+    }
+    let pts: Vec<plot::TimeSample> = all
+        .into_iter()
+        .filter(|p| p.t_s >= from && p.t_s <= to)
+        .collect();
+    if pts.is_empty() {
+        return Err(CliError::Usage(format!(
+            "--from {from} --to {to}: no samples between them; the log's samples run from {first:.1} to {last:.1} s"
+        )));
+    }
+    let goals: Vec<(f64, f64, f64, f64)> = log
+        .messages(crate::log::GOAL)
+        .map(|m| {
+            (
+                m.f64("t_s"),
+                m.f64("goal_pct"),
+                m.f64("lower_pct"),
+                m.f64("upper_pct"),
+            )
+        })
+        .collect();
+    let end = pts.last().map_or(to, |p| p.t_s);
+    let spans: Vec<GoalSpan> = goals
+        .iter()
+        .enumerate()
+        .map(|(i, g)| (g.0, goals.get(i + 1).map_or(end, |n| n.0), g.1, g.2, g.3))
+        .filter(|s| s.1 >= from && s.0 <= to)
+        .map(|s| (s.0.max(from), s.1.min(end), s.2, s.3, s.4))
+        .collect();
+    let settled = settle_instants(log);
+    let ceiling = max_temperature_c(&args.log);
+    plot::time_panels(
+        &args.out,
+        &plot::TimePlot::new(
+            &pts,
+            &episode_starts(log).0,
+            &spans,
+            &settled,
+            ceiling,
+            &format!("{name}, {from:.0}–{end:.0} s"),
+        ),
+    )
 }
 
 /// The plant times the log's episodes (or test cases) started, from its
