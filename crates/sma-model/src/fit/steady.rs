@@ -181,49 +181,20 @@ pub(super) fn steady_state(
         .iter()
         .map(|p| p.phase)
         .fold(f64::NEG_INFINITY, f64::max);
-    let mut model = SteadyModel {
+    let model = SteadyModel {
         ratio: false,
         tc: false,
         ambient: !measured,
     };
     let coolant_arg = measured.then_some(&provisional);
-    let (mut best, _) = solve_steady(&points, coolant_arg, model, (k0_start, 1.0, 0.0, amb_start))?;
-    let free =
-        |m: SteadyModel| 1 + usize::from(m.ratio) + usize::from(m.tc) + usize::from(m.ambient);
-    let mut ratio_se = f64::NAN;
-    // The ratio: only over a wide enough range of phase, and only if the
-    // data pins it down.
-    let with_ratio = SteadyModel {
-        ratio: true,
-        ..model
-    };
-    if hi - lo >= 0.3 && points.len() > free(with_ratio) {
-        let (p, se) = solve_steady(&points, coolant_arg, with_ratio, best)?;
-        if let Some(se) = se {
-            if se[1] <= 0.05 {
-                best = p;
-                ratio_se = se[1];
-                model = with_ratio;
-            }
-        }
-    }
-    // The temperature coefficient, likewise.
-    let with_tc = SteadyModel { tc: true, ..model };
-    let mut tc_determined = false;
-    if points.len() >= free(with_tc) + 2 {
-        let (p, se) = solve_steady(&points, coolant_arg, with_tc, best)?;
-        if let Some(se) = se {
-            let k = 1 + usize::from(with_tc.ratio);
-            if se[k] <= 2e-4 {
-                best = p;
-                tc_determined = true;
-                if model.ratio {
-                    ratio_se = se[1];
-                }
-                model = with_tc;
-            }
-        }
-    }
+    let (best, _) = solve_steady(&points, coolant_arg, model, (k0_start, 1.0, 0.0, amb_start))?;
+    let refined = refine(&points, coolant_arg, model, best, (lo, hi))?;
+    let (model, best, ratio_se, tc_determined) = (
+        refined.model,
+        refined.best,
+        refined.ratio_se,
+        refined.tc_determined,
+    );
     let (k0, ratio, tc, amb) = best;
     if k0.is_nan() || k0 <= 0.0 {
         return Err(FitError::NoConvergence(format!(
@@ -259,5 +230,68 @@ pub(super) fn steady_state(
         holds: points.len(),
         phase_span: (lo, hi),
         residuals,
+    })
+}
+
+/// What [`refine`] kept.
+struct Refined {
+    model: SteadyModel,
+    best: (f64, f64, f64, f64),
+    ratio_se: f64,
+    tc_determined: bool,
+}
+
+/// The steady-state fit with the terms the data pin down added to `model`:
+/// the austenite resistance ratio (over a wide enough range of phase), then
+/// the temperature coefficient, each kept only if its standard error is
+/// small.
+fn refine(
+    points: &[SteadyPoint],
+    coolant_arg: Option<&Coolant>,
+    mut model: SteadyModel,
+    mut best: (f64, f64, f64, f64),
+    (lo, hi): (f64, f64),
+) -> Result<Refined, FitError> {
+    let free =
+        |m: SteadyModel| 1 + usize::from(m.ratio) + usize::from(m.tc) + usize::from(m.ambient);
+    let mut ratio_se = f64::NAN;
+    // The ratio: only over a wide enough range of phase, and only if the
+    // data pin it down.
+    let with_ratio = SteadyModel {
+        ratio: true,
+        ..model
+    };
+    if hi - lo >= 0.3 && points.len() > free(with_ratio) {
+        let (p, se) = solve_steady(points, coolant_arg, with_ratio, best)?;
+        if let Some(se) = se {
+            if se[1] <= 0.05 {
+                best = p;
+                ratio_se = se[1];
+                model = with_ratio;
+            }
+        }
+    }
+    // The temperature coefficient, likewise.
+    let with_tc = SteadyModel { tc: true, ..model };
+    let mut tc_determined = false;
+    if points.len() >= free(with_tc) + 2 {
+        let (p, se) = solve_steady(points, coolant_arg, with_tc, best)?;
+        if let Some(se) = se {
+            let k = 1 + usize::from(with_tc.ratio);
+            if se[k] <= 2e-4 {
+                best = p;
+                tc_determined = true;
+                if model.ratio {
+                    ratio_se = se[1];
+                }
+                model = with_tc;
+            }
+        }
+    }
+    Ok(Refined {
+        model,
+        best,
+        ratio_se,
+        tc_determined,
     })
 }
