@@ -9,35 +9,9 @@ use std::path::Path;
 
 use crate::error::CliError;
 
-/// Reads at most `limit` bytes of `path`; a longer file (or an endless one
-/// such as `/dev/zero`) is refused with a message naming the limit and
-/// `what` the file is, before more than `limit + 1` bytes are read.
-pub fn read_bounded(path: &Path, limit: u64, what: &str) -> Result<Vec<u8>, String> {
-    use std::io::Read;
-    let file = std::fs::File::open(path).map_err(|e| format!("cannot read it: {e}"))?;
-    let mut bytes = Vec::new();
-    file.take(limit + 1)
-        .read_to_end(&mut bytes)
-        .map_err(|e| format!("cannot read it: {e}"))?;
-    if bytes.len() as u64 > limit {
-        return Err(format!(
-            "larger than the {} a {what} may be; refused",
-            human_bytes(limit)
-        ));
-    }
-    Ok(bytes)
-}
-
-/// `n` bytes as `1 MiB`, `256 MiB`, or plain bytes.
-fn human_bytes(n: u64) -> String {
-    if n >= 1 << 30 && n.is_multiple_of(1 << 30) {
-        format!("{} GiB", n >> 30)
-    } else if n >= 1 << 20 && n.is_multiple_of(1 << 20) {
-        format!("{} MiB", n >> 20)
-    } else {
-        format!("{n} bytes")
-    }
-}
+/// `path`'s bytes, refused past a limit without reading further (one
+/// implementation, the session's: config files are read there too).
+pub use sma_session::config::read_bounded;
 
 /// Largest CSV record read, bytes (256 MiB: hours of 1 kHz samples).
 pub const MAX_CSV_BYTES: u64 = 256 << 20;
