@@ -227,6 +227,22 @@ pub async fn serve<P, B: Board, T: Tables>(
 where
     P: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
 {
+    serve_counting(port, device, stop, &mut 0).await
+}
+
+/// [`serve`], counting in `frames` the frames the host sent (each
+/// delimiter that ends one: what `sma virtual-daq` reports when it stops,
+/// so that a test can tell a device was driven).
+pub async fn serve_counting<P, B: Board, T: Tables>(
+    port: &mut P,
+    device: &mut Device<B, T>,
+    stop: impl Fn() -> bool,
+    frames: &mut u64,
+) -> std::io::Result<()>
+where
+    P: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
+{
+    let mut in_frame = false;
     let mut input = [0u8; 1024];
     let mut out: Outbox = Outbox::new();
     let scale = f64::from(device.time_scale()).max(1e-9);
@@ -252,6 +268,10 @@ where
                 tokio::time::sleep(Duration::from_millis(2)).await;
             }
             for &b in &input[..n] {
+                if b == 0 && in_frame {
+                    *frames += 1;
+                }
+                in_frame = b != 0;
                 device.feed(b, &mut |frame| {
                     out.push(&frame);
                 });

@@ -24,6 +24,7 @@ struct Fake {
     temperature_counts: i32,
     voltage_v: f32,
     max_applied_v: f32,
+    sensors_lost: bool,
 }
 
 impl Board for Fake {
@@ -37,6 +38,9 @@ impl Board for Fake {
     }
     fn position_raw(&mut self) -> i32 {
         0
+    }
+    fn sensors_lost(&mut self) -> bool {
+        self.sensors_lost
     }
     fn set_voltage(&mut self, voltage_v: f32) {
         self.voltage_v = voltage_v;
@@ -125,6 +129,41 @@ fn a_watchdog_trip_latches_until_cleared_and_rearms() {
     polled(&mut d);
     assert_eq!(d.board.voltage_v, 0.0);
     assert!(d.flags() & status::WATCHDOG != 0);
+}
+
+/// A board that loses its sensors (the hardware-in-the-loop firmware's
+/// external device gone silent): the device latches over-temperature at
+/// the next poll, a hold in progress answered `Faulted`, even at 0 V, and
+/// again after a `ClearFault` for as long as they are lost.
+#[test]
+fn a_board_that_lost_its_sensors_latches_a_fault_at_any_voltage() {
+    let mut d = device();
+    let hold = Request::Hold {
+        voltage_v: 2.0,
+        duration_s: 5.0,
+    };
+    assert_eq!(ask(&mut d, hold.clone()), None);
+    d.board.sensors_lost = true;
+    let out = polled(&mut d);
+    assert_eq!(out.len(), 1, "{out:?}");
+    assert_eq!(out[0].body, Response::Error(ErrorCode::Faulted));
+    assert_eq!(d.board.voltage_v, 0.0);
+    assert!(d.flags() & status::OVER_TEMPERATURE != 0);
+    assert_eq!(ask(&mut d, hold.clone()), REFUSED_FAULTED);
+    // Cleared while still lost: latched again at once, at 0 V.
+    assert_eq!(ask(&mut d, Request::ClearFault), Some(Response::Ack));
+    polled(&mut d);
+    assert!(d.flags() & status::OVER_TEMPERATURE != 0);
+    // Back: cleared, it stays clear and drives the wire.
+    d.board.sensors_lost = false;
+    assert_eq!(ask(&mut d, Request::ClearFault), Some(Response::Ack));
+    polled(&mut d);
+    assert_eq!(d.flags() & status::FAULTS, 0);
+    assert!(sample_reply(ask(
+        &mut d,
+        Request::SetVoltage { voltage_v: 2.0 }
+    )));
+    assert_eq!(d.board.voltage_v, 2.0);
 }
 
 /// Item 3: a positive, finite, absurd rate overflowed `now + period` and

@@ -12,6 +12,8 @@
 //!   any Cortex-M has.
 //! - [`sim`]: the on-chip simulated wire ([`SimBoard`]) the QEMU boards
 //!   run, on a virtual clock; [`sim::serve`] is their whole main loop.
+//! - [`hil`]: hardware in the loop: [`hil::ExternalBoard`], the wire on a
+//!   DAQ device on a second serial port, spoken to with the protocol.
 //! - [`selftest`]: the policy on the on-chip wire with no link, measured
 //!   (the lines CI and the docs parse).
 //! - [`tables`]: policy-table slots over RAM that stands in for flash.
@@ -24,6 +26,7 @@
 #![warn(missing_docs)]
 
 pub mod clock;
+pub mod hil;
 pub mod memory;
 pub mod selftest;
 pub mod serial;

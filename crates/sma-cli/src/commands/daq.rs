@@ -72,6 +72,7 @@ pub fn run(cfg: &ModelConfig, args: &VirtualDaqArgs) -> Result<(), CliError> {
         .build()
         .map_err(|e| CliError::io("tokio runtime", e))?;
     let stop = crate::signals::stop_flag();
+    let mut frames = 0;
     runtime.block_on(async {
         let (mut master, path) =
             sma_daq::virtual_device::pty().map_err(|e| CliError::io("pseudo-terminal", e))?;
@@ -94,9 +95,12 @@ pub fn run(cfg: &ModelConfig, args: &VirtualDaqArgs) -> Result<(), CliError> {
                 ""
             }
         );
-        let served = sma_daq::virtual_device::serve(&mut master, &mut device, || {
-            stop.load(Ordering::Relaxed)
-        })
+        let served = sma_daq::virtual_device::serve_counting(
+            &mut master,
+            &mut device,
+            || stop.load(Ordering::Relaxed),
+            &mut frames,
+        )
         .await;
         if let Some(link) = &args.link {
             // Only our own link: another server may have replaced it meanwhile.
@@ -107,7 +111,7 @@ pub fn run(cfg: &ModelConfig, args: &VirtualDaqArgs) -> Result<(), CliError> {
         served.map_err(|e| CliError::io(path.clone(), e))
     })?;
     eprintln!(
-        "virtual DAQ stopped; the wire was left at {} V",
+        "virtual DAQ stopped after {frames} frames from the host; the wire was left at {} V",
         device.voltage_v()
     );
     Ok(())

@@ -100,3 +100,31 @@ pub fn wait_for_path(path: &Path, deadline: Instant, what: &str) {
         std::thread::sleep(Duration::from_millis(20));
     }
 }
+
+/// mps2-an386's hardware-in-the-loop firmware: the host on UART0, the
+/// wire an external DAQ device on UART1.
+pub const MPS2_HIL: &str = "sma-firmware-hil";
+
+/// QEMU running the hardware-in-the-loop firmware from the ELF directory
+/// `fw`: UART0 the server of the Unix socket `host_sock` (for [`socat`]),
+/// UART1 that of `wire_sock` (for [`socat_device`]); the firmware's
+/// semihosting output (its `hil:` lines) into the file `out`.
+pub fn hil_firmware(fw: &Path, host_sock: &Path, wire_sock: &Path, out: &Path) -> Command {
+    let mut c = qemu(MPS2, &fw.join(MPS2_HIL));
+    for sock in [host_sock, wire_sock] {
+        c.arg("-serial")
+            .arg(format!("unix:{},server=on,wait=off", sock.display()));
+    }
+    c.stdout(std::fs::File::create(out).expect("QEMU's output file"));
+    c
+}
+
+/// socat connecting the Unix socket `sock` to the terminal `device` (a
+/// virtual device's), raw.
+pub fn socat_device(device: &str, sock: &Path) -> Command {
+    let mut c = Command::new("socat");
+    c.arg(format!("unix-connect:{}", sock.display()))
+        .arg(format!("{device},raw,echo=0"))
+        .stdin(Stdio::null());
+    c
+}

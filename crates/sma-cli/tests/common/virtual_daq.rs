@@ -64,6 +64,11 @@ impl VirtualDaq {
 
     /// Stops it as Ctrl-C would (SIGINT) and waits for it.
     pub fn stop(mut self) -> ExitStatus {
+        self.interrupt()
+    }
+
+    /// [`stop`](Self::stop), keeping what it said for [`next_said`](Self::next_said).
+    pub fn interrupt(&mut self) -> ExitStatus {
         let _ = Command::new("kill")
             .args(["-INT", &self.child.id().to_string()])
             .status();

@@ -51,6 +51,16 @@ pub trait Board {
     fn current_a(&mut self) -> Option<f32> {
         None
     }
+    /// Whether the board has lost its sensors (an external DAQ device that
+    /// stopped answering, say): the device then latches
+    /// [`OVER_TEMPERATURE`](crate::protocol::status::OVER_TEMPERATURE) at
+    /// its next poll, whatever the voltage, with everything in progress
+    /// cancelled, as for a wire read too hot (its temperature is unknown).
+    /// Its readings are not to be trusted meanwhile (a stale position must
+    /// not pass for a goal reached).
+    fn sensors_lost(&mut self) -> bool {
+        false
+    }
     /// Called once per pass of the firmware's main loop: a board with a
     /// hardware watchdog (an STM32's IWDG) feeds it here, so a loop that
     /// stops passing resets the chip with the wire off.

@@ -23,6 +23,11 @@ impl<B: Board, T: Tables> Device<B, T> {
     /// [`poll`](Self::poll), returning the device time it ran the events to.
     pub(super) fn poll_to_now(&mut self, emit: &mut dyn FnMut(Frame<Response>)) -> u64 {
         self.check_watchdog(emit);
+        if self.flags & status::OVER_TEMPERATURE == 0 && self.board.sensors_lost() {
+            self.cancel_all(emit);
+            let now = self.board.now_us();
+            self.cut(status::OVER_TEMPERATURE, now);
+        }
         let now = self.board.now_us();
         self.skip_missed_samples(now);
         // Stream samples, a hold's end (or a move's switch) and run steps due
@@ -190,6 +195,13 @@ impl<B: Board, T: Tables> Device<B, T> {
         if !(active && wall.saturating_sub(self.last_host_us) > limit) {
             return;
         }
+        self.cancel_all(emit);
+        let now = self.board.now_us();
+        self.cut(status::WATCHDOG, now);
+    }
+
+    /// The stream stopped, a hold and a run answered `Faulted` and ended.
+    fn cancel_all(&mut self, emit: &mut dyn FnMut(Frame<Response>)) {
         self.stream = None;
         if let Some(h) = self.hold.take() {
             emit(Frame {
@@ -203,8 +215,6 @@ impl<B: Board, T: Tables> Device<B, T> {
                 body: Response::Error(ErrorCode::Faulted),
             });
         }
-        let now = self.board.now_us();
-        self.cut(status::WATCHDOG, now);
     }
 
     /// A stream more than [`MAX_EVENTS_PER_POLL`] periods behind (a slow

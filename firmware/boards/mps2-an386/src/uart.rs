@@ -1,4 +1,4 @@
-//! The CMSDK APB UART of the MPS2 boards (UART0 at `0x4000_4000`), polled.
+//! The CMSDK APB UART of the MPS2 boards (UART0 at `0x4000_4000`, UART1 at `0x4000_5000`), polled.
 
 use core::ptr::{read_volatile, write_volatile};
 
@@ -6,6 +6,9 @@ use sma_firmware_core::Serial;
 
 /// UART0 of `mps2-an386`.
 pub const UART0_BASE: usize = 0x4000_4000;
+/// UART1 of `mps2-an386` (QEMU's second `-serial`): the external DAQ
+/// device of the hardware-in-the-loop firmware.
+pub const UART1_BASE: usize = 0x4000_5000;
 
 const DATA: usize = 0x00;
 const STATE: usize = 0x04;
