@@ -3,7 +3,8 @@
 //! an external DAQ device on UART1 (QEMU's second `-serial`), spoken to
 //! with the same protocol (`sma_firmware_core::hil`). Each failed request
 //! to the external device is reported on semihosting's standard output
-//! (`hil: external device: …`).
+//! (`hil: external device: …`), and each change of the faults latched
+//! (`hil: faults latched …`).
 
 #![no_std]
 #![no_main]
@@ -13,6 +14,8 @@ use cortex_m_semihosting::hprintln;
 use panic_semihosting as _;
 use sma_board_mps2_an386::uart::{UART0_BASE, UART1_BASE, Uart};
 use sma_board_mps2_an386::{CORE_HZ, take_hil_device};
+use sma_daq::device::Board;
+use sma_daq::protocol::status;
 use sma_firmware_core::Server;
 
 #[entry]
@@ -35,8 +38,20 @@ fn main() -> ! {
     let mut server: Server = Server::new();
     // Failures while connecting are reported too.
     let mut seen = 0;
+    let mut faults = 0;
     loop {
         server.pass(&mut device, &mut host);
+        let latched = device.flags() & status::FAULTS;
+        if latched != faults {
+            faults = latched;
+            hprintln!(
+                "hil: faults latched {:#x} (watchdog {:#x}, over-temperature {:#x}) at {} us",
+                latched,
+                status::WATCHDOG,
+                status::OVER_TEMPERATURE,
+                device.board.wall_us()
+            );
+        }
         let errors = device.board.errors();
         if errors != seen {
             seen = errors;
