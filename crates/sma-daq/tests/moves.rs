@@ -234,3 +234,19 @@ fn a_silent_host_during_a_move_trips_the_watchdog() {
     polled_at(&mut d, 12_000_000);
     assert_eq!(d.board.voltage_v, 0.0);
 }
+
+/// A move's forcing is not a hold in the device's history (the host's
+/// table loop never sees it as one): from 0 V, forcing with the supply
+/// limit then holding 1 V is one upward change on the major branch. Were
+/// the forcing a hold, the history would read a saturation, then a
+/// reversal downward.
+#[test]
+fn a_moves_forcing_is_not_a_hold_in_the_history() {
+    let mut d = device();
+    assert_eq!(ask(&mut d, fast(2.8, 0.5, 1.0, 1.0)), None);
+    polled_at(&mut d, 600_000);
+    assert_eq!(d.board.voltage_v, 1.0);
+    let h = *d.history();
+    assert!(h.heating, "{h:?}");
+    assert_eq!(h.last_voltage_v(), 1.0, "{h:?}");
+}

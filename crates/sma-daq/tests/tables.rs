@@ -383,7 +383,10 @@ fn the_forcing_uses_the_limit_in_force_and_ends_at_the_holds_steady_state() {
     });
     d.board.t_us += 700_000;
     d.poll(&mut |_| {});
-    for (k, goal) in [0.025, 0.004, 0.018, 0.03].into_iter().enumerate() {
+    for (k, goal) in [0.025, 0.004, 0.018, 0.03, 0.012, 0.022]
+        .into_iter()
+        .enumerate()
+    {
         let (r, _) = run_on(&mut d, 20 + k as u16, goal);
         assert!(r.reached, "goal {goal}: {r:?}");
     }

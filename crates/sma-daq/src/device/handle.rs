@@ -151,7 +151,9 @@ impl<B: Board, T: Tables> Device<B, T> {
         if hold_v > 0.0 && self.faulted() {
             return Err(ErrorCode::Faulted);
         }
-        self.apply_at(drive_v, now)?;
+        // The forcing is not a hold in the history (as in a run's fast
+        // moves and the host's table loop): only `hold_v` is.
+        self.set_at(drive_v, now)?;
         self.hold = Some(Hold {
             seq,
             end_us: now.saturating_add(us(drive_s)),

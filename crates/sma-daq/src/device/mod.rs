@@ -198,8 +198,10 @@ impl<B: Board, T: Tables> Device<B, T> {
             board,
             tables,
             acc: Accumulator::new(),
-            // The device starts at 0 V: a cool wire, on its major branch.
-            history: History::after_reach(false, 0.0),
+            // The device starts at 0 V: a cool wire at the foot of its
+            // major heating branch (where the host's chained evaluation
+            // starts it too).
+            history: History::after_reach(true, 0.0),
             run: None,
             approach: Approach::new(),
             info: DeviceInfo {

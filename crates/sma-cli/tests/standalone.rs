@@ -1,0 +1,194 @@
+//! The device's standalone run is the host's table loop (issue 23): the
+//! in-process device, on the learner's own wire without noise, runs the
+//! same chained goals with the same table as `sma_rl::eval::evaluate_chained`
+//! with `PolicyController::table_only` on the simulated plant, and does as
+//! well, goal by goal (the goals of the QEMU self-test).
+
+mod common;
+
+use sma_daq::device::{Board, Ceilings, Device};
+use sma_daq::protocol::{Frame, Request, Response, RunReport};
+use sma_daq::rig::SimRig;
+use sma_daq::store::{PolicyStore, RamFlash, layout};
+use sma_model::{ModelConfig, Rng, SensorNoise, TanhHysteresis};
+use sma_policy::{GOAL_RANGE, Policy};
+use sma_rl::eval::{Case, PolicyController, Quiet, evaluate_chained};
+use sma_rl::plant::{Branch, SimulatedPlant};
+
+/// The on-chip wire of the firmware: the model wire on a clock the test
+/// moves (the wall clock stands still, so no watchdog trips).
+struct Wire {
+    rig: SimRig,
+    t_us: u64,
+}
+
+impl Board for Wire {
+    fn ceilings(&self) -> Ceilings {
+        Ceilings::for_sensor(
+            sma_daq::virtual_device::CEILINGS,
+            &self.rig.calibration(),
+            20_000.0,
+        )
+    }
+    fn wall_us(&mut self) -> u64 {
+        0
+    }
+    fn thermocouple_raw(&mut self) -> i32 {
+        self.rig.thermocouple_raw(0.0)
+    }
+    fn position_raw(&mut self) -> i32 {
+        self.rig.position_raw(0.0)
+    }
+    fn set_voltage(&mut self, voltage_v: f32) {
+        self.rig.set_voltage(voltage_v);
+    }
+    fn now_us(&mut self) -> u64 {
+        self.t_us
+    }
+    fn advance_to(&mut self, time_us: u64) {
+        self.rig.advance_to(time_us);
+    }
+}
+
+type Dev = Device<Wire, PolicyStore<RamFlash<Vec<u8>>>>;
+
+fn device(image: &[u8], config: &ModelConfig) -> Dev {
+    let rig = SimRig::new(config).expect("valid");
+    let calibration = rig.calibration();
+    let slot = layout::SLOT_SIZE;
+    let mut mem = vec![0xffu8; 2 * slot as usize];
+    mem[..image.len()].copy_from_slice(image);
+    let mut d = Device::with_tables(
+        Wire { rig, t_us: 0 },
+        PolicyStore::open(RamFlash::new(mem), slot).expect("geometry"),
+        "test",
+        [0, 1, 0],
+        0,
+        1.0,
+    );
+    d.set_calibration(calibration).expect("valid");
+    d
+}
+
+/// One standalone run to `goal`, the clock jumping from event to event.
+fn run(d: &mut Dev, seq: u16, goal: f64, tolerance: f64) -> RunReport {
+    let started = d.handle(&Frame {
+        seq,
+        body: Request::RunToGoal {
+            goal_strain: goal as f32,
+            tolerance: tolerance as f32,
+            max_actions: 30,
+        },
+    });
+    assert!(started.is_none(), "{started:?}");
+    for _ in 0..10_000 {
+        d.board.t_us = d.next_event_us().unwrap_or(d.board.t_us);
+        let mut report = None;
+        d.poll(&mut |f| {
+            if let Response::Run(r) = f.body {
+                report = Some(r);
+            }
+        });
+        if let Some(r) = report {
+            return r;
+        }
+    }
+    panic!("the run never ended");
+}
+
+/// The self-test's goals (`firmware/core/src/selftest.rs`): its random
+/// numbers start with `Rng::new(1)`, draw 64 lookup inputs, then 24 goals
+/// over the goal range less 0.1 % at each end.
+fn selftest_goals() -> Vec<f64> {
+    let mut rng = Rng::new(1);
+    for _ in 0..64 {
+        rng.range(0.0, 0.033);
+        rng.range(0.0, 2.8);
+        rng.below(2);
+        rng.below(2);
+        rng.range(GOAL_RANGE.0, GOAL_RANGE.1);
+    }
+    (0..24)
+        .map(|_| rng.range(GOAL_RANGE.0 + 0.001, GOAL_RANGE.1 - 0.001))
+        .collect()
+}
+
+/// Actions of each goal (`None`: not reached), device and host.
+fn both(policy: &Policy, goals: &[f64]) -> (Vec<Option<u32>>, Vec<Option<u32>>) {
+    let config = policy.metadata.model;
+    let tolerance = policy.metadata.tolerance();
+    let image = sma_policy::image::encode(policy).expect("encodes");
+    let mut d = device(&image, &config);
+    let device: Vec<Option<u32>> = goals
+        .iter()
+        .enumerate()
+        .map(|(k, &g)| {
+            let r = run(&mut d, 100 + k as u16, g, tolerance);
+            r.reached.then_some(u32::from(r.actions))
+        })
+        .collect();
+    let tanh =
+        TanhHysteresis::<{ sma_model::TANH_MEMORY }>::new(config.tanh, config.wire.ambient_c);
+    let mut plant = SimulatedPlant::new(
+        &config,
+        tanh,
+        policy.metadata.hold_s,
+        SensorNoise::default(),
+        1,
+    )
+    .expect("valid");
+    let cases: Vec<Case> = goals
+        .iter()
+        .map(|&goal| Case {
+            goal,
+            initial: 0.0,
+            branch: Branch::Heating,
+        })
+        .collect();
+    let mut table = PolicyController::new(policy).table_only();
+    let (report, error) =
+        evaluate_chained(&mut plant, &mut table, &cases, tolerance, 30, &mut Quiet);
+    assert!(error.is_none());
+    let host = report
+        .cases
+        .iter()
+        .map(|c| c.success.then_some(c.actions))
+        .collect();
+    (device, host)
+}
+
+fn learned(dir: &std::path::Path, seed: u64) -> Policy {
+    let out = dir.join(format!("seed{seed}.json"));
+    common::ok(&common::sma(
+        dir,
+        &[
+            "learn",
+            "--seed",
+            &seed.to_string(),
+            "--eval-cases",
+            "0",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ],
+    ));
+    Policy::load(&out).expect("loads")
+}
+
+#[test]
+fn the_device_runs_the_hosts_table_loop() {
+    let dir = common::workdir("standalone", "loop");
+    for seed in [1, 9] {
+        let policy = learned(&dir, seed);
+        let goals = selftest_goals();
+        let (device, host) = both(&policy, &goals);
+        eprintln!("seed {seed}: device {device:?}\n        host   {host:?}");
+        assert_eq!(device, host, "seed {seed}");
+        // On chained goals a move from inside a minor loop used to creep a
+        // hundredth of a per cent at a time (seed 9: 29 actions for one
+        // goal, another not reached in 30): every goal now, in a few.
+        assert!(
+            device.iter().all(|a| a.is_some_and(|a| a <= 10)),
+            "seed {seed}: {device:?}"
+        );
+    }
+}
