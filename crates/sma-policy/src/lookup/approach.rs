@@ -34,12 +34,6 @@ use super::{Actions, CycleGuard, History, Nodes, PolicyInput, PolicyRef};
 /// - Moves aim [`AIM`](Self::AIM) of the tolerance short of the goal on the
 ///   side the wire comes from: a small undershoot is continued cheaply, an
 ///   overshoot costs a reversal.
-/// - A second move in a row of one direction that went less than
-///   [`CREEP`](Self::CREEP) of the way it aimed creeps (from inside a minor
-///   loop the branch is less steep than its shape from the measured points
-///   says): its step is stretched by what the last one went, at most
-///   [`STRETCH`](Self::STRETCH) times, or taken from the secant through the
-///   branch's last two points, whichever goes further, inside the bracket.
 /// - A measurement that contradicts the memory (a drifting coolant, a wire
 ///   that is not quite rate-independent) resets it to the saturation bounds,
 ///   which always hold.
@@ -64,10 +58,6 @@ pub struct Approach {
     last: Option<Move>,
     /// Moves since [`begin`](Self::begin).
     moves: u32,
-    /// Consecutive moves of one direction that went less than
-    /// [`CREEP`](Self::CREEP) of the way they aimed, that direction, and
-    /// the fraction of the way the last one went.
-    creeps: (u32, bool, f64),
     tolerance: f64,
     guard: CycleGuard,
 }
@@ -103,10 +93,6 @@ impl Approach {
     /// before the memory is reset (strain fraction, 0.03 %: sensor noise
     /// and a slowly drifting coolant stay inside).
     pub const SLACK: f64 = 0.0003;
-    /// A move that goes less than this fraction of the way it aimed creeps.
-    pub const CREEP: f64 = 0.5;
-    /// Largest stretch of a creeping move's step in power.
-    pub const STRETCH: f64 = 4.0;
 
     /// No memory, no corrections.
     pub const fn new() -> Self {
@@ -120,7 +106,6 @@ impl Approach {
             cur: (0.0, 0.0),
             last: None,
             moves: 0,
-            creeps: (0, false, 1.0),
             tolerance: 0.0,
             guard: CycleGuard::new(),
         }
@@ -134,7 +119,6 @@ impl Approach {
         self.correction = [0.0; 2];
         self.last = None;
         self.moves = 0;
-        self.creeps = (0, false, 1.0);
         self.tolerance = if tolerance.is_finite() {
             tolerance.max(0.0)
         } else {
@@ -173,20 +157,6 @@ impl Approach {
             self.correction[d] = (self.correction[d] - Self::GAIN * miss)
                 .clamp(-Self::MAX_CORRECTION, Self::MAX_CORRECTION);
         }
-        // How far of the way it aimed the move went, from the point it
-        // left: a second short one in a row of this direction creeps.
-        let span = m.aim - self.cur.1;
-        let went = if span.abs() > 1e-12 {
-            (strain - self.cur.1) / span
-        } else {
-            1.0
-        };
-        let creeping = went > 0.0 && went < Self::CREEP;
-        self.creeps = match self.creeps {
-            (n, d, _) if creeping && d == m.heating => (n + 1, d, went),
-            _ if creeping => (1, m.heating, went),
-            _ => (0, m.heating, went),
-        };
         match self.dir {
             Some(d) if d == m.heating => {
                 // Continuing: close the loops the move went past (wiping out).
@@ -487,29 +457,6 @@ impl Approach {
             let f = if flat_start { libm::sqrt(f) } else { f };
             near.0 + f * (far.0 - near.0)
         });
-        // Creeping (the second move in a row of this direction that went
-        // less than CREEP of the way: the branch is less steep here than
-        // its shape from the measured points says, and each move creeps a
-        // hundredth of a per cent): the step is stretched by what the last
-        // one went, at most STRETCH times, or taken from the secant through
-        // the branch's last two points if that goes further (the last move
-        // went towards the aim, so the secant points the same way); still
-        // inside the bracket (the clamp below).
-        let p = match self.creeps {
-            (n, d, went) if hint_p.is_none() && n >= 2 && d == heating => {
-                let stretched = self.cur.0 + (p - self.cur.0) / went.max(1.0 / Self::STRETCH);
-                let secant = self.pts[..self.n_pts].last().and_then(|q| {
-                    let ds = self.cur.1 - q.1;
-                    (ds.abs() > 1e-9)
-                        .then(|| self.cur.0 + (aim - self.cur.1) * (self.cur.0 - q.0) / ds)
-                });
-                match secant {
-                    Some(x) if (x - self.cur.0).abs() > (stretched - self.cur.0).abs() => x,
-                    _ => stretched,
-                }
-            }
-            _ => p,
-        };
         // A model's answer is taken as it is: it knows the branch's shape
         // better than the bracket's margin does.
         let p = if hint_p.is_some() {
