@@ -136,6 +136,23 @@ pub struct Episode {
     pub peak_temperature_c: Option<f64>,
 }
 
+impl Episode {
+    /// The record of a test case numbered `episode`, at `tolerance` (a
+    /// fraction).
+    pub fn of_case(episode: u64, result: &sma_rl::eval::CaseResult, tolerance: f64) -> Self {
+        Self {
+            episode,
+            goal_pct: result.goal_pct,
+            tolerance_pct: tolerance * 100.0,
+            actions: u64::from(result.actions),
+            success: result.success,
+            epsilon: 0.0,
+            settle_s: result.settle_s.filter(|s| s.is_finite()),
+            peak_temperature_c: Some(result.peak_temperature_c).filter(|t| t.is_finite()),
+        }
+    }
+}
+
 /// A goal with its tolerance band: the message of `/sma/goal`.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]

@@ -275,16 +275,7 @@ impl CaseObserver for Watch {
                 100.0 * self.successes as f64 / (index + 1) as f64
             ));
         }
-        self.episode_message(Episode {
-            episode: index as u64 + 1,
-            goal_pct: result.goal_pct,
-            tolerance_pct: self.tolerance * 100.0,
-            actions: u64::from(result.actions),
-            success: result.success,
-            epsilon: 0.0,
-            settle_s: result.settle_s.filter(|s| s.is_finite()),
-            peak_temperature_c: Some(result.peak_temperature_c).filter(|t| t.is_finite()),
-        });
+        self.episode_message(Episode::of_case(index as u64 + 1, result, self.tolerance));
         self.running()
     }
 }

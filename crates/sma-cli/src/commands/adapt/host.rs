@@ -126,18 +126,10 @@ impl AdaptHost for Host {
     fn case_end(&mut self, k: usize, index: usize, result: &CaseResult) {
         let mut shared = self.log.borrow_mut();
         if let Some(log) = shared.log.as_mut() {
+            let episode = (k * 100_000 + index + 1) as u64;
             let r = log.message(
                 0.0,
-                &crate::log::Episode {
-                    episode: (k * 100_000 + index + 1) as u64,
-                    goal_pct: result.goal_pct,
-                    tolerance_pct: self.tolerance * 100.0,
-                    actions: u64::from(result.actions),
-                    success: result.success,
-                    epsilon: 0.0,
-                    settle_s: result.settle_s.filter(|s| s.is_finite()),
-                    peak_temperature_c: Some(result.peak_temperature_c).filter(|t| t.is_finite()),
-                },
+                &crate::log::Episode::of_case(episode, result, self.tolerance),
             );
             shared.keep(r);
         }
