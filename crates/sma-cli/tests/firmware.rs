@@ -15,23 +15,8 @@
 
 mod common;
 use common::qemu::{MPS2, Machine, NETDUINO, firmware, qemu};
+use common::sma_qemu;
 use common::{ok, sma};
-
-/// `sma` with a 3 s watchdog, for every session with a QEMU board: on a
-/// loaded machine QEMU can keep its guest from reading the host's
-/// heartbeats for over a second (a netduinoplus2 `sma test --port` beside
-/// two busy processes tripped the default 1 s watchdog in 2 of 5 runs, in
-/// none of 5 with 3 s). The watchdog itself is tested against these boards
-/// by the hostile-host tests.
-fn sma_qemu(dir: &Path, args: &[&str]) -> std::process::Output {
-    let config = dir.join("qemu.toml");
-    if !config.exists() {
-        std::fs::write(&config, "[safety]\nwatchdog_ms = 3000\n").expect("qemu.toml");
-    }
-    let mut all = vec!["--config", "qemu.toml"];
-    all.extend_from_slice(args);
-    sma(dir, &all)
-}
 
 use std::path::{Path, PathBuf};
 use std::process::Child;

@@ -12,23 +12,13 @@
 
 mod common;
 use common::qemu::{firmware, hil_firmware, socat, socat_device, wait_for_path};
+use common::sma_qemu;
 use common::virtual_daq::VirtualDaq;
 use common::{ok, sma};
 
 use std::path::Path;
 use std::process::Child;
 use std::time::{Duration, Instant};
-
-/// `sma` with a 3 s watchdog, as `tests/firmware.rs` runs it against QEMU.
-fn sma_qemu(dir: &Path, args: &[&str]) -> std::process::Output {
-    let config = dir.join("qemu.toml");
-    if !config.exists() {
-        std::fs::write(&config, "[safety]\nwatchdog_ms = 3000\n").expect("qemu.toml");
-    }
-    let mut all = vec!["--config", "qemu.toml"];
-    all.extend_from_slice(args);
-    sma(dir, &all)
-}
 
 /// QEMU and the two socats, killed when dropped.
 struct Processes(Vec<Child>);
