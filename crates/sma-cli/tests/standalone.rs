@@ -1,8 +1,10 @@
-//! The device's standalone run is the host's table loop (issue 23): the
+//! The device's standalone run is the host's closed loop (issue 23): the
 //! in-process device, on the learner's own wire without noise, runs the
-//! same chained goals with the same table as `sma_rl::eval::evaluate_chained`
-//! with `PolicyController::table_only` on the simulated plant, and does as
-//! well, goal by goal (the goals of the QEMU self-test).
+//! same chained goals with the same table image (its model block, format 3,
+//! replayed beside the wire) as `sma_rl::eval::evaluate_chained` with
+//! `PolicyController` on the simulated plant, and does as well, goal by
+//! goal (the goals of the QEMU self-test); a format-2 image (no model) runs
+//! `PolicyController::table_only`.
 
 mod common;
 
@@ -114,10 +116,13 @@ fn selftest_goals() -> Vec<f64> {
 }
 
 /// Actions of each goal (`None`: not reached), device and host.
-fn both(policy: &Policy, goals: &[f64]) -> (Vec<Option<u32>>, Vec<Option<u32>>) {
+fn both(policy: &Policy, goals: &[f64], with_model: bool) -> (Vec<Option<u32>>, Vec<Option<u32>>) {
     let config = policy.metadata.model;
     let tolerance = policy.metadata.tolerance();
-    let image = sma_policy::image::encode(policy).expect("encodes");
+    let mut image = sma_policy::image::encode(policy).expect("encodes");
+    if !with_model {
+        image = without_model(&image);
+    }
     let mut d = device(&image, &config);
     let device: Vec<Option<u32>> = goals
         .iter()
@@ -145,9 +150,18 @@ fn both(policy: &Policy, goals: &[f64]) -> (Vec<Option<u32>>, Vec<Option<u32>>) 
             branch: Branch::Heating,
         })
         .collect();
-    let mut table = PolicyController::new(policy).table_only();
-    let (report, error) =
-        evaluate_chained(&mut plant, &mut table, &cases, tolerance, 30, &mut Quiet);
+    let mut controller = PolicyController::new(policy);
+    if !with_model {
+        controller = controller.table_only();
+    }
+    let (report, error) = evaluate_chained(
+        &mut plant,
+        &mut controller,
+        &cases,
+        tolerance,
+        30,
+        &mut Quiet,
+    );
     assert!(error.is_none());
     let host = report
         .cases
@@ -174,19 +188,45 @@ fn learned(dir: &std::path::Path, seed: u64) -> Policy {
     Policy::load(&out).expect("loads")
 }
 
+/// The format-2 image of the same table: no model block (a device then
+/// runs the table alone).
+fn without_model(v3: &[u8]) -> Vec<u8> {
+    use sma_policy::image::{FLAG_MODEL, HEADER_LEN, MODEL_LEN, crc32};
+    let mut b = v3[..HEADER_LEN].to_vec();
+    b.extend_from_slice(&v3[HEADER_LEN + MODEL_LEN..v3.len() - 4]);
+    b[8..10].copy_from_slice(&2u16.to_le_bytes());
+    let flags = u16::from_le_bytes([b[10], b[11]]) & !FLAG_MODEL;
+    b[10..12].copy_from_slice(&flags.to_le_bytes());
+    let n = (b.len() + 4) as u32;
+    b[12..16].copy_from_slice(&n.to_le_bytes());
+    let crc = crc32(&b);
+    b.extend_from_slice(&crc.to_le_bytes());
+    b
+}
+
 #[test]
-fn the_device_runs_the_hosts_table_loop() {
+fn the_device_runs_the_hosts_closed_loop() {
     let dir = common::workdir("standalone", "loop");
     for seed in [1, 9] {
         let policy = learned(&dir, seed);
         let goals = selftest_goals();
-        let (device, host) = both(&policy, &goals);
+        let (device, host) = both(&policy, &goals, true);
         eprintln!("seed {seed}: device {device:?}\n        host   {host:?}");
         assert_eq!(device, host, "seed {seed}");
-        // The same loop on both: the device reaches what the host does.
-        // (On chained goals from inside a minor loop both still creep at
-        // times: seed 9 takes many actions for a goal or two; issue 23.)
-        let reached = device.iter().filter(|a| a.is_some()).count();
-        assert!(reached >= goals.len() - 1, "seed {seed}: {device:?}");
+        // With the policy's model beside the wire every goal is reached,
+        // nearly all at the first move.
+        assert!(
+            device.iter().all(Option::is_some),
+            "seed {seed}: {device:?}"
+        );
+        let actions: u32 = device.iter().flatten().sum();
+        assert!(
+            f64::from(actions) <= 1.3 * goals.len() as f64,
+            "seed {seed}: {actions} actions for {} goals",
+            goals.len()
+        );
+        // A format-2 image runs the table alone, as the host's table loop.
+        let (device, host) = both(&policy, &goals, false);
+        assert_eq!(device, host, "seed {seed}, table alone");
     }
 }

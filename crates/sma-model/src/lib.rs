@@ -42,4 +42,4 @@ pub use presets::RigPreset;
 pub use rng::Rng;
 pub use tanh::{TanhHysteresis, TanhParams};
 pub use thermal::ThermalModel;
-pub use wire::{HoldSamples, ReachError, Wire, WireParams, WireState};
+pub use wire::{HoldSamples, ReachError, SETTLE_ITERATIONS, Wire, WireParams, WireState};

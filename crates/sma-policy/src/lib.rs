@@ -6,23 +6,27 @@
 )]
 #![warn(missing_docs)]
 
+pub mod closed;
 pub mod image;
 pub mod layout;
 pub mod lookup;
 pub mod pulse;
 pub mod settle;
+pub mod twin;
 
 #[cfg(feature = "std")]
 pub mod export;
 #[cfg(feature = "std")]
 pub mod policy;
 
+pub use closed::ClosedLoop;
 pub use image::Image;
 pub use layout::Invalid;
 pub use lookup::{Approach, CycleGuard, History, PolicyInput, PolicyRef, nearest};
 #[cfg(feature = "std")]
 pub use policy::{Metadata, Policy, PolicyError};
 pub use pulse::{Fast, Move};
+pub use twin::Twin;
 
 /// Which measured quantity is the second state dimension.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]

@@ -256,6 +256,12 @@ impl Policy {
     /// the same as a device's) and the metadata a policy file adds.
     pub fn check(&self, path: &Path) -> Result<(), PolicyError> {
         layout::check(&self.as_ref(), &self.header()).map_err(|e| corrupt(path, e.to_string()))?;
+        // The model it was learned on is one a config file could give (its
+        // image carries it to a device, which checks it the same way).
+        self.metadata
+            .model
+            .validate()
+            .map_err(|e| corrupt(path, format!("metadata.model: {e}")))?;
         if let Some([lo, hi]) = self.metadata.goal_range {
             if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
                 return Err(corrupt(

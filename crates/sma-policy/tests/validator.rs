@@ -311,6 +311,7 @@ fn lengths_that_overflow_are_none() {
         directional: true,
         rows: 1,
         bits: 1,
+        model: false,
     };
     assert_eq!(shape.image_len(), None);
     let shape = image::Shape {
@@ -318,6 +319,7 @@ fn lengths_that_overflow_are_none() {
         directional: false,
         rows: 8,
         bits: 16,
+        model: false,
     };
     assert_eq!(shape.image_len(), None);
     // A header whose counts a 64-bit host can hold but whose length does

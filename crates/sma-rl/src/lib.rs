@@ -7,7 +7,7 @@
 #![warn(missing_docs)]
 
 pub use sma_model::rng;
-pub use sma_policy::{image, layout, lookup, pulse, settle};
+pub use sma_policy::{closed, image, layout, lookup, pulse, settle, twin};
 
 #[cfg(feature = "std")]
 pub mod baselines;
@@ -25,7 +25,5 @@ pub mod plant;
 pub mod policy;
 #[cfg(feature = "std")]
 pub mod space;
-#[cfg(feature = "std")]
-pub mod twin;
 
 pub use lookup::{PolicyInput, PolicyRef, nearest};

@@ -1,7 +1,9 @@
 //! The policy's model run beside the wire ([`Twin`]): exact on its own
 //! model, and corrected by the wire's measurements on a wire that differs.
 
+use sma_model::LearnerHysteresis;
 use sma_model::{ModelConfig, RigPreset};
+use sma_rl::eval::twin_of;
 use sma_rl::plant::{Branch, Plant, SensorNoise, SimulatedPlant};
 use sma_rl::rng::Rng;
 use sma_rl::twin::Twin;
@@ -17,7 +19,7 @@ fn wire(cfg: &ModelConfig) -> SimulatedPlant<sma_model::LearnerHysteresis> {
 /// answers alone; returns the moves it took to come within `tol`, or
 /// `None` after 10.
 fn approach<P: Plant>(
-    twin: &mut Twin,
+    twin: &mut Twin<LearnerHysteresis>,
     plant: &mut P,
     branch: Branch,
     initial: f64,
@@ -25,11 +27,12 @@ fn approach<P: Plant>(
     tol: f64,
 ) -> Option<u32> {
     let start = plant.reach(branch, initial).expect("reachable");
-    twin.reach(branch, start.strain);
+    twin.reach(branch == Branch::Heating, start.strain);
     for moves in 1..=10 {
         let v = twin.voltage_for(goal).expect("the twin follows the wire");
         let obs = plant.apply(v).expect("in range");
-        twin.observe(v, obs.strain);
+        twin.applied(v);
+        twin.observe(obs.strain);
         if (obs.strain - goal).abs() <= tol {
             return Some(moves);
         }
@@ -40,7 +43,7 @@ fn approach<P: Plant>(
 #[test]
 fn on_its_own_model_the_twin_reaches_each_goal_in_one_move() {
     let cfg = ModelConfig::default();
-    let mut twin = Twin::new(&cfg, 15.0).expect("model");
+    let mut twin = twin_of(&cfg).expect("model");
     let mut plant = wire(&cfg);
     let mut rng = Rng::new(5);
     for case in 0..40 {
@@ -64,7 +67,7 @@ fn a_warmer_coolant_is_found_as_a_power_offset_and_corrected() {
     let model = ModelConfig::default();
     let mut warm = model;
     warm.wire.ambient_c += 3.0;
-    let mut twin = Twin::new(&model, 15.0).expect("model");
+    let mut twin = twin_of(&model).expect("model");
     let mut plant = wire(&warm);
     let mut rng = Rng::new(9);
     let mut total = 0;
@@ -104,15 +107,16 @@ fn on_a_preset_wire_a_fitted_enough_model_converges_within_a_few_moves() {
         3,
     )
     .expect("valid");
-    let mut twin = Twin::new(&ModelConfig::default(), 15.0).expect("model");
+    let mut twin = twin_of(&ModelConfig::default()).expect("model");
     let start = plant.reach(Branch::Heating, 0.005).expect("reachable");
-    twin.reach(Branch::Heating, start.strain);
+    twin.reach(true, start.strain);
     let goal = 0.02;
     let mut last = start.strain;
     for _ in 0..4 {
         let v = twin.voltage_for(goal).expect("anchored");
         let obs = plant.apply(v).expect("in range");
-        twin.observe(v, obs.strain);
+        twin.applied(v);
+        twin.observe(obs.strain);
         // Never further from the goal than a move before, by more than a
         // small overshoot.
         assert!(

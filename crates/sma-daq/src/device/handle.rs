@@ -225,8 +225,9 @@ impl<B: Board, T: Tables> Device<B, T> {
             next_us: now,
             phase: Phase::Decide,
             started_us: now,
+            fresh: true,
         });
-        self.approach.begin(f64::from(tolerance));
+        self.closed_loop_for_table();
         Ok(None)
     }
 

@@ -47,7 +47,9 @@ mod timed;
 pub use board::{Board, Ceilings};
 pub use tables::{NoTables, Tables};
 
-use sma_policy::lookup::{Approach, History};
+use sma_policy::ClosedLoop;
+use sma_policy::image::model::DeviceHysteresis;
+use sma_policy::lookup::History;
 
 use crate::protocol::{
     Accumulator, Calibration, DeviceInfo, ErrorCode, Fed, Frame, Limits, PROTOCOL_VERSION, Request,
@@ -88,6 +90,8 @@ struct Run {
     phase: Phase,
     /// Device time the run started.
     started_us: u64,
+    /// The closed loop has not seen this run's first sample yet.
+    fresh: bool,
 }
 
 /// Where a run is within its action.
@@ -110,9 +114,17 @@ pub struct Device<B, T = NoTables> {
     acc: Accumulator,
     history: History,
     run: Option<Run>,
-    /// The closed loop of standalone runs; its memory of the wire's
-    /// reversal points carries over from run to run (see [`Approach`]).
-    approach: Approach,
+    /// The closed loop of standalone runs ([`ClosedLoop`]: the table's
+    /// approach and the policy's model beside the wire), built for the
+    /// active table whose CRC is `loop_crc`; what it knows of the wire
+    /// carries over from run to run while nothing else moves the wire.
+    closed: ClosedLoop<DeviceHysteresis>,
+    loop_crc: Option<u32>,
+    /// Voltages applied since reset (wrapping): a run is chained to the
+    /// last one when this is still what it was when that one ended
+    /// (`chain_mark`).
+    applied: u32,
+    chain_mark: Option<u32>,
     info: DeviceInfo,
     calibration: Calibration,
     voltage_v: f32,
@@ -203,7 +215,10 @@ impl<B: Board, T: Tables> Device<B, T> {
             // starts it too).
             history: History::after_reach(true, 0.0),
             run: None,
-            approach: Approach::new(),
+            closed: ClosedLoop::new(None),
+            loop_crc: None,
+            applied: 0,
+            chain_mark: None,
             info: DeviceInfo {
                 protocol_version: PROTOCOL_VERSION,
                 name: name_bytes(name),
@@ -360,6 +375,7 @@ impl<B: Board, T: Tables> Device<B, T> {
         self.follow_thermal(t_us);
         self.board.set_voltage(v);
         self.voltage_v = v;
+        self.applied = self.applied.wrapping_add(1);
         Ok(())
     }
 
@@ -401,6 +417,7 @@ impl<B: Board, T: Tables> Device<B, T> {
         self.follow_thermal(t_us);
         self.board.set_voltage(0.0);
         self.voltage_v = 0.0;
+        self.applied = self.applied.wrapping_add(1);
         self.history
             .after_hold(0.0, f64::from(self.info.limits.max_voltage_v));
         self.flags |= flag;

@@ -11,6 +11,8 @@
 
 use sma_policy::lookup::PolicyInput;
 
+use sma_policy::ClosedLoop;
+
 use super::{Board, Device, Phase, Run, Tables};
 use crate::protocol::{ErrorCode, Frame, Response, RunReport, Sample, status};
 
@@ -20,6 +22,23 @@ fn us(s: f64) -> u64 {
 }
 
 impl<B: Board, T: Tables> Device<B, T> {
+    /// Makes the closed loop the active table's: a new table (another
+    /// CRC) gets a new loop, with the policy's model beside the wire when
+    /// the image carries one (format 3), the table alone otherwise; the
+    /// same table keeps its loop, and with it the twin's offset.
+    pub(super) fn closed_loop_for_table(&mut self) {
+        let Some(image) = self.tables.image() else {
+            return;
+        };
+        let crc = image.crc32();
+        if self.loop_crc != Some(crc) {
+            let twin = image.model().and_then(Result::ok).and_then(|m| m.twin());
+            self.closed = ClosedLoop::new(twin);
+            self.loop_crc = Some(crc);
+            self.chain_mark = None;
+        }
+    }
+
     /// One step of a standalone run, at its time: the switch from a fast
     /// move's forcing to its hold; or stop at the goal or the action
     /// limit, otherwise look the next voltage up in the table and apply it
@@ -55,14 +74,27 @@ impl<B: Board, T: Tables> Device<B, T> {
             }),
         };
         let strain = f64::from(sample.strain);
-        if (strain - run.goal).abs() <= run.tolerance {
-            self.run = None;
-            emit(finish(true, sample));
-            return;
+        if run.fresh {
+            // The run's first sample: the last run's last move measured (if
+            // nothing moved the wire since), or a start from here.
+            let chained = self.chain_mark == Some(self.applied);
+            self.closed
+                .begin(chained, run.tolerance, strain, &self.history);
+            run.fresh = false;
         }
-        if run.actions >= run.max_actions {
+        let done = if (strain - run.goal).abs() <= run.tolerance {
+            Some(true)
+        } else if run.actions >= run.max_actions {
+            Some(false)
+        } else {
+            None
+        };
+        if let Some(reached) = done {
             self.run = None;
-            emit(finish(false, sample));
+            // The next run continues from here unless something else
+            // moves the wire first.
+            self.chain_mark = Some(self.applied);
+            emit(finish(reached, sample));
             return;
         }
         let limit_v = self
@@ -83,7 +115,7 @@ impl<B: Board, T: Tables> Device<B, T> {
                 major: self.history.major,
                 goal: run.goal,
             };
-            let v = self.approach.voltage(
+            let v = self.closed.act(
                 &image.policy(),
                 &input,
                 &self.history,

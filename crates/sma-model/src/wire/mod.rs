@@ -8,7 +8,7 @@ use crate::thermal::ThermalModel;
 mod reach;
 mod step;
 
-pub use reach::ReachError;
+pub use reach::{ReachError, SETTLE_ITERATIONS};
 
 /// Geometry, material and environment of one wire on its rig.
 ///

@@ -8,6 +8,10 @@ use crate::error::{ParamError, finite};
 use crate::hysteresis::Hysteresis;
 use crate::thermal::ThermalModel;
 
+/// Most fixed-point iterations of [`Wire::settle`] with a resistance that
+/// depends on the phase or the temperature.
+pub const SETTLE_ITERATIONS: usize = 8;
+
 /// Why [`Wire::reach`] did not bring the wire to a strain.
 #[derive(Debug, Clone, PartialEq)]
 #[non_exhaustive]
@@ -169,6 +173,51 @@ impl<H: Hysteresis> Wire<H> {
             .steady_voltage_v(temperature_c, self.hysteresis.phase_fraction())
             .unwrap_or(0.0)
             .min(max_voltage_v);
+        Ok(self.state())
+    }
+
+    /// Where a hold of `voltage_v` long enough to settle leaves the wire:
+    /// the temperature moves in one monotone step (one hysteresis update)
+    /// to the steady state of that voltage, the coolant at its mean. With a
+    /// phase- or temperature-dependent resistance the steady state depends
+    /// on where the wire arrives, so it is found by fixed-point iteration
+    /// `T ← T∞ + V² / (R(ξ(T), T) h A)` (ξ from the hysteresis moved to
+    /// `T` on a copy; at most [`SETTLE_ITERATIONS`], to 10⁻⁶ °C); without
+    /// `[physics]` effects it is [`ThermalModel::steady_state_c`] exactly.
+    /// The clock does not move.
+    ///
+    /// This is how the policy's model replays a move beside the wire
+    /// (`sma_policy::twin`): the hysteresis is rate-independent and a held
+    /// voltage moves the temperature monotonically, so the end of a settled
+    /// hold needs no integration of the way there.
+    pub fn settle(&mut self, voltage_v: f64) -> Result<WireState, ParamError>
+    where
+        H: Clone,
+    {
+        finite("voltage_v", voltage_v)?;
+        let v2 = voltage_v * voltage_v;
+        let g = self.thermal.conductance_w_per_k;
+        let ambient = self.params.ambient_c;
+        let shift = self.physics.transformation_shift_c();
+        let r0 = self.params.resistance_ohm;
+        let mut t = ambient + v2 / (r0 * g);
+        if !self.physics.is_ideal() {
+            let resistance = |h: &H, t: f64| self.physics.resistance_ohm(r0, h.phase_fraction(), t);
+            t = ambient + v2 / (resistance(&self.hysteresis, self.temperature_c) * g);
+            for _ in 0..SETTLE_ITERATIONS {
+                let mut h = self.hysteresis.clone();
+                h.update(t - shift);
+                let next = ambient + v2 / (resistance(&h, t) * g);
+                let done = (next - t).abs() < 1e-6;
+                t = next;
+                if done {
+                    break;
+                }
+            }
+        }
+        self.set_temperature(t);
+        self.phase_slope_per_c = 0.0;
+        self.voltage_v = voltage_v;
         Ok(self.state())
     }
 

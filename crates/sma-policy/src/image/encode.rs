@@ -30,6 +30,9 @@ pub enum EncodeError {
     /// finite and positive, or 0 when rounded to `f32`).
     #[error("as an image: {0}")]
     Fast(ImageError),
+    /// The policy's model is refused as the image's model block.
+    #[error("the policy's model: {0}")]
+    Model(sma_model::ParamError),
 }
 
 /// The image of a policy (`std`), checked as a device would check it: a
@@ -76,11 +79,13 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
         }));
     }
     let bits = bits_for(actions);
+    let block = ModelBlock::of_config(&policy.metadata.model);
     let shape = Shape {
         counts: counts.map(usize::from),
         directional: policy.directional,
         rows: rows.len(),
         bits,
+        model: block.is_some(),
     };
     let total = shape.image_len().ok_or(EncodeError::Length(usize::MAX))?;
     let total_u32 = u32::try_from(total).map_err(|_| EncodeError::Length(total))?;
@@ -96,6 +101,9 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
     }
     if policy.metadata.fast.is_some() {
         flags |= FLAG_FAST;
+    }
+    if block.is_some() {
+        flags |= FLAG_MODEL;
     }
     out.extend_from_slice(&flags.to_le_bytes());
     out.extend_from_slice(&total_u32.to_le_bytes());
@@ -117,6 +125,11 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
         out.extend_from_slice(&(fast.dwell_s as f32).to_le_bytes());
     }
     out.resize(HEADER_LEN, 0);
+    if let Some(block) = &block {
+        for v in block.values() {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+    }
     for grid in grids {
         for &x in grid.iter() {
             out.extend_from_slice(&(x as f32).to_le_bytes());
@@ -145,6 +158,7 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
         Ok(_) => Ok(out),
         Err(ImageError::Layout(e)) => Err(EncodeError::Layout(e)),
         Err(e @ ImageError::Fast { .. }) => Err(EncodeError::Fast(e)),
+        Err(ImageError::Model(e)) => Err(EncodeError::Model(e)),
         Err(e) => unreachable!("encode wrote an image its parser refuses: {e}"),
     }
 }

@@ -38,8 +38,11 @@ use crate::lookup::{History, Nodes, PolicyRef};
 
 /// The first eight bytes of an image.
 pub const MAGIC: [u8; 8] = *b"SMAPOLY\0";
-/// The format version this crate reads and writes.
-pub const VERSION: u16 = 2;
+/// The format version this crate writes (it reads [`OLDEST_VERSION`] on).
+pub const VERSION: u16 = 3;
+/// The oldest format version this crate reads: version 2, the same layout
+/// without a model block (its devices run the table alone).
+pub const OLDEST_VERSION: u16 = 2;
 /// Bytes of the fixed header.
 pub const HEADER_LEN: usize = 64;
 /// Flag: the history is a state dimension.
@@ -49,6 +52,12 @@ pub const FLAG_TEMPERATURE: u16 = 1 << 1;
 /// Flag: the policy makes fast moves ([`crate::pulse`]); τ and the dwell
 /// are at [`FAST_TAU_OFFSET`] and [`FAST_DWELL_OFFSET`].
 pub const FLAG_FAST: u16 = 1 << 2;
+/// Flag (format 3): the policy's model follows the header
+/// ([`model`](self::model), [`MODEL_LEN`] bytes at [`MODEL_OFFSET`]); the grids
+/// come after it.
+pub const FLAG_MODEL: u16 = 1 << 3;
+/// The flags a reader knows; any other bit set is refused.
+pub const KNOWN_FLAGS: u16 = FLAG_DIRECTIONAL | FLAG_TEMPERATURE | FLAG_FAST | FLAG_MODEL;
 /// Offset of the fast moves' time constant τ, s (`f32`).
 pub const FAST_TAU_OFFSET: usize = 52;
 /// Offset of the fast moves' dwell, s (`f32`).
@@ -74,10 +83,12 @@ pub fn bits_for(actions: usize) -> u8 {
 
 #[cfg(feature = "std")]
 mod encode;
+pub mod model;
 mod views;
 
 #[cfg(feature = "std")]
 pub use encode::{EncodeError, encode};
+pub use model::{MODEL_KEYS, MODEL_LEN, MODEL_OFFSET, ModelBlock};
 pub use views::{LeF32, Packed};
 
 /// Why bytes are not a valid image.
@@ -127,6 +138,17 @@ pub enum ImageError {
         /// The dwell stored, s.
         dwell_s: f32,
     },
+    /// Flag bits this reader does not know, or the model flag in a
+    /// version-2 image.
+    Flags {
+        /// The flags.
+        flags: u16,
+        /// The format version.
+        version: u16,
+    },
+    /// A value of the model block is refused (its configuration key, its
+    /// value and why).
+    Model(sma_model::ParamError),
     /// The table breaks the rules every table obeys ([`layout::check`]).
     Layout(Invalid),
 }
@@ -143,9 +165,10 @@ impl core::fmt::Display for ImageError {
                 "image format version 1 (sma 0.1's uncompressed table); this reader knows \
                  {VERSION}: export the policy again (`sma export --policy FILE --format bin`)"
             ),
-            ImageError::Version(v) => {
-                write!(f, "image format version {v}, this reader knows {VERSION}")
-            }
+            ImageError::Version(v) => write!(
+                f,
+                "image format version {v}, this reader knows {OLDEST_VERSION}–{VERSION}"
+            ),
             ImageError::Bits(b) => {
                 write!(f, "{b} bits per table entry; an image has 1–{MAX_BITS}")
             }
@@ -173,6 +196,12 @@ impl core::fmt::Display for ImageError {
                 "fast-move time constant {tau_s} s and dwell {dwell_s} s (header bytes 52–59) \
                  without the fast flag (flags bit 2); they must be zero"
             ),
+            ImageError::Flags { flags, version } => write!(
+                f,
+                "flags {flags:#06x} (header bytes 10–11) in a version {version} image; a version \
+                 {VERSION} reader knows bits 0–3 (the model flag, bit 3, from version 3 on)"
+            ),
+            ImageError::Model(e) => write!(f, "model block (from byte {MODEL_OFFSET}): {e}"),
             ImageError::Layout(e) => e.fmt(f),
         }
     }
@@ -202,6 +231,8 @@ pub struct Shape {
     pub rows: usize,
     /// Bits per entry.
     pub bits: u8,
+    /// Whether the model block follows the header.
+    pub model: bool,
 }
 
 impl Shape {
@@ -210,6 +241,11 @@ impl Shape {
         let [s, t, _, _] = self.counts;
         s.checked_mul(t)?
             .checked_mul(if self.directional { History::CELLS } else { 1 })
+    }
+
+    /// Offset of the first grid: after the header and the model block.
+    pub fn grids_offset(&self) -> usize {
+        HEADER_LEN + if self.model { MODEL_LEN } else { 0 }
     }
 
     /// Bytes of the packed rows (`None` on overflow).
@@ -230,7 +266,8 @@ impl Shape {
             .iter()
             .try_fold(0usize, |acc, &n| acc.checked_add(n))?
             .checked_mul(4)?;
-        let body = HEADER_LEN
+        let body = self
+            .grids_offset()
             .checked_add(nodes)?
             .checked_add(self.state_cells()?.checked_mul(2)?)?
             .checked_add(self.row_bytes()?)?;
@@ -262,6 +299,9 @@ impl<'a> Image<'a> {
                 computed: crc,
             });
         }
+        if let Some(Err(e)) = image.model() {
+            return Err(ImageError::Model(e));
+        }
         layout::check(&image.policy(), &image.header()).map_err(ImageError::Layout)?;
         Ok(image)
     }
@@ -282,10 +322,13 @@ impl<'a> Image<'a> {
             return Err(ImageError::Magic);
         }
         let version = u16_at(bytes, 8);
-        if version != VERSION {
+        if !(OLDEST_VERSION..=VERSION).contains(&version) {
             return Err(ImageError::Version(version));
         }
         let flags = u16_at(bytes, 10);
+        if flags & !KNOWN_FLAGS != 0 || (version < 3 && flags & FLAG_MODEL != 0) {
+            return Err(ImageError::Flags { flags, version });
+        }
         let total = u32_at(bytes, 12);
         let bits = bytes[50];
         if !(1..=MAX_BITS).contains(&bits) {
@@ -296,6 +339,7 @@ impl<'a> Image<'a> {
             directional: flags & FLAG_DIRECTIONAL != 0,
             rows: usize::from(u16_at(bytes, 48)),
             bits,
+            model: flags & FLAG_MODEL != 0,
         };
         let computed = shape.image_len();
         if computed != usize::try_from(total).ok() {
@@ -335,12 +379,12 @@ impl<'a> Image<'a> {
 
     /// Offset of the row index (after the grids).
     fn index_start(&self) -> usize {
-        HEADER_LEN + 4 * self.shape.counts.iter().sum::<usize>()
+        self.shape.grids_offset() + 4 * self.shape.counts.iter().sum::<usize>()
     }
 
     fn grid(&self, g: usize) -> LeF32<'a> {
         let counts = self.shape.counts;
-        let start = HEADER_LEN + 4 * counts[..g].iter().sum::<usize>();
+        let start = self.shape.grids_offset() + 4 * counts[..g].iter().sum::<usize>();
         LeF32(&self.bytes[start..start + 4 * counts[g]])
     }
 
@@ -423,6 +467,18 @@ impl<'a> Image<'a> {
             tau_s: f64::from(f32_at(self.bytes, FAST_TAU_OFFSET)),
             dwell_s: f64::from(f32_at(self.bytes, FAST_DWELL_OFFSET)),
         })
+    }
+
+    /// The format version.
+    pub fn version(&self) -> u16 {
+        u16_at(self.bytes, 8)
+    }
+
+    /// The policy's model (flag bit 3, format 3), checked; `None` without
+    /// one (the device then runs the table alone).
+    pub fn model(&self) -> Option<Result<ModelBlock, sma_model::ParamError>> {
+        (self.flags & FLAG_MODEL != 0)
+            .then(|| ModelBlock::read(&self.bytes[MODEL_OFFSET..MODEL_OFFSET + MODEL_LEN]))
     }
 
     /// Seed of the learning run.

@@ -35,7 +35,7 @@ fn the_documented_header() {
     let bytes = encode(&tiny()).expect("encodes");
     let mut header = Vec::new();
     for line in [
-        "534d 4150 4f4c 5900 0200 0100 6804 0000",
+        "534d 4150 4f4c 5900 0300 0900 1805 0000",
         "0800 0900 0500 2600 0ad7 233c 0000 7041",
         "3333 3340 0100 0000 0000 0000 204e 0000",
         "4100 0600 0000 0000 0000 0000 0000 0000",
@@ -46,8 +46,8 @@ fn the_documented_header() {
         }
     }
     assert_eq!(&bytes[..64], &header[..]);
-    assert_eq!(bytes.len(), 1128);
-    assert_eq!(&bytes[bytes.len() - 4..], &[0x89, 0x82, 0x99, 0xdb]);
+    assert_eq!(bytes.len(), 1128 + MODEL_LEN);
+    assert_eq!(&bytes[bytes.len() - 4..], &[0xd1, 0xf0, 0x80, 0x82]);
 }
 
 #[test]
@@ -58,6 +58,7 @@ fn image_len_is_checked() {
             directional,
             rows,
             bits,
+            model: false,
         }
         .image_len()
     };
@@ -114,13 +115,104 @@ fn every_damage_is_refused() {
     // An out-of-range action with a fixed-up CRC is still refused.
     let mut b = bytes.clone();
     let n = b.len();
-    let counts = Image::parse(&bytes).expect("valid").counts();
-    let first = HEADER_LEN + 4 * counts.iter().sum::<usize>();
+    let first = Image::parse(&bytes).expect("valid").row_index_offset();
     b[first] = 0xff;
     b[first + 1] = 0xff;
     let crc = crc32(&b[..n - 4]);
     b[n - 4..].copy_from_slice(&crc.to_le_bytes());
     assert!(Image::parse(&b).is_err());
+}
+
+/// The format-2 form of a format-3 image: the same table without its
+/// model block.
+fn as_version_2(v3: &[u8]) -> Vec<u8> {
+    let mut b = v3[..HEADER_LEN].to_vec();
+    b.extend_from_slice(&v3[MODEL_OFFSET + MODEL_LEN..v3.len() - 4]);
+    b[8..10].copy_from_slice(&2u16.to_le_bytes());
+    let flags = u16::from_le_bytes([b[10], b[11]]) & !FLAG_MODEL;
+    b[10..12].copy_from_slice(&flags.to_le_bytes());
+    let n = (b.len() + 4) as u32;
+    b[12..16].copy_from_slice(&n.to_le_bytes());
+    let crc = crc32(&b);
+    b.extend_from_slice(&crc.to_le_bytes());
+    b
+}
+
+#[test]
+fn the_model_block_carries_the_policys_model_exactly() {
+    let mut policy = tiny();
+    policy.metadata.model.wire.ambient_c = 23.456_789_012_345;
+    policy.metadata.model.physics.austenite_resistance_ratio = 0.83;
+    let bytes = encode(&policy).expect("encodes");
+    let image = Image::parse(&bytes).expect("valid");
+    assert_eq!(image.version(), 3);
+    let block = image.model().expect("a model block").expect("valid");
+    for key in MODEL_KEYS {
+        assert_eq!(
+            block.config().get(key).map(f64::to_bits),
+            policy.metadata.model.get(key).map(f64::to_bits),
+            "{key}"
+        );
+    }
+    assert!(block.twin().is_some());
+    // A value no configuration accepts is refused by key, even with the
+    // CRC fixed up.
+    let mut b = bytes.clone();
+    let at = MODEL_OFFSET + 8 * 5; // wire.resistance_ohm
+    b[at..at + 8].copy_from_slice(&(-1.0f64).to_le_bytes());
+    let n = b.len();
+    let crc = crc32(&b[..n - 4]);
+    b[n - 4..].copy_from_slice(&crc.to_le_bytes());
+    match Image::parse(&b).unwrap_err() {
+        ImageError::Model(e) => assert_eq!(e.key, "wire.resistance_ohm"),
+        e => panic!("{e}"),
+    }
+    // A measured-density model has no block: the device runs the table.
+    let mut dense = tiny();
+    dense.metadata.model.density.cells[0] = 1.0;
+    let image_bytes = encode(&dense).expect("encodes");
+    assert!(Image::parse(&image_bytes).expect("valid").model().is_none());
+}
+
+#[test]
+fn a_version_2_image_is_still_read_and_runs_the_table_alone() {
+    let v3 = encode(&tiny()).expect("encodes");
+    let v2 = as_version_2(&v3);
+    let (a, b) = (
+        Image::parse(&v3).expect("v3"),
+        Image::parse(&v2).expect("v2"),
+    );
+    assert!(b.model().is_none());
+    assert_eq!(b.version(), 2);
+    assert_eq!(a.counts(), b.counts());
+    let mut rng = sma_model::Rng::new(3);
+    for _ in 0..500 {
+        let input = PolicyInput {
+            strain: rng.range(-0.005, 0.045),
+            second: rng.range(-0.5, 3.5),
+            heating: rng.below(2) == 1,
+            major: rng.below(2) == 1,
+            goal: rng.range(0.0, 0.04),
+        };
+        assert_eq!(a.policy().action(&input), b.policy().action(&input));
+    }
+    // The model flag in a version-2 header is refused by name.
+    let mut bad = v2.clone();
+    bad[10] |= FLAG_MODEL as u8;
+    let n = bad.len();
+    let crc = crc32(&bad[..n - 4]);
+    bad[n - 4..].copy_from_slice(&crc.to_le_bytes());
+    assert_eq!(
+        Image::parse(&bad).unwrap_err(),
+        ImageError::Flags {
+            flags: 0x0009,
+            version: 2
+        }
+    );
+    // Version 4 is not read.
+    let mut v4 = v3.clone();
+    v4[8] = 4;
+    assert_eq!(Image::parse(&v4).unwrap_err(), ImageError::Version(4));
 }
 
 proptest::proptest! {

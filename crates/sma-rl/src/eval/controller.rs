@@ -2,12 +2,13 @@
 //! one ([`PolicyController`]).
 
 use crate::learn::second_of;
-use crate::lookup::{Approach, History, PolicyInput};
-use crate::plant::{Branch, Observation};
+use crate::lookup::{History, PolicyInput};
+use crate::plant::Observation;
 use crate::policy::Policy;
 use crate::space::Discretisation;
-use crate::twin::Twin;
+use sma_model::{LearnerHysteresis, ModelConfig, Wire};
 use sma_policy::pulse::{self, Fast, Move};
+use sma_policy::{ClosedLoop, Twin};
 
 /// How a controller's voltage becomes an action on the plant.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -70,26 +71,28 @@ pub trait Controller {
     fn act(&mut self, obs: &Observation, history: &History, goal: f64) -> f64;
 }
 
-/// The learned policy in closed loop: its table looked up by [`Approach`]
+/// The learned policy in closed loop: [`sma_policy::ClosedLoop`], the code
+/// a device's standalone run is too: its table looked up by [`Approach`](sma_policy::Approach)
 /// (reversal memory, correction of each move by the last one's measured
-/// result, the cycle guard), each move given by the policy's model run
-/// beside the wire ([`Twin`]) where that model can follow the wire.
+/// result, the cycle guard), each of a goal's first moves given by the
+/// policy's model run beside the wire ([`Twin`]) where that model can
+/// follow the wire.
 pub struct PolicyController<'p> {
     policy: &'p Policy,
     disc: Discretisation,
-    approach: Approach,
+    closed: ClosedLoop<LearnerHysteresis>,
     tolerance: f64,
     chained: bool,
-    twin: Option<Twin>,
-    /// The voltage of the last move, V, for the twin to replay.
-    last_v: Option<f64>,
-    /// Moves since the case began.
-    moves: u32,
-    /// The last twin move: the strain it left, its aim, its direction.
-    last_aim: Option<(f64, f64, bool)>,
-    /// Consecutive twin moves that went less than [`CREEP`](Self::CREEP)
-    /// of the way.
-    creeps: u32,
+}
+
+/// The twin of the model `config`: its learner hysteresis on its wire;
+/// `None` if the model cannot be built.
+pub fn twin_of(config: &ModelConfig) -> Option<Twin<LearnerHysteresis>> {
+    let h = config
+        .learner_hysteresis_value(config.wire.ambient_c)
+        .ok()?;
+    let wire = Wire::with_physics(config.wire, config.physics, h).ok()?;
+    Some(Twin::new(wire, config.supply.max_voltage_v))
 }
 
 impl<'p> PolicyController<'p> {
@@ -107,30 +110,16 @@ impl<'p> PolicyController<'p> {
         Self {
             policy,
             disc,
-            approach: Approach::new(),
+            closed: ClosedLoop::new(twin_of(&policy.metadata.model)),
             tolerance: policy.metadata.tolerance(),
             chained: false,
-            twin: Twin::new(&policy.metadata.model, policy.metadata.hold_s),
-            last_v: None,
-            moves: 0,
-            last_aim: None,
-            creeps: 0,
         }
     }
 
-    /// Moves per case given by the [`Twin`]; the table's [`Approach`] makes
-    /// the rest (measured on the flexinol and dynalloy rigs: fewer cut off
-    /// good approaches, more let a model that is wrong there run on).
-    pub const TWIN_MOVES: u32 = 6;
-    /// A twin move that goes less than this fraction of the way it aimed creeps.
-    pub const CREEP: f64 = 0.5;
-    /// Largest stretch of a creeping step.
-    pub const STRETCH: f64 = 2.0;
-
-    /// The table alone in closed loop ([`Approach`] without the [`Twin`]):
-    /// what a device runs standalone, for comparison.
+    /// The table alone in closed loop ([`Approach`](sma_policy::Approach) without the [`Twin`]),
+    /// for comparison.
     pub fn table_only(mut self) -> Self {
-        self.twin = None;
+        self.closed = ClosedLoop::new(None);
         self
     }
 }
@@ -144,7 +133,7 @@ impl Controller for PolicyController<'_> {
     }
 
     fn name(&self) -> &'static str {
-        if self.twin.is_some() {
+        if self.closed.has_twin() {
             "policy"
         } else {
             "table"
@@ -161,31 +150,9 @@ impl Controller for PolicyController<'_> {
 
     fn begin(&mut self, _goal: f64, obs: &Observation, history: &History) {
         // An unchained case starts from a state reached behind the
-        // controller's back: what it knew of the wire's branches is void.
-        if !self.chained {
-            self.approach.forget();
-        }
-        self.approach.begin(self.tolerance);
-        if let Some(twin) = self.twin.as_mut() {
-            if self.chained && twin.is_anchored() {
-                // The last case's last move, measured now.
-                if let Some(v) = self.last_v {
-                    twin.observe(v, obs.strain);
-                }
-                twin.chain();
-            } else {
-                let branch = if history.heating {
-                    Branch::Heating
-                } else {
-                    Branch::Cooling
-                };
-                twin.reach(branch, obs.strain);
-            }
-        }
-        self.last_v = None;
-        self.moves = 0;
-        self.last_aim = None;
-        self.creeps = 0;
+        // controller's back: what it knew of the wire's state is void.
+        self.closed
+            .begin(self.chained, self.tolerance, obs.strain, history);
     }
 
     fn act(&mut self, obs: &Observation, history: &History, goal: f64) -> f64 {
@@ -197,48 +164,7 @@ impl Controller for PolicyController<'_> {
             goal,
         };
         let v_max = self.policy.metadata.model.supply.max_voltage_v;
-        self.moves += 1;
-        let moves = self.moves;
-        let hint = self.twin.as_mut().and_then(|twin| {
-            if let Some(v) = self.last_v {
-                twin.observe(v, obs.strain);
-            }
-            // A model that has not brought the wire to the goal in this
-            // many moves does not describe it here: the table's approach,
-            // on all that was measured, takes over.
-            if moves > Self::TWIN_MOVES {
-                return None;
-            }
-            // Aim a little short, as the table's moves do: an undershoot is
-            // continued cheaply, an overshoot costs a reversal.
-            let short = Approach::AIM * self.tolerance;
-            let heating = obs.strain < goal;
-            let aim = if heating { goal - short } else { goal + short };
-            let mut v = twin.voltage_for(aim)?;
-            // Creeping: a second move in a row of this direction that went
-            // less than CREEP of the way the model said (the wire is less
-            // steep here than its model, and each move creeps a hundredth
-            // of a per cent): stretch the step by what it went, at most
-            // STRETCH times.
-            if let Some((from, to, was_heating)) = self.last_aim {
-                let went = (obs.strain - from) / (to - from);
-                let creeping = was_heating == heating && went > 0.0 && went < Self::CREEP;
-                if creeping && self.creeps >= 1 {
-                    let last = self.last_v.unwrap_or(0.0);
-                    let step = v * v - last * last;
-                    v = (last * last + step / went.max(1.0 / Self::STRETCH))
-                        .clamp(0.0, v_max * v_max)
-                        .sqrt();
-                }
-                self.creeps = if creeping { self.creeps + 1 } else { 0 };
-            }
-            self.last_aim = Some((obs.strain, aim, heating));
-            Some(v)
-        });
-        let v =
-            self.approach
-                .voltage_with_hint(&self.policy.as_ref(), &input, history, v_max, hint);
-        self.last_v = Some(v);
-        v
+        self.closed
+            .act(&self.policy.as_ref(), &input, history, v_max)
     }
 }

@@ -8,7 +8,7 @@ mod summary;
 mod tests;
 mod track;
 
-pub use controller::{Actuation, Controller, PolicyController};
+pub use controller::{Actuation, Controller, PolicyController, twin_of};
 pub use run::{evaluate, evaluate_chained, evaluate_until, run_case};
 pub use summary::{percentile, summarise};
 
