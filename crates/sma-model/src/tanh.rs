@@ -34,6 +34,8 @@
 //! vice versa). The result is additionally clamped between `x_r(T)` and
 //! `x_l(T)` to absorb rounding.
 
+mod inverse;
+
 use crate::error::{ParamError, finite, fraction, positive};
 use crate::hysteresis::Hysteresis;
 use crate::math::{clamp, logistic};

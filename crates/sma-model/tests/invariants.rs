@@ -342,3 +342,59 @@ fn minor_loop_lies_strictly_inside() {
     assert!(s50 > m.major_heating_strain(50.0));
     assert!(s50 < m.major_cooling_strain(50.0));
 }
+
+/// The inverse of a move (`TanhHysteresis::temperature_for_move`): where it
+/// answers, the move to its temperature ends on the strain asked; where it
+/// does not, no move in that direction reaches the strain.
+fn check_inverse<const C: usize>(
+    model: &mut TanhHysteresis<C>,
+    c: &Start,
+    strain: f64,
+) -> Result<(), TestCaseError> {
+    c.apply(model);
+    let here = model.strain();
+    match model.temperature_for_move(strain) {
+        Some((t, moved)) => {
+            let mut m = model.clone();
+            let s = m.update(t);
+            prop_assert!((s - strain).abs() <= 1e-9, "{s} for {strain} at {t}");
+            prop_assert!((moved.strain() - strain).abs() <= 1e-9);
+            prop_assert!((strain >= here) == (t >= model.temperature_c()) || strain == here);
+        }
+        None => {
+            // The furthest move that way stays short of the strain.
+            let mut m = model.clone();
+            let far = if strain > here { 400.0 } else { -300.0 };
+            let s = m.update(far);
+            prop_assert!(
+                if strain > here {
+                    s < strain + 1e-9
+                } else {
+                    s > strain - 1e-9
+                },
+                "{strain} refused, but a move to {far} °C reaches {s} from {here}"
+            );
+        }
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(512))]
+
+    #[test]
+    fn the_inverse_of_a_move_is_that_move(c in start_case(), strain in -0.002..0.036f64) {
+        check_inverse(&mut tanh16(), &c, strain)?;
+        check_inverse(&mut tanh3(), &c, strain)?;
+        // A fitted wire's constants: a reversible slope and an offset.
+        let fitted = TanhParams {
+            h: 0.034,
+            ct_l_c: 47.4,
+            ct_r_c: 64.5,
+            a_h_per_c: 0.151,
+            s_h_per_c: -1.7e-5,
+            c_s: -4.4e-4,
+        };
+        check_inverse(&mut TanhHysteresis::<16>::new(fitted, 21.0), &c, strain)?;
+    }
+}

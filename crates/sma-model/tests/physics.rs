@@ -312,3 +312,31 @@ fn non_finite_temperatures_are_ignored() {
     assert_eq!(m.update(f64::INFINITY), s);
     assert_eq!(m.temperature_c(), 60.0);
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// `Wire::settle` (the end of a settled hold in one step, as the
+    /// policy's twin replays a move) ends where a long integrated hold
+    /// ends, with a phase- and temperature-dependent resistance and latent
+    /// heat too.
+    #[test]
+    fn settle_ends_where_a_long_hold_ends(
+        v0 in 0.0..2.8f64, v in 0.0..2.8f64,
+        ratio in 0.8..1.2f64, tc in 0.0..5e-4f64, latent in 0.0..25_000.0f64,
+    ) {
+        let mut config = ModelConfig::default();
+        config.physics.austenite_resistance_ratio = ratio;
+        config.physics.resistance_tc_per_c = tc;
+        config.physics.latent_heat_j_per_kg = latent;
+        let h = TanhHysteresis::<16>::new(config.tanh, config.wire.ambient_c);
+        let mut wire = Wire::with_physics(config.wire, config.physics, h).expect("valid");
+        wire.reset_martensite(config.wire.ambient_c);
+        wire.hold(v0, 60.0).expect("hold");
+        let mut settled = wire.clone();
+        let a = settled.settle(v).expect("settle");
+        let b = wire.hold(v, 120.0).expect("hold");
+        prop_assert!((a.temperature_c - b.temperature_c).abs() < 1e-2, "{} vs {} °C", a.temperature_c, b.temperature_c);
+        prop_assert!((a.strain - b.strain).abs() < 2e-5, "{} vs {}", a.strain, b.strain);
+    }
+}

@@ -6,8 +6,6 @@
 //! `sma_rl`'s `PolicyController` and a device's standalone `RunToGoal`
 //! (`sma_daq::device`) are this code.
 
-use sma_model::Hysteresis;
-
 use crate::lookup::{Actions, Approach, History, Nodes, PolicyInput, PolicyRef};
 use crate::twin::Twin;
 
@@ -21,9 +19,9 @@ struct Aimed {
 
 /// The closed loop of a policy on a wire ([module docs](self)).
 #[derive(Debug, Clone)]
-pub struct ClosedLoop<H> {
+pub struct ClosedLoop {
     approach: Approach,
-    twin: Option<Twin<H>>,
+    twin: Option<Twin>,
     tolerance: f64,
     /// Moves since the goal began.
     moves: u32,
@@ -35,7 +33,7 @@ pub struct ClosedLoop<H> {
     creeps: u32,
 }
 
-impl<H: Hysteresis + Clone> ClosedLoop<H> {
+impl ClosedLoop {
     /// Moves per goal given by the [`Twin`]; the table's [`Approach`] makes
     /// the rest (measured on the flexinol and dynalloy rigs: fewer cut off
     /// good approaches, more let a model that is wrong there run on).
@@ -47,7 +45,7 @@ impl<H: Hysteresis + Clone> ClosedLoop<H> {
     pub const STRETCH: f64 = 2.0;
 
     /// The loop with `twin` (`None`: the table's [`Approach`] alone).
-    pub fn new(twin: Option<Twin<H>>) -> Self {
+    pub fn new(twin: Option<Twin>) -> Self {
         Self {
             approach: Approach::new(),
             twin,
@@ -65,7 +63,7 @@ impl<H: Hysteresis + Clone> ClosedLoop<H> {
     }
 
     /// The twin, if any.
-    pub fn twin(&self) -> Option<&Twin<H>> {
+    pub fn twin(&self) -> Option<&Twin> {
         self.twin.as_ref()
     }
 

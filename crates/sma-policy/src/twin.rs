@@ -21,24 +21,84 @@
 //!
 //! - When the wire's strain after a move is measured ([`Twin::observe`]),
 //!   `δ` is set so that the move, replayed from the model's state before
-//!   it, ends on that strain (a bisection from the current `δ` towards the
-//!   measurement: the models are order-preserving, so more power never
-//!   gives less strain), and the model's state becomes the end of that
+//!   it, ends on that strain, and the model's state becomes the end of that
 //!   replay: the model stands where the wire was measured, with the wire's
 //!   own history of reversals.
 //! - The next move is the power whose replay with that `δ` ends on the aim
-//!   ([`Twin::voltage_for`], again a bisection).
+//!   ([`Twin::voltage_for`]).
+//!
+//! Both are one solve in the temperature the move ends at (regula falsi,
+//! each try one hysteresis update from where the model stands: the strain
+//! after a monotone move never falls as its end rises), bracketed by
+//! settled holds at the offset's bounds or the supply's ends; the power
+//! follows from the temperature found, `(T − T∞) R(ξ, T) h A`, the inverse
+//! of the steady state.
 //!
 //! The offset carries over from move to move and from goal to goal (it
 //! belongs to the wire, not to the state); a start from a state reached
 //! behind the twin's back places the model on a major branch at the
 //! measured strain ([`Twin::reach`]).
 
-use sma_model::{Hysteresis, Wire};
+use sma_model::{Hysteresis, TANH_MEMORY, TanhHysteresis, Wire};
 
-/// Bisection steps of each solve (the range over 2^30: 4·10⁻⁹ V² of
-/// offset and 7·10⁻⁹ V² of power on the thesis' 2.8 V supply).
-pub const STEPS: u32 = 30;
+/// The hysteresis the twin runs: the tanh model of Eq. 11–12, whose moves
+/// it inverts in closed form ([`TanhHysteresis::temperature_for_move`]).
+/// A policy learned on a measured density carries its fitted tanh
+/// constants too: host and device run this same model beside the wire.
+pub type TwinHysteresis = TanhHysteresis<TANH_MEMORY>;
+
+/// Most steps of each solve.
+pub const STEPS: u32 = 40;
+
+/// A solve stops when its strain is this close to the one sought, fraction
+/// (10⁻⁷: a five-thousandth of the default tolerance, 20 times below the
+/// strain noise of the realistic rigs).
+pub const SOLVED_STRAIN: f64 = 1e-7;
+
+/// The `x` in `[lo.0, hi.0]` at which the non-decreasing `f` reaches
+/// `target`, given `f` at both ends (`lo.1 < target < hi.1`): regula falsi
+/// with the Illinois modification (the end that stays twice in a row has
+/// its value halved), so it converges in a few steps on a smooth branch
+/// and never leaves the bracket; it stops within [`SOLVED_STRAIN`] or after
+/// [`STEPS`]. `None` if `f` fails.
+fn solve(
+    f: impl Fn(f64) -> Option<f64>,
+    lo: (f64, f64),
+    hi: (f64, f64),
+    target: f64,
+) -> Option<f64> {
+    let (mut a, mut fa) = (lo.0, lo.1 - target);
+    let (mut b, mut fb) = (hi.0, hi.1 - target);
+    let mut side = 0i8;
+    let mut x = 0.5 * (a + b);
+    for _ in 0..STEPS {
+        x = if fb - fa > 0.0 {
+            (a - fa * (b - a) / (fb - fa)).clamp(a, b)
+        } else {
+            0.5 * (a + b)
+        };
+        let fx = f(x)? - target;
+        if fx.abs() <= SOLVED_STRAIN || b - a <= 1e-12 * (1.0 + b.abs()) {
+            break;
+        }
+        if fx < 0.0 {
+            a = x;
+            fa = fx;
+            if side == -1 {
+                fb *= 0.5;
+            }
+            side = -1;
+        } else {
+            b = x;
+            fb = fx;
+            if side == 1 {
+                fa *= 0.5;
+            }
+            side = 1;
+        }
+    }
+    Some(x)
+}
 
 /// A change of strain below this, fraction, is no change: a measurement
 /// this close to what the current offset predicts keeps the offset (a
@@ -49,11 +109,15 @@ pub const SAME_STRAIN: f64 = 1e-7;
 /// to settle on any wire (e^-3600/τ).
 const REACH_HOLD_S: f64 = 3600.0;
 
+/// The supply limit given to [`Wire::settle_at`] when the model is moved
+/// to a temperature: none (the voltage it notes is not used).
+const ANY_VOLTAGE_V: f64 = 1.0e6;
+
 /// The policy's model, replayed beside the wire.
 #[derive(Debug, Clone)]
-pub struct Twin<H> {
+pub struct Twin {
     /// The model where the wire was last measured (or placed).
-    wire: Wire<H>,
+    wire: Wire<TwinHysteresis>,
     /// The voltage applied since, V (not yet measured).
     pending_v: Option<f64>,
     /// Power offset between model and wire, V².
@@ -64,14 +128,14 @@ pub struct Twin<H> {
     v_max: f64,
 }
 
-impl<H: Hysteresis + Clone> Twin<H> {
+impl Twin {
     /// Largest power offset, as a fraction of the supply's `V²` (a model
     /// further off than this is not corrected, it is wrong).
     pub const MAX_OFFSET: f64 = 0.5;
 
     /// The twin of the model `wire` under a supply of `v_max`, not yet
     /// anchored (the first [`reach`](Self::reach) places it), offset 0.
-    pub fn new(wire: Wire<H>, v_max: f64) -> Self {
+    pub fn new(wire: Wire<TwinHysteresis>, v_max: f64) -> Self {
         Self {
             wire,
             pending_v: None,
@@ -109,16 +173,49 @@ impl<H: Hysteresis + Clone> Twin<H> {
 
     /// The model after a settled hold of `voltage_v` from where it stands,
     /// under `offset_p`.
-    fn replay(&self, voltage_v: f64, offset_p: f64) -> Option<Wire<H>> {
+    fn replay(&self, voltage_v: f64, offset_p: f64) -> Option<Wire<TwinHysteresis>> {
         let mut m = self.wire.clone();
         let p = (voltage_v * voltage_v + offset_p).max(0.0);
         m.settle(libm::sqrt(p)).ok()?;
         Some(m)
     }
 
-    fn strain_after(&self, voltage_v: f64, offset_p: f64) -> Option<f64> {
-        self.replay(voltage_v, offset_p)
-            .map(|m| m.hysteresis().strain())
+    /// The model moved from where it stands to `temperature_c` in one
+    /// monotone step, as a settled hold there leaves it.
+    fn moved_to(&self, temperature_c: f64) -> Option<Wire<TwinHysteresis>> {
+        let mut m = self.wire.clone();
+        m.settle_at(temperature_c, ANY_VOLTAGE_V, 0.0).ok()?;
+        Some(m)
+    }
+
+    /// The strain [`moved_to`](Self::moved_to) would give: the hysteresis
+    /// alone, moved (the cost of a try: one update).
+    fn strain_at(&self, temperature_c: f64) -> Option<f64> {
+        let mut h = self.wire.hysteresis().clone();
+        let shift = self.wire.physics().transformation_shift_c();
+        let s = h.update(temperature_c - shift);
+        s.is_finite().then_some(s)
+    }
+
+    /// The power (`V²` plus the offset) whose steady state is where `m`
+    /// stands: `(T − T∞) R(ξ, T) h A`, V² (the inverse of
+    /// [`Wire::settle`]).
+    fn power_at(m: &Wire<TwinHysteresis>) -> f64 {
+        let st = m.state();
+        let r = m.physics().resistance_ohm(
+            m.params().resistance_ohm,
+            st.phase_fraction,
+            st.temperature_c,
+        );
+        (st.temperature_c - m.params().ambient_c) * r * m.thermal().conductance_w_per_k
+    }
+
+    /// The temperature between `lo` and `hi` (°C, with the strains the
+    /// model reaches there) at which it reaches `strain`: the strain after
+    /// one move from where the model stands never falls as the move's end
+    /// rises.
+    fn temperature_for(&self, lo: (f64, f64), hi: (f64, f64), strain: f64) -> Option<f64> {
+        solve(|t| self.strain_at(t), lo, hi, strain)
     }
 
     /// The wire measured `strain` after the voltage last
@@ -132,51 +229,75 @@ impl<H: Hysteresis + Clone> Twin<H> {
             self.anchored = false;
             return;
         }
-        match self.solve_offset(v, strain) {
-            Some(offset_p) => self.offset_p = offset_p,
-            None => {
-                self.anchored = false;
-                return;
+        match self.explain(v, strain) {
+            Some((end, offset_p)) => {
+                self.wire = end;
+                self.offset_p = offset_p;
             }
-        }
-        match self.replay(v, self.offset_p) {
-            Some(end) => self.wire = end,
             None => self.anchored = false,
         }
     }
 
-    /// The offset under which a hold of `voltage_v` ends on `strain`:
-    /// searched from the current offset towards the measurement, clamped to
+    /// Where a hold of `voltage_v` that the wire ended at `strain` leaves
+    /// the model, and the offset under which it does: searched from the
+    /// current offset towards the measurement (in temperature, where each
+    /// try is one hysteresis update), clamped to
     /// [`MAX_OFFSET`](Self::MAX_OFFSET) of the supply's `V²`.
-    fn solve_offset(&self, voltage_v: f64, strain: f64) -> Option<f64> {
+    fn explain(&self, voltage_v: f64, strain: f64) -> Option<(Wire<TwinHysteresis>, f64)> {
         let span = Self::MAX_OFFSET * self.v_max * self.v_max;
         let now = self.offset_p.clamp(-span, span);
-        let s_now = self.strain_after(voltage_v, now)?;
+        let at_now = self.replay(voltage_v, now)?;
+        let s_now = at_now.hysteresis().strain();
         if (strain - s_now).abs() <= SAME_STRAIN {
-            return Some(now);
+            return Some((at_now, now));
         }
+        // The temperature the move must have ended at, in closed form, and
+        // the power whose steady state that is.
+        if let Some((t, _)) = self.wire.hysteresis().temperature_for_move(strain) {
+            let end = self.moved_to(t + self.wire.physics().transformation_shift_c())?;
+            let offset_p = Self::power_at(&end) - voltage_v * voltage_v;
+            if offset_p.abs() <= span {
+                return Some((end, offset_p));
+            }
+            let bound = span.copysign(offset_p);
+            return Some((self.replay(voltage_v, bound)?, bound));
+        }
+        self.explain_numerically(voltage_v, strain, (at_now, now), span)
+    }
+
+    /// [`explain`](Self::explain) where no move reaches the strain (beyond
+    /// saturation, or a flat branch): from the current offset towards the
+    /// measurement, as far as the offset's bound goes that way.
+    fn explain_numerically(
+        &self,
+        voltage_v: f64,
+        strain: f64,
+        (at_now, now): (Wire<TwinHysteresis>, f64),
+        span: f64,
+    ) -> Option<(Wire<TwinHysteresis>, f64)> {
+        let s_now = at_now.hysteresis().strain();
         let up = strain > s_now;
         let bound = if up { span } else { -span };
-        let s_bound = self.strain_after(voltage_v, bound)?;
+        let at_bound = self.replay(voltage_v, bound)?;
+        let s_bound = at_bound.hysteresis().strain();
         // Beyond what the bound reaches: the bound, if it goes any way
         // towards the measurement at all (else the branch is flat here).
         if (up && strain >= s_bound) || (!up && strain <= s_bound) {
             return Some(if (s_bound - s_now).abs() > SAME_STRAIN {
-                bound
+                (at_bound, bound)
             } else {
-                now
+                (at_now, now)
             });
         }
-        let (mut lo, mut hi) = if up { (now, bound) } else { (bound, now) };
-        for _ in 0..STEPS {
-            let mid = 0.5 * (lo + hi);
-            if self.strain_after(voltage_v, mid)? < strain {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
-        Some(0.5 * (lo + hi))
+        let ends = [at_now, at_bound].map(|m| (m.state().temperature_c, m.hysteresis().strain()));
+        let (lo, hi) = if up {
+            (ends[0], ends[1])
+        } else {
+            (ends[1], ends[0])
+        };
+        let end = self.moved_to(self.temperature_for(lo, hi, strain)?)?;
+        let offset_p = (Self::power_at(&end) - voltage_v * voltage_v).clamp(-span, span);
+        Some((end, offset_p))
     }
 
     /// The voltage whose settled hold, from where the model stands, brings
@@ -187,22 +308,39 @@ impl<H: Hysteresis + Clone> Twin<H> {
             return None;
         }
         let p_max = self.v_max * self.v_max;
-        if aim <= self.strain_after(0.0, self.offset_p)? {
-            return Some(0.0);
+        // The temperature the move must end at, in closed form (else by a
+        // bracketed solve), and the power whose steady state that is.
+        let at = match self.wire.hysteresis().temperature_for_move(aim) {
+            Some((t, _)) => self.moved_to(t + self.wire.physics().transformation_shift_c())?,
+            None => match self.numerically(aim)? {
+                Ok(at) => at,
+                Err(end_v) => return Some(end_v),
+            },
+        };
+        let p = Self::power_at(&at) - self.offset_p;
+        Some(libm::sqrt(p.clamp(0.0, p_max)))
+    }
+
+    /// Where a move to `aim` ends, bracketed by the supply's end towards it
+    /// and solved in the temperature the move ends at; `Err(V)`: the aim
+    /// lies beyond that end, which is `V`.
+    fn numerically(&self, aim: f64) -> Option<Result<Wire<TwinHysteresis>, f64>> {
+        let here = (
+            self.wire.state().temperature_c,
+            self.wire.hysteresis().strain(),
+        );
+        let heating = aim > here.1;
+        let (end_v, end) = if heating {
+            (self.v_max, self.replay(self.v_max, self.offset_p)?)
+        } else {
+            (0.0, self.replay(0.0, self.offset_p)?)
+        };
+        let far = (end.state().temperature_c, end.hysteresis().strain());
+        if (heating && aim >= far.1) || (!heating && aim <= far.1) {
+            return Some(Err(end_v));
         }
-        if aim >= self.strain_after(self.v_max, self.offset_p)? {
-            return Some(self.v_max);
-        }
-        let (mut lo, mut hi) = (0.0, p_max);
-        for _ in 0..STEPS {
-            let mid = 0.5 * (lo + hi);
-            if self.strain_after(libm::sqrt(mid), self.offset_p)? < aim {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
-        Some(libm::sqrt(0.5 * (lo + hi)))
+        let (lo, hi) = if heating { (here, far) } else { (far, here) };
+        Some(Ok(self.moved_to(self.temperature_for(lo, hi, aim)?)?))
     }
 
     /// The current power offset, V².
@@ -216,7 +354,7 @@ impl<H: Hysteresis + Clone> Twin<H> {
     }
 
     /// The model where it stands.
-    pub fn model(&self) -> &Wire<H> {
+    pub fn model(&self) -> &Wire<TwinHysteresis> {
         &self.wire
     }
 }

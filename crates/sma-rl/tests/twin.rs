@@ -1,7 +1,6 @@
 //! The policy's model run beside the wire ([`Twin`]): exact on its own
 //! model, and corrected by the wire's measurements on a wire that differs.
 
-use sma_model::LearnerHysteresis;
 use sma_model::{ModelConfig, RigPreset};
 use sma_rl::eval::twin_of;
 use sma_rl::plant::{Branch, Plant, SensorNoise, SimulatedPlant};
@@ -19,7 +18,7 @@ fn wire(cfg: &ModelConfig) -> SimulatedPlant<sma_model::LearnerHysteresis> {
 /// answers alone; returns the moves it took to come within `tol`, or
 /// `None` after 10.
 fn approach<P: Plant>(
-    twin: &mut Twin<LearnerHysteresis>,
+    twin: &mut Twin,
     plant: &mut P,
     branch: Branch,
     initial: f64,

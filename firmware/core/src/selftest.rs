@@ -61,6 +61,24 @@ mod policy {
         }
     }
 
+    /// `n` moves of the twin of `image`'s model (the policy's model beside
+    /// the wire, `sma_policy::twin`): each asks the voltage for a random
+    /// aim, then observes a strain up to 0.1 % beside it (so that the offset
+    /// is solved for). The sum of the voltages; `None` without a model.
+    pub fn twin_moves(image: &Image<'_>, rng: &mut Rng, n: u32) -> Option<f64> {
+        let mut twin = image.model()?.ok()?.twin()?;
+        twin.reach(true, 0.01);
+        let mut sum = 0.0;
+        for _ in 0..n {
+            let aim = rng.range(GOAL_RANGE.0, GOAL_RANGE.1);
+            let v = twin.voltage_for(aim)?;
+            twin.applied(v);
+            twin.observe(aim + rng.range(-0.001, 0.001));
+            sum += v;
+        }
+        Some(sum)
+    }
+
     /// `n` lookups in `image`; the sum of their voltages (so that none is
     /// optimised away).
     pub fn lookups(image: &Image<'_>, inputs: &Inputs, n: u32) -> f64 {
@@ -178,6 +196,26 @@ fn calibrate<C: Clock, F: MappedFlash>(device: &mut SimDevice<C, F>, out: &mut d
         insns_per_tick
     );
     insns_per_tick
+}
+
+/// Ticks a move of the twin takes (observe and voltage), over `n` moves;
+/// `None` for a table without a model.
+fn twin_cost<C: Clock, F: MappedFlash>(
+    device: &mut SimDevice<C, F>,
+    rng: &mut Rng,
+    n: u32,
+) -> Result<Option<f64>, &'static str> {
+    let t0 = device.board.clock().ticks();
+    let sum = match device.tables.image() {
+        Some(image) => policy::twin_moves(&image, rng, n),
+        None => return Err("the active table did not verify"),
+    };
+    let ticks = (device.board.clock().ticks() - t0) as f64 / f64::from(n);
+    match sum {
+        Some(s) if !s.is_finite() => Err("the twin gave a non-finite voltage"),
+        Some(_) => Ok(Some(ticks)),
+        None => Ok(None),
+    }
 }
 
 /// Ticks a table lookup takes, over `n` lookups of random inputs.
@@ -367,6 +405,7 @@ pub fn run<C: Clock, F: MappedFlash>(
     let mut rng = Rng::new(1);
     let lookup_ticks = lookup_cost(device, &mut rng, n)?;
     let request_ticks = request_cost(device, n)?;
+    let twin_ticks = twin_cost(device, &mut Rng::new(2), 200)?;
     let tolerance = f64::from(info.tolerance);
     let runs = chained_runs(device, out, &mut rng, tolerance)?;
     let mem = memory::Usage::now();
@@ -404,6 +443,17 @@ pub fn run<C: Clock, F: MappedFlash>(
         runs.run_ticks * insns_per_tick,
         runs.control_ticks * insns_per_tick
     );
+    match twin_ticks {
+        Some(t) => say!(
+            out,
+            "selftest: twin: the policy's model beside the wire, {:.0} instructions a move (observe and voltage)",
+            t * insns_per_tick
+        ),
+        None => say!(
+            out,
+            "selftest: twin: none (the image carries no model: the table runs alone)"
+        ),
+    }
     say!(
         out,
         "selftest: memory: flash {} bytes (code and constants), static RAM {} bytes, stack high-water {} bytes",

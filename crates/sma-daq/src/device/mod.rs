@@ -48,7 +48,6 @@ pub use board::{Board, Ceilings};
 pub use tables::{NoTables, Tables};
 
 use sma_policy::ClosedLoop;
-use sma_policy::image::model::DeviceHysteresis;
 use sma_policy::lookup::History;
 
 use crate::protocol::{
@@ -118,7 +117,7 @@ pub struct Device<B, T = NoTables> {
     /// approach and the policy's model beside the wire), built for the
     /// active table whose CRC is `loop_crc`; what it knows of the wire
     /// carries over from run to run while nothing else moves the wire.
-    closed: ClosedLoop<DeviceHysteresis>,
+    closed: ClosedLoop,
     loop_crc: Option<u32>,
     /// Voltages applied since reset (wrapping): a run is chained to the
     /// last one when this is still what it was when that one ended

@@ -9,8 +9,9 @@ use crate::hysteresis::Hysteresis;
 use crate::thermal::ThermalModel;
 
 /// Most fixed-point iterations of [`Wire::settle`] with a resistance that
-/// depends on the phase or the temperature.
-pub const SETTLE_ITERATIONS: usize = 8;
+/// depends on the phase or the temperature (secant steps; three or four
+/// reach 10⁻⁶ °C).
+pub const SETTLE_ITERATIONS: usize = 12;
 
 /// Why [`Wire::reach`] did not bring the wire to a strain.
 #[derive(Debug, Clone, PartialEq)]
@@ -180,9 +181,10 @@ impl<H: Hysteresis> Wire<H> {
     /// the temperature moves in one monotone step (one hysteresis update)
     /// to the steady state of that voltage, the coolant at its mean. With a
     /// phase- or temperature-dependent resistance the steady state depends
-    /// on where the wire arrives, so it is found by fixed-point iteration
-    /// `T ← T∞ + V² / (R(ξ(T), T) h A)` (ξ from the hysteresis moved to
-    /// `T` on a copy; at most [`SETTLE_ITERATIONS`], to 10⁻⁶ °C); without
+    /// on where the wire arrives, so it is found as the root of
+    /// `T∞ + V² / (R(ξ(T), T) h A) − T` (ξ from the hysteresis moved to
+    /// `T` on a copy) by secant steps, at most [`SETTLE_ITERATIONS`], to
+    /// 10⁻⁶ °C; without
     /// `[physics]` effects it is [`ThermalModel::steady_state_c`] exactly.
     /// The clock does not move.
     ///
@@ -202,18 +204,39 @@ impl<H: Hysteresis> Wire<H> {
         let r0 = self.params.resistance_ohm;
         let mut t = ambient + v2 / (r0 * g);
         if !self.physics.is_ideal() {
-            let resistance = |h: &H, t: f64| self.physics.resistance_ohm(r0, h.phase_fraction(), t);
-            t = ambient + v2 / (resistance(&self.hysteresis, self.temperature_c) * g);
-            for _ in 0..SETTLE_ITERATIONS {
+            // The steady state where the wire arrives: a root of
+            // `F(T) − T`, `F(T) = T∞ + V² / (R(ξ(T), T) h A)`, by secant
+            // steps from the fixed-point step (each try one update).
+            let gap = |t: f64| {
                 let mut h = self.hysteresis.clone();
                 h.update(t - shift);
-                let next = ambient + v2 / (resistance(&h, t) * g);
-                let done = (next - t).abs() < 1e-6;
-                t = next;
-                if done {
+                let r = self.physics.resistance_ohm(r0, h.phase_fraction(), t);
+                ambient + v2 / (r * g) - t
+            };
+            let r_here = self.physics.resistance_ohm(
+                r0,
+                self.hysteresis.phase_fraction(),
+                self.temperature_c,
+            );
+            let mut t0 = ambient + v2 / (r_here * g);
+            let mut g0 = gap(t0);
+            let mut t1 = if g0.abs() < 1e-6 { t0 } else { t0 + g0 };
+            let mut g1 = if t1 == t0 { 0.0 } else { gap(t1) };
+            for _ in 0..SETTLE_ITERATIONS {
+                if g1.abs() < 1e-6 {
                     break;
                 }
+                let d = g1 - g0;
+                let t2 = if d != 0.0 {
+                    t1 - g1 * (t1 - t0) / d
+                } else {
+                    t1 + g1
+                };
+                (t0, g0) = (t1, g1);
+                t1 = t2;
+                g1 = gap(t1);
             }
+            t = t1;
         }
         self.set_temperature(t);
         self.phase_slope_per_c = 0.0;

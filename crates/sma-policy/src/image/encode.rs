@@ -79,7 +79,7 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
         }));
     }
     let bits = bits_for(actions);
-    let block = ModelBlock::of_config(&policy.metadata.model);
+    let block = Some(ModelBlock::of_config(&policy.metadata.model));
     let shape = Shape {
         counts: counts.map(usize::from),
         directional: policy.directional,

@@ -6,7 +6,7 @@
 //! (Eq. 11–12) and the `[physics]` non-idealities. `f64` so that the device
 //! replays exactly the model the host does.
 
-use sma_model::{ModelConfig, ParamError, TANH_MEMORY, TanhHysteresis, Wire};
+use sma_model::{ModelConfig, ParamError, TanhHysteresis, Wire};
 
 use crate::twin::Twin;
 
@@ -40,21 +40,27 @@ pub const MODEL_KEYS: [&str; 22] = [
 /// Bytes of the model block.
 pub const MODEL_LEN: usize = 8 * MODEL_KEYS.len();
 
-/// The hysteresis a device's twin runs: the tanh model.
-pub type DeviceHysteresis = TanhHysteresis<TANH_MEMORY>;
-
-/// The model of a policy as its image carries it: the tanh learner's
-/// model. A model whose learner is a measured density (Preisach) has no
-/// block: a device runs its table alone.
+/// The model of a policy as its image carries it: the tanh constants, the
+/// wire, its `[physics]` and the supply. A policy learned on a measured
+/// density (`[density]`, the Preisach model `sma fit` and `sma adapt`
+/// write) carries the tanh constants fitted beside it: the twin runs the
+/// tanh model on host and device alike ([`crate::twin::TwinHysteresis`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ModelBlock {
     config: ModelConfig,
 }
 
 impl ModelBlock {
-    /// The block of `config`, if its learner is the tanh model.
-    pub fn of_config(config: &ModelConfig) -> Option<Self> {
-        (!config.density.is_set()).then_some(Self { config: *config })
+    /// The block of `config` (its `[density]` and the other sections the
+    /// twin does not run are left out).
+    pub fn of_config(config: &ModelConfig) -> Self {
+        let mut c = ModelConfig::default();
+        for key in MODEL_KEYS {
+            if let (Some(field), Some(v)) = (c.field_mut(key), config.get(key)) {
+                *field = v;
+            }
+        }
+        Self { config: c }
     }
 
     /// The block's 22 values, in the order of [`MODEL_KEYS`].
@@ -84,7 +90,7 @@ impl ModelBlock {
 
     /// The twin a device runs beside the wire: the tanh model on the wire
     /// with its `[physics]`, under the block's supply limit.
-    pub fn twin(&self) -> Option<Twin<DeviceHysteresis>> {
+    pub fn twin(&self) -> Option<Twin> {
         let c = &self.config;
         let h = TanhHysteresis::new(c.tanh, c.wire.ambient_c);
         let wire = Wire::with_physics(c.wire, c.physics, h).ok()?;

@@ -167,11 +167,19 @@ fn the_model_block_carries_the_policys_model_exactly() {
         ImageError::Model(e) => assert_eq!(e.key, "wire.resistance_ohm"),
         e => panic!("{e}"),
     }
-    // A measured-density model has no block: the device runs the table.
+    // A measured-density model carries its tanh constants (the twin runs
+    // tanh on host and device), not the density.
     let mut dense = tiny();
     dense.metadata.model.density.cells[0] = 1.0;
+    dense.metadata.model.tanh.ct_r_c = 61.0;
     let image_bytes = encode(&dense).expect("encodes");
-    assert!(Image::parse(&image_bytes).expect("valid").model().is_none());
+    let block = Image::parse(&image_bytes)
+        .expect("valid")
+        .model()
+        .expect("block");
+    let config = *block.expect("valid").config();
+    assert_eq!(config.tanh.ct_r_c, 61.0);
+    assert!(!config.density.is_set());
 }
 
 #[test]

@@ -6,7 +6,8 @@ use crate::lookup::{History, PolicyInput};
 use crate::plant::Observation;
 use crate::policy::Policy;
 use crate::space::Discretisation;
-use sma_model::{LearnerHysteresis, ModelConfig, Wire};
+use sma_model::ModelConfig;
+use sma_policy::image::ModelBlock;
 use sma_policy::pulse::{self, Fast, Move};
 use sma_policy::{ClosedLoop, Twin};
 
@@ -80,19 +81,17 @@ pub trait Controller {
 pub struct PolicyController<'p> {
     policy: &'p Policy,
     disc: Discretisation,
-    closed: ClosedLoop<LearnerHysteresis>,
+    closed: ClosedLoop,
     tolerance: f64,
     chained: bool,
 }
 
-/// The twin of the model `config`: its learner hysteresis on its wire;
+/// The twin of the model `config`, as its policy's image carries it to a
+/// device ([`ModelBlock`]): the tanh model on its wire (for a policy
+/// learned on a measured density, the tanh constants fitted beside it);
 /// `None` if the model cannot be built.
-pub fn twin_of(config: &ModelConfig) -> Option<Twin<LearnerHysteresis>> {
-    let h = config
-        .learner_hysteresis_value(config.wire.ambient_c)
-        .ok()?;
-    let wire = Wire::with_physics(config.wire, config.physics, h).ok()?;
-    Some(Twin::new(wire, config.supply.max_voltage_v))
+pub fn twin_of(config: &ModelConfig) -> Option<Twin> {
+    ModelBlock::of_config(config).twin()
 }
 
 impl<'p> PolicyController<'p> {
