@@ -1,0 +1,538 @@
+//! The test vectors of `docs/standalone.md`, read from the file itself and
+//! checked against the project's device (issue 23, item 2): each vector is
+//! a table image (hex), the commands a host sends (`run`, `wait`, `flash`)
+//! and the samples the board reports, one per decision of a run; the
+//! device (`sma_daq::device::Device` over a scripted [`Board`]) must apply
+//! exactly the voltages, at exactly the device times (µs), and end each run
+//! exactly as the document says. Voltages are compared as the shortest
+//! decimal that reads back as the same `f32` (so to the bit), times to the
+//! µs.
+//!
+//! The images are also checked against the encoder: the document's hex is
+//! what `sma_policy::image::encode` makes of the small policies below.
+//!
+//! # Regenerating the vectors
+//!
+//! The vectors record what the device does now. When the standalone
+//! algorithm changes on purpose (the twin of issue 23, a new image format),
+//! regenerate them with
+//!
+//! ```text
+//! SMA_BLESS=1 cargo test -p sma-daq --test standalone
+//! ```
+//!
+//! which rewrites, in `docs/standalone.md`, the image blocks and every
+//! line's outputs (the times, the voltages, how each run ended) from the
+//! current device and encoder, keeping the inputs (the commands and each
+//! sample's strain and temperature). Review the diff: it is the change of
+//! behaviour a third-party device must follow. Without `SMA_BLESS` any
+//! difference fails the test.
+
+use std::fmt::Write as _;
+
+use sma_daq::device::{Board, Ceilings, Device};
+use sma_daq::protocol::{Calibration, ErrorCode, Frame, Request, Response, RunReport, table_crc};
+use sma_daq::store::{PolicyStore, RamFlash};
+use sma_policy::lookup::PolicyInput;
+use sma_policy::{Fast, Policy};
+
+const DOC: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/standalone.md");
+const SLOT: u32 = 8 * 1024;
+
+/// Strain counts per unit strain: with `position_mm_per_count` 1 and
+/// `length_mm` 2²⁰ the device's strain is exactly `counts / 2²⁰`.
+const STRAIN_COUNTS: f32 = 1_048_576.0;
+/// Thermocouple counts per °C: with 1/64 °C a count the temperature is exact.
+const TEMPERATURE_COUNTS: f32 = 64.0;
+
+fn calibration() -> Calibration {
+    Calibration {
+        thermocouple_c_per_count: 1.0 / TEMPERATURE_COUNTS,
+        thermocouple_offset_c: 0.0,
+        position_mm_per_count: 1.0,
+        position_zero_counts: 0,
+        length_mm: STRAIN_COUNTS,
+    }
+}
+
+/// What the board reports at one decision: strain and temperature.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Reading {
+    strain: f32,
+    temperature_c: f32,
+}
+
+/// What the scripted board saw: a sample read, or a voltage set, each at
+/// its device time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Event {
+    Sample(u64, Reading),
+    Set(u64, f32),
+}
+
+/// A board that reports the vector's readings, one per sample the device
+/// takes (the next one from its position read on), and records every
+/// voltage the device sets with the device time it sets it at.
+struct Scripted {
+    readings: Vec<Reading>,
+    next: usize,
+    t_us: u64,
+    at_us: u64,
+    events: Vec<Event>,
+}
+
+impl Scripted {
+    fn reading(&self) -> Reading {
+        let last = self.readings.len().saturating_sub(1);
+        self.readings
+            .get(self.next.min(last))
+            .copied()
+            .unwrap_or(Reading {
+                strain: 0.0,
+                temperature_c: 21.0,
+            })
+    }
+}
+
+impl Board for Scripted {
+    fn ceilings(&self) -> Ceilings {
+        Ceilings::for_sensor(sma_daq::virtual_device::CEILINGS, &calibration(), 20_000.0)
+    }
+    fn thermocouple_raw(&mut self) -> i32 {
+        (self.reading().temperature_c * TEMPERATURE_COUNTS) as i32
+    }
+    fn position_raw(&mut self) -> i32 {
+        let r = self.reading();
+        let counts = (r.strain * STRAIN_COUNTS) as i32;
+        self.events.push(Event::Sample(self.at_us, r));
+        self.next += 1;
+        counts
+    }
+    fn set_voltage(&mut self, voltage_v: f32) {
+        self.events.push(Event::Set(self.at_us, voltage_v));
+    }
+    fn now_us(&mut self) -> u64 {
+        self.t_us
+    }
+    /// The wall clock stands still: the watchdog never trips.
+    fn wall_us(&mut self) -> u64 {
+        0
+    }
+    fn advance_to(&mut self, time_us: u64) {
+        self.at_us = time_us;
+    }
+}
+
+type Dev = Device<Scripted, PolicyStore<RamFlash<Vec<u8>>>>;
+
+/// The tiny policy the vectors' tables are made from.
+fn tiny() -> Policy {
+    let text = include_str!("../../sma-policy/tests/data/tiny-policy.json");
+    serde_json::from_str(text).expect("policy")
+}
+
+/// A small directional voltage–strain table (5 strain × 4 voltage nodes ×
+/// 4 histories × 4 goals, 8 actions), each entry the tiny policy's answer
+/// there rounded to the nearest of its 8 voltages; `fast` with τ 0.9 s and
+/// a 0.5 s dwell.
+fn small_policy(fast: bool) -> Policy {
+    let tiny = tiny();
+    let mut p = tiny.clone();
+    p.strain_nodes = vec![0.0, 0.008, 0.016, 0.024, 0.033];
+    p.second_nodes = vec![0.0, 1.4, 2.0, 2.8];
+    p.goal_nodes = vec![0.004, 0.012, 0.02, 0.028];
+    p.action_voltages_v = vec![0.0, 1.0, 1.4, 1.7, 2.0, 2.2, 2.5, 2.8];
+    p.table.clear();
+    for &strain in &p.strain_nodes {
+        for &second in &p.second_nodes {
+            for d in 0..4 {
+                for &goal in &p.goal_nodes {
+                    let input = PolicyInput {
+                        strain,
+                        second,
+                        heating: d & 1 == 1,
+                        major: d & 2 == 2,
+                        goal,
+                    };
+                    let v = tiny.as_ref().lookup(&input);
+                    let a = sma_policy::nearest(&p.action_voltages_v, v);
+                    p.table.push(a as u16);
+                }
+            }
+        }
+    }
+    p.metadata.fast = fast.then_some(Fast {
+        tau_s: 0.9,
+        dwell_s: 0.5,
+    });
+    p
+}
+
+/// The vectors' images by name.
+fn images() -> Vec<(&'static str, Vec<u8>)> {
+    [("plain", false), ("fast", true)]
+        .into_iter()
+        .map(|(name, fast)| {
+            let img = sma_policy::image::encode(&small_policy(fast)).expect("encodes");
+            (name, img)
+        })
+        .collect()
+}
+
+/// A device just reset at device time 0, with `img` in slot A (as a probe
+/// leaves it) and the vectors' calibration.
+fn device(img: &[u8], readings: Vec<Reading>) -> Dev {
+    let mut mem = vec![0xffu8; 2 * SLOT as usize];
+    mem[..img.len()].copy_from_slice(img);
+    let board = Scripted {
+        readings,
+        next: 0,
+        t_us: 0,
+        at_us: 0,
+        events: Vec::new(),
+    };
+    let store = PolicyStore::open(RamFlash::new(mem), SLOT).expect("geometry");
+    let mut d = Device::with_tables(board, store, "spec", [0, 1, 0], 0, 1.0);
+    d.set_calibration(calibration()).expect("valid");
+    // The reset's own 0 V is not part of any vector.
+    d.board.events.clear();
+    d
+}
+
+fn ask(d: &mut Dev, seq: u16, body: Request<'_>) -> Option<Response> {
+    d.handle(&Frame { seq, body }).map(|f| f.body)
+}
+
+/// A `TableBegin`, the chunks and a `TableCommit` of `img`, at the
+/// board's time.
+fn flash(d: &mut Dev, img: &[u8]) {
+    let begin = Request::TableBegin {
+        length: img.len() as u32,
+        crc32: table_crc(img),
+    };
+    assert_eq!(ask(d, 1, begin), Some(Response::Ack));
+    for (i, chunk) in img.chunks(128).enumerate() {
+        let offset = (i * 128) as u32;
+        let reply = ask(
+            d,
+            1,
+            Request::TableChunk {
+                offset,
+                data: chunk,
+            },
+        );
+        assert_eq!(reply, Some(Response::Ack));
+    }
+    assert!(matches!(
+        ask(d, 1, Request::TableCommit),
+        Some(Response::Table(_))
+    ));
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy)]
+enum End {
+    Report(RunReport),
+    Error(ErrorCode),
+}
+
+/// A `RunToGoal` at the board's time, driven to its end: the board's
+/// clock jumps from event to event.
+fn run(d: &mut Dev, goal: f32, tolerance: f32, max_actions: u16) -> End {
+    let body = Request::RunToGoal {
+        goal_strain: goal,
+        tolerance,
+        max_actions,
+    };
+    if let Some(Response::Error(code)) = ask(d, 7, body) {
+        return End::Error(code);
+    }
+    loop {
+        let t = d.next_event_us().expect("a run has a next step");
+        d.board.t_us = t;
+        let mut out = Vec::new();
+        d.poll(&mut |f| out.push(f.body));
+        for body in out {
+            match body {
+                Response::Run(report) => return End::Report(report),
+                Response::Error(code) => return End::Error(code),
+                _ => {}
+            }
+        }
+    }
+}
+
+/// A fenced block of the document: its first line's index and its lines
+/// (without the fences).
+struct Block<'a> {
+    start: usize,
+    lines: Vec<&'a str>,
+}
+
+/// The ```text blocks of `doc` whose first line starts with `head`.
+fn blocks<'a>(doc: &'a str, head: &str) -> Vec<Block<'a>> {
+    let lines: Vec<&str> = doc.lines().collect();
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < lines.len() {
+        if lines[i] == "```text" && lines.get(i + 1).is_some_and(|l| l.starts_with(head)) {
+            let start = i + 1;
+            let end = (start..lines.len())
+                .find(|&j| lines[j] == "```")
+                .expect("a closed block");
+            out.push(Block {
+                start,
+                lines: lines[start..end].to_vec(),
+            });
+            i = end;
+        }
+        i += 1;
+    }
+    out
+}
+
+/// An image block: `image NAME (N bytes)`, then 16 bytes a line.
+fn image_block(name: &str, img: &[u8]) -> Vec<String> {
+    let mut out = vec![format!("image {name} ({} bytes)", img.len())];
+    for (i, row) in img.chunks(16).enumerate() {
+        let hex: Vec<String> = row.iter().map(|b| format!("{b:02x}")).collect();
+        out.push(format!("{:04x}: {}", i * 16, hex.join(" ")));
+    }
+    out
+}
+
+fn parse_image(block: &Block<'_>) -> (String, Vec<u8>) {
+    let head = block.lines[0].strip_prefix("image ").expect("image line");
+    let (name, _) = head.split_once(' ').expect("image NAME (N bytes)");
+    let mut bytes = Vec::new();
+    for line in &block.lines[1..] {
+        let (_, hex) = line.split_once(": ").expect("OFFSET: bytes");
+        bytes.extend(
+            hex.split_whitespace()
+                .map(|b| u8::from_str_radix(b, 16).expect("hex byte")),
+        );
+    }
+    (name.to_string(), bytes)
+}
+
+/// The value after `key` in a line of `key value` pairs.
+fn field<T: std::str::FromStr>(line: &str, key: &str) -> T {
+    let mut words = line.split_whitespace();
+    while let Some(w) = words.next() {
+        if w == key {
+            if let Some(v) = words.next().and_then(|v| v.parse().ok()) {
+                return v;
+            }
+        }
+    }
+    panic!("{line:?}: no {key} value")
+}
+
+/// The inputs of a sample line: its strain and temperature, as `f32`,
+/// which the scripted board must report exactly.
+fn reading(line: &str) -> Reading {
+    let r = Reading {
+        strain: field(line, "strain"),
+        temperature_c: field(line, "temperature"),
+    };
+    let exact = |x: f32, k: f32| (x * k).fract() == 0.0 && (x * k).abs() < 1e7;
+    assert!(
+        exact(r.strain, STRAIN_COUNTS) && exact(r.temperature_c, TEMPERATURE_COUNTS),
+        "{line:?}: a vector's strain is a multiple of 2^-20, its temperature of 1/64 °C"
+    );
+    r
+}
+
+/// The lines of one command's outputs: what the device set, from `events`.
+fn sets(events: &[Event]) -> String {
+    let mut out = Vec::new();
+    for e in events {
+        if let Event::Set(t, v) = e {
+            out.push(format!("{v} V at {t} us"));
+        }
+    }
+    out.join(", ")
+}
+
+/// Runs a vector block on a fresh device; returns the block as the device
+/// makes it: the same commands and inputs, the device's outputs.
+fn regenerate(block: &Block<'_>, images: &[(String, Vec<u8>)]) -> Vec<String> {
+    let image = |name: &str| -> &[u8] {
+        &images
+            .iter()
+            .find(|(n, _)| n == name)
+            .unwrap_or_else(|| panic!("no image {name}"))
+            .1
+    };
+    let mut out: Vec<String> = vec![block.lines[0].to_string()];
+    let table = block.lines.get(1).and_then(|l| l.strip_prefix("table "));
+    let table = table.expect("a vector's second line is `table NAME`");
+    out.push(format!("table {table}"));
+    let mut d = device(image(table), Vec::new());
+    let mut i = 2;
+    while i < block.lines.len() {
+        let line = block.lines[i];
+        // The command without its outputs (`at …`, `-> …`).
+        let command = line.split(" at ").next().unwrap_or(line).trim_end();
+        let mark = d.board.events.len();
+        i += 1;
+        match line.split_whitespace().next() {
+            Some("wait") => {
+                d.board.t_us += field::<u64>(line, "wait");
+                out.push(command.to_string());
+            }
+            Some("flash") => {
+                flash(&mut d, image(field::<String>(line, "flash").as_str()));
+                let t = d.board.t_us;
+                out.push(format!(
+                    "{command} at {t} us -> {}",
+                    sets(&d.board.events[mark..])
+                ));
+            }
+            Some("run") => {
+                let mut readings = Vec::new();
+                while let Some(l) = block.lines.get(i).filter(|l| l.starts_with("sample ")) {
+                    readings.push(reading(l));
+                    i += 1;
+                }
+                let t = d.board.t_us;
+                let at = out.len();
+                out.push(format!("{command} at {t} us"));
+                d.board.readings = readings;
+                d.board.next = 0;
+                let end = run(
+                    &mut d,
+                    field(line, "goal"),
+                    field(line, "tolerance"),
+                    field(line, "max_actions"),
+                );
+                let lines = run_lines(&d.board, mark, end);
+                if let (true, End::Error(code)) = (lines.is_empty(), end) {
+                    // Refused at once: no sample was taken.
+                    out[at] += &format!(" -> error {code:?}");
+                }
+                out.extend(lines);
+            }
+            _ => panic!("{line:?}: a vector's lines are wait, flash, run and sample"),
+        }
+    }
+    out
+}
+
+/// A run's sample lines, from the events since `mark`.
+fn run_lines(board: &Scripted, mark: usize, end: End) -> Vec<String> {
+    let events = &board.events[mark..];
+    let starts: Vec<usize> = (0..events.len())
+        .filter(|&k| matches!(events[k], Event::Sample(..)))
+        .collect();
+    let mut out = Vec::new();
+    for (n, &k) in starts.iter().enumerate() {
+        let Event::Sample(t, r) = events[k] else {
+            unreachable!()
+        };
+        let next = starts.get(n + 1).copied().unwrap_or(events.len());
+        let what = if n + 1 == starts.len() {
+            match end {
+                End::Report(r) if r.reached => format!("reached after {} actions", r.actions),
+                End::Report(r) => format!("not reached after {} actions", r.actions),
+                End::Error(code) => format!("error {code:?}"),
+            }
+        } else {
+            sets(&events[k + 1..next])
+        };
+        out.push(format!(
+            "sample strain {} temperature {} at {t} us -> {what}",
+            r.strain, r.temperature_c
+        ));
+    }
+    out
+}
+
+/// The document's vectors, run on the device, give the document's outputs
+/// (with `SMA_BLESS=1`: the document is rewritten with the device's).
+#[test]
+fn the_documented_vectors_are_what_the_device_does() {
+    let doc = std::fs::read_to_string(DOC).expect("docs/standalone.md");
+    let bless = std::env::var_os("SMA_BLESS").is_some();
+    let built: Vec<(String, Vec<u8>)> = images()
+        .into_iter()
+        .map(|(n, b)| (n.to_string(), b))
+        .collect();
+    let mut replace: Vec<(usize, usize, Vec<String>)> = Vec::new();
+    let mut failures = String::new();
+    let documented_images: Vec<(String, Vec<u8>)> = blocks(&doc, "image ")
+        .iter()
+        .map(|b| {
+            let (name, bytes) = parse_image(b);
+            let (_, want) = built
+                .iter()
+                .find(|(n, _)| *n == name)
+                .expect("a known image");
+            let lines = image_block(&name, want);
+            if bytes != *want {
+                let _ = writeln!(
+                    failures,
+                    "image {name}: the document's bytes are not the encoder's"
+                );
+            }
+            replace.push((b.start, b.lines.len(), lines));
+            (name, bytes)
+        })
+        .collect();
+    assert_eq!(
+        documented_images.len(),
+        built.len(),
+        "every image is in the document"
+    );
+    // The device runs the bytes a third party reads (the encoder's, when
+    // blessing).
+    let used = if bless { &built } else { &documented_images };
+    let vectors = blocks(&doc, "vector ");
+    for b in &vectors {
+        let lines = regenerate(b, used);
+        for (k, (want, got)) in lines.iter().zip(&b.lines).enumerate() {
+            if want != got {
+                let _ = writeln!(
+                    failures,
+                    "{}, line {}:\n  document: {got}\n  device:   {want}",
+                    b.lines[0],
+                    b.start + k + 1
+                );
+                break;
+            }
+        }
+        if lines.len() != b.lines.len() {
+            let _ = writeln!(
+                failures,
+                "{}: {} lines, the device makes {}",
+                b.lines[0],
+                b.lines.len(),
+                lines.len()
+            );
+        }
+        replace.push((b.start, b.lines.len(), lines));
+    }
+    if bless {
+        let mut lines: Vec<String> = doc.lines().map(str::to_string).collect();
+        replace.sort_by_key(|r| std::cmp::Reverse(r.0));
+        for (start, len, new) in replace {
+            lines.splice(start..start + len, new);
+        }
+        std::fs::write(DOC, lines.join("\n") + "\n").expect("rewrite docs/standalone.md");
+        eprintln!(
+            "SMA_BLESS: rewrote {} vectors and {} images in {DOC}",
+            vectors.len(),
+            built.len()
+        );
+        return;
+    }
+    assert!(
+        failures.is_empty(),
+        "docs/standalone.md disagrees with the device (SMA_BLESS=1 rewrites it):\n{failures}"
+    );
+    assert!(
+        vectors.len() >= 5,
+        "only {} vectors in the document",
+        vectors.len()
+    );
+}
