@@ -419,6 +419,38 @@ fn regenerate(block: &Block<'_>, images: &[(String, Vec<u8>)]) -> Vec<String> {
     out
 }
 
+/// Regenerates a `lookup NAME` block: each line's input and the image's
+/// state cell, nearest-node and interpolated answers for it.
+fn regenerate_lookups(block: &Block<'_>, images: &[(String, Vec<u8>)]) -> Vec<String> {
+    let name = block.lines[0].strip_prefix("lookup ").expect("lookup NAME");
+    let bytes = &images
+        .iter()
+        .find(|(n, _)| n == name)
+        .expect("a known image")
+        .1;
+    let image = sma_policy::Image::parse(bytes).expect("a valid image");
+    let policy = image.policy();
+    let mut out = vec![block.lines[0].to_string()];
+    for line in &block.lines[1..] {
+        let command = line.split(" ->").next().unwrap_or(line);
+        let flag = |key: &str| field::<bool>(command, key);
+        let input = PolicyInput {
+            strain: f64::from(field::<f32>(command, "strain")),
+            second: f64::from(field::<f32>(command, "second")),
+            heating: flag("heating"),
+            major: flag("major"),
+            goal: f64::from(field::<f32>(command, "goal")),
+        };
+        out.push(format!(
+            "{command} -> cell {}, nearest {} V, interpolated {} V",
+            policy.state_cell(&input),
+            policy.lookup(&input),
+            policy.lookup_interpolated(&input)
+        ));
+    }
+    out
+}
+
 /// A run's sample lines, from the events since `mark`.
 fn run_lines(board: &Scripted, mark: usize, end: End) -> Vec<String> {
     let events = &board.events[mark..];
@@ -488,8 +520,14 @@ fn the_documented_vectors_are_what_the_device_does() {
     // blessing).
     let used = if bless { &built } else { &documented_images };
     let vectors = blocks(&doc, "vector ");
-    for b in &vectors {
-        let lines = regenerate(b, used);
+    let lookups = blocks(&doc, "lookup ");
+    let all = vectors.iter().map(|b| (b, false));
+    for (b, lookup) in all.chain(lookups.iter().map(|b| (b, true))) {
+        let lines = if lookup {
+            regenerate_lookups(b, used)
+        } else {
+            regenerate(b, used)
+        };
         for (k, (want, got)) in lines.iter().zip(&b.lines).enumerate() {
             if want != got {
                 let _ = writeln!(
@@ -530,6 +568,7 @@ fn the_documented_vectors_are_what_the_device_does() {
         failures.is_empty(),
         "docs/standalone.md disagrees with the device (SMA_BLESS=1 rewrites it):\n{failures}"
     );
+    assert!(!lookups.is_empty(), "no lookup vectors in the document");
     assert!(
         vectors.len() >= 5,
         "only {} vectors in the document",
