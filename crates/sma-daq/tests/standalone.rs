@@ -6,7 +6,8 @@
 //! exactly the voltages, at exactly the device times (µs), and end each run
 //! exactly as the document says. Voltages are compared as the shortest
 //! decimal that reads back as the same `f32` (so to the bit), times to the
-//! µs.
+//! µs. The document's `lookup` blocks are checked the same way against the
+//! image's `PolicyRef` (state cell, 1-NN and interpolated answers).
 //!
 //! The images are also checked against the encoder: the document's hex is
 //! what `sma_policy::image::encode` makes of the small policies below.
@@ -22,9 +23,10 @@
 //! ```
 //!
 //! which rewrites, in `docs/standalone.md`, the image blocks and every
-//! line's outputs (the times, the voltages, how each run ended) from the
-//! current device and encoder, keeping the inputs (the commands and each
-//! sample's strain and temperature). Review the diff: it is the change of
+//! line's outputs (the times, the voltages, how each run ended, the
+//! lookups' answers) from the current device and encoder, keeping the
+//! inputs (the commands, each sample's strain and temperature, each
+//! lookup's input). Review the diff: it is the change of
 //! behaviour a third-party device must follow. Without `SMA_BLESS` any
 //! difference fails the test.
 
