@@ -33,10 +33,16 @@
 use std::fmt::Write as _;
 
 use sma_daq::device::{Board, Ceilings, Device};
-use sma_daq::protocol::{Calibration, ErrorCode, Frame, Request, Response, RunReport, table_crc};
+use sma_daq::protocol::{
+    Calibration, ErrorCode, Frame, Limits, Request, Response, RunReport, table_crc,
+};
 use sma_daq::store::{PolicyStore, RamFlash};
 use sma_policy::lookup::PolicyInput;
 use sma_policy::{Fast, Policy};
+
+#[path = "standalone/doc.rs"]
+mod doc;
+use doc::{Block, blocks, field, image_block, parse_image};
 
 const DOC: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/standalone.md");
 const SLOT: u32 = 8 * 1024;
@@ -264,72 +270,6 @@ fn run(d: &mut Dev, goal: f32, tolerance: f32, max_actions: u16) -> End {
     }
 }
 
-/// A fenced block of the document: its first line's index and its lines
-/// (without the fences).
-struct Block<'a> {
-    start: usize,
-    lines: Vec<&'a str>,
-}
-
-/// The ```text blocks of `doc` whose first line starts with `head`.
-fn blocks<'a>(doc: &'a str, head: &str) -> Vec<Block<'a>> {
-    let lines: Vec<&str> = doc.lines().collect();
-    let mut out = Vec::new();
-    let mut i = 0;
-    while i < lines.len() {
-        if lines[i] == "```text" && lines.get(i + 1).is_some_and(|l| l.starts_with(head)) {
-            let start = i + 1;
-            let end = (start..lines.len())
-                .find(|&j| lines[j] == "```")
-                .expect("a closed block");
-            out.push(Block {
-                start,
-                lines: lines[start..end].to_vec(),
-            });
-            i = end;
-        }
-        i += 1;
-    }
-    out
-}
-
-/// An image block: `image NAME (N bytes)`, then 16 bytes a line.
-fn image_block(name: &str, img: &[u8]) -> Vec<String> {
-    let mut out = vec![format!("image {name} ({} bytes)", img.len())];
-    for (i, row) in img.chunks(16).enumerate() {
-        let hex: Vec<String> = row.iter().map(|b| format!("{b:02x}")).collect();
-        out.push(format!("{:04x}: {}", i * 16, hex.join(" ")));
-    }
-    out
-}
-
-fn parse_image(block: &Block<'_>) -> (String, Vec<u8>) {
-    let head = block.lines[0].strip_prefix("image ").expect("image line");
-    let (name, _) = head.split_once(' ').expect("image NAME (N bytes)");
-    let mut bytes = Vec::new();
-    for line in &block.lines[1..] {
-        let (_, hex) = line.split_once(": ").expect("OFFSET: bytes");
-        bytes.extend(
-            hex.split_whitespace()
-                .map(|b| u8::from_str_radix(b, 16).expect("hex byte")),
-        );
-    }
-    (name.to_string(), bytes)
-}
-
-/// The value after `key` in a line of `key value` pairs.
-fn field<T: std::str::FromStr>(line: &str, key: &str) -> T {
-    let mut words = line.split_whitespace();
-    while let Some(w) = words.next() {
-        if w == key {
-            if let Some(v) = words.next().and_then(|v| v.parse().ok()) {
-                return v;
-            }
-        }
-    }
-    panic!("{line:?}: no {key} value")
-}
-
 /// The inputs of a sample line: its strain and temperature, as `f32`,
 /// which the scripted board must report exactly.
 fn reading(line: &str) -> Reading {
@@ -352,6 +292,9 @@ fn sets(events: &[Event]) -> String {
         if let Event::Set(t, v) = e {
             out.push(format!("{v} V at {t} us"));
         }
+    }
+    if out.is_empty() {
+        return "nothing set".to_string();
     }
     out.join(", ")
 }
@@ -415,7 +358,22 @@ fn regenerate(block: &Block<'_>, images: &[(String, Vec<u8>)]) -> Vec<String> {
                 }
                 out.extend(lines);
             }
-            _ => panic!("{line:?}: a vector's lines are wait, flash, run and sample"),
+            Some("limit") => {
+                let limits = Limits {
+                    max_voltage_v: field(line, "limit"),
+                    ..d.limits()
+                };
+                assert_eq!(
+                    ask(&mut d, 1, Request::SetLimits(limits)),
+                    Some(Response::Ack)
+                );
+                let t = d.board.t_us;
+                out.push(format!(
+                    "{command} at {t} us -> {}",
+                    sets(&d.board.events[mark..])
+                ));
+            }
+            _ => panic!("{line:?}: a vector's lines are wait, flash, limit, run and sample"),
         }
     }
     out
