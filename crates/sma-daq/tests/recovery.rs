@@ -253,7 +253,7 @@ async fn run_fast_table(daq: &mut Daq) -> (Result<sma_daq::protocol::RunReport, 
     daq.flash_table(&img, crc, &mut |_| true)
         .await
         .expect("flashed");
-    daq.start_stream(0.5).await.expect("stream");
+    daq.start_stream(5.0).await.expect("stream");
     let mut streamed = 0;
     let r = daq
         .run_to_goal(0.012, 0.0005, 20, 15.0, &mut |_| {

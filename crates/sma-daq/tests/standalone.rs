@@ -176,15 +176,36 @@ fn small_policy(fast: bool) -> Policy {
     p
 }
 
-/// The vectors' images by name.
+/// The vectors' images by name: `plain` and `fast` in format 3 (with the
+/// tiny policy's model: the twin runs beside the wire), `plain-v2` and
+/// `fast-v2` the same tables in format 2 (no model: the table's approach
+/// alone).
 fn images() -> Vec<(&'static str, Vec<u8>)> {
     [("plain", false), ("fast", true)]
         .into_iter()
-        .map(|(name, fast)| {
+        .flat_map(|(name, fast)| {
             let img = sma_policy::image::encode(&small_policy(fast)).expect("encodes");
-            (name, img)
+            let v2 = as_version_2(&img);
+            let v2_name = if fast { "fast-v2" } else { "plain-v2" };
+            [(name, img), (v2_name, v2)]
         })
         .collect()
+}
+
+/// The format-2 image of a format-3 one: the same bytes without the model
+/// block, version 2, the model flag cleared, the length and CRC redone.
+fn as_version_2(v3: &[u8]) -> Vec<u8> {
+    use sma_policy::image::{FLAG_MODEL, HEADER_LEN, MODEL_LEN, crc32};
+    let mut b = v3[..HEADER_LEN].to_vec();
+    b.extend_from_slice(&v3[HEADER_LEN + MODEL_LEN..v3.len() - 4]);
+    b[8..10].copy_from_slice(&2u16.to_le_bytes());
+    let flags = u16::from_le_bytes([b[10], b[11]]) & !FLAG_MODEL;
+    b[10..12].copy_from_slice(&flags.to_le_bytes());
+    let n = (b.len() + 4) as u32;
+    b[12..16].copy_from_slice(&n.to_le_bytes());
+    let crc = crc32(&b);
+    b.extend_from_slice(&crc.to_le_bytes());
+    b
 }
 
 /// A device just reset at device time 0, with `img` in slot A (as a probe
@@ -358,6 +379,18 @@ fn regenerate(block: &Block<'_>, images: &[(String, Vec<u8>)]) -> Vec<String> {
                 }
                 out.extend(lines);
             }
+            Some("set") => {
+                let voltage_v = field(line, "set");
+                assert!(matches!(
+                    ask(&mut d, 1, Request::SetVoltage { voltage_v }),
+                    Some(Response::Sample(_))
+                ));
+                let t = d.board.t_us;
+                out.push(format!(
+                    "{command} at {t} us -> {}",
+                    sets(&d.board.events[mark..])
+                ));
+            }
             Some("limit") => {
                 let limits = Limits {
                     max_voltage_v: field(line, "limit"),
@@ -373,7 +406,7 @@ fn regenerate(block: &Block<'_>, images: &[(String, Vec<u8>)]) -> Vec<String> {
                     sets(&d.board.events[mark..])
                 ));
             }
-            _ => panic!("{line:?}: a vector's lines are wait, flash, limit, run and sample"),
+            _ => panic!("{line:?}: a vector's lines are wait, flash, set, limit, run and sample"),
         }
     }
     out

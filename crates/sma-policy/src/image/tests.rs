@@ -29,25 +29,70 @@ fn an_image_gives_the_same_actions_as_its_policy() {
     }
 }
 
-/// The example of `docs/policy-format.md`, byte for byte.
+/// `docs/policy-format.md`, as the tests read it.
+const FORMAT_DOC: &str = include_str!("../../../../docs/policy-format.md");
+
+/// The example of `docs/policy-format.md`, byte for byte: every dump line
+/// of its "Example" section (`OFFSET: hex words   comment`) is the
+/// encoder's bytes there, and its CRC line the image's last four bytes.
 #[test]
-fn the_documented_header() {
+fn the_documented_example() {
     let bytes = encode(&tiny()).expect("encodes");
-    let mut header = Vec::new();
-    for line in [
-        "534d 4150 4f4c 5900 0300 0900 1805 0000",
-        "0800 0900 0500 2600 0ad7 233c 0000 7041",
-        "3333 3340 0100 0000 0000 0000 204e 0000",
-        "4100 0600 0000 0000 0000 0000 0000 0000",
-    ] {
-        for word in line.split(' ') {
-            header.push(u8::from_str_radix(&word[..2], 16).expect("hex"));
-            header.push(u8::from_str_radix(&word[2..], 16).expect("hex"));
+    let example = FORMAT_DOC
+        .split("## Example")
+        .nth(1)
+        .and_then(|s| s.split("\n## ").next())
+        .expect("an Example section");
+    let mut lines = 0;
+    for line in example.lines() {
+        let Some((offset, rest)) = line.split_once(": ") else {
+            continue;
+        };
+        let Ok(offset) = usize::from_str_radix(offset, 16) else {
+            continue;
+        };
+        let hex = rest.split("   ").next().expect("hex words");
+        let mut doc = Vec::new();
+        for word in hex.split(' ') {
+            doc.push(u8::from_str_radix(&word[..2], 16).expect("hex"));
+            doc.push(u8::from_str_radix(&word[2..], 16).expect("hex"));
         }
+        assert_eq!(&bytes[offset..offset + doc.len()], &doc[..], "line {line}");
+        lines += 1;
     }
-    assert_eq!(&bytes[..64], &header[..]);
+    assert_eq!(
+        lines, 6,
+        "the header's four lines and the model block's two"
+    );
     assert_eq!(bytes.len(), 1128 + MODEL_LEN);
-    assert_eq!(&bytes[bytes.len() - 4..], &[0xd1, 0xf0, 0x80, 0x82]);
+    let crc = format!(
+        "`{:#010x}`",
+        u32::from_le_bytes(bytes[bytes.len() - 4..].try_into().expect("4"))
+    );
+    assert!(example.contains(&crc), "the example's CRC is {crc}");
+    assert!(example.contains(&format!("N = {}", bytes.len())));
+}
+
+/// The model block's table in `docs/policy-format.md` is the order the
+/// encoder writes: offset 64 + 8 i holds `MODEL_KEYS[i]`.
+#[test]
+fn the_documented_model_block() {
+    let section = FORMAT_DOC
+        .split("## The model block")
+        .nth(1)
+        .expect("a model block section");
+    let rows: Vec<(usize, &str)> = section
+        .lines()
+        .filter_map(|l| {
+            let mut cells = l.split('|').map(str::trim).skip(1);
+            let offset = cells.next()?.parse().ok()?;
+            Some((offset, cells.next()?.trim_matches('`')))
+        })
+        .collect();
+    assert_eq!(rows.len(), MODEL_KEYS.len());
+    for (i, (offset, key)) in rows.iter().enumerate() {
+        assert_eq!((*offset, *key), (MODEL_OFFSET + 8 * i, MODEL_KEYS[i]));
+    }
 }
 
 #[test]
