@@ -8,7 +8,8 @@
 #
 #   bash scripts/hil.sh POLICY.json [GOALS] [PRESETS]
 # (SMA=path/to/sma to use a build of your own; the firmware must be built:
-# cd firmware/boards/mps2-an386 && cargo build --release)
+# cd firmware/boards/mps2-an386 && cargo build --release; HIL_OUT=DIR keeps
+# each preset's `sma run` report as DIR/hil-PRESET.json)
 source "$(dirname "$0")/figures-common.sh"
 if [ -n "${SMA:-}" ]; then sma="$SMA"; else build_sma; fi
 policy=$(realpath "$1")
@@ -53,4 +54,5 @@ print(f"{preset}: {r['reached_count']}/{r['goals_planned']} within ±{g[0]['tole
       f"max {f(r['max_settle_s'])} s, peak {f(r['peak_temperature_c'])} °C; {frames} frames to the device")
 PY
     grep "hil: external device:" "$preset/qemu.out" || true
+    if [ -n "${HIL_OUT:-}" ]; then cp "$preset/run.json" "$HIL_OUT/hil-$preset.json"; fi
 done

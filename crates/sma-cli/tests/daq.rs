@@ -414,7 +414,14 @@ fn export_writes_every_format() {
 fn a_goal_not_reached_does_not_stop_the_run_and_the_summary_counts_what_ran() {
     let dir = workdir("run-all");
     let dev = VirtualDaq::start("1000");
-    let policy = tiny_policy();
+    // The tiny table with a model 8 °C off the wire's: its twin (format 3)
+    // misses the first move as the table alone does.
+    let mut p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tiny_policy()).expect("read")).expect("json");
+    let ct = &mut p["metadata"]["model"]["tanh"]["ct_r_c"];
+    *ct = serde_json::json!(ct.as_f64().unwrap_or(59.854) + 8.0);
+    let policy = dir.join("off.json");
+    std::fs::write(&policy, p.to_string()).expect("write");
     ok(&sma(
         &dir,
         &[
@@ -425,8 +432,8 @@ fn a_goal_not_reached_does_not_stop_the_run_and_the_summary_counts_what_ran() {
             &dev.port,
         ],
     ));
-    // ±0.01 % in one action: the tiny table (learned for ±1 %) misses the
-    // middle goal; the run goes on to the last.
+    // ±0.01 % in one action: the tiny table (learned for ±1 %), its model
+    // off the wire, misses the middle goal; the run goes on to the last.
     let o = sma(
         &dir,
         &[

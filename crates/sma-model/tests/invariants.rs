@@ -359,6 +359,15 @@ fn check_inverse<const C: usize>(
             let s = m.update(t);
             prop_assert!((s - strain).abs() <= 1e-9, "{s} for {strain} at {t}");
             prop_assert!((moved.strain() - strain).abs() <= 1e-9);
+            // The branch's slope there is the move's: a little further on.
+            let dt = if strain >= here { 1e-4 } else { -1e-4 };
+            let mut further = moved.clone();
+            let ds = (further.update(t + dt) - moved.strain()) / dt;
+            prop_assert!(
+                (moved.slope_per_c() - ds).abs() <= 1e-6 + 1e-3 * ds.abs(),
+                "slope {} against {ds}",
+                moved.slope_per_c()
+            );
             prop_assert!((strain >= here) == (t >= model.temperature_c()) || strain == here);
         }
         None => {

@@ -27,12 +27,14 @@
 //! - The next move is the power whose replay with that `δ` ends on the aim
 //!   ([`Twin::voltage_for`]).
 //!
-//! Both are one solve in the temperature the move ends at (regula falsi,
-//! each try one hysteresis update from where the model stands: the strain
-//! after a monotone move never falls as its end rises), bracketed by
-//! settled holds at the offset's bounds or the supply's ends; the power
-//! follows from the temperature found, `(T − T∞) R(ξ, T) h A`, the inverse
-//! of the steady state.
+//! Both follow, in closed form, from the temperature the move ends at
+//! ([`TanhHysteresis::temperature_for_move`]: the tanh branch inverted,
+//! loops closing on the way) and the power whose steady state that
+//! temperature is, `(T − T∞) R(ξ, T) h A`. A strain no move of the model
+//! reaches (beyond its saturation) moves the offset to its bound towards
+//! it. A move of the
+//! twin costs about 60,000 instructions on the M4F (the firmware's
+//! self-test), twice that with a phase-dependent resistance.
 //!
 //! The offset carries over from move to move and from goal to goal (it
 //! belongs to the wire, not to the state); a start from a state reached
@@ -47,71 +49,9 @@ use sma_model::{Hysteresis, TANH_MEMORY, TanhHysteresis, Wire};
 /// constants too: host and device run this same model beside the wire.
 pub type TwinHysteresis = TanhHysteresis<TANH_MEMORY>;
 
-/// Most steps of each solve.
-pub const STEPS: u32 = 40;
-
-/// A solve stops when its strain is this close to the one sought, fraction
-/// (10⁻⁷: a five-thousandth of the default tolerance, 20 times below the
-/// strain noise of the realistic rigs).
-pub const SOLVED_STRAIN: f64 = 1e-7;
-
-/// The `x` in `[lo.0, hi.0]` at which the non-decreasing `f` reaches
-/// `target`, given `f` at both ends (`lo.1 < target < hi.1`): regula falsi
-/// with the Illinois modification (the end that stays twice in a row has
-/// its value halved), so it converges in a few steps on a smooth branch
-/// and never leaves the bracket; it stops within [`SOLVED_STRAIN`] or after
-/// [`STEPS`]. `None` if `f` fails.
-fn solve(
-    f: impl Fn(f64) -> Option<f64>,
-    lo: (f64, f64),
-    hi: (f64, f64),
-    target: f64,
-) -> Option<f64> {
-    let (mut a, mut fa) = (lo.0, lo.1 - target);
-    let (mut b, mut fb) = (hi.0, hi.1 - target);
-    let mut side = 0i8;
-    let mut x = 0.5 * (a + b);
-    for _ in 0..STEPS {
-        x = if fb - fa > 0.0 {
-            (a - fa * (b - a) / (fb - fa)).clamp(a, b)
-        } else {
-            0.5 * (a + b)
-        };
-        let fx = f(x)? - target;
-        if fx.abs() <= SOLVED_STRAIN || b - a <= 1e-12 * (1.0 + b.abs()) {
-            break;
-        }
-        if fx < 0.0 {
-            a = x;
-            fa = fx;
-            if side == -1 {
-                fb *= 0.5;
-            }
-            side = -1;
-        } else {
-            b = x;
-            fb = fx;
-            if side == 1 {
-                fa *= 0.5;
-            }
-            side = 1;
-        }
-    }
-    Some(x)
-}
-
-/// A change of strain below this, fraction, is no change: a measurement
-/// this close to what the current offset predicts keeps the offset (a
-/// move along a flat part of a branch says nothing about it).
+/// A change of strain below this, fraction, is no change (a move of the
+/// model that changes its strain by less says nothing of the offset).
 pub const SAME_STRAIN: f64 = 1e-7;
-
-/// The hold with which [`Twin::reach`] places the model, s: long enough
-/// to settle on any wire (e^-3600/τ).
-const REACH_HOLD_S: f64 = 3600.0;
-
-/// The supply limit given to [`Wire::settle_at`] when the model is moved
-/// to a temperature: none (the voltage it notes is not used).
-const ANY_VOLTAGE_V: f64 = 1.0e6;
 
 /// The policy's model, replayed beside the wire.
 #[derive(Debug, Clone)]
@@ -146,14 +86,33 @@ impl Twin {
     }
 
     /// The wire is at `strain`, reached along the major heating (`heating`)
-    /// or cooling branch by someone else: the model is placed there the same
-    /// way ([`Wire::reach`]); the offset is kept.
+    /// or cooling branch by someone else: the model is placed there the
+    /// same way as [`Wire::reach`] does (from full martensite at the
+    /// coolant, or full austenite at the steady state of the supply limit,
+    /// moved to where the branch reaches `strain`), the temperature in
+    /// closed form ([`TanhHysteresis::temperature_for_move`]); a strain the
+    /// branch does not reach within the supply leaves it un-anchored. The
+    /// offset is kept.
     pub fn reach(&mut self, heating: bool, strain: f64) {
         self.pending_v = None;
-        self.anchored = self
-            .wire
-            .reach(heating, strain, self.v_max, REACH_HOLD_S)
-            .is_ok();
+        self.anchored = false;
+        let (cold, hot) = self.wire.temperature_span_c(self.v_max);
+        let shift = self.wire.physics().transformation_shift_c();
+        let mut start = self.wire.clone();
+        if heating {
+            start.reset_martensite(cold);
+        } else {
+            start.reset_austenite(hot);
+        }
+        let Some((t, h)) = start.hysteresis().temperature_for_move(strain) else {
+            return;
+        };
+        let t = t + shift;
+        if (cold..=hot).contains(&t) {
+            start.place(h, t);
+            self.wire = start;
+            self.anchored = true;
+        }
     }
 
     /// Forgets the wire's state (the next [`reach`](Self::reach) places it
@@ -180,23 +139,6 @@ impl Twin {
         Some(m)
     }
 
-    /// The model moved from where it stands to `temperature_c` in one
-    /// monotone step, as a settled hold there leaves it.
-    fn moved_to(&self, temperature_c: f64) -> Option<Wire<TwinHysteresis>> {
-        let mut m = self.wire.clone();
-        m.settle_at(temperature_c, ANY_VOLTAGE_V, 0.0).ok()?;
-        Some(m)
-    }
-
-    /// The strain [`moved_to`](Self::moved_to) would give: the hysteresis
-    /// alone, moved (the cost of a try: one update).
-    fn strain_at(&self, temperature_c: f64) -> Option<f64> {
-        let mut h = self.wire.hysteresis().clone();
-        let shift = self.wire.physics().transformation_shift_c();
-        let s = h.update(temperature_c - shift);
-        s.is_finite().then_some(s)
-    }
-
     /// The power (`V²` plus the offset) whose steady state is where `m`
     /// stands: `(T − T∞) R(ξ, T) h A`, V² (the inverse of
     /// [`Wire::settle`]).
@@ -208,14 +150,6 @@ impl Twin {
             st.temperature_c,
         );
         (st.temperature_c - m.params().ambient_c) * r * m.thermal().conductance_w_per_k
-    }
-
-    /// The temperature between `lo` and `hi` (°C, with the strains the
-    /// model reaches there) at which it reaches `strain`: the strain after
-    /// one move from where the model stands never falls as the move's end
-    /// rises.
-    fn temperature_for(&self, lo: (f64, f64), hi: (f64, f64), strain: f64) -> Option<f64> {
-        solve(|t| self.strain_at(t), lo, hi, strain)
     }
 
     /// The wire measured `strain` after the voltage last
@@ -239,22 +173,17 @@ impl Twin {
     }
 
     /// Where a hold of `voltage_v` that the wire ended at `strain` leaves
-    /// the model, and the offset under which it does: searched from the
-    /// current offset towards the measurement (in temperature, where each
-    /// try is one hysteresis update), clamped to
-    /// [`MAX_OFFSET`](Self::MAX_OFFSET) of the supply's `V²`.
+    /// the model, and the offset under which it does, clamped to
+    /// [`MAX_OFFSET`](Self::MAX_OFFSET) of the supply's `V²` (the model then
+    /// settled under the bound).
     fn explain(&self, voltage_v: f64, strain: f64) -> Option<(Wire<TwinHysteresis>, f64)> {
         let span = Self::MAX_OFFSET * self.v_max * self.v_max;
         let now = self.offset_p.clamp(-span, span);
-        let at_now = self.replay(voltage_v, now)?;
-        let s_now = at_now.hysteresis().strain();
-        if (strain - s_now).abs() <= SAME_STRAIN {
-            return Some((at_now, now));
-        }
         // The temperature the move must have ended at, in closed form, and
         // the power whose steady state that is.
-        if let Some((t, _)) = self.wire.hysteresis().temperature_for_move(strain) {
-            let end = self.moved_to(t + self.wire.physics().transformation_shift_c())?;
+        if let Some((t, h)) = self.wire.hysteresis().temperature_for_move(strain) {
+            let mut end = self.wire.clone();
+            end.place(h, t + self.wire.physics().transformation_shift_c());
             let offset_p = Self::power_at(&end) - voltage_v * voltage_v;
             if offset_p.abs() <= span {
                 return Some((end, offset_p));
@@ -262,42 +191,20 @@ impl Twin {
             let bound = span.copysign(offset_p);
             return Some((self.replay(voltage_v, bound)?, bound));
         }
-        self.explain_numerically(voltage_v, strain, (at_now, now), span)
-    }
-
-    /// [`explain`](Self::explain) where no move reaches the strain (beyond
-    /// saturation, or a flat branch): from the current offset towards the
-    /// measurement, as far as the offset's bound goes that way.
-    fn explain_numerically(
-        &self,
-        voltage_v: f64,
-        strain: f64,
-        (at_now, now): (Wire<TwinHysteresis>, f64),
-        span: f64,
-    ) -> Option<(Wire<TwinHysteresis>, f64)> {
+        // No move of the model reaches the strain (beyond its saturation):
+        // the offset's bound towards it, if that moves the model at all
+        // (else the branch is flat there and the offset is kept).
+        let at_now = self.replay(voltage_v, now)?;
         let s_now = at_now.hysteresis().strain();
-        let up = strain > s_now;
-        let bound = if up { span } else { -span };
+        let bound = if strain > s_now { span } else { -span };
         let at_bound = self.replay(voltage_v, bound)?;
-        let s_bound = at_bound.hysteresis().strain();
-        // Beyond what the bound reaches: the bound, if it goes any way
-        // towards the measurement at all (else the branch is flat here).
-        if (up && strain >= s_bound) || (!up && strain <= s_bound) {
-            return Some(if (s_bound - s_now).abs() > SAME_STRAIN {
+        Some(
+            if (at_bound.hysteresis().strain() - s_now).abs() > SAME_STRAIN {
                 (at_bound, bound)
             } else {
                 (at_now, now)
-            });
-        }
-        let ends = [at_now, at_bound].map(|m| (m.state().temperature_c, m.hysteresis().strain()));
-        let (lo, hi) = if up {
-            (ends[0], ends[1])
-        } else {
-            (ends[1], ends[0])
-        };
-        let end = self.moved_to(self.temperature_for(lo, hi, strain)?)?;
-        let offset_p = (Self::power_at(&end) - voltage_v * voltage_v).clamp(-span, span);
-        Some((end, offset_p))
+            },
+        )
     }
 
     /// The voltage whose settled hold, from where the model stands, brings
@@ -311,36 +218,18 @@ impl Twin {
         // The temperature the move must end at, in closed form (else by a
         // bracketed solve), and the power whose steady state that is.
         let at = match self.wire.hysteresis().temperature_for_move(aim) {
-            Some((t, _)) => self.moved_to(t + self.wire.physics().transformation_shift_c())?,
-            None => match self.numerically(aim)? {
-                Ok(at) => at,
-                Err(end_v) => return Some(end_v),
-            },
+            Some((t, h)) => {
+                let mut at = self.wire.clone();
+                at.place(h, t + self.wire.physics().transformation_shift_c());
+                at
+            }
+            // No move of the model reaches the aim: the supply's end
+            // towards it.
+            None if aim > self.wire.hysteresis().strain() => return Some(self.v_max),
+            None => return Some(0.0),
         };
         let p = Self::power_at(&at) - self.offset_p;
         Some(libm::sqrt(p.clamp(0.0, p_max)))
-    }
-
-    /// Where a move to `aim` ends, bracketed by the supply's end towards it
-    /// and solved in the temperature the move ends at; `Err(V)`: the aim
-    /// lies beyond that end, which is `V`.
-    fn numerically(&self, aim: f64) -> Option<Result<Wire<TwinHysteresis>, f64>> {
-        let here = (
-            self.wire.state().temperature_c,
-            self.wire.hysteresis().strain(),
-        );
-        let heating = aim > here.1;
-        let (end_v, end) = if heating {
-            (self.v_max, self.replay(self.v_max, self.offset_p)?)
-        } else {
-            (0.0, self.replay(0.0, self.offset_p)?)
-        };
-        let far = (end.state().temperature_c, end.hysteresis().strain());
-        if (heating && aim >= far.1) || (!heating && aim <= far.1) {
-            return Some(Err(end_v));
-        }
-        let (lo, hi) = if heating { (here, far) } else { (far, here) };
-        Some(Ok(self.moved_to(self.temperature_for(lo, hi, aim)?)?))
     }
 
     /// The current power offset, V².

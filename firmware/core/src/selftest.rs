@@ -124,7 +124,7 @@ fn run_to<C: Clock, F: MappedFlash>(
     seq: u16,
     goal: f64,
     tolerance: f64,
-) -> Result<(RunReport, Settle, u64), &'static str> {
+) -> Result<(RunReport, Settle, u64, u64), &'static str> {
     let req = Frame {
         seq,
         body: Request::RunToGoal {
@@ -136,6 +136,7 @@ fn run_to<C: Clock, F: MappedFlash>(
     let start_us = device.board.now_us();
     let mut track = Settle::new(goal, tolerance, start_us as f64 * 1e-6);
     let mut sampling_ticks = 0u64;
+    let mut max_step_ticks = 0u64;
     let mut next_sample_us = start_us;
     if let Some(reply) = device.handle(&req) {
         say!(out, "selftest: RunToGoal refused: {:?}", reply.body);
@@ -160,6 +161,8 @@ fn run_to<C: Clock, F: MappedFlash>(
         if let Some(t) = event_us {
             device.board.skip_to(t);
         }
+        let t0 = device.board.clock().ticks();
+        let physics0 = device.board.physics_ticks();
         device.poll(&mut |f| {
             if f.seq == seq {
                 match f.body {
@@ -171,13 +174,17 @@ fn run_to<C: Clock, F: MappedFlash>(
                 }
             }
         });
+        // The costliest step, without the on-chip wire's physics.
+        let spent = device.board.clock().ticks() - t0;
+        let physics = device.board.physics_ticks() - physics0;
+        max_step_ticks = max_step_ticks.max(spent.saturating_sub(physics));
         if failed {
             return Err("a run failed");
         }
         if let Some(r) = report {
             // The wire where the run ended.
             sample_wire(device, &mut track, r.sample.time_us);
-            return Ok((r, track, sampling_ticks));
+            return Ok((r, track, sampling_ticks, max_step_ticks));
         }
     }
     Err("a run did not end")
@@ -285,6 +292,9 @@ struct Runs {
     /// Ticks an action takes, with and without the on-chip wire's physics.
     run_ticks: f64,
     control_ticks: f64,
+    /// Ticks of the costliest step of a run (one `poll`), without the
+    /// physics.
+    max_step_ticks: u64,
 }
 
 /// Standalone runs: goals in random order, each from where the last left
@@ -302,14 +312,16 @@ fn chained_runs<C: Clock, F: MappedFlash>(
     let mut settled = 0usize;
     let mut peak_c = f64::NEG_INFINITY;
     let mut sampling_ticks = 0u64;
+    let mut max_step_ticks = 0u64;
     let t0 = device.board.clock().ticks();
     let physics0 = device.board.physics_ticks();
     for k in 0..GOALS as u16 {
         // The goal range less 0.1 % at each end (the ends are what the
         // wire reaches only on one branch's side of its tolerance).
         let goal = rng.range(GOAL_RANGE.0 + 0.001, GOAL_RANGE.1 - 0.001);
-        let (r, track, sampled) = run_to(device, out, 100 + k, goal, tolerance)?;
+        let (r, track, sampled, step) = run_to(device, out, 100 + k, goal, tolerance)?;
         sampling_ticks += sampled;
+        max_step_ticks = max_step_ticks.max(step);
         let true_error = device.board.rig.strain() - goal;
         worst = worst.max(true_error.abs());
         actions += u32::from(r.actions);
@@ -355,6 +367,7 @@ fn chained_runs<C: Clock, F: MappedFlash>(
         peak_c,
         run_ticks: run_total as f64 / f64::from(actions.max(1)),
         control_ticks: run_total.saturating_sub(physics) as f64 / f64::from(actions.max(1)),
+        max_step_ticks,
     })
 }
 
@@ -437,11 +450,12 @@ pub fn run<C: Clock, F: MappedFlash>(
     );
     say!(
         out,
-        "selftest: cost: lookup {:.0} instructions; ReadSample request to reply {:.0}; control step of a run {:.0} (incl. the on-chip wire simulation), {:.0} without it",
+        "selftest: cost: lookup {:.0} instructions; ReadSample request to reply {:.0}; control step of a run {:.0} (incl. the on-chip wire simulation), {:.0} without it, costliest step {:.0}",
         lookup_ticks * insns_per_tick,
         request_ticks * insns_per_tick,
         runs.run_ticks * insns_per_tick,
-        runs.control_ticks * insns_per_tick
+        runs.control_ticks * insns_per_tick,
+        runs.max_step_ticks as f64 * insns_per_tick
     );
     match twin_ticks {
         Some(t) => say!(

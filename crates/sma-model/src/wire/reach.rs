@@ -244,6 +244,16 @@ impl<H: Hysteresis> Wire<H> {
         Ok(self.state())
     }
 
+    /// Places the wire at `temperature_c` with `hysteresis`, a state
+    /// computed on the hysteresis alone (moved to `temperature_c` less the
+    /// stress shift, as [`settle_at`](Self::settle_at) would move it); the
+    /// clock and the voltage do not change.
+    pub fn place(&mut self, hysteresis: H, temperature_c: f64) {
+        self.hysteresis = hysteresis;
+        self.temperature_c = temperature_c;
+        self.phase_slope_per_c = 0.0;
+    }
+
     /// Brings the wire to `strain` along a major branch, the way a rig
     /// prepares an initial state: fully martensitic at the coldest coolant
     /// and heated (`heating`), or fully austenitic at the steady state of

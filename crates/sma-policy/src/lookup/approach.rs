@@ -347,7 +347,7 @@ impl Approach {
 
     /// [`voltage`](Self::voltage), with `hint_v`: a model's answer for the
     /// move (on the host, the policy's model run beside the wire, see
-    /// `sma_rl::twin`). When given it is the move, in place of the table's,
+    /// `crate::twin`). When given it is the move, in place of the table's,
     /// the measured points' and the bracket's answers; the memory of
     /// reversal points and the cycle guard go on as without it, so a
     /// later move without a hint (the model lost track) starts from all
