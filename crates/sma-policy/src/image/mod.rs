@@ -53,7 +53,7 @@ pub const FLAG_TEMPERATURE: u16 = 1 << 1;
 /// are at [`FAST_TAU_OFFSET`] and [`FAST_DWELL_OFFSET`].
 pub const FLAG_FAST: u16 = 1 << 2;
 /// Flag (format 3): the policy's model follows the header
-/// ([`model`](self::model), [`MODEL_LEN`] bytes at [`MODEL_OFFSET`]); the grids
+/// ([`model`], [`MODEL_LEN`] bytes at [`MODEL_OFFSET`]); the grids
 /// come after it.
 pub const FLAG_MODEL: u16 = 1 << 3;
 /// The flags a reader knows; any other bit set is refused.
