@@ -19,6 +19,9 @@ fw="${SMA_FIRMWARE:-$(pwd)/firmware/target/thumbv7em-none-eabihf/release}"
 scratch ""
 echo "# in $dir: $policy, goals $goals"
 printf '[safety]\nwatchdog_ms = 3000\n' > qemu.toml
+# Whatever fails, nothing is left running.
+pids=""
+trap 'kill $pids 2>/dev/null || true' EXIT
 for preset in $presets; do
     mkdir -p "$preset"
     "$sma" virtual-daq --preset "$preset" --time-scale 1 > "$preset/vd.out" 2> "$preset/vd.err" &
@@ -36,6 +39,7 @@ for preset in $presets; do
     wsocat=$!
     socat "pty,link=$dir/$preset/uart,raw,echo=0" "unix-connect:$dir/$preset/host.sock" < /dev/null &
     hsocat=$!
+    pids="$vd $qemu $wsocat $hsocat"
     for _ in $(seq 50); do [ -e "$preset/uart" ] && break; sleep 0.1; done
     "$sma" --config qemu.toml flash --quiet --policy "$policy" --port "$dir/$preset/uart"
     "$sma" --config qemu.toml run --port "$dir/$preset/uart" --goal "$goals" \

@@ -17,7 +17,7 @@
 #
 # GOALS (default 50) sets the HIL goals (random in 0.1-3.2 %, seed 23);
 # SEEDS (default "1 2 3 4 5 6 7 8 9 10") and PRESETS ("flexinol dynalloy")
-# narrow the rows. SMA_FIRMWARE=<dir of the mps2-an386 release ELFs> uses a
+# narrow the rows; REUSE=1 keeps the self-tests already in DIR. SMA_FIRMWARE=<dir of the mps2-an386 release ELFs> uses a
 # firmware built already; otherwise the board is built here.
 source "$(dirname "$0")/figures-common.sh"
 build_sma -p sma-cli
@@ -34,6 +34,8 @@ scratch "${1:-}"
 echo "# in $dir"
 
 for s in $seeds; do
+  # REUSE=1: a seed whose self-test ran already (in DIR) is not run again.
+  if [ -n "${REUSE:-}" ] && [ -s "seed$s.selftest.txt" ]; then continue; fi
   "$sma" learn --quiet --seed "$s" --eval-cases 0 --out "seed$s.json"
   "$sma" export --policy "seed$s.json" --format bin --out "seed$s.bin" > /dev/null
   qemu-system-arm -machine mps2-an386 -cpu cortex-m4 -display none -monitor none \
@@ -48,9 +50,9 @@ print(','.join(f'{r.uniform(0.1, 3.2):.3f}' for _ in range($n_goals)))")
 for preset in $presets; do
   rm -rf "adapt-$preset.json.adapt"
   "$sma" adapt --rig "$preset" --quiet --out "adapt-$preset.json" > "adapt-$preset.txt"
-  SMA="$sma" HIL_OUT="$dir" bash "$root/scripts/hil.sh" "adapt-$preset.json" "$goals" "$preset" \
+  SMA="$sma" HIL_OUT="$dir" bash "$root/scripts/hil.sh" "$dir/adapt-$preset.json" "$goals" "$preset" \
     > "hil-$preset.txt"
-  "$sma" virtual-daq --preset "$preset" > "vd-$preset.out" 2> "vd-$preset.err" &
+  "$sma" virtual-daq --preset "$preset" --time-scale 100 > "vd-$preset.out" 2> "vd-$preset.err" &
   vd=$!
   for _ in $(seq 50); do grep -q device: "vd-$preset.out" 2>/dev/null && break; sleep 0.1; done
   port=$(sed -n 's/^device: //p' "vd-$preset.out")
