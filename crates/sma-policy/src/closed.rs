@@ -7,6 +7,7 @@
 //! (`sma_daq::device`) are this code.
 
 use crate::lookup::{Actions, Approach, History, Nodes, PolicyInput, PolicyRef};
+use crate::pulse::{Fast, Move};
 use crate::twin::Twin;
 
 /// The last move the twin gave: the strain it left, its aim, its direction.
@@ -31,6 +32,14 @@ pub struct ClosedLoop {
     /// Consecutive twin moves that went less than [`CREEP`](Self::CREEP)
     /// of the way.
     creeps: u32,
+    /// A twin move overshot this goal: the table's approach makes the
+    /// rest of its moves, with the sensible heat alone.
+    overshot: bool,
+    /// Whether the last move's forcing was lengthened by latent heat.
+    latent_pending: bool,
+    /// The share of the model's latent heat the wire shows, learned from
+    /// the twin's lengthened moves (kept from goal to goal).
+    latent_scale: f64,
 }
 
 impl ClosedLoop {
@@ -43,6 +52,16 @@ impl ClosedLoop {
     pub const CREEP: f64 = 0.5;
     /// Largest stretch of a creeping step.
     pub const STRETCH: f64 = 2.0;
+    /// A twin move whose forcing the latent heat lengthened and that went
+    /// past its aim by more than the tolerance scales the latent heat the
+    /// loop plans with by this (the wire shows less than its model); one
+    /// that stopped short of the aim by as much, by [`LATENT_UP`](Self::LATENT_UP),
+    /// up to the model's own. Measured on the rigs and the mismatched sim
+    /// wire (docs/learning.md): 0.5 lets one bad move lose a wire's latent
+    /// heat for many goals, 0.9 learns too slowly that a wire has none.
+    pub const LATENT_DOWN: f64 = 0.7;
+    /// See [`LATENT_DOWN`](Self::LATENT_DOWN).
+    pub const LATENT_UP: f64 = 1.3;
 
     /// The loop with `twin` (`None`: the table's [`Approach`] alone).
     pub fn new(twin: Option<Twin>) -> Self {
@@ -54,6 +73,9 @@ impl ClosedLoop {
             last_v: None,
             last_aim: None,
             creeps: 0,
+            overshot: false,
+            latent_pending: false,
+            latent_scale: 1.0,
         }
     }
 
@@ -92,6 +114,7 @@ impl ClosedLoop {
         self.moves = 0;
         self.last_aim = None;
         self.creeps = 0;
+        self.overshot = false;
     }
 
     /// The voltage of the next move for the measured `input` (its `goal`
@@ -115,14 +138,60 @@ impl ClosedLoop {
         v
     }
 
+    /// The fast move that applies `hold_v`, the voltage [`act`](Self::act)
+    /// just gave, from thermal state `thermal_v` (V), forcing with `max_v`
+    /// at most: with the twin, its forcing lasts as long as the model's
+    /// latent heat makes it ([`Twin::forcing_latent_s`],
+    /// [`Fast::plan_latent`]).
+    pub fn plan(&mut self, fast: &Fast, thermal_v: f64, hold_v: f64, max_v: f64) -> Move {
+        let sensible = fast.plan(thermal_v, hold_v, max_v);
+        self.latent_pending = false;
+        match self.twin.as_ref() {
+            Some(twin) if sensible.drive_s > 0.0 && !self.overshot => {
+                let latent_s = self.latent_scale * twin.forcing_latent_s(sensible.drive_v);
+                self.latent_pending = latent_s > 0.0;
+                fast.plan_latent(thermal_v, hold_v, max_v, latent_s)
+            }
+            _ => sensible,
+        }
+    }
+
+    /// What the twin's last move, `last`, did: the wire measured at `strain`
+    /// after it. Past the goal by more than the tolerance: the twin is done
+    /// for this goal. A forcing lengthened by latent heat that went past its
+    /// aim by more than the tolerance, or stopped short of it by as much,
+    /// scales the latent heat planned with down or up
+    /// ([`LATENT_DOWN`](Self::LATENT_DOWN)).
+    fn judge(&mut self, last: &Aimed, strain: f64, goal: f64) {
+        let tol = self.tolerance;
+        let (past_goal, past_aim) = if last.heating {
+            (strain - goal, strain - last.aim)
+        } else {
+            (goal - strain, last.aim - strain)
+        };
+        if past_goal > tol {
+            self.overshot = true;
+        }
+        if self.latent_pending {
+            if past_aim > tol {
+                self.latent_scale *= Self::LATENT_DOWN;
+            } else if past_aim < -tol {
+                self.latent_scale = (self.latent_scale * Self::LATENT_UP).min(1.0);
+            }
+        }
+    }
+
     /// The twin's move from `strain` towards `goal`, if it gives one.
     fn twin_hint(&mut self, strain: f64, goal: f64, v_max: f64) -> Option<f64> {
-        let twin = self.twin.as_mut()?;
-        twin.observe(strain);
+        self.twin.as_mut()?.observe(strain);
+        if let Some(last) = self.last_aim {
+            self.judge(&last, strain, goal);
+        }
         // A model that has not brought the wire to the goal in this many
-        // moves does not describe it here: the table's approach, on all
-        // that was measured, takes over.
-        if self.moves > Self::TWIN_MOVES {
+        // moves, or that took it past the goal, does not describe it here:
+        // the table's approach, on all that was measured, takes over.
+        if self.overshot || self.moves > Self::TWIN_MOVES {
+            self.last_aim = None;
             return None;
         }
         // Aim a little short, as the table's moves do: an undershoot is
@@ -130,7 +199,7 @@ impl ClosedLoop {
         let short = Approach::AIM * self.tolerance;
         let heating = strain < goal;
         let aim = if heating { goal - short } else { goal + short };
-        let mut v = twin.voltage_for(aim)?;
+        let mut v = self.twin.as_ref()?.voltage_for(aim)?;
         // Creeping: a second move in a row of this direction that went less
         // than CREEP of the way the model said (the wire is less steep here
         // than its model, and each move creeps a hundredth of a per cent):

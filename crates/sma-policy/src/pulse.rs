@@ -101,6 +101,43 @@ impl Fast {
     }
 }
 
+impl Fast {
+    /// [`plan`](Self::plan) for a wire that absorbs (heating) or gives up
+    /// (cooling) `latent_s` seconds' worth of the forcing's heat in its
+    /// transformation on the way: the forcing lasts that much longer, and
+    /// still ends at the hold's steady state (the thermal state stands
+    /// still for `latent_s`: [`relax_move`]). A move without forcing is
+    /// unchanged.
+    pub fn plan_latent(&self, from_v: f64, hold_v: f64, max_v: f64, latent_s: f64) -> Move {
+        let mv = self.plan(from_v, hold_v, max_v);
+        if mv.drive_s <= 0.0 || !latent_s.is_finite() || latent_s <= 0.0 {
+            return mv;
+        }
+        Move {
+            drive_s: mv.drive_s + latent_s,
+            latent_s,
+            ..mv
+        }
+    }
+}
+
+/// The thermal state (V) after the move `mv` from thermal state `from_v`,
+/// time constant `tau_s`: each segment relaxed in turn ([`relax`]), the
+/// forcing less the part its latent heat takes ([`Move::latent_s`]).
+pub fn relax_move(from_v: f64, mv: &Move, tau_s: f64) -> f64 {
+    let forced = if mv.drive_s > 0.0 {
+        relax(
+            from_v,
+            mv.drive_v,
+            (mv.drive_s - mv.latent_s).max(0.0),
+            tau_s,
+        )
+    } else {
+        from_v
+    };
+    relax(forced, mv.hold_v, mv.hold_s, tau_s)
+}
+
 /// Whether a hold of `hold_v` saturates the wire (0 V or the supply limit
 /// `max_v`), as [`History`](crate::History) counts it.
 pub fn is_saturating(hold_v: f64, max_v: f64) -> bool {
@@ -120,6 +157,12 @@ pub struct Move {
     pub hold_v: f64,
     /// How long it is held, s.
     pub hold_s: f64,
+    /// The part of the forcing that the wire's latent heat takes, s: while
+    /// it transforms, the heat it absorbs (or gives up) does not move its
+    /// temperature ([`Fast::plan_latent`]); 0 for a forcing of the sensible
+    /// heat alone.
+    #[cfg_attr(feature = "std", serde(default))]
+    pub latent_s: f64,
 }
 
 impl Move {
@@ -130,6 +173,7 @@ impl Move {
             drive_s: 0.0,
             hold_v,
             hold_s,
+            latent_s: 0.0,
         }
     }
 
@@ -183,6 +227,7 @@ pub fn plan(from_v: f64, hold_v: f64, max_v: f64, tau_s: f64, max_drive_s: f64) 
         drive_s,
         hold_v,
         hold_s: 0.0,
+        latent_s: 0.0,
     }
 }
 
@@ -239,6 +284,14 @@ mod tests {
         let m = f.plan(2.0, 0.0, 2.8);
         assert_eq!((m.drive_s, m.hold_s), (0.0, f.saturating_s()));
         assert_eq!(m.segments().collect::<Vec<_>>(), [(0.0, f.saturating_s())]);
+        // The latent heat lengthens the forcing; the thermal state still
+        // ends at the hold's steady state.
+        let l = f.plan_latent(0.5, 2.0, 2.8, 0.7);
+        let sensible = f.plan(0.5, 2.0, 2.8);
+        assert_eq!(l.drive_s, sensible.drive_s + 0.7);
+        assert!((relax_move(0.5, &l, TAU) - 2.0).abs() < 1e-9);
+        assert!((relax_move(0.5, &sensible, TAU) - 2.0).abs() < 1e-9);
+        assert_eq!(f.plan_latent(2.0, 0.0, 2.8, 0.7), f.plan(2.0, 0.0, 2.8));
         assert!(
             !Fast {
                 tau_s: 1.0,

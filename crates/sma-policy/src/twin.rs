@@ -100,6 +100,10 @@ fn solve(
     Some(x)
 }
 
+/// Steps of the sum over a move's transformation in
+/// [`Twin::forcing_latent_s`].
+pub const LATENT_STEPS: u32 = 8;
+
 /// A change of strain below this, fraction, is no change: a measurement
 /// this close to what the current offset predicts keeps the offset (a
 /// move along a flat part of a branch says nothing about it).
@@ -341,6 +345,55 @@ impl Twin {
         }
         let (lo, hi) = if heating { (here, far) } else { (far, here) };
         Some(Ok(self.moved_to(self.temperature_for(lo, hi, aim)?)?))
+    }
+
+    /// The time the transformation of the move just
+    /// [`applied`](Self::applied) adds to its forcing with `drive_v`, s
+    /// (see [`pulse::Fast::plan_latent`](crate::pulse::Fast::plan_latent)):
+    /// on the model, from where it stands to where the move's settled hold
+    /// ends, the phase change `Δξ` absorbs `L m Δξ` (J), supplied at the
+    /// forcing's margin over the wire's losses, `G (T_u − T)` with `T_u`
+    /// the drive's steady temperature; summed over
+    /// [`LATENT_STEPS`] steps of the way. 0 without latent heat, without a
+    /// pending move, or for a drive that does not lead the way the move
+    /// goes.
+    pub fn forcing_latent_s(&self, drive_v: f64) -> f64 {
+        let Some(v) = self.pending_v else {
+            return 0.0;
+        };
+        let w = &self.wire;
+        let (params, physics) = (w.params(), w.physics());
+        let latent_j = params.density_kg_per_m3 * params.volume_m3() * physics.latent_heat_j_per_kg;
+        let g = w.thermal().conductance_w_per_k;
+        if !(latent_j > 0.0 && g > 0.0) {
+            return 0.0;
+        }
+        let Some(end) = self.replay(v, self.offset_p) else {
+            return 0.0;
+        };
+        let (t0, t1) = (w.state().temperature_c, end.state().temperature_c);
+        let shift = physics.transformation_shift_c();
+        let drive_p = (drive_v * drive_v + self.offset_p).max(0.0);
+        let step = (t1 - t0) / f64::from(LATENT_STEPS);
+        let mut h = w.hysteresis().clone();
+        let mut x = h.phase_fraction();
+        let mut sum = 0.0;
+        for i in 1..=LATENT_STEPS {
+            let t = t0 + step * f64::from(i);
+            h.update(t - shift);
+            let x_new = h.phase_fraction();
+            let mid = t - 0.5 * step;
+            let r = physics.resistance_ohm(params.resistance_ohm, 0.5 * (x + x_new), mid);
+            // The drive's margin over the losses, in its direction, °C.
+            let margin = (params.ambient_c + drive_p / (r * g) - mid) * step.signum();
+            if margin <= 0.0 {
+                return 0.0;
+            }
+            sum += (x_new - x).abs() / margin;
+            x = x_new;
+        }
+        let s = latent_j / g * sum;
+        if s.is_finite() { s } else { 0.0 }
     }
 
     /// The current power offset, V².

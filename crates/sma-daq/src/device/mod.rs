@@ -402,6 +402,15 @@ impl<B: Board, T: Tables> Device<B, T> {
         self.thermal_us = self.thermal_us.max(t_us);
     }
 
+    /// Holds the thermal state where it is for `latent_us` from the
+    /// voltage just applied: the part of a fast move's forcing that the
+    /// wire's latent heat takes ([`sma_policy::pulse::Move::latent_s`]),
+    /// during which its temperature, as the device follows it, does not
+    /// move.
+    pub(super) fn hold_thermal(&mut self, latent_us: u64) {
+        self.thermal_us = self.thermal_us.saturating_add(latent_us);
+    }
+
     /// The wire's thermal state now as the device follows it, V: the
     /// voltage whose steady state its temperature is
     /// ([`sma_policy::pulse`]).

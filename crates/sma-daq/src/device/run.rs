@@ -133,10 +133,13 @@ impl<B: Board, T: Tables> Device<B, T> {
             return;
         };
         // A fast move: forcing with the supply limit the device allows now.
+        // With the policy's model, the forcing lasts as long as its latent
+        // heat makes it ([`ClosedLoop::plan`]).
+        let thermal_v = self.thermal_at(run.next_us);
         let mv = fast.map(|fast| {
             let drive_max_v = f64::from(supply_v.min(limit_v));
             let hold_v = f64::from(voltage_v.min(limit_v));
-            fast.plan(self.thermal_at(run.next_us), hold_v, drive_max_v)
+            self.closed.plan(&fast, thermal_v, hold_v, drive_max_v)
         });
         let at = run.next_us;
         let applied = match mv {
@@ -146,7 +149,11 @@ impl<B: Board, T: Tables> Device<B, T> {
                     hold_us: us(m.hold_s),
                 };
                 run.next_us = run.next_us.saturating_add(us(m.drive_s));
-                self.set_at(m.drive_v as f32, at)
+                let set = self.set_at(m.drive_v as f32, at);
+                if set.is_ok() && m.latent_s > 0.0 {
+                    self.hold_thermal(us(m.latent_s));
+                }
+                set
             }
             Some(m) => {
                 run.next_us = run.next_us.saturating_add(us(m.hold_s));

@@ -41,9 +41,7 @@ impl Actuation {
     /// reach).
     pub fn relax(&self, thermal_v: f64, mv: &Move) -> f64 {
         match *self {
-            Actuation::Fast(f) => mv
-                .segments()
-                .fold(thermal_v, |p, (v, d)| pulse::relax(p, v, d, f.tau_s)),
+            Actuation::Fast(f) => pulse::relax_move(thermal_v, mv, f.tau_s),
             _ => mv.hold_v,
         }
     }
@@ -70,6 +68,14 @@ pub trait Controller {
     /// The voltage of the next action, given the last measurement, the
     /// history of the wire and the goal.
     fn act(&mut self, obs: &Observation, history: &History, goal: f64) -> f64;
+    /// The move that applies `voltage_v`, the voltage [`act`](Self::act)
+    /// just gave, from thermal state `thermal_v` (V) with forcing up to
+    /// `max_v`, on a plant whose action period is `plant_hold_s`
+    /// (default: [`Actuation::plan`] of its [`actuation`](Self::actuation)).
+    fn plan(&mut self, thermal_v: f64, voltage_v: f64, max_v: f64, plant_hold_s: f64) -> Move {
+        self.actuation()
+            .plan(thermal_v, voltage_v, max_v, plant_hold_s)
+    }
 }
 
 /// The learned policy in closed loop: [`sma_policy::ClosedLoop`], the code
@@ -165,5 +171,12 @@ impl Controller for PolicyController<'_> {
         let v_max = self.policy.metadata.model.supply.max_voltage_v;
         self.closed
             .act(&self.policy.as_ref(), &input, history, v_max)
+    }
+
+    fn plan(&mut self, thermal_v: f64, voltage_v: f64, max_v: f64, plant_hold_s: f64) -> Move {
+        match self.actuation() {
+            Actuation::Fast(f) => self.closed.plan(&f, thermal_v, voltage_v, max_v),
+            a => a.plan(thermal_v, voltage_v, max_v, plant_hold_s),
+        }
     }
 }

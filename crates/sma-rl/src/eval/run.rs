@@ -76,7 +76,7 @@ fn run_observed<P: Plant>(
         let v = controller
             .act(&obs, &history, case.goal)
             .clamp(0.0, plant.max_voltage_v());
-        let mv = actuation.plan(thermal_v, v, v_max, plant.hold_s());
+        let mv = controller.plan(thermal_v, v, v_max, plant.hold_s());
         // The first action's samples wait until it is known when it began.
         let first = actions == 0;
         let mut pending: Vec<Observation> = Vec::new();
