@@ -230,3 +230,26 @@ fn the_device_runs_the_hosts_closed_loop() {
         assert_eq!(device, host, "seed {seed}, table alone");
     }
 }
+
+/// On a wire with latent heat (its model's too), the device plans its fast
+/// moves' forcings with the heat the transformation takes and follows the
+/// wire's thermal state through them as the host does: the same goals in
+/// the same actions.
+#[test]
+fn with_latent_heat_the_device_plans_the_hosts_moves() {
+    let dir = common::workdir("standalone", "latent");
+    let mut policy = learned(&dir, 1);
+    policy.metadata.model.physics.latent_heat_j_per_kg = 24_200.0;
+    let goals = selftest_goals();
+    let (device, host) = both(&policy, &goals, true);
+    eprintln!("latent heat: device {device:?}\n             host   {host:?}");
+    assert_eq!(device, host);
+    // On its own model, nearly every goal at the first move.
+    assert!(device.iter().all(Option::is_some), "{device:?}");
+    let actions: u32 = device.iter().flatten().sum();
+    assert!(
+        f64::from(actions) <= 1.3 * goals.len() as f64,
+        "{actions} actions for {} goals",
+        goals.len()
+    );
+}

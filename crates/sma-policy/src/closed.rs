@@ -146,7 +146,7 @@ impl ClosedLoop {
     pub fn plan(&mut self, fast: &Fast, thermal_v: f64, hold_v: f64, max_v: f64) -> Move {
         let sensible = fast.plan(thermal_v, hold_v, max_v);
         self.latent_pending = false;
-        match self.twin.as_ref() {
+        match self.twin.as_mut() {
             Some(twin) if sensible.drive_s > 0.0 && !self.overshot => {
                 let latent_s = self.latent_scale * twin.forcing_latent_s(sensible.drive_v);
                 self.latent_pending = latent_s > 0.0;

@@ -124,6 +124,10 @@ pub struct Twin {
     wire: Wire<TwinHysteresis>,
     /// The voltage applied since, V (not yet measured).
     pending_v: Option<f64>,
+    /// Its settled hold replayed under the current offset, once computed
+    /// ([`forcing_latent_s`](Self::forcing_latent_s)): the next
+    /// [`observe`](Self::observe) starts from it.
+    pending_end: Option<Wire<TwinHysteresis>>,
     /// Power offset between model and wire, V².
     offset_p: f64,
     /// Whether `wire` describes the wire.
@@ -143,6 +147,7 @@ impl Twin {
         Self {
             wire,
             pending_v: None,
+            pending_end: None,
             offset_p: 0.0,
             anchored: false,
             v_max,
@@ -154,6 +159,7 @@ impl Twin {
     /// way ([`Wire::reach`]); the offset is kept.
     pub fn reach(&mut self, heating: bool, strain: f64) {
         self.pending_v = None;
+        self.pending_end = None;
         self.anchored = self
             .wire
             .reach(heating, strain, self.v_max, REACH_HOLD_S)
@@ -164,15 +170,34 @@ impl Twin {
     /// again); the offset is kept.
     pub fn lose(&mut self) {
         self.pending_v = None;
+        self.pending_end = None;
         self.anchored = false;
     }
 
     /// Notes that `voltage_v` is being held (its result is measured by the
     /// next [`observe`](Self::observe)).
     pub fn applied(&mut self, voltage_v: f64) {
+        self.pending_end = None;
         if self.anchored {
             self.pending_v = Some(voltage_v.clamp(0.0, self.v_max));
         }
+    }
+
+    /// The current offset within its bounds ([`MAX_OFFSET`](Self::MAX_OFFSET)
+    /// of the supply's `V²`), V².
+    fn offset_now(&self) -> f64 {
+        let span = Self::MAX_OFFSET * self.v_max * self.v_max;
+        self.offset_p.clamp(-span, span)
+    }
+
+    /// The end of the pending move's settled hold under the current
+    /// offset, its temperature, °C (computed once: see `pending_end`).
+    fn pending_end_c(&mut self) -> Option<f64> {
+        if self.pending_end.is_none() {
+            let v = self.pending_v?;
+            self.pending_end = Some(self.replay(v, self.offset_now())?);
+        }
+        self.pending_end.as_ref().map(|m| m.state().temperature_c)
     }
 
     /// The model after a settled hold of `voltage_v` from where it stands,
@@ -226,6 +251,7 @@ impl Twin {
     /// [`applied`](Self::applied): the offset that explains it, and the
     /// model moved there.
     pub fn observe(&mut self, strain: f64) {
+        let cached = self.pending_end.take();
         let Some(v) = self.pending_v.take() else {
             return;
         };
@@ -233,7 +259,7 @@ impl Twin {
             self.anchored = false;
             return;
         }
-        match self.explain(v, strain) {
+        match self.explain(v, strain, cached) {
             Some((end, offset_p)) => {
                 self.wire = end;
                 self.offset_p = offset_p;
@@ -247,10 +273,20 @@ impl Twin {
     /// current offset towards the measurement (in temperature, where each
     /// try is one hysteresis update), clamped to
     /// [`MAX_OFFSET`](Self::MAX_OFFSET) of the supply's `V²`.
-    fn explain(&self, voltage_v: f64, strain: f64) -> Option<(Wire<TwinHysteresis>, f64)> {
+    /// `cached`: the hold replayed under the current offset, if that was
+    /// done already.
+    fn explain(
+        &self,
+        voltage_v: f64,
+        strain: f64,
+        cached: Option<Wire<TwinHysteresis>>,
+    ) -> Option<(Wire<TwinHysteresis>, f64)> {
         let span = Self::MAX_OFFSET * self.v_max * self.v_max;
-        let now = self.offset_p.clamp(-span, span);
-        let at_now = self.replay(voltage_v, now)?;
+        let now = self.offset_now();
+        let at_now = match cached {
+            Some(m) => m,
+            None => self.replay(voltage_v, now)?,
+        };
         let s_now = at_now.hysteresis().strain();
         if (strain - s_now).abs() <= SAME_STRAIN {
             return Some((at_now, now));
@@ -357,10 +393,10 @@ impl Twin {
     /// [`LATENT_STEPS`] steps of the way. 0 without latent heat, without a
     /// pending move, or for a drive that does not lead the way the move
     /// goes.
-    pub fn forcing_latent_s(&self, drive_v: f64) -> f64 {
-        let Some(v) = self.pending_v else {
+    pub fn forcing_latent_s(&mut self, drive_v: f64) -> f64 {
+        if self.pending_v.is_none() {
             return 0.0;
-        };
+        }
         let w = &self.wire;
         let (params, physics) = (w.params(), w.physics());
         let latent_j = params.density_kg_per_m3 * params.volume_m3() * physics.latent_heat_j_per_kg;
@@ -368,10 +404,12 @@ impl Twin {
         if !(latent_j > 0.0 && g > 0.0) {
             return 0.0;
         }
-        let Some(end) = self.replay(v, self.offset_p) else {
+        let t0 = w.state().temperature_c;
+        let Some(t1) = self.pending_end_c() else {
             return 0.0;
         };
-        let (t0, t1) = (w.state().temperature_c, end.state().temperature_c);
+        let w = &self.wire;
+        let (params, physics) = (w.params(), w.physics());
         let shift = physics.transformation_shift_c();
         let drive_p = (drive_v * drive_v + self.offset_p).max(0.0);
         let step = (t1 - t0) / f64::from(LATENT_STEPS);
