@@ -44,9 +44,11 @@ pub struct ClosedLoop {
 
 impl ClosedLoop {
     /// Moves per goal given by the [`Twin`]; the table's [`Approach`] makes
-    /// the rest (measured on the flexinol and dynalloy rigs: fewer cut off
-    /// good approaches, more let a model that is wrong there run on).
-    pub const TWIN_MOVES: u32 = 6;
+    /// the rest (measured with policies on rigs they were not adapted to,
+    /// docs/sim-to-real.md: 6 handed over to an approach that then crawled
+    /// on flat branch tops; the rigs' own policies do the same with 6, 12
+    /// or 30).
+    pub const TWIN_MOVES: u32 = 12;
     /// A twin move that goes less than this fraction of the way it aimed
     /// creeps.
     pub const CREEP: f64 = 0.5;
