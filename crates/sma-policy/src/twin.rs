@@ -49,6 +49,10 @@ use sma_model::{Hysteresis, TANH_MEMORY, TanhHysteresis, Wire};
 /// constants too: host and device run this same model beside the wire.
 pub type TwinHysteresis = TanhHysteresis<TANH_MEMORY>;
 
+/// Steps of the sum over a move's transformation in
+/// [`Twin::forcing_latent_s`].
+pub const LATENT_STEPS: u32 = 8;
+
 /// A change of strain below this, fraction, is no change (a move of the
 /// model that changes its strain by less says nothing of the offset).
 pub const SAME_STRAIN: f64 = 1e-7;
@@ -60,6 +64,14 @@ pub struct Twin {
     wire: Wire<TwinHysteresis>,
     /// The voltage applied since, V (not yet measured).
     pending_v: Option<f64>,
+    /// Its settled hold under the current offset, once known (from
+    /// [`voltage_for`](Self::voltage_for) when its answer was applied, or
+    /// replayed for [`forcing_latent_s`](Self::forcing_latent_s)): the next
+    /// [`observe`](Self::observe) starts from it.
+    pending_end: Option<Wire<TwinHysteresis>>,
+    /// The last answer of [`voltage_for`](Self::voltage_for) and where its
+    /// settled hold ends.
+    answer: Option<(f64, Wire<TwinHysteresis>)>,
     /// Power offset between model and wire, V².
     offset_p: f64,
     /// Whether `wire` describes the wire.
@@ -79,6 +91,8 @@ impl Twin {
         Self {
             wire,
             pending_v: None,
+            pending_end: None,
+            answer: None,
             offset_p: 0.0,
             anchored: false,
             v_max,
@@ -94,8 +108,7 @@ impl Twin {
     /// branch does not reach within the supply leaves it un-anchored. The
     /// offset is kept.
     pub fn reach(&mut self, heating: bool, strain: f64) {
-        self.pending_v = None;
-        self.anchored = false;
+        self.lose();
         let (cold, hot) = self.wire.temperature_span_c(self.v_max);
         let shift = self.wire.physics().transformation_shift_c();
         let mut start = self.wire.clone();
@@ -119,15 +132,39 @@ impl Twin {
     /// again); the offset is kept.
     pub fn lose(&mut self) {
         self.pending_v = None;
+        self.pending_end = None;
+        self.answer = None;
         self.anchored = false;
     }
 
     /// Notes that `voltage_v` is being held (its result is measured by the
     /// next [`observe`](Self::observe)).
     pub fn applied(&mut self, voltage_v: f64) {
+        let answer = self.answer.take();
+        self.pending_end = None;
         if self.anchored {
-            self.pending_v = Some(voltage_v.clamp(0.0, self.v_max));
+            let v = voltage_v.clamp(0.0, self.v_max);
+            self.pending_v = Some(v);
+            // The answer applied as it was: its end is known.
+            self.pending_end = answer.filter(|(a, _)| *a == v).map(|(_, end)| end);
         }
+    }
+
+    /// The current offset within its bounds ([`MAX_OFFSET`](Self::MAX_OFFSET)
+    /// of the supply's `V²`), V².
+    fn offset_now(&self) -> f64 {
+        let span = Self::MAX_OFFSET * self.v_max * self.v_max;
+        self.offset_p.clamp(-span, span)
+    }
+
+    /// The end of the pending move's settled hold under the current
+    /// offset, its temperature, °C (computed once: see `pending_end`).
+    fn pending_end_c(&mut self) -> Option<f64> {
+        if self.pending_end.is_none() {
+            let v = self.pending_v?;
+            self.pending_end = Some(self.replay(v, self.offset_now())?);
+        }
+        self.pending_end.as_ref().map(|m| m.state().temperature_c)
     }
 
     /// The model after a settled hold of `voltage_v` from where it stands,
@@ -156,6 +193,8 @@ impl Twin {
     /// [`applied`](Self::applied): the offset that explains it, and the
     /// model moved there.
     pub fn observe(&mut self, strain: f64) {
+        let cached = self.pending_end.take();
+        self.answer = None;
         let Some(v) = self.pending_v.take() else {
             return;
         };
@@ -163,7 +202,7 @@ impl Twin {
             self.anchored = false;
             return;
         }
-        match self.explain(v, strain) {
+        match self.explain(v, strain, cached) {
             Some((end, offset_p)) => {
                 self.wire = end;
                 self.offset_p = offset_p;
@@ -175,10 +214,16 @@ impl Twin {
     /// Where a hold of `voltage_v` that the wire ended at `strain` leaves
     /// the model, and the offset under which it does, clamped to
     /// [`MAX_OFFSET`](Self::MAX_OFFSET) of the supply's `V²` (the model then
-    /// settled under the bound).
-    fn explain(&self, voltage_v: f64, strain: f64) -> Option<(Wire<TwinHysteresis>, f64)> {
+    /// settled under the bound). `cached`: the hold replayed under the
+    /// current offset, if that is known already.
+    fn explain(
+        &self,
+        voltage_v: f64,
+        strain: f64,
+        cached: Option<Wire<TwinHysteresis>>,
+    ) -> Option<(Wire<TwinHysteresis>, f64)> {
         let span = Self::MAX_OFFSET * self.v_max * self.v_max;
-        let now = self.offset_p.clamp(-span, span);
+        let now = self.offset_now();
         // The temperature the move must have ended at, in closed form, and
         // the power whose steady state that is.
         if let Some((t, h)) = self.wire.hysteresis().temperature_for_move(strain) {
@@ -194,7 +239,10 @@ impl Twin {
         // No move of the model reaches the strain (beyond its saturation):
         // the offset's bound towards it, if that moves the model at all
         // (else the branch is flat there and the offset is kept).
-        let at_now = self.replay(voltage_v, now)?;
+        let at_now = match cached {
+            Some(m) => m,
+            None => self.replay(voltage_v, now)?,
+        };
         let s_now = at_now.hysteresis().strain();
         let bound = if strain > s_now { span } else { -span };
         let at_bound = self.replay(voltage_v, bound)?;
@@ -210,13 +258,13 @@ impl Twin {
     /// The voltage whose settled hold, from where the model stands, brings
     /// it (moved by the offset) to `aim`; `None` when the twin does not
     /// know the wire's state.
-    pub fn voltage_for(&self, aim: f64) -> Option<f64> {
+    pub fn voltage_for(&mut self, aim: f64) -> Option<f64> {
         if !self.anchored || self.pending_v.is_some() || !aim.is_finite() {
             return None;
         }
         let p_max = self.v_max * self.v_max;
-        // The temperature the move must end at, in closed form (else by a
-        // bracketed solve), and the power whose steady state that is.
+        // The temperature the move must end at, in closed form, and the
+        // power whose steady state that is.
         let at = match self.wire.hysteresis().temperature_for_move(aim) {
             Some((t, h)) => {
                 let mut at = self.wire.clone();
@@ -229,7 +277,63 @@ impl Twin {
             None => return Some(0.0),
         };
         let p = Self::power_at(&at) - self.offset_p;
-        Some(libm::sqrt(p.clamp(0.0, p_max)))
+        let v = libm::sqrt(p.clamp(0.0, p_max));
+        // Within the supply, the move's settled hold ends there.
+        if (0.0..=p_max).contains(&p) {
+            self.answer = Some((v, at));
+        }
+        Some(v)
+    }
+
+    /// The time the transformation of the move just
+    /// [`applied`](Self::applied) adds to its forcing with `drive_v`, s
+    /// (see [`pulse::Fast::plan_latent`](crate::pulse::Fast::plan_latent)):
+    /// on the model, from where it stands to where the move's settled hold
+    /// ends, the phase change `Δξ` absorbs `L m Δξ` (J), supplied at the
+    /// forcing's margin over the wire's losses, `G (T_u − T)` with `T_u`
+    /// the drive's steady temperature; summed over
+    /// [`LATENT_STEPS`] steps of the way. 0 without latent heat, without a
+    /// pending move, or for a drive that does not lead the way the move
+    /// goes.
+    pub fn forcing_latent_s(&mut self, drive_v: f64) -> f64 {
+        if self.pending_v.is_none() {
+            return 0.0;
+        }
+        let w = &self.wire;
+        let (params, physics) = (w.params(), w.physics());
+        let latent_j = params.density_kg_per_m3 * params.volume_m3() * physics.latent_heat_j_per_kg;
+        let g = w.thermal().conductance_w_per_k;
+        if !(latent_j > 0.0 && g > 0.0) {
+            return 0.0;
+        }
+        let t0 = w.state().temperature_c;
+        let Some(t1) = self.pending_end_c() else {
+            return 0.0;
+        };
+        let w = &self.wire;
+        let (params, physics) = (w.params(), w.physics());
+        let shift = physics.transformation_shift_c();
+        let drive_p = (drive_v * drive_v + self.offset_p).max(0.0);
+        let step = (t1 - t0) / f64::from(LATENT_STEPS);
+        let mut h = w.hysteresis().clone();
+        let mut x = h.phase_fraction();
+        let mut sum = 0.0;
+        for i in 1..=LATENT_STEPS {
+            let t = t0 + step * f64::from(i);
+            h.update(t - shift);
+            let x_new = h.phase_fraction();
+            let mid = t - 0.5 * step;
+            let r = physics.resistance_ohm(params.resistance_ohm, 0.5 * (x + x_new), mid);
+            // The drive's margin over the losses, in its direction, °C.
+            let margin = (params.ambient_c + drive_p / (r * g) - mid) * step.signum();
+            if margin <= 0.0 {
+                return 0.0;
+            }
+            sum += (x_new - x).abs() / margin;
+            x = x_new;
+        }
+        let s = latent_j / g * sum;
+        if s.is_finite() { s } else { 0.0 }
     }
 
     /// The current power offset, V².
