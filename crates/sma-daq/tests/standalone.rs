@@ -181,7 +181,7 @@ fn small_policy(fast: bool) -> Policy {
 /// `fast-v2` the same tables in format 2 (no model: the table's approach
 /// alone).
 fn images() -> Vec<(&'static str, Vec<u8>)> {
-    [("plain", false), ("fast", true)]
+    let mut out: Vec<(&'static str, Vec<u8>)> = [("plain", false), ("fast", true)]
         .into_iter()
         .flat_map(|(name, fast)| {
             let img = sma_policy::image::encode(&small_policy(fast)).expect("encodes");
@@ -189,7 +189,16 @@ fn images() -> Vec<(&'static str, Vec<u8>)> {
             let v2_name = if fast { "fast-v2" } else { "plain-v2" };
             [(name, img), (v2_name, v2)]
         })
-        .collect()
+        .collect();
+    // `fast-latent`: the fast table whose model has Flexinol's latent heat
+    // (24,200 J/kg): its fast moves force longer through a transformation.
+    let mut latent = small_policy(true);
+    latent.metadata.model.physics.latent_heat_j_per_kg = 24_200.0;
+    out.push((
+        "fast-latent",
+        sma_policy::image::encode(&latent).expect("encodes"),
+    ));
+    out
 }
 
 /// The format-2 image of a format-3 one: the same bytes without the model
