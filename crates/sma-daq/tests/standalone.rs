@@ -198,6 +198,26 @@ fn images() -> Vec<(&'static str, Vec<u8>)> {
         "fast-latent",
         sma_policy::image::encode(&latent).expect("encodes"),
     ));
+    // `fast-fitted`: the fast table with a model as `sma adapt` fits one
+    // (a phase- and temperature-dependent resistance, latent heat, a
+    // reversible slope and an offset in the tanh branches).
+    let mut fitted = small_policy(true);
+    let m = &mut fitted.metadata.model;
+    m.tanh.h = 0.034;
+    m.tanh.ct_l_c = 47.4;
+    m.tanh.ct_r_c = 64.5;
+    m.tanh.a_h_per_c = 0.151;
+    m.tanh.s_h_per_c = -5.7e-6;
+    m.tanh.c_s = -6.6e-6;
+    m.physics.austenite_resistance_ratio = 0.84;
+    m.physics.resistance_tc_per_c = 1.1e-5;
+    m.physics.latent_heat_j_per_kg = 23_500.0;
+    m.wire.resistance_ohm = 2.72;
+    m.wire.convection_w_per_m2_k = 388.0;
+    out.push((
+        "fast-fitted",
+        sma_policy::image::encode(&fitted).expect("encodes"),
+    ));
     out
 }
 

@@ -105,10 +105,13 @@ impl Twin {
     /// coolant, or full austenite at the steady state of the supply limit,
     /// moved to where the branch reaches `strain`), the temperature in
     /// closed form ([`TanhHysteresis::temperature_for_move`]); a strain the
-    /// branch does not reach within the supply leaves it un-anchored. The
-    /// offset is kept.
+    /// branch does not reach within the supply places it at the nearer end
+    /// (the coolant, or the supply's steady state). The offset is kept.
     pub fn reach(&mut self, heating: bool, strain: f64) {
         self.lose();
+        if !strain.is_finite() {
+            return;
+        }
         let (cold, hot) = self.wire.temperature_span_c(self.v_max);
         let shift = self.wire.physics().transformation_shift_c();
         let mut start = self.wire.clone();
@@ -117,15 +120,30 @@ impl Twin {
         } else {
             start.reset_austenite(hot);
         }
-        let Some((t, h)) = start.hysteresis().temperature_for_move(strain) else {
-            return;
+        // Where the branch reaches the strain, within what the supply
+        // holds; a strain past either end of that (a sensor's offset or
+        // noise at a cold or fully hot wire) is placed at the end.
+        let h = start.hysteresis();
+        let t = match h.temperature_for_move(strain) {
+            Some((t, _)) => t + shift,
+            None if (strain > h.strain()) == heating => {
+                if heating {
+                    hot
+                } else {
+                    cold
+                }
+            }
+            None => {
+                if heating {
+                    cold
+                } else {
+                    hot
+                }
+            }
         };
-        let t = t + shift;
-        if (cold..=hot).contains(&t) {
-            start.place(h, t);
-            self.wire = start;
-            self.anchored = true;
-        }
+        start.settle_at(t.clamp(cold, hot), self.v_max, 0.0).ok();
+        self.wire = start;
+        self.anchored = true;
     }
 
     /// Forgets the wire's state (the next [`reach`](Self::reach) places it

@@ -127,3 +127,22 @@ fn on_a_preset_wire_a_fitted_enough_model_converges_within_a_few_moves() {
     }
     assert!((last - goal).abs() < 0.002, "after 4 moves {last}");
 }
+
+#[test]
+fn a_strain_past_the_branch_places_the_twin_at_its_end() {
+    // A cold wire whose sensor reads a little below the model's foot (an
+    // offset or noise) is placed at the foot, not lost for the goal.
+    let cfg = ModelConfig::default();
+    let mut below = twin_of(&cfg).expect("model");
+    below.reach(true, -1e-4);
+    assert!(below.is_anchored());
+    let mut foot = twin_of(&cfg).expect("model");
+    foot.reach(true, 0.0);
+    let (a, b) = (below.voltage_for(0.02), foot.voltage_for(0.02));
+    assert!(a.is_some() && a == b, "{a:?} vs {b:?}");
+    // Above anything the cooling branch holds: placed at the hot end.
+    let mut hot = twin_of(&cfg).expect("model");
+    hot.reach(false, 0.05);
+    assert!(hot.is_anchored());
+    assert!(hot.voltage_for(0.02).expect("anchored") < cfg.supply.max_voltage_v);
+}
