@@ -121,7 +121,7 @@ fn both(policy: &Policy, goals: &[f64], with_model: bool) -> (Vec<Option<u32>>, 
     let tolerance = policy.metadata.tolerance();
     let mut image = sma_policy::image::encode(policy).expect("encodes");
     if !with_model {
-        image = without_model(&image);
+        image = sma_policy::image::as_version_2(&image).expect("a valid image");
     }
     let mut d = device(&image, &config);
     let device: Vec<Option<u32>> = goals
@@ -186,22 +186,6 @@ fn learned(dir: &std::path::Path, seed: u64) -> Policy {
         ],
     ));
     Policy::load(&out).expect("loads")
-}
-
-/// The format-2 image of the same table: no model block (a device then
-/// runs the table alone).
-fn without_model(v3: &[u8]) -> Vec<u8> {
-    use sma_policy::image::{FLAG_MODEL, HEADER_LEN, MODEL_LEN, crc32};
-    let mut b = v3[..HEADER_LEN].to_vec();
-    b.extend_from_slice(&v3[HEADER_LEN + MODEL_LEN..v3.len() - 4]);
-    b[8..10].copy_from_slice(&2u16.to_le_bytes());
-    let flags = u16::from_le_bytes([b[10], b[11]]) & !FLAG_MODEL;
-    b[10..12].copy_from_slice(&flags.to_le_bytes());
-    let n = (b.len() + 4) as u32;
-    b[12..16].copy_from_slice(&n.to_le_bytes());
-    let crc = crc32(&b);
-    b.extend_from_slice(&crc.to_le_bytes());
-    b
 }
 
 #[test]

@@ -185,7 +185,7 @@ fn images() -> Vec<(&'static str, Vec<u8>)> {
         .into_iter()
         .flat_map(|(name, fast)| {
             let img = sma_policy::image::encode(&small_policy(fast)).expect("encodes");
-            let v2 = as_version_2(&img);
+            let v2 = sma_policy::image::as_version_2(&img).expect("a valid image");
             let v2_name = if fast { "fast-v2" } else { "plain-v2" };
             [(name, img), (v2_name, v2)]
         })
@@ -219,22 +219,6 @@ fn images() -> Vec<(&'static str, Vec<u8>)> {
         sma_policy::image::encode(&fitted).expect("encodes"),
     ));
     out
-}
-
-/// The format-2 image of a format-3 one: the same bytes without the model
-/// block, version 2, the model flag cleared, the length and CRC redone.
-fn as_version_2(v3: &[u8]) -> Vec<u8> {
-    use sma_policy::image::{FLAG_MODEL, HEADER_LEN, MODEL_LEN, crc32};
-    let mut b = v3[..HEADER_LEN].to_vec();
-    b.extend_from_slice(&v3[HEADER_LEN + MODEL_LEN..v3.len() - 4]);
-    b[8..10].copy_from_slice(&2u16.to_le_bytes());
-    let flags = u16::from_le_bytes([b[10], b[11]]) & !FLAG_MODEL;
-    b[10..12].copy_from_slice(&flags.to_le_bytes());
-    let n = (b.len() + 4) as u32;
-    b[12..16].copy_from_slice(&n.to_le_bytes());
-    let crc = crc32(&b);
-    b.extend_from_slice(&crc.to_le_bytes());
-    b
 }
 
 /// A device just reset at device time 0, with `img` in slot A (as a probe

@@ -163,6 +163,30 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
     }
 }
 
+/// The same table as a format-2 image (`std`): `image` (checked) without
+/// its model block, for a device that reads format 2 only, or to run a
+/// table alone on one that reads both (a format-2 table runs the table's
+/// approach without the policy's model beside the wire).
+pub fn as_version_2(image: &[u8]) -> Result<Vec<u8>, ImageError> {
+    let image = Image::parse(image)?;
+    let bytes = image.bytes();
+    let start = if image.model().is_some() {
+        MODEL_OFFSET + MODEL_LEN
+    } else {
+        HEADER_LEN
+    };
+    let mut b = bytes[..HEADER_LEN].to_vec();
+    b.extend_from_slice(&bytes[start..bytes.len() - 4]);
+    b[8..10].copy_from_slice(&2u16.to_le_bytes());
+    let flags = u16_at(&b, 10) & !FLAG_MODEL;
+    b[10..12].copy_from_slice(&flags.to_le_bytes());
+    let n = u32::try_from(b.len() + 4).unwrap_or(u32::MAX);
+    b[12..16].copy_from_slice(&n.to_le_bytes());
+    let crc = crc32(&b);
+    b.extend_from_slice(&crc.to_le_bytes());
+    Ok(b)
+}
+
 /// The distinct rows of `table` (`goals` entries each), in order of first
 /// use, and the row of each of its `cells` state cells.
 fn distinct_rows(

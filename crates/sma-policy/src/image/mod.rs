@@ -87,7 +87,7 @@ pub mod model;
 mod views;
 
 #[cfg(feature = "std")]
-pub use encode::{EncodeError, encode};
+pub use encode::{EncodeError, as_version_2, encode};
 pub use model::{MODEL_KEYS, MODEL_LEN, MODEL_OFFSET, ModelBlock};
 pub use views::{LeF32, Packed};
 

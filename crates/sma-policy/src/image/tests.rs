@@ -168,21 +168,6 @@ fn every_damage_is_refused() {
     assert!(Image::parse(&b).is_err());
 }
 
-/// The format-2 form of a format-3 image: the same table without its
-/// model block.
-fn as_version_2(v3: &[u8]) -> Vec<u8> {
-    let mut b = v3[..HEADER_LEN].to_vec();
-    b.extend_from_slice(&v3[MODEL_OFFSET + MODEL_LEN..v3.len() - 4]);
-    b[8..10].copy_from_slice(&2u16.to_le_bytes());
-    let flags = u16::from_le_bytes([b[10], b[11]]) & !FLAG_MODEL;
-    b[10..12].copy_from_slice(&flags.to_le_bytes());
-    let n = (b.len() + 4) as u32;
-    b[12..16].copy_from_slice(&n.to_le_bytes());
-    let crc = crc32(&b);
-    b.extend_from_slice(&crc.to_le_bytes());
-    b
-}
-
 #[test]
 fn the_model_block_carries_the_policys_model_exactly() {
     let mut policy = tiny();
@@ -230,7 +215,7 @@ fn the_model_block_carries_the_policys_model_exactly() {
 #[test]
 fn a_version_2_image_is_still_read_and_runs_the_table_alone() {
     let v3 = encode(&tiny()).expect("encodes");
-    let v2 = as_version_2(&v3);
+    let v2 = as_version_2(&v3).expect("a valid image");
     let (a, b) = (
         Image::parse(&v3).expect("v3"),
         Image::parse(&v2).expect("v2"),
