@@ -256,8 +256,20 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
     #[inline]
     fn fractions(&self, temperature_c: f64) -> (f64, f64) {
         let z = 2.0 * self.params.a_h_per_c * (temperature_c - self.params.ct_r_c);
+        self.fractions_of_odds(temperature_c, z, || libm::exp(z))
+    }
+
+    /// [`fractions`](Self::fractions) with the heating branch's odds
+    /// `e^z` given (`odds`, called only where `|z| < 600`).
+    #[inline]
+    fn fractions_of_odds(
+        &self,
+        temperature_c: f64,
+        z: f64,
+        odds: impl FnOnce() -> f64,
+    ) -> (f64, f64) {
         if z.abs() < 600.0 {
-            let odds = libm::exp(z);
+            let odds = odds();
             let odds_l = odds * self.odds_ratio;
             if odds_l.is_finite() {
                 return (odds / (1.0 + odds), odds_l / (1.0 + odds_l));
@@ -267,6 +279,34 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
             self.params.heating_fraction(temperature_c),
             self.params.cooling_fraction(temperature_c),
         )
+    }
+
+    /// Moves the model from where it stands in `steps` equal steps of
+    /// `step_c` (°C, either sign), calling `each(k, model)` after step `k`
+    /// (1 to `steps`): the same as `steps` calls of
+    /// [`update`](Hysteresis::update), with two exponentials in all instead
+    /// of one a step (the odds of each step are the last one's times
+    /// `e^{2 a_h step}`). A sum along a move (the latent heat a
+    /// transformation absorbs on the way) costs little this way on a
+    /// microcontroller without a double-precision FPU.
+    pub fn sweep(&mut self, step_c: f64, steps: u32, mut each: impl FnMut(u32, &Self)) {
+        let p = self.params;
+        let t0 = self.temperature_c();
+        let ratio = libm::exp(2.0 * p.a_h_per_c * step_c);
+        let mut odds = f64::NAN;
+        for k in 1..=steps {
+            let t = t0 + step_c * f64::from(k);
+            let z = 2.0 * p.a_h_per_c * (t - p.ct_r_c);
+            odds = if odds.is_finite() && odds > 0.0 {
+                odds * ratio
+            } else {
+                libm::exp(z)
+            };
+            let known = odds;
+            let fractions = self.fractions_of_odds(t, z, || known);
+            self.update_with(t, fractions);
+            each(k, self);
+        }
     }
 
     /// The parameters.
@@ -300,6 +340,34 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
     }
 }
 
+impl<const CAP: usize> TanhHysteresis<CAP> {
+    /// [`update`](Hysteresis::update) with the major branches' fractions
+    /// `(x_r(T), x_l(T))` at `temperature_c` (finite) given.
+    fn update_with(&mut self, temperature_c: f64, (xr, xl): (f64, f64)) -> f64 {
+        let Some(direction) = self.memory.prepare_move(temperature_c) else {
+            return self.strain();
+        };
+        let p = &self.params;
+        let a = *self.memory.start();
+        let b = self.memory.target().copied().unwrap_or(match direction {
+            Direction::Heating => TanhPoint::AUSTENITE,
+            Direction::Cooling => TanhPoint::MARTENSITE,
+        });
+        let x = match direction {
+            Direction::Heating => Self::scaled(a.fraction, b.fraction, a.heating, b.heating, xr),
+            Direction::Cooling => Self::scaled(a.fraction, b.fraction, a.cooling, b.cooling, xl),
+        };
+        let x = clamp(x, xr, xl);
+        self.memory.set_current(TanhPoint {
+            temperature_c,
+            fraction: x,
+            heating: xr,
+            cooling: xl,
+        });
+        p.strain(temperature_c, x)
+    }
+}
+
 impl<const CAP: usize> Hysteresis for TanhHysteresis<CAP> {
     fn reset_martensite(&mut self, temperature_c: f64) {
         let here = Self::point_on(
@@ -325,28 +393,8 @@ impl<const CAP: usize> Hysteresis for TanhHysteresis<CAP> {
         if !temperature_c.is_finite() {
             return self.strain();
         }
-        let Some(direction) = self.memory.prepare_move(temperature_c) else {
-            return self.strain();
-        };
-        let (xr, xl) = self.fractions(temperature_c);
-        let p = &self.params;
-        let a = *self.memory.start();
-        let b = self.memory.target().copied().unwrap_or(match direction {
-            Direction::Heating => TanhPoint::AUSTENITE,
-            Direction::Cooling => TanhPoint::MARTENSITE,
-        });
-        let x = match direction {
-            Direction::Heating => Self::scaled(a.fraction, b.fraction, a.heating, b.heating, xr),
-            Direction::Cooling => Self::scaled(a.fraction, b.fraction, a.cooling, b.cooling, xl),
-        };
-        let x = clamp(x, xr, xl);
-        self.memory.set_current(TanhPoint {
-            temperature_c,
-            fraction: x,
-            heating: xr,
-            cooling: xl,
-        });
-        p.strain(temperature_c, x)
+        let fractions = self.fractions(temperature_c);
+        self.update_with(temperature_c, fractions)
     }
 
     fn strain(&self) -> f64 {

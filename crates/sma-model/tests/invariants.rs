@@ -371,18 +371,24 @@ fn check_inverse<const C: usize>(
             prop_assert!((strain >= here) == (t >= model.temperature_c()) || strain == here);
         }
         None => {
-            // The furthest move that way stays short of the strain.
-            let mut m = model.clone();
+            // No move that way reaches the strain: not the furthest, and
+            // none on the way (a reversible slope can turn the strain back
+            // before saturation, so every 0.25 °C of the way is tried).
+            let t0 = model.temperature_c();
             let far = if strain > here { 400.0 } else { -300.0 };
-            let s = m.update(far);
-            prop_assert!(
-                if strain > here {
-                    s < strain + 1e-9
-                } else {
-                    s > strain - 1e-9
-                },
-                "{strain} refused, but a move to {far} °C reaches {s} from {here}"
-            );
+            for k in 1..=2800 {
+                let t = t0 + (far - t0) * f64::from(k) / 2800.0;
+                let mut m = model.clone();
+                let s = m.update(t);
+                prop_assert!(
+                    if strain > here {
+                        s < strain + 1e-9
+                    } else {
+                        s > strain - 1e-9
+                    },
+                    "{strain} refused, but a move to {t} °C reaches {s} from {here}"
+                );
+            }
         }
     }
     Ok(())
@@ -390,6 +396,23 @@ fn check_inverse<const C: usize>(
 
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(512))]
+
+    /// `TanhHysteresis::sweep` is that many updates, to rounding.
+    #[test]
+    fn a_sweep_is_its_updates(c in start_case(), step in -12.0..12.0f64, steps in 1u32..12) {
+        let mut swept = tanh16();
+        c.apply(&mut swept);
+        let mut stepped = swept.clone();
+        let t0 = swept.temperature_c();
+        let mut seen = 0;
+        swept.sweep(step, steps, |k, m| {
+            let s = stepped.update(t0 + step * f64::from(k));
+            assert!((m.strain() - s).abs() < 1e-12, "step {k}: {} vs {s}", m.strain());
+            assert!((m.phase_fraction() - stepped.phase_fraction()).abs() < 1e-12);
+            seen += 1;
+        });
+        prop_assert_eq!(seen, steps);
+    }
 
     #[test]
     fn the_inverse_of_a_move_is_that_move(c in start_case(), strain in -0.002..0.036f64) {

@@ -264,13 +264,15 @@ impl Twin {
         let s_now = at_now.hysteresis().strain();
         let bound = if strain > s_now { span } else { -span };
         let at_bound = self.replay(voltage_v, bound)?;
-        Some(
-            if (at_bound.hysteresis().strain() - s_now).abs() > SAME_STRAIN {
-                (at_bound, bound)
-            } else {
-                (at_now, now)
-            },
-        )
+        // Only a bound that moves the model towards the strain measured
+        // explains more of it (past saturation the reversible term may
+        // move it away).
+        let towards = (at_bound.hysteresis().strain() - s_now) * (strain - s_now).signum();
+        Some(if towards > SAME_STRAIN {
+            (at_bound, bound)
+        } else {
+            (at_now, now)
+        })
     }
 
     /// The voltage whose settled hold, from where the model stands, brings
@@ -336,19 +338,24 @@ impl Twin {
         let mut h = w.hysteresis().clone();
         let mut x = h.phase_fraction();
         let mut sum = 0.0;
-        for i in 1..=LATENT_STEPS {
-            let t = t0 + step * f64::from(i);
-            h.update(t - shift);
+        // The model moved along the way in equal steps (two exponentials
+        // in all: `TanhHysteresis::sweep`).
+        h.sweep(step, LATENT_STEPS, |_, h| {
             let x_new = h.phase_fraction();
-            let mid = t - 0.5 * step;
+            let mid = h.temperature_c() + shift - 0.5 * step;
             let r = physics.resistance_ohm(params.resistance_ohm, 0.5 * (x + x_new), mid);
-            // The drive's margin over the losses, in its direction, °C.
+            // The drive's margin over the losses, in its direction, °C; a
+            // step without any makes the whole sum void.
             let margin = (params.ambient_c + drive_p / (r * g) - mid) * step.signum();
-            if margin <= 0.0 {
-                return 0.0;
-            }
-            sum += (x_new - x).abs() / margin;
+            sum += if margin > 0.0 {
+                (x_new - x).abs() / margin
+            } else {
+                f64::NAN
+            };
             x = x_new;
+        });
+        if sum.is_nan() {
+            return 0.0;
         }
         let s = latent_j / g * sum;
         if s.is_finite() { s } else { 0.0 }

@@ -4,10 +4,10 @@
 use super::{TanhHysteresis, TanhPoint};
 use crate::hysteresis::Hysteresis;
 
-/// Most corrections of the reversible strain term `s_h (T − T_mid)` (it
-/// depends on the temperature sought; each pass shrinks the error by about
-/// `s_h / (H · dx/dT)`, 10⁻³ for a fitted wire, and they stop below
-/// 10⁻⁹ °C).
+/// Most Newton steps for the reversible strain term `s_h (T − T_mid)` (it
+/// depends on the temperature sought); they stop after a step below
+/// 10⁻⁵ °C (the error then far below 10⁻⁹ °C), in one or two steps for a
+/// fitted wire.
 const PASSES: usize = 8;
 
 /// The search of a move where the closed form does not hold: its steps
@@ -59,13 +59,16 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
         }
         let heating = strain > here;
         self.closed_form(strain, heating)
-            .or_else(|| self.searched(strain, heating))
+            .unwrap_or_else(|| self.searched(strain, heating))
     }
 
     /// [`temperature_for_move`](Self::temperature_for_move) by the branch
-    /// formula; `None` where it does not hold (the clamp to the major
-    /// branches, a reversible slope that turns the strain back).
-    fn closed_form(&self, strain: f64, heating: bool) -> Option<(f64, Self)> {
+    /// formula (on the branch, or on the major branch it is clamped to):
+    /// `Some(None)` where it shows that no move reaches the strain (past
+    /// saturation, or beyond where the reversible term turns the strain
+    /// back), `None` where it does not hold (a move that does not run
+    /// monotone along one branch: the search decides).
+    fn closed_form(&self, strain: f64, heating: bool) -> Option<Option<(f64, Self)>> {
         let step = if heating { 1e-9 } else { -1e-9 };
         let mut h = self.clone();
         // A move as short as can be: the branch it runs on is set up.
@@ -74,12 +77,32 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
             let (a, b) = h.branch(heating);
             // Past the branch's closing point: the loop closes at `b`
             // (return-point memory) and the move goes on from there.
-            let past = if heating {
-                strain > h.strain_of(&b)
-            } else {
-                strain < h.strain_of(&b)
-            };
-            if past {
+            let beyond = |end: f64| if heating { strain > end } else { strain < end };
+            if beyond(h.strain_of(&b)) {
+                // Unless the branch's strain turns back before `b` (a
+                // reversible term against the move) after passing the
+                // strain sought: the move reaches it on the way to where
+                // it turns.
+                let turn = self.saturation_bounds().then(|| h.turn(heating)).flatten();
+                let turn = turn.filter(|(t, _)| {
+                    !b.temperature_c.is_finite() || (*t < b.temperature_c) == heating
+                });
+                if let Some((t, s)) = turn.filter(|(_, s)| !beyond(*s)) {
+                    let dir = if heating { 1.0 } else { -1.0 };
+                    let th = h.temperature_c();
+                    let sh = self.clone().update(th);
+                    return Some(self.bracketed(
+                        strain,
+                        heating,
+                        (th, dir * (sh - strain)),
+                        (t, dir * (s - strain)),
+                    ));
+                }
+                if !b.temperature_c.is_finite() && self.saturation_bounds() {
+                    // Past saturation and past where the strain turns
+                    // back: no move reaches it.
+                    return Some(None);
+                }
                 if !b.temperature_c.is_finite() || a == b {
                     return None;
                 }
@@ -87,12 +110,99 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
                 h.update(b.temperature_c + step);
                 continue;
             }
-            let t = h.on_branch(strain, heating)?;
-            let mut moved = self.clone();
-            let s = moved.update(t);
-            return ((s - strain).abs() <= 1e-9).then_some((t, moved));
+            // On the branch, or where the branch is clamped to a major
+            // one, on that major branch: the first that the move itself
+            // confirms.
+            let p = &self.params;
+            let on = if heating {
+                (a.heating, b.heating, p.ct_r_c)
+            } else {
+                (a.cooling, b.cooling, p.ct_l_c)
+            };
+            let (major, other) = if heating {
+                (p.ct_r_c, p.ct_l_c)
+            } else {
+                (p.ct_l_c, p.ct_r_c)
+            };
+            let branches = [
+                ((a.fraction, b.fraction), on),
+                ((0.0, 1.0), (0.0, 1.0, major)),
+                ((0.0, 1.0), (0.0, 1.0, other)),
+            ];
+            let t0 = self.temperature_c();
+            for (x, f) in branches {
+                let Some(t) = h.solve(strain, x, f) else {
+                    continue;
+                };
+                if (t > t0) != heating {
+                    continue;
+                }
+                let mut moved = self.clone();
+                let s = moved.update(t);
+                if (s - strain).abs() <= 1e-9 {
+                    return Some(Some((t, moved)));
+                }
+            }
+            return None;
         }
         None
+    }
+
+    /// Where the strain along the current branch (direction `heating`),
+    /// or along the major branch it may be clamped to, turns back (see
+    /// [`turning_c`](Self::turning_c)), and the strain the move reaches
+    /// there, the further of the two; `None` if neither turns ahead.
+    fn turn(&self, heating: bool) -> Option<(f64, f64)> {
+        let p = &self.params;
+        let (a, b) = self.branch(heating);
+        let (fa, fb, ct, major) = if heating {
+            (a.heating, b.heating, p.ct_r_c, p.ct_r_c)
+        } else {
+            (a.cooling, b.cooling, p.ct_l_c, p.ct_l_c)
+        };
+        let t0 = self.temperature_c();
+        let k = (b.fraction - a.fraction) / (fb - fa);
+        let mut best: Option<(f64, f64)> = None;
+        for (k, ct) in [(k, ct), (1.0, major)] {
+            let t = self.turning_c(k, ct, heating);
+            if t == t0 || !t.is_finite() {
+                continue;
+            }
+            let mut m = self.clone();
+            let s = m.update(t);
+            let further = best.is_none_or(|(_, b)| if heating { s > b } else { s < b });
+            if further {
+                best = Some((t, s));
+            }
+        }
+        best
+    }
+
+    /// Where the strain along a branch `x = x_a + k (f − f_a)` (`f` the
+    /// logistic of `2 a_h (T − ct)`) turns back in the direction `heating`:
+    /// its slope `H k 2 a_h f (1 − f) + s_h` is nil at `f (1 − f) = −s_h /
+    /// (2 a_h H k)`, the upper root heating and the lower one cooling; the
+    /// current temperature if that lies behind (or the slope never turns
+    /// the move's way), °C.
+    fn turning_c(&self, k: f64, ct: f64, heating: bool) -> f64 {
+        let p = &self.params;
+        let t0 = self.temperature_c();
+        let c = -p.s_h_per_c / (2.0 * p.a_h_per_c * p.h * k);
+        if !(c > 0.0 && c < 0.25) {
+            return t0;
+        }
+        let r = libm::sqrt(1.0 - 4.0 * c);
+        let f = if heating {
+            0.5 * (1.0 + r)
+        } else {
+            0.5 * (1.0 - r)
+        };
+        let t = ct + libm::log(f / (1.0 - f)) / (2.0 * p.a_h_per_c);
+        match (t.is_finite(), heating) {
+            (false, _) => t0,
+            (true, true) => t.max(t0),
+            (true, false) => t.min(t0),
+        }
     }
 
     /// [`temperature_for_move`](Self::temperature_for_move) by search,
@@ -111,7 +221,7 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
         };
         let (mut a, mut fa) = (t0, dir * (self.strain() - strain));
         let mut k = 1.0;
-        let (mut b, mut fb) = loop {
+        let (b, fb) = loop {
             let t = t0 + dir * k * SEARCH_STEP_C;
             let g = gap(t);
             if g >= 0.0 {
@@ -122,6 +232,25 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
             }
             (a, fa) = (t, g);
             k += 1.0;
+        };
+        self.bracketed(strain, heating, (a, fa), (b, fb))
+    }
+
+    /// Regula falsi (Illinois) for the move's end on `strain` between
+    /// temperatures `a` (short of it) and `b` (at or past it), with their
+    /// gaps (the strain less the one sought, signed to rise along the
+    /// move), to 10⁻¹⁰ of strain.
+    fn bracketed(
+        &self,
+        strain: f64,
+        heating: bool,
+        (mut a, mut fa): (f64, f64),
+        (mut b, mut fb): (f64, f64),
+    ) -> Option<(f64, Self)> {
+        let dir = if heating { 1.0 } else { -1.0 };
+        let gap = |t: f64| {
+            let mut m = self.clone();
+            dir * (m.update(t) - strain)
         };
         let mut side = 0i8;
         let mut x = b;
@@ -199,33 +328,57 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
         (a, b)
     }
 
-    /// The temperature at which the current branch (direction `heating`)
-    /// reaches `strain`, ignoring where it ends; `None` if it never does.
-    fn on_branch(&self, strain: f64, heating: bool) -> Option<f64> {
+    /// Whether, past saturation, the strain's bound `H x_sat + s_h (T −
+    /// T_mid) + c_s` moves against the move or stands: the strain moves
+    /// along `H`'s sign times the temperature's direction, the bound along
+    /// `s_h`'s, so with `s_h H ≤ 0` (either direction) no move reaches a
+    /// strain beyond the bound where the move stands.
+    fn saturation_bounds(&self) -> bool {
+        self.params.s_h_per_c * self.params.h <= 0.0
+    }
+
+    /// The temperature at which the branch `x = x_a + (x_b − x_a) (f − f_a)
+    /// / (f_b − f_a)`, `f` the logistic of `2 a_h (T − ct)`, reaches
+    /// `strain`, ignoring where it ends; `None` if it never does.
+    fn solve(
+        &self,
+        strain: f64,
+        (xa, xb): (f64, f64),
+        (fa, fb, ct): (f64, f64, f64),
+    ) -> Option<f64> {
         let p = &self.params;
-        let (a, b) = self.branch(heating);
-        let (fa, fb, ct) = if heating {
-            (a.heating, b.heating, p.ct_r_c)
-        } else {
-            (a.cooling, b.cooling, p.ct_l_c)
-        };
-        if a.fraction == b.fraction || fa == fb {
+        if xa == xb || fa == fb {
             return None;
         }
-        let mut t = self.temperature_c();
-        for _ in 0..PASSES {
-            let x = (strain - p.s_h_per_c * (t - p.mid_c()) - p.c_s) / p.h;
-            let f = fa + (x - a.fraction) * (fb - fa) / (b.fraction - a.fraction);
-            if !(f > 0.0 && f < 1.0) {
-                // Beyond the branch (or a pass that overshot): the search
-                // decides.
-                return None;
-            }
-            let next = ct + libm::log(f / (1.0 - f)) / (2.0 * p.a_h_per_c);
-            let done = p.s_h_per_c == 0.0 || (next - t).abs() < 1e-9;
-            t = next;
-            if done {
-                break;
+        // The fraction the strain asks with the reversible term where the
+        // wire stands, and its temperature; then Newton's steps on
+        // `H x(T) + s_h (T − T_mid) + c_s − strain` (the reversible term
+        // depends on the temperature sought).
+        let k = (xb - xa) / (fb - fa);
+        let t0 = self.temperature_c();
+        let x = (strain - p.s_h_per_c * (t0 - p.mid_c()) - p.c_s) / p.h;
+        let f = fa + (x - xa) / k;
+        if !(f > 0.0 && f < 1.0) {
+            // Beyond the branch: the search decides.
+            return None;
+        }
+        let two_a = 2.0 * p.a_h_per_c;
+        let mut t = ct + libm::log(f / (1.0 - f)) / two_a;
+        if p.s_h_per_c != 0.0 {
+            for _ in 0..PASSES {
+                let f = crate::math::logistic(two_a * (t - ct));
+                let gap = p.strain(t, xa + k * (f - fa)) - strain;
+                let slope = p.h * k * two_a * f * (1.0 - f) + p.s_h_per_c;
+                let step = gap / slope;
+                if !step.is_finite() {
+                    return None;
+                }
+                t -= step;
+                // Newton's error squares with each step: after one of
+                // 10⁻⁵ °C it is far below 10⁻⁹ °C.
+                if step.abs() < 1e-5 {
+                    break;
+                }
             }
         }
         t.is_finite().then_some(t)
