@@ -75,28 +75,34 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
         h.update(self.temperature_c() + step);
         for _ in 0..=CAP {
             let (a, b) = h.branch(heating);
-            // Past the branch's closing point: the loop closes at `b`
-            // (return-point memory) and the move goes on from there.
             let beyond = |end: f64| if heating { strain > end } else { strain < end };
-            if beyond(h.strain_of(&b)) {
-                // Unless the branch's strain turns back before `b` (a
-                // reversible term against the move) after passing the
-                // strain sought: the move reaches it on the way to where
-                // it turns.
+            // Where the branch's strain turns back before `b` (a
+            // reversible term against the move), and the strain there:
+            // looked for only where the branch's end does not settle it.
+            let turn = || {
                 let turn = self.saturation_bounds().then(|| h.turn(heating)).flatten();
-                let turn = turn.filter(|(t, _)| {
+                turn.filter(|(t, _)| {
                     !b.temperature_c.is_finite() || (*t < b.temperature_c) == heating
-                });
-                if let Some((t, s)) = turn.filter(|(_, s)| !beyond(*s)) {
-                    let dir = if heating { 1.0 } else { -1.0 };
-                    let th = h.temperature_c();
-                    let sh = self.clone().update(th);
-                    return Some(self.bracketed(
-                        strain,
-                        heating,
-                        (th, dir * (sh - strain)),
-                        (t, dir * (s - strain)),
-                    ));
+                })
+            };
+            // Short of where the branch turns but past its end, or where
+            // the closed form below does not answer: the move reaches the
+            // strain on the way to where the branch turns.
+            let on_the_way = |(t, s): (f64, f64)| {
+                let dir = if heating { 1.0 } else { -1.0 };
+                let th = h.temperature_c();
+                let sh = self.clone().update(th);
+                self.bracketed(
+                    strain,
+                    heating,
+                    (th, dir * (sh - strain)),
+                    (t, dir * (s - strain)),
+                )
+            };
+            if beyond(h.strain_of(&b)) {
+                let turn = turn();
+                if let Some(turn) = turn.filter(|(_, s)| !beyond(*s)) {
+                    return Some(on_the_way(turn));
                 }
                 if !b.temperature_c.is_finite() && self.saturation_bounds() {
                     // Past saturation and past where the strain turns
@@ -106,6 +112,8 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
                 if !b.temperature_c.is_finite() || a == b {
                     return None;
                 }
+                // Past the branch's closing point: the loop closes at `b`
+                // (return-point memory) and the move goes on from there.
                 h.update(b.temperature_c);
                 h.update(b.temperature_c + step);
                 continue;
@@ -143,7 +151,13 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
                     return Some(Some((t, moved)));
                 }
             }
-            return None;
+            return match turn() {
+                // Towards saturation, past where the strain turns back: no
+                // move reaches it.
+                Some((_, s)) if beyond(s) && !b.temperature_c.is_finite() => Some(None),
+                Some(turn) if !beyond(turn.1) => Some(on_the_way(turn)),
+                _ => None,
+            };
         }
         None
     }
