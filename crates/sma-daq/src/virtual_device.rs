@@ -30,6 +30,7 @@ pub struct VirtualBoard {
     time_scale: f64,
     noise: SensorNoise,
     rng: Rng,
+    position: bool,
 }
 
 impl VirtualBoard {
@@ -70,7 +71,15 @@ impl VirtualBoard {
             time_scale,
             noise,
             rng: Rng::new(seed),
+            position: true,
         })
+    }
+
+    /// Takes the position transducer off (`false`) or puts it back: a
+    /// board without one reports no strain (NaN), as an actuator sensing
+    /// nothing but its own voltage, current and temperature does.
+    pub fn set_position_sensor(&mut self, present: bool) {
+        self.position = present;
     }
 
     /// The calibration this board's sensors follow (the device must be set to it).
@@ -116,6 +125,10 @@ impl Board for VirtualBoard {
     fn position_raw(&mut self) -> i32 {
         let noise = self.noise.strain(&mut self.rng);
         self.rig.position_raw(noise)
+    }
+
+    fn measures_position(&self) -> bool {
+        self.position
     }
 
     fn set_voltage(&mut self, voltage_v: f32) {

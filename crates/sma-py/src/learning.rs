@@ -166,6 +166,7 @@ pub(crate) fn learn(
     }
     let stop = StopFlags::default();
     let mut plant = AnyPlant::open(&cfg, &source, hold_s, seed, &stop).map_err(open_error)?;
+    plant.require_position().map_err(plant_error)?;
     let (outcome, error) = watched(py, &stop, || {
         let run = session.run(&mut plant, &mut Stopper(&stop));
         plant.rest();
@@ -259,6 +260,7 @@ pub(crate) fn evaluate<'py>(
     let stop = StopFlags::default();
     let mut plant = AnyPlant::open(&evaluation.host, &source, evaluation.hold_s, seed, &stop)
         .map_err(open_error)?;
+    plant.require_position().map_err(plant_error)?;
     let (report, error) = watched(py, &stop, || {
         evaluation.run(&mut plant, &mut Stopper(&stop))
     })?;

@@ -21,6 +21,7 @@ pub struct DaqPlant {
     actions: u64,
     resets: u64,
     last: Option<Observation>,
+    needs_position: bool,
 }
 
 impl DaqPlant {
@@ -63,7 +64,31 @@ impl DaqPlant {
             actions: 0,
             resets: 0,
             last: None,
+            needs_position: false,
         }
+    }
+
+    /// Refuses a device that reports no position, before anything is
+    /// driven, and from now on every sample without one (a transducer lost
+    /// mid-session: the wire is then set to 0 V): for sessions that close
+    /// their loop on the measured strain (learning, evaluation,
+    /// adaptation). A session that only drives and records does not call
+    /// it.
+    pub fn require_position(&mut self) -> Result<(), DaqError> {
+        self.needs_position = true;
+        let s = self.runtime.block_on(self.daq.read_sample())?;
+        self.check_position(&s)
+    }
+
+    fn check_position(&mut self, s: &Sample) -> Result<(), DaqError> {
+        if !self.needs_position || s.strain.is_finite() {
+            return Ok(());
+        }
+        self.zero();
+        Err(DaqError::NoPosition {
+            port: self.daq.port_name().to_string(),
+            time_s: s.time_us as f64 * 1e-6,
+        })
     }
 
     /// What the device said about itself.
@@ -109,6 +134,7 @@ impl DaqPlant {
         let s = self
             .runtime
             .block_on(self.daq.hold(voltage_v, duration_s))?;
+        self.check_position(&s)?;
         let obs = self.observation(&s);
         self.last = Some(obs);
         Ok(obs)
@@ -133,6 +159,7 @@ impl Plant for DaqPlant {
 
     fn observe(&mut self) -> Result<Observation, DaqError> {
         let s = self.runtime.block_on(self.daq.read_sample())?;
+        self.check_position(&s)?;
         Ok(self.observation(&s))
     }
 
@@ -199,6 +226,7 @@ impl Plant for DaqPlant {
             self.runtime.block_on(self.daq.stop_stream())?;
         }
         let end = result?;
+        self.check_position(&end)?;
         let obs = self.observation(&end);
         if let Some(f) = samples.as_mut() {
             for s in &streamed {

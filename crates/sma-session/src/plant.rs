@@ -202,6 +202,12 @@ pub trait SessionPlant: Plant + Send {
     }
     /// On a device: 0 V now.
     fn rest(&mut self) {}
+    /// On a device: refuses one that reports no position, and from now on
+    /// every sample without one ([`DaqPlant::require_position`]). A
+    /// simulated wire always has its strain.
+    fn require_position(&mut self) -> Result<(), Self::Error> {
+        Ok(())
+    }
 }
 
 impl<H: Hysteresis + Clone + Send> SessionPlant for SimulatedPlant<H> {
@@ -219,6 +225,9 @@ impl SessionPlant for DaqPlant {
     }
     fn rest(&mut self) {
         self.zero();
+    }
+    fn require_position(&mut self) -> Result<(), DaqError> {
+        DaqPlant::require_position(self)
     }
 }
 
@@ -240,6 +249,7 @@ trait ErasedPlant: Send {
     fn reachable_range(&self) -> Option<(f64, f64)>;
     fn device(&self) -> Option<&DeviceInfo>;
     fn rest(&mut self);
+    fn require_position(&mut self) -> Result<(), PlantError>;
 }
 
 /// A plant's constants: hold, supply limit, strain range, resistance.
@@ -299,6 +309,9 @@ where
     }
     fn rest(&mut self) {
         SessionPlant::rest(self);
+    }
+    fn require_position(&mut self) -> Result<(), PlantError> {
+        Ok(SessionPlant::require_position(self)?)
     }
 }
 
@@ -410,6 +423,14 @@ impl AnyPlant {
     /// out). Nothing on a simulated wire.
     pub fn rest(&mut self) {
         self.inner.rest();
+    }
+
+    /// The session closes its loop on the measured strain: a device that
+    /// reports no position is refused now, before anything is driven, and
+    /// a sample without one later ends the session with the wire at 0 V
+    /// ([`DaqPlant::require_position`]).
+    pub fn require_position(&mut self) -> Result<(), PlantError> {
+        self.inner.require_position()
     }
 
     /// Holds `voltage_v` for `duration_s`, not counted as a plant action.

@@ -39,6 +39,12 @@ pub struct VirtualDaqArgs {
     /// docs/sim-to-real.md for what each preset is.
     #[arg(long, value_name = "NAME", value_parser = crate::args::parse_rig)]
     preset: Option<sma_model::RigPreset>,
+    /// Serves the wire without its position transducer: every sample's
+    /// strain is NaN and standalone runs are refused (a self-sensing
+    /// actuator's board; sessions that need a position sensor refuse it by
+    /// name).
+    #[arg(long)]
+    no_position: bool,
 }
 
 /// Sensor noise of `--noise`.
@@ -67,6 +73,7 @@ pub fn run(cfg: &ModelConfig, args: &VirtualDaqArgs) -> Result<(), CliError> {
         origin: "device wire".into(),
         source,
     })?;
+    device.board.set_position_sensor(!args.no_position);
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -87,10 +94,15 @@ pub fn run(cfg: &ModelConfig, args: &VirtualDaqArgs) -> Result<(), CliError> {
             .map_err(|e| CliError::io("-", e))?;
         drop(out);
         eprintln!(
-            "serving a simulated wire at {} × real time{}; Ctrl-C to stop",
+            "serving a simulated wire at {} × real time{}{}; Ctrl-C to stop",
             args.time_scale,
             if args.noise {
                 ", with sensor noise"
+            } else {
+                ""
+            },
+            if args.no_position {
+                ", without a position sensor"
             } else {
                 ""
             }

@@ -166,6 +166,21 @@ pub fn open(
     AnyPlant::open(cfg, &source, hold_s, seed, &stop_flags()).map_err(open_error)
 }
 
+/// [`open`] for a session that closes its loop on the measured strain
+/// (learning, testing, adapting): a device that reports no position is
+/// refused before anything is driven ([`AnyPlant::require_position`]).
+pub fn open_measured(
+    cfg: &ModelConfig,
+    port: &crate::args::PortArgs,
+    hold_s: f64,
+    noise: SensorNoise,
+    seed: u64,
+) -> Result<AnyPlant, CliError> {
+    let mut plant = open(cfg, port, hold_s, noise, seed)?;
+    plant.require_position().map_err(plant_error)?;
+    Ok(plant)
+}
+
 /// What the plant of `--port`, `--rig` or the simulated wire is, for reports.
 pub fn describe(cfg: &ModelConfig, port: &crate::args::PortArgs) -> String {
     match port.source(cfg, SensorNoise::default()) {

@@ -206,7 +206,8 @@ pub fn run(cfg: &ModelConfig, cfg_given: bool, args: &TestArgs) -> Result<(), Cl
         eprintln!("{note}");
     }
     let host = evaluation.host;
-    let mut plant = super::plant::open(&host, &args.port, evaluation.hold_s, noise, args.seed)?;
+    let mut plant =
+        super::plant::open_measured(&host, &args.port, evaluation.hold_s, noise, args.seed)?;
     let planned = evaluation.cases.len();
     let bar = crate::observer::bar(planned as u64, args.quiet, "testing");
     let log = args

@@ -36,8 +36,16 @@ pub trait Board {
     fn ceilings(&self) -> Ceilings;
     /// Thermocouple reading, raw ADC counts.
     fn thermocouple_raw(&mut self) -> i32;
-    /// Position transducer reading, raw ADC counts.
+    /// Position transducer reading, raw ADC counts (not read where the
+    /// board has none: [`measures_position`](Self::measures_position)).
     fn position_raw(&mut self) -> i32;
+    /// Whether the board has a position transducer. Without one a
+    /// sample's contraction and strain are NaN, and a standalone run (which
+    /// closes its loop on the strain) is refused as
+    /// [`Unsupported`](crate::protocol::ErrorCode::Unsupported).
+    fn measures_position(&self) -> bool {
+        true
+    }
     /// Sets the supply voltage, V (already clamped and checked).
     fn set_voltage(&mut self, voltage_v: f32);
     /// Voltage across the wire as measured (an ADC divider), V; `None`

@@ -198,7 +198,8 @@ impl<B: Board, T: Tables> Device<B, T> {
         max_actions: u16,
         now: u64,
     ) -> Outcome {
-        if !T::SUPPORTED {
+        // A run closes its loop on the measured strain.
+        if !T::SUPPORTED || !self.board.measures_position() {
             return Err(ErrorCode::Unsupported);
         }
         if self.tables.transferring() {

@@ -446,8 +446,13 @@ impl<B: Board, T: Tables> Device<B, T> {
     fn sample_at(&mut self, time_us: u64) -> Sample {
         self.board.advance_to(time_us);
         let thermocouple_raw = self.board.thermocouple_raw();
-        let position_raw = self.board.position_raw();
-        let contraction_mm = self.calibration.contraction_mm(position_raw);
+        // No transducer: nothing is read, and the strain is unknown.
+        let (position_raw, contraction_mm) = if self.board.measures_position() {
+            let raw = self.board.position_raw();
+            (raw, self.calibration.contraction_mm(raw))
+        } else {
+            (0, f32::NAN)
+        };
         let voltage_v = self.board.measured_voltage_v().unwrap_or(self.voltage_v);
         let current_a = self.board.current_a().unwrap_or(f32::NAN);
         Sample {

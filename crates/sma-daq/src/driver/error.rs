@@ -92,6 +92,18 @@ pub enum DaqError {
         /// The port.
         port: String,
     },
+    /// The device reports no position (its samples' strain is NaN: a board
+    /// without a position transducer), and the session closes its loop on
+    /// the measured strain.
+    #[error(
+        "{port}: the device reports no position (its sample at {time_s} s has no strain): this session needs a position sensor"
+    )]
+    NoPosition {
+        /// The port.
+        port: String,
+        /// Device time of the sample, s.
+        time_s: f64,
+    },
     /// The device has a latched fault; voltage commands are refused until
     /// it is cleared with `ClearFault`.
     #[error("{port}: the device has a latched fault: {}", fault_text(*.status))]

@@ -283,7 +283,8 @@ pub fn run(cfg: &ModelConfig, args: &AdaptArgs) -> Result<(), CliError> {
         )));
     }
     std::fs::create_dir_all(&dir).map_err(|e| CliError::io(dir.display().to_string(), e))?;
-    let plant = super::plant::open(cfg, &args.port, args.hold, Default::default(), args.seed)?;
+    let plant =
+        super::plant::open_measured(cfg, &args.port, args.hold, Default::default(), args.seed)?;
     let log = args
         .log
         .as_deref()

@@ -379,7 +379,7 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     let begin = Instant::now();
     let (setup, mut learning) = setup(cfg, args)?;
     let (hold_s, seed) = (setup.hold_s(), setup.seed());
-    let mut plant = plant::open(&setup.cfg, &setup.port, hold_s, setup.noise, seed)?;
+    let mut plant = plant::open_measured(&setup.cfg, &setup.port, hold_s, setup.noise, seed)?;
     let mut learned = learn(&setup, args, &mut learning, &mut plant)?;
     let json_out = |learned: &Learned, report: Option<&Report>, stopped: bool| match &args.json {
         Some(path) => {
