@@ -41,8 +41,8 @@ class VirtualDaq:
     """`sma virtual-daq` as a child process: its port from the `device: PATH`
     line it prints first, its standard error collected line by line."""
 
-    def __init__(self, sma_bin, time_scale=1000, preset=None):
-        extra = ["--preset", preset] if preset else []
+    def __init__(self, sma_bin, time_scale=1000, preset=None, extra=()):
+        extra = (["--preset", preset] if preset else []) + list(extra)
         self.proc = subprocess.Popen(
             [sma_bin, "virtual-daq", "--time-scale", str(time_scale), *extra],
             stdout=subprocess.PIPE,
@@ -481,6 +481,24 @@ def test_learn_and_evaluate_run_on_a_device(device, tmp_path):
     # The device was left at 0 V by both.
     with sma.Daq(device.port) as d:
         assert d.read_sample().voltage_v == 0.0
+
+
+def test_learn_and_evaluate_refuse_a_device_without_a_position_sensor(sma_bin):
+    # Its samples' strain is NaN: both close their loop on it, so both
+    # refuse by name before driving the wire.
+    dev = VirtualDaq(sma_bin, time_scale=5000, extra=["--no-position"])
+    try:
+        with sma.Daq(dev.port) as d:
+            assert math.isnan(d.read_sample().strain)
+        with pytest.raises(sma.DeviceError, match="reports no position"):
+            sma.learn(port=dev.port, episodes=2, seed=4)
+        p = sma.learn(episodes=200, seed=4)
+        with pytest.raises(sma.DeviceError, match="needs a position sensor"):
+            sma.evaluate(p, port=dev.port, cases=2, seed=5)
+        with sma.Daq(dev.port) as d:
+            assert d.read_sample().voltage_v == 0.0
+    finally:
+        dev.kill()
 
 
 def test_learn_on_a_port_that_is_not_there_is_a_device_error(tmp_path):
