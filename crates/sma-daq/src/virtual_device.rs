@@ -30,7 +30,7 @@ pub struct VirtualBoard {
     time_scale: f64,
     noise: SensorNoise,
     rng: Rng,
-    position: bool,
+    position: std::sync::Arc<std::sync::atomic::AtomicBool>,
 }
 
 impl VirtualBoard {
@@ -71,7 +71,7 @@ impl VirtualBoard {
             time_scale,
             noise,
             rng: Rng::new(seed),
-            position: true,
+            position: std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true)),
         })
     }
 
@@ -79,7 +79,14 @@ impl VirtualBoard {
     /// board without one reports no strain (NaN), as an actuator sensing
     /// nothing but its own voltage, current and temperature does.
     pub fn set_position_sensor(&mut self, present: bool) {
-        self.position = present;
+        self.position
+            .store(present, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// The switch of the position transducer, to take it off while the
+    /// device serves (a transducer lost mid-session, in tests).
+    pub fn position_switch(&self) -> std::sync::Arc<std::sync::atomic::AtomicBool> {
+        self.position.clone()
     }
 
     /// The calibration this board's sensors follow (the device must be set to it).
@@ -128,7 +135,7 @@ impl Board for VirtualBoard {
     }
 
     fn measures_position(&self) -> bool {
-        self.position
+        self.position.load(std::sync::atomic::Ordering::Relaxed)
     }
 
     fn set_voltage(&mut self, voltage_v: f32) {
@@ -339,6 +346,8 @@ pub fn pty() -> std::io::Result<(tokio_serial::SerialStream, String)> {
 pub struct Running {
     /// The terminal a host opens.
     pub path: String,
+    /// The switch of its position transducer (on at the start).
+    pub position: std::sync::Arc<std::sync::atomic::AtomicBool>,
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
     thread: Option<std::thread::JoinHandle<std::io::Result<()>>>,
 }
@@ -348,6 +357,7 @@ impl Running {
     pub fn start(config: &ModelConfig, time_scale: f64) -> std::io::Result<Self> {
         let mut device = virtual_device(config, time_scale, SensorNoise::default(), 1)
             .map_err(|e| std::io::Error::other(e.to_string()))?;
+        let position = device.board.position_switch();
         let (tx, rx) = std::sync::mpsc::channel();
         let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let flag = stop.clone();
@@ -369,6 +379,7 @@ impl Running {
             .map_err(|_| std::io::Error::other("the device thread did not start"))?;
         Ok(Self {
             path,
+            position,
             stop,
             thread: Some(thread),
         })

@@ -269,6 +269,51 @@ fn a_device_plant_observes_the_measured_voltage_current_and_resistance() {
     assert_eq!(rest.resistance_ohm(), None);
 }
 
+/// A session that closes its loop on the strain refuses a device without a
+/// position sensor before it drives the wire, and a transducer lost
+/// mid-session ends it with the wire at 0 V (a stale or NaN strain must
+/// not be taken for a measurement).
+#[test]
+fn a_device_plant_that_needs_the_position_refuses_a_device_without_it() {
+    use sma_daq::driver::DaqError;
+    use sma_daq::virtual_device::Running;
+    use sma_session::daq_plant::DaqPlant;
+    use std::sync::atomic::Ordering;
+    let cfg = ModelConfig::default();
+    let device = Running::start(&cfg, 1000.0).expect("virtual device");
+    let connect = || {
+        DaqPlant::connect(
+            &device.path,
+            115_200,
+            15.0,
+            &cfg,
+            std::time::Duration::from_millis(500),
+        )
+        .expect("connects")
+    };
+    device.position.store(false, Ordering::Relaxed);
+    let mut plant = connect();
+    // A plant that is not told it needs the position reads on.
+    assert!(plant.observe().expect("sample").strain.is_nan());
+    match plant.require_position() {
+        Err(DaqError::NoPosition { port, .. }) => assert_eq!(port, device.path),
+        other => panic!("{other:?}"),
+    }
+    drop(plant);
+    device.position.store(true, Ordering::Relaxed);
+    let mut plant = connect();
+    plant.require_position().expect("the transducer is back");
+    let hot = plant.apply(2.8).expect("hold");
+    assert!(hot.strain > 0.01, "{hot:?}");
+    device.position.store(false, Ordering::Relaxed);
+    let err = plant.apply(2.8).expect_err("the position is gone");
+    assert!(err.to_string().contains("reports no position"), "{err}");
+    // It left the wire at 0 V (read with the transducer back).
+    device.position.store(true, Ordering::Relaxed);
+    let rest = plant.observe().expect("sample");
+    assert_eq!(rest.voltage_v, 0.0, "{rest:?}");
+}
+
 /// A checkpoint's record holds every parameter of a run: each one that
 /// differs from the defaults reads back as it was (a parameter left out of
 /// the record would read back as its default).
