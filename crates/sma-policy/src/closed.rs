@@ -33,8 +33,11 @@ pub struct ClosedLoop {
     /// of the way.
     creeps: u32,
     /// A twin move overshot this goal: the table's approach makes the
-    /// rest of its moves, with the sensible heat alone.
+    /// rest of its moves, with the sensible heat alone, but for those after
+    /// one that left the strain where it was (see `stalled`).
     overshot: bool,
+    /// The strain measured at the goal's last decision.
+    last_strain: Option<f64>,
     /// Whether the last move's forcing was lengthened by latent heat.
     latent_pending: bool,
     /// The share of the model's latent heat the wire shows, learned from
@@ -76,6 +79,7 @@ impl ClosedLoop {
             last_aim: None,
             creeps: 0,
             overshot: false,
+            last_strain: None,
             latent_pending: false,
             latent_scale: 1.0,
         }
@@ -117,6 +121,7 @@ impl ClosedLoop {
         self.last_aim = None;
         self.creeps = 0;
         self.overshot = false;
+        self.last_strain = None;
     }
 
     /// The voltage of the next move for the measured `input` (its `goal`
@@ -191,8 +196,16 @@ impl ClosedLoop {
         }
         // A model that has not brought the wire to the goal in this many
         // moves, or that took it past the goal, does not describe it here:
-        // the table's approach, on all that was measured, takes over.
-        if self.overshot || self.moves > Self::TWIN_MOVES {
+        // the table's approach, on all that was measured, takes over. Not
+        // to crawl, though: a move that left the strain where it was (within
+        // the tolerance) is the approach bracketing a flat reversal, where
+        // its steps shrink to millivolts; the model's next move crosses it
+        // (measured on the rigs, chained: firmware/README.md).
+        let stalled = self
+            .last_strain
+            .is_some_and(|last| (strain - last).abs() < self.tolerance);
+        self.last_strain = Some(strain);
+        if (self.overshot && !stalled) || self.moves > Self::TWIN_MOVES {
             self.last_aim = None;
             return None;
         }

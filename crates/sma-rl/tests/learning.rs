@@ -436,3 +436,36 @@ fn chained_cases_are_corrected_by_the_model_as_unchained_ones_are() {
         table.mean_actions
     );
 }
+
+#[test]
+fn chained_goals_on_a_wire_that_is_not_the_model_do_not_crawl() {
+    // A policy of the default model on the Dynalloy preset, goals chained:
+    // a twin move that overshoots hands over to the table's approach, whose
+    // brackets on a flat reversal shrink to millivolt steps (here, before
+    // the model got the next move back, one goal crept to the action
+    // limit); a move that leaves the strain where it was gives the next one
+    // back to the model, which crosses the flat part.
+    let cfg = episodes(60_000);
+    let (_, policy) = trained(&cfg, None);
+    let preset = sma_model::RigPreset::Dynalloy;
+    let c = preset.config();
+    let mut rig = SimulatedPlant::new(
+        &c,
+        preset.hysteresis(c.wire.ambient_c).expect("preset"),
+        15.0,
+        preset.noise(),
+        6,
+    )
+    .expect("valid");
+    let cases = random_cases(50, GOAL_RANGE, &[Branch::Heating], 106);
+    let mut closed = PolicyController::new(&policy);
+    let (report, error) =
+        sma_rl::eval::evaluate_chained(&mut rig, &mut closed, &cases, 0.0005, 30, &mut Quiet);
+    assert!(error.is_none());
+    assert!(
+        report.max_actions < 30 && report.success_rate >= 0.99,
+        "{} within ±0.05 %, max {} actions",
+        report.success_rate,
+        report.max_actions
+    );
+}
