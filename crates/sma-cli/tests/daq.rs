@@ -34,6 +34,22 @@ fn a_whole_session_on_the_virtual_device() {
     );
     let r: serde_json::Value = common::json(&dir.join("r.json"));
     assert_eq!(r["success_rate"], 1.0, "{r}");
+    // Each case on the device's clock, in order: what a rig's own record
+    // of its wire is matched by.
+    let cases = r["cases"].as_array().expect("cases");
+    let t = |c: &serde_json::Value, k: &str| c[k].as_f64().unwrap_or_else(|| panic!("{k}: {c}"));
+    for pair in cases.windows(2) {
+        assert!(
+            t(&pair[0], "ended_s") < t(&pair[1], "started_s"),
+            "{pair:?}"
+        );
+    }
+    for c in cases {
+        assert!(
+            t(c, "started_s") > 0.0 && t(c, "ended_s") >= t(c, "started_s"),
+            "{c}"
+        );
+    }
     // The log holds the device's samples: device time, calibrated readings.
     let bytes = std::fs::read(dir.join("dev.mcap")).expect("log");
     let mut samples = 0;

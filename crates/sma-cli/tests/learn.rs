@@ -117,10 +117,17 @@ fn any_goal_after_a_short_learn_and_the_baselines() {
     assert!(f(&policy, "p95_settle_s") <= 6.0, "{policy}");
     assert!(f(&policy, "mean_settle_ratio") <= 1.5, "{policy}");
     assert!(f(&policy, "max_peak_temperature_c") <= 120.0, "{policy}");
+    let mut last_end = f64::NEG_INFINITY;
     for c in policy["cases"].as_array().expect("cases") {
         for key in ["settle_s", "limit_s", "peak_temperature_c", "duration_s"] {
             assert!(c.get(key).is_some(), "case lacks {key}: {c}");
         }
+        // Each case's place on the plant's clock: after the last case (its
+        // initial state reached in between), as long as it took.
+        let (start, end) = (f(c, "started_s"), f(c, "ended_s"));
+        assert!(start > last_end && end >= start, "{c}");
+        assert!((end - start - f(c, "duration_s")).abs() < 1e-9, "{c}");
+        last_end = end;
         if c["success"] == true {
             let (settle, limit) = (f(c, "settle_s"), f(c, "limit_s"));
             // Measured strain has no noise here: no policy beats the

@@ -58,6 +58,17 @@ pub struct CaseResult {
     /// ended (a controller only knows it arrived when it measured so).
     #[serde(default)]
     pub duration_s: f64,
+    /// Device time at the case's start and end, s (the plant's clock: a
+    /// device's own, the simulated wire's): the start as for `settle_s`
+    /// (its first action's start on the device's clock), the end the
+    /// measurement the case ended on. A rig's own record of its wire
+    /// matches the case by these; `null` for a case the plant failed
+    /// during.
+    #[serde(default)]
+    pub started_s: Option<f64>,
+    /// See [`started_s`](Self::started_s).
+    #[serde(default)]
+    pub ended_s: Option<f64>,
     /// Highest measured temperature during the case, °C.
     #[serde(default)]
     pub peak_temperature_c: f64,
