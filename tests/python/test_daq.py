@@ -581,5 +581,11 @@ def test_evaluate_on_a_device_reports_what_sma_test_port_reports(sma_bin, tmp_pa
         finally:
             dev.kill()
     cli, py = reports
+    # Where each case lies on a device's clock depends on when the session
+    # started on it: present and in order in both, not compared.
+    for r in reports:
+        times = [(c.pop("started_s"), c.pop("ended_s")) for c in r["cases"]]
+        assert all(0 < s <= e for s, e in times), times
+        assert all(a[1] < b[0] for a, b in zip(times, times[1:])), times
     assert cli == py
     assert len(py["cases"]) == 3 and py["device"]["name"] and py["cases_planned"] == 3
