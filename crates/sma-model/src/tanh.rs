@@ -390,7 +390,8 @@ impl<const CAP: usize> Hysteresis for TanhHysteresis<CAP> {
     }
 
     fn update(&mut self, temperature_c: f64) -> f64 {
-        if !temperature_c.is_finite() {
+        // No move (the memory's own test): no exponential either.
+        if !temperature_c.is_finite() || temperature_c == self.memory.current().temperature_c {
             return self.strain();
         }
         let fractions = self.fractions(temperature_c);

@@ -169,15 +169,17 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
     fn turn(&self, heating: bool) -> Option<(f64, f64)> {
         let p = &self.params;
         let (a, b) = self.branch(heating);
-        let (fa, fb, ct, major) = if heating {
-            (a.heating, b.heating, p.ct_r_c, p.ct_r_c)
+        // The branch and the major branch of the move's direction share
+        // its logistic (`ct`); they differ in their scale `k`.
+        let (fa, fb, ct) = if heating {
+            (a.heating, b.heating, p.ct_r_c)
         } else {
-            (a.cooling, b.cooling, p.ct_l_c, p.ct_l_c)
+            (a.cooling, b.cooling, p.ct_l_c)
         };
         let t0 = self.temperature_c();
         let k = (b.fraction - a.fraction) / (fb - fa);
         let mut best: Option<(f64, f64)> = None;
-        for (k, ct) in [(k, ct), (1.0, major)] {
+        for k in [k, 1.0] {
             let t = self.turning_c(k, ct, heating);
             if t == t0 || !t.is_finite() {
                 continue;
