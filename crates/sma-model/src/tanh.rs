@@ -390,8 +390,7 @@ impl<const CAP: usize> Hysteresis for TanhHysteresis<CAP> {
     }
 
     fn update(&mut self, temperature_c: f64) -> f64 {
-        // No move (the memory's own test): no exponential either.
-        if !temperature_c.is_finite() || temperature_c == self.memory.current().temperature_c {
+        if !temperature_c.is_finite() {
             return self.strain();
         }
         let fractions = self.fractions(temperature_c);
