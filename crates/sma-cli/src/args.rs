@@ -62,6 +62,50 @@ impl LinkOptions {
 }
 
 /// Parses a [`RigPreset`] name, listing the presets when it is unknown.
+/// What a session's strain comes from (`--sensor`).
+#[derive(Debug, Args, Clone)]
+pub struct SensorArgs {
+    /// What the controller's strain comes from: `position` (the device's
+    /// position transducer), `resistance` (the wire's own resistance, `V /
+    /// I`, and the electrical power: no thermocouple), or
+    /// `resistance+temperature` (resistance and thermocouple). With a
+    /// resistive sensor no controller, state or reset reads the position
+    /// channel; a position measured beside it only scores
+    /// (docs/self-sensing.md).
+    #[arg(long, default_value = "position", value_name = "SENSOR", value_parser = parse_sensor)]
+    pub sensor: sma_model::Sensor,
+    /// The resistance-to-strain map to read with a resistive `--sensor`
+    /// (a JSON file as `sma adapt` writes it beside its policy), instead of
+    /// the policy's own.
+    #[arg(long, value_name = "FILE")]
+    pub sensing: Option<std::path::PathBuf>,
+}
+
+impl SensorArgs {
+    /// The map of `--sensing`, if given.
+    pub fn map(&self) -> Result<Option<sma_policy::policy::SensingMap>, CliError> {
+        let Some(path) = &self.sensing else {
+            return Ok(None);
+        };
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| CliError::io(format!("--sensing {}", path.display()), e))?;
+        serde_json::from_str(&text).map(Some).map_err(|e| {
+            CliError::Usage(format!(
+                "--sensing {}: not a resistance-to-strain map: {e}",
+                path.display()
+            ))
+        })
+    }
+}
+
+/// Parses `--sensor`.
+pub fn parse_sensor(name: &str) -> Result<sma_model::Sensor, String> {
+    sma_model::Sensor::from_name(name).ok_or_else(|| {
+        let names: Vec<&str> = sma_model::Sensor::ALL.iter().map(|s| s.name()).collect();
+        format!("unknown sensor; the sensors are: {}", names.join(", "))
+    })
+}
+
 pub fn parse_rig(name: &str) -> Result<RigPreset, String> {
     RigPreset::from_name(name).ok_or_else(|| {
         let names: Vec<String> = RigPreset::ALL

@@ -3,8 +3,9 @@
 
 use std::time::{Duration, Instant};
 
+use sma_model::sensing::FrontEnd;
+use sma_model::{ElectricalSensing, Rng, SensorNoise};
 use sma_model::{ModelConfig, TanhHysteresis};
-use sma_model::{Rng, SensorNoise};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 use crate::device::{Board, Ceilings, Device, Tables};
@@ -20,7 +21,9 @@ pub type VirtualDevice = Device<VirtualBoard, PolicyStore<RamFlash<Vec<u8>>>>;
 
 /// The simulated rig with a clock that runs `time_scale` times real time,
 /// and sensor noise. It measures the voltage across the wire and the
-/// current through it (the model's `V / R(ξ, T)`), so its device advertises
+/// current through it (the model's `V / R(ξ, T)` through its
+/// [`ElectricalSensing`]: exact on a noise-free board, a bench DAQ's ADCs,
+/// noise, probe current and settling with sensor noise), so its device advertises
 /// [`MEASURES_VOLTAGE`](capability::MEASURES_VOLTAGE) and
 /// [`MEASURES_CURRENT`](capability::MEASURES_CURRENT).
 pub struct VirtualBoard {
@@ -31,6 +34,12 @@ pub struct VirtualBoard {
     noise: SensorNoise,
     rng: Rng,
     position: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    electrical: ElectricalSensing,
+    front_end: FrontEnd,
+    /// The last reading of the front end and the device time it was
+    /// taken at (voltage and current are read together, once a sample).
+    reading: Option<(u64, (f64, f64))>,
+    now_us: u64,
 }
 
 impl VirtualBoard {
@@ -72,7 +81,45 @@ impl VirtualBoard {
             noise,
             rng: Rng::new(seed),
             position: std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true)),
+            electrical: if noise == SensorNoise::default() {
+                ElectricalSensing::EXACT
+            } else {
+                ElectricalSensing::BENCH
+            },
+            front_end: FrontEnd::default(),
+            reading: None,
+            now_us: 0,
         })
+    }
+
+    /// How the board measures the wire's voltage and current (by default
+    /// [`ElectricalSensing::EXACT`] on a noise-free board,
+    /// [`ElectricalSensing::BENCH`] on one with sensor noise).
+    pub fn set_electrical_sensing(&mut self, sensing: ElectricalSensing) {
+        self.electrical = sensing;
+        self.front_end = FrontEnd::default();
+        self.reading = None;
+    }
+
+    /// The wire's voltage and current as the front end reads them at the
+    /// current device time (one reading a sample: both values of a sample
+    /// come from it).
+    fn electrical_reading(&mut self) -> (f64, f64) {
+        let now = self.now_us;
+        if let Some((t, r)) = self.reading
+            && t == now
+        {
+            return r;
+        }
+        let r = self.front_end.read(
+            &self.electrical,
+            now as f64 * 1e-6,
+            self.rig.voltage_v(),
+            self.rig.resistance_ohm(),
+            &mut self.rng,
+        );
+        self.reading = Some((now, r));
+        r
     }
 
     /// Takes the position transducer off (`false`) or puts it back: a
@@ -140,19 +187,27 @@ impl Board for VirtualBoard {
 
     fn set_voltage(&mut self, voltage_v: f32) {
         self.rig.set_voltage(voltage_v);
+        self.front_end.switch(
+            &self.electrical,
+            self.now_us as f64 * 1e-6,
+            self.rig.voltage_v(),
+            self.rig.resistance_ohm(),
+            &mut self.rng,
+        );
+        self.reading = None;
     }
 
-    /// The simulated supply holds what it is told: the voltage across the
-    /// wire is the commanded one. [`SensorNoise`] has no term for the
-    /// divider, so none is added.
+    /// The simulated supply holds what it is told; the voltage across the
+    /// wire is read through the board's [`ElectricalSensing`] (the probe's
+    /// at rest, where it has one).
     fn measured_voltage_v(&mut self) -> Option<f32> {
-        Some(self.rig.voltage_v() as f32)
+        Some(self.electrical_reading().0 as f32)
     }
 
-    /// `V / R(ξ, T)` of the model wire at the sample's time (without noise:
-    /// [`SensorNoise`] has no term for the shunt).
+    /// `V / R(ξ, T)` of the model wire at the sample's time, read through
+    /// the board's [`ElectricalSensing`].
     fn current_a(&mut self) -> Option<f32> {
-        Some(self.rig.current_a() as f32)
+        Some(self.electrical_reading().1 as f32)
     }
 
     fn now_us(&mut self) -> u64 {
@@ -165,6 +220,7 @@ impl Board for VirtualBoard {
 
     fn advance_to(&mut self, time_us: u64) {
         self.rig.advance_to(time_us);
+        self.now_us = self.now_us.max(time_us);
     }
 }
 

@@ -57,16 +57,26 @@ fn the_virtual_devices_current_is_its_models_voltage_over_resistance() {
 
         let (cold, r_cold) = held(&mut d, 0.3, 0);
         let (hot, r_hot) = held(&mut d, 2.8, 60_000_000);
+        // Read through a bench DAQ (ElectricalSensing::BENCH): 12-bit ADCs,
+        // one count of noise; within five counts of the model's values.
+        let bench = sma_model::ElectricalSensing::BENCH;
+        let v_lsb = bench.voltage_full_scale_v / 4096.0;
+        let i_lsb = bench.shunt_full_scale_v / 4096.0 / bench.shunt_ohm;
         for (s, r) in [(cold, r_cold), (hot, r_hot)] {
-            assert_eq!(s.voltage_v, s.commanded_v, "{preset:?}: an ideal supply");
-            let expected = f64::from(s.voltage_v) / r;
+            let v = f64::from(s.commanded_v);
             assert!(
-                (f64::from(s.current_a) / expected - 1.0).abs() < 1e-6,
+                (f64::from(s.voltage_v) - v).abs() < 5.0 * v_lsb,
+                "{preset:?}: read {} V of {v} V ({s:?})",
+                s.voltage_v
+            );
+            let expected = v / r;
+            assert!(
+                (f64::from(s.current_a) - expected).abs() < 5.0 * i_lsb,
                 "{preset:?}: {} A, the model's V / R is {expected} A ({s:?})",
                 s.current_a
             );
             assert!(
-                (f64::from(s.resistance_ohm()) / r - 1.0).abs() < 1e-5,
+                (f64::from(s.resistance_ohm()) / r - 1.0).abs() < 0.01,
                 "{preset:?}: {} Ω, the model's R is {r} Ω",
                 s.resistance_ohm()
             );
@@ -87,8 +97,16 @@ fn the_virtual_devices_current_is_its_models_voltage_over_resistance() {
         );
         ask(&mut d, Request::SetVoltage { voltage_v: 0.0 });
         let s = d.sample();
-        assert_eq!(s.current_a, 0.0, "no current at rest: {s:?}");
-        assert!(s.resistance_ohm().is_nan(), "no resistance at rest: {s:?}");
+        // At rest the bench DAQ's probe current flows: the resistance is
+        // still read.
+        assert_eq!(
+            s.current_a, bench.probe_current_a as f32,
+            "the probe at rest: {s:?}"
+        );
+        assert!(
+            (f64::from(s.resistance_ohm()) / r_hot - 1.0).abs() < 0.02,
+            "the resistance of the wire just switched off: {s:?}, {r_hot} Ω hot"
+        );
     }
 }
 

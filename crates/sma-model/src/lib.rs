@@ -18,6 +18,7 @@ pub mod preisach;
 #[cfg(feature = "std")]
 pub mod presets;
 pub mod rng;
+pub mod sensing;
 pub mod tanh;
 pub mod thermal;
 pub mod wire;
@@ -40,6 +41,7 @@ pub use preisach::{Preisach, PreisachParams, PreisachPlane, Thermoelastic};
 #[cfg(feature = "std")]
 pub use presets::RigPreset;
 pub use rng::Rng;
+pub use sensing::{ElectricalSensing, EstimatorInput, Reading, Sensor, StrainEstimator};
 pub use tanh::{TanhHysteresis, TanhParams};
 pub use thermal::ThermalModel;
 pub use wire::{HoldSamples, ReachError, SETTLE_ITERATIONS, Wire, WireParams, WireState};

@@ -79,6 +79,41 @@ pub struct Metadata {
     /// file of an older `sma`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fast: Option<crate::pulse::Fast>,
+    /// The map from the wire's resistance to its strain that `sma adapt
+    /// --sensor resistance…` calibrated on the rig (docs/self-sensing.md):
+    /// what `--sensor resistance…` closes the loop on. Absent for a policy
+    /// of a position sensor.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensing: Option<SensingMap>,
+}
+
+/// How a resistance-to-strain map was calibrated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Calibration {
+    /// From a record in which a position sensor measured the strain
+    /// beside the resistance (least squares).
+    Position,
+    /// From two known strains of the wire at rest: cold and relaxed, hot
+    /// and fully contracted.
+    TwoPoint,
+}
+
+/// A calibrated resistance-to-strain map, as a policy carries it.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensingMap {
+    /// The sensor it reads (`resistance` or `resistance+temperature`).
+    pub sensor: sma_model::Sensor,
+    /// How it was calibrated.
+    pub calibration: Calibration,
+    /// The map.
+    pub estimator: sma_model::StrainEstimator,
+    /// Root-mean-square residual over its calibration record, percent
+    /// strain (`null` for two points, which it meets exactly).
+    pub rms_pct: Option<f64>,
+    /// Points of the calibration record.
+    pub points: usize,
 }
 
 impl Metadata {

@@ -35,6 +35,16 @@ pub struct Observation {
         serde(default, skip_serializing_if = "Option::is_none")
     )]
     pub current_a: Option<f64>,
+    /// The strain a position sensor measured beside an estimated
+    /// [`strain`](Self::strain) (a controller closing its loop on the
+    /// wire's resistance, `--sensor resistance`): for scoring only, never
+    /// for control; `None` when `strain` is the position sensor's own or
+    /// there is none.
+    #[cfg_attr(
+        feature = "std",
+        serde(default, skip_serializing_if = "Option::is_none")
+    )]
+    pub position_strain: Option<f64>,
 }
 
 impl Observation {
@@ -283,6 +293,7 @@ impl<H: Hysteresis> SimulatedPlant<H> {
             // `∫V²/R dt` with the configured resistance.
             measured_voltage_v: None,
             current_a: None,
+            position_strain: None,
         }
     }
 

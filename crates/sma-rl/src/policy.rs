@@ -402,6 +402,7 @@ mod tests {
             model: cfg,
             goal_range: Some([crate::space::GOAL_RANGE.0, crate::space::GOAL_RANGE.1]),
             fast: None,
+            sensing: None,
         };
         (table, meta)
     }

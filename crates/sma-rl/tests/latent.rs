@@ -108,6 +108,7 @@ fn a_model_with_latent_heat_the_wire_lacks_is_no_worse_than_the_table() {
             model: latent(),
             goal_range: None,
             fast: Some(fast),
+            sensing: None,
         },
     );
     let cases = random_cases(150, (0.003, 0.03), &[Branch::Heating, Branch::Cooling], 7);

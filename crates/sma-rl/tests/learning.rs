@@ -62,6 +62,7 @@ fn metadata(cfg: &LearnConfig) -> Metadata {
         model: ModelConfig::default(),
         goal_range: None,
         fast: cfg.fast,
+        sensing: None,
     }
 }
 

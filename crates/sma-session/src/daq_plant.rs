@@ -5,6 +5,7 @@ use std::time::Duration;
 
 use sma_daq::driver::{self, Daq, DaqError, calibration};
 use sma_daq::protocol::{DeviceInfo, Request, Sample, capability, wide};
+use sma_model::sensing::{EstimatorInput, Reading, Sensor, StrainEstimator};
 use sma_model::{ModelConfig, TanhParams, ThermalModel};
 use sma_rl::plant::{Branch, Move, Observation, Plant};
 
@@ -22,6 +23,13 @@ pub struct DaqPlant {
     resets: u64,
     last: Option<Observation>,
     needs_position: bool,
+    /// The strain estimated from the wire's resistance in place of the
+    /// position sensor's (`--sensor resistance…`).
+    sensing: Option<(Sensor, StrainEstimator)>,
+    /// The voltage last commanded, V, and whether it rose to it (the
+    /// direction a hysteretic resistance map is read in).
+    held_v: f64,
+    heating: bool,
 }
 
 impl DaqPlant {
@@ -65,6 +73,59 @@ impl DaqPlant {
             resets: 0,
             last: None,
             needs_position: false,
+            sensing: None,
+            held_v: 0.0,
+            heating: false,
+        }
+    }
+
+    /// Closes every loop on `estimator`'s strain from the wire's measured
+    /// resistance (and thermocouple, for `resistance+temperature`) instead
+    /// of the position sensor's: no controller, state or reset reads the
+    /// position channel from now on (a position measured beside it is
+    /// passed on as [`Observation::position_strain`], for scoring). A
+    /// device that does not measure its current, or reports no
+    /// temperature where the estimator reads one, is refused by name
+    /// before anything is driven.
+    pub fn sense_resistance(
+        &mut self,
+        sensor: Sensor,
+        estimator: StrainEstimator,
+    ) -> Result<(), DaqError> {
+        let port = self.daq.port_name().to_string();
+        let refuse = |what: String| DaqError::NoSense {
+            port: port.clone(),
+            sensor: sensor.name(),
+            what,
+        };
+        if self.info().capabilities & capability::MEASURES_CURRENT == 0 {
+            return Err(refuse(
+                "the device does not measure the wire's current (capability measures-current unset)"
+                    .into(),
+            ));
+        }
+        let s = self.runtime.block_on(self.daq.read_sample())?;
+        if estimator.input == EstimatorInput::Thermocouple && !s.temperature_c.is_finite() {
+            return Err(refuse(format!(
+                "its sample at {} s has no temperature (no thermocouple)",
+                s.time_us as f64 * 1e-6
+            )));
+        }
+        self.needs_position = false;
+        self.sensing = Some((sensor, estimator));
+        Ok(())
+    }
+
+    /// The estimator the loop closes on, if any.
+    pub fn sensing(&self) -> Option<&(Sensor, StrainEstimator)> {
+        self.sensing.as_ref()
+    }
+
+    /// Notes the voltage about to be held (the direction of the change).
+    fn command(&mut self, voltage_v: f64) {
+        if voltage_v != self.held_v {
+            self.heating = voltage_v > self.held_v;
+            self.held_v = voltage_v;
         }
     }
 
@@ -102,17 +163,32 @@ impl DaqPlant {
     /// voltage and current beside it where the board measures them.
     fn observation(&self, s: &Sample) -> Observation {
         let measures_voltage = self.info().capabilities & capability::MEASURES_VOLTAGE != 0;
-        Observation {
+        let measured_voltage_v =
+            (measures_voltage && s.voltage_v.is_finite()).then(|| wide(s.voltage_v));
+        let current_a = s.has_current().then(|| wide(s.current_a));
+        let mut obs = Observation {
             time_s: s.time_us as f64 * 1e-6,
             // Each f32 by its decimal (2.8, not 2.799999952316284): what
             // reports and the `sim --port` CSV print.
             voltage_v: wide(s.commanded_v),
             temperature_c: wide(s.temperature_c),
             strain: wide(s.strain),
-            measured_voltage_v: (measures_voltage && s.voltage_v.is_finite())
-                .then(|| wide(s.voltage_v)),
-            current_a: s.has_current().then(|| wide(s.current_a)),
+            measured_voltage_v,
+            current_a,
+            position_strain: None,
+        };
+        if let Some((_, est)) = &self.sensing {
+            let reading = Reading {
+                voltage_v: obs.wire_voltage_v(),
+                current_a: current_a.unwrap_or(f64::NAN),
+                temperature_c: obs.temperature_c,
+                heating: self.heating,
+                driven: s.commanded_v > 0.0,
+            };
+            obs.position_strain = obs.strain.is_finite().then_some(obs.strain);
+            obs.strain = est.estimate(&reading).unwrap_or(f64::NAN);
         }
+        obs
     }
 
     /// The connection.
@@ -131,6 +207,7 @@ impl DaqPlant {
                 port: self.daq.port_name().to_string(),
             });
         }
+        self.command(voltage_v);
         let s = self
             .runtime
             .block_on(self.daq.hold(voltage_v, duration_s))?;
@@ -184,7 +261,8 @@ impl Plant for DaqPlant {
         mv: &Move,
         mut samples: Option<&mut dyn FnMut(&Observation)>,
     ) -> Result<Observation, DaqError> {
-        let clamp = |v: f64| v.clamp(0.0, self.max_voltage_v);
+        let max_v = self.max_voltage_v;
+        let clamp = |v: f64| v.clamp(0.0, max_v);
         if self.info().capabilities & capability::MOVES == 0 || mv.drive_s <= 0.0 {
             let obs = self.hold(clamp(mv.hold_v), mv.duration_s())?;
             if let Some(f) = samples.as_mut() {
@@ -199,6 +277,7 @@ impl Plant for DaqPlant {
                 port: self.daq.port_name().to_string(),
             });
         }
+        self.command(mv.hold_v.clamp(0.0, self.max_voltage_v));
         let rate_hz = self.daq.stream_hz(MOVE_STREAM_HZ, 0.9);
         let stream = samples.is_some() && rate_hz >= f64::from(sma_daq::protocol::MIN_STREAM_HZ);
         if stream {

@@ -136,6 +136,11 @@ pub struct Evaluation {
 }
 
 impl Evaluation {
+    /// The policy under test, if the controller has one.
+    pub fn policy(&self) -> Option<&Policy> {
+        self.options.policy.as_ref()
+    }
+
     /// Checks `options` and draws the cases for the plant of `source` with
     /// the configuration `cfg` (`cfg_given`: the user named one, which a
     /// device session then uses instead of the policy's model).

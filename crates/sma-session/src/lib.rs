@@ -16,6 +16,8 @@
 //!   measured on its stream, and their report;
 //! - [`device`]: flashing a table and clearing a fault;
 //! - [`DaqPlant`]: the learner's plant over a device;
+//! - [`sensing`]: closing the loop on the wire's resistance (`--sensor`):
+//!   calibrating its map, setting a plant to it;
 //! - [`adapt`]: from a new rig to a working policy (record, fit, learn,
 //!   test on the rig) within a rig-time budget.
 #![warn(missing_docs)]
@@ -27,6 +29,7 @@ pub mod device;
 pub mod evaluation;
 pub mod learning;
 pub mod plant;
+pub mod sensing;
 pub mod standalone;
 
 pub use daq_plant::DaqPlant;

@@ -208,6 +208,16 @@ pub trait SessionPlant: Plant + Send {
     fn require_position(&mut self) -> Result<(), Self::Error> {
         Ok(())
     }
+    /// On a device: closes every loop on `estimator`'s strain from the
+    /// wire's resistance ([`DaqPlant::sense_resistance`]); `false` on a
+    /// plant that measures no resistance (a simulated wire).
+    fn sense_resistance(
+        &mut self,
+        _sensor: sma_model::Sensor,
+        _estimator: sma_model::StrainEstimator,
+    ) -> Result<bool, Self::Error> {
+        Ok(false)
+    }
 }
 
 impl<H: Hysteresis + Clone + Send> SessionPlant for SimulatedPlant<H> {
@@ -228,6 +238,13 @@ impl SessionPlant for DaqPlant {
     }
     fn require_position(&mut self) -> Result<(), DaqError> {
         DaqPlant::require_position(self)
+    }
+    fn sense_resistance(
+        &mut self,
+        sensor: sma_model::Sensor,
+        estimator: sma_model::StrainEstimator,
+    ) -> Result<bool, DaqError> {
+        DaqPlant::sense_resistance(self, sensor, estimator).map(|()| true)
     }
 }
 
@@ -250,6 +267,11 @@ trait ErasedPlant: Send {
     fn device(&self) -> Option<&DeviceInfo>;
     fn rest(&mut self);
     fn require_position(&mut self) -> Result<(), PlantError>;
+    fn sense_resistance(
+        &mut self,
+        sensor: sma_model::Sensor,
+        estimator: sma_model::StrainEstimator,
+    ) -> Result<bool, PlantError>;
 }
 
 /// A plant's constants: hold, supply limit, strain range, resistance.
@@ -312,6 +334,13 @@ where
     }
     fn require_position(&mut self) -> Result<(), PlantError> {
         Ok(SessionPlant::require_position(self)?)
+    }
+    fn sense_resistance(
+        &mut self,
+        sensor: sma_model::Sensor,
+        estimator: sma_model::StrainEstimator,
+    ) -> Result<bool, PlantError> {
+        Ok(SessionPlant::sense_resistance(self, sensor, estimator)?)
     }
 }
 
@@ -431,6 +460,17 @@ impl AnyPlant {
     /// ([`DaqPlant::require_position`]).
     pub fn require_position(&mut self) -> Result<(), PlantError> {
         self.inner.require_position()
+    }
+
+    /// The session closes its loop on `estimator`'s strain from the wire's
+    /// resistance instead ([`DaqPlant::sense_resistance`]); `false` on a
+    /// plant that measures no resistance. See [`crate::sensing::sense`].
+    pub fn sense_resistance(
+        &mut self,
+        sensor: sma_model::Sensor,
+        estimator: sma_model::StrainEstimator,
+    ) -> Result<bool, PlantError> {
+        self.inner.sense_resistance(sensor, estimator)
     }
 
     /// Holds `voltage_v` for `duration_s`, not counted as a plant action.

@@ -45,6 +45,22 @@ pub struct VirtualDaqArgs {
     /// name).
     #[arg(long)]
     no_position: bool,
+    /// How the board reads the wire's voltage and current: `bench` (12-bit
+    /// ADCs with noise, 16 readings averaged, a shunt, a 20 mA probe
+    /// current at rest, a 2 ms front end: the default with sensor noise and
+    /// on the realistic presets) or `exact` (the model's values, no probe:
+    /// the default without noise). See docs/self-sensing.md.
+    #[arg(long, value_enum, value_name = "KIND")]
+    electrical: Option<Electrical>,
+}
+
+/// `--electrical`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Electrical {
+    /// A bench DAQ's ADCs, shunt, probe and noise.
+    Bench,
+    /// The model's values.
+    Exact,
 }
 
 /// Sensor noise of `--noise`.
@@ -74,6 +90,15 @@ pub fn run(cfg: &ModelConfig, args: &VirtualDaqArgs) -> Result<(), CliError> {
         source,
     })?;
     device.board.set_position_sensor(!args.no_position);
+    match args.electrical {
+        Some(Electrical::Bench) => device
+            .board
+            .set_electrical_sensing(sma_model::ElectricalSensing::BENCH),
+        Some(Electrical::Exact) => device
+            .board
+            .set_electrical_sensing(sma_model::ElectricalSensing::EXACT),
+        None => {}
+    }
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()

@@ -181,6 +181,42 @@ pub fn open_measured(
     Ok(plant)
 }
 
+/// [`open`] for a session that closes its loop on `sensor`'s strain: the
+/// position sensor's ([`open_measured`]), or with a resistive sensor the
+/// estimate of `map` (`origin` names where it came from) on a device that
+/// measures its current ([`sma_session::sensing::sense`]); refused by name
+/// before anything is driven.
+#[allow(clippy::too_many_arguments)]
+pub fn open_sensed(
+    cfg: &ModelConfig,
+    port: &crate::args::PortArgs,
+    hold_s: f64,
+    noise: SensorNoise,
+    seed: u64,
+    sensor: sma_model::Sensor,
+    map: Option<&sma_policy::policy::SensingMap>,
+    origin: &str,
+) -> Result<AnyPlant, CliError> {
+    if sensor.is_resistive() && port.port.is_none() {
+        return Err(sma_session::sensing::SenseError::NotADevice {
+            sensor: sensor.name(),
+        }
+        .into());
+    }
+    let mut plant = open(cfg, port, hold_s, noise, seed)?;
+    sma_session::sensing::sense(&mut plant, sensor, map, origin)?;
+    Ok(plant)
+}
+
+impl From<sma_session::sensing::SenseError> for CliError {
+    fn from(e: sma_session::sensing::SenseError) -> Self {
+        match e {
+            sma_session::sensing::SenseError::Plant(e) => plant_error(e),
+            e => CliError::Usage(e.to_string()),
+        }
+    }
+}
+
 /// What the plant of `--port`, `--rig` or the simulated wire is, for reports.
 pub fn describe(cfg: &ModelConfig, port: &crate::args::PortArgs) -> String {
     match port.source(cfg, SensorNoise::default()) {

@@ -35,6 +35,8 @@ pub struct TestArgs {
     /// History of each initial state.
     #[arg(long, value_enum, default_value_t = BranchArg::Both)]
     initial_branch: BranchArg,
+    #[command(flatten)]
+    sensor: crate::args::SensorArgs,
     /// Goal tolerance, ± % strain (default: the policy's, or 0.05).
     #[arg(long, allow_negative_numbers = true, value_name = "PCT")]
     tolerance: Option<f64>,
@@ -139,7 +141,13 @@ pub fn summary_line(
         report.max_peak_temperature_c,
         report.mean_energy_j,
         report.mean_duration_s,
-    )
+    ) + &report.measured_success_rate.map_or(String::new(), |r| {
+        format!(
+            "; by the position sensor {:.1} % within ±{} %",
+            r * 100.0,
+            tol_pct
+        )
+    })
 }
 
 impl From<ControllerArg> for ControllerKind {
@@ -206,8 +214,35 @@ pub fn run(cfg: &ModelConfig, cfg_given: bool, args: &TestArgs) -> Result<(), Cl
         eprintln!("{note}");
     }
     let host = evaluation.host;
-    let mut plant =
-        super::plant::open_measured(&host, &args.port, evaluation.hold_s, noise, args.seed)?;
+    let given = args.sensor.map()?;
+    let (map, origin) = match &given {
+        Some(m) => (
+            Some(m),
+            format!(
+                "--sensing {}",
+                args.sensor
+                    .sensing
+                    .as_ref()
+                    .map_or(String::new(), |p| p.display().to_string())
+            ),
+        ),
+        None => (
+            evaluation
+                .policy()
+                .and_then(|p| p.metadata.sensing.as_ref()),
+            format!("the policy {}", args.policy.display()),
+        ),
+    };
+    let mut plant = super::plant::open_sensed(
+        &host,
+        &args.port,
+        evaluation.hold_s,
+        noise,
+        args.seed,
+        args.sensor.sensor,
+        map,
+        &origin,
+    )?;
     let planned = evaluation.cases.len();
     let bar = crate::observer::bar(planned as u64, args.quiet, "testing");
     let log = args

@@ -104,6 +104,17 @@ pub enum DaqError {
         /// Device time of the sample, s.
         time_s: f64,
     },
+    /// The device lacks a measurement that `--sensor` closes the loop on
+    /// (its current, its thermocouple), or a sample lacks it mid-session.
+    #[error("{port}: {what}: `--sensor {sensor}` needs it")]
+    NoSense {
+        /// The port.
+        port: String,
+        /// The sensor asked for.
+        sensor: &'static str,
+        /// What is missing, and where it was found missing.
+        what: String,
+    },
     /// The device has a latched fault; voltage commands are refused until
     /// it is cleared with `ClearFault`.
     #[error("{port}: the device has a latched fault: {}", fault_text(*.status))]

@@ -43,6 +43,18 @@ pub struct CaseResult {
     /// True strain error at the end where the plant knows it (simulation), percent.
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub true_error_pct: Option<f64>,
+    /// Where the controller's strain is an estimate (`--sensor
+    /// resistance…`) and a position sensor measured beside it: the strain
+    /// it measured at the end, percent (the final and error figures above
+    /// are then the estimate's).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub measured_final_pct: Option<f64>,
+    /// `measured_final − goal`, percent strain.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub measured_error_pct: Option<f64>,
+    /// Whether the measured strain ended within tolerance.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub measured_success: Option<bool>,
     /// Settling time, s: device time from the start of the case until the
     /// measured strain entered the tolerance band for the last time (it
     /// stayed in it to the end of the case); 0 for a case that started in
@@ -117,8 +129,13 @@ pub struct Report {
     pub controller: String,
     /// Tolerance, percent strain.
     pub tolerance_pct: f64,
-    /// Fraction of cases that succeeded.
+    /// Fraction of cases that succeeded (by the controller's strain: the
+    /// estimate's, with `--sensor resistance…`).
     pub success_rate: f64,
+    /// With an estimated strain and a position sensor beside it: the
+    /// fraction of cases the position sensor measured within tolerance.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub measured_success_rate: Option<f64>,
     /// Mean actions per case.
     pub mean_actions: f64,
     /// Most actions in any case.

@@ -123,6 +123,11 @@ fn run_observed<P: Plant>(
         final_pct: obs.strain * 100.0,
         error_pct: (obs.strain - case.goal) * 100.0,
         true_error_pct: plant.true_strain().map(|s| (s - case.goal) * 100.0),
+        measured_final_pct: obs.position_strain.map(|s| s * 100.0),
+        measured_error_pct: obs.position_strain.map(|s| (s - case.goal) * 100.0),
+        measured_success: obs
+            .position_strain
+            .map(|s| (s - case.goal).abs() <= tolerance),
         settle_s: track.settle.settle_s().filter(|_| success),
         limit_s,
         duration_s: obs.time_s - track.start_s,
@@ -254,6 +259,9 @@ fn evaluate_cases<P: Plant>(
                 final_pct: f64::NAN,
                 error_pct: f64::NAN,
                 true_error_pct: None,
+                measured_final_pct: None,
+                measured_error_pct: None,
+                measured_success: None,
                 settle_s: None,
                 limit_s: None,
                 duration_s: 0.0,

@@ -25,6 +25,13 @@ pub fn summarise(controller: &str, tolerance: f64, cases: Vec<CaseResult>) -> Re
         controller: controller.into(),
         tolerance_pct: tolerance * 100.0,
         success_rate: ok.len() as f64 / n,
+        measured_success_rate: cases.iter().any(|c| c.measured_success.is_some()).then(|| {
+            cases
+                .iter()
+                .filter(|c| c.measured_success == Some(true))
+                .count() as f64
+                / n
+        }),
         mean_settle_s: mean(&settles),
         p95_settle_s: percentile(&settles, 0.95),
         max_settle_s: settles.last().copied(),

@@ -243,6 +243,7 @@ fn at(t: f64, strain: f64) -> Observation {
         strain,
         measured_voltage_v: None,
         current_a: None,
+        position_strain: None,
     }
 }
 

@@ -383,6 +383,7 @@ impl Learning {
             model: *cfg,
             goal_range: Some([self.goal_range.range.0, self.goal_range.range.1]),
             fast: self.run.fast,
+            sensing: None,
         }
     }
 

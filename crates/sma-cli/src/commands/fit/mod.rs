@@ -2,6 +2,7 @@
 
 mod density;
 mod hysteresis;
+mod sensing;
 mod thermal;
 
 use density::fit_density_arm;
@@ -73,6 +74,18 @@ pub struct FitArgs {
     /// record (a simulation) needs none.
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     sample: Option<f64>,
+    /// Also identify the map from the wire's resistance (and thermocouple,
+    /// for `resistance+temperature`) to its strain, from a record with a
+    /// measured current (a device's MCAP log, or a CSV with `current_a`
+    /// and `measured_voltage_v` columns) in which a position sensor
+    /// measured the strain (docs/self-sensing.md). Written to
+    /// `--sensing-out`.
+    #[arg(long, value_name = "SENSOR", value_parser = crate::args::parse_sensor, requires = "sensing_out")]
+    sensor: Option<sma_model::Sensor>,
+    /// Write the resistance-to-strain map of `--sensor` here (JSON; `sma
+    /// test --sensing` reads it).
+    #[arg(long, value_name = "FILE", requires = "sensor")]
+    sensing_out: Option<PathBuf>,
 }
 
 impl FitArgs {
@@ -86,6 +99,8 @@ impl FitArgs {
             json: None,
             plot: None,
             sample: None,
+            sensor: None,
+            sensing_out: None,
         }
     }
 }
@@ -118,6 +133,9 @@ struct Record {
     voltage_v: Vec<f64>,
     temperature_c: Vec<f64>,
     strain: Vec<f64>,
+    /// Measured voltage across the wire and current, where recorded (else NaN).
+    measured_voltage_v: Vec<f64>,
+    current_a: Vec<f64>,
 }
 
 fn read(path: &Path) -> Result<Record, CliError> {
@@ -126,6 +144,8 @@ fn read(path: &Path) -> Result<Record, CliError> {
         voltage_v: vec![],
         temperature_c: vec![],
         strain: vec![],
+        measured_voltage_v: vec![],
+        current_a: vec![],
     };
     if path
         .extension()
@@ -136,13 +156,21 @@ fn read(path: &Path) -> Result<Record, CliError> {
             r.voltage_v.push(m.f64("voltage_v"));
             r.temperature_c.push(m.f64("temperature_c"));
             r.strain.push(m.f64("strain_pct") / 100.0);
+            r.measured_voltage_v.push(m.f64("measured_voltage_v"));
+            r.current_a.push(m.f64("current_a"));
         }
         return Ok(r);
     }
     let mut c = crate::readlog::read_csv(
         path,
         &["temperature_c"],
-        &["t_s", "voltage_v", "strain_pct"],
+        &[
+            "t_s",
+            "voltage_v",
+            "strain_pct",
+            "measured_voltage_v",
+            "current_a",
+        ],
     )
     .map_err(|e| CliError::Usage(format!("--data {e}")))?;
     r.temperature_c = c.remove("temperature_c").unwrap_or_default();
@@ -154,6 +182,8 @@ fn read(path: &Path) -> Result<Record, CliError> {
         .into_iter()
         .map(|p| p / 100.0)
         .collect();
+    r.measured_voltage_v = column("measured_voltage_v");
+    r.current_a = column("current_a");
     Ok(r)
 }
 
@@ -305,6 +335,9 @@ pub fn run(cfg: &ModelConfig, args: &FitArgs) -> Result<(), CliError> {
     } else {
         None
     };
+    if let (Some(sensor), Some(path)) = (args.sensor, &args.sensing_out) {
+        sensing::fit_sensing_arm(cfg, args, &data, sensor, path, &mut report)?;
+    }
     if wants(What::Thermal) {
         let hysteresis = (tanh.as_ref(), preisach.as_ref());
         fit_thermal_arm(cfg, args, &data, hysteresis, &mut out_cfg, &mut report)?;

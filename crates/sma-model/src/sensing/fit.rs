@@ -1,0 +1,353 @@
+//! Identification of a [`StrainEstimator`] from a record in which a
+//! position sensor measured the strain beside the resistance (least
+//! squares on the estimator's terms). `no_std`: the normal equations of six
+//! unknowns are solved by elimination.
+
+use super::{ESTIMATOR_TERMS, EstimatorInput, Reading, StrainEstimator};
+
+/// One calibration point: a reading and the strain the position sensor
+/// measured with it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Point {
+    /// What the estimator reads.
+    pub reading: Reading,
+    /// The position sensor's strain, fraction.
+    pub strain: f64,
+}
+
+/// Why a record does not determine an estimator.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FitError {
+    /// Fewer usable points (a measured resistance and temperature, a
+    /// finite strain) than the estimator needs.
+    TooFewPoints {
+        /// Usable points in the record.
+        usable: usize,
+        /// Points needed.
+        needed: usize,
+    },
+    /// The resistance hardly changes across the record (its span relative
+    /// to its mean): strain cannot be read from it.
+    FlatResistance {
+        /// `(max − min) / mean` of the record's resistances.
+        span: f64,
+    },
+    /// The strain hardly changes across the record, fraction.
+    FlatStrain {
+        /// Its span.
+        span: f64,
+    },
+}
+
+impl core::fmt::Display for FitError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            FitError::TooFewPoints { usable, needed } => write!(
+                f,
+                "{usable} points with a measured resistance, temperature and strain; the resistance-to-strain map needs at least {needed}"
+            ),
+            FitError::FlatResistance { span } => write!(
+                f,
+                "the wire's resistance changes by only {:.2} % across the record (at least 0.5 % is needed to read strain from it)",
+                span * 100.0
+            ),
+            FitError::FlatStrain { span } => write!(
+                f,
+                "the strain changes by only {:.3} % across the record: it does not calibrate a map",
+                span * 100.0
+            ),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for FitError {}
+
+/// How well an estimator explains its calibration record.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FitQuality {
+    /// Points used.
+    pub points: usize,
+    /// Root-mean-square residual, fraction of strain.
+    pub rms: f64,
+    /// Largest residual, fraction of strain.
+    pub max: f64,
+    /// Whether the two directions got coefficients of their own (the
+    /// record's resistance–strain map is hysteretic).
+    pub by_direction: bool,
+}
+
+/// Least-squares coefficients over `points` (those with `keep`), terms not
+/// in `active` held at 0; `None` if singular.
+fn solve(
+    est: &StrainEstimator,
+    points: &[Point],
+    keep: &dyn Fn(&Point) -> bool,
+    active: &[bool; ESTIMATOR_TERMS],
+) -> Option<[f64; ESTIMATOR_TERMS]> {
+    const N: usize = ESTIMATOR_TERMS;
+    let mut a = [[0.0f64; N + 1]; N];
+    let mut n = 0usize;
+    for p in points.iter().filter(|p| keep(p)) {
+        let Some((x, y)) = est.coordinates(&p.reading) else {
+            continue;
+        };
+        let phi = StrainEstimator::terms(x, y);
+        for i in 0..N {
+            for j in 0..N {
+                a[i][j] += phi[i] * phi[j];
+            }
+            a[i][N] += phi[i] * p.strain;
+        }
+        n += 1;
+    }
+    let used = active.iter().filter(|&&a| a).count();
+    if n < 2 * used {
+        return None;
+    }
+    for i in 0..N {
+        if !active[i] {
+            for row in a.iter_mut() {
+                row[i] = 0.0;
+            }
+            a[i] = [0.0; N + 1];
+            a[i][i] = 1.0;
+        }
+    }
+    // Tiny ridge on the diagonal (relative), then Gauss–Jordan with
+    // partial pivoting.
+    for (i, row) in a.iter_mut().enumerate() {
+        row[i] += 1e-12 * (1.0 + row[i].abs());
+    }
+    for col in 0..N {
+        let pivot = (col..N).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+        if a[pivot][col].abs() < 1e-300 {
+            return None;
+        }
+        a.swap(col, pivot);
+        let d = a[col][col];
+        for v in a[col].iter_mut() {
+            *v /= d;
+        }
+        let pivot_row = a[col];
+        for (r, row) in a.iter_mut().enumerate() {
+            let f = row[col];
+            if r != col && f != 0.0 {
+                for (v, p) in row.iter_mut().zip(pivot_row.iter()) {
+                    *v -= f * p;
+                }
+            }
+        }
+    }
+    let mut c = [0.0; N];
+    for i in 0..N {
+        c[i] = if active[i] { a[i][N] } else { 0.0 };
+    }
+    c.iter().all(|v| v.is_finite()).then_some(c)
+}
+
+/// Residuals of `est` over the points with `keep` and a measured
+/// resistance: (count, rms, max).
+fn residuals(
+    est: &StrainEstimator,
+    points: &[Point],
+    keep: &dyn Fn(&Point) -> bool,
+) -> (usize, f64, f64) {
+    let (mut n, mut ss, mut max) = (0usize, 0.0, 0.0f64);
+    for p in points.iter().filter(|p| keep(p)) {
+        if est.coordinates(&p.reading).is_none() {
+            continue;
+        }
+        if let Some(e) = est.estimate(&p.reading) {
+            let r = e - p.strain;
+            n += 1;
+            ss += r * r;
+            max = max.max(r.abs());
+        }
+    }
+    (
+        n,
+        if n > 0 {
+            libm::sqrt(ss / n as f64)
+        } else {
+            0.0
+        },
+        max,
+    )
+}
+
+/// The estimator that explains `points` best in least squares, with
+/// `input`'s temperature (`ambient_c` and `conductance_w_per_k` for the
+/// power's steady state). The temperature terms are used only where the
+/// record's temperatures span at least 5 °C (else they are not determined
+/// and stay 0); each direction gets its own coefficients only where that
+/// lowers the residual by a fifth. `rest_strain`: the mean strain at the
+/// end of the record's rests without a measured resistance (if any).
+pub fn fit(
+    input: EstimatorInput,
+    points: &[Point],
+    ambient_c: f64,
+    conductance_w_per_k: f64,
+) -> Result<(StrainEstimator, FitQuality), FitError> {
+    let mut est = StrainEstimator {
+        input,
+        reference_ohm: 1.0,
+        tc_per_c: 0.0,
+        ambient_c,
+        conductance_w_per_k,
+        heating: [0.0; ESTIMATOR_TERMS],
+        cooling: [0.0; ESTIMATOR_TERMS],
+        rest_strain: None,
+    };
+    // Spans of the usable points, with the resistance in ohms.
+    let (mut n, mut r_sum) = (0usize, 0.0);
+    let (mut r_lo, mut r_hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    let (mut y_lo, mut y_hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    let (mut s_lo, mut s_hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    let (mut rest_n, mut rest_sum) = (0usize, 0.0);
+    for (k, p) in points.iter().enumerate() {
+        // The last reading of a rest without a measured resistance, before
+        // the next drive: where the wire settled at rest.
+        let ends_rest = points.get(k + 1).is_some_and(|q| q.reading.driven);
+        if !p.reading.driven
+            && ends_rest
+            && p.strain.is_finite()
+            && est.coordinates(&p.reading).is_none()
+        {
+            rest_n += 1;
+            rest_sum += p.strain;
+        }
+    }
+    for p in points.iter().filter(|p| p.strain.is_finite()) {
+        if let Some((x, y)) = est.coordinates(&p.reading) {
+            let r = x + 1.0;
+            n += 1;
+            r_sum += r;
+            (r_lo, r_hi) = (r_lo.min(r), r_hi.max(r));
+            (y_lo, y_hi) = (y_lo.min(y), y_hi.max(y));
+            (s_lo, s_hi) = (s_lo.min(p.strain), s_hi.max(p.strain));
+        }
+    }
+    let needed = 4 * ESTIMATOR_TERMS;
+    if n < needed {
+        return Err(FitError::TooFewPoints { usable: n, needed });
+    }
+    let mean = r_sum / n as f64;
+    let span = (r_hi - r_lo) / mean;
+    if span < 5e-3 {
+        return Err(FitError::FlatResistance { span });
+    }
+    if s_hi - s_lo < 1e-4 {
+        return Err(FitError::FlatStrain { span: s_hi - s_lo });
+    }
+    est.reference_ohm = mean;
+    if rest_n > 0 {
+        est.rest_strain = Some(rest_sum / rest_n as f64);
+    }
+    let thermal = (y_hi - y_lo) * 100.0 >= 5.0;
+    let active = [true, true, thermal, thermal, true, thermal];
+    let finite = |p: &Point| p.strain.is_finite();
+    let joint = solve(&est, points, &finite, &active)
+        .ok_or(FitError::TooFewPoints { usable: n, needed })?;
+    est.heating = joint;
+    est.cooling = joint;
+    let (used, rms, max) = residuals(&est, points, &finite);
+    let mut quality = FitQuality {
+        points: used,
+        rms,
+        max,
+        by_direction: false,
+    };
+    let heat = solve(&est, points, &|p| finite(p) && p.reading.heating, &active);
+    let cool = solve(&est, points, &|p| finite(p) && !p.reading.heating, &active);
+    if let (Some(h), Some(c)) = (heat, cool) {
+        let split = StrainEstimator {
+            heating: h,
+            cooling: c,
+            ..est
+        };
+        let (used2, rms2, max2) = residuals(&split, points, &finite);
+        if rms2 < 0.8 * rms {
+            est = split;
+            quality = FitQuality {
+                points: used2,
+                rms: rms2,
+                max: max2,
+                by_direction: true,
+            };
+        }
+    }
+    Ok((est, quality))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn reading(ohm: f64, t: f64, heating: bool) -> Reading {
+        Reading {
+            voltage_v: ohm,
+            current_a: 1.0,
+            temperature_c: t,
+            heating,
+            driven: true,
+        }
+    }
+
+    #[test]
+    fn a_map_of_the_estimators_form_is_recovered() {
+        // ε = 0.04 ξ, R = 2.7 (1 − 0.15 ξ) (1 + 5e-4 (T − 20)).
+        let mut points = Vec::new();
+        for k in 0..200 {
+            let xi = (k % 20) as f64 / 19.0;
+            let t = 20.0 + (k / 20) as f64 * 9.0;
+            let r = 2.7 * (1.0 - 0.15 * xi) * (1.0 + 5e-4 * (t - 20.0));
+            points.push(Point {
+                reading: reading(r, t, k % 2 == 0),
+                strain: 0.04 * xi,
+            });
+        }
+        let (est, q) = fit(EstimatorInput::Thermocouple, &points, 20.0, 0.05).unwrap();
+        assert!(q.rms < 2e-5, "{q:?}");
+        assert!(!q.by_direction, "one map explains both directions");
+        let r = 2.7 * (1.0 - 0.15 * 0.5) * (1.0 + 5e-4 * 40.0);
+        let e = est.estimate(&reading(r, 60.0, true)).unwrap();
+        assert!((e - 0.02).abs() < 5e-5, "{e}");
+    }
+
+    #[test]
+    fn a_hysteretic_map_gets_one_set_a_direction() {
+        // Cooling reads 2 % more resistance at the same strain mid-way.
+        let mut points = Vec::new();
+        for k in 0..400 {
+            let xi = (k % 40) as f64 / 39.0;
+            let heating = k % 2 == 0;
+            let bump = if heating { 0.0 } else { 0.08 * xi * (1.0 - xi) };
+            let r = 2.7 * (1.0 - 0.15 * xi + bump);
+            points.push(Point {
+                reading: reading(r, 20.0 + (k / 40) as f64, heating),
+                strain: 0.04 * xi,
+            });
+        }
+        let (_, q) = fit(EstimatorInput::Thermocouple, &points, 20.0, 0.05).unwrap();
+        assert!(q.by_direction, "{q:?}");
+    }
+
+    #[test]
+    fn records_that_do_not_determine_a_map_are_refused() {
+        let flat: Vec<Point> = (0..100)
+            .map(|k| Point {
+                reading: reading(2.7 + 1e-4 * (k % 3) as f64, 20.0 + k as f64, true),
+                strain: 0.0004 * k as f64,
+            })
+            .collect();
+        assert!(matches!(
+            fit(EstimatorInput::Thermocouple, &flat, 20.0, 0.05),
+            Err(FitError::FlatResistance { .. })
+        ));
+        assert!(matches!(
+            fit(EstimatorInput::Thermocouple, &flat[..10], 20.0, 0.05),
+            Err(FitError::TooFewPoints { usable: 10, .. })
+        ));
+    }
+}

@@ -1,0 +1,189 @@
+//! Closing the loop on the wire's own resistance (`--sensor`,
+//! docs/self-sensing.md): which map a session reads, calibrating one from a
+//! record or from two known strains, and setting a plant to it. One
+//! implementation for `sma test`, `sma adapt`, `sma learn --port` and
+//! Python.
+
+use sma_model::sensing::fit::{FitError, Point, fit};
+use sma_model::{ModelConfig, Reading, Sensor, StrainEstimator};
+use sma_policy::policy::{Calibration, SensingMap};
+use sma_rl::plant::Observation;
+
+use crate::plant::{AnyPlant, PlantError};
+
+/// Why a session cannot close its loop on the sensor asked for.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SenseError {
+    /// A resistive sensor on a plant other than a device.
+    #[error(
+        "--sensor {sensor}: the resistance is read from a device's measured voltage and current; run with --port (`sma virtual-daq --preset …` serves a simulated rig that measures them)"
+    )]
+    NotADevice {
+        /// The sensor asked for.
+        sensor: &'static str,
+    },
+    /// No calibrated map to read.
+    #[error(
+        "--sensor {sensor}: {origin} has no resistance-to-strain map; calibrate one with `sma adapt --sensor {sensor}` (or give one with --sensing FILE)"
+    )]
+    NoMap {
+        /// The sensor asked for.
+        sensor: &'static str,
+        /// Where a map was looked for.
+        origin: String,
+    },
+    /// The map reads another sensor.
+    #[error(
+        "--sensor {sensor}: {origin}'s map was calibrated for `--sensor {map}`; calibrate one for `{sensor}`"
+    )]
+    WrongMap {
+        /// The sensor asked for.
+        sensor: &'static str,
+        /// The map's.
+        map: &'static str,
+        /// Where the map came from.
+        origin: String,
+    },
+    /// The plant refused (a device without the measurement).
+    #[error(transparent)]
+    Plant(#[from] PlantError),
+}
+
+/// Sets `plant` to close its loop on `sensor`: the position sensor
+/// ([`AnyPlant::require_position`]: a device without one is refused), or
+/// `map`'s estimate from the resistance (`origin` names where the map came
+/// from, for errors).
+pub fn sense(
+    plant: &mut AnyPlant,
+    sensor: Sensor,
+    map: Option<&SensingMap>,
+    origin: &str,
+) -> Result<(), SenseError> {
+    if !sensor.is_resistive() {
+        plant.require_position()?;
+        return Ok(());
+    }
+    let name = sensor.name();
+    let map = map.ok_or_else(|| SenseError::NoMap {
+        sensor: name,
+        origin: origin.into(),
+    })?;
+    if map.sensor != sensor {
+        return Err(SenseError::WrongMap {
+            sensor: name,
+            map: map.sensor.name(),
+            origin: origin.into(),
+        });
+    }
+    if !plant.sense_resistance(sensor, map.estimator)? {
+        return Err(SenseError::NotADevice { sensor: name });
+    }
+    Ok(())
+}
+
+/// The calibration points of a record of observations in order (each with
+/// the position sensor's strain): the reading of each, with the direction
+/// of the last change of the commanded voltage before it.
+pub fn points(record: &[Observation]) -> Vec<Point> {
+    let mut held = 0.0;
+    let mut heating = false;
+    record
+        .iter()
+        .map(|o| {
+            if o.voltage_v != held {
+                heating = o.voltage_v > held;
+                held = o.voltage_v;
+            }
+            Point {
+                reading: reading(o, heating),
+                strain: o.position_strain.unwrap_or(o.strain),
+            }
+        })
+        .collect()
+}
+
+/// What the estimator reads of an observation.
+pub fn reading(o: &Observation, heating: bool) -> Reading {
+    Reading {
+        voltage_v: o.wire_voltage_v(),
+        current_a: o.current_a.unwrap_or(f64::NAN),
+        temperature_c: o.temperature_c,
+        heating,
+        driven: o.voltage_v > 0.0,
+    }
+}
+
+/// The map of `sensor` that explains `record` best ([`fit`]), the power's
+/// steady state from `model`'s coolant and conductance.
+pub fn calibrate(
+    sensor: Sensor,
+    record: &[Observation],
+    model: &ModelConfig,
+) -> Result<SensingMap, FitError> {
+    let input = sensor.input().expect("a resistive sensor");
+    let thermal = model.wire.thermal();
+    let (estimator, quality) = fit(
+        input,
+        &points(record),
+        thermal.ambient_c,
+        thermal.conductance_w_per_k,
+    )?;
+    Ok(SensingMap {
+        sensor,
+        calibration: Calibration::Position,
+        estimator,
+        rms_pct: Some(quality.rms * 100.0),
+        points: quality.points,
+    })
+}
+
+/// The map of `sensor` from two known strains of the wire at rest: `cold`
+/// and `hot`, each an observation at the end of a long hold (0 V, the
+/// supply limit) and the strain it is known to be at (the relaxed wire,
+/// the rated stroke). The temperature coefficient is `model`'s
+/// `[physics] resistance_tc_per_c` (two points do not determine it).
+/// `None` if the two resistances do not differ.
+pub fn two_point(
+    sensor: Sensor,
+    cold: (&Observation, f64),
+    hot: (&Observation, f64),
+    model: &ModelConfig,
+) -> Option<SensingMap> {
+    let input = sensor.input()?;
+    let thermal = model.wire.thermal();
+    let probe = StrainEstimator {
+        input,
+        reference_ohm: 1.0,
+        tc_per_c: 0.0,
+        ambient_c: thermal.ambient_c,
+        conductance_w_per_k: thermal.conductance_w_per_k,
+        heating: [0.0; sma_model::sensing::ESTIMATOR_TERMS],
+        cooling: [0.0; sma_model::sensing::ESTIMATOR_TERMS],
+        rest_strain: None,
+    };
+    // Each point's resistance and the temperature the estimator would use.
+    let at = |(o, strain): (&Observation, f64), heating: bool| {
+        let (x, y) = probe.coordinates(&reading(o, heating))?;
+        Some((
+            x + 1.0,
+            y * 100.0 + sma_model::sensing::ESTIMATOR_REFERENCE_C,
+            strain,
+        ))
+    };
+    let estimator = StrainEstimator::two_point(
+        input,
+        at(cold, false)?,
+        at(hot, true)?,
+        model.physics.resistance_tc_per_c,
+        thermal.ambient_c,
+        thermal.conductance_w_per_k,
+    )?;
+    Some(SensingMap {
+        sensor,
+        calibration: Calibration::TwoPoint,
+        estimator,
+        rms_pct: None,
+        points: 2,
+    })
+}
