@@ -116,6 +116,16 @@ pub struct SensingMap {
     pub points: usize,
 }
 
+impl SensingMap {
+    /// How far inside a tolerance a controller aims with this map's
+    /// estimate, fraction: three times its calibrated RMS error (that
+    /// error includes the position sensor's own noise), 0.02 % strain for a
+    /// map of two points.
+    pub fn guard(&self) -> f64 {
+        self.rms_pct.map_or(2e-4, |rms| 3.0 * rms / 100.0)
+    }
+}
+
 impl Metadata {
     /// The tolerance it was learned for, ± fraction: the one conversion of
     /// the file's percent.

@@ -161,6 +161,14 @@ pub trait Plant {
     fn true_strain(&self) -> Option<f64> {
         None
     }
+
+    /// How far inside the tolerance a controller aims where its strain is
+    /// an estimate (the wire's resistance read as strain: about three
+    /// times the estimate's calibrated error), fraction; 0 for a measured
+    /// strain.
+    fn guard(&self) -> f64 {
+        0.0
+    }
 }
 
 pub use sma_model::SensorNoise;

@@ -26,6 +26,8 @@ pub struct DaqPlant {
     /// The strain estimated from the wire's resistance in place of the
     /// position sensor's (`--sensor resistance…`).
     sensing: Option<(Sensor, StrainEstimator)>,
+    /// How far inside the tolerance to aim with the estimate, fraction.
+    guard: f64,
     /// The voltage last commanded, V, and whether it rose to it (the
     /// direction a hysteretic resistance map is read in).
     held_v: f64,
@@ -74,6 +76,7 @@ impl DaqPlant {
             last: None,
             needs_position: false,
             sensing: None,
+            guard: 0.0,
             held_v: 0.0,
             heating: false,
         }
@@ -86,11 +89,13 @@ impl DaqPlant {
     /// passed on as [`Observation::position_strain`], for scoring). A
     /// device that does not measure its current, or reports no
     /// temperature where the estimator reads one, is refused by name
-    /// before anything is driven.
+    /// before anything is driven. `guard`: how far inside a tolerance
+    /// controllers aim with the estimate ([`Plant::guard`]), fraction.
     pub fn sense_resistance(
         &mut self,
         sensor: Sensor,
         estimator: StrainEstimator,
+        guard: f64,
     ) -> Result<(), DaqError> {
         let port = self.daq.port_name().to_string();
         let refuse = |what: String| DaqError::NoSense {
@@ -113,6 +118,7 @@ impl DaqPlant {
         }
         self.needs_position = false;
         self.sensing = Some((sensor, estimator));
+        self.guard = if guard.is_finite() { guard.max(0.0) } else { 0.0 };
         Ok(())
     }
 
@@ -336,6 +342,10 @@ impl Plant for DaqPlant {
 
     fn hold_s(&self) -> f64 {
         self.hold_s
+    }
+
+    fn guard(&self) -> f64 {
+        self.guard
     }
 
     fn max_voltage_v(&self) -> f64 {

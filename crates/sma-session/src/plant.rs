@@ -215,6 +215,7 @@ pub trait SessionPlant: Plant + Send {
         &mut self,
         _sensor: sma_model::Sensor,
         _estimator: sma_model::StrainEstimator,
+        _guard: f64,
     ) -> Result<bool, Self::Error> {
         Ok(false)
     }
@@ -243,8 +244,9 @@ impl SessionPlant for DaqPlant {
         &mut self,
         sensor: sma_model::Sensor,
         estimator: sma_model::StrainEstimator,
+        guard: f64,
     ) -> Result<bool, DaqError> {
-        DaqPlant::sense_resistance(self, sensor, estimator).map(|()| true)
+        DaqPlant::sense_resistance(self, sensor, estimator, guard).map(|()| true)
     }
 }
 
@@ -263,6 +265,7 @@ trait ErasedPlant: Send {
     fn constants(&self) -> Constants;
     fn counts(&self) -> (u64, u64);
     fn true_strain(&self) -> Option<f64>;
+    fn guard(&self) -> f64;
     fn reachable_range(&self) -> Option<(f64, f64)>;
     fn device(&self) -> Option<&DeviceInfo>;
     fn rest(&mut self);
@@ -271,6 +274,7 @@ trait ErasedPlant: Send {
         &mut self,
         sensor: sma_model::Sensor,
         estimator: sma_model::StrainEstimator,
+        guard: f64,
     ) -> Result<bool, PlantError>;
 }
 
@@ -323,6 +327,9 @@ where
     fn true_strain(&self) -> Option<f64> {
         Plant::true_strain(self)
     }
+    fn guard(&self) -> f64 {
+        Plant::guard(self)
+    }
     fn reachable_range(&self) -> Option<(f64, f64)> {
         Plant::reachable_range(self)
     }
@@ -339,8 +346,9 @@ where
         &mut self,
         sensor: sma_model::Sensor,
         estimator: sma_model::StrainEstimator,
+        guard: f64,
     ) -> Result<bool, PlantError> {
-        Ok(SessionPlant::sense_resistance(self, sensor, estimator)?)
+        Ok(SessionPlant::sense_resistance(self, sensor, estimator, guard)?)
     }
 }
 
@@ -463,14 +471,15 @@ impl AnyPlant {
     }
 
     /// The session closes its loop on `estimator`'s strain from the wire's
-    /// resistance instead ([`DaqPlant::sense_resistance`]); `false` on a
+    /// resistance instead, aiming `guard` inside tolerances ([`DaqPlant::sense_resistance`]); `false` on a
     /// plant that measures no resistance. See [`crate::sensing::sense`].
     pub fn sense_resistance(
         &mut self,
         sensor: sma_model::Sensor,
         estimator: sma_model::StrainEstimator,
+        guard: f64,
     ) -> Result<bool, PlantError> {
-        self.inner.sense_resistance(sensor, estimator)
+        self.inner.sense_resistance(sensor, estimator, guard)
     }
 
     /// Holds `voltage_v` for `duration_s`, not counted as a plant action.
@@ -519,6 +528,10 @@ impl Plant for AnyPlant {
     fn reset_actions(&self) -> u64 {
         self.inner.counts().1
     }
+    fn guard(&self) -> f64 {
+        self.inner.guard()
+    }
+
     fn true_strain(&self) -> Option<f64> {
         self.inner.true_strain()
     }

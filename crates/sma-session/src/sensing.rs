@@ -76,7 +76,7 @@ pub fn sense(
             origin: origin.into(),
         });
     }
-    if !plant.sense_resistance(sensor, map.estimator)? {
+    if !plant.sense_resistance(sensor, map.estimator, map.guard())? {
         return Err(SenseError::NotADevice { sensor: name });
     }
     Ok(())

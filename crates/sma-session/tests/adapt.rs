@@ -51,6 +51,7 @@ fn options() -> AdaptOptions {
         episodes: Some(3_000),
         max_iterations: 1,
         seed: 1,
+        sensor: sma_model::Sensor::Position,
     }
 }
 

@@ -62,17 +62,21 @@ fn run_observed<P: Plant>(
     };
     let case = &case;
     observer.start(index, case, &obs);
-    controller.set_tolerance(tolerance);
+    // An estimated strain is brought inside the tolerance by its guard
+    // (at most half of it), so that the wire ends within it too.
+    let aim = (tolerance - plant.guard()).max(0.5 * tolerance);
+    controller.set_tolerance(aim);
     controller.begin(case.goal, &obs, &history);
     let limit_s = plant.least_time_s(case.goal, tolerance);
     let actuation = controller.actuation();
     let v_max = plant.max_voltage_v();
     let resistance_ohm = plant.resistance_ohm();
     let within = |o: &Observation| (o.strain - case.goal).abs() <= tolerance;
+    let arrived = |o: &Observation| (o.strain - case.goal).abs() <= aim;
     let mut track = Track::new(&obs, case.goal, tolerance);
     let mut actions = 0;
     let mut trace = Vec::new();
-    while !within(&obs) && actions < max_actions {
+    while !arrived(&obs) && actions < max_actions {
         let v = controller
             .act(&obs, &history, case.goal)
             .clamp(0.0, plant.max_voltage_v());

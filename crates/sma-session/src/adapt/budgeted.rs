@@ -84,9 +84,16 @@ impl<'a> Budgeted<'a> {
         state.start_s.get_or_insert(o.time_s);
         let (t0, used0) = *self.anchor.get_or_insert((o.time_s, state.rig_time_s));
         state.rig_time_s = state.rig_time_s.max(used0 + (o.time_s - t0).max(0.0));
+        // The position sensor's strain where the loop closes on an
+        // estimate: the record refits on what was measured.
+        let strain = o.position_strain.unwrap_or(o.strain);
         state
             .rows
-            .push([o.time_s, o.voltage_v, o.temperature_c, o.strain]);
+            .push([o.time_s, o.voltage_v, o.temperature_c, strain]);
+        state.electrical.push([
+            o.measured_voltage_v.unwrap_or(f64::NAN),
+            o.current_a.unwrap_or(f64::NAN),
+        ]);
         (self.sink)(o, state.rig_time_s);
     }
 
@@ -171,6 +178,10 @@ impl Plant for Budgeted<'_> {
 
     fn reset_actions(&self) -> u64 {
         self.plant.reset_actions()
+    }
+
+    fn guard(&self) -> f64 {
+        self.plant.guard()
     }
 
     fn true_strain(&self) -> Option<f64> {

@@ -24,7 +24,8 @@ pub use budgeted::{Budgeted, RigError, Sink};
 use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
-use sma_model::{ModelConfig, Rng, SensorNoise};
+use sma_model::{ModelConfig, Rng, Sensor, SensorNoise};
+use sma_policy::policy::SensingMap;
 use sma_rl::eval::{Case, CaseObserver, CaseResult, PolicyController, Report, evaluate_chained};
 use sma_rl::learn::{EpisodeRecord, Observer};
 use sma_rl::plant::{Branch, Observation, Plant};
@@ -42,8 +43,13 @@ pub struct Iteration {
     pub rig_time_s: f64,
     /// Test cases run.
     pub cases: usize,
-    /// Fraction of them within the tolerance.
+    /// Fraction of them within the tolerance (by the position sensor
+    /// where the loop closed on an estimate: `--sensor resistance…`).
     pub success_rate: f64,
+    /// With `--sensor resistance…`: the fraction the estimate believed
+    /// within the tolerance.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimated_success_rate: Option<f64>,
     /// Mean actions a case.
     pub mean_actions: f64,
     /// Most actions of a case.
@@ -77,8 +83,18 @@ pub struct State {
     pub record_holds: u64,
     /// Whether the record is complete.
     pub recorded: bool,
-    /// Every rig sample: t_s, voltage_v, temperature_c, strain (fraction).
+    /// Every rig sample: t_s, voltage_v, temperature_c, strain (fraction;
+    /// the position sensor's).
     pub rows: Vec<[f64; 4]>,
+    /// Each row's measured voltage across the wire and current (NaN where
+    /// not measured): what a resistance-to-strain map is calibrated on.
+    /// Absent in a state of an older `sma`.
+    #[serde(default)]
+    pub electrical: Vec<[f64; 2]>,
+    /// The resistance-to-strain map calibrated on the record
+    /// (`--sensor resistance…`), once it is.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensing: Option<SensingMap>,
     /// The iterations tested.
     pub iterations: Vec<Iteration>,
 }
@@ -100,6 +116,8 @@ impl State {
             record_holds: 0,
             recorded: false,
             rows: Vec::new(),
+            electrical: Vec::new(),
+            sensing: None,
             iterations: Vec::new(),
         }
     }
@@ -139,6 +157,12 @@ pub struct AdaptOptions {
     /// Seed of learning (iteration `k` learns with `seed + k − 1`) and of
     /// the test goals.
     pub seed: u64,
+    /// What the policy's loop closes on: with a resistive sensor the map
+    /// from the resistance to strain is calibrated on the record (where the
+    /// position sensor measured the strain beside it), every rig test runs
+    /// on its estimate and is scored by the position sensor, and the policy
+    /// carries the map.
+    pub sensor: Sensor,
 }
 
 impl AdaptOptions {
@@ -181,6 +205,14 @@ pub enum AdaptError {
     /// The rig or the simulated wire failed.
     #[error(transparent)]
     Plant(#[from] PlantError),
+    /// The record does not calibrate the resistance-to-strain map.
+    #[error("--sensor {sensor}: the record does not calibrate a resistance-to-strain map: {reason}")]
+    Sensing {
+        /// The sensor asked for.
+        sensor: &'static str,
+        /// Why.
+        reason: String,
+    },
 }
 
 impl From<RigError> for AdaptError {
@@ -213,6 +245,12 @@ pub trait AdaptHost {
     fn case_end(&mut self, _k: usize, _index: usize, _result: &CaseResult) {}
     /// Whether to stop (at the end of the current hold, episode or case).
     fn stopped(&self) -> bool;
+    /// The host's model of the wire before any fit (its coolant and
+    /// conductance turn the power into a temperature for `--sensor
+    /// resistance`); the thesis wire's by default.
+    fn model(&self) -> ModelConfig {
+        ModelConfig::default()
+    }
 }
 
 /// The voltages of the record: first-order reversal curves over the power
@@ -297,6 +335,9 @@ pub fn run<H: AdaptHost>(
     if !rig.state.recorded {
         record(options, rig, host)?;
     }
+    if options.sensor.is_resistive() {
+        calibrate(options, rig, host)?;
+    }
     let mut rng = Rng::new(options.seed ^ 0xada9_7000);
     // Skip the goals of iterations already run, so a resumed session draws new ones.
     for _ in 0..rig.state.iterations.len() * options.test_cases {
@@ -315,7 +356,8 @@ pub fn run<H: AdaptHost>(
         }
         let (fitted_cfg, fitted) = host.fit(&rig.state.rows, k)?;
         let wall = Instant::now();
-        let policy = learn(&fitted_cfg, options, k, host)?;
+        let mut policy = learn(&fitted_cfg, options, k, host)?;
+        policy.metadata.sensing = rig.state.sensing;
         let learn_wall_s = wall.elapsed().as_secs_f64();
         let policy_path = host.save_policy(&policy, k)?;
         if host.stopped() {
@@ -326,7 +368,8 @@ pub fn run<H: AdaptHost>(
             iteration: k,
             rig_time_s: rig.state.rig_time_s,
             cases: report.cases.len(),
-            success_rate: report.success_rate,
+            success_rate: report.measured_success_rate.unwrap_or(report.success_rate),
+            estimated_success_rate: report.measured_success_rate.map(|_| report.success_rate),
             mean_actions: report.mean_actions,
             max_actions: report.max_actions,
             learn_wall_s,
@@ -334,11 +377,16 @@ pub fn run<H: AdaptHost>(
             fitted,
         };
         host.say(&format!(
-            "adapt: iteration {k}: {:.1} % of {} rig cases within ±{} % (mean {:.2} actions, max \
+            "adapt: iteration {k}: {:.1} % of {} rig cases within ±{} %{} (mean {:.2} actions, max \
              {}); rig time {:.0} / {:.0} s",
             it.success_rate * 100.0,
             it.cases,
             options.tolerance_pct,
+            it.estimated_success_rate.map_or(String::new(), |e| format!(
+                " by the position sensor, {:.1} % by the {} estimate",
+                e * 100.0,
+                options.sensor.name()
+            )),
             it.mean_actions,
             it.max_actions,
             rig.state.rig_time_s,
@@ -402,6 +450,71 @@ fn record<H: AdaptHost>(
     rig.state.recorded = true;
     rig.plant.rest();
     host.save(&rig.state)
+}
+
+/// The resistance-to-strain map of `options.sensor`, calibrated on the
+/// record (once: a resumed session keeps its map), and the rig set to close
+/// its loop on it.
+fn calibrate<H: AdaptHost>(
+    options: &AdaptOptions,
+    rig: &mut Budgeted<'_>,
+    host: &mut H,
+) -> Result<(), H::Error> {
+    let sensor = options.sensor;
+    let fail = |reason: String| {
+        H::Error::from(AdaptError::Sensing {
+            sensor: sensor.name(),
+            reason,
+        })
+    };
+    let map = match rig.state.sensing {
+        Some(map) if map.sensor == sensor => map,
+        _ => {
+            let state = &rig.state;
+            if state.electrical.len() != state.rows.len() {
+                return Err(fail(
+                    "this session's record has no measured currents (it was made by an older sma); start a fresh session".into(),
+                ));
+            }
+            let record = record_observations(state);
+            let map = crate::sensing::calibrate(sensor, &record, &host.model())
+                .map_err(|e| fail(e.to_string()))?;
+            host.say(&format!(
+                "adapt: resistance-to-strain map ({}): {} points of the record, RMS residual {:.4} % strain{}",
+                sensor.name(),
+                map.points,
+                map.rms_pct.unwrap_or(f64::NAN),
+                if map.estimator.heating != map.estimator.cooling {
+                    ", one map a direction (hysteretic)"
+                } else {
+                    ""
+                }
+            ))?;
+            rig.state.sensing = Some(map);
+            host.save(&rig.state)?;
+            map
+        }
+    };
+    let set = crate::sensing::sense(&mut rig.plant, sensor, Some(&map), "the record");
+    set.map_err(|e| fail(e.to_string()))
+}
+
+/// The record's samples as observations (the position sensor's strain).
+fn record_observations(state: &State) -> Vec<Observation> {
+    state
+        .rows
+        .iter()
+        .zip(&state.electrical)
+        .map(|(r, e)| Observation {
+            time_s: r[0],
+            voltage_v: r[1],
+            temperature_c: r[2],
+            strain: r[3],
+            measured_voltage_v: e[0].is_finite().then_some(e[0]),
+            current_a: e[1].is_finite().then_some(e[1]),
+            position_strain: None,
+        })
+        .collect()
 }
 
 /// Stops learning when the host says so.

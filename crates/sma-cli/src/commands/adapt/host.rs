@@ -138,6 +138,10 @@ impl AdaptHost for Host {
     fn stopped(&self) -> bool {
         crate::signals::stop_flag().load(Ordering::Relaxed)
     }
+
+    fn model(&self) -> ModelConfig {
+        self.cfg
+    }
 }
 
 impl From<AdaptError> for CliError {

@@ -108,6 +108,14 @@ pub struct AdaptArgs {
     /// Seed of learning and of the test goals.
     #[arg(long, default_value_t = 1, value_name = "S")]
     seed: u64,
+    /// What the policy's loop closes on: `position`, or `resistance` /
+    /// `resistance+temperature`: the map from the wire's resistance to its
+    /// strain is then calibrated on the record (the position sensor
+    /// measures the strain beside it), every rig test runs on its estimate
+    /// and is scored by the position sensor, and the policy carries the map
+    /// (`sma test --sensor …` reads it; docs/self-sensing.md).
+    #[arg(long, default_value = "position", value_name = "SENSOR", value_parser = crate::args::parse_sensor)]
+    sensor: sma_model::Sensor,
     /// Continue the session kept in the work directory.
     #[arg(long)]
     resume: bool,
@@ -178,6 +186,7 @@ impl AdaptArgs {
             episodes: self.episodes,
             max_iterations: self.max_iterations,
             seed: self.seed,
+            sensor: self.sensor,
         })
     }
 }
