@@ -340,3 +340,80 @@ proptest! {
         prop_assert!((a.strain - b.strain).abs() < 2e-5, "{} vs {}", a.strain, b.strain);
     }
 }
+
+/// A tanh hysteresis that records every temperature it is moved to (its
+/// clones share the record), to count the work a replay does.
+#[derive(Clone)]
+struct Recorded {
+    inner: TanhHysteresis<16>,
+    moves: std::rc::Rc<std::cell::RefCell<Vec<f64>>>,
+}
+
+impl Hysteresis for Recorded {
+    fn reset_martensite(&mut self, temperature_c: f64) {
+        self.inner.reset_martensite(temperature_c);
+    }
+    fn reset_austenite(&mut self, temperature_c: f64) {
+        self.inner.reset_austenite(temperature_c);
+    }
+    fn update(&mut self, temperature_c: f64) -> f64 {
+        self.moves.borrow_mut().push(temperature_c);
+        self.inner.update(temperature_c)
+    }
+    fn strain(&self) -> f64 {
+        self.inner.strain()
+    }
+    fn phase_fraction(&self) -> f64 {
+        self.inner.phase_fraction()
+    }
+    fn temperature_c(&self) -> f64 {
+        self.inner.temperature_c()
+    }
+    fn major_heating_strain(&self, temperature_c: f64) -> f64 {
+        self.inner.major_heating_strain(temperature_c)
+    }
+    fn major_cooling_strain(&self, temperature_c: f64) -> f64 {
+        self.inner.major_cooling_strain(temperature_c)
+    }
+    fn direction(&self) -> sma_model::Direction {
+        self.inner.direction()
+    }
+    fn forgotten_reversals(&self) -> u64 {
+        self.inner.forgotten_reversals()
+    }
+}
+
+/// `Wire::settle` with a phase-dependent resistance moves the model once
+/// to each temperature its secant search tries, and the last try is where
+/// the wire stays: no move is made twice (each is an exponential in
+/// software `f64` on the device), and the state is the one an update from
+/// the start to the answer gives, to the bit.
+#[test]
+fn settle_moves_the_model_once_to_each_try() {
+    let mut config = ModelConfig::default();
+    config.physics.austenite_resistance_ratio = 0.85;
+    config.physics.resistance_tc_per_c = 3e-4;
+    let moves = std::rc::Rc::new(std::cell::RefCell::new(Vec::new()));
+    let h = Recorded {
+        inner: TanhHysteresis::<16>::new(config.tanh, config.wire.ambient_c),
+        moves: moves.clone(),
+    };
+    let mut wire = Wire::with_physics(config.wire, config.physics, h).expect("valid");
+    for v in [1.4, 2.1, 1.7, 0.9, 2.6] {
+        let start = wire.clone();
+        moves.borrow_mut().clear();
+        let end = wire.settle(v).expect("settle");
+        let tried = moves.borrow().clone();
+        assert!(tried.len() >= 2, "{v} V: {tried:?}");
+        for (i, t) in tried.iter().enumerate() {
+            assert!(
+                !tried[..i].contains(t),
+                "{v} V: the move to {t} °C was made twice: {tried:?}"
+            );
+        }
+        let mut again = start.hysteresis().inner.clone();
+        again.update(*tried.last().expect("tried"));
+        assert_eq!(&again, &wire.hysteresis().inner, "{v} V");
+        assert_eq!(end.temperature_c, *tried.last().expect("tried"), "{v} V");
+    }
+}

@@ -202,16 +202,18 @@ impl<H: Hysteresis> Wire<H> {
         let ambient = self.params.ambient_c;
         let shift = self.physics.transformation_shift_c();
         let r0 = self.params.resistance_ohm;
-        let mut t = ambient + v2 / (r0 * g);
+        let t = ambient + v2 / (r0 * g);
         if !self.physics.is_ideal() {
             // The steady state where the wire arrives: a root of
             // `F(T) − T`, `F(T) = T∞ + V² / (R(ξ(T), T) h A)`, by secant
-            // steps from the fixed-point step (each try one update).
+            // steps from the fixed-point step (each try one update, whose
+            // model the last try leaves for the wire: the move is not made
+            // twice).
             let gap = |t: f64| {
                 let mut h = self.hysteresis.clone();
                 h.update(t - shift);
                 let r = self.physics.resistance_ohm(r0, h.phase_fraction(), t);
-                ambient + v2 / (r * g) - t
+                (ambient + v2 / (r * g) - t, h)
             };
             let r_here = self.physics.resistance_ohm(
                 r0,
@@ -219,9 +221,9 @@ impl<H: Hysteresis> Wire<H> {
                 self.temperature_c,
             );
             let mut t0 = ambient + v2 / (r_here * g);
-            let mut g0 = gap(t0);
+            let (mut g0, at_t0) = gap(t0);
             let mut t1 = if g0.abs() < 1e-6 { t0 } else { t0 + g0 };
-            let mut g1 = if t1 == t0 { 0.0 } else { gap(t1) };
+            let (mut g1, mut at_t1) = if t1 == t0 { (0.0, at_t0) } else { gap(t1) };
             for _ in 0..SETTLE_ITERATIONS {
                 if g1.abs() < 1e-6 {
                     break;
@@ -234,9 +236,16 @@ impl<H: Hysteresis> Wire<H> {
                 };
                 (t0, g0) = (t1, g1);
                 t1 = t2;
-                g1 = gap(t1);
+                (g1, at_t1) = gap(t1);
             }
-            t = t1;
+            if t1.is_finite() {
+                // What `set_temperature(t1)` would make of it, made already.
+                self.temperature_c = t1;
+                self.hysteresis = at_t1;
+            }
+            self.phase_slope_per_c = 0.0;
+            self.voltage_v = voltage_v;
+            return Ok(self.state());
         }
         self.set_temperature(t);
         self.phase_slope_per_c = 0.0;
