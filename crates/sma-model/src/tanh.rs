@@ -342,12 +342,13 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
 
 impl<const CAP: usize> TanhHysteresis<CAP> {
     /// [`update`](Hysteresis::update) with the major branches' fractions
-    /// `(x_r(T), x_l(T))` at `temperature_c` (finite) given.
-    fn update_with(&mut self, temperature_c: f64, (xr, xl): (f64, f64)) -> f64 {
+    /// `(x_r(T), x_l(T))` at `temperature_c` (finite) given, without the
+    /// strain (a sum along a move, and the inverse's set-up moves, read the
+    /// state, not the strain).
+    fn update_with(&mut self, temperature_c: f64, (xr, xl): (f64, f64)) {
         let Some(direction) = self.memory.prepare_move(temperature_c) else {
-            return self.strain();
+            return;
         };
-        let p = &self.params;
         let a = *self.memory.start();
         let b = self.memory.target().copied().unwrap_or(match direction {
             Direction::Heating => TanhPoint::AUSTENITE,
@@ -364,7 +365,6 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
             heating: xr,
             cooling: xl,
         });
-        p.strain(temperature_c, x)
     }
 }
 
@@ -394,7 +394,10 @@ impl<const CAP: usize> Hysteresis for TanhHysteresis<CAP> {
             return self.strain();
         }
         let fractions = self.fractions(temperature_c);
-        self.update_with(temperature_c, fractions)
+        // The strain of the point it arrives at (as it was computed
+        // there, to the bit).
+        self.update_with(temperature_c, fractions);
+        self.strain()
     }
 
     fn strain(&self) -> f64 {
