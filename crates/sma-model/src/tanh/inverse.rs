@@ -71,8 +71,12 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
     fn closed_form(&self, strain: f64, heating: bool) -> Option<Option<(f64, Self)>> {
         let step = if heating { 1e-9 } else { -1e-9 };
         let mut h = self.clone();
-        // A move as short as can be: the branch it runs on is set up.
-        h.update(self.temperature_c() + step);
+        // A move as short as can be: the branch it runs on is set up (its
+        // logistics those where it starts, to 10⁻⁹ °C: no exponential; only
+        // the branch's points are read from it, and the answer is the move
+        // itself).
+        let here = *self.memory.current();
+        h.update_with(here.temperature_c + step, (here.heating, here.cooling));
         for _ in 0..=CAP {
             let (a, b) = h.branch(heating);
             let beyond = |end: f64| if heating { strain > end } else { strain < end };
@@ -80,10 +84,9 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
             // reversible term against the move), and the strain there:
             // looked for only where the branch's end does not settle it.
             let turn = || {
-                let turn = self.saturation_bounds().then(|| h.turn(heating)).flatten();
-                turn.filter(|(t, _)| {
-                    !b.temperature_c.is_finite() || (*t < b.temperature_c) == heating
-                })
+                self.saturation_bounds()
+                    .then(|| h.turn(heating, b.temperature_c))
+                    .flatten()
             };
             // Short of where the branch turns but past its end, or where
             // the closed form below does not answer: the move reaches the
@@ -113,9 +116,11 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
                     return None;
                 }
                 // Past the branch's closing point: the loop closes at `b`
-                // (return-point memory) and the move goes on from there.
-                h.update(b.temperature_c);
-                h.update(b.temperature_c + step);
+                // (return-point memory) and the move goes on from there
+                // (with `b`'s own logistics, as above).
+                let fractions = (b.heating, b.cooling);
+                h.update_with(b.temperature_c, fractions);
+                h.update_with(b.temperature_c + step, fractions);
                 continue;
             }
             // On the branch, or where the branch is clamped to a major
@@ -138,7 +143,17 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
                 ((0.0, 1.0), (0.0, 1.0, other)),
             ];
             let t0 = self.temperature_c();
-            for (x, f) in branches {
+            let mut turned = None;
+            for (i, (x, f)) in branches.into_iter().enumerate() {
+                if i == 1 && !b.temperature_c.is_finite() {
+                    // Towards saturation, where the strain turns back: past
+                    // the furthest the move reaches (by more than the
+                    // confirmation allows), no major branch answers either.
+                    let turn = *turned.insert(turn());
+                    if turn.is_some_and(|(_, s)| beyond(s + step)) {
+                        return Some(None);
+                    }
+                }
                 let Some(t) = h.solve(strain, x, f) else {
                     continue;
                 };
@@ -151,7 +166,7 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
                     return Some(Some((t, moved)));
                 }
             }
-            return match turn() {
+            return match turned.unwrap_or_else(turn) {
                 // Towards saturation, past where the strain turns back: no
                 // move reaches it.
                 Some((_, s)) if beyond(s) && !b.temperature_c.is_finite() => Some(None),
@@ -165,8 +180,11 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
     /// Where the strain along the current branch (direction `heating`),
     /// or along the major branch it may be clamped to, turns back (see
     /// [`turning_c`](Self::turning_c)), and the strain the move reaches
-    /// there, the further of the two; `None` if neither turns ahead.
-    fn turn(&self, heating: bool) -> Option<(f64, f64)> {
+    /// there, the further of the two; `None` if neither turns ahead, or if
+    /// the further one does not lie before `end_c` (the branch's closing
+    /// temperature, not finite for saturation). Where neither lies before
+    /// it, no move is made to find out which is further.
+    fn turn(&self, heating: bool, end_c: f64) -> Option<(f64, f64)> {
         let p = &self.params;
         let (a, b) = self.branch(heating);
         // The branch and the major branch of the move's direction share
@@ -178,9 +196,21 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
         };
         let t0 = self.temperature_c();
         let k = (b.fraction - a.fraction) / (fb - fa);
+        // Where each turns, first as the logistic there (the logistic rises
+        // with the temperature, so it tells ahead and before as the
+        // temperature does, without a logarithm): ahead of where the model
+        // stands (its cached logistic), and before `b`.
+        let here = self.memory.current();
+        let f_here = if heating { here.heating } else { here.cooling };
+        let ahead = |f: f64| if heating { f > f_here } else { f < f_here };
+        let before = |f: f64| !end_c.is_finite() || (f < fb) == heating;
+        let turns = [k, 1.0].map(|k| self.turning_f(k, heating).filter(|&f| ahead(f)));
+        if !turns.iter().flatten().any(|&f| before(f)) {
+            return None;
+        }
         let mut best: Option<(f64, f64)> = None;
-        for k in [k, 1.0] {
-            let t = self.turning_c(k, ct, heating);
+        for f in turns.into_iter().flatten() {
+            let t = self.turning_c(f, ct, heating);
             if t == t0 || !t.is_finite() {
                 continue;
             }
@@ -191,28 +221,34 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
                 best = Some((t, s));
             }
         }
-        best
+        best.filter(|(t, _)| !end_c.is_finite() || (*t < end_c) == heating)
     }
 
     /// Where the strain along a branch `x = x_a + k (f − f_a)` (`f` the
     /// logistic of `2 a_h (T − ct)`) turns back in the direction `heating`:
     /// its slope `H k 2 a_h f (1 − f) + s_h` is nil at `f (1 − f) = −s_h /
     /// (2 a_h H k)`, the upper root heating and the lower one cooling; the
-    /// current temperature if that lies behind (or the slope never turns
-    /// the move's way), °C.
-    fn turning_c(&self, k: f64, ct: f64, heating: bool) -> f64 {
+    /// logistic `f` there, `None` if the slope never turns the move's way.
+    fn turning_f(&self, k: f64, heating: bool) -> Option<f64> {
         let p = &self.params;
-        let t0 = self.temperature_c();
         let c = -p.s_h_per_c / (2.0 * p.a_h_per_c * p.h * k);
         if !(c > 0.0 && c < 0.25) {
-            return t0;
+            return None;
         }
         let r = libm::sqrt(1.0 - 4.0 * c);
-        let f = if heating {
+        Some(if heating {
             0.5 * (1.0 + r)
         } else {
             0.5 * (1.0 - r)
-        };
+        })
+    }
+
+    /// The temperature where the branch's logistic `2 a_h (T − ct)` is `f`
+    /// ([`turning_f`](Self::turning_f)); the current temperature if that
+    /// lies behind, °C.
+    fn turning_c(&self, f: f64, ct: f64, heating: bool) -> f64 {
+        let p = &self.params;
+        let t0 = self.temperature_c();
         let t = ct + libm::log(f / (1.0 - f)) / (2.0 * p.a_h_per_c);
         match (t.is_finite(), heating) {
             (false, _) => t0,
@@ -381,8 +417,13 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
         let two_a = 2.0 * p.a_h_per_c;
         let mut t = ct + libm::log(f / (1.0 - f)) / two_a;
         if p.s_h_per_c != 0.0 {
+            // The first step starts where the logistic is `f` (to rounding:
+            // no exponential for it).
+            let mut at = Some(f);
             for _ in 0..PASSES {
-                let f = crate::math::logistic(two_a * (t - ct));
+                let f = at
+                    .take()
+                    .unwrap_or_else(|| crate::math::logistic(two_a * (t - ct)));
                 let gap = p.strain(t, xa + k * (f - fa)) - strain;
                 let slope = p.h * k * two_a * f * (1.0 - f) + p.s_h_per_c;
                 let step = gap / slope;
