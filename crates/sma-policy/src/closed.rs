@@ -157,7 +157,7 @@ impl ClosedLoop {
             Some(twin) if sensible.drive_s > 0.0 && !self.overshot => {
                 let latent_s = self.latent_scale * twin.forcing_latent_s(sensible.drive_v);
                 self.latent_pending = latent_s > 0.0;
-                fast.plan_latent(thermal_v, hold_v, max_v, latent_s)
+                Fast::with_latent(sensible, latent_s)
             }
             _ => sensible,
         }

@@ -109,7 +109,12 @@ impl Fast {
     /// still for `latent_s`: [`relax_move`]). A move without forcing is
     /// unchanged.
     pub fn plan_latent(&self, from_v: f64, hold_v: f64, max_v: f64, latent_s: f64) -> Move {
-        let mv = self.plan(from_v, hold_v, max_v);
+        Self::with_latent(self.plan(from_v, hold_v, max_v), latent_s)
+    }
+
+    /// [`plan_latent`](Self::plan_latent) for the move `mv` that
+    /// [`plan`](Self::plan) gave (not planned again).
+    pub fn with_latent(mv: Move, latent_s: f64) -> Move {
         if mv.drive_s <= 0.0 || !latent_s.is_finite() || latent_s <= 0.0 {
             return mv;
         }

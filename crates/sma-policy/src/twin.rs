@@ -78,6 +78,11 @@ pub struct Twin {
     anchored: bool,
     /// The supply limit, V.
     v_max: f64,
+    /// The temperatures the supply holds the model between,
+    /// [`Wire::temperature_span_c`] (fixed by the model and the supply:
+    /// computed once, it is a bisection with a temperature-dependent
+    /// resistance).
+    span_c: (f64, f64),
 }
 
 impl Twin {
@@ -89,6 +94,7 @@ impl Twin {
     /// anchored (the first [`reach`](Self::reach) places it), offset 0.
     pub fn new(wire: Wire<TwinHysteresis>, v_max: f64) -> Self {
         Self {
+            span_c: wire.temperature_span_c(v_max),
             wire,
             pending_v: None,
             pending_end: None,
@@ -112,7 +118,7 @@ impl Twin {
         if !strain.is_finite() {
             return;
         }
-        let (cold, hot) = self.wire.temperature_span_c(self.v_max);
+        let (cold, hot) = self.span_c;
         let shift = self.wire.physics().transformation_shift_c();
         let mut start = self.wire.clone();
         if heating {
