@@ -113,18 +113,35 @@ fn sample_wire<C: Clock, F: MappedFlash>(
     track.sample(t_us as f64 * 1e-6, strain, temperature_c);
 }
 
+/// What one goal's run gave: its report, the wire's track, and the ticks
+/// [`run_to`] counts.
+struct GoalRun {
+    report: RunReport,
+    track: Settle,
+    /// The clock ticks the sampling took beside the physics.
+    sampling_ticks: u64,
+    /// The costliest step (one poll), without the physics.
+    max_step_ticks: u64,
+    /// The costliest device instant (its polls together), without the
+    /// physics.
+    max_instant_ticks: u64,
+}
+
 /// Runs the device until a run reports; the clock jumps from event to
 /// event, and to every [`SAMPLE_US`] between them, where the wire is
 /// sampled into a [`Settle`]. Also returns the clock ticks the sampling
 /// took beside the physics (which `physics_ticks` counts), so that the
-/// cost of a control step leaves it out.
+/// cost of a control step leaves it out, and the ticks of the costliest
+/// step (one poll) and of the costliest device instant (the polls at one
+/// device time together: a decision whose fast move is planned at the next
+/// poll is both), both without the physics.
 fn run_to<C: Clock, F: MappedFlash>(
     device: &mut SimDevice<C, F>,
     out: &mut dyn Write,
     seq: u16,
     goal: f64,
     tolerance: f64,
-) -> Result<(RunReport, Settle, u64, u64), &'static str> {
+) -> Result<GoalRun, &'static str> {
     let req = Frame {
         seq,
         body: Request::RunToGoal {
@@ -137,6 +154,8 @@ fn run_to<C: Clock, F: MappedFlash>(
     let mut track = Settle::new(goal, tolerance, start_us as f64 * 1e-6);
     let mut sampling_ticks = 0u64;
     let mut max_step_ticks = 0u64;
+    // The polls at the same device time, and their ticks so far.
+    let (mut instant_us, mut instant_ticks, mut max_instant_ticks) = (u64::MAX, 0u64, 0u64);
     let mut next_sample_us = start_us;
     if let Some(reply) = device.handle(&req) {
         say!(out, "selftest: RunToGoal refused: {:?}", reply.body);
@@ -177,14 +196,28 @@ fn run_to<C: Clock, F: MappedFlash>(
         // The costliest step, without the on-chip wire's physics.
         let spent = device.board.clock().ticks() - t0;
         let physics = device.board.physics_ticks() - physics0;
-        max_step_ticks = max_step_ticks.max(spent.saturating_sub(physics));
+        let step = spent.saturating_sub(physics);
+        max_step_ticks = max_step_ticks.max(step);
+        // The event's device time (the clock moves on while it runs).
+        let at_us = event_us.unwrap_or(u64::MAX);
+        if at_us != instant_us || event_us.is_none() {
+            (instant_us, instant_ticks) = (at_us, 0);
+        }
+        instant_ticks += step;
+        max_instant_ticks = max_instant_ticks.max(instant_ticks);
         if failed {
             return Err("a run failed");
         }
         if let Some(r) = report {
             // The wire where the run ended.
             sample_wire(device, &mut track, r.sample.time_us);
-            return Ok((r, track, sampling_ticks, max_step_ticks));
+            return Ok(GoalRun {
+                report: r,
+                track,
+                sampling_ticks,
+                max_step_ticks,
+                max_instant_ticks,
+            });
         }
     }
     Err("a run did not end")
@@ -295,6 +328,9 @@ struct Runs {
     /// Ticks of the costliest step of a run (one `poll`), without the
     /// physics.
     max_step_ticks: u64,
+    /// Ticks of the costliest device instant (its polls together: a
+    /// decision planned in two), without the physics.
+    max_instant_ticks: u64,
 }
 
 /// Standalone runs: goals in random order, each from where the last left
@@ -312,16 +348,23 @@ fn chained_runs<C: Clock, F: MappedFlash>(
     let mut settled = 0usize;
     let mut peak_c = f64::NEG_INFINITY;
     let mut sampling_ticks = 0u64;
-    let mut max_step_ticks = 0u64;
+    let (mut max_step_ticks, mut max_instant_ticks) = (0u64, 0u64);
     let t0 = device.board.clock().ticks();
     let physics0 = device.board.physics_ticks();
     for k in 0..GOALS as u16 {
         // The goal range less 0.1 % at each end (the ends are what the
         // wire reaches only on one branch's side of its tolerance).
         let goal = rng.range(GOAL_RANGE.0 + 0.001, GOAL_RANGE.1 - 0.001);
-        let (r, track, sampled, step) = run_to(device, out, 100 + k, goal, tolerance)?;
+        let GoalRun {
+            report: r,
+            track,
+            sampling_ticks: sampled,
+            max_step_ticks: step,
+            max_instant_ticks: instant,
+        } = run_to(device, out, 100 + k, goal, tolerance)?;
         sampling_ticks += sampled;
         max_step_ticks = max_step_ticks.max(step);
+        max_instant_ticks = max_instant_ticks.max(instant);
         let true_error = device.board.rig.strain() - goal;
         worst = worst.max(true_error.abs());
         actions += u32::from(r.actions);
@@ -368,6 +411,7 @@ fn chained_runs<C: Clock, F: MappedFlash>(
         run_ticks: run_total as f64 / f64::from(actions.max(1)),
         control_ticks: run_total.saturating_sub(physics) as f64 / f64::from(actions.max(1)),
         max_step_ticks,
+        max_instant_ticks,
     })
 }
 
@@ -456,6 +500,11 @@ pub fn run<C: Clock, F: MappedFlash>(
         runs.run_ticks * insns_per_tick,
         runs.control_ticks * insns_per_tick,
         runs.max_step_ticks as f64 * insns_per_tick
+    );
+    say!(
+        out,
+        "selftest: decision: the costliest device instant of a run (its polls together: a decision with the model beside the wire plans its fast move at the next poll) {:.0} instructions",
+        runs.max_instant_ticks as f64 * insns_per_tick
     );
     match twin_ticks {
         Some(t) => say!(

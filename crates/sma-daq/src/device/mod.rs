@@ -101,6 +101,12 @@ enum Phase {
     /// A fast move is forcing the wire; at `next_us` it switches to the
     /// hold of `voltage_v` for `hold_us`, and then decides.
     Forcing { voltage_v: f32, hold_us: u64 },
+    /// The decision at `next_us` chose `voltage_v`; its fast move, whose
+    /// forcing the policy's model lengthens by its latent heat, is planned
+    /// and applied at the next poll, at that same device time (a decision
+    /// with the model beside the wire is the costliest work of a run: in
+    /// two polls, neither keeps the serve loop from its UART for long).
+    Planned { voltage_v: f32 },
 }
 
 /// The device: a [`Board`] behind the protocol, with its policy [`Tables`].

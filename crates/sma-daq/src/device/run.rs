@@ -59,6 +59,11 @@ impl<B: Board, T: Tables> Device<B, T> {
             self.run = Some(run);
             return;
         }
+        if let Phase::Planned { voltage_v } = run.phase {
+            run.phase = Phase::Decide;
+            self.apply_decision(run, voltage_v, emit);
+            return;
+        }
         let sample = self.sample_at(run.next_us);
         // The report's sample is the run's last: the run is over in it.
         let finish = |reached: bool, sample: Sample| Frame {
@@ -97,12 +102,7 @@ impl<B: Board, T: Tables> Device<B, T> {
             emit(finish(reached, sample));
             return;
         }
-        let limit_v = self
-            .info
-            .limits
-            .max_voltage_v
-            .min(self.ceilings.limits.max_voltage_v);
-        let Some((voltage_v, hold_us, fast, supply_v)) = self.tables.image().map(|image| {
+        let Some((voltage_v, fast)) = self.tables.image().map(|image| {
             let second = if image.temperature_space() {
                 f64::from(sample.temperature_c)
             } else {
@@ -121,8 +121,39 @@ impl<B: Board, T: Tables> Device<B, T> {
                 &self.history,
                 f64::from(image.max_voltage_v()),
             );
+            (v as f32, image.fast())
+        }) else {
+            self.run = None;
+            emit(fail(ErrorCode::NoTable));
+            return;
+        };
+        if fast.is_some() && self.closed.has_twin() {
+            run.phase = Phase::Planned { voltage_v };
+            self.run = Some(run);
+            return;
+        }
+        self.apply_decision(run, voltage_v, emit);
+    }
+
+    /// Applies the voltage `voltage_v` a decision of `run` chose, at its
+    /// time: a plain hold, or the forcing of a fast move.
+    fn apply_decision(
+        &mut self,
+        mut run: Run,
+        voltage_v: f32,
+        emit: &mut dyn FnMut(Frame<Response>),
+    ) {
+        let fail = |code: ErrorCode| Frame {
+            seq: run.seq,
+            body: Response::Error(code),
+        };
+        let limit_v = self
+            .info
+            .limits
+            .max_voltage_v
+            .min(self.ceilings.limits.max_voltage_v);
+        let Some((hold_us, fast, supply_v)) = self.tables.image().map(|image| {
             (
-                v as f32,
                 us(f64::from(image.hold_s())),
                 image.fast(),
                 image.max_voltage_v(),

@@ -2,7 +2,7 @@
 //! completions, run steps, bounded per call), the watchdog and the
 //! temperature cutoff, and when the next event is due.
 
-use super::{Board, Device, Hold, MAX_EVENTS_PER_POLL, Tables};
+use super::{Board, Device, Hold, MAX_EVENTS_PER_POLL, Phase, Tables};
 use crate::protocol::{ErrorCode, Frame, Response, status};
 
 impl<B: Board, T: Tables> Device<B, T> {
@@ -45,7 +45,17 @@ impl<B: Board, T: Tables> Device<B, T> {
                     self.hold_event(emit);
                 }
                 (_, Some(ts), r) if r.is_none_or(|tr| ts <= tr) => self.stream_event(ts, emit),
-                (_, _, Some(tr)) => self.run_event(tr, emit),
+                (_, _, Some(tr)) => {
+                    self.run_event(tr, emit);
+                    // A decision that plans its move at the next poll:
+                    // this poll's share of the work is done.
+                    if self
+                        .run
+                        .is_some_and(|r| matches!(r.phase, Phase::Planned { .. }))
+                    {
+                        break;
+                    }
+                }
                 _ => break,
             }
         }
