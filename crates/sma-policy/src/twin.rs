@@ -33,8 +33,8 @@
 //! temperature is, `(T − T∞) R(ξ, T) h A`. A strain no move of the model
 //! reaches (beyond its saturation) moves the offset to its bound towards
 //! it. A move of the
-//! twin costs about 60,000 instructions on the M4F (the firmware's
-//! self-test), twice that with a phase-dependent resistance.
+//! twin costs about 48,000 instructions on the M4F (the firmware's
+//! self-test), some 75,000 with a phase-dependent resistance.
 //!
 //! The offset carries over from move to move and from goal to goal (it
 //! belongs to the wire, not to the state); a start from a state reached
