@@ -118,7 +118,11 @@ impl DaqPlant {
         }
         self.needs_position = false;
         self.sensing = Some((sensor, estimator));
-        self.guard = if guard.is_finite() { guard.max(0.0) } else { 0.0 };
+        self.guard = if guard.is_finite() {
+            guard.max(0.0)
+        } else {
+            0.0
+        };
         Ok(())
     }
 

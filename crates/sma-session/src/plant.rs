@@ -348,7 +348,9 @@ where
         estimator: sma_model::StrainEstimator,
         guard: f64,
     ) -> Result<bool, PlantError> {
-        Ok(SessionPlant::sense_resistance(self, sensor, estimator, guard)?)
+        Ok(SessionPlant::sense_resistance(
+            self, sensor, estimator, guard,
+        )?)
     }
 }
 

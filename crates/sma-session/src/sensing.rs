@@ -50,18 +50,10 @@ pub enum SenseError {
     Plant(#[from] PlantError),
 }
 
-/// Sets `plant` to close its loop on `sensor`: the position sensor
-/// ([`AnyPlant::require_position`]: a device without one is refused), or
-/// `map`'s estimate from the resistance (`origin` names where the map came
-/// from, for errors).
-pub fn sense(
-    plant: &mut AnyPlant,
-    sensor: Sensor,
-    map: Option<&SensingMap>,
-    origin: &str,
-) -> Result<(), SenseError> {
+/// Checks that `map` (from `origin`, for errors) can be read as `sensor`,
+/// before any plant is opened: a resistive sensor needs a map of its own.
+pub fn check(sensor: Sensor, map: Option<&SensingMap>, origin: &str) -> Result<(), SenseError> {
     if !sensor.is_resistive() {
-        plant.require_position()?;
         return Ok(());
     }
     let name = sensor.name();
@@ -76,8 +68,29 @@ pub fn sense(
             origin: origin.into(),
         });
     }
-    if !plant.sense_resistance(sensor, map.estimator, map.guard())? {
-        return Err(SenseError::NotADevice { sensor: name });
+    Ok(())
+}
+
+/// Sets `plant` to close its loop on `sensor`: the position sensor
+/// ([`AnyPlant::require_position`]: a device without one is refused), or
+/// `map`'s estimate from the resistance (`origin` names where the map came
+/// from, for errors; see [`check`]).
+pub fn sense(
+    plant: &mut AnyPlant,
+    sensor: Sensor,
+    map: Option<&SensingMap>,
+    origin: &str,
+) -> Result<(), SenseError> {
+    check(sensor, map, origin)?;
+    match map {
+        Some(map) if sensor.is_resistive() => {
+            if !plant.sense_resistance(sensor, map.estimator, map.guard())? {
+                return Err(SenseError::NotADevice {
+                    sensor: sensor.name(),
+                });
+            }
+        }
+        _ => plant.require_position()?,
     }
     Ok(())
 }

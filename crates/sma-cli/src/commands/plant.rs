@@ -203,6 +203,7 @@ pub fn open_sensed(
         }
         .into());
     }
+    sma_session::sensing::check(sensor, map, origin)?;
     let mut plant = open(cfg, port, hold_s, noise, seed)?;
     sma_session::sensing::sense(&mut plant, sensor, map, origin)?;
     Ok(plant)

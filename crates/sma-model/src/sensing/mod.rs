@@ -39,6 +39,7 @@ pub enum Sensor {
     /// inferred from the power.
     Resistance,
     /// The wire's resistance and a thermocouple on the wire.
+    #[cfg_attr(feature = "serde", serde(rename = "resistance+temperature"))]
     ResistanceTemperature,
 }
 
@@ -450,6 +451,11 @@ mod tests {
     fn names_round_trip() {
         for s in Sensor::ALL {
             assert_eq!(Sensor::from_name(s.name()), Some(s));
+            #[cfg(feature = "serde")]
+            assert_eq!(
+                serde_json::to_string(&s).unwrap(),
+                format!("\"{}\"", s.name())
+            );
         }
         assert_eq!(Sensor::from_name("laser"), None);
     }

@@ -206,7 +206,9 @@ pub enum AdaptError {
     #[error(transparent)]
     Plant(#[from] PlantError),
     /// The record does not calibrate the resistance-to-strain map.
-    #[error("--sensor {sensor}: the record does not calibrate a resistance-to-strain map: {reason}")]
+    #[error(
+        "--sensor {sensor}: the record does not calibrate a resistance-to-strain map: {reason}"
+    )]
     Sensing {
         /// The sensor asked for.
         sensor: &'static str,
