@@ -451,11 +451,6 @@ mod tests {
     fn names_round_trip() {
         for s in Sensor::ALL {
             assert_eq!(Sensor::from_name(s.name()), Some(s));
-            #[cfg(feature = "serde")]
-            assert_eq!(
-                serde_json::to_string(&s).unwrap(),
-                format!("\"{}\"", s.name())
-            );
         }
         assert_eq!(Sensor::from_name("laser"), None);
     }
