@@ -71,6 +71,10 @@ enum Command {
     ClearFault(commands::table::ClearFaultArgs),
     /// Fit the tanh and thermal constants to a record; write a config.
     Fit(commands::fit::FitArgs),
+    /// Calibrate the map from the wire's resistance to its strain from two
+    /// known strains (cold and relaxed, hot and fully contracted), with no
+    /// position sensor.
+    Calibrate(commands::calibrate::CalibrateArgs),
     /// From a new rig to a working policy: record, fit, learn in
     /// simulation, test on the rig, refit, within a rig-time budget.
     Adapt(commands::adapt::AdaptArgs),
@@ -122,6 +126,7 @@ fn run(args: Args, matches: &ArgMatches) -> Result<(), CliError> {
         Command::VirtualDaq(a) => commands::daq::run(&cfg, &a),
         Command::Ports => commands::daq::ports(),
         Command::Fit(a) => commands::fit::run(&cfg, &a),
+        Command::Calibrate(a) => commands::calibrate::run(&cfg, &a),
         Command::Adapt(a) => commands::adapt::run(&cfg, &a),
         Command::Export(a) => commands::table::export(&a),
         Command::Flash(a) => commands::table::flash(&cfg, &a),

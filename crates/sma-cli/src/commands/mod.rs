@@ -2,6 +2,7 @@
 
 pub mod adapt;
 pub mod bench;
+pub mod calibrate;
 pub mod characterize;
 pub mod daq;
 pub mod fit;

@@ -105,6 +105,11 @@ pub struct LearnArgs {
     eval_cases: Option<usize>,
     #[command(flatten)]
     port: PortArgs,
+    /// On a device: `--sensor resistance…` learns on the map's estimate of
+    /// the strain (`--sensing FILE`, e.g. from `sma calibrate` or `sma fit
+    /// --sensor`), and the policy carries the map.
+    #[command(flatten)]
+    sensor: crate::args::SensorArgs,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,

@@ -187,7 +187,10 @@ fn learn(
         Some(e) => Some(plant::plant_error(e)),
         None => log_error,
     };
-    let metadata = learning.metadata(&setup.cfg, &outcome);
+    let mut metadata = learning.metadata(&setup.cfg, &outcome);
+    if args.sensor.sensor.is_resistive() {
+        metadata.sensing = args.sensor.map()?;
+    }
     let interrupted = outcome.interrupted || failure.is_some();
     let policy = learning.policy(metadata.clone());
     // Both are attempted even if one fails (a full disk must not cost the
@@ -379,7 +382,24 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     let begin = Instant::now();
     let (setup, mut learning) = setup(cfg, args)?;
     let (hold_s, seed) = (setup.hold_s(), setup.seed());
-    let mut plant = plant::open_measured(&setup.cfg, &setup.port, hold_s, setup.noise, seed)?;
+    let map = args.sensor.map()?;
+    let origin = args
+        .sensor
+        .sensing
+        .as_ref()
+        .map_or("--sensing (not given)".to_string(), |p| {
+            format!("--sensing {}", p.display())
+        });
+    let mut plant = plant::open_sensed(
+        &setup.cfg,
+        &setup.port,
+        hold_s,
+        setup.noise,
+        seed,
+        args.sensor.sensor,
+        map.as_ref(),
+        &origin,
+    )?;
     let mut learned = learn(&setup, args, &mut learning, &mut plant)?;
     let json_out = |learned: &Learned, report: Option<&Report>, stopped: bool| match &args.json {
         Some(path) => {
