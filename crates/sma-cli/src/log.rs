@@ -26,6 +26,11 @@
 //! without its summary and footer, but every chunk closed before the kill is
 //! whole: `sma plot`, `characterize` and `fit` read such a file up to its
 //! last whole record and say how much they recovered (see `readlog.rs`).
+//!
+//! With `--live`, every message written is also offered to the session's
+//! Foxglove clients (`live.rs`), same topic, schema, bytes and time; a
+//! [`Log`] then may have no file. The end of the session writes what the
+//! clients got in a `live` metadata record.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -34,6 +39,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use crate::error::CliError;
+use crate::live::{Live, LiveReport};
 
 /// Topic of measurements.
 pub const SAMPLES: &str = "/sma/samples";
@@ -223,13 +229,14 @@ pub const CHUNK_SIZE: u64 = 256 * 1024;
 /// Longest time records wait in memory before they reach the file.
 pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
 
-/// An open MCAP log.
+/// An open MCAP log, its live clients, or both.
 pub struct Log {
     path: PathBuf,
     writer: Option<mcap::Writer<BufWriter<File>>>,
     channels: BTreeMap<&'static str, u16>,
     sequence: u32,
     flushed: Instant,
+    live: Option<Live>,
 }
 
 fn mcap_err(path: &Path, e: mcap::McapError) -> CliError {
@@ -255,6 +262,31 @@ pub fn plant_ns(t_s: f64) -> u64 {
 }
 
 impl Log {
+    /// The log of a session: the file `path` ([`Log::create`]), the live
+    /// server `live` (`--live`), both, or none of them.
+    pub fn open(
+        path: Option<&Path>,
+        live: Option<Live>,
+        command: &str,
+        seed: Option<u64>,
+        config: &sma_model::ModelConfig,
+    ) -> Result<Option<Self>, CliError> {
+        let mut log = match (path, live.is_some()) {
+            (Some(path), _) => Self::create(path, command, seed, config)?,
+            (None, true) => Self {
+                path: PathBuf::new(),
+                writer: None,
+                channels: BTreeMap::new(),
+                sequence: 0,
+                flushed: Instant::now(),
+                live: None,
+            },
+            (None, false) => return Ok(None),
+        };
+        log.live = live;
+        Ok(Some(log))
+    }
+
     /// Creates `path` with every topic, the session and config metadata.
     pub fn create(
         path: &Path,
@@ -318,6 +350,7 @@ impl Log {
             channels,
             sequence: 0,
             flushed: Instant::now(),
+            live: None,
         })
     }
 
@@ -328,6 +361,12 @@ impl Log {
     }
 
     fn write_bytes(&mut self, topic: &'static str, t_s: f64, data: &[u8]) -> Result<(), CliError> {
+        if let Some(live) = &self.live {
+            live.publish(topic, plant_ns(t_s), data);
+        }
+        let Some(writer) = self.writer.as_mut() else {
+            return Ok(());
+        };
         let channel = self.channels[topic];
         self.sequence = self.sequence.wrapping_add(1);
         let header = mcap::records::MessageHeader {
@@ -336,14 +375,13 @@ impl Log {
             log_time: plant_ns(t_s),
             publish_time: wall_ns(),
         };
-        let path = self.path.clone();
-        let writer = self.writer.as_mut().expect("log is open");
+        let path = &self.path;
         writer
             .write_to_known_channel(&header, data)
-            .map_err(|e| mcap_err(&path, e))?;
+            .map_err(|e| mcap_err(path, e))?;
         if self.flushed.elapsed() >= FLUSH_EVERY {
             // Closes the chunk and hands it to the OS: it survives a kill.
-            writer.flush().map_err(|e| mcap_err(&path, e))?;
+            writer.flush().map_err(|e| mcap_err(path, e))?;
             self.flushed = Instant::now();
         }
         Ok(())
@@ -409,7 +447,7 @@ impl Log {
         )
     }
 
-    /// Attaches a file.
+    /// Attaches a file (to the file, not the live clients).
     pub fn attach(
         &mut self,
         name: &str,
@@ -417,10 +455,11 @@ impl Log {
         t_s: f64,
         data: Vec<u8>,
     ) -> Result<(), CliError> {
+        let Some(writer) = self.writer.as_mut() else {
+            return Ok(());
+        };
         let path = self.path.clone();
-        self.writer
-            .as_mut()
-            .expect("log is open")
+        writer
             .attach(&mcap::Attachment {
                 log_time: plant_ns(t_s),
                 create_time: wall_ns(),
@@ -431,20 +470,55 @@ impl Log {
             .map_err(|e| mcap_err(&path, e))
     }
 
-    /// Writes the summary and closes the file.
+    /// Ends the live session (its report on standard error and in the
+    /// `live` metadata), writes the summary and closes the file.
     pub fn finish(mut self) -> Result<(), CliError> {
         let path = self.path.clone();
+        let report = self.end_live();
         if let Some(mut w) = self.writer.take() {
+            if let Some(report) = report {
+                w.write_metadata(&live_metadata(&report))
+                    .map_err(|e| mcap_err(&path, e))?;
+            }
             w.finish().map_err(|e| mcap_err(&path, e))?;
         }
         Ok(())
+    }
+
+    fn end_live(&mut self) -> Option<LiveReport> {
+        let report = self.live.take()?.finish();
+        eprintln!("{}", report.line());
+        Some(report)
+    }
+}
+
+/// The `live` metadata record: the address, the clients, what each got.
+fn live_metadata(report: &LiveReport) -> mcap::records::Metadata {
+    let mut live = BTreeMap::new();
+    live.insert("address".to_string(), report.address.clone());
+    live.insert("clients".to_string(), report.clients.len().to_string());
+    live.insert("dropped".to_string(), report.dropped().to_string());
+    for (i, c) in report.clients.iter().enumerate() {
+        live.insert(
+            format!("client.{}", i + 1),
+            format!("{} sent {} dropped {}", c.peer, c.sent, c.dropped),
+        );
+    }
+    mcap::records::Metadata {
+        name: "live".into(),
+        metadata: live,
     }
 }
 
 impl Drop for Log {
     fn drop(&mut self) {
-        // An early return (an error) still leaves a readable file with a summary.
+        // An early return (an error) still reports the live clients and
+        // leaves a readable file with a summary.
+        let report = self.end_live();
         if let Some(mut w) = self.writer.take() {
+            if let Some(report) = report {
+                let _ = w.write_metadata(&live_metadata(&report));
+            }
             let _ = w.finish();
         }
     }

@@ -13,6 +13,7 @@ mod atomic;
 mod commands;
 mod config;
 mod error;
+mod live;
 mod log;
 mod observer;
 mod output;

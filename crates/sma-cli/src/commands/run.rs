@@ -47,6 +47,8 @@ pub struct RunArgs {
     /// Log the run (samples, the goal) to MCAP.
     #[arg(long, value_name = "FILE.mcap")]
     log: Option<PathBuf>,
+    #[command(flatten)]
+    live: crate::live::LiveArgs,
     /// Write the outcome as JSON.
     /// `--json` alone or `--json -`: to standard output, the one-line
     /// summary then on standard error.
@@ -67,11 +69,13 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
         rate_hz: args.rate,
     };
     let run = Run::new(&options, (cfg.preisach.strain_min, cfg.preisach.strain_max))?;
-    let mut log = args
-        .log
-        .as_deref()
-        .map(|p| Log::create(p, "run", None, cfg))
-        .transpose()?;
+    let mut log = Log::open(
+        args.log.as_deref(),
+        crate::live::Live::start(&args.live, "run")?,
+        "run",
+        None,
+        cfg,
+    )?;
     let length_mm = cfg.wire.length_m * 1e3;
     let c = connect_device(cfg, &args.link.link(cfg))?;
     let (rt, mut daq) = (c.runtime, c.daq);

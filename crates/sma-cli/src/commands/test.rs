@@ -73,6 +73,8 @@ pub struct TestArgs {
     /// Log the session (samples, actions, cases, goals) to MCAP.
     #[arg(long, value_name = "FILE.mcap")]
     log: Option<PathBuf>,
+    #[command(flatten)]
+    live: crate::live::LiveArgs,
     /// Include every action (voltage, strain, temperature) of every case in the JSON.
     #[arg(long)]
     trace: bool,
@@ -210,11 +212,13 @@ pub fn run(cfg: &ModelConfig, cfg_given: bool, args: &TestArgs) -> Result<(), Cl
         super::plant::open_measured(&host, &args.port, evaluation.hold_s, noise, args.seed)?;
     let planned = evaluation.cases.len();
     let bar = crate::observer::bar(planned as u64, args.quiet, "testing");
-    let log = args
-        .log
-        .as_deref()
-        .map(|p| Log::create(p, "test", Some(args.seed), cfg))
-        .transpose()?;
+    let log = Log::open(
+        args.log.as_deref(),
+        crate::live::Live::start(&args.live, "test")?,
+        "test",
+        Some(args.seed),
+        cfg,
+    )?;
     let mut watch = Watch::new(bar, log, cfg.wire.length_m * 1e3, evaluation.tolerance);
     let (report, error) = evaluation.run(&mut plant, &mut watch);
     let (log, log_error) = watch.finish();

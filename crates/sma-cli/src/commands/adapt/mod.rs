@@ -73,6 +73,8 @@ pub struct AdaptArgs {
     /// Log every rig sample, goal and test case to MCAP.
     #[arg(long, value_name = "FILE.mcap")]
     log: Option<PathBuf>,
+    #[command(flatten)]
+    live: crate::live::LiveArgs,
     /// No progress bars (the one-line reports stay).
     #[arg(long)]
     quiet: bool,
@@ -285,11 +287,13 @@ pub fn run(cfg: &ModelConfig, args: &AdaptArgs) -> Result<(), CliError> {
     std::fs::create_dir_all(&dir).map_err(|e| CliError::io(dir.display().to_string(), e))?;
     let plant =
         super::plant::open_measured(cfg, &args.port, args.hold, Default::default(), args.seed)?;
-    let log = args
-        .log
-        .as_deref()
-        .map(|p| Log::create(p, "adapt", Some(args.seed), cfg))
-        .transpose()?;
+    let log = Log::open(
+        args.log.as_deref(),
+        crate::live::Live::start(&args.live, "adapt")?,
+        "adapt",
+        Some(args.seed),
+        cfg,
+    )?;
     let shared = Rc::new(RefCell::new(SharedLog { log, error: None }));
     let bar = crate::observer::bar(args.budget_s as u64, args.quiet, "rig s");
     let length_mm = cfg.wire.length_m * 1e3;

@@ -65,6 +65,8 @@ pub struct LearnArgs {
     /// Log the session (samples, actions, episodes, goals, policy) to MCAP.
     #[arg(long, value_name = "FILE.mcap")]
     log: Option<PathBuf>,
+    #[command(flatten)]
+    live: crate::live::LiveArgs,
     /// Continue an interrupted run from its checkpoint, with the parameters
     /// of the run that wrote it (seed, hold, goals, tolerance, episodes,
     /// --config, …): it runs what is left of its episodes (the episode count

@@ -164,11 +164,13 @@ fn learn(
     learning: &mut Learning,
     plant: &mut AnyPlant,
 ) -> Result<Learned, CliError> {
-    let log = args
-        .log
-        .as_deref()
-        .map(|p| Log::create(p, "learn", Some(setup.seed()), &setup.cfg))
-        .transpose()?;
+    let log = Log::open(
+        args.log.as_deref(),
+        crate::live::Live::start(&args.live, "learn")?,
+        "learn",
+        Some(setup.seed()),
+        &setup.cfg,
+    )?;
     let begin = Instant::now();
     let mut progress = Watch::new(
         bar(learning.run.episodes, args.quiet, "learning"),

@@ -1,0 +1,398 @@
+//! `--live`: a WebSocket client of its own (tokio-tungstenite, speaking
+//! `foxglove.websocket.v1` as the Foxglove app does) subscribes to a real
+//! `sma` process and decodes what it gets against the advertised schemas;
+//! a second client that never reads must cost the session nothing but the
+//! messages it is counted as dropping.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::io::BufRead;
+use std::net::SocketAddr;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+
+use futures_util::{SinkExt, StreamExt};
+use tokio::net::{TcpSocket, TcpStream};
+use tokio_tungstenite::WebSocketStream;
+use tokio_tungstenite::tungstenite::Message;
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+use tokio_tungstenite::tungstenite::http::HeaderValue;
+
+fn workdir(name: &str) -> common::Scratch {
+    common::workdir("live", name)
+}
+
+/// A running `sma` whose standard error is read line by line.
+struct Session {
+    child: Child,
+    lines: mpsc::Receiver<String>,
+    stderr: Vec<String>,
+}
+
+impl Session {
+    fn start(dir: &Path, args: &[&str]) -> Self {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_sma"))
+            .current_dir(dir)
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("sma starts");
+        let stderr = child.stderr.take().expect("stderr");
+        let (tx, lines) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in std::io::BufReader::new(stderr).lines() {
+                let Ok(line) = line else { break };
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Self {
+            child,
+            lines,
+            stderr: Vec::new(),
+        }
+    }
+
+    /// The address of the "live: serving on ws://ADDR; ..." line.
+    fn address(&mut self) -> SocketAddr {
+        loop {
+            let line = self
+                .lines
+                .recv()
+                .unwrap_or_else(|_| panic!("sma ended before serving: {}", self.stderr.join("\n")));
+            self.stderr.push(line.clone());
+            if let Some(rest) = line.strip_prefix("live: serving on ws://") {
+                let addr = rest.split(';').next().expect("address");
+                assert!(
+                    line.contains(
+                        "https://app.foxglove.dev?ds=foxglove-websocket&ds.url=ws%3A%2F%2F"
+                    ),
+                    "{line}"
+                );
+                return addr.parse().expect("a socket address");
+            }
+        }
+    }
+
+    /// Waits for the end; its standard error, whole.
+    fn finish(mut self) -> Vec<String> {
+        let status = self.child.wait().expect("sma ends");
+        self.stderr.extend(self.lines.iter());
+        assert!(status.success(), "sma failed: {}", self.stderr.join("\n"));
+        self.stderr
+    }
+}
+
+/// A client: the connection, what the server announced, its local address.
+struct Client {
+    ws: WebSocketStream<TcpStream>,
+    /// Channel id → (topic, schema).
+    channels: BTreeMap<u64, (String, serde_json::Value)>,
+    local: SocketAddr,
+}
+
+async fn text(ws: &mut WebSocketStream<TcpStream>) -> serde_json::Value {
+    match ws.next().await.expect("a message").expect("no error") {
+        Message::Text(t) => serde_json::from_str(&t).expect("JSON"),
+        other => panic!("expected a text message, got {other:?}"),
+    }
+}
+
+/// Connects (with a small receive buffer if `recv_buffer`), reads
+/// `serverInfo` and `advertise`, subscribes to every channel as
+/// subscription `100 + channel id`.
+async fn connect(addr: SocketAddr, recv_buffer: Option<u32>) -> Client {
+    let socket = TcpSocket::new_v4().expect("socket");
+    if let Some(n) = recv_buffer {
+        socket.set_recv_buffer_size(n).expect("buffer size");
+    }
+    let stream = socket.connect(addr).await.expect("connects");
+    let local = stream.local_addr().expect("local address");
+    let mut request = format!("ws://{addr}")
+        .into_client_request()
+        .expect("request");
+    request.headers_mut().insert(
+        "Sec-WebSocket-Protocol",
+        HeaderValue::from_static("foxglove.websocket.v1"),
+    );
+    let (mut ws, response) = tokio_tungstenite::client_async(request, stream)
+        .await
+        .expect("handshake");
+    assert_eq!(
+        response.headers()["sec-websocket-protocol"],
+        "foxglove.websocket.v1"
+    );
+    let info = text(&mut ws).await;
+    assert_eq!(info["op"], "serverInfo", "{info}");
+    assert!(info["name"].as_str().is_some_and(|n| n.starts_with("sma ")));
+    let advertise = text(&mut ws).await;
+    assert_eq!(advertise["op"], "advertise", "{advertise}");
+    let mut channels = BTreeMap::new();
+    let mut subscriptions = Vec::new();
+    for c in advertise["channels"].as_array().expect("channels") {
+        assert_eq!(c["encoding"], "json");
+        assert_eq!(c["schemaEncoding"], "jsonschema");
+        let id = c["id"].as_u64().expect("id");
+        let schema = serde_json::from_str(c["schema"].as_str().expect("schema text"))
+            .expect("the schema is JSON");
+        channels.insert(
+            id,
+            (c["topic"].as_str().expect("topic").to_string(), schema),
+        );
+        subscriptions.push(serde_json::json!({ "id": 100 + id, "channelId": id }));
+    }
+    let subscribe = serde_json::json!({ "op": "subscribe", "subscriptions": subscriptions });
+    ws.send(Message::text(subscribe.to_string()))
+        .await
+        .expect("subscribes");
+    Client {
+        ws,
+        channels,
+        local,
+    }
+}
+
+/// A decoded `messageData`: topic, timestamp, the JSON as sent.
+type Received = (String, u64, Vec<u8>);
+
+/// Reads until the server closes, checking each message against its
+/// channel's schema.
+async fn read_all(client: &mut Client) -> Vec<Received> {
+    let validators: BTreeMap<u64, jsonschema::Validator> = client
+        .channels
+        .iter()
+        .map(|(id, (topic, schema))| {
+            let v = jsonschema::validator_for(schema)
+                .unwrap_or_else(|e| panic!("{topic}: not a JSON Schema: {e}"));
+            (*id, v)
+        })
+        .collect();
+    let mut got = Vec::new();
+    while let Some(message) = client.ws.next().await {
+        let data = match message.expect("no error") {
+            Message::Binary(data) => data,
+            Message::Close(_) => break,
+            other => panic!("unexpected {other:?}"),
+        };
+        assert_eq!(data[0], 1, "opcode messageData");
+        let subscription = u32::from_le_bytes(data[1..5].try_into().unwrap());
+        let time = u64::from_le_bytes(data[5..13].try_into().unwrap());
+        let channel = u64::from(subscription) - 100;
+        let (topic, _) = &client.channels[&channel];
+        let payload = &data[13..];
+        let value: serde_json::Value = serde_json::from_slice(payload).expect("JSON");
+        if let Err(e) = validators[&channel].validate(&value) {
+            panic!("{topic}: a message not valid against its schema: {e}: {value}");
+        }
+        got.push((topic.clone(), time, payload.to_vec()));
+    }
+    got
+}
+
+/// The log's messages in order, and its schemas by topic.
+fn logged(
+    path: &Path,
+) -> (
+    Vec<Received>,
+    BTreeMap<String, serde_json::Value>,
+    mcap::Summary,
+    Vec<u8>,
+) {
+    let bytes = std::fs::read(path).expect("log");
+    let summary = mcap::Summary::read(&bytes).expect("mcap").expect("summary");
+    let schemas = summary
+        .channels
+        .values()
+        .map(|c| {
+            let s = c.schema.as_ref().expect("schema");
+            (
+                c.topic.clone(),
+                serde_json::from_slice(&s.data).expect("JSON"),
+            )
+        })
+        .collect();
+    let messages = mcap::MessageStream::new(&bytes)
+        .expect("readable")
+        .map(|m| {
+            let m = m.expect("message");
+            (m.channel.topic.clone(), m.log_time, m.data.to_vec())
+        })
+        .collect();
+    (messages, schemas, summary, bytes)
+}
+
+/// (sent, dropped) the end-of-session line gives for `peer`.
+fn reported(stderr: &[String], peer: SocketAddr) -> (u64, u64) {
+    let line = stderr
+        .iter()
+        .find(|l| l.starts_with("live: ") && l.contains(" client(s) on "))
+        .unwrap_or_else(|| panic!("no live report: {}", stderr.join("\n")));
+    let part = line
+        .split("; ")
+        .find(|p| p.starts_with(&format!("{peer} got ")))
+        .unwrap_or_else(|| panic!("{peer} not in {line}"));
+    let words: Vec<&str> = part.split([' ', ',']).filter(|w| !w.is_empty()).collect();
+    (words[2].parse().unwrap(), words[4].parse().unwrap())
+}
+
+/// `sub` is `all` in order with some left out.
+fn is_subsequence(sub: &[Received], all: &[Received]) -> bool {
+    let mut it = all.iter();
+    sub.iter().all(|m| it.any(|a| a == m))
+}
+
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("runtime")
+}
+
+#[test]
+fn a_reader_gets_the_logs_messages_and_a_stuck_client_only_drops_its_own() {
+    let dir = workdir("sim");
+    // 4 holds of 30 s sampled every ms: 120,000 samples, far more than a
+    // client that never reads can buffer (its queue and both sockets).
+    let mut session = Session::start(
+        &dir,
+        &common::words(
+            "sim --voltages 0,2.8,1.2,0 --hold 30 --sample 0.001 --log s.mcap \
+             --live 127.0.0.1:0 --live-wait 2",
+        ),
+    );
+    let addr = session.address();
+    let rt = runtime();
+    let (stuck, reader, got) = rt.block_on(async {
+        // A 4 KiB receive buffer, then never read.
+        let stuck = connect(addr, Some(4096)).await;
+        let mut reader = connect(addr, None).await;
+        let got = read_all(&mut reader).await;
+        (stuck, reader.local, got)
+    });
+    let stderr = session.finish();
+    drop(stuck.ws);
+    let (messages, schemas, summary, bytes) = logged(&dir.join("s.mcap"));
+    for (topic, schema) in stuck.channels.values() {
+        assert_eq!(
+            &schemas[topic], schema,
+            "{topic}: advertised = logged schema"
+        );
+    }
+    assert!(messages.len() > 120_000, "every sample logged");
+    // The reader: what it got is the log's messages, in order, with their
+    // log times; what it did not get is counted.
+    let (sent, dropped) = reported(&stderr, reader);
+    assert_eq!(got.len() as u64, sent, "{}", stderr.join("\n"));
+    assert_eq!(sent + dropped, messages.len() as u64);
+    assert!(
+        is_subsequence(&got, &messages),
+        "the reader's messages are the log's"
+    );
+    assert!(got.iter().any(|m| m.0 == "/sma/samples"));
+    // The stuck client lost most of it, counted; the session did not wait.
+    let (stuck_sent, stuck_dropped) = reported(&stderr, stuck.local);
+    assert!(stuck_dropped > 0, "{}", stderr.join("\n"));
+    assert_eq!(stuck_sent + stuck_dropped, messages.len() as u64);
+    // The log says so too.
+    let index = summary
+        .metadata_indexes
+        .iter()
+        .find(|m| m.name == "live")
+        .expect("a live metadata record");
+    let live = mcap::read::metadata(&bytes, index)
+        .expect("metadata")
+        .metadata;
+    assert_eq!(live["clients"], "2");
+    assert_eq!(live["dropped"], (dropped + stuck_dropped).to_string());
+}
+
+#[test]
+fn a_test_run_serves_every_topic_of_its_log() {
+    let dir = workdir("test");
+    let mut session = Session::start(
+        &dir,
+        &common::words(
+            "test --controller inverse --goals 2.7,0.1 --initial 0.1,3.2 --tolerance 0.5 \
+             --log t.mcap --quiet --live 127.0.0.1:0 --live-wait 1",
+        ),
+    );
+    let addr = session.address();
+    let rt = runtime();
+    let (local, got) = rt.block_on(async {
+        let mut client = connect(addr, None).await;
+        let got = read_all(&mut client).await;
+        (client.local, got)
+    });
+    let stderr = session.finish();
+    let (messages, ..) = logged(&dir.join("t.mcap"));
+    assert_eq!(reported(&stderr, local), (messages.len() as u64, 0));
+    assert_eq!(
+        got, messages,
+        "a client that keeps up gets the log, message for message"
+    );
+    for topic in ["/sma/samples", "/sma/actions", "/sma/episodes", "/sma/goal"] {
+        assert!(got.iter().any(|m| m.0 == topic), "{topic}");
+    }
+}
+
+#[test]
+fn a_busy_port_or_a_bad_address_is_named_before_the_session() {
+    let dir = workdir("busy");
+    let busy = std::net::TcpListener::bind("127.0.0.1:0").expect("a port");
+    let port = busy.local_addr().unwrap().port();
+    let addr = format!("127.0.0.1:{port}");
+    let o = common::sma(
+        &dir,
+        &[
+            "sim",
+            "--voltages",
+            "0,2",
+            "--log",
+            "s.mcap",
+            "--live",
+            &addr,
+        ],
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!("--live {addr}: cannot listen there")),
+        "{err}"
+    );
+    assert!(o.stdout.is_empty(), "the session did not start");
+    assert!(!dir.join("s.mcap").exists(), "no log begun");
+    let o = common::sma(&dir, &["sim", "--voltages", "0,2", "--live", "127.0.0.1"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("'127.0.0.1'") && err.contains("--live"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_client_without_the_subprotocol_is_refused() {
+    let dir = workdir("refused");
+    let mut session = Session::start(
+        &dir,
+        &common::words("sim --voltages 0,2 --live 127.0.0.1:0 --live-wait 1"),
+    );
+    let addr = session.address();
+    let rt = runtime();
+    rt.block_on(async {
+        let stream = TcpStream::connect(addr).await.expect("connects");
+        let request = format!("ws://{addr}")
+            .into_client_request()
+            .expect("request");
+        let refused = tokio_tungstenite::client_async(request, stream).await;
+        assert!(refused.is_err(), "a plain WebSocket client is refused");
+        // Then a real client lets the session go on and end.
+        let mut client = connect(addr, None).await;
+        read_all(&mut client).await;
+    });
+    session.finish();
+}
