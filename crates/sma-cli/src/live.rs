@@ -334,6 +334,69 @@ mod tests {
         );
     }
 
+    /// Every message path of `docs/foxglove-layout.json` names a field of a
+    /// topic's schema (or is a number: a reference line), every panel of
+    /// the tree is configured and every configured panel is in the tree.
+    #[test]
+    fn the_foxglove_layout_plots_fields_the_schemas_have() {
+        let layout: serde_json::Value =
+            serde_json::from_str(include_str!("../../../docs/foxglove-layout.json"))
+                .expect("the layout is JSON");
+        let configs = layout["configById"].as_object().expect("configById");
+        let mut leaves = Vec::new();
+        let mut stack = vec![&layout["layout"]];
+        while let Some(node) = stack.pop() {
+            match node {
+                serde_json::Value::String(id) => leaves.push(id.clone()),
+                node => {
+                    assert!(matches!(node["direction"].as_str(), Some("row" | "column")));
+                    stack.extend([&node["first"], &node["second"]]);
+                }
+            }
+        }
+        leaves.sort();
+        let mut ids: Vec<String> = configs.keys().cloned().collect();
+        ids.sort();
+        assert_eq!(leaves, ids, "the tree's panels are the configured ones");
+        let field = |path: &str| -> bool {
+            let Some((topic, field)) = path.split_once('.') else {
+                return false;
+            };
+            TOPICS
+                .iter()
+                .any(|t| t.topic == topic && (t.schema)()["properties"].get(field).is_some())
+        };
+        let mut checked = 0;
+        let mut cutoff = None;
+        for (id, c) in configs {
+            assert!(id.starts_with("Plot!"), "{id}");
+            let x = c["xAxisVal"].as_str().expect("xAxisVal");
+            assert!(matches!(x, "timestamp" | "custom"), "{id}: {x}");
+            if x == "custom" {
+                let path = c["xAxisPath"]["value"].as_str().expect("xAxisPath");
+                assert!(field(path), "{id}: x axis {path}");
+            }
+            for p in c["paths"].as_array().expect("paths") {
+                let value = p["value"].as_str().expect("value");
+                assert_eq!(p["timestampMethod"], "receiveTime", "{id}: log time");
+                assert_eq!(p["enabled"], true);
+                if let Ok(v) = value.parse::<f64>() {
+                    cutoff = Some(v);
+                } else {
+                    assert!(field(value), "{id}: {value} is no field of a topic");
+                }
+                checked += 1;
+            }
+        }
+        assert!(checked >= 10, "{checked} paths");
+        assert!(!field("/sma/samples.no_such_field") && !field("/sma/nothing.t_s"));
+        assert_eq!(
+            cutoff,
+            Some(sma_session::config::Safety::default().max_temperature_c),
+            "the cutoff line is the default [safety] max_temperature_c"
+        );
+    }
+
     #[test]
     fn undelivered_queued_messages_count_as_dropped() {
         let c = Client::new("127.0.0.1:1".parse().unwrap());
