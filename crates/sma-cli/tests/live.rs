@@ -310,15 +310,17 @@ fn a_reader_gets_the_logs_messages_and_a_stuck_client_only_drops_its_own() {
     assert_eq!(live["dropped"], (dropped + stuck_dropped).to_string());
 }
 
-#[test]
-fn a_test_run_serves_every_topic_of_its_log() {
-    let dir = workdir("test");
+/// `sma test` with `extra` (a device, say): a client gets every message
+/// of the log, on every topic. One case: fewer messages than a client's
+/// queue holds, so none can be dropped however slowly this test reads.
+fn a_client_gets_a_test_run(name: &str, extra: &str) {
+    let dir = workdir(name);
     let mut session = Session::start(
         &dir,
-        &common::words(
-            "test --controller inverse --goals 2.7,0.1 --initial 0.1,3.2 --tolerance 0.5 \
-             --log t.mcap --quiet --live 127.0.0.1:0 --live-wait 1",
-        ),
+        &common::words(&format!(
+            "test --controller inverse --goals 1.2 --initial 0.1 --initial-branch heating --tolerance 0.5 \
+             --log t.mcap --quiet --live 127.0.0.1:0 --live-wait 1 {extra}"
+        )),
     );
     let addr = session.address();
     let rt = runtime();
@@ -329,6 +331,11 @@ fn a_test_run_serves_every_topic_of_its_log() {
     });
     let stderr = session.finish();
     let (messages, ..) = logged(&dir.join("t.mcap"));
+    assert!(
+        messages.len() < 1024,
+        "{} messages: more than a queue",
+        messages.len()
+    );
     assert_eq!(reported(&stderr, local), (messages.len() as u64, 0));
     assert_eq!(
         got, messages,
@@ -337,6 +344,17 @@ fn a_test_run_serves_every_topic_of_its_log() {
     for topic in ["/sma/samples", "/sma/actions", "/sma/episodes", "/sma/goal"] {
         assert!(got.iter().any(|m| m.0 == topic), "{topic}");
     }
+}
+
+#[test]
+fn a_test_run_serves_every_topic_of_its_log() {
+    a_client_gets_a_test_run("test", "");
+}
+
+#[test]
+fn a_test_run_on_a_device_serves_every_topic_of_its_log() {
+    let dev = common::virtual_daq::VirtualDaq::start("1000");
+    a_client_gets_a_test_run("device", &format!("--port {}", dev.port));
 }
 
 #[test]
