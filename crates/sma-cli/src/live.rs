@@ -11,10 +11,12 @@
 //! [`BACKLOG`] messages that a task of the server's own thread writes to
 //! its socket; the session only tries to put a message in it, and when the
 //! queue is full (the client reads slower than the session writes, or not
-//! at all) that message is dropped and counted for the client. At the end
-//! each client is given at most [`CLOSE_GRACE`] to take what is queued for
-//! it; what it did not take counts as dropped. The counts are printed and,
-//! with `--log`, written in the log's `live` metadata.
+//! at all) that message is dropped and counted for the client. Each
+//! client's task writes what is queued in batches, one flush for up to 256
+//! messages. At the end a client that has lost nothing is given at most
+//! [`CLOSE_GRACE`] to take what is queued for it, one that has is let go at
+//! once; what a client did not take counts as dropped. The counts are
+//! printed and, with `--log`, written in the log's `live` metadata.
 //!
 //! Not the `foxglove` SDK's server: it drops a slow client's oldest
 //! messages without a count anyone can read, and a count is what tells a
@@ -39,7 +41,8 @@ pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
 pub const SUBPROTOCOL: &str = "foxglove.websocket.v1";
 /// Messages queued for a client before the session drops its messages.
 pub const BACKLOG: usize = 1024;
-/// How long the end of a session waits for clients to take what is queued.
+/// How long the end of a session waits for clients that lost nothing to
+/// take what is queued for them.
 pub const CLOSE_GRACE: Duration = Duration::from_secs(1);
 
 /// `--live [ADDR]` and `--live-wait N`.

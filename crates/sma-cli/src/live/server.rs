@@ -16,8 +16,10 @@ use tokio_tungstenite::tungstenite::http::{HeaderValue, StatusCode};
 use super::{BACKLOG, CLOSE_GRACE, Client, Entry, SUBPROTOCOL, Shared, lock};
 use crate::log::TOPICS;
 
-/// Serves until `stopped`, then gives the clients [`CLOSE_GRACE`] to take
-/// what is queued for them.
+/// Serves until `stopped`, then gives the clients that lost nothing so
+/// far [`CLOSE_GRACE`] to take what is queued for them; a client that
+/// already lost messages (it does not keep up, or reads nothing) is let go
+/// at once, so it cannot hold up the end either.
 pub(super) fn run(
     listener: std::net::TcpListener,
     shared: Arc<Shared>,
@@ -38,7 +40,7 @@ pub(super) fn run(
             tokio::select! {
                 accepted = listener.accept() => {
                     if let Ok((stream, peer)) = accepted {
-                        clients.spawn(serve(stream, peer, shared.clone()));
+                        clients.spawn(serve(stream, peer, shared.clone(), stopped.clone()));
                     }
                 }
                 _ = stopped.changed() => break,
@@ -81,7 +83,12 @@ fn select_subprotocol(
 }
 
 /// One client, from handshake to close.
-async fn serve(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
+async fn serve(
+    stream: TcpStream,
+    peer: SocketAddr,
+    shared: Arc<Shared>,
+    mut stopped: tokio::sync::watch::Receiver<bool>,
+) {
     let _ = stream.set_nodelay(true);
     let Ok(ws) = tokio_tungstenite::accept_hdr_async(stream, select_subprotocol).await else {
         return;
@@ -103,10 +110,12 @@ async fn serve(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
         tokio::select! {
             frame = frames.recv() => match frame {
                 Some(frame) => {
-                    if sink.send(frame).await.is_err() {
-                        break;
-                    }
-                    client.sent.fetch_add(1, Ordering::SeqCst);
+                    let sent = tokio::select! {
+                        sent = write_batch(&mut sink, frame, &mut frames) => sent,
+                        () = let_go(&mut stopped, &client) => None,
+                    };
+                    let Some(sent) = sent else { break };
+                    client.sent.fetch_add(sent, Ordering::SeqCst);
                 }
                 // The session ended: everything queued was sent.
                 None => {
@@ -129,6 +138,48 @@ async fn serve(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
     }
     lock(&shared.clients).retain(|e| !Arc::ptr_eq(&e.client, &client));
     lock(&shared.left).push(client.report());
+}
+
+/// Resolves once the session has ended if `client` has lost messages:
+/// what is queued for it then counts as dropped rather than wait for it.
+async fn let_go(stopped: &mut tokio::sync::watch::Receiver<bool>, client: &Client) {
+    loop {
+        if *stopped.borrow() && client.dropped.load(Ordering::SeqCst) > 0 {
+            return;
+        }
+        if stopped.changed().await.is_err() {
+            // The session's side is gone: it ended (checked once more above).
+            if client.dropped.load(Ordering::SeqCst) > 0 {
+                return;
+            }
+            std::future::pending::<()>().await;
+        }
+    }
+}
+
+/// Frames written to a socket at a time, at most.
+const BATCH: u64 = 256;
+
+/// Writes `first` and what else is queued (up to [`BATCH`]) with one
+/// flush: one system call for many messages, not one each. The count
+/// written, or `None` if the client is gone.
+async fn write_batch<S>(
+    sink: &mut S,
+    first: WsMessage,
+    frames: &mut mpsc::Receiver<WsMessage>,
+) -> Option<u64>
+where
+    S: futures_util::Sink<WsMessage> + Unpin,
+{
+    sink.feed(first).await.ok()?;
+    let mut written = 1;
+    while written < BATCH {
+        let Ok(frame) = frames.try_recv() else { break };
+        sink.feed(frame).await.ok()?;
+        written += 1;
+    }
+    sink.flush().await.ok()?;
+    Some(written)
 }
 
 #[derive(serde::Deserialize)]

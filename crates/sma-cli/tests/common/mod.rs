@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 pub mod files;
+pub mod foxglove;
 pub mod hostile;
 pub mod qemu;
 pub mod virtual_daq;
