@@ -39,7 +39,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use crate::error::CliError;
-use crate::live::{Live, LiveReport};
+use crate::live::{Live, LiveArgs, LiveReport};
 
 /// Topic of measurements.
 pub const SAMPLES: &str = "/sma/samples";
@@ -263,14 +263,16 @@ pub fn plant_ns(t_s: f64) -> u64 {
 
 impl Log {
     /// The log of a session: the file `path` ([`Log::create`]), the live
-    /// server `live` (`--live`), both, or none of them.
+    /// server of `live` (`--live`, started first: a busy port refuses the
+    /// session before any file is begun), both, or none of them.
     pub fn open(
         path: Option<&Path>,
-        live: Option<Live>,
+        live: &LiveArgs,
         command: &str,
         seed: Option<u64>,
         config: &sma_model::ModelConfig,
     ) -> Result<Option<Self>, CliError> {
+        let live = Live::start(live, command)?;
         let mut log = match (path, live.is_some()) {
             (Some(path), _) => Self::create(path, command, seed, config)?,
             (None, true) => Self {

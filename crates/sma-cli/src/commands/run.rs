@@ -69,13 +69,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
         rate_hz: args.rate,
     };
     let run = Run::new(&options, (cfg.preisach.strain_min, cfg.preisach.strain_max))?;
-    let mut log = Log::open(
-        args.log.as_deref(),
-        crate::live::Live::start(&args.live, "run")?,
-        "run",
-        None,
-        cfg,
-    )?;
+    let mut log = Log::open(args.log.as_deref(), &args.live, "run", None, cfg)?;
     let length_mm = cfg.wire.length_m * 1e3;
     let c = connect_device(cfg, &args.link.link(cfg))?;
     let (rt, mut daq) = (c.runtime, c.daq);

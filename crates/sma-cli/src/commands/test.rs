@@ -214,7 +214,7 @@ pub fn run(cfg: &ModelConfig, cfg_given: bool, args: &TestArgs) -> Result<(), Cl
     let bar = crate::observer::bar(planned as u64, args.quiet, "testing");
     let log = Log::open(
         args.log.as_deref(),
-        crate::live::Live::start(&args.live, "test")?,
+        &args.live,
         "test",
         Some(args.seed),
         cfg,

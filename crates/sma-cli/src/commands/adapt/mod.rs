@@ -289,7 +289,7 @@ pub fn run(cfg: &ModelConfig, args: &AdaptArgs) -> Result<(), CliError> {
         super::plant::open_measured(cfg, &args.port, args.hold, Default::default(), args.seed)?;
     let log = Log::open(
         args.log.as_deref(),
-        crate::live::Live::start(&args.live, "adapt")?,
+        &args.live,
         "adapt",
         Some(args.seed),
         cfg,

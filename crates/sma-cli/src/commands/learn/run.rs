@@ -166,7 +166,7 @@ fn learn(
 ) -> Result<Learned, CliError> {
     let log = Log::open(
         args.log.as_deref(),
-        crate::live::Live::start(&args.live, "learn")?,
+        &args.live,
         "learn",
         Some(setup.seed()),
         &setup.cfg,
