@@ -122,22 +122,27 @@ def test_hello_read_sample_and_hold_are_sane(device):
 
 def test_samples_carry_the_measured_current_and_resistance(sma_bin):
     # The Flexinol preset's wire: 2.70 Ω martensitic, 0.85 times that
-    # austenitic, no temperature coefficient (sma_model::RigPreset).
+    # austenitic, no temperature coefficient (sma_model::RigPreset), read
+    # through a bench DAQ (12-bit ADCs over 3.3 V, a 20 mA probe at rest:
+    # sma_model::ElectricalSensing::BENCH).
     dev = VirtualDaq(sma_bin, preset="flexinol")
     try:
         with sma.Daq(dev.port) as d:
             info = d.hello()
             assert {"measures_voltage", "measures_current"} <= set(info["capabilities"])
             rest = d.read_sample()
-            assert rest.voltage_v == 0.0 and rest.measured_voltage_v == 0.0
-            assert rest.current_a == 0.0 and rest.resistance_ohm is None
+            # At rest the probe current flows: the resistance is still read.
+            assert rest.voltage_v == 0.0
+            assert rest.current_a == pytest.approx(0.02, rel=1e-6)
+            assert rest.resistance_ohm == pytest.approx(2.70, rel=0.01)
             cold = d.hold(0.5, 1.0)
             hot = d.hold(2.8, 60.0)
             for s in (cold, hot):
-                # The virtual supply is ideal; the current is V / R(ξ, T) of the model.
-                assert s.measured_voltage_v == s.voltage_v
+                # The virtual supply is ideal; the current is V / R(ξ, T) of
+                # the model, both read within a few counts.
+                assert s.measured_voltage_v == pytest.approx(s.voltage_v, abs=5 * 3.3 / 4096)
                 assert s.current_a > 0.1
-                assert s.resistance_ohm == pytest.approx(s.voltage_v / s.current_a, rel=1e-9)
+                assert s.resistance_ohm == pytest.approx(s.measured_voltage_v / s.current_a, rel=1e-6)
                 row = s.to_dict()
                 assert row["current_a"] == s.current_a and row["resistance_ohm"] == s.resistance_ohm
             assert cold.strain_pct < 0.5 and hot.strain_pct > 3.0
@@ -146,7 +151,7 @@ def test_samples_carry_the_measured_current_and_resistance(sma_bin):
             # Streamed samples carry them too.
             with d.stream(10.0) as st:
                 x = next(st)
-            assert x.current_a == pytest.approx(2.8 / x.resistance_ohm, rel=1e-6)
+            assert x.current_a == pytest.approx(x.measured_voltage_v / x.resistance_ohm, rel=1e-6)
             d.hold(0.0, 0.0)
     finally:
         dev.kill()
@@ -589,3 +594,40 @@ def test_evaluate_on_a_device_reports_what_sma_test_port_reports(sma_bin, tmp_pa
         assert all(a[1] < b[0] for a, b in zip(times, times[1:])), times
     assert cli == py
     assert len(py["cases"]) == 3 and py["device"]["name"] and py["cases_planned"] == 3
+
+
+def test_evaluate_closes_its_loop_on_the_wires_resistance(sma_bin, tmp_path):
+    # A map fitted by `sma fit --sensor` to a record of a preset wire; then
+    # sma.evaluate on the estimate, with the transducer off (nothing of it
+    # in the report) and refusals by name.
+    rec, m = tmp_path / "rec.mcap", tmp_path / "map.json"
+    dev = VirtualDaq(sma_bin, time_scale=2000, extra=["--preset", "flexinol"])
+    try:
+        subprocess.run(
+            [sma_bin, "sim", "--port", dev.port, "--plan", "forc", "--sample", "1",
+             "--log", str(rec)], check=True, capture_output=True)
+    finally:
+        dev.kill()
+    subprocess.run(
+        [sma_bin, "fit", "--data", str(rec), "--model", "tanh", "--sensor",
+         "resistance+temperature", "--sensing-out", str(m)], check=True, capture_output=True)
+    sensing = json.loads(m.read_text())
+    with pytest.raises(sma.ConfigError, match="resistance"):
+        sma.evaluate(controller="inverse", sensor="resistance", sensing=sensing, cases=1)
+    with pytest.raises(sma.ConfigError, match="sensor must be"):
+        sma.evaluate(controller="inverse", sensor="laser", cases=1)
+    dev = VirtualDaq(sma_bin, time_scale=2000, extra=["--preset", "flexinol", "--no-position"])
+    try:
+        with pytest.raises(sma.ConfigError, match="no resistance-to-strain map"):
+            sma.evaluate(controller="inverse", port=dev.port, sensor="resistance+temperature",
+                         cases=1)
+        r = sma.evaluate(controller="inverse", port=dev.port, sensor="resistance+temperature",
+                         sensing=m.read_text(), goals_pct=[1.0], initial_pct=[0.5],
+                         branch="heating", tolerance_pct=0.1, seed=3)
+        (case,) = r["cases"]
+        assert math.isfinite(case["final_pct"]), case
+        assert "measured_final_pct" not in case and "measured_success_rate" not in r, r
+        with sma.Daq(dev.port) as d:
+            assert d.read_sample().voltage_v == 0.0
+    finally:
+        dev.kill()

@@ -70,10 +70,13 @@ pub struct Sample {
     pub voltage_v: f64,
     /// measured temperature, °C
     pub temperature_c: f64,
-    /// measured strain, %
+    /// strain, %: measured, or the estimate a `--sensor resistance…` session closes its loop on
     pub strain_pct: f64,
     /// wire length, mm
     pub length_mm: f64,
+    /// the position sensor's strain beside an estimated `strain_pct`, % (absent otherwise)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position_strain_pct: Option<f64>,
     /// voltage across the wire as measured, V (absent where the device does not measure it)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub measured_voltage_v: Option<f64>,
@@ -405,12 +408,15 @@ impl Log {
             strain,
             length_mm,
             Electrical::NONE,
+            None,
         )
     }
 
     /// A measurement with what the device measured of the wire's electrics
     /// (`voltage_v` is the voltage commanded); the resistance is `V / I`,
-    /// with the measured voltage where there is one.
+    /// with the measured voltage where there is one. `position_strain`: the
+    /// position sensor's strain beside an estimated `strain`, fraction.
+    #[allow(clippy::too_many_arguments)]
     pub fn sample_measured(
         &mut self,
         t_s: f64,
@@ -419,6 +425,7 @@ impl Log {
         strain: f64,
         length_mm: f64,
         e: Electrical,
+        position_strain: Option<f64>,
     ) -> Result<(), CliError> {
         let resistance_ohm = e.resistance_ohm(voltage_v);
         self.message(
@@ -429,6 +436,7 @@ impl Log {
                 temperature_c,
                 strain_pct: strain * 100.0,
                 length_mm,
+                position_strain_pct: position_strain.map(|s| s * 100.0),
                 measured_voltage_v: e.measured_voltage_v,
                 current_a: e.current_a,
                 resistance_ohm,

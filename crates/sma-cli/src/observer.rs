@@ -140,8 +140,9 @@ pub fn log_sample(log: &mut Log, obs: &Observation, length_mm: f64) -> Result<()
         obs.voltage_v,
         obs.temperature_c,
         obs.strain,
-        length_mm * (1.0 - obs.strain),
+        length_mm * (1.0 - obs.position_strain.unwrap_or(obs.strain)),
         Electrical::of(obs),
+        obs.position_strain,
     )
 }
 

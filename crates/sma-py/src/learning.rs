@@ -205,9 +205,14 @@ fn controller_kind(name: &str) -> PyResult<ControllerKind> {
 /// goals and initial strains in the policy's range unless given. The
 /// controller is the policy (default), `"table"` (its table alone, as a
 /// device runs it), or a baseline (`"pid"`, `"inverse"`,
-/// `"inverse-overdrive"`, which need no policy).
+/// `"inverse-overdrive"`, which need no policy). `sensor`: what the loop
+/// closes on, `"position"`, or on a device `"resistance"` /
+/// `"resistance+temperature"` with the policy's resistance-to-strain map
+/// (or `sensing`, a map as a dict or JSON text): the report then gives the
+/// position sensor's figures beside the estimate's where there is one
+/// (`sma test --sensor`).
 #[pyfunction]
-#[pyo3(signature = (policy = None, goals_pct = None, initial_pct = None, branch = "both", tolerance_pct = None, cases = None, seed = 2, config = None, max_actions = 30, port = None, baud = 115_200, hold_s = None, controller = "policy", period_s = None, trace = false))]
+#[pyo3(signature = (policy = None, goals_pct = None, initial_pct = None, branch = "both", tolerance_pct = None, cases = None, seed = 2, config = None, max_actions = 30, port = None, baud = 115_200, hold_s = None, controller = "policy", period_s = None, trace = false, sensor = "position", sensing = None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn evaluate<'py>(
     py: Python<'py>,
@@ -226,7 +231,28 @@ pub(crate) fn evaluate<'py>(
     controller: &str,
     period_s: Option<f64>,
     trace: bool,
+    sensor: &str,
+    sensing: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyAny>> {
+    let sensor = sma_model::Sensor::from_name(sensor).ok_or_else(|| {
+        config_error(format!(
+            "sensor must be 'position', 'resistance' or 'resistance+temperature', not '{sensor}'"
+        ))
+    })?;
+    let given: Option<sma_policy::policy::SensingMap> = match sensing {
+        None => None,
+        Some(v) => {
+            let text: String = if let Ok(s) = v.extract::<String>() {
+                s
+            } else {
+                py.import("json")?.call_method1("dumps", (v,))?.extract()?
+            };
+            Some(
+                serde_json::from_str(&text)
+                    .map_err(|e| config_error(format!("sensing: not a resistance-to-strain map: {e}")))?,
+            )
+        }
+    };
     let file = config_file_arg(config)?;
     let cfg = file.model;
     let branches = match branch {
@@ -257,10 +283,27 @@ pub(crate) fn evaluate<'py>(
     let source = source(&file, port, baud);
     let evaluation =
         Evaluation::new(&cfg, config.is_some(), &source, options).map_err(eval_error)?;
+    let (map, origin) = match &given {
+        Some(m) => (Some(m), "sensing".to_string()),
+        None => (
+            evaluation.policy().and_then(|p| p.metadata.sensing.as_ref()),
+            "the policy".to_string(),
+        ),
+    };
+    let sense_error = |e: sma_session::sensing::SenseError| match e {
+        sma_session::sensing::SenseError::Plant(e) => plant_error(e),
+        e => config_error(e.to_string()),
+    };
+    sma_session::sensing::check(sensor, map, &origin).map_err(sense_error)?;
+    if sensor.is_resistive() && !source.is_device() {
+        return Err(sense_error(sma_session::sensing::SenseError::NotADevice {
+            sensor: sensor.name(),
+        }));
+    }
     let stop = StopFlags::default();
     let mut plant = AnyPlant::open(&evaluation.host, &source, evaluation.hold_s, seed, &stop)
         .map_err(open_error)?;
-    plant.require_position().map_err(plant_error)?;
+    sma_session::sensing::sense(&mut plant, sensor, map, &origin).map_err(sense_error)?;
     let (report, error) = watched(py, &stop, || {
         evaluation.run(&mut plant, &mut Stopper(&stop))
     })?;

@@ -97,23 +97,28 @@ pub fn sense(
 
 /// The calibration points of a record of observations in order (each with
 /// the position sensor's strain): the reading of each, with the direction
-/// of the last change of the commanded voltage before it.
-pub fn points(record: &[Observation]) -> Vec<Point> {
+/// of the last change of the commanded voltage before it; only those at
+/// least `settled_s` after that change (a power's steady state is a
+/// temperature only once the wire has settled).
+pub fn points(record: &[Observation], settled_s: f64) -> Vec<Point> {
     let mut held = 0.0;
     let mut heating = false;
-    record
-        .iter()
-        .map(|o| {
-            if o.voltage_v != held {
-                heating = o.voltage_v > held;
-                held = o.voltage_v;
-            }
-            Point {
+    let mut since = f64::NEG_INFINITY;
+    let mut out = Vec::new();
+    for o in record {
+        if o.voltage_v != held {
+            heating = o.voltage_v > held;
+            held = o.voltage_v;
+            since = o.time_s;
+        }
+        if o.time_s - since >= settled_s {
+            out.push(Point {
                 reading: reading(o, heating),
                 strain: o.position_strain.unwrap_or(o.strain),
-            }
-        })
-        .collect()
+            });
+        }
+    }
+    out
 }
 
 /// What the estimator reads of an observation.
@@ -128,7 +133,9 @@ pub fn reading(o: &Observation, heating: bool) -> Reading {
 }
 
 /// The map of `sensor` that explains `record` best ([`fit`]), the power's
-/// steady state from `model`'s coolant and conductance.
+/// steady state from `model`'s coolant and conductance. Read from the power
+/// (`resistance`), only samples three thermal time constants after a
+/// voltage change calibrate it.
 pub fn calibrate(
     sensor: Sensor,
     record: &[Observation],
@@ -136,9 +143,13 @@ pub fn calibrate(
 ) -> Result<SensingMap, FitError> {
     let input = sensor.input().expect("a resistive sensor");
     let thermal = model.wire.thermal();
+    let settled_s = match input {
+        sma_model::EstimatorInput::Power => 3.0 * thermal.time_constant_s(),
+        sma_model::EstimatorInput::Thermocouple => f64::NEG_INFINITY,
+    };
     let (estimator, quality) = fit(
         input,
-        &points(record),
+        &points(record, settled_s),
         thermal.ambient_c,
         thermal.conductance_w_per_k,
     )?;

@@ -86,6 +86,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
                 strain,
                 length_mm * (1.0 - strain),
                 Electrical::of_sample(s, capabilities),
+                None,
             ) {
                 log_err = Some(e);
             }
@@ -119,6 +120,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
                 wide(s.strain),
                 length_mm * (1.0 - wide(s.strain)),
                 Electrical::of_sample(s, capabilities),
+                None,
             )?;
         }
     }

@@ -155,7 +155,14 @@ fn read(path: &Path) -> Result<Record, CliError> {
             r.t_s.push(m.f64("t_s"));
             r.voltage_v.push(m.f64("voltage_v"));
             r.temperature_c.push(m.f64("temperature_c"));
-            r.strain.push(m.f64("strain_pct") / 100.0);
+            // The position sensor's, where a session closed its loop on an
+            // estimate beside it.
+            let position = m.f64("position_strain_pct");
+            r.strain.push(if position.is_finite() {
+                position
+            } else {
+                m.f64("strain_pct")
+            } / 100.0);
             r.measured_voltage_v.push(m.f64("measured_voltage_v"));
             r.current_a.push(m.f64("current_a"));
         }
