@@ -28,25 +28,32 @@ one_preset() {
   for _ in $(seq 50); do [ -e "$d/dev" ] && break; sleep 0.1; done
   [ -e "$d/policy.json" ] || "$sma" adapt --port "$d/dev" --sensor resistance+temperature \
       --budget-s 30000 --out "$d/policy.json" --log "$d/adapt.mcap" --quiet >"$d/adapt.txt" 2>&1
-  "$sma" fit --data "$d/adapt.mcap" --model tanh --sensor resistance \
+  # The power's steady state needs the wire's thermal constants: the fit's.
+  fitted=$(ls -v "$d"/policy.json.adapt/fitted-*.toml | tail -1)
+  "$sma" fit --config "$fitted" --data "$d/adapt.mcap" --model tanh --sensor resistance \
       --sensing-out "$d/map-resistance.json" >"$d/fit.txt" 2>&1
-  # The stroke as a caliper measures it once: the strain held at the supply
-  # limit, to 0.01 %.
+  # The stroke as a caliper measures it once: the strain settled at the
+  # supply limit (10 s into a hold of it), to 0.01 %.
   stroke=$("$py" - "$d/adapt.mcap" <<'PY'
 import json, sys
 from mcap.reader import make_reader
-v = []
+rows = []
 with open(sys.argv[1], "rb") as f:
     for _, _, m in make_reader(f).iter_messages(topics=["/sma/samples"]):
         s = json.loads(m.data)
-        v.append((s["voltage_v"], s["strain_pct"]))
-top = max(x for x, _ in v)
-hot = [s for x, s in v if x == top][-5:]
+        rows.append((s["t_s"], s["voltage_v"], s.get("position_strain_pct", s["strain_pct"])))
+top = max(v for _, v, _ in rows)
+hot, since, held = [], None, None
+for t, v, s in rows:
+    if v != held:
+        held, since = v, t
+    if v == top and t - since >= 10.0:
+        hot.append(s)
 print(f"{sum(hot) / len(hot):.2f}")
 PY
 )
-  "$sma" calibrate --port "$d/dev" --sensor resistance+temperature --stroke-pct "$stroke" \
-      --out "$d/map-two-point.json" >"$d/calibrate.txt" 2>&1
+  "$sma" calibrate --port "$d/dev" --sensor resistance+temperature \
+      --stroke-pct "$stroke" --out "$d/map-two-point.json" >"$d/calibrate.txt" 2>&1
   for tol in 0.1 0.05; do
     "$sma" test --port "$d/dev" --policy "$d/policy.json" --cases "$cases" --tolerance $tol \
         --quiet --json "$d/position-$tol.json" >/dev/null

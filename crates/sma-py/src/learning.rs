@@ -247,10 +247,9 @@ pub(crate) fn evaluate<'py>(
             } else {
                 py.import("json")?.call_method1("dumps", (v,))?.extract()?
             };
-            Some(
-                serde_json::from_str(&text)
-                    .map_err(|e| config_error(format!("sensing: not a resistance-to-strain map: {e}")))?,
-            )
+            Some(serde_json::from_str(&text).map_err(|e| {
+                config_error(format!("sensing: not a resistance-to-strain map: {e}"))
+            })?)
         }
     };
     let file = config_file_arg(config)?;
@@ -286,7 +285,9 @@ pub(crate) fn evaluate<'py>(
     let (map, origin) = match &given {
         Some(m) => (Some(m), "sensing".to_string()),
         None => (
-            evaluation.policy().and_then(|p| p.metadata.sensing.as_ref()),
+            evaluation
+                .policy()
+                .and_then(|p| p.metadata.sensing.as_ref()),
             "the policy".to_string(),
         ),
     };

@@ -162,22 +162,34 @@ pub fn calibrate(
     })
 }
 
-/// The map of `sensor` from two known strains of the wire at rest: `cold`
-/// and `hot`, each an observation at the end of a long hold (0 V, the
-/// supply limit) and the strain it is known to be at (the relaxed wire,
-/// the rated stroke). The temperature coefficient is `model`'s
-/// `[physics] resistance_tc_per_c` (two points do not determine it).
-/// `None` if the two resistances do not differ.
-pub fn two_point(
+/// The resistance's temperature coefficient, 1/°C, from two readings of
+/// the wire at one strain (cold, and warmed short of its transformation)
+/// at least 5 °C apart, each with the temperature the estimator of
+/// `sensor` would read (`None` otherwise).
+pub fn temperature_coefficient(
     sensor: Sensor,
-    cold: (&Observation, f64),
-    hot: (&Observation, f64),
+    cold: &Observation,
+    warm: &Observation,
     model: &ModelConfig,
-) -> Option<SensingMap> {
-    let input = sensor.input()?;
+) -> Option<f64> {
+    let probe = probe(sensor, model)?;
+    let (xc, yc) = probe.coordinates(&reading(cold, false))?;
+    let (xw, yw) = probe.coordinates(&reading(warm, true))?;
+    let dt = (yw - yc) * 100.0;
+    (dt.abs() >= 5.0).then(|| {
+        // R = R₀ (1 + α (T − 20)): α from the two.
+        let (rc, rw) = (xc + 1.0, xw + 1.0);
+        let (tc, tw) = (yc * 100.0, yw * 100.0);
+        (rw - rc) / (rc * tw - rw * tc)
+    })
+}
+
+/// An estimator of `sensor`'s input with unit reference and no terms:
+/// what reads a resistance and a temperature from an observation.
+fn probe(sensor: Sensor, model: &ModelConfig) -> Option<StrainEstimator> {
     let thermal = model.wire.thermal();
-    let probe = StrainEstimator {
-        input,
+    Some(StrainEstimator {
+        input: sensor.input()?,
         reference_ohm: 1.0,
         tc_per_c: 0.0,
         ambient_c: thermal.ambient_c,
@@ -185,7 +197,26 @@ pub fn two_point(
         heating: [0.0; sma_model::sensing::ESTIMATOR_TERMS],
         cooling: [0.0; sma_model::sensing::ESTIMATOR_TERMS],
         rest_strain: None,
-    };
+    })
+}
+
+/// The map of `sensor` from two known strains of the wire at rest: `cold`
+/// and `hot`, each an observation at the end of a long hold (0 V, the
+/// supply limit) and the strain it is known to be at (the relaxed wire,
+/// the rated stroke), with the resistance's temperature coefficient
+/// `tc_per_c` (measured by [`temperature_coefficient`], else `model`'s
+/// `[physics] resistance_tc_per_c`: two points do not determine it).
+/// `None` if the two resistances do not differ.
+pub fn two_point(
+    sensor: Sensor,
+    cold: (&Observation, f64),
+    hot: (&Observation, f64),
+    tc_per_c: Option<f64>,
+    model: &ModelConfig,
+) -> Option<SensingMap> {
+    let input = sensor.input()?;
+    let thermal = model.wire.thermal();
+    let probe = probe(sensor, model)?;
     // Each point's resistance and the temperature the estimator would use.
     let at = |(o, strain): (&Observation, f64), heating: bool| {
         let (x, y) = probe.coordinates(&reading(o, heating))?;
@@ -199,7 +230,7 @@ pub fn two_point(
         input,
         at(cold, false)?,
         at(hot, true)?,
-        model.physics.resistance_tc_per_c,
+        tc_per_c.unwrap_or(model.physics.resistance_tc_per_c),
         thermal.ambient_c,
         thermal.conductance_w_per_k,
     )?;

@@ -16,8 +16,10 @@ use crate::output::write_json;
 /// supply limit until it is hot and fully contracted (`--stroke-pct`, its
 /// rated or once-measured stroke), then left at 0 V. Two points determine
 /// the map's offset and its slope in the resistance; the resistance's
-/// temperature coefficient is the configuration's `[physics]
-/// resistance_tc_per_c` (two points do not determine it). Everything else
+/// temperature coefficient is measured on the cold wire warmed short of
+/// its transformation (`--warm-k`: one strain at two temperatures), or with
+/// `--warm-k 0` taken from the configuration's `[physics]
+/// resistance_tc_per_c`. Everything else
 /// the map of a record determines (`sma adapt --sensor`, `sma fit
 /// --sensor`) is taken as linear. The map is written to `--out` (JSON, what
 /// `sma test --sensing` reads) and, with `--policy`, into that policy (what
@@ -44,6 +46,13 @@ pub struct CalibrateArgs {
     /// How long each end is held before it is read, device seconds.
     #[arg(long, default_value_t = 30.0, value_name = "S")]
     settle_s: f64,
+    /// The cold wire is also read warmed by this much above the coolant
+    /// (by the configuration's thermal model), short of its transformation
+    /// and so at the same strain: the two cold readings measure the
+    /// resistance's temperature coefficient. 0: take it from the
+    /// configuration instead.
+    #[arg(long, default_value_t = 15.0, value_name = "KELVIN")]
+    warm_k: f64,
     /// Write the map here (JSON).
     #[arg(long, value_name = "FILE")]
     out: PathBuf,
@@ -95,15 +104,33 @@ pub fn run(cfg: &ModelConfig, args: &CalibrateArgs) -> Result<(), CliError> {
         .transpose()?;
     let mut plant = super::plant::open(cfg, &args.port, args.settle_s, Default::default(), 0)?;
     let max_v = sma_rl::plant::Plant::max_voltage_v(&plant);
+    let thermal = cfg.wire.thermal();
+    let warm_v = (args.warm_k > 0.0)
+        .then(|| thermal.voltage_for_steady_state(thermal.ambient_c + args.warm_k))
+        .flatten()
+        .map(|v| v.min(max_v));
     let held = (|| {
         let at_cold = plant.hold_for(0.0, args.settle_s)?;
+        let at_warm = warm_v
+            .map(|v| plant.hold_for(v, args.settle_s))
+            .transpose()?;
+        plant.hold_for(0.0, args.settle_s)?;
         let at_hot = plant.hold_for(max_v, args.settle_s)?;
         plant.hold_for(0.0, 1.0)?;
-        Ok::<_, sma_session::PlantError>((at_cold, at_hot))
+        Ok::<_, sma_session::PlantError>((at_cold, at_warm, at_hot))
     })();
     plant.rest();
-    let (at_cold, at_hot) = held?;
-    let map = sma_session::sensing::two_point(args.sensor, (&at_cold, cold), (&at_hot, hot), cfg)
+    let (at_cold, at_warm, at_hot) = held?;
+    let tc = at_warm
+        .as_ref()
+        .and_then(|w| sma_session::sensing::temperature_coefficient(args.sensor, &at_cold, w, cfg));
+    if warm_v.is_some() && tc.is_none() {
+        eprintln!(
+            "calibrate: the warmed reading is not 5 °C above the cold one: the temperature coefficient is the configuration's ({} /°C)",
+            cfg.physics.resistance_tc_per_c
+        );
+    }
+    let map = sma_session::sensing::two_point(args.sensor, (&at_cold, cold), (&at_hot, hot), tc, cfg)
         .ok_or_else(|| {
             usage(format!(
                 "{}: the resistance at 0 V ({}) and at {max_v} V ({}) do not differ by 0.5 % (or were not measured): the wire's strain cannot be read from it",
@@ -120,7 +147,7 @@ pub fn run(cfg: &ModelConfig, args: &CalibrateArgs) -> Result<(), CliError> {
         crate::atomic::write(path, &text)?;
     }
     crate::outln!(
-        "calibrated ({}, two points): {} at {:.1} °C is {:.3} %, {} at {:.1} °C is {:.3} %; map → {}{}",
+        "calibrated ({}, two points): {} at {:.1} °C is {:.3} %, {} at {:.1} °C is {:.3} %; temperature coefficient {:.3e} /°C ({}); map → {}{}",
         args.sensor.name(),
         ohms(&at_cold),
         at_cold.temperature_c,
@@ -128,6 +155,12 @@ pub fn run(cfg: &ModelConfig, args: &CalibrateArgs) -> Result<(), CliError> {
         ohms(&at_hot),
         at_hot.temperature_c,
         hot * 100.0,
+        map.estimator.tc_per_c,
+        if tc.is_some() {
+            "measured on the cold wire"
+        } else {
+            "the configuration's"
+        },
         args.out.display(),
         args.policy
             .as_ref()

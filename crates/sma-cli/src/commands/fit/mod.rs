@@ -158,11 +158,13 @@ fn read(path: &Path) -> Result<Record, CliError> {
             // The position sensor's, where a session closed its loop on an
             // estimate beside it.
             let position = m.f64("position_strain_pct");
-            r.strain.push(if position.is_finite() {
-                position
-            } else {
-                m.f64("strain_pct")
-            } / 100.0);
+            r.strain.push(
+                if position.is_finite() {
+                    position
+                } else {
+                    m.f64("strain_pct")
+                } / 100.0,
+            );
             r.measured_voltage_v.push(m.f64("measured_voltage_v"));
             r.current_a.push(m.f64("current_a"));
         }
