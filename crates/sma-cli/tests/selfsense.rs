@@ -153,10 +153,13 @@ fn a_preset_wire_reaches_goals_on_its_resistance_alone() {
     ));
     let goals = "0.8,2.4,1.5";
     let test = |dev: &VirtualDaq, out: &str| {
+        let log = out.replace(".json", ".mcap");
         ok(&sma(
             &dir,
             &[
                 "test",
+                "--log",
+                &log,
                 "--port",
                 &dev.port,
                 "--policy",
@@ -215,4 +218,40 @@ fn a_preset_wire_reaches_goals_on_its_resistance_alone() {
         }
     }
     assert!(r["measured_success_rate"].as_f64().is_some(), "{r}");
+    // The picture of the estimate against the measurement; a log without
+    // a position sensor beside the estimate has nothing to draw.
+    ok(&sma(
+        &dir,
+        &[
+            "plot",
+            "seeing.mcap",
+            "--kind",
+            "sensing",
+            "--out",
+            "sensing.svg",
+        ],
+    ));
+    let svg = std::fs::read_to_string(dir.join("sensing.svg")).expect("svg");
+    assert!(
+        svg.contains("Estimated vs measured"),
+        "{}",
+        &svg[..200.min(svg.len())]
+    );
+    let o = sma(
+        &dir,
+        &[
+            "plot",
+            "blind.mcap",
+            "--kind",
+            "sensing",
+            "--out",
+            "blind.svg",
+        ],
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("blind.mcap") && err.contains("estimated strain beside a measured one"),
+        "{err}"
+    );
 }

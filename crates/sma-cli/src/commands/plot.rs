@@ -45,6 +45,9 @@ pub enum Kind {
     TimeHistory,
     /// The policy as a heat map of voltage over (strain, goal).
     Policy,
+    /// A `--sensor resistance…` session's estimated strain against the
+    /// position sensor's beside it, and the estimate's error over time.
+    Sensing,
 }
 
 /// `--history`.
@@ -84,6 +87,32 @@ pub fn run(_cfg: &ModelConfig, args: &PlotArgs) -> Result<(), CliError> {
             plot::learning_curve(&args.out, &eps, &format!("{name}, {} episodes", eps.len()))
         }
         Kind::Hysteresis => hysteresis(args, &log, &name),
+        Kind::Sensing => {
+            let samples: Vec<plot::Sensed> = log
+                .messages(crate::log::SAMPLES)
+                .map(|m| {
+                    (
+                        m.f64("t_s"),
+                        m.f64("strain_pct"),
+                        m.f64("position_strain_pct"),
+                    )
+                })
+                .filter(|s| s.0.is_finite() && s.1.is_finite() && s.2.is_finite())
+                .collect();
+            if samples.is_empty() {
+                return Err(empty(
+                    &args.log,
+                    "samples with an estimated strain beside a measured one (a `--sensor resistance…` session on a device with a position sensor)",
+                ));
+            }
+            let n = samples.len();
+            let rms = (samples.iter().map(|s| (s.1 - s.2).powi(2)).sum::<f64>() / n as f64).sqrt();
+            eprintln!(
+                "{}: {n} samples, the estimate's RMS error {rms:.4} % strain",
+                args.out.display()
+            );
+            plot::sensing(&args.out, &samples, &name)
+        }
         Kind::TimeHistory => time_history(args, &log, &name),
         Kind::Policy => {
             let bytes = log

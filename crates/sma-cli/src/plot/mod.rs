@@ -1,6 +1,7 @@
 //! Plots, as SVG or PNG by the file's extension: hysteresis loops, time
-//! histories with the goal's tolerance band, learning curves, and the policy
-//! as a heat map.
+//! histories with the goal's tolerance band, learning curves, the policy
+//! as a heat map, and a resistive sensor's estimate against the position
+//! sensor.
 
 use std::path::Path;
 
@@ -22,6 +23,7 @@ mod heat;
 mod learning;
 mod lines;
 mod loops;
+mod sensing;
 #[cfg(test)]
 mod tests;
 mod time;
@@ -30,6 +32,7 @@ pub use heat::{HeatMap, heat_map};
 pub use learning::learning_curve;
 pub use lines::Polyline;
 pub use loops::{LoopPlot, hysteresis, loops, shown_label};
+pub use sensing::{Sensed, sensing};
 pub use time::{GoalSpan, TimePlot, TimeSample, time_history, time_panels};
 
 /// Default plot size, pixels.
