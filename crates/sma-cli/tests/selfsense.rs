@@ -255,3 +255,82 @@ fn a_preset_wire_reaches_goals_on_its_resistance_alone() {
         "{err}"
     );
 }
+
+/// Two known strains and no position sensor: `sma calibrate` reads the
+/// cold wire twice (at the coolant and warmed short of its
+/// transformation: the temperature coefficient) and the hot one, writes
+/// the map and puts it into a policy; refusals by name.
+#[test]
+fn two_known_strains_calibrate_a_map_without_a_position_sensor() {
+    let dir = workdir("two-point");
+    let o = sma(
+        &dir,
+        &["calibrate", "--sensor", "position", "--out", "m.json"],
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("--sensor position"), "{err}");
+    let o = sma(
+        &dir,
+        &["calibrate", "--sensor", "resistance", "--out", "m.json"],
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("--port"), "{err}");
+    // The Dynalloy preset: 5e-4 /°C, 17 % more resistive austenitic.
+    let dev = VirtualDaq::start_with(&[
+        "--preset",
+        "dynalloy",
+        "--time-scale",
+        "5000",
+        "--no-position",
+    ]);
+    let o = sma(
+        &dir,
+        &[
+            "calibrate",
+            "--port",
+            &dev.port,
+            "--sensor",
+            "resistance+temperature",
+            "--stroke-pct",
+            "1.0",
+            "--cold-pct",
+            "1.0",
+            "--out",
+            "m.json",
+        ],
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("--stroke-pct"), "{err}");
+    std::fs::copy(tiny_policy(), dir.join("p.json")).expect("copy");
+    let said = ok(&sma(
+        &dir,
+        &[
+            "calibrate",
+            "--port",
+            &dev.port,
+            "--sensor",
+            "resistance+temperature",
+            "--stroke-pct",
+            "3.25",
+            "--out",
+            "m.json",
+            "--policy",
+            "p.json",
+        ],
+    ));
+    assert!(said.contains("measured on the cold wire"), "{said}");
+    let map = json(&dir.join("m.json"));
+    assert_eq!(map["calibration"], "two-point", "{map}");
+    assert_eq!(map["points"], 2, "{map}");
+    let tc = map["estimator"]["tc_per_c"].as_f64().expect("tc");
+    assert!((tc / 5e-4 - 1.0).abs() < 0.3, "{map}");
+    // Its slope: 3.25 % over the resistance's rise, corrected to 20 °C.
+    let slope = map["estimator"]["heating"][1].as_f64().expect("slope");
+    assert!(slope > 0.1 && slope < 0.4, "{map}");
+    let policy = json(&dir.join("p.json"));
+    assert_eq!(policy["metadata"]["sensing"], map, "{policy}");
+    assert_eq!(common::voltage_at_connect(&dev, &dir, &[]), 0.0);
+}
