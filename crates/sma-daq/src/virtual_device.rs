@@ -106,10 +106,10 @@ impl VirtualBoard {
     /// come from it).
     fn electrical_reading(&mut self) -> (f64, f64) {
         let now = self.now_us;
-        if let Some((t, r)) = self.reading
-            && t == now
-        {
-            return r;
+        if let Some((t, r)) = self.reading {
+            if t == now {
+                return r;
+            }
         }
         let r = self.front_end.read(
             &self.electrical,
