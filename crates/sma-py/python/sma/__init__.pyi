@@ -151,6 +151,8 @@ def evaluate(
     controller: Literal["policy", "table", "pid", "inverse", "inverse-overdrive"] = "policy",
     period_s: float | None = None,
     trace: bool = False,
+    sensor: Literal["position", "resistance", "resistance+temperature"] = "position",
+    sensing: dict[str, Any] | str | None = None,
 ) -> dict[str, Any]: ...
 
 class Sample:

@@ -91,8 +91,8 @@ impl<'a> Budgeted<'a> {
             .rows
             .push([o.time_s, o.voltage_v, o.temperature_c, strain]);
         state.electrical.push([
-            o.measured_voltage_v.unwrap_or(f64::NAN),
-            o.current_a.unwrap_or(f64::NAN),
+            o.measured_voltage_v.filter(|v| v.is_finite()),
+            o.current_a.filter(|i| i.is_finite()),
         ]);
         (self.sink)(o, state.rig_time_s);
     }

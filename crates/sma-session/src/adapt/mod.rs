@@ -86,11 +86,11 @@ pub struct State {
     /// Every rig sample: t_s, voltage_v, temperature_c, strain (fraction;
     /// the position sensor's).
     pub rows: Vec<[f64; 4]>,
-    /// Each row's measured voltage across the wire and current (NaN where
-    /// not measured): what a resistance-to-strain map is calibrated on.
-    /// Absent in a state of an older `sma`.
+    /// Each row's measured voltage across the wire and current (`null`
+    /// where not measured): what a resistance-to-strain map is calibrated
+    /// on. Absent in a state of an older `sma`.
     #[serde(default)]
-    pub electrical: Vec<[f64; 2]>,
+    pub electrical: Vec<[Option<f64>; 2]>,
     /// The resistance-to-strain map calibrated on the record
     /// (`--sensor resistance…`), once it is.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -512,8 +512,8 @@ fn record_observations(state: &State) -> Vec<Observation> {
             voltage_v: r[1],
             temperature_c: r[2],
             strain: r[3],
-            measured_voltage_v: e[0].is_finite().then_some(e[0]),
-            current_a: e[1].is_finite().then_some(e[1]),
+            measured_voltage_v: e[0].filter(|v| v.is_finite()),
+            current_a: e[1].filter(|i| i.is_finite()),
             position_strain: None,
         })
         .collect()
