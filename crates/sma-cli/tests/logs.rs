@@ -413,8 +413,11 @@ fn a_device_session_logs_the_measured_current_and_resistance() {
         cfg.wire.resistance_ohm
     );
     let rest = samples.last().expect("samples");
+    // At rest the preset's bench DAQ drives its 20 mA probe current
+    // (docs/self-sensing.md): the resistance is still read.
     assert_eq!(rest["voltage_v"], 0.0, "{rest}");
-    assert_eq!(rest["current_a"], 0.0, "{rest}");
-    assert!(rest.get("resistance_ohm").is_none(), "{rest}");
+    assert_eq!(rest["current_a"], 0.02, "{rest}");
+    let r = rest["resistance_ohm"].as_f64().expect("resistance at rest");
+    assert!((2.0..3.0).contains(&r), "{rest}");
     dev.stop();
 }
