@@ -6,18 +6,19 @@
 
 mod common;
 use common::virtual_daq::VirtualDaq;
-use common::{ok, sma};
+use common::{ok, sma, tiny_policy};
 
 fn workdir(name: &str) -> common::Scratch {
     common::workdir("selfsense", name)
 }
 
-fn tiny_policy() -> String {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../sma-policy/tests/data/tiny-policy.json")
-        .to_str()
-        .expect("utf-8 path")
-        .to_string()
+/// Runs `sma ARGS` in `dir`, which must refuse them as a usage error
+/// (exit 2); its standard error.
+fn refused(dir: &std::path::Path, args: &[&str]) -> String {
+    let o = sma(dir, args);
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    err
 }
 
 fn json(path: &std::path::Path) -> serde_json::Value {
@@ -30,7 +31,7 @@ fn json(path: &std::path::Path) -> serde_json::Value {
 fn a_resistive_sensor_without_what_it_reads_is_refused_by_name() {
     let dir = workdir("refusals");
     let policy = tiny_policy();
-    let o = sma(
+    let err = refused(
         &dir,
         &[
             "test",
@@ -42,8 +43,6 @@ fn a_resistive_sensor_without_what_it_reads_is_refused_by_name() {
             "1",
         ],
     );
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(
         err.contains("--sensor resistance") && err.contains("--port"),
         "{err}"
@@ -58,7 +57,7 @@ fn a_resistive_sensor_without_what_it_reads_is_refused_by_name() {
     );
 
     let dev = VirtualDaq::start_with(&["--preset", "flexinol", "--time-scale", "5000"]);
-    let o = sma(
+    let err = refused(
         &dir,
         &[
             "test",
@@ -74,8 +73,6 @@ fn a_resistive_sensor_without_what_it_reads_is_refused_by_name() {
             "r.json",
         ],
     );
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(
         err.contains("has no resistance-to-strain map") && err.contains("sma adapt --sensor"),
         "{err}"
@@ -123,7 +120,7 @@ fn a_preset_wire_reaches_goals_on_its_resistance_alone() {
     assert!(rms > 0.0 && rms < 0.02, "{map}");
     assert!(said.contains("sensing (resistance+temperature)"), "{said}");
     // A map for the other sensor is not read as this one.
-    let o = sma(
+    let err = refused(
         &dir,
         &[
             "test",
@@ -139,8 +136,6 @@ fn a_preset_wire_reaches_goals_on_its_resistance_alone() {
             "1",
         ],
     );
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(
         err.contains("calibrated for `--sensor resistance+temperature`"),
         "{err}"
@@ -237,7 +232,7 @@ fn a_preset_wire_reaches_goals_on_its_resistance_alone() {
         "{}",
         &svg[..200.min(svg.len())]
     );
-    let o = sma(
+    let err = refused(
         &dir,
         &[
             "plot",
@@ -248,8 +243,6 @@ fn a_preset_wire_reaches_goals_on_its_resistance_alone() {
             "blind.svg",
         ],
     );
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(
         err.contains("blind.mcap") && err.contains("estimated strain beside a measured one"),
         "{err}"
@@ -263,19 +256,15 @@ fn a_preset_wire_reaches_goals_on_its_resistance_alone() {
 #[test]
 fn two_known_strains_calibrate_a_map_without_a_position_sensor() {
     let dir = workdir("two-point");
-    let o = sma(
+    let err = refused(
         &dir,
         &["calibrate", "--sensor", "position", "--out", "m.json"],
     );
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("--sensor position"), "{err}");
-    let o = sma(
+    let err = refused(
         &dir,
         &["calibrate", "--sensor", "resistance", "--out", "m.json"],
     );
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("--port"), "{err}");
     // The Dynalloy preset: 5e-4 /°C, 17 % more resistive austenitic.
     let dev = VirtualDaq::start_with(&[
@@ -285,7 +274,7 @@ fn two_known_strains_calibrate_a_map_without_a_position_sensor() {
         "5000",
         "--no-position",
     ]);
-    let o = sma(
+    let err = refused(
         &dir,
         &[
             "calibrate",
@@ -301,8 +290,6 @@ fn two_known_strains_calibrate_a_map_without_a_position_sensor() {
             "m.json",
         ],
     );
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("--stroke-pct"), "{err}");
     std::fs::copy(tiny_policy(), dir.join("p.json")).expect("copy");
     let said = ok(&sma(

@@ -5,18 +5,10 @@
 
 mod common;
 use common::virtual_daq::VirtualDaq;
-use common::{ok, sma};
+use common::{ok, sma, tiny_policy};
 
 fn workdir(name: &str) -> common::Scratch {
     common::workdir("sensors", name)
-}
-
-fn tiny_policy() -> String {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../sma-policy/tests/data/tiny-policy.json")
-        .to_str()
-        .expect("utf-8 path")
-        .to_string()
 }
 
 /// Sessions that close their loop on the strain refuse the device by name

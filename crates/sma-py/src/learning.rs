@@ -295,12 +295,7 @@ pub(crate) fn evaluate<'py>(
         sma_session::sensing::SenseError::Plant(e) => plant_error(e),
         e => config_error(e.to_string()),
     };
-    sma_session::sensing::check(sensor, map, &origin).map_err(sense_error)?;
-    if sensor.is_resistive() && !source.is_device() {
-        return Err(sense_error(sma_session::sensing::SenseError::NotADevice {
-            sensor: sensor.name(),
-        }));
-    }
+    sma_session::sensing::check(sensor, map, &origin, source.is_device()).map_err(sense_error)?;
     let stop = StopFlags::default();
     let mut plant = AnyPlant::open(&evaluation.host, &source, evaluation.hold_s, seed, &stop)
         .map_err(open_error)?;

@@ -126,11 +126,6 @@ impl DaqPlant {
         Ok(())
     }
 
-    /// The estimator the loop closes on, if any.
-    pub fn sensing(&self) -> Option<&(Sensor, StrainEstimator)> {
-        self.sensing.as_ref()
-    }
-
     /// Notes the voltage about to be held (the direction of the change).
     fn command(&mut self, voltage_v: f64) {
         if voltage_v != self.held_v {

@@ -50,13 +50,22 @@ pub enum SenseError {
     Plant(#[from] PlantError),
 }
 
-/// Checks that `map` (from `origin`, for errors) can be read as `sensor`,
-/// before any plant is opened: a resistive sensor needs a map of its own.
-pub fn check(sensor: Sensor, map: Option<&SensingMap>, origin: &str) -> Result<(), SenseError> {
+/// Checks, before any plant is opened, that a session on a device
+/// (`on_device`) can read `map` (from `origin`, for errors) as `sensor`: a
+/// resistive sensor needs a device and a map of its own.
+pub fn check(
+    sensor: Sensor,
+    map: Option<&SensingMap>,
+    origin: &str,
+    on_device: bool,
+) -> Result<(), SenseError> {
     if !sensor.is_resistive() {
         return Ok(());
     }
     let name = sensor.name();
+    if !on_device {
+        return Err(SenseError::NotADevice { sensor: name });
+    }
     let map = map.ok_or_else(|| SenseError::NoMap {
         sensor: name,
         origin: origin.into(),
@@ -81,7 +90,7 @@ pub fn sense(
     map: Option<&SensingMap>,
     origin: &str,
 ) -> Result<(), SenseError> {
-    check(sensor, map, origin)?;
+    check(sensor, map, origin, plant.device_info().is_some())?;
     match map {
         Some(map) if sensor.is_resistive() => {
             if !plant.sense_resistance(sensor, map.estimator, map.guard())? {

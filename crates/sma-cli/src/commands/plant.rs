@@ -197,13 +197,7 @@ pub fn open_sensed(
     map: Option<&sma_policy::policy::SensingMap>,
     origin: &str,
 ) -> Result<AnyPlant, CliError> {
-    if sensor.is_resistive() && port.port.is_none() {
-        return Err(sma_session::sensing::SenseError::NotADevice {
-            sensor: sensor.name(),
-        }
-        .into());
-    }
-    sma_session::sensing::check(sensor, map, origin)?;
+    sma_session::sensing::check(sensor, map, origin, port.port.is_some())?;
     let mut plant = open(cfg, port, hold_s, noise, seed)?;
     sma_session::sensing::sense(&mut plant, sensor, map, origin)?;
     Ok(plant)

@@ -79,6 +79,15 @@ impl Drop for Scratch {
     }
 }
 
+/// The small policy of `sma-policy`'s test data (a path).
+pub fn tiny_policy() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../sma-policy/tests/data/tiny-policy.json")
+        .to_str()
+        .expect("utf-8 path")
+        .to_string()
+}
+
 /// A fresh scratch directory for test `name` of `suite`, named after both.
 pub fn workdir(suite: &str, name: &str) -> Scratch {
     Scratch(Some(

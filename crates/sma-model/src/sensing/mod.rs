@@ -161,15 +161,8 @@ impl ElectricalSensing {
     /// Perfect sensing: no quantisation, no noise, no settling, a probe of
     /// 20 mA (for tests of the estimator alone).
     pub const IDEAL: ElectricalSensing = ElectricalSensing {
-        adc_bits: 0,
-        voltage_full_scale_v: 0.0,
-        shunt_ohm: 0.0,
-        shunt_full_scale_v: 0.0,
-        noise_lsb: 0.0,
-        averaged: 1,
         probe_current_a: 0.02,
-        probe_gain: 1.0,
-        settle_s: 0.0,
+        ..Self::EXACT
     };
 
     fn counts(&self) -> f64 {
