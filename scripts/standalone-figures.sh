@@ -11,7 +11,8 @@
 #    by the firmware in QEMU against that virtual device on its second UART
 #    (scripts/hil.sh: `sma flash`, then `sma run` of GOALS chained goals), and
 #    the same table run by the host, `sma test --port` on the same virtual
-#    device (its cases start from states reached by measured holds).
+#    device: its cases from states reached by measured holds, and the HIL's
+#    goals chained as the device runs them (`sma test --chained`).
 #
 #   bash scripts/standalone-figures.sh [DIR]
 #
@@ -58,6 +59,9 @@ for preset in $presets; do
   port=$(sed -n 's/^device: //p' "vd-$preset.out")
   "$sma" test --port "$port" --policy "adapt-$preset.json" --cases "$n_goals" --seed 23 \
     --quiet --json "host-$preset.json" > "host-$preset.txt" 2>&1 || true
+  # The HIL run's goals, chained as the device runs them.
+  "$sma" test --port "$port" --policy "adapt-$preset.json" --goals "$goals" --chained --seed 23 \
+    --quiet --json "host-chained-$preset.json" > "host-chained-$preset.txt" 2>&1 || true
   kill -INT $vd; wait $vd || true
 done
 
@@ -98,12 +102,14 @@ for preset in os.environ["PRESETS"].split():
               f"{f(r['mean_settle_s'])} / {f(r['p95_settle_s'])} / {f(r['max_settle_s'])} | {f(r['peak_temperature_c'])} |")
     except (OSError, ValueError, KeyError) as e:
         print(f"| HIL {preset} | | failed: {e} | | | |")
-    try:
-        h = json.load(open(f"host-{preset}.json"))
-        n = len(h["cases"])
-        ok = sum(1 for c in h["cases"] if c["success"])
-        print(f"| host: `sma test --port`, same device | same table | {ok}/{n} | {h['mean_actions']:.2f} | "
-              f"{f(h['mean_settle_s'])} / {f(h['p95_settle_s'])} / {f(h['max_settle_s'])} | {h['max_peak_temperature_c']:.1f} |")
-    except (OSError, ValueError, KeyError) as e:
-        print(f"| host {preset} | | failed: {e} | | | |")
+    for name, what in [("host", "`sma test --port`, same device, random starts"),
+                       ("host-chained", "`sma test --port --chained`, same device, the HIL's goals")]:
+        try:
+            h = json.load(open(f"{name}-{preset}.json"))
+            n = len(h["cases"])
+            ok = sum(1 for c in h["cases"] if c["success"])
+            print(f"| host: {what} | same table | {ok}/{n} | {h['mean_actions']:.2f} | "
+                  f"{f(h['mean_settle_s'])} / {f(h['p95_settle_s'])} / {f(h['max_settle_s'])} | {h['max_peak_temperature_c']:.1f} |")
+        except (OSError, ValueError, KeyError) as e:
+            print(f"| {name} {preset} | | failed: {e} | | | |")
 PY

@@ -124,6 +124,18 @@ def test_listed_cases_a_table_and_the_baselines_agree_with_the_cli(policy):
         assert py["cases_planned"] == 4 and py["controller"] == cli["controller"]
 
 
+def test_chained_goals_run_as_a_device_runs_them_in_both_front_ends(policy):
+    p, path = policy
+    cli = sma_test_json(path.parent, "test", "--policy", str(path), "--cases", "8", "--seed", "6", "--chained")
+    py = sma.evaluate(p, cases=8, seed=6, chained=True)
+    assert cli == py and py["chained"] is True
+    cases = py["cases"]
+    # Each goal starts where the last one ended.
+    assert all(a["final_pct"] == b["initial_pct"] for a, b in zip(cases, cases[1:])), cases
+    with pytest.raises(ValueError, match="initial"):
+        sma.evaluate(p, cases=2, initial_pct=[1.0], chained=True)
+
+
 def test_a_config_with_a_safety_section_loads_in_both_front_ends(policy, tmp_path):
     p, path = policy
     cfg = tmp_path / "rig.toml"

@@ -237,3 +237,53 @@ fn with_latent_heat_the_device_plans_the_hosts_moves() {
         goals.len()
     );
 }
+
+/// `sma test --chained` runs its goals as a device runs them: each from
+/// where the last one ended, with no holds to reach an initial strain in
+/// between; without it each case starts where its holds brought the wire.
+/// `--initial` has no meaning then and is refused by name.
+#[test]
+fn a_chained_test_starts_each_goal_where_the_last_ended() {
+    let dir = common::workdir("standalone", "chained");
+    let policy = common::tiny_policy();
+    let starts = |chained: bool| {
+        let json = dir.join(format!("chained-{chained}.json"));
+        let mut args = vec![
+            "test",
+            "--policy",
+            &policy,
+            "--cases",
+            "6",
+            "--quiet",
+            "--json",
+            json.to_str().expect("utf-8"),
+        ];
+        if chained {
+            args.push("--chained");
+        }
+        common::ok(&common::sma(&dir, &args));
+        let report = common::json(&json);
+        assert_eq!(report["chained"], chained, "{report}");
+        let cases = report["cases"].as_array().expect("cases").clone();
+        assert_eq!(cases.len(), 6);
+        let pct = |c: &serde_json::Value, k: &str| c[k].as_f64().expect(k);
+        cases
+            .windows(2)
+            .map(|w| (pct(&w[0], "final_pct") - pct(&w[1], "initial_pct")).abs())
+            .collect::<Vec<f64>>()
+    };
+    let chained = starts(true);
+    assert!(chained.iter().all(|d| *d < 1e-9), "{chained:?}");
+    let apart = starts(false);
+    assert!(apart.iter().any(|d| *d > 0.05), "{apart:?}");
+    let o = common::sma(
+        &dir,
+        &["test", "--policy", &policy, "--initial", "1", "--chained"],
+    );
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--initial") && err.contains("--chained"),
+        "{err}"
+    );
+}

@@ -210,9 +210,11 @@ fn controller_kind(name: &str) -> PyResult<ControllerKind> {
 /// `"resistance+temperature"` with the policy's resistance-to-strain map
 /// (or `sensing`, a map as a dict or JSON text): the report then gives the
 /// position sensor's figures beside the estimate's where there is one
-/// (`sma test --sensor`).
+/// (`sma test --sensor`). `chained=True` runs the goals one after the
+/// other, each from where the last ended, as a device runs them (`sma test
+/// --chained`; no `initial_pct` then).
 #[pyfunction]
-#[pyo3(signature = (policy = None, goals_pct = None, initial_pct = None, branch = "both", tolerance_pct = None, cases = None, seed = 2, config = None, max_actions = 30, port = None, baud = 115_200, hold_s = None, controller = "policy", period_s = None, trace = false, sensor = "position", sensing = None))]
+#[pyo3(signature = (policy = None, goals_pct = None, initial_pct = None, branch = "both", tolerance_pct = None, cases = None, seed = 2, config = None, max_actions = 30, port = None, baud = 115_200, hold_s = None, controller = "policy", period_s = None, trace = false, sensor = "position", sensing = None, chained = false))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn evaluate<'py>(
     py: Python<'py>,
@@ -233,6 +235,7 @@ pub(crate) fn evaluate<'py>(
     trace: bool,
     sensor: &str,
     sensing: Option<&Bound<'py, PyAny>>,
+    chained: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
     let sensor = sma_model::Sensor::from_name(sensor).ok_or_else(|| {
         config_error(format!(
@@ -277,6 +280,7 @@ pub(crate) fn evaluate<'py>(
         hold_s,
         period_s,
         trace,
+        chained,
         ..EvalOptions::new(kind)
     };
     let source = source(&file, port, baud);

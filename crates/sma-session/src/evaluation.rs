@@ -7,7 +7,9 @@
 
 use sma_model::ModelConfig;
 use sma_rl::baselines::{Inverse, Pid};
-use sma_rl::eval::{Case, CaseObserver, Controller, PolicyController, Report, evaluate_until};
+use sma_rl::eval::{
+    Case, CaseObserver, Controller, PolicyController, Report, evaluate_chained, evaluate_until,
+};
 use sma_rl::goals::GoalRange;
 use sma_rl::plant::Branch;
 use sma_rl::policy::Policy;
@@ -81,6 +83,11 @@ pub struct EvalOptions {
     pub controller_model: Option<ModelConfig>,
     /// Keep every action of every case in the report.
     pub trace: bool,
+    /// Run the goals one after the other, each from where the last ended,
+    /// as a device runs them standalone (no initial strains: each case
+    /// starts where it finds the wire, and the controller keeps what it
+    /// knows of the wire from case to case).
+    pub chained: bool,
 }
 
 impl EvalOptions {
@@ -100,6 +107,7 @@ impl EvalOptions {
             period_s: None,
             controller_model: None,
             trace: false,
+            chained: false,
         }
     }
 }
@@ -180,6 +188,15 @@ impl Evaluation {
             }
             .into());
         }
+        if options.chained && options.initial_pct.is_some() {
+            return Err(SetupError::Range {
+                param: Param::Initial,
+                value: "(given)".into(),
+                reason: "chained goals start where the last one ended, not at initial strains"
+                    .into(),
+            }
+            .into());
+        }
         if options.branches.is_empty() {
             return Err(SetupError::Range {
                 param: Param::Branch,
@@ -210,12 +227,12 @@ impl Evaluation {
         let n = if goals.is_some() && initial.is_some() {
             0
         } else {
-            learning::cases(
-                options
-                    .cases
-                    .unwrap_or(learning::default_cases(source.is_device())),
-                false,
-            )?
+            // Chained listed goals run once each, in their order.
+            let default = match (&goals, options.chained) {
+                (Some(g), true) => g.len(),
+                _ => learning::default_cases(source.is_device()),
+            };
+            learning::cases(options.cases.unwrap_or(default), false)?
         };
         // Random cases in the policy's goal range, within what this wire
         // reaches on both branches; listed ones must be reached.
@@ -267,7 +284,12 @@ impl Evaluation {
         observer: &mut dyn CaseObserver,
     ) -> (TestReport, Option<PlantError>) {
         let mut controller = self.controller(self.host.supply.max_voltage_v);
-        let (report, error) = evaluate_until(
+        let run = if self.options.chained {
+            evaluate_chained
+        } else {
+            evaluate_until
+        };
+        let (report, error) = run(
             plant,
             controller.as_mut(),
             &self.cases,
@@ -381,6 +403,9 @@ pub struct TestReport {
     pub goal_range_pct: [f64; 2],
     /// Whether that range was narrowed to what the wire reaches.
     pub narrowed: bool,
+    /// Whether the goals ran one after the other, each from where the last
+    /// ended ([`EvalOptions::chained`]).
+    pub chained: bool,
     /// The device, on one.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub device: Option<DeviceSummary>,
@@ -410,6 +435,7 @@ impl TestReport {
         Self {
             mean_abs_error_pct: ran.iter().sum::<f64>() / ran.len().max(1) as f64,
             cases_planned: evaluation.cases.len(),
+            chained: evaluation.options.chained,
             goal_range_pct: evaluation.goal_range.range_pct(),
             narrowed: evaluation.goal_range.narrowed(),
             device: DeviceSummary::of(plant),

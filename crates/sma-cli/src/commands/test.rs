@@ -30,8 +30,20 @@ pub struct TestArgs {
     #[arg(long, allow_negative_numbers = true, value_name = "LIST")]
     goals: Option<crate::args::List>,
     /// Initial strains, % (default: random, as the goals).
-    #[arg(long, allow_negative_numbers = true, value_name = "LIST")]
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "LIST",
+        conflicts_with = "chained"
+    )]
     initial: Option<crate::args::List>,
+    /// Run the goals one after the other, each from where the last ended,
+    /// as a device runs them standalone (`sma run`): no holds to reach an
+    /// initial strain, and the controller keeps what it knows of the wire
+    /// (its reversals, the twin's state) from goal to goal. Listed
+    /// `--goals` then run once each, in their order, unless `--cases`.
+    #[arg(long)]
+    chained: bool,
     /// History of each initial state.
     #[arg(long, value_enum, default_value_t = BranchArg::Both)]
     initial_branch: BranchArg,
@@ -199,6 +211,7 @@ fn options(args: &TestArgs) -> Result<EvalOptions, CliError> {
             .map(|path| crate::config::load(Some(path)))
             .transpose()?,
         trace: args.trace,
+        chained: args.chained,
         ..EvalOptions::new(controller)
     })
 }

@@ -153,6 +153,7 @@ def evaluate(
     trace: bool = False,
     sensor: Literal["position", "resistance", "resistance+temperature"] = "position",
     sensing: dict[str, Any] | str | None = None,
+    chained: bool = False,
 ) -> dict[str, Any]: ...
 
 class Sample:
