@@ -7,6 +7,7 @@ use crate::thermal::ThermalModel;
 
 mod reach;
 mod step;
+mod stress;
 
 pub use reach::{ReachError, SETTLE_ITERATIONS};
 
@@ -99,7 +100,7 @@ impl Default for WireParams {
 }
 
 /// Everything observable about a wire at one instant.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct WireState {
     /// Simulated time since the wire was made, s.
