@@ -1,0 +1,257 @@
+//! Assemblies: a wire is a special case, the invariants of each load, slack,
+//! overload, and the coupling of a pair's wires through their stress.
+
+use proptest::prelude::*;
+use sma_model::assembly::{
+    Assembly, AssemblyPreset, AssemblyState, Faults, HangingLoad, Load, MechanicsParams,
+    PAIR_PRETENSION_N, PlatformLoad, pair_span_m,
+};
+use sma_model::{TanhHysteresis, Wire};
+
+type Tanh = TanhHysteresis<16>;
+
+fn holds() -> impl Strategy<Value = Vec<(f64, f64, f64, f64)>> {
+    prop::collection::vec((0.0..2.8f64, 0.0..2.8f64, 0.0..2.8f64, 0.01..4.0f64), 1..6)
+}
+
+/// Every state's temperatures lie between the coolant and the hottest
+/// steady state, its energy between 0 and what the supply gave at most.
+fn bounded<const N: usize>(a: &Assembly<Tanh, N>, s: &AssemblyState<N>, elapsed_s: f64) {
+    for (w, m) in a.wires().iter().zip(&s.members) {
+        let t = m.wire.temperature_c;
+        let hot = w.thermal().steady_state_c(2.8);
+        assert!(
+            t >= w.params().ambient_c - 1e-9 && t <= hot + 1e-9,
+            "{t} °C"
+        );
+        let most = 2.8 * 2.8 / w.params().resistance_ohm * elapsed_s;
+        assert!(m.energy_j >= 0.0 && m.energy_j <= most * (1.0 + 1e-12) + 1e-12);
+        assert!(m.stress_mpa >= 0.0 && m.force_n >= 0.0);
+        if m.slack {
+            assert_eq!(m.stress_mpa, 0.0);
+            assert!(m.length_m <= w.params().length_m * (1.0 - m.strain.total) + 1e-12);
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    #[test]
+    fn a_dead_weight_assembly_steps_as_a_wire_to_the_bit(seq in holds()) {
+        let w = AssemblyPreset::Weight.wire().expect("valid");
+        let mut a = Assembly::new([w.clone()], [MechanicsParams::NITI], Load::Hanging(HangingLoad::THESIS))
+            .expect("valid");
+        // The same wire at the stress the assembly set, by the same call.
+        let mut reference = w;
+        reference.set_stress_mpa(a.state().members[0].stress_mpa).expect("valid");
+        for (v, _, _, d) in seq {
+            let s = a.hold([v], d).expect("valid").members[0].wire;
+            let r = reference.hold(v, d).expect("valid");
+            prop_assert_eq!(s, r);
+        }
+    }
+
+    #[test]
+    fn the_solved_path_at_a_constant_stress_is_the_constant_shift(seq in holds()) {
+        // A spring of 1e-9 N/m: the stress is constant to 1e-15 MPa, but
+        // every sub-step is solved and each hysteresis restarted from the
+        // step's start.
+        let w = AssemblyPreset::Weight.wire().expect("valid");
+        let mut fixed = Assembly::new([w.clone()], [MechanicsParams::NITI], Load::Hanging(HangingLoad::THESIS))
+            .expect("valid");
+        let soft = HangingLoad { rate_n_per_m: 1e-9, ..HangingLoad::THESIS };
+        let mut solved = Assembly::new([w], [MechanicsParams::NITI], Load::Hanging(soft)).expect("valid");
+        for (v, _, _, d) in seq {
+            let f = fixed.hold([v], d).expect("valid").members[0];
+            let s = solved.hold([v], d).expect("valid").members[0];
+            prop_assert!((f.wire.temperature_c - s.wire.temperature_c).abs() < 1e-9);
+            prop_assert!((f.wire.phase_fraction - s.wire.phase_fraction).abs() < 1e-9);
+            prop_assert!((f.strain.total - s.strain.total).abs() < 1e-9);
+            prop_assert!((f.stress_mpa - s.stress_mpa).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn a_pair_carries_one_force_and_spans_its_span(seq in holds(), extra_mm in -3.0..1.5f64) {
+        let mut c = AssemblyPreset::Pair.config();
+        c.pair.span_m += extra_mm * 1e-3;
+        let mut a = AssemblyPreset::Pair.build_with::<2>(&c).expect("valid");
+        let mut elapsed = 0.0;
+        for (v0, v1, _, d) in seq {
+            let s = a.hold([v0, v1], d).expect("valid");
+            elapsed += d;
+            bounded(&a, &s, elapsed);
+            let [m0, m1] = s.members;
+            prop_assert_eq!(m0.force_n, m1.force_n);
+            prop_assert_eq!(m0.slack, m1.slack);
+            let links = 2.0 * c.pair.link_compliance_m_per_n * s.force_n;
+            let sum = m0.length_m + m1.length_m + links;
+            prop_assert!((sum - c.pair.span_m).abs() < 1e-9, "lengths {sum} vs span {}", c.pair.span_m);
+        }
+    }
+
+    #[test]
+    fn a_spring_pulls_what_its_rate_says(seq in holds(), preload in 0.0..8.0f64, rate in 0.0..3000.0f64) {
+        let mut c = AssemblyPreset::Spring.config();
+        c.spring.preload_n = preload;
+        c.spring.rate_n_per_m = rate;
+        let mut a = AssemblyPreset::Spring.build_with::<1>(&c).expect("valid");
+        let mut elapsed = 0.0;
+        for (v, _, _, d) in seq {
+            let s = a.hold([v], d).expect("valid");
+            elapsed += d;
+            bounded(&a, &s, elapsed);
+            let m = s.members[0];
+            if !m.slack {
+                let l = a.wires()[0].params().length_m;
+                let load = c.spring.force_n(l, m.length_m);
+                prop_assert!((m.force_n - load).abs() < 1e-9 * load.max(1.0), "{} vs {load}", m.force_n);
+            }
+        }
+    }
+
+    #[test]
+    fn a_platform_balances_forces_and_moments_at_its_pose(seq in holds()) {
+        let mut a = AssemblyPreset::Platform.build::<3>().expect("valid");
+        let Load::Platform(p) = *a.load() else { unreachable!() };
+        let mut elapsed = 0.0;
+        for (v0, v1, v2, d) in seq {
+            let s = a.hold([v0, v1, v2], d).expect("valid");
+            elapsed += d;
+            bounded(&a, &s, elapsed);
+            let (mut f, mut mx, mut my) = (0.0, 0.0, 0.0);
+            for (m, phi) in s.members.iter().zip(PlatformLoad::ANGLES_RAD) {
+                let (x, y) = (p.radius_m * phi.cos(), p.radius_m * phi.sin());
+                f += m.force_n;
+                mx += m.force_n * y;
+                my += m.force_n * x;
+                // The attachment point lies on the plane of the pose.
+                let l = a.wires()[0].params().length_m;
+                let plane = s.pose.position_m + y * s.pose.tilt_x_rad.tan() - x * s.pose.tilt_y_rad.tan();
+                prop_assert!((l - m.length_m - plane).abs() < 1e-12);
+            }
+            // The load at the centre: weight and spring at the rise.
+            let load = p.force_n(s.pose.position_m);
+            prop_assert!((f - load).abs() < 1e-9 * load, "forces {f} vs load {load}");
+            prop_assert!(mx.abs() < 1e-12 * load && my.abs() < 1e-12 * load, "moments {mx} {my}");
+        }
+    }
+}
+
+#[test]
+fn heating_one_wire_of_a_pair_moves_it_that_way_and_raises_the_others_transformation() {
+    // Both wires warm, in their transformation range; then wire A hotter.
+    let mut a = AssemblyPreset::Pair.build::<2>().expect("valid");
+    let warm = a.hold([1.9, 1.9], 15.0).expect("valid");
+    let hot = a.hold([2.8, 1.9], 15.0).expect("valid");
+    let (b0, b1) = (warm.members[1], hot.members[1]);
+    assert!(
+        hot.pose.position_m > warm.pose.position_m + 1e-3,
+        "moved toward A"
+    );
+    assert!(b1.stress_mpa > b0.stress_mpa + 10.0, "B's stress rose");
+    assert!(b1.shift_c > b0.shift_c + 1.0, "B's temperatures rose");
+    // At B's unchanged temperature the higher stress turned some of B back
+    // to martensite, and B lengthened: the coupling through the stress.
+    assert!((b1.wire.temperature_c - b0.wire.temperature_c).abs() < 1e-9);
+    assert!(b0.wire.phase_fraction > 0.2, "B was transforming");
+    assert!(b1.wire.phase_fraction < b0.wire.phase_fraction - 0.05);
+    assert!(b1.length_m > b0.length_m);
+    assert!(a.faults().is_empty(), "{}", a.faults());
+}
+
+#[test]
+fn a_rigid_pair_overloads_and_says_which_wires() {
+    let mut c = AssemblyPreset::Pair.config();
+    // No links, at the same pre-tension.
+    c.pair.span_m -= 2.0 * c.pair.link_compliance_m_per_n * PAIR_PRETENSION_N;
+    c.pair.link_compliance_m_per_n = 0.0;
+    let mut a = AssemblyPreset::Pair.build_with::<2>(&c).expect("valid");
+    assert!(a.faults().is_empty());
+    let s = a.hold([2.8, 0.0], 15.0).expect("valid");
+    assert!(
+        s.members[0].stress_mpa > 172.0,
+        "{}",
+        s.members[0].stress_mpa
+    );
+    assert!(s.faults.contains(Faults::overload(0) | Faults::overload(1)));
+    assert!(s.faults.is_fault() && !s.faults.any_slack());
+    assert_eq!(s.faults.to_string(), "wire 0 overloaded, wire 1 overloaded");
+    // Latched until cleared, though the wire cools below the limit.
+    a.hold([0.0, 0.0], 15.0).expect("valid");
+    let cool = a.hold([0.0, 0.0], 1.0).expect("valid");
+    assert!(cool.members[0].stress_mpa < 172.0);
+    assert!(cool.faults.is_empty() && a.faults().is_fault());
+    a.clear_faults();
+    assert!(a.faults().is_empty());
+    // The preset's links keep the same step under the limit.
+    let mut soft = AssemblyPreset::Pair.build::<2>().expect("valid");
+    let s = soft.hold([2.8, 0.0], 15.0).expect("valid");
+    assert!(s.members[0].stress_mpa < 172.0 && soft.faults().is_empty());
+}
+
+#[test]
+fn a_loose_pair_goes_slack_and_heating_takes_up_the_slack() {
+    let mut c = AssemblyPreset::Pair.config();
+    let w = AssemblyPreset::Pair.wire().expect("valid");
+    // 1 mm shorter than the wires are without a force.
+    let loose = pair_span_m(&[w.clone(), w], &[c.mechanics; 2], 0.0, 0.0);
+    c.pair.span_m = loose - 1e-3;
+    let mut a = AssemblyPreset::Pair.build_with::<2>(&c).expect("valid");
+    let s = a.state();
+    for (i, m) in s.members.iter().enumerate() {
+        assert!(m.slack && m.stress_mpa == 0.0 && m.force_n == 0.0);
+        assert!(s.faults.contains(Faults::slack(i)) && !s.faults.is_fault());
+    }
+    let natural: f64 = s
+        .members
+        .iter()
+        .map(|m| 0.130 * (1.0 - m.strain.total))
+        .sum();
+    assert!(natural > c.pair.span_m, "longer than the span: slack");
+    let sum: f64 = s.members.iter().map(|m| m.length_m).sum();
+    assert!(
+        (sum - c.pair.span_m).abs() < 1e-15,
+        "the geometry's lengths"
+    );
+    // Heating wire A shortens it by 3 %: the pair is taut again.
+    let hot = a.hold([2.8, 0.0], 15.0).expect("valid");
+    assert!(hot.members.iter().all(|m| !m.slack && m.stress_mpa > 0.0));
+    assert!(hot.faults.any_slack(), "slack at the hold's start");
+    assert!(a.hold([2.8, 0.0], 0.1).expect("valid").faults.is_empty());
+}
+
+#[test]
+fn a_wire_count_the_load_does_not_take_is_refused_by_key() {
+    let w = AssemblyPreset::Pair.wire().expect("valid");
+    let e = Assembly::new(
+        [w.clone(), w],
+        [MechanicsParams::NITI; 2],
+        Load::Hanging(HangingLoad::THESIS),
+    )
+    .expect_err("refused");
+    assert_eq!(e.key, "assembly.wires");
+    assert_eq!(e.value, 2.0);
+    let e = AssemblyPreset::Platform.build::<2>().expect_err("refused");
+    assert_eq!(e.key, "assembly.wires");
+}
+
+#[test]
+fn a_stress_raises_a_wires_transformation_and_lengthens_it_at_one_temperature() {
+    let mut w: Wire<Tanh> = AssemblyPreset::Weight.wire().expect("valid");
+    w.set_stress_mpa(120.0).expect("valid");
+    let warm = w.hold(1.9, 15.0).expect("valid");
+    let loaded = w.set_stress_mpa(190.0).expect("valid");
+    assert_eq!(loaded.temperature_c, warm.temperature_c);
+    assert!(loaded.phase_fraction < warm.phase_fraction - 0.05);
+    assert!(loaded.strain < warm.strain);
+    assert_eq!(
+        w.set_stress_mpa(-1.0).expect_err("refused").key,
+        "stress_mpa"
+    );
+    assert_eq!(
+        w.set_stress_mpa(f64::NAN).expect_err("refused").key,
+        "stress_mpa"
+    );
+}
