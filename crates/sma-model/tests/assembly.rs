@@ -223,7 +223,7 @@ fn a_loose_pair_goes_slack_and_heating_takes_up_the_slack() {
 }
 
 #[test]
-fn a_wire_count_the_load_does_not_take_is_refused_by_key() {
+fn a_wire_count_the_load_does_not_take_and_a_bad_hold_are_refused_by_key() {
     let w = AssemblyPreset::Pair.wire().expect("valid");
     let e = Assembly::new(
         [w.clone(), w],
@@ -235,6 +235,14 @@ fn a_wire_count_the_load_does_not_take_is_refused_by_key() {
     assert_eq!(e.value, 2.0);
     let e = AssemblyPreset::Platform.build::<2>().expect_err("refused");
     assert_eq!(e.key, "assembly.wires");
+    // A bad hold is refused by name and changes nothing.
+    let mut pair = AssemblyPreset::Pair.build::<2>().expect("valid");
+    let before = pair.state();
+    let e = pair.hold([f64::NAN, 0.0], 1.0).expect_err("refused");
+    assert_eq!(e.key, "voltage_v");
+    let e = pair.hold([1.0, 0.0], -1.0).expect_err("refused");
+    assert_eq!((e.key, e.value), ("duration_s", -1.0));
+    assert_eq!(pair.state(), before);
 }
 
 #[test]

@@ -26,7 +26,7 @@
 //! # A step
 //!
 //! A hold is cut into sub-steps in which no wire's temperature moves more
-//! than [`MAX_STEP_C`](crate::physics::MAX_STEP_C). In each, every wire's
+//! than [`MAX_STEP_C`]. In each, every wire's
 //! heat balance is stepped at the stress of the sub-step's start (as a
 //! [`Wire::hold`]); then, from each hysteresis state at the sub-step's
 //! start, the one force the load allows is solved by a bracketed 1-D root
@@ -247,14 +247,15 @@ impl<H: Hysteresis + Clone, const N: usize> Assembly<H, N> {
             let pre: [H; N] = core::array::from_fn(|i| self.wires[i].hysteresis().clone());
             faults |= self.equilibrate(pre);
         } else {
+            // Each pass moves at least 0.1 ms, the last what is left.
             let mut done = 0.0;
-            // Each pass moves at least 1e-4 s; bounded, but guarded.
-            for _ in 0..100_000_000u64 {
-                if done >= duration_s {
+            while done < duration_s {
+                let remaining = duration_s - done;
+                let dt = self.substep_s(&voltages_v, remaining);
+                faults |= self.substep(&voltages_v, dt);
+                if dt >= remaining {
                     break;
                 }
-                let dt = self.substep_s(&voltages_v, duration_s - done);
-                faults |= self.substep(&voltages_v, dt);
                 done += dt;
             }
         }

@@ -1,11 +1,11 @@
 //! Named assemblies of the thesis wire (sources in `docs/assemblies.md`).
 //!
-//! | preset | wires | load | at rest |
+//! | preset | wires | load | stress at rest (`cargo run -p sma-model --release --example assemblies`) |
 //! |---|---|---|---|
-//! | `weight` | 1 | the thesis rig's free weight, 6.08 N | 120 MPa |
-//! | `spring` | 1 | bias spring: 6.08 N preload, 500 N/m | 120 MPa; 162 MPa fully contracted |
-//! | `pair` | 2 | antagonist across a span, 2,000 N/m links in each line, 3.04 N pre-tension | 60 MPa in both |
-//! | `platform` | 3 | 30 mm radius; 9.12 N weight and a 9.12 N, 1,500 N/m spring at the centre | 120 MPa in each |
+//! | `weight` | 1 | the thesis rig's free weight, 6.08 N | 120.0 MPa |
+//! | `spring` | 1 | bias spring: 6.08 N at the nominal length, 500 N/m | 114.7 MPa (the spring gives as the wire stretches) |
+//! | `pair` | 2 | antagonist across a 263.59 mm span, a 2,000 N/m link in each line | 60.0 MPa in both (3.04 N) |
+//! | `platform` | 3 | 30 mm radius; 9.12 N weight and a 9.12 N, 1,500 N/m spring at the centre | 114.7 MPa in each |
 //!
 //! Every wire is the thesis wire (130 mm, 0.254 mm, the tanh fit of
 //! Table 2) whose hysteresis constants hold at the thesis rig's 120 MPa
