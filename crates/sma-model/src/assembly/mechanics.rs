@@ -124,3 +124,39 @@ pub struct Strain {
     /// length is `L (1 − total)`.
     pub total: f64,
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_moduli_mix_by_compliance_and_the_strain_adds_its_parts() {
+        let m = MechanicsParams::NITI;
+        assert!((m.modulus_gpa(0.0) - 28.0).abs() < 1e-12);
+        assert!((m.modulus_gpa(1.0) - 75.0).abs() < 1e-12);
+        // Reuss at half: 1 / (0.5 / 75 + 0.5 / 28) = 40.78 GPa (Voigt: 51.5).
+        assert!((m.modulus_gpa(0.5) - 40.776_699).abs() < 1e-6);
+        assert!((m.expansion_per_c(0.5) - 8.8e-6).abs() < 1e-18);
+        // 120 MPa on martensite at 21 °C: 120 / 28,000 of extension, no
+        // thermal strain; on austenite at 100 °C: 120 / 75,000 and
+        // 11e-6 × 79.
+        let cold = m.strain(0.0, 0.0, 21.0, 120.0);
+        assert!((cold.elastic - 120.0 / 28_000.0).abs() < 1e-15);
+        assert_eq!(cold.thermal, 0.0);
+        assert_eq!(cold.total, -cold.elastic);
+        let hot = m.strain(0.033, 1.0, 100.0, 120.0);
+        assert!((hot.elastic - 0.0016).abs() < 1e-15);
+        assert!((hot.thermal - 11e-6 * 79.0).abs() < 1e-15);
+        assert!((hot.total - (0.033 - 0.0016 - 11e-6 * 79.0)).abs() < 1e-15);
+        // Out-of-range fractions are clamped, bad constants refused by key.
+        assert_eq!(m.modulus_gpa(-1.0), m.modulus_gpa(0.0));
+        let bad = MechanicsParams {
+            martensite_modulus_gpa: 0.0,
+            ..m
+        };
+        assert_eq!(
+            bad.validate().expect_err("refused").key,
+            "mechanics.martensite_modulus_gpa"
+        );
+    }
+}

@@ -38,8 +38,9 @@
 //! [`Wire`], to the bit.
 //!
 //! No allocation: the assembly holds `N` wires by value, and a sub-step
-//! keeps a copy of each hysteresis (`N` copies of a `TanhHysteresis<16>`
-//! are 1.6 kB for a pair).
+//! keeps a copy of each hysteresis and makes one more per trial (on
+//! x86-64 a `TanhHysteresis<16>` is 624 bytes, so a pair's sub-step takes
+//! 1.9 kB of stack; the pair itself is 2.1 kB).
 
 mod config;
 mod faults;
