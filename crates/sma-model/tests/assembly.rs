@@ -263,3 +263,46 @@ fn a_stress_raises_a_wires_transformation_and_lengthens_it_at_one_temperature() 
         "stress_mpa"
     );
 }
+
+#[test]
+fn heating_one_wire_of_the_platform_tilts_it_toward_that_wire_and_loads_all_three() {
+    let mut a = AssemblyPreset::Platform.build::<3>().expect("valid");
+    let rest = a.state();
+    // Wire 0 sits on +y: its side rises, about the x axis only.
+    let s = a.hold([2.8, 0.0, 0.0], 15.0).expect("valid");
+    assert!(
+        s.pose.tilt_x_rad.to_degrees() > 5.0,
+        "{}",
+        s.pose.tilt_x_rad
+    );
+    assert!(s.pose.tilt_y_rad.abs() < 1e-9, "{}", s.pose.tilt_y_rad);
+    assert!(
+        s.pose.position_m > rest.pose.position_m + 1e-3,
+        "the centre rose"
+    );
+    // The spring under the centre stretched: every wire pulls harder.
+    for (m, r) in s.members.iter().zip(&rest.members) {
+        assert!(m.stress_mpa > r.stress_mpa + 5.0);
+    }
+    // Wire 1 at 210° (x < 0, y < 0): the −x side up, the +y side down.
+    let s = a.hold([0.0, 2.8, 0.0], 15.0).expect("valid");
+    assert!(s.pose.tilt_y_rad > 0.0 && s.pose.tilt_x_rad < 0.0);
+    assert!(a.faults().is_empty(), "{}", a.faults());
+}
+
+#[test]
+fn a_bias_spring_pulls_harder_as_its_wire_contracts() {
+    let mut a = AssemblyPreset::Spring.build::<1>().expect("valid");
+    let rest = a.state().members[0];
+    let hot = a.hold([2.8], 15.0).expect("valid").members[0];
+    let rise = hot.length_m - rest.length_m;
+    assert!(rise < -4e-3, "contracted {rise}");
+    // 500 N/m over the contraction, on 0.0507 mm².
+    let expected = rest.force_n - 500.0 * rise;
+    assert!(
+        (hot.force_n - expected).abs() < 1e-9,
+        "{} vs {expected}",
+        hot.force_n
+    );
+    assert!(hot.stress_mpa > 155.0 && hot.stress_mpa < 172.0);
+}
