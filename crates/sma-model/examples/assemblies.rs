@@ -149,6 +149,33 @@ fn rest() -> Result<(), ParamError> {
     Ok(())
 }
 
+/// How far a pair's hold cut into samples ends from the same hold taken
+/// whole (the sub-steps differ): the worst of 300 random sequences of 5
+/// holds (voltages 0–2.8 V, 0.01–4 s, samples 1–500 ms).
+fn splitting() -> Result<(), ParamError> {
+    let mut rng = sma_model::Rng::new(7);
+    let (mut worst_m, mut worst_n): (f64, f64) = (0.0, 0.0);
+    for _ in 0..300 {
+        let mut whole = AssemblyPreset::Pair.build::<2>()?;
+        let mut cut = whole.clone();
+        let sample_s = rng.range(1e-3, 0.501);
+        for _ in 0..5 {
+            let v = [rng.range(0.0, 2.8), rng.range(0.0, 2.8)];
+            let d = rng.range(0.01, 4.01);
+            let w = whole.hold(v, d)?;
+            let c = cut.hold_sampled(v, d, sample_s, |_| {})?;
+            worst_m = worst_m.max((w.pose.position_m - c.pose.position_m).abs());
+            worst_n = worst_n.max((w.force_n - c.force_n).abs());
+        }
+    }
+    println!(
+        "A pair's hold cut into samples against the whole hold: worst {:.3} µm, {:.2e} N",
+        worst_m * 1e6,
+        worst_n
+    );
+    Ok(())
+}
+
 fn main() -> Result<(), ParamError> {
     rest()?;
     println!(
@@ -161,5 +188,6 @@ fn main() -> Result<(), ParamError> {
         run::<2>(AssemblyPreset::Pair, volts)?;
         run::<3>(AssemblyPreset::Platform, volts)?;
     }
-    Ok(())
+    println!();
+    splitting()
 }

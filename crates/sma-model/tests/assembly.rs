@@ -92,6 +92,24 @@ proptest! {
     }
 
     #[test]
+    fn a_hold_cut_into_samples_ends_where_the_whole_hold_ends(seq in holds(), sample_s in 1e-3..0.5f64) {
+        // The sub-steps differ; the implicit solve leaves almost no trace of
+        // them: where the stress turns a wire's effective temperature back
+        // inside a hold, the reversal is placed within a sub-step (the
+        // example `assemblies` measures the worst of 300 sequences: 0.21 µm,
+        // 1.8e-4 N; the bound is five times that).
+        let mut whole = AssemblyPreset::Pair.build::<2>().expect("valid");
+        let mut cut = whole.clone();
+        for (v0, v1, _, d) in seq {
+            let w = whole.hold([v0, v1], d).expect("valid");
+            let c = cut.hold_sampled([v0, v1], d, sample_s, |_| {}).expect("valid");
+            prop_assert!((w.pose.position_m - c.pose.position_m).abs() < 1e-6);
+            prop_assert!((w.force_n - c.force_n).abs() < 1e-3);
+            prop_assert!((w.members[0].wire.temperature_c - c.members[0].wire.temperature_c).abs() < 1e-9);
+        }
+    }
+
+    #[test]
     fn a_spring_pulls_what_its_rate_says(seq in holds(), preload in 0.0..8.0f64, rate in 0.0..3000.0f64) {
         let mut c = AssemblyPreset::Spring.config();
         c.spring.preload_n = preload;
