@@ -92,7 +92,24 @@ fn row(name: &str, volts: f64, what: &str, unit: &str, s: &Step) {
 }
 
 fn run<const N: usize>(preset: AssemblyPreset, volts: f64) -> Result<(), ParamError> {
-    let mut a = preset.build::<N>()?;
+    run_with::<N>(preset, preset.name(), &preset.config(), volts)
+}
+
+/// The pair without its links, at the same pre-tension.
+fn rigid_pair(volts: f64) -> Result<(), ParamError> {
+    let mut c = AssemblyPreset::Pair.config();
+    c.pair.span_m -= 2.0 * c.pair.link_compliance_m_per_n * sma_model::assembly::PAIR_PRETENSION_N;
+    c.pair.link_compliance_m_per_n = 0.0;
+    run_with::<2>(AssemblyPreset::Pair, "pair, no links", &c, volts)
+}
+
+fn run_with<const N: usize>(
+    preset: AssemblyPreset,
+    name: &str,
+    config: &sma_model::assembly::AssemblyConfig,
+    volts: f64,
+) -> Result<(), ParamError> {
+    let mut a = preset.build_with::<N>(config)?;
     let l = a.wires()[0].params().length_m;
     let (band, unit) = if N == 3 {
         (0.05, "°")
@@ -104,7 +121,7 @@ fn run<const N: usize>(preset: AssemblyPreset, volts: f64) -> Result<(), ParamEr
     let mut first = [0.0; N];
     first[0] = volts;
     let s = step(&mut a, first, band)?;
-    row(preset.name(), volts, "heat wire 0", unit, &s);
+    row(name, volts, "heat wire 0", unit, &s);
     a.clear_faults();
     let mut second = [0.0; N];
     let what = if N == 1 {
@@ -114,7 +131,7 @@ fn run<const N: usize>(preset: AssemblyPreset, volts: f64) -> Result<(), ParamEr
         "wire 0 off, heat wire 1"
     };
     let s = step(&mut a, second, band)?;
-    row(preset.name(), volts, what, unit, &s);
+    row(name, volts, what, unit, &s);
     Ok(())
 }
 
@@ -188,6 +205,7 @@ fn main() -> Result<(), ParamError> {
         run::<2>(AssemblyPreset::Pair, volts)?;
         run::<3>(AssemblyPreset::Platform, volts)?;
     }
+    rigid_pair(2.8)?;
     println!();
     splitting()
 }
