@@ -324,3 +324,27 @@ fn a_bias_spring_pulls_harder_as_its_wire_contracts() {
     );
     assert!(hot.stress_mpa > 155.0 && hot.stress_mpa < 172.0);
 }
+
+#[test]
+fn the_learners_hysteresis_steps_in_an_assembly_as_the_presets_does() {
+    // What the learner and the device will hold: the config's model, by
+    // value, no allocator.
+    let model = AssemblyPreset::Pair.model();
+    let h = model.learner_hysteresis_value(21.0).expect("valid");
+    let mut w = Wire::with_physics(model.wire, model.physics, h).expect("valid");
+    w.reset_martensite(21.0);
+    let c = AssemblyPreset::Pair.config();
+    let mut learner = Assembly::new(
+        [w.clone(), w],
+        [c.mechanics; 2],
+        AssemblyPreset::Pair.load(),
+    )
+    .expect("valid");
+    let mut preset = AssemblyPreset::Pair.build::<2>().expect("valid");
+    for v in [[2.8, 0.0], [0.0, 2.8], [1.5, 1.2]] {
+        let l = learner.hold(v, 3.0).expect("valid");
+        let p = preset.hold(v, 3.0).expect("valid");
+        assert_eq!(l.pose, p.pose);
+        assert_eq!(l.members[1].stress_mpa, p.members[1].stress_mpa);
+    }
+}
