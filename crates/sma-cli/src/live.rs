@@ -7,13 +7,24 @@
 //! [`crate::log::Message`] trait, and a message's timestamp is its log time
 //! (the plant's clock), so one layout serves a live session and its log.
 //!
-//! The session never waits for a client. Each client has a queue of
-//! [`BACKLOG`] messages that a task of the server's own thread writes to
-//! its socket; the session only tries to put a message in it, and when the
-//! queue is full (the client reads slower than the session writes, or not
-//! at all) that message is dropped and counted for the client. Each
-//! client's task writes what is queued in batches, one flush for up to 256
-//! messages. At the end a client that has lost nothing is given at most
+//! The session never waits for a client, and does little for them. For
+//! each message it checks that some client subscribed to the topic and that
+//! the topic is under its rate (`--live-rate`, [`DEFAULT_RATE`] messages a
+//! wall-clock second by default, `live/rate.rs`): if not, the message is
+//! not even encoded for the clients (with `--log` it is encoded once, for
+//! the log, and the same bytes are handed over). Then it appends the
+//! message to an outbox, one lock and no wake-up. The server's thread
+//! takes the outbox every [`TICK`] (or when [`WAKE_AT`] messages wait) and
+//! does the rest: each client has a
+//! queue of [`BACKLOG`] messages that a task of that thread writes to its
+//! socket, in batches of up to 256 messages a flush; when a client's queue
+//! is full (it reads slower than the session writes, or not at all) the
+//! message is dropped and counted for that client. The frame of a message
+//! is built once for every client that uses the same subscription id.
+//!
+//! A message thinned by the rate is counted for every client subscribed to
+//! its topic, apart from those dropped; the log (`--log`) has every
+//! message. At the end a client that has lost nothing is given at most
 //! [`CLOSE_GRACE`] to take what is queued for it, one that has is let go at
 //! once; what a client did not take counts as dropped. The counts are
 //! printed and, with `--log`, written in the log's `live` metadata.
@@ -23,16 +34,17 @@
 //! viewer that the plot is not the session (docs/architecture.md).
 
 use std::net::{SocketAddr, ToSocketAddrs};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use tokio::sync::mpsc;
-use tokio_tungstenite::tungstenite::Message as WsMessage;
+use tokio_tungstenite::tungstenite::{Bytes, Message as WsMessage};
 
 use crate::error::CliError;
 use crate::log::TOPICS;
 
+mod rate;
 mod server;
 
 /// The address `--live` alone serves on (the Foxglove app's default).
@@ -44,8 +56,20 @@ pub const BACKLOG: usize = 1024;
 /// How long the end of a session waits for clients that lost nothing to
 /// take what is queued for them.
 pub const CLOSE_GRACE: Duration = Duration::from_secs(1);
+/// Messages of one topic a wall-clock second the clients are sent at most
+/// (a burst of one second's worth), unless `--live-rate` says otherwise.
+pub const DEFAULT_RATE: u32 = 1000;
+/// How often the server's thread takes what the session published.
+pub const TICK: Duration = Duration::from_millis(10);
+/// Messages in the outbox that wake the server's thread before its tick
+/// (one wake-up for this many messages, so that a fast session's tick
+/// does not bring more than a client's queue holds).
+const WAKE_AT: usize = 256;
+/// Messages the outbox holds; more (the server's thread had no CPU for
+/// that long) are dropped, counted for each subscribed client.
+const OUTBOX: usize = 1 << 16;
 
-/// `--live [ADDR]` and `--live-wait N`.
+/// `--live [ADDR]`, `--live-wait N` and `--live-rate N`.
 #[derive(Debug, clap::Args, Clone, Default)]
 pub struct LiveArgs {
     /// Serve the session live to Foxglove (its WebSocket protocol) on ADDR,
@@ -60,6 +84,11 @@ pub struct LiveArgs {
     /// subscribed (to watch a short session from its start).
     #[arg(long, value_name = "N", requires = "live")]
     pub live_wait: Option<usize>,
+    /// With --live: send the clients at most N messages of each topic a
+    /// second (a burst of N); what comes faster is thinned, counted at the
+    /// end. The log keeps every message. 0: send every message.
+    #[arg(long, value_name = "N", requires = "live", default_value_t = DEFAULT_RATE)]
+    pub live_rate: u32,
 }
 
 /// Parses `HOST:PORT` (a name is resolved; the first address is taken).
@@ -77,8 +106,10 @@ pub struct ClientReport {
     pub peer: String,
     /// Messages written to its socket.
     pub sent: u64,
-    /// Messages it subscribed to and did not get.
+    /// Messages it subscribed to and did not get because it did not keep up.
     pub dropped: u64,
+    /// Messages it subscribed to that were over the topic's rate.
+    pub thinned: u64,
 }
 
 /// What the clients of a session got, at its end.
@@ -86,6 +117,8 @@ pub struct ClientReport {
 pub struct LiveReport {
     /// The address served.
     pub address: String,
+    /// `--live-rate` (0: every message).
+    pub rate: u32,
     /// Every client that connected, in the order they left.
     pub clients: Vec<ClientReport>,
 }
@@ -96,32 +129,65 @@ impl LiveReport {
         self.clients.iter().map(|c| c.dropped).sum()
     }
 
+    /// Messages thinned, all clients.
+    pub fn thinned(&self) -> u64 {
+        self.clients.iter().map(|c| c.thinned).sum()
+    }
+
     /// One line for standard error.
     pub fn line(&self) -> String {
+        let rate = match self.rate {
+            0 => "no rate".to_string(),
+            r => format!("at most {r}/s a topic; the log has every message"),
+        };
         let mut text = format!(
-            "live: {} client(s) on ws://{}, {} message(s) dropped",
+            "live: {} client(s) on ws://{}, {} message(s) dropped, {} thinned ({rate})",
             self.clients.len(),
             self.address,
-            self.dropped()
+            self.dropped(),
+            self.thinned(),
         );
         for c in &self.clients {
             text.push_str(&format!(
-                "; {} got {}, dropped {}",
-                c.peer, c.sent, c.dropped
+                "; {} got {}, dropped {}, thinned {}",
+                c.peer, c.sent, c.dropped, c.thinned
             ));
         }
         text
     }
 }
 
-/// One connected client, as the session sees it.
+/// One topic's counts, shared by the session and the server's thread.
+#[derive(Default)]
+struct ChannelCounts {
+    /// Clients subscribed to it.
+    subscribers: AtomicUsize,
+    /// Messages thinned while someone was subscribed.
+    thinned: AtomicU64,
+    /// Messages the outbox had no room for while someone was subscribed.
+    lost: AtomicU64,
+}
+
+/// A client's subscription to a channel, with the channel's counts when
+/// it began (what was thinned or lost since is the client's).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Sub {
+    id: u32,
+    thinned_at: u64,
+    lost_at: u64,
+}
+
+/// One connected client, as the server sees it.
 struct Client {
     peer: SocketAddr,
-    /// Subscription id per channel (index in [`TOPICS`]).
-    subscriptions: Mutex<Vec<Option<u32>>>,
+    /// Its subscription per channel (index in [`TOPICS`]).
+    subscriptions: Mutex<Vec<Option<Sub>>>,
     sent: AtomicU64,
     dropped: AtomicU64,
     queued: AtomicU64,
+    /// Thinned and lost on subscriptions that ended.
+    thinned: AtomicU64,
+    lost: AtomicU64,
 }
 
 impl Client {
@@ -132,31 +198,81 @@ impl Client {
             sent: AtomicU64::new(0),
             dropped: AtomicU64::new(0),
             queued: AtomicU64::new(0),
+            thinned: AtomicU64::new(0),
+            lost: AtomicU64::new(0),
+        }
+    }
+
+    /// Ends a subscription to the channel of `counts`: what was thinned or
+    /// lost on it meanwhile becomes the client's.
+    fn end(&self, sub: Sub, counts: &ChannelCounts) {
+        self.thinned.fetch_add(
+            counts.thinned.load(Ordering::SeqCst) - sub.thinned_at,
+            Ordering::SeqCst,
+        );
+        self.lost.fetch_add(
+            counts.lost.load(Ordering::SeqCst) - sub.lost_at,
+            Ordering::SeqCst,
+        );
+        counts.subscribers.fetch_sub(1, Ordering::SeqCst);
+    }
+
+    /// Ends every subscription (the client left).
+    fn unsubscribe_all(&self, channels: &[ChannelCounts]) {
+        let mut subs = lock(&self.subscriptions);
+        for (c, slot) in subs.iter_mut().enumerate() {
+            if let Some(sub) = slot.take() {
+                self.end(sub, &channels[c]);
+            }
         }
     }
 
     /// What it got: what it was not sent of what was queued is dropped.
-    fn report(&self) -> ClientReport {
+    fn report(&self, channels: &[ChannelCounts]) -> ClientReport {
         let sent = self.sent.load(Ordering::SeqCst);
         let queued = self.queued.load(Ordering::SeqCst);
+        let (mut thinned, mut lost) = (
+            self.thinned.load(Ordering::SeqCst),
+            self.lost.load(Ordering::SeqCst),
+        );
+        for (sub, counts) in lock(&self.subscriptions).iter().zip(channels) {
+            if let Some(sub) = sub {
+                thinned += counts.thinned.load(Ordering::SeqCst) - sub.thinned_at;
+                lost += counts.lost.load(Ordering::SeqCst) - sub.lost_at;
+            }
+        }
         ClientReport {
             peer: self.peer.to_string(),
             sent,
-            dropped: self.dropped.load(Ordering::SeqCst) + queued.saturating_sub(sent),
+            dropped: self.dropped.load(Ordering::SeqCst) + lost + queued.saturating_sub(sent),
+            thinned,
         }
     }
 }
 
-/// The session's side of a client: its state and its queue.
+/// The server's side of a client: its state and its queue.
 struct Entry {
     client: Arc<Client>,
     queue: mpsc::Sender<WsMessage>,
+}
+
+/// A message the session published, for the server's thread to send.
+struct Published {
+    channel: usize,
+    log_time_ns: u64,
+    json: Bytes,
 }
 
 /// What the session and the server's thread share.
 struct Shared {
     clients: Mutex<Vec<Entry>>,
     left: Mutex<Vec<ClientReport>>,
+    /// Per channel (index in [`TOPICS`]).
+    channels: Vec<ChannelCounts>,
+    /// What the session published since the server's last tick.
+    outbox: Mutex<Vec<Published>>,
+    /// Rung when the outbox holds [`WAKE_AT`] messages.
+    more: tokio::sync::Notify,
     /// Clients that have subscribed to something, for `--live-wait`.
     subscribed: Mutex<usize>,
     subscribed_changed: Condvar,
@@ -172,7 +288,10 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 /// The live server of one session.
 pub struct Live {
     address: SocketAddr,
+    rate: u32,
     shared: Arc<Shared>,
+    /// Per channel, the session's own: what passes the rate.
+    buckets: Vec<rate::Bucket>,
     stop: Option<tokio::sync::watch::Sender<bool>>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
@@ -193,6 +312,9 @@ impl Live {
         let shared = Arc::new(Shared {
             clients: Mutex::new(Vec::new()),
             left: Mutex::new(Vec::new()),
+            channels: TOPICS.iter().map(|_| ChannelCounts::default()).collect(),
+            outbox: Mutex::new(Vec::new()),
+            more: tokio::sync::Notify::new(),
             subscribed: Mutex::new(0),
             subscribed_changed: Condvar::new(),
             hello: [server::server_info(command), server::advertise()],
@@ -211,7 +333,9 @@ impl Live {
         );
         let live = Live {
             address,
+            rate: args.live_rate,
             shared,
+            buckets: vec![rate::Bucket::new(args.live_rate); TOPICS.len()],
             stop: Some(stop),
             thread: Some(thread),
         };
@@ -240,51 +364,69 @@ impl Live {
         Ok(())
     }
 
-    /// Offers a message of the channel of `topic` (JSON, as logged) to
-    /// every client subscribed to it; never waits.
-    pub fn publish(&self, topic: &str, log_time_ns: u64, json: &[u8]) {
-        let Some(channel) = TOPICS.iter().position(|t| t.topic == topic) else {
-            return;
-        };
-        let clients = lock(&self.shared.clients);
-        for entry in clients.iter() {
-            let Some(subscription) = lock(&entry.client.subscriptions)[channel] else {
-                continue;
-            };
-            let mut frame = Vec::with_capacity(13 + json.len());
-            frame.push(1); // messageData
-            frame.extend_from_slice(&subscription.to_le_bytes());
-            frame.extend_from_slice(&log_time_ns.to_le_bytes());
-            frame.extend_from_slice(json);
-            match entry.queue.try_send(WsMessage::Binary(frame.into())) {
-                Ok(()) => entry.client.queued.fetch_add(1, Ordering::SeqCst),
-                Err(_) => entry.client.dropped.fetch_add(1, Ordering::SeqCst),
-            };
+    /// The channel of `topic` if a message of it now is for the clients:
+    /// someone subscribed to it and it is under its rate (one over the rate
+    /// is counted as thinned). `None`: do not even encode it for them.
+    pub fn admit(&mut self, topic: &str) -> Option<usize> {
+        let channel = TOPICS.iter().position(|t| t.topic == topic)?;
+        let counts = &self.shared.channels[channel];
+        if counts.subscribers.load(Ordering::Relaxed) == 0 {
+            return None;
+        }
+        if self.buckets[channel].admit(Instant::now()) {
+            Some(channel)
+        } else {
+            counts.thinned.fetch_add(1, Ordering::SeqCst);
+            None
         }
     }
 
-    /// Ends the session for every client: what is queued is sent within
+    /// Hands a message of `channel` ([`Live::admit`]) to the server's
+    /// thread, which sends it to every client subscribed; never waits.
+    pub fn publish(&self, channel: usize, log_time_ns: u64, json: Vec<u8>) {
+        let mut outbox = lock(&self.shared.outbox);
+        if outbox.len() >= OUTBOX {
+            drop(outbox);
+            self.shared.channels[channel]
+                .lost
+                .fetch_add(1, Ordering::SeqCst);
+            return;
+        }
+        outbox.push(Published {
+            channel,
+            log_time_ns,
+            json: Bytes::from(json),
+        });
+        let wake = outbox.len() == WAKE_AT;
+        drop(outbox);
+        if wake {
+            self.shared.more.notify_one();
+        }
+    }
+
+    /// Ends the session for every client: what is published is sent within
     /// [`CLOSE_GRACE`], then the connections are closed.
     pub fn finish(mut self) -> LiveReport {
         self.stop_server();
         let mut clients = std::mem::take(&mut *lock(&self.shared.left));
         // Clients whose task did not get to unregister them.
+        let channels = &self.shared.channels;
         clients.extend(
             lock(&self.shared.clients)
                 .drain(..)
-                .map(|e| e.client.report()),
+                .map(|e| e.client.report(channels)),
         );
         LiveReport {
             address: self.address.to_string(),
+            rate: self.rate,
             clients,
         }
     }
 
     fn stop_server(&mut self) {
-        // Closing the queues lets each client task send what is left, then close.
-        lock(&self.shared.clients)
-            .iter_mut()
-            .for_each(|e| e.queue = mpsc::channel(1).0);
+        // The server's thread sends what is in the outbox, closes the
+        // queues (each client task sends what is left, then closes) and
+        // gives the clients their grace.
         if let Some(stop) = self.stop.take() {
             let _ = stop.send(true);
         }
@@ -313,100 +455,4 @@ pub fn app_url(address: SocketAddr) -> String {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn addresses_parse_or_say_why() {
-        assert_eq!(
-            parse_addr("127.0.0.1:0").unwrap(),
-            "127.0.0.1:0".parse::<SocketAddr>().unwrap()
-        );
-        assert!(parse_addr("127.0.0.1").unwrap_err().contains("HOST:PORT"));
-        assert!(parse_addr("127.0.0.1:99999").is_err());
-    }
-
-    #[test]
-    fn the_app_url_carries_the_address_encoded() {
-        assert_eq!(
-            app_url("127.0.0.1:8765".parse().unwrap()),
-            "https://app.foxglove.dev?ds=foxglove-websocket&ds.url=ws%3A%2F%2F127.0.0.1%3A8765"
-        );
-        assert!(
-            app_url("[::1]:8765".parse().unwrap()).ends_with("ws%3A%2F%2F%5B%3A%3A1%5D%3A8765")
-        );
-    }
-
-    /// Every message path of `docs/foxglove-layout.json` names a field of a
-    /// topic's schema (or is a number: a reference line), every panel of
-    /// the tree is configured and every configured panel is in the tree.
-    #[test]
-    fn the_foxglove_layout_plots_fields_the_schemas_have() {
-        let layout: serde_json::Value =
-            serde_json::from_str(include_str!("../../../docs/foxglove-layout.json"))
-                .expect("the layout is JSON");
-        let configs = layout["configById"].as_object().expect("configById");
-        let mut leaves = Vec::new();
-        let mut stack = vec![&layout["layout"]];
-        while let Some(node) = stack.pop() {
-            match node {
-                serde_json::Value::String(id) => leaves.push(id.clone()),
-                node => {
-                    assert!(matches!(node["direction"].as_str(), Some("row" | "column")));
-                    stack.extend([&node["first"], &node["second"]]);
-                }
-            }
-        }
-        leaves.sort();
-        let mut ids: Vec<String> = configs.keys().cloned().collect();
-        ids.sort();
-        assert_eq!(leaves, ids, "the tree's panels are the configured ones");
-        let field = |path: &str| -> bool {
-            let Some((topic, field)) = path.split_once('.') else {
-                return false;
-            };
-            TOPICS
-                .iter()
-                .any(|t| t.topic == topic && (t.schema)()["properties"].get(field).is_some())
-        };
-        let mut checked = 0;
-        let mut cutoff = None;
-        for (id, c) in configs {
-            assert!(id.starts_with("Plot!"), "{id}");
-            let x = c["xAxisVal"].as_str().expect("xAxisVal");
-            assert!(matches!(x, "timestamp" | "custom"), "{id}: {x}");
-            if x == "custom" {
-                let path = c["xAxisPath"]["value"].as_str().expect("xAxisPath");
-                assert!(field(path), "{id}: x axis {path}");
-            }
-            for p in c["paths"].as_array().expect("paths") {
-                let value = p["value"].as_str().expect("value");
-                assert_eq!(p["timestampMethod"], "receiveTime", "{id}: log time");
-                assert_eq!(p["enabled"], true);
-                if let Ok(v) = value.parse::<f64>() {
-                    cutoff = Some(v);
-                } else {
-                    assert!(field(value), "{id}: {value} is no field of a topic");
-                }
-                checked += 1;
-            }
-        }
-        assert!(checked >= 10, "{checked} paths");
-        assert!(!field("/sma/samples.no_such_field") && !field("/sma/nothing.t_s"));
-        assert_eq!(
-            cutoff,
-            Some(sma_session::config::Safety::default().max_temperature_c),
-            "the cutoff line is the default [safety] max_temperature_c"
-        );
-    }
-
-    #[test]
-    fn undelivered_queued_messages_count_as_dropped() {
-        let c = Client::new("127.0.0.1:1".parse().unwrap());
-        c.queued.store(10, Ordering::SeqCst);
-        c.sent.store(7, Ordering::SeqCst);
-        c.dropped.store(5, Ordering::SeqCst);
-        let r = c.report();
-        assert_eq!((r.sent, r.dropped), (7, 8));
-    }
-}
+mod tests;

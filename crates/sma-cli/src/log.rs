@@ -359,16 +359,24 @@ impl Log {
         })
     }
 
-    /// Writes one typed message on its topic at plant time `t_s`.
+    /// Writes one typed message on its topic at plant time `t_s`: to the
+    /// file, and to the live clients if one subscribed to the topic and it
+    /// is under its rate. Encoded once for both, and not at all when
+    /// neither takes it.
     pub fn message<M: Message>(&mut self, t_s: f64, message: &M) -> Result<(), CliError> {
+        let live = self.live.as_mut().and_then(|l| l.admit(M::TOPIC));
+        if self.writer.is_none() && live.is_none() {
+            return Ok(());
+        }
         let data = serde_json::to_vec(message).expect("messages serialize");
-        self.write_bytes(M::TOPIC, t_s, &data)
+        self.write_file(M::TOPIC, t_s, &data)?;
+        if let (Some(channel), Some(l)) = (live, &self.live) {
+            l.publish(channel, plant_ns(t_s), data);
+        }
+        Ok(())
     }
 
-    fn write_bytes(&mut self, topic: &'static str, t_s: f64, data: &[u8]) -> Result<(), CliError> {
-        if let Some(live) = &self.live {
-            live.publish(topic, plant_ns(t_s), data);
-        }
+    fn write_file(&mut self, topic: &'static str, t_s: f64, data: &[u8]) -> Result<(), CliError> {
         let Some(writer) = self.writer.as_mut() else {
             return Ok(());
         };
@@ -508,10 +516,15 @@ fn live_metadata(report: &LiveReport) -> mcap::records::Metadata {
     live.insert("address".to_string(), report.address.clone());
     live.insert("clients".to_string(), report.clients.len().to_string());
     live.insert("dropped".to_string(), report.dropped().to_string());
+    live.insert("thinned".to_string(), report.thinned().to_string());
+    live.insert("rate".to_string(), report.rate.to_string());
     for (i, c) in report.clients.iter().enumerate() {
         live.insert(
             format!("client.{}", i + 1),
-            format!("{} sent {} dropped {}", c.peer, c.sent, c.dropped),
+            format!(
+                "{} sent {} dropped {} thinned {}",
+                c.peer, c.sent, c.dropped, c.thinned
+            ),
         );
     }
     mcap::records::Metadata {

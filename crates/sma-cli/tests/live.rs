@@ -116,8 +116,8 @@ fn logged(
     (messages, schemas, summary, bytes)
 }
 
-/// (sent, dropped) the end-of-session line gives for `peer`.
-fn reported(stderr: &[String], peer: SocketAddr) -> (u64, u64) {
+/// (sent, dropped, thinned) the end-of-session line gives for `peer`.
+fn reported(stderr: &[String], peer: SocketAddr) -> (u64, u64, u64) {
     let line = stderr
         .iter()
         .find(|l| l.starts_with("live: ") && l.contains(" client(s) on "))
@@ -127,7 +127,15 @@ fn reported(stderr: &[String], peer: SocketAddr) -> (u64, u64) {
         .find(|p| p.starts_with(&format!("{peer} got ")))
         .unwrap_or_else(|| panic!("{peer} not in {line}"));
     let words: Vec<&str> = part.split([' ', ',']).filter(|w| !w.is_empty()).collect();
-    (words[2].parse().unwrap(), words[4].parse().unwrap())
+    assert_eq!(
+        (words[1], words[3], words[5]),
+        ("got", "dropped", "thinned")
+    );
+    (
+        words[2].parse().unwrap(),
+        words[4].parse().unwrap(),
+        words[6].parse().unwrap(),
+    )
 }
 
 /// `sub` is `all` in order with some left out.
@@ -143,16 +151,22 @@ fn runtime() -> tokio::runtime::Runtime {
         .expect("runtime")
 }
 
+/// A client stalled for the whole session (it never reads, from its first
+/// message to the end): the longest stall there is, so the case of 60 s
+/// (docs/benchmarks.md measures it by hand) is within it. The session's
+/// side is the same at any second of a stall: the client's queue and
+/// sockets are full, each message more is a counted drop.
 #[test]
 fn a_reader_gets_the_logs_messages_and_a_stuck_client_only_drops_its_own() {
     let dir = workdir("sim");
     // 4 holds of 30 s sampled every ms: 120,000 samples, far more than a
-    // client that never reads can buffer (its queue and both sockets).
+    // client that never reads can buffer (its queue and both sockets);
+    // every one of them offered to the clients (no rate).
     let mut session = Session::start(
         &dir,
         &common::words(
             "sim --voltages 0,2.8,1.2,0 --hold 30 --sample 0.001 --log s.mcap \
-             --live 127.0.0.1:0 --live-wait 2",
+             --live 127.0.0.1:0 --live-wait 2 --live-rate 0",
         ),
     );
     let addr = session.address();
@@ -176,7 +190,8 @@ fn a_reader_gets_the_logs_messages_and_a_stuck_client_only_drops_its_own() {
     assert!(messages.len() > 120_000, "every sample logged");
     // The reader: what it got is the log's messages, in order, with their
     // log times; what it did not get is counted.
-    let (sent, dropped) = reported(&stderr, reader);
+    let (sent, dropped, thinned) = reported(&stderr, reader);
+    assert_eq!(thinned, 0, "--live-rate 0 thins nothing");
     assert_eq!(got.len() as u64, sent, "{}", stderr.join("\n"));
     assert_eq!(sent + dropped, messages.len() as u64);
     assert!(
@@ -185,7 +200,7 @@ fn a_reader_gets_the_logs_messages_and_a_stuck_client_only_drops_its_own() {
     );
     assert!(got.iter().any(|m| m.0 == "/sma/samples"));
     // The stuck client lost most of it, counted; the session did not wait.
-    let (stuck_sent, stuck_dropped) = reported(&stderr, stuck.local);
+    let (stuck_sent, stuck_dropped, _) = reported(&stderr, stuck.local);
     assert!(stuck_dropped > 0, "{}", stderr.join("\n"));
     assert_eq!(stuck_sent + stuck_dropped, messages.len() as u64);
     // The log says so too.
@@ -199,10 +214,63 @@ fn a_reader_gets_the_logs_messages_and_a_stuck_client_only_drops_its_own() {
         .metadata;
     assert_eq!(live["clients"], "2");
     assert_eq!(live["dropped"], (dropped + stuck_dropped).to_string());
+    assert_eq!(
+        (live["thinned"].as_str(), live["rate"].as_str()),
+        ("0", "0")
+    );
+}
+
+/// Over its rate a topic is thinned for the viewer, counted for each
+/// client; the log still has every message. At 10 messages a second (a
+/// burst of 10), 120,000 samples are thinned unless the session took
+/// more than three hours.
+#[test]
+fn a_topic_over_its_rate_is_thinned_for_the_clients_and_counted() {
+    let dir = workdir("rate");
+    let mut session = Session::start(
+        &dir,
+        &common::words(
+            "sim --voltages 0,2.8,1.2,0 --hold 30 --sample 0.001 --log s.mcap \
+             --live 127.0.0.1:0 --live-wait 1 --live-rate 10",
+        ),
+    );
+    let addr = session.address();
+    let rt = runtime();
+    let (local, got) = rt.block_on(async {
+        let mut reader = connect(addr, None).await;
+        let got = read_all(&mut reader).await;
+        (reader.local, got)
+    });
+    let stderr = session.finish();
+    let (messages, _, summary, bytes) = logged(&dir.join("s.mcap"));
+    assert!(messages.len() > 120_000, "the log has every sample");
+    let (sent, dropped, thinned) = reported(&stderr, local);
+    assert_eq!(got.len() as u64, sent);
+    assert_eq!(sent + dropped + thinned, messages.len() as u64);
+    assert!(thinned > 100_000, "{}", stderr.join("\n"));
+    assert!(sent >= 10, "the first second's burst at least");
+    assert!(is_subsequence(&got, &messages));
+    assert!(
+        stderr
+            .iter()
+            .any(|l| l.contains("at most 10/s a topic; the log has every message")),
+        "{}",
+        stderr.join("\n")
+    );
+    let index = summary
+        .metadata_indexes
+        .iter()
+        .find(|m| m.name == "live")
+        .expect("a live metadata record");
+    let live = mcap::read::metadata(&bytes, index)
+        .expect("metadata")
+        .metadata;
+    assert_eq!(live["thinned"], thinned.to_string());
+    assert_eq!(live["rate"], "10");
 }
 
 /// `sma test` with `extra` (a device, say): a client gets every message
-/// of the log, on every topic. One case: fewer messages than a client's
+/// of the log, on every topic (`--live-rate 0`: none thinned). One case: fewer messages than a client's
 /// queue holds, so none can be dropped however slowly this test reads.
 fn a_client_gets_a_test_run(name: &str, extra: &str) {
     let dir = workdir(name);
@@ -210,7 +278,7 @@ fn a_client_gets_a_test_run(name: &str, extra: &str) {
         &dir,
         &common::words(&format!(
             "test --controller inverse --goals 1.2 --initial 0.1 --initial-branch heating --tolerance 0.5 \
-             --log t.mcap --quiet --live 127.0.0.1:0 --live-wait 1 {extra}"
+             --log t.mcap --quiet --live 127.0.0.1:0 --live-wait 1 --live-rate 0 {extra}"
         )),
     );
     let addr = session.address();
@@ -227,7 +295,7 @@ fn a_client_gets_a_test_run(name: &str, extra: &str) {
         "{} messages: more than a queue",
         messages.len()
     );
-    assert_eq!(reported(&stderr, local), (messages.len() as u64, 0));
+    assert_eq!(reported(&stderr, local), (messages.len() as u64, 0, 0));
     assert_eq!(
         got, messages,
         "a client that keeps up gets the log, message for message"

@@ -98,10 +98,17 @@ pub async fn read_all(client: &mut Client) -> Vec<Received> {
         .collect();
     let mut got = Vec::new();
     while let Some(message) = client.ws.next().await {
-        let data = match message.expect("no error") {
-            Message::Binary(data) => data,
-            Message::Close(_) => break,
-            other => panic!("unexpected {other:?}"),
+        let data = match message {
+            Ok(Message::Binary(data)) => data,
+            Ok(Message::Close(_)) => break,
+            // At the end a server lets a client that lost messages go at
+            // once, without waiting to write a close frame: what it wrote
+            // before is all here (its count says how much).
+            Err(tokio_tungstenite::tungstenite::Error::Protocol(
+                tokio_tungstenite::tungstenite::error::ProtocolError::ResetWithoutClosingHandshake,
+            )) => break,
+            Ok(other) => panic!("unexpected {other:?}"),
+            Err(e) => panic!("no error: {e}"),
         };
         assert_eq!(data[0], 1, "opcode messageData");
         let subscription = u32::from_le_bytes(data[1..5].try_into().unwrap());
