@@ -8,6 +8,10 @@
 //! sma test --live 127.0.0.1:8765 --live-wait 2 & cargo run --example foxglove_watch -- 127.0.0.1:8765 2
 //! ```
 //!
+//! With `--stall SECS` the first client reads nothing for SECS seconds
+//! after subscribing, then reads on (a viewer whose machine froze): what
+//! that costs the session is measured in docs/benchmarks.md.
+//!
 //! It waits up to 30 s for the server to listen, so it may start first.
 
 #[allow(dead_code)]
@@ -37,11 +41,20 @@ async fn count(client: &mut foxglove::Client) -> usize {
 
 fn main() -> ExitCode {
     let mut args: Vec<String> = std::env::args().skip(1).collect();
+    let usage = "usage: foxglove_watch [--check] [--stall SECS] HOST:PORT [CLIENTS]";
     let check = args.first().is_some_and(|a| a == "--check");
     if check {
         args.remove(0);
     }
-    let usage = "usage: foxglove_watch [--check] HOST:PORT [CLIENTS]";
+    let mut stall = Duration::ZERO;
+    if args.first().is_some_and(|a| a == "--stall") {
+        let Some(secs) = args.get(1).and_then(|s| s.parse::<f64>().ok()) else {
+            eprintln!("{usage}: --stall needs a number of seconds");
+            return ExitCode::from(2);
+        };
+        stall = Duration::from_secs_f64(secs);
+        args.drain(..2);
+    }
     let Some(addr) = args.first().and_then(|a| a.parse::<SocketAddr>().ok()) else {
         eprintln!("{usage}");
         return ExitCode::from(2);
@@ -67,7 +80,10 @@ fn main() -> ExitCode {
         for _ in 0..n {
             clients.push(foxglove::connect(addr, None).await);
         }
-        let reads = clients.iter_mut().map(|c| async {
+        let reads = clients.iter_mut().enumerate().map(|(i, c)| async move {
+            if i == 0 && !stall.is_zero() {
+                tokio::time::sleep(stall).await;
+            }
             if check {
                 foxglove::read_all(c).await.len()
             } else {

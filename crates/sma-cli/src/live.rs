@@ -364,19 +364,21 @@ impl Live {
         Ok(())
     }
 
-    /// The channel of `topic` if a message of it now is for the clients:
+    /// The channel of `topic` if a message of it at `now` is for the clients:
     /// someone subscribed to it and it is under its rate (one over the rate
     /// is counted as thinned). `None`: do not even encode it for them.
-    pub fn admit(&mut self, topic: &str) -> Option<usize> {
+    pub fn admit(&mut self, topic: &str, now: Instant) -> Option<usize> {
         let channel = TOPICS.iter().position(|t| t.topic == topic)?;
         let counts = &self.shared.channels[channel];
         if counts.subscribers.load(Ordering::Relaxed) == 0 {
             return None;
         }
-        if self.buckets[channel].admit(Instant::now()) {
+        if self.buckets[channel].admit(now) {
             Some(channel)
         } else {
-            counts.thinned.fetch_add(1, Ordering::SeqCst);
+            // The session alone writes it: no read-modify-write needed.
+            let thinned = counts.thinned.load(Ordering::Relaxed);
+            counts.thinned.store(thinned + 1, Ordering::Relaxed);
             None
         }
     }

@@ -364,19 +364,27 @@ impl Log {
     /// is under its rate. Encoded once for both, and not at all when
     /// neither takes it.
     pub fn message<M: Message>(&mut self, t_s: f64, message: &M) -> Result<(), CliError> {
-        let live = self.live.as_mut().and_then(|l| l.admit(M::TOPIC));
+        // One clock read for the rate and the flush alike.
+        let now = Instant::now();
+        let live = self.live.as_mut().and_then(|l| l.admit(M::TOPIC, now));
         if self.writer.is_none() && live.is_none() {
             return Ok(());
         }
         let data = serde_json::to_vec(message).expect("messages serialize");
-        self.write_file(M::TOPIC, t_s, &data)?;
+        self.write_file(M::TOPIC, t_s, &data, now)?;
         if let (Some(channel), Some(l)) = (live, &self.live) {
             l.publish(channel, plant_ns(t_s), data);
         }
         Ok(())
     }
 
-    fn write_file(&mut self, topic: &'static str, t_s: f64, data: &[u8]) -> Result<(), CliError> {
+    fn write_file(
+        &mut self,
+        topic: &'static str,
+        t_s: f64,
+        data: &[u8],
+        now: Instant,
+    ) -> Result<(), CliError> {
         let Some(writer) = self.writer.as_mut() else {
             return Ok(());
         };
@@ -392,7 +400,7 @@ impl Log {
         writer
             .write_to_known_channel(&header, data)
             .map_err(|e| mcap_err(path, e))?;
-        if self.flushed.elapsed() >= FLUSH_EVERY {
+        if now.saturating_duration_since(self.flushed) >= FLUSH_EVERY {
             // Closes the chunk and hands it to the OS: it survives a kill.
             writer.flush().map_err(|e| mcap_err(path, e))?;
             self.flushed = Instant::now();
