@@ -236,3 +236,51 @@ fn settle_times_and_the_temperature_cutoff_are_marked_where_a_log_has_them() {
     let dashes_old = old.matches("<polyline").count();
     assert!(dashes_new > dashes_old, "{dashes_new} vs {dashes_old}");
 }
+
+/// `--kind live-layout`: the Foxglove layout's five panels in one picture,
+/// each titled as the plotter titles it, over the whole session.
+#[test]
+fn the_live_layout_draws_the_layouts_panels() {
+    let dir = workdir("layout");
+    common::sma_ok(
+        &dir,
+        "learn --episodes 40 --eval-cases 0 --log l.mcap --out p.json",
+    );
+    for out in ["l.svg", "l.png"] {
+        ok(&sma(
+            &dir,
+            &["plot", "l.mcap", "--kind", "live-layout", "--out", out],
+        ));
+    }
+    let text = svg(&dir, "l.svg");
+    for label in [
+        "Time history: l.mcap",
+        "voltage (V)",
+        "goal ± tolerance",
+        "over-temperature cutoff 120 °C",
+        "Hysteresis",
+        "Learning curve: l.mcap, 40 episodes or cases",
+    ] {
+        assert!(text.contains(label), "l.svg lacks {label:?}");
+    }
+    // The whole session, not the time history's first 120 samples: its
+    // title's range ends later.
+    ok(&sma(
+        &dir,
+        &common::words("plot l.mcap --kind time-history --out t.svg"),
+    ));
+    let end = |text: &str| -> f64 {
+        let rest = &text[text.find("Time history: l.mcap, ").expect("title")..];
+        let rest = &rest[rest.find('–').expect("a range") + '–'.len_utf8()..];
+        rest[..rest.find(" s").expect("s")].parse().expect("a time")
+    };
+    let (layout_end, history_end) = (end(&text), end(&svg(&dir, "t.svg")));
+    assert!(layout_end > history_end, "{layout_end} {history_end}");
+    // A log without episodes still draws, and says so.
+    common::sma_ok(&dir, "sim --voltages 0,2 --log s.mcap");
+    ok(&sma(
+        &dir,
+        &["plot", "s.mcap", "--kind", "live-layout", "--out", "s.svg"],
+    ));
+    assert!(svg(&dir, "s.svg").contains("the log has no episodes"));
+}

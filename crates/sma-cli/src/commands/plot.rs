@@ -26,7 +26,8 @@ pub struct PlotArgs {
     /// Time history: first plant time shown, s.
     #[arg(long, value_name = "S")]
     from: Option<f64>,
-    /// Time history: last plant time shown, s (default: 120 samples after `--from`).
+    /// Time history: last plant time shown, s (default: 120 samples after
+    /// `--from`; for live-layout, the log's end).
     #[arg(long, value_name = "S")]
     to: Option<f64>,
     /// Policy: the history cell shown.
@@ -48,6 +49,10 @@ pub enum Kind {
     /// A `--sensor resistance…` session's estimated strain against the
     /// position sensor's beside it, and the estimate's error over time.
     Sensing,
+    /// The panels of docs/foxglove-layout.json in one picture, laid out as
+    /// the layout lays them out (time history, hysteresis, learning
+    /// curve), drawn from the log.
+    LiveLayout,
 }
 
 /// `--history`.
@@ -77,10 +82,7 @@ pub fn run(_cfg: &ModelConfig, args: &PlotArgs) -> Result<(), CliError> {
         .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
     match args.kind {
         Kind::LearningCurve => {
-            let eps: Vec<(f64, f64)> = log
-                .messages(crate::log::EPISODES)
-                .map(|m| (m.f64("episode"), m.f64("actions")))
-                .collect();
+            let eps = episodes(&log);
             if eps.is_empty() {
                 return Err(empty(&args.log, "episodes"));
             }
@@ -113,7 +115,16 @@ pub fn run(_cfg: &ModelConfig, args: &PlotArgs) -> Result<(), CliError> {
             );
             plot::sensing(&args.out, &samples, &name)
         }
-        Kind::TimeHistory => time_history(args, &log, &name),
+        Kind::TimeHistory => {
+            plot::time_panels(&args.out, &time_plot(args, &log, &name, Some(120))?)
+        }
+        Kind::LiveLayout => {
+            let time = time_plot(args, &log, &name, None)?;
+            let loops = loop_plot(args, &log, &name)?;
+            let eps = episodes(&log);
+            let title = format!("{name}, {} episodes or cases", eps.len());
+            plot::live_layout(&args.out, &time, &loops, &eps, &title)
+        }
         Kind::Policy => {
             let bytes = log
                 .attachment("policy.json")
@@ -130,8 +141,29 @@ pub fn run(_cfg: &ModelConfig, args: &PlotArgs) -> Result<(), CliError> {
     }
 }
 
+/// `(episode, actions)` of the log's episodes (or test cases).
+fn episodes(log: &SessionLog) -> Vec<(f64, f64)> {
+    log.messages(crate::log::EPISODES)
+        .map(|m| (m.f64("episode"), m.f64("actions")))
+        .collect()
+}
+
 /// `--kind hysteresis`.
 fn hysteresis(args: &PlotArgs, log: &SessionLog, name: &str) -> Result<(), CliError> {
+    let plot = loop_plot(args, log, name)?;
+    plot::loops(&args.out, &plot)?;
+    if !plot.shown.is_empty() {
+        eprintln!(
+            "{}: drew {} over every state the log visited",
+            args.out.display(),
+            plot::shown_label(&plot.shown, plot.episodes)
+        );
+    }
+    Ok(())
+}
+
+/// The temperature–strain loops of the log's samples.
+fn loop_plot(args: &PlotArgs, log: &SessionLog, name: &str) -> Result<plot::LoopPlot, CliError> {
     let samples: Vec<(f64, f64, f64)> = log
         .messages(crate::log::SAMPLES)
         .map(|m| (m.f64("t_s"), m.f64("temperature_c"), m.f64("strain_pct")))
@@ -147,20 +179,18 @@ fn hysteresis(args: &PlotArgs, log: &SessionLog, name: &str) -> Result<(), CliEr
             "samples with a finite temperature and strain",
         ));
     }
-    plot::loops(&args.out, &plot)?;
-    if !plot.shown.is_empty() {
-        eprintln!(
-            "{}: drew {} over every state the log visited",
-            args.out.display(),
-            plot::shown_label(&plot.shown, plot.episodes)
-        );
-    }
-    Ok(())
+    Ok(plot)
 }
 
-/// `--kind time-history`: the samples between `--from` and `--to`, with the
-/// goal bands, settling instants and the cutoff.
-fn time_history(args: &PlotArgs, log: &SessionLog, name: &str) -> Result<(), CliError> {
+/// `--kind time-history`: the samples between `--from` and `--to` (by
+/// default `span` samples from `--from`, or to the end), with the goal
+/// bands, settling instants and the cutoff.
+fn time_plot(
+    args: &PlotArgs,
+    log: &SessionLog,
+    name: &str,
+    span: Option<usize>,
+) -> Result<plot::TimePlot, CliError> {
     let all: Vec<plot::TimeSample> = log
         .messages(crate::log::SAMPLES)
         .map(|m| plot::TimeSample {
@@ -193,7 +223,8 @@ fn time_history(args: &PlotArgs, log: &SessionLog, name: &str) -> Result<(), Cli
     let from = args.from.unwrap_or(all[0].t_s);
     let to = args.to.unwrap_or_else(|| {
         let start = all.iter().position(|p| p.t_s >= from).unwrap_or(0);
-        all.get(start + 120).map_or(f64::INFINITY, |p| p.t_s)
+        span.and_then(|n| all.get(start + n))
+            .map_or(f64::INFINITY, |p| p.t_s)
     });
     if to.partial_cmp(&from) != Some(std::cmp::Ordering::Greater) {
         return Err(CliError::Usage(format!(
@@ -230,17 +261,14 @@ fn time_history(args: &PlotArgs, log: &SessionLog, name: &str) -> Result<(), Cli
         .collect();
     let settled = settle_instants(log);
     let ceiling = max_temperature_c(&args.log);
-    plot::time_panels(
-        &args.out,
-        &plot::TimePlot::new(
-            &pts,
-            &episode_starts(log).0,
-            &spans,
-            &settled,
-            ceiling,
-            &format!("{name}, {from:.0}–{end:.0} s"),
-        ),
-    )
+    Ok(plot::TimePlot::new(
+        &pts,
+        &episode_starts(log).0,
+        &spans,
+        &settled,
+        ceiling,
+        &format!("{name}, {from:.0}–{end:.0} s"),
+    ))
 }
 
 /// The plant times the log's episodes (or test cases) started, from its

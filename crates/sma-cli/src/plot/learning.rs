@@ -43,8 +43,11 @@ fn draw_learning_curve<DB: DrawingBackend>(
     legend(&mut chart, SeriesLabelPosition::UpperRight)
 }
 
-/// Actions per episode (thesis Fig. 14) with a moving mean.
-pub fn learning_curve(path: &Path, episodes: &[(f64, f64)], title: &str) -> Result<(), CliError> {
+/// Episodes (thinned) and their moving mean over a hundredth of them.
+pub(super) type Curve = (Vec<(f64, f64)>, Vec<(f64, f64)>);
+
+/// `episodes` thinned to 5,000 points, and their moving mean.
+pub(super) fn curve(episodes: &[(f64, f64)]) -> Curve {
     let window = (episodes.len() / 100).max(1);
     let mut mean = Vec::new();
     let mut sum = 0.0;
@@ -57,7 +60,20 @@ pub fn learning_curve(path: &Path, episodes: &[(f64, f64)], title: &str) -> Resu
             mean.push((x, sum / window as f64));
         }
     }
-    let raw = thin(episodes, 5_000);
-    let mean = thin(&mean, 5_000);
+    (thin(episodes, 5_000), thin(&mean, 5_000))
+}
+
+/// Draws a [`curve`] on `root`.
+pub(super) fn draw_curve<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    curve: &Curve,
+    title: &str,
+) -> Result<(), String> {
+    draw_learning_curve(root, &curve.0, &curve.1, title)
+}
+
+/// Actions per episode (thesis Fig. 14) with a moving mean.
+pub fn learning_curve(path: &Path, episodes: &[(f64, f64)], title: &str) -> Result<(), CliError> {
+    let (raw, mean) = curve(episodes);
     both!(path, SIZE, draw_learning_curve, &raw, &mean, title)
 }

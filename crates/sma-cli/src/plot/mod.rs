@@ -20,6 +20,7 @@ macro_rules! both {
 
 mod axes;
 mod heat;
+mod layout;
 mod learning;
 mod lines;
 mod loops;
@@ -29,6 +30,7 @@ mod tests;
 mod time;
 
 pub use heat::{HeatMap, heat_map};
+pub use layout::live_layout;
 pub use learning::learning_curve;
 pub use lines::Polyline;
 pub use loops::{LoopPlot, hysteresis, loops, shown_label};

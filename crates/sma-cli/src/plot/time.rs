@@ -287,7 +287,7 @@ pub const VOLTAGE_DESC: &str = "voltage (V)";
 /// Size of a stacked time history, pixels.
 pub const PANELS_SIZE: (u32, u32) = (1024, 900);
 
-fn draw_panels<DB: DrawingBackend>(
+pub(super) fn draw_panels<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     plot: &TimePlot,
 ) -> Result<(), String> {
