@@ -23,7 +23,7 @@ pub struct PlotArgs {
     /// The picture, `.svg` or `.png`.
     #[arg(long, value_name = "FILE")]
     out: PathBuf,
-    /// Time history: first plant time shown, s.
+    /// Time history (and live-layout's time panels): first plant time shown, s.
     #[arg(long, value_name = "S")]
     from: Option<f64>,
     /// Time history: last plant time shown, s (default: 120 samples after
