@@ -136,3 +136,36 @@ fn a_client_counts_what_was_thinned_while_it_subscribed() {
             .all(|ch| ch.subscribers.load(Ordering::SeqCst) == 0)
     );
 }
+
+/// Nobody subscribed: nothing is admitted (so nothing is encoded for the
+/// clients) and nothing counted as thinned; subscribed, a topic is
+/// admitted up to its burst, then thinned and counted.
+#[test]
+fn a_topic_nobody_subscribed_to_is_not_admitted_nor_counted() {
+    let args = LiveArgs {
+        live: Some("127.0.0.1:0".parse().unwrap()),
+        live_wait: None,
+        live_rate: 2,
+    };
+    let mut live = Live::start(&args, "test").unwrap().expect("a server");
+    let now = Instant::now();
+    let samples = crate::log::SAMPLES;
+    assert_eq!(live.admit(samples, now), None);
+    assert_eq!(live.admit("/no/such/topic", now), None);
+    let counts = &live.shared.channels[0];
+    assert_eq!(counts.thinned.load(Ordering::SeqCst), 0);
+    counts.subscribers.store(1, Ordering::SeqCst);
+    let admitted: Vec<Option<usize>> = (0..5).map(|_| live.admit(samples, now)).collect();
+    assert_eq!(admitted, vec![Some(0), Some(0), None, None, None]);
+    assert_eq!(live.shared.channels[0].thinned.load(Ordering::SeqCst), 3);
+    assert_eq!(
+        live.admit(crate::log::GOAL, now),
+        None,
+        "no subscriber there"
+    );
+    live.shared.channels[0]
+        .subscribers
+        .store(0, Ordering::SeqCst);
+    let report = live.finish();
+    assert!(report.clients.is_empty());
+}
