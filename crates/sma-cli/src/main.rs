@@ -70,6 +70,8 @@ enum Command {
     /// Clear a device's latched fault (watchdog trip or over-temperature
     /// cutoff) after checking the rig; sessions refuse a faulted device.
     ClearFault(commands::table::ClearFaultArgs),
+    /// Check a device against the protocol's promises, one line a check.
+    Conformance(commands::conformance::ConformanceArgs),
     /// Fit the tanh and thermal constants to a record; write a config.
     Fit(commands::fit::FitArgs),
     /// From a new rig to a working policy: record, fit, learn in
@@ -123,6 +125,7 @@ fn run(args: Args, matches: &ArgMatches) -> Result<(), CliError> {
         Command::VirtualDaq(a) => commands::daq::run(&cfg, &a),
         Command::Ports => commands::daq::ports(),
         Command::Fit(a) => commands::fit::run(&cfg, &a),
+        Command::Conformance(a) => commands::conformance::run_checks(&a),
         Command::Adapt(a) => commands::adapt::run(&cfg, &a),
         Command::Export(a) => commands::table::export(&a),
         Command::Flash(a) => commands::table::flash(&cfg, &a),

@@ -9,6 +9,8 @@ pub mod rig;
 pub mod store;
 
 #[cfg(feature = "std")]
+pub mod conformance;
+#[cfg(feature = "std")]
 pub mod driver;
 #[cfg(feature = "std")]
 pub mod virtual_device;

@@ -3,6 +3,7 @@
 pub mod adapt;
 pub mod bench;
 pub mod characterize;
+pub mod conformance;
 pub mod daq;
 pub mod fit;
 pub mod learn;
