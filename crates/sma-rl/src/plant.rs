@@ -35,6 +35,16 @@ pub struct Observation {
         serde(default, skip_serializing_if = "Option::is_none")
     )]
     pub current_a: Option<f64>,
+    /// The strain a position sensor measured beside an estimated
+    /// [`strain`](Self::strain) (a controller closing its loop on the
+    /// wire's resistance, `--sensor resistance`): for scoring only, never
+    /// for control; `None` when `strain` is the position sensor's own or
+    /// there is none.
+    #[cfg_attr(
+        feature = "std",
+        serde(default, skip_serializing_if = "Option::is_none")
+    )]
+    pub position_strain: Option<f64>,
 }
 
 impl Observation {
@@ -150,6 +160,14 @@ pub trait Plant {
     /// only has its measurement.
     fn true_strain(&self) -> Option<f64> {
         None
+    }
+
+    /// How far inside the tolerance a controller aims where its strain is
+    /// an estimate (the wire's resistance read as strain: about three
+    /// times the estimate's calibrated error), fraction; 0 for a measured
+    /// strain.
+    fn guard(&self) -> f64 {
+        0.0
     }
 }
 
@@ -283,6 +301,7 @@ impl<H: Hysteresis> SimulatedPlant<H> {
             // `∫V²/R dt` with the configured resistance.
             measured_voltage_v: None,
             current_a: None,
+            position_strain: None,
         }
     }
 

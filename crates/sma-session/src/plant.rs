@@ -208,6 +208,17 @@ pub trait SessionPlant: Plant + Send {
     fn require_position(&mut self) -> Result<(), Self::Error> {
         Ok(())
     }
+    /// On a device: closes every loop on `estimator`'s strain from the
+    /// wire's resistance ([`DaqPlant::sense_resistance`]); `false` on a
+    /// plant that measures no resistance (a simulated wire).
+    fn sense_resistance(
+        &mut self,
+        _sensor: sma_model::Sensor,
+        _estimator: sma_model::StrainEstimator,
+        _guard: f64,
+    ) -> Result<bool, Self::Error> {
+        Ok(false)
+    }
 }
 
 impl<H: Hysteresis + Clone + Send> SessionPlant for SimulatedPlant<H> {
@@ -229,6 +240,14 @@ impl SessionPlant for DaqPlant {
     fn require_position(&mut self) -> Result<(), DaqError> {
         DaqPlant::require_position(self)
     }
+    fn sense_resistance(
+        &mut self,
+        sensor: sma_model::Sensor,
+        estimator: sma_model::StrainEstimator,
+        guard: f64,
+    ) -> Result<bool, DaqError> {
+        DaqPlant::sense_resistance(self, sensor, estimator, guard).map(|()| true)
+    }
 }
 
 /// A [`SessionPlant`] with its error as [`PlantError`], object-safe.
@@ -246,10 +265,17 @@ trait ErasedPlant: Send {
     fn constants(&self) -> Constants;
     fn counts(&self) -> (u64, u64);
     fn true_strain(&self) -> Option<f64>;
+    fn guard(&self) -> f64;
     fn reachable_range(&self) -> Option<(f64, f64)>;
     fn device(&self) -> Option<&DeviceInfo>;
     fn rest(&mut self);
     fn require_position(&mut self) -> Result<(), PlantError>;
+    fn sense_resistance(
+        &mut self,
+        sensor: sma_model::Sensor,
+        estimator: sma_model::StrainEstimator,
+        guard: f64,
+    ) -> Result<bool, PlantError>;
 }
 
 /// A plant's constants: hold, supply limit, strain range, resistance.
@@ -301,6 +327,9 @@ where
     fn true_strain(&self) -> Option<f64> {
         Plant::true_strain(self)
     }
+    fn guard(&self) -> f64 {
+        Plant::guard(self)
+    }
     fn reachable_range(&self) -> Option<(f64, f64)> {
         Plant::reachable_range(self)
     }
@@ -312,6 +341,16 @@ where
     }
     fn require_position(&mut self) -> Result<(), PlantError> {
         Ok(SessionPlant::require_position(self)?)
+    }
+    fn sense_resistance(
+        &mut self,
+        sensor: sma_model::Sensor,
+        estimator: sma_model::StrainEstimator,
+        guard: f64,
+    ) -> Result<bool, PlantError> {
+        Ok(SessionPlant::sense_resistance(
+            self, sensor, estimator, guard,
+        )?)
     }
 }
 
@@ -433,6 +472,18 @@ impl AnyPlant {
         self.inner.require_position()
     }
 
+    /// The session closes its loop on `estimator`'s strain from the wire's
+    /// resistance instead, aiming `guard` inside tolerances ([`DaqPlant::sense_resistance`]); `false` on a
+    /// plant that measures no resistance. See [`crate::sensing::sense`].
+    pub fn sense_resistance(
+        &mut self,
+        sensor: sma_model::Sensor,
+        estimator: sma_model::StrainEstimator,
+        guard: f64,
+    ) -> Result<bool, PlantError> {
+        self.inner.sense_resistance(sensor, estimator, guard)
+    }
+
     /// Holds `voltage_v` for `duration_s`, not counted as a plant action.
     pub fn hold_for(&mut self, voltage_v: f64, duration_s: f64) -> Result<Observation, PlantError> {
         self.inner.hold_for(voltage_v, duration_s)
@@ -479,6 +530,10 @@ impl Plant for AnyPlant {
     fn reset_actions(&self) -> u64 {
         self.inner.counts().1
     }
+    fn guard(&self) -> f64 {
+        self.inner.guard()
+    }
+
     fn true_strain(&self) -> Option<f64> {
         self.inner.true_strain()
     }

@@ -62,17 +62,21 @@ fn run_observed<P: Plant>(
     };
     let case = &case;
     observer.start(index, case, &obs);
-    controller.set_tolerance(tolerance);
+    // An estimated strain is brought inside the tolerance by its guard
+    // (at most half of it), so that the wire ends within it too.
+    let aim = (tolerance - plant.guard()).max(0.5 * tolerance);
+    controller.set_tolerance(aim);
     controller.begin(case.goal, &obs, &history);
     let limit_s = plant.least_time_s(case.goal, tolerance);
     let actuation = controller.actuation();
     let v_max = plant.max_voltage_v();
     let resistance_ohm = plant.resistance_ohm();
     let within = |o: &Observation| (o.strain - case.goal).abs() <= tolerance;
+    let arrived = |o: &Observation| (o.strain - case.goal).abs() <= aim;
     let mut track = Track::new(&obs, case.goal, tolerance);
     let mut actions = 0;
     let mut trace = Vec::new();
-    while !within(&obs) && actions < max_actions {
+    while !arrived(&obs) && actions < max_actions {
         let v = controller
             .act(&obs, &history, case.goal)
             .clamp(0.0, plant.max_voltage_v());
@@ -123,6 +127,11 @@ fn run_observed<P: Plant>(
         final_pct: obs.strain * 100.0,
         error_pct: (obs.strain - case.goal) * 100.0,
         true_error_pct: plant.true_strain().map(|s| (s - case.goal) * 100.0),
+        measured_final_pct: obs.position_strain.map(|s| s * 100.0),
+        measured_error_pct: obs.position_strain.map(|s| (s - case.goal) * 100.0),
+        measured_success: obs
+            .position_strain
+            .map(|s| (s - case.goal).abs() <= tolerance),
         settle_s: track.settle.settle_s().filter(|_| success),
         limit_s,
         duration_s: obs.time_s - track.start_s,
@@ -254,6 +263,9 @@ fn evaluate_cases<P: Plant>(
                 final_pct: f64::NAN,
                 error_pct: f64::NAN,
                 true_error_pct: None,
+                measured_final_pct: None,
+                measured_error_pct: None,
+                measured_success: None,
                 settle_s: None,
                 limit_s: None,
                 duration_s: 0.0,
