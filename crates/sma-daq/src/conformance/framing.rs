@@ -17,9 +17,12 @@ pub(super) async fn handshake(
 ) -> std::io::Result<(Option<DeviceInfo>, Vec<Check>)> {
     let mut tries = Vec::new();
     let mut info = None;
+    // What a last host left unread is not this one's.
+    link.drain(Duration::from_millis(50)).await?;
     for i in 0..HELLO_TRIES {
         let seq = 1 + i as u16;
-        let reply = link.ask(seq, &Request::Hello).await?;
+        link.send(seq, &Request::Hello).await?;
+        let (reply, _) = link.reply_to(seq).await?;
         let got = match reply.under(seq) {
             Some(Response::Hello(i)) => Some(*i),
             _ => None,

@@ -168,6 +168,27 @@ impl RawLink {
         self.reply().await
     }
 
+    /// The reply under `seq`, a frame under sequence 0 (the device's
+    /// unsolicited `BadFrame`), garbage or silence, whichever comes first;
+    /// replies under other numbers (late ones, to earlier requests) and
+    /// streamed samples are passed over, and counted.
+    pub async fn reply_to(&mut self, seq: u16) -> std::io::Result<(Reply, usize)> {
+        let deadline = Instant::now() + self.timeout;
+        let mut passed = 0;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let reply = self.next(left).await?;
+            match &reply {
+                Reply::Frame(Frame {
+                    body: Response::Stream(_),
+                    ..
+                }) => {}
+                Reply::Frame(f) if f.seq != seq && f.seq != 0 => passed += 1,
+                _ => return Ok((reply, passed)),
+            }
+        }
+    }
+
     /// Reads and drops whatever comes until `quiet` passes with nothing;
     /// how many frames that was.
     pub async fn drain(&mut self, quiet: Duration) -> std::io::Result<usize> {

@@ -15,6 +15,7 @@
 
 mod defs;
 mod framing;
+mod holds;
 mod limits;
 mod link;
 mod requests;
@@ -106,6 +107,9 @@ pub struct Exchange {
     pub reply: Reply,
     /// `Request → reply`, for the evidence.
     pub line: String,
+    /// Where its reply came among those of one [`Suite::ask_all`] (none:
+    /// it did not come).
+    pub order: Option<usize>,
 }
 
 impl<'a> Suite<'a> {
@@ -117,9 +121,77 @@ impl<'a> Suite<'a> {
     /// Sends `request` and waits for its reply.
     async fn ask(&mut self, request: &Request<'_>) -> std::io::Result<Exchange> {
         let seq = self.next_seq();
-        let reply = self.link.ask(seq, request).await?;
-        let line = format!("sent {request:?} → got {reply}");
-        Ok(Exchange { seq, reply, line })
+        self.link.send(seq, request).await?;
+        let (reply, late) = self.link.reply_to(seq).await?;
+        let line = exchange_line(request, &reply, late);
+        Ok(Exchange {
+            seq,
+            reply,
+            line,
+            order: Some(0),
+        })
+    }
+
+    /// Sends every one of `requests` in one write, then reads their
+    /// replies, in whatever order they come (a device must take frames as
+    /// fast as the link brings them: one whose clock jumps while the host
+    /// is quiet sees them all before it moves on). The replies of those
+    /// at the indices in `later` (a hold's, which comes when it ends) are
+    /// not waited for: their exchange says what came meanwhile, if
+    /// anything.
+    async fn ask_all(
+        &mut self,
+        requests: &[Request<'_>],
+        later: &[usize],
+    ) -> std::io::Result<Vec<Exchange>> {
+        let mut bytes = Vec::new();
+        let mut seqs = Vec::new();
+        for r in requests {
+            let seq = self.next_seq();
+            bytes.extend(wire_frame(seq, r));
+            seqs.push(seq);
+        }
+        self.link.write(&bytes).await?;
+        let mut replies: Vec<Option<Reply>> = vec![None; requests.len()];
+        let mut order: Vec<Option<usize>> = vec![None; requests.len()];
+        let mut n = 0;
+        let awaited = |replies: &[Option<Reply>]| {
+            replies
+                .iter()
+                .enumerate()
+                .all(|(i, r)| r.is_some() || later.contains(&i))
+        };
+        let mut other = 0;
+        while !awaited(&replies) {
+            let reply = self.link.reply().await?;
+            let Reply::Frame(f) = &reply else { break };
+            match seqs.iter().position(|&q| q == f.seq) {
+                Some(i) if replies[i].is_none() => {
+                    replies[i] = Some(reply);
+                    order[i] = Some(n);
+                    n += 1;
+                }
+                _ => other += 1,
+            }
+        }
+        let mut out = Vec::new();
+        for (((r, seq), reply), order) in requests.iter().zip(seqs).zip(replies).zip(order) {
+            let reply = reply.unwrap_or(Reply::Silence);
+            let line = exchange_line(r, &reply, 0);
+            out.push(Exchange {
+                seq,
+                reply,
+                line,
+                order,
+            });
+        }
+        if other > 0 {
+            if let Some(last) = out.last_mut() {
+                last.line
+                    .push_str(&format!(" ({other} other frame(s) came meanwhile)"));
+            }
+        }
+        Ok(out)
     }
 
     /// Sends each of `requests`; whether every one was answered with
@@ -260,6 +332,14 @@ impl<'a> Suite<'a> {
     }
 }
 
+fn exchange_line(request: &Request<'_>, reply: &Reply, late: usize) -> String {
+    if late > 0 {
+        format!("sent {request:?} → got {reply} (after {late} reply(s) under other numbers)")
+    } else {
+        format!("sent {request:?} → got {reply}")
+    }
+}
+
 /// Runs every check on `link`, in the order of [`ALL`]; `stop` is asked
 /// between steps (Ctrl-C). An I/O error of the port or `stop` ends the
 /// run; the checks so far are kept, and the device is put back at 0 V
@@ -318,7 +398,7 @@ async fn suite_body(s: &mut Suite<'_>) -> std::io::Result<()> {
     s.go_on()?;
     streams::run(s).await?;
     s.go_on()?;
-    requests::holds(s).await?;
+    holds::run(s).await?;
     s.go_on()?;
     tables::run(s).await?;
     s.go_on()?;

@@ -1,7 +1,5 @@
 //! Each request's reply and error codes (protocol.md, "Messages", "Which
-//! error, when"), and holds ("Timing").
-
-use std::time::Instant;
+//! error, when").
 
 use super::Suite;
 use super::defs::*;
@@ -39,6 +37,15 @@ pub(super) async fn run(s: &mut Suite<'_>) -> std::io::Result<()> {
         )
         .await?;
     s.record(&SET_VOLTAGE_NOT_FINITE, ok, ev);
+    // Before any voltage: a fault a last host left latched would refuse it.
+    let ex = s.ask(&Request::ClearFault).await?;
+    let after = s.ask(&Request::ReadSample).await?;
+    let ok = ex.reply.is_ack(ex.seq)
+        && after
+            .reply
+            .sample(after.seq)
+            .is_some_and(|x| x.status & status::FAULTS == 0);
+    s.record(&CLEAR_FAULT, ok, format!("{}; {}", ex.line, after.line));
     clamped(s).await?;
     let good = Calibration::default();
     let (ok, ev) = s
@@ -86,14 +93,6 @@ pub(super) async fn run(s: &mut Suite<'_>) -> std::io::Result<()> {
             .await?;
         s.record(&MOVE_BAD_VALUE, ok, ev);
     }
-    let ex = s.ask(&Request::ClearFault).await?;
-    let after = s.ask(&Request::ReadSample).await?;
-    let ok = ex.reply.is_ack(ex.seq)
-        && after
-            .reply
-            .sample(after.seq)
-            .is_some_and(|x| x.status & status::FAULTS == 0);
-    s.record(&CLEAR_FAULT, ok, format!("{}; {}", ex.line, after.line));
     Ok(())
 }
 
@@ -126,146 +125,5 @@ async fn clamped(s: &mut Suite<'_>) -> std::io::Result<()> {
     ok &= restored;
     ev.push_str(&format!("; {line}"));
     s.record(&SET_VOLTAGE_CLAMPED, ok, ev);
-    Ok(())
-}
-
-/// The hold checks, all at 0 V.
-pub(super) async fn holds(s: &mut Suite<'_>) -> std::io::Result<()> {
-    let (ok, ev) = s
-        .refused(
-            &[
-                Request::Hold {
-                    voltage_v: 0.0,
-                    duration_s: -1.0,
-                },
-                Request::Hold {
-                    voltage_v: 0.0,
-                    duration_s: 1.0e6,
-                },
-                Request::Hold {
-                    voltage_v: 0.0,
-                    duration_s: f32::NAN,
-                },
-                Request::Hold {
-                    voltage_v: f32::NAN,
-                    duration_s: 1.0,
-                },
-            ],
-            ErrorCode::BadValue,
-        )
-        .await?;
-    s.record(&HOLD_BAD_VALUE, ok, ev);
-    hold_busy(s).await?;
-    hold_end(s).await
-}
-
-/// A long hold at 0 V: what is refused and what is fine during it, then
-/// `Stop`.
-async fn hold_busy(s: &mut Suite<'_>) -> std::io::Result<()> {
-    let limits = s.info.limits;
-    // Limits a little tighter than those in force, so that the hold can
-    // be asked to loosen them (back) and to tighten them further.
-    let tight = Limits {
-        max_temperature_c: limits.max_temperature_c - 1.0,
-        ..limits
-    };
-    let tighter = Limits {
-        max_temperature_c: limits.max_temperature_c - 2.0,
-        ..limits
-    };
-    let (took, mut ev) = s.set_limits(tight).await?;
-    let duration_s = (3600.0 * s.info.time_scale).min(999_000.0);
-    let hold = Request::Hold {
-        voltage_v: 0.0,
-        duration_s,
-    };
-    let seq = s.next_seq();
-    s.link.send(seq, &hold).await?;
-    ev.push_str(&format!("; sent {hold:?} as seq {seq}"));
-    let mut ok = took;
-    let during = s.ask(&Request::ReadSample).await?;
-    ok &= during
-        .reply
-        .sample(during.seq)
-        .is_some_and(|x| x.status & status::HOLDING != 0);
-    ev.push_str(&format!("; {}", during.line));
-    let mut busy = vec![
-        Request::SetVoltage { voltage_v: 0.0 },
-        Request::Hold {
-            voltage_v: 0.0,
-            duration_s: 1.0,
-        },
-        Request::SetLimits(limits),
-    ];
-    if s.info.capabilities & capability::POLICY_TABLE != 0 {
-        busy.push(Request::TableBegin {
-            length: 1024,
-            crc32: 0,
-        });
-    }
-    let (refused, line) = s.refused(&busy, ErrorCode::Busy).await?;
-    ok &= refused;
-    ev.push_str(&format!("; {line}"));
-    for r in [Request::Heartbeat, Request::SetLimits(tighter)] {
-        let ex = s.ask(&r).await?;
-        ok &= ex.reply.is_ack(ex.seq);
-        ev.push_str(&format!("; {}", ex.line));
-    }
-    s.record(&HOLD_BUSY, ok, ev);
-    let stop = s.ask(&Request::Stop).await?;
-    let after = s.ask(&Request::ReadSample).await?;
-    let ok = stop.reply.is_ack(stop.seq)
-        && after
-            .reply
-            .sample(after.seq)
-            .is_some_and(|x| x.status & status::HOLDING == 0 && x.commanded_v == 0.0);
-    let (restored, line) = s.set_limits(limits).await?;
-    s.record(
-        &STOP_ENDS_HOLD,
-        ok && restored,
-        format!("{}; {}; {line}", stop.line, after.line),
-    );
-    Ok(())
-}
-
-/// A short hold at 0 V answered with the sample at its end.
-async fn hold_end(s: &mut Suite<'_>) -> std::io::Result<()> {
-    let before = s.ask(&Request::ReadSample).await?;
-    let Some(t0) = before.reply.sample(before.seq) else {
-        s.skip(
-            &HOLD_END,
-            format!("no sample to time it from: {}", before.line),
-        );
-        return Ok(());
-    };
-    let duration_s = 0.2 * s.info.time_scale;
-    let hold = Request::Hold {
-        voltage_v: 0.0,
-        duration_s,
-    };
-    let seq = s.next_seq();
-    let sent = Instant::now();
-    s.link.send(seq, &hold).await?;
-    let wait = s.wall(f64::from(duration_s)) + s.link.timeout();
-    let reply = s.await_reply(seq, wait).await?;
-    let end = reply.sample(seq);
-    let elapsed_us = sent.elapsed().as_secs_f64() * f64::from(s.info.time_scale) * 1e6;
-    let d_us = (f64::from(duration_s) * 1e6).round() as u64;
-    let ok = end.is_some_and(|x| {
-        x.time_us >= t0.time_us + d_us
-            && (x.time_us as f64) <= t0.time_us as f64 + d_us as f64 + elapsed_us + 1e3
-            && x.status & status::HOLDING == 0
-    });
-    s.record(
-        &HOLD_END,
-        ok,
-        format!(
-            "{}; sent {hold:?} as seq {seq} → got {reply} (expected time_us from {} to {:.0}: the sample before plus the duration, at most plus the {:.0} µs of device time the exchange took)",
-            before.line,
-            t0.time_us + d_us,
-            t0.time_us as f64 + d_us as f64 + elapsed_us,
-            elapsed_us
-        ),
-    );
     Ok(())
 }
