@@ -14,13 +14,11 @@
 //! runs the ignored tests.
 
 mod common;
-use common::qemu::{MPS2, Machine, NETDUINO, firmware, qemu};
+use common::qemu::{Board, MPS2, Machine, NETDUINO, firmware, qemu};
 use common::sma_qemu;
 use common::{ok, sma};
 
 use std::path::{Path, PathBuf};
-use std::process::Child;
-use std::time::{Duration, Instant};
 
 fn workdir(name: &str) -> common::Scratch {
     common::workdir("firmware", name)
@@ -159,47 +157,6 @@ fn the_stm32_self_test_reaches_every_goal_from_a_loaded_table() {
         out.contains("no valid policy table") && out.contains("addr=0x20000000"),
         "{out}"
     );
-}
-
-/// QEMU with its UART on a Unix socket, and socat giving it a pty.
-struct Board {
-    qemu: Child,
-    socat: Child,
-    port: String,
-}
-
-impl Board {
-    /// The serial firmware of `machine` (from [`firmware`]), its UART on
-    /// a pty in `dir`.
-    fn start(machine: Machine, dir: &Path) -> Self {
-        let fw = firmware();
-        let sock = dir.join("uart.sock");
-        let port = dir.join("uart.pty");
-        let _ = std::fs::remove_file(&sock);
-        let qemu = common::qemu::serial_firmware(machine, &fw, &sock)
-            .spawn()
-            .expect("qemu-system-arm starts");
-        let deadline = Instant::now() + Duration::from_secs(10);
-        common::qemu::wait_for_path(&sock, deadline, "QEMU");
-        let socat = common::qemu::socat(&port, &sock)
-            .spawn()
-            .expect("socat starts");
-        common::qemu::wait_for_path(&port, deadline, "socat");
-        Self {
-            qemu,
-            socat,
-            port: port.display().to_string(),
-        }
-    }
-}
-
-impl Drop for Board {
-    fn drop(&mut self) {
-        let _ = self.socat.kill();
-        let _ = self.qemu.kill();
-        let _ = self.socat.wait();
-        let _ = self.qemu.wait();
-    }
 }
 
 /// The attacks of the safety issue against the firmware over its UART:

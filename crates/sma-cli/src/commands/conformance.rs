@@ -31,6 +31,10 @@ pub struct ConformanceArgs {
     /// limits the device reports); without it they are skipped.
     #[arg(long)]
     allow_power: bool,
+    /// The watchdog the watchdog checks set (at most the device's
+    /// ceiling), ms: fed for twice that, then starved for twice that.
+    #[arg(long, default_value_t = 1000, value_name = "MS")]
+    watchdog_ms: u32,
 }
 
 /// Runs every check; exits non-zero if one failed.
@@ -43,8 +47,14 @@ pub fn run_checks(args: &ConformanceArgs) -> Result<(), CliError> {
     let rt = sma_daq::driver::runtime(&args.port).map_err(|e| CliError::Plant(e.to_string()))?;
     let stop = crate::signals::stop_flag();
     let timeout = Duration::from_millis(args.timeout_ms);
+    if args.watchdog_ms == 0 {
+        return Err(CliError::Usage(
+            "--watchdog-ms 0: the protocol's watchdog is 1 ms at least".into(),
+        ));
+    }
     let opts = Options {
         allow_power: args.allow_power,
+        watchdog_ms: args.watchdog_ms,
     };
     let report = rt.block_on(async {
         let mut link = RawLink::open(&args.port, args.baud, timeout)

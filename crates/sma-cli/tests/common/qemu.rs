@@ -128,3 +128,43 @@ pub fn socat_device(device: &str, sock: &Path) -> Command {
         .stdin(Stdio::null());
     c
 }
+
+/// QEMU with its UART on a Unix socket, and socat giving it a pty.
+pub struct Board {
+    qemu: std::process::Child,
+    socat: std::process::Child,
+    /// The pty a host opens.
+    pub port: String,
+}
+
+impl Board {
+    /// The serial firmware of `machine` (from [`firmware`]), its UART on
+    /// a pty in `dir`.
+    pub fn start(machine: Machine, dir: &Path) -> Self {
+        let fw = firmware();
+        let sock = dir.join("uart.sock");
+        let port = dir.join("uart.pty");
+        let _ = std::fs::remove_file(&sock);
+        let qemu = serial_firmware(machine, &fw, &sock)
+            .spawn()
+            .expect("qemu-system-arm starts");
+        let deadline = Instant::now() + Duration::from_secs(10);
+        wait_for_path(&sock, deadline, "QEMU");
+        let socat = socat(&port, &sock).spawn().expect("socat starts");
+        wait_for_path(&port, deadline, "socat");
+        Self {
+            qemu,
+            socat,
+            port: port.display().to_string(),
+        }
+    }
+}
+
+impl Drop for Board {
+    fn drop(&mut self) {
+        let _ = self.socat.kill();
+        let _ = self.qemu.kill();
+        let _ = self.socat.wait();
+        let _ = self.qemu.wait();
+    }
+}

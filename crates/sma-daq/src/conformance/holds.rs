@@ -8,7 +8,7 @@ use crate::protocol::{ErrorCode, Limits, Request, capability, status};
 /// Holds tried before a device whose clock jumps while the host is quiet
 /// (the QEMU firmware's) is taken to end every hold before the requests
 /// sent with it are handled.
-const ROUNDS: usize = 8;
+const ROUNDS: usize = 40;
 
 /// What a request during a hold must be answered with.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -221,10 +221,13 @@ async fn hold_end(s: &mut Suite<'_>) -> std::io::Result<()> {
         ex[1].reply.clone()
     };
     let d_us = (f64::from(duration_s) * 1e6).round() as u64;
+    // The sample after it was taken during the hold, or (on a device whose
+    // clock jumped to the hold's end) after it.
     let ok = reply.sample(seq).is_some_and(|x| {
         (a.time_us + d_us..=b.time_us + d_us).contains(&x.time_us)
             && x.status & status::HOLDING == 0
-    }) && b.status & status::HOLDING != 0;
+            && (b.status & status::HOLDING != 0 || b.time_us >= x.time_us)
+    });
     s.record(
         &HOLD_END,
         ok,

@@ -70,10 +70,24 @@ pub struct Check {
 }
 
 /// How the suite runs.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy)]
 pub struct Options {
     /// Run the checks that drive current through the wire.
     pub allow_power: bool,
+    /// The watchdog the watchdog checks set, ms (the board's ceiling if
+    /// lower): fed for twice that, then starved for twice that. Long
+    /// enough that a loaded host (or an emulator that stalls its guest)
+    /// does not starve it by accident while it is fed.
+    pub watchdog_ms: u32,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self {
+            allow_power: false,
+            watchdog_ms: 1000,
+        }
+    }
 }
 
 /// The outcome of a run: every check, in order, the device's `Hello` and

@@ -7,9 +7,6 @@ use super::Suite;
 use super::defs::*;
 use crate::protocol::{ErrorCode, Limits, MAX_STREAM_HZ, MIN_STREAM_HZ, Request, Sample, status};
 
-/// The longest watchdog the checks set, ms (the board's ceiling if lower).
-const WATCHDOG_MS: u32 = 400;
-
 /// A sample now, and the exchange.
 async fn sample(s: &mut Suite<'_>) -> std::io::Result<(Option<Sample>, String)> {
     let ex = s.ask(&Request::ReadSample).await?;
@@ -20,7 +17,7 @@ async fn sample(s: &mut Suite<'_>) -> std::io::Result<(Option<Sample>, String)> 
 /// `--allow-power` a small voltage) is on, then its latch. The limits,
 /// the stream and the voltage are as before after them.
 pub(super) async fn watchdog(s: &mut Suite<'_>) -> std::io::Result<()> {
-    let w = s.info.ceilings.watchdog_ms.min(WATCHDOG_MS);
+    let w = s.info.ceilings.watchdog_ms.min(s.opts.watchdog_ms).max(1);
     let ts = f64::from(s.info.time_scale).max(1e-6);
     let top = (f64::from(s.info.max_stream_wall_hz) / ts).min(f64::from(MAX_STREAM_HZ));
     let rate_hz = (10.0 / ts).clamp(f64::from(MIN_STREAM_HZ), top) as f32;
@@ -38,7 +35,7 @@ pub(super) async fn watchdog(s: &mut Suite<'_>) -> std::io::Result<()> {
         ev.push_str(&format!("; {}", ex.line));
     }
     let wall = Duration::from_millis(u64::from(w));
-    s.rest(wall * 3, wall / 5).await?;
+    s.rest(wall * 2, wall / 10).await?;
     let (fed, line) = sample(s).await?;
     let fed_ok = took
         && stream.reply.is_ack(stream.seq)
