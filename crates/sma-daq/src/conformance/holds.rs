@@ -3,7 +3,9 @@
 
 use super::defs::*;
 use super::{Reply, Suite};
-use crate::protocol::{ErrorCode, Limits, Request, capability, status};
+use crate::protocol::{
+    ErrorCode, Limits, MAX_STREAM_HZ, MIN_STREAM_HZ, Request, capability, status,
+};
 
 /// Holds tried before a device whose clock jumps while the host is quiet
 /// (the QEMU firmware's) is taken to end every hold before the requests
@@ -78,9 +80,16 @@ async fn during_hold(
         voltage_v: 0.0,
         duration_s,
     };
+    // A slow stream meanwhile: a device whose clock jumps to its next
+    // event jumps to the next sample, not to the hold's end, so the hold
+    // lasts while it sends some 100,000 samples.
+    let ts = f64::from(s.info.time_scale).max(1e-6);
+    let top = (f64::from(s.info.max_stream_wall_hz) / ts).min(f64::from(MAX_STREAM_HZ));
+    let rate_hz = (1e5 / f64::from(duration_s)).clamp(f64::from(MIN_STREAM_HZ), top) as f32;
+    let stream = s.ask(&Request::StartStream { rate_hz }).await?;
+    let mut ok = stream.reply.is_ack(stream.seq);
+    let mut ev = vec![stream.line];
     let mut left: Vec<usize> = (0..items.len()).collect();
-    let mut ok = true;
-    let mut ev = Vec::new();
     let mut round = 0;
     while !left.is_empty() && round < ROUNDS {
         round += 1;
@@ -113,6 +122,7 @@ async fn during_hold(
         }
         left = still;
     }
+    s.ask(&Request::StopStream).await?;
     if !left.is_empty() {
         ok = false;
         ev.push(format!(
@@ -123,7 +133,7 @@ async fn during_hold(
     Ok((
         ok,
         format!(
-            "during a Hold at 0 V for {duration_s} s, sent in one write with it: {}",
+            "a stream, and during a Hold at 0 V for {duration_s} s, sent in one write with it: {}",
             ev.join("; ")
         ),
     ))
