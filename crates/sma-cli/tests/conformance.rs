@@ -244,3 +244,30 @@ fn the_qemu_firmware_passes_every_check() {
     assert!(not_passed(&checks).is_empty(), "{:?}", not_passed(&checks));
     assert_eq!(code, Some(0));
 }
+
+#[test]
+fn ctrl_c_leaves_the_device_at_0_v_with_nothing_latched() {
+    let dir = common::workdir("conformance", "interrupt");
+    let dev = VirtualDaq::start("1000");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_sma"))
+        .current_dir(&dir)
+        .args(["conformance", "--port", &dev.port, "--allow-power"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("sma runs");
+    // The suite takes over 5 s; after 2.5 s it is in the watchdog checks
+    // (a voltage applied, or a watchdog it starves on purpose).
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .expect("kill");
+    let out = child.wait_with_output().expect("exits");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(130), "{stdout}");
+    assert!(stdout.contains("stopped early: interrupted"), "{stdout}");
+    // A session refuses a device with a fault latched: this one starts,
+    // and reads 0 V.
+    assert_eq!(common::voltage_at_connect(&dev, &dir, &[]), 0.0);
+}

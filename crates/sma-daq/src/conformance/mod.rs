@@ -111,6 +111,9 @@ pub struct Suite<'a> {
     opts: Options,
     checks: Vec<Check>,
     stop: &'a dyn Fn() -> bool,
+    /// A check latched a fault on purpose and has not cleared it yet: the
+    /// run, if it ends now, clears it (the device is left as it was found).
+    own_fault: bool,
 }
 
 /// A request sent and what came back.
@@ -391,6 +394,7 @@ pub async fn run(link: &mut RawLink, opts: Options, stop: &dyn Fn() -> bool) -> 
         opts,
         checks,
         stop,
+        own_fault: false,
     };
     if let Err(e) = suite_body(&mut suite).await {
         error = Some(e);
@@ -423,8 +427,12 @@ async fn suite_body(s: &mut Suite<'_>) -> std::io::Result<()> {
     standalone::run(s).await
 }
 
-/// 0 V, no stream, no transfer, the limits as they were at the start.
+/// 0 V, no stream, no transfer, the limits as they were at the start, and
+/// no fault the suite latched itself.
 async fn leave_safe(s: &mut Suite<'_>) -> std::io::Result<()> {
+    if s.own_fault {
+        s.ask(&Request::ClearFault).await?;
+    }
     for r in [
         Request::Stop,
         Request::StopStream,

@@ -54,6 +54,7 @@ pub(super) async fn watchdog(s: &mut Suite<'_>) -> std::io::Result<()> {
         ),
     );
     // Silence: twice the watchdog and a margin.
+    s.own_fault = true;
     tokio::time::sleep(wall * 2 + Duration::from_millis(100)).await;
     let (after, line) = sample(s).await?;
     let tripped = after.is_some_and(|x| x.status & status::WATCHDOG != 0);
@@ -118,6 +119,7 @@ async fn latch(s: &mut Suite<'_>, def: &Def, flag: u16) -> std::io::Result<()> {
     ev.push(format!("sent {hold:?} → got {reply}"));
     let clear = s.ask(&Request::ClearFault).await?;
     ok &= clear.reply.is_ack(clear.seq);
+    s.own_fault = false;
     ev.push(clear.line);
     let (cleared, line) = sample(s).await?;
     ok &= cleared.is_some_and(|x| x.status & status::FAULTS == 0);
@@ -154,6 +156,7 @@ pub(super) async fn over_temperature(s: &mut Suite<'_>) -> std::io::Result<()> {
         })
         .await?;
     let v = s.small_v();
+    s.own_fault = true;
     let ex = s.ask(&Request::SetVoltage { voltage_v: v }).await?;
     let (after, after_line) = sample(s).await?;
     let tripped = after.is_some_and(|x| x.status & status::OVER_TEMPERATURE != 0);
@@ -177,5 +180,6 @@ pub(super) async fn over_temperature(s: &mut Suite<'_>) -> std::io::Result<()> {
         );
     }
     s.ask(&Request::ClearFault).await?;
+    s.own_fault = false;
     Ok(())
 }
