@@ -249,7 +249,7 @@ fn the_qemu_firmware_passes_every_check() {
 fn ctrl_c_leaves_the_device_at_0_v_with_nothing_latched() {
     let dir = common::workdir("conformance", "interrupt");
     let dev = VirtualDaq::start("1000");
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_sma"))
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_sma"))
         .current_dir(&dir)
         .args(["conformance", "--port", &dev.port, "--allow-power"])
         .stdout(std::process::Stdio::piped())
