@@ -132,6 +132,30 @@ pub struct ListKey {
     pub meaning: &'static str,
 }
 
+// The `KeyRange` of each entry of a key table (`config_keys!` below,
+// `assembly_keys!` in `assembly::config`): its range, unit and meaning, and
+// the refusal that names them.
+macro_rules! key_ranges {
+    ($($section:ident . $name:ident : $min:literal ..= $max:literal, $unit:literal, $meaning:literal;)*) => {
+        &[$(KeyRange {
+            key: concat!(stringify!($section), ".", stringify!($name)),
+            min: $min,
+            max: $max,
+            unit: $unit,
+            reason: concat!(
+                "is outside its physical range ",
+                stringify!($min),
+                " to ",
+                stringify!($max),
+                " ",
+                $unit
+            ),
+            meaning: $meaning,
+        }),*]
+    };
+}
+pub(crate) use key_ranges;
+
 // One table, this macro's input below, is the source of every scalar key:
 // its name, its field, its range and unit, its meaning. From it come
 // `RANGES`, `ModelConfig::KEYS`, `ModelConfig::field_mut` (and so `get`,
@@ -147,21 +171,8 @@ macro_rules! config_keys {
         /// value makes the model overflow (`tanh.h = 1e308` gave an
         /// infinite strain). Sign and ordering rules of each section
         /// (`ct_r_c > ct_l_c`, `A_f > A_s`, …) are checked as well.
-        pub const RANGES: &[KeyRange] = &[$(KeyRange {
-            key: concat!(stringify!($section), ".", stringify!($name)),
-            min: $min,
-            max: $max,
-            unit: $unit,
-            reason: concat!(
-                "is outside its physical range ",
-                stringify!($min),
-                " to ",
-                stringify!($max),
-                " ",
-                $unit
-            ),
-            meaning: $meaning,
-        }),*];
+        pub const RANGES: &[KeyRange] =
+            key_ranges!($($section . $name : $min ..= $max, $unit, $meaning;)*);
 
         impl ModelConfig {
             /// Every key, as `section.name`, in the order of the structs.

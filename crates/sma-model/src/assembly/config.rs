@@ -2,7 +2,7 @@
 //! loads, with ranges and units as [`ModelConfig`](crate::ModelConfig)'s.
 
 use super::{HangingLoad, MechanicsParams, PairLoad, PlatformLoad};
-use crate::config::KeyRange;
+use crate::config::{KeyRange, key_ranges};
 use crate::error::ParamError;
 
 // One table is the source of every key, as in `config.rs`: its name, its
@@ -11,21 +11,8 @@ macro_rules! assembly_keys {
     ($($section:ident . $name:ident : $min:literal ..= $max:literal, $unit:literal, $meaning:literal;)*) => {
         /// The physical range and meaning of every assembly key, in the
         /// order of [`AssemblyConfig::KEYS`].
-        pub const ASSEMBLY_RANGES: &[KeyRange] = &[$(KeyRange {
-            key: concat!(stringify!($section), ".", stringify!($name)),
-            min: $min,
-            max: $max,
-            unit: $unit,
-            reason: concat!(
-                "is outside its physical range ",
-                stringify!($min),
-                " to ",
-                stringify!($max),
-                " ",
-                $unit
-            ),
-            meaning: $meaning,
-        }),*];
+        pub const ASSEMBLY_RANGES: &[KeyRange] =
+            key_ranges!($($section . $name : $min ..= $max, $unit, $meaning;)*);
 
         impl AssemblyConfig {
             /// Every key, as `section.name`.
