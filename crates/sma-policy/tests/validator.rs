@@ -312,6 +312,7 @@ fn lengths_that_overflow_are_none() {
         rows: 1,
         bits: 1,
         model: false,
+        sensing: false,
     };
     assert_eq!(shape.image_len(), None);
     let shape = image::Shape {
@@ -320,6 +321,7 @@ fn lengths_that_overflow_are_none() {
         rows: 8,
         bits: 16,
         model: false,
+        sensing: false,
     };
     assert_eq!(shape.image_len(), None);
     // A header whose counts a 64-bit host can hold but whose length does

@@ -33,6 +33,10 @@ pub enum EncodeError {
     /// The policy's model is refused as the image's model block.
     #[error("the policy's model: {0}")]
     Model(sma_model::ParamError),
+    /// The policy's resistance-to-strain map (`metadata.sensing`) is
+    /// refused as the image's sensing block.
+    #[error("the policy's sensing map (metadata.sensing): {0}")]
+    Sensing(SensingError),
 }
 
 /// The image of a policy (`std`), checked as a device would check it: a
@@ -80,12 +84,21 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
     }
     let bits = bits_for(actions);
     let block = Some(ModelBlock::of_config(&policy.metadata.model));
+    let sensing = policy.metadata.sensing.as_ref().map(|m| SensingBlock {
+        estimator: m.estimator,
+        guard: m.guard(),
+    });
+    if let Some(s) = &sensing {
+        // Refused by field before anything is written.
+        SensingBlock::from_values(&s.values()).map_err(EncodeError::Sensing)?;
+    }
     let shape = Shape {
         counts: counts.map(usize::from),
         directional: policy.directional,
         rows: rows.len(),
         bits,
         model: block.is_some(),
+        sensing: sensing.is_some(),
     };
     let total = shape.image_len().ok_or(EncodeError::Length(usize::MAX))?;
     let total_u32 = u32::try_from(total).map_err(|_| EncodeError::Length(total))?;
@@ -104,6 +117,9 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
     }
     if block.is_some() {
         flags |= FLAG_MODEL;
+    }
+    if sensing.is_some() {
+        flags |= FLAG_SENSING;
     }
     out.extend_from_slice(&flags.to_le_bytes());
     out.extend_from_slice(&total_u32.to_le_bytes());
@@ -127,6 +143,11 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
     out.resize(HEADER_LEN, 0);
     if let Some(block) = &block {
         for v in block.values() {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    if let Some(s) = &sensing {
+        for v in s.values() {
             out.extend_from_slice(&v.to_le_bytes());
         }
     }
@@ -159,26 +180,23 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
         Err(ImageError::Layout(e)) => Err(EncodeError::Layout(e)),
         Err(e @ ImageError::Fast { .. }) => Err(EncodeError::Fast(e)),
         Err(ImageError::Model(e)) => Err(EncodeError::Model(e)),
+        Err(ImageError::Sensing(e)) => Err(EncodeError::Sensing(e)),
         Err(e) => unreachable!("encode wrote an image its parser refuses: {e}"),
     }
 }
 
 /// The same table as a format-2 image (`std`): `image` (checked) without
-/// its model block, for a device that reads format 2 only, or to run a
+/// its model and sensing blocks, for a device that reads format 2 only, or to run a
 /// table alone on one that reads both (a format-2 table runs the table's
 /// approach without the policy's model beside the wire).
 pub fn as_version_2(image: &[u8]) -> Result<Vec<u8>, ImageError> {
     let image = Image::parse(image)?;
     let bytes = image.bytes();
-    let start = if image.model().is_some() {
-        MODEL_OFFSET + MODEL_LEN
-    } else {
-        HEADER_LEN
-    };
+    let start = image.shape().grids_offset();
     let mut b = bytes[..HEADER_LEN].to_vec();
     b.extend_from_slice(&bytes[start..bytes.len() - 4]);
     b[8..10].copy_from_slice(&2u16.to_le_bytes());
-    let flags = u16_at(&b, 10) & !FLAG_MODEL;
+    let flags = u16_at(&b, 10) & !VERSION_3_FLAGS;
     b[10..12].copy_from_slice(&flags.to_le_bytes());
     let n = u32::try_from(b.len() + 4).unwrap_or(u32::MAX);
     b[12..16].copy_from_slice(&n.to_le_bytes());

@@ -9,7 +9,7 @@
 //! |---|---|---|
 //! | 0 | 8 | magic `SMAPOLY\0` |
 //! | 8 | 2 | format version, [`VERSION`] |
-//! | 10 | 2 | flags: bit 0 directional, bit 1 temperature–strain space, bit 2 fast moves |
+//! | 10 | 2 | flags: bit 0 directional, bit 1 temperature–strain space, bit 2 fast moves, bit 3 model, bit 4 sensing |
 //! | 12 | 4 | total length `N` in bytes, CRC included |
 //! | 16 | 2 × 4 | node counts: strain, second, goal, action |
 //! | 24 | 4 | tolerance, fraction (`f32`) |
@@ -23,7 +23,9 @@
 //! | 52 | 4 | fast moves: the wire's time constant τ, s (`f32`; zero without flag bit 2) |
 //! | 56 | 4 | fast moves: the dwell after the forcing, s (`f32`; zero without flag bit 2) |
 //! | 60 | 4 | reserved, zero |
-//! | 64 | … | strain, second, goal nodes and action voltages (`f32` each) |
+//! | 64 | 176 | the model block ([`model`], flag bit 3) |
+//! | … | 152 | the sensing block ([`sensing`], flag bit 4) |
+//! | … | … | strain, second, goal nodes and action voltages (`f32` each) |
 //! | … | 2 per state cell | the row of each state cell (`u16`) |
 //! | … | ⌈R · goals · B / 8⌉ | the rows: one action index per goal node, `B` bits each, packed LSB first; zero padding to 4 bytes |
 //! | N − 4 | 4 | CRC-32 (ISO-HDLC, as zlib) of bytes `0 … N − 4` |
@@ -56,8 +58,15 @@ pub const FLAG_FAST: u16 = 1 << 2;
 /// ([`model`], [`MODEL_LEN`] bytes at [`MODEL_OFFSET`]); the grids
 /// come after it.
 pub const FLAG_MODEL: u16 = 1 << 3;
+/// Flag (format 3): the policy's resistance-to-strain map follows the
+/// header and the model block ([`sensing`], [`SENSING_LEN`] bytes); a
+/// device can then run on the wire's own resistance.
+pub const FLAG_SENSING: u16 = 1 << 4;
 /// The flags a reader knows; any other bit set is refused.
-pub const KNOWN_FLAGS: u16 = FLAG_DIRECTIONAL | FLAG_TEMPERATURE | FLAG_FAST | FLAG_MODEL;
+pub const KNOWN_FLAGS: u16 =
+    FLAG_DIRECTIONAL | FLAG_TEMPERATURE | FLAG_FAST | FLAG_MODEL | FLAG_SENSING;
+/// The flags a version-2 image may not have (its layout has no blocks).
+const VERSION_3_FLAGS: u16 = FLAG_MODEL | FLAG_SENSING;
 /// Offset of the fast moves' time constant τ, s (`f32`).
 pub const FAST_TAU_OFFSET: usize = 52;
 /// Offset of the fast moves' dwell, s (`f32`).
@@ -84,11 +93,13 @@ pub fn bits_for(actions: usize) -> u8 {
 #[cfg(feature = "std")]
 mod encode;
 pub mod model;
+pub mod sensing;
 mod views;
 
 #[cfg(feature = "std")]
 pub use encode::{EncodeError, as_version_2, encode};
 pub use model::{MODEL_KEYS, MODEL_LEN, MODEL_OFFSET, ModelBlock};
+pub use sensing::{SENSING_FIELDS, SENSING_LEN, SensingBlock, SensingError};
 pub use views::{LeF32, Packed};
 
 /// Why bytes are not a valid image.
@@ -149,6 +160,9 @@ pub enum ImageError {
     /// A value of the model block is refused (its configuration key, its
     /// value and why).
     Model(sma_model::ParamError),
+    /// A value of the sensing block is refused (its field, its value and
+    /// what it must be).
+    Sensing(SensingError),
     /// The table breaks the rules every table obeys ([`layout::check`]).
     Layout(Invalid),
 }
@@ -199,9 +213,11 @@ impl core::fmt::Display for ImageError {
             ImageError::Flags { flags, version } => write!(
                 f,
                 "flags {flags:#06x} (header bytes 10–11) in a version {version} image; a version \
-                 {VERSION} reader knows bits 0–3 (the model flag, bit 3, from version 3 on)"
+                 {VERSION} reader knows bits 0–4 (the model flag, bit 3, and the sensing flag, \
+                 bit 4, from version 3 on)"
             ),
             ImageError::Model(e) => write!(f, "model block (from byte {MODEL_OFFSET}): {e}"),
+            ImageError::Sensing(e) => write!(f, "sensing block: {e}"),
             ImageError::Layout(e) => e.fmt(f),
         }
     }
@@ -233,6 +249,8 @@ pub struct Shape {
     pub bits: u8,
     /// Whether the model block follows the header.
     pub model: bool,
+    /// Whether the sensing block follows (the header and the model block).
+    pub sensing: bool,
 }
 
 impl Shape {
@@ -243,9 +261,14 @@ impl Shape {
             .checked_mul(if self.directional { History::CELLS } else { 1 })
     }
 
-    /// Offset of the first grid: after the header and the model block.
-    pub fn grids_offset(&self) -> usize {
+    /// Offset of the sensing block: after the header and the model block.
+    pub fn sensing_offset(&self) -> usize {
         HEADER_LEN + if self.model { MODEL_LEN } else { 0 }
+    }
+
+    /// Offset of the first grid: after the header and both blocks.
+    pub fn grids_offset(&self) -> usize {
+        self.sensing_offset() + if self.sensing { SENSING_LEN } else { 0 }
     }
 
     /// Bytes of the packed rows (`None` on overflow).
@@ -302,6 +325,9 @@ impl<'a> Image<'a> {
         if let Some(Err(e)) = image.model() {
             return Err(ImageError::Model(e));
         }
+        if let Some(Err(e)) = image.sensing() {
+            return Err(ImageError::Sensing(e));
+        }
         layout::check(&image.policy(), &image.header()).map_err(ImageError::Layout)?;
         Ok(image)
     }
@@ -326,7 +352,7 @@ impl<'a> Image<'a> {
             return Err(ImageError::Version(version));
         }
         let flags = u16_at(bytes, 10);
-        if flags & !KNOWN_FLAGS != 0 || (version < 3 && flags & FLAG_MODEL != 0) {
+        if flags & !KNOWN_FLAGS != 0 || (version < 3 && flags & VERSION_3_FLAGS != 0) {
             return Err(ImageError::Flags { flags, version });
         }
         let total = u32_at(bytes, 12);
@@ -340,6 +366,7 @@ impl<'a> Image<'a> {
             rows: usize::from(u16_at(bytes, 48)),
             bits,
             model: flags & FLAG_MODEL != 0,
+            sensing: flags & FLAG_SENSING != 0,
         };
         let computed = shape.image_len();
         if computed != usize::try_from(total).ok() {
@@ -479,6 +506,15 @@ impl<'a> Image<'a> {
     pub fn model(&self) -> Option<Result<ModelBlock, sma_model::ParamError>> {
         (self.flags & FLAG_MODEL != 0)
             .then(|| ModelBlock::read(&self.bytes[MODEL_OFFSET..MODEL_OFFSET + MODEL_LEN]))
+    }
+
+    /// The policy's resistance-to-strain map (flag bit 4), checked; `None`
+    /// without one (the device then runs on its position sensor only).
+    pub fn sensing(&self) -> Option<Result<SensingBlock, SensingError>> {
+        let at = self.shape.sensing_offset();
+        self.shape
+            .sensing
+            .then(|| SensingBlock::read(&self.bytes[at..at + SENSING_LEN]))
     }
 
     /// Seed of the learning run.

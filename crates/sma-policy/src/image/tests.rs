@@ -104,6 +104,7 @@ fn image_len_is_checked() {
             rows,
             bits,
             model: false,
+            sensing: false,
         }
         .image_len()
     };
@@ -274,4 +275,164 @@ proptest::proptest! {
             proptest::prop_assert!((a - b).abs() <= 1e-6 * x.abs().max(1.0), "{fast} vs {exact} at {x}");
         }
     }
+}
+
+/// The tiny policy with a resistance-to-strain map.
+fn sensed() -> crate::policy::Policy {
+    use sma_model::sensing::{EstimatorInput, StrainEstimator};
+    let mut p = tiny();
+    p.metadata.sensing = Some(crate::policy::SensingMap {
+        sensor: sma_model::Sensor::ResistanceTemperature,
+        calibration: crate::policy::Calibration::Position,
+        estimator: StrainEstimator {
+            input: EstimatorInput::Thermocouple,
+            reference_ohm: 3.712_345,
+            tc_per_c: 1.5e-4,
+            ambient_c: 21.25,
+            conductance_w_per_k: 0.0123,
+            heating: [0.01, -0.31, 0.002, 0.05, 1.7, -0.004],
+            cooling: [0.011, -0.29, 0.001, 0.04, 1.6, -0.003],
+            rest_strain: None,
+        },
+        rms_pct: Some(0.006),
+        points: 473,
+    });
+    p
+}
+
+/// Sets `b`'s CRC to its bytes (damage a device would not catch by CRC).
+fn fix_crc(b: &mut [u8]) {
+    let n = b.len();
+    let crc = crc32(&b[..n - 4]);
+    b[n - 4..].copy_from_slice(&crc.to_le_bytes());
+}
+
+#[test]
+fn the_sensing_block_carries_the_policys_map_exactly() {
+    let policy = sensed();
+    let bytes = encode(&policy).expect("encodes");
+    let image = Image::parse(&bytes).expect("valid");
+    assert_eq!(u16_at(&bytes, 10) & FLAG_SENSING, FLAG_SENSING);
+    assert_eq!(
+        image.len(),
+        encode(&tiny()).expect("plain").len() + SENSING_LEN
+    );
+    let map = policy.metadata.sensing.expect("a map");
+    let block = image.sensing().expect("a block").expect("valid");
+    assert_eq!(block.estimator, map.estimator);
+    assert_eq!(block.guard, map.guard());
+    // Where the documentation puts it: after the model block, each field
+    // an f64 at 8 i.
+    let at = MODEL_OFFSET + MODEL_LEN;
+    assert_eq!(image.shape().sensing_offset(), at);
+    let f64_at = |o: usize| f64::from_le_bytes(bytes[o..o + 8].try_into().expect("8"));
+    assert_eq!(f64_at(at), sensing::INPUT_THERMOCOUPLE);
+    assert_eq!(f64_at(at + 8), 3.712_345);
+    assert_eq!(f64_at(at + 8 * 9), 1.7);
+    assert!(f64_at(at + 8 * 17).is_nan(), "no rest strain: NaN");
+    assert_eq!(f64_at(at + 8 * 18), 3.0 * 0.006 / 100.0);
+    // The same lookups as without it.
+    let plain = encode(&tiny()).expect("plain");
+    let plain = Image::parse(&plain).expect("valid");
+    assert!(plain.sensing().is_none());
+    let mut rng = sma_model::Rng::new(9);
+    for _ in 0..300 {
+        let input = PolicyInput {
+            strain: rng.range(-0.005, 0.045),
+            second: rng.range(-0.5, 3.5),
+            heating: rng.below(2) == 1,
+            major: rng.below(2) == 1,
+            goal: rng.range(0.0, 0.04),
+        };
+        assert_eq!(plain.policy().action(&input), image.policy().action(&input));
+    }
+    // A known rest strain is stored as itself; a version-2 copy has no
+    // block (a format-2 reader has no sensing).
+    let mut rest = sensed();
+    if let Some(m) = rest.metadata.sensing.as_mut() {
+        m.estimator.rest_strain = Some(0.0012);
+        m.rms_pct = None;
+    }
+    let b = encode(&rest).expect("encodes");
+    let block = Image::parse(&b).expect("valid").sensing().expect("block");
+    assert_eq!(block.expect("valid").estimator.rest_strain, Some(0.0012));
+    let v2 = as_version_2(&b).expect("v2");
+    let v2 = Image::parse(&v2).expect("valid v2");
+    assert!(v2.sensing().is_none() && v2.model().is_none());
+}
+
+#[test]
+fn a_sensing_block_out_of_range_is_refused_by_field() {
+    let bytes = encode(&sensed()).expect("encodes");
+    let at = MODEL_OFFSET + MODEL_LEN;
+    for (i, value, field) in [
+        (0, 3.0, "input"),
+        (1, -1.0, "reference_ohm"),
+        (2, f64::INFINITY, "tc_per_c"),
+        (4, 0.0, "conductance_w_per_k"),
+        (9, f64::NAN, "heating[4]"),
+        (16, 1e9, "cooling[5]"),
+        (17, f64::INFINITY, "rest_strain"),
+        (18, 0.5, "guard"),
+    ] {
+        let mut b = bytes.clone();
+        b[at + 8 * i..at + 8 * i + 8].copy_from_slice(&f64::to_le_bytes(value));
+        fix_crc(&mut b);
+        match Image::parse(&b).unwrap_err() {
+            ImageError::Sensing(e) => {
+                assert_eq!(e.field, field);
+                let text = ImageError::Sensing(e).to_string();
+                assert!(text.contains(field), "{text}");
+            }
+            e => panic!("{field}: {e}"),
+        }
+    }
+    // The encoder refuses a map it could not store, naming the field.
+    let mut bad = sensed();
+    if let Some(m) = bad.metadata.sensing.as_mut() {
+        m.estimator.reference_ohm = f64::NAN;
+    }
+    match encode(&bad).unwrap_err() {
+        EncodeError::Sensing(e) => assert_eq!(e.field, "reference_ohm"),
+        e => panic!("{e}"),
+    }
+    // A reader that does not know a flag refuses it by name; the sensing
+    // flag in a version-2 header too.
+    let mut b = bytes.clone();
+    b[10] |= 1 << 5;
+    fix_crc(&mut b);
+    let e = Image::parse(&b).unwrap_err();
+    assert!(matches!(e, ImageError::Flags { flags, .. } if flags & (1 << 5) != 0));
+    assert!(e.to_string().contains("flags 0x0039"), "{e}");
+    let mut v2 = as_version_2(&encode(&tiny()).expect("plain")).expect("v2");
+    v2[10] |= FLAG_SENSING as u8;
+    fix_crc(&mut v2);
+    assert!(matches!(
+        Image::parse(&v2).unwrap_err(),
+        ImageError::Flags { version: 2, .. }
+    ));
+}
+
+/// The sensing block's table in `docs/policy-format.md` is the order the
+/// encoder writes: offset 8 i of the block holds `SENSING_FIELDS[i]`.
+#[test]
+fn the_documented_sensing_block() {
+    let section = FORMAT_DOC
+        .split("## The sensing block")
+        .nth(1)
+        .and_then(|s| s.split("\n## ").next())
+        .expect("a sensing block section");
+    let rows: Vec<(usize, &str)> = section
+        .lines()
+        .filter_map(|l| {
+            let mut cells = l.split('|').map(str::trim).skip(1);
+            let offset = cells.next()?.strip_prefix("S+")?.parse().ok()?;
+            Some((offset, cells.next()?.trim_matches('`')))
+        })
+        .collect();
+    assert_eq!(rows.len(), SENSING_FIELDS.len());
+    for (i, (offset, field)) in rows.iter().enumerate() {
+        assert_eq!((*offset, *field), (8 * i, SENSING_FIELDS[i]));
+    }
+    assert!(section.contains(&format!("{SENSING_LEN} bytes")));
 }
