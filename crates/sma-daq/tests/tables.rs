@@ -130,6 +130,18 @@ fn request() -> impl Strategy<Value = Request<'static>> {
             tolerance: t,
             max_actions: m
         }),
+        (-0.1f32..0.1, -0.01f32..0.02, 0u16..40, any::<bool>()).prop_map(|(g, t, m, p)| {
+            Request::RunToGoalSensed {
+                goal_strain: g,
+                tolerance: t,
+                max_actions: m,
+                sensor: if p {
+                    sma_daq::protocol::SensedBy::Resistance
+                } else {
+                    sma_daq::protocol::SensedBy::ResistanceTemperature
+                },
+            }
+        }),
         (0.0f32..1000.0).prop_map(|r| Request::StartStream { rate_hz: r }),
     ]
 }

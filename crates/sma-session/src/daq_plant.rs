@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use sma_daq::driver::{self, Daq, DaqError, calibration};
 use sma_daq::protocol::{DeviceInfo, Request, Sample, capability, wide};
-use sma_model::sensing::{EstimatorInput, Reading, Sensor, StrainEstimator};
+use sma_model::sensing::{Direction, EstimatorInput, Sensor, StrainEstimator};
 use sma_model::{ModelConfig, TanhParams, ThermalModel};
 use sma_rl::plant::{Branch, Move, Observation, Plant};
 
@@ -28,10 +28,10 @@ pub struct DaqPlant {
     sensing: Option<(Sensor, StrainEstimator)>,
     /// How far inside the tolerance to aim with the estimate, fraction.
     guard: f64,
-    /// The voltage last commanded, V, and whether it rose to it (the
-    /// direction a hysteretic resistance map is read in).
-    held_v: f64,
-    heating: bool,
+    /// The direction of the last change of the voltage held (what a
+    /// hysteretic resistance map is read in; a device's sensed run follows
+    /// the same rule).
+    direction: Direction,
 }
 
 impl DaqPlant {
@@ -77,8 +77,7 @@ impl DaqPlant {
             needs_position: false,
             sensing: None,
             guard: 0.0,
-            held_v: 0.0,
-            heating: false,
+            direction: Direction::default(),
         }
     }
 
@@ -128,10 +127,7 @@ impl DaqPlant {
 
     /// Notes the voltage about to be held (the direction of the change).
     fn command(&mut self, voltage_v: f64) {
-        if voltage_v != self.held_v {
-            self.heating = voltage_v > self.held_v;
-            self.held_v = voltage_v;
-        }
+        self.direction.command(voltage_v);
     }
 
     /// Refuses a device that reports no position, before anything is
@@ -183,13 +179,8 @@ impl DaqPlant {
             position_strain: None,
         };
         if let Some((_, est)) = &self.sensing {
-            let reading = Reading {
-                voltage_v: obs.wire_voltage_v(),
-                current_a: current_a.unwrap_or(f64::NAN),
-                temperature_c: obs.temperature_c,
-                heating: self.heating,
-                driven: s.commanded_v > 0.0,
-            };
+            // The device's sensed run reads the same sample the same way.
+            let reading = s.reading(self.direction.heating());
             obs.position_strain = obs.strain.is_finite().then_some(obs.strain);
             obs.strain = est.estimate(&reading).unwrap_or(f64::NAN);
         }

@@ -40,10 +40,18 @@ pub trait Board {
     /// board has none: [`measures_position`](Self::measures_position)).
     fn position_raw(&mut self) -> i32;
     /// Whether the board has a position transducer. Without one a
-    /// sample's contraction and strain are NaN, and a standalone run (which
-    /// closes its loop on the strain) is refused as
-    /// [`Unsupported`](crate::protocol::ErrorCode::Unsupported).
+    /// sample's contraction and strain are NaN, and a standalone run on the
+    /// position (`RunToGoal`) is refused as
+    /// [`Unsupported`](crate::protocol::ErrorCode::Unsupported); a sensed
+    /// run (`RunToGoalSensed`) never reads it.
     fn measures_position(&self) -> bool {
+        true
+    }
+    /// Whether the board has a thermocouple on the wire: without one a
+    /// sensed run on the thermocouple (`RunToGoalSensed` with
+    /// `ResistanceTemperature`) is refused as
+    /// [`NoThermocouple`](crate::protocol::ErrorCode::NoThermocouple).
+    fn has_thermocouple(&self) -> bool {
         true
     }
     /// Sets the supply voltage, V (already clamped and checked).

@@ -5,8 +5,10 @@
 
 use super::{Board, Device, Hold, Phase, Run, Stream, Tables};
 use crate::protocol::{
-    Calibration, ErrorCode, Frame, Limits, MAX_STREAM_HZ, MIN_STREAM_HZ, Request, Response, status,
+    Calibration, ErrorCode, Frame, Limits, MAX_STREAM_HZ, MIN_STREAM_HZ, Request, Response,
+    SensedBy, capability, status,
 };
+use sma_model::sensing::{EstimatorInput, StrainEstimator};
 
 /// A request's outcome: a reply now, a reply later (a hold, a move or a
 /// run answers from [`poll`](Device::poll)), or a refusal.
@@ -104,7 +106,19 @@ impl<B: Board, T: Tables> Device<B, T> {
                 goal_strain,
                 tolerance,
                 max_actions,
-            } => self.start_run(seq, goal_strain, tolerance, max_actions, now),
+            } => self.start_run(seq, [goal_strain, tolerance], max_actions, None, now),
+            Request::RunToGoalSensed {
+                goal_strain,
+                tolerance,
+                max_actions,
+                sensor,
+            } => self.start_run(
+                seq,
+                [goal_strain, tolerance],
+                max_actions,
+                Some(sensor),
+                now,
+            ),
         }
     }
 
@@ -190,17 +204,31 @@ impl<B: Board, T: Tables> Device<B, T> {
         Ok(Some(Response::Ack))
     }
 
+    /// `RunToGoal` (`sensor` `None`) or `RunToGoalSensed`, with `[goal,
+    /// tolerance]`.
     fn start_run(
         &mut self,
         seq: u16,
-        goal_strain: f32,
-        tolerance: f32,
+        [goal_strain, tolerance]: [f32; 2],
         max_actions: u16,
+        sensor: Option<SensedBy>,
         now: u64,
     ) -> Outcome {
-        // A run closes its loop on the measured strain.
-        if !T::SUPPORTED || !self.board.measures_position() {
+        if !T::SUPPORTED {
             return Err(ErrorCode::Unsupported);
+        }
+        match sensor {
+            // A run closes its loop on the measured strain.
+            None if !self.board.measures_position() => return Err(ErrorCode::Unsupported),
+            None => {}
+            // A sensed run on the wire's resistance.
+            Some(_) if self.info.capabilities & capability::MEASURES_CURRENT == 0 => {
+                return Err(ErrorCode::NoCurrentSense);
+            }
+            Some(SensedBy::ResistanceTemperature) if !self.board.has_thermocouple() => {
+                return Err(ErrorCode::NoThermocouple);
+            }
+            Some(_) => {}
         }
         if self.tables.transferring() {
             return Err(ErrorCode::Busy);
@@ -215,21 +243,44 @@ impl<B: Board, T: Tables> Device<B, T> {
         if self.tables.image().is_none() {
             return Err(ErrorCode::NoTable);
         }
+        let (sensing, tolerance) = match sensor {
+            None => (None, f64::from(tolerance)),
+            Some(sensor) => {
+                let (estimator, guard) = self.sensing_map(sensor)?;
+                let aim = sma_model::sensing::aim(f64::from(tolerance), guard);
+                (Some(estimator), aim)
+            }
+        };
         // The first step (and its sample) is at the run's start, never
         // before it.
         self.run = Some(Run {
             seq,
             goal: f64::from(goal_strain),
-            tolerance: f64::from(tolerance),
+            tolerance,
             max_actions,
             actions: 0,
             next_us: now,
             phase: Phase::Decide,
             started_us: now,
             fresh: true,
+            sensing,
         });
         self.closed_loop_for_table();
         Ok(None)
+    }
+
+    /// The active table's map for `sensor` and its guard, fraction; refused
+    /// with [`ErrorCode::NoSensingMap`] if the table carries none, or one
+    /// read from the other input (the thermocouple or the power).
+    fn sensing_map(&self, sensor: SensedBy) -> Result<(StrainEstimator, f64), ErrorCode> {
+        let input = match sensor {
+            SensedBy::Resistance => EstimatorInput::Power,
+            SensedBy::ResistanceTemperature => EstimatorInput::Thermocouple,
+        };
+        match self.tables.image().and_then(|image| image.sensing()) {
+            Some(Ok(block)) if block.estimator.input == input => Ok((block.estimator, block.guard)),
+            _ => Err(ErrorCode::NoSensingMap),
+        }
     }
 
     /// Sets the limits as `SetLimits` does: refused with

@@ -47,6 +47,7 @@ mod timed;
 pub use board::{Board, Ceilings};
 pub use tables::{NoTables, Tables};
 
+use sma_model::sensing::{Direction, StrainEstimator};
 use sma_policy::ClosedLoop;
 use sma_policy::lookup::History;
 
@@ -91,6 +92,9 @@ struct Run {
     started_us: u64,
     /// The closed loop has not seen this run's first sample yet.
     fresh: bool,
+    /// A sensed run's map (`RunToGoalSensed`): its strain is estimated
+    /// from the wire's resistance, and the position channel is not read.
+    sensing: Option<StrainEstimator>,
 }
 
 /// Where a run is within its action.
@@ -133,6 +137,9 @@ pub struct Device<B, T = NoTables> {
     info: DeviceInfo,
     calibration: Calibration,
     voltage_v: f32,
+    /// The direction of the last change of the voltage held, as a sensed
+    /// run reads its map (the host's rule, [`Direction`]).
+    direction: Direction,
     /// The wire's thermal state ([`sma_policy::pulse`]), V: the voltage
     /// whose steady state its temperature is, as of device time
     /// `thermal_us`, followed over every voltage applied with the fast
@@ -241,6 +248,7 @@ impl<B: Board, T: Tables> Device<B, T> {
             },
             calibration: Calibration::default(),
             voltage_v: 0.0,
+            direction: Direction::default(),
             thermal_v: 0.0,
             thermal_us,
             flags: 0,
@@ -340,6 +348,7 @@ impl<B: Board, T: Tables> Device<B, T> {
     /// loop was behind. Real hardware lives in real time and applies it now.
     fn apply_at(&mut self, voltage_v: f32, t_us: u64) -> Result<(), ErrorCode> {
         self.set_at(voltage_v, t_us)?;
+        self.direction.command(f64::from(self.voltage_v));
         self.history.after_hold(
             f64::from(self.voltage_v),
             f64::from(self.info.limits.max_voltage_v),
@@ -432,6 +441,7 @@ impl<B: Board, T: Tables> Device<B, T> {
         self.board.set_voltage(0.0);
         self.voltage_v = 0.0;
         self.applied = self.applied.wrapping_add(1);
+        self.direction.command(0.0);
         self.history
             .after_hold(0.0, f64::from(self.info.limits.max_voltage_v));
         self.flags |= flag;
@@ -452,8 +462,11 @@ impl<B: Board, T: Tables> Device<B, T> {
     fn sample_at(&mut self, time_us: u64) -> Sample {
         self.board.advance_to(time_us);
         let thermocouple_raw = self.board.thermocouple_raw();
-        // No transducer: nothing is read, and the strain is unknown.
-        let (position_raw, contraction_mm) = if self.board.measures_position() {
+        let sensing = self.run.and_then(|r| r.sensing);
+        // No transducer, or a sensed run: nothing is read, and the
+        // measured strain is unknown.
+        let (position_raw, contraction_mm) = if sensing.is_none() && self.board.measures_position()
+        {
             let raw = self.board.position_raw();
             (raw, self.calibration.contraction_mm(raw))
         } else {
@@ -461,7 +474,7 @@ impl<B: Board, T: Tables> Device<B, T> {
         };
         let voltage_v = self.board.measured_voltage_v().unwrap_or(self.voltage_v);
         let current_a = self.board.current_a().unwrap_or(f32::NAN);
-        Sample {
+        let sample = Sample {
             time_us,
             voltage_v,
             commanded_v: self.voltage_v,
@@ -472,6 +485,24 @@ impl<B: Board, T: Tables> Device<B, T> {
             contraction_mm,
             strain: contraction_mm / self.calibration.length_mm,
             status: self.flags(),
+        };
+        match sensing {
+            Some(estimator) => self.sensed(sample, &estimator),
+            None => sample,
+        }
+    }
+
+    /// A sensed run's sample: its strain the map's estimate from the
+    /// sample's resistance (NaN where it has none), flagged
+    /// [`status::SENSED`].
+    fn sensed(&self, sample: Sample, estimator: &StrainEstimator) -> Sample {
+        let reading = sample.reading(self.direction.heating());
+        Sample {
+            strain: estimator
+                .estimate(&reading)
+                .map_or(f32::NAN, |strain| strain as f32),
+            status: sample.status | status::SENSED,
+            ..sample
         }
     }
 }

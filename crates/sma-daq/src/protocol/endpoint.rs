@@ -15,9 +15,11 @@
 //! | [`SetVoltage`], [`Hold`], [`Move`], [`ReadSample`] | [`Sample`] | `Response::Sample` |
 //! | [`StartStream`], [`StopStream`], [`SetLimits`], [`SetCalibration`], [`ClearFault`], [`Heartbeat`], [`TableBegin`], [`TableChunk`], [`Stop`] | `()` | `Response::Ack` |
 //! | [`TableCommit`], [`TableVerify`] | [`TableInfo`] | `Response::Table` |
-//! | [`RunToGoal`] | [`RunReport`] | `Response::Run` |
+//! | [`RunToGoal`], [`RunToGoalSensed`] | [`RunReport`] | `Response::Run` |
 
-use super::{Calibration, DeviceInfo, Limits, Request, Response, RunReport, Sample, TableInfo};
+use super::{
+    Calibration, DeviceInfo, Limits, Request, Response, RunReport, Sample, SensedBy, TableInfo,
+};
 
 /// A request type that names its reply type.
 pub trait Endpoint {
@@ -199,6 +201,27 @@ endpoint!(RunToGoal, RunReport, |s| Request::RunToGoal {
         goal_strain: s.goal_strain,
         tolerance: s.tolerance,
         max_actions: s.max_actions,
+    },
+    Response::Run(r) => r);
+
+/// `RunToGoalSensed`: a standalone run on the wire's own resistance; its
+/// report (the sample's strain is the estimate).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunToGoalSensed {
+    /// Goal strain, fraction.
+    pub goal_strain: f32,
+    /// Tolerance, fraction.
+    pub tolerance: f32,
+    /// Most actions before giving up.
+    pub max_actions: u16,
+    /// What the estimate reads.
+    pub sensor: SensedBy,
+}
+endpoint!(RunToGoalSensed, RunReport, |s| Request::RunToGoalSensed {
+        goal_strain: s.goal_strain,
+        tolerance: s.tolerance,
+        max_actions: s.max_actions,
+        sensor: s.sensor,
     },
     Response::Run(r) => r);
 

@@ -188,6 +188,11 @@ pub mod status {
     pub const HOLDING: u16 = 1 << 4;
     /// A standalone run (`RunToGoal`) is in progress.
     pub const RUNNING: u16 = 1 << 5;
+    /// The sample's `strain` is a sensed run's estimate from the wire's
+    /// resistance (`RunToGoalSensed`), not the position sensor's: the
+    /// position channel is not read during such a run (`position_raw` 0,
+    /// `contraction_mm` NaN).
+    pub const SENSED: u16 = 1 << 6;
     /// Any latched fault: voltage commands are refused until `ClearFault`.
     pub const FAULTS: u16 = WATCHDOG | OVER_TEMPERATURE;
 }
@@ -237,6 +242,28 @@ impl Sample {
             f64::from(self.current_a),
         )
         .map_or(f32::NAN, |r| r as f32)
+    }
+
+    /// What a resistance-to-strain map reads of the sample: the voltage
+    /// across the wire (the commanded one where the measured is not a
+    /// number), the current, the thermocouple, `heating` (the direction of
+    /// the last change of the voltage held,
+    /// [`Direction`](sma_model::sensing::Direction)) and whether a heating
+    /// voltage is applied. The host's sessions and a device's sensed run
+    /// read a sample through this one function.
+    pub fn reading(&self, heating: bool) -> sma_model::sensing::Reading {
+        let across = if self.voltage_v.is_finite() {
+            self.voltage_v
+        } else {
+            self.commanded_v
+        };
+        sma_model::sensing::Reading {
+            voltage_v: f64::from(across),
+            current_a: f64::from(self.current_a),
+            temperature_c: f64::from(self.temperature_c),
+            heating,
+            driven: self.commanded_v > 0.0,
+        }
     }
 
     /// The electrical power `voltage_v × current_a`, W; NaN without a
@@ -408,6 +435,54 @@ pub enum Request<'a> {
         /// Device seconds it is held.
         hold_s: f32,
     },
+    /// Reach a goal by the device's own table lookup, as
+    /// [`RunToGoal`](Request::RunToGoal), closing the loop on the strain
+    /// the active table's sensing map estimates from the wire's own
+    /// resistance (and thermocouple, for
+    /// [`SensedBy::ResistanceTemperature`]) instead of the position
+    /// sensor's, which is not read during the run. Answered with
+    /// [`Response::Run`]; its sample, and those streamed meanwhile, carry
+    /// the estimate as `strain` and [`status::SENSED`].
+    RunToGoalSensed {
+        /// Goal strain, fraction.
+        goal_strain: f32,
+        /// Tolerance, fraction (the device aims inside it by the map's
+        /// guard).
+        tolerance: f32,
+        /// Most actions before giving up.
+        max_actions: u16,
+        /// What the estimate reads.
+        sensor: SensedBy,
+    },
+}
+
+/// What a sensed run's estimate reads (`--sensor`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum SensedBy {
+    /// The resistance and the electrical power (`--sensor resistance`).
+    Resistance,
+    /// The resistance and the thermocouple (`--sensor
+    /// resistance+temperature`).
+    ResistanceTemperature,
+}
+
+impl SensedBy {
+    /// The sensor of a `--sensor` choice (`None` for the position).
+    pub fn of(sensor: sma_model::Sensor) -> Option<Self> {
+        match sensor {
+            sma_model::Sensor::Position => None,
+            sma_model::Sensor::Resistance => Some(SensedBy::Resistance),
+            sma_model::Sensor::ResistanceTemperature => Some(SensedBy::ResistanceTemperature),
+        }
+    }
+
+    /// The `--sensor` it is.
+    pub fn sensor(self) -> sma_model::Sensor {
+        match self {
+            SensedBy::Resistance => sma_model::Sensor::Resistance,
+            SensedBy::ResistanceTemperature => sma_model::Sensor::ResistanceTemperature,
+        }
+    }
 }
 
 impl Request<'_> {
@@ -432,6 +507,7 @@ impl Request<'_> {
             Request::RunToGoal { .. } => "RunToGoal",
             Request::Stop => "Stop",
             Request::Move { .. } => "Move",
+            Request::RunToGoalSensed { .. } => "RunToGoalSensed",
         }
     }
 
@@ -445,6 +521,7 @@ impl Request<'_> {
                 | Request::TableBegin { .. }
                 | Request::TableCommit
                 | Request::RunToGoal { .. }
+                | Request::RunToGoalSensed { .. }
         )
     }
 }
@@ -472,6 +549,14 @@ pub enum ErrorCode {
     Sequence,
     /// The flash refused an erase or a write.
     Storage,
+    /// A sensed run asked for a sensor whose map the active table does not
+    /// carry (no sensing block, or one read from the other input).
+    NoSensingMap,
+    /// A sensed run on a board that does not measure the wire's current.
+    NoCurrentSense,
+    /// A sensed run on the thermocouple (`ResistanceTemperature`) on a
+    /// board without one.
+    NoThermocouple,
 }
 
 /// Device → host.

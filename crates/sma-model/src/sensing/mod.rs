@@ -290,6 +290,40 @@ impl FrontEnd {
     }
 }
 
+/// How close to a goal a controller on an estimated strain stops: inside
+/// `tolerance` by the map's `guard` (three times its calibrated error), at
+/// most half the tolerance, so that the wire ends within the tolerance
+/// too. One rule for the host's loops and a device's sensed run.
+pub fn aim(tolerance: f64, guard: f64) -> f64 {
+    (tolerance - guard).max(0.5 * tolerance)
+}
+
+/// The direction of the last change of the held voltage, as a hysteretic
+/// resistance map is read in: every voltage held is noted
+/// ([`command`](Self::command)); a voltage equal to the last one keeps the
+/// direction. Starts at 0 V, not heating. One rule for the host's sessions
+/// on a device and the device's own sensed run.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Direction {
+    held_v: f64,
+    heating: bool,
+}
+
+impl Direction {
+    /// Notes the voltage about to be held, V.
+    pub fn command(&mut self, voltage_v: f64) {
+        if voltage_v != self.held_v {
+            self.heating = voltage_v > self.held_v;
+            self.held_v = voltage_v;
+        }
+    }
+
+    /// Whether the voltage last changed upwards.
+    pub fn heating(&self) -> bool {
+        self.heating
+    }
+}
+
 /// Number of terms of the estimator's polynomial.
 pub const ESTIMATOR_TERMS: usize = 6;
 

@@ -64,7 +64,7 @@ fn run_observed<P: Plant>(
     observer.start(index, case, &obs);
     // An estimated strain is brought inside the tolerance by its guard
     // (at most half of it), so that the wire ends within it too.
-    let aim = (tolerance - plant.guard()).max(0.5 * tolerance);
+    let aim = sma_model::sensing::aim(tolerance, plant.guard());
     controller.set_tolerance(aim);
     controller.begin(case.goal, &obs, &history);
     let limit_s = plant.least_time_s(case.goal, tolerance);
