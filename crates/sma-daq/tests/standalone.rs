@@ -32,9 +32,9 @@
 
 use std::fmt::Write as _;
 
-use sma_daq::device::{Board, Ceilings, Device};
+use sma_daq::device::Device;
 use sma_daq::protocol::{
-    Calibration, ErrorCode, Frame, Limits, Request, Response, RunReport, table_crc,
+    ErrorCode, Frame, Limits, Request, Response, RunReport, SensedBy, status, table_crc,
 };
 use sma_daq::store::{PolicyStore, RamFlash};
 use sma_policy::lookup::PolicyInput;
@@ -47,89 +47,9 @@ use doc::{Block, blocks, field, image_block, parse_image};
 const DOC: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/standalone.md");
 const SLOT: u32 = 8 * 1024;
 
-/// Strain counts per unit strain: with `position_mm_per_count` 1 and
-/// `length_mm` 2²⁰ the device's strain is exactly `counts / 2²⁰`.
-const STRAIN_COUNTS: f32 = 1_048_576.0;
-/// Thermocouple counts per °C: with 1/64 °C a count the temperature is exact.
-const TEMPERATURE_COUNTS: f32 = 64.0;
-
-fn calibration() -> Calibration {
-    Calibration {
-        thermocouple_c_per_count: 1.0 / TEMPERATURE_COUNTS,
-        thermocouple_offset_c: 0.0,
-        position_mm_per_count: 1.0,
-        position_zero_counts: 0,
-        length_mm: STRAIN_COUNTS,
-    }
-}
-
-/// What the board reports at one decision: strain and temperature.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Reading {
-    strain: f32,
-    temperature_c: f32,
-}
-
-/// What the scripted board saw: a sample read, or a voltage set, each at
-/// its device time.
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Event {
-    Sample(u64, Reading),
-    Set(u64, f32),
-}
-
-/// A board that reports the vector's readings, one per sample the device
-/// takes (the next one from its position read on), and records every
-/// voltage the device sets with the device time it sets it at.
-struct Scripted {
-    readings: Vec<Reading>,
-    next: usize,
-    t_us: u64,
-    at_us: u64,
-    events: Vec<Event>,
-}
-
-impl Scripted {
-    fn reading(&self) -> Reading {
-        let last = self.readings.len().saturating_sub(1);
-        self.readings
-            .get(self.next.min(last))
-            .copied()
-            .unwrap_or(Reading {
-                strain: 0.0,
-                temperature_c: 21.0,
-            })
-    }
-}
-
-impl Board for Scripted {
-    fn ceilings(&self) -> Ceilings {
-        Ceilings::for_sensor(sma_daq::virtual_device::CEILINGS, &calibration(), 20_000.0)
-    }
-    fn thermocouple_raw(&mut self) -> i32 {
-        (self.reading().temperature_c * TEMPERATURE_COUNTS) as i32
-    }
-    fn position_raw(&mut self) -> i32 {
-        let r = self.reading();
-        let counts = (r.strain * STRAIN_COUNTS) as i32;
-        self.events.push(Event::Sample(self.at_us, r));
-        self.next += 1;
-        counts
-    }
-    fn set_voltage(&mut self, voltage_v: f32) {
-        self.events.push(Event::Set(self.at_us, voltage_v));
-    }
-    fn now_us(&mut self) -> u64 {
-        self.t_us
-    }
-    /// The wall clock stands still: the watchdog never trips.
-    fn wall_us(&mut self) -> u64 {
-        0
-    }
-    fn advance_to(&mut self, time_us: u64) {
-        self.at_us = time_us;
-    }
-}
+#[path = "standalone/board.rs"]
+mod board;
+use board::{Event, Reading, STRAIN_COUNTS, Scripted, TEMPERATURE_COUNTS, calibration};
 
 type Dev = Device<Scripted, PolicyStore<RamFlash<Vec<u8>>>>;
 
@@ -218,7 +138,36 @@ fn images() -> Vec<(&'static str, Vec<u8>)> {
         "fast-fitted",
         sma_policy::image::encode(&fitted).expect("encodes"),
     ));
+    out.push((
+        "plain-sensed",
+        sma_policy::image::encode(&sensed_policy()).expect("encodes"),
+    ));
     out
+}
+
+/// `plain-sensed`: the plain table with a resistance-to-strain map read
+/// from the thermocouple (reference 2.5 Ω, 5e-4 /°C; ε = −0.25 x after a
+/// rise of the voltage, 0.001 − 0.25 x after a fall; a guard of 0.03 %).
+fn sensed_policy() -> Policy {
+    use sma_model::sensing::{EstimatorInput, StrainEstimator};
+    let mut p = small_policy(false);
+    p.metadata.sensing = Some(sma_policy::policy::SensingMap {
+        sensor: sma_model::Sensor::ResistanceTemperature,
+        calibration: sma_policy::policy::Calibration::Position,
+        estimator: StrainEstimator {
+            input: EstimatorInput::Thermocouple,
+            reference_ohm: 2.5,
+            tc_per_c: 5e-4,
+            ambient_c: 20.0,
+            conductance_w_per_k: 0.05,
+            heating: [0.0, -0.25, 0.0, 0.0, 0.0, 0.0],
+            cooling: [0.001, -0.25, 0.0, 0.0, 0.0, 0.0],
+            rest_strain: None,
+        },
+        rms_pct: Some(0.01),
+        points: 100,
+    });
+    p
 }
 
 /// A device just reset at device time 0, with `img` in slot A (as a probe
@@ -232,6 +181,7 @@ fn device(img: &[u8], readings: Vec<Reading>) -> Dev {
         t_us: 0,
         at_us: 0,
         events: Vec::new(),
+        set_v: 0.0,
     };
     let store = PolicyStore::open(RamFlash::new(mem), SLOT).expect("geometry");
     let mut d = Device::with_tables(board, store, "spec", [0, 1, 0], 0, 1.0);
@@ -278,13 +228,21 @@ enum End {
     Error(ErrorCode),
 }
 
-/// A `RunToGoal` at the board's time, driven to its end: the board's
-/// clock jumps from event to event.
-fn run(d: &mut Dev, goal: f32, tolerance: f32, max_actions: u16) -> End {
-    let body = Request::RunToGoal {
-        goal_strain: goal,
-        tolerance,
-        max_actions,
+/// A `RunToGoal` (a `RunToGoalSensed` on `sensor`) at the board's time,
+/// driven to its end: the board's clock jumps from event to event.
+fn run(d: &mut Dev, goal: f32, tolerance: f32, max_actions: u16, sensor: Option<SensedBy>) -> End {
+    let body = match sensor {
+        None => Request::RunToGoal {
+            goal_strain: goal,
+            tolerance,
+            max_actions,
+        },
+        Some(sensor) => Request::RunToGoalSensed {
+            goal_strain: goal,
+            tolerance,
+            max_actions,
+            sensor,
+        },
     };
     if let Some(Response::Error(code)) = ask(d, 7, body) {
         return End::Error(code);
@@ -304,12 +262,15 @@ fn run(d: &mut Dev, goal: f32, tolerance: f32, max_actions: u16) -> End {
     }
 }
 
-/// The inputs of a sample line: its strain and temperature, as `f32`,
-/// which the scripted board must report exactly.
+/// The inputs of a sample line: its strain (or, a sensed run's, its
+/// voltage and current) and temperature, as `f32`, which the scripted
+/// board must report exactly.
 fn reading(line: &str) -> Reading {
+    let sensed = line.contains(" current ");
     let r = Reading {
-        strain: field(line, "strain"),
+        strain: if sensed { 0.0 } else { field(line, "strain") },
         temperature_c: field(line, "temperature"),
+        electrical: sensed.then(|| (field(line, "voltage"), field(line, "current"))),
     };
     let exact = |x: f32, k: f32| (x * k).fract() == 0.0 && (x * k).abs() < 1e7;
     assert!(
@@ -368,7 +329,14 @@ fn regenerate(block: &Block<'_>, images: &[(String, Vec<u8>)]) -> Vec<String> {
                     sets(&d.board.events[mark..])
                 ));
             }
-            Some("run") => {
+            Some(verb @ ("run" | "run-sensed")) => {
+                let sensor = (verb == "run-sensed").then(|| {
+                    match field::<String>(line, "sensor").as_str() {
+                        "resistance" => SensedBy::Resistance,
+                        "resistance+temperature" => SensedBy::ResistanceTemperature,
+                        other => panic!("{line:?}: sensor {other}"),
+                    }
+                });
                 let mut readings = Vec::new();
                 while let Some(l) = block.lines.get(i).filter(|l| l.starts_with("sample ")) {
                     readings.push(reading(l));
@@ -384,6 +352,7 @@ fn regenerate(block: &Block<'_>, images: &[(String, Vec<u8>)]) -> Vec<String> {
                     field(line, "goal"),
                     field(line, "tolerance"),
                     field(line, "max_actions"),
+                    sensor,
                 );
                 let lines = run_lines(&d.board, mark, end);
                 if let (true, End::Error(code)) = (lines.is_empty(), end) {
@@ -470,17 +439,33 @@ fn run_lines(board: &Scripted, mark: usize, end: End) -> Vec<String> {
         };
         let next = starts.get(n + 1).copied().unwrap_or(events.len());
         let what = if n + 1 == starts.len() {
+            // A sensed run's report gives the device's estimate.
+            let estimate = |r: &RunReport| {
+                if r.sample.status & status::SENSED != 0 {
+                    format!(", estimate {}", r.sample.strain)
+                } else {
+                    String::new()
+                }
+            };
             match end {
-                End::Report(r) if r.reached => format!("reached after {} actions", r.actions),
-                End::Report(r) => format!("not reached after {} actions", r.actions),
+                End::Report(r) if r.reached => {
+                    format!("reached after {} actions{}", r.actions, estimate(&r))
+                }
+                End::Report(r) => {
+                    format!("not reached after {} actions{}", r.actions, estimate(&r))
+                }
                 End::Error(code) => format!("error {code:?}"),
             }
         } else {
             sets(&events[k + 1..next])
         };
+        let inputs = match r.electrical {
+            Some((v, i)) => format!("voltage {v} current {i}"),
+            None => format!("strain {}", r.strain),
+        };
         out.push(format!(
-            "sample strain {} temperature {} at {t} us -> {what}",
-            r.strain, r.temperature_c
+            "sample {inputs} temperature {} at {t} us -> {what}",
+            r.temperature_c
         ));
     }
     out
