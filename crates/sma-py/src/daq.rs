@@ -423,7 +423,13 @@ impl PyDaq {
     /// `mean_settle_s`, `p95_settle_s`, `max_settle_s`, `reached`; the last
     /// goal's fields at the top level), plus `sample` (the last) and
     /// `samples` (those streamed).
-    #[pyo3(signature = (goal_pct, tolerance_pct = None, max_actions = 50, rate_hz = None))]
+    ///
+    /// `sensor`: `"position"`, or `"resistance"` / `"resistance+temperature"`
+    /// to close the device's loop on the wire's own resistance with the map
+    /// its flashed table carries (`sma run --sensor`): each goal's
+    /// `final_pct` is then the estimate, and `measured_final_pct` what the
+    /// position sensor read after it, where there is one.
+    #[pyo3(signature = (goal_pct, tolerance_pct = None, max_actions = 50, rate_hz = None, sensor = "position"))]
     fn run<'py>(
         &self,
         py: Python<'py>,
@@ -431,7 +437,13 @@ impl PyDaq {
         tolerance_pct: Option<f64>,
         max_actions: u32,
         rate_hz: Option<f64>,
+        sensor: &str,
     ) -> PyResult<Bound<'py, PyAny>> {
+        let sensor = sma_model::Sensor::from_name(sensor).ok_or_else(|| {
+            config_error(format!(
+                "sensor must be 'position', 'resistance' or 'resistance+temperature', not '{sensor}'"
+            ))
+        })?;
         let goals_pct: Vec<f64> = match goal_pct.extract::<f64>() {
             Ok(g) => vec![g],
             Err(_) => goal_pct.extract().map_err(|_| {
@@ -443,6 +455,7 @@ impl PyDaq {
             tolerance_pct,
             max_actions,
             rate_hz,
+            sensor,
         };
         let run = Run::new(&options, self.strain_range)
             .map_err(|e| config_error(e.message(Param::keyword)))?;

@@ -42,6 +42,15 @@ pub struct RunArgs {
     /// scale: 1 on a QEMU board].
     #[arg(long, value_name = "HZ")]
     rate: Option<f64>,
+    /// What the device closes its loop on: `position` (its position
+    /// transducer), or the wire's own resistance with the map the flashed
+    /// table carries: `resistance` (and the electrical power) or
+    /// `resistance+temperature` (and the thermocouple). With a resistive
+    /// sensor the device does not read its position channel during a run;
+    /// where it has one, it is read after each goal and scores the
+    /// estimate (docs/self-sensing.md).
+    #[arg(long, default_value = "position", value_name = "SENSOR", value_parser = crate::args::parse_sensor)]
+    sensor: sma_model::Sensor,
     #[command(flatten)]
     link: crate::args::LinkArgs,
     /// Log the run (samples, the goal) to MCAP.
@@ -67,6 +76,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
         tolerance_pct: args.tolerance,
         max_actions: u32::from(args.max_actions),
         rate_hz: args.rate,
+        sensor: args.sensor,
     };
     let run = Run::new(&options, (cfg.preisach.strain_min, cfg.preisach.strain_max))?;
     let mut log = Log::open(args.log.as_deref(), &args.live, "run", None, cfg)?;
@@ -172,14 +182,33 @@ fn print(report: &StandaloneReport, port: &str) -> Result<(), CliError> {
                 .mean_actions
                 .map_or("—".to_string(), |a| format!("{a:.2}")),
         )?;
+        if let Some(n) = report.measured_reached_count {
+            crate::outln!(
+                "{port}: {n}/{} within the tolerance by the position sensor",
+                report.goals_planned
+            )?;
+        }
     }
     Ok(())
 }
 
 fn goal_line(g: &GoalRun, table: &str) -> String {
     let verdict = if g.reached { "reached" } else { "NOT reached" };
+    let sensed = if g.sensor == sma_model::Sensor::Position.name() {
+        String::new()
+    } else {
+        let measured = g
+            .measured_final_pct
+            .map_or("no position sensor".to_string(), |m| {
+                format!("{m:.3} % measured by the position sensor")
+            });
+        format!(
+            " (estimated from the resistance, --sensor {}; {measured})",
+            g.sensor
+        )
+    };
     format!(
-        "goal {:.3} ± {:.3} % {verdict} on the device: settle {}, peak {:.1} °C; {:.3} % after {} action{} ({:.1} s device time, table {table}); 0 V applied",
+        "goal {:.3} ± {:.3} % {verdict} on the device: settle {}, peak {:.1} °C; {:.3} %{sensed} after {} action{} ({:.1} s device time, table {table}); 0 V applied",
         g.goal * 100.0,
         g.tolerance * 100.0,
         fmt_s(g.settle_s),

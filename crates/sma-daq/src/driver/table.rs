@@ -6,7 +6,8 @@ use std::time::{Duration, Instant};
 
 use super::{Daq, DaqError, FAULT_FLAGS, image_crc};
 use crate::protocol::{
-    Endpoint, ErrorCode, MAX_CHUNK, RunReport, Sample, TableInfo, capability, endpoint, status,
+    Endpoint, ErrorCode, MAX_CHUNK, Request, RunReport, Sample, SensedBy, TableInfo, capability,
+    endpoint, status,
 };
 
 impl Daq {
@@ -106,14 +107,76 @@ impl Daq {
         hold_s: f64,
         on_sample: &mut dyn FnMut(&Sample) -> bool,
     ) -> Result<RunReport, DaqError> {
-        self.require(capability::POLICY_TABLE, "run to a goal on its own")?;
         let run = endpoint::RunToGoal {
             goal_strain: goal_strain as f32,
             tolerance: tolerance as f32,
             max_actions,
         };
+        self.run_request(run.request(), max_actions, hold_s, on_sample)
+            .await
+    }
+
+    /// [`run_to_goal`](Self::run_to_goal) closed on the wire's own
+    /// resistance (`RunToGoalSensed`): the device estimates the strain with
+    /// its table's sensing map for `sensor` and never reads its position
+    /// channel; the report's sample, and the streamed ones, carry the
+    /// estimate as `strain` ([`status::SENSED`](crate::protocol::status::SENSED)).
+    /// A device without the map, the current sense or the thermocouple is
+    /// refused by name ([`DaqError::NoSense`]).
+    pub async fn run_to_goal_sensed(
+        &mut self,
+        [goal_strain, tolerance]: [f64; 2],
+        max_actions: u16,
+        hold_s: f64,
+        sensor: SensedBy,
+        on_sample: &mut dyn FnMut(&Sample) -> bool,
+    ) -> Result<RunReport, DaqError> {
+        let run = endpoint::RunToGoalSensed {
+            goal_strain: goal_strain as f32,
+            tolerance: tolerance as f32,
+            max_actions,
+            sensor,
+        };
+        let what = |code: ErrorCode| match code {
+            ErrorCode::NoSensingMap => Some(
+                "the device's table has no resistance-to-strain map for it (the device answered \
+                 NoSensingMap); flash a policy calibrated with `sma adapt --sensor …`, whose \
+                 image carries its map",
+            ),
+            ErrorCode::NoCurrentSense => {
+                Some("the device does not measure the wire's current (it answered NoCurrentSense)")
+            }
+            ErrorCode::NoThermocouple => {
+                Some("the device has no thermocouple (it answered NoThermocouple)")
+            }
+            _ => None,
+        };
+        match self
+            .run_request(run.request(), max_actions, hold_s, on_sample)
+            .await
+        {
+            Err(DaqError::Refused { port, code, .. }) if what(code).is_some() => {
+                Err(DaqError::NoSense {
+                    port,
+                    sensor: sensor.sensor().name(),
+                    what: what(code).unwrap_or_default().to_string(),
+                })
+            }
+            other => other,
+        }
+    }
+
+    /// Sends a run's `request` and follows it to its report.
+    async fn run_request(
+        &mut self,
+        request: Request<'_>,
+        max_actions: u16,
+        hold_s: f64,
+        on_sample: &mut dyn FnMut(&Sample) -> bool,
+    ) -> Result<RunReport, DaqError> {
+        self.require(capability::POLICY_TABLE, "run to a goal on its own")?;
         let seq = self.next_seq();
-        self.send(seq, &run.request()).await?;
+        self.send(seq, &request).await?;
         let device_s = f64::from(max_actions) * hold_s;
         let outcome = match self
             .await_timed::<endpoint::RunToGoal>(seq, device_s, Some(&mut *on_sample))

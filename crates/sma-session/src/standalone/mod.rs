@@ -3,8 +3,7 @@
 //! and `Daq.run`: the goals, their checks, the run and its typed report.
 
 use sma_daq::driver::{Daq, DaqError};
-use sma_daq::protocol::{Request, RunReport as DeviceRun, Sample, TableInfo, capability};
-use sma_policy::settle::{Settle, SettleSummary};
+use sma_daq::protocol::{Request, Sample, SensedBy, TableInfo, capability};
 
 use crate::learning::{self, Param, SetupError};
 
@@ -30,6 +29,10 @@ pub struct RunOptions {
     /// Stream rate, samples per device second (default: [`RUN_RATE_HZ`]
     /// within what the link carries).
     pub rate_hz: Option<f64>,
+    /// What the device closes its loop on: its position sensor
+    /// (`RunToGoal`), or the wire's own resistance with the flashed
+    /// table's map (`RunToGoalSensed`, docs/self-sensing.md).
+    pub sensor: sma_model::Sensor,
 }
 
 /// [`RunOptions`] checked, in fractions.
@@ -39,6 +42,7 @@ pub struct Run {
     tolerance: Option<f64>,
     max_actions: u16,
     rate_hz: Option<f64>,
+    sensor: Option<SensedBy>,
 }
 
 impl Run {
@@ -84,6 +88,7 @@ impl Run {
             tolerance,
             max_actions,
             rate_hz: options.rate_hz,
+            sensor: SensedBy::of(options.sensor),
         })
     }
 
@@ -107,7 +112,8 @@ impl Run {
         let mut goals = Vec::new();
         let mut error = None;
         for &goal in &self.goals {
-            match run_goal(daq, goal, tolerance, self.max_actions, &table, on_sample).await {
+            let asked = (goal, tolerance, self.max_actions, self.sensor);
+            match run_goal(daq, asked, &table, on_sample).await {
                 Ok(g) => goals.push(g),
                 Err(e) => {
                     error = Some(e);
@@ -169,6 +175,9 @@ impl Run {
             .ok_or_else(|| RunError::NoTable {
                 port: daq.port_name().to_string(),
             })?;
+        if let Some(sensor) = self.sensor {
+            check_sensed(daq, sensor).await.map_err(RunError::Start)?;
+        }
         let tolerance = self.tolerance.unwrap_or(wide(table.tolerance));
         let rate = self
             .rate_hz
@@ -179,11 +188,12 @@ impl Run {
 }
 
 /// One goal: run, with its samples followed by the settling tracker.
+///
+/// A sensed run (`sensor`) ends with a sample read after it: the position
+/// sensor's strain beside the estimate, where the device has one.
 async fn run_goal(
     daq: &mut Daq,
-    goal: f64,
-    tolerance: f64,
-    max_actions: u16,
+    (goal, tolerance, max_actions, sensor): (f64, f64, u16, Option<SensedBy>),
     table: &TableInfo,
     on_sample: &mut dyn FnMut(&Sample) -> bool,
 ) -> Result<GoalRun, DaqError> {
@@ -194,13 +204,52 @@ async fn run_goal(
     // it is the wire at the start.
     let mut streamed: Vec<(f64, f64, f64)> = Vec::new();
     let caps = daq.info().capabilities;
+    let mut keep = |s: &Sample| {
+        streamed.push((seconds(s.time_us), wide(s.strain), wide(s.temperature_c)));
+        on_sample(s)
+    };
+    let hold_s = wide(table.hold_s);
+    let Some(sensor) = sensor else {
+        let report = daq
+            .run_to_goal(goal, tolerance, max_actions, hold_s, &mut keep)
+            .await?;
+        return Ok(GoalRun::new(goal, tolerance, &report, &streamed, caps));
+    };
     let report = daq
-        .run_to_goal(goal, tolerance, max_actions, wide(table.hold_s), &mut |s| {
-            streamed.push((seconds(s.time_us), wide(s.strain), wide(s.temperature_c)));
-            on_sample(s)
-        })
+        .run_to_goal_sensed([goal, tolerance], max_actions, hold_s, sensor, &mut keep)
         .await?;
-    Ok(GoalRun::new(goal, tolerance, &report, &streamed, caps))
+    // The run over, the position channel is read again: where there is
+    // one, it scores the estimate.
+    let after = daq.read_sample().await?;
+    let mut g = GoalRun::new(goal, tolerance, &report, &streamed, caps);
+    g.measured(sensor.sensor(), after);
+    Ok(g)
+}
+
+/// Refuses, by name and before anything is driven, a sensed run on a
+/// device that does not measure its current, or reports no temperature
+/// where the map reads the thermocouple (a table without a map for the
+/// sensor is refused by the device itself, `NoSensingMap`).
+async fn check_sensed(daq: &mut Daq, sensor: SensedBy) -> Result<(), DaqError> {
+    let refuse = |daq: &Daq, what: String| DaqError::NoSense {
+        port: daq.port_name().to_string(),
+        sensor: sensor.sensor().name(),
+        what,
+    };
+    if daq.info().capabilities & capability::MEASURES_CURRENT == 0 {
+        let what =
+            "the device does not measure the wire's current (capability measures-current unset)";
+        return Err(refuse(daq, what.into()));
+    }
+    let s = daq.read_sample().await?;
+    if sensor == SensedBy::ResistanceTemperature && !s.temperature_c.is_finite() {
+        let what = format!(
+            "its sample at {} s has no temperature (no thermocouple)",
+            seconds(s.time_us)
+        );
+        return Err(refuse(daq, what));
+    }
+    Ok(())
 }
 
 /// A fraction serialised as a percentage (report keys ending `_pct`).
@@ -218,279 +267,8 @@ pub fn seconds(us: u64) -> f64 {
 /// reports use it.
 pub use sma_daq::protocol::wide;
 
-/// What a sample's electrical channels carry, by the device's
-/// capabilities.
-#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
-pub struct Electrical {
-    /// Voltage across the wire as measured, V.
-    pub measured_voltage_v: Option<f64>,
-    /// Current through the wire as measured, A.
-    pub current_a: Option<f64>,
-}
-
-impl Electrical {
-    /// Nothing measured (a simulated wire).
-    pub const NONE: Electrical = Electrical {
-        measured_voltage_v: None,
-        current_a: None,
-    };
-
-    /// The wire's resistance `V / I`, Ω, with the measured voltage where
-    /// there is one, else `commanded_v`; `None` without a current or below
-    /// 10 mA ([`sma_model::physics::measured_resistance_ohm`]).
-    pub fn resistance_ohm(&self, commanded_v: f64) -> Option<f64> {
-        let across = self.measured_voltage_v.unwrap_or(commanded_v);
-        sma_model::physics::measured_resistance_ohm(across, self.current_a?)
-    }
-
-    /// What an observation carries.
-    pub fn of(obs: &sma_rl::plant::Observation) -> Self {
-        Self {
-            measured_voltage_v: obs.measured_voltage_v,
-            current_a: obs.current_a,
-        }
-    }
-
-    /// What a device's sample carries, by the device's `capabilities`.
-    pub fn of_sample(s: &Sample, capabilities: u32) -> Self {
-        Self {
-            measured_voltage_v: (capabilities & capability::MEASURES_VOLTAGE != 0
-                && s.voltage_v.is_finite())
-            .then(|| wide(s.voltage_v)),
-            current_a: s.has_current().then(|| wide(s.current_a)),
-        }
-    }
-}
-
-/// One goal of a standalone run, as the device's stream measured it.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct GoalRun {
-    /// The goal, fraction (`goal_pct` in the report).
-    #[serde(rename = "goal_pct", serialize_with = "pct")]
-    pub goal: f64,
-    /// Its tolerance, ± fraction (`tolerance_pct`).
-    #[serde(rename = "tolerance_pct", serialize_with = "pct")]
-    pub tolerance: f64,
-    /// Whether the device ended within tolerance.
-    pub reached: bool,
-    /// Settling time, s of device time: from the run's start to the last
-    /// entry into the band; `None` if not reached.
-    pub settle_s: Option<f64>,
-    /// The hottest the wire was on the way, °C.
-    pub peak_temperature_c: f64,
-    /// Actions the device took.
-    pub actions: u16,
-    /// Strain at the end, fraction (`final_pct`).
-    #[serde(rename = "final_pct", serialize_with = "pct")]
-    pub final_strain: f64,
-    /// Final strain minus the goal, fraction (`error_pct`).
-    #[serde(rename = "error_pct", serialize_with = "pct")]
-    pub error: f64,
-    /// Temperature at the end, °C.
-    pub temperature_c: f64,
-    /// The voltage in force at the end, V.
-    pub voltage_v: f64,
-    /// Voltage across the wire as measured at the end, V.
-    pub measured_voltage_v: Option<f64>,
-    /// Current as measured at the end, A.
-    pub current_a: Option<f64>,
-    /// Resistance at the end, Ω (with a current).
-    pub resistance_ohm: Option<f64>,
-    /// When the device took the run, s on its clock.
-    pub started_s: f64,
-    /// When it reported the end, s on its clock.
-    pub ended_s: f64,
-    /// `ended_s - started_s`.
-    pub device_time_s: f64,
-    /// The device's last sample of the run.
-    #[serde(skip)]
-    pub end_sample: Sample,
-}
-
-impl GoalRun {
-    fn new(
-        goal: f64,
-        tolerance: f64,
-        report: &DeviceRun,
-        streamed: &[(f64, f64, f64)],
-        capabilities: u32,
-    ) -> Self {
-        let s = report.sample;
-        let t = seconds(s.time_us);
-        let start = seconds(report.started_us).min(t);
-        let mut settle = Settle::new(goal, tolerance, start);
-        // The wire at the start: the last sample before it (placed at the
-        // start), else the first of the run.
-        if let Some(&(_, strain, temperature_c)) = streamed.iter().rev().find(|p| p.0 <= start) {
-            settle.sample(start, strain, temperature_c);
-        }
-        for &(ts, strain, temperature_c) in streamed.iter().filter(|p| p.0 > start && p.0 < t) {
-            settle.sample(ts, strain, temperature_c);
-        }
-        let strain = wide(s.strain);
-        settle.sample(t, strain, wide(s.temperature_c));
-        let electrical = Electrical::of_sample(&s, capabilities);
-        let voltage_v = wide(s.commanded_v);
-        Self {
-            goal,
-            tolerance,
-            reached: report.reached,
-            settle_s: settle.settle_s().filter(|_| report.reached),
-            peak_temperature_c: settle.peak_c(),
-            actions: report.actions,
-            final_strain: strain,
-            error: strain - goal,
-            temperature_c: wide(s.temperature_c),
-            voltage_v,
-            measured_voltage_v: electrical.measured_voltage_v,
-            current_a: electrical.current_a,
-            resistance_ohm: electrical.resistance_ohm(voltage_v),
-            started_s: start,
-            ended_s: t,
-            device_time_s: t - start,
-            end_sample: s,
-        }
-    }
-}
-
-/// A device's policy table, as reports name it (`sma run --json`,
-/// `Daq.table()`, `Daq.flash()`).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct TableSummary {
-    /// Slot: `"A"` or `"B"`.
-    pub slot: &'static str,
-    /// Generation: 0 for a table programmed by a probe, then one more per
-    /// transfer.
-    pub generation: u32,
-    /// Image length, bytes.
-    pub length: u32,
-    /// CRC-32 of the image.
-    pub crc32: u32,
-    /// Strain nodes.
-    pub strain_nodes: u16,
-    /// Second-coordinate nodes.
-    pub second_nodes: u16,
-    /// Goal nodes.
-    pub goal_nodes: u16,
-    /// Actions (voltages).
-    pub actions: u16,
-    /// The tolerance it was learned for, ± % strain.
-    pub tolerance_pct: f64,
-    /// Duration of one action, s.
-    pub hold_s: f64,
-}
-
-impl From<&TableInfo> for TableSummary {
-    fn from(t: &TableInfo) -> Self {
-        let [strain_nodes, second_nodes, goal_nodes, actions] = t.counts;
-        Self {
-            slot: if t.slot == 0 { "A" } else { "B" },
-            generation: t.generation,
-            length: t.length,
-            crc32: t.crc32,
-            strain_nodes,
-            second_nodes,
-            goal_nodes,
-            actions,
-            tolerance_pct: wide(t.tolerance * 100.0),
-            hold_s: wide(t.hold_s),
-        }
-    }
-}
-
-impl TableSummary {
-    /// One line: `slot A generation 2, 1128 bytes, CRC-32 0x…`.
-    pub fn line(&self) -> String {
-        format!(
-            "slot {} generation {}, {} bytes, CRC-32 {:#010x}",
-            self.slot, self.generation, self.length, self.crc32
-        )
-    }
-}
-
-/// What a standalone run of several goals found.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct StandaloneReport {
-    /// Every goal that ran, in order.
-    pub goals: Vec<GoalRun>,
-    /// Goals asked for (more than ran if an error stopped the run).
-    pub goals_planned: usize,
-    /// Whether every goal asked for was reached.
-    pub reached: bool,
-    /// Goals reached.
-    pub reached_count: usize,
-    /// Mean settling time over the goals reached, s.
-    pub mean_settle_s: Option<f64>,
-    /// Their 95th percentile, s.
-    pub p95_settle_s: Option<f64>,
-    /// The longest, s.
-    pub max_settle_s: Option<f64>,
-    /// Mean actions a goal over the goals that ran.
-    pub mean_actions: Option<f64>,
-    /// The hottest the wire was in the whole run, °C.
-    pub peak_temperature_c: Option<f64>,
-    /// The stream's rate, samples per device second.
-    pub stream_rate_hz: f64,
-    /// The device's over-temperature cutoff in force, °C.
-    pub max_temperature_c: f64,
-    /// The table it ran.
-    pub table: TableSummary,
-    /// The error that stopped the run, if one did.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub error: Option<String>,
-}
-
-impl StandaloneReport {
-    fn new(
-        goals: Vec<GoalRun>,
-        planned: usize,
-        stream_rate_hz: f64,
-        max_temperature_c: f32,
-        table: &TableInfo,
-        error: Option<&DaqError>,
-    ) -> Self {
-        let mut settles: Vec<f64> = goals.iter().filter_map(|g| g.settle_s).collect();
-        let summary = SettleSummary::of(&mut settles);
-        let reached_count = goals.iter().filter(|g| g.reached).count();
-        let peak = goals
-            .iter()
-            .map(|g| g.peak_temperature_c)
-            .filter(|t| !t.is_nan())
-            .reduce(f64::max);
-        Self {
-            reached: reached_count == planned,
-            reached_count,
-            goals_planned: planned,
-            mean_settle_s: summary.map(|s| s.mean_s),
-            p95_settle_s: summary.map(|s| s.p95_s),
-            max_settle_s: summary.map(|s| s.max_s),
-            mean_actions: (!goals.is_empty()).then(|| {
-                goals.iter().map(|g| f64::from(g.actions)).sum::<f64>() / goals.len() as f64
-            }),
-            peak_temperature_c: peak,
-            stream_rate_hz,
-            max_temperature_c: wide(max_temperature_c),
-            table: table.into(),
-            error: error.map(ToString::to_string),
-            goals,
-        }
-    }
-
-    /// The report as JSON: what `sma run --json` writes and `Daq.run`
-    /// returns. The last goal's fields stand at the top level too (all of
-    /// them for a run of one goal), beside the run's own.
-    pub fn to_json(&self) -> serde_json::Value {
-        let mut out = match self.goals.last() {
-            Some(g) => serde_json::to_value(g).expect("a goal serialises"),
-            None => serde_json::json!({}),
-        };
-        let run = serde_json::to_value(self).expect("a run report serialises");
-        if let (Some(out), serde_json::Value::Object(run)) = (out.as_object_mut(), run) {
-            out.extend(run);
-        }
-        out
-    }
-}
+mod report;
+pub use report::{Electrical, GoalRun, StandaloneReport, TableSummary};
 
 /// Why a standalone run did not complete.
 #[derive(Debug, thiserror::Error)]
