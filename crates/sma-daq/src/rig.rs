@@ -94,6 +94,12 @@ impl<H: Hysteresis> SimRig<H> {
         self.voltage_v = f64::from(voltage_v);
     }
 
+    /// Puts the wire on a board whose clock reads `time_us`: its physics
+    /// runs from there (a wire swapped in on a running board), not from 0.
+    pub fn start_at(&mut self, time_us: u64) {
+        self.physics_us = time_us;
+    }
+
     /// Steps the physics to device time `time_us` (earlier times are ignored).
     pub fn advance_to(&mut self, time_us: u64) {
         if time_us > self.physics_us {

@@ -5,7 +5,8 @@ use sma_daq::device::{Board, Ceilings, Device};
 use sma_daq::protocol::{Limits, capability};
 use sma_daq::rig::SimRig;
 use sma_daq::store::{MappedFlash, PolicyStore};
-use sma_model::ModelConfig;
+use sma_model::sensing::ElectricalSensing;
+use sma_model::{ModelConfig, Rng};
 
 use crate::clock::Clock;
 use crate::serial::Serial;
@@ -40,6 +41,10 @@ pub struct SimBoard<C> {
     wall_base_us: u64,
     device_us: u64,
     physics_ticks: u64,
+    /// The wire's voltage and current as last read (the wire unchanged
+    /// since: no voltage set, no physics stepped).
+    electrical: Option<(f32, f32)>,
+    rng: Rng,
 }
 
 impl<C: Clock> SimBoard<C> {
@@ -52,7 +57,29 @@ impl<C: Clock> SimBoard<C> {
             wall_base_us,
             device_us: 0,
             physics_ticks: 0,
+            electrical: None,
+            rng: Rng::new(1),
         }
+    }
+
+    /// The wire's voltage and current, `R(ξ, T)` of the on-chip wire read
+    /// through [`ElectricalSensing::IDEAL`] (the model's values, with a
+    /// 20 mA probe at 0 V: no ADC noise or settling, which would cost the
+    /// controller's budget on every sample), as `sma virtual-daq
+    /// --electrical exact` reads them but with the probe; read once per
+    /// state of the wire.
+    fn electrical(&mut self) -> (f32, f32) {
+        if let Some(r) = self.electrical {
+            return r;
+        }
+        let (v, i) = ElectricalSensing::IDEAL.measure(
+            self.rig.voltage_v(),
+            self.rig.resistance_ohm(),
+            &mut self.rng,
+        );
+        let r = (v as f32, i as f32);
+        self.electrical = Some(r);
+        r
     }
 
     /// Clock ticks spent integrating the on-chip wire's physics so far
@@ -97,6 +124,15 @@ impl<C: Clock> Board for SimBoard<C> {
 
     fn set_voltage(&mut self, voltage_v: f32) {
         self.rig.set_voltage(voltage_v);
+        self.electrical = None;
+    }
+
+    fn measured_voltage_v(&mut self) -> Option<f32> {
+        Some(self.electrical().0)
+    }
+
+    fn current_a(&mut self) -> Option<f32> {
+        Some(self.electrical().1)
     }
 
     fn now_us(&mut self) -> u64 {
@@ -109,6 +145,7 @@ impl<C: Clock> Board for SimBoard<C> {
 
     fn advance_to(&mut self, time_us: u64) {
         let t0 = self.clock.ticks();
+        self.electrical = None;
         self.rig.advance_to(time_us);
         self.physics_ticks += self.clock.ticks().saturating_sub(t0);
     }

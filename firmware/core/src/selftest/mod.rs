@@ -18,9 +18,11 @@
 use core::fmt::Write;
 
 use sma_daq::device::Board;
-use sma_daq::protocol::{Frame, Limits, MAX_WIRE_FRAME, Request, Response, RunReport, encode};
+use sma_daq::protocol::{Frame, Limits, Request, Response, RunReport, SensedBy};
+use sma_daq::rig::SimRig;
 use sma_daq::store::MappedFlash;
 use sma_model::Rng;
+use sma_model::sensing::EstimatorInput;
 use sma_policy::GOAL_RANGE;
 use sma_policy::settle::{Settle, SettleSummary};
 
@@ -30,8 +32,9 @@ use crate::sim::SimDevice;
 
 /// Every call the self-test makes into sma-policy, in one place: the
 /// table format and its lookup are changing, and this is what follows.
-mod policy {
+pub(crate) mod policy {
     use sma_model::Rng;
+    use sma_model::sensing::{Reading, StrainEstimator};
     use sma_policy::GOAL_RANGE;
     use sma_policy::image::Image;
     use sma_policy::lookup::PolicyInput;
@@ -79,6 +82,44 @@ mod policy {
         Some(sum)
     }
 
+    /// Readings spread over a wire's resistance (±15 % of `reference_ohm`)
+    /// and temperature, driven and at rest, heating and cooling.
+    pub struct Readings([Reading; 64]);
+
+    impl Readings {
+        pub fn random(rng: &mut Rng, reference_ohm: f64) -> Self {
+            let mut readings = [Reading {
+                voltage_v: 0.0,
+                current_a: 0.0,
+                temperature_c: 0.0,
+                heating: false,
+                driven: false,
+            }; 64];
+            for r in readings.iter_mut() {
+                let current_a = rng.range(0.02, 1.0);
+                *r = Reading {
+                    voltage_v: current_a * reference_ohm * rng.range(0.85, 1.15),
+                    current_a,
+                    temperature_c: rng.range(20.0, 110.0),
+                    heating: rng.below(2) == 1,
+                    driven: rng.below(4) != 0,
+                };
+            }
+            Self(readings)
+        }
+    }
+
+    /// `n` estimates of `estimator`; the sum of their strains.
+    pub fn estimates(estimator: &StrainEstimator, readings: &Readings, n: u32) -> f64 {
+        let mut sum = 0.0;
+        for i in 0..n as usize {
+            sum += estimator
+                .estimate(&readings.0[i % readings.0.len()])
+                .unwrap_or(0.0);
+        }
+        sum
+    }
+
     /// `n` lookups in `image`; the sum of their voltages (so that none is
     /// optimised away).
     pub fn lookups(image: &Image<'_>, inputs: &Inputs, n: u32) -> f64 {
@@ -97,6 +138,9 @@ macro_rules! say {
         let _ = writeln!($out, $($arg)*);
     }};
 }
+
+mod costs;
+use costs::{calibrate, estimate_cost, lookup_cost, request_cost, twin_cost};
 
 /// How often a goal's run samples the on-chip wire for its settling time,
 /// µs of device time (10 ms, as `sma test` samples the simulated wire).
@@ -139,17 +183,24 @@ fn run_to<C: Clock, F: MappedFlash>(
     device: &mut SimDevice<C, F>,
     out: &mut dyn Write,
     seq: u16,
-    goal: f64,
-    tolerance: f64,
+    (goal, tolerance): (f64, f64),
+    sensor: Option<SensedBy>,
 ) -> Result<GoalRun, &'static str> {
-    let req = Frame {
-        seq,
-        body: Request::RunToGoal {
-            goal_strain: goal as f32,
-            tolerance: tolerance as f32,
+    let (goal_strain, tolerance_f32) = (goal as f32, tolerance as f32);
+    let body = match sensor {
+        None => Request::RunToGoal {
+            goal_strain,
+            tolerance: tolerance_f32,
             max_actions: 30,
         },
+        Some(sensor) => Request::RunToGoalSensed {
+            goal_strain,
+            tolerance: tolerance_f32,
+            max_actions: 30,
+            sensor,
+        },
     };
+    let req = Frame { seq, body };
     let start_us = device.board.now_us();
     let mut track = Settle::new(goal, tolerance, start_us as f64 * 1e-6);
     let mut sampling_ticks = 0u64;
@@ -223,95 +274,6 @@ fn run_to<C: Clock, F: MappedFlash>(
     Err("a run did not end")
 }
 
-/// Instructions per SysTick tick: `delay(n)` is n two-instruction loop turns.
-fn calibrate<C: Clock, F: MappedFlash>(device: &mut SimDevice<C, F>, out: &mut dyn Write) -> f64 {
-    let t0 = device.board.clock().ticks();
-    cortex_m::asm::delay(500_000);
-    let calib_ticks = (device.board.clock().ticks() - t0).max(1);
-    let insns_per_tick = 1_000_000.0 / calib_ticks as f64;
-    say!(
-        out,
-        "selftest: calibration: 1000000 instructions in {} SysTick ticks ({:.2} instructions per tick)",
-        calib_ticks,
-        insns_per_tick
-    );
-    insns_per_tick
-}
-
-/// Ticks a move of the twin takes (observe and voltage), over `n` moves;
-/// `None` for a table without a model.
-fn twin_cost<C: Clock, F: MappedFlash>(
-    device: &mut SimDevice<C, F>,
-    rng: &mut Rng,
-    n: u32,
-) -> Result<Option<f64>, &'static str> {
-    let t0 = device.board.clock().ticks();
-    let sum = match device.tables.image() {
-        Some(image) => policy::twin_moves(&image, rng, n),
-        None => return Err("the active table did not verify"),
-    };
-    let ticks = (device.board.clock().ticks() - t0) as f64 / f64::from(n);
-    match sum {
-        Some(s) if !s.is_finite() => Err("the twin gave a non-finite voltage"),
-        Some(_) => Ok(Some(ticks)),
-        None => Ok(None),
-    }
-}
-
-/// Ticks a table lookup takes, over `n` lookups of random inputs.
-fn lookup_cost<C: Clock, F: MappedFlash>(
-    device: &mut SimDevice<C, F>,
-    rng: &mut Rng,
-    n: u32,
-) -> Result<f64, &'static str> {
-    let inputs = policy::Inputs::random(rng);
-    let t0 = device.board.clock().ticks();
-    let sum = match device.tables.image() {
-        Some(image) => policy::lookups(&image, &inputs, n),
-        None => return Err("the active table did not verify"),
-    };
-    let lookup_ticks = (device.board.clock().ticks() - t0) as f64 / f64::from(n);
-    if !sum.is_finite() {
-        return Err("the lookup gave a non-finite voltage");
-    }
-    Ok(lookup_ticks)
-}
-
-/// Ticks a protocol request takes end to end (bytes in, decode, handle,
-/// encode the reply), over `n` ReadSamples.
-fn request_cost<C: Clock, F: MappedFlash>(
-    device: &mut SimDevice<C, F>,
-    n: u32,
-) -> Result<f64, &'static str> {
-    let mut wire = [0u8; MAX_WIRE_FRAME];
-    let mut encoded = [0u8; MAX_WIRE_FRAME];
-    let Ok(len) = encode(
-        &Frame {
-            seq: 9,
-            body: Request::ReadSample,
-        },
-        &mut wire,
-    ) else {
-        return Err("a ReadSample did not encode");
-    };
-    let mut replies = 0u32;
-    let t0 = device.board.clock().ticks();
-    for _ in 0..n {
-        for &b in &wire[..len] {
-            device.feed(b, &mut |reply| {
-                if encode(&reply, &mut encoded).is_ok() && reply.seq == 9 {
-                    replies += 1;
-                }
-            });
-        }
-    }
-    let request_ticks = (device.board.clock().ticks() - t0) as f64 / f64::from(n);
-    if replies != n {
-        return Err("a ReadSample went unanswered");
-    }
-    Ok(request_ticks)
-}
-
 /// Standalone runs to this many goals, chained.
 const GOALS: usize = 24;
 
@@ -340,6 +302,7 @@ fn chained_runs<C: Clock, F: MappedFlash>(
     out: &mut dyn Write,
     rng: &mut Rng,
     tolerance: f64,
+    sensor: Option<SensedBy>,
 ) -> Result<Runs, &'static str> {
     let mut reached = 0;
     let mut actions = 0u32;
@@ -361,7 +324,7 @@ fn chained_runs<C: Clock, F: MappedFlash>(
             sampling_ticks: sampled,
             max_step_ticks: step,
             max_instant_ticks: instant,
-        } = run_to(device, out, 100 + k, goal, tolerance)?;
+        } = run_to(device, out, 100 + k, (goal, tolerance), sensor)?;
         sampling_ticks += sampled;
         max_step_ticks = max_step_ticks.max(step);
         max_instant_ticks = max_instant_ticks.max(instant);
@@ -464,7 +427,8 @@ pub fn run<C: Clock, F: MappedFlash>(
     let request_ticks = request_cost(device, n)?;
     let twin_ticks = twin_cost(device, &mut Rng::new(2), 200)?;
     let tolerance = f64::from(info.tolerance);
-    let runs = chained_runs(device, out, &mut rng, tolerance)?;
+    let estimate_ticks = estimate_cost(device, &mut Rng::new(3), 2000)?;
+    let runs = chained_runs(device, out, &mut rng, tolerance, None)?;
     let mem = memory::Usage::now();
     let (mean_settle_s, p95_settle_s, max_settle_s) =
         runs.settle.map_or((f64::NAN, f64::NAN, f64::NAN), |s| {
@@ -517,6 +481,14 @@ pub fn run<C: Clock, F: MappedFlash>(
             "selftest: twin: none (the image carries no model: the table runs alone)"
         ),
     }
+    sensed_runs(
+        device,
+        out,
+        &mut rng,
+        tolerance,
+        estimate_ticks,
+        insns_per_tick,
+    )?;
     say!(
         out,
         "selftest: memory: flash {} bytes (code and constants), static RAM {} bytes, stack high-water {} bytes",
@@ -529,4 +501,76 @@ pub fn run<C: Clock, F: MappedFlash>(
     } else {
         Err("some goals were not reached")
     }
+}
+
+/// The sensor a sensed run reads with the active table's sensing map, if
+/// it carries one.
+fn sensed_by<C: Clock, F: MappedFlash>(device: &SimDevice<C, F>) -> Option<SensedBy> {
+    let block = device.tables.image()?.sensing()?.ok()?;
+    Some(match block.estimator.input {
+        EstimatorInput::Thermocouple => SensedBy::ResistanceTemperature,
+        EstimatorInput::Power => SensedBy::Resistance,
+    })
+}
+
+/// With a table that carries a sensing map: prints one estimate's cost,
+/// puts the table's own model on the chip as the wire (its `R(ξ, T)` is
+/// what the map reads: the default wire's resistance does not change with
+/// its phase), and runs the goals again closed on the estimate
+/// (`RunToGoalSensed`: the position channel unread), scored by the wire's
+/// true strain. What it measures is the cost: the map was calibrated on
+/// the rig's wire, not on this model of it, so the accuracy here is not
+/// the rig's (which the host measures, docs/self-sensing.md) and does not
+/// fail the self-test.
+fn sensed_runs<C: Clock, F: MappedFlash>(
+    device: &mut SimDevice<C, F>,
+    out: &mut dyn Write,
+    rng: &mut Rng,
+    tolerance: f64,
+    estimate_ticks: Option<f64>,
+    insns_per_tick: f64,
+) -> Result<(), &'static str> {
+    let (Some(sensor), Some(ticks)) = (sensed_by(device), estimate_ticks) else {
+        say!(
+            out,
+            "selftest: estimate: none (the image carries no sensing map: runs on the position only)"
+        );
+        return Ok(());
+    };
+    let name = sensor.sensor().name();
+    say!(
+        out,
+        "selftest: estimate: the strain from the wire's resistance (the table's sensing map, --sensor {}), {:.0} instructions an estimate",
+        name,
+        ticks * insns_per_tick
+    );
+    let config = match device.tables.image().and_then(|i| i.model()) {
+        Some(Ok(block)) => *block.config(),
+        _ => return Err("a table with a sensing map but no valid model to put on the chip"),
+    };
+    let Ok(mut rig) = SimRig::new(&config) else {
+        return Err("the table's model is not a wire");
+    };
+    let now = device.board.now_us();
+    rig.start_at(now);
+    let calibration = rig.calibration();
+    device.board.rig = rig;
+    if device.set_calibration(calibration).is_err() {
+        return Err("the table's model gave a calibration the device refused");
+    }
+    let runs = chained_runs(device, out, rng, tolerance, Some(sensor))?;
+    say!(
+        out,
+        "selftest: sensed runs (--sensor {}, the table's model as the wire, its position unread; the map is the rig's wire's, not this model's: its accuracy here is not the rig's): {}/{} goals reached within +-{:.3} % by the true strain in {} actions (worst true error {:.4} %); control step {:.0} instructions without the wire's physics, costliest step {:.0}, costliest decision {:.0}",
+        name,
+        runs.reached,
+        GOALS,
+        tolerance * 100.0,
+        runs.actions,
+        runs.worst * 100.0,
+        runs.control_ticks * insns_per_tick,
+        runs.max_step_ticks as f64 * insns_per_tick,
+        runs.max_instant_ticks as f64 * insns_per_tick
+    );
+    Ok(())
 }
