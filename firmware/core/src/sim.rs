@@ -72,6 +72,9 @@ impl<C: Clock> SimBoard<C> {
         if let Some(r) = self.electrical {
             return r;
         }
+        // The wire's resistance is its simulation (a real board reads two
+        // ADC channels here): counted with the physics.
+        let t0 = self.clock.ticks();
         let (v, i) = ElectricalSensing::IDEAL.measure(
             self.rig.voltage_v(),
             self.rig.resistance_ohm(),
@@ -79,12 +82,14 @@ impl<C: Clock> SimBoard<C> {
         );
         let r = (v as f32, i as f32);
         self.electrical = Some(r);
+        self.physics_ticks += self.clock.ticks().saturating_sub(t0);
         r
     }
 
     /// Clock ticks spent integrating the on-chip wire's physics so far
-    /// ([`Board::advance_to`]): what a real board does not run, so the
-    /// self-test can give the cost of a control step without it.
+    /// ([`Board::advance_to`]) and computing its resistance for a reading:
+    /// what a real board does not run, so the self-test can give the cost
+    /// of a control step without it.
     pub fn physics_ticks(&self) -> u64 {
         self.physics_ticks
     }
