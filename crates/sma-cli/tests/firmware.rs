@@ -150,6 +150,79 @@ fn the_self_test_reaches_every_goal_from_a_loaded_table() {
     assert!(out.contains("no valid policy table"), "{out}");
 }
 
+/// A table that carries a sensing map (flag bit 4): the self-test gives
+/// one estimate's cost and runs the goals again on the estimate (its
+/// model, here with a resistance 15 % lower austenitic, as the wire),
+/// within the control step's budget of 180,000 instructions.
+#[test]
+#[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
+fn the_self_test_runs_sensed_goals_from_a_table_with_a_map() {
+    let dir = workdir("sensed-selftest");
+    let (json, _) = default_policy(&dir);
+    let mut p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("policy")).expect("json");
+    let model = &mut p["metadata"]["model"];
+    model["physics"]["austenite_resistance_ratio"] = 0.85.into();
+    model["physics"]["resistance_tc_per_c"] = 0.0.into();
+    let ohm = model["wire"]["resistance_ohm"].as_f64().expect("ohm");
+    let h = model["tanh"]["h"].as_f64().expect("h");
+    // ε = h ξ and x = R / R_M − 1 = −0.15 ξ: ε = −(h / 0.15) x.
+    let c = serde_json::json!([0.0, -h / 0.15, 0.0, 0.0, 0.0, 0.0]);
+    p["metadata"]["sensing"] = serde_json::json!({
+        "sensor": "resistance+temperature",
+        "calibration": "two-point",
+        "estimator": {
+            "input": "thermocouple", "reference_ohm": ohm, "tc_per_c": 0.0,
+            "ambient_c": 20.0, "conductance_w_per_k": 0.05,
+            "heating": c, "cooling": c, "rest_strain": 0.0
+        },
+        "rms_pct": null,
+        "points": 2
+    });
+    std::fs::write(dir.join("sensed.json"), p.to_string()).expect("write");
+    ok(&sma(
+        &dir,
+        &["export", "--policy", "sensed.json", "--out", "sensed.bin"],
+    ));
+    let (out, passed) = selftest(MPS2, Some(&dir.join("sensed.bin")));
+    assert!(passed, "self-test failed: {out}");
+    let number_after = |line: &str, key: &str| -> f64 {
+        let at = line.find(key).unwrap_or_else(|| panic!("{key}: {line}")) + key.len();
+        line[at..]
+            .split(|c: char| !(c.is_ascii_digit() || c == '.'))
+            .find(|w| !w.is_empty())
+            .and_then(|w| w.parse().ok())
+            .unwrap_or_else(|| panic!("{key}: {line}"))
+    };
+    let estimate = out
+        .lines()
+        .find(|l| l.starts_with("selftest: estimate: the strain"))
+        .unwrap_or_else(|| panic!("no estimate line: {out}"));
+    let insns = number_after(estimate, "resistance+temperature), ");
+    assert!(insns > 0.0 && insns < 10_000.0, "{estimate}");
+    let sensed = out
+        .lines()
+        .find(|l| l.starts_with("selftest: sensed runs"))
+        .unwrap_or_else(|| panic!("no sensed runs line: {out}"));
+    // The budget of a control step, 180,000 instructions (1 ms at the
+    // NUCLEO's 180 MHz): on average and for the costliest poll. The
+    // costliest decision (two polls at one device time) is printed; on
+    // this table's model, whose resistance depends on its phase, the
+    // twin's secant searches take it past the budget (firmware/README.md).
+    assert!(
+        number_after(sensed, "control step ") <= 180_000.0,
+        "{sensed}"
+    );
+    assert!(
+        number_after(sensed, "costliest step ") <= 180_000.0,
+        "{sensed}"
+    );
+    assert!(
+        number_after(sensed, "costliest decision ") > 0.0,
+        "{sensed}"
+    );
+}
+
 /// The same self-test on QEMU's STM32F405, its table in SRAM slot A.
 #[test]
 #[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]

@@ -561,7 +561,7 @@ fn sensed_runs<C: Clock, F: MappedFlash>(
     let runs = chained_runs(device, out, rng, tolerance, Some(sensor))?;
     say!(
         out,
-        "selftest: sensed runs (--sensor {}, the table's model as the wire, its position unread; the map is the rig's wire's, not this model's: its accuracy here is not the rig's): {}/{} goals reached within +-{:.3} % by the true strain in {} actions (worst true error {:.4} %); control step {:.0} instructions without the wire's physics, costliest step {:.0}, costliest decision {:.0}",
+        "selftest: sensed runs (--sensor {}, the table's model as the wire, its position unread; a map calibrated on a rig's wire reads this model only as well as the model fits that wire): {}/{} goals reached within +-{:.3} % by the true strain in {} actions (worst true error {:.4} %); control step {:.0} instructions without the wire's physics, costliest step {:.0}, costliest decision {:.0}",
         name,
         runs.reached,
         GOALS,
