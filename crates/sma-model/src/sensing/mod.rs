@@ -475,6 +475,24 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_direction_is_the_last_change_of_the_voltage_held() {
+        let mut d = Direction::default();
+        assert!(!d.heating(), "at 0 V, not heating");
+        d.command(0.0);
+        assert!(!d.heating(), "the same voltage keeps it");
+        d.command(2.0);
+        assert!(d.heating());
+        d.command(2.0);
+        assert!(d.heating());
+        d.command(1.5);
+        assert!(!d.heating());
+        // Inside the tolerance by the guard, at most half of it.
+        assert_eq!(aim(0.001, 0.0002), 0.0008);
+        assert_eq!(aim(0.001, 0.0009), 0.0005);
+        assert_eq!(aim(0.001, 0.0), 0.001);
+    }
+
+    #[test]
     fn names_round_trip() {
         for s in Sensor::ALL {
             assert_eq!(Sensor::from_name(s.name()), Some(s));
