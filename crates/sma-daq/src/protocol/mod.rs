@@ -44,9 +44,13 @@ pub const MAX_STREAM_HZ: f32 = 1000.0;
 
 pub mod endpoint;
 mod framing;
+mod sensed;
+mod wide;
 
 pub use endpoint::Endpoint;
 pub use framing::{Accumulator, Fed, FrameError, decode, encode, table_crc};
+pub use sensed::SensedBy;
+pub use wide::wide;
 
 /// A message with its sequence number. A reply carries the sequence number
 /// of its request; streamed samples carry their own counter.
@@ -456,35 +460,6 @@ pub enum Request<'a> {
     },
 }
 
-/// What a sensed run's estimate reads (`--sensor`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum SensedBy {
-    /// The resistance and the electrical power (`--sensor resistance`).
-    Resistance,
-    /// The resistance and the thermocouple (`--sensor
-    /// resistance+temperature`).
-    ResistanceTemperature,
-}
-
-impl SensedBy {
-    /// The sensor of a `--sensor` choice (`None` for the position).
-    pub fn of(sensor: sma_model::Sensor) -> Option<Self> {
-        match sensor {
-            sma_model::Sensor::Position => None,
-            sma_model::Sensor::Resistance => Some(SensedBy::Resistance),
-            sma_model::Sensor::ResistanceTemperature => Some(SensedBy::ResistanceTemperature),
-        }
-    }
-
-    /// The `--sensor` it is.
-    pub fn sensor(self) -> sma_model::Sensor {
-        match self {
-            SensedBy::Resistance => sma_model::Sensor::Resistance,
-            SensedBy::ResistanceTemperature => sma_model::Sensor::ResistanceTemperature,
-        }
-    }
-}
-
 impl Request<'_> {
     /// The request's name, as in `docs/protocol.md` (and its
     /// [`Endpoint::NAME`]).
@@ -610,39 +585,6 @@ pub struct RunReport {
     /// Device time the run started (the device took the request), µs: the
     /// start of its settling time (version 4).
     pub started_us: u64,
-}
-
-/// A device's `f32` as the `f64` of its shortest decimal form: 2.8, not
-/// 2.799999952316284 (`f64::from(2.8f32)`), which is what the device
-/// meant. Every host-side widening of a device's value (messages, reports,
-/// CSV) goes through it. `no_std`: formatted into a buffer on the stack.
-pub fn wide(x: f32) -> f64 {
-    struct Buf {
-        bytes: [u8; 64],
-        len: usize,
-    }
-    impl core::fmt::Write for Buf {
-        fn write_str(&mut self, s: &str) -> core::fmt::Result {
-            let end = self.len + s.len();
-            let room = self.bytes.get_mut(self.len..end).ok_or(core::fmt::Error)?;
-            room.copy_from_slice(s.as_bytes());
-            self.len = end;
-            Ok(())
-        }
-    }
-    let mut buf = Buf {
-        bytes: [0; 64],
-        len: 0,
-    };
-    // f32's `Display` is its shortest round-trip decimal (at most 48
-    // characters: no exponent, so subnormals are long).
-    if core::fmt::write(&mut buf, format_args!("{x}")).is_err() {
-        return f64::from(x);
-    }
-    core::str::from_utf8(&buf.bytes[..buf.len])
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(f64::from(x))
 }
 
 #[cfg(test)]
