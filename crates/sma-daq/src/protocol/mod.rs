@@ -44,9 +44,13 @@ pub const MAX_STREAM_HZ: f32 = 1000.0;
 
 pub mod endpoint;
 mod framing;
+mod sensed;
+mod wide;
 
 pub use endpoint::Endpoint;
 pub use framing::{Accumulator, Fed, FrameError, decode, encode, table_crc};
+pub use sensed::SensedBy;
+pub use wide::wide;
 
 /// A message with its sequence number. A reply carries the sequence number
 /// of its request; streamed samples carry their own counter.
@@ -188,6 +192,11 @@ pub mod status {
     pub const HOLDING: u16 = 1 << 4;
     /// A standalone run (`RunToGoal`) is in progress.
     pub const RUNNING: u16 = 1 << 5;
+    /// The sample's `strain` is a sensed run's estimate from the wire's
+    /// resistance (`RunToGoalSensed`), not the position sensor's: the
+    /// position channel is not read during such a run (`position_raw` 0,
+    /// `contraction_mm` NaN).
+    pub const SENSED: u16 = 1 << 6;
     /// Any latched fault: voltage commands are refused until `ClearFault`.
     pub const FAULTS: u16 = WATCHDOG | OVER_TEMPERATURE;
 }
@@ -237,6 +246,28 @@ impl Sample {
             f64::from(self.current_a),
         )
         .map_or(f32::NAN, |r| r as f32)
+    }
+
+    /// What a resistance-to-strain map reads of the sample: the voltage
+    /// across the wire (the commanded one where the measured is not a
+    /// number), the current, the thermocouple, `heating` (the direction of
+    /// the last change of the voltage held,
+    /// [`Direction`](sma_model::sensing::Direction)) and whether a heating
+    /// voltage is applied. The host's sessions and a device's sensed run
+    /// read a sample through this one function.
+    pub fn reading(&self, heating: bool) -> sma_model::sensing::Reading {
+        let across = if self.voltage_v.is_finite() {
+            self.voltage_v
+        } else {
+            self.commanded_v
+        };
+        sma_model::sensing::Reading {
+            voltage_v: f64::from(across),
+            current_a: f64::from(self.current_a),
+            temperature_c: f64::from(self.temperature_c),
+            heating,
+            driven: self.commanded_v > 0.0,
+        }
     }
 
     /// The electrical power `voltage_v × current_a`, W; NaN without a
@@ -408,6 +439,25 @@ pub enum Request<'a> {
         /// Device seconds it is held.
         hold_s: f32,
     },
+    /// Reach a goal by the device's own table lookup, as
+    /// [`RunToGoal`](Request::RunToGoal), closing the loop on the strain
+    /// the active table's sensing map estimates from the wire's own
+    /// resistance (and thermocouple, for
+    /// [`SensedBy::ResistanceTemperature`]) instead of the position
+    /// sensor's, which is not read during the run. Answered with
+    /// [`Response::Run`]; its sample, and those streamed meanwhile, carry
+    /// the estimate as `strain` and [`status::SENSED`].
+    RunToGoalSensed {
+        /// Goal strain, fraction.
+        goal_strain: f32,
+        /// Tolerance, fraction (the device aims inside it by the map's
+        /// guard).
+        tolerance: f32,
+        /// Most actions before giving up.
+        max_actions: u16,
+        /// What the estimate reads.
+        sensor: SensedBy,
+    },
 }
 
 impl Request<'_> {
@@ -432,6 +482,7 @@ impl Request<'_> {
             Request::RunToGoal { .. } => "RunToGoal",
             Request::Stop => "Stop",
             Request::Move { .. } => "Move",
+            Request::RunToGoalSensed { .. } => "RunToGoalSensed",
         }
     }
 
@@ -445,6 +496,7 @@ impl Request<'_> {
                 | Request::TableBegin { .. }
                 | Request::TableCommit
                 | Request::RunToGoal { .. }
+                | Request::RunToGoalSensed { .. }
         )
     }
 }
@@ -472,6 +524,14 @@ pub enum ErrorCode {
     Sequence,
     /// The flash refused an erase or a write.
     Storage,
+    /// A sensed run asked for a sensor whose map the active table does not
+    /// carry (no sensing block, or one read from the other input).
+    NoSensingMap,
+    /// A sensed run on a board that does not measure the wire's current.
+    NoCurrentSense,
+    /// A sensed run on the thermocouple (`ResistanceTemperature`) on a
+    /// board without one.
+    NoThermocouple,
 }
 
 /// Device → host.
@@ -525,39 +585,6 @@ pub struct RunReport {
     /// Device time the run started (the device took the request), µs: the
     /// start of its settling time (version 4).
     pub started_us: u64,
-}
-
-/// A device's `f32` as the `f64` of its shortest decimal form: 2.8, not
-/// 2.799999952316284 (`f64::from(2.8f32)`), which is what the device
-/// meant. Every host-side widening of a device's value (messages, reports,
-/// CSV) goes through it. `no_std`: formatted into a buffer on the stack.
-pub fn wide(x: f32) -> f64 {
-    struct Buf {
-        bytes: [u8; 64],
-        len: usize,
-    }
-    impl core::fmt::Write for Buf {
-        fn write_str(&mut self, s: &str) -> core::fmt::Result {
-            let end = self.len + s.len();
-            let room = self.bytes.get_mut(self.len..end).ok_or(core::fmt::Error)?;
-            room.copy_from_slice(s.as_bytes());
-            self.len = end;
-            Ok(())
-        }
-    }
-    let mut buf = Buf {
-        bytes: [0; 64],
-        len: 0,
-    };
-    // f32's `Display` is its shortest round-trip decimal (at most 48
-    // characters: no exponent, so subnormals are long).
-    if core::fmt::write(&mut buf, format_args!("{x}")).is_err() {
-        return f64::from(x);
-    }
-    core::str::from_utf8(&buf.bytes[..buf.len])
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(f64::from(x))
 }
 
 #[cfg(test)]

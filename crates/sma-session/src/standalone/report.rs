@@ -1,222 +1,11 @@
-//! Standalone runs on a device (`RunToGoal`: the device reaches each goal
-//! by its own table), measured on the device's stream, once for `sma run`
-//! and `Daq.run`: the goals, their checks, the run and its typed report.
+//! The typed report of a standalone run: each goal ([`GoalRun`]), the
+//! table ([`TableSummary`]) and the run's summary ([`StandaloneReport`]).
 
-use sma_daq::driver::{Daq, DaqError};
-use sma_daq::protocol::{Request, RunReport as DeviceRun, Sample, TableInfo, capability};
+use sma_daq::driver::DaqError;
+use sma_daq::protocol::{RunReport as DeviceRun, Sample, TableInfo, capability};
 use sma_policy::settle::{Settle, SettleSummary};
 
-use crate::learning::{self, Param, SetupError};
-
-/// Stream rate of a run unless told, samples per device second (within
-/// what the link carries at the device's time scale: [`Daq::stream_hz`]).
-pub const RUN_RATE_HZ: f64 = 50.0;
-
-/// Actions a run may take toward each goal unless told.
-pub const DEFAULT_RUN_ACTIONS: u16 = 50;
-
-/// The most samples per device second a run may ask for.
-pub const MAX_RUN_RATE_HZ: f64 = 1000.0;
-
-/// What a run is asked to do, as the user gave it (percent).
-#[derive(Debug, Clone, PartialEq)]
-pub struct RunOptions {
-    /// The goals, % strain, in order.
-    pub goals_pct: Vec<f64>,
-    /// Goal tolerance, ± % strain (default: the table's).
-    pub tolerance_pct: Option<f64>,
-    /// Actions allowed per goal.
-    pub max_actions: u32,
-    /// Stream rate, samples per device second (default: [`RUN_RATE_HZ`]
-    /// within what the link carries).
-    pub rate_hz: Option<f64>,
-}
-
-/// [`RunOptions`] checked, in fractions.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Run {
-    goals: Vec<f64>,
-    tolerance: Option<f64>,
-    max_actions: u16,
-    rate_hz: Option<f64>,
-}
-
-impl Run {
-    /// Checks `options` against the wire's `strain_range` (fractions).
-    pub fn new(options: &RunOptions, strain_range: (f64, f64)) -> Result<Self, SetupError> {
-        let range = |param, value: String, reason: String| SetupError::Range {
-            param,
-            value,
-            reason,
-        };
-        if options.goals_pct.is_empty() {
-            return Err(range(
-                Param::Goal,
-                "(none)".into(),
-                "give at least one goal".into(),
-            ));
-        }
-        let goals = learning::strains(Param::Goal, &options.goals_pct, strain_range)?;
-        let tolerance = options.tolerance_pct.map(learning::tolerance).transpose()?;
-        let max_actions = u16::try_from(options.max_actions)
-            .ok()
-            .filter(|&n| n > 0)
-            .ok_or_else(|| {
-                range(
-                    Param::MaxActions,
-                    options.max_actions.to_string(),
-                    format!("must be in 1 … {}", u16::MAX),
-                )
-            })?;
-        if let Some(r) = options.rate_hz {
-            if !(r.is_finite() && r > 0.0 && r <= MAX_RUN_RATE_HZ) {
-                return Err(range(
-                    Param::Rate,
-                    r.to_string(),
-                    format!(
-                        "must be above 0 and at most {MAX_RUN_RATE_HZ} samples per device second"
-                    ),
-                ));
-            }
-        }
-        Ok(Self {
-            goals,
-            tolerance,
-            max_actions,
-            rate_hz: options.rate_hz,
-        })
-    }
-
-    /// Runs every goal in turn on `daq`, each from where the last ended,
-    /// streaming samples at the run's rate; each is passed to `on_sample`,
-    /// which may stop the run by returning `false`. The wire is left at 0 V
-    /// and the device idle whatever happened. A goal not reached does not
-    /// stop the others; an error or a stop does, and is returned with the
-    /// report of what ran.
-    pub async fn run(
-        &self,
-        daq: &mut Daq,
-        on_sample: &mut dyn FnMut(&Sample) -> bool,
-    ) -> (Result<StandaloneReport, RunError>, Vec<String>) {
-        let mut warnings = Vec::new();
-        let started = self.start(daq).await;
-        let (table, rate, tolerance) = match started {
-            Ok(s) => s,
-            Err(e) => return (Err(e), warnings),
-        };
-        let mut goals = Vec::new();
-        let mut error = None;
-        for &goal in &self.goals {
-            match run_goal(daq, goal, tolerance, self.max_actions, &table, on_sample).await {
-                Ok(g) => goals.push(g),
-                Err(e) => {
-                    error = Some(e);
-                    break;
-                }
-            }
-        }
-        // The stream first (its flood can hide the other requests), then
-        // 0 V. A device left streaming or at a voltage trips its watchdog
-        // when the host goes, and the next session finds that fault latched.
-        let stream_stopped = daq.stop_stream().await;
-        let stopped = daq.request(&Request::Stop).await;
-        for (what, r) in [
-            ("StopStream", stream_stopped.err()),
-            ("Stop", stopped.err()),
-        ] {
-            if let Some(e) = r {
-                warnings.push(format!("{what} at the end of the run failed: {e}"));
-            }
-        }
-        let report = StandaloneReport::new(
-            goals,
-            self.goals.len(),
-            rate,
-            daq.info().limits.max_temperature_c,
-            &table,
-            error.as_ref(),
-        );
-        match error {
-            Some(e) => (
-                Err(RunError::Daq {
-                    report: Box::new(report),
-                    source: e,
-                }),
-                warnings,
-            ),
-            None => (Ok(report), warnings),
-        }
-    }
-
-    /// The table the device has, the stream started: (table, rate, tolerance).
-    async fn start(&self, daq: &mut Daq) -> Result<(TableInfo, f64, f64), RunError> {
-        let caps = daq.info().capabilities;
-        for (bit, name) in [
-            (capability::POLICY_TABLE, "policy-table"),
-            (capability::STREAM, "stream"),
-        ] {
-            if caps & bit == 0 {
-                return Err(RunError::Unsupported {
-                    port: daq.port_name().to_string(),
-                    capability: name,
-                });
-            }
-        }
-        let table = daq
-            .table_info()
-            .await
-            .map_err(RunError::Start)?
-            .ok_or_else(|| RunError::NoTable {
-                port: daq.port_name().to_string(),
-            })?;
-        let tolerance = self.tolerance.unwrap_or(wide(table.tolerance));
-        let rate = self
-            .rate_hz
-            .unwrap_or_else(|| daq.stream_hz(RUN_RATE_HZ, 1.0));
-        daq.start_stream(rate).await.map_err(RunError::Start)?;
-        Ok((table, rate, tolerance))
-    }
-}
-
-/// One goal: run, with its samples followed by the settling tracker.
-async fn run_goal(
-    daq: &mut Daq,
-    goal: f64,
-    tolerance: f64,
-    max_actions: u16,
-    table: &TableInfo,
-    on_sample: &mut dyn FnMut(&Sample) -> bool,
-) -> Result<GoalRun, DaqError> {
-    // The run starts when the device takes the request, which may be many
-    // device seconds after the host sent it (a QEMU board's clock runs at
-    // 1000× while it waits): the device reports when (`started_us`), and
-    // the samples streamed from then on are the run's; the last one before
-    // it is the wire at the start.
-    let mut streamed: Vec<(f64, f64, f64)> = Vec::new();
-    let caps = daq.info().capabilities;
-    let report = daq
-        .run_to_goal(goal, tolerance, max_actions, wide(table.hold_s), &mut |s| {
-            streamed.push((seconds(s.time_us), wide(s.strain), wide(s.temperature_c)));
-            on_sample(s)
-        })
-        .await?;
-    Ok(GoalRun::new(goal, tolerance, &report, &streamed, caps))
-}
-
-/// A fraction serialised as a percentage (report keys ending `_pct`).
-pub fn pct<S: serde::Serializer>(fraction: &f64, s: S) -> Result<S::Ok, S::Error> {
-    s.serialize_f64(fraction * 100.0)
-}
-
-/// A device's microseconds as seconds.
-pub fn seconds(us: u64) -> f64 {
-    us as f64 / 1e6
-}
-
-/// An `f32` from a device as the `f64` it was written as (`2.8`, not
-/// `2.799999952316284`): [`sma_daq::protocol::wide`], re-exported where the
-/// reports use it.
-pub use sma_daq::protocol::wide;
+use super::{pct, seconds, wide};
 
 /// What a sample's electrical channels carry, by the device's
 /// capabilities.
@@ -271,7 +60,10 @@ pub struct GoalRun {
     /// Its tolerance, ± fraction (`tolerance_pct`).
     #[serde(rename = "tolerance_pct", serialize_with = "pct")]
     pub tolerance: f64,
-    /// Whether the device ended within tolerance.
+    /// What the device closed its loop on (`--sensor`).
+    pub sensor: &'static str,
+    /// Whether the device ended within tolerance (by its estimate, on a
+    /// resistive sensor).
     pub reached: bool,
     /// Settling time, s of device time: from the run's start to the last
     /// entry into the band; `None` if not reached.
@@ -280,9 +72,17 @@ pub struct GoalRun {
     pub peak_temperature_c: f64,
     /// Actions the device took.
     pub actions: u16,
-    /// Strain at the end, fraction (`final_pct`).
+    /// Strain at the end, fraction (`final_pct`): the estimate, on a
+    /// resistive sensor.
     #[serde(rename = "final_pct", serialize_with = "pct")]
     pub final_strain: f64,
+    /// On a resistive sensor, the strain the position sensor measured
+    /// after the run, %, where the device has one.
+    pub measured_final_pct: Option<f64>,
+    /// It minus the goal, %.
+    pub measured_error_pct: Option<f64>,
+    /// Whether it is within the tolerance.
+    pub measured_reached: Option<bool>,
     /// Final strain minus the goal, fraction (`error_pct`).
     #[serde(rename = "error_pct", serialize_with = "pct")]
     pub error: f64,
@@ -308,7 +108,7 @@ pub struct GoalRun {
 }
 
 impl GoalRun {
-    fn new(
+    pub(super) fn new(
         goal: f64,
         tolerance: f64,
         report: &DeviceRun,
@@ -334,6 +134,7 @@ impl GoalRun {
         Self {
             goal,
             tolerance,
+            sensor: sma_model::Sensor::Position.name(),
             reached: report.reached,
             settle_s: settle.settle_s().filter(|_| report.reached),
             peak_temperature_c: settle.peak_c(),
@@ -345,11 +146,30 @@ impl GoalRun {
             measured_voltage_v: electrical.measured_voltage_v,
             current_a: electrical.current_a,
             resistance_ohm: electrical.resistance_ohm(voltage_v),
+            measured_final_pct: None,
+            measured_error_pct: None,
+            measured_reached: None,
             started_s: start,
             ended_s: t,
             device_time_s: t - start,
             end_sample: s,
         }
+    }
+}
+
+impl GoalRun {
+    /// A sensed run's goal (`sensor`), with the sample read after it: its
+    /// strain, where the position sensor measured one, beside the estimate.
+    pub(super) fn measured(&mut self, sensor: sma_model::Sensor, after: Sample) {
+        self.sensor = sensor.name();
+        let sensed = after.status & sma_daq::protocol::status::SENSED != 0;
+        if sensed || !after.strain.is_finite() {
+            return;
+        }
+        let strain = wide(after.strain);
+        self.measured_final_pct = Some(strain * 100.0);
+        self.measured_error_pct = Some((strain - self.goal) * 100.0);
+        self.measured_reached = Some((strain - self.goal).abs() <= self.tolerance);
     }
 }
 
@@ -419,6 +239,9 @@ pub struct StandaloneReport {
     pub reached: bool,
     /// Goals reached.
     pub reached_count: usize,
+    /// On a resistive sensor, the goals the position sensor measured
+    /// within the tolerance, where it measured every goal.
+    pub measured_reached_count: Option<usize>,
     /// Mean settling time over the goals reached, s.
     pub mean_settle_s: Option<f64>,
     /// Their 95th percentile, s.
@@ -441,7 +264,7 @@ pub struct StandaloneReport {
 }
 
 impl StandaloneReport {
-    fn new(
+    pub(super) fn new(
         goals: Vec<GoalRun>,
         planned: usize,
         stream_rate_hz: f64,
@@ -452,6 +275,10 @@ impl StandaloneReport {
         let mut settles: Vec<f64> = goals.iter().filter_map(|g| g.settle_s).collect();
         let summary = SettleSummary::of(&mut settles);
         let reached_count = goals.iter().filter(|g| g.reached).count();
+        let measured: Option<Vec<bool>> = goals.iter().map(|g| g.measured_reached).collect();
+        let measured_reached_count = measured
+            .filter(|m| !m.is_empty())
+            .map(|m| m.into_iter().filter(|&r| r).count());
         let peak = goals
             .iter()
             .map(|g| g.peak_temperature_c)
@@ -460,6 +287,7 @@ impl StandaloneReport {
         Self {
             reached: reached_count == planned,
             reached_count,
+            measured_reached_count,
             goals_planned: planned,
             mean_settle_s: summary.map(|s| s.mean_s),
             p95_settle_s: summary.map(|s| s.p95_s),
@@ -489,48 +317,5 @@ impl StandaloneReport {
             out.extend(run);
         }
         out
-    }
-}
-
-/// Why a standalone run did not complete.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum RunError {
-    /// The device lacks what a standalone run needs.
-    #[error("{port}: the device does not support standalone runs (no '{capability}' capability)")]
-    Unsupported {
-        /// Its port.
-        port: String,
-        /// The capability it lacks.
-        capability: &'static str,
-    },
-    /// The device has no policy table.
-    #[error(
-        "{port}: the device has no policy table; put one there with `sma flash --policy FILE --port {port}` (Python: Daq.flash(policy))"
-    )]
-    NoTable {
-        /// Its port.
-        port: String,
-    },
-    /// Asking for the table or starting the stream failed.
-    #[error(transparent)]
-    Start(DaqError),
-    /// A goal's run failed or was stopped; what ran before is reported.
-    #[error("{source}")]
-    Daq {
-        /// The goals that ran.
-        report: Box<StandaloneReport>,
-        /// The driver's error.
-        source: DaqError,
-    },
-}
-
-impl RunError {
-    /// The driver's error behind it, if there is one.
-    pub fn daq(&self) -> Option<&DaqError> {
-        match self {
-            RunError::Start(e) | RunError::Daq { source: e, .. } => Some(e),
-            _ => None,
-        }
     }
 }
