@@ -233,7 +233,7 @@ async fn attack_async(path: &str) {
         // Twice the watchdog time: no reliance on how promptly it trips.
         tokio::time::sleep(watchdog * 2 + Duration::from_millis(200)).await;
         let s = d.sample().await;
-        assert_eq!(s.voltage_v, 0.0, "round {round}: {s:?}");
+        assert_off(&s, &format!("round {round}"));
         assert!(s.status & status::WATCHDOG != 0, "round {round}: {s:?}");
         assert_eq!(
             d.ask(Request::SetVoltage { voltage_v: 2.0 }).await,
@@ -273,7 +273,7 @@ async fn attack_async(path: &str) {
         }
     }
     let s = s.expect("the device answers after the flood");
-    assert_eq!(s.voltage_v, 0.0, "{s:?}");
+    assert_off(&s, "");
     assert!(s.status & status::WATCHDOG != 0, "{s:?}");
     assert_eq!(d.ask(Request::ClearFault).await, Response::Ack);
 
@@ -288,10 +288,18 @@ async fn attack_async(path: &str) {
     tokio::time::sleep(watchdog * 3).await;
     d.drain(Duration::from_millis(300)).await;
     let s = d.sample().await;
-    assert_eq!(s.voltage_v, 0.0, "{s:?}");
+    assert_off(&s, "");
     assert!(s.status & status::WATCHDOG != 0, "{s:?}");
     assert_eq!(s.status & status::STREAMING, 0, "{s:?}");
     assert_eq!(d.ask(Request::ClearFault).await, Response::Ack);
     // And it still answers as before.
     assert!(matches!(d.ask(Request::Hello).await, Response::Hello(_)));
+}
+
+/// The wire is off: nothing commanded, and what the board measures across
+/// it is at most the drop of a sensing probe current (the on-chip wire's
+/// 20 mA through its few ohms: about 0.05 V), not a drive.
+fn assert_off(s: &Sample, what: &str) {
+    assert_eq!(s.commanded_v, 0.0, "{what}: {s:?}");
+    assert!(s.voltage_v < 0.2, "{what}: {s:?}");
 }
