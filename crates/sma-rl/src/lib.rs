@@ -18,6 +18,8 @@ pub mod goals;
 #[cfg(feature = "std")]
 pub mod learn;
 #[cfg(feature = "std")]
+pub mod pair;
+#[cfg(feature = "std")]
 pub mod plan;
 #[cfg(feature = "std")]
 pub mod plant;
