@@ -18,11 +18,14 @@
 //! - [`DaqPlant`]: the learner's plant over a device;
 //! - [`sensing`]: closing the loop on the wire's resistance (`--sensor`):
 //!   calibrating its map, setting a plant to it;
+//! - [`assembly`]: learning and testing an assembly of wires (the pair) in
+//!   simulation;
 //! - [`adapt`]: from a new rig to a working policy (record, fit, learn,
 //!   test on the rig) within a rig-time budget.
 #![warn(missing_docs)]
 
 pub mod adapt;
+pub mod assembly;
 pub mod config;
 pub mod daq_plant;
 pub mod device;

@@ -1,6 +1,7 @@
 //! One module per subcommand.
 
 pub mod adapt;
+pub mod assembly;
 pub mod bench;
 pub mod calibrate;
 pub mod characterize;

@@ -18,6 +18,11 @@ use crate::output::write_json;
 /// drive the wire to each goal.
 #[derive(Debug, Args)]
 pub struct TestArgs {
+    /// Test on an assembly of wires in simulation instead of the one wire:
+    /// `pair`. `--controller policy` (its policy file from `sma learn
+    /// --assembly`) or `pid`; `--cases`, `--seed`, `--tolerance`, `--json`.
+    #[arg(long, value_name = "NAME")]
+    assembly: Option<String>,
     /// The learned policy (for `--controller policy` or `table`).
     #[arg(long, default_value = "policy.json", value_name = "FILE")]
     policy: PathBuf,
@@ -218,6 +223,9 @@ fn options(args: &TestArgs) -> Result<EvalOptions, CliError> {
 
 /// Runs `sma test`.
 pub fn run(cfg: &ModelConfig, cfg_given: bool, args: &TestArgs) -> Result<(), CliError> {
+    if let Some(name) = &args.assembly {
+        return assembly(name, args);
+    }
     crate::atomic::check_flags(&[
         ("--json", args.json.as_deref()),
         ("--log", args.log.as_deref()),
@@ -325,4 +333,27 @@ pub fn run(cfg: &ModelConfig, cfg_given: bool, args: &TestArgs) -> Result<(), Cl
         )));
     }
     Ok(())
+}
+
+fn assembly(name: &str, args: &TestArgs) -> Result<(), CliError> {
+    use sma_session::assembly::{AssemblyController, AssemblyTest};
+    super::assembly::check_simulated(name, &args.port)?;
+    let controller = match args.controller {
+        ControllerArg::Policy => AssemblyController::Policy,
+        ControllerArg::Pid => AssemblyController::Pid,
+        other => {
+            return Err(CliError::Usage(format!(
+                "--controller {} is not available with --assembly {name}: policy or pid",
+                clap::ValueEnum::to_possible_value(&other)
+                    .map_or("?".into(), |v| v.get_name().to_string())
+            )));
+        }
+    };
+    let opts = AssemblyTest {
+        assembly: name.to_string(),
+        cases: args.cases.unwrap_or(200),
+        seed: args.seed,
+        tolerance: args.tolerance.map(|t| t / 100.0),
+    };
+    super::assembly::test(&opts, controller, &args.policy, args.json.as_deref())
 }

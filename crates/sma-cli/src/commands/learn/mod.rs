@@ -19,6 +19,11 @@ use crate::error::CliError;
 /// Learn a policy that brings the wire to any goal strain.
 #[derive(Debug, Args)]
 pub struct LearnArgs {
+    /// Learn an assembly of wires in simulation instead of the one wire:
+    /// `pair` (an antagonistic pair; docs/assemblies.md, "Learning and
+    /// control"). Its policy file records the assembly.
+    #[arg(long, value_name = "NAME")]
+    pub assembly: Option<String>,
     /// Goals to learn, % strain, pursued in turn (default: any goal in
     /// 0.1–3.2 %, narrowed to what the wire reaches on both branches).
     #[arg(long, allow_negative_numbers = true, value_name = "LIST")]

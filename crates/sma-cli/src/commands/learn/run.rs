@@ -380,7 +380,23 @@ fn report_line(
 }
 
 /// Runs `sma learn`.
+/// Episodes `--assembly` learns by default: where the measured table of
+/// docs/assemblies.md levels off.
+pub const ASSEMBLY_EPISODES: u64 = 2000;
+
 pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
+    if let Some(name) = &args.assembly {
+        crate::commands::assembly::check_simulated(name, &args.port)?;
+        return crate::commands::assembly::learn(
+            name,
+            args.episodes.unwrap_or(ASSEMBLY_EPISODES),
+            args.tolerance,
+            args.eta,
+            args.seed,
+            &args.out,
+            args.json.as_deref(),
+        );
+    }
     let begin = Instant::now();
     let (setup, mut learning) = setup(cfg, args)?;
     let (hold_s, seed) = (setup.hold_s(), setup.seed());

@@ -1,0 +1,109 @@
+//! `sma learn --assembly NAME` and `sma test --assembly NAME`: an assembly
+//! of wires learned and tested in simulation ([`sma_session::assembly`]).
+
+use std::path::Path;
+
+use sma_session::assembly::{
+    self, AssemblyController, AssemblyLearn, AssemblyPolicy, AssemblyReport, AssemblyTest,
+};
+
+use crate::error::CliError;
+use crate::output::write_json;
+
+/// `--port` and `--rig` drive one wire: refused beside `--assembly`.
+pub fn check_simulated(name: &str, port: &crate::args::PortArgs) -> Result<(), CliError> {
+    if port.port.is_some() || port.rig.is_some() {
+        return Err(CliError::Usage(format!(
+            "--assembly {name} runs in simulation only: --port and --rig drive a single wire"
+        )));
+    }
+    Ok(())
+}
+
+/// Learns and writes the policy; the summary to `json` if given.
+pub fn learn(
+    name: &str,
+    episodes: u64,
+    tolerance_pct: f64,
+    eta: f64,
+    seed: u64,
+    out: &Path,
+    json: Option<&Path>,
+) -> Result<(), CliError> {
+    crate::atomic::check_flags(&[("--out", Some(out)), ("--json", json)])?;
+    let opts = AssemblyLearn {
+        assembly: name.to_string(),
+        episodes,
+        tolerance: tolerance_pct / 100.0,
+        eta,
+        seed,
+    };
+    let policy = assembly::learn_policy(&opts).map_err(CliError::Usage)?;
+    let text = serde_json::to_string_pretty(&policy)
+        .map_err(|e| CliError::io(out.display().to_string(), e.into()))?;
+    crate::atomic::write(out, format!("{text}\n").as_bytes())?;
+    let summary = serde_json::json!({
+        "assembly": policy.assembly,
+        "episodes": policy.episodes,
+        "tolerance_pct": policy.tolerance * 100.0,
+        "goal_nodes": policy.table.goals.len(),
+        "table_bytes": policy.table.bytes(),
+        "policy": out.display().to_string(),
+    });
+    if let Some(path) = json {
+        write_json(path, &summary)?;
+    }
+    crate::outln!(
+        "learned the {} for {episodes} episodes: {} goal nodes, table {} B → {}",
+        policy.assembly,
+        policy.table.goals.len(),
+        policy.table.bytes(),
+        out.display()
+    )?;
+    Ok(())
+}
+
+/// Tests `controller` (reading the policy from `policy` for the learned
+/// one) and prints the one-line summary; the report to `json` if given.
+pub fn test(
+    opts: &AssemblyTest,
+    controller: AssemblyController,
+    policy: &Path,
+    json: Option<&Path>,
+) -> Result<(), CliError> {
+    crate::atomic::check_flags(&[("--json", json)])?;
+    let p: Option<AssemblyPolicy> = match controller {
+        AssemblyController::Policy => {
+            Some(assembly::read_policy(policy, &opts.assembly).map_err(CliError::Usage)?)
+        }
+        AssemblyController::Pid => None,
+    };
+    let report = assembly::test(opts, controller, p.as_ref()).map_err(CliError::Usage)?;
+    if let Some(path) = json {
+        let v = serde_json::to_value(&report)
+            .map_err(|e| CliError::io(path.display().to_string(), e.into()))?;
+        write_json(path, &v)?;
+    }
+    crate::outln!("{}", line(&report))?;
+    Ok(())
+}
+
+fn line(r: &AssemblyReport) -> String {
+    let s = &r.summary;
+    format!(
+        "{} on the {}: {:.1} % of {} goals within ±{:.3} % of the wire length; settle up {:.3} s, down {:.3} s; \
+         {:.1} actions; peak {:.1} MPa; {} overloaded, {} slack at the goal; {:.2} J a case",
+        s.controller,
+        r.assembly,
+        s.success_rate * 100.0,
+        s.cases,
+        r.tolerance * 100.0,
+        s.up.mean_settle_s,
+        s.down.mean_settle_s,
+        s.mean_actions,
+        s.peak_stress_mpa,
+        s.overload_cases,
+        s.slack_at_goal_cases,
+        s.mean_energy_j
+    )
+}
