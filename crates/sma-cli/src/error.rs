@@ -102,3 +102,20 @@ impl CliError {
         }
     }
 }
+
+/// A log or live server error, naming the flag: `--live ADDR` for the
+/// server's.
+impl From<sma_log::Error> for CliError {
+    fn from(e: sma_log::Error) -> Self {
+        match e {
+            sma_log::Error::Io { path, source } => CliError::Io { path, source },
+            sma_log::Error::Listen { address, source } => {
+                CliError::Usage(format!("--live {address}: cannot listen there: {source}"))
+            }
+            sma_log::Error::Thread { address, source } => {
+                CliError::Plant(format!("--live {address}: no server thread: {source}"))
+            }
+            sma_log::Error::Interrupted => CliError::Interrupted,
+        }
+    }
+}

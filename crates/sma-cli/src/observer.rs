@@ -14,7 +14,7 @@ use sma_rl::plant::Observation;
 use sma_session::PlantError;
 
 use crate::error::CliError;
-use crate::log::{Action, Electrical, Episode, Log};
+use crate::log::{Action, Episode, Log};
 
 /// A progress bar on standard error, unless `quiet` or either stream is not
 /// a terminal.
@@ -112,38 +112,25 @@ impl Watch {
     fn sample(&mut self, obs: &Observation) {
         let length_mm = self.length_mm;
         self.last_t = obs.time_s;
-        self.logged(|log| log_sample(log, obs, length_mm));
+        self.logged(|log| Ok(log.observation(obs, length_mm)?));
     }
 
     fn set_goal(&mut self, goal: f64, obs: &Observation) {
         let tolerance = self.tolerance;
         self.goal = goal;
-        self.logged(|log| log.goal(obs.time_s, goal, tolerance));
+        self.logged(|log| Ok(log.goal(obs.time_s, goal, tolerance)?));
         self.sample(obs);
     }
 
     fn action_message(&mut self, action: Action, obs: &Observation) {
-        self.logged(|log| log.message(obs.time_s, &action));
+        self.logged(|log| Ok(log.message(obs.time_s, &action)?));
         self.sample(obs);
     }
 
     fn episode_message(&mut self, episode: Episode) {
         let t = self.last_t;
-        self.logged(|log| log.message(t, &episode));
+        self.logged(|log| Ok(log.message(t, &episode)?));
     }
-}
-
-/// A sample of an observation in the log.
-pub fn log_sample(log: &mut Log, obs: &Observation, length_mm: f64) -> Result<(), CliError> {
-    log.sample_measured(
-        obs.time_s,
-        obs.voltage_v,
-        obs.temperature_c,
-        obs.strain,
-        length_mm * (1.0 - obs.position_strain.unwrap_or(obs.strain)),
-        Electrical::of(obs),
-        obs.position_strain,
-    )
 }
 
 impl Observer for Watch {
@@ -153,33 +140,13 @@ impl Observer for Watch {
 
     fn action(&mut self, r: &ActionRecord) -> bool {
         let o = &r.observation;
-        let action = Action {
-            episode: r.episode,
-            step: u64::from(r.step),
-            state: r.state as i64,
-            goal_pct: r.goal * 100.0,
-            action: r.action as i64,
-            voltage_v: r.voltage_v,
-            reward: r.reward,
-            epsilon: r.epsilon,
-            strain_pct: o.strain * 100.0,
-            temperature_c: o.temperature_c,
-        };
+        let action = Action::of_record(r);
         self.action_message(action, o);
         self.running()
     }
 
     fn episode(&mut self, record: &EpisodeRecord) -> bool {
-        self.episode_message(Episode {
-            episode: record.episode,
-            goal_pct: record.goal * 100.0,
-            tolerance_pct: self.tolerance * 100.0,
-            actions: u64::from(record.actions),
-            success: record.success,
-            epsilon: record.epsilon,
-            settle_s: None,
-            peak_temperature_c: None,
-        });
+        self.episode_message(Episode::of_record(record, self.tolerance));
         if self.recent.len() == RECENT {
             self.recent.pop_front();
         }

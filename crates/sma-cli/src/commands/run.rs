@@ -13,7 +13,6 @@ use sma_session::standalone::{
 
 use super::plant::{connect_device, device_error};
 use crate::error::CliError;
-use crate::log::Log;
 use crate::output::write_json;
 
 /// Reach goals by the device's own table lookup, with no host in the
@@ -69,7 +68,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
         rate_hz: args.rate,
     };
     let run = Run::new(&options, (cfg.preisach.strain_min, cfg.preisach.strain_max))?;
-    let mut log = Log::open(args.log.as_deref(), &args.live, "run", None, cfg)?;
+    let mut log = crate::log::open(args.log.as_deref(), &args.live, "run", None, cfg)?;
     let length_mm = cfg.wire.length_m * 1e3;
     let c = connect_device(cfg, &args.link.link(cfg))?;
     let (rt, mut daq) = (c.runtime, c.daq);
@@ -128,7 +127,7 @@ pub fn run(cfg: &ModelConfig, args: &RunArgs) -> Result<(), CliError> {
         log.finish()?;
     }
     if let Some(e) = log_err {
-        return Err(e);
+        return Err(e.into());
     }
     print(&report, &args.link.port)?;
     if let Some(path) = &args.json {

@@ -214,7 +214,7 @@ fn sweep(
         Initial::Austenite => model.reset_austenite(first),
     }
     let mut out = Output::create(&args.csv)?;
-    let mut log = Log::open(args.log.as_deref(), &args.live, "sim", None, cfg)?;
+    let mut log = crate::log::open(args.log.as_deref(), &args.live, "sim", None, cfg)?;
     let mut points: Vec<(f64, f64)> = Vec::new();
     let stop = crate::signals::stop_flag();
     let mut record =
@@ -317,7 +317,7 @@ fn holds_on_port(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(),
     check_holds(cfg, args, volts)?;
     let mut plant = super::plant::open(cfg, &args.port, args.sample, Default::default(), 0)?;
     let mut out = Output::create(&args.csv)?;
-    let mut log = Log::open(args.log.as_deref(), &args.live, "sim", None, cfg)?;
+    let mut log = crate::log::open(args.log.as_deref(), &args.live, "sim", None, cfg)?;
     let stop = crate::signals::stop_flag();
     let length_mm = cfg.wire.length_m * 1e3;
     let mut history = Vec::new();
@@ -338,7 +338,7 @@ fn holds_on_port(cfg: &ModelConfig, args: &SimArgs, volts: &[f64]) -> Result<(),
         ))?;
         history.push((o.time_s, pct(o.strain)));
         if let Some(log) = log {
-            crate::observer::log_sample(log, o, length_mm)?;
+            log.observation(o, length_mm)?;
         }
         Ok(())
     };
@@ -403,7 +403,7 @@ fn holds(
         })?;
     wire.reset_martensite(ambient);
     let mut out = Output::create(&args.csv)?;
-    let mut log = Log::open(args.log.as_deref(), &args.live, "sim", None, cfg)?;
+    let mut log = crate::log::open(args.log.as_deref(), &args.live, "sim", None, cfg)?;
     let mut history: Vec<(f64, f64)> = Vec::new();
     let stop = crate::signals::stop_flag();
     out.line("t_s,voltage_v,temperature_c,strain_pct,length_mm,phase_fraction")?;

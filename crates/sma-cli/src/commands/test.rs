@@ -10,7 +10,6 @@ use sma_session::evaluation::{ControllerKind, EvalOptions, Evaluation};
 
 use crate::args::{NoiseArgs, PortArgs};
 use crate::error::CliError;
-use crate::log::Log;
 use crate::observer::Watch;
 use crate::output::write_json;
 
@@ -260,7 +259,7 @@ pub fn run(cfg: &ModelConfig, cfg_given: bool, args: &TestArgs) -> Result<(), Cl
     )?;
     let planned = evaluation.cases.len();
     let bar = crate::observer::bar(planned as u64, args.quiet, "testing");
-    let log = Log::open(
+    let log = crate::log::open(
         args.log.as_deref(),
         &args.live,
         "test",

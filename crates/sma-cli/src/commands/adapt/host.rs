@@ -41,8 +41,8 @@ pub(super) fn sink(
     Box::new(move |o: &Observation, rig_time_s: f64| {
         let mut shared = log.borrow_mut();
         if let Some(l) = shared.log.as_mut() {
-            let r = crate::observer::log_sample(l, o, length_mm);
-            shared.keep(r);
+            let r = l.observation(o, length_mm);
+            shared.keep(r.map_err(CliError::from));
         }
         if let Some(bar) = &bar {
             bar.set_position(rig_time_s as u64);
@@ -119,7 +119,7 @@ impl AdaptHost for Host {
         let mut shared = self.log.borrow_mut();
         if let Some(log) = shared.log.as_mut() {
             let r = log.goal(obs.time_s, case.goal, self.tolerance);
-            shared.keep(r);
+            shared.keep(r.map_err(CliError::from));
         }
     }
 
@@ -131,7 +131,7 @@ impl AdaptHost for Host {
                 0.0,
                 &crate::log::Episode::of_case(episode, result, self.tolerance),
             );
-            shared.keep(r);
+            shared.keep(r.map_err(CliError::from));
         }
     }
 

@@ -31,7 +31,6 @@ use sma_session::adapt::{AdaptOptions, Budgeted, STATE_VERSION, State, Summary};
 
 use crate::args::PortArgs;
 use crate::error::CliError;
-use crate::log::Log;
 use crate::output::write_json;
 use host::{Host, SharedLog};
 
@@ -296,7 +295,7 @@ pub fn run(cfg: &ModelConfig, args: &AdaptArgs) -> Result<(), CliError> {
     std::fs::create_dir_all(&dir).map_err(|e| CliError::io(dir.display().to_string(), e))?;
     let plant =
         super::plant::open_measured(cfg, &args.port, args.hold, Default::default(), args.seed)?;
-    let log = Log::open(
+    let log = crate::log::open(
         args.log.as_deref(),
         &args.live,
         "adapt",

@@ -164,7 +164,7 @@ fn learn(
     learning: &mut Learning,
     plant: &mut AnyPlant,
 ) -> Result<Learned, CliError> {
-    let log = Log::open(
+    let log = crate::log::open(
         args.log.as_deref(),
         &args.live,
         "learn",

@@ -14,7 +14,7 @@ use tokio_tungstenite::tungstenite::http::{HeaderValue, StatusCode};
 use tokio_tungstenite::tungstenite::{Bytes, Message as WsMessage};
 
 use super::{BACKLOG, CLOSE_GRACE, Client, Entry, SUBPROTOCOL, Shared, Sub, TICK, lock};
-use crate::log::TOPICS;
+use crate::messages::TOPICS;
 
 /// Serves until `stopped`, taking the session's outbox every [`TICK`] or
 /// when it rings;
@@ -312,13 +312,13 @@ fn request(shared: &Shared, client: &Client, text: &str) -> bool {
 }
 
 /// The `serverInfo` message.
-pub(super) fn server_info(command: &str) -> String {
+pub(super) fn server_info(name: &str) -> String {
     let session = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_millis());
     serde_json::json!({
         "op": "serverInfo",
-        "name": format!("sma {command}"),
+        "name": name,
         "capabilities": [],
         "supportedEncodings": [],
         "metadata": { "version": env!("CARGO_PKG_VERSION") },

@@ -13,6 +13,29 @@ fn addresses_parse_or_say_why() {
     assert!(parse_addr("127.0.0.1:99999").is_err());
 }
 
+/// A port already taken is refused, naming the address.
+#[test]
+fn a_port_in_use_is_refused_naming_it() {
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let address = taken.local_addr().unwrap();
+    let Err(e) = Live::start(LiveOptions::new(address), "test") else {
+        panic!("served on a port in use");
+    };
+    assert!(matches!(e, Error::Listen { .. }), "{e:?}");
+    assert!(e.to_string().contains(&address.to_string()), "{e}");
+}
+
+/// `wait` returns at once for no clients and is interrupted by the flag.
+#[test]
+fn waiting_ends_on_the_stop_flag() {
+    let live = Live::start(LiveOptions::new("127.0.0.1:0".parse().unwrap()), "test").unwrap();
+    let stop = AtomicBool::new(false);
+    live.wait(0, &stop).unwrap();
+    stop.store(true, Ordering::SeqCst);
+    assert!(matches!(live.wait(1, &stop), Err(Error::Interrupted)));
+    assert_eq!(live.subscribed(), 0);
+}
+
 #[test]
 fn the_app_url_carries_the_address_encoded() {
     assert_eq!(
@@ -142,14 +165,13 @@ fn a_client_counts_what_was_thinned_while_it_subscribed() {
 /// admitted up to its burst, then thinned and counted.
 #[test]
 fn a_topic_nobody_subscribed_to_is_not_admitted_nor_counted() {
-    let args = LiveArgs {
-        live: Some("127.0.0.1:0".parse().unwrap()),
-        live_wait: None,
-        live_rate: 2,
+    let options = LiveOptions {
+        address: "127.0.0.1:0".parse().unwrap(),
+        rate: 2,
     };
-    let mut live = Live::start(&args, "test").unwrap().expect("a server");
+    let mut live = Live::start(options, "test").unwrap();
     let now = Instant::now();
-    let samples = crate::log::SAMPLES;
+    let samples = crate::SAMPLES;
     assert_eq!(live.admit(samples, now), None);
     assert_eq!(live.admit("/no/such/topic", now), None);
     let counts = &live.shared.channels[0];
@@ -158,11 +180,7 @@ fn a_topic_nobody_subscribed_to_is_not_admitted_nor_counted() {
     let admitted: Vec<Option<usize>> = (0..5).map(|_| live.admit(samples, now)).collect();
     assert_eq!(admitted, vec![Some(0), Some(0), None, None, None]);
     assert_eq!(live.shared.channels[0].thinned.load(Ordering::SeqCst), 3);
-    assert_eq!(
-        live.admit(crate::log::GOAL, now),
-        None,
-        "no subscriber there"
-    );
+    assert_eq!(live.admit(crate::GOAL, now), None, "no subscriber there");
     live.shared.channels[0]
         .subscribers
         .store(0, Ordering::SeqCst);
