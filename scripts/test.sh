@@ -62,7 +62,7 @@ if ! rustup target list --installed | grep -qx thumbv7em-none-eabihf; then
     rustup target add thumbv7em-none-eabihf
 fi
 
-step "python venv (.venv) with maturin, pytest, numpy, gymnasium and the reference MCAP reader"
+step "python venv (.venv) with maturin, pytest, numpy, gymnasium, the reference MCAP reader and a WebSocket client (live=)"
 if ! command -v python3 >/dev/null; then
     echo "error: python3 is required" >&2
     exit 1
@@ -72,8 +72,8 @@ if ! python3 -c 'import venv, ensurepip' 2>/dev/null; then
     apt_install python3-venv
 fi
 [ -x .venv/bin/python ] || python3 -m venv .venv
-if ! { [ -x .venv/bin/maturin ] && .venv/bin/python -c 'import pytest, mcap, numpy, gymnasium' 2>/dev/null; }; then
-    .venv/bin/pip install -q 'maturin>=1.16,<2' 'pytest>=7' 'mcap>=1.1' 'numpy>=1.21' 'gymnasium>=1.0'
+if ! { [ -x .venv/bin/maturin ] && .venv/bin/python -c 'import pytest, mcap, numpy, gymnasium, websockets' 2>/dev/null; }; then
+    .venv/bin/pip install -q 'maturin>=1.16,<2' 'pytest>=7' 'mcap>=1.1' 'numpy>=1.21' 'gymnasium>=1.0' 'websockets>=12'
 fi
 
 step "Debian packages for PNG plots and for the firmware in QEMU"

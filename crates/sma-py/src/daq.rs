@@ -40,7 +40,11 @@ use sma_session::standalone::{Run, RunError, RunOptions};
 /// path; its ``[sensors]`` section and wire length), as every ``sma``
 /// session does. It changes nothing else: limits stay as they are
 /// (``set_limits`` changes them) and a latched fault is never cleared
-/// unless you call ``clear_fault()``.
+/// unless you call ``clear_fault()``. ``live=True`` (127.0.0.1:8765) or
+/// ``live="HOST:PORT"`` serves every sample it returns to Foxglove on
+/// ``/sma/samples``, as ``sma run --live`` (``live_wait=N``: first wait for
+/// N clients; ``live_rate``); ``close()`` stops the server and its report
+/// is then ``live_report``. Not an address: ``ValueError``; port in use: ``OSError``.
 ///
 /// Use it as a context manager: leaving the block, ``close()``, or the
 /// object being garbage collected stops any stream and sets 0 V.
@@ -70,6 +74,8 @@ pub struct PyDaq {
     link: Mutex<Option<Link>>,
     stop: Arc<AtomicBool>,
     abort: Arc<AtomicBool>,
+    /// `live=`: the samples served to Foxglove.
+    pub(crate) live: crate::live::DaqLive,
 }
 
 impl PyDaq {
@@ -131,6 +137,7 @@ impl PyDaq {
 
     /// Sets 0 V and drops the connection; `Ok` if it was closed already.
     fn shut(&self, py: Python<'_>) -> PyResult<()> {
+        py.detach(|| self.live.finish());
         let taken = py.detach(|| self.lock().take());
         let Some(mut link) = taken else {
             return Ok(());
@@ -159,6 +166,7 @@ impl PyDaq {
     }
 
     fn sample(&self, s: &Sample) -> PySample {
+        self.live.publish(s, self.length_mm, self.capabilities);
         PySample::new(s, self.length_mm, self.capabilities, None)
     }
 }
@@ -179,13 +187,17 @@ const MAX_HOLD_S: f64 = 1e6;
 #[pymethods]
 impl PyDaq {
     #[new]
-    #[pyo3(signature = (port, baud = 115_200, timeout_s = 1.0, config = None))]
+    #[pyo3(signature = (port, baud = 115_200, timeout_s = 1.0, config = None, live = None, live_wait = None, live_rate = sma_log::live::DEFAULT_RATE))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
         port: String,
         baud: u32,
         timeout_s: f64,
         config: Option<&Bound<'_, PyAny>>,
+        live: Option<&Bound<'_, PyAny>>,
+        live_wait: Option<usize>,
+        live_rate: u32,
     ) -> PyResult<Self> {
         if !(timeout_s.is_finite() && timeout_s > 0.0 && timeout_s <= 3600.0) {
             return Err(config_error(format!(
@@ -196,6 +208,9 @@ impl PyDaq {
             return Err(config_error("baud = 0: must be at least 1"));
         }
         let cfg = config_arg(config)?;
+        // Before the device is touched: a busy port refuses at once.
+        let live =
+            crate::live::DaqLive::start(py, crate::live::options(live, live_rate)?, live_wait)?;
         let calibration = sma_daq::driver::calibration(&cfg);
         let (stop, abort) = (
             Arc::new(AtomicBool::new(false)),
@@ -244,7 +259,16 @@ impl PyDaq {
             })),
             stop,
             abort,
+            live,
         })
+    }
+
+    /// `live=`: the live server's one-line report (clients, messages sent,
+    /// dropped and thinned) once `close()` stopped it; `None` before, or
+    /// without `live=`.
+    #[getter]
+    fn live_report(&self) -> Option<String> {
+        self.live.report()
     }
 
     /// The serial port.

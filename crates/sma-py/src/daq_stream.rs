@@ -137,9 +137,10 @@ impl PyStream {
             )))
         });
         match got? {
-            Ok(s) => {
-                Ok(s.map(|f| PySample::new(&f.body, daq.length_mm, daq.capabilities, Some(f.seq))))
-            }
+            Ok(s) => Ok(s.map(|f| {
+                daq.live.publish(&f.body, daq.length_mm, daq.capabilities);
+                PySample::new(&f.body, daq.length_mm, daq.capabilities, Some(f.seq))
+            })),
             // A closed Daq ends its streams.
             Err(Fail::Closed) => Ok(None),
             Err(f) => Err(daq.fail(f)),

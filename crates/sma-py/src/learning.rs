@@ -126,8 +126,19 @@ impl CaseObserver for Stopper<'_> {
 /// state, then a hold of `dwell_s`, default 0.55 τ); `hold_s` (e.g. 15, the
 /// thesis) makes them plain holds of that long instead, as `sma learn
 /// --hold`.
+///
+/// `live=True` (127.0.0.1:8765) or `live="HOST:PORT"` (port 0: any free
+/// port) serves the session to Foxglove while it runs, as `sma learn
+/// --live`: the same topics (`/sma/goal`, `/sma/samples`, `/sma/actions`,
+/// `/sma/episodes`), schemas and messages, at most `live_rate` messages of
+/// a topic a second (0: all); `live_wait=N` first waits for N clients to
+/// subscribe. The address is printed on standard error; at the end the
+/// server stops and its one-line report (clients, sent, dropped, thinned)
+/// is printed there too and kept as the policy's `live_report`. A text
+/// that is no address is a `ValueError`, a port that cannot be had an
+/// `OSError`, both naming the value.
 #[pyfunction]
-#[pyo3(signature = (config = None, episodes = None, tolerance_pct = 0.05, goals_pct = None, seed = 1, max_actions = 30, hold_s = None, dwell_s = None, init = None, port = None, baud = 115_200))]
+#[pyo3(signature = (config = None, episodes = None, tolerance_pct = 0.05, goals_pct = None, seed = 1, max_actions = 30, hold_s = None, dwell_s = None, init = None, port = None, baud = 115_200, live = None, live_wait = None, live_rate = sma_log::live::DEFAULT_RATE))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn learn(
     py: Python<'_>,
@@ -142,7 +153,11 @@ pub(crate) fn learn(
     init: Option<std::path::PathBuf>,
     port: Option<String>,
     baud: u32,
+    live: Option<&Bound<'_, PyAny>>,
+    live_wait: Option<usize>,
+    live_rate: u32,
 ) -> PyResult<PyPolicy> {
+    let live = crate::live::options(live, live_rate)?;
     let file = config_file_arg(config)?;
     let cfg = file.model;
     let source = source(&file, port, baud);
@@ -167,17 +182,27 @@ pub(crate) fn learn(
     let stop = StopFlags::default();
     let mut plant = AnyPlant::open(&cfg, &source, hold_s, seed, &stop).map_err(open_error)?;
     plant.require_position().map_err(plant_error)?;
-    let (outcome, error) = watched(py, &stop, || {
-        let run = session.run(&mut plant, &mut Stopper(&stop));
+    let mut watch = crate::live::Watch {
+        log: crate::live::start(live, "sma.learn")?,
+        stop: &stop.stop,
+        length_mm: cfg.wire.length_m * 1e3,
+        tolerance: tolerance_pct / 100.0,
+        last_t: 0.0,
+    };
+    let (run, live_report) = watched(py, &stop, || {
+        let run = crate::live::wait(watch.log.as_ref(), live_wait, &stop.stop)
+            .map(|()| session.run(&mut plant, &mut watch));
         plant.rest();
-        run
+        (run, crate::live::finish(watch.log.take()))
     })?;
+    let (outcome, error) = run.map_err(crate::live::live_error)?;
     if let Some(e) = error {
         return Err(plant_error(e));
     }
     let metadata = session.metadata(&cfg, &outcome);
     Ok(PyPolicy {
         inner: session.policy(metadata),
+        live_report,
     })
 }
 

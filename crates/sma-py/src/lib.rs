@@ -27,6 +27,7 @@ mod daq_types;
 pub mod errors;
 mod hysteresis;
 mod learning;
+mod live;
 mod model;
 mod policy;
 mod thermal;

@@ -12,6 +12,10 @@ use crate::errors::{config_error, policy_error, policy_file_error};
 #[pyclass(name = "Policy", module = "sma", frozen)]
 pub struct PyPolicy {
     pub(crate) inner: sma_rl::policy::Policy,
+    /// `sma.learn(live=…)`: the live server's one-line report at the end
+    /// (clients, messages sent, dropped and thinned); `None` otherwise.
+    #[pyo3(get)]
+    pub(crate) live_report: Option<String>,
 }
 
 #[pymethods]
@@ -21,7 +25,10 @@ impl PyPolicy {
     #[staticmethod]
     fn load(path: std::path::PathBuf) -> PyResult<Self> {
         sma_rl::policy::Policy::load(&path)
-            .map(|inner| Self { inner })
+            .map(|inner| Self {
+                inner,
+                live_report: None,
+            })
             .map_err(policy_file_error)
     }
 

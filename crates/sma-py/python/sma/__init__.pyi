@@ -120,6 +120,10 @@ class Policy:
     def tolerance_pct(self) -> float: ...
     @property
     def goal_range_pct(self) -> tuple[float, float]: ...
+    @property
+    def live_report(self) -> str | None:
+        """`learn(live=...)`: the live server's one-line report (clients, sent, dropped, thinned); else None."""
+        ...
 
 def default_config() -> list[tuple[str, float]]: ...
 def learn(
@@ -134,7 +138,17 @@ def learn(
     init: str | PathLike[str] | None = None,
     port: str | None = None,
     baud: int = 115_200,
-) -> Policy: ...
+    live: bool | str | None = None,
+    live_wait: int | None = None,
+    live_rate: int = 1000,
+) -> Policy:
+    """Learns a policy as `sma learn` does. `live=True` (127.0.0.1:8765) or
+    `live="HOST:PORT"` serves the session to Foxglove as `sma learn --live`
+    (same topics and schemas); `live_wait=N` waits for N clients first,
+    `live_rate=N` sends at most N messages of a topic a second (0: all).
+    The server's report ends up in `Policy.live_report`. `ValueError`: not
+    an address; `OSError`: the port cannot be had."""
+    ...
 def evaluate(
     policy: Policy | None = None,
     goals_pct: list[float] | None = None,
@@ -225,7 +239,19 @@ class Daq:
         baud: int = 115200,
         timeout_s: float = 1.0,
         config: dict[str, float] | str | PathLike[str] | None = None,
-    ) -> None: ...
+        live: bool | str | None = None,
+        live_wait: int | None = None,
+        live_rate: int = 1000,
+    ) -> None:
+        """`live=True` (127.0.0.1:8765) or `live="HOST:PORT"` serves every
+        sample the Daq returns on `/sma/samples` to Foxglove, as `sma run
+        --live`; `live_wait=N` waits for N clients to subscribe first.
+        `close()` stops the server (then `live_report`)."""
+        ...
+    @property
+    def live_report(self) -> str | None:
+        """The live server's one-line report once `close()` stopped it; else None."""
+        ...
     @property
     def port(self) -> str: ...
     @property
