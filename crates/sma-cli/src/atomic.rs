@@ -15,7 +15,8 @@
 //! is followed: the file it points at is replaced, the link stays.
 //!
 //! MCAP logs are written incrementally, not through this module (see
-//! `log.rs`), but their path is checked by [`check_target`] like the rest.
+//! `sma_log::Log`), but their path is checked by [`check_target`] like
+//! the rest (`log.rs`).
 
 use std::fs::Permissions;
 use std::io::{self, BufWriter, Write};
