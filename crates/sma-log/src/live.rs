@@ -64,7 +64,7 @@ pub const TICK: Duration = Duration::from_millis(10);
 /// Messages in the outbox that wake the server's thread before its tick
 /// (one wake-up for this many messages, so that a fast session's tick
 /// does not bring more than a client's queue holds).
-const WAKE_AT: usize = 256;
+pub const WAKE_AT: usize = 256;
 /// Messages the outbox holds; more (the server's thread had no CPU for
 /// that long) are dropped, counted for each subscribed client.
 const OUTBOX: usize = 1 << 16;
