@@ -124,7 +124,7 @@ pub struct Exchange {
     pub reply: Reply,
     /// `Request → reply`, for the evidence.
     pub line: String,
-    /// Where its reply came among those of one [`Suite::ask_all`] (none:
+    /// Where its reply came among those of one `Suite::ask_all` (none:
     /// it did not come).
     pub order: Option<usize>,
 }

@@ -120,7 +120,7 @@ impl Daq {
     /// resistance (`RunToGoalSensed`): the device estimates the strain with
     /// its table's sensing map for `sensor` and never reads its position
     /// channel; the report's sample, and the streamed ones, carry the
-    /// estimate as `strain` ([`status::SENSED`](crate::protocol::status::SENSED)).
+    /// estimate as `strain` ([`status::SENSED`]).
     /// A device without the map, the current sense or the thermocouple is
     /// refused by name ([`DaqError::NoSense`]).
     pub async fn run_to_goal_sensed(

@@ -23,7 +23,7 @@
 //!
 //! # Faults
 //!
-//! Every hold is taken in [`SAMPLE_S`](crate::plant::SAMPLE_S) samples;
+//! Every hold is taken in [`SAMPLE_S`] samples;
 //! the plant keeps the peak stress of either wire and counts the holds
 //! that flagged an overload (stress above `mechanics.max_stress_mpa`) or a
 //! slack wire ([`PairPlant::faults`]).
