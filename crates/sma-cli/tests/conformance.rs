@@ -200,6 +200,19 @@ fn a_device_whose_stream_runs_at_half_the_rate_is_named() {
 }
 
 #[test]
+fn a_device_whose_old_stream_goes_on_after_a_new_start_is_named() {
+    broken(Fault::StreamGoesOn, &["stream-restart"], &[]);
+}
+
+#[test]
+fn a_device_that_drops_stream_samples_but_counts_them_passes() {
+    // What failed CI once: the QEMU firmware on a loaded machine drops
+    // samples from its full queue, and a restarted stream's first sample
+    // to arrive is not counter 0.
+    broken(Fault::DropsStreamSamples, &[], &[]);
+}
+
+#[test]
 fn a_device_whose_over_temperature_latch_clears_itself_is_named() {
     broken(Fault::LatchClearsOnLimits, &["over-temperature-latch"], &[]);
 }

@@ -44,6 +44,14 @@ pub enum Fault {
     BigEndianCrc,
     /// A new host's `Hello` does not abandon a transfer in progress.
     KeepsCutTransfer,
+    /// A `StartStream` while a stream runs is acknowledged, and the old
+    /// stream goes on, its counter with it.
+    StreamGoesOn,
+    /// No fault: a device whose host reads late, so that its full queue
+    /// drops two stream samples in three (all but counters 2, 5, 8 …), as
+    /// the QEMU firmware does on a loaded machine. Its counters have gaps,
+    /// but every sample is counted, as the protocol asks.
+    DropsStreamSamples,
 }
 
 /// What the fault does with a request.
@@ -79,6 +87,12 @@ impl Fault {
                 } else {
                     Action::Pass
                 }
+            }
+            (Fault::StreamGoesOn, Request::StartStream { rate_hz })
+                if device.flags() & status::STREAMING != 0
+                    && (MIN_STREAM_HZ..=MAX_STREAM_HZ).contains(rate_hz) =>
+            {
+                Action::Answer(Response::Ack)
             }
             (Fault::LatchClearsOnLimits, Request::SetLimits(_))
                 if device.flags() & status::OVER_TEMPERATURE != 0 =>
@@ -266,7 +280,12 @@ async fn serve<T: Tables>(
         }
         fault.tick(&mut device);
         device.poll(&mut |f| out.push(f));
-        for f in out.iter().filter(|f| f.seq != 0xffff) {
+        let dropped = |f: &Frame<Response>| {
+            fault == Fault::DropsStreamSamples
+                && matches!(f.body, Response::Stream(_))
+                && f.seq % 3 != 2
+        };
+        for f in out.iter().filter(|f| f.seq != 0xffff && !dropped(f)) {
             let bytes = fault.wire(f);
             let _ = tokio::time::timeout(Duration::from_millis(50), port.write_all(&bytes)).await;
         }

@@ -180,14 +180,14 @@ pub const STREAM_SAMPLES: Def = Def {
     name: "stream-samples",
     section: "Timing: holds, streams and `time_scale`",
     power: false,
-    promise: "StartStream is acknowledged, then samples every 1 / rate_hz device seconds, counted from 0 without gaps, STREAMING set",
+    promise: "StartStream is acknowledged, then samples every 1 / rate_hz device seconds, counted from 0 one period after the request, every counter matching its sample's time (a gap only for samples skipped or dropped), STREAMING set",
 };
 /// `stream-restart`.
 pub const STREAM_RESTART: Def = Def {
     name: "stream-restart",
     section: "Timing: holds, streams and `time_scale`",
     power: false,
-    promise: "a new StartStream replaces the stream and restarts its counter at 0",
+    promise: "a new StartStream replaces the stream and restarts its counter at 0 one period after it (the old stream does not go on)",
 };
 /// `stream-stop`.
 pub const STREAM_STOP: Def = Def {

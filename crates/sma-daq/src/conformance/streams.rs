@@ -62,11 +62,42 @@ pub(super) async fn run(s: &mut Suite<'_>) -> std::io::Result<()> {
     restart_and_stop(s, rate_hz).await
 }
 
-/// `stream-samples`: the rate kept, the counter without gaps.
+/// The device time a stream started, as its samples imply: sample `c`
+/// comes `(c + 1)` periods after it. `None` unless every sample agrees
+/// (to 1 µs), so a counter that does not count every sample (a gap with
+/// no time to match, a counter that repeats or does not start at the
+/// request) shows; a gap the device counted (samples it skipped when it
+/// fell behind, or dropped when the host read late) does not.
+fn implied_start(got: &[(u16, Sample)], period_us: u64) -> Option<i128> {
+    let starts: Vec<i128> = got
+        .iter()
+        .map(|(c, x)| i128::from(x.time_us) - (i128::from(*c) + 1) * i128::from(period_us))
+        .collect();
+    let first = *starts.first()?;
+    starts
+        .iter()
+        .all(|&t| (t - first).abs() <= 1)
+        .then_some(first)
+}
+
+/// The device's clock now, from a `ReadSample`.
+async fn device_now(s: &mut Suite<'_>) -> std::io::Result<Option<u64>> {
+    let ex = s.ask(&Request::ReadSample).await?;
+    Ok(ex.reply.sample(ex.seq).map(|x| x.time_us))
+}
+
+/// The stream period a device uses for `rate_hz`, whole µs.
+fn period_of(rate_hz: f32) -> u64 {
+    (1e6 / f64::from(rate_hz)).round().max(1.0) as u64
+}
+
+/// `stream-samples`: the rate kept, every sample counted.
 async fn samples(s: &mut Suite<'_>, rate_hz: f32) -> std::io::Result<()> {
+    let before = device_now(s).await?;
     let start = s.ask(&Request::StartStream { rate_hz }).await?;
-    let period_us = 1e6 / f64::from(rate_hz);
-    let wall_period = s.wall(period_us * 1e-6);
+    let period_us = period_of(rate_hz);
+    let period = period_us as f64;
+    let wall_period = s.wall(period * 1e-6);
     let got = collect(
         s,
         SAMPLES,
@@ -75,28 +106,36 @@ async fn samples(s: &mut Suite<'_>, rate_hz: f32) -> std::io::Result<()> {
     .await?;
     let counters: Vec<u16> = got.iter().map(|(c, _)| *c).collect();
     let times: Vec<u64> = got.iter().map(|(_, x)| x.time_us).collect();
-    let diffs: Vec<f64> = times
+    // The period between consecutive samples, per sample counted.
+    let per: Vec<f64> = got
         .windows(2)
-        .map(|w| w[1] as f64 - w[0] as f64)
+        .map(|w| {
+            let n = f64::from(w[1].0.wrapping_sub(w[0].0)).max(1.0);
+            (w[1].1.time_us as f64 - w[0].1.time_us as f64) / n
+        })
         .collect();
-    let mean = if diffs.is_empty() {
+    let mean = if per.is_empty() {
         f64::NAN
     } else {
-        diffs.iter().sum::<f64>() / diffs.len() as f64
+        per.iter().sum::<f64>() / per.len() as f64
     };
+    let t0 = implied_start(&got, period_us);
+    let gaps: u32 = got
+        .windows(2)
+        .map(|w| u32::from(w[1].0.wrapping_sub(w[0].0)).saturating_sub(1))
+        .sum();
     let ok = start.reply.is_ack(start.seq)
         && got.len() == SAMPLES
-        && counters.iter().enumerate().all(|(i, &c)| c as usize == i)
-        && (mean - period_us).abs() <= period_us * 0.01 + 1.0
-        && diffs
-            .iter()
-            .all(|d| (d - period_us).abs() <= period_us * 0.1 + 1.0)
+        && got.windows(2).all(|w| w[1].0 > w[0].0)
+        && t0.zip(before).is_some_and(|(t0, b)| t0 >= i128::from(b))
+        && (mean - period).abs() <= period * 0.01 + 1.0
+        && per.iter().all(|d| (d - period).abs() <= period * 0.1 + 1.0)
         && got.iter().all(|(_, x)| x.status & status::STREAMING != 0);
     s.record(
         &STREAM_SAMPLES,
         ok,
         format!(
-            "{}; then {} samples, counters {counters:?}, device times {times:?} µs: mean period {mean:.1} µs against {period_us:.1}",
+            "device time {before:?} µs before; {}; then {} samples, counters {counters:?} ({gaps} counted as skipped or dropped), device times {times:?} µs: mean period {mean:.1} µs against {period:.1}, implying a start at {t0:?} µs",
             start.line,
             got.len()
         ),
@@ -106,16 +145,35 @@ async fn samples(s: &mut Suite<'_>, rate_hz: f32) -> std::io::Result<()> {
 
 /// `stream-restart` and `stream-stop`.
 async fn restart_and_stop(s: &mut Suite<'_>, rate_hz: f32) -> std::io::Result<()> {
-    let period = s.wall(1.0 / f64::from(rate_hz));
+    let period_us = period_of(rate_hz);
+    let period = s.wall(period_us as f64 * 1e-6);
+    let before = device_now(s).await?;
     let again = s.ask(&Request::StartStream { rate_hz }).await?;
-    let first = collect(s, 1, period * 3 + s.link.timeout()).await?;
+    let first = collect(s, 2, period * 4 + s.link.timeout()).await?;
+    // Counter 0 one period after the restart, or a later counter whose
+    // time says the samples before it were counted (skipped by a device
+    // that fell behind): never the old stream going on, whose counter
+    // implies a start before `before`. The period is the one the two
+    // samples show (the rate itself is `stream-samples`' to check).
+    let shown_us = match first.as_slice() {
+        [(c0, a), (c1, b)] if c1 != c0 => {
+            b.time_us.saturating_sub(a.time_us) / u64::from(c1.wrapping_sub(*c0))
+        }
+        _ => period_us,
+    };
+    let t0 = implied_start(&first, shown_us);
     s.record(
         &STREAM_RESTART,
-        again.reply.is_ack(again.seq) && first.first().is_some_and(|(c, _)| *c == 0),
+        again.reply.is_ack(again.seq)
+            && first.len() == 2
+            && t0.zip(before).is_some_and(|(t0, b)| t0 >= i128::from(b)),
         format!(
-            "{}; the next stream sample's counter: {:?}",
+            "device time {before:?} µs before; {}; the next stream samples' counters and times: {:?}, implying a start at {t0:?} µs",
             again.line,
-            first.first().map(|(c, _)| *c)
+            first
+                .iter()
+                .map(|(c, x)| (*c, x.time_us))
+                .collect::<Vec<_>>()
         ),
     );
     let stop = s.ask(&Request::StopStream).await?;
