@@ -16,6 +16,7 @@ use sma_session::plant::{AnyPlant, Link, OpenError, PlantError, PlantSource, Sto
 use crate::config::config_file_arg;
 use crate::errors::{config_error, daq_error, internal_error, policy_file_error};
 use crate::policy::PyPolicy;
+use crate::sensed::{sense_error, sensing_arg, sensor_arg};
 
 /// A session's refusal as `sma.ConfigError`, naming the keyword argument
 /// (or `sma.PolicyError` / the `OSError` family for a file to start from).
@@ -26,7 +27,7 @@ fn setup_error(e: SetupError) -> PyErr {
     }
 }
 
-fn open_error(e: OpenError) -> PyErr {
+pub(crate) fn open_error(e: OpenError) -> PyErr {
     match e {
         OpenError::Device(e) => daq_error(e),
         OpenError::Hold(v) => {
@@ -36,7 +37,7 @@ fn open_error(e: OpenError) -> PyErr {
     }
 }
 
-fn plant_error(e: PlantError) -> PyErr {
+pub(crate) fn plant_error(e: PlantError) -> PyErr {
     match e {
         PlantError::Daq(e) => daq_error(e),
         e => config_error(e.to_string()),
@@ -46,7 +47,11 @@ fn plant_error(e: PlantError) -> PyErr {
 /// The simulated wire, or the device on `port` (with the limits of the
 /// configuration: its supply limit and its `[safety]` section, by default
 /// 120 °C and a 1 s watchdog).
-fn source(config: &sma_session::config::Config, port: Option<String>, baud: u32) -> PlantSource {
+pub(crate) fn source(
+    config: &sma_session::config::Config,
+    port: Option<String>,
+    baud: u32,
+) -> PlantSource {
     match port {
         Some(port) => PlantSource::Device(Link {
             baud,
@@ -72,7 +77,7 @@ const SIGNAL_POLL: Duration = Duration::from_millis(50);
 /// thread looks for Ctrl-C: a `KeyboardInterrupt` sets the stop flags (the
 /// learner stops after its episode, a device after its action, at 0 V),
 /// and is raised once the work has ended, its result dropped.
-fn watched<T: Send>(
+pub(crate) fn watched<T: Send>(
     py: Python<'_>,
     stop: &StopFlags,
     work: impl FnOnce() -> T + Send,
@@ -137,8 +142,18 @@ impl CaseObserver for Stopper<'_> {
 /// is printed there too and kept as the policy's `live_report`. A text
 /// that is no address is a `ValueError`, a port that cannot be had an
 /// `OSError`, both naming the value.
+///
+/// `sensor`: what the learner's strain is, `"position"` (the position
+/// sensor), or on a device `"resistance"` / `"resistance+temperature"`:
+/// the estimate of `sensing` (a resistance-to-strain map as a dict, its
+/// JSON text, or a policy carrying one), as `sma learn --port --sensor
+/// --sensing`; no state, reward or reset then reads the position channel,
+/// and the policy carries the map (`Policy.sensor`, `Policy.sensing`). A
+/// resistive sensor without a port or a map, or with another sensor's
+/// map, is a `ValueError` naming `sensor` before anything is driven; a
+/// device that does not measure its current a `sma.DeviceError`.
 #[pyfunction]
-#[pyo3(signature = (config = None, episodes = None, tolerance_pct = 0.05, goals_pct = None, seed = 1, max_actions = 30, hold_s = None, dwell_s = None, init = None, port = None, baud = 115_200, live = None, live_wait = None, live_rate = sma_log::live::DEFAULT_RATE))]
+#[pyo3(signature = (config = None, episodes = None, tolerance_pct = 0.05, goals_pct = None, seed = 1, max_actions = 30, hold_s = None, dwell_s = None, init = None, port = None, baud = 115_200, live = None, live_wait = None, live_rate = sma_log::live::DEFAULT_RATE, sensor = "position", sensing = None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn learn(
     py: Python<'_>,
@@ -156,7 +171,16 @@ pub(crate) fn learn(
     live: Option<&Bound<'_, PyAny>>,
     live_wait: Option<usize>,
     live_rate: u32,
+    sensor: &str,
+    sensing: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyPolicy> {
+    let sensor = sensor_arg(sensor)?;
+    let map = sensing_arg(py, sensing)?;
+    let origin = if sensing.is_some() {
+        "sensing"
+    } else {
+        "sensing (not given)"
+    };
     let live = crate::live::options(live, live_rate)?;
     let file = config_file_arg(config)?;
     let cfg = file.model;
@@ -174,6 +198,8 @@ pub(crate) fn learn(
     };
     let hold_s = options.hold_s;
     options.config().map_err(setup_error)?;
+    sma_session::sensing::check(sensor, map.as_ref(), origin, source.is_device())
+        .map_err(sense_error)?;
     let reach = sma_session::plant::reachable(&cfg, &source, hold_s, seed).map_err(open_error)?;
     let mut session = Learning::new(&cfg, options, reach).map_err(setup_error)?;
     if let Some(path) = &init {
@@ -181,7 +207,7 @@ pub(crate) fn learn(
     }
     let stop = StopFlags::default();
     let mut plant = AnyPlant::open(&cfg, &source, hold_s, seed, &stop).map_err(open_error)?;
-    plant.require_position().map_err(plant_error)?;
+    sma_session::sensing::sense(&mut plant, sensor, map.as_ref(), origin).map_err(sense_error)?;
     let mut watch = crate::live::Watch {
         log: crate::live::start(live, "sma.learn")?,
         stop: &stop.stop,
@@ -199,7 +225,11 @@ pub(crate) fn learn(
     if let Some(e) = error {
         return Err(plant_error(e));
     }
-    let metadata = session.metadata(&cfg, &outcome);
+    let mut metadata = session.metadata(&cfg, &outcome);
+    if sensor.is_resistive() {
+        // The policy carries the map it learned on, as `sma learn --sensing`.
+        metadata.sensing = map;
+    }
     Ok(PyPolicy {
         inner: session.policy(metadata),
         live_report,
@@ -262,24 +292,8 @@ pub(crate) fn evaluate<'py>(
     sensing: Option<&Bound<'py, PyAny>>,
     chained: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let sensor = sma_model::Sensor::from_name(sensor).ok_or_else(|| {
-        config_error(format!(
-            "sensor must be 'position', 'resistance' or 'resistance+temperature', not '{sensor}'"
-        ))
-    })?;
-    let given: Option<sma_policy::policy::SensingMap> = match sensing {
-        None => None,
-        Some(v) => {
-            let text: String = if let Ok(s) = v.extract::<String>() {
-                s
-            } else {
-                py.import("json")?.call_method1("dumps", (v,))?.extract()?
-            };
-            Some(serde_json::from_str(&text).map_err(|e| {
-                config_error(format!("sensing: not a resistance-to-strain map: {e}"))
-            })?)
-        }
-    };
+    let sensor = sensor_arg(sensor)?;
+    let given = sensing_arg(py, sensing)?;
     let file = config_file_arg(config)?;
     let cfg = file.model;
     let branches = match branch {
@@ -319,10 +333,6 @@ pub(crate) fn evaluate<'py>(
                 .and_then(|p| p.metadata.sensing.as_ref()),
             "the policy".to_string(),
         ),
-    };
-    let sense_error = |e: sma_session::sensing::SenseError| match e {
-        sma_session::sensing::SenseError::Plant(e) => plant_error(e),
-        e => config_error(e.to_string()),
     };
     sma_session::sensing::check(sensor, map, &origin, source.is_device()).map_err(sense_error)?;
     let stop = StopFlags::default();

@@ -11,7 +11,8 @@
 //! `thermal`, `policy`; `daq` for `sma.Daq`, with `daq_stream` for its
 //! `SampleStream`, `daq_types` for `Sample` and its dicts, and `daq_link`
 //! for the connection and the Ctrl-C watcher under them), the functions
-//! `learn` and `evaluate` in `learning`, the model enum behind `Wire` and
+//! `learn` and `evaluate` in `learning`, `sensor=` and the environment's
+//! session plant on the wire's resistance in `sensed`, the model enum behind `Wire` and
 //! `Hysteresis` and its pickle state in `model`, keyword and TOML
 //! configurations in `config`.
 
@@ -30,6 +31,7 @@ mod learning;
 mod live;
 mod model;
 mod policy;
+mod sensed;
 mod thermal;
 mod wire;
 mod wire_state;
@@ -70,6 +72,8 @@ fn _sma(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyDaq>()?;
     m.add_class::<PySample>()?;
     m.add_class::<PyStream>()?;
+    m.add_class::<sensed::PySensedPlant>()?;
+    m.add_function(wrap_pyfunction!(sensed::check_sensor, m)?)?;
     m.add_function(wrap_pyfunction!(config::default_config, m)?)?;
     for class in errors::Class::ALL {
         m.add(class.name(), class.type_object(m.py())?)?;

@@ -133,6 +133,29 @@ impl PyPolicy {
         (lo * 100.0, hi * 100.0)
     }
 
+    /// The sensor it was learned on: `"position"`, or the resistive sensor
+    /// of the map it carries (`sma.learn(sensor=…)`, `sma learn --sensor`).
+    #[getter]
+    fn sensor(&self) -> &'static str {
+        self.inner
+            .metadata
+            .sensing
+            .as_ref()
+            .map_or("position", |m| m.sensor.name())
+    }
+
+    /// The resistance-to-strain map it carries, as a dict (what
+    /// `sensing=` takes), or `None`.
+    #[getter]
+    fn sensing<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let Some(map) = &self.inner.metadata.sensing else {
+            return Ok(None);
+        };
+        let text =
+            serde_json::to_string(map).map_err(|e| crate::errors::internal_error(e.to_string()))?;
+        Ok(Some(py.import("json")?.call_method1("loads", (text,))?))
+    }
+
     fn __repr__(&self) -> String {
         let p = &self.inner;
         format!(

@@ -124,6 +124,14 @@ class Policy:
     def live_report(self) -> str | None:
         """`learn(live=...)`: the live server's one-line report (clients, sent, dropped, thinned); else None."""
         ...
+    @property
+    def sensor(self) -> str:
+        """The sensor it was learned on: "position", or the resistive sensor of the map it carries."""
+        ...
+    @property
+    def sensing(self) -> dict[str, Any] | None:
+        """The resistance-to-strain map it carries (what `sensing=` takes), or None."""
+        ...
 
 def default_config() -> list[tuple[str, float]]: ...
 def learn(
@@ -141,8 +149,15 @@ def learn(
     live: bool | str | None = None,
     live_wait: int | None = None,
     live_rate: int = 1000,
+    sensor: Literal["position", "resistance", "resistance+temperature"] = "position",
+    sensing: dict[str, Any] | str | Policy | None = None,
 ) -> Policy:
-    """Learns a policy as `sma learn` does. `live=True` (127.0.0.1:8765) or
+    """Learns a policy as `sma learn` does. With `port=` and a resistive
+    `sensor`, on `sensing`'s estimate of the strain (as `sma learn --port
+    --sensor --sensing`): no state, reward or reset reads the position
+    channel, and the policy carries the map (`Policy.sensor`,
+    `Policy.sensing`). A resistive sensor without a port or a map: a
+    `ValueError` naming `sensor`, before anything starts. `live=True` (127.0.0.1:8765) or
     `live="HOST:PORT"` serves the session to Foxglove as `sma learn --live`
     (same topics and schemas); `live_wait=N` waits for N clients first,
     `live_rate=N` sends at most N messages of a topic a second (0: all).
@@ -166,7 +181,7 @@ def evaluate(
     period_s: float | None = None,
     trace: bool = False,
     sensor: Literal["position", "resistance", "resistance+temperature"] = "position",
-    sensing: dict[str, Any] | str | None = None,
+    sensing: dict[str, Any] | str | Policy | None = None,
     chained: bool = False,
 ) -> dict[str, Any]: ...
 

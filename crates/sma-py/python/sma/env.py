@@ -24,7 +24,7 @@ try:
 except ImportError as e:  # pragma: no cover
     raise ImportError("sma.env needs gymnasium: pip install 'sma[gym]'") from e
 
-from ._sma import GOAL_RANGE, Daq, DeviceError, Wire
+from ._sma import GOAL_RANGE, Daq, DeviceError, SensedPlant, Wire, _check_sensor
 
 
 class WireEnv(gym.Env):
@@ -58,6 +58,26 @@ class WireEnv(gym.Env):
     ``close()`` (and garbage collection) sets 0 V and frees the port. The
     keyword arguments (``sma config`` keys) give the sensor calibration and
     wire length sent to the device, as ``sma.Daq(config=...)`` does.
+
+    **On the wire's own resistance** (``port=…, sensor="resistance"`` or
+    ``"resistance+temperature"``, ``sensing=`` a resistance-to-strain map:
+    a dict, its JSON text, or a ``sma.Policy`` that carries one, as from
+    ``sma adapt --sensor`` or ``sma fit --sensor … --sensing-out``): the
+    device is driven through the session layer of ``sma test --port
+    --sensor`` (its limits and calibration sent, a latched fault refused),
+    and every strain the agent sees (observation, ``achieved_goal``,
+    reward, episode end, the reset's placement) is the map's estimate; no
+    step or reset reads the position channel. With ``"resistance"`` the
+    observation's temperature is also the map's, from the electrical power
+    (no thermocouple read). Where the wire also has a position sensor, its
+    strain is only in ``info["measured_strain"]``, beside
+    ``info["estimated_strain"]``, for scoring. A resistive sensor without
+    ``port=`` or ``sensing=``, or with another sensor's map, is a
+    ``ValueError`` naming ``sensor`` before anything starts; a device that
+    does not measure its current (or, with ``"resistance+temperature"``,
+    reports no temperature) a ``sma.DeviceError`` naming the port.
+    ``env.unwrapped.plant`` is then the session's plant and ``daq`` is
+    ``None``.
     """
 
     metadata = {"render_modes": []}
@@ -69,21 +89,31 @@ class WireEnv(gym.Env):
         max_actions: int = 30,
         port: str | None = None,
         baud: int = 115200,
+        sensor: str = "position",
+        sensing=None,
         **params: float,
     ):
         if not tolerance > 0:
             raise ValueError(f"tolerance must be positive, not {tolerance}")
         if not hold_s > 0:
             raise ValueError(f"hold_s must be positive, not {hold_s}")
+        _check_sensor(sensor, sensing if sensor != "position" else None, on_device=port is not None)
         self._params = params
         self._wire = Wire(**params)
+        #: What every strain the agent sees comes from.
+        self.sensor = sensor
         self.tolerance = float(tolerance)
         self.hold_s = float(hold_s)
         self.max_actions = int(max_actions)
         self.max_voltage_v = dict(self._wire.config())["supply.max_voltage_v"]
         #: The device (``sma.Daq``) with ``port=``, else ``None``.
         self.daq = None
-        if port is not None:
+        #: With a resistive ``sensor``: the session's plant on the device.
+        self.plant = None
+        if port is not None and sensor != "position":
+            self.plant = SensedPlant(port, sensor, sensing, config=params or None, baud=baud, hold_s=self.hold_s)
+            self.max_voltage_v = self.plant.max_voltage_v
+        elif port is not None:
             self.daq = Daq(port, baud=baud, config=params or None)
             limit = self.daq.hello()["limits"]["max_voltage_v"]
             self.max_voltage_v = min(self.max_voltage_v, limit)
@@ -99,15 +129,22 @@ class WireEnv(gym.Env):
         self._goal = 0.016
         self._steps = 0
 
-    def _obs(self, state) -> dict:
-        strain = np.float32(state.strain)
+    def _obs(self, strain: float, temperature_c: float, voltage_v: float) -> dict:
+        space = self.observation_space["observation"]
+        observation = np.array([strain, temperature_c / 100.0, voltage_v / self.max_voltage_v], dtype=np.float32)
+        observation = np.clip(observation, space.low, space.high)
         return {
-            "observation": np.array(
-                [strain, state.temperature_c / 100.0, state.voltage_v / self.max_voltage_v], dtype=np.float32
-            ),
-            "achieved_goal": np.array([strain], dtype=np.float32),
+            "observation": observation,
+            "achieved_goal": observation[:1].copy(),
             "desired_goal": np.array([self._goal], dtype=np.float32),
         }
+
+    def _sensed(self, state: dict, info: dict) -> dict:
+        """The observation of a sensed plant's state; its strains into ``info``."""
+        info["estimated_strain"] = state["strain"]
+        if state["measured_strain"] is not None:
+            info["measured_strain"] = state["measured_strain"]
+        return self._obs(state["strain"], state["temperature_c"], state["voltage_v"])
 
     def compute_reward(self, achieved_goal, desired_goal, info=None):
         """0 where |achieved - desired| <= tolerance, else -1 (vectorized)."""
@@ -120,6 +157,10 @@ class WireEnv(gym.Env):
         initial = float(self.np_random.uniform(*GOAL_RANGE))
         branch = "heating" if self.np_random.integers(2) == 0 else "cooling"
         self._goal = float(self.np_random.uniform(*GOAL_RANGE))
+        info = {"initial_branch": branch, "initial_strain": initial}
+        self._steps = 0
+        if self.plant is not None:
+            return self._sensed(self.plant.reach(initial, branch), info), info
         if self.daq is not None:
             state = self.daq.read_sample()
             if state.faults:
@@ -131,21 +172,28 @@ class WireEnv(gym.Env):
         else:
             self._wire = Wire(**self._params)
             state = self._wire.reach(initial, branch)
-        self._steps = 0
-        return self._obs(state), {"initial_branch": branch, "initial_strain": initial}
+        return self._obs(state.strain, state.temperature_c, state.voltage_v), info
 
     def step(self, action):
         v = float(np.clip(np.asarray(action, dtype=np.float64).reshape(-1)[0], 0.0, self.max_voltage_v))
-        state = (self.daq or self._wire).hold(v, self.hold_s)
+        if self.plant is not None:
+            state = self.plant.hold(v, self.hold_s)
+            info = {"voltage_v": v, "temperature_c": state["temperature_c"]}
+            obs = self._sensed(state, info)
+        else:
+            state = (self.daq or self._wire).hold(v, self.hold_s)
+            info = {"voltage_v": v, "temperature_c": state.temperature_c}
+            obs = self._obs(state.strain, state.temperature_c, state.voltage_v)
         self._steps += 1
-        obs = self._obs(state)
         reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"]))
         terminated = reward == 0.0
         truncated = not terminated and self._steps >= self.max_actions
-        return obs, reward, terminated, truncated, {"voltage_v": v, "temperature_c": state.temperature_c}
+        return obs, reward, terminated, truncated, info
 
     def close(self):
         """On a device: 0 V, and the port is freed."""
         if self.daq is not None:
             self.daq.close()
+        if self.plant is not None:
+            self.plant.close()
         super().close()

@@ -1,9 +1,16 @@
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
 
-from . import Daq
+from . import Daq, Policy
+
+class SensedPlant:
+    """The session plant under `sensor="resistance…"` (private)."""
+
+    max_voltage_v: float
+    sensor: str
+    port: str
 
 class WireEnv(gym.Env):
     tolerance: float
@@ -11,6 +18,10 @@ class WireEnv(gym.Env):
     max_actions: int
     max_voltage_v: float
     daq: Daq | None
+    #: "position", "resistance" or "resistance+temperature".
+    sensor: str
+    #: With a resistive sensor: the session's plant on the device; else None.
+    plant: SensedPlant | None
     def __init__(
         self,
         tolerance: float = 0.0005,
@@ -18,6 +29,8 @@ class WireEnv(gym.Env):
         max_actions: int = 30,
         port: str | None = None,
         baud: int = 115200,
+        sensor: Literal["position", "resistance", "resistance+temperature"] = "position",
+        sensing: dict[str, Any] | str | Policy | None = None,
         **params: float,
     ) -> None: ...
     def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any = None) -> np.ndarray: ...
