@@ -7,7 +7,7 @@
 //! the builtin `FileNotFoundError` / `OSError` for a file that cannot be
 //! read, `TypeError` for an unknown keyword; never a panic.
 //!
-//! One module per Python class (`wire`, `wire_state`, `hysteresis`,
+//! One module per Python class (`wire`, `assembly`, `wire_state`, `hysteresis`,
 //! `thermal`, `policy`; `daq` for `sma.Daq`, with `daq_stream` for its
 //! `SampleStream`, `daq_types` for `Sample` and its dicts, and `daq_link`
 //! for the connection and the Ctrl-C watcher under them), the functions
@@ -20,6 +20,7 @@ use pyo3::prelude::*;
 
 use errors::config_error;
 
+mod assembly;
 mod config;
 mod daq;
 mod daq_link;
@@ -63,6 +64,7 @@ fn finite_array(name: &str, a: &numpy::PyReadonlyArray1<'_, f64>) -> PyResult<Ve
 #[pymodule]
 fn _sma(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyWire>()?;
+    m.add_class::<assembly::PyAssembly>()?;
     m.add_class::<PyHysteresis>()?;
     m.add_class::<PyPolicy>()?;
     m.add_class::<PyThermal>()?;

@@ -30,6 +30,7 @@ file raises ``FileNotFoundError`` naming the path, other I/O errors
 
 from ._sma import (
     GOAL_RANGE,
+    Assembly,
     ConfigError,
     Daq,
     DeviceError,
@@ -50,6 +51,7 @@ from ._sma import (
 
 __all__ = [
     "GOAL_RANGE",
+    "Assembly",
     "ConfigError",
     "Daq",
     "DeviceError",

@@ -42,6 +42,54 @@ class WireState:
     @property
     def length_m(self) -> float: ...
 
+class Assembly:
+    """Wires sharing a load (docs/assemblies.md): preset "weight" (one wire
+    under the thesis rig's dead weight), "spring" (one wire against a bias
+    spring), "pair" (two wires against each other) or "platform" (three
+    wires at 120 degrees holding a platform). Every wire starts fully
+    martensitic at the coolant temperature, in equilibrium with the load.
+
+    `config`: a dict of `Assembly.KEYS` ("pair.span_m", ...); keywords: the
+    same keys by bare name in the preset's section or `mechanics`. A value
+    out of range is a `sma.ConfigError` naming the key; an unknown key a
+    `TypeError`.
+
+    A state is a dict: `time_s`; per wire (arrays of length `wires`)
+    `strain` (net contraction), `temperature_c`, `stress_mpa`, `force_n`,
+    `martensite_fraction`, `length_m`, `energy_j`, `slack`, `overload`
+    (bools); `load_force_n`; `position_m` (a hanging wire's rise, the pair's
+    displacement toward wire 0, the platform's height), `tilt_x_rad`,
+    `tilt_y_rad` (the platform's); `unsolved`. Faults are fields, never
+    exceptions."""
+
+    KEYS: list[str]
+    def __init__(
+        self,
+        preset: Literal["weight", "spring", "pair", "platform"] = "pair",
+        config: dict[str, float] | None = None,
+        **overrides: float,
+    ) -> None: ...
+    @property
+    def preset(self) -> str: ...
+    @property
+    def wires(self) -> int: ...
+    def config(self) -> list[tuple[str, float]]: ...
+    def state(self) -> dict[str, Any]: ...
+    def step(self, voltages_v: npt.ArrayLike | float, dt_s: float) -> dict[str, Any]:
+        """Holds one voltage per wire (V, at least 0) for `dt_s` s; the state at its end."""
+        ...
+    def simulate(self, voltages_v: npt.ArrayLike, dt_s: float) -> dict[str, npt.NDArray[Any]]:
+        """Holds each row of `voltages_v` ((steps, wires), or (steps,) for one wire)
+        for `dt_s` in turn: the state's keys, one row per step. Checked whole
+        first: nothing moves on bad input."""
+        ...
+    @property
+    def faults(self) -> dict[str, Any]:
+        """Latched since made or `clear_faults()`: slack, overload (per wire), unsolved, text."""
+        ...
+    def clear_faults(self) -> None: ...
+    def reset_martensite(self, temperature_c: float | None = None) -> dict[str, Any]: ...
+
 class Wire:
     """An SMA wire on its rig; keyword arguments are the keys of `sma config`."""
 
