@@ -12,7 +12,8 @@
 //! `SampleStream`, `daq_types` for `Sample` and its dicts, and `daq_link`
 //! for the connection and the Ctrl-C watcher under them), the functions
 //! `learn` and `evaluate` in `learning`, `sensor=` and the environment's
-//! session plant on the wire's resistance in `sensed`, the model enum behind `Wire` and
+//! session plant on the wire's resistance in `sensed`, the pair plant
+//! under `sma/Pair-v0` in `pair`, the model enum behind `Wire` and
 //! `Hysteresis` and its pickle state in `model`, keyword and TOML
 //! configurations in `config`.
 
@@ -31,6 +32,7 @@ mod hysteresis;
 mod learning;
 mod live;
 mod model;
+mod pair;
 mod policy;
 mod sensed;
 mod thermal;
@@ -65,6 +67,7 @@ fn finite_array(name: &str, a: &numpy::PyReadonlyArray1<'_, f64>) -> PyResult<Ve
 fn _sma(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyWire>()?;
     m.add_class::<assembly::PyAssembly>()?;
+    m.add_class::<pair::PyPairPlant>()?;
     m.add_class::<PyHysteresis>()?;
     m.add_class::<PyPolicy>()?;
     m.add_class::<PyThermal>()?;

@@ -64,8 +64,10 @@ fn plant() -> Result<PairPlant<sma_model::TanhHysteresis<{ sma_model::TANH_MEMOR
     PairPlant::preset(MAX_VOLTAGE_V, 0.5).map_err(|e| format!("the pair preset: {e}"))
 }
 
-/// The goal range of a plant, fractions.
-fn goal_range<P: Plant>(p: &P) -> (f64, f64) {
+/// The goal range of a plant, fractions: its reachable range less
+/// [`GOAL_MARGIN`] at each end (what learning, testing and Python's
+/// `sma/Pair-v0` draw goals in).
+pub fn goal_range<P: Plant>(p: &P) -> (f64, f64) {
     let (lo, hi) = p.reachable_range().unwrap_or((0.0, 0.0));
     let m = GOAL_MARGIN * (hi - lo);
     (lo + m, hi - m)

@@ -1,5 +1,6 @@
-"""A goal-conditioned Gymnasium environment around the simulated wire, or a
-real one on a DAQ device.
+"""Goal-conditioned Gymnasium environments: ``WireEnv`` (``sma/Wire-v0``)
+around the simulated wire, or a real one on a DAQ device; ``PairEnv``
+(``sma/Pair-v0``) around an antagonistic pair of wires.
 
 Each step holds the chosen voltage for one action period (15 s by default)
 on ``sma.Wire``, or, with ``port=``, on the device's wire through
@@ -24,7 +25,7 @@ try:
 except ImportError as e:  # pragma: no cover
     raise ImportError("sma.env needs gymnasium: pip install 'sma[gym]'") from e
 
-from ._sma import GOAL_RANGE, Daq, DeviceError, SensedPlant, Wire, _check_sensor
+from ._sma import GOAL_RANGE, ConfigError, Daq, DeviceError, PairPlant, SensedPlant, Wire, _check_sensor
 
 
 class WireEnv(gym.Env):
@@ -197,3 +198,147 @@ class WireEnv(gym.Env):
         if self.plant is not None:
             self.plant.close()
         super().close()
+
+
+class PairEnv(gym.Env):
+    """Bring an antagonistic pair's joint to a goal position with one signed
+    voltage: the ``pair`` preset of ``sma.Assembly`` (two thesis wires across
+    a fixed span, docs/assemblies.md) behind the plant of ``sma learn
+    --assembly pair`` (``sma_rl::pair::PairPlant``).
+
+    - **action**: the signed voltage ``u``, a ``Box(-max_voltage_v,
+      max_voltage_v, (1,))``: ``u >= 0`` heats wire A (wire 0, pulling the
+      joint toward +), ``u < 0`` heats wire B with ``|u|``; the other wire
+      is off. Each step holds it for ``hold_s`` (3 s by default, 3.3 thermal
+      time constants), or with ``dwell_s`` makes the fast move ``sma learn
+      --assembly pair`` makes (the heated wire forced with the supply or
+      0 V to ``|u|``'s steady state, then held ``dwell_s``). Out of the box:
+      clipped; not one number, or not finite: ``sma.ConfigError``.
+    - **observation**: ``[position, T_A / 100, T_B / 100, stress_A / 200,
+      stress_B / 200, u / max_voltage_v]``, the position as a fraction of the
+      wire length (130 mm), temperatures in °C, stresses in MPa; clipped to
+      the space (the position to the reachable range and a quarter of the
+      stroke beyond each end).
+    - **achieved_goal** / **desired_goal**: the position, fraction.
+    - **reward**: 0 within ``tolerance`` (±0.05 % of the wire length, 65 µm,
+      by default), -1 otherwise (vectorized ``compute_reward``); an episode
+      ends at the goal (terminated) or after ``max_actions`` (truncated).
+    - **reset**: a fresh pair, a random initial position on a random branch
+      (``"heating"``: from B saturated, moving up; ``"cooling"``: from A
+      saturated) and a random goal, both in ``goal_range`` (what the supply
+      reaches less 10 % at each end, as ``sma learn --assembly pair``).
+      ``options={"initial": x, "goal": g, "branch": "heating"}`` sets them.
+    - **info**: ``position_m``, ``voltage_v``, per wire ``temperature_c``,
+      ``stress_mpa``, ``slack`` and ``overload`` (stress above Dynalloy's
+      172 MPa) in the step's hold, and ``energy_j``, the electrical energy
+      of the step (of the placement, at ``reset``). Faults are reported,
+      never raised, and do not change the reward.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        tolerance: float = 0.0005,
+        hold_s: float = 3.0,
+        dwell_s: float | None = None,
+        max_actions: int = 30,
+        max_voltage_v: float = 2.8,
+    ):
+        if not tolerance > 0:
+            raise ConfigError(f"tolerance {tolerance}: must be positive")
+        if not max_actions >= 1:
+            raise ConfigError(f"max_actions {max_actions}: must be at least 1")
+        if dwell_s is not None and not (np.isfinite(dwell_s) and dwell_s >= 0):
+            raise ConfigError(f"dwell_s {dwell_s}: must be a finite number of seconds, at least 0")
+        self.tolerance = float(tolerance)
+        self.hold_s = float(hold_s)
+        self.dwell_s = None if dwell_s is None else float(dwell_s)
+        self.max_actions = int(max_actions)
+        self._plant = PairPlant(max_voltage_v, hold_s)
+        self.max_voltage_v = self._plant.max_voltage_v
+        self.length_m = self._plant.length_m
+        #: Where initial positions and goals are drawn, fractions.
+        self.goal_range = self._plant.goal_range
+        lo, hi = self._plant.position_bounds
+        v = self.max_voltage_v
+        self.action_space = spaces.Box(-v, v, shape=(1,), dtype=np.float32)
+        goal = spaces.Box(np.float32(lo), np.float32(hi), shape=(1,), dtype=np.float32)
+        self.observation_space = spaces.Dict(
+            {
+                "observation": spaces.Box(
+                    np.array([lo, 0.0, 0.0, 0.0, 0.0, -1.0], np.float32),
+                    np.array([hi, 2.0, 2.0, 5.0, 5.0, 1.0], np.float32),
+                ),
+                "achieved_goal": goal,
+                "desired_goal": goal,
+            }
+        )
+        self._goal = 0.5 * (self.goal_range[0] + self.goal_range[1])
+        self._steps = 0
+        self._energy_j = 0.0
+
+    def _obs(self, s: dict) -> dict:
+        space = self.observation_space["observation"]
+        t, st = s["temperature_c"], s["stress_mpa"]
+        o = np.array(
+            [s["position"], t[0] / 100, t[1] / 100, st[0] / 200, st[1] / 200, s["voltage_v"] / self.max_voltage_v],
+            dtype=np.float32,
+        )
+        o = np.clip(o, space.low, space.high)
+        return {
+            "observation": o,
+            "achieved_goal": o[:1].copy(),
+            "desired_goal": np.array([self._goal], dtype=np.float32),
+        }
+
+    def _info(self, s: dict) -> dict:
+        keys = ("position_m", "voltage_v", "temperature_c", "stress_mpa", "slack", "overload")
+        info = {k: s[k] for k in keys}
+        info["energy_j"] = s["energy_j"] - self._energy_j
+        self._energy_j = s["energy_j"]
+        return info
+
+    def compute_reward(self, achieved_goal, desired_goal, info=None):
+        """0 where |achieved - desired| <= tolerance, else -1 (vectorized)."""
+        d = np.abs(np.asarray(achieved_goal, dtype=np.float64) - np.asarray(desired_goal, dtype=np.float64))
+        d = d[..., 0] if d.ndim and d.shape[-1] == 1 else d
+        return -(d > self.tolerance).astype(np.float64)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - {"initial", "goal", "branch"}
+        if unknown:
+            raise ConfigError(f"options: unknown key(s) {sorted(unknown)}; the keys are initial, goal, branch")
+        lo, hi = self.goal_range
+        initial = float(options.get("initial", self.np_random.uniform(lo, hi)))
+        default_branch = "heating" if self.np_random.integers(2) == 0 else "cooling"
+        branch = options.get("branch", default_branch)
+        self._goal = float(options.get("goal", self.np_random.uniform(lo, hi)))
+        for name, x in (("initial", initial), ("goal", self._goal)):
+            if not lo <= x <= hi:
+                raise ConfigError(f"options['{name}'] {x}: outside the goal range {lo:.6f} to {hi:.6f}")
+        self._plant = PairPlant(self.max_voltage_v, self.hold_s)
+        self._energy_j = self._plant.observe()["energy_j"]
+        s = self._plant.reach(initial, branch)
+        self._steps = 0
+        info = self._info(s)
+        info.update(initial_branch=branch, initial_position=initial)
+        return self._obs(s), info
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64)
+        if a.size != 1:
+            raise ConfigError(f"action has shape {a.shape}: sma/Pair-v0 takes one signed voltage, shape (1,)")
+        u = float(a.reshape(-1)[0])
+        if not np.isfinite(u):
+            raise ConfigError(f"action {u}: the signed voltage must be a finite number of volts")
+        u = float(np.clip(u, -self.max_voltage_v, self.max_voltage_v))
+        s = self._plant.act(u, self.dwell_s)
+        self._steps += 1
+        obs = self._obs(s)
+        reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"]))
+        terminated = reward == 0.0
+        truncated = not terminated and self._steps >= self.max_actions
+        return obs, reward, terminated, truncated, self._info(s)

@@ -34,3 +34,25 @@ class WireEnv(gym.Env):
         **params: float,
     ) -> None: ...
     def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any = None) -> np.ndarray: ...
+
+class PairEnv(gym.Env):
+    """The antagonistic pair (`sma/Pair-v0`): one signed voltage (u >= 0
+    heats wire A, u < 0 wire B), goal = the joint's position as a fraction of
+    the wire length; see the class docstring for spaces, reward and info."""
+
+    tolerance: float
+    hold_s: float
+    dwell_s: float | None
+    max_actions: int
+    max_voltage_v: float
+    length_m: float
+    goal_range: tuple[float, float]
+    def __init__(
+        self,
+        tolerance: float = 0.0005,
+        hold_s: float = 3.0,
+        dwell_s: float | None = None,
+        max_actions: int = 30,
+        max_voltage_v: float = 2.8,
+    ) -> None: ...
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any = None) -> np.ndarray: ...
