@@ -126,6 +126,7 @@ def test_an_episode_without_a_position_sensor_follows_the_estimate(maps, no_posi
         assert "measured_strain" not in info
         # The reset placed the wire where the draw says, as estimated.
         assert abs(info["estimated_strain"] - info["initial_strain"]) < 0.003, info
+        assert info["estimated_strain"].shape == () and info["temperature_c"].dtype == np.float64
         strains = []
         for v in (2.8, 2.8, 0.0):
             obs, reward, terminated, truncated, info = env.step(np.array([v], np.float32))

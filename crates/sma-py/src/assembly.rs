@@ -126,7 +126,7 @@ fn faults_dict<'py>(py: Python<'py>, f: Faults, n: usize) -> PyResult<Bound<'py,
 /// platform's); ``unsolved`` (the equilibrium needed more than twenty times
 /// the stress limit). Faults are fields, never exceptions.
 ///
-/// >>> pair = Assembly("pair")
+/// >>> pair = sma.Assembly("pair")
 /// >>> s = pair.step([2.8, 0.0], 5.0)
 /// >>> s["position_m"] > 2e-3 and not s["slack"].any()
 /// True

@@ -7,7 +7,8 @@ goal-conditioned Sarsa learner of `sma learn`; policy tables; a DAQ device
 Gymnasium environment (``sma.env.WireEnv``, with the ``gym`` extra) on the
 simulated wire or, with ``port=``, on a device; wires sharing a load
 (``sma.Assembly``) and the antagonistic pair's environment
-(``sma.env.PairEnv``, ``sma/Pair-v0``).
+(``sma.env.PairEnv``, ``sma/Pair-v0``) and platform's
+(``sma.env.PlatformEnv``, ``sma/Platform-v0``).
 Strain is a fraction; ``strain_pct`` gives it in percent. Keyword arguments
 are the keys printed by ``sma config`` (``length_m=0.2``, ``a_f_c=78.0``).
 
@@ -79,5 +80,7 @@ try:  # the environment needs the optional gymnasium dependency
         _gym.register(id="sma/Wire-v0", entry_point="sma.env:WireEnv")
     if "sma/Pair-v0" not in _gym.registry:
         _gym.register(id="sma/Pair-v0", entry_point="sma.env:PairEnv")
+    if "sma/Platform-v0" not in _gym.registry:
+        _gym.register(id="sma/Platform-v0", entry_point="sma.env:PlatformEnv")
 except ImportError:  # pragma: no cover - gymnasium not installed
     pass

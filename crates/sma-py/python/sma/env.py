@@ -1,6 +1,7 @@
 """Goal-conditioned Gymnasium environments: ``WireEnv`` (``sma/Wire-v0``)
 around the simulated wire, or a real one on a DAQ device; ``PairEnv``
-(``sma/Pair-v0``) around an antagonistic pair of wires.
+(``sma/Pair-v0``) around an antagonistic pair of wires; ``PlatformEnv``
+(``sma/Platform-v0``) around a platform on three wires.
 
 Each step holds the chosen voltage for one action period (15 s by default)
 on ``sma.Wire``, or, with ``port=``, on the device's wire through
@@ -25,7 +26,7 @@ try:
 except ImportError as e:  # pragma: no cover
     raise ImportError("sma.env needs gymnasium: pip install 'sma[gym]'") from e
 
-from ._sma import GOAL_RANGE, ConfigError, Daq, DeviceError, PairPlant, SensedPlant, Wire, _check_sensor
+from ._sma import GOAL_RANGE, Assembly, ConfigError, Daq, DeviceError, PairPlant, SensedPlant, Wire, _check_sensor
 
 
 class WireEnv(gym.Env):
@@ -72,7 +73,9 @@ class WireEnv(gym.Env):
     observation's temperature is also the map's, from the electrical power
     (no thermocouple read). Where the wire also has a position sensor, its
     strain is only in ``info["measured_strain"]``, beside
-    ``info["estimated_strain"]``, for scoring. A resistive sensor without
+    ``info["estimated_strain"]``, for scoring (both, and ``temperature_c``,
+    0-d float64 arrays: measurements, which a device repeats to its ADC's
+    resolution rather than bit for bit). A resistive sensor without
     ``port=`` or ``sensing=``, or with another sensor's map, is a
     ``ValueError`` naming ``sensor`` before anything starts; a device that
     does not measure its current (or, with ``"resistance+temperature"``,
@@ -141,10 +144,14 @@ class WireEnv(gym.Env):
         }
 
     def _sensed(self, state: dict, info: dict) -> dict:
-        """The observation of a sensed plant's state; its strains into ``info``."""
-        info["estimated_strain"] = state["strain"]
+        """The observation of a sensed plant's state; its measurements into
+        ``info`` as 0-d float64 arrays: a device repeats them to their
+        resolution (an ADC count), not bit for bit, and numpy's comparisons
+        (and Gymnasium's ``check_env``) take them so."""
+        info["temperature_c"] = np.asarray(state["temperature_c"], dtype=np.float64)
+        info["estimated_strain"] = np.asarray(state["strain"], dtype=np.float64)
         if state["measured_strain"] is not None:
-            info["measured_strain"] = state["measured_strain"]
+            info["measured_strain"] = np.asarray(state["measured_strain"], dtype=np.float64)
         return self._obs(state["strain"], state["temperature_c"], state["voltage_v"])
 
     def compute_reward(self, achieved_goal, desired_goal, info=None):
@@ -179,7 +186,7 @@ class WireEnv(gym.Env):
         v = float(np.clip(np.asarray(action, dtype=np.float64).reshape(-1)[0], 0.0, self.max_voltage_v))
         if self.plant is not None:
             state = self.plant.hold(v, self.hold_s)
-            info = {"voltage_v": v, "temperature_c": state["temperature_c"]}
+            info = {"voltage_v": v}
             obs = self._sensed(state, info)
         else:
             state = (self.daq or self._wire).hold(v, self.hold_s)
@@ -336,6 +343,143 @@ class PairEnv(gym.Env):
             raise ConfigError(f"action {u}: the signed voltage must be a finite number of volts")
         u = float(np.clip(u, -self.max_voltage_v, self.max_voltage_v))
         s = self._plant.act(u, self.dwell_s)
+        self._steps += 1
+        obs = self._obs(s)
+        reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"]))
+        terminated = reward == 0.0
+        truncated = not terminated and self._steps >= self.max_actions
+        return obs, reward, terminated, truncated, self._info(s)
+
+
+class PlatformEnv(gym.Env):
+    """Tilt a platform on three wires to a goal ``(θx, θy)``: the
+    ``platform`` preset of ``sma.Assembly`` (three thesis wires at 90°,
+    210° and 330° on a 30 mm circle, a central weight and spring;
+    docs/assemblies.md).
+
+    - **action**: the three wires' voltages, a ``Box(0, max_voltage_v, (3,))``
+      held for ``hold_s`` (3 s by default); clipped to the box. Not three
+      numbers, or not finite: ``sma.ConfigError``.
+    - **observation**: ``[θx / 10°, θy / 10°, height / 5 mm, T_i / 100 (3),
+      stress_i / 200 MPa (3), v_i / max_voltage_v (3)]``, clipped to the
+      space. ``θx`` is the tilt about x (positive: the +y side, wire 0's, up),
+      ``θy`` about y (positive: the −x side up); the height is the centre's
+      rise above its nominal position.
+    - **achieved_goal** / **desired_goal**: ``[θx, θy]`` in degrees.
+    - **reward**: 0 where both angles are within ``tolerance_deg`` (±0.05° by
+      default) of the goal, -1 otherwise (vectorized); the episode ends at
+      the goal (terminated) or after ``max_actions`` (truncated).
+    - **reset**: a fresh platform held for ``settle_s`` at three random
+      voltages (a random initial state with its history), and a goal that is
+      the tilt another fresh platform settles at under three other random
+      voltages (so every goal is one the supply reaches).
+      ``options={"initial_v": [...], "goal_deg": [θx, θy]}`` sets them.
+    - **info**: ``tilt_deg``, ``height_m``, per wire ``voltage_v``,
+      ``temperature_c``, ``stress_mpa``, ``slack`` and ``overload``
+      (``sma.Assembly``'s fields: reported, never raised).
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        tolerance_deg: float = 0.05,
+        hold_s: float = 3.0,
+        settle_s: float = 8.0,
+        max_actions: int = 30,
+        max_voltage_v: float = 2.8,
+    ):
+        for name, x in (("tolerance_deg", tolerance_deg), ("hold_s", hold_s), ("settle_s", settle_s),
+                        ("max_voltage_v", max_voltage_v)):
+            if not (np.isfinite(x) and x > 0):
+                raise ConfigError(f"{name} {x}: must be a positive number")
+        if not max_actions >= 1:
+            raise ConfigError(f"max_actions {max_actions}: must be at least 1")
+        self.tolerance_deg = float(tolerance_deg)
+        self.hold_s = float(hold_s)
+        self.settle_s = float(settle_s)
+        self.max_actions = int(max_actions)
+        self.max_voltage_v = float(max_voltage_v)
+        self._platform = Assembly("platform")
+        self.action_space = spaces.Box(0.0, self.max_voltage_v, shape=(3,), dtype=np.float32)
+        goal = spaces.Box(-10.0, 10.0, shape=(2,), dtype=np.float32)
+        self.observation_space = spaces.Dict(
+            {
+                "observation": spaces.Box(
+                    np.array([-1.0, -1.0, -1.0] + [0.0] * 9, np.float32),
+                    np.array([1.0, 1.0, 1.0] + [2.0] * 3 + [5.0] * 3 + [1.0] * 3, np.float32),
+                ),
+                "achieved_goal": goal,
+                "desired_goal": goal,
+            }
+        )
+        self._goal = np.zeros(2)
+        self._steps = 0
+
+    def _obs(self, s: dict) -> dict:
+        space = self.observation_space["observation"]
+        tilt = np.degrees([s["tilt_x_rad"], s["tilt_y_rad"]])
+        o = np.concatenate(
+            [tilt / 10.0, [s["position_m"] / 5e-3], s["temperature_c"] / 100.0, s["stress_mpa"] / 200.0,
+             self._volts / self.max_voltage_v]
+        ).astype(np.float32)
+        o = np.clip(o, space.low, space.high)
+        return {
+            "observation": o,
+            "achieved_goal": np.clip(tilt, -10.0, 10.0).astype(np.float32),
+            "desired_goal": self._goal.astype(np.float32),
+        }
+
+    def _info(self, s: dict) -> dict:
+        return {
+            "tilt_deg": np.degrees([s["tilt_x_rad"], s["tilt_y_rad"]]),
+            "height_m": s["position_m"],
+            "voltage_v": self._volts.copy(),
+            "temperature_c": s["temperature_c"],
+            "stress_mpa": s["stress_mpa"],
+            "slack": s["slack"],
+            "overload": s["overload"],
+        }
+
+    def compute_reward(self, achieved_goal, desired_goal, info=None):
+        """0 where both angles are within tolerance_deg of the goal, else -1 (vectorized)."""
+        d = np.abs(np.asarray(achieved_goal, dtype=np.float64) - np.asarray(desired_goal, dtype=np.float64))
+        return -(d.max(axis=-1) > self.tolerance_deg).astype(np.float64)
+
+    def _voltages(self, v, name: str) -> np.ndarray:
+        a = np.asarray(v, dtype=np.float64)
+        if a.size != 3:
+            raise ConfigError(f"{name} has shape {a.shape}: sma/Platform-v0 takes three voltages, shape (3,)")
+        a = a.reshape(3)
+        if not np.isfinite(a).all():
+            raise ConfigError(f"{name} {a.tolist()}: each voltage must be a finite number of volts")
+        return np.clip(a, 0.0, self.max_voltage_v)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - {"initial_v", "goal_deg"}
+        if unknown:
+            raise ConfigError(f"options: unknown key(s) {sorted(unknown)}; the keys are initial_v, goal_deg")
+        draw = self.np_random.uniform(0.0, self.max_voltage_v, size=(2, 3))
+        initial = self._voltages(options.get("initial_v", draw[0]), "options['initial_v']")
+        if "goal_deg" in options:
+            goal = np.asarray(options["goal_deg"], dtype=np.float64).reshape(-1)
+            if goal.shape != (2,) or not np.isfinite(goal).all() or np.abs(goal).max() > 10.0:
+                raise ConfigError(f"options['goal_deg'] {goal.tolist()}: two finite angles within ±10°")
+        else:
+            g = Assembly("platform").step(draw[1], self.settle_s)
+            goal = np.degrees([g["tilt_x_rad"], g["tilt_y_rad"]])
+        self._goal = goal
+        self._platform = Assembly("platform")
+        self._volts = initial
+        s = self._platform.step(initial, self.settle_s)
+        self._steps = 0
+        return self._obs(s), self._info(s)
+
+    def step(self, action):
+        self._volts = self._voltages(action, "action")
+        s = self._platform.step(self._volts, self.hold_s)
         self._steps += 1
         obs = self._obs(s)
         reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"]))

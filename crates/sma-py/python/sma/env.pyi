@@ -56,3 +56,22 @@ class PairEnv(gym.Env):
         max_voltage_v: float = 2.8,
     ) -> None: ...
     def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any = None) -> np.ndarray: ...
+
+class PlatformEnv(gym.Env):
+    """The platform on three wires (`sma/Platform-v0`): three voltages in,
+    goal = the two tilt angles in degrees; see the class docstring."""
+
+    tolerance_deg: float
+    hold_s: float
+    settle_s: float
+    max_actions: int
+    max_voltage_v: float
+    def __init__(
+        self,
+        tolerance_deg: float = 0.05,
+        hold_s: float = 3.0,
+        settle_s: float = 8.0,
+        max_actions: int = 30,
+        max_voltage_v: float = 2.8,
+    ) -> None: ...
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any = None) -> np.ndarray: ...

@@ -1,6 +1,7 @@
-"""`sma/Pair-v0`: the antagonistic pair (`sma_rl::pair::PairPlant`, the
-plant of `sma learn --assembly pair`) as a goal-conditioned Gymnasium
-environment, with a real interpreter."""
+"""`sma/Pair-v0` (the antagonistic pair, `sma_rl::pair::PairPlant`: the
+plant of `sma learn --assembly pair`) and `sma/Platform-v0` (the platform
+on three wires of `sma.Assembly`) as goal-conditioned Gymnasium
+environments, with a real interpreter."""
 
 import gymnasium as gym
 import numpy as np
@@ -11,8 +12,9 @@ import sma
 
 
 def test_registered_beside_the_wire():
-    assert {"sma/Wire-v0", "sma/Pair-v0"} <= set(gym.registry)
+    assert {"sma/Wire-v0", "sma/Pair-v0", "sma/Platform-v0"} <= set(gym.registry)
     assert isinstance(gym.make("sma/Pair-v0").unwrapped, sma.env.PairEnv)
+    assert isinstance(gym.make("sma/Platform-v0").unwrapped, sma.env.PlatformEnv)
 
 
 @pytest.mark.parametrize("kw", [{}, {"dwell_s": 0.3}])
@@ -98,3 +100,58 @@ def test_bad_input_is_refused_by_name():
         sma.env.PairEnv(max_voltage_v=-2.8)
     with pytest.raises(sma.ConfigError, match="hold_s"):
         sma.env.PairEnv(hold_s=0.0)
+
+
+def test_platform_check_env_passes():
+    check_env(sma.env.PlatformEnv(max_actions=5), skip_render_check=True)
+
+
+def test_the_platform_tilts_toward_its_heated_wires():
+    env = gym.make("sma/Platform-v0")
+    env.reset(seed=0, options={"initial_v": [0, 0, 0], "goal_deg": [0, 0]})
+    # Wire 0 (90°, the +y side) lifts its side: +θx, no θy.
+    obs, *_, info = env.step(np.array([2.8, 0, 0], np.float32))
+    assert info["tilt_deg"][0] > 3.0 and abs(info["tilt_deg"][1]) < 1e-6
+    assert obs["achieved_goal"] == pytest.approx(info["tilt_deg"], abs=1e-5)
+    env.reset(seed=0, options={"initial_v": [0, 0, 0], "goal_deg": [0, 0]})
+    # Wire 1 (210°) lifts the −x side: +θy, and the +y side drops.
+    *_, info = env.step(np.array([0, 2.8, 0], np.float32))
+    assert info["tilt_deg"][1] > 3.0 and info["tilt_deg"][0] < -1.0
+    assert not info["slack"].any() and not info["overload"].any()
+
+
+def test_the_platform_episode_ends_at_a_goal_the_supply_reaches():
+    volts = [2.0, 1.0, 0.5]
+    # Where a fresh platform settles under these voltages is the goal.
+    s = sma.Assembly("platform").step(volts, 8.0)
+    goal = np.degrees([s["tilt_x_rad"], s["tilt_y_rad"]])
+    env = sma.env.PlatformEnv(hold_s=8.0, max_actions=3)
+    obs, _ = env.reset(seed=0, options={"initial_v": [0.0, 0.0, 0.0], "goal_deg": goal})
+    assert env.compute_reward(obs["achieved_goal"], obs["desired_goal"]) == -1.0
+    obs, reward, terminated, truncated, info = env.step(np.array(volts, np.float32))
+    assert reward == 0.0 and terminated and not truncated, (info["tilt_deg"], goal)
+    # Vectorized on the larger of the two errors.
+    r = env.compute_reward(np.array([[0.0, 0.04], [0.06, 0.0]]), np.zeros((2, 2)))
+    assert r.tolist() == [0.0, -1.0]
+    # Goals drawn at reset are within the angles the platform reaches.
+    goals = [env.reset(seed=k)[0]["desired_goal"] for k in range(5)]
+    assert all(np.abs(g).max() < 7.0 for g in goals) and len({tuple(g) for g in goals}) == 5
+
+
+def test_platform_bad_input_is_refused_by_name():
+    env = sma.env.PlatformEnv()
+    env.reset(seed=0)
+    for bad, match in [
+        (np.array([1.0, 0.0], np.float32), r"action has shape \(2,\)"),
+        (np.array([np.nan, 0.0, 0.0], np.float32), r"action \[nan, 0.0, 0.0\]: each voltage must be a finite"),
+    ]:
+        with pytest.raises(sma.ConfigError, match=match):
+            env.step(bad)
+    with pytest.raises(sma.ConfigError, match=r"options\['goal_deg'\]"):
+        env.reset(options={"goal_deg": [0.0, 45.0]})
+    with pytest.raises(sma.ConfigError, match=r"options\['initial_v'\] has shape"):
+        env.reset(options={"initial_v": [1.0]})
+    with pytest.raises(sma.ConfigError, match=r"unknown key\(s\) \['goal'\]"):
+        env.reset(options={"goal": [0, 0]})
+    with pytest.raises(sma.ConfigError, match="tolerance_deg -1"):
+        sma.env.PlatformEnv(tolerance_deg=-1)
