@@ -592,7 +592,9 @@ def test_evaluate_on_a_device_reports_what_sma_test_port_reports(sma_bin, tmp_pa
         times = [(c.pop("started_s"), c.pop("ended_s")) for c in r["cases"]]
         assert all(0 < s <= e for s, e in times), times
         assert all(a[1] < b[0] for a, b in zip(times, times[1:])), times
-    assert cli == py
+    # Settle times are differences of device times from that start: equal but for the last bits.
+    assert json.loads(json.dumps(cli), parse_float=lambda x: round(float(x), 9)) == json.loads(
+        json.dumps(py), parse_float=lambda x: round(float(x), 9))
     assert len(py["cases"]) == 3 and py["device"]["name"] and py["cases_planned"] == 3
 
 
