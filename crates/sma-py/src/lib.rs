@@ -7,11 +7,13 @@
 //! the builtin `FileNotFoundError` / `OSError` for a file that cannot be
 //! read, `TypeError` for an unknown keyword; never a panic.
 //!
-//! One module per Python class (`wire`, `wire_state`, `hysteresis`,
+//! One module per Python class (`wire`, `assembly`, `wire_state`, `hysteresis`,
 //! `thermal`, `policy`; `daq` for `sma.Daq`, with `daq_stream` for its
 //! `SampleStream`, `daq_types` for `Sample` and its dicts, and `daq_link`
 //! for the connection and the Ctrl-C watcher under them), the functions
-//! `learn` and `evaluate` in `learning`, the model enum behind `Wire` and
+//! `learn` and `evaluate` in `learning`, `sensor=` and the environment's
+//! session plant on the wire's resistance in `sensed`, the pair plant
+//! under `sma/Pair-v0` in `pair`, the model enum behind `Wire` and
 //! `Hysteresis` and its pickle state in `model`, keyword and TOML
 //! configurations in `config`.
 
@@ -19,6 +21,7 @@ use pyo3::prelude::*;
 
 use errors::config_error;
 
+mod assembly;
 mod config;
 mod daq;
 mod daq_link;
@@ -29,7 +32,9 @@ mod hysteresis;
 mod learning;
 mod live;
 mod model;
+mod pair;
 mod policy;
+mod sensed;
 mod thermal;
 mod wire;
 mod wire_state;
@@ -61,6 +66,8 @@ fn finite_array(name: &str, a: &numpy::PyReadonlyArray1<'_, f64>) -> PyResult<Ve
 #[pymodule]
 fn _sma(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyWire>()?;
+    m.add_class::<assembly::PyAssembly>()?;
+    m.add_class::<pair::PyPairPlant>()?;
     m.add_class::<PyHysteresis>()?;
     m.add_class::<PyPolicy>()?;
     m.add_class::<PyThermal>()?;
@@ -70,6 +77,8 @@ fn _sma(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyDaq>()?;
     m.add_class::<PySample>()?;
     m.add_class::<PyStream>()?;
+    m.add_class::<sensed::PySensedPlant>()?;
+    m.add_function(wrap_pyfunction!(sensed::check_sensor, m)?)?;
     m.add_function(wrap_pyfunction!(config::default_config, m)?)?;
     for class in errors::Class::ALL {
         m.add(class.name(), class.type_object(m.py())?)?;

@@ -42,6 +42,54 @@ class WireState:
     @property
     def length_m(self) -> float: ...
 
+class Assembly:
+    """Wires sharing a load (docs/assemblies.md): preset "weight" (one wire
+    under the thesis rig's dead weight), "spring" (one wire against a bias
+    spring), "pair" (two wires against each other) or "platform" (three
+    wires at 120 degrees holding a platform). Every wire starts fully
+    martensitic at the coolant temperature, in equilibrium with the load.
+
+    `config`: a dict of `Assembly.KEYS` ("pair.span_m", ...); keywords: the
+    same keys by bare name in the preset's section or `mechanics`. A value
+    out of range is a `sma.ConfigError` naming the key; an unknown key a
+    `TypeError`.
+
+    A state is a dict: `time_s`; per wire (arrays of length `wires`)
+    `strain` (net contraction), `temperature_c`, `stress_mpa`, `force_n`,
+    `martensite_fraction`, `length_m`, `energy_j`, `slack`, `overload`
+    (bools); `load_force_n`; `position_m` (a hanging wire's rise, the pair's
+    displacement toward wire 0, the platform's height), `tilt_x_rad`,
+    `tilt_y_rad` (the platform's); `unsolved`. Faults are fields, never
+    exceptions."""
+
+    KEYS: list[str]
+    def __init__(
+        self,
+        preset: Literal["weight", "spring", "pair", "platform"] = "pair",
+        config: dict[str, float] | None = None,
+        **overrides: float,
+    ) -> None: ...
+    @property
+    def preset(self) -> str: ...
+    @property
+    def wires(self) -> int: ...
+    def config(self) -> list[tuple[str, float]]: ...
+    def state(self) -> dict[str, Any]: ...
+    def step(self, voltages_v: npt.ArrayLike | float, dt_s: float) -> dict[str, Any]:
+        """Holds one voltage per wire (V, at least 0) for `dt_s` s; the state at its end."""
+        ...
+    def simulate(self, voltages_v: npt.ArrayLike, dt_s: float) -> dict[str, npt.NDArray[Any]]:
+        """Holds each row of `voltages_v` ((steps, wires), or (steps,) for one wire)
+        for `dt_s` in turn: the state's keys, one row per step. Checked whole
+        first: nothing moves on bad input."""
+        ...
+    @property
+    def faults(self) -> dict[str, Any]:
+        """Latched since made or `clear_faults()`: slack, overload (per wire), unsolved, text."""
+        ...
+    def clear_faults(self) -> None: ...
+    def reset_martensite(self, temperature_c: float | None = None) -> dict[str, Any]: ...
+
 class Wire:
     """An SMA wire on its rig; keyword arguments are the keys of `sma config`."""
 
@@ -124,6 +172,14 @@ class Policy:
     def live_report(self) -> str | None:
         """`learn(live=...)`: the live server's one-line report (clients, sent, dropped, thinned); else None."""
         ...
+    @property
+    def sensor(self) -> str:
+        """The sensor it was learned on: "position", or the resistive sensor of the map it carries."""
+        ...
+    @property
+    def sensing(self) -> dict[str, Any] | None:
+        """The resistance-to-strain map it carries (what `sensing=` takes), or None."""
+        ...
 
 def default_config() -> list[tuple[str, float]]: ...
 def learn(
@@ -141,8 +197,15 @@ def learn(
     live: bool | str | None = None,
     live_wait: int | None = None,
     live_rate: int = 1000,
+    sensor: Literal["position", "resistance", "resistance+temperature"] = "position",
+    sensing: dict[str, Any] | str | Policy | None = None,
 ) -> Policy:
-    """Learns a policy as `sma learn` does. `live=True` (127.0.0.1:8765) or
+    """Learns a policy as `sma learn` does. With `port=` and a resistive
+    `sensor`, on `sensing`'s estimate of the strain (as `sma learn --port
+    --sensor --sensing`): no state, reward or reset reads the position
+    channel, and the policy carries the map (`Policy.sensor`,
+    `Policy.sensing`). A resistive sensor without a port or a map: a
+    `ValueError` naming `sensor`, before anything starts. `live=True` (127.0.0.1:8765) or
     `live="HOST:PORT"` serves the session to Foxglove as `sma learn --live`
     (same topics and schemas); `live_wait=N` waits for N clients first,
     `live_rate=N` sends at most N messages of a topic a second (0: all).
@@ -166,7 +229,7 @@ def evaluate(
     period_s: float | None = None,
     trace: bool = False,
     sensor: Literal["position", "resistance", "resistance+temperature"] = "position",
-    sensing: dict[str, Any] | str | None = None,
+    sensing: dict[str, Any] | str | Policy | None = None,
     chained: bool = False,
 ) -> dict[str, Any]: ...
 
