@@ -12,7 +12,8 @@
 //!   is [`FRESH_US`] old: the thermocouple and the position of one sample
 //!   come from one request. Raw counts pass through unchanged, so the
 //!   firmware's calibration (the one its host sets) reads them, as it would
-//!   a real board's ADCs.
+//!   a real board's ADCs. An external device whose samples carry no
+//!   position (NaN) is a board without a position transducer.
 //! - The clock: the device time of the firmware is the external device's.
 //!   Each reply's `time_us` anchors it; in between it runs on the board's
 //!   own clock at the external device's `time_scale` (from its `Hello`),
@@ -369,6 +370,14 @@ impl<S: Serial, C: Clock> Board for ExternalBoard<S, C> {
 
     fn position_raw(&mut self) -> i32 {
         self.reading().position_raw
+    }
+
+    /// As the external device's last sample says: one without a position
+    /// transducer (`sma virtual-daq --no-position`) reports NaN there, and
+    /// its raw count (0) must not pass for a measured strain; a standalone
+    /// run on the position is then refused, a sensed one goes on.
+    fn measures_position(&self) -> bool {
+        !self.last.contraction_mm.is_nan()
     }
 
     fn set_voltage(&mut self, voltage_v: f32) {
