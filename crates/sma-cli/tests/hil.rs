@@ -4,7 +4,10 @@
 //! spoken to with the DAQ protocol. The host drives the firmware on the
 //! first UART as on every board: `sma flash`, then `sma run` of several
 //! goals by the firmware's own lookup. Then the external device goes away
-//! and the firmware's interlocks must act.
+//! and the firmware's interlocks must act. And the sensed run (issue 24):
+//! a table with a resistance-to-strain map, `sma run --sensor
+//! resistance+temperature`, scored by the external wire's position sensor,
+//! then on the same wire served without one (`--no-position`).
 //!
 //! Needs the firmware build (`SMA_FIRMWARE`, as `tests/firmware.rs`),
 //! `qemu-system-arm` and `socat`, so the test is `#[ignore]`d;
@@ -46,6 +49,12 @@ fn start(dir: &Path, device: &str) -> (String, Processes) {
     wait_for_path(&host_sock, deadline, "QEMU");
     p.0.push(spawn(socat(&port, &host_sock), "socat"));
     wait_for_path(&port, deadline, "socat");
+    // The firmware serves its host once it has connected to the device (a
+    // host's `Hello` before that waits, and on a loaded machine times out).
+    common::wait_for("the firmware to connect", Duration::from_secs(30), || {
+        std::fs::read_to_string(dir.join("qemu.out"))
+            .is_ok_and(|o| o.contains("hil: external device \""))
+    });
     (port.display().to_string(), p)
 }
 
@@ -164,5 +173,141 @@ fn the_firmware_runs_goals_on_a_virtual_device_on_its_second_uart() {
         "{}",
         qemu_out()
     );
+    drop(processes);
+}
+
+/// Reads `run.json`'s goals, each checked: reached by the device's
+/// estimate within `tolerance` (%), every action within the cap, the peak
+/// temperature below the cutoff in force, closed on `sensor`.
+fn sensed_goals(dir: &Path, n: usize, tolerance: f64, sensor: &str) -> Vec<serde_json::Value> {
+    let r = common::json(&dir.join("run.json"));
+    let goals = r["goals"].as_array().expect("goals").clone();
+    assert_eq!(goals.len(), n, "{r}");
+    assert_eq!(r["reached_count"].as_u64(), Some(n as u64), "{r}");
+    let cutoff_c = r["max_temperature_c"].as_f64().expect("cutoff");
+    for g in &goals {
+        assert_eq!(g["sensor"], sensor, "{g}");
+        assert_eq!(g["reached"], true, "{g}");
+        let error = g["error_pct"].as_f64().expect("error");
+        assert!(error.abs() <= tolerance + 1e-6, "{g}");
+        let goal = g["goal_pct"].as_f64().expect("goal");
+        let estimate = g["final_pct"].as_f64().expect("estimate");
+        assert!((estimate - goal - error).abs() < 1e-4, "{g}");
+        assert!(
+            (1..=50).contains(&g["actions"].as_u64().expect("actions")),
+            "{g}"
+        );
+        let peak = g["peak_temperature_c"].as_f64().expect("peak");
+        assert!(peak < cutoff_c, "peak {peak} °C, cutoff {cutoff_c} °C: {g}");
+        // The resistance the estimate read: the external device's current.
+        assert!(g["resistance_ohm"].as_f64().is_some_and(|o| o > 0.0), "{g}");
+    }
+    goals
+}
+
+#[test]
+#[ignore = "needs the firmware build, qemu-system-arm and socat (scripts/test.sh runs it)"]
+fn the_firmware_runs_sensed_goals_on_the_estimate_without_reading_its_position() {
+    let dir = common::workdir("hil", "sensed");
+    ok(&sma(
+        &dir,
+        &common::words("learn --quiet --out small.json --eval-cases 0 --goals 0.8,1.6,2.2"),
+    ));
+    // The map, calibrated from two points on the preset's wire (no
+    // position sensor: cold and relaxed at 0 %, hot at its stroke), into
+    // the policy: `sma flash` puts it on the device.
+    {
+        let cal = VirtualDaq::start_with(&["--preset", "flexinol", "--time-scale", "500"]);
+        ok(&sma(
+            &dir,
+            &[
+                "calibrate",
+                "--port",
+                &cal.port,
+                "--sensor",
+                "resistance+temperature",
+                "--stroke-pct",
+                "3.3",
+                "--out",
+                "map.json",
+                "--policy",
+                "small.json",
+            ],
+        ));
+    }
+    let goals = "2.2,0.8,1.6";
+    let (tolerance, tol) = ("0.1", 0.1);
+    let sensed = [
+        "run",
+        "--sensor",
+        "resistance+temperature",
+        "--goal",
+        goals,
+        "--tolerance",
+        tolerance,
+        "--json",
+        "run.json",
+        "--port",
+    ];
+    let flash = |port: &str| {
+        let out = ok(&sma_qemu(
+            &dir,
+            &["flash", "--policy", "small.json", "--port", port],
+        ));
+        assert!(out.contains("verified, active: slot A"), "{out}");
+    };
+    let run = |port: &str, args: &[&str]| {
+        let mut all = args.to_vec();
+        all.push(port);
+        let o = sma_qemu(&dir, &all);
+        println!(
+            "{}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        o
+    };
+
+    // With a position channel on the external wire: the device closes its
+    // loop on the estimate, and `sma run` reads the position sensor after
+    // each goal and reports its error beside the estimate's.
+    {
+        let vd = VirtualDaq::start_with(&["--preset", "flexinol", "--time-scale", "1"]);
+        let (port, _processes) = start(&dir, &vd.port);
+        flash(&port);
+        assert!(run(&port, &sensed).status.success());
+        for g in sensed_goals(&dir, 3, tol, "resistance+temperature") {
+            let goal = g["goal_pct"].as_f64().expect("goal");
+            let measured = g["measured_final_pct"].as_f64().expect("measured");
+            let off = g["measured_error_pct"].as_f64().expect("measured error");
+            assert!((measured - goal - off).abs() < 1e-4, "{g}");
+            // A two-point map on a wire of another family: the estimate is
+            // off by tenths at most (docs/self-sensing.md), not lost.
+            assert!(off.abs() < 0.5, "{g}");
+            assert_eq!(g["measured_reached"], off.abs() <= tol, "{g}");
+        }
+    }
+
+    // The same wire without its position transducer (its samples' strain
+    // NaN): a run on the position is refused before anything moves, and the
+    // sensed run still reaches every goal by the estimate. A device that
+    // read its position channel would see no strain, or 0 % from the raw
+    // count, and reach none of them.
+    let vd =
+        VirtualDaq::start_with(&["--preset", "flexinol", "--time-scale", "1", "--no-position"]);
+    // A rig of its own: QEMU's sockets and output in a folder of their own.
+    let second = dir.join("no-position");
+    std::fs::create_dir(&second).expect("a folder for the second rig");
+    let (port, processes) = start(&second, &vd.port);
+    flash(&port);
+    let o = run(&port, &["run", "--goal", "1.6", "--port"]);
+    assert_eq!(o.status.code(), Some(1), "{o:?}");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("refused RunToGoal: Unsupported"), "{err}");
+    assert!(run(&port, &sensed).status.success());
+    for g in sensed_goals(&dir, 3, tol, "resistance+temperature") {
+        assert!(g["measured_final_pct"].is_null(), "{g}");
+        assert!(g["measured_reached"].is_null(), "{g}");
+    }
     drop(processes);
 }
