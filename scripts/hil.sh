@@ -9,7 +9,9 @@
 #   bash scripts/hil.sh POLICY.json [GOALS] [PRESETS]
 # (SMA=path/to/sma to use a build of your own; the firmware must be built:
 # cd firmware/boards/mps2-an386 && cargo build --release; HIL_OUT=DIR keeps
-# each preset's `sma run` report as DIR/hil-PRESET.json)
+# each preset's `sma run` report as DIR/hil-PRESET.json; RUN_ARGS adds
+# options to `sma run`, e.g. RUN_ARGS="--sensor resistance+temperature
+# --tolerance 0.1" for the sensed run of a table with a map)
 source "$(dirname "$0")/figures-common.sh"
 if [ -n "${SMA:-}" ]; then sma="$SMA"; else build_sma; fi
 policy=$(realpath "$1")
@@ -41,8 +43,11 @@ for preset in $presets; do
     hsocat=$!
     pids="$vd $qemu $wsocat $hsocat"
     for _ in $(seq 50); do [ -e "$preset/uart" ] && break; sleep 0.1; done
+    # The firmware serves its host once it has connected to the device.
+    for _ in $(seq 300); do grep -q "hil: external device" "$preset/qemu.out" && break; sleep 0.1; done
     "$sma" --config qemu.toml flash --quiet --policy "$policy" --port "$dir/$preset/uart"
-    "$sma" --config qemu.toml run --port "$dir/$preset/uart" --goal "$goals" \
+    # shellcheck disable=SC2086 # RUN_ARGS: words
+    "$sma" --config qemu.toml run --port "$dir/$preset/uart" --goal "$goals" ${RUN_ARGS:-} \
         --json "$preset/run.json" > "$preset/run.out" 2>&1 || true
     kill -INT $vd; wait $vd
     kill $hsocat $wsocat $qemu 2>/dev/null; wait $hsocat $wsocat $qemu 2>/dev/null
