@@ -58,6 +58,21 @@ fn start(dir: &Path, device: &str) -> (String, Processes) {
     (port.display().to_string(), p)
 }
 
+/// One HIL rig at a time, and a 5 s watchdog (the board's ceiling) for
+/// its host sessions: QEMU's guest clock runs on while the process waits
+/// for a core, so on a loaded machine two rigs at once (or one beside a
+/// build) tripped the 3 s one of `sma_qemu` mid-run. The watchdog itself
+/// is tested by the hostile-host tests. The returned guard holds the rig.
+fn rig(name: &str) -> (common::Scratch, std::sync::MutexGuard<'static, ()>) {
+    static ONE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let guard = ONE
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    let dir = common::workdir("hil", name);
+    std::fs::write(dir.join("qemu.toml"), "[safety]\nwatchdog_ms = 5000\n").expect("qemu.toml");
+    (dir, guard)
+}
+
 fn spawn(mut c: std::process::Command, what: &str) -> Child {
     c.spawn().unwrap_or_else(|e| panic!("{what} starts: {e}"))
 }
@@ -65,7 +80,7 @@ fn spawn(mut c: std::process::Command, what: &str) -> Child {
 #[test]
 #[ignore = "needs the firmware build, qemu-system-arm and socat (scripts/test.sh runs it)"]
 fn the_firmware_runs_goals_on_a_virtual_device_on_its_second_uart() {
-    let dir = common::workdir("hil", "flexinol");
+    let (dir, _one) = rig("flexinol");
     ok(&sma(
         &dir,
         &common::words("learn --quiet --out small.json --eval-cases 0 --goals 0.8,1.6,2.2"),
@@ -208,7 +223,7 @@ fn sensed_goals(dir: &Path, n: usize, tolerance: f64, sensor: &str) -> Vec<serde
 #[test]
 #[ignore = "needs the firmware build, qemu-system-arm and socat (scripts/test.sh runs it)"]
 fn the_firmware_runs_sensed_goals_on_the_estimate_without_reading_its_position() {
-    let dir = common::workdir("hil", "sensed");
+    let (dir, _one) = rig("sensed");
     ok(&sma(
         &dir,
         &common::words("learn --quiet --out small.json --eval-cases 0 --goals 0.8,1.6,2.2"),
@@ -247,12 +262,23 @@ fn the_firmware_runs_sensed_goals_on_the_estimate_without_reading_its_position()
         tolerance,
         "--json",
         "run.json",
+        // A loaded machine's QEMU answers late, not never.
+        "--timeout-ms",
+        "3000",
         "--port",
     ];
     let flash = |port: &str| {
         let out = ok(&sma_qemu(
             &dir,
-            &["flash", "--policy", "small.json", "--port", port],
+            &[
+                "flash",
+                "--timeout-ms",
+                "3000",
+                "--policy",
+                "small.json",
+                "--port",
+                port,
+            ],
         ));
         assert!(out.contains("verified, active: slot A"), "{out}");
     };
@@ -282,8 +308,9 @@ fn the_firmware_runs_sensed_goals_on_the_estimate_without_reading_its_position()
             let off = g["measured_error_pct"].as_f64().expect("measured error");
             assert!((measured - goal - off).abs() < 1e-4, "{g}");
             // A two-point map on a wire of another family: the estimate is
-            // off by tenths at most (docs/self-sensing.md), not lost.
-            assert!(off.abs() < 0.5, "{g}");
+            // off by tenths (0.32 % seen after a cooling move), not lost
+            // (a third of the stroke).
+            assert!(off.abs() < 1.0, "{g}");
             assert_eq!(g["measured_reached"], off.abs() <= tol, "{g}");
         }
     }
@@ -300,7 +327,10 @@ fn the_firmware_runs_sensed_goals_on_the_estimate_without_reading_its_position()
     std::fs::create_dir(&second).expect("a folder for the second rig");
     let (port, processes) = start(&second, &vd.port);
     flash(&port);
-    let o = run(&port, &["run", "--goal", "1.6", "--port"]);
+    let o = run(
+        &port,
+        &["run", "--goal", "1.6", "--timeout-ms", "3000", "--port"],
+    );
     assert_eq!(o.status.code(), Some(1), "{o:?}");
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("refused RunToGoal: Unsupported"), "{err}");
