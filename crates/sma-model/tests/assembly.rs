@@ -149,6 +149,13 @@ proptest! {
                 let plane = s.pose.position_m + y * s.pose.tilt_x_rad.tan() - x * s.pose.tilt_y_rad.tan();
                 prop_assert!((l - m.length_m - plane).abs() < 1e-12);
             }
+            // The inverse kinematics gives back each point's rise.
+            let z = p.rises_m(s.pose.position_m, s.pose.tilt_x_rad, s.pose.tilt_y_rad);
+            let l = a.wires()[0].params().length_m;
+            for (zi, m) in z.iter().zip(&s.members) {
+                prop_assert!((zi - (l - m.length_m)).abs() < 1e-12, "{zi} vs {}", l - m.length_m);
+            }
+            prop_assert!(p.tilt_spread_m(s.pose.tilt_x_rad, s.pose.tilt_y_rad) >= 0.0);
             // The load at the centre: weight and spring at the rise.
             let load = p.force_n(s.pose.position_m);
             prop_assert!((f - load).abs() < 1e-9 * load, "forces {f} vs load {load}");

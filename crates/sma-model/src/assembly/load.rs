@@ -124,6 +124,50 @@ impl PlatformLoad {
     pub fn force_n(&self, rise_m: f64) -> f64 {
         self.weight_n + self.preload_n + self.rate_n_per_m * rise_m
     }
+
+    /// The inverse kinematics: how far each attachment point rises for the
+    /// centre at `rise_m` and the tilts `tilt_x_rad` (the +y side up) and
+    /// `tilt_y_rad` (the −x side up), m. The plane `z = h + a x + b y`
+    /// with `b = tan θx`, `a = −tan θy`, at each point `(r cos φ, r sin φ)`:
+    /// the inverse of the pose the assembly reports from the three rises.
+    pub fn rises_m(&self, rise_m: f64, tilt_x_rad: f64, tilt_y_rad: f64) -> [f64; 3] {
+        let (a, b) = (-libm::tan(tilt_y_rad), libm::tan(tilt_x_rad));
+        Self::ANGLES_RAD
+            .map(|phi| rise_m + self.radius_m * (a * libm::cos(phi) + b * libm::sin(phi)))
+    }
+
+    /// The largest difference between two attachment points' rises that
+    /// the tilts need, m: the stroke a tilt takes, whatever the centre's
+    /// rise. Between `1.5 r |∇z|` and `√3 r |∇z|` by direction.
+    pub fn tilt_spread_m(&self, tilt_x_rad: f64, tilt_y_rad: f64) -> f64 {
+        let z = self.rises_m(0.0, tilt_x_rad, tilt_y_rad);
+        let hi = z[0].max(z[1]).max(z[2]);
+        let lo = z[0].min(z[1]).min(z[2]);
+        hi - lo
+    }
+
+    /// The tilts reachable with every wire's rise within `floor_m..=ceil_m`
+    /// and the centre no higher than `max_centre_m` (where the spring's
+    /// load reaches the wires' stress limit): the spread fits the window,
+    /// and the centre, with the lowest point at `floor_m`, is low enough.
+    /// The wires stay taut at every pose: each carries a third of the
+    /// weight, preload and spring, positive while the spring is not
+    /// below its free length.
+    pub fn reachable(
+        &self,
+        tilt_x_rad: f64,
+        tilt_y_rad: f64,
+        floor_m: f64,
+        ceil_m: f64,
+        max_centre_m: f64,
+    ) -> bool {
+        let z = self.rises_m(0.0, tilt_x_rad, tilt_y_rad);
+        let lo = z[0].min(z[1]).min(z[2]);
+        let centre = floor_m - lo;
+        self.tilt_spread_m(tilt_x_rad, tilt_y_rad) <= ceil_m - floor_m
+            && centre <= max_centre_m
+            && self.force_n(centre) > 0.0
+    }
 }
 
 impl Default for PlatformLoad {
