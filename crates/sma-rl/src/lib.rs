@@ -16,6 +16,8 @@ pub mod eval;
 #[cfg(feature = "std")]
 pub mod goals;
 #[cfg(feature = "std")]
+pub mod hold;
+#[cfg(feature = "std")]
 pub mod learn;
 #[cfg(feature = "std")]
 pub mod pair;

@@ -34,6 +34,7 @@ use sma_model::Rng;
 use sma_policy::pulse::{Fast, Move};
 
 use super::PairPlant;
+use crate::hold::HoldTable;
 use crate::plant::{Branch, Observation, Plant, SimError};
 
 /// Longest forcing of the first move, s.
@@ -46,19 +47,10 @@ pub const STAY_S: f64 = 0.5;
 /// Start cells of the table across the reachable range.
 pub const START_CELLS: usize = 8;
 
-/// The learned hold table (see the [module docs](self)).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct PairTable {
-    /// Goal nodes, fractions of the wire length, ascending.
-    pub goals: Vec<f64>,
-    /// The reachable range the start cells divide, fractions.
-    pub range: (f64, f64),
-    /// The supply limit, V.
-    pub max_voltage_v: f64,
-    /// Signed holds, V: row `((dir × 2 + rev) × START_CELLS + start)`,
-    /// then goal node.
-    pub holds: Vec<f32>,
-}
+/// The learned hold table (see the [module docs](self)): a
+/// [`HoldTable`] of `4 × START_CELLS` rows, row
+/// `((dir × 2 + rev) × START_CELLS + start)`, of signed holds.
+pub type PairTable = HoldTable;
 
 /// A move's class: which way (0 up, 1 down), whether it reverses the last
 /// one, and the start cell.
@@ -72,94 +64,34 @@ pub struct Cell {
     pub start: usize,
 }
 
-impl PairTable {
-    /// A table over goals `goals`, every row the straight line from
+/// The pair's rows of a [`HoldTable`].
+impl HoldTable {
+    /// A pair's table over goals `goals`, every row the straight line from
     /// `−max_voltage_v` at the bottom of `range` to `+max_voltage_v` at
     /// its top (a first guess the learning replaces).
     pub fn new(goals: Vec<f64>, range: (f64, f64), max_voltage_v: f64) -> Self {
-        let rows = 4 * START_CELLS;
-        let line: Vec<f32> = goals
-            .iter()
-            .map(|&g| {
-                let x = (g - range.0) / (range.1 - range.0);
-                (max_voltage_v * (2.0 * x - 1.0)) as f32
-            })
-            .collect();
-        let holds = (0..rows).flat_map(|_| line.iter().copied()).collect();
-        Self {
-            goals,
-            range,
-            max_voltage_v,
-            holds,
-        }
-    }
-
-    /// Goal nodes every `step` across `lo..=hi`.
-    pub fn grid(lo: f64, hi: f64, step: f64) -> Vec<f64> {
-        let n = ((hi - lo) / step).round() as usize + 1;
-        (0..n)
-            .map(|i| lo + (hi - lo) * i as f64 / (n - 1).max(1) as f64)
-            .collect()
-    }
-
-    /// The table's size as an image would store it (`f32` holds), bytes.
-    pub fn bytes(&self) -> usize {
-        self.holds.len() * 4 + self.goals.len() * 4
+        let line = ((range.0, -max_voltage_v), (range.1, max_voltage_v));
+        Self::lines(goals, range, max_voltage_v, 4 * START_CELLS, line)
     }
 
     /// The start cell of a position.
     pub fn start_cell(&self, at: f64) -> usize {
-        let x = (at - self.range.0) / (self.range.1 - self.range.0);
-        ((x * START_CELLS as f64).floor().max(0.0) as usize).min(START_CELLS - 1)
+        self.cell(at, START_CELLS)
     }
 
-    fn row(&self, c: Cell) -> usize {
-        ((c.dir * 2 + usize::from(c.reversal)) * START_CELLS + c.start) * self.goals.len()
-    }
-
-    /// The bracketing node and the weight of the upper one.
-    fn bracket(&self, g: f64) -> (usize, f64) {
-        let n = self.goals.len();
-        if n < 2 || g <= self.goals[0] {
-            return (0, 0.0);
-        }
-        if g >= self.goals[n - 1] {
-            return (n - 2, 1.0);
-        }
-        let k = self.goals.partition_point(|&x| x <= g) - 1;
-        let w = (g - self.goals[k]) / (self.goals[k + 1] - self.goals[k]);
-        (k, w)
+    fn pair_row(c: Cell) -> usize {
+        (c.dir * 2 + usize::from(c.reversal)) * START_CELLS + c.start
     }
 
     /// The hold for goal `g` from cell `c`, interpolated, V.
     pub fn hold(&self, c: Cell, g: f64) -> f64 {
-        let r = self.row(c);
-        if self.goals.len() < 2 {
-            return f64::from(self.holds[r]);
-        }
-        let (k, w) = self.bracket(g);
-        let (a, b) = (
-            f64::from(self.holds[r + k]),
-            f64::from(self.holds[r + k + 1]),
-        );
-        (a + w * (b - a)).clamp(-self.max_voltage_v, self.max_voltage_v)
+        self.at(Self::pair_row(c), g)
     }
 
     /// Hindsight: a move from cell `c` with hold `u` settled at `landed`;
     /// the nodes bracketing it move toward `u` by `eta`.
     pub fn teach(&mut self, c: Cell, landed: f64, u: f64, eta: f64) {
-        if self.goals.len() < 2
-            || landed < self.goals[0]
-            || landed > self.goals[self.goals.len() - 1]
-        {
-            return;
-        }
-        let r = self.row(c);
-        let (k, w) = self.bracket(landed);
-        for (i, wi) in [(k, 1.0 - w), (k + 1, w)] {
-            let h = &mut self.holds[r + i];
-            *h += (eta * wi * (u - f64::from(*h))) as f32;
-        }
+        self.teach_row(Self::pair_row(c), landed, u, eta);
     }
 }
 

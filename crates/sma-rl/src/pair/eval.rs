@@ -109,18 +109,11 @@ pub fn run_case<H: Hysteresis + Clone, C: PairController>(
         }
         plant.apply_move(&Move::hold(ctrl.resting_v(), TAIL_S), Some(&mut rec))?;
     }
-    let inside = |s: f64| (s - case.goal).abs() <= tolerance;
-    let first_of_last_run = samples
+    let inside: Vec<_> = samples
         .iter()
-        .rposition(|&(_, s)| !inside(s))
-        .map_or(0, |i| i + 1);
-    let success = first_of_last_run < samples.len();
-    let end_t = samples.last().map_or(t0, |p| p.0);
-    let settle_s = if success {
-        samples[first_of_last_run].0 - t0
-    } else {
-        end_t - t0
-    };
+        .map(|&(t, s)| (t, (s - case.goal).abs() <= tolerance))
+        .collect();
+    let (success, settle_s) = crate::hold::settled(&inside, t0);
     let after = plant.faults();
     let st = plant.state();
     Ok(PairOutcome {
