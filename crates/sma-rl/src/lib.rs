@@ -26,6 +26,8 @@ pub mod plan;
 #[cfg(feature = "std")]
 pub mod plant;
 #[cfg(feature = "std")]
+pub mod platform;
+#[cfg(feature = "std")]
 pub mod policy;
 #[cfg(feature = "std")]
 pub mod space;

@@ -40,7 +40,7 @@ pub mod eval;
 mod tests;
 
 /// The assemblies `--assembly` learns and controls in simulation.
-pub const LEARNABLE: [AssemblyPreset; 1] = [AssemblyPreset::Pair];
+pub const LEARNABLE: [AssemblyPreset; 2] = [AssemblyPreset::Pair, AssemblyPreset::Platform];
 
 /// The learnable assembly called `name`, or an error naming it and what
 /// is taken.

@@ -102,11 +102,9 @@ fn an_unknown_assembly_is_refused_by_name() {
     assert_eq!(assembly_by_name("pair"), Ok(AssemblyPreset::Pair));
     let e = assembly_by_name("tripod").expect_err("unknown");
     assert!(e.contains("\"tripod\"") && e.contains("pair"), "{e}");
-    let e = assembly_by_name("platform").expect_err("not learned");
-    assert!(
-        e.contains("\"platform\"") && e.contains("not learned"),
-        "{e}"
-    );
+    assert_eq!(assembly_by_name("platform"), Ok(AssemblyPreset::Platform));
+    let e = assembly_by_name("spring").expect_err("not learned");
+    assert!(e.contains("\"spring\"") && e.contains("not learned"), "{e}");
 }
 
 /// The hindsight update moves the two bracketing nodes toward the hold,
