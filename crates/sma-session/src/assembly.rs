@@ -5,6 +5,8 @@
 
 use std::path::Path;
 
+pub mod platform;
+
 use serde::{Deserialize, Serialize};
 use sma_model::assembly::AssemblyPreset;
 use sma_rl::pair::control::{Learned, PairPid, PairTable, learn};
@@ -31,9 +33,10 @@ pub struct AssemblyPolicy {
     pub format: String,
     /// [`VERSION`].
     pub version: u32,
-    /// The assembly it controls (`pair`).
+    /// The assembly it controls (`pair`, `platform`).
     pub assembly: String,
-    /// Goal tolerance it was learned for, fraction of the wire length.
+    /// Goal tolerance it was learned for: a fraction of the wire length
+    /// (the pair), degrees on each tilt (the platform).
     pub tolerance: f64,
     /// Episodes learned.
     pub episodes: u64,
@@ -52,7 +55,7 @@ pub struct AssemblyLearn {
     pub assembly: String,
     /// Episodes.
     pub episodes: u64,
-    /// Tolerance, fraction.
+    /// Tolerance, fraction (degrees for the platform).
     pub tolerance: f64,
     /// Step size of the hindsight updates.
     pub eta: f64,
@@ -90,6 +93,9 @@ pub fn preset(name: &str) -> Result<AssemblyPreset, String> {
 /// Learns a policy for the assembly.
 pub fn learn_policy(opts: &AssemblyLearn) -> Result<AssemblyPolicy, String> {
     let preset = preset(&opts.assembly)?;
+    if preset == AssemblyPreset::Platform {
+        return platform::learn_policy(opts);
+    }
     check_tolerance(opts.tolerance, "--tolerance")?;
     if !(opts.eta.is_finite() && opts.eta > 0.0 && opts.eta <= 1.0) {
         return Err(format!("--eta {}: must be in (0, 1]", opts.eta));
@@ -154,7 +160,12 @@ pub fn read_policy(path: &Path, assembly: &str) -> Result<AssemblyPolicy, String
             p.version
         ));
     }
-    let rows = 4 * sma_rl::pair::control::START_CELLS * p.table.goals.len();
+    let per_goal = if assembly == AssemblyPreset::Platform.name() {
+        sma_rl::platform::control::ROWS
+    } else {
+        4 * sma_rl::pair::control::START_CELLS
+    };
+    let rows = per_goal * p.table.goals.len();
     if p.table.goals.len() < 2 || p.table.holds.len() != rows {
         return Err(format!(
             "policy {}: {} holds for {} goal nodes, expected {rows}",
@@ -184,7 +195,8 @@ pub struct AssemblyTest {
     pub cases: usize,
     /// Seed of the cases.
     pub seed: u64,
-    /// Tolerance, fraction (default: the policy's, else 0.05 %).
+    /// Tolerance, fraction (default: the policy's, else 0.05 %); degrees
+    /// for the platform (default the policy's, else 0.05°).
     pub tolerance: Option<f64>,
 }
 
@@ -212,6 +224,12 @@ pub fn test(
     policy: Option<&AssemblyPolicy>,
 ) -> Result<AssemblyReport, String> {
     let preset = preset(&opts.assembly)?;
+    if preset != AssemblyPreset::Pair {
+        return Err(format!(
+            "--assembly {}: tested by its own session (assembly::platform::test)",
+            preset.name()
+        ));
+    }
     let tolerance = opts
         .tolerance
         .or(policy.map(|p| p.tolerance))

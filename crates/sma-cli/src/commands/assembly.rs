@@ -20,6 +20,12 @@ pub fn check_simulated(name: &str, port: &crate::args::PortArgs) -> Result<(), C
     Ok(())
 }
 
+/// Whether `name` is the platform (its tolerance in degrees, its goals
+/// tilts).
+pub fn is_platform(name: &str) -> bool {
+    name == sma_model::assembly::AssemblyPreset::Platform.name()
+}
+
 /// Learns and writes the policy; the summary to `json` if given.
 pub fn learn(
     name: &str,
@@ -31,10 +37,16 @@ pub fn learn(
     json: Option<&Path>,
 ) -> Result<(), CliError> {
     crate::atomic::check_flags(&[("--out", Some(out)), ("--json", json)])?;
+    let platform = is_platform(name);
     let opts = AssemblyLearn {
         assembly: name.to_string(),
         episodes,
-        tolerance: tolerance_pct / 100.0,
+        // The platform's tolerance is in degrees on each tilt.
+        tolerance: if platform {
+            tolerance_pct
+        } else {
+            tolerance_pct / 100.0
+        },
         eta,
         seed,
     };
@@ -42,14 +54,19 @@ pub fn learn(
     let text = serde_json::to_string_pretty(&policy)
         .map_err(|e| CliError::io(out.display().to_string(), e.into()))?;
     crate::atomic::write(out, format!("{text}\n").as_bytes())?;
-    let summary = serde_json::json!({
+    let mut summary = serde_json::json!({
         "assembly": policy.assembly,
         "episodes": policy.episodes,
-        "tolerance_pct": policy.tolerance * 100.0,
         "goal_nodes": policy.table.goals.len(),
         "table_bytes": policy.table.bytes(),
         "policy": out.display().to_string(),
     });
+    let (key, value) = if platform {
+        ("tolerance_deg", policy.tolerance)
+    } else {
+        ("tolerance_pct", policy.tolerance * 100.0)
+    };
+    summary[key] = value.into();
     if let Some(path) = json {
         write_json(path, &summary)?;
     }
@@ -106,4 +123,49 @@ fn line(r: &AssemblyReport) -> String {
         s.slack_at_goal_cases,
         s.mean_energy_j
     )
+}
+
+/// `sma test --assembly platform`: the learned table or the PID on random
+/// reachable tilts (or `tilts`, degrees), on the preset or its variant
+/// `set`.
+pub fn test_platform(
+    opts: &AssemblyTest,
+    controller: AssemblyController,
+    policy: &Path,
+    tilts: &[(f64, f64)],
+    set: &[(String, f64)],
+    json: Option<&Path>,
+) -> Result<(), CliError> {
+    crate::atomic::check_flags(&[("--json", json)])?;
+    let p: Option<AssemblyPolicy> = match controller {
+        AssemblyController::Policy => {
+            Some(assembly::read_policy(policy, &opts.assembly).map_err(CliError::Usage)?)
+        }
+        AssemblyController::Pid => None,
+    };
+    let r = assembly::platform::test(opts, controller, p.as_ref(), tilts, set)
+        .map_err(CliError::Usage)?;
+    if let Some(path) = json {
+        let v = serde_json::to_value(&r)
+            .map_err(|e| CliError::io(path.display().to_string(), e.into()))?;
+        write_json(path, &v)?;
+    }
+    let s = &r.summary;
+    crate::outln!(
+        "{} on the platform: {:.1} % of {} goals within ±{}° on both tilts; {:.2} actions (at most {}); \
+         settle {:.3} s (p95 {:.3} s); peak {:.1} MPa; {} overloaded, {} slack at the goal; {:.2} J a case",
+        s.controller,
+        s.success_rate * 100.0,
+        s.cases,
+        r.tolerance_deg,
+        s.mean_actions,
+        s.max_actions,
+        s.mean_settle_s,
+        s.p95_settle_s,
+        s.peak_stress_mpa,
+        s.overload_cases,
+        s.slack_at_goal_cases,
+        s.mean_energy_j
+    )?;
+    Ok(())
 }

@@ -18,10 +18,21 @@ use crate::output::write_json;
 #[derive(Debug, Args)]
 pub struct TestArgs {
     /// Test on an assembly of wires in simulation instead of the one wire:
-    /// `pair`. `--controller policy` (its policy file from `sma learn
-    /// --assembly`) or `pid`; `--cases`, `--seed`, `--tolerance`, `--json`.
+    /// `pair` or `platform`. `--controller policy` (its policy file from
+    /// `sma learn --assembly`) or `pid`; `--cases`, `--seed`,
+    /// `--tolerance` (in degrees on each tilt for the platform), `--json`.
     #[arg(long, value_name = "NAME")]
     assembly: Option<String>,
+    /// With `--assembly platform`: a goal tilt `θx,θy` in degrees (again
+    /// for more; the cases cycle through them, each from a random initial
+    /// state). One outside the reachable tilts is refused.
+    #[arg(long, allow_negative_numbers = true, value_name = "X,Y")]
+    tilt: Vec<crate::args::List>,
+    /// With `--assembly platform`: test on a variant of the preset, an
+    /// assembly key set to a value (`platform.rate_n_per_m=3000`; again
+    /// for more; `docs/assemblies.md` lists the keys).
+    #[arg(long, value_name = "KEY=VALUE")]
+    assembly_set: Vec<String>,
     /// The learned policy (for `--controller policy` or `table`).
     #[arg(long, default_value = "policy.json", value_name = "FILE")]
     policy: PathBuf,
@@ -348,11 +359,51 @@ fn assembly(name: &str, args: &TestArgs) -> Result<(), CliError> {
             )));
         }
     };
+    let platform = super::assembly::is_platform(name);
+    if !platform && (!args.tilt.is_empty() || !args.assembly_set.is_empty()) {
+        return Err(CliError::Usage(format!(
+            "--tilt and --assembly-set are for --assembly platform, not --assembly {name}"
+        )));
+    }
     let opts = AssemblyTest {
         assembly: name.to_string(),
         cases: args.cases.unwrap_or(200),
         seed: args.seed,
-        tolerance: args.tolerance.map(|t| t / 100.0),
+        tolerance: args.tolerance.map(|t| if platform { t } else { t / 100.0 }),
     };
-    super::assembly::test(&opts, controller, &args.policy, args.json.as_deref())
+    if !platform {
+        return super::assembly::test(&opts, controller, &args.policy, args.json.as_deref());
+    }
+    let mut tilts = Vec::new();
+    for t in &args.tilt {
+        match t.0[..] {
+            [x, y] => tilts.push((x, y)),
+            _ => {
+                return Err(CliError::Usage(format!(
+                    "--tilt {:?}: two angles θx,θy in degrees",
+                    t.0
+                )));
+            }
+        }
+    }
+    let mut set = Vec::new();
+    for kv in &args.assembly_set {
+        let parsed = kv
+            .split_once('=')
+            .and_then(|(k, v)| Some((k.trim().to_string(), v.trim().parse::<f64>().ok()?)));
+        let Some(pair) = parsed else {
+            return Err(CliError::Usage(format!(
+                "--assembly-set {kv:?}: KEY=VALUE with a number"
+            )));
+        };
+        set.push(pair);
+    }
+    super::assembly::test_platform(
+        &opts,
+        controller,
+        &args.policy,
+        &tilts,
+        &set,
+        args.json.as_deref(),
+    )
 }

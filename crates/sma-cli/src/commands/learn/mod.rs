@@ -20,8 +20,10 @@ use crate::error::CliError;
 #[derive(Debug, Args)]
 pub struct LearnArgs {
     /// Learn an assembly of wires in simulation instead of the one wire:
-    /// `pair` (an antagonistic pair; docs/assemblies.md, "Learning and
-    /// control"). Its policy file records the assembly.
+    /// `pair` (an antagonistic pair) or `platform` (three wires tilting a
+    /// platform; `--tolerance` is then in degrees on each tilt);
+    /// docs/assemblies.md, "Learning and control". Its policy file records
+    /// the assembly.
     #[arg(long, value_name = "NAME")]
     pub assembly: Option<String>,
     /// Goals to learn, % strain, pursued in turn (default: any goal in
@@ -35,7 +37,8 @@ pub struct LearnArgs {
     /// Actions after which an episode gives up (thesis: 30).
     #[arg(long, default_value_t = 30, value_name = "N")]
     max_actions: u32,
-    /// Goal tolerance, ± % strain.
+    /// Goal tolerance, ± % strain (± degrees on each tilt with `--assembly
+    /// platform`).
     #[arg(
         long,
         default_value_t = 0.05,

@@ -379,17 +379,24 @@ fn report_line(
     )
 }
 
-/// Runs `sma learn`.
-/// Episodes `--assembly` learns by default: where the measured table of
-/// docs/assemblies.md levels off.
+/// Episodes `--assembly pair` learns by default: where the measured table
+/// of docs/assemblies.md levels off.
 pub const ASSEMBLY_EPISODES: u64 = 2000;
+/// Episodes `--assembly platform` learns by default (docs/assemblies.md).
+pub const PLATFORM_EPISODES: u64 = 1000;
 
+/// Runs `sma learn`.
 pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     if let Some(name) = &args.assembly {
         crate::commands::assembly::check_simulated(name, &args.port)?;
         return crate::commands::assembly::learn(
             name,
-            args.episodes.unwrap_or(ASSEMBLY_EPISODES),
+            args.episodes
+                .unwrap_or(if crate::commands::assembly::is_platform(name) {
+                    PLATFORM_EPISODES
+                } else {
+                    ASSEMBLY_EPISODES
+                }),
             args.tolerance,
             args.eta,
             args.seed,
