@@ -80,6 +80,30 @@ pub fn learn(
     Ok(())
 }
 
+/// The policy `controller` reads (the learned one's from `policy`).
+fn read_for(
+    controller: AssemblyController,
+    policy: &Path,
+    assembly: &str,
+) -> Result<Option<AssemblyPolicy>, CliError> {
+    match controller {
+        AssemblyController::Policy => Ok(Some(
+            assembly::read_policy(policy, assembly).map_err(CliError::Usage)?,
+        )),
+        AssemblyController::Pid => Ok(None),
+    }
+}
+
+/// Writes a test's report to `json`, if given.
+fn report_json<T: serde::Serialize>(json: Option<&Path>, report: &T) -> Result<(), CliError> {
+    if let Some(path) = json {
+        let v = serde_json::to_value(report)
+            .map_err(|e| CliError::io(path.display().to_string(), e.into()))?;
+        write_json(path, &v)?;
+    }
+    Ok(())
+}
+
 /// Tests `controller` (reading the policy from `policy` for the learned
 /// one) and prints the one-line summary; the report to `json` if given.
 pub fn test(
@@ -89,18 +113,9 @@ pub fn test(
     json: Option<&Path>,
 ) -> Result<(), CliError> {
     crate::atomic::check_flags(&[("--json", json)])?;
-    let p: Option<AssemblyPolicy> = match controller {
-        AssemblyController::Policy => {
-            Some(assembly::read_policy(policy, &opts.assembly).map_err(CliError::Usage)?)
-        }
-        AssemblyController::Pid => None,
-    };
+    let p = read_for(controller, policy, &opts.assembly)?;
     let report = assembly::test(opts, controller, p.as_ref()).map_err(CliError::Usage)?;
-    if let Some(path) = json {
-        let v = serde_json::to_value(&report)
-            .map_err(|e| CliError::io(path.display().to_string(), e.into()))?;
-        write_json(path, &v)?;
-    }
+    report_json(json, &report)?;
     crate::outln!("{}", line(&report))?;
     Ok(())
 }
@@ -137,19 +152,10 @@ pub fn test_platform(
     json: Option<&Path>,
 ) -> Result<(), CliError> {
     crate::atomic::check_flags(&[("--json", json)])?;
-    let p: Option<AssemblyPolicy> = match controller {
-        AssemblyController::Policy => {
-            Some(assembly::read_policy(policy, &opts.assembly).map_err(CliError::Usage)?)
-        }
-        AssemblyController::Pid => None,
-    };
+    let p = read_for(controller, policy, &opts.assembly)?;
     let r = assembly::platform::test(opts, controller, p.as_ref(), tilts, set)
         .map_err(CliError::Usage)?;
-    if let Some(path) = json {
-        let v = serde_json::to_value(&r)
-            .map_err(|e| CliError::io(path.display().to_string(), e.into()))?;
-        write_json(path, &v)?;
-    }
+    report_json(json, &r)?;
     let s = &r.summary;
     crate::outln!(
         "{} on the platform: {:.1} % of {} goals within ±{}° on both tilts; {:.2} actions (at most {}); \

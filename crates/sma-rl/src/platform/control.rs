@@ -197,8 +197,8 @@ impl PlatformLearned {
             // move each wire by what the measured error asks.
             // Each wire's move is asked in proportion to what its last
             // correction gave of what was asked (1 where the twin is right).
-            for i in 0..3 {
-                let ratio = (z[i] - self.from[i]) / self.asked[i];
+            for (i, zi) in z.iter().enumerate() {
+                let ratio = (zi - self.from[i]) / self.asked[i];
                 if self.asked[i].abs() > ASKED_MIN && (0.2..=5.0).contains(&ratio) {
                     self.gain[i] = ratio;
                 }

@@ -214,9 +214,9 @@ pub fn evaluate<H: Hysteresis + Clone, C: PlatformController>(
     cases: &[PlatformCase],
     tolerance_deg: f64,
 ) -> Result<(PlatformSummary, Vec<PlatformOutcome>), SimError> {
-    let mut outs = Vec::with_capacity(cases.len());
-    for &c in cases {
-        outs.push(run_case(plant, ctrl, c, tolerance_deg)?);
-    }
+    let outs = cases
+        .iter()
+        .map(|&c| run_case(plant, ctrl, c, tolerance_deg))
+        .collect::<Result<Vec<_>, _>>()?;
     Ok((summarise(ctrl.name(), &outs), outs))
 }

@@ -130,3 +130,24 @@ fn both_controllers_reach_random_tilts_without_overload_or_slack() {
     let (w, load, l) = (p.window(), *p.load(), p.length_m());
     assert!((0..50).all(|_| w.reachable(&load, l, random_goal(&p, &mut rng))));
 }
+
+/// An initial state is never above the stress limit: on a stiff spring a
+/// draw with every wire hot would be (197 MPa at 3,000 N/m), and is drawn
+/// again.
+#[test]
+fn a_random_initial_state_is_under_the_stress_limit() {
+    let mut stiff = AssemblyPreset::Platform.config();
+    stiff.platform.rate_n_per_m = 3000.0;
+    let mut p = PlatformPlant::with_config(&stiff, 2.8).expect("stiff");
+    let mut rng = Rng::new(7);
+    for k in 0..100 {
+        p.reach_random(&mut rng).expect("reach");
+        let peak = p
+            .state()
+            .members
+            .iter()
+            .map(|m| m.stress_mpa)
+            .fold(0.0, f64::max);
+        assert!(peak <= 172.0, "draw {k}: {peak} MPa");
+    }
+}
