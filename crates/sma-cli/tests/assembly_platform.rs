@@ -31,6 +31,13 @@ fn a_learned_platform_reaches_its_tilts_and_reports_them() {
     assert_eq!(r["tolerance_deg"], 0.05);
     let max_tilt = r["max_tilt_deg"].as_f64().expect("max tilt");
     assert!(max_tilt > 1.0 && max_tilt < 10.0, "{max_tilt}");
+    let every = r["every_direction_tilt_deg"]
+        .as_f64()
+        .expect("every direction");
+    assert!(
+        every > 0.8 * max_tilt && every < max_tilt,
+        "{every} {max_tilt}"
+    );
     let s = &r["summary"];
     assert_eq!(s["cases"], 6);
     assert_eq!(s["successes"], 6, "every goal reached: {s}");

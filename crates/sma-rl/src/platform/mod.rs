@@ -80,10 +80,18 @@ impl Window {
         )
     }
 
-    /// The largest tilt magnitude reachable in any direction, rad (the
-    /// spread is at least `1.5 r tan θ`).
+    /// The largest tilt magnitude the window's spread allows in its best
+    /// direction (about x: the spread is `1.5 r tan θ` there), rad; the
+    /// stress limit may cut it further.
     pub fn max_tilt_rad(&self, load: &PlatformLoad, length_m: f64) -> f64 {
         ((self.ceil - self.floor) * length_m / (1.5 * load.radius_m)).atan()
+    }
+
+    /// The largest tilt magnitude the window's spread allows in every
+    /// direction (about y the spread is `√3 r tan θ`, the most), rad; the
+    /// stress limit may cut it further.
+    pub fn every_direction_tilt_rad(&self, load: &PlatformLoad, length_m: f64) -> f64 {
+        ((self.ceil - self.floor) * length_m / (3f64.sqrt() * load.radius_m)).atan()
     }
 }
 

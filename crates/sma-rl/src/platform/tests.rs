@@ -51,6 +51,9 @@ fn a_tilt_is_reachable_when_its_spread_fits_the_window() {
     assert!(w.reachable(&load, l, (m * 0.999, 0.0)));
     assert!(!w.reachable(&load, l, (m * 1.001, 0.0)));
     assert!(!w.reachable(&load, l, (0.0, m * 0.9)));
+    let e = w.every_direction_tilt_rad(&load, l);
+    assert!(w.reachable(&load, l, (0.0, e * 0.999)) && !w.reachable(&load, l, (0.0, e * 1.001)));
+    assert!((e.to_degrees() - 3.87).abs() < 0.01, "{}", e.to_degrees());
     assert!(w.max_centre > w.ceil, "the stress limit does not bind");
     let mut stiff = AssemblyPreset::Platform.config();
     stiff.platform.rate_n_per_m = 6000.0;

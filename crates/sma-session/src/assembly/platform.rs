@@ -98,8 +98,10 @@ pub struct PlatformReport {
     pub variant: Vec<(String, f64)>,
     /// What the wires can hold, fractions of the wire length.
     pub window: Window,
-    /// The largest tilt reachable in every direction, degrees.
+    /// The largest tilt the window's spread allows (about x), degrees.
     pub max_tilt_deg: f64,
+    /// The largest tilt it allows in every direction (about y), degrees.
+    pub every_direction_tilt_deg: f64,
     /// The figures.
     pub summary: PlatformSummary,
     /// Every case.
@@ -127,6 +129,7 @@ pub fn test(
     let mut p = plant(set)?;
     let (w, load, l) = (p.window(), *p.load(), p.length_m());
     let max_tilt_deg = w.max_tilt_rad(&load, l).to_degrees();
+    let every_direction_tilt_deg = w.every_direction_tilt_rad(&load, l).to_degrees();
     let mut cs = cases(&p, opts.cases, opts.seed);
     if !tilts.is_empty() {
         for &(x, y) in tilts {
@@ -138,7 +141,7 @@ pub fn test(
                 return Err(format!(
                     "--tilt {x},{y}: ({x}°, {y}°) is outside the platform's reachable tilts: it needs \
                      {spread:.2} mm between the wires' rises, the window holds {:.2} mm \
-                     (every direction reaches {max_tilt_deg:.2}°)",
+                     (up to {max_tilt_deg:.2}° about x, {every_direction_tilt_deg:.2}° in every direction)",
                     (w.ceil - w.floor) * l * 1e3
                 ));
             }
@@ -171,6 +174,7 @@ pub fn test(
         variant: set.to_vec(),
         window: w,
         max_tilt_deg,
+        every_direction_tilt_deg,
         summary,
         cases: outs,
     })
