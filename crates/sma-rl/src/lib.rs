@@ -16,6 +16,8 @@ pub mod eval;
 #[cfg(feature = "std")]
 pub mod goals;
 #[cfg(feature = "std")]
+pub mod hold;
+#[cfg(feature = "std")]
 pub mod learn;
 #[cfg(feature = "std")]
 pub mod pair;
@@ -23,6 +25,8 @@ pub mod pair;
 pub mod plan;
 #[cfg(feature = "std")]
 pub mod plant;
+#[cfg(feature = "std")]
+pub mod platform;
 #[cfg(feature = "std")]
 pub mod policy;
 #[cfg(feature = "std")]
