@@ -123,6 +123,7 @@ fn map(input: EstimatorInput) -> SensingMap {
         calibration: Calibration::TwoPoint,
         estimator,
         rms_pct: None,
+        error_pct: None,
         points: 2,
     }
 }

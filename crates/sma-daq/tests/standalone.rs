@@ -165,6 +165,7 @@ fn sensed_policy() -> Policy {
             rest_strain: None,
         },
         rms_pct: Some(0.01),
+        error_pct: None,
         points: 100,
     });
     p

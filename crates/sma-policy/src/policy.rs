@@ -112,17 +112,31 @@ pub struct SensingMap {
     /// Root-mean-square residual over its calibration record, percent
     /// strain (`null` for two points, which it meets exactly).
     pub rms_pct: Option<f64>,
+    /// The estimate's own RMS error against the true strain, percent
+    /// strain: [`rms_pct`](Self::rms_pct) without the noise of the position
+    /// sensor it was calibrated against
+    /// ([`sma_model::sensing::fit::estimate_error`]). Absent for two points
+    /// and in maps of an older `sma` (then the RMS residual stands for it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error_pct: Option<f64>,
     /// Points of the calibration record.
     pub points: usize,
 }
 
 impl SensingMap {
     /// How far inside a tolerance a controller aims with this map's
-    /// estimate, fraction: three times its calibrated RMS error (that
-    /// error includes the position sensor's own noise), 0.02 % strain for a
-    /// map of two points.
+    /// estimate, fraction: three times the estimate's own RMS error
+    /// ([`error_pct`](Self::error_pct); the calibration's RMS residual,
+    /// which also holds the position sensor's noise, where a map has no
+    /// such figure), 0.02 % strain for a map of two points. The position
+    /// sensor's noise is not the estimate's: a guard of three times the
+    /// residual asked the loop for a band 0.018 % narrower than the
+    /// tolerance on the Flexinol preset, where 0.013 % covers the estimate
+    /// (docs/self-sensing.md).
     pub fn guard(&self) -> f64 {
-        self.rms_pct.map_or(2e-4, |rms| 3.0 * rms / 100.0)
+        self.error_pct
+            .or(self.rms_pct)
+            .map_or(2e-4, |e| 3.0 * e / 100.0)
     }
 }
 
@@ -403,4 +417,43 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PolicyError> {
         return Err(io(path, e));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{Calibration, SensingMap};
+    use sma_model::{EstimatorInput, Sensor, StrainEstimator};
+
+    fn map(rms_pct: Option<f64>, error_pct: Option<f64>) -> SensingMap {
+        let c = [0.02, -0.2, 0.0, 0.0, 0.0, 0.0];
+        SensingMap {
+            sensor: Sensor::ResistanceTemperature,
+            calibration: Calibration::Position,
+            estimator: StrainEstimator {
+                input: EstimatorInput::Thermocouple,
+                reference_ohm: 2.4,
+                tc_per_c: 0.0,
+                ambient_c: 21.0,
+                conductance_w_per_k: 0.04,
+                heating: c,
+                cooling: c,
+                rest_strain: None,
+            },
+            rms_pct,
+            error_pct,
+            points: 473,
+        }
+    }
+
+    #[test]
+    fn the_guard_is_three_times_the_estimates_own_error() {
+        // The residual 0.006 % holds the position sensor's 0.005 %; the
+        // estimate's own error is 0.003 %: a guard of 0.009 %, not 0.018 %.
+        let g = map(Some(0.006), Some(0.003)).guard();
+        assert!((g - 9e-5).abs() < 1e-12, "{g}");
+        // A map of an older `sma`, without the figure: the residual's.
+        let g = map(Some(0.006), None).guard();
+        assert!((g - 1.8e-4).abs() < 1e-12, "{g}");
+        assert_eq!(map(None, None).guard(), 2e-4);
+    }
 }

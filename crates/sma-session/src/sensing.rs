@@ -108,22 +108,28 @@ pub fn sense(
 /// the position sensor's strain): the reading of each, with the direction
 /// of the last change of the commanded voltage before it; only those at
 /// least `settled_s` after that change (a power's steady state is a
-/// temperature only once the wire has settled).
-pub fn points(record: &[Observation], settled_s: f64) -> Vec<Point> {
+/// temperature only once the wire has settled), each marked settled from
+/// `steady_s` after it and numbered by its hold
+/// ([`sma_model::sensing::fit::estimate_error`] pairs them).
+pub fn points(record: &[Observation], settled_s: f64, steady_s: f64) -> Vec<Point> {
     let mut held = 0.0;
     let mut heating = false;
     let mut since = f64::NEG_INFINITY;
+    let mut hold = 0u32;
     let mut out = Vec::new();
     for o in record {
         if o.voltage_v != held {
             heating = o.voltage_v > held;
             held = o.voltage_v;
             since = o.time_s;
+            hold += 1;
         }
         if o.time_s - since >= settled_s {
             out.push(Point {
                 reading: reading(o, heating),
                 strain: o.position_strain.unwrap_or(o.strain),
+                hold,
+                settled: o.time_s - since >= steady_s,
             });
         }
     }
@@ -144,7 +150,8 @@ pub fn reading(o: &Observation, heating: bool) -> Reading {
 /// The map of `sensor` that explains `record` best ([`fit`]), the power's
 /// steady state from `model`'s coolant and conductance. Read from the power
 /// (`resistance`), only samples three thermal time constants after a
-/// voltage change calibrate it.
+/// voltage change calibrate it. The map's error without the position
+/// sensor's noise is from pairs of points ten time constants into a hold.
 pub fn calibrate(
     sensor: Sensor,
     record: &[Observation],
@@ -152,13 +159,22 @@ pub fn calibrate(
 ) -> Result<SensingMap, FitError> {
     let input = sensor.input().expect("a resistive sensor");
     let thermal = model.wire.thermal();
+    // Paired to tell the position sensor's noise from the map's error
+    // (`estimate_error`): a transforming wire moves on as its temperature
+    // settles, and a map's slope off by 2 % over a drift of 0.3 % between
+    // two points is 0.006 %, the size of the noise. On `sma adapt`'s
+    // Flexinol record the sensor's noise comes out 0.0014 % three thermal
+    // time constants into a hold, 0.0054 % from eight, 0.0053 % at ten
+    // (the preset's sensor: 0.005 %).
+    let steady_s = 10.0 * thermal.time_constant_s();
     let settled_s = match input {
         sma_model::EstimatorInput::Power => 3.0 * thermal.time_constant_s(),
         sma_model::EstimatorInput::Thermocouple => f64::NEG_INFINITY,
     };
+    let points = points(record, settled_s, steady_s);
     let (estimator, quality) = fit(
         input,
-        &points(record, settled_s),
+        &points,
         thermal.ambient_c,
         thermal.conductance_w_per_k,
     )?;
@@ -167,6 +183,7 @@ pub fn calibrate(
         calibration: Calibration::Position,
         estimator,
         rms_pct: Some(quality.rms * 100.0),
+        error_pct: Some(quality.error * 100.0),
         points: quality.points,
     })
 }
@@ -248,6 +265,39 @@ pub fn two_point(
         calibration: Calibration::TwoPoint,
         estimator,
         rms_pct: None,
+        error_pct: None,
         points: 2,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::points;
+    use sma_rl::plant::Observation;
+
+    fn at(time_s: f64, voltage_v: f64) -> Observation {
+        Observation {
+            time_s,
+            voltage_v,
+            temperature_c: 40.0,
+            strain: 0.01,
+            measured_voltage_v: Some(voltage_v),
+            current_a: Some(voltage_v / 2.5),
+            position_strain: None,
+        }
+    }
+
+    #[test]
+    fn points_are_numbered_by_hold_and_marked_settled() {
+        let record: Vec<Observation> =
+            [(0.0, 1.0), (5.0, 1.0), (9.0, 1.0), (10.0, 2.0), (19.0, 2.0)]
+                .into_iter()
+                .map(|(t, v)| at(t, v))
+                .collect();
+        let p = points(&record, f64::NEG_INFINITY, 8.0);
+        let holds: Vec<u32> = p.iter().map(|p| p.hold).collect();
+        let settled: Vec<bool> = p.iter().map(|p| p.settled).collect();
+        assert_eq!(holds, [1, 1, 1, 2, 2]);
+        assert_eq!(settled, [false, false, true, false, true]);
+    }
 }

@@ -13,6 +13,14 @@ pub struct Point {
     pub reading: Reading,
     /// The position sensor's strain, fraction.
     pub strain: f64,
+    /// Which hold of the record it was read in: consecutive settled points
+    /// of one hold tell the position sensor's own noise from the map's
+    /// error ([`estimate_error`]).
+    pub hold: u32,
+    /// Whether the wire had settled at the hold's voltage when it was read
+    /// (three thermal time constants after the change: it then hardly
+    /// moves between two points).
+    pub settled: bool,
 }
 
 /// Why a record does not determine an estimator.
@@ -68,8 +76,13 @@ impl std::error::Error for FitError {}
 pub struct FitQuality {
     /// Points used.
     pub points: usize,
-    /// Root-mean-square residual, fraction of strain.
+    /// Root-mean-square residual, fraction of strain: the map's error and
+    /// the noise of the position sensor it was calibrated against.
     pub rms: f64,
+    /// The estimate's own root-mean-square error against the true strain,
+    /// fraction: [`rms`](Self::rms) without the position sensor's noise,
+    /// which the estimate does not have ([`estimate_error`]).
+    pub error: f64,
     /// Largest residual, fraction of strain.
     pub max: f64,
     /// Whether the two directions got coefficients of their own (the
@@ -176,6 +189,46 @@ fn residuals(
     )
 }
 
+/// The RMS error of `est`'s estimate against the true strain, fraction,
+/// from its calibration `points` whose residual RMS is `rms`. The residual
+/// `e − p` of a point carries the position sensor's noise `σ_p` beside the
+/// estimate's error; a wire's true strain moves both readings alike, so
+/// between consecutive settled points of one hold `E[Δp²] − E[Δe Δp] =
+/// 2 σ_p²` and `E[Δe²] − E[Δe Δp] = 2 σ_e²` (`σ_e` the estimate's own
+/// noise), what the wire still moves cancelling. The error is
+/// `√(rms² − σ_p²)`, at least `σ_e` (its noise alone) and at most `rms`;
+/// `rms` itself where fewer than [`ESTIMATOR_TERMS`]` × 4` pairs tell them
+/// apart. (On a wire still transforming the two readings do not move
+/// alike to within their noise: only settled points are paired.)
+pub fn estimate_error(est: &StrainEstimator, points: &[Point], rms: f64) -> f64 {
+    let (mut n, mut pp, mut ep, mut ee) = (0usize, 0.0, 0.0, 0.0);
+    for w in points.windows(2) {
+        let (a, b) = (&w[0], &w[1]);
+        let paired = a.hold == b.hold && a.settled && b.settled;
+        if !(paired && a.strain.is_finite() && b.strain.is_finite()) {
+            continue;
+        }
+        let (Some(ea), Some(eb)) = (est.estimate(&a.reading), est.estimate(&b.reading)) else {
+            continue;
+        };
+        if est.coordinates(&a.reading).is_none() || est.coordinates(&b.reading).is_none() {
+            continue;
+        }
+        let (de, dp) = (eb - ea, b.strain - a.strain);
+        n += 1;
+        pp += dp * dp;
+        ep += de * dp;
+        ee += de * de;
+    }
+    if n < 4 * ESTIMATOR_TERMS {
+        return rms;
+    }
+    let k = n as f64;
+    let sensor = ((pp - ep) / (2.0 * k)).max(0.0);
+    let noise = ((ee - ep) / (2.0 * k)).max(0.0);
+    libm::sqrt((rms * rms - sensor).max(noise)).min(rms)
+}
+
 /// The estimator that explains `points` best in least squares, with
 /// `input`'s temperature (`ambient_c` and `conductance_w_per_k` for the
 /// power's steady state). The temperature terms are used only where the
@@ -255,6 +308,7 @@ pub fn fit(
     let mut quality = FitQuality {
         points: used,
         rms,
+        error: rms,
         max,
         by_direction: false,
     };
@@ -272,11 +326,13 @@ pub fn fit(
             quality = FitQuality {
                 points: used2,
                 rms: rms2,
+                error: rms2,
                 max: max2,
                 by_direction: true,
             };
         }
     }
+    quality.error = estimate_error(&est, points, quality.rms);
     Ok((est, quality))
 }
 
@@ -305,6 +361,8 @@ mod tests {
             points.push(Point {
                 reading: reading(r, t, k % 2 == 0),
                 strain: 0.04 * xi,
+                hold: k,
+                settled: true,
             });
         }
         let (est, q) = fit(EstimatorInput::Thermocouple, &points, 20.0, 0.05).unwrap();
@@ -327,6 +385,8 @@ mod tests {
             points.push(Point {
                 reading: reading(r, 20.0 + (k / 40) as f64, heating),
                 strain: 0.04 * xi,
+                hold: k,
+                settled: true,
             });
         }
         let (_, q) = fit(EstimatorInput::Thermocouple, &points, 20.0, 0.05).unwrap();
@@ -339,6 +399,8 @@ mod tests {
             .map(|k| Point {
                 reading: reading(2.7 + 1e-4 * (k % 3) as f64, 20.0 + k as f64, true),
                 strain: 0.0004 * k as f64,
+                hold: k,
+                settled: true,
             })
             .collect();
         assert!(matches!(
@@ -349,5 +411,39 @@ mod tests {
             fit(EstimatorInput::Thermocouple, &flat[..10], 20.0, 0.05),
             Err(FitError::TooFewPoints { usable: 10, .. })
         ));
+    }
+
+    #[test]
+    fn the_position_sensors_noise_is_not_the_estimates_error() {
+        // Holds of 8 points each, the wire drifting within a hold; the
+        // resistance read with noise worth 0.002 % of strain, the position
+        // sensor with 0.005 %: the residual is √(2² + 5²) = 5.4e-5, the
+        // estimate's own error 2e-5.
+        let mut rng = crate::rng::Rng::new(7);
+        let mut points = Vec::new();
+        for hold in 0..60u32 {
+            let base = 0.04 * f64::from(hold % 20) / 19.0;
+            for k in 0..8 {
+                let truth = base + 2e-5 * f64::from(k);
+                let xi = (truth + 2e-5 * rng.normal()) / 0.04;
+                let t = 20.0 + f64::from(hold / 20) * 9.0;
+                let r = 2.7 * (1.0 - 0.15 * xi) * (1.0 + 5e-4 * (t - 20.0));
+                points.push(Point {
+                    reading: reading(r, t, hold % 2 == 0),
+                    strain: truth + 5e-5 * rng.normal(),
+                    hold,
+                    settled: true,
+                });
+            }
+        }
+        let (_, q) = fit(EstimatorInput::Thermocouple, &points, 20.0, 0.05).unwrap();
+        assert!((q.rms - 5.4e-5).abs() < 0.6e-5, "{q:?}");
+        assert!((q.error - 2e-5).abs() < 0.6e-5, "{q:?}");
+        // Each point a hold of its own: nothing tells them apart.
+        for (k, p) in points.iter_mut().enumerate() {
+            p.hold = k as u32;
+        }
+        let (_, q) = fit(EstimatorInput::Thermocouple, &points, 20.0, 0.05).unwrap();
+        assert_eq!(q.error, q.rms);
     }
 }

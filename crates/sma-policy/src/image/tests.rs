@@ -295,6 +295,7 @@ fn sensed() -> crate::policy::Policy {
             rest_strain: None,
         },
         rms_pct: Some(0.006),
+        error_pct: None,
         points: 473,
     });
     p
