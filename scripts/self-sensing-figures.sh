@@ -8,6 +8,9 @@
 # project's Python venv (for reading the MCAP record).
 #
 #   bash scripts/self-sensing-figures.sh [OUT_DIR]
+#
+# SEED (default 2) seeds the virtual devices' noise and the test cases;
+# PRESETS (default "flexinol dynalloy") picks the presets.
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 sma=${SMA:-$here/target/release/sma}
@@ -16,6 +19,8 @@ out=${1:-$(mktemp -d)}
 mkdir -p "$out"
 cases=${CASES:-100}
 scale=${SCALE:-500}
+seed=${SEED:-2}
+presets=${PRESETS:-flexinol dynalloy}
 pids=()
 cleanup() { for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done; }
 trap cleanup EXIT
@@ -23,7 +28,7 @@ trap cleanup EXIT
 one_preset() {
   local p=$1 d=$out/$1
   mkdir -p "$d"
-  "$sma" virtual-daq --preset "$p" --time-scale "$scale" --link "$d/dev" >"$d/device.log" 2>&1 &
+  "$sma" virtual-daq --preset "$p" --time-scale "$scale" --seed "$seed" --link "$d/dev" >"$d/device.log" 2>&1 &
   pids+=($!)
   for _ in $(seq 50); do [ -e "$d/dev" ] && break; sleep 0.1; done
   [ -e "$d/policy.json" ] || "$sma" adapt --port "$d/dev" --sensor resistance+temperature \
@@ -55,29 +60,29 @@ PY
   "$sma" calibrate --port "$d/dev" --sensor resistance+temperature \
       --stroke-pct "$stroke" --out "$d/map-two-point.json" >"$d/calibrate.txt" 2>&1
   for tol in 0.1 0.05; do
-    "$sma" test --port "$d/dev" --policy "$d/policy.json" --cases "$cases" --tolerance $tol \
+    "$sma" test --port "$d/dev" --policy "$d/policy.json" --cases "$cases" --seed "$seed" --tolerance $tol \
         --quiet --json "$d/position-$tol.json" >/dev/null
-    "$sma" test --port "$d/dev" --policy "$d/policy.json" --cases "$cases" --tolerance $tol \
+    "$sma" test --port "$d/dev" --policy "$d/policy.json" --cases "$cases" --seed "$seed" --tolerance $tol \
         --sensor resistance+temperature --quiet --json "$d/rt-$tol.json" >/dev/null
-    "$sma" test --port "$d/dev" --policy "$d/policy.json" --cases "$cases" --tolerance $tol \
+    "$sma" test --port "$d/dev" --policy "$d/policy.json" --cases "$cases" --seed "$seed" --tolerance $tol \
         --sensor resistance+temperature --sensing "$d/map-two-point.json" --quiet \
         --json "$d/rt2-$tol.json" >/dev/null
-    "$sma" test --port "$d/dev" --policy "$d/policy.json" --cases "$cases" --tolerance $tol \
+    "$sma" test --port "$d/dev" --policy "$d/policy.json" --cases "$cases" --seed "$seed" --tolerance $tol \
         --sensor resistance --sensing "$d/map-resistance.json" --quiet \
         --json "$d/r-$tol.json" >/dev/null
   done
 }
 
-for p in flexinol dynalloy; do one_preset "$p" & done
+for p in $presets; do one_preset "$p" & done
 wait
-"$py" - "$out" <<'PY'
+"$py" - "$out" $presets <<'PY'
 import json, sys, os
 out = sys.argv[1]
 rows = [("position", "position", "—"), ("rt", "resistance+temperature", "position sensor once"),
         ("rt2", "resistance+temperature", "two points"), ("r", "resistance", "position sensor once")]
 print("| preset | --sensor | calibrated from | --tolerance | within ±0.05 % | ±0.1 % | ±0.2 % | mean actions | settle mean / p95 s | peak °C |")
 print("|---|---|---|---|---|---|---|---|---|---|")
-for p in ["flexinol", "dynalloy"]:
+for p in sys.argv[2:]:
     for key, sensor, cal in rows:
         for tol in ["0.1", "0.05"]:
             r = json.load(open(os.path.join(out, p, f"{key}-{tol}.json")))
