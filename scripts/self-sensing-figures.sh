@@ -21,15 +21,20 @@ cases=${CASES:-100}
 scale=${SCALE:-500}
 seed=${SEED:-2}
 presets=${PRESETS:-flexinol dynalloy}
-pids=()
-cleanup() { for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done; }
+cleanup() {
+  [ -e "$out/.devices" ] || return 0
+  while read -r p; do kill "$p" 2>/dev/null || true; done <"$out/.devices"
+  rm -f "$out/.devices"
+}
 trap cleanup EXIT
 
 one_preset() {
   local p=$1 d=$out/$1
   mkdir -p "$d"
   "$sma" virtual-daq --preset "$p" --time-scale "$scale" --seed "$seed" --link "$d/dev" >"$d/device.log" 2>&1 &
-  pids+=($!)
+  # This runs in a background subshell, whose variables the script's EXIT
+  # trap does not see: the device's pid goes into a file.
+  echo $! >>"$out/.devices"
   for _ in $(seq 50); do [ -e "$d/dev" ] && break; sleep 0.1; done
   [ -e "$d/policy.json" ] || "$sma" adapt --port "$d/dev" --sensor resistance+temperature \
       --budget-s 30000 --out "$d/policy.json" --log "$d/adapt.mcap" --quiet >"$d/adapt.txt" 2>&1
