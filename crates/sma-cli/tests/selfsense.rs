@@ -118,6 +118,10 @@ fn a_preset_wire_reaches_goals_on_its_resistance_alone() {
     let rms = map["rms_pct"].as_f64().expect("rms");
     // The bench DAQ's ADCs and the position sensor's own 0.005 % noise.
     assert!(rms > 0.0 && rms < 0.02, "{map}");
+    // The estimate's own error, the position sensor's noise taken out:
+    // what the guard is three times.
+    let error = map["error_pct"].as_f64().expect("error");
+    assert!(error > 0.0 && error <= rms, "{map}");
     assert!(said.contains("sensing (resistance+temperature)"), "{said}");
     // A map for the other sensor is not read as this one.
     let err = refused(
