@@ -22,7 +22,7 @@
 //! [`PlatformLearned`]: a first decision takes each wire's hold from the
 //! table and moves there fast (each wire forced with the supply or 0 V
 //! toward its hold's steady state, at most
-//! [`MAX_FORCING_S`](super::MAX_FORCING_S)), then holds until the rises
+//! [`MAX_FORCING_S`](crate::pair::control::MAX_FORCING_S)), then holds until the rises
 //! settle. While the tilt is outside the aim, a correction follows: the
 //! height being free, the targets are raised until no wire must fall
 //! (only heating, on the branch the table's contracting rows know), and

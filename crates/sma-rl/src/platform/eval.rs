@@ -3,7 +3,7 @@
 //!
 //! A case reaches its initial state ([`PlatformPlant::reach_random`]),
 //! runs the controller until it is done, then holds the last voltages
-//! [`TAIL_S`](crate::pair::eval::TAIL_S) more, measured every
+//! [`TAIL_S`] more, measured every
 //! [`SAMPLE_S`](crate::plant::SAMPLE_S). It succeeds when both tilts end
 //! within the tolerance of the goal's and stay there through the tail; its
 //! settle time is from the case's start to the first sample after which
