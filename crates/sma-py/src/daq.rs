@@ -25,7 +25,6 @@ use crate::daq_link::{Fail, Link, SendErr, Watch, exit_after, stop_stream};
 use crate::daq_stream::PyStream;
 use crate::daq_types::{PySample, info_dict, limits_dict, policy_image, summary_dict, table_dict};
 use crate::errors::{config_error, daq_error, device_error};
-use sma_rl::plant::Branch;
 use sma_session::Param;
 use sma_session::daq_plant::reach_by_holds;
 use sma_session::device::FlashError;
@@ -337,15 +336,7 @@ impl PyDaq {
     /// `hold(0, 0)` within the watchdog.
     #[pyo3(signature = (strain, branch = "heating", hold_s = 15.0))]
     fn reach(&self, py: Python<'_>, strain: f64, branch: &str, hold_s: f64) -> PyResult<PySample> {
-        let branch = match branch {
-            "heating" => Branch::Heating,
-            "cooling" => Branch::Cooling,
-            other => {
-                return Err(config_error(format!(
-                    "branch must be 'heating' or 'cooling', not '{other}'"
-                )));
-            }
-        };
+        let branch = crate::errors::branch(branch)?;
         let (lo, hi) = self.strain_range;
         if !(strain.is_finite() && (lo..=hi).contains(&strain)) {
             return Err(config_error(format!(

@@ -141,6 +141,18 @@ pub(crate) fn config_error(message: impl Into<String>) -> PyErr {
     Class::Config.new_err(message)
 }
 
+/// The initial-state branch named `name` (`"heating"` or `"cooling"`), or
+/// `sma.ConfigError` naming it.
+pub(crate) fn branch(name: &str) -> PyResult<sma_rl::plant::Branch> {
+    match name {
+        "heating" => Ok(sma_rl::plant::Branch::Heating),
+        "cooling" => Ok(sma_rl::plant::Branch::Cooling),
+        other => Err(config_error(format!(
+            "branch must be 'heating' or 'cooling', not '{other}'"
+        ))),
+    }
+}
+
 /// `sma.PolicyError` with `message`.
 pub(crate) fn policy_error(message: impl Into<String>) -> PyErr {
     Class::Policy.new_err(message)

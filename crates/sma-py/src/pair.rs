@@ -8,7 +8,7 @@ use pyo3::types::PyDict;
 use sma_model::assembly::Faults;
 use sma_model::{TANH_MEMORY, TanhHysteresis};
 use sma_rl::pair::{PairPlant, fast_for};
-use sma_rl::plant::{Branch, Observation, Plant, SimError};
+use sma_rl::plant::{Observation, Plant, SimError};
 
 use crate::errors::config_error;
 
@@ -133,15 +133,7 @@ impl PyPairPlant {
         position: f64,
         branch: &str,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let branch = match branch {
-            "heating" => Branch::Heating,
-            "cooling" => Branch::Cooling,
-            other => {
-                return Err(config_error(format!(
-                    "branch must be 'heating' or 'cooling', not '{other}'"
-                )));
-            }
-        };
+        let branch = crate::errors::branch(branch)?;
         let o = self.inner.reach(branch, position).map_err(sim_error)?;
         self.dict(py, &o)
     }

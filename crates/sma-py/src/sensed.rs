@@ -15,7 +15,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use sma_model::{EstimatorInput, Sensor};
 use sma_policy::policy::SensingMap;
-use sma_rl::plant::{Branch, Observation, Plant};
+use sma_rl::plant::{Observation, Plant};
 use sma_session::plant::{AnyPlant, StopFlags};
 use sma_session::sensing::SenseError;
 
@@ -270,15 +270,7 @@ impl PySensedPlant {
         strain: f64,
         branch: &str,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let branch = match branch {
-            "heating" => Branch::Heating,
-            "cooling" => Branch::Cooling,
-            other => {
-                return Err(config_error(format!(
-                    "branch must be 'heating' or 'cooling', not '{other}'"
-                )));
-            }
-        };
+        let branch = crate::errors::branch(branch)?;
         let o = self.call(py, |p| p.reach(branch, strain).map_err(plant_error))?;
         self.dict(py, &o)
     }

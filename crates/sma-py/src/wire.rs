@@ -137,15 +137,7 @@ impl PyWire {
     /// austenite (`"cooling"`), as `sma test` does for initial states.
     #[pyo3(signature = (strain, branch = "heating"))]
     fn reach(&mut self, strain: f64, branch: &str) -> PyResult<PyWireState> {
-        let heating = match branch {
-            "heating" => true,
-            "cooling" => false,
-            other => {
-                return Err(config_error(format!(
-                    "branch must be 'heating' or 'cooling', not '{other}'"
-                )));
-            }
-        };
+        let heating = crate::errors::branch(branch)? == sma_rl::plant::Branch::Heating;
         // The one model-based way to a strain (sma_model::Wire::reach), with
         // a minute's hold so that the wire has settled.
         let v_max = self.config.supply.max_voltage_v;

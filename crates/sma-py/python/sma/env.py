@@ -29,6 +29,14 @@ except ImportError as e:  # pragma: no cover
 from ._sma import GOAL_RANGE, Assembly, ConfigError, Daq, DeviceError, PairPlant, SensedPlant, Wire, _check_sensor
 
 
+def _sparse_reward(achieved_goal, desired_goal, tolerance: float):
+    """0 where |achieved - desired| <= tolerance, else -1, for one-number
+    goals (vectorized: a trailing axis of 1 is the goal's)."""
+    d = np.abs(np.asarray(achieved_goal, dtype=np.float64) - np.asarray(desired_goal, dtype=np.float64))
+    d = d[..., 0] if d.ndim and d.shape[-1] == 1 else d
+    return -(d > tolerance).astype(np.float64)
+
+
 class WireEnv(gym.Env):
     """Bring an SMA wire to a goal strain by holding voltages.
 
@@ -156,9 +164,7 @@ class WireEnv(gym.Env):
 
     def compute_reward(self, achieved_goal, desired_goal, info=None):
         """0 where |achieved - desired| <= tolerance, else -1 (vectorized)."""
-        d = np.abs(np.asarray(achieved_goal, dtype=np.float64) - np.asarray(desired_goal, dtype=np.float64))
-        d = d[..., 0] if d.ndim and d.shape[-1] == 1 else d
-        return -(d > self.tolerance).astype(np.float64)
+        return _sparse_reward(achieved_goal, desired_goal, self.tolerance)
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
@@ -308,9 +314,7 @@ class PairEnv(gym.Env):
 
     def compute_reward(self, achieved_goal, desired_goal, info=None):
         """0 where |achieved - desired| <= tolerance, else -1 (vectorized)."""
-        d = np.abs(np.asarray(achieved_goal, dtype=np.float64) - np.asarray(desired_goal, dtype=np.float64))
-        d = d[..., 0] if d.ndim and d.shape[-1] == 1 else d
-        return -(d > self.tolerance).astype(np.float64)
+        return _sparse_reward(achieved_goal, desired_goal, self.tolerance)
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
