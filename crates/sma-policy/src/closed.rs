@@ -67,6 +67,12 @@ impl ClosedLoop {
     pub const LATENT_DOWN: f64 = 0.7;
     /// See [`LATENT_DOWN`](Self::LATENT_DOWN).
     pub const LATENT_UP: f64 = 1.3;
+    /// A device takes the wire to stand at the steady state of the voltage
+    /// it holds (a start `settled` in [`begin`](Self::begin)) once its
+    /// thermal state's square is within this fraction of the supply's
+    /// `V²` from the voltage's square: after about 7 time constants of a
+    /// step over the whole supply, a temperature within about 0.1 °C.
+    pub const SETTLED: f64 = 1e-3;
 
     /// The loop with `twin` (`None`: the table's [`Approach`] alone).
     pub fn new(twin: Option<Twin>) -> Self {
@@ -101,8 +107,18 @@ impl ClosedLoop {
     /// state (reversal points, the twin's model) stays valid; otherwise the
     /// reversal memory restarts and the twin is placed on the major branch
     /// of the history's direction at `strain`. The offset of the twin
-    /// carries over either way.
-    pub fn begin(&mut self, chained: bool, tolerance: f64, strain: f64, history: &History) {
+    /// carries over, but for a start placed on its major branch that is
+    /// `settled`: the wire measured at the steady state of the history's
+    /// last voltage ([`Twin::reach_held`]: that hold, where it ends, is
+    /// the offset at the start).
+    pub fn begin(
+        &mut self,
+        chained: bool,
+        settled: bool,
+        tolerance: f64,
+        strain: f64,
+        history: &History,
+    ) {
         if !chained {
             self.approach.forget();
         }
@@ -112,6 +128,8 @@ impl ClosedLoop {
             if chained && twin.is_anchored() {
                 // The last goal's last move, measured now.
                 twin.observe(strain);
+            } else if settled && history.major {
+                twin.reach_held(history.heating, strain, history.last_voltage_v());
             } else {
                 twin.reach(history.heating, strain);
             }

@@ -76,6 +76,8 @@ pub struct Twin {
     offset_p: f64,
     /// Whether `wire` describes the wire.
     anchored: bool,
+    /// Whether the last placement found the strain on its branch.
+    on_branch: bool,
     /// The supply limit, V.
     v_max: f64,
     /// The temperatures the supply holds the model between,
@@ -101,6 +103,7 @@ impl Twin {
             answer: None,
             offset_p: 0.0,
             anchored: false,
+            on_branch: false,
             v_max,
         }
     }
@@ -130,8 +133,12 @@ impl Twin {
         // holds; a strain past either end of that (a sensor's offset or
         // noise at a cold or fully hot wire) is placed at the end.
         let h = start.hysteresis();
+        let mut on_branch = false;
         let t = match h.temperature_for_move(strain) {
-            Some((t, _)) => t + shift,
+            Some((t, _)) => {
+                on_branch = true;
+                t + shift
+            }
             None if (strain > h.strain()) == heating => {
                 if heating {
                     hot
@@ -150,6 +157,22 @@ impl Twin {
         start.settle_at(t.clamp(cold, hot), self.v_max, 0.0).ok();
         self.wire = start;
         self.anchored = true;
+        self.on_branch = on_branch && (cold..=hot).contains(&t);
+    }
+
+    /// [`reach`](Self::reach), the wire measured settled under a hold of
+    /// `held_v`: where the strain lies on the branch, the offset becomes
+    /// the one under which that hold ends there.
+    pub fn reach_held(&mut self, heating: bool, strain: f64, held_v: f64) {
+        self.reach(heating, strain);
+        if !(self.anchored && self.on_branch && held_v > 0.0 && held_v < self.v_max) {
+            return;
+        }
+        let span = Self::MAX_OFFSET * self.v_max * self.v_max;
+        let offset_p = Self::power_at(&self.wire) - held_v * held_v;
+        if offset_p.abs() <= span {
+            self.offset_p = offset_p;
+        }
     }
 
     /// Forgets the wire's state (the next [`reach`](Self::reach) places it

@@ -146,3 +146,57 @@ fn a_strain_past_the_branch_places_the_twin_at_its_end() {
     assert!(hot.is_anchored());
     assert!(hot.voltage_for(0.02).expect("anchored") < cfg.supply.max_voltage_v);
 }
+
+#[test]
+fn a_start_held_settled_gives_the_offset_before_the_first_move() {
+    // The wire's coolant is 3 °C warmer than the model's, and every case
+    // starts a twin that knows nothing of it (offset 0). Placed at the
+    // start alone, its first move misses; placed *held* (the wire measured
+    // settled under the voltage that reached the start), the hold is a
+    // measurement of the offset, and the first move lands.
+    let model = ModelConfig::default();
+    let mut warm = model;
+    warm.wire.ambient_c += 3.0;
+    let mut plant = wire(&warm);
+    let mut rng = Rng::new(21);
+    let (mut held_landed, mut placed_landed) = (0, 0);
+    let cases = 20;
+    for case in 0..cases {
+        let branch = if case % 2 == 0 {
+            Branch::Heating
+        } else {
+            Branch::Cooling
+        };
+        let (initial, goal) = (0.006 + 0.02 * rng.uniform(), 0.006 + 0.02 * rng.uniform());
+        for held in [true, false] {
+            let mut twin = twin_of(&model).expect("model");
+            let start = plant.reach(branch, initial).expect("reachable");
+            let heating = branch == Branch::Heating;
+            if held {
+                twin.reach_held(heating, start.strain, start.voltage_v);
+                assert!(
+                    twin.offset_p() > 0.0,
+                    "case {case}: offset {}",
+                    twin.offset_p()
+                );
+            } else {
+                twin.reach(heating, start.strain);
+                assert_eq!(twin.offset_p(), 0.0);
+            }
+            let v = twin.voltage_for(goal).expect("anchored");
+            let end = plant.apply(v).expect("in range");
+            if (end.strain - goal).abs() <= 5e-4 {
+                if held {
+                    held_landed += 1;
+                } else {
+                    placed_landed += 1;
+                }
+            }
+        }
+    }
+    assert_eq!(held_landed, cases, "first moves landed from a held start");
+    assert!(
+        placed_landed <= cases / 2,
+        "{placed_landed} of {cases} first moves landed without the hold: the case does not test the hold"
+    );
+}

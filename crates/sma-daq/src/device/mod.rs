@@ -411,6 +411,21 @@ impl<B: Board, T: Tables> Device<B, T> {
         }
     }
 
+    /// Whether the wire stands at the steady state of the voltage held at
+    /// device time `t_us`, as the device follows its thermal state: the
+    /// square of the thermal state within
+    /// [`ClosedLoop::SETTLED`] of
+    /// the active table's supply squared from the square of the voltage
+    /// (without a fast table every voltage has reached its steady state).
+    fn settled_at(&self, t_us: u64) -> bool {
+        let Some(supply_v) = self.tables.image().map(|i| f64::from(i.max_voltage_v())) else {
+            return false;
+        };
+        let held = f64::from(self.voltage_v);
+        let theta = self.thermal_at(t_us);
+        (theta * theta - held * held).abs() <= ClosedLoop::SETTLED * supply_v * supply_v
+    }
+
     /// Brings the thermal state to `t_us`, before the voltage changes there.
     fn follow_thermal(&mut self, t_us: u64) {
         self.thermal_v = self.thermal_at(t_us);

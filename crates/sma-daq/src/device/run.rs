@@ -83,8 +83,9 @@ impl<B: Board, T: Tables> Device<B, T> {
             // The run's first sample: the last run's last move measured (if
             // nothing moved the wire since), or a start from here.
             let chained = self.chain_mark == Some(self.applied);
+            let settled = self.settled_at(run.next_us);
             self.closed
-                .begin(chained, run.tolerance, strain, &self.history);
+                .begin(chained, settled, run.tolerance, strain, &self.history);
             run.fresh = false;
         }
         let done = if (strain - run.goal).abs() <= run.tolerance {

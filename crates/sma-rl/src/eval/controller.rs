@@ -155,9 +155,12 @@ impl Controller for PolicyController<'_> {
 
     fn begin(&mut self, _goal: f64, obs: &Observation, history: &History) {
         // An unchained case starts from a state reached behind the
-        // controller's back: what it knew of the wire's state is void.
+        // controller's back: what it knew of the wire's state is void, but
+        // for where it stands, reached by a hold that ended settled (the
+        // first case of a chain starts from a wire as it is).
+        let settled = !self.chained;
         self.closed
-            .begin(self.chained, self.tolerance, obs.strain, history);
+            .begin(self.chained, settled, self.tolerance, obs.strain, history);
     }
 
     fn act(&mut self, obs: &Observation, history: &History, goal: f64) -> f64 {
