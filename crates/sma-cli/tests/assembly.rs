@@ -88,3 +88,54 @@ fn an_unknown_assembly_and_a_single_wire_policy_are_refused_by_name() {
         "nothing written on a refusal"
     );
 }
+
+#[test]
+fn a_single_wire_option_is_refused_with_an_assembly_not_ignored() {
+    let dir = common::workdir("assembly", "single-wire-options");
+    for (extra, flag) in [
+        ("--log pair.mcap", "--log"),
+        ("--live 127.0.0.1:0", "--live"),
+        ("--goals 1.0", "--goals"),
+        ("--chained", "--chained"),
+        ("--sensor resistance", "--sensor"),
+        ("--max-actions 5", "--max-actions"),
+        ("--noise-strain 0.01", "--noise-strain"),
+    ] {
+        let line = format!("test --assembly pair --cases 2 {extra}");
+        let o = sma(&dir, &words(&line));
+        assert_eq!(o.status.code(), Some(2), "{line}");
+        let err = common::files::stderr(&o);
+        assert!(
+            err.contains(flag) && err.contains("--assembly pair") && err.contains("--json"),
+            "{line}: {err}"
+        );
+    }
+    for (extra, flag) in [
+        ("--log learn.mcap", "--log"),
+        ("--checkpoint c.ckpt", "--checkpoint"),
+        ("--goals 1.0", "--goals"),
+    ] {
+        let line = format!("learn --assembly pair --episodes 1 {extra}");
+        let o = sma(&dir, &words(&line));
+        assert_eq!(o.status.code(), Some(2), "{line}");
+        let err = common::files::stderr(&o);
+        assert!(
+            err.contains(flag) && err.contains("--assembly pair"),
+            "{line}: {err}"
+        );
+    }
+    assert!(
+        !dir.join("policy.json").exists() && !dir.join("learn.mcap").exists(),
+        "nothing written on a refusal"
+    );
+    let o = sma(
+        &dir,
+        &words("test --assembly platform --cases 2 --log platform.mcap"),
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(common::files::stderr(&o).contains("--tilt, --assembly-set"));
+    assert!(
+        !dir.join("pair.mcap").exists() && !dir.join("platform.mcap").exists(),
+        "no log begun for a refused session"
+    );
+}

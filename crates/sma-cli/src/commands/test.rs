@@ -348,6 +348,42 @@ pub fn run(cfg: &ModelConfig, cfg_given: bool, args: &TestArgs) -> Result<(), Cl
 fn assembly(name: &str, args: &TestArgs) -> Result<(), CliError> {
     use sma_session::assembly::{AssemblyController, AssemblyTest};
     super::assembly::check_simulated(name, &args.port)?;
+    // The one wire's options, which an assembly's test does not take: each
+    // is refused by name rather than ignored (its log and live view per
+    // wire are not built yet).
+    let single_wire = [
+        ("--goals", args.goals.is_some()),
+        ("--initial", args.initial.is_some()),
+        ("--chained", args.chained),
+        ("--initial-branch", args.initial_branch != BranchArg::Both),
+        (
+            "--sensor",
+            args.sensor.sensor != sma_model::Sensor::Position,
+        ),
+        ("--sensing", args.sensor.sensing.is_some()),
+        ("--max-actions", args.max_actions != 30),
+        ("--hold", args.hold.is_some()),
+        ("--period", args.period.is_some()),
+        (
+            "--noise-strain / --noise-temperature",
+            args.noise.noise_strain != 0.0 || args.noise.noise_temperature != 0.0,
+        ),
+        ("--controller-config", args.controller_config.is_some()),
+        ("--log", args.log.is_some()),
+        ("--live", args.live.live.is_some()),
+        ("--trace", args.trace),
+    ];
+    if let Some((flag, _)) = single_wire.iter().find(|(_, given)| *given) {
+        return Err(CliError::Usage(format!(
+            "{flag} is not available with --assembly {name} (an assembly's test takes \
+             --policy, --controller policy|pid, --cases, --seed, --tolerance, --json{})",
+            if super::assembly::is_platform(name) {
+                ", --tilt, --assembly-set"
+            } else {
+                ""
+            }
+        )));
+    }
     let controller = match args.controller {
         ControllerArg::Policy => AssemblyController::Policy,
         ControllerArg::Pid => AssemblyController::Pid,

@@ -389,6 +389,34 @@ pub const PLATFORM_EPISODES: u64 = 1000;
 pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
     if let Some(name) = &args.assembly {
         crate::commands::assembly::check_simulated(name, &args.port)?;
+        // The one wire's options, which an assembly's learning does not
+        // take: refused by name rather than ignored.
+        let single_wire = [
+            ("--goals", args.goals.is_some()),
+            ("--init", args.init.is_some()),
+            ("--checkpoint", args.checkpoint.is_some()),
+            ("--resume", args.resume.is_some()),
+            ("--log", args.log.is_some()),
+            ("--live", args.live.live.is_some()),
+            ("--hold", args.hold.is_some()),
+            ("--dwell", args.dwell.is_some()),
+            ("--eval-cases", args.eval_cases.is_some()),
+            (
+                "--noise-strain / --noise-temperature",
+                args.noise.noise_strain != 0.0 || args.noise.noise_temperature != 0.0,
+            ),
+            (
+                "--sensor",
+                args.sensor.sensor != sma_model::Sensor::Position,
+            ),
+            ("--sensing", args.sensor.sensing.is_some()),
+        ];
+        if let Some((flag, _)) = single_wire.iter().find(|(_, given)| *given) {
+            return Err(CliError::Usage(format!(
+                "{flag} is not available with --assembly {name} (an assembly's learning \
+                 takes --episodes, --tolerance, --eta, --seed, --out, --json)"
+            )));
+        }
         return crate::commands::assembly::learn(
             name,
             args.episodes
