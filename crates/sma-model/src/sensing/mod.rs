@@ -290,12 +290,20 @@ impl FrontEnd {
     }
 }
 
-/// How close to a goal a controller on an estimated strain stops: inside
-/// `tolerance` by the map's `guard` (three times its calibrated error), at
-/// most half the tolerance, so that the wire ends within the tolerance
-/// too. One rule for the host's loops and a device's sensed run.
+/// How close to a goal a controller stops: within `tolerance` on a
+/// measured strain (`guard` 0), within half of it on an estimated one
+/// (`guard` > 0, the map's three times its own error): the other half is
+/// the estimate's, so that the wire ends within the tolerance, and most
+/// often within half of it (docs/self-sensing.md: at `--tolerance 0.1`
+/// the old stop at `tolerance − guard` left 57–78 % of cases within
+/// ±0.05 %, this one 87–98 %). One rule for the host's loops and a
+/// device's sensed run.
 pub fn aim(tolerance: f64, guard: f64) -> f64 {
-    (tolerance - guard).max(0.5 * tolerance)
+    if guard > 0.0 {
+        0.5 * tolerance
+    } else {
+        tolerance
+    }
 }
 
 /// The direction of the last change of the held voltage, as a hysteretic

@@ -14,8 +14,9 @@ fn the_direction_is_the_last_change_of_the_voltage_held() {
     assert!(d.heating());
     d.command(1.5);
     assert!(!d.heating());
-    // Inside the tolerance by the guard, at most half of it.
-    assert_eq!(aim(0.001, 0.0002), 0.0008);
+    // Half the tolerance on an estimate, whatever its guard; the
+    // tolerance on a measured strain.
+    assert_eq!(aim(0.001, 0.0002), 0.0005);
     assert_eq!(aim(0.001, 0.0009), 0.0005);
     assert_eq!(aim(0.001, 0.0), 0.001);
 }
