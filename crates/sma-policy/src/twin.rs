@@ -76,8 +76,6 @@ pub struct Twin {
     offset_p: f64,
     /// Whether `wire` describes the wire.
     anchored: bool,
-    /// Whether the last placement found the strain on its branch.
-    on_branch: bool,
     /// The supply limit, V.
     v_max: f64,
     /// The temperatures the supply holds the model between,
@@ -103,7 +101,6 @@ impl Twin {
             answer: None,
             offset_p: 0.0,
             anchored: false,
-            on_branch: false,
             v_max,
         }
     }
@@ -117,9 +114,15 @@ impl Twin {
     /// branch does not reach within the supply places it at the nearer end
     /// (the coolant, or the supply's steady state). The offset is kept.
     pub fn reach(&mut self, heating: bool, strain: f64) {
+        self.place(heating, strain);
+    }
+
+    /// [`reach`](Self::reach); whether the strain lies on the branch
+    /// within what the supply holds (not at an end it lies beyond).
+    fn place(&mut self, heating: bool, strain: f64) -> bool {
         self.lose();
         if !strain.is_finite() {
-            return;
+            return false;
         }
         let (cold, hot) = self.span_c;
         let shift = self.wire.physics().transformation_shift_c();
@@ -157,15 +160,15 @@ impl Twin {
         start.settle_at(t.clamp(cold, hot), self.v_max, 0.0).ok();
         self.wire = start;
         self.anchored = true;
-        self.on_branch = on_branch && (cold..=hot).contains(&t);
+        on_branch && (cold..=hot).contains(&t)
     }
 
     /// [`reach`](Self::reach), the wire measured settled under a hold of
     /// `held_v`: where the strain lies on the branch, the offset becomes
     /// the one under which that hold ends there.
     pub fn reach_held(&mut self, heating: bool, strain: f64, held_v: f64) {
-        self.reach(heating, strain);
-        if !(self.anchored && self.on_branch && held_v > 0.0 && held_v < self.v_max) {
+        let on_branch = self.place(heating, strain);
+        if !(on_branch && held_v > 0.0 && held_v < self.v_max) {
             return;
         }
         let span = Self::MAX_OFFSET * self.v_max * self.v_max;

@@ -162,10 +162,11 @@ pub trait Plant {
         None
     }
 
-    /// How far inside the tolerance a controller aims where its strain is
-    /// an estimate (the wire's resistance read as strain: about three
-    /// times the estimate's calibrated error), fraction; 0 for a measured
-    /// strain.
+    /// The estimate's guard where the controller's strain is an estimate
+    /// (the wire's resistance read as strain: about three times the
+    /// estimate's calibrated error), fraction; 0 for a measured strain.
+    /// Above 0, a controller stops within half the tolerance
+    /// ([`sma_model::sensing::aim`]).
     fn guard(&self) -> f64 {
         0.0
     }

@@ -88,8 +88,8 @@ impl DaqPlant {
     /// passed on as [`Observation::position_strain`], for scoring). A
     /// device that does not measure its current, or reports no
     /// temperature where the estimator reads one, is refused by name
-    /// before anything is driven. `guard`: how far inside a tolerance
-    /// controllers aim with the estimate ([`Plant::guard`]), fraction.
+    /// before anything is driven. `guard`: the estimate's guard
+    /// ([`Plant::guard`]), fraction.
     pub fn sense_resistance(
         &mut self,
         sensor: Sensor,

@@ -473,7 +473,7 @@ impl AnyPlant {
     }
 
     /// The session closes its loop on `estimator`'s strain from the wire's
-    /// resistance instead, aiming `guard` inside tolerances ([`DaqPlant::sense_resistance`]); `false` on a
+    /// resistance instead, with the estimate's `guard` ([`DaqPlant::sense_resistance`]); `false` on a
     /// plant that measures no resistance. See [`crate::sensing::sense`].
     pub fn sense_resistance(
         &mut self,

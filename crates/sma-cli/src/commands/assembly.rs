@@ -20,6 +20,23 @@ pub fn check_simulated(name: &str, port: &crate::args::PortArgs) -> Result<(), C
     Ok(())
 }
 
+/// Refuses the first of `given` (a one-wire option, whether it was given)
+/// that was given, by name: an assembly's session (`what`: `learning` or
+/// `test`) takes only `takes`, and ignores nothing silently.
+pub fn refuse_single_wire(
+    name: &str,
+    what: &str,
+    given: &[(&str, bool)],
+    takes: &str,
+) -> Result<(), CliError> {
+    match given.iter().find(|(_, g)| *g) {
+        Some((flag, _)) => Err(CliError::Usage(format!(
+            "{flag} is not available with --assembly {name} (an assembly's {what} takes {takes})"
+        ))),
+        None => Ok(()),
+    }
+}
+
 /// Whether `name` is the platform (its tolerance in degrees, its goals
 /// tilts).
 pub fn is_platform(name: &str) -> bool {

@@ -373,17 +373,12 @@ fn assembly(name: &str, args: &TestArgs) -> Result<(), CliError> {
         ("--live", args.live.live.is_some()),
         ("--trace", args.trace),
     ];
-    if let Some((flag, _)) = single_wire.iter().find(|(_, given)| *given) {
-        return Err(CliError::Usage(format!(
-            "{flag} is not available with --assembly {name} (an assembly's test takes \
-             --policy, --controller policy|pid, --cases, --seed, --tolerance, --json{})",
-            if super::assembly::is_platform(name) {
-                ", --tilt, --assembly-set"
-            } else {
-                ""
-            }
-        )));
-    }
+    let takes = if super::assembly::is_platform(name) {
+        "--policy, --controller policy|pid, --cases, --seed, --tolerance, --json, --tilt, --assembly-set"
+    } else {
+        "--policy, --controller policy|pid, --cases, --seed, --tolerance, --json"
+    };
+    super::assembly::refuse_single_wire(name, "test", &single_wire, takes)?;
     let controller = match args.controller {
         ControllerArg::Policy => AssemblyController::Policy,
         ControllerArg::Pid => AssemblyController::Pid,

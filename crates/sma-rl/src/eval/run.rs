@@ -62,8 +62,8 @@ fn run_observed<P: Plant>(
     };
     let case = &case;
     observer.start(index, case, &obs);
-    // An estimated strain is brought inside the tolerance by its guard
-    // (at most half of it), so that the wire ends within it too.
+    // An estimated strain is brought within half the tolerance, so that
+    // the wire ends within it too (`sensing::aim`).
     let aim = sma_model::sensing::aim(tolerance, plant.guard());
     controller.set_tolerance(aim);
     controller.begin(case.goal, &obs, &history);

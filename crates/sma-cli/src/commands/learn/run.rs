@@ -411,12 +411,12 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
             ),
             ("--sensing", args.sensor.sensing.is_some()),
         ];
-        if let Some((flag, _)) = single_wire.iter().find(|(_, given)| *given) {
-            return Err(CliError::Usage(format!(
-                "{flag} is not available with --assembly {name} (an assembly's learning \
-                 takes --episodes, --tolerance, --eta, --seed, --out, --json)"
-            )));
-        }
+        crate::commands::assembly::refuse_single_wire(
+            name,
+            "learning",
+            &single_wire,
+            "--episodes, --tolerance, --eta, --seed, --out, --json",
+        )?;
         return crate::commands::assembly::learn(
             name,
             args.episodes
