@@ -244,7 +244,29 @@ pub fn preset_device(
     noise: SensorNoise,
     seed: u64,
 ) -> Result<VirtualDevice, sma_model::ParamError> {
-    let config = preset.config();
+    preset_variant_device(preset, &[], time_scale, noise, seed)
+}
+
+/// [`preset_device`] with configuration keys of the preset set to values
+/// (`("physics.r_phase_resistance_rise", 0.03)`: a variant of its wire;
+/// its hysteron density stays the preset's). The configuration is checked
+/// after them, the error naming the key.
+pub fn preset_variant_device(
+    preset: sma_model::RigPreset,
+    set: &[(&'static str, f64)],
+    time_scale: f64,
+    noise: SensorNoise,
+    seed: u64,
+) -> Result<VirtualDevice, sma_model::ParamError> {
+    let mut config = preset.config();
+    for &(key, value) in set {
+        *config.field_mut(key).ok_or(sma_model::ParamError::new(
+            key,
+            value,
+            "is not a configuration key",
+        ))? = value;
+    }
+    config.validate()?;
     let hysteresis = preset.hysteresis(config.wire.ambient_c)?;
     let board = VirtualBoard::with_hysteresis(&config, hysteresis, time_scale, noise, seed)?;
     device_on(board, &config, time_scale)

@@ -245,6 +245,12 @@ config_keys! {
         "resistance of the austenitic over the martensitic wire, length change included (1: off)";
     physics.resistance_tc_per_c: -0.01 ..= 0.01, "1/°C",
         "temperature coefficient of the resistance around 20 °C (0: off)";
+    physics.r_phase_resistance_rise: 0.0 ..= 0.5, "(fraction)",
+        "R-phase: resistance rise of austenite turned to R-phase on cooling, over the martensitic resistance (0: off)";
+    physics.r_phase_start_c: -100.0 ..= 300.0, "°C",
+        "R-phase: temperature below which austenite turns to R-phase (midpoint of the onset)";
+    physics.r_phase_width_c: 0.1 ..= 50.0, "°C",
+        "R-phase: width of its onset";
     physics.ambient_drift_c: 0.0 ..= 50.0, "°C",
         "amplitude of a sinusoidal drift of the coolant temperature (0: off)";
     physics.ambient_drift_period_s: 1.0 ..= 1e7, "s",

@@ -6,6 +6,7 @@
 //! | latent heat of transformation | `latent_heat_j_per_kg` | 24,200 J/kg | Dynalloy, *Technical characteristics of Flexinol actuator wires*: 5.78 cal/g |
 //! | phase-dependent resistance | `austenite_resistance_ratio` | 1.25 resistivity (100 / 80 µΩ·cm); about 1.17 for the whole wire with its 3.3 % shortening | Dynalloy; many rigs measure a wire that is 10–20 % *less* resistive when actuated (ratio 0.8–0.9), so both signs are allowed |
 //! | temperature coefficient of resistance | `resistance_tc_per_c` | about 5e-4 /°C | typical for NiTi alloys |
+//! | R-phase: the resistance's rise on cooling before martensite forms (the resistance–strain map's hysteresis) | `r_phase_resistance_rise`, `r_phase_start_c`, `r_phase_width_c` | a rise of 5–10 % of the martensitic resistance, starting some 10 °C above M_s | Antonucci et al., *Thermochimica Acta* 462 (2007) 64–69; Gurley, Seelecke et al., *JIMSS* 2013, doi 10.1177/1045389X13486715 |
 //! | coolant drift | `ambient_drift_c`, `ambient_drift_period_s` | rig-specific | a bath or room that warms and cools over the hour |
 //! | bias stress | `stress_mpa`, `reference_stress_mpa`, `clausius_clapeyron_mpa_per_c` | 6–8 MPa/°C | Clausius–Clapeyron slope of NiTi (Dynalloy; Otsuka & Wayman, *Shape Memory Materials*, 1998) |
 //!
@@ -15,7 +16,8 @@
 //!
 //! ```text
 //! ρ c V_w dT/dt = V² / R(ξ, T) − h A (T − T∞(t)) − ρ V_w L dξ/dt
-//! R(ξ, T) = R (1 + (r_A − 1) ξ) (1 + α (T − 20 °C))
+//! R(ξ, T) = R (1 + (r_A − 1) ξ + k_R ξ w(T)) (1 + α (T − 20 °C))
+//! w(T)    = 1 / (1 + e^((T − T_R − Δσ / C_CC) / s_R))
 //! T∞(t)   = T∞ + ΔT∞ sin(2π t / P)
 //! ```
 //!
@@ -26,6 +28,17 @@
 //! `ρ V_w L dξ/dT` while the wire transforms: it slows heating and cooling
 //! through the transformation and leaves steady states unchanged. Phase
 //! dependence of `R` makes the voltage → temperature map itself hysteretic.
+//!
+//! The **R-phase** term `k_R ξ w(T)` is the part of the austenite that has
+//! turned to the rhombohedral R-phase: austenite (`ξ`) below its start
+//! temperature `T_R` (the logistic `w`, of width `s_R`), more resistive by
+//! `k_R` of the martensitic resistance. The R-phase transformation's own
+//! hysteresis is a few degrees, so it is a function of the temperature; it
+//! makes the resistance–strain map hysteretic because, at one strain (one
+//! `ξ`), the cooling branch runs 20–30 °C colder than the heating one: on
+//! cooling the wire reads more resistive at the same strain (in R–T
+//! records, the peak before the drop; Antonucci et al. 2007), on heating
+//! it hardly does. No state is added: `R` stays a function of `(ξ, T)`.
 //!
 //! Unlike the thesis' model, the equation is no longer linear in `T`, so a
 //! hold is integrated in steps ([`Wire::hold`](crate::Wire::hold)) taken in
@@ -72,6 +85,14 @@ pub struct PhysicsParams {
     pub austenite_resistance_ratio: f64,
     /// Temperature coefficient of the resistance around 20 °C, 1/°C (0: off).
     pub resistance_tc_per_c: f64,
+    /// Resistance rise of the R-phase over the martensitic resistance, as
+    /// a fraction of it (`k_R`, 0: off; see the module docs).
+    pub r_phase_resistance_rise: f64,
+    /// Temperature below which austenite turns to R-phase (the midpoint of
+    /// its onset, `T_R`, at the reference stress), °C.
+    pub r_phase_start_c: f64,
+    /// Width of the R-phase's onset (`s_R`, the logistic's scale), °C.
+    pub r_phase_width_c: f64,
     /// Amplitude of a sinusoidal drift of the coolant temperature, °C (0: off).
     pub ambient_drift_c: f64,
     /// Period of the coolant drift, s.
@@ -92,6 +113,9 @@ impl PhysicsParams {
         latent_heat_j_per_kg: 0.0,
         austenite_resistance_ratio: 1.0,
         resistance_tc_per_c: 0.0,
+        r_phase_resistance_rise: 0.0,
+        r_phase_start_c: 60.0,
+        r_phase_width_c: 3.0,
         ambient_drift_c: 0.0,
         ambient_drift_period_s: 3600.0,
         stress_mpa: 0.0,
@@ -104,6 +128,7 @@ impl PhysicsParams {
         self.latent_heat_j_per_kg == 0.0
             && self.austenite_resistance_ratio == 1.0
             && self.resistance_tc_per_c == 0.0
+            && self.r_phase_resistance_rise == 0.0
             && self.ambient_drift_c == 0.0
             && self.stress_mpa == self.reference_stress_mpa
     }
@@ -118,6 +143,12 @@ impl PhysicsParams {
                 self.austenite_resistance_ratio,
             ),
             ("physics.resistance_tc_per_c", self.resistance_tc_per_c),
+            (
+                "physics.r_phase_resistance_rise",
+                self.r_phase_resistance_rise,
+            ),
+            ("physics.r_phase_start_c", self.r_phase_start_c),
+            ("physics.r_phase_width_c", self.r_phase_width_c),
             ("physics.ambient_drift_c", self.ambient_drift_c),
             (
                 "physics.ambient_drift_period_s",
@@ -137,6 +168,11 @@ impl PhysicsParams {
             "physics.austenite_resistance_ratio",
             self.austenite_resistance_ratio,
         )?;
+        crate::error::non_negative(
+            "physics.r_phase_resistance_rise",
+            self.r_phase_resistance_rise,
+        )?;
+        crate::error::positive("physics.r_phase_width_c", self.r_phase_width_c)?;
         crate::error::positive(
             "physics.ambient_drift_period_s",
             self.ambient_drift_period_s,
@@ -157,9 +193,29 @@ impl PhysicsParams {
         phase_fraction: f64,
         temperature_c: f64,
     ) -> f64 {
-        let phase = 1.0 + (self.austenite_resistance_ratio - 1.0) * phase_fraction.clamp(0.0, 1.0);
+        let xi = phase_fraction.clamp(0.0, 1.0);
+        let mut phase = 1.0 + (self.austenite_resistance_ratio - 1.0) * xi;
+        if self.r_phase_resistance_rise != 0.0 {
+            phase += self.r_phase_resistance_rise * xi * self.r_phase_share(temperature_c);
+        }
         let thermal = 1.0 + self.resistance_tc_per_c * (temperature_c - RESISTANCE_REFERENCE_C);
         resistance_ohm * (phase * thermal).max(0.01)
+    }
+
+    /// The share of the austenite that is R-phase at wire temperature
+    /// `temperature_c`, `w(T)` of the module docs: 1/2 at the start
+    /// temperature (shifted by the stress as the transformation is).
+    pub fn r_phase_share(&self, temperature_c: f64) -> f64 {
+        let z = (temperature_c - self.r_phase_start_c - self.transformation_shift_c())
+            / self.r_phase_width_c;
+        // Past 40 widths the share is 0 or 1 to the last bit.
+        if z > 40.0 {
+            0.0
+        } else if z < -40.0 {
+            1.0
+        } else {
+            1.0 / (1.0 + libm::exp(z))
+        }
     }
 
     /// Coolant temperature at time `time_s` for a mean of `ambient_c`, °C.

@@ -176,6 +176,98 @@ fn invalid_physics_is_refused_by_key() {
         cfg.validate().expect_err("out of range").key,
         "physics.latent_heat_j_per_kg"
     );
+    let mut cfg = sma_model::ModelConfig::default();
+    cfg.physics.r_phase_width_c = 0.0;
+    assert_eq!(
+        cfg.validate().expect_err("no width").key,
+        "physics.r_phase_width_c"
+    );
+    let mut cfg = sma_model::ModelConfig::default();
+    cfg.physics.r_phase_resistance_rise = -0.05;
+    assert_eq!(
+        cfg.validate().expect_err("a fall").key,
+        "physics.r_phase_resistance_rise"
+    );
+}
+
+/// `(strain, resistance Ω)` along one branch of a sweep.
+type Branch = Vec<(f64, f64)>;
+
+/// The resistance (Ω) and strain of a preset's wire along a quasi-static
+/// sweep of its temperature, heating from martensite to austenite and
+/// back, with `physics`.
+fn sweep(preset: RigPreset, physics: &PhysicsParams) -> (Branch, Branch) {
+    let r0 = preset.config().wire.resistance_ohm;
+    let shift = physics.transformation_shift_c();
+    let mut h = preset.hysteresis(20.0).expect("preset");
+    let (mut up, mut down) = (Vec::new(), Vec::new());
+    for i in 0..=1200 {
+        let t = 20.0 + 0.1 * i as f64;
+        h.update(t - shift);
+        up.push((
+            h.strain(),
+            physics.resistance_ohm(r0, h.phase_fraction(), t),
+        ));
+    }
+    for i in (0..=1200).rev() {
+        let t = 20.0 + 0.1 * i as f64;
+        h.update(t - shift);
+        down.push((
+            h.strain(),
+            physics.resistance_ohm(r0, h.phase_fraction(), t),
+        ));
+    }
+    (up, down)
+}
+
+/// The resistance a sweep reads where its strain first passes `strain`.
+fn resistance_at(branch: &[(f64, f64)], strain: f64) -> f64 {
+    branch
+        .windows(2)
+        .find(|w| (w[0].0 - strain) * (w[1].0 - strain) <= 0.0 && w[0].0 != w[1].0)
+        .map(|w| {
+            let f = (strain - w[0].0) / (w[1].0 - w[0].0);
+            w[0].1 + f * (w[1].1 - w[0].1)
+        })
+        .expect("the sweep passes the strain")
+}
+
+#[test]
+fn an_r_phase_makes_a_presets_resistance_to_strain_map_hysteretic() {
+    for preset in [RigPreset::Flexinol, RigPreset::Dynalloy] {
+        // The presets have no R-phase; their variant with one (`sma
+        // virtual-daq --preset P --preset-set
+        // physics.r_phase_resistance_rise=0.03`) has it at the preset's
+        // own start temperature.
+        let without = preset.config().physics;
+        assert_eq!(without.r_phase_resistance_rise, 0.0, "{}", preset.name());
+        let physics = PhysicsParams {
+            r_phase_resistance_rise: 0.03,
+            ..without
+        };
+        let (up, down) = sweep(preset, &physics);
+        let (up0, down0) = sweep(preset, &without);
+        let mid = 0.5 * preset.config().preisach.strain_max;
+        let loop_with = resistance_at(&down, mid) / resistance_at(&up, mid) - 1.0;
+        let loop_without = resistance_at(&down0, mid) / resistance_at(&up0, mid) - 1.0;
+        // On cooling the wire reads more resistive at the same strain (its
+        // austenite turned to R-phase), by a share of the R-phase's rise
+        // that no temperature coefficient of the presets gives.
+        assert!(
+            loop_with - loop_without > 0.01,
+            "{}: cooling over heating at mid-stroke {loop_with:.4} with the R-phase, {loop_without:.4} without",
+            preset.name()
+        );
+        // Fully martensitic or fully austenitic and far from the onset,
+        // the R-phase is not there: both ends read as without it.
+        for (a, b) in [(up[0], up0[0]), (up[1200], up0[1200])] {
+            assert!(
+                (a.1 - b.1).abs() < 1e-9 * b.1,
+                "{}: {a:?} {b:?}",
+                preset.name()
+            );
+        }
+    }
 }
 
 #[test]
@@ -226,6 +318,37 @@ fn the_presets_are_not_the_learners_model() {
 
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(48))]
+
+    #[test]
+    fn the_r_phase_only_adds_resistance_and_fades_with_temperature(
+        xi in 0.0..=1.0f64, t in -20.0..200.0f64, dt in 0.0..30.0f64,
+        rise in 0.0..0.5f64, start in 20.0..100.0f64, width in 0.1..20.0f64,
+        ratio in 0.5..2.0f64, tc in -0.005..0.005f64,
+    ) {
+        let off = PhysicsParams {
+            austenite_resistance_ratio: ratio,
+            resistance_tc_per_c: tc,
+            ..PhysicsParams::IDEAL
+        };
+        let on = PhysicsParams {
+            r_phase_resistance_rise: rise,
+            r_phase_start_c: start,
+            r_phase_width_c: width,
+            ..off
+        };
+        let (r_off, r_on) = (off.resistance_ohm(2.5, xi, t), on.resistance_ohm(2.5, xi, t));
+        // Off, the formula of before; on, never less where the thermal
+        // factor is positive, and by at most the rise.
+        let thermal = 1.0 + tc * (t - 20.0);
+        let phase = 1.0 + (ratio - 1.0) * xi;
+        prop_assert_eq!(r_off, 2.5 * (phase * thermal).max(0.01));
+        if phase * thermal > 0.01 {
+            prop_assert!(r_on >= r_off - 1e-12);
+            prop_assert!(r_on - r_off <= 2.5 * rise * xi * thermal.abs() + 1e-12);
+        }
+        let (w, w_hot) = (on.r_phase_share(t), on.r_phase_share(t + dt));
+        prop_assert!((0.0..=1.0).contains(&w) && w_hot <= w + 1e-15);
+    }
 
     #[test]
     fn a_hold_in_one_piece_ends_where_many_short_ones_do(

@@ -39,6 +39,12 @@ pub struct VirtualDaqArgs {
     /// docs/sim-to-real.md for what each preset is.
     #[arg(long, value_name = "NAME", value_parser = crate::args::parse_rig)]
     preset: Option<sma_model::RigPreset>,
+    /// With `--preset`: a variant of its wire, a configuration key set to
+    /// a value (`physics.r_phase_resistance_rise=0.03`: an R-phase, the
+    /// resistance–strain map made hysteretic; again for more; `sma config`
+    /// lists the keys). Its hysteron density stays the preset's.
+    #[arg(long, value_name = "KEY=VALUE")]
+    preset_set: Vec<String>,
     /// Serves the wire without its position transducer: every sample's
     /// strain is NaN and standalone runs are refused (a self-sensing
     /// actuator's board; sessions that need a position sensor refuse it by
@@ -63,6 +69,32 @@ pub enum Electrical {
     Exact,
 }
 
+/// The pairs of `--preset-set`, each key one of `sma config`'s.
+fn preset_set(pairs: &[String]) -> Result<Vec<(&'static str, f64)>, CliError> {
+    pairs
+        .iter()
+        .map(|kv| {
+            let (k, v) = kv.split_once('=').ok_or_else(|| {
+                CliError::Usage(format!("--preset-set {kv:?}: KEY=VALUE with a number"))
+            })?;
+            let key = ModelConfig::KEYS
+                .iter()
+                .copied()
+                .find(|key| *key == k.trim())
+                .ok_or_else(|| {
+                    CliError::Usage(format!(
+                        "--preset-set {kv:?}: {:?} is not a configuration key (`sma config` lists them)",
+                        k.trim()
+                    ))
+                })?;
+            let value = v.trim().parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| {
+                CliError::Usage(format!("--preset-set {kv:?}: {:?} is not a finite number", v.trim()))
+            })?;
+            Ok((key, value))
+        })
+        .collect()
+}
+
 /// Sensor noise of `--noise`.
 pub const NOISE: SensorNoise = sma_model::presets::BENCH_NOISE;
 
@@ -79,14 +111,28 @@ pub fn run(cfg: &ModelConfig, args: &VirtualDaqArgs) -> Result<(), CliError> {
         _ if args.noise => NOISE,
         _ => SensorNoise::default(),
     };
+    let set = preset_set(&args.preset_set)?;
+    if !set.is_empty() && args.preset.is_none() {
+        return Err(CliError::Usage(
+            "--preset-set: only with --preset (a --config file sets its own keys)".into(),
+        ));
+    }
     let device = match args.preset {
-        Some(preset) => {
-            sma_daq::virtual_device::preset_device(preset, args.time_scale, noise, args.seed)
-        }
+        Some(preset) => sma_daq::virtual_device::preset_variant_device(
+            preset,
+            &set,
+            args.time_scale,
+            noise,
+            args.seed,
+        ),
         None => sma_daq::virtual_device::virtual_device(cfg, args.time_scale, noise, args.seed),
     };
     let mut device = device.map_err(|source| CliError::Param {
-        origin: "device wire".into(),
+        origin: if set.is_empty() {
+            "device wire".into()
+        } else {
+            "--preset-set".into()
+        },
         source,
     })?;
     device.board.set_position_sensor(!args.no_position);

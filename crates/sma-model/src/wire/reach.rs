@@ -90,7 +90,9 @@ impl<H: Hysteresis> Wire<H> {
         };
         let g = self.thermal.conductance_w_per_k;
         let v2 = max_voltage_v * max_voltage_v;
-        let hot = if self.physics.resistance_tc_per_c == 0.0 {
+        let hot = if self.physics.resistance_tc_per_c == 0.0
+            && self.physics.r_phase_resistance_rise == 0.0
+        {
             coldest + v2 / r(coldest) / g
         } else {
             // T − T∞ = V² / (R(T) h A); the resistance never falls below 1 %

@@ -95,6 +95,7 @@ impl<H: Hysteresis> Wire<H> {
             };
             if slope == 0.0
                 && self.physics.resistance_tc_per_c == 0.0
+                && self.physics.r_phase_resistance_rise == 0.0
                 && flat(&self.hysteresis, t, far)
             {
                 max_step = 10.0 * MAX_STEP_C;
