@@ -497,3 +497,76 @@ fn a_goal_not_reached_does_not_stop_the_run_and_the_summary_counts_what_ran() {
     assert!(out.contains("NOT reached"), "{out}");
     assert!(out.contains(&format!("{reached}/3 reached")), "{out}");
 }
+
+#[test]
+fn a_preset_variant_is_served_and_a_bad_key_or_value_is_refused_by_name() {
+    let dir = workdir("preset-set");
+    // The variant with an R-phase starts and serves (its physics: the
+    // model's tests, crates/sma-model/tests/realwire.rs).
+    let dev = VirtualDaq::start_with(&[
+        "--preset",
+        "flexinol",
+        "--preset-set",
+        "physics.r_phase_resistance_rise=0.03",
+        "--time-scale",
+        "1000",
+    ]);
+    let o = sma(
+        &dir,
+        &[
+            "sim",
+            "--port",
+            &dev.port,
+            "--voltages",
+            "1.2",
+            "--hold",
+            "2",
+        ],
+    );
+    let said = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        o.status.success() && said.contains("held 1 voltages"),
+        "{said}"
+    );
+    assert!(dev.stop().success(), "virtual-daq exits 0 on SIGINT");
+    for (set, named) in [
+        (
+            "physics.r_phase_rise=0.03",
+            "\"physics.r_phase_rise\" is not a configuration key",
+        ),
+        (
+            "physics.r_phase_resistance_rise=-1",
+            "physics.r_phase_resistance_rise",
+        ),
+        ("physics.r_phase_width_c=0", "physics.r_phase_width_c"),
+        (
+            "physics.r_phase_width_c=wide",
+            "\"wide\" is not a finite number",
+        ),
+        ("r_phase", "KEY=VALUE"),
+    ] {
+        let o = sma(
+            &dir,
+            &["virtual-daq", "--preset", "dynalloy", "--preset-set", set],
+        );
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{set}: refused");
+        assert!(
+            err.contains(named) && err.contains("--preset-set"),
+            "{set}: {err}"
+        );
+    }
+    let o = sma(
+        &dir,
+        &[
+            "virtual-daq",
+            "--preset-set",
+            "physics.r_phase_resistance_rise=0.03",
+        ],
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("only with --preset"),
+        "{err}"
+    );
+}
