@@ -95,17 +95,28 @@ fn the_virtual_devices_current_is_its_models_voltage_over_resistance() {
                 && (measured_ratio - 1.0).signum() == (ratio - 1.0).signum(),
             "{preset:?}: hot/cold {measured_ratio}, austenite ratio {ratio}"
         );
-        ask(&mut d, Request::SetVoltage { voltage_v: 0.0 });
-        let s = d.sample();
+        let off_us = match ask(&mut d, Request::SetVoltage { voltage_v: 0.0 }) {
+            Some(Response::Sample(s)) => s.time_us,
+            other => panic!("{other:?}"),
+        };
         // At rest the bench DAQ's probe current flows: the resistance is
-        // still read.
+        // still read. Read once the front end has settled (60 ms, thirty
+        // of its 2 ms time constants: a sample at once may still hold part
+        // of the drive's current), against the model's resistance then
+        // (however far the wire has cooled by the time the sample comes).
+        let (s, r_now) = loop {
+            let s = d.sample();
+            if s.time_us >= off_us + 60_000 {
+                break (s, d.board.resistance_ohm());
+            }
+        };
         assert_eq!(
             s.current_a, bench.probe_current_a as f32,
             "the probe at rest: {s:?}"
         );
         assert!(
-            (f64::from(s.resistance_ohm()) / r_hot - 1.0).abs() < 0.02,
-            "the resistance of the wire just switched off: {s:?}, {r_hot} Ω hot"
+            (f64::from(s.resistance_ohm()) / r_now - 1.0).abs() < 0.02,
+            "the resistance of the wire switched off: {s:?}, the model's {r_now} Ω ({r_hot} Ω hot)"
         );
     }
 }
