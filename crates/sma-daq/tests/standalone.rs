@@ -163,6 +163,7 @@ fn sensed_policy() -> Policy {
             heating: [0.0, -0.25, 0.0, 0.0, 0.0, 0.0],
             cooling: [0.001, -0.25, 0.0, 0.0, 0.0, 0.0],
             rest_strain: None,
+            knots: None,
         },
         rms_pct: Some(0.01),
         error_pct: None,

@@ -438,6 +438,7 @@ mod tests {
                 heating: c,
                 cooling: c,
                 rest_strain: None,
+                knots: None,
             },
             rms_pct,
             error_pct,

@@ -313,6 +313,7 @@ fn lengths_that_overflow_are_none() {
         bits: 1,
         model: false,
         sensing: false,
+        knots: false,
     };
     assert_eq!(shape.image_len(), None);
     let shape = image::Shape {
@@ -322,6 +323,7 @@ fn lengths_that_overflow_are_none() {
         bits: 16,
         model: false,
         sensing: false,
+        knots: false,
     };
     assert_eq!(shape.image_len(), None);
     // A header whose counts a 64-bit host can hold but whose length does

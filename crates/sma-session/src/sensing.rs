@@ -223,6 +223,7 @@ fn probe(sensor: Sensor, model: &ModelConfig) -> Option<StrainEstimator> {
         heating: [0.0; sma_model::sensing::ESTIMATOR_TERMS],
         cooling: [0.0; sma_model::sensing::ESTIMATOR_TERMS],
         rest_strain: None,
+        knots: None,
     })
 }
 

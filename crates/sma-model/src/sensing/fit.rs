@@ -1,9 +1,26 @@
 //! Identification of a [`StrainEstimator`] from a record in which a
 //! position sensor measured the strain beside the resistance (least
-//! squares on the estimator's terms). `no_std`: the normal equations of six
-//! unknowns are solved by elimination.
+//! squares on the estimator's terms). `no_std`: the normal equations (six
+//! unknowns for the polynomial, at most 49 with the temperature's knots)
+//! are solved by elimination.
 
-use super::{ESTIMATOR_TERMS, EstimatorInput, Reading, StrainEstimator};
+use super::{
+    ESTIMATOR_REFERENCE_C, ESTIMATOR_TERMS, EstimatorInput, MAX_KNOTS, Reading, StrainEstimator,
+    TemperatureKnots,
+};
+
+/// Least spacing of a fitted map's temperature knots, °C: the record's
+/// temperatures over at most [`MAX_KNOTS`] knots, at least this far apart
+/// (an R-phase's onset is a few degrees wide).
+pub const KNOT_STEP_C: f64 = 4.0;
+
+/// Weight of the knots' smoothness (their second differences), relative to
+/// the data: it fills knots the record does not reach from their
+/// neighbours, and hardly bends the ones it does.
+pub const KNOT_SMOOTHING: f64 = 1e-4;
+
+/// Unknowns of the knots' fit: `x²` and an offset and slope a knot.
+const KNOT_UNKNOWNS: usize = 1 + 2 * MAX_KNOTS;
 
 /// One calibration point: a reading and the strain the position sensor
 /// measured with it.
@@ -159,6 +176,115 @@ fn solve(
     c.iter().all(|v| v.is_finite()).then_some(c)
 }
 
+/// Solves the `m × m` system `a c = b` (`b` in column `m` of `a`) by
+/// Gauss–Jordan elimination with partial pivoting; `None` if singular.
+fn eliminate(
+    a: &mut [[f64; KNOT_UNKNOWNS + 1]; KNOT_UNKNOWNS],
+    m: usize,
+) -> Option<[f64; KNOT_UNKNOWNS]> {
+    for col in 0..m {
+        let pivot = (col..m).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+        if a[pivot][col].abs() < 1e-300 {
+            return None;
+        }
+        a.swap(col, pivot);
+        let d = a[col][col];
+        for v in a[col][..=m].iter_mut() {
+            *v /= d;
+        }
+        let pivot_row = a[col];
+        for (r, row) in a[..m].iter_mut().enumerate() {
+            let f = row[col];
+            if r != col && f != 0.0 {
+                for k in 0..=m {
+                    row[k] -= f * pivot_row[k];
+                }
+            }
+        }
+    }
+    let mut c = [0.0; KNOT_UNKNOWNS];
+    for i in 0..m {
+        c[i] = a[i][m];
+    }
+    c.iter().all(|v| v.is_finite()).then_some(c)
+}
+
+/// The map of `est`'s coordinates with a temperature part on `count` knots
+/// from `first_c`, `step_c` apart, and an `x²` term (the polynomial's other
+/// terms 0: the knots carry the offset and the slope), fitted over the
+/// points with `keep`; `None` if singular or too few points.
+fn solve_knots(
+    est: &StrainEstimator,
+    points: &[Point],
+    keep: &dyn Fn(&Point) -> bool,
+    (first_c, step_c, count): (f64, f64, usize),
+) -> Option<StrainEstimator> {
+    let m = 1 + 2 * count;
+    let mut knots = TemperatureKnots {
+        first_c,
+        step_c,
+        count,
+        offset: [0.0; MAX_KNOTS],
+        slope: [0.0; MAX_KNOTS],
+    };
+    let mut a = [[0.0f64; KNOT_UNKNOWNS + 1]; KNOT_UNKNOWNS];
+    let (mut n, mut xx) = (0usize, 0.0);
+    for p in points.iter().filter(|p| keep(p)) {
+        let Some((x, y)) = est.coordinates(&p.reading) else {
+            continue;
+        };
+        let (j, f) = knots.locate(ESTIMATOR_REFERENCE_C + 100.0 * y);
+        // The row's non-zero columns and values.
+        let cols = [0, 1 + 2 * j, 2 + 2 * j, 3 + 2 * j, 4 + 2 * j];
+        let vals = [x * x, 1.0 - f, (1.0 - f) * x, f, f * x];
+        for (ci, vi) in cols.iter().zip(vals.iter()) {
+            for (cj, vj) in cols.iter().zip(vals.iter()) {
+                a[*ci][*cj] += vi * vj;
+            }
+            a[*ci][m] += vi * p.strain;
+        }
+        n += 1;
+        xx += x * x;
+    }
+    if n < 2 * m {
+        return None;
+    }
+    // Smoothness: the second differences of the offsets and of the slopes,
+    // each weighted by its share of the data's scale.
+    let weights = [KNOT_SMOOTHING * n as f64, KNOT_SMOOTHING * xx.max(1e-12)];
+    for j in 1..count.saturating_sub(1) {
+        for (part, w) in weights.iter().enumerate() {
+            let idx = [
+                1 + part + 2 * (j - 1),
+                1 + part + 2 * j,
+                1 + part + 2 * (j + 1),
+            ];
+            let d = [1.0, -2.0, 1.0];
+            for (ia, da) in idx.iter().zip(d.iter()) {
+                for (ib, db) in idx.iter().zip(d.iter()) {
+                    a[*ia][*ib] += w * da * db;
+                }
+            }
+        }
+    }
+    for (i, row) in a[..m].iter_mut().enumerate() {
+        row[i] += 1e-12 * (1.0 + row[i].abs());
+    }
+    let c = eliminate(&mut a, m)?;
+    for j in 0..count {
+        knots.offset[j] = c[1 + 2 * j];
+        knots.slope[j] = c[2 + 2 * j];
+    }
+    let mut poly = [0.0; ESTIMATOR_TERMS];
+    poly[4] = c[0];
+    Some(StrainEstimator {
+        heating: poly,
+        cooling: poly,
+        knots: Some(knots),
+        ..*est
+    })
+}
+
 /// Residuals of `est` over the points with `keep` and a measured
 /// resistance: (count, rms, max).
 fn residuals(
@@ -251,6 +377,7 @@ pub fn fit(
         heating: [0.0; ESTIMATOR_TERMS],
         cooling: [0.0; ESTIMATOR_TERMS],
         rest_strain: None,
+        knots: None,
     };
     // Spans of the usable points, with the resistance in ohms.
     let (mut n, mut r_sum) = (0usize, 0.0);
@@ -332,6 +459,30 @@ pub fn fit(
             };
         }
     }
+    // The temperature's knots, where the record spans at least two of
+    // them, and only where they lower the residual by a fifth as well.
+    let t_span = (y_hi - y_lo) * 100.0;
+    if t_span >= 2.0 * KNOT_STEP_C {
+        let count = ((t_span / KNOT_STEP_C) as usize + 1).clamp(2, MAX_KNOTS);
+        let grid = (
+            ESTIMATOR_REFERENCE_C + 100.0 * y_lo,
+            t_span / (count - 1) as f64,
+            count,
+        );
+        if let Some(k) = solve_knots(&est, points, &finite, grid) {
+            let (used3, rms3, max3) = residuals(&k, points, &finite);
+            if rms3 < 0.8 * quality.rms {
+                est = k;
+                quality = FitQuality {
+                    points: used3,
+                    rms: rms3,
+                    error: rms3,
+                    max: max3,
+                    by_direction: false,
+                };
+            }
+        }
+    }
     quality.error = estimate_error(&est, points, quality.rms);
     Ok((est, quality))
 }
@@ -391,6 +542,53 @@ mod tests {
         }
         let (_, q) = fit(EstimatorInput::Thermocouple, &points, 20.0, 0.05).unwrap();
         assert!(q.by_direction, "{q:?}");
+    }
+
+    #[test]
+    fn an_r_phase_is_read_by_the_temperatures_knots() {
+        // R = 2.7 (1 − 0.15 ξ + 0.03 ξ w(T)), w the R-phase's onset at
+        // 54 °C (3 °C wide): the map's slope in x changes by a fifth within
+        // a few degrees, which y and y² do not follow. ε = 0.04 (1 − ξ)
+        // on heating and cooling branches and minor loops between.
+        let w = |t: f64| 1.0 / (1.0 + ((t - 54.0) / 3.0).exp());
+        let mut points = Vec::new();
+        let mut k = 0u32;
+        for (centre, heating) in [(65.0, true), (45.0, false), (60.0, true), (50.0, false)] {
+            for i in 0..120 {
+                let t = 25.0 + 0.5 * f64::from(i);
+                let xi = 1.0 / (1.0 + ((centre - t) / 5.0).exp());
+                let r = 2.7 * (1.0 - 0.15 * xi + 0.03 * xi * w(t));
+                points.push(Point {
+                    reading: reading(r, t, heating),
+                    strain: 0.04 * (1.0 - xi),
+                    hold: k,
+                    settled: true,
+                });
+                k += 1;
+            }
+        }
+        let (est, q) = fit(EstimatorInput::Thermocouple, &points, 20.0, 0.05).unwrap();
+        let knots = est.knots.expect("the knots");
+        assert!(
+            knots.count >= 10 && knots.step_c >= KNOT_STEP_C,
+            "{knots:?}"
+        );
+        assert!(q.rms < 5e-5, "{q:?}");
+        // The polynomial alone, a map a direction: several times that.
+        let poly = StrainEstimator { knots: None, ..est };
+        let active = [true; ESTIMATOR_TERMS];
+        let keep = |p: &Point| p.strain.is_finite();
+        let split = StrainEstimator {
+            heating: solve(&poly, &points, &|p| keep(p) && p.reading.heating, &active).unwrap(),
+            cooling: solve(&poly, &points, &|p| keep(p) && !p.reading.heating, &active).unwrap(),
+            ..poly
+        };
+        let (_, rms_poly, _) = residuals(&split, &points, &keep);
+        assert!(
+            rms_poly > 4.0 * q.rms,
+            "polynomial {rms_poly} vs knots {}",
+            q.rms
+        );
     }
 
     #[test]

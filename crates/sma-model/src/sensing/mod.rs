@@ -338,13 +338,59 @@ pub const ESTIMATOR_TERMS: usize = 6;
 /// Reference temperature of the estimator's temperature term, °C.
 pub const ESTIMATOR_REFERENCE_C: f64 = 20.0;
 
+/// Most knots of a map's [`TemperatureKnots`].
+pub const MAX_KNOTS: usize = 24;
+
+/// The part of a map that follows the temperature piecewise linearly:
+/// `Σⱼ Bⱼ(T) (dⱼ + eⱼ x)`, `Bⱼ` the hat functions on knots every `step_c`
+/// from `first_c` (a temperature outside them is clamped to the nearest
+/// end). An offset and a slope in `x` for every few degrees: what an
+/// R-phase or any narrow change of the resistivity with temperature makes
+/// of the map, which the polynomial's `y` and `y²` cannot follow (`physics`
+/// docs; docs/self-sensing.md).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
+pub struct TemperatureKnots {
+    /// Temperature of the first knot, °C.
+    pub first_c: f64,
+    /// Spacing of the knots, °C.
+    pub step_c: f64,
+    /// Number of knots in use (2 … [`MAX_KNOTS`]).
+    pub count: usize,
+    /// The offsets `dⱼ`, strain (fraction); past `count`, 0.
+    pub offset: [f64; MAX_KNOTS],
+    /// The slopes `eⱼ`, strain per unit of `x`; past `count`, 0.
+    pub slope: [f64; MAX_KNOTS],
+}
+
+impl TemperatureKnots {
+    /// The two knots around `temperature_c` and the weight of the second:
+    /// `(j, f)`, `Bⱼ = 1 − f`, `Bⱼ₊₁ = f`.
+    pub fn locate(&self, temperature_c: f64) -> (usize, f64) {
+        let last = self.count.clamp(2, MAX_KNOTS) - 1;
+        let u = ((temperature_c - self.first_c) / self.step_c).clamp(0.0, last as f64);
+        let j = (libm::floor(u) as usize).min(last - 1);
+        (j, u - j as f64)
+    }
+
+    /// `Σⱼ Bⱼ(T) (dⱼ + eⱼ x)`.
+    pub fn value(&self, x: f64, temperature_c: f64) -> f64 {
+        let (j, f) = self.locate(temperature_c);
+        let at = |k: usize| self.offset[k] + self.slope[k] * x;
+        (1.0 - f) * at(j) + f * at(j + 1)
+    }
+}
+
 /// The map from a measured resistance and temperature to strain:
 /// `ε = Σ cₖ φₖ(x, y)` with `x = R / (1 + α (T − 20 °C)) / R_ref − 1`, `y = (T − 20 °C) / 100 °C`
 /// and the terms `1, x, y, x y, x², y²`. `T` is the thermocouple's, or the
 /// steady state of the power ([`EstimatorInput::Power`]). One set of
 /// coefficients per direction of the last voltage change (heating,
 /// cooling), which may be the same: a wire whose resistance–strain map is
-/// hysteretic needs two.
+/// hysteretic needs two. Where the temperature moves the map more sharply
+/// than `y` and `y²` follow, [`knots`](Self::knots) add an offset and a
+/// slope piecewise linear in the temperature, shared by both directions.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
@@ -369,6 +415,12 @@ pub struct StrainEstimator {
     /// board without a probe current reports for a wire at 0 V (it measures
     /// no resistance), if known.
     pub rest_strain: Option<f64>,
+    /// The part piecewise linear in the temperature, if the map has one.
+    #[cfg_attr(
+        feature = "serde",
+        serde(default, skip_serializing_if = "Option::is_none")
+    )]
+    pub knots: Option<TemperatureKnots>,
 }
 
 /// One measurement the estimator reads.
@@ -388,6 +440,23 @@ pub struct Reading {
 }
 
 impl StrainEstimator {
+    /// How the map is made, for a report: `""` for one polynomial, else
+    /// `", one map a direction (hysteretic)"` or `", piecewise in the
+    /// temperature (N knots over A–B °C)"`.
+    #[cfg(feature = "std")]
+    pub fn shape(&self) -> std::string::String {
+        match &self.knots {
+            Some(k) => std::format!(
+                ", piecewise in the temperature ({} knots over {:.1}–{:.1} °C)",
+                k.count,
+                k.first_c,
+                k.first_c + k.step_c * (k.count.max(1) - 1) as f64
+            ),
+            None if self.heating != self.cooling => ", one map a direction (hysteretic)".into(),
+            None => std::string::String::new(),
+        }
+    }
+
     /// The terms `φₖ(x, y)`.
     pub fn terms(x: f64, y: f64) -> [f64; ESTIMATOR_TERMS] {
         [1.0, x, y, x * y, x * x, y * y]
@@ -433,7 +502,12 @@ impl StrainEstimator {
                     &self.cooling
                 };
                 let phi = Self::terms(x, y);
-                Some(c.iter().zip(phi.iter()).map(|(c, p)| c * p).sum())
+                let poly: f64 = c.iter().zip(phi.iter()).map(|(c, p)| c * p).sum();
+                let knots = self
+                    .knots
+                    .as_ref()
+                    .map_or(0.0, |k| k.value(x, ESTIMATOR_REFERENCE_C + 100.0 * y));
+                Some(poly + knots)
             }
             None if !r.driven => self.rest_strain,
             None => None,
@@ -474,6 +548,7 @@ impl StrainEstimator {
             heating: c,
             cooling: c,
             rest_strain: Some(cold.2),
+            knots: None,
         })
     }
 }

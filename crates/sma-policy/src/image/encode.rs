@@ -88,9 +88,14 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
         estimator: m.estimator,
         guard: m.guard(),
     });
+    let knots = sensing.as_ref().and_then(|s| s.estimator.knots);
     if let Some(s) = &sensing {
         // Refused by field before anything is written.
         SensingBlock::from_values(&s.values()).map_err(EncodeError::Sensing)?;
+    }
+    if let Some(k) = &knots {
+        super::sensing::knots_from_values(&super::sensing::knots_values(k))
+            .map_err(EncodeError::Sensing)?;
     }
     let shape = Shape {
         counts: counts.map(usize::from),
@@ -99,6 +104,7 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
         bits,
         model: block.is_some(),
         sensing: sensing.is_some(),
+        knots: knots.is_some(),
     };
     let total = shape.image_len().ok_or(EncodeError::Length(usize::MAX))?;
     let total_u32 = u32::try_from(total).map_err(|_| EncodeError::Length(total))?;
@@ -120,6 +126,9 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
     }
     if sensing.is_some() {
         flags |= FLAG_SENSING;
+    }
+    if knots.is_some() {
+        flags |= FLAG_KNOTS;
     }
     out.extend_from_slice(&flags.to_le_bytes());
     out.extend_from_slice(&total_u32.to_le_bytes());
@@ -148,6 +157,11 @@ pub fn encode(policy: &crate::policy::Policy) -> Result<Vec<u8>, EncodeError> {
     }
     if let Some(s) = &sensing {
         for v in s.values() {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    if let Some(k) = &knots {
+        for v in super::sensing::knots_values(k) {
             out.extend_from_slice(&v.to_le_bytes());
         }
     }

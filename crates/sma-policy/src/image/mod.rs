@@ -62,11 +62,15 @@ pub const FLAG_MODEL: u16 = 1 << 3;
 /// header and the model block ([`sensing`], [`SENSING_LEN`] bytes); a
 /// device can then run on the wire's own resistance.
 pub const FLAG_SENSING: u16 = 1 << 4;
+/// Flag (format 3, with [`FLAG_SENSING`]): the map's part piecewise linear
+/// in the temperature follows the sensing block ([`sensing`],
+/// [`KNOTS_LEN`] bytes).
+pub const FLAG_KNOTS: u16 = 1 << 5;
 /// The flags a reader knows; any other bit set is refused.
 pub const KNOWN_FLAGS: u16 =
-    FLAG_DIRECTIONAL | FLAG_TEMPERATURE | FLAG_FAST | FLAG_MODEL | FLAG_SENSING;
+    FLAG_DIRECTIONAL | FLAG_TEMPERATURE | FLAG_FAST | FLAG_MODEL | FLAG_SENSING | FLAG_KNOTS;
 /// The flags a version-2 image may not have (its layout has no blocks).
-const VERSION_3_FLAGS: u16 = FLAG_MODEL | FLAG_SENSING;
+const VERSION_3_FLAGS: u16 = FLAG_MODEL | FLAG_SENSING | FLAG_KNOTS;
 /// Offset of the fast moves' time constant τ, s (`f32`).
 pub const FAST_TAU_OFFSET: usize = 52;
 /// Offset of the fast moves' dwell, s (`f32`).
@@ -99,7 +103,9 @@ mod views;
 #[cfg(feature = "std")]
 pub use encode::{EncodeError, as_version_2, encode};
 pub use model::{MODEL_KEYS, MODEL_LEN, MODEL_OFFSET, ModelBlock};
-pub use sensing::{SENSING_FIELDS, SENSING_LEN, SensingBlock, SensingError};
+pub use sensing::{
+    KNOTS_FIELDS, KNOTS_LEN, SENSING_FIELDS, SENSING_LEN, SensingBlock, SensingError,
+};
 pub use views::{LeF32, Packed};
 
 /// Why bytes are not a valid image.
@@ -251,6 +257,8 @@ pub struct Shape {
     pub model: bool,
     /// Whether the sensing block follows (the header and the model block).
     pub sensing: bool,
+    /// Whether the knots block follows the sensing block.
+    pub knots: bool,
 }
 
 impl Shape {
@@ -266,9 +274,14 @@ impl Shape {
         HEADER_LEN + if self.model { MODEL_LEN } else { 0 }
     }
 
-    /// Offset of the first grid: after the header and both blocks.
-    pub fn grids_offset(&self) -> usize {
+    /// Offset of the knots block: after the sensing block.
+    pub fn knots_offset(&self) -> usize {
         self.sensing_offset() + if self.sensing { SENSING_LEN } else { 0 }
+    }
+
+    /// Offset of the first grid: after the header and the blocks.
+    pub fn grids_offset(&self) -> usize {
+        self.knots_offset() + if self.knots { KNOTS_LEN } else { 0 }
     }
 
     /// Bytes of the packed rows (`None` on overflow).
@@ -352,7 +365,9 @@ impl<'a> Image<'a> {
             return Err(ImageError::Version(version));
         }
         let flags = u16_at(bytes, 10);
-        if flags & !KNOWN_FLAGS != 0 || (version < 3 && flags & VERSION_3_FLAGS != 0) {
+        let knots_alone = flags & FLAG_KNOTS != 0 && flags & FLAG_SENSING == 0;
+        if flags & !KNOWN_FLAGS != 0 || (version < 3 && flags & VERSION_3_FLAGS != 0) || knots_alone
+        {
             return Err(ImageError::Flags { flags, version });
         }
         let total = u32_at(bytes, 12);
@@ -367,6 +382,7 @@ impl<'a> Image<'a> {
             bits,
             model: flags & FLAG_MODEL != 0,
             sensing: flags & FLAG_SENSING != 0,
+            knots: flags & FLAG_KNOTS != 0,
         };
         let computed = shape.image_len();
         if computed != usize::try_from(total).ok() {
@@ -512,9 +528,15 @@ impl<'a> Image<'a> {
     /// without one (the device then runs on its position sensor only).
     pub fn sensing(&self) -> Option<Result<SensingBlock, SensingError>> {
         let at = self.shape.sensing_offset();
-        self.shape
-            .sensing
-            .then(|| SensingBlock::read(&self.bytes[at..at + SENSING_LEN]))
+        let knots = self.shape.knots_offset();
+        self.shape.sensing.then(|| {
+            let mut block = SensingBlock::read(&self.bytes[at..at + SENSING_LEN])?;
+            if self.shape.knots {
+                block.estimator.knots =
+                    Some(sensing::read_knots(&self.bytes[knots..knots + KNOTS_LEN])?);
+            }
+            Ok(block)
+        })
     }
 
     /// Seed of the learning run.

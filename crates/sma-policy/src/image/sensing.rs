@@ -6,9 +6,13 @@
 //! read from, the map's reference resistance, temperature coefficient,
 //! coolant and conductance, its coefficients after heating and after
 //! cooling, the strain of a wire at rest (NaN: unknown) and the guard a run
-//! aims inside a tolerance by.
+//! aims inside a tolerance by. A map with a part piecewise linear in the
+//! temperature ([`TemperatureKnots`]) has the knots block after it (flag
+//! bit 5): [`KNOTS_LEN`] bytes, in the order of [`KNOTS_FIELDS`].
 
-use sma_model::sensing::{ESTIMATOR_TERMS, EstimatorInput, StrainEstimator};
+use sma_model::sensing::{
+    ESTIMATOR_TERMS, EstimatorInput, MAX_KNOTS, StrainEstimator, TemperatureKnots,
+};
 
 /// The fields of the sensing block, in its order (one `f64` each).
 pub const SENSING_FIELDS: [&str; 19] = [
@@ -34,6 +38,20 @@ pub const SENSING_FIELDS: [&str; 19] = [
 ];
 /// Bytes of the sensing block.
 pub const SENSING_LEN: usize = 8 * SENSING_FIELDS.len();
+/// The fields of the knots block, in its order: the first knot's
+/// temperature, the spacing, the number of knots, then [`MAX_KNOTS`]
+/// offsets and [`MAX_KNOTS`] slopes (0 past the number), one `f64` each.
+pub const KNOTS_FIELDS: [&str; 5] = [
+    "knots.first_c",
+    "knots.step_c",
+    "knots.count",
+    "knots.offset",
+    "knots.slope",
+];
+/// Values of the knots block.
+pub const KNOTS_VALUES: usize = 3 + 2 * MAX_KNOTS;
+/// Bytes of the knots block.
+pub const KNOTS_LEN: usize = 8 * KNOTS_VALUES;
 
 /// `input` of a map read from the thermocouple (`--sensor
 /// resistance+temperature`).
@@ -168,8 +186,83 @@ impl SensingBlock {
                 heating,
                 cooling,
                 rest_strain,
+                knots: None,
             },
             guard,
         })
     }
+}
+
+/// The knots block's values, in the order of [`KNOTS_FIELDS`].
+pub fn knots_values(k: &TemperatureKnots) -> [f64; KNOTS_VALUES] {
+    let mut v = [0.0; KNOTS_VALUES];
+    v[0] = k.first_c;
+    v[1] = k.step_c;
+    v[2] = k.count as f64;
+    for j in 0..k.count.min(MAX_KNOTS) {
+        v[3 + j] = k.offset[j];
+        v[3 + MAX_KNOTS + j] = k.slope[j];
+    }
+    v
+}
+
+/// Reads the knots block from its bytes ([`KNOTS_LEN`] of them), each
+/// value checked (the error names the field and its value).
+pub fn read_knots(bytes: &[u8]) -> Result<TemperatureKnots, SensingError> {
+    let mut v = [0.0; KNOTS_VALUES];
+    for (i, x) in v.iter_mut().enumerate() {
+        let mut b = [0u8; 8];
+        b.copy_from_slice(&bytes[8 * i..8 * i + 8]);
+        *x = f64::from_le_bytes(b);
+    }
+    knots_from_values(&v)
+}
+
+/// The knots of `v` (in the order of [`KNOTS_FIELDS`]), checked: the first
+/// knot within -100 … 300 °C, a spacing above 0 and at most 100 °C, a whole
+/// number of knots 2 … [`MAX_KNOTS`], coefficients within ±1e4 and 0 past
+/// the number.
+pub fn knots_from_values(v: &[f64; KNOTS_VALUES]) -> Result<TemperatureKnots, SensingError> {
+    let refuse = |field: usize, value: f64, expected: &'static str| SensingError {
+        field: KNOTS_FIELDS[field],
+        value,
+        expected,
+    };
+    if !(v[0].is_finite() && (-100.0..=300.0).contains(&v[0])) {
+        return Err(refuse(0, v[0], "finite, within -100 … 300 °C"));
+    }
+    if !(v[1].is_finite() && v[1] > 0.0 && v[1] <= 100.0) {
+        return Err(refuse(1, v[1], "finite, above 0 and at most 100 °C"));
+    }
+    let count = v[2];
+    if !(count.is_finite()
+        && count >= 2.0
+        && count <= MAX_KNOTS as f64
+        && count == libm::floor(count))
+    {
+        return Err(refuse(2, count, "a whole number, 2 … 24"));
+    }
+    let count = count as usize;
+    let mut k = TemperatureKnots {
+        first_c: v[0],
+        step_c: v[1],
+        count,
+        offset: [0.0; MAX_KNOTS],
+        slope: [0.0; MAX_KNOTS],
+    };
+    for j in 0..MAX_KNOTS {
+        for (part, out) in [(3, &mut k.offset), (4, &mut k.slope)] {
+            let x = v[3 + (part - 3) * MAX_KNOTS + j];
+            if j >= count {
+                if x.to_bits() != 0 {
+                    return Err(refuse(part, x, "0 past the number of knots"));
+                }
+            } else if !(x.is_finite() && x.abs() <= MAX_COEFFICIENT) {
+                return Err(refuse(part, x, "finite, within ±1e4"));
+            } else {
+                out[j] = x;
+            }
+        }
+    }
+    Ok(k)
 }

@@ -105,6 +105,7 @@ fn image_len_is_checked() {
             bits,
             model: false,
             sensing: false,
+            knots: false,
         }
         .image_len()
     };
@@ -293,6 +294,7 @@ fn sensed() -> crate::policy::Policy {
             heating: [0.01, -0.31, 0.002, 0.05, 1.7, -0.004],
             cooling: [0.011, -0.29, 0.001, 0.04, 1.6, -0.003],
             rest_strain: None,
+            knots: None,
         },
         rms_pct: Some(0.006),
         error_pct: None,
@@ -400,17 +402,105 @@ fn a_sensing_block_out_of_range_is_refused_by_field() {
     // A reader that does not know a flag refuses it by name; the sensing
     // flag in a version-2 header too.
     let mut b = bytes.clone();
-    b[10] |= 1 << 5;
+    b[10] |= 1 << 6;
     fix_crc(&mut b);
     let e = Image::parse(&b).unwrap_err();
-    assert!(matches!(e, ImageError::Flags { flags, .. } if flags & (1 << 5) != 0));
-    assert!(e.to_string().contains("flags 0x0039"), "{e}");
+    assert!(matches!(e, ImageError::Flags { flags, .. } if flags & (1 << 6) != 0));
+    assert!(e.to_string().contains("flags 0x0059"), "{e}");
     let mut v2 = as_version_2(&encode(&tiny()).expect("plain")).expect("v2");
     v2[10] |= FLAG_SENSING as u8;
     fix_crc(&mut v2);
     assert!(matches!(
         Image::parse(&v2).unwrap_err(),
         ImageError::Flags { version: 2, .. }
+    ));
+}
+
+/// The tiny policy with a map that has a part in the temperature's knots.
+fn sensed_with_knots() -> crate::policy::Policy {
+    use sma_model::sensing::{MAX_KNOTS, TemperatureKnots};
+    let mut p = sensed();
+    let mut k = TemperatureKnots {
+        first_c: 24.5,
+        step_c: 4.25,
+        count: 17,
+        offset: [0.0; MAX_KNOTS],
+        slope: [0.0; MAX_KNOTS],
+    };
+    for j in 0..k.count {
+        k.offset[j] = 0.001 * j as f64 - 0.004;
+        k.slope[j] = -0.27 - 0.002 * j as f64;
+    }
+    if let Some(m) = p.metadata.sensing.as_mut() {
+        m.estimator.knots = Some(k);
+    }
+    p
+}
+
+#[test]
+fn the_knots_block_follows_the_sensing_block_and_carries_the_knots_exactly() {
+    let policy = sensed_with_knots();
+    let bytes = encode(&policy).expect("encodes");
+    let image = Image::parse(&bytes).expect("valid");
+    assert_eq!(u16_at(&bytes, 10) & FLAG_KNOTS, FLAG_KNOTS);
+    assert_eq!(
+        image.len(),
+        encode(&sensed()).expect("no knots").len() + KNOTS_LEN
+    );
+    let map = policy.metadata.sensing.expect("a map");
+    let block = image.sensing().expect("a block").expect("valid");
+    assert_eq!(block.estimator, map.estimator);
+    // Where the documentation puts it: after the sensing block, the first
+    // knot, the spacing, the count, 24 offsets, 24 slopes.
+    let at = MODEL_OFFSET + MODEL_LEN + SENSING_LEN;
+    assert_eq!(image.shape().knots_offset(), at);
+    let f64_at = |o: usize| f64::from_le_bytes(bytes[o..o + 8].try_into().expect("8"));
+    assert_eq!(f64_at(at), 24.5);
+    assert_eq!(f64_at(at + 8), 4.25);
+    assert_eq!(f64_at(at + 16), 17.0);
+    assert_eq!(f64_at(at + 8 * 3), -0.004);
+    assert_eq!(f64_at(at + 8 * (3 + 24)), -0.27);
+    assert_eq!(f64_at(at + 8 * (3 + 17)), 0.0, "0 past the count");
+    // The same lookups as without it, and a version-2 copy has neither.
+    let mut rng = sma_model::Rng::new(3);
+    let plain = encode(&tiny()).expect("plain");
+    let plain = Image::parse(&plain).expect("valid");
+    for _ in 0..100 {
+        let input = PolicyInput {
+            strain: rng.range(-0.005, 0.045),
+            second: rng.range(-0.5, 3.5),
+            heating: rng.below(2) == 1,
+            major: rng.below(2) == 1,
+            goal: rng.range(0.0, 0.04),
+        };
+        assert_eq!(plain.policy().action(&input), image.policy().action(&input));
+    }
+    let v2 = as_version_2(&bytes).expect("v2");
+    assert!(Image::parse(&v2).expect("valid v2").sensing().is_none());
+    // Each field out of range is refused by name; the knots flag without
+    // the sensing block too.
+    for (i, value, field) in [
+        (0, f64::NAN, "knots.first_c"),
+        (1, 0.0, "knots.step_c"),
+        (2, 2.5, "knots.count"),
+        (2, 25.0, "knots.count"),
+        (3 + 4, f64::INFINITY, "knots.offset"),
+        (3 + 24 + 20, 0.5, "knots.slope"),
+    ] {
+        let mut b = bytes.clone();
+        b[at + 8 * i..at + 8 * i + 8].copy_from_slice(&f64::to_le_bytes(value));
+        fix_crc(&mut b);
+        match Image::parse(&b).unwrap_err() {
+            ImageError::Sensing(e) => assert_eq!(e.field, field, "{e}"),
+            e => panic!("{field}: {e}"),
+        }
+    }
+    let mut b = encode(&tiny()).expect("plain");
+    b[10] |= FLAG_KNOTS as u8;
+    fix_crc(&mut b);
+    assert!(matches!(
+        Image::parse(&b).unwrap_err(),
+        ImageError::Flags { .. }
     ));
 }
 

@@ -486,11 +486,7 @@ fn calibrate<H: AdaptHost>(
                 sensor.name(),
                 map.points,
                 map.rms_pct.unwrap_or(f64::NAN),
-                if map.estimator.heating != map.estimator.cooling {
-                    ", one map a direction (hysteretic)"
-                } else {
-                    ""
-                }
+                map.estimator.shape()
             ))?;
             rig.state.sensing = Some(map);
             host.save(&rig.state)?;

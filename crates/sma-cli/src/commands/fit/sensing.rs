@@ -52,11 +52,7 @@ pub(super) fn fit_sensing_arm(
         "sensing ({}): {} points, RMS residual {rms:.4} % strain{}",
         sensor.name(),
         map.points,
-        if map.estimator.heating != map.estimator.cooling {
-            ", one map a direction (the record's resistance–strain map is hysteretic)"
-        } else {
-            ""
-        }
+        map.estimator.shape()
     );
     report.insert(
         "sensing".into(),
