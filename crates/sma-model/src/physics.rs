@@ -6,7 +6,7 @@
 //! | latent heat of transformation | `latent_heat_j_per_kg` | 24,200 J/kg | Dynalloy, *Technical characteristics of Flexinol actuator wires*: 5.78 cal/g |
 //! | phase-dependent resistance | `austenite_resistance_ratio` | 1.25 resistivity (100 / 80 µΩ·cm); about 1.17 for the whole wire with its 3.3 % shortening | Dynalloy; many rigs measure a wire that is 10–20 % *less* resistive when actuated (ratio 0.8–0.9), so both signs are allowed |
 //! | temperature coefficient of resistance | `resistance_tc_per_c` | about 5e-4 /°C | typical for NiTi alloys |
-//! | R-phase: the resistance's rise on cooling before martensite forms (the resistance–strain map's hysteresis) | `r_phase_resistance_rise`, `r_phase_start_c`, `r_phase_width_c` | a rise of 5–10 % of the martensitic resistance, starting some 10 °C above M_s | Antonucci et al., *Thermochimica Acta* 462 (2007) 64–69; Gurley, Seelecke et al., *JIMSS* 2013, doi 10.1177/1045389X13486715 |
+//! | R-phase: the resistance's rise on cooling before martensite forms (the resistance–strain map's hysteresis) | `r_phase_resistance_rise`, `r_phase_start_c`, `r_phase_width_c` | a rise of a few per cent of the martensitic resistance, starting some 10 °C above M_s | Antonucci et al., *Thermochimica Acta* 462 (2007) 64–69; Gurley, Seelecke et al., *JIMSS* 2013, doi 10.1177/1045389X13486715 |
 //! | coolant drift | `ambient_drift_c`, `ambient_drift_period_s` | rig-specific | a bath or room that warms and cools over the hour |
 //! | bias stress | `stress_mpa`, `reference_stress_mpa`, `clausius_clapeyron_mpa_per_c` | 6–8 MPa/°C | Clausius–Clapeyron slope of NiTi (Dynalloy; Otsuka & Wayman, *Shape Memory Materials*, 1998) |
 //!
