@@ -142,7 +142,35 @@ fn images() -> Vec<(&'static str, Vec<u8>)> {
         "plain-sensed",
         sma_policy::image::encode(&sensed_policy()).expect("encodes"),
     ));
+    out.push((
+        "plain-knots",
+        sma_policy::image::encode(&knots_policy()).expect("encodes"),
+    ));
     out
+}
+
+/// `plain-knots`: `plain-sensed` whose map also has a part in the
+/// temperature (a knots block): 4 knots 10 °C apart from 40 °C, offsets 0,
+/// 0, 0.0005, 0.0005 and slopes 0, 0, −0.02, −0.02 (above 50 °C the map
+/// reads as an R-phase's would make it).
+fn knots_policy() -> Policy {
+    use sma_model::sensing::{MAX_KNOTS, TemperatureKnots};
+    let mut p = sensed_policy();
+    let mut k = TemperatureKnots {
+        first_c: 40.0,
+        step_c: 10.0,
+        count: 4,
+        offset: [0.0; MAX_KNOTS],
+        slope: [0.0; MAX_KNOTS],
+    };
+    k.offset[2] = 0.0005;
+    k.offset[3] = 0.0005;
+    k.slope[2] = -0.02;
+    k.slope[3] = -0.02;
+    if let Some(m) = p.metadata.sensing.as_mut() {
+        m.estimator.knots = Some(k);
+    }
+    p
 }
 
 /// `plain-sensed`: the plain table with a resistance-to-strain map read
