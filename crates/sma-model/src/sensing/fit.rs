@@ -116,7 +116,9 @@ fn solve(
     active: &[bool; ESTIMATOR_TERMS],
 ) -> Option<[f64; ESTIMATOR_TERMS]> {
     const N: usize = ESTIMATOR_TERMS;
-    let mut a = [[0.0f64; N + 1]; N];
+    // The normal equations in the first N rows and columns, the right-hand
+    // side in column N.
+    let mut a = [[0.0f64; KNOT_UNKNOWNS + 1]; KNOT_UNKNOWNS];
     let mut n = 0usize;
     for p in points.iter().filter(|p| keep(p)) {
         let Some((x, y)) = est.coordinates(&p.reading) else {
@@ -137,43 +139,24 @@ fn solve(
     }
     for i in 0..N {
         if !active[i] {
-            for row in a.iter_mut() {
+            for row in a[..N].iter_mut() {
                 row[i] = 0.0;
             }
-            a[i] = [0.0; N + 1];
+            a[i] = [0.0; KNOT_UNKNOWNS + 1];
             a[i][i] = 1.0;
         }
     }
     // Tiny ridge on the diagonal (relative), then Gauss–Jordan with
     // partial pivoting.
-    for (i, row) in a.iter_mut().enumerate() {
+    for (i, row) in a[..N].iter_mut().enumerate() {
         row[i] += 1e-12 * (1.0 + row[i].abs());
     }
-    for col in 0..N {
-        let pivot = (col..N).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
-        if a[pivot][col].abs() < 1e-300 {
-            return None;
-        }
-        a.swap(col, pivot);
-        let d = a[col][col];
-        for v in a[col].iter_mut() {
-            *v /= d;
-        }
-        let pivot_row = a[col];
-        for (r, row) in a.iter_mut().enumerate() {
-            let f = row[col];
-            if r != col && f != 0.0 {
-                for (v, p) in row.iter_mut().zip(pivot_row.iter()) {
-                    *v -= f * p;
-                }
-            }
-        }
-    }
+    let solved = eliminate(&mut a, N)?;
     let mut c = [0.0; N];
     for i in 0..N {
-        c[i] = if active[i] { a[i][N] } else { 0.0 };
+        c[i] = if active[i] { solved[i] } else { 0.0 };
     }
-    c.iter().all(|v| v.is_finite()).then_some(c)
+    Some(c)
 }
 
 /// Solves the `m × m` system `a c = b` (`b` in column `m` of `a`) by

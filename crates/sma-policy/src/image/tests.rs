@@ -303,6 +303,21 @@ fn sensed() -> crate::policy::Policy {
     p
 }
 
+/// `a` and `b` answer `n` random inputs (seed `seed`) alike.
+fn same_lookups(a: &Image<'_>, b: &Image<'_>, seed: u64, n: usize) {
+    let mut rng = sma_model::Rng::new(seed);
+    for _ in 0..n {
+        let input = PolicyInput {
+            strain: rng.range(-0.005, 0.045),
+            second: rng.range(-0.5, 3.5),
+            heating: rng.below(2) == 1,
+            major: rng.below(2) == 1,
+            goal: rng.range(0.0, 0.04),
+        };
+        assert_eq!(a.policy().action(&input), b.policy().action(&input));
+    }
+}
+
 /// Sets `b`'s CRC to its bytes (damage a device would not catch by CRC).
 fn fix_crc(b: &mut [u8]) {
     let n = b.len();
@@ -338,17 +353,7 @@ fn the_sensing_block_carries_the_policys_map_exactly() {
     let plain = encode(&tiny()).expect("plain");
     let plain = Image::parse(&plain).expect("valid");
     assert!(plain.sensing().is_none());
-    let mut rng = sma_model::Rng::new(9);
-    for _ in 0..300 {
-        let input = PolicyInput {
-            strain: rng.range(-0.005, 0.045),
-            second: rng.range(-0.5, 3.5),
-            heating: rng.below(2) == 1,
-            major: rng.below(2) == 1,
-            goal: rng.range(0.0, 0.04),
-        };
-        assert_eq!(plain.policy().action(&input), image.policy().action(&input));
-    }
+    same_lookups(&plain, &image, 9, 300);
     // A known rest strain is stored as itself; a version-2 copy has no
     // block (a format-2 reader has no sensing).
     let mut rest = sensed();
@@ -462,19 +467,8 @@ fn the_knots_block_follows_the_sensing_block_and_carries_the_knots_exactly() {
     assert_eq!(f64_at(at + 8 * (3 + 24)), -0.27);
     assert_eq!(f64_at(at + 8 * (3 + 17)), 0.0, "0 past the count");
     // The same lookups as without it, and a version-2 copy has neither.
-    let mut rng = sma_model::Rng::new(3);
     let plain = encode(&tiny()).expect("plain");
-    let plain = Image::parse(&plain).expect("valid");
-    for _ in 0..100 {
-        let input = PolicyInput {
-            strain: rng.range(-0.005, 0.045),
-            second: rng.range(-0.5, 3.5),
-            heating: rng.below(2) == 1,
-            major: rng.below(2) == 1,
-            goal: rng.range(0.0, 0.04),
-        };
-        assert_eq!(plain.policy().action(&input), image.policy().action(&input));
-    }
+    same_lookups(&Image::parse(&plain).expect("valid"), &image, 3, 100);
     let v2 = as_version_2(&bytes).expect("v2");
     assert!(Image::parse(&v2).expect("valid v2").sensing().is_none());
     // Each field out of range is refused by name; the knots flag without
