@@ -298,6 +298,28 @@ fn residuals(
     )
 }
 
+/// `candidate` in place of `est` (and its quality) where it lowers the
+/// residual over the points with a finite strain by a fifth.
+fn prefer(
+    est: &mut StrainEstimator,
+    quality: &mut FitQuality,
+    candidate: StrainEstimator,
+    by_direction: bool,
+    points: &[Point],
+) {
+    let (used, rms, max) = residuals(&candidate, points, &|p| p.strain.is_finite());
+    if rms < 0.8 * quality.rms {
+        *est = candidate;
+        *quality = FitQuality {
+            points: used,
+            rms,
+            error: rms,
+            max,
+            by_direction,
+        };
+    }
+}
+
 /// The RMS error of `est`'s estimate against the true strain, fraction,
 /// from its calibration `points` whose residual RMS is `rms`. The residual
 /// `e − p` of a point carries the position sensor's noise `σ_p` beside the
@@ -430,17 +452,7 @@ pub fn fit(
             cooling: c,
             ..est
         };
-        let (used2, rms2, max2) = residuals(&split, points, &finite);
-        if rms2 < 0.8 * rms {
-            est = split;
-            quality = FitQuality {
-                points: used2,
-                rms: rms2,
-                error: rms2,
-                max: max2,
-                by_direction: true,
-            };
-        }
+        prefer(&mut est, &mut quality, split, true, points);
     }
     // The temperature's knots, where the record spans at least two of
     // them, and only where they lower the residual by a fifth as well.
@@ -453,17 +465,7 @@ pub fn fit(
             count,
         );
         if let Some(k) = solve_knots(&est, points, &finite, grid) {
-            let (used3, rms3, max3) = residuals(&k, points, &finite);
-            if rms3 < 0.8 * quality.rms {
-                est = k;
-                quality = FitQuality {
-                    points: used3,
-                    rms: rms3,
-                    error: rms3,
-                    max: max3,
-                    by_direction: false,
-                };
-            }
+            prefer(&mut est, &mut quality, k, false, points);
         }
     }
     quality.error = estimate_error(&est, points, quality.rms);
