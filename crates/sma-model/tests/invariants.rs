@@ -369,6 +369,29 @@ fn check_inverse<const C: usize>(
                 moved.slope_per_c()
             );
             prop_assert!((strain >= here) == (t >= model.temperature_c()) || strain == here);
+            // And it is the first temperature of the move that reaches the
+            // strain: no point on the way there passes it (a reversible
+            // slope against the move turns a saturated branch back, and
+            // crosses the strain a second time hundreds of degrees on).
+            // Within 10⁻⁵ (0.001 % of strain, a fifth of the sensors'
+            // noise): a move that only grazes the strain on its way (a
+            // reversible slope against a branch's last transformation
+            // makes wiggles of 10⁻⁶ near its ends) may be answered at its
+            // next crossing.
+            let t0 = model.temperature_c();
+            for k in 1..400 {
+                let tk = t0 + (t - t0) * f64::from(k) / 400.0;
+                let mut m = model.clone();
+                let sk = m.update(tk);
+                prop_assert!(
+                    if strain > here {
+                        sk < strain + 1e-5
+                    } else {
+                        sk > strain - 1e-5
+                    },
+                    "{strain} answered at {t} °C from {t0} °C, but a move to {tk} °C reaches {sk} on the way"
+                );
+            }
         }
         None => {
             // No move that way reaches the strain: not the furthest, and
@@ -428,5 +451,32 @@ proptest! {
             c_s: -4.4e-4,
         };
         check_inverse(&mut TanhHysteresis::<16>::new(fitted, 21.0), &c, strain)?;
+    }
+}
+
+/// A fitted wire (a reversible slope against the transformation, an
+/// offset: `sma adapt --rig dynalloy`'s fit) from its cold martensite: a
+/// measured strain a few 10⁻⁵ above the model's cold strain is reached on
+/// the way up the heating branch, near 49 °C — not where the reversible
+/// slope brings the saturated branch back down, 2,700 °C on (which placed
+/// the policy's twin fully hot for every goal that began on a cold wire).
+#[test]
+fn a_heating_move_from_the_cold_wire_stops_at_the_first_crossing() {
+    let fitted = TanhParams {
+        h: 0.033526,
+        ct_l_c: 40.053,
+        ct_r_c: 66.513,
+        a_h_per_c: 0.129086,
+        s_h_per_c: -1.2254e-5,
+        c_s: -4.3751e-4,
+    };
+    let mut m = TanhHysteresis::<16>::new(fitted, 21.84);
+    m.reset_martensite(21.84);
+    for strain in [0.0, 1e-5, 5e-5, 3e-4] {
+        let (t, moved) = m
+            .temperature_for_move(strain)
+            .expect("the heating branch reaches it");
+        assert!(t > 45.0 && t < 53.0, "{strain} reached at {t} °C");
+        assert!((moved.strain() - strain).abs() <= 1e-9);
     }
 }

@@ -149,7 +149,7 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
                     // Towards saturation, where the strain turns back: past
                     // the furthest the move reaches (by more than the
                     // confirmation allows), no major branch answers either.
-                    let turn = *turned.insert(turn());
+                    let turn = *turned.get_or_insert_with(turn);
                     if turn.is_some_and(|(_, s)| beyond(s + step)) {
                         return Some(None);
                     }
@@ -158,6 +158,20 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
                     continue;
                 };
                 if (t > t0) != heating {
+                    continue;
+                }
+                // A root past where the strain turns back is the branch's
+                // second crossing (the reversible slope bringing a saturated
+                // branch back, hundreds of degrees on): the move reaches the
+                // strain before it, on the way to the turn (below).
+                // So is one past the branch's end, where its loop closes
+                // (the strain lies before it: not `beyond` it).
+                let past = |end: f64| end.is_finite() && t != end && (t > end) == heating;
+                if past(b.temperature_c)
+                    || turned
+                        .get_or_insert_with(turn)
+                        .is_some_and(|(tt, _)| past(tt))
+                {
                     continue;
                 }
                 let mut moved = self.clone();
@@ -180,10 +194,10 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
     /// Where the strain along the current branch (direction `heating`),
     /// or along the major branch it may be clamped to, turns back (see
     /// [`turning_c`](Self::turning_c)), and the strain the move reaches
-    /// there, the further of the two; `None` if neither turns ahead, or if
-    /// the further one does not lie before `end_c` (the branch's closing
-    /// temperature, not finite for saturation). Where neither lies before
-    /// it, no move is made to find out which is further.
+    /// there, the further of those that lie before `end_c` (the branch's
+    /// closing temperature, not finite for saturation); `None` if none
+    /// does. Where neither lies before it, no move is made to find out
+    /// which is further.
     fn turn(&self, heating: bool, end_c: f64) -> Option<(f64, f64)> {
         let p = &self.params;
         let (a, b) = self.branch(heating);
@@ -211,7 +225,9 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
         let mut best: Option<(f64, f64)> = None;
         for f in turns.into_iter().flatten() {
             let t = self.turning_c(f, ct, heating);
-            if t == t0 || !t.is_finite() {
+            // Only a turn before the branch's end is on it (the major
+            // branch's may lie past where the loop closes).
+            if t == t0 || !t.is_finite() || (end_c.is_finite() && (t < end_c) != heating) {
                 continue;
             }
             let mut m = self.clone();
@@ -221,7 +237,7 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
                 best = Some((t, s));
             }
         }
-        best.filter(|(t, _)| !end_c.is_finite() || (*t < end_c) == heating)
+        best
     }
 
     /// Where the strain along a branch `x = x_a + k (f − f_a)` (`f` the
