@@ -47,8 +47,8 @@ mod writer;
 
 pub use live::{ClientReport, DEFAULT_ADDR, Live, LiveOptions, LiveReport, parse_addr};
 pub use messages::{
-    ACTIONS, Action, EPISODES, Electrical, Episode, GOAL, Goal, Message, SAMPLES, Sample, TOPICS,
-    Topic, plant_ns, schema,
+    ACTIONS, Action, AssemblyPose, EPISODES, Electrical, Episode, GOAL, Goal, Message, POSE,
+    SAMPLES, Sample, TOPICS, Topic, WIRES, WireSample, plant_ns, schema,
 };
 pub use writer::{CHUNK_SIZE, FLUSH_EVERY, Header, Log};
 

@@ -11,6 +11,11 @@ pub const ACTIONS: &str = "/sma/actions";
 pub const EPISODES: &str = "/sma/episodes";
 /// Topic of goals with their tolerance band.
 pub const GOAL: &str = "/sma/goal";
+/// Topics of an assembly's wires, one per wire (`sma test --assembly …
+/// --log`): wire `i` on `WIRES[i]`.
+pub const WIRES: [&str; 3] = ["/sma/wire/0", "/sma/wire/1", "/sma/wire/2"];
+/// Topic of an assembly's pose and load.
+pub const POSE: &str = "/sma/assembly";
 
 /// A message of one topic: its fields are the message, its derived JSON
 /// Schema (doc comments become descriptions) is the channel's schema.
@@ -137,6 +142,76 @@ pub struct Goal {
     pub lower_pct: f64,
     /// upper edge of the tolerance band, %
     pub upper_pct: f64,
+}
+
+/// One wire of an assembly at one sample: the message of `/sma/wire/<i>`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+#[schemars(title = "sma.WireSample")]
+pub struct WireSample {
+    /// plant time, s
+    pub t_s: f64,
+    /// the wire's index in the assembly
+    pub wire: u32,
+    /// voltage held on this wire, V
+    pub voltage_v: f64,
+    /// its temperature, °C
+    pub temperature_c: f64,
+    /// its austenite fraction, 0-1
+    pub phase_fraction: f64,
+    /// its stress, MPa
+    pub stress_mpa: f64,
+    /// its force, N
+    pub force_n: f64,
+    /// its contraction (transformation, elastic and thermal), %
+    pub strain_pct: f64,
+    /// its end-to-end length, mm
+    pub length_mm: f64,
+    /// the shift of its transformation temperatures by its stress, °C
+    pub shift_c: f64,
+    /// whether it carries no load
+    pub slack: bool,
+    /// electrical energy given to it so far, J
+    pub energy_j: f64,
+}
+
+/// An assembly's output and load at one sample: the message of `/sma/assembly`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+#[schemars(title = "sma.AssemblyPose")]
+pub struct AssemblyPose {
+    /// plant time, s
+    pub t_s: f64,
+    /// a pair's joint position toward wire 0 from mid-span, or a platform's centre rise, mm
+    pub position_mm: f64,
+    /// the same as a percentage of the wire length, %
+    pub position_pct: f64,
+    /// a platform's tilt about x, degrees (0 for a pair)
+    pub tilt_x_deg: f64,
+    /// a platform's tilt about y, degrees (0 for a pair)
+    pub tilt_y_deg: f64,
+    /// the load's force, N
+    pub force_n: f64,
+    /// bit i: wire i slack; bit 8+i: wire i overloaded; bit 16: unsolved
+    pub faults: u32,
+    /// a pair's goal position, % of the wire length
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub goal_pct: Option<f64>,
+    /// a platform's goal tilt about x, degrees
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub goal_tilt_x_deg: Option<f64>,
+    /// a platform's goal tilt about y, degrees
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub goal_tilt_y_deg: Option<f64>,
+}
+
+impl Message for WireSample {
+    const TOPIC: &'static str = WIRES[0];
+    const SCHEMA_NAME: &'static str = "sma.WireSample";
+}
+impl Message for AssemblyPose {
+    const TOPIC: &'static str = POSE;
+    const SCHEMA_NAME: &'static str = "sma.AssemblyPose";
 }
 
 impl Message for Sample {

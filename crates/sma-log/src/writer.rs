@@ -9,7 +9,10 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use crate::Error;
 use crate::live::{Live, LiveReport};
-use crate::messages::{Electrical, Goal, Message, Sample, TOPICS, plant_ns};
+use crate::messages::{
+    AssemblyPose, Electrical, Goal, Message, POSE, Sample, TOPICS, WIRES, WireSample, plant_ns,
+    schema,
+};
 
 /// Largest chunk, bytes of uncompressed records: what a kill can lose at
 /// most, besides the last [`FLUSH_EVERY`].
@@ -134,6 +137,64 @@ impl Log {
         })
     }
 
+    /// Adds the channels of an assembly of `wires` wires (at most
+    /// [`WIRES`]`.len()`): one `sma.WireSample` topic per wire and the
+    /// pose's, to the file (live clients see a single wire's topics only).
+    pub fn add_assembly_channels(&mut self, wires: usize) -> Result<(), Error> {
+        if wires > WIRES.len() {
+            return Err(Error::Io {
+                path: self.path.display().to_string(),
+                source: std::io::Error::other(format!(
+                    "an assembly of {wires} wires: a log has topics for {} at most",
+                    WIRES.len()
+                )),
+            });
+        }
+        let Some(writer) = self.writer.as_mut() else {
+            return Ok(());
+        };
+        let path = &self.path;
+        let add = |writer: &mut mcap::Writer<BufWriter<File>>, name: &str, s: serde_json::Value| {
+            let bytes = serde_json::to_vec(&s).expect("schemas serialize");
+            writer
+                .add_schema(name, "jsonschema", &bytes)
+                .map_err(|e| mcap_err(path, e))
+        };
+        let wire_schema = add(writer, "sma.WireSample", schema::<WireSample>())?;
+        for topic in &WIRES[..wires] {
+            let channel = writer
+                .add_channel(wire_schema, topic, "json", &BTreeMap::new())
+                .map_err(|e| mcap_err(path, e))?;
+            self.channels.insert(topic, channel);
+        }
+        let pose_schema = add(writer, "sma.AssemblyPose", schema::<AssemblyPose>())?;
+        let channel = writer
+            .add_channel(pose_schema, POSE, "json", &BTreeMap::new())
+            .map_err(|e| mcap_err(path, e))?;
+        self.channels.insert(POSE, channel);
+        Ok(())
+    }
+
+    /// Writes wire `wire`'s sample on its topic ([`WIRES`]); the channels
+    /// must have been added ([`add_assembly_channels`](Self::add_assembly_channels)).
+    pub fn wire_sample(&mut self, sample: &WireSample) -> Result<(), Error> {
+        let topic = usize::try_from(sample.wire)
+            .ok()
+            .and_then(|i| WIRES.get(i))
+            .filter(|t| self.writer.is_none() || self.channels.contains_key(*t));
+        let Some(topic) = topic else {
+            return Err(Error::Io {
+                path: self.path.display().to_string(),
+                source: std::io::Error::other(format!(
+                    "wire {}: the log has no channel for it",
+                    sample.wire
+                )),
+            });
+        };
+        let data = serde_json::to_vec(sample).expect("messages serialize");
+        self.write_file(topic, sample.t_s, &data, Instant::now())
+    }
+
     /// Writes one typed message on its topic at plant time `t_s`: to the
     /// file, and to the live clients if one subscribed to the topic and it
     /// is under its rate. Encoded once for both, and not at all when
@@ -163,7 +224,12 @@ impl Log {
         let Some(writer) = self.writer.as_mut() else {
             return Ok(());
         };
-        let channel = self.channels[topic];
+        let Some(&channel) = self.channels.get(topic) else {
+            return Err(Error::Io {
+                path: self.path.display().to_string(),
+                source: std::io::Error::other(format!("{topic}: the log has no such channel")),
+            });
+        };
         self.sequence = self.sequence.wrapping_add(1);
         let header = mcap::records::MessageHeader {
             channel_id: channel,

@@ -186,3 +186,44 @@ mod tests {
         assert_eq!(t.cell(1.9, 4), 3);
     }
 }
+
+/// The states of an assembly's samples while a session records them (the
+/// time history of a log: every wire's temperature, stress and strain).
+/// Off by default: a plant that is not recording keeps nothing.
+#[derive(Debug, Clone, Default)]
+pub struct Recorder<const N: usize> {
+    states: Option<Vec<sma_model::assembly::AssemblyState<N>>>,
+}
+
+impl<const N: usize> Recorder<N> {
+    /// Starts recording.
+    pub fn start(&mut self) {
+        self.states.get_or_insert_with(Vec::new);
+    }
+
+    /// Whether it records.
+    pub fn is_recording(&self) -> bool {
+        self.states.is_some()
+    }
+
+    /// Keeps `state`, if recording.
+    pub fn push(&mut self, state: &sma_model::assembly::AssemblyState<N>) {
+        if let Some(v) = self.states.as_mut() {
+            v.push(*state);
+        }
+    }
+
+    /// Drops what was kept and starts again from `state` (a case's start),
+    /// if recording.
+    pub fn restart(&mut self, state: &sma_model::assembly::AssemblyState<N>) {
+        if let Some(v) = self.states.as_mut() {
+            v.clear();
+            v.push(*state);
+        }
+    }
+
+    /// What was kept since the last restart; recording goes on.
+    pub fn take(&mut self) -> Vec<sma_model::assembly::AssemblyState<N>> {
+        self.states.as_mut().map(std::mem::take).unwrap_or_default()
+    }
+}

@@ -8,9 +8,9 @@ use std::path::Path;
 pub mod platform;
 
 use serde::{Deserialize, Serialize};
-use sma_model::assembly::AssemblyPreset;
+use sma_model::assembly::{AssemblyPreset, AssemblyState};
 use sma_rl::pair::control::{Learned, PairPid, PairTable, learn};
-use sma_rl::pair::eval::{PairOutcome, PairSummary, cases, evaluate};
+use sma_rl::pair::eval::{PairOutcome, PairSummary, cases, evaluate_each};
 use sma_rl::pair::{PairPlant, assembly_by_name, fast_for};
 use sma_rl::plant::Plant;
 
@@ -219,11 +219,61 @@ pub struct AssemblyReport {
     pub cases: Vec<PairOutcome>,
 }
 
+/// A case's goal, as a log records it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CaseGoal {
+    /// The pair's position, fraction of the wire length, and its tolerance.
+    Position {
+        /// The goal.
+        goal: f64,
+        /// The tolerance.
+        tolerance: f64,
+    },
+    /// The platform's tilts about x and y, degrees, and the tolerance on each.
+    Tilt {
+        /// The goal.
+        goal_deg: (f64, f64),
+        /// The tolerance, degrees.
+        tolerance_deg: f64,
+    },
+}
+
+/// One case as a log records it: its goal, what it did, and the state of
+/// every sample from its start (each wire's temperature, stress, strain;
+/// the pose).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaseTrace<const N: usize> {
+    /// The goal.
+    pub goal: CaseGoal,
+    /// Within the tolerance at the end and through the tail.
+    pub success: bool,
+    /// Decisions taken.
+    pub actions: u32,
+    /// From the start to staying within the tolerance, s.
+    pub settle_s: f64,
+    /// The samples' states, the case's start first.
+    pub states: Vec<AssemblyState<N>>,
+}
+
+/// Where a test sends each case's [`CaseTrace`] (`None`: nothing is
+/// recorded).
+pub type TraceSink<'a, const N: usize> = Option<&'a mut dyn FnMut(CaseTrace<N>)>;
+
 /// Tests `controller` (the learned `policy` for [`AssemblyController::Policy`]).
 pub fn test(
     opts: &AssemblyTest,
     controller: AssemblyController,
     policy: Option<&AssemblyPolicy>,
+) -> Result<AssemblyReport, String> {
+    test_traced(opts, controller, policy, None)
+}
+
+/// [`test`], each case's samples to `sink` as it ends.
+pub fn test_traced(
+    opts: &AssemblyTest,
+    controller: AssemblyController,
+    policy: Option<&AssemblyPolicy>,
+    mut sink: TraceSink<'_, 2>,
 ) -> Result<AssemblyReport, String> {
     let preset = preset(&opts.assembly)?;
     if preset != AssemblyPreset::Pair {
@@ -241,12 +291,29 @@ pub fn test(
         return Err("--cases 0: at least one case".into());
     }
     let mut p = plant()?;
+    if sink.is_some() {
+        p.record();
+    }
     let goals = goal_range(&p);
     let cs = cases(opts.cases, goals, tolerance, opts.seed);
     let run = |e| format!("testing on the pair: {e}");
+    let each = |o: &PairOutcome, states: Vec<AssemblyState<2>>| {
+        if let Some(f) = sink.as_mut() {
+            f(CaseTrace {
+                goal: CaseGoal::Position {
+                    goal: o.case.goal,
+                    tolerance,
+                },
+                success: o.success,
+                actions: o.actions,
+                settle_s: o.settle_s,
+                states,
+            });
+        }
+    };
     let (summary, outs) = match controller {
         AssemblyController::Pid => {
-            evaluate(&mut p, &mut PairPid::new(), &cs, tolerance).map_err(run)?
+            evaluate_each(&mut p, &mut PairPid::new(), &cs, tolerance, each).map_err(run)?
         }
         AssemblyController::Policy => {
             let policy = policy.ok_or("--controller policy needs --policy")?;
@@ -255,7 +322,7 @@ pub fn test(
                 dwell_s: 0.0,
             };
             let mut c = Learned::new(policy.table.clone(), fast, 0.6 * tolerance);
-            evaluate(&mut p, &mut c, &cs, tolerance).map_err(run)?
+            evaluate_each(&mut p, &mut c, &cs, tolerance, each).map_err(run)?
         }
     };
     Ok(AssemblyReport {

@@ -3,8 +3,10 @@
 
 use std::path::Path;
 
+use sma_model::assembly::AssemblyState;
 use sma_session::assembly::{
     self, AssemblyController, AssemblyLearn, AssemblyPolicy, AssemblyReport, AssemblyTest,
+    CaseGoal, CaseTrace,
 };
 
 use crate::error::CliError;
@@ -121,34 +123,226 @@ fn report_json<T: serde::Serialize>(json: Option<&Path>, report: &T) -> Result<(
     Ok(())
 }
 
+/// An assembly test's MCAP log (`--log`): the session's metadata, a
+/// channel per wire (`/sma/wire/<i>`, `sma.WireSample`: its voltage,
+/// temperature, phase, stress, force, strain, length) and the pose's
+/// (`/sma/assembly`), every sample of every case from its start; for the
+/// pair, each case's goal and outcome on `/sma/goal` and `/sma/episodes`
+/// (in % of the wire length, as a single wire's strain).
+struct TraceLog {
+    path: std::path::PathBuf,
+    header: (String, String),
+    wires: usize,
+    /// Begun with the first case: a session refused before it (a bad
+    /// `--cases` or `--tolerance`) writes no file.
+    log: Option<sma_log::Log>,
+    length_m: f64,
+    cases: u64,
+    error: Option<CliError>,
+}
+
+impl TraceLog {
+    fn new(path: &Path, name: &str, wires: usize, config_toml: String) -> Result<Self, CliError> {
+        crate::atomic::check_target(path)?;
+        let length_m = sma_model::assembly::AssemblyPreset::Pair
+            .wire()
+            .map_err(|e| CliError::Usage(e.to_string()))?
+            .params()
+            .length_m;
+        Ok(Self {
+            path: path.to_path_buf(),
+            header: (format!("# sma test --assembly {name}\n"), config_toml),
+            wires,
+            log: None,
+            length_m,
+            cases: 0,
+            error: None,
+        })
+    }
+
+    /// Writes one case; the first error is kept (and the rest skipped).
+    fn case<const N: usize>(&mut self, c: CaseTrace<N>) {
+        if self.error.is_some() {
+            return;
+        }
+        if self.log.is_none() {
+            let header = sma_log::Header {
+                command: "test",
+                seed: None,
+                config_toml: format!("{}{}", self.header.0, self.header.1),
+                max_temperature_c: crate::config::safety().0.max_temperature_c,
+            };
+            match sma_log::Log::create(&self.path, &header)
+                .and_then(|mut log| log.add_assembly_channels(self.wires).map(|()| log))
+            {
+                Ok(log) => self.log = Some(log),
+                Err(e) => {
+                    self.error = Some(e.into());
+                    return;
+                }
+            }
+        }
+        if let Err(e) = self.write(&c) {
+            self.error = Some(e.into());
+        }
+    }
+
+    fn write<const N: usize>(&mut self, c: &CaseTrace<N>) -> Result<(), sma_log::Error> {
+        let Some(log) = self.log.as_mut() else {
+            return Ok(());
+        };
+        self.cases += 1;
+        let t0 = c.states.first().map_or(0.0, |s| s.time_s);
+        let (goal_pct, tilt) = match c.goal {
+            CaseGoal::Position { goal, tolerance } => {
+                log.goal(t0, goal, tolerance)?;
+                (Some(goal * 100.0), None)
+            }
+            CaseGoal::Tilt { goal_deg, .. } => (None, Some(goal_deg)),
+        };
+        for s in &c.states {
+            Self::state(log, self.length_m, s, goal_pct, tilt)?;
+        }
+        if let CaseGoal::Position { goal, tolerance } = c.goal {
+            let t_end = c.states.last().map_or(t0, |s| s.time_s);
+            let peak = c
+                .states
+                .iter()
+                .flat_map(|s| s.members.iter().map(|m| m.wire.temperature_c))
+                .fold(f64::NEG_INFINITY, f64::max);
+            log.message(
+                t_end,
+                &sma_log::Episode {
+                    episode: self.cases,
+                    goal_pct: goal * 100.0,
+                    tolerance_pct: tolerance * 100.0,
+                    actions: u64::from(c.actions),
+                    success: c.success,
+                    epsilon: 0.0,
+                    settle_s: Some(c.settle_s).filter(|s| c.success && s.is_finite()),
+                    peak_temperature_c: Some(peak).filter(|t| t.is_finite()),
+                },
+            )?;
+        }
+        Ok(())
+    }
+
+    fn state<const N: usize>(
+        log: &mut sma_log::Log,
+        length_m: f64,
+        s: &AssemblyState<N>,
+        goal_pct: Option<f64>,
+        tilt: Option<(f64, f64)>,
+    ) -> Result<(), sma_log::Error> {
+        for (i, m) in s.members.iter().enumerate() {
+            log.wire_sample(&sma_log::WireSample {
+                t_s: s.time_s,
+                wire: i as u32,
+                voltage_v: m.wire.voltage_v,
+                temperature_c: m.wire.temperature_c,
+                phase_fraction: m.wire.phase_fraction,
+                stress_mpa: m.stress_mpa,
+                force_n: m.force_n,
+                strain_pct: m.strain.total * 100.0,
+                length_mm: m.length_m * 1e3,
+                shift_c: m.shift_c,
+                slack: m.slack,
+                energy_j: m.energy_j,
+            })?;
+        }
+        log.message(
+            s.time_s,
+            &sma_log::AssemblyPose {
+                t_s: s.time_s,
+                position_mm: s.pose.position_m * 1e3,
+                position_pct: s.pose.position_m / length_m * 100.0,
+                tilt_x_deg: s.pose.tilt_x_rad.to_degrees(),
+                tilt_y_deg: s.pose.tilt_y_rad.to_degrees(),
+                force_n: s.force_n,
+                faults: s.faults.bits(),
+                goal_pct,
+                goal_tilt_x_deg: tilt.map(|t| t.0),
+                goal_tilt_y_deg: tilt.map(|t| t.1),
+            },
+        )
+    }
+
+    /// Finishes the file (always: a failed session's log is whole too);
+    /// the first write error, if any, then the finish's.
+    fn finish(self) -> Result<(), CliError> {
+        let done = self.log.map(sma_log::Log::finish);
+        if let Some(e) = self.error {
+            return Err(e);
+        }
+        if let Some(done) = done {
+            done?;
+        }
+        Ok(())
+    }
+}
+
 /// Tests `controller` (reading the policy from `policy` for the learned
-/// one) and prints the one-line summary; the report to `json` if given.
+/// one) and prints the one-line summary; the report to `json` if given,
+/// every case's samples to the MCAP `log` if given.
 pub fn test(
     opts: &AssemblyTest,
     controller: AssemblyController,
     policy: &Path,
     json: Option<&Path>,
+    log: Option<&Path>,
 ) -> Result<(), CliError> {
-    crate::atomic::check_flags(&[("--json", json)])?;
+    crate::atomic::check_flags(&[("--json", json), ("--log", log)])?;
     let p = read_for(controller, policy, &opts.assembly)?;
-    let report = assembly::test(opts, controller, p.as_ref()).map_err(CliError::Usage)?;
+    let config = sma_model::assembly::AssemblyPreset::Pair.config();
+    let mut trace = log
+        .map(|path| TraceLog::new(path, &opts.assembly, 2, toml_of(&config)))
+        .transpose()?;
+    let mut sink = |c: CaseTrace<2>| {
+        if let Some(t) = trace.as_mut() {
+            t.case(c);
+        }
+    };
+    let result = assembly::test_traced(
+        opts,
+        controller,
+        p.as_ref(),
+        log.is_some()
+            .then_some(&mut sink as &mut dyn FnMut(CaseTrace<2>)),
+    );
+    if let Some(t) = trace {
+        t.finish()?;
+    }
+    let report = result.map_err(CliError::Usage)?;
     report_json(json, &report)?;
     crate::outln!("{}", line(&report))?;
     Ok(())
 }
 
+/// An assembly's configuration as TOML, for a log's metadata.
+fn toml_of(config: &sma_model::assembly::AssemblyConfig) -> String {
+    toml::to_string(config).unwrap_or_default()
+}
+
 fn line(r: &AssemblyReport) -> String {
     let s = &r.summary;
+    // A direction without a success has no settle to average: it says so.
+    let settle = |d: &sma_rl::pair::eval::DirectionSummary| {
+        if d.successes == 0 {
+            format!("none of {}", d.cases)
+        } else {
+            format!("{:.3} s", d.mean_settle_s)
+        }
+    };
     format!(
-        "{} on the {}: {:.1} % of {} goals within ±{:.3} % of the wire length; settle up {:.3} s, down {:.3} s; \
+        "{} on the {}: {:.1} % of {} goals within ±{:.3} % of the wire length; settle up {}, down {}; \
          {:.1} actions; peak {:.1} MPa; {} overloaded, {} slack at the goal; {:.2} J a case",
         s.controller,
         r.assembly,
         s.success_rate * 100.0,
         s.cases,
         r.tolerance * 100.0,
-        s.up.mean_settle_s,
-        s.down.mean_settle_s,
+        settle(&s.up),
+        settle(&s.down),
         s.mean_actions,
         s.peak_stress_mpa,
         s.overload_cases,
@@ -167,11 +361,35 @@ pub fn test_platform(
     tilts: &[(f64, f64)],
     set: &[(String, f64)],
     json: Option<&Path>,
+    log: Option<&Path>,
 ) -> Result<(), CliError> {
-    crate::atomic::check_flags(&[("--json", json)])?;
+    crate::atomic::check_flags(&[("--json", json), ("--log", log)])?;
     let p = read_for(controller, policy, &opts.assembly)?;
-    let r = assembly::platform::test(opts, controller, p.as_ref(), tilts, set)
-        .map_err(CliError::Usage)?;
+    let mut trace = match log {
+        Some(path) => {
+            let config = assembly::platform::config(set).map_err(CliError::Usage)?;
+            Some(TraceLog::new(path, &opts.assembly, 3, toml_of(&config))?)
+        }
+        None => None,
+    };
+    let mut sink = |c: CaseTrace<3>| {
+        if let Some(t) = trace.as_mut() {
+            t.case(c);
+        }
+    };
+    let result = assembly::platform::test_traced(
+        opts,
+        controller,
+        p.as_ref(),
+        tilts,
+        set,
+        log.is_some()
+            .then_some(&mut sink as &mut dyn FnMut(CaseTrace<3>)),
+    );
+    if let Some(t) = trace {
+        t.finish()?;
+    }
+    let r = result.map_err(CliError::Usage)?;
     report_json(json, &r)?;
     let s = &r.summary;
     crate::outln!(

@@ -53,6 +53,10 @@ pub enum Kind {
     /// the layout lays them out (time history, hysteresis, learning
     /// curve), drawn from the log.
     LiveLayout,
+    /// An assembly's test (`sma test --assembly … --log`): the output with
+    /// its goal, and each wire's strain, stress and temperature over time
+    /// (`--from`/`--to` narrow it; the whole log by default).
+    Assembly,
 }
 
 /// `--history`.
@@ -118,6 +122,7 @@ pub fn run(_cfg: &ModelConfig, args: &PlotArgs) -> Result<(), CliError> {
         Kind::TimeHistory => {
             plot::time_panels(&args.out, &time_plot(args, &log, &name, Some(120))?)
         }
+        Kind::Assembly => assembly_plot(args, &log, &name),
         Kind::LiveLayout => {
             let time = time_plot(args, &log, &name, None)?;
             let loops = loop_plot(args, &log, &name)?;
@@ -139,6 +144,115 @@ pub fn run(_cfg: &ModelConfig, args: &PlotArgs) -> Result<(), CliError> {
             policy_map(&args.out, &policy, args.history)
         }
     }
+}
+
+/// `--kind assembly`: the wires' topics and the pose's, between `--from`
+/// and `--to` (the whole log by default).
+fn assembly_plot(args: &PlotArgs, log: &SessionLog, name: &str) -> Result<(), CliError> {
+    for (flag, v) in [("--from", args.from), ("--to", args.to)] {
+        if let Some(v) = v.filter(|v| !v.is_finite()) {
+            return Err(CliError::Usage(format!(
+                "{flag} {v}: must be a finite time, s"
+            )));
+        }
+    }
+    let from = args.from.unwrap_or(f64::NEG_INFINITY);
+    let to = args.to.unwrap_or(f64::INFINITY);
+    if to <= from {
+        return Err(CliError::Usage(format!(
+            "--to {to} must be after --from {from}"
+        )));
+    }
+    let shown = |t: f64| t.is_finite() && t >= from && t <= to;
+    let wires: Vec<plot::WireSeries> = sma_log::WIRES
+        .iter()
+        .map(|topic| plot::WireSeries {
+            points: log
+                .messages(topic)
+                .map(|m| {
+                    (
+                        m.f64("t_s"),
+                        m.f64("strain_pct"),
+                        m.f64("stress_mpa"),
+                        m.f64("temperature_c"),
+                    )
+                })
+                .filter(|q| shown(q.0))
+                .collect(),
+        })
+        .take_while(|w| !w.points.is_empty())
+        .collect();
+    if wires.is_empty() {
+        return Err(empty(
+            &args.log,
+            "wire samples (/sma/wire/0, …: a `sma test --assembly … --log` session) in the times asked",
+        ));
+    }
+    let pose: Vec<_> = log
+        .messages(sma_log::POSE)
+        .filter(|m| shown(m.f64("t_s")))
+        .collect();
+    let platform = wires.len() == 3;
+    let series = |value: &str, goal: &str| -> Vec<(f64, f64, f64)> {
+        pose.iter()
+            .map(|m| (m.f64("t_s"), m.f64(value), m.f64(goal)))
+            .collect()
+    };
+    let (pose, pose_unit) = if platform {
+        (
+            vec![
+                (
+                    "tilt about x".to_string(),
+                    series("tilt_x_deg", "goal_tilt_x_deg"),
+                ),
+                (
+                    "tilt about y".to_string(),
+                    series("tilt_y_deg", "goal_tilt_y_deg"),
+                ),
+            ],
+            "tilt, °",
+        )
+    } else {
+        (
+            vec![(
+                "joint position".to_string(),
+                series("position_pct", "goal_pct"),
+            )],
+            "position, % of the wire length",
+        )
+    };
+    let first = wires[0].points.first().map_or(0.0, |q| q.0);
+    let last = wires[0].points.last().map_or(0.0, |q| q.0);
+    plot::assembly(
+        &args.out,
+        &plot::AssemblyPlot {
+            pose,
+            pose_unit: pose_unit.into(),
+            wires,
+            max_stress_mpa: stress_limit_mpa(&args.log),
+            title: format!("{name}, {first:.0}–{last:.0} s"),
+        },
+    )
+}
+
+/// The wires' stress limit an assembly's log records in its configuration
+/// (`mechanics.max_stress_mpa`); `None` where it records none.
+fn stress_limit_mpa(path: &Path) -> Option<f64> {
+    let bytes = std::fs::read(path).ok()?;
+    let summary = mcap::Summary::read(&bytes).ok()??;
+    summary.metadata_indexes.iter().find_map(|index| {
+        let text = mcap::read::metadata(&bytes, index)
+            .ok()?
+            .metadata
+            .get("toml")?
+            .clone();
+        let value: toml::Value = toml::from_str(&text).ok()?;
+        value
+            .get("mechanics")?
+            .get("max_stress_mpa")?
+            .as_float()
+            .filter(|s| s.is_finite())
+    })
 }
 
 /// `(episode, actions)` of the log's episodes (or test cases).

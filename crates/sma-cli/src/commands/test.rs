@@ -369,14 +369,13 @@ fn assembly(name: &str, args: &TestArgs) -> Result<(), CliError> {
             args.noise.noise_strain != 0.0 || args.noise.noise_temperature != 0.0,
         ),
         ("--controller-config", args.controller_config.is_some()),
-        ("--log", args.log.is_some()),
         ("--live", args.live.live.is_some()),
         ("--trace", args.trace),
     ];
     let takes = if super::assembly::is_platform(name) {
-        "--policy, --controller policy|pid, --cases, --seed, --tolerance, --json, --tilt, --assembly-set"
+        "--policy, --controller policy|pid, --cases, --seed, --tolerance, --json, --log, --tilt, --assembly-set"
     } else {
-        "--policy, --controller policy|pid, --cases, --seed, --tolerance, --json"
+        "--policy, --controller policy|pid, --cases, --seed, --tolerance, --json, --log"
     };
     super::assembly::refuse_single_wire(name, "test", &single_wire, takes)?;
     let controller = match args.controller {
@@ -403,7 +402,13 @@ fn assembly(name: &str, args: &TestArgs) -> Result<(), CliError> {
         tolerance: args.tolerance.map(|t| if platform { t } else { t / 100.0 }),
     };
     if !platform {
-        return super::assembly::test(&opts, controller, &args.policy, args.json.as_deref());
+        return super::assembly::test(
+            &opts,
+            controller,
+            &args.policy,
+            args.json.as_deref(),
+            args.log.as_deref(),
+        );
     }
     let mut tilts = Vec::new();
     for t in &args.tilt {
@@ -436,5 +441,6 @@ fn assembly(name: &str, args: &TestArgs) -> Result<(), CliError> {
         &tilts,
         &set,
         args.json.as_deref(),
+        args.log.as_deref(),
     )
 }

@@ -18,6 +18,7 @@ macro_rules! both {
     };
 }
 
+mod assembly;
 mod axes;
 mod heat;
 mod layout;
@@ -29,6 +30,7 @@ mod sensing;
 mod tests;
 mod time;
 
+pub use assembly::{AssemblyPlot, WireSeries, assembly};
 pub use heat::{HeatMap, heat_map};
 pub use layout::live_layout;
 pub use learning::learning_curve;

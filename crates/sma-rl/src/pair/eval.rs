@@ -11,6 +11,7 @@
 //! hold that took a wire above its stress limit and a wire slack at the
 //! goal are counted.
 
+use sma_model::assembly::AssemblyState;
 use sma_model::{Hysteresis, Rng};
 use sma_policy::pulse::Move;
 
@@ -88,6 +89,7 @@ pub fn run_case<H: Hysteresis + Clone, C: PairController>(
     tolerance: f64,
 ) -> Result<PairOutcome, SimError> {
     let mut obs = plant.reach(case.branch, case.start)?;
+    plant.restart_trace();
     let before = plant.faults();
     // The peak is the case's own: start it from the reached state.
     let start_peak = plant
@@ -236,9 +238,24 @@ pub fn evaluate<H: Hysteresis + Clone, C: PairController>(
     cases: &[PairCase],
     tolerance: f64,
 ) -> Result<(PairSummary, Vec<PairOutcome>), SimError> {
+    evaluate_each(plant, ctrl, cases, tolerance, |_, _| {})
+}
+
+/// [`evaluate`], handing each case's outcome and the states of its samples
+/// (from its start, the plant recording: [`PairPlant::record`]) to `each`
+/// as it ends.
+pub fn evaluate_each<H: Hysteresis + Clone, C: PairController>(
+    plant: &mut PairPlant<H>,
+    ctrl: &mut C,
+    cases: &[PairCase],
+    tolerance: f64,
+    mut each: impl FnMut(&PairOutcome, Vec<AssemblyState<2>>),
+) -> Result<(PairSummary, Vec<PairOutcome>), SimError> {
     let mut outs = Vec::with_capacity(cases.len());
     for &c in cases {
-        outs.push(run_case(plant, ctrl, c, tolerance)?);
+        let out = run_case(plant, ctrl, c, tolerance)?;
+        each(&out, plant.take_trace());
+        outs.push(out);
     }
     Ok((summarise(ctrl.name(), &outs), outs))
 }

@@ -87,6 +87,7 @@ pub struct PairPlant<H> {
     reset_actions: u64,
     counts: FaultCounts,
     range: (f64, f64),
+    recorder: crate::hold::Recorder<2>,
 }
 
 /// The wire voltages `[A, B]` of a signed voltage `u`.
@@ -135,6 +136,7 @@ impl<H: Hysteresis + Clone> PairPlant<H> {
             reset_actions: 0,
             counts: FaultCounts::default(),
             range: (0.0, 0.0),
+            recorder: crate::hold::Recorder::default(),
         };
         let lo = p.saturate(-max_voltage_v)?;
         let hi = p.saturate(max_voltage_v)?;
@@ -162,6 +164,24 @@ impl<H: Hysteresis + Clone> PairPlant<H> {
     /// Starts the peak stress again from `stress_mpa` (a case's own).
     pub fn reset_peak(&mut self, stress_mpa: f64) {
         self.counts.peak_stress_mpa = stress_mpa;
+    }
+
+    /// Starts keeping every sample's state (see [`take_trace`](Self::take_trace)).
+    pub fn record(&mut self) {
+        self.recorder.start();
+    }
+
+    /// The states sampled since the case began (its start first), if
+    /// recording ([`record`](Self::record)); empty otherwise.
+    pub fn take_trace(&mut self) -> Vec<AssemblyState<2>> {
+        self.recorder.take()
+    }
+
+    /// A case begins here: what was recorded before it (the reach to its
+    /// start) is dropped.
+    pub fn restart_trace(&mut self) {
+        let s = self.state();
+        self.recorder.restart(&s);
     }
 
     /// Electrical energy given to both wires so far, J.
@@ -216,12 +236,14 @@ impl<H: Hysteresis + Clone> PairPlant<H> {
         let mut peak = self.counts.peak_stress_mpa;
         let mut flags = Faults::NONE;
         let (length_m, u_now) = (self.length_m, u);
+        let recorder = &mut self.recorder;
         self.assembly
             .hold_sampled(split(u), duration_s, SAMPLE_S, |s| {
                 for m in &s.members {
                     peak = peak.max(m.stress_mpa);
                 }
                 flags |= s.faults;
+                recorder.push(s);
                 if let Some(f) = each.as_mut() {
                     f(&observation(s, u_now, length_m));
                 }

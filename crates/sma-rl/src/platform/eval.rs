@@ -91,6 +91,7 @@ pub fn run_case<H: Hysteresis + Clone, C: PlatformController>(
     tolerance_deg: f64,
 ) -> Result<PlatformOutcome, SimError> {
     let branches = plant.reach_random(&mut Rng::new(case.start_seed))?;
+    plant.restart_trace();
     let before = plant.faults();
     plant.reset_peak();
     let st = plant.state();
@@ -214,9 +215,24 @@ pub fn evaluate<H: Hysteresis + Clone, C: PlatformController>(
     cases: &[PlatformCase],
     tolerance_deg: f64,
 ) -> Result<(PlatformSummary, Vec<PlatformOutcome>), SimError> {
-    let outs = cases
-        .iter()
-        .map(|&c| run_case(plant, ctrl, c, tolerance_deg))
-        .collect::<Result<Vec<_>, _>>()?;
+    evaluate_each(plant, ctrl, cases, tolerance_deg, |_, _| {})
+}
+
+/// [`evaluate`], handing each case's outcome and the states of its samples
+/// (from its start, the plant recording: [`PlatformPlant::record`]) to
+/// `each` as it ends.
+pub fn evaluate_each<H: Hysteresis + Clone, C: PlatformController>(
+    plant: &mut PlatformPlant<H>,
+    ctrl: &mut C,
+    cases: &[PlatformCase],
+    tolerance_deg: f64,
+    mut each: impl FnMut(&PlatformOutcome, Vec<AssemblyState<3>>),
+) -> Result<(PlatformSummary, Vec<PlatformOutcome>), SimError> {
+    let mut outs = Vec::with_capacity(cases.len());
+    for &c in cases {
+        let out = run_case(plant, ctrl, c, tolerance_deg)?;
+        each(&out, plant.take_trace());
+        outs.push(out);
+    }
     Ok((summarise(ctrl.name(), &outs), outs))
 }

@@ -167,6 +167,7 @@ pub struct PlatformPlant<H> {
     rose: [bool; 3],
     counts: FaultCounts,
     window: Window,
+    recorder: crate::hold::Recorder<3>,
 }
 
 impl PlatformPlant<TanhHysteresis<{ sma_model::TANH_MEMORY }>> {
@@ -228,6 +229,7 @@ impl<H: Hysteresis + Clone> PlatformPlant<H> {
                 lo: 0.0,
                 hi: 0.0,
             },
+            recorder: crate::hold::Recorder::default(),
         };
         let v = max_voltage_v;
         p.hold([0.0, v, v], REACH_HOLD_S, None)?;
@@ -291,6 +293,24 @@ impl<H: Hysteresis + Clone> PlatformPlant<H> {
     /// The true state of the wires and the platform.
     pub fn state(&self) -> AssemblyState<3> {
         self.assembly.state()
+    }
+
+    /// Starts keeping every sample's state (see [`take_trace`](Self::take_trace)).
+    pub fn record(&mut self) {
+        self.recorder.start();
+    }
+
+    /// The states sampled since the case began (its start first), if
+    /// recording ([`record`](Self::record)); empty otherwise.
+    pub fn take_trace(&mut self) -> Vec<AssemblyState<3>> {
+        self.recorder.take()
+    }
+
+    /// A case begins here: what was recorded before it (the reach to its
+    /// start) is dropped.
+    pub fn restart_trace(&mut self) {
+        let s = self.state();
+        self.recorder.restart(&s);
     }
 
     /// Each attachment point's rise, fraction of the wire length.
@@ -379,12 +399,14 @@ impl<H: Hysteresis + Clone> PlatformPlant<H> {
         let before = self.rises();
         let mut peak = self.counts.peak_stress_mpa;
         let mut flags = Faults::NONE;
+        let recorder = &mut self.recorder;
         self.assembly
             .hold_sampled(v, duration_s, SAMPLE_S, |s| {
                 for m in &s.members {
                     peak = peak.max(m.stress_mpa);
                 }
                 flags |= s.faults;
+                recorder.push(s);
                 if let Some(f) = each.as_mut() {
                     f(s);
                 }

@@ -4,14 +4,17 @@
 //! platform's wire table) and tested with the learned table or the PID.
 
 use serde::Serialize;
-use sma_model::assembly::{AssemblyConfig, AssemblyPreset};
+use sma_model::assembly::{AssemblyConfig, AssemblyPreset, AssemblyState};
 use sma_policy::pulse::Fast;
 use sma_rl::platform::control::{PlatformLearned, PlatformPid, learn, new_table};
-use sma_rl::platform::eval::{PlatformCase, PlatformOutcome, PlatformSummary, cases, evaluate};
+use sma_rl::platform::eval::{
+    PlatformCase, PlatformOutcome, PlatformSummary, cases, evaluate_each,
+};
 use sma_rl::platform::{PlatformPlant, Window};
 
 use super::{
-    AssemblyController, AssemblyLearn, AssemblyPolicy, AssemblyTest, FORMAT, MAX_VOLTAGE_V, VERSION,
+    AssemblyController, AssemblyLearn, AssemblyPolicy, AssemblyTest, CaseGoal, CaseTrace, FORMAT,
+    MAX_VOLTAGE_V, TraceSink, VERSION,
 };
 
 /// The default tolerance on each tilt, degrees.
@@ -118,6 +121,18 @@ pub fn test(
     tilts: &[(f64, f64)],
     set: &[(String, f64)],
 ) -> Result<PlatformReport, String> {
+    test_traced(opts, controller, policy, tilts, set, None)
+}
+
+/// [`test`], each case's samples to `sink` as it ends.
+pub fn test_traced(
+    opts: &AssemblyTest,
+    controller: AssemblyController,
+    policy: Option<&AssemblyPolicy>,
+    tilts: &[(f64, f64)],
+    set: &[(String, f64)],
+    mut sink: TraceSink<'_, 3>,
+) -> Result<PlatformReport, String> {
     let tolerance = opts
         .tolerance
         .or(policy.map(|p| p.tolerance))
@@ -152,10 +167,27 @@ pub fn test(
             .map(|(c, &g)| PlatformCase { goal_deg: g, ..*c })
             .collect();
     }
+    if sink.is_some() {
+        p.record();
+    }
     let run = |e| format!("testing on the platform: {e}");
+    let each = |o: &PlatformOutcome, states: Vec<AssemblyState<3>>| {
+        if let Some(f) = sink.as_mut() {
+            f(CaseTrace {
+                goal: CaseGoal::Tilt {
+                    goal_deg: o.case.goal_deg,
+                    tolerance_deg: tolerance,
+                },
+                success: o.success,
+                actions: o.actions,
+                settle_s: o.settle_s,
+                states,
+            });
+        }
+    };
     let (summary, outs) = match controller {
         AssemblyController::Pid => {
-            evaluate(&mut p, &mut PlatformPid::new(), &cs, tolerance).map_err(run)?
+            evaluate_each(&mut p, &mut PlatformPid::new(), &cs, tolerance, each).map_err(run)?
         }
         AssemblyController::Policy => {
             let policy = policy.ok_or("--controller policy needs --policy")?;
@@ -165,7 +197,7 @@ pub fn test(
             };
             let aim = AIM * tolerance.to_radians();
             let mut c = PlatformLearned::new(policy.table.clone(), f, aim);
-            evaluate(&mut p, &mut c, &cs, tolerance).map_err(run)?
+            evaluate_each(&mut p, &mut c, &cs, tolerance, each).map_err(run)?
         }
     };
     Ok(PlatformReport {
