@@ -343,6 +343,29 @@ fn minor_loop_lies_strictly_inside() {
     assert!(s50 < m.major_cooling_strain(50.0));
 }
 
+/// The first of `steps` equal steps of a move from `model`'s temperature
+/// to `end_c` (the last one included) that passes `strain` by more than
+/// `slack` in the move's direction (towards `strain`), with its strain.
+fn passed_on_the_way<const C: usize>(
+    model: &TanhHysteresis<C>,
+    strain: f64,
+    end_c: f64,
+    steps: u32,
+    slack: f64,
+) -> Option<(f64, f64)> {
+    let (t0, here) = (model.temperature_c(), model.strain());
+    (1..=steps).find_map(|k| {
+        let t = t0 + (end_c - t0) * f64::from(k) / f64::from(steps);
+        let s = model.clone().update(t);
+        let passed = if strain > here {
+            s >= strain + slack
+        } else {
+            s <= strain - slack
+        };
+        passed.then_some((t, s))
+    })
+}
+
 /// The inverse of a move (`TanhHysteresis::temperature_for_move`): where it
 /// answers, the move to its temperature ends on the strain asked; where it
 /// does not, no move in that direction reaches the strain.
@@ -378,17 +401,10 @@ fn check_inverse<const C: usize>(
             // reversible slope against a branch's last transformation
             // makes wiggles of 10⁻⁶ near its ends) may be answered at its
             // next crossing.
-            let t0 = model.temperature_c();
-            for k in 1..400 {
-                let tk = t0 + (t - t0) * f64::from(k) / 400.0;
-                let mut m = model.clone();
-                let sk = m.update(tk);
+            if let Some((tk, sk)) = passed_on_the_way(model, strain, t, 400, 1e-5) {
+                let t0 = model.temperature_c();
                 prop_assert!(
-                    if strain > here {
-                        sk < strain + 1e-5
-                    } else {
-                        sk > strain - 1e-5
-                    },
+                    false,
                     "{strain} answered at {t} °C from {t0} °C, but a move to {tk} °C reaches {sk} on the way"
                 );
             }
@@ -397,18 +413,10 @@ fn check_inverse<const C: usize>(
             // No move that way reaches the strain: not the furthest, and
             // none on the way (a reversible slope can turn the strain back
             // before saturation, so every 0.25 °C of the way is tried).
-            let t0 = model.temperature_c();
             let far = if strain > here { 400.0 } else { -300.0 };
-            for k in 1..=2800 {
-                let t = t0 + (far - t0) * f64::from(k) / 2800.0;
-                let mut m = model.clone();
-                let s = m.update(t);
+            if let Some((t, s)) = passed_on_the_way(model, strain, far, 2800, 1e-9) {
                 prop_assert!(
-                    if strain > here {
-                        s < strain + 1e-9
-                    } else {
-                        s > strain - 1e-9
-                    },
+                    false,
                     "{strain} refused, but a move to {t} °C reaches {s} from {here}"
                 );
             }
