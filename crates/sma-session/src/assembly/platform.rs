@@ -124,7 +124,7 @@ pub fn test(
     test_traced(opts, controller, policy, tilts, set, None)
 }
 
-/// [`test`], each case's samples to `sink` as it ends.
+/// [`test()`], each case's samples to `sink` as it ends.
 pub fn test_traced(
     opts: &AssemblyTest,
     controller: AssemblyController,
