@@ -150,7 +150,11 @@ fn a_preset_wire_reaches_goals_on_its_resistance_alone() {
         &dir,
         &["learn", "--episodes", "20000", "--out", "p.json", "--quiet"],
     ));
-    let goals = "0.8,2.4,1.5";
+    // Six goals: the table is short-learned on the default model, not on
+    // this wire, and its cases on the estimate alone often run to the cap
+    // (measured: 8-15 actions a case, 80-100 % of ten within ±0.1 %); with
+    // three, all of them missed once in a CI run.
+    let goals = "0.8,2.4,1.5,1.0,2.0,1.2";
     let test = |dev: &VirtualDaq, out: &str| {
         let log = out.replace(".json", ".mcap");
         ok(&sma(
@@ -192,7 +196,7 @@ fn a_preset_wire_reaches_goals_on_its_resistance_alone() {
     ]);
     let r = test(&blind, "blind.json");
     let cases = r["cases"].as_array().expect("cases");
-    assert_eq!(cases.len(), 3, "{r}");
+    assert_eq!(cases.len(), 6, "{r}");
     for c in cases {
         // Only the estimate: nothing of a position channel in the report.
         assert!(c["final_pct"].as_f64().is_some_and(f64::is_finite), "{c}");
