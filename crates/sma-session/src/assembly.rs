@@ -9,7 +9,7 @@ pub mod platform;
 
 use serde::{Deserialize, Serialize};
 use sma_model::assembly::{AssemblyPreset, AssemblyState};
-use sma_rl::pair::control::{Learned, PairPid, PairTable, learn};
+use sma_rl::pair::control::{Learned, PairPid, PairTable, learn_observed};
 use sma_rl::pair::eval::{PairOutcome, PairSummary, cases, evaluate_each};
 use sma_rl::pair::{PairPlant, assembly_by_name, fast_for};
 use sma_rl::plant::Plant;
@@ -94,9 +94,18 @@ pub fn preset(name: &str) -> Result<AssemblyPreset, String> {
 
 /// Learns a policy for the assembly.
 pub fn learn_policy(opts: &AssemblyLearn) -> Result<AssemblyPolicy, String> {
+    learn_policy_observed(opts, &mut |_| {})
+}
+
+/// [`learn_policy`], telling `done` the episodes learned after each (for a
+/// progress bar).
+pub fn learn_policy_observed(
+    opts: &AssemblyLearn,
+    done: &mut dyn FnMut(u64),
+) -> Result<AssemblyPolicy, String> {
     let preset = preset(&opts.assembly)?;
     if preset == AssemblyPreset::Platform {
-        return platform::learn_policy(opts);
+        return platform::learn_policy_observed(opts, done);
     }
     check_tolerance(opts.tolerance, "--tolerance")?;
     if !(opts.eta.is_finite() && opts.eta > 0.0 && opts.eta <= 1.0) {
@@ -113,7 +122,7 @@ pub fn learn_policy(opts: &AssemblyLearn) -> Result<AssemblyPolicy, String> {
     );
     let fast = fast_for(&p, 0.0);
     let mut ctrl = Learned::new(table, fast, 0.6 * opts.tolerance);
-    learn(&mut p, &mut ctrl, opts.episodes, opts.eta, opts.seed)
+    learn_observed(&mut p, &mut ctrl, opts.episodes, opts.eta, opts.seed, done)
         .map_err(|e| format!("learning on the pair: {e}"))?;
     Ok(AssemblyPolicy {
         format: FORMAT.into(),
@@ -255,9 +264,9 @@ pub struct CaseTrace<const N: usize> {
     pub states: Vec<AssemblyState<N>>,
 }
 
-/// Where a test sends each case's [`CaseTrace`] (`None`: nothing is
-/// recorded).
-pub type TraceSink<'a, const N: usize> = Option<&'a mut dyn FnMut(CaseTrace<N>)>;
+/// Where a test sends each case's [`CaseTrace`] as it ends (its states
+/// only where the test records them: `record`).
+pub type TraceSink<'a, const N: usize> = &'a mut dyn FnMut(CaseTrace<N>);
 
 /// Tests `controller` (the learned `policy` for [`AssemblyController::Policy`]).
 pub fn test(
@@ -265,15 +274,17 @@ pub fn test(
     controller: AssemblyController,
     policy: Option<&AssemblyPolicy>,
 ) -> Result<AssemblyReport, String> {
-    test_traced(opts, controller, policy, None)
+    test_traced(opts, controller, policy, false, &mut |_| {})
 }
 
-/// [`test()`], each case's samples to `sink` as it ends.
+/// [`test()`], each case to `sink` as it ends, with the states of its
+/// samples if `record` (else none).
 pub fn test_traced(
     opts: &AssemblyTest,
     controller: AssemblyController,
     policy: Option<&AssemblyPolicy>,
-    mut sink: TraceSink<'_, 2>,
+    record: bool,
+    sink: TraceSink<'_, 2>,
 ) -> Result<AssemblyReport, String> {
     let preset = preset(&opts.assembly)?;
     if preset != AssemblyPreset::Pair {
@@ -291,25 +302,23 @@ pub fn test_traced(
         return Err("--cases 0: at least one case".into());
     }
     let mut p = plant()?;
-    if sink.is_some() {
+    if record {
         p.record();
     }
     let goals = goal_range(&p);
     let cs = cases(opts.cases, goals, tolerance, opts.seed);
     let run = |e| format!("testing on the pair: {e}");
     let each = |o: &PairOutcome, states: Vec<AssemblyState<2>>| {
-        if let Some(f) = sink.as_mut() {
-            f(CaseTrace {
-                goal: CaseGoal::Position {
-                    goal: o.case.goal,
-                    tolerance,
-                },
-                success: o.success,
-                actions: o.actions,
-                settle_s: o.settle_s,
-                states,
-            });
-        }
+        sink(CaseTrace {
+            goal: CaseGoal::Position {
+                goal: o.case.goal,
+                tolerance,
+            },
+            success: o.success,
+            actions: o.actions,
+            settle_s: o.settle_s,
+            states,
+        });
     };
     let (summary, outs) = match controller {
         AssemblyController::Pid => {

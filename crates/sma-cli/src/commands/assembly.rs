@@ -45,16 +45,35 @@ pub fn is_platform(name: &str) -> bool {
     name == sma_model::assembly::AssemblyPreset::Platform.name()
 }
 
-/// Learns and writes the policy; the summary to `json` if given.
+/// Where a session's results go: the policy (`--out`, learning only), the
+/// report (`--json`), the MCAP log (`--log`, testing only), and whether a
+/// progress bar is drawn (not `--quiet`).
+#[derive(Debug, Clone, Copy)]
+pub struct Outputs<'a> {
+    /// `--out`.
+    pub out: Option<&'a Path>,
+    /// `--json`.
+    pub json: Option<&'a Path>,
+    /// `--log`.
+    pub log: Option<&'a Path>,
+    /// `--quiet`.
+    pub quiet: bool,
+}
+
+/// Learns and writes the policy to `outputs.out`; the summary to its
+/// `json` if given.
 pub fn learn(
     name: &str,
     episodes: u64,
     tolerance_pct: f64,
     eta: f64,
     seed: u64,
-    out: &Path,
-    json: Option<&Path>,
+    outputs: Outputs<'_>,
 ) -> Result<(), CliError> {
+    let Outputs {
+        out, json, quiet, ..
+    } = outputs;
+    let out = out.ok_or_else(|| CliError::Usage("--out: learning writes a policy".into()))?;
     crate::atomic::check_flags(&[("--out", Some(out)), ("--json", json)])?;
     let platform = is_platform(name);
     let opts = AssemblyLearn {
@@ -69,7 +88,16 @@ pub fn learn(
         eta,
         seed,
     };
-    let policy = assembly::learn_policy(&opts).map_err(CliError::Usage)?;
+    let bar = crate::observer::bar(episodes, quiet, "learning");
+    let learned = assembly::learn_policy_observed(&opts, &mut |n| {
+        if let Some(b) = &bar {
+            b.set_position(n);
+        }
+    });
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    let policy = learned.map_err(CliError::Usage)?;
     let text = serde_json::to_string_pretty(&policy)
         .map_err(|e| CliError::io(out.display().to_string(), e.into()))?;
     crate::atomic::write(out, format!("{text}\n").as_bytes())?;
@@ -288,27 +316,30 @@ pub fn test(
     opts: &AssemblyTest,
     controller: AssemblyController,
     policy: &Path,
-    json: Option<&Path>,
-    log: Option<&Path>,
+    outputs: Outputs<'_>,
 ) -> Result<(), CliError> {
+    let Outputs {
+        json, log, quiet, ..
+    } = outputs;
     crate::atomic::check_flags(&[("--json", json), ("--log", log)])?;
     let p = read_for(controller, policy, &opts.assembly)?;
     let config = sma_model::assembly::AssemblyPreset::Pair.config();
     let mut trace = log
         .map(|path| TraceLog::new(path, &opts.assembly, 2, toml_of(&config)))
         .transpose()?;
+    let bar = crate::observer::bar(opts.cases as u64, quiet, "testing");
     let mut sink = |c: CaseTrace<2>| {
+        if let Some(b) = &bar {
+            b.inc(1);
+        }
         if let Some(t) = trace.as_mut() {
             t.case(c);
         }
     };
-    let result = assembly::test_traced(
-        opts,
-        controller,
-        p.as_ref(),
-        log.is_some()
-            .then_some(&mut sink as &mut dyn FnMut(CaseTrace<2>)),
-    );
+    let result = assembly::test_traced(opts, controller, p.as_ref(), log.is_some(), &mut sink);
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
     if let Some(t) = trace {
         t.finish()?;
     }
@@ -360,9 +391,11 @@ pub fn test_platform(
     policy: &Path,
     tilts: &[(f64, f64)],
     set: &[(String, f64)],
-    json: Option<&Path>,
-    log: Option<&Path>,
+    outputs: Outputs<'_>,
 ) -> Result<(), CliError> {
+    let Outputs {
+        json, log, quiet, ..
+    } = outputs;
     crate::atomic::check_flags(&[("--json", json), ("--log", log)])?;
     let p = read_for(controller, policy, &opts.assembly)?;
     let mut trace = match log {
@@ -372,7 +405,11 @@ pub fn test_platform(
         }
         None => None,
     };
+    let bar = crate::observer::bar(opts.cases as u64, quiet, "testing");
     let mut sink = |c: CaseTrace<3>| {
+        if let Some(b) = &bar {
+            b.inc(1);
+        }
         if let Some(t) = trace.as_mut() {
             t.case(c);
         }
@@ -383,9 +420,12 @@ pub fn test_platform(
         p.as_ref(),
         tilts,
         set,
-        log.is_some()
-            .then_some(&mut sink as &mut dyn FnMut(CaseTrace<3>)),
+        log.is_some(),
+        &mut sink,
     );
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
     if let Some(t) = trace {
         t.finish()?;
     }

@@ -401,14 +401,14 @@ fn assembly(name: &str, args: &TestArgs) -> Result<(), CliError> {
         seed: args.seed,
         tolerance: args.tolerance.map(|t| if platform { t } else { t / 100.0 }),
     };
+    let outputs = super::assembly::Outputs {
+        out: None,
+        json: args.json.as_deref(),
+        log: args.log.as_deref(),
+        quiet: args.quiet,
+    };
     if !platform {
-        return super::assembly::test(
-            &opts,
-            controller,
-            &args.policy,
-            args.json.as_deref(),
-            args.log.as_deref(),
-        );
+        return super::assembly::test(&opts, controller, &args.policy, outputs);
     }
     let mut tilts = Vec::new();
     for t in &args.tilt {
@@ -434,13 +434,5 @@ fn assembly(name: &str, args: &TestArgs) -> Result<(), CliError> {
         };
         set.push(pair);
     }
-    super::assembly::test_platform(
-        &opts,
-        controller,
-        &args.policy,
-        &tilts,
-        &set,
-        args.json.as_deref(),
-        args.log.as_deref(),
-    )
+    super::assembly::test_platform(&opts, controller, &args.policy, &tilts, &set, outputs)
 }

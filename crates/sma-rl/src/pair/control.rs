@@ -271,6 +271,18 @@ pub fn learn<H: Hysteresis + Clone>(
     eta: f64,
     seed: u64,
 ) -> Result<(), SimError> {
+    learn_observed(plant, ctrl, episodes, eta, seed, &mut |_| {})
+}
+
+/// [`learn`], telling `done` the number of episodes learned after each.
+pub fn learn_observed<H: Hysteresis + Clone>(
+    plant: &mut PairPlant<H>,
+    ctrl: &mut Learned,
+    episodes: u64,
+    eta: f64,
+    seed: u64,
+    done: &mut dyn FnMut(u64),
+) -> Result<(), SimError> {
     let mut rng = Rng::new(seed ^ 0x9a1e_5eed);
     let (g0, g1) = (
         ctrl.table.goals[0],
@@ -297,6 +309,7 @@ pub fn learn<H: Hysteresis + Clone>(
         }
         last_up = ctrl.last_up;
         let _ = &obs;
+        done(ep + 1);
     }
     ctrl.eta = saved;
     Ok(())

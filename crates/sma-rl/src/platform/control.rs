@@ -343,6 +343,18 @@ pub fn learn<H: Hysteresis + Clone>(
     eta: f64,
     seed: u64,
 ) -> Result<(), crate::plant::SimError> {
+    learn_observed(plant, ctrl, episodes, eta, seed, &mut |_| {})
+}
+
+/// [`learn`], telling `done` the number of episodes learned after each.
+pub fn learn_observed<H: Hysteresis + Clone>(
+    plant: &mut PlatformPlant<H>,
+    ctrl: &mut PlatformLearned,
+    episodes: u64,
+    eta: f64,
+    seed: u64,
+    done: &mut dyn FnMut(u64),
+) -> Result<(), crate::plant::SimError> {
     let mut rng = Rng::new(seed ^ 0x91a7_f0e5);
     let saved = ctrl.eta;
     ctrl.eta = eta;
@@ -355,6 +367,7 @@ pub fn learn<H: Hysteresis + Clone>(
         while let Some(mv) = ctrl.next(plant, goal) {
             plant.apply(&mv, None)?;
         }
+        done(ep + 1);
     }
     ctrl.eta = saved;
     Ok(())

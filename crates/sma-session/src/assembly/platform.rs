@@ -6,7 +6,7 @@
 use serde::Serialize;
 use sma_model::assembly::{AssemblyConfig, AssemblyPreset, AssemblyState};
 use sma_policy::pulse::Fast;
-use sma_rl::platform::control::{PlatformLearned, PlatformPid, learn, new_table};
+use sma_rl::platform::control::{PlatformLearned, PlatformPid, learn_observed, new_table};
 use sma_rl::platform::eval::{
     PlatformCase, PlatformOutcome, PlatformSummary, cases, evaluate_each,
 };
@@ -68,6 +68,14 @@ fn fast(p: &Plant) -> Fast {
 
 /// Learns the platform's wire table.
 pub fn learn_policy(opts: &AssemblyLearn) -> Result<AssemblyPolicy, String> {
+    learn_policy_observed(opts, &mut |_| {})
+}
+
+/// [`learn_policy`], telling `done` the episodes learned after each.
+pub fn learn_policy_observed(
+    opts: &AssemblyLearn,
+    done: &mut dyn FnMut(u64),
+) -> Result<AssemblyPolicy, String> {
     check_tolerance(opts.tolerance, "--tolerance")?;
     if !(opts.eta.is_finite() && opts.eta > 0.0 && opts.eta <= 1.0) {
         return Err(format!("--eta {}: must be in (0, 1]", opts.eta));
@@ -76,7 +84,7 @@ pub fn learn_policy(opts: &AssemblyLearn) -> Result<AssemblyPolicy, String> {
     let f = fast(&p);
     let aim = AIM * opts.tolerance.to_radians();
     let mut ctrl = PlatformLearned::new(new_table(&p), f, aim);
-    learn(&mut p, &mut ctrl, opts.episodes, opts.eta, opts.seed)
+    learn_observed(&mut p, &mut ctrl, opts.episodes, opts.eta, opts.seed, done)
         .map_err(|e| format!("learning on the platform: {e}"))?;
     Ok(AssemblyPolicy {
         format: FORMAT.into(),
@@ -121,17 +129,19 @@ pub fn test(
     tilts: &[(f64, f64)],
     set: &[(String, f64)],
 ) -> Result<PlatformReport, String> {
-    test_traced(opts, controller, policy, tilts, set, None)
+    test_traced(opts, controller, policy, tilts, set, false, &mut |_| {})
 }
 
-/// [`test()`], each case's samples to `sink` as it ends.
+/// [`test()`], each case to `sink` as it ends, with the states of its
+/// samples if `record` (else none).
 pub fn test_traced(
     opts: &AssemblyTest,
     controller: AssemblyController,
     policy: Option<&AssemblyPolicy>,
     tilts: &[(f64, f64)],
     set: &[(String, f64)],
-    mut sink: TraceSink<'_, 3>,
+    record: bool,
+    sink: TraceSink<'_, 3>,
 ) -> Result<PlatformReport, String> {
     let tolerance = opts
         .tolerance
@@ -167,23 +177,21 @@ pub fn test_traced(
             .map(|(c, &g)| PlatformCase { goal_deg: g, ..*c })
             .collect();
     }
-    if sink.is_some() {
+    if record {
         p.record();
     }
     let run = |e| format!("testing on the platform: {e}");
     let each = |o: &PlatformOutcome, states: Vec<AssemblyState<3>>| {
-        if let Some(f) = sink.as_mut() {
-            f(CaseTrace {
-                goal: CaseGoal::Tilt {
-                    goal_deg: o.case.goal_deg,
-                    tolerance_deg: tolerance,
-                },
-                success: o.success,
-                actions: o.actions,
-                settle_s: o.settle_s,
-                states,
-            });
-        }
+        sink(CaseTrace {
+            goal: CaseGoal::Tilt {
+                goal_deg: o.case.goal_deg,
+                tolerance_deg: tolerance,
+            },
+            success: o.success,
+            actions: o.actions,
+            settle_s: o.settle_s,
+            states,
+        });
     };
     let (summary, outs) = match controller {
         AssemblyController::Pid => {

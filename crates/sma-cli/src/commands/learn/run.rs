@@ -428,8 +428,12 @@ pub fn run(cfg: &ModelConfig, args: &LearnArgs) -> Result<(), CliError> {
             args.tolerance,
             args.eta,
             args.seed,
-            &args.out,
-            args.json.as_deref(),
+            crate::commands::assembly::Outputs {
+                out: Some(&args.out),
+                json: args.json.as_deref(),
+                log: None,
+                quiet: args.quiet,
+            },
         );
     }
     let begin = Instant::now();
