@@ -309,6 +309,39 @@ impl TraceLog {
     }
 }
 
+/// Where a test's cases go as they end: the progress bar, and the log if
+/// there is one.
+struct CaseOut {
+    bar: Option<indicatif::ProgressBar>,
+    trace: Option<TraceLog>,
+}
+
+impl CaseOut {
+    fn new(cases: usize, quiet: bool, trace: Option<TraceLog>) -> Self {
+        Self {
+            bar: crate::observer::bar(cases as u64, quiet, "testing"),
+            trace,
+        }
+    }
+
+    fn case<const N: usize>(&mut self, c: CaseTrace<N>) {
+        if let Some(b) = &self.bar {
+            b.inc(1);
+        }
+        if let Some(t) = self.trace.as_mut() {
+            t.case(c);
+        }
+    }
+
+    /// Clears the bar and finishes the log (whatever the session's result).
+    fn finish(self) -> Result<(), CliError> {
+        if let Some(b) = self.bar {
+            b.finish_and_clear();
+        }
+        self.trace.map_or(Ok(()), TraceLog::finish)
+    }
+}
+
 /// Tests `controller` (reading the policy from `policy` for the learned
 /// one) and prints the one-line summary; the report to `json` if given,
 /// every case's samples to the MCAP `log` if given.
@@ -324,25 +357,14 @@ pub fn test(
     crate::atomic::check_flags(&[("--json", json), ("--log", log)])?;
     let p = read_for(controller, policy, &opts.assembly)?;
     let config = sma_model::assembly::AssemblyPreset::Pair.config();
-    let mut trace = log
+    let trace = log
         .map(|path| TraceLog::new(path, &opts.assembly, 2, toml_of(&config)))
         .transpose()?;
-    let bar = crate::observer::bar(opts.cases as u64, quiet, "testing");
-    let mut sink = |c: CaseTrace<2>| {
-        if let Some(b) = &bar {
-            b.inc(1);
-        }
-        if let Some(t) = trace.as_mut() {
-            t.case(c);
-        }
-    };
-    let result = assembly::test_traced(opts, controller, p.as_ref(), log.is_some(), &mut sink);
-    if let Some(b) = bar {
-        b.finish_and_clear();
-    }
-    if let Some(t) = trace {
-        t.finish()?;
-    }
+    let mut cases = CaseOut::new(opts.cases, quiet, trace);
+    let result = assembly::test_traced(opts, controller, p.as_ref(), log.is_some(), &mut |c| {
+        cases.case(c)
+    });
+    cases.finish()?;
     let report = result.map_err(CliError::Usage)?;
     report_json(json, &report)?;
     crate::outln!("{}", line(&report))?;
@@ -398,22 +420,14 @@ pub fn test_platform(
     } = outputs;
     crate::atomic::check_flags(&[("--json", json), ("--log", log)])?;
     let p = read_for(controller, policy, &opts.assembly)?;
-    let mut trace = match log {
+    let trace = match log {
         Some(path) => {
             let config = assembly::platform::config(set).map_err(CliError::Usage)?;
             Some(TraceLog::new(path, &opts.assembly, 3, toml_of(&config))?)
         }
         None => None,
     };
-    let bar = crate::observer::bar(opts.cases as u64, quiet, "testing");
-    let mut sink = |c: CaseTrace<3>| {
-        if let Some(b) = &bar {
-            b.inc(1);
-        }
-        if let Some(t) = trace.as_mut() {
-            t.case(c);
-        }
-    };
+    let mut cases = CaseOut::new(opts.cases, quiet, trace);
     let result = assembly::platform::test_traced(
         opts,
         controller,
@@ -421,14 +435,9 @@ pub fn test_platform(
         tilts,
         set,
         log.is_some(),
-        &mut sink,
+        &mut |c| cases.case(c),
     );
-    if let Some(b) = bar {
-        b.finish_and_clear();
-    }
-    if let Some(t) = trace {
-        t.finish()?;
-    }
+    cases.finish()?;
     let r = result.map_err(CliError::Usage)?;
     report_json(json, &r)?;
     let s = &r.summary;
