@@ -201,11 +201,6 @@ impl<const N: usize> Recorder<N> {
         self.states.get_or_insert_with(Vec::new);
     }
 
-    /// Whether it records.
-    pub fn is_recording(&self) -> bool {
-        self.states.is_some()
-    }
-
     /// Keeps `state`, if recording.
     pub fn push(&mut self, state: &sma_model::assembly::AssemblyState<N>) {
         if let Some(v) = self.states.as_mut() {

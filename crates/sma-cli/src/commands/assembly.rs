@@ -172,6 +172,8 @@ struct TraceLog {
 impl TraceLog {
     fn new(path: &Path, name: &str, wires: usize, config_toml: String) -> Result<Self, CliError> {
         crate::atomic::check_target(path)?;
+        // Every preset's wires are the thesis wire (no `--assembly-set`
+        // key changes its length): the pose's percentages are of it.
         let length_m = sma_model::assembly::AssemblyPreset::Pair
             .wire()
             .map_err(|e| CliError::Usage(e.to_string()))?
