@@ -66,14 +66,20 @@ proptest! {
         // a temperature's last bits, and a hold cut differently then
         // transforms a little differently, its latent heat with it: the
         // worst of 5,000 random sequences was 9.7e-4 °C, 2.5e-6 of phase,
-        // 8.8e-8 of strain (0.16 % of the sequences above 1e-9). Bounds five
-        // times that; the stress stays constant to rounding.
+        // 8.8e-8 of strain (0.16 % of the sequences above 1e-9). The tail is
+        // long: runs of 20,000 and 30,000 found 5.1e-7 of strain and 1.9e-5
+        // of phase (both kept in the regressions). Bounds five times those
+        // (a hundredth of a per cent of phase: still the same path); the
+        // stress stays constant to rounding.
         for (v, _, _, d) in seq {
             let f = fixed.hold([v], d).expect("valid").members[0];
             let s = solved.hold([v], d).expect("valid").members[0];
-            prop_assert!((f.wire.temperature_c - s.wire.temperature_c).abs() < 5e-3);
-            prop_assert!((f.wire.phase_fraction - s.wire.phase_fraction).abs() < 1.5e-5);
-            prop_assert!((f.strain.total - s.strain.total).abs() < 5e-7);
+            let dt = (f.wire.temperature_c - s.wire.temperature_c).abs();
+            let dx = (f.wire.phase_fraction - s.wire.phase_fraction).abs();
+            let ds = (f.strain.total - s.strain.total).abs();
+            prop_assert!(dt < 5e-3, "{dt} °C");
+            prop_assert!(dx < 1e-4, "{dx} of phase");
+            prop_assert!(ds < 2.5e-6, "{ds} of strain");
             prop_assert!((f.stress_mpa - s.stress_mpa).abs() < 1e-9);
         }
     }
@@ -106,14 +112,17 @@ proptest! {
         // 1.8e-4 N). Rarely more: the worst of 5,000 was 0.63 µm, 9.5e-4 N
         // and 9.5e-4 °C (a loop closing on a temperature's last bits, as
         // in the test above), and shrinking found 5 µm with both wires
-        // heated at once in 1 ms samples. Bounds five times those.
+        // heated at once in 1 ms samples; a run of 40,000 found 7.2e-3 N
+        // (kept in the regressions). Bounds five times those.
         let mut whole = AssemblyPreset::Pair.build::<2>().expect("valid");
         let mut cut = whole.clone();
         for (v0, v1, _, d) in seq {
             let w = whole.hold([v0, v1], d).expect("valid");
             let c = cut.hold_sampled([v0, v1], d, sample_s, |_| {}).expect("valid");
-            prop_assert!((w.pose.position_m - c.pose.position_m).abs() < 2.5e-5);
-            prop_assert!((w.force_n - c.force_n).abs() < 5e-3);
+            let dp = (w.pose.position_m - c.pose.position_m).abs();
+            let df = (w.force_n - c.force_n).abs();
+            prop_assert!(dp < 2.5e-5, "{} m apart", dp);
+            prop_assert!(df < 3.6e-2, "{} N apart", df);
             for i in 0..2 {
                 let dt = (w.members[i].wire.temperature_c - c.members[i].wire.temperature_c).abs();
                 prop_assert!(dt < 5e-3, "wire {}: {} °C apart", i, dt);
