@@ -10,6 +10,12 @@ use crate::hysteresis::Hysteresis;
 /// fitted wire.
 const PASSES: usize = 8;
 
+/// Most Newton steps from the branch's centre (see `solve`): they approach
+/// the crossing from one side, a few degrees a step in the logistic's
+/// tail (11 for a crossing 21 °C below the centre on `sma adapt --rig
+/// flexinol`'s fit).
+const CENTRE_PASSES: usize = 16;
+
 /// The search of a move where the closed form does not hold: its steps
 /// and how far it looks, °C.
 const SEARCH_STEP_C: f64 = 10.0;
@@ -105,7 +111,10 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
             if beyond(h.strain_of(&b)) {
                 let turn = turn();
                 if let Some(turn) = turn.filter(|(_, s)| !beyond(*s)) {
-                    return Some(on_the_way(turn));
+                    return Some(
+                        self.before_turn(strain, heating, &h, turn)
+                            .or_else(|| on_the_way(turn)),
+                    );
                 }
                 if !b.temperature_c.is_finite() && self.saturation_bounds() {
                     // Past saturation and past where the strain turns
@@ -189,6 +198,40 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
             };
         }
         None
+    }
+
+    /// The move's end on `strain` by the branch formula of `h` (the move's
+    /// copy, set up on its branch), where the strain reaches it before the
+    /// branch turns back at `turn` (its temperature and strain): a root
+    /// between `h`'s temperature and the turn's that the move confirms
+    /// within 10⁻⁹. It is the first crossing: along a branch the slope `H k
+    /// 2 a_h f (1 − f) + s_h` changes sign at most twice (against the move,
+    /// with it, against it past the turn), and the move starts short of
+    /// `strain`, so the strain crosses it once before the turn. `None`
+    /// where the formula does not answer so (the bracket then decides).
+    fn before_turn(
+        &self,
+        strain: f64,
+        heating: bool,
+        h: &Self,
+        (turn_c, _): (f64, f64),
+    ) -> Option<(f64, Self)> {
+        let p = &self.params;
+        let (a, b) = h.branch(heating);
+        let on = if heating {
+            (a.heating, b.heating, p.ct_r_c)
+        } else {
+            (a.cooling, b.cooling, p.ct_l_c)
+        };
+        let th = h.temperature_c();
+        let t = h.solve(strain, (a.fraction, b.fraction), on)?;
+        let ahead = |from: f64, to: f64| to != from && (to > from) == heating;
+        if !(ahead(th, t) && ahead(t, turn_c)) {
+            return None;
+        }
+        let mut moved = self.clone();
+        let s = moved.update(t);
+        ((s - strain).abs() <= 1e-9).then_some((t, moved))
     }
 
     /// Where the strain along the current branch (direction `heating`),
@@ -276,8 +319,8 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
     /// [`temperature_for_move`](Self::temperature_for_move) by search,
     /// where the closed form does not hold: the first end of the move, in
     /// steps of [`SEARCH_STEP_C`] out to [`SEARCH_SPAN_C`], past which the
-    /// strain passes the one sought, then regula falsi (Illinois) in that
-    /// step to 10⁻¹⁰ of strain.
+    /// strain passes the one sought, then the root in that step
+    /// ([`bracketed`](Self::bracketed)).
     fn searched(&self, strain: f64, heating: bool) -> Option<(f64, Self)> {
         let dir = if heating { 1.0 } else { -1.0 };
         let t0 = self.temperature_c();
@@ -304,10 +347,18 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
         self.bracketed(strain, heating, (a, fa), (b, fb))
     }
 
-    /// Regula falsi (Illinois) for the move's end on `strain` between
-    /// temperatures `a` (short of it) and `b` (at or past it), with their
-    /// gaps (the strain less the one sought, signed to rise along the
-    /// move), to 10⁻¹⁰ of strain.
+    /// The move's end on `strain` between temperatures `a` (short of it)
+    /// and `b` (at or past it), with their gaps (the strain less the one
+    /// sought, signed to rise along the move), to 10⁻¹⁰ of strain: Newton's
+    /// step from the last try (its slope along the branch it ended on,
+    /// [`slope_per_c`](Self::slope_per_c): no exponential) where that lands
+    /// strictly inside the bracket, else regula falsi (Illinois); the
+    /// bracket's middle after a try whose gap is not half that of the try
+    /// two before it. Each try is one move, an exponential or two, some
+    /// 6,500 instructions in software `f64` on the M4F: on the costliest
+    /// decisions of the `sma adapt` fits' self-tests the regula falsi alone
+    /// took 20 and 14 tries, this 11 and 9 (and the branch formula now
+    /// answers those moves without a bracket: [`solve`](Self::solve)).
     fn bracketed(
         &self,
         strain: f64,
@@ -316,20 +367,32 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
         (mut b, mut fb): (f64, f64),
     ) -> Option<(f64, Self)> {
         let dir = if heating { 1.0 } else { -1.0 };
-        let gap = |t: f64| {
-            let mut m = self.clone();
-            dir * (m.update(t) - strain)
-        };
         let mut side = 0i8;
-        let mut x = b;
+        let mut newton = None;
+        let mut last = None;
+        // The gaps of the try before last and of the last, and whether the
+        // last did not halve the one two tries before it (neither Newton's
+        // nor the regula falsi's steps are converging: the bracket's
+        // middle next).
+        let mut gaps = [f64::INFINITY; 2];
+        let mut stalled = false;
         for _ in 0..SEARCH_ITERATIONS {
-            x = if fb - fa > 0.0 {
-                a - fa * (b - a) / (fb - fa)
-            } else {
-                0.5 * (a + b)
+            let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+            let x = match newton {
+                _ if stalled => 0.5 * (a + b),
+                Some(t) if t > lo && t < hi => t,
+                _ if fb - fa > 0.0 => a - fa * (b - a) / (fb - fa),
+                _ => 0.5 * (a + b),
             };
-            let g = gap(x);
-            if g.abs() <= 1e-10 {
+            let mut m = self.clone();
+            let g = dir * (m.update(x) - strain);
+            let slope = dir * m.slope_per_c();
+            newton = (slope != 0.0).then(|| x - g / slope);
+            stalled = g.abs() > 0.5 * gaps[0];
+            gaps = [gaps[1], g.abs()];
+            let done = g.abs() <= 1e-10;
+            last = Some((x, g, m));
+            if done {
                 break;
             }
             if g < 0.0 {
@@ -346,9 +409,8 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
                 side = 1;
             }
         }
-        let mut moved = self.clone();
-        let s = moved.update(x);
-        ((s - strain).abs() <= 1e-8).then_some((x, moved))
+        let (x, g, moved) = last?;
+        (g.abs() <= 1e-8).then_some((x, moved))
     }
 
     /// The strain at point `p` (its fraction at its temperature; a
@@ -431,28 +493,57 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
             return None;
         }
         let two_a = 2.0 * p.a_h_per_c;
-        let mut t = ct + libm::log(f / (1.0 - f)) / two_a;
-        if p.s_h_per_c != 0.0 {
-            // The first step starts where the logistic is `f` (to rounding:
-            // no exponential for it).
-            let mut at = Some(f);
-            for _ in 0..PASSES {
-                let f = at
-                    .take()
-                    .unwrap_or_else(|| crate::math::logistic(two_a * (t - ct)));
-                let gap = p.strain(t, xa + k * (f - fa)) - strain;
-                let slope = p.h * k * two_a * f * (1.0 - f) + p.s_h_per_c;
-                let step = gap / slope;
-                if !step.is_finite() {
-                    return None;
-                }
-                t -= step;
-                // Newton's error squares with each step: after one of
-                // 10⁻⁵ °C it is far below 10⁻⁹ °C.
-                if step.abs() < 1e-5 {
-                    break;
-                }
+        let slope_at = |f: f64| p.h * k * two_a * f * (1.0 - f) + p.s_h_per_c;
+        if p.s_h_per_c == 0.0 {
+            return Some(ct + libm::log(f / (1.0 - f)) / two_a).filter(|t| t.is_finite());
+        }
+        // Newton's steps approach the crossing from one side, and stay
+        // there, from where the strain rises with the temperature and lies
+        // past the crossing below the branch's centre (where it is convex)
+        // or short of it above (where it is concave). From anywhere else
+        // they may run away: from a first guess in the dip the reversible
+        // term makes before the branch rises (a move that asks little of
+        // the transformation), or past its turn; a guess on the wrong side
+        // of the crossing has one step to reach the side that converges
+        // (near the dip it overshoots by hundreds of degrees). Else they
+        // start again at the branch's centre (`f = ½`, where either side
+        // converges), in more steps (those in the logistic's tail go a few
+        // degrees each).
+        let (mut t, mut at, mut passes, mut from_centre) = if slope_at(f) > 0.0 {
+            (
+                ct + libm::log(f / (1.0 - f)) / two_a,
+                Some(f),
+                PASSES,
+                false,
+            )
+        } else {
+            (ct, Some(0.5), CENTRE_PASSES, true)
+        };
+        let mut pass = 0;
+        while pass < passes {
+            // The first step starts where the logistic is known (to
+            // rounding: no exponential for it).
+            let f = at
+                .take()
+                .unwrap_or_else(|| crate::math::logistic(two_a * (t - ct)));
+            let gap = p.strain(t, xa + k * (f - fa)) - strain;
+            let slope = slope_at(f);
+            let converging = slope > 0.0 && (f == 0.5 || (f < 0.5) == (gap >= 0.0));
+            if !(converging || from_centre || pass == 0) {
+                (t, at, passes, from_centre, pass) = (ct, Some(0.5), CENTRE_PASSES, true, 0);
+                continue;
             }
+            let step = gap / slope;
+            if !step.is_finite() {
+                return None;
+            }
+            t -= step;
+            // Newton's error squares with each step: after one of 10⁻⁵ °C
+            // it is far below 10⁻⁹ °C.
+            if step.abs() < 1e-5 {
+                break;
+            }
+            pass += 1;
         }
         t.is_finite().then_some(t)
     }
