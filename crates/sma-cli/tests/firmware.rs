@@ -184,14 +184,6 @@ fn the_self_test_runs_sensed_goals_from_a_table_with_a_map() {
     ));
     let (out, passed) = selftest(MPS2, Some(&dir.join("sensed.bin")));
     assert!(passed, "self-test failed: {out}");
-    let number_after = |line: &str, key: &str| -> f64 {
-        let at = line.find(key).unwrap_or_else(|| panic!("{key}: {line}")) + key.len();
-        line[at..]
-            .split(|c: char| !(c.is_ascii_digit() || c == '.'))
-            .find(|w| !w.is_empty())
-            .and_then(|w| w.parse().ok())
-            .unwrap_or_else(|| panic!("{key}: {line}"))
-    };
     let estimate = out
         .lines()
         .find(|l| l.starts_with("selftest: estimate: the strain"))
@@ -204,9 +196,8 @@ fn the_self_test_runs_sensed_goals_from_a_table_with_a_map() {
         .unwrap_or_else(|| panic!("no sensed runs line: {out}"));
     // The budget of a control step, 180,000 instructions (1 ms at the
     // NUCLEO's 180 MHz): on average and for the costliest poll. The
-    // costliest decision (two polls at one device time) is printed; on
-    // this table's model, whose resistance depends on its phase, the
-    // twin's secant searches take it past the budget (firmware/README.md).
+    // costliest decision (its polls at one device time together: the delay
+    // from the sample to the drive) is printed, not held to the budget.
     assert!(
         number_after(sensed, "control step ") <= 180_000.0,
         "{sensed}"
@@ -219,6 +210,74 @@ fn the_self_test_runs_sensed_goals_from_a_table_with_a_map() {
         number_after(sensed, "costliest decision ") > 0.0,
         "{sensed}"
     );
+}
+
+/// The number after `key` in `line` (digits and a point).
+fn number_after(line: &str, key: &str) -> f64 {
+    let at = line.find(key).unwrap_or_else(|| panic!("{key}: {line}")) + key.len();
+    line[at..]
+        .split(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .find(|w| !w.is_empty())
+        .and_then(|w| w.parse().ok())
+        .unwrap_or_else(|| panic!("{key}: {line}"))
+}
+
+/// A table from `sma adapt` on each realistic preset carries that wire's
+/// fitted model (a reversible slope against the transformation, a
+/// phase-dependent resistance, latent heat): on the on-chip wire, which is
+/// not that model, the twin's inverses are at their costliest. Each
+/// control step (one poll) stays within the budget of 180,000 instructions
+/// (1 ms at the NUCLEO's 180 MHz), on average and at the costliest; the
+/// decision's polls together are printed (firmware/README.md gives them).
+#[test]
+#[ignore = "needs the firmware build and qemu-system-arm (scripts/test.sh runs it)"]
+fn an_adapted_tables_control_steps_keep_the_budget_on_the_self_test() {
+    for preset in ["flexinol", "dynalloy"] {
+        let dir = workdir(&format!("adapt-budget-{preset}"));
+        ok(&sma(
+            &dir,
+            &[
+                "adapt",
+                "--rig",
+                preset,
+                "--episodes",
+                "100000",
+                "--test-cases",
+                "6",
+                "--max-iterations",
+                "1",
+                "--quiet",
+                "--out",
+                "adapt.json",
+            ],
+        ));
+        ok(&sma(
+            &dir,
+            &["export", "--policy", "adapt.json", "--out", "adapt.bin"],
+        ));
+        let (out, passed) = selftest(MPS2, Some(&dir.join("adapt.bin")));
+        assert!(passed, "{preset}: self-test failed: {out}");
+        let cost = out
+            .lines()
+            .find(|l| l.starts_with("selftest: cost: lookup "))
+            .unwrap_or_else(|| panic!("{preset}: no cost line: {out}"));
+        let decision = out
+            .lines()
+            .find(|l| l.starts_with("selftest: decision: "))
+            .unwrap_or_else(|| panic!("{preset}: no decision line: {out}"));
+        println!("{preset}: {cost}\n{preset}: {decision}");
+        let average = number_after(cost, "control step of a run ");
+        let without = number_after(cost, "), ");
+        let costliest = number_after(cost, "costliest step ");
+        assert!(average > without && without > 0.0, "{preset}: {cost}");
+        assert!(without <= 180_000.0, "{preset}: {cost}");
+        assert!(costliest <= 180_000.0, "{preset}: {cost}");
+        // A decision's polls together cost at least its costliest poll.
+        assert!(
+            number_after(decision, "device time) ") >= costliest,
+            "{preset}: {decision}"
+        );
+    }
 }
 
 /// The same self-test on QEMU's STM32F405, its table in SRAM slot A.

@@ -460,10 +460,15 @@ fn a_stop_mid_forcing_leaves_zero_volts() {
     });
     assert!(started.is_none(), "{started:?}");
     // The first decision: from a cold wire, heat with the supply limit
-    // (the image carries its model: the move is planned at the next poll,
-    // at the same device time).
+    // (the image carries its model: the decision takes three polls at the
+    // same device time, the model beside the wire observing, the voltage
+    // chosen, the move planned).
+    d.poll(&mut |f| panic!("{f:?}"));
+    assert_eq!(d.next_event_us(), Some(d.board.t_us), "the choice is due");
+    assert_eq!(d.voltage_v(), 0.0, "nothing applied yet");
     d.poll(&mut |f| panic!("{f:?}"));
     assert_eq!(d.next_event_us(), Some(d.board.t_us), "the plan is due");
+    assert_eq!(d.voltage_v(), 0.0, "nothing applied yet");
     d.poll(&mut |f| panic!("{f:?}"));
     assert_eq!(d.voltage_v(), d.limits().max_voltage_v);
     let switch_us = d.next_event_us().expect("the switch is due");

@@ -40,6 +40,8 @@ pub struct ClosedLoop {
     last_strain: Option<f64>,
     /// Whether the last move's forcing was lengthened by latent heat.
     latent_pending: bool,
+    /// The decision's first half is done ([`observe`](Self::observe)).
+    observed: bool,
     /// The share of the model's latent heat the wire shows, learned from
     /// the twin's lengthened moves (kept from goal to goal).
     latent_scale: f64,
@@ -87,6 +89,7 @@ impl ClosedLoop {
             overshot: false,
             last_strain: None,
             latent_pending: false,
+            observed: false,
             latent_scale: 1.0,
         }
     }
@@ -140,6 +143,24 @@ impl ClosedLoop {
         self.creeps = 0;
         self.overshot = false;
         self.last_strain = None;
+        self.observed = false;
+    }
+
+    /// The first half of a decision on the wire measured at `strain`
+    /// towards `goal`: the twin is moved to where the last move left the
+    /// wire (the offset that explains it) and that move is judged.
+    /// [`act`](Self::act) does it first where it has not been done: a
+    /// device splits its costliest work so (a decision in three polls, one
+    /// of them this), the host calls `act` alone; the voltages are the same.
+    pub fn observe(&mut self, strain: f64, goal: f64) {
+        let Some(twin) = self.twin.as_mut() else {
+            return;
+        };
+        twin.observe(strain);
+        if let Some(last) = self.last_aim {
+            self.judge(&last, strain, goal);
+        }
+        self.observed = true;
     }
 
     /// The voltage of the next move for the measured `input` (its `goal`
@@ -208,10 +229,10 @@ impl ClosedLoop {
 
     /// The twin's move from `strain` towards `goal`, if it gives one.
     fn twin_hint(&mut self, strain: f64, goal: f64, v_max: f64) -> Option<f64> {
-        self.twin.as_mut()?.observe(strain);
-        if let Some(last) = self.last_aim {
-            self.judge(&last, strain, goal);
+        if !core::mem::take(&mut self.observed) {
+            self.observe(strain, goal);
         }
+        self.twin.as_ref()?;
         // A model that has not brought the wire to the goal in this many
         // moves, or that took it past the goal, does not describe it here:
         // the table's approach, on all that was measured, takes over. Not

@@ -109,8 +109,13 @@ enum Phase {
     /// forcing the policy's model lengthens by its latent heat, is planned
     /// and applied at the next poll, at that same device time (a decision
     /// with the model beside the wire is the costliest work of a run: in
-    /// two polls, neither keeps the serve loop from its UART for long).
+    /// three polls, none keeps the serve loop from its UART for long).
     Planned { voltage_v: f32 },
+    /// The decision at `next_us` measured the wire at `strain` (and the
+    /// table's second input at `second`), and the policy's model beside the
+    /// wire has observed it; the voltage is chosen at the next poll, at
+    /// that same device time.
+    Observed { strain: f64, second: f64 },
 }
 
 /// The device: a [`Board`] behind the protocol, with its policy [`Tables`].

@@ -64,6 +64,11 @@ impl<B: Board, T: Tables> Device<B, T> {
             self.apply_decision(run, voltage_v, emit);
             return;
         }
+        if let Phase::Observed { strain, second } = run.phase {
+            run.phase = Phase::Decide;
+            self.decide(run, strain, second, emit);
+            return;
+        }
         let sample = self.sample_at(run.next_us);
         // The report's sample is the run's last: the run is over in it.
         let finish = |reached: bool, sample: Sample| Frame {
@@ -103,12 +108,43 @@ impl<B: Board, T: Tables> Device<B, T> {
             emit(finish(reached, sample));
             return;
         }
-        let Some((voltage_v, fast)) = self.tables.image().map(|image| {
-            let second = if image.temperature_space() {
+        let Some(second) = self.tables.image().map(|image| {
+            if image.temperature_space() {
                 f64::from(sample.temperature_c)
             } else {
                 f64::from(self.voltage_v)
-            };
+            }
+        }) else {
+            self.run = None;
+            emit(fail(ErrorCode::NoTable));
+            return;
+        };
+        if self.closed.has_twin() {
+            // The decision's first third: the model beside the wire moved
+            // to where the wire was measured; the rest at the next polls.
+            self.closed.observe(strain, run.goal);
+            run.phase = Phase::Observed { strain, second };
+            self.run = Some(run);
+            return;
+        }
+        self.decide(run, strain, second, emit);
+    }
+
+    /// The voltage of `run`'s next action on the wire measured at `strain`
+    /// (and `second`, the table's second input), looked up and applied or,
+    /// for a fast move with the policy's model, planned at the next poll.
+    fn decide(
+        &mut self,
+        mut run: Run,
+        strain: f64,
+        second: f64,
+        emit: &mut dyn FnMut(Frame<Response>),
+    ) {
+        let fail = |code: ErrorCode| Frame {
+            seq: run.seq,
+            body: Response::Error(code),
+        };
+        let Some((voltage_v, fast)) = self.tables.image().map(|image| {
             let input = PolicyInput {
                 strain,
                 second,

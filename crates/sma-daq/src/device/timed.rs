@@ -47,12 +47,11 @@ impl<B: Board, T: Tables> Device<B, T> {
                 (_, Some(ts), r) if r.is_none_or(|tr| ts <= tr) => self.stream_event(ts, emit),
                 (_, _, Some(tr)) => {
                     self.run_event(tr, emit);
-                    // A decision that plans its move at the next poll:
-                    // this poll's share of the work is done.
-                    if self
-                        .run
-                        .is_some_and(|r| matches!(r.phase, Phase::Planned { .. }))
-                    {
+                    // A decision that chooses or plans its move at the
+                    // next poll: this poll's share of the work is done.
+                    if self.run.is_some_and(|r| {
+                        matches!(r.phase, Phase::Planned { .. } | Phase::Observed { .. })
+                    }) {
                         break;
                     }
                 }

@@ -467,7 +467,7 @@ pub fn run<C: Clock, F: MappedFlash>(
     );
     say!(
         out,
-        "selftest: decision: the costliest device instant of a run (its polls together: a decision with the model beside the wire plans its fast move at the next poll) {:.0} instructions",
+        "selftest: decision: the costliest device instant of a run (its polls together: a decision with the model beside the wire takes three polls at one device time) {:.0} instructions",
         runs.max_instant_ticks as f64 * insns_per_tick
     );
     match twin_ticks {
