@@ -229,9 +229,10 @@ impl ClosedLoop {
 
     /// The twin's move from `strain` towards `goal`, if it gives one.
     fn twin_hint(&mut self, strain: f64, goal: f64, v_max: f64) -> Option<f64> {
-        if !core::mem::take(&mut self.observed) {
+        if !self.observed {
             self.observe(strain, goal);
         }
+        self.observed = false;
         self.twin.as_ref()?;
         // A model that has not brought the wire to the goal in this many
         // moves, or that took it past the goal, does not describe it here:

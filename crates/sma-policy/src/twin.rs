@@ -32,9 +32,10 @@
 //! loops closing on the way) and the power whose steady state that
 //! temperature is, `(T − T∞) R(ξ, T) h A`. A strain no move of the model
 //! reaches (beyond its saturation) moves the offset to its bound towards
-//! it. A move of the
-//! twin costs about 48,000 instructions on the M4F (the firmware's
-//! self-test), some 75,000 with a phase-dependent resistance.
+//! it. A move of the twin costs about 50,000 instructions on the M4F (the
+//! firmware's self-test, random aims), some 85,000 on the fits of `sma
+//! adapt` (a phase-dependent resistance and a reversible slope against the
+//! transformation).
 //!
 //! The offset carries over from move to move and from goal to goal (it
 //! belongs to the wire, not to the state); a start from a state reached

@@ -200,3 +200,87 @@ fn a_start_held_settled_gives_the_offset_before_the_first_move() {
         "{placed_landed} of {cases} first moves landed without the hold: the case does not test the hold"
     );
 }
+
+/// A device splits a decision with the twin over polls: the twin observes
+/// the strain first ([`ClosedLoop::observe`]), the voltage is chosen at the
+/// next poll ([`ClosedLoop::act`]); the host calls `act` alone. Both give
+/// the same voltages, decision after decision and goal after goal, on a
+/// wire the model does not describe (a 3 °C warmer coolant, a wider
+/// hysteresis, a tenth less stroke: the offset moves, goals take several
+/// moves, the judgement of each matters).
+#[test]
+fn a_decision_split_as_a_device_splits_it_gives_the_hosts_voltages() {
+    use sma_policy::ClosedLoop;
+    use sma_policy::lookup::{History, PolicyInput};
+    use sma_rl::learn::{LearnConfig, QTable, Silent, learn};
+    use sma_rl::policy::Metadata;
+    use sma_rl::space::{Discretisation, Space};
+
+    let model = ModelConfig::default();
+    let cfg = LearnConfig {
+        episodes: 30_000,
+        ..LearnConfig::default()
+    };
+    let disc = Discretisation::new(Space::VoltageStrain, 2.8, (0.0, 0.033), cfg.tolerance, None);
+    let mut table = QTable::new(disc, 0.95);
+    learn(&mut wire(&model), &mut table, &cfg, &mut Silent).expect("sim");
+    let policy = table.to_policy(
+        cfg.knn,
+        Metadata {
+            crate_version: "test".into(),
+            seed: cfg.seed,
+            tolerance_pct: cfg.tolerance * 100.0,
+            algorithm: cfg.algorithm,
+            episodes: cfg.episodes,
+            plant_actions: 0,
+            hold_s: 15.0,
+            model,
+            goal_range: None,
+            fast: None,
+            sensing: None,
+        },
+    );
+    let mut other = model;
+    other.wire.ambient_c += 3.0;
+    other.tanh.ct_r_c += 5.0;
+    other.tanh.ct_l_c -= 2.0;
+    other.tanh.h *= 0.9;
+    let mut plant = wire(&other);
+    let v_max = model.supply.max_voltage_v;
+    let tol = cfg.tolerance;
+    let mut host = ClosedLoop::new(twin_of(&model));
+    let mut device = host.clone();
+    let start = plant.reach(Branch::Heating, 0.005).expect("reachable");
+    let mut history = History::after_reach(true, start.voltage_v);
+    let (mut strain, mut applied_v) = (start.strain, start.voltage_v);
+    let mut rng = Rng::new(11);
+    let mut decisions = 0;
+    for goal_index in 0..12 {
+        let goal = 0.003 + 0.027 * rng.uniform();
+        // The first goal starts from a wire reached behind the loop's back.
+        let chained = goal_index > 0;
+        host.begin(chained, !chained, tol, strain, &history);
+        device.begin(chained, !chained, tol, strain, &history);
+        for _ in 0..30 {
+            if (strain - goal).abs() <= tol {
+                break;
+            }
+            let input = PolicyInput {
+                strain,
+                second: applied_v,
+                heating: history.heating,
+                major: history.major,
+                goal,
+            };
+            let v = host.act(&policy.as_ref(), &input, &history, v_max);
+            device.observe(strain, goal);
+            let w = device.act(&policy.as_ref(), &input, &history, v_max);
+            assert_eq!(v.to_bits(), w.to_bits(), "goal {goal}: {v} V vs {w} V");
+            decisions += 1;
+            strain = plant.apply(v).expect("in range").strain;
+            history.after_hold(v, v_max);
+            applied_v = v;
+        }
+    }
+    assert!(decisions >= 24, "{decisions} decisions for 12 goals");
+}

@@ -112,10 +112,16 @@ enum Phase {
     /// three polls, none keeps the serve loop from its UART for long).
     Planned { voltage_v: f32 },
     /// The decision at `next_us` measured the wire at `strain` (and the
-    /// table's second input at `second`), and the policy's model beside the
-    /// wire has observed it; the voltage is chosen at the next poll, at
-    /// that same device time.
-    Observed { strain: f64, second: f64 },
+    /// table's second input at `second`) after `history`, and the policy's
+    /// model beside the wire has observed it; the voltage is chosen at the
+    /// next poll, at that same device time, on those inputs (a request
+    /// handled between the polls, a `SetLimits` that counts as a hold,
+    /// does not change them).
+    Observed {
+        strain: f64,
+        second: f64,
+        history: History,
+    },
 }
 
 /// The device: a [`Board`] behind the protocol, with its policy [`Tables`].

@@ -9,7 +9,7 @@
 //! force if that is lower) or 0 V for the planned time, switches to `V_h`
 //! then (a [`Phase::Forcing`] step), and decides again after the dwell.
 
-use sma_policy::lookup::PolicyInput;
+use sma_policy::lookup::{History, PolicyInput};
 
 use sma_policy::ClosedLoop;
 
@@ -64,9 +64,14 @@ impl<B: Board, T: Tables> Device<B, T> {
             self.apply_decision(run, voltage_v, emit);
             return;
         }
-        if let Phase::Observed { strain, second } = run.phase {
+        if let Phase::Observed {
+            strain,
+            second,
+            history,
+        } = run.phase
+        {
             run.phase = Phase::Decide;
-            self.decide(run, strain, second, emit);
+            self.decide(run, (strain, second, history), emit);
             return;
         }
         let sample = self.sample_at(run.next_us);
@@ -123,21 +128,26 @@ impl<B: Board, T: Tables> Device<B, T> {
             // The decision's first third: the model beside the wire moved
             // to where the wire was measured; the rest at the next polls.
             self.closed.observe(strain, run.goal);
-            run.phase = Phase::Observed { strain, second };
+            run.phase = Phase::Observed {
+                strain,
+                second,
+                history: self.history,
+            };
             self.run = Some(run);
             return;
         }
-        self.decide(run, strain, second, emit);
+        let history = self.history;
+        self.decide(run, (strain, second, history), emit);
     }
 
     /// The voltage of `run`'s next action on the wire measured at `strain`
-    /// (and `second`, the table's second input), looked up and applied or,
-    /// for a fast move with the policy's model, planned at the next poll.
+    /// (and `second`, the table's second input) after `history`, looked up
+    /// and applied or, for a fast move with the policy's model, planned at
+    /// the next poll.
     fn decide(
         &mut self,
         mut run: Run,
-        strain: f64,
-        second: f64,
+        (strain, second, history): (f64, f64, History),
         emit: &mut dyn FnMut(Frame<Response>),
     ) {
         let fail = |code: ErrorCode| Frame {
@@ -148,14 +158,14 @@ impl<B: Board, T: Tables> Device<B, T> {
             let input = PolicyInput {
                 strain,
                 second,
-                heating: self.history.heating,
-                major: self.history.major,
+                heating: history.heating,
+                major: history.major,
                 goal: run.goal,
             };
             let v = self.closed.act(
                 &image.policy(),
                 &input,
-                &self.history,
+                &history,
                 f64::from(image.max_voltage_v()),
             );
             (v as f32, image.fast())

@@ -354,7 +354,7 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
     /// [`slope_per_c`](Self::slope_per_c): no exponential) where that lands
     /// strictly inside the bracket, else regula falsi (Illinois); the
     /// bracket's middle after a try whose gap is not half that of the try
-    /// two before it. Each try is one move, an exponential or two, some
+    /// two before it; the answer is the try nearest the strain. Each try is one move, an exponential or two, some
     /// 6,500 instructions in software `f64` on the M4F: on the costliest
     /// decisions of the `sma adapt` fits' self-tests the regula falsi alone
     /// took 20 and 14 tries, this 11 and 9 (and the branch formula now
@@ -369,7 +369,7 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
         let dir = if heating { 1.0 } else { -1.0 };
         let mut side = 0i8;
         let mut newton = None;
-        let mut last = None;
+        let mut best: Option<(f64, f64, Self)> = None;
         // The gaps of the try before last and of the last, and whether the
         // last did not halve the one two tries before it (neither Newton's
         // nor the regula falsi's steps are converging: the bracket's
@@ -391,7 +391,9 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
             stalled = g.abs() > 0.5 * gaps[0];
             gaps = [gaps[1], g.abs()];
             let done = g.abs() <= 1e-10;
-            last = Some((x, g, m));
+            if best.as_ref().is_none_or(|(_, b, _)| g.abs() < b.abs()) {
+                best = Some((x, g, m));
+            }
             if done {
                 break;
             }
@@ -409,7 +411,8 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
                 side = 1;
             }
         }
-        let (x, g, moved) = last?;
+        // The try nearest the strain sought.
+        let (x, g, moved) = best?;
         (g.abs() <= 1e-8).then_some((x, moved))
     }
 
@@ -509,7 +512,10 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
         // start again at the branch's centre (`f = ½`, where either side
         // converges), in more steps (those in the logistic's tail go a few
         // degrees each).
-        let (mut t, mut at, mut passes, mut from_centre) = if slope_at(f) > 0.0 {
+        // (The sides hold for `H k > 0`, as for every branch the model
+        // builds; another is left to the steps from the first guess.)
+        let sided = p.h * k > 0.0;
+        let (mut t, mut at, mut passes, mut from_centre) = if slope_at(f) > 0.0 || !sided {
             (
                 ct + libm::log(f / (1.0 - f)) / two_a,
                 Some(f),
@@ -528,8 +534,11 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
                 .unwrap_or_else(|| crate::math::logistic(two_a * (t - ct)));
             let gap = p.strain(t, xa + k * (f - fa)) - strain;
             let slope = slope_at(f);
-            let converging = slope > 0.0 && (f == 0.5 || (f < 0.5) == (gap >= 0.0));
-            if !(converging || from_centre || pass == 0) {
+            if gap == 0.0 {
+                break;
+            }
+            let converging = slope > 0.0 && (f == 0.5 || (f < 0.5) == (gap > 0.0));
+            if !(converging || from_centre || pass == 0 || !sided) {
                 (t, at, passes, from_centre, pass) = (ct, Some(0.5), CENTRE_PASSES, true, 0);
                 continue;
             }
