@@ -40,7 +40,7 @@ pub struct ClosedLoop {
     last_strain: Option<f64>,
     /// Whether the last move's forcing was lengthened by latent heat.
     latent_pending: bool,
-    /// The decision's first half is done ([`observe`](Self::observe)).
+    /// The decision's first part is done ([`observe`](Self::observe)).
     observed: bool,
     /// The share of the model's latent heat the wire shows, learned from
     /// the twin's lengthened moves (kept from goal to goal).

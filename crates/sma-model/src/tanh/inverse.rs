@@ -136,11 +136,7 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
             // one, on that major branch: the first that the move itself
             // confirms.
             let p = &self.params;
-            let on = if heating {
-                (a.heating, b.heating, p.ct_r_c)
-            } else {
-                (a.cooling, b.cooling, p.ct_l_c)
-            };
+            let on = self.logistics(heating, &a, &b);
             let (major, other) = if heating {
                 (p.ct_r_c, p.ct_l_c)
             } else {
@@ -216,15 +212,13 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
         h: &Self,
         (turn_c, _): (f64, f64),
     ) -> Option<(f64, Self)> {
-        let p = &self.params;
         let (a, b) = h.branch(heating);
-        let on = if heating {
-            (a.heating, b.heating, p.ct_r_c)
-        } else {
-            (a.cooling, b.cooling, p.ct_l_c)
-        };
         let th = h.temperature_c();
-        let t = h.solve(strain, (a.fraction, b.fraction), on)?;
+        let t = h.solve(
+            strain,
+            (a.fraction, b.fraction),
+            self.logistics(heating, &a, &b),
+        )?;
         let ahead = |from: f64, to: f64| to != from && (to > from) == heating;
         if !(ahead(th, t) && ahead(t, turn_c)) {
             return None;
@@ -242,15 +236,10 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
     /// does. Where neither lies before it, no move is made to find out
     /// which is further.
     fn turn(&self, heating: bool, end_c: f64) -> Option<(f64, f64)> {
-        let p = &self.params;
         let (a, b) = self.branch(heating);
         // The branch and the major branch of the move's direction share
         // its logistic (`ct`); they differ in their scale `k`.
-        let (fa, fb, ct) = if heating {
-            (a.heating, b.heating, p.ct_r_c)
-        } else {
-            (a.cooling, b.cooling, p.ct_l_c)
-        };
+        let (fa, fb, ct) = self.logistics(heating, &a, &b);
         let t0 = self.temperature_c();
         let k = (b.fraction - a.fraction) / (fb - fa);
         // Where each turns, first as the logistic there (the logistic rises
@@ -354,8 +343,9 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
     /// [`slope_per_c`](Self::slope_per_c): no exponential) where that lands
     /// strictly inside the bracket, else regula falsi (Illinois); the
     /// bracket's middle after a try whose gap is not half that of the try
-    /// two before it; the answer is the try nearest the strain. Each try is one move, an exponential or two, some
-    /// 6,500 instructions in software `f64` on the M4F: on the costliest
+    /// two before it; the answer is the try nearest the strain. Each try
+    /// is one move, an exponential or two, some 6,500 instructions in
+    /// software `f64` on the M4F: on the costliest
     /// decisions of the `sma adapt` fits' self-tests the regula falsi alone
     /// took 20 and 14 tries, this 11 and 9 (and the branch formula now
     /// answers those moves without a bracket: [`solve`](Self::solve)).
@@ -414,6 +404,17 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
         // The try nearest the strain sought.
         let (x, g, moved) = best?;
         (g.abs() <= 1e-8).then_some((x, moved))
+    }
+
+    /// The logistics of the branch from `a` to `b` in the direction
+    /// `heating` and its centre: the points' heating values and `ct_r`
+    /// heating, their cooling values and `ct_l` cooling.
+    fn logistics(&self, heating: bool, a: &TanhPoint, b: &TanhPoint) -> (f64, f64, f64) {
+        if heating {
+            (a.heating, b.heating, self.params.ct_r_c)
+        } else {
+            (a.cooling, b.cooling, self.params.ct_l_c)
+        }
     }
 
     /// The strain at point `p` (its fraction at its temperature; a
@@ -515,15 +516,12 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
         // (The sides hold for `H k > 0`, as for every branch the model
         // builds; another is left to the steps from the first guess.)
         let sided = p.h * k > 0.0;
+        let centre = (ct, Some(0.5), CENTRE_PASSES, true);
         let (mut t, mut at, mut passes, mut from_centre) = if slope_at(f) > 0.0 || !sided {
-            (
-                ct + libm::log(f / (1.0 - f)) / two_a,
-                Some(f),
-                PASSES,
-                false,
-            )
+            let guess = ct + libm::log(f / (1.0 - f)) / two_a;
+            (guess, Some(f), PASSES, false)
         } else {
-            (ct, Some(0.5), CENTRE_PASSES, true)
+            centre
         };
         let mut pass = 0;
         while pass < passes {
@@ -539,7 +537,8 @@ impl<const CAP: usize> TanhHysteresis<CAP> {
             }
             let converging = slope > 0.0 && (f == 0.5 || (f < 0.5) == (gap > 0.0));
             if !(converging || from_centre || pass == 0 || !sided) {
-                (t, at, passes, from_centre, pass) = (ct, Some(0.5), CENTRE_PASSES, true, 0);
+                (t, at, passes, from_centre) = centre;
+                pass = 0;
                 continue;
             }
             let step = gap / slope;
